@@ -1,0 +1,34 @@
+# pvtol: `make test` and `make run` set everything up from a clean clone.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: install test run derive bench clean check-generated
+
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+run: $(STAMP)
+	$(VENV)/bin/pvtol simulate --out results
+
+derive: $(STAMP)
+	$(PY) -m derive
+
+bench: $(STAMP)
+	$(PY) bench/bench.py
+
+check-generated: derive
+	git diff --exit-code generated/
+
+clean:
+	rm -rf $(VENV) results .pytest_cache

@@ -1,0 +1,259 @@
+"""Read and check the model assumptions and the design file (no sympy here).
+
+`derive/assumptions.toml` has exactly two tables: ``[fixed]`` (numbers
+substituted before the derivation) and ``[parameters]`` (symbols that stay
+symbolic and become the runtime input ``p`` of every generated function).
+Every model symbol stands in exactly one of them.
+
+The runtime imports this module too, to check that ``generated/`` was
+written from the assumptions file that is on disk now.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_ASSUMPTIONS = HERE / "assumptions.toml"
+DEFAULT_DESIGN = HERE / "design.toml"
+
+#: Every symbol of the model, in the order of the parameter vector ``p``,
+#: with what a physical value must satisfy.
+MODEL_SYMBOLS = {
+    "m_v": ("mass of the vehicle (kg)", "> 0"),
+    "m_p": ("mass of the pendulum (kg)", "> 0"),
+    "l_p": ("length of the pendulum rod (m)", "> 0"),
+    "g": ("gravitational acceleration (m/s^2)", "> 0"),
+    "i_v": ("moment of inertia of the vehicle (kg m^2)", "> 0"),
+    "i_p": ("moment of inertia of the pendulum about its mass (kg m^2)", ">= 0"),
+}
+TABLES = ("fixed", "parameters")
+
+
+class AssumptionsError(ValueError):
+    """An assumptions or design file that cannot be used, with the reason."""
+
+
+@dataclass(frozen=True)
+class Assumptions:
+    """The checked content of an assumptions file.
+
+    Attributes
+    ----------
+    fixed : dict of str to Fraction
+        Symbols replaced by exact numbers before the derivation.
+    parameters : dict of str to float
+        Symbols kept symbolic, in the order of ``p``, with their defaults.
+    path : Path
+        Where the file was read from.
+    """
+
+    fixed: dict
+    parameters: dict
+    path: Path
+
+    @property
+    def parameter_names(self) -> list[str]:
+        return list(self.parameters)
+
+    def normalised(self) -> dict:
+        """The content as plain data in a canonical form (the hashed form)."""
+        return {
+            "fixed": {k: _canon(float(v)) for k, v in sorted(self.fixed.items())},
+            "parameters": {k: _canon(v) for k, v in self.parameters.items()},
+        }
+
+    @property
+    def hash(self) -> str:
+        return sha256_of(self.normalised())
+
+
+def _canon(value: float) -> str:
+    return repr(float(value))
+
+
+def sha256_of(data) -> str:
+    """SHA-256 of ``data`` written as canonical JSON."""
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _read_toml(path: Path) -> dict:
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise AssumptionsError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise AssumptionsError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _number(path, where, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise AssumptionsError(
+            f"{path}: {where} = {value!r} is not a number; "
+            "allowed: a finite int or float"
+        )
+    if not math.isfinite(value):
+        raise AssumptionsError(
+            f"{path}: {where} = {value!r} is not finite; allowed: a finite number"
+        )
+    return float(value)
+
+
+def _physical(path, table, key, value):
+    meaning, rule = MODEL_SYMBOLS[key]
+    ok = value > 0 if rule == "> 0" else value >= 0
+    if not ok:
+        raise AssumptionsError(
+            f"{path}: [{table}] {key} = {value!r} is not physical: "
+            f"{key} is the {meaning} and must be {rule}"
+        )
+
+
+def load_assumptions(path=DEFAULT_ASSUMPTIONS) -> Assumptions:
+    """Read and check an assumptions file.
+
+    Parameters
+    ----------
+    path : path-like
+        The TOML file, by default ``derive/assumptions.toml``.
+
+    Returns
+    -------
+    Assumptions
+
+    Raises
+    ------
+    AssumptionsError
+        For an unknown table or key, a key missing from both tables or in
+        both, a value that is not a finite number, or a non-physical value;
+        the message names the key, the value and what is allowed.
+    """
+    path = Path(path)
+    data = _read_toml(path)
+    for table in data:
+        if table not in TABLES:
+            raise AssumptionsError(
+                f"{path}: unknown table [{table}]; allowed tables: [fixed], [parameters]"
+            )
+        if not isinstance(data[table], dict):
+            raise AssumptionsError(f"{path}: {table} must be a table ([{table}])")
+    seen: dict[str, str] = {}
+    values: dict[str, dict[str, float]] = {t: {} for t in TABLES}
+    for table in TABLES:
+        for key, raw in data.get(table, {}).items():
+            if key not in MODEL_SYMBOLS:
+                raise AssumptionsError(
+                    f"{path}: unknown key {key!r} in [{table}]; allowed keys: "
+                    + ", ".join(MODEL_SYMBOLS)
+                )
+            if key in seen:
+                raise AssumptionsError(
+                    f"{path}: key {key!r} is in both [fixed] and [parameters]; "
+                    "each model symbol must be in exactly one table"
+                )
+            seen[key] = table
+            value = _number(path, f"[{table}] {key}", raw)
+            _physical(path, table, key, value)
+            values[table][key] = value
+    missing = [k for k in MODEL_SYMBOLS if k not in seen]
+    if missing:
+        raise AssumptionsError(
+            f"{path}: key(s) {', '.join(missing)} missing from both [fixed] and "
+            "[parameters]; each model symbol must be in exactly one table"
+        )
+    fixed = {k: Fraction(repr(v)) for k, v in values["fixed"].items()}
+    # the order of p is the order of MODEL_SYMBOLS, whatever the file's order
+    params = {k: values["parameters"][k] for k in MODEL_SYMBOLS if k in values["parameters"]}
+    return Assumptions(fixed=fixed, parameters=params, path=path)
+
+
+#: The layout of design.toml: table -> key -> kind ("number", "vector:N").
+DESIGN_SCHEMA = {
+    "alpha_loop": {"k_1": "+", "k_2": "+", "omega_n": "+", "epsilon": "+"},
+    "height_loop": {"k_1": "+", "k_2": "+", "omega_n": "+", "epsilon": "+"},
+    "flat_loop": {
+        "K": "vector:4",
+        "omega_n_F1": "+",
+        "epsilon_F1": "+",
+        "omega_n_F3": "+",
+        "epsilon_F3": "+",
+    },
+    "sliding_mode": {"v_1": "+", "v_2": "+", "Q_weight": "+", "R_weight": "+"},
+    "thrust": {"r1_min_fraction": "+"},
+    "reference": {"sigma_1": "+", "c_1": "any", "sigma_2": "+", "c_2": "any", "amplitude": "any"},
+    "wind": {"scale": "vector:3"},
+    "simulation": {
+        "dt": "+",
+        "horizon": "+",
+        "theta0": "any",
+        "position_bound": "+",
+        "rate_bound": "+",
+    },
+}
+
+
+def load_design(path=DEFAULT_DESIGN) -> dict:
+    """Read and check the design file (gains, reference, wind, simulation).
+
+    Returns
+    -------
+    dict
+        ``{table: {key: float or list of float}}`` in the schema's order.
+
+    Raises
+    ------
+    AssumptionsError
+        For an unknown or missing table or key, or a value of the wrong kind.
+    """
+    path = Path(path)
+    data = _read_toml(path)
+    for table in data:
+        if table not in DESIGN_SCHEMA:
+            raise AssumptionsError(
+                f"{path}: unknown table [{table}]; allowed: "
+                + ", ".join(f"[{t}]" for t in DESIGN_SCHEMA)
+            )
+    out: dict = {}
+    for table, keys in DESIGN_SCHEMA.items():
+        given = data.get(table)
+        if not isinstance(given, dict):
+            raise AssumptionsError(f"{path}: table [{table}] is missing")
+        for key in given:
+            if key not in keys:
+                raise AssumptionsError(
+                    f"{path}: unknown key {key!r} in [{table}]; allowed keys: "
+                    + ", ".join(keys)
+                )
+        out[table] = {}
+        for key, kind in keys.items():
+            if key not in given:
+                raise AssumptionsError(f"{path}: key {key!r} missing from [{table}]")
+            raw = given[key]
+            where = f"[{table}] {key}"
+            if kind.startswith("vector:"):
+                n = int(kind.split(":")[1])
+                if not isinstance(raw, list) or len(raw) != n:
+                    raise AssumptionsError(
+                        f"{path}: {where} = {raw!r}; allowed: a list of {n} numbers"
+                    )
+                out[table][key] = [_number(path, f"{where}[{i}]", v) for i, v in enumerate(raw)]
+            else:
+                value = _number(path, where, raw)
+                if kind == "+" and not value > 0:
+                    raise AssumptionsError(f"{path}: {where} = {raw!r}; allowed: a number > 0")
+                out[table][key] = value
+    if out["reference"]["c_1"] > out["reference"]["c_2"]:
+        raise AssumptionsError(
+            f"{path}: [reference] c_1 = {out['reference']['c_1']} > c_2 = "
+            f"{out['reference']['c_2']}; gauss2mf needs c_1 <= c_2"
+        )
+    return out

@@ -1,0 +1,133 @@
+"""The control scheme of Section 3 as FunctionSpecs, with the gain defaults of design.toml."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from . import closed_loop, emit, full_linearization, reference, sliding_mode
+from . import symbols as s
+
+
+@dataclass
+class ControlDerivation:
+    loops: dict  # controller name -> ClosedLoop
+    defaults: dict  # controller name -> list of float or None (None: computed by LQR at run time)
+    design: dict
+    smc_sliding: tuple  # (A_eq_h, A_eq_theta)
+
+
+def gain_defaults(name: str, design: dict) -> list:
+    """Default value of every entry of ``k`` for controller ``name``, from design.toml."""
+    ref = design["reference"]
+    ref_vals = [ref["sigma_1"], ref["c_1"], ref["sigma_2"], ref["c_2"], ref["amplitude"]]
+    if name == "smc":
+        sm = design["sliding_mode"]
+        return [sm["v_1"], sm["v_2"]] + [None] * 8 + ref_vals
+    a, h, f = design["alpha_loop"], design["height_loop"], design["flat_loop"]
+    return (
+        [a["k_1"], a["k_2"], a["omega_n"], a["epsilon"]]
+        + [h["k_1"], h["k_2"], h["omega_n"], h["epsilon"]]
+        + list(f["K"])
+        + [f["omega_n_F1"], f["epsilon_F1"], f["omega_n_F3"], f["epsilon_F3"]]
+        + [design["thrust"]["r1_min_fraction"]]
+        + ref_vals
+    )
+
+
+def derive_control(md, design) -> ControlDerivation:
+    loops = {
+        "adrc": closed_loop.adrc(md, "inverse"),
+        "adrc-printed": closed_loop.adrc(md, "printed"),
+        "smc": closed_loop.smc(md),
+    }
+    defaults = {n: gain_defaults(n, design) for n in loops}
+    K1 = sp.Matrix([list(sliding_mode.K_L1)])
+    K2 = sp.Matrix([list(sliding_mode.K_L2)])
+    sliding = (
+        sliding_mode.sliding_dynamics(md.full.A_Lh, md.full.B_Lh, K1),
+        sliding_mode.sliding_dynamics(md.full.A_Ltheta, md.full.B_Ltheta, K2),
+    )
+    return ControlDerivation(loops=loops, defaults=defaults, design=design, smc_sliding=sliding)
+
+
+def code_name(controller: str) -> str:
+    return controller.replace("-", "_")
+
+
+def _names(loop):
+    names = dict(s.CODE_NAMES)
+    names.update(zip(loop.state, loop.state_code))
+    names.update(zip(loop.k, loop.k_code))
+    return names
+
+
+def control_specs(md, cd) -> list:
+    F = emit.FunctionSpec
+    p_in = ("p", md.p, "model parameters, see pvtol.parameter_names()")
+    specs = []
+    for name, loop in cd.loops.items():
+        cn = code_name(name)
+        k_in = ("k", loop.k, f"gains of {name}, see pvtol.gain_names({name!r})")
+        x_in = ("x", loop.state, "closed-loop state: plant (8) then observers")
+        t_in = ("t", [s.t], "time (s)")
+        d_in = ("d", list(s.d), "wind amplitudes (d_x, d_y, d_alpha)")
+        y = sp.Matrix([loop.outputs[k] for k in loop.outputs])
+        names = _names(loop)
+        specs.append(F(
+            f"closed_loop_{cn}",
+            f"Closed loop of {closed_loop.CONTROLLERS[name]} on the nonlinear plant (3).\n"
+            f"Outputs y: {', '.join(loop.outputs)}.\n"
+            f"Integrands L of the indices: {', '.join(closed_loop.INDEX_NAMES)}.",
+            "derive/closed_loop.py", [x_in, t_in, d_in, p_in, k_in],
+            [("xdot", loop.xdot, "closed-loop state derivative"), ("y", y, "signals"),
+             ("L", loop.integrands, "index integrands")], names))
+        if loop.A_cl is not None:
+            specs.append(F(
+                f"closed_loop_{cn}_linearization",
+                f"Jacobian of closed_loop_{cn} with respect to x at hover (all states zero, d = 0, y_d = 0).",
+                "derive/closed_loop.py", [p_in, k_in], [("A_cl", loop.A_cl, "closed-loop state matrix")], names))
+            z_in = ("z", [s.x_v, s.y_v, s.alpha, s.theta], "measured positions (x_v, y_v, alpha, theta), Assumption 2")
+            xo_in = ("xo", loop.parts["obs_state"], "observer states")
+            u = loop.parts["u"]
+            measured = {s.x_v, s.y_v, s.alpha, s.theta}
+            for e in list(u) + list(loop.parts["observer_rhs"]):
+                if e.free_symbols & (set(s.state) - measured):
+                    raise AssertionError(f"{name}: control uses an unmeasured plant state")
+            specs.append(F(
+                f"controller_{cn}", f"Control law of {name} from the measurements: u = (u_1, u_2).",
+                "derive/closed_loop.py", [z_in, xo_in, t_in, p_in, k_in], [("u", u, "(u_1, u_2)")], names))
+            specs.append(F(
+                f"observer_{cn}", f"Observer dynamics of {name}: (15), (30), (44).",
+                "derive/closed_loop.py", [z_in, xo_in, t_in, p_in, k_in],
+                [("xo_dot", loop.parts["observer_rhs"], "observer state derivative")], names))
+        else:
+            specs.append(F(
+                f"controller_{cn}", f"Control law of {name} from the full state: u = (u_1, u_2).",
+                "derive/sliding_mode.py", [("x", s.state, "plant state"), t_in, p_in, k_in],
+                [("u", loop.parts["u"], "(u_1, u_2)")], names))
+    smc = cd.loops["smc"]
+    specs.append(F(
+        "smc_sliding_dynamics",
+        "Equivalent-control dynamics (I - B (K B)^-1 K) A on the sliding surfaces of (A4) and (A5).",
+        "derive/sliding_mode.py", [p_in, ("k", smc.k, "gains of smc")],
+        [("A_eq_h", cd.smc_sliding[0], "on sigma_y = 0, (A2)"),
+         ("A_eq_theta", cd.smc_sliding[1], "on sigma = 0, (A3)")], _names(smc)))
+    return specs
+
+
+def manifest_entry(cd) -> dict:
+    out = {}
+    for name, loop in cd.loops.items():
+        out[name] = {
+            "description": closed_loop.CONTROLLERS[name],
+            "function": f"closed_loop_{code_name(name)}",
+            "state_names": loop.state_code,
+            "gain_names": loop.k_code,
+            "gain_defaults": cd.defaults[name],
+            "output_names": list(loop.outputs),
+            "index_names": closed_loop.INDEX_NAMES,
+            "observer_states": len(loop.state) - len(s.state),
+        }
+    return out

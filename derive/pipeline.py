@@ -1,0 +1,180 @@
+"""From an assumptions file to the complete content of generated/.
+
+``run`` derives the model and the control scheme, turns every result into a
+FunctionSpec, renders the modules, the manifest and the equations report,
+and writes them atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import casadi
+import sympy as sp
+
+from . import PINNED, control, emit, report
+from . import flat_output as fo
+from . import symbols as s
+from .assumptions import load_assumptions, load_design, sha256_of
+from .model import derive_model
+from .writer import file_sha256, write_tree
+
+HERE = Path(__file__).resolve().parent
+
+
+def source_hash() -> str:
+    """SHA-256 over the derive/ sources, in name order."""
+    h = hashlib.sha256()
+    for f in sorted(HERE.glob("*.py")):
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _p_input(md):
+    return ("p", md.p, "model parameters (" + ", ".join(str(x) for x in md.p) + "), see pvtol.parameter_names()")
+
+
+def model_specs(md) -> list[emit.FunctionSpec]:
+    """FunctionSpecs of the model results (issue: the symbolic stage)."""
+    F = emit.FunctionSpec
+    p_in = _p_input(md)
+    x_in = ("x", s.state, "plant state (x_v, y_v, alpha, theta, then their rates)")
+    lag, tan, flat, full = md.lagrangian, md.tangent, md.flat, md.full
+    red_state = [s.x_v, s.dx_v, s.y_v, s.dy_v, s.theta, s.dtheta]
+    specs = [
+        F("plant_ode", """
+            The plant of (3): x' = (q', M(q)^-1 (U - C(q, q') q' - G(q)) + D), with the
+            accelerations (4)-(8) and disturbance terms (9)-(12) as derived.""",
+          "derive/lagrangian.py",
+          [x_in, ("u", list(s.u), "inputs (u_1, u_2) of (2)"),
+           ("d", list(s.d), "wind amplitudes (d_x, d_y, d_alpha) of (2)"), p_in],
+          [("xdot", md.xdot, "time derivative of x")]),
+        F("mass_matrix", "Inertia matrix M(q), Coriolis matrix C(q, q') and gravity G(q) of (3).",
+          "derive/lagrangian.py", [x_in, p_in],
+          [("M", lag.M, "inertia matrix"), ("C", lag.C, "Coriolis matrix (Christoffel form)"),
+           ("G", lag.G, "gravity vector")]),
+        F("plant_energy", "Total energy K_v + K_p + P_v + P_p of Section 2 (conserved for u = 0, d = 0).",
+          "derive/lagrangian.py", [x_in, p_in], [("E", sp.Matrix([lag.energy]), "total energy (J)")]),
+        F("reduced_model", """
+            The reduced model (19)-(21) with disturbance terms (22)-(24): the plant
+            with u_1 = sqrt(r_1^2 + r_2^2), alpha = atan2(r_2, r_1) of (18).""",
+          "derive/reduced_model.py",
+          [("x", red_state, "reduced state (x_1, x_2, y_1, y_2, theta_1, theta_2) of (25)"),
+           ("r", list(s.r), "auxiliary inputs (r_1, r_2) of (18)"),
+           ("d", list(s.d), "wind amplitudes (d_x, d_y, d_alpha)"), p_in],
+          [("xdot", md.reduced.f, "time derivative of x")]),
+        F("tangent_linearization", """
+            Tangent linearization (25) of the reduced model at hover
+            (r_1 = g (m_v + m_p), r_2 = 0): states (x_1, x_2, y_1, y_2, theta_1, theta_2),
+            inputs (r_1delta, r_2delta).""",
+          "derive/tangent_linearization.py", [p_in],
+          [("A", tan.A, "state matrix"), ("B", tan.B, "input matrix")]),
+        F("height_subsystem", "Height subsystem (26): states (y_1, y_2), input r_1delta.",
+          "derive/tangent_linearization.py", [p_in],
+          [("A_h", tan.A_h, "state matrix"), ("B_h", tan.B_h, "input matrix")]),
+        F("horizontal_pendulum_subsystem", """
+            Horizontal-pendulum subsystem (27) = (32)-(33): states
+            X_hp = (x_1, x_2, theta_1, theta_2), input r_2delta.""",
+          "derive/tangent_linearization.py", [p_in],
+          [("A_hp", tan.A_hp, "state matrix"), ("B_hp", tan.B_hp, "input matrix")]),
+        F("controllability", "Kalman controllability matrix C_k = [B, AB, A^2 B, A^3 B] of (33) and its determinant.",
+          "derive/flat_output.py", [p_in],
+          [("C_k", flat.C_k, "controllability matrix"), ("det_C_k", sp.Matrix([flat.det_C_k]), "determinant")]),
+        F("flat_output", """
+            The flat output F = c_f X_hp of (34), c_f = Gamma [0 0 0 1] C_k^-1; the
+            map (35) T = [c_f; c_f A; c_f A^2; c_f A^3] with (F, F', F'', F''') = T X_hp,
+            its inverse T_inv of (37), and the input-output model (38)
+            F^(4) = a (F, F', F'', F''') + b_f r_2delta.""",
+          "derive/flat_output.py", [p_in],
+          [("c_f", flat.c_f, "flat output row (34)"), ("Gamma", sp.Matrix([flat.Gamma]), "normalisation of (34)"),
+           ("T", flat.T, "(35)"), ("T_inv", flat.T_inv, "(37)"),
+           ("a", flat.a, "coefficients of (38)"), ("b_f", sp.Matrix([flat.b_f]), "input gain c_f A^3 B of (38)-(39)")]),
+        F("flat_parametrization", """
+            Differential parametrization (37): X_hp and r_2delta from the flat output
+            and its derivatives (F, F', F'', F''', F^(4)).""",
+          "derive/flat_output.py",
+          [("F", list(fo.F_SYMS), "flat output and derivatives (F, F', F'', F''', F^(4))"), p_in],
+          [("X_hp", flat.X_of_F, "(x_1, x_2, theta_1, theta_2)"),
+           ("r_2delta", sp.Matrix([flat.r2_of_F]), "incremental input")]),
+        F("full_linearization", """
+            Full tangent linearization (A1) of the original model at hover in
+            (u_1delta, u_2), state order (y, y', alpha, alpha', x, x', theta, theta').""",
+          "derive/full_linearization.py", [p_in],
+          [("A_L", full.A_L, "state matrix"), ("B_L", full.B_L, "input matrix")]),
+        F("full_linearization_split", "The decoupled parts (A2) in (y, y') and (A3) in (alpha, alpha', x, x', theta, theta').",
+          "derive/full_linearization.py", [p_in],
+          [("A_Lh", full.A_Lh, "(A2) state matrix"), ("B_Lh", full.B_Lh, "(A2) input matrix"),
+           ("A_Ltheta", full.A_Ltheta, "(A3) state matrix"), ("B_Ltheta", full.B_Ltheta, "(A3) input matrix")]),
+    ]
+    names = {sym: s.CODE_NAMES[sym] for sym in s.CODE_NAMES}
+    for f, c in zip(fo.F_SYMS, fo.F_CODE):
+        names[f] = c
+    for spec in specs:
+        spec.code_names = names
+    return specs
+
+
+def check_versions():
+    have = {"sympy": sp.__version__, "casadi": casadi.__version__}
+    bad = {k: v for k, v in have.items() if v != PINNED[k]}
+    if bad:
+        raise SystemExit(
+            "derive: generated/ is written with pinned versions "
+            + ", ".join(f"{k}=={PINNED[k]}" for k in PINNED)
+            + "; installed: " + ", ".join(f"{k} {v}" for k, v in have.items())
+            + ". Run `make install` (or pip install -e .) first."
+        )
+
+
+def render(assumptions_path, design_path) -> dict[str, bytes]:
+    """Derive everything and return generated/'s files as {path: bytes}."""
+    check_versions()
+    assumptions = load_assumptions(assumptions_path)
+    design = load_design(design_path)
+    md = derive_model(assumptions)
+    cd = control.derive_control(md, design)
+    specs = model_specs(md) + control.control_specs(md, cd)
+
+    a_hash = assumptions.hash
+    header_tmpl = (
+        "# Generated by `make derive` (python -m derive) from {source}. DO NOT EDIT.\n"
+        f"# sympy {sp.__version__}, casadi {casadi.__version__}; "
+        f"assumptions sha256 {a_hash}\n"
+    )
+    files: dict[str, bytes] = {}
+    functions = {}
+    for spec in specs:
+        text = emit.render_function(spec, header_tmpl.format(source=spec.source))
+        fname = f"{spec.name}.py"
+        files[fname] = text.encode()
+        functions[spec.name] = {
+            "module": fname,
+            "source": spec.source,
+            "inputs": [[n, len(v)] for n, v, _ in spec.inputs],
+            "outputs": [[n, list(sp.Matrix(o).shape)] for n, o, _ in spec.outputs],
+        }
+    files["EQUATIONS.md"] = report.render(assumptions, md, cd, header_tmpl.format(source="derive/report.py")).encode()
+    manifest = {
+        "generator": "python -m derive",
+        "versions": {"sympy": sp.__version__, "casadi": casadi.__version__},
+        "assumptions_sha256": a_hash,
+        "assumptions": assumptions.normalised(),
+        "design_sha256": sha256_of(design),
+        "design": design,
+        "derive_source_sha256": source_hash(),
+        "parameters": {"names": assumptions.parameter_names,
+                       "defaults": list(assumptions.parameters.values())},
+        "controllers": control.manifest_entry(cd),
+        "functions": functions,
+        "files": {k: file_sha256(v) for k, v in sorted(files.items())},
+    }
+    files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()
+    return files
+
+
+def run(assumptions_path, design_path, out_dir) -> dict[str, bytes]:
+    files = render(assumptions_path, design_path)
+    write_tree(Path(out_dir), files)
+    return files

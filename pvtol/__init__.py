@@ -1,0 +1,70 @@
+"""pvtol: flatness-based ADRC of a PVTOL aircraft with an inverted pendular load.
+
+The runtime over ``generated/``: the casadi.Functions that ``make derive``
+emits from the symbolic stage in ``derive/``.
+
+Examples
+--------
+>>> import pvtol
+>>> f = pvtol.load("plant_ode")
+>>> f.name_in()
+['x', 'u', 'd', 'p']
+"""
+
+from __future__ import annotations
+
+from ._generated import Generated, GeneratedMismatchError
+from .analysis import analyze
+from .controllers import CONTROLLERS
+from .simulation import SimulationResult, simulate
+
+_DEFAULT: Generated | None = None
+
+
+def default_generated() -> Generated:
+    """The repository's generated/ directory (checked against derive/*.toml)."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = Generated()
+    return _DEFAULT
+
+
+def load(name: str):
+    """The generated casadi.Function ``name`` (see ``function_names``)."""
+    return default_generated().load(name)
+
+
+def function_names() -> list[str]:
+    """Names of every generated function."""
+    return default_generated().function_names()
+
+
+def parameter_names() -> list[str]:
+    """Names of the entries of the parameter input ``p``, from the ``[parameters]`` table."""
+    return default_generated().parameter_names()
+
+
+def default_parameters():
+    """Default ``p`` (numpy vector, ``parameter_names`` order)."""
+    return default_generated().default_parameters()
+
+
+def gain_names(controller: str) -> list[str]:
+    """Names of the entries of the gain input ``k`` of ``controller``."""
+    return list(default_generated().controller(controller)["gain_names"])
+
+
+def default_gains(controller: str, parameters=None):
+    """Default ``k`` of ``controller`` (LQR surfaces of smc computed at ``parameters``)."""
+    from .gains import default_gains as _dg
+    from .simulation import resolve_parameters
+
+    gen = default_generated()
+    return _dg(gen, controller, resolve_parameters(gen, parameters))
+
+
+__all__ = [
+    "CONTROLLERS", "Generated", "GeneratedMismatchError", "SimulationResult", "analyze",
+    "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
+    "load", "parameter_names", "simulate",
+]

@@ -1,0 +1,14 @@
+"""Controller names of the API and the CLI, and the generated functions behind them."""
+
+CONTROLLERS = ("adrc", "adrc-printed", "smc")
+
+
+def check(name: str) -> str:
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+    return name
+
+
+def function_name(controller: str) -> str:
+    """The generated closed-loop function of ``controller``."""
+    return "closed_loop_" + check(controller).replace("-", "_")

@@ -1,0 +1,73 @@
+"""Figures equivalent to the paper's Figures 5-16, ADRC and SMC overlaid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+STYLES = {"adrc": dict(ls="-", color="C0"), "adrc-printed": dict(ls=":", color="C2"), "smc": dict(ls="-.", color="C3")}
+LABELS = {"adrc": "ADRC (proposed)", "adrc-printed": "ADRC, (41) as printed", "smc": "sliding mode"}
+
+
+def _plot(ax, results, getter, ylabel):
+    for r in results:
+        y = getter(r)
+        if y is not None:
+            ax.plot(r.t, y, label=LABELS.get(r.controller, r.controller), lw=1.0, **STYLES.get(r.controller, {}))
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def _sig(name):
+    return lambda r: r.signals.get(name)
+
+
+FIGURES = [
+    ("fig05_alpha", "Behaviour of alpha", lambda r: r.x[:, 2], r"$\alpha$ (rad)"),
+    ("fig06_ise_alpha", "ISE of alpha tracking", lambda r: r.integrals["ise_alpha"], r"$\int(\alpha_d-\alpha)^2 dt$"),
+    ("fig07_u2", "u2 and its integral square", None, None),
+    ("fig08_y", "Height y with y_d", None, None),
+    ("fig09_ey", "Tracking error e_y", _sig("e_y"), r"$e_y$ (m)"),
+    ("fig10_u1", "u1 and its integral square", None, None),
+    ("fig11_x", "Horizontal position x", lambda r: r.x[:, 0], r"$x_v$ (m)"),
+    ("fig12_theta", "Pendulum angle theta", lambda r: r.x[:, 3], r"$\theta$ (rad)"),
+    ("fig13_O_alpha", "Observation error O_alpha", _sig("O_alpha"), r"$O_\alpha$"),
+    ("fig14_O_y", "Observation error O_y", _sig("O_y"), r"$O_y$"),
+    ("fig15_O_F3", "Observation error O_F3", _sig("O_F3"), r"$O_{F_3}$"),
+    ("fig16_O_F1", "Observation error O_F1 (the paper's O_F5 is not defined in its text)", _sig("O_F1"), r"$O_{F_1}$"),
+]
+
+
+def write_figures(results, out_dir, title_suffix="") -> list[Path]:
+    """Write the PNG figures for ``results`` (a list of SimulationResult) into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for stem, title, getter, ylabel in FIGURES:
+        if stem in ("fig07_u2", "fig10_u1"):
+            i = "2" if stem == "fig07_u2" else "1"
+            fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
+            for ax, r in zip(axes[:2], results[:2]):
+                _plot(ax, [r], _sig(f"u_{i}"), f"$u_{i}$")
+            _plot(axes[2], results, lambda r: r.integrals[f"int_u{i}_sq"], rf"$\int u_{i}^2 dt$")
+        elif stem == "fig08_y":
+            fig, ax = plt.subplots(figsize=(7, 3.4))
+            _plot(ax, results, lambda r: r.x[:, 1], r"$y_v$ (m)")
+            ax.plot(results[0].t, results[0].signals["y_d"], "k--", lw=0.8, label=r"$y_d$")
+            ax.legend(fontsize=8)
+        else:
+            fig, ax = plt.subplots(figsize=(7, 3.4))
+            _plot(ax, results, getter, ylabel)
+        fig.suptitle(title + title_suffix, fontsize=10)
+        fig.tight_layout()
+        path = out_dir / f"{stem}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -1,0 +1,39 @@
+"""Gain vectors ``k`` of the generated controllers, with their defaults from design.toml."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .statefbk import lqr
+
+
+def sliding_mode_surfaces(gen, p):
+    """K_L1, K_L2 of (A4)-(A5): LQR of (A2), (A3) at parameters ``p``.
+
+    Returns
+    -------
+    K_L1 : ndarray (2,)
+    K_L2 : ndarray (6,)
+    """
+    sm = gen.design["sliding_mode"]
+    out = gen.load("full_linearization_split")(p=np.asarray(p, dtype=float))
+    A_h, B_h = np.array(out["A_Lh"]), np.array(out["B_Lh"])
+    A_t, B_t = np.array(out["A_Ltheta"]), np.array(out["B_Ltheta"])
+    R = [[sm["R_weight"]]]
+    K1, _, _ = lqr(A_h, B_h, sm["Q_weight"] * np.eye(2), R)
+    K2, _, _ = lqr(A_t, B_t, sm["Q_weight"] * np.eye(6), R)
+    return K1.ravel(), K2.ravel()
+
+
+def default_gains(gen, controller: str, p=None) -> np.ndarray:
+    """The default ``k`` of ``controller``; LQR entries computed at ``p``."""
+    info = gen.controller(controller)
+    values = list(info["gain_defaults"])
+    if any(v is None for v in values):
+        p = gen.default_parameters() if p is None else p
+        K1, K2 = sliding_mode_surfaces(gen, p)
+        names = info["gain_names"]
+        computed = dict(zip([f"K_L1_{i}" for i in (1, 2)], K1))
+        computed.update(zip([f"K_L2_{i}" for i in range(1, 7)], K2))
+        values = [computed[n] if v is None else v for n, v in zip(names, values)]
+    return np.array(values, dtype=float)

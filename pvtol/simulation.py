@@ -1,0 +1,218 @@
+"""The paper's Section 4 scenario: a closed loop integrated with fixed-step RK4.
+
+Take-off to y_d = 1 m around t = 10 s and landing around t = 20 s, from rest on
+the ground with the pendulum at theta0, observers at zero, with or without the
+random crosswind of Section 4.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _generated, gains, integrators, wind
+from .backend import Backend, default_backend
+
+METRIC_KEYS = ("ise_alpha", "int_u1_sq", "int_u2_sq", "ise_ey", "max_abs_x", "max_abs_theta", "diverged", "t_end")
+
+
+@dataclass
+class SimulationResult:
+    """Trajectories and indices of one run.
+
+    Attributes
+    ----------
+    controller : str
+    t : ndarray (N+1,)
+        Sample times.
+    x : ndarray (N+1, 8)
+        Plant states in the order of ``plant_ode`` (x_v, y_v, alpha, theta, rates).
+    u : ndarray (N+1, 2)
+        (u_1, u_2) at the samples.
+    observer : ndarray (N+1, n_o)
+        Observer states (empty for smc), named by ``observer_names``.
+    signals : dict of str to ndarray (N+1,)
+        Every output of the closed loop (alpha_d, y_d, e_y, observation errors O_*, ...).
+    integrals : dict of str to ndarray (N+1,)
+        Running RK4 integrals of the index integrands.
+    wind : ndarray (N, 3)
+        The wind d held over each step.
+    metrics : dict
+        Keys of ``METRIC_KEYS``: what ``metrics.json`` holds.
+    divergence : str or None
+        Why the run stopped early, if it did.
+    """
+
+    controller: str
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    observer: np.ndarray
+    observer_names: list
+    signals: dict
+    integrals: dict
+    wind: np.ndarray
+    metrics: dict
+    divergence: str | None = None
+    parameters: np.ndarray = field(default=None)
+
+
+def _finite_scalar(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} = {value!r} is not finite")
+    return v
+
+
+def resolve_parameters(gen, parameters) -> np.ndarray:
+    """Parameter vector from None (defaults), a dict by name, or a sequence in ``parameter_names`` order."""
+    names = gen.parameter_names()
+    p = gen.default_parameters()
+    if parameters is None:
+        return p
+    if isinstance(parameters, dict):
+        for key, value in parameters.items():
+            if key not in names:
+                raise ValueError(f"unknown parameter {key!r}; allowed: {', '.join(names)}")
+            p[names.index(key)] = _finite_scalar(f"parameter {key}", value)
+    else:
+        arr = np.asarray(parameters, dtype=float).ravel()
+        if arr.size != len(names):
+            raise ValueError(f"parameters: expected {len(names)} values ({', '.join(names)}), got {arr.size}")
+        for key, value in zip(names, arr):
+            p[names.index(key)] = _finite_scalar(f"parameter {key}", value)
+    for key, value in zip(names, p):
+        positive = key != "i_p"
+        if (positive and value <= 0) or value < 0:
+            raise ValueError(f"parameter {key} = {value!r} is not physical: must be {'> 0' if positive else '>= 0'}")
+    return p
+
+
+def step_count(dt, horizon) -> int:
+    """Number of steps; horizon must be a positive multiple of dt."""
+    dt = _finite_scalar("dt", dt)
+    horizon = _finite_scalar("horizon", horizon)
+    if dt <= 0:
+        raise ValueError(f"dt = {dt!r} must be > 0")
+    if horizon <= 0:
+        raise ValueError(f"horizon = {horizon!r} must be > 0")
+    n = round(horizon / dt)
+    if n < 1 or abs(n * dt - horizon) > 1e-9 * max(1.0, horizon):
+        raise ValueError(f"horizon = {horizon!r} is not a multiple of dt = {dt!r}")
+    return n
+
+
+def initial_state(gen, controller, theta0) -> np.ndarray:
+    """At rest on the ground, pendulum at theta0, observers at zero."""
+    info = gen.controller(controller)
+    theta0 = _finite_scalar("theta0", theta0)
+    if abs(theta0) >= math.pi / 2:
+        raise ValueError(f"theta0 = {theta0!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
+    x0 = np.zeros(len(info["state_names"]) + len(info["index_names"]))
+    x0[3] = theta0
+    return x0
+
+
+def health(gen, X: np.ndarray):
+    """Index of the first sample that counts as diverged, and why (None, None if none)."""
+    sim = gen.design["simulation"]
+    plant = X[:, :8]
+    checks = [
+        (~np.isfinite(X).all(axis=1), "a state is not finite"),
+        (np.abs(plant[:, 3]) >= math.pi / 2, "|theta| >= pi/2 (the pendulum fell)"),
+        (np.abs(plant[:, :2]).max(axis=1) > sim["position_bound"], f"|x| or |y| > {sim['position_bound']} m"),
+        (np.abs(plant[:, 4:]).max(axis=1) > sim["rate_bound"], f"a rate exceeds {sim['rate_bound']} per s"),
+    ]
+    first, why = None, None
+    for mask, reason in checks:
+        idx = np.flatnonzero(mask)
+        if idx.size and (first is None or idx[0] < first):
+            first, why = int(idx[0]), reason
+    return first, why
+
+
+def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=None, parameters=None,
+             gains_override=None, generated=None, backend=None) -> SimulationResult:
+    """Run the Section 4 scenario with one controller.
+
+    Parameters
+    ----------
+    controller : {'adrc', 'adrc-printed', 'smc'}
+    wind_seed : int or None
+        Seed of the crosswind; None means no wind.
+    theta0 : float, optional
+        Initial pendulum angle (rad); default from design.toml (0.1).
+    dt, horizon : float, optional
+        RK4 step and final time (s); defaults 0.01 and 30. horizon must be a multiple of dt.
+    parameters : dict or sequence, optional
+        Model parameters (see ``parameter_names``); defaults from assumptions.toml.
+    gains_override : dict, optional
+        {gain name: value} replacing entries of the default ``k``.
+    generated : pvtol.Generated, optional
+        Another generated/ directory (e.g. derived from other assumptions).
+    backend : pvtol.backend.Backend, optional
+        Evaluation path; default: compiled C if a compiler works, else the CasADi VM.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    gen = generated or _generated_default()
+    info = gen.controller(controller)
+    sim = gen.design["simulation"]
+    theta0 = sim["theta0"] if theta0 is None else theta0
+    dt = sim["dt"] if dt is None else dt
+    horizon = sim["horizon"] if horizon is None else horizon
+    n_steps = step_count(dt, horizon)
+    dt = float(dt)
+    p = resolve_parameters(gen, parameters)
+    k = gains.default_gains(gen, controller, p)
+    if gains_override:
+        names = info["gain_names"]
+        for key, value in gains_override.items():
+            if key not in names:
+                raise ValueError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
+            k[names.index(key)] = _finite_scalar(f"gain {key}", value)
+    xa0 = initial_state(gen, controller, theta0)
+    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"])
+    t = dt * np.arange(n_steps + 1)
+
+    be = backend or default_backend(gen)
+    with np.errstate(all="ignore"):
+        X = be.trajectory(controller, n_steps, xa0, t[:-1], d, p, k, dt)
+    X = np.vstack([xa0, X])
+    first, why = health(gen, X)
+    last = X.shape[0] if first is None else first  # samples kept: 0 .. last-1
+    if first is not None and first == 0:
+        raise ValueError(f"the initial state is already outside the admissible region: {why}")
+    X = X[:last]
+    d_samples = np.vstack([d, d[-1:]])[:last]
+    Y = be.outputs(controller, X[:, : len(info["state_names"])], t[:last], d_samples, p, k)
+    n_x = len(info["state_names"])
+    out_names = info["output_names"]
+    signals = {name: Y[:, i] for i, name in enumerate(out_names)}
+    integrals = {name: X[:, n_x + i] for i, name in enumerate(info["index_names"])}
+    metrics = {name: float(integrals[name][-1]) for name in info["index_names"]}
+    metrics["max_abs_x"] = float(np.abs(X[:, 0]).max())
+    metrics["max_abs_theta"] = float(np.abs(X[:, 3]).max())
+    metrics["diverged"] = first is not None
+    metrics["t_end"] = float(t[last - 1])
+    divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
+    return SimulationResult(
+        controller=controller, t=t[:last], x=X[:, :8],
+        u=np.column_stack([signals["u_1"], signals["u_2"]]),
+        observer=X[:, 8:n_x], observer_names=info["state_names"][8:],
+        signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
+        divergence=divergence, parameters=p,
+    )
+
+
+def _generated_default():
+    from . import default_generated
+
+    return default_generated()

@@ -1,0 +1,82 @@
+"""Shared fixtures: the default derivation and one under changed assumptions.
+
+``case`` runs a test twice: on the committed generated/ with the default
+assumptions, and on a generated/ derived (by ``python -m derive``, in a
+temporary directory) from an assumptions file with a pendulum inertia, another
+vehicle inertia, other masses and i_p moved to the ``[parameters]`` table.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pvtol
+from derive.assumptions import load_assumptions, load_design
+from derive.model import derive_model
+
+ROOT = Path(__file__).resolve().parent.parent
+
+CHANGED_ASSUMPTIONS = """\
+[fixed]
+i_v = 0.05     # vehicle inertia (kg m^2)
+
+[parameters]
+m_v = 1.1
+m_p = 0.2
+l_p = 0.6
+g = 9.81
+i_p = 0.004    # the pendulum has inertia, and it is a runtime parameter
+"""
+
+
+@dataclass
+class Case:
+    name: str
+    md: object  # derive.model.ModelDerivation
+    gen: pvtol.Generated
+    assumptions: object
+    design: dict
+
+    @property
+    def p(self) -> np.ndarray:
+        return self.gen.default_parameters()
+
+    def numeric(self) -> dict:
+        """{sympy parameter symbol: default value}."""
+        return dict(zip(self.md.p, self.p))
+
+
+def run_derive(assumptions: Path, out: Path, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "derive", "--assumptions", str(assumptions), "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, env=env,
+    )
+
+
+@pytest.fixture(scope="session")
+def default_case() -> Case:
+    a = load_assumptions()
+    return Case("default", derive_model(a), pvtol.default_generated(), a, load_design())
+
+
+@pytest.fixture(scope="session")
+def changed_case(tmp_path_factory) -> Case:
+    d = tmp_path_factory.mktemp("changed")
+    path = d / "assumptions.toml"
+    path.write_text(CHANGED_ASSUMPTIONS)
+    proc = run_derive(path, d / "generated")
+    assert proc.returncode == 0, proc.stderr
+    a = load_assumptions(path)
+    return Case("changed", derive_model(a), pvtol.Generated(d / "generated", assumptions=path), a, load_design())
+
+
+@pytest.fixture(scope="session", params=["default", "changed"])
+def case(request) -> Case:
+    return request.getfixturevalue(f"{request.param}_case")

@@ -1,0 +1,58 @@
+"""The public API over generated/, and its refusal to load a generated/ that does not match."""
+
+import shutil
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import pvtol
+from conftest import ROOT
+
+
+def test_public_api():
+    names = pvtol.function_names()
+    for n in ("plant_ode", "tangent_linearization", "full_linearization", "controllability", "flat_output",
+              "flat_parametrization", "closed_loop_adrc", "closed_loop_smc"):
+        assert n in names
+    assert pvtol.parameter_names() == ["m_v", "m_p", "l_p", "g"]
+    np.testing.assert_array_equal(pvtol.default_parameters(), [0.9, 0.3, 0.5, 9.81])
+    f = pvtol.load("plant_ode")
+    assert isinstance(f, ca.Function)
+    assert f.name_in() == ["x", "u", "d", "p"] and f.name_out() == ["xdot"]
+    assert [f.size1_in(i) for i in range(4)] == [8, 2, 3, 4] and f.size1_out(0) == 8
+    lin = pvtol.load("tangent_linearization")
+    assert lin.name_in() == ["p"] and lin.name_out() == ["A", "B"]
+    assert lin.size_out(0) == (6, 6) and lin.size_out(1) == (6, 2)
+    full = pvtol.load("full_linearization")
+    assert full.name_out() == ["A_L", "B_L"] and full.size_out(0) == (8, 8) and full.size_out(1) == (8, 2)
+    with pytest.raises(KeyError, match="no generated function 'nope'"):
+        pvtol.load("nope")
+
+
+def test_hover_is_equilibrium():
+    p = pvtol.default_parameters()
+    u = [p[3] * (p[0] + p[1]), 0.0]
+    xdot = np.array(pvtol.load("plant_ode")(np.zeros(8), u, np.zeros(3), p)).ravel()
+    np.testing.assert_allclose(xdot, 0, atol=1e-14)
+
+
+@pytest.fixture
+def copy(tmp_path):
+    shutil.copytree(ROOT / "generated", tmp_path / "generated")
+    return tmp_path / "generated"
+
+
+def test_refuses_mismatched_assumptions(tmp_path, copy):
+    other = tmp_path / "assumptions.toml"
+    other.write_text((ROOT / "derive" / "assumptions.toml").read_text().replace("m_v = 0.9", "m_v = 1.0"))
+    with pytest.raises(pvtol.GeneratedMismatchError, match="run `make derive`"):
+        pvtol.Generated(copy, assumptions=other)
+    pvtol.Generated(copy, assumptions=ROOT / "derive" / "assumptions.toml")  # the matching file loads
+
+
+def test_refuses_hand_edited_file(copy):
+    path = copy / "plant_ode.py"
+    path.write_text(path.read_text() + "\n# edited\n")
+    with pytest.raises(pvtol.GeneratedMismatchError, match="plant_ode.py differs"):
+        pvtol.Generated(copy).load("plant_ode")
