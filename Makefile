@@ -25,7 +25,7 @@ derive: $(STAMP)
 	$(PY) -m derive
 
 bench: $(STAMP)
-	$(PY) bench/bench.py
+	$(PY) bench/bench.py --suite
 
 check-generated: derive
 	git diff --exit-code generated/

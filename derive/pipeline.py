@@ -8,13 +8,15 @@ and writes them atomically.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
+import tempfile
 from pathlib import Path
 
 import casadi
 import sympy as sp
 
-from . import PINNED, control, emit, report
+from . import PINNED, control, emit, emit_numpy, report, rk4
 from . import flat_output as fo
 from . import symbols as s
 from .assumptions import load_assumptions, load_design, sha256_of
@@ -155,6 +157,12 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
             "inputs": [[n, len(v)] for n, v, _ in spec.inputs],
             "outputs": [[n, list(sp.Matrix(o).shape)] for n, o, _ in spec.outputs],
         }
+    files["reference_numpy.py"] = emit_numpy.render_module(
+        {f"closed_loop_{control.code_name(n)}": (loop, md.p, _code_names(loop))
+         for n, loop in cd.loops.items()},
+        header_tmpl.format(source="derive/emit_numpy.py"),
+    ).encode()
+    compiled = emit_c(files, cd, design, header_tmpl)
     files["EQUATIONS.md"] = report.render(assumptions, md, cd, header_tmpl.format(source="derive/report.py")).encode()
     manifest = {
         "generator": "python -m derive",
@@ -167,11 +175,61 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
         "parameters": {"names": assumptions.parameter_names,
                        "defaults": list(assumptions.parameters.values())},
         "controllers": control.manifest_entry(cd),
+        "compiled": compiled,
         "functions": functions,
         "files": {k: file_sha256(v) for k, v in sorted(files.items())},
     }
     files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()
     return files
+
+
+def _code_names(loop) -> dict:
+    names = dict(s.CODE_NAMES)
+    names.update(zip(loop.state, loop.state_code))
+    names.update(zip(loop.k, loop.k_code))
+    return names
+
+
+def _import_file(path: Path):
+    spec = importlib.util.spec_from_file_location(f"_derive_emitted_{path.stem}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
+    """Add the C source of the RK4 functions of every closed loop to ``files``.
+
+    The closed loops are built from the modules just rendered (written to a
+    scratch directory and imported like the runtime does), composed into RK4
+    steps, chunked trajectories and index folds (derive/rk4.py), and written
+    by CasADi's code generator. Returns the manifest entry.
+    """
+    sim = design["simulation"]
+    entry = {"chunk": rk4.CHUNK, "monitor": list(rk4.MONITOR), "controllers": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for name in cd.loops:
+            tag = control.code_name(name)
+            module = f"closed_loop_{tag}.py"
+            (tmp / module).write_bytes(files[module])
+            closed = _import_file(tmp / module).build()
+            fns = rk4.functions(closed, tag, sim["position_bound"], sim["rate_bound"])
+            cname = f"rk4_{tag}.c"
+            cg = casadi.CodeGenerator(cname, {"with_header": False, "verbose": False})
+            for fn in fns.values():
+                cg.add(fn)
+            cg.generate(str(tmp) + "/")
+            text = (tmp / cname).read_text()
+            head = header_tmpl.format(source="derive/rk4.py").replace("# ", "/* ", 1).rstrip("\n")
+            head = head.replace("\n# ", " */\n/* ") + " */\n"
+            files[cname] = (head + text).encode()
+            entry["controllers"][name] = {
+                "source": cname,
+                "functions": {role: fn.name() for role, fn in fns.items()},
+                "state_size": int(fns["step"].size1_in("xa")),
+            }
+    return entry
 
 
 def run(assumptions_path, design_path, out_dir) -> dict[str, bytes]:

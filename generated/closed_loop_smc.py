@@ -35,7 +35,7 @@ import casadi as ca
 NAME = "closed_loop_smc"
 INPUTS = ("x", "t", "d", "p", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 35 + 19  # intermediate terms + output entries
+OPERATION_COUNT = 32 + 19  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -97,31 +97,28 @@ def build() -> ca.Function:
     _c9 = _c7/_c8
     _c10 = m_p*m_v
     _c11 = dtheta**2*_c10*l_p
-    _c12 = -t
-    _c13 = (1/2)/sigma_1**2
-    _c14 = ca.exp(-_c13*(-_c12 - c_1)**2)
-    _c15 = (c_1 > t)
-    _c16 = (1/2)/sigma_2**2
-    _c17 = ca.exp(-_c16*(-_c12 - c_2)**2)
-    _c18 = (c_2 < t)
-    _c19 = A_ref*ca.if_else(_c15, _c14, ca.if_else(_c18, _c17, 1))
-    _c20 = _c19 - y_v
-    _c21 = -2*t
-    _c22 = -K_L1_1*_c20 + K_L1_2*(-A_ref*ca.if_else(_c15, -_c13*_c14*(-_c21 - 2*c_1), ca.if_else(_c18, -_c16*_c17*(-_c21 - 2*c_2), 0)) + dy_v)
-    _c23 = _c8*g - v_1*ca.sign(_c22)
-    _c24 = _c6*d_y
-    _c25 = _c24*m_p
-    _c26 = _c0*_c2
-    _c27 = _c26*d_x
-    _c28 = _c5*m_p
-    _c29 = _c23*_c6
-    _c30 = _c29*m_p
-    _c31 = K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta
-    _c32 = ca.sign(_c31)
-    _c33 = -_c32*v_2
-    _c34 = _c7/l_p
+    _c12 = sigma_1**(-2)
+    _c13 = -t
+    _c14 = ca.fmin(0, -_c13 - c_1)
+    _c15 = sigma_2**(-2)
+    _c16 = ca.fmax(0, -_c13 - c_2)
+    _c17 = A_ref*ca.exp(-1/2*_c12*_c14**2 - 1/2*_c15*_c16**2)
+    _c18 = _c17 - y_v
+    _c19 = -K_L1_1*_c18 + K_L1_2*(dy_v - _c17*(-_c12*_c14 - _c15*_c16))
+    _c20 = _c8*g - v_1*ca.sign(_c19)
+    _c21 = _c6*d_y
+    _c22 = _c21*m_p
+    _c23 = _c0*_c2
+    _c24 = _c23*d_x
+    _c25 = _c5*m_p
+    _c26 = _c20*_c6
+    _c27 = _c26*m_p
+    _c28 = K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta
+    _c29 = ca.sign(_c28)
+    _c30 = -_c29*v_2
+    _c31 = _c7/l_p
     # outputs
-    xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c9*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c9*(_c1*_c23 + _c11*_c5 - _c2*_c23*_c5*_c6*m_p + _c23*_c4), -_c9*(-_c24*m_v + _c25*_c3 - _c25 + _c27*_c28) - _c9*(_c10*g - _c11*_c2 + _c23*_c26*_c28 - _c29*m_v + _c3*_c30 - _c30 + g*m_v**2), _c33 + d_alpha, _c23*_c34*(-_c26 + _c5*_c6) + _c34*(-_c27 + _c5*_c6*d_y)))
-    y = ca.SX(ca.vertcat(_c23, _c33, 0, _c19, _c20, _c22, _c31))
-    L = ca.SX(ca.vertcat(alpha**2, _c23**2, _c32**2*v_2**2, _c20**2))
+    xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c9*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c9*(_c1*_c20 + _c11*_c5 - _c2*_c20*_c5*_c6*m_p + _c20*_c4), -_c9*(-_c21*m_v + _c22*_c3 - _c22 + _c24*_c25) - _c9*(_c10*g - _c11*_c2 + _c20*_c23*_c25 - _c26*m_v + _c27*_c3 - _c27 + g*m_v**2), _c30 + d_alpha, _c20*_c31*(-_c23 + _c5*_c6) + _c31*(-_c24 + _c5*_c6*d_y)))
+    y = ca.SX(ca.vertcat(_c20, _c30, 0, _c17, _c18, _c19, _c28))
+    L = ca.SX(ca.vertcat(alpha**2, _c20**2, _c29**2*v_2**2, _c18**2))
     return ca.Function(NAME, [x, t, d, p, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

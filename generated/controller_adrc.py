@@ -102,7 +102,7 @@ def build() -> ca.Function:
     _c4 = -K_1*(-_c1*x_v + theta) - K_2*F2_hat - K_3*_c1*g*theta - K_4*F4_hat - z1_hat - _c0*_c3*theta/(_c2*m_v)
     _c5 = _c3*g
     _c6 = -t
-    _c7 = ca.fmax(_c5*r1_min_fraction, -_c3*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*ca.if_else((c_1 > t), ca.exp(-1/2*(-_c6 - c_1)**2/sigma_1**2), ca.if_else((c_2 < t), ca.exp(-1/2*(-_c6 - c_2)**2/sigma_2**2), 1)) - y_v)) + _c5)
+    _c7 = ca.fmax(_c5*r1_min_fraction, -_c3*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*ca.exp(-1/2*ca.fmax(0, -_c6 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c6 - c_1)**2/sigma_1**2) - y_v)) + _c5)
     # outputs
     u = ca.SX(ca.vertcat(ca.sqrt(_c7**2 + _c4**2*l_p**4*m_v**2/_c0), D1_alpha_hat + e2_alpha_hat*k_alpha_2 + k_alpha_1*(-alpha - ca.atan(_c2*_c4*m_v/(_c7*g)))))
     return ca.Function(NAME, [z, xo, t, p, k], [u], list(INPUTS), list(OUTPUTS))

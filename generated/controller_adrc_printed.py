@@ -100,7 +100,7 @@ def build() -> ca.Function:
     _c2 = m_p + m_v
     _c3 = _c2*g
     _c4 = -t
-    _c5 = ca.fmax(_c3*r1_min_fraction, -_c2*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*ca.if_else((c_1 > t), ca.exp(-1/2*(-_c4 - c_1)**2/sigma_1**2), ca.if_else((c_2 < t), ca.exp(-1/2*(-_c4 - c_2)**2/sigma_2**2), 1)) - y_v)) + _c3)
+    _c5 = ca.fmax(_c3*r1_min_fraction, -_c2*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*ca.exp(-1/2*ca.fmax(0, -_c4 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c4 - c_1)**2/sigma_1**2) - y_v)) + _c3)
     # outputs
     u = ca.SX(ca.vertcat(ca.sqrt(_c1**2*l_p**4*m_v**2/g**2 + _c5**2), D1_alpha_hat + e2_alpha_hat*k_alpha_2 + k_alpha_1*(-alpha - ca.atan(_c1*l_p**2*m_v/(_c5*g)))))
     return ca.Function(NAME, [z, xo, t, p, k], [u], list(INPUTS), list(OUTPUTS))

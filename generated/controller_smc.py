@@ -27,7 +27,7 @@ import casadi as ca
 NAME = "controller_smc"
 INPUTS = ("x", "t", "p", "k",)
 OUTPUTS = ("u",)
-OPERATION_COUNT = 8 + 2  # intermediate terms + output entries
+OPERATION_COUNT = 6 + 2  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -71,14 +71,12 @@ def build() -> ca.Function:
         A_ref,
     ) = ca.vertsplit(k)
     # intermediate terms
-    _c0 = -t
-    _c1 = (1/2)/sigma_1**2
-    _c2 = ca.exp(-_c1*(-_c0 - c_1)**2)
-    _c3 = (c_1 > t)
-    _c4 = (1/2)/sigma_2**2
-    _c5 = ca.exp(-_c4*(-_c0 - c_2)**2)
-    _c6 = (c_2 < t)
-    _c7 = -2*t
+    _c0 = sigma_1**(-2)
+    _c1 = -t
+    _c2 = ca.fmin(0, -_c1 - c_1)
+    _c3 = sigma_2**(-2)
+    _c4 = ca.fmax(0, -_c1 - c_2)
+    _c5 = A_ref*ca.exp(-1/2*_c0*_c2**2 - 1/2*_c3*_c4**2)
     # outputs
-    u = ca.SX(ca.vertcat(g*(m_p + m_v) - v_1*ca.sign(K_L1_1*(-A_ref*ca.if_else(_c3, _c2, ca.if_else(_c6, _c5, 1)) + y_v) + K_L1_2*(-A_ref*ca.if_else(_c3, -_c1*_c2*(-_c7 - 2*c_1), ca.if_else(_c6, -_c4*_c5*(-_c7 - 2*c_2), 0)) + dy_v)), -v_2*ca.sign(K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta)))
+    u = ca.SX(ca.vertcat(g*(m_p + m_v) - v_1*ca.sign(K_L1_1*(-_c5 + y_v) + K_L1_2*(dy_v - _c5*(-_c0*_c2 - _c3*_c4))), -v_2*ca.sign(K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta)))
     return ca.Function(NAME, [x, t, p, k], [u], list(INPUTS), list(OUTPUTS))

@@ -103,7 +103,7 @@ def build() -> ca.Function:
     _c5 = K_1*(-_c3 + theta) + K_2*F2_hat + K_3*_c4 + K_4*F4_hat
     _c6 = _c1*g
     _c7 = -t
-    _c8 = ca.if_else((c_1 > t), ca.exp(-1/2*(-_c7 - c_1)**2/sigma_1**2), ca.if_else((c_2 < t), ca.exp(-1/2*(-_c7 - c_2)**2/sigma_2**2), 1))
+    _c8 = ca.exp(-1/2*ca.fmax(0, -_c7 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c7 - c_1)**2/sigma_1**2)
     _c9 = ca.fmax(_c6*r1_min_fraction, -_c1*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*_c8 - y_v)) + _c6)
     _c10 = alpha + ca.atan(_c0*m_v*(-z1_hat - _c5 - _c1*g**2*theta/(_c0*m_v))/(_c9*g))
     _c11 = -e1_alpha_hat - _c10

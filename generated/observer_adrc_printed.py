@@ -102,7 +102,7 @@ def build() -> ca.Function:
     _c4 = m_p + m_v
     _c5 = _c4*g
     _c6 = -t
-    _c7 = ca.if_else((c_1 > t), ca.exp(-1/2*(-_c6 - c_1)**2/sigma_1**2), ca.if_else((c_2 < t), ca.exp(-1/2*(-_c6 - c_2)**2/sigma_2**2), 1))
+    _c7 = ca.exp(-1/2*ca.fmax(0, -_c6 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c6 - c_1)**2/sigma_1**2)
     _c8 = ca.fmax(_c5*r1_min_fraction, -_c4*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*_c7 - y_v)) + _c5)
     _c9 = alpha + ca.atan(l_p**2*m_v*(-z1_hat - _c3)/(_c8*g))
     _c10 = -e1_alpha_hat - _c9

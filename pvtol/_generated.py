@@ -81,18 +81,27 @@ class Generated:
             return self._cache[name]
         if name not in self.manifest["functions"]:
             raise KeyError(f"no generated function {name!r}; available: {', '.join(self.function_names())}")
-        module = self.manifest["functions"][name]["module"]
-        path = self.directory / module
-        data = path.read_bytes()
-        if hashlib.sha256(data).hexdigest() != self.manifest["files"][module]:
-            raise GeneratedMismatchError(f"{path} differs from what `make derive` wrote: run `make derive`")
-        tag = self.manifest["files"][module][:12]
-        spec = importlib.util.spec_from_file_location(f"pvtol_generated_{name}_{tag}", path)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        fn = mod.build()
+        fn = self.module(self.manifest["functions"][name]["module"]).build()
         self._cache[name] = fn
         return fn
+
+    def path(self, filename: str) -> Path:
+        """A generated file, checked against the manifest's hash."""
+        path = self.directory / filename
+        if filename not in self.manifest["files"]:
+            raise GeneratedMismatchError(f"{path} is not listed in the manifest: run `make derive`")
+        if hashlib.sha256(path.read_bytes()).hexdigest() != self.manifest["files"][filename]:
+            raise GeneratedMismatchError(f"{path} differs from what `make derive` wrote: run `make derive`")
+        return path
+
+    def module(self, filename: str):
+        """Import a generated Python module (checked against the manifest)."""
+        path = self.path(filename)
+        tag = self.manifest["files"][filename][:12]
+        spec = importlib.util.spec_from_file_location(f"pvtol_generated_{path.stem}_{tag}", path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
 
     # -- parameters and gains ---------------------------------------------
     def parameter_names(self) -> list[str]:

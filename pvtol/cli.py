@@ -1,4 +1,4 @@
-"""The pvtol command line: simulate, analyze (and montecarlo)."""
+"""The pvtol command line: simulate, analyze, montecarlo."""
 
 from __future__ import annotations
 
@@ -66,6 +66,46 @@ def cmd_analyze(args) -> int:
     return 0
 
 
+def cmd_montecarlo(args) -> int:
+    from .montecarlo import montecarlo
+
+    res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
+                     progress=not args.no_progress)
+    print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}")
+    print(res.table())
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        keys = list(res.runs)
+        with open(out, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["run", *keys])
+            for i in range(len(res.runs[keys[0]])):
+                w.writerow([i, *(repr(float(res.runs[k][i])) for k in keys)])
+        print(f"per-run indices written to {out}")
+    return 0
+
+
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return v
+
+
+def _nonnegative_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pvtol", description="PVTOL with an inverted pendular load: ADRC vs sliding mode")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -84,6 +124,14 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--controller", default="adrc", choices=CONTROLLERS)
     a.add_argument("--json", action="store_true", help="print JSON")
     a.set_defaults(func=cmd_analyze)
+    m = sub.add_parser("montecarlo", help="indices over many crosswind realisations (compiled, all cores)")
+    m.add_argument("--controller", default="adrc", choices=CONTROLLERS)
+    m.add_argument("--runs", type=_positive_int, default=1000, help="number of runs (default 1000)")
+    m.add_argument("--seed", type=_nonnegative_int, default=0, help="seed of the batch (default 0)")
+    m.add_argument("--threads", type=_positive_int, default=None, help="worker threads (default: every core)")
+    m.add_argument("--out", default=None, help="CSV file for the per-run indices")
+    m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    m.set_defaults(func=cmd_montecarlo)
     return ap
 
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _generated, gains, integrators, wind
-from .backend import Backend, default_backend
+from . import gains, wind
+from .backend import default_backend
 
 METRIC_KEYS = ("ise_alpha", "int_u1_sq", "int_u2_sq", "ise_ey", "max_abs_x", "max_abs_theta", "diverged", "t_end")
 

@@ -6,13 +6,22 @@ import numpy as np
 
 
 def truncated_normal(rng: np.random.Generator, shape) -> np.ndarray:
-    """Standard normal samples truncated to the open interval (-1, 1) by rejection."""
-    out = rng.standard_normal(shape)
-    bad = np.abs(out) >= 1.0
-    while bad.any():
-        out[bad] = rng.standard_normal(int(bad.sum()))
-        bad = np.abs(out) >= 1.0
-    return out
+    """Standard normal samples truncated to the open interval (-1, 1) by rejection.
+
+    Draws from the Generator's normal stream and keeps, in order, the values
+    inside (-1, 1): each sample is the first accepted draw after the previous
+    one, which is rejection sampling done in blocks.
+    """
+    n = int(np.prod(shape))
+    accept = 0.6826894921370859  # P(|w| < 1) for w ~ N(0, 1)
+    kept = []
+    have = 0
+    while have < n:
+        block = rng.standard_normal(int((n - have) / accept * 1.05) + 64)
+        block = block[np.abs(block) < 1.0]
+        kept.append(block)
+        have += block.size
+    return np.concatenate(kept)[:n].reshape(shape)
 
 
 def wind_sequence(seed, steps: int, scale) -> np.ndarray:

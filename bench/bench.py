@@ -1,0 +1,275 @@
+"""make bench: every speed and memory figure of pvtol, side by side in one run on this machine.
+
+Each figure is the median of repeated runs. Prints a table and writes the
+figures as JSON (default results/bench.json).
+
+  python bench/bench.py [--out FILE] [--quick] [--suite]
+
+--quick   fewer repeats and a 10,000-run memory batch instead of 100,000
+--suite   also time `make derive` and the whole test suite
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import pvtol  # noqa: E402
+from pvtol import reference_loop, wind  # noqa: E402
+from pvtol.backend import VirtualMachine  # noqa: E402
+from pvtol.compiled import compiled_backend  # noqa: E402
+from pvtol.montecarlo import montecarlo  # noqa: E402
+from pvtol.simulation import initial_state  # noqa: E402
+
+CONTROLLER = "adrc"
+STEPS = 3000
+DT = 0.01
+
+
+def median_time(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def setup():
+    gen = pvtol.default_generated()
+    p = gen.default_parameters()
+    k = pvtol.default_gains(CONTROLLER)
+    xa0 = initial_state(gen, CONTROLLER, 0.1)
+    t = DT * np.arange(STEPS)
+    d = wind.wind_sequence(1, STEPS, gen.design["wind"]["scale"])
+    return gen, p, k, xa0, t, d
+
+
+def naive_loop(gen, p, k, xa0, t, d):
+    """A Python loop over separate plant, observer and controller functions (VM), RK4 by hand."""
+    plant, obs, ctrl = (gen.load(n) for n in ("plant_ode", "observer_adrc", "controller_adrc"))
+    x = np.array(xa0[:24])
+
+    def rhs(z, tau, dk):
+        pos = z[:4]
+        u = np.array(ctrl(pos, z[8:], tau, p, k)).ravel()
+        xo = np.array(obs(pos, z[8:], tau, p, k)).ravel()
+        xp = np.array(plant(z[:8], u, dk, p)).ravel()
+        return np.concatenate([xp, xo])
+
+    for j in range(STEPS):
+        k1 = rhs(x, t[j], d[j])
+        k2 = rhs(x + DT / 2 * k1, t[j] + DT / 2, d[j])
+        k3 = rhs(x + DT / 2 * k2, t[j] + DT / 2, d[j])
+        k4 = rhs(x + DT * k3, t[j] + DT, d[j])
+        x = x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def step_loop(vm, p, k, xa0, t, d):
+    step = vm.functions(CONTROLLER)["step"]
+    x = xa0
+    out = np.empty((STEPS, xa0.size))
+    for j in range(STEPS):
+        x = np.array(step(x, t[j], d[j], p, k, DT)).ravel()
+        out[j] = x
+    return out
+
+
+def external_loop(comp, p, k, xa0, t, d):
+    """The compiled chunk function called through casadi.external (per-call conversions)."""
+    f = comp.external(CONTROLLER, "trajectory")
+    C = pvtol.backend.CHUNK
+    x = xa0
+    outs = []
+    for c in range(STEPS // C):
+        X = np.array(f(x, t[None, c * C:(c + 1) * C], d[c * C:(c + 1) * C].T, p, k, DT))
+        outs.append(X.T)
+        x = X[:, -1]
+    return np.vstack(outs)
+
+
+def solve_ivp_run(gen, p, k, xa0):
+    cl = gen.load("closed_loop_adrc")
+    n = cl.size1_in("x")
+    zero = np.zeros(3)
+
+    def rhs(tau, z):
+        out = cl(z[:n], tau, zero, p, k)
+        return np.concatenate([np.array(out[0]).ravel(), np.array(out[2]).ravel()])
+
+    sol = solve_ivp(rhs, (0.0, STEPS * DT), xa0, method="RK45", rtol=1e-6, atol=1e-9,
+                    t_eval=DT * np.arange(1, STEPS + 1))
+    return sol
+
+
+def instruction_count(gen):
+    """Instructions of one compiled RK4 step (callgrind) and the time of one step in C."""
+    src = gen.path(gen.manifest["compiled"]["controllers"][CONTROLLER]["source"])
+    fn = gen.manifest["compiled"]["controllers"][CONTROLLER]["functions"]["step"]
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    if cc is None:
+        return {"note": "no C compiler"}
+    k = pvtol.default_gains(CONTROLLER)
+    xa0 = initial_state(gen, CONTROLLER, 0.1)
+    inputs = " ".join(repr(float(v)) for v in [*xa0, 5.0, 0.1, 0.2, 0.1, *gen.default_parameters(), *k, DT])
+    from pvtol.compiled import CFLAGS
+
+    flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")]
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = Path(tmp) / "harness"
+        subprocess.run([cc, *flags, f"-DSTEP={fn}", str(ROOT / "bench" / "step_harness.c"), str(src), "-o", str(exe),
+                        "-lm"], check=True)
+        runs = [subprocess.run([str(exe), "200000"], input=inputs, capture_output=True, text=True, check=True)
+                for _ in range(5)]
+        us = statistics.median(float(r.stdout.split()[0]) for r in runs)
+        out = {"c_step_us": us}
+        if shutil.which("valgrind"):
+            irs = []
+            for n in (1000, 3000):
+                with tempfile.NamedTemporaryFile(dir=tmp, suffix=".cg") as cg:
+                    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), str(n)],
+                                   input=inputs, capture_output=True, text=True, check=True)
+                    summary = [ln for ln in open(cg.name) if ln.startswith("summary:") or ln.startswith("totals:")]
+                    irs.append(int(summary[-1].split()[1]))
+            out["instructions_per_step"] = (irs[1] - irs[0]) / 2000
+            mhz = _cpu_mhz()
+            if mhz:
+                out["cpu_mhz"] = mhz
+                out["ipc"] = out["instructions_per_step"] / (us * 1e-6 * mhz * 1e6)
+        return out
+
+
+def _cpu_mhz():
+    try:
+        vals = [float(ln.split(":")[1]) for ln in open("/proc/cpuinfo") if ln.startswith("cpu MHz")]
+        return statistics.median(vals) if vals else None
+    except OSError:
+        return None
+
+
+def memory_run(runs):
+    """Peak resident memory (MiB) of a Monte Carlo batch in a fresh process."""
+    code = (
+        "import resource, pvtol.montecarlo as m\n"
+        f"r = m.montecarlo('{CONTROLLER}', runs={runs}, seed=7, progress=False)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, r.elapsed, r.summary['diverged'])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    mib, elapsed, diverged = out.stdout.split()
+    return float(mib), float(elapsed), int(diverged)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(ROOT / "results" / "bench.json"))
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--suite", action="store_true")
+    args = ap.parse_args(argv)
+    reps = 3 if args.quick else 5
+    gen, p, k, xa0, t, d = setup()
+    vm = VirtualMachine(gen)
+    comp = compiled_backend(gen)
+    fig = {"machine": {"cpu": pvtol.compiled._machine(), "cores": os.cpu_count(), "python": platform.python_version()}}
+    rows = []
+
+    def add(key, label, seconds, note=""):
+        fig[key] = seconds
+        rows.append((label, seconds, note))
+
+    add("naive_loop_s", "Python loop over plant/observer/controller functions (VM)",
+        median_time(lambda: naive_loop(gen, p, k, xa0, t, d), 1 if args.quick else 3))
+    add("step_loop_s", "Python loop over the single RK4 step function (VM)",
+        median_time(lambda: step_loop(vm, p, k, xa0, t, d), reps))
+    add("vm_horizon_s", "horizon function (mapaccum chunks) in the CasADi VM",
+        median_time(lambda: vm.trajectory(CONTROLLER, STEPS, xa0, t, d, p, k, DT), reps))
+    add("numpy_reference_s", "plain numpy reference loop (generated numpy code)",
+        median_time(lambda: reference_loop.trajectory(gen, CONTROLLER, STEPS, xa0, t, d, p, k, DT), 1 if args.quick else 3))
+    sol = solve_ivp_run(gen, p, k, xa0)
+    add("solve_ivp_s", "scipy solve_ivp RK45 (rtol 1e-6, no wind), VM right-hand side",
+        median_time(lambda: solve_ivp_run(gen, p, k, xa0), 1 if args.quick else 3), f"{sol.nfev} evaluations")
+    add("compiled_external_s", "compiled horizon through casadi.external (per-call conversion)",
+        median_time(lambda: external_loop(comp, p, k, xa0, t, d), 20))
+    add("compiled_horizon_s", "compiled horizon, preallocated buffers (trajectory only)",
+        median_time(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, k, DT), 50))
+    add("compiled_simulate_s", "pvtol.simulate, compiled (all trajectories, signals, indices)",
+        median_time(lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 50))
+
+    n_mc = 1000 if args.quick else 4000
+    mc1 = statistics.median(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=1, progress=False).elapsed
+                            for _ in range(3))
+    mc2 = statistics.median(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed
+                            for _ in range(3))
+    fig["montecarlo_runs_per_s_1_thread"] = mc1
+    fig["montecarlo_runs_per_s_2_threads"] = mc2
+    fig["montecarlo_thread_speedup"] = mc2 / mc1
+
+    ic = instruction_count(gen)
+    fig.update(ic)
+    if "c_step_us" in ic:
+        fig["montecarlo_floor_runs_per_s"] = (os.cpu_count() or 1) / (STEPS * ic["c_step_us"] * 1e-6)
+
+    big = 10_000 if args.quick else 100_000
+    mib, el, div = memory_run(big)
+    small_mib, _, _ = memory_run(1000)
+    fig["montecarlo_peak_mib"] = {str(big): mib, "1000": small_mib}
+    fig["montecarlo_big_runs_per_s"] = big / el
+
+    if args.suite:
+        with tempfile.TemporaryDirectory() as tmp:
+            derive_times = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "derive", "--out", str(Path(tmp) / "g")], cwd=ROOT, check=True,
+                               capture_output=True)
+                derive_times.append(time.perf_counter() - t0)
+        fig["derive_s"] = statistics.median(derive_times)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], cwd=ROOT, check=True,
+                       capture_output=True)
+        fig["test_suite_s"] = time.perf_counter() - t0
+
+    # --- report ---------------------------------------------------------------
+    base = fig["compiled_simulate_s"]
+    print(f"One 30 s run of {CONTROLLER} ({STEPS} RK4 steps, dt = {DT} s) on {fig['machine']['cpu']}, "
+          f"{fig['machine']['cores']} cores; medians")
+    print(f"{'path':<72} {'time':>11} {'x compiled':>11}")
+    for label, sec, note in rows:
+        print(f"{label:<72} {sec * 1e3:>8.2f} ms {sec / base:>10.1f}x  {note}")
+    print(f"\ncompiled simulate vs numpy reference: {fig['numpy_reference_s'] / base:.0f}x (target >= 200x)")
+    print(f"compiled simulate vs naive loop:      {fig['naive_loop_s'] / base:.0f}x (target >= 1000x)")
+    print(f"Monte Carlo (indices only): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
+          f"({mc2 / mc1:.2f}x; target >= 2500 runs/s and >= 1.6x)")
+    if "c_step_us" in ic:
+        print(f"one RK4 step in C: {ic['c_step_us']:.3f} us"
+              + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
+                 if "instructions_per_step" in ic else "")
+              + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores")
+    print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
+    if args.suite:
+        print(f"make derive: {fig['derive_s']:.1f} s (target <= 15 s); test suite: {fig['test_suite_s']:.0f} s "
+              "(target <= 300 s)")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(fig, indent=2) + "\n")
+    print(f"\nfigures written to {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,143 @@
+"""Fixed-step RK4 over a generated closed loop, as CasADi functions (and their C code).
+
+One step integrates the closed-loop state together with the integrals of the
+index integrands L, so every index is an RK4 quadrature, the same on every
+evaluation path. The wind ``d`` is held over the step; the control laws are
+evaluated inside every RK4 stage, as in a fixed-step block diagram.
+
+Horizons are built from chunks of ``CHUNK`` steps: ``mapaccum`` for the
+trajectories, ``fold`` of a monitored step for indices only. The runtime
+calls a chunk as often as the horizon needs and single steps for the rest.
+This module is used by ``make derive`` (to emit the C source) and by the
+runtime (to build the same functions for the CasADi virtual machine).
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+#: steps per chunk of the trajectory and index functions
+CHUNK = 100
+
+#: layout of the accumulator of the monitored step, after the state xa
+MONITOR = ("max_abs_x", "max_abs_theta", "alive", "t_end")
+
+
+def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
+    """One RK4 step: ``name(xa, t, d, p, k, dt) -> xa_next``, xa = (x, integrals of L)."""
+    n = closed_loop.size1_in("x")
+    nq = closed_loop.size1_out("L")
+    xa = ca.SX.sym("xa", n + nq)
+    t = ca.SX.sym("t")
+    d = ca.SX.sym("d", closed_loop.size1_in("d"))
+    p = ca.SX.sym("p", closed_loop.size1_in("p"))
+    k = ca.SX.sym("k", closed_loop.size1_in("k"))
+    dt = ca.SX.sym("dt")
+
+    def f(z, tau):
+        out = closed_loop(x=z[:n], t=tau, d=d, p=p, k=k)
+        return ca.vertcat(out["xdot"], out["L"])
+
+    k1 = f(xa, t)
+    k2 = f(xa + dt / 2 * k1, t + dt / 2)
+    k3 = f(xa + dt / 2 * k2, t + dt / 2)
+    k4 = f(xa + dt * k3, t + dt)
+    nxt = ca.cse(xa + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    return ca.Function(name, [xa, t, d, p, k, dt], [nxt], ["xa", "t", "d", "p", "k", "dt"], ["xa_next"])
+
+
+def healthy(xa, position_bound: float, rate_bound: float):
+    """1 while the plant state is admissible: finite, |theta| < pi/2, positions and rates bounded.
+
+    Comparisons are false for NaN, so a non-finite state is never healthy.
+    """
+    ok = ca.fabs(xa[3]) < math.pi / 2
+    ok = ca.logic_and(ok, ca.fabs(xa[0]) <= position_bound)
+    ok = ca.logic_and(ok, ca.fabs(xa[1]) <= position_bound)
+    for i in range(4, 8):
+        ok = ca.logic_and(ok, ca.fabs(xa[i]) <= rate_bound)
+    total = ca.sum1(xa)
+    return ca.logic_and(ok, ca.fabs(total) < 1e300)
+
+
+def monitored_step(step: ca.Function, position_bound: float, rate_bound: float, name: str) -> ca.Function:
+    """A step that also accumulates max|x|, max|theta|, alive and t_end, and freezes once diverged.
+
+    ``name(acc, t, d, p, k, dt) -> acc_next`` with acc = (xa, MONITOR).
+    """
+    n = step.size1_in("xa")
+    acc = ca.SX.sym("acc", n + len(MONITOR))
+    t = ca.SX.sym("t")
+    d = ca.SX.sym("d", step.size1_in("d"))
+    p = ca.SX.sym("p", step.size1_in("p"))
+    k = ca.SX.sym("k", step.size1_in("k"))
+    dt = ca.SX.sym("dt")
+    xa = acc[:n]
+    max_x, max_th, alive, t_end = (acc[n + i] for i in range(len(MONITOR)))
+    nxt = step(xa, t, d, p, k, dt)
+    live = ca.logic_and(alive > 0, healthy(nxt, position_bound, rate_bound))
+    out = ca.vertcat(
+        ca.if_else(live, nxt, xa),
+        ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[0])), max_x),
+        ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[3])), max_th),
+        ca.if_else(live, 1, 0),
+        ca.if_else(live, t + dt, t_end),
+    )
+    return ca.Function(name, [acc, t, d, p, k, dt], [out], ["acc", "t", "d", "p", "k", "dt"], ["acc_next"])
+
+
+def _named(mapped: ca.Function, base: ca.Function, name: str, shared=("p", "k", "dt")) -> ca.Function:
+    """``mapped`` under its own name, with the ``shared`` inputs given once, not once a step.
+
+    A mapped function takes every input once per step; the wrapper takes the
+    inputs of ``base`` for the shared ones and repeats them, so that callers
+    (and the C signature) pass p, k and dt as plain vectors.
+    """
+    ins, args = [], []
+    for i, n in enumerate(mapped.name_in()):
+        if n in shared:
+            sym = ca.MX.sym(n, base.sparsity_in(i))
+            args.append(ca.repmat(sym, 1, mapped.size2_in(i) // base.size2_in(i)))
+        else:
+            sym = ca.MX.sym(n, mapped.sparsity_in(i))
+            args.append(sym)
+        ins.append(sym)
+    return ca.Function(name, ins, mapped.call(args), mapped.name_in(), mapped.name_out())
+
+
+def trajectory(step: ca.Function, steps: int, name: str) -> ca.Function:
+    """``steps`` steps as mapaccum: ``name(xa, t[1 x steps], d[3 x steps], p, k, dt) -> xa_next[n x steps]``."""
+    return _named(step.mapaccum(f"{name}_map", steps), step, name)
+
+
+def indices(monitored: ca.Function, steps: int, name: str) -> ca.Function:
+    """``steps`` monitored steps as fold: ``name(acc, t[1 x steps], d[3 x steps], p, k, dt) -> acc_next``."""
+    return _named(monitored.fold(steps), monitored, name)
+
+
+def signals(closed_loop: ca.Function, samples: int, name: str) -> ca.Function:
+    """The closed-loop outputs y at ``samples`` samples: ``name(x, t, d, p, k) -> y`` (map)."""
+    n = closed_loop.size1_in("x")
+    x = ca.SX.sym("x", n)
+    t = ca.SX.sym("t")
+    d = ca.SX.sym("d", closed_loop.size1_in("d"))
+    p = ca.SX.sym("p", closed_loop.size1_in("p"))
+    k = ca.SX.sym("k", closed_loop.size1_in("k"))
+    y = closed_loop(x=x, t=t, d=d, p=p, k=k)["y"]
+    base = ca.Function(f"{name}_one", [x, t, d, p, k], [ca.cse(y)], ["x", "t", "d", "p", "k"], ["y"])
+    return _named(base.map(samples), base, name, shared=("p", "k"))
+
+
+def functions(closed_loop: ca.Function, tag: str, position_bound: float, rate_bound: float) -> dict:
+    """Every RK4 function of one controller, by role: step, trajectory, indices, signals."""
+    step = rk4_step(closed_loop, f"rk4_step_{tag}")
+    mon = monitored_step(step, position_bound, rate_bound, f"rk4_monitored_step_{tag}")
+    return {
+        "step": step,
+        "monitored_step": mon,
+        "trajectory": trajectory(step, CHUNK, f"trajectory_{tag}"),
+        "indices": indices(mon, CHUNK, f"indices_{tag}"),
+        "signals": signals(closed_loop, CHUNK, f"signals_{tag}"),
+    }

@@ -1,0 +1,201 @@
+"""The compiled path: generated C compiled on first use, called with preallocated buffers.
+
+``make derive`` writes the C source of every closed loop's RK4 functions
+into generated/ (CasADi's code generator). On first use the runtime compiles
+it with the system C compiler into a cache outside the repository
+(``$PVTOL_CACHE_DIR``, else ``$XDG_CACHE_HOME/pvtol``, else ``~/.cache/pvtol``),
+keyed by the source hash, the compiler and the flags, and loads it:
+``casadi.external`` for ordinary calls (``external``) and ctypes for the hot
+path, where each function is called with argument and work buffers that are
+allocated once and kept alive with the evaluator.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .backend import Backend
+from .controllers import check, function_name
+
+#: Compiler flags. No -ffast-math and no FMA contraction (-ffp-contract=off), so that
+#: every operation rounds as in the CasADi VM and results are equal; -march=native
+#: (the cache key names the machine) and -O3 are measurably faster (make bench);
+#: hidden visibility (the API keeps CasADi's export attribute) lets helpers inline.
+CFLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared",
+          "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+
+
+def _machine() -> str:
+    """What -march=native depends on: architecture and CPU model."""
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            model = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), "")
+    except OSError:
+        pass
+    return f"{platform.machine()} {model}"
+
+
+class CompilerUnavailable(RuntimeError):
+    """No working C compiler: the compiled path cannot be used."""
+
+
+def cache_dir() -> Path:
+    if os.environ.get("PVTOL_CACHE_DIR"):
+        return Path(os.environ["PVTOL_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "pvtol"
+
+
+def compiler() -> str:
+    cc = os.environ.get("PVTOL_CC") or os.environ.get("CC") or "cc"
+    path = shutil.which(cc)
+    if path is None:
+        raise CompilerUnavailable(f"no C compiler {cc!r} on PATH (set PVTOL_CC or CC)")
+    return path
+
+
+_LOCK = threading.Lock()
+
+
+def compile_source(source: Path) -> Path:
+    """The shared library of ``source``, compiled once into the cache."""
+    cc = compiler()
+    try:
+        version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise CompilerUnavailable(f"C compiler {cc} does not run: {exc}") from None
+    data = source.read_bytes()
+    key = hashlib.sha256(b"\0".join([data, cc.encode(), version.encode(), " ".join(CFLAGS).encode(),
+                                      _machine().encode()]))
+    out_dir = cache_dir() / key.hexdigest()[:24]
+    lib = out_dir / (source.stem + ".so")
+    with _LOCK:
+        if lib.is_file():
+            return lib
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+        os.close(fd)
+        try:
+            proc = subprocess.run([cc, *CFLAGS, str(source), "-o", tmp, "-lm"], capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise CompilerUnavailable(f"compiling {source.name} with {cc} failed: {proc.stderr.strip()[:500]}")
+            os.replace(tmp, lib)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return lib
+
+
+class CFunction:
+    """One generated C function called through ctypes with buffers kept alive.
+
+    Each instance owns its pointer arrays and work vectors: use one per thread.
+    ``bind`` takes the argument buffers once (and keeps them alive while
+    bound); ``run`` only writes pointer offsets and calls: no conversion and no
+    allocation per call.
+    """
+
+    def __init__(self, lib: ctypes.CDLL, name: str, n_in: int):
+        self.name = name
+        self._f = getattr(lib, name)
+        self._f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+        self._f.restype = ctypes.c_int
+        work = getattr(lib, f"{name}_work")
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        work(*[ctypes.byref(s) for s in sizes])
+        n_arg, n_res, n_iw, n_w = (int(s.value) for s in sizes)
+        self._arg = (ctypes.c_void_p * max(n_arg, n_in))()
+        self._res = (ctypes.c_void_p * max(n_res, 1))()
+        self._iw = np.zeros(max(n_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(n_w, 1), dtype=float)
+        self._iw_addr = self._iw.ctypes.data
+        self._w_addr = self._w.ctypes.data
+        self._n_in = n_in
+        self._bound = ()
+
+    def bind(self, inputs, out):
+        if len(inputs) != self._n_in:
+            raise ValueError(f"{self.name}: {len(inputs)} inputs, expected {self._n_in}")
+        arrays = list(inputs) + [out]
+        for a in arrays:
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError(f"{self.name}: buffers must be C-contiguous float64")
+        self._bound = arrays  # alive as long as they are bound
+        self._base = [a.ctypes.data for a in arrays]
+        self._row = [8 * (a.shape[1] if a.ndim == 2 else 1) for a in arrays]
+
+    def run(self, rows, out_row):
+        base, row, arg = self._base, self._row, self._arg
+        for i, r in enumerate(rows):
+            arg[i] = base[i] + r * row[i]
+        self._res[0] = base[-1] + out_row * row[-1]
+        status = self._f(arg, self._res, self._iw_addr, self._w_addr, 0)
+        if status != 0:
+            raise RuntimeError(f"{self.name} returned {status}")
+
+
+class Compiled(Backend):
+    """The compiled C path; evaluators are per thread."""
+
+    name = "compiled-c"
+
+    def __init__(self, gen):
+        self.gen = gen
+        info = gen.manifest.get("compiled")
+        if not info:
+            raise CompilerUnavailable("generated/ has no C source: run `make derive`")
+        self._info = info["controllers"]
+        self._libs = {}
+        self._local = threading.local()
+        for controller in self._info:  # compile everything up front: failures show here
+            self.library(controller)
+
+    def library(self, controller) -> Path:
+        if controller not in self._libs:
+            src = self.gen.path(self._info[controller]["source"])
+            lib = compile_source(src)
+            self._libs[controller] = (lib, ctypes.CDLL(str(lib)))
+        return self._libs[controller][0]
+
+    def output_size(self, controller):
+        return self.gen.load(function_name(controller)).size1_out("y")
+
+    def evaluator(self, controller, role):
+        check(controller)
+        cache = getattr(self._local, "evaluators", None)
+        if cache is None:
+            cache = self._local.evaluators = {}
+        key = (controller, role)
+        if key not in cache:
+            self.library(controller)
+            name = self._info[controller]["functions"][role]
+            n_in = 5 if role == "signals" else 6
+            cache[key] = CFunction(self._libs[controller][1], name, n_in)
+        return cache[key]
+
+    def external(self, controller, role) -> ca.Function:
+        """The compiled function as a casadi.Function (``casadi.external``)."""
+        lib = self.library(check(controller))
+        return ca.external(self._info[controller]["functions"][role], str(lib))
+
+
+_BACKENDS: dict = {}
+
+
+def compiled_backend(gen) -> Compiled:
+    key = (str(gen.directory), gen.fingerprint)
+    if key not in _BACKENDS:
+        _BACKENDS[key] = Compiled(gen)
+    return _BACKENDS[key]

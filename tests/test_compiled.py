@@ -1,0 +1,166 @@
+"""The compiled path against the VM and the numpy reference; fallback, cache, Monte Carlo."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import pvtol
+from pvtol import reference_loop, wind
+from pvtol.backend import VirtualMachine, default_backend
+from pvtol.compiled import CFunction, Compiled
+from pvtol.montecarlo import montecarlo
+from pvtol.simulation import initial_state
+
+from conftest import ROOT
+
+
+@pytest.fixture(scope="module")
+def gen():
+    return pvtol.default_generated()
+
+
+@pytest.fixture(scope="module")
+def compiled(gen):
+    be = default_backend(gen)
+    assert isinstance(be, Compiled), "a C compiler is part of the set-up; the compiled path must be the default"
+    return be
+
+
+@pytest.mark.parametrize("controller", ["adrc", "adrc-printed", "smc"])
+@pytest.mark.parametrize("horizon", [30.0, 2.37])
+def test_compiled_equals_vm(gen, compiled, controller, horizon):
+    vm = VirtualMachine(gen)
+    a = pvtol.simulate(controller, wind_seed=4, horizon=horizon, backend=compiled)
+    b = pvtol.simulate(controller, wind_seed=4, horizon=horizon, backend=vm)
+    assert a.x.shape == b.x.shape
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a.observer, b.observer, rtol=1e-12, atol=1e-12)
+    for key in a.signals:
+        np.testing.assert_allclose(a.signals[key], b.signals[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    assert a.metrics == pytest.approx(b.metrics, rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("controller, steps", [("adrc", 3000), ("smc", 3000), ("adrc-printed", 50)])
+def test_numpy_reference_agrees(gen, compiled, controller, steps):
+    """An independent backend: sympy's NumPyPrinter and a plain numpy RK4 loop."""
+    p = gen.default_parameters()
+    k = pvtol.default_gains(controller)
+    xa0 = initial_state(gen, controller, 0.1)
+    t = 0.01 * np.arange(steps)
+    d = wind.wind_sequence(8, steps, gen.design["wind"]["scale"])
+    ref = reference_loop.trajectory(gen, controller, steps, xa0, t, d, p, k, 0.01)
+    got = compiled.trajectory(controller, steps, xa0, t, d, p, k, 0.01)
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9)
+
+
+def test_indices_fold_matches_trajectory(gen, compiled):
+    for controller in ("adrc", "adrc-printed"):
+        r = pvtol.simulate(controller, wind_seed=2, backend=compiled)
+        n = len(gen.controller(controller)["state_names"])
+        acc = compiled.indices(controller, 3000, initial_state(gen, controller, 0.1), r.t if len(r.t) == 3000 else
+                               0.01 * np.arange(3000), wind.wind_sequence(2, 3000, gen.design["wind"]["scale"]),
+                               r.parameters, pvtol.default_gains(controller), 0.01)
+        names = gen.controller(controller)["index_names"]
+        for j, key in enumerate(names):
+            assert acc[n + j] == pytest.approx(r.metrics[key], rel=1e-12, abs=1e-15)
+        assert acc[-4] == pytest.approx(r.metrics["max_abs_x"], rel=1e-12)
+        assert acc[-3] == pytest.approx(r.metrics["max_abs_theta"], rel=1e-12)
+        assert bool(acc[-2] == 0) == r.metrics["diverged"]
+
+
+def test_external_equals_buffers(gen, compiled):
+    f = compiled.external("adrc", "trajectory")
+    p, k = gen.default_parameters(), pvtol.default_gains("adrc")
+    xa0 = initial_state(gen, "adrc", 0.1)
+    t = 0.01 * np.arange(100)
+    d = wind.wind_sequence(1, 100, gen.design["wind"]["scale"])
+    X = np.array(f(xa0, t[None, :], d.T, p, k, 0.01)).T
+    np.testing.assert_array_equal(X, compiled.trajectory("adrc", 100, xa0, t, d, p, k, 0.01))
+
+
+def test_cfunction_rejects_bad_buffers(compiled):
+    ev = compiled.evaluator("adrc", "trajectory")
+    assert isinstance(ev, CFunction)
+    good = [np.zeros(28), np.zeros(100), np.zeros((100, 3)), np.zeros(4), np.zeros(22), np.zeros(1)]
+    with pytest.raises(ValueError, match="C-contiguous float64"):
+        ev.bind(good[:2] + [np.zeros((3, 100)).T] + good[3:], np.zeros((100, 28)))
+    with pytest.raises(ValueError, match="5 inputs, expected 6"):
+        ev.bind(good[:5], np.zeros((100, 28)))
+
+
+def _run(code, env):
+    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+
+
+def test_fallback_without_compiler_says_so_once(tmp_path):
+    env = dict(os.environ, PVTOL_CC=str(tmp_path / "no-such-cc"), PVTOL_CACHE_DIR=str(tmp_path / "cache"))
+    code = (
+        "import pvtol, numpy as np\n"
+        "from pvtol.backend import VirtualMachine\n"
+        "a = pvtol.simulate('adrc', horizon=1.0)\n"
+        "b = pvtol.simulate('smc', horizon=1.0)\n"
+        "c = pvtol.simulate('adrc', horizon=1.0, backend=VirtualMachine(pvtol.default_generated()))\n"
+        "assert np.array_equal(a.x, c.x)\n"
+        "print('ok')\n"
+    )
+    proc = _run(code, env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count("falling back to the CasADi virtual machine") == 1
+    assert "no-such-cc" in proc.stderr
+
+
+def test_compile_cache_is_keyed_and_reused(tmp_path):
+    env = dict(os.environ, PVTOL_CACHE_DIR=str(tmp_path / "cache"))
+    code = "import pvtol\npvtol.simulate('adrc', horizon=0.5)\nprint('ok')\n"
+    assert _run(code, env).returncode == 0
+    libs = sorted((tmp_path / "cache").rglob("*.so"))
+    assert {p.name for p in libs} == {"rk4_adrc.so", "rk4_adrc_printed.so", "rk4_smc.so"}
+    mtimes = [p.stat().st_mtime_ns for p in libs]
+    assert _run(code, env).returncode == 0
+    assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "cache").rglob("*.so"))] == mtimes
+
+
+def test_montecarlo_reproducible_whatever_the_chunking():
+    a = montecarlo("adrc", runs=40, seed=3, threads=1, chunk=40, progress=False)
+    b = montecarlo("adrc", runs=40, seed=3, threads=2, chunk=7, progress=False)
+    for key in a.runs:
+        np.testing.assert_array_equal(a.runs[key], b.runs[key])
+    c = montecarlo("adrc", runs=45, seed=3, threads=2, chunk=16, progress=False)
+    np.testing.assert_array_equal(c.runs["ise_alpha"][:40], a.runs["ise_alpha"])
+    assert a.summary["diverged"] == 0 and set(a.summary["ise_alpha"]) == {"mean", "std", "p5", "p50", "p95", "worst"}
+
+
+@pytest.mark.parametrize("controller", ["adrc", "adrc-printed", "smc"])
+def test_montecarlo_run_equals_simulate(controller):
+    mc = montecarlo(controller, runs=3, seed=11, threads=1, progress=False)
+    for i in range(3):
+        r = pvtol.simulate(controller, wind_seed=np.random.SeedSequence(11, spawn_key=(i,)))
+        for key, value in r.metrics.items():
+            assert mc.runs[key][i] == pytest.approx(float(value), rel=1e-12, abs=1e-15), key
+    if controller == "adrc-printed":
+        assert mc.summary["diverged"] == 3
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    (dict(runs=0), "runs = 0"), (dict(runs=2.5), "runs = 2.5"), (dict(seed=-1), "seed = -1"),
+    (dict(controller="lqr"), "unknown controller 'lqr'"), (dict(chunk=0), "chunk = 0"),
+])
+def test_montecarlo_bad_input(kwargs, words):
+    with pytest.raises(ValueError, match=words):
+        montecarlo(**{"runs": 2, **kwargs})
+
+
+def test_cli_montecarlo(tmp_path, capsys):
+    from pvtol import cli
+
+    out = tmp_path / "mc.csv"
+    assert cli.main(["montecarlo", "--runs", "5", "--seed", "2", "--no-progress", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "ise_alpha" in text and "diverged: 0" in text
+    assert out.read_text().count("\n") == 6
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["montecarlo", "--runs", "0"])
+    assert exc.value.code != 0
