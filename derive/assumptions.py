@@ -108,14 +108,27 @@ def _number(path, where, value) -> float:
     return float(value)
 
 
-def _physical(path, table, key, value):
+def _check_tables(path, data, allowed):
+    for table in data:
+        if table not in allowed:
+            raise AssumptionsError(
+                f"{path}: unknown table [{table}]; allowed tables: " + ", ".join(f"[{t}]" for t in allowed)
+            )
+        if not isinstance(data[table], dict):
+            raise AssumptionsError(f"{path}: {table} must be a table ([{table}])")
+
+
+def physical_error(key: str, value: float) -> str | None:
+    """Why ``value`` is not a physical value of model symbol ``key`` (None if it is)."""
     meaning, rule = MODEL_SYMBOLS[key]
     ok = value > 0 if rule == "> 0" else value >= 0
-    if not ok:
-        raise AssumptionsError(
-            f"{path}: [{table}] {key} = {value!r} is not physical: "
-            f"{key} is the {meaning} and must be {rule}"
-        )
+    return None if ok else f"{key} = {value!r} is not physical: {key} is the {meaning} and must be {rule}"
+
+
+def _physical(path, table, key, value):
+    why = physical_error(key, value)
+    if why:
+        raise AssumptionsError(f"{path}: [{table}] {why}")
 
 
 def load_assumptions(path=DEFAULT_ASSUMPTIONS) -> Assumptions:
@@ -139,13 +152,7 @@ def load_assumptions(path=DEFAULT_ASSUMPTIONS) -> Assumptions:
     """
     path = Path(path)
     data = _read_toml(path)
-    for table in data:
-        if table not in TABLES:
-            raise AssumptionsError(
-                f"{path}: unknown table [{table}]; allowed tables: [fixed], [parameters]"
-            )
-        if not isinstance(data[table], dict):
-            raise AssumptionsError(f"{path}: {table} must be a table ([{table}])")
+    _check_tables(path, data, TABLES)
     seen: dict[str, str] = {}
     values: dict[str, dict[str, float]] = {t: {} for t in TABLES}
     for table in TABLES:
@@ -216,12 +223,7 @@ def load_design(path=DEFAULT_DESIGN) -> dict:
     """
     path = Path(path)
     data = _read_toml(path)
-    for table in data:
-        if table not in DESIGN_SCHEMA:
-            raise AssumptionsError(
-                f"{path}: unknown table [{table}]; allowed: "
-                + ", ".join(f"[{t}]" for t in DESIGN_SCHEMA)
-            )
+    _check_tables(path, data, DESIGN_SCHEMA)
     out: dict = {}
     for table, keys in DESIGN_SCHEMA.items():
         given = data.get(table)

@@ -74,19 +74,19 @@ class CasadiPrinter(PythonCodePrinter):
     _print_sqrt = _print_atan = _print_asin = _print_acos = _print_Function
     _print_atan2 = _print_Abs = _print_sign = _print_tanh = _print_Function
 
-    def _print_Max(self, expr):
+    def _chain(self, fn: str, expr):
+        """An n-ary sympy operation as nested binary CasADi calls."""
         args = [self._print(a) for a in expr.args]
         out = args[0]
         for a in args[1:]:
-            out = f"ca.fmax({out}, {a})"
+            out = f"ca.{fn}({out}, {a})"
         return out
 
+    def _print_Max(self, expr):
+        return self._chain("fmax", expr)
+
     def _print_Min(self, expr):
-        args = [self._print(a) for a in expr.args]
-        out = args[0]
-        for a in args[1:]:
-            out = f"ca.fmin({out}, {a})"
-        return out
+        return self._chain("fmin", expr)
 
     def _print_Pow(self, expr, rational=False):
         base, e = expr.args
@@ -108,18 +108,10 @@ class CasadiPrinter(PythonCodePrinter):
         return out
 
     def _print_And(self, expr):
-        args = [self._print(a) for a in expr.args]
-        out = args[0]
-        for a in args[1:]:
-            out = f"ca.logic_and({out}, {a})"
-        return out
+        return self._chain("logic_and", expr)
 
     def _print_Or(self, expr):
-        args = [self._print(a) for a in expr.args]
-        out = args[0]
-        for a in args[1:]:
-            out = f"ca.logic_or({out}, {a})"
-        return out
+        return self._chain("logic_or", expr)
 
     def _print_Relational(self, expr):
         op = {"<": "<", "<=": "<=", ">": ">", ">=": ">=", "==": "==", "!=": "!="}[expr.rel_op]

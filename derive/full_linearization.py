@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from . import symbols as s
+from .linearize import linearize_split
 
 STATE = [s.y_v, s.dy_v, s.alpha, s.dalpha, s.x_v, s.dx_v, s.theta, s.dtheta]
 
@@ -37,21 +38,9 @@ def first_order(lag) -> sp.Matrix:
 
 
 def derive(lag, fixed: dict) -> FullLinearization:
-    f = first_order(lag)
     point = {v: 0 for v in STATE}
     point.update({s.u_1: (s.g * (s.m_v + s.m_p)).subs(fixed), s.u_2: 0,
                   s.d_x: 0, s.d_y: 0, s.d_alpha: 0})
-    if sp.simplify(f.subs(point)) != sp.zeros(8, 1):
-        raise AssertionError("hover is not an equilibrium of the full model")
-    A = f.jacobian(STATE).subs(point).applyfunc(sp.factor)
-    B = f.jacobian([s.u_1, s.u_2]).subs(point).applyfunc(sp.factor)
-    h, th = [0, 1], [2, 3, 4, 5, 6, 7]
-    if A.extract(h, th) != sp.zeros(2, 6) or A.extract(th, h) != sp.zeros(6, 2):
-        raise AssertionError("height dynamics not decoupled in (A1)")
-    if B[h, 1] != sp.zeros(2, 1) or B[th, 0] != sp.zeros(6, 1):
-        raise AssertionError("inputs of (A2) and (A3) not separated")
-    return FullLinearization(
-        A_L=A, B_L=B,
-        A_Lh=A.extract(h, h), B_Lh=B.extract(h, [0]),
-        A_Ltheta=A.extract(th, th), B_Ltheta=B.extract(th, [1]),
-    )
+    A, B, (A_h, B_h), (A_t, B_t) = linearize_split(
+        first_order(lag), STATE, [s.u_1, s.u_2], point, ([0, 1], 0), ([2, 3, 4, 5, 6, 7], 1), "full model")
+    return FullLinearization(A_L=A, B_L=B, A_Lh=A_h, B_Lh=B_h, A_Ltheta=A_t, B_Ltheta=B_t)

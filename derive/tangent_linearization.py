@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from . import symbols as s
+from .linearize import linearize_split
 from .reduced_model import STATE
 
 
@@ -28,7 +29,7 @@ class TangentLinearization:
     hover: dict
 
 
-def hover_point(subs_mass=None) -> dict:
+def hover_point() -> dict:
     """The equilibrium of (25) as a substitution."""
     point = {v: 0 for v in STATE}
     point.update({s.r_1: s.g * (s.m_v + s.m_p), s.r_2: 0, s.d_x: 0, s.d_y: 0, s.d_alpha: 0})
@@ -38,19 +39,6 @@ def hover_point(subs_mass=None) -> dict:
 def derive(reduced, fixed: dict) -> TangentLinearization:
     """Jacobians of ``reduced.f`` at hover and their split into (26), (27)."""
     point = {k: sp.sympify(v).subs(fixed) for k, v in hover_point().items()}
-    f0 = sp.simplify(reduced.f.subs(point))
-    if f0 != sp.zeros(6, 1):
-        raise AssertionError(f"hover is not an equilibrium of the reduced model: {f0.T}")
-    A = reduced.f.jacobian(STATE).subs(point).applyfunc(sp.factor)
-    B = reduced.f.jacobian([s.r_1, s.r_2]).subs(point).applyfunc(sp.factor)
-    h, hp = [2, 3], [0, 1, 4, 5]
-    if A.extract(h, hp) != sp.zeros(2, 4) or A.extract(hp, h) != sp.zeros(4, 2):
-        raise AssertionError("height and horizontal-pendulum subsystems are coupled")
-    if B[h, 1] != sp.zeros(2, 1) or B[hp, 0] != sp.zeros(4, 1):
-        raise AssertionError("r_1delta acts on (x, theta) or r_2delta on y")
-    return TangentLinearization(
-        A=A, B=B,
-        A_h=A.extract(h, h), B_h=B.extract(h, [0]),
-        A_hp=A.extract(hp, hp), B_hp=B.extract(hp, [1]),
-        hover=point,
-    )
+    A, B, (A_h, B_h), (A_hp, B_hp) = linearize_split(
+        reduced.f, STATE, [s.r_1, s.r_2], point, ([2, 3], 0), ([0, 1, 4, 5], 1), "reduced model")
+    return TangentLinearization(A=A, B=B, A_h=A_h, B_h=B_h, A_hp=A_hp, B_hp=B_hp, hover=point)

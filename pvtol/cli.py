@@ -86,24 +86,19 @@ def cmd_montecarlo(args) -> int:
     return 0
 
 
-def _positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
-    return v
+def _int_at_least(minimum: int):
+    """An argparse type: an integer >= minimum, with a message naming the value."""
 
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r} must be >= {minimum}")
+        return v
 
-def _nonnegative_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return v
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -126,9 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.set_defaults(func=cmd_analyze)
     m = sub.add_parser("montecarlo", help="indices over many crosswind realisations (compiled, all cores)")
     m.add_argument("--controller", default="adrc", choices=CONTROLLERS)
-    m.add_argument("--runs", type=_positive_int, default=1000, help="number of runs (default 1000)")
-    m.add_argument("--seed", type=_nonnegative_int, default=0, help="seed of the batch (default 0)")
-    m.add_argument("--threads", type=_positive_int, default=None, help="worker threads (default: every core)")
+    m.add_argument("--runs", type=_int_at_least(1), default=1000, help="number of runs (default 1000)")
+    m.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of the batch (default 0)")
+    m.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads (default: every core)")
     m.add_argument("--out", default=None, help="CSV file for the per-run indices")
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
     m.set_defaults(func=cmd_montecarlo)

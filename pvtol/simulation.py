@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from derive.assumptions import physical_error
+
 from . import gains, wind
 from .backend import default_backend
 
@@ -87,9 +89,9 @@ def resolve_parameters(gen, parameters) -> np.ndarray:
         for key, value in zip(names, arr):
             p[names.index(key)] = _finite_scalar(f"parameter {key}", value)
     for key, value in zip(names, p):
-        positive = key != "i_p"
-        if (positive and value <= 0) or value < 0:
-            raise ValueError(f"parameter {key} = {value!r} is not physical: must be {'> 0' if positive else '>= 0'}")
+        why = physical_error(key, float(value))
+        if why:
+            raise ValueError(f"parameter {why}")
     return p
 
 
