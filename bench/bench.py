@@ -34,7 +34,7 @@ import pvtol  # noqa: E402
 from pvtol import reference_loop, wind  # noqa: E402
 from pvtol.backend import VirtualMachine  # noqa: E402
 from pvtol.compiled import compiled_backend  # noqa: E402
-from pvtol.montecarlo import montecarlo  # noqa: E402
+from pvtol.monte_carlo import montecarlo  # noqa: E402
 from pvtol.simulation import initial_state  # noqa: E402
 
 CONTROLLER = "adrc"
@@ -167,7 +167,7 @@ def _cpu_mhz():
 def memory_run(runs):
     """Peak resident memory (MiB) of a Monte Carlo batch in a fresh process."""
     code = (
-        "import resource, pvtol.montecarlo as m\n"
+        "import resource, pvtol.monte_carlo as m\n"
         f"r = m.montecarlo('{CONTROLLER}', runs={runs}, seed=7, progress=False)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, r.elapsed, r.summary['diverged'])\n"
     )

@@ -16,6 +16,7 @@ from __future__ import annotations
 from ._generated import Generated, GeneratedMismatchError
 from .analysis import analyze
 from .controllers import CONTROLLERS
+from .monte_carlo import MonteCarloResult, montecarlo
 from .simulation import SimulationResult, simulate
 
 _DEFAULT: Generated | None = None
@@ -64,7 +65,7 @@ def default_gains(controller: str, parameters=None):
 
 
 __all__ = [
-    "CONTROLLERS", "Generated", "GeneratedMismatchError", "SimulationResult", "analyze",
+    "CONTROLLERS", "Generated", "GeneratedMismatchError", "MonteCarloResult", "SimulationResult", "analyze",
     "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
-    "load", "parameter_names", "simulate",
+    "load", "montecarlo", "parameter_names", "simulate",
 ]

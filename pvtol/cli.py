@@ -67,7 +67,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    from .montecarlo import montecarlo
+    from .monte_carlo import montecarlo
 
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
                      progress=not args.no_progress)

@@ -11,7 +11,7 @@ import pvtol
 from pvtol import reference_loop, wind
 from pvtol.backend import VirtualMachine, default_backend
 from pvtol.compiled import CFunction, Compiled
-from pvtol.montecarlo import montecarlo
+from pvtol.monte_carlo import montecarlo
 from pvtol.simulation import initial_state
 
 from conftest import ROOT

@@ -1,10 +1,11 @@
 """M(q) is symmetric positive definite; the unforced model conserves energy (RK4 error ~ dt^4)."""
 
 import numpy as np
-import pytest
 import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
+from derive.simplify import trig_normal
 
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -18,14 +19,14 @@ def test_mass_matrix_spd(case, theta, alpha):
     assert np.linalg.eigvalsh(M).min() > 0
 
 
-def test_mass_matrix_symbolic_symmetric(case):
+def test_mass_matrix_symbolic_spd(case):
+    """Symmetric, and every leading principal minor is positive for all admissible parameters and angles."""
     M = case.md.lagrangian.M
     assert M == M.T
-    # leading principal minors are positive for every admissible parameter value
     for k in range(1, 5):
-        minor = sp.factor(M[:k, :k].det().subs(case.md.fixed))
-        minor = sp.factor(sp.expand(minor).subs(sp.sin(sp.Symbol("theta", real=True)) ** 2, 0))
-        assert minor.is_positive is not False
+        minor = trig_normal(M[:k, :k].det())
+        assert not minor.has(sp.sin, sp.cos), minor
+        assert minor.is_positive is True, minor
 
 
 def _rk4_energy_drift(case, dt, T=2.0):
