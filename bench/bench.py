@@ -231,20 +231,6 @@ def main(argv=None):
     fig["montecarlo_peak_mib"] = {str(big): mib, "1000": small_mib}
     fig["montecarlo_big_runs_per_s"] = big / el
 
-    if args.suite:
-        with tempfile.TemporaryDirectory() as tmp:
-            derive_times = []
-            for _ in range(3):
-                t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "derive", "--out", str(Path(tmp) / "g")], cwd=ROOT, check=True,
-                               capture_output=True)
-                derive_times.append(time.perf_counter() - t0)
-        fig["derive_s"] = statistics.median(derive_times)
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], cwd=ROOT, check=True,
-                       capture_output=True)
-        fig["test_suite_s"] = time.perf_counter() - t0
-
     # --- report ---------------------------------------------------------------
     base = fig["compiled_simulate_s"]
     print(f"One 30 s run of {CONTROLLER} ({STEPS} RK4 steps, dt = {DT} s) on {fig['machine']['cpu']}, "
@@ -263,8 +249,21 @@ def main(argv=None):
               + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores")
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
     if args.suite:
+        with tempfile.TemporaryDirectory() as tmp:
+            derive_times = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "derive", "--out", str(Path(tmp) / "g")], cwd=ROOT, check=True,
+                               capture_output=True)
+                derive_times.append(time.perf_counter() - t0)
+        fig["derive_s"] = statistics.median(derive_times)
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], cwd=ROOT,
+                              capture_output=True, text=True)
+        fig["test_suite_s"] = time.perf_counter() - t0
+        fig["test_suite_result"] = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else proc.stderr[-500:]
         print(f"make derive: {fig['derive_s']:.1f} s (target <= 15 s); test suite: {fig['test_suite_s']:.0f} s "
-              "(target <= 300 s)")
+              f"(target <= 300 s): {fig['test_suite_result']}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(fig, indent=2) + "\n")

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from . import closed_loop, emit, full_linearization, reference, sliding_mode
+from . import closed_loop, emit, sliding_mode
 from . import symbols as s
 
 

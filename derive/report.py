@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from . import alpha_adrc, closed_loop, flat_adrc, height_adrc, printed
+from . import alpha_adrc, flat_adrc, height_adrc, printed
 from . import symbols as s
 from .assumptions import Assumptions
 from .model import derive_model
-from .observer_gains import hurwitz_gains, s_var
+from .observer_gains import hurwitz_gains
 from .simplify import is_zero
 
 PAPER_FIXED = {"i_p": 0, "i_v": 1}
