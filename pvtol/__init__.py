@@ -58,7 +58,7 @@ def gain_names(controller: str) -> list[str]:
 def default_gains(controller: str, parameters=None):
     """Default ``k`` of ``controller`` (LQR surfaces of smc computed at ``parameters``)."""
     from .gains import default_gains as _dg
-    from .simulation import resolve_parameters
+    from .validation import resolve_parameters
 
     gen = default_generated()
     return _dg(gen, controller, resolve_parameters(gen, parameters))

@@ -25,18 +25,12 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         ``max_real`` and ``stable`` (max_real < 0).
     """
     from . import default_generated
-    from .simulation import resolve_parameters
+    from .validation import resolve_parameters
 
     gen = generated or default_generated()
     check(controller)
     p = resolve_parameters(gen, parameters)
-    k = gains.default_gains(gen, controller, p)
-    if gains_override:
-        names = gen.controller(controller)["gain_names"]
-        for key, value in gains_override.items():
-            if key not in names:
-                raise ValueError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
-            k[names.index(key)] = float(value)
+    k = gains.gain_vector(gen, controller, p, gains_override)
     if controller == "smc":
         out = gen.load("smc_sliding_dynamics")(p=p, k=k)
         ev = []

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .statefbk import lqr
+from .validation import finite_scalar
 
 
 def sliding_mode_surfaces(gen, p):
@@ -37,3 +38,15 @@ def default_gains(gen, controller: str, p=None) -> np.ndarray:
         computed.update(zip([f"K_L2_{i}" for i in range(1, 7)], K2))
         values = [computed[n] if v is None else v for n, v in zip(names, values)]
     return np.array(values, dtype=float)
+
+
+def gain_vector(gen, controller: str, p, overrides=None) -> np.ndarray:
+    """The default ``k`` of ``controller`` at ``p`` with ``overrides`` ({gain name: value}) applied."""
+    k = default_gains(gen, controller, p)
+    if overrides:
+        names = gen.controller(controller)["gain_names"]
+        for key, value in overrides.items():
+            if key not in names:
+                raise ValueError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
+            k[names.index(key)] = finite_scalar(f"gain {key}", value)
+    return k

@@ -24,7 +24,8 @@ from derive import rk4
 
 from . import gains
 from .backend import default_backend
-from .simulation import initial_state, resolve_parameters, step_count
+from .simulation import initial_state
+from .validation import resolve_parameters, step_count
 from .wind import truncated_normal
 
 INDEX_KEYS = ("ise_alpha", "int_u1_sq", "int_u2_sq", "ise_ey", "max_abs_x", "max_abs_theta", "diverged", "t_end")
@@ -109,7 +110,8 @@ class _Progress:
 
 
 def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, progress=None,
-               dt=None, horizon=None, theta0=None, parameters=None, generated=None, backend=None) -> MonteCarloResult:
+               dt=None, horizon=None, theta0=None, parameters=None, gains_override=None, generated=None,
+               backend=None) -> MonteCarloResult:
     """Indices of ``runs`` independent crosswind realisations and their summary.
 
     Parameters
@@ -125,6 +127,8 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, pro
         Runs per work item (memory: chunk x steps x 3 doubles per thread).
     progress : bool, optional
         Progress bar on stderr; default when stderr is a terminal.
+    dt, horizon, theta0, parameters, gains_override
+        As for ``pvtol.simulate``.
 
     Returns
     -------
@@ -145,7 +149,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, pro
     horizon = sim["horizon"] if horizon is None else horizon
     steps = step_count(dt, horizon)
     p = resolve_parameters(gen, parameters)
-    k = gains.default_gains(gen, controller, p)
+    k = gains.gain_vector(gen, controller, p, gains_override)
     xa0 = initial_state(gen, controller, sim["theta0"] if theta0 is None else theta0)
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
     t = dt * np.arange(steps)

@@ -12,10 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from derive.assumptions import physical_error
-
 from . import gains, wind
 from .backend import default_backend
+from .validation import finite_scalar, resolve_parameters, step_count
 
 METRIC_KEYS = ("ise_alpha", "int_u1_sq", "int_u2_sq", "ise_ey", "max_abs_x", "max_abs_theta", "diverged", "t_end")
 
@@ -61,58 +60,10 @@ class SimulationResult:
     parameters: np.ndarray = field(default=None)
 
 
-def _finite_scalar(name, value):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} = {value!r} is not finite")
-    return v
-
-
-def resolve_parameters(gen, parameters) -> np.ndarray:
-    """Parameter vector from None (defaults), a dict by name, or a sequence in ``parameter_names`` order."""
-    names = gen.parameter_names()
-    p = gen.default_parameters()
-    if parameters is None:
-        return p
-    if isinstance(parameters, dict):
-        for key, value in parameters.items():
-            if key not in names:
-                raise ValueError(f"unknown parameter {key!r}; allowed: {', '.join(names)}")
-            p[names.index(key)] = _finite_scalar(f"parameter {key}", value)
-    else:
-        arr = np.asarray(parameters, dtype=float).ravel()
-        if arr.size != len(names):
-            raise ValueError(f"parameters: expected {len(names)} values ({', '.join(names)}), got {arr.size}")
-        for key, value in zip(names, arr):
-            p[names.index(key)] = _finite_scalar(f"parameter {key}", value)
-    for key, value in zip(names, p):
-        why = physical_error(key, float(value))
-        if why:
-            raise ValueError(f"parameter {why}")
-    return p
-
-
-def step_count(dt, horizon) -> int:
-    """Number of steps; horizon must be a positive multiple of dt."""
-    dt = _finite_scalar("dt", dt)
-    horizon = _finite_scalar("horizon", horizon)
-    if dt <= 0:
-        raise ValueError(f"dt = {dt!r} must be > 0")
-    if horizon <= 0:
-        raise ValueError(f"horizon = {horizon!r} must be > 0")
-    n = round(horizon / dt)
-    if n < 1 or abs(n * dt - horizon) > 1e-9 * max(1.0, horizon):
-        raise ValueError(f"horizon = {horizon!r} is not a multiple of dt = {dt!r}")
-    return n
-
-
 def initial_state(gen, controller, theta0) -> np.ndarray:
     """At rest on the ground, pendulum at theta0, observers at zero."""
     info = gen.controller(controller)
-    theta0 = _finite_scalar("theta0", theta0)
+    theta0 = finite_scalar("theta0", theta0)
     if abs(theta0) >= math.pi / 2:
         raise ValueError(f"theta0 = {theta0!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
     x0 = np.zeros(len(info["state_names"]) + len(info["index_names"]))
@@ -173,13 +124,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     n_steps = step_count(dt, horizon)
     dt = float(dt)
     p = resolve_parameters(gen, parameters)
-    k = gains.default_gains(gen, controller, p)
-    if gains_override:
-        names = info["gain_names"]
-        for key, value in gains_override.items():
-            if key not in names:
-                raise ValueError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
-            k[names.index(key)] = _finite_scalar(f"gain {key}", value)
+    k = gains.gain_vector(gen, controller, p, gains_override)
     xa0 = initial_state(gen, controller, theta0)
     d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"])
     t = dt * np.arange(n_steps + 1)

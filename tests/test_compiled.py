@@ -164,3 +164,14 @@ def test_cli_montecarlo(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["montecarlo", "--runs", "0"])
     assert exc.value.code != 0
+
+
+def test_montecarlo_gain_study_matches_simulate():
+    over = {"k_y_1": 4.0, "omega_n_F3": 0.6}
+    mc = montecarlo("adrc", runs=2, seed=5, threads=1, progress=False, gains_override=over)
+    base = montecarlo("adrc", runs=2, seed=5, threads=1, progress=False)
+    r = pvtol.simulate("adrc", wind_seed=np.random.SeedSequence(5, spawn_key=(1,)), gains_override=over)
+    assert mc.runs["ise_ey"][1] == pytest.approx(r.metrics["ise_ey"], rel=1e-12)
+    assert mc.runs["ise_ey"][1] != base.runs["ise_ey"][1]
+    with pytest.raises(ValueError, match="unknown gain 'k_z'"):
+        montecarlo("adrc", runs=1, gains_override={"k_z": 1.0})
