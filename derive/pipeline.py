@@ -21,6 +21,7 @@ from . import flat_output as fo
 from . import symbols as s
 from .assumptions import load_assumptions, load_design, sha256_of
 from .model import derive_model
+from .observer_gains import hurwitz_gains
 from .writer import file_sha256, write_tree
 
 HERE = Path(__file__).resolve().parent
@@ -32,6 +33,9 @@ def source_hash() -> str:
     for f in sorted(HERE.glob("*.py")):
         h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
+
+
+_wn, _eps = sp.symbols(r"\omega_n \epsilon", positive=True)
 
 
 def _p_input(md):
@@ -59,6 +63,22 @@ def model_specs(md) -> list[emit.FunctionSpec]:
            ("G", lag.G, "gravity vector")]),
         F("plant_energy", "Total energy K_v + K_p + P_v + P_p of Section 2 (conserved for u = 0, d = 0).",
           "derive/lagrangian.py", [x_in, p_in], [("E", sp.Matrix([lag.energy]), "total energy (J)")]),
+        F("lagrangian", "The Lagrangian L = K_v + K_p - P_v - P_p of (1).",
+          "derive/lagrangian.py", [x_in, p_in], [("L", sp.Matrix([lag.L]), "Lagrangian (J)")]),
+        F("disturbance_terms", "The disturbance terms (D_x, D_y, D_alpha, D_theta) = M^-1 d of (9)-(12).",
+          "derive/lagrangian.py", [x_in, ("d", list(s.d), "wind amplitudes (d_x, d_y, d_alpha)"), p_in],
+          [("D", lag.D, "disturbance accelerations")]),
+        F("reduced_disturbance_terms", "The disturbance terms (D_x, D_y, D_theta) of the reduced model, (22)-(24).",
+          "derive/reduced_model.py",
+          [("x", red_state, "reduced state (x_1, x_2, y_1, y_2, theta_1, theta_2)"),
+           ("r", list(s.r), "auxiliary inputs (r_1, r_2)"), ("d", list(s.d), "wind amplitudes"), p_in],
+          [("D", md.reduced.D, "disturbance accelerations")]),
+        F("observer_gains", """
+            Observer gains of (48)-(51): the coefficients lambda_1 .. lambda_2k of
+            (s^2 + 2 epsilon omega_n s + omega_n^2)^k for k = 1, 2, 3.""",
+          "derive/observer_gains.py",
+          [("omega_n", [_wn], "natural frequency"), ("epsilon", [_eps], "damping")],
+          [(f"lambda_{k}", sp.Matrix(hurwitz_gains(_wn, _eps, k)), f"k = {k}") for k in (1, 2, 3)]),
         F("reduced_model", """
             The reduced model (19)-(21) with disturbance terms (22)-(24): the plant
             with u_1 = sqrt(r_1^2 + r_2^2), alpha = atan2(r_2, r_1) of (18).""",
@@ -111,6 +131,7 @@ def model_specs(md) -> list[emit.FunctionSpec]:
            ("A_Ltheta", full.A_Ltheta, "(A3) state matrix"), ("B_Ltheta", full.B_Ltheta, "(A3) input matrix")]),
     ]
     names = {sym: s.CODE_NAMES[sym] for sym in s.CODE_NAMES}
+    names.update({_wn: "omega_n", _eps: "epsilon"})
     for f, c in zip(fo.F_SYMS, fo.F_CODE):
         names[f] = c
     for spec in specs:
