@@ -31,7 +31,18 @@ def default_generated() -> Generated:
 
 
 def load(name: str):
-    """The generated casadi.Function ``name`` (see ``function_names``)."""
+    """The generated casadi.Function ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of ``function_names()``.
+
+    Returns
+    -------
+    casadi.Function
+        With named inputs and outputs, e.g. ``load("plant_ode")(x=..., u=..., d=..., p=...)["xdot"]``.
+    """
     return default_generated().load(name)
 
 
@@ -51,12 +62,24 @@ def default_parameters():
 
 
 def gain_names(controller: str) -> list[str]:
-    """Names of the entries of the gain input ``k`` of ``controller``."""
+    """Names of the entries of the gain input ``k`` of a controller.
+
+    Parameters
+    ----------
+    controller : {'adrc', 'adrc-printed', 'smc'}
+    """
     return list(default_generated().controller(controller)["gain_names"])
 
 
 def default_gains(controller: str, parameters=None):
-    """Default ``k`` of ``controller`` (LQR surfaces of smc computed at ``parameters``)."""
+    """Default gain vector ``k`` of a controller, from design.toml.
+
+    Parameters
+    ----------
+    controller : {'adrc', 'adrc-printed', 'smc'}
+    parameters : dict or sequence, optional
+        Model parameters; the LQR surfaces of smc are computed at them.
+    """
     from .gains import default_gains as _dg
     from .validation import resolve_parameters
 

@@ -18,6 +18,16 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     zero eigenvalue of each that belongs to the surface itself (reached in
     finite time by the switching term).
 
+    Parameters
+    ----------
+    controller : {'adrc', 'adrc-printed', 'smc'}
+    parameters : dict or sequence, optional
+        Model parameters (see ``parameter_names``); defaults from assumptions.toml.
+    gains_override : dict, optional
+        {gain name: value} replacing entries of the default ``k``.
+    generated : pvtol.Generated, optional
+        Another generated/ directory.
+
     Returns
     -------
     dict

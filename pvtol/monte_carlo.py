@@ -129,6 +129,10 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, pro
         Progress bar on stderr; default when stderr is a terminal.
     dt, horizon, theta0, parameters, gains_override
         As for ``pvtol.simulate``.
+    generated : pvtol.Generated, optional
+        Another generated/ directory.
+    backend : pvtol.backend.Backend, optional
+        Evaluation path; default: compiled C if a compiler works, else the CasADi VM.
 
     Returns
     -------
