@@ -89,8 +89,8 @@ def derive(subs: dict) -> LagrangianModel:
         Fixed model symbols and their exact values, substituted first.
     """
     K_v, K_p, P_v, P_p = (sp.expand(e.subs(subs)) for e in energies())
-    L = sp.expand(K_v + K_p - P_v - P_p)
-    energy = sp.expand(K_v + K_p + P_v + P_p)
+    L = sp.expand(trig_normal(K_v + K_p - P_v - P_p))
+    energy = sp.expand(trig_normal(K_v + K_p + P_v + P_p))
 
     # Euler-Lagrange equations (2): d/dt dL/dq' - dL/dq
     el = sp.Matrix(

@@ -49,7 +49,8 @@ def derive(lag) -> ReducedModel:
         e = trig_normal(sp.expand(e).subs(polar))
         return sp.factor(e.subs(rho, norm))
 
-    acc = sp.Matrix([reduce(lag.qdd[i]) for i in rows])
     D = sp.Matrix([reduce(lag.D[i]) for i in rows])
+    # the input part has no sqrt once u_1 sin(alpha) = r_2, u_1 cos(alpha) = r_1; keep it apart from D
+    acc = sp.Matrix([reduce(lag.qdd[i] - lag.D[i]) + D[j] for j, i in enumerate(rows)])
     f = sp.Matrix([s.dx_v, acc[0], s.dy_v, acc[1], s.dtheta, acc[2]])
     return ReducedModel(acc=acc, D=D, f=f)

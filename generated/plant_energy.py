@@ -23,7 +23,7 @@ import casadi as ca
 NAME = "plant_energy"
 INPUTS = ("x", "p",)
 OUTPUTS = ("E",)
-OPERATION_COUNT = 10 + 1  # intermediate terms + output entries
+OPERATION_COUNT = 7 + 1  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -53,11 +53,8 @@ def build() -> ca.Function:
     _c2 = (1/2)*m_p
     _c3 = (1/2)*m_v
     _c4 = dy_v**2
-    _c5 = ca.cos(theta)
-    _c6 = l_p*m_p
-    _c7 = _c5*_c6
-    _c8 = ca.sin(theta)
-    _c9 = dtheta**2*_c2*l_p**2
+    _c5 = l_p*m_p
+    _c6 = _c5*ca.cos(theta)
     # outputs
-    E = ca.SX(ca.vertcat((1/2)*dalpha**2 - dtheta*dx_v*_c7 - dtheta*dy_v*_c6*_c8 + _c0*m_p + _c0*m_v + _c1*_c2 + _c1*_c3 + _c2*_c4 + _c3*_c4 + _c5**2*_c9 + _c7*g + _c8**2*_c9))
+    E = ca.SX(ca.vertcat((1/2)*dalpha**2 + dtheta**2*_c2*l_p**2 - dtheta*dx_v*_c6 - dtheta*dy_v*_c5*ca.sin(theta) + _c0*m_p + _c0*m_v + _c1*_c2 + _c1*_c3 + _c2*_c4 + _c3*_c4 + _c6*g))
     return ca.Function(NAME, [x, p], [E], list(INPUTS), list(OUTPUTS))

@@ -28,7 +28,7 @@ import casadi as ca
 NAME = "reduced_model"
 INPUTS = ("x", "r", "d", "p",)
 OUTPUTS = ("xdot",)
-OPERATION_COUNT = 20 + 6  # intermediate terms + output entries
+OPERATION_COUNT = 21 + 6  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -66,22 +66,23 @@ def build() -> ca.Function:
     _c1 = ca.cos(theta)
     _c2 = _c1**2
     _c3 = _c2*m_p*r_2
-    _c4 = d_y*r_1
-    _c5 = _c4*m_p
-    _c6 = ca.sin(theta)
-    _c7 = _c1*_c6
-    _c8 = ca.sqrt(r_1**2 + r_2**2)
-    _c9 = _c8*r_1
-    _c10 = _c9*m_p
-    _c11 = m_p*m_v
-    _c12 = dtheta**2*_c11*_c8*l_p
-    _c13 = 1/(_c8*m_v)
-    _c14 = _c13/(m_p + m_v)
-    _c15 = _c1*r_2
-    _c16 = _c15*d_x
-    _c17 = _c6*m_p
-    _c18 = _c8*g
-    _c19 = _c15*_c8
+    _c4 = m_p*r_1
+    _c5 = ca.sin(theta)
+    _c6 = _c1*_c5
+    _c7 = m_p*m_v
+    _c8 = dtheta**2*_c7*l_p
+    _c9 = 1/m_v
+    _c10 = _c9/(m_p + m_v)
+    _c11 = _c4*d_y
+    _c12 = 1/ca.sqrt(r_1**2 + r_2**2)
+    _c13 = _c10*_c12
+    _c14 = m_v*r_1
+    _c15 = _c2*_c4
+    _c16 = _c1*r_2
+    _c17 = _c16*d_x
+    _c18 = _c5*m_p
+    _c19 = _c5*r_1
+    _c20 = _c9/l_p
     # outputs
-    xdot = ca.SX(ca.vertcat(dx_v, -_c14*(_c0*_c8 + _c0*d_x - _c10*_c7 + _c12*_c6 + _c3*_c8 + _c3*d_x - _c5*_c7), dy_v, -_c14*(-_c1*_c12 + _c10*_c2 - _c10 + _c11*_c18 + _c16*_c17 + _c17*_c19 + _c18*m_v**2 + _c2*_c5 - _c4*m_v - _c5 - _c9*m_v), dtheta, -_c13*(_c16 + _c19 - _c4*_c6 - _c6*_c9)/l_p))
+    xdot = ca.SX(ca.vertcat(dx_v, -_c10*(_c0 + _c3 - _c4*_c6 + _c5*_c8) - _c13*(_c0*d_x - _c11*_c6 + _c3*d_x), dy_v, -_c10*(-_c1*_c8 - _c14 + _c15 + _c16*_c18 - _c4 + _c7*g + g*m_v**2) - _c13*(-_c11 - _c14*d_y + _c15*d_y + _c17*_c18), dtheta, -_c12*_c20*(_c17 - _c19*d_y) - _c20*(_c1*r_2 - _c19)))
     return ca.Function(NAME, [x, r, d, p], [xdot], list(INPUTS), list(OUTPUTS))
