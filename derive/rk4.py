@@ -48,18 +48,34 @@ def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, [xa, t, d, p, k, dt], [nxt], ["xa", "t", "d", "p", "k", "dt"], ["xa_next"])
 
 
-def healthy(xa, position_bound: float, rate_bound: float):
-    """1 while the plant state is admissible: finite, |theta| < pi/2, positions and rates bounded.
+NOT_FINITE = "a state is not finite"
 
-    Comparisons are false for NaN, so a non-finite state is never healthy.
+
+def admissible_limits(position_bound: float, rate_bound: float) -> list:
+    """The divergence criteria: (reason, plant-state indices, bound), admissible while |x_i| < bound.
+
+    Besides these, a run has diverged as soon as any state is not finite. The
+    monitored step below and the runtime's trajectory check both read this list.
     """
-    ok = ca.fabs(xa[3]) < math.pi / 2
-    ok = ca.logic_and(ok, ca.fabs(xa[0]) <= position_bound)
-    ok = ca.logic_and(ok, ca.fabs(xa[1]) <= position_bound)
-    for i in range(4, 8):
-        ok = ca.logic_and(ok, ca.fabs(xa[i]) <= rate_bound)
-    total = ca.sum1(xa)
-    return ca.logic_and(ok, ca.fabs(total) < 1e300)
+    return [
+        ("|theta| >= pi/2 (the pendulum fell)", (3,), math.pi / 2),
+        (f"|x| or |y| >= {position_bound} m", (0, 1), position_bound),
+        (f"a rate reaches {rate_bound} per s", (4, 5, 6, 7), rate_bound),
+    ]
+
+
+def healthy(xa, position_bound: float, rate_bound: float):
+    """1 while the state is admissible (every state finite, every limit of ``admissible_limits`` met).
+
+    Comparisons are false for NaN, so a NaN state is never admissible.
+    """
+    ok = ca.fabs(xa[0]) < ca.inf
+    for i in range(1, xa.numel()):
+        ok = ca.logic_and(ok, ca.fabs(xa[i]) < ca.inf)
+    for _, indices, bound in admissible_limits(position_bound, rate_bound):
+        for i in indices:
+            ok = ca.logic_and(ok, ca.fabs(xa[i]) < bound)
+    return ok
 
 
 def monitored_step(step: ca.Function, position_bound: float, rate_bound: float, name: str) -> ca.Function:

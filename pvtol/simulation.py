@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from derive import rk4
+
 from . import gains, wind
 from .backend import default_backend
 from .validation import finite_scalar, resolve_parameters, step_count
@@ -72,15 +74,16 @@ def initial_state(gen, controller, theta0) -> np.ndarray:
 
 
 def health(gen, X: np.ndarray):
-    """Index of the first sample that counts as diverged, and why (None, None if none)."""
+    """Index of the first sample that counts as diverged, and why (None, None if none).
+
+    The criteria are derive.rk4.admissible_limits, the ones the monitored step of
+    the Monte Carlo folds applies.
+    """
     sim = gen.design["simulation"]
-    plant = X[:, :8]
-    checks = [
-        (~np.isfinite(X).all(axis=1), "a state is not finite"),
-        (np.abs(plant[:, 3]) >= math.pi / 2, "|theta| >= pi/2 (the pendulum fell)"),
-        (np.abs(plant[:, :2]).max(axis=1) > sim["position_bound"], f"|x| or |y| > {sim['position_bound']} m"),
-        (np.abs(plant[:, 4:]).max(axis=1) > sim["rate_bound"], f"a rate exceeds {sim['rate_bound']} per s"),
-    ]
+    checks = [(~np.isfinite(X).all(axis=1), rk4.NOT_FINITE)]
+    for reason, indices, bound in rk4.admissible_limits(sim["position_bound"], sim["rate_bound"]):
+        with np.errstate(invalid="ignore"):
+            checks.append(((np.abs(X[:, list(indices)]) >= bound).any(axis=1), reason))
     first, why = None, None
     for mask, reason in checks:
         idx = np.flatnonzero(mask)
