@@ -56,7 +56,8 @@ def code_name(controller: str) -> str:
     return controller.replace("-", "_")
 
 
-def _names(loop):
+def code_names(loop) -> dict:
+    """Code names of every symbol of a closed loop (model symbols, states, gains)."""
     names = dict(s.CODE_NAMES)
     names.update(zip(loop.state, loop.state_code))
     names.update(zip(loop.k, loop.k_code))
@@ -74,7 +75,7 @@ def control_specs(md, cd) -> list:
         t_in = ("t", [s.t], "time (s)")
         d_in = ("d", list(s.d), "wind amplitudes (d_x, d_y, d_alpha)")
         y = sp.Matrix([loop.outputs[k] for k in loop.outputs])
-        names = _names(loop)
+        names = code_names(loop)
         specs.append(F(
             f"closed_loop_{cn}",
             f"Closed loop of {closed_loop.CONTROLLERS[name]} on the nonlinear plant (3).\n"
@@ -113,7 +114,7 @@ def control_specs(md, cd) -> list:
         "Equivalent-control dynamics (I - B (K B)^-1 K) A on the sliding surfaces of (A4) and (A5).",
         "derive/sliding_mode.py", [p_in, ("k", smc.k, "gains of smc")],
         [("A_eq_h", cd.smc_sliding[0], "on sigma_y = 0, (A2)"),
-         ("A_eq_theta", cd.smc_sliding[1], "on sigma = 0, (A3)")], _names(smc)))
+         ("A_eq_theta", cd.smc_sliding[1], "on sigma = 0, (A3)")], code_names(smc)))
     return specs
 
 

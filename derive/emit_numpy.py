@@ -10,6 +10,8 @@ from __future__ import annotations
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
 
+from . import symbols as s
+
 
 class _NamedNumPyPrinter(NumPyPrinter):
     def __init__(self, names):
@@ -44,11 +46,7 @@ def render_module(loops: dict, header: str) -> str:
             printer._names[sym] = str(sym)
         nx, ny = len(loop.xdot), len(loop.outputs)
         body = [f"def {fname}(x, t, d, p, k):", f'    """{loop.name}: (xdot, y, L) at one point."""']
-        for group, syms in (("x", loop.state), ("d", None), ("p", p_syms), ("k", loop.k)):
-            if group == "d":
-                from . import symbols as s
-
-                syms = list(s.d)
+        for group, syms in (("x", loop.state), ("d", list(s.d)), ("p", p_syms), ("k", loop.k)):
             targets = ", ".join(printer._names.get(v, str(v)) for v in syms)
             body.append(f"    ({targets},) = {group}")
         body += [f"    {sym} = {printer.doprint(val)}" for sym, val in repl]

@@ -179,7 +179,7 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
             "outputs": [[n, list(sp.Matrix(o).shape)] for n, o, _ in spec.outputs],
         }
     files["reference_numpy.py"] = emit_numpy.render_module(
-        {f"closed_loop_{control.code_name(n)}": (loop, md.p, _code_names(loop))
+        {f"closed_loop_{control.code_name(n)}": (loop, md.p, control.code_names(loop))
          for n, loop in cd.loops.items()},
         header_tmpl.format(source="derive/emit_numpy.py"),
     ).encode()
@@ -202,13 +202,6 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
     }
     files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()
     return files
-
-
-def _code_names(loop) -> dict:
-    names = dict(s.CODE_NAMES)
-    names.update(zip(loop.state, loop.state_code))
-    names.update(zip(loop.k, loop.k_code))
-    return names
 
 
 def _import_file(path: Path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import gains
-from .controllers import check
+from .controllers import check, function_name
 
 
 def analyze(controller="adrc", parameters=None, gains_override=None, generated=None) -> dict:
@@ -50,7 +50,7 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         ev = np.array(ev)
         method = "equivalent-control dynamics on sigma_y = 0 and sigma = 0 (smc_sliding_dynamics)"
     else:
-        name = f"closed_loop_{controller.replace('-', '_')}_linearization"
+        name = f"{function_name(controller)}_linearization"
         A = np.array(gen.load(name)(p=p, k=k)["A_cl"])
         ev = np.linalg.eigvals(A)
         method = f"eigenvalues of {name} (plant and observers at hover)"

@@ -16,7 +16,7 @@ import numpy as np
 
 from derive import rk4
 
-from .controllers import check, function_name
+from .controllers import function_name, tag
 
 CHUNK = rk4.CHUNK
 
@@ -37,7 +37,8 @@ class Backend:
         raise NotImplementedError
 
     def output_size(self, controller: str) -> int:
-        raise NotImplementedError
+        """Number of closed-loop outputs y (``self.gen`` is the Generated of the backend)."""
+        return self.gen.load(function_name(controller)).size1_out("y")
 
     # -- trajectories ------------------------------------------------------
     def trajectory(self, controller, n_steps, xa0, t, d, p, k, dt) -> np.ndarray:
@@ -134,14 +135,10 @@ class VirtualMachine(Backend):
 
     def functions(self, controller) -> dict:
         if controller not in self._fns:
-            cl = self.gen.load(function_name(check(controller)))
+            cl = self.gen.load(function_name(controller))
             sim = self.gen.design["simulation"]
-            tag = controller.replace("-", "_")
-            self._fns[controller] = rk4.functions(cl, tag, sim["position_bound"], sim["rate_bound"])
+            self._fns[controller] = rk4.functions(cl, tag(controller), sim["position_bound"], sim["rate_bound"])
         return self._fns[controller]
-
-    def output_size(self, controller):
-        return self.gen.load(function_name(controller)).size1_out("y")
 
     def evaluator(self, controller, role):
         return _VMEvaluator(self.functions(controller)[role])

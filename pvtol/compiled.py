@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from .backend import Backend
-from .controllers import check, function_name
+from .controllers import check
 
 #: Compiler flags. No -ffast-math and no FMA contraction (-ffp-contract=off), so that
 #: every operation rounds as in the CasADi VM and results are equal; -march=native
@@ -168,9 +168,6 @@ class Compiled(Backend):
             lib = compile_source(src)
             self._libs[controller] = (lib, ctypes.CDLL(str(lib)))
         return self._libs[controller][0]
-
-    def output_size(self, controller):
-        return self.gen.load(function_name(controller)).size1_out("y")
 
     def evaluator(self, controller, role):
         check(controller)

@@ -9,6 +9,11 @@ def check(name: str) -> str:
     return name
 
 
+def tag(controller: str) -> str:
+    """The controller's name as it appears in generated names (``adrc-printed`` -> ``adrc_printed``)."""
+    return check(controller).replace("-", "_")
+
+
 def function_name(controller: str) -> str:
     """The generated closed-loop function of ``controller``."""
-    return "closed_loop_" + check(controller).replace("-", "_")
+    return f"closed_loop_{tag(controller)}"

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from .controllers import function_name
+
 
 def trajectory(gen, controller, n_steps, xa0, t, d, p, k, dt) -> np.ndarray:
     """States after each of ``n_steps`` RK4 steps, (n_steps, n), as the other backends return them."""
     mod = gen.module("reference_numpy.py")
-    f = getattr(mod, "closed_loop_" + controller.replace("-", "_"))
-    n = gen.load("closed_loop_" + controller.replace("-", "_")).size1_in("x")
+    name = function_name(controller)
+    f = getattr(mod, name)
+    n = gen.load(name).size1_in("x")
     p, k = np.asarray(p, dtype=float), np.asarray(k, dtype=float)
 
     def rhs(z, tau, dk):
