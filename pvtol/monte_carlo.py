@@ -24,11 +24,11 @@ from derive import rk4
 
 from . import gains
 from .backend import default_backend
-from .simulation import initial_state
+from .simulation import METRIC_KEYS, initial_state
 from .validation import resolve_parameters, step_count
-from .wind import truncated_normal
+from .wind import wind_sequence
 
-INDEX_KEYS = ("ise_alpha", "int_u1_sq", "int_u2_sq", "ise_ey", "max_abs_x", "max_abs_theta", "diverged", "t_end")
+INDEX_KEYS = METRIC_KEYS  # the keys of metrics.json, one value per run
 PERCENTILES = (5, 50, 95)
 
 
@@ -71,8 +71,7 @@ class MonteCarloResult:
 
 def run_wind(seed: int, index: int, steps: int, scale) -> np.ndarray:
     """The wind of run ``index`` of a batch with ``seed`` (steps x 3)."""
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
-    return truncated_normal(rng, (steps, 3)) * scale
+    return wind_sequence(np.random.SeedSequence(seed, spawn_key=(index,)), steps, scale)
 
 
 def summarize(runs: dict) -> dict:
