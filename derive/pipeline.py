@@ -16,7 +16,7 @@ from pathlib import Path
 import casadi
 import sympy as sp
 
-from . import PINNED, control, emit, emit_numpy, report, rk4
+from . import PINNED, control, emit, emit_numpy, report, rk4, wind
 from . import flat_output as fo
 from . import symbols as s
 from .assumptions import load_assumptions, load_design, sha256_of
@@ -158,7 +158,7 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
     design = load_design(design_path)
     md = derive_model(assumptions)
     cd = control.derive_control(md, design)
-    specs = model_specs(md) + control.control_specs(md, cd)
+    specs = model_specs(md) + control.control_specs(md, cd) + [wind.spec()]
 
     a_hash = assumptions.hash
     header_tmpl = (

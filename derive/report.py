@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from . import alpha_adrc, flat_adrc, height_adrc, printed
+from . import alpha_adrc, flat_adrc, height_adrc, printed, wind
 from . import symbols as s
 from .assumptions import Assumptions
 from .model import derive_model
@@ -230,6 +230,16 @@ def render(assumptions: Assumptions, md, cd, header: str) -> str:
         "(velocities included), as Appendix A implies; the ADRC scheme uses positions only (Assumption 2).\n"
     )
 
+    out.append("\n## Section 4: crosswind\n")
+    out.append(
+        "Section 4 draws $d = (s_x w_x,\\ s_y w_y,\\ s_\\alpha w_\\alpha)$ ($s$: `[wind] scale` of design.toml), each $w$ from "
+        "`rand()`, \"a random number in the interval $(-1, 1)$ with the Gaussian distribution\": read as a standard "
+        "normal truncated to $(-1, 1)$, drawn once a step. `wind_from_uniform` (derive/wind.py) maps a uniform "
+        "$u \\in [0, 1)$ to it by inverting the CDF, "
+        "$w = \\Phi^{-1}(\\Phi(-1) + (u + 2^{-54})(\\Phi(1) - \\Phi(-1)))$, with the central rational branch of "
+        f"Wichura's AS 241 (the argument never leaves it): {wind.AS241_SUMMARY}. It is built from $+, -, \\times, /$ "
+        "only, so the virtual machine, the compiled C and the Monte Carlo kernels give the same bits.\n"
+    )
     out.append("\n## Where the printed equations differ from the derivation\n")
     out.append(
         "Computed: each printed equation (as read, typesetting repaired where the intent is unambiguous) "

@@ -36,6 +36,20 @@ class Backend:
     def evaluator(self, controller: str, role: str):
         raise NotImplementedError
 
+    def wind(self, u, scale) -> np.ndarray:
+        """The wind d (n x 3) of uniform numbers u (n x 3): generated ``wind_from_uniform`` (derive/wind.py).
+
+        Evaluated in the CasADi virtual machine (it is made of +, -, *, / only,
+        so every path that evaluates it gives the same bits).
+        """
+        u = _f64(u)
+        scale = _f64(scale).reshape(-1)
+        if u.shape[0] == 0:
+            return np.zeros((0, scale.size))
+        fn = self.gen.load("wind_from_uniform").map(u.shape[0])
+        d = fn(u.T, np.repeat(scale[:, None], u.shape[0], axis=1))
+        return np.ascontiguousarray(np.asarray(d, dtype=float).T)
+
     def output_size(self, controller: str) -> int:
         """Number of closed-loop outputs y (``self.gen`` is the Generated of the backend)."""
         return self.gen.load(function_name(controller)).size1_out("y")

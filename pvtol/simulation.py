@@ -129,10 +129,10 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     p = resolve_parameters(gen, parameters)
     k = gains.gain_vector(gen, controller, p, gains_override)
     xa0 = initial_state(gen, controller, theta0)
-    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"])
+    be = backend or default_backend(gen)
+    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], generated=gen, backend=be)
     t = dt * np.arange(n_steps + 1)
 
-    be = backend or default_backend(gen)
     with np.errstate(all="ignore"):
         X = be.trajectory(controller, n_steps, xa0, t[:-1], d, p, k, dt)
     X = np.vstack([xa0, X])
