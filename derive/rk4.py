@@ -67,11 +67,13 @@ def admissible_limits(position_bound: float, rate_bound: float) -> list:
 def healthy(xa, position_bound: float, rate_bound: float):
     """1 while the state is admissible (every state finite, every limit of ``admissible_limits`` met).
 
-    Comparisons are false for NaN, so a NaN state is never admissible.
+    Finiteness is tested on the sum of the states, one addition a state
+    instead of a test a state: the sum is inf or NaN as soon as one state is
+    (comparisons are false for NaN), and finite states only make it overflow
+    beyond 1e306, far past every limit. (Tested, as every state being finite,
+    by tests/test_compiled.py.)
     """
-    ok = ca.fabs(xa[0]) < ca.inf
-    for i in range(1, xa.numel()):
-        ok = ca.logic_and(ok, ca.fabs(xa[i]) < ca.inf)
+    ok = ca.fabs(ca.sum1(xa)) < ca.inf
     for _, indices, bound in admissible_limits(position_bound, rate_bound):
         for i in indices:
             ok = ca.logic_and(ok, ca.fabs(xa[i]) < bound)

@@ -4,10 +4,12 @@ import os
 import subprocess
 import sys
 
+import casadi as ca
 import numpy as np
 import pytest
 
 import pvtol
+from derive import rk4
 from pvtol import reference_loop, wind
 from pvtol.backend import VirtualMachine, default_backend
 from pvtol.compiled import CFunction, Compiled
@@ -175,3 +177,15 @@ def test_montecarlo_gain_study_matches_simulate():
     assert mc.runs["ise_ey"][1] != base.runs["ise_ey"][1]
     with pytest.raises(ValueError, match="unknown gain 'k_z'"):
         montecarlo("adrc", runs=1, gains_override={"k_z": 1.0})
+
+
+def test_healthy_sum_test_is_every_state_finite():
+    x = ca.SX.sym("x", 10)
+    f = ca.Function("h", [x], [rk4.healthy(x, 1e3, 1e3)])
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        v = rng.uniform(-1, 1, 10)  # the limited states (0-7) inside their limits
+        v[8:] = rng.normal(size=2) * 10.0 ** rng.integers(-300, 300, size=2)  # the others anything finite
+        if rng.random() < 0.5:
+            v[rng.integers(10)] = rng.choice([np.inf, -np.inf, np.nan])
+        assert float(f(v)) == float(np.isfinite(v).all()), v
