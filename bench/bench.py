@@ -57,7 +57,7 @@ def setup():
     k = pvtol.default_gains(CONTROLLER)
     xa0 = initial_state(gen, CONTROLLER, 0.1)
     t = DT * np.arange(STEPS)
-    d = wind.wind_sequence(1, STEPS, gen.design["wind"]["scale"])
+    d = wind.wind_sequence(1, STEPS, gen.design["wind"]["scale"], generated=gen)
     return gen, p, k, xa0, t, d
 
 
@@ -156,6 +156,50 @@ def instruction_count(gen):
         return out
 
 
+def kernel_count(gen):
+    """The Monte Carlo kernel (fast build) per run and step: time in C and instructions (callgrind)."""
+    info = gen.manifest["compiled"]["controllers"][CONTROLLER]["batch"]
+    src = gen.path(info["source"])
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    if cc is None:
+        return {"note": "no C compiler"}
+    from pvtol.backend import initial_accumulator
+    from pvtol.compiled import CFLAGS
+
+    acc0 = initial_accumulator(initial_state(gen, CONTROLLER, 0.1))
+    p, k = gen.default_parameters(), pvtol.default_gains(CONTROLLER)
+    inputs = " ".join(repr(float(v)) for v in [*acc0, *p, *k, DT, *gen.design["wind"]["scale"]])
+    sizes = [str(len(acc0)), str(len(p)), str(len(k))]
+    flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")]
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = Path(tmp) / "kernel"
+        subprocess.run([cc, *flags, "-DPVTOL_FAST_MATH", f"-DKERNEL={info['kernel']}",
+                        str(ROOT / "bench" / "kernel_harness.c"), str(src), "-o", str(exe), "-lmvec", "-lm"], check=True)
+        runs = [subprocess.run([str(exe), "64", str(STEPS), *sizes], input=inputs, capture_output=True, text=True,
+                               check=True) for _ in range(5)]
+        out = {"kernel_run_step_us": statistics.median(float(r.stdout.split()[0]) for r in runs)}
+        if shutil.which("valgrind"):
+            irs = []
+            for n in (100, 300):
+                with tempfile.NamedTemporaryFile(dir=tmp, suffix=".cg") as cg:
+                    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe),
+                                    "8", str(n), *sizes], input=inputs, capture_output=True, text=True, check=True)
+                    summary = [ln for ln in open(cg.name) if ln.startswith("summary:") or ln.startswith("totals:")]
+                    irs.append(int(summary[-1].split()[1]))
+            out["kernel_instructions_per_run_step"] = (irs[1] - irs[0]) / (200 * 8)
+        return out
+
+
+def fold_loop(comp, gen, p, k, xa0, runs):
+    """The path without kernels: one run per call of the compiled fold, wind by the compiled map."""
+    from pvtol.monte_carlo import run_seed
+
+    t = DT * np.arange(STEPS)
+    scale = gen.design["wind"]["scale"]
+    for i in range(runs):
+        comp.indices(CONTROLLER, STEPS, xa0, t, comp.wind(wind.uniforms(run_seed(3, i), STEPS), scale), p, k, DT)
+
+
 def _cpu_mhz():
     try:
         vals = [float(ln.split(":")[1]) for ln in open("/proc/cpuinfo") if ln.startswith("cpu MHz")]
@@ -212,18 +256,28 @@ def main(argv=None):
         median_time(lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 50))
 
     n_mc = 1000 if args.quick else 4000
-    mc1 = statistics.median(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=1, progress=False).elapsed
-                            for _ in range(3))
-    mc2 = statistics.median(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed
-                            for _ in range(3))
+
+    def rate(threads, math="fast"):
+        montecarlo(CONTROLLER, runs=16, seed=3, threads=threads, progress=False, math=math)  # compiled, warm
+        return statistics.median(
+            n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=threads, progress=False, math=math).elapsed
+            for _ in range(3))
+
+    mc1, mc2, mc_exact = rate(1), rate(2), rate(2, "exact")
+    n_fold = 100 if args.quick else 300
+    fold = n_fold / median_time(lambda: fold_loop(comp, gen, p, k, xa0, n_fold), 3)
     fig["montecarlo_runs_per_s_1_thread"] = mc1
     fig["montecarlo_runs_per_s_2_threads"] = mc2
     fig["montecarlo_thread_speedup"] = mc2 / mc1
+    fig["montecarlo_exact_runs_per_s_2_threads"] = mc_exact
+    fig["fold_one_run_per_call_runs_per_s_1_thread"] = fold
 
     ic = instruction_count(gen)
     fig.update(ic)
-    if "c_step_us" in ic:
-        fig["montecarlo_floor_runs_per_s"] = (os.cpu_count() or 1) / (STEPS * ic["c_step_us"] * 1e-6)
+    kc = kernel_count(gen)
+    fig.update(kc)
+    if "kernel_run_step_us" in kc:
+        fig["montecarlo_floor_runs_per_s"] = (os.cpu_count() or 1) / (STEPS * kc["kernel_run_step_us"] * 1e-6)
 
     big = 10_000 if args.quick else 100_000
     mib, el, div = memory_run(big)
@@ -240,12 +294,18 @@ def main(argv=None):
         print(f"{label:<72} {sec * 1e3:>8.2f} ms {sec / base:>10.1f}x  {note}")
     print(f"\ncompiled simulate vs numpy reference: {fig['numpy_reference_s'] / base:.0f}x (target >= 200x)")
     print(f"compiled simulate vs naive loop:      {fig['naive_loop_s'] / base:.0f}x (target >= 1000x)")
-    print(f"Monte Carlo (indices only): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
+    print(f"Monte Carlo (indices only, kernel, fast math): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
           f"({mc2 / mc1:.2f}x; target >= 2500 runs/s and >= 1.6x)")
+    print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads; "
+          f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
     if "c_step_us" in ic:
-        print(f"one RK4 step in C: {ic['c_step_us']:.3f} us"
+        print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
-                 if "instructions_per_step" in ic else "")
+                 if "instructions_per_step" in ic else ""))
+    if "kernel_run_step_us" in kc:
+        print(f"Monte Carlo kernel per run and step: {kc['kernel_run_step_us']:.3f} us"
+              + (f", {kc['kernel_instructions_per_run_step']:.0f} instructions"
+                 if "kernel_instructions_per_run_step" in kc else "")
               + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores")
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
     if args.suite:

@@ -16,7 +16,7 @@ from pathlib import Path
 import casadi
 import sympy as sp
 
-from . import PINNED, control, emit, emit_numpy, report, rk4, wind
+from . import PINNED, control, emit, emit_batch, emit_numpy, report, rk4, wind
 from . import flat_output as fo
 from . import symbols as s
 from .assumptions import load_assumptions, load_design, sha256_of
@@ -211,6 +211,12 @@ def _import_file(path: Path):
     return mod
 
 
+def _c_header(header_tmpl: str, source: str) -> str:
+    """The generated-file header as C comments."""
+    head = header_tmpl.format(source=source).replace("# ", "/* ", 1).rstrip("\n")
+    return head.replace("\n# ", " */\n/* ") + " */\n"
+
+
 def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
     """Add the C source of the RK4 functions of every closed loop to ``files``.
 
@@ -223,6 +229,10 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
     entry = {"chunk": rk4.CHUNK, "monitor": list(rk4.MONITOR), "controllers": {}}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        (tmp / "wind_from_uniform.py").write_bytes(files["wind_from_uniform.py"])
+        wind_map = _import_file(tmp / "wind_from_uniform.py").build()
+        files["wind.c"] = emit_batch.render_wind(wind_map, _c_header(header_tmpl, "derive/emit_batch.py")).encode()
+        entry["wind"] = {"source": "wind.c", "function": "pvtol_wind_map", "generated": wind_map.name()}
         for name in cd.loops:
             tag = control.code_name(name)
             module = f"closed_loop_{tag}.py"
@@ -235,10 +245,14 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
                 cg.add(fn)
             cg.generate(str(tmp) + "/")
             text = (tmp / cname).read_text()
-            head = header_tmpl.format(source="derive/rk4.py").replace("# ", "/* ", 1).rstrip("\n")
-            head = head.replace("\n# ", " */\n/* ") + " */\n"
+            head = _c_header(header_tmpl, "derive/rk4.py")
             files[cname] = (head + text).encode()
+            bname = f"batch_{tag}.c"
+            bhead = _c_header(header_tmpl, "derive/emit_batch.py")
+            files[bname] = emit_batch.render(tag, fns["monitored_step"], wind_map, bhead).encode()
             entry["controllers"][name] = {
+                "batch": {"source": bname, "kernel": f"pvtol_batch_{tag}", "math": f"pvtol_math_{tag}",
+                          "lanes": emit_batch.LANES},
                 "source": cname,
                 "functions": {role: fn.name() for role, fn in fns.items()},
                 "state_size": int(fns["step"].size1_in("xa")),

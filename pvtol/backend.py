@@ -39,8 +39,8 @@ class Backend:
     def wind(self, u, scale) -> np.ndarray:
         """The wind d (n x 3) of uniform numbers u (n x 3): generated ``wind_from_uniform`` (derive/wind.py).
 
-        Evaluated in the CasADi virtual machine (it is made of +, -, *, / only,
-        so every path that evaluates it gives the same bits).
+        This one evaluates it in the CasADi virtual machine; the compiled path
+        runs the C of generated/wind.c. Both give the same bits.
         """
         u = _f64(u)
         scale = _f64(scale).reshape(-1)
@@ -84,8 +84,7 @@ class Backend:
         """Final accumulator (xa, max|x|, max|theta|, alive, t_end) of the monitored steps."""
         n = xa0.size
         acc = np.empty((2, n + len(rk4.MONITOR)))  # the accumulator ping-pongs between the rows
-        acc[0, :n] = xa0
-        acc[0, n:] = [abs(xa0[0]), abs(xa0[3]), 1.0, 0.0]
+        acc[0] = initial_accumulator(xa0)
         t, d = _f64(t), _f64(d)
         shared = [_f64(p), _f64(k), np.array([float(dt)])]
         full, rem = divmod(n_steps, CHUNK)
@@ -100,6 +99,12 @@ class Backend:
                 ev.run([row, first + c * stride, first + c * stride, 0, 0, 0], 1 - row)
                 row = 1 - row
         return acc[row].copy()
+
+
+def initial_accumulator(xa0) -> np.ndarray:
+    """The accumulator (xa, MONITOR) of the monitored step before the first step."""
+    xa0 = np.asarray(xa0, dtype=float)
+    return np.concatenate([xa0, [abs(xa0[0]), abs(xa0[3]), 1.0, 0.0]])
 
 
 def _f64(a):

@@ -70,7 +70,7 @@ def cmd_montecarlo(args) -> int:
     from .monte_carlo import montecarlo
 
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
-                     progress=not args.no_progress)
+                     progress=not args.no_progress, math="exact" if args.exact else "fast")
     print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}")
     print(res.table())
     if args.out:
@@ -126,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads (default: every core)")
     m.add_argument("--out", default=None, help="CSV file for the per-run indices")
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    m.add_argument("--exact", action="store_true",
+                   help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
     m.set_defaults(func=cmd_montecarlo)
     return ap
 

@@ -67,20 +67,25 @@ def compiler() -> str:
 
 
 _LOCK = threading.Lock()
+_LOCK_KERNELS = threading.RLock()
 
 
-def compile_source(source: Path) -> Path:
-    """The shared library of ``source``, compiled once into the cache."""
+def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "") -> Path:
+    """The shared library of ``source``, compiled once into the cache.
+
+    ``extra`` flags are added to CFLAGS and ``libs`` linked; both are part of
+    the cache key, and ``variant`` names the library (``<stem><variant>.so``).
+    """
     cc = compiler()
     try:
         version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
     except (OSError, subprocess.SubprocessError) as exc:
         raise CompilerUnavailable(f"C compiler {cc} does not run: {exc}") from None
     data = source.read_bytes()
-    key = hashlib.sha256(b"\0".join([data, cc.encode(), version.encode(), " ".join(CFLAGS).encode(),
+    key = hashlib.sha256(b"\0".join([data, cc.encode(), version.encode(), " ".join([*CFLAGS, *extra, *libs]).encode(),
                                       _machine().encode()]))
     out_dir = cache_dir() / key.hexdigest()[:24]
-    lib = out_dir / (source.stem + ".so")
+    lib = out_dir / f"{source.stem}{variant}.so"
     with _LOCK:
         if lib.is_file():
             return lib
@@ -88,7 +93,7 @@ def compile_source(source: Path) -> Path:
         fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
         os.close(fd)
         try:
-            proc = subprocess.run([cc, *CFLAGS, str(source), "-o", tmp, "-lm"], capture_output=True, text=True)
+            proc = subprocess.run([cc, *CFLAGS, *extra, str(source), "-o", tmp, *libs], capture_output=True, text=True)
             if proc.returncode != 0:
                 raise CompilerUnavailable(f"compiling {source.name} with {cc} failed: {proc.stderr.strip()[:500]}")
             os.replace(tmp, lib)
@@ -158,6 +163,8 @@ class Compiled(Backend):
             raise CompilerUnavailable("generated/ has no C source: run `make derive`")
         self._info = info["controllers"]
         self._libs = {}
+        self._kernels = {}
+        self._wind = None
         self._local = threading.local()
         for controller in self._info:  # compile everything up front: failures show here
             self.library(controller)
@@ -181,6 +188,25 @@ class Compiled(Backend):
             n_in = 5 if role == "signals" else 6
             cache[key] = CFunction(self._libs[controller][1], name, n_in)
         return cache[key]
+
+    def batch(self, controller, math="fast"):
+        """The Monte Carlo kernel of ``controller`` (pvtol.batch.BatchKernel), compiled on first use."""
+        from .batch import BatchKernel
+
+        key = (check(controller), math)
+        with _LOCK_KERNELS:
+            if key not in self._kernels:
+                self._kernels[key] = BatchKernel(self.gen, controller, math)
+            return self._kernels[key]
+
+    def wind(self, u, scale) -> np.ndarray:
+        """The wind of uniform numbers u (n x 3) by generated/wind.c (the same bits as the VM's)."""
+        from .batch import WindMap
+
+        with _LOCK_KERNELS:
+            if self._wind is None:
+                self._wind = WindMap(self.gen)
+        return self._wind(u, scale)
 
     def external(self, controller, role) -> ca.Function:
         """The compiled function as a casadi.Function (``casadi.external``)."""

@@ -4,9 +4,18 @@ Run ``i`` of a batch with seed ``S`` draws its wind from
 ``numpy.random.SeedSequence(S, spawn_key=(i,))`` (what ``SeedSequence(S).spawn``
 would give as child ``i``), so each run's result depends on (S, i) alone,
 whatever the chunking or the number of threads. Runs are done in chunks;
-only one chunk of wind sequences per thread exists at a time, and only the
+only one chunk of uniform numbers per thread exists at a time, and only the
 indices of each run are kept, so memory stays bounded whatever the number
-of runs. The compiled functions release the GIL, so threads use every core.
+of runs.
+
+On the compiled path a chunk is one call of the controller's Monte Carlo
+kernel (pvtol.batch: 8 runs in SIMD lanes, the wind drawn in the kernel from
+the chunk's uniform numbers); the call releases the GIL, so threads use every
+core. ``math="exact"`` makes run i bit for bit ``pvtol.simulate`` with
+``wind_seed=SeedSequence(S, spawn_key=(i,))``; the default ``"fast"`` uses
+vector sin, cos, atan, exp (see pvtol.batch for what that changes). Without
+a compiler the runs go through the CasADi virtual machine one by one (exact,
+whatever ``math`` says; ``MonteCarloResult.math`` tells what was used).
 """
 
 from __future__ import annotations
@@ -23,10 +32,11 @@ import numpy as np
 from derive import rk4
 
 from . import gains
-from .backend import default_backend
+from .backend import default_backend, initial_accumulator
+from .batch import MATH
 from .simulation import METRIC_KEYS, initial_state
 from .validation import resolve_parameters, step_count
-from .wind import wind_sequence
+from .wind import uniforms
 
 INDEX_KEYS = METRIC_KEYS  # the keys of metrics.json, one value per run
 PERCENTILES = (5, 50, 95)
@@ -46,6 +56,11 @@ class MonteCarloResult:
         Per index: mean, std, p5, p50, p95, worst; and ``diverged`` (count).
     elapsed : float
         Wall time in seconds.
+    threads : int
+        Worker threads used.
+    math : str
+        Elementary functions used: 'libmvec' (fast kernel), 'libm' (exact
+        kernel) or 'casadi-vm' (no compiler).
     """
 
     controller: str
@@ -54,6 +69,7 @@ class MonteCarloResult:
     summary: dict
     elapsed: float
     threads: int
+    math: str
 
     def table(self) -> str:
         head = ["index", "mean", "std"] + [f"p{q}" for q in PERCENTILES] + ["worst"]
@@ -66,12 +82,13 @@ class MonteCarloResult:
         w = [max(len(r[i]) for r in lines) for i in range(len(head))]
         out = "\n".join("  ".join(c.rjust(w[i]) for i, c in enumerate(r)) for r in lines)
         n = len(self.runs["diverged"])
-        return out + f"\n\nruns: {n}, diverged: {self.summary['diverged']}, {n / self.elapsed:.0f} runs/s on {self.threads} thread(s)"
+        return out + (f"\n\nruns: {n}, diverged: {self.summary['diverged']}, {n / self.elapsed:.0f} runs/s "
+                      f"on {self.threads} thread(s), math: {self.math}")
 
 
-def run_wind(seed: int, index: int, steps: int, scale) -> np.ndarray:
-    """The wind of run ``index`` of a batch with ``seed`` (steps x 3)."""
-    return wind_sequence(np.random.SeedSequence(seed, spawn_key=(index,)), steps, scale)
+def run_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """The wind seed of run ``index`` of a batch with ``seed`` (for ``pvtol.simulate(wind_seed=...)``)."""
+    return np.random.SeedSequence(seed, spawn_key=(index,))
 
 
 def summarize(runs: dict) -> dict:
@@ -108,9 +125,9 @@ class _Progress:
                 sys.stderr.flush()
 
 
-def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, progress=None,
+def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, progress=None,
                dt=None, horizon=None, theta0=None, parameters=None, gains_override=None, generated=None,
-               backend=None) -> MonteCarloResult:
+               backend=None, math="fast") -> MonteCarloResult:
     """Indices of ``runs`` independent crosswind realisations and their summary.
 
     Parameters
@@ -123,7 +140,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, pro
     threads : int, optional
         Worker threads, default: every core.
     chunk : int
-        Runs per work item (memory: chunk x steps x 3 doubles per thread).
+        Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread).
     progress : bool, optional
         Progress bar on stderr; default when stderr is a terminal.
     dt, horizon, theta0, parameters, gains_override
@@ -132,6 +149,9 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, pro
         Another generated/ directory.
     backend : pvtol.backend.Backend, optional
         Evaluation path; default: compiled C if a compiler works, else the CasADi VM.
+    math : {'fast', 'exact'}
+        Elementary functions of the compiled kernel: vector (libmvec) or, per
+        lane, scalar libm as in ``pvtol.simulate`` (see pvtol.batch).
 
     Returns
     -------
@@ -143,8 +163,10 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, pro
         raise ValueError(f"runs = {runs!r} must be an integer >= 1")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
-    if not isinstance(chunk, (int, np.integer)) or chunk < 1:
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"chunk = {chunk!r} must be an integer >= 1")
+    if math not in MATH:
+        raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
     gen = generated or default_generated()
     info = gen.controller(controller)
     sim = gen.design["simulation"]
@@ -163,18 +185,29 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, pro
     out = {key: np.empty(runs) for key in INDEX_KEYS}
     bar = _Progress(runs, sys.stderr.isatty() if progress is None else progress)
 
+    kernel = be.batch(controller, math) if hasattr(be, "batch") else None
+    acc0 = initial_accumulator(xa0)
+    n_idx = len(names)
+
+    def accumulators(start, stop):
+        if kernel is not None:
+            u = np.empty((stop - start, steps, 3))
+            for j, i in enumerate(range(start, stop)):
+                uniforms(run_seed(seed, i), steps, out=u[j])
+            return kernel.run(acc0, t, u, p, k, dt, scale)
+        return np.stack([be.indices(controller, steps, xa0, t, be.wind(uniforms(run_seed(seed, i), steps), scale),
+                                    p, k, dt) for i in range(start, stop)])
+
     def work(start):
         stop = min(start + chunk, runs)
-        for i in range(start, stop):
-            d = run_wind(seed, i, steps, scale)
-            acc = be.indices(controller, steps, xa0, t, d, p, k, dt)
-            for j, key in enumerate(names):
-                out[key][i] = acc[n_x + j]
-            mon = dict(zip(rk4.MONITOR, acc[n_x + len(names):]))
-            out["max_abs_x"][i] = mon["max_abs_x"]
-            out["max_abs_theta"][i] = mon["max_abs_theta"]
-            out["diverged"][i] = 0.0 if mon["alive"] > 0 else 1.0
-            out["t_end"][i] = round(mon["t_end"] / dt) * dt  # on the sample grid, as simulate reports it
+        acc = accumulators(start, stop)
+        for j, key in enumerate(names):
+            out[key][start:stop] = acc[:, n_x + j]
+        mon = {m: acc[:, n_x + n_idx + j] for j, m in enumerate(rk4.MONITOR)}
+        out["max_abs_x"][start:stop] = mon["max_abs_x"]
+        out["max_abs_theta"][start:stop] = mon["max_abs_theta"]
+        out["diverged"][start:stop] = np.where(mon["alive"] > 0, 0.0, 1.0)
+        out["t_end"][start:stop] = np.round(mon["t_end"] / dt) * dt  # on the sample grid, as simulate reports it
         bar.add(stop - start)
 
     t0 = time.perf_counter()
@@ -187,4 +220,5 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=64, pro
             for f in [pool.submit(work, s) for s in starts]:
                 f.result()
     elapsed = time.perf_counter() - t0
-    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads)
+    used = kernel.math if kernel is not None else "casadi-vm"
+    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used)

@@ -4,7 +4,9 @@ Each step draws three uniform numbers u from numpy's default Generator
 (``Generator.random``) and maps them to d with the generated function
 ``wind_from_uniform`` (derive/wind.py: inversion of the truncated normal's
 CDF, a branch-free rational function of +, -, *, / only), so a seed's wind is
-bit-for-bit the same on every evaluation path.
+bit-for-bit the same on every evaluation path: the CasADi virtual machine,
+generated/wind.c, and the Monte Carlo kernels, which draw it from the same
+uniform numbers inside their step loop.
 """
 
 from __future__ import annotations

@@ -106,12 +106,16 @@ def test_fallback_without_compiler_says_so_once(tmp_path):
         "b = pvtol.simulate('smc', horizon=1.0)\n"
         "c = pvtol.simulate('adrc', horizon=1.0, backend=VirtualMachine(pvtol.default_generated()))\n"
         "assert np.array_equal(a.x, c.x)\n"
-        "print('ok')\n"
+        "m = pvtol.montecarlo('adrc', runs=3, seed=4, horizon=0.5, progress=False)\n"
+        "assert m.math == 'casadi-vm'\n"
+        "print(repr(m.runs['ise_alpha'].tolist()))\n"
     )
     proc = _run(code, env)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count("falling back to the CasADi virtual machine") == 1
     assert "no-such-cc" in proc.stderr
+    exact = montecarlo("adrc", runs=3, seed=4, horizon=0.5, progress=False, math="exact")
+    assert eval(proc.stdout.strip().splitlines()[-1]) == exact.runs["ise_alpha"].tolist()
 
 
 def test_compile_cache_is_keyed_and_reused(tmp_path):
@@ -137,7 +141,9 @@ def test_montecarlo_reproducible_whatever_the_chunking():
 
 @pytest.mark.parametrize("controller", ["adrc", "adrc-printed", "smc"])
 def test_montecarlo_run_equals_simulate(controller):
-    mc = montecarlo(controller, runs=3, seed=11, threads=1, progress=False)
+    """The exact kernel: run i is bit for bit simulate with the run's seed (tests/test_batch.py: the fast one)."""
+    mc = montecarlo(controller, runs=3, seed=11, threads=1, progress=False, math="exact")
+    assert mc.math == "libm"
     for i in range(3):
         r = pvtol.simulate(controller, wind_seed=np.random.SeedSequence(11, spawn_key=(i,)))
         for key, value in r.metrics.items():

@@ -7,7 +7,7 @@ from scipy import stats
 
 import pvtol
 from pvtol import wind
-from pvtol.backend import VirtualMachine
+from pvtol.backend import VirtualMachine, default_backend
 
 SCALE = [0.5, 1.0, 0.5]
 
@@ -23,11 +23,13 @@ def _uniform_samples(n, seed=0):
     return np.concatenate([ends, np.random.default_rng(seed).random(n)])
 
 
-def test_wind_map_is_accurate(gen):
+def test_wind_map_c_equals_vm_and_is_accurate(gen):
     u = _uniform_samples(30000)
     U = np.stack([u, u[::-1], np.roll(u, 7)], axis=1)
-    d_c = VirtualMachine(gen).wind(U, SCALE)
-    w = VirtualMachine(gen).wind(U, [1.0, 1.0, 1.0])[:, 0]
+    d_c = default_backend(gen).wind(U, SCALE)
+    d_vm = VirtualMachine(gen).wind(U, SCALE)
+    np.testing.assert_array_equal(d_c, d_vm)
+    w = default_backend(gen).wind(U, [1.0, 1.0, 1.0])[:, 0]
     np.testing.assert_array_equal(w * 0.5, d_c[:, 0])
     assert np.abs(w).max() <= 1.0 and np.abs(w[5:]).max() < 1.0  # +-1 only at the two end samples
     assert w[0] == -w[4] and w[2] == -w[3]  # symmetric: u and 1 - 2^-53 - u

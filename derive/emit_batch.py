@@ -1,0 +1,347 @@
+"""The Monte Carlo kernel: many runs of the monitored RK4 step at once, in SIMD lanes, as C.
+
+CasADi's code generator writes one run at a time (generated/rk4_<c>.c). For
+Monte Carlo batches this module emits generated/batch_<c>.c: the monitored
+RK4 step (derive/rk4.py) and the wind map (derive/wind.py) translated
+instruction by instruction from their CasADi SX algorithms into C on lane
+vectors of 4 doubles (GCC/Clang vector extensions: AVX2 on x86-64, plain
+scalar code elsewhere), two lane groups interleaved, so 8 runs advance
+together. Every work value of the algorithm is classified:
+
+* invariant: depends on p, k, dt and constants only; computed once per batch;
+* uniform: depends on t as well, equal in every lane; computed once per step;
+* lane: depends on the state or the wind; one vector operation for all lanes.
+
+Each instruction becomes the same IEEE operation as in CasADi's own C and
+its virtual machine (no reassociation, no contraction: compile with
+-ffp-contract=off), so the kernel's arithmetic is bit-for-bit that of
+``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp can
+differ: compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2 and glibc
+they are glibc's vector functions (libmvec, within 4 ulp); otherwise each
+lane calls the scalar libm function, which is the exact mode.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+#: runs per lane group (doubles per vector) and lane groups interleaved per step
+WIDTH = 4
+GROUPS = 2
+LANES = WIDTH * GROUPS
+
+_OPS = {getattr(ca, a): a[3:] for a in dir(ca) if a.startswith("OP_")}
+
+#: further operations that are one libm call: each lane calls it (exact in both builds, no vector version)
+_LIBM_UNARY = {"TAN": "tan", "ASIN": "asin", "ACOS": "acos", "SINH": "sinh", "COSH": "cosh", "TANH": "tanh",
+               "ASINH": "asinh", "ACOSH": "acosh", "ATANH": "atanh", "LOG": "log", "LOG1P": "log1p",
+               "EXPM1": "expm1", "ERF": "erf", "FLOOR": "floor", "CEIL": "ceil"}
+_LIBM_BINARY = {"POW": "pow", "CONSTPOW": "pow", "ATAN2": "atan2", "FMOD": "fmod", "COPYSIGN": "copysign"}
+_UNARY = {"ASSIGN", "NEG", "TWICE", "SQ", "INV", "FABS", "SIGN", "SQRT", "NOT", "SIN", "COS", "ATAN", "EXP",
+          *_LIBM_UNARY}
+
+#: scalar C of each operation, as CasADi's code generator writes it
+_SCALAR = {
+    "ASSIGN": "{0}", "ADD": "{0}+{1}", "SUB": "{0}-{1}", "MUL": "{0}*{1}", "DIV": "{0}/{1}", "NEG": "-{0}",
+    "TWICE": "2.*{0}", "SQ": "{0}*{0}", "INV": "1./{0}", "FABS": "fabs({0})", "SQRT": "sqrt({0})",
+    "SIGN": "pvtol_sign({0})", "LT": "({0}<{1})", "LE": "({0}<={1})", "EQ": "({0}=={1})", "NE": "({0}!={1})",
+    "AND": "({0}&&{1})", "OR": "({0}||{1})", "NOT": "(!{0})", "IF_ELSE_ZERO": "({0}?{1}:0)",
+    "FMAX": "fmax({0},{1})", "FMIN": "fmin({0},{1})", "SIN": "sin({0})", "COS": "cos({0})",
+    "ATAN": "atan({0})", "EXP": "exp({0})",
+}
+
+#: vector C of each operation (macros and inline functions of _PRELUDE)
+_VECTOR = {
+    "ASSIGN": "{0}", "ADD": "{0}+{1}", "SUB": "{0}-{1}", "MUL": "{0}*{1}", "DIV": "{0}/{1}", "NEG": "-{0}",
+    "TWICE": "{0}+{0}", "SQ": "{0}*{0}", "INV": "V_ONE/{0}", "FABS": "v_fabs({0})", "SQRT": "v_sqrt({0})",
+    "SIGN": "v_sign({0})", "LT": "v_bool({0}<{1})", "LE": "v_bool({0}<={1})", "EQ": "v_bool({0}=={1})",
+    "NE": "v_bool({0}!={1})", "AND": "v_bool(({0}!=0)&({1}!=0))", "OR": "v_bool(({0}!=0)|({1}!=0))",
+    "NOT": "v_bool({0}==0)", "IF_ELSE_ZERO": "v_and({0}!=0,{1})", "FMAX": "v_fmax({0},{1})",
+    "FMIN": "v_fmin({0},{1})", "SIN": "v_sin({0})", "COS": "v_cos({0})", "ATAN": "v_atan({0})", "EXP": "v_exp({0})",
+}
+_SCALAR.update({op: f + "({0})" for op, f in _LIBM_UNARY.items()})
+_SCALAR.update({op: f + "({0},{1})" for op, f in _LIBM_BINARY.items()})
+_VECTOR.update({op: f"v_lanes({f},{{0}})" for op, f in _LIBM_UNARY.items()})
+_VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items()})
+
+_PRELUDE = r"""#include <math.h>
+#include <string.h>
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wpsabi" /* the vector type changes no ABI here: every V function is static */
+#endif
+
+/* Lane vectors of 4 doubles and their masks (GCC/Clang vector extensions). */
+typedef double V __attribute__((vector_size(32), aligned(32)));
+typedef long long M __attribute__((vector_size(32), aligned(32)));
+#define V_ONE ((V){1.0, 1.0, 1.0, 1.0})
+#define V_B(x) ((V){(x), (x), (x), (x)})
+static inline V v_ld(const double* p) { V v; memcpy(&v, p, sizeof v); return v; }
+static inline void v_st(double* p, V v) { memcpy(p, &v, sizeof v); }
+static inline V v_sel(M m, V a, V b) { return (V)((m & (M)a) | (~m & (M)b)); }
+static inline V v_and(M m, V a) { return (V)(m & (M)a); }
+static inline V v_bool(M m) { return (V)(m & (M)V_ONE); }
+static inline V v_fabs(V a) { return (V)((M)a & ~(M)V_B(-0.0)); }
+/* fmax/fmin of C99: a NaN operand loses to a number */
+static inline V v_fmax(V a, V b) { return v_sel((a > b) | (b != b), a, b); }
+static inline V v_fmin(V a, V b) { return v_sel((a < b) | (b != b), a, b); }
+/* CasADi's sign: -1, 0 or 1, NaN stays NaN */
+static inline double pvtol_sign(double x) { return x < 0 ? -1 : x > 0 ? 1 : x; }
+static inline V v_sign(V x) { return v_sel(x < 0, -V_ONE, v_sel(x > 0, V_ONE, x)); }
+static inline V v_lanes(double (*f)(double), V a) {
+  V r;
+  for (int i = 0; i < 4; ++i) r[i] = f(a[i]);
+  return r;
+}
+static inline V v_lanes2(double (*f)(double, double), V a, V b) {
+  V r;
+  for (int i = 0; i < 4; ++i) r[i] = f(a[i], b[i]);
+  return r;
+}
+#if defined(__AVX__)
+#include <immintrin.h>
+static inline V v_sqrt(V a) { return (V)_mm256_sqrt_pd((__m256d)a); }
+#else
+static inline V v_sqrt(V a) { return v_lanes(sqrt, a); }
+#endif
+#if defined(PVTOL_FAST_MATH) && defined(__AVX2__) && defined(__FMA__) && defined(__GLIBC__)
+/* glibc's vector math (libmvec, AVX2 variants; link with -lmvec) */
+#define PVTOL_MATH "libmvec"
+__m256d _ZGVdN4v_sin(__m256d);
+__m256d _ZGVdN4v_cos(__m256d);
+__m256d _ZGVdN4v_atan(__m256d);
+__m256d _ZGVdN4v_exp(__m256d);
+static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
+static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
+static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
+static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+#else
+/* exact mode: every lane calls the scalar libm function, as the one-run code does */
+#define PVTOL_MATH "libm"
+static inline V v_sin(V a) { return v_lanes(sin, a); }
+static inline V v_cos(V a) { return v_lanes(cos, a); }
+static inline V v_atan(V a) { return v_lanes(atan, a); }
+static inline V v_exp(V a) { return v_lanes(exp, a); }
+#endif
+"""
+
+
+def _const(c: float) -> str:
+    if math.isnan(c):
+        return "NAN"
+    if math.isinf(c):
+        return "INFINITY" if c > 0 else "-INFINITY"
+    return repr(float(c))
+
+
+class _Kernel:
+    """The instruction list of one SX function, classified and printed as C."""
+
+    def __init__(self, fn: ca.Function, classes: dict, scalar_inputs: dict, lane_inputs: dict, outputs: dict):
+        """classes: input index -> 'c' | 'u' | 'v'; scalar_inputs: index -> C of input nz ``{}``;
+        lane_inputs: index -> C array of lane-major input (nz i at [4 i]); outputs: index -> C array."""
+        if not fn.is_a("SXFunction"):
+            raise TypeError(f"{fn.name()}: only SX functions can be emitted as lane code")
+        self.fn = fn
+        self.invariant, self.uniform, self.lane = [], [], []
+        cls, name = {}, {}
+        self.used = set()  # invariants read by the per-step code
+        count = 0
+        for k in range(fn.n_instructions()):
+            op = _OPS[fn.instruction_id(k)]
+            i, o = fn.instruction_input(k), fn.instruction_output(k)
+            if op == "OUTPUT":
+                w = i[0]
+                src = name[w] if cls[w] == "v" else f"V_B({name[w]})"
+                if cls[w] == "c":
+                    self.used.add(name[w])
+                self.lane.append(f"v_st({outputs[o[0]]} + {WIDTH * o[1]}, {src});")
+                continue
+            count += 1
+            if op == "CONST":
+                c, text = "c", _const(fn.instruction_constant(k))
+            elif op == "INPUT":
+                c = classes[i[0]]
+                text = scalar_inputs[i[0]].format(i[1]) if c != "v" else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})"
+            else:
+                if op not in _SCALAR:
+                    raise NotImplementedError(f"{fn.name()}: operation {op} has no lane code (derive/emit_batch.py)")
+                args = [i[0]] if op in _UNARY else list(i[:2])
+                c = max((cls[a] for a in args), key="cuv".index)
+                if c != "c":
+                    self.used.update(name[a] for a in args if cls[a] == "c")
+                if c == "v":
+                    text = _VECTOR[op].format(*(name[a] if cls[a] == "v" else f"V_B({name[a]})" for a in args))
+                else:
+                    text = _SCALAR[op].format(*(name[a] for a in args))
+            var = f"{c}{count}"
+            cls[o[0]], name[o[0]] = c, var
+            if c == "c":
+                self.invariant.append((var, text))
+            elif c == "u":
+                self.uniform.append(f"const double {var} = {text};")
+            else:
+                self.lane.append(f"const V {var} = {text};")
+
+    def invariants_c(self, fname: str, params: str) -> str:
+        body = "".join(f"  const double {v} = {t};\n" for v, t in self.invariant)
+        body += "".join(f"  c[{j}] = {v};\n" for j, (v, _) in enumerate(self.invariant))
+        return f"static void {fname}({params}, double* restrict c) {{\n{body}}}\n"
+
+    def load_invariants(self) -> list:
+        return [f"const double {v} = c[{j}];" for j, (v, _) in enumerate(self.invariant) if v in self.used]
+
+
+def _interleave(lines: list, groups: int) -> list:
+    """Each lane statement once per lane group, the groups' variables and arrays suffixed _0, _1, ..."""
+    import re
+
+    pat = re.compile(r"\b(v\d+|acc|nxt|d|u)\b")
+    out = []
+    for line in lines:
+        for g in range(groups):
+            out.append(pat.sub(lambda m: f"{m.group(1)}_{g}", line))
+    return out
+
+
+def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> str:
+    """C source of the Monte Carlo kernel of controller ``tag``."""
+    n_acc = monitored.size1_in("acc")
+    n_d = monitored.size1_in("d")
+    if wind.size1_out(0) != n_d:
+        raise ValueError(f"wind map gives {wind.size1_out(0)} values, the step takes {n_d}")
+    names = monitored.name_in()
+    pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "k", "dt")}
+    step = _Kernel(
+        monitored,
+        {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "c", pos["k"]: "c", pos["dt"]: "c"},
+        {pos["t"]: "t", pos["p"]: "p[{}]", pos["k"]: "k[{}]", pos["dt"]: "dt"},
+        {pos["acc"]: "acc", pos["d"]: "d"},
+        {0: "nxt"},
+    )
+    wmap = _wind_kernel(wind)
+    n_cs, n_cw = max(len(step.invariant), 1), max(len(wmap.invariant), 1)
+    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}"
+                      for g in range(GROUPS))
+    ind = "\n  ".join
+    src = [
+        header,
+        f"/* Monte Carlo kernel of {tag}: {monitored.name()} and {wind.name()}, {LANES} runs at a time\n"
+        f"   ({GROUPS} groups of {WIDTH} lanes). Emitted from their CasADi instruction lists by\n"
+        "   derive/emit_batch.py; see there for what each value class means. */\n",
+        _PRELUDE,
+        f"#define NACC {n_acc}\n#define ND {n_d}\n#define LANES {LANES}\n",
+        step.invariants_c(f"step_invariants_{tag}", "const double* restrict p, const double* restrict k, double dt"),
+        f"/* one monitored RK4 step of {LANES} runs; arrays lane-major: value i of lane l at [4 i + l] */\n"
+        f"static inline void step_{tag}(const double* restrict c, double t, {lanes}) {{\n  "
+        + ind(step.load_invariants() + step.uniform + _interleave(step.lane, GROUPS)) + "\n}\n",
+        _wind_c(wmap, tag),
+        _DRIVER.replace("TAG", tag).replace("N_CS", str(n_cs)).replace("N_CW", str(n_cw))
+        .replace("WIND_ARGS", _WIND_ARGS).replace("STEP_ARGS", _STEP_ARGS),
+    ]
+    return "\n".join(src)
+
+
+_WIND_ARGS = ", ".join(f"uu + {WIDTH * g} * ND, dd + {WIDTH * g} * ND" for g in range(GROUPS))
+_STEP_ARGS = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC"
+                       for g in range(GROUPS))
+
+_DRIVER = r"""
+#if defined(_WIN32)
+#define PVTOL_EXPORT __declspec(dllexport)
+#else
+#define PVTOL_EXPORT __attribute__((visibility("default")))
+#endif
+
+/* Which elementary functions this build uses: "libmvec" or "libm". */
+PVTOL_EXPORT const char* pvtol_math_TAG(void) { return PVTOL_MATH; }
+
+/* Final accumulators of `runs` runs of `steps` monitored steps.
+   acc0 [NACC]: initial accumulator (every run); t [steps]: step times;
+   u [runs][steps][ND]: uniform numbers of the wind; p, k, dt: as for the step;
+   scale [ND]: wind scale; out [runs][NACC]. Returns 0. */
+PVTOL_EXPORT int pvtol_batch_TAG(long runs, long steps, const double* acc0, const double* t, const double* u,
+                                 const double* p, const double* k, double dt, const double* scale, double* out) {
+  double cs[N_CS], cw[N_CW];
+  step_invariants_TAG(p, k, dt, cs);
+  wind_invariants_TAG(scale, cw);
+  for (long r0 = 0; r0 < runs; r0 += LANES) {
+    double acc[2][LANES * NACC] __attribute__((aligned(32)));
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+    long run[LANES];
+    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
+    for (int g = 0; g < LANES / 4; ++g)
+      for (int i = 0; i < NACC; ++i)
+        for (int l = 0; l < 4; ++l) acc[0][g * 4 * NACC + 4 * i + l] = acc0[i];
+    int cur = 0;
+    for (long s = 0; s < steps; ++s) {
+      for (int g = 0; g < LANES / 4; ++g)
+        for (int i = 0; i < ND; ++i)
+          for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * steps + s) * ND + i];
+      wind_TAG(cw, WIND_ARGS);
+      step_TAG(cs, t[s], STEP_ARGS);
+      cur = 1 - cur;
+    }
+    for (int l = 0; l < LANES && r0 + l < runs; ++l)
+      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
+  }
+  return 0;
+}
+
+"""
+
+_WIND_DRIVER = r"""
+#if defined(_WIN32)
+#define PVTOL_EXPORT __declspec(dllexport)
+#else
+#define PVTOL_EXPORT __attribute__((visibility("default")))
+#endif
+
+/* The wind map alone over n samples: u [n][ND] -> d [n][ND] (the same code as in the kernel). */
+PVTOL_EXPORT int pvtol_wind_map(long n, const double* u, const double* scale, double* d) {
+  double cw[N_CW];
+  wind_invariants_map(scale, cw);
+  for (long r0 = 0; r0 < n; r0 += LANES) {
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+    for (int l = 0; l < LANES; ++l) {
+      long r = r0 + l < n ? r0 + l : n - 1;
+      for (int i = 0; i < ND; ++i) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = u[r * ND + i];
+    }
+    wind_map(cw, WIND_ARGS);
+    for (int l = 0; l < LANES && r0 + l < n; ++l)
+      for (int i = 0; i < ND; ++i) d[(r0 + l) * ND + i] = dd[(l / 4) * 4 * ND + 4 * i + l % 4];
+  }
+  return 0;
+}
+"""
+
+
+def _wind_kernel(wind: ca.Function) -> _Kernel:
+    names = wind.name_in()
+    return _Kernel(wind, {names.index("u"): "v", names.index("scale"): "c"},
+                   {names.index("scale"): "scale[{}]"}, {names.index("u"): "u"}, {0: "d"})
+
+
+def _wind_c(wmap: _Kernel, suffix: str) -> str:
+    wl = ", ".join(f"const double* restrict u_{g}, double* restrict d_{g}" for g in range(GROUPS))
+    return (wmap.invariants_c(f"wind_invariants_{suffix}", "const double* restrict scale")
+            + f"/* the wind of {LANES} runs from their uniform numbers */\n"
+            f"static inline void wind_{suffix}(const double* restrict c, {wl}) {{\n  "
+            + "\n  ".join(wmap.load_invariants() + _interleave(wmap.lane, GROUPS)) + "\n}\n")
+
+
+def render_wind(wind: ca.Function, header: str) -> str:
+    """C source of the wind map alone, ``pvtol_wind_map(n, u, scale, d)``: the code of the kernels."""
+    wmap = _wind_kernel(wind)
+    return "\n".join([
+        header,
+        f"/* {wind.name()} over many samples, {LANES} at a time, with the lane code of the Monte Carlo\n"
+        "   kernels (generated/batch_<controller>.c). Emitted by derive/emit_batch.py. */\n",
+        _PRELUDE,
+        f"#define ND {wind.size1_out(0)}\n#define LANES {LANES}\n",
+        _wind_c(wmap, "map"),
+        _WIND_DRIVER.replace("N_CW", str(max(len(wmap.invariant), 1))).replace("WIND_ARGS", _WIND_ARGS),
+    ])

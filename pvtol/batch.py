@@ -1,0 +1,161 @@
+"""The Monte Carlo kernels: many runs of the monitored RK4 step at once, in SIMD lanes.
+
+``make derive`` writes generated/batch_<controller>.c (derive/emit_batch.py):
+the monitored RK4 step and the wind map, translated from their CasADi
+instruction lists into C on lane vectors, 8 runs advancing together, and a
+driver that takes every run's uniform numbers and returns every run's final
+accumulator (the integrals of the indices and the monitor). Its arithmetic is
+that of ``pvtol.simulate`` operation for operation; the elementary functions
+come in two builds:
+
+``math="fast"``
+    glibc's vector math library (libmvec: sin, cos, atan, exp within 4 ulp)
+    on x86-64 with AVX2 and FMA. Results differ from ``pvtol.simulate`` in
+    the last bits for the ADRC loops (1e-13 relative in the indices); the
+    sliding-mode loop switches sign on such differences, so its per-run
+    indices can differ by several percent (its statistics do not).
+``math="exact"``
+    every lane calls the scalar libm function: run i is bit for bit the run
+    of ``pvtol.simulate`` with the same wind seed.
+
+Where libmvec or AVX2 is missing, the fast build is the exact one
+(``BatchKernel.math`` says which it is).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+import warnings
+
+import numpy as np
+
+from .compiled import CompilerUnavailable, compile_source
+from .controllers import check
+
+MATH = ("fast", "exact")
+
+_FAST = (("-DPVTOL_FAST_MATH",), ("-lmvec", "-lm"), "-fast")
+_EXACT = ((), ("-lm",), "-exact")
+
+_LOCK = threading.Lock()
+_WARNED = set()
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=float)
+
+
+class BatchKernel:
+    """The compiled Monte Carlo kernel of one controller.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+    math : {'fast', 'exact'}
+        Elementary functions from libmvec (fast) or per lane from libm (exact).
+    """
+
+    def __init__(self, gen, controller: str, math: str = "fast"):
+        check(controller)
+        if math not in MATH:
+            raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
+        info = gen.manifest["compiled"]["controllers"][controller].get("batch")
+        if info is None:
+            raise CompilerUnavailable("generated/ has no Monte Carlo kernels: run `make derive`")
+        src = gen.path(info["source"])
+        extra, libs, variant = _FAST if math == "fast" else _EXACT
+        try:
+            path = compile_source(src, extra, libs, variant)
+        except CompilerUnavailable as exc:
+            if math != "fast":
+                raise
+            with _LOCK:
+                if src.name not in _WARNED:
+                    warnings.warn(f"pvtol: fast Monte Carlo kernel unavailable ({exc}); using the exact one",
+                                  RuntimeWarning, stacklevel=2)
+                    _WARNED.add(src.name)
+            path = compile_source(src, *_EXACT)
+        self._load(controller, info, path)
+
+    @classmethod
+    def from_library(cls, gen, controller: str, path) -> "BatchKernel":
+        """The kernel of ``controller`` from a library compiled elsewhere (other flags, say)."""
+        kernel = cls.__new__(cls)
+        kernel._load(check(controller), gen.manifest["compiled"]["controllers"][controller]["batch"], path)
+        return kernel
+
+    def _load(self, controller, info, path):
+        lib = ctypes.CDLL(str(path))
+        self.controller, self.lanes, self.path = controller, int(info["lanes"]), path
+        name = getattr(lib, info["math"])
+        name.restype = ctypes.c_char_p
+        #: the elementary functions of this build: 'libmvec' or 'libm'
+        self.math = name().decode()
+        self._f = getattr(lib, info["kernel"])
+        self._f.argtypes = [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5 + [ctypes.c_double] + \
+            [ctypes.c_void_p] * 2
+        self._f.restype = ctypes.c_int
+        self._lib = lib
+
+    def run(self, acc0, t, u, p, k, dt, scale, out=None) -> np.ndarray:
+        """Final accumulators of ``u.shape[0]`` runs.
+
+        Parameters
+        ----------
+        acc0 : ndarray (n_acc,)
+            Initial accumulator (state, integrals, monitor), the same for every run.
+        t : ndarray (steps,)
+            Step times.
+        u : ndarray (runs, steps, 3)
+            Each run's uniform numbers (``pvtol.wind.uniforms``).
+        p, k : ndarray
+            Parameters and gains.
+        dt : float
+        scale : ndarray (3,)
+            Wind scale.
+        out : ndarray (runs, n_acc), optional
+            Where to write (C-contiguous float64).
+
+        Returns
+        -------
+        ndarray (runs, n_acc)
+        """
+        acc0, t, u, p, k, scale = (_f64(a) for a in (acc0, t, u, p, k, scale))
+        runs, steps = u.shape[0], t.size
+        if u.ndim != 3 or u.shape[1:] != (steps, 3):
+            raise ValueError(f"u has shape {u.shape}; expected (runs, {steps}, 3)")
+        if out is None:
+            out = np.empty((runs, acc0.size))
+        elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
+        if runs:
+            keep = (acc0, t, u, p, k, scale, out)  # alive during the call (ctypes releases the GIL)
+            ptr = [a.ctypes.data for a in keep]
+            status = self._f(runs, steps, ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], float(dt), ptr[5], ptr[6])
+            if status != 0:
+                raise RuntimeError(f"{self._f.__name__} returned {status}")
+            del keep
+        return out
+
+
+class WindMap:
+    """generated/wind.c: the wind map of the kernels over any number of samples."""
+
+    def __init__(self, gen):
+        info = gen.manifest["compiled"]["wind"]
+        lib = ctypes.CDLL(str(compile_source(gen.path(info["source"]))))
+        self._f = getattr(lib, info["function"])
+        self._f.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        self._f.restype = ctypes.c_int
+        self._lib = lib
+
+    def __call__(self, u, scale) -> np.ndarray:
+        u, scale = _f64(u), _f64(scale).reshape(-1)
+        if u.ndim != 2 or u.shape[1] != scale.size:
+            raise ValueError(f"u has shape {u.shape}; expected (n, {scale.size})")
+        d = np.empty_like(u)
+        if u.shape[0]:
+            self._f(u.shape[0], u.ctypes.data, scale.ctypes.data, d.ctypes.data)
+        return d

@@ -1,0 +1,138 @@
+"""The Monte Carlo kernels (generated/batch_<c>.c): against simulate, the compiled fold, each other."""
+
+import ctypes
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import pvtol
+from derive import emit_batch
+from pvtol import wind
+from pvtol.backend import default_backend, initial_accumulator
+from pvtol.batch import BatchKernel
+from pvtol.compiled import compile_source, compiler
+from pvtol.monte_carlo import montecarlo, run_seed
+from pvtol.simulation import initial_state
+
+SCALE = [0.5, 1.0, 0.5]
+
+
+@pytest.fixture(scope="module")
+def gen():
+    return pvtol.default_generated()
+
+
+@pytest.mark.parametrize("controller", ["adrc", "adrc-printed", "smc"])
+def test_exact_kernel_is_simulate_bit_for_bit(controller):
+    """9 runs: two lane groups and a padded one; every index of every run equals simulate's."""
+    mc = montecarlo(controller, runs=9, seed=21, threads=2, chunk=5, progress=False, math="exact", horizon=6.0)
+    for i in (0, 4, 8):
+        r = pvtol.simulate(controller, wind_seed=run_seed(21, i), horizon=6.0)
+        for key, value in r.metrics.items():
+            assert mc.runs[key][i] == float(value), (key, i)
+
+
+def test_fast_kernel_against_exact(gen):
+    for controller in ("adrc", "adrc-printed"):
+        fast = montecarlo(controller, runs=16, seed=2, progress=False)
+        exact = montecarlo(controller, runs=16, seed=2, progress=False, math="exact")
+        assert fast.math in ("libmvec", "libm")
+        for key in fast.runs:
+            np.testing.assert_allclose(fast.runs[key], exact.runs[key], rtol=1e-9, atol=1e-15, err_msg=key)
+    # the sliding-mode law switches sign on last-bit differences: per-run values move, statistics do not
+    fast = montecarlo("smc", runs=48, seed=2, progress=False)
+    exact = montecarlo("smc", runs=48, seed=2, progress=False, math="exact")
+    np.testing.assert_array_equal(fast.runs["diverged"], exact.runs["diverged"])
+    np.testing.assert_allclose(fast.runs["int_u2_sq"], exact.runs["int_u2_sq"], rtol=1e-6)
+    for key in ("ise_alpha", "int_u1_sq", "max_abs_theta"):
+        assert fast.summary[key]["mean"] == pytest.approx(exact.summary[key]["mean"], rel=0.02), key
+
+
+def test_fast_kernel_reproducible_whatever_lanes_and_threads():
+    a = montecarlo("smc", runs=21, seed=5, threads=1, chunk=21, progress=False)
+    b = montecarlo("smc", runs=21, seed=5, threads=2, chunk=3, progress=False)
+    c = montecarlo("smc", runs=30, seed=5, threads=2, chunk=16, progress=False)
+    for key in a.runs:
+        np.testing.assert_array_equal(a.runs[key], b.runs[key])
+        np.testing.assert_array_equal(a.runs[key], c.runs[key][:21])
+
+
+def test_kernel_equals_fold_and_pads(gen):
+    """The kernel's accumulators against the compiled fold (exact build), for 3 runs (5 lanes padded)."""
+    be = default_backend(gen)
+    kernel = BatchKernel(gen, "adrc", "exact")
+    p, k = gen.default_parameters(), pvtol.default_gains("adrc")
+    xa0 = initial_state(gen, "adrc", 0.1)
+    steps = 250
+    t = 0.01 * np.arange(steps)
+    u = np.stack([wind.uniforms(run_seed(9, i), steps) for i in range(3)])
+    got = kernel.run(initial_accumulator(xa0), t, u, p, k, 0.01, SCALE)
+    for i in range(3):
+        ref = be.indices("adrc", steps, xa0, t, be.wind(u[i], SCALE), p, k, 0.01)
+        np.testing.assert_array_equal(got[i], ref)
+    with pytest.raises(ValueError, match="expected"):
+        kernel.run(initial_accumulator(xa0), t, u[:, :10], p, k, 0.01, SCALE)
+    with pytest.raises(ValueError, match="math"):
+        BatchKernel(gen, "adrc", "approximate")
+
+
+def test_generic_vector_code_is_exact_too(gen, tmp_path, monkeypatch):
+    """Without AVX the kernel's vectors are plain scalar code (and the fast build falls back to libm): same bits."""
+    avx = default_backend(gen).batch("smc", "exact")
+    monkeypatch.setenv("PVTOL_CACHE_DIR", str(tmp_path))
+    src = gen.path(gen.manifest["compiled"]["controllers"]["smc"]["batch"]["source"])
+    lib = compile_source(src, ("-DPVTOL_FAST_MATH", "-mno-avx", "-mno-avx2", "-mno-fma"), ("-lm",), "-generic")
+    generic = BatchKernel.from_library(gen, "smc", lib)
+    assert generic.math == "libm" and avx.math == "libm"
+    p, k = gen.default_parameters(), pvtol.default_gains("smc")
+    acc0 = initial_accumulator(initial_state(gen, "smc", 0.1))
+    t = 0.01 * np.arange(400)
+    u = np.stack([wind.uniforms(run_seed(3, i), 400) for i in range(8)])
+    np.testing.assert_array_equal(generic.run(acc0, t, u, p, k, 0.01, SCALE), avx.run(acc0, t, u, p, k, 0.01, SCALE))
+
+
+def test_emitter_translates_libm_operations_exactly(tmp_path):
+    """Operations the model does not use today (a changed model may): lane code against CasADi."""
+    x = ca.SX.sym("x", 3)
+    exprs = [ca.tan(x[0]), ca.log(x[1]), ca.atan2(x[0], x[2]), x[1] ** 1.5, x[1] ** x[2], ca.floor(7 * x[0]),
+             ca.fmod(x[1], x[2]), ca.asinh(x[0]), ca.expm1(x[2]), ca.erf(x[0]), ca.sign(x[0] - 0.5),
+             ca.fmin(x[0], x[2]), ca.if_else(x[0] < x[2], x[1], -x[1]), ca.logic_or(x[0] > 0.5, x[2] <= 0.2)]
+    f = ca.Function("f", [x], [ca.vertcat(*exprs)])
+    kern = emit_batch._Kernel(f, {0: "v"}, {}, {0: "x"}, {0: "y"})
+    consts = [f"const double {v} = {t};" for v, t in kern.invariant]
+    src = "\n".join([emit_batch._PRELUDE, "void run(const double* x, double* y) {", *consts, *kern.lane, "}"])
+    (tmp_path / "k.c").write_text(src)
+    lib = tmp_path / "k.so"
+    subprocess.run([compiler(), "-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared",
+                    str(tmp_path / "k.c"), "-o", str(lib), "-lm"], check=True)
+    run = ctypes.CDLL(str(lib)).run
+    X = np.random.default_rng(3).uniform(0.05, 1.0, (4, 3))  # 4 lanes
+    xin = np.ascontiguousarray(X.T)  # lane-major
+    yout = np.empty((len(exprs), 4))
+    run(ctypes.c_void_p(xin.ctypes.data), ctypes.c_void_p(yout.ctypes.data))
+    for lane in range(4):
+        np.testing.assert_array_equal(yout[:, lane], np.array(f(X[lane])).ravel())
+
+
+def test_emitter_refuses_what_it_cannot_translate():
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f", [x], [ca.erfinv(x)])
+    with pytest.raises(NotImplementedError, match="ERFINV"):
+        emit_batch._Kernel(f, {0: "v"}, {}, {0: "x"}, {0: "y"})
+    m = ca.MX.sym("m")
+    with pytest.raises(TypeError, match="SX"):
+        emit_batch._Kernel(ca.Function("g", [m], [m]), {0: "v"}, {}, {0: "x"}, {0: "y"})
+
+
+def test_fast_build_falls_back_to_exact_without_libmvec(gen, tmp_path, monkeypatch):
+    cc = tmp_path / "cc-without-libmvec"
+    cc.write_text(f'#!/bin/sh\nfor a in "$@"; do [ "$a" = -lmvec ] && {{ echo "cannot find -lmvec" >&2; exit 1; }}; done\n'
+                  f'exec {compiler()} "$@"\n')
+    cc.chmod(0o755)
+    monkeypatch.setenv("PVTOL_CC", str(cc))
+    monkeypatch.setenv("PVTOL_CACHE_DIR", str(tmp_path / "cache"))
+    with pytest.warns(RuntimeWarning, match="fast Monte Carlo kernel unavailable.*lmvec"):
+        kernel = BatchKernel(gen, "adrc-printed", "fast")
+    assert kernel.math == "libm"
