@@ -86,14 +86,16 @@ def test_derive_fails_cleanly_and_leaves_generated(tmp_path, generated_copy):
 
 def test_interrupted_derive_leaves_generated(tmp_path, generated_copy):
     before = _tree_hash(generated_copy)
+    # a background job of a non-interactive shell starts with SIGINT ignored, and so would derive: restore it
     proc = subprocess.Popen([sys.executable, "-m", "derive", "--out", str(generated_copy)], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(3.0)  # in the middle of the symbolic work
     proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=60)
-    assert proc.returncode != 0
-    assert _tree_hash(generated_copy) == before
-    assert not list(tmp_path.glob(".generated.new-*"))
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0, (proc.returncode, out, err[-2000:])
+    assert _tree_hash(generated_copy) == before, err[-2000:]
+    assert not list(tmp_path.glob(".generated.new-*")), err[-2000:]
 
 
 def test_write_tree_failure_leaves_target(tmp_path):
