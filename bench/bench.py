@@ -318,10 +318,13 @@ def main(argv=None):
                 derive_times.append(time.perf_counter() - t0)
         fig["derive_s"] = statistics.median(derive_times)
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], cwd=ROOT,
+        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rf", "-p", "no:cacheprovider"], cwd=ROOT,
                               capture_output=True, text=True)
         fig["test_suite_s"] = time.perf_counter() - t0
         fig["test_suite_result"] = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else proc.stderr[-500:]
+        fig["test_suite_failed"] = [ln for ln in proc.stdout.splitlines() if ln.startswith("FAILED")]
+        for ln in fig["test_suite_failed"]:
+            print(ln)
         print(f"make derive: {fig['derive_s']:.1f} s (target <= 15 s); test suite: {fig['test_suite_s']:.0f} s "
               f"(target <= 300 s): {fig['test_suite_result']}")
     out = Path(args.out)

@@ -15,15 +15,18 @@ together. Every work value of the algorithm is classified:
 Each instruction becomes the same IEEE operation as in CasADi's own C and
 its virtual machine (no reassociation, no contraction: compile with
 -ffp-contract=off), so the kernel's arithmetic is bit-for-bit that of
-``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp can
-differ: compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2 and glibc
-they are glibc's vector functions (libmvec, within 4 ulp); otherwise each
-lane calls the scalar libm function, which is the exact mode.
+``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp of lane
+values can differ: compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2
+and glibc they are glibc's vector functions (libmvec, within 4 ulp);
+otherwise each lane calls the scalar libm function, which is the exact mode.
+Invariant and uniform values, and every other libm operation, are scalar
+libm calls in both builds.
 """
 
 from __future__ import annotations
 
 import math
+import re
 
 import casadi as ca
 
@@ -195,8 +198,6 @@ class _Kernel:
 
 def _interleave(lines: list, groups: int) -> list:
     """Each lane statement once per lane group, the groups' variables and arrays suffixed _0, _1, ..."""
-    import re
-
     pat = re.compile(r"\b(v\d+|acc|nxt|d|u)\b")
     out = []
     for line in lines:

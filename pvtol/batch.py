@@ -10,7 +10,8 @@ come in two builds:
 
 ``math="fast"``
     glibc's vector math library (libmvec: sin, cos, atan, exp within 4 ulp)
-    on x86-64 with AVX2 and FMA. Results differ from ``pvtol.simulate`` in
+    for the lane values, on x86-64 with AVX2 and FMA (functions of the time
+    alone stay scalar libm). Results differ from ``pvtol.simulate`` in
     the last bits for the ADRC loops (1e-13 relative in the indices); the
     sliding-mode loop switches sign on such differences, so its per-run
     indices can differ by several percent (its statistics do not).
