@@ -252,7 +252,8 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
             files[bname] = emit_batch.render(tag, fns["monitored_step"], wind_map, bhead).encode()
             entry["controllers"][name] = {
                 "batch": {"source": bname, "kernel": f"pvtol_batch_{tag}", "math": f"pvtol_math_{tag}",
-                          "lanes": emit_batch.LANES},
+                          "lanes": emit_batch.LANES,
+                          "sizes": {n: int(fns["monitored_step"].size1_in(n)) for n in ("acc", "d", "p", "k")}},
                 "source": cname,
                 "functions": {role: fn.name() for role, fn in fns.items()},
                 "state_size": int(fns["step"].size1_in("xa")),

@@ -90,6 +90,7 @@ class BatchKernel:
     def _load(self, controller, info, path):
         lib = ctypes.CDLL(str(path))
         self.controller, self.lanes, self.path = controller, int(info["lanes"]), path
+        self.sizes = dict(info["sizes"])  # of acc, d (the wind), p, k
         name = getattr(lib, info["math"])
         name.restype = ctypes.c_char_p
         #: the elementary functions of this build: 'libmvec' or 'libm'
@@ -124,9 +125,14 @@ class BatchKernel:
         ndarray (runs, n_acc)
         """
         acc0, t, u, p, k, scale = (_f64(a) for a in (acc0, t, u, p, k, scale))
+        for name, a, n in (("acc0", acc0, "acc"), ("p", p, "p"), ("k", k, "k"), ("scale", scale, "d")):
+            if a.shape != (self.sizes[n],):
+                raise ValueError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes ({self.sizes[n]},)")
+        if t.ndim != 1:
+            raise ValueError(f"t has shape {t.shape}; expected (steps,)")
         runs, steps = u.shape[0], t.size
-        if u.ndim != 3 or u.shape[1:] != (steps, 3):
-            raise ValueError(f"u has shape {u.shape}; expected (runs, {steps}, 3)")
+        if u.ndim != 3 or u.shape[1:] != (steps, self.sizes["d"]):
+            raise ValueError(f"u has shape {u.shape}; expected (runs, {steps}, {self.sizes['d']})")
         if out is None:
             out = np.empty((runs, acc0.size))
         elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:

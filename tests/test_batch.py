@@ -74,6 +74,10 @@ def test_kernel_equals_fold_and_pads(gen):
         np.testing.assert_array_equal(got[i], ref)
     with pytest.raises(ValueError, match="expected"):
         kernel.run(initial_accumulator(xa0), t, u[:, :10], p, k, 0.01, SCALE)
+    with pytest.raises(ValueError, match=r"k has shape \(3,\); the kernel of adrc takes \(22,\)"):
+        kernel.run(initial_accumulator(xa0), t, u, p, k[:3], 0.01, SCALE)
+    with pytest.raises(ValueError, match="acc0 has shape"):
+        kernel.run(xa0, t, u, p, k, 0.01, SCALE)
     with pytest.raises(ValueError, match="math"):
         BatchKernel(gen, "adrc", "approximate")
 

@@ -1,5 +1,6 @@
 """The compiled path against the VM and the numpy reference; fallback, cache, Monte Carlo."""
 
+import json
 import os
 import subprocess
 import sys
@@ -108,14 +109,14 @@ def test_fallback_without_compiler_says_so_once(tmp_path):
         "assert np.array_equal(a.x, c.x)\n"
         "m = pvtol.montecarlo('adrc', runs=3, seed=4, horizon=0.5, progress=False)\n"
         "assert m.math == 'casadi-vm'\n"
-        "print(repr(m.runs['ise_alpha'].tolist()))\n"
+        "import json; print(json.dumps(m.runs['ise_alpha'].tolist()))\n"
     )
     proc = _run(code, env)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count("falling back to the CasADi virtual machine") == 1
     assert "no-such-cc" in proc.stderr
     exact = montecarlo("adrc", runs=3, seed=4, horizon=0.5, progress=False, math="exact")
-    assert eval(proc.stdout.strip().splitlines()[-1]) == exact.runs["ise_alpha"].tolist()
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == exact.runs["ise_alpha"].tolist()
 
 
 def test_compile_cache_is_keyed_and_reused(tmp_path):
