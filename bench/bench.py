@@ -119,35 +119,48 @@ def solve_ivp_run(gen, p, k, xa0):
     return sol
 
 
+def _build_harness(tmp, harness, src, defines, libs):
+    """Compile bench/<harness> with generated C ``src`` and the runtime's flags (no -fPIC, -shared)."""
+    from pvtol.compiled import CFLAGS
+
+    exe = Path(tmp) / Path(harness).stem
+    flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")]
+    subprocess.run([os.environ.get("CC", "cc"), *flags, *defines, str(ROOT / "bench" / harness), str(src),
+                    "-o", str(exe), *libs], check=True)
+    return exe
+
+
+def _median_us(exe, args, inputs, repeats=5):
+    """Median of the microseconds a harness prints first."""
+    runs = [subprocess.run([str(exe), *args], input=inputs, capture_output=True, text=True, check=True)
+            for _ in range(repeats)]
+    return statistics.median(float(r.stdout.split()[0]) for r in runs)
+
+
+def _instructions(tmp, exe, args, inputs):
+    """Instructions executed by one harness run (callgrind's total)."""
+    with tempfile.NamedTemporaryFile(dir=tmp, suffix=".cg") as cg:
+        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), *args],
+                       input=inputs, capture_output=True, text=True, check=True)
+        summary = [ln for ln in open(cg.name) if ln.startswith("summary:") or ln.startswith("totals:")]
+    return int(summary[-1].split()[1])
+
+
 def instruction_count(gen):
     """Instructions of one compiled RK4 step (callgrind) and the time of one step in C."""
     src = gen.path(gen.manifest["compiled"]["controllers"][CONTROLLER]["source"])
     fn = gen.manifest["compiled"]["controllers"][CONTROLLER]["functions"]["step"]
-    cc = shutil.which(os.environ.get("CC", "cc"))
-    if cc is None:
+    if shutil.which(os.environ.get("CC", "cc")) is None:
         return {"note": "no C compiler"}
     k = pvtol.default_gains(CONTROLLER)
     xa0 = initial_state(gen, CONTROLLER, 0.1)
     inputs = " ".join(repr(float(v)) for v in [*xa0, 5.0, 0.1, 0.2, 0.1, *gen.default_parameters(), *k, DT])
-    from pvtol.compiled import CFLAGS
-
-    flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")]
     with tempfile.TemporaryDirectory() as tmp:
-        exe = Path(tmp) / "harness"
-        subprocess.run([cc, *flags, f"-DSTEP={fn}", str(ROOT / "bench" / "step_harness.c"), str(src), "-o", str(exe),
-                        "-lm"], check=True)
-        runs = [subprocess.run([str(exe), "200000"], input=inputs, capture_output=True, text=True, check=True)
-                for _ in range(5)]
-        us = statistics.median(float(r.stdout.split()[0]) for r in runs)
+        exe = _build_harness(tmp, "step_harness.c", src, [f"-DSTEP={fn}"], ["-lm"])
+        us = _median_us(exe, ["200000"], inputs)
         out = {"c_step_us": us}
         if shutil.which("valgrind"):
-            irs = []
-            for n in (1000, 3000):
-                with tempfile.NamedTemporaryFile(dir=tmp, suffix=".cg") as cg:
-                    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), str(n)],
-                                   input=inputs, capture_output=True, text=True, check=True)
-                    summary = [ln for ln in open(cg.name) if ln.startswith("summary:") or ln.startswith("totals:")]
-                    irs.append(int(summary[-1].split()[1]))
+            irs = [_instructions(tmp, exe, [str(n)], inputs) for n in (1000, 3000)]
             out["instructions_per_step"] = (irs[1] - irs[0]) / 2000
             mhz = _cpu_mhz()
             if mhz:
@@ -160,32 +173,20 @@ def kernel_count(gen):
     """The Monte Carlo kernel (fast build) per run and step: time in C and instructions (callgrind)."""
     info = gen.manifest["compiled"]["controllers"][CONTROLLER]["batch"]
     src = gen.path(info["source"])
-    cc = shutil.which(os.environ.get("CC", "cc"))
-    if cc is None:
+    if shutil.which(os.environ.get("CC", "cc")) is None:
         return {"note": "no C compiler"}
     from pvtol.backend import initial_accumulator
-    from pvtol.compiled import CFLAGS
 
     acc0 = initial_accumulator(initial_state(gen, CONTROLLER, 0.1))
     p, k = gen.default_parameters(), pvtol.default_gains(CONTROLLER)
     inputs = " ".join(repr(float(v)) for v in [*acc0, *p, *k, DT, *gen.design["wind"]["scale"]])
     sizes = [str(len(acc0)), str(len(p)), str(len(k))]
-    flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")]
     with tempfile.TemporaryDirectory() as tmp:
-        exe = Path(tmp) / "kernel"
-        subprocess.run([cc, *flags, "-DPVTOL_FAST_MATH", f"-DKERNEL={info['kernel']}",
-                        str(ROOT / "bench" / "kernel_harness.c"), str(src), "-o", str(exe), "-lmvec", "-lm"], check=True)
-        runs = [subprocess.run([str(exe), "64", str(STEPS), *sizes], input=inputs, capture_output=True, text=True,
-                               check=True) for _ in range(5)]
-        out = {"kernel_run_step_us": statistics.median(float(r.stdout.split()[0]) for r in runs)}
+        exe = _build_harness(tmp, "kernel_harness.c", src, ["-DPVTOL_FAST_MATH", f"-DKERNEL={info['kernel']}"],
+                             ["-lmvec", "-lm"])
+        out = {"kernel_run_step_us": _median_us(exe, ["64", str(STEPS), *sizes], inputs)}
         if shutil.which("valgrind"):
-            irs = []
-            for n in (100, 300):
-                with tempfile.NamedTemporaryFile(dir=tmp, suffix=".cg") as cg:
-                    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe),
-                                    "8", str(n), *sizes], input=inputs, capture_output=True, text=True, check=True)
-                    summary = [ln for ln in open(cg.name) if ln.startswith("summary:") or ln.startswith("totals:")]
-                    irs.append(int(summary[-1].split()[1]))
+            irs = [_instructions(tmp, exe, ["8", str(n), *sizes], inputs) for n in (100, 300)]
             out["kernel_instructions_per_run_step"] = (irs[1] - irs[0]) / (200 * 8)
         return out
 

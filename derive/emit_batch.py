@@ -71,6 +71,11 @@ _VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items
 
 _PRELUDE = r"""#include <math.h>
 #include <string.h>
+#if defined(_WIN32)
+#define PVTOL_EXPORT __declspec(dllexport)
+#else
+#define PVTOL_EXPORT __attribute__((visibility("default")))
+#endif
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wpsabi" /* the vector type changes no ABI here: every V function is static */
 #endif
@@ -249,12 +254,6 @@ _STEP_ARGS = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, a
                        for g in range(GROUPS))
 
 _DRIVER = r"""
-#if defined(_WIN32)
-#define PVTOL_EXPORT __declspec(dllexport)
-#else
-#define PVTOL_EXPORT __attribute__((visibility("default")))
-#endif
-
 /* Which elementary functions this build uses: "libmvec" or "libm". */
 PVTOL_EXPORT const char* pvtol_math_TAG(void) { return PVTOL_MATH; }
 
@@ -294,12 +293,6 @@ PVTOL_EXPORT int pvtol_batch_TAG(long runs, long steps, const double* acc0, cons
 """
 
 _WIND_DRIVER = r"""
-#if defined(_WIN32)
-#define PVTOL_EXPORT __declspec(dllexport)
-#else
-#define PVTOL_EXPORT __attribute__((visibility("default")))
-#endif
-
 /* The wind map alone over n samples: u [n][ND] -> d [n][ND] (the same code as in the kernel). */
 PVTOL_EXPORT int pvtol_wind_map(long n, const double* u, const double* scale, double* d) {
   double cw[N_CW];

@@ -7,6 +7,11 @@
 
 #include <math.h>
 #include <string.h>
+#if defined(_WIN32)
+#define PVTOL_EXPORT __declspec(dllexport)
+#else
+#define PVTOL_EXPORT __attribute__((visibility("default")))
+#endif
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wpsabi" /* the vector type changes no ABI here: every V function is static */
 #endif
@@ -3009,12 +3014,6 @@ static inline void wind_adrc_printed(const double* restrict c, const double* res
   v_st(d_1 + 8, v134_1);
 }
 
-
-#if defined(_WIN32)
-#define PVTOL_EXPORT __declspec(dllexport)
-#else
-#define PVTOL_EXPORT __attribute__((visibility("default")))
-#endif
 
 /* Which elementary functions this build uses: "libmvec" or "libm". */
 PVTOL_EXPORT const char* pvtol_math_adrc_printed(void) { return PVTOL_MATH; }

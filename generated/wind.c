@@ -6,6 +6,11 @@
 
 #include <math.h>
 #include <string.h>
+#if defined(_WIN32)
+#define PVTOL_EXPORT __declspec(dllexport)
+#else
+#define PVTOL_EXPORT __attribute__((visibility("default")))
+#endif
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wpsabi" /* the vector type changes no ABI here: every V function is static */
 #endif
@@ -369,12 +374,6 @@ static inline void wind_map(const double* restrict c, const double* restrict u_0
   v_st(d_1 + 8, v134_1);
 }
 
-
-#if defined(_WIN32)
-#define PVTOL_EXPORT __declspec(dllexport)
-#else
-#define PVTOL_EXPORT __attribute__((visibility("default")))
-#endif
 
 /* The wind map alone over n samples: u [n][ND] -> d [n][ND] (the same code as in the kernel). */
 PVTOL_EXPORT int pvtol_wind_map(long n, const double* u, const double* scale, double* d) {

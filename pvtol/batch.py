@@ -31,6 +31,7 @@ import warnings
 
 import numpy as np
 
+from .backend import _f64
 from .compiled import CompilerUnavailable, compile_source
 from .controllers import check
 
@@ -41,10 +42,6 @@ _EXACT = ((), ("-lm",), "-exact")
 
 _LOCK = threading.Lock()
 _WARNED = set()
-
-
-def _f64(a) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=float)
 
 
 class BatchKernel:

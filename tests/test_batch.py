@@ -1,7 +1,6 @@
 """The Monte Carlo kernels (generated/batch_<c>.c): against simulate, the compiled fold, each other."""
 
 import ctypes
-import subprocess
 
 import casadi as ca
 import numpy as np
@@ -97,7 +96,7 @@ def test_generic_vector_code_is_exact_too(gen, tmp_path, monkeypatch):
     np.testing.assert_array_equal(generic.run(acc0, t, u, p, k, 0.01, SCALE), avx.run(acc0, t, u, p, k, 0.01, SCALE))
 
 
-def test_emitter_translates_libm_operations_exactly(tmp_path):
+def test_emitter_translates_libm_operations_exactly(tmp_path, monkeypatch):
     """Operations the model does not use today (a changed model may): lane code against CasADi."""
     x = ca.SX.sym("x", 3)
     exprs = [ca.tan(x[0]), ca.log(x[1]), ca.atan2(x[0], x[2]), x[1] ** 1.5, x[1] ** x[2], ca.floor(7 * x[0]),
@@ -106,11 +105,11 @@ def test_emitter_translates_libm_operations_exactly(tmp_path):
     f = ca.Function("f", [x], [ca.vertcat(*exprs)])
     kern = emit_batch._Kernel(f, {0: "v"}, {}, {0: "x"}, {0: "y"})
     consts = [f"const double {v} = {t};" for v, t in kern.invariant]
-    src = "\n".join([emit_batch._PRELUDE, "void run(const double* x, double* y) {", *consts, *kern.lane, "}"])
+    head = "PVTOL_EXPORT void run(const double* x, double* y) {"
+    src = "\n".join([emit_batch._PRELUDE, head, *consts, *kern.lane, "}"])
     (tmp_path / "k.c").write_text(src)
-    lib = tmp_path / "k.so"
-    subprocess.run([compiler(), "-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared",
-                    str(tmp_path / "k.c"), "-o", str(lib), "-lm"], check=True)
+    monkeypatch.setenv("PVTOL_CACHE_DIR", str(tmp_path / "cache"))
+    lib = compile_source(tmp_path / "k.c")  # the runtime's flags
     run = ctypes.CDLL(str(lib)).run
     X = np.random.default_rng(3).uniform(0.05, 1.0, (4, 3))  # 4 lanes
     xin = np.ascontiguousarray(X.T)  # lane-major
