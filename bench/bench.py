@@ -309,6 +309,13 @@ def main(argv=None):
                  if "kernel_instructions_per_run_step" in kc else "")
               + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores")
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
+    # not a speed figure, but what every comparison of the README rests on
+    from pvtol.convergence import dt_convergence, format_table, rankings
+    conv = dt_convergence()
+    fig["dt_convergence"] = conv
+    fig["dt_rankings"] = [{**r, "orders": {str(k): v for k, v in r["orders"].items()}} for r in rankings(conv)]
+    print("\nIndices against the RK4 step (the wind a zero-order hold at its own period):")
+    print(format_table(conv))
     if args.suite:
         with tempfile.TemporaryDirectory() as tmp:
             derive_times = []

@@ -197,7 +197,7 @@ DESIGN_SCHEMA = {
     "sliding_mode": {"v_1": "+", "v_2": "+", "Q_weight": "+", "R_weight": "+"},
     "thrust": {"r1_min_fraction": "+"},
     "reference": {"sigma_1": "+", "c_1": "any", "sigma_2": "+", "c_2": "any", "amplitude": "any"},
-    "wind": {"scale": "vector:3"},
+    "wind": {"scale": "vector:3", "period": "+"},
     "simulation": {
         "dt": "+",
         "horizon": "+",
@@ -206,6 +206,29 @@ DESIGN_SCHEMA = {
         "rate_bound": "+",
     },
 }
+
+
+def wind_hold(dt: float, period: float) -> int:
+    """RK4 steps per wind sample: the wind is a zero-order hold at ``period``, which dt must divide.
+
+    Raises
+    ------
+    ValueError
+        If ``period`` is not a whole multiple of ``dt`` (to 1e-9 relative).
+    """
+    why = hold_error(dt, period)
+    if why:
+        raise ValueError(why)
+    return round(period / dt)
+
+
+def hold_error(dt: float, period: float) -> str:
+    """Why the wind period cannot be held over whole steps of ``dt`` ('' if it can)."""
+    m = round(period / dt) if dt > 0 else 0
+    if m < 1 or abs(m * dt - period) > 1e-9 * period:
+        return (f"dt = {dt!r} must divide the wind period {period!r} s (the wind is a zero-order hold "
+                f"at that period, [wind] period in design.toml); allowed: dt = period / n, n = 1, 2, ...")
+    return ""
 
 
 def load_design(path=DEFAULT_DESIGN) -> dict:
@@ -253,6 +276,9 @@ def load_design(path=DEFAULT_DESIGN) -> dict:
                 if kind == "+" and not value > 0:
                     raise AssumptionsError(f"{path}: {where} = {raw!r}; allowed: a number > 0")
                 out[table][key] = value
+    why = hold_error(out["simulation"]["dt"], out["wind"]["period"])
+    if why:
+        raise AssumptionsError(f"{path}: [simulation] dt and [wind] period: {why}")
     if out["reference"]["c_1"] > out["reference"]["c_2"]:
         raise AssumptionsError(
             f"{path}: [reference] c_1 = {out['reference']['c_1']} > c_2 = "

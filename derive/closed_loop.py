@@ -30,8 +30,17 @@ CONTROLLERS = {
     "smc": "sliding-mode control (A4)-(A5), LQR surfaces, full state",
 }
 
-#: the integrands of the performance indices, integrated along the RK4 steps
-INDEX_NAMES = ["ise_alpha", "int_u1_sq", "int_u2_sq", "ise_ey"]
+#: Performance indices, integrated along the RK4 steps (name: what is integrated). The
+#: common ones are defined the same for every controller and are the only ones on
+#: which controllers are compared; a controller may add indices of its own.
+COMMON_INDICES = {
+    "int_alpha_sq": "alpha^2: roll attitude about level flight",
+    "int_u1_sq": "u_1^2: thrust effort",
+    "int_u2_sq": "u_2^2: roll-torque effort",
+    "ise_ey": "(y_d - y)^2: height tracking error",
+}
+#: Indices of the ADRC loops only: the alpha loop (16) tracks alpha_d of (18), not 0.
+ADRC_INDICES = {"ise_e_alpha": "(alpha_d - alpha)^2: tracking error of the alpha loop (16)"}
 
 
 @dataclass
@@ -51,7 +60,9 @@ class ClosedLoop:
     outputs : dict of str to sympy.Expr
         Signals for figures and indices.
     integrands : sympy.Matrix
-        Integrands of INDEX_NAMES.
+        Integrands of the indices ``index_names``.
+    index_names : list of str
+        Names of the indices: COMMON_INDICES, then the controller's own.
     A_cl : sympy.Matrix or None
         Jacobian of xdot at hover (ADRC only).
     parts : dict
@@ -66,6 +77,7 @@ class ClosedLoop:
     xdot: sp.Matrix
     outputs: dict
     integrands: sp.Matrix
+    index_names: list
     A_cl: sp.Matrix | None = None
     parts: dict = field(default_factory=dict)
 
@@ -129,7 +141,8 @@ def adrc(md, variant: str) -> ClosedLoop:
 
     u_1, u_2, alpha_d, e_y, observers, outputs = _adrc_signals(md, variant, saturate=True)
     xdot = sp.Matrix.vstack(_plant_rhs(md, u_1, u_2), observers)
-    integrands = sp.Matrix([(alpha_d - s.alpha) ** 2, u_1**2, u_2**2, e_y**2])
+    integrands = sp.Matrix([s.alpha**2, u_1**2, u_2**2, e_y**2, (alpha_d - s.alpha) ** 2])
+    index_names = list(COMMON_INDICES) + list(ADRC_INDICES)
 
     # linearization at hover (saturation inactive there): plant at rest, observers at zero,
     # no wind, zero reference
@@ -147,7 +160,7 @@ def adrc(md, variant: str) -> ClosedLoop:
         "obs_state": obs_state,
         "obs_code": obs_code,
     }
-    return ClosedLoop(name, state, state_code, k, k_code, xdot, outputs, integrands, A_cl, parts)
+    return ClosedLoop(name, state, state_code, k, k_code, xdot, outputs, integrands, index_names, A_cl, parts)
 
 
 def smc(md) -> ClosedLoop:
@@ -166,4 +179,4 @@ def smc(md) -> ClosedLoop:
     integrands = sp.Matrix([s.alpha**2, u_1**2, u_2**2, e_y**2])
     parts = {"u": sp.Matrix([u_1, u_2])}
     return ClosedLoop("smc", list(s.state), [s.CODE_NAMES[x] for x in s.state], k, k_code,
-                      xdot, outputs, integrands, None, parts)
+                      xdot, outputs, integrands, list(COMMON_INDICES), None, parts)

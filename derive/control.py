@@ -80,7 +80,7 @@ def control_specs(md, cd) -> list:
             f"closed_loop_{cn}",
             f"Closed loop of {closed_loop.CONTROLLERS[name]} on the nonlinear plant (3).\n"
             f"Outputs y: {', '.join(loop.outputs)}.\n"
-            f"Integrands L of the indices: {', '.join(closed_loop.INDEX_NAMES)}.",
+            f"Integrands L of the indices: {', '.join(loop.index_names)}.",
             "derive/closed_loop.py", [x_in, t_in, d_in, p_in, k_in],
             [("xdot", loop.xdot, "closed-loop state derivative"), ("y", y, "signals"),
              ("L", loop.integrands, "index integrands")], names))
@@ -128,7 +128,10 @@ def manifest_entry(cd) -> dict:
             "gain_names": loop.k_code,
             "gain_defaults": cd.defaults[name],
             "output_names": list(loop.outputs),
-            "index_names": closed_loop.INDEX_NAMES,
+            "index_names": loop.index_names,
+            "index_descriptions": {n: ({**closed_loop.COMMON_INDICES, **closed_loop.ADRC_INDICES})[n]
+                                   for n in loop.index_names},
+            "common_indices": list(closed_loop.COMMON_INDICES),
             "observer_states": len(loop.state) - len(s.state),
         }
     return out

@@ -259,10 +259,14 @@ PVTOL_EXPORT const char* pvtol_math_TAG(void) { return PVTOL_MATH; }
 
 /* Final accumulators of `runs` runs of `steps` monitored steps.
    acc0 [NACC]: initial accumulator (every run); t [steps]: step times;
-   u [runs][steps][ND]: uniform numbers of the wind; p, k, dt: as for the step;
-   scale [ND]: wind scale; out [runs][NACC]. Returns 0. */
-PVTOL_EXPORT int pvtol_batch_TAG(long runs, long steps, const double* acc0, const double* t, const double* u,
-                                 const double* p, const double* k, double dt, const double* scale, double* out) {
+   u [runs][samples][ND]: uniform numbers of the wind, one wind sample held over `hold`
+   steps (samples = ceil(steps / hold)); p, k, dt: as for the step;
+   scale [ND]: wind scale; out [runs][NACC]. Returns 0, or 1 if hold < 1. */
+PVTOL_EXPORT int pvtol_batch_TAG(long runs, long steps, long hold, const double* acc0, const double* t,
+                                 const double* u, const double* p, const double* k, double dt,
+                                 const double* scale, double* out) {
+  if (hold < 1) return 1;
+  const long samples = (steps + hold - 1) / hold;
   double cs[N_CS], cw[N_CW];
   step_invariants_TAG(p, k, dt, cs);
   wind_invariants_TAG(scale, cw);
@@ -277,10 +281,13 @@ PVTOL_EXPORT int pvtol_batch_TAG(long runs, long steps, const double* acc0, cons
         for (int l = 0; l < 4; ++l) acc[0][g * 4 * NACC + 4 * i + l] = acc0[i];
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
-      for (int g = 0; g < LANES / 4; ++g)
-        for (int i = 0; i < ND; ++i)
-          for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * steps + s) * ND + i];
-      wind_TAG(cw, WIND_ARGS);
+      if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
+        const long j = s / hold;
+        for (int g = 0; g < LANES / 4; ++g)
+          for (int i = 0; i < ND; ++i)
+            for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
+        wind_TAG(cw, WIND_ARGS);
+      }
       step_TAG(cs, t[s], STEP_ARGS);
       cur = 1 - cur;
     }

@@ -21,8 +21,15 @@ import casadi as ca
 #: steps per chunk of the trajectory and index functions
 CHUNK = 100
 
-#: layout of the accumulator of the monitored step, after the state xa
-MONITOR = ("max_abs_x", "max_abs_theta", "alive", "t_end")
+#: layout of the accumulator of the monitored step, after the state xa: the largest |x_v|
+#: and |theta| and the lowest y_v reached while admissible, 1 while admissible, the time
+#: of the last admissible state
+MONITOR = ("max_abs_x", "max_abs_theta", "min_y", "alive", "t_end")
+
+
+def initial_monitor(xa0) -> list:
+    """The MONITOR entries before the first step of a run starting at ``xa0``."""
+    return [abs(float(xa0[0])), abs(float(xa0[3])), float(xa0[1]), 1.0, 0.0]
 
 
 def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
@@ -59,6 +66,7 @@ def admissible_limits(position_bound: float, rate_bound: float) -> list:
     """
     return [
         ("|theta| >= pi/2 (the pendulum fell)", (3,), math.pi / 2),
+        ("|alpha| >= pi/2 (the vehicle rolled to the horizontal: no lift)", (2,), math.pi / 2),
         (f"|x| or |y| >= {position_bound} m", (0, 1), position_bound),
         (f"a rate reaches {rate_bound} per s", (4, 5, 6, 7), rate_bound),
     ]
@@ -81,7 +89,7 @@ def healthy(xa, position_bound: float, rate_bound: float):
 
 
 def monitored_step(step: ca.Function, position_bound: float, rate_bound: float, name: str) -> ca.Function:
-    """A step that also accumulates max|x|, max|theta|, alive and t_end, and freezes once diverged.
+    """A step that also accumulates max|x|, max|theta|, min y, alive and t_end, and freezes once diverged.
 
     ``name(acc, t, d, p, k, dt) -> acc_next`` with acc = (xa, MONITOR).
     """
@@ -93,13 +101,14 @@ def monitored_step(step: ca.Function, position_bound: float, rate_bound: float, 
     k = ca.SX.sym("k", step.size1_in("k"))
     dt = ca.SX.sym("dt")
     xa = acc[:n]
-    max_x, max_th, alive, t_end = (acc[n + i] for i in range(len(MONITOR)))
+    max_x, max_th, min_y, alive, t_end = (acc[n + i] for i in range(len(MONITOR)))
     nxt = step(xa, t, d, p, k, dt)
     live = ca.logic_and(alive > 0, healthy(nxt, position_bound, rate_bound))
     out = ca.vertcat(
         ca.if_else(live, nxt, xa),
         ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[0])), max_x),
         ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[3])), max_th),
+        ca.if_else(live, ca.fmin(min_y, nxt[1]), min_y),
         ca.if_else(live, 1, 0),
         ca.if_else(live, t + dt, t_end),
     )

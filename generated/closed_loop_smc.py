@@ -5,7 +5,7 @@
 
 Closed loop of sliding-mode control (A4)-(A5), LQR surfaces, full state on the nonlinear plant (3).
 Outputs y: u_1, u_2, alpha_d, y_d, e_y, sigma_y, sigma.
-Integrands L of the indices: ise_alpha, int_u1_sq, int_u2_sq, ise_ey.
+Integrands L of the indices: int_alpha_sq, int_u1_sq, int_u2_sq, ise_ey.
 
 Inputs
 ------

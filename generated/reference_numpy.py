@@ -80,7 +80,7 @@ def closed_loop_adrc(x, t, d, p, k):
     _c60 = omega_n_F3**4
     xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c10*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c10*(_c1*_c33 + _c12*_c5 - _c2*_c33*_c5*_c6*m_p + _c33*_c4), -_c10*(_c3*_c35 - _c34*m_v - _c35 + _c37*_c38) - _c10*(_c11*g - _c12*_c2 + _c14*g + _c3*_c40 + _c33*_c36*_c38 - _c39*m_v - _c40), _c46 + d_alpha, _c33*_c47*(-_c36 + _c5*_c6) + _c47*(-_c37 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c49, -_c45 + _c48*(4*epsilon_alpha**2*_c50 + 2*_c50), D2_alpha_hat + omega_n_alpha**3*_c49, omega_n_alpha**4*_c48, e2_y_hat + omega_n_y*_c52, D1_y_hat + _c51*(4*epsilon_y**2*_c53 + 2*_c53) - _c8*(-_c24 + _c31), D2_y_hat + omega_n_y**3*_c52, omega_n_y**4*_c51, 2*epsilon_F1*omega_n_F1*_c54 + F2_hat, omega_n_F1**2*_c54 + _c20, F4_hat + omega_n_F3*_c56, -_c21 + _c55*(_c57*_c58 + 3*_c57), z2_hat + _c55*(8*epsilon_F3**3*_c59 + 12*epsilon_F3*_c59), z3_hat + _c55*(_c58*_c60 + 3*_c60), z4_hat + omega_n_F3**5*_c56, omega_n_F3**6*_c55], dtype=float)
     y = numpy.array([_c33, _c46, -_c42, _c28, _c29, _c31, -_c41, -_c22, _c18, _c20, _c48, _c51, _c54, _c55, dtheta - dx_v*_c16 - F2_hat, dtheta*_c19 - F4_hat, numpy.select([numpy.greater(_c25, _c30),True], [1,0], default=numpy.nan)], dtype=float)
-    L = numpy.array([_c44**2, _c32, _c46**2, _c29**2], dtype=float)
+    L = numpy.array([alpha**2, _c32, _c46**2, _c29**2, _c44**2], dtype=float)
     return xdot, y, L
 
 
@@ -150,7 +150,7 @@ def closed_loop_adrc_printed(x, t, d, p, k):
     _c57 = omega_n_F3**4
     xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c10*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c10*(_c1*_c30 + _c12*_c5 - _c2*_c30*_c5*_c6*m_p + _c30*_c4), -_c10*(_c3*_c32 - _c31*m_v - _c32 + _c34*_c35) - _c10*(_c11*g - _c12*_c2 + _c13*g + _c3*_c37 + _c30*_c33*_c35 - _c36*m_v - _c37), _c43 + d_alpha, _c30*_c44*(-_c33 + _c5*_c6) + _c44*(-_c34 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c46, -_c42 + _c45*(4*epsilon_alpha**2*_c47 + 2*_c47), D2_alpha_hat + omega_n_alpha**3*_c46, omega_n_alpha**4*_c45, e2_y_hat + omega_n_y*_c49, D1_y_hat + _c48*(4*epsilon_y**2*_c50 + 2*_c50) - _c8*(-_c21 + _c28), D2_y_hat + omega_n_y**3*_c49, omega_n_y**4*_c48, 2*epsilon_F1*omega_n_F1*_c51 + F2_hat, omega_n_F1**2*_c51 + _c18, F4_hat + omega_n_F3*_c53, -_c19 + _c52*(_c54*_c55 + 3*_c54), z2_hat + _c52*(8*epsilon_F3**3*_c56 + 12*epsilon_F3*_c56), z3_hat + _c52*(_c55*_c57 + 3*_c57), z4_hat + omega_n_F3**5*_c53, omega_n_F3**6*_c52], dtype=float)
     y = numpy.array([_c30, _c43, -_c39, _c25, _c26, _c28, -_c38, _c20, _c16, _c18, _c45, _c48, _c51, _c52, dtheta - dx_v*_c14 - F2_hat, dtheta*_c17 - F4_hat, numpy.select([numpy.greater(_c22, _c27),True], [1,0], default=numpy.nan)], dtype=float)
-    L = numpy.array([_c41**2, _c29, _c43**2, _c26**2], dtype=float)
+    L = numpy.array([alpha**2, _c29, _c43**2, _c26**2, _c41**2], dtype=float)
     return xdot, y, L
 
 

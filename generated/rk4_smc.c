@@ -136,7 +136,7 @@ static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {3, 1, 1};
 static const casadi_int casadi_s3[3] = {4, 1, 1};
 static const casadi_int casadi_s4[3] = {15, 1, 1};
-static const casadi_int casadi_s5[3] = {16, 1, 1};
+static const casadi_int casadi_s5[3] = {17, 1, 1};
 static const casadi_int casadi_s6[3] = {1, 100, 1};
 static const casadi_int casadi_s7[3] = {3, 100, 1};
 static const casadi_int casadi_s8[3] = {12, 100, 1};
@@ -865,7 +865,7 @@ CASADI_SYMBOL_EXPORT int rk4_step_smc_work_bytes(casadi_int *sz_arg, casadi_int*
   return 0;
 }
 
-/* rk4_monitored_step_smc:(acc[16],t,d[3],p[4],k[15],dt)->(acc_next[16]) */
+/* rk4_monitored_step_smc:(acc[17],t,d[3],p[4],k[15],dt)->(acc_next[17]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -876,7 +876,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
   casadi_real a84, a85;
   a00=0.;
-  a01=arg[0]? arg[0][14] : 0;
+  a01=arg[0]? arg[0][15] : 0;
   a01=(a00<a01);
   a02=arg[0]? arg[0][0] : 0;
   a03=arg[5]? arg[5][0] : 0;
@@ -1509,6 +1509,9 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a28=1.5707963267948966e+00;
   a34=(a34<a28);
   a19=(a19&&a34);
+  a34=casadi_fabs(a77);
+  a34=(a34<a28);
+  a19=(a19&&a34);
   a34=casadi_fabs(a23);
   a28=100.;
   a34=(a34<a28);
@@ -1535,10 +1538,10 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a02=(a34?a02:0);
   a19=(a19+a02);
   if (res[0]!=0) res[0][0]=a19;
-  a41=(a01?a41:0);
+  a19=(a01?a41:0);
   a39=(a34?a39:0);
-  a41=(a41+a39);
-  if (res[0]!=0) res[0][1]=a41;
+  a19=(a19+a39);
+  if (res[0]!=0) res[0][1]=a19;
   a77=(a01?a77:0);
   a16=(a34?a16:0);
   a77=(a77+a16);
@@ -1595,16 +1598,23 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a34=(a34?a23:0);
   a14=(a14+a34);
   if (res[0]!=0) res[0][13]=a14;
-  a14=1.;
-  a14=(a01?a14:0);
-  if (res[0]!=0) res[0][14]=a14;
+  a14=arg[0]? arg[0][14] : 0;
+  a41=casadi_fmin(a14,a41);
+  a41=(a01?a41:0);
+  a34=(!a01);
+  a34=(a34?a14:0);
+  a41=(a41+a34);
+  if (res[0]!=0) res[0][14]=a41;
+  a41=1.;
+  a41=(a01?a41:0);
+  if (res[0]!=0) res[0][15]=a41;
   a31=(a31+a03);
   a31=(a01?a31:0);
   a01=(!a01);
-  a03=arg[0]? arg[0][15] : 0;
+  a03=arg[0]? arg[0][16] : 0;
   a01=(a01?a03:0);
   a31=(a31+a01);
-  if (res[0]!=0) res[0][15]=a31;
+  if (res[0]!=0) res[0][16]=a31;
   return 0;
 }
 
@@ -2107,9 +2117,9 @@ CASADI_SYMBOL_EXPORT int trajectory_smc_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-/* rk4_monitored_step_smc_acc10:(acc[16],t[1x10],d[3x10],p[4x10],k[15x10],dt[1x10])->(acc_next[16x10]) */
+/* rk4_monitored_step_smc_acc10:(acc[17],t[1x10],d[3x10],p[4x10],k[15x10],dt[1x10])->(acc_next[17x10]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+86, w1, *w2=w+102, *w3=w+105, w5, *w6=w+109;
+  casadi_real **res1=res+1, *w0=w+86, w1, *w2=w+103, *w3=w+106, w5, *w6=w+110;
   const casadi_real **arg1=arg+6, *wr0, *wr4;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
   w1 = arg[1] ? arg[1][0] : 0;
@@ -2125,7 +2135,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w6;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6, 16, res[0]);
+  casadi_copy(w6, 17, res[0]);
   w1 = arg[1] ? arg[1][1] : 0;
   casadi_copy(arg[2] ? arg[2]+3 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+4 : 0, 4, w3);
@@ -2139,7 +2149,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w0;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w0, 16, res[0]+16);
+  if (res[0]) casadi_copy(w0, 17, res[0]+17);
   w1 = arg[1] ? arg[1][2] : 0;
   casadi_copy(arg[2] ? arg[2]+6 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+8 : 0, 4, w3);
@@ -2153,7 +2163,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w6;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w6, 16, res[0]+32);
+  if (res[0]) casadi_copy(w6, 17, res[0]+34);
   w1 = arg[1] ? arg[1][3] : 0;
   casadi_copy(arg[2] ? arg[2]+9 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+12 : 0, 4, w3);
@@ -2167,7 +2177,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w0;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w0, 16, res[0]+48);
+  if (res[0]) casadi_copy(w0, 17, res[0]+51);
   w1 = arg[1] ? arg[1][4] : 0;
   casadi_copy(arg[2] ? arg[2]+12 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+16 : 0, 4, w3);
@@ -2181,7 +2191,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w6;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w6, 16, res[0]+64);
+  if (res[0]) casadi_copy(w6, 17, res[0]+68);
   w1 = arg[1] ? arg[1][5] : 0;
   casadi_copy(arg[2] ? arg[2]+15 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+20 : 0, 4, w3);
@@ -2195,7 +2205,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w0;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w0, 16, res[0]+80);
+  if (res[0]) casadi_copy(w0, 17, res[0]+85);
   w1 = arg[1] ? arg[1][6] : 0;
   casadi_copy(arg[2] ? arg[2]+18 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+24 : 0, 4, w3);
@@ -2209,7 +2219,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w6;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w6, 16, res[0]+96);
+  if (res[0]) casadi_copy(w6, 17, res[0]+102);
   w1 = arg[1] ? arg[1][7] : 0;
   casadi_copy(arg[2] ? arg[2]+21 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+28 : 0, 4, w3);
@@ -2223,7 +2233,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w0;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w0, 16, res[0]+112);
+  if (res[0]) casadi_copy(w0, 17, res[0]+119);
   w1 = arg[1] ? arg[1][8] : 0;
   casadi_copy(arg[2] ? arg[2]+24 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+32 : 0, 4, w3);
@@ -2237,7 +2247,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w6;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w6, 16, res[0]+128);
+  if (res[0]) casadi_copy(w6, 17, res[0]+136);
   w1 = arg[1] ? arg[1][9] : 0;
   casadi_copy(arg[2] ? arg[2]+27 : 0, 3, w2);
   casadi_copy(arg[3] ? arg[3]+36 : 0, 4, w3);
@@ -2251,13 +2261,13 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=(&w5);
   res1[0]=w0;
   if (casadi_f1(arg1, res1, iw, w, 0)) return 1;
-  if (res[0]) casadi_copy(w0, 16, res[0]+144);
+  if (res[0]) casadi_copy(w0, 17, res[0]+153);
   return 0;
 }
 
-/* fold_rk4_monitored_step_smc:(acc[16],t[1x100],d[3x100],p[4x100],k[15x100],dt[1x100])->(acc_next[16]) */
+/* fold_rk4_monitored_step_smc:(acc[17],t[1x100],d[3x100],p[4x100],k[15x100],dt[1x100])->(acc_next[17]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *rr, *w0=w+142, *w6=w+158;
+  casadi_real **res1=res+1, *rr, *w0=w+144, *w6=w+161;
   const casadi_real **arg1=arg+6, *cs, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
   wr1 = arg[1] ? arg[1] : casadi_zeros;
@@ -2273,7 +2283,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+10 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+30 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+40 : casadi_zeros;
@@ -2287,7 +2297,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+20 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+60 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+80 : casadi_zeros;
@@ -2301,7 +2311,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+30 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+90 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+120 : casadi_zeros;
@@ -2315,7 +2325,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+40 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+120 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+160 : casadi_zeros;
@@ -2329,7 +2339,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+50 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+150 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+200 : casadi_zeros;
@@ -2343,7 +2353,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+60 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+180 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+240 : casadi_zeros;
@@ -2357,7 +2367,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+70 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+210 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+280 : casadi_zeros;
@@ -2371,7 +2381,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+80 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+240 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+320 : casadi_zeros;
@@ -2385,7 +2395,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w6+144, 16, w0);
+  casadi_copy(w6+153, 17, w0);
   wr1 = arg[1] ? arg[1]+90 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+270 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+360 : casadi_zeros;
@@ -2399,15 +2409,15 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   res1[0]=w6;
   if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
-  for (rr=w0, cs=w6+144; cs!=w6+160; cs+=1) *rr++ = *cs;
-  casadi_copy(w0, 16, res[0]);
+  for (rr=w0, cs=w6+153; cs!=w6+170; cs+=1) *rr++ = *cs;
+  casadi_copy(w0, 17, res[0]);
   return 0;
 }
 
-/* indices_smc:(acc[16],t[1x100],d[3x100],p[4],k[15],dt)->(acc_next[16]) */
+/* indices_smc:(acc[17],t[1x100],d[3x100],p[4],k[15],dt)->(acc_next[17]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w3=w+558, *w4=w+562, *w6=w+962, w7, *w8=w+2462, *w9=w+2562;
+  casadi_real **res1=res+1, *w3=w+571, *w4=w+575, *w6=w+975, w7, *w8=w+2475, *w9=w+2575;
   const casadi_real **arg1=arg+6, *wr0, *wr1, *wr2, *wr5;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
   wr1 = arg[1] ? arg[1] : casadi_zeros;
@@ -2432,7 +2442,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=w8;
   res1[0]=w9;
   if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
-  casadi_copy(w9, 16, res[0]);
+  casadi_copy(w9, 17, res[0]);
   return 0;
 }
 
@@ -2505,7 +2515,7 @@ CASADI_SYMBOL_EXPORT int indices_smc_work(casadi_int *sz_arg, casadi_int* sz_res
   if (sz_arg) *sz_arg = 24;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 2578;
+  if (sz_w) *sz_w = 2592;
   return 0;
 }
 
@@ -2513,7 +2523,7 @@ CASADI_SYMBOL_EXPORT int indices_smc_work_bytes(casadi_int *sz_arg, casadi_int* 
   if (sz_arg) *sz_arg = 24*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 2578*sizeof(casadi_real);
+  if (sz_w) *sz_w = 2592*sizeof(casadi_real);
   return 0;
 }
 

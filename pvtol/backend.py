@@ -104,7 +104,7 @@ class Backend:
 def initial_accumulator(xa0) -> np.ndarray:
     """The accumulator (xa, MONITOR) of the monitored step before the first step."""
     xa0 = np.asarray(xa0, dtype=float)
-    return np.concatenate([xa0, [abs(xa0[0]), abs(xa0[3]), 1.0, 0.0]])
+    return np.concatenate([xa0, rk4.initial_monitor(xa0)])
 
 
 def _f64(a):

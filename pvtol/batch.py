@@ -93,12 +93,12 @@ class BatchKernel:
         #: the elementary functions of this build: 'libmvec' or 'libm'
         self.math = name().decode()
         self._f = getattr(lib, info["kernel"])
-        self._f.argtypes = [ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5 + [ctypes.c_double] + \
-            [ctypes.c_void_p] * 2
+        self._f.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5 + \
+            [ctypes.c_double] + [ctypes.c_void_p] * 2
         self._f.restype = ctypes.c_int
         self._lib = lib
 
-    def run(self, acc0, t, u, p, k, dt, scale, out=None) -> np.ndarray:
+    def run(self, acc0, t, u, p, k, dt, scale, hold=1, out=None) -> np.ndarray:
         """Final accumulators of ``u.shape[0]`` runs.
 
         Parameters
@@ -107,13 +107,16 @@ class BatchKernel:
             Initial accumulator (state, integrals, monitor), the same for every run.
         t : ndarray (steps,)
             Step times.
-        u : ndarray (runs, steps, 3)
-            Each run's uniform numbers (``pvtol.wind.uniforms``).
+        u : ndarray (runs, samples, 3)
+            Each run's uniform numbers (``pvtol.wind.uniforms``), one row per wind
+            sample, samples = ceil(steps / hold).
         p, k : ndarray
             Parameters and gains.
         dt : float
         scale : ndarray (3,)
             Wind scale.
+        hold : int
+            Steps per wind sample (zero-order hold, ``pvtol.wind.hold``).
         out : ndarray (runs, n_acc), optional
             Where to write (C-contiguous float64).
 
@@ -128,8 +131,12 @@ class BatchKernel:
         if t.ndim != 1:
             raise ValueError(f"t has shape {t.shape}; expected (steps,)")
         runs, steps = u.shape[0], t.size
-        if u.ndim != 3 or u.shape[1:] != (steps, self.sizes["d"]):
-            raise ValueError(f"u has shape {u.shape}; expected (runs, {steps}, {self.sizes['d']})")
+        if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
+            raise ValueError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
+        n_w = -(-steps // int(hold))
+        if u.ndim != 3 or u.shape[1:] != (n_w, self.sizes["d"]):
+            raise ValueError(f"u has shape {u.shape}; expected (runs, {n_w}, {self.sizes['d']}) for {steps} steps "
+                             f"and a wind sample every {hold} steps")
         if out is None:
             out = np.empty((runs, acc0.size))
         elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
@@ -137,7 +144,8 @@ class BatchKernel:
         if runs:
             keep = (acc0, t, u, p, k, scale, out)  # alive during the call (ctypes releases the GIL)
             ptr = [a.ctypes.data for a in keep]
-            status = self._f(runs, steps, ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], float(dt), ptr[5], ptr[6])
+            status = self._f(runs, steps, int(hold), ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], float(dt), ptr[5],
+                             ptr[6])
             if status != 0:
                 raise RuntimeError(f"{self._f.__name__} returned {status}")
             del keep

@@ -9,14 +9,26 @@ import sys
 from pathlib import Path
 
 from .controllers import CONTROLLERS
-from .simulation import METRIC_KEYS
 
 DEFAULT_WIND_SEED = 1
 
 
+def _columns(rows) -> list:
+    """Every metric of the rows, in first-seen order (a controller's own indices included)."""
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    return keys
+
+
+def _cell(v) -> str:
+    return "-" if v is None else f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
 def _table(rows) -> str:
-    head = ["controller", "wind"] + list(METRIC_KEYS)
-    lines = [head] + [[str(r[h]) if not isinstance(r[h], float) else f"{r[h]:.6g}" for h in head] for r in rows]
+    """Rows of metrics as text; an index a controller does not define shows as '-'."""
+    head = _columns(rows)
+    lines = [head] + [[_cell(r.get(h)) for h in head] for r in rows]
     widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
     fmt = "  ".join(f"{{:>{w}}}" for w in widths)
     return "\n".join(fmt.format(*line) for line in lines)
@@ -44,7 +56,7 @@ def cmd_simulate(args) -> int:
                 print(f"{c} ({tag}): {r.divergence}", file=sys.stderr)
         write_figures(results, out / tag, f" ({tag})")
     with open(out / "metrics.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["controller", "wind"] + list(METRIC_KEYS))
+        w = csv.DictWriter(fh, fieldnames=_columns(rows))
         w.writeheader()
         w.writerows(rows)
     print(_table(rows))
@@ -83,6 +95,21 @@ def cmd_montecarlo(args) -> int:
             for i in range(len(res.runs[keys[0]])):
                 w.writerow([i, *(repr(float(res.runs[k][i])) for k in keys)])
         print(f"per-run indices written to {out}")
+    return 0
+
+
+def cmd_convergence(args) -> int:
+    from .convergence import dt_convergence, format_table
+
+    rows = dt_convergence(args.controller)
+    print(format_table(rows))
+    if args.out:
+        out = Path(args.out)
+        with open(out, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=_columns(rows))
+            w.writeheader()
+            w.writerows(rows)
+        print(f"table written to {out}")
     return 0
 
 
@@ -129,6 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
     m.set_defaults(func=cmd_montecarlo)
+    v = sub.add_parser("convergence", help="every index of every controller at dt = 0.01, 0.005, 0.0025, "
+                                          "with and without wind, and which rankings hold across dt")
+    v.add_argument("--controller", action="append", choices=CONTROLLERS,
+                   help="controller (repeat for several; default: every controller)")
+    v.add_argument("--out", default=None, help="CSV file for the table")
+    v.set_defaults(func=cmd_convergence)
     return ap
 
 

@@ -30,7 +30,8 @@ def _sig(name):
 
 FIGURES = [
     ("fig05_alpha", "Behaviour of alpha", lambda r: r.x[:, 2], r"$\alpha$ (rad)"),
-    ("fig06_ise_alpha", "ISE of alpha tracking", lambda r: r.integrals["ise_alpha"], r"$\int(\alpha_d-\alpha)^2 dt$"),
+    ("fig06_int_alpha_sq", "Integral square of alpha (the same index for every controller)",
+     lambda r: r.integrals["int_alpha_sq"], r"$\int \alpha^2 dt$"),
     ("fig07_u2", "u2 and its integral square", None, None),
     ("fig08_y", "Height y with y_d", None, None),
     ("fig09_ey", "Tracking error e_y", _sig("e_y"), r"$e_y$ (m)"),

@@ -34,26 +34,33 @@ from derive import rk4
 from . import gains
 from .backend import default_backend, initial_accumulator
 from .batch import MATH
-from .simulation import METRIC_KEYS, initial_state
+from .simulation import initial_state, metric_keys
 from .validation import resolve_parameters, step_count
-from .wind import uniforms
+from .wind import held, hold, samples, uniforms
 
-INDEX_KEYS = METRIC_KEYS  # the keys of metrics.json, one value per run
 PERCENTILES = (5, 50, 95)
+#: run keys that are flags or times, not indices: counted or reported apart, not summarized
+FLAGS = ("below_ground", "diverged", "t_end")
+#: indices whose worst value is the smallest
+LOWER_IS_WORSE = ("min_y",)
 
 
 @dataclass
 class MonteCarloResult:
-    """Per-run indices and their summary.
+    """Per-run indices and their summary over the runs that completed the horizon.
 
     Attributes
     ----------
     controller : str
     seed : int
     runs : dict of str to ndarray (N,)
-        Every index of every run (``diverged`` as 0/1).
-    summary : dict of str to dict
-        Per index: mean, std, p5, p50, p95, worst; and ``diverged`` (count).
+        Every key of ``metric_keys`` for every run (``diverged`` and ``below_ground`` as 0/1).
+    summary : dict
+        Per index: ``mean``, ``std``, ``p5``, ``p50``, ``p95``, ``worst`` over the
+        completed runs only (a diverged run's integrals stop when it diverges, so
+        they would make an unstable loop look good); ``completed``, ``diverged``
+        and ``below_ground`` (counts); ``divergence_times`` ({min, p50, max} of
+        the diverged runs' t_end, or None).
     elapsed : float
         Wall time in seconds.
     threads : int
@@ -71,19 +78,29 @@ class MonteCarloResult:
     threads: int
     math: str
 
+    @property
+    def diverged_runs(self) -> dict:
+        """The diverged runs apart: ``{"run": indices, "t_end": times}``."""
+        idx = np.flatnonzero(self.runs["diverged"] > 0)
+        return {"run": idx, "t_end": self.runs["t_end"][idx]}
+
     def table(self) -> str:
+        """The summary as text: one row per index, then the counts and the diverged runs."""
         head = ["index", "mean", "std"] + [f"p{q}" for q in PERCENTILES] + ["worst"]
         lines = [head]
-        for key in INDEX_KEYS:
-            if key in ("diverged", "t_end"):
-                continue
-            s = self.summary[key]
+        for key, s in self.summary["indices"].items():
             lines.append([key] + [f"{s[h]:.6g}" for h in head[1:]])
         w = [max(len(r[i]) for r in lines) for i in range(len(head))]
         out = "\n".join("  ".join(c.rjust(w[i]) for i, c in enumerate(r)) for r in lines)
-        n = len(self.runs["diverged"])
-        return out + (f"\n\nruns: {n}, diverged: {self.summary['diverged']}, {n / self.elapsed:.0f} runs/s "
-                      f"on {self.threads} thread(s), math: {self.math}")
+        n, sm = len(self.runs["diverged"]), self.summary
+        text = (f"\n\nruns: {n}, completed: {sm['completed']} (the statistics above are over these), "
+                f"diverged: {sm['diverged']}")
+        if sm["divergence_times"]:
+            dt = sm["divergence_times"]
+            text += f" (excluded; diverged at t = {dt['min']:.2f} .. {dt['max']:.2f} s, median {dt['p50']:.2f} s)"
+        text += (f"\nbelow the ground (min y < 0; the model has no ground contact): {sm['below_ground']}"
+                 f"\n{n / self.elapsed:.0f} runs/s on {self.threads} thread(s), math: {self.math}")
+        return out + text
 
 
 def run_seed(seed: int, index: int) -> np.random.SeedSequence:
@@ -92,18 +109,41 @@ def run_seed(seed: int, index: int) -> np.random.SeedSequence:
 
 
 def summarize(runs: dict) -> dict:
-    out = {}
+    """Statistics of every index over the runs that completed the horizon; diverged runs apart.
+
+    Parameters
+    ----------
+    runs : dict of str to ndarray
+        Per-run values, with ``diverged``, ``below_ground`` and ``t_end`` among them.
+
+    Returns
+    -------
+    dict
+        See ``MonteCarloResult.summary``.
+    """
+    diverged = runs["diverged"] > 0
+    ok = ~diverged
+    stats = {}
     for key, v in runs.items():
-        if key == "diverged":
+        if key in FLAGS:
             continue
-        ok = v[np.isfinite(v)]
-        pct = np.percentile(ok, PERCENTILES) if ok.size else [np.nan] * len(PERCENTILES)
-        out[key] = {"mean": float(np.mean(ok)) if ok.size else np.nan,
-                    "std": float(np.std(ok)) if ok.size else np.nan,
-                    **{f"p{q}": float(x) for q, x in zip(PERCENTILES, pct)},
-                    "worst": float(np.min(ok) if key == "t_end" else np.max(ok)) if ok.size else np.nan}
-    out["diverged"] = int(runs["diverged"].sum())
-    return out
+        x = v[ok]
+        if not x.size:
+            stats[key] = {h: float("nan") for h in ("mean", "std", *[f"p{q}" for q in PERCENTILES], "worst")}
+            continue
+        pct = np.percentile(x, PERCENTILES)
+        stats[key] = {"mean": float(np.mean(x)), "std": float(np.std(x)),
+                      **{f"p{q}": float(y) for q, y in zip(PERCENTILES, pct)},
+                      "worst": float(np.min(x) if key in LOWER_IS_WORSE else np.max(x))}
+    times = runs["t_end"][diverged]
+    return {
+        "indices": stats,
+        "completed": int(ok.sum()),
+        "diverged": int(diverged.sum()),
+        "below_ground": int((runs["below_ground"] > 0).sum()),
+        "divergence_times": ({"min": float(times.min()), "p50": float(np.median(times)), "max": float(times.max())}
+                             if times.size else None),
+    }
 
 
 class _Progress:
@@ -177,12 +217,14 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     k = gains.gain_vector(gen, controller, p, gains_override)
     xa0 = initial_state(gen, controller, sim["theta0"] if theta0 is None else theta0)
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
+    n_hold = hold(gen, dt)
+    n_w = samples(steps, n_hold)
     t = dt * np.arange(steps)
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
     n_x = len(info["state_names"])
     names = info["index_names"]
-    out = {key: np.empty(runs) for key in INDEX_KEYS}
+    out = {key: np.empty(runs) for key in metric_keys(gen, controller)}
     bar = _Progress(runs, sys.stderr.isatty() if progress is None else progress)
 
     kernel = be.batch(controller, math) if hasattr(be, "batch") else None
@@ -191,12 +233,13 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
 
     def accumulators(start, stop):
         if kernel is not None:
-            u = np.empty((stop - start, steps, 3))
+            u = np.empty((stop - start, n_w, 3))
             for j, i in enumerate(range(start, stop)):
-                uniforms(run_seed(seed, i), steps, out=u[j])
-            return kernel.run(acc0, t, u, p, k, dt, scale)
-        return np.stack([be.indices(controller, steps, xa0, t, be.wind(uniforms(run_seed(seed, i), steps), scale),
-                                    p, k, dt) for i in range(start, stop)])
+                uniforms(run_seed(seed, i), n_w, out=u[j])
+            return kernel.run(acc0, t, u, p, k, dt, scale, n_hold)
+        return np.stack([be.indices(controller, steps, xa0, t,
+                                    held(be.wind(uniforms(run_seed(seed, i), n_w), scale), steps, n_hold), p, k, dt)
+                         for i in range(start, stop)])
 
     def work(start):
         stop = min(start + chunk, runs)
@@ -206,6 +249,8 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         mon = {m: acc[:, n_x + n_idx + j] for j, m in enumerate(rk4.MONITOR)}
         out["max_abs_x"][start:stop] = mon["max_abs_x"]
         out["max_abs_theta"][start:stop] = mon["max_abs_theta"]
+        out["min_y"][start:stop] = mon["min_y"]
+        out["below_ground"][start:stop] = np.where(mon["min_y"] < 0, 1.0, 0.0)
         out["diverged"][start:stop] = np.where(mon["alive"] > 0, 0.0, 1.0)
         out["t_end"][start:stop] = np.round(mon["t_end"] / dt) * dt  # on the sample grid, as simulate reports it
         bar.add(stop - start)

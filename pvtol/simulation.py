@@ -18,7 +18,33 @@ from . import gains, wind
 from .backend import default_backend
 from .validation import finite_scalar, resolve_parameters, step_count
 
-METRIC_KEYS = ("ise_alpha", "int_u1_sq", "int_u2_sq", "ise_ey", "max_abs_x", "max_abs_theta", "diverged", "t_end")
+#: What every run reports besides its controller's indices (``index_names`` in the manifest):
+#: largest |x_v| and |theta|, lowest y_v, whether y_v went below the ground (y_v < 0: the
+#: model has no ground contact, so such a run flies on through the ground), whether and
+#: when the run diverged.
+RUN_KEYS = ("max_abs_x", "max_abs_theta", "min_y", "below_ground", "diverged", "t_end")
+
+
+def metric_keys(gen, controller) -> list:
+    """The keys of a run's ``metrics`` (and of ``metrics.json``): the indices, then RUN_KEYS.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+    """
+    return list(gen.controller(controller)["index_names"]) + list(RUN_KEYS)
+
+
+def common_index_names(gen) -> list:
+    """The indices defined the same for every controller: the only ones to compare controllers on.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    """
+    lists = [gen.controller(c)["common_indices"] for c in gen.controller_names()]
+    return [n for n in lists[0] if all(n in other for other in lists)]
 
 
 @dataclass
@@ -41,9 +67,9 @@ class SimulationResult:
     integrals : dict of str to ndarray (N+1,)
         Running RK4 integrals of the index integrands.
     wind : ndarray (N, 3)
-        The wind d held over each step.
+        The wind d over each step (a zero-order hold at the wind period of design.toml).
     metrics : dict
-        Keys of ``METRIC_KEYS``: what ``metrics.json`` holds.
+        Keys of ``metric_keys(gen, controller)``: what ``metrics.json`` holds.
     divergence : str or None
         Why the run stopped early, if it did.
     """
@@ -104,7 +130,9 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     theta0 : float, optional
         Initial pendulum angle (rad); default from design.toml (0.1).
     dt, horizon : float, optional
-        RK4 step and final time (s); defaults 0.01 and 30. horizon must be a multiple of dt.
+        RK4 step and final time (s); defaults from design.toml ``[simulation]``. horizon
+        must be a multiple of dt, and with wind dt must divide the wind period
+        (``[wind] period``: the wind is a zero-order hold at that period).
     parameters : dict or sequence, optional
         Model parameters (see ``parameter_names``); defaults from assumptions.toml.
     gains_override : dict, optional
@@ -129,8 +157,9 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     p = resolve_parameters(gen, parameters)
     k = gains.gain_vector(gen, controller, p, gains_override)
     xa0 = initial_state(gen, controller, theta0)
+    hold = 1 if wind_seed is None else wind.hold(gen, dt)  # without wind any dt will do
     be = backend or default_backend(gen)
-    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], generated=gen, backend=be)
+    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=hold, generated=gen, backend=be)
     t = dt * np.arange(n_steps + 1)
 
     with np.errstate(all="ignore"):
@@ -150,6 +179,8 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     metrics = {name: float(integrals[name][-1]) for name in info["index_names"]}
     metrics["max_abs_x"] = float(np.abs(X[:, 0]).max())
     metrics["max_abs_theta"] = float(np.abs(X[:, 3]).max())
+    metrics["min_y"] = float(X[:, 1].min())
+    metrics["below_ground"] = bool(metrics["min_y"] < 0)
     metrics["diverged"] = first is not None
     metrics["t_end"] = float(t[last - 1])
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"

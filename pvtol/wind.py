@@ -1,6 +1,8 @@
 """Crosswind of Section 4: d = scale * w, w a standard normal truncated to (-1, 1).
 
-Each step draws three uniform numbers u from numpy's default Generator
+The wind is a zero-order hold at its own period (``[wind] period`` of
+design.toml, which the RK4 step dt must divide), so that refining dt converges
+to one continuous-time problem. Each sample draws three uniform numbers u from numpy's default Generator
 (``Generator.random``) and maps them to d with the generated function
 ``wind_from_uniform`` (derive/wind.py: inversion of the truncated normal's
 CDF, a branch-free rational function of +, -, *, / only), so a seed's wind is
@@ -13,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from derive.assumptions import wind_hold
+
 
 def uniforms(seed, steps: int, out=None) -> np.ndarray:
     """The uniform numbers (steps x 3, in [0, 1)) behind the wind of ``seed`` (written into ``out``)."""
@@ -20,8 +24,33 @@ def uniforms(seed, steps: int, out=None) -> np.ndarray:
     return rng.random((steps, 3)) if out is None else rng.random(out=out)
 
 
-def wind_sequence(seed, steps: int, scale, generated=None, backend=None) -> np.ndarray:
-    """Wind d (steps x 3), drawn once a step and held over it; zeros for ``seed=None``.
+def hold(gen, dt) -> int:
+    """RK4 steps per wind sample at step ``dt``: the wind period of design.toml over dt.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    dt : float
+        RK4 step (s); must divide ``[wind] period``.
+    """
+    return wind_hold(float(dt), gen.design["wind"]["period"])
+
+
+def samples(steps: int, hold: int) -> int:
+    """Number of wind samples that cover ``steps`` steps, ``hold`` steps each."""
+    return -(-steps // hold)
+
+
+def held(d: np.ndarray, steps: int, hold: int) -> np.ndarray:
+    """The wind of each of ``steps`` steps from its samples ``d`` (each held over ``hold`` steps)."""
+    return np.ascontiguousarray(np.repeat(d, hold, axis=0)[:steps]) if hold > 1 else d[:steps]
+
+
+def wind_sequence(seed, steps: int, scale, hold: int = 1, generated=None, backend=None) -> np.ndarray:
+    """Wind d (steps x 3), one sample a wind period held over ``hold`` steps; zeros for ``seed=None``.
+
+    Sample j is drawn from the uniform numbers of row j of ``uniforms(seed, ...)``,
+    so a seed's wind is the same continuous-time signal whatever the RK4 step.
 
     Parameters
     ----------
@@ -31,6 +60,8 @@ def wind_sequence(seed, steps: int, scale, generated=None, backend=None) -> np.n
         Number of RK4 steps.
     scale : sequence of 3 floats
         (d_x, d_y, d_alpha) per unit w.
+    hold : int
+        RK4 steps per wind sample (``hold(gen, dt)``).
     generated : pvtol.Generated, optional
         Another generated/ directory (default: the package's).
     backend : pvtol.backend.Backend, optional
@@ -45,4 +76,4 @@ def wind_sequence(seed, steps: int, scale, generated=None, backend=None) -> np.n
         from .backend import default_backend
 
         backend = default_backend(generated or default_generated())
-    return backend.wind(uniforms(seed, steps), scale)
+    return held(backend.wind(uniforms(seed, samples(steps, hold)), scale), steps, hold)

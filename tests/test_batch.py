@@ -34,19 +34,31 @@ def test_exact_kernel_is_simulate_bit_for_bit(controller):
 
 
 def test_fast_kernel_against_exact(gen):
+    """What the README states about math="fast", measured on 200 runs (seed 2).
+
+    ADRC loops: every index of every run within 1e-12 relative. The sliding-mode law
+    switches sign on last-bit differences, so its per-run ISE of e_y moves by tens of
+    percent; the bounds below on every statistic of every index are those the README
+    quotes (measured: for ise_ey mean 0.9 %, std 1.6 %, p95 4.7 %, worst 8.3 %; for min_y p95 7.5 %).
+    """
+    fast = montecarlo("adrc", runs=8, seed=2, progress=False)
+    if fast.math != "libmvec":
+        pytest.skip(f"no vector math library here (the fast kernel is the exact one: math = {fast.math!r})")
     for controller in ("adrc", "adrc-printed"):
-        fast = montecarlo(controller, runs=16, seed=2, progress=False)
-        exact = montecarlo(controller, runs=16, seed=2, progress=False, math="exact")
-        assert fast.math in ("libmvec", "libm")
+        fast = montecarlo(controller, runs=200, seed=2, progress=False)
+        exact = montecarlo(controller, runs=200, seed=2, progress=False, math="exact")
         for key in fast.runs:
-            np.testing.assert_allclose(fast.runs[key], exact.runs[key], rtol=1e-9, atol=1e-15, err_msg=key)
-    # the sliding-mode law switches sign on last-bit differences: per-run values move, statistics do not
-    fast = montecarlo("smc", runs=48, seed=2, progress=False)
-    exact = montecarlo("smc", runs=48, seed=2, progress=False, math="exact")
+            np.testing.assert_allclose(fast.runs[key], exact.runs[key], rtol=1e-12, atol=1e-15, err_msg=key)
+    fast = montecarlo("smc", runs=200, seed=2, progress=False)
+    exact = montecarlo("smc", runs=200, seed=2, progress=False, math="exact")
     np.testing.assert_array_equal(fast.runs["diverged"], exact.runs["diverged"])
-    np.testing.assert_allclose(fast.runs["int_u2_sq"], exact.runs["int_u2_sq"], rtol=1e-6)
-    for key in ("ise_alpha", "int_u1_sq", "max_abs_theta"):
-        assert fast.summary[key]["mean"] == pytest.approx(exact.summary[key]["mean"], rel=0.02), key
+    bounds = {"mean": 0.02, "std": 0.05, "p5": 0.02, "p50": 0.02, "p95": 0.1, "worst": 0.1}
+    for key, stats in exact.summary["indices"].items():
+        for stat, bound in bounds.items():
+            ref = stats[stat]
+            assert abs(fast.summary["indices"][key][stat] - ref) <= bound * abs(ref) + 1e-12, (key, stat)
+    rel = np.abs(fast.runs["ise_ey"] / exact.runs["ise_ey"] - 1)
+    assert rel.max() > 0.05  # per run, the fast and exact sliding-mode runs do differ (the README says so)
 
 
 def test_fast_kernel_reproducible_whatever_lanes_and_threads():
@@ -71,6 +83,14 @@ def test_kernel_equals_fold_and_pads(gen):
     for i in range(3):
         ref = be.indices("adrc", steps, xa0, t, be.wind(u[i], SCALE), p, k, 0.01)
         np.testing.assert_array_equal(got[i], ref)
+    # a wind sample held over 4 steps (dt = period / 4): the kernel holds it as the runtime does
+    uh = np.ascontiguousarray(u[:, : wind.samples(steps, 4)])
+    got = kernel.run(initial_accumulator(xa0), t / 4, uh, p, k, 0.0025, SCALE, hold=4)
+    for i in range(3):
+        ref = be.indices("adrc", steps, xa0, t / 4, wind.held(be.wind(uh[i], SCALE), steps, 4), p, k, 0.0025)
+        np.testing.assert_array_equal(got[i], ref)
+    with pytest.raises(ValueError, match="hold = 0"):
+        kernel.run(initial_accumulator(xa0), t, u, p, k, 0.01, SCALE, hold=0)
     with pytest.raises(ValueError, match="expected"):
         kernel.run(initial_accumulator(xa0), t, u[:, :10], p, k, 0.01, SCALE)
     with pytest.raises(ValueError, match=r"k has shape \(3,\); the kernel of adrc takes \(22,\)"):

@@ -39,7 +39,7 @@ def test_bounded_over_30_s(controller, seed):
     assert not m["diverged"] and m["t_end"] == pytest.approx(30.0)
     assert m["max_abs_theta"] < 0.3 and m["max_abs_x"] < 2.0
     assert np.abs(r.signals["e_y"][r.t > 5]).max() < 0.05
-    assert set(m) == set(pvtol.simulation.METRIC_KEYS)
+    assert list(m) == pvtol.simulation.metric_keys(pvtol.default_generated(), controller)
 
 
 def test_observation_errors_converge():
@@ -79,7 +79,7 @@ def test_adrc_against_smc():
     for seed in (None, 1):
         a = pvtol.simulate("adrc", wind_seed=seed).metrics
         s = pvtol.simulate("smc", wind_seed=seed).metrics
-        assert a["ise_alpha"] < s["ise_alpha"]
+        assert a["int_alpha_sq"] < s["int_alpha_sq"]
         assert a["int_u2_sq"] < s["int_u2_sq"]
         assert a["int_u1_sq"] < s["int_u1_sq"]
         assert a["max_abs_theta"] < s["max_abs_theta"]
@@ -144,8 +144,8 @@ def test_cli_simulate_writes_outputs(tmp_path, capsys):
     out = tmp_path / "res"
     assert cli.main(["simulate", "--horizon", "2", "--wind-seed", "3", "--out", str(out)]) == 0
     table = capsys.readouterr().out
-    assert "ise_alpha" in table and "adrc" in table and "smc" in table
+    assert "int_alpha_sq" in table and "ise_e_alpha" in table and "adrc" in table and "smc" in table
     m = json.loads((out / "wind-seed-3" / "adrc" / "metrics.json").read_text())
-    assert set(m) == set(pvtol.simulation.METRIC_KEYS)
+    assert list(m) == pvtol.simulation.metric_keys(pvtol.default_generated(), "adrc")
     assert (out / "metrics.csv").read_text().count("\n") == 3
     assert len(list((out / "wind-seed-3").glob("fig*.png"))) == 12

@@ -69,9 +69,10 @@ def test_indices_fold_matches_trajectory(gen, compiled):
         names = gen.controller(controller)["index_names"]
         for j, key in enumerate(names):
             assert acc[n + j] == pytest.approx(r.metrics[key], rel=1e-12, abs=1e-15)
-        assert acc[-4] == pytest.approx(r.metrics["max_abs_x"], rel=1e-12)
-        assert acc[-3] == pytest.approx(r.metrics["max_abs_theta"], rel=1e-12)
-        assert bool(acc[-2] == 0) == r.metrics["diverged"]
+        mon = dict(zip(rk4.MONITOR, acc[-len(rk4.MONITOR):]))
+        for key in ("max_abs_x", "max_abs_theta", "min_y"):
+            assert mon[key] == pytest.approx(r.metrics[key], rel=1e-12), key
+        assert bool(mon["alive"] == 0) == r.metrics["diverged"]
 
 
 def test_external_equals_buffers(gen, compiled):
@@ -109,14 +110,14 @@ def test_fallback_without_compiler_says_so_once(tmp_path):
         "assert np.array_equal(a.x, c.x)\n"
         "m = pvtol.montecarlo('adrc', runs=3, seed=4, horizon=0.5, progress=False)\n"
         "assert m.math == 'casadi-vm'\n"
-        "import json; print(json.dumps(m.runs['ise_alpha'].tolist()))\n"
+        "import json; print(json.dumps(m.runs['int_alpha_sq'].tolist()))\n"
     )
     proc = _run(code, env)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count("falling back to the CasADi virtual machine") == 1
     assert "no-such-cc" in proc.stderr
     exact = montecarlo("adrc", runs=3, seed=4, horizon=0.5, progress=False, math="exact")
-    assert json.loads(proc.stdout.strip().splitlines()[-1]) == exact.runs["ise_alpha"].tolist()
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == exact.runs["int_alpha_sq"].tolist()
 
 
 def test_compile_cache_is_keyed_and_reused(tmp_path):
@@ -136,8 +137,9 @@ def test_montecarlo_reproducible_whatever_the_chunking():
     for key in a.runs:
         np.testing.assert_array_equal(a.runs[key], b.runs[key])
     c = montecarlo("adrc", runs=45, seed=3, threads=2, chunk=16, progress=False)
-    np.testing.assert_array_equal(c.runs["ise_alpha"][:40], a.runs["ise_alpha"])
-    assert a.summary["diverged"] == 0 and set(a.summary["ise_alpha"]) == {"mean", "std", "p5", "p50", "p95", "worst"}
+    np.testing.assert_array_equal(c.runs["ise_e_alpha"][:40], a.runs["ise_e_alpha"])
+    assert a.summary["diverged"] == 0 and a.summary["completed"] == 40
+    assert set(a.summary["indices"]["ise_e_alpha"]) == {"mean", "std", "p5", "p50", "p95", "worst"}
 
 
 @pytest.mark.parametrize("controller", ["adrc", "adrc-printed", "smc"])
@@ -168,7 +170,7 @@ def test_cli_montecarlo(tmp_path, capsys):
     out = tmp_path / "mc.csv"
     assert cli.main(["montecarlo", "--runs", "5", "--seed", "2", "--no-progress", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "ise_alpha" in text and "diverged: 0" in text
+    assert "int_alpha_sq" in text and "ise_e_alpha" in text and "diverged: 0" in text
     assert out.read_text().count("\n") == 6
     with pytest.raises(SystemExit) as exc:
         cli.main(["montecarlo", "--runs", "0"])
