@@ -87,7 +87,7 @@ def step_loop(vm, p, k, xa0, t, d):
     x = xa0
     out = np.empty((STEPS, xa0.size))
     for j in range(STEPS):
-        x = np.array(step(x, t[j], d[j], p, k, DT)).ravel()
+        x = np.array(step(x, t[j], d[j], p, p, k, DT)).ravel()
         out[j] = x
     return out
 
@@ -99,7 +99,7 @@ def external_loop(comp, p, k, xa0, t, d):
     x = xa0
     outs = []
     for c in range(STEPS // C):
-        X = np.array(f(x, t[None, c * C:(c + 1) * C], d[c * C:(c + 1) * C].T, p, k, DT))
+        X = np.array(f(x, t[None, c * C:(c + 1) * C], d[c * C:(c + 1) * C].T, p, p, k, DT))
         outs.append(X.T)
         x = X[:, -1]
     return np.vstack(outs)
@@ -111,7 +111,7 @@ def solve_ivp_run(gen, p, k, xa0):
     zero = np.zeros(3)
 
     def rhs(tau, z):
-        out = cl(z[:n], tau, zero, p, k)
+        out = cl(z[:n], tau, zero, p, p, k)
         return np.concatenate([np.array(out[0]).ravel(), np.array(out[2]).ravel()])
 
     sol = solve_ivp(rhs, (0.0, STEPS * DT), xa0, method="RK45", rtol=1e-6, atol=1e-9,
@@ -154,7 +154,8 @@ def instruction_count(gen):
         return {"note": "no C compiler"}
     k = pvtol.default_gains(CONTROLLER)
     xa0 = initial_state(gen, CONTROLLER, 0.1)
-    inputs = " ".join(repr(float(v)) for v in [*xa0, 5.0, 0.1, 0.2, 0.1, *gen.default_parameters(), *k, DT])
+    p = gen.default_parameters()
+    inputs = " ".join(repr(float(v)) for v in [*xa0, 5.0, 0.1, 0.2, 0.1, *p, *p, *k, DT])  # p_model = p
     with tempfile.TemporaryDirectory() as tmp:
         exe = _build_harness(tmp, "step_harness.c", src, [f"-DSTEP={fn}"], ["-lm"])
         us = _median_us(exe, ["200000"], inputs)
@@ -198,7 +199,7 @@ def fold_loop(comp, gen, p, k, xa0, runs):
     t = DT * np.arange(STEPS)
     scale = gen.design["wind"]["scale"]
     for i in range(runs):
-        comp.indices(CONTROLLER, STEPS, xa0, t, comp.wind(wind.uniforms(run_seed(3, i), STEPS), scale), p, k, DT)
+        comp.indices(CONTROLLER, STEPS, xa0, t, comp.wind(wind.uniforms(run_seed(3, i), STEPS), scale), p, p, k, DT)
 
 
 def _cpu_mhz():
@@ -243,16 +244,16 @@ def main(argv=None):
     add("step_loop_s", "Python loop over the single RK4 step function (VM)",
         median_time(lambda: step_loop(vm, p, k, xa0, t, d), reps))
     add("vm_horizon_s", "horizon function (mapaccum chunks) in the CasADi VM",
-        median_time(lambda: vm.trajectory(CONTROLLER, STEPS, xa0, t, d, p, k, DT), reps))
+        median_time(lambda: vm.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), reps))
     add("numpy_reference_s", "plain numpy reference loop (generated numpy code)",
-        median_time(lambda: reference_loop.trajectory(gen, CONTROLLER, STEPS, xa0, t, d, p, k, DT), 1 if args.quick else 3))
+        median_time(lambda: reference_loop.trajectory(gen, CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), 1 if args.quick else 3))
     sol = solve_ivp_run(gen, p, k, xa0)
     add("solve_ivp_s", "scipy solve_ivp RK45 (rtol 1e-6, no wind), VM right-hand side",
         median_time(lambda: solve_ivp_run(gen, p, k, xa0), 1 if args.quick else 3), f"{sol.nfev} evaluations")
     add("compiled_external_s", "compiled horizon through casadi.external (per-call conversion)",
         median_time(lambda: external_loop(comp, p, k, xa0, t, d), 20))
     add("compiled_horizon_s", "compiled horizon, preallocated buffers (trajectory only)",
-        median_time(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, k, DT), 50))
+        median_time(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), 50))
     add("compiled_simulate_s", "pvtol.simulate, compiled (all trajectories, signals, indices)",
         median_time(lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 50))
 

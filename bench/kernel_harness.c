@@ -10,7 +10,7 @@
 #include <time.h>
 
 int KERNEL(long runs, long steps, long hold, const double* acc0, const double* t, const double* u, const double* p,
-           const double* k, double dt, const double* scale, double* out);
+           const double* pm, const double* k, double dt, const double* scale, double* out);
 
 static int read(double* x, long n) {
     for (long i = 0; i < n; ++i)
@@ -38,7 +38,7 @@ int main(int argc, char** argv) {
     }
     struct timespec a, b;
     clock_gettime(CLOCK_MONOTONIC, &a);
-    if (KERNEL(runs, steps, 1, acc0, t, u, p, k, dt, scale, out)) return 1; /* a wind sample every step */
+    if (KERNEL(runs, steps, 1, acc0, t, u, p, p, k, dt, scale, out)) return 1; /* a wind sample every step; p_model = p */
     clock_gettime(CLOCK_MONOTONIC, &b);
     double ns = (b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec);
     printf("%.6f %.17g\n", ns / (runs * steps) / 1000.0, out[n_acc - 1]);

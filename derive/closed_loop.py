@@ -11,6 +11,12 @@ vector pointing down, alpha_d would flip by pi): r_1 is saturated below at
 r1_min_fraction * g (m_v + m_p) > 0 and the output ``r1_saturated`` reports it.
 
 Sliding mode (A4)-(A5): full state feedback, no observer.
+
+Plant and controller have separate parameters: the plant's (3) uses ``p``, and
+everything the controller computes from parameters (cancellation terms, input
+gains b_alpha, b_y, b_f, the measured flat output F = theta - x / l_p, the hover
+thrust, the LQR surfaces of the sliding mode) uses the controller's model of them,
+``p_model`` (symbols.MODEL_OF). With p_model = p the loops are the paper's.
 """
 
 from __future__ import annotations
@@ -124,7 +130,9 @@ def _adrc_signals(md, variant: str, saturate: bool):
         "r1_saturated": sp.Piecewise((1, r_1 < r1_min_fraction * hover_thrust), (0, True)),
     }
     observers = sp.Matrix.vstack(eso_alpha, eso_y, eso_f)
-    return u_1, u_2, alpha_d, e_1y, observers, outputs
+    # the controller knows the parameters only through its model: p_model
+    outputs = {name: s.to_model(e) for name, e in outputs.items()}
+    return s.to_model(u_1), s.to_model(u_2), s.to_model(alpha_d), e_1y, s.to_model(observers), outputs
 
 
 def adrc(md, variant: str) -> ClosedLoop:
@@ -144,11 +152,12 @@ def adrc(md, variant: str) -> ClosedLoop:
     integrands = sp.Matrix([s.alpha**2, u_1**2, u_2**2, e_y**2, (alpha_d - s.alpha) ** 2])
     index_names = list(COMMON_INDICES) + list(ADRC_INDICES)
 
-    # linearization at hover (saturation inactive there): plant at rest, observers at zero,
-    # no wind, zero reference
+    # linearization at hover (saturation inactive there) for the controller designed on the
+    # plant (p_model = p): plant at rest, observers at zero, no wind, zero reference
     lu_1, lu_2, _, _, lobs, _ = _adrc_signals(md, variant, saturate=False)
+    nominal = {m: sym for sym, m in s.MODEL_OF.items()}
     lin = sp.Matrix.vstack(_plant_rhs(md, lu_1, lu_2), lobs).xreplace(
-        {reference.amplitude: 0, s.d_x: 0, s.d_y: 0, s.d_alpha: 0}
+        {reference.amplitude: 0, s.d_x: 0, s.d_y: 0, s.d_alpha: 0, **nominal}
     )
     at_hover = {x: 0 for x in state}
     A_cl = lin.jacobian(state).xreplace(at_hover)
@@ -167,7 +176,7 @@ def smc(md) -> ClosedLoop:
     """The sliding-mode closed loop (A4)-(A5)."""
     y_d, dy_d = reference.y_d()
     u_1, u_2, sig_y, sig = sliding_mode.law(y_d, dy_d)
-    u_1 = u_1.xreplace(md.fixed)
+    u_1 = s.to_model(u_1.xreplace(md.fixed))  # the hover thrust of (A4) from the controller's model
     xdot = _plant_rhs(md, u_1, u_2)
     k = list(sliding_mode.GAINS) + list(sliding_mode.K_L1) + list(sliding_mode.K_L2) + REF_GAINS
     k_code = sliding_mode.GAIN_CODE + REF_CODE

@@ -66,7 +66,9 @@ def code_names(loop) -> dict:
 
 def control_specs(md, cd) -> list:
     F = emit.FunctionSpec
-    p_in = ("p", md.p, "model parameters, see pvtol.parameter_names()")
+    p_in = ("p", md.p, "plant parameters, see pvtol.parameter_names()")
+    pm_in = ("p_model", [s.MODEL_OF[x] for x in md.p],
+             "the controller's model of the parameters (same order as p; p_model = p: the nominal design)")
     specs = []
     for name, loop in cd.loops.items():
         cn = code_name(name)
@@ -81,13 +83,14 @@ def control_specs(md, cd) -> list:
             f"Closed loop of {closed_loop.CONTROLLERS[name]} on the nonlinear plant (3).\n"
             f"Outputs y: {', '.join(loop.outputs)}.\n"
             f"Integrands L of the indices: {', '.join(loop.index_names)}.",
-            "derive/closed_loop.py", [x_in, t_in, d_in, p_in, k_in],
+            "derive/closed_loop.py", [x_in, t_in, d_in, p_in, pm_in, k_in],
             [("xdot", loop.xdot, "closed-loop state derivative"), ("y", y, "signals"),
              ("L", loop.integrands, "index integrands")], names))
         if loop.A_cl is not None:
             specs.append(F(
                 f"closed_loop_{cn}_linearization",
-                f"Jacobian of closed_loop_{cn} with respect to x at hover (all states zero, d = 0, y_d = 0).",
+                f"Jacobian of closed_loop_{cn} with respect to x at hover (all states zero, d = 0, y_d = 0)\n"
+                "for the controller designed on the plant (p_model = p), where hover is that zero state.",
                 "derive/closed_loop.py", [p_in, k_in], [("A_cl", loop.A_cl, "closed-loop state matrix")], names))
             z_in = ("z", [s.x_v, s.y_v, s.alpha, s.theta], "measured positions (x_v, y_v, alpha, theta), Assumption 2")
             xo_in = ("xo", loop.parts["obs_state"], "observer states")
@@ -98,15 +101,15 @@ def control_specs(md, cd) -> list:
                     raise AssertionError(f"{name}: control uses an unmeasured plant state")
             specs.append(F(
                 f"controller_{cn}", f"Control law of {name} from the measurements: u = (u_1, u_2).",
-                "derive/closed_loop.py", [z_in, xo_in, t_in, p_in, k_in], [("u", u, "(u_1, u_2)")], names))
+                "derive/closed_loop.py", [z_in, xo_in, t_in, pm_in, k_in], [("u", u, "(u_1, u_2)")], names))
             specs.append(F(
                 f"observer_{cn}", f"Observer dynamics of {name}: (15), (30), (44).",
-                "derive/closed_loop.py", [z_in, xo_in, t_in, p_in, k_in],
+                "derive/closed_loop.py", [z_in, xo_in, t_in, pm_in, k_in],
                 [("xo_dot", loop.parts["observer_rhs"], "observer state derivative")], names))
         else:
             specs.append(F(
                 f"controller_{cn}", f"Control law of {name} from the full state: u = (u_1, u_2).",
-                "derive/sliding_mode.py", [("x", s.state, "plant state"), t_in, p_in, k_in],
+                "derive/sliding_mode.py", [("x", s.state, "plant state"), t_in, pm_in, k_in],
                 [("u", loop.parts["u"], "(u_1, u_2)")], names))
     smc = cd.loops["smc"]
     specs.append(F(

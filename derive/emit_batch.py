@@ -218,11 +218,12 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
     if wind.size1_out(0) != n_d:
         raise ValueError(f"wind map gives {wind.size1_out(0)} values, the step takes {n_d}")
     names = monitored.name_in()
-    pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "k", "dt")}
+    pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
     step = _Kernel(
         monitored,
-        {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "c", pos["k"]: "c", pos["dt"]: "c"},
-        {pos["t"]: "t", pos["p"]: "p[{}]", pos["k"]: "k[{}]", pos["dt"]: "dt"},
+        {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "c", pos["p_model"]: "c", pos["k"]: "c",
+         pos["dt"]: "c"},
+        {pos["t"]: "t", pos["p"]: "p[{}]", pos["p_model"]: "pm[{}]", pos["k"]: "k[{}]", pos["dt"]: "dt"},
         {pos["acc"]: "acc", pos["d"]: "d"},
         {0: "nxt"},
     )
@@ -238,7 +239,8 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
         "   derive/emit_batch.py; see there for what each value class means. */\n",
         _PRELUDE,
         f"#define NACC {n_acc}\n#define ND {n_d}\n#define LANES {LANES}\n",
-        step.invariants_c(f"step_invariants_{tag}", "const double* restrict p, const double* restrict k, double dt"),
+        step.invariants_c(f"step_invariants_{tag}", "const double* restrict p, const double* restrict pm, "
+                          "const double* restrict k, double dt"),
         f"/* one monitored RK4 step of {LANES} runs; arrays lane-major: value i of lane l at [4 i + l] */\n"
         f"static inline void step_{tag}(const double* restrict c, double t, {lanes}) {{\n  "
         + ind(step.load_invariants() + step.uniform + _interleave(step.lane, GROUPS)) + "\n}\n",
@@ -260,15 +262,15 @@ PVTOL_EXPORT const char* pvtol_math_TAG(void) { return PVTOL_MATH; }
 /* Final accumulators of `runs` runs of `steps` monitored steps.
    acc0 [NACC]: initial accumulator (every run); t [steps]: step times;
    u [runs][samples][ND]: uniform numbers of the wind, one wind sample held over `hold`
-   steps (samples = ceil(steps / hold)); p, k, dt: as for the step;
+   steps (samples = ceil(steps / hold)); p, pm (p_model), k, dt: as for the step;
    scale [ND]: wind scale; out [runs][NACC]. Returns 0, or 1 if hold < 1. */
 PVTOL_EXPORT int pvtol_batch_TAG(long runs, long steps, long hold, const double* acc0, const double* t,
-                                 const double* u, const double* p, const double* k, double dt,
-                                 const double* scale, double* out) {
+                                 const double* u, const double* p, const double* pm, const double* k,
+                                 double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
   double cs[N_CS], cw[N_CW];
-  step_invariants_TAG(p, k, dt, cs);
+  step_invariants_TAG(p, pm, k, dt, cs);
   wind_invariants_TAG(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
     double acc[2][LANES * NACC] __attribute__((aligned(32)));

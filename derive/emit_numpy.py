@@ -23,7 +23,7 @@ class _NamedNumPyPrinter(NumPyPrinter):
 
 
 def render_module(loops: dict, header: str) -> str:
-    """One module with a function ``closed_loop_<name>(x, t, d, p, k) -> (xdot, y, L)`` per loop.
+    """One module with a function ``closed_loop_<name>(x, t, d, p, p_model, k) -> (xdot, y, L)`` per loop.
 
     Parameters
     ----------
@@ -45,8 +45,9 @@ def render_module(loops: dict, header: str) -> str:
         for sym, _ in repl:
             printer._names[sym] = str(sym)
         nx, ny = len(loop.xdot), len(loop.outputs)
-        body = [f"def {fname}(x, t, d, p, k):", f'    """{loop.name}: (xdot, y, L) at one point."""']
-        for group, syms in (("x", loop.state), ("d", list(s.d)), ("p", p_syms), ("k", loop.k)):
+        body = [f"def {fname}(x, t, d, p, p_model, k):", f'    """{loop.name}: (xdot, y, L) at one point."""']
+        for group, syms in (("x", loop.state), ("d", list(s.d)), ("p", p_syms),
+                            ("p_model", [s.MODEL_OF[v] for v in p_syms]), ("k", loop.k)):
             targets = ", ".join(printer._names.get(v, str(v)) for v in syms)
             body.append(f"    ({targets},) = {group}")
         body += [f"    {sym} = {printer.doprint(val)}" for sym, val in repl]

@@ -253,7 +253,8 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
             entry["controllers"][name] = {
                 "batch": {"source": bname, "kernel": f"pvtol_batch_{tag}", "math": f"pvtol_math_{tag}",
                           "lanes": emit_batch.LANES,
-                          "sizes": {n: int(fns["monitored_step"].size1_in(n)) for n in ("acc", "d", "p", "k")}},
+                          "sizes": {n: int(fns["monitored_step"].size1_in(n))
+                                    for n in ("acc", "d", "p", "p_model", "k")}},
                 "source": cname,
                 "functions": {role: fn.name() for role, fn in fns.items()},
                 "state_size": int(fns["step"].size1_in("xa")),

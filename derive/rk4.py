@@ -33,18 +33,19 @@ def initial_monitor(xa0) -> list:
 
 
 def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
-    """One RK4 step: ``name(xa, t, d, p, k, dt) -> xa_next``, xa = (x, integrals of L)."""
+    """One RK4 step: ``name(xa, t, d, p, p_model, k, dt) -> xa_next``, xa = (x, integrals of L)."""
     n = closed_loop.size1_in("x")
     nq = closed_loop.size1_out("L")
     xa = ca.SX.sym("xa", n + nq)
     t = ca.SX.sym("t")
     d = ca.SX.sym("d", closed_loop.size1_in("d"))
     p = ca.SX.sym("p", closed_loop.size1_in("p"))
+    pm = ca.SX.sym("p_model", closed_loop.size1_in("p_model"))
     k = ca.SX.sym("k", closed_loop.size1_in("k"))
     dt = ca.SX.sym("dt")
 
     def f(z, tau):
-        out = closed_loop(x=z[:n], t=tau, d=d, p=p, k=k)
+        out = closed_loop(x=z[:n], t=tau, d=d, p=p, p_model=pm, k=k)
         return ca.vertcat(out["xdot"], out["L"])
 
     k1 = f(xa, t)
@@ -52,7 +53,8 @@ def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
     k3 = f(xa + dt / 2 * k2, t + dt / 2)
     k4 = f(xa + dt * k3, t + dt)
     nxt = ca.cse(xa + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
-    return ca.Function(name, [xa, t, d, p, k, dt], [nxt], ["xa", "t", "d", "p", "k", "dt"], ["xa_next"])
+    return ca.Function(name, [xa, t, d, p, pm, k, dt], [nxt], ["xa", "t", "d", "p", "p_model", "k", "dt"],
+                       ["xa_next"])
 
 
 NOT_FINITE = "a state is not finite"
@@ -91,18 +93,19 @@ def healthy(xa, position_bound: float, rate_bound: float):
 def monitored_step(step: ca.Function, position_bound: float, rate_bound: float, name: str) -> ca.Function:
     """A step that also accumulates max|x|, max|theta|, min y, alive and t_end, and freezes once diverged.
 
-    ``name(acc, t, d, p, k, dt) -> acc_next`` with acc = (xa, MONITOR).
+    ``name(acc, t, d, p, p_model, k, dt) -> acc_next`` with acc = (xa, MONITOR).
     """
     n = step.size1_in("xa")
     acc = ca.SX.sym("acc", n + len(MONITOR))
     t = ca.SX.sym("t")
     d = ca.SX.sym("d", step.size1_in("d"))
     p = ca.SX.sym("p", step.size1_in("p"))
+    pm = ca.SX.sym("p_model", step.size1_in("p_model"))
     k = ca.SX.sym("k", step.size1_in("k"))
     dt = ca.SX.sym("dt")
     xa = acc[:n]
     max_x, max_th, min_y, alive, t_end = (acc[n + i] for i in range(len(MONITOR)))
-    nxt = step(xa, t, d, p, k, dt)
+    nxt = step(xa, t, d, p, pm, k, dt)
     live = ca.logic_and(alive > 0, healthy(nxt, position_bound, rate_bound))
     out = ca.vertcat(
         ca.if_else(live, nxt, xa),
@@ -112,10 +115,11 @@ def monitored_step(step: ca.Function, position_bound: float, rate_bound: float, 
         ca.if_else(live, 1, 0),
         ca.if_else(live, t + dt, t_end),
     )
-    return ca.Function(name, [acc, t, d, p, k, dt], [out], ["acc", "t", "d", "p", "k", "dt"], ["acc_next"])
+    return ca.Function(name, [acc, t, d, p, pm, k, dt], [out], ["acc", "t", "d", "p", "p_model", "k", "dt"],
+                       ["acc_next"])
 
 
-def _named(mapped: ca.Function, base: ca.Function, name: str, shared=("p", "k", "dt")) -> ca.Function:
+def _named(mapped: ca.Function, base: ca.Function, name: str, shared=("p", "p_model", "k", "dt")) -> ca.Function:
     """``mapped`` under its own name, with the ``shared`` inputs given once, not once a step.
 
     A mapped function takes every input once per step; the wrapper takes the
@@ -135,26 +139,27 @@ def _named(mapped: ca.Function, base: ca.Function, name: str, shared=("p", "k", 
 
 
 def trajectory(step: ca.Function, steps: int, name: str) -> ca.Function:
-    """``steps`` steps as mapaccum: ``name(xa, t[1 x steps], d[3 x steps], p, k, dt) -> xa_next[n x steps]``."""
+    """``steps`` steps as mapaccum: ``name(xa, t[1 x steps], d[3 x steps], p, p_model, k, dt) -> xa_next[n x steps]``."""
     return _named(step.mapaccum(f"{name}_map", steps), step, name)
 
 
 def indices(monitored: ca.Function, steps: int, name: str) -> ca.Function:
-    """``steps`` monitored steps as fold: ``name(acc, t[1 x steps], d[3 x steps], p, k, dt) -> acc_next``."""
+    """``steps`` monitored steps as fold: ``name(acc, t[1 x steps], d[3 x steps], p, p_model, k, dt) -> acc_next``."""
     return _named(monitored.fold(steps), monitored, name)
 
 
 def signals(closed_loop: ca.Function, samples: int, name: str) -> ca.Function:
-    """The closed-loop outputs y at ``samples`` samples: ``name(x, t, d, p, k) -> y`` (map)."""
+    """The closed-loop outputs y at ``samples`` samples: ``name(x, t, d, p, p_model, k) -> y`` (map)."""
     n = closed_loop.size1_in("x")
     x = ca.SX.sym("x", n)
     t = ca.SX.sym("t")
     d = ca.SX.sym("d", closed_loop.size1_in("d"))
     p = ca.SX.sym("p", closed_loop.size1_in("p"))
+    pm = ca.SX.sym("p_model", closed_loop.size1_in("p_model"))
     k = ca.SX.sym("k", closed_loop.size1_in("k"))
-    y = closed_loop(x=x, t=t, d=d, p=p, k=k)["y"]
-    base = ca.Function(f"{name}_one", [x, t, d, p, k], [ca.cse(y)], ["x", "t", "d", "p", "k"], ["y"])
-    return _named(base.map(samples), base, name, shared=("p", "k"))
+    y = closed_loop(x=x, t=t, d=d, p=p, p_model=pm, k=k)["y"]
+    base = ca.Function(f"{name}_one", [x, t, d, p, pm, k], [ca.cse(y)], ["x", "t", "d", "p", "p_model", "k"], ["y"])
+    return _named(base.map(samples), base, name, shared=("p", "p_model", "k"))
 
 
 def functions(closed_loop: ca.Function, tag: str, position_bound: float, rate_bound: float) -> dict:

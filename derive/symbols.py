@@ -39,3 +39,14 @@ CODE_NAMES = {
     r_1: "r_1", r_2: "r_2", t: "t",
     m_v: "m_v", m_p: "m_p", l_p: "l_p", g: "g", i_v: "i_v", i_p: "i_p",
 }
+
+#: The controller's model of each parameter (issue: plant and model apart): the
+#: controller computes everything from these (input ``p_model``), the plant from
+#: the true ones (input ``p``). Same assumptions, name suffixed ``_model``.
+MODEL_OF = {sym: sp.Symbol(f"{sym.name}_model", **sym.assumptions0) for sym in MODEL.values()}
+CODE_NAMES.update({m: f"{CODE_NAMES[sym]}_model" for sym, m in MODEL_OF.items()})
+
+
+def to_model(expr):
+    """``expr`` with every model parameter replaced by the controller's model of it."""
+    return expr.xreplace(MODEL_OF)

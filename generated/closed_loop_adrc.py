@@ -16,7 +16,9 @@ t : vector of 1
 d : vector of 3
     wind amplitudes (d_x, d_y, d_alpha)
 p : vector of 4
-    model parameters, see pvtol.parameter_names()
+    plant parameters, see pvtol.parameter_names()
+p_model : vector of 4
+    the controller's model of the parameters (same order as p; p_model = p: the nominal design)
 k : vector of 22
     gains of adrc, see pvtol.gain_names('adrc')
 
@@ -33,9 +35,9 @@ L : 5x1
 import casadi as ca
 
 NAME = "closed_loop_adrc"
-INPUTS = ("x", "t", "d", "p", "k",)
+INPUTS = ("x", "t", "d", "p", "p_model", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 61 + 46  # intermediate terms + output entries
+OPERATION_COUNT = 59 + 46  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -82,6 +84,13 @@ def build() -> ca.Function:
         l_p,
         g,
     ) = ca.vertsplit(p)
+    p_model = ca.SX.sym("p_model", 4)
+    (
+        m_v_model,
+        m_p_model,
+        l_p_model,
+        g_model,
+    ) = ca.vertsplit(p_model)
     k = ca.SX.sym("k", 22)
     (
         k_alpha_1,
@@ -115,62 +124,60 @@ def build() -> ca.Function:
     _c4 = _c0*_c3*m_p
     _c5 = ca.sin(theta)
     _c6 = ca.cos(alpha)
-    _c7 = m_p + m_v
-    _c8 = 1/_c7
-    _c9 = 1/m_v
-    _c10 = _c8*_c9
-    _c11 = m_p*m_v
-    _c12 = dtheta**2*_c11*l_p
-    _c13 = g**2
-    _c14 = m_v**2
-    _c15 = l_p**2
-    _c16 = 1/l_p
-    _c17 = _c16*x_v
-    _c18 = -_c17 + theta
-    _c19 = _c16*g
-    _c20 = _c19*theta
-    _c21 = K_1*_c18 + K_2*F2_hat + K_3*_c20 + K_4*F4_hat
-    _c22 = z1_hat + _c21
-    _c23 = -_c13*_c7*_c9*theta/_c15 - _c22
-    _c24 = _c7*g
-    _c25 = _c24*r1_min_fraction
-    _c26 = -t
-    _c27 = ca.exp(-1/2*ca.fmax(0, -_c26 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c26 - c_1)**2/sigma_1**2)
-    _c28 = A_ref*_c27
-    _c29 = _c28 - y_v
-    _c30 = _c24 - _c7*(-D1_y_hat - e2_y_hat*k_y_2 - _c29*k_y_1)
-    _c31 = ca.fmax(_c25, _c30)
-    _c32 = _c31**2 + _c14*_c23**2*l_p**4/_c13
-    _c33 = ca.sqrt(_c32)
-    _c34 = _c6*d_y
-    _c35 = _c34*m_p
-    _c36 = _c0*_c2
-    _c37 = _c36*d_x
-    _c38 = _c5*m_p
-    _c39 = _c33*_c6
-    _c40 = _c39*m_p
-    _c41 = _c15*_c23*m_v/g
-    _c42 = ca.atan(_c41/_c31)
-    _c43 = _c42 + alpha
-    _c44 = -_c43
-    _c45 = e2_alpha_hat*k_alpha_2 + _c44*k_alpha_1
-    _c46 = D1_alpha_hat + _c45
-    _c47 = _c16*_c9
-    _c48 = -e1_alpha_hat - _c43
-    _c49 = 4*epsilon_alpha*_c48
-    _c50 = omega_n_alpha**2
-    _c51 = A_ref*_c27 - e1_y_hat - y_v
-    _c52 = 4*epsilon_y*_c51
-    _c53 = omega_n_y**2
-    _c54 = -F1_hat - _c17 + theta
-    _c55 = -F3_hat + _c16*g*theta
-    _c56 = 6*epsilon_F3*_c55
-    _c57 = omega_n_F3**2
-    _c58 = 12*epsilon_F3**2
-    _c59 = omega_n_F3**3
-    _c60 = omega_n_F3**4
+    _c7 = 1/m_v
+    _c8 = _c7/(m_p + m_v)
+    _c9 = m_p*m_v
+    _c10 = dtheta**2*_c9*l_p
+    _c11 = g_model**2
+    _c12 = l_p_model**2
+    _c13 = m_p_model + m_v_model
+    _c14 = 1/l_p_model
+    _c15 = _c14*x_v
+    _c16 = -_c15 + theta
+    _c17 = _c14*g_model
+    _c18 = _c17*theta
+    _c19 = K_1*_c16 + K_2*F2_hat + K_3*_c18 + K_4*F4_hat
+    _c20 = z1_hat + _c19
+    _c21 = -_c11*_c13*theta/(_c12*m_v_model) - _c20
+    _c22 = _c13*g_model
+    _c23 = _c22*r1_min_fraction
+    _c24 = -t
+    _c25 = ca.exp(-1/2*ca.fmax(0, -_c24 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c24 - c_1)**2/sigma_1**2)
+    _c26 = A_ref*_c25
+    _c27 = _c26 - y_v
+    _c28 = -_c13*(-D1_y_hat - e2_y_hat*k_y_2 - _c27*k_y_1) + _c22
+    _c29 = ca.fmax(_c23, _c28)
+    _c30 = _c29**2 + _c21**2*l_p_model**4*m_v_model**2/_c11
+    _c31 = ca.sqrt(_c30)
+    _c32 = _c6*d_y
+    _c33 = _c32*m_p
+    _c34 = _c0*_c2
+    _c35 = _c34*d_x
+    _c36 = _c5*m_p
+    _c37 = _c31*_c6
+    _c38 = _c37*m_p
+    _c39 = _c12*_c21*m_v_model/g_model
+    _c40 = ca.atan(_c39/_c29)
+    _c41 = _c40 + alpha
+    _c42 = -_c41
+    _c43 = e2_alpha_hat*k_alpha_2 + _c42*k_alpha_1
+    _c44 = D1_alpha_hat + _c43
+    _c45 = _c7/l_p
+    _c46 = -e1_alpha_hat - _c41
+    _c47 = 4*epsilon_alpha*_c46
+    _c48 = omega_n_alpha**2
+    _c49 = A_ref*_c25 - e1_y_hat - y_v
+    _c50 = 4*epsilon_y*_c49
+    _c51 = omega_n_y**2
+    _c52 = -F1_hat - _c15 + theta
+    _c53 = -F3_hat + _c14*g_model*theta
+    _c54 = 6*epsilon_F3*_c53
+    _c55 = omega_n_F3**2
+    _c56 = 12*epsilon_F3**2
+    _c57 = omega_n_F3**3
+    _c58 = omega_n_F3**4
     # outputs
-    xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c10*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c10*(_c1*_c33 + _c12*_c5 - _c2*_c33*_c5*_c6*m_p + _c33*_c4), -_c10*(_c3*_c35 - _c34*m_v - _c35 + _c37*_c38) - _c10*(_c11*g - _c12*_c2 + _c14*g + _c3*_c40 + _c33*_c36*_c38 - _c39*m_v - _c40), _c46 + d_alpha, _c33*_c47*(-_c36 + _c5*_c6) + _c47*(-_c37 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c49, -_c45 + _c48*(4*epsilon_alpha**2*_c50 + 2*_c50), D2_alpha_hat + omega_n_alpha**3*_c49, omega_n_alpha**4*_c48, e2_y_hat + omega_n_y*_c52, D1_y_hat + _c51*(4*epsilon_y**2*_c53 + 2*_c53) - _c8*(-_c24 + _c31), D2_y_hat + omega_n_y**3*_c52, omega_n_y**4*_c51, 2*epsilon_F1*omega_n_F1*_c54 + F2_hat, omega_n_F1**2*_c54 + _c20, F4_hat + omega_n_F3*_c56, -_c21 + _c55*(_c57*_c58 + 3*_c57), z2_hat + _c55*(8*epsilon_F3**3*_c59 + 12*epsilon_F3*_c59), z3_hat + _c55*(_c58*_c60 + 3*_c60), z4_hat + omega_n_F3**5*_c56, omega_n_F3**6*_c55))
-    y = ca.SX(ca.vertcat(_c33, _c46, -_c42, _c28, _c29, _c31, -_c41, -_c22, _c18, _c20, _c48, _c51, _c54, _c55, dtheta - dx_v*_c16 - F2_hat, dtheta*_c19 - F4_hat, ca.if_else((_c25 > _c30), 1, 0)))
-    L = ca.SX(ca.vertcat(alpha**2, _c32, _c46**2, _c29**2, _c44**2))
-    return ca.Function(NAME, [x, t, d, p, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))
+    xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c31 + _c10*_c5 - _c2*_c31*_c5*_c6*m_p + _c31*_c4), -_c8*(_c3*_c33 - _c32*m_v - _c33 + _c35*_c36) - _c8*(-_c10*_c2 + _c3*_c38 + _c31*_c34*_c36 - _c37*m_v - _c38 + _c9*g + g*m_v**2), _c44 + d_alpha, _c31*_c45*(-_c34 + _c5*_c6) + _c45*(-_c35 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c47, -_c43 + _c46*(4*epsilon_alpha**2*_c48 + 2*_c48), D2_alpha_hat + omega_n_alpha**3*_c47, omega_n_alpha**4*_c46, e2_y_hat + omega_n_y*_c50, D1_y_hat + _c49*(4*epsilon_y**2*_c51 + 2*_c51) - (-_c22 + _c29)/_c13, D2_y_hat + omega_n_y**3*_c50, omega_n_y**4*_c49, 2*epsilon_F1*omega_n_F1*_c52 + F2_hat, omega_n_F1**2*_c52 + _c18, F4_hat + omega_n_F3*_c54, -_c19 + _c53*(_c55*_c56 + 3*_c55), z2_hat + _c53*(8*epsilon_F3**3*_c57 + 12*epsilon_F3*_c57), z3_hat + _c53*(_c56*_c58 + 3*_c58), z4_hat + omega_n_F3**5*_c54, omega_n_F3**6*_c53))
+    y = ca.SX(ca.vertcat(_c31, _c44, -_c40, _c26, _c27, _c29, -_c39, -_c20, _c16, _c18, _c46, _c49, _c52, _c53, dtheta - dx_v*_c14 - F2_hat, dtheta*_c17 - F4_hat, ca.if_else((_c23 > _c28), 1, 0)))
+    L = ca.SX(ca.vertcat(alpha**2, _c30, _c44**2, _c27**2, _c42**2))
+    return ca.Function(NAME, [x, t, d, p, p_model, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

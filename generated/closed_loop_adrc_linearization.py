@@ -3,12 +3,13 @@
 
 """closed_loop_adrc_linearization: generated from derive/closed_loop.py.
 
-Jacobian of closed_loop_adrc with respect to x at hover (all states zero, d = 0, y_d = 0).
+Jacobian of closed_loop_adrc with respect to x at hover (all states zero, d = 0, y_d = 0)
+for the controller designed on the plant (p_model = p), where hover is that zero state.
 
 Inputs
 ------
 p : vector of 4
-    model parameters, see pvtol.parameter_names()
+    plant parameters, see pvtol.parameter_names()
 k : vector of 22
     gains of adrc, see pvtol.gain_names('adrc')
 

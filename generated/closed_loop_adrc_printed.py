@@ -16,7 +16,9 @@ t : vector of 1
 d : vector of 3
     wind amplitudes (d_x, d_y, d_alpha)
 p : vector of 4
-    model parameters, see pvtol.parameter_names()
+    plant parameters, see pvtol.parameter_names()
+p_model : vector of 4
+    the controller's model of the parameters (same order as p; p_model = p: the nominal design)
 k : vector of 22
     gains of adrc-printed, see pvtol.gain_names('adrc-printed')
 
@@ -33,9 +35,9 @@ L : 5x1
 import casadi as ca
 
 NAME = "closed_loop_adrc_printed"
-INPUTS = ("x", "t", "d", "p", "k",)
+INPUTS = ("x", "t", "d", "p", "p_model", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 58 + 46  # intermediate terms + output entries
+OPERATION_COUNT = 56 + 46  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -82,6 +84,13 @@ def build() -> ca.Function:
         l_p,
         g,
     ) = ca.vertsplit(p)
+    p_model = ca.SX.sym("p_model", 4)
+    (
+        m_v_model,
+        m_p_model,
+        l_p_model,
+        g_model,
+    ) = ca.vertsplit(p_model)
     k = ca.SX.sym("k", 22)
     (
         k_alpha_1,
@@ -115,59 +124,57 @@ def build() -> ca.Function:
     _c4 = _c0*_c3*m_p
     _c5 = ca.sin(theta)
     _c6 = ca.cos(alpha)
-    _c7 = m_p + m_v
-    _c8 = 1/_c7
-    _c9 = 1/m_v
-    _c10 = _c8*_c9
-    _c11 = m_p*m_v
-    _c12 = dtheta**2*_c11*l_p
-    _c13 = m_v**2
-    _c14 = 1/l_p
-    _c15 = _c14*x_v
-    _c16 = -_c15 + theta
-    _c17 = _c14*g
-    _c18 = _c17*theta
-    _c19 = K_1*_c16 + K_2*F2_hat + K_3*_c18 + K_4*F4_hat
-    _c20 = -z1_hat - _c19
-    _c21 = _c7*g
-    _c22 = _c21*r1_min_fraction
-    _c23 = -t
-    _c24 = ca.exp(-1/2*ca.fmax(0, -_c23 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c23 - c_1)**2/sigma_1**2)
-    _c25 = A_ref*_c24
-    _c26 = _c25 - y_v
-    _c27 = _c21 - _c7*(-D1_y_hat - e2_y_hat*k_y_2 - _c26*k_y_1)
-    _c28 = ca.fmax(_c22, _c27)
-    _c29 = _c13*_c20**2*l_p**4/g**2 + _c28**2
-    _c30 = ca.sqrt(_c29)
-    _c31 = _c6*d_y
-    _c32 = _c31*m_p
-    _c33 = _c0*_c2
-    _c34 = _c33*d_x
-    _c35 = _c5*m_p
-    _c36 = _c30*_c6
-    _c37 = _c36*m_p
-    _c38 = _c20*l_p**2*m_v/g
-    _c39 = ca.atan(_c38/_c28)
-    _c40 = _c39 + alpha
-    _c41 = -_c40
-    _c42 = e2_alpha_hat*k_alpha_2 + _c41*k_alpha_1
-    _c43 = D1_alpha_hat + _c42
-    _c44 = _c14*_c9
-    _c45 = -e1_alpha_hat - _c40
-    _c46 = 4*epsilon_alpha*_c45
-    _c47 = omega_n_alpha**2
-    _c48 = A_ref*_c24 - e1_y_hat - y_v
-    _c49 = 4*epsilon_y*_c48
-    _c50 = omega_n_y**2
-    _c51 = -F1_hat - _c15 + theta
-    _c52 = -F3_hat + _c14*g*theta
-    _c53 = 6*epsilon_F3*_c52
-    _c54 = omega_n_F3**2
-    _c55 = 12*epsilon_F3**2
-    _c56 = omega_n_F3**3
-    _c57 = omega_n_F3**4
+    _c7 = 1/m_v
+    _c8 = _c7/(m_p + m_v)
+    _c9 = m_p*m_v
+    _c10 = dtheta**2*_c9*l_p
+    _c11 = 1/l_p_model
+    _c12 = _c11*x_v
+    _c13 = -_c12 + theta
+    _c14 = _c11*g_model
+    _c15 = _c14*theta
+    _c16 = K_1*_c13 + K_2*F2_hat + K_3*_c15 + K_4*F4_hat
+    _c17 = -z1_hat - _c16
+    _c18 = m_p_model + m_v_model
+    _c19 = _c18*g_model
+    _c20 = _c19*r1_min_fraction
+    _c21 = -t
+    _c22 = ca.exp(-1/2*ca.fmax(0, -_c21 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c21 - c_1)**2/sigma_1**2)
+    _c23 = A_ref*_c22
+    _c24 = _c23 - y_v
+    _c25 = -_c18*(-D1_y_hat - e2_y_hat*k_y_2 - _c24*k_y_1) + _c19
+    _c26 = ca.fmax(_c20, _c25)
+    _c27 = _c17**2*l_p_model**4*m_v_model**2/g_model**2 + _c26**2
+    _c28 = ca.sqrt(_c27)
+    _c29 = _c6*d_y
+    _c30 = _c29*m_p
+    _c31 = _c0*_c2
+    _c32 = _c31*d_x
+    _c33 = _c5*m_p
+    _c34 = _c28*_c6
+    _c35 = _c34*m_p
+    _c36 = _c17*l_p_model**2*m_v_model/g_model
+    _c37 = ca.atan(_c36/_c26)
+    _c38 = _c37 + alpha
+    _c39 = -_c38
+    _c40 = e2_alpha_hat*k_alpha_2 + _c39*k_alpha_1
+    _c41 = D1_alpha_hat + _c40
+    _c42 = _c7/l_p
+    _c43 = -e1_alpha_hat - _c38
+    _c44 = 4*epsilon_alpha*_c43
+    _c45 = omega_n_alpha**2
+    _c46 = A_ref*_c22 - e1_y_hat - y_v
+    _c47 = 4*epsilon_y*_c46
+    _c48 = omega_n_y**2
+    _c49 = -F1_hat - _c12 + theta
+    _c50 = -F3_hat + _c11*g_model*theta
+    _c51 = 6*epsilon_F3*_c50
+    _c52 = omega_n_F3**2
+    _c53 = 12*epsilon_F3**2
+    _c54 = omega_n_F3**3
+    _c55 = omega_n_F3**4
     # outputs
-    xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c10*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c10*(_c1*_c30 + _c12*_c5 - _c2*_c30*_c5*_c6*m_p + _c30*_c4), -_c10*(_c3*_c32 - _c31*m_v - _c32 + _c34*_c35) - _c10*(_c11*g - _c12*_c2 + _c13*g + _c3*_c37 + _c30*_c33*_c35 - _c36*m_v - _c37), _c43 + d_alpha, _c30*_c44*(-_c33 + _c5*_c6) + _c44*(-_c34 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c46, -_c42 + _c45*(4*epsilon_alpha**2*_c47 + 2*_c47), D2_alpha_hat + omega_n_alpha**3*_c46, omega_n_alpha**4*_c45, e2_y_hat + omega_n_y*_c49, D1_y_hat + _c48*(4*epsilon_y**2*_c50 + 2*_c50) - _c8*(-_c21 + _c28), D2_y_hat + omega_n_y**3*_c49, omega_n_y**4*_c48, 2*epsilon_F1*omega_n_F1*_c51 + F2_hat, omega_n_F1**2*_c51 + _c18, F4_hat + omega_n_F3*_c53, -_c19 + _c52*(_c54*_c55 + 3*_c54), z2_hat + _c52*(8*epsilon_F3**3*_c56 + 12*epsilon_F3*_c56), z3_hat + _c52*(_c55*_c57 + 3*_c57), z4_hat + omega_n_F3**5*_c53, omega_n_F3**6*_c52))
-    y = ca.SX(ca.vertcat(_c30, _c43, -_c39, _c25, _c26, _c28, -_c38, _c20, _c16, _c18, _c45, _c48, _c51, _c52, dtheta - dx_v*_c14 - F2_hat, dtheta*_c17 - F4_hat, ca.if_else((_c22 > _c27), 1, 0)))
-    L = ca.SX(ca.vertcat(alpha**2, _c29, _c43**2, _c26**2, _c41**2))
-    return ca.Function(NAME, [x, t, d, p, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))
+    xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c28 + _c10*_c5 - _c2*_c28*_c5*_c6*m_p + _c28*_c4), -_c8*(-_c29*m_v + _c3*_c30 - _c30 + _c32*_c33) - _c8*(-_c10*_c2 + _c28*_c31*_c33 + _c3*_c35 - _c34*m_v - _c35 + _c9*g + g*m_v**2), _c41 + d_alpha, _c28*_c42*(-_c31 + _c5*_c6) + _c42*(-_c32 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c44, -_c40 + _c43*(4*epsilon_alpha**2*_c45 + 2*_c45), D2_alpha_hat + omega_n_alpha**3*_c44, omega_n_alpha**4*_c43, e2_y_hat + omega_n_y*_c47, D1_y_hat + _c46*(4*epsilon_y**2*_c48 + 2*_c48) - (-_c19 + _c26)/_c18, D2_y_hat + omega_n_y**3*_c47, omega_n_y**4*_c46, 2*epsilon_F1*omega_n_F1*_c49 + F2_hat, omega_n_F1**2*_c49 + _c15, F4_hat + omega_n_F3*_c51, -_c16 + _c50*(_c52*_c53 + 3*_c52), z2_hat + _c50*(8*epsilon_F3**3*_c54 + 12*epsilon_F3*_c54), z3_hat + _c50*(_c53*_c55 + 3*_c55), z4_hat + omega_n_F3**5*_c51, omega_n_F3**6*_c50))
+    y = ca.SX(ca.vertcat(_c28, _c41, -_c37, _c23, _c24, _c26, -_c36, _c17, _c13, _c15, _c43, _c46, _c49, _c50, dtheta - dx_v*_c11 - F2_hat, dtheta*_c14 - F4_hat, ca.if_else((_c20 > _c25), 1, 0)))
+    L = ca.SX(ca.vertcat(alpha**2, _c27, _c41**2, _c24**2, _c39**2))
+    return ca.Function(NAME, [x, t, d, p, p_model, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

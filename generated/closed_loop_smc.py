@@ -16,7 +16,9 @@ t : vector of 1
 d : vector of 3
     wind amplitudes (d_x, d_y, d_alpha)
 p : vector of 4
-    model parameters, see pvtol.parameter_names()
+    plant parameters, see pvtol.parameter_names()
+p_model : vector of 4
+    the controller's model of the parameters (same order as p; p_model = p: the nominal design)
 k : vector of 15
     gains of smc, see pvtol.gain_names('smc')
 
@@ -33,9 +35,9 @@ L : 4x1
 import casadi as ca
 
 NAME = "closed_loop_smc"
-INPUTS = ("x", "t", "d", "p", "k",)
+INPUTS = ("x", "t", "d", "p", "p_model", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 32 + 19  # intermediate terms + output entries
+OPERATION_COUNT = 31 + 19  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -66,6 +68,13 @@ def build() -> ca.Function:
         l_p,
         g,
     ) = ca.vertsplit(p)
+    p_model = ca.SX.sym("p_model", 4)
+    (
+        m_v_model,
+        m_p_model,
+        l_p_model,
+        g_model,
+    ) = ca.vertsplit(p_model)
     k = ca.SX.sym("k", 15)
     (
         v_1,
@@ -93,32 +102,31 @@ def build() -> ca.Function:
     _c5 = ca.sin(theta)
     _c6 = ca.cos(alpha)
     _c7 = 1/m_v
-    _c8 = m_p + m_v
-    _c9 = _c7/_c8
-    _c10 = m_p*m_v
-    _c11 = dtheta**2*_c10*l_p
-    _c12 = sigma_1**(-2)
-    _c13 = -t
-    _c14 = ca.fmin(0, -_c13 - c_1)
-    _c15 = sigma_2**(-2)
-    _c16 = ca.fmax(0, -_c13 - c_2)
-    _c17 = A_ref*ca.exp(-1/2*_c12*_c14**2 - 1/2*_c15*_c16**2)
-    _c18 = _c17 - y_v
-    _c19 = -K_L1_1*_c18 + K_L1_2*(dy_v - _c17*(-_c12*_c14 - _c15*_c16))
-    _c20 = _c8*g - v_1*ca.sign(_c19)
-    _c21 = _c6*d_y
-    _c22 = _c21*m_p
-    _c23 = _c0*_c2
-    _c24 = _c23*d_x
-    _c25 = _c5*m_p
-    _c26 = _c20*_c6
-    _c27 = _c26*m_p
-    _c28 = K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta
-    _c29 = ca.sign(_c28)
-    _c30 = -_c29*v_2
-    _c31 = _c7/l_p
+    _c8 = _c7/(m_p + m_v)
+    _c9 = m_p*m_v
+    _c10 = dtheta**2*_c9*l_p
+    _c11 = sigma_1**(-2)
+    _c12 = -t
+    _c13 = ca.fmin(0, -_c12 - c_1)
+    _c14 = sigma_2**(-2)
+    _c15 = ca.fmax(0, -_c12 - c_2)
+    _c16 = A_ref*ca.exp(-1/2*_c11*_c13**2 - 1/2*_c14*_c15**2)
+    _c17 = _c16 - y_v
+    _c18 = -K_L1_1*_c17 + K_L1_2*(dy_v - _c16*(-_c11*_c13 - _c14*_c15))
+    _c19 = g_model*(m_p_model + m_v_model) - v_1*ca.sign(_c18)
+    _c20 = _c6*d_y
+    _c21 = _c20*m_p
+    _c22 = _c0*_c2
+    _c23 = _c22*d_x
+    _c24 = _c5*m_p
+    _c25 = _c19*_c6
+    _c26 = _c25*m_p
+    _c27 = K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta
+    _c28 = ca.sign(_c27)
+    _c29 = -_c28*v_2
+    _c30 = _c7/l_p
     # outputs
-    xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c9*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c9*(_c1*_c20 + _c11*_c5 - _c2*_c20*_c5*_c6*m_p + _c20*_c4), -_c9*(-_c21*m_v + _c22*_c3 - _c22 + _c24*_c25) - _c9*(_c10*g - _c11*_c2 + _c20*_c23*_c25 - _c26*m_v + _c27*_c3 - _c27 + g*m_v**2), _c30 + d_alpha, _c20*_c31*(-_c23 + _c5*_c6) + _c31*(-_c24 + _c5*_c6*d_y)))
-    y = ca.SX(ca.vertcat(_c20, _c30, 0, _c17, _c18, _c19, _c28))
-    L = ca.SX(ca.vertcat(alpha**2, _c20**2, _c29**2*v_2**2, _c18**2))
-    return ca.Function(NAME, [x, t, d, p, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))
+    xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c19 + _c10*_c5 - _c19*_c2*_c5*_c6*m_p + _c19*_c4), -_c8*(-_c20*m_v + _c21*_c3 - _c21 + _c23*_c24) - _c8*(-_c10*_c2 + _c19*_c22*_c24 - _c25*m_v + _c26*_c3 - _c26 + _c9*g + g*m_v**2), _c29 + d_alpha, _c19*_c30*(-_c22 + _c5*_c6) + _c30*(-_c23 + _c5*_c6*d_y)))
+    y = ca.SX(ca.vertcat(_c19, _c29, 0, _c16, _c17, _c18, _c27))
+    L = ca.SX(ca.vertcat(alpha**2, _c19**2, _c28**2*v_2**2, _c17**2))
+    return ca.Function(NAME, [x, t, d, p, p_model, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

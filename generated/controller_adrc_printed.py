@@ -13,8 +13,8 @@ xo : vector of 16
     observer states
 t : vector of 1
     time (s)
-p : vector of 4
-    model parameters, see pvtol.parameter_names()
+p_model : vector of 4
+    the controller's model of the parameters (same order as p; p_model = p: the nominal design)
 k : vector of 22
     gains of adrc-printed, see pvtol.gain_names('adrc-printed')
 
@@ -27,7 +27,7 @@ u : 2x1
 import casadi as ca
 
 NAME = "controller_adrc_printed"
-INPUTS = ("z", "xo", "t", "p", "k",)
+INPUTS = ("z", "xo", "t", "p_model", "k",)
 OUTPUTS = ("u",)
 OPERATION_COUNT = 6 + 2  # intermediate terms + output entries
 
@@ -62,13 +62,13 @@ def build() -> ca.Function:
         z4_hat,
     ) = ca.vertsplit(xo)
     t = ca.SX.sym("t")
-    p = ca.SX.sym("p", 4)
+    p_model = ca.SX.sym("p_model", 4)
     (
-        m_v,
-        m_p,
-        l_p,
-        g,
-    ) = ca.vertsplit(p)
+        m_v_model,
+        m_p_model,
+        l_p_model,
+        g_model,
+    ) = ca.vertsplit(p_model)
     k = ca.SX.sym("k", 22)
     (
         k_alpha_1,
@@ -95,12 +95,12 @@ def build() -> ca.Function:
         A_ref,
     ) = ca.vertsplit(k)
     # intermediate terms
-    _c0 = 1/l_p
-    _c1 = -K_1*(-_c0*x_v + theta) - K_2*F2_hat - K_3*_c0*g*theta - K_4*F4_hat - z1_hat
-    _c2 = m_p + m_v
-    _c3 = _c2*g
+    _c0 = 1/l_p_model
+    _c1 = -K_1*(-_c0*x_v + theta) - K_2*F2_hat - K_3*_c0*g_model*theta - K_4*F4_hat - z1_hat
+    _c2 = m_p_model + m_v_model
+    _c3 = _c2*g_model
     _c4 = -t
     _c5 = ca.fmax(_c3*r1_min_fraction, -_c2*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*ca.exp(-1/2*ca.fmax(0, -_c4 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c4 - c_1)**2/sigma_1**2) - y_v)) + _c3)
     # outputs
-    u = ca.SX(ca.vertcat(ca.sqrt(_c1**2*l_p**4*m_v**2/g**2 + _c5**2), D1_alpha_hat + e2_alpha_hat*k_alpha_2 + k_alpha_1*(-alpha - ca.atan(_c1*l_p**2*m_v/(_c5*g)))))
-    return ca.Function(NAME, [z, xo, t, p, k], [u], list(INPUTS), list(OUTPUTS))
+    u = ca.SX(ca.vertcat(ca.sqrt(_c1**2*l_p_model**4*m_v_model**2/g_model**2 + _c5**2), D1_alpha_hat + e2_alpha_hat*k_alpha_2 + k_alpha_1*(-alpha - ca.atan(_c1*l_p_model**2*m_v_model/(_c5*g_model)))))
+    return ca.Function(NAME, [z, xo, t, p_model, k], [u], list(INPUTS), list(OUTPUTS))

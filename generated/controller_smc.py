@@ -11,8 +11,8 @@ x : vector of 8
     plant state
 t : vector of 1
     time (s)
-p : vector of 4
-    model parameters, see pvtol.parameter_names()
+p_model : vector of 4
+    the controller's model of the parameters (same order as p; p_model = p: the nominal design)
 k : vector of 15
     gains of smc, see pvtol.gain_names('smc')
 
@@ -25,7 +25,7 @@ u : 2x1
 import casadi as ca
 
 NAME = "controller_smc"
-INPUTS = ("x", "t", "p", "k",)
+INPUTS = ("x", "t", "p_model", "k",)
 OUTPUTS = ("u",)
 OPERATION_COUNT = 6 + 2  # intermediate terms + output entries
 
@@ -45,13 +45,13 @@ def build() -> ca.Function:
         dtheta,
     ) = ca.vertsplit(x)
     t = ca.SX.sym("t")
-    p = ca.SX.sym("p", 4)
+    p_model = ca.SX.sym("p_model", 4)
     (
-        m_v,
-        m_p,
-        l_p,
-        g,
-    ) = ca.vertsplit(p)
+        m_v_model,
+        m_p_model,
+        l_p_model,
+        g_model,
+    ) = ca.vertsplit(p_model)
     k = ca.SX.sym("k", 15)
     (
         v_1,
@@ -78,5 +78,5 @@ def build() -> ca.Function:
     _c4 = ca.fmax(0, -_c1 - c_2)
     _c5 = A_ref*ca.exp(-1/2*_c0*_c2**2 - 1/2*_c3*_c4**2)
     # outputs
-    u = ca.SX(ca.vertcat(g*(m_p + m_v) - v_1*ca.sign(K_L1_1*(-_c5 + y_v) + K_L1_2*(dy_v - _c5*(-_c0*_c2 - _c3*_c4))), -v_2*ca.sign(K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta)))
-    return ca.Function(NAME, [x, t, p, k], [u], list(INPUTS), list(OUTPUTS))
+    u = ca.SX(ca.vertcat(g_model*(m_p_model + m_v_model) - v_1*ca.sign(K_L1_1*(-_c5 + y_v) + K_L1_2*(dy_v - _c5*(-_c0*_c2 - _c3*_c4))), -v_2*ca.sign(K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta)))
+    return ca.Function(NAME, [x, t, p_model, k], [u], list(INPUTS), list(OUTPUTS))

@@ -13,8 +13,8 @@ xo : vector of 16
     observer states
 t : vector of 1
     time (s)
-p : vector of 4
-    model parameters, see pvtol.parameter_names()
+p_model : vector of 4
+    the controller's model of the parameters (same order as p; p_model = p: the nominal design)
 k : vector of 22
     gains of adrc-printed, see pvtol.gain_names('adrc-printed')
 
@@ -27,7 +27,7 @@ xo_dot : 16x1
 import casadi as ca
 
 NAME = "observer_adrc_printed"
-INPUTS = ("z", "xo", "t", "p", "k",)
+INPUTS = ("z", "xo", "t", "p_model", "k",)
 OUTPUTS = ("xo_dot",)
 OPERATION_COUNT = 23 + 16  # intermediate terms + output entries
 
@@ -62,13 +62,13 @@ def build() -> ca.Function:
         z4_hat,
     ) = ca.vertsplit(xo)
     t = ca.SX.sym("t")
-    p = ca.SX.sym("p", 4)
+    p_model = ca.SX.sym("p_model", 4)
     (
-        m_v,
-        m_p,
-        l_p,
-        g,
-    ) = ca.vertsplit(p)
+        m_v_model,
+        m_p_model,
+        l_p_model,
+        g_model,
+    ) = ca.vertsplit(p_model)
     k = ca.SX.sym("k", 22)
     (
         k_alpha_1,
@@ -95,16 +95,16 @@ def build() -> ca.Function:
         A_ref,
     ) = ca.vertsplit(k)
     # intermediate terms
-    _c0 = 1/l_p
+    _c0 = 1/l_p_model
     _c1 = _c0*x_v
-    _c2 = _c0*g*theta
+    _c2 = _c0*g_model*theta
     _c3 = K_1*(-_c1 + theta) + K_2*F2_hat + K_3*_c2 + K_4*F4_hat
-    _c4 = m_p + m_v
-    _c5 = _c4*g
+    _c4 = m_p_model + m_v_model
+    _c5 = _c4*g_model
     _c6 = -t
     _c7 = ca.exp(-1/2*ca.fmax(0, -_c6 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c6 - c_1)**2/sigma_1**2)
     _c8 = ca.fmax(_c5*r1_min_fraction, -_c4*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*_c7 - y_v)) + _c5)
-    _c9 = alpha + ca.atan(l_p**2*m_v*(-z1_hat - _c3)/(_c8*g))
+    _c9 = alpha + ca.atan(l_p_model**2*m_v_model*(-z1_hat - _c3)/(_c8*g_model))
     _c10 = -e1_alpha_hat - _c9
     _c11 = 4*epsilon_alpha*_c10
     _c12 = omega_n_alpha**2
@@ -112,7 +112,7 @@ def build() -> ca.Function:
     _c14 = 4*epsilon_y*_c13
     _c15 = omega_n_y**2
     _c16 = -F1_hat - _c1 + theta
-    _c17 = -F3_hat + _c0*g*theta
+    _c17 = -F3_hat + _c0*g_model*theta
     _c18 = 6*epsilon_F3*_c17
     _c19 = omega_n_F3**2
     _c20 = 12*epsilon_F3**2
@@ -120,4 +120,4 @@ def build() -> ca.Function:
     _c22 = omega_n_F3**4
     # outputs
     xo_dot = ca.SX(ca.vertcat(e2_alpha_hat + omega_n_alpha*_c11, -e2_alpha_hat*k_alpha_2 + _c10*(4*epsilon_alpha**2*_c12 + 2*_c12) + _c9*k_alpha_1, D2_alpha_hat + omega_n_alpha**3*_c11, omega_n_alpha**4*_c10, e2_y_hat + omega_n_y*_c14, D1_y_hat + _c13*(4*epsilon_y**2*_c15 + 2*_c15) - (-_c5 + _c8)/_c4, D2_y_hat + omega_n_y**3*_c14, omega_n_y**4*_c13, 2*epsilon_F1*omega_n_F1*_c16 + F2_hat, omega_n_F1**2*_c16 + _c2, F4_hat + omega_n_F3*_c18, _c17*(_c19*_c20 + 3*_c19) - _c3, z2_hat + _c17*(8*epsilon_F3**3*_c21 + 12*epsilon_F3*_c21), z3_hat + _c17*(_c20*_c22 + 3*_c22), z4_hat + omega_n_F3**5*_c18, omega_n_F3**6*_c17))
-    return ca.Function(NAME, [z, xo, t, p, k], [xo_dot], list(INPUTS), list(OUTPUTS))
+    return ca.Function(NAME, [z, xo, t, p_model, k], [xo_dot], list(INPUTS), list(OUTPUTS))

@@ -11,11 +11,12 @@ import functools
 import numpy
 
 
-def closed_loop_adrc(x, t, d, p, k):
+def closed_loop_adrc(x, t, d, p, p_model, k):
     """adrc: (xdot, y, L) at one point."""
     (x_v, y_v, alpha, theta, dx_v, dy_v, dalpha, dtheta, e1_alpha_hat, e2_alpha_hat, D1_alpha_hat, D2_alpha_hat, e1_y_hat, e2_y_hat, D1_y_hat, D2_y_hat, F1_hat, F2_hat, F3_hat, F4_hat, z1_hat, z2_hat, z3_hat, z4_hat,) = x
     (d_x, d_y, d_alpha,) = d
     (m_v, m_p, l_p, g,) = p
+    (m_v_model, m_p_model, l_p_model, g_model,) = p_model
     (k_alpha_1, k_alpha_2, omega_n_alpha, epsilon_alpha, k_y_1, k_y_2, omega_n_y, epsilon_y, K_1, K_2, K_3, K_4, omega_n_F1, epsilon_F1, omega_n_F3, epsilon_F3, r1_min_fraction, sigma_1, c_1, sigma_2, c_2, A_ref,) = k
     _c0 = numpy.sin(alpha)
     _c1 = _c0*m_v
@@ -24,71 +25,70 @@ def closed_loop_adrc(x, t, d, p, k):
     _c4 = _c0*_c3*m_p
     _c5 = numpy.sin(theta)
     _c6 = numpy.cos(alpha)
-    _c7 = m_p + m_v
-    _c8 = _c7**(-1.0)
-    _c9 = m_v**(-1.0)
-    _c10 = _c8*_c9
-    _c11 = m_p*m_v
-    _c12 = dtheta**2*_c11*l_p
-    _c13 = g**2
-    _c14 = m_v**2
-    _c15 = l_p**2
-    _c16 = l_p**(-1.0)
-    _c17 = _c16*x_v
-    _c18 = -_c17 + theta
-    _c19 = _c16*g
-    _c20 = _c19*theta
-    _c21 = K_1*_c18 + K_2*F2_hat + K_3*_c20 + K_4*F4_hat
-    _c22 = z1_hat + _c21
-    _c23 = -_c13*_c7*_c9*theta/_c15 - _c22
-    _c24 = _c7*g
-    _c25 = _c24*r1_min_fraction
-    _c26 = -t
-    _c27 = numpy.exp(-1/2*functools.reduce(numpy.maximum, [0, -_c26 - c_2])**2/sigma_2**2 - 1/2*functools.reduce(numpy.minimum, [0, -_c26 - c_1])**2/sigma_1**2)
-    _c28 = A_ref*_c27
-    _c29 = _c28 - y_v
-    _c30 = _c24 - _c7*(-D1_y_hat - e2_y_hat*k_y_2 - _c29*k_y_1)
-    _c31 = functools.reduce(numpy.maximum, [_c25, _c30])
-    _c32 = _c31**2 + _c14*_c23**2*l_p**4/_c13
-    _c33 = numpy.sqrt(_c32)
-    _c34 = _c6*d_y
-    _c35 = _c34*m_p
-    _c36 = _c0*_c2
-    _c37 = _c36*d_x
-    _c38 = _c5*m_p
-    _c39 = _c33*_c6
-    _c40 = _c39*m_p
-    _c41 = _c15*_c23*m_v/g
-    _c42 = numpy.arctan(_c41/_c31)
-    _c43 = _c42 + alpha
-    _c44 = -_c43
-    _c45 = e2_alpha_hat*k_alpha_2 + _c44*k_alpha_1
-    _c46 = D1_alpha_hat + _c45
-    _c47 = _c16*_c9
-    _c48 = -e1_alpha_hat - _c43
-    _c49 = 4*epsilon_alpha*_c48
-    _c50 = omega_n_alpha**2
-    _c51 = A_ref*_c27 - e1_y_hat - y_v
-    _c52 = 4*epsilon_y*_c51
-    _c53 = omega_n_y**2
-    _c54 = -F1_hat - _c17 + theta
-    _c55 = -F3_hat + _c16*g*theta
-    _c56 = 6*epsilon_F3*_c55
-    _c57 = omega_n_F3**2
-    _c58 = 12*epsilon_F3**2
-    _c59 = omega_n_F3**3
-    _c60 = omega_n_F3**4
-    xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c10*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c10*(_c1*_c33 + _c12*_c5 - _c2*_c33*_c5*_c6*m_p + _c33*_c4), -_c10*(_c3*_c35 - _c34*m_v - _c35 + _c37*_c38) - _c10*(_c11*g - _c12*_c2 + _c14*g + _c3*_c40 + _c33*_c36*_c38 - _c39*m_v - _c40), _c46 + d_alpha, _c33*_c47*(-_c36 + _c5*_c6) + _c47*(-_c37 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c49, -_c45 + _c48*(4*epsilon_alpha**2*_c50 + 2*_c50), D2_alpha_hat + omega_n_alpha**3*_c49, omega_n_alpha**4*_c48, e2_y_hat + omega_n_y*_c52, D1_y_hat + _c51*(4*epsilon_y**2*_c53 + 2*_c53) - _c8*(-_c24 + _c31), D2_y_hat + omega_n_y**3*_c52, omega_n_y**4*_c51, 2*epsilon_F1*omega_n_F1*_c54 + F2_hat, omega_n_F1**2*_c54 + _c20, F4_hat + omega_n_F3*_c56, -_c21 + _c55*(_c57*_c58 + 3*_c57), z2_hat + _c55*(8*epsilon_F3**3*_c59 + 12*epsilon_F3*_c59), z3_hat + _c55*(_c58*_c60 + 3*_c60), z4_hat + omega_n_F3**5*_c56, omega_n_F3**6*_c55], dtype=float)
-    y = numpy.array([_c33, _c46, -_c42, _c28, _c29, _c31, -_c41, -_c22, _c18, _c20, _c48, _c51, _c54, _c55, dtheta - dx_v*_c16 - F2_hat, dtheta*_c19 - F4_hat, numpy.select([numpy.greater(_c25, _c30),True], [1,0], default=numpy.nan)], dtype=float)
-    L = numpy.array([alpha**2, _c32, _c46**2, _c29**2, _c44**2], dtype=float)
+    _c7 = m_v**(-1.0)
+    _c8 = _c7/(m_p + m_v)
+    _c9 = m_p*m_v
+    _c10 = dtheta**2*_c9*l_p
+    _c11 = g_model**2
+    _c12 = l_p_model**2
+    _c13 = m_p_model + m_v_model
+    _c14 = l_p_model**(-1.0)
+    _c15 = _c14*x_v
+    _c16 = -_c15 + theta
+    _c17 = _c14*g_model
+    _c18 = _c17*theta
+    _c19 = K_1*_c16 + K_2*F2_hat + K_3*_c18 + K_4*F4_hat
+    _c20 = z1_hat + _c19
+    _c21 = -_c11*_c13*theta/(_c12*m_v_model) - _c20
+    _c22 = _c13*g_model
+    _c23 = _c22*r1_min_fraction
+    _c24 = -t
+    _c25 = numpy.exp(-1/2*functools.reduce(numpy.maximum, [0, -_c24 - c_2])**2/sigma_2**2 - 1/2*functools.reduce(numpy.minimum, [0, -_c24 - c_1])**2/sigma_1**2)
+    _c26 = A_ref*_c25
+    _c27 = _c26 - y_v
+    _c28 = -_c13*(-D1_y_hat - e2_y_hat*k_y_2 - _c27*k_y_1) + _c22
+    _c29 = functools.reduce(numpy.maximum, [_c23, _c28])
+    _c30 = _c29**2 + _c21**2*l_p_model**4*m_v_model**2/_c11
+    _c31 = numpy.sqrt(_c30)
+    _c32 = _c6*d_y
+    _c33 = _c32*m_p
+    _c34 = _c0*_c2
+    _c35 = _c34*d_x
+    _c36 = _c5*m_p
+    _c37 = _c31*_c6
+    _c38 = _c37*m_p
+    _c39 = _c12*_c21*m_v_model/g_model
+    _c40 = numpy.arctan(_c39/_c29)
+    _c41 = _c40 + alpha
+    _c42 = -_c41
+    _c43 = e2_alpha_hat*k_alpha_2 + _c42*k_alpha_1
+    _c44 = D1_alpha_hat + _c43
+    _c45 = _c7/l_p
+    _c46 = -e1_alpha_hat - _c41
+    _c47 = 4*epsilon_alpha*_c46
+    _c48 = omega_n_alpha**2
+    _c49 = A_ref*_c25 - e1_y_hat - y_v
+    _c50 = 4*epsilon_y*_c49
+    _c51 = omega_n_y**2
+    _c52 = -F1_hat - _c15 + theta
+    _c53 = -F3_hat + _c14*g_model*theta
+    _c54 = 6*epsilon_F3*_c53
+    _c55 = omega_n_F3**2
+    _c56 = 12*epsilon_F3**2
+    _c57 = omega_n_F3**3
+    _c58 = omega_n_F3**4
+    xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c31 + _c10*_c5 - _c2*_c31*_c5*_c6*m_p + _c31*_c4), -_c8*(_c3*_c33 - _c32*m_v - _c33 + _c35*_c36) - _c8*(-_c10*_c2 + _c3*_c38 + _c31*_c34*_c36 - _c37*m_v - _c38 + _c9*g + g*m_v**2), _c44 + d_alpha, _c31*_c45*(-_c34 + _c5*_c6) + _c45*(-_c35 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c47, -_c43 + _c46*(4*epsilon_alpha**2*_c48 + 2*_c48), D2_alpha_hat + omega_n_alpha**3*_c47, omega_n_alpha**4*_c46, e2_y_hat + omega_n_y*_c50, D1_y_hat + _c49*(4*epsilon_y**2*_c51 + 2*_c51) - (-_c22 + _c29)/_c13, D2_y_hat + omega_n_y**3*_c50, omega_n_y**4*_c49, 2*epsilon_F1*omega_n_F1*_c52 + F2_hat, omega_n_F1**2*_c52 + _c18, F4_hat + omega_n_F3*_c54, -_c19 + _c53*(_c55*_c56 + 3*_c55), z2_hat + _c53*(8*epsilon_F3**3*_c57 + 12*epsilon_F3*_c57), z3_hat + _c53*(_c56*_c58 + 3*_c58), z4_hat + omega_n_F3**5*_c54, omega_n_F3**6*_c53], dtype=float)
+    y = numpy.array([_c31, _c44, -_c40, _c26, _c27, _c29, -_c39, -_c20, _c16, _c18, _c46, _c49, _c52, _c53, dtheta - dx_v*_c14 - F2_hat, dtheta*_c17 - F4_hat, numpy.select([numpy.greater(_c23, _c28),True], [1,0], default=numpy.nan)], dtype=float)
+    L = numpy.array([alpha**2, _c30, _c44**2, _c27**2, _c42**2], dtype=float)
     return xdot, y, L
 
 
-def closed_loop_adrc_printed(x, t, d, p, k):
+def closed_loop_adrc_printed(x, t, d, p, p_model, k):
     """adrc-printed: (xdot, y, L) at one point."""
     (x_v, y_v, alpha, theta, dx_v, dy_v, dalpha, dtheta, e1_alpha_hat, e2_alpha_hat, D1_alpha_hat, D2_alpha_hat, e1_y_hat, e2_y_hat, D1_y_hat, D2_y_hat, F1_hat, F2_hat, F3_hat, F4_hat, z1_hat, z2_hat, z3_hat, z4_hat,) = x
     (d_x, d_y, d_alpha,) = d
     (m_v, m_p, l_p, g,) = p
+    (m_v_model, m_p_model, l_p_model, g_model,) = p_model
     (k_alpha_1, k_alpha_2, omega_n_alpha, epsilon_alpha, k_y_1, k_y_2, omega_n_y, epsilon_y, K_1, K_2, K_3, K_4, omega_n_F1, epsilon_F1, omega_n_F3, epsilon_F3, r1_min_fraction, sigma_1, c_1, sigma_2, c_2, A_ref,) = k
     _c0 = numpy.sin(alpha)
     _c1 = _c0*m_v
@@ -97,68 +97,67 @@ def closed_loop_adrc_printed(x, t, d, p, k):
     _c4 = _c0*_c3*m_p
     _c5 = numpy.sin(theta)
     _c6 = numpy.cos(alpha)
-    _c7 = m_p + m_v
-    _c8 = _c7**(-1.0)
-    _c9 = m_v**(-1.0)
-    _c10 = _c8*_c9
-    _c11 = m_p*m_v
-    _c12 = dtheta**2*_c11*l_p
-    _c13 = m_v**2
-    _c14 = l_p**(-1.0)
-    _c15 = _c14*x_v
-    _c16 = -_c15 + theta
-    _c17 = _c14*g
-    _c18 = _c17*theta
-    _c19 = K_1*_c16 + K_2*F2_hat + K_3*_c18 + K_4*F4_hat
-    _c20 = -z1_hat - _c19
-    _c21 = _c7*g
-    _c22 = _c21*r1_min_fraction
-    _c23 = -t
-    _c24 = numpy.exp(-1/2*functools.reduce(numpy.maximum, [0, -_c23 - c_2])**2/sigma_2**2 - 1/2*functools.reduce(numpy.minimum, [0, -_c23 - c_1])**2/sigma_1**2)
-    _c25 = A_ref*_c24
-    _c26 = _c25 - y_v
-    _c27 = _c21 - _c7*(-D1_y_hat - e2_y_hat*k_y_2 - _c26*k_y_1)
-    _c28 = functools.reduce(numpy.maximum, [_c22, _c27])
-    _c29 = _c13*_c20**2*l_p**4/g**2 + _c28**2
-    _c30 = numpy.sqrt(_c29)
-    _c31 = _c6*d_y
-    _c32 = _c31*m_p
-    _c33 = _c0*_c2
-    _c34 = _c33*d_x
-    _c35 = _c5*m_p
-    _c36 = _c30*_c6
-    _c37 = _c36*m_p
-    _c38 = _c20*l_p**2*m_v/g
-    _c39 = numpy.arctan(_c38/_c28)
-    _c40 = _c39 + alpha
-    _c41 = -_c40
-    _c42 = e2_alpha_hat*k_alpha_2 + _c41*k_alpha_1
-    _c43 = D1_alpha_hat + _c42
-    _c44 = _c14*_c9
-    _c45 = -e1_alpha_hat - _c40
-    _c46 = 4*epsilon_alpha*_c45
-    _c47 = omega_n_alpha**2
-    _c48 = A_ref*_c24 - e1_y_hat - y_v
-    _c49 = 4*epsilon_y*_c48
-    _c50 = omega_n_y**2
-    _c51 = -F1_hat - _c15 + theta
-    _c52 = -F3_hat + _c14*g*theta
-    _c53 = 6*epsilon_F3*_c52
-    _c54 = omega_n_F3**2
-    _c55 = 12*epsilon_F3**2
-    _c56 = omega_n_F3**3
-    _c57 = omega_n_F3**4
-    xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c10*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c10*(_c1*_c30 + _c12*_c5 - _c2*_c30*_c5*_c6*m_p + _c30*_c4), -_c10*(_c3*_c32 - _c31*m_v - _c32 + _c34*_c35) - _c10*(_c11*g - _c12*_c2 + _c13*g + _c3*_c37 + _c30*_c33*_c35 - _c36*m_v - _c37), _c43 + d_alpha, _c30*_c44*(-_c33 + _c5*_c6) + _c44*(-_c34 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c46, -_c42 + _c45*(4*epsilon_alpha**2*_c47 + 2*_c47), D2_alpha_hat + omega_n_alpha**3*_c46, omega_n_alpha**4*_c45, e2_y_hat + omega_n_y*_c49, D1_y_hat + _c48*(4*epsilon_y**2*_c50 + 2*_c50) - _c8*(-_c21 + _c28), D2_y_hat + omega_n_y**3*_c49, omega_n_y**4*_c48, 2*epsilon_F1*omega_n_F1*_c51 + F2_hat, omega_n_F1**2*_c51 + _c18, F4_hat + omega_n_F3*_c53, -_c19 + _c52*(_c54*_c55 + 3*_c54), z2_hat + _c52*(8*epsilon_F3**3*_c56 + 12*epsilon_F3*_c56), z3_hat + _c52*(_c55*_c57 + 3*_c57), z4_hat + omega_n_F3**5*_c53, omega_n_F3**6*_c52], dtype=float)
-    y = numpy.array([_c30, _c43, -_c39, _c25, _c26, _c28, -_c38, _c20, _c16, _c18, _c45, _c48, _c51, _c52, dtheta - dx_v*_c14 - F2_hat, dtheta*_c17 - F4_hat, numpy.select([numpy.greater(_c22, _c27),True], [1,0], default=numpy.nan)], dtype=float)
-    L = numpy.array([alpha**2, _c29, _c43**2, _c26**2, _c41**2], dtype=float)
+    _c7 = m_v**(-1.0)
+    _c8 = _c7/(m_p + m_v)
+    _c9 = m_p*m_v
+    _c10 = dtheta**2*_c9*l_p
+    _c11 = l_p_model**(-1.0)
+    _c12 = _c11*x_v
+    _c13 = -_c12 + theta
+    _c14 = _c11*g_model
+    _c15 = _c14*theta
+    _c16 = K_1*_c13 + K_2*F2_hat + K_3*_c15 + K_4*F4_hat
+    _c17 = -z1_hat - _c16
+    _c18 = m_p_model + m_v_model
+    _c19 = _c18*g_model
+    _c20 = _c19*r1_min_fraction
+    _c21 = -t
+    _c22 = numpy.exp(-1/2*functools.reduce(numpy.maximum, [0, -_c21 - c_2])**2/sigma_2**2 - 1/2*functools.reduce(numpy.minimum, [0, -_c21 - c_1])**2/sigma_1**2)
+    _c23 = A_ref*_c22
+    _c24 = _c23 - y_v
+    _c25 = -_c18*(-D1_y_hat - e2_y_hat*k_y_2 - _c24*k_y_1) + _c19
+    _c26 = functools.reduce(numpy.maximum, [_c20, _c25])
+    _c27 = _c17**2*l_p_model**4*m_v_model**2/g_model**2 + _c26**2
+    _c28 = numpy.sqrt(_c27)
+    _c29 = _c6*d_y
+    _c30 = _c29*m_p
+    _c31 = _c0*_c2
+    _c32 = _c31*d_x
+    _c33 = _c5*m_p
+    _c34 = _c28*_c6
+    _c35 = _c34*m_p
+    _c36 = _c17*l_p_model**2*m_v_model/g_model
+    _c37 = numpy.arctan(_c36/_c26)
+    _c38 = _c37 + alpha
+    _c39 = -_c38
+    _c40 = e2_alpha_hat*k_alpha_2 + _c39*k_alpha_1
+    _c41 = D1_alpha_hat + _c40
+    _c42 = _c7/l_p
+    _c43 = -e1_alpha_hat - _c38
+    _c44 = 4*epsilon_alpha*_c43
+    _c45 = omega_n_alpha**2
+    _c46 = A_ref*_c22 - e1_y_hat - y_v
+    _c47 = 4*epsilon_y*_c46
+    _c48 = omega_n_y**2
+    _c49 = -F1_hat - _c12 + theta
+    _c50 = -F3_hat + _c11*g_model*theta
+    _c51 = 6*epsilon_F3*_c50
+    _c52 = omega_n_F3**2
+    _c53 = 12*epsilon_F3**2
+    _c54 = omega_n_F3**3
+    _c55 = omega_n_F3**4
+    xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c28 + _c10*_c5 - _c2*_c28*_c5*_c6*m_p + _c28*_c4), -_c8*(-_c29*m_v + _c3*_c30 - _c30 + _c32*_c33) - _c8*(-_c10*_c2 + _c28*_c31*_c33 + _c3*_c35 - _c34*m_v - _c35 + _c9*g + g*m_v**2), _c41 + d_alpha, _c28*_c42*(-_c31 + _c5*_c6) + _c42*(-_c32 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c44, -_c40 + _c43*(4*epsilon_alpha**2*_c45 + 2*_c45), D2_alpha_hat + omega_n_alpha**3*_c44, omega_n_alpha**4*_c43, e2_y_hat + omega_n_y*_c47, D1_y_hat + _c46*(4*epsilon_y**2*_c48 + 2*_c48) - (-_c19 + _c26)/_c18, D2_y_hat + omega_n_y**3*_c47, omega_n_y**4*_c46, 2*epsilon_F1*omega_n_F1*_c49 + F2_hat, omega_n_F1**2*_c49 + _c15, F4_hat + omega_n_F3*_c51, -_c16 + _c50*(_c52*_c53 + 3*_c52), z2_hat + _c50*(8*epsilon_F3**3*_c54 + 12*epsilon_F3*_c54), z3_hat + _c50*(_c53*_c55 + 3*_c55), z4_hat + omega_n_F3**5*_c51, omega_n_F3**6*_c50], dtype=float)
+    y = numpy.array([_c28, _c41, -_c37, _c23, _c24, _c26, -_c36, _c17, _c13, _c15, _c43, _c46, _c49, _c50, dtheta - dx_v*_c11 - F2_hat, dtheta*_c14 - F4_hat, numpy.select([numpy.greater(_c20, _c25),True], [1,0], default=numpy.nan)], dtype=float)
+    L = numpy.array([alpha**2, _c27, _c41**2, _c24**2, _c39**2], dtype=float)
     return xdot, y, L
 
 
-def closed_loop_smc(x, t, d, p, k):
+def closed_loop_smc(x, t, d, p, p_model, k):
     """smc: (xdot, y, L) at one point."""
     (x_v, y_v, alpha, theta, dx_v, dy_v, dalpha, dtheta,) = x
     (d_x, d_y, d_alpha,) = d
     (m_v, m_p, l_p, g,) = p
+    (m_v_model, m_p_model, l_p_model, g_model,) = p_model
     (v_1, v_2, K_L1_1, K_L1_2, K_L2_1, K_L2_2, K_L2_3, K_L2_4, K_L2_5, K_L2_6, sigma_1, c_1, sigma_2, c_2, A_ref,) = k
     _c0 = numpy.sin(alpha)
     _c1 = _c0*m_v
@@ -168,31 +167,30 @@ def closed_loop_smc(x, t, d, p, k):
     _c5 = numpy.sin(theta)
     _c6 = numpy.cos(alpha)
     _c7 = m_v**(-1.0)
-    _c8 = m_p + m_v
-    _c9 = _c7/_c8
-    _c10 = m_p*m_v
-    _c11 = dtheta**2*_c10*l_p
-    _c12 = sigma_1**(-2.0)
-    _c13 = -t
-    _c14 = functools.reduce(numpy.minimum, [0, -_c13 - c_1])
-    _c15 = sigma_2**(-2.0)
-    _c16 = functools.reduce(numpy.maximum, [0, -_c13 - c_2])
-    _c17 = A_ref*numpy.exp(-1/2*_c12*_c14**2 - 1/2*_c15*_c16**2)
-    _c18 = _c17 - y_v
-    _c19 = -K_L1_1*_c18 + K_L1_2*(dy_v - _c17*(-_c12*_c14 - _c15*_c16))
-    _c20 = _c8*g - v_1*numpy.sign(_c19)
-    _c21 = _c6*d_y
-    _c22 = _c21*m_p
-    _c23 = _c0*_c2
-    _c24 = _c23*d_x
-    _c25 = _c5*m_p
-    _c26 = _c20*_c6
-    _c27 = _c26*m_p
-    _c28 = K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta
-    _c29 = numpy.sign(_c28)
-    _c30 = -_c29*v_2
-    _c31 = _c7/l_p
-    xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c9*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c9*(_c1*_c20 + _c11*_c5 - _c2*_c20*_c5*_c6*m_p + _c20*_c4), -_c9*(-_c21*m_v + _c22*_c3 - _c22 + _c24*_c25) - _c9*(_c10*g - _c11*_c2 + _c20*_c23*_c25 - _c26*m_v + _c27*_c3 - _c27 + g*m_v**2), _c30 + d_alpha, _c20*_c31*(-_c23 + _c5*_c6) + _c31*(-_c24 + _c5*_c6*d_y)], dtype=float)
-    y = numpy.array([_c20, _c30, 0, _c17, _c18, _c19, _c28], dtype=float)
-    L = numpy.array([alpha**2, _c20**2, _c29**2*v_2**2, _c18**2], dtype=float)
+    _c8 = _c7/(m_p + m_v)
+    _c9 = m_p*m_v
+    _c10 = dtheta**2*_c9*l_p
+    _c11 = sigma_1**(-2.0)
+    _c12 = -t
+    _c13 = functools.reduce(numpy.minimum, [0, -_c12 - c_1])
+    _c14 = sigma_2**(-2.0)
+    _c15 = functools.reduce(numpy.maximum, [0, -_c12 - c_2])
+    _c16 = A_ref*numpy.exp(-1/2*_c11*_c13**2 - 1/2*_c14*_c15**2)
+    _c17 = _c16 - y_v
+    _c18 = -K_L1_1*_c17 + K_L1_2*(dy_v - _c16*(-_c11*_c13 - _c14*_c15))
+    _c19 = g_model*(m_p_model + m_v_model) - v_1*numpy.sign(_c18)
+    _c20 = _c6*d_y
+    _c21 = _c20*m_p
+    _c22 = _c0*_c2
+    _c23 = _c22*d_x
+    _c24 = _c5*m_p
+    _c25 = _c19*_c6
+    _c26 = _c25*m_p
+    _c27 = K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta
+    _c28 = numpy.sign(_c27)
+    _c29 = -_c28*v_2
+    _c30 = _c7/l_p
+    xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c19 + _c10*_c5 - _c19*_c2*_c5*_c6*m_p + _c19*_c4), -_c8*(-_c20*m_v + _c21*_c3 - _c21 + _c23*_c24) - _c8*(-_c10*_c2 + _c19*_c22*_c24 - _c25*m_v + _c26*_c3 - _c26 + _c9*g + g*m_v**2), _c29 + d_alpha, _c19*_c30*(-_c22 + _c5*_c6) + _c30*(-_c23 + _c5*_c6*d_y)], dtype=float)
+    y = numpy.array([_c19, _c29, 0, _c16, _c17, _c18, _c27], dtype=float)
+    L = numpy.array([alpha**2, _c19**2, _c28**2*v_2**2, _c17**2], dtype=float)
     return xdot, y, L

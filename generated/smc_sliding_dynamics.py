@@ -8,7 +8,7 @@ Equivalent-control dynamics (I - B (K B)^-1 K) A on the sliding surfaces of (A4)
 Inputs
 ------
 p : vector of 4
-    model parameters, see pvtol.parameter_names()
+    plant parameters, see pvtol.parameter_names()
 k : vector of 15
     gains of smc
 

@@ -55,8 +55,8 @@ class Backend:
         return self.gen.load(function_name(controller)).size1_out("y")
 
     # -- trajectories ------------------------------------------------------
-    def trajectory(self, controller, n_steps, xa0, t, d, p, k, dt) -> np.ndarray:
-        """States after each of ``n_steps`` steps, (n_steps, n)."""
+    def trajectory(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> np.ndarray:
+        """States after each of ``n_steps`` steps, (n_steps, n); plant at ``p``, controller at ``p_model``."""
         ev = self.evaluator(controller, "trajectory")
         full, rem = divmod(n_steps, CHUNK)
         chunks = full + (1 if rem else 0)
@@ -64,29 +64,29 @@ class Backend:
         buf[0] = xa0
         tt = _padded(t, chunks * CHUNK)
         dd = _padded(d, chunks * CHUNK)
-        ev.bind([buf, tt, dd, _f64(p), _f64(k), np.array([float(dt)])], buf)
+        ev.bind([buf, tt, dd, _f64(p), _f64(p_model), _f64(k), np.array([float(dt)])], buf)
         for c in range(chunks):
-            ev.run([c * CHUNK, c * CHUNK, c * CHUNK, 0, 0, 0], c * CHUNK + 1)
+            ev.run([c * CHUNK, c * CHUNK, c * CHUNK, 0, 0, 0, 0], c * CHUNK + 1)
         return buf[1:n_steps + 1]
 
-    def outputs(self, controller, X, t, d, p, k) -> np.ndarray:
+    def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:
         """Closed-loop outputs y at the samples (rows of X), (m, ny)."""
         ev = self.evaluator(controller, "signals")
         m = X.shape[0]
         rows = -(-m // CHUNK) * CHUNK
         out = np.empty((rows, self.output_size(controller)))
-        ev.bind([_padded(X, rows), _padded(t, rows), _padded(d, rows), _f64(p), _f64(k)], out)
+        ev.bind([_padded(X, rows), _padded(t, rows), _padded(d, rows), _f64(p), _f64(p_model), _f64(k)], out)
         for r in range(0, rows, CHUNK):
-            ev.run([r, r, r, 0, 0], r)
+            ev.run([r, r, r, 0, 0, 0], r)
         return out[:m]
 
-    def indices(self, controller, n_steps, xa0, t, d, p, k, dt) -> np.ndarray:
+    def indices(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> np.ndarray:
         """Final accumulator (xa, max|x|, max|theta|, alive, t_end) of the monitored steps."""
         n = xa0.size
         acc = np.empty((2, n + len(rk4.MONITOR)))  # the accumulator ping-pongs between the rows
         acc[0] = initial_accumulator(xa0)
         t, d = _f64(t), _f64(d)
-        shared = [_f64(p), _f64(k), np.array([float(dt)])]
+        shared = [_f64(p), _f64(p_model), _f64(k), np.array([float(dt)])]
         full, rem = divmod(n_steps, CHUNK)
         row = 0
         for role, count, stride in (("indices", full, CHUNK), ("monitored_step", rem, 1)):
@@ -96,7 +96,7 @@ class Backend:
             ev.bind([acc, t, d, *shared], acc)
             first = 0 if role == "indices" else full * CHUNK
             for c in range(count):
-                ev.run([row, first + c * stride, first + c * stride, 0, 0, 0], 1 - row)
+                ev.run([row, first + c * stride, first + c * stride, 0, 0, 0, 0], 1 - row)
                 row = 1 - row
         return acc[row].copy()
 

@@ -93,12 +93,12 @@ class BatchKernel:
         #: the elementary functions of this build: 'libmvec' or 'libm'
         self.math = name().decode()
         self._f = getattr(lib, info["kernel"])
-        self._f.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5 + \
+        self._f.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 6 + \
             [ctypes.c_double] + [ctypes.c_void_p] * 2
         self._f.restype = ctypes.c_int
         self._lib = lib
 
-    def run(self, acc0, t, u, p, k, dt, scale, hold=1, out=None) -> np.ndarray:
+    def run(self, acc0, t, u, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
         """Final accumulators of ``u.shape[0]`` runs.
 
         Parameters
@@ -110,8 +110,8 @@ class BatchKernel:
         u : ndarray (runs, samples, 3)
             Each run's uniform numbers (``pvtol.wind.uniforms``), one row per wind
             sample, samples = ceil(steps / hold).
-        p, k : ndarray
-            Parameters and gains.
+        p, p_model, k : ndarray
+            Plant parameters, the controller's model of them, and gains.
         dt : float
         scale : ndarray (3,)
             Wind scale.
@@ -124,8 +124,9 @@ class BatchKernel:
         -------
         ndarray (runs, n_acc)
         """
-        acc0, t, u, p, k, scale = (_f64(a) for a in (acc0, t, u, p, k, scale))
-        for name, a, n in (("acc0", acc0, "acc"), ("p", p, "p"), ("k", k, "k"), ("scale", scale, "d")):
+        acc0, t, u, p, p_model, k, scale = (_f64(a) for a in (acc0, t, u, p, p_model, k, scale))
+        for name, a, n in (("acc0", acc0, "acc"), ("p", p, "p"), ("p_model", p_model, "p_model"), ("k", k, "k"),
+                           ("scale", scale, "d")):
             if a.shape != (self.sizes[n],):
                 raise ValueError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes ({self.sizes[n]},)")
         if t.ndim != 1:
@@ -142,10 +143,10 @@ class BatchKernel:
         elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
         if runs:
-            keep = (acc0, t, u, p, k, scale, out)  # alive during the call (ctypes releases the GIL)
+            keep = (acc0, t, u, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
             ptr = [a.ctypes.data for a in keep]
-            status = self._f(runs, steps, int(hold), ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], float(dt), ptr[5],
-                             ptr[6])
+            status = self._f(runs, steps, int(hold), ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], ptr[5], float(dt),
+                             ptr[6], ptr[7])
             if status != 0:
                 raise RuntimeError(f"{self._f.__name__} returned {status}")
             del keep

@@ -185,7 +185,7 @@ class Compiled(Backend):
         if key not in cache:
             self.library(controller)
             name = self._info[controller]["functions"][role]
-            n_in = 5 if role == "signals" else 6
+            n_in = 6 if role == "signals" else 7
             cache[key] = CFunction(self._libs[controller][1], name, n_in)
         return cache[key]
 

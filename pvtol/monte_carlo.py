@@ -35,7 +35,7 @@ from . import gains
 from .backend import default_backend, initial_accumulator
 from .batch import MATH
 from .simulation import initial_state, metric_keys
-from .validation import resolve_parameters, step_count
+from .validation import resolve_model_parameters, resolve_parameters, step_count
 from .wind import held, hold, samples, uniforms
 
 PERCENTILES = (5, 50, 95)
@@ -167,7 +167,7 @@ class _Progress:
 
 def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, progress=None,
                dt=None, horizon=None, theta0=None, parameters=None, gains_override=None, generated=None,
-               backend=None, math="fast") -> MonteCarloResult:
+               backend=None, math="fast", model_parameters=None) -> MonteCarloResult:
     """Indices of ``runs`` independent crosswind realisations and their summary.
 
     Parameters
@@ -183,7 +183,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread).
     progress : bool, optional
         Progress bar on stderr; default when stderr is a terminal.
-    dt, horizon, theta0, parameters, gains_override
+    dt, horizon, theta0, parameters, gains_override, model_parameters
         As for ``pvtol.simulate``.
     generated : pvtol.Generated, optional
         Another generated/ directory.
@@ -214,7 +214,8 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     horizon = sim["horizon"] if horizon is None else horizon
     steps = step_count(dt, horizon)
     p = resolve_parameters(gen, parameters)
-    k = gains.gain_vector(gen, controller, p, gains_override)
+    pm = resolve_model_parameters(gen, model_parameters, p)
+    k = gains.gain_vector(gen, controller, pm, gains_override)
     xa0 = initial_state(gen, controller, sim["theta0"] if theta0 is None else theta0)
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
     n_hold = hold(gen, dt)
@@ -236,9 +237,10 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
             u = np.empty((stop - start, n_w, 3))
             for j, i in enumerate(range(start, stop)):
                 uniforms(run_seed(seed, i), n_w, out=u[j])
-            return kernel.run(acc0, t, u, p, k, dt, scale, n_hold)
+            return kernel.run(acc0, t, u, p, pm, k, dt, scale, n_hold)
         return np.stack([be.indices(controller, steps, xa0, t,
-                                    held(be.wind(uniforms(run_seed(seed, i), n_w), scale), steps, n_hold), p, k, dt)
+                                    held(be.wind(uniforms(run_seed(seed, i), n_w), scale), steps, n_hold), p, pm, k,
+                                    dt)
                          for i in range(start, stop)])
 
     def work(start):

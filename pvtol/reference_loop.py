@@ -13,16 +13,16 @@ import numpy as np
 from .controllers import function_name
 
 
-def trajectory(gen, controller, n_steps, xa0, t, d, p, k, dt) -> np.ndarray:
+def trajectory(gen, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> np.ndarray:
     """States after each of ``n_steps`` RK4 steps, (n_steps, n), as the other backends return them."""
     mod = gen.module("reference_numpy.py")
     name = function_name(controller)
     f = getattr(mod, name)
     n = gen.load(name).size1_in("x")
-    p, k = np.asarray(p, dtype=float), np.asarray(k, dtype=float)
+    p, pm, k = (np.asarray(a, dtype=float) for a in (p, p_model, k))
 
     def rhs(z, tau, dk):
-        xdot, _, L = f(z[:n], tau, dk, p, k)
+        xdot, _, L = f(z[:n], tau, dk, p, pm, k)
         return np.concatenate([xdot, L])
 
     out = np.empty((n_steps, xa0.size))

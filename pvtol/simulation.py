@@ -16,7 +16,7 @@ from derive import rk4
 
 from . import gains, wind
 from .backend import default_backend
-from .validation import finite_scalar, resolve_parameters, step_count
+from .validation import finite_scalar, resolve_model_parameters, resolve_parameters, step_count
 
 #: What every run reports besides its controller's indices (``index_names`` in the manifest):
 #: largest |x_v| and |theta|, lowest y_v, whether y_v went below the ground (y_v < 0: the
@@ -72,6 +72,8 @@ class SimulationResult:
         Keys of ``metric_keys(gen, controller)``: what ``metrics.json`` holds.
     divergence : str or None
         Why the run stopped early, if it did.
+    parameters, model_parameters : ndarray
+        The plant's parameters and the controller's model of them.
     """
 
     controller: str
@@ -86,6 +88,7 @@ class SimulationResult:
     metrics: dict
     divergence: str | None = None
     parameters: np.ndarray = field(default=None)
+    model_parameters: np.ndarray = field(default=None)
 
 
 def initial_state(gen, controller, theta0) -> np.ndarray:
@@ -119,7 +122,7 @@ def health(gen, X: np.ndarray):
 
 
 def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=None, parameters=None,
-             gains_override=None, generated=None, backend=None) -> SimulationResult:
+             gains_override=None, generated=None, backend=None, model_parameters=None) -> SimulationResult:
     """Run the Section 4 scenario with one controller.
 
     Parameters
@@ -134,13 +137,20 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         must be a multiple of dt, and with wind dt must divide the wind period
         (``[wind] period``: the wind is a zero-order hold at that period).
     parameters : dict or sequence, optional
-        Model parameters (see ``parameter_names``); defaults from assumptions.toml.
+        The true plant's parameters (see ``parameter_names``): a dict of some
+        names (the others from assumptions.toml) or a full vector; default:
+        assumptions.toml.
     gains_override : dict, optional
         {gain name: value} replacing entries of the default ``k``.
     generated : pvtol.Generated, optional
         Another generated/ directory (e.g. derived from other assumptions).
     backend : pvtol.backend.Backend, optional
         Evaluation path; default: compiled C if a compiler works, else the CasADi VM.
+    model_parameters : dict or sequence, optional
+        The parameters the controller was designed with (its cancellation
+        terms, input gains, flat output, hover thrust, LQR surfaces); a dict of
+        some names (the others from assumptions.toml) or a full vector;
+        default: the same as ``parameters``.
 
     Returns
     -------
@@ -155,7 +165,8 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     n_steps = step_count(dt, horizon)
     dt = float(dt)
     p = resolve_parameters(gen, parameters)
-    k = gains.gain_vector(gen, controller, p, gains_override)
+    pm = resolve_model_parameters(gen, model_parameters, p)
+    k = gains.gain_vector(gen, controller, pm, gains_override)
     xa0 = initial_state(gen, controller, theta0)
     hold = 1 if wind_seed is None else wind.hold(gen, dt)  # without wind any dt will do
     be = backend or default_backend(gen)
@@ -163,7 +174,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     t = dt * np.arange(n_steps + 1)
 
     with np.errstate(all="ignore"):
-        X = be.trajectory(controller, n_steps, xa0, t[:-1], d, p, k, dt)
+        X = be.trajectory(controller, n_steps, xa0, t[:-1], d, p, pm, k, dt)
     X = np.vstack([xa0, X])
     first, why = health(gen, X)
     last = X.shape[0] if first is None else first  # samples kept: 0 .. last-1
@@ -171,7 +182,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         raise ValueError(f"the initial state is already outside the admissible region: {why}")
     X = X[:last]
     d_samples = np.vstack([d, d[-1:]])[:last]
-    Y = be.outputs(controller, X[:, : len(info["state_names"])], t[:last], d_samples, p, k)
+    Y = be.outputs(controller, X[:, : len(info["state_names"])], t[:last], d_samples, p, pm, k)
     n_x = len(info["state_names"])
     out_names = info["output_names"]
     signals = {name: Y[:, i] for i, name in enumerate(out_names)}
@@ -189,7 +200,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         u=np.column_stack([signals["u_1"], signals["u_2"]]),
         observer=X[:, 8:n_x], observer_names=info["state_names"][8:],
         signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
-        divergence=divergence, parameters=p,
+        divergence=divergence, parameters=p, model_parameters=pm,
     )
 
 

@@ -44,6 +44,20 @@ def resolve_parameters(gen, parameters) -> np.ndarray:
     return p
 
 
+def resolve_model_parameters(gen, model_parameters, p) -> np.ndarray:
+    """The controller's model of the parameters: ``p`` (the plant's) for None, else as ``resolve_parameters``.
+
+    A dict names some parameters; the others take their defaults from the
+    assumptions (the nominal design), not the plant's values.
+    """
+    if model_parameters is None:
+        return np.array(p, dtype=float)
+    try:
+        return resolve_parameters(gen, model_parameters)
+    except ValueError as exc:
+        raise ValueError(f"model_parameters: {exc}") from None
+
+
 def step_count(dt, horizon) -> int:
     """Number of steps; horizon must be a positive multiple of dt."""
     dt = finite_scalar("dt", dt)

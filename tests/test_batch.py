@@ -79,24 +79,24 @@ def test_kernel_equals_fold_and_pads(gen):
     steps = 250
     t = 0.01 * np.arange(steps)
     u = np.stack([wind.uniforms(run_seed(9, i), steps) for i in range(3)])
-    got = kernel.run(initial_accumulator(xa0), t, u, p, k, 0.01, SCALE)
+    got = kernel.run(initial_accumulator(xa0), t, u, p, p, k, 0.01, SCALE)
     for i in range(3):
-        ref = be.indices("adrc", steps, xa0, t, be.wind(u[i], SCALE), p, k, 0.01)
+        ref = be.indices("adrc", steps, xa0, t, be.wind(u[i], SCALE), p, p, k, 0.01)
         np.testing.assert_array_equal(got[i], ref)
     # a wind sample held over 4 steps (dt = period / 4): the kernel holds it as the runtime does
     uh = np.ascontiguousarray(u[:, : wind.samples(steps, 4)])
-    got = kernel.run(initial_accumulator(xa0), t / 4, uh, p, k, 0.0025, SCALE, hold=4)
+    got = kernel.run(initial_accumulator(xa0), t / 4, uh, p, p, k, 0.0025, SCALE, hold=4)
     for i in range(3):
-        ref = be.indices("adrc", steps, xa0, t / 4, wind.held(be.wind(uh[i], SCALE), steps, 4), p, k, 0.0025)
+        ref = be.indices("adrc", steps, xa0, t / 4, wind.held(be.wind(uh[i], SCALE), steps, 4), p, p, k, 0.0025)
         np.testing.assert_array_equal(got[i], ref)
     with pytest.raises(ValueError, match="hold = 0"):
-        kernel.run(initial_accumulator(xa0), t, u, p, k, 0.01, SCALE, hold=0)
+        kernel.run(initial_accumulator(xa0), t, u, p, p, k, 0.01, SCALE, hold=0)
     with pytest.raises(ValueError, match="expected"):
-        kernel.run(initial_accumulator(xa0), t, u[:, :10], p, k, 0.01, SCALE)
+        kernel.run(initial_accumulator(xa0), t, u[:, :10], p, p, k, 0.01, SCALE)
     with pytest.raises(ValueError, match=r"k has shape \(3,\); the kernel of adrc takes \(22,\)"):
-        kernel.run(initial_accumulator(xa0), t, u, p, k[:3], 0.01, SCALE)
+        kernel.run(initial_accumulator(xa0), t, u, p, p, k[:3], 0.01, SCALE)
     with pytest.raises(ValueError, match="acc0 has shape"):
-        kernel.run(xa0, t, u, p, k, 0.01, SCALE)
+        kernel.run(xa0, t, u, p, p, k, 0.01, SCALE)
     with pytest.raises(ValueError, match="math"):
         BatchKernel(gen, "adrc", "approximate")
 
@@ -113,7 +113,7 @@ def test_generic_vector_code_is_exact_too(gen, tmp_path, monkeypatch):
     acc0 = initial_accumulator(initial_state(gen, "smc", 0.1))
     t = 0.01 * np.arange(400)
     u = np.stack([wind.uniforms(run_seed(3, i), 400) for i in range(8)])
-    np.testing.assert_array_equal(generic.run(acc0, t, u, p, k, 0.01, SCALE), avx.run(acc0, t, u, p, k, 0.01, SCALE))
+    np.testing.assert_array_equal(generic.run(acc0, t, u, p, p, k, 0.01, SCALE), avx.run(acc0, t, u, p, p, k, 0.01, SCALE))
 
 
 def test_emitter_translates_libm_operations_exactly(tmp_path, monkeypatch):

@@ -54,8 +54,8 @@ def test_numpy_reference_agrees(gen, compiled, controller, steps):
     xa0 = initial_state(gen, controller, 0.1)
     t = 0.01 * np.arange(steps)
     d = wind.wind_sequence(8, steps, gen.design["wind"]["scale"])
-    ref = reference_loop.trajectory(gen, controller, steps, xa0, t, d, p, k, 0.01)
-    got = compiled.trajectory(controller, steps, xa0, t, d, p, k, 0.01)
+    ref = reference_loop.trajectory(gen, controller, steps, xa0, t, d, p, p, k, 0.01)
+    got = compiled.trajectory(controller, steps, xa0, t, d, p, p, k, 0.01)
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9)
 
 
@@ -65,7 +65,7 @@ def test_indices_fold_matches_trajectory(gen, compiled):
         n = len(gen.controller(controller)["state_names"])
         acc = compiled.indices(controller, 3000, initial_state(gen, controller, 0.1), r.t if len(r.t) == 3000 else
                                0.01 * np.arange(3000), wind.wind_sequence(2, 3000, gen.design["wind"]["scale"]),
-                               r.parameters, pvtol.default_gains(controller), 0.01)
+                               r.parameters, r.parameters, pvtol.default_gains(controller), 0.01)
         names = gen.controller(controller)["index_names"]
         for j, key in enumerate(names):
             assert acc[n + j] == pytest.approx(r.metrics[key], rel=1e-12, abs=1e-15)
@@ -81,18 +81,18 @@ def test_external_equals_buffers(gen, compiled):
     xa0 = initial_state(gen, "adrc", 0.1)
     t = 0.01 * np.arange(100)
     d = wind.wind_sequence(1, 100, gen.design["wind"]["scale"])
-    X = np.array(f(xa0, t[None, :], d.T, p, k, 0.01)).T
-    np.testing.assert_array_equal(X, compiled.trajectory("adrc", 100, xa0, t, d, p, k, 0.01))
+    X = np.array(f(xa0, t[None, :], d.T, p, p, k, 0.01)).T
+    np.testing.assert_array_equal(X, compiled.trajectory("adrc", 100, xa0, t, d, p, p, k, 0.01))
 
 
 def test_cfunction_rejects_bad_buffers(compiled):
     ev = compiled.evaluator("adrc", "trajectory")
     assert isinstance(ev, CFunction)
-    good = [np.zeros(28), np.zeros(100), np.zeros((100, 3)), np.zeros(4), np.zeros(22), np.zeros(1)]
+    good = [np.zeros(28), np.zeros(100), np.zeros((100, 3)), np.zeros(4), np.zeros(4), np.zeros(22), np.zeros(1)]
     with pytest.raises(ValueError, match="C-contiguous float64"):
         ev.bind(good[:2] + [np.zeros((3, 100)).T] + good[3:], np.zeros((100, 28)))
-    with pytest.raises(ValueError, match="5 inputs, expected 6"):
-        ev.bind(good[:5], np.zeros((100, 28)))
+    with pytest.raises(ValueError, match="6 inputs, expected 7"):
+        ev.bind(good[:6], np.zeros((100, 28)))
 
 
 def _run(code, env):

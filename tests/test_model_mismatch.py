@@ -1,0 +1,121 @@
+"""Plant and controller's model apart: p and p_model, hover equilibria at mismatch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pvtol
+from pvtol.equilibrium import hover_equilibrium, jacobian
+
+GOLDEN = Path(__file__).parent / "golden" / "pre_split_metrics.json"
+
+
+def test_default_model_is_the_plant_bit_for_bit():
+    """model_parameters defaults to parameters: the same run, bit for bit, as passing them explicitly."""
+    for c in pvtol.default_generated().controller_names():
+        a = pvtol.simulate(c, wind_seed=2, parameters={"m_p": 0.35})
+        b = pvtol.simulate(c, wind_seed=2, parameters={"m_p": 0.35}, model_parameters={"m_p": 0.35})
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.model_parameters, a.parameters)
+        assert a.metrics == b.metrics
+
+
+def test_nominal_results_as_before_the_split():
+    """Against the metrics recorded before p and p_model were split (tests/golden).
+
+    Not bit for bit: with two sets of parameter symbols sympy's canonical order of some
+    sums and products changes, so the compiled arithmetic rounds differently in the last
+    bits (ADRC: below 1e-13 relative). The sliding mode switches sign on such
+    differences, so its ISE of e_y and min_y move further (below 1e-8 relative).
+    """
+    golden = json.loads(GOLDEN.read_text())["runs"]
+    for entry in golden:
+        c = entry["controller"]
+        rtol = 1e-8 if c.startswith("smc") else 1e-13
+        if "metrics" in entry:
+            r = pvtol.simulate(c, wind_seed=entry["wind_seed"])
+            for key, value in entry["metrics"].items():
+                assert r.metrics[key] == pytest.approx(value, rel=rtol, abs=1e-15), (c, key)
+        else:
+            m = pvtol.montecarlo(c, runs=8, seed=entry["montecarlo_seed"], progress=False, math="exact")
+            for key, values in entry["runs"].items():
+                np.testing.assert_allclose(m.runs[key], values, rtol=rtol, atol=1e-15, err_msg=f"{c} {key}")
+
+
+def test_mismatch_acts_on_the_controller_only():
+    """A wrong model changes the run; a plant change with the model following changes it otherwise."""
+    gen = pvtol.default_generated()
+    nominal = pvtol.simulate("adrc", horizon=3.0)
+    plant = pvtol.simulate("adrc", horizon=3.0, parameters={"m_p": 0.33}, model_parameters={})
+    both = pvtol.simulate("adrc", horizon=3.0, parameters={"m_p": 0.33})
+    assert not np.array_equal(plant.x, nominal.x) and not np.array_equal(plant.x, both.x)
+    np.testing.assert_array_equal(plant.model_parameters, gen.default_parameters())
+    # the controller alone (controller_adrc) sees only p_model: its u at the same state equals the loop's
+    cl, ctrl = gen.load("closed_loop_adrc"), gen.load("controller_adrc")
+    x = plant.x[-1]
+    xo = plant.observer[-1]
+    u = np.array(ctrl(z=x[:4], xo=xo, t=plant.t[-1], p_model=plant.model_parameters,
+                      k=pvtol.default_gains("adrc"))["u"]).ravel()
+    np.testing.assert_allclose(u, plant.u[-1], rtol=1e-12)
+
+
+@pytest.mark.parametrize("controller", ["adrc", "adrc-printed"])
+def test_equilibrium_at_mismatch(controller):
+    gen = pvtol.default_generated()
+    p = gen.default_parameters()
+    pm = p.copy()
+    p[gen.parameter_names().index("m_p")] = 0.36
+    k = pvtol.default_gains(controller)
+    eq = hover_equilibrium(gen, controller, p, pm, k)
+    assert eq.found and eq.residual < 1e-10
+    # the plant hovers at rest; the height ESO's disturbance estimate carries the weight error g dm / (m_v + m_p)
+    assert np.abs(eq.x[:8]).max() < 1e-9
+    i = gen.controller(controller)["state_names"].index("D1_y_hat")
+    m_v, m_p, g = (gen.default_parameters()[gen.parameter_names().index(n)] for n in ("m_v", "m_p", "g"))
+    assert abs(eq.x[i]) == pytest.approx(g * (0.36 - m_p) / (m_v + m_p), rel=1e-9)
+    # the Jacobian by AD equals central differences of the generated closed loop
+    cl = gen.load(f"closed_loop_{controller.replace('-', '_')}")
+    kk = k.copy()
+    kk[gen.controller(controller)["gain_names"].index("A_ref")] = 0.0
+    A = jacobian(gen, controller, eq.x, p, pm, k)
+    h = 1e-6
+    for j in (0, 3, 14):
+        e = np.zeros_like(eq.x)
+        e[j] = h
+        f = lambda z: np.array(cl(x=z, t=0, d=np.zeros(3), p=p, p_model=pm, k=kk)["xdot"]).ravel()  # noqa: E731
+        np.testing.assert_allclose(A[:, j], (f(eq.x + e) - f(eq.x - e)) / (2 * h), rtol=1e-5, atol=1e-6)
+    res = pvtol.analyze(controller, parameters=p, model_parameters=pm)
+    assert res["residual"] == eq.residual and "Newton" in res["method"]
+    np.testing.assert_allclose(res["equilibrium"], eq.x)
+    assert res["max_real"] == pytest.approx(np.linalg.eigvals(A).real.max())
+
+
+def test_analyze_nominal_uses_the_symbolic_linearization():
+    res = pvtol.analyze("adrc")
+    assert res["equilibrium"] == [0.0] * 24 and res["residual"] == 0.0 and "linearization" in res["method"]
+    assert res["max_real"] == pytest.approx(-0.1328345999, abs=1e-9)
+
+
+def test_no_equilibrium_is_said(monkeypatch):
+    gen = pvtol.default_generated()
+    from pvtol import equilibrium
+
+    monkeypatch.setattr(equilibrium, "MAX_ITER", 0)
+    equilibrium._functions.cache_clear()
+    try:
+        res = pvtol.analyze("adrc", parameters={"m_p": 0.5}, model_parameters={})
+    finally:
+        equilibrium._functions.cache_clear()
+    assert res["stable"] is None and res["eigenvalues"] == [] and "no hover equilibrium" in res["reason"]
+    assert gen  # the default generated/ stays usable
+
+
+def test_model_parameters_bad_input():
+    with pytest.raises(ValueError, match=r"model_parameters: unknown parameter 'm_x'; allowed: m_v, m_p, l_p, g"):
+        pvtol.simulate("adrc", horizon=0.1, model_parameters={"m_x": 1.0})
+    with pytest.raises(ValueError, match=r"model_parameters: .*m_p"):
+        pvtol.analyze("adrc", model_parameters={"m_p": -1.0})
