@@ -95,7 +95,7 @@ def step_loop(vm, p, k, xa0, t, d):
 def external_loop(comp, p, k, xa0, t, d):
     """The compiled chunk function called through casadi.external (per-call conversions)."""
     f = comp.external(CONTROLLER, "trajectory")
-    C = pvtol.backend.CHUNK
+    C = comp.chunk
     x = xa0
     outs = []
     for c in range(STEPS // C):
@@ -177,7 +177,7 @@ def kernel_count(gen):
         return {"note": "no C compiler"}
     from pvtol.backend import initial_accumulator
 
-    acc0 = initial_accumulator(initial_state(gen, CONTROLLER, 0.1))
+    acc0 = initial_accumulator(initial_state(gen, CONTROLLER, 0.1), gen.controller(CONTROLLER)["state_names"])
     p, k = gen.default_parameters(), pvtol.default_gains(CONTROLLER)
     inputs = " ".join(repr(float(v)) for v in [*acc0, *p, *k, DT, *gen.design["wind"]["scale"]])
     sizes = [str(len(acc0)), str(len(p)), str(len(k))]

@@ -84,6 +84,22 @@ def sha256_of(data) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def manifest_sha256(manifest: dict) -> str:
+    """SHA-256 of a manifest's content without its own ``manifest_sha256`` entry."""
+    return sha256_of({k: v for k, v in manifest.items() if k != "manifest_sha256"})
+
+
+def source_hash(directory=HERE) -> str | None:
+    """SHA-256 over the derive/ sources (``*.py``, in name order); None where they are not on disk."""
+    files = sorted(Path(directory).glob("*.py"))
+    if not files:
+        return None
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def _read_toml(path: Path) -> dict:
     path = Path(path)
     try:
@@ -183,7 +199,32 @@ def load_assumptions(path=DEFAULT_ASSUMPTIONS) -> Assumptions:
     return Assumptions(fixed=fixed, parameters=params, path=path)
 
 
-#: The layout of design.toml: table -> key -> kind ("number", "vector:N").
+#: What a value of each kind of DESIGN_SCHEMA must satisfy. The generated
+#: manifest carries the rule of every gain entry (pvtol checks gain overrides
+#: with ``rule_error``); "<= NAME" compares with another entry.
+RULES = {"+": "> 0", "(0,1)": "in (0, 1)", "any": "finite"}
+
+
+def rule_error(where: str, value: float, rule: str, others=None) -> str | None:
+    """Why ``value`` breaks ``rule`` (one of RULES' values, or "<= NAME" with NAME in ``others``); None if it does not."""
+    if not math.isfinite(value):
+        return f"{where} = {value!r} is not finite"
+    if rule == "> 0":
+        ok = value > 0
+    elif rule == "in (0, 1)":
+        ok = 0 < value < 1
+    elif rule == "finite":
+        ok = True
+    elif rule.startswith("<= "):
+        other = rule[3:]
+        ok = value <= others[other]
+        rule = f"<= {other} = {others[other]!r}"
+    else:
+        raise ValueError(f"unknown rule {rule!r}")
+    return None if ok else f"{where} = {value!r}; allowed: a number {rule}"
+
+
+#: The layout of design.toml: table -> key -> kind ("+", "(0,1)", "any" (see RULES), "vector:N").
 DESIGN_SCHEMA = {
     "alpha_loop": {"k_1": "+", "k_2": "+", "omega_n": "+", "epsilon": "+"},
     "height_loop": {"k_1": "+", "k_2": "+", "omega_n": "+", "epsilon": "+"},
@@ -195,7 +236,7 @@ DESIGN_SCHEMA = {
         "epsilon_F3": "+",
     },
     "sliding_mode": {"v_1": "+", "v_2": "+", "Q_weight": "+", "R_weight": "+"},
-    "thrust": {"r1_min_fraction": "+"},
+    "thrust": {"r1_min_fraction": "(0,1)"},
     "reference": {"sigma_1": "+", "c_1": "any", "sigma_2": "+", "c_2": "any", "amplitude": "any"},
     "wind": {"scale": "vector:3"},
     "simulation": {
@@ -250,8 +291,9 @@ def load_design(path=DEFAULT_DESIGN) -> dict:
                 out[table][key] = [_number(path, f"{where}[{i}]", v) for i, v in enumerate(raw)]
             else:
                 value = _number(path, where, raw)
-                if kind == "+" and not value > 0:
-                    raise AssumptionsError(f"{path}: {where} = {raw!r}; allowed: a number > 0")
+                why = rule_error(where, value, RULES[kind])
+                if why:
+                    raise AssumptionsError(f"{path}: {why}")
                 out[table][key] = value
     if out["reference"]["c_1"] > out["reference"]["c_2"]:
         raise AssumptionsError(

@@ -8,6 +8,7 @@ import sympy as sp
 
 from . import closed_loop, emit, sliding_mode
 from . import symbols as s
+from .assumptions import DESIGN_SCHEMA, RULES
 
 
 @dataclass
@@ -18,22 +19,49 @@ class ControlDerivation:
     smc_sliding: tuple  # (A_eq_h, A_eq_theta)
 
 
+_REFERENCE = [("reference", key) for key in ("sigma_1", "c_1", "sigma_2", "c_2", "amplitude")]
+
+
+def gain_sources(name: str) -> list:
+    """Where each entry of ``k`` of controller ``name`` comes from in design.toml.
+
+    (table, key) or (table, key, index) for a vector entry; None for an entry
+    the runtime computes (the LQR surfaces of smc).
+    """
+    if name == "smc":
+        return [("sliding_mode", "v_1"), ("sliding_mode", "v_2")] + [None] * 8 + _REFERENCE
+    loops = [("alpha_loop", key) for key in ("k_1", "k_2", "omega_n", "epsilon")]
+    loops += [("height_loop", key) for key in ("k_1", "k_2", "omega_n", "epsilon")]
+    loops += [("flat_loop", "K", i) for i in range(4)]
+    loops += [("flat_loop", key) for key in ("omega_n_F1", "epsilon_F1", "omega_n_F3", "epsilon_F3")]
+    return loops + [("thrust", "r1_min_fraction")] + _REFERENCE
+
+
 def gain_defaults(name: str, design: dict) -> list:
     """Default value of every entry of ``k`` for controller ``name``, from design.toml."""
-    ref = design["reference"]
-    ref_vals = [ref["sigma_1"], ref["c_1"], ref["sigma_2"], ref["c_2"], ref["amplitude"]]
-    if name == "smc":
-        sm = design["sliding_mode"]
-        return [sm["v_1"], sm["v_2"]] + [None] * 8 + ref_vals
-    a, h, f = design["alpha_loop"], design["height_loop"], design["flat_loop"]
-    return (
-        [a["k_1"], a["k_2"], a["omega_n"], a["epsilon"]]
-        + [h["k_1"], h["k_2"], h["omega_n"], h["epsilon"]]
-        + list(f["K"])
-        + [f["omega_n_F1"], f["epsilon_F1"], f["omega_n_F3"], f["epsilon_F3"]]
-        + [design["thrust"]["r1_min_fraction"]]
-        + ref_vals
-    )
+    out = []
+    for src in gain_sources(name):
+        value = None if src is None else design[src[0]][src[1]]
+        out.append(value[src[2]] if src is not None and len(src) == 3 else value)
+    return out
+
+
+def gain_rules(name: str, gain_code: list) -> list:
+    """What every entry of ``k`` must satisfy: the rule of its design.toml entry (assumptions.RULES).
+
+    Written into the manifest; the runtime checks gain overrides with them.
+    The reference needs c_1 <= c_2 (gauss2mf); LQR entries need only be finite.
+    """
+    rules = []
+    for src in gain_sources(name):
+        if src is None:
+            rules.append("finite")
+        elif src[:2] == ("reference", "c_1"):
+            rules.append(f"<= {gain_code[gain_sources(name).index(('reference', 'c_2'))]}")
+        else:
+            kind = DESIGN_SCHEMA[src[0]][src[1]]
+            rules.append(RULES["any" if kind.startswith("vector:") else kind])
+    return rules
 
 
 def derive_control(md, design) -> ControlDerivation:
@@ -127,6 +155,7 @@ def manifest_entry(cd) -> dict:
             "state_names": loop.state_code,
             "gain_names": loop.k_code,
             "gain_defaults": cd.defaults[name],
+            "gain_rules": gain_rules(name, loop.k_code),
             "output_names": list(loop.outputs),
             "index_names": closed_loop.INDEX_NAMES,
             "observer_states": len(loop.state) - len(s.state),

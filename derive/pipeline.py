@@ -7,7 +7,6 @@ and writes them atomically.
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
 import tempfile
@@ -19,20 +18,12 @@ import sympy as sp
 from . import PINNED, control, emit, emit_batch, emit_numpy, report, rk4, wind
 from . import flat_output as fo
 from . import symbols as s
-from .assumptions import load_assumptions, load_design, sha256_of
+from .assumptions import load_assumptions, load_design, manifest_sha256, sha256_of, source_hash
 from .model import derive_model
 from .observer_gains import hurwitz_gains
 from .writer import file_sha256, write_tree
 
 HERE = Path(__file__).resolve().parent
-
-
-def source_hash() -> str:
-    """SHA-256 over the derive/ sources, in name order."""
-    h = hashlib.sha256()
-    for f in sorted(HERE.glob("*.py")):
-        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
-    return h.hexdigest()
 
 
 _wn, _eps = sp.symbols(r"\omega_n \epsilon", positive=True)
@@ -200,6 +191,7 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
         "functions": functions,
         "files": {k: file_sha256(v) for k, v in sorted(files.items())},
     }
+    manifest["manifest_sha256"] = manifest_sha256(manifest)  # the runtime refuses an edited manifest
     files["manifest.json"] = (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode()
     return files
 
@@ -238,7 +230,7 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
             module = f"closed_loop_{tag}.py"
             (tmp / module).write_bytes(files[module])
             closed = _import_file(tmp / module).build()
-            fns = rk4.functions(closed, tag, sim["position_bound"], sim["rate_bound"])
+            fns = rk4.functions(closed, tag, cd.loops[name].state_code, sim["position_bound"], sim["rate_bound"])
             cname = f"rk4_{tag}.c"
             cg = casadi.CodeGenerator(cname, {"with_header": False, "verbose": False})
             for fn in fns.values():

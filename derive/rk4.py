@@ -24,6 +24,17 @@ CHUNK = 100
 #: layout of the accumulator of the monitored step, after the state xa
 MONITOR = ("max_abs_x", "max_abs_theta", "alive", "t_end")
 
+#: the plant state (by its name in the closed loop's state) whose largest |value| each running maximum holds
+MONITORED_STATES = {"max_abs_x": "x_v", "max_abs_theta": "theta"}
+
+
+def state_index(state_names, name: str) -> int:
+    """Position of state ``name`` in ``state_names`` (the closed loop's ``state_names`` of the manifest)."""
+    try:
+        return list(state_names).index(name)
+    except ValueError:
+        raise ValueError(f"the closed loop has no state {name!r}; its states: {', '.join(state_names)}") from None
+
 
 def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
     """One RK4 step: ``name(xa, t, d, p, k, dt) -> xa_next``, xa = (x, integrals of L)."""
@@ -52,19 +63,19 @@ NOT_FINITE = "a state is not finite"
 
 
 def admissible_limits(position_bound: float, rate_bound: float) -> list:
-    """The divergence criteria: (reason, plant-state indices, bound), admissible while |x_i| < bound.
+    """The divergence criteria: (reason, plant-state names, bound), admissible while |x_i| < bound.
 
     Besides these, a run has diverged as soon as any state is not finite. The
     monitored step below and the runtime's trajectory check both read this list.
     """
     return [
-        ("|theta| >= pi/2 (the pendulum fell)", (3,), math.pi / 2),
-        (f"|x| or |y| >= {position_bound} m", (0, 1), position_bound),
-        (f"a rate reaches {rate_bound} per s", (4, 5, 6, 7), rate_bound),
+        ("|theta| >= pi/2 (the pendulum fell)", ("theta",), math.pi / 2),
+        (f"|x| or |y| >= {position_bound} m", ("x_v", "y_v"), position_bound),
+        (f"a rate reaches {rate_bound} per s", ("dx_v", "dy_v", "dalpha", "dtheta"), rate_bound),
     ]
 
 
-def healthy(xa, position_bound: float, rate_bound: float):
+def healthy(xa, state_names, position_bound: float, rate_bound: float):
     """1 while the state is admissible (every state finite, every limit of ``admissible_limits`` met).
 
     Finiteness is tested on the sum of the states, one addition a state
@@ -74,13 +85,14 @@ def healthy(xa, position_bound: float, rate_bound: float):
     by tests/test_compiled.py.)
     """
     ok = ca.fabs(ca.sum1(xa)) < ca.inf
-    for _, indices, bound in admissible_limits(position_bound, rate_bound):
-        for i in indices:
-            ok = ca.logic_and(ok, ca.fabs(xa[i]) < bound)
+    for _, names, bound in admissible_limits(position_bound, rate_bound):
+        for name in names:
+            ok = ca.logic_and(ok, ca.fabs(xa[state_index(state_names, name)]) < bound)
     return ok
 
 
-def monitored_step(step: ca.Function, position_bound: float, rate_bound: float, name: str) -> ca.Function:
+def monitored_step(step: ca.Function, state_names, position_bound: float, rate_bound: float,
+                   name: str) -> ca.Function:
     """A step that also accumulates max|x|, max|theta|, alive and t_end, and freezes once diverged.
 
     ``name(acc, t, d, p, k, dt) -> acc_next`` with acc = (xa, MONITOR).
@@ -95,11 +107,12 @@ def monitored_step(step: ca.Function, position_bound: float, rate_bound: float, 
     xa = acc[:n]
     max_x, max_th, alive, t_end = (acc[n + i] for i in range(len(MONITOR)))
     nxt = step(xa, t, d, p, k, dt)
-    live = ca.logic_and(alive > 0, healthy(nxt, position_bound, rate_bound))
+    live = ca.logic_and(alive > 0, healthy(nxt, state_names, position_bound, rate_bound))
+    i_x, i_th = (state_index(state_names, MONITORED_STATES[m]) for m in ("max_abs_x", "max_abs_theta"))
     out = ca.vertcat(
         ca.if_else(live, nxt, xa),
-        ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[0])), max_x),
-        ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[3])), max_th),
+        ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[i_x])), max_x),
+        ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[i_th])), max_th),
         ca.if_else(live, 1, 0),
         ca.if_else(live, t + dt, t_end),
     )
@@ -148,10 +161,13 @@ def signals(closed_loop: ca.Function, samples: int, name: str) -> ca.Function:
     return _named(base.map(samples), base, name, shared=("p", "k"))
 
 
-def functions(closed_loop: ca.Function, tag: str, position_bound: float, rate_bound: float) -> dict:
-    """Every RK4 function of one controller, by role: step, trajectory, indices, signals."""
+def functions(closed_loop: ca.Function, tag: str, state_names, position_bound: float, rate_bound: float) -> dict:
+    """Every RK4 function of one controller, by role: step, trajectory, indices, signals.
+
+    ``state_names`` names the entries of the closed loop's state (plant first), as in the manifest.
+    """
     step = rk4_step(closed_loop, f"rk4_step_{tag}")
-    mon = monitored_step(step, position_bound, rate_bound, f"rk4_monitored_step_{tag}")
+    mon = monitored_step(step, state_names, position_bound, rate_bound, f"rk4_monitored_step_{tag}")
     return {
         "step": step,
         "monitored_step": mon,

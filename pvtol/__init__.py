@@ -13,21 +13,60 @@ Examples
 
 from __future__ import annotations
 
-from ._generated import Generated, GeneratedMismatchError
+import os
+import threading
+from pathlib import Path
+
+from ._generated import Generated, GeneratedMismatchError, default_directory
 from .analysis import analyze
-from .controllers import CONTROLLERS
 from .monte_carlo import MonteCarloResult, montecarlo
 from .simulation import SimulationResult, simulate
 
-_DEFAULT: Generated | None = None
+_DEFAULTS: dict = {}
+_DEFAULTS_LOCK = threading.Lock()
+
+
+def _stamp(directory: Path) -> tuple:
+    """What a default Generated depends on: its manifest, the design and assumption files, the derive/ sources."""
+    from derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, HERE
+
+    paths = [directory / "manifest.json", Path(DEFAULT_ASSUMPTIONS), Path(DEFAULT_DESIGN), *sorted(HERE.glob("*.py"))]
+    out = []
+    for path in paths:
+        try:
+            st = os.stat(path)
+            out.append((str(path), st.st_mtime_ns, st.st_size, st.st_ino))
+        except OSError:
+            out.append((str(path), None))
+    return tuple(out)
 
 
 def default_generated() -> Generated:
-    """The repository's generated/ directory (checked against derive/*.toml)."""
-    global _DEFAULT
-    if _DEFAULT is None:
-        _DEFAULT = Generated()
-    return _DEFAULT
+    """The default Generated: ``$PVTOL_GENERATED`` if set, else the repository's generated/.
+
+    Read again on every call: a change of ``PVTOL_GENERATED``, or of the
+    manifest, the design or assumption files or the derive/ sources on disk,
+    gives a freshly checked Generated (one per directory and state is kept).
+
+    Returns
+    -------
+    Generated
+    """
+    directory = default_directory()
+    key = (directory, _stamp(directory))
+    with _DEFAULTS_LOCK:
+        gen = _DEFAULTS.get(key)
+        if gen is None:
+            gen = Generated(directory)
+            for old in [k for k in _DEFAULTS if k[0] == directory]:
+                del _DEFAULTS[old]
+            _DEFAULTS[key] = gen
+        return gen
+
+
+def controller_names() -> list[str]:
+    """The controllers of the default generated/ (from its manifest)."""
+    return default_generated().controller_names()
 
 
 def load(name: str):
@@ -66,7 +105,12 @@ def gain_names(controller: str) -> list[str]:
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : str
+        One of ``controller_names()`` (e.g. 'adrc', 'adrc-printed', 'smc').
+
+    Returns
+    -------
+    list of str
     """
     return list(default_generated().controller(controller)["gain_names"])
 
@@ -76,9 +120,14 @@ def default_gains(controller: str, parameters=None):
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : str
+        One of ``controller_names()``.
     parameters : dict or sequence, optional
         Model parameters; the LQR surfaces of smc are computed at them.
+
+    Returns
+    -------
+    ndarray
     """
     from .gains import default_gains as _dg
     from .validation import resolve_parameters
@@ -88,7 +137,7 @@ def default_gains(controller: str, parameters=None):
 
 
 __all__ = [
-    "CONTROLLERS", "Generated", "GeneratedMismatchError", "MonteCarloResult", "SimulationResult", "analyze",
-    "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
+    "Generated", "GeneratedMismatchError", "MonteCarloResult", "SimulationResult", "analyze",
+    "controller_names", "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
     "load", "montecarlo", "parameter_names", "simulate",
 ]

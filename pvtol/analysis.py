@@ -20,7 +20,8 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : str
+        One of the manifest's controllers (``pvtol.controller_names()``).
     parameters : dict or sequence, optional
         Model parameters (see ``parameter_names``); defaults from assumptions.toml.
     gains_override : dict, optional
@@ -38,10 +39,11 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     from .validation import resolve_parameters
 
     gen = generated or default_generated()
-    check(controller)
+    check(gen, controller)
     p = resolve_parameters(gen, parameters)
     k = gains.gain_vector(gen, controller, p, gains_override)
-    if controller == "smc":
+    name = f"{function_name(gen, controller)}_linearization"
+    if name not in gen.manifest["functions"]:
         out = gen.load("smc_sliding_dynamics")(p=p, k=k)
         ev = []
         for key in ("A_eq_h", "A_eq_theta"):
@@ -50,7 +52,6 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         ev = np.array(ev)
         method = "equivalent-control dynamics on sigma_y = 0 and sigma = 0 (smc_sliding_dynamics)"
     else:
-        name = f"{function_name(controller)}_linearization"
         A = np.array(gen.load(name)(p=p, k=k)["A_cl"])
         ev = np.linalg.eigvals(A)
         method = f"eigenvalues of {name} (plant and observers at hover)"

@@ -1,8 +1,8 @@
 """Evaluation paths of the closed loop: the CasADi virtual machine and compiled C.
 
-Both paths evaluate the same functions (derive/rk4.py): chunks of ``CHUNK``
-RK4 steps as ``trajectory_<c>`` (mapaccum) and ``indices_<c>`` (fold of the
-monitored step), and the closed-loop outputs as ``signals_<c>`` (map). The
+Both paths evaluate the same functions (derive/rk4.py): chunks of ``chunk``
+RK4 steps (the manifest's, which ``Generated`` checks against derive.rk4.CHUNK)
+as ``trajectory_<c>`` (mapaccum) and ``indices_<c>`` (fold of the monitored step), and the closed-loop outputs as ``signals_<c>`` (map). The
 driver below strings the chunks together for any number of steps; only the
 evaluator of a single function differs between the paths.
 """
@@ -18,8 +18,6 @@ from derive import rk4
 
 from .controllers import function_name, tag
 
-CHUNK = rk4.CHUNK
-
 
 class Backend:
     """Drives chunked RK4 functions; subclasses provide ``evaluator(controller, role)``.
@@ -32,6 +30,12 @@ class Backend:
     """
 
     name = "abstract"
+    gen = None
+
+    @property
+    def chunk(self) -> int:
+        """Steps per chunk of the trajectory and index functions, as generated/ was written with."""
+        return int(self.gen.manifest["compiled"]["chunk"])
 
     def evaluator(self, controller: str, role: str):
         raise NotImplementedError
@@ -52,59 +56,76 @@ class Backend:
 
     def output_size(self, controller: str) -> int:
         """Number of closed-loop outputs y (``self.gen`` is the Generated of the backend)."""
-        return self.gen.load(function_name(controller)).size1_out("y")
+        return self.gen.load(function_name(self.gen, controller)).size1_out("y")
 
     # -- trajectories ------------------------------------------------------
     def trajectory(self, controller, n_steps, xa0, t, d, p, k, dt) -> np.ndarray:
         """States after each of ``n_steps`` steps, (n_steps, n)."""
         ev = self.evaluator(controller, "trajectory")
-        full, rem = divmod(n_steps, CHUNK)
+        chunk = self.chunk
+        full, rem = divmod(n_steps, chunk)
         chunks = full + (1 if rem else 0)
-        buf = np.empty((chunks * CHUNK + 1, xa0.size))  # row 0: xa0, row j: state after step j
+        buf = np.empty((chunks * chunk + 1, xa0.size))  # row 0: xa0, row j: state after step j
         buf[0] = xa0
-        tt = _padded(t, chunks * CHUNK)
-        dd = _padded(d, chunks * CHUNK)
+        tt = _padded(t, chunks * chunk)
+        dd = _padded(d, chunks * chunk)
         ev.bind([buf, tt, dd, _f64(p), _f64(k), np.array([float(dt)])], buf)
         for c in range(chunks):
-            ev.run([c * CHUNK, c * CHUNK, c * CHUNK, 0, 0, 0], c * CHUNK + 1)
+            ev.run([c * chunk, c * chunk, c * chunk, 0, 0, 0], c * chunk + 1)
         return buf[1:n_steps + 1]
 
     def outputs(self, controller, X, t, d, p, k) -> np.ndarray:
         """Closed-loop outputs y at the samples (rows of X), (m, ny)."""
         ev = self.evaluator(controller, "signals")
+        chunk = self.chunk
         m = X.shape[0]
-        rows = -(-m // CHUNK) * CHUNK
+        rows = -(-m // chunk) * chunk
         out = np.empty((rows, self.output_size(controller)))
         ev.bind([_padded(X, rows), _padded(t, rows), _padded(d, rows), _f64(p), _f64(k)], out)
-        for r in range(0, rows, CHUNK):
+        for r in range(0, rows, chunk):
             ev.run([r, r, r, 0, 0], r)
         return out[:m]
 
     def indices(self, controller, n_steps, xa0, t, d, p, k, dt) -> np.ndarray:
         """Final accumulator (xa, max|x|, max|theta|, alive, t_end) of the monitored steps."""
         n = xa0.size
+        chunk = self.chunk
         acc = np.empty((2, n + len(rk4.MONITOR)))  # the accumulator ping-pongs between the rows
-        acc[0] = initial_accumulator(xa0)
+        acc[0] = initial_accumulator(xa0, self.gen.controller(controller)["state_names"])
         t, d = _f64(t), _f64(d)
         shared = [_f64(p), _f64(k), np.array([float(dt)])]
-        full, rem = divmod(n_steps, CHUNK)
+        full, rem = divmod(n_steps, chunk)
         row = 0
-        for role, count, stride in (("indices", full, CHUNK), ("monitored_step", rem, 1)):
+        for role, count, stride in (("indices", full, chunk), ("monitored_step", rem, 1)):
             if not count:
                 continue
             ev = self.evaluator(controller, role)
             ev.bind([acc, t, d, *shared], acc)
-            first = 0 if role == "indices" else full * CHUNK
+            first = 0 if role == "indices" else full * chunk
             for c in range(count):
                 ev.run([row, first + c * stride, first + c * stride, 0, 0, 0], 1 - row)
                 row = 1 - row
         return acc[row].copy()
 
 
-def initial_accumulator(xa0) -> np.ndarray:
-    """The accumulator (xa, MONITOR) of the monitored step before the first step."""
+def initial_accumulator(xa0, state_names) -> np.ndarray:
+    """The accumulator (xa, MONITOR) of the monitored step before the first step.
+
+    Parameters
+    ----------
+    xa0 : array_like
+        Closed-loop state and index integrals at t = 0.
+    state_names : list of str
+        Names of the closed-loop states (the manifest's ``state_names``).
+
+    Returns
+    -------
+    ndarray
+    """
     xa0 = np.asarray(xa0, dtype=float)
-    return np.concatenate([xa0, [abs(xa0[0]), abs(xa0[3]), 1.0, 0.0]])
+    start = {m: abs(xa0[rk4.state_index(state_names, s)]) for m, s in rk4.MONITORED_STATES.items()}
+    start.update(alive=1.0, t_end=0.0)
+    return np.concatenate([xa0, [start[m] for m in rk4.MONITOR]])
 
 
 def _f64(a):
@@ -120,6 +141,42 @@ def _padded(a, rows):
     return np.ascontiguousarray(np.concatenate([a, pad]))
 
 
+def check_buffers(name, arg_names, shapes, arrays) -> list:
+    """Check buffers against the dense arguments they are bound to; the number of rows of each.
+
+    Argument i, of shape ``shapes[i]`` = (nrow, ncol), is read (or written) as
+    ncol rows of length nrow from a C-contiguous float64 buffer: a (rows, nrow)
+    array, or a 1-D array (rows of length 1 if nrow == 1, else exactly the
+    nrow values of a single vector). Raises ValueError naming the argument
+    when a buffer has another dtype, layout or row length, or too few rows.
+    """
+    if len(arrays) != len(shapes):
+        raise ValueError(f"{name}: {len(arrays) - 1} inputs, expected {len(shapes) - 1}")
+    rows = []
+    for arg, (nrow, ncol), a in zip(arg_names, shapes, arrays):
+        if not isinstance(a, np.ndarray) or a.dtype != np.float64 or not a.flags.c_contiguous:
+            raise ValueError(f"{name}: buffers must be C-contiguous float64 ({arg} is not)")
+        if a.ndim == 2:
+            n_rows, width = a.shape
+        elif a.ndim == 1:
+            n_rows, width = (a.size, 1) if nrow == 1 else (1, a.size)
+        else:
+            raise ValueError(f"{name}: {arg} has shape {a.shape}; expected a 1-D or 2-D buffer")
+        if width != nrow or n_rows < ncol:
+            want = f"({nrow},)" if ncol == 1 and nrow > 1 else f"(>= {ncol}, {nrow})"
+            raise ValueError(f"{name}: {arg} has shape {a.shape}; the function takes {nrow} x {ncol} "
+                             f"values: a buffer of shape {want}")
+        rows.append(n_rows)
+    return rows
+
+
+def check_rows(name, arg_names, shapes, rows, starts):
+    """Every argument read from row ``starts[i]`` on fits in its buffer (else ValueError)."""
+    for arg, (_, ncol), n_rows, r in zip(arg_names, shapes, rows, starts):
+        if r < 0 or r + ncol > n_rows:
+            raise ValueError(f"{name}: {arg} would use rows {r}..{r + ncol - 1} of a buffer of {n_rows} rows")
+
+
 class _VMEvaluator:
     """Evaluates a casadi.Function in the virtual machine on slices of bound buffers."""
 
@@ -127,11 +184,14 @@ class _VMEvaluator:
         self.fn = fn
         self.shapes = [fn.size_in(i) for i in range(fn.n_in())]
         self.out_shape = fn.size_out(0)
+        self._names = fn.name_in() + fn.name_out()[:1]
 
     def bind(self, inputs, out):
+        self._rows = check_buffers(self.fn.name(), self._names, [*self.shapes, self.out_shape], [*inputs, out])
         self.inputs, self.out = inputs, out
 
     def run(self, rows, out_row):
+        check_rows(self.fn.name(), self._names, [*self.shapes, self.out_shape], self._rows, [*rows, out_row])
         args = []
         for a, r, (nr, nc) in zip(self.inputs, rows, self.shapes):
             flat = a.reshape(-1)
@@ -154,9 +214,11 @@ class VirtualMachine(Backend):
 
     def functions(self, controller) -> dict:
         if controller not in self._fns:
-            cl = self.gen.load(function_name(controller))
+            cl = self.gen.load(function_name(self.gen, controller))
             sim = self.gen.design["simulation"]
-            self._fns[controller] = rk4.functions(cl, tag(controller), sim["position_bound"], sim["rate_bound"])
+            names = self.gen.controller(controller)["state_names"]
+            self._fns[controller] = rk4.functions(cl, tag(self.gen, controller), names, sim["position_bound"],
+                                                  sim["rate_bound"])
         return self._fns[controller]
 
     def evaluator(self, controller, role):

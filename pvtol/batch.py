@@ -32,7 +32,7 @@ import warnings
 import numpy as np
 
 from .backend import _f64
-from .compiled import CompilerUnavailable, compile_source
+from .compiled import CompilerUnavailable, load_library
 from .controllers import check
 
 MATH = ("fast", "exact")
@@ -56,7 +56,7 @@ class BatchKernel:
     """
 
     def __init__(self, gen, controller: str, math: str = "fast"):
-        check(controller)
+        check(gen, controller)
         if math not in MATH:
             raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
         info = gen.manifest["compiled"]["controllers"][controller].get("batch")
@@ -65,7 +65,7 @@ class BatchKernel:
         src = gen.path(info["source"])
         extra, libs, variant = _FAST if math == "fast" else _EXACT
         try:
-            path = compile_source(src, extra, libs, variant)
+            path, lib = load_library(src, extra, libs, variant)
         except CompilerUnavailable as exc:
             if math != "fast":
                 raise
@@ -74,18 +74,18 @@ class BatchKernel:
                     warnings.warn(f"pvtol: fast Monte Carlo kernel unavailable ({exc}); using the exact one",
                                   RuntimeWarning, stacklevel=2)
                     _WARNED.add(src.name)
-            path = compile_source(src, *_EXACT)
-        self._load(controller, info, path)
+            path, lib = load_library(src, *_EXACT)
+        self._load(controller, info, path, lib)
 
     @classmethod
     def from_library(cls, gen, controller: str, path) -> "BatchKernel":
         """The kernel of ``controller`` from a library compiled elsewhere (other flags, say)."""
         kernel = cls.__new__(cls)
-        kernel._load(check(controller), gen.manifest["compiled"]["controllers"][controller]["batch"], path)
+        kernel._load(check(gen, controller), gen.manifest["compiled"]["controllers"][controller]["batch"], path,
+                     ctypes.CDLL(str(path)))
         return kernel
 
-    def _load(self, controller, info, path):
-        lib = ctypes.CDLL(str(path))
+    def _load(self, controller, info, path, lib):
         self.controller, self.lanes, self.path = controller, int(info["lanes"]), path
         self.sizes = dict(info["sizes"])  # of acc, d (the wind), p, k
         name = getattr(lib, info["math"])
@@ -149,7 +149,7 @@ class WindMap:
 
     def __init__(self, gen):
         info = gen.manifest["compiled"]["wind"]
-        lib = ctypes.CDLL(str(compile_source(gen.path(info["source"]))))
+        _, lib = load_library(gen.path(info["source"]))
         self._f = getattr(lib, info["function"])
         self._f.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         self._f.restype = ctypes.c_int

@@ -1,4 +1,9 @@
-"""The pvtol command line: simulate, analyze, montecarlo."""
+"""The pvtol command line: simulate, analyze, montecarlo.
+
+Bad input ends with a message on stderr and exit status 2, never a traceback;
+the defaults of the scenario are those of design.toml (as written into the
+manifest of the generated/ in use, ``$PVTOL_GENERATED`` or the repository's).
+"""
 
 from __future__ import annotations
 
@@ -8,7 +13,8 @@ import json
 import sys
 from pathlib import Path
 
-from .controllers import CONTROLLERS
+from ._generated import GeneratedMismatchError
+from .compiled import CompilerUnavailable
 from .simulation import METRIC_KEYS
 
 DEFAULT_WIND_SEED = 1
@@ -29,6 +35,10 @@ def cmd_simulate(args) -> int:
     controllers = args.controller or ["adrc", "smc"]
     winds = [None] if args.no_wind else ([args.wind_seed] if args.wind_seed is not None else [None, DEFAULT_WIND_SEED])
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a directory")
+    for c in controllers:
+        pvtol.default_generated().controller(c)  # unknown controllers fail before any run
     rows = []
     for seed in winds:
         tag = "no-wind" if seed is None else f"wind-seed-{seed}"
@@ -69,6 +79,12 @@ def cmd_analyze(args) -> int:
 def cmd_montecarlo(args) -> int:
     from .monte_carlo import montecarlo
 
+    if args.out:  # checked before the runs, not after them
+        out = Path(args.out)
+        if out.is_dir():
+            raise ValueError(f"--out {out}: is a directory; give the path of a CSV file")
+        if out.parent.exists() and not out.parent.is_dir():
+            raise ValueError(f"--out {out}: {out.parent} is not a directory")
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
                      progress=not args.no_progress, math="exact" if args.exact else "fast")
     print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}")
@@ -101,26 +117,49 @@ def _int_at_least(minimum: int):
     return parse
 
 
+def _design_default(key: str) -> str:
+    """Help text for a scenario default: the value in the manifest of the generated/ in use, and where it lives."""
+    where = f"[simulation] {key} of derive/design.toml"
+    try:
+        import pvtol
+
+        return f"default {pvtol.default_generated().design['simulation'][key]:g}, {where}"
+    except (GeneratedMismatchError, OSError, ValueError, KeyError):
+        return f"default: {where}"
+
+
+def _controller_choices():
+    """The manifest's controllers, or None when generated/ cannot be read (the command then says why)."""
+    try:
+        import pvtol
+
+        return pvtol.controller_names()
+    except (GeneratedMismatchError, OSError, ValueError, KeyError):
+        return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pvtol", description="PVTOL with an inverted pendular load: ADRC vs sliding mode")
     sub = ap.add_subparsers(dest="command", required=True)
+    names = _controller_choices()
     s = sub.add_parser("simulate", help="run the paper's Section 4 scenario, write figures and metrics")
-    s.add_argument("--controller", action="append", choices=CONTROLLERS,
+    s.add_argument("--controller", action="append", choices=names,
                    help="controller (repeat for several; default: adrc and smc)")
     g = s.add_mutually_exclusive_group()
-    g.add_argument("--wind-seed", type=int, default=None, help="crosswind seed (default: both no wind and seed 1)")
+    g.add_argument("--wind-seed", type=_int_at_least(0), default=None,
+                   help=f"crosswind seed (default: both no wind and seed {DEFAULT_WIND_SEED})")
     g.add_argument("--no-wind", action="store_true", help="only the run without wind")
-    s.add_argument("--theta0", type=float, default=None, help="initial pendulum angle (rad), default 0.1")
-    s.add_argument("--dt", type=float, default=None, help="RK4 step (s), default 0.01")
-    s.add_argument("--horizon", type=float, default=None, help="final time (s), default 30")
+    s.add_argument("--theta0", type=float, default=None, help=f"initial pendulum angle (rad), {_design_default('theta0')}")
+    s.add_argument("--dt", type=float, default=None, help=f"RK4 step (s), {_design_default('dt')}")
+    s.add_argument("--horizon", type=float, default=None, help=f"final time (s), {_design_default('horizon')}")
     s.add_argument("--out", default="results", help="output directory (default results/)")
     s.set_defaults(func=cmd_simulate)
     a = sub.add_parser("analyze", help="closed-loop eigenvalues at hover")
-    a.add_argument("--controller", default="adrc", choices=CONTROLLERS)
+    a.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
     a.add_argument("--json", action="store_true", help="print JSON")
     a.set_defaults(func=cmd_analyze)
     m = sub.add_parser("montecarlo", help="indices over many crosswind realisations (compiled, all cores)")
-    m.add_argument("--controller", default="adrc", choices=CONTROLLERS)
+    m.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
     m.add_argument("--runs", type=_int_at_least(1), default=1000, help="number of runs (default 1000)")
     m.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of the batch (default 0)")
     m.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads (default: every core)")
@@ -133,12 +172,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run the command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status: 0, or 2 after a message on stderr for bad input, a
+        generated/ that does not match, an unusable compiler or an output
+        path that cannot be written; 130 on Ctrl-C.
+    """
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, KeyError) as exc:
+    except KeyError as exc:
+        print(f"pvtol: error: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+    except (ValueError, GeneratedMismatchError, CompilerUnavailable) as exc:
         print(f"pvtol: error: {exc}", file=sys.stderr)
-        return 2
+    except OSError as exc:
+        print(f"pvtol: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("pvtol: interrupted", file=sys.stderr)
+        return 130
+    return 2
 
 
 if __name__ == "__main__":

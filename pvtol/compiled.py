@@ -20,12 +20,13 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import warnings
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from .backend import Backend
+from .backend import Backend, check_buffers, check_rows
 from .controllers import check
 
 #: Compiler flags. No -ffast-math and no FMA contraction (-ffp-contract=off), so that
@@ -70,11 +71,18 @@ _LOCK = threading.Lock()
 _LOCK_KERNELS = threading.RLock()
 
 
-def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "") -> Path:
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "", rebuild: bool = False) -> Path:
     """The shared library of ``source``, compiled once into the cache.
 
     ``extra`` flags are added to CFLAGS and ``libs`` linked; both are part of
     the cache key, and ``variant`` names the library (``<stem><variant>.so``).
+    The SHA-256 of each library is written next to it (``.so.sha256``) after
+    the compile; a cached library that does not match it (truncated, say) is
+    compiled again, as it is with ``rebuild``.
     """
     cc = compiler()
     try:
@@ -86,21 +94,64 @@ def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "") -> 
                                       _machine().encode()]))
     out_dir = cache_dir() / key.hexdigest()[:24]
     lib = out_dir / f"{source.stem}{variant}.so"
+    check = lib.with_name(lib.name + ".sha256")
     with _LOCK:
-        if lib.is_file():
-            return lib
-        out_dir.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+        if lib.is_file() and not rebuild:
+            try:
+                if check.read_text().strip() == _digest(lib):
+                    return lib
+                warnings.warn(f"pvtol: the cached {lib} does not match its checksum (corrupted); compiling it again",
+                              RuntimeWarning, stacklevel=2)
+            except OSError:
+                pass  # no checksum (or unreadable): compile again
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+        except OSError as exc:
+            raise CompilerUnavailable(f"the compile cache {out_dir} is not writable ({exc}); set PVTOL_CACHE_DIR") \
+                from None
         os.close(fd)
         try:
             proc = subprocess.run([cc, *CFLAGS, *extra, str(source), "-o", tmp, *libs], capture_output=True, text=True)
             if proc.returncode != 0:
                 raise CompilerUnavailable(f"compiling {source.name} with {cc} failed: {proc.stderr.strip()[:500]}")
+            tmp_check = tmp + ".sha256"
+            Path(tmp_check).write_text(_digest(Path(tmp)) + "\n")
+            os.replace(tmp_check, check)  # the checksum first: a library is never newer than its checksum
             os.replace(tmp, lib)
         finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+            for leftover in (tmp, tmp + ".sha256"):
+                if os.path.exists(leftover):
+                    os.unlink(leftover)
     return lib
+
+
+def load_library(source: Path, extra=(), libs=("-lm",), variant: str = ""):
+    """``(path, ctypes.CDLL)`` of ``source`` compiled by ``compile_source``.
+
+    A cached library that cannot be loaded is compiled again once; if that
+    one cannot be loaded either, CompilerUnavailable (the runtime then falls
+    back to the virtual machine and says so).
+    """
+    path = compile_source(source, extra, libs, variant)
+    try:
+        return path, ctypes.CDLL(str(path))
+    except OSError as exc:
+        warnings.warn(f"pvtol: the cached {path} cannot be loaded ({exc}); compiling it again",
+                      RuntimeWarning, stacklevel=2)
+    path = compile_source(source, extra, libs, variant, rebuild=True)
+    try:
+        return path, ctypes.CDLL(str(path))
+    except OSError as exc:
+        raise CompilerUnavailable(f"{path}, compiled from {source.name}, cannot be loaded: {exc}") from None
+
+
+def _dense_shape(sp, what) -> tuple:
+    """(nrow, ncol) of a CasADi compressed sparsity pattern that must be dense."""
+    nrow, ncol = int(sp[0]), int(sp[1])
+    if int(sp[2]) == 1 or int(sp[2 + ncol]) == nrow * ncol:  # [nrow, ncol, 1] is CasADi's compressed dense form
+        return nrow, ncol
+    raise RuntimeError(f"{what} is sparse; the compiled path binds dense arguments only")
 
 
 class CFunction:
@@ -108,11 +159,13 @@ class CFunction:
 
     Each instance owns its pointer arrays and work vectors: use one per thread.
     ``bind`` takes the argument buffers once (and keeps them alive while
-    bound); ``run`` only writes pointer offsets and calls: no conversion and no
-    allocation per call.
+    bound), checked against the function's own argument shapes (its
+    ``_sparsity_in``/``_sparsity_out``); ``run`` checks that each argument's
+    rows lie inside its buffer, writes the pointer offsets and calls: no
+    conversion and no allocation per call.
     """
 
-    def __init__(self, lib: ctypes.CDLL, name: str, n_in: int):
+    def __init__(self, lib: ctypes.CDLL, name: str):
         self.name = name
         self._f = getattr(lib, name)
         self._f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
@@ -121,28 +174,40 @@ class CFunction:
         sizes = [ctypes.c_longlong() for _ in range(4)]
         work(*[ctypes.byref(s) for s in sizes])
         n_arg, n_res, n_iw, n_w = (int(s.value) for s in sizes)
-        self._arg = (ctypes.c_void_p * max(n_arg, n_in))()
+        shapes, names = [], []
+        for io in ("in", "out"):
+            count = getattr(lib, f"{name}_n_{io}")
+            count.restype = ctypes.c_longlong
+            sparsity = getattr(lib, f"{name}_sparsity_{io}")
+            sparsity.argtypes, sparsity.restype = [ctypes.c_longlong], ctypes.POINTER(ctypes.c_longlong)
+            label = getattr(lib, f"{name}_name_{io}")
+            label.argtypes, label.restype = [ctypes.c_longlong], ctypes.c_char_p
+            n = int(count()) if io == "in" else 1  # the drivers use the first output only
+            for i in range(n):
+                names.append(label(i).decode())
+                shapes.append(_dense_shape(sparsity(i), f"{name} {io}put {names[-1]}"))
+        self._shapes, self._names = shapes, names
+        self._n_in = len(shapes) - 1
+        self._arg = (ctypes.c_void_p * max(n_arg, self._n_in))()
         self._res = (ctypes.c_void_p * max(n_res, 1))()
         self._iw = np.zeros(max(n_iw, 1), dtype=np.int64)
         self._w = np.zeros(max(n_w, 1), dtype=float)
         self._iw_addr = self._iw.ctypes.data
         self._w_addr = self._w.ctypes.data
-        self._n_in = n_in
         self._bound = ()
 
     def bind(self, inputs, out):
+        arrays = list(inputs) + [out]
         if len(inputs) != self._n_in:
             raise ValueError(f"{self.name}: {len(inputs)} inputs, expected {self._n_in}")
-        arrays = list(inputs) + [out]
-        for a in arrays:
-            if a.dtype != np.float64 or not a.flags.c_contiguous:
-                raise ValueError(f"{self.name}: buffers must be C-contiguous float64")
+        self._rows = check_buffers(self.name, self._names, self._shapes, arrays)
         self._bound = arrays  # alive as long as they are bound
         self._base = [a.ctypes.data for a in arrays]
         self._row = [8 * (a.shape[1] if a.ndim == 2 else 1) for a in arrays]
 
     def run(self, rows, out_row):
         base, row, arg = self._base, self._row, self._arg
+        check_rows(self.name, self._names, self._shapes, self._rows, [*rows, out_row])
         for i, r in enumerate(rows):
             arg[i] = base[i] + r * row[i]
         self._res[0] = base[-1] + out_row * row[-1]
@@ -171,13 +236,11 @@ class Compiled(Backend):
 
     def library(self, controller) -> Path:
         if controller not in self._libs:
-            src = self.gen.path(self._info[controller]["source"])
-            lib = compile_source(src)
-            self._libs[controller] = (lib, ctypes.CDLL(str(lib)))
+            self._libs[controller] = load_library(self.gen.path(self._info[controller]["source"]))
         return self._libs[controller][0]
 
     def evaluator(self, controller, role):
-        check(controller)
+        check(self.gen, controller)
         cache = getattr(self._local, "evaluators", None)
         if cache is None:
             cache = self._local.evaluators = {}
@@ -185,15 +248,14 @@ class Compiled(Backend):
         if key not in cache:
             self.library(controller)
             name = self._info[controller]["functions"][role]
-            n_in = 5 if role == "signals" else 6
-            cache[key] = CFunction(self._libs[controller][1], name, n_in)
+            cache[key] = CFunction(self._libs[controller][1], name)
         return cache[key]
 
     def batch(self, controller, math="fast"):
         """The Monte Carlo kernel of ``controller`` (pvtol.batch.BatchKernel), compiled on first use."""
         from .batch import BatchKernel
 
-        key = (check(controller), math)
+        key = (check(self.gen, controller), math)
         with _LOCK_KERNELS:
             if key not in self._kernels:
                 self._kernels[key] = BatchKernel(self.gen, controller, math)
@@ -210,7 +272,7 @@ class Compiled(Backend):
 
     def external(self, controller, role) -> ca.Function:
         """The compiled function as a casadi.Function (``casadi.external``)."""
-        lib = self.library(check(controller))
+        lib = self.library(check(self.gen, controller))
         return ca.external(self._info[controller]["functions"][role], str(lib))
 
 

@@ -1,19 +1,22 @@
-"""Controller names of the API and the CLI, and the generated functions behind them."""
+"""Controller names and the generated functions behind them, all from the manifest.
 
-CONTROLLERS = ("adrc", "adrc-printed", "smc")
+The one list of controllers is the ``controllers`` table of generated/manifest.json
+(``Generated.controller_names()``): whatever ``make derive`` writes there, the
+API and the CLI accept.
+"""
 
 
-def check(name: str) -> str:
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+def check(gen, name: str) -> str:
+    """``name`` if ``gen`` has such a controller, else a ValueError naming the allowed ones."""
+    gen.controller(name)
     return name
 
 
-def tag(controller: str) -> str:
+def function_name(gen, controller: str) -> str:
+    """The generated closed-loop function of ``controller`` (``closed_loop_<tag>``)."""
+    return gen.controller(controller)["function"]
+
+
+def tag(gen, controller: str) -> str:
     """The controller's name as it appears in generated names (``adrc-printed`` -> ``adrc_printed``)."""
-    return check(controller).replace("-", "_")
-
-
-def function_name(controller: str) -> str:
-    """The generated closed-loop function of ``controller``."""
-    return f"closed_loop_{tag(controller)}"
+    return function_name(gen, controller).removeprefix("closed_loop_")

@@ -28,15 +28,20 @@ def _sig(name):
     return lambda r: r.signals.get(name)
 
 
+def _state(name):
+    """The plant state ``name`` of a result (by its name, not its position)."""
+    return lambda r: r.x[:, r.state_names.index(name)]
+
+
 FIGURES = [
-    ("fig05_alpha", "Behaviour of alpha", lambda r: r.x[:, 2], r"$\alpha$ (rad)"),
+    ("fig05_alpha", "Behaviour of alpha", _state("alpha"), r"$\alpha$ (rad)"),
     ("fig06_ise_alpha", "ISE of alpha tracking", lambda r: r.integrals["ise_alpha"], r"$\int(\alpha_d-\alpha)^2 dt$"),
     ("fig07_u2", "u2 and its integral square", None, None),
     ("fig08_y", "Height y with y_d", None, None),
     ("fig09_ey", "Tracking error e_y", _sig("e_y"), r"$e_y$ (m)"),
     ("fig10_u1", "u1 and its integral square", None, None),
-    ("fig11_x", "Horizontal position x", lambda r: r.x[:, 0], r"$x_v$ (m)"),
-    ("fig12_theta", "Pendulum angle theta", lambda r: r.x[:, 3], r"$\theta$ (rad)"),
+    ("fig11_x", "Horizontal position x", _state("x_v"), r"$x_v$ (m)"),
+    ("fig12_theta", "Pendulum angle theta", _state("theta"), r"$\theta$ (rad)"),
     ("fig13_O_alpha", "Observation error O_alpha", _sig("O_alpha"), r"$O_\alpha$"),
     ("fig14_O_y", "Observation error O_y", _sig("O_y"), r"$O_y$"),
     ("fig15_O_F3", "Observation error O_F3", _sig("O_F3"), r"$O_{F_3}$"),
@@ -45,20 +50,33 @@ FIGURES = [
 
 
 def write_figures(results, out_dir, title_suffix="") -> list[Path]:
-    """Write the PNG figures for ``results`` (a list of SimulationResult) into ``out_dir``."""
+    """Write the PNG figures for ``results`` into ``out_dir``.
+
+    Parameters
+    ----------
+    results : list of SimulationResult
+        One run per controller, overlaid (Figures 7 and 10: one u panel each).
+    out_dir : path-like
+    title_suffix : str
+
+    Returns
+    -------
+    list of Path
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for stem, title, getter, ylabel in FIGURES:
         if stem in ("fig07_u2", "fig10_u1"):
             i = "2" if stem == "fig07_u2" else "1"
-            fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
-            for ax, r in zip(axes[:2], results[:2]):
+            n = len(results)  # one panel of u_i per controller, then every integral together
+            fig, axes = plt.subplots(1, n + 1, figsize=(4.3 * (n + 1), 3.4), squeeze=False)
+            for ax, r in zip(axes[0][:n], results):
                 _plot(ax, [r], _sig(f"u_{i}"), f"$u_{i}$")
-            _plot(axes[2], results, lambda r: r.integrals[f"int_u{i}_sq"], rf"$\int u_{i}^2 dt$")
+            _plot(axes[0][n], results, lambda r: r.integrals[f"int_u{i}_sq"], rf"$\int u_{i}^2 dt$")
         elif stem == "fig08_y":
             fig, ax = plt.subplots(figsize=(7, 3.4))
-            _plot(ax, results, lambda r: r.x[:, 1], r"$y_v$ (m)")
+            _plot(ax, results, _state("y_v"), r"$y_v$ (m)")
             ax.plot(results[0].t, results[0].signals["y_d"], "k--", lw=0.8, label=r"$y_d$")
             ax.legend(fontsize=8)
         else:

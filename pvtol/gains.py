@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from derive.assumptions import rule_error
+
 from .statefbk import lqr
 from .validation import finite_scalar
 
@@ -41,12 +43,29 @@ def default_gains(gen, controller: str, p=None) -> np.ndarray:
 
 
 def gain_vector(gen, controller: str, p, overrides=None) -> np.ndarray:
-    """The default ``k`` of ``controller`` at ``p`` with ``overrides`` ({gain name: value}) applied."""
+    """The default ``k`` of ``controller`` at ``p`` with ``overrides`` ({gain name: value}) applied.
+
+    Every entry must satisfy its rule in the manifest (``gain_rules``, written
+    by ``make derive`` from the rules of design.toml: sigma_1 > 0,
+    r1_min_fraction in (0, 1), c_1 <= c_2, ...); a ValueError names the gain,
+    its value and the rule.
+    """
+    info = gen.controller(controller)
+    names = info["gain_names"]
+    if overrides is not None and not isinstance(overrides, dict):
+        raise ValueError(f"gains_override = {overrides!r}; allowed: a dict {{gain name: number}} with names "
+                         f"from {', '.join(names)}")
     k = default_gains(gen, controller, p)
-    if overrides:
-        names = gen.controller(controller)["gain_names"]
-        for key, value in overrides.items():
-            if key not in names:
-                raise ValueError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
-            k[names.index(key)] = finite_scalar(f"gain {key}", value)
+    given = set()
+    for key, value in (overrides or {}).items():
+        if key not in names:
+            raise ValueError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
+        k[names.index(key)] = finite_scalar(f"gains_override[{key!r}]", value)
+        given.add(key)
+    values = dict(zip(names, k.tolist()))
+    for name, rule in zip(names, info["gain_rules"]):
+        where = f"gains_override[{name!r}]" if name in given else f"gain {name} of {controller}"
+        why = rule_error(where, values[name], rule, values)
+        if why:
+            raise ValueError(why)
     return k

@@ -24,6 +24,7 @@ import os
 import sys
 import threading
 import time
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -34,8 +35,9 @@ from derive import rk4
 from . import gains
 from .backend import default_backend, initial_accumulator
 from .batch import MATH
+from .compiled import CompilerUnavailable
 from .simulation import METRIC_KEYS, initial_state
-from .validation import resolve_parameters, step_count
+from .validation import check_backend, check_generated, check_memory, integer, resolve_parameters, step_count
 from .wind import uniforms
 
 INDEX_KEYS = METRIC_KEYS  # the keys of metrics.json, one value per run
@@ -132,13 +134,14 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : str
+        One of the manifest's controllers (``pvtol.controller_names()``).
     runs : int
         Number of runs (>= 1).
     seed : int
         Seed of the batch; run i uses SeedSequence(seed, spawn_key=(i,)).
     threads : int, optional
-        Worker threads, default: every core.
+        Worker threads (an integer >= 1), default: every core.
     chunk : int
         Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread).
     progress : bool, optional
@@ -156,6 +159,13 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     Returns
     -------
     MonteCarloResult
+
+    Raises
+    ------
+    ValueError
+        For bad input (the message names the argument), more than
+        ``pvtol.validation.MAX_STEPS`` steps a run, or uniform numbers of all
+        threads' chunks beyond ``MAX_RUN_BYTES``; checked before any run starts.
     """
     from . import default_generated
 
@@ -167,12 +177,17 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         raise ValueError(f"chunk = {chunk!r} must be an integer >= 1")
     if math not in MATH:
         raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
-    gen = generated or default_generated()
+    threads = integer("threads", threads, 1, allow_none=True)
+    if progress is not None and not isinstance(progress, bool):
+        raise ValueError(f"progress = {progress!r}; allowed: True, False or None")
+    gen = check_generated(generated) or default_generated()
     info = gen.controller(controller)
+    check_backend(backend, gen)
     sim = gen.design["simulation"]
-    dt = float(sim["dt"] if dt is None else dt)
+    dt = sim["dt"] if dt is None else dt
     horizon = sim["horizon"] if horizon is None else horizon
     steps = step_count(dt, horizon)
+    dt = float(dt)
     p = resolve_parameters(gen, parameters)
     k = gains.gain_vector(gen, controller, p, gains_override)
     xa0 = initial_state(gen, controller, sim["theta0"] if theta0 is None else theta0)
@@ -180,13 +195,21 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     t = dt * np.arange(steps)
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
+    check_memory(f"montecarlo: {threads} thread(s) x chunk = {min(chunk, runs)} runs x {steps} steps of uniform "
+                 "numbers", 24 * threads * min(chunk, runs) * steps, "lower chunk or threads, or the steps")
     n_x = len(info["state_names"])
     names = info["index_names"]
     out = {key: np.empty(runs) for key in INDEX_KEYS}
     bar = _Progress(runs, sys.stderr.isatty() if progress is None else progress)
 
-    kernel = be.batch(controller, math) if hasattr(be, "batch") else None
-    acc0 = initial_accumulator(xa0)
+    kernel = None
+    if hasattr(be, "batch"):
+        try:
+            kernel = be.batch(controller, math)
+        except CompilerUnavailable as exc:
+            warnings.warn(f"pvtol: Monte Carlo kernel unavailable ({exc}); running the compiled fold one run at a time",
+                          RuntimeWarning, stacklevel=2)
+    acc0 = initial_accumulator(xa0, info["state_names"])
     n_idx = len(names)
 
     def accumulators(start, stop):

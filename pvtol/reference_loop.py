@@ -16,7 +16,7 @@ from .controllers import function_name
 def trajectory(gen, controller, n_steps, xa0, t, d, p, k, dt) -> np.ndarray:
     """States after each of ``n_steps`` RK4 steps, (n_steps, n), as the other backends return them."""
     mod = gen.module("reference_numpy.py")
-    name = function_name(controller)
+    name = function_name(gen, controller)
     f = getattr(mod, name)
     n = gen.load(name).size1_in("x")
     p, k = np.asarray(p, dtype=float), np.asarray(k, dtype=float)

@@ -16,7 +16,8 @@ from derive import rk4
 
 from . import gains, wind
 from .backend import default_backend
-from .validation import finite_scalar, resolve_parameters, step_count
+from .validation import (check_backend, check_generated, check_memory, finite_scalar, resolve_parameters, step_count,
+                         wind_seed as check_wind_seed)
 
 METRIC_KEYS = ("ise_alpha", "int_u1_sq", "int_u2_sq", "ise_ey", "max_abs_x", "max_abs_theta", "diverged", "t_end")
 
@@ -31,7 +32,7 @@ class SimulationResult:
     t : ndarray (N+1,)
         Sample times.
     x : ndarray (N+1, 8)
-        Plant states in the order of ``plant_ode`` (x_v, y_v, alpha, theta, rates).
+        Plant states in the order of ``plant_ode`` (x_v, y_v, alpha, theta, rates), named by ``state_names``.
     u : ndarray (N+1, 2)
         (u_1, u_2) at the samples.
     observer : ndarray (N+1, n_o)
@@ -46,6 +47,10 @@ class SimulationResult:
         Keys of ``METRIC_KEYS``: what ``metrics.json`` holds.
     divergence : str or None
         Why the run stopped early, if it did.
+    parameters : ndarray
+        The parameter vector ``p`` used.
+    state_names : list of str
+        Names of the columns of ``x`` (``x[:, r.state_names.index("theta")]`` is theta).
     """
 
     controller: str
@@ -60,6 +65,7 @@ class SimulationResult:
     metrics: dict
     divergence: str | None = None
     parameters: np.ndarray = field(default=None)
+    state_names: list = field(default=None)
 
 
 def initial_state(gen, controller, theta0) -> np.ndarray:
@@ -69,11 +75,11 @@ def initial_state(gen, controller, theta0) -> np.ndarray:
     if abs(theta0) >= math.pi / 2:
         raise ValueError(f"theta0 = {theta0!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
     x0 = np.zeros(len(info["state_names"]) + len(info["index_names"]))
-    x0[3] = theta0
+    x0[gen.state_index(controller, "theta")] = theta0
     return x0
 
 
-def health(gen, X: np.ndarray):
+def health(gen, X: np.ndarray, state_names):
     """Index of the first sample that counts as diverged, and why (None, None if none).
 
     The criteria are derive.rk4.admissible_limits, the ones the monitored step of
@@ -81,7 +87,8 @@ def health(gen, X: np.ndarray):
     """
     sim = gen.design["simulation"]
     checks = [(~np.isfinite(X).all(axis=1), rk4.NOT_FINITE)]
-    for reason, indices, bound in rk4.admissible_limits(sim["position_bound"], sim["rate_bound"]):
+    for reason, names, bound in rk4.admissible_limits(sim["position_bound"], sim["rate_bound"]):
+        indices = [rk4.state_index(state_names, n) for n in names]
         with np.errstate(invalid="ignore"):
             checks.append(((np.abs(X[:, list(indices)]) >= bound).any(axis=1), reason))
     first, why = None, None
@@ -98,9 +105,10 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
-    wind_seed : int or None
-        Seed of the crosswind; None means no wind.
+    controller : str
+        One of the manifest's controllers (``pvtol.controller_names()``: 'adrc', 'adrc-printed', 'smc', ...).
+    wind_seed : int, numpy.random.SeedSequence or None
+        Seed of the crosswind (an integer >= 0); None means no wind.
     theta0 : float, optional
         Initial pendulum angle (rad); default from design.toml (0.1).
     dt, horizon : float, optional
@@ -108,23 +116,38 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     parameters : dict or sequence, optional
         Model parameters (see ``parameter_names``); defaults from assumptions.toml.
     gains_override : dict, optional
-        {gain name: value} replacing entries of the default ``k``.
+        {gain name: value} replacing entries of the default ``k``; each must
+        satisfy its rule (``gain_rules`` of the manifest, e.g. sigma_1 > 0).
     generated : pvtol.Generated, optional
-        Another generated/ directory (e.g. derived from other assumptions).
+        Another generated/ directory (e.g. derived from other assumptions);
+        default ``pvtol.default_generated()``.
     backend : pvtol.backend.Backend, optional
-        Evaluation path; default: compiled C if a compiler works, else the CasADi VM.
+        Evaluation path, built for ``generated``; default: compiled C if a
+        compiler works, else the CasADi VM.
 
     Returns
     -------
     SimulationResult
+
+    Raises
+    ------
+    ValueError
+        For bad input (the message names the argument), and for a run larger
+        than ``pvtol.validation.MAX_STEPS`` steps or ``MAX_RUN_BYTES`` of memory.
     """
-    gen = generated or _generated_default()
+    gen = check_generated(generated) or _generated_default()
     info = gen.controller(controller)
+    wind_seed = check_wind_seed(wind_seed)
+    check_backend(backend, gen)
     sim = gen.design["simulation"]
     theta0 = sim["theta0"] if theta0 is None else theta0
     dt = sim["dt"] if dt is None else dt
     horizon = sim["horizon"] if horizon is None else horizon
     n_steps = step_count(dt, horizon)
+    n_xa, n_y = len(info["state_names"]) + len(info["index_names"]), len(info["output_names"])
+    # trajectory (with the states as returned and stacked), padded t and d, wind, outputs, signals
+    check_memory(f"a run of {controller} over {n_steps} steps", 8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"])
+                 * (3 * n_xa + len(info["state_names"]) + n_y + 16), "use a larger dt or a shorter horizon")
     dt = float(dt)
     p = resolve_parameters(gen, parameters)
     k = gains.gain_vector(gen, controller, p, gains_override)
@@ -136,7 +159,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     with np.errstate(all="ignore"):
         X = be.trajectory(controller, n_steps, xa0, t[:-1], d, p, k, dt)
     X = np.vstack([xa0, X])
-    first, why = health(gen, X)
+    first, why = health(gen, X, info["state_names"])
     last = X.shape[0] if first is None else first  # samples kept: 0 .. last-1
     if first is not None and first == 0:
         raise ValueError(f"the initial state is already outside the admissible region: {why}")
@@ -148,17 +171,18 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     signals = {name: Y[:, i] for i, name in enumerate(out_names)}
     integrals = {name: X[:, n_x + i] for i, name in enumerate(info["index_names"])}
     metrics = {name: float(integrals[name][-1]) for name in info["index_names"]}
-    metrics["max_abs_x"] = float(np.abs(X[:, 0]).max())
-    metrics["max_abs_theta"] = float(np.abs(X[:, 3]).max())
+    for key, state in rk4.MONITORED_STATES.items():  # max_abs_x, max_abs_theta
+        metrics[key] = float(np.abs(X[:, gen.state_index(controller, state)]).max())
     metrics["diverged"] = first is not None
     metrics["t_end"] = float(t[last - 1])
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
+    n_plant = gen.plant_states(controller)
     return SimulationResult(
-        controller=controller, t=t[:last], x=X[:, :8],
+        controller=controller, t=t[:last], x=X[:, :n_plant],
         u=np.column_stack([signals["u_1"], signals["u_2"]]),
-        observer=X[:, 8:n_x], observer_names=info["state_names"][8:],
+        observer=X[:, n_plant:n_x], observer_names=info["state_names"][n_plant:],
         signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
-        divergence=divergence, parameters=p,
+        divergence=divergence, parameters=p, state_names=info["state_names"][:n_plant],
     )
 
 

@@ -1,27 +1,93 @@
-"""Checks of runtime input: numbers, parameter vectors, step counts."""
+"""Checks of runtime input: numbers, parameter vectors, seeds, step counts and the size of a run.
+
+Every check raises ValueError with a message that names the argument, the
+value and what is allowed.
+"""
 
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
 from derive.assumptions import physical_error
 
+#: At most this many RK4 steps per run (10^4 s at the default dt = 0.01 s).
+MAX_STEPS = 1_000_000
+#: At most this much memory (bytes) for the arrays of one run of ``simulate``, or for
+#: the uniform numbers that the threads of ``montecarlo`` hold at once.
+MAX_RUN_BYTES = 512 * 2**20
+
 
 def finite_scalar(name, value) -> float:
-    """``value`` as a float; a ValueError naming ``name`` if it is not a finite number."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r} is not a number") from None
+    """``value`` as a float; a ValueError naming ``name`` if it is not a finite real number.
+
+    Strings and booleans are refused (``"0.01"`` and ``True`` are not numbers here).
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} = {value!r} is not a number; allowed: a finite int or float")
+    v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"{name} = {value!r} is not finite")
     return v
 
 
+def integer(name, value, minimum: int, allow_none: bool = False):
+    """``value`` as an int >= ``minimum`` (None passes if ``allow_none``); else a ValueError naming ``name``."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < minimum:
+        extra = " or None" if allow_none else ""
+        raise ValueError(f"{name} = {value!r}; allowed: an integer >= {minimum}{extra}")
+    return int(value)
+
+
+def wind_seed(seed):
+    """Check a wind seed: None (no wind), an integer >= 0 or a numpy.random.SeedSequence."""
+    if seed is None or isinstance(seed, np.random.SeedSequence):
+        return seed
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"wind_seed = {seed!r}; allowed: None (no wind), an integer >= 0 "
+                         "or a numpy.random.SeedSequence")
+    return int(seed)
+
+
+def check_generated(generated):
+    """``generated`` if it is None or a pvtol.Generated; else a ValueError saying how to make one."""
+    from ._generated import Generated
+
+    if generated is not None and not isinstance(generated, Generated):
+        raise ValueError(f"generated = {generated!r} is not a pvtol.Generated; "
+                         f"pass pvtol.Generated({str(generated)!r}) (or set PVTOL_GENERATED)")
+    return generated
+
+
+def check_backend(backend, gen):
+    """``backend`` if it is None or a Backend over ``gen``; else a ValueError.
+
+    A backend evaluates the functions of the Generated it was built for; used
+    with another one, it would run another model (another number of
+    parameters, say), so it is refused.
+    """
+    from .backend import Backend
+
+    if backend is None:
+        return None
+    if not isinstance(backend, Backend):
+        raise ValueError(f"backend = {backend!r} is not a pvtol.backend.Backend; pass e.g. "
+                         "pvtol.backend.VirtualMachine(generated) or set PVTOL_BACKEND=vm|c")
+    own = backend.gen
+    if own is not gen and (own is None or own.directory != gen.directory or own.fingerprint != gen.fingerprint):
+        where = "nothing" if own is None else f"{own.directory} (manifest {own.fingerprint[:12]}...)"
+        raise ValueError(f"backend {backend.name} was built for {where}, not for the generated/ in use, "
+                         f"{gen.directory} (manifest {gen.fingerprint[:12]}...): build it for that one, "
+                         "e.g. pvtol.backend.default_backend(generated)")
+    return backend
+
+
 def resolve_parameters(gen, parameters) -> np.ndarray:
-    """Parameter vector from None (defaults), a dict by name, or a sequence in ``parameter_names`` order."""
+    """Parameter vector from None (defaults), a dict by name, or a flat sequence in ``parameter_names`` order."""
     names = gen.parameter_names()
     p = gen.default_parameters()
     if parameters is None:
@@ -32,9 +98,16 @@ def resolve_parameters(gen, parameters) -> np.ndarray:
                 raise ValueError(f"unknown parameter {key!r}; allowed: {', '.join(names)}")
             p[names.index(key)] = finite_scalar(f"parameter {key}", value)
     else:
-        arr = np.asarray(parameters, dtype=float).ravel()
-        if arr.size != len(names):
-            raise ValueError(f"parameters: expected {len(names)} values ({', '.join(names)}), got {arr.size}")
+        if isinstance(parameters, (str, bytes)):
+            raise ValueError(f"parameters = {parameters!r}; allowed: a dict by name or {len(names)} numbers "
+                             f"({', '.join(names)})")
+        try:
+            arr = np.asarray(parameters, dtype=object)
+        except ValueError:
+            arr = None
+        if arr is None or arr.ndim != 1 or arr.size != len(names):
+            raise ValueError(f"parameters = {parameters!r}; allowed: a dict by name or a flat sequence of "
+                             f"{len(names)} numbers ({', '.join(names)})")
         for key, value in zip(names, arr):
             p[names.index(key)] = finite_scalar(f"parameter {key}", value)
     for key, value in zip(names, p):
@@ -45,7 +118,7 @@ def resolve_parameters(gen, parameters) -> np.ndarray:
 
 
 def step_count(dt, horizon) -> int:
-    """Number of steps; horizon must be a positive multiple of dt."""
+    """Number of steps; horizon must be a positive multiple of dt, and the steps at most MAX_STEPS."""
     dt = finite_scalar("dt", dt)
     horizon = finite_scalar("horizon", horizon)
     if dt <= 0:
@@ -53,6 +126,16 @@ def step_count(dt, horizon) -> int:
     if horizon <= 0:
         raise ValueError(f"horizon = {horizon!r} must be > 0")
     n = round(horizon / dt)
+    if n > MAX_STEPS:
+        raise ValueError(f"dt = {dt!r} and horizon = {horizon!r} give {n} RK4 steps; at most {MAX_STEPS} "
+                         "are allowed (pvtol.validation.MAX_STEPS): use a larger dt or a shorter horizon")
     if n < 1 or abs(n * dt - horizon) > 1e-9 * max(1.0, horizon):
         raise ValueError(f"horizon = {horizon!r} is not a multiple of dt = {dt!r}")
     return n
+
+
+def check_memory(what: str, n_bytes: int, cure: str) -> None:
+    """ValueError if ``n_bytes`` exceeds MAX_RUN_BYTES, naming both numbers and ``cure``."""
+    if n_bytes > MAX_RUN_BYTES:
+        raise ValueError(f"{what} needs about {n_bytes / 2**20:.0f} MiB; at most {MAX_RUN_BYTES / 2**20:.0f} MiB "
+                         f"are allowed (pvtol.validation.MAX_RUN_BYTES): {cure}")

@@ -67,14 +67,14 @@ def test_kernel_equals_fold_and_pads(gen):
     steps = 250
     t = 0.01 * np.arange(steps)
     u = np.stack([wind.uniforms(run_seed(9, i), steps) for i in range(3)])
-    got = kernel.run(initial_accumulator(xa0), t, u, p, k, 0.01, SCALE)
+    got = kernel.run(initial_accumulator(xa0, gen.controller("adrc")["state_names"]), t, u, p, k, 0.01, SCALE)
     for i in range(3):
         ref = be.indices("adrc", steps, xa0, t, be.wind(u[i], SCALE), p, k, 0.01)
         np.testing.assert_array_equal(got[i], ref)
     with pytest.raises(ValueError, match="expected"):
-        kernel.run(initial_accumulator(xa0), t, u[:, :10], p, k, 0.01, SCALE)
+        kernel.run(initial_accumulator(xa0, gen.controller("adrc")["state_names"]), t, u[:, :10], p, k, 0.01, SCALE)
     with pytest.raises(ValueError, match=r"k has shape \(3,\); the kernel of adrc takes \(22,\)"):
-        kernel.run(initial_accumulator(xa0), t, u, p, k[:3], 0.01, SCALE)
+        kernel.run(initial_accumulator(xa0, gen.controller("adrc")["state_names"]), t, u, p, k[:3], 0.01, SCALE)
     with pytest.raises(ValueError, match="acc0 has shape"):
         kernel.run(xa0, t, u, p, k, 0.01, SCALE)
     with pytest.raises(ValueError, match="math"):
@@ -90,7 +90,7 @@ def test_generic_vector_code_is_exact_too(gen, tmp_path, monkeypatch):
     generic = BatchKernel.from_library(gen, "smc", lib)
     assert generic.math == "libm" and avx.math == "libm"
     p, k = gen.default_parameters(), pvtol.default_gains("smc")
-    acc0 = initial_accumulator(initial_state(gen, "smc", 0.1))
+    acc0 = initial_accumulator(initial_state(gen, "smc", 0.1), gen.controller("smc")["state_names"])
     t = 0.01 * np.arange(400)
     u = np.stack([wind.uniforms(run_seed(3, i), 400) for i in range(8)])
     np.testing.assert_array_equal(generic.run(acc0, t, u, p, k, 0.01, SCALE), avx.run(acc0, t, u, p, k, 0.01, SCALE))

@@ -188,7 +188,8 @@ def test_montecarlo_gain_study_matches_simulate():
 
 def test_healthy_sum_test_is_every_state_finite():
     x = ca.SX.sym("x", 10)
-    f = ca.Function("h", [x], [rk4.healthy(x, 1e3, 1e3)])
+    names = ["x_v", "y_v", "alpha", "theta", "dx_v", "dy_v", "dalpha", "dtheta", "o_1", "o_2"]
+    f = ca.Function("h", [x], [rk4.healthy(x, names, 1e3, 1e3)])
     rng = np.random.default_rng(1)
     for _ in range(300):
         v = rng.uniform(-1, 1, 10)  # the limited states (0-7) inside their limits
