@@ -1,6 +1,7 @@
 """Bad assumptions files stop `make derive` with a clear message and leave generated/ as it was."""
 
 import hashlib
+import os
 import shutil
 import signal
 import subprocess
@@ -84,18 +85,86 @@ def test_derive_fails_cleanly_and_leaves_generated(tmp_path, generated_copy):
     assert _tree_hash(generated_copy) == before
 
 
-def test_interrupted_derive_leaves_generated(tmp_path, generated_copy):
-    before = _tree_hash(generated_copy)
+#: A derive run whose file writes are slowed and announced on stdout, so that the
+#: test can interrupt it in the middle of writing generated/. With "naive", the
+#: atomic writer is replaced by a delete-then-write one (the test of the test).
+_SLOW_DERIVE = """
+import pathlib, shutil, sys, time
+import derive.pipeline
+from derive.__main__ import main
+
+real = pathlib.Path.write_bytes
+where = pathlib.Path(sys.argv[-1]).resolve().parent  # the files of the tree, not derive's scratch files
+count = 0
+def slow(self, data):
+    global count
+    if where in pathlib.Path(self).resolve().parents:
+        count += 1
+        print("writing", count, flush=True)
+        time.sleep(0.05)
+    return real(self, data)
+pathlib.Path.write_bytes = slow
+
+def naive(target, files):
+    target = pathlib.Path(target)
+    shutil.rmtree(target, ignore_errors=True)
+    for rel, data in sorted(files.items()):
+        (target / rel).parent.mkdir(parents=True, exist_ok=True)
+        (target / rel).write_bytes(data)
+if sys.argv[1] == "naive":
+    derive.pipeline.write_tree = naive
+sys.exit(main(sys.argv[2:]))
+"""
+
+CHANGED = _variant(lambda t: t["parameters"].update(m_v="1.25", l_p="0.6"))
+
+
+@pytest.fixture(scope="module")
+def new_tree(tmp_path_factory):
+    """What an uninterrupted derive from CHANGED writes (it differs from the committed tree)."""
+    d = tmp_path_factory.mktemp("new")
+    (d / "a.toml").write_text(CHANGED)
+    proc = run_derive(d / "a.toml", d / "generated")
+    assert proc.returncode == 0, proc.stderr
+    assert _tree_hash(d / "generated") != _tree_hash(ROOT / "generated")
+    return _tree_hash(d / "generated")
+
+
+def _interrupt_while_writing(tmp_path, target, writer, after=8):
+    """Run derive of CHANGED into ``target`` and SIGINT it after ``after`` files have been written."""
+    (tmp_path / "a.toml").write_text(CHANGED)
+    env = dict(os.environ, PYTHONHASHSEED="0")  # no re-exec: the patched writes stay in this process
     # a background job of a non-interactive shell starts with SIGINT ignored, and so would derive: restore it
-    proc = subprocess.Popen([sys.executable, "-m", "derive", "--out", str(generated_copy)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW_DERIVE, writer, "--assumptions", str(tmp_path / "a.toml"),
+                             "--out", str(target)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(3.0)  # in the middle of the symbolic work
+    deadline = time.monotonic() + 120
+    for line in proc.stdout:
+        if line.startswith("writing") and int(line.split()[1]) >= after:
+            break
+        assert time.monotonic() < deadline, "derive never started writing"
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
-    assert proc.returncode != 0, (proc.returncode, out, err[-2000:])
-    assert _tree_hash(generated_copy) == before, err[-2000:]
-    assert not list(tmp_path.glob(".generated.new-*")), err[-2000:]
+    return proc.returncode, err
+
+
+def test_interrupted_derive_leaves_old_or_new_tree(tmp_path, generated_copy, new_tree):
+    """Interrupted while its files are written, derive leaves the old tree or the new one, never a mix."""
+    old = _tree_hash(generated_copy)
+    code, err = _interrupt_while_writing(tmp_path, generated_copy, "atomic")
+    assert code != 0, err[-2000:]
+    assert "KeyboardInterrupt" in err, err[-2000:]  # it was interrupted, not finished
+    assert _tree_hash(generated_copy) in (old, new_tree), err[-2000:]
+    assert not list(tmp_path.glob(".generated.*")), err[-2000:]
+
+
+def test_interrupt_test_catches_a_naive_writer(tmp_path, generated_copy, new_tree):
+    """The test of the test: a delete-then-write writer, interrupted the same way, leaves a mix."""
+    old = _tree_hash(generated_copy)
+    code, err = _interrupt_while_writing(tmp_path, generated_copy, "naive")
+    assert code != 0 and "KeyboardInterrupt" in err, err[-2000:]
+    assert _tree_hash(generated_copy) not in (old, new_tree)
 
 
 def test_write_tree_failure_leaves_target(tmp_path):

@@ -34,10 +34,13 @@ def test_exact_kernel_is_simulate_bit_for_bit(controller):
 
 
 def test_fast_kernel_against_exact(gen):
+    probe = montecarlo("adrc", runs=1, seed=2, progress=False, horizon=0.1)
+    if probe.math != "libmvec":  # the fast build is the exact one here: nothing to compare
+        pytest.skip(f"libmvec unavailable (the fast kernel uses {probe.math}): fast-vs-exact not tested")
     for controller in ("adrc", "adrc-printed"):
         fast = montecarlo(controller, runs=16, seed=2, progress=False)
         exact = montecarlo(controller, runs=16, seed=2, progress=False, math="exact")
-        assert fast.math in ("libmvec", "libm")
+        assert fast.math == "libmvec" and exact.math == "libm"
         for key in fast.runs:
             np.testing.assert_allclose(fast.runs[key], exact.runs[key], rtol=1e-9, atol=1e-15, err_msg=key)
     # the sliding-mode law switches sign on last-bit differences: per-run values move, statistics do not

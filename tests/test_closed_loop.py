@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import scipy.stats
 
 import pvtol
 from pvtol import cli
@@ -90,9 +91,13 @@ def test_wind_is_reproducible_and_truncated():
     a = pvtol.simulate("adrc", wind_seed=5, horizon=1.0)
     b = pvtol.simulate("adrc", wind_seed=5, horizon=1.0)
     np.testing.assert_array_equal(a.x, b.x)
-    w = pvtol.wind.wind_sequence(11, 20000, [0.5, 1.0, 0.5])
+    n = 20000
+    w = pvtol.wind.wind_sequence(11, n, [0.5, 1.0, 0.5])
     assert np.abs(w[:, 0]).max() < 0.5 and np.abs(w[:, 1]).max() < 1.0 and np.abs(w[:, 2]).max() < 0.5
-    assert abs(w[:, 1].std() - 0.5376) < 0.01  # std of N(0, 1) truncated to (-1, 1)
+    tn = scipy.stats.truncnorm(-1.0, 1.0)  # N(0, 1) truncated to (-1, 1): std 0.5396
+    sigma, mu4 = tn.std(), tn.moment(4)
+    se = np.sqrt((mu4 - sigma**4) / n) / (2 * sigma)  # standard error of a sample std (delta method)
+    assert abs(w[:, 1].std() - sigma) < 4 * se, (w[:, 1].std(), sigma, se)
 
 
 def test_thrust_saturation_documented_handling():
