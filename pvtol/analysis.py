@@ -36,9 +36,9 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         ``max_real`` and ``stable`` (max_real < 0).
     """
     from . import default_generated
-    from .validation import resolve_parameters
+    from .validation import check_generated, resolve_parameters
 
-    gen = generated or default_generated()
+    gen = check_generated(generated) or default_generated()
     check(gen, controller)
     p = resolve_parameters(gen, parameters)
     k = gains.gain_vector(gen, controller, p, gains_override)
