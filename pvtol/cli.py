@@ -28,6 +28,16 @@ def _table(rows) -> str:
     return "\n".join(fmt.format(*line) for line in lines)
 
 
+def _check_directory(option: str, path: Path, label: str | None = None) -> None:
+    """ValueError unless ``path`` is a directory or can be created (its nearest existing ancestor is one)."""
+    for a in (path, *path.parents):
+        if a.exists():
+            if not a.is_dir():
+                what = "exists and is not a directory" if a == path and label is None else f"{a} is not a directory"
+                raise ValueError(f"{label or f'{option} {path}'}: {what}")
+            return
+
+
 def cmd_simulate(args) -> int:
     import pvtol
     from .figures import write_figures
@@ -35,8 +45,7 @@ def cmd_simulate(args) -> int:
     controllers = args.controller or ["adrc", "smc"]
     winds = [None] if args.no_wind else ([args.wind_seed] if args.wind_seed is not None else [None, DEFAULT_WIND_SEED])
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a directory")
+    _check_directory("--out", out)
     for c in controllers:
         pvtol.default_generated().controller(c)  # unknown controllers fail before any run
     rows = []
@@ -83,8 +92,7 @@ def cmd_montecarlo(args) -> int:
         out = Path(args.out)
         if out.is_dir():
             raise ValueError(f"--out {out}: is a directory; give the path of a CSV file")
-        if out.parent.exists() and not out.parent.is_dir():
-            raise ValueError(f"--out {out}: {out.parent} is not a directory")
+        _check_directory("--out", out.parent, f"--out {out}")
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
                      progress=not args.no_progress, math="exact" if args.exact else "fast")
     print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}")

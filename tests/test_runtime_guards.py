@@ -285,6 +285,15 @@ def test_cli_simulate_out_on_a_file(tmp_path):
     assert proc.returncode == 2 and f"--out {f}: exists and is not a directory" in proc.stderr
 
 
+def test_cli_out_below_a_file(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("")
+    proc = _cli(["montecarlo", "--runs", "3", "--no-progress", "--out", str(f / "runs.csv")])
+    assert proc.returncode == 2 and f"--out {f / 'runs.csv'}: {f} is not a directory" in proc.stderr, proc.stderr
+    proc = _cli(["simulate", "--horizon", "0.5", "--out", str(f / "res")])
+    assert proc.returncode == 2 and f"{f} is not a directory" in proc.stderr, proc.stderr
+
+
 def test_cli_montecarlo_out_on_a_directory_before_the_runs(tmp_path):
     proc = _cli(["montecarlo", "--runs", "100000", "--no-progress", "--out", str(tmp_path)])
     assert proc.returncode == 2 and f"--out {tmp_path}: is a directory" in proc.stderr
