@@ -29,7 +29,8 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : str
+        One of the manifest's controllers (``pvtol.controller_names()``).
     parameters : dict or sequence, optional
         The plant's parameters (see ``parameter_names``); defaults from assumptions.toml.
     gains_override : dict, optional
@@ -48,16 +49,17 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         are no eigenvalues); ``parameters`` and ``model_parameters``.
     """
     from . import default_generated
-    from .validation import resolve_model_parameters, resolve_parameters
+    from .validation import check_generated, resolve_model_parameters, resolve_parameters
 
-    gen = generated or default_generated()
-    check(controller)
+    gen = check_generated(generated) or default_generated()
+    check(gen, controller)
     p = resolve_parameters(gen, parameters)
     pm = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, pm, gains_override)
     out = {"controller": controller, "parameters": p.tolist(), "model_parameters": pm.tolist(),
            "equilibrium": None, "residual": 0.0, "reason": ""}
-    if controller == "smc":
+    name = f"{function_name(gen, controller)}_linearization"
+    if name not in gen.manifest["functions"]:
         sd = gen.load("smc_sliding_dynamics")(p=p, k=k)
         ev = []
         for key in ("A_eq_h", "A_eq_theta"):
@@ -73,12 +75,11 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
                     "reason": eq.reason}
         out["equilibrium"] = eq.x.tolist()
         if np.array_equal(p, pm):
-            name = f"{function_name(controller)}_linearization"
             A = np.array(gen.load(name)(p=p, k=k)["A_cl"])
             method = f"eigenvalues of {name} (plant and observers at hover, the zero state)"
         else:
             A = jacobian(gen, controller, eq.x, p, pm, k)
-            method = (f"eigenvalues of the Jacobian of {function_name(controller)} at its hover equilibrium "
+            method = (f"eigenvalues of the Jacobian of {function_name(gen, controller)} at its hover equilibrium "
                       f"({eq.method}; residual {eq.residual:.2g})")
         ev = np.linalg.eigvals(A)
     ev = ev[np.lexsort((ev.imag, ev.real))]

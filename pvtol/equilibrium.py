@@ -61,7 +61,7 @@ class Equilibrium:
 @lru_cache(maxsize=None)
 def _functions(gen, controller):
     """(residual F(x, p, p_model, k), Jacobian dF/dx, Newton solver) of the hover problem, built once."""
-    cl = gen.load(function_name(controller))
+    cl = gen.load(function_name(gen, controller))
     n = cl.size1_in("x")
     x = ca.SX.sym("x", n)
     p = ca.SX.sym("p", cl.size1_in("p"))

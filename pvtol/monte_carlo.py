@@ -24,6 +24,7 @@ import os
 import sys
 import threading
 import time
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -34,8 +35,10 @@ from derive import rk4
 from . import gains
 from .backend import default_backend, initial_accumulator
 from .batch import MATH
+from .compiled import CompilerUnavailable
 from .simulation import initial_state, metric_keys
-from .validation import resolve_model_parameters, resolve_parameters, step_count
+from .validation import (check_backend, check_generated, check_memory, integer, resolve_model_parameters,
+                         resolve_parameters, step_count)
 from .wind import held, hold, samples, uniforms
 
 PERCENTILES = (5, 50, 95)
@@ -172,13 +175,14 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : str
+        One of the manifest's controllers (``pvtol.controller_names()``).
     runs : int
         Number of runs (>= 1).
     seed : int
         Seed of the batch; run i uses SeedSequence(seed, spawn_key=(i,)).
     threads : int, optional
-        Worker threads, default: every core.
+        Worker threads (an integer >= 1), default: every core.
     chunk : int
         Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread).
     progress : bool, optional
@@ -196,6 +200,13 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     Returns
     -------
     MonteCarloResult
+
+    Raises
+    ------
+    ValueError
+        For bad input (the message names the argument), more than
+        ``pvtol.validation.MAX_STEPS`` steps a run, or uniform numbers of all
+        threads' chunks beyond ``MAX_RUN_BYTES``; checked before any run starts.
     """
     from . import default_generated
 
@@ -207,12 +218,17 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         raise ValueError(f"chunk = {chunk!r} must be an integer >= 1")
     if math not in MATH:
         raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
-    gen = generated or default_generated()
+    threads = integer("threads", threads, 1, allow_none=True)
+    if progress is not None and not isinstance(progress, bool):
+        raise ValueError(f"progress = {progress!r}; allowed: True, False or None")
+    gen = check_generated(generated) or default_generated()
     info = gen.controller(controller)
+    check_backend(backend, gen)
     sim = gen.design["simulation"]
-    dt = float(sim["dt"] if dt is None else dt)
+    dt = sim["dt"] if dt is None else dt
     horizon = sim["horizon"] if horizon is None else horizon
     steps = step_count(dt, horizon)
+    dt = float(dt)
     p = resolve_parameters(gen, parameters)
     pm = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, pm, gains_override)
@@ -223,13 +239,21 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     t = dt * np.arange(steps)
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
+    check_memory(f"montecarlo: {threads} thread(s) x chunk = {min(chunk, runs)} runs x {steps} steps of uniform "
+                 "numbers", 24 * threads * min(chunk, runs) * steps, "lower chunk or threads, or the steps")
     n_x = len(info["state_names"])
     names = info["index_names"]
     out = {key: np.empty(runs) for key in metric_keys(gen, controller)}
     bar = _Progress(runs, sys.stderr.isatty() if progress is None else progress)
 
-    kernel = be.batch(controller, math) if hasattr(be, "batch") else None
-    acc0 = initial_accumulator(xa0)
+    kernel = None
+    if hasattr(be, "batch"):
+        try:
+            kernel = be.batch(controller, math)
+        except CompilerUnavailable as exc:
+            warnings.warn(f"pvtol: Monte Carlo kernel unavailable ({exc}); running the compiled fold one run at a time",
+                          RuntimeWarning, stacklevel=2)
+    acc0 = initial_accumulator(xa0, info["state_names"])
     n_idx = len(names)
 
     def accumulators(start, stop):
@@ -267,5 +291,5 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
             for f in [pool.submit(work, s) for s in starts]:
                 f.result()
     elapsed = time.perf_counter() - t0
-    used = kernel.math if kernel is not None else "casadi-vm"
+    used = kernel.math if kernel is not None else ("libm (compiled fold)" if hasattr(be, "batch") else "casadi-vm")
     return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used)

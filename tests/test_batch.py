@@ -41,12 +41,13 @@ def test_fast_kernel_against_exact(gen):
     percent; the bounds below on every statistic of every index are those the README
     quotes (measured: for ise_ey mean 0.9 %, std 1.6 %, p95 4.7 %, worst 8.3 %; for min_y p95 7.5 %).
     """
-    fast = montecarlo("adrc", runs=8, seed=2, progress=False)
-    if fast.math != "libmvec":
-        pytest.skip(f"no vector math library here (the fast kernel is the exact one: math = {fast.math!r})")
+    probe = montecarlo("adrc", runs=1, seed=2, progress=False, horizon=0.1)
+    if probe.math != "libmvec":  # the fast build is the exact one here: nothing to compare
+        pytest.skip(f"libmvec unavailable (the fast kernel uses {probe.math}): fast-vs-exact not tested")
     for controller in ("adrc", "adrc-printed"):
         fast = montecarlo(controller, runs=200, seed=2, progress=False)
         exact = montecarlo(controller, runs=200, seed=2, progress=False, math="exact")
+        assert fast.math == "libmvec" and exact.math == "libm"
         for key in fast.runs:
             np.testing.assert_allclose(fast.runs[key], exact.runs[key], rtol=1e-12, atol=1e-15, err_msg=key)
     fast = montecarlo("smc", runs=200, seed=2, progress=False)
@@ -79,22 +80,23 @@ def test_kernel_equals_fold_and_pads(gen):
     steps = 250
     t = 0.01 * np.arange(steps)
     u = np.stack([wind.uniforms(run_seed(9, i), steps) for i in range(3)])
-    got = kernel.run(initial_accumulator(xa0), t, u, p, p, k, 0.01, SCALE)
+    acc0 = initial_accumulator(xa0, gen.controller("adrc")["state_names"])
+    got = kernel.run(acc0, t, u, p, p, k, 0.01, SCALE)
     for i in range(3):
         ref = be.indices("adrc", steps, xa0, t, be.wind(u[i], SCALE), p, p, k, 0.01)
         np.testing.assert_array_equal(got[i], ref)
     # a wind sample held over 4 steps (dt = period / 4): the kernel holds it as the runtime does
     uh = np.ascontiguousarray(u[:, : wind.samples(steps, 4)])
-    got = kernel.run(initial_accumulator(xa0), t / 4, uh, p, p, k, 0.0025, SCALE, hold=4)
+    got = kernel.run(acc0, t / 4, uh, p, p, k, 0.0025, SCALE, hold=4)
     for i in range(3):
         ref = be.indices("adrc", steps, xa0, t / 4, wind.held(be.wind(uh[i], SCALE), steps, 4), p, p, k, 0.0025)
         np.testing.assert_array_equal(got[i], ref)
     with pytest.raises(ValueError, match="hold = 0"):
-        kernel.run(initial_accumulator(xa0), t, u, p, p, k, 0.01, SCALE, hold=0)
+        kernel.run(acc0, t, u, p, p, k, 0.01, SCALE, hold=0)
     with pytest.raises(ValueError, match="expected"):
-        kernel.run(initial_accumulator(xa0), t, u[:, :10], p, p, k, 0.01, SCALE)
+        kernel.run(acc0, t, u[:, :10], p, p, k, 0.01, SCALE)
     with pytest.raises(ValueError, match=r"k has shape \(3,\); the kernel of adrc takes \(22,\)"):
-        kernel.run(initial_accumulator(xa0), t, u, p, p, k[:3], 0.01, SCALE)
+        kernel.run(acc0, t, u, p, p, k[:3], 0.01, SCALE)
     with pytest.raises(ValueError, match="acc0 has shape"):
         kernel.run(xa0, t, u, p, p, k, 0.01, SCALE)
     with pytest.raises(ValueError, match="math"):
@@ -110,7 +112,7 @@ def test_generic_vector_code_is_exact_too(gen, tmp_path, monkeypatch):
     generic = BatchKernel.from_library(gen, "smc", lib)
     assert generic.math == "libm" and avx.math == "libm"
     p, k = gen.default_parameters(), pvtol.default_gains("smc")
-    acc0 = initial_accumulator(initial_state(gen, "smc", 0.1))
+    acc0 = initial_accumulator(initial_state(gen, "smc", 0.1), gen.controller("smc")["state_names"])
     t = 0.01 * np.arange(400)
     u = np.stack([wind.uniforms(run_seed(3, i), 400) for i in range(8)])
     np.testing.assert_array_equal(generic.run(acc0, t, u, p, p, k, 0.01, SCALE), avx.run(acc0, t, u, p, p, k, 0.01, SCALE))

@@ -88,11 +88,12 @@ def test_external_equals_buffers(gen, compiled):
 def test_cfunction_rejects_bad_buffers(compiled):
     ev = compiled.evaluator("adrc", "trajectory")
     assert isinstance(ev, CFunction)
-    good = [np.zeros(28), np.zeros(100), np.zeros((100, 3)), np.zeros(4), np.zeros(4), np.zeros(22), np.zeros(1)]
+    n = ev._shapes[0][0]  # closed-loop state and index integrals
+    good = [np.zeros(n), np.zeros(100), np.zeros((100, 3)), np.zeros(4), np.zeros(4), np.zeros(22), np.zeros(1)]
     with pytest.raises(ValueError, match="C-contiguous float64"):
-        ev.bind(good[:2] + [np.zeros((3, 100)).T] + good[3:], np.zeros((100, 28)))
+        ev.bind(good[:2] + [np.zeros((3, 100)).T] + good[3:], np.zeros((100, n)))
     with pytest.raises(ValueError, match="6 inputs, expected 7"):
-        ev.bind(good[:6], np.zeros((100, 28)))
+        ev.bind(good[:6], np.zeros((100, n)))
 
 
 def _run(code, env):
@@ -190,7 +191,8 @@ def test_montecarlo_gain_study_matches_simulate():
 
 def test_healthy_sum_test_is_every_state_finite():
     x = ca.SX.sym("x", 10)
-    f = ca.Function("h", [x], [rk4.healthy(x, 1e3, 1e3)])
+    names = ["x_v", "y_v", "alpha", "theta", "dx_v", "dy_v", "dalpha", "dtheta", "o_1", "o_2"]
+    f = ca.Function("h", [x], [rk4.healthy(x, names, 1e3, 1e3)])
     rng = np.random.default_rng(1)
     for _ in range(300):
         v = rng.uniform(-1, 1, 10)  # the limited states (0-7) inside their limits

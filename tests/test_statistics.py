@@ -64,9 +64,10 @@ def test_min_y_and_below_ground():
 
 def test_alpha_bound_is_a_divergence():
     gen = pvtol.default_generated()
-    X = np.zeros((5, 13))
-    X[3, 2] = math.pi / 2
-    first, why = health(gen, X)
+    names = gen.controller("smc")["state_names"]
+    X = np.zeros((5, len(names) + 4))
+    X[3, names.index("alpha")] = math.pi / 2
+    first, why = health(gen, X, names)
     assert first == 3 and "alpha" in why
     assert any("alpha" in reason for reason, _, _ in rk4.admissible_limits(100.0, 1000.0))
 
