@@ -28,6 +28,7 @@ CONTROLLERS = {
     "adrc": "flatness-based ADRC, r_2delta from the flatness inverse (37) with F^(4) = v_f",
     "adrc-printed": "flatness-based ADRC, r_2delta from (41) as printed",
     "smc": "sliding-mode control (A4)-(A5), LQR surfaces, full state",
+    "smc-printed": "sliding-mode control (A4)-(A5), surfaces with the printed gains (56)-(57), full state",
 }
 
 #: the integrands of the performance indices, integrated along the RK4 steps
@@ -150,8 +151,14 @@ def adrc(md, variant: str) -> ClosedLoop:
     return ClosedLoop(name, state, state_code, k, k_code, xdot, outputs, integrands, A_cl, parts)
 
 
-def smc(md) -> ClosedLoop:
-    """The sliding-mode closed loop (A4)-(A5)."""
+def smc(md, name: str = "smc") -> ClosedLoop:
+    """The sliding-mode closed loop (A4)-(A5).
+
+    ``name`` is 'smc' (K_L1, K_L2 by LQR at run time) or 'smc-printed'
+    (the printed (56)-(57)): the same law, with other gain defaults.
+    """
+    if name not in ("smc", "smc-printed"):
+        raise ValueError(f"unknown sliding-mode controller {name!r}; allowed: smc, smc-printed")
     y_d, dy_d = reference.y_d()
     u_1, u_2, sig_y, sig = sliding_mode.law(y_d, dy_d)
     u_1 = u_1.xreplace(md.fixed)
@@ -165,5 +172,5 @@ def smc(md) -> ClosedLoop:
     }
     integrands = sp.Matrix([s.alpha**2, u_1**2, u_2**2, e_y**2])
     parts = {"u": sp.Matrix([u_1, u_2])}
-    return ClosedLoop("smc", list(s.state), [s.CODE_NAMES[x] for x in s.state], k, k_code,
+    return ClosedLoop(name, list(s.state), [s.CODE_NAMES[x] for x in s.state], k, k_code,
                       xdot, outputs, integrands, None, parts)

@@ -14,6 +14,7 @@ from . import symbols as s
 class ControlDerivation:
     loops: dict  # controller name -> ClosedLoop
     defaults: dict  # controller name -> list of float or None (None: computed by LQR at run time)
+    # smc and smc-printed share the law and the gain symbols; smc_sliding serves both
     design: dict
     smc_sliding: tuple  # (A_eq_h, A_eq_theta)
 
@@ -25,6 +26,9 @@ def gain_defaults(name: str, design: dict) -> list:
     if name == "smc":
         sm = design["sliding_mode"]
         return [sm["v_1"], sm["v_2"]] + [None] * 8 + ref_vals
+    if name == "smc-printed":
+        sm = design["sliding_mode"]
+        return [sm["v_1"], sm["v_2"]] + list(sm["K_L1_printed"]) + list(sm["K_L2_printed"]) + ref_vals
     a, h, f = design["alpha_loop"], design["height_loop"], design["flat_loop"]
     return (
         [a["k_1"], a["k_2"], a["omega_n"], a["epsilon"]]
@@ -41,6 +45,7 @@ def derive_control(md, design) -> ControlDerivation:
         "adrc": closed_loop.adrc(md, "inverse"),
         "adrc-printed": closed_loop.adrc(md, "printed"),
         "smc": closed_loop.smc(md),
+        "smc-printed": closed_loop.smc(md, "smc-printed"),
     }
     defaults = {n: gain_defaults(n, design) for n in loops}
     K1 = sp.Matrix([list(sliding_mode.K_L1)])
@@ -112,7 +117,7 @@ def control_specs(md, cd) -> list:
     specs.append(F(
         "smc_sliding_dynamics",
         "Equivalent-control dynamics (I - B (K B)^-1 K) A on the sliding surfaces of (A4) and (A5).",
-        "derive/sliding_mode.py", [p_in, ("k", smc.k, "gains of smc")],
+        "derive/sliding_mode.py", [p_in, ("k", smc.k, "gains of smc or smc-printed (same layout)")],
         [("A_eq_h", cd.smc_sliding[0], "on sigma_y = 0, (A2)"),
          ("A_eq_theta", cd.smc_sliding[1], "on sigma = 0, (A3)")], code_names(smc)))
     return specs

@@ -87,6 +87,14 @@ def _nd(md, i, name):  # u part of an acceleration (d = 0)
     return md.lagrangian.qdd[i].subs({s.d_x: 0, s.d_y: 0, s.d_alpha: 0})
 
 
+#: (A3)'s A_Ltheta as printed, m read as m_v; state (alpha, alpha', x, x', theta, theta').
+#: Also the "printed model" of the sliding-mode gain check (printed_gains.py).
+A3_READING = sp.Matrix([
+    [0, 1, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0], [0, 0, 0, 1, 0, 0],
+    [-g * M / m_v, 0, 0, 0, g * M / m_v, 0], [0, 0, 0, 0, 0, 1],
+    [-g * M / (l_p * m_v), 0, 0, 0, g * M / (l_p * m_v), 0],
+])
+
 ENTRIES = [
     Printed(
         "(1)", "Lagrangian L",
@@ -189,13 +197,24 @@ ENTRIES = [
         glitch="B is printed with 7 rows (a stray row `1 0`); read with rows (x_2: -1/m_v r_2, y_2: 1/(m_v+m_p) r_1, theta_2: 1/(l_p m_v) r_2)",
     ),
     Printed(
-        "(27), (33)", "horizontal-pendulum subsystem (A_hp, B_hp)",
-        r"A_{hp} = [0\ 1\ 0\ 0; 0\ 0\ -\tfrac{gm_p}{m_v}\ 0; 0\ 0\ 0\ 1; 0\ 1\ \tfrac{g(m_v+m_p)}{l_p m_v}\ 0],\ "
-        r"B_{hp} = [0; 1; m_v; 1; m_v+m_p]",
-        (sp.Matrix([[0, 1, 0, 0], [0, 0, -g * m_p / m_v, 0], [0, 0, 0, 1], [0, 0, g * M / (l_p * m_v), 0]]),
-         sp.Matrix([0, -1 / m_v, 0, 1 / (l_p * m_v)])),
-        lambda md: (md.tangent.A_hp, md.tangent.B_hp), theta_odd=flip_linear([2, 3]),
-        glitch="the stray 1 in row 4, column 2 of A_hp dropped; B_hp (garbled fractions) read from (25)",
+        "(27), (33)", "horizontal-pendulum subsystem A_hp",
+        r"A_{hp} = [0\ 1\ 0\ 0; 0\ 0\ -\tfrac{gm_p}{m_v}\ 0; 0\ 0\ 0\ 1; 0\ 1\ \tfrac{g(m_v+m_p)}{l_p m_v}\ 0]",
+        sp.Matrix([[0, 1, 0, 0], [0, 0, -g * m_p / m_v, 0], [0, 0, 0, 1], [0, 0, g * M / (l_p * m_v), 0]]),
+        lambda md: md.tangent.A_hp, theta_odd=lambda A: _S(4, [2, 3]) * A * _S(4, [2, 3]),
+        glitch="the stray 1 in row 4, column 2 of A_hp dropped",
+    ),
+    Printed(
+        "(27)", "horizontal-pendulum subsystem B_hp",
+        r"B_{hp} = [0; -\tfrac{1}{m_v}; 0; 1; m_v + m_p]",
+        sp.Matrix([0, -1 / m_v, 0, 1 / M]),
+        lambda md: md.tangent.B_hp, theta_odd=lambda B: _S(4, [2, 3]) * B,
+        glitch=r"five printed rows for four states: the last two, $1$ over $m_v + m_p$, read as the fraction "
+               r"$\frac{1}{m_v+m_p}$, as the same two rows are in $B_h$ of (26)",
+        note=r"the last entry, the input gain of $r_{2\delta}$ in $\ddot\theta$, is $\pm\frac{1}{l_p m_v}$ "
+             r"(as (25) prints it), not $\frac{1}{m_v+m_p}$, in either $\theta$ convention; it looks copied "
+             r"from $B_h$ of (26). The flat output (34)-(38) is built with the right entry (they agree with the "
+             r"derivation), so the misprint does not propagate. (33) prints $B_{hp} = [0; 1; m_v; 1; m_v+m_p]$, "
+             r"the same column with the minus sign and the third zero lost.",
     ),
     Printed(
         "(34)", "Gamma", r"-\frac{g}{l_p^2 m}", -g / (l_p**2 * m_v), lambda md: md.flat.Gamma,
@@ -241,6 +260,16 @@ ENTRIES = [
         glitch="read $m$ as $m_v$",
         note=r"the $\theta$ column of the $\ddot x$ row is $g m_p/m_v$ (the rod's push on the vehicle), "
              r"not $g(m_v+m_p)/m_v$; the same entry of (A3) carries the same error.",
+    ),
+    Printed(
+        "(A3)", "(alpha, x, theta) subsystem A_Ltheta",
+        r"A_{L\theta,4,1} = -\frac{g(m_v+m_p)}{m},\ A_{L\theta,4,5} = \frac{g(m_v+m_p)}{m},\ "
+        r"A_{L\theta,6,1} = -\frac{g(m_v+m_p)}{l_p m},\ A_{L\theta,6,5} = \frac{g(m_v+m_p)}{l_p m}",
+        A3_READING,
+        lambda md: md.full.A_Ltheta, theta_odd=lambda A: _S(6, [4, 5]) * A * _S(6, [4, 5]),
+        glitch="read $m$ as $m_v$",
+        note=r"the $\theta$ entry of the $\ddot x$ row is $g m_p/m_v$, as in (A1); LQR on this printed matrix "
+             r"does not give (57) either (see the sliding-mode gains below).",
     ),
     Printed(
         "(A1)", "full linearization B_L", r"B_{L,2,1} = \frac{1}{m_v+m_p},\ B_{L,4,2} = 1",

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from . import alpha_adrc, flat_adrc, height_adrc, printed, wind
+from . import alpha_adrc, flat_adrc, height_adrc, printed, printed_gains, sliding_mode, wind
 from . import symbols as s
 from .assumptions import Assumptions
 from .model import derive_model
@@ -125,6 +125,73 @@ def _control_decisions(md):
         ok = all(sp.expand(a - b) == 0 for a, b in zip(got, pr))
         rows.append((eq, f"observer gains, $(s^2 + 2\\epsilon\\omega_n s + \\omega_n^2)^{k}$",
                      sp.latex(pr), sp.latex(got), "agrees" if ok else "real error", ""))
+    return rows
+
+
+def _fmt(v, digits=4):
+    return "[" + r"\ ".join(f"{x:.{digits}g}" for x in v) + "]"
+
+
+def _sliding_mode_rows(md, design):
+    """(53), (56), (57) against the derived model; returns (rows, findings)."""
+    lag = md.lagrangian
+    rest = {x: 0 for x in list(s.q) + list(s.dq)}
+    rest.update({s.d_x: 0, s.d_y: 0, s.d_alpha: 0, s.u_2: 0})
+    ydd = lag.qdd[1].xreplace(rest)
+    hover = sp.solve(sp.Eq(ydd, 0), s.u_1)[0]
+    pp = {s.MODEL[k]: v for k, v in printed_gains.PRINTED_PARAMETERS.items()}
+    v_1 = design["sliding_mode"]["v_1"]
+    fall = float(ydd.xreplace({s.u_1: v_1}).xreplace(pp))
+    u_1_used = sliding_mode.law(*sp.symbols("y_d dy_d"))[0]
+    rows = [("(53)", "$u_1$ of the sliding mode", r"-5\operatorname{sign}(K_{L1}x_L)",
+             sp.latex(u_1_used).replace("y_{d}", "y_d"), "real error",
+             f"at rest the derived (5) gives $\\ddot y_v = 0$ only for $u_1 = {sp.latex(hover)}$ "
+             f"(= {float(hover.xreplace(pp)):.4g} N at the printed parameters); (53) lacks this term of (A4), "
+             f"so $|u_1| \\le {v_1:g}$ N and $\\ddot y_v \\le {fall:.3f}$ m/s$^2$ upright: the vehicle falls. "
+             "Both `smc` variants use (A4).")]
+    f = printed_gains.derive_findings(md, design)
+    K1p, K2p = f.K_L1_printed, f.K_L2_printed
+    lo, hi = f.M_range
+    rows.append(("(56)", "$K_{L1}$ on $(y, \\dot y)$", _fmt(K1p),
+                 sp.latex(f.K_L1_symbolic) + " = " + _fmt(f.K_L1_at_printed),
+                 "agrees" if printed_gains.reproduces(f.K_L1_at_printed, K1p) else "real error",
+                 "LQR of the derived (A2), $Q = I$, $R = 1$, Riccati equation solved symbolically; at the printed "
+                 f"parameters it rounds to the printed digits, as it does for ${lo:.4g} \\le m_v + m_p < {hi:.4g}$."))
+    K2d = f.K_L2_derived
+    rp = printed_gains.PRINTED_PARAMETERS
+    if f.region:
+        rr = np.array(f.region)
+        cr, cl, cK = f.closest
+        region = (f"At the printed $g$ the digits are reproduced only for ${rr[:, 0].min():.3g} \\le m_p/m_v \\le "
+                  f"{rr[:, 0].max():.3g}$ and ${rr[:, 1].min():.4g} \\le l_p \\le {rr[:, 1].max():.4g}$ "
+                  f"({len(rr)} points of the grid {len(printed_gains.GRID_RATIO)} x {len(printed_gains.GRID_L_P)} over "
+                  f"$m_p/m_v \\in [{printed_gains.GRID_RATIO[0]:g}, {printed_gains.GRID_RATIO[-1]:g}]$, "
+                  f"$l_p \\in [{printed_gains.GRID_L_P[0]:g}, {printed_gains.GRID_L_P[-1]:g}]$); the nearest to the "
+                  f"printed $m_p/m_v = {rp['m_p'] / rp['m_v']:.4g}$, $l_p = {rp['l_p']:g}$ is $m_p/m_v = {cr:.3g}$, "
+                  f"$l_p = {cl:.4g}$ with $K_{{L2}} = {_fmt(cK, 5)}$: a {'lighter' if cr < rp['m_p'] / rp['m_v'] else 'heavier'} "
+                  f"pendulum relative to the vehicle and a {'shorter' if cl < rp['l_p'] else 'longer'} rod than printed.")
+    else:
+        region = "No $(m_p/m_v, l_p)$ of the grid at the printed $g$ reproduces the printed digits."
+    none_single = [k for k, v in f.single.items() if not v]
+    single = (("Varied alone, no value of " + ", ".join(f"${k}$" for k in none_single)
+               + " (the others printed) reproduces them. ") if none_single else "")
+    printed_model = ("LQR on (A3) as printed does not exist: its controllability rank is "
+                     f"{f.rank_printed} < 6 ($\\ddot x$ and $\\ddot\\theta$ are both multiples of $\\theta - \\alpha$, "
+                     "so a combination of $x$ and $\\theta$ is a double integrator no input reaches), "
+                     "so the printed numbers were not computed from it. "
+                     if f.K_L2_printed_model is None else
+                     f"LQR on (A3) as printed gives ${_fmt(f.K_L2_printed_model)}$. ")
+    rows.append(("(57)", "$K_{L2}$ on $(\\alpha, \\dot\\alpha, x, \\dot x, \\theta, \\dot\\theta)$", _fmt(K2p),
+                 _fmt(K2d), "agrees" if printed_gains.reproduces(K2d, K2p) else "not reproduced",
+                 "LQR of the derived (A3) at the printed parameters, $Q = I$, $R = 1$, $u = -Kx$ "
+                 f"(largest deviation {f.dev_derived_a3:.3g} half-units of the last printed digit). "
+                 "State order: the six printed non-zero entries are the gain over (A3)'s "
+                 "$x_{L\\theta} = (\\alpha, \\dot\\alpha, x, \\dot x, \\theta, \\dot\\theta)$, with the sign pattern of the "
+                 f"derived gain ({'same' if f.signs_agree else 'different'} signs, the $\\theta$ convention of Appendix A); "
+                 "read in the $x_L$ order of (52) in which (57) places them ($x$: 119, $\\alpha$: 1) they deviate by "
+                 f"{f.dev_derived_52:.3g} half-units. {printed_model}{single}{region} "
+                 "Controller `smc-printed` runs with the printed numbers in (A3)'s order; `smc` with LQR at the "
+                 "parameters in use."))
     return rows
 
 
@@ -253,7 +320,7 @@ def render(assumptions: Assumptions, md, cd, header: str) -> str:
         note = "; ".join(x for x in (entry.glitch, entry.note) if x)
         out.append(f"| {entry.eq} | {entry.what} | ${entry.printed}$ | ${_lx(derived)}$ | {kind} | {note} |\n")
     out.append("\n### Control laws\n\n| eq. | quantity | printed | used | verdict | note |\n|---|---|---|---|---|---|\n")
-    for row in _control_decisions(pmd):
+    for row in _control_decisions(pmd) + _sliding_mode_rows(pmd, cd.design):
         eq, what, pr, used, kind, note = row
         out.append(f"| {eq} | {what} | ${pr}$ | ${used}$ | {kind} | {note} |\n")
 

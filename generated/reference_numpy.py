@@ -196,3 +196,47 @@ def closed_loop_smc(x, t, d, p, k):
     y = numpy.array([_c20, _c30, 0, _c17, _c18, _c19, _c28], dtype=float)
     L = numpy.array([alpha**2, _c20**2, _c29**2*v_2**2, _c18**2], dtype=float)
     return xdot, y, L
+
+
+def closed_loop_smc_printed(x, t, d, p, k):
+    """smc-printed: (xdot, y, L) at one point."""
+    (x_v, y_v, alpha, theta, dx_v, dy_v, dalpha, dtheta,) = x
+    (d_x, d_y, d_alpha,) = d
+    (m_v, m_p, l_p, g,) = p
+    (v_1, v_2, K_L1_1, K_L1_2, K_L2_1, K_L2_2, K_L2_3, K_L2_4, K_L2_5, K_L2_6, sigma_1, c_1, sigma_2, c_2, A_ref,) = k
+    _c0 = numpy.sin(alpha)
+    _c1 = _c0*m_v
+    _c2 = numpy.cos(theta)
+    _c3 = _c2**2
+    _c4 = _c0*_c3*m_p
+    _c5 = numpy.sin(theta)
+    _c6 = numpy.cos(alpha)
+    _c7 = m_v**(-1.0)
+    _c8 = m_p + m_v
+    _c9 = _c7/_c8
+    _c10 = m_p*m_v
+    _c11 = dtheta**2*_c10*l_p
+    _c12 = sigma_1**(-2.0)
+    _c13 = -t
+    _c14 = functools.reduce(numpy.minimum, [0, -_c13 - c_1])
+    _c15 = sigma_2**(-2.0)
+    _c16 = functools.reduce(numpy.maximum, [0, -_c13 - c_2])
+    _c17 = A_ref*numpy.exp(-1/2*_c12*_c14**2 - 1/2*_c15*_c16**2)
+    _c18 = _c17 - y_v
+    _c19 = -K_L1_1*_c18 + K_L1_2*(dy_v - _c17*(-_c12*_c14 - _c15*_c16))
+    _c20 = _c8*g - v_1*numpy.sign(_c19)
+    _c21 = _c6*d_y
+    _c22 = _c21*m_p
+    _c23 = _c0*_c2
+    _c24 = _c23*d_x
+    _c25 = _c5*m_p
+    _c26 = _c20*_c6
+    _c27 = _c26*m_p
+    _c28 = K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta
+    _c29 = numpy.sign(_c28)
+    _c30 = -_c29*v_2
+    _c31 = _c7/l_p
+    xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c9*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c9*(_c1*_c20 + _c11*_c5 - _c2*_c20*_c5*_c6*m_p + _c20*_c4), -_c9*(-_c21*m_v + _c22*_c3 - _c22 + _c24*_c25) - _c9*(_c10*g - _c11*_c2 + _c20*_c23*_c25 - _c26*m_v + _c27*_c3 - _c27 + g*m_v**2), _c30 + d_alpha, _c20*_c31*(-_c23 + _c5*_c6) + _c31*(-_c24 + _c5*_c6*d_y)], dtype=float)
+    y = numpy.array([_c20, _c30, 0, _c17, _c18, _c19, _c28], dtype=float)
+    L = numpy.array([alpha**2, _c20**2, _c29**2*v_2**2, _c18**2], dtype=float)
+    return xdot, y, L

@@ -10,7 +10,7 @@ Inputs
 p : vector of 4
     model parameters, see pvtol.parameter_names()
 k : vector of 15
-    gains of smc
+    gains of smc or smc-printed (same layout)
 
 Outputs
 -------

@@ -13,14 +13,16 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
 
     For the ADRC variants: the eigenvalues of ``closed_loop_<name>_linearization``,
     the Jacobian of the whole closed loop (plant and observers) at hover.
-    For smc, which has no smooth linearization: the eigenvalues of the
-    equivalent-control dynamics on the two sliding surfaces, less the one
-    zero eigenvalue of each that belongs to the surface itself (reached in
-    finite time by the switching term).
+    For smc and smc-printed, which have no smooth linearization: the
+    eigenvalues of the equivalent-control dynamics on the two sliding
+    surfaces (with the controller's K_L1, K_L2: LQR for smc, the printed
+    (56)-(57) for smc-printed), less the one zero eigenvalue of each that
+    belongs to the surface itself (reached in finite time by the switching
+    term).
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : {'adrc', 'adrc-printed', 'smc', 'smc-printed'}
     parameters : dict or sequence, optional
         Model parameters (see ``parameter_names``); defaults from assumptions.toml.
     gains_override : dict, optional
@@ -41,7 +43,7 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     check(controller)
     p = resolve_parameters(gen, parameters)
     k = gains.gain_vector(gen, controller, p, gains_override)
-    if controller == "smc":
+    if controller in ("smc", "smc-printed"):  # the same law and gain layout
         out = gen.load("smc_sliding_dynamics")(p=p, k=k)
         ev = []
         for key in ("A_eq_h", "A_eq_theta"):

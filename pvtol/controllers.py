@@ -1,6 +1,6 @@
 """Controller names of the API and the CLI, and the generated functions behind them."""
 
-CONTROLLERS = ("adrc", "adrc-printed", "smc")
+CONTROLLERS = ("adrc", "adrc-printed", "smc", "smc-printed")
 
 
 def check(name: str) -> str:

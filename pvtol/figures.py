@@ -9,8 +9,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-STYLES = {"adrc": dict(ls="-", color="C0"), "adrc-printed": dict(ls=":", color="C2"), "smc": dict(ls="-.", color="C3")}
-LABELS = {"adrc": "ADRC (proposed)", "adrc-printed": "ADRC, (41) as printed", "smc": "sliding mode"}
+STYLES = {"adrc": dict(ls="-", color="C0"), "adrc-printed": dict(ls=":", color="C2"), "smc": dict(ls="-.", color="C3"),
+          "smc-printed": dict(ls="--", color="C1")}
+LABELS = {"adrc": "ADRC (proposed)", "adrc-printed": "ADRC, (41) as printed", "smc": "sliding mode",
+          "smc-printed": "sliding mode, (56)-(57) as printed"}
 
 
 def _plot(ax, results, getter, ylabel):
