@@ -66,7 +66,7 @@ def gain_names(controller: str) -> list[str]:
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : {'adrc', 'adrc-printed', 'smc', 'smc-printed'}
     """
     return list(default_generated().controller(controller)["gain_names"])
 
@@ -76,7 +76,7 @@ def default_gains(controller: str, parameters=None):
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : {'adrc', 'adrc-printed', 'smc', 'smc-printed'}
     parameters : dict or sequence, optional
         Model parameters; the LQR surfaces of smc are computed at them.
     """

@@ -132,7 +132,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : {'adrc', 'adrc-printed', 'smc', 'smc-printed'}
     runs : int
         Number of runs (>= 1).
     seed : int

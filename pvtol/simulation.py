@@ -98,7 +98,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
 
     Parameters
     ----------
-    controller : {'adrc', 'adrc-printed', 'smc'}
+    controller : {'adrc', 'adrc-printed', 'smc', 'smc-printed'}
     wind_seed : int or None
         Seed of the crosswind; None means no wind.
     theta0 : float, optional
