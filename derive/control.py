@@ -15,6 +15,7 @@ from .assumptions import DESIGN_SCHEMA, RULES
 class ControlDerivation:
     loops: dict  # controller name -> ClosedLoop
     defaults: dict  # controller name -> list of float or None (None: computed by LQR at run time)
+    # smc and smc-printed share the law and the gain symbols; smc_sliding serves both
     design: dict
     smc_sliding: tuple  # (A_eq_h, A_eq_theta)
 
@@ -30,6 +31,10 @@ def gain_sources(name: str) -> list:
     """
     if name == "smc":
         return [("sliding_mode", "v_1"), ("sliding_mode", "v_2")] + [None] * 8 + _REFERENCE
+    if name == "smc-printed":  # the printed (56)-(57), in the state order of (A2), (A3)
+        return ([("sliding_mode", "v_1"), ("sliding_mode", "v_2")]
+                + [("sliding_mode", "K_L1_printed", i) for i in range(2)]
+                + [("sliding_mode", "K_L2_printed", i) for i in range(6)] + _REFERENCE)
     loops = [("alpha_loop", key) for key in ("k_1", "k_2", "omega_n", "epsilon")]
     loops += [("height_loop", key) for key in ("k_1", "k_2", "omega_n", "epsilon")]
     loops += [("flat_loop", "K", i) for i in range(4)]
@@ -69,6 +74,7 @@ def derive_control(md, design) -> ControlDerivation:
         "adrc": closed_loop.adrc(md, "inverse"),
         "adrc-printed": closed_loop.adrc(md, "printed"),
         "smc": closed_loop.smc(md),
+        "smc-printed": closed_loop.smc(md, "smc-printed"),
     }
     defaults = {n: gain_defaults(n, design) for n in loops}
     K1 = sp.Matrix([list(sliding_mode.K_L1)])
@@ -143,7 +149,7 @@ def control_specs(md, cd) -> list:
     specs.append(F(
         "smc_sliding_dynamics",
         "Equivalent-control dynamics (I - B (K B)^-1 K) A on the sliding surfaces of (A4) and (A5).",
-        "derive/sliding_mode.py", [p_in, ("k", smc.k, "gains of smc")],
+        "derive/sliding_mode.py", [p_in, ("k", smc.k, "gains of smc or smc-printed (same layout)")],
         [("A_eq_h", cd.smc_sliding[0], "on sigma_y = 0, (A2)"),
          ("A_eq_theta", cd.smc_sliding[1], "on sigma = 0, (A3)")], code_names(smc)))
     return specs

@@ -194,3 +194,47 @@ def closed_loop_smc(x, t, d, p, p_model, k):
     y = numpy.array([_c19, _c29, 0, _c16, _c17, _c18, _c27], dtype=float)
     L = numpy.array([alpha**2, _c19**2, _c28**2*v_2**2, _c17**2], dtype=float)
     return xdot, y, L
+
+
+def closed_loop_smc_printed(x, t, d, p, p_model, k):
+    """smc-printed: (xdot, y, L) at one point."""
+    (x_v, y_v, alpha, theta, dx_v, dy_v, dalpha, dtheta,) = x
+    (d_x, d_y, d_alpha,) = d
+    (m_v, m_p, l_p, g,) = p
+    (m_v_model, m_p_model, l_p_model, g_model,) = p_model
+    (v_1, v_2, K_L1_1, K_L1_2, K_L2_1, K_L2_2, K_L2_3, K_L2_4, K_L2_5, K_L2_6, sigma_1, c_1, sigma_2, c_2, A_ref,) = k
+    _c0 = numpy.sin(alpha)
+    _c1 = _c0*m_v
+    _c2 = numpy.cos(theta)
+    _c3 = _c2**2
+    _c4 = _c0*_c3*m_p
+    _c5 = numpy.sin(theta)
+    _c6 = numpy.cos(alpha)
+    _c7 = m_v**(-1.0)
+    _c8 = _c7/(m_p + m_v)
+    _c9 = m_p*m_v
+    _c10 = dtheta**2*_c9*l_p
+    _c11 = sigma_1**(-2.0)
+    _c12 = -t
+    _c13 = functools.reduce(numpy.minimum, [0, -_c12 - c_1])
+    _c14 = sigma_2**(-2.0)
+    _c15 = functools.reduce(numpy.maximum, [0, -_c12 - c_2])
+    _c16 = A_ref*numpy.exp(-1/2*_c11*_c13**2 - 1/2*_c14*_c15**2)
+    _c17 = _c16 - y_v
+    _c18 = -K_L1_1*_c17 + K_L1_2*(dy_v - _c16*(-_c11*_c13 - _c14*_c15))
+    _c19 = g_model*(m_p_model + m_v_model) - v_1*numpy.sign(_c18)
+    _c20 = _c6*d_y
+    _c21 = _c20*m_p
+    _c22 = _c0*_c2
+    _c23 = _c22*d_x
+    _c24 = _c5*m_p
+    _c25 = _c19*_c6
+    _c26 = _c25*m_p
+    _c27 = K_L2_1*alpha + K_L2_2*dalpha + K_L2_3*x_v + K_L2_4*dx_v + K_L2_5*theta + K_L2_6*dtheta
+    _c28 = numpy.sign(_c27)
+    _c29 = -_c28*v_2
+    _c30 = _c7/l_p
+    xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c19 + _c10*_c5 - _c19*_c2*_c5*_c6*m_p + _c19*_c4), -_c8*(-_c20*m_v + _c21*_c3 - _c21 + _c23*_c24) - _c8*(-_c10*_c2 + _c19*_c22*_c24 - _c25*m_v + _c26*_c3 - _c26 + _c9*g + g*m_v**2), _c29 + d_alpha, _c19*_c30*(-_c22 + _c5*_c6) + _c30*(-_c23 + _c5*_c6*d_y)], dtype=float)
+    y = numpy.array([_c19, _c29, 0, _c16, _c17, _c18, _c27], dtype=float)
+    L = numpy.array([alpha**2, _c19**2, _c28**2*v_2**2, _c17**2], dtype=float)
+    return xdot, y, L

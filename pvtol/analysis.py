@@ -21,11 +21,12 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     linearized there. Where no equilibrium is found, no eigenvalues are
     returned (``stable`` is None and ``reason`` says why).
 
-    For smc, which has no smooth linearization: the eigenvalues of the
-    equivalent-control dynamics on the two sliding surfaces of the plant, the
-    surfaces designed at ``model_parameters``, less the one zero eigenvalue of
-    each that belongs to the surface itself (reached in finite time by the
-    switching term).
+    For smc and smc-printed, which have no smooth linearization: the
+    eigenvalues of the equivalent-control dynamics on the two sliding surfaces
+    of the plant (with the controller's K_L1, K_L2: LQR at ``model_parameters``
+    for smc, the printed (56)-(57) for smc-printed), less the one zero
+    eigenvalue of each that belongs to the surface itself (reached in finite
+    time by the switching term).
 
     Parameters
     ----------
