@@ -21,8 +21,9 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if os.environ.get("PYTHONHASHSEED") != "0":
         env = dict(os.environ, PYTHONHASHSEED="0")
-        os.execve(sys.executable, [sys.executable, "-m", "derive", *argv], env)
-    ap = argparse.ArgumentParser(prog="python -m derive", description=__doc__.splitlines()[0])
+        # the same package name it was started as: derive in the checkout, pvtol.derive installed
+        os.execve(sys.executable, [sys.executable, "-m", __spec__.parent, *argv], env)
+    ap = argparse.ArgumentParser(prog=f"python -m {__spec__.parent}", description=__doc__.splitlines()[0])
     ap.add_argument("--assumptions", default=str(DEFAULT_ASSUMPTIONS), help="assumptions TOML file")
     ap.add_argument("--design", default=str(DEFAULT_DESIGN), help="design TOML file (gains, scenario)")
     ap.add_argument("--out", default=str(ROOT / "generated"), help="output directory")

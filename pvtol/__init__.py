@@ -13,6 +13,16 @@ Examples
 
 from __future__ import annotations
 
+import os as _os
+
+# The repository has derive/ and generated/ beside pvtol/; the wheel nests
+# them as pvtol/derive and pvtol/generated (pyproject.toml). In a checkout
+# (editable install or PYTHONPATH) the repository root is searched too, so
+# that `pvtol.derive` is this checkout's derive/, whatever else is installed.
+_ROOT = _os.path.dirname(_os.path.abspath(__path__[0]))
+if not _os.path.isdir(_os.path.join(__path__[0], "derive")) and _os.path.isfile(_os.path.join(_ROOT, "pyproject.toml")):
+    __path__.append(_ROOT)
+
 from ._generated import Generated, GeneratedMismatchError
 from .analysis import analyze
 from .controllers import CONTROLLERS

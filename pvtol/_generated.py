@@ -12,10 +12,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, load_assumptions, load_design, sha256_of
+from .derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, load_assumptions, load_design, sha256_of
 
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_DIR = ROOT / "generated"
+# An installed wheel has generated/ as pvtol/generated (pyproject.toml); a
+# checkout (editable install or PYTHONPATH) reads the repository's generated/,
+# so that `make derive` is seen without reinstalling.
+_PACKAGED = Path(__file__).resolve().parent / "generated"
+DEFAULT_DIR = _PACKAGED if _PACKAGED.is_dir() else ROOT / "generated"
 
 
 class GeneratedMismatchError(RuntimeError):
@@ -28,7 +32,8 @@ class Generated:
     Parameters
     ----------
     directory : path-like, optional
-        Defaults to the repository's ``generated/`` (or ``$PVTOL_GENERATED``).
+        Defaults to ``$PVTOL_GENERATED``, else the repository's ``generated/``
+        (in an installed wheel: the copy shipped in the package).
     assumptions, design : path-like, optional
         The files the directory must have been derived from. For the default
         directory these default to ``derive/assumptions.toml`` and

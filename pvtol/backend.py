@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 
-from derive import rk4
+from .derive import rk4
 
 from .controllers import function_name, tag
 

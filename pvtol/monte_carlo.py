@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from derive import rk4
+from .derive import rk4
 
 from . import gains
 from .backend import default_backend, initial_accumulator

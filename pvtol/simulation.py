@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from derive import rk4
+from .derive import rk4
 
 from . import gains, wind
 from .backend import default_backend

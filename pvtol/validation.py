@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from derive.assumptions import physical_error
+from .derive.assumptions import physical_error
 
 
 def finite_scalar(name, value) -> float:
