@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test run derive bench clean check-generated
+.PHONY: install test run derive bench clean check-generated wheel-check
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
@@ -29,6 +29,10 @@ bench: $(STAMP)
 
 check-generated: derive
 	git diff --exit-code generated/
+
+# the wheel, installed into a fresh virtual environment, run from elsewhere
+wheel-check:
+	PYTHON=$(PYTHON) bash .ci/wheel-smoke
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
