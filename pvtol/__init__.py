@@ -17,7 +17,15 @@ import os
 import threading
 from pathlib import Path
 
-from ._generated import Generated, GeneratedMismatchError, default_directory
+# The repository has derive/ and generated/ beside pvtol/; the wheel nests
+# them as pvtol/derive and pvtol/generated (pyproject.toml). In a checkout
+# (editable install or PYTHONPATH) the repository root is searched too, so
+# that `pvtol.derive` is this checkout's derive/, whatever else is installed.
+_ROOT = os.path.dirname(os.path.abspath(__path__[0]))
+if not os.path.isdir(os.path.join(__path__[0], "derive")) and os.path.isfile(os.path.join(_ROOT, "pyproject.toml")):
+    __path__.append(_ROOT)
+
+from ._generated import Generated, GeneratedMismatchError, default_directory  # noqa: E402
 from .analysis import analyze
 from .monte_carlo import MonteCarloResult, montecarlo
 from .simulation import SimulationResult, simulate
@@ -28,7 +36,7 @@ _DEFAULTS_LOCK = threading.Lock()
 
 def _stamp(directory: Path) -> tuple:
     """What a default Generated depends on: its manifest, the design and assumption files, the derive/ sources."""
-    from derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, HERE
+    from .derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, HERE
 
     paths = [directory / "manifest.json", Path(DEFAULT_ASSUMPTIONS), Path(DEFAULT_DESIGN), *sorted(HERE.glob("*.py"))]
     out = []

@@ -12,12 +12,16 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from derive import rk4
-from derive.assumptions import (DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, load_assumptions, load_design, manifest_sha256,
-                                sha256_of, source_hash)
+from .derive import rk4
+from .derive.assumptions import (DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, load_assumptions, load_design, manifest_sha256,
+                                 sha256_of, source_hash)
 
 ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_DIR = ROOT / "generated"
+# An installed wheel has generated/ as pvtol/generated (pyproject.toml); a
+# checkout (editable install or PYTHONPATH) reads the repository's generated/,
+# so that `make derive` is seen without reinstalling.
+_PACKAGED = Path(__file__).resolve().parent / "generated"
+DEFAULT_DIR = _PACKAGED if _PACKAGED.is_dir() else ROOT / "generated"
 
 
 class GeneratedMismatchError(RuntimeError):
@@ -37,7 +41,8 @@ class Generated:
     ----------
     directory : path-like, optional
         Defaults to ``default_directory()``: ``$PVTOL_GENERATED`` if set, else
-        the repository's ``generated/``.
+        the repository's ``generated/`` (in an installed wheel: the copy shipped
+        in the package).
     assumptions, design : path-like, optional
         The files the directory must have been derived from. For the
         repository's ``generated/`` (however it is named: default, a path or

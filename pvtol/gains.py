@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from derive.assumptions import rule_error
+from .derive.assumptions import rule_error
 
 from .statefbk import lqr
 from .validation import finite_scalar

@@ -11,7 +11,7 @@ import numbers
 
 import numpy as np
 
-from derive.assumptions import physical_error
+from .derive.assumptions import physical_error
 
 #: At most this many RK4 steps per run (10^4 s at the default dt = 0.01 s).
 MAX_STEPS = 1_000_000

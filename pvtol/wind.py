@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from derive.assumptions import wind_hold
+from .derive.assumptions import wind_hold
 
 
 def uniforms(seed, steps: int, out=None) -> np.ndarray:

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 import pvtol
-from derive.assumptions import load_assumptions, load_design
-from derive.model import derive_model
+from pvtol.derive.assumptions import load_assumptions, load_design
+from pvtol.derive.model import derive_model
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from derive.assumptions import AssumptionsError, load_assumptions, load_design
-from derive.writer import write_tree
+from pvtol.derive.assumptions import AssumptionsError, load_assumptions, load_design
+from pvtol.derive.writer import write_tree
 
 from conftest import ROOT, run_derive
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pvtol
-from derive import emit_batch
+from pvtol.derive import emit_batch
 from pvtol import wind
 from pvtol.backend import default_backend, initial_accumulator
 from pvtol.batch import BatchKernel

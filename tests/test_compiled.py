@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import pvtol
-from derive import rk4
+from pvtol.derive import rk4
 from pvtol import reference_loop, wind
 from pvtol.backend import VirtualMachine, default_backend
 from pvtol.compiled import CFunction, Compiled

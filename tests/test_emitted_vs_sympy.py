@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive import control, pipeline
+from pvtol.derive import control, pipeline
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ import pytest
 import sympy as sp
 
 import pvtol
-from derive import printed, printed_gains, report
+from pvtol.derive import printed, printed_gains, report
 from pvtol.statefbk import lqr
 
 GEN = pvtol.default_generated()

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-import derive
+import pvtol.derive as derive
 from conftest import ROOT
 
 GEN = ROOT / "generated"

@@ -10,8 +10,8 @@ generalized forces of (2). The accelerations must equal the project's q''.
 import sympy as sp
 from sympy.physics import mechanics as me
 
-from derive import symbols as s
-from derive.simplify import is_zero
+from pvtol.derive import symbols as s
+from pvtol.derive.simplify import is_zero
 
 
 def mechanics_qdd(fixed: dict):

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import pvtol
-from derive import rk4
+from pvtol.derive import rk4
 from pvtol import validation
 from pvtol.backend import VirtualMachine, default_backend
 from pvtol.compiled import CFunction
@@ -39,6 +39,7 @@ def repo(tmp_path):
     """A copy of the runtime, derive/ and generated/, to be made stale without touching the repository."""
     for d in ("pvtol", "derive", "generated"):
         shutil.copytree(ROOT / d, tmp_path / d, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", tmp_path)  # marks a checkout: pvtol.derive is its derive/
     return tmp_path
 
 
@@ -252,7 +253,7 @@ def test_montecarlo_bad_input(kwargs, words):
 
 def test_thrust_floor_and_gain_rule_from_one_place(gen):
     """The runtime's gain rules are the manifest's, written by make derive from design.toml's schema."""
-    from derive.assumptions import DESIGN_SCHEMA, RULES
+    from pvtol.derive.assumptions import DESIGN_SCHEMA, RULES
 
     info = gen.controller("adrc")
     rules = dict(zip(info["gain_names"], info["gain_rules"]))

@@ -9,7 +9,7 @@ import pytest
 import scipy.integrate
 
 import pvtol
-from derive import rk4
+from pvtol.derive import rk4
 from pvtol import wind
 from pvtol.convergence import dt_convergence, rankings
 from pvtol.monte_carlo import montecarlo, summarize
