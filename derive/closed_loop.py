@@ -79,8 +79,16 @@ def _plant_rhs(md, u_1, u_2):
     return sp.Matrix(list(s.dq) + [e.xreplace(sub) for e in md.lagrangian.qdd])
 
 
-def _adrc_signals(md, variant: str, saturate: bool):
-    """Control signals and observer right-hand sides of the ADRC scheme."""
+def _adrc_signals(md, variant: str, saturate: bool, inject=None):
+    """Control signals and observer right-hand sides of the ADRC scheme.
+
+    ``inject`` ({break point: expression}, see derive/loop_breaks.py) adds a
+    signal at the loop-breaking points u_1, u_2, r_1delta, r_2delta after the
+    controller has computed (and its observers have used) its own command there.
+    The last value returned is the dict of those commands.
+    """
+    w = {"u_1": 0, "u_2": 0, "r_1delta": 0, "r_2delta": 0}
+    w.update(inject or {})
     tan, flat = md.tangent, md.flat
     y_d, _ = reference.y_d()
     hover_thrust = (s.g * (s.m_v + s.m_p)).xreplace(md.fixed)
@@ -92,10 +100,13 @@ def _adrc_signals(md, variant: str, saturate: bool):
     # horizontal-pendulum loop (46) with (41) or (37)
     v_f, r_2 = flat_adrc.law(tan, flat, variant)
     # auxiliary inputs (18)
-    u_1 = sp.sqrt(r_1_applied**2 + r_2**2)
-    alpha_d = sp.atan2(r_2, r_1_applied)
+    r_1_18, r_2_18 = r_1_applied + w["r_1delta"], r_2 + w["r_2delta"]
+    u_1_cmd = sp.sqrt(r_1_18**2 + r_2_18**2)
+    alpha_d = sp.atan2(r_2_18, r_1_18)
     # alpha loop (16)
-    u_2, eso_alpha, e_1alpha, _ = alpha_adrc.law_and_observer(md.lagrangian, alpha_d)
+    u_2_cmd, eso_alpha, e_1alpha, _ = alpha_adrc.law_and_observer(md.lagrangian, alpha_d)
+    u_1, u_2 = u_1_cmd + w["u_1"], u_2_cmd + w["u_2"]
+    commands = {"u_1": u_1_cmd, "u_2": u_2_cmd, "r_1delta": r_1_applied - hover_thrust, "r_2delta": r_2}
     eso_y = height_adrc.observer(tan, e_1y, r_1_applied - hover_thrust)
     eso_f = flat_adrc.observer(tan, flat, v_f)
     F_1, F_3 = flat_adrc.measured_flat(tan, flat)
@@ -112,7 +123,7 @@ def _adrc_signals(md, variant: str, saturate: bool):
         "r1_saturated": sp.Piecewise((1, r_1 < r1_min_fraction * hover_thrust), (0, True)),
     }
     observers = sp.Matrix.vstack(eso_alpha, eso_y, eso_f)
-    return u_1, u_2, alpha_d, e_1y, observers, outputs
+    return u_1, u_2, alpha_d, e_1y, observers, outputs, commands
 
 
 def adrc(md, variant: str) -> ClosedLoop:
@@ -127,13 +138,13 @@ def adrc(md, variant: str) -> ClosedLoop:
     state = s.state + obs_state
     state_code = [s.CODE_NAMES[x] for x in s.state] + obs_code
 
-    u_1, u_2, alpha_d, e_y, observers, outputs = _adrc_signals(md, variant, saturate=True)
+    u_1, u_2, alpha_d, e_y, observers, outputs, _ = _adrc_signals(md, variant, saturate=True)
     xdot = sp.Matrix.vstack(_plant_rhs(md, u_1, u_2), observers)
     integrands = sp.Matrix([(alpha_d - s.alpha) ** 2, u_1**2, u_2**2, e_y**2])
 
     # linearization at hover (saturation inactive there): plant at rest, observers at zero,
     # no wind, zero reference
-    lu_1, lu_2, _, _, lobs, _ = _adrc_signals(md, variant, saturate=False)
+    lu_1, lu_2, _, _, lobs, _, _ = _adrc_signals(md, variant, saturate=False)
     lin = sp.Matrix.vstack(_plant_rhs(md, lu_1, lu_2), lobs).xreplace(
         {reference.amplitude: 0, s.d_x: 0, s.d_y: 0, s.d_alpha: 0}
     )
@@ -146,6 +157,7 @@ def adrc(md, variant: str) -> ClosedLoop:
         "observer_rhs": observers,
         "obs_state": obs_state,
         "obs_code": obs_code,
+        "variant": variant,
     }
     return ClosedLoop(name, state, state_code, k, k_code, xdot, outputs, integrands, A_cl, parts)
 

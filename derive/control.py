@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from . import closed_loop, emit, sliding_mode
+from . import closed_loop, emit, loop_breaks, sliding_mode
 from . import symbols as s
 
 
@@ -103,6 +103,17 @@ def control_specs(md, cd) -> list:
                 f"observer_{cn}", f"Observer dynamics of {name}: (15), (30), (44).",
                 "derive/closed_loop.py", [z_in, xo_in, t_in, p_in, k_in],
                 [("xo_dot", loop.parts["observer_rhs"], "observer state derivative")], names))
+            lu, lobs, lc = loop_breaks.signals(md, loop.parts["variant"])
+            w_in = ("w", list(loop_breaks.W), "additive injections at (u_1, u_2, r_1delta, r_2delta)")
+            specs.append(F(
+                f"controller_{cn}_loops",
+                f"Control law and observers of {name} with the loop-breaking points exposed\n"
+                "(derive/loop_breaks.py): injections w added downstream of the commands c.",
+                "derive/loop_breaks.py", [z_in, xo_in, t_in, p_in, k_in, w_in],
+                [("u", lu, "(u_1, u_2) received by the plant"),
+                 ("xo_dot", lobs, "observer state derivative"),
+                 ("c", lc, "commands at (u_1, u_2, r_1delta, r_2delta), before w")],
+                {**names, **dict(zip(loop_breaks.W, loop_breaks.W_CODE))}))
         else:
             specs.append(F(
                 f"controller_{cn}", f"Control law of {name} from the full state: u = (u_1, u_2).",
