@@ -16,8 +16,10 @@ from __future__ import annotations
 from ._generated import Generated, GeneratedMismatchError
 from .analysis import analyze
 from .controllers import CONTROLLERS
+from .margins import MarginsResult, margins
 from .monte_carlo import MonteCarloResult, montecarlo
 from .simulation import SimulationResult, simulate
+from .statespace import statespace, system_names
 
 _DEFAULT: Generated | None = None
 
@@ -91,4 +93,5 @@ __all__ = [
     "CONTROLLERS", "Generated", "GeneratedMismatchError", "MonteCarloResult", "SimulationResult", "analyze",
     "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
     "load", "montecarlo", "parameter_names", "simulate",
+    "MarginsResult", "margins", "statespace", "system_names",
 ]

@@ -55,6 +55,8 @@ def cmd_simulate(args) -> int:
 def cmd_analyze(args) -> int:
     import pvtol
 
+    if args.margins:
+        return _analyze_margins(args)
     res = pvtol.analyze(args.controller)
     if args.json:
         print(json.dumps(res, indent=2))
@@ -63,6 +65,25 @@ def cmd_analyze(args) -> int:
         for re, im in res["eigenvalues"]:
             print(f"  {re: .6f} {im:+.6f}j")
         print(f"largest real part: {res['max_real']:.6f} ({'stable' if res['stable'] else 'UNSTABLE'})")
+    return 0
+
+
+def _analyze_margins(args) -> int:
+    from .margins import margins, not_applicable
+
+    why = not_applicable(args.controller)
+    if why:
+        print(f"pvtol: {why}", file=sys.stderr)
+        return 2
+    res = margins(args.controller)
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=2))
+    else:
+        print(f"{res.controller}: loops broken one at a time at hover, the others closed")
+        print(res.table())
+    if args.out:
+        paths = res.plot(args.out)
+        print(f"Bode and Nyquist plots: {len(paths)} files written to {args.out}/", file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
@@ -118,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("analyze", help="closed-loop eigenvalues at hover")
     a.add_argument("--controller", default="adrc", choices=CONTROLLERS)
     a.add_argument("--json", action="store_true", help="print JSON")
+    a.add_argument("--margins", action="store_true",
+                   help="gain, phase, delay and disk margins of each loop (python-control) instead of eigenvalues")
+    a.add_argument("--out", default=None, help="with --margins: directory for the Bode and Nyquist PNGs")
     a.set_defaults(func=cmd_analyze)
     m = sub.add_parser("montecarlo", help="indices over many crosswind realisations (compiled, all cores)")
     m.add_argument("--controller", default="adrc", choices=CONTROLLERS)
