@@ -8,7 +8,7 @@ import pvtol
 from pvtol import statefbk
 
 PUBLIC = [pvtol.simulate, pvtol.analyze, pvtol.montecarlo, pvtol.load, pvtol.default_gains, pvtol.gain_names,
-          statefbk.lqr, pvtol.Generated]
+          statefbk.lqr, pvtol.Generated, pvtol.margins, pvtol.statespace, pvtol.system_names]
 
 
 @pytest.mark.parametrize("fn", PUBLIC, ids=lambda f: f.__name__)
