@@ -27,8 +27,10 @@ if not os.path.isdir(os.path.join(__path__[0], "derive")) and os.path.isfile(os.
 
 from ._generated import Generated, GeneratedMismatchError, default_directory  # noqa: E402
 from .analysis import analyze
+from .margins import MarginsResult, margins
 from .monte_carlo import MonteCarloResult, montecarlo
 from .simulation import SimulationResult, simulate
+from .statespace import statespace, system_names
 
 _DEFAULTS: dict = {}
 _DEFAULTS_LOCK = threading.Lock()
@@ -148,4 +150,5 @@ __all__ = [
     "Generated", "GeneratedMismatchError", "MonteCarloResult", "SimulationResult", "analyze",
     "controller_names", "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
     "load", "montecarlo", "parameter_names", "simulate",
+    "MarginsResult", "margins", "statespace", "system_names",
 ]
