@@ -50,6 +50,46 @@ def _check_directory(option: str, path: Path, label: str | None = None) -> None:
             return
 
 
+def _parameters(option: str, items) -> dict | None:
+    """{name: value} from repeated ``--parameter NAME=VALUE`` options (None if there are none).
+
+    A value is a number, or (``--parameter`` of ``montecarlo`` only) a distribution
+    DIST:A:B, kept as text for pvtol.distributions to check.
+    """
+    if not items:
+        return None
+    out = {}
+    for text in items:
+        name, sep, value = text.partition("=")
+        if not sep or not name or not value:
+            raise ValueError(f"{option} {text!r}: expected NAME=VALUE, e.g. {option} m_p=0.4")
+        if name in out:
+            raise ValueError(f"{option} {name} is given twice")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            out[name] = value
+    return out
+
+
+def _numbers(option: str, params: dict | None) -> dict | None:
+    if params:
+        for name, value in params.items():
+            if isinstance(value, str):
+                raise ValueError(f"{option} {name}={value!r}: not a number")
+    return params
+
+
+def _add_parameter_options(parser, distributions=False):
+    what = "a number" + (", or a distribution uniform:LO:HI or normal:MEAN:STD (drawn per run)" if distributions
+                         else "")
+    parser.add_argument("--parameter", action="append", metavar="NAME=VALUE", default=None,
+                        help=f"a parameter of the true plant ({what}); repeatable; the others from assumptions.toml")
+    parser.add_argument("--model-parameter", action="append", metavar="NAME=VALUE", default=None,
+                        help="a parameter of the controller's model (a number); repeatable; default: the plant's "
+                             + ("nominal values" if distributions else "values"))
+
+
 def cmd_simulate(args) -> int:
     import pvtol
     from .figures import write_figures
@@ -65,7 +105,10 @@ def cmd_simulate(args) -> int:
         tag = "no-wind" if seed is None else f"wind-seed-{seed}"
         results = []
         for c in controllers:
-            r = pvtol.simulate(c, wind_seed=seed, theta0=args.theta0, dt=args.dt, horizon=args.horizon)
+            r = pvtol.simulate(c, wind_seed=seed, theta0=args.theta0, dt=args.dt, horizon=args.horizon,
+                               parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+                               model_parameters=_numbers("--model-parameter",
+                                                         _parameters("--model-parameter", args.model_parameter)))
             results.append(r)
             d = out / tag / c
             d.mkdir(parents=True, exist_ok=True)
@@ -88,11 +131,20 @@ def cmd_analyze(args) -> int:
 
     if args.margins:
         return _analyze_margins(args)
-    res = pvtol.analyze(args.controller)
+    res = pvtol.analyze(args.controller, parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+                        model_parameters=_numbers("--model-parameter",
+                                                  _parameters("--model-parameter", args.model_parameter)))
     if args.json:
         print(json.dumps(res, indent=2))
     else:
         print(f"{res['controller']}: {res['method']}")
+        if res["reason"]:
+            print(f"no eigenvalues: {res['reason']}")
+            return 1
+        if res["equilibrium"] is not None and any(res["equilibrium"]):
+            names = pvtol.default_generated().controller(args.controller)["state_names"]
+            nz = ", ".join(f"{n} = {v:.6g}" for n, v in zip(names, res["equilibrium"]) if abs(v) > 1e-9)
+            print(f"hover equilibrium (residual {res['residual']:.2g}; entries below 1e-9 not shown): {nz or 'zero'}")
         for re, im in res["eigenvalues"]:
             print(f"  {re: .6f} {im:+.6f}j")
         print(f"largest real part: {res['max_real']:.6f} ({'stable' if res['stable'] else 'UNSTABLE'})")
@@ -106,7 +158,8 @@ def _analyze_margins(args) -> int:
     if why:
         print(f"pvtol: {why}", file=sys.stderr)
         return 2
-    res = margins(args.controller)
+    res = margins(args.controller, parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+                  model_parameters=_numbers("--model-parameter", _parameters("--model-parameter", args.model_parameter)))
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
     else:
@@ -127,7 +180,10 @@ def cmd_montecarlo(args) -> int:
             raise ValueError(f"--out {out}: is a directory; give the path of a CSV file")
         _check_directory("--out", out.parent, f"--out {out}")
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
-                     progress=not args.no_progress, math="exact" if args.exact else "fast")
+                     progress=not args.no_progress, math="exact" if args.exact else "fast",
+                     parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+                     model_parameters=_numbers("--model-parameter",
+                                               _parameters("--model-parameter", args.model_parameter)))
     print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}")
     print(res.table())
     if args.out:
@@ -209,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--dt", type=float, default=None, help=f"RK4 step (s), {_design_default('dt')}")
     s.add_argument("--horizon", type=float, default=None, help=f"final time (s), {_design_default('horizon')}")
     s.add_argument("--out", default="results", help="output directory (default results/)")
+    _add_parameter_options(s)
     s.set_defaults(func=cmd_simulate)
     a = sub.add_parser("analyze", help="closed-loop eigenvalues at hover")
     a.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
@@ -216,6 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--margins", action="store_true",
                    help="gain, phase, delay and disk margins of each loop (python-control) instead of eigenvalues")
     a.add_argument("--out", default=None, help="with --margins: directory for the Bode and Nyquist PNGs")
+    _add_parameter_options(a)
     a.set_defaults(func=cmd_analyze)
     m = sub.add_parser("montecarlo", help="indices over many crosswind realisations (compiled, all cores)")
     m.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
@@ -224,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads (default: every core)")
     m.add_argument("--out", default=None, help="CSV file for the per-run indices")
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_parameter_options(m)
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
     m.set_defaults(func=cmd_montecarlo)

@@ -119,3 +119,17 @@ def test_model_parameters_bad_input():
         pvtol.simulate("adrc", horizon=0.1, model_parameters={"m_x": 1.0})
     with pytest.raises(ValueError, match=r"model_parameters: .*m_p"):
         pvtol.analyze("adrc", model_parameters={"m_p": -1.0})
+
+
+def test_cli_parameters(capsys):
+    from pvtol import cli
+
+    assert cli.main(["analyze", "--parameter", "m_p=0.4", "--model-parameter", "m_p=0.3"]) == 0
+    out = capsys.readouterr().out
+    assert "hover equilibrium" in out and "D1_y_hat = 0.8175" in out and "UNSTABLE" in out
+    assert cli.main(["analyze", "--parameter", "m_p=0.4"]) == 0  # redesigned for the heavier pendulum
+    assert "(stable)" in capsys.readouterr().out
+    assert cli.main(["analyze", "--parameter", "m_p0.4"]) == 2
+    assert "expected NAME=VALUE" in capsys.readouterr().err
+    assert cli.main(["simulate", "--no-wind", "--horizon", "0.5", "--parameter", "m_p=abc", "--out", "/tmp/x"]) == 2
+    assert "--parameter m_p='abc': not a number" in capsys.readouterr().err
