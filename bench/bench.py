@@ -310,6 +310,13 @@ def main(argv=None):
                  if "kernel_instructions_per_run_step" in kc else "")
               + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores")
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
+    # stability maps: a 100 x 100 linear map, equilibria and eigenvalues included (target >= 5,000 points/s)
+    grid = {"m_p": np.linspace(0.05, 2.0, 100), "l_p": np.linspace(0.1, 1.5, 100)}
+    for vary in ("both", "plant"):
+        sec = median_time(lambda: pvtol.stability_map(CONTROLLER, grid, vary=vary, crossings=False), reps)
+        fig[f"stability_map_points_per_s_{vary}"] = 1e4 / sec
+        print(f"stability map 100 x 100 (m_p, l_p), vary = {vary}: {1e4 / sec:.0f} points/s "
+              f"(target >= 5000; vary = plant solves a Newton equilibrium at every point)")
     # not a speed figure, but what every comparison of the README rests on
     from pvtol.convergence import dt_convergence, format_table, rankings
     conv = dt_convergence()

@@ -28,6 +28,7 @@ if not os.path.isdir(os.path.join(__path__[0], "derive")) and os.path.isfile(os.
 from ._generated import Generated, GeneratedMismatchError, default_directory  # noqa: E402
 from .analysis import analyze
 from .margins import MarginsResult, margins
+from .stability_map import StabilityMap, stability_map
 from .monte_carlo import MonteCarloResult, montecarlo
 from .simulation import SimulationResult, simulate
 from .statespace import statespace, system_names
@@ -147,6 +148,7 @@ def default_gains(controller: str, parameters=None):
 
 
 __all__ = [
+    "StabilityMap", "stability_map",
     "Generated", "GeneratedMismatchError", "MonteCarloResult", "SimulationResult", "analyze",
     "controller_names", "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
     "load", "montecarlo", "parameter_names", "simulate",

@@ -13,6 +13,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ._generated import GeneratedMismatchError
 from .compiled import CompilerUnavailable
 
@@ -214,6 +216,42 @@ def cmd_convergence(args) -> int:
     return 0
 
 
+def cmd_map(args) -> int:
+    from .stability_map import parse_range, stability_map, write
+
+    axes = {}
+    for text in args.axis:
+        name, values = parse_range(text)
+        if name in axes:
+            raise ValueError(f"--axis {name} is given twice")
+        axes[name] = values
+    if args.runs is not None and args.index is None:
+        raise ValueError("--runs is for nonlinear maps: give --index too (e.g. --index diverged)")
+    _check_directory("--out", Path(args.out))
+    res = stability_map(args.controller, axes, vary=args.vary,
+                        parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+                        model_parameters=_numbers("--model-parameter",
+                                                  _parameters("--model-parameter", args.model_parameter)),
+                        log=tuple(args.log or ()), index=args.index, runs=args.runs, seed=args.seed,
+                        progress=not args.no_progress and args.index is not None)
+    paths = write(res, args.out)
+    n = res.max_real.size
+    print(f"{res.controller}: {n} grid points over {', '.join(res.axes)}"
+          + (f", vary = {res.vary}" if res.vary else "") + f"; {res.method}")
+    if res.index is None or res.index == "diverged":
+        print(f"stable at {int(res.stable.sum())} of {n} points"
+              + (f"; no hover equilibrium found at {int(np.isnan(res.max_real).sum())}"
+                 if np.isnan(res.max_real).any() else ""))
+    for name, cross in res.crossings.items():
+        if cross:
+            where = ", ".join(f"{c['value']:.6g} ({c['from']} -> {c['to']})" for c in cross)
+            print(f"along {name} through the nominal point: max Re = 0 at {where}")
+        else:
+            print(f"along {name} through the nominal point: no stability boundary in the range")
+    print("written: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def _int_at_least(minimum: int):
     """An argparse type: an integer >= minimum, with a message naming the value."""
 
@@ -286,6 +324,24 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
     m.set_defaults(func=cmd_montecarlo)
+    mp = sub.add_parser("map", help="stability map: spectral abscissa at hover (or a nonlinear index) over a grid")
+    mp.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
+    mp.add_argument("--axis", action="append", required=True, metavar="NAME=LO:HI:N",
+                    help="a parameter or gain (or theta0, nonlinear maps) and its values: LO:HI:N or V1,V2,...; "
+                         "once or twice")
+    mp.add_argument("--vary", choices=("both", "plant", "model"), default=None,
+                    help="what the parameter axes move: plant and model together (default), the plant only "
+                         "(controller at its design), or the controller's model only")
+    mp.add_argument("--log", action="append", metavar="NAME", help="draw this axis on a log scale")
+    mp.add_argument("--index", default=None,
+                    help="nonlinear map: 'diverged' (fraction of runs) or an index (mean over completed runs) "
+                         "of --runs crosswind runs of the 30 s scenario per point")
+    mp.add_argument("--runs", type=_int_at_least(1), default=None, help="crosswind runs per point (with --index)")
+    mp.add_argument("--seed", type=_int_at_least(0), default=0, help="wind seed of every point (default 0)")
+    mp.add_argument("--no-progress", action="store_true", help="no progress line (nonlinear maps)")
+    mp.add_argument("--out", default="results/maps", help="output directory (default results/maps)")
+    _add_parameter_options(mp)
+    mp.set_defaults(func=cmd_map)
     v = sub.add_parser("convergence", help="every index of every controller at dt = 0.01, 0.005, 0.0025, "
                                           "with and without wind, and which rankings hold across dt")
     v.add_argument("--controller", action="append", choices=names,

@@ -1,0 +1,96 @@
+"""Stability maps against analyze, nonlinear maps against montecarlo, and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import pvtol
+from pvtol.stability_map import parse_range, stability_map
+
+
+@pytest.mark.parametrize("vary", ["both", "plant", "model"])
+def test_map_equals_analyze(vary):
+    mp, lp = [0.2, 0.3, 0.45], [0.4, 0.65]
+    m = stability_map("adrc", {"m_p": mp, "l_p": lp}, vary=vary, crossings=False)
+    assert m.max_real.shape == (3, 2) and m.vary == vary
+    for i, a in enumerate(mp):
+        for j, b in enumerate(lp):
+            point = {"m_p": a, "l_p": b}
+            kw = {"both": dict(parameters=point), "plant": dict(parameters=point, model_parameters={}),
+                  "model": dict(model_parameters=point)}[vary]
+            ref = pvtol.analyze("adrc", **kw)
+            assert m.max_real[i, j] == pytest.approx(ref["max_real"], rel=1e-9, abs=1e-12), (a, b)
+            assert m.stable[i, j] == ref["stable"]
+
+
+def test_gain_axis_and_sliding_mode():
+    m = stability_map("adrc-printed", {"K_1": [0.5, 1.0, 2.0]}, crossings=False)
+    for v, got in zip([0.5, 1.0, 2.0], m.max_real):
+        assert got == pytest.approx(pvtol.analyze("adrc-printed", gains_override={"K_1": v})["max_real"], rel=1e-9)
+    s = stability_map("smc", {"m_p": [0.2, 0.5]}, vary="model", crossings=False)
+    for v, got in zip([0.2, 0.5], s.max_real):
+        ref = pvtol.analyze("smc", model_parameters={"m_p": v})["max_real"]
+        assert got == pytest.approx(ref, rel=1e-9)
+
+
+def test_crossings_bound_the_stable_interval():
+    m = stability_map("adrc", {"m_p": np.linspace(0.1, 0.5, 9)}, vary="plant")
+    cross = [c["value"] for c in m.crossings["m_p"]]
+    assert len(cross) == 2 and cross[0] < 0.3 < cross[1]
+    for c, sign in zip(cross, (-1, 1)):  # just inside is stable, just outside unstable
+        inside = pvtol.analyze("adrc", parameters={"m_p": c - sign * 1e-4}, model_parameters={})
+        outside = pvtol.analyze("adrc", parameters={"m_p": c + sign * 1e-4}, model_parameters={})
+        assert inside["stable"] and not outside["stable"]
+
+
+def test_nonlinear_map_is_montecarlo_per_point():
+    m = stability_map("adrc", {"m_p": [0.25, 0.45]}, vary="plant", index="diverged", runs=8, seed=3)
+    for v, got in zip([0.25, 0.45], m.max_real):
+        mc = pvtol.montecarlo("adrc", runs=8, seed=3, parameters={"m_p": v}, model_parameters={}, progress=False)
+        assert got == mc.summary["diverged"] / 8
+    e = stability_map("adrc", {"theta0": [0.05, 0.1]}, index="ise_ey", runs=4, seed=1)
+    mc = pvtol.montecarlo("adrc", runs=4, seed=1, theta0=0.05, progress=False)
+    assert e.max_real[0] == mc.summary["indices"]["ise_ey"]["mean"]
+
+
+def test_outputs(tmp_path, capsys):
+    from pvtol import cli
+
+    assert cli.main(["map", "--axis", "m_p=0.15:0.5:8", "--axis", "l_p=0.3,0.5,0.8", "--vary", "plant",
+                     "--log", "m_p", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "max Re = 0 at" in out
+    stem = tmp_path / "map_adrc_m_p_l_p_plant"
+    assert stem.with_suffix(".png").stat().st_size > 1000
+    assert stem.with_suffix(".csv").read_text().count("\n") == 8 * 3 + 1
+    data = json.loads(stem.with_suffix(".json").read_text())
+    assert data["nominal"] == {"m_p": 0.3, "l_p": 0.5} and len(data["crossings"]["m_p"]) == 2
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    (dict(axes={"m_x": [1.0]}), "axis 'm_x' is neither a parameter"),
+    (dict(axes={"m_p": []}), "axis 'm_p': the range is empty"),
+    (dict(axes={"m_p": [0.3, np.inf]}), "axis 'm_p': a value is not finite"),
+    (dict(axes={"m_p": [0.3, -1.0]}), "axis 'm_p': value -1.0 is not physical"),
+    (dict(axes={"K_1": [1.0]}, vary="plant"), "the axes K_1 take no vary"),
+    (dict(axes={"m_p": [0.3]}, vary="sideways"), "vary = 'sideways'; allowed: both, plant, model"),
+    (dict(axes={"m_p": [0.3]}, runs=4), "runs is for nonlinear maps"),
+    (dict(axes={"m_p": [0.3]}, index="ise_ey"), "needs runs="),
+    (dict(axes={"m_p": [0.3]}, index="speed", runs=2), "index = 'speed'; allowed"),
+    (dict(axes={"theta0": [0.1]}), "axis 'theta0' .* needs a nonlinear map"),
+    (dict(axes={"m_p": [0.3], "l_p": [0.5], "g": [9.8]}), "one or two names"),
+])
+def test_bad_input(kwargs, words):
+    with pytest.raises(ValueError, match=words):
+        stability_map("adrc", **kwargs)
+
+
+def test_parse_range():
+    assert parse_range("m_p=0.1:0.3:3")[0] == "m_p"
+    np.testing.assert_allclose(parse_range("m_p=0.1:0.3:3")[1], [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(parse_range("l_p=0.4,0.5")[1], [0.4, 0.5])
+    with pytest.raises(ValueError, match="expected NAME=LO:HI:N"):
+        parse_range("m_p=0.1:0.3")
