@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow run derive bench clean check-generated wheel-check
+.PHONY: install test test-slow run robustness derive bench clean check-generated wheel-check
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
@@ -23,6 +23,16 @@ test-slow: $(STAMP)
 
 run: $(STAMP)
 	$(VENV)/bin/pvtol simulate --out results
+
+# the README's "Robustness of the paper's design": stability maps and loop margins
+robustness: $(STAMP)
+	for v in both plant; do $(VENV)/bin/pvtol map --axis m_p=0.05:2.0:80 --axis l_p=0.1:1.5:60 --vary $$v \
+		--out results/robustness; done
+	for v in plant model; do for a in m_v=0.3:3:60 m_p=0.05:2:60 l_p=0.1:1.5:60 g=5:15:60; do \
+		$(VENV)/bin/pvtol map --axis $$a --vary $$v --out results/robustness; done; done
+	for a in m_v=0.3:3:60 m_p=0.05:2:60 l_p=0.1:1.5:60 g=5:15:60; do \
+		$(VENV)/bin/pvtol map --controller smc --axis $$a --vary plant --out results/robustness; done
+	$(VENV)/bin/pvtol analyze --margins --out results/robustness
 
 derive: $(STAMP)
 	$(PY) -m derive

@@ -160,7 +160,11 @@ class StabilityMap:
                 mesh = ax.pcolormesh(x, y, self.max_real.T, cmap="RdBu_r", norm=norm, shading="nearest")
             else:
                 mesh = ax.pcolormesh(x, y, self.max_real.T, cmap="viridis", shading="nearest")
-            fig.colorbar(mesh, ax=ax, label=self.label)
+            bar = fig.colorbar(mesh, ax=ax, label=self.label)
+            if self.index is None:  # the two halves of the diverging scale have their own ranges: tick both
+                lo, hi = norm.vmin, norm.vmax
+                bar.set_ticks([lo, lo / 2, 0.0, hi / 2, hi])
+                bar.set_ticklabels([f"{v:.3g}" for v in (lo, lo / 2, 0.0, hi / 2, hi)])
             if self.index is None and finite.size and finite.min() < 0 < finite.max():
                 cs = ax.contour(x, y, self.max_real.T, levels=[0.0], colors="k", linewidths=1.2)
                 ax.clabel(cs, fmt={0.0: "max Re = 0"}, fontsize=8)
