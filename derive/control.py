@@ -176,6 +176,7 @@ def manifest_entry(cd) -> dict:
             "gain_names": loop.k_code,
             "gain_defaults": cd.defaults[name],
             "gain_rules": gain_rules(name, loop.k_code),
+            "gain_sources": [None if src is None else list(src) for src in gain_sources(name)],
             "output_names": list(loop.outputs),
             "index_names": loop.index_names,
             "index_descriptions": {n: ({**closed_loop.COMMON_INDICES, **closed_loop.ADRC_INDICES})[n]

@@ -1,4 +1,4 @@
-"""The pvtol command line: simulate, analyze, montecarlo.
+"""The pvtol command line: simulate, analyze, montecarlo, tune.
 
 Bad input ends with a message on stderr and exit status 2, never a traceback;
 the defaults of the scenario are those of design.toml (as written into the
@@ -90,6 +90,15 @@ def _add_parameter_options(parser, distributions=False):
                              + ("nominal values" if distributions else "values"))
 
 
+def _gains(args, controller):
+    """``gains_override`` of ``--gains FILE`` for ``controller`` (None without the option)."""
+    if not getattr(args, "gains", None):
+        return None
+    from .tuning import load_gains
+
+    return load_gains(args.gains, controller)
+
+
 def cmd_simulate(args) -> int:
     import pvtol
     from .figures import write_figures
@@ -100,13 +109,14 @@ def cmd_simulate(args) -> int:
     _check_directory("--out", out)
     for c in controllers:
         pvtol.default_generated().controller(c)  # unknown controllers fail before any run
+    overrides = {c: _gains(args, c) for c in controllers}  # and so do bad gains files
     rows = []
     for seed in winds:
         tag = "no-wind" if seed is None else f"wind-seed-{seed}"
         results = []
         for c in controllers:
             r = pvtol.simulate(c, wind_seed=seed, theta0=args.theta0, dt=args.dt, horizon=args.horizon,
-                               parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+                               gains_override=overrides[c], parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
                                model_parameters=_numbers("--model-parameter",
                                                          _parameters("--model-parameter", args.model_parameter)))
             results.append(r)
@@ -131,7 +141,7 @@ def cmd_analyze(args) -> int:
 
     if args.margins:
         return _analyze_margins(args)
-    res = pvtol.analyze(args.controller, parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+    res = pvtol.analyze(args.controller, gains_override=_gains(args, args.controller), parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
                         model_parameters=_numbers("--model-parameter",
                                                   _parameters("--model-parameter", args.model_parameter)))
     if args.json:
@@ -158,7 +168,7 @@ def _analyze_margins(args) -> int:
     if why:
         print(f"pvtol: {why}", file=sys.stderr)
         return 2
-    res = margins(args.controller, parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+    res = margins(args.controller, gains_override=_gains(args, args.controller), parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
                   model_parameters=_numbers("--model-parameter", _parameters("--model-parameter", args.model_parameter)))
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
@@ -180,6 +190,7 @@ def cmd_montecarlo(args) -> int:
             raise ValueError(f"--out {out}: is a directory; give the path of a CSV file")
         _check_directory("--out", out.parent, f"--out {out}")
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
+                     gains_override=_gains(args, args.controller),
                      progress=not args.no_progress, math="exact" if args.exact else "fast",
                      parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
                      model_parameters=_numbers("--model-parameter",
@@ -196,6 +207,60 @@ def cmd_montecarlo(args) -> int:
             for i in range(len(res.runs[keys[0]])):
                 w.writerow([i, *(repr(float(res.runs[k][i])) for k in keys)])
         print(f"per-run indices written to {out}")
+    return 0
+
+
+def _box(items) -> dict | None:
+    """{name: (lo, hi)} from repeated ``--box NAME=LO:HI`` options (None if there are none)."""
+    if not items:
+        return None
+    out = {}
+    for text in items:
+        name, sep, rng = text.partition("=")
+        lo, sep2, hi = rng.partition(":")
+        if not sep or not sep2 or not name:
+            raise ValueError(f"--box {text!r}: expected NAME=LO:HI, e.g. --box m_p=0.15:0.6")
+        if name in out:
+            raise ValueError(f"--box {name} is given twice")
+        try:
+            out[name] = (float(lo), float(hi))
+        except ValueError:
+            raise ValueError(f"--box {text!r}: LO and HI must be numbers") from None
+    return out
+
+
+def cmd_tune(args) -> int:
+    from .tuning import tune
+    from .tuning.gains_file import write_text_atomic
+
+    outs = [Path(p) for p in (args.out, args.plot, args.json) if p]
+    for path in outs:  # checked before the (long) run, and nothing is written on bad input
+        if path.is_dir():
+            raise ValueError(f"{path}: is a directory; give a file path")
+        _check_directory("--out", path.parent, f"{path}")
+    res = tune(args.controller, gains=args.gain, seeds=args.seeds, box=_box(args.box), sigma=args.sigma,
+               seed=args.seed, max_iter=args.max_iter, heldout_runs=args.heldout_runs, progress=not args.quiet,
+               threads=args.threads, start=_gains(args, args.controller))
+    for path in outs:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    res.save(args.out)
+    print(res.toml())
+    print(f"sigma reached: {res.sigma_achieved:.4g} (asked {res.sigma:g}: {'feasible' if res.feasible else 'NOT feasible'})"
+          f"; {res.message or 'ok'}")
+    for label in ("start", "tuned"):
+        e = res.eigen[label]
+        print(f"{label}: max Re at hover per plant {', '.join(f'{v:+.4f}' for v in e['max_real'])}; "
+              f"max |lambda| dt {max(e['rk4']):.3f}")
+        if res.heldout:
+            h = res.heldout[label]
+            means = ", ".join(f"{k} {h['indices'][k]['mean']:.4g}" for k in ("int_alpha_sq", "ise_ey", "int_u1_sq",
+                                                                             "int_u2_sq"))
+            print(f"  held-out: {h['runs']} runs over {h['plants']} plant(s), diverged {h['diverged']}; means {means}")
+    if args.plot:
+        res.plot(args.plot)
+    if args.json:
+        write_text_atomic(args.json, json.dumps(res.to_dict(), indent=1) + "\n")
+    print(f"gains written to {args.out}")
     return 0
 
 
@@ -266,6 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--horizon", type=float, default=None, help=f"final time (s), {_design_default('horizon')}")
     s.add_argument("--out", default="results", help="output directory (default results/)")
     _add_parameter_options(s)
+    s.add_argument("--gains", default=None, metavar="FILE",
+                   help="gains file (as `pvtol tune` writes it: design.toml's loop tables) for the ADRC loops")
     s.set_defaults(func=cmd_simulate)
     a = sub.add_parser("analyze", help="closed-loop eigenvalues at hover")
     a.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
@@ -274,6 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gain, phase, delay and disk margins of each loop (python-control) instead of eigenvalues")
     a.add_argument("--out", default=None, help="with --margins: directory for the Bode and Nyquist PNGs")
     _add_parameter_options(a)
+    a.add_argument("--gains", default=None, metavar="FILE",
+                   help="gains file (as `pvtol tune` writes it: design.toml's loop tables) for the ADRC loops")
     a.set_defaults(func=cmd_analyze)
     m = sub.add_parser("montecarlo", help="indices over many crosswind realisations (compiled, all cores)")
     m.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
@@ -283,9 +352,31 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", default=None, help="CSV file for the per-run indices")
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_parameter_options(m)
+    m.add_argument("--gains", default=None, metavar="FILE",
+                   help="gains file (as `pvtol tune` writes it: design.toml's loop tables) for the ADRC loops")
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
     m.set_defaults(func=cmd_montecarlo)
+    t = sub.add_parser("tune", help="tune ADRC gains by exact gradients through the compiled closed loop")
+    t.add_argument("--controller", default="adrc", choices=names, help="an ADRC variant (default adrc)")
+    t.add_argument("--gain", action="append", default=None, metavar="NAME",
+                   help="a gain to vary (repeatable; default: every loop gain)")
+    t.add_argument("--seeds", type=_int_at_least(1), default=None, help="crosswind seeds of the objective "
+                   "(default [tuning] seeds of design.toml)")
+    t.add_argument("--seed", type=_int_at_least(0), default=None, help="seed of those winds (default [tuning] seed)")
+    t.add_argument("--box", action="append", default=None, metavar="NAME=LO:HI",
+                   help="a parameter range of the plant box (repeatable); controller at the nominal model")
+    t.add_argument("--sigma", type=float, default=None, help="stability margin (default [tuning] sigma)")
+    t.add_argument("--max-iter", type=_int_at_least(1), default=100, help="iterations of each phase (default 100)")
+    t.add_argument("--heldout-runs", type=_int_at_least(0), default=1000,
+                   help="runs of the held-out Monte Carlo (default 1000)")
+    t.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads (default: every core)")
+    t.add_argument("--out", default="tuned.toml", help="gains file to write (default tuned.toml)")
+    t.add_argument("--plot", default=None, help="PNG of convergence and held-out indices")
+    t.add_argument("--json", default=None, help="JSON file with the whole result")
+    t.add_argument("--quiet", action="store_true", help="no progress lines")
+    t.add_argument("--gains", default=None, metavar="FILE", help="starting gains (a gains file; default design.toml's)")
+    t.set_defaults(func=cmd_tune)
     v = sub.add_parser("convergence", help="every index of every controller at dt = 0.01, 0.005, 0.0025, "
                                           "with and without wind, and which rankings hold across dt")
     v.add_argument("--controller", action="append", choices=names,

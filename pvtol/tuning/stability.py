@@ -1,0 +1,178 @@
+"""Stability at hover as a smooth constraint on the gains, with its exact gradient.
+
+The constraint of ``pvtol tune`` is the closed loop's spectral abscissa at its
+hover equilibrium, for every plant of the box (controller at its nominal
+model): max Re(lambda) <= -sigma. The spectral abscissa is not smooth where
+eigenvalues meet, and the ADRC loops meet there by construction: each observer
+is designed on (s^2 + 2 eps w_n s + w_n^2)^k, so at the nominal plant its
+error poles are a k-fold, defective eigenvalue (the slowest one of ``adrc`` is
+the triple -0.134 of the F3 observer). There the sensitivity of one
+eigenvalue, w^H dA v / (w^H v), is unbounded (w^H v -> 0), and numerically the
+triple is three eigenvalues 1e-5 apart with useless derivatives.
+
+Formulation used here:
+
+* eigenvalues closer than ``CLUSTER_TOL`` (relative) are taken as one cluster,
+  and the cluster is represented by its mean. The mean of a cluster is an
+  analytic function of A (trace of A on its invariant subspace / size) even
+  when the cluster is defective; its derivative is ``trace(P dA) / m`` with P
+  the spectral projector of the cluster, computed stably from an ordered Schur
+  form and one Sylvester equation (no eigenvectors);
+* the largest real part is replaced by the smooth maximum
+  ``s = log(sum_c m_c exp(beta Re mean_c)) / beta`` (``[tuning] softmax_beta``),
+  which lies between the spectral abscissa and it plus log(n) / beta: the
+  constraint s <= -sigma implies max Re(lambda) <= -sigma (up to the cluster
+  spread, below CLUSTER_TOL), and it is smooth where eigenvalues cross;
+* dA/dk is the total derivative through the equilibrium: with the
+  controller's model off the plant the hover state x* moves with k, and
+  dx*/dk = -(dF/dx)^-1 dF/dk (implicit function theorem; dF/dx is A itself).
+  Everything is CasADi's automatic differentiation of the generated closed
+  loop (no formula retyped).
+
+The RK4 bound of the tuner uses the same clusters: the largest |mean_c| * dt,
+a plain maximum (the fastest cluster is isolated in these loops).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+
+from ..controllers import function_name
+from ..equilibrium import _params, hover_equilibrium
+
+#: eigenvalues within CLUSTER_TOL * (1 + |lambda|) of each other form one cluster
+CLUSTER_TOL = 1e-3
+
+
+@lru_cache(maxsize=None)
+def _functions(gen, controller):
+    """CasADi functions of the hover problem: jac(x, par) -> (A, dF/dpar); sens(x, par, G) -> grad of <G, A>."""
+    cl = gen.load(function_name(gen, controller))
+    n = cl.size1_in("x")
+    x = ca.SX.sym("x", n)
+    p = ca.SX.sym("p", cl.size1_in("p"))
+    pm = ca.SX.sym("p_model", cl.size1_in("p_model"))
+    k = ca.SX.sym("k", cl.size1_in("k"))
+    par = ca.vertcat(p, pm, k)
+    f = cl(x=x, t=0, d=ca.DM.zeros(cl.size1_in("d")), p=p, p_model=pm, k=k)["xdot"]
+    A = ca.jacobian(f, x)
+    G = ca.SX.sym("G", n, n)
+    phi = ca.sum1(ca.sum2(G * A))
+    jac = ca.Function("hover_jac", [x, par], [A, ca.jacobian(f, par)])
+    sens = ca.Function("hover_sens", [x, par, G], [ca.gradient(phi, x), ca.gradient(phi, par)])
+    return jac, sens, int(p.numel() + pm.numel())
+
+
+def clusters(ev: np.ndarray) -> list:
+    """Index lists of eigenvalues closer than CLUSTER_TOL * (1 + |lambda|) (transitively)."""
+    n = ev.size
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(ev[i] - ev[j]) <= CLUSTER_TOL * (1 + min(abs(ev[i]), abs(ev[j]))):
+                parent[root(i)] = root(j)
+    groups: dict = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return sorted(groups.values(), key=lambda g: min(g))
+
+
+def projector(A: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """Spectral projector onto the invariant subspace of the eigenvalues ``members`` (ordered Schur form).
+
+    ``members`` are diagonal entries of ``A``'s complex Schur form (``schur_eigenvalues``): LAPACK's
+    reordering selects them by the same computed values.
+    """
+    tol = 1e-9 * (1 + np.abs(members).max())
+    T, Z, sdim = sla.schur(A.astype(complex), output="complex",
+                           sort=lambda z: bool(np.min(np.abs(members - z)) <= tol))
+    m = members.size
+    if sdim != m:
+        raise np.linalg.LinAlgError(f"Schur reordering selected {sdim} eigenvalues for a cluster of {m}")
+    X = sla.solve_sylvester(T[:m, :m], -T[m:, m:], T[:m, m:])
+    P = np.zeros_like(T)
+    P[:m, :m] = np.eye(m)
+    P[:m, m:] = X
+    return Z @ P @ Z.conj().T
+
+
+def smooth_abscissa(A: np.ndarray, beta: float, dt: float):
+    """(s, dS/dA, rho dt, d(rho dt)/dA, eigenvalues): smooth max of Re over clusters, largest |mean_c| dt."""
+    ev = np.diag(sla.schur(A.astype(complex), output="complex")[0])
+    groups = clusters(ev)
+    means = np.array([ev[g].mean() for g in groups])
+    sizes = np.array([len(g) for g in groups], dtype=float)
+    re = means.real
+    top = re.max()
+    e = sizes * np.exp(beta * (re - top))
+    s = top + np.log(e.sum()) / beta
+    weights = e / e.sum()
+    G = np.zeros(A.shape)
+    fastest = int(np.argmax(np.abs(means)))
+    G_rho = None
+    for c, g in enumerate(groups):
+        if weights[c] < 1e-14 and c != fastest:
+            continue
+        P = projector(A, ev[g])
+        # d Re(mean_c) / dA = Re(P^T) / m_c; weight of mean_c in s is m_c exp(beta re_c) / sum
+        if weights[c] >= 1e-14:
+            G += weights[c] * np.real(P.T)
+        if c == fastest:
+            lam = means[c]
+            G_rho = dt * np.real(np.conj(lam) / abs(lam) * P.T) / sizes[c]
+    return s, G, dt * abs(means[fastest]), G_rho, ev
+
+
+class HoverStability:
+    """Smooth spectral abscissa and RK4 bound of one plant, and their gradients in the gains.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+        An ADRC variant.
+    p, p_model : ndarray
+        The plant and the controller's model of it.
+    beta : float
+        Sharpness of the smooth maximum (1/s).
+    dt : float
+        RK4 step of the scenario (s).
+    """
+
+    def __init__(self, gen, controller, p, p_model, beta, dt):
+        self.gen, self.controller = gen, controller
+        self.p, self.p_model = np.asarray(p, dtype=float), np.asarray(p_model, dtype=float)
+        self.beta, self.dt = float(beta), float(dt)
+        self._x = None  # last equilibrium: Newton's start for the next
+
+    def evaluate(self, k) -> dict:
+        """``s``, ``ds_dk``, ``rk4`` (= rho dt), ``drk4_dk``, ``eigenvalues``, ``max_real``; None if no hover."""
+        jac, sens, n_p = _functions(self.gen, self.controller)
+        eq = hover_equilibrium(self.gen, self.controller, self.p, self.p_model, k, x0=self._x)
+        if not eq.found and self._x is not None:
+            eq = hover_equilibrium(self.gen, self.controller, self.p, self.p_model, k)
+        if not eq.found:
+            return None
+        self._x = eq.x
+        par = _params(self.gen, self.controller, self.p, self.p_model, k)
+        A, F_par = (np.array(m, dtype=float) for m in jac(eq.x, par))
+        s, G, rk, G_rho, ev = smooth_abscissa(A, self.beta, self.dt)
+        out = {"s": float(s), "rk4": float(rk), "eigenvalues": ev, "max_real": float(ev.real.max()),
+               "equilibrium": eq.x}
+        for key, Gm in (("ds_dk", G), ("drk4_dk", G_rho)):
+            phi_x, phi_par = (np.array(v, dtype=float).ravel() for v in sens(eq.x, par, Gm))
+            y = np.linalg.solve(A.T, phi_x)  # the equilibrium moves with k: dx*/dk = -A^-1 dF/dk
+            total = phi_par - F_par.T @ y
+            out[key] = total[n_p:]
+        return out
