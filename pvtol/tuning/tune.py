@@ -52,6 +52,8 @@ ROUND_TOL = 1e-3
 #: phase 2 asks the smooth abscissa <= bound - PHASE2_MARGIN and accepts iterates <= bound
 #: (SLSQP approaches the constraint from outside)
 PHASE2_MARGIN = 0.005
+#: and likewise max |lambda| dt <= rk4_bound (1 - PHASE2_RK4_MARGIN), accepting <= rk4_bound
+PHASE2_RK4_MARGIN = 0.002
 
 #: the first phase stops once the worst smooth abscissa is this far below -sigma
 PHASE1_MARGIN = 0.02
@@ -475,7 +477,7 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
 
         def cons2(z):
             s, ds, rk, drk, _ = stab(z)
-            return np.concatenate([bound_s - PHASE2_MARGIN - s, rk4_bound - rk])
+            return np.concatenate([bound_s - PHASE2_MARGIN - s, rk4_bound * (1 - PHASE2_RK4_MARGIN) - rk])
 
         def cons2_jac(z):
             s, ds, rk, drk, _ = stab(z)
@@ -492,7 +494,7 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
 
         def feasible(z):
             c = cons2(z)
-            return not obj(z, False)[2] and c[:len(plants)].min() >= -PHASE2_MARGIN and c[len(plants):].min() >= 0
+            return not obj(z, False)[2] and c[:len(plants)].min() >= -PHASE2_MARGIN and c[len(plants):].min() >= -rk4_bound * PHASE2_RK4_MARGIN
 
         best = [z.copy(), J_ref]
         last = [z.copy()]

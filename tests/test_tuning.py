@@ -1,0 +1,225 @@
+"""pvtol tune: the exact gradient against central differences, the stability constraint, gains files, bad input."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pvtol
+from pvtol import gains as gains_mod
+from pvtol import simulation, wind
+from pvtol.backend import default_backend
+from pvtol.monte_carlo import run_seed
+from pvtol.tuning import decision_gains, load_gains, tune
+from pvtol.tuning.gains_file import gains_toml
+from pvtol.tuning.objective import RunSet, weight_vector
+from pvtol.tuning.stability import HoverStability
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _runset(gen, controller, plants, seeds=1):
+    be = default_backend(gen)
+    steps = 3000
+    scale = gen.design["wind"]["scale"]
+    winds = [wind.held(be.wind(wind.uniforms(run_seed(7, i), steps), scale), steps, 1) for i in range(seeds)]
+    return RunSet(gen, controller, plants, gen.default_parameters(), winds,
+                  simulation.initial_state(gen, controller, 0.1), 0.01, weight_vector(gen, controller), threads=1)
+
+
+def test_objective_is_the_montecarlo_fold():
+    """J of each run is the weighted sum of the indices that pvtol.montecarlo reports for the same seed."""
+    gen = pvtol.default_generated()
+    rs = _runset(gen, "adrc", [gen.default_parameters()], seeds=3)
+    out = rs.evaluate(gains_mod.default_gains(gen, "adrc"))
+    mc = pvtol.montecarlo("adrc", runs=3, seed=7, math="exact", threads=1, progress=False)
+    w = weight_vector(gen, "adrc")
+    expect = sum(w[i] * mc.runs[n] for i, n in enumerate(gen.controller("adrc")["index_names"]))
+    np.testing.assert_allclose(out[:, 0], expect, rtol=1e-12)
+    assert np.all(out[:, 1] == 1)
+
+
+@pytest.mark.parametrize("plant", [{}, {"m_p": 0.25, "l_p": 0.55}])
+def test_gradient_against_central_differences(plant):
+    """Reverse-mode dJ/dk against central differences, every decision gain, the full 3000-step horizon.
+
+    Step h = 1e-5 |k_i|: the truncation error of a central difference is O(h^2 J''') ~ 1e-10 relative,
+    the rounding error ~ eps |J| / h with eps the ~1e-13 relative rounding of 3000 RK4 steps, ~1e-8:
+    agreement to 1e-6 of the gradient's largest entry leaves two orders of magnitude for both.
+    """
+    gen = pvtol.default_generated()
+    p = pvtol.validation.resolve_parameters(gen, plant)
+    rs = _runset(gen, "adrc", [p])
+    k = gains_mod.default_gains(gen, "adrc")
+    g = rs.evaluate(k, gradient=True)[0, 2:]
+    names = gen.controller("adrc")["gain_names"]
+    fd = []
+    for n in decision_gains(gen, "adrc"):
+        i = names.index(n)
+        h = 1e-5 * abs(k[i])
+        kp, km = k.copy(), k.copy()
+        kp[i] += h
+        km[i] -= h
+        fd.append((rs.evaluate(kp)[0, 0] - rs.evaluate(km)[0, 0]) / (2 * h))
+    exact = np.array([g[names.index(n)] for n in decision_gains(gen, "adrc")])
+    assert np.max(np.abs(exact - np.array(fd))) <= 1e-6 * np.max(np.abs(exact))
+
+
+def test_stability_gradient_against_central_differences():
+    """d(smooth abscissa)/dk and d(max|lambda| dt)/dk, the equilibrium moving with k (plant off the model)."""
+    gen = pvtol.default_generated()
+    p = pvtol.validation.resolve_parameters(gen, {"m_p": 0.4})
+    hs = HoverStability(gen, "adrc", p, gen.default_parameters(), 50.0, 0.01)
+    k = gains_mod.default_gains(gen, "adrc")
+    r = hs.evaluate(k)
+    names = gen.controller("adrc")["gain_names"]
+    for n in ("k_alpha_1", "omega_n_alpha", "K_2", "omega_n_F1", "omega_n_F3", "epsilon_F3"):
+        i = names.index(n)
+        h = 1e-6 * abs(k[i])
+        kp, km = k.copy(), k.copy()
+        kp[i] += h
+        km[i] -= h
+        rp, rm = hs.evaluate(kp), hs.evaluate(km)
+        for key, dkey in (("s", "ds_dk"), ("rk4", "drk4_dk")):
+            fd = (rp[key] - rm[key]) / (2 * h)
+            assert abs(r[dkey][i] - fd) <= 1e-5 * max(1.0, abs(fd)), (n, key, r[dkey][i], fd)
+    # the smooth maximum lies above the spectral abscissa, by at most log(n) / beta
+    assert r["max_real"] <= r["s"] <= r["max_real"] + math.log(len(r["eigenvalues"])) / 50.0
+
+
+def _all_gains(gen, controller, factor=1.0):
+    k = gains_mod.default_gains(gen, controller)
+    names = gen.controller(controller)["gain_names"]
+    return {n: float(k[names.index(n)] * factor) for n in decision_gains(gen, controller)}
+
+
+def test_gains_file_round_trip(tmp_path):
+    gen = pvtol.default_generated()
+    g = _all_gains(gen, "adrc", factor=1.0 + 1e-3 * np.pi)
+    path = tmp_path / "g.toml"
+    path.write_text(gains_toml(g, "adrc", gen, "a header line"))
+    assert load_gains(path) == g
+    assert load_gains(path, "adrc-printed") == g
+    assert pvtol.analyze("adrc", gains_override=load_gains(path)) == pvtol.analyze("adrc", gains_override=g)
+
+
+@pytest.mark.parametrize("edit,message", [
+    (lambda t: t.replace("k_2 = ", "k_3 = ", 1), "unknown key 'k_3' in [alpha_loop]"),
+    (lambda t: t.replace("epsilon_F3 = ", "# epsilon_F3 = "), "key 'epsilon_F3' missing from [flat_loop]"),
+    (lambda t: t.replace("omega_n = ", "omega_n = nan #", 1), "[alpha_loop] omega_n = nan is not finite"),
+    (lambda t: t.replace("omega_n = ", "omega_n = -", 1), "omega_n_alpha"),
+    (lambda t: t + "\n[sliding_mode]\nv_1 = 5.0\n", "unknown table [sliding_mode]"),
+    (lambda t: t.replace("K = [", "K = [1.0, ", 1), "a list of 4 numbers"),
+    (lambda t: t.replace("[height_loop]", "[height]"), "unknown table [height]"),
+])
+def test_gains_file_bad_input(tmp_path, edit, message):
+    gen = pvtol.default_generated()
+    path = tmp_path / "g.toml"
+    path.write_text(edit(gains_toml(_all_gains(gen, "adrc"), "adrc", gen)))
+    with pytest.raises(ValueError) as err:
+        load_gains(path)
+    assert message in str(err.value) and str(path) in str(err.value)
+
+
+def test_gains_file_for_the_sliding_mode_and_missing_file(tmp_path):
+    with pytest.raises(ValueError, match="smc has no gains in"):
+        load_gains(tmp_path / "x.toml", "smc")
+    with pytest.raises(ValueError, match="no such file"):
+        load_gains(tmp_path / "x.toml")
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    ({"controller": "smc"}, "sliding-mode law"),
+    ({"gains": ["k_alpha_1", "sigma_1"]}, "unknown gain 'sigma_1' for adrc; allowed: k_alpha_1"),
+    ({"box": {"m_q": (0.1, 0.2)}}, "unknown parameter 'm_q'"),
+    ({"box": {"m_p": (0.6, 0.15)}}, "lo must be < hi"),
+    ({"box": {"m_p": (0.3, 0.3)}}, "lo must be < hi"),
+    ({"box": {"l_p": (-0.1, 0.5)}}, "box['l_p']"),
+    ({"box": {"m_p": (0.1, float("inf"))}}, "is not finite"),
+    ({"sigma": -0.1}, "sigma = -0.1"),
+    ({"seeds": 0}, "seeds = 0"),
+    ({"weights": {"ise_x": 1.0}}, "unknown index 'ise_x'"),
+])
+def test_tune_bad_input(kwargs, message):
+    kwargs = {"controller": "adrc", **kwargs}
+    with pytest.raises(ValueError) as err:
+        tune(**kwargs, progress=False)
+    assert message in str(err.value)
+
+
+class _Proc:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+def _cli(args):
+    """pvtol's command line in-process (the exit status and both streams), as a subprocess would see them."""
+    import contextlib
+    import io
+
+    from pvtol.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(args)
+    return _Proc(code, out.getvalue(), err.getvalue())
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--controller", "smc"], "sliding-mode law"),
+    (["--gain", "nope"], "unknown gain 'nope'"),
+    (["--box", "m_p=0.6:0.15"], "lo must be < hi"),
+    (["--box", "m_p=0.1"], "expected NAME=LO:HI"),
+    (["--box", "x=0.1:0.2"], "unknown parameter 'x'"),
+    (["--sigma", "-1"], "sigma = -1.0"),
+])
+def test_cli_tune_bad_input_writes_nothing(tmp_path, args, message):
+    out = tmp_path / "t.toml"
+    proc = _cli(["tune", *args, "--out", str(out), "--quiet"])
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
+def test_cli_gains_option(tmp_path):
+    gen = pvtol.default_generated()
+    g = _all_gains(gen, "adrc", factor=1.05)
+    path = tmp_path / "g.toml"
+    path.write_text(gains_toml(g, "adrc", gen))
+    proc = _cli(["analyze", "--controller", "adrc", "--json", "--gains", str(path)])
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    assert json.loads(proc.stdout)["max_real"] == pvtol.analyze("adrc", gains_override=g)["max_real"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[alpha_loop]\nk_1 = 1.0\n")
+    for cmd in (["analyze"], ["montecarlo", "--runs", "2", "--no-progress"], ["simulate", "--controller", "adrc",
+                                                                            "--out", str(tmp_path / "res")]):
+        proc = _cli([*cmd, "--gains", str(bad)])
+        assert proc.returncode == 2 and f"gains file {bad}" in proc.stderr, proc.stderr
+    assert not (tmp_path / "res").exists()
+
+
+def test_tune_is_deterministic_and_keeps_its_constraint():
+    """Two short tunes with the same seeds give the same gains; the result meets what it reports."""
+    runs = [tune("adrc", seeds=1, max_iter=3, heldout_runs=0, progress=False) for _ in range(2)]
+    assert runs[0].gains == runs[1].gains and runs[0].objective == runs[1].objective
+    r = runs[0]
+    a = pvtol.analyze("adrc", gains_override=r.gains)
+    assert a["max_real"] == pytest.approx(-r.sigma_achieved, abs=1e-9)
+    assert r.feasible == (a["max_real"] <= -r.sigma)
+
+
+BOX_FILE = ROOT / "docs" / "tuning" / "adrc_box.toml"
+
+
+@pytest.mark.skipif(not BOX_FILE.exists(), reason="docs/tuning/adrc_box.toml not written yet")
+def test_committed_box_design_is_stable_at_every_vertex():
+    """The committed box design: analyze at every vertex of m_p in [0.15, 0.6], l_p in [0.35, 0.75], model nominal."""
+    g = load_gains(BOX_FILE)
+    for m_p in (0.15, 0.6):
+        for l_p in (0.35, 0.75):
+            a = pvtol.analyze("adrc", parameters={"m_p": m_p, "l_p": l_p}, model_parameters={}, gains_override=g)
+            assert a["stable"] and a["max_real"] <= -0.2, (m_p, l_p, a["max_real"])
