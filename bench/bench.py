@@ -7,6 +7,7 @@ figures as JSON (default results/bench.json).
 
 --quick   fewer repeats and a 10,000-run memory batch instead of 100,000
 --suite   also time `make derive` and the whole test suite
+--tuning  only the figures of pvtol tune (gradient cost, a whole tune over the box)
 """
 
 from __future__ import annotations
@@ -222,12 +223,64 @@ def memory_run(runs):
     return float(mib), float(elapsed), int(diverged)
 
 
+def tuning_figures(quick):
+    """pvtol tune: one objective (8 seeds x 3000 steps), its gradient, central differences, a whole box tune."""
+    from pvtol.tuning import decision_gains, tune
+    from pvtol.tuning.objective import RunSet, weight_vector
+    from pvtol.monte_carlo import run_seed
+
+    gen = pvtol.default_generated()
+    comp = compiled_backend(gen)
+    scale = gen.design["wind"]["scale"]
+    winds = [wind.held(comp.wind(wind.uniforms(run_seed(2022, i), STEPS), scale), STEPS, 1) for i in range(8)]
+    rs = RunSet(gen, CONTROLLER, [gen.default_parameters()], gen.default_parameters(), winds,
+                initial_state(gen, CONTROLLER, 0.1), DT, weight_vector(gen, CONTROLLER), threads=1)
+    k = pvtol.default_gains(CONTROLLER)
+    names = gen.controller(CONTROLLER)["gain_names"]
+    idx = [names.index(n) for n in decision_gains(gen, CONTROLLER)]
+
+    def central():
+        for i in idx:
+            for sgn in (1, -1):
+                kk = k.copy()
+                kk[i] += sgn * 1e-5 * abs(k[i])
+                rs.evaluate(kk)
+
+    reps = 3 if quick else 7
+    f = {"tune_objective_s": median_time(lambda: rs.evaluate(k), reps),
+         "tune_gradient_s": median_time(lambda: rs.evaluate(k, True), reps),
+         "tune_central_differences_s": median_time(central, 3)}
+    f["tune_gradient_over_objective"] = f["tune_gradient_s"] / f["tune_objective_s"]
+    f["tune_central_differences_over_gradient"] = f["tune_central_differences_s"] / f["tune_gradient_s"]
+    print(f"\npvtol tune, {CONTROLLER}, 8 seeds x {STEPS} steps, {len(idx)} gains (1 thread): objective "
+          f"{f['tune_objective_s'] * 1e3:.1f} ms, reverse-mode gradient {f['tune_gradient_s'] * 1e3:.1f} ms "
+          f"({f['tune_gradient_over_objective']:.1f}x the objective; target <= 10x), central differences "
+          f"{f['tune_central_differences_s'] * 1e3:.0f} ms ({f['tune_central_differences_over_gradient']:.1f}x the "
+          f"gradient; target >= 3x)")
+    if not quick:
+        t0 = time.perf_counter()
+        r = tune(CONTROLLER, box={"m_p": (0.15, 0.6), "l_p": (0.35, 0.75)}, progress=False)
+        f["tune_box_s"] = time.perf_counter() - t0
+        f["tune_box_sigma_achieved"] = r.sigma_achieved
+        print(f"whole `pvtol tune --controller {CONTROLLER}` over m_p in [0.15, 0.6], l_p in [0.35, 0.75] (with the "
+              f"1000-run held-out check): {f['tune_box_s']:.0f} s (target <= 600 s); sigma reached "
+              f"{r.sigma_achieved:.3f}")
+    return f
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "results" / "bench.json"))
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--suite", action="store_true")
+    ap.add_argument("--tuning", action="store_true")
     args = ap.parse_args(argv)
+    if args.tuning:
+        fig = tuning_figures(args.quick)
+        out = Path(args.out).with_name("bench_tuning.json")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(fig, indent=2) + "\n")
+        return
     reps = 3 if args.quick else 5
     gen, p, k, xa0, t, d = setup()
     vm = VirtualMachine(gen)
@@ -317,6 +370,7 @@ def main(argv=None):
     fig["dt_rankings"] = [{**r, "orders": {str(k): v for k, v in r["orders"].items()}} for r in rankings(conv)]
     print("\nIndices against the RK4 step (the wind a zero-order hold at its own period):")
     print(format_table(conv))
+    fig.update(tuning_figures(args.quick))
     if args.suite:
         with tempfile.TemporaryDirectory() as tmp:
             derive_times = []

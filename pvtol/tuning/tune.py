@@ -211,23 +211,23 @@ class TuneResult:
         fig, ax = plt.subplots(1, 3, figsize=(14, 4))
         if self.objective:
             ax[0].plot(self.objective, "o-")
-        ax[0].set(title="objective (mean weighted indices)", xlabel="iteration (phase 2)")
+        ax[0].set(title="objective (mean weighted indices)", xlabel="iteration (phase 2)", yscale="log")
         n1 = len(self.phase1)
         ax[1].plot(range(-n1, 0), self.phase1, "o-", color="tab:red", label="phase 1")
         ax[1].plot(range(len(self.constraint)), self.constraint, "o-", color="tab:blue", label="phase 2")
         ax[1].axhline(-self.sigma, color="k", ls="--", label=f"-sigma = {-self.sigma:g}")
-        ax[1].set(title="worst smooth spectral abscissa", xlabel="iteration")
+        ax[1].set(title="worst smooth spectral abscissa", xlabel="iteration", yscale="symlog")
         ax[1].legend()
         keys = [k for k in WEIGHTED if k in self.heldout.get("start", {}).get("indices", {})]
         if keys:
             before = np.array([self.heldout["start"]["indices"][k]["mean"] for k in keys])
             after = np.array([self.heldout["tuned"]["indices"][k]["mean"] for k in keys])
             x = np.arange(len(keys))
-            ax[2].bar(x - 0.2, np.ones(len(keys)), 0.4, label="start")
-            ax[2].bar(x + 0.2, after / before, 0.4, label="tuned")
+            ax[2].bar(x - 0.2, np.nan_to_num(before), 0.4, label="start (none if every run diverged)")
+            ax[2].bar(x + 0.2, after, 0.4, label="tuned")
             ax[2].set_xticks(x, keys)
             d0, d1 = self.heldout["start"]["diverged"], self.heldout["tuned"]["diverged"]
-            ax[2].set(title=f"held-out mean indices / start's (diverged {d0} -> {d1})")
+            ax[2].set(title=f"held-out means, completed runs (diverged {d0} -> {d1})", yscale="log")
             ax[2].legend()
         fig.tight_layout()
         fig.savefig(path, dpi=100)
@@ -557,3 +557,46 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
                    f"({'feasible' if result.feasible else 'not feasible'} for sigma = {sigma:g}) "
                    f"in {result.elapsed:.1f} s")
     return result
+
+
+def grid_abscissa(controller, box, gains_override=None, n=21, generated=None) -> tuple:
+    """The spectral abscissa at hover over an n x n grid of a two-parameter box, controller at the nominal model.
+
+    Parameters
+    ----------
+    controller : str
+        An ADRC variant.
+    box : dict
+        {parameter: (lo, hi)}, two parameters.
+    gains_override : dict, optional
+        Gains ({name: value}, e.g. ``load_gains(path)``).
+    n : int
+        Grid points per parameter (both ends included).
+    generated : pvtol.Generated, optional
+        Another generated/ directory.
+
+    Returns
+    -------
+    (names, axes, grid)
+        The two parameter names, their n values each, and the n x n array of
+        max Re(lambda) (``grid[i, j]`` at the i-th value of the first, the
+        j-th of the second; nan where ``pvtol.analyze`` finds no equilibrium).
+    """
+    from ..analysis import analyze
+
+    from .. import default_generated
+
+    gen = check_generated(generated) or default_generated()
+    box = check_box(gen, box)
+    if len(box) != 2:
+        raise ValueError(f"box = {box!r}; allowed: exactly two parameters")
+    n = integer("n", n, 2)
+    names = list(box)
+    axes = [np.linspace(*box[nm], n) for nm in names]
+    grid = np.full((n, n), np.nan)
+    for i, a in enumerate(axes[0]):
+        for j, b in enumerate(axes[1]):
+            r = analyze(controller, parameters={names[0]: a, names[1]: b}, model_parameters={},
+                        gains_override=gains_override, generated=gen)
+            grid[i, j] = r["max_real"]
+    return names, axes, grid
