@@ -71,6 +71,8 @@ class MonteCarloResult:
     math : str
         Elementary functions used: 'libmvec' (fast kernel), 'libm' (exact
         kernel) or 'casadi-vm' (no compiler).
+    first_run : int
+        Index of the first run: ``runs[key][j]`` is run ``first_run + j``.
     """
 
     controller: str
@@ -80,12 +82,13 @@ class MonteCarloResult:
     elapsed: float
     threads: int
     math: str
+    first_run: int = 0
 
     @property
     def diverged_runs(self) -> dict:
         """The diverged runs apart: ``{"run": indices, "t_end": times}``."""
         idx = np.flatnonzero(self.runs["diverged"] > 0)
-        return {"run": idx, "t_end": self.runs["t_end"][idx]}
+        return {"run": idx + self.first_run, "t_end": self.runs["t_end"][idx]}
 
     def table(self) -> str:
         """The summary as text: one row per index, then the counts and the diverged runs."""
@@ -170,7 +173,7 @@ class _Progress:
 
 def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, progress=None,
                dt=None, horizon=None, theta0=None, parameters=None, gains_override=None, generated=None,
-               backend=None, math="fast", model_parameters=None) -> MonteCarloResult:
+               backend=None, math="fast", model_parameters=None, first_run=0) -> MonteCarloResult:
     """Indices of ``runs`` independent crosswind realisations and their summary.
 
     Parameters
@@ -196,6 +199,11 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     math : {'fast', 'exact'}
         Elementary functions of the compiled kernel: vector (libmvec) or, per
         lane, scalar libm as in ``pvtol.simulate`` (see pvtol.batch).
+    first_run : int
+        Index of the first run (>= 0): the runs are ``first_run`` ..
+        ``first_run + runs - 1`` of the batch with ``seed`` (``runs[key][j]``
+        is run ``first_run + j``), so a batch split into blocks gives the
+        same runs as in one piece (pvtol.sweep evaluates blocks this way).
 
     Returns
     -------
@@ -219,6 +227,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     if math not in MATH:
         raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
     threads = integer("threads", threads, 1, allow_none=True)
+    first_run = integer("first_run", first_run, 0)
     if progress is not None and not isinstance(progress, bool):
         raise ValueError(f"progress = {progress!r}; allowed: True, False or None")
     gen = check_generated(generated) or default_generated()
@@ -260,11 +269,11 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         if kernel is not None:
             u = np.empty((stop - start, n_w, 3))
             for j, i in enumerate(range(start, stop)):
-                uniforms(run_seed(seed, i), n_w, out=u[j])
+                uniforms(run_seed(seed, first_run + i), n_w, out=u[j])
             return kernel.run(acc0, t, u, p, pm, k, dt, scale, n_hold)
         return np.stack([be.indices(controller, steps, xa0, t,
-                                    held(be.wind(uniforms(run_seed(seed, i), n_w), scale), steps, n_hold), p, pm, k,
-                                    dt)
+                                    held(be.wind(uniforms(run_seed(seed, first_run + i), n_w), scale), steps, n_hold),
+                                    p, pm, k, dt)
                          for i in range(start, stop)])
 
     def work(start):
@@ -292,4 +301,4 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
                 f.result()
     elapsed = time.perf_counter() - t0
     used = kernel.math if kernel is not None else ("libm (compiled fold)" if hasattr(be, "batch") else "casadi-vm")
-    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used)
+    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used, first_run)
