@@ -1,4 +1,4 @@
-"""The pvtol command line: simulate, analyze, montecarlo.
+"""The pvtol command line: simulate, analyze, montecarlo, sweep.
 
 Bad input ends with a message on stderr and exit status 2, never a traceback;
 the defaults of the scenario are those of design.toml (as written into the
@@ -199,6 +199,33 @@ def cmd_montecarlo(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import SweepError, read_sweep, sweep
+    from .sweep.plot import plot_sweep
+
+    if args.plot:
+        if args.spec or args.out or args.scheduler or args.workers:
+            raise ValueError("--plot DIR takes no spec, --out, --scheduler or --workers: "
+                             "`pvtol sweep --plot DIR` draws the sweep in DIR")
+        paths = plot_sweep(args.plot)
+        print(f"{len(paths)} figures written to {paths[0].parent}/" if paths else "no figures: no index to draw")
+        return 0
+    if not args.spec or not args.out:
+        raise ValueError("expected `pvtol sweep SPEC.toml --out DIR` (or `pvtol sweep --plot DIR`)")
+    try:
+        res = sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                    progress=not args.no_progress)
+    except SweepError as exc:
+        print(f"pvtol: error: {exc}", file=sys.stderr)
+        return 2
+    summary = read_sweep(res.directory, summary=True)
+    print(f"{res.tasks} tasks ({res.skipped} already written, skipped), {res.runs} runs of {len(summary)} points; "
+          f"{res.runs_done} runs now in {res.elapsed:.1f} s"
+          + (f" ({res.runs_per_s:.0f} runs/s on {len(res.workers)} worker(s))" if res.runs_done else ""))
+    print(f"runs: {res.directory / 'runs'}/ (Parquet), per-point summary: {res.directory / 'summary.parquet'}")
+    return 0
+
+
 def cmd_convergence(args) -> int:
     from .convergence import dt_convergence, format_table
 
@@ -286,6 +313,18 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
     m.set_defaults(func=cmd_montecarlo)
+    w = sub.add_parser("sweep", help="a grid of gains and parameters, many wind seeds per point, on Dask; "
+                                     "results as a Parquet dataset")
+    w.add_argument("spec", nargs="?", help="the sweep spec (TOML; see examples/sweep.toml)")
+    w.add_argument("--out", default=None, help="output directory (the same command again resumes)")
+    w.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a Dask scheduler, e.g. tcp://host:8786 (default: a local cluster on this machine)")
+    w.add_argument("--workers", type=_int_at_least(1), default=None,
+                   help="worker processes of the local cluster (default: one per core); with --scheduler, "
+                        "wait for this many")
+    w.add_argument("--no-progress", action="store_true", help="no progress bar")
+    w.add_argument("--plot", default=None, metavar="DIR", help="draw heatmaps and distributions of the sweep in DIR")
+    w.set_defaults(func=cmd_sweep)
     v = sub.add_parser("convergence", help="every index of every controller at dt = 0.01, 0.005, 0.0025, "
                                           "with and without wind, and which rankings hold across dt")
     v.add_argument("--controller", action="append", choices=names,

@@ -277,9 +277,9 @@ def _check(data, source, gen) -> Spec:
     for key in ("name", "controllers", "seeds"):
         if key not in data:
             raise SpecError(f"missing key {key!r}")
-    name = data["name"]
-    if not isinstance(name, str) or not name.strip() or any(c in name for c in "/\\\0\n"):
-        raise SpecError(f"name = {name!r}: expected a non-empty string without /, \\ or newlines")
+    study = data["name"]
+    if not isinstance(study, str) or not study.strip() or any(c in study for c in "/\\\0\n"):
+        raise SpecError(f"name = {study!r}: expected a non-empty string without /, \\ or newlines")
     controllers = data["controllers"]
     if isinstance(controllers, str):
         controllers = [controllers]
@@ -341,7 +341,7 @@ def _check(data, source, gen) -> Spec:
                     raise SpecError(f"axes.{name}: {why}")
         axes.append(Axis(name, kind, vary, values))
 
-    spec = Spec(name, list(controllers), seeds, seed, block, math, scenario, axes, source)
+    spec = Spec(study, list(controllers), seeds, seed, block, math, scenario, axes, source)
     _check_points(spec, gen)
     return spec
 
