@@ -202,6 +202,30 @@ def fold_loop(comp, gen, p, k, xa0, runs):
         comp.indices(CONTROLLER, STEPS, xa0, t, comp.wind(wind.uniforms(run_seed(3, i), STEPS), scale), p, p, k, DT)
 
 
+def sweep_rate(runs, repeats):
+    """runs/s of a sweep of ``runs`` runs on the local cluster (one worker per core) and of pvtol.montecarlo.
+
+    The sweep: adrc, 8 points of the plant's m_p, runs/8 wind seeds each, 500 runs per task. Its rate is
+    over the compute phase (first task submitted to last file written) and over the whole call (the
+    cluster's start, the workers' imports and the summary included); montecarlo's is of the same number
+    of runs of one point on every core, in this process.
+    """
+    from pvtol.sweeps import sweep
+
+    seeds = runs // 8
+    spec = {"name": "bench", "controllers": [CONTROLLER], "seeds": seeds, "block": 500,
+            "axes": {"m_p": {"vary": "plant", "range": [0.2, 0.55], "num": 8}}}
+    compute, whole = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            res = sweep(spec, Path(tmp) / "out", progress=False)
+        compute.append(res.runs_per_s)
+        whole.append(res.runs / res.elapsed)
+    mc = statistics.median(runs / montecarlo(CONTROLLER, runs=runs, seed=0, progress=False).elapsed
+                           for _ in range(repeats))
+    return statistics.median(compute), statistics.median(whole), mc
+
+
 def _cpu_mhz():
     try:
         vals = [float(ln.split(":")[1]) for ln in open("/proc/cpuinfo") if ln.startswith("cpu MHz")]
@@ -274,6 +298,14 @@ def main(argv=None):
     fig["montecarlo_exact_runs_per_s_2_threads"] = mc_exact
     fig["fold_one_run_per_call_runs_per_s_1_thread"] = fold
 
+    n_sweep = 20_000 if args.quick else 40_000
+    sw, sw_whole, sw_mc = sweep_rate(n_sweep, 1 if args.quick else 3)
+    fig["sweep_runs"] = n_sweep
+    fig["sweep_runs_per_s"] = sw
+    fig["sweep_runs_per_s_with_start"] = sw_whole
+    fig["sweep_montecarlo_runs_per_s"] = sw_mc
+    fig["sweep_ratio"] = sw / sw_mc
+
     ic = instruction_count(gen)
     fig.update(ic)
     kc = kernel_count(gen)
@@ -300,6 +332,9 @@ def main(argv=None):
           f"({mc2 / mc1:.2f}x; target >= 2500 runs/s and >= 1.6x)")
     print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads; "
           f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
+    print(f"Sweep of {n_sweep} runs on the local cluster ({os.cpu_count()} workers): {sw:.0f} runs/s computing, "
+          f"{sw_whole:.0f} runs/s with the cluster's start; pvtol.montecarlo: {sw_mc:.0f} runs/s; "
+          f"ratio {sw / sw_mc:.2f} (target >= 0.90)")
     if "c_step_us" in ic:
         print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"

@@ -31,6 +31,7 @@ from .margins import MarginsResult, margins
 from .monte_carlo import MonteCarloResult, montecarlo
 from .simulation import SimulationResult, simulate
 from .statespace import statespace, system_names
+from .sweeps import read_sweep, sweep
 
 _DEFAULTS: dict = {}
 _DEFAULTS_LOCK = threading.Lock()
@@ -150,5 +151,5 @@ __all__ = [
     "Generated", "GeneratedMismatchError", "MonteCarloResult", "SimulationResult", "analyze",
     "controller_names", "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
     "load", "montecarlo", "parameter_names", "simulate",
-    "MarginsResult", "margins", "statespace", "system_names",
+    "MarginsResult", "margins", "statespace", "system_names", "read_sweep", "sweep",
 ]

@@ -200,8 +200,8 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import SweepError, read_sweep, sweep
-    from .sweep.plot import plot_sweep
+    from .sweeps import SweepError, read_sweep, sweep
+    from .sweeps.plot import plot_sweep
 
     if args.plot:
         if args.spec or args.out or args.scheduler or args.workers:

@@ -203,7 +203,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         Index of the first run (>= 0): the runs are ``first_run`` ..
         ``first_run + runs - 1`` of the batch with ``seed`` (``runs[key][j]``
         is run ``first_run + j``), so a batch split into blocks gives the
-        same runs as in one piece (pvtol.sweep evaluates blocks this way).
+        same runs as in one piece (pvtol.sweep evaluates blocks so).
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""pvtol.sweep: the spec's checks, blocks equal to one batch, the store, and sweeps on a local Dask cluster.
+"""pvtol.sweep (pvtol/sweeps/): spec checks, blocks = one batch, the store, sweeps on a local Dask cluster.
 
 The cluster tests run on 127.0.0.1 only: a worker process is killed mid-sweep
 (Dask reschedules its tasks; every run is in the dataset exactly once and
@@ -24,9 +24,9 @@ import pytest
 import pvtol
 from pvtol import cli
 from pvtol.monte_carlo import montecarlo, run_seed, summarize
-from pvtol.sweep import SpecError, SweepDirectoryError, load_spec, read_sweep, sweep
-from pvtol.sweep.store import Store
-from pvtol.sweep.tasks import split
+from pvtol.sweeps import SpecError, SweepDirectoryError, load_spec, read_sweep, sweep
+from pvtol.sweeps.store import Store
+from pvtol.sweeps.tasks import split
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -139,7 +139,7 @@ def test_store_refuses_another_study_and_moves_on_when_the_spec_changes(tmp_path
 
 def test_store_summary_and_plots_of_blocks_evaluated_in_process(tmp_path, capsys):
     """The store and the figures without a cluster: blocks evaluated here as a worker would."""
-    from pvtol.sweep.tasks import evaluate
+    from pvtol.sweeps.tasks import evaluate
 
     gen = pvtol.default_generated()
     s = load_spec(spec(controllers=["adrc", "smc"], seeds=5, block=2, axes={
@@ -169,7 +169,7 @@ def test_store_summary_and_plots_of_blocks_evaluated_in_process(tmp_path, capsys
 
 
 def test_unreachable_scheduler_fails_fast(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr("pvtol.sweep.run.CONNECT_TIMEOUT", 2)
+    monkeypatch.setattr("pvtol.sweeps.run.CONNECT_TIMEOUT", 2)
     with socket.socket() as s:  # a port on loopback that nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -263,7 +263,8 @@ def test_killed_worker_every_run_exactly_once(cluster, tmp_path):
 def test_interrupted_driver_resumes_without_partial_rows(cluster, tmp_path):
     c, _ = cluster
     out = tmp_path / "out"
-    code = (f"import pvtol.sweep as s; s.sweep({FAULT!r}, {str(out)!r}, workers=2, progress=False)")
+    code = ("import pvtol\nif __name__ == '__main__':\n"
+            f"    pvtol.sweep({FAULT!r}, {str(out)!r}, workers=2, progress=False)\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

@@ -56,7 +56,7 @@ class Store:
     ----------
     out : str or os.PathLike
         The output directory ``DIR``.
-    spec : pvtol.sweep.spec.Spec
+    spec : pvtol.sweeps.spec.Spec
     gen : pvtol.Generated
 
     Raises

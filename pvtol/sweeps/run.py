@@ -95,8 +95,12 @@ def _client(scheduler, workers, spec, gen):
     if scheduler is None:
         n = workers or os.cpu_count() or 1
         _warm_cache(spec, gen)
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=logging.ERROR)
+        try:
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+        except RuntimeError as exc:
+            raise SweepError(f"the local cluster did not start ({exc}); the worker processes are spawned, so a "
+                             "script must call pvtol.sweep under `if __name__ == '__main__':`") from None
         return Client(cluster), cluster
     if isinstance(scheduler, str):
         try:
@@ -136,7 +140,7 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
     Parameters
     ----------
     spec : str, os.PathLike or dict
-        A sweep spec (TOML file, or a dict of the same keys; see pvtol.sweep.spec).
+        A sweep spec (TOML file, or a dict of the same keys; see pvtol.sweeps.spec).
     out : str or os.PathLike
         Output directory. Rerunning the same spec into it resumes (tasks
         already written are skipped); a changed spec or a re-derived
