@@ -33,6 +33,7 @@ from .monte_carlo import MonteCarloResult, montecarlo
 from .simulation import SimulationResult, simulate
 from .statespace import statespace, system_names
 from .tuning import TuneResult, load_gains, tune
+from .sweeps import read_sweep, sweep
 
 _DEFAULTS: dict = {}
 _DEFAULTS_LOCK = threading.Lock()
@@ -154,4 +155,5 @@ __all__ = [
     "controller_names", "default_gains", "default_generated", "default_parameters", "function_names", "gain_names",
     "load", "montecarlo", "parameter_names", "simulate",
     "MarginsResult", "margins", "statespace", "system_names", "TuneResult", "load_gains", "tune",
+    "read_sweep", "sweep",
 ]
