@@ -21,6 +21,20 @@ and glibc they are glibc's vector functions (libmvec, within 4 ulp);
 otherwise each lane calls the scalar libm function, which is the exact mode.
 Invariant and uniform values, and every other libm operation, are scalar
 libm calls in both builds.
+
+Each file has two drivers over the same instruction list:
+``pvtol_batch_<c>`` takes p, p_model, k and the initial accumulator once for
+the whole batch (the classes above), ``pvtol_batch_lanes_<c>`` takes them per
+run (lane inputs). In the per-run kernel a value of p, p_model, k (and dt)
+alone is a lane invariant, computed once per group of 4 runs with scalar libm
+functions (what the per-batch kernel computes once per batch); a value of t
+and of those is lane code once per step, ahead of the state's lane code
+(what the per-batch kernel computes once per step as a scalar). Elementary
+functions of both kinds are scalar libm, in both builds (those of the second
+kind, the reference trajectory's exp, called once for 4 lanes that hold the
+same argument), so with equal rows the per-run kernel gives the per-batch
+kernel's bits in either build, and which of the two ran a run does not
+change its result.
 """
 
 from __future__ import annotations
@@ -68,6 +82,33 @@ _SCALAR.update({op: f + "({0})" for op, f in _LIBM_UNARY.items()})
 _SCALAR.update({op: f + "({0},{1})" for op, f in _LIBM_BINARY.items()})
 _VECTOR.update({op: f"v_lanes({f},{{0}})" for op, f in _LIBM_UNARY.items()})
 _VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items()})
+
+#: as _VECTOR, but sin, cos, atan, exp per lane from scalar libm (in both builds): the lane code of the lane
+#: invariants (once per run), which the per-batch kernel computes as scalars
+_EXACT_VECTOR = dict(_VECTOR, SIN="v_lanes(sin,{0})", COS="v_lanes(cos,{0})", ATAN="v_lanes(atan,{0})",
+                     EXP="v_lanes(exp,{0})")
+
+#: the lane code of values of t and per-run inputs: scalar libm functions, called once if the lanes agree
+_UNIFORM_VECTOR = dict(_VECTOR, SIN="v_same(sin,{0})", COS="v_same(cos,{0})", ATAN="v_same(atan,{0})",
+                       EXP="v_same(exp,{0})")
+
+
+def _combine(classes) -> str:
+    """The class of an operation's result from its arguments' classes.
+
+    'c' invariant, 'u' uniform (t), 'v' lane (the state, the wind) as in the
+    module docstring; the per-run kernel adds 'l' (a lane invariant: depends
+    on per-run inputs p, p_model, k, not on t or the state; one vector per
+    lane group for the whole run) and 'w' (lane-valued, from 'u' and 'l', not
+    from the state). For 'c', 'u', 'v' alone this is the order c < u < v.
+    """
+    s = set(classes)
+    if "v" in s:
+        return "v"
+    if "w" in s or {"u", "l"} <= s:
+        return "w"
+    return "l" if "l" in s else "u" if "u" in s else "c"
+
 
 _PRELUDE = r"""#include <math.h>
 #include <string.h>
@@ -147,7 +188,7 @@ class _Kernel:
     """The instruction list of one SX function, classified and printed as C."""
 
     def __init__(self, fn: ca.Function, classes: dict, scalar_inputs: dict, lane_inputs: dict, outputs: dict):
-        """classes: input index -> 'c' | 'u' | 'v'; scalar_inputs: index -> C of input nz ``{}``;
+        """classes: input index -> 'c' | 'u' | 'l' | 'v' (see _combine); scalar_inputs: index -> C of input nz ``{}``;
         lane_inputs: index -> C array of lane-major input (nz i at [4 i]); outputs: index -> C array."""
         if not fn.is_a("SXFunction"):
             raise TypeError(f"{fn.name()}: only SX functions can be emitted as lane code")
@@ -155,15 +196,21 @@ class _Kernel:
         self.invariant, self.uniform, self.lane = [], [], []
         cls, name = {}, {}
         self.used = set()  # invariants read by the per-step code
+        self.lane_invariant = []  # class 'l' (see _combine): computed once per lane group, as vectors
+        self.used_lane = set()  # lane invariants read by the per-step code
+        self.used_by_lane = set()  # invariants read by the lane invariants
+        self.lane_uniform = []  # class 'w': per step, before the lane code (no state needed)
         count = 0
         for k in range(fn.n_instructions()):
             op = _OPS[fn.instruction_id(k)]
             i, o = fn.instruction_input(k), fn.instruction_output(k)
             if op == "OUTPUT":
                 w = i[0]
-                src = name[w] if cls[w] == "v" else f"V_B({name[w]})"
+                src = name[w] if cls[w] in "lwv" else f"V_B({name[w]})"
                 if cls[w] == "c":
                     self.used.add(name[w])
+                elif cls[w] == "l":
+                    self.used_lane.add(name[w])
                 self.lane.append(f"v_st({outputs[o[0]]} + {WIDTH * o[1]}, {src});")
                 continue
             count += 1
@@ -171,24 +218,33 @@ class _Kernel:
                 c, text = "c", _const(fn.instruction_constant(k))
             elif op == "INPUT":
                 c = classes[i[0]]
-                text = scalar_inputs[i[0]].format(i[1]) if c != "v" else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})"
+                text = (scalar_inputs[i[0]].format(i[1]) if c in "cu"
+                        else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})")
             else:
                 if op not in _SCALAR:
                     raise NotImplementedError(f"{fn.name()}: operation {op} has no lane code (derive/emit_batch.py)")
                 args = [i[0]] if op in _UNARY else list(i[:2])
-                c = max((cls[a] for a in args), key="cuv".index)
-                if c != "c":
+                c = _combine(cls[a] for a in args)
+                if c in "uwv":
                     self.used.update(name[a] for a in args if cls[a] == "c")
-                if c == "v":
-                    text = _VECTOR[op].format(*(name[a] if cls[a] == "v" else f"V_B({name[a]})" for a in args))
+                    self.used_lane.update(name[a] for a in args if cls[a] == "l")
+                elif c == "l":
+                    self.used_by_lane.update(name[a] for a in args if cls[a] == "c")
+                if c in "lwv":  # a lane vector, scalars broadcast; lane invariants with scalar libm functions
+                    table = _EXACT_VECTOR if c == "l" else _UNIFORM_VECTOR if c == "w" else _VECTOR
+                    text = table[op].format(*(name[a] if cls[a] in "lwv" else f"V_B({name[a]})" for a in args))
                 else:
                     text = _SCALAR[op].format(*(name[a] for a in args))
-            var = f"{c}{count}"
+            var = f"{'v' if c == 'w' else c}{count}"
             cls[o[0]], name[o[0]] = c, var
             if c == "c":
                 self.invariant.append((var, text))
+            elif c == "l":
+                self.lane_invariant.append((var, text))
             elif c == "u":
                 self.uniform.append(f"const double {var} = {text};")
+            elif c == "w":
+                self.lane_uniform.append(f"const V {var} = {text};")
             else:
                 self.lane.append(f"const V {var} = {text};")
 
@@ -200,10 +256,27 @@ class _Kernel:
     def load_invariants(self) -> list:
         return [f"const double {v} = c[{j}];" for j, (v, _) in enumerate(self.invariant) if v in self.used]
 
+    def stored_lane(self) -> list:
+        """The lane invariants the per-step code reads, in the order they are stored."""
+        return [v for v, _ in self.lane_invariant if v in self.used_lane]
 
-def _interleave(lines: list, groups: int) -> list:
+    def lane_invariants_c(self, fname: str, params: str) -> str:
+        """C computing the lane invariants of one group of lanes (lane-major inputs) into ``cl``."""
+        body = "".join(f"  const double {v} = c[{j}];\n" for j, (v, _) in enumerate(self.invariant)
+                       if v in self.used_by_lane)
+        body += "".join(f"  const V {v} = {t};\n" for v, t in self.lane_invariant)
+        body += "".join(f"  v_st(cl + {WIDTH * j}, {v});\n" for j, v in enumerate(self.stored_lane()))
+        return f"static void {fname}(const double* restrict c, {params}, double* restrict cl) {{\n{body}}}\n"
+
+    def load_lane_invariants(self) -> list:
+        return [f"const V {v} = v_ld(cl + {WIDTH * j});" for j, v in enumerate(self.stored_lane())]
+
+
+_GROUPED = re.compile(r"\b(v\d+|acc|nxt|d|u)\b")
+
+
+def _interleave(lines: list, groups: int, pat=_GROUPED) -> list:
     """Each lane statement once per lane group, the groups' variables and arrays suffixed _0, _1, ..."""
-    pat = re.compile(r"\b(v\d+|acc|nxt|d|u)\b")
     out = []
     for line in lines:
         for g in range(groups):
@@ -247,8 +320,119 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
         _wind_c(wmap, tag),
         _DRIVER.replace("TAG", tag).replace("N_CS", str(n_cs)).replace("N_CW", str(n_cw))
         .replace("WIND_ARGS", _WIND_ARGS).replace("STEP_ARGS", _STEP_ARGS),
+        _render_lanes(tag, monitored, n_cw),
     ]
     return "\n".join(src)
+
+
+#: the per-run kernel's lane variables and arrays, suffixed per lane group
+_GROUPED_LANES = re.compile(r"\b(v\d+|l\d+|acc|nxt|d|cl)\b")
+
+
+def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
+    """C of ``pvtol_batch_lanes_<tag>``: the kernel with p, p_model, k and the initial accumulator per run.
+
+    The same instruction list as the per-batch kernel, classified with p,
+    p_model, k as lane inputs: what depends on them alone is computed once per
+    lane group and run ('l'), what the per-batch kernel computes once per step
+    as a scalar ('u' with p) is lane code with scalar libm functions ('w'), so
+    with equal rows the result is the per-batch kernel's bit for bit in either
+    build. Reuses the wind code of the per-batch kernel (same file).
+    """
+    names = monitored.name_in()
+    pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
+    n_acc, n_p, n_k = (monitored.size1_in(n) for n in ("acc", "p", "k"))
+    if monitored.size1_in("p_model") != n_p:
+        raise ValueError(f"p_model has {monitored.size1_in('p_model')} values, p {n_p}")
+    step = _Kernel(
+        monitored,
+        {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "l", pos["p_model"]: "l", pos["k"]: "l",
+         pos["dt"]: "c"},
+        {pos["t"]: "t", pos["dt"]: "dt"},
+        {pos["acc"]: "acc", pos["d"]: "d", pos["p"]: "p", pos["p_model"]: "pm", pos["k"]: "k"},
+        {0: "nxt"},
+    )
+    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
+                      f"const double* restrict cl_{g}" for g in range(GROUPS))
+    step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
+                          f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
+    body = step.load_invariants() + _interleave(step.load_lane_invariants(), GROUPS, _GROUPED_LANES) \
+        + step.uniform + _interleave(step.lane_uniform + step.lane, GROUPS, _GROUPED_LANES)
+    text = [
+        f"/* The per-run kernel of {tag}: p, p_model, k per run (lane inputs); dt, t as above. */\n",
+        _SAME,
+        step.invariants_c(f"step_invariants_lanes_{tag}", "double dt"),
+        f"/* the lane invariants (functions of p, p_model, k, dt) of one group of {WIDTH} runs */\n",
+        step.lane_invariants_c(f"step_lane_invariants_{tag}",
+                               "const double* restrict p, const double* restrict pm, const double* restrict k"),
+        f"/* one monitored RK4 step of {LANES} runs, each with its own lane invariants cl */\n"
+        f"static inline void step_lanes_{tag}(const double* restrict c, double t, {lanes}) {{\n  "
+        + "\n  ".join(body) + "\n}\n",
+        _LANES_DRIVER.replace("STEP_ARGS", step_args).replace("WIND_ARGS", _WIND_ARGS).replace("TAG", tag)
+        .replace("N_CS", str(max(len(step.invariant), 1))).replace("N_CW", str(n_cw))
+        .replace("N_CL", str(max(len(step.stored_lane()), 1))).replace("N_P", str(n_p)).replace("N_K", str(n_k)),
+    ]
+    return "\n".join(text)
+
+
+_SAME = r"""/* f of every lane by scalar libm; one call if the lanes hold the same bits (runs with equal parameters) */
+static inline V v_same(double (*f)(double), V a) {
+  const M m = (M)a;
+  if (m[0] == m[1] && m[0] == m[2] && m[0] == m[3]) return V_B(f(a[0]));
+  return v_lanes(f, a);
+}
+"""
+
+_LANES_DRIVER = r"""
+/* Final accumulators of `runs` runs of `steps` monitored steps, each run with its own start and parameters.
+   acc0 [runs][NACC]: initial accumulators; p, pm (p_model) [runs][N_P]; k [runs][N_K];
+   t, u, hold, dt, scale, out: as for pvtol_batch_TAG. Returns 0, or 1 if hold < 1. */
+PVTOL_EXPORT int pvtol_batch_lanes_TAG(long runs, long steps, long hold, const double* acc0, const double* t,
+                                       const double* u, const double* p, const double* pm, const double* k,
+                                       double dt, const double* scale, double* out) {
+  if (hold < 1) return 1;
+  const long samples = (steps + hold - 1) / hold;
+  double cs[N_CS], cw[N_CW];
+  step_invariants_lanes_TAG(dt, cs);
+  wind_invariants_TAG(scale, cw);
+  for (long r0 = 0; r0 < runs; r0 += LANES) {
+    double acc[2][LANES * NACC] __attribute__((aligned(32)));
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+    double pp[LANES * N_P] __attribute__((aligned(32)));
+    double ppm[LANES * N_P] __attribute__((aligned(32)));
+    double kk[LANES * N_K] __attribute__((aligned(32)));
+    double cl[LANES * N_CL] __attribute__((aligned(32)));
+    long run[LANES];
+    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
+    for (int g = 0; g < LANES / 4; ++g)
+      for (int l = 0; l < 4; ++l) {
+        const long r = run[4 * g + l];
+        for (int i = 0; i < NACC; ++i) acc[0][g * 4 * NACC + 4 * i + l] = acc0[r * NACC + i];
+        for (int i = 0; i < N_P; ++i) pp[g * 4 * N_P + 4 * i + l] = p[r * N_P + i];
+        for (int i = 0; i < N_P; ++i) ppm[g * 4 * N_P + 4 * i + l] = pm[r * N_P + i];
+        for (int i = 0; i < N_K; ++i) kk[g * 4 * N_K + 4 * i + l] = k[r * N_K + i];
+      }
+    for (int g = 0; g < LANES / 4; ++g)
+      step_lane_invariants_TAG(cs, pp + g * 4 * N_P, ppm + g * 4 * N_P, kk + g * 4 * N_K, cl + g * 4 * N_CL);
+    int cur = 0;
+    for (long s = 0; s < steps; ++s) {
+      if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
+        const long j = s / hold;
+        for (int g = 0; g < LANES / 4; ++g)
+          for (int i = 0; i < ND; ++i)
+            for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
+        wind_TAG(cw, WIND_ARGS);
+      }
+      step_lanes_TAG(cs, t[s], STEP_ARGS);
+      cur = 1 - cur;
+    }
+    for (int l = 0; l < LANES && r0 + l < runs; ++l)
+      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
+  }
+  return 0;
+}
+"""
 
 
 _WIND_ARGS = ", ".join(f"uu + {WIDTH * g} * ND, dd + {WIDTH * g} * ND" for g in range(GROUPS))

@@ -244,6 +244,7 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
             files[bname] = emit_batch.render(tag, fns["monitored_step"], wind_map, bhead).encode()
             entry["controllers"][name] = {
                 "batch": {"source": bname, "kernel": f"pvtol_batch_{tag}", "math": f"pvtol_math_{tag}",
+                          "lanes_kernel": f"pvtol_batch_lanes_{tag}",
                           "lanes": emit_batch.LANES,
                           "sizes": {n: int(fns["monitored_step"].size1_in(n))
                                     for n in ("acc", "d", "p", "p_model", "k")}},

@@ -96,6 +96,9 @@ class BatchKernel:
         self._f.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 6 + \
             [ctypes.c_double] + [ctypes.c_void_p] * 2
         self._f.restype = ctypes.c_int
+        self._f_lanes = getattr(lib, info["lanes_kernel"])
+        self._f_lanes.argtypes = self._f.argtypes
+        self._f_lanes.restype = ctypes.c_int
         self._lib = lib
 
     def run(self, acc0, t, u, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
@@ -124,11 +127,51 @@ class BatchKernel:
         -------
         ndarray (runs, n_acc)
         """
+        return self._call(self._f, (), acc0, t, u, p, p_model, k, dt, scale, hold, out)
+
+    def run_lanes(self, acc0, t, u, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
+        """Final accumulators of ``u.shape[0]`` runs, each with its own start, parameters and gains.
+
+        The per-run kernel (``pvtol_batch_lanes_<controller>``): p, p_model and
+        k are lane inputs, so what depends on them alone is computed once per
+        run instead of once per call. With equal rows it gives the bits of
+        ``run`` (in either build); slower than ``run`` (bench/bench.py).
+
+        Parameters
+        ----------
+        acc0 : ndarray (runs, n_acc)
+            Each run's initial accumulator (``pvtol.backend.initial_accumulator``).
+        t : ndarray (steps,)
+            Step times.
+        u : ndarray (runs, samples, 3)
+            Each run's uniform numbers, as for ``run``.
+        p, p_model : ndarray (runs, n_p)
+            Each run's plant parameters and the controller's model of them.
+        k : ndarray (runs, n_k)
+            Each run's gains.
+        dt : float
+        scale : ndarray (3,)
+            Wind scale.
+        hold : int
+            Steps per wind sample.
+        out : ndarray (runs, n_acc), optional
+            Where to write (C-contiguous float64).
+
+        Returns
+        -------
+        ndarray (runs, n_acc)
+        """
+        return self._call(self._f_lanes, (_f64(u).shape[0],), acc0, t, u, p, p_model, k, dt, scale, hold, out)
+
+    def _call(self, fn, rows, acc0, t, u, p, p_model, k, dt, scale, hold, out):
+        """Check the sizes (``rows`` = (runs,) for per-run inputs, () for shared ones) and call ``fn``."""
         acc0, t, u, p, p_model, k, scale = (_f64(a) for a in (acc0, t, u, p, p_model, k, scale))
-        for name, a, n in (("acc0", acc0, "acc"), ("p", p, "p"), ("p_model", p_model, "p_model"), ("k", k, "k"),
-                           ("scale", scale, "d")):
-            if a.shape != (self.sizes[n],):
-                raise ValueError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes ({self.sizes[n]},)")
+        for name, a, n, shape in (("acc0", acc0, "acc", rows), ("p", p, "p", rows), ("p_model", p_model, "p_model", rows),
+                                  ("k", k, "k", rows), ("scale", scale, "d", ())):
+            if a.shape != (*shape, self.sizes[n]):
+                want = f"({', '.join(str(s) for s in (*shape, self.sizes[n]))}{',' if not shape else ''})"
+                what = " (one row per run)" if shape else ""
+                raise ValueError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes {want}{what}")
         if t.ndim != 1:
             raise ValueError(f"t has shape {t.shape}; expected (steps,)")
         runs, steps = u.shape[0], t.size
@@ -138,17 +181,18 @@ class BatchKernel:
         if u.ndim != 3 or u.shape[1:] != (n_w, self.sizes["d"]):
             raise ValueError(f"u has shape {u.shape}; expected (runs, {n_w}, {self.sizes['d']}) for {steps} steps "
                              f"and a wind sample every {hold} steps")
+        n_acc = self.sizes["acc"]
         if out is None:
-            out = np.empty((runs, acc0.size))
-        elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
-            raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
+            out = np.empty((runs, n_acc))
+        elif out.shape != (runs, n_acc) or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, n_acc)}")
         if runs:
             keep = (acc0, t, u, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
             ptr = [a.ctypes.data for a in keep]
-            status = self._f(runs, steps, int(hold), ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], ptr[5], float(dt),
-                             ptr[6], ptr[7])
+            status = fn(runs, steps, int(hold), ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], ptr[5], float(dt),
+                        ptr[6], ptr[7])
             if status != 0:
-                raise RuntimeError(f"{self._f.__name__} returned {status}")
+                raise RuntimeError(f"{fn.__name__} returned {status}")
             del keep
         return out
 

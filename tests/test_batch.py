@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.derive import emit_batch
+from pvtol.derive import emit_batch, rk4
 from pvtol import wind
 from pvtol.backend import default_backend, initial_accumulator
 from pvtol.batch import BatchKernel
@@ -161,3 +161,66 @@ def test_fast_build_falls_back_to_exact_without_libmvec(gen, tmp_path, monkeypat
     with pytest.warns(RuntimeWarning, match="fast Monte Carlo kernel unavailable.*lmvec"):
         kernel = BatchKernel(gen, "adrc-printed", "fast")
     assert kernel.math == "libm"
+
+
+def _lanes_inputs(gen, controller, runs, vary):
+    """Per-run start, parameters, model parameters and gains: all rows equal, or each run its own."""
+    names = gen.parameter_names()
+    p0 = gen.default_parameters()
+    rows = []
+    for i in range(runs):
+        f = 1 + 0.03 * i if vary else 1.0
+        p = p0.copy()
+        p[names.index("m_p")] *= f
+        p[names.index("l_p")] /= f
+        pm = p0.copy()
+        pm[names.index("m_v")] *= 2 - f
+        k = pvtol.gains.gain_vector(gen, controller, pm, {"A_ref": 1.0 + 0.1 * i} if vary else None)
+        xa0 = initial_state(gen, controller, 0.1 + (0.02 * i if vary else 0.0))
+        rows.append((initial_accumulator(xa0, gen.controller(controller)["state_names"]), p, pm, k))
+    return [np.stack(c) for c in zip(*rows)]
+
+
+@pytest.mark.parametrize("controller", ["adrc", "smc"])
+@pytest.mark.parametrize("math", ["exact", "fast"])
+def test_lanes_kernel_with_equal_rows_is_run_bit_for_bit(gen, controller, math):
+    """11 runs (a padded lane group), every row the same: the per-run kernel gives run()'s bits, in either build."""
+    kernel = default_backend(gen).batch(controller, math)
+    acc0, p, pm, k = _lanes_inputs(gen, controller, 11, vary=False)
+    steps = 300
+    t = 0.01 * np.arange(steps)
+    u = np.stack([wind.uniforms(run_seed(4, i), steps) for i in range(11)])
+    np.testing.assert_array_equal(kernel.run_lanes(acc0, t, u, p, pm, k, 0.01, SCALE),
+                                  kernel.run(acc0[0], t, u, p[0], pm[0], k[0], 0.01, SCALE))
+
+
+@pytest.mark.parametrize("controller", ["adrc", "smc"])
+def test_lanes_kernel_with_rows_apart_is_the_fold_of_each_run(gen, controller):
+    """10 runs, each its own theta0, p, p_model and gains (A_ref): each row is the compiled fold's run, bit for bit."""
+    be = default_backend(gen)
+    kernel = be.batch(controller, "exact")
+    acc0, p, pm, k = _lanes_inputs(gen, controller, 10, vary=True)
+    steps, n_xa = 300, acc0.shape[1] - len(rk4.MONITOR)
+    t = 0.01 * np.arange(steps)
+    u = np.stack([wind.uniforms(run_seed(6, i), steps) for i in range(10)])
+    got = kernel.run_lanes(acc0, t, u, p, pm, k, 0.01, SCALE)
+    assert len({tuple(r) for r in got}) == 10  # the rows do differ
+    for i in range(10):
+        ref = be.indices(controller, steps, acc0[i, :n_xa], t, be.wind(u[i], SCALE), p[i], pm[i], k[i], 0.01)
+        np.testing.assert_array_equal(got[i], ref)
+
+
+def test_lanes_kernel_checks_sizes(gen):
+    kernel = default_backend(gen).batch("adrc", "exact")
+    acc0, p, pm, k = _lanes_inputs(gen, "adrc", 3, vary=False)
+    t = 0.01 * np.arange(20)
+    u = np.stack([wind.uniforms(run_seed(1, i), 20) for i in range(3)])
+    kernel.run_lanes(acc0, t, u, p, pm, k, 0.01, SCALE)
+    with pytest.raises(ValueError, match=r"p has shape \(4,\); the kernel of adrc takes \(3, 4\) \(one row per run\)"):
+        kernel.run_lanes(acc0, t, u, p[0], pm, k, 0.01, SCALE)
+    with pytest.raises(ValueError, match=r"k has shape \(2, 22\)"):
+        kernel.run_lanes(acc0, t, u, p, pm, k[:2], 0.01, SCALE)
+    with pytest.raises(ValueError, match=r"acc0 has shape"):
+        kernel.run_lanes(acc0[:, :5], t, u, p, pm, k, 0.01, SCALE)
+    with pytest.raises(ValueError, match="hold = 0"):
+        kernel.run_lanes(acc0, t, u, p, pm, k, 0.01, SCALE, hold=0)
