@@ -181,21 +181,23 @@ def cmd_montecarlo(args) -> int:
         _check_directory("--out", out.parent, f"--out {out}")
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
                      progress=not args.no_progress, math="exact" if args.exact else "fast",
-                     parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
+                     parameters=_parameters("--parameter", args.parameter),
                      model_parameters=_numbers("--model-parameter",
                                                _parameters("--model-parameter", args.model_parameter)))
-    print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}")
+    drawn = "".join(f", {key} drawn per run" for key in res.parameters)
+    print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}{drawn}")
     print(res.table())
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        keys = list(res.runs)
+        keys, drawn = list(res.runs), list(res.parameters)
         with open(out, "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["run", *keys])
+            w.writerow(["run", *drawn, *keys])
             for i in range(len(res.runs[keys[0]])):
-                w.writerow([i, *(repr(float(res.runs[k][i])) for k in keys)])
-        print(f"per-run indices written to {out}")
+                w.writerow([i, *(repr(float(res.parameters[k][i])) for k in drawn),
+                            *(repr(float(res.runs[k][i])) for k in keys)])
+        print(f"per-run {'parameters and ' if drawn else ''}indices written to {out}")
     return 0
 
 
@@ -282,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads (default: every core)")
     m.add_argument("--out", default=None, help="CSV file for the per-run indices")
     m.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_parameter_options(m)
+    _add_parameter_options(m, distributions=True)
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
     m.set_defaults(func=cmd_montecarlo)

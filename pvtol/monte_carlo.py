@@ -26,7 +26,7 @@ import threading
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,6 +34,8 @@ from .derive import rk4
 
 from . import gains
 from .backend import default_backend, initial_accumulator
+from .derive.assumptions import physical_error, rule_error
+from .distributions import draw_parameters, split
 from .batch import MATH
 from .compiled import CompilerUnavailable
 from .simulation import initial_state, metric_keys
@@ -71,6 +73,9 @@ class MonteCarloResult:
     math : str
         Elementary functions used: 'libmvec' (fast kernel), 'libm' (exact
         kernel) or 'casadi-vm' (no compiler).
+    parameters : dict of str to ndarray (N,)
+        Robust Monte Carlo: each drawn plant parameter of every run (empty if
+        none is drawn; the others are the same in every run).
     """
 
     controller: str
@@ -80,6 +85,7 @@ class MonteCarloResult:
     elapsed: float
     threads: int
     math: str
+    parameters: dict = field(default_factory=dict)
 
     @property
     def diverged_runs(self) -> dict:
@@ -187,8 +193,19 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread).
     progress : bool, optional
         Progress bar on stderr; default when stderr is a terminal.
-    dt, horizon, theta0, parameters, gains_override, model_parameters
+    dt, horizon, theta0, gains_override
         As for ``pvtol.simulate``.
+    parameters : dict or sequence, optional
+        As for ``pvtol.simulate``; in a dict a value may also be a distribution,
+        ``("uniform", lo, hi)`` or ``("normal", mean, std)`` (or the text
+        ``"uniform:lo:hi"``): a robust Monte Carlo, each run drawing that
+        parameter of its plant from its own stream (pvtol.distributions:
+        SeedSequence(seed, spawn_key=(i, 1)), apart from its wind, so a run's
+        plant and wind depend on (seed, i) alone).
+    model_parameters : dict or sequence, optional
+        The controller's model, as for ``pvtol.simulate``; default: the
+        plant's values, and for a drawn parameter its nominal value
+        (assumptions.toml), not the draws.
     generated : pvtol.Generated, optional
         Another generated/ directory.
     backend : pvtol.backend.Backend, optional
@@ -200,6 +217,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     Returns
     -------
     MonteCarloResult
+        With the drawn parameters of every run in ``parameters``.
 
     Raises
     ------
@@ -229,19 +247,51 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     horizon = sim["horizon"] if horizon is None else horizon
     steps = step_count(dt, horizon)
     dt = float(dt)
-    p = resolve_parameters(gen, parameters)
+    names = gen.parameter_names()
+    fixed, dists = split(parameters, names)
+    p = resolve_parameters(gen, fixed)  # a drawn parameter's entry stays nominal: the model's default
     pm = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, pm, gains_override)
     xa0 = initial_state(gen, controller, sim["theta0"] if theta0 is None else theta0)
+    be = backend or default_backend(gen)
+    threads = threads or os.cpu_count() or 1
+    acc0 = initial_accumulator(xa0, info["state_names"])
+    if dists:
+        def rows(start, stop):
+            n = stop - start
+            return (np.tile(acc0, (n, 1)), draw_parameters(names, p, dists, seed, range(start, stop)),
+                    np.tile(pm, (n, 1)), np.tile(k, (n, 1)))
+    else:
+        rows = None
+    out, elapsed, used = _evaluate(gen, controller, be, math, runs, seed, 0, steps, dt, threads, chunk, progress,
+                                   (acc0, p, pm, k), rows, "montecarlo")
+    drawn = {}
+    if dists:  # drawn again: cheap, and the same numbers (one stream per run)
+        every = draw_parameters(names, p, dists, seed, range(runs))
+        drawn = {key: every[:, names.index(key)] for key in names if key in dists}
+    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used, drawn)
+
+
+def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk, progress, shared, rows,
+              caller):
+    """Per-run metrics of runs first_run .. first_run + runs - 1, in chunks on ``threads`` threads.
+
+    ``shared`` = (acc0, p, p_model, k) of every run; ``rows(start, stop)``, if
+    given, returns each run's (acc0, p, p_model, k) rows of the chunk instead
+    (local run numbers). A chunk whose rows are all equal goes through the
+    per-batch kernel, another through the per-run kernel: the two give the same
+    bits (derive/emit_batch.py), so the choice never changes a result.
+    Returns (metrics, elapsed, math used).
+    """
+    info = gen.controller(controller)
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
     n_hold = hold(gen, dt)
     n_w = samples(steps, n_hold)
     t = dt * np.arange(steps)
-    be = backend or default_backend(gen)
-    threads = threads or os.cpu_count() or 1
-    check_memory(f"montecarlo: {threads} thread(s) x chunk = {min(chunk, runs)} runs x {steps} steps of uniform "
+    check_memory(f"{caller}: {threads} thread(s) x chunk = {min(chunk, runs)} runs x {steps} steps of uniform "
                  "numbers", 24 * threads * min(chunk, runs) * steps, "lower chunk or threads, or the steps")
     n_x = len(info["state_names"])
+    n_xa = n_x + len(info["index_names"])
     names = info["index_names"]
     out = {key: np.empty(runs) for key in metric_keys(gen, controller)}
     bar = _Progress(runs, sys.stderr.isatty() if progress is None else progress)
@@ -252,20 +302,32 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
             kernel = be.batch(controller, math)
         except CompilerUnavailable as exc:
             warnings.warn(f"pvtol: Monte Carlo kernel unavailable ({exc}); running the compiled fold one run at a time",
-                          RuntimeWarning, stacklevel=2)
-    acc0 = initial_accumulator(xa0, info["state_names"])
+                          RuntimeWarning, stacklevel=3)
     n_idx = len(names)
 
     def accumulators(start, stop):
+        seeds = [run_seed(seed, first_run + i) for i in range(start, stop)]
+        if rows is None:
+            acc0, p, pm, k = shared
+            same = True
+        else:
+            acc0, p, pm, k = rows(start, stop)
+            same = all((a == a[0]).all() for a in (acc0, p, pm, k))
         if kernel is not None:
             u = np.empty((stop - start, n_w, 3))
-            for j, i in enumerate(range(start, stop)):
-                uniforms(run_seed(seed, i), n_w, out=u[j])
-            return kernel.run(acc0, t, u, p, pm, k, dt, scale, n_hold)
-        return np.stack([be.indices(controller, steps, xa0, t,
-                                    held(be.wind(uniforms(run_seed(seed, i), n_w), scale), steps, n_hold), p, pm, k,
-                                    dt)
-                         for i in range(start, stop)])
+            for j, s in enumerate(seeds):
+                uniforms(s, n_w, out=u[j])
+            if rows is None or same:
+                return kernel.run(*((acc0, t, u, p, pm, k) if rows is None else
+                                    (acc0[0], t, u, p[0], pm[0], k[0])), dt, scale, n_hold)
+            return kernel.run_lanes(acc0, t, u, p, pm, k, dt, scale, n_hold)
+        one = (lambda j: (acc0, p, pm, k)) if rows is None else (lambda j: (acc0[j], p[j], pm[j], k[j]))
+        res = []
+        for j, s in enumerate(seeds):
+            a0, pj, pmj, kj = one(j)
+            d = held(be.wind(uniforms(s, n_w), scale), steps, n_hold)
+            res.append(be.indices(controller, steps, a0[:n_xa], t, d, pj, pmj, kj, dt))
+        return np.stack(res)
 
     def work(start):
         stop = min(start + chunk, runs)
@@ -292,4 +354,133 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
                 f.result()
     elapsed = time.perf_counter() - t0
     used = kernel.math if kernel is not None else ("libm (compiled fold)" if hasattr(be, "batch") else "casadi-vm")
-    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used)
+    return out, elapsed, used
+
+
+def _rows(name, value, width, runs):
+    """``value`` as a float array (width,) or (runs, width), finite; a ValueError naming ``name``."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}; allowed: {width} numbers, or one row of {width} per run") from None
+    if a.ndim not in (1, 2) or a.shape[-1] != width or (a.ndim == 2 and runs is not None and a.shape[0] != runs):
+        want = f"({width},) or (runs, {width})" if runs is None else f"({width},) or ({runs}, {width})"
+        raise ValueError(f"{name} has shape {a.shape}; allowed: {want}")
+    if not np.isfinite(a).all():
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise ValueError(f"{name}{list(bad)} = {a[tuple(bad)]!r} is not finite")
+    return a
+
+
+def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=None, dt=None, horizon=None,
+                  threads=None, chunk=16, math="fast", generated=None, backend=None) -> dict:
+    """Per-run metrics of runs that each have their own plant, model, gains and initial angle.
+
+    Run ``j`` (0 <= j < R) is run ``first_run + j`` of the batch ``seed``: its
+    wind is ``run_seed(seed, first_run + j)``, so run j is ``pvtol.simulate``
+    of that wind seed with ``parameters=p[j]``, ``model_parameters=p_model[j]``,
+    the gains ``k[j]`` and ``theta0[j]`` (bit for bit with ``math="exact"``).
+    Chunks of equal rows go through the per-batch Monte Carlo kernel, others
+    through the per-run kernel (pvtol.batch.BatchKernel.run_lanes); both give
+    the same bits, so the results depend on the inputs alone, not on chunk or
+    threads. Without a compiler each run is the VM's (or compiled) fold.
+
+    Parameters
+    ----------
+    controller : str
+        One of the manifest's controllers.
+    p, p_model : array_like (n_p,) or (R, n_p)
+        Each run's plant parameters and the controller's model of them
+        (``parameter_names`` order); one row is every run's.
+    k : array_like (n_k,) or (R, n_k)
+        Each run's gains (``gain_names`` order, e.g. ``pvtol.gains.gain_vector``);
+        every row must satisfy the gain rules.
+    theta0 : float or array_like (R,)
+        Each run's initial pendulum angle (rad).
+    seed : int
+        Seed of the batch (wind of run i: ``run_seed(seed, i)``).
+    first_run : int
+        Batch index of the first run (a block of a larger batch).
+    runs : int, optional
+        R, needed only if no argument has a row per run.
+    dt, horizon : float, optional
+        As for ``pvtol.simulate``.
+    threads : int, optional
+        Worker threads, default every core.
+    chunk : int
+        Runs per kernel call.
+    math : {'fast', 'exact'}
+        As for ``montecarlo``.
+    generated : pvtol.Generated, optional
+    backend : pvtol.backend.Backend, optional
+
+    Returns
+    -------
+    dict of str to ndarray (R,)
+        Every key of ``metric_keys``, as ``MonteCarloResult.runs``.
+
+    Raises
+    ------
+    ValueError
+        For bad input, naming the argument (and the row): a shape, a value
+        that is not finite, a non-physical parameter, a gain breaking its rule.
+    """
+    from . import default_generated
+
+    seed = integer("seed", seed, 0)
+    first_run = integer("first_run", first_run, 0)
+    runs = integer("runs", runs, 1, allow_none=True)
+    chunk = integer("chunk", chunk, 1)
+    threads = integer("threads", threads, 1, allow_none=True)
+    if math not in MATH:
+        raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
+    gen = check_generated(generated) or default_generated()
+    info = gen.controller(controller)
+    check_backend(backend, gen)
+    names, gain_names = gen.parameter_names(), info["gain_names"]
+    p = _rows("p", p, len(names), runs)
+    p_model = _rows("p_model", p_model, len(names), runs)
+    k = _rows("k", k, len(gain_names), runs)
+    try:
+        th = np.asarray(theta0, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"theta0 = {theta0!r}; allowed: a number or one per run") from None
+    if th.ndim > 1 or (th.ndim == 1 and runs is not None and th.size != runs):
+        raise ValueError(f"theta0 has shape {th.shape}; allowed: a number or ({runs or 'runs'},)")
+    sizes = {a.shape[0] for a in (p, p_model, k) if a.ndim == 2} | ({th.size} if th.ndim == 1 else set())
+    if len(sizes) > 1:
+        raise ValueError(f"p, p_model, k, theta0 have rows for different numbers of runs: {sorted(sizes)}")
+    if runs is None:
+        if not sizes:
+            raise ValueError("runs = None, and no argument has a row per run: give runs")
+        runs = sizes.pop()
+    for label, a in (("p", p), ("p_model", p_model)):
+        for j, key in enumerate(names):
+            low = float(np.min(a[..., j]))
+            why = physical_error(key, low)
+            if why:
+                raise ValueError(f"{label}: parameter {why}")
+    for row in np.unique(np.atleast_2d(k), axis=0):
+        values = dict(zip(gain_names, row.tolist()))
+        for key, rule in zip(gain_names, info["gain_rules"]):
+            why = rule_error(f"k: gain {key} of {controller}", values[key], rule, values)
+            if why:
+                raise ValueError(why)
+    sim = gen.design["simulation"]
+    dt = sim["dt"] if dt is None else dt
+    horizon = sim["horizon"] if horizon is None else horizon
+    steps = step_count(dt, horizon)
+    dt = float(dt)
+    be = backend or default_backend(gen)
+    threads = threads or os.cpu_count() or 1
+    starts = {float(v): initial_accumulator(initial_state(gen, controller, float(v)), info["state_names"])
+              for v in np.unique(th)}
+    acc0 = np.stack([starts[float(v)] for v in np.broadcast_to(th, (runs,))])
+
+    def rows(start, stop):
+        return tuple(np.ascontiguousarray(np.broadcast_to(a, (runs, a.shape[-1]))[start:stop])
+                     for a in (acc0, p, p_model, k))
+
+    out, _, _ = _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk, False,
+                          None, rows, "evaluate_runs")
+    return out
