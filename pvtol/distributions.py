@@ -128,7 +128,7 @@ def parse(name: str, spec) -> Distribution:
         raise ValueError(f"{where}: unknown distribution {parts[0]!r}; allowed: {allowed}")
     values = []
     for label, text in zip(KINDS[kind], parts[1:]):
-        if isinstance(text, str):
+        if isinstance(spec, str):  # text numbers only in text (a tuple's "0.2" is not a number, as elsewhere)
             try:
                 v = float(text)
             except ValueError:

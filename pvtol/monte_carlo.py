@@ -367,8 +367,8 @@ def _rows(name, value, width, runs):
         want = f"({width},) or (runs, {width})" if runs is None else f"({width},) or ({runs}, {width})"
         raise ValueError(f"{name} has shape {a.shape}; allowed: {want}")
     if not np.isfinite(a).all():
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise ValueError(f"{name}{list(bad)} = {a[tuple(bad)]!r} is not finite")
+        bad = np.argwhere(~np.isfinite(a))[0].tolist()
+        raise ValueError(f"{name}{bad} = {float(a[tuple(bad)])!r} is not finite")
     return a
 
 
