@@ -202,6 +202,44 @@ def fold_loop(comp, gen, p, k, xa0, runs):
         comp.indices(CONTROLLER, STEPS, xa0, t, comp.wind(wind.uniforms(run_seed(3, i), STEPS), scale), p, p, k, DT)
 
 
+def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
+    """Runs/s of the per-batch kernel and of the per-run kernel (every row equal, then m_p apart) on the
+    same uniform numbers, chunk runs a call on ``threads`` threads (drawing the wind's uniforms not timed)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pvtol.backend import initial_accumulator
+    from pvtol.monte_carlo import run_seed
+
+    kern = comp.batch(CONTROLLER, "fast")
+    t = DT * np.arange(STEPS)
+    scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
+    u = np.stack([wind.uniforms(run_seed(3, i), STEPS) for i in range(runs)])
+    acc0 = initial_accumulator(xa0, gen.controller(CONTROLLER)["state_names"])
+    rows = [np.tile(a, (runs, 1)) for a in (acc0, p, p, k)]
+    apart = [r.copy() for r in rows]
+    apart[1][:, gen.parameter_names().index("m_p")] = np.linspace(0.25, 0.35, runs)
+    starts = range(0, runs, chunk)
+
+    def batch(s):
+        kern.run(acc0, t, u[s:s + chunk], p, p, k, DT, scale)
+
+    def lanes(s, r):
+        kern.run_lanes(*(a[s:s + chunk] for a in r[:1]), t, u[s:s + chunk], *(a[s:s + chunk] for a in r[1:]), DT,
+                       scale)
+
+    kinds = {"batch": batch, "lanes_equal": lambda s: lanes(s, rows), "lanes_apart": lambda s: lanes(s, apart)}
+    times = {key: [] for key in kinds}
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for fn in kinds.values():
+            list(pool.map(fn, starts[:threads]))  # warm
+        for _ in range(repeats):  # interleaved, so that a busy moment of the machine hits every kind
+            for key, fn in kinds.items():
+                t0 = time.perf_counter()
+                list(pool.map(fn, starts))
+                times[key].append(time.perf_counter() - t0)
+    return {key: runs / statistics.median(v) for key, v in times.items()}
+
+
 def _cpu_mhz():
     try:
         vals = [float(ln.split(":")[1]) for ln in open("/proc/cpuinfo") if ln.startswith("cpu MHz")]
@@ -273,6 +311,17 @@ def main(argv=None):
     fig["montecarlo_thread_speedup"] = mc2 / mc1
     fig["montecarlo_exact_runs_per_s_2_threads"] = mc_exact
     fig["fold_one_run_per_call_runs_per_s_1_thread"] = fold
+    kr = kernel_rates(comp, gen, p, k, xa0, 256 if args.quick else 1024, repeats=reps)
+    fig["kernel_batch_runs_per_s_2_threads"] = kr["batch"]
+    fig["kernel_lanes_equal_runs_per_s_2_threads"] = kr["lanes_equal"]
+    fig["kernel_lanes_apart_runs_per_s_2_threads"] = kr["lanes_apart"]
+    fig["kernel_lanes_over_batch"] = kr["lanes_equal"] / kr["batch"]
+    robust = {"m_p": ("uniform", 0.2, 0.4), "l_p": ("normal", 0.5, 0.05)}
+    montecarlo(CONTROLLER, runs=16, seed=3, threads=2, progress=False, parameters=robust)  # warm
+    mc_robust = statistics.median(
+        n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False, parameters=robust).elapsed
+        for _ in range(3))
+    fig["montecarlo_robust_runs_per_s_2_threads"] = mc_robust
 
     ic = instruction_count(gen)
     fig.update(ic)
@@ -300,6 +349,11 @@ def main(argv=None):
           f"({mc2 / mc1:.2f}x; target >= 2500 runs/s and >= 1.6x)")
     print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads; "
           f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
+    print(f"Monte Carlo kernels alone (2 threads, uniforms drawn beforehand): per-batch {kr['batch']:.0f} runs/s, "
+          f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_equal'] / kr['batch']:.2f}x; "
+          f"target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s")
+    print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
+          f"({mc_robust / mc2:.2f}x the plain one)")
     if "c_step_us" in ic:
         print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
