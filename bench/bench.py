@@ -318,10 +318,13 @@ def main(argv=None):
     fig["kernel_lanes_over_batch"] = kr["lanes_equal"] / kr["batch"]
     robust = {"m_p": ("uniform", 0.2, 0.4), "l_p": ("normal", 0.5, 0.05)}
     montecarlo(CONTROLLER, runs=16, seed=3, threads=2, progress=False, parameters=robust)  # warm
-    mc_robust = statistics.median(
-        n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False, parameters=robust).elapsed
-        for _ in range(3))
+    pairs = [(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed,
+              n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False, parameters=robust).elapsed)
+             for _ in range(3)]  # interleaved with plain ones, for the ratio on a shared machine
+    mc_robust = statistics.median(r for _, r in pairs)
+    robust_ratio = statistics.median(r / q for q, r in pairs)
     fig["montecarlo_robust_runs_per_s_2_threads"] = mc_robust
+    fig["montecarlo_robust_over_plain"] = robust_ratio
 
     ic = instruction_count(gen)
     fig.update(ic)
@@ -353,7 +356,7 @@ def main(argv=None):
           f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_equal'] / kr['batch']:.2f}x; "
           f"target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s")
     print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
-          f"({mc_robust / mc2:.2f}x the plain one)")
+          f"({robust_ratio:.2f}x the plain one, measured alternately)")
     if "c_step_us" in ic:
         print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"

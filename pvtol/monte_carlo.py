@@ -256,19 +256,15 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
     acc0 = initial_accumulator(xa0, info["state_names"])
+    rows, every = None, np.empty((runs if dists else 0, len(names)))
     if dists:
-        def rows(start, stop):
+        def rows(start, stop):  # each chunk draws its runs' plants (in the worker thread, timed with the runs)
             n = stop - start
-            return (np.tile(acc0, (n, 1)), draw_parameters(names, p, dists, seed, range(start, stop)),
-                    np.tile(pm, (n, 1)), np.tile(k, (n, 1)))
-    else:
-        rows = None
+            every[start:stop] = draw_parameters(names, p, dists, seed, range(start, stop))
+            return np.tile(acc0, (n, 1)), every[start:stop], np.tile(pm, (n, 1)), np.tile(k, (n, 1))
     out, elapsed, used = _evaluate(gen, controller, be, math, runs, seed, 0, steps, dt, threads, chunk, progress,
                                    (acc0, p, pm, k), rows, "montecarlo")
-    drawn = {}
-    if dists:  # drawn again: cheap, and the same numbers (one stream per run)
-        every = draw_parameters(names, p, dists, seed, range(runs))
-        drawn = {key: every[:, names.index(key)] for key in names if key in dists}
+    drawn = {key: every[:, names.index(key)].copy() for key in names if key in dists}
     return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used, drawn)
 
 
