@@ -152,7 +152,7 @@ class MarginsResult:
                   f"gain {_fmt(m['disk_gain_margin_db'])} dB, phase {_fmt(m['disk_phase_margin_deg'])} deg",
                   f"  ({m['what']})",
                   "GM up/low: factors of L (phase crossovers); DM: delay margin; P: poles of L right of the "
-                  f"contour Re s = sigma; N: clockwise encirclements of -1; Z = N + P closed-loop poles there"]
+                  "contour Re s = sigma; N: clockwise encirclements of -1; Z = N + P closed-loop poles there"]
         return "\n".join(lines)
 
     def to_dict(self) -> dict:

@@ -244,7 +244,7 @@ def _check_axes(gen, controller, axes, vary, nonlinear=False):
                 if why:
                     raise ValueError(f"axis {name!r}: value {float(x)!r} is not physical: {why}")
         if kinds[name] == "initial" and np.any(np.abs(v) >= np.pi / 2):
-            raise ValueError(f"axis 'theta0': |theta0| must be < pi/2 (the pendulum above the horizontal)")
+            raise ValueError("axis 'theta0': |theta0| must be < pi/2 (the pendulum above the horizontal)")
         out[name] = v
     if vary is not None and not any(k == "parameter" for k in kinds.values()):
         raise ValueError(f"vary = {vary!r} applies to parameter axes; the axes "

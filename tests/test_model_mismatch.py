@@ -55,7 +55,7 @@ def test_mismatch_acts_on_the_controller_only():
     assert not np.array_equal(plant.x, nominal.x) and not np.array_equal(plant.x, both.x)
     np.testing.assert_array_equal(plant.model_parameters, gen.default_parameters())
     # the controller alone (controller_adrc) sees only p_model: its u at the same state equals the loop's
-    cl, ctrl = gen.load("closed_loop_adrc"), gen.load("controller_adrc")
+    ctrl = gen.load("controller_adrc")
     x = plant.x[-1]
     xo = plant.observer[-1]
     u = np.array(ctrl(z=x[:4], xo=xo, t=plant.t[-1], p_model=plant.model_parameters,

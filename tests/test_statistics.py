@@ -10,7 +10,6 @@ import scipy.integrate
 
 import pvtol
 from pvtol.derive import rk4
-from pvtol import wind
 from pvtol.convergence import dt_convergence, rankings
 from pvtol.monte_carlo import montecarlo, summarize
 from pvtol.simulation import common_index_names, health, metric_keys
