@@ -21,6 +21,14 @@ and glibc they are glibc's vector functions (libmvec, within 4 ulp);
 otherwise each lane calls the scalar libm function, which is the exact mode.
 Invariant and uniform values, and every other libm operation, are scalar
 libm calls in both builds.
+
+Each kernel has two drivers: ``pvtol_batch_<tag>`` takes every run's uniform
+numbers; ``pvtol_batch_seeded_<tag>`` draws them itself, one generator per
+lane, with a C translation of numpy's SeedSequence, PCG64 and
+``Generator.random`` (``_RNG``: integer arithmetic, so bit for bit numpy's
+numbers on every machine), so that no uniform numbers are made in Python or
+cross into the kernel. generated/wind.c has the same generator for the wind
+of ``pvtol.simulate`` (from a SeedSequence's pool).
 """
 
 from __future__ import annotations
@@ -34,6 +42,15 @@ import casadi as ca
 WIDTH = 4
 GROUPS = 2
 LANES = WIDTH * GROUPS
+
+#: exported names of the entry points that draw the wind's uniform numbers in C (numpy's generator, bit for bit):
+#: in generated/batch_<tag>.c the seeded kernel and its generator alone, in generated/wind.c the generator of a
+#: SeedSequence's pool and the wind from it
+SEEDED = "pvtol_batch_seeded_{tag}"
+UNIFORMS = "pvtol_uniforms_{tag}"
+UNIFORMS_RUN = "pvtol_uniforms_run"
+UNIFORMS_POOL = "pvtol_uniforms_pool"
+WIND_POOL = "pvtol_wind_pool"
 
 _OPS = {getattr(ca, a): a[3:] for a in dir(ca) if a.startswith("OP_")}
 
@@ -132,6 +149,103 @@ static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
 #endif
+"""
+
+_RNG = r"""
+/* numpy's default Generator, bit for bit (numpy 1.19 and later; checked against numpy by tests/test_rng.py):
+   SeedSequence (numpy/random/bit_generator.pyx: mix_entropy, get_assembled_entropy, generate_state),
+   PCG64 seeded from generate_state(4, uint64) (_pcg64.pyx, pcg64_set_seed and pcg_setseq_128_srandom_r of
+   src/pcg64/pcg64.{c,h}), its XSL-RR output, and Generator.random: (next64 >> 11) * 2^-53
+   (_common.pxd uint64_to_double, filled in C order by random_standard_uniform_fill). */
+#include <stdint.h>
+#define RNG_POOL 4 /* SeedSequence's default pool size */
+static inline uint32_t rng_hashmix(uint32_t value, uint32_t* hash_const) {
+  value ^= *hash_const;
+  *hash_const *= 0x931e8875u; /* MULT_A */
+  value *= *hash_const;
+  value ^= value >> 16;       /* XSHIFT */
+  return value;
+}
+static inline uint32_t rng_mix(uint32_t x, uint32_t y) {
+  uint32_t r = 0xca01f9ddu * x - 0x4973f715u * y; /* MIX_MULT_L, MIX_MULT_R */
+  r ^= r >> 16;
+  return r;
+}
+/* Word i of the assembled entropy of SeedSequence(S, spawn_key=(run,)): the words of S (n_s >= 1, little
+   end first), zeros up to the pool size (numpy pads the run entropy when there is a spawn key), then the
+   words of run (one, or two from 2^32 on). */
+static inline uint32_t rng_entropy_word(const uint32_t* s, long n_s, const uint32_t* run_words, long i) {
+  const long padded = n_s < RNG_POOL ? RNG_POOL : n_s;
+  return i < n_s ? s[i] : i < padded ? 0u : run_words[i - padded];
+}
+/* SeedSequence(S, spawn_key=(run,)).pool (mix_entropy of a pool of 4 words) */
+static void rng_run_pool(const uint32_t* s, long n_s, uint64_t run, uint32_t* pool) {
+  const uint32_t run_words[2] = {(uint32_t)run, (uint32_t)(run >> 32)};
+  const long n = (n_s < RNG_POOL ? RNG_POOL : n_s) + (run >> 32 ? 2 : 1);
+  uint32_t h = 0x43b0d7e5u; /* INIT_A */
+  for (int i = 0; i < RNG_POOL; ++i) pool[i] = rng_hashmix(i < n ? rng_entropy_word(s, n_s, run_words, i) : 0u, &h);
+  for (int src = 0; src < RNG_POOL; ++src)
+    for (int dst = 0; dst < RNG_POOL; ++dst)
+      if (src != dst) pool[dst] = rng_mix(pool[dst], rng_hashmix(pool[src], &h));
+  for (long src = RNG_POOL; src < n; ++src)
+    for (int dst = 0; dst < RNG_POOL; ++dst)
+      pool[dst] = rng_mix(pool[dst], rng_hashmix(rng_entropy_word(s, n_s, run_words, src), &h));
+}
+#if defined(__SIZEOF_INT128__) && !defined(PVTOL_RNG_EMULATED)
+typedef unsigned __int128 rng_u128;
+#define RNG_U128(hi, lo) (((rng_u128)(uint64_t)(hi) << 64) | (uint64_t)(lo))
+#define RNG_HI(x) ((uint64_t)((x) >> 64))
+#define RNG_LO(x) ((uint64_t)(x))
+static inline rng_u128 rng_muladd(rng_u128 a, rng_u128 b, rng_u128 c) { return a * b + c; }
+static inline rng_u128 rng_add(rng_u128 a, rng_u128 b) { return a + b; }
+#else
+/* without a 128-bit integer type: numpy's PCG_EMULATED_128BIT_MATH, the same bits */
+typedef struct { uint64_t hi, lo; } rng_u128;
+#define RNG_U128(h, l) ((rng_u128){(uint64_t)(h), (uint64_t)(l)})
+#define RNG_HI(x) ((x).hi)
+#define RNG_LO(x) ((x).lo)
+static inline rng_u128 rng_add(rng_u128 a, rng_u128 b) {
+  rng_u128 r = {a.hi + b.hi, a.lo + b.lo};
+  r.hi += r.lo < b.lo;
+  return r;
+}
+static inline rng_u128 rng_muladd(rng_u128 a, rng_u128 b, rng_u128 c) {
+  const uint64_t a0 = a.lo & 0xffffffffu, a1 = a.lo >> 32, b0 = b.lo & 0xffffffffu, b1 = b.lo >> 32;
+  const uint64_t w0 = a0 * b0, t = a1 * b0 + (w0 >> 32), w1 = (t & 0xffffffffu) + a0 * b1;
+  rng_u128 r = {a1 * b1 + (t >> 32) + (w1 >> 32) + a.hi * b.lo + a.lo * b.hi, a.lo * b.lo};
+  return rng_add(r, c);
+}
+#endif
+typedef struct { rng_u128 state, inc; } rng_pcg64;
+#define RNG_MULT RNG_U128(2549297995355413924ULL, 4865540595714422341ULL) /* PCG_DEFAULT_MULTIPLIER_128 */
+/* PCG64(SeedSequence with this pool): generate_state(4, uint64), then pcg64_set_seed */
+static void rng_seed(rng_pcg64* g, const uint32_t* pool, long pool_size) {
+  uint32_t h = 0x8b51f9ddu, w[8]; /* INIT_B */
+  for (int i = 0; i < 8; ++i) {
+    uint32_t v = pool[i % pool_size] ^ h;
+    h *= 0x58f38dedu; /* MULT_B */
+    v *= h;
+    w[i] = v ^ (v >> 16);
+  }
+  uint64_t s[4];
+  for (int i = 0; i < 4; ++i) s[i] = w[2 * i] | (uint64_t)w[2 * i + 1] << 32; /* uint32 pairs, little-endian */
+  const rng_u128 initstate = RNG_U128(s[0], s[1]), initseq = RNG_U128(s[2], s[3]);
+  g->inc = RNG_U128(RNG_HI(initseq) << 1 | RNG_LO(initseq) >> 63, RNG_LO(initseq) << 1 | 1u);
+  g->state = rng_muladd(RNG_U128(0, 0), RNG_MULT, g->inc);
+  g->state = rng_muladd(rng_add(g->state, initstate), RNG_MULT, g->inc);
+}
+/* Generator.random(): the next double in [0, 1) */
+static inline double rng_double(rng_pcg64* g) {
+  g->state = rng_muladd(g->state, RNG_MULT, g->inc);
+  const uint64_t hi = RNG_HI(g->state), x = hi ^ RNG_LO(g->state);
+  const unsigned rot = (unsigned)(hi >> 58);
+  return ((x >> rot | x << ((-rot) & 63)) >> 11) * (1.0 / 9007199254740992.0);
+}
+static void rng_run(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t run) {
+  uint32_t pool[RNG_POOL];
+  rng_run_pool(s, n_s, run, pool);
+  rng_seed(g, pool, RNG_POOL);
+}
 """
 
 
@@ -238,6 +352,7 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
         f"   ({GROUPS} groups of {WIDTH} lanes). Emitted from their CasADi instruction lists by\n"
         "   derive/emit_batch.py; see there for what each value class means. */\n",
         _PRELUDE,
+        _RNG,
         f"#define NACC {n_acc}\n#define ND {n_d}\n#define LANES {LANES}\n",
         step.invariants_c(f"step_invariants_{tag}", "const double* restrict p, const double* restrict pm, "
                           "const double* restrict k, double dt"),
@@ -246,6 +361,8 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
         + ind(step.load_invariants() + step.uniform + _interleave(step.lane, GROUPS)) + "\n}\n",
         _wind_c(wmap, tag),
         _DRIVER.replace("TAG", tag).replace("N_CS", str(n_cs)).replace("N_CW", str(n_cw))
+        .replace("WIND_ARGS", _WIND_ARGS).replace("STEP_ARGS", _STEP_ARGS),
+        _SEEDED_DRIVER.replace("TAG", tag).replace("N_CS", str(n_cs)).replace("N_CW", str(n_cw))
         .replace("WIND_ARGS", _WIND_ARGS).replace("STEP_ARGS", _STEP_ARGS),
     ]
     return "\n".join(src)
@@ -301,6 +418,58 @@ PVTOL_EXPORT int pvtol_batch_TAG(long runs, long steps, long hold, const double*
 
 """
 
+_SEEDED_DRIVER = r"""
+/* pvtol_batch_TAG with the wind drawn inside: run r of the call is run first_run + r of a batch with seed S,
+   whose uniform numbers are numpy.random.default_rng(SeedSequence(S, spawn_key=(first_run + r,))).random((samples,
+   ND)), drawn in row order as the steps reach them (each lane has its own generator). seed [n_seed] (n_seed >= 1):
+   S as uint32 words, least significant first (S = 0 is {0}). The other arguments as for pvtol_batch_TAG.
+   Returns 0, 1 if hold < 1, 2 if n_seed < 1 or runs past 2^64 - 1. */
+PVTOL_EXPORT int pvtol_batch_seeded_TAG(long runs, uint64_t first_run, const uint32_t* seed, long n_seed, long steps,
+                                        long hold, const double* acc0, const double* t, const double* p,
+                                        const double* pm, const double* k, double dt, const double* scale,
+                                        double* out) {
+  if (hold < 1) return 1;
+  if (n_seed < 1 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
+  double cs[N_CS], cw[N_CW];
+  step_invariants_TAG(p, pm, k, dt, cs);
+  wind_invariants_TAG(scale, cw);
+  for (long r0 = 0; r0 < runs; r0 += LANES) {
+    double acc[2][LANES * NACC] __attribute__((aligned(32)));
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+    rng_pcg64 rng[LANES];
+    for (int l = 0; l < LANES; ++l) /* pad with the last run */
+      rng_run(&rng[l], seed, n_seed, first_run + (uint64_t)(r0 + l < runs ? r0 + l : runs - 1));
+    for (int g = 0; g < LANES / 4; ++g)
+      for (int i = 0; i < NACC; ++i)
+        for (int l = 0; l < 4; ++l) acc[0][g * 4 * NACC + 4 * i + l] = acc0[i];
+    int cur = 0;
+    for (long s = 0; s < steps; ++s) {
+      if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
+        for (int i = 0; i < ND; ++i)
+          for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
+        wind_TAG(cw, WIND_ARGS);
+      }
+      step_TAG(cs, t[s], STEP_ARGS);
+      cur = 1 - cur;
+    }
+    for (int l = 0; l < LANES && r0 + l < runs; ++l)
+      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
+  }
+  return 0;
+}
+
+/* The first `count` uniform numbers of run `run` of a batch with seed S (seed, n_seed as for
+   pvtol_batch_seeded_TAG): the generator of its kernel alone, for tests. Returns 0, or 2 if n_seed < 1. */
+PVTOL_EXPORT int pvtol_uniforms_TAG(const uint32_t* seed, long n_seed, uint64_t run, long count, double* out) {
+  if (n_seed < 1) return 2;
+  rng_pcg64 g;
+  rng_run(&g, seed, n_seed, run);
+  for (long i = 0; i < count; ++i) out[i] = rng_double(&g);
+  return 0;
+}
+"""
+
 _WIND_DRIVER = r"""
 /* The wind map alone over n samples: u [n][ND] -> d [n][ND] (the same code as in the kernel). */
 PVTOL_EXPORT int pvtol_wind_map(long n, const double* u, const double* scale, double* d) {
@@ -313,6 +482,46 @@ PVTOL_EXPORT int pvtol_wind_map(long n, const double* u, const double* scale, do
       long r = r0 + l < n ? r0 + l : n - 1;
       for (int i = 0; i < ND; ++i) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = u[r * ND + i];
     }
+    wind_map(cw, WIND_ARGS);
+    for (int l = 0; l < LANES && r0 + l < n; ++l)
+      for (int i = 0; i < ND; ++i) d[(r0 + l) * ND + i] = dd[(l / 4) * 4 * ND + 4 * i + l % 4];
+  }
+  return 0;
+}
+
+/* The first `count` uniform numbers of numpy.random.default_rng(seq) for a SeedSequence seq with
+   seq.pool = pool [pool_size] (any entropy, spawn key and pool size). Returns 0, or 2 if pool_size < 1. */
+PVTOL_EXPORT int pvtol_uniforms_pool(const uint32_t* pool, long pool_size, long count, double* out) {
+  if (pool_size < 1) return 2;
+  rng_pcg64 g;
+  rng_seed(&g, pool, pool_size);
+  for (long i = 0; i < count; ++i) out[i] = rng_double(&g);
+  return 0;
+}
+
+/* pvtol_uniforms_run: as pvtol_uniforms_<controller> of the Monte Carlo kernels (the same code). */
+PVTOL_EXPORT int pvtol_uniforms_run(const uint32_t* seed, long n_seed, uint64_t run, long count, double* out) {
+  if (n_seed < 1) return 2;
+  rng_pcg64 g;
+  rng_run(&g, seed, n_seed, run);
+  for (long i = 0; i < count; ++i) out[i] = rng_double(&g);
+  return 0;
+}
+
+/* The wind of n samples from the uniform numbers of the SeedSequence with this pool (pvtol_uniforms_pool,
+   n x ND of them in row order): d [n][ND], as pvtol_wind_map of those numbers. Returns 0, or 2 if
+   pool_size < 1. */
+PVTOL_EXPORT int pvtol_wind_pool(const uint32_t* pool, long pool_size, long n, const double* scale, double* d) {
+  if (pool_size < 1) return 2;
+  rng_pcg64 g;
+  rng_seed(&g, pool, pool_size);
+  double cw[N_CW];
+  wind_invariants_map(scale, cw);
+  for (long r0 = 0; r0 < n; r0 += LANES) {
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+    for (int l = 0; l < LANES; ++l)
+      for (int i = 0; i < ND; ++i) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = r0 + l < n ? rng_double(&g) : 0.5;
     wind_map(cw, WIND_ARGS);
     for (int l = 0; l < LANES && r0 + l < n; ++l)
       for (int i = 0; i < ND; ++i) d[(r0 + l) * ND + i] = dd[(l / 4) * 4 * ND + 4 * i + l % 4];
@@ -344,6 +553,7 @@ def render_wind(wind: ca.Function, header: str) -> str:
         f"/* {wind.name()} over many samples, {LANES} at a time, with the lane code of the Monte Carlo\n"
         "   kernels (generated/batch_<controller>.c). Emitted by derive/emit_batch.py. */\n",
         _PRELUDE,
+        _RNG,
         f"#define ND {wind.size1_out(0)}\n#define LANES {LANES}\n",
         _wind_c(wmap, "map"),
         _WIND_DRIVER.replace("N_CW", str(max(len(wmap.invariant), 1))).replace("WIND_ARGS", _WIND_ARGS),

@@ -69,6 +69,102 @@ static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
 #endif
 
+
+/* numpy's default Generator, bit for bit (numpy 1.19 and later; checked against numpy by tests/test_rng.py):
+   SeedSequence (numpy/random/bit_generator.pyx: mix_entropy, get_assembled_entropy, generate_state),
+   PCG64 seeded from generate_state(4, uint64) (_pcg64.pyx, pcg64_set_seed and pcg_setseq_128_srandom_r of
+   src/pcg64/pcg64.{c,h}), its XSL-RR output, and Generator.random: (next64 >> 11) * 2^-53
+   (_common.pxd uint64_to_double, filled in C order by random_standard_uniform_fill). */
+#include <stdint.h>
+#define RNG_POOL 4 /* SeedSequence's default pool size */
+static inline uint32_t rng_hashmix(uint32_t value, uint32_t* hash_const) {
+  value ^= *hash_const;
+  *hash_const *= 0x931e8875u; /* MULT_A */
+  value *= *hash_const;
+  value ^= value >> 16;       /* XSHIFT */
+  return value;
+}
+static inline uint32_t rng_mix(uint32_t x, uint32_t y) {
+  uint32_t r = 0xca01f9ddu * x - 0x4973f715u * y; /* MIX_MULT_L, MIX_MULT_R */
+  r ^= r >> 16;
+  return r;
+}
+/* Word i of the assembled entropy of SeedSequence(S, spawn_key=(run,)): the words of S (n_s >= 1, little
+   end first), zeros up to the pool size (numpy pads the run entropy when there is a spawn key), then the
+   words of run (one, or two from 2^32 on). */
+static inline uint32_t rng_entropy_word(const uint32_t* s, long n_s, const uint32_t* run_words, long i) {
+  const long padded = n_s < RNG_POOL ? RNG_POOL : n_s;
+  return i < n_s ? s[i] : i < padded ? 0u : run_words[i - padded];
+}
+/* SeedSequence(S, spawn_key=(run,)).pool (mix_entropy of a pool of 4 words) */
+static void rng_run_pool(const uint32_t* s, long n_s, uint64_t run, uint32_t* pool) {
+  const uint32_t run_words[2] = {(uint32_t)run, (uint32_t)(run >> 32)};
+  const long n = (n_s < RNG_POOL ? RNG_POOL : n_s) + (run >> 32 ? 2 : 1);
+  uint32_t h = 0x43b0d7e5u; /* INIT_A */
+  for (int i = 0; i < RNG_POOL; ++i) pool[i] = rng_hashmix(i < n ? rng_entropy_word(s, n_s, run_words, i) : 0u, &h);
+  for (int src = 0; src < RNG_POOL; ++src)
+    for (int dst = 0; dst < RNG_POOL; ++dst)
+      if (src != dst) pool[dst] = rng_mix(pool[dst], rng_hashmix(pool[src], &h));
+  for (long src = RNG_POOL; src < n; ++src)
+    for (int dst = 0; dst < RNG_POOL; ++dst)
+      pool[dst] = rng_mix(pool[dst], rng_hashmix(rng_entropy_word(s, n_s, run_words, src), &h));
+}
+#if defined(__SIZEOF_INT128__) && !defined(PVTOL_RNG_EMULATED)
+typedef unsigned __int128 rng_u128;
+#define RNG_U128(hi, lo) (((rng_u128)(uint64_t)(hi) << 64) | (uint64_t)(lo))
+#define RNG_HI(x) ((uint64_t)((x) >> 64))
+#define RNG_LO(x) ((uint64_t)(x))
+static inline rng_u128 rng_muladd(rng_u128 a, rng_u128 b, rng_u128 c) { return a * b + c; }
+static inline rng_u128 rng_add(rng_u128 a, rng_u128 b) { return a + b; }
+#else
+/* without a 128-bit integer type: numpy's PCG_EMULATED_128BIT_MATH, the same bits */
+typedef struct { uint64_t hi, lo; } rng_u128;
+#define RNG_U128(h, l) ((rng_u128){(uint64_t)(h), (uint64_t)(l)})
+#define RNG_HI(x) ((x).hi)
+#define RNG_LO(x) ((x).lo)
+static inline rng_u128 rng_add(rng_u128 a, rng_u128 b) {
+  rng_u128 r = {a.hi + b.hi, a.lo + b.lo};
+  r.hi += r.lo < b.lo;
+  return r;
+}
+static inline rng_u128 rng_muladd(rng_u128 a, rng_u128 b, rng_u128 c) {
+  const uint64_t a0 = a.lo & 0xffffffffu, a1 = a.lo >> 32, b0 = b.lo & 0xffffffffu, b1 = b.lo >> 32;
+  const uint64_t w0 = a0 * b0, t = a1 * b0 + (w0 >> 32), w1 = (t & 0xffffffffu) + a0 * b1;
+  rng_u128 r = {a1 * b1 + (t >> 32) + (w1 >> 32) + a.hi * b.lo + a.lo * b.hi, a.lo * b.lo};
+  return rng_add(r, c);
+}
+#endif
+typedef struct { rng_u128 state, inc; } rng_pcg64;
+#define RNG_MULT RNG_U128(2549297995355413924ULL, 4865540595714422341ULL) /* PCG_DEFAULT_MULTIPLIER_128 */
+/* PCG64(SeedSequence with this pool): generate_state(4, uint64), then pcg64_set_seed */
+static void rng_seed(rng_pcg64* g, const uint32_t* pool, long pool_size) {
+  uint32_t h = 0x8b51f9ddu, w[8]; /* INIT_B */
+  for (int i = 0; i < 8; ++i) {
+    uint32_t v = pool[i % pool_size] ^ h;
+    h *= 0x58f38dedu; /* MULT_B */
+    v *= h;
+    w[i] = v ^ (v >> 16);
+  }
+  uint64_t s[4];
+  for (int i = 0; i < 4; ++i) s[i] = w[2 * i] | (uint64_t)w[2 * i + 1] << 32; /* uint32 pairs, little-endian */
+  const rng_u128 initstate = RNG_U128(s[0], s[1]), initseq = RNG_U128(s[2], s[3]);
+  g->inc = RNG_U128(RNG_HI(initseq) << 1 | RNG_LO(initseq) >> 63, RNG_LO(initseq) << 1 | 1u);
+  g->state = rng_muladd(RNG_U128(0, 0), RNG_MULT, g->inc);
+  g->state = rng_muladd(rng_add(g->state, initstate), RNG_MULT, g->inc);
+}
+/* Generator.random(): the next double in [0, 1) */
+static inline double rng_double(rng_pcg64* g) {
+  g->state = rng_muladd(g->state, RNG_MULT, g->inc);
+  const uint64_t hi = RNG_HI(g->state), x = hi ^ RNG_LO(g->state);
+  const unsigned rot = (unsigned)(hi >> 58);
+  return ((x >> rot | x << ((-rot) & 63)) >> 11) * (1.0 / 9007199254740992.0);
+}
+static void rng_run(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t run) {
+  uint32_t pool[RNG_POOL];
+  rng_run_pool(s, n_s, run, pool);
+  rng_seed(g, pool, RNG_POOL);
+}
+
 #define NACC 34
 #define ND 3
 #define LANES 8
@@ -3154,3 +3250,54 @@ PVTOL_EXPORT int pvtol_batch_adrc(long runs, long steps, long hold, const double
   return 0;
 }
 
+
+
+/* pvtol_batch_adrc with the wind drawn inside: run r of the call is run first_run + r of a batch with seed S,
+   whose uniform numbers are numpy.random.default_rng(SeedSequence(S, spawn_key=(first_run + r,))).random((samples,
+   ND)), drawn in row order as the steps reach them (each lane has its own generator). seed [n_seed] (n_seed >= 1):
+   S as uint32 words, least significant first (S = 0 is {0}). The other arguments as for pvtol_batch_adrc.
+   Returns 0, 1 if hold < 1, 2 if n_seed < 1 or runs past 2^64 - 1. */
+PVTOL_EXPORT int pvtol_batch_seeded_adrc(long runs, uint64_t first_run, const uint32_t* seed, long n_seed, long steps,
+                                        long hold, const double* acc0, const double* t, const double* p,
+                                        const double* pm, const double* k, double dt, const double* scale,
+                                        double* out) {
+  if (hold < 1) return 1;
+  if (n_seed < 1 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
+  double cs[108], cw[23];
+  step_invariants_adrc(p, pm, k, dt, cs);
+  wind_invariants_adrc(scale, cw);
+  for (long r0 = 0; r0 < runs; r0 += LANES) {
+    double acc[2][LANES * NACC] __attribute__((aligned(32)));
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+    rng_pcg64 rng[LANES];
+    for (int l = 0; l < LANES; ++l) /* pad with the last run */
+      rng_run(&rng[l], seed, n_seed, first_run + (uint64_t)(r0 + l < runs ? r0 + l : runs - 1));
+    for (int g = 0; g < LANES / 4; ++g)
+      for (int i = 0; i < NACC; ++i)
+        for (int l = 0; l < 4; ++l) acc[0][g * 4 * NACC + 4 * i + l] = acc0[i];
+    int cur = 0;
+    for (long s = 0; s < steps; ++s) {
+      if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
+        for (int i = 0; i < ND; ++i)
+          for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
+        wind_adrc(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
+      }
+      step_adrc(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC);
+      cur = 1 - cur;
+    }
+    for (int l = 0; l < LANES && r0 + l < runs; ++l)
+      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
+  }
+  return 0;
+}
+
+/* The first `count` uniform numbers of run `run` of a batch with seed S (seed, n_seed as for
+   pvtol_batch_seeded_adrc): the generator of its kernel alone, for tests. Returns 0, or 2 if n_seed < 1. */
+PVTOL_EXPORT int pvtol_uniforms_adrc(const uint32_t* seed, long n_seed, uint64_t run, long count, double* out) {
+  if (n_seed < 1) return 2;
+  rng_pcg64 g;
+  rng_run(&g, seed, n_seed, run);
+  for (long i = 0; i < count; ++i) out[i] = rng_double(&g);
+  return 0;
+}

@@ -21,6 +21,12 @@ come in two builds:
 
 Where libmvec or AVX2 is missing, the fast build is the exact one
 (``BatchKernel.math`` says which it is).
+
+``BatchKernel.run`` takes every run's uniform numbers; ``BatchKernel.run_seeded``
+takes the batch's seed and the index of its first run and draws each run's
+numbers inside the kernel, bit for bit those of
+``numpy.random.default_rng(SeedSequence(seed, spawn_key=(run,)))`` (see
+derive/emit_batch.py), so that nothing per run is done in Python.
 """
 
 from __future__ import annotations
@@ -31,9 +37,12 @@ import warnings
 
 import numpy as np
 
+from .derive import emit_batch
+
 from .backend import _f64
 from .compiled import CompilerUnavailable, load_library
-from .controllers import check
+from .controllers import check, tag
+from .wind import seed_words
 
 MATH = ("fast", "exact")
 
@@ -75,17 +84,17 @@ class BatchKernel:
                                   RuntimeWarning, stacklevel=2)
                     _WARNED.add(src.name)
             path, lib = load_library(src, *_EXACT)
-        self._load(controller, info, path, lib)
+        self._load(controller, info, path, lib, tag(gen, controller))
 
     @classmethod
     def from_library(cls, gen, controller: str, path) -> "BatchKernel":
         """The kernel of ``controller`` from a library compiled elsewhere (other flags, say)."""
         kernel = cls.__new__(cls)
         kernel._load(check(gen, controller), gen.manifest["compiled"]["controllers"][controller]["batch"], path,
-                     ctypes.CDLL(str(path)))
+                     ctypes.CDLL(str(path)), tag(gen, controller))
         return kernel
 
-    def _load(self, controller, info, path, lib):
+    def _load(self, controller, info, path, lib, code=None):
         self.controller, self.lanes, self.path = controller, int(info["lanes"]), path
         self.sizes = dict(info["sizes"])  # of acc, d (the wind), p, k
         name = getattr(lib, info["math"])
@@ -96,7 +105,20 @@ class BatchKernel:
         self._f.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 6 + \
             [ctypes.c_double] + [ctypes.c_void_p] * 2
         self._f.restype = ctypes.c_int
+        # the driver that draws the wind itself, and its generator alone (None in a library without them)
+        self._seeded = self._uniforms = None
+        if code is not None and hasattr(lib, emit_batch.SEEDED.format(tag=code)):
+            self._seeded = getattr(lib, emit_batch.SEEDED.format(tag=code))
+            self._seeded.argtypes = [ctypes.c_long, ctypes.c_uint64, ctypes.c_void_p, ctypes.c_long, ctypes.c_long,
+                                     ctypes.c_long] + [ctypes.c_void_p] * 5 + [ctypes.c_double] + [ctypes.c_void_p] * 2
+            self._seeded.restype = ctypes.c_int
+            self._uniforms = _uniforms_function(lib, emit_batch.UNIFORMS.format(tag=code))
         self._lib = lib
+
+    @property
+    def seeded(self) -> bool:
+        """Whether this kernel draws the wind itself (``run_seeded``)."""
+        return self._seeded is not None
 
     def run(self, acc0, t, u, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
         """Final accumulators of ``u.shape[0]`` runs.
@@ -152,6 +174,107 @@ class BatchKernel:
             del keep
         return out
 
+    def _checked(self, acc0, t, p, p_model, k, scale, hold):
+        acc0, t, p, p_model, k, scale = (_f64(a) for a in (acc0, t, p, p_model, k, scale))
+        for name, a, n in (("acc0", acc0, "acc"), ("p", p, "p"), ("p_model", p_model, "p_model"), ("k", k, "k"),
+                           ("scale", scale, "d")):
+            if a.shape != (self.sizes[n],):
+                raise ValueError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes ({self.sizes[n]},)")
+        if t.ndim != 1:
+            raise ValueError(f"t has shape {t.shape}; expected (steps,)")
+        if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
+            raise ValueError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
+        return acc0, t, p, p_model, k, scale
+
+    def run_seeded(self, seed, first_run, runs, acc0, t, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
+        """Final accumulators of runs ``first_run .. first_run + runs - 1`` of a batch with ``seed``.
+
+        Run i's uniform numbers are drawn in the kernel: bit for bit
+        ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(i,))).random((samples, 3))``,
+        so the result is that of ``run`` with those numbers.
+
+        Parameters
+        ----------
+        seed : int
+            Seed of the batch (an integer >= 0, of any size).
+        first_run : int
+            Index of the first run (>= 0; the last index must stay below 2**64).
+        runs : int
+            Number of runs (>= 0).
+        acc0, t, p, p_model, k, dt, scale, hold, out
+            As for ``run``.
+
+        Returns
+        -------
+        ndarray (runs, n_acc)
+        """
+        if self._seeded is None:
+            raise RuntimeError(f"{self.path} has no {emit_batch.SEEDED.format(tag='<controller>')}: run `make derive`")
+        if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 0:
+            raise ValueError(f"runs = {runs!r} must be an integer >= 0")
+        if isinstance(first_run, bool) or not isinstance(first_run, (int, np.integer)) or first_run < 0 \
+                or int(first_run) + max(int(runs), 1) > 2 ** 64:
+            raise ValueError(f"first_run = {first_run!r} must be an integer >= 0 with first_run + runs <= 2**64")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        acc0, t, p, p_model, k, scale = self._checked(acc0, t, p, p_model, k, scale, hold)
+        runs, words = int(runs), seed_words(seed)
+        if out is None:
+            out = np.empty((runs, acc0.size))
+        elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
+        if runs:
+            keep = (words, acc0, t, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
+            ptr = [a.ctypes.data for a in keep]
+            status = self._seeded(runs, int(first_run), ptr[0], words.size, t.size, int(hold), ptr[1], ptr[2],
+                                  ptr[3], ptr[4], ptr[5], float(dt), ptr[6], ptr[7])
+            if status != 0:
+                raise RuntimeError(f"{self._seeded.__name__} returned {status}")
+            del keep
+        return out
+
+    def uniforms(self, seed, run, count) -> np.ndarray:
+        """The first ``count`` uniform numbers the kernel draws for run ``run`` of a batch with ``seed``.
+
+        Parameters
+        ----------
+        seed : int
+            Seed of the batch (an integer >= 0).
+        run : int
+            Run index (0 <= run < 2**64).
+        count : int
+            How many numbers (>= 0).
+
+        Returns
+        -------
+        ndarray (count,)
+            Those of ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(run,))).random(count)``.
+        """
+        if self._uniforms is None:
+            raise RuntimeError(f"{self.path} has no {emit_batch.UNIFORMS.format(tag='<controller>')}: run `make derive`")
+        return _call_uniforms(self._uniforms, seed, run, count)
+
+
+def _uniforms_function(lib, name):
+    f = getattr(lib, name)
+    f.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_uint64, ctypes.c_long, ctypes.c_void_p]
+    f.restype = ctypes.c_int
+    return f
+
+
+def _call_uniforms(f, seed, run, count) -> np.ndarray:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+    if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or not 0 <= run < 2 ** 64:
+        raise ValueError(f"run = {run!r} must be an integer in [0, 2**64)")
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+        raise ValueError(f"count = {count!r} must be an integer >= 0")
+    words, out = seed_words(seed), np.empty(int(count))
+    status = f(words.ctypes.data, words.size, int(run), out.size, out.ctypes.data)
+    if status != 0:
+        raise RuntimeError(f"{f.__name__} returned {status}")
+    return out
+
 
 class WindMap:
     """generated/wind.c: the wind map of the kernels over any number of samples."""
@@ -162,7 +285,39 @@ class WindMap:
         self._f = getattr(lib, info["function"])
         self._f.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         self._f.restype = ctypes.c_int
+        self._pool = getattr(lib, emit_batch.WIND_POOL)
+        self._pool.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+        self._pool.restype = ctypes.c_int
+        self._uniforms_pool = getattr(lib, emit_batch.UNIFORMS_POOL)
+        self._uniforms_pool.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p]
+        self._uniforms_pool.restype = ctypes.c_int
+        self._uniforms_run = _uniforms_function(lib, emit_batch.UNIFORMS_RUN)
         self._lib = lib
+
+    def uniforms(self, pool, count) -> np.ndarray:
+        """The first ``count`` uniform numbers of ``numpy.random.default_rng(seq)``, seq a SeedSequence of ``pool``."""
+        pool = _pool(pool)
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+            raise ValueError(f"count = {count!r} must be an integer >= 0")
+        out = np.empty(int(count))
+        self._uniforms_pool(pool.ctypes.data, pool.size, out.size, out.ctypes.data)
+        return out
+
+    def run_uniforms(self, seed, run, count) -> np.ndarray:
+        """As ``BatchKernel.uniforms`` (the same C): run ``run`` of a batch with ``seed``."""
+        return _call_uniforms(self._uniforms_run, seed, run, count)
+
+    def seeded(self, pool, n, scale) -> np.ndarray:
+        """The wind (n, 3) of the first n x 3 uniform numbers of the SeedSequence of ``pool``, drawn in C."""
+        pool, scale = _pool(pool), _f64(scale).reshape(-1)
+        if scale.size != 3:
+            raise ValueError(f"scale has {scale.size} values; expected 3")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"n = {n!r} must be an integer >= 0 (wind samples)")
+        d = np.empty((int(n), 3))
+        if n:
+            self._pool(pool.ctypes.data, pool.size, d.shape[0], scale.ctypes.data, d.ctypes.data)
+        return d
 
     def __call__(self, u, scale) -> np.ndarray:
         u, scale = _f64(u), _f64(scale).reshape(-1)
@@ -172,3 +327,11 @@ class WindMap:
         if u.shape[0]:
             self._f(u.shape[0], u.ctypes.data, scale.ctypes.data, d.ctypes.data)
         return d
+
+
+def _pool(pool) -> np.ndarray:
+    """A SeedSequence's entropy pool as a C-contiguous uint32 array (at least one word)."""
+    a = np.asarray(pool)
+    if a.ndim != 1 or a.size < 1 or a.dtype != np.uint32:
+        raise ValueError(f"pool must be a 1-D uint32 array of >= 1 word (SeedSequence.pool), not {a.dtype} {a.shape}")
+    return np.ascontiguousarray(a)

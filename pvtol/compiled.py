@@ -263,12 +263,22 @@ class Compiled(Backend):
 
     def wind(self, u, scale) -> np.ndarray:
         """The wind of uniform numbers u (n x 3) by generated/wind.c (the same bits as the VM's)."""
+        return self._wind_map()(u, scale)
+
+    def seeded_wind(self, pool, n, scale) -> np.ndarray:
+        """The wind of n samples of the SeedSequence with entropy ``pool`` (uint32), drawn and mapped in C.
+
+        The same bits as ``wind(numpy.random.default_rng(seq).random((n, 3)), scale)`` (generated/wind.c).
+        """
+        return self._wind_map().seeded(pool, n, scale)
+
+    def _wind_map(self):
         from .batch import WindMap
 
         with _LOCK_KERNELS:
             if self._wind is None:
                 self._wind = WindMap(self.gen)
-        return self._wind(u, scale)
+        return self._wind
 
     def external(self, controller, role) -> ca.Function:
         """The compiled function as a casadi.Function (``casadi.external``)."""

@@ -9,9 +9,10 @@ indices of each run are kept, so memory stays bounded whatever the number
 of runs.
 
 On the compiled path a chunk is one call of the controller's Monte Carlo
-kernel (pvtol.batch: 8 runs in SIMD lanes, the wind drawn in the kernel from
-the chunk's uniform numbers); the call releases the GIL, so threads use every
-core. ``math="exact"`` makes run i bit for bit ``pvtol.simulate`` with
+kernel (pvtol.batch: 8 runs in SIMD lanes); the kernel draws each run's
+uniform numbers itself (``BatchKernel.run_seeded``: numpy's SeedSequence,
+PCG64 and ``Generator.random`` in C, the same bits), so nothing per run is
+done in Python. The call releases the GIL, so threads use every core. ``math="exact"`` makes run i bit for bit ``pvtol.simulate`` with
 ``wind_seed=SeedSequence(S, spawn_key=(i,))``; the default ``"fast"`` uses
 vector sin, cos, atan, exp (see pvtol.batch for what that changes). Without
 a compiler the runs go through the CasADi virtual machine one by one (exact,
@@ -257,6 +258,8 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     n_idx = len(names)
 
     def accumulators(start, stop):
+        if kernel is not None and kernel.seeded:
+            return kernel.run_seeded(seed, start, stop - start, acc0, t, p, pm, k, dt, scale, n_hold)
         if kernel is not None:
             u = np.empty((stop - start, n_w, 3))
             for j, i in enumerate(range(start, stop)):

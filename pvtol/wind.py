@@ -9,6 +9,11 @@ CDF, a branch-free rational function of +, -, *, / only), so a seed's wind is
 bit-for-bit the same on every evaluation path: the CasADi virtual machine,
 generated/wind.c, and the Monte Carlo kernels, which draw it from the same
 uniform numbers inside their step loop.
+
+The compiled path draws the uniform numbers themselves in C as well
+(derive/emit_batch.py ``_RNG``: numpy's SeedSequence, PCG64 and
+``Generator.random`` translated bit for bit): ``seed_words`` and
+``seed_pool`` are what it takes from Python.
 """
 
 from __future__ import annotations
@@ -22,6 +27,46 @@ def uniforms(seed, steps: int, out=None) -> np.ndarray:
     """The uniform numbers (steps x 3, in [0, 1)) behind the wind of ``seed`` (written into ``out``)."""
     rng = np.random.default_rng(seed)
     return rng.random((steps, 3)) if out is None else rng.random(out=out)
+
+
+def seed_words(seed) -> np.ndarray:
+    """``seed`` (an integer >= 0) as uint32 words, least significant first: numpy's entropy words of it.
+
+    As numpy's SeedSequence reads an integer (``_int_to_uint32_array`` of
+    numpy/random/bit_generator.pyx): 0 is one word 0, any larger integer as
+    many words as it needs.
+
+    Parameters
+    ----------
+    seed : int
+        An integer >= 0, of any size.
+
+    Returns
+    -------
+    ndarray of uint32
+    """
+    seed = int(seed)
+    if seed < 0:
+        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+    n = max(1, -(-seed.bit_length() // 32))
+    return np.frombuffer(seed.to_bytes(4 * n, "little"), dtype="<u4").astype(np.uint32)
+
+
+def seed_pool(seed) -> np.ndarray:
+    """The entropy pool (uint32) of the SeedSequence behind ``numpy.random.default_rng(seed)``.
+
+    Parameters
+    ----------
+    seed : int or numpy.random.SeedSequence
+        An integer >= 0 (the pool of ``SeedSequence(seed)``) or a SeedSequence.
+
+    Returns
+    -------
+    ndarray of uint32
+        ``SeedSequence.pool``: with it, generated/wind.c draws the same numbers as numpy.
+    """
+    seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(int(seed))
+    return np.ascontiguousarray(seq.pool, dtype=np.uint32)
 
 
 def hold(gen, dt) -> int:
@@ -76,4 +121,10 @@ def wind_sequence(seed, steps: int, scale, hold: int = 1, generated=None, backen
         from .backend import default_backend
 
         backend = default_backend(generated or default_generated())
-    return held(backend.wind(uniforms(seed, samples(steps, hold)), scale), steps, hold)
+    n = samples(steps, hold)
+    seeded = getattr(backend, "seeded_wind", None)  # the uniform numbers drawn in C too (the same bits)
+    if seeded is not None and isinstance(seed, (int, np.integer, np.random.SeedSequence)):
+        d = seeded(seed_pool(seed), n, scale)
+    else:
+        d = backend.wind(uniforms(seed, n), scale)
+    return held(d, steps, hold)

@@ -1,0 +1,172 @@
+"""numpy's generator in C (derive/emit_batch.py _RNG) against numpy itself, and the results it gives.
+
+The Monte Carlo kernels draw each run's uniform numbers inside their step
+loop, and generated/wind.c draws those of ``pvtol.simulate``; both must be
+bit for bit ``numpy.random.default_rng(seq).random(...)``. Checked here
+against numpy for many seeds (of any size), run indices (past 2**32, where
+the spawn key takes two words) and SeedSequences, on the 128-bit integer path
+and the emulated one, and by the results: ``montecarlo`` gives the same bits
+with the kernel drawing the numbers as with numpy drawing them.
+"""
+
+import ctypes
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import pvtol
+from pvtol import wind
+from pvtol.backend import VirtualMachine, default_backend, initial_accumulator
+from pvtol.batch import BatchKernel, _call_uniforms, _uniforms_function
+from pvtol.compiled import compile_source
+from pvtol.derive import emit_batch
+from pvtol.monte_carlo import montecarlo, run_seed
+from pvtol.simulation import initial_state
+
+#: seeds and run indices at the edges of numpy's word rules: 0, one word, two words, five words; 2**32 - 1 / 2**32
+SEEDS = [0, 1, 2 ** 32 - 1, 2 ** 32, 2 ** 70 + 5, 2 ** 128 + 3]
+RUNS = [0, 1, 2 ** 32 - 1, 2 ** 32, 2 ** 40 + 7, 2 ** 64 - 1]
+
+
+def numpy_uniforms(seed, run, count):
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(run,))).random(count)
+
+
+@pytest.fixture(scope="module")
+def gen():
+    return pvtol.default_generated()
+
+
+@pytest.fixture(scope="module")
+def kernel(gen):
+    return default_backend(gen).batch("adrc", "fast")
+
+
+@pytest.fixture(scope="module")
+def emulated(gen, tmp_path_factory):
+    """generated/wind.c's run generator compiled without the 128-bit integer type (numpy's emulated math)."""
+    import os
+
+    old = os.environ.get("PVTOL_CACHE_DIR")
+    os.environ["PVTOL_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
+    try:
+        lib = ctypes.CDLL(str(compile_source(gen.path(gen.manifest["compiled"]["wind"]["source"]),
+                                             ("-DPVTOL_RNG_EMULATED",), ("-lm",), "-emulated")))
+    finally:
+        if old is None:
+            del os.environ["PVTOL_CACHE_DIR"]
+        else:
+            os.environ["PVTOL_CACHE_DIR"] = old
+    return _uniforms_function(lib, emit_batch.UNIFORMS_RUN)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_kernel_generator_is_numpy_at_the_word_edges(kernel, emulated, seed):
+    for run in RUNS:
+        ref = numpy_uniforms(seed, run, 40)
+        np.testing.assert_array_equal(kernel.uniforms(seed, run, 40), ref, err_msg=f"seed {seed}, run {run}")
+        np.testing.assert_array_equal(_call_uniforms(emulated, seed, run, 40), ref,
+                                      err_msg=f"emulated 128 bits: seed {seed}, run {run}")
+
+
+def test_kernel_generator_is_numpy_over_a_whole_run(gen, kernel):
+    """9,000 numbers (a 30 s run): the stream stays numpy's; wind.c's copy of the code too."""
+    wm = default_backend(gen)._wind_map()
+    for seed, run in ((3, 5), (2 ** 70 + 5, 2 ** 32 + 1)):
+        ref = numpy_uniforms(seed, run, 9000)
+        np.testing.assert_array_equal(kernel.uniforms(seed, run, 9000), ref)
+        np.testing.assert_array_equal(wm.run_uniforms(seed, run, 9000), ref)
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2 ** 300), run=st.integers(0, 2 ** 64 - 1), count=st.integers(0, 12))
+def test_kernel_generator_is_numpy_for_any_seed_and_run(kernel, emulated, seed, run, count):
+    ref = numpy_uniforms(seed, run, count)
+    np.testing.assert_array_equal(kernel.uniforms(seed, run, count), ref)
+    np.testing.assert_array_equal(_call_uniforms(emulated, seed, run, count), ref)
+
+
+@settings(max_examples=150, deadline=None)
+@given(entropy=st.one_of(st.integers(0, 2 ** 200), st.lists(st.integers(0, 2 ** 40), min_size=1, max_size=6)),
+       spawn_key=st.lists(st.integers(0, 2 ** 70), max_size=3), pool_size=st.integers(4, 9),
+       count=st.integers(0, 12))
+def test_pool_generator_is_numpy_for_any_seed_sequence(gen, entropy, spawn_key, pool_size, count):
+    """What simulate's wind uses: any SeedSequence, through its pool (any entropy, spawn key, pool size)."""
+    seq = np.random.SeedSequence(entropy, spawn_key=spawn_key, pool_size=pool_size)
+    got = default_backend(gen)._wind_map().uniforms(wind.seed_pool(seq), count)
+    np.testing.assert_array_equal(got, np.random.default_rng(seq).random(count))
+
+
+def test_seed_words_are_numpys():
+    assert wind.seed_words(0).tolist() == [0]
+    assert wind.seed_words(2 ** 32 - 1).tolist() == [2 ** 32 - 1]
+    assert wind.seed_words(2 ** 32).tolist() == [0, 1]
+    assert wind.seed_words(2 ** 70 + 5).tolist() == [5, 0, 64]
+    with pytest.raises(ValueError, match="seed = -1"):
+        wind.seed_words(-1)
+
+
+@pytest.mark.parametrize("controller", ["adrc", "smc"])
+@pytest.mark.parametrize("math", ["fast", "exact"])
+def test_seeded_kernel_is_the_kernel_on_numpys_numbers(gen, controller, math):
+    """run_seeded against run on numpy's uniform numbers: padded lane groups, hold 1 and 2, runs across 2**32."""
+    kern = default_backend(gen).batch(controller, math)
+    p, k = gen.default_parameters(), pvtol.default_gains(controller)
+    acc0 = initial_accumulator(initial_state(gen, controller, 0.1), gen.controller(controller)["state_names"])
+    scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
+    for seed, first, runs, hold in ((0, 0, 9, 1), (7, 3, 5, 2), (2 ** 70 + 5, 2 ** 32 - 4, 9, 1)):
+        steps = 160
+        t = 0.01 / hold * np.arange(steps)
+        n_w = wind.samples(steps, hold)
+        u = np.stack([numpy_uniforms(seed, first + j, 3 * n_w).reshape(n_w, 3) for j in range(runs)])
+        ref = kern.run(acc0, t, u, p, p, k, 0.01 / hold, scale, hold)
+        got = kern.run_seeded(seed, first, runs, acc0, t, p, p, k, 0.01 / hold, scale, hold)
+        np.testing.assert_array_equal(got, ref, err_msg=f"seed {seed}, runs {first}..{first + runs - 1}")
+
+
+@pytest.mark.parametrize("controller", ["adrc", "smc"])
+@pytest.mark.parametrize("math", ["fast", "exact"])
+def test_montecarlo_unchanged(controller, math, monkeypatch):
+    """montecarlo with the kernel drawing the wind gives the bits of the numpy path (the kernel on numpy's numbers)."""
+    for seed in (4, 2 ** 70 + 5):
+        new = montecarlo(controller, runs=11, seed=seed, threads=2, chunk=8, progress=False, math=math, horizon=2.0)
+        with monkeypatch.context() as m:
+            m.setattr(BatchKernel, "seeded", property(lambda self: False))
+            old = montecarlo(controller, runs=11, seed=seed, threads=2, chunk=8, progress=False, math=math,
+                             horizon=2.0)
+        for key in new.runs:
+            np.testing.assert_array_equal(new.runs[key], old.runs[key], err_msg=f"{key}, seed {seed}")
+
+
+def test_simulate_wind_drawn_in_c_is_numpys(gen):
+    """wind_sequence on the compiled path (drawn in generated/wind.c) against the VM path (numpy's numbers)."""
+    comp, vm = default_backend(gen), VirtualMachine(gen)
+    assert hasattr(comp, "seeded_wind")
+    scale = gen.design["wind"]["scale"]
+    for seed, steps, hold in ((1, 300, 1), (2 ** 70 + 5, 301, 4), (run_seed(9, 2 ** 33), 50, 2),
+                              (np.random.SeedSequence([3, 4], pool_size=6), 17, 1)):
+        np.testing.assert_array_equal(wind.wind_sequence(seed, steps, scale, hold, backend=comp),
+                                      wind.wind_sequence(seed, steps, scale, hold, backend=vm))
+
+
+def test_seeded_entry_points_refuse_bad_input(gen, kernel):
+    p, k = gen.default_parameters(), pvtol.default_gains("adrc")
+    acc0 = initial_accumulator(initial_state(gen, "adrc", 0.1), gen.controller("adrc")["state_names"])
+    t, scale = 0.01 * np.arange(10), gen.design["wind"]["scale"]
+    args = (acc0, t, p, p, k, 0.01, scale)
+    with pytest.raises(ValueError, match="seed = -1"):
+        kernel.run_seeded(-1, 0, 2, *args)
+    with pytest.raises(ValueError, match="first_run"):
+        kernel.run_seeded(1, 2 ** 64 - 1, 2, *args)
+    with pytest.raises(ValueError, match="runs = 1.5"):
+        kernel.run_seeded(1, 0, 1.5, *args)
+    with pytest.raises(ValueError, match="hold = 0"):
+        kernel.run_seeded(1, 0, 2, *args, hold=0)
+    with pytest.raises(ValueError, match=r"k has shape \(3,\)"):
+        kernel.run_seeded(1, 0, 2, acc0, t, p, p, k[:3], 0.01, scale)
+    assert kernel.run_seeded(1, 2 ** 64 - 1, 1, *args).shape == (1, acc0.size)  # the last run index there is
+    with pytest.raises(ValueError, match="run = "):
+        kernel.uniforms(1, 2 ** 64, 3)
+    with pytest.raises(ValueError, match="pool must be"):
+        default_backend(gen)._wind_map().uniforms(np.array([1, 2], dtype=np.int64), 3)
