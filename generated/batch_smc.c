@@ -157,7 +157,8 @@ static inline double rng_double(rng_pcg64* g) {
   g->state = rng_muladd(g->state, RNG_MULT, g->inc);
   const uint64_t hi = RNG_HI(g->state), x = hi ^ RNG_LO(g->state);
   const unsigned rot = (unsigned)(hi >> 58);
-  return ((x >> rot | x << ((-rot) & 63)) >> 11) * (1.0 / 9007199254740992.0);
+  /* below 2^53, so the signed conversion is exact (and cheaper than the unsigned one without AVX-512) */
+  return (double)(int64_t)((x >> rot | x << ((-rot) & 63)) >> 11) * (1.0 / 9007199254740992.0);
 }
 static void rng_run(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t run) {
   uint32_t pool[RNG_POOL];
