@@ -40,14 +40,19 @@ def _stamp(directory: Path) -> tuple:
     """What a default Generated depends on: its manifest, the design and assumption files, the derive/ sources."""
     from .derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, HERE
 
-    paths = [directory / "manifest.json", Path(DEFAULT_ASSUMPTIONS), Path(DEFAULT_DESIGN), *sorted(HERE.glob("*.py"))]
+    # os.scandir and str paths: this runs on every default_generated() call (every simulate), pathlib's glob
+    # and sort cost more than the stat calls themselves
+    here = os.fspath(HERE)
+    sources = sorted(e.name for e in os.scandir(here) if e.name.endswith(".py"))
+    paths = [os.path.join(os.fspath(directory), "manifest.json"), os.fspath(DEFAULT_ASSUMPTIONS),
+             os.fspath(DEFAULT_DESIGN), *(os.path.join(here, n) for n in sources)]
     out = []
     for path in paths:
         try:
             st = os.stat(path)
-            out.append((str(path), st.st_mtime_ns, st.st_size, st.st_ino))
+            out.append((path, st.st_mtime_ns, st.st_size, st.st_ino))
         except OSError:
-            out.append((str(path), None))
+            out.append((path, None))
     return tuple(out)
 
 

@@ -132,11 +132,12 @@ def _f64(a):
 
 def _padded(a, rows):
     """``a`` with its last row repeated up to ``rows`` rows (C-contiguous)."""
-    a = np.ascontiguousarray(a, dtype=float)
-    if a.shape[0] == rows:
-        return a
-    pad = np.repeat(a[-1:], rows - a.shape[0], axis=0)
-    return np.ascontiguousarray(np.concatenate([a, pad]))
+    if a.shape[0] in (0, rows):
+        return np.ascontiguousarray(a, dtype=float)
+    out = np.empty((rows, *a.shape[1:]))  # one copy, whatever the layout of a
+    out[:a.shape[0]] = a
+    out[a.shape[0]:] = a[-1]
+    return out
 
 
 def check_buffers(name, arg_names, shapes, arrays) -> list:

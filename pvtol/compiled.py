@@ -160,9 +160,10 @@ class CFunction:
     Each instance owns its pointer arrays and work vectors: use one per thread.
     ``bind`` takes the argument buffers once (and keeps them alive while
     bound), checked against the function's own argument shapes (its
-    ``_sparsity_in``/``_sparsity_out``); ``run`` checks that each argument's
-    rows lie inside its buffer, writes the pointer offsets and calls: no
-    conversion and no allocation per call.
+    ``_sparsity_in``/``_sparsity_out``), and works out the last row each
+    argument may start at; ``run`` checks each start row against it (one
+    comparison), writes the pointer offsets and calls: no conversion and no
+    allocation per call.
     """
 
     def __init__(self, lib: ctypes.CDLL, name: str):
@@ -204,16 +205,33 @@ class CFunction:
         self._bound = arrays  # alive as long as they are bound
         self._base = [a.ctypes.data for a in arrays]
         self._row = [8 * (a.shape[1] if a.ndim == 2 else 1) for a in arrays]
+        # the last row each argument may start at (the rows it reads or writes stay inside its buffer)
+        self._last = [n_rows - ncol for (_, ncol), n_rows in zip(self._shapes, self._rows)]
+        self._plan = tuple(zip(range(self._n_in), self._base, self._row, self._last))
 
     def run(self, rows, out_row):
-        base, row, arg = self._base, self._row, self._arg
-        check_rows(self.name, self._names, self._shapes, self._rows, [*rows, out_row])
-        for i, r in enumerate(rows):
-            arg[i] = base[i] + r * row[i]
-        self._res[0] = base[-1] + out_row * row[-1]
-        status = self._f(arg, self._res, self._iw_addr, self._w_addr, 0)
-        if status != 0:
-            raise RuntimeError(f"{self.name} returned {status}")
+        """Call on the rows ``rows[i]`` of input i on, writing from row ``out_row`` of the output on.
+
+        Each start row is checked against its buffer (``check_rows`` says which
+        argument and rows if one is outside), so no call reads or writes past a
+        bound buffer.
+        """
+        arg = self._arg
+        for (i, base, row, last), r in zip(self._plan, rows):
+            if not 0 <= r <= last:
+                break
+            arg[i] = base + r * row
+        else:
+            if len(rows) == self._n_in and 0 <= out_row <= self._last[-1]:
+                self._res[0] = self._base[-1] + out_row * self._row[-1]
+                status = self._f(arg, self._res, self._iw_addr, self._w_addr, 0)
+                if status != 0:
+                    raise RuntimeError(f"{self.name} returned {status}")
+                return
+        if len(rows) != self._n_in:
+            raise ValueError(f"{self.name}: {len(rows)} start rows, expected {self._n_in}")
+        check_rows(self.name, self._names, self._shapes, self._rows, [*rows, out_row])  # names the argument
+        raise ValueError(f"{self.name}: start rows {list(rows)}, {out_row} outside the bound buffers")
 
 
 class Compiled(Backend):

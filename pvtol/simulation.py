@@ -113,9 +113,15 @@ def health(gen, X: np.ndarray, state_names):
     the Monte Carlo folds applies.
     """
     sim = gen.design["simulation"]
+    limits = [(reason, [rk4.state_index(state_names, n) for n in names], bound)
+              for reason, names, bound in rk4.admissible_limits(sim["position_bound"], sim["rate_bound"])]
+    with np.errstate(all="ignore"):
+        # the common case in one pass: a finite sum (no state inf or NaN; finite states overflow it only far past
+        # every limit, and then the rows are searched below) and every limit met by the largest |state|
+        if np.isfinite(X.sum()) and all(np.abs(X[:, idx]).max(initial=0.0) < bound for _, idx, bound in limits):
+            return None, None
     checks = [(~np.isfinite(X).all(axis=1), rk4.NOT_FINITE)]
-    for reason, names, bound in rk4.admissible_limits(sim["position_bound"], sim["rate_bound"]):
-        indices = [rk4.state_index(state_names, n) for n in names]
+    for reason, indices, bound in limits:
         with np.errstate(invalid="ignore"):
             checks.append(((np.abs(X[:, list(indices)]) >= bound).any(axis=1), reason))
     first, why = None, None

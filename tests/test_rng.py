@@ -170,3 +170,32 @@ def test_seeded_entry_points_refuse_bad_input(gen, kernel):
         kernel.uniforms(1, 2 ** 64, 3)
     with pytest.raises(ValueError, match="pool must be"):
         default_backend(gen)._wind_map().uniforms(np.array([1, 2], dtype=np.int64), 3)
+
+
+def test_health_fast_path_is_the_row_search():
+    """simulate's divergence check (its one-pass common case) against a row-by-row search of every criterion."""
+    from pvtol.derive import rk4
+    from pvtol.simulation import health
+
+    gen = pvtol.default_generated()
+    names = gen.controller("adrc")["state_names"]
+    sim = gen.design["simulation"]
+    limits = rk4.admissible_limits(sim["position_bound"], sim["rate_bound"])
+
+    def reference(X):
+        for row in range(X.shape[0]):
+            if not np.isfinite(X[row]).all():
+                return row, rk4.NOT_FINITE
+            for reason, keys, bound in limits:
+                if any(abs(X[row, names.index(n)]) >= bound for n in keys):
+                    return row, reason
+        return None, None
+
+    rng = np.random.default_rng(0)
+    for case in range(40):
+        X = rng.uniform(-0.5, 0.5, (30, len(names) + 5))
+        row, col = rng.integers(30), rng.integers(X.shape[1])
+        X[row, col] = [np.nan, np.inf, -np.inf, 1e308, 2.0, -1e4, 0.3][case % 7]
+        if case % 5 == 0:
+            X[:, -1] = 1.7e308  # finite, but its sum overflows: the row search decides
+        assert health(gen, X, names) == reference(X), case
