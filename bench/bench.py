@@ -138,10 +138,17 @@ def _median_us(exe, args, inputs, repeats=5):
 
 
 def _instructions(tmp, exe, args, inputs):
-    """Instructions executed by one harness run (callgrind's total)."""
+    """Instructions executed by one harness run (callgrind's total); None if valgrind cannot run it.
+
+    (valgrind stops with SIGILL on instructions it does not know, AVX-512 ones for instance, which -march=native
+    may use.)
+    """
     with tempfile.NamedTemporaryFile(dir=tmp, suffix=".cg") as cg:
-        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), *args],
-                       input=inputs, capture_output=True, text=True, check=True)
+        proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), *args],
+                              input=inputs, capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(f"(no instruction count: valgrind exited with {proc.returncode} on {Path(exe).name})")
+            return None
         summary = [ln for ln in open(cg.name) if ln.startswith("summary:") or ln.startswith("totals:")]
     return int(summary[-1].split()[1])
 
@@ -162,6 +169,8 @@ def instruction_count(gen):
         out = {"c_step_us": us}
         if shutil.which("valgrind"):
             irs = [_instructions(tmp, exe, [str(n)], inputs) for n in (1000, 3000)]
+            if None in irs:
+                return out
             out["instructions_per_step"] = (irs[1] - irs[0]) / 2000
             mhz = _cpu_mhz()
             if mhz:
@@ -188,7 +197,8 @@ def kernel_count(gen):
         out = {"kernel_run_step_us": _median_us(exe, ["64", str(STEPS), *sizes], inputs)}
         if shutil.which("valgrind"):
             irs = [_instructions(tmp, exe, ["8", str(n), *sizes], inputs) for n in (100, 300)]
-            out["kernel_instructions_per_run_step"] = (irs[1] - irs[0]) / (200 * 8)
+            if None not in irs:
+                out["kernel_instructions_per_run_step"] = (irs[1] - irs[0]) / (200 * 8)
         return out
 
 
@@ -200,6 +210,39 @@ def fold_loop(comp, gen, p, k, xa0, runs):
     scale = gen.design["wind"]["scale"]
     for i in range(runs):
         comp.indices(CONTROLLER, STEPS, xa0, t, comp.wind(wind.uniforms(run_seed(3, i), STEPS), scale), p, p, k, DT)
+
+
+def run_overhead(math="fast", runs=480, numpy_path=False):
+    """Per run of a 1-thread Monte Carlo: wall time, time in the kernel's C call, and the rest (outside the kernel).
+
+    ``numpy_path``: the uniform numbers drawn by numpy in Python and passed in (the path before the kernels drew
+    them), for comparison.
+    """
+    from pvtol.batch import BatchKernel
+
+    kern = compiled_backend(pvtol.default_generated()).batch(CONTROLLER, math)
+    attr = "_f" if numpy_path else "_seeded"
+    call, inside = getattr(kern, attr), [0.0]
+
+    def timed(*args):
+        t0 = time.perf_counter()
+        status = call(*args)
+        inside[0] += time.perf_counter() - t0
+        return status
+
+    seeded = BatchKernel.seeded
+    try:
+        if numpy_path:
+            BatchKernel.seeded = property(lambda self: False)
+        montecarlo(CONTROLLER, runs=16, seed=3, threads=1, progress=False, math=math)  # warm
+        setattr(kern, attr, timed)
+        inside[0] = 0.0
+        r = montecarlo(CONTROLLER, runs=runs, seed=3, threads=1, progress=False, math=math)
+    finally:
+        setattr(kern, attr, call)
+        BatchKernel.seeded = seeded
+    return {"wall_us": r.elapsed / runs * 1e6, "kernel_us": inside[0] / runs * 1e6,
+            "outside_us": (r.elapsed - inside[0]) / runs * 1e6}
 
 
 def _cpu_mhz():
@@ -273,6 +316,12 @@ def main(argv=None):
     fig["montecarlo_thread_speedup"] = mc2 / mc1
     fig["montecarlo_exact_runs_per_s_2_threads"] = mc_exact
     fig["fold_one_run_per_call_runs_per_s_1_thread"] = fold
+    n_ov = 160 if args.quick else 480
+    def median_run(**kw):  # the repeat of median time outside the kernel
+        return sorted((run_overhead(runs=n_ov, **kw) for _ in range(3)), key=lambda o: o["outside_us"])[1]
+
+    over = {"seeded": median_run(), "numpy": median_run(numpy_path=True)}
+    fig["montecarlo_per_run_us_1_thread"] = over
 
     ic = instruction_count(gen)
     fig.update(ic)
@@ -298,8 +347,15 @@ def main(argv=None):
     print(f"compiled simulate vs naive loop:      {fig['naive_loop_s'] / base:.0f}x (target >= 1000x)")
     print(f"Monte Carlo (indices only, kernel, fast math): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
           f"({mc2 / mc1:.2f}x; target >= 2500 runs/s and >= 1.6x)")
-    print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads; "
+    print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads (target >= 1900); "
           f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
+    sd, npy = over["seeded"], over["numpy"]
+    print(f"Monte Carlo per run, 1 thread, fast: {sd['outside_us']:.1f} us outside the kernel (target < 10 us), "
+          f"{sd['kernel_us']:.0f} us in it (the wind's uniform numbers drawn there), {sd['wall_us']:.0f} us in all; "
+          f"numbers drawn by numpy and passed in: {npy['outside_us']:.1f} us outside, {npy['kernel_us']:.0f} us in it")
+    print(f"pvtol.simulate vs the bare compiled trajectory: {fig['compiled_simulate_s'] * 1e3:.2f} ms / "
+          f"{fig['compiled_horizon_s'] * 1e3:.2f} ms = {fig['compiled_simulate_s'] / fig['compiled_horizon_s']:.2f}x "
+          "(target <= 1.3x)")
     if "c_step_us" in ic:
         print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
@@ -308,7 +364,8 @@ def main(argv=None):
         print(f"Monte Carlo kernel per run and step: {kc['kernel_run_step_us']:.3f} us"
               + (f", {kc['kernel_instructions_per_run_step']:.0f} instructions"
                  if "kernel_instructions_per_run_step" in kc else "")
-              + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores")
+              + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores"
+              + f" (fast Monte Carlo at {mc2 / fig['montecarlo_floor_runs_per_s']:.0%} of it; target >= 90%)")
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
     # not a speed figure, but what every comparison of the README rests on
     from pvtol.convergence import dt_convergence, format_table, rankings

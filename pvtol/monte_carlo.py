@@ -185,7 +185,8 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     threads : int, optional
         Worker threads (an integer >= 1), default: every core.
     chunk : int
-        Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread).
+        Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread where the uniform
+        numbers are drawn in Python, without a kernel that draws them).
     progress : bool, optional
         Progress bar on stderr; default when stderr is a terminal.
     dt, horizon, theta0, parameters, gains_override, model_parameters
