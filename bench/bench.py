@@ -42,6 +42,17 @@ STEPS = 3000
 DT = 0.01
 
 
+def paired_times(fn_a, fn_b, repeats):
+    """Medians of fn_a and fn_b called in turn: a ratio that a shared machine's changing load moves less."""
+    a, b = [], []
+    for _ in range(repeats):
+        for fn, times in ((fn_a, a), (fn_b, b)):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+    return statistics.median(a), statistics.median(b)
+
+
 def median_time(fn, repeats):
     times = []
     for _ in range(repeats):
@@ -316,6 +327,9 @@ def main(argv=None):
     fig["montecarlo_thread_speedup"] = mc2 / mc1
     fig["montecarlo_exact_runs_per_s_2_threads"] = mc_exact
     fig["fold_one_run_per_call_runs_per_s_1_thread"] = fold
+    traj_s, sim_s = paired_times(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT),
+                                 lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 100)
+    fig["simulate_over_trajectory"] = {"trajectory_s": traj_s, "simulate_s": sim_s, "ratio": sim_s / traj_s}
     n_ov = 160 if args.quick else 480
     def median_run(**kw):  # the repeat of median time outside the kernel
         return sorted((run_overhead(runs=n_ov, **kw) for _ in range(3)), key=lambda o: o["outside_us"])[1]
@@ -353,9 +367,9 @@ def main(argv=None):
     print(f"Monte Carlo per run, 1 thread, fast: {sd['outside_us']:.1f} us outside the kernel (target < 10 us), "
           f"{sd['kernel_us']:.0f} us in it (the wind's uniform numbers drawn there), {sd['wall_us']:.0f} us in all; "
           f"numbers drawn by numpy and passed in: {npy['outside_us']:.1f} us outside, {npy['kernel_us']:.0f} us in it")
-    print(f"pvtol.simulate vs the bare compiled trajectory: {fig['compiled_simulate_s'] * 1e3:.2f} ms / "
-          f"{fig['compiled_horizon_s'] * 1e3:.2f} ms = {fig['compiled_simulate_s'] / fig['compiled_horizon_s']:.2f}x "
-          "(target <= 1.3x)")
+    so = fig["simulate_over_trajectory"]
+    print(f"pvtol.simulate vs the bare compiled trajectory, timed in turn: {so['simulate_s'] * 1e3:.2f} ms / "
+          f"{so['trajectory_s'] * 1e3:.2f} ms = {so['ratio']:.2f}x (target <= 1.3x)")
     if "c_step_us" in ic:
         print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
