@@ -42,6 +42,17 @@ STEPS = 3000
 DT = 0.01
 
 
+def paired_times(fn_a, fn_b, repeats):
+    """Medians of fn_a and fn_b called in turn: a ratio that a shared machine's changing load moves less."""
+    a, b = [], []
+    for _ in range(repeats):
+        for fn, times in ((fn_a, a), (fn_b, b)):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+    return statistics.median(a), statistics.median(b)
+
+
 def median_time(fn, repeats):
     times = []
     for _ in range(repeats):
@@ -138,10 +149,17 @@ def _median_us(exe, args, inputs, repeats=5):
 
 
 def _instructions(tmp, exe, args, inputs):
-    """Instructions executed by one harness run (callgrind's total)."""
+    """Instructions executed by one harness run (callgrind's total); None if valgrind cannot run it.
+
+    (valgrind stops with SIGILL on instructions it does not know, AVX-512 ones for instance, which -march=native
+    may use.)
+    """
     with tempfile.NamedTemporaryFile(dir=tmp, suffix=".cg") as cg:
-        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), *args],
-                       input=inputs, capture_output=True, text=True, check=True)
+        proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), *args],
+                              input=inputs, capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(f"(no instruction count: valgrind exited with {proc.returncode} on {Path(exe).name})")
+            return None
         summary = [ln for ln in open(cg.name) if ln.startswith("summary:") or ln.startswith("totals:")]
     return int(summary[-1].split()[1])
 
@@ -162,6 +180,8 @@ def instruction_count(gen):
         out = {"c_step_us": us}
         if shutil.which("valgrind"):
             irs = [_instructions(tmp, exe, [str(n)], inputs) for n in (1000, 3000)]
+            if None in irs:
+                return out
             out["instructions_per_step"] = (irs[1] - irs[0]) / 2000
             mhz = _cpu_mhz()
             if mhz:
@@ -188,7 +208,8 @@ def kernel_count(gen):
         out = {"kernel_run_step_us": _median_us(exe, ["64", str(STEPS), *sizes], inputs)}
         if shutil.which("valgrind"):
             irs = [_instructions(tmp, exe, ["8", str(n), *sizes], inputs) for n in (100, 300)]
-            out["kernel_instructions_per_run_step"] = (irs[1] - irs[0]) / (200 * 8)
+            if None not in irs:
+                out["kernel_instructions_per_run_step"] = (irs[1] - irs[0]) / (200 * 8)
         return out
 
 
@@ -260,6 +281,39 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
                 list(pool.map(fn, starts))
                 times[key].append(time.perf_counter() - t0)
     return {key: runs / statistics.median(v) for key, v in times.items()}
+
+
+def run_overhead(math="fast", runs=480, numpy_path=False):
+    """Per run of a 1-thread Monte Carlo: wall time, time in the kernel's C call, and the rest (outside the kernel).
+
+    ``numpy_path``: the uniform numbers drawn by numpy in Python and passed in (the path before the kernels drew
+    them), for comparison.
+    """
+    from pvtol.batch import BatchKernel
+
+    kern = compiled_backend(pvtol.default_generated()).batch(CONTROLLER, math)
+    attr = "_f" if numpy_path else "_seeded"
+    call, inside = getattr(kern, attr), [0.0]
+
+    def timed(*args):
+        t0 = time.perf_counter()
+        status = call(*args)
+        inside[0] += time.perf_counter() - t0
+        return status
+
+    seeded = BatchKernel.seeded
+    try:
+        if numpy_path:
+            BatchKernel.seeded = property(lambda self: False)
+        montecarlo(CONTROLLER, runs=16, seed=3, threads=1, progress=False, math=math)  # warm
+        setattr(kern, attr, timed)
+        inside[0] = 0.0
+        r = montecarlo(CONTROLLER, runs=runs, seed=3, threads=1, progress=False, math=math)
+    finally:
+        setattr(kern, attr, call)
+        BatchKernel.seeded = seeded
+    return {"wall_us": r.elapsed / runs * 1e6, "kernel_us": inside[0] / runs * 1e6,
+            "outside_us": (r.elapsed - inside[0]) / runs * 1e6}
 
 
 def _cpu_mhz():
@@ -407,6 +461,15 @@ def main(argv=None):
     fig["sweep_runs_per_s_with_start"] = sw_whole
     fig["sweep_montecarlo_runs_per_s"] = sw_mc
     fig["sweep_ratio"] = sw / sw_mc
+    traj_s, sim_s = paired_times(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT),
+                                 lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 100)
+    fig["simulate_over_trajectory"] = {"trajectory_s": traj_s, "simulate_s": sim_s, "ratio": sim_s / traj_s}
+    n_ov = 160 if args.quick else 480
+    def median_run(**kw):  # the repeat of median time outside the kernel
+        return sorted((run_overhead(runs=n_ov, **kw) for _ in range(3)), key=lambda o: o["outside_us"])[1]
+
+    over = {"seeded": median_run(), "numpy": median_run(numpy_path=True)}
+    fig["montecarlo_per_run_us_1_thread"] = over
 
     ic = instruction_count(gen)
     fig.update(ic)
@@ -432,7 +495,7 @@ def main(argv=None):
     print(f"compiled simulate vs naive loop:      {fig['naive_loop_s'] / base:.0f}x (target >= 1000x)")
     print(f"Monte Carlo (indices only, kernel, fast math): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
           f"({mc2 / mc1:.2f}x; target >= 2500 runs/s and >= 1.6x)")
-    print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads; "
+    print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads (target >= 1900); "
           f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
     print(f"Sweep of {n_sweep} runs on the local cluster ({os.cpu_count()} workers): {sw:.0f} runs/s computing, "
           f"{sw_whole:.0f} runs/s with the cluster's start; pvtol.montecarlo: {sw_mc:.0f} runs/s; "
@@ -442,6 +505,13 @@ def main(argv=None):
           f"target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s")
     print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
           f"({robust_ratio:.2f}x the plain one, measured alternately)")
+    sd, npy = over["seeded"], over["numpy"]
+    print(f"Monte Carlo per run, 1 thread, fast: {sd['outside_us']:.1f} us outside the kernel (target < 10 us), "
+          f"{sd['kernel_us']:.0f} us in it (the wind's uniform numbers drawn there), {sd['wall_us']:.0f} us in all; "
+          f"numbers drawn by numpy and passed in: {npy['outside_us']:.1f} us outside, {npy['kernel_us']:.0f} us in it")
+    so = fig["simulate_over_trajectory"]
+    print(f"pvtol.simulate vs the bare compiled trajectory, timed in turn: {so['simulate_s'] * 1e3:.2f} ms / "
+          f"{so['trajectory_s'] * 1e3:.2f} ms = {so['ratio']:.2f}x (target <= 1.3x)")
     if "c_step_us" in ic:
         print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
@@ -450,7 +520,8 @@ def main(argv=None):
         print(f"Monte Carlo kernel per run and step: {kc['kernel_run_step_us']:.3f} us"
               + (f", {kc['kernel_instructions_per_run_step']:.0f} instructions"
                  if "kernel_instructions_per_run_step" in kc else "")
-              + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores")
+              + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores"
+              + f" (fast Monte Carlo at {mc2 / fig['montecarlo_floor_runs_per_s']:.0%} of it; target >= 90%)")
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
     # stability maps: a 100 x 100 linear map, equilibria and eigenvalues included (target >= 5,000 points/s)
     grid = {"m_p": np.linspace(0.05, 2.0, 100), "l_p": np.linspace(0.1, 1.5, 100)}

@@ -9,9 +9,10 @@ indices of each run are kept, so memory stays bounded whatever the number
 of runs.
 
 On the compiled path a chunk is one call of the controller's Monte Carlo
-kernel (pvtol.batch: 8 runs in SIMD lanes, the wind drawn in the kernel from
-the chunk's uniform numbers); the call releases the GIL, so threads use every
-core. ``math="exact"`` makes run i bit for bit ``pvtol.simulate`` with
+kernel (pvtol.batch: 8 runs in SIMD lanes); the kernel draws each run's
+uniform numbers itself (``BatchKernel.run_seeded``: numpy's SeedSequence,
+PCG64 and ``Generator.random`` in C, the same bits), so nothing per run is
+done in Python. The call releases the GIL, so threads use every core. ``math="exact"`` makes run i bit for bit ``pvtol.simulate`` with
 ``wind_seed=SeedSequence(S, spawn_key=(i,))``; the default ``"fast"`` uses
 vector sin, cos, atan, exp (see pvtol.batch for what that changes). Without
 a compiler the runs go through the CasADi virtual machine one by one (exact,
@@ -193,7 +194,8 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
     threads : int, optional
         Worker threads (an integer >= 1), default: every core.
     chunk : int
-        Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread).
+        Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread where the uniform
+        numbers are drawn in Python, without a kernel that draws them).
     progress : bool, optional
         Progress bar on stderr; default when stderr is a terminal.
     dt, horizon, theta0, gains_override
@@ -319,6 +321,10 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
         else:
             acc0, p, pm, k = rows(start, stop)
             same = all((a == a[0]).all() for a in (acc0, p, pm, k))
+        if kernel is not None and kernel.seeded and (rows is None or same):
+            # the kernel draws each run's wind itself (numpy's generator in C, the same numbers)
+            args = (acc0, t, p, pm, k) if rows is None else (acc0[0], t, p[0], pm[0], k[0])
+            return kernel.run_seeded(seed, first_run + start, stop - start, *args, dt, scale, n_hold)
         if kernel is not None:
             u = np.empty((stop - start, n_w, 3))
             for j, s in enumerate(seeds):
