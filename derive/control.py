@@ -18,6 +18,7 @@ class ControlDerivation:
     # smc and smc-printed share the law and the gain symbols; smc_sliding serves both
     design: dict
     smc_sliding: tuple  # (A_eq_h, A_eq_theta)
+    law_of: dict  # controller name -> the controller whose generated functions (the same law) it runs
 
 
 _REFERENCE = [("reference", key) for key in ("sigma_1", "c_1", "sigma_2", "c_2", "amplitude")]
@@ -77,13 +78,22 @@ def derive_control(md, design) -> ControlDerivation:
         "smc-printed": closed_loop.smc(md, "smc-printed"),
     }
     defaults = {n: gain_defaults(n, design) for n in loops}
+    # smc-printed is smc's law with other default gains: it runs smc's generated functions
+    law_of = {"smc-printed": "smc"}
+    if any(loops[a].xdot != loops[b].xdot or loops[a].k != loops[b].k for a, b in law_of.items()):
+        raise AssertionError(f"a law of {law_of} differs from the one it shares: it cannot share its functions")
     K1 = sp.Matrix([list(sliding_mode.K_L1)])
     K2 = sp.Matrix([list(sliding_mode.K_L2)])
     sliding = (
         sliding_mode.sliding_dynamics(md.full.A_Lh, md.full.B_Lh, K1),
         sliding_mode.sliding_dynamics(md.full.A_Ltheta, md.full.B_Ltheta, K2),
     )
-    return ControlDerivation(loops=loops, defaults=defaults, design=design, smc_sliding=sliding)
+    return ControlDerivation(loops=loops, defaults=defaults, design=design, smc_sliding=sliding, law_of=law_of)
+
+
+def emitted_loops(cd) -> dict:
+    """The loops that have generated functions of their own (the others run another's: ``law_of``)."""
+    return {n: loop for n, loop in cd.loops.items() if n not in cd.law_of}
 
 
 def code_name(controller: str) -> str:
@@ -104,7 +114,7 @@ def control_specs(md, cd) -> list:
     pm_in = ("p_model", [s.MODEL_OF[x] for x in md.p],
              "the controller's model of the parameters (same order as p; p_model = p: the nominal design)")
     specs = []
-    for name, loop in cd.loops.items():
+    for name, loop in emitted_loops(cd).items():
         cn = code_name(name)
         k_in = ("k", loop.k, f"gains of {name}, see pvtol.gain_names({name!r})")
         x_in = ("x", loop.state, "closed-loop state: plant (8) then observers")
@@ -171,7 +181,7 @@ def manifest_entry(cd) -> dict:
     for name, loop in cd.loops.items():
         out[name] = {
             "description": closed_loop.CONTROLLERS[name],
-            "function": f"closed_loop_{code_name(name)}",
+            "function": f"closed_loop_{code_name(cd.law_of.get(name, name))}",
             "state_names": loop.state_code,
             "gain_names": loop.k_code,
             "gain_defaults": cd.defaults[name],

@@ -171,7 +171,7 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
         }
     files["reference_numpy.py"] = emit_numpy.render_module(
         {f"closed_loop_{control.code_name(n)}": (loop, md.p, control.code_names(loop))
-         for n, loop in cd.loops.items()},
+         for n, loop in control.emitted_loops(cd).items()},
         header_tmpl.format(source="derive/emit_numpy.py"),
     ).encode()
     compiled = emit_c(files, cd, design, header_tmpl)
@@ -225,7 +225,7 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
         wind_map = _import_file(tmp / "wind_from_uniform.py").build()
         files["wind.c"] = emit_batch.render_wind(wind_map, _c_header(header_tmpl, "derive/emit_batch.py")).encode()
         entry["wind"] = {"source": "wind.c", "function": "pvtol_wind_map", "generated": wind_map.name()}
-        for name in cd.loops:
+        for name in control.emitted_loops(cd):
             tag = control.code_name(name)
             module = f"closed_loop_{tag}.py"
             (tmp / module).write_bytes(files[module])
@@ -252,6 +252,8 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
                 "functions": {role: fn.name() for role, fn in fns.items()},
                 "state_size": int(fns["step"].size1_in("xa")),
             }
+    for name, source in cd.law_of.items():  # the same law: the same compiled code
+        entry["controllers"][name] = entry["controllers"][source]
     return entry
 
 

@@ -126,8 +126,9 @@ def test_compile_cache_is_keyed_and_reused(tmp_path):
     code = "import pvtol\npvtol.simulate('adrc', horizon=0.5)\nprint('ok')\n"
     assert _run(code, env).returncode == 0
     libs = sorted((tmp_path / "cache").rglob("*.so"))
-    tags = [c.replace("-", "_") for c in pvtol.default_generated().controller_names()]
-    assert {p.name for p in libs} == {f"rk4_{t}.so" for t in tags}
+    gen = pvtol.default_generated()
+    sources = {gen.manifest["compiled"]["controllers"][c]["source"] for c in gen.controller_names()}
+    assert {p.name for p in libs} == {s.replace(".c", ".so") for s in sources}
     mtimes = [p.stat().st_mtime_ns for p in libs]
     assert _run(code, env).returncode == 0
     assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "cache").rglob("*.so"))] == mtimes

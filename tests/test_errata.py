@@ -145,7 +145,9 @@ def test_smc_printed_uses_the_printed_gains():
     assert [got[f"K_L1_{i}"] for i in (1, 2)] == list(K1_PRINTED)
     assert [got[f"K_L2_{i}"] for i in range(1, 7)] == list(K2_PRINTED)
     # the law: u_2 = -v_2 sign(K_L2 (alpha, alpha', x, x', theta, theta')), independent evaluation
-    ctrl = GEN.load("controller_smc_printed")
+    # smc-printed runs smc's generated law (the manifest says so) with its own gains
+    assert GEN.controller("smc-printed")["function"] == "closed_loop_smc"
+    ctrl = GEN.load("controller_smc")
     rng = np.random.default_rng(3)
     p = GEN.default_parameters()
     for _ in range(20):
