@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from . import closed_loop, emit, loop_breaks, sliding_mode
+from . import closed_loop, emit, loop_breaks, reference, sliding_mode
 from . import symbols as s
 from .assumptions import DESIGN_SCHEMA, RULES
 
@@ -193,5 +193,7 @@ def manifest_entry(cd) -> dict:
                                    for n in loop.index_names},
             "common_indices": list(closed_loop.COMMON_INDICES),
             "observer_states": len(loop.state) - len(s.state),
+            # the gain that scales y_d: 0 for hover (equilibria, linearizations at hover)
+            "reference_amplitude": reference.CODE_NAMES[reference.amplitude],
         }
     return out

@@ -29,9 +29,6 @@ from .controllers import function_name
 TOLERANCE = 1e-10
 MAX_ITER = 50
 
-#: the gain that scales the reference y_d: zero for hover
-REFERENCE_AMPLITUDE = "A_ref"
-
 
 @dataclass
 class Equilibrium:
@@ -78,9 +75,10 @@ def _functions(gen, controller):
 
 def _params(gen, controller, p, p_model, k):
     k = np.array(k, dtype=float)
-    names = gen.controller(controller)["gain_names"]
-    if REFERENCE_AMPLITUDE in names:
-        k[names.index(REFERENCE_AMPLITUDE)] = 0.0
+    info = gen.controller(controller)
+    amplitude = info["reference_amplitude"]  # the gain that scales y_d: zero for hover
+    if amplitude in info["gain_names"]:
+        k[info["gain_names"].index(amplitude)] = 0.0
     return np.concatenate([np.asarray(p, dtype=float), np.asarray(p_model, dtype=float), k])
 
 

@@ -15,7 +15,6 @@ import casadi as ca
 import control
 import numpy as np
 
-from .derive import reference
 
 from . import gains
 from .controllers import check
@@ -40,7 +39,6 @@ MEASURED = ["x_v", "y_v", "alpha", "theta"]
 BREAK_POINTS = ["u_1", "u_2", "r_1delta", "r_2delta"]
 WIND = ["d_x", "d_y", "d_alpha"]
 #: the reference amplitude entry of k: zero at hover
-REFERENCE_AMPLITUDE = reference.CODE_NAMES[reference.amplitude]
 
 
 def system_names(generated=None) -> list[str]:
@@ -132,14 +130,15 @@ def hover_loop(controller, parameters=None, gains_override=None, generated=None,
             f"{controller}: no linearization at hover: its law is discontinuous (sign functions of the "
             "sliding surfaces (A4)-(A5)), so it has no Jacobian there" if controller.startswith("smc")
             else f"{controller}: {gen.directory} has no controller_{tag}_loops: run `make derive`")
-    if gains_override and REFERENCE_AMPLITUDE in gains_override:
-        raise ValueError(f"gains_override: {REFERENCE_AMPLITUDE} is 0 at hover (zero reference); "
+    amplitude = gen.controller(controller)["reference_amplitude"]
+    if gains_override and amplitude in gains_override:
+        raise ValueError(f"gains_override: {amplitude} is 0 at hover (zero reference); "
                          "it cannot be overridden in a linearization at hover")
     p = resolve_parameters(gen, parameters)
     p_model = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, p_model, gains_override)
     info = gen.controller(controller)
-    k[info["gain_names"].index(REFERENCE_AMPLITUDE)] = 0.0
+    k[info["gain_names"].index(amplitude)] = 0.0
     names = list(info["state_names"])
     n_o = info["observer_states"]
     n_p = len(names) - n_o

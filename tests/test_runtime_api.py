@@ -56,3 +56,25 @@ def test_refuses_hand_edited_file(copy):
     path.write_text(path.read_text() + "\n# edited\n")
     with pytest.raises(pvtol.GeneratedMismatchError, match="plant_ode.py differs"):
         pvtol.Generated(copy).load("plant_ode")
+
+
+def test_runtime_needs_no_sympy():
+    """Every runtime module imports, and the main paths run, with sympy unimportable (as in the wheel)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, importlib, pkgutil\n"
+        "sys.modules['sympy'] = None  # any `import sympy` now fails\n"
+        "import pvtol\n"
+        "skip = ('pvtol.derive', 'pvtol.generated')\n"
+        "for m in pkgutil.walk_packages(pvtol.__path__[:1], 'pvtol.'):\n"
+        "    if not m.name.startswith(skip):\n"
+        "        importlib.import_module(m.name)\n"
+        "pvtol.analyze('adrc', parameters={'m_p': 0.31}, model_parameters={})\n"
+        "pvtol.statespace('closed_loop_adrc')\n"
+        "pvtol.stability_map('adrc', {'m_p': [0.3, 0.31]}, vary='plant', crossings=False)\n"
+        "print('ok')\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-2000:]
