@@ -78,3 +78,15 @@ def test_runtime_needs_no_sympy():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-2000:]
+
+
+def test_every_runtime_subpackage_ships():
+    """pyproject.toml lists every package under pvtol/ (the wheel would lack an unlisted one)."""
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {"pvtol." + ".".join(p.parent.relative_to(root / "pvtol").parts) if p.parent != root / "pvtol" else "pvtol"
+             for p in (root / "pvtol").rglob("__init__.py") if "__pycache__" not in p.parts}
+    assert found <= listed, f"not in pyproject.toml's packages: {sorted(found - listed)}"
