@@ -314,7 +314,6 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
     n_idx = len(names)
 
     def accumulators(start, stop):
-        seeds = [run_seed(seed, first_run + i) for i in range(start, stop)]
         if rows is None:
             acc0, p, pm, k = shared
             same = True
@@ -322,9 +321,11 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
             acc0, p, pm, k = rows(start, stop)
             same = all((a == a[0]).all() for a in (acc0, p, pm, k))
         if kernel is not None and kernel.seeded and (rows is None or same):
-            # the kernel draws each run's wind itself (numpy's generator in C, the same numbers)
+            # the kernel draws each run's wind itself (numpy's generator in C, the same numbers):
+            # no SeedSequence is made in Python
             args = (acc0, t, p, pm, k) if rows is None else (acc0[0], t, p[0], pm[0], k[0])
             return kernel.run_seeded(seed, first_run + start, stop - start, *args, dt, scale, n_hold)
+        seeds = [run_seed(seed, first_run + i) for i in range(start, stop)]
         if kernel is not None:
             u = np.empty((stop - start, n_w, 3))
             for j, s in enumerate(seeds):

@@ -29,6 +29,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from . import gains
@@ -288,6 +289,38 @@ def _points(gen, controller, axes, kinds, vary, p0, pm0, overrides):
     return P, PM, K
 
 
+_MAPS: dict = {}
+
+
+def _mapped(fn, columns) -> list:
+    """``fn`` at n points at once (``fn.map(n)``), its outputs as numpy arrays (n, rows, cols).
+
+    ``columns``: one (rows_i, n) array per input, column j the point j. The map is built
+    once per function and n, and evaluated through CasADi's buffer interface straight
+    into numpy memory (no conversion of its large dense outputs).
+    """
+    n = columns[0].shape[1]
+    key = (id(fn), n)
+    if key not in _MAPS:
+        if len(_MAPS) > 32:
+            _MAPS.clear()
+        # the buffers hold dense matrices: densify outputs that CasADi stores sparse (Jacobians)
+        args = [ca.MX.sym(f"i{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+        dense = ca.Function(f"{fn.name()}_dense", args, [ca.densify(o) for o in fn.call(args)])
+        fm = dense.map(n)
+        buf, run = fm.buffer()
+        _MAPS[key] = (fn, fm, buf, run)  # fn kept: its id stays unique while cached
+    _, fm, buf, run = _MAPS[key]
+    ins = [np.ascontiguousarray(np.asarray(c, dtype=float).T) for c in columns]  # (n, rows): column-major blocks
+    outs = [np.empty((n, fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a))
+    for i, r in enumerate(outs):
+        buf.set_res(i, memoryview(r))
+    run()
+    return [r.transpose(0, 2, 1) for r in outs]
+
+
 def _adrc_max_real(gen, controller, P, PM, K):
     n = P.shape[1]
     out = np.full(n, np.nan)
@@ -295,22 +328,21 @@ def _adrc_max_real(gen, controller, P, PM, K):
     same = np.all(P == PM, axis=0)
     name = f"{function_name(gen, controller)}_linearization"
     if same.any():
-        lin = gen.load(name).map(int(same.sum()))
-        A = np.asarray(lin(P[:, same], K[:, same]), dtype=float)  # (n_x, n_x * m)
-        nx = A.shape[0]
-        A = A.reshape(nx, -1, nx).transpose(1, 0, 2)
+        (A,) = _mapped(gen.load(name), [P[:, same], K[:, same]])
         out[same] = np.linalg.eigvals(A).real.max(axis=1)
     idx = np.flatnonzero(~same)
     if idx.size:
         F, J, solver = _functions(gen, controller)
         par = np.stack([_params(gen, controller, P[:, j], PM[:, j], K[:, j]) for j in idx], axis=1)
         nx = F.size1_in(0)
-        X = np.asarray(solver.map(idx.size)(np.zeros((nx, idx.size)), par), dtype=float)
-        R = np.abs(np.asarray(F.map(idx.size)(X, par), dtype=float)).max(axis=0)
+        with np.errstate(all="ignore"):
+            (X,) = _mapped(solver, [np.zeros((nx, idx.size)), par])
+            X = X[:, :, 0].T  # (nx, points)
+            (R,) = _mapped(F, [X, par])
+            R = np.abs(R[:, :, 0]).max(axis=1)
         ok = np.isfinite(R) & (R <= TOLERANCE) & np.all(np.isfinite(X), axis=0)
         if ok.any():
-            A = np.asarray(J.map(int(ok.sum()))(X[:, ok], par[:, ok]), dtype=float)
-            A = A.reshape(nx, -1, nx).transpose(1, 0, 2)
+            (A,) = _mapped(J, [X[:, ok], par[:, ok]])
             out[idx[ok]] = np.linalg.eigvals(A).real.max(axis=1)
         for j, r in zip(idx[~ok], R[~ok]):
             reason[j] = (f"no hover equilibrium: Newton's method did not converge from the zero state "
@@ -320,13 +352,11 @@ def _adrc_max_real(gen, controller, P, PM, K):
 
 def _smc_max_real(gen, P, K):
     n = P.shape[1]
-    fn = gen.load("smc_sliding_dynamics").map(n)
-    res = fn(p=P, k=K)
+    fn = gen.load("smc_sliding_dynamics")
+    res = dict(zip(fn.name_out(), _mapped(fn, [P, K])))
     out = np.full(n, -np.inf)
     for key in ("A_eq_h", "A_eq_theta"):
-        A = np.asarray(res[key], dtype=float)
-        m = A.shape[0]
-        ev = np.linalg.eigvals(A.reshape(m, -1, m).transpose(1, 0, 2))
+        ev = np.linalg.eigvals(res[key])
         drop = np.argmin(np.abs(ev), axis=1)  # the surface's own zero eigenvalue
         ev[np.arange(n), drop] = -np.inf
         out = np.maximum(out, ev.real.max(axis=1))
