@@ -56,16 +56,25 @@ class Equilibrium:
 
 
 @lru_cache(maxsize=None)
-def _functions(gen, controller):
-    """(residual F(x, p, p_model, k), Jacobian dF/dx, Newton solver) of the hover problem, built once."""
+def hover_rhs(gen, controller):
+    """The hover problem in symbols: (x, params, xdot, n_p) with params = (p, p_model, k).
+
+    xdot is the generated closed loop at t = 0 without wind (the reference is
+    made zero through k, ``_params``); n_p is the size of (p, p_model) in params.
+    """
     cl = gen.load(function_name(gen, controller))
-    n = cl.size1_in("x")
-    x = ca.SX.sym("x", n)
+    x = ca.SX.sym("x", cl.size1_in("x"))
     p = ca.SX.sym("p", cl.size1_in("p"))
     pm = ca.SX.sym("p_model", cl.size1_in("p_model"))
     k = ca.SX.sym("k", cl.size1_in("k"))
     f = cl(x=x, t=0, d=ca.DM.zeros(cl.size1_in("d")), p=p, p_model=pm, k=k)["xdot"]
-    params = ca.vertcat(p, pm, k)
+    return x, ca.vertcat(p, pm, k), f, int(p.numel() + pm.numel())
+
+
+@lru_cache(maxsize=None)
+def _functions(gen, controller):
+    """(residual F(x, p, p_model, k), Jacobian dF/dx, Newton solver) of the hover problem, built once."""
+    x, params, f, _ = hover_rhs(gen, controller)
     F = ca.Function("hover_residual", [x, params], [f], ["x", "params"], ["xdot"])
     J = ca.Function("hover_jacobian", [x, params], [ca.jacobian(f, x)], ["x", "params"], ["A"])
     solver = ca.rootfinder("hover", "newton", F, {"abstol": TOLERANCE, "max_iter": MAX_ITER,

@@ -41,8 +41,8 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
-from ..controllers import function_name
-from ..equilibrium import _params, hover_equilibrium
+
+from ..equilibrium import _params, hover_equilibrium, hover_rhs
 
 #: eigenvalues within CLUSTER_TOL * (1 + |lambda|) of each other form one cluster
 CLUSTER_TOL = 1e-3
@@ -51,20 +51,14 @@ CLUSTER_TOL = 1e-3
 @lru_cache(maxsize=None)
 def _functions(gen, controller):
     """CasADi functions of the hover problem: jac(x, par) -> (A, dF/dpar); sens(x, par, G) -> grad of <G, A>."""
-    cl = gen.load(function_name(gen, controller))
-    n = cl.size1_in("x")
-    x = ca.SX.sym("x", n)
-    p = ca.SX.sym("p", cl.size1_in("p"))
-    pm = ca.SX.sym("p_model", cl.size1_in("p_model"))
-    k = ca.SX.sym("k", cl.size1_in("k"))
-    par = ca.vertcat(p, pm, k)
-    f = cl(x=x, t=0, d=ca.DM.zeros(cl.size1_in("d")), p=p, p_model=pm, k=k)["xdot"]
+    x, par, f, n_pp = hover_rhs(gen, controller)
+    n = x.numel()
     A = ca.jacobian(f, x)
     G = ca.SX.sym("G", n, n)
     phi = ca.sum1(ca.sum2(G * A))
     jac = ca.Function("hover_jac", [x, par], [A, ca.jacobian(f, par)])
     sens = ca.Function("hover_sens", [x, par, G], [ca.gradient(phi, x), ca.gradient(phi, par)])
-    return jac, sens, int(p.numel() + pm.numel())
+    return jac, sens, n_pp
 
 
 def clusters(ev: np.ndarray) -> list:
