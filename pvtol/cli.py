@@ -82,6 +82,16 @@ def _numbers(option: str, params: dict | None) -> dict | None:
     return params
 
 
+def _plant_and_model(args, distributions=False) -> dict:
+    """``parameters=`` and ``model_parameters=`` from ``--parameter`` and ``--model-parameter``, parsed once.
+
+    With ``distributions`` a plant parameter may be a distribution (montecarlo); else numbers only.
+    """
+    plant = _parameters("--parameter", args.parameter)
+    return {"parameters": plant if distributions else _numbers("--parameter", plant),
+            "model_parameters": _numbers("--model-parameter", _parameters("--model-parameter", args.model_parameter))}
+
+
 def _add_parameter_options(parser, distributions=False):
     what = "a number" + (", or a distribution uniform:LO:HI or normal:MEAN:STD (drawn per run)" if distributions
                          else "")
@@ -112,15 +122,14 @@ def cmd_simulate(args) -> int:
     for c in controllers:
         pvtol.default_generated().controller(c)  # unknown controllers fail before any run
     overrides = {c: _gains(args, c) for c in controllers}  # and so do bad gains files
+    plant_and_model = _plant_and_model(args)  # and bad --parameter, --model-parameter options
     rows = []
     for seed in winds:
         tag = "no-wind" if seed is None else f"wind-seed-{seed}"
         results = []
         for c in controllers:
             r = pvtol.simulate(c, wind_seed=seed, theta0=args.theta0, dt=args.dt, horizon=args.horizon,
-                               gains_override=overrides[c], parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
-                               model_parameters=_numbers("--model-parameter",
-                                                         _parameters("--model-parameter", args.model_parameter)))
+                               gains_override=overrides[c], **plant_and_model)
             results.append(r)
             d = out / tag / c
             d.mkdir(parents=True, exist_ok=True)
@@ -144,9 +153,7 @@ def cmd_analyze(args) -> int:
     if args.margins:
         return _analyze_margins(args)
     res = pvtol.analyze(args.controller, gains_override=_gains(args, args.controller),
-                        parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
-                        model_parameters=_numbers("--model-parameter",
-                                                  _parameters("--model-parameter", args.model_parameter)))
+                        **_plant_and_model(args))
     if args.json:
         print(json.dumps(res, indent=2))
     else:
@@ -172,8 +179,7 @@ def _analyze_margins(args) -> int:
         print(f"pvtol: {why}", file=sys.stderr)
         return 2
     res = margins(args.controller, gains_override=_gains(args, args.controller),
-                  parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
-                  model_parameters=_numbers("--model-parameter", _parameters("--model-parameter", args.model_parameter)))
+                  **_plant_and_model(args))
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
     else:
@@ -196,9 +202,7 @@ def cmd_montecarlo(args) -> int:
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
                      gains_override=_gains(args, args.controller),
                      progress=not args.no_progress, math="exact" if args.exact else "fast",
-                     parameters=_parameters("--parameter", args.parameter),
-                     model_parameters=_numbers("--model-parameter",
-                                               _parameters("--model-parameter", args.model_parameter)))
+                     **_plant_and_model(args, distributions=True))
     drawn = "".join(f", {key} drawn per run" for key in res.parameters)
     print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}{drawn}")
     print(res.table())
@@ -325,9 +329,7 @@ def cmd_map(args) -> int:
         raise ValueError("--runs is for nonlinear maps: give --index too (e.g. --index diverged)")
     _check_directory("--out", Path(args.out))
     res = stability_map(args.controller, axes, vary=args.vary, gains_override=_gains(args, args.controller),
-                        parameters=_numbers("--parameter", _parameters("--parameter", args.parameter)),
-                        model_parameters=_numbers("--model-parameter",
-                                                  _parameters("--model-parameter", args.model_parameter)),
+                        **_plant_and_model(args),
                         log=tuple(args.log or ()), index=args.index, runs=args.runs, seed=args.seed,
                         progress=not args.no_progress and args.index is not None)
     paths = write(res, args.out)

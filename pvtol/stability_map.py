@@ -369,7 +369,7 @@ def _evaluate(gen, controller, P, PM, K):
     return _smc_max_real(gen, P, K)
 
 
-def _nonlinear(gen, controller, axes, kinds, P, PM, K, index, runs, seed, theta0, math_, progress):
+def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_, progress):
     """Each grid point by ``runs`` crosswind runs of the Section 4 scenario (pvtol.montecarlo)."""
     from .monte_carlo import montecarlo
 
@@ -486,7 +486,7 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
     if index is None:
         values, reasons = _evaluate(gen, controller, P, PM, K)
     else:
-        values, reasons = _nonlinear(gen, controller, axes, kinds, P, PM, K, index, runs, seed, theta0, math,
+        values, reasons = _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math,
                                      progress)
     shape = tuple(v.size for v in axes.values())
     pnames = gen.parameter_names()
