@@ -17,6 +17,13 @@ everything the controller computes from parameters (cancellation terms, input
 gains b_alpha, b_y, b_f, the measured flat output F = theta - x / l_p, the hover
 thrust, the LQR surfaces of the sliding mode) uses the controller's model of them,
 ``p_model`` (symbols.MODEL_OF). With p_model = p the loops are the paper's.
+
+Each loop also keeps its expressions for the controller designed on the plant,
+derived with one set of parameter symbols (``ClosedLoop.nominal``): the
+numbers of p_model = p are those of the single-parameter derivation bit for
+bit, which the split expressions are not (sympy combines a plant factor with a
+controller factor, (m_v + m_p) / (m_v + m_p) = 1 say, only when both are the
+same symbols). The runtime runs these whenever p_model equals p.
 """
 
 from __future__ import annotations
@@ -74,6 +81,9 @@ class ClosedLoop:
         Jacobian of xdot at hover (ADRC only).
     parts : dict
         Separate controller and observer expressions (naive evaluation path).
+    nominal : dict
+        ``xdot``, ``outputs``, ``integrands`` of the same loop with the controller
+        designed on the plant (p_model = p), in the plant's symbols only.
     """
 
     name: str
@@ -87,10 +97,16 @@ class ClosedLoop:
     index_names: list
     A_cl: sp.Matrix | None = None
     parts: dict = field(default_factory=dict)
+    nominal: dict = field(default_factory=dict)
 
 
 REF_GAINS = list(reference.REFERENCE)
 REF_CODE = [reference.CODE_NAMES[x] for x in REF_GAINS]
+
+
+def _designed_on_plant(expr):
+    """The controller's model map when it is the plant (p_model = p): the expression itself."""
+    return expr
 
 
 def _plant_rhs(md, u_1, u_2):
@@ -98,8 +114,12 @@ def _plant_rhs(md, u_1, u_2):
     return sp.Matrix(list(s.dq) + [e.xreplace(sub) for e in md.lagrangian.qdd])
 
 
-def _adrc_signals(md, variant: str, saturate: bool, inject=None):
+def _adrc_signals(md, variant: str, saturate: bool, inject=None, model=s.to_model):
     """Control signals and observer right-hand sides of the ADRC scheme.
+
+    ``model`` maps an expression of the controller to the parameters it is
+    computed from: its model p_model (symbols.to_model) or, for the loop
+    designed on the plant, the plant's own (``_designed_on_plant``).
 
     ``inject`` ({break point: expression}, see derive/loop_breaks.py) adds a
     signal at the loop-breaking points u_1, u_2, r_1delta, r_2delta after the
@@ -143,10 +163,17 @@ def _adrc_signals(md, variant: str, saturate: bool, inject=None):
     }
     observers = sp.Matrix.vstack(eso_alpha, eso_y, eso_f)
     # the controller knows the parameters only through its model: p_model
-    outputs = {name: s.to_model(e) for name, e in outputs.items()}
-    commands = {name: s.to_model(e) for name, e in commands.items()}
-    return (s.to_model(u_1), s.to_model(u_2), s.to_model(alpha_d), e_1y, s.to_model(observers), outputs,
-            commands)
+    outputs = {name: model(e) for name, e in outputs.items()}
+    commands = {name: model(e) for name, e in commands.items()}
+    return model(u_1), model(u_2), model(alpha_d), e_1y, model(observers), outputs, commands
+
+
+def _adrc_loop(md, variant: str, model):
+    """xdot, outputs, integrands and the separate parts of the ADRC closed loop (saturated thrust)."""
+    u_1, u_2, alpha_d, e_y, observers, outputs, _ = _adrc_signals(md, variant, saturate=True, model=model)
+    xdot = sp.Matrix.vstack(_plant_rhs(md, u_1, u_2), observers)
+    integrands = sp.Matrix([s.alpha**2, u_1**2, u_2**2, e_y**2, (alpha_d - s.alpha) ** 2])
+    return xdot, outputs, integrands, sp.Matrix([u_1, u_2]), observers
 
 
 def adrc(md, variant: str) -> ClosedLoop:
@@ -161,30 +188,28 @@ def adrc(md, variant: str) -> ClosedLoop:
     state = s.state + obs_state
     state_code = [s.CODE_NAMES[x] for x in s.state] + obs_code
 
-    u_1, u_2, alpha_d, e_y, observers, outputs, _ = _adrc_signals(md, variant, saturate=True)
-    xdot = sp.Matrix.vstack(_plant_rhs(md, u_1, u_2), observers)
-    integrands = sp.Matrix([s.alpha**2, u_1**2, u_2**2, e_y**2, (alpha_d - s.alpha) ** 2])
+    xdot, outputs, integrands, u, observers = _adrc_loop(md, variant, s.to_model)
+    nom = dict(zip(("xdot", "outputs", "integrands"), _adrc_loop(md, variant, _designed_on_plant)))
     index_names = list(COMMON_INDICES) + list(ADRC_INDICES)
 
     # linearization at hover (saturation inactive there) for the controller designed on the
     # plant (p_model = p): plant at rest, observers at zero, no wind, zero reference
-    lu_1, lu_2, _, _, lobs, _, _ = _adrc_signals(md, variant, saturate=False)
-    nominal = {m: sym for sym, m in s.MODEL_OF.items()}
+    lu_1, lu_2, _, _, lobs, _, _ = _adrc_signals(md, variant, saturate=False, model=_designed_on_plant)
     lin = sp.Matrix.vstack(_plant_rhs(md, lu_1, lu_2), lobs).xreplace(
-        {reference.amplitude: 0, s.d_x: 0, s.d_y: 0, s.d_alpha: 0, **nominal}
+        {reference.amplitude: 0, s.d_x: 0, s.d_y: 0, s.d_alpha: 0}
     )
     at_hover = {x: 0 for x in state}
     A_cl = lin.jacobian(state).xreplace(at_hover)
     A_cl = A_cl.applyfunc(lambda e: sp.factor(e) if e.free_symbols else e)
 
     parts = {
-        "u": sp.Matrix([u_1, u_2]),
+        "u": u,
         "observer_rhs": observers,
         "obs_state": obs_state,
         "obs_code": obs_code,
         "variant": variant,
     }
-    return ClosedLoop(name, state, state_code, k, k_code, xdot, outputs, integrands, index_names, A_cl, parts)
+    return ClosedLoop(name, state, state_code, k, k_code, xdot, outputs, integrands, index_names, A_cl, parts, nom)
 
 
 def smc(md, name: str = "smc") -> ClosedLoop:
@@ -196,17 +221,21 @@ def smc(md, name: str = "smc") -> ClosedLoop:
     if name not in ("smc", "smc-printed"):
         raise ValueError(f"unknown sliding-mode controller {name!r}; allowed: smc, smc-printed")
     y_d, dy_d = reference.y_d()
+    e_y = y_d - s.y_v
     u_1, u_2, sig_y, sig = sliding_mode.law(y_d, dy_d)
-    u_1 = s.to_model(u_1.xreplace(md.fixed))  # the hover thrust of (A4) from the controller's model
-    xdot = _plant_rhs(md, u_1, u_2)
+
+    def loop(model):
+        u_1m = model(u_1.xreplace(md.fixed))  # the hover thrust of (A4) from the controller's model
+        outputs = {
+            "u_1": u_1m, "u_2": u_2, "alpha_d": sp.Integer(0), "y_d": y_d, "e_y": e_y,
+            "sigma_y": sig_y, "sigma": sig,
+        }
+        return _plant_rhs(md, u_1m, u_2), outputs, sp.Matrix([s.alpha**2, u_1m**2, u_2**2, e_y**2])
+
+    xdot, outputs, integrands = loop(s.to_model)
+    nom = dict(zip(("xdot", "outputs", "integrands"), loop(_designed_on_plant)))
     k = list(sliding_mode.GAINS) + list(sliding_mode.K_L1) + list(sliding_mode.K_L2) + REF_GAINS
     k_code = sliding_mode.GAIN_CODE + REF_CODE
-    e_y = y_d - s.y_v
-    outputs = {
-        "u_1": u_1, "u_2": u_2, "alpha_d": sp.Integer(0), "y_d": y_d, "e_y": e_y,
-        "sigma_y": sig_y, "sigma": sig,
-    }
-    integrands = sp.Matrix([s.alpha**2, u_1**2, u_2**2, e_y**2])
-    parts = {"u": sp.Matrix([u_1, u_2])}
+    parts = {"u": sp.Matrix([outputs["u_1"], u_2])}
     return ClosedLoop(name, list(s.state), [s.CODE_NAMES[x] for x in s.state], k, k_code,
-                      xdot, outputs, integrands, list(COMMON_INDICES), None, parts)
+                      xdot, outputs, integrands, list(COMMON_INDICES), None, parts, nom)

@@ -227,34 +227,43 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
         entry["wind"] = {"source": "wind.c", "function": "pvtol_wind_map", "generated": wind_map.name()}
         for name in control.emitted_loops(cd):
             tag = control.code_name(name)
-            module = f"closed_loop_{tag}.py"
-            (tmp / module).write_bytes(files[module])
-            closed = _import_file(tmp / module).build()
-            fns = rk4.functions(closed, tag, cd.loops[name].state_code, sim["position_bound"], sim["rate_bound"])
-            cname = f"rk4_{tag}.c"
-            cg = casadi.CodeGenerator(cname, {"with_header": False, "verbose": False})
-            for fn in fns.values():
-                cg.add(fn)
-            cg.generate(str(tmp) + "/")
-            text = (tmp / cname).read_text()
-            head = _c_header(header_tmpl, "derive/rk4.py")
-            files[cname] = (head + text).encode()
-            bname = f"batch_{tag}.c"
-            bhead = _c_header(header_tmpl, "derive/emit_batch.py")
-            files[bname] = emit_batch.render(tag, fns["monitored_step"], wind_map, bhead).encode()
-            entry["controllers"][name] = {
-                "batch": {"source": bname, "kernel": f"pvtol_batch_{tag}", "math": f"pvtol_math_{tag}",
-                          "lanes_kernel": f"pvtol_batch_lanes_{tag}",
-                          "lanes": emit_batch.LANES,
-                          "sizes": {n: int(fns["monitored_step"].size1_in(n))
-                                    for n in ("acc", "d", "p", "p_model", "k")}},
-                "source": cname,
-                "functions": {role: fn.name() for role, fn in fns.items()},
-                "state_size": int(fns["step"].size1_in("xa")),
-            }
+            states = cd.loops[name].state_code
+            entry["controllers"][name] = _emit_loop_c(files, tmp, tag, states, sim, wind_map, header_tmpl)
+            # the loop designed on the plant (closed_loop_<tag>_nominal), run when p_model equals p
+            entry["controllers"][name]["nominal"] = _emit_loop_c(files, tmp, f"{tag}_nominal", states, sim,
+                                                                 wind_map, header_tmpl, f"closed_loop_{tag}_nominal")
     for name, source in cd.law_of.items():  # the same law: the same compiled code
         entry["controllers"][name] = entry["controllers"][source]
     return entry
+
+
+def _emit_loop_c(files: dict, tmp: Path, tag: str, state_names, sim: dict, wind_map, header_tmpl: str,
+                 module: str | None = None) -> dict:
+    """rk4_<tag>.c and batch_<tag>.c of the closed loop ``module`` (default closed_loop_<tag>); its manifest entry."""
+    module = f"{module or f'closed_loop_{tag}'}.py"
+    (tmp / module).write_bytes(files[module])
+    closed = _import_file(tmp / module).build()
+    fns = rk4.functions(closed, tag, state_names, sim["position_bound"], sim["rate_bound"])
+    cname = f"rk4_{tag}.c"
+    cg = casadi.CodeGenerator(cname, {"with_header": False, "verbose": False})
+    for fn in fns.values():
+        cg.add(fn)
+    cg.generate(str(tmp) + "/")
+    text = (tmp / cname).read_text()
+    files[cname] = (_c_header(header_tmpl, "derive/rk4.py") + text).encode()
+    bname = f"batch_{tag}.c"
+    bhead = _c_header(header_tmpl, "derive/emit_batch.py")
+    files[bname] = emit_batch.render(tag, fns["monitored_step"], wind_map, bhead).encode()
+    return {
+        "batch": {"source": bname, "kernel": f"pvtol_batch_{tag}", "math": f"pvtol_math_{tag}",
+                  "lanes_kernel": f"pvtol_batch_lanes_{tag}",
+                  "lanes": emit_batch.LANES,
+                  "tag": tag,
+                  "sizes": {n: int(fns["monitored_step"].size1_in(n)) for n in ("acc", "d", "p", "p_model", "k")}},
+        "source": cname,
+        "functions": {role: fn.name() for role, fn in fns.items()},
+        "state_size": int(fns["step"].size1_in("xa")),
+    }
 
 
 def run(assumptions_path, design_path, out_dir) -> dict[str, bytes]:

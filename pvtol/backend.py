@@ -16,7 +16,7 @@ import numpy as np
 
 from .derive import rk4
 
-from .controllers import function_name, tag
+from .controllers import designed_on_plant, function_name, tag
 
 
 class Backend:
@@ -37,7 +37,8 @@ class Backend:
         """Steps per chunk of the trajectory and index functions, as generated/ was written with."""
         return int(self.gen.manifest["compiled"]["chunk"])
 
-    def evaluator(self, controller: str, role: str):
+    def evaluator(self, controller: str, role: str, nominal: bool = False):
+        """The evaluator of ``role`` of the controller's split loop, or of its loop designed on the plant."""
         raise NotImplementedError
 
     def wind(self, u, scale) -> np.ndarray:
@@ -60,8 +61,12 @@ class Backend:
 
     # -- trajectories ------------------------------------------------------
     def trajectory(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> np.ndarray:
-        """States after each of ``n_steps`` steps, (n_steps, n); plant at ``p``, controller at ``p_model``."""
-        ev = self.evaluator(controller, "trajectory")
+        """States after each of ``n_steps`` steps, (n_steps, n); plant at ``p``, controller at ``p_model``.
+
+        With p_model equal to p this runs the loop designed on the plant (``closed_loop_<tag>_nominal``),
+        as do ``outputs`` and ``indices``.
+        """
+        ev = self.evaluator(controller, "trajectory", designed_on_plant(p, p_model))
         chunk = self.chunk
         full, rem = divmod(n_steps, chunk)
         chunks = full + (1 if rem else 0)
@@ -76,7 +81,7 @@ class Backend:
 
     def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:
         """Closed-loop outputs y at the samples (rows of X), (m, ny)."""
-        ev = self.evaluator(controller, "signals")
+        ev = self.evaluator(controller, "signals", designed_on_plant(p, p_model))
         chunk = self.chunk
         m = X.shape[0]
         rows = -(-m // chunk) * chunk
@@ -95,11 +100,12 @@ class Backend:
         t, d = _f64(t), _f64(d)
         shared = [_f64(p), _f64(p_model), _f64(k), np.array([float(dt)])]
         full, rem = divmod(n_steps, chunk)
+        nominal = designed_on_plant(p, p_model)
         row = 0
         for role, count, stride in (("indices", full, chunk), ("monitored_step", rem, 1)):
             if not count:
                 continue
-            ev = self.evaluator(controller, role)
+            ev = self.evaluator(controller, role, nominal)
             ev.bind([acc, t, d, *shared], acc)
             first = 0 if role == "indices" else full * chunk
             for c in range(count):
@@ -211,17 +217,19 @@ class VirtualMachine(Backend):
         self.gen = gen
         self._fns = {}
 
-    def functions(self, controller) -> dict:
-        if controller not in self._fns:
-            cl = self.gen.load(function_name(self.gen, controller))
+    def functions(self, controller, nominal: bool = False) -> dict:
+        """The RK4 functions of the controller's split loop (or, ``nominal``, of its loop designed on the plant)."""
+        key = (controller, bool(nominal))
+        if key not in self._fns:
+            cl = self.gen.load(function_name(self.gen, controller, nominal))
             sim = self.gen.design["simulation"]
             names = self.gen.controller(controller)["state_names"]
-            self._fns[controller] = rk4.functions(cl, tag(self.gen, controller), names, sim["position_bound"],
-                                                  sim["rate_bound"])
-        return self._fns[controller]
+            self._fns[key] = rk4.functions(cl, tag(self.gen, controller, nominal), names, sim["position_bound"],
+                                           sim["rate_bound"])
+        return self._fns[key]
 
-    def evaluator(self, controller, role):
-        return _VMEvaluator(self.functions(controller)[role])
+    def evaluator(self, controller, role, nominal=False):
+        return _VMEvaluator(self.functions(controller, nominal)[role])
 
 
 _FALLBACK_WARNED = False

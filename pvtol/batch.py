@@ -41,7 +41,7 @@ from .derive import emit_batch
 
 from .backend import _f64
 from .compiled import CompilerUnavailable, load_library
-from .controllers import check, tag
+from .controllers import check, compiled_entry, designed_on_plant
 from .wind import seed_words
 
 MATH = ("fast", "exact")
@@ -50,6 +50,7 @@ _FAST = (("-DPVTOL_FAST_MATH",), ("-lmvec", "-lm"), "-fast")
 _EXACT = ((), ("-lm",), "-exact")
 
 _LOCK = threading.Lock()
+_VARIANT_LOCK = threading.Lock()  # loading the kernel designed on the plant (its __init__ may take _LOCK)
 _WARNED = set()
 
 
@@ -62,13 +63,20 @@ class BatchKernel:
     controller : str
     math : {'fast', 'exact'}
         Elementary functions from libmvec (fast) or per lane from libm (exact).
+    nominal : bool
+        The kernel of the loop designed on the plant (``closed_loop_<tag>_nominal``)
+        instead of the split one. The split kernel hands every batch whose p_model
+        equals p to that one (``run``, ``run_seeded``; compiled on first use), so
+        nominal runs are bit for bit those of ``pvtol.simulate``; ``run_lanes``
+        (p and p_model per run) always runs the split loop.
     """
 
-    def __init__(self, gen, controller: str, math: str = "fast"):
+    def __init__(self, gen, controller: str, math: str = "fast", nominal: bool = False):
         check(gen, controller)
         if math not in MATH:
             raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
-        info = gen.manifest["compiled"]["controllers"][controller].get("batch")
+        self._gen, self._math, self.nominal, self._on_plant = gen, math, bool(nominal), None
+        info = compiled_entry(gen, controller, nominal).get("batch")
         if info is None:
             raise CompilerUnavailable("generated/ has no Monte Carlo kernels: run `make derive`")
         src = gen.path(info["source"])
@@ -84,15 +92,28 @@ class BatchKernel:
                                   RuntimeWarning, stacklevel=2)
                     _WARNED.add(src.name)
             path, lib = load_library(src, *_EXACT)
-        self._load(controller, info, path, lib, tag(gen, controller))
+        self._load(controller, info, path, lib, info["tag"])
 
     @classmethod
-    def from_library(cls, gen, controller: str, path) -> "BatchKernel":
-        """The kernel of ``controller`` from a library compiled elsewhere (other flags, say)."""
+    def from_library(cls, gen, controller: str, path, nominal: bool = False) -> "BatchKernel":
+        """The kernel of ``controller`` from a library compiled elsewhere (other flags, say).
+
+        It runs every batch itself (no hand-over to the loop designed on the plant).
+        """
         kernel = cls.__new__(cls)
-        kernel._load(check(gen, controller), gen.manifest["compiled"]["controllers"][controller]["batch"], path,
-                     ctypes.CDLL(str(path)), tag(gen, controller))
+        kernel._gen, kernel.nominal, kernel._on_plant = None, bool(nominal), None
+        info = compiled_entry(gen, controller, nominal)["batch"]
+        kernel._load(check(gen, controller), info, path, ctypes.CDLL(str(path)), info["tag"])
         return kernel
+
+    def _for(self, p, p_model) -> "BatchKernel":
+        """The kernel that runs a batch at p, p_model: this one, or that of the loop designed on the plant."""
+        if self.nominal or self._gen is None or not designed_on_plant(p, p_model):
+            return self
+        with _VARIANT_LOCK:
+            if self._on_plant is None:
+                self._on_plant = BatchKernel(self._gen, self.controller, self._math, nominal=True)
+        return self._on_plant
 
     def _load(self, controller, info, path, lib, code=None):
         self.controller, self.lanes, self.path = controller, int(info["lanes"]), path
@@ -149,7 +170,8 @@ class BatchKernel:
         -------
         ndarray (runs, n_acc)
         """
-        return self._call(self._f, (), acc0, t, u, p, p_model, k, dt, scale, hold, out)
+        kernel = self._for(p, p_model)
+        return kernel._call(kernel._f, (), acc0, t, u, p, p_model, k, dt, scale, hold, out)
 
     def run_lanes(self, acc0, t, u, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
         """Final accumulators of ``u.shape[0]`` runs, each with its own start, parameters and gains.
@@ -157,7 +179,9 @@ class BatchKernel:
         The per-run kernel (``pvtol_batch_lanes_<controller>``): p, p_model and
         k are lane inputs, so what depends on them alone is computed once per
         run instead of once per call. With equal rows it gives the bits of
-        ``run`` (in either build); slower than ``run`` (bench/bench.py).
+        ``run`` (in either build); slower than ``run`` (bench/bench.py). The
+        runs whose p_model equals their p run on the per-run kernel of the loop
+        designed on the plant, the others on the split loop's.
 
         Parameters
         ----------
@@ -183,10 +207,27 @@ class BatchKernel:
         -------
         ndarray (runs, n_acc)
         """
-        return self._call(self._f_lanes, (_f64(u).shape[0],), acc0, t, u, p, p_model, k, dt, scale, hold, out)
+        acc0, t, u, p, p_model, k, scale, out = self._prepared((_f64(u).shape[0],), acc0, t, u, p, p_model, k,
+                                                               scale, hold, out)
+        same = (p == p_model).all(axis=1)
+        if self.nominal or self._gen is None or not same.any():
+            return self._invoke(self._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out)
+        on_plant = self._for(p[0], p[0])
+        if same.all():
+            return on_plant._invoke(on_plant._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out)
+        for kernel, rows in ((self, ~same), (on_plant, same)):
+            sub = [np.ascontiguousarray(a[rows]) for a in (acc0, u, p, p_model, k)]
+            out[rows] = kernel._invoke(kernel._f_lanes, sub[0], t, sub[1], sub[2], sub[3], sub[4], dt, scale, hold,
+                                       np.empty((int(rows.sum()), out.shape[1])))
+        return out
 
     def _call(self, fn, rows, acc0, t, u, p, p_model, k, dt, scale, hold, out):
         """Check the sizes (``rows`` = (runs,) for per-run inputs, () for shared ones) and call ``fn``."""
+        args = self._prepared(rows, acc0, t, u, p, p_model, k, scale, hold, out)
+        return self._invoke(fn, *args[:6], dt, args[6], hold, args[7])
+
+    def _prepared(self, rows, acc0, t, u, p, p_model, k, scale, hold, out):
+        """The inputs as C-contiguous float64, their sizes checked, and ``out`` (made if None)."""
         acc0, t, u, p, p_model, k, scale = (_f64(a) for a in (acc0, t, u, p, p_model, k, scale))
         for name, a, n, shape in (("acc0", acc0, "acc", rows), ("p", p, "p", rows), ("p_model", p_model, "p_model", rows),
                                   ("k", k, "k", rows), ("scale", scale, "d", ())):
@@ -208,6 +249,12 @@ class BatchKernel:
             out = np.empty((runs, n_acc))
         elif out.shape != (runs, n_acc) or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, n_acc)}")
+        return acc0, t, u, p, p_model, k, scale, out
+
+    @staticmethod
+    def _invoke(fn, acc0, t, u, p, p_model, k, dt, scale, hold, out):
+        """Call kernel ``fn`` on inputs checked by ``_prepared``."""
+        runs, steps = u.shape[0], t.size
         if runs:
             keep = (acc0, t, u, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
             ptr = [a.ctypes.data for a in keep]
@@ -252,6 +299,9 @@ class BatchKernel:
         -------
         ndarray (runs, n_acc)
         """
+        kernel = self._for(p, p_model)
+        if kernel is not self:
+            return kernel.run_seeded(seed, first_run, runs, acc0, t, p, p_model, k, dt, scale, hold, out)
         if self._seeded is None:
             raise RuntimeError(f"{self.path} has no {emit_batch.SEEDED.format(tag='<controller>')}: run `make derive`")
         if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 0:

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .backend import Backend, check_buffers, check_rows
-from .controllers import check
+from .controllers import check, compiled_entry
 
 #: Compiler flags. No -ffast-math and no FMA contraction (-ffp-contract=off), so that
 #: every operation rounds as in the CasADi VM and results are equal; -march=native
@@ -244,29 +244,31 @@ class Compiled(Backend):
         info = gen.manifest.get("compiled")
         if not info:
             raise CompilerUnavailable("generated/ has no C source: run `make derive`")
-        self._info = info["controllers"]
         self._libs = {}
         self._kernels = {}
         self._wind = None
         self._local = threading.local()
-        for controller in self._info:  # compile everything up front: failures show here
-            self.library(controller)
+        for controller in info["controllers"]:  # compile everything up front: failures show here
+            for nominal in (False, True):
+                self.library(controller, nominal)
 
-    def library(self, controller) -> Path:
-        if controller not in self._libs:
-            self._libs[controller] = load_library(self.gen.path(self._info[controller]["source"]))
-        return self._libs[controller][0]
+    def library(self, controller, nominal: bool = False) -> Path:
+        """The compiled rk4_<tag>.c of the controller's split loop (or of its loop designed on the plant)."""
+        key = (controller, bool(nominal))
+        if key not in self._libs:
+            self._libs[key] = load_library(self.gen.path(compiled_entry(self.gen, controller, nominal)["source"]))
+        return self._libs[key][0]
 
-    def evaluator(self, controller, role):
+    def evaluator(self, controller, role, nominal=False):
         check(self.gen, controller)
         cache = getattr(self._local, "evaluators", None)
         if cache is None:
             cache = self._local.evaluators = {}
-        key = (controller, role)
+        key = (controller, role, bool(nominal))
         if key not in cache:
-            self.library(controller)
-            name = self._info[controller]["functions"][role]
-            cache[key] = CFunction(self._libs[controller][1], name)
+            self.library(controller, nominal)
+            name = compiled_entry(self.gen, controller, nominal)["functions"][role]
+            cache[key] = CFunction(self._libs[key[0], key[2]][1], name)
         return cache[key]
 
     def batch(self, controller, math="fast"):
@@ -298,10 +300,10 @@ class Compiled(Backend):
                 self._wind = WindMap(self.gen)
         return self._wind
 
-    def external(self, controller, role) -> ca.Function:
+    def external(self, controller, role, nominal=False) -> ca.Function:
         """The compiled function as a casadi.Function (``casadi.external``)."""
-        lib = self.library(check(self.gen, controller))
-        return ca.external(self._info[controller]["functions"][role], str(lib))
+        lib = self.library(check(self.gen, controller), nominal)
+        return ca.external(compiled_entry(self.gen, controller, nominal)["functions"][role], str(lib))
 
 
 _BACKENDS: dict = {}

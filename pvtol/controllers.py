@@ -3,7 +3,16 @@
 The one list of controllers is the ``controllers`` table of generated/manifest.json
 (``Generated.controller_names()``): whatever ``make derive`` writes there, the
 API and the CLI accept.
+
+Every controller has two generated closed loops with the same inputs: the split
+one (``closed_loop_<tag>``: the plant at p, the controller at p_model) and the
+one designed on the plant (``closed_loop_<tag>_nominal``: derived with one set of
+parameter symbols, p_model not read). The runtime runs the second whenever
+p_model equals p (``designed_on_plant``), so that the nominal results are those
+of the single-parameter derivation bit for bit (derive/closed_loop.py).
 """
+
+import numpy as np
 
 
 def check(gen, name: str) -> str:
@@ -12,11 +21,22 @@ def check(gen, name: str) -> str:
     return name
 
 
-def function_name(gen, controller: str) -> str:
-    """The generated closed-loop function of ``controller`` (``closed_loop_<tag>``)."""
-    return gen.controller(controller)["function"]
+def designed_on_plant(p, p_model) -> bool:
+    """Whether the controller's model equals the plant, value for value (then the nominal loop runs)."""
+    return np.array_equal(np.asarray(p, dtype=float), np.asarray(p_model, dtype=float))
 
 
-def tag(gen, controller: str) -> str:
+def function_name(gen, controller: str, nominal: bool = False) -> str:
+    """The generated closed-loop function of ``controller``: ``closed_loop_<tag>`` (or ``..._nominal``)."""
+    return gen.controller(controller)["nominal_function" if nominal else "function"]
+
+
+def tag(gen, controller: str, nominal: bool = False) -> str:
     """The controller's name as it appears in generated names (``adrc-printed`` -> ``adrc_printed``)."""
-    return function_name(gen, controller).removeprefix("closed_loop_")
+    return function_name(gen, controller, nominal).removeprefix("closed_loop_")
+
+
+def compiled_entry(gen, controller: str, nominal: bool = False) -> dict:
+    """The manifest's entry of the C of ``controller``'s closed loop (split, or designed on the plant)."""
+    entry = gen.manifest["compiled"]["controllers"][check(gen, controller)]
+    return entry["nominal"] if nominal else entry

@@ -11,6 +11,7 @@ from pvtol.derive import emit_batch, rk4
 from pvtol import wind
 from pvtol.backend import default_backend, initial_accumulator
 from pvtol.batch import BatchKernel
+from pvtol.controllers import compiled_entry
 from pvtol.compiled import compile_source, compiler
 from pvtol.monte_carlo import montecarlo, run_seed
 from pvtol.simulation import initial_state
@@ -107,9 +108,10 @@ def test_generic_vector_code_is_exact_too(gen, tmp_path, monkeypatch):
     """Without AVX the kernel's vectors are plain scalar code (and the fast build falls back to libm): same bits."""
     avx = default_backend(gen).batch("smc", "exact")
     monkeypatch.setenv("PVTOL_CACHE_DIR", str(tmp_path))
-    src = gen.path(gen.manifest["compiled"]["controllers"]["smc"]["batch"]["source"])
+    # p_model = p below: the run is the kernel of the loop designed on the plant
+    src = gen.path(compiled_entry(gen, "smc", nominal=True)["batch"]["source"])
     lib = compile_source(src, ("-DPVTOL_FAST_MATH", "-mno-avx", "-mno-avx2", "-mno-fma"), ("-lm",), "-generic")
-    generic = BatchKernel.from_library(gen, "smc", lib)
+    generic = BatchKernel.from_library(gen, "smc", lib, nominal=True)
     assert generic.math == "libm" and avx.math == "libm"
     p, k = gen.default_parameters(), pvtol.default_gains("smc")
     acc0 = initial_accumulator(initial_state(gen, "smc", 0.1), gen.controller("smc")["state_names"])

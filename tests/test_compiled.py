@@ -14,6 +14,7 @@ from pvtol.derive import rk4
 from pvtol import reference_loop, wind
 from pvtol.backend import VirtualMachine, default_backend
 from pvtol.compiled import CFunction, Compiled
+from pvtol.controllers import compiled_entry
 from pvtol.monte_carlo import montecarlo
 from pvtol.simulation import initial_state
 
@@ -75,14 +76,17 @@ def test_indices_fold_matches_trajectory(gen, compiled):
         assert bool(mon["alive"] == 0) == r.metrics["diverged"]
 
 
-def test_external_equals_buffers(gen, compiled):
-    f = compiled.external("adrc", "trajectory")
+@pytest.mark.parametrize("nominal", [False, True])
+def test_external_equals_buffers(gen, compiled, nominal):
+    """casadi.external of either loop's trajectory equals the buffer path (p_model = p: the nominal loop)."""
+    f = compiled.external("adrc", "trajectory", nominal)
     p, k = gen.default_parameters(), pvtol.default_gains("adrc")
+    pm = p if nominal else p * 1.01
     xa0 = initial_state(gen, "adrc", 0.1)
     t = 0.01 * np.arange(100)
     d = wind.wind_sequence(1, 100, gen.design["wind"]["scale"])
-    X = np.array(f(xa0, t[None, :], d.T, p, p, k, 0.01)).T
-    np.testing.assert_array_equal(X, compiled.trajectory("adrc", 100, xa0, t, d, p, p, k, 0.01))
+    X = np.array(f(xa0, t[None, :], d.T, p, pm, k, 0.01)).T
+    np.testing.assert_array_equal(X, compiled.trajectory("adrc", 100, xa0, t, d, p, pm, k, 0.01))
 
 
 def test_cfunction_rejects_bad_buffers(compiled):
@@ -127,7 +131,7 @@ def test_compile_cache_is_keyed_and_reused(tmp_path):
     assert _run(code, env).returncode == 0
     libs = sorted((tmp_path / "cache").rglob("*.so"))
     gen = pvtol.default_generated()
-    sources = {gen.manifest["compiled"]["controllers"][c]["source"] for c in gen.controller_names()}
+    sources = {compiled_entry(gen, c, nominal)["source"] for c in gen.controller_names() for nominal in (False, True)}
     assert {p.name for p in libs} == {s.replace(".c", ".so") for s in sources}
     mtimes = [p.stat().st_mtime_ns for p in libs]
     assert _run(code, env).returncode == 0

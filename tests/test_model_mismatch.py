@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import pvtol
+from pvtol.controllers import function_name
 from pvtol.equilibrium import hover_equilibrium, jacobian
 
 GOLDEN = Path(__file__).parent / "golden" / "pre_split_metrics.json"
@@ -24,26 +25,58 @@ def test_default_model_is_the_plant_bit_for_bit():
         assert a.metrics == b.metrics
 
 
-def test_nominal_results_as_before_the_split():
-    """Against the metrics recorded before p and p_model were split (tests/golden).
+@pytest.mark.parametrize("backend", ["c", "vm"])
+def test_nominal_results_as_before_the_split(backend, monkeypatch):
+    """Against the runs recorded before p and p_model were split (tests/golden): bit for bit.
 
-    Not bit for bit: with two sets of parameter symbols sympy's canonical order of some
-    sums and products changes, so the compiled arithmetic rounds differently in the last
-    bits (ADRC: below 1e-13 relative). The sliding mode switches sign on such
-    differences, so its ISE of e_y and min_y move further (below 1e-8 relative).
+    With p_model = p the runtime runs each controller's loop designed on the plant
+    (closed_loop_<c>_nominal, one set of parameter symbols), on either path.
     """
+    monkeypatch.setenv("PVTOL_BACKEND", backend)
     golden = json.loads(GOLDEN.read_text())["runs"]
     for entry in golden:
         c = entry["controller"]
-        rtol = 1e-8 if c.startswith("smc") else 1e-13
+        if backend == "vm" and "metrics" not in entry:
+            continue  # the Monte Carlo kernels are compiled only
         if "metrics" in entry:
             r = pvtol.simulate(c, wind_seed=entry["wind_seed"])
-            for key, value in entry["metrics"].items():
-                assert r.metrics[key] == pytest.approx(value, rel=rtol, abs=1e-15), (c, key)
+            assert r.metrics == entry["metrics"], c
+            assert r.x[-1][:len(entry["x_final"])].tolist() == entry["x_final"], c
         else:
             m = pvtol.montecarlo(c, runs=8, seed=entry["montecarlo_seed"], progress=False, math="exact")
             for key, values in entry["runs"].items():
-                np.testing.assert_allclose(m.runs[key], values, rtol=rtol, atol=1e-15, err_msg=f"{c} {key}")
+                assert np.asarray(m.runs[key]).tolist() == values, (c, key)
+
+
+def test_split_loop_equals_the_nominal_loop_at_model_equal_plant():
+    """closed_loop_<c> at p_model = p is closed_loop_<c>_nominal up to rounding, at random closed-loop states."""
+    gen = pvtol.default_generated()
+    rng = np.random.default_rng(5)
+    p = gen.default_parameters()
+    for c in gen.controller_names():
+        split = gen.load(function_name(gen, c))
+        nominal = gen.load(function_name(gen, c, nominal=True))
+        assert nominal.name_in() == split.name_in()
+        k = pvtol.default_gains(c)
+        for _ in range(20):
+            args = {"x": rng.uniform(-0.3, 0.3, split.size1_in("x")), "t": rng.uniform(0, 30),
+                    "d": rng.uniform(-1, 1, 3), "p": p, "k": k}
+            a = split(**args, p_model=p)
+            b = nominal(**args, p_model=np.full(p.size, np.nan))  # p_model is not read
+            for out in split.name_out():
+                np.testing.assert_allclose(np.asarray(b[out]), np.asarray(a[out]), rtol=1e-12, atol=1e-12,
+                                           err_msg=f"{c} {out}")
+
+
+def test_one_ulp_of_mismatch_runs_the_split_loop():
+    """p_model one ulp from p runs the split loop: another run, equal to rounding (ADRC)."""
+    gen = pvtol.default_generated()
+    pm = np.nextafter(gen.default_parameters(), np.inf)
+    for c in ("adrc", "adrc-printed"):
+        a = pvtol.simulate(c, wind_seed=1, horizon=2.0)
+        b = pvtol.simulate(c, wind_seed=1, horizon=2.0, model_parameters=pm)
+        assert not np.array_equal(a.x, b.x), c
+        np.testing.assert_allclose(b.x, a.x, rtol=1e-9, atol=1e-12, err_msg=c)
 
 
 def test_mismatch_acts_on_the_controller_only():
