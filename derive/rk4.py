@@ -46,29 +46,71 @@ def initial_monitor(xa0, state_names) -> list:
     return [start[m] for m in MONITOR]
 
 
-def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
-    """One RK4 step: ``name(xa, t, d, p, p_model, k, dt) -> xa_next``, xa = (x, integrals of L)."""
+def _symbols(closed_loop: ca.Function, n_xa: int) -> tuple:
+    """Symbols of the step inputs (xa, t, d, p, p_model, k, dt) of ``closed_loop``, xa of ``n_xa`` entries."""
+    return (ca.SX.sym("xa", n_xa), ca.SX.sym("t"), ca.SX.sym("d", closed_loop.size1_in("d")),
+            ca.SX.sym("p", closed_loop.size1_in("p")), ca.SX.sym("p_model", closed_loop.size1_in("p_model")),
+            ca.SX.sym("k", closed_loop.size1_in("k")), ca.SX.sym("dt"))
+
+
+def _rk4(closed_loop: ca.Function, xa, t, d, p, pm, k, dt) -> tuple:
+    """The RK4 update of xa = (x, integrals of L) over dt, and the outputs y at its start (first stage)."""
     n = closed_loop.size1_in("x")
-    nq = closed_loop.size1_out("L")
-    xa = ca.SX.sym("xa", n + nq)
-    t = ca.SX.sym("t")
-    d = ca.SX.sym("d", closed_loop.size1_in("d"))
-    p = ca.SX.sym("p", closed_loop.size1_in("p"))
-    pm = ca.SX.sym("p_model", closed_loop.size1_in("p_model"))
-    k = ca.SX.sym("k", closed_loop.size1_in("k"))
-    dt = ca.SX.sym("dt")
 
     def f(z, tau):
         out = closed_loop(x=z[:n], t=tau, d=d, p=p, p_model=pm, k=k)
-        return ca.vertcat(out["xdot"], out["L"])
+        return ca.vertcat(out["xdot"], out["L"]), out["y"]
 
-    k1 = f(xa, t)
-    k2 = f(xa + dt / 2 * k1, t + dt / 2)
-    k3 = f(xa + dt / 2 * k2, t + dt / 2)
-    k4 = f(xa + dt * k3, t + dt)
-    nxt = ca.cse(xa + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
-    return ca.Function(name, [xa, t, d, p, pm, k, dt], [nxt], ["xa", "t", "d", "p", "p_model", "k", "dt"],
-                       ["xa_next"])
+    k1, y = f(xa, t)
+    k2 = f(xa + dt / 2 * k1, t + dt / 2)[0]
+    k3 = f(xa + dt / 2 * k2, t + dt / 2)[0]
+    k4 = f(xa + dt * k3, t + dt)[0]
+    return xa + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), y
+
+
+_STEP_NAMES = ["xa", "t", "d", "p", "p_model", "k", "dt"]
+
+
+def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
+    """One RK4 step: ``name(xa, t, d, p, p_model, k, dt) -> xa_next``, xa = (x, integrals of L)."""
+    syms = _symbols(closed_loop, closed_loop.size1_in("x") + closed_loop.size1_out("L"))
+    nxt, _ = _rk4(closed_loop, *syms)
+    return ca.Function(name, list(syms), [ca.cse(nxt)], _STEP_NAMES, ["xa_next"])
+
+
+#: layout of the running values after the state and the outputs in the accumulator of
+#: ``signals_step``: 1 while every state so far was admissible, and the MONITORED_STATES
+#: extremes over those states
+SIGNALS_MONITOR = ("alive", "max_abs_x", "max_abs_theta", "min_y")
+
+
+def signals_step(closed_loop: ca.Function, state_names, position_bound: float, rate_bound: float,
+                 name: str) -> ca.Function:
+    """The step of ``trajectory_signals``: ``name(acc, t, d, p, p_model, k, dt) -> acc_next``.
+
+    acc = (xa, y, SIGNALS_MONITOR). acc_next holds the state after the step (not
+    frozen when it is inadmissible: the caller cuts the run there), the
+    closed-loop outputs y at its start (from the evaluation of its first stage:
+    the y of the input is not read), and the running values of
+    SIGNALS_MONITOR, which stop at the first inadmissible state (``healthy``, as
+    in ``monitored_step``).
+    """
+    n_xa = closed_loop.size1_in("x") + closed_loop.size1_out("L")
+    xa, *rest = _symbols(closed_loop, n_xa)
+    nxt, y = _rk4(closed_loop, xa, *rest)
+    acc = ca.SX.sym("acc", n_xa + y.size1() + len(SIGNALS_MONITOR))
+    alive, max_x, max_th, min_y = (acc[n_xa + y.size1() + i] for i in range(len(SIGNALS_MONITOR)))
+    live = ca.logic_and(alive > 0, healthy(nxt, state_names, position_bound, rate_bound))
+    i_x, i_th, i_y = (state_index(state_names, MONITORED_STATES[m]) for m in ("max_abs_x", "max_abs_theta", "min_y"))
+    out = ca.vertcat(
+        nxt, y,
+        ca.if_else(live, 1, 0),
+        ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[i_x])), max_x),
+        ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[i_th])), max_th),
+        ca.if_else(live, ca.fmin(min_y, nxt[i_y]), min_y),
+    )
+    out = ca.cse(ca.substitute(out, xa, acc[:n_xa]))
+    return ca.Function(name, [acc, *rest], [out], ["acc", *_STEP_NAMES[1:]], ["acc_next"])
 
 
 NOT_FINITE = "a state is not finite"
@@ -159,13 +201,24 @@ def trajectory(step: ca.Function, steps: int, name: str) -> ca.Function:
     return _named(step.mapaccum(f"{name}_map", steps), step, name)
 
 
+def trajectory_signals(step_signals: ca.Function, steps: int, name: str) -> ca.Function:
+    """``steps`` signal steps as mapaccum: ``name(acc, t, d, p, p_model, k, dt) -> acc_next[n x steps]``.
+
+    The accumulator is (xa, y, SIGNALS_MONITOR) of ``signals_step``: column j
+    holds the state after step j, the closed-loop outputs y at the state before
+    it (sample j), and the running divergence flag and extremes, so one pass
+    gives what ``trajectory``, then ``signals`` and the divergence check give.
+    """
+    return _named(step_signals.mapaccum(f"{name}_map", steps), step_signals, name)
+
+
 def indices(monitored: ca.Function, steps: int, name: str) -> ca.Function:
     """``steps`` monitored steps as fold: ``name(acc, t[1 x steps], d[3 x steps], p, p_model, k, dt) -> acc_next``."""
     return _named(monitored.fold(steps), monitored, name)
 
 
-def signals(closed_loop: ca.Function, samples: int, name: str) -> ca.Function:
-    """The closed-loop outputs y at ``samples`` samples: ``name(x, t, d, p, p_model, k) -> y`` (map)."""
+def output(closed_loop: ca.Function, name: str) -> ca.Function:
+    """The closed-loop outputs y at one sample: ``name(x, t, d, p, p_model, k) -> y``."""
     n = closed_loop.size1_in("x")
     x = ca.SX.sym("x", n)
     t = ca.SX.sym("t")
@@ -174,12 +227,17 @@ def signals(closed_loop: ca.Function, samples: int, name: str) -> ca.Function:
     pm = ca.SX.sym("p_model", closed_loop.size1_in("p_model"))
     k = ca.SX.sym("k", closed_loop.size1_in("k"))
     y = closed_loop(x=x, t=t, d=d, p=p, p_model=pm, k=k)["y"]
-    base = ca.Function(f"{name}_one", [x, t, d, p, pm, k], [ca.cse(y)], ["x", "t", "d", "p", "p_model", "k"], ["y"])
+    return ca.Function(name, [x, t, d, p, pm, k], [ca.cse(y)], ["x", "t", "d", "p", "p_model", "k"], ["y"])
+
+
+def signals(closed_loop: ca.Function, samples: int, name: str) -> ca.Function:
+    """The closed-loop outputs y at ``samples`` samples: ``name(x, t, d, p, p_model, k) -> y`` (map)."""
+    base = output(closed_loop, f"{name}_one")
     return _named(base.map(samples), base, name, shared=("p", "p_model", "k"))
 
 
 def functions(closed_loop: ca.Function, tag: str, state_names, position_bound: float, rate_bound: float) -> dict:
-    """Every RK4 function of one controller, by role: step, trajectory, indices, signals.
+    """Every RK4 function of one controller, by role: step, trajectory, trajectory_signals, indices, signals, output.
 
     ``state_names`` names the entries of the closed loop's state (plant first), as in the manifest.
     """
@@ -189,6 +247,10 @@ def functions(closed_loop: ca.Function, tag: str, state_names, position_bound: f
         "step": step,
         "monitored_step": mon,
         "trajectory": trajectory(step, CHUNK, f"trajectory_{tag}"),
+        "trajectory_signals": trajectory_signals(
+            signals_step(closed_loop, state_names, position_bound, rate_bound, f"rk4_signals_step_{tag}"), CHUNK,
+            f"trajectory_signals_{tag}"),
         "indices": indices(mon, CHUNK, f"indices_{tag}"),
         "signals": signals(closed_loop, CHUNK, f"signals_{tag}"),
+        "output": output(closed_loop, f"output_{tag}"),
     }

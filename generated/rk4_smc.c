@@ -35,6 +35,11 @@ extern "C" {
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_f10 CASADI_PREFIX(f10)
+#define casadi_f11 CASADI_PREFIX(f11)
+#define casadi_f12 CASADI_PREFIX(f12)
+#define casadi_f13 CASADI_PREFIX(f13)
+#define casadi_f14 CASADI_PREFIX(f14)
+#define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -49,6 +54,10 @@ extern "C" {
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s10 CASADI_PREFIX(s10)
+#define casadi_s11 CASADI_PREFIX(s11)
+#define casadi_s12 CASADI_PREFIX(s12)
+#define casadi_s13 CASADI_PREFIX(s13)
+#define casadi_s14 CASADI_PREFIX(s14)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -140,8 +149,12 @@ static const casadi_int casadi_s5[3] = {17, 1, 1};
 static const casadi_int casadi_s6[3] = {1, 100, 1};
 static const casadi_int casadi_s7[3] = {3, 100, 1};
 static const casadi_int casadi_s8[3] = {12, 100, 1};
-static const casadi_int casadi_s9[3] = {8, 100, 1};
-static const casadi_int casadi_s10[3] = {7, 100, 1};
+static const casadi_int casadi_s9[3] = {23, 1, 1};
+static const casadi_int casadi_s10[3] = {23, 100, 1};
+static const casadi_int casadi_s11[3] = {8, 100, 1};
+static const casadi_int casadi_s12[3] = {7, 100, 1};
+static const casadi_int casadi_s13[3] = {8, 1, 1};
+static const casadi_int casadi_s14[3] = {7, 1, 1};
 
 static const casadi_real casadi_zeros[800] = 
   {0.};
@@ -2176,8 +2189,1190 @@ CASADI_SYMBOL_EXPORT int trajectory_smc_work_bytes(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-/* rk4_monitored_step_smc_acc10:(acc[17],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(acc_next[17x10]) */
+/* rk4_signals_step_smc:(acc[23],t,d[3],p[4],p_model[4],k[15],dt)->(acc_next[23]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[6]? arg[6][0] : 0;
+  a02=6.;
+  a02=(a01/a02);
+  a03=arg[0]? arg[0][4] : 0;
+  a04=2.;
+  a04=(a01/a04);
+  a05=arg[3]? arg[3][0] : 0;
+  a06=(1./a05);
+  a07=arg[3]? arg[3][1] : 0;
+  a08=(a07+a05);
+  a08=(a06/a08);
+  a09=arg[0]? arg[0][3] : 0;
+  a10=cos(a09);
+  a11=sin(a09);
+  a12=(a10*a11);
+  a13=arg[0]? arg[0][2] : 0;
+  a14=cos(a13);
+  a12=(a12*a14);
+  a15=arg[2]? arg[2][1] : 0;
+  a12=(a12*a15);
+  a12=(a12*a07);
+  a16=sin(a13);
+  a17=(a16*a05);
+  a18=arg[2]? arg[2][0] : 0;
+  a19=(a17*a18);
+  a12=(a12-a19);
+  a19=casadi_sq(a10);
+  a20=(a16*a19);
+  a20=(a20*a07);
+  a21=(a20*a18);
+  a12=(a12-a21);
+  a12=(a08*a12);
+  a21=arg[4]? arg[4][3] : 0;
+  a22=arg[4]? arg[4][1] : 0;
+  a23=arg[4]? arg[4][0] : 0;
+  a22=(a22+a23);
+  a21=(a21*a22);
+  a22=arg[5]? arg[5][0] : 0;
+  a23=arg[5]? arg[5][3] : 0;
+  a24=arg[0]? arg[0][5] : 0;
+  a25=arg[5]? arg[5][14] : 0;
+  a26=-5.0000000000000000e-01;
+  a27=arg[5]? arg[5][10] : 0;
+  a27=casadi_sq(a27);
+  a26=(a26/a27);
+  a28=0.;
+  a29=arg[1]? arg[1][0] : 0;
+  a30=arg[5]? arg[5][11] : 0;
+  a31=(a29-a30);
+  a31=casadi_fmin(a28,a31);
+  a32=casadi_sq(a31);
+  a32=(a26*a32);
+  a33=5.0000000000000000e-01;
+  a34=arg[5]? arg[5][12] : 0;
+  a34=casadi_sq(a34);
+  a33=(a33/a34);
+  a35=arg[5]? arg[5][13] : 0;
+  a36=(a29-a35);
+  a36=casadi_fmax(a28,a36);
+  a37=casadi_sq(a36);
+  a37=(a33*a37);
+  a32=(a32-a37);
+  a32=exp(a32);
+  a32=(a25*a32);
+  a31=(a31/a27);
+  a36=(a36/a34);
+  a31=(a31+a36);
+  a31=(a32*a31);
+  a31=(a24+a31);
+  a31=(a23*a31);
+  a36=arg[5]? arg[5][2] : 0;
+  a37=arg[0]? arg[0][1] : 0;
+  a38=(a32-a37);
+  a39=(a36*a38);
+  a31=(a31-a39);
+  a39=casadi_sign(a31);
+  a39=(a22*a39);
+  a39=(a21-a39);
+  a17=(a17*a39);
+  a40=arg[0]? arg[0][7] : 0;
+  a41=casadi_sq(a40);
+  a42=(a07*a05);
+  a41=(a41*a42);
+  a43=arg[3]? arg[3][2] : 0;
+  a41=(a41*a43);
+  a44=(a41*a11);
+  a17=(a17+a44);
+  a44=(a39*a10);
+  a44=(a44*a11);
+  a44=(a44*a14);
+  a44=(a44*a07);
+  a17=(a17-a44);
+  a20=(a39*a20);
+  a17=(a17+a20);
+  a17=(a08*a17);
+  a12=(a12-a17);
+  a17=(a04*a12);
+  a17=(a03+a17);
+  a20=(2.*a17);
+  a20=(a03+a20);
+  a44=(a04*a40);
+  a44=(a09+a44);
+  a45=cos(a44);
+  a46=sin(a44);
+  a47=(a45*a46);
+  a48=arg[0]? arg[0][6] : 0;
+  a49=(a04*a48);
+  a49=(a13+a49);
+  a50=cos(a49);
+  a47=(a47*a50);
+  a47=(a47*a15);
+  a47=(a47*a07);
+  a51=sin(a49);
+  a52=(a51*a05);
+  a53=(a52*a18);
+  a47=(a47-a53);
+  a53=casadi_sq(a45);
+  a54=(a51*a53);
+  a54=(a54*a07);
+  a55=(a54*a18);
+  a47=(a47-a55);
+  a47=(a08*a47);
+  a55=(a14*a15);
+  a56=(a55*a07);
+  a57=(a56*a19);
+  a55=(a55*a05);
+  a57=(a57-a55);
+  a57=(a57-a56);
+  a16=(a16*a10);
+  a56=(a16*a18);
+  a55=(a11*a07);
+  a58=(a56*a55);
+  a57=(a57+a58);
+  a57=(a08*a57);
+  a58=(a39*a16);
+  a58=(a58*a55);
+  a41=(a41*a10);
+  a58=(a58-a41);
+  a41=(a39*a14);
+  a10=(a41*a05);
+  a58=(a58-a10);
+  a41=(a41*a07);
+  a19=(a41*a19);
+  a58=(a58+a19);
+  a58=(a58-a41);
+  a41=arg[3]? arg[3][3] : 0;
+  a19=(a42*a41);
+  a58=(a58+a19);
+  a10=casadi_sq(a05);
+  a41=(a41*a10);
+  a58=(a58+a41);
+  a58=(a08*a58);
+  a57=(a57+a58);
+  a58=(a04*a57);
+  a58=(a24-a58);
+  a10=(a29+a04);
+  a55=(a10-a30);
+  a55=casadi_fmin(a28,a55);
+  a59=casadi_sq(a55);
+  a59=(a26*a59);
+  a10=(a10-a35);
+  a10=casadi_fmax(a28,a10);
+  a60=casadi_sq(a10);
+  a60=(a33*a60);
+  a59=(a59-a60);
+  a59=exp(a59);
+  a59=(a25*a59);
+  a55=(a55/a27);
+  a10=(a10/a34);
+  a55=(a55+a10);
+  a55=(a59*a55);
+  a10=(a58+a55);
+  a10=(a23*a10);
+  a60=(a04*a24);
+  a60=(a37+a60);
+  a60=(a59-a60);
+  a61=(a36*a60);
+  a10=(a10-a61);
+  a10=casadi_sign(a10);
+  a10=(a22*a10);
+  a10=(a21-a10);
+  a52=(a52*a10);
+  a06=(a06/a43);
+  a61=(a39*a06);
+  a11=(a11*a14);
+  a16=(a11-a16);
+  a61=(a61*a16);
+  a11=(a11*a15);
+  a11=(a11-a56);
+  a11=(a06*a11);
+  a61=(a61+a11);
+  a11=(a04*a61);
+  a11=(a40+a11);
+  a56=casadi_sq(a11);
+  a56=(a56*a42);
+  a56=(a56*a43);
+  a16=(a56*a46);
+  a52=(a52+a16);
+  a16=(a10*a45);
+  a16=(a16*a46);
+  a16=(a16*a50);
+  a16=(a16*a07);
+  a52=(a52-a16);
+  a54=(a10*a54);
+  a52=(a52+a54);
+  a52=(a08*a52);
+  a47=(a47-a52);
+  a52=(a04*a47);
+  a52=(a03+a52);
+  a54=(2.*a52);
+  a20=(a20+a54);
+  a54=(a04*a11);
+  a54=(a09+a54);
+  a16=cos(a54);
+  a14=sin(a54);
+  a62=(a16*a14);
+  a63=arg[2]? arg[2][2] : 0;
+  a64=arg[5]? arg[5][4] : 0;
+  a65=(a64*a13);
+  a66=arg[5]? arg[5][5] : 0;
+  a67=(a66*a48);
+  a65=(a65+a67);
+  a67=arg[5]? arg[5][6] : 0;
+  a68=(a67*a00);
+  a65=(a65+a68);
+  a68=arg[5]? arg[5][7] : 0;
+  a69=(a68*a03);
+  a65=(a65+a69);
+  a69=arg[5]? arg[5][8] : 0;
+  a70=(a69*a09);
+  a65=(a65+a70);
+  a70=arg[5]? arg[5][9] : 0;
+  a71=(a70*a40);
+  a65=(a65+a71);
+  a71=casadi_sign(a65);
+  a72=arg[5]? arg[5][1] : 0;
+  a73=(a71*a72);
+  a74=(a63-a73);
+  a75=(a04*a74);
+  a75=(a48+a75);
+  a76=(a04*a75);
+  a76=(a13+a76);
+  a77=cos(a76);
+  a62=(a62*a77);
+  a62=(a62*a15);
+  a62=(a62*a07);
+  a78=sin(a76);
+  a79=(a78*a05);
+  a80=(a79*a18);
+  a62=(a62-a80);
+  a80=casadi_sq(a16);
+  a81=(a78*a80);
+  a81=(a81*a07);
+  a82=(a81*a18);
+  a62=(a62-a82);
+  a62=(a08*a62);
+  a82=(a50*a15);
+  a83=(a82*a07);
+  a84=(a83*a53);
+  a82=(a82*a05);
+  a84=(a84-a82);
+  a84=(a84-a83);
+  a51=(a51*a45);
+  a83=(a51*a18);
+  a82=(a46*a07);
+  a85=(a83*a82);
+  a84=(a84+a85);
+  a84=(a08*a84);
+  a85=(a10*a51);
+  a85=(a85*a82);
+  a56=(a56*a45);
+  a85=(a85-a56);
+  a56=(a10*a50);
+  a45=(a56*a05);
+  a85=(a85-a45);
+  a56=(a56*a07);
+  a53=(a56*a53);
+  a85=(a85+a53);
+  a85=(a85-a56);
+  a85=(a85+a19);
+  a85=(a85+a41);
+  a85=(a08*a85);
+  a84=(a84+a85);
+  a85=(a04*a84);
+  a85=(a24-a85);
+  a55=(a85+a55);
+  a55=(a23*a55);
+  a56=(a04*a58);
+  a56=(a37+a56);
+  a59=(a59-a56);
+  a56=(a36*a59);
+  a55=(a55-a56);
+  a55=casadi_sign(a55);
+  a55=(a22*a55);
+  a55=(a21-a55);
+  a79=(a79*a55);
+  a56=(a10*a06);
+  a46=(a46*a50);
+  a51=(a46-a51);
+  a56=(a56*a51);
+  a46=(a46*a15);
+  a46=(a46-a83);
+  a46=(a06*a46);
+  a56=(a56+a46);
+  a46=(a04*a56);
+  a46=(a40+a46);
+  a83=casadi_sq(a46);
+  a83=(a83*a42);
+  a83=(a83*a43);
+  a51=(a83*a14);
+  a79=(a79+a51);
+  a51=(a55*a16);
+  a51=(a51*a14);
+  a51=(a51*a77);
+  a51=(a51*a07);
+  a79=(a79-a51);
+  a81=(a55*a81);
+  a79=(a79+a81);
+  a79=(a08*a79);
+  a62=(a62-a79);
+  a79=(a01*a62);
+  a79=(a03+a79);
+  a20=(a20+a79);
+  a20=(a02*a20);
+  a20=(a00+a20);
+  if (res[0]!=0) res[0][0]=a20;
+  a58=(2.*a58);
+  a58=(a24+a58);
+  a81=(2.*a85);
+  a58=(a58+a81);
+  a81=(a77*a15);
+  a51=(a81*a07);
+  a50=(a51*a80);
+  a81=(a81*a05);
+  a50=(a50-a81);
+  a50=(a50-a51);
+  a78=(a78*a16);
+  a51=(a78*a18);
+  a81=(a14*a07);
+  a53=(a51*a81);
+  a50=(a50+a53);
+  a50=(a08*a50);
+  a53=(a55*a78);
+  a53=(a53*a81);
+  a83=(a83*a16);
+  a53=(a53-a83);
+  a83=(a55*a77);
+  a16=(a83*a05);
+  a53=(a53-a16);
+  a83=(a83*a07);
+  a80=(a83*a80);
+  a53=(a53+a80);
+  a53=(a53-a83);
+  a53=(a53+a19);
+  a53=(a53+a41);
+  a53=(a08*a53);
+  a50=(a50+a53);
+  a53=(a01*a50);
+  a53=(a24-a53);
+  a58=(a58+a53);
+  a58=(a02*a58);
+  a58=(a37+a58);
+  if (res[0]!=0) res[0][1]=a58;
+  a83=(2.*a75);
+  a83=(a48+a83);
+  a80=(a64*a49);
+  a75=(a66*a75);
+  a80=(a80+a75);
+  a75=(a04*a03);
+  a75=(a00+a75);
+  a75=(a67*a75);
+  a80=(a80+a75);
+  a75=(a68*a17);
+  a80=(a80+a75);
+  a44=(a69*a44);
+  a80=(a80+a44);
+  a44=(a70*a11);
+  a80=(a80+a44);
+  a80=casadi_sign(a80);
+  a44=(a80*a72);
+  a44=(a63-a44);
+  a75=(a04*a44);
+  a75=(a48+a75);
+  a16=(2.*a75);
+  a83=(a83+a16);
+  a16=(a64*a76);
+  a81=(a66*a75);
+  a16=(a16+a81);
+  a04=(a04*a17);
+  a04=(a00+a04);
+  a04=(a67*a04);
+  a16=(a16+a04);
+  a04=(a68*a52);
+  a16=(a16+a04);
+  a54=(a69*a54);
+  a16=(a16+a54);
+  a54=(a70*a46);
+  a16=(a16+a54);
+  a16=casadi_sign(a16);
+  a54=(a16*a72);
+  a54=(a63-a54);
+  a04=(a01*a54);
+  a04=(a48+a04);
+  a83=(a83+a04);
+  a83=(a02*a83);
+  a83=(a13+a83);
+  if (res[0]!=0) res[0][2]=a83;
+  a11=(2.*a11);
+  a11=(a40+a11);
+  a17=(2.*a46);
+  a11=(a11+a17);
+  a17=(a55*a06);
+  a14=(a14*a77);
+  a78=(a14-a78);
+  a17=(a17*a78);
+  a14=(a14*a15);
+  a14=(a14-a51);
+  a14=(a06*a14);
+  a17=(a17+a14);
+  a14=(a01*a17);
+  a14=(a40+a14);
+  a11=(a11+a14);
+  a11=(a02*a11);
+  a11=(a09+a11);
+  if (res[0]!=0) res[0][3]=a11;
+  a47=(2.*a47);
+  a12=(a12+a47);
+  a62=(2.*a62);
+  a12=(a12+a62);
+  a46=(a01*a46);
+  a09=(a09+a46);
+  a46=cos(a09);
+  a62=sin(a09);
+  a47=(a46*a62);
+  a75=(a01*a75);
+  a75=(a13+a75);
+  a51=cos(a75);
+  a47=(a47*a51);
+  a47=(a47*a15);
+  a47=(a47*a07);
+  a78=sin(a75);
+  a77=(a78*a05);
+  a81=(a77*a18);
+  a47=(a47-a81);
+  a81=casadi_sq(a46);
+  a45=(a78*a81);
+  a45=(a45*a07);
+  a82=(a45*a18);
+  a47=(a47-a82);
+  a47=(a08*a47);
+  a29=(a29+a01);
+  a30=(a29-a30);
+  a30=casadi_fmin(a28,a30);
+  a82=casadi_sq(a30);
+  a26=(a26*a82);
+  a29=(a29-a35);
+  a29=casadi_fmax(a28,a29);
+  a35=casadi_sq(a29);
+  a33=(a33*a35);
+  a26=(a26-a33);
+  a26=exp(a26);
+  a25=(a25*a26);
+  a30=(a30/a27);
+  a29=(a29/a34);
+  a30=(a30+a29);
+  a30=(a25*a30);
+  a53=(a53+a30);
+  a23=(a23*a53);
+  a85=(a01*a85);
+  a37=(a37+a85);
+  a25=(a25-a37);
+  a36=(a36*a25);
+  a23=(a23-a36);
+  a23=casadi_sign(a23);
+  a22=(a22*a23);
+  a21=(a21-a22);
+  a77=(a77*a21);
+  a22=casadi_sq(a14);
+  a22=(a22*a42);
+  a22=(a22*a43);
+  a43=(a22*a62);
+  a77=(a77+a43);
+  a43=(a21*a46);
+  a43=(a43*a62);
+  a43=(a43*a51);
+  a43=(a43*a07);
+  a77=(a77-a43);
+  a45=(a21*a45);
+  a77=(a77+a45);
+  a77=(a08*a77);
+  a47=(a47-a77);
+  a12=(a12+a47);
+  a12=(a02*a12);
+  a03=(a03+a12);
+  if (res[0]!=0) res[0][4]=a03;
+  a84=(-a84);
+  a84=(2.*a84);
+  a84=(a84-a57);
+  a50=(-a50);
+  a50=(2.*a50);
+  a84=(a84+a50);
+  a50=(a51*a15);
+  a57=(a50*a07);
+  a12=(a57*a81);
+  a50=(a50*a05);
+  a12=(a12-a50);
+  a12=(a12-a57);
+  a78=(a78*a46);
+  a18=(a78*a18);
+  a57=(a62*a07);
+  a50=(a18*a57);
+  a12=(a12+a50);
+  a12=(a08*a12);
+  a50=(a21*a78);
+  a50=(a50*a57);
+  a22=(a22*a46);
+  a50=(a50-a22);
+  a22=(a21*a51);
+  a05=(a22*a05);
+  a50=(a50-a05);
+  a22=(a22*a07);
+  a81=(a22*a81);
+  a50=(a50+a81);
+  a50=(a50-a22);
+  a50=(a50+a19);
+  a50=(a50+a41);
+  a08=(a08*a50);
+  a12=(a12+a08);
+  a84=(a84-a12);
+  a84=(a02*a84);
+  a24=(a24+a84);
+  if (res[0]!=0) res[0][5]=a24;
+  a44=(2.*a44);
+  a74=(a74+a44);
+  a54=(2.*a54);
+  a74=(a74+a54);
+  a64=(a64*a75);
+  a66=(a66*a04);
+  a64=(a64+a66);
+  a01=(a01*a52);
+  a00=(a00+a01);
+  a67=(a67*a00);
+  a64=(a64+a67);
+  a68=(a68*a79);
+  a64=(a64+a68);
+  a69=(a69*a09);
+  a64=(a64+a69);
+  a70=(a70*a14);
+  a64=(a64+a70);
+  a64=casadi_sign(a64);
+  a70=(a64*a72);
+  a63=(a63-a70);
+  a74=(a74+a63);
+  a74=(a02*a74);
+  a48=(a48+a74);
+  if (res[0]!=0) res[0][6]=a48;
+  a56=(2.*a56);
+  a61=(a61+a56);
+  a17=(2.*a17);
+  a61=(a61+a17);
+  a17=(a21*a06);
+  a62=(a62*a51);
+  a78=(a62-a78);
+  a17=(a17*a78);
+  a62=(a62*a15);
+  a62=(a62-a18);
+  a06=(a06*a62);
+  a17=(a17+a06);
+  a61=(a61+a17);
+  a61=(a02*a61);
+  a40=(a40+a61);
+  if (res[0]!=0) res[0][7]=a40;
+  a61=arg[0]? arg[0][8] : 0;
+  a13=casadi_sq(a13);
+  a49=casadi_sq(a49);
+  a49=(2.*a49);
+  a13=(a13+a49);
+  a76=casadi_sq(a76);
+  a76=(2.*a76);
+  a13=(a13+a76);
+  a75=casadi_sq(a75);
+  a13=(a13+a75);
+  a13=(a02*a13);
+  a61=(a61+a13);
+  if (res[0]!=0) res[0][8]=a61;
+  a13=arg[0]? arg[0][9] : 0;
+  a75=casadi_sq(a39);
+  a10=casadi_sq(a10);
+  a10=(2.*a10);
+  a75=(a75+a10);
+  a55=casadi_sq(a55);
+  a55=(2.*a55);
+  a75=(a75+a55);
+  a21=casadi_sq(a21);
+  a75=(a75+a21);
+  a75=(a02*a75);
+  a13=(a13+a75);
+  if (res[0]!=0) res[0][9]=a13;
+  a75=arg[0]? arg[0][10] : 0;
+  a71=casadi_sq(a71);
+  a72=casadi_sq(a72);
+  a71=(a71*a72);
+  a80=casadi_sq(a80);
+  a80=(a80*a72);
+  a80=(2.*a80);
+  a71=(a71+a80);
+  a16=casadi_sq(a16);
+  a16=(a16*a72);
+  a16=(2.*a16);
+  a71=(a71+a16);
+  a64=casadi_sq(a64);
+  a64=(a64*a72);
+  a71=(a71+a64);
+  a71=(a02*a71);
+  a75=(a75+a71);
+  if (res[0]!=0) res[0][10]=a75;
+  a71=arg[0]? arg[0][11] : 0;
+  a64=casadi_sq(a38);
+  a60=casadi_sq(a60);
+  a60=(2.*a60);
+  a64=(a64+a60);
+  a59=casadi_sq(a59);
+  a59=(2.*a59);
+  a64=(a64+a59);
+  a25=casadi_sq(a25);
+  a64=(a64+a25);
+  a02=(a02*a64);
+  a71=(a71+a02);
+  if (res[0]!=0) res[0][11]=a71;
+  if (res[0]!=0) res[0][12]=a39;
+  a73=(-a73);
+  if (res[0]!=0) res[0][13]=a73;
+  if (res[0]!=0) res[0][14]=a28;
+  if (res[0]!=0) res[0][15]=a32;
+  if (res[0]!=0) res[0][16]=a38;
+  if (res[0]!=0) res[0][17]=a31;
+  if (res[0]!=0) res[0][18]=a65;
+  a65=arg[0]? arg[0][19] : 0;
+  a28=(a28<a65);
+  a65=(a20+a58);
+  a65=(a65+a83);
+  a65=(a65+a11);
+  a65=(a65+a03);
+  a65=(a65+a24);
+  a65=(a65+a48);
+  a65=(a65+a40);
+  a65=(a65+a61);
+  a65=(a65+a13);
+  a65=(a65+a75);
+  a65=(a65+a71);
+  a65=casadi_fabs(a65);
+  a71=casadi_inf;
+  a65=(a65<a71);
+  a11=casadi_fabs(a11);
+  a71=1.5707963267948966e+00;
+  a75=(a11<a71);
+  a65=(a65&&a75);
+  a83=casadi_fabs(a83);
+  a83=(a83<a71);
+  a65=(a65&&a83);
+  a20=casadi_fabs(a20);
+  a83=100.;
+  a71=(a20<a83);
+  a65=(a65&&a71);
+  a71=casadi_fabs(a58);
+  a71=(a71<a83);
+  a65=(a65&&a71);
+  a03=casadi_fabs(a03);
+  a71=1000.;
+  a03=(a03<a71);
+  a65=(a65&&a03);
+  a24=casadi_fabs(a24);
+  a24=(a24<a71);
+  a65=(a65&&a24);
+  a48=casadi_fabs(a48);
+  a48=(a48<a71);
+  a65=(a65&&a48);
+  a40=casadi_fabs(a40);
+  a40=(a40<a71);
+  a65=(a65&&a40);
+  a28=(a28&&a65);
+  a65=1.;
+  a65=(a28?a65:0);
+  if (res[0]!=0) res[0][19]=a65;
+  a65=arg[0]? arg[0][20] : 0;
+  a20=casadi_fmax(a65,a20);
+  a20=(a28?a20:0);
+  a40=(!a28);
+  a65=(a40?a65:0);
+  a20=(a20+a65);
+  if (res[0]!=0) res[0][20]=a20;
+  a20=arg[0]? arg[0][21] : 0;
+  a11=casadi_fmax(a20,a11);
+  a11=(a28?a11:0);
+  a20=(a40?a20:0);
+  a11=(a11+a20);
+  if (res[0]!=0) res[0][21]=a11;
+  a11=arg[0]? arg[0][22] : 0;
+  a58=casadi_fmin(a11,a58);
+  a28=(a28?a58:0);
+  a40=(a40?a11:0);
+  a28=(a28+a40);
+  if (res[0]!=0) res[0][22]=a28;
+  return 0;
+}
+
+/* rk4_signals_step_smc_acc10:(acc[23],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(acc_next[23x10]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w0=w+86, w1, *w2=w+109, *w3=w+112, *w4=w+116, w6, *w7=w+120;
+  const casadi_real **arg1=arg+7, *wr0, *wr5;
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  w1 = arg[1] ? arg[1][0] : 0;
+  casadi_copy(arg[2], 3, w2);
+  casadi_copy(arg[3], 4, w3);
+  casadi_copy(arg[4], 4, w4);
+  wr5 = arg[5] ? arg[5] : casadi_zeros;
+  w6 = arg[6] ? arg[6][0] : 0;
+  arg1[0]=wr0;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w7;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w7, 23, res[0]);
+  w1 = arg[1] ? arg[1][1] : 0;
+  casadi_copy(arg[2] ? arg[2]+3 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+4 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+4 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+15 : casadi_zeros;
+  w6 = arg[6] ? arg[6][1] : 0;
+  arg1[0]=w7;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w0;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w0, 23, res[0]+23);
+  w1 = arg[1] ? arg[1][2] : 0;
+  casadi_copy(arg[2] ? arg[2]+6 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+8 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+8 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+30 : casadi_zeros;
+  w6 = arg[6] ? arg[6][2] : 0;
+  arg1[0]=w0;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w7;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 23, res[0]+46);
+  w1 = arg[1] ? arg[1][3] : 0;
+  casadi_copy(arg[2] ? arg[2]+9 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+12 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+12 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+45 : casadi_zeros;
+  w6 = arg[6] ? arg[6][3] : 0;
+  arg1[0]=w7;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w0;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w0, 23, res[0]+69);
+  w1 = arg[1] ? arg[1][4] : 0;
+  casadi_copy(arg[2] ? arg[2]+12 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+16 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+16 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+60 : casadi_zeros;
+  w6 = arg[6] ? arg[6][4] : 0;
+  arg1[0]=w0;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w7;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 23, res[0]+92);
+  w1 = arg[1] ? arg[1][5] : 0;
+  casadi_copy(arg[2] ? arg[2]+15 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+20 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+20 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+75 : casadi_zeros;
+  w6 = arg[6] ? arg[6][5] : 0;
+  arg1[0]=w7;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w0;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w0, 23, res[0]+115);
+  w1 = arg[1] ? arg[1][6] : 0;
+  casadi_copy(arg[2] ? arg[2]+18 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+24 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+24 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+90 : casadi_zeros;
+  w6 = arg[6] ? arg[6][6] : 0;
+  arg1[0]=w0;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w7;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 23, res[0]+138);
+  w1 = arg[1] ? arg[1][7] : 0;
+  casadi_copy(arg[2] ? arg[2]+21 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+28 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+28 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+105 : casadi_zeros;
+  w6 = arg[6] ? arg[6][7] : 0;
+  arg1[0]=w7;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w0;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w0, 23, res[0]+161);
+  w1 = arg[1] ? arg[1][8] : 0;
+  casadi_copy(arg[2] ? arg[2]+24 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+32 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+32 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+120 : casadi_zeros;
+  w6 = arg[6] ? arg[6][8] : 0;
+  arg1[0]=w0;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w7;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 23, res[0]+184);
+  w1 = arg[1] ? arg[1][9] : 0;
+  casadi_copy(arg[2] ? arg[2]+27 : 0, 3, w2);
+  casadi_copy(arg[3] ? arg[3]+36 : 0, 4, w3);
+  casadi_copy(arg[4] ? arg[4]+36 : 0, 4, w4);
+  wr5 = arg[5] ? arg[5]+135 : casadi_zeros;
+  w6 = arg[6] ? arg[6][9] : 0;
+  arg1[0]=w7;
+  arg1[1]=(&w1);
+  arg1[2]=w2;
+  arg1[3]=w3;
+  arg1[4]=w4;
+  arg1[5]=wr5;
+  arg1[6]=(&w6);
+  res1[0]=w0;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w0, 23, res[0]+207);
+  return 0;
+}
+
+/* rk4_signals_step_smc_acc10_acc10:(acc[23],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(acc_next[23x100]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w0=w+160, *w7=w+183;
+  const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  wr4 = arg[4] ? arg[4] : casadi_zeros;
+  wr5 = arg[5] ? arg[5] : casadi_zeros;
+  wr6 = arg[6] ? arg[6] : casadi_zeros;
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w7, 230, res[0]);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+10 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+30 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+40 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+40 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+150 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+10 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+230);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+20 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+60 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+80 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+80 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+300 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+20 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+460);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+30 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+90 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+120 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+120 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+450 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+30 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+690);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+40 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+120 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+160 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+160 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+600 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+40 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+920);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+50 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+150 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+200 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+200 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+750 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+50 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+1150);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+60 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+180 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+240 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+240 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+900 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+60 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+1380);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+70 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+210 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+280 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+280 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1050 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+70 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+1610);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+80 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+240 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+320 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+320 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+80 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+1840);
+  casadi_copy(w7+207, 23, w0);
+  wr1 = arg[1] ? arg[1]+90 : casadi_zeros;
+  wr2 = arg[2] ? arg[2]+270 : casadi_zeros;
+  wr3 = arg[3] ? arg[3]+360 : casadi_zeros;
+  wr4 = arg[4] ? arg[4]+360 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1350 : casadi_zeros;
+  wr6 = arg[6] ? arg[6]+90 : casadi_zeros;
+  arg1[0]=w0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  arg1[5]=wr5;
+  arg1[6]=wr6;
+  res1[0]=w7;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (res[0]) casadi_copy(w7, 230, res[0]+2070);
+  return 0;
+}
+
+/* trajectory_signals_smc:(acc[23],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(acc_next[23x100]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real **res1=res+1, *w03=w+693, *w04=w+697, *w05=w+1097, *w07=w+1497, w08, *w09=w+2997, *w10=w+3097;
+  const casadi_real **arg1=arg+7, *wr00, *wr01, *wr02, *wr06;
+  wr00 = arg[0] ? arg[0] : casadi_zeros;
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  casadi_copy(arg[3], 4, w03);
+  for (i=0;i<100;++i) {
+    casadi_copy(w03, 4, w04+ i*4);
+  }
+  casadi_copy(arg[4], 4, w03);
+  for (i=0;i<100;++i) {
+    casadi_copy(w03, 4, w05+ i*4);
+  }
+  wr06 = arg[5] ? arg[5] : casadi_zeros;
+  for (i=0;i<100;++i) {
+    casadi_copy(wr06, 15, w07+ i*15);
+  }
+  w08 = arg[6] ? arg[6][0] : 0;
+  for (i=0;i<100;++i) {
+    casadi_copy((&w08), 1, w09+ i*1);
+  }
+  arg1[0]=wr00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=w04;
+  arg1[4]=w05;
+  arg1[5]=w07;
+  arg1[6]=w09;
+  res1[0]=w10;
+  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  casadi_copy(w10, 2300, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int trajectory_signals_smc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int trajectory_signals_smc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void trajectory_signals_smc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void trajectory_signals_smc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void trajectory_signals_smc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_smc_n_in(void) { return 7;}
+
+CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_smc_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real trajectory_signals_smc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* trajectory_signals_smc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "acc";
+    case 1: return "t";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "p_model";
+    case 5: return "k";
+    case 6: return "dt";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* trajectory_signals_smc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "acc_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_smc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s6;
+    case 2: return casadi_s7;
+    case 3: return casadi_s3;
+    case 4: return casadi_s3;
+    case 5: return casadi_s4;
+    case 6: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_smc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int trajectory_signals_smc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 28;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 5397;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int trajectory_signals_smc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 5397*sizeof(casadi_real);
+  return 0;
+}
+
+/* rk4_monitored_step_smc_acc10:(acc[17],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(acc_next[17x10]) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+86, w1, *w2=w+103, *w3=w+106, *w4=w+110, w6, *w7=w+114;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -2345,7 +3540,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* fold_rk4_monitored_step_smc:(acc[17],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(acc_next[17]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *rr, *w0=w+148, *w7=w+165;
   const casadi_real **arg1=arg+7, *cs, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -2363,7 +3558,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+10 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+30 : casadi_zeros;
@@ -2379,7 +3574,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+20 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+60 : casadi_zeros;
@@ -2395,7 +3590,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+30 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+90 : casadi_zeros;
@@ -2411,7 +3606,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+40 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+120 : casadi_zeros;
@@ -2427,7 +3622,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+50 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+150 : casadi_zeros;
@@ -2443,7 +3638,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+60 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+180 : casadi_zeros;
@@ -2459,7 +3654,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+70 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+210 : casadi_zeros;
@@ -2475,7 +3670,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+80 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+240 : casadi_zeros;
@@ -2491,7 +3686,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7+153, 17, w0);
   wr1 = arg[1] ? arg[1]+90 : casadi_zeros;
   wr2 = arg[2] ? arg[2]+270 : casadi_zeros;
@@ -2507,14 +3702,14 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
   for (rr=w0, cs=w7+153; cs!=w7+170; cs+=1) *rr++ = *cs;
   casadi_copy(w0, 17, res[0]);
   return 0;
 }
 
 /* indices_smc:(acc[17],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(acc_next[17]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+615, *w04=w+619, *w05=w+1019, *w07=w+1419, w08, *w09=w+2919, *w10=w+3019;
   const casadi_real **arg1=arg+7, *wr00, *wr01, *wr02, *wr06;
@@ -2545,13 +3740,13 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=w07;
   arg1[6]=w09;
   res1[0]=w10;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w10, 17, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int indices_smc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int indices_smc_checkout(void) {
@@ -2634,7 +3829,7 @@ CASADI_SYMBOL_EXPORT int indices_smc_work_bytes(casadi_int *sz_arg, casadi_int* 
 }
 
 /* signals_smc_one:(x[8],t,d[3],p[4],p_model[4],k[15])->(y[7]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12;
   a00=arg[4]? arg[4][3] : 0;
@@ -2721,7 +3916,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* map100_signals_smc_one:(x[8x100],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100])->(y[7x100]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -2730,7 +3925,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<100; ++i) {
-    if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=8;
     if (arg1[1]) arg1[1]+=1;
     if (arg1[2]) arg1[2]+=3;
@@ -2743,7 +3938,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 /* signals_smc:(x[8x100],t[1x100],d[3x100],p[4],p_model[4],k[15])->(y[7x100]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w3=w+13, *w4=w+17, *w5=w+417, *w7=w+817, *w8=w+2317;
   const casadi_real **arg1=arg+6, *wr0, *wr1, *wr2, *wr6;
@@ -2769,13 +3964,13 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[4]=w5;
   arg1[5]=w7;
   res1[0]=w8;
-  if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w8, 700, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int signals_smc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int signals_smc_checkout(void) {
@@ -2822,7 +4017,7 @@ CASADI_SYMBOL_EXPORT const char* signals_smc_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* signals_smc_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
+    case 0: return casadi_s11;
     case 1: return casadi_s6;
     case 2: return casadi_s7;
     case 3: return casadi_s3;
@@ -2834,7 +4029,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* signals_smc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* signals_smc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s12;
     default: return 0;
   }
 }
@@ -2852,6 +4047,174 @@ CASADI_SYMBOL_EXPORT int signals_smc_work_bytes(casadi_int *sz_arg, casadi_int* 
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 3017*sizeof(casadi_real);
+  return 0;
+}
+
+/* output_smc:(x[8],t,d[3],p[4],p_model[4],k[15])->(y[7]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12;
+  a00=arg[4]? arg[4][3] : 0;
+  a01=arg[4]? arg[4][1] : 0;
+  a02=arg[4]? arg[4][0] : 0;
+  a01=(a01+a02);
+  a00=(a00*a01);
+  a01=arg[5]? arg[5][0] : 0;
+  a02=arg[5]? arg[5][3] : 0;
+  a03=arg[0]? arg[0][5] : 0;
+  a04=arg[5]? arg[5][14] : 0;
+  a05=-5.0000000000000000e-01;
+  a06=arg[5]? arg[5][10] : 0;
+  a06=casadi_sq(a06);
+  a05=(a05/a06);
+  a07=0.;
+  a08=arg[1]? arg[1][0] : 0;
+  a09=arg[5]? arg[5][11] : 0;
+  a09=(a08-a09);
+  a09=casadi_fmin(a07,a09);
+  a10=casadi_sq(a09);
+  a05=(a05*a10);
+  a10=5.0000000000000000e-01;
+  a11=arg[5]? arg[5][12] : 0;
+  a11=casadi_sq(a11);
+  a10=(a10/a11);
+  a12=arg[5]? arg[5][13] : 0;
+  a08=(a08-a12);
+  a08=casadi_fmax(a07,a08);
+  a12=casadi_sq(a08);
+  a10=(a10*a12);
+  a05=(a05-a10);
+  a05=exp(a05);
+  a04=(a04*a05);
+  a09=(a09/a06);
+  a08=(a08/a11);
+  a09=(a09+a08);
+  a09=(a04*a09);
+  a03=(a03+a09);
+  a02=(a02*a03);
+  a03=arg[5]? arg[5][2] : 0;
+  a09=arg[0]? arg[0][1] : 0;
+  a09=(a04-a09);
+  a03=(a03*a09);
+  a02=(a02-a03);
+  a03=casadi_sign(a02);
+  a01=(a01*a03);
+  a00=(a00-a01);
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[5]? arg[5][4] : 0;
+  a01=arg[0]? arg[0][2] : 0;
+  a00=(a00*a01);
+  a01=arg[5]? arg[5][5] : 0;
+  a03=arg[0]? arg[0][6] : 0;
+  a01=(a01*a03);
+  a00=(a00+a01);
+  a01=arg[5]? arg[5][6] : 0;
+  a03=arg[0]? arg[0][0] : 0;
+  a01=(a01*a03);
+  a00=(a00+a01);
+  a01=arg[5]? arg[5][7] : 0;
+  a03=arg[0]? arg[0][4] : 0;
+  a01=(a01*a03);
+  a00=(a00+a01);
+  a01=arg[5]? arg[5][8] : 0;
+  a03=arg[0]? arg[0][3] : 0;
+  a01=(a01*a03);
+  a00=(a00+a01);
+  a01=arg[5]? arg[5][9] : 0;
+  a03=arg[0]? arg[0][7] : 0;
+  a01=(a01*a03);
+  a00=(a00+a01);
+  a01=casadi_sign(a00);
+  a03=arg[5]? arg[5][1] : 0;
+  a01=(a01*a03);
+  a01=(-a01);
+  if (res[0]!=0) res[0][1]=a01;
+  if (res[0]!=0) res[0][2]=a07;
+  if (res[0]!=0) res[0][3]=a04;
+  if (res[0]!=0) res[0][4]=a09;
+  if (res[0]!=0) res[0][5]=a02;
+  if (res[0]!=0) res[0][6]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int output_smc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int output_smc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void output_smc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void output_smc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void output_smc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int output_smc_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int output_smc_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real output_smc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* output_smc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "t";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "p_model";
+    case 5: return "k";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* output_smc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "y";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* output_smc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    case 4: return casadi_s3;
+    case 5: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* output_smc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int output_smc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int output_smc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from pathlib import Path
 
 # The repository has derive/ and generated/ beside pvtol/; the wheel nests
@@ -39,23 +40,50 @@ _DEFAULTS: dict = {}
 _DEFAULTS_LOCK = threading.Lock()
 
 
+#: derive/ sources are stat'ed again at most this often (s) by default_generated (the files it
+#: depends on otherwise are stat'ed on every call): a human edit is seconds apart, a simulate
+#: in a loop a millisecond, and 33 stat calls cost about a twentieth of one.
+SOURCES_RECHECK = 0.5
+_SOURCES: dict = {}  # derive/ directory -> (time of the reading, its stamp)
+_SOURCES_LOCK = threading.Lock()
+
+
+def _sources_stamp(here: str) -> tuple:
+    """Names, mtimes, sizes and inodes of the derive/ sources in ``here``, read at most every SOURCES_RECHECK s."""
+    now = time.monotonic()
+    with _SOURCES_LOCK:
+        hit = _SOURCES.get(here)
+        if hit is not None and now - hit[0] < SOURCES_RECHECK:
+            return hit[1]
+    out = []
+    for name in sorted(e.name for e in os.scandir(here) if e.name.endswith(".py")):
+        try:
+            st = os.stat(os.path.join(here, name))
+            out.append((name, st.st_mtime_ns, st.st_size, st.st_ino))
+        except OSError:
+            out.append((name,))
+    stamp = tuple(out)
+    with _SOURCES_LOCK:
+        _SOURCES[here] = (now, stamp)
+    return stamp
+
+
 def _stamp(directory: Path) -> tuple:
-    """What a default Generated depends on: its manifest, the design and assumption files, the derive/ sources."""
+    """What a default Generated depends on: its manifest, the design and assumption files, the derive/ sources.
+
+    The three files are stat'ed on every call (default_generated() runs in every simulate), the
+    derive/ sources at most every ``SOURCES_RECHECK`` seconds.
+    """
     from .derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, HERE
 
-    # os.scandir and str paths: this runs on every default_generated() call (every simulate), pathlib's glob
-    # and sort cost more than the stat calls themselves
-    here = os.fspath(HERE)
-    sources = sorted(e.name for e in os.scandir(here) if e.name.endswith(".py"))
-    paths = [os.path.join(os.fspath(directory), "manifest.json"), os.fspath(DEFAULT_ASSUMPTIONS),
-             os.fspath(DEFAULT_DESIGN), *(os.path.join(here, n) for n in sources)]
-    out = []
-    for path in paths:
+    out = [_sources_stamp(os.fspath(HERE))]
+    for path in (os.path.join(os.fspath(directory), "manifest.json"), os.fspath(DEFAULT_ASSUMPTIONS),
+                 os.fspath(DEFAULT_DESIGN)):
         try:
             st = os.stat(path)
-            out.append((path, st.st_mtime_ns, st.st_size, st.st_ino))
+            out.append((st.st_mtime_ns, st.st_size, st.st_ino))
         except OSError:
-            out.append((path, None))
+            out.append(path)
     return tuple(out)
 
 
@@ -63,8 +91,9 @@ def default_generated() -> Generated:
     """The default Generated: ``$PVTOL_GENERATED`` if set, else the repository's generated/.
 
     Read again on every call: a change of ``PVTOL_GENERATED``, or of the
-    manifest, the design or assumption files or the derive/ sources on disk,
-    gives a freshly checked Generated (one per directory and state is kept).
+    manifest, the design or assumption files, gives a freshly checked
+    Generated (one per directory and state is kept); so does a change of the
+    derive/ sources on disk, seen within ``SOURCES_RECHECK`` (0.5 s).
 
     Returns
     -------

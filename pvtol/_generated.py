@@ -28,10 +28,17 @@ class GeneratedMismatchError(RuntimeError):
     """generated/ does not belong to the assumptions, design or derive/ sources on disk, or was edited."""
 
 
+_RESOLVED: dict = {}  # (PVTOL_GENERATED, the working directory if that is relative) -> the resolved path
+
+
 def default_directory() -> Path:
     """The default generated/ directory: ``$PVTOL_GENERATED`` if set (read on every call), else the repository's."""
     env = os.environ.get("PVTOL_GENERATED")
-    return Path(env).resolve() if env else DEFAULT_DIR.resolve()
+    key = (env, os.getcwd() if env and not os.path.isabs(env) else None)
+    path = _RESOLVED.get(key)
+    if path is None:
+        path = _RESOLVED[key] = Path(env).resolve() if env else DEFAULT_DIR.resolve()
+    return path
 
 
 class Generated:

@@ -79,6 +79,53 @@ class Backend:
             ev.run([c * chunk, c * chunk, c * chunk, 0, 0, 0, 0], c * chunk + 1)
         return buf[1:n_steps + 1]
 
+    def trajectory_signals(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> tuple:
+        """``trajectory``, the outputs and the divergence check in one pass (``trajectory_signals_<c>``).
+
+        ``t`` holds the n_steps + 1 sample times (step j from t[j]; t[n_steps] the end), ``d`` the
+        wind of each step. Returns views of one buffer:
+
+        X (n_steps + 1, n)
+            Row 0 is ``xa0``, row j the state after step j.
+        Y (n_steps + 1, ny)
+            Row j the closed-loop outputs at sample j, with the wind of step j (of the last step at
+            the end): rows 0 .. n_steps - 1 from the first stage of each step, the last from
+            ``output_<c>``.
+        M (n_steps + 1, 4)
+            Row j the running values of derive.rk4.SIGNALS_MONITOR over samples 0 .. j: alive
+            (1.0 while every state was admissible), then max|x_v|, max|theta| and min y_v over the
+            admissible ones. Row 0 assumes ``xa0`` admissible.
+        """
+        nominal = designed_on_plant(p, p_model)
+        ev = self.evaluator(controller, "trajectory_signals", nominal)
+        chunk = self.chunk
+        full, rem = divmod(n_steps, chunk)
+        chunks = full + (1 if rem else 0)
+        names = self.gen.controller(controller)["state_names"]
+        n, n_x, n_y = xa0.size, len(names), self.output_size(controller)
+        # row j + 1: (state after step j, outputs at sample j, monitor); the row after the last: the final outputs
+        buf = np.empty((chunks * chunk + 2, n + n_y + len(rk4.SIGNALS_MONITOR)))
+        buf[0, :n] = xa0
+        buf[0, n:n + n_y] = 0.0  # not read
+        start = dict(zip(rk4.MONITOR, rk4.initial_monitor(xa0, names)))
+        buf[0, n + n_y:] = [start[m] for m in rk4.SIGNALS_MONITOR]
+        t = _f64(t)
+        if t.shape != (n_steps + 1,):
+            raise ValueError(f"t has shape {t.shape}; expected the {n_steps + 1} sample times of {n_steps} steps")
+        tt = _padded(t[:n_steps], chunks * chunk)
+        dd = _padded(d, chunks * chunk)
+        p, p_model, k = _f64(p), _f64(p_model), _f64(k)
+        ev.bind([buf, tt, dd, p, p_model, k, np.array([float(dt)])], buf)
+        for c in range(chunks):
+            ev.run([c * chunk, c * chunk, c * chunk, 0, 0, 0, 0], c * chunk + 1)
+        y_end = np.empty(n_y)
+        last = self.evaluator(controller, "output", nominal)
+        last.bind([buf[n_steps, :n_x].copy(), t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k],
+                  y_end)
+        last.run([0, 0, 0, 0, 0, 0], 0)
+        buf[n_steps + 1, n:n + n_y] = y_end
+        return buf[:n_steps + 1, :n], buf[1:n_steps + 2, n:n + n_y], buf[:n_steps + 1, n + n_y:]
+
     def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:
         """Closed-loop outputs y at the samples (rows of X), (m, ny)."""
         ev = self.evaluator(controller, "signals", designed_on_plant(p, p_model))

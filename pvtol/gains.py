@@ -62,10 +62,19 @@ def gain_vector(gen, controller: str, p, overrides=None) -> np.ndarray:
             raise ValueError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
         k[names.index(key)] = finite_scalar(f"gains_override[{key!r}]", value)
         given.add(key)
+    key = (gen.fingerprint, controller, k.tobytes())
+    if key in _VALID:  # these values met every rule before (simulate in a loop)
+        return k
     values = dict(zip(names, k.tolist()))
     for name, rule in zip(names, info["gain_rules"]):
         where = f"gains_override[{name!r}]" if name in given else f"gain {name} of {controller}"
         why = rule_error(where, values[name], rule, values)
         if why:
             raise ValueError(why)
+    if len(_VALID) > 4096:
+        _VALID.clear()
+    _VALID.add(key)
     return k
+
+
+_VALID: set = set()  # (manifest fingerprint, controller, k's bytes) of gain vectors that met their rules

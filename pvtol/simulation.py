@@ -7,6 +7,7 @@ random crosswind of Section 4.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -106,19 +107,41 @@ def initial_state(gen, controller, theta0) -> np.ndarray:
     return x0
 
 
-def health(gen, X: np.ndarray, state_names):
+@functools.lru_cache(maxsize=64)
+def _limits(position_bound: float, rate_bound: float, state_names: tuple) -> tuple:
+    """derive.rk4.admissible_limits by state index, and as (columns, bounds) of every limited state."""
+    limits = [(reason, [rk4.state_index(state_names, n) for n in names], bound)
+              for reason, names, bound in rk4.admissible_limits(position_bound, rate_bound)]
+    columns = np.array([i for _, idx, _ in limits for i in idx])
+    bounds = np.array([bound for _, idx, bound in limits for _ in idx])
+    return limits, columns, bounds
+
+
+def health(gen, X: np.ndarray, state_names, admissible=None):
     """Index of the first sample that counts as diverged, and why (None, None if none).
 
     The criteria are derive.rk4.admissible_limits, the ones the monitored step of
-    the Monte Carlo folds applies.
+    the Monte Carlo folds applies. ``admissible`` (optional, one entry per row of
+    X) is 1.0 while every state up to that row was admissible, else 0.0, as the
+    generated ``trajectory_signals`` computes it (its ``alive``): then only the
+    first row and the first inadmissible one are examined here, for the reason.
     """
     sim = gen.design["simulation"]
-    limits = [(reason, [rk4.state_index(state_names, n) for n in names], bound)
-              for reason, names, bound in rk4.admissible_limits(sim["position_bound"], sim["rate_bound"])]
+    limits, columns, bounds = _limits(sim["position_bound"], sim["rate_bound"], tuple(state_names))
+    if admissible is not None:
+        with np.errstate(all="ignore"):
+            x0 = X[0]
+            if not (np.isfinite(x0).all() and (np.abs(x0[columns]) < bounds).all()):
+                return health(gen, X[:1], state_names)
+        if admissible[-1] > 0:
+            return None, None
+        row = int(np.argmin(admissible))  # the first 0
+        _, why = health(gen, X[row:row + 1], state_names)
+        return row, why or rk4.NOT_FINITE  # (healthy tests finiteness on the sum of the states)
     with np.errstate(all="ignore"):
         # the common case in one pass: a finite sum (no state inf or NaN; finite states overflow it only far past
         # every limit, and then the rows are searched below) and every limit met by the largest |state|
-        if np.isfinite(X.sum()) and all(np.abs(X[:, idx]).max(initial=0.0) < bound for _, idx, bound in limits):
+        if np.isfinite(X.sum()) and (np.abs(X[:, columns]).max(axis=0, initial=0.0) < bounds).all():
             return None, None
     checks = [(~np.isfinite(X).all(axis=1), rk4.NOT_FINITE)]
     for reason, indices, bound in limits:
@@ -200,24 +223,21 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=hold, generated=gen, backend=be)
     t = dt * np.arange(n_steps + 1)
 
+    n_x = len(info["state_names"])
     with np.errstate(all="ignore"):
-        X = be.trajectory(controller, n_steps, xa0, t[:-1], d, p, pm, k, dt)
-    X = np.vstack([xa0, X])
-    first, why = health(gen, X, info["state_names"])
+        X, Y, M = be.trajectory_signals(controller, n_steps, xa0, t, d, p, pm, k, dt)  # samples 0 .. n_steps
+    monitor = dict(zip(rk4.SIGNALS_MONITOR, M[-1].tolist()))  # over the admissible samples: the ones kept
+    first, why = health(gen, X, info["state_names"], M[:, rk4.SIGNALS_MONITOR.index("alive")])
     last = X.shape[0] if first is None else first  # samples kept: 0 .. last-1
     if first is not None and first == 0:
         raise ValueError(f"the initial state is already outside the admissible region: {why}")
-    X = X[:last]
-    d_samples = np.vstack([d, d[-1:]])[:last]
-    Y = be.outputs(controller, X[:, : len(info["state_names"])], t[:last], d_samples, p, pm, k)
-    n_x = len(info["state_names"])
+    X, Y = X[:last], Y[:last]
     out_names = info["output_names"]
     signals = {name: Y[:, i] for i, name in enumerate(out_names)}
     integrals = {name: X[:, n_x + i] for i, name in enumerate(info["index_names"])}
     metrics = {name: float(integrals[name][-1]) for name in info["index_names"]}
-    metrics["max_abs_x"] = float(np.abs(X[:, gen.state_index(controller, "x_v")]).max())
-    metrics["max_abs_theta"] = float(np.abs(X[:, gen.state_index(controller, "theta")]).max())
-    metrics["min_y"] = float(X[:, gen.state_index(controller, "y_v")].min())
+    for key in ("max_abs_x", "max_abs_theta", "min_y"):
+        metrics[key] = monitor[key]
     metrics["below_ground"] = bool(metrics["min_y"] < 0)
     metrics["diverged"] = first is not None
     metrics["t_end"] = float(t[last - 1])

@@ -206,3 +206,32 @@ def test_healthy_sum_test_is_every_state_finite():
         if rng.random() < 0.5:
             v[rng.integers(10)] = rng.choice([np.inf, -np.inf, np.nan])
         assert float(f(v)) == float(np.isfinite(v).all()), v
+
+
+@pytest.mark.parametrize("backend", ["compiled", "vm"])
+@pytest.mark.parametrize("controller, mismatch", [("adrc", False), ("adrc", True), ("adrc-printed", False),
+                                                  ("smc", True)])
+def test_trajectory_signals_is_trajectory_outputs_and_health(gen, compiled, backend, controller, mismatch):
+    """The one-pass trajectory_signals: the states of trajectory, the outputs of the signals map, and the
+    divergence and extremes of the numpy check over the kept samples, bit for bit (adrc-printed diverges)."""
+    from pvtol.simulation import health
+
+    be = compiled if backend == "compiled" else VirtualMachine(gen)
+    steps = 3000 if backend == "compiled" else 200
+    p, k = gen.default_parameters(), pvtol.default_gains(controller)
+    pm = p * 1.02 if mismatch else p
+    xa0 = initial_state(gen, controller, 0.1)
+    t = 0.01 * np.arange(steps + 1)
+    d = wind.wind_sequence(4, steps, gen.design["wind"]["scale"])
+    X, Y, M = be.trajectory_signals(controller, steps, xa0, t, d, p, pm, k, 0.01)
+    names = gen.controller(controller)["state_names"]
+    ref = np.vstack([xa0, be.trajectory(controller, steps, xa0, t[:-1], d, p, pm, k, 0.01)])
+    np.testing.assert_array_equal(X, ref)
+    np.testing.assert_array_equal(Y, be.outputs(controller, ref[:, :len(names)], t, np.vstack([d, d[-1:]]), p, pm, k))
+    first, why = health(gen, ref, names)
+    assert health(gen, X, names, M[:, 0]) == (first, why)
+    assert (first is not None) == (controller == "adrc-printed")
+    kept = ref[:first]
+    for j, key in enumerate(rk4.SIGNALS_MONITOR[1:], start=1):
+        col = kept[:, gen.state_index(controller, {"max_abs_x": "x_v", "max_abs_theta": "theta", "min_y": "y_v"}[key])]
+        assert M[-1, j] == (col.min() if key == "min_y" else np.abs(col).max()), key

@@ -321,3 +321,23 @@ def test_cli_help_names_design_defaults(gen):
         assert f"default {sim[key]:g}, [simulation] {key} of derive/design.toml" in text, key
     for c in gen.controller_names():  # the manifest's controllers, whichever they are
         assert c in text
+
+
+def test_derive_source_edited_during_a_session_is_seen(repo):
+    """A derive/ source changed on disk after the first simulate: within SOURCES_RECHECK the next call refuses."""
+    code = (
+        "import time, pvtol\n"
+        "pvtol.simulate('adrc', horizon=0.5)\n"
+        "path = pvtol.derive.__path__[0] + '/rk4.py'\n"
+        "text = open(path).read()\n"
+        "open(path, 'w').write(text + '\\n# edited\\n')\n"
+        "time.sleep(pvtol.SOURCES_RECHECK + 0.1)\n"
+        "try:\n"
+        "    pvtol.simulate('adrc', horizon=0.5)\n"
+        "    print('ran')\n"
+        "except pvtol.GeneratedMismatchError as exc:\n"
+        "    print('refused:', exc)\n"
+    )
+    proc = _python(code, repo)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("refused:") and "run `make derive`" in proc.stdout, proc.stdout
