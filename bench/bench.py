@@ -32,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 import pvtol  # noqa: E402
 from pvtol import reference_loop, wind  # noqa: E402
+from pvtol.derive import emit_batch  # noqa: E402
 from pvtol.backend import VirtualMachine  # noqa: E402
 from pvtol.compiled import compiled_backend  # noqa: E402
 from pvtol.monte_carlo import montecarlo  # noqa: E402
@@ -190,9 +191,18 @@ def instruction_count(gen):
         return out
 
 
-def kernel_count(gen):
-    """The Monte Carlo kernel (fast build) per run and step: time in C and instructions (callgrind)."""
-    info = gen.manifest["compiled"]["controllers"][CONTROLLER]["batch"]
+def kernel_count(gen, mc_runs=4000, repeats=3):
+    """The Monte Carlo kernel (fast build) per run and step, its compute floor, and montecarlo against it.
+
+    The kernel alone runs in a C harness (no Python): one process for the time per run and step (and
+    callgrind's instructions), then one process per core at once for the floor, the runs per second the
+    machine's cores give the kernel alone. The floor and ``pvtol.montecarlo`` (fast, every core) are timed
+    in turn, ``repeats`` times, so that the share is of one moment of a shared machine.
+    """
+    from pvtol.controllers import compiled_entry
+
+    # p_model = p below: the kernel of the loop designed on the plant, the one montecarlo runs
+    info = compiled_entry(gen, CONTROLLER, nominal=True)["batch"]
     src = gen.path(info["source"])
     if shutil.which(os.environ.get("CC", "cc")) is None:
         return {"note": "no C compiler"}
@@ -202,10 +212,27 @@ def kernel_count(gen):
     p, k = gen.default_parameters(), pvtol.default_gains(CONTROLLER)
     inputs = " ".join(repr(float(v)) for v in [*acc0, *p, *k, DT, *gen.design["wind"]["scale"]])
     sizes = [str(len(acc0)), str(len(p)), str(len(k))]
+    cores = os.cpu_count() or 1
     with tempfile.TemporaryDirectory() as tmp:
         exe = _build_harness(tmp, "kernel_harness.c", src, ["-DPVTOL_FAST_MATH", f"-DKERNEL={info['kernel']}"],
                              ["-lmvec", "-lm"])
         out = {"kernel_run_step_us": _median_us(exe, ["64", str(STEPS), *sizes], inputs)}
+        whole = _build_harness(tmp, "kernel_harness.c", src,
+                               ["-DPVTOL_FAST_MATH", f"-DSEEDED={emit_batch.SEEDED.format(tag=info['tag'])}"],
+                               ["-lmvec", "-lm"])
+
+        def floor():  # every core runs whole runs (wind drawn in C) at once: the kernel's runs/s on the machine
+            procs = [subprocess.Popen([str(whole), "512", str(STEPS), *sizes], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, text=True) for _ in range(cores)]
+            us = [float(pr.communicate(inputs)[0].split()[0]) for pr in procs]
+            return sum(1 / (STEPS * u * 1e-6) for u in us)
+
+        montecarlo(CONTROLLER, runs=64, seed=3, progress=False)  # warm
+        pairs = [(floor(), mc_runs / montecarlo(CONTROLLER, runs=mc_runs, seed=3, progress=False).elapsed)
+                 for _ in range(repeats)]
+        out["montecarlo_floor_runs_per_s"] = statistics.median(f for f, _ in pairs)
+        out["montecarlo_floor_share"] = statistics.median(m / f for f, m in pairs)
+        out["montecarlo_floor_pairs"] = pairs
         if shutil.which("valgrind"):
             irs = [_instructions(tmp, exe, ["8", str(n), *sizes], inputs) for n in (100, 300)]
             if None not in irs:
@@ -229,22 +256,25 @@ def sweep_rate(runs, repeats):
     The sweep: adrc, 8 points of the plant's m_p, runs/8 wind seeds each, 500 runs per task. Its rate is
     over the compute phase (first task submitted to last file written) and over the whole call (the
     cluster's start, the workers' imports and the summary included); montecarlo's is of the same number
-    of runs of one point on every core, in this process.
+    of runs of one point on every core, in this process. The two are timed in turn, ``repeats`` times;
+    the ratio is the median of each pair's.
     """
     from pvtol.sweeps import sweep
 
     seeds = runs // 8
     spec = {"name": "bench", "controllers": [CONTROLLER], "seeds": seeds, "block": 500,
             "axes": {"m_p": {"vary": "plant", "range": [0.2, 0.55], "num": 8}}}
-    compute, whole = [], []
+    compute, whole, mc = [], [], []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             res = sweep(spec, Path(tmp) / "out", progress=False)
         compute.append(res.runs_per_s)
         whole.append(res.runs / res.elapsed)
-    mc = statistics.median(runs / montecarlo(CONTROLLER, runs=runs, seed=0, progress=False).elapsed
-                           for _ in range(repeats))
-    return statistics.median(compute), statistics.median(whole), mc
+        mc.append(runs / montecarlo(CONTROLLER, runs=runs, seed=0, progress=False).elapsed)
+    ratio = statistics.median(s / m for s, m in zip(compute, mc))
+    return statistics.median(compute), statistics.median(whole), statistics.median(mc), ratio
+
+
 def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     """Runs/s of the per-batch kernel and of the per-run kernel (every row equal, then m_p apart) on the
     same uniform numbers, chunk runs a call on ``threads`` threads (drawing the wind's uniforms not timed)."""
@@ -291,7 +321,9 @@ def run_overhead(math="fast", runs=480, numpy_path=False):
     """
     from pvtol.batch import BatchKernel
 
-    kern = compiled_backend(pvtol.default_generated()).batch(CONTROLLER, math)
+    gen = pvtol.default_generated()
+    p = gen.default_parameters()  # p_model = p: the kernel of the loop designed on the plant runs the batches
+    kern = compiled_backend(gen).batch(CONTROLLER, math).kernel_for(p, p)
     attr = "_f" if numpy_path else "_seeded"
     call, inside = getattr(kern, attr), [0.0]
 
@@ -455,12 +487,12 @@ def main(argv=None):
     fig["montecarlo_robust_over_plain"] = robust_ratio
 
     n_sweep = 20_000 if args.quick else 40_000
-    sw, sw_whole, sw_mc = sweep_rate(n_sweep, 1 if args.quick else 3)
+    sw, sw_whole, sw_mc, sw_ratio = sweep_rate(n_sweep, 1 if args.quick else 3)
     fig["sweep_runs"] = n_sweep
     fig["sweep_runs_per_s"] = sw
     fig["sweep_runs_per_s_with_start"] = sw_whole
     fig["sweep_montecarlo_runs_per_s"] = sw_mc
-    fig["sweep_ratio"] = sw / sw_mc
+    fig["sweep_ratio"] = sw_ratio
     traj_s, sim_s = paired_times(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT),
                                  lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 100)
     fig["simulate_over_trajectory"] = {"trajectory_s": traj_s, "simulate_s": sim_s, "ratio": sim_s / traj_s}
@@ -473,10 +505,8 @@ def main(argv=None):
 
     ic = instruction_count(gen)
     fig.update(ic)
-    kc = kernel_count(gen)
+    kc = kernel_count(gen, n_mc, 3)
     fig.update(kc)
-    if "kernel_run_step_us" in kc:
-        fig["montecarlo_floor_runs_per_s"] = (os.cpu_count() or 1) / (STEPS * kc["kernel_run_step_us"] * 1e-6)
 
     big = 10_000 if args.quick else 100_000
     mib, el, div = memory_run(big)
@@ -499,7 +529,7 @@ def main(argv=None):
           f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
     print(f"Sweep of {n_sweep} runs on the local cluster ({os.cpu_count()} workers): {sw:.0f} runs/s computing, "
           f"{sw_whole:.0f} runs/s with the cluster's start; pvtol.montecarlo: {sw_mc:.0f} runs/s; "
-          f"ratio {sw / sw_mc:.2f} (target >= 0.90)")
+          f"ratio {sw_ratio:.2f}, the median of runs timed in turn (target >= 0.90)")
     print(f"Monte Carlo kernels alone (2 threads, uniforms drawn beforehand): per-batch {kr['batch']:.0f} runs/s, "
           f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_equal'] / kr['batch']:.2f}x; "
           f"target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s")
@@ -520,8 +550,9 @@ def main(argv=None):
         print(f"Monte Carlo kernel per run and step: {kc['kernel_run_step_us']:.3f} us"
               + (f", {kc['kernel_instructions_per_run_step']:.0f} instructions"
                  if "kernel_instructions_per_run_step" in kc else "")
-              + f"; compute floor {fig['montecarlo_floor_runs_per_s']:.0f} runs/s on {os.cpu_count()} cores"
-              + f" (fast Monte Carlo at {mc2 / fig['montecarlo_floor_runs_per_s']:.0%} of it; target >= 90%)")
+              + f"; compute floor (the kernel alone in C on all {os.cpu_count()} cores at once) "
+              + f"{fig['montecarlo_floor_runs_per_s']:.0f} runs/s; fast Monte Carlo at "
+              + f"{fig['montecarlo_floor_share']:.0%} of it, timed in turn (target >= 90%)")
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
     # stability maps: a 100 x 100 linear map, equilibria and eigenvalues included (target >= 5,000 points/s)
     grid = {"m_p": np.linspace(0.05, 2.0, 100), "l_p": np.linspace(0.1, 1.5, 100)}

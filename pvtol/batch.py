@@ -106,7 +106,7 @@ class BatchKernel:
         kernel._load(check(gen, controller), info, path, ctypes.CDLL(str(path)), info["tag"])
         return kernel
 
-    def _for(self, p, p_model) -> "BatchKernel":
+    def kernel_for(self, p, p_model) -> "BatchKernel":
         """The kernel that runs a batch at p, p_model: this one, or that of the loop designed on the plant."""
         if self.nominal or self._gen is None or not designed_on_plant(p, p_model):
             return self
@@ -170,7 +170,7 @@ class BatchKernel:
         -------
         ndarray (runs, n_acc)
         """
-        kernel = self._for(p, p_model)
+        kernel = self.kernel_for(p, p_model)
         return kernel._call(kernel._f, (), acc0, t, u, p, p_model, k, dt, scale, hold, out)
 
     def run_lanes(self, acc0, t, u, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
@@ -212,7 +212,7 @@ class BatchKernel:
         same = (p == p_model).all(axis=1)
         if self.nominal or self._gen is None or not same.any():
             return self._invoke(self._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out)
-        on_plant = self._for(p[0], p[0])
+        on_plant = self.kernel_for(p[0], p[0])
         if same.all():
             return on_plant._invoke(on_plant._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out)
         for kernel, rows in ((self, ~same), (on_plant, same)):
@@ -299,7 +299,7 @@ class BatchKernel:
         -------
         ndarray (runs, n_acc)
         """
-        kernel = self._for(p, p_model)
+        kernel = self.kernel_for(p, p_model)
         if kernel is not self:
             return kernel.run_seeded(seed, first_run, runs, acc0, t, p, p_model, k, dt, scale, hold, out)
         if self._seeded is None:

@@ -116,6 +116,11 @@ class MonteCarloResult:
         return out + text
 
 
+
+#: default runs per work item (one kernel call): few enough for the threads to share the work
+#: evenly, enough that the Python around a call is a small part of each run
+CHUNK = 64
+
 def run_seed(seed: int, index: int) -> np.random.SeedSequence:
     """The wind seed of run ``index`` of a batch with ``seed`` (for ``pvtol.simulate(wind_seed=...)``)."""
     return np.random.SeedSequence(seed, spawn_key=(index,))
@@ -178,7 +183,7 @@ class _Progress:
                 sys.stderr.flush()
 
 
-def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, progress=None,
+def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, progress=None,
                dt=None, horizon=None, theta0=None, parameters=None, gains_override=None, generated=None,
                backend=None, math="fast", model_parameters=None, first_run=0) -> MonteCarloResult:
     """Indices of ``runs`` independent crosswind realisations and their summary.
@@ -193,9 +198,10 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         Seed of the batch; run i uses SeedSequence(seed, spawn_key=(i,)).
     threads : int, optional
         Worker threads (an integer >= 1), default: every core.
-    chunk : int
+    chunk : int, optional
         Runs per work item, one kernel call (memory: chunk x steps x 3 doubles per thread where the uniform
-        numbers are drawn in Python, without a kernel that draws them).
+        numbers are drawn in Python, without a kernel that draws them); default ``CHUNK`` (64): the
+        Python work per call (about 80 us) is then about 1 us a run.
     progress : bool, optional
         Progress bar on stderr; default when stderr is a terminal.
     dt, horizon, theta0, gains_override
@@ -242,6 +248,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=16, pro
         raise ValueError(f"runs = {runs!r} must be an integer >= 1")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+    chunk = CHUNK if chunk is None else chunk
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"chunk = {chunk!r} must be an integer >= 1")
     if math not in MATH:
@@ -386,7 +393,7 @@ def _rows(name, value, width, runs):
 
 
 def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=None, dt=None, horizon=None,
-                  threads=None, chunk=16, math="fast", generated=None, backend=None) -> dict:
+                  threads=None, chunk=None, math="fast", generated=None, backend=None) -> dict:
     """Per-run metrics of runs that each have their own plant, model, gains and initial angle.
 
     Run ``j`` (0 <= j < R) is run ``first_run + j`` of the batch ``seed``: its
@@ -420,8 +427,8 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
         As for ``pvtol.simulate``.
     threads : int, optional
         Worker threads, default every core.
-    chunk : int
-        Runs per kernel call.
+    chunk : int, optional
+        Runs per kernel call; default ``CHUNK``.
     math : {'fast', 'exact'}
         As for ``montecarlo``.
     generated : pvtol.Generated, optional
@@ -443,7 +450,7 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
     seed = integer("seed", seed, 0)
     first_run = integer("first_run", first_run, 0)
     runs = integer("runs", runs, 1, allow_none=True)
-    chunk = integer("chunk", chunk, 1)
+    chunk = integer("chunk", CHUNK if chunk is None else chunk, 1)
     threads = integer("threads", threads, 1, allow_none=True)
     if math not in MATH:
         raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
