@@ -505,7 +505,7 @@ def main(argv=None):
 
     ic = instruction_count(gen)
     fig.update(ic)
-    kc = kernel_count(gen, n_mc, 3)
+    kc = kernel_count(gen, n_mc, 3 if args.quick else 7)
     fig.update(kc)
 
     big = 10_000 if args.quick else 100_000

@@ -13,6 +13,7 @@ allocated once and kept alive with the evaluator.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import platform
@@ -21,6 +22,7 @@ import subprocess
 import tempfile
 import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import casadi as ca
@@ -69,6 +71,21 @@ def compiler() -> str:
 
 _LOCK = threading.Lock()
 _LOCK_KERNELS = threading.RLock()
+_LIBRARY_LOCKS: dict = {}  # a library's path -> the lock of its compile (different libraries compile in parallel)
+
+
+def _library_lock(path: Path) -> threading.Lock:
+    with _LOCK:
+        return _LIBRARY_LOCKS.setdefault(str(path), threading.Lock())
+
+
+@functools.lru_cache(maxsize=8)
+def _version(cc: str) -> str:
+    """``cc --version`` (part of the cache key), asked once per compiler and process."""
+    try:
+        return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise CompilerUnavailable(f"C compiler {cc} does not run: {exc}") from None
 
 
 def _digest(path: Path) -> str:
@@ -85,17 +102,14 @@ def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "", reb
     compiled again, as it is with ``rebuild``.
     """
     cc = compiler()
-    try:
-        version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    except (OSError, subprocess.SubprocessError) as exc:
-        raise CompilerUnavailable(f"C compiler {cc} does not run: {exc}") from None
+    version = _version(cc)
     data = source.read_bytes()
     key = hashlib.sha256(b"\0".join([data, cc.encode(), version.encode(), " ".join([*CFLAGS, *extra, *libs]).encode(),
                                       _machine().encode()]))
     out_dir = cache_dir() / key.hexdigest()[:24]
     lib = out_dir / f"{source.stem}{variant}.so"
     check = lib.with_name(lib.name + ".sha256")
-    with _LOCK:
+    with _library_lock(lib):
         if lib.is_file() and not rebuild:
             try:
                 if check.read_text().strip() == _digest(lib):
@@ -248,9 +262,11 @@ class Compiled(Backend):
         self._kernels = {}
         self._wind = None
         self._local = threading.local()
-        for controller in info["controllers"]:  # compile everything up front: failures show here
-            for nominal in (False, True):
-                self.library(controller, nominal)
+        # compile everything up front (failures show here), one compiler process per core
+        jobs = [(c, nominal) for c in info["controllers"] for nominal in (False, True)]
+        with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+            for job in [pool.submit(self.library, c, nominal) for c, nominal in jobs]:
+                job.result()
 
     def library(self, controller, nominal: bool = False) -> Path:
         """The compiled rk4_<tag>.c of the controller's split loop (or of its loop designed on the plant)."""
