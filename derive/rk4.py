@@ -101,16 +101,18 @@ def signals_step(closed_loop: ca.Function, state_names, position_bound: float, r
     acc = ca.SX.sym("acc", n_xa + y.size1() + len(SIGNALS_MONITOR))
     alive, max_x, max_th, min_y = (acc[n_xa + y.size1() + i] for i in range(len(SIGNALS_MONITOR)))
     live = ca.logic_and(alive > 0, healthy(nxt, state_names, position_bound, rate_bound))
-    i_x, i_th, i_y = (state_index(state_names, MONITORED_STATES[m]) for m in ("max_abs_x", "max_abs_theta", "min_y"))
-    out = ca.vertcat(
-        nxt, y,
-        ca.if_else(live, 1, 0),
-        ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[i_x])), max_x),
-        ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[i_th])), max_th),
-        ca.if_else(live, ca.fmin(min_y, nxt[i_y]), min_y),
-    )
+    out = ca.vertcat(nxt, y, ca.if_else(live, 1, 0), *_extremes(nxt, live, (max_x, max_th, min_y), state_names))
     out = ca.cse(ca.substitute(out, xa, acc[:n_xa]))
     return ca.Function(name, [acc, *rest], [out], ["acc", *_STEP_NAMES[1:]], ["acc_next"])
+
+
+def _extremes(nxt, live, running, state_names) -> list:
+    """max|x_v|, max|theta|, min y_v (``running``, MONITORED_STATES) updated by the state ``nxt`` while ``live``."""
+    (max_x, max_th, min_y), (i_x, i_th, i_y) = running, (
+        state_index(state_names, MONITORED_STATES[m]) for m in ("max_abs_x", "max_abs_theta", "min_y"))
+    return [ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[i_x])), max_x),
+            ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[i_th])), max_th),
+            ca.if_else(live, ca.fmin(min_y, nxt[i_y]), min_y)]
 
 
 NOT_FINITE = "a state is not finite"
@@ -164,12 +166,9 @@ def monitored_step(step: ca.Function, state_names, position_bound: float, rate_b
     max_x, max_th, min_y, alive, t_end = (acc[n + i] for i in range(len(MONITOR)))
     nxt = step(xa, t, d, p, pm, k, dt)
     live = ca.logic_and(alive > 0, healthy(nxt, state_names, position_bound, rate_bound))
-    i_x, i_th, i_y = (state_index(state_names, MONITORED_STATES[m]) for m in ("max_abs_x", "max_abs_theta", "min_y"))
     out = ca.vertcat(
         ca.if_else(live, nxt, xa),
-        ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[i_x])), max_x),
-        ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[i_th])), max_th),
-        ca.if_else(live, ca.fmin(min_y, nxt[i_y]), min_y),
+        *_extremes(nxt, live, (max_x, max_th, min_y), state_names),
         ca.if_else(live, 1, 0),
         ca.if_else(live, t + dt, t_end),
     )

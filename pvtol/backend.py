@@ -67,17 +67,21 @@ class Backend:
         as do ``outputs`` and ``indices``.
         """
         ev = self.evaluator(controller, "trajectory", designed_on_plant(p, p_model))
-        chunk = self.chunk
-        full, rem = divmod(n_steps, chunk)
-        chunks = full + (1 if rem else 0)
-        buf = np.empty((chunks * chunk + 1, xa0.size))  # row 0: xa0, row j: state after step j
+        buf = np.empty((self._padded_steps(n_steps) + 1, xa0.size))  # row 0: xa0, row j: state after step j
         buf[0] = xa0
-        tt = _padded(t, chunks * chunk)
-        dd = _padded(d, chunks * chunk)
-        ev.bind([buf, tt, dd, _f64(p), _f64(p_model), _f64(k), np.array([float(dt)])], buf)
-        for c in range(chunks):
-            ev.run([c * chunk, c * chunk, c * chunk, 0, 0, 0, 0], c * chunk + 1)
+        self._accumulate(ev, n_steps, buf, t, d, p, p_model, k, dt)
         return buf[1:n_steps + 1]
+
+    def _padded_steps(self, n_steps) -> int:
+        """``n_steps`` rounded up to whole chunks."""
+        return -(-n_steps // self.chunk) * self.chunk
+
+    def _accumulate(self, ev, n_steps, buf, t, d, p, p_model, k, dt):
+        """Run the chunked mapaccum ``ev`` over ``n_steps`` steps: row 0 of ``buf`` the start, row j + 1 after step j."""
+        chunk, rows = self.chunk, self._padded_steps(n_steps)
+        ev.bind([buf, _padded(t, rows), _padded(d, rows), _f64(p), _f64(p_model), _f64(k), np.array([float(dt)])], buf)
+        for r in range(0, rows, chunk):
+            ev.run([r, r, r, 0, 0, 0, 0], r + 1)
 
     def trajectory_signals(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> tuple:
         """``trajectory``, the outputs and the divergence check in one pass (``trajectory_signals_<c>``).
@@ -98,26 +102,19 @@ class Backend:
         """
         nominal = designed_on_plant(p, p_model)
         ev = self.evaluator(controller, "trajectory_signals", nominal)
-        chunk = self.chunk
-        full, rem = divmod(n_steps, chunk)
-        chunks = full + (1 if rem else 0)
         names = self.gen.controller(controller)["state_names"]
         n, n_x, n_y = xa0.size, len(names), self.output_size(controller)
+        t = _f64(t)
+        if t.shape != (n_steps + 1,):
+            raise ValueError(f"t has shape {t.shape}; expected the {n_steps + 1} sample times of {n_steps} steps")
         # row j + 1: (state after step j, outputs at sample j, monitor); the row after the last: the final outputs
-        buf = np.empty((chunks * chunk + 2, n + n_y + len(rk4.SIGNALS_MONITOR)))
+        buf = np.empty((self._padded_steps(n_steps) + 2, n + n_y + len(rk4.SIGNALS_MONITOR)))
         buf[0, :n] = xa0
         buf[0, n:n + n_y] = 0.0  # not read
         start = dict(zip(rk4.MONITOR, rk4.initial_monitor(xa0, names)))
         buf[0, n + n_y:] = [start[m] for m in rk4.SIGNALS_MONITOR]
-        t = _f64(t)
-        if t.shape != (n_steps + 1,):
-            raise ValueError(f"t has shape {t.shape}; expected the {n_steps + 1} sample times of {n_steps} steps")
-        tt = _padded(t[:n_steps], chunks * chunk)
-        dd = _padded(d, chunks * chunk)
         p, p_model, k = _f64(p), _f64(p_model), _f64(k)
-        ev.bind([buf, tt, dd, p, p_model, k, np.array([float(dt)])], buf)
-        for c in range(chunks):
-            ev.run([c * chunk, c * chunk, c * chunk, 0, 0, 0, 0], c * chunk + 1)
+        self._accumulate(ev, n_steps, buf, t[:n_steps], d, p, p_model, k, dt)
         y_end = np.empty(n_y)
         last = self.evaluator(controller, "output", nominal)
         last.bind([buf[n_steps, :n_x].copy(), t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k],

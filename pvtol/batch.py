@@ -66,9 +66,9 @@ class BatchKernel:
     nominal : bool
         The kernel of the loop designed on the plant (``closed_loop_<tag>_nominal``)
         instead of the split one. The split kernel hands every batch whose p_model
-        equals p to that one (``run``, ``run_seeded``; compiled on first use), so
-        nominal runs are bit for bit those of ``pvtol.simulate``; ``run_lanes``
-        (p and p_model per run) always runs the split loop.
+        equals p to that one (``run``, ``run_seeded``; compiled on first use), and
+        in ``run_lanes`` every run whose p_model equals its p, so nominal runs are
+        bit for bit those of ``pvtol.simulate``.
     """
 
     def __init__(self, gen, controller: str, math: str = "fast", nominal: bool = False):
@@ -108,7 +108,12 @@ class BatchKernel:
 
     def kernel_for(self, p, p_model) -> "BatchKernel":
         """The kernel that runs a batch at p, p_model: this one, or that of the loop designed on the plant."""
-        if self.nominal or self._gen is None or not designed_on_plant(p, p_model):
+        return self._designed_on_plant() if designed_on_plant(p, p_model) else self
+
+    def _designed_on_plant(self) -> "BatchKernel":
+        """The kernel of the loop designed on the plant (loaded on first use); this one if it is that, or if
+        it was loaded ``from_library`` (it runs every batch itself)."""
+        if self.nominal or self._gen is None:
             return self
         with _VARIANT_LOCK:
             if self._on_plant is None:
@@ -210,9 +215,9 @@ class BatchKernel:
         acc0, t, u, p, p_model, k, scale, out = self._prepared((_f64(u).shape[0],), acc0, t, u, p, p_model, k,
                                                                scale, hold, out)
         same = (p == p_model).all(axis=1)
-        if self.nominal or self._gen is None or not same.any():
+        on_plant = self._designed_on_plant() if same.any() else self
+        if on_plant is self:
             return self._invoke(self._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out)
-        on_plant = self.kernel_for(p[0], p[0])
         if same.all():
             return on_plant._invoke(on_plant._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out)
         for kernel, rows in ((self, ~same), (on_plant, same)):
