@@ -139,13 +139,22 @@ def healthy(xa, state_names, position_bound: float, rate_bound: float):
     instead of a test a state: the sum is inf or NaN as soon as one state is
     (comparisons are false for NaN), and finite states only make it overflow
     beyond 1e306, far past every limit. (Tested, as every state being finite,
-    by tests/test_compiled.py.)
+    by tests/test_compiled.py.) The sum is pairwise (``_pairwise_sum``): a
+    chain of one addition a state waits on each addition in turn, and took
+    about as long as the rest of the test (make bench).
     """
-    ok = ca.fabs(ca.sum1(xa)) < ca.inf
+    ok = ca.fabs(_pairwise_sum([xa[i] for i in range(xa.size1())])) < ca.inf
     for _, names, bound in admissible_limits(position_bound, rate_bound):
         for name in names:
             ok = ca.logic_and(ok, ca.fabs(xa[state_index(state_names, name)]) < bound)
     return ok
+
+
+def _pairwise_sum(terms):
+    """The sum of the SX ``terms`` as a balanced tree of additions (depth log2 of their number, not their number)."""
+    while len(terms) > 1:
+        terms = [terms[i] + terms[i + 1] if i + 1 < len(terms) else terms[i] for i in range(0, len(terms), 2)]
+    return terms[0]
 
 
 def monitored_step(step: ca.Function, state_names, position_bound: float, rate_bound: float,
