@@ -13,6 +13,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
 import time
@@ -36,7 +37,7 @@ from .statespace import statespace, system_names
 from .tuning import TuneResult, load_gains, tune
 from .sweeps import read_sweep, sweep
 
-_DEFAULTS: dict = {}
+_DEFAULTS: dict = {}  # directory -> (its _stamp, the Generated read with it)
 _DEFAULTS_LOCK = threading.Lock()
 
 
@@ -74,17 +75,24 @@ def _stamp(directory: Path) -> tuple:
     The three files are stat'ed on every call (default_generated() runs in every simulate), the
     derive/ sources at most every ``SOURCES_RECHECK`` seconds.
     """
-    from .derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, HERE
-
-    out = [_sources_stamp(os.fspath(HERE))]
-    for path in (os.path.join(os.fspath(directory), "manifest.json"), os.fspath(DEFAULT_ASSUMPTIONS),
-                 os.fspath(DEFAULT_DESIGN)):
+    here, paths = _stamp_paths(directory)
+    out = [_sources_stamp(here)]
+    for path in paths:
         try:
             st = os.stat(path)
             out.append((st.st_mtime_ns, st.st_size, st.st_ino))
         except OSError:
             out.append(path)
     return tuple(out)
+
+
+@functools.lru_cache(maxsize=16)
+def _stamp_paths(directory: Path) -> tuple:
+    """The derive/ directory, and the paths of the three files ``_stamp`` stats for ``directory``."""
+    from .derive.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, HERE
+
+    return os.fspath(HERE), (os.path.join(os.fspath(directory), "manifest.json"), os.fspath(DEFAULT_ASSUMPTIONS),
+                             os.fspath(DEFAULT_DESIGN))
 
 
 def default_generated() -> Generated:
@@ -100,14 +108,13 @@ def default_generated() -> Generated:
     Generated
     """
     directory = default_directory()
-    key = (directory, _stamp(directory))
+    stamp = _stamp(directory)
     with _DEFAULTS_LOCK:
-        gen = _DEFAULTS.get(key)
-        if gen is None:
-            gen = Generated(directory)
-            for old in [k for k in _DEFAULTS if k[0] == directory]:
-                del _DEFAULTS[old]
-            _DEFAULTS[key] = gen
+        hit = _DEFAULTS.get(directory)  # (stamp, Generated): compared, not hashed (the stamp is 37 tuples)
+        if hit is not None and hit[0] == stamp:
+            return hit[1]
+        gen = Generated(directory)
+        _DEFAULTS[directory] = (stamp, gen)
         return gen
 
 

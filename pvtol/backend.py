@@ -56,8 +56,8 @@ class Backend:
         return np.ascontiguousarray(np.asarray(d, dtype=float).T)
 
     def output_size(self, controller: str) -> int:
-        """Number of closed-loop outputs y (``self.gen`` is the Generated of the backend)."""
-        return self.gen.load(function_name(self.gen, controller)).size1_out("y")
+        """Number of closed-loop outputs y: the manifest's ``output_names`` (``self.gen`` is the backend's Generated)."""
+        return len(self.gen.controller(controller)["output_names"])
 
     # -- trajectories ------------------------------------------------------
     def trajectory(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> np.ndarray:
@@ -115,12 +115,10 @@ class Backend:
         buf[0, n + n_y:] = [start[m] for m in rk4.SIGNALS_MONITOR]
         p, p_model, k = _f64(p), _f64(p_model), _f64(k)
         self._accumulate(ev, n_steps, buf, t[:n_steps], d, p, p_model, k, dt)
-        y_end = np.empty(n_y)
-        last = self.evaluator(controller, "output", nominal)
-        last.bind([buf[n_steps, :n_x].copy(), t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k],
-                  y_end)
+        last = self.evaluator(controller, "output", nominal)  # on views of buf: no copies
+        last.bind([buf[n_steps, :n_x], t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k],
+                  buf[n_steps + 1, n:n + n_y])
         last.run([0, 0, 0, 0, 0, 0], 0)
-        buf[n_steps + 1, n:n + n_y] = y_end
         return buf[:n_steps + 1, :n], buf[1:n_steps + 2, n:n + n_y], buf[:n_steps + 1, n + n_y:]
 
     def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:

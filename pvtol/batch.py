@@ -40,7 +40,7 @@ import numpy as np
 from .derive import emit_batch
 
 from .backend import _f64
-from .compiled import CompilerUnavailable, load_library
+from .compiled import CompilerUnavailable, address, load_library
 from .controllers import check, compiled_entry, designed_on_plant
 from .wind import seed_words
 
@@ -262,7 +262,7 @@ class BatchKernel:
         runs, steps = u.shape[0], t.size
         if runs:
             keep = (acc0, t, u, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
-            ptr = [a.ctypes.data for a in keep]
+            ptr = [address(a) for a in keep]
             status = fn(runs, steps, int(hold), ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], ptr[5], float(dt),
                         ptr[6], ptr[7])
             if status != 0:
@@ -324,7 +324,7 @@ class BatchKernel:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
         if runs:
             keep = (words, acc0, t, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
-            ptr = [a.ctypes.data for a in keep]
+            ptr = [address(a) for a in keep]
             status = self._seeded(runs, int(first_run), ptr[0], words.size, t.size, int(hold), ptr[1], ptr[2],
                                   ptr[3], ptr[4], ptr[5], float(dt), ptr[6], ptr[7])
             if status != 0:
@@ -399,7 +399,7 @@ class WindMap:
         if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
             raise ValueError(f"count = {count!r} must be an integer >= 0")
         out = np.empty(int(count))
-        self._uniforms_pool(pool.ctypes.data, pool.size, out.size, out.ctypes.data)
+        self._uniforms_pool(address(pool), pool.size, out.size, address(out))
         return out
 
     def run_uniforms(self, seed, run, count) -> np.ndarray:
@@ -415,7 +415,7 @@ class WindMap:
             raise ValueError(f"n = {n!r} must be an integer >= 0 (wind samples)")
         d = np.empty((int(n), 3))
         if n:
-            self._pool(pool.ctypes.data, pool.size, d.shape[0], scale.ctypes.data, d.ctypes.data)
+            self._pool(address(pool), pool.size, d.shape[0], address(scale), address(d))
         return d
 
     def __call__(self, u, scale) -> np.ndarray:
@@ -424,7 +424,7 @@ class WindMap:
             raise ValueError(f"u has shape {u.shape}; expected (n, {scale.size})")
         d = np.empty_like(u)
         if u.shape[0]:
-            self._f(u.shape[0], u.ctypes.data, scale.ctypes.data, d.ctypes.data)
+            self._f(u.shape[0], address(u), address(scale), address(d))
         return d
 
 

@@ -168,6 +168,19 @@ def _dense_shape(sp, what) -> tuple:
     raise RuntimeError(f"{what} is sparse; the compiled path binds dense arguments only")
 
 
+def address(a: np.ndarray) -> int:
+    """The address of the first element of the C-contiguous array ``a``.
+
+    Through ctypes' buffer protocol, a quarter of the time of ``a.ctypes.data`` (which builds a
+    helper object): a bind takes seven arrays or more, and a simulate binds twice.
+    Read-only (and empty) arrays fall back to ``a.ctypes.data``.
+    """
+    try:
+        return ctypes.addressof(ctypes.c_char.from_buffer(a))
+    except (TypeError, ValueError):
+        return a.ctypes.data
+
+
 class CFunction:
     """One generated C function called through ctypes with buffers kept alive.
 
@@ -217,7 +230,7 @@ class CFunction:
             raise ValueError(f"{self.name}: {len(inputs)} inputs, expected {self._n_in}")
         self._rows = check_buffers(self.name, self._names, self._shapes, arrays)
         self._bound = arrays  # alive as long as they are bound
-        self._base = [a.ctypes.data for a in arrays]
+        self._base = [address(a) for a in arrays]
         self._row = [8 * (a.shape[1] if a.ndim == 2 else 1) for a in arrays]
         # the last row each argument may start at (the rows it reads or writes stay inside its buffer)
         self._last = [n_rows - ncol for (_, ncol), n_rows in zip(self._shapes, self._rows)]

@@ -23,7 +23,8 @@ def check(gen, name: str) -> str:
 
 def designed_on_plant(p, p_model) -> bool:
     """Whether the controller's model equals the plant, value for value (then the nominal loop runs)."""
-    return np.array_equal(np.asarray(p, dtype=float), np.asarray(p_model, dtype=float))
+    a, b = np.asarray(p, dtype=float), np.asarray(p_model, dtype=float)
+    return a.shape == b.shape and bool((a == b).all())  # numpy.array_equal, without its overhead (it runs per call)
 
 
 def function_name(gen, controller: str, nominal: bool = False) -> str:

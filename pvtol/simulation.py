@@ -129,10 +129,10 @@ def health(gen, X: np.ndarray, state_names, admissible=None):
     sim = gen.design["simulation"]
     limits, columns, bounds = _limits(sim["position_bound"], sim["rate_bound"], tuple(state_names))
     if admissible is not None:
-        with np.errstate(all="ignore"):
-            x0 = X[0]
-            if not (np.isfinite(x0).all() and (np.abs(x0[columns]) < bounds).all()):
-                return health(gen, X[:1], state_names)
+        # row 0 in Python floats: a few values, where numpy's per-call cost is most of the time
+        x0 = X[0].tolist()
+        if not (all(map(math.isfinite, x0)) and all(abs(x0[i]) < b for i, b in zip(columns.tolist(), bounds.tolist()))):
+            return health(gen, X[:1], state_names)
         if admissible[-1] > 0:
             return None, None
         row = int(np.argmin(admissible))  # the first 0
@@ -221,7 +221,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     hold = 1 if wind_seed is None else wind.hold(gen, dt)  # without wind any dt will do
     be = backend or default_backend(gen)
     d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=hold, generated=gen, backend=be)
-    t = dt * np.arange(n_steps + 1)
+    t = np.arange(n_steps + 1, dtype=float) * dt  # j * dt, as dt * np.arange(n_steps + 1), without the int array
 
     n_x = len(info["state_names"])
     with np.errstate(all="ignore"):
@@ -245,11 +245,19 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     n_plant = gen.plant_states(controller)
     return SimulationResult(
         controller=controller, t=t[:last], x=X[:, :n_plant],
-        u=np.column_stack([signals["u_1"], signals["u_2"]]),
+        u=_columns(Y, out_names, ("u_1", "u_2")),
         observer=X[:, n_plant:n_x], observer_names=info["state_names"][n_plant:],
         signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
         divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
     )
+
+
+def _columns(Y, names, wanted) -> np.ndarray:
+    """The columns ``wanted`` of Y (columns named by ``names``): a view if they are adjacent and in order."""
+    idx = [names.index(w) for w in wanted]
+    if idx == list(range(idx[0], idx[0] + len(idx))):
+        return Y[:, idx[0]:idx[0] + len(idx)]
+    return Y[:, idx]
 
 
 def _generated_default():

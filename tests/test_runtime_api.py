@@ -30,6 +30,19 @@ def test_public_api():
         pvtol.load("nope")
 
 
+def test_manifest_names_match_the_closed_loops():
+    """The runtime sizes buffers from the manifest's names (state, output, index, gain): each matches its loop."""
+    gen = pvtol.default_generated()
+    for c in gen.controller_names():
+        info = gen.controller(c)
+        for fn in (info["function"], info["nominal_function"]):
+            f = gen.load(fn)
+            assert f.size1_in("x") == len(info["state_names"]), (c, fn)
+            assert f.size1_out("y") == len(info["output_names"]), (c, fn)
+            assert f.size1_out("L") == len(info["index_names"]), (c, fn)
+            assert f.size1_in("k") == len(info["gain_names"]), (c, fn)
+
+
 def test_hover_is_equilibrium():
     p = pvtol.default_parameters()
     u = [p[3] * (p[0] + p[1]), 0.0]
