@@ -41,49 +41,40 @@ _DEFAULTS: dict = {}  # directory -> (its _stamp, the Generated read with it)
 _DEFAULTS_LOCK = threading.Lock()
 
 
-#: derive/ sources are stat'ed again at most this often (s) by default_generated (the files it
-#: depends on otherwise are stat'ed on every call): a human edit is seconds apart, a simulate
-#: in a loop a millisecond, and 33 stat calls cost about a twentieth of one.
+#: The files a default Generated depends on (its manifest, the assumption and design files, the
+#: derive/ sources) are stat'ed again at most this often (s) by default_generated: a human edit or
+#: a `make derive` is seconds apart, a simulate in a loop a millisecond, and the 36 stat calls
+#: cost about a twentieth of one (a few after a run, with cold caches, still 2-3 %).
 SOURCES_RECHECK = 0.5
-_SOURCES: dict = {}  # derive/ directory -> (time of the reading, its stamp)
-_SOURCES_LOCK = threading.Lock()
-
-
-def _sources_stamp(here: str) -> tuple:
-    """Names, mtimes, sizes and inodes of the derive/ sources in ``here``, read at most every SOURCES_RECHECK s."""
-    now = time.monotonic()
-    with _SOURCES_LOCK:
-        hit = _SOURCES.get(here)
-        if hit is not None and now - hit[0] < SOURCES_RECHECK:
-            return hit[1]
-    out = []
-    for name in sorted(e.name for e in os.scandir(here) if e.name.endswith(".py")):
-        try:
-            st = os.stat(os.path.join(here, name))
-            out.append((name, st.st_mtime_ns, st.st_size, st.st_ino))
-        except OSError:
-            out.append((name,))
-    stamp = tuple(out)
-    with _SOURCES_LOCK:
-        _SOURCES[here] = (now, stamp)
-    return stamp
+_STAMPS: dict = {}  # generated/ directory -> (time of the reading, its _stamp)
 
 
 def _stamp(directory: Path) -> tuple:
     """What a default Generated depends on: its manifest, the design and assumption files, the derive/ sources.
 
-    The three files are stat'ed on every call (default_generated() runs in every simulate), the
-    derive/ sources at most every ``SOURCES_RECHECK`` seconds.
+    Names, mtimes, sizes and inodes, read at most every ``SOURCES_RECHECK`` seconds (default_generated()
+    runs in every simulate).
     """
+    now = time.monotonic()
+    hit = _STAMPS.get(directory)
+    if hit is not None and now - hit[0] < SOURCES_RECHECK:
+        return hit[1]
     here, paths = _stamp_paths(directory)
-    out = [_sources_stamp(here)]
-    for path in paths:
-        try:
-            st = os.stat(path)
-            out.append((st.st_mtime_ns, st.st_size, st.st_ino))
-        except OSError:
-            out.append(path)
-    return tuple(out)
+    out = []
+    for name in sorted(e.name for e in os.scandir(here) if e.name.endswith(".py")):
+        out.append(_file_stamp(os.path.join(here, name), name))
+    out.extend(_file_stamp(path, path) for path in paths)
+    stamp = tuple(out)
+    _STAMPS[directory] = (now, stamp)
+    return stamp
+
+
+def _file_stamp(path: str, name: str) -> tuple:
+    try:
+        st = os.stat(path)
+        return name, st.st_mtime_ns, st.st_size, st.st_ino
+    except OSError:
+        return (name,)
 
 
 @functools.lru_cache(maxsize=16)
@@ -98,10 +89,10 @@ def _stamp_paths(directory: Path) -> tuple:
 def default_generated() -> Generated:
     """The default Generated: ``$PVTOL_GENERATED`` if set, else the repository's generated/.
 
-    Read again on every call: a change of ``PVTOL_GENERATED``, or of the
-    manifest, the design or assumption files, gives a freshly checked
-    Generated (one per directory and state is kept); so does a change of the
-    derive/ sources on disk, seen within ``SOURCES_RECHECK`` (0.5 s).
+    A change of ``PVTOL_GENERATED`` (read on every call) gives the Generated of
+    the other directory; a change of its manifest, of the design or assumption
+    files or of the derive/ sources on disk, seen within ``SOURCES_RECHECK``
+    (0.5 s), a freshly checked Generated (one per directory and state is kept).
 
     Returns
     -------
