@@ -65,6 +65,13 @@ UNIFORMS = "pvtol_uniforms_{tag}"
 UNIFORMS_RUN = "pvtol_uniforms_run"
 UNIFORMS_POOL = "pvtol_uniforms_pool"
 WIND_POOL = "pvtol_wind_pool"
+WIND_SEED = "pvtol_wind_seed"
+
+#: PCG64's multiplier (numpy's PCG_DEFAULT_MULTIPLIER_128), and what four steps of the generator multiply and add
+#: (RNG_MULT4, RNG_SUM4 of _RNG, for rng_fill)
+PCG_MULT = (2549297995355413924 << 64) | 4865540595714422341
+PCG_MULT4 = pow(PCG_MULT, 4, 2**128)
+PCG_SUM4 = (1 + PCG_MULT + pow(PCG_MULT, 2, 2**128) + pow(PCG_MULT, 3, 2**128)) % 2**128
 
 _OPS = {getattr(ca, a): a[3:] for a in dir(ca) if a.startswith("OP_")}
 
@@ -212,25 +219,32 @@ static inline uint32_t rng_mix(uint32_t x, uint32_t y) {
   r ^= r >> 16;
   return r;
 }
-/* Word i of the assembled entropy of SeedSequence(S, spawn_key=(run,)): the words of S (n_s >= 1, little
-   end first), zeros up to the pool size (numpy pads the run entropy when there is a spawn key), then the
-   words of run (one, or two from 2^32 on). */
-static inline uint32_t rng_entropy_word(const uint32_t* s, long n_s, const uint32_t* run_words, long i) {
-  const long padded = n_s < RNG_POOL ? RNG_POOL : n_s;
+/* Word i of the assembled entropy of SeedSequence(S, spawn_key=(run,)) (n_run = 1 or 2 words of run), or of
+   SeedSequence(S) (n_run = 0): the words of S (n_s >= 1, little end first), then with a spawn key zeros up to
+   the pool size (numpy pads the run entropy when there is one) and the words of run (one, or two from 2^32
+   on). */
+static inline uint32_t rng_entropy_word(const uint32_t* s, long n_s, long n_run, const uint32_t* run_words,
+                                        long i) {
+  const long padded = n_run && n_s < RNG_POOL ? RNG_POOL : n_s;
   return i < n_s ? s[i] : i < padded ? 0u : run_words[i - padded];
 }
-/* SeedSequence(S, spawn_key=(run,)).pool (mix_entropy of a pool of 4 words) */
-static void rng_run_pool(const uint32_t* s, long n_s, uint64_t run, uint32_t* pool) {
-  const uint32_t run_words[2] = {(uint32_t)run, (uint32_t)(run >> 32)};
-  const long n = (n_s < RNG_POOL ? RNG_POOL : n_s) + (run >> 32 ? 2 : 1);
+/* The pool (mix_entropy of a pool of 4 words) of that SeedSequence */
+static void rng_entropy_pool(const uint32_t* s, long n_s, long n_run, const uint32_t* run_words, uint32_t* pool) {
+  const long n = (n_run && n_s < RNG_POOL ? RNG_POOL : n_s) + n_run;
   uint32_t h = 0x43b0d7e5u; /* INIT_A */
-  for (int i = 0; i < RNG_POOL; ++i) pool[i] = rng_hashmix(i < n ? rng_entropy_word(s, n_s, run_words, i) : 0u, &h);
+  for (int i = 0; i < RNG_POOL; ++i)
+    pool[i] = rng_hashmix(i < n ? rng_entropy_word(s, n_s, n_run, run_words, i) : 0u, &h);
   for (int src = 0; src < RNG_POOL; ++src)
     for (int dst = 0; dst < RNG_POOL; ++dst)
       if (src != dst) pool[dst] = rng_mix(pool[dst], rng_hashmix(pool[src], &h));
   for (long src = RNG_POOL; src < n; ++src)
     for (int dst = 0; dst < RNG_POOL; ++dst)
-      pool[dst] = rng_mix(pool[dst], rng_hashmix(rng_entropy_word(s, n_s, run_words, src), &h));
+      pool[dst] = rng_mix(pool[dst], rng_hashmix(rng_entropy_word(s, n_s, n_run, run_words, src), &h));
+}
+/* SeedSequence(S, spawn_key=(run,)).pool */
+static void rng_run_pool(const uint32_t* s, long n_s, uint64_t run, uint32_t* pool) {
+  const uint32_t run_words[2] = {(uint32_t)run, (uint32_t)(run >> 32)};
+  rng_entropy_pool(s, n_s, run >> 32 ? 2 : 1, run_words, pool);
 }
 #if defined(__SIZEOF_INT128__) && !defined(PVTOL_RNG_EMULATED)
 typedef unsigned __int128 rng_u128;
@@ -258,7 +272,7 @@ static inline rng_u128 rng_muladd(rng_u128 a, rng_u128 b, rng_u128 c) {
 }
 #endif
 typedef struct { rng_u128 state, inc; } rng_pcg64;
-#define RNG_MULT RNG_U128(2549297995355413924ULL, 4865540595714422341ULL) /* PCG_DEFAULT_MULTIPLIER_128 */
+#define RNG_MULT RNG_U128(MULT_HI, MULT_LO) /* PCG_DEFAULT_MULTIPLIER_128 */
 /* PCG64(SeedSequence with this pool): generate_state(4, uint64), then pcg64_set_seed */
 static void rng_seed(rng_pcg64* g, const uint32_t* pool, long pool_size) {
   uint32_t h = 0x8b51f9ddu, w[8]; /* INIT_B */
@@ -275,13 +289,47 @@ static void rng_seed(rng_pcg64* g, const uint32_t* pool, long pool_size) {
   g->state = rng_muladd(RNG_U128(0, 0), RNG_MULT, g->inc);
   g->state = rng_muladd(rng_add(g->state, initstate), RNG_MULT, g->inc);
 }
-/* Generator.random(): the next double in [0, 1) */
-static inline double rng_double(rng_pcg64* g) {
-  g->state = rng_muladd(g->state, RNG_MULT, g->inc);
-  const uint64_t hi = RNG_HI(g->state), x = hi ^ RNG_LO(g->state);
+/* The double of Generator.random() from a state just stepped to */
+static inline double rng_output(rng_u128 state) {
+  const uint64_t hi = RNG_HI(state), x = hi ^ RNG_LO(state);
   const unsigned rot = (unsigned)(hi >> 58);
   /* below 2^53, so the signed conversion is exact (and cheaper than the unsigned one without AVX-512) */
   return (double)(int64_t)((x >> rot | x << ((-rot) & 63)) >> 11) * (1.0 / 9007199254740992.0);
+}
+/* Generator.random(): the next double in [0, 1) */
+static inline double rng_double(rng_pcg64* g) {
+  g->state = rng_muladd(g->state, RNG_MULT, g->inc);
+  return rng_output(g->state);
+}
+/* RNG_MULT^4 and 1 + RNG_MULT + RNG_MULT^2 + RNG_MULT^3 (mod 2^128): four steps of the generator are one
+   step state -> state RNG_MULT^4 + inc RNG_SUM4 (written by derive/emit_batch.py) */
+#define RNG_MULT4 RNG_U128(MULT4_HI, MULT4_LO)
+#define RNG_SUM4 RNG_U128(SUM4_HI, SUM4_LO)
+/* The next `count` doubles of one generator, as `count` calls of rng_double: four states a draw apart, each
+   stepped four draws at a time, so that four independent multiplications overlap instead of one chain of
+   them (a third of the time for a run's 9,000 numbers). */
+static void rng_fill(rng_pcg64* g, long count, double* out) {
+  long i = 0;
+  if (count >= 8) {
+    const rng_u128 inc4 = rng_muladd(g->inc, RNG_SUM4, RNG_U128(0, 0));
+    rng_u128 s0 = rng_muladd(g->state, RNG_MULT, g->inc);
+    rng_u128 s1 = rng_muladd(s0, RNG_MULT, g->inc), s2 = rng_muladd(s1, RNG_MULT, g->inc);
+    rng_u128 s3 = rng_muladd(s2, RNG_MULT, g->inc);
+    for (;;) { /* s0 .. s3: the states of draws i .. i + 3 */
+      out[i] = rng_output(s0);
+      out[i + 1] = rng_output(s1);
+      out[i + 2] = rng_output(s2);
+      out[i + 3] = rng_output(s3);
+      i += 4;
+      if (i + 4 > count) break;
+      s0 = rng_muladd(s0, RNG_MULT4, inc4);
+      s1 = rng_muladd(s1, RNG_MULT4, inc4);
+      s2 = rng_muladd(s2, RNG_MULT4, inc4);
+      s3 = rng_muladd(s3, RNG_MULT4, inc4);
+    }
+    g->state = s3; /* the state of draw i - 1: the next rng_double gives draw i */
+  }
+  for (; i < count; ++i) out[i] = rng_double(g);
 }
 static void rng_run(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t run) {
   uint32_t pool[RNG_POOL];
@@ -289,6 +337,10 @@ static void rng_run(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t run) {
   rng_seed(g, pool, RNG_POOL);
 }
 """
+_RNG = (_RNG.replace("MULT_HI", f"{PCG_MULT >> 64}ULL").replace("MULT_LO", f"{PCG_MULT % 2**64}ULL")
+        .replace("MULT4_HI", f"{PCG_MULT4 >> 64}ULL").replace("MULT4_LO", f"{PCG_MULT4 % 2**64}ULL")
+        .replace("SUM4_HI", f"{PCG_SUM4 >> 64}ULL").replace("SUM4_LO", f"{PCG_SUM4 % 2**64}ULL"))
+
 
 
 def _const(c: float) -> str:
@@ -680,7 +732,7 @@ PVTOL_EXPORT int pvtol_uniforms_pool(const uint32_t* pool, long pool_size, long 
   if (pool_size < 1) return 2;
   rng_pcg64 g;
   rng_seed(&g, pool, pool_size);
-  for (long i = 0; i < count; ++i) out[i] = rng_double(&g);
+  rng_fill(&g, count, out);
   return 0;
 }
 
@@ -700,18 +752,17 @@ PVTOL_EXPORT int pvtol_wind_pool(const uint32_t* pool, long pool_size, long n, c
   if (pool_size < 1) return 2;
   rng_pcg64 g;
   rng_seed(&g, pool, pool_size);
-  double cw[N_CW];
-  wind_invariants_map(scale, cw);
-  for (long r0 = 0; r0 < n; r0 += LANES) {
-    double uu[LANES * ND] __attribute__((aligned(32)));
-    double dd[LANES * ND] __attribute__((aligned(32)));
-    for (int l = 0; l < LANES; ++l)
-      for (int i = 0; i < ND; ++i) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = r0 + l < n ? rng_double(&g) : 0.5;
-    wind_map(cw, WIND_ARGS);
-    for (int l = 0; l < LANES && r0 + l < n; ++l)
-      for (int i = 0; i < ND; ++i) d[(r0 + l) * ND + i] = dd[(l / 4) * 4 * ND + 4 * i + l % 4];
-  }
-  return 0;
+  rng_fill(&g, n * ND, d); /* the uniform numbers, then the map in place (it reads LANES rows, then writes them) */
+  return pvtol_wind_map(n, d, scale, d);
+}
+
+/* pvtol_wind_pool of SeedSequence(S), S an integer >= 0 of n_seed 32-bit words (little end first, n_seed >= 1):
+   the pool too is made here. Returns 0, or 2 if n_seed < 1. */
+PVTOL_EXPORT int pvtol_wind_seed(const uint32_t* seed, long n_seed, long n, const double* scale, double* d) {
+  if (n_seed < 1) return 2;
+  uint32_t pool[RNG_POOL];
+  rng_entropy_pool(seed, n_seed, 0, 0, pool);
+  return pvtol_wind_pool(pool, RNG_POOL, n, scale, d);
 }
 """
 

@@ -89,25 +89,32 @@ static inline uint32_t rng_mix(uint32_t x, uint32_t y) {
   r ^= r >> 16;
   return r;
 }
-/* Word i of the assembled entropy of SeedSequence(S, spawn_key=(run,)): the words of S (n_s >= 1, little
-   end first), zeros up to the pool size (numpy pads the run entropy when there is a spawn key), then the
-   words of run (one, or two from 2^32 on). */
-static inline uint32_t rng_entropy_word(const uint32_t* s, long n_s, const uint32_t* run_words, long i) {
-  const long padded = n_s < RNG_POOL ? RNG_POOL : n_s;
+/* Word i of the assembled entropy of SeedSequence(S, spawn_key=(run,)) (n_run = 1 or 2 words of run), or of
+   SeedSequence(S) (n_run = 0): the words of S (n_s >= 1, little end first), then with a spawn key zeros up to
+   the pool size (numpy pads the run entropy when there is one) and the words of run (one, or two from 2^32
+   on). */
+static inline uint32_t rng_entropy_word(const uint32_t* s, long n_s, long n_run, const uint32_t* run_words,
+                                        long i) {
+  const long padded = n_run && n_s < RNG_POOL ? RNG_POOL : n_s;
   return i < n_s ? s[i] : i < padded ? 0u : run_words[i - padded];
 }
-/* SeedSequence(S, spawn_key=(run,)).pool (mix_entropy of a pool of 4 words) */
-static void rng_run_pool(const uint32_t* s, long n_s, uint64_t run, uint32_t* pool) {
-  const uint32_t run_words[2] = {(uint32_t)run, (uint32_t)(run >> 32)};
-  const long n = (n_s < RNG_POOL ? RNG_POOL : n_s) + (run >> 32 ? 2 : 1);
+/* The pool (mix_entropy of a pool of 4 words) of that SeedSequence */
+static void rng_entropy_pool(const uint32_t* s, long n_s, long n_run, const uint32_t* run_words, uint32_t* pool) {
+  const long n = (n_run && n_s < RNG_POOL ? RNG_POOL : n_s) + n_run;
   uint32_t h = 0x43b0d7e5u; /* INIT_A */
-  for (int i = 0; i < RNG_POOL; ++i) pool[i] = rng_hashmix(i < n ? rng_entropy_word(s, n_s, run_words, i) : 0u, &h);
+  for (int i = 0; i < RNG_POOL; ++i)
+    pool[i] = rng_hashmix(i < n ? rng_entropy_word(s, n_s, n_run, run_words, i) : 0u, &h);
   for (int src = 0; src < RNG_POOL; ++src)
     for (int dst = 0; dst < RNG_POOL; ++dst)
       if (src != dst) pool[dst] = rng_mix(pool[dst], rng_hashmix(pool[src], &h));
   for (long src = RNG_POOL; src < n; ++src)
     for (int dst = 0; dst < RNG_POOL; ++dst)
-      pool[dst] = rng_mix(pool[dst], rng_hashmix(rng_entropy_word(s, n_s, run_words, src), &h));
+      pool[dst] = rng_mix(pool[dst], rng_hashmix(rng_entropy_word(s, n_s, n_run, run_words, src), &h));
+}
+/* SeedSequence(S, spawn_key=(run,)).pool */
+static void rng_run_pool(const uint32_t* s, long n_s, uint64_t run, uint32_t* pool) {
+  const uint32_t run_words[2] = {(uint32_t)run, (uint32_t)(run >> 32)};
+  rng_entropy_pool(s, n_s, run >> 32 ? 2 : 1, run_words, pool);
 }
 #if defined(__SIZEOF_INT128__) && !defined(PVTOL_RNG_EMULATED)
 typedef unsigned __int128 rng_u128;
@@ -152,13 +159,47 @@ static void rng_seed(rng_pcg64* g, const uint32_t* pool, long pool_size) {
   g->state = rng_muladd(RNG_U128(0, 0), RNG_MULT, g->inc);
   g->state = rng_muladd(rng_add(g->state, initstate), RNG_MULT, g->inc);
 }
-/* Generator.random(): the next double in [0, 1) */
-static inline double rng_double(rng_pcg64* g) {
-  g->state = rng_muladd(g->state, RNG_MULT, g->inc);
-  const uint64_t hi = RNG_HI(g->state), x = hi ^ RNG_LO(g->state);
+/* The double of Generator.random() from a state just stepped to */
+static inline double rng_output(rng_u128 state) {
+  const uint64_t hi = RNG_HI(state), x = hi ^ RNG_LO(state);
   const unsigned rot = (unsigned)(hi >> 58);
   /* below 2^53, so the signed conversion is exact (and cheaper than the unsigned one without AVX-512) */
   return (double)(int64_t)((x >> rot | x << ((-rot) & 63)) >> 11) * (1.0 / 9007199254740992.0);
+}
+/* Generator.random(): the next double in [0, 1) */
+static inline double rng_double(rng_pcg64* g) {
+  g->state = rng_muladd(g->state, RNG_MULT, g->inc);
+  return rng_output(g->state);
+}
+/* RNG_MULT^4 and 1 + RNG_MULT + RNG_MULT^2 + RNG_MULT^3 (mod 2^128): four steps of the generator are one
+   step state -> state RNG_MULT^4 + inc RNG_SUM4 (written by derive/emit_batch.py) */
+#define RNG_MULT4 RNG_U128(17644330877953211035ULL, 15101941458738108273ULL)
+#define RNG_SUM4 RNG_U128(6993546655799173219ULL, 9331354557045783068ULL)
+/* The next `count` doubles of one generator, as `count` calls of rng_double: four states a draw apart, each
+   stepped four draws at a time, so that four independent multiplications overlap instead of one chain of
+   them (a third of the time for a run's 9,000 numbers). */
+static void rng_fill(rng_pcg64* g, long count, double* out) {
+  long i = 0;
+  if (count >= 8) {
+    const rng_u128 inc4 = rng_muladd(g->inc, RNG_SUM4, RNG_U128(0, 0));
+    rng_u128 s0 = rng_muladd(g->state, RNG_MULT, g->inc);
+    rng_u128 s1 = rng_muladd(s0, RNG_MULT, g->inc), s2 = rng_muladd(s1, RNG_MULT, g->inc);
+    rng_u128 s3 = rng_muladd(s2, RNG_MULT, g->inc);
+    for (;;) { /* s0 .. s3: the states of draws i .. i + 3 */
+      out[i] = rng_output(s0);
+      out[i + 1] = rng_output(s1);
+      out[i + 2] = rng_output(s2);
+      out[i + 3] = rng_output(s3);
+      i += 4;
+      if (i + 4 > count) break;
+      s0 = rng_muladd(s0, RNG_MULT4, inc4);
+      s1 = rng_muladd(s1, RNG_MULT4, inc4);
+      s2 = rng_muladd(s2, RNG_MULT4, inc4);
+      s3 = rng_muladd(s3, RNG_MULT4, inc4);
+    }
+    g->state = s3; /* the state of draw i - 1: the next rng_double gives draw i */
+  }
+  for (; i < count; ++i) out[i] = rng_double(g);
 }
 static void rng_run(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t run) {
   uint32_t pool[RNG_POOL];

@@ -387,6 +387,9 @@ class WindMap:
         self._pool = getattr(lib, emit_batch.WIND_POOL)
         self._pool.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
         self._pool.restype = ctypes.c_int
+        self._seed = getattr(lib, emit_batch.WIND_SEED)
+        self._seed.argtypes = self._pool.argtypes
+        self._seed.restype = ctypes.c_int
         self._uniforms_pool = getattr(lib, emit_batch.UNIFORMS_POOL)
         self._uniforms_pool.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p]
         self._uniforms_pool.restype = ctypes.c_int
@@ -406,16 +409,28 @@ class WindMap:
         """As ``BatchKernel.uniforms`` (the same C): run ``run`` of a batch with ``seed``."""
         return _call_uniforms(self._uniforms_run, seed, run, count)
 
-    def seeded(self, pool, n, scale) -> np.ndarray:
-        """The wind (n, 3) of the first n x 3 uniform numbers of the SeedSequence of ``pool``, drawn in C."""
-        pool, scale = _pool(pool), _f64(scale).reshape(-1)
+    def seeded(self, seed, n, scale) -> np.ndarray:
+        """The wind (n, 3) of the first n x 3 uniform numbers of ``numpy.random.default_rng(seed)``, drawn in C.
+
+        ``seed`` is an integer >= 0 (its SeedSequence is made in C too: ``pvtol_wind_seed``) or a
+        numpy SeedSequence (drawn from its pool: ``pvtol_wind_pool``).
+        """
+        scale = _f64(scale).reshape(-1)
         if scale.size != 3:
             raise ValueError(f"scale has {scale.size} values; expected 3")
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"n = {n!r} must be an integer >= 0 (wind samples)")
+        if isinstance(seed, np.random.SeedSequence):
+            f, words = self._pool, _pool(seed.pool)
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            f, words = self._seed, seed_words(seed)
+        else:
+            raise ValueError(f"seed = {seed!r}; allowed: an integer >= 0 or a numpy.random.SeedSequence")
         d = np.empty((int(n), 3))
         if n:
-            self._pool(address(pool), pool.size, d.shape[0], address(scale), address(d))
+            status = f(address(words), words.size, d.shape[0], address(scale), address(d))
+            if status != 0:
+                raise RuntimeError(f"{f.__name__} returned {status}")
         return d
 
     def __call__(self, u, scale) -> np.ndarray:

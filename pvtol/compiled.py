@@ -314,12 +314,12 @@ class Compiled(Backend):
         """The wind of uniform numbers u (n x 3) by generated/wind.c (the same bits as the VM's)."""
         return self._wind_map()(u, scale)
 
-    def seeded_wind(self, pool, n, scale) -> np.ndarray:
-        """The wind of n samples of the SeedSequence with entropy ``pool`` (uint32), drawn and mapped in C.
+    def seeded_wind(self, seed, n, scale) -> np.ndarray:
+        """The wind of n samples of ``seed`` (an integer >= 0 or a SeedSequence), drawn and mapped in C.
 
-        The same bits as ``wind(numpy.random.default_rng(seq).random((n, 3)), scale)`` (generated/wind.c).
+        The same bits as ``wind(numpy.random.default_rng(seed).random((n, 3)), scale)`` (generated/wind.c).
         """
-        return self._wind_map().seeded(pool, n, scale)
+        return self._wind_map().seeded(seed, n, scale)
 
     def _wind_map(self):
         from .batch import WindMap

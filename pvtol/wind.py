@@ -12,8 +12,8 @@ uniform numbers inside their step loop.
 
 The compiled path draws the uniform numbers themselves in C as well
 (derive/emit_batch.py ``_RNG``: numpy's SeedSequence, PCG64 and
-``Generator.random`` translated bit for bit): ``seed_words`` and
-``seed_pool`` are what it takes from Python.
+``Generator.random`` translated bit for bit): ``seed_words`` (of an integer
+seed) or ``seed_pool`` (of a SeedSequence) are what it takes from Python.
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def wind_sequence(seed, steps: int, scale, hold: int = 1, generated=None, backen
     n = samples(steps, hold)
     seeded = getattr(backend, "seeded_wind", None)  # the uniform numbers drawn in C too (the same bits)
     if seeded is not None and isinstance(seed, (int, np.integer, np.random.SeedSequence)):
-        d = seeded(seed_pool(seed), n, scale)
+        d = seeded(seed, n, scale)
     else:
         d = backend.wind(uniforms(seed, n), scale)
     return held(d, steps, hold)

@@ -44,8 +44,14 @@ def kernel(gen):
 
 
 @pytest.fixture(scope="module")
-def emulated(gen, tmp_path_factory):
+def emulated(emulated_wind):
     """generated/wind.c's run generator compiled without the 128-bit integer type (numpy's emulated math)."""
+    return _uniforms_function(emulated_wind, emit_batch.UNIFORMS_RUN)
+
+
+@pytest.fixture(scope="module")
+def emulated_wind(gen, tmp_path_factory):
+    """generated/wind.c compiled without the 128-bit integer type (numpy's emulated math)."""
     import os
 
     old = os.environ.get("PVTOL_CACHE_DIR")
@@ -58,7 +64,7 @@ def emulated(gen, tmp_path_factory):
             del os.environ["PVTOL_CACHE_DIR"]
         else:
             os.environ["PVTOL_CACHE_DIR"] = old
-    return _uniforms_function(lib, emit_batch.UNIFORMS_RUN)
+    return lib
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -96,6 +102,30 @@ def test_pool_generator_is_numpy_for_any_seed_sequence(gen, entropy, spawn_key, 
     seq = np.random.SeedSequence(entropy, spawn_key=spawn_key, pool_size=pool_size)
     got = default_backend(gen)._wind_map().uniforms(wind.seed_pool(seq), count)
     np.testing.assert_array_equal(got, np.random.default_rng(seq).random(count))
+
+
+@pytest.mark.parametrize("count", [0, 1, 7, 8, 9, 11, 12, 13, 40, 9000])
+def test_filled_numbers_are_numpys_on_both_integer_paths(gen, emulated_wind, count):
+    """rng_fill (four states a draw apart, stepped four draws at a time, then one at a time) is rng_double's
+    sequence: numpy's numbers for every count (below 8, the one-at-a-time loop alone; remainders 0 to 3)."""
+    f = emulated_wind[emit_batch.UNIFORMS_POOL]
+    f.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p]
+    for entropy in (0, 2 ** 70 + 5, [3, 4, 5]):
+        seq = np.random.SeedSequence(entropy)
+        ref = np.random.default_rng(seq).random(count)
+        np.testing.assert_array_equal(default_backend(gen)._wind_map().uniforms(wind.seed_pool(seq), count), ref)
+        pool, out = wind.seed_pool(seq), np.empty(count)
+        assert f(pool.ctypes.data, pool.size, count, out.ctypes.data) == 0
+        np.testing.assert_array_equal(out, ref, err_msg=f"emulated, entropy {entropy}")
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.one_of(st.integers(0, 2 ** 33), st.integers(0, 2 ** 160)), samples=st.integers(0, 40))
+def test_wind_of_an_integer_seed_is_numpys(gen, seed, samples):
+    """pvtol_wind_seed (the SeedSequence of an integer made in C) against the map of numpy's numbers (VM)."""
+    scale = gen.design["wind"]["scale"]
+    got = default_backend(gen).seeded_wind(seed, samples, scale)
+    np.testing.assert_array_equal(got, VirtualMachine(gen).wind(wind.uniforms(seed, samples), scale))
 
 
 def test_seed_words_are_numpys():
