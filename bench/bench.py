@@ -44,14 +44,15 @@ DT = 0.01
 
 
 def paired_times(fn_a, fn_b, repeats):
-    """Medians of fn_a and fn_b called in turn: a ratio that a shared machine's changing load moves less."""
+    """Medians of fn_a and fn_b called in turn, and the median of the pairs' ratios b / a: a ratio that a
+    shared machine's changing load moves less (each pair is of one moment; the sweep's ratio is taken so too)."""
     a, b = [], []
     for _ in range(repeats):
         for fn, times in ((fn_a, a), (fn_b, b)):
             t0 = time.perf_counter()
             fn()
             times.append(time.perf_counter() - t0)
-    return statistics.median(a), statistics.median(b)
+    return statistics.median(a), statistics.median(b), statistics.median(y / x for x, y in zip(a, b))
 
 
 def median_time(fn, repeats):
@@ -493,9 +494,10 @@ def main(argv=None):
     fig["sweep_runs_per_s_with_start"] = sw_whole
     fig["sweep_montecarlo_runs_per_s"] = sw_mc
     fig["sweep_ratio"] = sw_ratio
-    traj_s, sim_s = paired_times(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT),
+    traj_s, sim_s, sim_ratio = paired_times(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT),
                                  lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 100)
-    fig["simulate_over_trajectory"] = {"trajectory_s": traj_s, "simulate_s": sim_s, "ratio": sim_s / traj_s}
+    fig["simulate_over_trajectory"] = {"trajectory_s": traj_s, "simulate_s": sim_s, "ratio": sim_ratio,
+                                       "ratio_of_medians": sim_s / traj_s}
     n_ov = 160 if args.quick else 480
     def median_run(**kw):  # the repeat of median time outside the kernel
         return sorted((run_overhead(runs=n_ov, **kw) for _ in range(3)), key=lambda o: o["outside_us"])[1]
@@ -540,8 +542,9 @@ def main(argv=None):
           f"{sd['kernel_us']:.0f} us in it (the wind's uniform numbers drawn there), {sd['wall_us']:.0f} us in all; "
           f"numbers drawn by numpy and passed in: {npy['outside_us']:.1f} us outside, {npy['kernel_us']:.0f} us in it")
     so = fig["simulate_over_trajectory"]
-    print(f"pvtol.simulate vs the bare compiled trajectory, timed in turn: {so['simulate_s'] * 1e3:.2f} ms / "
-          f"{so['trajectory_s'] * 1e3:.2f} ms = {so['ratio']:.2f}x (target <= 1.3x)")
+    print(f"pvtol.simulate vs the bare compiled trajectory, timed in turn: medians {so['simulate_s'] * 1e3:.2f} ms / "
+          f"{so['trajectory_s'] * 1e3:.2f} ms ({so['ratio_of_medians']:.2f}x); median of the pairs' ratios "
+          f"{so['ratio']:.2f}x (target <= 1.3x)")
     if "c_step_us" in ic:
         print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
