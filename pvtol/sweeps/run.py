@@ -187,7 +187,6 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
     for t in tasks:
         blocks[t.point].append(t)
     left = Counter(t.point for t in todo)
-    summaries = {p: store.summary_row(points[p], blocks[p]) for p in blocks if left[p] == 0}
     math, by_worker = Counter(), Counter()
     runs_done = 0
     compute = 0.0
@@ -195,13 +194,15 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
         client, cluster = _client(scheduler, workers, s, gen)
         show = sys.stderr.isatty() if progress is None else progress
         try:
-            runs_done, compute = _drive(client, s, gen, store, points, blocks, todo, left, summaries, math,
+            runs_done, compute = _drive(client, s, gen, store, points, blocks, todo, left, math,
                                         by_worker, show)
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
-    store.write_summary([summaries[p] for p in sorted(summaries)])
+    # the summaries of the complete points, after the compute: reading their files back takes the driver's CPU,
+    # which on a local cluster the workers use
+    store.write_summary([store.summary_row(points[p], blocks[p]) for p in sorted(blocks) if left[p] == 0])
     if math.get("casadi-vm"):
         print(f"pvtol sweep: {math['casadi-vm']} of {sum(math.values())} tasks ran on the CasADi virtual machine "
               "(no working C compiler on their worker): completed, exact, slower", file=sys.stderr)
@@ -209,7 +210,7 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
                        time.perf_counter() - t0, compute, dict(math), dict(by_worker))
 
 
-def _drive(client, s, gen, store, points, blocks, todo, left, summaries, math, by_worker, show):
+def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, show):
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -249,8 +250,6 @@ def _drive(client, s, gen, store, points, blocks, todo, left, summaries, math, b
             math[result["math"]] += 1
             by_worker[result["worker"]] += 1
             left[task.point] -= 1
-            if left[task.point] == 0:
-                summaries[task.point] = store.summary_row(points[task.point], blocks[task.point])
             nxt = next(queue, None)
             if nxt is not None:
                 pending.add(submit(nxt))

@@ -68,6 +68,9 @@ class Store:
 
     def __init__(self, out, spec, gen):
         import pyarrow as pa
+        import pyarrow.parquet  # noqa: F401
+        import pandas  # noqa: F401 - now, not at the first pa.table() (pyarrow imports it then): 0.8 s of CPU that
+        # would be taken from the workers of a local cluster in the middle of the sweep
 
         self.root = Path(out)
         self.spec, self.gen = spec, gen
