@@ -254,7 +254,8 @@ def fold_loop(comp, gen, p, k, xa0, runs):
 def sweep_rate(runs, repeats):
     """runs/s of a sweep of ``runs`` runs on the local cluster (one worker per core) and of pvtol.montecarlo.
 
-    The sweep: adrc, 8 points of the plant's m_p, runs/8 wind seeds each, 500 runs per task. Its rate is
+    The sweep: adrc, 8 points of the plant's m_p, runs/8 wind seeds each, the default block (runs per task,
+    pvtol.sweeps.spec.DEFAULT_BLOCK). Its rate is
     over the compute phase (first task submitted to last file written) and over the whole call (the
     cluster's start, the workers' imports and the summary included); montecarlo's is of the same number
     of runs of one point on every core, in this process. The two are timed in turn, ``repeats`` times;
@@ -263,7 +264,7 @@ def sweep_rate(runs, repeats):
     from pvtol.sweeps import sweep
 
     seeds = runs // 8
-    spec = {"name": "bench", "controllers": [CONTROLLER], "seeds": seeds, "block": 500,
+    spec = {"name": "bench", "controllers": [CONTROLLER], "seeds": seeds,
             "axes": {"m_p": {"vary": "plant", "range": [0.2, 0.55], "num": 8}}}
     compute, whole, mc = [], [], []
     for _ in range(repeats):

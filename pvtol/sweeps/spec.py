@@ -8,7 +8,7 @@ the wind seeds per point and the scenario::
     controllers = ["adrc", "smc"]   # pvtol.controller_names()
     seeds = 500                     # wind realisations per point: runs 0 .. seeds-1
     seed = 0                        # run i of every point: SeedSequence(seed, spawn_key=(i,))
-    block = 250                     # runs per task (default min(seeds, 500))
+    block = 250                     # runs per task (default min(seeds, 1000))
     math = "fast"                   # or "exact", as for pvtol.montecarlo
 
     [scenario]                      # defaults: [simulation] of derive/design.toml
@@ -58,8 +58,11 @@ TOP_KEYS = ("name", "controllers", "seeds", "seed", "block", "math", "scenario",
 SCENARIO_KEYS = ("horizon", "dt", "theta0")
 AXIS_KEYS = ("vary", "values", "range", "num", "uniform", "normal", "samples", "seed")
 VARY = ("plant", "model", "both")
-#: default runs per task: long enough that the scheduler's few ms per task do not count
-DEFAULT_BLOCK = 500
+#: default runs per task: long enough (about 0.3 s a task on this machine's cores) that the driver's work per task
+#: (scheduling, receiving, writing: 7-12 ms of CPU, taken from the workers of a local cluster) counts little: a
+#: 40,000-run sweep on 2 workers ran at a median 0.88 of montecarlo's runs/s over 9 sweeps with 500 (0.80-1.03),
+#: at 0.99 over 5 with 1000 (0.86-1.01)
+DEFAULT_BLOCK = 1000
 
 
 class SpecError(ValueError):
