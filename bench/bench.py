@@ -225,7 +225,13 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
         def floor():  # every core runs whole runs (wind drawn in C) at once: the kernel's runs/s on the machine
             procs = [subprocess.Popen([str(whole), "512", str(STEPS), *sizes], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, text=True) for _ in range(cores)]
-            us = [float(pr.communicate(inputs)[0].split()[0]) for pr in procs]
+            for pr in procs:  # every harness gets its inputs (and starts) before any is waited for
+                pr.stdin.write(inputs)
+                pr.stdin.close()
+            us = [float(pr.stdout.read().split()[0]) for pr in procs]
+            for pr in procs:
+                if pr.wait() != 0:
+                    raise RuntimeError(f"{whole.name} exited with {pr.returncode}")
             return sum(1 / (STEPS * u * 1e-6) for u in us)
 
         montecarlo(CONTROLLER, runs=64, seed=3, progress=False)  # warm
