@@ -5,9 +5,9 @@ machine (on 127.0.0.1, one single-threaded worker process per core); with
 one it submits to that cluster, whose workers need only pvtol installed.
 The driver keeps a bounded window of tasks in flight, writes each result as
 it arrives (the workers return rows, so they need no access to ``out``) and,
-when a point's last block is written, summarizes that point. If a worker
-dies, the scheduler runs its tasks again elsewhere; a task's result is
-written once, under the task's name.
+after the last one, summarizes every complete point. If a worker dies, the
+scheduler runs its tasks again elsewhere; a task's result is written once,
+under the task's name.
 """
 
 from __future__ import annotations
@@ -28,6 +28,16 @@ from .tasks import evaluate, prepare, split
 CONNECT_TIMEOUT = 5
 #: seconds to wait for the workers asked for (``workers=`` with a scheduler)
 WORKERS_TIMEOUT = 60
+#: Dask settings of the local cluster (not of a cluster given by address). Its workers share the machine's cores
+#: with the driver, the scheduler and the nannies, which run in this process: no dashboard, hence no statistical
+#: profiler sampling each worker's stack every 10 ms for it, and the event-loop tick and system and memory monitors
+#: at a tenth of their rates (20 ms, 500 ms, 100 ms by default).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "200ms",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 class SweepError(RuntimeError):
@@ -191,15 +201,19 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
     runs_done = 0
     compute = 0.0
     if todo:
-        client, cluster = _client(scheduler, workers, s, gen)
-        show = sys.stderr.isatty() if progress is None else progress
-        try:
-            runs_done, compute = _drive(client, s, gen, store, points, blocks, todo, left, math,
-                                        by_worker, show)
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        import dask
+        import distributed  # noqa: F401 - its defaults in dask.config first: set() then changes them, and restores them
+
+        with dask.config.set(LOCAL_CLUSTER_CONFIG if scheduler is None else {}):
+            client, cluster = _client(scheduler, workers, s, gen)
+            show = sys.stderr.isatty() if progress is None else progress
+            try:
+                runs_done, compute = _drive(client, s, gen, store, points, blocks, todo, left, math,
+                                            by_worker, show)
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
     # the summaries of the complete points, after the compute: reading their files back takes the driver's CPU,
     # which on a local cluster the workers use
     store.write_summary([store.summary_row(points[p], blocks[p]) for p in sorted(blocks) if left[p] == 0])
