@@ -264,8 +264,8 @@ def sweep_rate(runs, repeats):
     pvtol.sweeps.spec.DEFAULT_BLOCK). Its rate is
     over the compute phase (first task submitted to last file written) and over the whole call (the
     cluster's start, the workers' imports and the summary included); montecarlo's is of the same number
-    of runs of one point on every core, in this process. The two are timed in turn, ``repeats`` times;
-    the ratio is the median of each pair's.
+    of runs of one point on every core, in this process. The two are timed in turn, ``repeats`` times,
+    which goes first alternating; the ratio is the median of each pair's.
     """
     from pvtol.sweeps import sweep
 
@@ -273,12 +273,19 @@ def sweep_rate(runs, repeats):
     spec = {"name": "bench", "controllers": [CONTROLLER], "seeds": seeds,
             "axes": {"m_p": {"vary": "plant", "range": [0.2, 0.55], "num": 8}}}
     compute, whole, mc = [], [], []
-    for _ in range(repeats):
+
+    def one_sweep():
         with tempfile.TemporaryDirectory() as tmp:
             res = sweep(spec, Path(tmp) / "out", progress=False)
         compute.append(res.runs_per_s)
         whole.append(res.runs / res.elapsed)
+
+    def one_montecarlo():
         mc.append(runs / montecarlo(CONTROLLER, runs=runs, seed=0, progress=False).elapsed)
+
+    for i in range(repeats):  # in turn, the order alternating: a drift of the machine's speed favours neither
+        for step in ((one_sweep, one_montecarlo) if i % 2 == 0 else (one_montecarlo, one_sweep)):
+            step()
     ratio = statistics.median(s / m for s, m in zip(compute, mc))
     return statistics.median(compute), statistics.median(whole), statistics.median(mc), ratio
 
@@ -495,7 +502,7 @@ def main(argv=None):
     fig["montecarlo_robust_over_plain"] = robust_ratio
 
     n_sweep = 20_000 if args.quick else 40_000
-    sw, sw_whole, sw_mc, sw_ratio = sweep_rate(n_sweep, 1 if args.quick else 3)
+    sw, sw_whole, sw_mc, sw_ratio = sweep_rate(n_sweep, 1 if args.quick else 5)
     fig["sweep_runs"] = n_sweep
     fig["sweep_runs_per_s"] = sw
     fig["sweep_runs_per_s_with_start"] = sw_whole
