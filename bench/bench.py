@@ -472,18 +472,22 @@ def main(argv=None):
 
     n_mc = 1000 if args.quick else 4000
 
-    def rate(threads, math="fast"):
+    def rate(threads, math="fast", repeats=3):
         montecarlo(CONTROLLER, runs=16, seed=3, threads=threads, progress=False, math=math)  # compiled, warm
         return statistics.median(
             n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=threads, progress=False, math=math).elapsed
-            for _ in range(3))
+            for _ in range(repeats))
 
-    mc1, mc2, mc_exact = rate(1), rate(2), rate(2, "exact")
+    montecarlo(CONTROLLER, runs=16, seed=3, threads=1, progress=False)  # compiled, warm
+    threads_pairs = [(rate(1, repeats=1), rate(2, repeats=1)) for _ in range(3)]  # in turn: the speed-up of a moment
+    mc1, mc2 = (statistics.median(r[i] for r in threads_pairs) for i in (0, 1))
+    mc_speedup = statistics.median(b / a for a, b in threads_pairs)
+    mc_exact = rate(2, "exact")
     n_fold = 100 if args.quick else 300
     fold = n_fold / median_time(lambda: fold_loop(comp, gen, p, k, xa0, n_fold), 3)
     fig["montecarlo_runs_per_s_1_thread"] = mc1
     fig["montecarlo_runs_per_s_2_threads"] = mc2
-    fig["montecarlo_thread_speedup"] = mc2 / mc1
+    fig["montecarlo_thread_speedup"] = mc_speedup
     fig["montecarlo_exact_runs_per_s_2_threads"] = mc_exact
     fig["fold_one_run_per_call_runs_per_s_1_thread"] = fold
     kr = kernel_rates(comp, gen, p, k, xa0, 256 if args.quick else 1024, repeats=reps)
@@ -540,7 +544,7 @@ def main(argv=None):
     print(f"\ncompiled simulate vs numpy reference: {fig['numpy_reference_s'] / base:.0f}x (target >= 200x)")
     print(f"compiled simulate vs naive loop:      {fig['naive_loop_s'] / base:.0f}x (target >= 1000x)")
     print(f"Monte Carlo (indices only, kernel, fast math): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
-          f"({mc2 / mc1:.2f}x; target >= 2500 runs/s and >= 1.6x)")
+          f"({mc_speedup:.2f}x, 1 and 2 threads timed in turn; target >= 2500 runs/s and >= 1.6x)")
     print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads (target >= 1900); "
           f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
     print(f"Sweep of {n_sweep} runs on the local cluster ({os.cpu_count()} workers): {sw:.0f} runs/s computing, "
