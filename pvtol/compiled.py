@@ -173,11 +173,11 @@ def address(a: np.ndarray) -> int:
 
     Through ctypes' buffer protocol, a quarter of the time of ``a.ctypes.data`` (which builds a
     helper object): a bind takes seven arrays or more, and a simulate binds twice.
-    Read-only (and empty) arrays fall back to ``a.ctypes.data``.
+    Read-only, empty and non-contiguous arrays fall back to ``a.ctypes.data``.
     """
     try:
         return ctypes.addressof(ctypes.c_char.from_buffer(a))
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, BufferError):
         return a.ctypes.data
 
 

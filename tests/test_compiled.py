@@ -235,3 +235,14 @@ def test_trajectory_signals_is_trajectory_outputs_and_health(gen, compiled, back
     for j, key in enumerate(rk4.SIGNALS_MONITOR[1:], start=1):
         col = kept[:, gen.state_index(controller, {"max_abs_x": "x_v", "max_abs_theta": "theta", "min_y": "y_v"}[key])]
         assert M[-1, j] == (col.min() if key == "min_y" else np.abs(col).max()), key
+
+
+def test_address_is_the_first_elements():
+    """compiled.address (the buffer protocol) is ``a.ctypes.data`` for every array a bind or a kernel call can get."""
+    from pvtol.compiled import address
+
+    a = np.arange(24.0).reshape(4, 6)
+    ro = a.copy()
+    ro.setflags(write=False)
+    for arr in (a, a[2], a[1:, 3:], a[:, 1], ro, np.zeros(0), np.arange(5, dtype=np.uint32), a.T):
+        assert address(arr) == arr.ctypes.data
