@@ -109,12 +109,12 @@ def initial_state(gen, controller, theta0) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _limits(position_bound: float, rate_bound: float, state_names: tuple) -> tuple:
-    """derive.rk4.admissible_limits by state index, and as (columns, bounds) of every limited state."""
+    """derive.rk4.admissible_limits by state index, as (columns, bounds) of every limited state, and as their pairs."""
     limits = [(reason, [rk4.state_index(state_names, n) for n in names], bound)
               for reason, names, bound in rk4.admissible_limits(position_bound, rate_bound)]
     columns = np.array([i for _, idx, _ in limits for i in idx])
     bounds = np.array([bound for _, idx, bound in limits for _ in idx])
-    return limits, columns, bounds
+    return limits, columns, bounds, tuple(zip(columns.tolist(), bounds.tolist()))
 
 
 def health(gen, X: np.ndarray, state_names, admissible=None):
@@ -127,11 +127,11 @@ def health(gen, X: np.ndarray, state_names, admissible=None):
     first row and the first inadmissible one are examined here, for the reason.
     """
     sim = gen.design["simulation"]
-    limits, columns, bounds = _limits(sim["position_bound"], sim["rate_bound"], tuple(state_names))
+    limits, columns, bounds, pairs = _limits(sim["position_bound"], sim["rate_bound"], tuple(state_names))
     if admissible is not None:
         # row 0 in Python floats: a few values, where numpy's per-call cost is most of the time
         x0 = X[0].tolist()
-        if not (all(map(math.isfinite, x0)) and all(abs(x0[i]) < b for i, b in zip(columns.tolist(), bounds.tolist()))):
+        if not (all(map(math.isfinite, x0)) and all(abs(x0[i]) < b for i, b in pairs)):
             return health(gen, X[:1], state_names)
         if admissible[-1] > 0:
             return None, None
@@ -224,8 +224,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     t = np.arange(n_steps + 1, dtype=float) * dt  # j * dt, as dt * np.arange(n_steps + 1), without the int array
 
     n_x = len(info["state_names"])
-    with np.errstate(all="ignore"):
-        X, Y, M = be.trajectory_signals(controller, n_steps, xa0, t, d, p, pm, k, dt)  # samples 0 .. n_steps
+    X, Y, M = be.trajectory_signals(controller, n_steps, xa0, t, d, p, pm, k, dt)  # samples 0 .. n_steps
     monitor = dict(zip(rk4.SIGNALS_MONITOR, M[-1].tolist()))  # over the admissible samples: the ones kept
     first, why = health(gen, X, info["state_names"], M[:, rk4.SIGNALS_MONITOR.index("alive")])
     last = X.shape[0] if first is None else first  # samples kept: 0 .. last-1
