@@ -42,7 +42,7 @@ from .derive import emit_batch
 from .backend import _f64
 from .compiled import CompilerUnavailable, address, load_library
 from .controllers import check, compiled_entry, designed_on_plant
-from .wind import seed_words
+from .wind import seed_pool, seed_words
 
 MATH = ("fast", "exact")
 
@@ -228,8 +228,8 @@ class BatchKernel:
 
     def _call(self, fn, rows, acc0, t, u, p, p_model, k, dt, scale, hold, out):
         """Check the sizes (``rows`` = (runs,) for per-run inputs, () for shared ones) and call ``fn``."""
-        args = self._prepared(rows, acc0, t, u, p, p_model, k, scale, hold, out)
-        return self._invoke(fn, *args[:6], dt, args[6], hold, args[7])
+        acc0, t, u, p, p_model, k, scale, out = self._prepared(rows, acc0, t, u, p, p_model, k, scale, hold, out)
+        return self._invoke(fn, acc0, t, u, p, p_model, k, dt, scale, hold, out)
 
     def _prepared(self, rows, acc0, t, u, p, p_model, k, scale, hold, out):
         """The inputs as C-contiguous float64, their sizes checked, and ``out`` (made if None)."""
@@ -421,7 +421,7 @@ class WindMap:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"n = {n!r} must be an integer >= 0 (wind samples)")
         if isinstance(seed, np.random.SeedSequence):
-            f, words = self._pool, _pool(seed.pool)
+            f, words = self._pool, seed_pool(seed)
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             f, words = self._seed, seed_words(seed)
         else:

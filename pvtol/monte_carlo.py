@@ -116,10 +116,10 @@ class MonteCarloResult:
         return out + text
 
 
-
 #: default runs per work item (one kernel call): few enough for the threads to share the work
 #: evenly, enough that the Python around a call is a small part of each run
 CHUNK = 64
+
 
 def run_seed(seed: int, index: int) -> np.random.SeedSequence:
     """The wind seed of run ``index`` of a batch with ``seed`` (for ``pvtol.simulate(wind_seed=...)``)."""
