@@ -14,6 +14,7 @@ runtime (to build the same functions for the CasADi virtual machine).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
@@ -40,10 +41,16 @@ def state_index(state_names, name: str) -> int:
 
 def initial_monitor(xa0, state_names) -> list:
     """The MONITOR entries before the first step of a run starting at ``xa0`` (closed-loop state first)."""
-    at = {m: float(xa0[state_index(state_names, s)]) for m, s in MONITORED_STATES.items()}
-    start = {"max_abs_x": abs(at["max_abs_x"]), "max_abs_theta": abs(at["max_abs_theta"]), "min_y": at["min_y"],
+    i_x, i_th, i_y = _monitored_columns(tuple(state_names))
+    start = {"max_abs_x": abs(float(xa0[i_x])), "max_abs_theta": abs(float(xa0[i_th])), "min_y": float(xa0[i_y]),
              "alive": 1.0, "t_end": 0.0}
     return [start[m] for m in MONITOR]
+
+
+@functools.lru_cache(maxsize=64)
+def _monitored_columns(state_names: tuple) -> tuple:
+    """The positions of the MONITORED_STATES (in MONITOR order) in ``state_names``."""
+    return tuple(state_index(state_names, MONITORED_STATES[m]) for m in MONITOR if m in MONITORED_STATES)
 
 
 def _symbols(closed_loop: ca.Function, n_xa: int) -> tuple:

@@ -26,7 +26,8 @@ class Backend:
     C-contiguous float64 arrays laid out as the function's dense column-major
     arguments (a (rows, n) array holds ``rows`` columns of length n), and then
     called as ``ev.run(rows, out_row)``: the function reads input ``i`` from
-    row ``rows[i]`` on and writes its output from row ``out_row`` on.
+    row ``rows[i]`` on and writes its output from row ``out_row`` on. A single
+    evaluation on arrays that hold exactly one argument each is ``ev.call(inputs, out)``.
     """
 
     name = "abstract"
@@ -116,9 +117,8 @@ class Backend:
         p, p_model, k = _f64(p), _f64(p_model), _f64(k)
         self._accumulate(ev, n_steps, buf, t[:n_steps], d, p, p_model, k, dt)
         last = self.evaluator(controller, "output", nominal)  # on views of buf: no copies
-        last.bind([buf[n_steps, :n_x], t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k],
+        last.call([buf[n_steps, :n_x], t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k],
                   buf[n_steps + 1, n:n + n_y])
-        last.run([0, 0, 0, 0, 0, 0], 0)
         return buf[:n_steps + 1, :n], buf[1:n_steps + 2, n:n + n_y], buf[:n_steps + 1, n + n_y:]
 
     def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:
@@ -236,6 +236,14 @@ class _VMEvaluator:
     def bind(self, inputs, out):
         self._rows = check_buffers(self.fn.name(), self._names, [*self.shapes, self.out_shape], [*inputs, out])
         self.inputs, self.out = inputs, out
+
+    def call(self, inputs, out):
+        """One evaluation on whole arrays (as ``CFunction.call``): bind them, then run from row 0."""
+        for arg, (nrow, ncol), a in zip(self._names, [*self.shapes, self.out_shape], [*inputs, out]):
+            if isinstance(a, np.ndarray) and a.size != nrow * ncol:
+                raise ValueError(f"{self.fn.name()}: {arg} must hold {nrow * ncol} values; got shape {a.shape}")
+        self.bind(inputs, out)
+        self.run([0] * len(inputs), 0)
 
     def run(self, rows, out_row):
         check_rows(self.fn.name(), self._names, [*self.shapes, self.out_shape], self._rows, [*rows, out_row])

@@ -181,6 +181,14 @@ def address(a: np.ndarray) -> int:
         return a.ctypes.data
 
 
+def _describe(a) -> str:
+    """What ``a`` is, for an error message: its dtype, shape and layout, or its type."""
+    if not isinstance(a, np.ndarray):
+        return f"a {type(a).__name__}"
+    layout = "C-contiguous" if a.flags.c_contiguous else "not C-contiguous"
+    return f"{a.dtype} of shape {a.shape}, {layout}"
+
+
 class CFunction:
     """One generated C function called through ctypes with buffers kept alive.
 
@@ -235,6 +243,32 @@ class CFunction:
         # the last row each argument may start at (the rows it reads or writes stay inside its buffer)
         self._last = [n_rows - ncol for (_, ncol), n_rows in zip(self._shapes, self._rows)]
         self._plan = tuple(zip(range(self._n_in), self._base, self._row, self._last))
+
+    def call(self, inputs, out):
+        """One evaluation on whole arrays, none of them kept bound: input i holds exactly the values of the
+        function's input i (in CasADi's column-major order), ``out`` those of its output.
+
+        For a single evaluation (the last sample of a run) this replaces ``bind`` then ``run`` at a
+        fraction of their cost: each array is checked (float64, C-contiguous, its size) and no row
+        bookkeeping is set up. Raises ValueError naming the argument that does not fit.
+        """
+        arrays = [*inputs, out]
+        if len(inputs) != self._n_in:
+            raise ValueError(f"{self.name}: {len(inputs)} inputs, expected {self._n_in}")
+        for arg, (nrow, ncol), a in zip(self._names, self._shapes, arrays):
+            if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+                    and a.size == nrow * ncol):
+                raise ValueError(f"{self.name}: {arg} must be a C-contiguous float64 array of {nrow * ncol} "
+                                 f"values; got {_describe(a)}")
+        if not out.flags.writeable:
+            raise ValueError(f"{self.name}: the output array is read-only")
+        arg = self._arg
+        for i, a in enumerate(inputs):
+            arg[i] = address(a)
+        self._res[0] = address(out)
+        status = self._f(arg, self._res, self._iw_addr, self._w_addr, 0)
+        if status != 0:
+            raise RuntimeError(f"{self.name} returned {status}")
 
     def run(self, rows, out_row):
         """Call on the rows ``rows[i]`` of input i on, writing from row ``out_row`` of the output on.

@@ -200,7 +200,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         For bad input (the message names the argument), and for a run larger
         than ``pvtol.validation.MAX_STEPS`` steps or ``MAX_RUN_BYTES`` of memory.
     """
-    gen = check_generated(generated) or _generated_default()
+    gen = _generated_default() if generated is None else check_generated(generated)
     info = gen.controller(controller)
     wind_seed = check_wind_seed(wind_seed)
     check_backend(backend, gen)
@@ -221,7 +221,8 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     hold = 1 if wind_seed is None else wind.hold(gen, dt)  # without wind any dt will do
     be = backend or default_backend(gen)
     d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=hold, generated=gen, backend=be)
-    t = np.arange(n_steps + 1, dtype=float) * dt  # j * dt, as dt * np.arange(n_steps + 1), without the int array
+    t = np.arange(n_steps + 1, dtype=float)
+    t *= dt  # j * dt, as dt * np.arange(n_steps + 1), in place
 
     n_x = len(info["state_names"])
     X, Y, M = be.trajectory_signals(controller, n_steps, xa0, t, d, p, pm, k, dt)  # samples 0 .. n_steps
@@ -232,9 +233,9 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         raise ValueError(f"the initial state is already outside the admissible region: {why}")
     X, Y = X[:last], Y[:last]
     out_names = info["output_names"]
-    signals = {name: Y[:, i] for i, name in enumerate(out_names)}
-    integrals = {name: X[:, n_x + i] for i, name in enumerate(info["index_names"])}
-    metrics = {name: float(integrals[name][-1]) for name in info["index_names"]}
+    signals = dict(zip(out_names, Y.T))  # Y[:, i] by name (the rows of Y.T are those views)
+    integrals = dict(zip(info["index_names"], X[:, n_x:].T))
+    metrics = dict(zip(info["index_names"], X[-1, n_x:].tolist()))
     for key in ("max_abs_x", "max_abs_theta", "min_y"):
         metrics[key] = monitor[key]
     metrics["below_ground"] = bool(metrics["min_y"] < 0)
@@ -260,6 +261,10 @@ def _columns(Y, names, wanted) -> np.ndarray:
 
 
 def _generated_default():
-    from . import default_generated
+    global _default_generated
+    if _default_generated is None:
+        from . import default_generated as _default_generated
+    return _default_generated()
 
-    return default_generated()
+
+_default_generated = None  # pvtol.default_generated, imported on first use (pvtol imports this module)

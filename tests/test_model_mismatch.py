@@ -68,6 +68,18 @@ def test_split_loop_equals_the_nominal_loop_at_model_equal_plant():
                                            err_msg=f"{c} {out}")
 
 
+def test_designed_on_plant_is_array_equal():
+    """controllers.designed_on_plant (a fast path for float64 vectors) answers as numpy.array_equal."""
+    from pvtol.controllers import designed_on_plant
+
+    p = pvtol.default_generated().default_parameters()
+    cases = [(p, p.copy()), (p, np.nextafter(p, np.inf)), (p, list(p)), (list(p), tuple(p)), (p, p[:3]),
+             (np.array([0.0, 1.0]), np.array([-0.0, 1.0])), (np.array([np.nan]), np.array([np.nan])),
+             (p, p.astype(np.float32)), (p.reshape(2, 2), p.reshape(2, 2).copy()), (p.reshape(2, 2), p)]
+    for a, b in cases:
+        assert designed_on_plant(a, b) == np.array_equal(np.asarray(a, float), np.asarray(b, float)), (a, b)
+
+
 def test_one_ulp_of_mismatch_runs_the_split_loop():
     """p_model one ulp from p runs the split loop: another run, equal to rounding (ADRC)."""
     gen = pvtol.default_generated()
