@@ -353,7 +353,7 @@ class Compiled(Backend):
 
         The same bits as ``wind(numpy.random.default_rng(seed).random((n, 3)), scale)`` (generated/wind.c).
         """
-        return self._wind_map().seeded(seed, n, scale)
+        return (self._wind or self._wind_map()).seeded(seed, n, scale)
 
     def _wind_map(self):
         from .batch import WindMap

@@ -211,7 +211,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     n_steps = step_count(dt, horizon)
     n_xa, n_y = len(info["state_names"]) + len(info["index_names"]), len(info["output_names"])
     # trajectory (with the states as returned and stacked), padded t and d, wind, outputs, signals
-    check_memory(f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {horizon!r})", 8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"])
+    check_memory(lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {horizon!r})", 8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"])
                  * (3 * n_xa + len(info["state_names"]) + n_y + 16), "use a larger dt or a shorter horizon")
     dt = float(dt)
     p = resolve_parameters(gen, parameters)

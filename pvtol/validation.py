@@ -148,8 +148,13 @@ def step_count(dt, horizon) -> int:
     return n
 
 
-def check_memory(what: str, n_bytes: int, cure: str) -> None:
-    """ValueError if ``n_bytes`` exceeds MAX_RUN_BYTES, naming both numbers and ``cure``."""
+def check_memory(what, n_bytes: int, cure: str) -> None:
+    """ValueError if ``n_bytes`` exceeds MAX_RUN_BYTES, naming both numbers and ``cure``.
+
+    ``what`` (the text of what needs the memory) may be a function returning it: it is then
+    formatted only for the error (simulate checks on every call).
+    """
     if n_bytes > MAX_RUN_BYTES:
+        what = what() if callable(what) else what
         raise ValueError(f"{what} needs about {n_bytes / 2**20:.0f} MiB; at most {MAX_RUN_BYTES / 2**20:.0f} MiB "
                          f"are allowed (pvtol.validation.MAX_RUN_BYTES): {cure}")

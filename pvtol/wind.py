@@ -48,7 +48,9 @@ def seed_words(seed) -> np.ndarray:
     seed = int(seed)
     if seed < 0:
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
-    n = max(1, -(-seed.bit_length() // 32))
+    if seed < 2**32:  # one word (0 too), without the bytes' round trip
+        return np.array([seed], dtype=np.uint32)
+    n = -(-seed.bit_length() // 32)
     return np.frombuffer(seed.to_bytes(4 * n, "little"), dtype="<u4").astype(np.uint32)
 
 
