@@ -107,8 +107,8 @@ def signals_step(closed_loop: ca.Function, state_names, position_bound: float, r
     nxt, y = _rk4(closed_loop, xa, *rest)
     acc = ca.SX.sym("acc", n_xa + y.size1() + len(SIGNALS_MONITOR))
     alive, max_x, max_th, min_y = (acc[n_xa + y.size1() + i] for i in range(len(SIGNALS_MONITOR)))
-    live = ca.logic_and(alive > 0, healthy(nxt, state_names, position_bound, rate_bound))
-    out = ca.vertcat(nxt, y, ca.if_else(live, 1, 0), *_extremes(nxt, live, (max_x, max_th, min_y), state_names))
+    live = (alive > 0) * healthy(nxt, state_names, position_bound, rate_bound)  # 1.0 or 0.0
+    out = ca.vertcat(nxt, y, live, *_extremes(nxt, live, (max_x, max_th, min_y), state_names))
     out = ca.cse(ca.substitute(out, xa, acc[:n_xa]))
     return ca.Function(name, [acc, *rest], [out], ["acc", *_STEP_NAMES[1:]], ["acc_next"])
 
@@ -153,7 +153,7 @@ def healthy(xa, state_names, position_bound: float, rate_bound: float):
     ok = ca.fabs(_pairwise_sum([xa[i] for i in range(xa.size1())])) < ca.inf
     for _, names, bound in admissible_limits(position_bound, rate_bound):
         for name in names:
-            ok = ca.logic_and(ok, ca.fabs(xa[state_index(state_names, name)]) < bound)
+            ok = ok * (ca.fabs(xa[state_index(state_names, name)]) < bound)
     return ok
 
 
@@ -181,11 +181,11 @@ def monitored_step(step: ca.Function, state_names, position_bound: float, rate_b
     xa = acc[:n]
     max_x, max_th, min_y, alive, t_end = (acc[n + i] for i in range(len(MONITOR)))
     nxt = step(xa, t, d, p, pm, k, dt)
-    live = ca.logic_and(alive > 0, healthy(nxt, state_names, position_bound, rate_bound))
+    live = (alive > 0) * healthy(nxt, state_names, position_bound, rate_bound)  # 1.0 or 0.0
     out = ca.vertcat(
         ca.if_else(live, nxt, xa),
         *_extremes(nxt, live, (max_x, max_th, min_y), state_names),
-        ca.if_else(live, 1, 0),
+        live,
         ca.if_else(live, t + dt, t_end),
     )
     return ca.Function(name, [acc, t, d, p, pm, k, dt], [out], ["acc", "t", "d", "p", "p_model", "k", "dt"],

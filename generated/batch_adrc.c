@@ -319,7 +319,6 @@ static void step_invariants_adrc(const double* restrict p, const double* restric
   const double c1177 = 1.5707963267948966;
   const double c1184 = 100.0;
   const double c1191 = 1000.0;
-  const double c1312 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -427,7 +426,6 @@ static void step_invariants_adrc(const double* restrict p, const double* restric
   c[104] = c1177;
   c[105] = c1184;
   c[106] = c1191;
-  c[107] = c1312;
 }
 
 /* one monitored RK4 step of 8 runs; arrays lane-major: value i of lane l at [4 i + l] */
@@ -495,7 +493,6 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const double c1177 = c[104];
   const double c1184 = c[105];
   const double c1191 = c[106];
-  const double c1312 = c[107];
   const double u51 = t;
   const double u53 = u51-c52;
   const double u54 = fmax(c1,u53);
@@ -538,7 +535,7 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const double u717 = u711-u716;
   const double u718 = exp(u717);
   const double u719 = c49*u718;
-  const double u1314 = u51+c5;
+  const double u1312 = u51+c5;
   const V v2_0 = v_ld(acc_0 + 128);
   const V v2_1 = v_ld(acc_1 + 128);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -2601,52 +2598,52 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v1176_1 = v_fabs(v655_1);
   const V v1178_0 = v_bool(v1176_0<V_B(c1177));
   const V v1178_1 = v_bool(v1176_1<V_B(c1177));
-  const V v1179_0 = v_bool((v1175_0!=0)&(v1178_0!=0));
-  const V v1179_1 = v_bool((v1175_1!=0)&(v1178_1!=0));
+  const V v1179_0 = v1175_0*v1178_0;
+  const V v1179_1 = v1175_1*v1178_1;
   const V v1180_0 = v_fabs(v638_0);
   const V v1180_1 = v_fabs(v638_1);
   const V v1181_0 = v_bool(v1180_0<V_B(c1177));
   const V v1181_1 = v_bool(v1180_1<V_B(c1177));
-  const V v1182_0 = v_bool((v1179_0!=0)&(v1181_0!=0));
-  const V v1182_1 = v_bool((v1179_1!=0)&(v1181_1!=0));
+  const V v1182_0 = v1179_0*v1181_0;
+  const V v1182_1 = v1179_1*v1181_1;
   const V v1183_0 = v_fabs(v499_0);
   const V v1183_1 = v_fabs(v499_1);
   const V v1185_0 = v_bool(v1183_0<V_B(c1184));
   const V v1185_1 = v_bool(v1183_1<V_B(c1184));
-  const V v1186_0 = v_bool((v1182_0!=0)&(v1185_0!=0));
-  const V v1186_1 = v_bool((v1182_1!=0)&(v1185_1!=0));
+  const V v1186_0 = v1182_0*v1185_0;
+  const V v1186_1 = v1182_1*v1185_1;
   const V v1187_0 = v_fabs(v562_0);
   const V v1187_1 = v_fabs(v562_1);
   const V v1188_0 = v_bool(v1187_0<V_B(c1184));
   const V v1188_1 = v_bool(v1187_1<V_B(c1184));
-  const V v1189_0 = v_bool((v1186_0!=0)&(v1188_0!=0));
-  const V v1189_1 = v_bool((v1186_1!=0)&(v1188_1!=0));
+  const V v1189_0 = v1186_0*v1188_0;
+  const V v1189_1 = v1186_1*v1188_1;
   const V v1190_0 = v_fabs(v802_0);
   const V v1190_1 = v_fabs(v802_1);
   const V v1192_0 = v_bool(v1190_0<V_B(c1191));
   const V v1192_1 = v_bool(v1190_1<V_B(c1191));
-  const V v1193_0 = v_bool((v1189_0!=0)&(v1192_0!=0));
-  const V v1193_1 = v_bool((v1189_1!=0)&(v1192_1!=0));
+  const V v1193_0 = v1189_0*v1192_0;
+  const V v1193_1 = v1189_1*v1192_1;
   const V v1194_0 = v_fabs(v838_0);
   const V v1194_1 = v_fabs(v838_1);
   const V v1195_0 = v_bool(v1194_0<V_B(c1191));
   const V v1195_1 = v_bool(v1194_1<V_B(c1191));
-  const V v1196_0 = v_bool((v1193_0!=0)&(v1195_0!=0));
-  const V v1196_1 = v_bool((v1193_1!=0)&(v1195_1!=0));
+  const V v1196_0 = v1193_0*v1195_0;
+  const V v1196_1 = v1193_1*v1195_1;
   const V v1197_0 = v_fabs(v875_0);
   const V v1197_1 = v_fabs(v875_1);
   const V v1198_0 = v_bool(v1197_0<V_B(c1191));
   const V v1198_1 = v_bool(v1197_1<V_B(c1191));
-  const V v1199_0 = v_bool((v1196_0!=0)&(v1198_0!=0));
-  const V v1199_1 = v_bool((v1196_1!=0)&(v1198_1!=0));
+  const V v1199_0 = v1196_0*v1198_0;
+  const V v1199_1 = v1196_1*v1198_1;
   const V v1200_0 = v_fabs(v890_0);
   const V v1200_1 = v_fabs(v890_1);
   const V v1201_0 = v_bool(v1200_0<V_B(c1191));
   const V v1201_1 = v_bool(v1200_1<V_B(c1191));
-  const V v1202_0 = v_bool((v1199_0!=0)&(v1201_0!=0));
-  const V v1202_1 = v_bool((v1199_1!=0)&(v1201_1!=0));
-  const V v1203_0 = v_bool((v3_0!=0)&(v1202_0!=0));
-  const V v1203_1 = v_bool((v3_1!=0)&(v1202_1!=0));
+  const V v1202_0 = v1199_0*v1201_0;
+  const V v1202_1 = v1199_1*v1201_1;
+  const V v1203_0 = v3_0*v1202_0;
+  const V v1203_1 = v3_1*v1202_1;
   const V v1204_0 = v_and(v1203_0!=0,v499_0);
   const V v1204_1 = v_and(v1203_1!=0,v499_1);
   const V v1205_0 = v_bool(v1203_0==0);
@@ -2927,22 +2924,20 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v1311_1 = v1308_1+v1310_1;
   v_st(nxt_0 + 124, v1311_0);
   v_st(nxt_1 + 124, v1311_1);
-  const V v1313_0 = v_and(v1203_0!=0,V_B(c1312));
-  const V v1313_1 = v_and(v1203_1!=0,V_B(c1312));
-  v_st(nxt_0 + 128, v1313_0);
-  v_st(nxt_1 + 128, v1313_1);
-  const V v1315_0 = v_and(v1203_0!=0,V_B(u1314));
-  const V v1315_1 = v_and(v1203_1!=0,V_B(u1314));
-  const V v1316_0 = v_bool(v1203_0==0);
-  const V v1316_1 = v_bool(v1203_1==0);
-  const V v1317_0 = v_ld(acc_0 + 132);
-  const V v1317_1 = v_ld(acc_1 + 132);
-  const V v1318_0 = v_and(v1316_0!=0,v1317_0);
-  const V v1318_1 = v_and(v1316_1!=0,v1317_1);
-  const V v1319_0 = v1315_0+v1318_0;
-  const V v1319_1 = v1315_1+v1318_1;
-  v_st(nxt_0 + 132, v1319_0);
-  v_st(nxt_1 + 132, v1319_1);
+  v_st(nxt_0 + 128, v1203_0);
+  v_st(nxt_1 + 128, v1203_1);
+  const V v1313_0 = v_and(v1203_0!=0,V_B(u1312));
+  const V v1313_1 = v_and(v1203_1!=0,V_B(u1312));
+  const V v1314_0 = v_bool(v1203_0==0);
+  const V v1314_1 = v_bool(v1203_1==0);
+  const V v1315_0 = v_ld(acc_0 + 132);
+  const V v1315_1 = v_ld(acc_1 + 132);
+  const V v1316_0 = v_and(v1314_0!=0,v1315_0);
+  const V v1316_1 = v_and(v1314_1!=0,v1315_1);
+  const V v1317_0 = v1313_0+v1316_0;
+  const V v1317_1 = v1313_1+v1316_1;
+  v_st(nxt_0 + 132, v1317_0);
+  v_st(nxt_1 + 132, v1317_1);
 }
 
 static void wind_invariants_adrc(const double* restrict scale, double* restrict c) {
@@ -3262,7 +3257,7 @@ PVTOL_EXPORT int pvtol_batch_adrc(long runs, long steps, long hold, const double
                                  double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[108], cw[23];
+  double cs[107], cw[23];
   step_invariants_adrc(p, pm, k, dt, cs);
   wind_invariants_adrc(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -3319,7 +3314,6 @@ static void step_invariants_lanes_adrc(double dt, double* restrict c) {
   const double c1177 = 1.5707963267948966;
   const double c1184 = 100.0;
   const double c1191 = 1000.0;
-  const double c1312 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -3336,7 +3330,6 @@ static void step_invariants_lanes_adrc(double dt, double* restrict c) {
   c[13] = c1177;
   c[14] = c1184;
   c[15] = c1191;
-  c[16] = c1312;
 }
 
 /* the lane invariants (functions of p, p_model, k, dt) of one group of 4 runs */
@@ -3505,7 +3498,6 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const double c1177 = c[13];
   const double c1184 = c[14];
   const double c1191 = c[15];
-  const double c1312 = c[16];
   const V l11_0 = v_ld(cl_0 + 0);
   const V l11_1 = v_ld(cl_1 + 0);
   const V l13_0 = v_ld(cl_0 + 4);
@@ -3615,7 +3607,7 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const double u51 = t;
   const double u189 = u51+c10;
   const double u706 = u51+c5;
-  const double u1314 = u51+c5;
+  const double u1312 = u51+c5;
   const V v53_0 = V_B(u51)-l52_0;
   const V v53_1 = V_B(u51)-l52_1;
   const V v54_0 = v_fmax(V_B(c1),v53_0);
@@ -5756,52 +5748,52 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v1176_1 = v_fabs(v655_1);
   const V v1178_0 = v_bool(v1176_0<V_B(c1177));
   const V v1178_1 = v_bool(v1176_1<V_B(c1177));
-  const V v1179_0 = v_bool((v1175_0!=0)&(v1178_0!=0));
-  const V v1179_1 = v_bool((v1175_1!=0)&(v1178_1!=0));
+  const V v1179_0 = v1175_0*v1178_0;
+  const V v1179_1 = v1175_1*v1178_1;
   const V v1180_0 = v_fabs(v638_0);
   const V v1180_1 = v_fabs(v638_1);
   const V v1181_0 = v_bool(v1180_0<V_B(c1177));
   const V v1181_1 = v_bool(v1180_1<V_B(c1177));
-  const V v1182_0 = v_bool((v1179_0!=0)&(v1181_0!=0));
-  const V v1182_1 = v_bool((v1179_1!=0)&(v1181_1!=0));
+  const V v1182_0 = v1179_0*v1181_0;
+  const V v1182_1 = v1179_1*v1181_1;
   const V v1183_0 = v_fabs(v499_0);
   const V v1183_1 = v_fabs(v499_1);
   const V v1185_0 = v_bool(v1183_0<V_B(c1184));
   const V v1185_1 = v_bool(v1183_1<V_B(c1184));
-  const V v1186_0 = v_bool((v1182_0!=0)&(v1185_0!=0));
-  const V v1186_1 = v_bool((v1182_1!=0)&(v1185_1!=0));
+  const V v1186_0 = v1182_0*v1185_0;
+  const V v1186_1 = v1182_1*v1185_1;
   const V v1187_0 = v_fabs(v562_0);
   const V v1187_1 = v_fabs(v562_1);
   const V v1188_0 = v_bool(v1187_0<V_B(c1184));
   const V v1188_1 = v_bool(v1187_1<V_B(c1184));
-  const V v1189_0 = v_bool((v1186_0!=0)&(v1188_0!=0));
-  const V v1189_1 = v_bool((v1186_1!=0)&(v1188_1!=0));
+  const V v1189_0 = v1186_0*v1188_0;
+  const V v1189_1 = v1186_1*v1188_1;
   const V v1190_0 = v_fabs(v802_0);
   const V v1190_1 = v_fabs(v802_1);
   const V v1192_0 = v_bool(v1190_0<V_B(c1191));
   const V v1192_1 = v_bool(v1190_1<V_B(c1191));
-  const V v1193_0 = v_bool((v1189_0!=0)&(v1192_0!=0));
-  const V v1193_1 = v_bool((v1189_1!=0)&(v1192_1!=0));
+  const V v1193_0 = v1189_0*v1192_0;
+  const V v1193_1 = v1189_1*v1192_1;
   const V v1194_0 = v_fabs(v838_0);
   const V v1194_1 = v_fabs(v838_1);
   const V v1195_0 = v_bool(v1194_0<V_B(c1191));
   const V v1195_1 = v_bool(v1194_1<V_B(c1191));
-  const V v1196_0 = v_bool((v1193_0!=0)&(v1195_0!=0));
-  const V v1196_1 = v_bool((v1193_1!=0)&(v1195_1!=0));
+  const V v1196_0 = v1193_0*v1195_0;
+  const V v1196_1 = v1193_1*v1195_1;
   const V v1197_0 = v_fabs(v875_0);
   const V v1197_1 = v_fabs(v875_1);
   const V v1198_0 = v_bool(v1197_0<V_B(c1191));
   const V v1198_1 = v_bool(v1197_1<V_B(c1191));
-  const V v1199_0 = v_bool((v1196_0!=0)&(v1198_0!=0));
-  const V v1199_1 = v_bool((v1196_1!=0)&(v1198_1!=0));
+  const V v1199_0 = v1196_0*v1198_0;
+  const V v1199_1 = v1196_1*v1198_1;
   const V v1200_0 = v_fabs(v890_0);
   const V v1200_1 = v_fabs(v890_1);
   const V v1201_0 = v_bool(v1200_0<V_B(c1191));
   const V v1201_1 = v_bool(v1200_1<V_B(c1191));
-  const V v1202_0 = v_bool((v1199_0!=0)&(v1201_0!=0));
-  const V v1202_1 = v_bool((v1199_1!=0)&(v1201_1!=0));
-  const V v1203_0 = v_bool((v3_0!=0)&(v1202_0!=0));
-  const V v1203_1 = v_bool((v3_1!=0)&(v1202_1!=0));
+  const V v1202_0 = v1199_0*v1201_0;
+  const V v1202_1 = v1199_1*v1201_1;
+  const V v1203_0 = v3_0*v1202_0;
+  const V v1203_1 = v3_1*v1202_1;
   const V v1204_0 = v_and(v1203_0!=0,v499_0);
   const V v1204_1 = v_and(v1203_1!=0,v499_1);
   const V v1205_0 = v_bool(v1203_0==0);
@@ -6082,22 +6074,20 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v1311_1 = v1308_1+v1310_1;
   v_st(nxt_0 + 124, v1311_0);
   v_st(nxt_1 + 124, v1311_1);
-  const V v1313_0 = v_and(v1203_0!=0,V_B(c1312));
-  const V v1313_1 = v_and(v1203_1!=0,V_B(c1312));
-  v_st(nxt_0 + 128, v1313_0);
-  v_st(nxt_1 + 128, v1313_1);
-  const V v1315_0 = v_and(v1203_0!=0,V_B(u1314));
-  const V v1315_1 = v_and(v1203_1!=0,V_B(u1314));
-  const V v1316_0 = v_bool(v1203_0==0);
-  const V v1316_1 = v_bool(v1203_1==0);
-  const V v1317_0 = v_ld(acc_0 + 132);
-  const V v1317_1 = v_ld(acc_1 + 132);
-  const V v1318_0 = v_and(v1316_0!=0,v1317_0);
-  const V v1318_1 = v_and(v1316_1!=0,v1317_1);
-  const V v1319_0 = v1315_0+v1318_0;
-  const V v1319_1 = v1315_1+v1318_1;
-  v_st(nxt_0 + 132, v1319_0);
-  v_st(nxt_1 + 132, v1319_1);
+  v_st(nxt_0 + 128, v1203_0);
+  v_st(nxt_1 + 128, v1203_1);
+  const V v1313_0 = v_and(v1203_0!=0,V_B(u1312));
+  const V v1313_1 = v_and(v1203_1!=0,V_B(u1312));
+  const V v1314_0 = v_bool(v1203_0==0);
+  const V v1314_1 = v_bool(v1203_1==0);
+  const V v1315_0 = v_ld(acc_0 + 132);
+  const V v1315_1 = v_ld(acc_1 + 132);
+  const V v1316_0 = v_and(v1314_0!=0,v1315_0);
+  const V v1316_1 = v_and(v1314_1!=0,v1315_1);
+  const V v1317_0 = v1313_0+v1316_0;
+  const V v1317_1 = v1313_1+v1316_1;
+  v_st(nxt_0 + 132, v1317_0);
+  v_st(nxt_1 + 132, v1317_1);
 }
 
 
@@ -6109,7 +6099,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc(long runs, long steps, long hold, const 
                                        double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[17], cw[23];
+  double cs[16], cw[23];
   step_invariants_lanes_adrc(dt, cs);
   wind_invariants_adrc(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -6162,7 +6152,7 @@ PVTOL_EXPORT int pvtol_batch_seeded_adrc(long runs, uint64_t first_run, const ui
                                         double* out) {
   if (hold < 1) return 1;
   if (n_seed < 1 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
-  double cs[108], cw[23];
+  double cs[107], cw[23];
   step_invariants_adrc(p, pm, k, dt, cs);
   wind_invariants_adrc(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {

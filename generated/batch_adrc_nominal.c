@@ -314,7 +314,6 @@ static void step_invariants_adrc_nominal(const double* restrict p, const double*
   const double c1172 = 1.5707963267948966;
   const double c1179 = 100.0;
   const double c1186 = 1000.0;
-  const double c1307 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -417,7 +416,6 @@ static void step_invariants_adrc_nominal(const double* restrict p, const double*
   c[99] = c1172;
   c[100] = c1179;
   c[101] = c1186;
-  c[102] = c1307;
 }
 
 /* one monitored RK4 step of 8 runs; arrays lane-major: value i of lane l at [4 i + l] */
@@ -482,7 +480,6 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const double c1172 = c[99];
   const double c1179 = c[100];
   const double c1186 = c[101];
-  const double c1307 = c[102];
   const double u48 = t;
   const double u50 = u48-c49;
   const double u51 = fmax(c1,u50);
@@ -525,7 +522,7 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const double u712 = u706-u711;
   const double u713 = exp(u712);
   const double u714 = c46*u713;
-  const double u1309 = u48+c5;
+  const double u1307 = u48+c5;
   const V v2_0 = v_ld(acc_0 + 128);
   const V v2_1 = v_ld(acc_1 + 128);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -2588,52 +2585,52 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v1171_1 = v_fabs(v650_1);
   const V v1173_0 = v_bool(v1171_0<V_B(c1172));
   const V v1173_1 = v_bool(v1171_1<V_B(c1172));
-  const V v1174_0 = v_bool((v1170_0!=0)&(v1173_0!=0));
-  const V v1174_1 = v_bool((v1170_1!=0)&(v1173_1!=0));
+  const V v1174_0 = v1170_0*v1173_0;
+  const V v1174_1 = v1170_1*v1173_1;
   const V v1175_0 = v_fabs(v633_0);
   const V v1175_1 = v_fabs(v633_1);
   const V v1176_0 = v_bool(v1175_0<V_B(c1172));
   const V v1176_1 = v_bool(v1175_1<V_B(c1172));
-  const V v1177_0 = v_bool((v1174_0!=0)&(v1176_0!=0));
-  const V v1177_1 = v_bool((v1174_1!=0)&(v1176_1!=0));
+  const V v1177_0 = v1174_0*v1176_0;
+  const V v1177_1 = v1174_1*v1176_1;
   const V v1178_0 = v_fabs(v494_0);
   const V v1178_1 = v_fabs(v494_1);
   const V v1180_0 = v_bool(v1178_0<V_B(c1179));
   const V v1180_1 = v_bool(v1178_1<V_B(c1179));
-  const V v1181_0 = v_bool((v1177_0!=0)&(v1180_0!=0));
-  const V v1181_1 = v_bool((v1177_1!=0)&(v1180_1!=0));
+  const V v1181_0 = v1177_0*v1180_0;
+  const V v1181_1 = v1177_1*v1180_1;
   const V v1182_0 = v_fabs(v557_0);
   const V v1182_1 = v_fabs(v557_1);
   const V v1183_0 = v_bool(v1182_0<V_B(c1179));
   const V v1183_1 = v_bool(v1182_1<V_B(c1179));
-  const V v1184_0 = v_bool((v1181_0!=0)&(v1183_0!=0));
-  const V v1184_1 = v_bool((v1181_1!=0)&(v1183_1!=0));
+  const V v1184_0 = v1181_0*v1183_0;
+  const V v1184_1 = v1181_1*v1183_1;
   const V v1185_0 = v_fabs(v797_0);
   const V v1185_1 = v_fabs(v797_1);
   const V v1187_0 = v_bool(v1185_0<V_B(c1186));
   const V v1187_1 = v_bool(v1185_1<V_B(c1186));
-  const V v1188_0 = v_bool((v1184_0!=0)&(v1187_0!=0));
-  const V v1188_1 = v_bool((v1184_1!=0)&(v1187_1!=0));
+  const V v1188_0 = v1184_0*v1187_0;
+  const V v1188_1 = v1184_1*v1187_1;
   const V v1189_0 = v_fabs(v833_0);
   const V v1189_1 = v_fabs(v833_1);
   const V v1190_0 = v_bool(v1189_0<V_B(c1186));
   const V v1190_1 = v_bool(v1189_1<V_B(c1186));
-  const V v1191_0 = v_bool((v1188_0!=0)&(v1190_0!=0));
-  const V v1191_1 = v_bool((v1188_1!=0)&(v1190_1!=0));
+  const V v1191_0 = v1188_0*v1190_0;
+  const V v1191_1 = v1188_1*v1190_1;
   const V v1192_0 = v_fabs(v870_0);
   const V v1192_1 = v_fabs(v870_1);
   const V v1193_0 = v_bool(v1192_0<V_B(c1186));
   const V v1193_1 = v_bool(v1192_1<V_B(c1186));
-  const V v1194_0 = v_bool((v1191_0!=0)&(v1193_0!=0));
-  const V v1194_1 = v_bool((v1191_1!=0)&(v1193_1!=0));
+  const V v1194_0 = v1191_0*v1193_0;
+  const V v1194_1 = v1191_1*v1193_1;
   const V v1195_0 = v_fabs(v885_0);
   const V v1195_1 = v_fabs(v885_1);
   const V v1196_0 = v_bool(v1195_0<V_B(c1186));
   const V v1196_1 = v_bool(v1195_1<V_B(c1186));
-  const V v1197_0 = v_bool((v1194_0!=0)&(v1196_0!=0));
-  const V v1197_1 = v_bool((v1194_1!=0)&(v1196_1!=0));
-  const V v1198_0 = v_bool((v3_0!=0)&(v1197_0!=0));
-  const V v1198_1 = v_bool((v3_1!=0)&(v1197_1!=0));
+  const V v1197_0 = v1194_0*v1196_0;
+  const V v1197_1 = v1194_1*v1196_1;
+  const V v1198_0 = v3_0*v1197_0;
+  const V v1198_1 = v3_1*v1197_1;
   const V v1199_0 = v_and(v1198_0!=0,v494_0);
   const V v1199_1 = v_and(v1198_1!=0,v494_1);
   const V v1200_0 = v_bool(v1198_0==0);
@@ -2914,22 +2911,20 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v1306_1 = v1303_1+v1305_1;
   v_st(nxt_0 + 124, v1306_0);
   v_st(nxt_1 + 124, v1306_1);
-  const V v1308_0 = v_and(v1198_0!=0,V_B(c1307));
-  const V v1308_1 = v_and(v1198_1!=0,V_B(c1307));
-  v_st(nxt_0 + 128, v1308_0);
-  v_st(nxt_1 + 128, v1308_1);
-  const V v1310_0 = v_and(v1198_0!=0,V_B(u1309));
-  const V v1310_1 = v_and(v1198_1!=0,V_B(u1309));
-  const V v1311_0 = v_bool(v1198_0==0);
-  const V v1311_1 = v_bool(v1198_1==0);
-  const V v1312_0 = v_ld(acc_0 + 132);
-  const V v1312_1 = v_ld(acc_1 + 132);
-  const V v1313_0 = v_and(v1311_0!=0,v1312_0);
-  const V v1313_1 = v_and(v1311_1!=0,v1312_1);
-  const V v1314_0 = v1310_0+v1313_0;
-  const V v1314_1 = v1310_1+v1313_1;
-  v_st(nxt_0 + 132, v1314_0);
-  v_st(nxt_1 + 132, v1314_1);
+  v_st(nxt_0 + 128, v1198_0);
+  v_st(nxt_1 + 128, v1198_1);
+  const V v1308_0 = v_and(v1198_0!=0,V_B(u1307));
+  const V v1308_1 = v_and(v1198_1!=0,V_B(u1307));
+  const V v1309_0 = v_bool(v1198_0==0);
+  const V v1309_1 = v_bool(v1198_1==0);
+  const V v1310_0 = v_ld(acc_0 + 132);
+  const V v1310_1 = v_ld(acc_1 + 132);
+  const V v1311_0 = v_and(v1309_0!=0,v1310_0);
+  const V v1311_1 = v_and(v1309_1!=0,v1310_1);
+  const V v1312_0 = v1308_0+v1311_0;
+  const V v1312_1 = v1308_1+v1311_1;
+  v_st(nxt_0 + 132, v1312_0);
+  v_st(nxt_1 + 132, v1312_1);
 }
 
 static void wind_invariants_adrc_nominal(const double* restrict scale, double* restrict c) {
@@ -3249,7 +3244,7 @@ PVTOL_EXPORT int pvtol_batch_adrc_nominal(long runs, long steps, long hold, cons
                                  double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[103], cw[23];
+  double cs[102], cw[23];
   step_invariants_adrc_nominal(p, pm, k, dt, cs);
   wind_invariants_adrc_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -3306,7 +3301,6 @@ static void step_invariants_lanes_adrc_nominal(double dt, double* restrict c) {
   const double c1172 = 1.5707963267948966;
   const double c1179 = 100.0;
   const double c1186 = 1000.0;
-  const double c1307 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -3323,7 +3317,6 @@ static void step_invariants_lanes_adrc_nominal(double dt, double* restrict c) {
   c[13] = c1172;
   c[14] = c1179;
   c[15] = c1186;
-  c[16] = c1307;
 }
 
 /* the lane invariants (functions of p, p_model, k, dt) of one group of 4 runs */
@@ -3484,7 +3477,6 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const double c1172 = c[13];
   const double c1179 = c[14];
   const double c1186 = c[15];
-  const double c1307 = c[16];
   const V l11_0 = v_ld(cl_0 + 0);
   const V l11_1 = v_ld(cl_1 + 0);
   const V l12_0 = v_ld(cl_0 + 4);
@@ -3588,7 +3580,7 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const double u48 = t;
   const double u185 = u48+c10;
   const double u701 = u48+c5;
-  const double u1309 = u48+c5;
+  const double u1307 = u48+c5;
   const V v50_0 = V_B(u48)-l49_0;
   const V v50_1 = V_B(u48)-l49_1;
   const V v51_0 = v_fmax(V_B(c1),v50_0);
@@ -5729,52 +5721,52 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v1171_1 = v_fabs(v650_1);
   const V v1173_0 = v_bool(v1171_0<V_B(c1172));
   const V v1173_1 = v_bool(v1171_1<V_B(c1172));
-  const V v1174_0 = v_bool((v1170_0!=0)&(v1173_0!=0));
-  const V v1174_1 = v_bool((v1170_1!=0)&(v1173_1!=0));
+  const V v1174_0 = v1170_0*v1173_0;
+  const V v1174_1 = v1170_1*v1173_1;
   const V v1175_0 = v_fabs(v633_0);
   const V v1175_1 = v_fabs(v633_1);
   const V v1176_0 = v_bool(v1175_0<V_B(c1172));
   const V v1176_1 = v_bool(v1175_1<V_B(c1172));
-  const V v1177_0 = v_bool((v1174_0!=0)&(v1176_0!=0));
-  const V v1177_1 = v_bool((v1174_1!=0)&(v1176_1!=0));
+  const V v1177_0 = v1174_0*v1176_0;
+  const V v1177_1 = v1174_1*v1176_1;
   const V v1178_0 = v_fabs(v494_0);
   const V v1178_1 = v_fabs(v494_1);
   const V v1180_0 = v_bool(v1178_0<V_B(c1179));
   const V v1180_1 = v_bool(v1178_1<V_B(c1179));
-  const V v1181_0 = v_bool((v1177_0!=0)&(v1180_0!=0));
-  const V v1181_1 = v_bool((v1177_1!=0)&(v1180_1!=0));
+  const V v1181_0 = v1177_0*v1180_0;
+  const V v1181_1 = v1177_1*v1180_1;
   const V v1182_0 = v_fabs(v557_0);
   const V v1182_1 = v_fabs(v557_1);
   const V v1183_0 = v_bool(v1182_0<V_B(c1179));
   const V v1183_1 = v_bool(v1182_1<V_B(c1179));
-  const V v1184_0 = v_bool((v1181_0!=0)&(v1183_0!=0));
-  const V v1184_1 = v_bool((v1181_1!=0)&(v1183_1!=0));
+  const V v1184_0 = v1181_0*v1183_0;
+  const V v1184_1 = v1181_1*v1183_1;
   const V v1185_0 = v_fabs(v797_0);
   const V v1185_1 = v_fabs(v797_1);
   const V v1187_0 = v_bool(v1185_0<V_B(c1186));
   const V v1187_1 = v_bool(v1185_1<V_B(c1186));
-  const V v1188_0 = v_bool((v1184_0!=0)&(v1187_0!=0));
-  const V v1188_1 = v_bool((v1184_1!=0)&(v1187_1!=0));
+  const V v1188_0 = v1184_0*v1187_0;
+  const V v1188_1 = v1184_1*v1187_1;
   const V v1189_0 = v_fabs(v833_0);
   const V v1189_1 = v_fabs(v833_1);
   const V v1190_0 = v_bool(v1189_0<V_B(c1186));
   const V v1190_1 = v_bool(v1189_1<V_B(c1186));
-  const V v1191_0 = v_bool((v1188_0!=0)&(v1190_0!=0));
-  const V v1191_1 = v_bool((v1188_1!=0)&(v1190_1!=0));
+  const V v1191_0 = v1188_0*v1190_0;
+  const V v1191_1 = v1188_1*v1190_1;
   const V v1192_0 = v_fabs(v870_0);
   const V v1192_1 = v_fabs(v870_1);
   const V v1193_0 = v_bool(v1192_0<V_B(c1186));
   const V v1193_1 = v_bool(v1192_1<V_B(c1186));
-  const V v1194_0 = v_bool((v1191_0!=0)&(v1193_0!=0));
-  const V v1194_1 = v_bool((v1191_1!=0)&(v1193_1!=0));
+  const V v1194_0 = v1191_0*v1193_0;
+  const V v1194_1 = v1191_1*v1193_1;
   const V v1195_0 = v_fabs(v885_0);
   const V v1195_1 = v_fabs(v885_1);
   const V v1196_0 = v_bool(v1195_0<V_B(c1186));
   const V v1196_1 = v_bool(v1195_1<V_B(c1186));
-  const V v1197_0 = v_bool((v1194_0!=0)&(v1196_0!=0));
-  const V v1197_1 = v_bool((v1194_1!=0)&(v1196_1!=0));
-  const V v1198_0 = v_bool((v3_0!=0)&(v1197_0!=0));
-  const V v1198_1 = v_bool((v3_1!=0)&(v1197_1!=0));
+  const V v1197_0 = v1194_0*v1196_0;
+  const V v1197_1 = v1194_1*v1196_1;
+  const V v1198_0 = v3_0*v1197_0;
+  const V v1198_1 = v3_1*v1197_1;
   const V v1199_0 = v_and(v1198_0!=0,v494_0);
   const V v1199_1 = v_and(v1198_1!=0,v494_1);
   const V v1200_0 = v_bool(v1198_0==0);
@@ -6055,22 +6047,20 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v1306_1 = v1303_1+v1305_1;
   v_st(nxt_0 + 124, v1306_0);
   v_st(nxt_1 + 124, v1306_1);
-  const V v1308_0 = v_and(v1198_0!=0,V_B(c1307));
-  const V v1308_1 = v_and(v1198_1!=0,V_B(c1307));
-  v_st(nxt_0 + 128, v1308_0);
-  v_st(nxt_1 + 128, v1308_1);
-  const V v1310_0 = v_and(v1198_0!=0,V_B(u1309));
-  const V v1310_1 = v_and(v1198_1!=0,V_B(u1309));
-  const V v1311_0 = v_bool(v1198_0==0);
-  const V v1311_1 = v_bool(v1198_1==0);
-  const V v1312_0 = v_ld(acc_0 + 132);
-  const V v1312_1 = v_ld(acc_1 + 132);
-  const V v1313_0 = v_and(v1311_0!=0,v1312_0);
-  const V v1313_1 = v_and(v1311_1!=0,v1312_1);
-  const V v1314_0 = v1310_0+v1313_0;
-  const V v1314_1 = v1310_1+v1313_1;
-  v_st(nxt_0 + 132, v1314_0);
-  v_st(nxt_1 + 132, v1314_1);
+  v_st(nxt_0 + 128, v1198_0);
+  v_st(nxt_1 + 128, v1198_1);
+  const V v1308_0 = v_and(v1198_0!=0,V_B(u1307));
+  const V v1308_1 = v_and(v1198_1!=0,V_B(u1307));
+  const V v1309_0 = v_bool(v1198_0==0);
+  const V v1309_1 = v_bool(v1198_1==0);
+  const V v1310_0 = v_ld(acc_0 + 132);
+  const V v1310_1 = v_ld(acc_1 + 132);
+  const V v1311_0 = v_and(v1309_0!=0,v1310_0);
+  const V v1311_1 = v_and(v1309_1!=0,v1310_1);
+  const V v1312_0 = v1308_0+v1311_0;
+  const V v1312_1 = v1308_1+v1311_1;
+  v_st(nxt_0 + 132, v1312_0);
+  v_st(nxt_1 + 132, v1312_1);
 }
 
 
@@ -6082,7 +6072,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_nominal(long runs, long steps, long hold
                                        double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[17], cw[23];
+  double cs[16], cw[23];
   step_invariants_lanes_adrc_nominal(dt, cs);
   wind_invariants_adrc_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -6135,7 +6125,7 @@ PVTOL_EXPORT int pvtol_batch_seeded_adrc_nominal(long runs, uint64_t first_run, 
                                         double* out) {
   if (hold < 1) return 1;
   if (n_seed < 1 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
-  double cs[103], cw[23];
+  double cs[102], cw[23];
   step_invariants_adrc_nominal(p, pm, k, dt, cs);
   wind_invariants_adrc_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {

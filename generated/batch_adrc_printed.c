@@ -317,7 +317,6 @@ static void step_invariants_adrc_printed(const double* restrict p, const double*
   const double c1163 = 1.5707963267948966;
   const double c1170 = 100.0;
   const double c1177 = 1000.0;
-  const double c1298 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -423,7 +422,6 @@ static void step_invariants_adrc_printed(const double* restrict p, const double*
   c[102] = c1163;
   c[103] = c1170;
   c[104] = c1177;
-  c[105] = c1298;
 }
 
 /* one monitored RK4 step of 8 runs; arrays lane-major: value i of lane l at [4 i + l] */
@@ -489,7 +487,6 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const double c1163 = c[102];
   const double c1170 = c[103];
   const double c1177 = c[104];
-  const double c1298 = c[105];
   const double u79 = t;
   const double u81 = u79-c80;
   const double u82 = fmax(c1,u81);
@@ -532,7 +529,7 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const double u757 = u751-u756;
   const double u758 = exp(u757);
   const double u759 = c77*u758;
-  const double u1300 = u79+c5;
+  const double u1298 = u79+c5;
   const V v2_0 = v_ld(acc_0 + 128);
   const V v2_1 = v_ld(acc_1 + 128);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -2571,52 +2568,52 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v1162_1 = v_fabs(v644_1);
   const V v1164_0 = v_bool(v1162_0<V_B(c1163));
   const V v1164_1 = v_bool(v1162_1<V_B(c1163));
-  const V v1165_0 = v_bool((v1161_0!=0)&(v1164_0!=0));
-  const V v1165_1 = v_bool((v1161_1!=0)&(v1164_1!=0));
+  const V v1165_0 = v1161_0*v1164_0;
+  const V v1165_1 = v1161_1*v1164_1;
   const V v1166_0 = v_fabs(v627_0);
   const V v1166_1 = v_fabs(v627_1);
   const V v1167_0 = v_bool(v1166_0<V_B(c1163));
   const V v1167_1 = v_bool(v1166_1<V_B(c1163));
-  const V v1168_0 = v_bool((v1165_0!=0)&(v1167_0!=0));
-  const V v1168_1 = v_bool((v1165_1!=0)&(v1167_1!=0));
+  const V v1168_0 = v1165_0*v1167_0;
+  const V v1168_1 = v1165_1*v1167_1;
   const V v1169_0 = v_fabs(v488_0);
   const V v1169_1 = v_fabs(v488_1);
   const V v1171_0 = v_bool(v1169_0<V_B(c1170));
   const V v1171_1 = v_bool(v1169_1<V_B(c1170));
-  const V v1172_0 = v_bool((v1168_0!=0)&(v1171_0!=0));
-  const V v1172_1 = v_bool((v1168_1!=0)&(v1171_1!=0));
+  const V v1172_0 = v1168_0*v1171_0;
+  const V v1172_1 = v1168_1*v1171_1;
   const V v1173_0 = v_fabs(v551_0);
   const V v1173_1 = v_fabs(v551_1);
   const V v1174_0 = v_bool(v1173_0<V_B(c1170));
   const V v1174_1 = v_bool(v1173_1<V_B(c1170));
-  const V v1175_0 = v_bool((v1172_0!=0)&(v1174_0!=0));
-  const V v1175_1 = v_bool((v1172_1!=0)&(v1174_1!=0));
+  const V v1175_0 = v1172_0*v1174_0;
+  const V v1175_1 = v1172_1*v1174_1;
   const V v1176_0 = v_fabs(v788_0);
   const V v1176_1 = v_fabs(v788_1);
   const V v1178_0 = v_bool(v1176_0<V_B(c1177));
   const V v1178_1 = v_bool(v1176_1<V_B(c1177));
-  const V v1179_0 = v_bool((v1175_0!=0)&(v1178_0!=0));
-  const V v1179_1 = v_bool((v1175_1!=0)&(v1178_1!=0));
+  const V v1179_0 = v1175_0*v1178_0;
+  const V v1179_1 = v1175_1*v1178_1;
   const V v1180_0 = v_fabs(v824_0);
   const V v1180_1 = v_fabs(v824_1);
   const V v1181_0 = v_bool(v1180_0<V_B(c1177));
   const V v1181_1 = v_bool(v1180_1<V_B(c1177));
-  const V v1182_0 = v_bool((v1179_0!=0)&(v1181_0!=0));
-  const V v1182_1 = v_bool((v1179_1!=0)&(v1181_1!=0));
+  const V v1182_0 = v1179_0*v1181_0;
+  const V v1182_1 = v1179_1*v1181_1;
   const V v1183_0 = v_fabs(v861_0);
   const V v1183_1 = v_fabs(v861_1);
   const V v1184_0 = v_bool(v1183_0<V_B(c1177));
   const V v1184_1 = v_bool(v1183_1<V_B(c1177));
-  const V v1185_0 = v_bool((v1182_0!=0)&(v1184_0!=0));
-  const V v1185_1 = v_bool((v1182_1!=0)&(v1184_1!=0));
+  const V v1185_0 = v1182_0*v1184_0;
+  const V v1185_1 = v1182_1*v1184_1;
   const V v1186_0 = v_fabs(v876_0);
   const V v1186_1 = v_fabs(v876_1);
   const V v1187_0 = v_bool(v1186_0<V_B(c1177));
   const V v1187_1 = v_bool(v1186_1<V_B(c1177));
-  const V v1188_0 = v_bool((v1185_0!=0)&(v1187_0!=0));
-  const V v1188_1 = v_bool((v1185_1!=0)&(v1187_1!=0));
-  const V v1189_0 = v_bool((v3_0!=0)&(v1188_0!=0));
-  const V v1189_1 = v_bool((v3_1!=0)&(v1188_1!=0));
+  const V v1188_0 = v1185_0*v1187_0;
+  const V v1188_1 = v1185_1*v1187_1;
+  const V v1189_0 = v3_0*v1188_0;
+  const V v1189_1 = v3_1*v1188_1;
   const V v1190_0 = v_and(v1189_0!=0,v488_0);
   const V v1190_1 = v_and(v1189_1!=0,v488_1);
   const V v1191_0 = v_bool(v1189_0==0);
@@ -2897,22 +2894,20 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v1297_1 = v1294_1+v1296_1;
   v_st(nxt_0 + 124, v1297_0);
   v_st(nxt_1 + 124, v1297_1);
-  const V v1299_0 = v_and(v1189_0!=0,V_B(c1298));
-  const V v1299_1 = v_and(v1189_1!=0,V_B(c1298));
-  v_st(nxt_0 + 128, v1299_0);
-  v_st(nxt_1 + 128, v1299_1);
-  const V v1301_0 = v_and(v1189_0!=0,V_B(u1300));
-  const V v1301_1 = v_and(v1189_1!=0,V_B(u1300));
-  const V v1302_0 = v_bool(v1189_0==0);
-  const V v1302_1 = v_bool(v1189_1==0);
-  const V v1303_0 = v_ld(acc_0 + 132);
-  const V v1303_1 = v_ld(acc_1 + 132);
-  const V v1304_0 = v_and(v1302_0!=0,v1303_0);
-  const V v1304_1 = v_and(v1302_1!=0,v1303_1);
-  const V v1305_0 = v1301_0+v1304_0;
-  const V v1305_1 = v1301_1+v1304_1;
-  v_st(nxt_0 + 132, v1305_0);
-  v_st(nxt_1 + 132, v1305_1);
+  v_st(nxt_0 + 128, v1189_0);
+  v_st(nxt_1 + 128, v1189_1);
+  const V v1299_0 = v_and(v1189_0!=0,V_B(u1298));
+  const V v1299_1 = v_and(v1189_1!=0,V_B(u1298));
+  const V v1300_0 = v_bool(v1189_0==0);
+  const V v1300_1 = v_bool(v1189_1==0);
+  const V v1301_0 = v_ld(acc_0 + 132);
+  const V v1301_1 = v_ld(acc_1 + 132);
+  const V v1302_0 = v_and(v1300_0!=0,v1301_0);
+  const V v1302_1 = v_and(v1300_1!=0,v1301_1);
+  const V v1303_0 = v1299_0+v1302_0;
+  const V v1303_1 = v1299_1+v1302_1;
+  v_st(nxt_0 + 132, v1303_0);
+  v_st(nxt_1 + 132, v1303_1);
 }
 
 static void wind_invariants_adrc_printed(const double* restrict scale, double* restrict c) {
@@ -3232,7 +3227,7 @@ PVTOL_EXPORT int pvtol_batch_adrc_printed(long runs, long steps, long hold, cons
                                  double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[106], cw[23];
+  double cs[105], cw[23];
   step_invariants_adrc_printed(p, pm, k, dt, cs);
   wind_invariants_adrc_printed(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -3289,7 +3284,6 @@ static void step_invariants_lanes_adrc_printed(double dt, double* restrict c) {
   const double c1163 = 1.5707963267948966;
   const double c1170 = 100.0;
   const double c1177 = 1000.0;
-  const double c1298 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -3306,7 +3300,6 @@ static void step_invariants_lanes_adrc_printed(double dt, double* restrict c) {
   c[13] = c1163;
   c[14] = c1170;
   c[15] = c1177;
-  c[16] = c1298;
 }
 
 /* the lane invariants (functions of p, p_model, k, dt) of one group of 4 runs */
@@ -3471,7 +3464,6 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const double c1163 = c[13];
   const double c1170 = c[14];
   const double c1177 = c[15];
-  const double c1298 = c[16];
   const V l11_0 = v_ld(cl_0 + 0);
   const V l11_1 = v_ld(cl_1 + 0);
   const V l13_0 = v_ld(cl_0 + 4);
@@ -3577,7 +3569,7 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const double u79 = t;
   const double u239 = u79+c10;
   const double u746 = u79+c5;
-  const double u1300 = u79+c5;
+  const double u1298 = u79+c5;
   const V v81_0 = V_B(u79)-l80_0;
   const V v81_1 = V_B(u79)-l80_1;
   const V v82_0 = v_fmax(V_B(c1),v81_0);
@@ -5694,52 +5686,52 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v1162_1 = v_fabs(v644_1);
   const V v1164_0 = v_bool(v1162_0<V_B(c1163));
   const V v1164_1 = v_bool(v1162_1<V_B(c1163));
-  const V v1165_0 = v_bool((v1161_0!=0)&(v1164_0!=0));
-  const V v1165_1 = v_bool((v1161_1!=0)&(v1164_1!=0));
+  const V v1165_0 = v1161_0*v1164_0;
+  const V v1165_1 = v1161_1*v1164_1;
   const V v1166_0 = v_fabs(v627_0);
   const V v1166_1 = v_fabs(v627_1);
   const V v1167_0 = v_bool(v1166_0<V_B(c1163));
   const V v1167_1 = v_bool(v1166_1<V_B(c1163));
-  const V v1168_0 = v_bool((v1165_0!=0)&(v1167_0!=0));
-  const V v1168_1 = v_bool((v1165_1!=0)&(v1167_1!=0));
+  const V v1168_0 = v1165_0*v1167_0;
+  const V v1168_1 = v1165_1*v1167_1;
   const V v1169_0 = v_fabs(v488_0);
   const V v1169_1 = v_fabs(v488_1);
   const V v1171_0 = v_bool(v1169_0<V_B(c1170));
   const V v1171_1 = v_bool(v1169_1<V_B(c1170));
-  const V v1172_0 = v_bool((v1168_0!=0)&(v1171_0!=0));
-  const V v1172_1 = v_bool((v1168_1!=0)&(v1171_1!=0));
+  const V v1172_0 = v1168_0*v1171_0;
+  const V v1172_1 = v1168_1*v1171_1;
   const V v1173_0 = v_fabs(v551_0);
   const V v1173_1 = v_fabs(v551_1);
   const V v1174_0 = v_bool(v1173_0<V_B(c1170));
   const V v1174_1 = v_bool(v1173_1<V_B(c1170));
-  const V v1175_0 = v_bool((v1172_0!=0)&(v1174_0!=0));
-  const V v1175_1 = v_bool((v1172_1!=0)&(v1174_1!=0));
+  const V v1175_0 = v1172_0*v1174_0;
+  const V v1175_1 = v1172_1*v1174_1;
   const V v1176_0 = v_fabs(v788_0);
   const V v1176_1 = v_fabs(v788_1);
   const V v1178_0 = v_bool(v1176_0<V_B(c1177));
   const V v1178_1 = v_bool(v1176_1<V_B(c1177));
-  const V v1179_0 = v_bool((v1175_0!=0)&(v1178_0!=0));
-  const V v1179_1 = v_bool((v1175_1!=0)&(v1178_1!=0));
+  const V v1179_0 = v1175_0*v1178_0;
+  const V v1179_1 = v1175_1*v1178_1;
   const V v1180_0 = v_fabs(v824_0);
   const V v1180_1 = v_fabs(v824_1);
   const V v1181_0 = v_bool(v1180_0<V_B(c1177));
   const V v1181_1 = v_bool(v1180_1<V_B(c1177));
-  const V v1182_0 = v_bool((v1179_0!=0)&(v1181_0!=0));
-  const V v1182_1 = v_bool((v1179_1!=0)&(v1181_1!=0));
+  const V v1182_0 = v1179_0*v1181_0;
+  const V v1182_1 = v1179_1*v1181_1;
   const V v1183_0 = v_fabs(v861_0);
   const V v1183_1 = v_fabs(v861_1);
   const V v1184_0 = v_bool(v1183_0<V_B(c1177));
   const V v1184_1 = v_bool(v1183_1<V_B(c1177));
-  const V v1185_0 = v_bool((v1182_0!=0)&(v1184_0!=0));
-  const V v1185_1 = v_bool((v1182_1!=0)&(v1184_1!=0));
+  const V v1185_0 = v1182_0*v1184_0;
+  const V v1185_1 = v1182_1*v1184_1;
   const V v1186_0 = v_fabs(v876_0);
   const V v1186_1 = v_fabs(v876_1);
   const V v1187_0 = v_bool(v1186_0<V_B(c1177));
   const V v1187_1 = v_bool(v1186_1<V_B(c1177));
-  const V v1188_0 = v_bool((v1185_0!=0)&(v1187_0!=0));
-  const V v1188_1 = v_bool((v1185_1!=0)&(v1187_1!=0));
-  const V v1189_0 = v_bool((v3_0!=0)&(v1188_0!=0));
-  const V v1189_1 = v_bool((v3_1!=0)&(v1188_1!=0));
+  const V v1188_0 = v1185_0*v1187_0;
+  const V v1188_1 = v1185_1*v1187_1;
+  const V v1189_0 = v3_0*v1188_0;
+  const V v1189_1 = v3_1*v1188_1;
   const V v1190_0 = v_and(v1189_0!=0,v488_0);
   const V v1190_1 = v_and(v1189_1!=0,v488_1);
   const V v1191_0 = v_bool(v1189_0==0);
@@ -6020,22 +6012,20 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v1297_1 = v1294_1+v1296_1;
   v_st(nxt_0 + 124, v1297_0);
   v_st(nxt_1 + 124, v1297_1);
-  const V v1299_0 = v_and(v1189_0!=0,V_B(c1298));
-  const V v1299_1 = v_and(v1189_1!=0,V_B(c1298));
-  v_st(nxt_0 + 128, v1299_0);
-  v_st(nxt_1 + 128, v1299_1);
-  const V v1301_0 = v_and(v1189_0!=0,V_B(u1300));
-  const V v1301_1 = v_and(v1189_1!=0,V_B(u1300));
-  const V v1302_0 = v_bool(v1189_0==0);
-  const V v1302_1 = v_bool(v1189_1==0);
-  const V v1303_0 = v_ld(acc_0 + 132);
-  const V v1303_1 = v_ld(acc_1 + 132);
-  const V v1304_0 = v_and(v1302_0!=0,v1303_0);
-  const V v1304_1 = v_and(v1302_1!=0,v1303_1);
-  const V v1305_0 = v1301_0+v1304_0;
-  const V v1305_1 = v1301_1+v1304_1;
-  v_st(nxt_0 + 132, v1305_0);
-  v_st(nxt_1 + 132, v1305_1);
+  v_st(nxt_0 + 128, v1189_0);
+  v_st(nxt_1 + 128, v1189_1);
+  const V v1299_0 = v_and(v1189_0!=0,V_B(u1298));
+  const V v1299_1 = v_and(v1189_1!=0,V_B(u1298));
+  const V v1300_0 = v_bool(v1189_0==0);
+  const V v1300_1 = v_bool(v1189_1==0);
+  const V v1301_0 = v_ld(acc_0 + 132);
+  const V v1301_1 = v_ld(acc_1 + 132);
+  const V v1302_0 = v_and(v1300_0!=0,v1301_0);
+  const V v1302_1 = v_and(v1300_1!=0,v1301_1);
+  const V v1303_0 = v1299_0+v1302_0;
+  const V v1303_1 = v1299_1+v1302_1;
+  v_st(nxt_0 + 132, v1303_0);
+  v_st(nxt_1 + 132, v1303_1);
 }
 
 
@@ -6047,7 +6037,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_printed(long runs, long steps, long hold
                                        double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[17], cw[23];
+  double cs[16], cw[23];
   step_invariants_lanes_adrc_printed(dt, cs);
   wind_invariants_adrc_printed(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -6100,7 +6090,7 @@ PVTOL_EXPORT int pvtol_batch_seeded_adrc_printed(long runs, uint64_t first_run, 
                                         double* out) {
   if (hold < 1) return 1;
   if (n_seed < 1 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
-  double cs[106], cw[23];
+  double cs[105], cw[23];
   step_invariants_adrc_printed(p, pm, k, dt, cs);
   wind_invariants_adrc_printed(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {

@@ -312,7 +312,6 @@ static void step_invariants_adrc_printed_nominal(const double* restrict p, const
   const double c1158 = 1.5707963267948966;
   const double c1165 = 100.0;
   const double c1172 = 1000.0;
-  const double c1293 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -413,7 +412,6 @@ static void step_invariants_adrc_printed_nominal(const double* restrict p, const
   c[97] = c1158;
   c[98] = c1165;
   c[99] = c1172;
-  c[100] = c1293;
 }
 
 /* one monitored RK4 step of 8 runs; arrays lane-major: value i of lane l at [4 i + l] */
@@ -477,7 +475,6 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const double c1158 = c[97];
   const double c1165 = c[98];
   const double c1172 = c[99];
-  const double c1293 = c[100];
   const double u76 = t;
   const double u78 = u76-c77;
   const double u79 = fmax(c1,u78);
@@ -520,7 +517,7 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const double u752 = u746-u751;
   const double u753 = exp(u752);
   const double u754 = c74*u753;
-  const double u1295 = u76+c5;
+  const double u1293 = u76+c5;
   const V v2_0 = v_ld(acc_0 + 128);
   const V v2_1 = v_ld(acc_1 + 128);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -2559,52 +2556,52 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v1157_1 = v_fabs(v639_1);
   const V v1159_0 = v_bool(v1157_0<V_B(c1158));
   const V v1159_1 = v_bool(v1157_1<V_B(c1158));
-  const V v1160_0 = v_bool((v1156_0!=0)&(v1159_0!=0));
-  const V v1160_1 = v_bool((v1156_1!=0)&(v1159_1!=0));
+  const V v1160_0 = v1156_0*v1159_0;
+  const V v1160_1 = v1156_1*v1159_1;
   const V v1161_0 = v_fabs(v622_0);
   const V v1161_1 = v_fabs(v622_1);
   const V v1162_0 = v_bool(v1161_0<V_B(c1158));
   const V v1162_1 = v_bool(v1161_1<V_B(c1158));
-  const V v1163_0 = v_bool((v1160_0!=0)&(v1162_0!=0));
-  const V v1163_1 = v_bool((v1160_1!=0)&(v1162_1!=0));
+  const V v1163_0 = v1160_0*v1162_0;
+  const V v1163_1 = v1160_1*v1162_1;
   const V v1164_0 = v_fabs(v483_0);
   const V v1164_1 = v_fabs(v483_1);
   const V v1166_0 = v_bool(v1164_0<V_B(c1165));
   const V v1166_1 = v_bool(v1164_1<V_B(c1165));
-  const V v1167_0 = v_bool((v1163_0!=0)&(v1166_0!=0));
-  const V v1167_1 = v_bool((v1163_1!=0)&(v1166_1!=0));
+  const V v1167_0 = v1163_0*v1166_0;
+  const V v1167_1 = v1163_1*v1166_1;
   const V v1168_0 = v_fabs(v546_0);
   const V v1168_1 = v_fabs(v546_1);
   const V v1169_0 = v_bool(v1168_0<V_B(c1165));
   const V v1169_1 = v_bool(v1168_1<V_B(c1165));
-  const V v1170_0 = v_bool((v1167_0!=0)&(v1169_0!=0));
-  const V v1170_1 = v_bool((v1167_1!=0)&(v1169_1!=0));
+  const V v1170_0 = v1167_0*v1169_0;
+  const V v1170_1 = v1167_1*v1169_1;
   const V v1171_0 = v_fabs(v783_0);
   const V v1171_1 = v_fabs(v783_1);
   const V v1173_0 = v_bool(v1171_0<V_B(c1172));
   const V v1173_1 = v_bool(v1171_1<V_B(c1172));
-  const V v1174_0 = v_bool((v1170_0!=0)&(v1173_0!=0));
-  const V v1174_1 = v_bool((v1170_1!=0)&(v1173_1!=0));
+  const V v1174_0 = v1170_0*v1173_0;
+  const V v1174_1 = v1170_1*v1173_1;
   const V v1175_0 = v_fabs(v819_0);
   const V v1175_1 = v_fabs(v819_1);
   const V v1176_0 = v_bool(v1175_0<V_B(c1172));
   const V v1176_1 = v_bool(v1175_1<V_B(c1172));
-  const V v1177_0 = v_bool((v1174_0!=0)&(v1176_0!=0));
-  const V v1177_1 = v_bool((v1174_1!=0)&(v1176_1!=0));
+  const V v1177_0 = v1174_0*v1176_0;
+  const V v1177_1 = v1174_1*v1176_1;
   const V v1178_0 = v_fabs(v856_0);
   const V v1178_1 = v_fabs(v856_1);
   const V v1179_0 = v_bool(v1178_0<V_B(c1172));
   const V v1179_1 = v_bool(v1178_1<V_B(c1172));
-  const V v1180_0 = v_bool((v1177_0!=0)&(v1179_0!=0));
-  const V v1180_1 = v_bool((v1177_1!=0)&(v1179_1!=0));
+  const V v1180_0 = v1177_0*v1179_0;
+  const V v1180_1 = v1177_1*v1179_1;
   const V v1181_0 = v_fabs(v871_0);
   const V v1181_1 = v_fabs(v871_1);
   const V v1182_0 = v_bool(v1181_0<V_B(c1172));
   const V v1182_1 = v_bool(v1181_1<V_B(c1172));
-  const V v1183_0 = v_bool((v1180_0!=0)&(v1182_0!=0));
-  const V v1183_1 = v_bool((v1180_1!=0)&(v1182_1!=0));
-  const V v1184_0 = v_bool((v3_0!=0)&(v1183_0!=0));
-  const V v1184_1 = v_bool((v3_1!=0)&(v1183_1!=0));
+  const V v1183_0 = v1180_0*v1182_0;
+  const V v1183_1 = v1180_1*v1182_1;
+  const V v1184_0 = v3_0*v1183_0;
+  const V v1184_1 = v3_1*v1183_1;
   const V v1185_0 = v_and(v1184_0!=0,v483_0);
   const V v1185_1 = v_and(v1184_1!=0,v483_1);
   const V v1186_0 = v_bool(v1184_0==0);
@@ -2885,22 +2882,20 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v1292_1 = v1289_1+v1291_1;
   v_st(nxt_0 + 124, v1292_0);
   v_st(nxt_1 + 124, v1292_1);
-  const V v1294_0 = v_and(v1184_0!=0,V_B(c1293));
-  const V v1294_1 = v_and(v1184_1!=0,V_B(c1293));
-  v_st(nxt_0 + 128, v1294_0);
-  v_st(nxt_1 + 128, v1294_1);
-  const V v1296_0 = v_and(v1184_0!=0,V_B(u1295));
-  const V v1296_1 = v_and(v1184_1!=0,V_B(u1295));
-  const V v1297_0 = v_bool(v1184_0==0);
-  const V v1297_1 = v_bool(v1184_1==0);
-  const V v1298_0 = v_ld(acc_0 + 132);
-  const V v1298_1 = v_ld(acc_1 + 132);
-  const V v1299_0 = v_and(v1297_0!=0,v1298_0);
-  const V v1299_1 = v_and(v1297_1!=0,v1298_1);
-  const V v1300_0 = v1296_0+v1299_0;
-  const V v1300_1 = v1296_1+v1299_1;
-  v_st(nxt_0 + 132, v1300_0);
-  v_st(nxt_1 + 132, v1300_1);
+  v_st(nxt_0 + 128, v1184_0);
+  v_st(nxt_1 + 128, v1184_1);
+  const V v1294_0 = v_and(v1184_0!=0,V_B(u1293));
+  const V v1294_1 = v_and(v1184_1!=0,V_B(u1293));
+  const V v1295_0 = v_bool(v1184_0==0);
+  const V v1295_1 = v_bool(v1184_1==0);
+  const V v1296_0 = v_ld(acc_0 + 132);
+  const V v1296_1 = v_ld(acc_1 + 132);
+  const V v1297_0 = v_and(v1295_0!=0,v1296_0);
+  const V v1297_1 = v_and(v1295_1!=0,v1296_1);
+  const V v1298_0 = v1294_0+v1297_0;
+  const V v1298_1 = v1294_1+v1297_1;
+  v_st(nxt_0 + 132, v1298_0);
+  v_st(nxt_1 + 132, v1298_1);
 }
 
 static void wind_invariants_adrc_printed_nominal(const double* restrict scale, double* restrict c) {
@@ -3220,7 +3215,7 @@ PVTOL_EXPORT int pvtol_batch_adrc_printed_nominal(long runs, long steps, long ho
                                  double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[101], cw[23];
+  double cs[100], cw[23];
   step_invariants_adrc_printed_nominal(p, pm, k, dt, cs);
   wind_invariants_adrc_printed_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -3277,7 +3272,6 @@ static void step_invariants_lanes_adrc_printed_nominal(double dt, double* restri
   const double c1158 = 1.5707963267948966;
   const double c1165 = 100.0;
   const double c1172 = 1000.0;
-  const double c1293 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -3294,7 +3288,6 @@ static void step_invariants_lanes_adrc_printed_nominal(double dt, double* restri
   c[13] = c1158;
   c[14] = c1165;
   c[15] = c1172;
-  c[16] = c1293;
 }
 
 /* the lane invariants (functions of p, p_model, k, dt) of one group of 4 runs */
@@ -3452,7 +3445,6 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const double c1158 = c[13];
   const double c1165 = c[14];
   const double c1172 = c[15];
-  const double c1293 = c[16];
   const V l11_0 = v_ld(cl_0 + 0);
   const V l11_1 = v_ld(cl_1 + 0);
   const V l12_0 = v_ld(cl_0 + 4);
@@ -3554,7 +3546,7 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const double u76 = t;
   const double u235 = u76+c10;
   const double u741 = u76+c5;
-  const double u1295 = u76+c5;
+  const double u1293 = u76+c5;
   const V v78_0 = V_B(u76)-l77_0;
   const V v78_1 = V_B(u76)-l77_1;
   const V v79_0 = v_fmax(V_B(c1),v78_0);
@@ -5671,52 +5663,52 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v1157_1 = v_fabs(v639_1);
   const V v1159_0 = v_bool(v1157_0<V_B(c1158));
   const V v1159_1 = v_bool(v1157_1<V_B(c1158));
-  const V v1160_0 = v_bool((v1156_0!=0)&(v1159_0!=0));
-  const V v1160_1 = v_bool((v1156_1!=0)&(v1159_1!=0));
+  const V v1160_0 = v1156_0*v1159_0;
+  const V v1160_1 = v1156_1*v1159_1;
   const V v1161_0 = v_fabs(v622_0);
   const V v1161_1 = v_fabs(v622_1);
   const V v1162_0 = v_bool(v1161_0<V_B(c1158));
   const V v1162_1 = v_bool(v1161_1<V_B(c1158));
-  const V v1163_0 = v_bool((v1160_0!=0)&(v1162_0!=0));
-  const V v1163_1 = v_bool((v1160_1!=0)&(v1162_1!=0));
+  const V v1163_0 = v1160_0*v1162_0;
+  const V v1163_1 = v1160_1*v1162_1;
   const V v1164_0 = v_fabs(v483_0);
   const V v1164_1 = v_fabs(v483_1);
   const V v1166_0 = v_bool(v1164_0<V_B(c1165));
   const V v1166_1 = v_bool(v1164_1<V_B(c1165));
-  const V v1167_0 = v_bool((v1163_0!=0)&(v1166_0!=0));
-  const V v1167_1 = v_bool((v1163_1!=0)&(v1166_1!=0));
+  const V v1167_0 = v1163_0*v1166_0;
+  const V v1167_1 = v1163_1*v1166_1;
   const V v1168_0 = v_fabs(v546_0);
   const V v1168_1 = v_fabs(v546_1);
   const V v1169_0 = v_bool(v1168_0<V_B(c1165));
   const V v1169_1 = v_bool(v1168_1<V_B(c1165));
-  const V v1170_0 = v_bool((v1167_0!=0)&(v1169_0!=0));
-  const V v1170_1 = v_bool((v1167_1!=0)&(v1169_1!=0));
+  const V v1170_0 = v1167_0*v1169_0;
+  const V v1170_1 = v1167_1*v1169_1;
   const V v1171_0 = v_fabs(v783_0);
   const V v1171_1 = v_fabs(v783_1);
   const V v1173_0 = v_bool(v1171_0<V_B(c1172));
   const V v1173_1 = v_bool(v1171_1<V_B(c1172));
-  const V v1174_0 = v_bool((v1170_0!=0)&(v1173_0!=0));
-  const V v1174_1 = v_bool((v1170_1!=0)&(v1173_1!=0));
+  const V v1174_0 = v1170_0*v1173_0;
+  const V v1174_1 = v1170_1*v1173_1;
   const V v1175_0 = v_fabs(v819_0);
   const V v1175_1 = v_fabs(v819_1);
   const V v1176_0 = v_bool(v1175_0<V_B(c1172));
   const V v1176_1 = v_bool(v1175_1<V_B(c1172));
-  const V v1177_0 = v_bool((v1174_0!=0)&(v1176_0!=0));
-  const V v1177_1 = v_bool((v1174_1!=0)&(v1176_1!=0));
+  const V v1177_0 = v1174_0*v1176_0;
+  const V v1177_1 = v1174_1*v1176_1;
   const V v1178_0 = v_fabs(v856_0);
   const V v1178_1 = v_fabs(v856_1);
   const V v1179_0 = v_bool(v1178_0<V_B(c1172));
   const V v1179_1 = v_bool(v1178_1<V_B(c1172));
-  const V v1180_0 = v_bool((v1177_0!=0)&(v1179_0!=0));
-  const V v1180_1 = v_bool((v1177_1!=0)&(v1179_1!=0));
+  const V v1180_0 = v1177_0*v1179_0;
+  const V v1180_1 = v1177_1*v1179_1;
   const V v1181_0 = v_fabs(v871_0);
   const V v1181_1 = v_fabs(v871_1);
   const V v1182_0 = v_bool(v1181_0<V_B(c1172));
   const V v1182_1 = v_bool(v1181_1<V_B(c1172));
-  const V v1183_0 = v_bool((v1180_0!=0)&(v1182_0!=0));
-  const V v1183_1 = v_bool((v1180_1!=0)&(v1182_1!=0));
-  const V v1184_0 = v_bool((v3_0!=0)&(v1183_0!=0));
-  const V v1184_1 = v_bool((v3_1!=0)&(v1183_1!=0));
+  const V v1183_0 = v1180_0*v1182_0;
+  const V v1183_1 = v1180_1*v1182_1;
+  const V v1184_0 = v3_0*v1183_0;
+  const V v1184_1 = v3_1*v1183_1;
   const V v1185_0 = v_and(v1184_0!=0,v483_0);
   const V v1185_1 = v_and(v1184_1!=0,v483_1);
   const V v1186_0 = v_bool(v1184_0==0);
@@ -5997,22 +5989,20 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v1292_1 = v1289_1+v1291_1;
   v_st(nxt_0 + 124, v1292_0);
   v_st(nxt_1 + 124, v1292_1);
-  const V v1294_0 = v_and(v1184_0!=0,V_B(c1293));
-  const V v1294_1 = v_and(v1184_1!=0,V_B(c1293));
-  v_st(nxt_0 + 128, v1294_0);
-  v_st(nxt_1 + 128, v1294_1);
-  const V v1296_0 = v_and(v1184_0!=0,V_B(u1295));
-  const V v1296_1 = v_and(v1184_1!=0,V_B(u1295));
-  const V v1297_0 = v_bool(v1184_0==0);
-  const V v1297_1 = v_bool(v1184_1==0);
-  const V v1298_0 = v_ld(acc_0 + 132);
-  const V v1298_1 = v_ld(acc_1 + 132);
-  const V v1299_0 = v_and(v1297_0!=0,v1298_0);
-  const V v1299_1 = v_and(v1297_1!=0,v1298_1);
-  const V v1300_0 = v1296_0+v1299_0;
-  const V v1300_1 = v1296_1+v1299_1;
-  v_st(nxt_0 + 132, v1300_0);
-  v_st(nxt_1 + 132, v1300_1);
+  v_st(nxt_0 + 128, v1184_0);
+  v_st(nxt_1 + 128, v1184_1);
+  const V v1294_0 = v_and(v1184_0!=0,V_B(u1293));
+  const V v1294_1 = v_and(v1184_1!=0,V_B(u1293));
+  const V v1295_0 = v_bool(v1184_0==0);
+  const V v1295_1 = v_bool(v1184_1==0);
+  const V v1296_0 = v_ld(acc_0 + 132);
+  const V v1296_1 = v_ld(acc_1 + 132);
+  const V v1297_0 = v_and(v1295_0!=0,v1296_0);
+  const V v1297_1 = v_and(v1295_1!=0,v1296_1);
+  const V v1298_0 = v1294_0+v1297_0;
+  const V v1298_1 = v1294_1+v1297_1;
+  v_st(nxt_0 + 132, v1298_0);
+  v_st(nxt_1 + 132, v1298_1);
 }
 
 
@@ -6024,7 +6014,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_printed_nominal(long runs, long steps, l
                                        double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[17], cw[23];
+  double cs[16], cw[23];
   step_invariants_lanes_adrc_printed_nominal(dt, cs);
   wind_invariants_adrc_printed_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -6077,7 +6067,7 @@ PVTOL_EXPORT int pvtol_batch_seeded_adrc_printed_nominal(long runs, uint64_t fir
                                         double* out) {
   if (hold < 1) return 1;
   if (n_seed < 1 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
-  double cs[101], cw[23];
+  double cs[100], cw[23];
   step_invariants_adrc_printed_nominal(p, pm, k, dt, cs);
   wind_invariants_adrc_printed_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {

@@ -261,7 +261,6 @@ static void step_invariants_smc(const double* restrict p, const double* restrict
   const double c636 = 1.5707963267948966;
   const double c643 = 100.0;
   const double c650 = 1000.0;
-  const double c720 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -311,7 +310,6 @@ static void step_invariants_smc(const double* restrict p, const double* restrict
   c[46] = c636;
   c[47] = c643;
   c[48] = c650;
-  c[49] = c720;
 }
 
 /* one monitored RK4 step of 8 runs; arrays lane-major: value i of lane l at [4 i + l] */
@@ -351,7 +349,6 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const double c636 = c[46];
   const double c643 = c[47];
   const double c650 = c[48];
-  const double c720 = c[49];
   const double u50 = t;
   const double u52 = u50-c51;
   const double u53 = fmin(c1,u52);
@@ -400,7 +397,7 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const double u466 = u459/c58;
   const double u467 = u465+u466;
   const double u468 = u464*u467;
-  const double u722 = u50+c5;
+  const double u720 = u50+c5;
   const V v2_0 = v_ld(acc_0 + 60);
   const V v2_1 = v_ld(acc_1 + 60);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -1485,52 +1482,52 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v635_1 = v_fabs(v425_1);
   const V v637_0 = v_bool(v635_0<V_B(c636));
   const V v637_1 = v_bool(v635_1<V_B(c636));
-  const V v638_0 = v_bool((v634_0!=0)&(v637_0!=0));
-  const V v638_1 = v_bool((v634_1!=0)&(v637_1!=0));
+  const V v638_0 = v634_0*v637_0;
+  const V v638_1 = v634_1*v637_1;
   const V v639_0 = v_fabs(v408_0);
   const V v639_1 = v_fabs(v408_1);
   const V v640_0 = v_bool(v639_0<V_B(c636));
   const V v640_1 = v_bool(v639_1<V_B(c636));
-  const V v641_0 = v_bool((v638_0!=0)&(v640_0!=0));
-  const V v641_1 = v_bool((v638_1!=0)&(v640_1!=0));
+  const V v641_0 = v638_0*v640_0;
+  const V v641_1 = v638_1*v640_1;
   const V v642_0 = v_fabs(v328_0);
   const V v642_1 = v_fabs(v328_1);
   const V v644_0 = v_bool(v642_0<V_B(c643));
   const V v644_1 = v_bool(v642_1<V_B(c643));
-  const V v645_0 = v_bool((v641_0!=0)&(v644_0!=0));
-  const V v645_1 = v_bool((v641_1!=0)&(v644_1!=0));
+  const V v645_0 = v641_0*v644_0;
+  const V v645_1 = v641_1*v644_1;
   const V v646_0 = v_fabs(v364_0);
   const V v646_1 = v_fabs(v364_1);
   const V v647_0 = v_bool(v646_0<V_B(c643));
   const V v647_1 = v_bool(v646_1<V_B(c643));
-  const V v648_0 = v_bool((v645_0!=0)&(v647_0!=0));
-  const V v648_1 = v_bool((v645_1!=0)&(v647_1!=0));
+  const V v648_0 = v645_0*v647_0;
+  const V v648_1 = v645_1*v647_1;
   const V v649_0 = v_fabs(v496_0);
   const V v649_1 = v_fabs(v496_1);
   const V v651_0 = v_bool(v649_0<V_B(c650));
   const V v651_1 = v_bool(v649_1<V_B(c650));
-  const V v652_0 = v_bool((v648_0!=0)&(v651_0!=0));
-  const V v652_1 = v_bool((v648_1!=0)&(v651_1!=0));
+  const V v652_0 = v648_0*v651_0;
+  const V v652_1 = v648_1*v651_1;
   const V v653_0 = v_fabs(v532_0);
   const V v653_1 = v_fabs(v532_1);
   const V v654_0 = v_bool(v653_0<V_B(c650));
   const V v654_1 = v_bool(v653_1<V_B(c650));
-  const V v655_0 = v_bool((v652_0!=0)&(v654_0!=0));
-  const V v655_1 = v_bool((v652_1!=0)&(v654_1!=0));
+  const V v655_0 = v652_0*v654_0;
+  const V v655_1 = v652_1*v654_1;
   const V v656_0 = v_fabs(v556_0);
   const V v656_1 = v_fabs(v556_1);
   const V v657_0 = v_bool(v656_0<V_B(c650));
   const V v657_1 = v_bool(v656_1<V_B(c650));
-  const V v658_0 = v_bool((v655_0!=0)&(v657_0!=0));
-  const V v658_1 = v_bool((v655_1!=0)&(v657_1!=0));
+  const V v658_0 = v655_0*v657_0;
+  const V v658_1 = v655_1*v657_1;
   const V v659_0 = v_fabs(v571_0);
   const V v659_1 = v_fabs(v571_1);
   const V v660_0 = v_bool(v659_0<V_B(c650));
   const V v660_1 = v_bool(v659_1<V_B(c650));
-  const V v661_0 = v_bool((v658_0!=0)&(v660_0!=0));
-  const V v661_1 = v_bool((v658_1!=0)&(v660_1!=0));
-  const V v662_0 = v_bool((v3_0!=0)&(v661_0!=0));
-  const V v662_1 = v_bool((v3_1!=0)&(v661_1!=0));
+  const V v661_0 = v658_0*v660_0;
+  const V v661_1 = v658_1*v660_1;
+  const V v662_0 = v3_0*v661_0;
+  const V v662_1 = v3_1*v661_1;
   const V v663_0 = v_and(v662_0!=0,v328_0);
   const V v663_1 = v_and(v662_1!=0,v328_1);
   const V v664_0 = v_bool(v662_0==0);
@@ -1675,22 +1672,20 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v719_1 = v716_1+v718_1;
   v_st(nxt_0 + 56, v719_0);
   v_st(nxt_1 + 56, v719_1);
-  const V v721_0 = v_and(v662_0!=0,V_B(c720));
-  const V v721_1 = v_and(v662_1!=0,V_B(c720));
-  v_st(nxt_0 + 60, v721_0);
-  v_st(nxt_1 + 60, v721_1);
-  const V v723_0 = v_and(v662_0!=0,V_B(u722));
-  const V v723_1 = v_and(v662_1!=0,V_B(u722));
-  const V v724_0 = v_bool(v662_0==0);
-  const V v724_1 = v_bool(v662_1==0);
-  const V v725_0 = v_ld(acc_0 + 64);
-  const V v725_1 = v_ld(acc_1 + 64);
-  const V v726_0 = v_and(v724_0!=0,v725_0);
-  const V v726_1 = v_and(v724_1!=0,v725_1);
-  const V v727_0 = v723_0+v726_0;
-  const V v727_1 = v723_1+v726_1;
-  v_st(nxt_0 + 64, v727_0);
-  v_st(nxt_1 + 64, v727_1);
+  v_st(nxt_0 + 60, v662_0);
+  v_st(nxt_1 + 60, v662_1);
+  const V v721_0 = v_and(v662_0!=0,V_B(u720));
+  const V v721_1 = v_and(v662_1!=0,V_B(u720));
+  const V v722_0 = v_bool(v662_0==0);
+  const V v722_1 = v_bool(v662_1==0);
+  const V v723_0 = v_ld(acc_0 + 64);
+  const V v723_1 = v_ld(acc_1 + 64);
+  const V v724_0 = v_and(v722_0!=0,v723_0);
+  const V v724_1 = v_and(v722_1!=0,v723_1);
+  const V v725_0 = v721_0+v724_0;
+  const V v725_1 = v721_1+v724_1;
+  v_st(nxt_0 + 64, v725_0);
+  v_st(nxt_1 + 64, v725_1);
 }
 
 static void wind_invariants_smc(const double* restrict scale, double* restrict c) {
@@ -2010,7 +2005,7 @@ PVTOL_EXPORT int pvtol_batch_smc(long runs, long steps, long hold, const double*
                                  double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[50], cw[23];
+  double cs[49], cw[23];
   step_invariants_smc(p, pm, k, dt, cs);
   wind_invariants_smc(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -2063,7 +2058,6 @@ static void step_invariants_lanes_smc(double dt, double* restrict c) {
   const double c636 = 1.5707963267948966;
   const double c643 = 100.0;
   const double c650 = 1000.0;
-  const double c720 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -2076,7 +2070,6 @@ static void step_invariants_lanes_smc(double dt, double* restrict c) {
   c[9] = c636;
   c[10] = c643;
   c[11] = c650;
-  c[12] = c720;
 }
 
 /* the lane invariants (functions of p, p_model, k, dt) of one group of 4 runs */
@@ -2160,7 +2153,6 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const double c636 = c[9];
   const double c643 = c[10];
   const double c650 = c[11];
-  const double c720 = c[12];
   const V l11_0 = v_ld(cl_0 + 0);
   const V l11_1 = v_ld(cl_1 + 0);
   const V l13_0 = v_ld(cl_0 + 4);
@@ -2218,7 +2210,7 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const double u50 = t;
   const double u159 = u50+c10;
   const double u453 = u50+c5;
-  const double u722 = u50+c5;
+  const double u720 = u50+c5;
   const V v52_0 = V_B(u50)-l51_0;
   const V v52_1 = V_B(u50)-l51_1;
   const V v53_0 = v_fmin(V_B(c1),v52_0);
@@ -3393,52 +3385,52 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v635_1 = v_fabs(v425_1);
   const V v637_0 = v_bool(v635_0<V_B(c636));
   const V v637_1 = v_bool(v635_1<V_B(c636));
-  const V v638_0 = v_bool((v634_0!=0)&(v637_0!=0));
-  const V v638_1 = v_bool((v634_1!=0)&(v637_1!=0));
+  const V v638_0 = v634_0*v637_0;
+  const V v638_1 = v634_1*v637_1;
   const V v639_0 = v_fabs(v408_0);
   const V v639_1 = v_fabs(v408_1);
   const V v640_0 = v_bool(v639_0<V_B(c636));
   const V v640_1 = v_bool(v639_1<V_B(c636));
-  const V v641_0 = v_bool((v638_0!=0)&(v640_0!=0));
-  const V v641_1 = v_bool((v638_1!=0)&(v640_1!=0));
+  const V v641_0 = v638_0*v640_0;
+  const V v641_1 = v638_1*v640_1;
   const V v642_0 = v_fabs(v328_0);
   const V v642_1 = v_fabs(v328_1);
   const V v644_0 = v_bool(v642_0<V_B(c643));
   const V v644_1 = v_bool(v642_1<V_B(c643));
-  const V v645_0 = v_bool((v641_0!=0)&(v644_0!=0));
-  const V v645_1 = v_bool((v641_1!=0)&(v644_1!=0));
+  const V v645_0 = v641_0*v644_0;
+  const V v645_1 = v641_1*v644_1;
   const V v646_0 = v_fabs(v364_0);
   const V v646_1 = v_fabs(v364_1);
   const V v647_0 = v_bool(v646_0<V_B(c643));
   const V v647_1 = v_bool(v646_1<V_B(c643));
-  const V v648_0 = v_bool((v645_0!=0)&(v647_0!=0));
-  const V v648_1 = v_bool((v645_1!=0)&(v647_1!=0));
+  const V v648_0 = v645_0*v647_0;
+  const V v648_1 = v645_1*v647_1;
   const V v649_0 = v_fabs(v496_0);
   const V v649_1 = v_fabs(v496_1);
   const V v651_0 = v_bool(v649_0<V_B(c650));
   const V v651_1 = v_bool(v649_1<V_B(c650));
-  const V v652_0 = v_bool((v648_0!=0)&(v651_0!=0));
-  const V v652_1 = v_bool((v648_1!=0)&(v651_1!=0));
+  const V v652_0 = v648_0*v651_0;
+  const V v652_1 = v648_1*v651_1;
   const V v653_0 = v_fabs(v532_0);
   const V v653_1 = v_fabs(v532_1);
   const V v654_0 = v_bool(v653_0<V_B(c650));
   const V v654_1 = v_bool(v653_1<V_B(c650));
-  const V v655_0 = v_bool((v652_0!=0)&(v654_0!=0));
-  const V v655_1 = v_bool((v652_1!=0)&(v654_1!=0));
+  const V v655_0 = v652_0*v654_0;
+  const V v655_1 = v652_1*v654_1;
   const V v656_0 = v_fabs(v556_0);
   const V v656_1 = v_fabs(v556_1);
   const V v657_0 = v_bool(v656_0<V_B(c650));
   const V v657_1 = v_bool(v656_1<V_B(c650));
-  const V v658_0 = v_bool((v655_0!=0)&(v657_0!=0));
-  const V v658_1 = v_bool((v655_1!=0)&(v657_1!=0));
+  const V v658_0 = v655_0*v657_0;
+  const V v658_1 = v655_1*v657_1;
   const V v659_0 = v_fabs(v571_0);
   const V v659_1 = v_fabs(v571_1);
   const V v660_0 = v_bool(v659_0<V_B(c650));
   const V v660_1 = v_bool(v659_1<V_B(c650));
-  const V v661_0 = v_bool((v658_0!=0)&(v660_0!=0));
-  const V v661_1 = v_bool((v658_1!=0)&(v660_1!=0));
-  const V v662_0 = v_bool((v3_0!=0)&(v661_0!=0));
-  const V v662_1 = v_bool((v3_1!=0)&(v661_1!=0));
+  const V v661_0 = v658_0*v660_0;
+  const V v661_1 = v658_1*v660_1;
+  const V v662_0 = v3_0*v661_0;
+  const V v662_1 = v3_1*v661_1;
   const V v663_0 = v_and(v662_0!=0,v328_0);
   const V v663_1 = v_and(v662_1!=0,v328_1);
   const V v664_0 = v_bool(v662_0==0);
@@ -3583,22 +3575,20 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v719_1 = v716_1+v718_1;
   v_st(nxt_0 + 56, v719_0);
   v_st(nxt_1 + 56, v719_1);
-  const V v721_0 = v_and(v662_0!=0,V_B(c720));
-  const V v721_1 = v_and(v662_1!=0,V_B(c720));
-  v_st(nxt_0 + 60, v721_0);
-  v_st(nxt_1 + 60, v721_1);
-  const V v723_0 = v_and(v662_0!=0,V_B(u722));
-  const V v723_1 = v_and(v662_1!=0,V_B(u722));
-  const V v724_0 = v_bool(v662_0==0);
-  const V v724_1 = v_bool(v662_1==0);
-  const V v725_0 = v_ld(acc_0 + 64);
-  const V v725_1 = v_ld(acc_1 + 64);
-  const V v726_0 = v_and(v724_0!=0,v725_0);
-  const V v726_1 = v_and(v724_1!=0,v725_1);
-  const V v727_0 = v723_0+v726_0;
-  const V v727_1 = v723_1+v726_1;
-  v_st(nxt_0 + 64, v727_0);
-  v_st(nxt_1 + 64, v727_1);
+  v_st(nxt_0 + 60, v662_0);
+  v_st(nxt_1 + 60, v662_1);
+  const V v721_0 = v_and(v662_0!=0,V_B(u720));
+  const V v721_1 = v_and(v662_1!=0,V_B(u720));
+  const V v722_0 = v_bool(v662_0==0);
+  const V v722_1 = v_bool(v662_1==0);
+  const V v723_0 = v_ld(acc_0 + 64);
+  const V v723_1 = v_ld(acc_1 + 64);
+  const V v724_0 = v_and(v722_0!=0,v723_0);
+  const V v724_1 = v_and(v722_1!=0,v723_1);
+  const V v725_0 = v721_0+v724_0;
+  const V v725_1 = v721_1+v724_1;
+  v_st(nxt_0 + 64, v725_0);
+  v_st(nxt_1 + 64, v725_1);
 }
 
 
@@ -3610,7 +3600,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_smc(long runs, long steps, long hold, const d
                                        double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[13], cw[23];
+  double cs[12], cw[23];
   step_invariants_lanes_smc(dt, cs);
   wind_invariants_smc(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -3663,7 +3653,7 @@ PVTOL_EXPORT int pvtol_batch_seeded_smc(long runs, uint64_t first_run, const uin
                                         double* out) {
   if (hold < 1) return 1;
   if (n_seed < 1 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
-  double cs[50], cw[23];
+  double cs[49], cw[23];
   step_invariants_smc(p, pm, k, dt, cs);
   wind_invariants_smc(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {

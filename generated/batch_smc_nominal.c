@@ -257,7 +257,6 @@ static void step_invariants_smc_nominal(const double* restrict p, const double* 
   const double c632 = 1.5707963267948966;
   const double c639 = 100.0;
   const double c646 = 1000.0;
-  const double c716 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -303,7 +302,6 @@ static void step_invariants_smc_nominal(const double* restrict p, const double* 
   c[42] = c632;
   c[43] = c639;
   c[44] = c646;
-  c[45] = c716;
 }
 
 /* one monitored RK4 step of 8 runs; arrays lane-major: value i of lane l at [4 i + l] */
@@ -343,7 +341,6 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const double c632 = c[42];
   const double c639 = c[43];
   const double c646 = c[44];
-  const double c716 = c[45];
   const double u47 = t;
   const double u49 = u47-c48;
   const double u50 = fmin(c1,u49);
@@ -392,7 +389,7 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const double u462 = u455/c55;
   const double u463 = u461+u462;
   const double u464 = u460*u463;
-  const double u718 = u47+c5;
+  const double u716 = u47+c5;
   const V v2_0 = v_ld(acc_0 + 60);
   const V v2_1 = v_ld(acc_1 + 60);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -1477,52 +1474,52 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v631_1 = v_fabs(v421_1);
   const V v633_0 = v_bool(v631_0<V_B(c632));
   const V v633_1 = v_bool(v631_1<V_B(c632));
-  const V v634_0 = v_bool((v630_0!=0)&(v633_0!=0));
-  const V v634_1 = v_bool((v630_1!=0)&(v633_1!=0));
+  const V v634_0 = v630_0*v633_0;
+  const V v634_1 = v630_1*v633_1;
   const V v635_0 = v_fabs(v404_0);
   const V v635_1 = v_fabs(v404_1);
   const V v636_0 = v_bool(v635_0<V_B(c632));
   const V v636_1 = v_bool(v635_1<V_B(c632));
-  const V v637_0 = v_bool((v634_0!=0)&(v636_0!=0));
-  const V v637_1 = v_bool((v634_1!=0)&(v636_1!=0));
+  const V v637_0 = v634_0*v636_0;
+  const V v637_1 = v634_1*v636_1;
   const V v638_0 = v_fabs(v324_0);
   const V v638_1 = v_fabs(v324_1);
   const V v640_0 = v_bool(v638_0<V_B(c639));
   const V v640_1 = v_bool(v638_1<V_B(c639));
-  const V v641_0 = v_bool((v637_0!=0)&(v640_0!=0));
-  const V v641_1 = v_bool((v637_1!=0)&(v640_1!=0));
+  const V v641_0 = v637_0*v640_0;
+  const V v641_1 = v637_1*v640_1;
   const V v642_0 = v_fabs(v360_0);
   const V v642_1 = v_fabs(v360_1);
   const V v643_0 = v_bool(v642_0<V_B(c639));
   const V v643_1 = v_bool(v642_1<V_B(c639));
-  const V v644_0 = v_bool((v641_0!=0)&(v643_0!=0));
-  const V v644_1 = v_bool((v641_1!=0)&(v643_1!=0));
+  const V v644_0 = v641_0*v643_0;
+  const V v644_1 = v641_1*v643_1;
   const V v645_0 = v_fabs(v492_0);
   const V v645_1 = v_fabs(v492_1);
   const V v647_0 = v_bool(v645_0<V_B(c646));
   const V v647_1 = v_bool(v645_1<V_B(c646));
-  const V v648_0 = v_bool((v644_0!=0)&(v647_0!=0));
-  const V v648_1 = v_bool((v644_1!=0)&(v647_1!=0));
+  const V v648_0 = v644_0*v647_0;
+  const V v648_1 = v644_1*v647_1;
   const V v649_0 = v_fabs(v528_0);
   const V v649_1 = v_fabs(v528_1);
   const V v650_0 = v_bool(v649_0<V_B(c646));
   const V v650_1 = v_bool(v649_1<V_B(c646));
-  const V v651_0 = v_bool((v648_0!=0)&(v650_0!=0));
-  const V v651_1 = v_bool((v648_1!=0)&(v650_1!=0));
+  const V v651_0 = v648_0*v650_0;
+  const V v651_1 = v648_1*v650_1;
   const V v652_0 = v_fabs(v552_0);
   const V v652_1 = v_fabs(v552_1);
   const V v653_0 = v_bool(v652_0<V_B(c646));
   const V v653_1 = v_bool(v652_1<V_B(c646));
-  const V v654_0 = v_bool((v651_0!=0)&(v653_0!=0));
-  const V v654_1 = v_bool((v651_1!=0)&(v653_1!=0));
+  const V v654_0 = v651_0*v653_0;
+  const V v654_1 = v651_1*v653_1;
   const V v655_0 = v_fabs(v567_0);
   const V v655_1 = v_fabs(v567_1);
   const V v656_0 = v_bool(v655_0<V_B(c646));
   const V v656_1 = v_bool(v655_1<V_B(c646));
-  const V v657_0 = v_bool((v654_0!=0)&(v656_0!=0));
-  const V v657_1 = v_bool((v654_1!=0)&(v656_1!=0));
-  const V v658_0 = v_bool((v3_0!=0)&(v657_0!=0));
-  const V v658_1 = v_bool((v3_1!=0)&(v657_1!=0));
+  const V v657_0 = v654_0*v656_0;
+  const V v657_1 = v654_1*v656_1;
+  const V v658_0 = v3_0*v657_0;
+  const V v658_1 = v3_1*v657_1;
   const V v659_0 = v_and(v658_0!=0,v324_0);
   const V v659_1 = v_and(v658_1!=0,v324_1);
   const V v660_0 = v_bool(v658_0==0);
@@ -1667,22 +1664,20 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v715_1 = v712_1+v714_1;
   v_st(nxt_0 + 56, v715_0);
   v_st(nxt_1 + 56, v715_1);
-  const V v717_0 = v_and(v658_0!=0,V_B(c716));
-  const V v717_1 = v_and(v658_1!=0,V_B(c716));
-  v_st(nxt_0 + 60, v717_0);
-  v_st(nxt_1 + 60, v717_1);
-  const V v719_0 = v_and(v658_0!=0,V_B(u718));
-  const V v719_1 = v_and(v658_1!=0,V_B(u718));
-  const V v720_0 = v_bool(v658_0==0);
-  const V v720_1 = v_bool(v658_1==0);
-  const V v721_0 = v_ld(acc_0 + 64);
-  const V v721_1 = v_ld(acc_1 + 64);
-  const V v722_0 = v_and(v720_0!=0,v721_0);
-  const V v722_1 = v_and(v720_1!=0,v721_1);
-  const V v723_0 = v719_0+v722_0;
-  const V v723_1 = v719_1+v722_1;
-  v_st(nxt_0 + 64, v723_0);
-  v_st(nxt_1 + 64, v723_1);
+  v_st(nxt_0 + 60, v658_0);
+  v_st(nxt_1 + 60, v658_1);
+  const V v717_0 = v_and(v658_0!=0,V_B(u716));
+  const V v717_1 = v_and(v658_1!=0,V_B(u716));
+  const V v718_0 = v_bool(v658_0==0);
+  const V v718_1 = v_bool(v658_1==0);
+  const V v719_0 = v_ld(acc_0 + 64);
+  const V v719_1 = v_ld(acc_1 + 64);
+  const V v720_0 = v_and(v718_0!=0,v719_0);
+  const V v720_1 = v_and(v718_1!=0,v719_1);
+  const V v721_0 = v717_0+v720_0;
+  const V v721_1 = v717_1+v720_1;
+  v_st(nxt_0 + 64, v721_0);
+  v_st(nxt_1 + 64, v721_1);
 }
 
 static void wind_invariants_smc_nominal(const double* restrict scale, double* restrict c) {
@@ -2002,7 +1997,7 @@ PVTOL_EXPORT int pvtol_batch_smc_nominal(long runs, long steps, long hold, const
                                  double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[46], cw[23];
+  double cs[45], cw[23];
   step_invariants_smc_nominal(p, pm, k, dt, cs);
   wind_invariants_smc_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -2055,7 +2050,6 @@ static void step_invariants_lanes_smc_nominal(double dt, double* restrict c) {
   const double c632 = 1.5707963267948966;
   const double c639 = 100.0;
   const double c646 = 1000.0;
-  const double c716 = 1.0;
   c[0] = c1;
   c[1] = c5;
   c[2] = c6;
@@ -2068,7 +2062,6 @@ static void step_invariants_lanes_smc_nominal(double dt, double* restrict c) {
   c[9] = c632;
   c[10] = c639;
   c[11] = c646;
-  c[12] = c716;
 }
 
 /* the lane invariants (functions of p, p_model, k, dt) of one group of 4 runs */
@@ -2148,7 +2141,6 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const double c632 = c[9];
   const double c639 = c[10];
   const double c646 = c[11];
-  const double c716 = c[12];
   const V l11_0 = v_ld(cl_0 + 0);
   const V l11_1 = v_ld(cl_1 + 0);
   const V l13_0 = v_ld(cl_0 + 4);
@@ -2206,7 +2198,7 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const double u47 = t;
   const double u155 = u47+c10;
   const double u449 = u47+c5;
-  const double u718 = u47+c5;
+  const double u716 = u47+c5;
   const V v49_0 = V_B(u47)-l48_0;
   const V v49_1 = V_B(u47)-l48_1;
   const V v50_0 = v_fmin(V_B(c1),v49_0);
@@ -3381,52 +3373,52 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v631_1 = v_fabs(v421_1);
   const V v633_0 = v_bool(v631_0<V_B(c632));
   const V v633_1 = v_bool(v631_1<V_B(c632));
-  const V v634_0 = v_bool((v630_0!=0)&(v633_0!=0));
-  const V v634_1 = v_bool((v630_1!=0)&(v633_1!=0));
+  const V v634_0 = v630_0*v633_0;
+  const V v634_1 = v630_1*v633_1;
   const V v635_0 = v_fabs(v404_0);
   const V v635_1 = v_fabs(v404_1);
   const V v636_0 = v_bool(v635_0<V_B(c632));
   const V v636_1 = v_bool(v635_1<V_B(c632));
-  const V v637_0 = v_bool((v634_0!=0)&(v636_0!=0));
-  const V v637_1 = v_bool((v634_1!=0)&(v636_1!=0));
+  const V v637_0 = v634_0*v636_0;
+  const V v637_1 = v634_1*v636_1;
   const V v638_0 = v_fabs(v324_0);
   const V v638_1 = v_fabs(v324_1);
   const V v640_0 = v_bool(v638_0<V_B(c639));
   const V v640_1 = v_bool(v638_1<V_B(c639));
-  const V v641_0 = v_bool((v637_0!=0)&(v640_0!=0));
-  const V v641_1 = v_bool((v637_1!=0)&(v640_1!=0));
+  const V v641_0 = v637_0*v640_0;
+  const V v641_1 = v637_1*v640_1;
   const V v642_0 = v_fabs(v360_0);
   const V v642_1 = v_fabs(v360_1);
   const V v643_0 = v_bool(v642_0<V_B(c639));
   const V v643_1 = v_bool(v642_1<V_B(c639));
-  const V v644_0 = v_bool((v641_0!=0)&(v643_0!=0));
-  const V v644_1 = v_bool((v641_1!=0)&(v643_1!=0));
+  const V v644_0 = v641_0*v643_0;
+  const V v644_1 = v641_1*v643_1;
   const V v645_0 = v_fabs(v492_0);
   const V v645_1 = v_fabs(v492_1);
   const V v647_0 = v_bool(v645_0<V_B(c646));
   const V v647_1 = v_bool(v645_1<V_B(c646));
-  const V v648_0 = v_bool((v644_0!=0)&(v647_0!=0));
-  const V v648_1 = v_bool((v644_1!=0)&(v647_1!=0));
+  const V v648_0 = v644_0*v647_0;
+  const V v648_1 = v644_1*v647_1;
   const V v649_0 = v_fabs(v528_0);
   const V v649_1 = v_fabs(v528_1);
   const V v650_0 = v_bool(v649_0<V_B(c646));
   const V v650_1 = v_bool(v649_1<V_B(c646));
-  const V v651_0 = v_bool((v648_0!=0)&(v650_0!=0));
-  const V v651_1 = v_bool((v648_1!=0)&(v650_1!=0));
+  const V v651_0 = v648_0*v650_0;
+  const V v651_1 = v648_1*v650_1;
   const V v652_0 = v_fabs(v552_0);
   const V v652_1 = v_fabs(v552_1);
   const V v653_0 = v_bool(v652_0<V_B(c646));
   const V v653_1 = v_bool(v652_1<V_B(c646));
-  const V v654_0 = v_bool((v651_0!=0)&(v653_0!=0));
-  const V v654_1 = v_bool((v651_1!=0)&(v653_1!=0));
+  const V v654_0 = v651_0*v653_0;
+  const V v654_1 = v651_1*v653_1;
   const V v655_0 = v_fabs(v567_0);
   const V v655_1 = v_fabs(v567_1);
   const V v656_0 = v_bool(v655_0<V_B(c646));
   const V v656_1 = v_bool(v655_1<V_B(c646));
-  const V v657_0 = v_bool((v654_0!=0)&(v656_0!=0));
-  const V v657_1 = v_bool((v654_1!=0)&(v656_1!=0));
-  const V v658_0 = v_bool((v3_0!=0)&(v657_0!=0));
-  const V v658_1 = v_bool((v3_1!=0)&(v657_1!=0));
+  const V v657_0 = v654_0*v656_0;
+  const V v657_1 = v654_1*v656_1;
+  const V v658_0 = v3_0*v657_0;
+  const V v658_1 = v3_1*v657_1;
   const V v659_0 = v_and(v658_0!=0,v324_0);
   const V v659_1 = v_and(v658_1!=0,v324_1);
   const V v660_0 = v_bool(v658_0==0);
@@ -3571,22 +3563,20 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v715_1 = v712_1+v714_1;
   v_st(nxt_0 + 56, v715_0);
   v_st(nxt_1 + 56, v715_1);
-  const V v717_0 = v_and(v658_0!=0,V_B(c716));
-  const V v717_1 = v_and(v658_1!=0,V_B(c716));
-  v_st(nxt_0 + 60, v717_0);
-  v_st(nxt_1 + 60, v717_1);
-  const V v719_0 = v_and(v658_0!=0,V_B(u718));
-  const V v719_1 = v_and(v658_1!=0,V_B(u718));
-  const V v720_0 = v_bool(v658_0==0);
-  const V v720_1 = v_bool(v658_1==0);
-  const V v721_0 = v_ld(acc_0 + 64);
-  const V v721_1 = v_ld(acc_1 + 64);
-  const V v722_0 = v_and(v720_0!=0,v721_0);
-  const V v722_1 = v_and(v720_1!=0,v721_1);
-  const V v723_0 = v719_0+v722_0;
-  const V v723_1 = v719_1+v722_1;
-  v_st(nxt_0 + 64, v723_0);
-  v_st(nxt_1 + 64, v723_1);
+  v_st(nxt_0 + 60, v658_0);
+  v_st(nxt_1 + 60, v658_1);
+  const V v717_0 = v_and(v658_0!=0,V_B(u716));
+  const V v717_1 = v_and(v658_1!=0,V_B(u716));
+  const V v718_0 = v_bool(v658_0==0);
+  const V v718_1 = v_bool(v658_1==0);
+  const V v719_0 = v_ld(acc_0 + 64);
+  const V v719_1 = v_ld(acc_1 + 64);
+  const V v720_0 = v_and(v718_0!=0,v719_0);
+  const V v720_1 = v_and(v718_1!=0,v719_1);
+  const V v721_0 = v717_0+v720_0;
+  const V v721_1 = v717_1+v720_1;
+  v_st(nxt_0 + 64, v721_0);
+  v_st(nxt_1 + 64, v721_1);
 }
 
 
@@ -3598,7 +3588,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_smc_nominal(long runs, long steps, long hold,
                                        double dt, const double* scale, double* out) {
   if (hold < 1) return 1;
   const long samples = (steps + hold - 1) / hold;
-  double cs[13], cw[23];
+  double cs[12], cw[23];
   step_invariants_lanes_smc_nominal(dt, cs);
   wind_invariants_smc_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
@@ -3651,7 +3641,7 @@ PVTOL_EXPORT int pvtol_batch_seeded_smc_nominal(long runs, uint64_t first_run, c
                                         double* out) {
   if (hold < 1) return 1;
   if (n_seed < 1 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
-  double cs[46], cw[23];
+  double cs[45], cw[23];
   step_invariants_smc_nominal(p, pm, k, dt, cs);
   wind_invariants_smc_nominal(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
