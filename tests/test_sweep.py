@@ -259,6 +259,37 @@ def test_killed_worker_every_run_exactly_once(cluster, tmp_path):
     assert again.skipped == again.tasks and again.runs_done == 0
 
 
+def test_killed_worker_of_the_local_cluster_every_run_exactly_once(tmp_path):
+    """The local cluster's path (results fetched straight from the workers): a worker process killed mid-sweep,
+    its tasks rescheduled by Dask, every run in the dataset exactly once."""
+    import psutil
+
+    out = tmp_path / "out"
+    before = {c.pid for c in psutil.Process().children(recursive=True)}
+    results, errors = [], []
+
+    def driver():
+        try:
+            results.append(sweep(FAULT, out, progress=False))
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    th = threading.Thread(target=driver)
+    th.start()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(out.glob("*/runs/p*.parquet"))) < 4:
+        time.sleep(0.02)
+    workers = [c for c in psutil.Process().children(recursive=True)
+               if c.pid not in before and "spawn_main" in " ".join(c.cmdline())]
+    assert workers, "no worker process of the local cluster found"
+    written_before = len(list(out.glob("*/runs/p*.parquet")))
+    workers[0].kill()
+    th.join(180)
+    assert not errors, errors
+    assert written_before < results[0].tasks, "the sweep ended before the worker was killed"
+    check_exactly_once(out, FAULT)
+
+
 @pytest.mark.slow
 def test_interrupted_driver_resumes_without_partial_rows(cluster, tmp_path):
     c, _ = cluster
