@@ -506,7 +506,7 @@ def main(argv=None):
     fig["montecarlo_robust_over_plain"] = robust_ratio
 
     n_sweep = 20_000 if args.quick else 40_000
-    sw, sw_whole, sw_mc, sw_ratio = sweep_rate(n_sweep, 1 if args.quick else 5)
+    sw, sw_whole, sw_mc, sw_ratio = sweep_rate(n_sweep, 1 if args.quick else 7)
     fig["sweep_runs"] = n_sweep
     fig["sweep_runs_per_s"] = sw
     fig["sweep_runs_per_s_with_start"] = sw_whole
