@@ -261,7 +261,7 @@ class CFunction:
                 raise ValueError(f"{self.name}: {arg} must be a C-contiguous float64 array of {nrow * ncol} "
                                  f"values; got {_describe(a)}")
         if not out.flags.writeable:
-            raise ValueError(f"{self.name}: the output array is read-only")
+            raise ValueError(f"{self.name}: the array for its output {self._names[-1]} is read-only")
         arg = self._arg
         for i, a in enumerate(inputs):
             arg[i] = address(a)
