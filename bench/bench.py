@@ -198,7 +198,8 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
     The kernel alone runs in a C harness (no Python): one process for the time per run and step (and
     callgrind's instructions), then one process per core at once for the floor, the runs per second the
     machine's cores give the kernel alone. The floor and ``pvtol.montecarlo`` (fast, every core) are timed
-    in turn, ``repeats`` times, so that the share is of one moment of a shared machine.
+    in turn, ``repeats`` times, so that the share is of one moment of a shared machine; the floor runs
+    as many runs as the montecarlo (``mc_runs`` over the cores), so both halves of a pair last as long.
     """
     from pvtol.controllers import compiled_entry
 
@@ -222,8 +223,10 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
                                ["-DPVTOL_FAST_MATH", f"-DSEEDED={emit_batch.SEEDED.format(tag=info['tag'])}"],
                                ["-lmvec", "-lm"])
 
+        per_core = max(64, mc_runs // cores)  # the runs of the montecarlo it is paired with, as long a time
+
         def floor():  # every core runs whole runs (wind drawn in C) at once: the kernel's runs/s on the machine
-            procs = [subprocess.Popen([str(whole), "512", str(STEPS), *sizes], stdin=subprocess.PIPE,
+            procs = [subprocess.Popen([str(whole), str(per_core), str(STEPS), *sizes], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, text=True) for _ in range(cores)]
             for pr in procs:  # every harness gets its inputs (and starts) before any is waited for
                 pr.stdin.write(inputs)
