@@ -106,8 +106,11 @@ def _client(scheduler, workers, spec, gen):
         n = workers or os.cpu_count() or 1
         _warm_cache(spec, gen)
         try:
+            # no dashboard; the scheduler's HTTP server (health and metrics routes, always started) on a free
+            # port: with dashboard_address=None it takes 8787, and a second sweep on the machine warns
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
+                                   silence_logs=logging.ERROR)
         except RuntimeError as exc:
             raise SweepError(f"the local cluster did not start ({exc}); the worker processes are spawned, so a "
                              "script must call pvtol.sweep under `if __name__ == '__main__':`") from None
