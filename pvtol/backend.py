@@ -217,6 +217,31 @@ def check_buffers(name, arg_names, shapes, arrays) -> list:
     return rows
 
 
+def check_whole(name, arg_names, shapes, arrays) -> None:
+    """Check arrays for one evaluation (``call``): array i holds exactly argument i's nrow x ncol values.
+
+    Each must be a C-contiguous float64 array of that size (any shape), the last (the output) writable;
+    else a ValueError naming the argument.
+    """
+    if len(arrays) != len(shapes):
+        raise ValueError(f"{name}: {len(arrays) - 1} inputs, expected {len(shapes) - 1}")
+    for arg, (nrow, ncol), a in zip(arg_names, shapes, arrays):
+        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+                and a.size == nrow * ncol):
+            raise ValueError(f"{name}: {arg} must be a C-contiguous float64 array of {nrow * ncol} values; "
+                             f"got {_describe(a)}")
+    if not arrays[-1].flags.writeable:
+        raise ValueError(f"{name}: the array for its output {arg_names[-1]} is read-only")
+
+
+def _describe(a) -> str:
+    """What ``a`` is, for an error message: its dtype, shape and layout, or its type."""
+    if not isinstance(a, np.ndarray):
+        return f"a {type(a).__name__}"
+    layout = "C-contiguous" if a.flags.c_contiguous else "not C-contiguous"
+    return f"{a.dtype} of shape {a.shape}, {layout}"
+
+
 def check_rows(name, arg_names, shapes, rows, starts):
     """Every argument read from row ``starts[i]`` on fits in its buffer (else ValueError)."""
     for arg, (_, ncol), n_rows, r in zip(arg_names, shapes, rows, starts):
@@ -239,9 +264,7 @@ class _VMEvaluator:
 
     def call(self, inputs, out):
         """One evaluation on whole arrays (as ``CFunction.call``): bind them, then run from row 0."""
-        for arg, (nrow, ncol), a in zip(self._names, [*self.shapes, self.out_shape], [*inputs, out]):
-            if isinstance(a, np.ndarray) and a.size != nrow * ncol:
-                raise ValueError(f"{self.fn.name()}: {arg} must hold {nrow * ncol} values; got shape {a.shape}")
+        check_whole(self.fn.name(), self._names, [*self.shapes, self.out_shape], [*inputs, out])
         self.bind(inputs, out)
         self.run([0] * len(inputs), 0)
 

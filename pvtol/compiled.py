@@ -28,7 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .backend import Backend, check_buffers, check_rows
+from .backend import Backend, check_buffers, check_rows, check_whole
 from .controllers import check, compiled_entry
 
 #: Compiler flags. No -ffast-math and no FMA contraction (-ffp-contract=off), so that
@@ -181,14 +181,6 @@ def address(a: np.ndarray) -> int:
         return a.ctypes.data
 
 
-def _describe(a) -> str:
-    """What ``a`` is, for an error message: its dtype, shape and layout, or its type."""
-    if not isinstance(a, np.ndarray):
-        return f"a {type(a).__name__}"
-    layout = "C-contiguous" if a.flags.c_contiguous else "not C-contiguous"
-    return f"{a.dtype} of shape {a.shape}, {layout}"
-
-
 class CFunction:
     """One generated C function called through ctypes with buffers kept alive.
 
@@ -252,16 +244,7 @@ class CFunction:
         fraction of their cost: each array is checked (float64, C-contiguous, its size) and no row
         bookkeeping is set up. Raises ValueError naming the argument that does not fit.
         """
-        arrays = [*inputs, out]
-        if len(inputs) != self._n_in:
-            raise ValueError(f"{self.name}: {len(inputs)} inputs, expected {self._n_in}")
-        for arg, (nrow, ncol), a in zip(self._names, self._shapes, arrays):
-            if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
-                    and a.size == nrow * ncol):
-                raise ValueError(f"{self.name}: {arg} must be a C-contiguous float64 array of {nrow * ncol} "
-                                 f"values; got {_describe(a)}")
-        if not out.flags.writeable:
-            raise ValueError(f"{self.name}: the array for its output {self._names[-1]} is read-only")
+        check_whole(self.name, self._names, self._shapes, [*inputs, out])
         arg = self._arg
         for i, a in enumerate(inputs):
             arg[i] = address(a)
@@ -353,9 +336,11 @@ class Compiled(Backend):
 
         The same bits as ``wind(numpy.random.default_rng(seed).random((n, 3)), scale)`` (generated/wind.c).
         """
-        return (self._wind or self._wind_map()).seeded(seed, n, scale)
+        return self._wind_map().seeded(seed, n, scale)
 
     def _wind_map(self):
+        if self._wind is not None:  # made once; without the lock and the import after that (every simulate)
+            return self._wind
         from .batch import WindMap
 
         with _LOCK_KERNELS:

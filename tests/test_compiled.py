@@ -226,17 +226,16 @@ def test_call_is_bind_and_run(gen, compiled, backend):
     np.testing.assert_array_equal(got, want)
     with pytest.raises(ValueError, match=rf": x must .*\b{n_x} values; got .*\({n_x + 1},\)"):
         ev.call([np.zeros(n_x + 1), *inputs[1:]], got)
-    if backend == "compiled":
-        with pytest.raises(ValueError, match="d must be a C-contiguous float64 array of 3 values; got int64"):
-            ev.call([*inputs[:2], np.array([1, 2, 3]), *inputs[3:]], got)
-        with pytest.raises(ValueError, match="x must be .*not C-contiguous"):
-            ev.call([np.zeros(2 * n_x)[::2], *inputs[1:]], got)
-        ro = np.zeros(n_y)
-        ro.setflags(write=False)
-        with pytest.raises(ValueError, match="read-only"):
-            ev.call(inputs, ro)
-        with pytest.raises(ValueError, match="5 inputs, expected 6"):
-            ev.call(inputs[:5], got)
+    with pytest.raises(ValueError, match="d must be a C-contiguous float64 array of 3 values; got int64"):
+        ev.call([*inputs[:2], np.array([1, 2, 3]), *inputs[3:]], got)
+    with pytest.raises(ValueError, match="x must be .*not C-contiguous"):
+        ev.call([np.zeros(2 * n_x)[::2], *inputs[1:]], got)
+    ro = np.zeros(n_y)
+    ro.setflags(write=False)
+    with pytest.raises(ValueError, match="read-only"):
+        ev.call(inputs, ro)
+    with pytest.raises(ValueError, match="5 inputs, expected 6"):
+        ev.call(inputs[:5], got)
 
 
 @pytest.mark.parametrize("backend", ["compiled", "vm"])
