@@ -19,6 +19,10 @@ its virtual machine (no reassociation, no contraction: compile with
 values can differ: compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2
 and glibc they are glibc's vector functions (libmvec, within 4 ulp);
 otherwise each lane calls the scalar libm function, which is the exact mode.
+There sin and cos of one lane value are one ``sincos`` call a lane (with
+glibc), as GCC compiles the sin and cos of one argument in the one-run code
+(generated/rk4_<c>.c), a third fewer calls; glibc's sincos returns sin's and
+cos's bits (tests/test_batch.py checks the lane code against CasADi).
 Invariant and uniform values, and every other libm operation, are scalar
 libm calls in both builds.
 
@@ -117,6 +121,32 @@ _UNIFORM_VECTOR = dict(_VECTOR, SIN="v_same(sin,{0})", COS="v_same(cos,{0})", AT
                        EXP="v_same(exp,{0})")
 
 
+def _sincos_pairs(fn: ca.Function) -> dict:
+    """The sin and cos instructions of one work value: instruction -> (its partner, the partner's variable number).
+
+    Variables are numbered as _Kernel numbers them (every instruction but
+    OUTPUT, from 1); a value is its writing instruction, as work registers
+    are reused.
+    """
+    written, number, seen = {}, {}, {}
+    count = 0
+    for k in range(fn.n_instructions()):
+        op = _OPS[fn.instruction_id(k)]
+        if op == "OUTPUT":
+            continue
+        count += 1
+        number[k] = count
+        if op in ("SIN", "COS"):
+            seen.setdefault(written[fn.instruction_input(k)[0]], {}).setdefault(op, []).append(k)
+        written[fn.instruction_output(k)[0]] = k
+    pairs = {}
+    for ops in seen.values():
+        if len(ops.get("SIN", ())) == 1 and len(ops.get("COS", ())) == 1:
+            (a,), (b,) = ops["SIN"], ops["COS"]
+            pairs[a], pairs[b] = (b, number[b]), (a, number[a])
+    return pairs
+
+
 def _combine(classes) -> str:
     """The class of an operation's result from its arguments' classes.
 
@@ -189,6 +219,7 @@ static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -196,6 +227,21 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
+/* sin and cos of one value: one sincos call a lane where the C library has it (glibc), as GCC makes of the
+   one-run code's sin and cos of one argument; glibc's sincos gives sin's and cos's bits */
+#if defined(__GLIBC__)
+void sincos(double, double*, double*);
+static inline void v_sincos(V a, V* s, V* c) {
+  for (int i = 0; i < 4; ++i) {
+    double si, ci;
+    sincos(a[i], &si, &ci);
+    (*s)[i] = si;
+    (*c)[i] = ci;
+  }
+}
+#else
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
+#endif
 #endif
 """
 
@@ -368,6 +414,8 @@ class _Kernel:
         self.used_by_lane = set()  # invariants read by the lane invariants
         self.lane_uniform = []  # class 'w': per step, before the lane code (no state needed)
         count = 0
+        pair = _sincos_pairs(fn)  # instruction -> (the other one, its variable number) of a sin/cos pair
+        paired = set()  # lane variables a sin/cos pair's first instruction has set
         for k in range(fn.n_instructions()):
             op = _OPS[fn.instruction_id(k)]
             i, o = fn.instruction_input(k), fn.instruction_output(k)
@@ -404,6 +452,15 @@ class _Kernel:
                     text = _SCALAR[op].format(*(name[a] for a in args))
             var = f"{'v' if c == 'w' else c}{count}"
             cls[o[0]], name[o[0]] = c, var
+            if var in paired:  # set with its partner (v_sincos below)
+                continue
+            if c == "v" and k in pair:  # sin and cos of one lane value: one call for both
+                other, number = pair[k]
+                partner = f"v{number}"
+                paired.add(partner)
+                s_var, c_var = (var, partner) if op == "SIN" else (partner, var)
+                self.lane.append(f"V {s_var}, {c_var}; v_sincos({name[i[0]]}, &{s_var}, &{c_var});")
+                continue
             if c == "c":
                 self.invariant.append((var, text))
             elif c == "l":

@@ -60,6 +60,7 @@ static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -67,6 +68,21 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
+/* sin and cos of one value: one sincos call a lane where the C library has it (glibc), as GCC makes of the
+   one-run code's sin and cos of one argument; glibc's sincos gives sin's and cos's bits */
+#if defined(__GLIBC__)
+void sincos(double, double*, double*);
+static inline void v_sincos(V a, V* s, V* c) {
+  for (int i = 0; i < 4; ++i) {
+    double si, ci;
+    sincos(a[i], &si, &ci);
+    (*s)[i] = si;
+    (*c)[i] = ci;
+  }
+}
+#else
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
+#endif
 #endif
 
 
@@ -546,16 +562,14 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -564,8 +578,6 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*V_B(c13);
   const V v25_1 = v24_1*V_B(c13);
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*V_B(c11);
   const V v27_1 = v26_1*V_B(c11);
   const V v28_0 = v_ld(d_0 + 0);
@@ -700,10 +712,8 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v138_1 = V_B(c10)*v117_1;
   const V v139_0 = v16_0+v138_0;
   const V v139_1 = v16_1+v138_1;
-  const V v140_0 = v_cos(v139_0);
-  const V v140_1 = v_cos(v139_1);
-  const V v141_0 = v_sin(v139_0);
-  const V v141_1 = v_sin(v139_1);
+  V v141_0, v140_0; v_sincos(v139_0, &v141_0, &v140_0);
+  V v141_1, v140_1; v_sincos(v139_1, &v141_1, &v140_1);
   const V v142_0 = v140_0*v141_0;
   const V v142_1 = v140_1*v141_1;
   const V v143_0 = v_ld(acc_0 + 24);
@@ -712,16 +722,14 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v144_1 = V_B(c10)*v143_1;
   const V v145_0 = v20_0+v144_0;
   const V v145_1 = v20_1+v144_1;
-  const V v146_0 = v_cos(v145_0);
-  const V v146_1 = v_cos(v145_1);
+  V v150_0, v146_0; v_sincos(v145_0, &v150_0, &v146_0);
+  V v150_1, v146_1; v_sincos(v145_1, &v150_1, &v146_1);
   const V v147_0 = v142_0*v146_0;
   const V v147_1 = v142_1*v146_1;
   const V v148_0 = v147_0*v23_0;
   const V v148_1 = v147_1*v23_1;
   const V v149_0 = v148_0*V_B(c13);
   const V v149_1 = v148_1*V_B(c13);
-  const V v150_0 = v_sin(v145_0);
-  const V v150_1 = v_sin(v145_1);
   const V v151_0 = v150_0*V_B(c11);
   const V v151_1 = v150_1*V_B(c11);
   const V v152_0 = v151_0*v28_0;
@@ -942,10 +950,8 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v305_1 = V_B(c10)*v286_1;
   const V v306_0 = v16_0+v305_0;
   const V v306_1 = v16_1+v305_1;
-  const V v307_0 = v_cos(v306_0);
-  const V v307_1 = v_cos(v306_1);
-  const V v308_0 = v_sin(v306_0);
-  const V v308_1 = v_sin(v306_1);
+  V v308_0, v307_0; v_sincos(v306_0, &v308_0, &v307_0);
+  V v308_1, v307_1; v_sincos(v306_1, &v308_1, &v307_1);
   const V v309_0 = v307_0*v308_0;
   const V v309_1 = v307_1*v308_1;
   const V v310_0 = v_ld(acc_0 + 40);
@@ -986,16 +992,14 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v329_1 = V_B(c10)*v328_1;
   const V v330_0 = v20_0+v329_0;
   const V v330_1 = v20_1+v329_1;
-  const V v331_0 = v_cos(v330_0);
-  const V v331_1 = v_cos(v330_1);
+  V v335_0, v331_0; v_sincos(v330_0, &v335_0, &v331_0);
+  V v335_1, v331_1; v_sincos(v330_1, &v335_1, &v331_1);
   const V v332_0 = v309_0*v331_0;
   const V v332_1 = v309_1*v331_1;
   const V v333_0 = v332_0*v23_0;
   const V v333_1 = v332_1*v23_1;
   const V v334_0 = v333_0*V_B(c13);
   const V v334_1 = v333_1*V_B(c13);
-  const V v335_0 = v_sin(v330_0);
-  const V v335_1 = v_sin(v330_1);
   const V v336_0 = v335_0*V_B(c11);
   const V v336_1 = v335_1*V_B(c11);
   const V v337_0 = v336_0*v28_0;
@@ -1604,26 +1608,22 @@ static inline void step_adrc(const double* restrict c, double t, const double* r
   const V v662_1 = V_B(c5)*v480_1;
   const V v663_0 = v16_0+v662_0;
   const V v663_1 = v16_1+v662_1;
-  const V v664_0 = v_cos(v663_0);
-  const V v664_1 = v_cos(v663_1);
-  const V v665_0 = v_sin(v663_0);
-  const V v665_1 = v_sin(v663_1);
+  V v665_0, v664_0; v_sincos(v663_0, &v665_0, &v664_0);
+  V v665_1, v664_1; v_sincos(v663_1, &v665_1, &v664_1);
   const V v666_0 = v664_0*v665_0;
   const V v666_1 = v664_1*v665_1;
   const V v667_0 = V_B(c5)*v601_0;
   const V v667_1 = V_B(c5)*v601_1;
   const V v668_0 = v20_0+v667_0;
   const V v668_1 = v20_1+v667_1;
-  const V v669_0 = v_cos(v668_0);
-  const V v669_1 = v_cos(v668_1);
+  V v673_0, v669_0; v_sincos(v668_0, &v673_0, &v669_0);
+  V v673_1, v669_1; v_sincos(v668_1, &v673_1, &v669_1);
   const V v670_0 = v666_0*v669_0;
   const V v670_1 = v666_1*v669_1;
   const V v671_0 = v670_0*v23_0;
   const V v671_1 = v670_1*v23_1;
   const V v672_0 = v671_0*V_B(c13);
   const V v672_1 = v671_1*V_B(c13);
-  const V v673_0 = v_sin(v668_0);
-  const V v673_1 = v_sin(v668_1);
   const V v674_0 = v673_0*V_B(c11);
   const V v674_1 = v673_1*V_B(c11);
   const V v675_0 = v674_0*v28_0;
@@ -3696,16 +3696,14 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -3714,8 +3712,6 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*l13_0;
   const V v25_1 = v24_1*l13_1;
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*l11_0;
   const V v27_1 = v26_1*l11_1;
   const V v28_0 = v_ld(d_0 + 0);
@@ -3850,10 +3846,8 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v138_1 = V_B(c10)*v117_1;
   const V v139_0 = v16_0+v138_0;
   const V v139_1 = v16_1+v138_1;
-  const V v140_0 = v_cos(v139_0);
-  const V v140_1 = v_cos(v139_1);
-  const V v141_0 = v_sin(v139_0);
-  const V v141_1 = v_sin(v139_1);
+  V v141_0, v140_0; v_sincos(v139_0, &v141_0, &v140_0);
+  V v141_1, v140_1; v_sincos(v139_1, &v141_1, &v140_1);
   const V v142_0 = v140_0*v141_0;
   const V v142_1 = v140_1*v141_1;
   const V v143_0 = v_ld(acc_0 + 24);
@@ -3862,16 +3856,14 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v144_1 = V_B(c10)*v143_1;
   const V v145_0 = v20_0+v144_0;
   const V v145_1 = v20_1+v144_1;
-  const V v146_0 = v_cos(v145_0);
-  const V v146_1 = v_cos(v145_1);
+  V v150_0, v146_0; v_sincos(v145_0, &v150_0, &v146_0);
+  V v150_1, v146_1; v_sincos(v145_1, &v150_1, &v146_1);
   const V v147_0 = v142_0*v146_0;
   const V v147_1 = v142_1*v146_1;
   const V v148_0 = v147_0*v23_0;
   const V v148_1 = v147_1*v23_1;
   const V v149_0 = v148_0*l13_0;
   const V v149_1 = v148_1*l13_1;
-  const V v150_0 = v_sin(v145_0);
-  const V v150_1 = v_sin(v145_1);
   const V v151_0 = v150_0*l11_0;
   const V v151_1 = v150_1*l11_1;
   const V v152_0 = v151_0*v28_0;
@@ -4092,10 +4084,8 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v305_1 = V_B(c10)*v286_1;
   const V v306_0 = v16_0+v305_0;
   const V v306_1 = v16_1+v305_1;
-  const V v307_0 = v_cos(v306_0);
-  const V v307_1 = v_cos(v306_1);
-  const V v308_0 = v_sin(v306_0);
-  const V v308_1 = v_sin(v306_1);
+  V v308_0, v307_0; v_sincos(v306_0, &v308_0, &v307_0);
+  V v308_1, v307_1; v_sincos(v306_1, &v308_1, &v307_1);
   const V v309_0 = v307_0*v308_0;
   const V v309_1 = v307_1*v308_1;
   const V v310_0 = v_ld(acc_0 + 40);
@@ -4136,16 +4126,14 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v329_1 = V_B(c10)*v328_1;
   const V v330_0 = v20_0+v329_0;
   const V v330_1 = v20_1+v329_1;
-  const V v331_0 = v_cos(v330_0);
-  const V v331_1 = v_cos(v330_1);
+  V v335_0, v331_0; v_sincos(v330_0, &v335_0, &v331_0);
+  V v335_1, v331_1; v_sincos(v330_1, &v335_1, &v331_1);
   const V v332_0 = v309_0*v331_0;
   const V v332_1 = v309_1*v331_1;
   const V v333_0 = v332_0*v23_0;
   const V v333_1 = v332_1*v23_1;
   const V v334_0 = v333_0*l13_0;
   const V v334_1 = v333_1*l13_1;
-  const V v335_0 = v_sin(v330_0);
-  const V v335_1 = v_sin(v330_1);
   const V v336_0 = v335_0*l11_0;
   const V v336_1 = v335_1*l11_1;
   const V v337_0 = v336_0*v28_0;
@@ -4754,26 +4742,22 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const V v662_1 = V_B(c5)*v480_1;
   const V v663_0 = v16_0+v662_0;
   const V v663_1 = v16_1+v662_1;
-  const V v664_0 = v_cos(v663_0);
-  const V v664_1 = v_cos(v663_1);
-  const V v665_0 = v_sin(v663_0);
-  const V v665_1 = v_sin(v663_1);
+  V v665_0, v664_0; v_sincos(v663_0, &v665_0, &v664_0);
+  V v665_1, v664_1; v_sincos(v663_1, &v665_1, &v664_1);
   const V v666_0 = v664_0*v665_0;
   const V v666_1 = v664_1*v665_1;
   const V v667_0 = V_B(c5)*v601_0;
   const V v667_1 = V_B(c5)*v601_1;
   const V v668_0 = v20_0+v667_0;
   const V v668_1 = v20_1+v667_1;
-  const V v669_0 = v_cos(v668_0);
-  const V v669_1 = v_cos(v668_1);
+  V v673_0, v669_0; v_sincos(v668_0, &v673_0, &v669_0);
+  V v673_1, v669_1; v_sincos(v668_1, &v673_1, &v669_1);
   const V v670_0 = v666_0*v669_0;
   const V v670_1 = v666_1*v669_1;
   const V v671_0 = v670_0*v23_0;
   const V v671_1 = v670_1*v23_1;
   const V v672_0 = v671_0*l13_0;
   const V v672_1 = v671_1*l13_1;
-  const V v673_0 = v_sin(v668_0);
-  const V v673_1 = v_sin(v668_1);
   const V v674_0 = v673_0*l11_0;
   const V v674_1 = v673_1*l11_1;
   const V v675_0 = v674_0*v28_0;

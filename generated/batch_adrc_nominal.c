@@ -60,6 +60,7 @@ static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -67,6 +68,21 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
+/* sin and cos of one value: one sincos call a lane where the C library has it (glibc), as GCC makes of the
+   one-run code's sin and cos of one argument; glibc's sincos gives sin's and cos's bits */
+#if defined(__GLIBC__)
+void sincos(double, double*, double*);
+static inline void v_sincos(V a, V* s, V* c) {
+  for (int i = 0; i < 4; ++i) {
+    double si, ci;
+    sincos(a[i], &si, &ci);
+    (*s)[i] = si;
+    (*c)[i] = ci;
+  }
+}
+#else
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
+#endif
 #endif
 
 
@@ -533,16 +549,14 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -551,8 +565,6 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*V_B(c11);
   const V v25_1 = v24_1*V_B(c11);
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*V_B(c12);
   const V v27_1 = v26_1*V_B(c12);
   const V v28_0 = v_ld(d_0 + 0);
@@ -687,10 +699,8 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v134_1 = V_B(c10)*v114_1;
   const V v135_0 = v16_0+v134_0;
   const V v135_1 = v16_1+v134_1;
-  const V v136_0 = v_cos(v135_0);
-  const V v136_1 = v_cos(v135_1);
-  const V v137_0 = v_sin(v135_0);
-  const V v137_1 = v_sin(v135_1);
+  V v137_0, v136_0; v_sincos(v135_0, &v137_0, &v136_0);
+  V v137_1, v136_1; v_sincos(v135_1, &v137_1, &v136_1);
   const V v138_0 = v136_0*v137_0;
   const V v138_1 = v136_1*v137_1;
   const V v139_0 = v_ld(acc_0 + 24);
@@ -699,16 +709,14 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v140_1 = V_B(c10)*v139_1;
   const V v141_0 = v20_0+v140_0;
   const V v141_1 = v20_1+v140_1;
-  const V v142_0 = v_cos(v141_0);
-  const V v142_1 = v_cos(v141_1);
+  V v146_0, v142_0; v_sincos(v141_0, &v146_0, &v142_0);
+  V v146_1, v142_1; v_sincos(v141_1, &v146_1, &v142_1);
   const V v143_0 = v138_0*v142_0;
   const V v143_1 = v138_1*v142_1;
   const V v144_0 = v143_0*v23_0;
   const V v144_1 = v143_1*v23_1;
   const V v145_0 = v144_0*V_B(c11);
   const V v145_1 = v144_1*V_B(c11);
-  const V v146_0 = v_sin(v141_0);
-  const V v146_1 = v_sin(v141_1);
   const V v147_0 = v146_0*V_B(c12);
   const V v147_1 = v146_1*V_B(c12);
   const V v148_0 = v147_0*v28_0;
@@ -929,10 +937,8 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v302_1 = V_B(c10)*v283_1;
   const V v303_0 = v16_0+v302_0;
   const V v303_1 = v16_1+v302_1;
-  const V v304_0 = v_cos(v303_0);
-  const V v304_1 = v_cos(v303_1);
-  const V v305_0 = v_sin(v303_0);
-  const V v305_1 = v_sin(v303_1);
+  V v305_0, v304_0; v_sincos(v303_0, &v305_0, &v304_0);
+  V v305_1, v304_1; v_sincos(v303_1, &v305_1, &v304_1);
   const V v306_0 = v304_0*v305_0;
   const V v306_1 = v304_1*v305_1;
   const V v307_0 = v_ld(acc_0 + 40);
@@ -973,16 +979,14 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v326_1 = V_B(c10)*v325_1;
   const V v327_0 = v20_0+v326_0;
   const V v327_1 = v20_1+v326_1;
-  const V v328_0 = v_cos(v327_0);
-  const V v328_1 = v_cos(v327_1);
+  V v332_0, v328_0; v_sincos(v327_0, &v332_0, &v328_0);
+  V v332_1, v328_1; v_sincos(v327_1, &v332_1, &v328_1);
   const V v329_0 = v306_0*v328_0;
   const V v329_1 = v306_1*v328_1;
   const V v330_0 = v329_0*v23_0;
   const V v330_1 = v329_1*v23_1;
   const V v331_0 = v330_0*V_B(c11);
   const V v331_1 = v330_1*V_B(c11);
-  const V v332_0 = v_sin(v327_0);
-  const V v332_1 = v_sin(v327_1);
   const V v333_0 = v332_0*V_B(c12);
   const V v333_1 = v332_1*V_B(c12);
   const V v334_0 = v333_0*v28_0;
@@ -1591,26 +1595,22 @@ static inline void step_adrc_nominal(const double* restrict c, double t, const d
   const V v657_1 = V_B(c5)*v475_1;
   const V v658_0 = v16_0+v657_0;
   const V v658_1 = v16_1+v657_1;
-  const V v659_0 = v_cos(v658_0);
-  const V v659_1 = v_cos(v658_1);
-  const V v660_0 = v_sin(v658_0);
-  const V v660_1 = v_sin(v658_1);
+  V v660_0, v659_0; v_sincos(v658_0, &v660_0, &v659_0);
+  V v660_1, v659_1; v_sincos(v658_1, &v660_1, &v659_1);
   const V v661_0 = v659_0*v660_0;
   const V v661_1 = v659_1*v660_1;
   const V v662_0 = V_B(c5)*v596_0;
   const V v662_1 = V_B(c5)*v596_1;
   const V v663_0 = v20_0+v662_0;
   const V v663_1 = v20_1+v662_1;
-  const V v664_0 = v_cos(v663_0);
-  const V v664_1 = v_cos(v663_1);
+  V v668_0, v664_0; v_sincos(v663_0, &v668_0, &v664_0);
+  V v668_1, v664_1; v_sincos(v663_1, &v668_1, &v664_1);
   const V v665_0 = v661_0*v664_0;
   const V v665_1 = v661_1*v664_1;
   const V v666_0 = v665_0*v23_0;
   const V v666_1 = v665_1*v23_1;
   const V v667_0 = v666_0*V_B(c11);
   const V v667_1 = v666_1*V_B(c11);
-  const V v668_0 = v_sin(v663_0);
-  const V v668_1 = v_sin(v663_1);
   const V v669_0 = v668_0*V_B(c12);
   const V v669_1 = v668_1*V_B(c12);
   const V v670_0 = v669_0*v28_0;
@@ -3669,16 +3669,14 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -3687,8 +3685,6 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*l11_0;
   const V v25_1 = v24_1*l11_1;
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*l12_0;
   const V v27_1 = v26_1*l12_1;
   const V v28_0 = v_ld(d_0 + 0);
@@ -3823,10 +3819,8 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v134_1 = V_B(c10)*v114_1;
   const V v135_0 = v16_0+v134_0;
   const V v135_1 = v16_1+v134_1;
-  const V v136_0 = v_cos(v135_0);
-  const V v136_1 = v_cos(v135_1);
-  const V v137_0 = v_sin(v135_0);
-  const V v137_1 = v_sin(v135_1);
+  V v137_0, v136_0; v_sincos(v135_0, &v137_0, &v136_0);
+  V v137_1, v136_1; v_sincos(v135_1, &v137_1, &v136_1);
   const V v138_0 = v136_0*v137_0;
   const V v138_1 = v136_1*v137_1;
   const V v139_0 = v_ld(acc_0 + 24);
@@ -3835,16 +3829,14 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v140_1 = V_B(c10)*v139_1;
   const V v141_0 = v20_0+v140_0;
   const V v141_1 = v20_1+v140_1;
-  const V v142_0 = v_cos(v141_0);
-  const V v142_1 = v_cos(v141_1);
+  V v146_0, v142_0; v_sincos(v141_0, &v146_0, &v142_0);
+  V v146_1, v142_1; v_sincos(v141_1, &v146_1, &v142_1);
   const V v143_0 = v138_0*v142_0;
   const V v143_1 = v138_1*v142_1;
   const V v144_0 = v143_0*v23_0;
   const V v144_1 = v143_1*v23_1;
   const V v145_0 = v144_0*l11_0;
   const V v145_1 = v144_1*l11_1;
-  const V v146_0 = v_sin(v141_0);
-  const V v146_1 = v_sin(v141_1);
   const V v147_0 = v146_0*l12_0;
   const V v147_1 = v146_1*l12_1;
   const V v148_0 = v147_0*v28_0;
@@ -4065,10 +4057,8 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v302_1 = V_B(c10)*v283_1;
   const V v303_0 = v16_0+v302_0;
   const V v303_1 = v16_1+v302_1;
-  const V v304_0 = v_cos(v303_0);
-  const V v304_1 = v_cos(v303_1);
-  const V v305_0 = v_sin(v303_0);
-  const V v305_1 = v_sin(v303_1);
+  V v305_0, v304_0; v_sincos(v303_0, &v305_0, &v304_0);
+  V v305_1, v304_1; v_sincos(v303_1, &v305_1, &v304_1);
   const V v306_0 = v304_0*v305_0;
   const V v306_1 = v304_1*v305_1;
   const V v307_0 = v_ld(acc_0 + 40);
@@ -4109,16 +4099,14 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v326_1 = V_B(c10)*v325_1;
   const V v327_0 = v20_0+v326_0;
   const V v327_1 = v20_1+v326_1;
-  const V v328_0 = v_cos(v327_0);
-  const V v328_1 = v_cos(v327_1);
+  V v332_0, v328_0; v_sincos(v327_0, &v332_0, &v328_0);
+  V v332_1, v328_1; v_sincos(v327_1, &v332_1, &v328_1);
   const V v329_0 = v306_0*v328_0;
   const V v329_1 = v306_1*v328_1;
   const V v330_0 = v329_0*v23_0;
   const V v330_1 = v329_1*v23_1;
   const V v331_0 = v330_0*l11_0;
   const V v331_1 = v330_1*l11_1;
-  const V v332_0 = v_sin(v327_0);
-  const V v332_1 = v_sin(v327_1);
   const V v333_0 = v332_0*l12_0;
   const V v333_1 = v332_1*l12_1;
   const V v334_0 = v333_0*v28_0;
@@ -4727,26 +4715,22 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const V v657_1 = V_B(c5)*v475_1;
   const V v658_0 = v16_0+v657_0;
   const V v658_1 = v16_1+v657_1;
-  const V v659_0 = v_cos(v658_0);
-  const V v659_1 = v_cos(v658_1);
-  const V v660_0 = v_sin(v658_0);
-  const V v660_1 = v_sin(v658_1);
+  V v660_0, v659_0; v_sincos(v658_0, &v660_0, &v659_0);
+  V v660_1, v659_1; v_sincos(v658_1, &v660_1, &v659_1);
   const V v661_0 = v659_0*v660_0;
   const V v661_1 = v659_1*v660_1;
   const V v662_0 = V_B(c5)*v596_0;
   const V v662_1 = V_B(c5)*v596_1;
   const V v663_0 = v20_0+v662_0;
   const V v663_1 = v20_1+v662_1;
-  const V v664_0 = v_cos(v663_0);
-  const V v664_1 = v_cos(v663_1);
+  V v668_0, v664_0; v_sincos(v663_0, &v668_0, &v664_0);
+  V v668_1, v664_1; v_sincos(v663_1, &v668_1, &v664_1);
   const V v665_0 = v661_0*v664_0;
   const V v665_1 = v661_1*v664_1;
   const V v666_0 = v665_0*v23_0;
   const V v666_1 = v665_1*v23_1;
   const V v667_0 = v666_0*l11_0;
   const V v667_1 = v666_1*l11_1;
-  const V v668_0 = v_sin(v663_0);
-  const V v668_1 = v_sin(v663_1);
   const V v669_0 = v668_0*l12_0;
   const V v669_1 = v668_1*l12_1;
   const V v670_0 = v669_0*v28_0;

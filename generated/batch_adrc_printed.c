@@ -60,6 +60,7 @@ static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -67,6 +68,21 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
+/* sin and cos of one value: one sincos call a lane where the C library has it (glibc), as GCC makes of the
+   one-run code's sin and cos of one argument; glibc's sincos gives sin's and cos's bits */
+#if defined(__GLIBC__)
+void sincos(double, double*, double*);
+static inline void v_sincos(V a, V* s, V* c) {
+  for (int i = 0; i < 4; ++i) {
+    double si, ci;
+    sincos(a[i], &si, &ci);
+    (*s)[i] = si;
+    (*c)[i] = ci;
+  }
+}
+#else
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
+#endif
 #endif
 
 
@@ -540,16 +556,14 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -558,8 +572,6 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*V_B(c13);
   const V v25_1 = v24_1*V_B(c13);
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*V_B(c11);
   const V v27_1 = v26_1*V_B(c11);
   const V v28_0 = v_ld(d_0 + 0);
@@ -688,10 +700,8 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v133_1 = V_B(c10)*v112_1;
   const V v134_0 = v16_0+v133_0;
   const V v134_1 = v16_1+v133_1;
-  const V v135_0 = v_cos(v134_0);
-  const V v135_1 = v_cos(v134_1);
-  const V v136_0 = v_sin(v134_0);
-  const V v136_1 = v_sin(v134_1);
+  V v136_0, v135_0; v_sincos(v134_0, &v136_0, &v135_0);
+  V v136_1, v135_1; v_sincos(v134_1, &v136_1, &v135_1);
   const V v137_0 = v135_0*v136_0;
   const V v137_1 = v135_1*v136_1;
   const V v138_0 = v_ld(acc_0 + 24);
@@ -700,16 +710,14 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v139_1 = V_B(c10)*v138_1;
   const V v140_0 = v20_0+v139_0;
   const V v140_1 = v20_1+v139_1;
-  const V v141_0 = v_cos(v140_0);
-  const V v141_1 = v_cos(v140_1);
+  V v145_0, v141_0; v_sincos(v140_0, &v145_0, &v141_0);
+  V v145_1, v141_1; v_sincos(v140_1, &v145_1, &v141_1);
   const V v142_0 = v137_0*v141_0;
   const V v142_1 = v137_1*v141_1;
   const V v143_0 = v142_0*v23_0;
   const V v143_1 = v142_1*v23_1;
   const V v144_0 = v143_0*V_B(c13);
   const V v144_1 = v143_1*V_B(c13);
-  const V v145_0 = v_sin(v140_0);
-  const V v145_1 = v_sin(v140_1);
   const V v146_0 = v145_0*V_B(c11);
   const V v146_1 = v145_1*V_B(c11);
   const V v147_0 = v146_0*v28_0;
@@ -924,10 +932,8 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v297_1 = V_B(c10)*v278_1;
   const V v298_0 = v16_0+v297_0;
   const V v298_1 = v16_1+v297_1;
-  const V v299_0 = v_cos(v298_0);
-  const V v299_1 = v_cos(v298_1);
-  const V v300_0 = v_sin(v298_0);
-  const V v300_1 = v_sin(v298_1);
+  V v300_0, v299_0; v_sincos(v298_0, &v300_0, &v299_0);
+  V v300_1, v299_1; v_sincos(v298_1, &v300_1, &v299_1);
   const V v301_0 = v299_0*v300_0;
   const V v301_1 = v299_1*v300_1;
   const V v302_0 = v_ld(acc_0 + 40);
@@ -968,16 +974,14 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v321_1 = V_B(c10)*v320_1;
   const V v322_0 = v20_0+v321_0;
   const V v322_1 = v20_1+v321_1;
-  const V v323_0 = v_cos(v322_0);
-  const V v323_1 = v_cos(v322_1);
+  V v327_0, v323_0; v_sincos(v322_0, &v327_0, &v323_0);
+  V v327_1, v323_1; v_sincos(v322_1, &v327_1, &v323_1);
   const V v324_0 = v301_0*v323_0;
   const V v324_1 = v301_1*v323_1;
   const V v325_0 = v324_0*v23_0;
   const V v325_1 = v324_1*v23_1;
   const V v326_0 = v325_0*V_B(c13);
   const V v326_1 = v325_1*V_B(c13);
-  const V v327_0 = v_sin(v322_0);
-  const V v327_1 = v_sin(v322_1);
   const V v328_0 = v327_0*V_B(c11);
   const V v328_1 = v327_1*V_B(c11);
   const V v329_0 = v328_0*v28_0;
@@ -1580,26 +1584,22 @@ static inline void step_adrc_printed(const double* restrict c, double t, const d
   const V v651_1 = V_B(c5)*v469_1;
   const V v652_0 = v16_0+v651_0;
   const V v652_1 = v16_1+v651_1;
-  const V v653_0 = v_cos(v652_0);
-  const V v653_1 = v_cos(v652_1);
-  const V v654_0 = v_sin(v652_0);
-  const V v654_1 = v_sin(v652_1);
+  V v654_0, v653_0; v_sincos(v652_0, &v654_0, &v653_0);
+  V v654_1, v653_1; v_sincos(v652_1, &v654_1, &v653_1);
   const V v655_0 = v653_0*v654_0;
   const V v655_1 = v653_1*v654_1;
   const V v656_0 = V_B(c5)*v590_0;
   const V v656_1 = V_B(c5)*v590_1;
   const V v657_0 = v20_0+v656_0;
   const V v657_1 = v20_1+v656_1;
-  const V v658_0 = v_cos(v657_0);
-  const V v658_1 = v_cos(v657_1);
+  V v662_0, v658_0; v_sincos(v657_0, &v662_0, &v658_0);
+  V v662_1, v658_1; v_sincos(v657_1, &v662_1, &v658_1);
   const V v659_0 = v655_0*v658_0;
   const V v659_1 = v655_1*v658_1;
   const V v660_0 = v659_0*v23_0;
   const V v660_1 = v659_1*v23_1;
   const V v661_0 = v660_0*V_B(c13);
   const V v661_1 = v660_1*V_B(c13);
-  const V v662_0 = v_sin(v657_0);
-  const V v662_1 = v_sin(v657_1);
   const V v663_0 = v662_0*V_B(c11);
   const V v663_1 = v662_1*V_B(c11);
   const V v664_0 = v663_0*v28_0;
@@ -3658,16 +3658,14 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -3676,8 +3674,6 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*l13_0;
   const V v25_1 = v24_1*l13_1;
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*l11_0;
   const V v27_1 = v26_1*l11_1;
   const V v28_0 = v_ld(d_0 + 0);
@@ -3806,10 +3802,8 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v133_1 = V_B(c10)*v112_1;
   const V v134_0 = v16_0+v133_0;
   const V v134_1 = v16_1+v133_1;
-  const V v135_0 = v_cos(v134_0);
-  const V v135_1 = v_cos(v134_1);
-  const V v136_0 = v_sin(v134_0);
-  const V v136_1 = v_sin(v134_1);
+  V v136_0, v135_0; v_sincos(v134_0, &v136_0, &v135_0);
+  V v136_1, v135_1; v_sincos(v134_1, &v136_1, &v135_1);
   const V v137_0 = v135_0*v136_0;
   const V v137_1 = v135_1*v136_1;
   const V v138_0 = v_ld(acc_0 + 24);
@@ -3818,16 +3812,14 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v139_1 = V_B(c10)*v138_1;
   const V v140_0 = v20_0+v139_0;
   const V v140_1 = v20_1+v139_1;
-  const V v141_0 = v_cos(v140_0);
-  const V v141_1 = v_cos(v140_1);
+  V v145_0, v141_0; v_sincos(v140_0, &v145_0, &v141_0);
+  V v145_1, v141_1; v_sincos(v140_1, &v145_1, &v141_1);
   const V v142_0 = v137_0*v141_0;
   const V v142_1 = v137_1*v141_1;
   const V v143_0 = v142_0*v23_0;
   const V v143_1 = v142_1*v23_1;
   const V v144_0 = v143_0*l13_0;
   const V v144_1 = v143_1*l13_1;
-  const V v145_0 = v_sin(v140_0);
-  const V v145_1 = v_sin(v140_1);
   const V v146_0 = v145_0*l11_0;
   const V v146_1 = v145_1*l11_1;
   const V v147_0 = v146_0*v28_0;
@@ -4042,10 +4034,8 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v297_1 = V_B(c10)*v278_1;
   const V v298_0 = v16_0+v297_0;
   const V v298_1 = v16_1+v297_1;
-  const V v299_0 = v_cos(v298_0);
-  const V v299_1 = v_cos(v298_1);
-  const V v300_0 = v_sin(v298_0);
-  const V v300_1 = v_sin(v298_1);
+  V v300_0, v299_0; v_sincos(v298_0, &v300_0, &v299_0);
+  V v300_1, v299_1; v_sincos(v298_1, &v300_1, &v299_1);
   const V v301_0 = v299_0*v300_0;
   const V v301_1 = v299_1*v300_1;
   const V v302_0 = v_ld(acc_0 + 40);
@@ -4086,16 +4076,14 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v321_1 = V_B(c10)*v320_1;
   const V v322_0 = v20_0+v321_0;
   const V v322_1 = v20_1+v321_1;
-  const V v323_0 = v_cos(v322_0);
-  const V v323_1 = v_cos(v322_1);
+  V v327_0, v323_0; v_sincos(v322_0, &v327_0, &v323_0);
+  V v327_1, v323_1; v_sincos(v322_1, &v327_1, &v323_1);
   const V v324_0 = v301_0*v323_0;
   const V v324_1 = v301_1*v323_1;
   const V v325_0 = v324_0*v23_0;
   const V v325_1 = v324_1*v23_1;
   const V v326_0 = v325_0*l13_0;
   const V v326_1 = v325_1*l13_1;
-  const V v327_0 = v_sin(v322_0);
-  const V v327_1 = v_sin(v322_1);
   const V v328_0 = v327_0*l11_0;
   const V v328_1 = v327_1*l11_1;
   const V v329_0 = v328_0*v28_0;
@@ -4698,26 +4686,22 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const V v651_1 = V_B(c5)*v469_1;
   const V v652_0 = v16_0+v651_0;
   const V v652_1 = v16_1+v651_1;
-  const V v653_0 = v_cos(v652_0);
-  const V v653_1 = v_cos(v652_1);
-  const V v654_0 = v_sin(v652_0);
-  const V v654_1 = v_sin(v652_1);
+  V v654_0, v653_0; v_sincos(v652_0, &v654_0, &v653_0);
+  V v654_1, v653_1; v_sincos(v652_1, &v654_1, &v653_1);
   const V v655_0 = v653_0*v654_0;
   const V v655_1 = v653_1*v654_1;
   const V v656_0 = V_B(c5)*v590_0;
   const V v656_1 = V_B(c5)*v590_1;
   const V v657_0 = v20_0+v656_0;
   const V v657_1 = v20_1+v656_1;
-  const V v658_0 = v_cos(v657_0);
-  const V v658_1 = v_cos(v657_1);
+  V v662_0, v658_0; v_sincos(v657_0, &v662_0, &v658_0);
+  V v662_1, v658_1; v_sincos(v657_1, &v662_1, &v658_1);
   const V v659_0 = v655_0*v658_0;
   const V v659_1 = v655_1*v658_1;
   const V v660_0 = v659_0*v23_0;
   const V v660_1 = v659_1*v23_1;
   const V v661_0 = v660_0*l13_0;
   const V v661_1 = v660_1*l13_1;
-  const V v662_0 = v_sin(v657_0);
-  const V v662_1 = v_sin(v657_1);
   const V v663_0 = v662_0*l11_0;
   const V v663_1 = v662_1*l11_1;
   const V v664_0 = v663_0*v28_0;

@@ -60,6 +60,7 @@ static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -67,6 +68,21 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
+/* sin and cos of one value: one sincos call a lane where the C library has it (glibc), as GCC makes of the
+   one-run code's sin and cos of one argument; glibc's sincos gives sin's and cos's bits */
+#if defined(__GLIBC__)
+void sincos(double, double*, double*);
+static inline void v_sincos(V a, V* s, V* c) {
+  for (int i = 0; i < 4; ++i) {
+    double si, ci;
+    sincos(a[i], &si, &ci);
+    (*s)[i] = si;
+    (*c)[i] = ci;
+  }
+}
+#else
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
+#endif
 #endif
 
 
@@ -528,16 +544,14 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -546,8 +560,6 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*V_B(c11);
   const V v25_1 = v24_1*V_B(c11);
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*V_B(c12);
   const V v27_1 = v26_1*V_B(c12);
   const V v28_0 = v_ld(d_0 + 0);
@@ -676,10 +688,8 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v129_1 = V_B(c10)*v109_1;
   const V v130_0 = v16_0+v129_0;
   const V v130_1 = v16_1+v129_1;
-  const V v131_0 = v_cos(v130_0);
-  const V v131_1 = v_cos(v130_1);
-  const V v132_0 = v_sin(v130_0);
-  const V v132_1 = v_sin(v130_1);
+  V v132_0, v131_0; v_sincos(v130_0, &v132_0, &v131_0);
+  V v132_1, v131_1; v_sincos(v130_1, &v132_1, &v131_1);
   const V v133_0 = v131_0*v132_0;
   const V v133_1 = v131_1*v132_1;
   const V v134_0 = v_ld(acc_0 + 24);
@@ -688,16 +698,14 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v135_1 = V_B(c10)*v134_1;
   const V v136_0 = v20_0+v135_0;
   const V v136_1 = v20_1+v135_1;
-  const V v137_0 = v_cos(v136_0);
-  const V v137_1 = v_cos(v136_1);
+  V v141_0, v137_0; v_sincos(v136_0, &v141_0, &v137_0);
+  V v141_1, v137_1; v_sincos(v136_1, &v141_1, &v137_1);
   const V v138_0 = v133_0*v137_0;
   const V v138_1 = v133_1*v137_1;
   const V v139_0 = v138_0*v23_0;
   const V v139_1 = v138_1*v23_1;
   const V v140_0 = v139_0*V_B(c11);
   const V v140_1 = v139_1*V_B(c11);
-  const V v141_0 = v_sin(v136_0);
-  const V v141_1 = v_sin(v136_1);
   const V v142_0 = v141_0*V_B(c12);
   const V v142_1 = v141_1*V_B(c12);
   const V v143_0 = v142_0*v28_0;
@@ -912,10 +920,8 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v294_1 = V_B(c10)*v275_1;
   const V v295_0 = v16_0+v294_0;
   const V v295_1 = v16_1+v294_1;
-  const V v296_0 = v_cos(v295_0);
-  const V v296_1 = v_cos(v295_1);
-  const V v297_0 = v_sin(v295_0);
-  const V v297_1 = v_sin(v295_1);
+  V v297_0, v296_0; v_sincos(v295_0, &v297_0, &v296_0);
+  V v297_1, v296_1; v_sincos(v295_1, &v297_1, &v296_1);
   const V v298_0 = v296_0*v297_0;
   const V v298_1 = v296_1*v297_1;
   const V v299_0 = v_ld(acc_0 + 40);
@@ -956,16 +962,14 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v318_1 = V_B(c10)*v317_1;
   const V v319_0 = v20_0+v318_0;
   const V v319_1 = v20_1+v318_1;
-  const V v320_0 = v_cos(v319_0);
-  const V v320_1 = v_cos(v319_1);
+  V v324_0, v320_0; v_sincos(v319_0, &v324_0, &v320_0);
+  V v324_1, v320_1; v_sincos(v319_1, &v324_1, &v320_1);
   const V v321_0 = v298_0*v320_0;
   const V v321_1 = v298_1*v320_1;
   const V v322_0 = v321_0*v23_0;
   const V v322_1 = v321_1*v23_1;
   const V v323_0 = v322_0*V_B(c11);
   const V v323_1 = v322_1*V_B(c11);
-  const V v324_0 = v_sin(v319_0);
-  const V v324_1 = v_sin(v319_1);
   const V v325_0 = v324_0*V_B(c12);
   const V v325_1 = v324_1*V_B(c12);
   const V v326_0 = v325_0*v28_0;
@@ -1568,26 +1572,22 @@ static inline void step_adrc_printed_nominal(const double* restrict c, double t,
   const V v646_1 = V_B(c5)*v464_1;
   const V v647_0 = v16_0+v646_0;
   const V v647_1 = v16_1+v646_1;
-  const V v648_0 = v_cos(v647_0);
-  const V v648_1 = v_cos(v647_1);
-  const V v649_0 = v_sin(v647_0);
-  const V v649_1 = v_sin(v647_1);
+  V v649_0, v648_0; v_sincos(v647_0, &v649_0, &v648_0);
+  V v649_1, v648_1; v_sincos(v647_1, &v649_1, &v648_1);
   const V v650_0 = v648_0*v649_0;
   const V v650_1 = v648_1*v649_1;
   const V v651_0 = V_B(c5)*v585_0;
   const V v651_1 = V_B(c5)*v585_1;
   const V v652_0 = v20_0+v651_0;
   const V v652_1 = v20_1+v651_1;
-  const V v653_0 = v_cos(v652_0);
-  const V v653_1 = v_cos(v652_1);
+  V v657_0, v653_0; v_sincos(v652_0, &v657_0, &v653_0);
+  V v657_1, v653_1; v_sincos(v652_1, &v657_1, &v653_1);
   const V v654_0 = v650_0*v653_0;
   const V v654_1 = v650_1*v653_1;
   const V v655_0 = v654_0*v23_0;
   const V v655_1 = v654_1*v23_1;
   const V v656_0 = v655_0*V_B(c11);
   const V v656_1 = v655_1*V_B(c11);
-  const V v657_0 = v_sin(v652_0);
-  const V v657_1 = v_sin(v652_1);
   const V v658_0 = v657_0*V_B(c12);
   const V v658_1 = v657_1*V_B(c12);
   const V v659_0 = v658_0*v28_0;
@@ -3635,16 +3635,14 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -3653,8 +3651,6 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*l11_0;
   const V v25_1 = v24_1*l11_1;
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*l12_0;
   const V v27_1 = v26_1*l12_1;
   const V v28_0 = v_ld(d_0 + 0);
@@ -3783,10 +3779,8 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v129_1 = V_B(c10)*v109_1;
   const V v130_0 = v16_0+v129_0;
   const V v130_1 = v16_1+v129_1;
-  const V v131_0 = v_cos(v130_0);
-  const V v131_1 = v_cos(v130_1);
-  const V v132_0 = v_sin(v130_0);
-  const V v132_1 = v_sin(v130_1);
+  V v132_0, v131_0; v_sincos(v130_0, &v132_0, &v131_0);
+  V v132_1, v131_1; v_sincos(v130_1, &v132_1, &v131_1);
   const V v133_0 = v131_0*v132_0;
   const V v133_1 = v131_1*v132_1;
   const V v134_0 = v_ld(acc_0 + 24);
@@ -3795,16 +3789,14 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v135_1 = V_B(c10)*v134_1;
   const V v136_0 = v20_0+v135_0;
   const V v136_1 = v20_1+v135_1;
-  const V v137_0 = v_cos(v136_0);
-  const V v137_1 = v_cos(v136_1);
+  V v141_0, v137_0; v_sincos(v136_0, &v141_0, &v137_0);
+  V v141_1, v137_1; v_sincos(v136_1, &v141_1, &v137_1);
   const V v138_0 = v133_0*v137_0;
   const V v138_1 = v133_1*v137_1;
   const V v139_0 = v138_0*v23_0;
   const V v139_1 = v138_1*v23_1;
   const V v140_0 = v139_0*l11_0;
   const V v140_1 = v139_1*l11_1;
-  const V v141_0 = v_sin(v136_0);
-  const V v141_1 = v_sin(v136_1);
   const V v142_0 = v141_0*l12_0;
   const V v142_1 = v141_1*l12_1;
   const V v143_0 = v142_0*v28_0;
@@ -4019,10 +4011,8 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v294_1 = V_B(c10)*v275_1;
   const V v295_0 = v16_0+v294_0;
   const V v295_1 = v16_1+v294_1;
-  const V v296_0 = v_cos(v295_0);
-  const V v296_1 = v_cos(v295_1);
-  const V v297_0 = v_sin(v295_0);
-  const V v297_1 = v_sin(v295_1);
+  V v297_0, v296_0; v_sincos(v295_0, &v297_0, &v296_0);
+  V v297_1, v296_1; v_sincos(v295_1, &v297_1, &v296_1);
   const V v298_0 = v296_0*v297_0;
   const V v298_1 = v296_1*v297_1;
   const V v299_0 = v_ld(acc_0 + 40);
@@ -4063,16 +4053,14 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v318_1 = V_B(c10)*v317_1;
   const V v319_0 = v20_0+v318_0;
   const V v319_1 = v20_1+v318_1;
-  const V v320_0 = v_cos(v319_0);
-  const V v320_1 = v_cos(v319_1);
+  V v324_0, v320_0; v_sincos(v319_0, &v324_0, &v320_0);
+  V v324_1, v320_1; v_sincos(v319_1, &v324_1, &v320_1);
   const V v321_0 = v298_0*v320_0;
   const V v321_1 = v298_1*v320_1;
   const V v322_0 = v321_0*v23_0;
   const V v322_1 = v321_1*v23_1;
   const V v323_0 = v322_0*l11_0;
   const V v323_1 = v322_1*l11_1;
-  const V v324_0 = v_sin(v319_0);
-  const V v324_1 = v_sin(v319_1);
   const V v325_0 = v324_0*l12_0;
   const V v325_1 = v324_1*l12_1;
   const V v326_0 = v325_0*v28_0;
@@ -4675,26 +4663,22 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const V v646_1 = V_B(c5)*v464_1;
   const V v647_0 = v16_0+v646_0;
   const V v647_1 = v16_1+v646_1;
-  const V v648_0 = v_cos(v647_0);
-  const V v648_1 = v_cos(v647_1);
-  const V v649_0 = v_sin(v647_0);
-  const V v649_1 = v_sin(v647_1);
+  V v649_0, v648_0; v_sincos(v647_0, &v649_0, &v648_0);
+  V v649_1, v648_1; v_sincos(v647_1, &v649_1, &v648_1);
   const V v650_0 = v648_0*v649_0;
   const V v650_1 = v648_1*v649_1;
   const V v651_0 = V_B(c5)*v585_0;
   const V v651_1 = V_B(c5)*v585_1;
   const V v652_0 = v20_0+v651_0;
   const V v652_1 = v20_1+v651_1;
-  const V v653_0 = v_cos(v652_0);
-  const V v653_1 = v_cos(v652_1);
+  V v657_0, v653_0; v_sincos(v652_0, &v657_0, &v653_0);
+  V v657_1, v653_1; v_sincos(v652_1, &v657_1, &v653_1);
   const V v654_0 = v650_0*v653_0;
   const V v654_1 = v650_1*v653_1;
   const V v655_0 = v654_0*v23_0;
   const V v655_1 = v654_1*v23_1;
   const V v656_0 = v655_0*l11_0;
   const V v656_1 = v655_1*l11_1;
-  const V v657_0 = v_sin(v652_0);
-  const V v657_1 = v_sin(v652_1);
   const V v658_0 = v657_0*l12_0;
   const V v658_1 = v657_1*l12_1;
   const V v659_0 = v658_0*v28_0;

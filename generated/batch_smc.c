@@ -60,6 +60,7 @@ static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -67,6 +68,21 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
+/* sin and cos of one value: one sincos call a lane where the C library has it (glibc), as GCC makes of the
+   one-run code's sin and cos of one argument; glibc's sincos gives sin's and cos's bits */
+#if defined(__GLIBC__)
+void sincos(double, double*, double*);
+static inline void v_sincos(V a, V* s, V* c) {
+  for (int i = 0; i < 4; ++i) {
+    double si, ci;
+    sincos(a[i], &si, &ci);
+    (*s)[i] = si;
+    (*c)[i] = ci;
+  }
+}
+#else
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
+#endif
 #endif
 
 
@@ -408,16 +424,14 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -426,8 +440,6 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*V_B(c13);
   const V v25_1 = v24_1*V_B(c13);
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*V_B(c11);
   const V v27_1 = v26_1*V_B(c11);
   const V v28_0 = v_ld(d_0 + 0);
@@ -512,10 +524,8 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v104_1 = V_B(c10)*v83_1;
   const V v105_0 = v16_0+v104_0;
   const V v105_1 = v16_1+v104_1;
-  const V v106_0 = v_cos(v105_0);
-  const V v106_1 = v_cos(v105_1);
-  const V v107_0 = v_sin(v105_0);
-  const V v107_1 = v_sin(v105_1);
+  V v107_0, v106_0; v_sincos(v105_0, &v107_0, &v106_0);
+  V v107_1, v106_1; v_sincos(v105_1, &v107_1, &v106_1);
   const V v108_0 = v106_0*v107_0;
   const V v108_1 = v106_1*v107_1;
   const V v109_0 = v_ld(acc_0 + 24);
@@ -524,16 +534,14 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v110_1 = V_B(c10)*v109_1;
   const V v111_0 = v20_0+v110_0;
   const V v111_1 = v20_1+v110_1;
-  const V v112_0 = v_cos(v111_0);
-  const V v112_1 = v_cos(v111_1);
+  V v116_0, v112_0; v_sincos(v111_0, &v116_0, &v112_0);
+  V v116_1, v112_1; v_sincos(v111_1, &v116_1, &v112_1);
   const V v113_0 = v108_0*v112_0;
   const V v113_1 = v108_1*v112_1;
   const V v114_0 = v113_0*v23_0;
   const V v114_1 = v113_1*v23_1;
   const V v115_0 = v114_0*V_B(c13);
   const V v115_1 = v114_1*V_B(c13);
-  const V v116_0 = v_sin(v111_0);
-  const V v116_1 = v_sin(v111_1);
   const V v117_0 = v116_0*V_B(c11);
   const V v117_1 = v116_1*V_B(c11);
   const V v118_0 = v117_0*v28_0;
@@ -692,10 +700,8 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v215_1 = V_B(c10)*v196_1;
   const V v216_0 = v16_0+v215_0;
   const V v216_1 = v16_1+v215_1;
-  const V v217_0 = v_cos(v216_0);
-  const V v217_1 = v_cos(v216_1);
-  const V v218_0 = v_sin(v216_0);
-  const V v218_1 = v_sin(v216_1);
+  V v218_0, v217_0; v_sincos(v216_0, &v218_0, &v217_0);
+  V v218_1, v217_1; v_sincos(v216_1, &v218_1, &v217_1);
   const V v219_0 = v217_0*v218_0;
   const V v219_1 = v217_1*v218_1;
   const V v220_0 = v_ld(d_0 + 8);
@@ -736,16 +742,14 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v244_1 = V_B(c10)*v243_1;
   const V v245_0 = v20_0+v244_0;
   const V v245_1 = v20_1+v244_1;
-  const V v246_0 = v_cos(v245_0);
-  const V v246_1 = v_cos(v245_1);
+  V v250_0, v246_0; v_sincos(v245_0, &v250_0, &v246_0);
+  V v250_1, v246_1; v_sincos(v245_1, &v250_1, &v246_1);
   const V v247_0 = v219_0*v246_0;
   const V v247_1 = v219_1*v246_1;
   const V v248_0 = v247_0*v23_0;
   const V v248_1 = v247_1*v23_1;
   const V v249_0 = v248_0*V_B(c13);
   const V v249_1 = v248_1*V_B(c13);
-  const V v250_0 = v_sin(v245_0);
-  const V v250_1 = v_sin(v245_1);
   const V v251_0 = v250_0*V_B(c11);
   const V v251_1 = v250_1*V_B(c11);
   const V v252_0 = v251_0*v28_0;
@@ -1112,26 +1116,22 @@ static inline void step_smc(const double* restrict c, double t, const double* re
   const V v432_1 = V_B(c5)*v309_1;
   const V v433_0 = v16_0+v432_0;
   const V v433_1 = v16_1+v432_1;
-  const V v434_0 = v_cos(v433_0);
-  const V v434_1 = v_cos(v433_1);
-  const V v435_0 = v_sin(v433_0);
-  const V v435_1 = v_sin(v433_1);
+  V v435_0, v434_0; v_sincos(v433_0, &v435_0, &v434_0);
+  V v435_1, v434_1; v_sincos(v433_1, &v435_1, &v434_1);
   const V v436_0 = v434_0*v435_0;
   const V v436_1 = v434_1*v435_1;
   const V v437_0 = V_B(c5)*v385_0;
   const V v437_1 = V_B(c5)*v385_1;
   const V v438_0 = v20_0+v437_0;
   const V v438_1 = v20_1+v437_1;
-  const V v439_0 = v_cos(v438_0);
-  const V v439_1 = v_cos(v438_1);
+  V v443_0, v439_0; v_sincos(v438_0, &v443_0, &v439_0);
+  V v443_1, v439_1; v_sincos(v438_1, &v443_1, &v439_1);
   const V v440_0 = v436_0*v439_0;
   const V v440_1 = v436_1*v439_1;
   const V v441_0 = v440_0*v23_0;
   const V v441_1 = v440_1*v23_1;
   const V v442_0 = v441_0*V_B(c13);
   const V v442_1 = v441_1*V_B(c13);
-  const V v443_0 = v_sin(v438_0);
-  const V v443_1 = v_sin(v438_1);
   const V v444_0 = v443_0*V_B(c11);
   const V v444_1 = v443_1*V_B(c11);
   const V v445_0 = v444_0*v28_0;
@@ -2311,16 +2311,14 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -2329,8 +2327,6 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*l13_0;
   const V v25_1 = v24_1*l13_1;
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*l11_0;
   const V v27_1 = v26_1*l11_1;
   const V v28_0 = v_ld(d_0 + 0);
@@ -2415,10 +2411,8 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v104_1 = V_B(c10)*v83_1;
   const V v105_0 = v16_0+v104_0;
   const V v105_1 = v16_1+v104_1;
-  const V v106_0 = v_cos(v105_0);
-  const V v106_1 = v_cos(v105_1);
-  const V v107_0 = v_sin(v105_0);
-  const V v107_1 = v_sin(v105_1);
+  V v107_0, v106_0; v_sincos(v105_0, &v107_0, &v106_0);
+  V v107_1, v106_1; v_sincos(v105_1, &v107_1, &v106_1);
   const V v108_0 = v106_0*v107_0;
   const V v108_1 = v106_1*v107_1;
   const V v109_0 = v_ld(acc_0 + 24);
@@ -2427,16 +2421,14 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v110_1 = V_B(c10)*v109_1;
   const V v111_0 = v20_0+v110_0;
   const V v111_1 = v20_1+v110_1;
-  const V v112_0 = v_cos(v111_0);
-  const V v112_1 = v_cos(v111_1);
+  V v116_0, v112_0; v_sincos(v111_0, &v116_0, &v112_0);
+  V v116_1, v112_1; v_sincos(v111_1, &v116_1, &v112_1);
   const V v113_0 = v108_0*v112_0;
   const V v113_1 = v108_1*v112_1;
   const V v114_0 = v113_0*v23_0;
   const V v114_1 = v113_1*v23_1;
   const V v115_0 = v114_0*l13_0;
   const V v115_1 = v114_1*l13_1;
-  const V v116_0 = v_sin(v111_0);
-  const V v116_1 = v_sin(v111_1);
   const V v117_0 = v116_0*l11_0;
   const V v117_1 = v116_1*l11_1;
   const V v118_0 = v117_0*v28_0;
@@ -2595,10 +2587,8 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v215_1 = V_B(c10)*v196_1;
   const V v216_0 = v16_0+v215_0;
   const V v216_1 = v16_1+v215_1;
-  const V v217_0 = v_cos(v216_0);
-  const V v217_1 = v_cos(v216_1);
-  const V v218_0 = v_sin(v216_0);
-  const V v218_1 = v_sin(v216_1);
+  V v218_0, v217_0; v_sincos(v216_0, &v218_0, &v217_0);
+  V v218_1, v217_1; v_sincos(v216_1, &v218_1, &v217_1);
   const V v219_0 = v217_0*v218_0;
   const V v219_1 = v217_1*v218_1;
   const V v220_0 = v_ld(d_0 + 8);
@@ -2639,16 +2629,14 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v244_1 = V_B(c10)*v243_1;
   const V v245_0 = v20_0+v244_0;
   const V v245_1 = v20_1+v244_1;
-  const V v246_0 = v_cos(v245_0);
-  const V v246_1 = v_cos(v245_1);
+  V v250_0, v246_0; v_sincos(v245_0, &v250_0, &v246_0);
+  V v250_1, v246_1; v_sincos(v245_1, &v250_1, &v246_1);
   const V v247_0 = v219_0*v246_0;
   const V v247_1 = v219_1*v246_1;
   const V v248_0 = v247_0*v23_0;
   const V v248_1 = v247_1*v23_1;
   const V v249_0 = v248_0*l13_0;
   const V v249_1 = v248_1*l13_1;
-  const V v250_0 = v_sin(v245_0);
-  const V v250_1 = v_sin(v245_1);
   const V v251_0 = v250_0*l11_0;
   const V v251_1 = v250_1*l11_1;
   const V v252_0 = v251_0*v28_0;
@@ -3015,26 +3003,22 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const V v432_1 = V_B(c5)*v309_1;
   const V v433_0 = v16_0+v432_0;
   const V v433_1 = v16_1+v432_1;
-  const V v434_0 = v_cos(v433_0);
-  const V v434_1 = v_cos(v433_1);
-  const V v435_0 = v_sin(v433_0);
-  const V v435_1 = v_sin(v433_1);
+  V v435_0, v434_0; v_sincos(v433_0, &v435_0, &v434_0);
+  V v435_1, v434_1; v_sincos(v433_1, &v435_1, &v434_1);
   const V v436_0 = v434_0*v435_0;
   const V v436_1 = v434_1*v435_1;
   const V v437_0 = V_B(c5)*v385_0;
   const V v437_1 = V_B(c5)*v385_1;
   const V v438_0 = v20_0+v437_0;
   const V v438_1 = v20_1+v437_1;
-  const V v439_0 = v_cos(v438_0);
-  const V v439_1 = v_cos(v438_1);
+  V v443_0, v439_0; v_sincos(v438_0, &v443_0, &v439_0);
+  V v443_1, v439_1; v_sincos(v438_1, &v443_1, &v439_1);
   const V v440_0 = v436_0*v439_0;
   const V v440_1 = v436_1*v439_1;
   const V v441_0 = v440_0*v23_0;
   const V v441_1 = v440_1*v23_1;
   const V v442_0 = v441_0*l13_0;
   const V v442_1 = v441_1*l13_1;
-  const V v443_0 = v_sin(v438_0);
-  const V v443_1 = v_sin(v438_1);
   const V v444_0 = v443_0*l11_0;
   const V v444_1 = v443_1*l11_1;
   const V v445_0 = v444_0*v28_0;

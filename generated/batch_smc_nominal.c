@@ -60,6 +60,7 @@ static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -67,6 +68,21 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
+/* sin and cos of one value: one sincos call a lane where the C library has it (glibc), as GCC makes of the
+   one-run code's sin and cos of one argument; glibc's sincos gives sin's and cos's bits */
+#if defined(__GLIBC__)
+void sincos(double, double*, double*);
+static inline void v_sincos(V a, V* s, V* c) {
+  for (int i = 0; i < 4; ++i) {
+    double si, ci;
+    sincos(a[i], &si, &ci);
+    (*s)[i] = si;
+    (*c)[i] = ci;
+  }
+}
+#else
+static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
+#endif
 #endif
 
 
@@ -400,16 +416,14 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -418,8 +432,6 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*V_B(c13);
   const V v25_1 = v24_1*V_B(c13);
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*V_B(c11);
   const V v27_1 = v26_1*V_B(c11);
   const V v28_0 = v_ld(d_0 + 0);
@@ -504,10 +516,8 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v101_1 = V_B(c10)*v80_1;
   const V v102_0 = v16_0+v101_0;
   const V v102_1 = v16_1+v101_1;
-  const V v103_0 = v_cos(v102_0);
-  const V v103_1 = v_cos(v102_1);
-  const V v104_0 = v_sin(v102_0);
-  const V v104_1 = v_sin(v102_1);
+  V v104_0, v103_0; v_sincos(v102_0, &v104_0, &v103_0);
+  V v104_1, v103_1; v_sincos(v102_1, &v104_1, &v103_1);
   const V v105_0 = v103_0*v104_0;
   const V v105_1 = v103_1*v104_1;
   const V v106_0 = v_ld(acc_0 + 24);
@@ -516,16 +526,14 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v107_1 = V_B(c10)*v106_1;
   const V v108_0 = v20_0+v107_0;
   const V v108_1 = v20_1+v107_1;
-  const V v109_0 = v_cos(v108_0);
-  const V v109_1 = v_cos(v108_1);
+  V v113_0, v109_0; v_sincos(v108_0, &v113_0, &v109_0);
+  V v113_1, v109_1; v_sincos(v108_1, &v113_1, &v109_1);
   const V v110_0 = v105_0*v109_0;
   const V v110_1 = v105_1*v109_1;
   const V v111_0 = v110_0*v23_0;
   const V v111_1 = v110_1*v23_1;
   const V v112_0 = v111_0*V_B(c13);
   const V v112_1 = v111_1*V_B(c13);
-  const V v113_0 = v_sin(v108_0);
-  const V v113_1 = v_sin(v108_1);
   const V v114_0 = v113_0*V_B(c11);
   const V v114_1 = v113_1*V_B(c11);
   const V v115_0 = v114_0*v28_0;
@@ -684,10 +692,8 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v211_1 = V_B(c10)*v192_1;
   const V v212_0 = v16_0+v211_0;
   const V v212_1 = v16_1+v211_1;
-  const V v213_0 = v_cos(v212_0);
-  const V v213_1 = v_cos(v212_1);
-  const V v214_0 = v_sin(v212_0);
-  const V v214_1 = v_sin(v212_1);
+  V v214_0, v213_0; v_sincos(v212_0, &v214_0, &v213_0);
+  V v214_1, v213_1; v_sincos(v212_1, &v214_1, &v213_1);
   const V v215_0 = v213_0*v214_0;
   const V v215_1 = v213_1*v214_1;
   const V v216_0 = v_ld(d_0 + 8);
@@ -728,16 +734,14 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v240_1 = V_B(c10)*v239_1;
   const V v241_0 = v20_0+v240_0;
   const V v241_1 = v20_1+v240_1;
-  const V v242_0 = v_cos(v241_0);
-  const V v242_1 = v_cos(v241_1);
+  V v246_0, v242_0; v_sincos(v241_0, &v246_0, &v242_0);
+  V v246_1, v242_1; v_sincos(v241_1, &v246_1, &v242_1);
   const V v243_0 = v215_0*v242_0;
   const V v243_1 = v215_1*v242_1;
   const V v244_0 = v243_0*v23_0;
   const V v244_1 = v243_1*v23_1;
   const V v245_0 = v244_0*V_B(c13);
   const V v245_1 = v244_1*V_B(c13);
-  const V v246_0 = v_sin(v241_0);
-  const V v246_1 = v_sin(v241_1);
   const V v247_0 = v246_0*V_B(c11);
   const V v247_1 = v246_1*V_B(c11);
   const V v248_0 = v247_0*v28_0;
@@ -1104,26 +1108,22 @@ static inline void step_smc_nominal(const double* restrict c, double t, const do
   const V v428_1 = V_B(c5)*v305_1;
   const V v429_0 = v16_0+v428_0;
   const V v429_1 = v16_1+v428_1;
-  const V v430_0 = v_cos(v429_0);
-  const V v430_1 = v_cos(v429_1);
-  const V v431_0 = v_sin(v429_0);
-  const V v431_1 = v_sin(v429_1);
+  V v431_0, v430_0; v_sincos(v429_0, &v431_0, &v430_0);
+  V v431_1, v430_1; v_sincos(v429_1, &v431_1, &v430_1);
   const V v432_0 = v430_0*v431_0;
   const V v432_1 = v430_1*v431_1;
   const V v433_0 = V_B(c5)*v381_0;
   const V v433_1 = V_B(c5)*v381_1;
   const V v434_0 = v20_0+v433_0;
   const V v434_1 = v20_1+v433_1;
-  const V v435_0 = v_cos(v434_0);
-  const V v435_1 = v_cos(v434_1);
+  V v439_0, v435_0; v_sincos(v434_0, &v439_0, &v435_0);
+  V v439_1, v435_1; v_sincos(v434_1, &v439_1, &v435_1);
   const V v436_0 = v432_0*v435_0;
   const V v436_1 = v432_1*v435_1;
   const V v437_0 = v436_0*v23_0;
   const V v437_1 = v436_1*v23_1;
   const V v438_0 = v437_0*V_B(c13);
   const V v438_1 = v437_1*V_B(c13);
-  const V v439_0 = v_sin(v434_0);
-  const V v439_1 = v_sin(v434_1);
   const V v440_0 = v439_0*V_B(c11);
   const V v440_1 = v439_1*V_B(c11);
   const V v441_0 = v440_0*v28_0;
@@ -2299,16 +2299,14 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v8_1 = v_ld(acc_1 + 16);
   const V v16_0 = v_ld(acc_0 + 12);
   const V v16_1 = v_ld(acc_1 + 12);
-  const V v17_0 = v_cos(v16_0);
-  const V v17_1 = v_cos(v16_1);
-  const V v18_0 = v_sin(v16_0);
-  const V v18_1 = v_sin(v16_1);
+  V v18_0, v17_0; v_sincos(v16_0, &v18_0, &v17_0);
+  V v18_1, v17_1; v_sincos(v16_1, &v18_1, &v17_1);
   const V v19_0 = v17_0*v18_0;
   const V v19_1 = v17_1*v18_1;
   const V v20_0 = v_ld(acc_0 + 8);
   const V v20_1 = v_ld(acc_1 + 8);
-  const V v21_0 = v_cos(v20_0);
-  const V v21_1 = v_cos(v20_1);
+  V v26_0, v21_0; v_sincos(v20_0, &v26_0, &v21_0);
+  V v26_1, v21_1; v_sincos(v20_1, &v26_1, &v21_1);
   const V v22_0 = v19_0*v21_0;
   const V v22_1 = v19_1*v21_1;
   const V v23_0 = v_ld(d_0 + 4);
@@ -2317,8 +2315,6 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v24_1 = v22_1*v23_1;
   const V v25_0 = v24_0*l13_0;
   const V v25_1 = v24_1*l13_1;
-  const V v26_0 = v_sin(v20_0);
-  const V v26_1 = v_sin(v20_1);
   const V v27_0 = v26_0*l11_0;
   const V v27_1 = v26_1*l11_1;
   const V v28_0 = v_ld(d_0 + 0);
@@ -2403,10 +2399,8 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v101_1 = V_B(c10)*v80_1;
   const V v102_0 = v16_0+v101_0;
   const V v102_1 = v16_1+v101_1;
-  const V v103_0 = v_cos(v102_0);
-  const V v103_1 = v_cos(v102_1);
-  const V v104_0 = v_sin(v102_0);
-  const V v104_1 = v_sin(v102_1);
+  V v104_0, v103_0; v_sincos(v102_0, &v104_0, &v103_0);
+  V v104_1, v103_1; v_sincos(v102_1, &v104_1, &v103_1);
   const V v105_0 = v103_0*v104_0;
   const V v105_1 = v103_1*v104_1;
   const V v106_0 = v_ld(acc_0 + 24);
@@ -2415,16 +2409,14 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v107_1 = V_B(c10)*v106_1;
   const V v108_0 = v20_0+v107_0;
   const V v108_1 = v20_1+v107_1;
-  const V v109_0 = v_cos(v108_0);
-  const V v109_1 = v_cos(v108_1);
+  V v113_0, v109_0; v_sincos(v108_0, &v113_0, &v109_0);
+  V v113_1, v109_1; v_sincos(v108_1, &v113_1, &v109_1);
   const V v110_0 = v105_0*v109_0;
   const V v110_1 = v105_1*v109_1;
   const V v111_0 = v110_0*v23_0;
   const V v111_1 = v110_1*v23_1;
   const V v112_0 = v111_0*l13_0;
   const V v112_1 = v111_1*l13_1;
-  const V v113_0 = v_sin(v108_0);
-  const V v113_1 = v_sin(v108_1);
   const V v114_0 = v113_0*l11_0;
   const V v114_1 = v113_1*l11_1;
   const V v115_0 = v114_0*v28_0;
@@ -2583,10 +2575,8 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v211_1 = V_B(c10)*v192_1;
   const V v212_0 = v16_0+v211_0;
   const V v212_1 = v16_1+v211_1;
-  const V v213_0 = v_cos(v212_0);
-  const V v213_1 = v_cos(v212_1);
-  const V v214_0 = v_sin(v212_0);
-  const V v214_1 = v_sin(v212_1);
+  V v214_0, v213_0; v_sincos(v212_0, &v214_0, &v213_0);
+  V v214_1, v213_1; v_sincos(v212_1, &v214_1, &v213_1);
   const V v215_0 = v213_0*v214_0;
   const V v215_1 = v213_1*v214_1;
   const V v216_0 = v_ld(d_0 + 8);
@@ -2627,16 +2617,14 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v240_1 = V_B(c10)*v239_1;
   const V v241_0 = v20_0+v240_0;
   const V v241_1 = v20_1+v240_1;
-  const V v242_0 = v_cos(v241_0);
-  const V v242_1 = v_cos(v241_1);
+  V v246_0, v242_0; v_sincos(v241_0, &v246_0, &v242_0);
+  V v246_1, v242_1; v_sincos(v241_1, &v246_1, &v242_1);
   const V v243_0 = v215_0*v242_0;
   const V v243_1 = v215_1*v242_1;
   const V v244_0 = v243_0*v23_0;
   const V v244_1 = v243_1*v23_1;
   const V v245_0 = v244_0*l13_0;
   const V v245_1 = v244_1*l13_1;
-  const V v246_0 = v_sin(v241_0);
-  const V v246_1 = v_sin(v241_1);
   const V v247_0 = v246_0*l11_0;
   const V v247_1 = v246_1*l11_1;
   const V v248_0 = v247_0*v28_0;
@@ -3003,26 +2991,22 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const V v428_1 = V_B(c5)*v305_1;
   const V v429_0 = v16_0+v428_0;
   const V v429_1 = v16_1+v428_1;
-  const V v430_0 = v_cos(v429_0);
-  const V v430_1 = v_cos(v429_1);
-  const V v431_0 = v_sin(v429_0);
-  const V v431_1 = v_sin(v429_1);
+  V v431_0, v430_0; v_sincos(v429_0, &v431_0, &v430_0);
+  V v431_1, v430_1; v_sincos(v429_1, &v431_1, &v430_1);
   const V v432_0 = v430_0*v431_0;
   const V v432_1 = v430_1*v431_1;
   const V v433_0 = V_B(c5)*v381_0;
   const V v433_1 = V_B(c5)*v381_1;
   const V v434_0 = v20_0+v433_0;
   const V v434_1 = v20_1+v433_1;
-  const V v435_0 = v_cos(v434_0);
-  const V v435_1 = v_cos(v434_1);
+  V v439_0, v435_0; v_sincos(v434_0, &v439_0, &v435_0);
+  V v439_1, v435_1; v_sincos(v434_1, &v439_1, &v435_1);
   const V v436_0 = v432_0*v435_0;
   const V v436_1 = v432_1*v435_1;
   const V v437_0 = v436_0*v23_0;
   const V v437_1 = v436_1*v23_1;
   const V v438_0 = v437_0*l13_0;
   const V v438_1 = v437_1*l13_1;
-  const V v439_0 = v_sin(v434_0);
-  const V v439_1 = v_sin(v434_1);
   const V v440_0 = v439_0*l11_0;
   const V v440_1 = v439_1*l11_1;
   const V v441_0 = v440_0*v28_0;

@@ -143,6 +143,36 @@ def test_emitter_translates_libm_operations_exactly(tmp_path, monkeypatch):
         np.testing.assert_array_equal(yout[:, lane], np.array(f(X[lane])).ravel())
 
 
+def test_emitter_pairs_sin_and_cos_of_one_value(tmp_path, monkeypatch):
+    """sin and cos of one lane value are one v_sincos (glibc's sincos per lane in the exact build): CasADi's bits."""
+    x = ca.SX.sym("x", 3)
+    y, z, s = x[0] * x[1], x[1] - x[2], ca.sin(x[2])
+    exprs = [ca.sin(x[0]), 2 * ca.cos(x[0]), ca.cos(y), ca.sin(y) + 1, ca.sin(x[1]), ca.cos(x[2]), s,
+             ca.sin(s), ca.cos(s), ca.sin(z), ca.cos(z), ca.sin(z), ca.cos(7.5)]
+    f = ca.Function("f", [x], [ca.vertcat(*exprs)])
+    kern = emit_batch._Kernel(f, {0: "v"}, {}, {0: "x"}, {0: "y"})
+    # pairs: x0, y, x2, s; alone: sin(x1), and z's two sin nodes and its cos; cos(7.5) is a scalar invariant
+    assert sum("v_sincos(" in line for line in kern.lane) == 4
+    assert sum("v_sin(" in line or "v_cos(" in line for line in kern.lane) == 4
+    consts = [f"const double {v} = {t};" for v, t in kern.invariant]
+    head = "PVTOL_EXPORT void run(const double* x, double* y) {"
+    src = "\n".join([emit_batch._PRELUDE, head, *consts, *kern.lane, "}"])
+    (tmp_path / "k.c").write_text(src)
+    monkeypatch.setenv("PVTOL_CACHE_DIR", str(tmp_path / "cache"))
+    lib = compile_source(tmp_path / "k.c")  # the runtime's flags: the exact build
+    run = ctypes.CDLL(str(lib)).run
+    rng = np.random.default_rng(5)
+    # angles of every size the argument reduction treats apart, and their signs
+    X = rng.uniform(-1, 1, (2048, 3)) * 10.0 ** rng.integers(-9, 7, (2048, 3))
+    X[:4] = [[0.0, -0.0, 1e-300], [0.855469, 2.426265, -np.pi], [1e22, -1e300, 5e-324], [0.1, 0.2, 0.3]]
+    yout = np.empty((len(exprs), 4))
+    for rows in X.reshape(-1, 4, 3):
+        xin = np.ascontiguousarray(rows.T)  # lane-major
+        run(ctypes.c_void_p(xin.ctypes.data), ctypes.c_void_p(yout.ctypes.data))
+        for lane in range(4):
+            np.testing.assert_array_equal(yout[:, lane], np.array(f(rows[lane])).ravel())
+
+
 def test_emitter_refuses_what_it_cannot_translate():
     x = ca.SX.sym("x", 2)
     f = ca.Function("f", [x], [ca.erfinv(x)])
