@@ -9,6 +9,7 @@ vehicle inertia, other masses and i_p moved to the ``[parameters]`` table.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -80,3 +81,28 @@ def changed_case(tmp_path_factory) -> Case:
 @pytest.fixture(scope="session", params=["default", "changed"])
 def case(request) -> Case:
     return request.getfixturevalue(f"{request.param}_case")
+
+
+def seed_cache(dest, skip=()):
+    """This machine's cached closed-loop libraries (compiled there first if missing), copied into ``dest``.
+
+    A run with ``PVTOL_CACHE_DIR=dest`` then finds every library (its key: the source, compiler, flags and
+    machine) and compiles none: a test of one entry need not compile the twelve. ``skip``: names of libraries
+    (``rk4_smc.so``) left out. Returns the copied libraries' paths.
+    """
+    from pvtol.compiled import compile_source
+    from pvtol.controllers import compiled_entry
+
+    gen = pvtol.default_generated()
+    copied = []
+    for c in gen.controller_names():
+        for nominal in (False, True):
+            lib = compile_source(gen.path(compiled_entry(gen, c, nominal)["source"]))
+            if lib.name in skip:
+                continue
+            target = dest / lib.parent.name
+            target.mkdir(parents=True, exist_ok=True)
+            for f in (lib, lib.with_name(lib.name + ".sha256")):
+                shutil.copy2(f, target / f.name)
+            copied.append(target / lib.name)
+    return copied

@@ -18,7 +18,7 @@ from pvtol.controllers import compiled_entry
 from pvtol.monte_carlo import montecarlo
 from pvtol.simulation import initial_state
 
-from conftest import ROOT
+from conftest import ROOT, seed_cache
 
 
 @pytest.fixture(scope="module")
@@ -126,16 +126,27 @@ def test_fallback_without_compiler_says_so_once(tmp_path):
 
 
 def test_compile_cache_is_keyed_and_reused(tmp_path):
-    env = dict(os.environ, PVTOL_CACHE_DIR=str(tmp_path / "cache"))
+    """A library is found by its key (source, compiler, flags, machine) and reused; a missing one is compiled,
+    under the same key as anywhere else. The cache starts with this machine's libraries but one (copied)."""
+    from pvtol.compiled import compile_source
+
+    cache = tmp_path / "cache"
+    seeded = seed_cache(cache, skip=("rk4_smc.so",))
+    seeded_mtimes = [p.stat().st_mtime_ns for p in seeded]
+    env = dict(os.environ, PVTOL_CACHE_DIR=str(cache))
     code = "import pvtol\npvtol.simulate('adrc', horizon=0.5)\nprint('ok')\n"
     assert _run(code, env).returncode == 0
-    libs = sorted((tmp_path / "cache").rglob("*.so"))
+    libs = sorted(cache.rglob("*.so"))
     gen = pvtol.default_generated()
     sources = {compiled_entry(gen, c, nominal)["source"] for c in gen.controller_names() for nominal in (False, True)}
-    assert {p.name for p in libs} == {s.replace(".c", ".so") for s in sources}
+    # each library once (one compiled beside a seeded copy would be a key that does not find it)
+    assert sorted(p.name for p in libs) == sorted(s.replace(".c", ".so") for s in sources)
+    assert [p.stat().st_mtime_ns for p in seeded] == seeded_mtimes  # found by their keys: none compiled again
+    compiled = next(cache.rglob("rk4_smc.so"))
+    assert compiled.parent.name == compile_source(gen.path(compiled_entry(gen, "smc")["source"])).parent.name
     mtimes = [p.stat().st_mtime_ns for p in libs]
     assert _run(code, env).returncode == 0
-    assert [p.stat().st_mtime_ns for p in sorted((tmp_path / "cache").rglob("*.so"))] == mtimes
+    assert [p.stat().st_mtime_ns for p in sorted(cache.rglob("*.so"))] == mtimes
 
 
 def test_montecarlo_reproducible_whatever_the_chunking():

@@ -19,7 +19,7 @@ from pvtol import validation
 from pvtol.backend import VirtualMachine, default_backend
 from pvtol.compiled import CFunction
 
-from conftest import ROOT
+from conftest import ROOT, seed_cache
 
 CLI = [sys.executable, "-m", "pvtol.cli"]
 
@@ -158,28 +158,9 @@ def test_default_generated_follows_pvtol_generated(changed_case, monkeypatch):
 
 
 # -- compile cache -------------------------------------------------------------------------------
-def _seed_cache(dest):
-    """This machine's cached closed-loop libraries (compiled there first if missing), copied into ``dest``.
-
-    A run with ``PVTOL_CACHE_DIR=dest`` then finds every library (its key: the source, compiler, flags and
-    machine) and compiles none: a test of one entry need not compile the twelve.
-    """
-    from pvtol.compiled import compile_source
-    from pvtol.controllers import compiled_entry
-
-    gen = pvtol.default_generated()
-    for c in gen.controller_names():
-        for nominal in (False, True):
-            lib = compile_source(gen.path(compiled_entry(gen, c, nominal)["source"]))
-            target = dest / lib.parent.name
-            target.mkdir(parents=True, exist_ok=True)
-            for f in (lib, lib.with_name(lib.name + ".sha256")):
-                shutil.copy2(f, target / f.name)
-
-
 def test_corrupted_cache_entry_is_rebuilt(tmp_path):
     env = dict(os.environ, PVTOL_CACHE_DIR=str(tmp_path / "cache"), PVTOL_BACKEND="c")
-    _seed_cache(tmp_path / "cache")
+    seed_cache(tmp_path / "cache")
     code = "import pvtol\nprint(pvtol.simulate('adrc', horizon=0.5).metrics['ise_e_alpha'])\n"
     first = _python(code, ROOT, env)
     assert first.returncode == 0, first.stderr
