@@ -295,7 +295,9 @@ def sweep_rate(runs, repeats):
 
 def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     """Runs/s of the per-batch kernel and of the per-run kernel (every row equal, then m_p apart) on the
-    same uniform numbers, chunk runs a call on ``threads`` threads (drawing the wind's uniforms not timed)."""
+    same uniform numbers, chunk runs a call on ``threads`` threads (drawing the wind's uniforms not timed),
+    and ``lanes_over_batch``: the median over the repeats of the per-run kernel's rate (equal rows) over the
+    per-batch one's in the same repeat, a ratio of one moment (as the other paired figures)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from pvtol.backend import initial_accumulator
@@ -328,7 +330,9 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
                 t0 = time.perf_counter()
                 list(pool.map(fn, starts))
                 times[key].append(time.perf_counter() - t0)
-    return {key: runs / statistics.median(v) for key, v in times.items()}
+    rates = {key: runs / statistics.median(v) for key, v in times.items()}
+    rates["lanes_over_batch"] = statistics.median(b / e for b, e in zip(times["batch"], times["lanes_equal"]))
+    return rates
 
 
 def run_overhead(math="fast", runs=480, numpy_path=False):
@@ -493,11 +497,11 @@ def main(argv=None):
     fig["montecarlo_thread_speedup"] = mc_speedup
     fig["montecarlo_exact_runs_per_s_2_threads"] = mc_exact
     fig["fold_one_run_per_call_runs_per_s_1_thread"] = fold
-    kr = kernel_rates(comp, gen, p, k, xa0, 256 if args.quick else 1024, repeats=reps)
+    kr = kernel_rates(comp, gen, p, k, xa0, 256 if args.quick else 1024, repeats=reps + 2)
     fig["kernel_batch_runs_per_s_2_threads"] = kr["batch"]
     fig["kernel_lanes_equal_runs_per_s_2_threads"] = kr["lanes_equal"]
     fig["kernel_lanes_apart_runs_per_s_2_threads"] = kr["lanes_apart"]
-    fig["kernel_lanes_over_batch"] = kr["lanes_equal"] / kr["batch"]
+    fig["kernel_lanes_over_batch"] = kr["lanes_over_batch"]
     robust = {"m_p": ("uniform", 0.2, 0.4), "l_p": ("normal", 0.5, 0.05)}
     montecarlo(CONTROLLER, runs=16, seed=3, threads=2, progress=False, parameters=robust)  # warm
     pairs = [(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed,
@@ -554,8 +558,8 @@ def main(argv=None):
           f"{sw_whole:.0f} runs/s with the cluster's start; pvtol.montecarlo: {sw_mc:.0f} runs/s; "
           f"ratio {sw_ratio:.2f}, the median of runs timed in turn (target >= 0.90)")
     print(f"Monte Carlo kernels alone (2 threads, uniforms drawn beforehand): per-batch {kr['batch']:.0f} runs/s, "
-          f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_equal'] / kr['batch']:.2f}x; "
-          f"target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s")
+          f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_over_batch']:.2f}x, the median of "
+          f"the repeats' ratios; target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s")
     print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
           f"({robust_ratio:.2f}x the plain one, measured alternately)")
     sd, npy = over["seeded"], over["numpy"]
