@@ -122,7 +122,7 @@ _UNIFORM_VECTOR = dict(_VECTOR, SIN="v_same(sin,{0})", COS="v_same(cos,{0})", AT
 
 
 def _sincos_pairs(fn: ca.Function) -> dict:
-    """The sin and cos instructions of one work value: instruction -> (its partner, the partner's variable number).
+    """The sin and cos instructions of one work value: each instruction -> its partner's variable number.
 
     Variables are numbered as _Kernel numbers them (every instruction but
     OUTPUT, from 1); a value is its writing instruction, as work registers
@@ -143,7 +143,7 @@ def _sincos_pairs(fn: ca.Function) -> dict:
     for ops in seen.values():
         if len(ops.get("SIN", ())) == 1 and len(ops.get("COS", ())) == 1:
             (a,), (b,) = ops["SIN"], ops["COS"]
-            pairs[a], pairs[b] = (b, number[b]), (a, number[a])
+            pairs[a], pairs[b] = number[b], number[a]
     return pairs
 
 
@@ -414,7 +414,7 @@ class _Kernel:
         self.used_by_lane = set()  # invariants read by the lane invariants
         self.lane_uniform = []  # class 'w': per step, before the lane code (no state needed)
         count = 0
-        pair = _sincos_pairs(fn)  # instruction -> (the other one, its variable number) of a sin/cos pair
+        pair = _sincos_pairs(fn)  # instruction of a sin/cos pair -> the variable number of the other one
         paired = set()  # lane variables a sin/cos pair's first instruction has set
         for k in range(fn.n_instructions()):
             op = _OPS[fn.instruction_id(k)]
@@ -455,8 +455,7 @@ class _Kernel:
             if var in paired:  # set with its partner (v_sincos below)
                 continue
             if c == "v" and k in pair:  # sin and cos of one lane value: one call for both
-                other, number = pair[k]
-                partner = f"v{number}"
+                partner = f"v{pair[k]}"
                 paired.add(partner)
                 s_var, c_var = (var, partner) if op == "SIN" else (partner, var)
                 self.lane.append(f"V {s_var}, {c_var}; v_sincos({name[i[0]]}, &{s_var}, &{c_var});")
