@@ -52,6 +52,7 @@ static inline V v_sqrt(V a) { return v_lanes(sqrt, a); }
 #if defined(PVTOL_FAST_MATH) && defined(__AVX2__) && defined(__FMA__) && defined(__GLIBC__)
 /* glibc's vector math (libmvec, AVX2 variants; link with -lmvec) */
 #define PVTOL_MATH "libmvec"
+#define PVTOL_MATH_LIBMVEC
 __m256d _ZGVdN4v_sin(__m256d);
 __m256d _ZGVdN4v_cos(__m256d);
 __m256d _ZGVdN4v_atan(__m256d);
@@ -60,7 +61,6 @@ static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
-static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -68,9 +68,10 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
-/* sin and cos of one value: one sincos call a lane where the C library has it (glibc), as GCC makes of the
-   one-run code's sin and cos of one argument; glibc's sincos gives sin's and cos's bits */
-#if defined(__GLIBC__)
+#endif
+/* sin and cos of one value. Exact mode with glibc: one sincos call a lane, as GCC makes of the one-run code's
+   sin and cos of one argument (glibc's sincos gives sin's and cos's bits); otherwise v_sin and v_cos. */
+#if !defined(PVTOL_MATH_LIBMVEC) && defined(__GLIBC__)
 void sincos(double, double*, double*);
 static inline void v_sincos(V a, V* s, V* c) {
   for (int i = 0; i < 4; ++i) {
@@ -82,7 +83,6 @@ static inline void v_sincos(V a, V* s, V* c) {
 }
 #else
 static inline void v_sincos(V a, V* s, V* c) { *s = v_sin(a); *c = v_cos(a); }
-#endif
 #endif
 
 
