@@ -260,8 +260,8 @@ def test_killed_worker_every_run_exactly_once(cluster, tmp_path):
 
 
 def test_killed_worker_of_the_local_cluster_every_run_exactly_once(tmp_path):
-    """The local cluster's path (results fetched straight from the workers): a worker process killed mid-sweep,
-    its tasks rescheduled by Dask, every run in the dataset exactly once."""
+    """The local cluster's path (no scheduler address, the cluster started by the sweep): a worker process
+    killed mid-sweep, its tasks rescheduled by Dask, every run in the dataset exactly once."""
     import psutil
 
     out = tmp_path / "out"
