@@ -45,7 +45,7 @@ DT = 0.01
 
 def paired_times(fn_a, fn_b, repeats):
     """Medians of fn_a and fn_b called in turn, and the median of the pairs' ratios b / a: a ratio that a
-    shared machine's changing load moves less (each pair is of one moment; the sweep's ratio is taken so too)."""
+    shared machine's changing load moves less (each pair is of one moment)."""
     a, b = [], []
     for _ in range(repeats):
         for fn, times in ((fn_a, a), (fn_b, b)):
@@ -267,8 +267,10 @@ def sweep_rate(runs, repeats):
     pvtol.sweeps.spec.DEFAULT_BLOCK). Its rate is
     over the compute phase (first task submitted to last file written) and over the whole call (the
     cluster's start, the workers' imports and the summary included); montecarlo's is of the same number
-    of runs of one point on every core, in this process. The two are timed in turn, ``repeats`` times,
-    which goes first alternating; the ratio is the median of each pair's.
+    of runs of one point on every core, in this process. ``repeats`` sweeps are timed between
+    ``repeats + 1`` montecarlo calls (mc, sweep, mc, sweep, ..., mc), and each sweep's ratio is to the mean
+    of the montecarlo rates just before and after it: a drift of the machine's speed over the pair cancels
+    to first order. The ratio is the median of the sweeps' ratios; ``ratios`` lists them, in order.
     """
     from pvtol.sweeps import sweep
 
@@ -277,20 +279,20 @@ def sweep_rate(runs, repeats):
             "axes": {"m_p": {"vary": "plant", "range": [0.2, 0.55], "num": 8}}}
     compute, whole, mc = [], [], []
 
-    def one_sweep():
+    def one_montecarlo():
+        mc.append(runs / montecarlo(CONTROLLER, runs=runs, seed=0, progress=False).elapsed)
+
+    one_montecarlo()
+    for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             res = sweep(spec, Path(tmp) / "out", progress=False)
         compute.append(res.runs_per_s)
         whole.append(res.runs / res.elapsed)
-
-    def one_montecarlo():
-        mc.append(runs / montecarlo(CONTROLLER, runs=runs, seed=0, progress=False).elapsed)
-
-    for i in range(repeats):  # in turn, the order alternating: a drift of the machine's speed favours neither
-        for step in ((one_sweep, one_montecarlo) if i % 2 == 0 else (one_montecarlo, one_sweep)):
-            step()
-    ratio = statistics.median(s / m for s, m in zip(compute, mc))
-    return statistics.median(compute), statistics.median(whole), statistics.median(mc), ratio
+        one_montecarlo()
+    ratios = [s / ((a + b) / 2) for s, a, b in zip(compute, mc, mc[1:])]
+    return {"runs_per_s": statistics.median(compute), "runs_per_s_with_start": statistics.median(whole),
+            "montecarlo_runs_per_s": statistics.median(mc), "ratio": statistics.median(ratios),
+            "ratios": ratios}
 
 
 def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
@@ -513,12 +515,13 @@ def main(argv=None):
     fig["montecarlo_robust_over_plain"] = robust_ratio
 
     n_sweep = 20_000 if args.quick else 40_000
-    sw, sw_whole, sw_mc, sw_ratio = sweep_rate(n_sweep, 1 if args.quick else 7)
+    swr = sweep_rate(n_sweep, 1 if args.quick else 7)
     fig["sweep_runs"] = n_sweep
-    fig["sweep_runs_per_s"] = sw
-    fig["sweep_runs_per_s_with_start"] = sw_whole
-    fig["sweep_montecarlo_runs_per_s"] = sw_mc
-    fig["sweep_ratio"] = sw_ratio
+    fig["sweep_runs_per_s"] = sw = swr["runs_per_s"]
+    fig["sweep_runs_per_s_with_start"] = sw_whole = swr["runs_per_s_with_start"]
+    fig["sweep_montecarlo_runs_per_s"] = sw_mc = swr["montecarlo_runs_per_s"]
+    fig["sweep_ratio"] = sw_ratio = swr["ratio"]
+    fig["sweep_ratios"] = swr["ratios"]
     traj_s, sim_s, sim_ratio = paired_times(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT),
                                  lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 100)
     fig["simulate_over_trajectory"] = {"trajectory_s": traj_s, "simulate_s": sim_s, "ratio": sim_ratio,
@@ -556,7 +559,8 @@ def main(argv=None):
           f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
     print(f"Sweep of {n_sweep} runs on the local cluster ({os.cpu_count()} workers): {sw:.0f} runs/s computing, "
           f"{sw_whole:.0f} runs/s with the cluster's start; pvtol.montecarlo: {sw_mc:.0f} runs/s; "
-          f"ratio {sw_ratio:.2f}, the median of runs timed in turn (target >= 0.90)")
+          f"ratio {sw_ratio:.2f}, the median of the sweeps' ratios to the montecarlo calls before and after each "
+          f"({', '.join(f'{r:.2f}' for r in fig['sweep_ratios'])}; target >= 0.90)")
     print(f"Monte Carlo kernels alone (2 threads, uniforms drawn beforehand): per-batch {kr['batch']:.0f} runs/s, "
           f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_over_batch']:.2f}x, the median of "
           f"the repeats' ratios; target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s")
