@@ -63,12 +63,13 @@ LANES = WIDTH * GROUPS
 
 #: exported names of the entry points that draw the wind's uniform numbers in C (numpy's generator, bit for bit):
 #: in generated/batch_<tag>.c the seeded kernel and its generator alone, in generated/wind.c the generator of a
-#: SeedSequence's pool and the wind from it
+#: SeedSequence's pool and the wind from it, and the uniform numbers of the runs' parameter streams
 SEEDED = "pvtol_batch_seeded_{tag}"
 UNIFORMS = "pvtol_uniforms_{tag}"
 UNIFORMS_RUN = "pvtol_uniforms_run"
 UNIFORMS_POOL = "pvtol_uniforms_pool"
 WIND_POOL = "pvtol_wind_pool"
+STREAM_UNIFORMS = "pvtol_stream_uniforms"
 WIND_SEED = "pvtol_wind_seed"
 
 #: PCG64's multiplier (numpy's PCG_DEFAULT_MULTIPLIER_128), and what four steps of the generator multiply and add
@@ -319,15 +320,18 @@ static inline rng_u128 rng_muladd(rng_u128 a, rng_u128 b, rng_u128 c) {
 #endif
 typedef struct { rng_u128 state, inc; } rng_pcg64;
 #define RNG_MULT RNG_U128(MULT_HI, MULT_LO) /* PCG_DEFAULT_MULTIPLIER_128 */
+/* Word i (uint32) of SeedSequence.generate_state for a SeedSequence with this pool, the words taken in order
+   from i = 0 with *hash_const = INIT_B (0x8b51f9dd) before the first */
+static inline uint32_t rng_state_word(const uint32_t* pool, long pool_size, long i, uint32_t* hash_const) {
+  uint32_t v = pool[i % pool_size] ^ *hash_const;
+  *hash_const *= 0x58f38dedu; /* MULT_B */
+  v *= *hash_const;
+  return v ^ (v >> 16);
+}
 /* PCG64(SeedSequence with this pool): generate_state(4, uint64), then pcg64_set_seed */
 static void rng_seed(rng_pcg64* g, const uint32_t* pool, long pool_size) {
   uint32_t h = 0x8b51f9ddu, w[8]; /* INIT_B */
-  for (int i = 0; i < 8; ++i) {
-    uint32_t v = pool[i % pool_size] ^ h;
-    h *= 0x58f38dedu; /* MULT_B */
-    v *= h;
-    w[i] = v ^ (v >> 16);
-  }
+  for (int i = 0; i < 8; ++i) w[i] = rng_state_word(pool, pool_size, i, &h);
   uint64_t s[4];
   for (int i = 0; i < 4; ++i) s[i] = w[2 * i] | (uint64_t)w[2 * i + 1] << 32; /* uint32 pairs, little-endian */
   const rng_u128 initstate = RNG_U128(s[0], s[1]), initseq = RNG_U128(s[2], s[3]);
@@ -798,6 +802,29 @@ PVTOL_EXPORT int pvtol_uniforms_run(const uint32_t* seed, long n_seed, uint64_t 
   rng_pcg64 g;
   rng_run(&g, seed, n_seed, run);
   for (long i = 0; i < count; ++i) out[i] = rng_double(&g);
+  return 0;
+}
+
+/* The uniform numbers of the parameter streams of runs first_run .. first_run + runs - 1 of a batch with seed S
+   (seed [n_seed] as for pvtol_uniforms_run): out[r * n_words + j] = (w >> 11) * 2^-53 for w the uint64 word j of
+   SeedSequence(S, spawn_key=(first_run + r, stream)).generate_state(n_words, numpy.uint64), as
+   pvtol.distributions.draw_parameters draws a run's plant. Returns 0, or 2 if n_seed < 1, n_words < 0 or the
+   runs go past 2^64 - 1. */
+PVTOL_EXPORT int pvtol_stream_uniforms(const uint32_t* seed, long n_seed, uint64_t first_run, long runs,
+                                       uint32_t stream, long n_words, double* out) {
+  if (n_seed < 1 || n_words < 0 || (runs > 0 && first_run + (uint64_t)(runs - 1) < first_run)) return 2;
+  for (long r = 0; r < runs; ++r) {
+    const uint64_t run = first_run + (uint64_t)r;
+    /* the spawn key's words: those of run (one, or two from 2^32 on), then the stream's */
+    const uint32_t key[3] = {(uint32_t)run, run >> 32 ? (uint32_t)(run >> 32) : stream, stream};
+    uint32_t pool[RNG_POOL], h = 0x8b51f9ddu; /* INIT_B */
+    rng_entropy_pool(seed, n_seed, run >> 32 ? 3 : 2, key, pool);
+    for (long j = 0; j < n_words; ++j) { /* uint32 pairs, little-endian */
+      const uint32_t lo = rng_state_word(pool, RNG_POOL, 2 * j, &h);
+      const uint64_t w = lo | (uint64_t)rng_state_word(pool, RNG_POOL, 2 * j + 1, &h) << 32;
+      out[r * n_words + j] = (double)(int64_t)(w >> 11) * (1.0 / 9007199254740992.0);
+    }
+  }
   return 0;
 }
 

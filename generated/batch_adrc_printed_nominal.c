@@ -159,15 +159,18 @@ static inline rng_u128 rng_muladd(rng_u128 a, rng_u128 b, rng_u128 c) {
 #endif
 typedef struct { rng_u128 state, inc; } rng_pcg64;
 #define RNG_MULT RNG_U128(2549297995355413924ULL, 4865540595714422341ULL) /* PCG_DEFAULT_MULTIPLIER_128 */
+/* Word i (uint32) of SeedSequence.generate_state for a SeedSequence with this pool, the words taken in order
+   from i = 0 with *hash_const = INIT_B (0x8b51f9dd) before the first */
+static inline uint32_t rng_state_word(const uint32_t* pool, long pool_size, long i, uint32_t* hash_const) {
+  uint32_t v = pool[i % pool_size] ^ *hash_const;
+  *hash_const *= 0x58f38dedu; /* MULT_B */
+  v *= *hash_const;
+  return v ^ (v >> 16);
+}
 /* PCG64(SeedSequence with this pool): generate_state(4, uint64), then pcg64_set_seed */
 static void rng_seed(rng_pcg64* g, const uint32_t* pool, long pool_size) {
   uint32_t h = 0x8b51f9ddu, w[8]; /* INIT_B */
-  for (int i = 0; i < 8; ++i) {
-    uint32_t v = pool[i % pool_size] ^ h;
-    h *= 0x58f38dedu; /* MULT_B */
-    v *= h;
-    w[i] = v ^ (v >> 16);
-  }
+  for (int i = 0; i < 8; ++i) w[i] = rng_state_word(pool, pool_size, i, &h);
   uint64_t s[4];
   for (int i = 0; i < 4; ++i) s[i] = w[2 * i] | (uint64_t)w[2 * i + 1] << 32; /* uint32 pairs, little-endian */
   const rng_u128 initstate = RNG_U128(s[0], s[1]), initseq = RNG_U128(s[2], s[3]);

@@ -394,6 +394,10 @@ class WindMap:
         self._uniforms_pool.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p]
         self._uniforms_pool.restype = ctypes.c_int
         self._uniforms_run = _uniforms_function(lib, emit_batch.UNIFORMS_RUN)
+        self._stream = getattr(lib, emit_batch.STREAM_UNIFORMS)
+        self._stream.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_uint64, ctypes.c_long, ctypes.c_uint32,
+                                 ctypes.c_long, ctypes.c_void_p]
+        self._stream.restype = ctypes.c_int
         self._lib = lib
 
     def uniforms(self, pool, count) -> np.ndarray:
@@ -408,6 +412,26 @@ class WindMap:
     def run_uniforms(self, seed, run, count) -> np.ndarray:
         """As ``BatchKernel.uniforms`` (the same C): run ``run`` of a batch with ``seed``."""
         return _call_uniforms(self._uniforms_run, seed, run, count)
+
+    def stream_uniforms(self, seed, first_run, runs, stream, n_words) -> np.ndarray:
+        """(runs, n_words): row r the uniform numbers (w >> 11) 2^-53 of the uint64 words w of
+        ``SeedSequence(seed, spawn_key=(first_run + r, stream)).generate_state(n_words, numpy.uint64)``, drawn in C
+        (``pvtol_stream_uniforms``): the parameter streams of pvtol.distributions.draw_parameters."""
+        for name, value, lo, hi in (("first_run", first_run, 0, 2 ** 64), ("runs", runs, 0, 2 ** 63),
+                                    ("stream", stream, 0, 2 ** 32), ("n_words", n_words, 0, 2 ** 31)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value < hi:
+                raise ValueError(f"{name} = {value!r} must be an integer in [{lo}, {hi})")
+        if first_run + max(runs - 1, 0) >= 2 ** 64:
+            raise ValueError(f"runs {first_run} .. {first_run + runs - 1} go past 2**64 - 1")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        words, out = seed_words(seed), np.empty((int(runs), int(n_words)))
+        if out.size:
+            status = self._stream(address(words), words.size, int(first_run), out.shape[0], int(stream), out.shape[1],
+                                  address(out))
+            if status != 0:
+                raise RuntimeError(f"{emit_batch.STREAM_UNIFORMS} returned {status}")
+        return out
 
     def seeded(self, seed, n, scale) -> np.ndarray:
         """The wind (n, 3) of the first n x 3 uniform numbers of ``numpy.random.default_rng(seed)``, drawn in C.

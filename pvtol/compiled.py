@@ -338,6 +338,10 @@ class Compiled(Backend):
         """
         return self._wind_map().seeded(seed, n, scale)
 
+    def stream_uniforms(self, seed, first_run, runs, stream, n_words) -> np.ndarray:
+        """The uniform numbers of runs' parameter streams, drawn in C (pvtol.batch.WindMap.stream_uniforms)."""
+        return self._wind_map().stream_uniforms(seed, first_run, runs, stream, n_words)
+
     def _wind_map(self):
         if self._wind is not None:  # made once; without the lock and the import after that (every simulate)
             return self._wind

@@ -21,6 +21,8 @@ Run ``i`` of a batch with seed ``S`` draws its parameters from
 ``generate_state(n_p, numpy.uint64)`` are the uniform number of parameter
 ``j`` (in ``parameter_names`` order), whether or not the others are drawn. So
 each run's plant depends on (S, i) alone, whatever the chunking or threads.
+With a compiled backend these words are made in C (generated/wind.c,
+``pvtol_stream_uniforms``: numpy's SeedSequence, bit for bit), else by numpy.
 """
 
 from __future__ import annotations
@@ -184,7 +186,18 @@ def split(parameters, names) -> tuple:
     return fixed, dists
 
 
-def draw_parameters(names, p, dists: dict, seed: int, runs) -> np.ndarray:
+def stream_uniforms(seed: int, runs, n_words: int) -> np.ndarray:
+    """(len(runs), n_words): the uniform numbers of the runs' parameter streams, by numpy (the definition).
+
+    Row r holds the first 53 bits, as a double in [0, 1), of each uint64 word of
+    ``SeedSequence(seed, spawn_key=(runs[r], STREAM)).generate_state(n_words, numpy.uint64)``.
+    """
+    words = np.stack([np.random.SeedSequence(seed, spawn_key=(i, STREAM)).generate_state(n_words, np.uint64)
+                      for i in runs])
+    return (words >> np.uint64(11)).astype(float) * 2.0 ** -53
+
+
+def draw_parameters(names, p, dists: dict, seed: int, runs, backend=None) -> np.ndarray:
     """Each run's plant parameters: ``p`` with the distributed entries drawn from the run's own stream.
 
     Parameters
@@ -198,18 +211,25 @@ def draw_parameters(names, p, dists: dict, seed: int, runs) -> np.ndarray:
         Seed of the batch.
     runs : range or sequence of int
         The run indices.
+    backend : pvtol.backend.Backend, optional
+        With a compiled backend, the streams of a range of runs are drawn in C
+        (``stream_uniforms`` of generated/wind.c, well under a microsecond a run
+        instead of about 15 under the GIL), the same bits as numpy's
+        (tests/test_rng.py); otherwise by numpy.
 
     Returns
     -------
     ndarray (len(runs), n_p)
     """
-    runs = list(runs)
+    runs = runs if isinstance(runs, range) else list(runs)
     out = np.tile(np.asarray(p, dtype=float), (len(runs), 1))
     if not dists or not runs:
         return out
-    words = np.stack([np.random.SeedSequence(seed, spawn_key=(i, STREAM)).generate_state(len(names), np.uint64)
-                      for i in runs])
-    u = (words >> np.uint64(11)).astype(float) * 2.0 ** -53
+    in_c = getattr(backend, "stream_uniforms", None)
+    if in_c is not None and isinstance(runs, range) and runs.step == 1:
+        u = in_c(seed, runs.start, len(runs), STREAM, len(names))
+    else:
+        u = stream_uniforms(seed, runs, len(names))
     for key, dist in dists.items():
         j = names.index(key)
         out[:, j] = dist.draw(u[:, j])

@@ -278,7 +278,7 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, p
 
     def drawn_rows(start, stop):  # each chunk draws its runs' plants (in the worker thread, timed with the runs)
         n = stop - start
-        every[start:stop] = draw_parameters(names, p, dists, seed, range(first_run + start, first_run + stop))
+        every[start:stop] = draw_parameters(names, p, dists, seed, range(first_run + start, first_run + stop), be)
         return np.tile(acc0, (n, 1)), every[start:stop], np.tile(pm, (n, 1)), np.tile(k, (n, 1))
 
     out, elapsed, used = _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk,

@@ -128,6 +128,51 @@ def test_wind_of_an_integer_seed_is_numpys(gen, seed, samples):
     np.testing.assert_array_equal(got, VirtualMachine(gen).wind(wind.uniforms(seed, samples), scale))
 
 
+def numpy_stream(seed, runs, stream, n_words):
+    """The definition (pvtol.distributions): the first 53 bits of the uint64 words of each run's SeedSequence."""
+    words = np.array([np.random.SeedSequence(seed, spawn_key=(i, stream)).generate_state(n_words, np.uint64)
+                      for i in runs], dtype=np.uint64).reshape(len(runs), n_words)
+    return (words >> np.uint64(11)).astype(float) * 2.0 ** -53
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_parameter_streams_are_numpys_at_the_word_edges(gen, seed):
+    """pvtol_stream_uniforms (the robust Monte Carlo's plant draws in C): runs across 2**32 (a run of two words
+    in the spawn key), up to the last index; streams of one word; 0 to 13 words (a pool of 4 read cyclically)."""
+    wm = default_backend(gen)._wind_map()
+    for first, runs in ((0, 3), (2 ** 32 - 2, 4), (2 ** 40 + 7, 2), (2 ** 64 - 3, 3)):
+        for stream in (1, 0, 2 ** 32 - 1):
+            for n_words in (0, 1, 2, 9, 13):
+                np.testing.assert_array_equal(wm.stream_uniforms(seed, first, runs, stream, n_words),
+                                              numpy_stream(seed, range(first, first + runs), stream, n_words),
+                                              err_msg=f"seed {seed}, runs from {first}, stream {stream}")
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2 ** 300), first=st.integers(0, 2 ** 64 - 1), runs=st.integers(0, 5),
+       n_words=st.integers(0, 12))
+def test_parameter_streams_are_numpys_for_any_seed_and_run(gen, seed, first, runs, n_words):
+    runs = min(runs, 2 ** 64 - first)
+    np.testing.assert_array_equal(default_backend(gen).stream_uniforms(seed, first, runs, 1, n_words),
+                                  numpy_stream(seed, range(first, first + runs), 1, n_words))
+
+
+def test_parameter_streams_refuse_bad_input(gen):
+    wm = default_backend(gen)._wind_map()
+    with pytest.raises(ValueError, match="seed = -1"):
+        wm.stream_uniforms(-1, 0, 2, 1, 3)
+    with pytest.raises(ValueError, match=r"runs 18446744073709551615 \.\. 18446744073709551616 go past 2\*\*64 - 1"):
+        wm.stream_uniforms(1, 2 ** 64 - 1, 2, 1, 3)
+    with pytest.raises(ValueError, match=r"stream = 4294967296 must be an integer in \[0, 4294967296\)"):
+        wm.stream_uniforms(1, 0, 2, 2 ** 32, 3)
+    with pytest.raises(ValueError, match="runs = True"):
+        wm.stream_uniforms(1, 0, True, 1, 3)
+    with pytest.raises(ValueError, match="n_words = -1"):
+        wm.stream_uniforms(1, 0, 2, 1, -1)
+    assert wm.stream_uniforms(1, 2 ** 64 - 1, 1, 1, 2).shape == (1, 2)  # the last run index there is
+    assert wm.stream_uniforms(1, 5, 0, 1, 2).shape == (0, 2)
+
+
 def test_seed_words_are_numpys():
     assert wind.seed_words(0).tolist() == [0]
     assert wind.seed_words(2 ** 32 - 1).tolist() == [2 ** 32 - 1]

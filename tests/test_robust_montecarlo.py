@@ -8,7 +8,7 @@ from scipy import stats
 
 import pvtol
 from pvtol import cli
-from pvtol.backend import VirtualMachine
+from pvtol.backend import VirtualMachine, default_backend
 from pvtol.distributions import TRUNCATION, draw_parameters, parse
 from pvtol.monte_carlo import evaluate_runs, montecarlo, run_seed
 
@@ -90,6 +90,20 @@ def test_draws_have_their_distributions(gen):
     # a parameter's draws do not depend on which others are drawn
     only = draw_parameters(names, gen.default_parameters(), {"l_p": dists["l_p"]}, 11, range(4000))
     np.testing.assert_array_equal(only[:, names.index("l_p")], l_p)
+
+
+def test_draws_in_c_are_numpys(gen):
+    """draw_parameters with a compiled backend (the streams in C) gives numpy's draws, bit for bit: for a range of
+    runs past 2**32 and from 0; any other sequence of runs, and the VM, draw with numpy."""
+    names, p0 = gen.parameter_names(), gen.default_parameters()
+    dists = {"m_p": parse("m_p", ROBUST["m_p"]), "l_p": parse("l_p", ROBUST["l_p"])}
+    compiled = default_backend(gen)
+    assert hasattr(compiled, "stream_uniforms") and not hasattr(VirtualMachine(gen), "stream_uniforms")
+    for runs in (range(300), range(2 ** 32 - 150, 2 ** 32 + 150)):
+        np.testing.assert_array_equal(draw_parameters(names, p0, dists, 11, runs, compiled),
+                                      draw_parameters(names, p0, dists, 11, runs))
+    np.testing.assert_array_equal(draw_parameters(names, p0, dists, 11, [5, 2, 9], compiled),
+                                  draw_parameters(names, p0, dists, 11, range(10))[[5, 2, 9]])
 
 
 @pytest.mark.parametrize("spec, message", [
