@@ -6127,6 +6127,56 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc(long runs, long steps, long hold, const 
   return 0;
 }
 
+/* pvtol_batch_lanes_adrc with the wind drawn inside: row r is run run_index[r] of a batch with seed S (seed
+   [n_seed] as for pvtol_batch_seeded_adrc), its uniform numbers those pvtol_batch_seeded_adrc draws for that run.
+   The other arguments as for pvtol_batch_lanes_adrc. Returns 0, 1 if hold < 1, 2 if n_seed < 1. */
+PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc(long runs, const uint64_t* run_index, const uint32_t* seed,
+                                              long n_seed, long steps, long hold, const double* acc0,
+                                              const double* t, const double* p, const double* pm, const double* k,
+                                              double dt, const double* scale, double* out) {
+  if (hold < 1) return 1;
+  if (n_seed < 1) return 2;
+  double cs[16], cw[23];
+  step_invariants_lanes_adrc(dt, cs);
+  wind_invariants_adrc(scale, cw);
+  for (long r0 = 0; r0 < runs; r0 += LANES) {
+    double acc[2][LANES * NACC] __attribute__((aligned(32)));
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+    double pp[LANES * 4] __attribute__((aligned(32)));
+    double ppm[LANES * 4] __attribute__((aligned(32)));
+    double kk[LANES * 22] __attribute__((aligned(32)));
+    double cl[LANES * 53] __attribute__((aligned(32)));
+    rng_pcg64 rng[LANES];
+    long run[LANES];
+    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
+    for (int l = 0; l < LANES; ++l) rng_run(&rng[l], seed, n_seed, run_index[run[l]]);
+    for (int g = 0; g < LANES / 4; ++g)
+      for (int l = 0; l < 4; ++l) {
+        const long r = run[4 * g + l];
+        for (int i = 0; i < NACC; ++i) acc[0][g * 4 * NACC + 4 * i + l] = acc0[r * NACC + i];
+        for (int i = 0; i < 4; ++i) pp[g * 4 * 4 + 4 * i + l] = p[r * 4 + i];
+        for (int i = 0; i < 4; ++i) ppm[g * 4 * 4 + 4 * i + l] = pm[r * 4 + i];
+        for (int i = 0; i < 22; ++i) kk[g * 4 * 22 + 4 * i + l] = k[r * 22 + i];
+      }
+    for (int g = 0; g < LANES / 4; ++g)
+      step_lane_invariants_adrc(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 53);
+    int cur = 0;
+    for (long s = 0; s < steps; ++s) {
+      if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
+        for (int i = 0; i < ND; ++i)
+          for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
+        wind_adrc(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
+      }
+      step_lanes_adrc(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 53, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 53);
+      cur = 1 - cur;
+    }
+    for (int l = 0; l < LANES && r0 + l < runs; ++l)
+      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
+  }
+  return 0;
+}
+
 
 /* pvtol_batch_adrc with the wind drawn inside: run r of the call is run first_run + r of a batch with seed S,
    whose uniform numbers are numpy.random.default_rng(SeedSequence(S, spawn_key=(first_run + r,))).random((samples,

@@ -142,12 +142,24 @@ class BatchKernel:
                                      ctypes.c_long] + [ctypes.c_void_p] * 5 + [ctypes.c_double] + [ctypes.c_void_p] * 2
             self._seeded.restype = ctypes.c_int
             self._uniforms = _uniforms_function(lib, emit_batch.UNIFORMS.format(tag=code))
+        self._lanes_seeded = None
+        if code is not None and hasattr(lib, emit_batch.LANES_SEEDED.format(tag=code)):
+            self._lanes_seeded = getattr(lib, emit_batch.LANES_SEEDED.format(tag=code))
+            self._lanes_seeded.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long,
+                                           ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5 + \
+                [ctypes.c_double] + [ctypes.c_void_p] * 2
+            self._lanes_seeded.restype = ctypes.c_int
         self._lib = lib
 
     @property
     def seeded(self) -> bool:
         """Whether this kernel draws the wind itself (``run_seeded``)."""
         return self._seeded is not None
+
+    @property
+    def seeded_lanes(self) -> bool:
+        """Whether its per-run kernel draws the wind itself (``run_lanes_seeded``)."""
+        return self._lanes_seeded is not None
 
     def run(self, acc0, t, u, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
         """Final accumulators of ``u.shape[0]`` runs.
@@ -226,6 +238,59 @@ class BatchKernel:
                                        np.empty((int(rows.sum()), out.shape[1])))
         return out
 
+    def run_lanes_seeded(self, seed, run_index, acc0, t, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
+        """``run_lanes`` with each run's wind drawn in the kernel: row r is run ``run_index[r]`` of a batch with ``seed``.
+
+        Row r's uniform numbers are those ``run_seeded`` draws for run ``run_index[r]`` (bit for bit
+        ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(run_index[r],))).random((samples, 3))``), so the
+        result is that of ``run_lanes`` with those numbers (``pvtol_batch_lanes_seeded_<controller>``).
+
+        Parameters
+        ----------
+        seed : int
+            Seed of the batch (an integer >= 0, of any size).
+        run_index : sequence of int
+            Each row's run index (0 <= index < 2**64).
+        acc0, p, p_model, k : ndarray (runs, ...)
+            One row per run, as for ``run_lanes``.
+        t, dt, scale, hold, out
+            As for ``run_lanes``.
+
+        Returns
+        -------
+        ndarray (runs, n_acc)
+        """
+        if self._lanes_seeded is None:
+            raise RuntimeError(f"{self.path} has no {emit_batch.LANES_SEEDED.format(tag='<controller>')}: "
+                               "run `make derive`")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        index = _run_index(run_index)
+        acc0, t, _, p, p_model, k, scale, out = self._prepared(index.shape, acc0, t, None, p, p_model, k, scale, hold,
+                                                               out)
+        words = seed_words(seed)
+        same = (p == p_model).all(axis=1)
+        on_plant = self._designed_on_plant() if same.any() else self
+        if on_plant is self or same.all():
+            return on_plant._invoke_seeded(words, index, acc0, t, p, p_model, k, dt, scale, hold, out)
+        for kernel, rows in ((self, ~same), (on_plant, same)):
+            sub = [np.ascontiguousarray(a[rows]) for a in (index, acc0, p, p_model, k)]
+            out[rows] = kernel._invoke_seeded(words, *sub[:2], t, *sub[2:], dt, scale, hold,
+                                              np.empty((int(rows.sum()), out.shape[1])))
+        return out
+
+    def _invoke_seeded(self, words, index, acc0, t, p, p_model, k, dt, scale, hold, out):
+        """Call the seeded per-run kernel on inputs checked by ``run_lanes_seeded``."""
+        if index.size:
+            keep = (index, words, acc0, t, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
+            ptr = [address(a) for a in keep]
+            status = self._lanes_seeded(index.size, ptr[0], ptr[1], words.size, t.size, int(hold), *ptr[2:7],
+                                        float(dt), ptr[7], ptr[8])
+            if status != 0:
+                raise RuntimeError(f"{self._lanes_seeded.__name__} returned {status}")
+            del keep
+        return out
+
     def _call(self, fn, rows, acc0, t, u, p, p_model, k, dt, scale, hold, out):
         """Check the sizes (``rows`` = (runs,) for per-run inputs, () for shared ones) and call ``fn``."""
         acc0, t, u, p, p_model, k, scale, out = self._prepared(rows, acc0, t, u, p, p_model, k, scale, hold, out)
@@ -233,7 +298,8 @@ class BatchKernel:
 
     def _prepared(self, rows, acc0, t, u, p, p_model, k, scale, hold, out):
         """The inputs as C-contiguous float64, their sizes checked, and ``out`` (made if None)."""
-        acc0, t, u, p, p_model, k, scale = (_f64(a) for a in (acc0, t, u, p, p_model, k, scale))
+        acc0, t, p, p_model, k, scale = (_f64(a) for a in (acc0, t, p, p_model, k, scale))
+        u = None if u is None else _f64(u)  # None: the kernel draws the wind, one row per run of ``rows``
         for name, a, n, shape in (("acc0", acc0, "acc", rows), ("p", p, "p", rows), ("p_model", p_model, "p_model", rows),
                                   ("k", k, "k", rows), ("scale", scale, "d", ())):
             if a.shape != (*shape, self.sizes[n]):
@@ -242,11 +308,11 @@ class BatchKernel:
                 raise ValueError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes {want}{what}")
         if t.ndim != 1:
             raise ValueError(f"t has shape {t.shape}; expected (steps,)")
-        runs, steps = u.shape[0], t.size
+        runs, steps = rows[0] if u is None else u.shape[0], t.size
         if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
             raise ValueError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
         n_w = -(-steps // int(hold))
-        if u.ndim != 3 or u.shape[1:] != (n_w, self.sizes["d"]):
+        if u is not None and (u.ndim != 3 or u.shape[1:] != (n_w, self.sizes["d"])):
             raise ValueError(f"u has shape {u.shape}; expected (runs, {n_w}, {self.sizes['d']}) for {steps} steps "
                              f"and a wind sample every {hold} steps")
         n_acc = self.sizes["acc"]
@@ -352,6 +418,20 @@ class BatchKernel:
         if self._uniforms is None:
             raise RuntimeError(f"{self.path} has no {emit_batch.UNIFORMS.format(tag='<controller>')}: run `make derive`")
         return _call_uniforms(self._uniforms, seed, run, count)
+
+
+def _run_index(run_index) -> np.ndarray:
+    """Run indices as a 1-D C-contiguous uint64 array, each checked to be an integer in [0, 2**64)."""
+    if isinstance(run_index, np.ndarray) and run_index.dtype == np.uint64 and run_index.ndim == 1:
+        return np.ascontiguousarray(run_index)
+    try:
+        values = list(run_index)
+    except TypeError:
+        raise ValueError(f"run_index = {run_index!r}: expected a 1-D sequence of integers in [0, 2**64)") from None
+    for x in values:
+        if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or not 0 <= x < 2 ** 64:
+            raise ValueError(f"run_index holds {x!r}: each must be an integer in [0, 2**64)")
+    return np.array([int(x) for x in values], dtype=np.uint64)
 
 
 def _uniforms_function(lib, name):

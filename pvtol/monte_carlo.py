@@ -332,6 +332,9 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
             # no SeedSequence is made in Python
             args = (acc0, t, p, pm, k) if rows is None else (acc0[0], t, p[0], pm[0], k[0])
             return kernel.run_seeded(seed, first_run + start, stop - start, *args, dt, scale, n_hold)
+        if kernel is not None and kernel.seeded_lanes and not same:  # each run's rows, the wind drawn there too
+            index = np.uint64(first_run + start) + np.arange(stop - start, dtype=np.uint64)
+            return kernel.run_lanes_seeded(seed, index, acc0, t, p, pm, k, dt, scale, n_hold)
         seeds = [run_seed(seed, first_run + i) for i in range(start, stop)]
         if kernel is not None:
             u = np.empty((stop - start, n_w, 3))

@@ -214,6 +214,65 @@ def test_montecarlo_unchanged(controller, math, monkeypatch):
             np.testing.assert_array_equal(new.runs[key], old.runs[key], err_msg=f"{key}, seed {seed}")
 
 
+@pytest.mark.parametrize("controller", ["adrc", "smc"])
+@pytest.mark.parametrize("math", ["fast", "exact"])
+def test_robust_montecarlo_unchanged(controller, math, monkeypatch):
+    """Robust montecarlo (a plant per run: the per-run kernel) with the kernel drawing the wind gives the bits of
+    the per-run kernel on numpy's numbers, from run 0 and across run 2**32 (two words in the spawn key)."""
+    robust = {"m_p": ("uniform", 0.2, 0.4), "l_p": ("normal", 0.5, 0.05)}
+    for seed, first in ((4, 0), (2 ** 70 + 5, 2 ** 32 - 5)):
+        kw = dict(runs=11, seed=seed, first_run=first, threads=2, chunk=8, progress=False, math=math, horizon=2.0,
+                  parameters=robust)
+        new = montecarlo(controller, **kw)
+        with monkeypatch.context() as m:
+            m.setattr(BatchKernel, "seeded_lanes", property(lambda self: False))
+            old = montecarlo(controller, **kw)
+        for key in new.runs:
+            np.testing.assert_array_equal(new.runs[key], old.runs[key], err_msg=f"{key}, seed {seed}")
+        for key in new.parameters:
+            np.testing.assert_array_equal(new.parameters[key], old.parameters[key])
+
+
+def test_seeded_lanes_are_run_lanes_on_numpys_numbers(gen, kernel):
+    """Rows of their own plants, some equal to their models (those run on the loop designed on the plant), in any
+    order of run indices: the seeded per-run kernel is run_lanes on numpy's numbers of each row's run."""
+    names, p0, k = gen.parameter_names(), gen.default_parameters(), pvtol.default_gains("adrc")
+    acc0 = initial_accumulator(initial_state(gen, "adrc", 0.1), gen.controller("adrc")["state_names"])
+    index = [7, 2 ** 32, 0, 2 ** 64 - 1, 3, 11, 5, 9, 1, 4]
+    p = np.tile(p0, (len(index), 1))
+    p[1::3, names.index("m_p")] = 0.33
+    pm = np.tile(p0, (len(index), 1))
+    steps, hold = 120, 2
+    t, scale = 0.01 * np.arange(steps), gen.design["wind"]["scale"]
+    u = np.stack([numpy_uniforms(5, i, 3 * steps // hold).reshape(-1, 3) for i in index])
+    rows = (np.tile(acc0, (len(index), 1)), t)
+    got = kernel.run_lanes_seeded(5, index, *rows, p, pm, np.tile(k, (len(index), 1)), 0.01, scale, hold)
+    ref = kernel.run_lanes(*rows, u, p, pm, np.tile(k, (len(index), 1)), 0.01, scale, hold)
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_seeded_lanes_refuse_bad_input(gen, kernel):
+    p, k = gen.default_parameters(), pvtol.default_gains("adrc")
+    acc0 = initial_accumulator(initial_state(gen, "adrc", 0.1), gen.controller("adrc")["state_names"])
+    t, scale = 0.01 * np.arange(10), gen.design["wind"]["scale"]
+    rows = [np.tile(a, (2, 1)) for a in (acc0, p, p, k)]
+    args = (rows[0], t, *rows[1:], 0.01, scale)
+    with pytest.raises(ValueError, match="seed = -1"):
+        kernel.run_lanes_seeded(-1, [0, 1], *args)
+    with pytest.raises(ValueError, match=r"run_index holds -1: each must be an integer in \[0, 2\*\*64\)"):
+        kernel.run_lanes_seeded(1, [0, -1], *args)
+    with pytest.raises(ValueError, match=r"run_index holds 18446744073709551616"):
+        kernel.run_lanes_seeded(1, [0, 2 ** 64], *args)
+    with pytest.raises(ValueError, match="run_index holds True"):
+        kernel.run_lanes_seeded(1, [True, 1], *args)
+    with pytest.raises(ValueError, match=r"acc0 has shape \(2, 34\); the kernel of adrc takes \(3, 34\)"):
+        kernel.run_lanes_seeded(1, [0, 1, 2], *args)
+    with pytest.raises(ValueError, match="hold = 0"):
+        kernel.run_lanes_seeded(1, [0, 1], *args, hold=0)
+    assert kernel.run_lanes_seeded(1, [], *(np.empty((0, a.shape[1])) for a in rows[:1]), t,
+                                   *(np.empty((0, a.shape[1])) for a in rows[1:]), 0.01, scale).shape == (0, acc0.size)
+
+
 def test_simulate_wind_drawn_in_c_is_numpys(gen):
     """wind_sequence on the compiled path (drawn in generated/wind.c) against the VM path (numpy's numbers)."""
     comp, vm = default_backend(gen), VirtualMachine(gen)
