@@ -239,7 +239,7 @@ class BatchKernel:
         return out
 
     def run_lanes_seeded(self, seed, run_index, acc0, t, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
-        """``run_lanes`` with each run's wind drawn in the kernel: row r is run ``run_index[r]`` of a batch with ``seed``.
+        """``run_lanes`` with each run's wind drawn in the kernel: row r is run ``run_index[r]`` of a batch of ``seed``.
 
         Row r's uniform numbers are those ``run_seeded`` draws for run ``run_index[r]`` (bit for bit
         ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(run_index[r],))).random((samples, 3))``), so the
