@@ -226,16 +226,22 @@ class BatchKernel:
         """
         acc0, t, u, p, p_model, k, scale, out = self._prepared((_f64(u).shape[0],), acc0, t, u, p, p_model, k,
                                                                scale, hold, out)
+        return self._per_plant(
+            lambda kernel, acc0, u, p, p_model, k, out:
+                kernel._invoke(kernel._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out),
+            (acc0, u, p, p_model, k), out)
+
+    def _per_plant(self, call, rows, out):
+        """``call(kernel, *rows, out)`` for the rows whose p_model (rows[3]) is not their p (rows[2]) on this
+        kernel, for the others on the per-run kernel of the loop designed on the plant; the results in ``out``."""
+        p, p_model = rows[2], rows[3]
         same = (p == p_model).all(axis=1)
         on_plant = self._designed_on_plant() if same.any() else self
-        if on_plant is self:
-            return self._invoke(self._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out)
-        if same.all():
-            return on_plant._invoke(on_plant._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out)
-        for kernel, rows in ((self, ~same), (on_plant, same)):
-            sub = [np.ascontiguousarray(a[rows]) for a in (acc0, u, p, p_model, k)]
-            out[rows] = kernel._invoke(kernel._f_lanes, sub[0], t, sub[1], sub[2], sub[3], sub[4], dt, scale, hold,
-                                       np.empty((int(rows.sum()), out.shape[1])))
+        if on_plant is self or same.all():
+            return call(on_plant, *rows, out)
+        for kernel, mask in ((self, ~same), (on_plant, same)):
+            out[mask] = call(kernel, *(np.ascontiguousarray(a[mask]) for a in rows),
+                             np.empty((int(mask.sum()), out.shape[1])))
         return out
 
     def run_lanes_seeded(self, seed, run_index, acc0, t, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
@@ -269,15 +275,10 @@ class BatchKernel:
         acc0, t, _, p, p_model, k, scale, out = self._prepared(index.shape, acc0, t, None, p, p_model, k, scale, hold,
                                                                out)
         words = seed_words(seed)
-        same = (p == p_model).all(axis=1)
-        on_plant = self._designed_on_plant() if same.any() else self
-        if on_plant is self or same.all():
-            return on_plant._invoke_seeded(words, index, acc0, t, p, p_model, k, dt, scale, hold, out)
-        for kernel, rows in ((self, ~same), (on_plant, same)):
-            sub = [np.ascontiguousarray(a[rows]) for a in (index, acc0, p, p_model, k)]
-            out[rows] = kernel._invoke_seeded(words, *sub[:2], t, *sub[2:], dt, scale, hold,
-                                              np.empty((int(rows.sum()), out.shape[1])))
-        return out
+        return self._per_plant(
+            lambda kernel, acc0, index, p, p_model, k, out:
+                kernel._invoke_seeded(words, index, acc0, t, p, p_model, k, dt, scale, hold, out),
+            (acc0, index, p, p_model, k), out)
 
     def _invoke_seeded(self, words, index, acc0, t, p, p_model, k, dt, scale, hold, out):
         """Call the seeded per-run kernel on inputs checked by ``run_lanes_seeded``."""
