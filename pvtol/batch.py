@@ -269,12 +269,10 @@ class BatchKernel:
         if self._lanes_seeded is None:
             raise RuntimeError(f"{self.path} has no {emit_batch.LANES_SEEDED.format(tag='<controller>')}: "
                                "run `make derive`")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        words = _seed_words(seed)
         index = _run_index(run_index)
         acc0, t, _, p, p_model, k, scale, out = self._prepared(index.shape, acc0, t, None, p, p_model, k, scale, hold,
                                                                out)
-        words = seed_words(seed)
         return self._per_plant(
             lambda kernel, acc0, index, p, p_model, k, out:
                 kernel._invoke_seeded(words, index, acc0, t, p, p_model, k, dt, scale, hold, out),
@@ -381,10 +379,9 @@ class BatchKernel:
         if isinstance(first_run, bool) or not isinstance(first_run, (int, np.integer)) or first_run < 0 \
                 or int(first_run) + max(int(runs), 1) > 2 ** 64:
             raise ValueError(f"first_run = {first_run!r} must be an integer >= 0 with first_run + runs <= 2**64")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        words = _seed_words(seed)
         acc0, t, p, p_model, k, scale = self._checked(acc0, t, p, p_model, k, scale, hold)
-        runs, words = int(runs), seed_words(seed)
+        runs = int(runs)
         if out is None:
             out = np.empty((runs, acc0.size))
         elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
@@ -442,14 +439,20 @@ def _uniforms_function(lib, name):
     return f
 
 
-def _call_uniforms(f, seed, run, count) -> np.ndarray:
+def _seed_words(seed) -> np.ndarray:
+    """The uint32 words of a batch's seed (pvtol.wind.seed_words), checked to be an integer >= 0."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+    return seed_words(seed)
+
+
+def _call_uniforms(f, seed, run, count) -> np.ndarray:
+    words = _seed_words(seed)
     if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or not 0 <= run < 2 ** 64:
         raise ValueError(f"run = {run!r} must be an integer in [0, 2**64)")
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
         raise ValueError(f"count = {count!r} must be an integer >= 0")
-    words, out = seed_words(seed), np.empty(int(count))
+    out = np.empty(int(count))
     status = f(words.ctypes.data, words.size, int(run), out.size, out.ctypes.data)
     if status != 0:
         raise RuntimeError(f"{f.__name__} returned {status}")
@@ -504,9 +507,7 @@ class WindMap:
                 raise ValueError(f"{name} = {value!r} must be an integer in [{lo}, {hi})")
         if first_run + max(runs - 1, 0) >= 2 ** 64:
             raise ValueError(f"runs {first_run} .. {first_run + runs - 1} go past 2**64 - 1")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed = {seed!r} must be an integer >= 0")
-        words, out = seed_words(seed), np.empty((int(runs), int(n_words)))
+        words, out = _seed_words(seed), np.empty((int(runs), int(n_words)))
         if out.size:
             status = self._stream(address(words), words.size, int(first_run), out.shape[0], int(stream), out.shape[1],
                                   address(out))
