@@ -615,6 +615,40 @@ static inline V v_same(double (*f)(double), V a) {
 }
 """
 
+_LANES_LOOP = r"""  for (long r0 = 0; r0 < runs; r0 += LANES) {
+    double acc[2][LANES * NACC] __attribute__((aligned(32)));
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+    double pp[LANES * N_P] __attribute__((aligned(32)));
+    double ppm[LANES * N_P] __attribute__((aligned(32)));
+    double kk[LANES * N_K] __attribute__((aligned(32)));
+    double cl[LANES * N_CL] __attribute__((aligned(32)));
+RNG_DECL    long run[LANES];
+    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
+RNG_SEED    for (int g = 0; g < LANES / 4; ++g)
+      for (int l = 0; l < 4; ++l) {
+        const long r = run[4 * g + l];
+        for (int i = 0; i < NACC; ++i) acc[0][g * 4 * NACC + 4 * i + l] = acc0[r * NACC + i];
+        for (int i = 0; i < N_P; ++i) pp[g * 4 * N_P + 4 * i + l] = p[r * N_P + i];
+        for (int i = 0; i < N_P; ++i) ppm[g * 4 * N_P + 4 * i + l] = pm[r * N_P + i];
+        for (int i = 0; i < N_K; ++i) kk[g * 4 * N_K + 4 * i + l] = k[r * N_K + i];
+      }
+    for (int g = 0; g < LANES / 4; ++g)
+      step_lane_invariants_TAG(cs, pp + g * 4 * N_P, ppm + g * 4 * N_P, kk + g * 4 * N_K, cl + g * 4 * N_CL);
+    int cur = 0;
+    for (long s = 0; s < steps; ++s) {
+WIND_SAMPLE      step_lanes_TAG(cs, t[s], STEP_ARGS);
+      cur = 1 - cur;
+    }
+    for (int l = 0; l < LANES && r0 + l < runs; ++l)
+      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
+  }
+  return 0;
+}
+"""
+
+#: the per-run drivers: the wind's uniform numbers passed in (pvtol_batch_lanes_TAG) or drawn by a generator per
+#: lane (pvtol_batch_lanes_seeded_TAG); one loop (_LANES_LOOP), the two differing where the numbers come from
 _LANES_DRIVER = r"""
 /* Final accumulators of `runs` runs of `steps` monitored steps, each run with its own start and parameters.
    acc0 [runs][NACC]: initial accumulators; p, pm (p_model) [runs][N_P]; k [runs][N_K];
@@ -627,44 +661,15 @@ PVTOL_EXPORT int pvtol_batch_lanes_TAG(long runs, long steps, long hold, const d
   double cs[N_CS], cw[N_CW];
   step_invariants_lanes_TAG(dt, cs);
   wind_invariants_TAG(scale, cw);
-  for (long r0 = 0; r0 < runs; r0 += LANES) {
-    double acc[2][LANES * NACC] __attribute__((aligned(32)));
-    double uu[LANES * ND] __attribute__((aligned(32)));
-    double dd[LANES * ND] __attribute__((aligned(32)));
-    double pp[LANES * N_P] __attribute__((aligned(32)));
-    double ppm[LANES * N_P] __attribute__((aligned(32)));
-    double kk[LANES * N_K] __attribute__((aligned(32)));
-    double cl[LANES * N_CL] __attribute__((aligned(32)));
-    long run[LANES];
-    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
-    for (int g = 0; g < LANES / 4; ++g)
-      for (int l = 0; l < 4; ++l) {
-        const long r = run[4 * g + l];
-        for (int i = 0; i < NACC; ++i) acc[0][g * 4 * NACC + 4 * i + l] = acc0[r * NACC + i];
-        for (int i = 0; i < N_P; ++i) pp[g * 4 * N_P + 4 * i + l] = p[r * N_P + i];
-        for (int i = 0; i < N_P; ++i) ppm[g * 4 * N_P + 4 * i + l] = pm[r * N_P + i];
-        for (int i = 0; i < N_K; ++i) kk[g * 4 * N_K + 4 * i + l] = k[r * N_K + i];
-      }
-    for (int g = 0; g < LANES / 4; ++g)
-      step_lane_invariants_TAG(cs, pp + g * 4 * N_P, ppm + g * 4 * N_P, kk + g * 4 * N_K, cl + g * 4 * N_CL);
-    int cur = 0;
-    for (long s = 0; s < steps; ++s) {
-      if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
+""" + _LANES_LOOP.replace("RNG_DECL", "").replace("RNG_SEED", "").replace(
+    "WIND_SAMPLE", r"""      if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
         const long j = s / hold;
         for (int g = 0; g < LANES / 4; ++g)
           for (int i = 0; i < ND; ++i)
             for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
         wind_TAG(cw, WIND_ARGS);
       }
-      step_lanes_TAG(cs, t[s], STEP_ARGS);
-      cur = 1 - cur;
-    }
-    for (int l = 0; l < LANES && r0 + l < runs; ++l)
-      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
-  }
-  return 0;
-}
-
+""") + r"""
 /* pvtol_batch_lanes_TAG with the wind drawn inside: row r is run run_index[r] of a batch with seed S (seed
    [n_seed] as for pvtol_batch_seeded_TAG), its uniform numbers those pvtol_batch_seeded_TAG draws for that run.
    The other arguments as for pvtol_batch_lanes_TAG. Returns 0, 1 if hold < 1, 2 if n_seed < 1. */
@@ -677,44 +682,14 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_TAG(long runs, const uint64_t* run_ind
   double cs[N_CS], cw[N_CW];
   step_invariants_lanes_TAG(dt, cs);
   wind_invariants_TAG(scale, cw);
-  for (long r0 = 0; r0 < runs; r0 += LANES) {
-    double acc[2][LANES * NACC] __attribute__((aligned(32)));
-    double uu[LANES * ND] __attribute__((aligned(32)));
-    double dd[LANES * ND] __attribute__((aligned(32)));
-    double pp[LANES * N_P] __attribute__((aligned(32)));
-    double ppm[LANES * N_P] __attribute__((aligned(32)));
-    double kk[LANES * N_K] __attribute__((aligned(32)));
-    double cl[LANES * N_CL] __attribute__((aligned(32)));
-    rng_pcg64 rng[LANES];
-    long run[LANES];
-    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
-    for (int l = 0; l < LANES; ++l) rng_run(&rng[l], seed, n_seed, run_index[run[l]]);
-    for (int g = 0; g < LANES / 4; ++g)
-      for (int l = 0; l < 4; ++l) {
-        const long r = run[4 * g + l];
-        for (int i = 0; i < NACC; ++i) acc[0][g * 4 * NACC + 4 * i + l] = acc0[r * NACC + i];
-        for (int i = 0; i < N_P; ++i) pp[g * 4 * N_P + 4 * i + l] = p[r * N_P + i];
-        for (int i = 0; i < N_P; ++i) ppm[g * 4 * N_P + 4 * i + l] = pm[r * N_P + i];
-        for (int i = 0; i < N_K; ++i) kk[g * 4 * N_K + 4 * i + l] = k[r * N_K + i];
-      }
-    for (int g = 0; g < LANES / 4; ++g)
-      step_lane_invariants_TAG(cs, pp + g * 4 * N_P, ppm + g * 4 * N_P, kk + g * 4 * N_K, cl + g * 4 * N_CL);
-    int cur = 0;
-    for (long s = 0; s < steps; ++s) {
-      if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
+""" + _LANES_LOOP.replace("RNG_DECL", "    rng_pcg64 rng[LANES];\n").replace(
+    "RNG_SEED", "    for (int l = 0; l < LANES; ++l) rng_run(&rng[l], seed, n_seed, run_index[run[l]]);\n").replace(
+    "WIND_SAMPLE", r"""      if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
         for (int i = 0; i < ND; ++i)
           for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
         wind_TAG(cw, WIND_ARGS);
       }
-      step_lanes_TAG(cs, t[s], STEP_ARGS);
-      cur = 1 - cur;
-    }
-    for (int l = 0; l < LANES && r0 + l < runs; ++l)
-      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
-  }
-  return 0;
-}
-"""
+""")
 
 
 _WIND_ARGS = ", ".join(f"uu + {WIDTH * g} * ND, dd + {WIDTH * g} * ND" for g in range(GROUPS))
