@@ -615,6 +615,49 @@ static inline V v_same(double (*f)(double), V a) {
 }
 """
 
+#: the pieces of the drivers, per batch (_BATCH_LOOP) and per run (_LANES_LOOP): the runs of a group of LANES
+#: (the last run padding the group), each lane's generator of the batch's run, and the wind sample from the uniform
+#: numbers passed in or from the lane's generator
+_RUNS_PADDED = """    long run[LANES];
+    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
+"""
+_RUNS_SEEDED = """    rng_pcg64 rng[LANES];
+    for (int l = 0; l < LANES; ++l) /* pad with the last run */
+      rng_run(&rng[l], seed, n_seed, first_run + (uint64_t)(r0 + l < runs ? r0 + l : runs - 1));
+"""
+_WIND_FROM_U = """      if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
+        const long j = s / hold;
+        for (int g = 0; g < LANES / 4; ++g)
+          for (int i = 0; i < ND; ++i)
+            for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
+        wind_TAG(cw, WIND_ARGS);
+      }
+"""
+_WIND_DRAWN = """      if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
+        for (int i = 0; i < ND; ++i)
+          for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
+        wind_TAG(cw, WIND_ARGS);
+      }
+"""
+_BATCH_LOOP = r"""  for (long r0 = 0; r0 < runs; r0 += LANES) {
+    double acc[2][LANES * NACC] __attribute__((aligned(32)));
+    double uu[LANES * ND] __attribute__((aligned(32)));
+    double dd[LANES * ND] __attribute__((aligned(32)));
+RUN_SETUP    for (int g = 0; g < LANES / 4; ++g)
+      for (int i = 0; i < NACC; ++i)
+        for (int l = 0; l < 4; ++l) acc[0][g * 4 * NACC + 4 * i + l] = acc0[i];
+    int cur = 0;
+    for (long s = 0; s < steps; ++s) {
+WIND_SAMPLE      step_TAG(cs, t[s], STEP_ARGS);
+      cur = 1 - cur;
+    }
+    for (int l = 0; l < LANES && r0 + l < runs; ++l)
+      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
+  }
+  return 0;
+}
+"""
+
 _LANES_LOOP = r"""  for (long r0 = 0; r0 < runs; r0 += LANES) {
     double acc[2][LANES * NACC] __attribute__((aligned(32)));
     double uu[LANES * ND] __attribute__((aligned(32)));
@@ -623,9 +666,7 @@ _LANES_LOOP = r"""  for (long r0 = 0; r0 < runs; r0 += LANES) {
     double ppm[LANES * N_P] __attribute__((aligned(32)));
     double kk[LANES * N_K] __attribute__((aligned(32)));
     double cl[LANES * N_CL] __attribute__((aligned(32)));
-RNG_DECL    long run[LANES];
-    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
-RNG_SEED    for (int g = 0; g < LANES / 4; ++g)
+RUN_SETUP    for (int g = 0; g < LANES / 4; ++g)
       for (int l = 0; l < 4; ++l) {
         const long r = run[4 * g + l];
         for (int i = 0; i < NACC; ++i) acc[0][g * 4 * NACC + 4 * i + l] = acc0[r * NACC + i];
@@ -661,15 +702,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_TAG(long runs, long steps, long hold, const d
   double cs[N_CS], cw[N_CW];
   step_invariants_lanes_TAG(dt, cs);
   wind_invariants_TAG(scale, cw);
-""" + _LANES_LOOP.replace("RNG_DECL", "").replace("RNG_SEED", "").replace(
-    "WIND_SAMPLE", r"""      if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
-        const long j = s / hold;
-        for (int g = 0; g < LANES / 4; ++g)
-          for (int i = 0; i < ND; ++i)
-            for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
-        wind_TAG(cw, WIND_ARGS);
-      }
-""") + r"""
+""" + _LANES_LOOP.replace("RUN_SETUP", _RUNS_PADDED).replace("WIND_SAMPLE", _WIND_FROM_U) + r"""
 /* pvtol_batch_lanes_TAG with the wind drawn inside: row r is run run_index[r] of a batch with seed S (seed
    [n_seed] as for pvtol_batch_seeded_TAG), its uniform numbers those pvtol_batch_seeded_TAG draws for that run.
    The other arguments as for pvtol_batch_lanes_TAG. Returns 0, 1 if hold < 1, 2 if n_seed < 1. */
@@ -682,19 +715,15 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_TAG(long runs, const uint64_t* run_ind
   double cs[N_CS], cw[N_CW];
   step_invariants_lanes_TAG(dt, cs);
   wind_invariants_TAG(scale, cw);
-""" + _LANES_LOOP.replace("RNG_DECL", "    rng_pcg64 rng[LANES];\n").replace(
-    "RNG_SEED", "    for (int l = 0; l < LANES; ++l) rng_run(&rng[l], seed, n_seed, run_index[run[l]]);\n").replace(
-    "WIND_SAMPLE", r"""      if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
-        for (int i = 0; i < ND; ++i)
-          for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
-        wind_TAG(cw, WIND_ARGS);
-      }
-""")
+""" + _LANES_LOOP.replace("RUN_SETUP", "    rng_pcg64 rng[LANES];\n" + _RUNS_PADDED + (
+    "    for (int l = 0; l < LANES; ++l) rng_run(&rng[l], seed, n_seed, run_index[run[l]]);\n")).replace(
+    "WIND_SAMPLE", _WIND_DRAWN)
 
 
 _WIND_ARGS = ", ".join(f"uu + {WIDTH * g} * ND, dd + {WIDTH * g} * ND" for g in range(GROUPS))
 _STEP_ARGS = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC"
                        for g in range(GROUPS))
+
 
 _DRIVER = r"""
 /* Which elementary functions this build uses: "libmvec" or "libm". */
@@ -713,34 +742,7 @@ PVTOL_EXPORT int pvtol_batch_TAG(long runs, long steps, long hold, const double*
   double cs[N_CS], cw[N_CW];
   step_invariants_TAG(p, pm, k, dt, cs);
   wind_invariants_TAG(scale, cw);
-  for (long r0 = 0; r0 < runs; r0 += LANES) {
-    double acc[2][LANES * NACC] __attribute__((aligned(32)));
-    double uu[LANES * ND] __attribute__((aligned(32)));
-    double dd[LANES * ND] __attribute__((aligned(32)));
-    long run[LANES];
-    for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
-    for (int g = 0; g < LANES / 4; ++g)
-      for (int i = 0; i < NACC; ++i)
-        for (int l = 0; l < 4; ++l) acc[0][g * 4 * NACC + 4 * i + l] = acc0[i];
-    int cur = 0;
-    for (long s = 0; s < steps; ++s) {
-      if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
-        const long j = s / hold;
-        for (int g = 0; g < LANES / 4; ++g)
-          for (int i = 0; i < ND; ++i)
-            for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
-        wind_TAG(cw, WIND_ARGS);
-      }
-      step_TAG(cs, t[s], STEP_ARGS);
-      cur = 1 - cur;
-    }
-    for (int l = 0; l < LANES && r0 + l < runs; ++l)
-      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
-  }
-  return 0;
-}
-
-"""
+""" + _BATCH_LOOP.replace("RUN_SETUP", _RUNS_PADDED).replace("WIND_SAMPLE", _WIND_FROM_U) + "\n"
 
 _SEEDED_DRIVER = r"""
 /* pvtol_batch_TAG with the wind drawn inside: run r of the call is run first_run + r of a batch with seed S,
@@ -757,32 +759,7 @@ PVTOL_EXPORT int pvtol_batch_seeded_TAG(long runs, uint64_t first_run, const uin
   double cs[N_CS], cw[N_CW];
   step_invariants_TAG(p, pm, k, dt, cs);
   wind_invariants_TAG(scale, cw);
-  for (long r0 = 0; r0 < runs; r0 += LANES) {
-    double acc[2][LANES * NACC] __attribute__((aligned(32)));
-    double uu[LANES * ND] __attribute__((aligned(32)));
-    double dd[LANES * ND] __attribute__((aligned(32)));
-    rng_pcg64 rng[LANES];
-    for (int l = 0; l < LANES; ++l) /* pad with the last run */
-      rng_run(&rng[l], seed, n_seed, first_run + (uint64_t)(r0 + l < runs ? r0 + l : runs - 1));
-    for (int g = 0; g < LANES / 4; ++g)
-      for (int i = 0; i < NACC; ++i)
-        for (int l = 0; l < 4; ++l) acc[0][g * 4 * NACC + 4 * i + l] = acc0[i];
-    int cur = 0;
-    for (long s = 0; s < steps; ++s) {
-      if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
-        for (int i = 0; i < ND; ++i)
-          for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
-        wind_TAG(cw, WIND_ARGS);
-      }
-      step_TAG(cs, t[s], STEP_ARGS);
-      cur = 1 - cur;
-    }
-    for (int l = 0; l < LANES && r0 + l < runs; ++l)
-      for (int i = 0; i < NACC; ++i) out[(r0 + l) * NACC + i] = acc[cur][(l / 4) * 4 * NACC + 4 * i + l % 4];
-  }
-  return 0;
-}
-
+""" + _BATCH_LOOP.replace("RUN_SETUP", _RUNS_SEEDED).replace("WIND_SAMPLE", _WIND_DRAWN) + r"""
 /* The first `count` uniform numbers of run `run` of a batch with seed S (seed, n_seed as for
    pvtol_batch_seeded_TAG): the generator of its kernel alone, for tests. Returns 0, or 2 if n_seed < 1. */
 PVTOL_EXPORT int pvtol_uniforms_TAG(const uint32_t* seed, long n_seed, uint64_t run, long count, double* out) {
