@@ -254,6 +254,8 @@ def test_killed_worker_every_run_exactly_once(cluster, tmp_path):
         np.testing.assert_allclose(row["ise_ey_mean"], ok.mean() if ok.size else np.nan, rtol=1e-12)
     # the nanny restarted the killed worker
     assert victim not in client.run(os.getpid).values()
+    # a cluster given by address keeps its workers' logs as they were
+    assert not any(client.run(_quieted).values())
     # the same command again: every task skipped, nothing computed
     again = sweep(FAULT, out, scheduler=c.scheduler_address, progress=False)
     assert again.skipped == again.tasks and again.runs_done == 0
@@ -315,10 +317,60 @@ def test_interrupted_driver_resumes_without_partial_rows(cluster, tmp_path):
     assert not [p for p in out.rglob(".*")], "temporary files left"
 
 
+def _quieted() -> bool:
+    """On a worker: does its log drop HEARTBEAT_LOST (pvtol.sweeps.run.quiet_shutdown ran there)?"""
+    import logging
+
+    from pvtol.sweeps.run import _ClosingHeartbeat
+
+    return any(isinstance(f, _ClosingHeartbeat) for f in logging.getLogger("distributed.worker").filters)
+
+
+def test_quiet_shutdown_drops_only_the_heartbeat_lost_at_close():
+    import logging
+
+    from pvtol.sweeps.run import HEARTBEAT_LOST, _ClosingHeartbeat, quiet_shutdown
+
+    log = logging.getLogger("distributed.worker")
+    seen = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            seen.append(record.getMessage())
+
+    handler, filters = Keep(), list(log.filters)
+    log.addHandler(handler)
+    try:
+        log.error(HEARTBEAT_LOST)
+        assert seen == [HEARTBEAT_LOST]  # reported until the sweep is complete: mid-sweep it is a real loss
+        quiet_shutdown()
+        quiet_shutdown()
+        assert sum(isinstance(f, _ClosingHeartbeat) for f in log.filters) == 1
+        log.error(HEARTBEAT_LOST)
+        log.error("Failed to communicate with scheduler during heartbeat")
+        log.warning("another")
+        assert seen == [HEARTBEAT_LOST, "Failed to communicate with scheduler during heartbeat", "another"]
+    finally:
+        log.removeHandler(handler)
+        log.filters[:] = filters
+
+
 def test_worker_without_compiler_completes_on_the_vm(tmp_path, monkeypatch, capsys):
+    import distributed
+
+    from pvtol.sweeps.run import quiet_shutdown
+
+    calls, real = [], distributed.Client.run
+
+    def run(self, fn, *args, **kwargs):  # what the driver runs on the workers, in order
+        calls.append(fn)
+        return real(self, fn, *args, **kwargs)
+
+    monkeypatch.setattr(distributed.Client, "run", run)
     monkeypatch.setenv("PVTOL_CC", str(tmp_path / "no-such-cc"))
     s = spec(controllers=["adrc"], seeds=6, block=3)
     res = sweep(s, tmp_path / "o", workers=1, progress=False)
+    assert calls[-1] is quiet_shutdown  # the local cluster's workers, after the last result
     assert res.math == {"casadi-vm": 4}
     assert "4 of 4 tasks ran on the CasADi virtual machine" in capsys.readouterr().err
     df = read_sweep(tmp_path / "o")

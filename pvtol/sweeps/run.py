@@ -12,6 +12,7 @@ under the task's name.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
@@ -38,6 +39,26 @@ LOCAL_CLUSTER_CONFIG = {
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
 }
+
+
+#: what a worker logs (as an error, with a traceback) when the scheduler closes during one of its heartbeats: a
+#: race of distributed's shutdown (dask/distributed#7105), harmless once every result is in
+HEARTBEAT_LOST = "Failed to communicate with scheduler during heartbeat."
+
+
+class _ClosingHeartbeat(logging.Filter):
+    """Drops ``HEARTBEAT_LOST`` from a worker's log: installed by ``quiet_shutdown`` once a sweep is complete."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.msg != HEARTBEAT_LOST
+
+
+def quiet_shutdown() -> None:
+    """Run on each worker of a local cluster (``client.run``) after the last result, before the cluster closes:
+    the heartbeat that the closing scheduler may cut is then not reported as an error. Until then it is."""
+    log = logging.getLogger("distributed.worker")
+    if not any(isinstance(f, _ClosingHeartbeat) for f in log.filters):
+        log.addFilter(_ClosingHeartbeat())
 
 
 class SweepError(RuntimeError):
@@ -213,6 +234,9 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
             try:
                 runs_done, compute = _drive(client, s, gen, store, points, blocks, todo, left, math,
                                             by_worker, show)
+                if cluster is not None:  # every result is in: the local cluster's close is not an error
+                    with contextlib.suppress(OSError):  # a worker already gone (CommClosedError is an OSError)
+                        client.run(quiet_shutdown)
             finally:
                 client.close()
                 if cluster is not None:
