@@ -83,6 +83,20 @@ def case(request) -> Case:
     return request.getfixturevalue(f"{request.param}_case")
 
 
+#: The xdist group of the tests on the changed assumptions (``changed_case``, ``case[changed]``): they run on one
+#: worker, which derives those assumptions once (``python -m derive``, about 21 s, and derive_model, 6 s), not on
+#: each. Every other test is grouped with the tests of its file (as ``--dist loadfile``): ``--dist loadgroup``.
+CHANGED_GROUP = "changed-assumptions"
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        changed = "changed_case" in item.fixturenames or (
+            callspec is not None and callspec.params.get("case") == "changed")
+        item.add_marker(pytest.mark.xdist_group(CHANGED_GROUP if changed else item.nodeid.split("::")[0]))
+
+
 def seed_cache(dest, skip=()):
     """This machine's cached closed-loop libraries (compiled there first if missing), copied into ``dest``.
 
