@@ -23,8 +23,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import control
 import numpy as np
+
+# python-control is imported in the functions that use it: its import (scipy.signal, matplotlib) takes about
+# 1.6 s, which `import pvtol` (every CLI command, every sweep worker) would pay for simulate or montecarlo too
 
 from .statespace import BREAK_POINTS, statespace
 
@@ -188,6 +190,8 @@ class MarginsResult:
         list of pathlib.Path
             The files written: ``bode_<c>_<point>.png`` and ``nyquist_<c>_<point>.png``.
         """
+        import control
+
         import matplotlib
 
         matplotlib.use("Agg")
@@ -238,6 +242,8 @@ def open_loop(closed: control.StateSpace, points) -> control.StateSpace:
     control.StateSpace
         L with c = -L w once the points are cut (every other loop closed).
     """
+    import control
+
     points = list(points)
     for pt in points:
         if pt not in BREAK_POINTS:
@@ -257,6 +263,8 @@ def _nyquist(L: control.StateSpace, closed_poles) -> tuple:
     indentation does. sigma is below every other open- and closed-loop pole of
     positive real part, so Z = N + P counts the unstable closed-loop poles.
     """
+    import control
+
     ol = np.linalg.eigvals(L.A)
     candidates = [z.real for z in np.concatenate([ol, closed_poles]) if abs(z) > ORIGIN_RADIUS and z.real > 0]
     sigma = min([0.1] + [0.5 * c for c in candidates])
@@ -271,6 +279,8 @@ def _nyquist(L: control.StateSpace, closed_poles) -> tuple:
 
 def loop_margins(closed: control.StateSpace, loop: str, point: str, stable: bool) -> LoopMargins:
     """The margins of one loop broken at ``point`` (see ``LoopMargins``)."""
+    import control
+
     L = open_loop(closed, [point])
     resp = L.frequency_response(OMEGA)
     mag, phase = resp.magnitude.ravel(), np.degrees(resp.phase.ravel())
@@ -324,6 +334,8 @@ def margins(controller="adrc", parameters=None, gains_override=None, generated=N
     -------
     MarginsResult
     """
+    import control
+
     why = not_applicable(controller)
     if why:
         raise ValueError(why)

@@ -12,8 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import casadi as ca
-import control
 import numpy as np
+
+# python-control is imported in the functions that use it: its import (scipy.signal, matplotlib) takes about
+# 1.6 s, which `import pvtol` (every CLI command, every sweep worker) would pay for simulate or montecarlo too
 
 
 from . import gains
@@ -177,6 +179,8 @@ def _jacobians(fn: ca.Function, point: dict, wrt: list, outs: list) -> dict:
 
 
 def _closed_loop(loop: HoverLoop) -> control.StateSpace:
+    import control
+
     point = {"x": loop.x0, "d": np.zeros(len(WIND)), "w": np.zeros(len(BREAK_POINTS))}
     J = _jacobians(loop.rhs, point, ["x", "d", "w"], ["xdot", "z", "c"])
     A = J["xdot_x"]
@@ -207,6 +211,8 @@ def hover_input(gen, p) -> np.ndarray:
 
 def _plant(gen, p) -> control.StateSpace:
     """plant_ode at hover: inputs are deviations from ``hover_input``."""
+    import control
+
     n = gen.load("plant_ode").size1_in("x")
     names = gen.controller(gen.controller_names()[0])["state_names"][:n]
     point = {"x": np.zeros(n), "u": hover_input(gen, p), "d": np.zeros(len(WIND)), "p": p}
@@ -258,6 +264,8 @@ def statespace(name, parameters=None, gains_override=None, generated=None, model
     -------
     control.StateSpace or tuple of control.StateSpace
     """
+    import control
+
     from . import default_generated
     from .validation import resolve_parameters
 
