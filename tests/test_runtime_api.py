@@ -93,6 +93,21 @@ def test_runtime_needs_no_sympy():
     assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-2000:]
 
 
+def test_import_and_simulate_leave_the_heavy_libraries_unloaded():
+    """import pvtol and a simulation load neither python-control (1.6 s of import: margins and state space only)
+    nor matplotlib, pandas or sympy: what every CLI command and sweep worker starts with."""
+    import subprocess
+    import sys
+
+    heavy = ("control", "matplotlib", "pandas", "sympy", "scipy.signal")
+    code = ("import sys, pvtol\n"
+            "pvtol.simulate('adrc', wind_seed=1, horizon=0.5)\n"
+            f"print([m for m in {heavy!r} if m in sys.modules])\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+
+
 def test_every_runtime_subpackage_ships():
     """pyproject.toml lists every package under pvtol/ (the wheel would lack an unlisted one)."""
     import tomllib
