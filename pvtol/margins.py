@@ -190,11 +190,10 @@ class MarginsResult:
         list of pathlib.Path
             The files written: ``bode_<c>_<point>.png`` and ``nyquist_<c>_<point>.png``.
         """
-        import control
-
         import matplotlib
 
-        matplotlib.use("Agg")
+        matplotlib.use("Agg")  # before python-control, which imports pyplot
+        import control
         import matplotlib.pyplot as plt
 
         out = Path(directory)
