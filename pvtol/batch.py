@@ -281,13 +281,8 @@ class BatchKernel:
     def _invoke_seeded(self, words, index, acc0, t, p, p_model, k, dt, scale, hold, out):
         """Call the seeded per-run kernel on inputs checked by ``run_lanes_seeded``."""
         if index.size:
-            keep = (index, words, acc0, t, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
-            ptr = [address(a) for a in keep]
-            status = self._lanes_seeded(index.size, ptr[0], ptr[1], words.size, t.size, int(hold), *ptr[2:7],
-                                        float(dt), ptr[7], ptr[8])
-            if status != 0:
-                raise RuntimeError(f"{self._lanes_seeded.__name__} returned {status}")
-            del keep
+            _c_call(self._lanes_seeded, index.size, index, words, words.size, t.size, int(hold), acc0, t, p, p_model,
+                    k, float(dt), scale, out)
         return out
 
     def _call(self, fn, rows, acc0, t, u, p, p_model, k, dt, scale, hold, out):
@@ -326,13 +321,7 @@ class BatchKernel:
         """Call kernel ``fn`` on inputs checked by ``_prepared``."""
         runs, steps = u.shape[0], t.size
         if runs:
-            keep = (acc0, t, u, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
-            ptr = [address(a) for a in keep]
-            status = fn(runs, steps, int(hold), ptr[0], ptr[1], ptr[2], ptr[3], ptr[4], ptr[5], float(dt),
-                        ptr[6], ptr[7])
-            if status != 0:
-                raise RuntimeError(f"{fn.__name__} returned {status}")
-            del keep
+            _c_call(fn, runs, steps, int(hold), acc0, t, u, p, p_model, k, float(dt), scale, out)
         return out
 
     def _checked(self, acc0, t, p, p_model, k, scale, hold):
@@ -387,13 +376,8 @@ class BatchKernel:
         elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
         if runs:
-            keep = (words, acc0, t, p, p_model, k, scale, out)  # alive during the call (ctypes releases the GIL)
-            ptr = [address(a) for a in keep]
-            status = self._seeded(runs, int(first_run), ptr[0], words.size, t.size, int(hold), ptr[1], ptr[2],
-                                  ptr[3], ptr[4], ptr[5], float(dt), ptr[6], ptr[7])
-            if status != 0:
-                raise RuntimeError(f"{self._seeded.__name__} returned {status}")
-            del keep
+            _c_call(self._seeded, runs, int(first_run), words, words.size, t.size, int(hold), acc0, t, p, p_model, k,
+                    float(dt), scale, out)
         return out
 
     def uniforms(self, seed, run, count) -> np.ndarray:
@@ -439,6 +423,14 @@ def _uniforms_function(lib, name):
     return f
 
 
+def _c_call(fn, *args) -> None:
+    """``fn(*args)`` with every ndarray of ``args`` passed as its address: ``args`` keeps the arrays alive during
+    the call, which ctypes makes without the GIL. A nonzero status is a RuntimeError naming ``fn``."""
+    status = fn(*[address(a) if isinstance(a, np.ndarray) else a for a in args])
+    if status != 0:
+        raise RuntimeError(f"{fn.__name__} returned {status}")
+
+
 def _seed_words(seed) -> np.ndarray:
     """The uint32 words of a batch's seed (pvtol.wind.seed_words), checked to be an integer >= 0."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -453,9 +445,7 @@ def _call_uniforms(f, seed, run, count) -> np.ndarray:
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
         raise ValueError(f"count = {count!r} must be an integer >= 0")
     out = np.empty(int(count))
-    status = f(words.ctypes.data, words.size, int(run), out.size, out.ctypes.data)
-    if status != 0:
-        raise RuntimeError(f"{f.__name__} returned {status}")
+    _c_call(f, words, words.size, int(run), out.size, out)
     return out
 
 
@@ -509,10 +499,7 @@ class WindMap:
             raise ValueError(f"runs {first_run} .. {first_run + runs - 1} go past 2**64 - 1")
         words, out = _seed_words(seed), np.empty((int(runs), int(n_words)))
         if out.size:
-            status = self._stream(address(words), words.size, int(first_run), out.shape[0], int(stream), out.shape[1],
-                                  address(out))
-            if status != 0:
-                raise RuntimeError(f"{emit_batch.STREAM_UNIFORMS} returned {status}")
+            _c_call(self._stream, words, words.size, int(first_run), out.shape[0], int(stream), out.shape[1], out)
         return out
 
     def seeded(self, seed, n, scale) -> np.ndarray:
@@ -534,9 +521,7 @@ class WindMap:
             raise ValueError(f"seed = {seed!r}; allowed: an integer >= 0 or a numpy.random.SeedSequence")
         d = np.empty((int(n), 3))
         if n:
-            status = f(address(words), words.size, d.shape[0], address(scale), address(d))
-            if status != 0:
-                raise RuntimeError(f"{f.__name__} returned {status}")
+            _c_call(f, words, words.size, d.shape[0], scale, d)
         return d
 
     def __call__(self, u, scale) -> np.ndarray:
