@@ -112,8 +112,8 @@ class Backend:
         buf = np.empty((self._padded_steps(n_steps) + 2, n + n_y + len(rk4.SIGNALS_MONITOR)))
         buf[0, :n] = xa0
         buf[0, n:n + n_y] = 0.0  # not read
-        start = dict(zip(rk4.MONITOR, rk4.initial_monitor(xa0, names)))
-        buf[0, n + n_y:] = [start[m] for m in rk4.SIGNALS_MONITOR]
+        start = rk4.initial_monitor(xa0, names)  # in MONITOR order
+        buf[0, n + n_y:] = [start[i] for i in _SIGNALS_FROM_MONITOR]
         p, p_model, k = _f64(p), _f64(p_model), _f64(k)
         self._accumulate(ev, n_steps, buf, t[:n_steps], d, p, p_model, k, dt)
         last = self.evaluator(controller, "output", nominal)  # on views of buf: no copies
@@ -172,6 +172,10 @@ def initial_accumulator(xa0, state_names) -> np.ndarray:
     """
     xa0 = np.asarray(xa0, dtype=float)
     return np.concatenate([xa0, rk4.initial_monitor(xa0, state_names)])
+
+
+#: the position in rk4.MONITOR of each entry of rk4.SIGNALS_MONITOR (trajectory_signals' running values)
+_SIGNALS_FROM_MONITOR = tuple(rk4.MONITOR.index(m) for m in rk4.SIGNALS_MONITOR)
 
 
 def _f64(a):

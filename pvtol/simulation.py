@@ -26,6 +26,8 @@ from .validation import (check_backend, check_generated, check_memory, finite_sc
 #: when the run diverged.
 RUN_KEYS = ("max_abs_x", "max_abs_theta", "min_y", "below_ground", "diverged", "t_end")
 
+_ALIVE = rk4.SIGNALS_MONITOR.index("alive")  # the column of the running admissibility in trajectory_signals' M
+
 
 def metric_keys(gen, controller) -> list:
     """The keys of a run's ``metrics`` (and of ``metrics.json``): the indices, then RUN_KEYS.
@@ -98,13 +100,42 @@ class SimulationResult:
 
 def initial_state(gen, controller, theta0) -> np.ndarray:
     """At rest on the ground, pendulum at theta0, observers at zero."""
-    info = gen.controller(controller)
+    gen.controller(controller)  # a ValueError naming the allowed ones if unknown
+    lay = _layout(gen, controller)
     theta0 = finite_scalar("theta0", theta0)
     if abs(theta0) >= math.pi / 2:
         raise ValueError(f"theta0 = {theta0!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
-    x0 = np.zeros(len(info["state_names"]) + len(info["index_names"]))
-    x0[gen.state_index(controller, "theta")] = theta0
+    x0 = np.zeros(lay.n_xa)
+    x0[lay.i_theta] = theta0
     return x0
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where simulate finds what in the state, outputs and indices of one controller (from the manifest)."""
+
+    state_names: tuple
+    n_x: int  # closed-loop states
+    n_xa: int  # with the index integrals
+    n_plant: int
+    n_y: int
+    i_theta: int
+    u: object  # the columns (u_1, u_2) of the outputs: a slice if adjacent and in order, else their indices
+    admissible: tuple  # (column, bound) of every limited state (derive.rk4.admissible_limits)
+
+
+@functools.lru_cache(maxsize=16)  # each holds its Generated alive
+def _layout(gen, controller) -> _Layout:
+    """The _Layout of ``controller`` in ``gen`` (known to the manifest): made once, not on every simulate."""
+    info = gen.controller(controller)
+    names, out = tuple(info["state_names"]), list(info["output_names"])
+    sim = gen.design["simulation"]
+    idx = [out.index(w) for w in ("u_1", "u_2")]
+    adjacent = idx == list(range(idx[0], idx[0] + len(idx)))
+    return _Layout(state_names=names, n_x=len(names), n_xa=len(names) + len(info["index_names"]),
+                   n_plant=gen.plant_states(controller), n_y=len(out), i_theta=rk4.state_index(names, "theta"),
+                   u=slice(idx[0], idx[0] + len(idx)) if adjacent else idx,
+                   admissible=_limits(sim["position_bound"], sim["rate_bound"], names)[3])
 
 
 @functools.lru_cache(maxsize=64)
@@ -202,6 +233,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     """
     gen = _generated_default() if generated is None else check_generated(generated)
     info = gen.controller(controller)
+    lay = _layout(gen, controller)
     wind_seed = check_wind_seed(wind_seed)
     check_backend(backend, gen)
     sim = gen.design["simulation"]
@@ -209,10 +241,10 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     dt = sim["dt"] if dt is None else dt
     horizon = sim["horizon"] if horizon is None else horizon
     n_steps = step_count(dt, horizon)
-    n_xa, n_y = len(info["state_names"]) + len(info["index_names"]), len(info["output_names"])
     # trajectory (with the states as returned and stacked), padded t and d, wind, outputs, signals
-    check_memory(lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {horizon!r})", 8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"])
-                 * (3 * n_xa + len(info["state_names"]) + n_y + 16), "use a larger dt or a shorter horizon")
+    check_memory(lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {horizon!r})",
+                 8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"]) * (3 * lay.n_xa + lay.n_x + lay.n_y + 16),
+                 "use a larger dt or a shorter horizon")
     dt = float(dt)
     p = resolve_parameters(gen, parameters)
     pm = resolve_model_parameters(gen, model_parameters, p)
@@ -224,10 +256,10 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     t = np.arange(n_steps + 1, dtype=float)
     t *= dt  # j * dt, as dt * np.arange(n_steps + 1), in place
 
-    n_x = len(info["state_names"])
+    n_x = lay.n_x
     X, Y, M = be.trajectory_signals(controller, n_steps, xa0, t, d, p, pm, k, dt)  # samples 0 .. n_steps
     monitor = dict(zip(rk4.SIGNALS_MONITOR, M[-1].tolist()))  # over the admissible samples: the ones kept
-    first, why = health(gen, X, info["state_names"], M[:, rk4.SIGNALS_MONITOR.index("alive")])
+    first, why = health(gen, X, lay.state_names, M[:, _ALIVE])
     last = X.shape[0] if first is None else first  # samples kept: 0 .. last-1
     if first is not None and first == 0:
         raise ValueError(f"the initial state is already outside the admissible region: {why}")
@@ -242,22 +274,13 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     metrics["diverged"] = first is not None
     metrics["t_end"] = float(t[last - 1])
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
-    n_plant = gen.plant_states(controller)
+    n_plant = lay.n_plant
     return SimulationResult(
-        controller=controller, t=t[:last], x=X[:, :n_plant],
-        u=_columns(Y, out_names, ("u_1", "u_2")),
+        controller=controller, t=t[:last], x=X[:, :n_plant], u=Y[:, lay.u],
         observer=X[:, n_plant:n_x], observer_names=info["state_names"][n_plant:],
         signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
         divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
     )
-
-
-def _columns(Y, names, wanted) -> np.ndarray:
-    """The columns ``wanted`` of Y (columns named by ``names``): a view if they are adjacent and in order."""
-    idx = [names.index(w) for w in wanted]
-    if idx == list(range(idx[0], idx[0] + len(idx))):
-        return Y[:, idx[0]:idx[0] + len(idx)]
-    return Y[:, idx]
 
 
 def _generated_default():

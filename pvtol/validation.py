@@ -11,6 +11,8 @@ import numbers
 
 import numpy as np
 
+from ._generated import Generated
+from .backend import Backend
 from .derive.assumptions import physical_error
 
 #: At most this many RK4 steps per run (10^4 s at the default dt = 0.01 s).
@@ -25,7 +27,11 @@ def finite_scalar(name, value) -> float:
 
     Strings and booleans are refused (``"0.01"`` and ``True`` are not numbers here).
     """
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+    if type(value) is float or type(value) is int:  # the common case, without the check against numbers.Real
+        v = float(value)
+        if math.isfinite(v):
+            return v
+    elif isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} = {value!r} is not a number; allowed: a finite int or float")
     v = float(value)
     if not math.isfinite(v):
@@ -45,7 +51,7 @@ def integer(name, value, minimum: int, allow_none: bool = False):
 
 def wind_seed(seed):
     """Check a wind seed: None (no wind), an integer >= 0 or a numpy.random.SeedSequence."""
-    if seed is None or isinstance(seed, np.random.SeedSequence):
+    if seed is None or isinstance(seed, np.random.SeedSequence) or (type(seed) is int and seed >= 0):
         return seed
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0:
         raise ValueError(f"wind_seed = {seed!r}; allowed: None (no wind), an integer >= 0 "
@@ -55,8 +61,6 @@ def wind_seed(seed):
 
 def check_generated(generated):
     """``generated`` if it is None or a pvtol.Generated; else a ValueError saying how to make one."""
-    from ._generated import Generated
-
     if generated is not None and not isinstance(generated, Generated):
         raise ValueError(f"generated = {generated!r} is not a pvtol.Generated; "
                          f"pass pvtol.Generated({str(generated)!r}) (or set PVTOL_GENERATED)")
@@ -70,8 +74,6 @@ def check_backend(backend, gen):
     with another one, it would run another model (another number of
     parameters, say), so it is refused.
     """
-    from .backend import Backend
-
     if backend is None:
         return None
     if not isinstance(backend, Backend):
