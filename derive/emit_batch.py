@@ -38,7 +38,11 @@ functions of both kinds are scalar libm, in both builds (those of the second
 kind, the reference trajectory's exp, called once for 4 lanes that hold the
 same argument), so with equal rows the per-run kernel gives the per-batch
 kernel's bits in either build, and which of the two ran a run does not
-change its result.
+change its result. When the 8 runs of a call hold the same lane invariants
+that the values of the second kind read (equal gains, the plants apart or
+not), the step computes those values once, as the per-batch kernel's scalar
+code, and broadcasts them (``lanes_agree_<c>``): the same operations on the
+same numbers, without a vector operation per lane group.
 
 Each kernel has two drivers: ``pvtol_batch_<tag>`` takes every run's uniform
 numbers; ``pvtol_batch_seeded_<tag>`` draws them itself, one generator per
@@ -419,6 +423,10 @@ class _Kernel:
         self.used_lane = set()  # lane invariants read by the per-step code
         self.used_by_lane = set()  # invariants read by the lane invariants
         self.lane_uniform = []  # class 'w': per step, before the lane code (no state needed)
+        # the 'w' values as scalars, when every lane holds the same values of the lane invariants they read: the
+        # per-batch kernel's uniform code ('u'), its lane invariants read from lane 0 (a lane per run, see _render_lanes)
+        self.lane_uniform_scalar = []  # (vector variable, scalar variable, C of the scalar value)
+        self.uniform_lane_inputs = set()  # the lane invariants read by 'w' values
         count = 0
         pair = _sincos_pairs(fn)  # instruction of a sin/cos pair -> the variable number of the other one
         paired = set()  # lane variables a sin/cos pair's first instruction has set
@@ -449,6 +457,10 @@ class _Kernel:
                 if c in "uwv":
                     self.used.update(name[a] for a in args if cls[a] == "c")
                     self.used_lane.update(name[a] for a in args if cls[a] == "l")
+                if c == "w":
+                    self.uniform_lane_inputs.update(name[a] for a in args if cls[a] == "l")
+                    scalar = _SCALAR[op].format(*(_lane0(name[a]) if cls[a] == "l" else f"s{name[a][1:]}"
+                                                  if cls[a] == "w" else name[a] for a in args))
                 elif c == "l":
                     self.used_by_lane.update(name[a] for a in args if cls[a] == "c")
                 if c in "lwv":  # a lane vector, scalars broadcast; lane invariants with scalar libm functions
@@ -473,7 +485,8 @@ class _Kernel:
             elif c == "u":
                 self.uniform.append(f"const double {var} = {text};")
             elif c == "w":
-                self.lane_uniform.append(f"const V {var} = {text};")
+                self.lane_uniform.append(f"{var} = {text};")
+                self.lane_uniform_scalar.append((var, f"s{var[1:]}", scalar))
             else:
                 self.lane.append(f"const V {var} = {text};")
 
@@ -499,6 +512,11 @@ class _Kernel:
 
     def load_lane_invariants(self) -> list:
         return [f"const V {v} = v_ld(cl + {WIDTH * j});" for j, v in enumerate(self.stored_lane())]
+
+
+def _lane0(var: str) -> str:
+    """Lane 0 of the first lane group's vector ``var`` (a lane invariant, suffixed _0 as _interleave names it)."""
+    return f"{var}_0[0]"
 
 
 _GROUPED = re.compile(r"\b(v\d+|acc|nxt|d|u)\b")
@@ -589,7 +607,7 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
     step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
                           f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
     body = step.load_invariants() + _interleave(step.load_lane_invariants(), GROUPS, _GROUPED_LANES) \
-        + step.uniform + _interleave(step.lane_uniform + step.lane, GROUPS, _GROUPED_LANES)
+        + step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES)
     text = [
         f"/* The per-run kernel of {tag}: p, p_model, k per run (lane inputs); dt, t as above. */\n",
         _SAME,
@@ -597,14 +615,57 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
         f"/* the lane invariants (functions of p, p_model, k, dt) of one group of {WIDTH} runs */\n",
         step.lane_invariants_c(f"step_lane_invariants_{tag}",
                                "const double* restrict p, const double* restrict pm, const double* restrict k"),
-        f"/* one monitored RK4 step of {LANES} runs, each with its own lane invariants cl */\n"
-        f"static inline void step_lanes_{tag}(const double* restrict c, double t, {lanes}) {{\n  "
+        _lanes_agree_c(tag, step),
+        f"/* one monitored RK4 step of {LANES} runs, each with its own lane invariants cl; same: lanes_agree_{tag} */\n"
+        f"static inline void step_lanes_{tag}(const double* restrict c, int same, double t, {lanes}) {{\n  "
         + "\n  ".join(body) + "\n}\n",
         _LANES_DRIVER.replace("STEP_ARGS", step_args).replace("WIND_ARGS", _WIND_ARGS).replace("TAG", tag)
         .replace("N_CS", str(max(len(step.invariant), 1))).replace("N_CW", str(n_cw))
         .replace("N_CL", str(max(len(step.stored_lane()), 1))).replace("N_P", str(n_p)).replace("N_K", str(n_k)),
     ]
     return "\n".join(text)
+
+
+def _lane_uniform_code(step: _Kernel) -> list:
+    """The per-run step's 'w' values (of t and the lane invariants: the reference trajectory): as scalars if ``same``.
+
+    When every lane holds the same lane invariants that these values read (runs
+    with equal gains, say), each value is equal in every lane, and the step
+    computes it once, with the per-batch kernel's scalar code, then broadcasts
+    it: the same operations on the same numbers as in every lane, hence the
+    same bits, without the vector arithmetic of every lane group and with one
+    libm call for all lanes (``v_same`` calls one a group). Otherwise the lane
+    code, each group's values apart.
+    """
+    if not step.lane_uniform:
+        return ["(void)same;"]
+    declared = [f"V {', '.join(f'{v}_{g}' for g in range(GROUPS))};" for v, _, _ in step.lane_uniform_scalar]
+    scalar = [f"const double {sv} = {text};" for _, sv, text in step.lane_uniform_scalar]
+    broadcast = [" = ".join(f"{v}_{g}" for g in range(GROUPS)) + f" = V_B({sv});"
+                 for v, sv, _ in step.lane_uniform_scalar]
+    lanes = _interleave(step.lane_uniform, GROUPS, _GROUPED_LANES)
+    return (declared + ["if (same) { /* every lane holds the same lane invariants these read */"]
+            + [f"  {line}" for line in scalar + broadcast] + ["} else {"] + [f"  {line}" for line in lanes] + ["}"])
+
+
+def _lanes_agree_c(tag: str, step: _Kernel) -> str:
+    """C of ``lanes_agree_<tag>(cl)``: 1 if the lane groups' invariants ``cl`` that the 'w' values read hold the same
+    bits in every lane of every group (then the step computes those values as scalars: _lane_uniform_code)."""
+    stored = step.stored_lane()
+    idx = sorted(stored.index(v) for v in step.uniform_lane_inputs)
+    head = (f"/* 1 if every lane of the {GROUPS} groups' lane invariants cl holds the same bits of each one the\n"
+            f"   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */\n"
+            f"static int lanes_agree_{tag}(const double* restrict cl) {{\n")
+    if not idx:
+        return head + "  (void)cl;\n  return 1;\n}\n"
+    return head + (
+        f"  static const int idx[] = {{{', '.join(map(str, idx))}}};\n"
+        f"  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)\n"
+        f"    for (int g = 0; g < {GROUPS}; ++g)\n"
+        f"      for (int l = 0; l < {WIDTH}; ++l)\n"
+        f"        if (memcmp(cl + g * {WIDTH} * N_CL + {WIDTH} * idx[i] + l, cl + {WIDTH} * idx[i], sizeof(double)))\n"
+        f"          return 0;\n"
+        f"  return 1;\n}}\n").replace("N_CL", str(max(len(stored), 1)))
 
 
 _SAME = r"""/* f of every lane by scalar libm; one call if the lanes hold the same bits (runs with equal parameters) */
@@ -676,9 +737,10 @@ RUN_SETUP    for (int g = 0; g < LANES / 4; ++g)
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_TAG(cs, pp + g * 4 * N_P, ppm + g * 4 * N_P, kk + g * 4 * N_K, cl + g * 4 * N_CL);
+    const int same = lanes_agree_TAG(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
-WIND_SAMPLE      step_lanes_TAG(cs, t[s], STEP_ARGS);
+WIND_SAMPLE      step_lanes_TAG(cs, same, t[s], STEP_ARGS);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

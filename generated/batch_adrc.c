@@ -3489,8 +3489,20 @@ static void step_lane_invariants_adrc(const double* restrict c, const double* re
   v_st(cl + 208, l1054);
 }
 
-/* one monitored RK4 step of 8 runs, each with its own lane invariants cl */
-static inline void step_lanes_adrc(const double* restrict c, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
+/* 1 if every lane of the 2 groups' lane invariants cl holds the same bits of each one the
+   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */
+static int lanes_agree_adrc(const double* restrict cl) {
+  static const int idx[] = {9, 10, 11, 12, 13};
+  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)
+    for (int g = 0; g < 2; ++g)
+      for (int l = 0; l < 4; ++l)
+        if (memcmp(cl + g * 4 * 53 + 4 * idx[i] + l, cl + 4 * idx[i], sizeof(double)))
+          return 0;
+  return 1;
+}
+
+/* one monitored RK4 step of 8 runs, each with its own lane invariants cl; same: lanes_agree_adrc */
+static inline void step_lanes_adrc(const double* restrict c, int same, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
   const double c1 = c[0];
   const double c5 = c[1];
   const double c7 = c[3];
@@ -3611,84 +3623,204 @@ static inline void step_lanes_adrc(const double* restrict c, double t, const dou
   const double u189 = u51+c10;
   const double u706 = u51+c5;
   const double u1312 = u51+c5;
-  const V v53_0 = V_B(u51)-l52_0;
-  const V v53_1 = V_B(u51)-l52_1;
-  const V v54_0 = v_fmax(V_B(c1),v53_0);
-  const V v54_1 = v_fmax(V_B(c1),v53_1);
-  const V v55_0 = v54_0*v54_0;
-  const V v55_1 = v54_1*v54_1;
-  const V v56_0 = V_B(c50)*v55_0;
-  const V v56_1 = V_B(c50)*v55_1;
-  const V v59_0 = v56_0/l58_0;
-  const V v59_1 = v56_1/l58_1;
-  const V v62_0 = V_B(u51)-l61_0;
-  const V v62_1 = V_B(u51)-l61_1;
-  const V v63_0 = v_fmin(V_B(c1),v62_0);
-  const V v63_1 = v_fmin(V_B(c1),v62_1);
-  const V v64_0 = v63_0*v63_0;
-  const V v64_1 = v63_1*v63_1;
-  const V v65_0 = V_B(c60)*v64_0;
-  const V v65_1 = V_B(c60)*v64_1;
-  const V v68_0 = v65_0/l67_0;
-  const V v68_1 = v65_1/l67_1;
-  const V v69_0 = v59_0-v68_0;
-  const V v69_1 = v59_1-v68_1;
-  const V v70_0 = v_same(exp,v69_0);
-  const V v70_1 = v_same(exp,v69_1);
-  const V v71_0 = l49_0*v70_0;
-  const V v71_1 = l49_1*v70_1;
-  const V v190_0 = V_B(u189)-l52_0;
-  const V v190_1 = V_B(u189)-l52_1;
-  const V v191_0 = v_fmax(V_B(c1),v190_0);
-  const V v191_1 = v_fmax(V_B(c1),v190_1);
-  const V v192_0 = v191_0*v191_0;
-  const V v192_1 = v191_1*v191_1;
-  const V v193_0 = V_B(c50)*v192_0;
-  const V v193_1 = V_B(c50)*v192_1;
-  const V v194_0 = v193_0/l58_0;
-  const V v194_1 = v193_1/l58_1;
-  const V v195_0 = V_B(u189)-l61_0;
-  const V v195_1 = V_B(u189)-l61_1;
-  const V v196_0 = v_fmin(V_B(c1),v195_0);
-  const V v196_1 = v_fmin(V_B(c1),v195_1);
-  const V v197_0 = v196_0*v196_0;
-  const V v197_1 = v196_1*v196_1;
-  const V v198_0 = V_B(c60)*v197_0;
-  const V v198_1 = V_B(c60)*v197_1;
-  const V v199_0 = v198_0/l67_0;
-  const V v199_1 = v198_1/l67_1;
-  const V v200_0 = v194_0-v199_0;
-  const V v200_1 = v194_1-v199_1;
-  const V v201_0 = v_same(exp,v200_0);
-  const V v201_1 = v_same(exp,v200_1);
-  const V v202_0 = l49_0*v201_0;
-  const V v202_1 = l49_1*v201_1;
-  const V v707_0 = V_B(u706)-l52_0;
-  const V v707_1 = V_B(u706)-l52_1;
-  const V v708_0 = v_fmax(V_B(c1),v707_0);
-  const V v708_1 = v_fmax(V_B(c1),v707_1);
-  const V v709_0 = v708_0*v708_0;
-  const V v709_1 = v708_1*v708_1;
-  const V v710_0 = V_B(c50)*v709_0;
-  const V v710_1 = V_B(c50)*v709_1;
-  const V v711_0 = v710_0/l58_0;
-  const V v711_1 = v710_1/l58_1;
-  const V v712_0 = V_B(u706)-l61_0;
-  const V v712_1 = V_B(u706)-l61_1;
-  const V v713_0 = v_fmin(V_B(c1),v712_0);
-  const V v713_1 = v_fmin(V_B(c1),v712_1);
-  const V v714_0 = v713_0*v713_0;
-  const V v714_1 = v713_1*v713_1;
-  const V v715_0 = V_B(c60)*v714_0;
-  const V v715_1 = V_B(c60)*v714_1;
-  const V v716_0 = v715_0/l67_0;
-  const V v716_1 = v715_1/l67_1;
-  const V v717_0 = v711_0-v716_0;
-  const V v717_1 = v711_1-v716_1;
-  const V v718_0 = v_same(exp,v717_0);
-  const V v718_1 = v_same(exp,v717_1);
-  const V v719_0 = l49_0*v718_0;
-  const V v719_1 = l49_1*v718_1;
+  V v53_0, v53_1;
+  V v54_0, v54_1;
+  V v55_0, v55_1;
+  V v56_0, v56_1;
+  V v59_0, v59_1;
+  V v62_0, v62_1;
+  V v63_0, v63_1;
+  V v64_0, v64_1;
+  V v65_0, v65_1;
+  V v68_0, v68_1;
+  V v69_0, v69_1;
+  V v70_0, v70_1;
+  V v71_0, v71_1;
+  V v190_0, v190_1;
+  V v191_0, v191_1;
+  V v192_0, v192_1;
+  V v193_0, v193_1;
+  V v194_0, v194_1;
+  V v195_0, v195_1;
+  V v196_0, v196_1;
+  V v197_0, v197_1;
+  V v198_0, v198_1;
+  V v199_0, v199_1;
+  V v200_0, v200_1;
+  V v201_0, v201_1;
+  V v202_0, v202_1;
+  V v707_0, v707_1;
+  V v708_0, v708_1;
+  V v709_0, v709_1;
+  V v710_0, v710_1;
+  V v711_0, v711_1;
+  V v712_0, v712_1;
+  V v713_0, v713_1;
+  V v714_0, v714_1;
+  V v715_0, v715_1;
+  V v716_0, v716_1;
+  V v717_0, v717_1;
+  V v718_0, v718_1;
+  V v719_0, v719_1;
+  if (same) { /* every lane holds the same lane invariants these read */
+    const double s53 = u51-l52_0[0];
+    const double s54 = fmax(c1,s53);
+    const double s55 = s54*s54;
+    const double s56 = c50*s55;
+    const double s59 = s56/l58_0[0];
+    const double s62 = u51-l61_0[0];
+    const double s63 = fmin(c1,s62);
+    const double s64 = s63*s63;
+    const double s65 = c60*s64;
+    const double s68 = s65/l67_0[0];
+    const double s69 = s59-s68;
+    const double s70 = exp(s69);
+    const double s71 = l49_0[0]*s70;
+    const double s190 = u189-l52_0[0];
+    const double s191 = fmax(c1,s190);
+    const double s192 = s191*s191;
+    const double s193 = c50*s192;
+    const double s194 = s193/l58_0[0];
+    const double s195 = u189-l61_0[0];
+    const double s196 = fmin(c1,s195);
+    const double s197 = s196*s196;
+    const double s198 = c60*s197;
+    const double s199 = s198/l67_0[0];
+    const double s200 = s194-s199;
+    const double s201 = exp(s200);
+    const double s202 = l49_0[0]*s201;
+    const double s707 = u706-l52_0[0];
+    const double s708 = fmax(c1,s707);
+    const double s709 = s708*s708;
+    const double s710 = c50*s709;
+    const double s711 = s710/l58_0[0];
+    const double s712 = u706-l61_0[0];
+    const double s713 = fmin(c1,s712);
+    const double s714 = s713*s713;
+    const double s715 = c60*s714;
+    const double s716 = s715/l67_0[0];
+    const double s717 = s711-s716;
+    const double s718 = exp(s717);
+    const double s719 = l49_0[0]*s718;
+    v53_0 = v53_1 = V_B(s53);
+    v54_0 = v54_1 = V_B(s54);
+    v55_0 = v55_1 = V_B(s55);
+    v56_0 = v56_1 = V_B(s56);
+    v59_0 = v59_1 = V_B(s59);
+    v62_0 = v62_1 = V_B(s62);
+    v63_0 = v63_1 = V_B(s63);
+    v64_0 = v64_1 = V_B(s64);
+    v65_0 = v65_1 = V_B(s65);
+    v68_0 = v68_1 = V_B(s68);
+    v69_0 = v69_1 = V_B(s69);
+    v70_0 = v70_1 = V_B(s70);
+    v71_0 = v71_1 = V_B(s71);
+    v190_0 = v190_1 = V_B(s190);
+    v191_0 = v191_1 = V_B(s191);
+    v192_0 = v192_1 = V_B(s192);
+    v193_0 = v193_1 = V_B(s193);
+    v194_0 = v194_1 = V_B(s194);
+    v195_0 = v195_1 = V_B(s195);
+    v196_0 = v196_1 = V_B(s196);
+    v197_0 = v197_1 = V_B(s197);
+    v198_0 = v198_1 = V_B(s198);
+    v199_0 = v199_1 = V_B(s199);
+    v200_0 = v200_1 = V_B(s200);
+    v201_0 = v201_1 = V_B(s201);
+    v202_0 = v202_1 = V_B(s202);
+    v707_0 = v707_1 = V_B(s707);
+    v708_0 = v708_1 = V_B(s708);
+    v709_0 = v709_1 = V_B(s709);
+    v710_0 = v710_1 = V_B(s710);
+    v711_0 = v711_1 = V_B(s711);
+    v712_0 = v712_1 = V_B(s712);
+    v713_0 = v713_1 = V_B(s713);
+    v714_0 = v714_1 = V_B(s714);
+    v715_0 = v715_1 = V_B(s715);
+    v716_0 = v716_1 = V_B(s716);
+    v717_0 = v717_1 = V_B(s717);
+    v718_0 = v718_1 = V_B(s718);
+    v719_0 = v719_1 = V_B(s719);
+  } else {
+    v53_0 = V_B(u51)-l52_0;
+    v53_1 = V_B(u51)-l52_1;
+    v54_0 = v_fmax(V_B(c1),v53_0);
+    v54_1 = v_fmax(V_B(c1),v53_1);
+    v55_0 = v54_0*v54_0;
+    v55_1 = v54_1*v54_1;
+    v56_0 = V_B(c50)*v55_0;
+    v56_1 = V_B(c50)*v55_1;
+    v59_0 = v56_0/l58_0;
+    v59_1 = v56_1/l58_1;
+    v62_0 = V_B(u51)-l61_0;
+    v62_1 = V_B(u51)-l61_1;
+    v63_0 = v_fmin(V_B(c1),v62_0);
+    v63_1 = v_fmin(V_B(c1),v62_1);
+    v64_0 = v63_0*v63_0;
+    v64_1 = v63_1*v63_1;
+    v65_0 = V_B(c60)*v64_0;
+    v65_1 = V_B(c60)*v64_1;
+    v68_0 = v65_0/l67_0;
+    v68_1 = v65_1/l67_1;
+    v69_0 = v59_0-v68_0;
+    v69_1 = v59_1-v68_1;
+    v70_0 = v_same(exp,v69_0);
+    v70_1 = v_same(exp,v69_1);
+    v71_0 = l49_0*v70_0;
+    v71_1 = l49_1*v70_1;
+    v190_0 = V_B(u189)-l52_0;
+    v190_1 = V_B(u189)-l52_1;
+    v191_0 = v_fmax(V_B(c1),v190_0);
+    v191_1 = v_fmax(V_B(c1),v190_1);
+    v192_0 = v191_0*v191_0;
+    v192_1 = v191_1*v191_1;
+    v193_0 = V_B(c50)*v192_0;
+    v193_1 = V_B(c50)*v192_1;
+    v194_0 = v193_0/l58_0;
+    v194_1 = v193_1/l58_1;
+    v195_0 = V_B(u189)-l61_0;
+    v195_1 = V_B(u189)-l61_1;
+    v196_0 = v_fmin(V_B(c1),v195_0);
+    v196_1 = v_fmin(V_B(c1),v195_1);
+    v197_0 = v196_0*v196_0;
+    v197_1 = v196_1*v196_1;
+    v198_0 = V_B(c60)*v197_0;
+    v198_1 = V_B(c60)*v197_1;
+    v199_0 = v198_0/l67_0;
+    v199_1 = v198_1/l67_1;
+    v200_0 = v194_0-v199_0;
+    v200_1 = v194_1-v199_1;
+    v201_0 = v_same(exp,v200_0);
+    v201_1 = v_same(exp,v200_1);
+    v202_0 = l49_0*v201_0;
+    v202_1 = l49_1*v201_1;
+    v707_0 = V_B(u706)-l52_0;
+    v707_1 = V_B(u706)-l52_1;
+    v708_0 = v_fmax(V_B(c1),v707_0);
+    v708_1 = v_fmax(V_B(c1),v707_1);
+    v709_0 = v708_0*v708_0;
+    v709_1 = v708_1*v708_1;
+    v710_0 = V_B(c50)*v709_0;
+    v710_1 = V_B(c50)*v709_1;
+    v711_0 = v710_0/l58_0;
+    v711_1 = v710_1/l58_1;
+    v712_0 = V_B(u706)-l61_0;
+    v712_1 = V_B(u706)-l61_1;
+    v713_0 = v_fmin(V_B(c1),v712_0);
+    v713_1 = v_fmin(V_B(c1),v712_1);
+    v714_0 = v713_0*v713_0;
+    v714_1 = v713_1*v713_1;
+    v715_0 = V_B(c60)*v714_0;
+    v715_1 = V_B(c60)*v714_1;
+    v716_0 = v715_0/l67_0;
+    v716_1 = v715_1/l67_1;
+    v717_0 = v711_0-v716_0;
+    v717_1 = v711_1-v716_1;
+    v718_0 = v_same(exp,v717_0);
+    v718_1 = v_same(exp,v717_1);
+    v719_0 = l49_0*v718_0;
+    v719_1 = l49_1*v718_1;
+  }
   const V v2_0 = v_ld(acc_0 + 128);
   const V v2_1 = v_ld(acc_1 + 128);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -6109,6 +6241,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc(long runs, long steps, long hold, const 
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_adrc(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 53);
+    const int same = lanes_agree_adrc(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
@@ -6118,7 +6251,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc(long runs, long steps, long hold, const 
             for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
         wind_adrc(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_adrc(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 53, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 53);
+      step_lanes_adrc(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 53, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 53);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)
@@ -6161,6 +6294,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc(long runs, const uint64_t* run_in
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_adrc(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 53);
+    const int same = lanes_agree_adrc(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
@@ -6168,7 +6302,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc(long runs, const uint64_t* run_in
           for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
         wind_adrc(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_adrc(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 53, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 53);
+      step_lanes_adrc(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 53, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 53);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

@@ -3468,8 +3468,20 @@ static void step_lane_invariants_adrc_nominal(const double* restrict c, const do
   v_st(cl + 196, l1049);
 }
 
-/* one monitored RK4 step of 8 runs, each with its own lane invariants cl */
-static inline void step_lanes_adrc_nominal(const double* restrict c, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
+/* 1 if every lane of the 2 groups' lane invariants cl holds the same bits of each one the
+   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */
+static int lanes_agree_adrc_nominal(const double* restrict cl) {
+  static const int idx[] = {8, 9, 10, 11, 12};
+  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)
+    for (int g = 0; g < 2; ++g)
+      for (int l = 0; l < 4; ++l)
+        if (memcmp(cl + g * 4 * 50 + 4 * idx[i] + l, cl + 4 * idx[i], sizeof(double)))
+          return 0;
+  return 1;
+}
+
+/* one monitored RK4 step of 8 runs, each with its own lane invariants cl; same: lanes_agree_adrc_nominal */
+static inline void step_lanes_adrc_nominal(const double* restrict c, int same, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
   const double c1 = c[0];
   const double c5 = c[1];
   const double c7 = c[3];
@@ -3584,84 +3596,204 @@ static inline void step_lanes_adrc_nominal(const double* restrict c, double t, c
   const double u185 = u48+c10;
   const double u701 = u48+c5;
   const double u1307 = u48+c5;
-  const V v50_0 = V_B(u48)-l49_0;
-  const V v50_1 = V_B(u48)-l49_1;
-  const V v51_0 = v_fmax(V_B(c1),v50_0);
-  const V v51_1 = v_fmax(V_B(c1),v50_1);
-  const V v52_0 = v51_0*v51_0;
-  const V v52_1 = v51_1*v51_1;
-  const V v53_0 = V_B(c47)*v52_0;
-  const V v53_1 = V_B(c47)*v52_1;
-  const V v56_0 = v53_0/l55_0;
-  const V v56_1 = v53_1/l55_1;
-  const V v59_0 = V_B(u48)-l58_0;
-  const V v59_1 = V_B(u48)-l58_1;
-  const V v60_0 = v_fmin(V_B(c1),v59_0);
-  const V v60_1 = v_fmin(V_B(c1),v59_1);
-  const V v61_0 = v60_0*v60_0;
-  const V v61_1 = v60_1*v60_1;
-  const V v62_0 = V_B(c57)*v61_0;
-  const V v62_1 = V_B(c57)*v61_1;
-  const V v65_0 = v62_0/l64_0;
-  const V v65_1 = v62_1/l64_1;
-  const V v66_0 = v56_0-v65_0;
-  const V v66_1 = v56_1-v65_1;
-  const V v67_0 = v_same(exp,v66_0);
-  const V v67_1 = v_same(exp,v66_1);
-  const V v68_0 = l46_0*v67_0;
-  const V v68_1 = l46_1*v67_1;
-  const V v186_0 = V_B(u185)-l49_0;
-  const V v186_1 = V_B(u185)-l49_1;
-  const V v187_0 = v_fmax(V_B(c1),v186_0);
-  const V v187_1 = v_fmax(V_B(c1),v186_1);
-  const V v188_0 = v187_0*v187_0;
-  const V v188_1 = v187_1*v187_1;
-  const V v189_0 = V_B(c47)*v188_0;
-  const V v189_1 = V_B(c47)*v188_1;
-  const V v190_0 = v189_0/l55_0;
-  const V v190_1 = v189_1/l55_1;
-  const V v191_0 = V_B(u185)-l58_0;
-  const V v191_1 = V_B(u185)-l58_1;
-  const V v192_0 = v_fmin(V_B(c1),v191_0);
-  const V v192_1 = v_fmin(V_B(c1),v191_1);
-  const V v193_0 = v192_0*v192_0;
-  const V v193_1 = v192_1*v192_1;
-  const V v194_0 = V_B(c57)*v193_0;
-  const V v194_1 = V_B(c57)*v193_1;
-  const V v195_0 = v194_0/l64_0;
-  const V v195_1 = v194_1/l64_1;
-  const V v196_0 = v190_0-v195_0;
-  const V v196_1 = v190_1-v195_1;
-  const V v197_0 = v_same(exp,v196_0);
-  const V v197_1 = v_same(exp,v196_1);
-  const V v198_0 = l46_0*v197_0;
-  const V v198_1 = l46_1*v197_1;
-  const V v702_0 = V_B(u701)-l49_0;
-  const V v702_1 = V_B(u701)-l49_1;
-  const V v703_0 = v_fmax(V_B(c1),v702_0);
-  const V v703_1 = v_fmax(V_B(c1),v702_1);
-  const V v704_0 = v703_0*v703_0;
-  const V v704_1 = v703_1*v703_1;
-  const V v705_0 = V_B(c47)*v704_0;
-  const V v705_1 = V_B(c47)*v704_1;
-  const V v706_0 = v705_0/l55_0;
-  const V v706_1 = v705_1/l55_1;
-  const V v707_0 = V_B(u701)-l58_0;
-  const V v707_1 = V_B(u701)-l58_1;
-  const V v708_0 = v_fmin(V_B(c1),v707_0);
-  const V v708_1 = v_fmin(V_B(c1),v707_1);
-  const V v709_0 = v708_0*v708_0;
-  const V v709_1 = v708_1*v708_1;
-  const V v710_0 = V_B(c57)*v709_0;
-  const V v710_1 = V_B(c57)*v709_1;
-  const V v711_0 = v710_0/l64_0;
-  const V v711_1 = v710_1/l64_1;
-  const V v712_0 = v706_0-v711_0;
-  const V v712_1 = v706_1-v711_1;
-  const V v713_0 = v_same(exp,v712_0);
-  const V v713_1 = v_same(exp,v712_1);
-  const V v714_0 = l46_0*v713_0;
-  const V v714_1 = l46_1*v713_1;
+  V v50_0, v50_1;
+  V v51_0, v51_1;
+  V v52_0, v52_1;
+  V v53_0, v53_1;
+  V v56_0, v56_1;
+  V v59_0, v59_1;
+  V v60_0, v60_1;
+  V v61_0, v61_1;
+  V v62_0, v62_1;
+  V v65_0, v65_1;
+  V v66_0, v66_1;
+  V v67_0, v67_1;
+  V v68_0, v68_1;
+  V v186_0, v186_1;
+  V v187_0, v187_1;
+  V v188_0, v188_1;
+  V v189_0, v189_1;
+  V v190_0, v190_1;
+  V v191_0, v191_1;
+  V v192_0, v192_1;
+  V v193_0, v193_1;
+  V v194_0, v194_1;
+  V v195_0, v195_1;
+  V v196_0, v196_1;
+  V v197_0, v197_1;
+  V v198_0, v198_1;
+  V v702_0, v702_1;
+  V v703_0, v703_1;
+  V v704_0, v704_1;
+  V v705_0, v705_1;
+  V v706_0, v706_1;
+  V v707_0, v707_1;
+  V v708_0, v708_1;
+  V v709_0, v709_1;
+  V v710_0, v710_1;
+  V v711_0, v711_1;
+  V v712_0, v712_1;
+  V v713_0, v713_1;
+  V v714_0, v714_1;
+  if (same) { /* every lane holds the same lane invariants these read */
+    const double s50 = u48-l49_0[0];
+    const double s51 = fmax(c1,s50);
+    const double s52 = s51*s51;
+    const double s53 = c47*s52;
+    const double s56 = s53/l55_0[0];
+    const double s59 = u48-l58_0[0];
+    const double s60 = fmin(c1,s59);
+    const double s61 = s60*s60;
+    const double s62 = c57*s61;
+    const double s65 = s62/l64_0[0];
+    const double s66 = s56-s65;
+    const double s67 = exp(s66);
+    const double s68 = l46_0[0]*s67;
+    const double s186 = u185-l49_0[0];
+    const double s187 = fmax(c1,s186);
+    const double s188 = s187*s187;
+    const double s189 = c47*s188;
+    const double s190 = s189/l55_0[0];
+    const double s191 = u185-l58_0[0];
+    const double s192 = fmin(c1,s191);
+    const double s193 = s192*s192;
+    const double s194 = c57*s193;
+    const double s195 = s194/l64_0[0];
+    const double s196 = s190-s195;
+    const double s197 = exp(s196);
+    const double s198 = l46_0[0]*s197;
+    const double s702 = u701-l49_0[0];
+    const double s703 = fmax(c1,s702);
+    const double s704 = s703*s703;
+    const double s705 = c47*s704;
+    const double s706 = s705/l55_0[0];
+    const double s707 = u701-l58_0[0];
+    const double s708 = fmin(c1,s707);
+    const double s709 = s708*s708;
+    const double s710 = c57*s709;
+    const double s711 = s710/l64_0[0];
+    const double s712 = s706-s711;
+    const double s713 = exp(s712);
+    const double s714 = l46_0[0]*s713;
+    v50_0 = v50_1 = V_B(s50);
+    v51_0 = v51_1 = V_B(s51);
+    v52_0 = v52_1 = V_B(s52);
+    v53_0 = v53_1 = V_B(s53);
+    v56_0 = v56_1 = V_B(s56);
+    v59_0 = v59_1 = V_B(s59);
+    v60_0 = v60_1 = V_B(s60);
+    v61_0 = v61_1 = V_B(s61);
+    v62_0 = v62_1 = V_B(s62);
+    v65_0 = v65_1 = V_B(s65);
+    v66_0 = v66_1 = V_B(s66);
+    v67_0 = v67_1 = V_B(s67);
+    v68_0 = v68_1 = V_B(s68);
+    v186_0 = v186_1 = V_B(s186);
+    v187_0 = v187_1 = V_B(s187);
+    v188_0 = v188_1 = V_B(s188);
+    v189_0 = v189_1 = V_B(s189);
+    v190_0 = v190_1 = V_B(s190);
+    v191_0 = v191_1 = V_B(s191);
+    v192_0 = v192_1 = V_B(s192);
+    v193_0 = v193_1 = V_B(s193);
+    v194_0 = v194_1 = V_B(s194);
+    v195_0 = v195_1 = V_B(s195);
+    v196_0 = v196_1 = V_B(s196);
+    v197_0 = v197_1 = V_B(s197);
+    v198_0 = v198_1 = V_B(s198);
+    v702_0 = v702_1 = V_B(s702);
+    v703_0 = v703_1 = V_B(s703);
+    v704_0 = v704_1 = V_B(s704);
+    v705_0 = v705_1 = V_B(s705);
+    v706_0 = v706_1 = V_B(s706);
+    v707_0 = v707_1 = V_B(s707);
+    v708_0 = v708_1 = V_B(s708);
+    v709_0 = v709_1 = V_B(s709);
+    v710_0 = v710_1 = V_B(s710);
+    v711_0 = v711_1 = V_B(s711);
+    v712_0 = v712_1 = V_B(s712);
+    v713_0 = v713_1 = V_B(s713);
+    v714_0 = v714_1 = V_B(s714);
+  } else {
+    v50_0 = V_B(u48)-l49_0;
+    v50_1 = V_B(u48)-l49_1;
+    v51_0 = v_fmax(V_B(c1),v50_0);
+    v51_1 = v_fmax(V_B(c1),v50_1);
+    v52_0 = v51_0*v51_0;
+    v52_1 = v51_1*v51_1;
+    v53_0 = V_B(c47)*v52_0;
+    v53_1 = V_B(c47)*v52_1;
+    v56_0 = v53_0/l55_0;
+    v56_1 = v53_1/l55_1;
+    v59_0 = V_B(u48)-l58_0;
+    v59_1 = V_B(u48)-l58_1;
+    v60_0 = v_fmin(V_B(c1),v59_0);
+    v60_1 = v_fmin(V_B(c1),v59_1);
+    v61_0 = v60_0*v60_0;
+    v61_1 = v60_1*v60_1;
+    v62_0 = V_B(c57)*v61_0;
+    v62_1 = V_B(c57)*v61_1;
+    v65_0 = v62_0/l64_0;
+    v65_1 = v62_1/l64_1;
+    v66_0 = v56_0-v65_0;
+    v66_1 = v56_1-v65_1;
+    v67_0 = v_same(exp,v66_0);
+    v67_1 = v_same(exp,v66_1);
+    v68_0 = l46_0*v67_0;
+    v68_1 = l46_1*v67_1;
+    v186_0 = V_B(u185)-l49_0;
+    v186_1 = V_B(u185)-l49_1;
+    v187_0 = v_fmax(V_B(c1),v186_0);
+    v187_1 = v_fmax(V_B(c1),v186_1);
+    v188_0 = v187_0*v187_0;
+    v188_1 = v187_1*v187_1;
+    v189_0 = V_B(c47)*v188_0;
+    v189_1 = V_B(c47)*v188_1;
+    v190_0 = v189_0/l55_0;
+    v190_1 = v189_1/l55_1;
+    v191_0 = V_B(u185)-l58_0;
+    v191_1 = V_B(u185)-l58_1;
+    v192_0 = v_fmin(V_B(c1),v191_0);
+    v192_1 = v_fmin(V_B(c1),v191_1);
+    v193_0 = v192_0*v192_0;
+    v193_1 = v192_1*v192_1;
+    v194_0 = V_B(c57)*v193_0;
+    v194_1 = V_B(c57)*v193_1;
+    v195_0 = v194_0/l64_0;
+    v195_1 = v194_1/l64_1;
+    v196_0 = v190_0-v195_0;
+    v196_1 = v190_1-v195_1;
+    v197_0 = v_same(exp,v196_0);
+    v197_1 = v_same(exp,v196_1);
+    v198_0 = l46_0*v197_0;
+    v198_1 = l46_1*v197_1;
+    v702_0 = V_B(u701)-l49_0;
+    v702_1 = V_B(u701)-l49_1;
+    v703_0 = v_fmax(V_B(c1),v702_0);
+    v703_1 = v_fmax(V_B(c1),v702_1);
+    v704_0 = v703_0*v703_0;
+    v704_1 = v703_1*v703_1;
+    v705_0 = V_B(c47)*v704_0;
+    v705_1 = V_B(c47)*v704_1;
+    v706_0 = v705_0/l55_0;
+    v706_1 = v705_1/l55_1;
+    v707_0 = V_B(u701)-l58_0;
+    v707_1 = V_B(u701)-l58_1;
+    v708_0 = v_fmin(V_B(c1),v707_0);
+    v708_1 = v_fmin(V_B(c1),v707_1);
+    v709_0 = v708_0*v708_0;
+    v709_1 = v708_1*v708_1;
+    v710_0 = V_B(c57)*v709_0;
+    v710_1 = V_B(c57)*v709_1;
+    v711_0 = v710_0/l64_0;
+    v711_1 = v710_1/l64_1;
+    v712_0 = v706_0-v711_0;
+    v712_1 = v706_1-v711_1;
+    v713_0 = v_same(exp,v712_0);
+    v713_1 = v_same(exp,v712_1);
+    v714_0 = l46_0*v713_0;
+    v714_1 = l46_1*v713_1;
+  }
   const V v2_0 = v_ld(acc_0 + 128);
   const V v2_1 = v_ld(acc_1 + 128);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -6082,6 +6214,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_nominal(long runs, long steps, long hold
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_adrc_nominal(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 50);
+    const int same = lanes_agree_adrc_nominal(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
@@ -6091,7 +6224,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_nominal(long runs, long steps, long hold
             for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
         wind_adrc_nominal(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_adrc_nominal(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 50, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 50);
+      step_lanes_adrc_nominal(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 50, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 50);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)
@@ -6134,6 +6267,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc_nominal(long runs, const uint64_t
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_adrc_nominal(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 50);
+    const int same = lanes_agree_adrc_nominal(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
@@ -6141,7 +6275,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc_nominal(long runs, const uint64_t
           for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
         wind_adrc_nominal(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_adrc_nominal(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 50, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 50);
+      step_lanes_adrc_nominal(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 50, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 50);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

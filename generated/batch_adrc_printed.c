@@ -3455,8 +3455,20 @@ static void step_lane_invariants_adrc_printed(const double* restrict c, const do
   v_st(cl + 200, l1040);
 }
 
-/* one monitored RK4 step of 8 runs, each with its own lane invariants cl */
-static inline void step_lanes_adrc_printed(const double* restrict c, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
+/* 1 if every lane of the 2 groups' lane invariants cl holds the same bits of each one the
+   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */
+static int lanes_agree_adrc_printed(const double* restrict cl) {
+  static const int idx[] = {19, 20, 21, 22, 23};
+  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)
+    for (int g = 0; g < 2; ++g)
+      for (int l = 0; l < 4; ++l)
+        if (memcmp(cl + g * 4 * 51 + 4 * idx[i] + l, cl + 4 * idx[i], sizeof(double)))
+          return 0;
+  return 1;
+}
+
+/* one monitored RK4 step of 8 runs, each with its own lane invariants cl; same: lanes_agree_adrc_printed */
+static inline void step_lanes_adrc_printed(const double* restrict c, int same, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
   const double c1 = c[0];
   const double c5 = c[1];
   const double c7 = c[3];
@@ -3573,84 +3585,204 @@ static inline void step_lanes_adrc_printed(const double* restrict c, double t, c
   const double u239 = u79+c10;
   const double u746 = u79+c5;
   const double u1298 = u79+c5;
-  const V v81_0 = V_B(u79)-l80_0;
-  const V v81_1 = V_B(u79)-l80_1;
-  const V v82_0 = v_fmax(V_B(c1),v81_0);
-  const V v82_1 = v_fmax(V_B(c1),v81_1);
-  const V v83_0 = v82_0*v82_0;
-  const V v83_1 = v82_1*v82_1;
-  const V v84_0 = V_B(c78)*v83_0;
-  const V v84_1 = V_B(c78)*v83_1;
-  const V v87_0 = v84_0/l86_0;
-  const V v87_1 = v84_1/l86_1;
-  const V v90_0 = V_B(u79)-l89_0;
-  const V v90_1 = V_B(u79)-l89_1;
-  const V v91_0 = v_fmin(V_B(c1),v90_0);
-  const V v91_1 = v_fmin(V_B(c1),v90_1);
-  const V v92_0 = v91_0*v91_0;
-  const V v92_1 = v91_1*v91_1;
-  const V v93_0 = V_B(c88)*v92_0;
-  const V v93_1 = V_B(c88)*v92_1;
-  const V v96_0 = v93_0/l95_0;
-  const V v96_1 = v93_1/l95_1;
-  const V v97_0 = v87_0-v96_0;
-  const V v97_1 = v87_1-v96_1;
-  const V v98_0 = v_same(exp,v97_0);
-  const V v98_1 = v_same(exp,v97_1);
-  const V v99_0 = l77_0*v98_0;
-  const V v99_1 = l77_1*v98_1;
-  const V v240_0 = V_B(u239)-l80_0;
-  const V v240_1 = V_B(u239)-l80_1;
-  const V v241_0 = v_fmax(V_B(c1),v240_0);
-  const V v241_1 = v_fmax(V_B(c1),v240_1);
-  const V v242_0 = v241_0*v241_0;
-  const V v242_1 = v241_1*v241_1;
-  const V v243_0 = V_B(c78)*v242_0;
-  const V v243_1 = V_B(c78)*v242_1;
-  const V v244_0 = v243_0/l86_0;
-  const V v244_1 = v243_1/l86_1;
-  const V v245_0 = V_B(u239)-l89_0;
-  const V v245_1 = V_B(u239)-l89_1;
-  const V v246_0 = v_fmin(V_B(c1),v245_0);
-  const V v246_1 = v_fmin(V_B(c1),v245_1);
-  const V v247_0 = v246_0*v246_0;
-  const V v247_1 = v246_1*v246_1;
-  const V v248_0 = V_B(c88)*v247_0;
-  const V v248_1 = V_B(c88)*v247_1;
-  const V v249_0 = v248_0/l95_0;
-  const V v249_1 = v248_1/l95_1;
-  const V v250_0 = v244_0-v249_0;
-  const V v250_1 = v244_1-v249_1;
-  const V v251_0 = v_same(exp,v250_0);
-  const V v251_1 = v_same(exp,v250_1);
-  const V v252_0 = l77_0*v251_0;
-  const V v252_1 = l77_1*v251_1;
-  const V v747_0 = V_B(u746)-l80_0;
-  const V v747_1 = V_B(u746)-l80_1;
-  const V v748_0 = v_fmax(V_B(c1),v747_0);
-  const V v748_1 = v_fmax(V_B(c1),v747_1);
-  const V v749_0 = v748_0*v748_0;
-  const V v749_1 = v748_1*v748_1;
-  const V v750_0 = V_B(c78)*v749_0;
-  const V v750_1 = V_B(c78)*v749_1;
-  const V v751_0 = v750_0/l86_0;
-  const V v751_1 = v750_1/l86_1;
-  const V v752_0 = V_B(u746)-l89_0;
-  const V v752_1 = V_B(u746)-l89_1;
-  const V v753_0 = v_fmin(V_B(c1),v752_0);
-  const V v753_1 = v_fmin(V_B(c1),v752_1);
-  const V v754_0 = v753_0*v753_0;
-  const V v754_1 = v753_1*v753_1;
-  const V v755_0 = V_B(c88)*v754_0;
-  const V v755_1 = V_B(c88)*v754_1;
-  const V v756_0 = v755_0/l95_0;
-  const V v756_1 = v755_1/l95_1;
-  const V v757_0 = v751_0-v756_0;
-  const V v757_1 = v751_1-v756_1;
-  const V v758_0 = v_same(exp,v757_0);
-  const V v758_1 = v_same(exp,v757_1);
-  const V v759_0 = l77_0*v758_0;
-  const V v759_1 = l77_1*v758_1;
+  V v81_0, v81_1;
+  V v82_0, v82_1;
+  V v83_0, v83_1;
+  V v84_0, v84_1;
+  V v87_0, v87_1;
+  V v90_0, v90_1;
+  V v91_0, v91_1;
+  V v92_0, v92_1;
+  V v93_0, v93_1;
+  V v96_0, v96_1;
+  V v97_0, v97_1;
+  V v98_0, v98_1;
+  V v99_0, v99_1;
+  V v240_0, v240_1;
+  V v241_0, v241_1;
+  V v242_0, v242_1;
+  V v243_0, v243_1;
+  V v244_0, v244_1;
+  V v245_0, v245_1;
+  V v246_0, v246_1;
+  V v247_0, v247_1;
+  V v248_0, v248_1;
+  V v249_0, v249_1;
+  V v250_0, v250_1;
+  V v251_0, v251_1;
+  V v252_0, v252_1;
+  V v747_0, v747_1;
+  V v748_0, v748_1;
+  V v749_0, v749_1;
+  V v750_0, v750_1;
+  V v751_0, v751_1;
+  V v752_0, v752_1;
+  V v753_0, v753_1;
+  V v754_0, v754_1;
+  V v755_0, v755_1;
+  V v756_0, v756_1;
+  V v757_0, v757_1;
+  V v758_0, v758_1;
+  V v759_0, v759_1;
+  if (same) { /* every lane holds the same lane invariants these read */
+    const double s81 = u79-l80_0[0];
+    const double s82 = fmax(c1,s81);
+    const double s83 = s82*s82;
+    const double s84 = c78*s83;
+    const double s87 = s84/l86_0[0];
+    const double s90 = u79-l89_0[0];
+    const double s91 = fmin(c1,s90);
+    const double s92 = s91*s91;
+    const double s93 = c88*s92;
+    const double s96 = s93/l95_0[0];
+    const double s97 = s87-s96;
+    const double s98 = exp(s97);
+    const double s99 = l77_0[0]*s98;
+    const double s240 = u239-l80_0[0];
+    const double s241 = fmax(c1,s240);
+    const double s242 = s241*s241;
+    const double s243 = c78*s242;
+    const double s244 = s243/l86_0[0];
+    const double s245 = u239-l89_0[0];
+    const double s246 = fmin(c1,s245);
+    const double s247 = s246*s246;
+    const double s248 = c88*s247;
+    const double s249 = s248/l95_0[0];
+    const double s250 = s244-s249;
+    const double s251 = exp(s250);
+    const double s252 = l77_0[0]*s251;
+    const double s747 = u746-l80_0[0];
+    const double s748 = fmax(c1,s747);
+    const double s749 = s748*s748;
+    const double s750 = c78*s749;
+    const double s751 = s750/l86_0[0];
+    const double s752 = u746-l89_0[0];
+    const double s753 = fmin(c1,s752);
+    const double s754 = s753*s753;
+    const double s755 = c88*s754;
+    const double s756 = s755/l95_0[0];
+    const double s757 = s751-s756;
+    const double s758 = exp(s757);
+    const double s759 = l77_0[0]*s758;
+    v81_0 = v81_1 = V_B(s81);
+    v82_0 = v82_1 = V_B(s82);
+    v83_0 = v83_1 = V_B(s83);
+    v84_0 = v84_1 = V_B(s84);
+    v87_0 = v87_1 = V_B(s87);
+    v90_0 = v90_1 = V_B(s90);
+    v91_0 = v91_1 = V_B(s91);
+    v92_0 = v92_1 = V_B(s92);
+    v93_0 = v93_1 = V_B(s93);
+    v96_0 = v96_1 = V_B(s96);
+    v97_0 = v97_1 = V_B(s97);
+    v98_0 = v98_1 = V_B(s98);
+    v99_0 = v99_1 = V_B(s99);
+    v240_0 = v240_1 = V_B(s240);
+    v241_0 = v241_1 = V_B(s241);
+    v242_0 = v242_1 = V_B(s242);
+    v243_0 = v243_1 = V_B(s243);
+    v244_0 = v244_1 = V_B(s244);
+    v245_0 = v245_1 = V_B(s245);
+    v246_0 = v246_1 = V_B(s246);
+    v247_0 = v247_1 = V_B(s247);
+    v248_0 = v248_1 = V_B(s248);
+    v249_0 = v249_1 = V_B(s249);
+    v250_0 = v250_1 = V_B(s250);
+    v251_0 = v251_1 = V_B(s251);
+    v252_0 = v252_1 = V_B(s252);
+    v747_0 = v747_1 = V_B(s747);
+    v748_0 = v748_1 = V_B(s748);
+    v749_0 = v749_1 = V_B(s749);
+    v750_0 = v750_1 = V_B(s750);
+    v751_0 = v751_1 = V_B(s751);
+    v752_0 = v752_1 = V_B(s752);
+    v753_0 = v753_1 = V_B(s753);
+    v754_0 = v754_1 = V_B(s754);
+    v755_0 = v755_1 = V_B(s755);
+    v756_0 = v756_1 = V_B(s756);
+    v757_0 = v757_1 = V_B(s757);
+    v758_0 = v758_1 = V_B(s758);
+    v759_0 = v759_1 = V_B(s759);
+  } else {
+    v81_0 = V_B(u79)-l80_0;
+    v81_1 = V_B(u79)-l80_1;
+    v82_0 = v_fmax(V_B(c1),v81_0);
+    v82_1 = v_fmax(V_B(c1),v81_1);
+    v83_0 = v82_0*v82_0;
+    v83_1 = v82_1*v82_1;
+    v84_0 = V_B(c78)*v83_0;
+    v84_1 = V_B(c78)*v83_1;
+    v87_0 = v84_0/l86_0;
+    v87_1 = v84_1/l86_1;
+    v90_0 = V_B(u79)-l89_0;
+    v90_1 = V_B(u79)-l89_1;
+    v91_0 = v_fmin(V_B(c1),v90_0);
+    v91_1 = v_fmin(V_B(c1),v90_1);
+    v92_0 = v91_0*v91_0;
+    v92_1 = v91_1*v91_1;
+    v93_0 = V_B(c88)*v92_0;
+    v93_1 = V_B(c88)*v92_1;
+    v96_0 = v93_0/l95_0;
+    v96_1 = v93_1/l95_1;
+    v97_0 = v87_0-v96_0;
+    v97_1 = v87_1-v96_1;
+    v98_0 = v_same(exp,v97_0);
+    v98_1 = v_same(exp,v97_1);
+    v99_0 = l77_0*v98_0;
+    v99_1 = l77_1*v98_1;
+    v240_0 = V_B(u239)-l80_0;
+    v240_1 = V_B(u239)-l80_1;
+    v241_0 = v_fmax(V_B(c1),v240_0);
+    v241_1 = v_fmax(V_B(c1),v240_1);
+    v242_0 = v241_0*v241_0;
+    v242_1 = v241_1*v241_1;
+    v243_0 = V_B(c78)*v242_0;
+    v243_1 = V_B(c78)*v242_1;
+    v244_0 = v243_0/l86_0;
+    v244_1 = v243_1/l86_1;
+    v245_0 = V_B(u239)-l89_0;
+    v245_1 = V_B(u239)-l89_1;
+    v246_0 = v_fmin(V_B(c1),v245_0);
+    v246_1 = v_fmin(V_B(c1),v245_1);
+    v247_0 = v246_0*v246_0;
+    v247_1 = v246_1*v246_1;
+    v248_0 = V_B(c88)*v247_0;
+    v248_1 = V_B(c88)*v247_1;
+    v249_0 = v248_0/l95_0;
+    v249_1 = v248_1/l95_1;
+    v250_0 = v244_0-v249_0;
+    v250_1 = v244_1-v249_1;
+    v251_0 = v_same(exp,v250_0);
+    v251_1 = v_same(exp,v250_1);
+    v252_0 = l77_0*v251_0;
+    v252_1 = l77_1*v251_1;
+    v747_0 = V_B(u746)-l80_0;
+    v747_1 = V_B(u746)-l80_1;
+    v748_0 = v_fmax(V_B(c1),v747_0);
+    v748_1 = v_fmax(V_B(c1),v747_1);
+    v749_0 = v748_0*v748_0;
+    v749_1 = v748_1*v748_1;
+    v750_0 = V_B(c78)*v749_0;
+    v750_1 = V_B(c78)*v749_1;
+    v751_0 = v750_0/l86_0;
+    v751_1 = v750_1/l86_1;
+    v752_0 = V_B(u746)-l89_0;
+    v752_1 = V_B(u746)-l89_1;
+    v753_0 = v_fmin(V_B(c1),v752_0);
+    v753_1 = v_fmin(V_B(c1),v752_1);
+    v754_0 = v753_0*v753_0;
+    v754_1 = v753_1*v753_1;
+    v755_0 = V_B(c88)*v754_0;
+    v755_1 = V_B(c88)*v754_1;
+    v756_0 = v755_0/l95_0;
+    v756_1 = v755_1/l95_1;
+    v757_0 = v751_0-v756_0;
+    v757_1 = v751_1-v756_1;
+    v758_0 = v_same(exp,v757_0);
+    v758_1 = v_same(exp,v757_1);
+    v759_0 = l77_0*v758_0;
+    v759_1 = l77_1*v758_1;
+  }
   const V v2_0 = v_ld(acc_0 + 128);
   const V v2_1 = v_ld(acc_1 + 128);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -6047,6 +6179,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_printed(long runs, long steps, long hold
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_adrc_printed(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 51);
+    const int same = lanes_agree_adrc_printed(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
@@ -6056,7 +6189,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_printed(long runs, long steps, long hold
             for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
         wind_adrc_printed(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_adrc_printed(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 51, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 51);
+      step_lanes_adrc_printed(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 51, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 51);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)
@@ -6099,6 +6232,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc_printed(long runs, const uint64_t
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_adrc_printed(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 51);
+    const int same = lanes_agree_adrc_printed(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
@@ -6106,7 +6240,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc_printed(long runs, const uint64_t
           for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
         wind_adrc_printed(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_adrc_printed(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 51, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 51);
+      step_lanes_adrc_printed(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 51, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 51);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

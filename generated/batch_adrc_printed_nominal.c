@@ -3436,8 +3436,20 @@ static void step_lane_invariants_adrc_printed_nominal(const double* restrict c, 
   v_st(cl + 192, l1035);
 }
 
-/* one monitored RK4 step of 8 runs, each with its own lane invariants cl */
-static inline void step_lanes_adrc_printed_nominal(const double* restrict c, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
+/* 1 if every lane of the 2 groups' lane invariants cl holds the same bits of each one the
+   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */
+static int lanes_agree_adrc_printed_nominal(const double* restrict cl) {
+  static const int idx[] = {18, 19, 20, 21, 22};
+  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)
+    for (int g = 0; g < 2; ++g)
+      for (int l = 0; l < 4; ++l)
+        if (memcmp(cl + g * 4 * 49 + 4 * idx[i] + l, cl + 4 * idx[i], sizeof(double)))
+          return 0;
+  return 1;
+}
+
+/* one monitored RK4 step of 8 runs, each with its own lane invariants cl; same: lanes_agree_adrc_printed_nominal */
+static inline void step_lanes_adrc_printed_nominal(const double* restrict c, int same, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
   const double c1 = c[0];
   const double c5 = c[1];
   const double c7 = c[3];
@@ -3550,84 +3562,204 @@ static inline void step_lanes_adrc_printed_nominal(const double* restrict c, dou
   const double u235 = u76+c10;
   const double u741 = u76+c5;
   const double u1293 = u76+c5;
-  const V v78_0 = V_B(u76)-l77_0;
-  const V v78_1 = V_B(u76)-l77_1;
-  const V v79_0 = v_fmax(V_B(c1),v78_0);
-  const V v79_1 = v_fmax(V_B(c1),v78_1);
-  const V v80_0 = v79_0*v79_0;
-  const V v80_1 = v79_1*v79_1;
-  const V v81_0 = V_B(c75)*v80_0;
-  const V v81_1 = V_B(c75)*v80_1;
-  const V v84_0 = v81_0/l83_0;
-  const V v84_1 = v81_1/l83_1;
-  const V v87_0 = V_B(u76)-l86_0;
-  const V v87_1 = V_B(u76)-l86_1;
-  const V v88_0 = v_fmin(V_B(c1),v87_0);
-  const V v88_1 = v_fmin(V_B(c1),v87_1);
-  const V v89_0 = v88_0*v88_0;
-  const V v89_1 = v88_1*v88_1;
-  const V v90_0 = V_B(c85)*v89_0;
-  const V v90_1 = V_B(c85)*v89_1;
-  const V v93_0 = v90_0/l92_0;
-  const V v93_1 = v90_1/l92_1;
-  const V v94_0 = v84_0-v93_0;
-  const V v94_1 = v84_1-v93_1;
-  const V v95_0 = v_same(exp,v94_0);
-  const V v95_1 = v_same(exp,v94_1);
-  const V v96_0 = l74_0*v95_0;
-  const V v96_1 = l74_1*v95_1;
-  const V v236_0 = V_B(u235)-l77_0;
-  const V v236_1 = V_B(u235)-l77_1;
-  const V v237_0 = v_fmax(V_B(c1),v236_0);
-  const V v237_1 = v_fmax(V_B(c1),v236_1);
-  const V v238_0 = v237_0*v237_0;
-  const V v238_1 = v237_1*v237_1;
-  const V v239_0 = V_B(c75)*v238_0;
-  const V v239_1 = V_B(c75)*v238_1;
-  const V v240_0 = v239_0/l83_0;
-  const V v240_1 = v239_1/l83_1;
-  const V v241_0 = V_B(u235)-l86_0;
-  const V v241_1 = V_B(u235)-l86_1;
-  const V v242_0 = v_fmin(V_B(c1),v241_0);
-  const V v242_1 = v_fmin(V_B(c1),v241_1);
-  const V v243_0 = v242_0*v242_0;
-  const V v243_1 = v242_1*v242_1;
-  const V v244_0 = V_B(c85)*v243_0;
-  const V v244_1 = V_B(c85)*v243_1;
-  const V v245_0 = v244_0/l92_0;
-  const V v245_1 = v244_1/l92_1;
-  const V v246_0 = v240_0-v245_0;
-  const V v246_1 = v240_1-v245_1;
-  const V v247_0 = v_same(exp,v246_0);
-  const V v247_1 = v_same(exp,v246_1);
-  const V v248_0 = l74_0*v247_0;
-  const V v248_1 = l74_1*v247_1;
-  const V v742_0 = V_B(u741)-l77_0;
-  const V v742_1 = V_B(u741)-l77_1;
-  const V v743_0 = v_fmax(V_B(c1),v742_0);
-  const V v743_1 = v_fmax(V_B(c1),v742_1);
-  const V v744_0 = v743_0*v743_0;
-  const V v744_1 = v743_1*v743_1;
-  const V v745_0 = V_B(c75)*v744_0;
-  const V v745_1 = V_B(c75)*v744_1;
-  const V v746_0 = v745_0/l83_0;
-  const V v746_1 = v745_1/l83_1;
-  const V v747_0 = V_B(u741)-l86_0;
-  const V v747_1 = V_B(u741)-l86_1;
-  const V v748_0 = v_fmin(V_B(c1),v747_0);
-  const V v748_1 = v_fmin(V_B(c1),v747_1);
-  const V v749_0 = v748_0*v748_0;
-  const V v749_1 = v748_1*v748_1;
-  const V v750_0 = V_B(c85)*v749_0;
-  const V v750_1 = V_B(c85)*v749_1;
-  const V v751_0 = v750_0/l92_0;
-  const V v751_1 = v750_1/l92_1;
-  const V v752_0 = v746_0-v751_0;
-  const V v752_1 = v746_1-v751_1;
-  const V v753_0 = v_same(exp,v752_0);
-  const V v753_1 = v_same(exp,v752_1);
-  const V v754_0 = l74_0*v753_0;
-  const V v754_1 = l74_1*v753_1;
+  V v78_0, v78_1;
+  V v79_0, v79_1;
+  V v80_0, v80_1;
+  V v81_0, v81_1;
+  V v84_0, v84_1;
+  V v87_0, v87_1;
+  V v88_0, v88_1;
+  V v89_0, v89_1;
+  V v90_0, v90_1;
+  V v93_0, v93_1;
+  V v94_0, v94_1;
+  V v95_0, v95_1;
+  V v96_0, v96_1;
+  V v236_0, v236_1;
+  V v237_0, v237_1;
+  V v238_0, v238_1;
+  V v239_0, v239_1;
+  V v240_0, v240_1;
+  V v241_0, v241_1;
+  V v242_0, v242_1;
+  V v243_0, v243_1;
+  V v244_0, v244_1;
+  V v245_0, v245_1;
+  V v246_0, v246_1;
+  V v247_0, v247_1;
+  V v248_0, v248_1;
+  V v742_0, v742_1;
+  V v743_0, v743_1;
+  V v744_0, v744_1;
+  V v745_0, v745_1;
+  V v746_0, v746_1;
+  V v747_0, v747_1;
+  V v748_0, v748_1;
+  V v749_0, v749_1;
+  V v750_0, v750_1;
+  V v751_0, v751_1;
+  V v752_0, v752_1;
+  V v753_0, v753_1;
+  V v754_0, v754_1;
+  if (same) { /* every lane holds the same lane invariants these read */
+    const double s78 = u76-l77_0[0];
+    const double s79 = fmax(c1,s78);
+    const double s80 = s79*s79;
+    const double s81 = c75*s80;
+    const double s84 = s81/l83_0[0];
+    const double s87 = u76-l86_0[0];
+    const double s88 = fmin(c1,s87);
+    const double s89 = s88*s88;
+    const double s90 = c85*s89;
+    const double s93 = s90/l92_0[0];
+    const double s94 = s84-s93;
+    const double s95 = exp(s94);
+    const double s96 = l74_0[0]*s95;
+    const double s236 = u235-l77_0[0];
+    const double s237 = fmax(c1,s236);
+    const double s238 = s237*s237;
+    const double s239 = c75*s238;
+    const double s240 = s239/l83_0[0];
+    const double s241 = u235-l86_0[0];
+    const double s242 = fmin(c1,s241);
+    const double s243 = s242*s242;
+    const double s244 = c85*s243;
+    const double s245 = s244/l92_0[0];
+    const double s246 = s240-s245;
+    const double s247 = exp(s246);
+    const double s248 = l74_0[0]*s247;
+    const double s742 = u741-l77_0[0];
+    const double s743 = fmax(c1,s742);
+    const double s744 = s743*s743;
+    const double s745 = c75*s744;
+    const double s746 = s745/l83_0[0];
+    const double s747 = u741-l86_0[0];
+    const double s748 = fmin(c1,s747);
+    const double s749 = s748*s748;
+    const double s750 = c85*s749;
+    const double s751 = s750/l92_0[0];
+    const double s752 = s746-s751;
+    const double s753 = exp(s752);
+    const double s754 = l74_0[0]*s753;
+    v78_0 = v78_1 = V_B(s78);
+    v79_0 = v79_1 = V_B(s79);
+    v80_0 = v80_1 = V_B(s80);
+    v81_0 = v81_1 = V_B(s81);
+    v84_0 = v84_1 = V_B(s84);
+    v87_0 = v87_1 = V_B(s87);
+    v88_0 = v88_1 = V_B(s88);
+    v89_0 = v89_1 = V_B(s89);
+    v90_0 = v90_1 = V_B(s90);
+    v93_0 = v93_1 = V_B(s93);
+    v94_0 = v94_1 = V_B(s94);
+    v95_0 = v95_1 = V_B(s95);
+    v96_0 = v96_1 = V_B(s96);
+    v236_0 = v236_1 = V_B(s236);
+    v237_0 = v237_1 = V_B(s237);
+    v238_0 = v238_1 = V_B(s238);
+    v239_0 = v239_1 = V_B(s239);
+    v240_0 = v240_1 = V_B(s240);
+    v241_0 = v241_1 = V_B(s241);
+    v242_0 = v242_1 = V_B(s242);
+    v243_0 = v243_1 = V_B(s243);
+    v244_0 = v244_1 = V_B(s244);
+    v245_0 = v245_1 = V_B(s245);
+    v246_0 = v246_1 = V_B(s246);
+    v247_0 = v247_1 = V_B(s247);
+    v248_0 = v248_1 = V_B(s248);
+    v742_0 = v742_1 = V_B(s742);
+    v743_0 = v743_1 = V_B(s743);
+    v744_0 = v744_1 = V_B(s744);
+    v745_0 = v745_1 = V_B(s745);
+    v746_0 = v746_1 = V_B(s746);
+    v747_0 = v747_1 = V_B(s747);
+    v748_0 = v748_1 = V_B(s748);
+    v749_0 = v749_1 = V_B(s749);
+    v750_0 = v750_1 = V_B(s750);
+    v751_0 = v751_1 = V_B(s751);
+    v752_0 = v752_1 = V_B(s752);
+    v753_0 = v753_1 = V_B(s753);
+    v754_0 = v754_1 = V_B(s754);
+  } else {
+    v78_0 = V_B(u76)-l77_0;
+    v78_1 = V_B(u76)-l77_1;
+    v79_0 = v_fmax(V_B(c1),v78_0);
+    v79_1 = v_fmax(V_B(c1),v78_1);
+    v80_0 = v79_0*v79_0;
+    v80_1 = v79_1*v79_1;
+    v81_0 = V_B(c75)*v80_0;
+    v81_1 = V_B(c75)*v80_1;
+    v84_0 = v81_0/l83_0;
+    v84_1 = v81_1/l83_1;
+    v87_0 = V_B(u76)-l86_0;
+    v87_1 = V_B(u76)-l86_1;
+    v88_0 = v_fmin(V_B(c1),v87_0);
+    v88_1 = v_fmin(V_B(c1),v87_1);
+    v89_0 = v88_0*v88_0;
+    v89_1 = v88_1*v88_1;
+    v90_0 = V_B(c85)*v89_0;
+    v90_1 = V_B(c85)*v89_1;
+    v93_0 = v90_0/l92_0;
+    v93_1 = v90_1/l92_1;
+    v94_0 = v84_0-v93_0;
+    v94_1 = v84_1-v93_1;
+    v95_0 = v_same(exp,v94_0);
+    v95_1 = v_same(exp,v94_1);
+    v96_0 = l74_0*v95_0;
+    v96_1 = l74_1*v95_1;
+    v236_0 = V_B(u235)-l77_0;
+    v236_1 = V_B(u235)-l77_1;
+    v237_0 = v_fmax(V_B(c1),v236_0);
+    v237_1 = v_fmax(V_B(c1),v236_1);
+    v238_0 = v237_0*v237_0;
+    v238_1 = v237_1*v237_1;
+    v239_0 = V_B(c75)*v238_0;
+    v239_1 = V_B(c75)*v238_1;
+    v240_0 = v239_0/l83_0;
+    v240_1 = v239_1/l83_1;
+    v241_0 = V_B(u235)-l86_0;
+    v241_1 = V_B(u235)-l86_1;
+    v242_0 = v_fmin(V_B(c1),v241_0);
+    v242_1 = v_fmin(V_B(c1),v241_1);
+    v243_0 = v242_0*v242_0;
+    v243_1 = v242_1*v242_1;
+    v244_0 = V_B(c85)*v243_0;
+    v244_1 = V_B(c85)*v243_1;
+    v245_0 = v244_0/l92_0;
+    v245_1 = v244_1/l92_1;
+    v246_0 = v240_0-v245_0;
+    v246_1 = v240_1-v245_1;
+    v247_0 = v_same(exp,v246_0);
+    v247_1 = v_same(exp,v246_1);
+    v248_0 = l74_0*v247_0;
+    v248_1 = l74_1*v247_1;
+    v742_0 = V_B(u741)-l77_0;
+    v742_1 = V_B(u741)-l77_1;
+    v743_0 = v_fmax(V_B(c1),v742_0);
+    v743_1 = v_fmax(V_B(c1),v742_1);
+    v744_0 = v743_0*v743_0;
+    v744_1 = v743_1*v743_1;
+    v745_0 = V_B(c75)*v744_0;
+    v745_1 = V_B(c75)*v744_1;
+    v746_0 = v745_0/l83_0;
+    v746_1 = v745_1/l83_1;
+    v747_0 = V_B(u741)-l86_0;
+    v747_1 = V_B(u741)-l86_1;
+    v748_0 = v_fmin(V_B(c1),v747_0);
+    v748_1 = v_fmin(V_B(c1),v747_1);
+    v749_0 = v748_0*v748_0;
+    v749_1 = v748_1*v748_1;
+    v750_0 = V_B(c85)*v749_0;
+    v750_1 = V_B(c85)*v749_1;
+    v751_0 = v750_0/l92_0;
+    v751_1 = v750_1/l92_1;
+    v752_0 = v746_0-v751_0;
+    v752_1 = v746_1-v751_1;
+    v753_0 = v_same(exp,v752_0);
+    v753_1 = v_same(exp,v752_1);
+    v754_0 = l74_0*v753_0;
+    v754_1 = l74_1*v753_1;
+  }
   const V v2_0 = v_ld(acc_0 + 128);
   const V v2_1 = v_ld(acc_1 + 128);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -6024,6 +6156,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_printed_nominal(long runs, long steps, l
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_adrc_printed_nominal(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 49);
+    const int same = lanes_agree_adrc_printed_nominal(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
@@ -6033,7 +6166,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_adrc_printed_nominal(long runs, long steps, l
             for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
         wind_adrc_printed_nominal(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_adrc_printed_nominal(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 49, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 49);
+      step_lanes_adrc_printed_nominal(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 49, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 49);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)
@@ -6076,6 +6209,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc_printed_nominal(long runs, const 
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_adrc_printed_nominal(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 22, cl + g * 4 * 49);
+    const int same = lanes_agree_adrc_printed_nominal(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
@@ -6083,7 +6217,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_adrc_printed_nominal(long runs, const 
           for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
         wind_adrc_printed_nominal(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_adrc_printed_nominal(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 49, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 49);
+      step_lanes_adrc_printed_nominal(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 49, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 49);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

@@ -2146,8 +2146,20 @@ static void step_lane_invariants_smc(const double* restrict c, const double* res
   v_st(cl + 104, l602);
 }
 
-/* one monitored RK4 step of 8 runs, each with its own lane invariants cl */
-static inline void step_lanes_smc(const double* restrict c, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
+/* 1 if every lane of the 2 groups' lane invariants cl holds the same bits of each one the
+   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */
+static int lanes_agree_smc(const double* restrict cl) {
+  static const int idx[] = {6, 7, 8, 9, 10, 11, 12};
+  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)
+    for (int g = 0; g < 2; ++g)
+      for (int l = 0; l < 4; ++l)
+        if (memcmp(cl + g * 4 * 27 + 4 * idx[i] + l, cl + 4 * idx[i], sizeof(double)))
+          return 0;
+  return 1;
+}
+
+/* one monitored RK4 step of 8 runs, each with its own lane invariants cl; same: lanes_agree_smc */
+static inline void step_lanes_smc(const double* restrict c, int same, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
   const double c1 = c[0];
   const double c5 = c[1];
   const double c7 = c[3];
@@ -2214,96 +2226,234 @@ static inline void step_lanes_smc(const double* restrict c, double t, const doub
   const double u159 = u50+c10;
   const double u453 = u50+c5;
   const double u720 = u50+c5;
-  const V v52_0 = V_B(u50)-l51_0;
-  const V v52_1 = V_B(u50)-l51_1;
-  const V v53_0 = v_fmin(V_B(c1),v52_0);
-  const V v53_1 = v_fmin(V_B(c1),v52_1);
-  const V v54_0 = v53_0*v53_0;
-  const V v54_1 = v53_1*v53_1;
-  const V v55_0 = l49_0*v54_0;
-  const V v55_1 = l49_1*v54_1;
-  const V v61_0 = V_B(u50)-l60_0;
-  const V v61_1 = V_B(u50)-l60_1;
-  const V v62_0 = v_fmax(V_B(c1),v61_0);
-  const V v62_1 = v_fmax(V_B(c1),v61_1);
-  const V v63_0 = v62_0*v62_0;
-  const V v63_1 = v62_1*v62_1;
-  const V v64_0 = l59_0*v63_0;
-  const V v64_1 = l59_1*v63_1;
-  const V v65_0 = v55_0-v64_0;
-  const V v65_1 = v55_1-v64_1;
-  const V v66_0 = v_same(exp,v65_0);
-  const V v66_1 = v_same(exp,v65_1);
-  const V v67_0 = l45_0*v66_0;
-  const V v67_1 = l45_1*v66_1;
-  const V v68_0 = v53_0/l48_0;
-  const V v68_1 = v53_1/l48_1;
-  const V v69_0 = v62_0/l58_0;
-  const V v69_1 = v62_1/l58_1;
-  const V v70_0 = v68_0+v69_0;
-  const V v70_1 = v68_1+v69_1;
-  const V v71_0 = v67_0*v70_0;
-  const V v71_1 = v67_1*v70_1;
-  const V v160_0 = V_B(u159)-l51_0;
-  const V v160_1 = V_B(u159)-l51_1;
-  const V v161_0 = v_fmin(V_B(c1),v160_0);
-  const V v161_1 = v_fmin(V_B(c1),v160_1);
-  const V v162_0 = v161_0*v161_0;
-  const V v162_1 = v161_1*v161_1;
-  const V v163_0 = l49_0*v162_0;
-  const V v163_1 = l49_1*v162_1;
-  const V v164_0 = V_B(u159)-l60_0;
-  const V v164_1 = V_B(u159)-l60_1;
-  const V v165_0 = v_fmax(V_B(c1),v164_0);
-  const V v165_1 = v_fmax(V_B(c1),v164_1);
-  const V v166_0 = v165_0*v165_0;
-  const V v166_1 = v165_1*v165_1;
-  const V v167_0 = l59_0*v166_0;
-  const V v167_1 = l59_1*v166_1;
-  const V v168_0 = v163_0-v167_0;
-  const V v168_1 = v163_1-v167_1;
-  const V v169_0 = v_same(exp,v168_0);
-  const V v169_1 = v_same(exp,v168_1);
-  const V v170_0 = l45_0*v169_0;
-  const V v170_1 = l45_1*v169_1;
-  const V v171_0 = v161_0/l48_0;
-  const V v171_1 = v161_1/l48_1;
-  const V v172_0 = v165_0/l58_0;
-  const V v172_1 = v165_1/l58_1;
-  const V v173_0 = v171_0+v172_0;
-  const V v173_1 = v171_1+v172_1;
-  const V v174_0 = v170_0*v173_0;
-  const V v174_1 = v170_1*v173_1;
-  const V v454_0 = V_B(u453)-l51_0;
-  const V v454_1 = V_B(u453)-l51_1;
-  const V v455_0 = v_fmin(V_B(c1),v454_0);
-  const V v455_1 = v_fmin(V_B(c1),v454_1);
-  const V v456_0 = v455_0*v455_0;
-  const V v456_1 = v455_1*v455_1;
-  const V v457_0 = l49_0*v456_0;
-  const V v457_1 = l49_1*v456_1;
-  const V v458_0 = V_B(u453)-l60_0;
-  const V v458_1 = V_B(u453)-l60_1;
-  const V v459_0 = v_fmax(V_B(c1),v458_0);
-  const V v459_1 = v_fmax(V_B(c1),v458_1);
-  const V v460_0 = v459_0*v459_0;
-  const V v460_1 = v459_1*v459_1;
-  const V v461_0 = l59_0*v460_0;
-  const V v461_1 = l59_1*v460_1;
-  const V v462_0 = v457_0-v461_0;
-  const V v462_1 = v457_1-v461_1;
-  const V v463_0 = v_same(exp,v462_0);
-  const V v463_1 = v_same(exp,v462_1);
-  const V v464_0 = l45_0*v463_0;
-  const V v464_1 = l45_1*v463_1;
-  const V v465_0 = v455_0/l48_0;
-  const V v465_1 = v455_1/l48_1;
-  const V v466_0 = v459_0/l58_0;
-  const V v466_1 = v459_1/l58_1;
-  const V v467_0 = v465_0+v466_0;
-  const V v467_1 = v465_1+v466_1;
-  const V v468_0 = v464_0*v467_0;
-  const V v468_1 = v464_1*v467_1;
+  V v52_0, v52_1;
+  V v53_0, v53_1;
+  V v54_0, v54_1;
+  V v55_0, v55_1;
+  V v61_0, v61_1;
+  V v62_0, v62_1;
+  V v63_0, v63_1;
+  V v64_0, v64_1;
+  V v65_0, v65_1;
+  V v66_0, v66_1;
+  V v67_0, v67_1;
+  V v68_0, v68_1;
+  V v69_0, v69_1;
+  V v70_0, v70_1;
+  V v71_0, v71_1;
+  V v160_0, v160_1;
+  V v161_0, v161_1;
+  V v162_0, v162_1;
+  V v163_0, v163_1;
+  V v164_0, v164_1;
+  V v165_0, v165_1;
+  V v166_0, v166_1;
+  V v167_0, v167_1;
+  V v168_0, v168_1;
+  V v169_0, v169_1;
+  V v170_0, v170_1;
+  V v171_0, v171_1;
+  V v172_0, v172_1;
+  V v173_0, v173_1;
+  V v174_0, v174_1;
+  V v454_0, v454_1;
+  V v455_0, v455_1;
+  V v456_0, v456_1;
+  V v457_0, v457_1;
+  V v458_0, v458_1;
+  V v459_0, v459_1;
+  V v460_0, v460_1;
+  V v461_0, v461_1;
+  V v462_0, v462_1;
+  V v463_0, v463_1;
+  V v464_0, v464_1;
+  V v465_0, v465_1;
+  V v466_0, v466_1;
+  V v467_0, v467_1;
+  V v468_0, v468_1;
+  if (same) { /* every lane holds the same lane invariants these read */
+    const double s52 = u50-l51_0[0];
+    const double s53 = fmin(c1,s52);
+    const double s54 = s53*s53;
+    const double s55 = l49_0[0]*s54;
+    const double s61 = u50-l60_0[0];
+    const double s62 = fmax(c1,s61);
+    const double s63 = s62*s62;
+    const double s64 = l59_0[0]*s63;
+    const double s65 = s55-s64;
+    const double s66 = exp(s65);
+    const double s67 = l45_0[0]*s66;
+    const double s68 = s53/l48_0[0];
+    const double s69 = s62/l58_0[0];
+    const double s70 = s68+s69;
+    const double s71 = s67*s70;
+    const double s160 = u159-l51_0[0];
+    const double s161 = fmin(c1,s160);
+    const double s162 = s161*s161;
+    const double s163 = l49_0[0]*s162;
+    const double s164 = u159-l60_0[0];
+    const double s165 = fmax(c1,s164);
+    const double s166 = s165*s165;
+    const double s167 = l59_0[0]*s166;
+    const double s168 = s163-s167;
+    const double s169 = exp(s168);
+    const double s170 = l45_0[0]*s169;
+    const double s171 = s161/l48_0[0];
+    const double s172 = s165/l58_0[0];
+    const double s173 = s171+s172;
+    const double s174 = s170*s173;
+    const double s454 = u453-l51_0[0];
+    const double s455 = fmin(c1,s454);
+    const double s456 = s455*s455;
+    const double s457 = l49_0[0]*s456;
+    const double s458 = u453-l60_0[0];
+    const double s459 = fmax(c1,s458);
+    const double s460 = s459*s459;
+    const double s461 = l59_0[0]*s460;
+    const double s462 = s457-s461;
+    const double s463 = exp(s462);
+    const double s464 = l45_0[0]*s463;
+    const double s465 = s455/l48_0[0];
+    const double s466 = s459/l58_0[0];
+    const double s467 = s465+s466;
+    const double s468 = s464*s467;
+    v52_0 = v52_1 = V_B(s52);
+    v53_0 = v53_1 = V_B(s53);
+    v54_0 = v54_1 = V_B(s54);
+    v55_0 = v55_1 = V_B(s55);
+    v61_0 = v61_1 = V_B(s61);
+    v62_0 = v62_1 = V_B(s62);
+    v63_0 = v63_1 = V_B(s63);
+    v64_0 = v64_1 = V_B(s64);
+    v65_0 = v65_1 = V_B(s65);
+    v66_0 = v66_1 = V_B(s66);
+    v67_0 = v67_1 = V_B(s67);
+    v68_0 = v68_1 = V_B(s68);
+    v69_0 = v69_1 = V_B(s69);
+    v70_0 = v70_1 = V_B(s70);
+    v71_0 = v71_1 = V_B(s71);
+    v160_0 = v160_1 = V_B(s160);
+    v161_0 = v161_1 = V_B(s161);
+    v162_0 = v162_1 = V_B(s162);
+    v163_0 = v163_1 = V_B(s163);
+    v164_0 = v164_1 = V_B(s164);
+    v165_0 = v165_1 = V_B(s165);
+    v166_0 = v166_1 = V_B(s166);
+    v167_0 = v167_1 = V_B(s167);
+    v168_0 = v168_1 = V_B(s168);
+    v169_0 = v169_1 = V_B(s169);
+    v170_0 = v170_1 = V_B(s170);
+    v171_0 = v171_1 = V_B(s171);
+    v172_0 = v172_1 = V_B(s172);
+    v173_0 = v173_1 = V_B(s173);
+    v174_0 = v174_1 = V_B(s174);
+    v454_0 = v454_1 = V_B(s454);
+    v455_0 = v455_1 = V_B(s455);
+    v456_0 = v456_1 = V_B(s456);
+    v457_0 = v457_1 = V_B(s457);
+    v458_0 = v458_1 = V_B(s458);
+    v459_0 = v459_1 = V_B(s459);
+    v460_0 = v460_1 = V_B(s460);
+    v461_0 = v461_1 = V_B(s461);
+    v462_0 = v462_1 = V_B(s462);
+    v463_0 = v463_1 = V_B(s463);
+    v464_0 = v464_1 = V_B(s464);
+    v465_0 = v465_1 = V_B(s465);
+    v466_0 = v466_1 = V_B(s466);
+    v467_0 = v467_1 = V_B(s467);
+    v468_0 = v468_1 = V_B(s468);
+  } else {
+    v52_0 = V_B(u50)-l51_0;
+    v52_1 = V_B(u50)-l51_1;
+    v53_0 = v_fmin(V_B(c1),v52_0);
+    v53_1 = v_fmin(V_B(c1),v52_1);
+    v54_0 = v53_0*v53_0;
+    v54_1 = v53_1*v53_1;
+    v55_0 = l49_0*v54_0;
+    v55_1 = l49_1*v54_1;
+    v61_0 = V_B(u50)-l60_0;
+    v61_1 = V_B(u50)-l60_1;
+    v62_0 = v_fmax(V_B(c1),v61_0);
+    v62_1 = v_fmax(V_B(c1),v61_1);
+    v63_0 = v62_0*v62_0;
+    v63_1 = v62_1*v62_1;
+    v64_0 = l59_0*v63_0;
+    v64_1 = l59_1*v63_1;
+    v65_0 = v55_0-v64_0;
+    v65_1 = v55_1-v64_1;
+    v66_0 = v_same(exp,v65_0);
+    v66_1 = v_same(exp,v65_1);
+    v67_0 = l45_0*v66_0;
+    v67_1 = l45_1*v66_1;
+    v68_0 = v53_0/l48_0;
+    v68_1 = v53_1/l48_1;
+    v69_0 = v62_0/l58_0;
+    v69_1 = v62_1/l58_1;
+    v70_0 = v68_0+v69_0;
+    v70_1 = v68_1+v69_1;
+    v71_0 = v67_0*v70_0;
+    v71_1 = v67_1*v70_1;
+    v160_0 = V_B(u159)-l51_0;
+    v160_1 = V_B(u159)-l51_1;
+    v161_0 = v_fmin(V_B(c1),v160_0);
+    v161_1 = v_fmin(V_B(c1),v160_1);
+    v162_0 = v161_0*v161_0;
+    v162_1 = v161_1*v161_1;
+    v163_0 = l49_0*v162_0;
+    v163_1 = l49_1*v162_1;
+    v164_0 = V_B(u159)-l60_0;
+    v164_1 = V_B(u159)-l60_1;
+    v165_0 = v_fmax(V_B(c1),v164_0);
+    v165_1 = v_fmax(V_B(c1),v164_1);
+    v166_0 = v165_0*v165_0;
+    v166_1 = v165_1*v165_1;
+    v167_0 = l59_0*v166_0;
+    v167_1 = l59_1*v166_1;
+    v168_0 = v163_0-v167_0;
+    v168_1 = v163_1-v167_1;
+    v169_0 = v_same(exp,v168_0);
+    v169_1 = v_same(exp,v168_1);
+    v170_0 = l45_0*v169_0;
+    v170_1 = l45_1*v169_1;
+    v171_0 = v161_0/l48_0;
+    v171_1 = v161_1/l48_1;
+    v172_0 = v165_0/l58_0;
+    v172_1 = v165_1/l58_1;
+    v173_0 = v171_0+v172_0;
+    v173_1 = v171_1+v172_1;
+    v174_0 = v170_0*v173_0;
+    v174_1 = v170_1*v173_1;
+    v454_0 = V_B(u453)-l51_0;
+    v454_1 = V_B(u453)-l51_1;
+    v455_0 = v_fmin(V_B(c1),v454_0);
+    v455_1 = v_fmin(V_B(c1),v454_1);
+    v456_0 = v455_0*v455_0;
+    v456_1 = v455_1*v455_1;
+    v457_0 = l49_0*v456_0;
+    v457_1 = l49_1*v456_1;
+    v458_0 = V_B(u453)-l60_0;
+    v458_1 = V_B(u453)-l60_1;
+    v459_0 = v_fmax(V_B(c1),v458_0);
+    v459_1 = v_fmax(V_B(c1),v458_1);
+    v460_0 = v459_0*v459_0;
+    v460_1 = v459_1*v459_1;
+    v461_0 = l59_0*v460_0;
+    v461_1 = l59_1*v460_1;
+    v462_0 = v457_0-v461_0;
+    v462_1 = v457_1-v461_1;
+    v463_0 = v_same(exp,v462_0);
+    v463_1 = v_same(exp,v462_1);
+    v464_0 = l45_0*v463_0;
+    v464_1 = l45_1*v463_1;
+    v465_0 = v455_0/l48_0;
+    v465_1 = v455_1/l48_1;
+    v466_0 = v459_0/l58_0;
+    v466_1 = v459_1/l58_1;
+    v467_0 = v465_0+v466_0;
+    v467_1 = v465_1+v466_1;
+    v468_0 = v464_0*v467_0;
+    v468_1 = v464_1*v467_1;
+  }
   const V v2_0 = v_ld(acc_0 + 60);
   const V v2_1 = v_ld(acc_1 + 60);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -3610,6 +3760,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_smc(long runs, long steps, long hold, const d
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_smc(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 15, cl + g * 4 * 27);
+    const int same = lanes_agree_smc(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
@@ -3619,7 +3770,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_smc(long runs, long steps, long hold, const d
             for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
         wind_smc(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_smc(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 27, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 27);
+      step_lanes_smc(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 27, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 27);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)
@@ -3662,6 +3813,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_smc(long runs, const uint64_t* run_ind
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_smc(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 15, cl + g * 4 * 27);
+    const int same = lanes_agree_smc(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
@@ -3669,7 +3821,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_smc(long runs, const uint64_t* run_ind
           for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
         wind_smc(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_smc(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 27, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 27);
+      step_lanes_smc(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 27, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 27);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

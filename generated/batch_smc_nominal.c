@@ -2134,8 +2134,20 @@ static void step_lane_invariants_smc_nominal(const double* restrict c, const dou
   v_st(cl + 104, l598);
 }
 
-/* one monitored RK4 step of 8 runs, each with its own lane invariants cl */
-static inline void step_lanes_smc_nominal(const double* restrict c, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
+/* 1 if every lane of the 2 groups' lane invariants cl holds the same bits of each one the
+   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */
+static int lanes_agree_smc_nominal(const double* restrict cl) {
+  static const int idx[] = {6, 7, 8, 9, 10, 11, 12};
+  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)
+    for (int g = 0; g < 2; ++g)
+      for (int l = 0; l < 4; ++l)
+        if (memcmp(cl + g * 4 * 27 + 4 * idx[i] + l, cl + 4 * idx[i], sizeof(double)))
+          return 0;
+  return 1;
+}
+
+/* one monitored RK4 step of 8 runs, each with its own lane invariants cl; same: lanes_agree_smc_nominal */
+static inline void step_lanes_smc_nominal(const double* restrict c, int same, double t, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
   const double c1 = c[0];
   const double c5 = c[1];
   const double c7 = c[3];
@@ -2202,96 +2214,234 @@ static inline void step_lanes_smc_nominal(const double* restrict c, double t, co
   const double u155 = u47+c10;
   const double u449 = u47+c5;
   const double u716 = u47+c5;
-  const V v49_0 = V_B(u47)-l48_0;
-  const V v49_1 = V_B(u47)-l48_1;
-  const V v50_0 = v_fmin(V_B(c1),v49_0);
-  const V v50_1 = v_fmin(V_B(c1),v49_1);
-  const V v51_0 = v50_0*v50_0;
-  const V v51_1 = v50_1*v50_1;
-  const V v52_0 = l46_0*v51_0;
-  const V v52_1 = l46_1*v51_1;
-  const V v58_0 = V_B(u47)-l57_0;
-  const V v58_1 = V_B(u47)-l57_1;
-  const V v59_0 = v_fmax(V_B(c1),v58_0);
-  const V v59_1 = v_fmax(V_B(c1),v58_1);
-  const V v60_0 = v59_0*v59_0;
-  const V v60_1 = v59_1*v59_1;
-  const V v61_0 = l56_0*v60_0;
-  const V v61_1 = l56_1*v60_1;
-  const V v62_0 = v52_0-v61_0;
-  const V v62_1 = v52_1-v61_1;
-  const V v63_0 = v_same(exp,v62_0);
-  const V v63_1 = v_same(exp,v62_1);
-  const V v64_0 = l42_0*v63_0;
-  const V v64_1 = l42_1*v63_1;
-  const V v65_0 = v50_0/l45_0;
-  const V v65_1 = v50_1/l45_1;
-  const V v66_0 = v59_0/l55_0;
-  const V v66_1 = v59_1/l55_1;
-  const V v67_0 = v65_0+v66_0;
-  const V v67_1 = v65_1+v66_1;
-  const V v68_0 = v64_0*v67_0;
-  const V v68_1 = v64_1*v67_1;
-  const V v156_0 = V_B(u155)-l48_0;
-  const V v156_1 = V_B(u155)-l48_1;
-  const V v157_0 = v_fmin(V_B(c1),v156_0);
-  const V v157_1 = v_fmin(V_B(c1),v156_1);
-  const V v158_0 = v157_0*v157_0;
-  const V v158_1 = v157_1*v157_1;
-  const V v159_0 = l46_0*v158_0;
-  const V v159_1 = l46_1*v158_1;
-  const V v160_0 = V_B(u155)-l57_0;
-  const V v160_1 = V_B(u155)-l57_1;
-  const V v161_0 = v_fmax(V_B(c1),v160_0);
-  const V v161_1 = v_fmax(V_B(c1),v160_1);
-  const V v162_0 = v161_0*v161_0;
-  const V v162_1 = v161_1*v161_1;
-  const V v163_0 = l56_0*v162_0;
-  const V v163_1 = l56_1*v162_1;
-  const V v164_0 = v159_0-v163_0;
-  const V v164_1 = v159_1-v163_1;
-  const V v165_0 = v_same(exp,v164_0);
-  const V v165_1 = v_same(exp,v164_1);
-  const V v166_0 = l42_0*v165_0;
-  const V v166_1 = l42_1*v165_1;
-  const V v167_0 = v157_0/l45_0;
-  const V v167_1 = v157_1/l45_1;
-  const V v168_0 = v161_0/l55_0;
-  const V v168_1 = v161_1/l55_1;
-  const V v169_0 = v167_0+v168_0;
-  const V v169_1 = v167_1+v168_1;
-  const V v170_0 = v166_0*v169_0;
-  const V v170_1 = v166_1*v169_1;
-  const V v450_0 = V_B(u449)-l48_0;
-  const V v450_1 = V_B(u449)-l48_1;
-  const V v451_0 = v_fmin(V_B(c1),v450_0);
-  const V v451_1 = v_fmin(V_B(c1),v450_1);
-  const V v452_0 = v451_0*v451_0;
-  const V v452_1 = v451_1*v451_1;
-  const V v453_0 = l46_0*v452_0;
-  const V v453_1 = l46_1*v452_1;
-  const V v454_0 = V_B(u449)-l57_0;
-  const V v454_1 = V_B(u449)-l57_1;
-  const V v455_0 = v_fmax(V_B(c1),v454_0);
-  const V v455_1 = v_fmax(V_B(c1),v454_1);
-  const V v456_0 = v455_0*v455_0;
-  const V v456_1 = v455_1*v455_1;
-  const V v457_0 = l56_0*v456_0;
-  const V v457_1 = l56_1*v456_1;
-  const V v458_0 = v453_0-v457_0;
-  const V v458_1 = v453_1-v457_1;
-  const V v459_0 = v_same(exp,v458_0);
-  const V v459_1 = v_same(exp,v458_1);
-  const V v460_0 = l42_0*v459_0;
-  const V v460_1 = l42_1*v459_1;
-  const V v461_0 = v451_0/l45_0;
-  const V v461_1 = v451_1/l45_1;
-  const V v462_0 = v455_0/l55_0;
-  const V v462_1 = v455_1/l55_1;
-  const V v463_0 = v461_0+v462_0;
-  const V v463_1 = v461_1+v462_1;
-  const V v464_0 = v460_0*v463_0;
-  const V v464_1 = v460_1*v463_1;
+  V v49_0, v49_1;
+  V v50_0, v50_1;
+  V v51_0, v51_1;
+  V v52_0, v52_1;
+  V v58_0, v58_1;
+  V v59_0, v59_1;
+  V v60_0, v60_1;
+  V v61_0, v61_1;
+  V v62_0, v62_1;
+  V v63_0, v63_1;
+  V v64_0, v64_1;
+  V v65_0, v65_1;
+  V v66_0, v66_1;
+  V v67_0, v67_1;
+  V v68_0, v68_1;
+  V v156_0, v156_1;
+  V v157_0, v157_1;
+  V v158_0, v158_1;
+  V v159_0, v159_1;
+  V v160_0, v160_1;
+  V v161_0, v161_1;
+  V v162_0, v162_1;
+  V v163_0, v163_1;
+  V v164_0, v164_1;
+  V v165_0, v165_1;
+  V v166_0, v166_1;
+  V v167_0, v167_1;
+  V v168_0, v168_1;
+  V v169_0, v169_1;
+  V v170_0, v170_1;
+  V v450_0, v450_1;
+  V v451_0, v451_1;
+  V v452_0, v452_1;
+  V v453_0, v453_1;
+  V v454_0, v454_1;
+  V v455_0, v455_1;
+  V v456_0, v456_1;
+  V v457_0, v457_1;
+  V v458_0, v458_1;
+  V v459_0, v459_1;
+  V v460_0, v460_1;
+  V v461_0, v461_1;
+  V v462_0, v462_1;
+  V v463_0, v463_1;
+  V v464_0, v464_1;
+  if (same) { /* every lane holds the same lane invariants these read */
+    const double s49 = u47-l48_0[0];
+    const double s50 = fmin(c1,s49);
+    const double s51 = s50*s50;
+    const double s52 = l46_0[0]*s51;
+    const double s58 = u47-l57_0[0];
+    const double s59 = fmax(c1,s58);
+    const double s60 = s59*s59;
+    const double s61 = l56_0[0]*s60;
+    const double s62 = s52-s61;
+    const double s63 = exp(s62);
+    const double s64 = l42_0[0]*s63;
+    const double s65 = s50/l45_0[0];
+    const double s66 = s59/l55_0[0];
+    const double s67 = s65+s66;
+    const double s68 = s64*s67;
+    const double s156 = u155-l48_0[0];
+    const double s157 = fmin(c1,s156);
+    const double s158 = s157*s157;
+    const double s159 = l46_0[0]*s158;
+    const double s160 = u155-l57_0[0];
+    const double s161 = fmax(c1,s160);
+    const double s162 = s161*s161;
+    const double s163 = l56_0[0]*s162;
+    const double s164 = s159-s163;
+    const double s165 = exp(s164);
+    const double s166 = l42_0[0]*s165;
+    const double s167 = s157/l45_0[0];
+    const double s168 = s161/l55_0[0];
+    const double s169 = s167+s168;
+    const double s170 = s166*s169;
+    const double s450 = u449-l48_0[0];
+    const double s451 = fmin(c1,s450);
+    const double s452 = s451*s451;
+    const double s453 = l46_0[0]*s452;
+    const double s454 = u449-l57_0[0];
+    const double s455 = fmax(c1,s454);
+    const double s456 = s455*s455;
+    const double s457 = l56_0[0]*s456;
+    const double s458 = s453-s457;
+    const double s459 = exp(s458);
+    const double s460 = l42_0[0]*s459;
+    const double s461 = s451/l45_0[0];
+    const double s462 = s455/l55_0[0];
+    const double s463 = s461+s462;
+    const double s464 = s460*s463;
+    v49_0 = v49_1 = V_B(s49);
+    v50_0 = v50_1 = V_B(s50);
+    v51_0 = v51_1 = V_B(s51);
+    v52_0 = v52_1 = V_B(s52);
+    v58_0 = v58_1 = V_B(s58);
+    v59_0 = v59_1 = V_B(s59);
+    v60_0 = v60_1 = V_B(s60);
+    v61_0 = v61_1 = V_B(s61);
+    v62_0 = v62_1 = V_B(s62);
+    v63_0 = v63_1 = V_B(s63);
+    v64_0 = v64_1 = V_B(s64);
+    v65_0 = v65_1 = V_B(s65);
+    v66_0 = v66_1 = V_B(s66);
+    v67_0 = v67_1 = V_B(s67);
+    v68_0 = v68_1 = V_B(s68);
+    v156_0 = v156_1 = V_B(s156);
+    v157_0 = v157_1 = V_B(s157);
+    v158_0 = v158_1 = V_B(s158);
+    v159_0 = v159_1 = V_B(s159);
+    v160_0 = v160_1 = V_B(s160);
+    v161_0 = v161_1 = V_B(s161);
+    v162_0 = v162_1 = V_B(s162);
+    v163_0 = v163_1 = V_B(s163);
+    v164_0 = v164_1 = V_B(s164);
+    v165_0 = v165_1 = V_B(s165);
+    v166_0 = v166_1 = V_B(s166);
+    v167_0 = v167_1 = V_B(s167);
+    v168_0 = v168_1 = V_B(s168);
+    v169_0 = v169_1 = V_B(s169);
+    v170_0 = v170_1 = V_B(s170);
+    v450_0 = v450_1 = V_B(s450);
+    v451_0 = v451_1 = V_B(s451);
+    v452_0 = v452_1 = V_B(s452);
+    v453_0 = v453_1 = V_B(s453);
+    v454_0 = v454_1 = V_B(s454);
+    v455_0 = v455_1 = V_B(s455);
+    v456_0 = v456_1 = V_B(s456);
+    v457_0 = v457_1 = V_B(s457);
+    v458_0 = v458_1 = V_B(s458);
+    v459_0 = v459_1 = V_B(s459);
+    v460_0 = v460_1 = V_B(s460);
+    v461_0 = v461_1 = V_B(s461);
+    v462_0 = v462_1 = V_B(s462);
+    v463_0 = v463_1 = V_B(s463);
+    v464_0 = v464_1 = V_B(s464);
+  } else {
+    v49_0 = V_B(u47)-l48_0;
+    v49_1 = V_B(u47)-l48_1;
+    v50_0 = v_fmin(V_B(c1),v49_0);
+    v50_1 = v_fmin(V_B(c1),v49_1);
+    v51_0 = v50_0*v50_0;
+    v51_1 = v50_1*v50_1;
+    v52_0 = l46_0*v51_0;
+    v52_1 = l46_1*v51_1;
+    v58_0 = V_B(u47)-l57_0;
+    v58_1 = V_B(u47)-l57_1;
+    v59_0 = v_fmax(V_B(c1),v58_0);
+    v59_1 = v_fmax(V_B(c1),v58_1);
+    v60_0 = v59_0*v59_0;
+    v60_1 = v59_1*v59_1;
+    v61_0 = l56_0*v60_0;
+    v61_1 = l56_1*v60_1;
+    v62_0 = v52_0-v61_0;
+    v62_1 = v52_1-v61_1;
+    v63_0 = v_same(exp,v62_0);
+    v63_1 = v_same(exp,v62_1);
+    v64_0 = l42_0*v63_0;
+    v64_1 = l42_1*v63_1;
+    v65_0 = v50_0/l45_0;
+    v65_1 = v50_1/l45_1;
+    v66_0 = v59_0/l55_0;
+    v66_1 = v59_1/l55_1;
+    v67_0 = v65_0+v66_0;
+    v67_1 = v65_1+v66_1;
+    v68_0 = v64_0*v67_0;
+    v68_1 = v64_1*v67_1;
+    v156_0 = V_B(u155)-l48_0;
+    v156_1 = V_B(u155)-l48_1;
+    v157_0 = v_fmin(V_B(c1),v156_0);
+    v157_1 = v_fmin(V_B(c1),v156_1);
+    v158_0 = v157_0*v157_0;
+    v158_1 = v157_1*v157_1;
+    v159_0 = l46_0*v158_0;
+    v159_1 = l46_1*v158_1;
+    v160_0 = V_B(u155)-l57_0;
+    v160_1 = V_B(u155)-l57_1;
+    v161_0 = v_fmax(V_B(c1),v160_0);
+    v161_1 = v_fmax(V_B(c1),v160_1);
+    v162_0 = v161_0*v161_0;
+    v162_1 = v161_1*v161_1;
+    v163_0 = l56_0*v162_0;
+    v163_1 = l56_1*v162_1;
+    v164_0 = v159_0-v163_0;
+    v164_1 = v159_1-v163_1;
+    v165_0 = v_same(exp,v164_0);
+    v165_1 = v_same(exp,v164_1);
+    v166_0 = l42_0*v165_0;
+    v166_1 = l42_1*v165_1;
+    v167_0 = v157_0/l45_0;
+    v167_1 = v157_1/l45_1;
+    v168_0 = v161_0/l55_0;
+    v168_1 = v161_1/l55_1;
+    v169_0 = v167_0+v168_0;
+    v169_1 = v167_1+v168_1;
+    v170_0 = v166_0*v169_0;
+    v170_1 = v166_1*v169_1;
+    v450_0 = V_B(u449)-l48_0;
+    v450_1 = V_B(u449)-l48_1;
+    v451_0 = v_fmin(V_B(c1),v450_0);
+    v451_1 = v_fmin(V_B(c1),v450_1);
+    v452_0 = v451_0*v451_0;
+    v452_1 = v451_1*v451_1;
+    v453_0 = l46_0*v452_0;
+    v453_1 = l46_1*v452_1;
+    v454_0 = V_B(u449)-l57_0;
+    v454_1 = V_B(u449)-l57_1;
+    v455_0 = v_fmax(V_B(c1),v454_0);
+    v455_1 = v_fmax(V_B(c1),v454_1);
+    v456_0 = v455_0*v455_0;
+    v456_1 = v455_1*v455_1;
+    v457_0 = l56_0*v456_0;
+    v457_1 = l56_1*v456_1;
+    v458_0 = v453_0-v457_0;
+    v458_1 = v453_1-v457_1;
+    v459_0 = v_same(exp,v458_0);
+    v459_1 = v_same(exp,v458_1);
+    v460_0 = l42_0*v459_0;
+    v460_1 = l42_1*v459_1;
+    v461_0 = v451_0/l45_0;
+    v461_1 = v451_1/l45_1;
+    v462_0 = v455_0/l55_0;
+    v462_1 = v455_1/l55_1;
+    v463_0 = v461_0+v462_0;
+    v463_1 = v461_1+v462_1;
+    v464_0 = v460_0*v463_0;
+    v464_1 = v460_1*v463_1;
+  }
   const V v2_0 = v_ld(acc_0 + 60);
   const V v2_1 = v_ld(acc_1 + 60);
   const V v3_0 = v_bool(V_B(c1)<v2_0);
@@ -3598,6 +3748,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_smc_nominal(long runs, long steps, long hold,
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_smc_nominal(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 15, cl + g * 4 * 27);
+    const int same = lanes_agree_smc_nominal(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample (zero-order hold over `hold` steps) */
@@ -3607,7 +3758,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_smc_nominal(long runs, long steps, long hold,
             for (int l = 0; l < 4; ++l) uu[g * 4 * ND + 4 * i + l] = u[(run[4 * g + l] * samples + j) * ND + i];
         wind_smc_nominal(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_smc_nominal(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 27, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 27);
+      step_lanes_smc_nominal(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 27, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 27);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)
@@ -3650,6 +3801,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_smc_nominal(long runs, const uint64_t*
       }
     for (int g = 0; g < LANES / 4; ++g)
       step_lane_invariants_smc_nominal(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 15, cl + g * 4 * 27);
+    const int same = lanes_agree_smc_nominal(cl);
     int cur = 0;
     for (long s = 0; s < steps; ++s) {
       if (s % hold == 0) { /* a new wind sample: the lane's next ND uniform numbers, in order */
@@ -3657,7 +3809,7 @@ PVTOL_EXPORT int pvtol_batch_lanes_seeded_smc_nominal(long runs, const uint64_t*
           for (int l = 0; l < LANES; ++l) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = rng_double(&rng[l]);
         wind_smc_nominal(cw, uu + 0 * ND, dd + 0 * ND, uu + 4 * ND, dd + 4 * ND);
       }
-      step_lanes_smc_nominal(cs, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 27, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 27);
+      step_lanes_smc_nominal(cs, same, t[s], acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 27, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 27);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

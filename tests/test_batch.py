@@ -236,6 +236,34 @@ def test_lanes_kernel_with_rows_apart_is_the_fold_of_each_run(gen, controller):
         np.testing.assert_array_equal(got[i], ref)
 
 
+@pytest.mark.parametrize("math", ["exact", "fast"])
+@pytest.mark.parametrize("model", ["plant", "apart"])
+@pytest.mark.parametrize("pattern", ["gains_equal", "gains_by_group"])
+def test_lanes_kernel_reference_by_lane_groups(gen, math, model, pattern):
+    """The per-run kernel computes the reference trajectory (values of t and the gains) once, as scalars, when every
+    lane of a group of 8 runs holds the same gains (lanes_agree_<c>), else lane by lane. 16 runs, each its own plant:
+    with equal gains (the scalar path), and with A_ref equal within each group of 4 lanes but apart between the two
+    groups of a call and from one call to the next (the lane path); each row is run()'s result for that row alone,
+    bit for bit, in either build, for the loop designed on the plant and for the split one."""
+    kernel = default_backend(gen).batch("adrc", math)
+    names, p0 = gen.parameter_names(), gen.default_parameters()
+    runs, steps = 16, 300
+    p = np.tile(p0, (runs, 1))
+    p[:, names.index("m_p")] *= 1.02 + 0.02 * np.arange(runs)  # no row the defaults: pm = p0 splits every one
+    pm = p.copy() if model == "plant" else np.tile(p0, (runs, 1))
+    assert (p == pm).all(axis=1).all() if model == "plant" else not (p == pm).all(axis=1).any()
+    a_ref = np.ones(runs) if pattern == "gains_equal" else 1.0 + 0.1 * (np.arange(runs) // 4)
+    k = np.stack([pvtol.gains.gain_vector(gen, "adrc", pm[i], {"A_ref": float(a_ref[i])}) for i in range(runs)])
+    acc0 = np.tile(initial_accumulator(initial_state(gen, "adrc", 0.1), gen.controller("adrc")["state_names"]),
+                   (runs, 1))
+    t = 0.01 * np.arange(steps)
+    u = np.stack([wind.uniforms(run_seed(9, i), steps) for i in range(runs)])
+    got = kernel.run_lanes(acc0, t, u, p, pm, k, 0.01, SCALE)
+    assert len({tuple(r) for r in got}) == runs  # every row its own plant
+    for i in range(runs):
+        np.testing.assert_array_equal(got[i], kernel.run(acc0[i], t, u[i:i + 1], p[i], pm[i], k[i], 0.01, SCALE)[0])
+
+
 def test_lanes_kernel_checks_sizes(gen):
     kernel = default_backend(gen).batch("adrc", "exact")
     acc0, p, pm, k = _lanes_inputs(gen, "adrc", 3, vary=False)
