@@ -299,7 +299,10 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     """Runs/s of the per-batch kernel and of the per-run kernel (every row equal, then m_p apart) on the
     same uniform numbers, chunk runs a call on ``threads`` threads (drawing the wind's uniforms not timed),
     and ``lanes_over_batch``: the median over the repeats of the per-run kernel's rate (equal rows) over the
-    per-batch one's in the same repeat, a ratio of one moment (as the other paired figures)."""
+    per-batch one's in the same repeat, a ratio of one moment (as the other paired figures). Each repeat
+    starts with another kind (batch, equal, apart; equal, apart, batch; ...), so that none always follows
+    the same one; short repeats, many of them, so that a slow second of the machine moves one pair, not
+    the median (two threads: 0.85-0.97 from one call of four repeats of 1024 runs to the next)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from pvtol.backend import initial_accumulator
@@ -327,13 +330,15 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     with ThreadPoolExecutor(max_workers=threads) as pool:
         for fn in kinds.values():
             list(pool.map(fn, starts[:threads]))  # warm
-        for _ in range(repeats):  # interleaved, so that a busy moment of the machine hits every kind
-            for key, fn in kinds.items():
+        for r in range(repeats):  # interleaved, so that a busy moment of the machine hits every kind
+            order = list(kinds.items())
+            for key, fn in order[r % len(order):] + order[:r % len(order)]:  # each kind first in turn
                 t0 = time.perf_counter()
                 list(pool.map(fn, starts))
                 times[key].append(time.perf_counter() - t0)
     rates = {key: runs / statistics.median(v) for key, v in times.items()}
-    rates["lanes_over_batch"] = statistics.median(b / e for b, e in zip(times["batch"], times["lanes_equal"]))
+    rates["lanes_over_batch_pairs"] = [b / e for b, e in zip(times["batch"], times["lanes_equal"])]
+    rates["lanes_over_batch"] = statistics.median(rates["lanes_over_batch_pairs"])
     return rates
 
 
@@ -499,11 +504,15 @@ def main(argv=None):
     fig["montecarlo_thread_speedup"] = mc_speedup
     fig["montecarlo_exact_runs_per_s_2_threads"] = mc_exact
     fig["fold_one_run_per_call_runs_per_s_1_thread"] = fold
-    kr = kernel_rates(comp, gen, p, k, xa0, 256 if args.quick else 1024, repeats=reps + 2)
+    kr = kernel_rates(comp, gen, p, k, xa0, 256 if args.quick else 512, repeats=2 * reps + 5)
     fig["kernel_batch_runs_per_s_2_threads"] = kr["batch"]
     fig["kernel_lanes_equal_runs_per_s_2_threads"] = kr["lanes_equal"]
     fig["kernel_lanes_apart_runs_per_s_2_threads"] = kr["lanes_apart"]
     fig["kernel_lanes_over_batch"] = kr["lanes_over_batch"]
+    fig["kernel_lanes_over_batch_pairs"] = kr["lanes_over_batch_pairs"]
+    # the same on one thread (no target: what the kernels cost apart from the two cores' sharing)
+    kr1 = kernel_rates(comp, gen, p, k, xa0, 128 if args.quick else 256, threads=1, repeats=2 * reps + 5)
+    fig["kernel_lanes_over_batch_1_thread"] = kr1["lanes_over_batch"]
     robust = {"m_p": ("uniform", 0.2, 0.4), "l_p": ("normal", 0.5, 0.05)}
     montecarlo(CONTROLLER, runs=16, seed=3, threads=2, progress=False, parameters=robust)  # warm
     pairs = [(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed,
@@ -563,7 +572,9 @@ def main(argv=None):
           f"({', '.join(f'{r:.2f}' for r in fig['sweep_ratios'])}; target >= 0.90)")
     print(f"Monte Carlo kernels alone (2 threads, uniforms drawn beforehand): per-batch {kr['batch']:.0f} runs/s, "
           f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_over_batch']:.2f}x, the median of "
-          f"the repeats' ratios; target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s")
+          f"the repeats' ratios, {min(kr['lanes_over_batch_pairs']):.2f}-{max(kr['lanes_over_batch_pairs']):.2f}; "
+          f"target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s; on 1 thread "
+          f"{fig['kernel_lanes_over_batch_1_thread']:.2f}x")
     print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
           f"({robust_ratio:.2f}x the plain one, measured alternately)")
     sd, npy = over["seeded"], over["numpy"]
