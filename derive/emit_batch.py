@@ -423,8 +423,8 @@ class _Kernel:
         self.used_lane = set()  # lane invariants read by the per-step code
         self.used_by_lane = set()  # invariants read by the lane invariants
         self.lane_uniform = []  # class 'w': per step, before the lane code (no state needed)
-        # the 'w' values as scalars, when every lane holds the same values of the lane invariants they read: the
-        # per-batch kernel's uniform code ('u'), its lane invariants read from lane 0 (a lane per run, see _render_lanes)
+        # the 'w' values as scalars, for a step whose lanes all hold the same lane invariants these read: the
+        # per-batch kernel's uniform code ('u'), each lane invariant read from lane 0 (_lane_uniform_code)
         self.lane_uniform_scalar = []  # (vector variable, scalar variable, C of the scalar value)
         self.uniform_lane_inputs = set()  # the lane invariants read by 'w' values
         count = 0

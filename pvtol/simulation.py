@@ -121,7 +121,6 @@ class _Layout:
     n_y: int
     i_theta: int
     u: object  # the columns (u_1, u_2) of the outputs: a slice if adjacent and in order, else their indices
-    admissible: tuple  # (column, bound) of every limited state (derive.rk4.admissible_limits)
 
 
 @functools.lru_cache(maxsize=16)  # each holds its Generated alive
@@ -129,13 +128,11 @@ def _layout(gen, controller) -> _Layout:
     """The _Layout of ``controller`` in ``gen`` (known to the manifest): made once, not on every simulate."""
     info = gen.controller(controller)
     names, out = tuple(info["state_names"]), list(info["output_names"])
-    sim = gen.design["simulation"]
     idx = [out.index(w) for w in ("u_1", "u_2")]
     adjacent = idx == list(range(idx[0], idx[0] + len(idx)))
     return _Layout(state_names=names, n_x=len(names), n_xa=len(names) + len(info["index_names"]),
                    n_plant=gen.plant_states(controller), n_y=len(out), i_theta=rk4.state_index(names, "theta"),
-                   u=slice(idx[0], idx[0] + len(idx)) if adjacent else idx,
-                   admissible=_limits(sim["position_bound"], sim["rate_bound"], names)[3])
+                   u=slice(idx[0], idx[0] + len(idx)) if adjacent else idx)
 
 
 @functools.lru_cache(maxsize=64)
