@@ -302,7 +302,7 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     per-batch one's in the same repeat, a ratio of one moment (as the other paired figures). Each repeat
     starts with another kind (batch, equal, apart; equal, apart, batch; ...), so that none always follows
     the same one; short repeats, many of them, so that a slow second of the machine moves one pair, not
-    the median (two threads: 0.85-0.97 from one call of four repeats of 1024 runs to the next)."""
+    the median (two threads: 0.83-1.00 from one call of five repeats of 1024 runs to the next)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from pvtol.backend import initial_accumulator
