@@ -422,10 +422,10 @@ class _Kernel:
         self.lane_invariant = []  # class 'l' (see _combine): computed once per lane group, as vectors
         self.used_lane = set()  # lane invariants read by the per-step code
         self.used_by_lane = set()  # invariants read by the lane invariants
-        self.lane_uniform = []  # class 'w': per step, before the lane code (no state needed)
-        # the 'w' values as scalars, for a step whose lanes all hold the same lane invariants these read: the
+        # class 'w': per step, before the lane code (no state needed), as (variable, its lane code, its scalar
+        # code): the scalar one, for a step whose lanes all hold the same lane invariants these read, is the
         # per-batch kernel's uniform code ('u'), each lane invariant read from lane 0 (_lane_uniform_code)
-        self.lane_uniform_scalar = []  # (vector variable, scalar variable, C of the scalar value)
+        self.lane_uniform = []
         self.uniform_lane_inputs = set()  # the lane invariants read by 'w' values
         count = 0
         pair = _sincos_pairs(fn)  # instruction of a sin/cos pair -> the variable number of the other one
@@ -459,7 +459,7 @@ class _Kernel:
                     self.used_lane.update(name[a] for a in args if cls[a] == "l")
                 if c == "w":
                     self.uniform_lane_inputs.update(name[a] for a in args if cls[a] == "l")
-                    scalar = _SCALAR[op].format(*(_lane0(name[a]) if cls[a] == "l" else f"s{name[a][1:]}"
+                    scalar = _SCALAR[op].format(*(_lane0(name[a]) if cls[a] == "l" else _scalar(name[a])
                                                   if cls[a] == "w" else name[a] for a in args))
                 elif c == "l":
                     self.used_by_lane.update(name[a] for a in args if cls[a] == "c")
@@ -485,8 +485,7 @@ class _Kernel:
             elif c == "u":
                 self.uniform.append(f"const double {var} = {text};")
             elif c == "w":
-                self.lane_uniform.append(f"{var} = {text};")
-                self.lane_uniform_scalar.append((var, f"s{var[1:]}", scalar))
+                self.lane_uniform.append((var, text, scalar))
             else:
                 self.lane.append(f"const V {var} = {text};")
 
@@ -517,6 +516,11 @@ class _Kernel:
 def _lane0(var: str) -> str:
     """Lane 0 of the first lane group's vector ``var`` (a lane invariant, suffixed _0 as _interleave names it)."""
     return f"{var}_0[0]"
+
+
+def _scalar(var: str) -> str:
+    """The scalar twin s<n> of the 'w' lane variable v<n> (_lane_uniform_code)."""
+    return f"s{var[1:]}"
 
 
 _GROUPED = re.compile(r"\b(v\d+|acc|nxt|d|u)\b")
@@ -639,11 +643,11 @@ def _lane_uniform_code(step: _Kernel) -> list:
     """
     if not step.lane_uniform:
         return ["(void)same;"]
-    declared = [f"V {', '.join(f'{v}_{g}' for g in range(GROUPS))};" for v, _, _ in step.lane_uniform_scalar]
-    scalar = [f"const double {sv} = {text};" for _, sv, text in step.lane_uniform_scalar]
-    broadcast = [" = ".join(f"{v}_{g}" for g in range(GROUPS)) + f" = V_B({sv});"
-                 for v, sv, _ in step.lane_uniform_scalar]
-    lanes = _interleave(step.lane_uniform, GROUPS, _GROUPED_LANES)
+    declared = [f"V {', '.join(f'{v}_{g}' for g in range(GROUPS))};" for v, _, _ in step.lane_uniform]
+    scalar = [f"const double {_scalar(v)} = {text};" for v, _, text in step.lane_uniform]
+    broadcast = [" = ".join(f"{v}_{g}" for g in range(GROUPS)) + f" = V_B({_scalar(v)});"
+                 for v, _, _ in step.lane_uniform]
+    lanes = _interleave([f"{v} = {text};" for v, text, _ in step.lane_uniform], GROUPS, _GROUPED_LANES)
     return (declared + ["if (same) { /* every lane holds the same lane invariants these read */"]
             + [f"  {line}" for line in scalar + broadcast] + ["} else {"] + [f"  {line}" for line in lanes] + ["}"])
 
