@@ -101,8 +101,11 @@ def default_generated() -> Generated:
     directory = default_directory()
     stamp = _stamp(directory)
     with _DEFAULTS_LOCK:
-        hit = _DEFAULTS.get(directory)  # (stamp, Generated): compared, not hashed (the stamp is 37 tuples)
-        if hit is not None and hit[0] == stamp:
+        hit = _DEFAULTS.get(directory)  # (stamp, Generated)
+        if hit is not None and hit[0] is stamp:  # the same reading: its 37 tuples not walked (cold after a run)
+            return hit[1]
+        if hit is not None and hit[0] == stamp:  # a new reading of unchanged files: kept for the identity test
+            _DEFAULTS[directory] = (stamp, hit[1])
             return hit[1]
         gen = Generated(directory)
         _DEFAULTS[directory] = (stamp, gen)

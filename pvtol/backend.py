@@ -117,8 +117,10 @@ class Backend:
         p, p_model, k = _f64(p), _f64(p_model), _f64(k)
         self._accumulate(ev, n_steps, buf, t[:n_steps], d, p, p_model, k, dt)
         last = self.evaluator(controller, "output", nominal)  # on views of buf: no copies
-        last.call([buf[n_steps, :n_x], t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k],
-                  buf[n_steps + 1, n:n + n_y])
+        # sized by construction: rows of buf, t of n_steps + 1 samples (checked above), and d, p, p_model
+        # and k as the bind of the chunks has just checked them (d[-1]: its 3 values)
+        last.call_unchecked([buf[n_steps, :n_x], t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model,
+                             k], buf[n_steps + 1, n:n + n_y])
         return buf[:n_steps + 1, :n], buf[1:n_steps + 2, n:n + n_y], buf[:n_steps + 1, n + n_y:]
 
     def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:
@@ -271,6 +273,8 @@ class _VMEvaluator:
         check_whole(self.fn.name(), self._names, [*self.shapes, self.out_shape], [*inputs, out])
         self.bind(inputs, out)
         self.run([0] * len(inputs), 0)
+
+    call_unchecked = call  # (the checks are a small part of a call here)
 
     def run(self, rows, out_row):
         check_rows(self.fn.name(), self._names, [*self.shapes, self.out_shape], self._rows, [*rows, out_row])

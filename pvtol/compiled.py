@@ -240,11 +240,20 @@ class CFunction:
         """One evaluation on whole arrays, none of them kept bound: input i holds exactly the values of the
         function's input i (in CasADi's column-major order), ``out`` those of its output.
 
-        For a single evaluation (the last sample of a run) this replaces ``bind`` then ``run`` at a
+        For a single evaluation this replaces ``bind`` then ``run`` at a
         fraction of their cost: each array is checked (float64, C-contiguous, its size) and no row
         bookkeeping is set up. Raises ValueError naming the argument that does not fit.
         """
         check_whole(self.name, self._names, self._shapes, [*inputs, out])
+        self.call_unchecked(inputs, out)
+
+    def call_unchecked(self, inputs, out):
+        """``call`` without its checks, for arrays whose sizes the caller has made sure of.
+
+        For the final sample of ``Backend.trajectory_signals``: views of the buffer it made and sized,
+        and inputs that the bind of its chunks has just checked. Each array must be a C-contiguous float64
+        array of exactly its argument's values (``out`` writable); nothing here says if one is not.
+        """
         arg = self._arg
         for i, a in enumerate(inputs):
             arg[i] = address(a)

@@ -135,6 +135,57 @@ def _layout(gen, controller) -> _Layout:
                    u=slice(idx[0], idx[0] + len(idx)) if adjacent else idx)
 
 
+@dataclass(frozen=True)
+class _Run:
+    """What simulate makes of (controller, theta0, dt, horizon, with wind or not): checked, then kept."""
+
+    n_steps: int
+    dt: float
+    hold: int  # RK4 steps per wind sample (1 without wind: then any dt will do)
+    xa0: np.ndarray  # read-only: the initial state, admissible
+
+
+def _run_inputs(gen, controller, theta0, dt, horizon, windy: bool) -> _Run:
+    """The _Run of simulate's arguments (None: design.toml's); made once for plain numbers (``_run_cache``)."""
+    if all(v is None or type(v) is float or type(v) is int for v in (theta0, dt, horizon)):
+        return _run_cache(gen, controller, theta0, dt, horizon, windy)  # typed: 1 and 1.0 apart, no bools
+    return _make_run(gen, controller, theta0, dt, horizon, windy)
+
+
+def _make_run(gen, controller, theta0, dt, horizon, windy: bool) -> _Run:
+    """Check simulate's scenario arguments (ValueError naming the one at fault) and make its _Run."""
+    sim = gen.design["simulation"]
+    lay = _layout(gen, controller)
+    theta0 = sim["theta0"] if theta0 is None else theta0
+    dt = sim["dt"] if dt is None else dt
+    horizon = sim["horizon"] if horizon is None else horizon
+    n_steps = step_count(dt, horizon)
+    # trajectory (with the states as returned and stacked), padded t and d, wind, outputs, signals
+    check_memory(lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {horizon!r})",
+                 8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"]) * (3 * lay.n_xa + lay.n_x + lay.n_y + 16),
+                 "use a larger dt or a shorter horizon")
+    dt = float(dt)
+    xa0 = initial_state(gen, controller, theta0)
+    first, why = health(gen, xa0[None, :], lay.state_names)
+    if first is not None:
+        raise ValueError(f"the initial state is already outside the admissible region: {why}")
+    hold = wind.hold(gen, dt) if windy else 1
+    xa0.flags.writeable = False
+    return _Run(n_steps=n_steps, dt=dt, hold=hold, xa0=xa0)
+
+
+_run_cache = functools.lru_cache(maxsize=32, typed=True)(_make_run)  # each holds its Generated alive
+
+
+@functools.lru_cache(maxsize=16)
+def _default_inputs(gen, controller) -> tuple:
+    """(p, k) of a simulate with neither parameters, model parameters nor gains given: read-only, checked once."""
+    p = resolve_parameters(gen, None)
+    k = gains.gain_vector(gen, controller, p)
+    p.flags.writeable = k.flags.writeable = False
+    return p, k
+
+
 @functools.lru_cache(maxsize=64)
 def _limits(position_bound: float, rate_bound: float, state_names: tuple) -> tuple:
     """derive.rk4.admissible_limits by state index, as (columns, bounds) of every limited state, and as their pairs."""
@@ -233,33 +284,26 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     lay = _layout(gen, controller)
     wind_seed = check_wind_seed(wind_seed)
     check_backend(backend, gen)
-    sim = gen.design["simulation"]
-    theta0 = sim["theta0"] if theta0 is None else theta0
-    dt = sim["dt"] if dt is None else dt
-    horizon = sim["horizon"] if horizon is None else horizon
-    n_steps = step_count(dt, horizon)
-    # trajectory (with the states as returned and stacked), padded t and d, wind, outputs, signals
-    check_memory(lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {horizon!r})",
-                 8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"]) * (3 * lay.n_xa + lay.n_x + lay.n_y + 16),
-                 "use a larger dt or a shorter horizon")
-    dt = float(dt)
-    p = resolve_parameters(gen, parameters)
-    pm = resolve_model_parameters(gen, model_parameters, p)
-    k = gains.gain_vector(gen, controller, pm, gains_override)
-    xa0 = initial_state(gen, controller, theta0)
-    hold = 1 if wind_seed is None else wind.hold(gen, dt)  # without wind any dt will do
+    run = _run_inputs(gen, controller, theta0, dt, horizon, wind_seed is not None)
+    n_steps, dt = run.n_steps, run.dt
+    if parameters is None and model_parameters is None and gains_override is None:
+        p, k = _default_inputs(gen, controller)  # checked once; k read by the kernel only
+        p, pm = p.copy(), p.copy()
+    else:
+        p = resolve_parameters(gen, parameters)
+        pm = resolve_model_parameters(gen, model_parameters, p)
+        k = gains.gain_vector(gen, controller, pm, gains_override)
     be = backend or default_backend(gen)
-    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=hold, generated=gen, backend=be)
+    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=run.hold, generated=gen, backend=be)
     t = np.arange(n_steps + 1, dtype=float)
     t *= dt  # j * dt, as dt * np.arange(n_steps + 1), in place
 
     n_x = lay.n_x
-    X, Y, M = be.trajectory_signals(controller, n_steps, xa0, t, d, p, pm, k, dt)  # samples 0 .. n_steps
+    X, Y, M = be.trajectory_signals(controller, n_steps, run.xa0, t, d, p, pm, k, dt)  # samples 0 .. n_steps
     monitor = dict(zip(rk4.SIGNALS_MONITOR, M[-1].tolist()))  # over the admissible samples: the ones kept
-    first, why = health(gen, X, lay.state_names, M[:, _ALIVE])
+    # row 0 (the initial state) was checked by _run_inputs: every row is admissible while alive is still 1
+    first, why = (None, None) if monitor["alive"] > 0 else health(gen, X, lay.state_names, M[:, _ALIVE])
     last = X.shape[0] if first is None else first  # samples kept: 0 .. last-1
-    if first is not None and first == 0:
-        raise ValueError(f"the initial state is already outside the admissible region: {why}")
     X, Y = X[:last], Y[:last]
     out_names = info["output_names"]
     signals = dict(zip(out_names, Y.T))  # Y[:, i] by name (the rows of Y.T are those views)

@@ -229,6 +229,29 @@ def test_simulate_bad_input(kwargs, words):
     assert words in str(exc.value)
 
 
+def test_simulate_checks_a_scenario_once_and_shares_no_array(gen):
+    """simulate checks its scenario and default inputs once (pvtol.simulation._run_inputs, _default_inputs):
+    bad input is refused on every call, a value of another type (True for 1) is checked as itself, and no
+    result shares an array with those kept inputs or with another result."""
+    for _ in range(2):  # a refusal is not kept
+        with pytest.raises(ValueError, match="the pendulum must start above the horizontal"):
+            pvtol.simulate(horizon=0.5, theta0=2.0)
+    pvtol.simulate(horizon=0.5, theta0=1)
+    with pytest.raises(ValueError, match="theta0 = True is not a number"):
+        pvtol.simulate(horizon=0.5, theta0=True)
+    a = pvtol.simulate(horizon=0.5, wind_seed=1)
+    for arr in (a.t, a.x, a.parameters, a.model_parameters, a.wind):
+        arr[...] = -1.0  # writable, and the next run is not changed by it
+    b = pvtol.simulate(horizon=0.5, wind_seed=1)
+    names = gen.parameter_names()
+    ref = pvtol.simulate(horizon=0.5, wind_seed=1, parameters=dict(zip(names, gen.default_parameters().tolist())),
+                         gains_override={})  # the path that checks everything on each call
+    for f in ("t", "x", "u", "observer", "wind", "parameters", "model_parameters"):
+        assert np.array_equal(getattr(b, f), getattr(ref, f)), f
+    assert b.metrics == ref.metrics
+    assert not np.shares_memory(b.parameters, b.model_parameters)
+
+
 BAD_MONTECARLO = [
     (dict(threads=0), "threads = 0; allowed: an integer >= 1 or None"),
     (dict(threads=-1), "threads = -1"),
