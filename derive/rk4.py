@@ -252,20 +252,22 @@ def signals(closed_loop: ca.Function, samples: int, name: str) -> ca.Function:
 
 
 def functions(closed_loop: ca.Function, tag: str, state_names, position_bound: float, rate_bound: float) -> dict:
-    """Every RK4 function of one controller, by role: step, trajectory, trajectory_signals, indices, signals, output.
+    """Every RK4 function of one controller, by role: step, monitored_step, trajectory, signals_step,
+    trajectory_signals, indices, signals.
 
     ``state_names`` names the entries of the closed loop's state (plant first), as in the manifest.
+    ``signals_step`` is the step that ``trajectory_signals`` maps, exported for the outputs at the
+    last sample (its y, from the state after the last step): the code the chunks have just run.
     """
     step = rk4_step(closed_loop, f"rk4_step_{tag}")
     mon = monitored_step(step, state_names, position_bound, rate_bound, f"rk4_monitored_step_{tag}")
+    sig = signals_step(closed_loop, state_names, position_bound, rate_bound, f"rk4_signals_step_{tag}")
     return {
         "step": step,
         "monitored_step": mon,
         "trajectory": trajectory(step, CHUNK, f"trajectory_{tag}"),
-        "trajectory_signals": trajectory_signals(
-            signals_step(closed_loop, state_names, position_bound, rate_bound, f"rk4_signals_step_{tag}"), CHUNK,
-            f"trajectory_signals_{tag}"),
+        "signals_step": sig,
+        "trajectory_signals": trajectory_signals(sig, CHUNK, f"trajectory_signals_{tag}"),
         "indices": indices(mon, CHUNK, f"indices_{tag}"),
         "signals": signals(closed_loop, CHUNK, f"signals_{tag}"),
-        "output": output(closed_loop, f"output_{tag}"),
     }

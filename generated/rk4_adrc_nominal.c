@@ -39,7 +39,6 @@ extern "C" {
 #define casadi_f12 CASADI_PREFIX(f12)
 #define casadi_f13 CASADI_PREFIX(f13)
 #define casadi_f14 CASADI_PREFIX(f14)
-#define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -56,8 +55,6 @@ extern "C" {
 #define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s11 CASADI_PREFIX(s11)
 #define casadi_s12 CASADI_PREFIX(s12)
-#define casadi_s13 CASADI_PREFIX(s13)
-#define casadi_s14 CASADI_PREFIX(s14)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -150,8 +147,6 @@ static const casadi_int casadi_s9[3] = {50, 1, 1};
 static const casadi_int casadi_s10[3] = {50, 100, 1};
 static const casadi_int casadi_s11[3] = {24, 100, 1};
 static const casadi_int casadi_s12[3] = {17, 100, 1};
-static const casadi_int casadi_s13[3] = {24, 1, 1};
-static const casadi_int casadi_s14[3] = {17, 1, 1};
 
 static const casadi_real casadi_zeros[2400] = 
   {0.};
@@ -3339,7 +3334,7 @@ CASADI_SYMBOL_EXPORT int trajectory_adrc_nominal_work_bytes(casadi_int *sz_arg, 
 }
 
 /* rk4_signals_step_adrc_nominal:(acc[50],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[50]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -4634,8 +4629,91 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_nominal_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_nominal_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_nominal_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_nominal_n_in(void) { return 7;}
+
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_nominal_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real rk4_signals_step_adrc_nominal_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_nominal_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "acc";
+    case 1: return "t";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "p_model";
+    case 5: return "k";
+    case 6: return "dt";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_nominal_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "acc_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_nominal_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    case 4: return casadi_s3;
+    case 5: return casadi_s4;
+    case 6: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_nominal_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* rk4_signals_step_adrc_nominal_acc10:(acc[50],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[50x10]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+183, w1, *w2=w+233, *w3=w+236, *w4=w+240, w6, *w7=w+244;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -4653,7 +4731,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7, 50, res[0]);
   w1 = arg[1] ? arg[1][1] : 0;
   casadi_copy(arg[2] ? arg[2]+3 : 0, 3, w2);
@@ -4669,7 +4747,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 50, res[0]+50);
   w1 = arg[1] ? arg[1][2] : 0;
   casadi_copy(arg[2] ? arg[2]+6 : 0, 3, w2);
@@ -4685,7 +4763,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 50, res[0]+100);
   w1 = arg[1] ? arg[1][3] : 0;
   casadi_copy(arg[2] ? arg[2]+9 : 0, 3, w2);
@@ -4701,7 +4779,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 50, res[0]+150);
   w1 = arg[1] ? arg[1][4] : 0;
   casadi_copy(arg[2] ? arg[2]+12 : 0, 3, w2);
@@ -4717,7 +4795,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 50, res[0]+200);
   w1 = arg[1] ? arg[1][5] : 0;
   casadi_copy(arg[2] ? arg[2]+15 : 0, 3, w2);
@@ -4733,7 +4811,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 50, res[0]+250);
   w1 = arg[1] ? arg[1][6] : 0;
   casadi_copy(arg[2] ? arg[2]+18 : 0, 3, w2);
@@ -4749,7 +4827,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 50, res[0]+300);
   w1 = arg[1] ? arg[1][7] : 0;
   casadi_copy(arg[2] ? arg[2]+21 : 0, 3, w2);
@@ -4765,7 +4843,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 50, res[0]+350);
   w1 = arg[1] ? arg[1][8] : 0;
   casadi_copy(arg[2] ? arg[2]+24 : 0, 3, w2);
@@ -4781,7 +4859,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 50, res[0]+400);
   w1 = arg[1] ? arg[1][9] : 0;
   casadi_copy(arg[2] ? arg[2]+27 : 0, 3, w2);
@@ -4797,13 +4875,13 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 50, res[0]+450);
   return 0;
 }
 
 /* rk4_signals_step_adrc_nominal_acc10_acc10:(acc[50],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[50x100]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+318, *w7=w+368;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -4821,7 +4899,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7, 500, res[0]);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+10 : casadi_zeros;
@@ -4838,7 +4916,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+500);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+20 : casadi_zeros;
@@ -4855,7 +4933,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+1000);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+30 : casadi_zeros;
@@ -4872,7 +4950,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+1500);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+40 : casadi_zeros;
@@ -4889,7 +4967,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+2000);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+50 : casadi_zeros;
@@ -4906,7 +4984,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+2500);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+60 : casadi_zeros;
@@ -4923,7 +5001,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+3000);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+70 : casadi_zeros;
@@ -4940,7 +5018,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+3500);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+80 : casadi_zeros;
@@ -4957,7 +5035,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+4000);
   casadi_copy(w7+450, 50, w0);
   wr1 = arg[1] ? arg[1]+90 : casadi_zeros;
@@ -4974,13 +5052,13 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 500, res[0]+4500);
   return 0;
 }
 
 /* trajectory_signals_adrc_nominal:(acc[50],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[50x100]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+1218, *w04=w+1222, *w05=w+1622, *w07=w+2022, w08, *w09=w+4222, *w10=w+4322;
   const casadi_real **arg1=arg+7, *wr00, *wr01, *wr02, *wr06;
@@ -5011,13 +5089,13 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=w07;
   arg1[6]=w09;
   res1[0]=w10;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w10, 5000, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_nominal_checkout(void) {
@@ -5833,232 +5911,6 @@ CASADI_SYMBOL_EXPORT int signals_adrc_nominal_work_bytes(casadi_int *sz_arg, cas
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 4728*sizeof(casadi_real);
-  return 0;
-}
-
-/* output_adrc_nominal:(x[24],t,d[3],p[4],p_model[4],k[22])->(y[17]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  a00=arg[3]? arg[3][1] : 0;
-  a01=arg[3]? arg[3][0] : 0;
-  a00=(a00+a01);
-  a02=arg[3]? arg[3][3] : 0;
-  a03=(a00*a02);
-  a04=arg[5]? arg[5][16] : 0;
-  a04=(a03*a04);
-  a05=arg[0]? arg[0][14] : 0;
-  a06=arg[0]? arg[0][13] : 0;
-  a07=arg[5]? arg[5][5] : 0;
-  a06=(a06*a07);
-  a05=(a05+a06);
-  a06=arg[5]? arg[5][21] : 0;
-  a07=-5.0000000000000000e-01;
-  a08=0.;
-  a09=arg[1]? arg[1][0] : 0;
-  a10=arg[5]? arg[5][20] : 0;
-  a10=(a09-a10);
-  a10=casadi_fmax(a08,a10);
-  a10=casadi_sq(a10);
-  a07=(a07*a10);
-  a10=arg[5]? arg[5][19] : 0;
-  a10=casadi_sq(a10);
-  a07=(a07/a10);
-  a10=5.0000000000000000e-01;
-  a11=arg[5]? arg[5][18] : 0;
-  a09=(a09-a11);
-  a08=casadi_fmin(a08,a09);
-  a08=casadi_sq(a08);
-  a10=(a10*a08);
-  a08=arg[5]? arg[5][17] : 0;
-  a08=casadi_sq(a08);
-  a10=(a10/a08);
-  a07=(a07-a10);
-  a07=exp(a07);
-  a06=(a06*a07);
-  a07=arg[0]? arg[0][1] : 0;
-  a10=(a06-a07);
-  a08=arg[5]? arg[5][4] : 0;
-  a08=(a10*a08);
-  a05=(a05+a08);
-  a05=(a00*a05);
-  a03=(a03+a05);
-  a05=casadi_fmax(a04,a03);
-  a08=casadi_sq(a05);
-  a09=casadi_sq(a01);
-  a11=casadi_sq(a02);
-  a00=(a11*a00);
-  a00=(a00/a01);
-  a12=arg[0]? arg[0][3] : 0;
-  a00=(a00*a12);
-  a13=arg[3]? arg[3][2] : 0;
-  a14=casadi_sq(a13);
-  a00=(a00/a14);
-  a15=arg[0]? arg[0][20] : 0;
-  a16=arg[5]? arg[5][8] : 0;
-  a17=arg[0]? arg[0][0] : 0;
-  a17=(a17/a13);
-  a18=(a12-a17);
-  a16=(a16*a18);
-  a19=arg[5]? arg[5][9] : 0;
-  a20=arg[0]? arg[0][17] : 0;
-  a19=(a19*a20);
-  a16=(a16+a19);
-  a19=arg[5]? arg[5][10] : 0;
-  a21=(a02/a13);
-  a22=(a21*a12);
-  a19=(a19*a22);
-  a16=(a16+a19);
-  a19=arg[5]? arg[5][11] : 0;
-  a23=arg[0]? arg[0][19] : 0;
-  a19=(a19*a23);
-  a16=(a16+a19);
-  a15=(a15+a16);
-  a00=(a00+a15);
-  a16=casadi_sq(a00);
-  a09=(a09*a16);
-  a16=casadi_sq(a14);
-  a09=(a09*a16);
-  a09=(a09/a11);
-  a08=(a08+a09);
-  a08=sqrt(a08);
-  if (res[0]!=0) res[0][0]=a08;
-  a08=arg[0]? arg[0][10] : 0;
-  a09=arg[0]? arg[0][9] : 0;
-  a11=arg[5]? arg[5][1] : 0;
-  a09=(a09*a11);
-  a14=(a14*a00);
-  a14=(a14*a01);
-  a14=(a14/a02);
-  a02=(a14/a05);
-  a02=(-a02);
-  a02=atan(a02);
-  a01=arg[0]? arg[0][2] : 0;
-  a01=(a02+a01);
-  a00=arg[5]? arg[5][0] : 0;
-  a00=(a01*a00);
-  a09=(a09-a00);
-  a08=(a08+a09);
-  if (res[0]!=0) res[0][1]=a08;
-  a02=(-a02);
-  if (res[0]!=0) res[0][2]=a02;
-  if (res[0]!=0) res[0][3]=a06;
-  if (res[0]!=0) res[0][4]=a10;
-  if (res[0]!=0) res[0][5]=a05;
-  if (res[0]!=0) res[0][6]=a14;
-  a15=(-a15);
-  if (res[0]!=0) res[0][7]=a15;
-  if (res[0]!=0) res[0][8]=a18;
-  if (res[0]!=0) res[0][9]=a22;
-  a18=arg[0]? arg[0][8] : 0;
-  a18=(a18+a01);
-  a18=(-a18);
-  if (res[0]!=0) res[0][10]=a18;
-  a18=arg[0]? arg[0][12] : 0;
-  a06=(a06-a18);
-  a06=(a06-a07);
-  if (res[0]!=0) res[0][11]=a06;
-  a06=arg[0]? arg[0][16] : 0;
-  a06=(a06+a17);
-  a12=(a12-a06);
-  if (res[0]!=0) res[0][12]=a12;
-  a12=arg[0]? arg[0][18] : 0;
-  a22=(a22-a12);
-  if (res[0]!=0) res[0][13]=a22;
-  a22=arg[0]? arg[0][7] : 0;
-  a12=arg[0]? arg[0][4] : 0;
-  a12=(a12/a13);
-  a12=(a22-a12);
-  a12=(a12-a20);
-  if (res[0]!=0) res[0][14]=a12;
-  a22=(a22*a21);
-  a22=(a22-a23);
-  if (res[0]!=0) res[0][15]=a22;
-  a03=(a03<a04);
-  a04=1.;
-  a03=(a03?a04:0);
-  if (res[0]!=0) res[0][16]=a03;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int output_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int output_adrc_nominal_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void output_adrc_nominal_release(int mem) {
-}
-
-CASADI_SYMBOL_EXPORT void output_adrc_nominal_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void output_adrc_nominal_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int output_adrc_nominal_n_in(void) { return 6;}
-
-CASADI_SYMBOL_EXPORT casadi_int output_adrc_nominal_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real output_adrc_nominal_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* output_adrc_nominal_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "x";
-    case 1: return "t";
-    case 2: return "d";
-    case 3: return "p";
-    case 4: return "p_model";
-    case 5: return "k";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* output_adrc_nominal_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "y";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* output_adrc_nominal_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s13;
-    case 1: return casadi_s1;
-    case 2: return casadi_s2;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s4;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* output_adrc_nominal_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s14;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int output_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 6;
-  if (sz_res) *sz_res = 1;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int output_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 

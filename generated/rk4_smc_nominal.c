@@ -39,7 +39,6 @@ extern "C" {
 #define casadi_f12 CASADI_PREFIX(f12)
 #define casadi_f13 CASADI_PREFIX(f13)
 #define casadi_f14 CASADI_PREFIX(f14)
-#define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -56,8 +55,6 @@ extern "C" {
 #define casadi_s10 CASADI_PREFIX(s10)
 #define casadi_s11 CASADI_PREFIX(s11)
 #define casadi_s12 CASADI_PREFIX(s12)
-#define casadi_s13 CASADI_PREFIX(s13)
-#define casadi_s14 CASADI_PREFIX(s14)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
@@ -153,8 +150,6 @@ static const casadi_int casadi_s9[3] = {23, 1, 1};
 static const casadi_int casadi_s10[3] = {23, 100, 1};
 static const casadi_int casadi_s11[3] = {8, 100, 1};
 static const casadi_int casadi_s12[3] = {7, 100, 1};
-static const casadi_int casadi_s13[3] = {8, 1, 1};
-static const casadi_int casadi_s14[3] = {7, 1, 1};
 
 static const casadi_real casadi_zeros[800] = 
   {0.};
@@ -2180,7 +2175,7 @@ CASADI_SYMBOL_EXPORT int trajectory_smc_nominal_work_bytes(casadi_int *sz_arg, c
 }
 
 /* rk4_signals_step_smc_nominal:(acc[23],t,d[3],p[4],p_model[4],k[15],dt)->(acc_next[23]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -2890,8 +2885,91 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
+CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_nominal_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_nominal_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_nominal_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_smc_nominal_n_in(void) { return 7;}
+
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_smc_nominal_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real rk4_signals_step_smc_nominal_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_smc_nominal_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "acc";
+    case 1: return "t";
+    case 2: return "d";
+    case 3: return "p";
+    case 4: return "p_model";
+    case 5: return "k";
+    case 6: return "dt";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_smc_nominal_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "acc_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_smc_nominal_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    case 4: return casadi_s3;
+    case 5: return casadi_s4;
+    case 6: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_smc_nominal_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* rk4_signals_step_smc_nominal_acc10:(acc[23],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(acc_next[23x10]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+86, w1, *w2=w+109, *w3=w+112, *w4=w+116, w6, *w7=w+120;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -2909,7 +2987,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7, 23, res[0]);
   w1 = arg[1] ? arg[1][1] : 0;
   casadi_copy(arg[2] ? arg[2]+3 : 0, 3, w2);
@@ -2925,7 +3003,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 23, res[0]+23);
   w1 = arg[1] ? arg[1][2] : 0;
   casadi_copy(arg[2] ? arg[2]+6 : 0, 3, w2);
@@ -2941,7 +3019,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 23, res[0]+46);
   w1 = arg[1] ? arg[1][3] : 0;
   casadi_copy(arg[2] ? arg[2]+9 : 0, 3, w2);
@@ -2957,7 +3035,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 23, res[0]+69);
   w1 = arg[1] ? arg[1][4] : 0;
   casadi_copy(arg[2] ? arg[2]+12 : 0, 3, w2);
@@ -2973,7 +3051,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 23, res[0]+92);
   w1 = arg[1] ? arg[1][5] : 0;
   casadi_copy(arg[2] ? arg[2]+15 : 0, 3, w2);
@@ -2989,7 +3067,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 23, res[0]+115);
   w1 = arg[1] ? arg[1][6] : 0;
   casadi_copy(arg[2] ? arg[2]+18 : 0, 3, w2);
@@ -3005,7 +3083,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 23, res[0]+138);
   w1 = arg[1] ? arg[1][7] : 0;
   casadi_copy(arg[2] ? arg[2]+21 : 0, 3, w2);
@@ -3021,7 +3099,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 23, res[0]+161);
   w1 = arg[1] ? arg[1][8] : 0;
   casadi_copy(arg[2] ? arg[2]+24 : 0, 3, w2);
@@ -3037,7 +3115,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w7;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 23, res[0]+184);
   w1 = arg[1] ? arg[1][9] : 0;
   casadi_copy(arg[2] ? arg[2]+27 : 0, 3, w2);
@@ -3053,13 +3131,13 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=(&w6);
   res1[0]=w0;
-  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w0, 23, res[0]+207);
   return 0;
 }
 
 /* rk4_signals_step_smc_nominal_acc10_acc10:(acc[23],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(acc_next[23x100]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+160, *w7=w+183;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -3077,7 +3155,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w7, 230, res[0]);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+10 : casadi_zeros;
@@ -3094,7 +3172,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+230);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+20 : casadi_zeros;
@@ -3111,7 +3189,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+460);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+30 : casadi_zeros;
@@ -3128,7 +3206,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+690);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+40 : casadi_zeros;
@@ -3145,7 +3223,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+920);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+50 : casadi_zeros;
@@ -3162,7 +3240,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+1150);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+60 : casadi_zeros;
@@ -3179,7 +3257,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+1380);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+70 : casadi_zeros;
@@ -3196,7 +3274,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+1610);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+80 : casadi_zeros;
@@ -3213,7 +3291,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+1840);
   casadi_copy(w7+207, 23, w0);
   wr1 = arg[1] ? arg[1]+90 : casadi_zeros;
@@ -3230,13 +3308,13 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=wr5;
   arg1[6]=wr6;
   res1[0]=w7;
-  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
   if (res[0]) casadi_copy(w7, 230, res[0]+2070);
   return 0;
 }
 
 /* trajectory_signals_smc_nominal:(acc[23],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(acc_next[23x100]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+693, *w04=w+697, *w05=w+1097, *w07=w+1497, w08, *w09=w+2997, *w10=w+3097;
   const casadi_real **arg1=arg+7, *wr00, *wr01, *wr02, *wr06;
@@ -3267,13 +3345,13 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   arg1[5]=w07;
   arg1[6]=w09;
   res1[0]=w10;
-  if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
   casadi_copy(w10, 2300, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int trajectory_signals_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int trajectory_signals_smc_nominal_checkout(void) {
@@ -4031,174 +4109,6 @@ CASADI_SYMBOL_EXPORT int signals_smc_nominal_work_bytes(casadi_int *sz_arg, casa
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 3017*sizeof(casadi_real);
-  return 0;
-}
-
-/* output_smc_nominal:(x[8],t,d[3],p[4],p_model[4],k[15])->(y[7]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12;
-  a00=arg[3]? arg[3][1] : 0;
-  a01=arg[3]? arg[3][0] : 0;
-  a00=(a00+a01);
-  a01=arg[3]? arg[3][3] : 0;
-  a00=(a00*a01);
-  a01=arg[5]? arg[5][0] : 0;
-  a02=arg[5]? arg[5][3] : 0;
-  a03=arg[0]? arg[0][5] : 0;
-  a04=arg[5]? arg[5][14] : 0;
-  a05=-5.0000000000000000e-01;
-  a06=arg[5]? arg[5][10] : 0;
-  a06=casadi_sq(a06);
-  a05=(a05/a06);
-  a07=0.;
-  a08=arg[1]? arg[1][0] : 0;
-  a09=arg[5]? arg[5][11] : 0;
-  a09=(a08-a09);
-  a09=casadi_fmin(a07,a09);
-  a10=casadi_sq(a09);
-  a05=(a05*a10);
-  a10=5.0000000000000000e-01;
-  a11=arg[5]? arg[5][12] : 0;
-  a11=casadi_sq(a11);
-  a10=(a10/a11);
-  a12=arg[5]? arg[5][13] : 0;
-  a08=(a08-a12);
-  a08=casadi_fmax(a07,a08);
-  a12=casadi_sq(a08);
-  a10=(a10*a12);
-  a05=(a05-a10);
-  a05=exp(a05);
-  a04=(a04*a05);
-  a09=(a09/a06);
-  a08=(a08/a11);
-  a09=(a09+a08);
-  a09=(a04*a09);
-  a03=(a03+a09);
-  a02=(a02*a03);
-  a03=arg[5]? arg[5][2] : 0;
-  a09=arg[0]? arg[0][1] : 0;
-  a09=(a04-a09);
-  a03=(a03*a09);
-  a02=(a02-a03);
-  a03=casadi_sign(a02);
-  a01=(a01*a03);
-  a00=(a00-a01);
-  if (res[0]!=0) res[0][0]=a00;
-  a00=arg[5]? arg[5][4] : 0;
-  a01=arg[0]? arg[0][2] : 0;
-  a00=(a00*a01);
-  a01=arg[5]? arg[5][5] : 0;
-  a03=arg[0]? arg[0][6] : 0;
-  a01=(a01*a03);
-  a00=(a00+a01);
-  a01=arg[5]? arg[5][6] : 0;
-  a03=arg[0]? arg[0][0] : 0;
-  a01=(a01*a03);
-  a00=(a00+a01);
-  a01=arg[5]? arg[5][7] : 0;
-  a03=arg[0]? arg[0][4] : 0;
-  a01=(a01*a03);
-  a00=(a00+a01);
-  a01=arg[5]? arg[5][8] : 0;
-  a03=arg[0]? arg[0][3] : 0;
-  a01=(a01*a03);
-  a00=(a00+a01);
-  a01=arg[5]? arg[5][9] : 0;
-  a03=arg[0]? arg[0][7] : 0;
-  a01=(a01*a03);
-  a00=(a00+a01);
-  a01=casadi_sign(a00);
-  a03=arg[5]? arg[5][1] : 0;
-  a01=(a01*a03);
-  a01=(-a01);
-  if (res[0]!=0) res[0][1]=a01;
-  if (res[0]!=0) res[0][2]=a07;
-  if (res[0]!=0) res[0][3]=a04;
-  if (res[0]!=0) res[0][4]=a09;
-  if (res[0]!=0) res[0][5]=a02;
-  if (res[0]!=0) res[0][6]=a00;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int output_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int output_smc_nominal_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void output_smc_nominal_release(int mem) {
-}
-
-CASADI_SYMBOL_EXPORT void output_smc_nominal_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void output_smc_nominal_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int output_smc_nominal_n_in(void) { return 6;}
-
-CASADI_SYMBOL_EXPORT casadi_int output_smc_nominal_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real output_smc_nominal_default_in(casadi_int i) {
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* output_smc_nominal_name_in(casadi_int i) {
-  switch (i) {
-    case 0: return "x";
-    case 1: return "t";
-    case 2: return "d";
-    case 3: return "p";
-    case 4: return "p_model";
-    case 5: return "k";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* output_smc_nominal_name_out(casadi_int i) {
-  switch (i) {
-    case 0: return "y";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* output_smc_nominal_sparsity_in(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s13;
-    case 1: return casadi_s1;
-    case 2: return casadi_s2;
-    case 3: return casadi_s3;
-    case 4: return casadi_s3;
-    case 5: return casadi_s4;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* output_smc_nominal_sparsity_out(casadi_int i) {
-  switch (i) {
-    case 0: return casadi_s14;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int output_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 6;
-  if (sz_res) *sz_res = 1;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int output_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 

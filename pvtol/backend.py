@@ -94,8 +94,8 @@ class Backend:
             Row 0 is ``xa0``, row j the state after step j.
         Y (n_steps + 1, ny)
             Row j the closed-loop outputs at sample j, with the wind of step j (of the last step at
-            the end): rows 0 .. n_steps - 1 from the first stage of each step, the last from
-            ``output_<c>``.
+            the end), from the first stage of step j: the last from one more ``signals_step`` on the
+            state after the last step (the rest of that step is not returned).
         M (n_steps + 1, 4)
             Row j the running values of derive.rk4.SIGNALS_MONITOR over samples 0 .. j: alive
             (1.0 while every state was admissible), then max|x_v|, max|theta| and min y_v over the
@@ -104,7 +104,7 @@ class Backend:
         nominal = designed_on_plant(p, p_model)
         ev = self.evaluator(controller, "trajectory_signals", nominal)
         names = self.gen.controller(controller)["state_names"]
-        n, n_x, n_y = xa0.size, len(names), self.output_size(controller)
+        n, n_y = xa0.size, self.output_size(controller)
         t = _f64(t)
         if t.shape != (n_steps + 1,):
             raise ValueError(f"t has shape {t.shape}; expected the {n_steps + 1} sample times of {n_steps} steps")
@@ -116,11 +116,13 @@ class Backend:
         buf[0, n + n_y:] = [start[i] for i in _SIGNALS_FROM_MONITOR]
         p, p_model, k = _f64(p), _f64(p_model), _f64(k)
         self._accumulate(ev, n_steps, buf, t[:n_steps], d, p, p_model, k, dt)
-        last = self.evaluator(controller, "output", nominal)  # on views of buf: no copies
+        # the outputs at the last sample: the y of one more step from it, into row n_steps + 1, whose state and
+        # monitor are not returned (the step's code is the one the chunks have just run, not another function's)
+        last = self.evaluator(controller, "signals_step", nominal)
         # sized by construction: rows of buf, t of n_steps + 1 samples (checked above), and d, p, p_model
         # and k as the bind of the chunks has just checked them (d[-1]: its 3 values)
-        last.call_unchecked([buf[n_steps, :n_x], t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model,
-                             k], buf[n_steps + 1, n:n + n_y])
+        last.call_unchecked([buf[n_steps], t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k,
+                             np.array([float(dt)])], buf[n_steps + 1])
         return buf[:n_steps + 1, :n], buf[1:n_steps + 2, n:n + n_y], buf[:n_steps + 1, n + n_y:]
 
     def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:

@@ -224,29 +224,31 @@ def test_call_is_bind_and_run(gen, compiled, backend):
     """``ev.call`` (one evaluation on whole arrays) gives bind-then-run's output bit for bit, and refuses an
     array of another size, dtype or layout, or a read-only output, naming the argument."""
     be = compiled if backend == "compiled" else VirtualMachine(gen)
-    ev = be.evaluator("adrc", "output", True)
-    n_x, n_y = len(gen.controller("adrc")["state_names"]), be.output_size("adrc")
+    ev = be.evaluator("adrc", "signals_step", True)
+    n_xa = gen.manifest["compiled"]["controllers"]["adrc"]["state_size"]
+    n = n_xa + be.output_size("adrc") + 4  # the accumulator (xa, y, SIGNALS_MONITOR)
     rng = np.random.default_rng(5)
-    x = initial_state(gen, "adrc", 0.1)[:n_x] + 0.01 * rng.standard_normal(n_x)
-    inputs = [x, np.array([1.25]), np.array([0.1, -0.2, 0.05]), gen.default_parameters(),
-              gen.default_parameters(), pvtol.default_gains("adrc")]
-    want, got = np.empty(n_y), np.full(n_y, np.nan)
+    acc = np.zeros(n)
+    acc[:n_xa] = initial_state(gen, "adrc", 0.1) + 0.01 * rng.standard_normal(n_xa)
+    inputs = [acc, np.array([1.25]), np.array([0.1, -0.2, 0.05]), gen.default_parameters(),
+              gen.default_parameters(), pvtol.default_gains("adrc"), np.array([0.01])]
+    want, got = np.empty(n), np.full(n, np.nan)
     ev.bind(inputs, want)
     ev.run([0] * len(inputs), 0)
     ev.call(inputs, got)
     np.testing.assert_array_equal(got, want)
-    with pytest.raises(ValueError, match=rf": x must .*\b{n_x} values; got .*\({n_x + 1},\)"):
-        ev.call([np.zeros(n_x + 1), *inputs[1:]], got)
+    with pytest.raises(ValueError, match=rf": acc must .*\b{n} values; got .*\({n + 1},\)"):
+        ev.call([np.zeros(n + 1), *inputs[1:]], got)
     with pytest.raises(ValueError, match="d must be a C-contiguous float64 array of 3 values; got int64"):
         ev.call([*inputs[:2], np.array([1, 2, 3]), *inputs[3:]], got)
-    with pytest.raises(ValueError, match="x must be .*not C-contiguous"):
-        ev.call([np.zeros(2 * n_x)[::2], *inputs[1:]], got)
-    ro = np.zeros(n_y)
+    with pytest.raises(ValueError, match="acc must be .*not C-contiguous"):
+        ev.call([np.zeros(2 * n)[::2], *inputs[1:]], got)
+    ro = np.zeros(n)
     ro.setflags(write=False)
     with pytest.raises(ValueError, match="read-only"):
         ev.call(inputs, ro)
-    with pytest.raises(ValueError, match="5 inputs, expected 6"):
-        ev.call(inputs[:5], got)
+    with pytest.raises(ValueError, match="6 inputs, expected 7"):
+        ev.call(inputs[:6], got)
 
 
 @pytest.mark.parametrize("backend", ["compiled", "vm"])
