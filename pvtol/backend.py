@@ -78,7 +78,11 @@ class Backend:
         return -(-n_steps // self.chunk) * self.chunk
 
     def _accumulate(self, ev, n_steps, buf, t, d, p, p_model, k, dt):
-        """Run the chunked mapaccum ``ev`` over ``n_steps`` steps: row 0 of ``buf`` the start, row j + 1 after step j."""
+        """Run the chunked mapaccum ``ev`` over ``n_steps`` steps: row 0 of ``buf`` the start, row j + 1 after step j.
+
+        Step j starts at t[j] with the wind d[j]; ``t`` (and ``d``) may hold more rows than the steps, and
+        are padded with their last row to whole chunks if they hold fewer (the padded steps are not returned).
+        """
         chunk, rows = self.chunk, self._padded_steps(n_steps)
         ev.bind([buf, _padded(t, rows), _padded(d, rows), _f64(p), _f64(p_model), _f64(k), np.array([float(dt)])], buf)
         for r in range(0, rows, chunk):
@@ -106,6 +110,8 @@ class Backend:
         names = self.gen.controller(controller)["state_names"]
         n, n_y = xa0.size, self.output_size(controller)
         t = _f64(t)
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+            raise ValueError(f"n_steps = {n_steps!r} must be an integer >= 1")
         if t.shape != (n_steps + 1,):
             raise ValueError(f"t has shape {t.shape}; expected the {n_steps + 1} sample times of {n_steps} steps")
         # row j + 1: (state after step j, outputs at sample j, monitor); the row after the last: the final outputs
@@ -114,15 +120,13 @@ class Backend:
         buf[0, n:n + n_y] = 0.0  # not read
         start = rk4.initial_monitor(xa0, names)  # in MONITOR order
         buf[0, n + n_y:] = [start[i] for i in _SIGNALS_FROM_MONITOR]
-        p, p_model, k = _f64(p), _f64(p_model), _f64(k)
-        self._accumulate(ev, n_steps, buf, t[:n_steps], d, p, p_model, k, dt)
-        # the outputs at the last sample: the y of one more step from it, into row n_steps + 1, whose state and
-        # monitor are not returned (the step's code is the one the chunks have just run, not another function's)
+        self._accumulate(ev, n_steps, buf, t, d, p, p_model, k, dt)  # t[n_steps] too: bound for the last sample
+        # the outputs at the last sample: the y of one more step from it (t[n_steps], the wind of the last step),
+        # into row n_steps + 1, whose state and monitor are not returned; on the buffers the chunks were bound to,
+        # and with the code they have just run (not another function's, cold after them)
         last = self.evaluator(controller, "signals_step", nominal)
-        # sized by construction: rows of buf, t of n_steps + 1 samples (checked above), and d, p, p_model
-        # and k as the bind of the chunks has just checked them (d[-1]: its 3 values)
-        last.call_unchecked([buf[n_steps], t[n_steps:], _f64(d[-1] if n_steps else np.zeros(3)), p, p_model, k,
-                             np.array([float(dt)])], buf[n_steps + 1])
+        last.bind_as(ev)
+        last.run([n_steps, n_steps, n_steps - 1, 0, 0, 0, 0], n_steps + 1)
         return buf[:n_steps + 1, :n], buf[1:n_steps + 2, n:n + n_y], buf[:n_steps + 1, n + n_y:]
 
     def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:
@@ -187,8 +191,8 @@ def _f64(a):
 
 
 def _padded(a, rows):
-    """``a`` with its last row repeated up to ``rows`` rows (C-contiguous)."""
-    if a.shape[0] in (0, rows):
+    """``a`` with its last row repeated up to ``rows`` rows (C-contiguous); as it is if it has as many or more."""
+    if a.shape[0] == 0 or a.shape[0] >= rows:
         return np.ascontiguousarray(a, dtype=float)
     out = np.empty((rows, *a.shape[1:]))  # one copy, whatever the layout of a
     out[:a.shape[0]] = a
@@ -270,13 +274,15 @@ class _VMEvaluator:
         self._rows = check_buffers(self.fn.name(), self._names, [*self.shapes, self.out_shape], [*inputs, out])
         self.inputs, self.out = inputs, out
 
-    def call(self, inputs, out):
-        """One evaluation on whole arrays (as ``CFunction.call``): bind them, then run from row 0."""
-        check_whole(self.fn.name(), self._names, [*self.shapes, self.out_shape], [*inputs, out])
-        self.bind(inputs, out)
-        self.run([0] * len(inputs), 0)
+    def bind_as(self, other):
+        """Bind to the buffers of ``other`` (a _VMEvaluator; as ``CFunction.bind_as``)."""
+        self.bind(other.inputs, other.out)
 
-    call_unchecked = call  # (the checks are a small part of a call here)
+    def call(self, inputs, out):
+        """One evaluation on whole arrays (as ``CFunction.call``), none of them kept bound."""
+        check_whole(self.fn.name(), self._names, [*self.shapes, self.out_shape], [*inputs, out])
+        res = self.fn(*[a.reshape(-1).reshape((nr, nc), order="F") for a, (nr, nc) in zip(inputs, self.shapes)])
+        out.reshape(-1)[:] = np.asarray(res, dtype=float).reshape(-1, order="F")  # out: C-contiguous, its size
 
     def run(self, rows, out_row):
         check_rows(self.fn.name(), self._names, [*self.shapes, self.out_shape], self._rows, [*rows, out_row])

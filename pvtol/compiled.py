@@ -236,6 +236,18 @@ class CFunction:
         self._last = [n_rows - ncol for (_, ncol), n_rows in zip(self._shapes, self._rows)]
         self._plan = tuple(zip(range(self._n_in), self._base, self._row, self._last))
 
+    def bind_as(self, other):
+        """Bind to the buffers ``other`` (a CFunction) is bound to, without checking them again: for a function
+        whose arguments have the rows of ``other``'s (``other`` a map or mapaccum of it, which reads more
+        of them at a time). ``run`` checks each start row against these buffers, as after ``bind``.
+        """
+        if [r for r, _ in self._shapes] != [r for r, _ in other._shapes]:
+            raise ValueError(f"{self.name}: its arguments have rows of {[r for r, _ in self._shapes]} values; "
+                             f"{other.name}'s, of {[r for r, _ in other._shapes]}")
+        self._rows, self._bound, self._base, self._row = other._rows, other._bound, other._base, other._row
+        self._last = [n_rows - ncol for (_, ncol), n_rows in zip(self._shapes, self._rows)]
+        self._plan = tuple(zip(range(self._n_in), self._base, self._row, self._last))
+
     def call(self, inputs, out):
         """One evaluation on whole arrays, none of them kept bound: input i holds exactly the values of the
         function's input i (in CasADi's column-major order), ``out`` those of its output.
@@ -245,15 +257,6 @@ class CFunction:
         bookkeeping is set up. Raises ValueError naming the argument that does not fit.
         """
         check_whole(self.name, self._names, self._shapes, [*inputs, out])
-        self.call_unchecked(inputs, out)
-
-    def call_unchecked(self, inputs, out):
-        """``call`` without its checks, for arrays whose sizes the caller has made sure of.
-
-        For the final sample of ``Backend.trajectory_signals``: views of the buffer it made and sized,
-        and inputs that the bind of its chunks has just checked. Each array must be a C-contiguous float64
-        array of exactly its argument's values (``out`` writable); nothing here says if one is not.
-        """
         arg = self._arg
         for i, a in enumerate(inputs):
             arg[i] = address(a)

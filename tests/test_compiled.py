@@ -252,6 +252,33 @@ def test_call_is_bind_and_run(gen, compiled, backend):
 
 
 @pytest.mark.parametrize("backend", ["compiled", "vm"])
+def test_bind_as_runs_on_the_buffers_of_the_map(gen, compiled, backend):
+    """``ev.bind_as(chunks)`` binds the step to the buffers its mapaccum is bound to: a run from any rows gives
+    ``call`` on those rows, bit for bit; a function whose arguments have other rows is refused, by name; and
+    trajectory_signals refuses a step count below 1."""
+    be = compiled if backend == "compiled" else VirtualMachine(gen)
+    chunks, step = (be.evaluator("adrc", role, True) for role in ("trajectory_signals", "signals_step"))
+    n_xa = gen.manifest["compiled"]["controllers"]["adrc"]["state_size"]
+    n, steps = n_xa + be.output_size("adrc") + 4, be.chunk
+    rng = np.random.default_rng(6)
+    buf = np.zeros((steps + 2, n))
+    buf[:, :n_xa] = initial_state(gen, "adrc", 0.1) + 0.01 * rng.standard_normal((steps + 2, n_xa))
+    t, d = 0.01 * np.arange(steps + 1), 0.1 * rng.standard_normal((steps, 3))
+    p, k, dt = gen.default_parameters(), pvtol.default_gains("adrc"), np.array([0.01])
+    chunks.bind([buf, t, d, p, p, k, dt], buf)
+    step.bind_as(chunks)
+    for row, t_row, d_row in ((steps, steps, steps - 1), (3, 7, 0)):
+        want = np.empty(n)
+        step.call([buf[row].copy(), t[t_row:t_row + 1].copy(), d[d_row].copy(), p, p, k, dt], want)
+        step.run([row, t_row, d_row, 0, 0, 0, 0], steps + 1)
+        np.testing.assert_array_equal(buf[steps + 1], want)
+    with pytest.raises(ValueError, match="rk4_step_adrc"):
+        be.evaluator("adrc", "step", True).bind_as(chunks)
+    with pytest.raises(ValueError, match=r"n_steps = 0 must be an integer >= 1"):
+        be.trajectory_signals("adrc", 0, buf[0, :n_xa], t[:1], d[:0], p, p, k, 0.01)
+
+
+@pytest.mark.parametrize("backend", ["compiled", "vm"])
 @pytest.mark.parametrize("controller, mismatch", [("adrc", False), ("adrc", True), ("adrc-printed", False),
                                                   ("smc", True)])
 def test_trajectory_signals_is_trajectory_outputs_and_health(gen, compiled, backend, controller, mismatch):
