@@ -50,7 +50,10 @@ lane, with a C translation of numpy's SeedSequence, PCG64 and
 ``Generator.random`` (``_RNG``: integer arithmetic, so bit for bit numpy's
 numbers on every machine), so that no uniform numbers are made in Python or
 cross into the kernel. generated/wind.c has the same generator for the wind
-of ``pvtol.simulate`` (from a SeedSequence's pool).
+of ``pvtol.simulate`` (from a SeedSequence's pool), and the wind map with
+the same operations on each value, laid out for one run: its values in row
+order, LANES of them mapped as they lie by the code of one component
+(``_wind_one``), the scales read as lane vectors.
 """
 
 from __future__ import annotations
@@ -492,7 +495,8 @@ class _Kernel:
     def invariants_c(self, fname: str, params: str) -> str:
         body = "".join(f"  const double {v} = {t};\n" for v, t in self.invariant)
         body += "".join(f"  c[{j}] = {v};\n" for j, (v, _) in enumerate(self.invariant))
-        return f"static void {fname}({params}, double* restrict c) {{\n{body}}}\n"
+        params = f"{params}, double* restrict c" if params else "double* restrict c"
+        return f"static void {fname}({params}) {{\n{body}}}\n"
 
     def load_invariants(self) -> list:
         return [f"const double {v} = c[{j}];" for j, (v, _) in enumerate(self.invariant) if v in self.used]
@@ -838,21 +842,36 @@ PVTOL_EXPORT int pvtol_uniforms_TAG(const uint32_t* seed, long n_seed, uint64_t 
 """
 
 _WIND_DRIVER = r"""
-/* The wind map alone over n samples: u [n][ND] -> d [n][ND] (the same code as in the kernel). */
-PVTOL_EXPORT int pvtol_wind_map(long n, const double* u, const double* scale, double* d) {
-  double cw[N_CW];
-  wind_invariants_map(scale, cw);
-  for (long r0 = 0; r0 < n; r0 += LANES) {
-    double uu[LANES * ND] __attribute__((aligned(32)));
-    double dd[LANES * ND] __attribute__((aligned(32)));
-    for (int l = 0; l < LANES; ++l) {
-      long r = r0 + l < n ? r0 + l : n - 1;
-      for (int i = 0; i < ND; ++i) uu[(l / 4) * 4 * ND + 4 * i + l % 4] = u[r * ND + i];
-    }
-    wind_map(cw, WIND_ARGS);
-    for (int l = 0; l < LANES && r0 + l < n; ++l)
-      for (int i = 0; i < ND; ++i) d[(r0 + l) * ND + i] = dd[(l / 4) * 4 * ND + 4 * i + l % 4];
+/* The wind of m = n ND values u [m] -> d [m] in row order, from the first value of a row: value j is component
+   j % ND, so LANES values at a time are two vectors of wind_flat with the scale read as lane vectors of sp
+   (sp[i] = scale[i % ND], its pattern repeating every SP_PERIOD values), no transposes. */
+static void wind_values(const double* restrict cf, const double* restrict sp, long m, const double* restrict u,
+                        double* restrict d) {
+  long j = 0;
+  for (; j + LANES <= m; j += LANES) {
+    const double* s = sp + j % SP_PERIOD;
+    wind_flat(cf, WIND_FLAT_ARGS);
   }
+  if (j < m) { /* the last values, padded */
+    double uu[LANES] __attribute__((aligned(32))), dd[LANES] __attribute__((aligned(32)));
+    const double* s = sp + j % SP_PERIOD;
+    for (long i = 0; i < LANES; ++i) uu[i] = j + i < m ? u[j + i] : 0.5;
+    wind_flat(cf, WIND_PAD_ARGS);
+    for (long i = 0; j + i < m; ++i) d[j + i] = dd[i];
+  }
+}
+
+static void wind_scale_pattern(const double* restrict scale, double* restrict sp) {
+  for (int i = 0; i < SP_PERIOD + LANES; ++i) sp[i] = scale[i % ND];
+}
+
+/* The wind map alone over n samples: u [n][ND] -> d [n][ND] (the operations of the kernels' wind, in the same
+   order for each value: the same bits). u and d must not overlap. */
+PVTOL_EXPORT int pvtol_wind_map(long n, const double* u, const double* scale, double* d) {
+  double cf[N_CF], sp[SP_PERIOD + LANES];
+  wind_invariants_flat(cf);
+  wind_scale_pattern(scale, sp);
+  wind_values(cf, sp, n * ND, u, d);
   return 0;
 }
 
@@ -905,8 +924,16 @@ PVTOL_EXPORT int pvtol_wind_pool(const uint32_t* pool, long pool_size, long n, c
   if (pool_size < 1) return 2;
   rng_pcg64 g;
   rng_seed(&g, pool, pool_size);
-  rng_fill(&g, n * ND, d); /* the uniform numbers, then the map in place (it reads LANES rows, then writes them) */
-  return pvtol_wind_map(n, d, scale, d);
+  double cf[N_CF], sp[SP_PERIOD + LANES], u[WIND_BLOCK] __attribute__((aligned(32)));
+  wind_invariants_flat(cf);
+  wind_scale_pattern(scale, sp);
+  /* the uniform numbers a block at a time (a whole number of rows and of scale periods), each mapped while in L1 */
+  for (long j = 0, m = n * ND; j < m; j += WIND_BLOCK) {
+    const long c = m - j < WIND_BLOCK ? m - j : WIND_BLOCK;
+    rng_fill(&g, c, u);
+    wind_values(cf, sp, c, u, d + j);
+  }
+  return 0;
 }
 
 /* pvtol_wind_pool of SeedSequence(S), S an integer >= 0 of n_seed 32-bit words (little end first, n_seed >= 1):
@@ -934,16 +961,60 @@ def _wind_c(wmap: _Kernel, suffix: str) -> str:
             + "\n  ".join(wmap.load_invariants() + _interleave(wmap.lane, GROUPS)) + "\n}\n")
 
 
+def _wind_one(wind: ca.Function) -> ca.Function:
+    """One component of ``wind``: ``wind_one(u, s) -> d``, d = s w(u), the operations of each component of wind."""
+    u, s = ca.SX.sym("u"), ca.SX.sym("s")
+    n = wind.size1_out(0)
+    d = wind(ca.repmat(u, wind.size1_in(0), 1), ca.repmat(s, wind.size1_in(1), 1))
+    if wind.name_in() != ["u", "scale"] or wind.size1_in(0) != n or wind.size1_in(1) != n:
+        raise ValueError(f"{wind.name()}: expected (u, scale) -> d of {n} components each")
+    one = ca.Function("wind_one", [u, s], [d[0]], ["u", "s"], ["d"])
+    for i in range(1, n):  # every component is the same function of (u_i, scale_i): one code serves them all
+        if not ca.is_equal(d[i], d[0], 1000):
+            raise ValueError(f"{wind.name()}: component {i} is not component 0's function of (u_{i}, scale_{i})")
+    return one
+
+
+def _wind_flat_c(wind: ca.Function) -> tuple:
+    """C of ``wind_flat``: the lane code of one component on two vectors of values of any components (their
+    scales as lane vectors), and of its constants; and the number of these."""
+    flat = _Kernel(_wind_one(wind), {0: "v", 1: "v"}, {}, {0: "u", 1: "s"}, {0: "d"})
+    wl = ", ".join(f"const double* restrict u_{g}, const double* restrict s_{g}, double* restrict d_{g}"
+                   for g in range(GROUPS))
+    return (flat.invariants_c("wind_invariants_flat", "")
+            + f"/* the wind of {LANES} values of any components from their uniform numbers and scales */\n"
+            f"static inline void wind_flat(const double* restrict c, {wl}) {{\n  "
+            + "\n  ".join(flat.load_invariants() + _interleave(flat.lane, GROUPS, _GROUPED_FLAT)) + "\n}\n",
+            max(len(flat.invariant), 1))
+
+
+_GROUPED_FLAT = re.compile(r"\b(v\d+|d|u|s)\b")
+
+#: values of the uniform numbers mapped at a time in pvtol_wind_pool (a multiple of the scale period)
+WIND_BLOCK = 960
+
+
 def render_wind(wind: ca.Function, header: str) -> str:
-    """C source of the wind map alone, ``pvtol_wind_map(n, u, scale, d)``: the code of the kernels."""
-    wmap = _wind_kernel(wind)
+    """C source of the wind map alone, ``pvtol_wind_map(n, u, scale, d)``: the operations of the kernels' wind.
+
+    The kernels map the ND components of LANES runs (lane-major); here the values of one run are in row
+    order, so each LANES of them are mapped as they lie, by one component's code with the scales as lane
+    vectors: the same operations on each value, in the same order, without transposes.
+    """
+    n_d = wind.size1_out(0)
+    period = LANES * n_d  # a multiple of LANES and of ND: the scale pattern of every block of LANES values repeats
+    if WIND_BLOCK % period:
+        raise ValueError(f"WIND_BLOCK = {WIND_BLOCK} is not a multiple of the scale period {period}")
+    flat_c, n_cf = _wind_flat_c(wind)
+    args = ", ".join(f"u + j + {WIDTH * g}, s + {WIDTH * g}, d + j + {WIDTH * g}" for g in range(GROUPS))
+    pad = ", ".join(f"uu + {WIDTH * g}, s + {WIDTH * g}, dd + {WIDTH * g}" for g in range(GROUPS))
     return "\n".join([
         header,
-        f"/* {wind.name()} over many samples, {LANES} at a time, with the lane code of the Monte Carlo\n"
-        "   kernels (generated/batch_<controller>.c). Emitted by derive/emit_batch.py. */\n",
+        f"/* {wind.name()} over many samples, {LANES} values at a time, with the operations of the Monte Carlo\n"
+        "   kernels' wind (generated/batch_<controller>.c). Emitted by derive/emit_batch.py. */\n",
         _PRELUDE,
         _RNG,
-        f"#define ND {wind.size1_out(0)}\n#define LANES {LANES}\n",
-        _wind_c(wmap, "map"),
-        _WIND_DRIVER.replace("N_CW", str(max(len(wmap.invariant), 1))).replace("WIND_ARGS", _WIND_ARGS),
+        f"#define ND {n_d}\n#define LANES {LANES}\n#define SP_PERIOD {period}\n#define WIND_BLOCK {WIND_BLOCK}\n",
+        flat_c,
+        _WIND_DRIVER.replace("N_CF", str(n_cf)).replace("WIND_FLAT_ARGS", args).replace("WIND_PAD_ARGS", pad),
     ])
