@@ -513,9 +513,6 @@ class _Kernel:
         body += "".join(f"  v_st(cl + {WIDTH * j}, {v});\n" for j, v in enumerate(self.stored_lane()))
         return f"static void {fname}(const double* restrict c, {params}, double* restrict cl) {{\n{body}}}\n"
 
-    def load_lane_invariants(self) -> list:
-        return [f"const V {v} = v_ld(cl + {WIDTH * j});" for j, v in enumerate(self.stored_lane())]
-
 
 def _lane0(var: str) -> str:
     """Lane 0 of the first lane group's vector ``var`` (a lane invariant, suffixed _0 as _interleave names it)."""
@@ -614,8 +611,8 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
                       f"const double* restrict cl_{g}" for g in range(GROUPS))
     step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
                           f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
-    body = step.load_invariants() + _interleave(step.load_lane_invariants(), GROUPS, _GROUPED_LANES) \
-        + step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES)
+    body = step.load_invariants() + _lane_invariants_at_use(
+        step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
     text = [
         f"/* The per-run kernel of {tag}: p, p_model, k per run (lane inputs); dt, t as above. */\n",
         _SAME,
@@ -632,6 +629,31 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
         .replace("N_CL", str(max(len(step.stored_lane()), 1))).replace("N_P", str(n_p)).replace("N_K", str(n_k)),
     ]
     return "\n".join(text)
+
+
+def _lane_invariants_at_use(lines: list, stored: list) -> list:
+    """The per-run step's ``lines`` with each lane invariant read from ``cl`` where it is used, not loaded into a
+    variable at the top: ``l<n>_<g>`` becomes ``v_ld(cl_<g> + offset)``, and lane 0 of group 0, ``l<n>_0[0]``,
+    ``cl_0[offset]``.
+
+    The same values, so the same bits. Loaded at the top, the hundred lane invariants of each group live
+    through the whole step, more than the registers hold, and are spilled to the stack and read back; read
+    at the use, each load folds into its operation. Measured on one thread (128 runs a call, the median of
+    nine alternating calls of each): the per-run kernel with equal rows at 0.92-0.93x the per-batch kernel's
+    runs/s with the loads at the top, 1.01x with them at the uses.
+    """
+    offset = {v: WIDTH * j for j, v in enumerate(stored)}
+
+    def read(m):
+        v, g, lane0 = m.groups()
+        if v not in offset:
+            return m.group(0)
+        return f"cl_{g}[{offset[v]}]" if lane0 else f"v_ld(cl_{g} + {offset[v]})"
+
+    return [_LANE_INVARIANT.sub(read, line) for line in lines]
+
+
+_LANE_INVARIANT = re.compile(r"\b(l\d+)_(\d+)\b(\[0\])?")
 
 
 def _lane_uniform_code(step: _Kernel) -> list:
