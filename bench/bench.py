@@ -421,16 +421,18 @@ def tuning_figures(quick):
                 rs.evaluate(kk)
 
     reps = 3 if quick else 7
-    f = {"tune_objective_s": median_time(lambda: rs.evaluate(k), reps),
-         "tune_gradient_s": median_time(lambda: rs.evaluate(k, True), reps),
-         "tune_central_differences_s": median_time(central, 3)}
-    f["tune_gradient_over_objective"] = f["tune_gradient_s"] / f["tune_objective_s"]
-    f["tune_central_differences_over_gradient"] = f["tune_central_differences_s"] / f["tune_gradient_s"]
-    print(f"\npvtol tune, {CONTROLLER}, 8 seeds x {STEPS} steps, {len(idx)} gains (1 thread): objective "
-          f"{f['tune_objective_s'] * 1e3:.1f} ms, reverse-mode gradient {f['tune_gradient_s'] * 1e3:.1f} ms "
-          f"({f['tune_gradient_over_objective']:.1f}x the objective; target <= 10x), central differences "
-          f"{f['tune_central_differences_s'] * 1e3:.0f} ms ({f['tune_central_differences_over_gradient']:.1f}x the "
-          f"gradient; target >= 3x)")
+    # each ratio of quantities timed in turn, the median of the pairs' ratios (as the other ratios here): the
+    # machine's speed moves between two medians taken apart
+    objective_s, gradient_s, over_objective = paired_times(lambda: rs.evaluate(k), lambda: rs.evaluate(k, True),
+                                                           reps)
+    _, central_s, over_gradient = paired_times(lambda: rs.evaluate(k, True), central, 3)
+    f = {"tune_objective_s": objective_s, "tune_gradient_s": gradient_s, "tune_central_differences_s": central_s,
+         "tune_gradient_over_objective": over_objective, "tune_central_differences_over_gradient": over_gradient}
+    print(f"\npvtol tune, {CONTROLLER}, 8 seeds x {STEPS} steps, {len(idx)} gains (1 thread), timed in turn: "
+          f"objective {f['tune_objective_s'] * 1e3:.1f} ms, reverse-mode gradient {f['tune_gradient_s'] * 1e3:.1f} ms "
+          f"({f['tune_gradient_over_objective']:.1f}x the objective, the median of the pairs' ratios; target <= 10x), "
+          f"central differences {f['tune_central_differences_s'] * 1e3:.0f} ms "
+          f"({f['tune_central_differences_over_gradient']:.1f}x the gradient; target >= 3x)")
     if not quick:
         t0 = time.perf_counter()
         r = tune(CONTROLLER, box={"m_p": (0.15, 0.6), "l_p": (0.35, 0.75)}, progress=False)
