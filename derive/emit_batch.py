@@ -985,11 +985,11 @@ def _wind_c(wmap: _Kernel, suffix: str) -> str:
 
 def _wind_one(wind: ca.Function) -> ca.Function:
     """One component of ``wind``: ``wind_one(u, s) -> d``, d = s w(u), the operations of each component of wind."""
-    u, s = ca.SX.sym("u"), ca.SX.sym("s")
     n = wind.size1_out(0)
-    d = wind(ca.repmat(u, wind.size1_in(0), 1), ca.repmat(s, wind.size1_in(1), 1))
     if wind.name_in() != ["u", "scale"] or wind.size1_in(0) != n or wind.size1_in(1) != n:
         raise ValueError(f"{wind.name()}: expected (u, scale) -> d of {n} components each")
+    u, s = ca.SX.sym("u"), ca.SX.sym("s")
+    d = wind(ca.repmat(u, n, 1), ca.repmat(s, n, 1))
     one = ca.Function("wind_one", [u, s], [d[0]], ["u", "s"], ["d"])
     for i in range(1, n):  # every component is the same function of (u_i, scale_i): one code serves them all
         if not ca.is_equal(d[i], d[0], 1000):

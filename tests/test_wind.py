@@ -46,3 +46,24 @@ def test_wind_is_the_truncated_normal():
         p = stats.kstest(w[:, j], stats.truncnorm(-1.0, 1.0).cdf).pvalue
         assert p > 1e-3, p
     assert np.corrcoef(w[:-1, 0], w[1:, 0])[0, 1] == pytest.approx(0.0, abs=0.01)  # independent steps
+
+
+def test_wind_map_of_one_run_is_one_components_code(gen):
+    """generated/wind.c maps a run's values by the code of one component (emit_batch._wind_one): the generated
+    wind_from_uniform's components must all be that function of their own u and scale, else derive refuses,
+    naming the component; its value is the component's for any u and scale."""
+    import casadi as ca
+
+    from pvtol.derive import emit_batch
+
+    fn = gen.load("wind_from_uniform")
+    one = emit_batch._wind_one(fn)
+    u, s = np.array([0.1, 0.5, 0.93]), np.array([0.5, 2.0, -1.5])
+    np.testing.assert_array_equal([float(one(u[i], s[i])) for i in range(3)], np.asarray(fn(u, s)).ravel())
+    x, y = ca.SX.sym("u", 3), ca.SX.sym("scale", 3)
+    other = ca.Function("w", [x, y], [ca.vertcat(y[0] * x[0], y[1] * x[1] * x[1], y[2] * x[2])], ["u", "scale"], ["d"])
+    with pytest.raises(ValueError, match="component 1 is not component 0's function"):
+        emit_batch._wind_one(other)
+    renamed = ca.Function("w", [x, y], [y * x], ["v", "scale"], ["d"])
+    with pytest.raises(ValueError, match=r"expected \(u, scale\) -> d of 3 components"):
+        emit_batch._wind_one(renamed)
