@@ -226,7 +226,7 @@ def test_call_is_bind_and_run(gen, compiled, backend):
     be = compiled if backend == "compiled" else VirtualMachine(gen)
     ev = be.evaluator("adrc", "signals_step", True)
     n_xa = gen.manifest["compiled"]["controllers"]["adrc"]["state_size"]
-    n = n_xa + be.output_size("adrc") + 4  # the accumulator (xa, y, SIGNALS_MONITOR)
+    n = n_xa + be.output_size("adrc") + len(rk4.SIGNALS_MONITOR)  # the accumulator (xa, y, monitor)
     rng = np.random.default_rng(5)
     acc = np.zeros(n)
     acc[:n_xa] = initial_state(gen, "adrc", 0.1) + 0.01 * rng.standard_normal(n_xa)
@@ -259,7 +259,7 @@ def test_bind_as_runs_on_the_buffers_of_the_map(gen, compiled, backend):
     be = compiled if backend == "compiled" else VirtualMachine(gen)
     chunks, step = (be.evaluator("adrc", role, True) for role in ("trajectory_signals", "signals_step"))
     n_xa = gen.manifest["compiled"]["controllers"]["adrc"]["state_size"]
-    n, steps = n_xa + be.output_size("adrc") + 4, be.chunk
+    n, steps = n_xa + be.output_size("adrc") + len(rk4.SIGNALS_MONITOR), be.chunk
     rng = np.random.default_rng(6)
     buf = np.zeros((steps + 2, n))
     buf[:, :n_xa] = initial_state(gen, "adrc", 0.1) + 0.01 * rng.standard_normal((steps + 2, n_xa))
