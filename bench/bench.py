@@ -31,12 +31,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import pvtol  # noqa: E402
-from pvtol import reference_loop, wind  # noqa: E402
-from pvtol.derive import emit_batch  # noqa: E402
-from pvtol.backend import VirtualMachine  # noqa: E402
-from pvtol.compiled import compiled_backend  # noqa: E402
-from pvtol.monte_carlo import montecarlo  # noqa: E402
-from pvtol.simulation import initial_state  # noqa: E402
+from pvtol.engines import reference_loop, wind  # noqa: E402
+from pvtol.derive.emit import batch_kernels as emit_batch  # noqa: E402
+from pvtol.engines.vm import VirtualMachine  # noqa: E402
+from pvtol.engines.compiled import compiled_backend  # noqa: E402
+from pvtol.studies.monte_carlo import montecarlo  # noqa: E402
+from pvtol.studies.simulation import initial_state  # noqa: E402
 
 CONTROLLER = "adrc"
 STEPS = 3000
@@ -134,7 +134,7 @@ def solve_ivp_run(gen, p, k, xa0):
 
 def _build_harness(tmp, harness, src, defines, libs):
     """Compile bench/<harness> with generated C ``src`` and the runtime's flags (no -fPIC, -shared)."""
-    from pvtol.compiled import CFLAGS
+    from pvtol.engines.toolchain import CFLAGS
 
     exe = Path(tmp) / Path(harness).stem
     flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")]
@@ -201,14 +201,14 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
     in turn, ``repeats`` times, so that the share is of one moment of a shared machine; the floor runs
     as many runs as the montecarlo (``mc_runs`` over the cores), so both halves of a pair last as long.
     """
-    from pvtol.controllers import compiled_entry
+    from pvtol.core.controllers import compiled_entry
 
     # p_model = p below: the kernel of the loop designed on the plant, the one montecarlo runs
     info = compiled_entry(gen, CONTROLLER, nominal=True)["batch"]
     src = gen.path(info["source"])
     if shutil.which(os.environ.get("CC", "cc")) is None:
         return {"note": "no C compiler"}
-    from pvtol.backend import initial_accumulator
+    from pvtol.engines.backend import initial_accumulator
 
     acc0 = initial_accumulator(initial_state(gen, CONTROLLER, 0.1), gen.controller(CONTROLLER)["state_names"])
     p, k = gen.default_parameters(), pvtol.default_gains(CONTROLLER)
@@ -252,7 +252,7 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
 
 def fold_loop(comp, gen, p, k, xa0, runs):
     """The path without kernels: one run per call of the compiled fold, wind by the compiled map."""
-    from pvtol.monte_carlo import run_seed
+    from pvtol.studies.monte_carlo import run_seed
 
     t = DT * np.arange(STEPS)
     scale = gen.design["wind"]["scale"]
@@ -264,7 +264,7 @@ def sweep_rate(runs, repeats):
     """runs/s of a sweep of ``runs`` runs on the local cluster (one worker per core) and of pvtol.montecarlo.
 
     The sweep: adrc, 8 points of the plant's m_p, runs/8 wind seeds each, the default block (runs per task,
-    pvtol.sweeps.spec.DEFAULT_BLOCK). Its rate is
+    pvtol.studies.sweeps.spec.DEFAULT_BLOCK). Its rate is
     over the compute phase (first task submitted to last file written) and over the whole call (the
     cluster's start, the workers' imports and the summary included); montecarlo's is of the same number
     of runs of one point on every core, in this process. ``repeats`` sweeps are timed between
@@ -272,7 +272,7 @@ def sweep_rate(runs, repeats):
     of the montecarlo rates just before and after it: a drift of the machine's speed over the pair cancels
     to first order. The ratio is the median of the sweeps' ratios; ``ratios`` lists them, in order.
     """
-    from pvtol.sweeps import sweep
+    from pvtol.studies.sweeps import sweep
 
     seeds = runs // 8
     spec = {"name": "bench", "controllers": [CONTROLLER], "seeds": seeds,
@@ -305,8 +305,8 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     the median (two threads: 0.83-1.00 from one call of five repeats of 1024 runs to the next)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from pvtol.backend import initial_accumulator
-    from pvtol.monte_carlo import run_seed
+    from pvtol.engines.backend import initial_accumulator
+    from pvtol.studies.monte_carlo import run_seed
 
     kern = comp.batch(CONTROLLER, "fast")
     t = DT * np.arange(STEPS)
@@ -348,7 +348,7 @@ def run_overhead(math="fast", runs=480, numpy_path=False):
     ``numpy_path``: the uniform numbers drawn by numpy in Python and passed in (the path before the kernels drew
     them), for comparison.
     """
-    from pvtol.batch import BatchKernel
+    from pvtol.engines.batch import BatchKernel
 
     gen = pvtol.default_generated()
     p = gen.default_parameters()  # p_model = p: the kernel of the loop designed on the plant runs the batches
@@ -388,7 +388,7 @@ def _cpu_mhz():
 def memory_run(runs):
     """Peak resident memory (MiB) of a Monte Carlo batch in a fresh process."""
     code = (
-        "import resource, pvtol.monte_carlo as m\n"
+        "import resource, pvtol.studies.monte_carlo as m\n"
         f"r = m.montecarlo('{CONTROLLER}', runs={runs}, seed=7, progress=False)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, r.elapsed, r.summary['diverged'])\n"
     )
@@ -399,9 +399,9 @@ def memory_run(runs):
 
 def tuning_figures(quick):
     """pvtol tune: one objective (8 seeds x 3000 steps), its gradient, central differences, a whole box tune."""
-    from pvtol.tuning import decision_gains, tune
-    from pvtol.tuning.objective import RunSet, weight_vector
-    from pvtol.monte_carlo import run_seed
+    from pvtol.studies.tuning import decision_gains, tune
+    from pvtol.studies.tuning.objective import RunSet, weight_vector
+    from pvtol.studies.monte_carlo import run_seed
 
     gen = pvtol.default_generated()
     comp = compiled_backend(gen)
@@ -461,7 +461,7 @@ def main(argv=None):
     gen, p, k, xa0, t, d = setup()
     vm = VirtualMachine(gen)
     comp = compiled_backend(gen)
-    fig = {"machine": {"cpu": pvtol.compiled._machine(), "cores": os.cpu_count(), "python": platform.python_version()}}
+    fig = {"machine": {"cpu": pvtol.engines.compiled._machine(), "cores": os.cpu_count(), "python": platform.python_version()}}
     rows = []
 
     def add(key, label, seconds, note=""):
@@ -607,7 +607,7 @@ def main(argv=None):
         print(f"stability map 100 x 100 (m_p, l_p), vary = {vary}: {1e4 / sec:.0f} points/s "
               f"(target >= 5000; vary = plant solves a Newton equilibrium at every point)")
     # not a speed figure, but what every comparison of the README rests on
-    from pvtol.convergence import dt_convergence, format_table, rankings
+    from pvtol.studies.convergence import dt_convergence, format_table, rankings
     conv = dt_convergence()
     fig["dt_convergence"] = conv
     fig["dt_rankings"] = [{**r, "orders": {str(k): v for k, v in r["orders"].items()}} for r in rankings(conv)]

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from .assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, AssumptionsError
+from pvtol.contract.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, AssumptionsError
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.derive.assumptions import load_assumptions, load_design
-from pvtol.derive.model import derive_model
+from pvtol.contract.assumptions import load_assumptions, load_design
+from pvtol.derive.mechanics.model import derive_model
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -40,7 +40,7 @@ i_p = 0.004    # the pendulum has inertia, and it is a runtime parameter
 @dataclass
 class Case:
     name: str
-    md: object  # derive.model.ModelDerivation
+    md: object  # derive.mechanics.model.ModelDerivation
     gen: pvtol.Generated
     assumptions: object
     design: dict
@@ -104,8 +104,8 @@ def seed_cache(dest, skip=()):
     machine) and compiles none: a test of one entry need not compile the twelve. ``skip``: names of libraries
     (``rk4_smc.so``) left out. Returns the copied libraries' paths.
     """
-    from pvtol.compiled import compile_source
-    from pvtol.controllers import compiled_entry
+    from pvtol.engines.toolchain import compile_source
+    from pvtol.core.controllers import compiled_entry
 
     gen = pvtol.default_generated()
     copied = []

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from pvtol.derive.assumptions import AssumptionsError, load_assumptions, load_design
-from pvtol.derive.writer import write_tree
+from pvtol.contract.assumptions import AssumptionsError, load_assumptions, load_design
+from pvtol.derive.emit.writer import write_tree
 
 from conftest import ROOT, run_derive
 
@@ -139,7 +139,7 @@ def _interrupt_while_writing(tmp_path, target, writer, after=8):
                              "--out", str(target)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600  # a guard against a hang only: a loaded 2-core machine takes minutes
     for line in proc.stdout:
         if line.startswith("writing") and int(line.split()[1]) >= after:
             break

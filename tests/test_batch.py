@@ -7,14 +7,16 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.derive import emit_batch, rk4
-from pvtol import wind
-from pvtol.backend import default_backend, initial_accumulator
-from pvtol.batch import BatchKernel
-from pvtol.controllers import compiled_entry
-from pvtol.compiled import compile_source, compiler
-from pvtol.monte_carlo import montecarlo, run_seed
-from pvtol.simulation import initial_state
+from pvtol.derive.emit import batch_kernels as emit_batch
+from pvtol.contract import rk4
+from pvtol.engines import wind
+from pvtol.engines.select import default_backend
+from pvtol.engines.backend import initial_accumulator
+from pvtol.engines.batch import BatchKernel
+from pvtol.core.controllers import compiled_entry
+from pvtol.engines.toolchain import compile_source, compiler
+from pvtol.studies.monte_carlo import montecarlo, run_seed
+from pvtol.studies.simulation import initial_state
 
 SCALE = [0.5, 1.0, 0.5]
 
@@ -201,7 +203,7 @@ def _lanes_inputs(gen, controller, runs, vary):
         p[names.index("l_p")] /= f
         pm = p0.copy()
         pm[names.index("m_v")] *= 2 - f
-        k = pvtol.gains.gain_vector(gen, controller, pm, {"A_ref": 1.0 + 0.1 * i} if vary else None)
+        k = pvtol.core.gains.gain_vector(gen, controller, pm, {"A_ref": 1.0 + 0.1 * i} if vary else None)
         xa0 = initial_state(gen, controller, 0.1 + (0.02 * i if vary else 0.0))
         rows.append((initial_accumulator(xa0, gen.controller(controller)["state_names"]), p, pm, k))
     return [np.stack(c) for c in zip(*rows)]
@@ -253,7 +255,7 @@ def test_lanes_kernel_reference_by_lane_groups(gen, math, model, pattern):
     pm = p.copy() if model == "plant" else np.tile(p0, (runs, 1))
     assert (p == pm).all(axis=1).all() if model == "plant" else not (p == pm).all(axis=1).any()
     a_ref = np.ones(runs) if pattern == "gains_equal" else 1.0 + 0.1 * (np.arange(runs) // 4)
-    k = np.stack([pvtol.gains.gain_vector(gen, "adrc", pm[i], {"A_ref": float(a_ref[i])}) for i in range(runs)])
+    k = np.stack([pvtol.core.gains.gain_vector(gen, "adrc", pm[i], {"A_ref": float(a_ref[i])}) for i in range(runs)])
     acc0 = np.tile(initial_accumulator(initial_state(gen, "adrc", 0.1), gen.controller("adrc")["state_names"]),
                    (runs, 1))
     t = 0.01 * np.arange(steps)

@@ -7,7 +7,7 @@ import pytest
 import scipy.stats
 
 import pvtol
-from pvtol import cli
+from pvtol.interface import cli
 
 SEEDS = [1, 2, 3]
 
@@ -40,7 +40,7 @@ def test_bounded_over_30_s(controller, seed):
     assert not m["diverged"] and m["t_end"] == pytest.approx(30.0)
     assert m["max_abs_theta"] < 0.3 and m["max_abs_x"] < 2.0
     assert np.abs(r.signals["e_y"][r.t > 5]).max() < 0.05
-    assert list(m) == pvtol.simulation.metric_keys(pvtol.default_generated(), controller)
+    assert list(m) == pvtol.studies.simulation.metric_keys(pvtol.default_generated(), controller)
 
 
 def test_observation_errors_converge():
@@ -92,7 +92,7 @@ def test_wind_is_reproducible_and_truncated():
     b = pvtol.simulate("adrc", wind_seed=5, horizon=1.0)
     np.testing.assert_array_equal(a.x, b.x)
     n = 20000
-    w = pvtol.wind.wind_sequence(11, n, [0.5, 1.0, 0.5])
+    w = pvtol.engines.wind.wind_sequence(11, n, [0.5, 1.0, 0.5])
     assert np.abs(w[:, 0]).max() < 0.5 and np.abs(w[:, 1]).max() < 1.0 and np.abs(w[:, 2]).max() < 0.5
     tn = scipy.stats.truncnorm(-1.0, 1.0)  # N(0, 1) truncated to (-1, 1): std 0.5396
     sigma, mu4 = tn.std(), tn.moment(4)
@@ -151,6 +151,6 @@ def test_cli_simulate_writes_outputs(tmp_path, capsys):
     table = capsys.readouterr().out
     assert "int_alpha_sq" in table and "ise_e_alpha" in table and "adrc" in table and "smc" in table
     m = json.loads((out / "wind-seed-3" / "adrc" / "metrics.json").read_text())
-    assert list(m) == pvtol.simulation.metric_keys(pvtol.default_generated(), "adrc")
+    assert list(m) == pvtol.studies.simulation.metric_keys(pvtol.default_generated(), "adrc")
     assert (out / "metrics.csv").read_text().count("\n") == 3
     assert len(list((out / "wind-seed-3").glob("fig*.png"))) == 12

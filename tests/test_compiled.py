@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.derive import rk4
-from pvtol import reference_loop, wind
-from pvtol.backend import VirtualMachine, default_backend
-from pvtol.compiled import CFunction, Compiled
-from pvtol.controllers import compiled_entry
-from pvtol.monte_carlo import montecarlo
-from pvtol.simulation import initial_state
+from pvtol.contract import rk4
+from pvtol.engines import reference_loop, wind
+from pvtol.engines.vm import VirtualMachine
+from pvtol.engines.select import default_backend
+from pvtol.engines.compiled import CFunction, Compiled
+from pvtol.core.controllers import compiled_entry
+from pvtol.studies.monte_carlo import montecarlo
+from pvtol.studies.simulation import initial_state
 
 from conftest import ROOT, seed_cache
 
@@ -108,7 +109,7 @@ def test_fallback_without_compiler_says_so_once(tmp_path):
     env = dict(os.environ, PVTOL_CC=str(tmp_path / "no-such-cc"), PVTOL_CACHE_DIR=str(tmp_path / "cache"))
     code = (
         "import pvtol, numpy as np\n"
-        "from pvtol.backend import VirtualMachine\n"
+        "from pvtol.engines.vm import VirtualMachine\n"
         "a = pvtol.simulate('adrc', horizon=1.0)\n"
         "b = pvtol.simulate('smc', horizon=1.0)\n"
         "c = pvtol.simulate('adrc', horizon=1.0, backend=VirtualMachine(pvtol.default_generated()))\n"
@@ -128,7 +129,7 @@ def test_fallback_without_compiler_says_so_once(tmp_path):
 def test_compile_cache_is_keyed_and_reused(tmp_path):
     """A library is found by its key (source, compiler, flags, machine) and reused; a missing one is compiled,
     under the same key as anywhere else. The cache starts with this machine's libraries but one (copied)."""
-    from pvtol.compiled import compile_source
+    from pvtol.engines.toolchain import compile_source
 
     cache = tmp_path / "cache"
     seeded = seed_cache(cache, skip=("rk4_smc.so",))
@@ -183,7 +184,7 @@ def test_montecarlo_bad_input(kwargs, words):
 
 
 def test_cli_montecarlo(tmp_path, capsys):
-    from pvtol import cli
+    from pvtol.interface import cli
 
     out = tmp_path / "mc.csv"
     assert cli.main(["montecarlo", "--runs", "5", "--seed", "2", "--no-progress", "--out", str(out)]) == 0
@@ -284,7 +285,7 @@ def test_bind_as_runs_on_the_buffers_of_the_map(gen, compiled, backend):
 def test_trajectory_signals_is_trajectory_outputs_and_health(gen, compiled, backend, controller, mismatch):
     """The one-pass trajectory_signals: the states of trajectory, the outputs of the signals map, and the
     divergence and extremes of the numpy check over the kept samples, bit for bit (adrc-printed diverges)."""
-    from pvtol.simulation import health
+    from pvtol.studies.simulation import health
 
     be = compiled if backend == "compiled" else VirtualMachine(gen)
     steps = 3000 if backend == "compiled" else 200
@@ -309,7 +310,7 @@ def test_trajectory_signals_is_trajectory_outputs_and_health(gen, compiled, back
 
 def test_address_is_the_first_elements():
     """compiled.address (the buffer protocol) is ``a.ctypes.data`` for every array a bind or a kernel call can get."""
-    from pvtol.compiled import address
+    from pvtol.engines.toolchain import address
 
     a = np.arange(24.0).reshape(4, 6)
     ro = a.copy()

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from pvtol.derive import control, pipeline
+from pvtol.derive.control import scheme as control
+from pvtol.derive import pipeline
 
 
 @pytest.fixture(scope="module")

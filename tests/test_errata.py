@@ -1,7 +1,7 @@
 """The last errata: (53), the printed gains (56)-(57), (27)'s B_hp, and controller smc-printed.
 
-The reference computations here are independent of derive/printed_gains.py:
-LQR by scipy's Riccati solver (pvtol.statefbk.lqr) on the generated (A2)-(A3)
+The reference computations here are independent of derive/paper/printed_gains.py:
+LQR by scipy's Riccati solver (pvtol.core.statefbk.lqr) on the generated (A2)-(A3)
 (full_linearization_split), the plant's acceleration from the generated
 plant_ode, and the sliding dynamics by numpy.
 """
@@ -11,8 +11,8 @@ import pytest
 import sympy as sp
 
 import pvtol
-from pvtol.derive import printed, printed_gains, report
-from pvtol.statefbk import lqr
+from pvtol.derive.paper import printed, printed_gains, report
+from pvtol.core.statefbk import lqr
 
 GEN = pvtol.default_generated()
 SM = GEN.design["sliding_mode"]
@@ -183,8 +183,9 @@ def test_smc_printed_runs():
 
 
 def test_smc_printed_compiled_matches_virtual_machine():
-    from pvtol.backend import VirtualMachine
-    from pvtol.compiled import CompilerUnavailable, compiled_backend
+    from pvtol.engines.vm import VirtualMachine
+    from pvtol.engines.toolchain import CompilerUnavailable
+    from pvtol.engines.compiled import compiled_backend
 
     try:
         c = compiled_backend(GEN)

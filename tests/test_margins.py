@@ -7,7 +7,7 @@ closed. The controller's command c there is then c = -L (c + w), so
 L(jw) = -C / E with C, E the first harmonics of c and of e = c + w (the
 injection method of measuring a loop gain in a running loop). They are
 extracted by projection on sin and cos over an integer number of periods
-after the transients, and compared with L(jw) from ``pvtol.margins.open_loop``.
+after the transients, and compared with L(jw) from ``pvtol.studies.margins.open_loop``.
 """
 
 import casadi as ca
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.margins import LOOPS, margins, open_loop
-from pvtol.statespace import BREAK_POINTS, hover_input, hover_loop, statespace
+from pvtol.studies.margins import LOOPS, margins, open_loop
+from pvtol.studies.statespace import BREAK_POINTS, hover_input, hover_loop, statespace
 
 DT = 0.002
 #: (point, injection amplitude, frequencies in rad/s): about the gain crossover of each loop
@@ -150,7 +150,7 @@ def test_margins_bookkeeping():
 
 
 def test_cli_margins(tmp_path, capsys):
-    from pvtol.cli import main
+    from pvtol.interface.cli import main
 
     assert main(["analyze", "--controller", "smc", "--margins"]) == 2
     assert "do not apply" in capsys.readouterr().err

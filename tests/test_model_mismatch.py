@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.controllers import function_name
-from pvtol.equilibrium import hover_equilibrium, jacobian
+from pvtol.core.controllers import function_name
+from pvtol.studies.equilibrium import hover_equilibrium, jacobian
 
 GOLDEN = Path(__file__).parent / "golden" / "pre_split_metrics.json"
 
@@ -70,7 +70,7 @@ def test_split_loop_equals_the_nominal_loop_at_model_equal_plant():
 
 def test_designed_on_plant_is_array_equal():
     """controllers.designed_on_plant (a fast path for float64 vectors) answers as numpy.array_equal."""
-    from pvtol.controllers import designed_on_plant
+    from pvtol.core.controllers import designed_on_plant
 
     p = pvtol.default_generated().default_parameters()
     cases = [(p, p.copy()), (p, np.nextafter(p, np.inf)), (p, list(p)), (list(p), tuple(p)), (p, p[:3]),
@@ -147,7 +147,7 @@ def test_analyze_nominal_uses_the_symbolic_linearization():
 
 def test_no_equilibrium_is_said(monkeypatch):
     gen = pvtol.default_generated()
-    from pvtol import equilibrium
+    from pvtol.studies import equilibrium
 
     monkeypatch.setattr(equilibrium, "MAX_ITER", 0)
     equilibrium._functions.cache_clear()
@@ -167,7 +167,7 @@ def test_model_parameters_bad_input():
 
 
 def test_cli_parameters(capsys):
-    from pvtol import cli
+    from pvtol.interface import cli
 
     assert cli.main(["analyze", "--parameter", "m_p=0.4", "--model-parameter", "m_p=0.3"]) == 0
     out = capsys.readouterr().out

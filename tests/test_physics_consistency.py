@@ -62,7 +62,7 @@ def test_closed_loop_plant_part_is_plant_ode(case):
         n_plant = gen.plant_states(c)
         tag = info["function"].removeprefix("closed_loop_")
         loop, law = gen.load(info["function"]), gen.load(f"controller_{tag}")
-        k0 = pvtol.gains.default_gains(gen, c, case.p)
+        k0 = pvtol.core.gains.default_gains(gen, c, case.p)
         for _ in range(N_STATES // 4):
             x = rng.uniform(-0.5, 0.5, loop.size1_in("x"))
             t, d = rng.uniform(0, 30), rng.uniform(-1, 1, 3)

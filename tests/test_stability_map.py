@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.stability_map import parse_range, stability_map
+from pvtol.studies.stability_map import parse_range, stability_map
 
 
 @pytest.mark.parametrize("vary", ["both", "plant", "model"])
@@ -57,7 +57,7 @@ def test_nonlinear_map_is_montecarlo_per_point():
 
 
 def test_outputs(tmp_path, capsys):
-    from pvtol import cli
+    from pvtol.interface import cli
 
     assert cli.main(["map", "--axis", "m_p=0.15:0.5:8", "--axis", "l_p=0.3,0.5,0.8", "--vary", "plant",
                      "--log", "m_p", "--out", str(tmp_path)]) == 0

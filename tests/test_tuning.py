@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol import gains as gains_mod
-from pvtol import simulation, wind
-from pvtol.backend import default_backend
-from pvtol.monte_carlo import run_seed
-from pvtol.tuning import decision_gains, load_gains, tune
-from pvtol.tuning.gains_file import gains_toml
-from pvtol.tuning.objective import RunSet, weight_vector
-from pvtol.tuning.stability import HoverStability
+from pvtol.core import gains as gains_mod
+from pvtol.studies import simulation
+from pvtol.engines import wind
+from pvtol.engines.select import default_backend
+from pvtol.studies.monte_carlo import run_seed
+from pvtol.studies.tuning import decision_gains, load_gains, tune
+from pvtol.studies.tuning.gains_file import gains_toml
+from pvtol.studies.tuning.objective import RunSet, weight_vector
+from pvtol.studies.tuning.stability import HoverStability
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -51,7 +52,7 @@ def test_gradient_against_central_differences(plant):
     agreement to 1e-6 of the gradient's largest entry leaves two orders of magnitude for both.
     """
     gen = pvtol.default_generated()
-    p = pvtol.validation.resolve_parameters(gen, plant)
+    p = pvtol.core.validation.resolve_parameters(gen, plant)
     rs = _runset(gen, "adrc", [p])
     k = gains_mod.default_gains(gen, "adrc")
     g = rs.evaluate(k, gradient=True)[0, 2:]
@@ -71,7 +72,7 @@ def test_gradient_against_central_differences(plant):
 def test_stability_gradient_against_central_differences():
     """d(smooth abscissa)/dk and d(max|lambda| dt)/dk, the equilibrium moving with k (plant off the model)."""
     gen = pvtol.default_generated()
-    p = pvtol.validation.resolve_parameters(gen, {"m_p": 0.4})
+    p = pvtol.core.validation.resolve_parameters(gen, {"m_p": 0.4})
     hs = HoverStability(gen, "adrc", p, gen.default_parameters(), 50.0, 0.01)
     k = gains_mod.default_gains(gen, "adrc")
     r = hs.evaluate(k)
@@ -160,7 +161,7 @@ def _cli(args):
     import contextlib
     import io
 
-    from pvtol.cli import main
+    from pvtol.interface.cli import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):

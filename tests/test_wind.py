@@ -1,4 +1,4 @@
-"""The crosswind of Section 4: the generated map from uniform numbers (derive/wind.py)."""
+"""The crosswind of Section 4: the generated map from uniform numbers (derive/control/crosswind.py)."""
 
 import mpmath
 import numpy as np
@@ -6,8 +6,9 @@ import pytest
 from scipy import stats
 
 import pvtol
-from pvtol import wind
-from pvtol.backend import VirtualMachine, default_backend
+from pvtol.engines import wind
+from pvtol.engines.vm import VirtualMachine
+from pvtol.engines.select import default_backend
 
 SCALE = [0.5, 1.0, 0.5]
 
@@ -54,7 +55,7 @@ def test_wind_map_of_one_run_is_one_components_code(gen):
     naming the component; its value is the component's for any u and scale."""
     import casadi as ca
 
-    from pvtol.derive import emit_batch
+    from pvtol.derive.emit import batch_kernels as emit_batch
 
     fn = gen.load("wind_from_uniform")
     one = emit_batch._wind_one(fn)

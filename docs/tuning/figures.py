@@ -15,8 +15,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import pvtol  # noqa: E402
-from pvtol.figures import write_figures  # noqa: E402
-from pvtol.tuning.tune import grid_abscissa  # noqa: E402
+from pvtol.interface.figures import write_figures  # noqa: E402
+from pvtol.studies.tuning.tune import grid_abscissa  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 BOX = {"m_p": (0.15, 0.6), "l_p": (0.35, 0.75)}

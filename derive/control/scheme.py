@@ -1,0 +1,213 @@
+"""The control scheme of Section 3 as FunctionSpecs, with the gain defaults of design.toml."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from . import closed_loop, loop_breaks, reference, sliding_mode
+from ..emit import casadi_functions as emit
+from ..mechanics import symbols as s
+from pvtol.contract.assumptions import DESIGN_SCHEMA, RULES
+
+
+@dataclass
+class ControlDerivation:
+    loops: dict  # controller name -> ClosedLoop
+    defaults: dict  # controller name -> list of float or None (None: computed by LQR at run time)
+    # smc and smc-printed share the law and the gain symbols; smc_sliding serves both
+    design: dict
+    smc_sliding: tuple  # (A_eq_h, A_eq_theta)
+    law_of: dict  # controller name -> the controller whose generated functions (the same law) it runs
+
+
+_REFERENCE = [("reference", key) for key in ("sigma_1", "c_1", "sigma_2", "c_2", "amplitude")]
+
+
+def gain_sources(name: str) -> list:
+    """Where each entry of ``k`` of controller ``name`` comes from in design.toml.
+
+    (table, key) or (table, key, index) for a vector entry; None for an entry
+    the runtime computes (the LQR surfaces of smc).
+    """
+    if name == "smc":
+        return [("sliding_mode", "v_1"), ("sliding_mode", "v_2")] + [None] * 8 + _REFERENCE
+    if name == "smc-printed":  # the printed (56)-(57), in the state order of (A2), (A3)
+        return ([("sliding_mode", "v_1"), ("sliding_mode", "v_2")]
+                + [("sliding_mode", "K_L1_printed", i) for i in range(2)]
+                + [("sliding_mode", "K_L2_printed", i) for i in range(6)] + _REFERENCE)
+    loops = [("alpha_loop", key) for key in ("k_1", "k_2", "omega_n", "epsilon")]
+    loops += [("height_loop", key) for key in ("k_1", "k_2", "omega_n", "epsilon")]
+    loops += [("flat_loop", "K", i) for i in range(4)]
+    loops += [("flat_loop", key) for key in ("omega_n_F1", "epsilon_F1", "omega_n_F3", "epsilon_F3")]
+    return loops + [("thrust", "r1_min_fraction")] + _REFERENCE
+
+
+def gain_defaults(name: str, design: dict) -> list:
+    """Default value of every entry of ``k`` for controller ``name``, from design.toml."""
+    out = []
+    for src in gain_sources(name):
+        value = None if src is None else design[src[0]][src[1]]
+        out.append(value[src[2]] if src is not None and len(src) == 3 else value)
+    return out
+
+
+def gain_rules(name: str, gain_code: list) -> list:
+    """What every entry of ``k`` must satisfy: the rule of its design.toml entry (assumptions.RULES).
+
+    Written into the manifest; the runtime checks gain overrides with them.
+    The reference needs c_1 <= c_2 (gauss2mf); LQR entries need only be finite.
+    """
+    rules = []
+    for src in gain_sources(name):
+        if src is None:
+            rules.append("finite")
+        elif src[:2] == ("reference", "c_1"):
+            rules.append(f"<= {gain_code[gain_sources(name).index(('reference', 'c_2'))]}")
+        else:
+            kind = DESIGN_SCHEMA[src[0]][src[1]]
+            rules.append(RULES["any" if kind.startswith("vector:") else kind])
+    return rules
+
+
+def derive_control(md, design) -> ControlDerivation:
+    loops = {
+        "adrc": closed_loop.adrc(md, "inverse"),
+        "adrc-printed": closed_loop.adrc(md, "printed"),
+        "smc": closed_loop.smc(md),
+        "smc-printed": closed_loop.smc(md, "smc-printed"),
+    }
+    defaults = {n: gain_defaults(n, design) for n in loops}
+    # smc-printed is smc's law with other default gains: it runs smc's generated functions
+    law_of = {"smc-printed": "smc"}
+    if any(loops[a].xdot != loops[b].xdot or loops[a].k != loops[b].k for a, b in law_of.items()):
+        raise AssertionError(f"a law of {law_of} differs from the one it shares: it cannot share its functions")
+    K1 = sp.Matrix([list(sliding_mode.K_L1)])
+    K2 = sp.Matrix([list(sliding_mode.K_L2)])
+    sliding = (
+        sliding_mode.sliding_dynamics(md.full.A_Lh, md.full.B_Lh, K1),
+        sliding_mode.sliding_dynamics(md.full.A_Ltheta, md.full.B_Ltheta, K2),
+    )
+    return ControlDerivation(loops=loops, defaults=defaults, design=design, smc_sliding=sliding, law_of=law_of)
+
+
+def emitted_loops(cd) -> dict:
+    """The loops that have generated functions of their own (the others run another's: ``law_of``)."""
+    return {n: loop for n, loop in cd.loops.items() if n not in cd.law_of}
+
+
+def code_name(controller: str) -> str:
+    return controller.replace("-", "_")
+
+
+def code_names(loop) -> dict:
+    """Code names of every symbol of a closed loop (model symbols, states, gains)."""
+    names = dict(s.CODE_NAMES)
+    names.update(zip(loop.state, loop.state_code))
+    names.update(zip(loop.k, loop.k_code))
+    return names
+
+
+def control_specs(md, cd) -> list:
+    F = emit.FunctionSpec
+    p_in = ("p", md.p, "plant parameters, see pvtol.parameter_names()")
+    pm_in = ("p_model", [s.MODEL_OF[x] for x in md.p],
+             "the controller's model of the parameters (same order as p; p_model = p: the nominal design)")
+    specs = []
+    for name, loop in emitted_loops(cd).items():
+        cn = code_name(name)
+        k_in = ("k", loop.k, f"gains of {name}, see pvtol.gain_names({name!r})")
+        x_in = ("x", loop.state, "closed-loop state: plant (8) then observers")
+        t_in = ("t", [s.t], "time (s)")
+        d_in = ("d", list(s.d), "wind amplitudes (d_x, d_y, d_alpha)")
+        y = sp.Matrix([loop.outputs[k] for k in loop.outputs])
+        names = code_names(loop)
+        specs.append(F(
+            f"closed_loop_{cn}",
+            f"Closed loop of {closed_loop.CONTROLLERS[name]} on the nonlinear plant (3).\n"
+            f"Outputs y: {', '.join(loop.outputs)}.\n"
+            f"Integrands L of the indices: {', '.join(loop.index_names)}.",
+            "derive/control/closed_loop.py", [x_in, t_in, d_in, p_in, pm_in, k_in],
+            [("xdot", loop.xdot, "closed-loop state derivative"), ("y", y, "signals"),
+             ("L", loop.integrands, "index integrands")], names))
+        nom = loop.nominal
+        specs.append(F(
+            f"closed_loop_{cn}_nominal",
+            f"closed_loop_{cn} with the controller designed on the plant (p_model = p), derived with\n"
+            "the plant's parameter symbols alone (derive/control/closed_loop.py): the numbers of p_model = p\n"
+            "bit for bit as derived before plant and model were apart. The same inputs; p_model is not\n"
+            "read (the runtime calls this function only when p_model equals p).",
+            "derive/control/closed_loop.py", [x_in, t_in, d_in, p_in, pm_in, k_in],
+            [("xdot", nom["xdot"], "closed-loop state derivative"),
+             ("y", sp.Matrix([nom["outputs"][k] for k in loop.outputs]), "signals"),
+             ("L", nom["integrands"], "index integrands")], names))
+        if loop.A_cl is not None:
+            specs.append(F(
+                f"closed_loop_{cn}_linearization",
+                f"Jacobian of closed_loop_{cn} with respect to x at hover (all states zero, d = 0, y_d = 0)\n"
+                "for the controller designed on the plant (p_model = p), where hover is that zero state.",
+                "derive/control/closed_loop.py", [p_in, k_in], [("A_cl", loop.A_cl, "closed-loop state matrix")], names))
+            z_in = ("z", [s.x_v, s.y_v, s.alpha, s.theta], "measured positions (x_v, y_v, alpha, theta), Assumption 2")
+            xo_in = ("xo", loop.parts["obs_state"], "observer states")
+            u = loop.parts["u"]
+            measured = {s.x_v, s.y_v, s.alpha, s.theta}
+            for e in list(u) + list(loop.parts["observer_rhs"]):
+                if e.free_symbols & (set(s.state) - measured):
+                    raise AssertionError(f"{name}: control uses an unmeasured plant state")
+            specs.append(F(
+                f"controller_{cn}", f"Control law of {name} from the measurements: u = (u_1, u_2).",
+                "derive/control/closed_loop.py", [z_in, xo_in, t_in, pm_in, k_in], [("u", u, "(u_1, u_2)")], names))
+            specs.append(F(
+                f"observer_{cn}", f"Observer dynamics of {name}: (15), (30), (44).",
+                "derive/control/closed_loop.py", [z_in, xo_in, t_in, pm_in, k_in],
+                [("xo_dot", loop.parts["observer_rhs"], "observer state derivative")], names))
+            lu, lobs, lc = loop_breaks.signals(md, loop.parts["variant"])
+            w_in = ("w", list(loop_breaks.W), "additive injections at (u_1, u_2, r_1delta, r_2delta)")
+            specs.append(F(
+                f"controller_{cn}_loops",
+                f"Control law and observers of {name} with the loop-breaking points exposed\n"
+                "(derive/control/loop_breaks.py): injections w added downstream of the commands c.",
+                "derive/control/loop_breaks.py", [z_in, xo_in, t_in, pm_in, k_in, w_in],
+                [("u", lu, "(u_1, u_2) received by the plant"),
+                 ("xo_dot", lobs, "observer state derivative"),
+                 ("c", lc, "commands at (u_1, u_2, r_1delta, r_2delta), before w")],
+                {**names, **dict(zip(loop_breaks.W, loop_breaks.W_CODE))}))
+        else:
+            specs.append(F(
+                f"controller_{cn}", f"Control law of {name} from the full state: u = (u_1, u_2).",
+                "derive/control/sliding_mode.py", [("x", s.state, "plant state"), t_in, pm_in, k_in],
+                [("u", loop.parts["u"], "(u_1, u_2)")], names))
+    smc = cd.loops["smc"]
+    specs.append(F(
+        "smc_sliding_dynamics",
+        "Equivalent-control dynamics (I - B (K B)^-1 K) A on the sliding surfaces of (A4) and (A5).",
+        "derive/control/sliding_mode.py", [p_in, ("k", smc.k, "gains of smc or smc-printed (same layout)")],
+        [("A_eq_h", cd.smc_sliding[0], "on sigma_y = 0, (A2)"),
+         ("A_eq_theta", cd.smc_sliding[1], "on sigma = 0, (A3)")], code_names(smc)))
+    return specs
+
+
+def manifest_entry(cd) -> dict:
+    out = {}
+    for name, loop in cd.loops.items():
+        out[name] = {
+            "description": closed_loop.CONTROLLERS[name],
+            "function": f"closed_loop_{code_name(cd.law_of.get(name, name))}",
+            # the same loop designed on the plant, run when p_model equals p
+            "nominal_function": f"closed_loop_{code_name(cd.law_of.get(name, name))}_nominal",
+            "state_names": loop.state_code,
+            "gain_names": loop.k_code,
+            "gain_defaults": cd.defaults[name],
+            "gain_rules": gain_rules(name, loop.k_code),
+            "gain_sources": [None if src is None else list(src) for src in gain_sources(name)],
+            "output_names": list(loop.outputs),
+            "index_names": loop.index_names,
+            "index_descriptions": {n: ({**closed_loop.COMMON_INDICES, **closed_loop.ADRC_INDICES})[n]
+                                   for n in loop.index_names},
+            "common_indices": list(closed_loop.COMMON_INDICES),
+            "observer_states": len(loop.state) - len(s.state),
+            # the gain that scales y_d: 0 for hover (equilibria, linearizations at hover)
+            "reference_amplitude": reference.CODE_NAMES[reference.amplitude],
+        }
+    return out

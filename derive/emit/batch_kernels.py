@@ -1,0 +1,586 @@
+"""The Monte Carlo kernel: many runs of the monitored RK4 step at once, in SIMD lanes, as C.
+
+CasADi's code generator writes one run at a time (generated/rk4_<c>.c). For
+Monte Carlo batches this module emits generated/batch_<c>.c: the monitored
+RK4 step (pvtol/contract/rk4.py) and the wind map (derive/control/crosswind.py) translated
+instruction by instruction from their CasADi SX algorithms into C on lane
+vectors of 4 doubles (GCC/Clang vector extensions: AVX2 on x86-64, plain
+scalar code elsewhere), two lane groups interleaved, so 8 runs advance
+together. Every work value of the algorithm is classified:
+
+* invariant: depends on p, k, dt and constants only; computed once per batch;
+* uniform: depends on t as well, equal in every lane; computed once per step;
+* lane: depends on the state or the wind; one vector operation for all lanes.
+
+Each instruction becomes the same IEEE operation as in CasADi's own C and
+its virtual machine (no reassociation, no contraction: compile with
+-ffp-contract=off), so the kernel's arithmetic is bit-for-bit that of
+``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp of lane
+values can differ: compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2
+and glibc they are glibc's vector functions (libmvec, within 4 ulp);
+otherwise each lane calls the scalar libm function, which is the exact mode.
+There sin and cos of one lane value are one ``sincos`` call a lane (with
+glibc), as GCC compiles the sin and cos of one argument in the one-run code
+(generated/rk4_<c>.c), a third fewer calls; glibc's sincos returns sin's and
+cos's bits (tests/test_batch.py checks the lane code against CasADi).
+Invariant and uniform values, and every other libm operation, are scalar
+libm calls in both builds.
+
+Each file has two drivers over the same instruction list:
+``pvtol_batch_<c>`` takes p, p_model, k and the initial accumulator once for
+the whole batch (the classes above), ``pvtol_batch_lanes_<c>`` takes them per
+run (lane inputs). In the per-run kernel a value of p, p_model, k (and dt)
+alone is a lane invariant, computed once per group of 4 runs with scalar libm
+functions (what the per-batch kernel computes once per batch); a value of t
+and of those is lane code once per step, ahead of the state's lane code
+(what the per-batch kernel computes once per step as a scalar). Elementary
+functions of both kinds are scalar libm, in both builds (those of the second
+kind, the reference trajectory's exp, called once for 4 lanes that hold the
+same argument), so with equal rows the per-run kernel gives the per-batch
+kernel's bits in either build, and which of the two ran a run does not
+change its result. When the 8 runs of a call hold the same lane invariants
+that the values of the second kind read (equal gains, the plants apart or
+not), the step computes those values once, as the per-batch kernel's scalar
+code, and broadcasts them (``lanes_agree_<c>``): the same operations on the
+same numbers, without a vector operation per lane group.
+
+Each kernel has two drivers: ``pvtol_batch_<tag>`` takes every run's uniform
+numbers; ``pvtol_batch_seeded_<tag>`` draws them itself, one generator per
+lane, with a C translation of numpy's SeedSequence, PCG64 and
+``Generator.random`` (``_RNG``: integer arithmetic, so bit for bit numpy's
+numbers on every machine), so that no uniform numbers are made in Python or
+cross into the kernel. generated/wind.c has the same generator for the wind
+of ``pvtol.simulate`` (from a SeedSequence's pool), and the wind map with
+the same operations on each value, laid out for one run: its values in row
+order, LANES of them mapped as they lie by the code of one component
+(``_wind_one``), the scales read as lane vectors.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import casadi as ca
+
+from pvtol.contract.kernel_symbols import (GROUPS, LANES, LANES_SEEDED, SEEDED, STREAM_UNIFORMS, UNIFORMS,
+                                          UNIFORMS_POOL, UNIFORMS_RUN, WIDTH, WIND_POOL, WIND_SEED)
+
+#: PCG64's multiplier (numpy's PCG_DEFAULT_MULTIPLIER_128), and what four steps of the generator multiply and add
+#: (RNG_MULT4, RNG_SUM4 of _RNG, for rng_fill)
+PCG_MULT = (2549297995355413924 << 64) | 4865540595714422341
+PCG_MULT4 = pow(PCG_MULT, 4, 2**128)
+PCG_SUM4 = (1 + PCG_MULT + pow(PCG_MULT, 2, 2**128) + pow(PCG_MULT, 3, 2**128)) % 2**128
+
+#: the hand-written C: real .h/.c files beside this module, filled (placeholders in capitals) or included as they are
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+
+
+def _template(name: str) -> str:
+    """The text of ``templates/<name>``."""
+    return (TEMPLATES / name).read_text()
+
+
+_OPS = {getattr(ca, a): a[3:] for a in dir(ca) if a.startswith("OP_")}
+
+#: further operations that are one libm call: each lane calls it (exact in both builds, no vector version)
+_LIBM_UNARY = {"TAN": "tan", "ASIN": "asin", "ACOS": "acos", "SINH": "sinh", "COSH": "cosh", "TANH": "tanh",
+               "ASINH": "asinh", "ACOSH": "acosh", "ATANH": "atanh", "LOG": "log", "LOG1P": "log1p",
+               "EXPM1": "expm1", "ERF": "erf", "FLOOR": "floor", "CEIL": "ceil"}
+_LIBM_BINARY = {"POW": "pow", "CONSTPOW": "pow", "ATAN2": "atan2", "FMOD": "fmod", "COPYSIGN": "copysign"}
+_UNARY = {"ASSIGN", "NEG", "TWICE", "SQ", "INV", "FABS", "SIGN", "SQRT", "NOT", "SIN", "COS", "ATAN", "EXP",
+          *_LIBM_UNARY}
+
+#: scalar C of each operation, as CasADi's code generator writes it
+_SCALAR = {
+    "ASSIGN": "{0}", "ADD": "{0}+{1}", "SUB": "{0}-{1}", "MUL": "{0}*{1}", "DIV": "{0}/{1}", "NEG": "-{0}",
+    "TWICE": "2.*{0}", "SQ": "{0}*{0}", "INV": "1./{0}", "FABS": "fabs({0})", "SQRT": "sqrt({0})",
+    "SIGN": "pvtol_sign({0})", "LT": "({0}<{1})", "LE": "({0}<={1})", "EQ": "({0}=={1})", "NE": "({0}!={1})",
+    "AND": "({0}&&{1})", "OR": "({0}||{1})", "NOT": "(!{0})", "IF_ELSE_ZERO": "({0}?{1}:0)",
+    "FMAX": "fmax({0},{1})", "FMIN": "fmin({0},{1})", "SIN": "sin({0})", "COS": "cos({0})",
+    "ATAN": "atan({0})", "EXP": "exp({0})",
+}
+
+#: vector C of each operation (macros and inline functions of _PRELUDE)
+_VECTOR = {
+    "ASSIGN": "{0}", "ADD": "{0}+{1}", "SUB": "{0}-{1}", "MUL": "{0}*{1}", "DIV": "{0}/{1}", "NEG": "-{0}",
+    "TWICE": "{0}+{0}", "SQ": "{0}*{0}", "INV": "V_ONE/{0}", "FABS": "v_fabs({0})", "SQRT": "v_sqrt({0})",
+    "SIGN": "v_sign({0})", "LT": "v_bool({0}<{1})", "LE": "v_bool({0}<={1})", "EQ": "v_bool({0}=={1})",
+    "NE": "v_bool({0}!={1})", "AND": "v_bool(({0}!=0)&({1}!=0))", "OR": "v_bool(({0}!=0)|({1}!=0))",
+    "NOT": "v_bool({0}==0)", "IF_ELSE_ZERO": "v_and({0}!=0,{1})", "FMAX": "v_fmax({0},{1})",
+    "FMIN": "v_fmin({0},{1})", "SIN": "v_sin({0})", "COS": "v_cos({0})", "ATAN": "v_atan({0})", "EXP": "v_exp({0})",
+}
+_SCALAR.update({op: f + "({0})" for op, f in _LIBM_UNARY.items()})
+_SCALAR.update({op: f + "({0},{1})" for op, f in _LIBM_BINARY.items()})
+_VECTOR.update({op: f"v_lanes({f},{{0}})" for op, f in _LIBM_UNARY.items()})
+_VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items()})
+
+#: as _VECTOR, but sin, cos, atan, exp per lane from scalar libm (in both builds): the lane code of the lane
+#: invariants (once per run), which the per-batch kernel computes as scalars
+_EXACT_VECTOR = dict(_VECTOR, SIN="v_lanes(sin,{0})", COS="v_lanes(cos,{0})", ATAN="v_lanes(atan,{0})",
+                     EXP="v_lanes(exp,{0})")
+
+#: the lane code of values of t and per-run inputs: scalar libm functions, called once if the lanes agree
+_UNIFORM_VECTOR = dict(_VECTOR, SIN="v_same(sin,{0})", COS="v_same(cos,{0})", ATAN="v_same(atan,{0})",
+                       EXP="v_same(exp,{0})")
+
+
+def _sincos_pairs(fn: ca.Function) -> dict:
+    """The sin and cos instructions of one work value: each instruction -> its partner's variable number.
+
+    Variables are numbered as _Kernel numbers them (every instruction but
+    OUTPUT, from 1); a value is its writing instruction, as work registers
+    are reused.
+    """
+    written, number, seen = {}, {}, {}
+    count = 0
+    for k in range(fn.n_instructions()):
+        op = _OPS[fn.instruction_id(k)]
+        if op == "OUTPUT":
+            continue
+        count += 1
+        number[k] = count
+        if op in ("SIN", "COS"):
+            seen.setdefault(written[fn.instruction_input(k)[0]], {}).setdefault(op, []).append(k)
+        written[fn.instruction_output(k)[0]] = k
+    pairs = {}
+    for ops in seen.values():
+        if len(ops.get("SIN", ())) == 1 and len(ops.get("COS", ())) == 1:
+            (a,), (b,) = ops["SIN"], ops["COS"]
+            pairs[a], pairs[b] = number[b], number[a]
+    return pairs
+
+
+def _combine(classes) -> str:
+    """The class of an operation's result from its arguments' classes.
+
+    'c' invariant, 'u' uniform (t), 'v' lane (the state, the wind) as in the
+    module docstring; the per-run kernel adds 'l' (a lane invariant: depends
+    on per-run inputs p, p_model, k, not on t or the state; one vector per
+    lane group for the whole run) and 'w' (lane-valued, from 'u' and 'l', not
+    from the state). For 'c', 'u', 'v' alone this is the order c < u < v.
+    """
+    s = set(classes)
+    if "v" in s:
+        return "v"
+    if "w" in s or {"u", "l"} <= s:
+        return "w"
+    return "l" if "l" in s else "u" if "u" in s else "c"
+
+
+_PRELUDE = _template("pvtol_simd.h")
+_RNG = (_template("pvtol_rng.in.h").replace("MULT_HI", f"{PCG_MULT >> 64}ULL").replace("MULT_LO", f"{PCG_MULT % 2**64}ULL")
+        .replace("MULT4_HI", f"{PCG_MULT4 >> 64}ULL").replace("MULT4_LO", f"{PCG_MULT4 % 2**64}ULL")
+        .replace("SUM4_HI", f"{PCG_SUM4 >> 64}ULL").replace("SUM4_LO", f"{PCG_SUM4 % 2**64}ULL"))
+
+#: the headers of the kernels and of wind.c, written once into generated/ beside them: name -> (template, text)
+HEADERS = {"pvtol_simd.h": ("pvtol_simd.h", _PRELUDE), "pvtol_rng.h": ("pvtol_rng.in.h", _RNG)}
+_INCLUDES = "".join(f'#include "{name}"\n' for name in HEADERS)
+
+
+
+def _const(c: float) -> str:
+    if math.isnan(c):
+        return "NAN"
+    if math.isinf(c):
+        return "INFINITY" if c > 0 else "-INFINITY"
+    return repr(float(c))
+
+
+class _Kernel:
+    """The instruction list of one SX function, classified and printed as C."""
+
+    def __init__(self, fn: ca.Function, classes: dict, scalar_inputs: dict, lane_inputs: dict, outputs: dict):
+        """classes: input index -> 'c' | 'u' | 'l' | 'v' (see _combine); scalar_inputs: index -> C of input nz ``{}``;
+        lane_inputs: index -> C array of lane-major input (nz i at [4 i]); outputs: index -> C array."""
+        if not fn.is_a("SXFunction"):
+            raise TypeError(f"{fn.name()}: only SX functions can be emitted as lane code")
+        self.fn = fn
+        self.invariant, self.uniform, self.lane = [], [], []
+        cls, name = {}, {}
+        self.used = set()  # invariants read by the per-step code
+        self.lane_invariant = []  # class 'l' (see _combine): computed once per lane group, as vectors
+        self.used_lane = set()  # lane invariants read by the per-step code
+        self.used_by_lane = set()  # invariants read by the lane invariants
+        # class 'w': per step, before the lane code (no state needed), as (variable, its lane code, its scalar
+        # code): the scalar one, for a step whose lanes all hold the same lane invariants these read, is the
+        # per-batch kernel's uniform code ('u'), each lane invariant read from lane 0 (_lane_uniform_code)
+        self.lane_uniform = []
+        self.uniform_lane_inputs = set()  # the lane invariants read by 'w' values
+        count = 0
+        pair = _sincos_pairs(fn)  # instruction of a sin/cos pair -> the variable number of the other one
+        paired = set()  # lane variables a sin/cos pair's first instruction has set
+        for k in range(fn.n_instructions()):
+            op = _OPS[fn.instruction_id(k)]
+            i, o = fn.instruction_input(k), fn.instruction_output(k)
+            if op == "OUTPUT":
+                w = i[0]
+                src = name[w] if cls[w] in "lwv" else f"V_B({name[w]})"
+                if cls[w] == "c":
+                    self.used.add(name[w])
+                elif cls[w] == "l":
+                    self.used_lane.add(name[w])
+                self.lane.append(f"v_st({outputs[o[0]]} + {WIDTH * o[1]}, {src});")
+                continue
+            count += 1
+            if op == "CONST":
+                c, text = "c", _const(fn.instruction_constant(k))
+            elif op == "INPUT":
+                c = classes[i[0]]
+                text = (scalar_inputs[i[0]].format(i[1]) if c in "cu"
+                        else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})")
+            else:
+                if op not in _SCALAR:
+                    raise NotImplementedError(f"{fn.name()}: operation {op} has no lane code (derive/emit/batch_kernels.py)")
+                args = [i[0]] if op in _UNARY else list(i[:2])
+                c = _combine(cls[a] for a in args)
+                if c in "uwv":
+                    self.used.update(name[a] for a in args if cls[a] == "c")
+                    self.used_lane.update(name[a] for a in args if cls[a] == "l")
+                if c == "w":
+                    self.uniform_lane_inputs.update(name[a] for a in args if cls[a] == "l")
+                    scalar = _SCALAR[op].format(*(_lane0(name[a]) if cls[a] == "l" else _scalar(name[a])
+                                                  if cls[a] == "w" else name[a] for a in args))
+                elif c == "l":
+                    self.used_by_lane.update(name[a] for a in args if cls[a] == "c")
+                if c in "lwv":  # a lane vector, scalars broadcast; lane invariants with scalar libm functions
+                    table = _EXACT_VECTOR if c == "l" else _UNIFORM_VECTOR if c == "w" else _VECTOR
+                    text = table[op].format(*(name[a] if cls[a] in "lwv" else f"V_B({name[a]})" for a in args))
+                else:
+                    text = _SCALAR[op].format(*(name[a] for a in args))
+            var = f"{'v' if c == 'w' else c}{count}"
+            cls[o[0]], name[o[0]] = c, var
+            if var in paired:  # set with its partner (v_sincos below)
+                continue
+            if c == "v" and k in pair:  # sin and cos of one lane value: one call for both
+                partner = f"v{pair[k]}"
+                paired.add(partner)
+                s_var, c_var = (var, partner) if op == "SIN" else (partner, var)
+                self.lane.append(f"V {s_var}, {c_var}; v_sincos({name[i[0]]}, &{s_var}, &{c_var});")
+                continue
+            if c == "c":
+                self.invariant.append((var, text))
+            elif c == "l":
+                self.lane_invariant.append((var, text))
+            elif c == "u":
+                self.uniform.append(f"const double {var} = {text};")
+            elif c == "w":
+                self.lane_uniform.append((var, text, scalar))
+            else:
+                self.lane.append(f"const V {var} = {text};")
+
+    def invariants_c(self, fname: str, params: str) -> str:
+        body = "".join(f"  const double {v} = {t};\n" for v, t in self.invariant)
+        body += "".join(f"  c[{j}] = {v};\n" for j, (v, _) in enumerate(self.invariant))
+        params = f"{params}, double* restrict c" if params else "double* restrict c"
+        return f"static void {fname}({params}) {{\n{body}}}\n"
+
+    def load_invariants(self) -> list:
+        return [f"const double {v} = c[{j}];" for j, (v, _) in enumerate(self.invariant) if v in self.used]
+
+    def stored_lane(self) -> list:
+        """The lane invariants the per-step code reads, in the order they are stored."""
+        return [v for v, _ in self.lane_invariant if v in self.used_lane]
+
+    def lane_invariants_c(self, fname: str, params: str) -> str:
+        """C computing the lane invariants of one group of lanes (lane-major inputs) into ``cl``."""
+        body = "".join(f"  const double {v} = c[{j}];\n" for j, (v, _) in enumerate(self.invariant)
+                       if v in self.used_by_lane)
+        body += "".join(f"  const V {v} = {t};\n" for v, t in self.lane_invariant)
+        body += "".join(f"  v_st(cl + {WIDTH * j}, {v});\n" for j, v in enumerate(self.stored_lane()))
+        return f"static void {fname}(const double* restrict c, {params}, double* restrict cl) {{\n{body}}}\n"
+
+
+def _lane0(var: str) -> str:
+    """Lane 0 of the first lane group's vector ``var`` (a lane invariant, suffixed _0 as _interleave names it)."""
+    return f"{var}_0[0]"
+
+
+def _scalar(var: str) -> str:
+    """The scalar twin s<n> of the 'w' lane variable v<n> (_lane_uniform_code)."""
+    return f"s{var[1:]}"
+
+
+_GROUPED = re.compile(r"\b(v\d+|acc|nxt|d|u)\b")
+
+
+def _interleave(lines: list, groups: int, pat=_GROUPED) -> list:
+    """Each lane statement once per lane group, the groups' variables and arrays suffixed _0, _1, ..."""
+    out = []
+    for line in lines:
+        for g in range(groups):
+            out.append(pat.sub(lambda m: f"{m.group(1)}_{g}", line))
+    return out
+
+
+def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> str:
+    """C source of the Monte Carlo kernel of controller ``tag``."""
+    n_acc = monitored.size1_in("acc")
+    n_d = monitored.size1_in("d")
+    if wind.size1_out(0) != n_d:
+        raise ValueError(f"wind map gives {wind.size1_out(0)} values, the step takes {n_d}")
+    names = monitored.name_in()
+    pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
+    step = _Kernel(
+        monitored,
+        {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "c", pos["p_model"]: "c", pos["k"]: "c",
+         pos["dt"]: "c"},
+        {pos["t"]: "t", pos["p"]: "p[{}]", pos["p_model"]: "pm[{}]", pos["k"]: "k[{}]", pos["dt"]: "dt"},
+        {pos["acc"]: "acc", pos["d"]: "d"},
+        {0: "nxt"},
+    )
+    wmap = _wind_kernel(wind)
+    n_cs, n_cw = max(len(step.invariant), 1), max(len(wmap.invariant), 1)
+    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}"
+                      for g in range(GROUPS))
+    ind = "\n  ".join
+    src = [
+        header,
+        f"/* Monte Carlo kernel of {tag}: {monitored.name()} and {wind.name()}, {LANES} runs at a time\n"
+        f"   ({GROUPS} groups of {WIDTH} lanes). Emitted from their CasADi instruction lists by\n"
+        "   derive/emit/batch_kernels.py; see there for what each value class means. */\n",
+        _INCLUDES,
+        f"#define NACC {n_acc}\n#define ND {n_d}\n#define LANES {LANES}\n",
+        step.invariants_c(f"step_invariants_{tag}", "const double* restrict p, const double* restrict pm, "
+                          "const double* restrict k, double dt"),
+        f"/* one monitored RK4 step of {LANES} runs; arrays lane-major: value i of lane l at [4 i + l] */\n"
+        f"static inline void step_{tag}(const double* restrict c, double t, {lanes}) {{\n  "
+        + ind(step.load_invariants() + step.uniform + _interleave(step.lane, GROUPS)) + "\n}\n",
+        _wind_c(wmap, tag),
+        _DRIVER.replace("TAG", tag).replace("N_CS", str(n_cs)).replace("N_CW", str(n_cw))
+        .replace("WIND_ARGS", _WIND_ARGS).replace("STEP_ARGS", _STEP_ARGS),
+        _render_lanes(tag, monitored, n_cw),
+        _SEEDED_DRIVER.replace("TAG", tag).replace("N_CS", str(n_cs)).replace("N_CW", str(n_cw))
+        .replace("WIND_ARGS", _WIND_ARGS).replace("STEP_ARGS", _STEP_ARGS),
+    ]
+    return "\n".join(src)
+
+
+#: the per-run kernel's lane variables and arrays, suffixed per lane group
+_GROUPED_LANES = re.compile(r"\b(v\d+|l\d+|acc|nxt|d|cl)\b")
+
+
+def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
+    """C of ``pvtol_batch_lanes_<tag>``: the kernel with p, p_model, k and the initial accumulator per run.
+
+    The same instruction list as the per-batch kernel, classified with p,
+    p_model, k as lane inputs: what depends on them alone is computed once per
+    lane group and run ('l'), what the per-batch kernel computes once per step
+    as a scalar ('u' with p) is lane code with scalar libm functions ('w'), so
+    with equal rows the result is the per-batch kernel's bit for bit in either
+    build. Reuses the wind code of the per-batch kernel (same file).
+    """
+    names = monitored.name_in()
+    pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
+    n_acc, n_p, n_k = (monitored.size1_in(n) for n in ("acc", "p", "k"))
+    if monitored.size1_in("p_model") != n_p:
+        raise ValueError(f"p_model has {monitored.size1_in('p_model')} values, p {n_p}")
+    step = _Kernel(
+        monitored,
+        {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "l", pos["p_model"]: "l", pos["k"]: "l",
+         pos["dt"]: "c"},
+        {pos["t"]: "t", pos["dt"]: "dt"},
+        {pos["acc"]: "acc", pos["d"]: "d", pos["p"]: "p", pos["p_model"]: "pm", pos["k"]: "k"},
+        {0: "nxt"},
+    )
+    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
+                      f"const double* restrict cl_{g}" for g in range(GROUPS))
+    step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
+                          f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
+    body = step.load_invariants() + _lane_invariants_at_use(
+        step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
+    text = [
+        f"/* The per-run kernel of {tag}: p, p_model, k per run (lane inputs); dt, t as above. */\n",
+        _SAME,
+        step.invariants_c(f"step_invariants_lanes_{tag}", "double dt"),
+        f"/* the lane invariants (functions of p, p_model, k, dt) of one group of {WIDTH} runs */\n",
+        step.lane_invariants_c(f"step_lane_invariants_{tag}",
+                               "const double* restrict p, const double* restrict pm, const double* restrict k"),
+        _lanes_agree_c(tag, step),
+        f"/* one monitored RK4 step of {LANES} runs, each with its own lane invariants cl; same: lanes_agree_{tag} */\n"
+        f"static inline void step_lanes_{tag}(const double* restrict c, int same, double t, {lanes}) {{\n  "
+        + "\n  ".join(body) + "\n}\n",
+        _LANES_DRIVER.replace("STEP_ARGS", step_args).replace("WIND_ARGS", _WIND_ARGS).replace("TAG", tag)
+        .replace("N_CS", str(max(len(step.invariant), 1))).replace("N_CW", str(n_cw))
+        .replace("N_CL", str(max(len(step.stored_lane()), 1))).replace("N_P", str(n_p)).replace("N_K", str(n_k)),
+    ]
+    return "\n".join(text)
+
+
+def _lane_invariants_at_use(lines: list, stored: list) -> list:
+    """The per-run step's ``lines`` with each lane invariant read from ``cl`` where it is used, not loaded into a
+    variable at the top: ``l<n>_<g>`` becomes ``v_ld(cl_<g> + offset)``, and lane 0 of group 0, ``l<n>_0[0]``,
+    ``cl_0[offset]``.
+
+    The same values, so the same bits. Loaded at the top, the hundred lane invariants of each group live
+    through the whole step, more than the registers hold, and are spilled to the stack and read back; read
+    at the use, each load folds into its operation. Measured on one thread (128 runs a call, the median of
+    nine alternating calls of each): the per-run kernel with equal rows at 0.92-0.93x the per-batch kernel's
+    runs/s with the loads at the top, 1.01x with them at the uses.
+    """
+    offset = {v: WIDTH * j for j, v in enumerate(stored)}
+
+    def read(m):
+        v, g, lane0 = m.groups()
+        if v not in offset:
+            return m.group(0)
+        return f"cl_{g}[{offset[v]}]" if lane0 else f"v_ld(cl_{g} + {offset[v]})"
+
+    return [_LANE_INVARIANT.sub(read, line) for line in lines]
+
+
+_LANE_INVARIANT = re.compile(r"\b(l\d+)_(\d+)\b(\[0\])?")
+
+
+def _lane_uniform_code(step: _Kernel) -> list:
+    """The per-run step's 'w' values (of t and the lane invariants: the reference trajectory): as scalars if ``same``.
+
+    When every lane holds the same lane invariants that these values read (runs
+    with equal gains, say), each value is equal in every lane, and the step
+    computes it once, with the per-batch kernel's scalar code, then broadcasts
+    it: the same operations on the same numbers as in every lane, hence the
+    same bits, without the vector arithmetic of every lane group and with one
+    libm call for all lanes (``v_same`` calls one a group). Otherwise the lane
+    code, each group's values apart.
+    """
+    if not step.lane_uniform:
+        return ["(void)same;"]
+    declared = [f"V {', '.join(f'{v}_{g}' for g in range(GROUPS))};" for v, _, _ in step.lane_uniform]
+    scalar = [f"const double {_scalar(v)} = {text};" for v, _, text in step.lane_uniform]
+    broadcast = [" = ".join(f"{v}_{g}" for g in range(GROUPS)) + f" = V_B({_scalar(v)});"
+                 for v, _, _ in step.lane_uniform]
+    lanes = _interleave([f"{v} = {text};" for v, text, _ in step.lane_uniform], GROUPS, _GROUPED_LANES)
+    return (declared + ["if (same) { /* every lane holds the same lane invariants these read */"]
+            + [f"  {line}" for line in scalar + broadcast] + ["} else {"] + [f"  {line}" for line in lanes] + ["}"])
+
+
+def _lanes_agree_c(tag: str, step: _Kernel) -> str:
+    """C of ``lanes_agree_<tag>(cl)``: 1 if the lane groups' invariants ``cl`` that the 'w' values read hold the same
+    bits in every lane of every group (then the step computes those values as scalars: _lane_uniform_code)."""
+    stored = step.stored_lane()
+    idx = sorted(stored.index(v) for v in step.uniform_lane_inputs)
+    head = (f"/* 1 if every lane of the {GROUPS} groups' lane invariants cl holds the same bits of each one the\n"
+            f"   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */\n"
+            f"static int lanes_agree_{tag}(const double* restrict cl) {{\n")
+    if not idx:
+        return head + "  (void)cl;\n  return 1;\n}\n"
+    return head + (
+        f"  static const int idx[] = {{{', '.join(map(str, idx))}}};\n"
+        f"  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)\n"
+        f"    for (int g = 0; g < {GROUPS}; ++g)\n"
+        f"      for (int l = 0; l < {WIDTH}; ++l)\n"
+        f"        if (memcmp(cl + g * {WIDTH} * N_CL + {WIDTH} * idx[i] + l, cl + {WIDTH} * idx[i], sizeof(double)))\n"
+        f"          return 0;\n"
+        f"  return 1;\n}}\n").replace("N_CL", str(max(len(stored), 1)))
+
+
+_SAME = _template("v_same.in.c")
+
+#: the pieces of the drivers, per batch (_BATCH_LOOP) and per run (_LANES_LOOP): the runs of a group of LANES
+#: (the last run padding the group), each lane's generator of the batch's run, and the wind sample from the uniform
+#: numbers passed in or from the lane's generator
+_RUNS_PADDED = _template("runs_padded.in.c")
+_RUNS_SEEDED = _template("runs_seeded.in.c")
+_WIND_FROM_U = _template("wind_from_u.in.c")
+_WIND_DRAWN = _template("wind_drawn.in.c")
+_BATCH_LOOP = _template("batch_loop.in.c")
+
+_LANES_LOOP = _template("lanes_loop.in.c")
+
+#: the per-run drivers: the wind's uniform numbers passed in (pvtol_batch_lanes_TAG) or drawn by a generator per
+#: lane (pvtol_batch_lanes_seeded_TAG); one loop (_LANES_LOOP), the two differing where the numbers come from
+_LANES_DRIVER = (_template("batch_lanes_head.in.c")
+    + _LANES_LOOP.replace("RUN_SETUP", _RUNS_PADDED).replace("WIND_SAMPLE", _WIND_FROM_U)
+    + _template("batch_lanes_seeded_head.in.c")
+    + _LANES_LOOP.replace("RUN_SETUP", "    rng_pcg64 rng[LANES];\n" + _RUNS_PADDED + (
+    "    for (int l = 0; l < LANES; ++l) rng_run(&rng[l], seed, n_seed, run_index[run[l]]);\n")).replace(
+    "WIND_SAMPLE", _WIND_DRAWN))
+
+
+_WIND_ARGS = ", ".join(f"uu + {WIDTH * g} * ND, dd + {WIDTH * g} * ND" for g in range(GROUPS))
+_STEP_ARGS = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC"
+                       for g in range(GROUPS))
+
+
+_DRIVER = (_template("batch_head.in.c")
+    + _BATCH_LOOP.replace("RUN_SETUP", _RUNS_PADDED).replace("WIND_SAMPLE", _WIND_FROM_U)
+    + "\n")
+
+_SEEDED_DRIVER = (_template("batch_seeded_head.in.c")
+    + _BATCH_LOOP.replace("RUN_SETUP", _RUNS_SEEDED).replace("WIND_SAMPLE", _WIND_DRAWN)
+    + _template("uniforms.in.c"))
+
+_WIND_DRIVER = _template("wind_driver.in.c")
+
+
+def _wind_kernel(wind: ca.Function) -> _Kernel:
+    names = wind.name_in()
+    return _Kernel(wind, {names.index("u"): "v", names.index("scale"): "c"},
+                   {names.index("scale"): "scale[{}]"}, {names.index("u"): "u"}, {0: "d"})
+
+
+def _wind_c(wmap: _Kernel, suffix: str) -> str:
+    wl = ", ".join(f"const double* restrict u_{g}, double* restrict d_{g}" for g in range(GROUPS))
+    return (wmap.invariants_c(f"wind_invariants_{suffix}", "const double* restrict scale")
+            + f"/* the wind of {LANES} runs from their uniform numbers */\n"
+            f"static inline void wind_{suffix}(const double* restrict c, {wl}) {{\n  "
+            + "\n  ".join(wmap.load_invariants() + _interleave(wmap.lane, GROUPS)) + "\n}\n")
+
+
+def _wind_one(wind: ca.Function) -> ca.Function:
+    """One component of ``wind``: ``wind_one(u, s) -> d``, d = s w(u), the operations of each component of wind."""
+    n = wind.size1_out(0)
+    if wind.name_in() != ["u", "scale"] or wind.size1_in(0) != n or wind.size1_in(1) != n:
+        raise ValueError(f"{wind.name()}: expected (u, scale) -> d of {n} components each")
+    u, s = ca.SX.sym("u"), ca.SX.sym("s")
+    d = wind(ca.repmat(u, n, 1), ca.repmat(s, n, 1))
+    one = ca.Function("wind_one", [u, s], [d[0]], ["u", "s"], ["d"])
+    for i in range(1, n):  # every component is the same function of (u_i, scale_i): one code serves them all
+        if not ca.is_equal(d[i], d[0], 1000):
+            raise ValueError(f"{wind.name()}: component {i} is not component 0's function of (u_{i}, scale_{i})")
+    return one
+
+
+def _wind_flat_c(wind: ca.Function) -> tuple:
+    """C of ``wind_flat``: the lane code of one component on two vectors of values of any components (their
+    scales as lane vectors), and of its constants; and the number of these."""
+    flat = _Kernel(_wind_one(wind), {0: "v", 1: "v"}, {}, {0: "u", 1: "s"}, {0: "d"})
+    wl = ", ".join(f"const double* restrict u_{g}, const double* restrict s_{g}, double* restrict d_{g}"
+                   for g in range(GROUPS))
+    return (flat.invariants_c("wind_invariants_flat", "")
+            + f"/* the wind of {LANES} values of any components from their uniform numbers and scales */\n"
+            f"static inline void wind_flat(const double* restrict c, {wl}) {{\n  "
+            + "\n  ".join(flat.load_invariants() + _interleave(flat.lane, GROUPS, _GROUPED_FLAT)) + "\n}\n",
+            max(len(flat.invariant), 1))
+
+
+_GROUPED_FLAT = re.compile(r"\b(v\d+|d|u|s)\b")
+
+#: values of the uniform numbers mapped at a time in pvtol_wind_pool (a multiple of the scale period)
+WIND_BLOCK = 960
+
+
+def render_wind(wind: ca.Function, header: str) -> str:
+    """C source of the wind map alone, ``pvtol_wind_map(n, u, scale, d)``: the operations of the kernels' wind.
+
+    The kernels map the ND components of LANES runs (lane-major); here the values of one run are in row
+    order, so each LANES of them are mapped as they lie, by one component's code with the scales as lane
+    vectors: the same operations on each value, in the same order, without transposes.
+    """
+    n_d = wind.size1_out(0)
+    period = LANES * n_d  # a multiple of LANES and of ND: the scale pattern of every block of LANES values repeats
+    if WIND_BLOCK % period:
+        raise ValueError(f"WIND_BLOCK = {WIND_BLOCK} is not a multiple of the scale period {period}")
+    flat_c, n_cf = _wind_flat_c(wind)
+    args = ", ".join(f"u + j + {WIDTH * g}, s + {WIDTH * g}, d + j + {WIDTH * g}" for g in range(GROUPS))
+    pad = ", ".join(f"uu + {WIDTH * g}, s + {WIDTH * g}, dd + {WIDTH * g}" for g in range(GROUPS))
+    return "\n".join([
+        header,
+        f"/* {wind.name()} over many samples, {LANES} values at a time, with the operations of the Monte Carlo\n"
+        "   kernels' wind (generated/batch_<controller>.c). Emitted by derive/emit/batch_kernels.py. */\n",
+        _INCLUDES,
+        f"#define ND {n_d}\n#define LANES {LANES}\n#define SP_PERIOD {period}\n#define WIND_BLOCK {WIND_BLOCK}\n",
+        flat_c,
+        _WIND_DRIVER.replace("N_CF", str(n_cf)).replace("WIND_FLAT_ARGS", args).replace("WIND_PAD_ARGS", pad),
+    ])

@@ -1,0 +1,7 @@
+"""``python -m pvtol``: the command line (pvtol/interface/cli.py)."""
+
+import sys
+
+from .interface.cli import main
+
+sys.exit(main())

@@ -1,0 +1,4 @@
+"""The interface: the command line and the figures.
+
+May import every layer below it.
+"""

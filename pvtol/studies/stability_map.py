@@ -1,0 +1,556 @@
+"""Stability maps: the spectral abscissa of a closed loop at hover over a grid of parameters or gains.
+
+Each grid point is a plant ``p``, the controller's model ``p_model`` and gains
+``k``; which of p and p_model an axis of model parameters moves is ``vary``:
+
+* ``"both"``: plant and model together, the controller redesigned at every
+  point (is the design method valid there?);
+* ``"plant"``: the plant only, the controller kept at its design (is this
+  controller robust?);
+* ``"model"``: the model only (what if the controller's model is wrong?).
+
+A gain axis changes the gains (``gains_override``) and takes no ``vary``.
+
+For the ADRC loops a point's value is the largest real part of the
+eigenvalues of the closed loop linearized at its hover equilibrium, as
+``pvtol.analyze`` computes it: the generated ``closed_loop_<c>_linearization``
+where p = p_model (the equilibrium is the zero state), else the Jacobian at
+the root Newton's method finds (pvtol.studies.equilibrium). Both are evaluated as
+CasADi maps over all points at once, the eigenvalues by numpy's batched
+LAPACK. For the sliding-mode loops it is the largest real part of the
+equivalent-control dynamics on the sliding surfaces (``smc_sliding_dynamics``),
+as ``analyze`` reports it. A point without equilibrium is NaN with a reason.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..core import gains
+from ..core.controllers import check, function_name
+from ..contract.assumptions import physical_error
+from .equilibrium import MAX_ITER, TOLERANCE, _functions, _params
+from .simulation import metric_keys as pvtol_metric_keys
+
+VARY = ("both", "plant", "model")
+
+#: grid points at most (a 1000 x 1000 map), checked before anything is evaluated
+MAX_POINTS = 1_000_000
+
+
+@dataclass
+class StabilityMap:
+    """The spectral abscissa over a grid.
+
+    Attributes
+    ----------
+    controller : str
+    axes : dict of str to ndarray
+        The axes in order (first: rows of ``max_real``, second: columns).
+    vary : str or None
+        What the parameter axes move ('both', 'plant', 'model'); None for gain axes.
+    max_real : ndarray
+        Largest real part of the closed-loop eigenvalues at hover, shaped like
+        the grid; NaN where no equilibrium was found. For a nonlinear map
+        (``index`` set): the fraction diverged or the mean index per point.
+    reason : ndarray of str
+        '' or why a point is NaN.
+    nominal : dict of str to float
+        The axes' values at the nominal design (the point marked on the plot).
+    log : tuple of str
+        Axes drawn on a log scale.
+    method : str
+        How the values were computed.
+    crossings : dict
+        Per axis, where max_real changes sign along it through the nominal point.
+    index : str or None
+        The index of a nonlinear map (None: the linearization).
+    """
+
+    controller: str
+    axes: dict
+    vary: str | None
+    max_real: np.ndarray
+    reason: np.ndarray
+    nominal: dict
+    log: tuple = ()
+    method: str = ""
+    crossings: dict = field(default_factory=dict)
+    index: str | None = None
+
+    @property
+    def stable(self) -> np.ndarray:
+        """True where max_real < 0 (linear map) or no run diverged (map of 'diverged'); False where NaN.
+
+        A map of the mean of an index has no stability verdict: NaN points are False, the others True.
+        """
+        with np.errstate(invalid="ignore"):
+            if self.index is None:
+                return self.max_real < 0
+            if self.index == "diverged":
+                return self.max_real == 0
+            return np.isfinite(self.max_real)
+
+    @property
+    def label(self) -> str:
+        """What ``max_real`` holds, for axes and colour bars."""
+        if self.index is None:
+            return "max Re(eigenvalue) at hover (1/s)"
+        return "fraction of runs diverged" if self.index == "diverged" else f"mean {self.index} (completed runs)"
+
+    def to_csv(self, path) -> Path:
+        """One row per grid point: the axes' values, max_real, stable, reason."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        names = list(self.axes)
+        grids = np.meshgrid(*self.axes.values(), indexing="ij")
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow([*names, "max_real", "stable", "reason"])
+            for idx in np.ndindex(self.max_real.shape):
+                w.writerow([*(repr(float(g[idx])) for g in grids), repr(float(self.max_real[idx])),
+                            bool(self.stable[idx]), self.reason[idx]])
+        return path
+
+    def plot(self, path) -> Path:
+        """A heatmap (2 axes) or a curve (1 axis) of max_real, the contour max_real = 0, the nominal point."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib.colors import TwoSlopeNorm
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        names = list(self.axes)
+        title = (f"{self.controller}: largest real part of the closed-loop eigenvalues at hover"
+                 if self.index is None else f"{self.controller}: {self.method}")
+        if self.vary:
+            title += {"both": "\n(plant and controller's model varied together: redesigned at each point)",
+                      "plant": "\n(plant varied, controller at its design)",
+                      "model": "\n(controller's model varied, plant fixed)"}[self.vary]
+        finite = self.max_real[np.isfinite(self.max_real)]
+        if len(names) == 1:
+            fig, ax = plt.subplots(figsize=(7, 4))
+            x = self.axes[names[0]]
+            ax.plot(x, self.max_real, "C0-")
+            if self.index is None:
+                ax.axhline(0.0, color="k", lw=0.8)
+                ax.fill_between(x, 0, 1, where=self.stable, transform=ax.get_xaxis_transform(), color="C2",
+                                alpha=0.12, label="stable")
+            ax.set_xlabel(names[0])
+            ax.set_ylabel(self.label)
+            if names[0] in self.log:
+                ax.set_xscale("log")
+            if names[0] in self.nominal:
+                ax.axvline(self.nominal[names[0]], color="k", ls="--", lw=0.8, label="nominal")
+            ax.legend(fontsize=8)
+        else:
+            fig, ax = plt.subplots(figsize=(7, 5.5))
+            x, y = self.axes[names[0]], self.axes[names[1]]
+            vmin = float(finite.min()) if finite.size else -1.0
+            vmax = float(finite.max()) if finite.size else 1.0
+            if self.index is None:
+                norm = TwoSlopeNorm(vcenter=0.0, vmin=min(vmin, -1e-6), vmax=max(vmax, 1e-6))
+                mesh = ax.pcolormesh(x, y, self.max_real.T, cmap="RdBu_r", norm=norm, shading="nearest")
+            else:
+                mesh = ax.pcolormesh(x, y, self.max_real.T, cmap="viridis", shading="nearest")
+            bar = fig.colorbar(mesh, ax=ax, label=self.label)
+            if self.index is None:  # the two halves of the diverging scale have their own ranges: tick both
+                lo, hi = norm.vmin, norm.vmax
+                bar.set_ticks([lo, lo / 2, 0.0, hi / 2, hi])
+                bar.set_ticklabels([f"{v:.3g}" for v in (lo, lo / 2, 0.0, hi / 2, hi)])
+            if self.index is None and finite.size and finite.min() < 0 < finite.max():
+                cs = ax.contour(x, y, self.max_real.T, levels=[0.0], colors="k", linewidths=1.2)
+                ax.clabel(cs, fmt={0.0: "max Re = 0"}, fontsize=8)
+            if all(n in self.nominal for n in names):
+                ax.plot(self.nominal[names[0]], self.nominal[names[1]], "k*", ms=12, label="nominal design")
+                ax.legend(fontsize=8, loc="best")
+            ax.set_xlabel(names[0])
+            ax.set_ylabel(names[1])
+            if names[0] in self.log:
+                ax.set_xscale("log")
+            if names[1] in self.log:
+                ax.set_yscale("log")
+        ax.set_title(title, fontsize=9)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
+
+    def to_json(self) -> dict:
+        """Axes, nominal point and the stability boundary crossings along each axis through the nominal point."""
+        return {"controller": self.controller, "vary": self.vary, "method": self.method, "index": self.index,
+                "axes": {n: [float(v) for v in a] for n, a in self.axes.items()},
+                "nominal": self.nominal, "crossings": self.crossings,
+                "stable_fraction": float(self.stable.mean()),
+                "no_equilibrium": int(np.isnan(self.max_real).sum())}
+
+
+def parse_range(text: str, option="--axis") -> tuple:
+    """NAME=LO:HI:N (N values from LO to HI) or NAME=V1,V2,... into (name, values)."""
+    name, sep, spec = text.partition("=")
+    if not sep or not name or not spec:
+        raise ValueError(f"{option} {text!r}: expected NAME=LO:HI:N or NAME=V1,V2,...")
+    try:
+        if ":" in spec:
+            lo, hi, n = spec.split(":")
+            n = int(n)
+            if n < 1:
+                raise ValueError
+            values = np.linspace(float(lo), float(hi), n)
+        else:
+            values = np.array([float(v) for v in spec.split(",")])
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: expected NAME=LO:HI:N (N an integer >= 1) or NAME=V1,V2,...") from None
+    return name, values
+
+
+def _check_axes(gen, controller, axes, vary, nonlinear=False):
+    if not isinstance(axes, dict) or not 1 <= len(axes) <= 2:
+        raise ValueError(f"axes = {axes!r}: allowed: a dict of one or two names to value arrays")
+    pnames = gen.parameter_names()
+    gnames = gen.controller(controller)["gain_names"]
+    out, kinds = {}, {}
+    for name, values in axes.items():
+        if name in pnames:
+            kinds[name] = "parameter"
+        elif name in gnames:
+            kinds[name] = "gain"
+        elif name == "theta0":
+            if not nonlinear:
+                raise ValueError("axis 'theta0' (the initial pendulum angle) needs a nonlinear map: give index= "
+                                 "and runs= (CLI: --index and --runs)")
+            kinds[name] = "initial"
+        else:
+            raise ValueError(f"axis {name!r} is neither a parameter ({', '.join(pnames)}) nor a gain of "
+                             f"{controller} ({', '.join(gnames)})" + (", nor theta0" if nonlinear else ""))
+        try:
+            v = np.asarray(values, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise ValueError(f"axis {name!r}: values {values!r} are not numbers") from None
+        if v.size == 0:
+            raise ValueError(f"axis {name!r}: the range is empty")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"axis {name!r}: a value is not finite ({v[~np.isfinite(v)][0]!r})")
+        if kinds[name] == "parameter":
+            for x in v:
+                why = physical_error(name, float(x))
+                if why:
+                    raise ValueError(f"axis {name!r}: value {float(x)!r} is not physical: {why}")
+        if kinds[name] == "initial" and np.any(np.abs(v) >= np.pi / 2):
+            raise ValueError("axis 'theta0': |theta0| must be < pi/2 (the pendulum above the horizontal)")
+        out[name] = v
+    if vary is not None and not any(k == "parameter" for k in kinds.values()):
+        raise ValueError(f"vary = {vary!r} applies to parameter axes; the axes "
+                         f"{', '.join(n for n, k in kinds.items() if k != 'parameter')} take no vary")
+    if vary is not None and vary not in VARY:
+        raise ValueError(f"vary = {vary!r}; allowed: {', '.join(VARY)}")
+    n = int(np.prod([v.size for v in out.values()]))
+    if n > MAX_POINTS:
+        raise ValueError(f"{n} grid points; at most {MAX_POINTS} (pvtol.studies.stability_map.MAX_POINTS)")
+    return out, kinds
+
+
+def _points(gen, controller, axes, kinds, vary, p0, pm0, overrides):
+    """(P, PM, K): one column per grid point, in C order of the grid."""
+    pnames = gen.parameter_names()
+    grids = np.meshgrid(*axes.values(), indexing="ij")
+    n = grids[0].size
+    P = np.repeat(p0[:, None], n, axis=1)
+    PM = np.repeat(pm0[:, None], n, axis=1)
+    gain_axes = [nm for nm in axes if kinds[nm] == "gain"]
+    for nm, g in zip(axes, grids):
+        if kinds[nm] != "parameter":
+            continue
+        i = pnames.index(nm)
+        if vary in ("both", "plant"):
+            P[i] = g.ravel()
+        if vary in ("both", "model"):
+            PM[i] = g.ravel()
+    info = gen.controller(controller)
+    lqr = any(v is None for v in info["gain_defaults"])
+    if not gain_axes and not (lqr and vary in ("both", "model")):
+        k = gains.gain_vector(gen, controller, pm0, overrides)
+        K = np.repeat(k[:, None], n, axis=1)
+    else:  # gains per point: a gain axis, or LQR surfaces redesigned at each model
+        K = np.empty((len(info["gain_names"]), n))
+        flat = {nm: g.ravel() for nm, g in zip(axes, grids)}
+        for j in range(n):
+            over = dict(overrides or {})
+            over.update({nm: flat[nm][j] for nm in gain_axes})
+            K[:, j] = gains.gain_vector(gen, controller, PM[:, j], over)
+    return P, PM, K
+
+
+_MAPS: dict = {}
+
+
+def _mapped(fn, columns) -> list:
+    """``fn`` at n points at once (``fn.map(n)``), its outputs as numpy arrays (n, rows, cols).
+
+    ``columns``: one (rows_i, n) array per input, column j the point j. The map is built
+    once per function and n, and evaluated through CasADi's buffer interface straight
+    into numpy memory (no conversion of its large dense outputs).
+    """
+    n = columns[0].shape[1]
+    key = (id(fn), n)
+    if key not in _MAPS:
+        if len(_MAPS) > 32:
+            _MAPS.clear()
+        # the buffers hold dense matrices: densify outputs that CasADi stores sparse (Jacobians)
+        args = [ca.MX.sym(f"i{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+        dense = ca.Function(f"{fn.name()}_dense", args, [ca.densify(o) for o in fn.call(args)])
+        fm = dense.map(n)
+        buf, run = fm.buffer()
+        _MAPS[key] = (fn, fm, buf, run)  # fn kept: its id stays unique while cached
+    _, fm, buf, run = _MAPS[key]
+    ins = [np.ascontiguousarray(np.asarray(c, dtype=float).T) for c in columns]  # (n, rows): column-major blocks
+    outs = [np.empty((n, fn.size2_out(i), fn.size1_out(i))) for i in range(fn.n_out())]
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a))
+    for i, r in enumerate(outs):
+        buf.set_res(i, memoryview(r))
+    run()
+    return [r.transpose(0, 2, 1) for r in outs]
+
+
+def _adrc_max_real(gen, controller, P, PM, K):
+    n = P.shape[1]
+    out = np.full(n, np.nan)
+    reason = np.full(n, "", dtype=object)
+    same = np.all(P == PM, axis=0)
+    name = f"{function_name(gen, controller)}_linearization"
+    if same.any():
+        (A,) = _mapped(gen.load(name), [P[:, same], K[:, same]])
+        out[same] = np.linalg.eigvals(A).real.max(axis=1)
+    idx = np.flatnonzero(~same)
+    if idx.size:
+        F, J, solver = _functions(gen, controller)
+        par = np.stack([_params(gen, controller, P[:, j], PM[:, j], K[:, j]) for j in idx], axis=1)
+        nx = F.size1_in(0)
+        with np.errstate(all="ignore"):
+            (X,) = _mapped(solver, [np.zeros((nx, idx.size)), par])
+            X = X[:, :, 0].T  # (nx, points)
+            (R,) = _mapped(F, [X, par])
+            R = np.abs(R[:, :, 0]).max(axis=1)
+        ok = np.isfinite(R) & (R <= TOLERANCE) & np.all(np.isfinite(X), axis=0)
+        if ok.any():
+            (A,) = _mapped(J, [X[:, ok], par[:, ok]])
+            out[idx[ok]] = np.linalg.eigvals(A).real.max(axis=1)
+        for j, r in zip(idx[~ok], R[~ok]):
+            reason[j] = (f"no hover equilibrium: Newton's method did not converge from the zero state "
+                         f"(residual {r:.3g} after at most {MAX_ITER} iterations)")
+    return out, reason
+
+
+def _smc_max_real(gen, P, K):
+    n = P.shape[1]
+    fn = gen.load("smc_sliding_dynamics")
+    res = dict(zip(fn.name_out(), _mapped(fn, [P, K])))
+    out = np.full(n, -np.inf)
+    for key in ("A_eq_h", "A_eq_theta"):
+        ev = np.linalg.eigvals(res[key])
+        drop = np.argmin(np.abs(ev), axis=1)  # the surface's own zero eigenvalue
+        ev[np.arange(n), drop] = -np.inf
+        out = np.maximum(out, ev.real.max(axis=1))
+    return out, np.full(n, "", dtype=object)
+
+
+def _evaluate(gen, controller, P, PM, K):
+    if f"{function_name(gen, controller)}_linearization" in gen.manifest["functions"]:
+        return _adrc_max_real(gen, controller, P, PM, K)
+    return _smc_max_real(gen, P, K)
+
+
+def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_, progress):
+    """Each grid point by ``runs`` crosswind runs of the Section 4 scenario (pvtol.montecarlo)."""
+    from .monte_carlo import montecarlo
+
+    grids = np.meshgrid(*axes.values(), indexing="ij")
+    flat = {nm: g.ravel() for nm, g in zip(axes, grids)}
+    gnames = gen.controller(controller)["gain_names"]
+    n = P.shape[1]
+    out = np.full(n, np.nan)
+    reason = np.full(n, "", dtype=object)
+    for j in range(n):
+        th = flat["theta0"][j] if "theta0" in flat else theta0
+        res = montecarlo(controller, runs=runs, seed=seed, parameters=P[:, j], model_parameters=PM[:, j],
+                         gains_override=dict(zip(gnames, K[:, j])), theta0=th, progress=False, math=math_,
+                         generated=gen)
+        if index == "diverged":
+            out[j] = res.summary["diverged"] / runs
+        elif res.summary["completed"]:
+            out[j] = res.summary["indices"][index]["mean"]
+        else:
+            reason[j] = f"all {runs} runs diverged: no mean of {index} over completed runs"
+        if progress:
+            print(f"\r{j + 1}/{n} grid points", end="", flush=True)
+    if progress:
+        print()
+    return out, reason
+
+
+def stability_map(controller, axes, vary=None, parameters=None, model_parameters=None, gains_override=None,
+                  generated=None, log=(), crossings=True, index=None, runs=None, seed=0, theta0=None,
+                  math="fast", progress=False) -> StabilityMap:
+    """The spectral abscissa of ``controller``'s closed loop at hover over a grid of one or two axes.
+
+    Parameters
+    ----------
+    controller : str
+        One of the manifest's controllers (``pvtol.controller_names()``).
+    axes : dict of str to array_like
+        One or two names, in order, to their values: a parameter (``parameter_names``,
+        including any symbol moved to ``[parameters]`` in assumptions.toml) or a gain
+        of the controller (``gain_names``).
+    vary : {'both', 'plant', 'model'}, optional
+        What the parameter axes move (see the module docstring); default 'both'
+        for parameter axes; must be None for gain axes.
+    parameters, model_parameters : dict or sequence, optional
+        The plant and the controller's model away from the axes (as for
+        ``pvtol.analyze``; model_parameters defaults to the nominal values when
+        vary is 'plant', else to ``parameters``).
+    gains_override : dict, optional
+        {gain name: value} for the gains not on an axis.
+    generated : pvtol.Generated, optional
+        Another generated/ directory.
+    log : sequence of str
+        Axes to draw on a log scale.
+    crossings : bool
+        Also locate where max_real crosses 0 along each axis through the nominal
+        point (``StabilityMap.crossings``; linear maps only).
+    index : str, optional
+        A nonlinear map instead of the linearization: each point is ``runs``
+        crosswind runs of the 30 s scenario (pvtol.montecarlo, wind seeds of
+        ``seed``), and the map holds the fraction of diverged runs
+        (``index='diverged'``) or the mean of an index over the completed runs
+        (any key of ``metric_keys``, e.g. 'ise_ey'). The axes may then include
+        ``theta0``. The result's ``max_real`` holds these values.
+    runs : int, optional
+        Runs per point (required with ``index``).
+    seed : int
+        Seed of the wind of every point's runs.
+    theta0 : float, optional
+        Initial pendulum angle of the nonlinear runs (when not an axis).
+    math : {'fast', 'exact'}
+        Elementary functions of the Monte Carlo kernel (nonlinear maps).
+    progress : bool
+        A progress line per grid point (nonlinear maps).
+
+    Returns
+    -------
+    StabilityMap
+
+    Examples
+    --------
+    >>> m = pvtol.stability_map("adrc", {"m_p": np.linspace(0.1, 1.0, 10)}, vary="plant")
+    >>> m.max_real.shape
+    (10,)
+    """
+    from ..core.generated import default_generated
+    from ..core.validation import resolve_model_parameters, resolve_parameters
+
+    gen = generated or default_generated()
+    check(gen, controller)
+    if index is None and runs is not None:
+        raise ValueError("runs is for nonlinear maps: give index= too (CLI: --index)")
+    if index is not None:
+        allowed = ["diverged"] + [k for k in pvtol_metric_keys(gen, controller) if k not in ("diverged", "t_end",
+                                                                                             "below_ground")]
+        if index not in allowed:
+            raise ValueError(f"index = {index!r}; allowed for {controller}: {', '.join(allowed)}")
+        if runs is None:
+            raise ValueError(f"index = {index!r} needs runs= (CLI: --runs N): the crosswind runs per grid point")
+    axes, kinds = _check_axes(gen, controller, axes, vary, nonlinear=index is not None)
+    if vary is None and any(k == "parameter" for k in kinds.values()):
+        vary = "both"
+    for name in log:
+        if name not in axes:
+            raise ValueError(f"log axis {name!r} is not an axis ({', '.join(axes)})")
+        if np.any(axes[name] <= 0):
+            raise ValueError(f"log axis {name!r}: its values must be > 0")
+    p0 = resolve_parameters(gen, parameters)
+    if model_parameters is None and vary == "plant":
+        pm0 = gen.default_parameters()
+    else:
+        pm0 = resolve_model_parameters(gen, model_parameters, p0)
+    gains.gain_vector(gen, controller, pm0, gains_override)  # bad overrides fail here, named
+    P, PM, K = _points(gen, controller, axes, kinds, vary, p0, pm0, gains_override)
+    if index is None:
+        values, reasons = _evaluate(gen, controller, P, PM, K)
+    else:
+        values, reasons = _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math,
+                                     progress)
+    shape = tuple(v.size for v in axes.values())
+    pnames = gen.parameter_names()
+    k0 = gains.gain_vector(gen, controller, pm0, gains_override)
+    gnames = gen.controller(controller)["gain_names"]
+    th0 = gen.design["simulation"]["theta0"] if theta0 is None else theta0
+    nominal = {n: float(p0[pnames.index(n)] if vary in ("both", "plant") else pm0[pnames.index(n)])
+               if kinds[n] == "parameter" else float(th0) if kinds[n] == "initial" else float(k0[gnames.index(n)])
+               for n in axes}
+    if index is not None:
+        method = (f"{'fraction of diverged runs' if index == 'diverged' else f'mean {index} over completed runs'}"
+                  f" of {runs} crosswind runs per point (seed {seed}), the 30 s scenario")
+    elif f"{function_name(gen, controller)}_linearization" in gen.manifest["functions"]:
+        method = ("Jacobian of the closed loop at its hover equilibrium (generated linearization where "
+                  "p_model = p, Newton's method and AD elsewhere)")
+    else:
+        method = "equivalent-control dynamics on the sliding surfaces (smc_sliding_dynamics)"
+    result = StabilityMap(controller, axes, vary, values.reshape(shape), reasons.reshape(shape), nominal,
+                          tuple(log), method, index=index)
+    if crossings and index is None:
+        result.crossings = {n: _crossings(gen, controller, n, axes[n], kinds, vary, p0, pm0, gains_override)
+                            for n in axes}
+    return result
+
+
+def _crossings(gen, controller, name, values, kinds, vary, p0, pm0, overrides, refine=40) -> list:
+    """Where max_real changes sign along ``name`` (the other axes at nominal), bisected to 1e-6 relative."""
+    def f(v):
+        P, PM, K = _points(gen, controller, {name: np.atleast_1d(v)}, kinds, vary, p0, pm0, overrides)
+        return _evaluate(gen, controller, P, PM, K)[0]
+
+    lo, hi = float(values.min()), float(values.max())
+    grid = np.linspace(lo, hi, max(refine, values.size)) if lo < hi else np.array([lo])
+    fx = f(grid)
+    out = []
+    for a, b, fa, fb in zip(grid[:-1], grid[1:], fx[:-1], fx[1:]):
+        if not (np.isfinite(fa) and np.isfinite(fb)) or (fa < 0) == (fb < 0):
+            continue
+        for _ in range(60):
+            m = 0.5 * (a + b)
+            fm = f(np.array([m]))[0]
+            if not np.isfinite(fm):
+                break
+            if (fm < 0) == (fa < 0):
+                a, fa = m, fm
+            else:
+                b, fb = m, fm
+            if b - a <= 1e-6 * max(1.0, abs(m)):
+                break
+        out.append({"value": 0.5 * (a + b), "from": "stable" if fa < 0 else "unstable",
+                    "to": "stable" if fb < 0 else "unstable"})
+    return out
+
+
+def write(result: StabilityMap, out_dir) -> list:
+    """The PNG, the CSV and the JSON of boundary crossings of ``result`` in ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = f"map_{result.controller.replace('-', '_')}_{'_'.join(result.axes)}" + (
+        f"_{result.vary}" if result.vary else "")
+    paths = [result.plot(out_dir / f"{stem}.png"), result.to_csv(out_dir / f"{stem}.csv")]
+    (out_dir / f"{stem}.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+    paths.append(out_dir / f"{stem}.json")
+    return paths
+
+
+__all__ = ["StabilityMap", "parse_range", "stability_map", "write"]

@@ -1,0 +1,303 @@
+"""The sweep driver: tasks on Dask's distributed scheduler, results streamed to the store.
+
+Without a scheduler address it starts a ``distributed.LocalCluster`` on this
+machine (on 127.0.0.1, one single-threaded worker process per core); with
+one it submits to that cluster, whose workers need only pvtol installed.
+The driver keeps a bounded window of tasks in flight, writes each result as
+it arrives (the workers return rows, so they need no access to ``out``) and,
+after the last one, summarizes every complete point. If a worker dies, the
+scheduler runs its tasks again elsewhere; a task's result is written once,
+under the task's name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+import time
+import warnings
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+
+from .spec import load_spec
+from .store import Store
+from .tasks import evaluate, prepare, split
+
+#: seconds to wait for a scheduler to answer before saying it is unreachable
+CONNECT_TIMEOUT = 5
+#: seconds to wait for the workers asked for (``workers=`` with a scheduler)
+WORKERS_TIMEOUT = 60
+#: Dask settings of the local cluster (not of a cluster given by address). Its workers share the machine's cores
+#: with the driver, the scheduler and the nannies, which run in this process: no dashboard, hence no statistical
+#: profiler sampling each worker's stack every 10 ms for it, and the event-loop tick and system and memory monitors
+#: at a tenth of their rates (20 ms, 500 ms, 100 ms by default).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "200ms",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
+#: what a worker logs (as an error, with a traceback) when the scheduler closes during one of its heartbeats: a
+#: race of distributed's shutdown (dask/distributed#7105), harmless once every result is in
+HEARTBEAT_LOST = "Failed to communicate with scheduler during heartbeat."
+
+
+class _ClosingHeartbeat(logging.Filter):
+    """Drops ``HEARTBEAT_LOST`` from a worker's log: installed by ``quiet_shutdown`` once a sweep is complete."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.msg != HEARTBEAT_LOST
+
+
+def quiet_shutdown() -> None:
+    """Run on each worker of a local cluster (``client.run``) after the last result, before the cluster closes:
+    the heartbeat that the closing scheduler may cut is then not reported as an error. Until then it is."""
+    log = logging.getLogger("distributed.worker")
+    if not any(isinstance(f, _ClosingHeartbeat) for f in log.filters):
+        log.addFilter(_ClosingHeartbeat())
+
+
+class SweepError(RuntimeError):
+    """A sweep that could not finish: a task failed on the workers (the message says which and why)."""
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did.
+
+    Attributes
+    ----------
+    directory : pathlib.Path
+        The sweep's sub-directory of ``out`` (runs/, summary.parquet, spec.json).
+    tasks, skipped : int
+        Tasks of the spec, and those found already written (resumed).
+    runs, runs_done : int
+        Runs of the spec, and those computed now.
+    elapsed : float
+        Wall time of the whole call (s), the cluster's start included.
+    compute_elapsed : float
+        From the first task submitted to the last result written (s).
+    math : dict
+        Tasks computed now per evaluation path ('libmvec', 'libm', 'casadi-vm').
+    workers : dict
+        Tasks computed now per worker (host:pid).
+    """
+
+    directory: object
+    tasks: int
+    skipped: int
+    runs: int
+    runs_done: int
+    elapsed: float
+    compute_elapsed: float
+    math: dict = field(default_factory=dict)
+    workers: dict = field(default_factory=dict)
+
+    @property
+    def runs_per_s(self) -> float:
+        """Runs computed now per second of ``compute_elapsed``."""
+        return self.runs_done / self.compute_elapsed if self.compute_elapsed > 0 else float("nan")
+
+
+def _warm_cache(spec, gen):
+    """Compile the spec's kernels into this machine's cache once, before the local workers start."""
+    from ...engines.select import default_backend
+    from ...engines.toolchain import CompilerUnavailable
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            be = default_backend(gen)
+            if hasattr(be, "batch"):
+                for c in spec.controllers:
+                    be.batch(c, spec.math)
+    except CompilerUnavailable:
+        pass  # the workers fall back to the virtual machine and the sweep says so
+
+
+def _client(scheduler, workers, spec, gen):
+    """(client, cluster or None): connect to ``scheduler``, or start a local cluster."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is None:
+        n = workers or os.cpu_count() or 1
+        _warm_cache(spec, gen)
+        try:
+            # no dashboard; the scheduler's HTTP server (health and metrics routes, always started) on a free
+            # port: with dashboard_address=None it takes 8787, and a second sweep on the machine warns
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
+                                   silence_logs=logging.ERROR)
+        except RuntimeError as exc:
+            raise SweepError(f"the local cluster did not start ({exc}); the worker processes are spawned, so a "
+                             "script must call pvtol.sweep under `if __name__ == '__main__':`") from None
+        return Client(cluster), cluster
+    if isinstance(scheduler, str):
+        try:
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s")
+        except (OSError, TimeoutError) as exc:
+            raise ValueError(f"scheduler {scheduler!r}: no Dask scheduler answered within {CONNECT_TIMEOUT} s "
+                             f"({exc}); start one (`dask scheduler`) or check the address") from None
+        if workers:
+            try:
+                client.wait_for_workers(workers, timeout=WORKERS_TIMEOUT)
+            except (TimeoutError, OSError):
+                have = len(client.scheduler_info()["workers"])
+                client.close()
+                raise ValueError(f"workers = {workers}: the scheduler {scheduler} has {have} worker(s) after "
+                                 f"{WORKERS_TIMEOUT} s") from None
+        return client, None
+    raise ValueError(f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', or None for a "
+                     "local cluster")
+
+
+def _check_arguments(scheduler, workers, progress):
+    from ...core.validation import integer
+
+    workers = integer("workers", workers, 1, allow_none=True)
+    if scheduler is not None:
+        if not isinstance(scheduler, str) or "://" not in scheduler and ":" not in scheduler:
+            raise ValueError(f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', "
+                             "or None for a local cluster")
+    if progress is not None and not isinstance(progress, bool):
+        raise ValueError(f"progress = {progress!r}; allowed: True, False or None")
+    return workers
+
+
+def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult:
+    """Run a sweep: every grid point of ``spec`` over its wind seeds, on Dask, into a Parquet dataset in ``out``.
+
+    Parameters
+    ----------
+    spec : str, os.PathLike or dict
+        A sweep spec (TOML file, or a dict of the same keys; see pvtol.studies.sweeps.spec).
+    out : str or os.PathLike
+        Output directory. Rerunning the same spec into it resumes (tasks
+        already written are skipped); a changed spec or a re-derived
+        generated/ starts afresh in another sub-directory; a directory of
+        another study (another ``name``) is refused.
+    scheduler : str, optional
+        Address of a Dask scheduler (``tcp://host:8786``); default: a
+        ``distributed.LocalCluster`` on this machine.
+    workers : int, optional
+        Worker processes of the local cluster (default: one per core); with
+        ``scheduler``, wait until the cluster has this many workers.
+    progress : bool, optional
+        Progress bar on stderr (tasks, runs, runs per second); default when
+        stderr is a terminal.
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    ValueError
+        For a bad spec, argument or output directory, or an unreachable
+        scheduler (within a few seconds), before any task starts.
+    SweepError
+        If a task fails on the workers.
+    """
+    from ...core.generated import default_generated
+
+    t0 = time.perf_counter()
+    workers = _check_arguments(scheduler, workers, progress)
+    gen = default_generated()
+    s = load_spec(spec, gen)
+    store = Store(out, s, gen)
+    store.open()
+    if store.previous:
+        print(f"pvtol sweep: the spec or generated/ changed since the last sweep in {store.root} "
+              f"({store.previous}): this one is {store.directory.name}, started afresh", file=sys.stderr)
+    points = list(s.points())
+    tasks = split(s)
+    written = store.done()
+    todo = [t for t in tasks if t.name not in written]
+    blocks = defaultdict(list)
+    for t in tasks:
+        blocks[t.point].append(t)
+    left = Counter(t.point for t in todo)
+    math, by_worker = Counter(), Counter()
+    runs_done = 0
+    compute = 0.0
+    if todo:
+        import dask
+        import distributed  # noqa: F401 - its defaults in dask.config first: set() then changes them, and restores them
+
+        with dask.config.set(LOCAL_CLUSTER_CONFIG if scheduler is None else {}):
+            client, cluster = _client(scheduler, workers, s, gen)
+            show = sys.stderr.isatty() if progress is None else progress
+            try:
+                runs_done, compute = _drive(client, s, gen, store, points, blocks, todo, left, math,
+                                            by_worker, show)
+                if cluster is not None:  # every result is in: the local cluster's close is not an error
+                    with contextlib.suppress(OSError):  # a worker already gone (CommClosedError is an OSError)
+                        client.run(quiet_shutdown)
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    # the summaries of the complete points, after the compute: reading their files back takes the driver's CPU,
+    # which on a local cluster the workers use
+    store.write_summary([store.summary_row(points[p], blocks[p]) for p in sorted(blocks) if left[p] == 0])
+    if math.get("casadi-vm"):
+        print(f"pvtol sweep: {math['casadi-vm']} of {sum(math.values())} tasks ran on the CasADi virtual machine "
+              "(no working C compiler on their worker): completed, exact, slower", file=sys.stderr)
+    return SweepResult(store.directory, len(tasks), len(tasks) - len(todo), s.n_runs, runs_done,
+                       time.perf_counter() - t0, compute, dict(math), dict(by_worker))
+
+
+def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, show):
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    try:  # every worker present loads pvtol and its kernels now, not inside the first task
+        client.run(prepare, s.controllers, s.math, gen.fingerprint)
+    except Exception as exc:  # noqa: BLE001 - a worker's own error, e.g. WorkerMismatch
+        raise SweepError(f"preparing the workers failed: {type(exc).__name__}: {exc}") from None
+    n_workers = max(len(client.scheduler_info()["workers"]), 1)
+    window = max(4 * n_workers, 8)
+    n_tasks = sum(len(b) for b in blocks.values())
+    by_key = {}
+    queue = iter(todo)
+    fingerprint = gen.fingerprint
+
+    def submit(task):
+        key = f"pvtol-sweep-{store.fingerprint[:16]}-{task.name}"
+        by_key[key] = task
+        return client.submit(evaluate, s.arguments(points[task.point]), task.first, task.count, fingerprint,
+                             pure=False, key=key)
+
+    bar = tqdm(total=sum(t.count for t in todo), unit="run", disable=not show, file=sys.stderr, smoothing=0.1,
+               desc=f"{n_tasks - len(todo)}/{n_tasks} tasks")
+    t0 = time.perf_counter()
+    pending = as_completed([submit(t) for _, t in zip(range(window), queue)])
+    done = n_tasks - len(todo)
+    runs_done = 0
+    try:
+        for fut in pending:
+            task = by_key.pop(fut.key)
+            if fut.status == "error":
+                exc = fut.exception()
+                raise SweepError(f"task {task.name} (point {task.point}, runs {task.first}.."
+                                 f"{task.first + task.count - 1}) failed: {type(exc).__name__}: {exc}")
+            result = fut.result()
+            fut.release()
+            store.write(points[task.point], task, result)
+            math[result["math"]] += 1
+            by_worker[result["worker"]] += 1
+            left[task.point] -= 1
+            nxt = next(queue, None)
+            if nxt is not None:
+                pending.add(submit(nxt))
+            done += 1
+            runs_done += task.count
+            bar.set_description(f"{done}/{n_tasks} tasks", refresh=False)
+            bar.update(task.count)
+    finally:
+        bar.close()
+    return runs_done, time.perf_counter() - t0

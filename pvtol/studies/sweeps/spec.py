@@ -1,0 +1,363 @@
+"""The sweep spec: a TOML file (or a dict of the same shape), checked whole and expanded into grid points.
+
+A spec names the controllers, the axes (gains and plant or model
+parameters, each a list of values, a range or random samples with a seed),
+the wind seeds per point and the scenario::
+
+    name = "mass-mismatch"          # the study; an output directory holds one study
+    controllers = ["adrc", "smc"]   # pvtol.controller_names()
+    seeds = 500                     # wind realisations per point: runs 0 .. seeds-1
+    seed = 0                        # run i of every point: SeedSequence(seed, spawn_key=(i,))
+    block = 250                     # runs per task (default min(seeds, 1000))
+    math = "fast"                   # or "exact", as for pvtol.montecarlo
+
+    [scenario]                      # defaults: [simulation] of derive/design.toml
+    horizon = 30.0
+    dt = 0.01
+    theta0 = 0.1
+
+    [axes.m_p]                      # a parameter of assumptions.toml [parameters] ...
+    vary = "plant"                  # ... of the plant, the controller's "model", or "both"
+    values = [0.2, 0.3, 0.4]        # grid values, or
+    [axes.sigma_1]                  # a gain (gains_override of every controller)
+    range = [1.0, 3.0]              # num values from the first to the last, inclusive, or
+    num = 3
+    [axes.omega_n_y]
+    uniform = [2.0, 4.0]            # random samples (also normal = [mean, std])
+    samples = 4
+    seed = 7
+
+The points are the Cartesian product of the controllers and the axes, in
+that order (the controller outermost, then the axes as written). Every point
+runs the same wind seeds, so points are compared on the same realisations.
+A parameter that no axis varies keeps its assumptions.toml value in the
+plant and in the model; a gain that no axis varies keeps its design.toml
+value (for smc, K_L1 and K_L2 by LQR at the model's parameters).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math as _math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ...contract.assumptions import physical_error
+
+from ...core import gains
+from ...engines.batch import MATH
+from ...core.validation import finite_scalar, integer, resolve_model_parameters, resolve_parameters, step_count
+from ...engines.wind import hold
+
+TOP_KEYS = ("name", "controllers", "seeds", "seed", "block", "math", "scenario", "axes")
+SCENARIO_KEYS = ("horizon", "dt", "theta0")
+AXIS_KEYS = ("vary", "values", "range", "num", "uniform", "normal", "samples", "seed")
+VARY = ("plant", "model", "both")
+#: default runs per task: long enough (about 0.3 s a task on this machine's cores) that the driver's work per task
+#: (scheduling, receiving, writing: 7-12 ms of CPU, taken from the workers of a local cluster) counts little: a
+#: 40,000-run sweep on 2 workers ran at a median 0.88 of montecarlo's runs/s over 9 sweeps with 500 (0.80-1.03),
+#: at 0.99 over 5 with 1000 (0.86-1.01)
+DEFAULT_BLOCK = 1000
+
+
+class SpecError(ValueError):
+    """A bad sweep spec; the message names the key, the value and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis of the grid: a gain or a parameter and its values."""
+
+    name: str
+    kind: str  # "parameter" or "gain"
+    vary: str | None  # for a parameter: "plant", "model" or "both"
+    values: tuple
+
+
+@dataclass(frozen=True)
+class Point:
+    """One grid point: a controller and one value of every axis."""
+
+    index: int
+    controller: str
+    coords: dict = field(hash=False)
+
+
+@dataclass
+class Spec:
+    """A checked sweep spec (see the module docstring for its keys).
+
+    Attributes
+    ----------
+    name : str
+    controllers : list of str
+    seeds, seed, block : int
+    math : str
+    scenario : dict
+        ``horizon``, ``dt``, ``theta0`` (defaults filled in from design.toml).
+    axes : list of Axis
+    source : str
+        The file it was read from, or ``"<dict>"``.
+    """
+
+    name: str
+    controllers: list
+    seeds: int
+    seed: int
+    block: int
+    math: str
+    scenario: dict
+    axes: list
+    source: str
+
+    @property
+    def n_points(self) -> int:
+        """Number of grid points (controllers times the product of the axes' lengths)."""
+        return len(self.controllers) * _math.prod(len(a.values) for a in self.axes)
+
+    @property
+    def n_runs(self) -> int:
+        """Number of runs of the sweep."""
+        return self.n_points * self.seeds
+
+    def points(self):
+        """The grid points in order (the controller outermost, then the axes as written)."""
+        names = [a.name for a in self.axes]
+        grid = itertools.product(self.controllers, *[a.values for a in self.axes])
+        for i, (c, *values) in enumerate(grid):
+            yield Point(i, c, dict(zip(names, values)))
+
+    def arguments(self, point: Point) -> dict:
+        """The ``pvtol.montecarlo`` keyword arguments of ``point`` (without runs and first_run)."""
+        plant, model, gain = {}, {}, {}
+        for a in self.axes:
+            v = point.coords[a.name]
+            if a.kind == "gain":
+                gain[a.name] = v
+            else:
+                if a.vary in ("plant", "both"):
+                    plant[a.name] = v
+                if a.vary in ("model", "both"):
+                    model[a.name] = v
+        # the model is given explicitly: a parameter varied in the plant only stays nominal in the model
+        return {"controller": point.controller, "seed": self.seed, "parameters": plant, "model_parameters": model,
+                "gains_override": gain, "math": self.math, **self.scenario}
+
+    def canonical(self) -> dict:
+        """Everything that defines the runs, as JSON-able data (what the fingerprint hashes)."""
+        return {"name": self.name, "controllers": list(self.controllers), "seeds": self.seeds, "seed": self.seed,
+                "block": self.block, "math": self.math, "scenario": dict(self.scenario),
+                "axes": [{"name": a.name, "kind": a.kind, "vary": a.vary, "values": [repr(v) for v in a.values]}
+                         for a in self.axes]}
+
+    def fingerprint(self, gen) -> str:
+        """SHA-256 of the canonical spec and the generated/ fingerprint: names the sweep's sub-directory."""
+        text = json.dumps({"spec": self.canonical(), "generated": gen.fingerprint}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _table(where, value, allowed):
+    if not isinstance(value, dict):
+        raise SpecError(f"{where} = {value!r}: expected a table with keys from {', '.join(allowed)}")
+    unknown = [k for k in value if k not in allowed]
+    if unknown:
+        raise SpecError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    return value
+
+
+def _number(where, value) -> float:
+    try:
+        return finite_scalar(where, value)
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+
+
+def _int(where, value, minimum) -> int:
+    try:
+        return integer(where, value, minimum)
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+
+
+def _pair(where, value):
+    if not isinstance(value, list) or len(value) != 2:
+        raise SpecError(f"{where} = {value!r}: expected two numbers [a, b]")
+    return tuple(_number(f"{where}[{i}]", v) for i, v in enumerate(value))
+
+
+def _values(name, ax) -> tuple:
+    where = f"axes.{name}"
+    forms = [k for k in ("values", "range", "uniform", "normal") if k in ax]
+    if len(forms) != 1:
+        raise SpecError(f"{where}: give exactly one of values, range (with num), uniform or normal (with samples); "
+                        f"got {', '.join(forms) or 'none'}")
+    form = forms[0]
+    extra = {"values": ("num", "samples", "seed"), "range": ("samples", "seed"),
+             "uniform": ("num",), "normal": ("num",)}[form]
+    bad = [k for k in extra if k in ax]
+    if bad:
+        raise SpecError(f"{where}: {bad[0]} does not go with {form}")
+    if form == "values":
+        vals = ax["values"]
+        if not isinstance(vals, list):
+            raise SpecError(f"{where}.values = {vals!r}: expected a list of numbers")
+        out = [_number(f"{where}.values[{i}]", v) for i, v in enumerate(vals)]
+    elif form == "range":
+        lo, hi = _pair(f"{where}.range", ax["range"])
+        if "num" not in ax:
+            raise SpecError(f"{where}: range needs num (the number of values, first and last included)")
+        num = _int(f"{where}.num", ax["num"], 0)
+        out = np.linspace(lo, hi, num).tolist() if num != 1 else [lo]
+    else:
+        a, b = _pair(f"{where}.{form}", ax[form])
+        if "samples" not in ax or "seed" not in ax:
+            raise SpecError(f"{where}: {form} needs samples (how many) and seed (of the draw)")
+        n = _int(f"{where}.samples", ax["samples"], 0)
+        rng = np.random.default_rng(_int(f"{where}.seed", ax["seed"], 0))
+        if form == "uniform":
+            if not a < b:
+                raise SpecError(f"{where}.uniform = [{a!r}, {b!r}]: needs low < high")
+            out = sorted(rng.uniform(a, b, n).tolist())
+        else:
+            if not b > 0:
+                raise SpecError(f"{where}.normal = [{a!r}, {b!r}]: the standard deviation must be > 0")
+            out = sorted(rng.normal(a, b, n).tolist())
+    if not out:
+        raise SpecError(f"{where} is empty: it has no values")
+    if len(set(out)) != len(out):
+        raise SpecError(f"{where}: the value {next(v for v in out if out.count(v) > 1)!r} appears twice")
+    return tuple(float(v) for v in out)
+
+
+def load_spec(spec, gen) -> Spec:
+    """Read and check a sweep spec, from a TOML file or a dict, against the generated/ in use.
+
+    Parameters
+    ----------
+    spec : str, os.PathLike or dict
+        A TOML file, or a dict with the same keys.
+    gen : pvtol.Generated
+        Gives the controllers, parameters, gains and scenario defaults.
+
+    Returns
+    -------
+    Spec
+
+    Raises
+    ------
+    SpecError
+        (a ValueError) for an unreadable file, an unknown key, axis or
+        controller, an empty axis, a non-physical value or a gain that breaks
+        its rule (at any point of the grid), seeds <= 0, a bad scenario; the
+        message names it. Nothing runs before the whole spec is checked.
+    """
+    if isinstance(spec, dict):
+        data, source = spec, "<dict>"
+    elif isinstance(spec, (str, Path)):
+        path = Path(spec)
+        try:
+            data = tomllib.loads(path.read_text())
+        except OSError as exc:
+            raise SpecError(f"sweep spec {path}: cannot be read ({exc.strerror or exc})") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise SpecError(f"sweep spec {path}: not valid TOML ({exc})") from None
+        source = str(path)
+    else:
+        raise SpecError(f"spec = {spec!r}: expected the path of a TOML file or a dict")
+    try:
+        return _check(data, source, gen)
+    except SpecError as exc:
+        raise SpecError(f"sweep spec {source}: {exc}") from None
+
+
+def _check(data, source, gen) -> Spec:
+    _table("the spec", data, TOP_KEYS)
+    for key in ("name", "controllers", "seeds"):
+        if key not in data:
+            raise SpecError(f"missing key {key!r}")
+    study = data["name"]
+    if not isinstance(study, str) or not study.strip() or any(c in study for c in "/\\\0\n"):
+        raise SpecError(f"name = {study!r}: expected a non-empty string without /, \\ or newlines")
+    controllers = data["controllers"]
+    if isinstance(controllers, str):
+        controllers = [controllers]
+    if not isinstance(controllers, list) or not controllers:
+        raise SpecError(f"controllers = {data['controllers']!r}: expected a non-empty list of controller names")
+    allowed = gen.controller_names()
+    for c in controllers:
+        if c not in allowed:
+            raise SpecError(f"unknown controller {c!r}; allowed: {', '.join(allowed)}")
+    if len(set(controllers)) != len(controllers):
+        raise SpecError(f"controllers = {controllers!r}: a controller is listed twice")
+    seeds = _int("seeds", data["seeds"], 1)
+    seed = _int("seed", data.get("seed", 0), 0)
+    block = _int("block", data.get("block", min(seeds, DEFAULT_BLOCK)), 1)
+    math = data.get("math", "fast")
+    if math not in MATH:
+        raise SpecError(f"math = {math!r}; allowed: {', '.join(MATH)}")
+
+    sim = gen.design["simulation"]
+    sc = _table("[scenario]", data.get("scenario", {}), SCENARIO_KEYS)
+    scenario = {k: _number(f"scenario.{k}", sc.get(k, sim[k])) for k in SCENARIO_KEYS}
+    try:
+        step_count(scenario["dt"], scenario["horizon"])
+        hold(gen, scenario["dt"])
+    except ValueError as exc:
+        raise SpecError(f"[scenario]: {exc}") from None
+
+    axes_in = data.get("axes", {})
+    if not isinstance(axes_in, dict):
+        raise SpecError(f"axes = {axes_in!r}: expected tables [axes.NAME]")
+    params = gen.parameter_names()
+    gain_sets = {c: gen.controller(c)["gain_names"] for c in controllers}
+    axes = []
+    for name, ax in axes_in.items():
+        _table(f"[axes.{name}]", ax, AXIS_KEYS)
+        if name in params:
+            kind = "parameter"
+            vary = ax.get("vary")
+            if vary not in VARY:
+                raise SpecError(f"axes.{name}.vary = {vary!r}: a parameter axis must say what it varies; "
+                                f"allowed: {', '.join(VARY)}")
+        elif any(name in g for g in gain_sets.values()):
+            kind, vary = "gain", None
+            missing = [c for c, g in gain_sets.items() if name not in g]
+            if missing:
+                raise SpecError(f"axes.{name}: {name} is not a gain of {', '.join(missing)} "
+                                f"(a gain axis applies to every controller of the sweep: run them apart)")
+            if "vary" in ax:
+                raise SpecError(f"axes.{name}.vary: {name} is a gain, not a parameter; vary is for parameters")
+        else:
+            every = sorted({g for gs in gain_sets.values() for g in gs})
+            raise SpecError(f"unknown axis {name!r}: neither a parameter ({', '.join(params)}) nor a gain of "
+                            f"{', '.join(controllers)} ({', '.join(every)})")
+        values = _values(name, ax)
+        if kind == "parameter":
+            for v in values:
+                why = physical_error(name, v)
+                if why:
+                    raise SpecError(f"axes.{name}: {why}")
+        axes.append(Axis(name, kind, vary, values))
+
+    spec = Spec(study, list(controllers), seeds, seed, block, math, scenario, axes, source)
+    _check_points(spec, gen)
+    return spec
+
+
+def _check_points(spec: Spec, gen) -> None:
+    """Every point's parameters and gains as pvtol.montecarlo would check them, before any task starts."""
+    for point in spec.points():
+        args = spec.arguments(point)
+        try:
+            p = resolve_parameters(gen, args["parameters"])
+            pm = resolve_model_parameters(gen, args["model_parameters"], p)
+            gains.gain_vector(gen, point.controller, pm, args["gains_override"])
+        except ValueError as exc:
+            coords = ", ".join(f"{k} = {v!r}" for k, v in point.coords.items())
+            raise SpecError(f"point {point.index} ({point.controller}{', ' if coords else ''}{coords}): {exc}") \
+                from None

@@ -1,0 +1,211 @@
+"""The tuning objective: weighted indices of the 30 s scenario, and their exact gradient in the gains.
+
+For one run (a plant ``p``, the controller's model ``p_model``, a crosswind
+sequence ``d``) the objective is ``J = sum_i w_i * index_i`` at the end of
+the horizon, where the indices are the integrals accumulated by the *same*
+monitored RK4 fold that ``pvtol.montecarlo`` runs (pvtol/contract/rk4.py: the chunk
+function ``indices_<c>`` of ``CHUNK`` steps, built from the generated closed
+loop), folded over the whole horizon. Its gradient with respect to the gain
+vector ``k`` is CasADi's reverse-mode automatic differentiation of that fold:
+the reverse sweep of a fold runs the adjoint of the step backwards over the
+stored accumulators of each step (one state vector a step, 3000 x 34 doubles
+for the scenario), so memory stays small and the gradient is exact up to
+rounding. Both functions are written to C by CasADi's code generator and
+compiled into the compile cache (pvtol/engines/compiled.py), as the forward path is.
+
+Nothing of the model or the laws is retyped here: every formula comes from
+generated/ through pvtol/contract/rk4.py's builders.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import threading
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+
+import casadi as ca
+import numpy as np
+
+from ...contract import rk4
+
+from ...engines.vm import VirtualMachine
+from ...engines.backend import initial_accumulator
+from ...engines.compiled import CFunction
+from ...engines.toolchain import CompilerUnavailable, cache_dir, load_library
+from ...core.controllers import tag
+
+#: the index of ``[tuning]`` weight ``w_<name>`` of design.toml
+WEIGHTED = ("int_alpha_sq", "ise_ey", "int_u1_sq", "int_u2_sq")
+
+
+def weight_vector(gen, controller, weights=None) -> np.ndarray:
+    """Weights over the controller's ``index_names`` (0 for indices outside WEIGHTED).
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+    weights : dict, optional
+        {index name: weight >= 0} replacing design.toml's ``[tuning] w_<index>``.
+    """
+    from ...core.validation import finite_scalar
+
+    names = gen.controller(controller)["index_names"]
+    given = {n: gen.design["tuning"][f"w_{n}"] for n in WEIGHTED}
+    if weights is not None:
+        if not isinstance(weights, dict):
+            raise ValueError(f"weights = {weights!r}; allowed: a dict {{index: weight}} with indices from "
+                             f"{', '.join(WEIGHTED)}")
+        for key, value in weights.items():
+            if key not in WEIGHTED:
+                raise ValueError(f"unknown index {key!r} in weights; allowed: {', '.join(WEIGHTED)}")
+            v = finite_scalar(f"weights[{key!r}]", value)
+            if v < 0:
+                raise ValueError(f"weights[{key!r}] = {value!r}; allowed: a number >= 0")
+            given[key] = v
+        if not any(given[n] > 0 for n in WEIGHTED):
+            raise ValueError("weights: every weight is 0; allowed: at least one weight > 0")
+    return np.array([given.get(n, 0.0) for n in names], dtype=float)
+
+
+def build_functions(gen, controller, steps: int) -> dict:
+    """CasADi functions of one run over ``steps`` steps: ``J`` and ``grad`` (MX, over generated functions).
+
+    ``tune_J_<c>(acc0, t[1 x steps], d[3 x steps], p, p_model, k, dt, w) -> [J, alive]`` and
+    ``tune_grad_<c>(...) -> [J, alive, dJ/dk]`` (dJ/dk over every entry of k).
+    """
+    fns = VirtualMachine(gen).functions(controller)
+    chunk_fn, step_fn = fns["indices"], fns["monitored_step"]
+    chunk = chunk_fn.size2_in(1)
+    full, rem = divmod(steps, chunk)
+    n_acc = chunk_fn.size1_in(0)
+    info = gen.controller(controller)
+    n_x, n_i = len(info["state_names"]), len(info["index_names"])
+    acc0 = ca.MX.sym("acc0", n_acc)
+    t = ca.MX.sym("t", 1, steps)
+    d = ca.MX.sym("d", 3, steps)
+    p = ca.MX.sym("p", chunk_fn.size1_in(3))
+    pm = ca.MX.sym("p_model", chunk_fn.size1_in(4))
+    k = ca.MX.sym("k", chunk_fn.size1_in(5))
+    dt = ca.MX.sym("dt")
+    w = ca.MX.sym("w", n_i)
+    acc = acc0
+    # the chunks, then single steps for the rest; a fold takes the per-step inputs side by side
+    for fn, count, lo, hi in ((chunk_fn, full, 0, full * chunk), (step_fn, rem, full * chunk, steps)):
+        if count:
+            rep = lambda s: ca.repmat(s, 1, count)  # noqa: E731
+            acc = fn.fold(count)(acc, t[:, lo:hi], d[:, lo:hi], rep(p), rep(pm), rep(k), rep(dt))
+    J = ca.dot(w, acc[n_x:n_x + n_i])
+    alive = acc[n_acc - len(rk4.MONITOR) + rk4.MONITOR.index("alive")]
+    c = tag(gen, controller)
+    ins, names = [acc0, t, d, p, pm, k, dt, w], ["acc0", "t", "d", "p", "p_model", "k", "dt", "w"]
+    return {
+        "J": ca.Function(f"tune_J_{c}", ins, [ca.vertcat(J, alive)], names, ["out"]),
+        "grad": ca.Function(f"tune_grad_{c}", ins, [ca.vertcat(J, alive, ca.gradient(J, k))], names, ["out"]),
+    }
+
+
+def c_source(fns: dict, stem: str) -> str:
+    """C source of the tuning functions (CasADi's code generator), deterministic for given functions."""
+    cg = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
+    for fn in fns.values():
+        cg.add(fn)
+    return cg.dump()
+
+
+class RunSet:
+    """The runs of an objective: plants x wind seeds, each evaluated by compiled J and gradient.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+    plants : list of ndarray
+        Plant parameter vectors (each run uses one).
+    p_model : ndarray
+        The controller's model of the parameters (the same for every run).
+    winds : list of ndarray (steps, 3)
+        Wind sequences (each plant runs each).
+    xa0 : ndarray
+        Initial closed-loop state with zero integrals.
+    dt : float
+    weights : ndarray
+        Over the controller's index names (``weight_vector``).
+    threads : int, optional
+        Worker threads (default: every core).
+    """
+
+    def __init__(self, gen, controller, plants, p_model, winds, xa0, dt, weights, threads=None):
+        self.gen, self.controller = gen, controller
+        steps = winds[0].shape[0]
+        self.steps = steps
+        self.fns = build_functions(gen, controller, steps)
+        self.plants = [np.ascontiguousarray(p, dtype=float) for p in plants]
+        self.p_model = np.ascontiguousarray(p_model, dtype=float)
+        self.winds = [np.ascontiguousarray(w, dtype=float) for w in winds]
+        self.acc0 = initial_accumulator(xa0, gen.controller(controller)["state_names"])
+        self.t = np.ascontiguousarray(dt * np.arange(steps))
+        self.dt = np.array([float(dt)])
+        self.w = np.ascontiguousarray(weights, dtype=float)
+        self.n_k = self.fns["grad"].size1_in(5)
+        self.threads = threads or os.cpu_count() or 1
+        self._local = threading.local()
+        self.lib = None
+        self.path = "casadi-vm"
+        try:
+            self.lib = self._compile()
+        except CompilerUnavailable as exc:
+            warnings.warn(f"pvtol: the tuning gradient is not compiled ({exc}); using the CasADi virtual machine",
+                          RuntimeWarning, stacklevel=2)
+
+    def _compile(self):
+        src = c_source(self.fns, f"tune_{tag(self.gen, self.controller)}")
+        digest = hashlib.sha256(src.encode()).hexdigest()[:16]
+        directory = cache_dir() / "tuning"
+        directory.mkdir(parents=True, exist_ok=True)
+        path = directory / f"tune_{tag(self.gen, self.controller)}_{self.steps}_{digest}.c"
+        if not path.is_file() or path.read_text() != src:
+            tmp = path.with_suffix(f".c.{os.getpid()}.tmp")
+            tmp.write_text(src)
+            os.replace(tmp, path)
+        lib_path, lib = load_library(path)
+        self.path = f"compiled C ({lib_path.name})"
+        return lib
+
+    @property
+    def runs(self) -> list:
+        """(plant index, wind index) of every run, in the order the sums are taken."""
+        return [(i, j) for i in range(len(self.plants)) for j in range(len(self.winds))]
+
+    def _evaluator(self, role):
+        cache = getattr(self._local, "ev", None)
+        if cache is None:
+            cache = self._local.ev = {}
+        if role not in cache:
+            fn = self.fns[role]
+            cache[role] = CFunction(self.lib, fn.name()) if self.lib is not None else fn
+        return cache[role]
+
+    def _one(self, role, k, run):
+        i, j = run
+        ev = self._evaluator(role)
+        n_out = 2 + (self.n_k if role == "grad" else 0)
+        if isinstance(ev, CFunction):
+            out = np.empty(n_out)
+            ev.bind([self.acc0, self.t, self.winds[j], self.plants[i], self.p_model, k, self.dt, self.w], out)
+            ev.run([0] * 8, 0)
+            return out
+        return np.asarray(ev(self.acc0, self.t, self.winds[j].T, self.plants[i], self.p_model, k, self.dt[0],
+                             self.w), dtype=float).ravel()
+
+    def evaluate(self, k, gradient=False) -> np.ndarray:
+        """Per run [J, alive] (or [J, alive, dJ/dk...] with ``gradient``), rows in ``runs`` order."""
+        k = np.ascontiguousarray(k, dtype=float)
+        role = "grad" if gradient else "J"
+        runs = self.runs
+        if self.threads == 1 or len(runs) == 1 or self.lib is None:
+            return np.array([self._one(role, k, r) for r in runs])
+        with ThreadPoolExecutor(max_workers=self.threads) as pool:
+            return np.array(list(pool.map(lambda r: self._one(role, k, r), runs)))
