@@ -133,11 +133,12 @@ def solve_ivp_run(gen, p, k, xa0):
 
 
 def _build_harness(tmp, harness, src, defines, libs):
-    """Compile bench/<harness> with generated C ``src`` and the runtime's flags (no -fPIC, -shared)."""
-    from pvtol.compiled import CFLAGS
+    """Compile bench/<harness> with generated C ``src`` and the runtime's flags (no -fPIC, -shared; -march
+    from $PVTOL_MARCH, as the runtime's)."""
+    from pvtol.compiled import cflags
 
     exe = Path(tmp) / Path(harness).stem
-    flags = [f for f in CFLAGS if f not in ("-fPIC", "-shared")]
+    flags = [f for f in cflags() if f not in ("-fPIC", "-shared")]
     subprocess.run([os.environ.get("CC", "cc"), *flags, *defines, str(ROOT / "bench" / harness), str(src),
                     "-o", str(exe), *libs], check=True)
     return exe

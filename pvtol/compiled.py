@@ -8,6 +8,15 @@ keyed by the source hash, the compiler and the flags, and loads it:
 ``casadi.external`` for ordinary calls (``external``) and ctypes for the hot
 path, where each function is called with argument and work buffers that are
 allocated once and kept alive with the evaluator.
+
+The target instruction set is ``-march=native`` unless ``$PVTOL_MARCH`` names
+another (``native``, ``x86-64``, ``x86-64-v2``, ``x86-64-v3``, ``x86-64-v4``;
+see ``MARCHES``): ``PVTOL_MARCH=x86-64`` builds for any x86-64 CPU (SSE2 only:
+the Monte Carlo kernels' fast build is then the exact one), ``x86-64-v3`` for
+AVX2 and FMA. The value is part of every library's cache key, so builds for
+different targets never mix; an unknown value, or a level this CPU cannot run,
+is refused by name (ValueError). docs/portability.md says what is bit for bit
+under each.
 """
 
 from __future__ import annotations
@@ -35,12 +44,65 @@ from .controllers import check, compiled_entry
 #: every operation rounds as in the CasADi VM and results are equal; -march=native
 #: (the cache key names the machine) and -O3 are measurably faster (make bench);
 #: hidden visibility (the API keeps CasADi's export attribute) lets helpers inline.
+#: ``cflags()`` is what is compiled with: these, with -march from $PVTOL_MARCH.
 CFLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared",
           "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
 
+#: The environment variable that sets -march, and the values it takes (default: native)
+MARCH_ENV = "PVTOL_MARCH"
+MARCHES = ("native", "x86-64", "x86-64-v2", "x86-64-v3", "x86-64-v4")
+
+#: /proc/cpuinfo flags each x86-64 level needs (the psABI's levels; a CPU without them stops with SIGILL)
+_LEVEL_FLAGS = {
+    "x86-64-v2": ("cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3"),
+    "x86-64-v3": ("cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3",
+                  "avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"),
+    "x86-64-v4": ("cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3",
+                  "avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave",
+                  "avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"),
+}
+
+
+def _cpu_flags() -> set | None:
+    """The CPU's feature flags from /proc/cpuinfo (None where it cannot be read)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            line = next((ln for ln in fh if ln.startswith("flags")), None)
+    except OSError:
+        return None
+    return None if line is None else set(line.split(":", 1)[1].split())
+
+
+def march() -> str:
+    """The -march of the compiled C: ``$PVTOL_MARCH`` if set (one of MARCHES), else ``native``.
+
+    Raises ValueError naming the variable and its value if the value is not one of MARCHES, if an
+    x86-64 level is asked on another architecture, or if this CPU lacks a flag the level needs.
+    """
+    value = os.environ.get(MARCH_ENV, "").strip() or "native"
+    if value not in MARCHES:
+        raise ValueError(f"{MARCH_ENV}={value!r}: unknown target; allowed: {', '.join(MARCHES)}")
+    if value == "native":
+        return value
+    if platform.machine() not in ("x86_64", "AMD64"):
+        raise ValueError(f"{MARCH_ENV}={value!r}: an x86-64 level, but this machine is {platform.machine()}; "
+                         f"use {MARCH_ENV}=native")
+    flags = _cpu_flags()
+    missing = [f for f in _LEVEL_FLAGS.get(value, ()) if flags is not None and f not in flags]
+    if missing:
+        raise ValueError(f"{MARCH_ENV}={value!r}: this CPU lacks {', '.join(missing)}, which {value} needs "
+                         f"(its code would stop with an illegal instruction); allowed here: a lower level or native")
+    return value
+
+
+def cflags() -> tuple:
+    """CFLAGS with -march from ``march()`` (``$PVTOL_MARCH``): the flags every library is compiled with."""
+    target = f"-march={march()}"
+    return tuple(target if f.startswith("-march=") else f for f in CFLAGS)
+
 
 def _machine() -> str:
-    """What -march=native depends on: architecture and CPU model."""
+    """What -march=native depends on: architecture and CPU model (in every cache key, whatever -march)."""
     model = ""
     try:
         with open("/proc/cpuinfo") as fh:
@@ -95,16 +157,18 @@ def _digest(path: Path) -> str:
 def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "", rebuild: bool = False) -> Path:
     """The shared library of ``source``, compiled once into the cache.
 
-    ``extra`` flags are added to CFLAGS and ``libs`` linked; both are part of
-    the cache key, and ``variant`` names the library (``<stem><variant>.so``).
+    ``extra`` flags are added to ``cflags()`` (CFLAGS, -march from
+    ``$PVTOL_MARCH``) and ``libs`` linked; all of them are part of the
+    cache key, and ``variant`` names the library (``<stem><variant>.so``).
     The SHA-256 of each library is written next to it (``.so.sha256``) after
     the compile; a cached library that does not match it (truncated, say) is
     compiled again, as it is with ``rebuild``.
     """
     cc = compiler()
     version = _version(cc)
+    flags = cflags()  # -march from $PVTOL_MARCH: in the key, so that builds for two targets never share a library
     data = source.read_bytes()
-    key = hashlib.sha256(b"\0".join([data, cc.encode(), version.encode(), " ".join([*CFLAGS, *extra, *libs]).encode(),
+    key = hashlib.sha256(b"\0".join([data, cc.encode(), version.encode(), " ".join([*flags, *extra, *libs]).encode(),
                                       _machine().encode()]))
     out_dir = cache_dir() / key.hexdigest()[:24]
     lib = out_dir / f"{source.stem}{variant}.so"
@@ -126,7 +190,7 @@ def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "", reb
                 from None
         os.close(fd)
         try:
-            proc = subprocess.run([cc, *CFLAGS, *extra, str(source), "-o", tmp, *libs], capture_output=True, text=True)
+            proc = subprocess.run([cc, *flags, *extra, str(source), "-o", tmp, *libs], capture_output=True, text=True)
             if proc.returncode != 0:
                 raise CompilerUnavailable(f"compiling {source.name} with {cc} failed: {proc.stderr.strip()[:500]}")
             tmp_check = tmp + ".sha256"

@@ -125,6 +125,42 @@ def test_fallback_without_compiler_says_so_once(tmp_path):
     assert json.loads(proc.stdout.strip().splitlines()[-1]) == exact.runs["int_alpha_sq"].tolist()
 
 
+def test_march_is_in_the_flags_and_the_cache_key(tmp_path, monkeypatch):
+    """$PVTOL_MARCH replaces -march=native in the flags and the cache key: a library per target, never shared."""
+    from pvtol import compiled as comp
+
+    src = tmp_path / "one.c"
+    src.write_text("double one(void) { return 1.0; }\n")
+    monkeypatch.setenv("PVTOL_CACHE_DIR", str(tmp_path / "cache"))
+    libs = {}
+    for value in ("", "native", "x86-64"):
+        monkeypatch.setenv("PVTOL_MARCH", value)
+        flags = comp.cflags()
+        assert flags.count(f"-march={value or 'native'}") == 1 and len(flags) == len(comp.CFLAGS)
+        libs[value] = comp.compile_source(src)
+    assert libs[""] == libs["native"] and libs["x86-64"].parent != libs["native"].parent
+    assert sorted(p.parent.name for p in (tmp_path / "cache").rglob("one.so")) == \
+        sorted({libs["native"].parent.name, libs["x86-64"].parent.name})
+
+
+@pytest.mark.parametrize("value,message", [
+    ("v3", "PVTOL_MARCH='v3': unknown target; allowed: native, x86-64, x86-64-v2, x86-64-v3, x86-64-v4"),
+    ("haswell", "PVTOL_MARCH='haswell': unknown target"),
+    ("x86-64-v3", "PVTOL_MARCH='x86-64-v3': this CPU lacks avx, avx2, bmi1, bmi2, f16c, fma, abm, movbe, xsave"),
+])
+def test_march_bad_value_is_refused_by_name(value, message, monkeypatch):
+    from pvtol import compiled as comp
+
+    monkeypatch.setenv("PVTOL_MARCH", value)
+    if value == "x86-64-v3":  # a CPU of level v2 (every flag of v2, none of the AVX ones)
+        monkeypatch.setattr(comp, "_cpu_flags", lambda: set(comp._LEVEL_FLAGS["x86-64-v2"]))
+        monkeypatch.setattr(comp.platform, "machine", lambda: "x86_64")
+    with pytest.raises(ValueError) as err:
+        comp.cflags()
+    assert message in str(err.value)
+    with pytest.raises(ValueError, match="PVTOL_MARCH"):
+        comp.compile_source(ROOT / "bench" / "step_harness.c")  # refused before anything is compiled
+
 def test_compile_cache_is_keyed_and_reused(tmp_path):
     """A library is found by its key (source, compiler, flags, machine) and reused; a missing one is compiled,
     under the same key as anywhere else. The cache starts with this machine's libraries but one (copied)."""
