@@ -12,6 +12,8 @@ import pvtol
 from pvtol.controllers import function_name
 from pvtol.equilibrium import hover_equilibrium, jacobian
 
+from conditioning import abscissa_bound, analyze_matrices, cluster_mean_bound
+
 GOLDEN = Path(__file__).parent / "golden" / "pre_split_metrics.json"
 
 
@@ -140,9 +142,22 @@ def test_equilibrium_at_mismatch(controller):
 
 
 def test_analyze_nominal_uses_the_symbolic_linearization():
+    """The slowest eigenvalue at the nominal plant, and the mean of the triple it belongs to.
+
+    It is one of the F3 observer's triple (designed at -0.134, split by 1.7e-3 in the closed loop): its
+    condition number is 1.3e7 (balanced matrix), so a backward error n eps ||B|| moves it by up to 9e-6
+    (tests/conditioning.py). Measured under the OpenBLAS kernels SkylakeX, Haswell and Prescott:
+    -0.13283459992, -0.13283460055, -0.13283460101 (1.1e-9 apart; 1e-9 does not hold). The triple's mean
+    is a well-conditioned function of A, within ||P|| n eps ||B|| = 1.7e-8 (measured: 8.7e-13 apart).
+    """
     res = pvtol.analyze("adrc")
     assert res["equilibrium"] == [0.0] * 24 and res["residual"] == 0.0 and "linearization" in res["method"]
-    assert res["max_real"] == pytest.approx(-0.1328345999, abs=1e-9)
+    (A,) = analyze_matrices("adrc")
+    assert res["max_real"] == pytest.approx(-0.13283460, abs=abscissa_bound(A) + 5e-9)  # + the literal's rounding
+    ev = np.array([complex(a, b) for a, b in res["eigenvalues"]])
+    triple = ev[np.argsort(np.abs(ev - ev[np.argmax(ev.real)]))[:3]]
+    assert np.ptp(triple.real) > 1e-3  # split: three simple eigenvalues (the bound above is first order)
+    assert triple.mean().real == pytest.approx(-0.1339730117, abs=cluster_mean_bound(A, triple) + 5e-11)
 
 
 def test_no_equilibrium_is_said(monkeypatch):

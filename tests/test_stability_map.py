@@ -10,6 +10,8 @@ import pytest
 import pvtol
 from pvtol.stability_map import parse_range, stability_map
 
+from conditioning import analyze_abscissa_bound
+
 
 @pytest.mark.parametrize("vary", ["both", "plant", "model"])
 def test_map_equals_analyze(vary):
@@ -22,18 +24,23 @@ def test_map_equals_analyze(vary):
             kw = {"both": dict(parameters=point), "plant": dict(parameters=point, model_parameters={}),
                   "model": dict(model_parameters=point)}[vary]
             ref = pvtol.analyze("adrc", **kw)
-            assert m.max_real[i, j] == pytest.approx(ref["max_real"], rel=1e-9, abs=1e-12), (a, b)
+            # the same matrices by another evaluation (CasADi's map, Newton in a batch): within twice the
+            # abscissa's conditioning bound (tests/conditioning.py; up to 1e-5 near the F3 observer's triple;
+            # equal bits on the machines measured, the values moving by up to 1.6e-9 between OpenBLAS kernels)
+            bound = analyze_abscissa_bound("adrc", **kw)
+            assert abs(m.max_real[i, j] - ref["max_real"]) <= 2 * bound, (a, b)
             assert m.stable[i, j] == ref["stable"]
 
 
 def test_gain_axis_and_sliding_mode():
     m = stability_map("adrc-printed", {"K_1": [0.5, 1.0, 2.0]}, crossings=False)
     for v, got in zip([0.5, 1.0, 2.0], m.max_real):
-        assert got == pytest.approx(pvtol.analyze("adrc-printed", gains_override={"K_1": v})["max_real"], rel=1e-9)
+        ref = pvtol.analyze("adrc-printed", gains_override={"K_1": v})["max_real"]
+        assert abs(got - ref) <= 2 * analyze_abscissa_bound("adrc-printed", gains_override={"K_1": v})  # ~1.5e-10
     s = stability_map("smc", {"m_p": [0.2, 0.5]}, vary="model", crossings=False)
     for v, got in zip([0.2, 0.5], s.max_real):
         ref = pvtol.analyze("smc", model_parameters={"m_p": v})["max_real"]
-        assert got == pytest.approx(ref, rel=1e-9)
+        assert abs(got - ref) <= 2 * analyze_abscissa_bound("smc", model_parameters={"m_p": v})  # ~1e-12
 
 
 def test_crossings_bound_the_stable_interval():

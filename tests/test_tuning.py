@@ -18,6 +18,8 @@ from pvtol.tuning.gains_file import gains_toml
 from pvtol.tuning.objective import RunSet, weight_vector
 from pvtol.tuning.stability import HoverStability
 
+from conditioning import analyze_abscissa_bound
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -208,7 +210,15 @@ def test_tune_is_deterministic_and_keeps_its_constraint():
     assert runs[0].gains == runs[1].gains and runs[0].objective == runs[1].objective
     r = runs[0]
     a = pvtol.analyze("adrc", gains_override=r.gains)
-    assert a["max_real"] == pytest.approx(-r.sigma_achieved, abs=1e-9)
+    # sigma_achieved is the tuner's spectral abscissa (complex Schur form of the AD Jacobian at Newton's hover),
+    # max_real analyze's (eigvals of the symbolic linearization): two backward-stable computations on matrices
+    # equal to rounding, so within twice the abscissa's conditioning bound (tests/conditioning.py: 1.5e-6
+    # at these gains). Measured under the OpenBLAS kernels SkylakeX, Haswell, Prescott: 1.3e-10, 4.6e-9,
+    # 1.7e-9 apart (and 2.9e-9 on an AMD EPYC); the tuned gains themselves move by 1e-8 relative between
+    # kernels (the tuner's iterates go through LAPACK), so the bound is taken at the gains reached.
+    bound = analyze_abscissa_bound("adrc", gains_override=r.gains)
+    assert abs(a["max_real"] + r.sigma_achieved) <= 2 * bound
+    assert abs(a["max_real"] + r.sigma) > 2 * bound  # feasibility is decided beyond the bound
     assert r.feasible == (a["max_real"] <= -r.sigma)
 
 
