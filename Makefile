@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow run robustness derive bench clean check-generated wheel-check
+.PHONY: install test test-slow portability run robustness derive bench clean check-generated wheel-check
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
@@ -20,6 +20,25 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
+
+# docs/portability.md: the tests of LAPACK results under two other OpenBLAS kernels (Haswell: AVX2;
+# Prescott: SSE3), and the tests of the compiled C built for two other targets (x86-64-v3: AVX2 and FMA,
+# libmvec in the fast kernels; x86-64: SSE2, the fast kernels are the exact ones). -march is in the compile
+# cache's key: each target's libraries sit beside the others, none is shared.
+PORTABILITY_LAPACK := tests/test_conditioning.py tests/test_tuning.py tests/test_model_mismatch.py \
+	tests/test_stability_map.py tests/test_margins.py tests/test_closed_loop.py tests/test_errata.py \
+	tests/test_linearization_flatness.py
+PORTABILITY_C := tests/test_compiled.py tests/test_batch.py tests/test_rng.py tests/test_robust_montecarlo.py \
+	tests/test_wind.py tests/test_model_mismatch.py tests/test_tuning.py
+CORETYPE := $(PY) -c "import numpy, scipy.linalg; from threadpoolctl import threadpool_info as i; \
+	print('OpenBLAS core:', sorted({(d.get('architecture'), d.get('version')) for d in i() if d.get('internal_api') == 'openblas'}))"
+portability: $(STAMP)
+	@for core in Haswell Prescott; do echo "== OPENBLAS_CORETYPE=$$core"; \
+		OPENBLAS_CORETYPE=$$core $(CORETYPE) && OPENBLAS_CORETYPE=$$core $(PY) -m pytest -q $(PORTABILITY_LAPACK) \
+		|| exit 1; done
+	@for march in x86-64-v3 x86-64; do echo "== PVTOL_MARCH=$$march"; \
+		PVTOL_MARCH=$$march $(PY) -c "from pvtol.compiled import cflags; print('flags:', ' '.join(cflags()))" && \
+		PVTOL_MARCH=$$march $(PY) -m pytest -q $(PORTABILITY_C) || exit 1; done
 
 run: $(STAMP)
 	$(VENV)/bin/pvtol simulate --out results
