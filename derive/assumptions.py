@@ -28,10 +28,10 @@ DEFAULT_DESIGN = HERE / "design.toml"
 MODEL_SYMBOLS = {
     "m_v": ("mass of the vehicle (kg)", "> 0"),
     "m_p": ("mass of the pendulum (kg)", "> 0"),
-    "l_p": ("length of the pendulum rod (m)", "> 0"),
+    "l_p": ("distance from the vehicle's centre of mass to the pendulum's (m)", "> 0"),
     "g": ("gravitational acceleration (m/s^2)", "> 0"),
     "i_v": ("moment of inertia of the vehicle (kg m^2)", "> 0"),
-    "i_p": ("moment of inertia of the pendulum about its mass (kg m^2)", ">= 0"),
+    "i_p": ("moment of inertia of the pendulum about its centre of mass (kg m^2)", ">= 0"),
 }
 TABLES = ("fixed", "parameters")
 
@@ -225,11 +225,16 @@ def rule_error(where: str, value: float, rule: str, others=None) -> str | None:
 
 
 #: The layout of design.toml: table -> key -> kind ("+", "(0,1)", "any" (see RULES), "vector:N").
+#: A key that is an entry of a controller's gain vector ``k`` is spelt as that gain's name
+#: (the manifest's ``gain_names``: k_alpha_1, omega_n_y, K_3, A_ref, ...); the tables group them.
 DESIGN_SCHEMA = {
-    "alpha_loop": {"k_1": "+", "k_2": "+", "omega_n": "+", "epsilon": "+"},
-    "height_loop": {"k_1": "+", "k_2": "+", "omega_n": "+", "epsilon": "+"},
+    "alpha_loop": {"k_alpha_1": "+", "k_alpha_2": "+", "omega_n_alpha": "+", "epsilon_alpha": "+"},
+    "height_loop": {"k_y_1": "+", "k_y_2": "+", "omega_n_y": "+", "epsilon_y": "+"},
     "flat_loop": {
-        "K": "vector:4",
+        "K_1": "any",
+        "K_2": "any",
+        "K_3": "any",
+        "K_4": "any",
         "omega_n_F1": "+",
         "epsilon_F1": "+",
         "omega_n_F3": "+",
@@ -238,7 +243,7 @@ DESIGN_SCHEMA = {
     "sliding_mode": {"v_1": "+", "v_2": "+", "Q_weight": "+", "R_weight": "+",
                      "K_L1_printed": "vector:2", "K_L2_printed": "vector:6"},
     "thrust": {"r1_min_fraction": "(0,1)"},
-    "reference": {"sigma_1": "+", "c_1": "any", "sigma_2": "+", "c_2": "any", "amplitude": "any"},
+    "reference": {"sigma_1": "+", "c_1": "any", "sigma_2": "+", "c_2": "any", "A_ref": "any"},
     "wind": {"scale": "vector:3", "period": "+"},
     "tuning": {
         "w_int_alpha_sq": "+",
@@ -265,6 +270,27 @@ DESIGN_SCHEMA = {
         "rate_bound": "+",
     },
 }
+
+
+#: Keys of design.toml and of gains files before they were spelt as the gains' names:
+#: (table, old key) -> the key that replaced it (refused by name, see ``renamed_key_error``).
+RENAMED_KEYS = {
+    **{("alpha_loop", old): new for old, new in
+       (("k_1", "k_alpha_1"), ("k_2", "k_alpha_2"), ("omega_n", "omega_n_alpha"), ("epsilon", "epsilon_alpha"))},
+    **{("height_loop", old): new for old, new in
+       (("k_1", "k_y_1"), ("k_2", "k_y_2"), ("omega_n", "omega_n_y"), ("epsilon", "epsilon_y"))},
+    ("flat_loop", "K"): "K_1, K_2, K_3, K_4 (one key each)",
+    ("reference", "amplitude"): "A_ref",
+}
+
+
+def renamed_key_error(table: str, key: str) -> str | None:
+    """Why ``key`` of ``[table]`` is refused when it is an old spelling of a gain's key (None otherwise)."""
+    new = RENAMED_KEYS.get((table, key))
+    if new is None:
+        return None
+    return (f"key {key!r} in [{table}] is the old spelling: it is now {new}, the gain's name in the manifest's "
+            f"gain_names (allowed keys: {', '.join(DESIGN_SCHEMA[table])})")
 
 
 def wind_hold(dt: float, period: float) -> int:
@@ -312,6 +338,9 @@ def load_design(path=DEFAULT_DESIGN) -> dict:
         if not isinstance(given, dict):
             raise AssumptionsError(f"{path}: table [{table}] is missing")
         for key in given:
+            renamed = renamed_key_error(table, key)
+            if renamed:
+                raise AssumptionsError(f"{path}: {renamed}")
             if key not in keys:
                 raise AssumptionsError(
                     f"{path}: unknown key {key!r} in [{table}]; allowed keys: "

@@ -21,7 +21,7 @@ class ControlDerivation:
     law_of: dict  # controller name -> the controller whose generated functions (the same law) it runs
 
 
-_REFERENCE = [("reference", key) for key in ("sigma_1", "c_1", "sigma_2", "c_2", "amplitude")]
+_REFERENCE = [("reference", key) for key in ("sigma_1", "c_1", "sigma_2", "c_2", "A_ref")]
 
 
 def gain_sources(name: str) -> list:
@@ -36,10 +36,7 @@ def gain_sources(name: str) -> list:
         return ([("sliding_mode", "v_1"), ("sliding_mode", "v_2")]
                 + [("sliding_mode", "K_L1_printed", i) for i in range(2)]
                 + [("sliding_mode", "K_L2_printed", i) for i in range(6)] + _REFERENCE)
-    loops = [("alpha_loop", key) for key in ("k_1", "k_2", "omega_n", "epsilon")]
-    loops += [("height_loop", key) for key in ("k_1", "k_2", "omega_n", "epsilon")]
-    loops += [("flat_loop", "K", i) for i in range(4)]
-    loops += [("flat_loop", key) for key in ("omega_n_F1", "epsilon_F1", "omega_n_F3", "epsilon_F3")]
+    loops = [(table, key) for table in ("alpha_loop", "height_loop", "flat_loop") for key in DESIGN_SCHEMA[table]]
     return loops + [("thrust", "r1_min_fraction")] + _REFERENCE
 
 
@@ -190,6 +187,11 @@ def control_specs(md, cd) -> list:
 def manifest_entry(cd) -> dict:
     out = {}
     for name, loop in cd.loops.items():
+        for gain, src in zip(loop.k_code, gain_sources(name)):
+            # one name per gain: a scalar design.toml key is the gain's name (vector entries: K_L1_printed[0] -> K_L1_1)
+            if src is not None and len(src) == 2 and src[1] != gain:
+                raise AssertionError(f"gain {gain} of {name} comes from [{src[0]}] {src[1]}: design.toml's key "
+                                     "must be the gain's name")
         out[name] = {
             "description": closed_loop.CONTROLLERS[name],
             "function": f"closed_loop_{code_name(cd.law_of.get(name, name))}",

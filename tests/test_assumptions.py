@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+import pvtol
+
 from pvtol.derive.assumptions import AssumptionsError, load_assumptions, load_design
 from pvtol.derive.writer import write_tree
 
@@ -183,12 +185,53 @@ def test_default_files_load():
     assert list(a.parameters) == ["m_v", "m_p", "l_p", "g"]
     assert {k: float(v) for k, v in a.fixed.items()} == {"i_p": 0.0, "i_v": 1.0}
     d = load_design()
-    assert d["flat_loop"]["K"] == [1.0, 3.0, 4.2, 3.0]
+    assert [d["flat_loop"][f"K_{i}"] for i in range(1, 5)] == [1.0, 3.0, 4.2, 3.0]
+
+
+def test_design_keys_of_gains_are_the_gain_names():
+    """Every scalar design.toml entry that feeds k is keyed by the gain's name (one name per gain)."""
+    gen = pvtol.default_generated()
+    for c in gen.controller_names():
+        info = gen.controller(c)
+        for name, src in zip(info["gain_names"], info["gain_sources"]):
+            if src is not None and len(src) == 2:
+                assert src[1] == name, (c, name, src)
+    assert gen.design["reference"]["A_ref"] == 1.0 and "amplitude" not in gen.design["reference"]
 
 
 def test_bad_design_value(tmp_path):
-    text = (ROOT / "derive" / "design.toml").read_text().replace("k_1 = 3.16", "k_1 = -3.16", 1)
+    text = (ROOT / "derive" / "design.toml").read_text().replace("k_alpha_1 = 3.16", "k_alpha_1 = -3.16", 1)
     path = tmp_path / "design.toml"
     path.write_text(text)
-    with pytest.raises(AssumptionsError, match=r"\[alpha_loop\] k_1 = -3.16; allowed: a number > 0"):
+    with pytest.raises(AssumptionsError, match=r"\[alpha_loop\] k_alpha_1 = -3.16; allowed: a number > 0"):
         load_design(path)
+
+
+@pytest.mark.parametrize("table,new,old,message", [
+    ("alpha_loop", "k_alpha_1 = ", "k_1 = ", "key 'k_1' in [alpha_loop] is the old spelling: it is now k_alpha_1"),
+    ("height_loop", "epsilon_y = ", "epsilon = ", "key 'epsilon' in [height_loop] is the old spelling: it is now "
+                                                  "epsilon_y"),
+    ("reference", "A_ref = ", "amplitude = ", "key 'amplitude' in [reference] is the old spelling: it is now A_ref"),
+])
+def test_design_in_the_old_spelling_is_refused_by_name(tmp_path, table, new, old, message):
+    text = (ROOT / "derive" / "design.toml").read_text()
+    assert new in text
+    path = tmp_path / "design.toml"
+    path.write_text(text.replace(new, old, 1))
+    with pytest.raises(AssumptionsError) as err:
+        load_design(path)
+    assert message in str(err.value) and str(path) in str(err.value)
+
+
+def test_assumption_and_design_files_parse_and_comment_every_entry():
+    """Both files parse, and every entry of assumptions.toml and of design.toml's gain tables has a comment (its unit)."""
+    load_assumptions()
+    load_design()
+    for name, tables in (("assumptions.toml", ("fixed", "parameters")),
+                         ("design.toml", ("alpha_loop", "height_loop", "flat_loop", "reference"))):
+        table = None
+        for line in (ROOT / "derive" / name).read_text().splitlines():
+            if line.startswith("["):
+                table = line.split("]")[0][1:]
+            elif table in tables and "=" in line and not line.startswith("#"):
+                assert "#" in line, (name, line)

@@ -30,4 +30,4 @@ def test_simulated_reference_is_gauss2mf():
     d = pvtol.default_generated().design["reference"]
     expect = np.where(t < d["c_1"], np.exp(-(t - d["c_1"]) ** 2 / (2 * d["sigma_1"] ** 2)),
                       np.where(t > d["c_2"], np.exp(-(t - d["c_2"]) ** 2 / (2 * d["sigma_2"] ** 2)), 1.0))
-    np.testing.assert_allclose(res.signals["y_d"], d["amplitude"] * expect, rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(res.signals["y_d"], d["A_ref"] * expect, rtol=1e-12, atol=1e-300)

@@ -107,13 +107,21 @@ def test_gains_file_round_trip(tmp_path):
 
 
 @pytest.mark.parametrize("edit,message", [
-    (lambda t: t.replace("k_2 = ", "k_3 = ", 1), "unknown key 'k_3' in [alpha_loop]"),
+    (lambda t: t.replace("k_alpha_2 = ", "k_alpha_3 = ", 1), "unknown key 'k_alpha_3' in [alpha_loop]"),
     (lambda t: t.replace("epsilon_F3 = ", "# epsilon_F3 = "), "key 'epsilon_F3' missing from [flat_loop]"),
-    (lambda t: t.replace("omega_n = ", "omega_n = nan #", 1), "[alpha_loop] omega_n = nan is not finite"),
-    (lambda t: t.replace("omega_n = ", "omega_n = -", 1), "omega_n_alpha"),
+    (lambda t: t.replace("omega_n_alpha = ", "omega_n_alpha = nan #", 1),
+     "[alpha_loop] omega_n_alpha = nan is not finite"),
+    (lambda t: t.replace("omega_n_alpha = ", "omega_n_alpha = -", 1), "omega_n_alpha"),
     (lambda t: t + "\n[sliding_mode]\nv_1 = 5.0\n", "unknown table [sliding_mode]"),
-    (lambda t: t.replace("K = [", "K = [1.0, ", 1), "a list of 4 numbers"),
+    (lambda t: t.replace("K_2 = ", "K_2 = true #", 1), "[flat_loop] K_2 = True is not a number"),
     (lambda t: t.replace("[height_loop]", "[height]"), "unknown table [height]"),
+    # the old spelling, before the keys were the gains' names: refused, naming the old key and the new one
+    (lambda t: t.replace("k_alpha_1 = ", "k_1 = ", 1), "key 'k_1' in [alpha_loop] is the old spelling: it is now "
+                                                       "k_alpha_1"),
+    (lambda t: t.replace("omega_n_y = ", "omega_n = ", 1), "key 'omega_n' in [height_loop] is the old spelling: "
+                                                           "it is now omega_n_y"),
+    (lambda t: t.replace("K_1 = ", "K = [1.0, 3.0, 4.2, 3.0]\nK_0 = ", 1),
+     "key 'K' in [flat_loop] is the old spelling: it is now K_1, K_2, K_3, K_4 (one key each)"),
 ])
 def test_gains_file_bad_input(tmp_path, edit, message):
     gen = pvtol.default_generated()
@@ -210,6 +218,20 @@ def test_tune_is_deterministic_and_keeps_its_constraint():
     a = pvtol.analyze("adrc", gains_override=r.gains)
     assert a["max_real"] == pytest.approx(-r.sigma_achieved, abs=1e-9)
     assert r.feasible == (a["max_real"] <= -r.sigma)
+
+
+def test_gains_file_written_by_tune_has_the_gain_names_as_keys(tmp_path):
+    """tune's file: every key of its tables is a gain's name of pvtol.gain_names, and it reads back as the result."""
+    gen = pvtol.default_generated()
+    r = tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False)
+    path = tmp_path / "tuned.toml"
+    r.save(path)
+    import tomllib
+
+    tables = tomllib.loads(path.read_text())
+    keys = [key for table in tables.values() for key in table]
+    assert keys == decision_gains(gen, "adrc") and set(keys) <= set(pvtol.gain_names("adrc"))
+    assert load_gains(path) == r.gains
 
 
 BOX_FILE = ROOT / "docs" / "tuning" / "adrc_box.toml"

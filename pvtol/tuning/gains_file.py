@@ -5,7 +5,10 @@ reads it back as a ``gains_override`` ({gain name: value}) for simulate,
 analyze, montecarlo, margins and map (``--gains FILE`` on the command line).
 The layout and the kinds of the keys are design.toml's (derive/assumptions.py
 DESIGN_SCHEMA); which entry of ``k`` each key feeds is the manifest's
-``gain_sources``, written by ``make derive``.
+``gain_sources``, written by ``make derive``: each key is the name of the
+gain it holds (k_alpha_1, omega_n_y, K_3, ...; ``pvtol.gain_names``). A file
+in the old spelling ([alpha_loop] k_1, omega_n; [flat_loop] K = [...]) is
+refused with an error naming the old key and its new name.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import tempfile
 import tomllib
 from pathlib import Path
 
-from ..derive.assumptions import DESIGN_SCHEMA
+from ..derive.assumptions import DESIGN_SCHEMA, renamed_key_error
 
 #: the tables of design.toml that a gains file holds, every key of each
 GAIN_TABLES = ("alpha_loop", "height_loop", "flat_loop")
@@ -51,6 +54,9 @@ def read_tables(path) -> dict:
                              + ", ".join(f"[{t}]" for t in GAIN_TABLES) + ")")
         keys = DESIGN_SCHEMA[table]
         for key in given:
+            renamed = renamed_key_error(table, key)
+            if renamed:
+                raise ValueError(f"gains file {path}: {renamed}")
             if key not in keys:
                 raise ValueError(f"gains file {path}: unknown key {key!r} in [{table}]; allowed keys: "
                                  + ", ".join(keys))

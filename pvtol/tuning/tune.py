@@ -1,8 +1,8 @@
 """``pvtol.tune``: the gains of an ADRC loop by exact gradients through the compiled closed loop.
 
 Decision variables are gains of the controller (default: every loop gain of
-design.toml's [alpha_loop], [height_loop], [flat_loop]: k_1, k_2, the observer
-bandwidths omega_n and dampings epsilon, the flat-loop K), optimized as log k
+design.toml's [alpha_loop], [height_loop], [flat_loop]: k_alpha_1, k_y_2, ..., the
+observer bandwidths omega_n_* and dampings epsilon_*, the flat-loop K_1..K_4), optimized as log k
 (so they stay positive) within the bounds of ``[tuning]`` in design.toml. The
 observers keep their pole structure: the generated closed loop takes
 (omega_n, epsilon) and expands (s^2 + 2 eps w_n s + w_n^2)^k itself ((48)-(51)).
