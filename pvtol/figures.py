@@ -5,9 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+from .units import label as unit_label  # noqa: E402
 
 STYLES = {"adrc": dict(ls="-", color="C0"), "adrc-printed": dict(ls=":", color="C2"), "smc": dict(ls="-.", color="C3"),
           "smc-printed": dict(ls="--", color="C1")}
@@ -20,10 +23,77 @@ def _plot(ax, results, getter, ylabel):
         y = getter(r)
         if y is not None:
             ax.plot(r.t, y, label=LABELS.get(r.controller, r.controller), lw=1.0, **STYLES.get(r.controller, {}))
-    ax.set_xlabel("t (s)")
+    ax.set_xlabel(unit_label("t"))
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+
+
+#: a control input chatters when its non-zero increments change sign more often than this fraction of the time:
+#: smc and smc-printed 1.0 (u_1 and u_2, with or without wind), adrc and adrc-printed at most 0.10 (wind seeds 1, 2)
+CHATTER_FRACTION = 0.5
+#: the running mean and min/max envelope of a chattering input: over windows of this length (s)
+ENVELOPE_WINDOW = 0.5
+#: the inset that shows a chattering input's switching: this long (s)
+INSET_WINDOW = 0.2
+
+
+def chatters(u) -> bool:
+    """True when ``u`` switches like a sliding-mode input: its increments change sign on most steps."""
+    du = np.diff(np.asarray(u, dtype=float))
+    du = du[np.isfinite(du) & (du != 0)]
+    return du.size > 10 and np.mean(np.sign(du[1:]) != np.sign(du[:-1])) > CHATTER_FRACTION
+
+
+def _windows(t, u, window):
+    """Running mean, min and max of ``u`` over centred windows of ``window`` seconds."""
+    dt = (t[-1] - t[0]) / max(len(t) - 1, 1)
+    n = max(1, min(len(u), int(round(window / dt)) if dt > 0 else 1))
+    pad = np.pad(u, (n // 2, n - 1 - n // 2), mode="edge")
+    view = np.lib.stride_tricks.sliding_window_view(pad, n)
+    return view.mean(axis=1), view.min(axis=1), view.max(axis=1)
+
+
+def _switching_window(t, u, window):
+    """Start time of the ``window``-second stretch of ``u`` with the most switches (the earliest of equals)."""
+    du = np.diff(u)
+    flips = np.concatenate([[0], (np.sign(du[1:]) * np.sign(du[:-1]) < 0).astype(int), [0]])
+    dt = (t[-1] - t[0]) / max(len(t) - 1, 1)
+    n = max(1, int(round(window / dt)))
+    counts = np.convolve(flips, np.ones(n, dtype=int), mode="valid")
+    i = int(np.argmax(counts))
+    return float(t[min(i, len(t) - 1)])
+
+
+def _plot_input(ax, r, i: str):
+    """Panel of u_i of one run; a chattering input as its running mean in its min/max envelope, plus an inset."""
+    u = np.asarray(r.signals[f"u_{i}"], dtype=float)
+    ylabel = unit_label(f"u_{i}", f"$u_{i}$")
+    if not chatters(u):
+        _plot(ax, [r], _sig(f"u_{i}"), ylabel)
+        return
+    t = np.asarray(r.t, dtype=float)
+    color = STYLES.get(r.controller, {}).get("color", "C3")
+    mean, lo, hi = _windows(t, u, ENVELOPE_WINDOW)
+    ax.fill_between(t, lo, hi, color=color, alpha=0.18, lw=0, label=f"min .. max over {ENVELOPE_WINDOW:g} s")
+    _plot(ax, [r], lambda _: mean, ylabel)  # the run's curve (its label as every other): the running mean
+    t0 = _switching_window(t, u, INSET_WINDOW)
+    ax.axvspan(t0, t0 + INSET_WINDOW, color="k", alpha=0.15, lw=0)
+    ax.set_title(f"chattering: mean over {ENVELOPE_WINDOW:g} s in its min .. max band; inset: the shaded "
+                 f"{INSET_WINDOW:g} s", fontsize=7)
+    bottom, top = float(np.nanmin(lo)), float(np.nanmax(hi))
+    if np.isfinite(bottom) and np.isfinite(top):  # head room: legend and inset above the band
+        span = top - bottom or 1.0
+        ax.set_ylim(bottom - 0.05 * span, top + 0.9 * span)
+    ax.legend(fontsize=7, loc="upper left")
+    inset = ax.inset_axes([0.56, 0.6, 0.42, 0.32])
+    keep = (t >= t0) & (t <= t0 + INSET_WINDOW)
+    inset.step(t[keep], u[keep], where="post", color=color, lw=0.8)
+    inset.set_title(f"switching, t = {t0:.2f} .. {t0 + INSET_WINDOW:.2f} s", fontsize=6)
+    inset.set_xlabel(unit_label("t"), fontsize=6, labelpad=1)
+    inset.set_ylabel(ylabel, fontsize=6, labelpad=1)
+    inset.tick_params(labelsize=6)
+    inset.grid(True, alpha=0.3)
 
 
 def _sig(name):
@@ -35,20 +105,23 @@ def _state(name):
     return lambda r: r.x[:, r.state_names.index(name)]
 
 
+# every axis with its unit (pvtol/units.py): O_F1 is the observation error of the flat output
+# F = theta - x/l_p (36), an angle (rad); O_F3 that of F'' (rad/s^2)
 FIGURES = [
-    ("fig05_alpha", "Behaviour of alpha", _state("alpha"), r"$\alpha$ (rad)"),
+    ("fig05_alpha", "Behaviour of alpha", _state("alpha"), unit_label("alpha", r"$\alpha$")),
     ("fig06_int_alpha_sq", "Integral square of alpha (the same index for every controller)",
-     lambda r: r.integrals["int_alpha_sq"], r"$\int \alpha^2 dt$"),
+     lambda r: r.integrals["int_alpha_sq"], unit_label("int_alpha_sq", r"$\int \alpha^2 dt$")),
     ("fig07_u2", "u2 and its integral square", None, None),
     ("fig08_y", "Height y with y_d", None, None),
-    ("fig09_ey", "Tracking error e_y", _sig("e_y"), r"$e_y$ (m)"),
+    ("fig09_ey", "Tracking error e_y", _sig("e_y"), unit_label("e_y", r"$e_y$")),
     ("fig10_u1", "u1 and its integral square", None, None),
-    ("fig11_x", "Horizontal position x", _state("x_v"), r"$x_v$ (m)"),
-    ("fig12_theta", "Pendulum angle theta", _state("theta"), r"$\theta$ (rad)"),
-    ("fig13_O_alpha", "Observation error O_alpha", _sig("O_alpha"), r"$O_\alpha$"),
-    ("fig14_O_y", "Observation error O_y", _sig("O_y"), r"$O_y$"),
-    ("fig15_O_F3", "Observation error O_F3", _sig("O_F3"), r"$O_{F_3}$"),
-    ("fig16_O_F1", "Observation error O_F1 (the paper's O_F5 is not defined in its text)", _sig("O_F1"), r"$O_{F_1}$"),
+    ("fig11_x", "Horizontal position x", _state("x_v"), unit_label("x_v", r"$x_v$")),
+    ("fig12_theta", "Pendulum angle theta", _state("theta"), unit_label("theta", r"$\theta$")),
+    ("fig13_O_alpha", "Observation error O_alpha", _sig("O_alpha"), unit_label("O_alpha", r"$O_\alpha$")),
+    ("fig14_O_y", "Observation error O_y", _sig("O_y"), unit_label("O_y", r"$O_y$")),
+    ("fig15_O_F3", "Observation error O_F3", _sig("O_F3"), unit_label("O_F3", r"$O_{F_3}$")),
+    ("fig16_O_F1", "Observation error O_F1 (the paper's O_F5 is not defined in its text)", _sig("O_F1"),
+     unit_label("O_F1", r"$O_{F_1}$")),
 ]
 
 
@@ -73,13 +146,14 @@ def write_figures(results, out_dir, title_suffix="") -> list[Path]:
         if stem in ("fig07_u2", "fig10_u1"):
             i = "2" if stem == "fig07_u2" else "1"
             n = len(results)  # one panel of u_i per controller, then every integral together
-            fig, axes = plt.subplots(1, n + 1, figsize=(4.3 * (n + 1), 3.4), squeeze=False)
+            fig, axes = plt.subplots(1, n + 1, figsize=(4.3 * (n + 1), 4.2), squeeze=False)
             for ax, r in zip(axes[0][:n], results):
-                _plot(ax, [r], _sig(f"u_{i}"), f"$u_{i}$")
-            _plot(axes[0][n], results, lambda r: r.integrals[f"int_u{i}_sq"], rf"$\int u_{i}^2 dt$")
+                _plot_input(ax, r, i)
+            _plot(axes[0][n], results, lambda r: r.integrals[f"int_u{i}_sq"],
+                  unit_label(f"int_u{i}_sq", rf"$\int u_{i}^2 dt$"))
         elif stem == "fig08_y":
             fig, ax = plt.subplots(figsize=(7, 3.4))
-            _plot(ax, results, _state("y_v"), r"$y_v$ (m)")
+            _plot(ax, results, _state("y_v"), unit_label("y_v", r"$y_v$"))
             ax.plot(results[0].t, results[0].signals["y_d"], "k--", lw=0.8, label=r"$y_d$")
             ax.legend(fontsize=8)
         else:

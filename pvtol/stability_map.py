@@ -37,6 +37,8 @@ from .controllers import check, function_name
 from .derive.assumptions import physical_error
 from .equilibrium import MAX_ITER, TOLERANCE, _functions, _params
 from .simulation import metric_keys as pvtol_metric_keys
+from .units import label as unit_label
+from .units import unit
 
 VARY = ("both", "plant", "model")
 
@@ -102,7 +104,10 @@ class StabilityMap:
         """What ``max_real`` holds, for axes and colour bars."""
         if self.index is None:
             return "max Re(eigenvalue) at hover (1/s)"
-        return "fraction of runs diverged" if self.index == "diverged" else f"mean {self.index} (completed runs)"
+        if self.index == "diverged":
+            return "fraction of runs diverged"
+        u = unit(self.index)
+        return f"mean {self.index} ({u + ', ' if u else ''}completed runs)"
 
     def to_csv(self, path) -> Path:
         """One row per grid point: the axes' values, max_real, stable, reason."""
@@ -144,7 +149,7 @@ class StabilityMap:
                 ax.axhline(0.0, color="k", lw=0.8)
                 ax.fill_between(x, 0, 1, where=self.stable, transform=ax.get_xaxis_transform(), color="C2",
                                 alpha=0.12, label="stable")
-            ax.set_xlabel(names[0])
+            ax.set_xlabel(unit_label(names[0]))
             ax.set_ylabel(self.label)
             if names[0] in self.log:
                 ax.set_xscale("log")
@@ -172,8 +177,8 @@ class StabilityMap:
             if all(n in self.nominal for n in names):
                 ax.plot(self.nominal[names[0]], self.nominal[names[1]], "k*", ms=12, label="nominal design")
                 ax.legend(fontsize=8, loc="best")
-            ax.set_xlabel(names[0])
-            ax.set_ylabel(names[1])
+            ax.set_xlabel(unit_label(names[0]))
+            ax.set_ylabel(unit_label(names[1]))
             if names[0] in self.log:
                 ax.set_xscale("log")
             if names[1] in self.log:

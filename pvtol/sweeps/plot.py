@@ -5,8 +5,11 @@ per-point median over the first two axes (the median over the points of the
 other axes, as the title says); with one axis, the median and the p5-p95
 band against it. A heatmap of the fraction of diverged runs goes beside
 them. For each index, the distribution of its per-run values, one box per
-point (a histogram per controller when there are more than 40 points).
-Statistics are over the runs that completed the horizon, as in the summary.
+point (a histogram per controller when there are more than 40 points), each
+box labelled with its controller and coordinates; the runs that diverged
+(which have no index) are marked at the top of their box with their count,
+and counted in the title. Statistics are over the runs that completed the
+horizon, as in the summary. Every axis carries its unit (pvtol/units.py).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import json
 
 from ..monte_carlo import FLAGS
+from ..units import label as unit_label
 from .store import read_sweep, sweep_directory
 
 MAX_BOXES = 40
@@ -76,9 +80,10 @@ def plot_sweep(out, fingerprint=None) -> list:
                 im = ax.imshow(grid.to_numpy(), origin="lower", aspect="auto", cmap="viridis")
                 ax.set_xticks(range(grid.shape[1]), [f"{v:.4g}" for v in grid.columns], rotation=45)
                 ax.set_yticks(range(grid.shape[0]), [f"{v:.4g}" for v in grid.index])
-                ax.set_xlabel(axes[0])
-                ax.set_ylabel(axes[1])
-                fig.colorbar(im, ax=ax, label=key)
+                ax.set_xlabel(unit_label(axes[0]))
+                ax.set_ylabel(unit_label(axes[1]))
+                fig.colorbar(im, ax=ax, label=unit_label(key if key != "diverged" else "diverged_fraction",
+                                                         what if key == "diverged" else key))
                 ax.set_title(f"{c}: {what}" + (f"\nmedian over {', '.join(rest)}" if rest else ""), fontsize=9)
                 save(fig, f"heatmap_{c}_{key}")
             elif len(axes) == 1:
@@ -87,37 +92,64 @@ def plot_sweep(out, fingerprint=None) -> list:
                 ax.plot(g[axes[0]], g[col], "o-", label="median" if key != "diverged" else "diverged")
                 if key != "diverged":
                     ax.fill_between(g[axes[0]], g[f"{key}_p5"], g[f"{key}_p95"], alpha=0.3, label="p5 .. p95")
-                ax.set_xlabel(axes[0])
-                ax.set_ylabel(key)
+                ax.set_xlabel(unit_label(axes[0]))
+                ax.set_ylabel(unit_label("diverged_fraction", what) if key == "diverged" else unit_label(key))
                 ax.legend()
                 ax.set_title(f"{c}: {what}", fontsize=9)
                 save(fig, f"curve_{c}_{key}")
     ok = runs[~runs["diverged"]]
+    rows = summary.set_index("point")
+    n_runs, n_diverged = int(summary["runs"].sum()), int(summary["diverged"].sum())
+
+    def point_label(p, sep):
+        return sep.join([str(rows.at[p, "controller"]), *[f"{a}={rows.at[p, a]:.3g}" for a in axes]])
+
     for key in indices:
-        fig, ax = plt.subplots(figsize=(max(6, min(14, 0.3 * len(summary))), 4))
+        fig, ax = plt.subplots(figsize=(max(6, min(14, 0.8 * len(summary))), 4.5))
+        diverged_note = f"{n_diverged} of {n_runs} runs diverged"
         if len(summary) <= MAX_BOXES:
-            groups = [(p, g[key].dropna().to_numpy()) for p, g in ok.groupby("point")]
-            groups = [(p, v) for p, v in groups if v.size]
-            if not groups:
+            points = list(rows.index)
+            values = {p: g[key].dropna().to_numpy() for p, g in ok.groupby("point")}
+            shown = [p for p in points if values.get(p) is not None and values[p].size]
+            if not shown and not n_diverged:
                 plt.close(fig)
                 continue
-            ax.boxplot([v for _, v in groups], whis=(5, 95), showfliers=False)
-            if len(groups) <= 12:  # label each box with its controller and coordinates
-                rows = summary.set_index("point")
-                labels = ["\n".join([rows.at[p, "controller"], *[f"{a}={rows.at[p, a]:.3g}" for a in axes]])
-                          for p, _ in groups]
-                ax.set_xticks(range(1, len(groups) + 1), labels, fontsize=7)
-            else:
-                ax.set_xticks(range(1, len(groups) + 1), [str(p) for p, _ in groups])
-                ax.set_xlabel("point (summary.parquet gives its controller and coordinates)")
+            pos = {p: j + 1 for j, p in enumerate(points)}
+            if shown:
+                ax.boxplot([values[p] for p in shown], positions=[pos[p] for p in shown], whis=(5, 95),
+                           showfliers=False)
+            # every point labelled by its controller and coordinates, a diverged one too
+            few = len(points) <= 12
+            ax.set_xticks(range(1, len(points) + 1), [point_label(p, "\n" if few else ", ") for p in points],
+                          fontsize=7 if few else 6, rotation=0 if few else 90)
+            ax.set_xlim(0.5, len(points) + 0.5)
+            bad = [p for p in points if rows.at[p, "diverged"] > 0]
+            if bad:  # what diverged: a marker at the top of the point's column, with its count
+                lo, hi = ax.get_ylim()
+                ax.set_ylim(lo, hi + 0.15 * (hi - lo))  # head room: the markers above every box
+                top = ax.get_xaxis_transform()
+                ax.plot([pos[p] for p in bad], [0.97] * len(bad), "v", color="C3", ms=7, transform=top,
+                        clip_on=False, label="runs diverged (count; no index, not in the box)")
+                for p in bad:
+                    d, n = int(rows.at[p, "diverged"]), int(rows.at[p, "runs"])
+                    ax.annotate(f"{d}/{n}" if d < n else f"all {n}", (pos[p], 0.97), xycoords=top,
+                                xytext=(0, -11), textcoords="offset points", ha="center", fontsize=6, color="C3")
+                ax.legend(fontsize=7, loc="lower right")
+            ax.set_ylabel(unit_label(key))
         else:
-            for c, g in ok.groupby("controller", sort=False):
-                v = g[key].dropna().to_numpy()
+            for c, sc in summary.groupby("controller", sort=False):
+                v = ok.loc[ok["controller"] == c, key].dropna().to_numpy()
+                d, n = int(sc["diverged"].sum()), int(sc["runs"].sum())
                 if v.size:
-                    ax.hist(v, bins=60, alpha=0.5, label=c, density=True)
-            ax.set_xlabel(key)
-            ax.legend()
-        ax.set_ylabel(key if len(summary) <= MAX_BOXES else "density")
-        ax.set_title(f"{key} per run (completed runs; boxes p25..p75, whiskers p5..p95)", fontsize=9)
+                    ax.hist(v, bins=60, alpha=0.5, density=True,
+                            label=f"{c} ({d} of {n} runs diverged, not shown)" if d else c)
+                elif d:
+                    ax.plot([], [], "v", color="C3", label=f"{c}: all {n} runs diverged")
+            ax.set_xlabel(unit_label(key))
+            u = unit_label(key)[len(key):].strip(" ()")
+            ax.set_ylabel(f"density (1/({u}))" if u and u != "–" else "density")
+            ax.legend(fontsize=7)
+        shape = "boxes p25..p75, whiskers p5..p95" if len(summary) <= MAX_BOXES else "histogram per controller"
+        ax.set_title(f"{key} per run (completed runs; {shape})\n{diverged_note}", fontsize=9)
         save(fig, f"distribution_{key}")
     return written
