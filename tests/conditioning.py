@@ -119,7 +119,7 @@ def analyze_matrices(controller="adrc", parameters=None, model_parameters=None, 
     (their eigenvalues with the surface's own zero among them: a bound over all of them is the larger).
     """
     import pvtol
-    from pvtol import gains
+    from pvtol.core import gains
     from pvtol.core.controllers import function_name
     from pvtol.studies.equilibrium import hover_equilibrium, jacobian
     from pvtol.core.validation import resolve_model_parameters, resolve_parameters
