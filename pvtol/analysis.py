@@ -47,7 +47,8 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         ``controller``, ``method``, ``eigenvalues`` (list of [re, im]),
         ``max_real`` and ``stable`` (max_real < 0); ``equilibrium`` (the state,
         or None), ``residual`` (max |xdot| there) and ``reason`` ('' or why there
-        are no eigenvalues); ``parameters`` and ``model_parameters``.
+        are no eigenvalues); ``parameters`` and ``model_parameters``; ``provenance``
+        (see ``provenance``: the manifest's hashes, the parameter values and gains used).
     """
     from . import default_generated
     from .validation import check_generated, resolve_model_parameters, resolve_parameters
@@ -58,31 +59,14 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     pm = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, pm, gains_override)
     out = {"controller": controller, "parameters": p.tolist(), "model_parameters": pm.tolist(),
-           "equilibrium": None, "residual": 0.0, "reason": ""}
-    name = f"{function_name(gen, controller)}_linearization"
-    if name not in gen.manifest["functions"]:
-        sd = gen.load("smc_sliding_dynamics")(p=p, k=k)
-        ev = []
-        for key in ("A_eq_h", "A_eq_theta"):
-            e = np.linalg.eigvals(np.array(sd[key]))
-            ev.extend(np.delete(e, np.argmin(np.abs(e))))
-        ev = np.array(ev)
-        method = "equivalent-control dynamics on sigma_y = 0 and sigma = 0 (smc_sliding_dynamics)"
-    else:
-        eq = hover_equilibrium(gen, controller, p, pm, k)
+           "equilibrium": None, "residual": 0.0, "reason": "", "provenance": provenance(gen, controller, p, pm, k)}
+    ev, method, eq = hover_eigenvalues(gen, controller, p, pm, k)
+    if eq is not None:
         out["residual"] = eq.residual
         if not eq.found:
             return {**out, "method": eq.method, "eigenvalues": [], "max_real": float("nan"), "stable": None,
                     "reason": eq.reason}
         out["equilibrium"] = eq.x.tolist()
-        if np.array_equal(p, pm):
-            A = np.array(gen.load(name)(p=p, k=k)["A_cl"])
-            method = f"eigenvalues of {name} (plant and observers at hover, the zero state)"
-        else:
-            A = jacobian(gen, controller, eq.x, p, pm, k)
-            method = (f"eigenvalues of the Jacobian of {function_name(gen, controller)} at its hover equilibrium "
-                      f"({eq.method}; residual {eq.residual:.2g})")
-        ev = np.linalg.eigvals(A)
     ev = ev[np.lexsort((ev.imag, ev.real))]
     max_real = float(ev.real.max())
     return {
@@ -92,3 +76,73 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         "max_real": max_real,
         "stable": bool(max_real < 0),
     }
+
+
+def hover_eigenvalues(gen, controller, p, pm, k) -> tuple:
+    """(eigenvalues, method, equilibrium) of ``controller`` at hover, as ``analyze`` finds them.
+
+    ``p``, ``pm`` and ``k`` are checked vectors (plant, model, gains). ``equilibrium`` is None for
+    the sliding-mode laws (their equivalent-control dynamics), else the pvtol.equilibrium result;
+    where it was not found, ``eigenvalues`` is None.
+    """
+    name = f"{function_name(gen, controller)}_linearization"
+    if name not in gen.manifest["functions"]:
+        sd = gen.load("smc_sliding_dynamics")(p=p, k=k)
+        ev = []
+        for key in ("A_eq_h", "A_eq_theta"):
+            e = np.linalg.eigvals(np.array(sd[key]))
+            ev.extend(np.delete(e, np.argmin(np.abs(e))))
+        return (np.array(ev), "equivalent-control dynamics on sigma_y = 0 and sigma = 0 (smc_sliding_dynamics)",
+                None)
+    eq = hover_equilibrium(gen, controller, p, pm, k)
+    if not eq.found:
+        return None, eq.method, eq
+    if np.array_equal(p, pm):
+        A = np.array(gen.load(name)(p=p, k=k)["A_cl"])
+        method = f"eigenvalues of {name} (plant and observers at hover, the zero state)"
+    else:
+        A = jacobian(gen, controller, eq.x, p, pm, k)
+        method = (f"eigenvalues of the Jacobian of {function_name(gen, controller)} at its hover equilibrium "
+                  f"({eq.method}; residual {eq.residual:.2g})")
+    return np.linalg.eigvals(A), method, eq
+
+
+def provenance(gen, controller, p, pm, k, gains_file=None) -> dict:
+    """What a result ran on: the hashes of generated/'s manifest, assumptions and design, the values used.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+    p, pm, k : ndarray
+        The plant's parameters, the controller's model of them, its gain vector.
+    gains_file : str, optional
+        The gains file the gains came from (None: design.toml's).
+
+    Returns
+    -------
+    dict
+        ``manifest_sha256``, ``assumptions_sha256``, ``design_sha256`` (of generated/manifest.json),
+        ``generated`` (its directory), ``controller``, ``parameters`` and ``model_parameters``
+        ({name: value}), ``gains`` ({name: value}) and ``gains_file``.
+    """
+    names = gen.parameter_names()
+    m = gen.manifest
+    return {"manifest_sha256": m["manifest_sha256"], "assumptions_sha256": m["assumptions_sha256"],
+            "design_sha256": m["design_sha256"], "generated": str(gen.directory), "controller": controller,
+            "parameters": dict(zip(names, map(float, p))), "model_parameters": dict(zip(names, map(float, pm))),
+            "gains": dict(zip(gen.controller(controller)["gain_names"], map(float, k))),
+            "gains_file": None if gains_file is None else str(gains_file)}
+
+
+def provenance_line(prov) -> str:
+    """One line of text for a ``provenance`` dict (or a list of them, of one generated/ and plant)."""
+    provs = prov if isinstance(prov, list) else [prov]
+    first = provs[0]
+    short = ", ".join(f"{key.removesuffix('_sha256')} {first[key][:12]}"
+                      for key in ("manifest_sha256", "assumptions_sha256", "design_sha256"))
+    plant = ", ".join(f"{n}={v:.6g}" for n, v in first["parameters"].items())
+    model = ("the plant's" if first["model_parameters"] == first["parameters"] else
+             ", ".join(f"{n}={v:.6g}" for n, v in first["model_parameters"].items()))
+    gains = "; ".join(f"{q.get('variant', q['controller'])}: {q['gains_file'] or 'design.toml'}" for q in provs)
+    return f"provenance: {short} (sha256 prefixes, from generated/manifest.json); plant {plant}; model {model}; gains {gains}"

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -234,6 +235,67 @@ def health(gen, X: np.ndarray, state_names, admissible=None):
     return first, why
 
 
+def rk4_amplification(z) -> np.ndarray:
+    """|R(z)| of RK4, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24: a mode exp(lambda t) is stable under RK4 at step dt iff
+    |R(lambda dt)| <= 1 (on the real axis for -2.785 <= z <= 0, on the imaginary axis for |z| <= 2.83)."""
+    z = np.asarray(z, dtype=complex)
+    return np.abs(1 + z * (1 + z * (1 / 2 + z * (1 / 6 + z / 24))))
+
+
+@functools.lru_cache(maxsize=64)  # each holds its Generated alive
+def _hover_spectrum(gen, controller, p: bytes, pm: bytes, k: bytes):
+    """The closed loop's eigenvalues at hover (pvtol.analysis.hover_eigenvalues), None without an equilibrium."""
+    from .analysis import hover_eigenvalues
+
+    ev, _, _ = hover_eigenvalues(gen, controller, *(np.frombuffer(b) for b in (p, pm, k)))
+    if ev is not None:
+        ev.flags.writeable = False
+    return ev
+
+
+@functools.lru_cache(maxsize=256)
+def _step_verdict(gen, controller, p: bytes, pm: bytes, k: bytes, dt: float) -> tuple:
+    """(error, warning) of RK4 at step ``dt`` for the hover spectrum of (controller, p, pm, k): each a message or None.
+
+    An error where some stable eigenvalue lambda has lambda dt outside RK4's stability region (the run would blow
+    up by the integrator alone), a warning where max |lambda| dt exceeds ``[tuning] rk4_bound`` (stable, inaccurate).
+    Unstable eigenvalues (Re >= 0) are the loop's own and are not judged here; no equilibrium: no verdict.
+    """
+    ev = _hover_spectrum(gen, controller, p, pm, k)
+    if ev is None or ev.size == 0:
+        return None, None
+    stable = ev[ev.real < 0]
+    where = f"the closed loop of {controller} at hover"
+    if stable.size and (rk4_amplification(stable * dt) > 1.0).any():
+        bad = stable[np.argmax(rk4_amplification(stable * dt))]
+        lo, hi = 0.0, dt  # the largest step at which every stable lambda dt is inside the region (bisection)
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if (rk4_amplification(stable * mid) <= 1.0).all() else (lo, mid)
+        return (f"dt = {dt!r}: RK4 is unstable for {where}: its eigenvalue {bad.real:.4g}{bad.imag:+.4g}j gives "
+                f"lambda dt = {bad.real * dt:.3g}{bad.imag * dt:+.3g}j, outside RK4's stability region "
+                f"|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 (|R| = {rk4_amplification(bad * dt):.3g}; on the real "
+                f"axis z >= -2.785); the run would diverge by the integrator alone: use dt < {lo:.4g}"), None
+    bound = float(gen.design["tuning"]["rk4_bound"])
+    top = float(np.abs(ev).max()) * dt
+    if top > bound:
+        return None, (f"dt = {dt!r}: max |lambda| dt = {top:.3g} for {where}, above [tuning] rk4_bound = {bound:g} of "
+                      f"design.toml: RK4 is stable but inaccurate (use dt <= {bound / np.abs(ev).max():.3g})")
+    return None, None
+
+
+def check_step(gen, controller, p, pm, k, dt) -> None:
+    """Refuse (ValueError) a dt at which RK4 is unstable for the loop's hover eigenvalues; warn where inaccurate.
+
+    Cached per (controller, parameters, model parameters, gains, dt): a dictionary look-up after the first call.
+    """
+    error, warning = _step_verdict(gen, controller, p.tobytes(), pm.tobytes(), k.tobytes(), float(dt))
+    if error:
+        raise ValueError(error)
+    if warning:
+        warnings.warn(warning, RuntimeWarning, stacklevel=3)
+
+
 def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=None, parameters=None,
              gains_override=None, generated=None, backend=None, model_parameters=None) -> SimulationResult:
     """Run the Section 4 scenario with one controller.
@@ -276,8 +338,16 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     Raises
     ------
     ValueError
-        For bad input (the message names the argument), and for a run larger
-        than ``pvtol.validation.MAX_STEPS`` steps or ``MAX_RUN_BYTES`` of memory.
+        For bad input (the message names the argument), for a run larger
+        than ``pvtol.validation.MAX_STEPS`` steps or ``MAX_RUN_BYTES`` of memory,
+        and for a dt at which RK4 is unstable for the closed loop's eigenvalues
+        at hover (lambda dt outside |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1).
+
+    Warns
+    -----
+    RuntimeWarning
+        Where max |lambda| dt at hover exceeds ``[tuning] rk4_bound`` of
+        design.toml (stable, but RK4 inaccurate).
     """
     gen = _generated_default() if generated is None else check_generated(generated)
     info = gen.controller(controller)
@@ -293,6 +363,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         p = resolve_parameters(gen, parameters)
         pm = resolve_model_parameters(gen, model_parameters, p)
         k = gains.gain_vector(gen, controller, pm, gains_override)
+    check_step(gen, controller, p, pm, k, dt)
     be = backend or default_backend(gen)
     d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=run.hold, generated=gen, backend=be)
     t = np.arange(n_steps + 1, dtype=float)
