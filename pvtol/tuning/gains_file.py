@@ -28,6 +28,11 @@ def _sources(gen, controller):
             if src is not None and src[0] in GAIN_TABLES]
 
 
+def takes_gains_file(gen, controller) -> bool:
+    """Whether ``controller`` has gains in the loop tables of a gains file (the ADRC variants do, smc does not)."""
+    return bool(_sources(gen, controller))
+
+
 def read_tables(path) -> dict:
     """The tables of a gains file, checked against design.toml's layout (ValueError naming the problem)."""
     path = Path(path)

@@ -65,6 +65,12 @@ def decision_gains(gen, controller) -> list:
     return [n for n, src in zip(info["gain_names"], info["gain_sources"]) if src is not None and src[0] in GAIN_TABLES]
 
 
+def tunable_controllers(gen) -> list:
+    """The controllers ``tune`` takes: those with a smooth linearization (the ADRC variants) and loop gains."""
+    return [c for c in gen.controller_names()
+            if f"{function_name(gen, c)}_linearization" in gen.manifest["functions"] and decision_gains(gen, c)]
+
+
 def gain_bounds(gen, controller, name) -> tuple:
     """(lower, upper) of gain ``name``: [tuning] bandwidth_*, damping_* or gain_* by its design.toml key."""
     tu = gen.design["tuning"]
@@ -319,10 +325,10 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     t_start = time.perf_counter()
     gen = check_generated(generated) or default_generated()
     check(gen, controller)
-    if f"{function_name(gen, controller)}_linearization" not in gen.manifest["functions"]:
+    if controller not in tunable_controllers(gen):
         raise ValueError(f"tune: {controller} is a sliding-mode law (sign functions): its indices are not "
                          "differentiable in the gains; tune takes the ADRC variants: "
-                         + ", ".join(c for c in gen.controller_names() if decision_gains(gen, c)))
+                         + ", ".join(tunable_controllers(gen)))
     allowed = decision_gains(gen, controller)
     if gains is None:
         names = list(allowed)
@@ -417,8 +423,14 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     # -- phase 1: stabilize (minimize the worst smooth abscissa), if the start breaks the margin
     z = z0.copy()
     s0 = stab(z)[0]
-    if s0.max() > -sigma:
-        _say(progress, f"phase 1: worst smooth abscissa {s0.max():.4g} > -sigma = {-sigma:g}: minimizing it first")
+    if s0.max() <= -sigma:
+        _say(progress, f"phase 1 skipped: the starting gains already meet the margin sigma = {sigma:g} (worst smooth "
+                       f"abscissa {s0.max():.4g} <= {-sigma:g}); nothing to change")
+    else:
+        r0 = stab(z)[4].max()
+        _say(progress, f"phase 1: worst smooth abscissa {s0.max():.4g} > -sigma = {-sigma:g}: minimizing it first"
+             + (f" (the starting gains' max Re {r0:.4g} already meets the margin; its smooth upper bound, which the "
+                f"constraint uses, does not)" if r0 <= -sigma else ""))
         y0 = np.append(z, s0.max() + 0.01)
         t_floor = -sigma - PHASE1_MARGIN
 
@@ -450,13 +462,27 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
             s, ds, rk, drk, _ = stab(z)
             return np.vstack([-ds, -drk])
 
+        met = []  # (distance from the start, iterate number, z) of the iterates that meet the constraints
+
+        def cb_min(z):
+            cb1(np.append(z, 0))
+            if cons_min(z).min() >= -1e-6:
+                met.append((float(np.sum((z - z0) ** 2)), it[0], z.copy()))
+
         res1 = minimize(lambda z: float(np.sum((z - z0) ** 2)), z, jac=lambda z: 2 * (z - z0), method="SLSQP",
                         bounds=zb, constraints=[{"type": "ineq", "fun": cons_min, "jac": cons_min_jac}],
-                        options={"maxiter": max_iter, "ftol": 1e-10}, callback=lambda z: cb1(np.append(z, 0)))
+                        options={"maxiter": max_iter, "ftol": 1e-10}, callback=cb_min)
         if cons_min(res1.x).min() >= -1e-6:
             res1.x = np.append(res1.x, 0.0)
+        elif met:  # SLSQP stopped (e.g. at its iteration limit) past iterates that already meet the margin
+            _, n_it, z_met = min(met, key=lambda m: m[0])
+            _say(progress, f"  iterate {n_it} already meets the margin (worst smooth abscissa "
+                           f"{stab(z_met)[0].max():.5f} <= {t_floor:g}); SLSQP then stopped ({res1.message}) "
+                           f"before a smaller change: phase 1 keeps iterate {n_it}")
+            res1.x = np.append(z_met, 0.0)
         else:  # ... else the most stable gains: minimize the worst smooth abscissa t
-            _say(progress, f"  no minimal change found ({res1.message}); minimizing the worst abscissa")
+            _say(progress, f"  no change of the gains met the margin within {max_iter} iteration(s) ({res1.message}); "
+                           f"minimizing the worst abscissa instead")
             res1 = minimize(lambda y: y[-1], y0, jac=lambda y: np.eye(y.size)[-1], method="SLSQP",
                             bounds=zb + [(t_floor, None)],
                             constraints=[{"type": "ineq", "fun": cons1, "jac": cons1_jac}],
