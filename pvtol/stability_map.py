@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -391,15 +392,15 @@ def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_
         else:
             reason[j] = f"all {runs} runs diverged: no mean of {index} over completed runs"
         if progress:
-            print(f"\r{j + 1}/{n} grid points", end="", flush=True)
+            print(f"\r{j + 1}/{n} grid points", end="", flush=True, file=sys.stderr)
     if progress:
-        print()
+        print(file=sys.stderr)
     return out, reason
 
 
 def stability_map(controller, axes, vary=None, parameters=None, model_parameters=None, gains_override=None,
                   generated=None, log=(), crossings=True, index=None, runs=None, seed=0, theta0=None,
-                  math="fast", progress=False) -> StabilityMap:
+                  math="fast", progress=None) -> StabilityMap:
     """The spectral abscissa of ``controller``'s closed loop at hover over a grid of one or two axes.
 
     Parameters
@@ -441,8 +442,8 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         Initial pendulum angle of the nonlinear runs (when not an axis).
     math : {'fast', 'exact'}
         Elementary functions of the Monte Carlo kernel (nonlinear maps).
-    progress : bool
-        A progress line per grid point (nonlinear maps).
+    progress : bool, optional
+        A progress line per grid point on stderr (nonlinear maps); default when stderr is a terminal.
 
     Returns
     -------
@@ -487,7 +488,7 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         values, reasons = _evaluate(gen, controller, P, PM, K)
     else:
         values, reasons = _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math,
-                                     progress)
+                                     sys.stderr.isatty() if progress is None else bool(progress))
     shape = tuple(v.size for v in axes.values())
     pnames = gen.parameter_names()
     k0 = gains.gain_vector(gen, controller, pm0, gains_override)

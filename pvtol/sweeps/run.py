@@ -230,7 +230,7 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
 
         with dask.config.set(LOCAL_CLUSTER_CONFIG if scheduler is None else {}):
             client, cluster = _client(scheduler, workers, s, gen)
-            show = sys.stderr.isatty() if progress is None else progress
+            show = progress  # None: tqdm's own test, a bar only when stderr is a terminal
             try:
                 runs_done, compute = _drive(client, s, gen, store, points, blocks, todo, left, math,
                                             by_worker, show)
@@ -272,7 +272,8 @@ def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, s
         return client.submit(evaluate, s.arguments(points[task.point]), task.first, task.count, fingerprint,
                              pure=False, key=key)
 
-    bar = tqdm(total=sum(t.count for t in todo), unit="run", disable=not show, file=sys.stderr, smoothing=0.1,
+    bar = tqdm(total=sum(t.count for t in todo), unit="run", disable=None if show is None else not show,
+               file=sys.stderr, smoothing=0.1,
                desc=f"{n_tasks - len(todo)}/{n_tasks} tasks")
     t0 = time.perf_counter()
     pending = as_completed([submit(t) for _, t in zip(range(window), queue)])
