@@ -15,11 +15,20 @@ LABELS = {"adrc": "ADRC (proposed)", "adrc-printed": "ADRC, (41) as printed", "s
           "smc-printed": "sliding mode, (56)-(57) as printed"}
 
 
-def _plot(ax, results, getter, ylabel):
-    for r in results:
+def label(controller, gains=None) -> str:
+    """A curve's label: the controller's (design.toml's gains), or ``gains`` (e.g. a gains file's name) in it."""
+    text = LABELS.get(controller, controller)
+    return text if gains is None else f"{text.removesuffix(' (proposed)')} (gains: {gains})"
+
+
+def _plot(ax, results, getter, ylabel, labels=None):
+    for i, r in enumerate(results):
         y = getter(r)
         if y is not None:
-            ax.plot(r.t, y, label=LABELS.get(r.controller, r.controller), lw=1.0, **STYLES.get(r.controller, {}))
+            style = dict(STYLES.get(r.controller, {}))
+            if labels is not None and any(q.controller == r.controller for q in results[:i]):
+                style["color"] = f"C{4 + i}"  # a second variant of one controller: its own colour
+            ax.plot(r.t, y, label=label(r.controller) if labels is None else labels[i], lw=1.0, **style)
     ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
@@ -52,7 +61,7 @@ FIGURES = [
 ]
 
 
-def write_figures(results, out_dir, title_suffix="") -> list[Path]:
+def write_figures(results, out_dir, title_suffix="", labels=None) -> list[Path]:
     """Write the PNG figures for ``results`` into ``out_dir``.
 
     Parameters
@@ -61,6 +70,8 @@ def write_figures(results, out_dir, title_suffix="") -> list[Path]:
         One run per controller, overlaid (Figures 7 and 10: one u panel each).
     out_dir : path-like
     title_suffix : str
+    labels : list of str, optional
+        One label per result (e.g. ``label("adrc", "tuned.toml")``); default ``label(r.controller)``.
 
     Returns
     -------
@@ -74,17 +85,17 @@ def write_figures(results, out_dir, title_suffix="") -> list[Path]:
             i = "2" if stem == "fig07_u2" else "1"
             n = len(results)  # one panel of u_i per controller, then every integral together
             fig, axes = plt.subplots(1, n + 1, figsize=(4.3 * (n + 1), 3.4), squeeze=False)
-            for ax, r in zip(axes[0][:n], results):
-                _plot(ax, [r], _sig(f"u_{i}"), f"$u_{i}$")
-            _plot(axes[0][n], results, lambda r: r.integrals[f"int_u{i}_sq"], rf"$\int u_{i}^2 dt$")
+            for j, (ax, r) in enumerate(zip(axes[0][:n], results)):
+                _plot(ax, [r], _sig(f"u_{i}"), f"$u_{i}$", None if labels is None else [labels[j]])
+            _plot(axes[0][n], results, lambda r: r.integrals[f"int_u{i}_sq"], rf"$\int u_{i}^2 dt$", labels)
         elif stem == "fig08_y":
             fig, ax = plt.subplots(figsize=(7, 3.4))
-            _plot(ax, results, _state("y_v"), r"$y_v$ (m)")
+            _plot(ax, results, _state("y_v"), r"$y_v$ (m)", labels)
             ax.plot(results[0].t, results[0].signals["y_d"], "k--", lw=0.8, label=r"$y_d$")
             ax.legend(fontsize=8)
         else:
             fig, ax = plt.subplots(figsize=(7, 3.4))
-            _plot(ax, results, getter, ylabel)
+            _plot(ax, results, getter, ylabel, labels)
         fig.suptitle(title + title_suffix, fontsize=10)
         fig.tight_layout()
         path = out_dir / f"{stem}.png"
