@@ -1,6 +1,11 @@
-"""The pvtol command line: simulate, analyze, montecarlo, map, convergence, tune, sweep.
+"""The pvtol command line: simulate, analyze, margins, montecarlo, map, convergence, tune, sweep, sweep-plot.
 
-Bad input ends with a message on stderr and exit status 2, never a traceback;
+Conventions of every command: ``--out`` is a directory (a single file is named
+for what it is: ``--csv``, ``--gains-out``, ``--json-out``); ``--json`` prints
+the result as JSON on stdout instead of text; ``--no-progress`` turns off the
+progress output, which is otherwise on stderr only when stderr is a terminal
+(bars) or always (tune's iteration lines). Bad input ends with a message on
+stderr and exit status 2, never a traceback;
 the defaults of the scenario are those of design.toml (as written into the
 manifest of the generated/ in use, ``$PVTOL_GENERATED`` or the repository's).
 """
@@ -19,6 +24,8 @@ from ._generated import GeneratedMismatchError
 from .compiled import CompilerUnavailable
 
 DEFAULT_WIND_SEED = 1
+#: the commented example spec that `pvtol sweep --example` prints (package data; examples/sweep.toml is the same)
+EXAMPLE_SPEC = Path(__file__).parent / "sweeps" / "example.toml"
 
 
 def _columns(rows) -> list:
@@ -102,62 +109,190 @@ def _add_parameter_options(parser, distributions=False):
                              + ("nominal values" if distributions else "values"))
 
 
+class _Deprecated(argparse.Action):
+    """An old spelling of an option: stores into the new one's dest, with a deprecation message on stderr."""
+
+    def __init__(self, option_strings, dest, new=None, **kw):
+        self.new = new
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"pvtol: warning: {option_string} is deprecated; use {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, True if self.nargs == 0 else values)
+        setattr(namespace, f"{self.dest}_option", option_string)
+
+
+def _spelling(args, dest: str, option: str) -> str:
+    """The option's spelling as given (an old, deprecated one included), for messages."""
+    return getattr(args, f"{dest}_option", None) or option
+
+
+def _gains_items(args) -> list:
+    """(controller or None, path) of each ``--gains [NAME=]FILE``; NAME only where it is a controller's name."""
+    names = set(_controller_choices() or ())
+    out = []
+    for text in getattr(args, "gains", None) or ():
+        name, sep, path = text.partition("=")
+        if sep and name in names and path:
+            out.append((name, path))
+        elif sep and not path and name in names:
+            raise ValueError(f"--gains {text!r}: expected NAME=FILE, e.g. --gains {name}=tuned.toml")
+        else:
+            out.append((None, text))
+    return out
+
+
+def _gains_file(args, controller):
+    """The gains file of ``--gains`` for a command of one ``controller`` (None without the option)."""
+    items = _gains_items(args)
+    if len(items) > 1:
+        raise ValueError(f"--gains is given {len(items)} times; this command runs one controller: give one file")
+    if not items:
+        return None
+    name, path = items[0]
+    if name is not None and name != controller:
+        raise ValueError(f"--gains {name}={path}: this command runs {controller} (--controller), not {name}")
+    return path
+
+
 def _gains(args, controller):
-    """``gains_override`` of ``--gains FILE`` for ``controller`` (None without the option)."""
-    if not getattr(args, "gains", None):
+    """``gains_override`` of ``--gains [NAME=]FILE`` for ``controller`` (None without the option)."""
+    path = _gains_file(args, controller)
+    if path is None:
         return None
     from .tuning import load_gains
 
-    return load_gains(args.gains, controller)
+    return load_gains(path, controller)
+
+
+def _variants(args, controllers) -> list:
+    """(controller, gains file or None) of each run of ``simulate``: ``--controller`` and ``--gains``.
+
+    A bare ``--gains FILE`` is for every controller of ``--controller`` (each must take a gains file);
+    each ``--gains NAME=FILE`` adds a variant: NAME with those gains, besides the controllers as designed.
+    """
+    items = _gains_items(args)
+    bare = [path for name, path in items if name is None]
+    if len(bare) > 1:
+        raise ValueError(f"--gains FILE is given {len(bare)} times without NAME=: give each file to its controller, "
+                         f"e.g. --gains adrc={bare[0]}")
+    if bare:
+        if len(bare) < len(items):
+            raise ValueError(f"--gains {bare[0]} (for every controller) and --gains NAME=FILE together: "
+                             f"give every file as NAME=FILE")
+        import pvtol
+        from .tuning.gains_file import takes_gains_file
+
+        cannot = [c for c in controllers if not takes_gains_file(pvtol.default_generated(), c)]
+        if cannot:
+            raise ValueError(f"--gains {bare[0]}: a gains file without NAME= is for every controller run "
+                             f"({', '.join(controllers)}), and {', '.join(cannot)} takes no gains file (only the "
+                             f"ADRC variants do); give it to one controller with --gains NAME=FILE, e.g. "
+                             f"--gains adrc={bare[0]}")
+        return [(c, bare[0]) for c in controllers]
+    return [(c, None) for c in controllers] + list(items)
+
+
+def _variant_name(controller, path) -> str:
+    """How a run is named in tables: 'adrc', or 'adrc (tuned.toml)' with a gains file."""
+    return controller if path is None else f"{controller} ({Path(path).name})"
+
+
+def _variant_directory(controller, path) -> str:
+    """A run's directory under ``--out``: 'adrc', or 'adrc_gains_tuned' for a gains file tuned.toml."""
+    return controller if path is None else f"{controller}_gains_{Path(path).stem}"
+
+
+def _controller_list(names):
+    """An argparse type: a controller, or several separated by commas, each one of ``names``."""
+
+    def parse(text):
+        out = [c.strip() for c in text.split(",")]
+        for c in out:
+            if names is not None and c not in names:
+                raise argparse.ArgumentTypeError(f"invalid choice: {c!r} (choose from {', '.join(names)})")
+        return out
+
+    return parse
+
+
+def _progress(args):
+    """``progress=`` of the studies: False with ``--no-progress``, else None (on when stderr is a terminal)."""
+    return False if args.no_progress else None
 
 
 def cmd_simulate(args) -> int:
     import pvtol
-    from .figures import write_figures
+    from .analysis import provenance, provenance_line
+    from .figures import label, write_figures
+    from .gains import gain_vector
+    from .tuning import load_gains
 
-    controllers = args.controller or ["adrc", "smc"]
+    controllers = list(dict.fromkeys(c for group in (args.controller or [["adrc", "smc"]]) for c in group))
     winds = [None] if args.no_wind else ([args.wind_seed] if args.wind_seed is not None else [None, DEFAULT_WIND_SEED])
     out = Path(args.out)
     _check_directory("--out", out)
+    gen = pvtol.default_generated()
     for c in controllers:
-        pvtol.default_generated().controller(c)  # unknown controllers fail before any run
-    overrides = {c: _gains(args, c) for c in controllers}  # and so do bad gains files
+        gen.controller(c)  # unknown controllers fail before any run
+    variants = _variants(args, controllers)
+    names = [_variant_name(c, path) for c, path in variants]
+    for i, n in enumerate(names):
+        if n in names[:i]:
+            raise ValueError(f"--gains: the run {n!r} is given twice")
+    overrides = [None if path is None else load_gains(path, c) for c, path in variants]  # bad files fail here
+    labels = [label(c, None if path is None else Path(path).name) for c, path in variants]
     plant_and_model = _plant_and_model(args)  # and bad --parameter, --model-parameter options
-    rows = []
+    rows, provs = [], []
     for seed in winds:
         tag = "no-wind" if seed is None else f"wind-seed-{seed}"
         results = []
-        for c in controllers:
+        for (c, path), name, override in zip(variants, names, overrides):
             r = pvtol.simulate(c, wind_seed=seed, theta0=args.theta0, dt=args.dt, horizon=args.horizon,
-                               gains_override=overrides[c], **plant_and_model)
+                               gains_override=override, **plant_and_model)
             results.append(r)
-            d = out / tag / c
+            prov = provenance(gen, c, r.parameters, r.model_parameters,
+                              gain_vector(gen, c, r.model_parameters, override), path)
+            prov["variant"] = name
+            if seed == winds[0]:
+                provs.append(prov)
+            d = out / tag / _variant_directory(c, path)
             d.mkdir(parents=True, exist_ok=True)
-            (d / "metrics.json").write_text(json.dumps(r.metrics, indent=2) + "\n")
-            rows.append({"controller": c, "wind": tag, **r.metrics})
+            (d / "metrics.json").write_text(json.dumps({**r.metrics, "provenance": prov}, indent=2) + "\n")
+            rows.append({"controller": c, "variant": name, "gains": path or "design.toml", "wind": tag, **r.metrics})
             if r.divergence:
-                print(f"{c} ({tag}): {r.divergence}", file=sys.stderr)
-        write_figures(results, out / tag, f" ({tag})")
+                print(f"{name} ({tag}): {r.divergence}", file=sys.stderr)
+        write_figures(results, out / tag, f" ({tag})", labels=labels)
     with open(out / "metrics.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=_columns(rows))
+        w = csv.DictWriter(fh, fieldnames=_columns(rows) + ["manifest_sha256"])
         w.writeheader()
-        w.writerows(rows)
-    print(_table(rows))
+        w.writerows({**r, "manifest_sha256": gen.manifest["manifest_sha256"]} for r in rows)
+    if args.json:
+        print(json.dumps({"runs": rows, "provenance": provs, "out": str(out)}, indent=2))
+        return 0
+    print(_table([{k: v for k, v in r.items() if k not in ("controller", "gains")} for r in rows]))
+    print(provenance_line(provs))
     print(f"\nfigures and metrics written to {out}/")
     return 0
 
 
 def cmd_analyze(args) -> int:
     import pvtol
+    from .analysis import provenance_line
 
     if args.margins:
-        return _analyze_margins(args)
+        return cmd_margins(args)
+    if args.out:
+        raise ValueError("--out DIR is for the margins' plots: `pvtol margins --out DIR` (or analyze --margins)")
+    path = _gains_file(args, args.controller)
     res = pvtol.analyze(args.controller, gains_override=_gains(args, args.controller),
                         **_plant_and_model(args))
+    res["provenance"]["gains_file"] = path
     if args.json:
         print(json.dumps(res, indent=2))
     else:
         print(f"{res['controller']}: {res['method']}")
+        print(provenance_line(res["provenance"]))
         if res["reason"]:
             print(f"no eigenvalues: {res['reason']}")
             return 1
@@ -171,19 +306,31 @@ def cmd_analyze(args) -> int:
     return 0
 
 
-def _analyze_margins(args) -> int:
+def cmd_margins(args) -> int:
+    import pvtol
+    from .analysis import provenance, provenance_line
+    from .gains import gain_vector
     from .margins import margins, not_applicable
+    from .validation import resolve_model_parameters, resolve_parameters
 
     why = not_applicable(args.controller)
     if why:
         print(f"pvtol: {why}", file=sys.stderr)
         return 2
-    res = margins(args.controller, gains_override=_gains(args, args.controller),
-                  **_plant_and_model(args))
+    if args.out:
+        _check_directory("--out", Path(args.out))
+    override, pm_args = _gains(args, args.controller), _plant_and_model(args)
+    res = margins(args.controller, gains_override=override, **pm_args)
+    gen = pvtol.default_generated()
+    p = resolve_parameters(gen, pm_args["parameters"])
+    pm = resolve_model_parameters(gen, pm_args["model_parameters"], p)
+    prov = provenance(gen, args.controller, p, pm, gain_vector(gen, args.controller, pm, override),
+                      _gains_file(args, args.controller))
     if args.json:
-        print(json.dumps(res.to_dict(), indent=2))
+        print(json.dumps({**res.to_dict(), "provenance": prov}, indent=2))
     else:
         print(f"{res.controller}: loops broken one at a time at hover, the others closed")
+        print(provenance_line(prov))
         print(res.table())
     if args.out:
         paths = res.plot(args.out)
@@ -194,20 +341,27 @@ def _analyze_margins(args) -> int:
 def cmd_montecarlo(args) -> int:
     from .monte_carlo import montecarlo
 
-    if args.out:  # checked before the runs, not after them
-        out = Path(args.out)
+    opt = _spelling(args, "csv", "--csv")
+    if args.csv:  # checked before the runs, not after them
+        out = Path(args.csv)
         if out.is_dir():
-            raise ValueError(f"--out {out}: is a directory; give the path of a CSV file")
-        _check_directory("--out", out.parent, f"--out {out}")
+            raise ValueError(f"{opt} {out}: is a directory; give the path of a CSV file")
+        _check_directory(opt, out.parent, f"{opt} {out}")
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
                      gains_override=_gains(args, args.controller),
-                     progress=not args.no_progress, math="exact" if args.exact else "fast",
+                     progress=_progress(args), math="exact" if args.exact else "fast",
                      **_plant_and_model(args, distributions=True))
-    drawn = "".join(f", {key} drawn per run" for key in res.parameters)
-    print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}{drawn}")
-    print(res.table())
-    if args.out:
-        out = Path(args.out)
+    text = sys.stderr if args.json else sys.stdout
+    if args.json:
+        print(json.dumps({"controller": res.controller, "runs": len(res.runs["diverged"]), "seed": res.seed,
+                          "drawn": list(res.parameters), "math": res.math, "summary": res.summary,
+                          "gains_file": _gains_file(args, args.controller)}, indent=2, default=float))
+    else:
+        drawn = "".join(f", {key} drawn per run" for key in res.parameters)
+        print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}{drawn}")
+        print(res.table())
+    if args.csv:
+        out = Path(args.csv)
         out.parent.mkdir(parents=True, exist_ok=True)
         keys, drawn = list(res.runs), list(res.parameters)
         with open(out, "w", newline="") as fh:
@@ -216,7 +370,7 @@ def cmd_montecarlo(args) -> int:
             for i in range(len(res.runs[keys[0]])):
                 w.writerow([i, *(repr(float(res.parameters[k][i])) for k in drawn),
                             *(repr(float(res.runs[k][i])) for k in keys)])
-        print(f"per-run {'parameters and ' if drawn else ''}indices written to {out}")
+        print(f"per-run {'parameters and ' if drawn else ''}indices written to {out}", file=text)
     return 0
 
 
@@ -243,17 +397,32 @@ def cmd_tune(args) -> int:
     from .tuning import tune
     from .tuning.gains_file import write_text_atomic
 
-    outs = [Path(p) for p in (args.out, args.plot, args.json) if p]
-    for path in outs:  # checked before the (long) run, and nothing is written on bad input
+    if isinstance(args.json, str):  # the old `--json FILE`: the whole result into FILE
+        print(f"pvtol: warning: --json FILE is deprecated; use --json-out FILE (--json alone prints the result as "
+              f"JSON on stdout)", file=sys.stderr)
+        if args.json_out:
+            raise ValueError("--json FILE and --json-out FILE together: give --json-out FILE only")
+        args.json_out, args.json = args.json, False
+    outs = [(o, Path(p)) for o, p in ((_spelling(args, "gains_out", "--gains-out"), args.gains_out),
+                                      ("--plot", args.plot), ("--json-out", args.json_out)) if p]
+    for option, path in outs:  # checked before the (long) run, and nothing is written on bad input
         if path.is_dir():
-            raise ValueError(f"{path}: is a directory; give a file path")
-        _check_directory("--out", path.parent, f"{path}")
+            raise ValueError(f"{option} {path}: is a directory; give a file path")
+        _check_directory(option, path.parent, f"{path}")
     res = tune(args.controller, gains=args.gain, seeds=args.seeds, box=_box(args.box), sigma=args.sigma,
-               seed=args.seed, max_iter=args.max_iter, heldout_runs=args.heldout_runs, progress=not args.quiet,
+               seed=args.seed, max_iter=args.max_iter, heldout_runs=args.heldout_runs, progress=not args.no_progress,
                threads=args.threads, start=_gains(args, args.controller))
-    for path in outs:
+    for _, path in outs:
         path.parent.mkdir(parents=True, exist_ok=True)
-    res.save(args.out)
+    res.save(args.gains_out)
+    if args.plot:
+        res.plot(args.plot)
+    if args.json_out:
+        write_text_atomic(args.json_out, json.dumps(res.to_dict(), indent=1) + "\n")
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=1))
+        print(f"gains written to {args.gains_out}", file=sys.stderr)
+        return 0
     print(res.toml())
     print(f"sigma reached: {res.sigma_achieved:.4g} (asked {res.sigma:g}: {'feasible' if res.feasible else 'NOT feasible'})"
           f"; {res.message or 'ok'}")
@@ -266,30 +435,31 @@ def cmd_tune(args) -> int:
             means = ", ".join(f"{k} {h['indices'][k]['mean']:.4g}" for k in ("int_alpha_sq", "ise_ey", "int_u1_sq",
                                                                              "int_u2_sq"))
             print(f"  held-out: {h['runs']} runs over {h['plants']} plant(s), diverged {h['diverged']}; means {means}")
-    if args.plot:
-        res.plot(args.plot)
-    if args.json:
-        write_text_atomic(args.json, json.dumps(res.to_dict(), indent=1) + "\n")
-    print(f"gains written to {args.out}")
+    print(f"gains written to {args.gains_out}")
     return 0
 
 
 def cmd_sweep(args) -> int:
     from .sweeps import SweepError, read_sweep, sweep
-    from .sweeps.plot import plot_sweep
 
+    if args.example:
+        if args.spec or args.out or args.plot:
+            raise ValueError("--example takes no spec, --out or --plot: `pvtol sweep --example > spec.toml`")
+        sys.stdout.write(EXAMPLE_SPEC.read_text())
+        return 0
     if args.plot:
+        print("pvtol: warning: `pvtol sweep --plot DIR` is deprecated; use `pvtol sweep-plot DIR`", file=sys.stderr)
         if args.spec or args.out or args.scheduler or args.workers:
             raise ValueError("--plot DIR takes no spec, --out, --scheduler or --workers: "
-                             "`pvtol sweep --plot DIR` draws the sweep in DIR")
-        paths = plot_sweep(args.plot)
-        print(f"{len(paths)} figures written to {paths[0].parent}/" if paths else "no figures: no index to draw")
-        return 0
+                             "`pvtol sweep-plot DIR` draws the sweep in DIR")
+        args.directory = args.plot
+        return cmd_sweep_plot(args)
     if not args.spec or not args.out:
-        raise ValueError("expected `pvtol sweep SPEC.toml --out DIR` (or `pvtol sweep --plot DIR`)")
+        raise ValueError("expected `pvtol sweep SPEC.toml --out DIR` (`pvtol sweep --example > SPEC.toml` writes an "
+                         "example spec; `pvtol sweep-plot DIR` draws a sweep)")
     try:
         res = sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                    progress=not args.no_progress)
+                    progress=_progress(args))
     except SweepError as exc:
         print(f"pvtol: error: {exc}", file=sys.stderr)
         return 2
@@ -301,18 +471,33 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_sweep_plot(args) -> int:
+    from .sweeps.plot import plot_sweep
+
+    paths = plot_sweep(args.directory)
+    print(f"{len(paths)} figures written to {paths[0].parent}/" if paths else "no figures: no index to draw")
+    return 0
+
+
 def cmd_convergence(args) -> int:
     from .convergence import dt_convergence, format_table
 
-    rows = dt_convergence(args.controller)
-    print(format_table(rows))
-    if args.out:
-        out = Path(args.out)
+    opt = _spelling(args, "csv", "--csv")
+    if args.csv:
+        _check_directory(opt, Path(args.csv).parent, f"{opt} {args.csv}")
+    controllers = None if not args.controller else list(dict.fromkeys(c for g in args.controller for c in g))
+    rows = dt_convergence(controllers)
+    if args.json:
+        print(json.dumps(rows, indent=2, default=float))
+    else:
+        print(format_table(rows))
+    if args.csv:
+        out = Path(args.csv)
         with open(out, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=_columns(rows))
             w.writeheader()
             w.writerows(rows)
-        print(f"table written to {out}")
+        print(f"table written to {out}", file=sys.stderr if args.json else sys.stdout)
     return 0
 
 
@@ -331,7 +516,7 @@ def cmd_map(args) -> int:
     res = stability_map(args.controller, axes, vary=args.vary, gains_override=_gains(args, args.controller),
                         **_plant_and_model(args),
                         log=tuple(args.log or ()), index=args.index, runs=args.runs, seed=args.seed,
-                        progress=not args.no_progress and args.index is not None)
+                        progress=_progress(args) if args.index is not None else False)
     paths = write(res, args.out)
     n = res.max_real.size
     print(f"{res.controller}: {n} grid points over {', '.join(res.axes)}"
@@ -386,61 +571,141 @@ def _controller_choices():
         return None
 
 
+def _tunable_choices():
+    """The controllers ``tune`` takes (pvtol.tuning.tune.tunable_controllers), or None as ``_controller_choices``."""
+    try:
+        import pvtol
+        from .tuning.tune import tunable_controllers
+
+        return tunable_controllers(pvtol.default_generated())
+    except (GeneratedMismatchError, OSError, ValueError, KeyError):
+        return None
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pvtol")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+GAINS_HELP = ("gains file (as `pvtol tune` writes it: design.toml's loop tables), for the ADRC variants; "
+              "NAME=FILE names the controller")
+
+
+def _add_gains_option(parser, help=GAINS_HELP):
+    parser.add_argument("--gains", action="append", default=None, metavar="[NAME=]FILE", help=help)
+
+
+def _add_json_option(parser, what="the result"):
+    parser.add_argument("--json", action="store_true", help=f"print {what} as JSON on stdout instead of text")
+
+
+def _add_progress_option(parser, what="progress bar"):
+    parser.add_argument("--no-progress", action="store_true",
+                        help=f"no {what} (by default on stderr when it is a terminal)")
+
+
+def _command(sub, name, summary, description=None):
+    """A subcommand with its one-line help (the list of `pvtol --help`) and a description (its own --help)."""
+    return sub.add_parser(name, help=summary, description=description or summary[0].upper() + summary[1:] + ".")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pvtol", description="PVTOL with an inverted pendular load: ADRC vs sliding mode")
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     names = _controller_choices()
-    s = sub.add_parser("simulate", help="run the paper's Section 4 scenario, write figures and metrics")
-    s.add_argument("--controller", action="append", choices=names,
-                   help="controller (repeat for several; default: adrc and smc)")
+    s = _command(sub, "simulate", "run the paper's Section 4 scenario, write figures and metrics",
+                 "Run the paper's Section 4 scenario (take-off, hover, landing; with and without crosswind) with "
+                 "each controller and write the figures (PNG), metrics.json per run and metrics.csv into --out. "
+                 "--gains NAME=FILE adds a run of NAME with the gains of FILE (labelled with the file), so that "
+                 "tuned gains are overlaid on the design's; a bare --gains FILE replaces the gains of every "
+                 "controller run (each must be an ADRC variant).")
+    s.add_argument("--controller", "--controllers", dest="controller", action="append", type=_controller_list(names),
+                   metavar="NAME[,NAME...]", help="controllers (comma-separated or repeated; default: adrc,smc); "
+                   f"one of {', '.join(names or ['(see generated/manifest.json)'])}")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--wind-seed", type=_int_at_least(0), default=None,
                    help=f"crosswind seed (default: both no wind and seed {DEFAULT_WIND_SEED})")
     g.add_argument("--no-wind", action="store_true", help="only the run without wind")
     s.add_argument("--theta0", type=float, default=None, help=f"initial pendulum angle (rad), {_design_default('theta0')}")
-    s.add_argument("--dt", type=float, default=None, help=f"RK4 step (s), {_design_default('dt')}")
+    s.add_argument("--dt", type=float, default=None, help=f"RK4 step (s), {_design_default('dt')}; refused where RK4 "
+                   "is unstable for the closed loop's eigenvalues at hover")
     s.add_argument("--horizon", type=float, default=None, help=f"final time (s), {_design_default('horizon')}")
-    s.add_argument("--out", default="results", help="output directory (default results/)")
+    s.add_argument("--out", default="results", metavar="DIR", help="output directory (default results/)")
     _add_parameter_options(s)
-    s.add_argument("--gains", default=None, metavar="FILE",
-                   help="gains file (as `pvtol tune` writes it: design.toml's loop tables) for the ADRC loops")
+    _add_gains_option(s, "gains file (as `pvtol tune` writes it) for every controller run; NAME=FILE (repeatable): "
+                         "an added run of controller NAME with the gains of FILE, e.g. --gains adrc=tuned.toml")
+    _add_json_option(s, "the metrics of every run and their provenance")
     s.set_defaults(func=cmd_simulate)
-    a = sub.add_parser("analyze", help="closed-loop eigenvalues at hover")
+    a = _command(sub, "analyze", "closed-loop eigenvalues at hover",
+                 "The eigenvalues of the closed loop linearized at its hover equilibrium (for the sliding-mode laws: "
+                 "of the equivalent-control dynamics on the sliding surfaces), with the manifest's hashes, the "
+                 "parameter values and the gains they ran on.")
     a.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
-    a.add_argument("--json", action="store_true", help="print JSON")
-    a.add_argument("--margins", action="store_true",
-                   help="gain, phase, delay and disk margins of each loop (python-control) instead of eigenvalues")
-    a.add_argument("--out", default=None, help="with --margins: directory for the Bode and Nyquist PNGs")
+    _add_json_option(a)
+    a.add_argument("--margins", action="store_true", help="the loop margins instead (as `pvtol margins`)")
+    a.add_argument("--out", default=None, metavar="DIR", help="with --margins: directory for the Bode and Nyquist PNGs")
     _add_parameter_options(a)
-    a.add_argument("--gains", default=None, metavar="FILE",
-                   help="gains file (as `pvtol tune` writes it: design.toml's loop tables) for the ADRC loops")
+    _add_gains_option(a)
     a.set_defaults(func=cmd_analyze)
-    m = sub.add_parser("montecarlo", help="indices over many crosswind realisations (compiled, all cores)")
+    mg = _command(sub, "margins", "gain, phase, delay and disk margins of each loop at hover (python-control)",
+                  "Break each loop of an ADRC variant at hover, one at a time with the others closed, and give its "
+                  "gain, phase, delay and disk margins and the Nyquist count (python-control); --out DIR writes "
+                  "Bode and Nyquist plots. The sliding-mode laws have no linearization: no margins.")
+    mg.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
+    _add_json_option(mg)
+    mg.add_argument("--out", default=None, metavar="DIR", help="directory for the Bode and Nyquist PNGs")
+    _add_parameter_options(mg)
+    _add_gains_option(mg)
+    mg.set_defaults(func=cmd_margins)
+    m = _command(sub, "montecarlo", "indices over many crosswind realisations (compiled, all cores)",
+                 "The Section 4 scenario over many crosswind realisations (and, optionally, plant parameters drawn "
+                 "per run), in the compiled kernels on every core: statistics of every index, the diverged runs "
+                 "apart; --csv FILE writes the per-run values.")
     m.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
     m.add_argument("--runs", type=_int_at_least(1), default=1000, help="number of runs (default 1000)")
     m.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of the batch (default 0)")
     m.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads (default: every core)")
-    m.add_argument("--out", default=None, help="CSV file for the per-run indices")
-    m.add_argument("--no-progress", action="store_true", help="no progress bar")
+    m.add_argument("--csv", default=None, metavar="FILE", help="CSV file for the per-run indices")
+    m.add_argument("--out", dest="csv", action=_Deprecated, new="--csv FILE", metavar="FILE",
+                   help=argparse.SUPPRESS)  # deprecated spelling of --csv
+    _add_progress_option(m)
+    _add_json_option(m, "the summary")
     _add_parameter_options(m, distributions=True)
-    m.add_argument("--gains", default=None, metavar="FILE",
-                   help="gains file (as `pvtol tune` writes it: design.toml's loop tables) for the ADRC loops")
+    _add_gains_option(m)
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
     m.set_defaults(func=cmd_montecarlo)
-    w = sub.add_parser("sweep", help="a grid of gains and parameters, many wind seeds per point, on Dask; "
-                                     "results as a Parquet dataset")
-    w.add_argument("spec", nargs="?", help="the sweep spec (TOML; see examples/sweep.toml)")
-    w.add_argument("--out", default=None, help="output directory (the same command again resumes)")
+    w = _command(sub, "sweep", "a grid of gains and parameters, many wind seeds per point, on Dask",
+                 "Run a sweep spec (TOML: controllers, axes of parameters and gains, wind seeds per point) on a "
+                 "Dask cluster (a local one by default) and write its runs as a Parquet dataset into "
+                 "--out DIR/<fingerprint>/; the same command again resumes. `pvtol sweep --example` prints a "
+                 "commented example spec; `pvtol sweep-plot DIR` draws the result.")
+    w.add_argument("spec", nargs="?", help="the sweep spec (TOML; `pvtol sweep --example` prints one)")
+    w.add_argument("--out", default=None, metavar="DIR", help="output directory (the same command again resumes)")
+    w.add_argument("--example", action="store_true", help="print a commented example spec on stdout and exit")
     w.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="a Dask scheduler, e.g. tcp://host:8786 (default: a local cluster on this machine)")
     w.add_argument("--workers", type=_int_at_least(1), default=None,
                    help="worker processes of the local cluster (default: one per core); with --scheduler, "
                         "wait for this many")
-    w.add_argument("--no-progress", action="store_true", help="no progress bar")
-    w.add_argument("--plot", default=None, metavar="DIR", help="draw heatmaps and distributions of the sweep in DIR")
+    _add_progress_option(w)
+    w.add_argument("--plot", default=None, metavar="DIR", help="deprecated: use `pvtol sweep-plot DIR`")
     w.set_defaults(func=cmd_sweep)
-    mp = sub.add_parser("map", help="stability map: spectral abscissa at hover (or a nonlinear index) over a grid")
+    wp = _command(sub, "sweep-plot", "heatmaps and distributions of a sweep (PNG)",
+                  "Draw the heatmaps (per controller and index over the sweep's axes) and the distributions of a "
+                  "sweep written by `pvtol sweep SPEC --out DIR`: the PNGs go to DIR/<fingerprint>/plots/, in the "
+                  "directory of the last sweep run into DIR (as `pvtol sweep` printed it).")
+    wp.add_argument("directory", metavar="DIR", help="the --out DIR of `pvtol sweep` (or its <fingerprint>/ directory)")
+    wp.set_defaults(func=cmd_sweep_plot)
+    mp = _command(sub, "map", "stability map: spectral abscissa at hover (or a nonlinear index) over a grid",
+                  "The spectral abscissa at hover over a grid of one or two parameters or gains (the plant, the "
+                  "controller's model, or both), or with --index a nonlinear index of crosswind runs per point; "
+                  "writes a CSV, a JSON and a PNG into --out.")
     mp.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
     mp.add_argument("--axis", action="append", required=True, metavar="NAME=LO:HI:N",
                     help="a parameter or gain (or theta0, nonlinear maps) and its values: LO:HI:N or V1,V2,...; "
@@ -454,14 +719,19 @@ def build_parser() -> argparse.ArgumentParser:
                          "of --runs crosswind runs of the 30 s scenario per point")
     mp.add_argument("--runs", type=_int_at_least(1), default=None, help="crosswind runs per point (with --index)")
     mp.add_argument("--seed", type=_int_at_least(0), default=0, help="wind seed of every point (default 0)")
-    mp.add_argument("--no-progress", action="store_true", help="no progress line (nonlinear maps)")
-    mp.add_argument("--out", default="results/maps", help="output directory (default results/maps)")
-    mp.add_argument("--gains", default=None, metavar="FILE",
-                    help="gains file (pvtol tune's output) for the gains not on an axis; default design.toml's")
+    _add_progress_option(mp, "progress line (nonlinear maps)")
+    mp.add_argument("--out", default="results/maps", metavar="DIR", help="output directory (default results/maps)")
+    _add_gains_option(mp, "gains file (pvtol tune's output) for the gains not on an axis; default design.toml's")
     _add_parameter_options(mp)
     mp.set_defaults(func=cmd_map)
-    t = sub.add_parser("tune", help="tune ADRC gains by exact gradients through the compiled closed loop")
-    t.add_argument("--controller", default="adrc", choices=names, help="an ADRC variant (default adrc)")
+    tunable = _tunable_choices()
+    t = _command(sub, "tune", "tune ADRC gains by exact gradients through the compiled closed loop",
+                 "Tune the loop gains of an ADRC variant: minimize the weighted 30 s indices over crosswind seeds "
+                 "(and a box of plants) by exact gradients through the compiled closed loop, with the spectral "
+                 "abscissa at hover <= -sigma as a constraint; write the gains file (--gains-out), then check "
+                 "start and result on held-out runs.")
+    t.add_argument("--controller", default="adrc", choices=tunable,
+                   help="the controller to tune (default adrc); the sliding-mode laws are not differentiable")
     t.add_argument("--gain", action="append", default=None, metavar="NAME",
                    help="a gain to vary (repeatable; default: every loop gain)")
     t.add_argument("--seeds", type=_int_at_least(1), default=None, help="crosswind seeds of the objective "
@@ -474,17 +744,28 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--heldout-runs", type=_int_at_least(0), default=1000,
                    help="runs of the held-out Monte Carlo (default 1000)")
     t.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads (default: every core)")
-    t.add_argument("--out", default="tuned.toml", help="gains file to write (default tuned.toml)")
-    t.add_argument("--plot", default=None, help="PNG of convergence and held-out indices")
-    t.add_argument("--json", default=None, help="JSON file with the whole result")
-    t.add_argument("--quiet", action="store_true", help="no progress lines")
-    t.add_argument("--gains", default=None, metavar="FILE", help="starting gains (a gains file; default design.toml's)")
+    t.add_argument("--gains-out", default="tuned.toml", metavar="FILE", help="gains file to write (default tuned.toml)")
+    t.add_argument("--out", dest="gains_out", action=_Deprecated, new="--gains-out FILE", metavar="FILE",
+                   help=argparse.SUPPRESS)  # deprecated spelling
+    t.add_argument("--plot", default=None, metavar="FILE", help="PNG of convergence and held-out indices")
+    t.add_argument("--json", nargs="?", const=True, default=False, metavar="FILE",
+                   help="print the whole result as JSON on stdout instead of text (`--json FILE`, deprecated: "
+                        "use --json-out FILE)")
+    t.add_argument("--json-out", default=None, metavar="FILE", help="JSON file with the whole result")
+    _add_progress_option(t, "iteration lines on stderr (shown by default)")
+    t.add_argument("--quiet", dest="no_progress", action=_Deprecated, nargs=0, new="--no-progress",
+                   help=argparse.SUPPRESS)  # deprecated spelling
+    _add_gains_option(t, "starting gains (a gains file; default design.toml's)")
     t.set_defaults(func=cmd_tune)
-    v = sub.add_parser("convergence", help="every index of every controller at dt = 0.01, 0.005, 0.0025, "
-                                          "with and without wind, and which rankings hold across dt")
-    v.add_argument("--controller", action="append", choices=names,
-                   help="controller (repeat for several; default: every controller)")
-    v.add_argument("--out", default=None, help="CSV file for the table")
+    v = _command(sub, "convergence", "every index of every controller at dt = 0.01, 0.005, 0.0025",
+                 "Every index of every controller at dt = 0.01, 0.005 and 0.0025 s, with and without wind, and "
+                 "which rankings of the controllers hold across dt.")
+    v.add_argument("--controller", "--controllers", dest="controller", action="append", type=_controller_list(names),
+                   metavar="NAME[,NAME...]", help="controllers (comma-separated or repeated; default: every one)")
+    v.add_argument("--csv", default=None, metavar="FILE", help="CSV file for the table")
+    v.add_argument("--out", dest="csv", action=_Deprecated, new="--csv FILE", metavar="FILE",
+                   help=argparse.SUPPRESS)  # deprecated spelling of --csv
+    _add_json_option(v, "the table")
     v.set_defaults(func=cmd_convergence)
     return ap
 

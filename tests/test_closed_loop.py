@@ -151,6 +151,6 @@ def test_cli_simulate_writes_outputs(tmp_path, capsys):
     table = capsys.readouterr().out
     assert "int_alpha_sq" in table and "ise_e_alpha" in table and "adrc" in table and "smc" in table
     m = json.loads((out / "wind-seed-3" / "adrc" / "metrics.json").read_text())
-    assert list(m) == pvtol.simulation.metric_keys(pvtol.default_generated(), "adrc")
+    assert list(m) == pvtol.simulation.metric_keys(pvtol.default_generated(), "adrc") + ["provenance"]
     assert (out / "metrics.csv").read_text().count("\n") == 3
     assert len(list((out / "wind-seed-3").glob("fig*.png"))) == 12

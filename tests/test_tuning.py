@@ -164,12 +164,15 @@ def _cli(args):
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(args)
+        try:
+            code = main(args)
+        except SystemExit as exc:  # argparse's own errors (e.g. an invalid choice)
+            code = exc.code
     return _Proc(code, out.getvalue(), err.getvalue())
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--controller", "smc"], "sliding-mode law"),
+    (["--controller", "smc"], "invalid choice: 'smc' (choose from 'adrc', 'adrc-printed')"),
     (["--gain", "nope"], "unknown gain 'nope'"),
     (["--box", "m_p=0.6:0.15"], "lo must be < hi"),
     (["--box", "m_p=0.1"], "expected NAME=LO:HI"),
