@@ -32,9 +32,9 @@ robustness: $(STAMP)
 		$(VENV)/bin/pvtol map --axis $$a --vary $$v --out results/robustness; done; done
 	for a in m_v=0.3:3:60 m_p=0.05:2:60 l_p=0.1:1.5:60 g=5:15:60; do \
 		$(VENV)/bin/pvtol map --controller smc --axis $$a --vary plant --out results/robustness; done
-	$(VENV)/bin/pvtol analyze --margins --out results/robustness
+	$(VENV)/bin/pvtol margins --out results/robustness
 	for c in adrc smc; do $(VENV)/bin/pvtol montecarlo --controller $$c --runs 2000 --seed 1 --no-progress \
-		--parameter m_p=uniform:0.2:0.4 --parameter l_p=normal:0.5:0.05 --out results/robustness/robust_$$c.csv; done
+		--parameter m_p=uniform:0.2:0.4 --parameter l_p=normal:0.5:0.05 --csv results/robustness/robust_$$c.csv; done
 
 derive: $(STAMP)
 	$(PY) -m derive
