@@ -212,10 +212,10 @@ def test_tune_is_deterministic_and_keeps_its_constraint():
     assert r.feasible == (a["max_real"] <= -r.sigma)
 
 
-BOX_FILE = ROOT / "docs" / "tuning" / "adrc_box.toml"
+BOX_FILE = ROOT / "examples" / "tuning" / "adrc_box.toml"
 
 
-@pytest.mark.skipif(not BOX_FILE.exists(), reason="docs/tuning/adrc_box.toml not written yet")
+@pytest.mark.skipif(not BOX_FILE.exists(), reason="examples/tuning/adrc_box.toml not written yet")
 def test_committed_box_design_is_stable_at_every_vertex():
     """The committed box design: analyze at every vertex of m_p in [0.15, 0.6], l_p in [0.35, 0.75], model nominal."""
     g = load_gains(BOX_FILE)

@@ -1,6 +1,8 @@
-"""The figures and numbers of the README's "Tuning" section, from the committed gains files.
+"""The figures and numbers of docs/tuning.md, from the committed gains files beside this script.
 
-    python docs/tuning/figures.py        (after `pvtol tune ...` wrote docs/tuning/*.toml)
+    python examples/tuning/figures.py    (after `pvtol tune ...` wrote examples/tuning/*.toml)
+
+The numbers go to figures.json here, the figures to docs/figures/tuning/, where the page shows them.
 """
 
 from __future__ import annotations
@@ -19,11 +21,13 @@ from pvtol.figures import write_figures  # noqa: E402
 from pvtol.tuning.tune import grid_abscissa  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+FIGURES = HERE.parents[1] / "docs" / "figures" / "tuning"
 BOX = {"m_p": (0.15, 0.6), "l_p": (0.35, 0.75)}
 
 
 def main():
     out = {}
+    FIGURES.mkdir(parents=True, exist_ok=True)
     # 1. adrc-printed tuned at the nominal plant, beside adrc (printed gains): take-off and landing
     g1 = pvtol.load_gains(HERE / "adrc_printed_nominal.toml", "adrc-printed")
     a = pvtol.analyze("adrc-printed", gains_override=g1)
@@ -31,7 +35,7 @@ def main():
     out["adrc_printed_tuned_max_real"] = a["max_real"]
     runs = [pvtol.simulate("adrc", wind_seed=1), pvtol.simulate("adrc-printed", wind_seed=1, gains_override=g1)]
     runs[1].controller = "adrc-printed (tuned)"
-    write_figures(runs, HERE / "printed_vs_adrc", " (wind seed 1)")
+    write_figures(runs, FIGURES / "printed_vs_adrc", " (wind seed 1)")
     out["nominal_no_wind"] = {
         "adrc (printed gains)": pvtol.simulate("adrc").metrics,
         "adrc-printed (tuned)": pvtol.simulate("adrc-printed", gains_override=g1).metrics,
@@ -53,7 +57,7 @@ def main():
         axis.set(title=f"{title}: worst max Re {np.nanmax(grid):+.3f}", xlabel=names[0])
     ax[0].set_ylabel(names[1])
     fig.colorbar(m, ax=ax, label="max Re(lambda) at hover (controller at the nominal model)")
-    fig.savefig(HERE / "adrc_box_map.png", dpi=100)
+    fig.savefig(FIGURES / "adrc_box_map.png", dpi=100)
     (HERE / "figures.json").write_text(json.dumps(out, indent=1) + "\n")
     print(json.dumps({k: v for k, v in out.items() if k != "adrc_printed_tuned_eigenvalues"}, indent=1))
 
