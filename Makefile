@@ -4,13 +4,13 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow run robustness derive bench clean check-generated wheel-check
+.PHONY: install test test-slow run robustness derive bench docs clean check-generated wheel-check
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,derive]'
+	$(PY) -m pip install --quiet -e '.[test,derive,docs]'
 	@touch $(STAMP)
 
 install: $(STAMP)
@@ -42,6 +42,12 @@ derive: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/bench.py --suite
 
+# the HTML documentation of docs/ into docs/_build/html; every warning (and every unresolved
+# reference: -n) is an error, all of them reported (--keep-going); every page read afresh (-E), so
+# that a warning of an unchanged page is not hidden by the cache of the last build
+docs: $(STAMP)
+	$(PY) -m sphinx -b html -E -W --keep-going -n -q docs docs/_build/html
+
 check-generated: derive
 	git diff --exit-code generated/
 
@@ -50,4 +56,4 @@ wheel-check:
 	PYTHON=$(PYTHON) bash .ci/wheel-smoke
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache docs/_build

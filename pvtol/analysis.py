@@ -46,7 +46,7 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     dict
         ``controller``, ``method``, ``eigenvalues`` (list of [re, im]),
         ``max_real`` and ``stable`` (max_real < 0); ``equilibrium`` (the state,
-        or None), ``residual`` (max |xdot| there) and ``reason`` ('' or why there
+        or None), ``residual`` (``max |xdot|`` there) and ``reason`` ('' or why there
         are no eigenvalues); ``parameters`` and ``model_parameters``.
     """
     from . import default_generated

@@ -128,7 +128,7 @@ class TuneResult:
         ``save`` writes and ``gains_override=`` takes.
     objective, constraint, step : list of float
         Per iteration of the second phase: mean objective, worst smooth
-        abscissa over the plants (constraint: <= -sigma), |step| in log k.
+        abscissa over the plants (constraint: <= -sigma), ``|step|`` in log k.
     phase1 : list of float
         Worst smooth abscissa per iteration of the first phase (empty if the start was feasible).
     sigma, sigma_achieved : float
@@ -138,7 +138,7 @@ class TuneResult:
     plants : list of ndarray
         The plants of objective and constraint; ``box`` the box ({} for the nominal plant).
     eigen : dict
-        ``start``/``tuned``: per plant, the largest real part and max |lambda| dt at hover.
+        ``start``/``tuned``: per plant, the largest real part and ``max |lambda| dt`` at hover.
     nominal : dict
         ``start``/``tuned``: the indices of the no-wind scenario at the nominal plant.
     heldout : dict
