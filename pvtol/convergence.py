@@ -6,7 +6,7 @@ indices of a loop whose right-hand side is smooth converge as dt^4, those of
 the sliding-mode law (sign() evaluated in every RK4 stage) need not converge
 at all. ``dt_convergence`` tabulates every index of every controller at each
 dt, and ``rankings`` tells which controller ranking of a common index holds at
-every dt, the only rankings the README states.
+every dt, the only rankings docs/scenario.md states.
 """
 
 from __future__ import annotations

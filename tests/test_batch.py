@@ -35,11 +35,11 @@ def test_exact_kernel_is_simulate_bit_for_bit(controller):
 
 
 def test_fast_kernel_against_exact(gen):
-    """What the README states about math="fast", measured on 200 runs (seed 2).
+    """What docs/monte-carlo.md states about math="fast", measured on 200 runs (seed 2).
 
     ADRC loops: every index of every run within 1e-12 relative. The sliding-mode law
     switches sign on last-bit differences, so its per-run ISE of e_y moves by tens of
-    percent; the bounds below on every statistic of every index are those the README
+    percent; the bounds below on every statistic of every index are those docs/monte-carlo.md
     quotes (measured: for ise_ey mean 0.9 %, std 1.6 %, p95 4.7 %, worst 8.3 %; for min_y p95 7.5 %).
     """
     probe = montecarlo("adrc", runs=1, seed=2, progress=False, horizon=0.1)
@@ -60,7 +60,7 @@ def test_fast_kernel_against_exact(gen):
             ref = stats[stat]
             assert abs(fast.summary["indices"][key][stat] - ref) <= bound * abs(ref) + 1e-12, (key, stat)
     rel = np.abs(fast.runs["ise_ey"] / exact.runs["ise_ey"] - 1)
-    assert rel.max() > 0.05  # per run, the fast and exact sliding-mode runs do differ (the README says so)
+    assert rel.max() > 0.05  # per run, the fast and exact sliding-mode runs do differ (docs/monte-carlo.md says so)
 
 
 def test_fast_kernel_reproducible_whatever_lanes_and_threads():
