@@ -345,12 +345,12 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         For bad input (the message names the argument), for a run larger
         than ``pvtol.core.validation.MAX_STEPS`` steps or ``MAX_RUN_BYTES`` of memory,
         and for a dt at which RK4 is unstable for the closed loop's eigenvalues
-        at hover (lambda dt outside |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1).
+        at hover (lambda dt outside ``|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1``).
 
     Warns
     -----
     RuntimeWarning
-        Where max |lambda| dt at hover exceeds ``[tuning] rk4_bound`` of
+        Where ``max |lambda| dt`` at hover exceeds ``[tuning] rk4_bound`` of
         design.toml (stable, but RK4 inaccurate).
     """
     gen = _generated_default() if generated is None else check_generated(generated)
