@@ -1,18 +1,24 @@
 """make bench: every speed and memory figure of pvtol, side by side in one run on this machine.
 
-Each figure is the median of repeated runs. Prints a table and writes the
-figures as JSON (default results/bench.json).
+Each figure is the median of repeated runs. The run's figures are evaluated against the targets
+(bench/targets.py, the one place of every bound); the script prints the targets table, writes every
+figure as JSON and writes docs/performance.md from this run.
 
-  python bench/bench.py [--out FILE] [--quick] [--suite]
+  python bench/bench.py [--out PAGE] [--json FILE] [--quick] [--suite] [--strict]
 
---quick   fewer repeats and a 10,000-run memory batch instead of 100,000
---suite   also time `make derive` and the whole test suite
---tuning  only the figures of pvtol tune (gradient cost, a whole tune over the box)
+--out     the page written (default docs/performance.md)
+--json    the figures written (default results/bench.json)
+--quick   fewer repeats, smaller batches (a 10,000-run memory batch instead of 100,000), no whole tune:
+          every target's machinery, not its conditions
+--suite   also time `make derive` and the whole test suite (make bench)
+--strict  exit 1 when a target is missed (by default a miss is printed and the exit status is 0)
+--tuning  only the figures of pvtol tune (gradient cost, a whole tune over the box); no page
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import platform
@@ -37,6 +43,9 @@ from pvtol.backend import VirtualMachine  # noqa: E402
 from pvtol.compiled import compiled_backend  # noqa: E402
 from pvtol.monte_carlo import montecarlo  # noqa: E402
 from pvtol.simulation import initial_state  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "bench"))
+import targets  # noqa: E402
 
 CONTROLLER = "adrc"
 STEPS = 3000
@@ -430,38 +439,98 @@ def tuning_figures(quick):
          "tune_gradient_over_objective": over_objective, "tune_central_differences_over_gradient": over_gradient}
     print(f"\npvtol tune, {CONTROLLER}, 8 seeds x {STEPS} steps, {len(idx)} gains (1 thread), timed in turn: "
           f"objective {f['tune_objective_s'] * 1e3:.1f} ms, reverse-mode gradient {f['tune_gradient_s'] * 1e3:.1f} ms "
-          f"({f['tune_gradient_over_objective']:.1f}x the objective, the median of the pairs' ratios; target <= 10x), "
+          f"({f['tune_gradient_over_objective']:.1f}x the objective, the median of the pairs' ratios), "
           f"central differences {f['tune_central_differences_s'] * 1e3:.0f} ms "
-          f"({f['tune_central_differences_over_gradient']:.1f}x the gradient; target >= 3x)")
+          f"({f['tune_central_differences_over_gradient']:.1f}x the gradient)")
     if not quick:
         t0 = time.perf_counter()
         r = tune(CONTROLLER, box={"m_p": (0.15, 0.6), "l_p": (0.35, 0.75)}, progress=False)
         f["tune_box_s"] = time.perf_counter() - t0
         f["tune_box_sigma_achieved"] = r.sigma_achieved
         print(f"whole `pvtol tune --controller {CONTROLLER}` over m_p in [0.15, 0.6], l_p in [0.35, 0.75] (with the "
-              f"1000-run held-out check): {f['tune_box_s']:.0f} s (target <= 600 s); sigma reached "
+              f"1000-run held-out check): {f['tune_box_s']:.0f} s; sigma reached "
               f"{r.sigma_achieved:.3f}")
     return f
 
 
+def machine_info():
+    """The machine and software a run's figures depend on (the page's machine table)."""
+    from pvtol.compiled import CFLAGS
+
+    import casadi
+    import scipy
+
+    try:
+        from threadpoolctl import threadpool_info
+
+        blas = [f"{Path(i['filepath']).parent.name}: {i.get('architecture', '?')}, {i.get('num_threads', '?')} "
+                f"threads (OpenBLAS {i.get('version', '?')})"
+                for i in threadpool_info() if i.get("internal_api") == "openblas"]
+        openblas = "; ".join(blas) or "none loaded"
+    except ImportError:
+        openblas = "unknown (threadpoolctl is not installed)"
+    if os.environ.get("OPENBLAS_CORETYPE"):
+        openblas += f", OPENBLAS_CORETYPE={os.environ['OPENBLAS_CORETYPE']}"
+    cc = os.environ.get("PVTOL_CC") or os.environ.get("CC") or "cc"
+    try:
+        version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=True).stdout
+        compiler = f"{cc}: {version.splitlines()[0]}" if version.strip() else cc
+    except (OSError, subprocess.CalledProcessError):
+        compiler = f"{cc}: not found"
+    return {"cpu": pvtol.compiled._machine(), "cores": os.cpu_count(), "load": f"{os.getloadavg()[0]:.1f}",
+            "openblas": openblas, "compiler": compiler,
+            "cflags": " ".join(f for f in CFLAGS if f not in ("-fPIC", "-shared")),
+            "python": platform.python_version(),
+            "packages": f"numpy {np.__version__}, scipy {scipy.__version__}, casadi {casadi.__version__}",
+            "platform": f"{platform.system()} {platform.release()}"}
+
+
+def finish(fig, args, page=True):
+    """Evaluate the targets on the run's figures, write the figures (JSON) and the page, print the targets
+    table; the exit status: 1 with --strict when a target is missed, else 0."""
+    if "machine" in fig:
+        fig["machine"]["load"] += f" / {os.getloadavg()[0]:.1f}"
+    results = targets.evaluate(fig)
+    fig["targets"] = targets.results_json(results)
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(fig, indent=2) + "\n")
+    print(f"\nfigures written to {out}")
+    if page:
+        text = targets.render_page(fig, results, date=datetime.date.today().isoformat(),
+                                   mode="quick" if args.quick else "full")
+        page_path = Path(args.out)
+        page_path.parent.mkdir(parents=True, exist_ok=True)
+        page_path.write_text(text)
+        print(f"page written to {page_path}")
+    else:
+        results = [r for r in results if r.met is not None]
+    print("\ntargets:\n" + targets.targets_text(results))
+    return 1 if args.strict and any(r.met is False for r in results) else 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(ROOT / "results" / "bench.json"))
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--suite", action="store_true")
-    ap.add_argument("--tuning", action="store_true")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "performance.md"), metavar="PAGE",
+                    help="the page written from this run (default docs/performance.md)")
+    ap.add_argument("--json", default=str(ROOT / "results" / "bench.json"), metavar="FILE",
+                    help="every figure of the run as JSON (default results/bench.json; --tuning: bench_tuning.json "
+                         "beside it)")
+    ap.add_argument("--quick", action="store_true",
+                    help="fewer repeats, smaller batches, no whole tune: every target's machinery, not its conditions")
+    ap.add_argument("--suite", action="store_true", help="also time `make derive` and the whole test suite")
+    ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
+    ap.add_argument("--tuning", action="store_true", help="only the figures of pvtol tune (no page)")
     args = ap.parse_args(argv)
     if args.tuning:
         fig = tuning_figures(args.quick)
-        out = Path(args.out).with_name("bench_tuning.json")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(fig, indent=2) + "\n")
-        return
+        args.json = str(Path(args.json).with_name("bench_tuning.json"))
+        return finish(fig, args, page=False)
     reps = 3 if args.quick else 5
     gen, p, k, xa0, t, d = setup()
     vm = VirtualMachine(gen)
     comp = compiled_backend(gen)
-    fig = {"machine": {"cpu": pvtol.compiled._machine(), "cores": os.cpu_count(), "python": platform.python_version()}}
+    fig = {"machine": machine_info()}
     rows = []
 
     def add(key, label, seconds, note=""):
@@ -485,6 +554,8 @@ def main(argv=None):
         median_time(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), 50))
     add("compiled_simulate_s", "pvtol.simulate, compiled (all trajectories, signals, indices)",
         median_time(lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 50))
+    fig["speedup_over_numpy_reference"] = fig["numpy_reference_s"] / fig["compiled_simulate_s"]
+    fig["speedup_over_naive_loop"] = fig["naive_loop_s"] / fig["compiled_simulate_s"]
 
     n_mc = 1000 if args.quick else 4000
 
@@ -562,31 +633,31 @@ def main(argv=None):
     print(f"{'path':<72} {'time':>11} {'x compiled':>11}")
     for label, sec, note in rows:
         print(f"{label:<72} {sec * 1e3:>8.2f} ms {sec / base:>10.1f}x  {note}")
-    print(f"\ncompiled simulate vs numpy reference: {fig['numpy_reference_s'] / base:.0f}x (target >= 200x)")
-    print(f"compiled simulate vs naive loop:      {fig['naive_loop_s'] / base:.0f}x (target >= 1000x)")
+    print(f"\ncompiled simulate vs numpy reference: {fig['speedup_over_numpy_reference']:.0f}x")
+    print(f"compiled simulate vs naive loop:      {fig['speedup_over_naive_loop']:.0f}x")
     print(f"Monte Carlo (indices only, kernel, fast math): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
-          f"({mc_speedup:.2f}x, 1 and 2 threads timed in turn; target >= 2500 runs/s and >= 1.6x)")
-    print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads (target >= 1900); "
+          f"({mc_speedup:.2f}x, 1 and 2 threads timed in turn)")
+    print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads; "
           f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
     print(f"Sweep of {n_sweep} runs on the local cluster ({os.cpu_count()} workers): {sw:.0f} runs/s computing, "
           f"{sw_whole:.0f} runs/s with the cluster's start; pvtol.montecarlo: {sw_mc:.0f} runs/s; "
           f"ratio {sw_ratio:.2f}, the median of the sweeps' ratios to the montecarlo calls before and after each "
-          f"({', '.join(f'{r:.2f}' for r in fig['sweep_ratios'])}; target >= 0.90)")
+          f"({', '.join(f'{r:.2f}' for r in fig['sweep_ratios'])})")
     print(f"Monte Carlo kernels alone (2 threads, uniforms drawn beforehand): per-batch {kr['batch']:.0f} runs/s, "
           f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_over_batch']:.2f}x, the median of "
-          f"the repeats' ratios, {min(kr['lanes_over_batch_pairs']):.2f}-{max(kr['lanes_over_batch_pairs']):.2f}; "
-          f"target >= 0.9x), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s; on 1 thread "
+          f"the repeats' ratios, {min(kr['lanes_over_batch_pairs']):.2f}-{max(kr['lanes_over_batch_pairs']):.2f}"
+          f"), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s; on 1 thread "
           f"{fig['kernel_lanes_over_batch_1_thread']:.2f}x")
     print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
           f"({robust_ratio:.2f}x the plain one, measured alternately)")
     sd, npy = over["seeded"], over["numpy"]
-    print(f"Monte Carlo per run, 1 thread, fast: {sd['outside_us']:.1f} us outside the kernel (target < 10 us), "
+    print(f"Monte Carlo per run, 1 thread, fast: {sd['outside_us']:.1f} us outside the kernel, "
           f"{sd['kernel_us']:.0f} us in it (the wind's uniform numbers drawn there), {sd['wall_us']:.0f} us in all; "
           f"numbers drawn by numpy and passed in: {npy['outside_us']:.1f} us outside, {npy['kernel_us']:.0f} us in it")
     so = fig["simulate_over_trajectory"]
     print(f"pvtol.simulate vs the bare compiled trajectory, timed in turn: medians {so['simulate_s'] * 1e3:.2f} ms / "
           f"{so['trajectory_s'] * 1e3:.2f} ms ({so['ratio_of_medians']:.2f}x); median of the pairs' ratios "
-          f"{so['ratio']:.2f}x (target <= 1.3x)")
+          f"{so['ratio']:.2f}x")
     if "c_step_us" in ic:
         print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
               + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
@@ -597,22 +668,23 @@ def main(argv=None):
                  if "kernel_instructions_per_run_step" in kc else "")
               + f"; compute floor (the kernel alone in C on all {os.cpu_count()} cores at once) "
               + f"{fig['montecarlo_floor_runs_per_s']:.0f} runs/s; fast Monte Carlo at "
-              + f"{fig['montecarlo_floor_share']:.0%} of it, timed in turn (target >= 90%)")
-    print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs (target < 1024 MiB)")
-    # stability maps: a 100 x 100 linear map, equilibria and eigenvalues included (target >= 5,000 points/s)
+              + f"{fig['montecarlo_floor_share']:.0%} of it, timed in turn")
+    print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs")
+    # stability maps: a 100 x 100 linear map, equilibria and eigenvalues included
     grid = {"m_p": np.linspace(0.05, 2.0, 100), "l_p": np.linspace(0.1, 1.5, 100)}
     for vary in ("both", "plant"):
         sec = median_time(lambda: pvtol.stability_map(CONTROLLER, grid, vary=vary, crossings=False), reps)
         fig[f"stability_map_points_per_s_{vary}"] = 1e4 / sec
         print(f"stability map 100 x 100 (m_p, l_p), vary = {vary}: {1e4 / sec:.0f} points/s "
-              f"(target >= 5000; vary = plant solves a Newton equilibrium at every point)")
-    # not a speed figure, but what every comparison of the README rests on
+              f"(vary = plant solves a Newton equilibrium at every point)")
+    # not a speed figure, but what every comparison of the controllers rests on (their rankings across dt)
     from pvtol.convergence import dt_convergence, format_table, rankings
     conv = dt_convergence()
     fig["dt_convergence"] = conv
     fig["dt_rankings"] = [{**r, "orders": {str(k): v for k, v in r["orders"].items()}} for r in rankings(conv)]
+    fig["dt_convergence_table"] = format_table(conv)
     print("\nIndices against the RK4 step (the wind a zero-order hold at its own period):")
-    print(format_table(conv))
+    print(fig["dt_convergence_table"])
     fig.update(tuning_figures(args.quick))
     if args.suite:
         with tempfile.TemporaryDirectory() as tmp:
@@ -628,16 +700,14 @@ def main(argv=None):
                               capture_output=True, text=True)
         fig["test_suite_s"] = time.perf_counter() - t0
         fig["test_suite_result"] = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else proc.stderr[-500:]
-        fig["test_suite_failed"] = [ln for ln in proc.stdout.splitlines() if ln.startswith("FAILED")]
+        fig["test_suite_failed"] = [ln for ln in proc.stdout.splitlines() if ln.startswith(("FAILED", "ERROR"))]
+        fig["test_suite_failures"] = max(len(fig["test_suite_failed"]), int(proc.returncode != 0))
         for ln in fig["test_suite_failed"]:
             print(ln)
-        print(f"make derive: {fig['derive_s']:.1f} s (target <= 15 s); test suite: {fig['test_suite_s']:.0f} s "
-              f"(target <= 300 s): {fig['test_suite_result']}")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(fig, indent=2) + "\n")
-    print(f"\nfigures written to {out}")
+        print(f"make derive: {fig['derive_s']:.1f} s; test suite: {fig['test_suite_s']:.0f} s: "
+              f"{fig['test_suite_result']}")
+    return finish(fig, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
