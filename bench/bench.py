@@ -488,7 +488,7 @@ def machine_info():
 def finish(fig, args, page=True):
     """Evaluate the targets on the run's figures, write the figures (JSON) and the page, print the targets
     table; the exit status: 1 with --strict when a target is missed, else 0."""
-    if "machine" in fig:
+    if "load" in fig.get("machine", {}):
         fig["machine"]["load"] += f" / {os.getloadavg()[0]:.1f}"
     results = targets.evaluate(fig)
     fig["targets"] = targets.results_json(results)
