@@ -214,7 +214,7 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
     from pvtol.core.controllers import compiled_entry
 
     # p_model = p below: the kernel of the loop designed on the plant, the one montecarlo runs
-    info = compiled_entry(gen, CONTROLLER, nominal=True)["batch"]
+    info = compiled_entry(gen, CONTROLLER, matched=True)["batch"]
     src = gen.path(info["source"])
     if shutil.which(os.environ.get("CC", "cc")) is None:
         return {"note": "no C compiler"}

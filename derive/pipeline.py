@@ -235,9 +235,9 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
             tag = control.code_name(name)
             states = cd.loops[name].state_code
             entry["controllers"][name] = _emit_loop_c(files, tmp, tag, states, sim, wind_map, header_tmpl)
-            # the loop designed on the plant (closed_loop_<tag>_nominal), run when p_model equals p
-            entry["controllers"][name]["nominal"] = _emit_loop_c(files, tmp, f"{tag}_nominal", states, sim,
-                                                                 wind_map, header_tmpl, f"closed_loop_{tag}_nominal")
+            # the loop designed on the plant (closed_loop_<tag>_matched), run when p_model equals p
+            entry["controllers"][name]["matched"] = _emit_loop_c(files, tmp, f"{tag}_matched", states, sim,
+                                                                 wind_map, header_tmpl, f"closed_loop_{tag}_matched")
     for name, source in cd.law_of.items():  # the same law: the same compiled code
         entry["controllers"][name] = entry["controllers"][source]
     return entry

@@ -110,8 +110,8 @@ def seed_cache(dest, skip=()):
     gen = pvtol.default_generated()
     copied = []
     for c in gen.controller_names():
-        for nominal in (False, True):
-            lib = compile_source(gen.path(compiled_entry(gen, c, nominal)["source"]))
+        for matched in (False, True):
+            lib = compile_source(gen.path(compiled_entry(gen, c, matched)["source"]))
             if lib.name in skip:
                 continue
             target = dest / lib.parent.name

@@ -35,7 +35,7 @@ def test_manifest_names_match_the_closed_loops():
     gen = pvtol.default_generated()
     for c in gen.controller_names():
         info = gen.controller(c)
-        for fn in (info["function"], info["nominal_function"]):
+        for fn in (info["function"], info["matched_function"]):
             f = gen.load(fn)
             assert f.size1_in("x") == len(info["state_names"]), (c, fn)
             assert f.size1_out("y") == len(info["output_names"]), (c, fn)

@@ -111,9 +111,9 @@ def test_generic_vector_code_is_exact_too(gen, tmp_path, monkeypatch):
     avx = default_backend(gen).batch("smc", "exact")
     monkeypatch.setenv("PVTOL_CACHE_DIR", str(tmp_path))
     # p_model = p below: the run is the kernel of the loop designed on the plant
-    src = gen.path(compiled_entry(gen, "smc", nominal=True)["batch"]["source"])
+    src = gen.path(compiled_entry(gen, "smc", matched=True)["batch"]["source"])
     lib = compile_source(src, ("-DPVTOL_FAST_MATH", "-mno-avx", "-mno-avx2", "-mno-fma"), ("-lm",), "-generic")
-    generic = BatchKernel.from_library(gen, "smc", lib, nominal=True)
+    generic = BatchKernel.from_library(gen, "smc", lib, matched=True)
     assert generic.math == "libm" and avx.math == "libm"
     p, k = gen.default_parameters(), pvtol.default_gains("smc")
     acc0 = initial_accumulator(initial_state(gen, "smc", 0.1), gen.controller("smc")["state_names"])

@@ -77,12 +77,12 @@ def test_indices_fold_matches_trajectory(gen, compiled):
         assert bool(mon["alive"] == 0) == r.metrics["diverged"]
 
 
-@pytest.mark.parametrize("nominal", [False, True])
-def test_external_equals_buffers(gen, compiled, nominal):
-    """casadi.external of either loop's trajectory equals the buffer path (p_model = p: the nominal loop)."""
-    f = compiled.external("adrc", "trajectory", nominal)
+@pytest.mark.parametrize("matched", [False, True])
+def test_external_equals_buffers(gen, compiled, matched):
+    """casadi.external of either loop's trajectory equals the buffer path (p_model = p: the matched loop)."""
+    f = compiled.external("adrc", "trajectory", matched)
     p, k = gen.default_parameters(), pvtol.default_gains("adrc")
-    pm = p if nominal else p * 1.01
+    pm = p if matched else p * 1.01
     xa0 = initial_state(gen, "adrc", 0.1)
     t = 0.01 * np.arange(100)
     d = wind.wind_sequence(1, 100, gen.design["wind"]["scale"])
@@ -175,7 +175,7 @@ def test_compile_cache_is_keyed_and_reused(tmp_path):
     assert _run(code, env).returncode == 0
     libs = sorted(cache.rglob("*.so"))
     gen = pvtol.default_generated()
-    sources = {compiled_entry(gen, c, nominal)["source"] for c in gen.controller_names() for nominal in (False, True)}
+    sources = {compiled_entry(gen, c, matched)["source"] for c in gen.controller_names() for matched in (False, True)}
     # each library once (one compiled beside a seeded copy would be a key that does not find it)
     assert sorted(p.name for p in libs) == sorted(s.replace(".c", ".so") for s in sources)
     assert [p.stat().st_mtime_ns for p in seeded] == seeded_mtimes  # found by their keys: none compiled again

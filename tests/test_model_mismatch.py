@@ -32,7 +32,7 @@ def test_nominal_results_as_before_the_split(backend, monkeypatch):
     """Against the runs recorded before p and p_model were split (tests/golden): bit for bit.
 
     With p_model = p the runtime runs each controller's loop designed on the plant
-    (closed_loop_<c>_nominal, one set of parameter symbols), on either path.
+    (closed_loop_<c>_matched, one set of parameter symbols), on either path.
     """
     monkeypatch.setenv("PVTOL_BACKEND", backend)
     golden = json.loads(GOLDEN.read_text())["runs"]
@@ -51,13 +51,13 @@ def test_nominal_results_as_before_the_split(backend, monkeypatch):
 
 
 def test_split_loop_equals_the_nominal_loop_at_model_equal_plant():
-    """closed_loop_<c> at p_model = p is closed_loop_<c>_nominal up to rounding, at random closed-loop states."""
+    """closed_loop_<c> at p_model = p is closed_loop_<c>_matched up to rounding, at random closed-loop states."""
     gen = pvtol.default_generated()
     rng = np.random.default_rng(5)
     p = gen.default_parameters()
     for c in gen.controller_names():
         split = gen.load(function_name(gen, c))
-        nominal = gen.load(function_name(gen, c, nominal=True))
+        nominal = gen.load(function_name(gen, c, matched=True))
         assert nominal.name_in() == split.name_in()
         k = pvtol.default_gains(c)
         for _ in range(20):

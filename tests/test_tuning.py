@@ -251,9 +251,11 @@ def test_gains_file_written_by_tune_has_the_gain_names_as_keys(tmp_path):
 BOX_FILE = ROOT / "examples" / "tuning" / "adrc_box.toml"
 
 
-@pytest.mark.skipif(not BOX_FILE.exists(), reason="examples/tuning/adrc_box.toml not written yet")
 def test_committed_box_design_is_stable_at_every_vertex():
-    """The committed box design: analyze at every vertex of m_p in [0.15, 0.6], l_p in [0.35, 0.75], model nominal."""
+    """The committed box design: analyze at every vertex of m_p in [0.15, 0.6], l_p in [0.35, 0.75], model nominal.
+
+    The file is committed: its absence is a failure (a missing artefact), not a reason to skip."""
+    assert BOX_FILE.is_file(), f"{BOX_FILE} is missing: it is committed (docs/tuning.md)"
     g = load_gains(BOX_FILE)
     for m_p in (0.15, 0.6):
         for l_p in (0.35, 0.75):

@@ -19,7 +19,7 @@ thrust, the LQR surfaces of the sliding mode) uses the controller's model of the
 ``p_model`` (symbols.MODEL_OF). With p_model = p the loops are the paper's.
 
 Each loop also keeps its expressions for the controller designed on the plant,
-derived with one set of parameter symbols (``ClosedLoop.nominal``): the
+derived with one set of parameter symbols (``ClosedLoop.matched``): the
 numbers of p_model = p are those of the single-parameter derivation bit for
 bit, which the split expressions are not (sympy combines a plant factor with a
 controller factor, (m_v + m_p) / (m_v + m_p) = 1 say, only when both are the
@@ -81,7 +81,7 @@ class ClosedLoop:
         Jacobian of xdot at hover (ADRC only).
     parts : dict
         Separate controller and observer expressions (naive evaluation path).
-    nominal : dict
+    matched : dict
         ``xdot``, ``outputs``, ``integrands`` of the same loop with the controller
         designed on the plant (p_model = p), in the plant's symbols only.
     """
@@ -97,7 +97,7 @@ class ClosedLoop:
     index_names: list
     A_cl: sp.Matrix | None = None
     parts: dict = field(default_factory=dict)
-    nominal: dict = field(default_factory=dict)
+    matched: dict = field(default_factory=dict)
 
 
 REF_GAINS = list(reference.REFERENCE)

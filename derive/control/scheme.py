@@ -128,9 +128,9 @@ def control_specs(md, cd) -> list:
             "derive/control/closed_loop.py", [x_in, t_in, d_in, p_in, pm_in, k_in],
             [("xdot", loop.xdot, "closed-loop state derivative"), ("y", y, "signals"),
              ("L", loop.integrands, "index integrands")], names))
-        nom = loop.nominal
+        nom = loop.matched
         specs.append(F(
-            f"closed_loop_{cn}_nominal",
+            f"closed_loop_{cn}_matched",
             f"closed_loop_{cn} with the controller designed on the plant (p_model = p), derived with\n"
             "the plant's parameter symbols alone (derive/control/closed_loop.py): the numbers of p_model = p\n"
             "bit for bit as derived before plant and model were apart. The same inputs; p_model is not\n"
@@ -197,7 +197,7 @@ def manifest_entry(cd) -> dict:
             "description": closed_loop.CONTROLLERS[name],
             "function": f"closed_loop_{code_name(cd.law_of.get(name, name))}",
             # the same loop designed on the plant, run when p_model equals p
-            "nominal_function": f"closed_loop_{code_name(cd.law_of.get(name, name))}_nominal",
+            "matched_function": f"closed_loop_{code_name(cd.law_of.get(name, name))}_matched",
             "state_names": loop.state_code,
             "gain_names": loop.k_code,
             "gain_defaults": cd.defaults[name],

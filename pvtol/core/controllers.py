@@ -6,9 +6,9 @@ API and the CLI accept.
 
 Every controller has two generated closed loops with the same inputs: the split
 one (``closed_loop_<tag>``: the plant at p, the controller at p_model) and the
-one designed on the plant (``closed_loop_<tag>_nominal``: derived with one set of
+one designed on the plant (``closed_loop_<tag>_matched``: derived with one set of
 parameter symbols, p_model not read). The runtime runs the second whenever
-p_model equals p (``designed_on_plant``), so that the nominal results are those
+p_model equals p (``designed_on_plant``), so that the matched results are those
 of the single-parameter derivation bit for bit (derive/control/closed_loop.py).
 """
 
@@ -22,7 +22,7 @@ def check(gen, name: str) -> str:
 
 
 def designed_on_plant(p, p_model) -> bool:
-    """Whether the controller's model equals the plant, value for value (then the nominal loop runs)."""
+    """Whether the controller's model equals the plant, value for value (then the matched loop runs)."""
     if type(p) is np.ndarray and type(p_model) is np.ndarray and p.ndim == p_model.ndim == 1 \
             and p.dtype == p_model.dtype == np.float64:  # the common case, in Python floats (it runs per call)
         return p.tolist() == p_model.tolist()
@@ -30,17 +30,17 @@ def designed_on_plant(p, p_model) -> bool:
     return a.shape == b.shape and bool((a == b).all())  # numpy.array_equal, without its overhead
 
 
-def function_name(gen, controller: str, nominal: bool = False) -> str:
-    """The generated closed-loop function of ``controller``: ``closed_loop_<tag>`` (or ``..._nominal``)."""
-    return gen.controller(controller)["nominal_function" if nominal else "function"]
+def function_name(gen, controller: str, matched: bool = False) -> str:
+    """The generated closed-loop function of ``controller``: ``closed_loop_<tag>`` (or ``..._matched``)."""
+    return gen.controller(controller)["matched_function" if matched else "function"]
 
 
-def tag(gen, controller: str, nominal: bool = False) -> str:
+def tag(gen, controller: str, matched: bool = False) -> str:
     """The controller's name as it appears in generated names (``adrc-printed`` -> ``adrc_printed``)."""
-    return function_name(gen, controller, nominal).removeprefix("closed_loop_")
+    return function_name(gen, controller, matched).removeprefix("closed_loop_")
 
 
-def compiled_entry(gen, controller: str, nominal: bool = False) -> dict:
+def compiled_entry(gen, controller: str, matched: bool = False) -> dict:
     """The manifest's entry of the C of ``controller``'s closed loop (split, or designed on the plant)."""
     entry = gen.manifest["compiled"]["controllers"][check(gen, controller)]
-    return entry["nominal"] if nominal else entry
+    return entry["matched"] if matched else entry

@@ -34,7 +34,7 @@ class Backend:
         """Steps per chunk of the trajectory and index functions, as generated/ was written with."""
         return int(self.gen.manifest["compiled"]["chunk"])
 
-    def evaluator(self, controller: str, role: str, nominal: bool = False):
+    def evaluator(self, controller: str, role: str, matched: bool = False):
         """The evaluator of ``role`` of the controller's split loop, or of its loop designed on the plant."""
         raise NotImplementedError
 
@@ -60,7 +60,7 @@ class Backend:
     def trajectory(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> np.ndarray:
         """States after each of ``n_steps`` steps, (n_steps, n); plant at ``p``, controller at ``p_model``.
 
-        With p_model equal to p this runs the loop designed on the plant (``closed_loop_<tag>_nominal``),
+        With p_model equal to p this runs the loop designed on the plant (``closed_loop_<tag>_matched``),
         as do ``outputs`` and ``indices``.
         """
         ev = self.evaluator(controller, "trajectory", designed_on_plant(p, p_model))
@@ -101,8 +101,8 @@ class Backend:
             (1.0 while every state was admissible), then max|x_v|, max|theta| and min y_v over the
             admissible ones. Row 0 assumes ``xa0`` admissible.
         """
-        nominal = designed_on_plant(p, p_model)
-        ev = self.evaluator(controller, "trajectory_signals", nominal)
+        matched = designed_on_plant(p, p_model)
+        ev = self.evaluator(controller, "trajectory_signals", matched)
         names = self.gen.controller(controller)["state_names"]
         n, n_y = xa0.size, self.output_size(controller)
         t = _f64(t)
@@ -120,7 +120,7 @@ class Backend:
         # the outputs at the last sample: the y of one more step from it (t[n_steps], the wind of the last step),
         # into row n_steps + 1, whose state and monitor are not returned; on the buffers the chunks were bound to,
         # and with the code they have just run (not another function's, cold after them)
-        last = self.evaluator(controller, "signals_step", nominal)
+        last = self.evaluator(controller, "signals_step", matched)
         last.bind_as(ev)
         last.run([n_steps, n_steps, n_steps - 1, 0, 0, 0, 0], n_steps + 1)
         return buf[:n_steps + 1, :n], buf[1:n_steps + 2, n:n + n_y], buf[:n_steps + 1, n + n_y:]
@@ -146,12 +146,12 @@ class Backend:
         t, d = _f64(t), _f64(d)
         shared = [_f64(p), _f64(p_model), _f64(k), np.array([float(dt)])]
         full, rem = divmod(n_steps, chunk)
-        nominal = designed_on_plant(p, p_model)
+        matched = designed_on_plant(p, p_model)
         row = 0
         for role, count, stride in (("indices", full, chunk), ("monitored_step", rem, 1)):
             if not count:
                 continue
-            ev = self.evaluator(controller, role, nominal)
+            ev = self.evaluator(controller, role, matched)
             ev.bind([acc, t, d, *shared], acc)
             first = 0 if role == "indices" else full * chunk
             for c in range(count):

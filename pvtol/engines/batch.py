@@ -62,20 +62,20 @@ class BatchKernel:
     controller : str
     math : {'fast', 'exact'}
         Elementary functions from libmvec (fast) or per lane from libm (exact).
-    nominal : bool
-        The kernel of the loop designed on the plant (``closed_loop_<tag>_nominal``)
+    matched : bool
+        The kernel of the loop designed on the plant (``closed_loop_<tag>_matched``)
         instead of the split one. The split kernel hands every batch whose p_model
         equals p to that one (``run``, ``run_seeded``; compiled on first use), and
-        in ``run_lanes`` every run whose p_model equals its p, so nominal runs are
+        in ``run_lanes`` every run whose p_model equals its p, so matched runs are
         bit for bit those of ``pvtol.simulate``.
     """
 
-    def __init__(self, gen, controller: str, math: str = "fast", nominal: bool = False):
+    def __init__(self, gen, controller: str, math: str = "fast", matched: bool = False):
         check(gen, controller)
         if math not in MATH:
             raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
-        self._gen, self._math, self.nominal, self._on_plant = gen, math, bool(nominal), None
-        info = compiled_entry(gen, controller, nominal).get("batch")
+        self._gen, self._math, self.matched, self._on_plant = gen, math, bool(matched), None
+        info = compiled_entry(gen, controller, matched).get("batch")
         if info is None:
             raise CompilerUnavailable("generated/ has no Monte Carlo kernels: run `make derive`")
         src = gen.path(info["source"])
@@ -94,14 +94,14 @@ class BatchKernel:
         self._load(controller, info, path, lib, info["tag"])
 
     @classmethod
-    def from_library(cls, gen, controller: str, path, nominal: bool = False) -> "BatchKernel":
+    def from_library(cls, gen, controller: str, path, matched: bool = False) -> "BatchKernel":
         """The kernel of ``controller`` from a library compiled elsewhere (other flags, say).
 
         It runs every batch itself (no hand-over to the loop designed on the plant).
         """
         kernel = cls.__new__(cls)
-        kernel._gen, kernel.nominal, kernel._on_plant = None, bool(nominal), None
-        info = compiled_entry(gen, controller, nominal)["batch"]
+        kernel._gen, kernel.matched, kernel._on_plant = None, bool(matched), None
+        info = compiled_entry(gen, controller, matched)["batch"]
         kernel._load(check(gen, controller), info, path, ctypes.CDLL(str(path)), info["tag"])
         return kernel
 
@@ -112,11 +112,11 @@ class BatchKernel:
     def _designed_on_plant(self) -> "BatchKernel":
         """The kernel of the loop designed on the plant (loaded on first use); this one if it is that, or if
         it was loaded ``from_library`` (it runs every batch itself)."""
-        if self.nominal or self._gen is None:
+        if self.matched or self._gen is None:
             return self
         with _VARIANT_LOCK:
             if self._on_plant is None:
-                self._on_plant = BatchKernel(self._gen, self.controller, self._math, nominal=True)
+                self._on_plant = BatchKernel(self._gen, self.controller, self._math, matched=True)
         return self._on_plant
 
     def _load(self, controller, info, path, lib, code=None):

@@ -161,27 +161,27 @@ class Compiled(Backend):
         self._wind = None
         self._local = threading.local()
         # compile everything up front (failures show here), one compiler process per core
-        jobs = [(c, nominal) for c in info["controllers"] for nominal in (False, True)]
+        jobs = [(c, matched) for c in info["controllers"] for matched in (False, True)]
         with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
-            for job in [pool.submit(self.library, c, nominal) for c, nominal in jobs]:
+            for job in [pool.submit(self.library, c, matched) for c, matched in jobs]:
                 job.result()
 
-    def library(self, controller, nominal: bool = False) -> Path:
+    def library(self, controller, matched: bool = False) -> Path:
         """The compiled rk4_<tag>.c of the controller's split loop (or of its loop designed on the plant)."""
-        key = (controller, bool(nominal))
+        key = (controller, bool(matched))
         if key not in self._libs:
-            self._libs[key] = load_library(self.gen.path(compiled_entry(self.gen, controller, nominal)["source"]))
+            self._libs[key] = load_library(self.gen.path(compiled_entry(self.gen, controller, matched)["source"]))
         return self._libs[key][0]
 
-    def evaluator(self, controller, role, nominal=False):
+    def evaluator(self, controller, role, matched=False):
         check(self.gen, controller)
         cache = getattr(self._local, "evaluators", None)
         if cache is None:
             cache = self._local.evaluators = {}
-        key = (controller, role, bool(nominal))
+        key = (controller, role, bool(matched))
         if key not in cache:
-            self.library(controller, nominal)
-            name = compiled_entry(self.gen, controller, nominal)["functions"][role]
+            self.library(controller, matched)
+            name = compiled_entry(self.gen, controller, matched)["functions"][role]
             cache[key] = CFunction(self._libs[key[0], key[2]][1], name)
         return cache[key]
 
@@ -220,10 +220,10 @@ class Compiled(Backend):
                 self._wind = WindMap(self.gen)
         return self._wind
 
-    def external(self, controller, role, nominal=False) -> ca.Function:
+    def external(self, controller, role, matched=False) -> ca.Function:
         """The compiled function as a casadi.Function (``casadi.external``)."""
-        lib = self.library(check(self.gen, controller), nominal)
-        return ca.external(compiled_entry(self.gen, controller, nominal)["functions"][role], str(lib))
+        lib = self.library(check(self.gen, controller), matched)
+        return ca.external(compiled_entry(self.gen, controller, matched)["functions"][role], str(lib))
 
 
 _BACKENDS: dict = {}

@@ -54,16 +54,16 @@ class VirtualMachine(Backend):
         self.gen = gen
         self._fns = {}
 
-    def functions(self, controller, nominal: bool = False) -> dict:
-        """The RK4 functions of the controller's split loop (or, ``nominal``, of its loop designed on the plant)."""
-        key = (controller, bool(nominal))
+    def functions(self, controller, matched: bool = False) -> dict:
+        """The RK4 functions of the controller's split loop (or, ``matched``, of its loop designed on the plant)."""
+        key = (controller, bool(matched))
         if key not in self._fns:
-            cl = self.gen.load(function_name(self.gen, controller, nominal))
+            cl = self.gen.load(function_name(self.gen, controller, matched))
             sim = self.gen.design["simulation"]
             names = self.gen.controller(controller)["state_names"]
-            self._fns[key] = rk4.functions(cl, tag(self.gen, controller, nominal), names, sim["position_bound"],
+            self._fns[key] = rk4.functions(cl, tag(self.gen, controller, matched), names, sim["position_bound"],
                                            sim["rate_bound"])
         return self._fns[key]
 
-    def evaluator(self, controller, role, nominal=False):
-        return _VMEvaluator(self.functions(controller, nominal)[role])
+    def evaluator(self, controller, role, matched=False):
+        return _VMEvaluator(self.functions(controller, matched)[role])

@@ -17,7 +17,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) rk4_adrc_nominal_ ## ID
+  #define CASADI_PREFIX(ID) rk4_adrc_matched_ ## ID
 #endif
 
 #include <math.h>
@@ -126,13 +126,13 @@ void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void rk4_adrc_nominal_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void rk4_adrc_matched_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int rk4_adrc_nominal_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int rk4_adrc_nominal_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int rk4_adrc_matched_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int rk4_adrc_matched_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {29, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
@@ -151,7 +151,7 @@ static const casadi_int casadi_s12[3] = {17, 100, 1};
 static const casadi_real casadi_zeros[2400] = 
   {0.};
 
-/* rk4_step_adrc_nominal:(xa[29],t,d[3],p[4],p_model[4],k[22],dt)->(xa_next[29]) */
+/* rk4_step_adrc_matched:(xa[29],t,d[3],p[4],p_model[4],k[22],dt)->(xa_next[29]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -1336,34 +1336,34 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_step_adrc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_adrc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_step_adrc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_adrc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_step_adrc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_adrc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_step_adrc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_adrc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_step_adrc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_step_adrc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_step_adrc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_step_adrc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_step_adrc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_step_adrc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_step_adrc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xa";
     case 1: return "t";
@@ -1376,14 +1376,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_nominal_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xa_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -1396,14 +1396,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_nominal_sparsity_in(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_step_adrc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1411,7 +1411,7 @@ CASADI_SYMBOL_EXPORT int rk4_step_adrc_nominal_work(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_step_adrc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1419,7 +1419,7 @@ CASADI_SYMBOL_EXPORT int rk4_step_adrc_nominal_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
-/* rk4_monitored_step_adrc_nominal:(acc[34],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[34]) */
+/* rk4_monitored_step_adrc_matched:(acc[34],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[34]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -2785,34 +2785,34 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_adrc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_adrc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_adrc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_adrc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_monitored_step_adrc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_monitored_step_adrc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -2825,14 +2825,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_nominal_name_in(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     case 1: return casadi_s1;
@@ -2845,14 +2845,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_nominal_sparsity_
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -2860,7 +2860,7 @@ CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_nominal_work(casadi_int *sz_arg
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2868,7 +2868,7 @@ CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_nominal_work_bytes(casadi_int *
   return 0;
 }
 
-/* rk4_step_adrc_nominal_acc10:(xa[29],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(xa_next[29x10]) */
+/* rk4_step_adrc_matched_acc10:(xa[29],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(xa_next[29x10]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+167, w1, *w2=w+196, *w3=w+199, *w4=w+203, w6, *w7=w+207;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -3036,7 +3036,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* rk4_step_adrc_nominal_acc10_acc10:(xa[29],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(xa_next[29x100]) */
+/* rk4_step_adrc_matched_acc10_acc10:(xa[29],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(xa_next[29x100]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+260, *w7=w+289;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -3213,7 +3213,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* trajectory_adrc_nominal:(xa[29],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(xa_next[29x100]) */
+/* trajectory_adrc_matched:(xa[29],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(xa_next[29x100]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+929, *w04=w+933, *w05=w+1333, *w07=w+1733, w08, *w09=w+3933, *w10=w+4033;
@@ -3250,34 +3250,34 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int trajectory_adrc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_adrc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int trajectory_adrc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_adrc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void trajectory_adrc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_adrc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_adrc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_adrc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_adrc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_adrc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_adrc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_adrc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_adrc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real trajectory_adrc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real trajectory_adrc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_adrc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_adrc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xa";
     case 1: return "t";
@@ -3290,14 +3290,14 @@ CASADI_SYMBOL_EXPORT const char* trajectory_adrc_nominal_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_adrc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_adrc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xa_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s6;
@@ -3310,14 +3310,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_nominal_sparsity_in(casad
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_adrc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -3325,7 +3325,7 @@ CASADI_SYMBOL_EXPORT int trajectory_adrc_nominal_work(casadi_int *sz_arg, casadi
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_adrc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3333,7 +3333,7 @@ CASADI_SYMBOL_EXPORT int trajectory_adrc_nominal_work_bytes(casadi_int *sz_arg, 
   return 0;
 }
 
-/* rk4_signals_step_adrc_nominal:(acc[50],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[50]) */
+/* rk4_signals_step_adrc_matched:(acc[50],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[50]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -4629,34 +4629,34 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f5(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_signals_step_adrc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_signals_step_adrc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -4669,14 +4669,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_nominal_name_in(casadi_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s1;
@@ -4689,14 +4689,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_nominal_sparsity_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -4704,7 +4704,7 @@ CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal_work(casadi_int *sz_arg, 
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -4712,7 +4712,7 @@ CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_nominal_work_bytes(casadi_int *sz
   return 0;
 }
 
-/* rk4_signals_step_adrc_nominal_acc10:(acc[50],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[50x10]) */
+/* rk4_signals_step_adrc_matched_acc10:(acc[50],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[50x10]) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+183, w1, *w2=w+233, *w3=w+236, *w4=w+240, w6, *w7=w+244;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -4880,7 +4880,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* rk4_signals_step_adrc_nominal_acc10_acc10:(acc[50],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[50x100]) */
+/* rk4_signals_step_adrc_matched_acc10_acc10:(acc[50],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[50x100]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+318, *w7=w+368;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -5057,7 +5057,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* trajectory_signals_adrc_nominal:(acc[50],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[50x100]) */
+/* trajectory_signals_adrc_matched:(acc[50],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[50x100]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+1218, *w04=w+1222, *w05=w+1622, *w07=w+2022, w08, *w09=w+4222, *w10=w+4322;
@@ -5094,34 +5094,34 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f6(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_adrc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_adrc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_adrc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_adrc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real trajectory_signals_adrc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real trajectory_signals_adrc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -5134,14 +5134,14 @@ CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_nominal_name_in(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s6;
@@ -5154,14 +5154,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_nominal_sparsity_
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s10;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -5169,7 +5169,7 @@ CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_nominal_work(casadi_int *sz_arg
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -5177,7 +5177,7 @@ CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_nominal_work_bytes(casadi_int *
   return 0;
 }
 
-/* rk4_monitored_step_adrc_nominal_acc10:(acc[34],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[34x10]) */
+/* rk4_monitored_step_adrc_matched_acc10:(acc[34],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[34x10]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+174, w1, *w2=w+208, *w3=w+211, *w4=w+215, w6, *w7=w+219;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -5345,7 +5345,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* fold_rk4_monitored_step_adrc_nominal:(acc[34],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[34]) */
+/* fold_rk4_monitored_step_adrc_matched:(acc[34],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[34]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *rr, *w0=w+277, *w7=w+311;
   const casadi_real **arg1=arg+7, *cs, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -5514,7 +5514,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* indices_adrc_nominal:(acc[34],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[34]) */
+/* indices_adrc_matched:(acc[34],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[34]) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+1001, *w04=w+1005, *w05=w+1405, *w07=w+1805, w08, *w09=w+4005, *w10=w+4105;
@@ -5551,34 +5551,34 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int indices_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int indices_adrc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f9(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int indices_adrc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int indices_adrc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void indices_adrc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void indices_adrc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void indices_adrc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void indices_adrc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void indices_adrc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void indices_adrc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int indices_adrc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int indices_adrc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int indices_adrc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int indices_adrc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real indices_adrc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real indices_adrc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* indices_adrc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* indices_adrc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -5591,14 +5591,14 @@ CASADI_SYMBOL_EXPORT const char* indices_adrc_nominal_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* indices_adrc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* indices_adrc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     case 1: return casadi_s6;
@@ -5611,14 +5611,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_nominal_sparsity_in(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int indices_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int indices_adrc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -5626,7 +5626,7 @@ CASADI_SYMBOL_EXPORT int indices_adrc_nominal_work(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int indices_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int indices_adrc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -5634,7 +5634,7 @@ CASADI_SYMBOL_EXPORT int indices_adrc_nominal_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* signals_adrc_nominal_one:(x[24],t,d[3],p[4],p_model[4],k[22])->(y[17]) */
+/* signals_adrc_matched_one:(x[24],t,d[3],p[4],p_model[4],k[22])->(y[17]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -5779,7 +5779,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* map100_signals_adrc_nominal_one:(x[24x100],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100])->(y[17x100]) */
+/* map100_signals_adrc_matched_one:(x[24x100],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100])->(y[17x100]) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -5801,7 +5801,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* signals_adrc_nominal:(x[24x100],t[1x100],d[3x100],p[4],p_model[4],k[22])->(y[17x100]) */
+/* signals_adrc_matched:(x[24x100],t[1x100],d[3x100],p[4],p_model[4],k[22])->(y[17x100]) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w3=w+24, *w4=w+28, *w5=w+428, *w7=w+828, *w8=w+3028;
@@ -5833,34 +5833,34 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int signals_adrc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int signals_adrc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f12(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int signals_adrc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int signals_adrc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void signals_adrc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void signals_adrc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void signals_adrc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void signals_adrc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void signals_adrc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void signals_adrc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int signals_adrc_nominal_n_in(void) { return 6;}
+CASADI_SYMBOL_EXPORT casadi_int signals_adrc_matched_n_in(void) { return 6;}
 
-CASADI_SYMBOL_EXPORT casadi_int signals_adrc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int signals_adrc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real signals_adrc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real signals_adrc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* signals_adrc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* signals_adrc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
     case 1: return "t";
@@ -5872,14 +5872,14 @@ CASADI_SYMBOL_EXPORT const char* signals_adrc_nominal_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* signals_adrc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* signals_adrc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "y";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
     case 1: return casadi_s6;
@@ -5891,14 +5891,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_nominal_sparsity_in(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s12;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int signals_adrc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int signals_adrc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 18;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -5906,7 +5906,7 @@ CASADI_SYMBOL_EXPORT int signals_adrc_nominal_work(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int signals_adrc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int signals_adrc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

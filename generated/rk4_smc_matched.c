@@ -17,7 +17,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) rk4_smc_nominal_ ## ID
+  #define CASADI_PREFIX(ID) rk4_smc_matched_ ## ID
 #endif
 
 #include <math.h>
@@ -129,13 +129,13 @@ void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void rk4_smc_nominal_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void rk4_smc_matched_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int rk4_smc_nominal_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int rk4_smc_nominal_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int rk4_smc_matched_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int rk4_smc_matched_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {12, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
@@ -154,7 +154,7 @@ static const casadi_int casadi_s12[3] = {7, 100, 1};
 static const casadi_real casadi_zeros[800] = 
   {0.};
 
-/* rk4_step_smc_nominal:(xa[12],t,d[3],p[4],p_model[4],k[15],dt)->(xa_next[12]) */
+/* rk4_step_smc_matched:(xa[12],t,d[3],p[4],p_model[4],k[15],dt)->(xa_next[12]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -792,34 +792,34 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_step_smc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_smc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_step_smc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_smc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_step_smc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_smc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_step_smc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_smc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_step_smc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_step_smc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_step_smc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_step_smc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_step_smc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_step_smc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_step_smc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_step_smc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_step_smc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xa";
     case 1: return "t";
@@ -832,14 +832,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_step_smc_nominal_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_step_smc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_step_smc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xa_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_smc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_smc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -852,14 +852,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_smc_nominal_sparsity_in(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_smc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_smc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_step_smc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -867,7 +867,7 @@ CASADI_SYMBOL_EXPORT int rk4_step_smc_nominal_work(casadi_int *sz_arg, casadi_in
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_step_smc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -875,7 +875,7 @@ CASADI_SYMBOL_EXPORT int rk4_step_smc_nominal_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* rk4_monitored_step_smc_nominal:(acc[17],t,d[3],p[4],p_model[4],k[15],dt)->(acc_next[17]) */
+/* rk4_monitored_step_smc_matched:(acc[17],t,d[3],p[4],p_model[4],k[15],dt)->(acc_next[17]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1626,34 +1626,34 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_smc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_smc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_smc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_smc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_smc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_smc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_smc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_smc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_smc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_smc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_monitored_step_smc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_monitored_step_smc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_smc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_smc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -1666,14 +1666,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_smc_nominal_name_in(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_smc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_smc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_smc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_smc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     case 1: return casadi_s1;
@@ -1686,14 +1686,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_smc_nominal_sparsity_i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_smc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_smc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1701,7 +1701,7 @@ CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_nominal_work(casadi_int *sz_arg,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1709,7 +1709,7 @@ CASADI_SYMBOL_EXPORT int rk4_monitored_step_smc_nominal_work_bytes(casadi_int *s
   return 0;
 }
 
-/* rk4_step_smc_nominal_acc10:(xa[12],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(xa_next[12x10]) */
+/* rk4_step_smc_matched_acc10:(xa[12],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(xa_next[12x10]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+82, w1, *w2=w+94, *w3=w+97, *w4=w+101, w6, *w7=w+105;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -1877,7 +1877,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* rk4_step_smc_nominal_acc10_acc10:(xa[12],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(xa_next[12x100]) */
+/* rk4_step_smc_matched_acc10_acc10:(xa[12],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(xa_next[12x100]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+134, *w7=w+146;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -2054,7 +2054,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* trajectory_smc_nominal:(xa[12],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(xa_next[12x100]) */
+/* trajectory_smc_matched:(xa[12],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(xa_next[12x100]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+546, *w04=w+550, *w05=w+950, *w07=w+1350, w08, *w09=w+2850, *w10=w+2950;
@@ -2091,34 +2091,34 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int trajectory_smc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_smc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int trajectory_smc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_smc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void trajectory_smc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_smc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_smc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_smc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_smc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_smc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_smc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_smc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_smc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real trajectory_smc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real trajectory_smc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_smc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_smc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xa";
     case 1: return "t";
@@ -2131,14 +2131,14 @@ CASADI_SYMBOL_EXPORT const char* trajectory_smc_nominal_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_smc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_smc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xa_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_smc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_smc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s6;
@@ -2151,14 +2151,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* trajectory_smc_nominal_sparsity_in(casadi
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_smc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_smc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_smc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -2166,7 +2166,7 @@ CASADI_SYMBOL_EXPORT int trajectory_smc_nominal_work(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_smc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2174,7 +2174,7 @@ CASADI_SYMBOL_EXPORT int trajectory_smc_nominal_work_bytes(casadi_int *sz_arg, c
   return 0;
 }
 
-/* rk4_signals_step_smc_nominal:(acc[23],t,d[3],p[4],p_model[4],k[15],dt)->(acc_next[23]) */
+/* rk4_signals_step_smc_matched:(acc[23],t,d[3],p[4],p_model[4],k[15],dt)->(acc_next[23]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2885,34 +2885,34 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f5(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_smc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_smc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_smc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_smc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_smc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_signals_step_smc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_signals_step_smc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_signals_step_smc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_smc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -2925,14 +2925,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_signals_step_smc_nominal_name_in(casadi_int
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_signals_step_smc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_smc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_smc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_smc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s1;
@@ -2945,14 +2945,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_smc_nominal_sparsity_in(
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_smc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_smc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -2960,7 +2960,7 @@ CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal_work(casadi_int *sz_arg, c
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2968,7 +2968,7 @@ CASADI_SYMBOL_EXPORT int rk4_signals_step_smc_nominal_work_bytes(casadi_int *sz_
   return 0;
 }
 
-/* rk4_signals_step_smc_nominal_acc10:(acc[23],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(acc_next[23x10]) */
+/* rk4_signals_step_smc_matched_acc10:(acc[23],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(acc_next[23x10]) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+86, w1, *w2=w+109, *w3=w+112, *w4=w+116, w6, *w7=w+120;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -3136,7 +3136,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* rk4_signals_step_smc_nominal_acc10_acc10:(acc[23],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(acc_next[23x100]) */
+/* rk4_signals_step_smc_matched_acc10_acc10:(acc[23],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(acc_next[23x100]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+160, *w7=w+183;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -3313,7 +3313,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* trajectory_signals_smc_nominal:(acc[23],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(acc_next[23x100]) */
+/* trajectory_signals_smc_matched:(acc[23],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(acc_next[23x100]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+693, *w04=w+697, *w05=w+1097, *w07=w+1497, w08, *w09=w+2997, *w10=w+3097;
@@ -3350,34 +3350,34 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int trajectory_signals_smc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f6(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_smc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_smc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_smc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_smc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_smc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_smc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_smc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_smc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_smc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_smc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_smc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_smc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real trajectory_signals_smc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real trajectory_signals_smc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_signals_smc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_signals_smc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -3390,14 +3390,14 @@ CASADI_SYMBOL_EXPORT const char* trajectory_signals_smc_nominal_name_in(casadi_i
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_signals_smc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_signals_smc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_smc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_smc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s6;
@@ -3410,14 +3410,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_smc_nominal_sparsity_i
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_smc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_smc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s10;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_smc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -3425,7 +3425,7 @@ CASADI_SYMBOL_EXPORT int trajectory_signals_smc_nominal_work(casadi_int *sz_arg,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_smc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3433,7 +3433,7 @@ CASADI_SYMBOL_EXPORT int trajectory_signals_smc_nominal_work_bytes(casadi_int *s
   return 0;
 }
 
-/* rk4_monitored_step_smc_nominal_acc10:(acc[17],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(acc_next[17x10]) */
+/* rk4_monitored_step_smc_matched_acc10:(acc[17],t[1x10],d[3x10],p[4x10],p_model[4x10],k[15x10],dt[1x10])->(acc_next[17x10]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+86, w1, *w2=w+103, *w3=w+106, *w4=w+110, w6, *w7=w+114;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -3601,7 +3601,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* fold_rk4_monitored_step_smc_nominal:(acc[17],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(acc_next[17]) */
+/* fold_rk4_monitored_step_smc_matched:(acc[17],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100],dt[1x100])->(acc_next[17]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *rr, *w0=w+148, *w7=w+165;
   const casadi_real **arg1=arg+7, *cs, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -3770,7 +3770,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* indices_smc_nominal:(acc[17],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(acc_next[17]) */
+/* indices_smc_matched:(acc[17],t[1x100],d[3x100],p[4],p_model[4],k[15],dt)->(acc_next[17]) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+615, *w04=w+619, *w05=w+1019, *w07=w+1419, w08, *w09=w+2919, *w10=w+3019;
@@ -3807,34 +3807,34 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int indices_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int indices_smc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f9(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int indices_smc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int indices_smc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void indices_smc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void indices_smc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void indices_smc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void indices_smc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void indices_smc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void indices_smc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int indices_smc_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int indices_smc_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int indices_smc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int indices_smc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real indices_smc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real indices_smc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* indices_smc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* indices_smc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -3847,14 +3847,14 @@ CASADI_SYMBOL_EXPORT const char* indices_smc_nominal_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* indices_smc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* indices_smc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* indices_smc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* indices_smc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     case 1: return casadi_s6;
@@ -3867,14 +3867,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* indices_smc_nominal_sparsity_in(casadi_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* indices_smc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* indices_smc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int indices_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int indices_smc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -3882,7 +3882,7 @@ CASADI_SYMBOL_EXPORT int indices_smc_nominal_work(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int indices_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int indices_smc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3890,7 +3890,7 @@ CASADI_SYMBOL_EXPORT int indices_smc_nominal_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* signals_smc_nominal_one:(x[8],t,d[3],p[4],p_model[4],k[15])->(y[7]) */
+/* signals_smc_matched_one:(x[8],t,d[3],p[4],p_model[4],k[15])->(y[7]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12;
@@ -3977,7 +3977,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* map100_signals_smc_nominal_one:(x[8x100],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100])->(y[7x100]) */
+/* map100_signals_smc_matched_one:(x[8x100],t[1x100],d[3x100],p[4x100],p_model[4x100],k[15x100])->(y[7x100]) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -3999,7 +3999,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* signals_smc_nominal:(x[8x100],t[1x100],d[3x100],p[4],p_model[4],k[15])->(y[7x100]) */
+/* signals_smc_matched:(x[8x100],t[1x100],d[3x100],p[4],p_model[4],k[15])->(y[7x100]) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w3=w+13, *w4=w+17, *w5=w+417, *w7=w+817, *w8=w+2317;
@@ -4031,34 +4031,34 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int signals_smc_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int signals_smc_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f12(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int signals_smc_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int signals_smc_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void signals_smc_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void signals_smc_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void signals_smc_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void signals_smc_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void signals_smc_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void signals_smc_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int signals_smc_nominal_n_in(void) { return 6;}
+CASADI_SYMBOL_EXPORT casadi_int signals_smc_matched_n_in(void) { return 6;}
 
-CASADI_SYMBOL_EXPORT casadi_int signals_smc_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int signals_smc_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real signals_smc_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real signals_smc_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* signals_smc_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* signals_smc_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
     case 1: return "t";
@@ -4070,14 +4070,14 @@ CASADI_SYMBOL_EXPORT const char* signals_smc_nominal_name_in(casadi_int i) {
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* signals_smc_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* signals_smc_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "y";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* signals_smc_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* signals_smc_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
     case 1: return casadi_s6;
@@ -4089,14 +4089,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* signals_smc_nominal_sparsity_in(casadi_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* signals_smc_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* signals_smc_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s12;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int signals_smc_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int signals_smc_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 18;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -4104,7 +4104,7 @@ CASADI_SYMBOL_EXPORT int signals_smc_nominal_work(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int signals_smc_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int signals_smc_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);

@@ -17,7 +17,7 @@ extern "C" {
   #define _CASADI_NAMESPACE_CONCAT(NS, ID) NS ## ID
   #define CASADI_PREFIX(ID) CASADI_NAMESPACE_CONCAT(CODEGEN_PREFIX, ID)
 #else
-  #define CASADI_PREFIX(ID) rk4_adrc_printed_nominal_ ## ID
+  #define CASADI_PREFIX(ID) rk4_adrc_printed_matched_ ## ID
 #endif
 
 #include <math.h>
@@ -126,13 +126,13 @@ void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
 }
 
 /* Configuration this file was compiled with */
-CASADI_SYMBOL_EXPORT void rk4_adrc_printed_nominal_casadi_version(int* major, int* minor, int* patch) {
+CASADI_SYMBOL_EXPORT void rk4_adrc_printed_matched_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
   *minor = 8;
   *patch = 2;
 }
-CASADI_SYMBOL_EXPORT int rk4_adrc_printed_nominal_casadi_int_size(void) { return (int) sizeof(casadi_int); }
-CASADI_SYMBOL_EXPORT int rk4_adrc_printed_nominal_casadi_real_size(void) { return (int) sizeof(casadi_real); }
+CASADI_SYMBOL_EXPORT int rk4_adrc_printed_matched_casadi_int_size(void) { return (int) sizeof(casadi_int); }
+CASADI_SYMBOL_EXPORT int rk4_adrc_printed_matched_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {29, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
@@ -151,7 +151,7 @@ static const casadi_int casadi_s12[3] = {17, 100, 1};
 static const casadi_real casadi_zeros[2400] = 
   {0.};
 
-/* rk4_step_adrc_printed_nominal:(xa[29],t,d[3],p[4],p_model[4],k[22],dt)->(xa_next[29]) */
+/* rk4_step_adrc_printed_matched:(xa[29],t,d[3],p[4],p_model[4],k[22],dt)->(xa_next[29]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -1323,34 +1323,34 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f0(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_adrc_printed_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_step_adrc_printed_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_adrc_printed_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_step_adrc_printed_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_step_adrc_printed_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_step_adrc_printed_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_step_adrc_printed_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_step_adrc_printed_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_step_adrc_printed_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_step_adrc_printed_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_step_adrc_printed_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_step_adrc_printed_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_printed_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_printed_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xa";
     case 1: return "t";
@@ -1363,14 +1363,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_printed_nominal_name_in(casadi_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_printed_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_step_adrc_printed_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xa_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_printed_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_printed_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
@@ -1383,14 +1383,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_printed_nominal_sparsity_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_printed_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_step_adrc_printed_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -1398,7 +1398,7 @@ CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_nominal_work(casadi_int *sz_arg, 
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -1406,7 +1406,7 @@ CASADI_SYMBOL_EXPORT int rk4_step_adrc_printed_nominal_work_bytes(casadi_int *sz
   return 0;
 }
 
-/* rk4_monitored_step_adrc_printed_nominal:(acc[34],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[34]) */
+/* rk4_monitored_step_adrc_printed_matched:(acc[34],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[34]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -2758,34 +2758,34 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f1(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_printed_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_printed_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_printed_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_printed_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_printed_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_monitored_step_adrc_printed_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_adrc_printed_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_adrc_printed_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_adrc_printed_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_monitored_step_adrc_printed_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_monitored_step_adrc_printed_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_monitored_step_adrc_printed_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_printed_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_printed_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -2798,14 +2798,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_printed_nominal_name_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_printed_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_monitored_step_adrc_printed_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_printed_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_printed_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     case 1: return casadi_s1;
@@ -2818,14 +2818,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_printed_nominal_s
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_printed_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_monitored_step_adrc_printed_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -2833,7 +2833,7 @@ CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_nominal_work(casadi_int
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -2841,7 +2841,7 @@ CASADI_SYMBOL_EXPORT int rk4_monitored_step_adrc_printed_nominal_work_bytes(casa
   return 0;
 }
 
-/* rk4_step_adrc_printed_nominal_acc10:(xa[29],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(xa_next[29x10]) */
+/* rk4_step_adrc_printed_matched_acc10:(xa[29],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(xa_next[29x10]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+170, w1, *w2=w+199, *w3=w+202, *w4=w+206, w6, *w7=w+210;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -3009,7 +3009,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* rk4_step_adrc_printed_nominal_acc10_acc10:(xa[29],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(xa_next[29x100]) */
+/* rk4_step_adrc_printed_matched_acc10_acc10:(xa[29],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(xa_next[29x100]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+263, *w7=w+292;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -3186,7 +3186,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* trajectory_adrc_printed_nominal:(xa[29],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(xa_next[29x100]) */
+/* trajectory_adrc_printed_matched:(xa[29],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(xa_next[29x100]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+932, *w04=w+936, *w05=w+1336, *w07=w+1736, w08, *w09=w+3936, *w10=w+4036;
@@ -3223,34 +3223,34 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f2(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_adrc_printed_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void trajectory_adrc_printed_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_adrc_printed_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_adrc_printed_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_adrc_printed_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_adrc_printed_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_adrc_printed_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_adrc_printed_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_adrc_printed_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_adrc_printed_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real trajectory_adrc_printed_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real trajectory_adrc_printed_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_adrc_printed_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_adrc_printed_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "xa";
     case 1: return "t";
@@ -3263,14 +3263,14 @@ CASADI_SYMBOL_EXPORT const char* trajectory_adrc_printed_nominal_name_in(casadi_
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_adrc_printed_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_adrc_printed_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "xa_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_printed_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_printed_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s6;
@@ -3283,14 +3283,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_printed_nominal_sparsity_
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_printed_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_adrc_printed_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s8;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -3298,7 +3298,7 @@ CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_nominal_work(casadi_int *sz_arg
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -3306,7 +3306,7 @@ CASADI_SYMBOL_EXPORT int trajectory_adrc_printed_nominal_work_bytes(casadi_int *
   return 0;
 }
 
-/* rk4_signals_step_adrc_printed_nominal:(acc[50],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[50]) */
+/* rk4_signals_step_adrc_printed_matched:(acc[50],t,d[3],p[4],p_model[4],k[22],dt)->(acc_next[50]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -4588,34 +4588,34 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f5(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_printed_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_printed_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_printed_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_printed_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_printed_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void rk4_signals_step_adrc_printed_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_printed_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_printed_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_printed_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int rk4_signals_step_adrc_printed_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real rk4_signals_step_adrc_printed_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real rk4_signals_step_adrc_printed_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_printed_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_printed_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -4628,14 +4628,14 @@ CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_printed_nominal_name_in(c
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_printed_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* rk4_signals_step_adrc_printed_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_printed_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_printed_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s1;
@@ -4648,14 +4648,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_printed_nominal_spa
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_printed_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* rk4_signals_step_adrc_printed_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
@@ -4663,7 +4663,7 @@ CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_nominal_work(casadi_int *
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -4671,7 +4671,7 @@ CASADI_SYMBOL_EXPORT int rk4_signals_step_adrc_printed_nominal_work_bytes(casadi
   return 0;
 }
 
-/* rk4_signals_step_adrc_printed_nominal_acc10:(acc[50],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[50x10]) */
+/* rk4_signals_step_adrc_printed_matched_acc10:(acc[50],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[50x10]) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+186, w1, *w2=w+236, *w3=w+239, *w4=w+243, w6, *w7=w+247;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -4839,7 +4839,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* rk4_signals_step_adrc_printed_nominal_acc10_acc10:(acc[50],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[50x100]) */
+/* rk4_signals_step_adrc_printed_matched_acc10_acc10:(acc[50],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[50x100]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+321, *w7=w+371;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -5016,7 +5016,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* trajectory_signals_adrc_printed_nominal:(acc[50],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[50x100]) */
+/* trajectory_signals_adrc_printed_matched:(acc[50],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[50x100]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+1221, *w04=w+1225, *w05=w+1625, *w07=w+2025, w08, *w09=w+4225, *w10=w+4325;
@@ -5053,34 +5053,34 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f6(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_printed_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_printed_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_printed_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_printed_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_printed_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void trajectory_signals_adrc_printed_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_adrc_printed_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_adrc_printed_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_adrc_printed_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int trajectory_signals_adrc_printed_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real trajectory_signals_adrc_printed_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real trajectory_signals_adrc_printed_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_printed_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_printed_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -5093,14 +5093,14 @@ CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_printed_nominal_name_in
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_printed_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* trajectory_signals_adrc_printed_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_printed_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_printed_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s9;
     case 1: return casadi_s6;
@@ -5113,14 +5113,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_printed_nominal_s
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_printed_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* trajectory_signals_adrc_printed_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s10;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -5128,7 +5128,7 @@ CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_nominal_work(casadi_int
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -5136,7 +5136,7 @@ CASADI_SYMBOL_EXPORT int trajectory_signals_adrc_printed_nominal_work_bytes(casa
   return 0;
 }
 
-/* rk4_monitored_step_adrc_printed_nominal_acc10:(acc[34],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[34x10]) */
+/* rk4_monitored_step_adrc_printed_matched_acc10:(acc[34],t[1x10],d[3x10],p[4x10],p_model[4x10],k[22x10],dt[1x10])->(acc_next[34x10]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+178, w1, *w2=w+212, *w3=w+215, *w4=w+219, w6, *w7=w+223;
   const casadi_real **arg1=arg+7, *wr0, *wr5;
@@ -5304,7 +5304,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* fold_rk4_monitored_step_adrc_printed_nominal:(acc[34],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[34]) */
+/* fold_rk4_monitored_step_adrc_printed_matched:(acc[34],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100],dt[1x100])->(acc_next[34]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *rr, *w0=w+281, *w7=w+315;
   const casadi_real **arg1=arg+7, *cs, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
@@ -5473,7 +5473,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* indices_adrc_printed_nominal:(acc[34],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[34]) */
+/* indices_adrc_printed_matched:(acc[34],t[1x100],d[3x100],p[4],p_model[4],k[22],dt)->(acc_next[34]) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w03=w+1005, *w04=w+1009, *w05=w+1409, *w07=w+1809, w08, *w09=w+4009, *w10=w+4109;
@@ -5510,34 +5510,34 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int indices_adrc_printed_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int indices_adrc_printed_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f9(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int indices_adrc_printed_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int indices_adrc_printed_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void indices_adrc_printed_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void indices_adrc_printed_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void indices_adrc_printed_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void indices_adrc_printed_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void indices_adrc_printed_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void indices_adrc_printed_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int indices_adrc_printed_nominal_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int indices_adrc_printed_matched_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int indices_adrc_printed_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int indices_adrc_printed_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real indices_adrc_printed_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real indices_adrc_printed_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* indices_adrc_printed_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* indices_adrc_printed_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "t";
@@ -5550,14 +5550,14 @@ CASADI_SYMBOL_EXPORT const char* indices_adrc_printed_nominal_name_in(casadi_int
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* indices_adrc_printed_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* indices_adrc_printed_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "acc_next";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_printed_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_printed_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     case 1: return casadi_s6;
@@ -5570,14 +5570,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_printed_nominal_sparsity_in(
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_printed_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* indices_adrc_printed_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s5;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int indices_adrc_printed_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int indices_adrc_printed_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
@@ -5585,7 +5585,7 @@ CASADI_SYMBOL_EXPORT int indices_adrc_printed_nominal_work(casadi_int *sz_arg, c
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int indices_adrc_printed_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int indices_adrc_printed_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
@@ -5593,7 +5593,7 @@ CASADI_SYMBOL_EXPORT int indices_adrc_printed_nominal_work_bytes(casadi_int *sz_
   return 0;
 }
 
-/* signals_adrc_printed_nominal_one:(x[24],t,d[3],p[4],p_model[4],k[22])->(y[17]) */
+/* signals_adrc_printed_matched_one:(x[24],t,d[3],p[4],p_model[4],k[22])->(y[17]) */
 static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22;
@@ -5733,7 +5733,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* map100_signals_adrc_printed_nominal_one:(x[24x100],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100])->(y[17x100]) */
+/* map100_signals_adrc_printed_matched_one:(x[24x100],t[1x100],d[3x100],p[4x100],p_model[4x100],k[22x100])->(y[17x100]) */
 static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
@@ -5755,7 +5755,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* signals_adrc_printed_nominal:(x[24x100],t[1x100],d[3x100],p[4],p_model[4],k[22])->(y[17x100]) */
+/* signals_adrc_printed_matched:(x[24x100],t[1x100],d[3x100],p[4],p_model[4],k[22])->(y[17x100]) */
 static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real **res1=res+1, *w3=w+23, *w4=w+27, *w5=w+427, *w7=w+827, *w8=w+3027;
@@ -5787,34 +5787,34 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int signals_adrc_printed_nominal(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+CASADI_SYMBOL_EXPORT int signals_adrc_printed_matched(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   return casadi_f12(arg, res, iw, w, mem);
 }
 
-CASADI_SYMBOL_EXPORT int signals_adrc_printed_nominal_checkout(void) {
+CASADI_SYMBOL_EXPORT int signals_adrc_printed_matched_checkout(void) {
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT void signals_adrc_printed_nominal_release(int mem) {
+CASADI_SYMBOL_EXPORT void signals_adrc_printed_matched_release(int mem) {
 }
 
-CASADI_SYMBOL_EXPORT void signals_adrc_printed_nominal_incref(void) {
+CASADI_SYMBOL_EXPORT void signals_adrc_printed_matched_incref(void) {
 }
 
-CASADI_SYMBOL_EXPORT void signals_adrc_printed_nominal_decref(void) {
+CASADI_SYMBOL_EXPORT void signals_adrc_printed_matched_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int signals_adrc_printed_nominal_n_in(void) { return 6;}
+CASADI_SYMBOL_EXPORT casadi_int signals_adrc_printed_matched_n_in(void) { return 6;}
 
-CASADI_SYMBOL_EXPORT casadi_int signals_adrc_printed_nominal_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int signals_adrc_printed_matched_n_out(void) { return 1;}
 
-CASADI_SYMBOL_EXPORT casadi_real signals_adrc_printed_nominal_default_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT casadi_real signals_adrc_printed_matched_default_in(casadi_int i) {
   switch (i) {
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* signals_adrc_printed_nominal_name_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* signals_adrc_printed_matched_name_in(casadi_int i) {
   switch (i) {
     case 0: return "x";
     case 1: return "t";
@@ -5826,14 +5826,14 @@ CASADI_SYMBOL_EXPORT const char* signals_adrc_printed_nominal_name_in(casadi_int
   }
 }
 
-CASADI_SYMBOL_EXPORT const char* signals_adrc_printed_nominal_name_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const char* signals_adrc_printed_matched_name_out(casadi_int i) {
   switch (i) {
     case 0: return "y";
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_printed_nominal_sparsity_in(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_printed_matched_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s11;
     case 1: return casadi_s6;
@@ -5845,14 +5845,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_printed_nominal_sparsity_in(
   }
 }
 
-CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_printed_nominal_sparsity_out(casadi_int i) {
+CASADI_SYMBOL_EXPORT const casadi_int* signals_adrc_printed_matched_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s12;
     default: return 0;
   }
 }
 
-CASADI_SYMBOL_EXPORT int signals_adrc_printed_nominal_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int signals_adrc_printed_matched_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 18;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
@@ -5860,7 +5860,7 @@ CASADI_SYMBOL_EXPORT int signals_adrc_printed_nominal_work(casadi_int *sz_arg, c
   return 0;
 }
 
-CASADI_SYMBOL_EXPORT int signals_adrc_printed_nominal_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+CASADI_SYMBOL_EXPORT int signals_adrc_printed_matched_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
