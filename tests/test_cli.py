@@ -253,7 +253,7 @@ def test_progress_none_unless_no_progress(monkeypatch, tmp_path, capsys):
 
 # -- section 5: the example sweep spec -----------------------------------------------------------------------
 def test_sweep_example_is_a_valid_shipped_spec(tmp_path, capsys):
-    from pvtol.studies.sweeps.spec import load_spec
+    from pvtol.studies.sweeps.spec import EXAMPLE_SPEC, load_spec
 
     code, out, _ = _run(["sweep", "--example"], capsys)
     assert code == 0 and out.startswith("#")
@@ -261,10 +261,10 @@ def test_sweep_example_is_a_valid_shipped_spec(tmp_path, capsys):
     spec.write_text(out)
     s = load_spec(spec, pvtol.default_generated())
     assert s.controllers == ["adrc", "smc"]
-    assert out == (ROOT / "examples" / "sweep.toml").read_text() == cli.EXAMPLE_SPEC.read_text()
+    assert out == (ROOT / "examples" / "sweep.toml").read_text() == EXAMPLE_SPEC.read_text()
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert "pvtol.studies.sweeps" in data["packages"] and data["package-data"]["pvtol.studies.sweeps"] == ["example.toml"]
-    assert cli.EXAMPLE_SPEC.parent == Path(pvtol.studies.sweeps.__file__).parent
+    assert EXAMPLE_SPEC.parent == Path(pvtol.studies.sweeps.__file__).parent
 
 
 # -- section 5: tune says what happened ----------------------------------------------------------------------

@@ -25,8 +25,6 @@ from ..core.generated import GeneratedMismatchError, default_generated
 from ..engines.toolchain import CompilerUnavailable
 
 DEFAULT_WIND_SEED = 1
-#: the commented example spec that `pvtol sweep --example` prints (package data; examples/sweep.toml is the same)
-EXAMPLE_SPEC = Path(__file__).parent / "sweeps" / "example.toml"
 
 
 def _columns(rows) -> list:
@@ -181,7 +179,7 @@ def _variants(args, controllers) -> list:
         if len(bare) < len(items):
             raise ValueError(f"--gains {bare[0]} (for every controller) and --gains NAME=FILE together: "
                              f"give every file as NAME=FILE")
-            from ..studies.tuning.gains_file import takes_gains_file
+        from ..studies.tuning.gains_file import takes_gains_file
 
         cannot = [c for c in controllers if not takes_gains_file(default_generated(), c)]
         if cannot:
@@ -443,6 +441,8 @@ def cmd_sweep(args) -> int:
     if args.example:
         if args.spec or args.out or args.plot:
             raise ValueError("--example takes no spec, --out or --plot: `pvtol sweep --example > spec.toml`")
+        from ..studies.sweeps.spec import EXAMPLE_SPEC
+
         sys.stdout.write(EXAMPLE_SPEC.read_text())
         return 0
     if args.plot:

@@ -64,6 +64,9 @@ VARY = ("plant", "model", "both")
 #: at 0.99 over 5 with 1000 (0.86-1.01)
 DEFAULT_BLOCK = 1000
 
+#: the commented example spec that `pvtol sweep --example` prints (package data; examples/sweep.toml is the same)
+EXAMPLE_SPEC = Path(__file__).parent / "example.toml"
+
 
 class SpecError(ValueError):
     """A bad sweep spec; the message names the key, the value and what is allowed."""
