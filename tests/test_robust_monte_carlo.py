@@ -194,8 +194,11 @@ def test_evaluate_runs_whatever_chunk_threads_and_kernel(gen):
     b = evaluate_runs(*args, seed=5, horizon=4.0, chunk=5, threads=2)  # chunks across blocks: per-run kernel
     for key in a:
         np.testing.assert_array_equal(a[key], b[key])
+    # the block's gains to the bit: its A_ref is 0.8 + 0.05 = 0.8500000000000001, not 0.85 (with 0.85 the runs
+    # differ in the last bit of ise_ey under -march=x86-64, where the fast build is the exact one)
+    gains = dict(zip(pvtol.gain_names("smc"), k[1]))
     mc = montecarlo("smc", runs=16, seed=5, horizon=4.0, progress=False, parameters=p[1], model_parameters=pm[1],
-                    gains_override={"A_ref": 0.85}, theta0=th[1])
+                    gains_override=gains, theta0=th[1])
     for key in a:
         np.testing.assert_array_equal(a[key][8:16], mc.runs[key][8:16])
 
