@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import pvtol
-from pvtol.engines import wind
+from pvtol.engines import seeds, wind
 from pvtol.engines.vm import VirtualMachine
 from pvtol.engines.select import default_backend
 from pvtol.engines.backend import initial_accumulator
@@ -102,7 +102,7 @@ def test_kernel_generator_is_numpy_for_any_seed_and_run(kernel, emulated, seed, 
 def test_pool_generator_is_numpy_for_any_seed_sequence(gen, entropy, spawn_key, pool_size, count):
     """What simulate's wind uses: any SeedSequence, through its pool (any entropy, spawn key, pool size)."""
     seq = np.random.SeedSequence(entropy, spawn_key=spawn_key, pool_size=pool_size)
-    got = default_backend(gen)._wind_map().uniforms(wind.seed_pool(seq), count)
+    got = default_backend(gen)._wind_map().uniforms(seeds.seed_pool(seq), count)
     np.testing.assert_array_equal(got, np.random.default_rng(seq).random(count))
 
 
@@ -115,8 +115,8 @@ def test_filled_numbers_are_numpys_on_both_integer_paths(gen, emulated_wind, cou
     for entropy in (0, 2 ** 70 + 5, [3, 4, 5]):
         seq = np.random.SeedSequence(entropy)
         ref = np.random.default_rng(seq).random(count)
-        np.testing.assert_array_equal(default_backend(gen)._wind_map().uniforms(wind.seed_pool(seq), count), ref)
-        pool, out = wind.seed_pool(seq), np.empty(count)
+        np.testing.assert_array_equal(default_backend(gen)._wind_map().uniforms(seeds.seed_pool(seq), count), ref)
+        pool, out = seeds.seed_pool(seq), np.empty(count)
         assert f(pool.ctypes.data, pool.size, count, out.ctypes.data) == 0
         np.testing.assert_array_equal(out, ref, err_msg=f"emulated, entropy {entropy}")
 
@@ -127,7 +127,7 @@ def test_wind_of_an_integer_seed_is_numpys(gen, seed, samples):
     """pvtol_wind_seed (the SeedSequence of an integer made in C) against the map of numpy's numbers (VM)."""
     scale = gen.design["wind"]["scale"]
     got = default_backend(gen).seeded_wind(seed, samples, scale)
-    np.testing.assert_array_equal(got, VirtualMachine(gen).wind(wind.uniforms(seed, samples), scale))
+    np.testing.assert_array_equal(got, VirtualMachine(gen).wind(seeds.uniforms(seed, samples), scale))
 
 
 def numpy_stream(seed, runs, stream, n_words):
@@ -176,12 +176,12 @@ def test_parameter_streams_refuse_bad_input(gen):
 
 
 def test_seed_words_are_numpys():
-    assert wind.seed_words(0).tolist() == [0]
-    assert wind.seed_words(2 ** 32 - 1).tolist() == [2 ** 32 - 1]
-    assert wind.seed_words(2 ** 32).tolist() == [0, 1]
-    assert wind.seed_words(2 ** 70 + 5).tolist() == [5, 0, 64]
+    assert seeds.seed_words(0).tolist() == [0]
+    assert seeds.seed_words(2 ** 32 - 1).tolist() == [2 ** 32 - 1]
+    assert seeds.seed_words(2 ** 32).tolist() == [0, 1]
+    assert seeds.seed_words(2 ** 70 + 5).tolist() == [5, 0, 64]
     with pytest.raises(ValueError, match="seed = -1"):
-        wind.seed_words(-1)
+        seeds.seed_words(-1)
 
 
 @pytest.mark.parametrize("controller", ["adrc", "smc"])

@@ -170,7 +170,7 @@ class BatchKernel:
         t : ndarray (steps,)
             Step times.
         u : ndarray (runs, samples, 3)
-            Each run's uniform numbers (``pvtol.engines.wind.uniforms``), one row per wind
+            Each run's uniform numbers (``pvtol.engines.seeds.uniforms``), one row per wind
             sample, samples = ceil(steps / hold).
         p, p_model, k : ndarray
             Plant parameters, the controller's model of them, and gains.

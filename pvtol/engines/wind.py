@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..contract.assumptions import wind_hold
-from .seeds import seed_pool, seed_words, uniforms  # noqa: F401  (the wind's streams, named here too)
+from .seeds import uniforms
 
 
 def hold(gen, dt) -> int:

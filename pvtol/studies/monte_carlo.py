@@ -44,7 +44,8 @@ from .simulation import initial_state, metric_keys
 from ..engines.backend import check_backend
 from ..core.validation import (check_generated, check_memory, integer, resolve_model_parameters, resolve_parameters,
                                step_count)
-from ..engines.wind import held, hold, samples, uniforms
+from ..engines.seeds import uniforms
+from ..engines.wind import held, hold, samples
 
 PERCENTILES = (5, 50, 95)
 #: run keys that are flags or times, not indices: counted or reported apart, not summarized
