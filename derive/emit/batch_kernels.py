@@ -170,7 +170,8 @@ def _combine(classes) -> str:
 
 
 _PRELUDE = _template("pvtol_simd.h")
-_RNG = (_template("pvtol_rng.in.h").replace("MULT_HI", f"{PCG_MULT >> 64}ULL").replace("MULT_LO", f"{PCG_MULT % 2**64}ULL")
+_RNG = (_template("pvtol_rng.in.h")
+        .replace("MULT_HI", f"{PCG_MULT >> 64}ULL").replace("MULT_LO", f"{PCG_MULT % 2**64}ULL")
         .replace("MULT4_HI", f"{PCG_MULT4 >> 64}ULL").replace("MULT4_LO", f"{PCG_MULT4 % 2**64}ULL")
         .replace("SUM4_HI", f"{PCG_SUM4 >> 64}ULL").replace("SUM4_LO", f"{PCG_SUM4 % 2**64}ULL"))
 
@@ -493,9 +494,8 @@ _LANES_LOOP = _template("lanes_loop.in.c")
 _LANES_DRIVER = (_template("batch_lanes_head.in.c")
     + _LANES_LOOP.replace("RUN_SETUP", _RUNS_PADDED).replace("WIND_SAMPLE", _WIND_FROM_U)
     + _template("batch_lanes_seeded_head.in.c")
-    + _LANES_LOOP.replace("RUN_SETUP", "    rng_pcg64 rng[LANES];\n" + _RUNS_PADDED + (
-    "    for (int l = 0; l < LANES; ++l) rng_run(&rng[l], seed, n_seed, run_index[run[l]]);\n")).replace(
-    "WIND_SAMPLE", _WIND_DRAWN))
+    + _LANES_LOOP.replace("RUN_SETUP", _template("runs_seeded_lanes.in.c").replace("RUNS_PADDED", _RUNS_PADDED))
+    .replace("WIND_SAMPLE", _WIND_DRAWN))
 
 
 _WIND_ARGS = ", ".join(f"uu + {WIDTH * g} * ND, dd + {WIDTH * g} * ND" for g in range(GROUPS))

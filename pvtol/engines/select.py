@@ -10,7 +10,6 @@ from .compiled import compiled_backend
 from .toolchain import CompilerUnavailable
 from .vm import VirtualMachine
 
-
 _FALLBACK_WARNED = False
 
 
