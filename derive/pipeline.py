@@ -16,10 +16,10 @@ import casadi
 import sympy as sp
 
 from . import PINNED
-from .control import scheme as control, crosswind as wind
+from .control import scheme as control, crosswind as wind, sensor_noise
 from .emit import casadi_functions as emit, batch_kernels as emit_batch, numpy_reference as emit_numpy
 from .paper import report
-from pvtol.contract import rk4
+from pvtol.contract import rk4, sampled as sampled_loop
 from .mechanics import flat_output as fo
 from .mechanics import symbols as s
 from pvtol.contract.assumptions import load_assumptions, load_design, manifest_sha256, sha256_of, source_hash
@@ -153,7 +153,7 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
     design = load_design(design_path)
     md = derive_model(assumptions)
     cd = control.derive_control(md, design)
-    specs = model_specs(md) + control.control_specs(md, cd) + [wind.spec()]
+    specs = model_specs(md) + control.control_specs(md, cd) + [wind.spec(), sensor_noise.spec()]
 
     a_hash = assumptions.hash
     header_tmpl = (
@@ -238,6 +238,7 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
             # the loop designed on the plant (closed_loop_<tag>_matched), run when p_model equals p
             entry["controllers"][name]["matched"] = _emit_loop_c(files, tmp, f"{tag}_matched", states, sim,
                                                                  wind_map, header_tmpl, f"closed_loop_{tag}_matched")
+            entry["controllers"][name]["sampled"] = _emit_sampled_c(files, tmp, cd, name, sim, header_tmpl)
     for name, source in cd.law_of.items():  # the same law: the same compiled code
         entry["controllers"][name] = entry["controllers"][source]
     return entry
@@ -270,6 +271,29 @@ def _emit_loop_c(files: dict, tmp: Path, tag: str, state_names, sim: dict, wind_
         "functions": {role: fn.name() for role, fn in fns.items()},
         "state_size": int(fns["step"].size1_in("xa")),
     }
+
+
+def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmpl: str) -> dict:
+    """rk4_<tag>_sampled.c: the sampled-data loop of ``name`` (pvtol/contract/sampled.py); its manifest entry."""
+    tag = control.code_name(name)
+    built = {}
+    for module in ("plant_ode", f"sampled_law_{tag}", f"sampled_integrands_{tag}"):
+        (tmp / f"{module}.py").write_bytes(files[f"{module}.py"])
+        built[module] = _import_file(tmp / f"{module}.py").build()
+    entry = control.sampled_entry(cd, name)
+    loop = cd.loops[name]
+    parts = sampled_loop.Parts(built["plant_ode"], built[f"sampled_law_{tag}"], built[f"sampled_integrands_{tag}"],
+                               entry, len(loop.state) - len(entry["observer_names"]), len(loop.k))
+    names = sampled_loop.state_names(loop.state_code[:parts.n_plant], entry)
+    fns = sampled_loop.functions(parts, tag, names, sim["position_bound"], sim["rate_bound"])
+    cname = f"rk4_{tag}_sampled.c"
+    cg = casadi.CodeGenerator(cname, {"with_header": False, "verbose": False})
+    for fn in fns.values():
+        cg.add(fn)
+    cg.generate(str(tmp) + "/")
+    files[cname] = (_c_header(header_tmpl, "pvtol/contract/sampled.py") + (tmp / cname).read_text()).encode()
+    return {"source": cname, "functions": {role: fn.name() for role, fn in fns.items()},
+            "state_size": int(fns["step"].size1_in("xa"))}
 
 
 def run(assumptions_path, design_path, out_dir) -> dict[str, bytes]:

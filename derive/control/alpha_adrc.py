@@ -30,9 +30,14 @@ def law_and_observer(lag, alpha_d):
     -------
     u_2, eso_rhs, e_1, b_alpha
     """
-    k_1, k_2, wn, eps = GAINS
+    k_1, k_2, _, _ = GAINS
     b = input_gain(lag)
     e_1 = alpha_d - s.alpha
     u_2 = adrc_law(e_1, STATE[1], STATE[2], b, k_1, k_2)
-    rhs = eso_dynamics(list(STATE), e_1, b * u_2, 2, hurwitz_gains(wn, eps, 2))
-    return u_2, rhs, e_1, b
+    return u_2, observer(lag, e_1, u_2), e_1, b
+
+
+def observer(lag, e_1, u_2):
+    """ESO (15) driven by the measured error ``e_1`` and the input ``u_2`` (expressions or placeholders)."""
+    _, _, wn, eps = GAINS
+    return eso_dynamics(list(STATE), e_1, input_gain(lag) * u_2, 2, hurwitz_gains(wn, eps, 2))

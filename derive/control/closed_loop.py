@@ -104,6 +104,12 @@ REF_GAINS = list(reference.REFERENCE)
 REF_CODE = [reference.CODE_NAMES[x] for x in REF_GAINS]
 
 
+def index_integrands(u_1, u_2, e_y, alpha_d=None) -> sp.Matrix:
+    """The integrands of COMMON_INDICES, then of ADRC_INDICES where ``alpha_d`` (the alpha loop's set point) is given."""
+    common = [s.alpha**2, u_1**2, u_2**2, e_y**2]
+    return sp.Matrix(common + ([] if alpha_d is None else [(alpha_d - s.alpha) ** 2]))
+
+
 def _designed_on_plant(expr):
     """The controller's model map when it is the plant (p_model = p): the expression itself."""
     return expr
@@ -172,7 +178,7 @@ def _adrc_loop(md, variant: str, model):
     """xdot, outputs, integrands and the separate parts of the ADRC closed loop (saturated thrust)."""
     u_1, u_2, alpha_d, e_y, observers, outputs, _ = _adrc_signals(md, variant, saturate=True, model=model)
     xdot = sp.Matrix.vstack(_plant_rhs(md, u_1, u_2), observers)
-    integrands = sp.Matrix([s.alpha**2, u_1**2, u_2**2, e_y**2, (alpha_d - s.alpha) ** 2])
+    integrands = index_integrands(u_1, u_2, e_y, alpha_d)
     return xdot, outputs, integrands, sp.Matrix([u_1, u_2]), observers
 
 
@@ -230,7 +236,7 @@ def smc(md, name: str = "smc") -> ClosedLoop:
             "u_1": u_1m, "u_2": u_2, "alpha_d": sp.Integer(0), "y_d": y_d, "e_y": e_y,
             "sigma_y": sig_y, "sigma": sig,
         }
-        return _plant_rhs(md, u_1m, u_2), outputs, sp.Matrix([s.alpha**2, u_1m**2, u_2**2, e_y**2])
+        return _plant_rhs(md, u_1m, u_2), outputs, index_integrands(u_1m, u_2, e_y)
 
     xdot, outputs, integrands = loop(s.to_model)
     nom = dict(zip(("xdot", "outputs", "integrands"), loop(_designed_on_plant)))

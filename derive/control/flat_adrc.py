@@ -64,10 +64,14 @@ def law(tangent, flat, variant: str):
     return v_f, r_2
 
 
-def observer(tangent, flat, v_f):
-    """The cascaded observers (44), corrected as in the module docstring."""
+def observer(tangent, flat, v_f, measured=None):
+    """The cascaded observers (44), corrected as in the module docstring.
+
+    ``measured`` is (F_1, F_3), default their values from the measured positions
+    (``measured_flat``); the sampled loop passes placeholders for the values held over a period.
+    """
     wn1, eps1, wn3, eps3 = GAINS[4:]
-    F_1, F_3 = measured_flat(tangent, flat)
+    F_1, F_3 = measured_flat(tangent, flat) if measured is None else measured
     rhs1 = eso_dynamics(list(STATE_F1), F_1, F_3, 2, hurwitz_gains(wn1, eps1, 1))
     rhs3 = eso_dynamics(list(STATE_F3), F_3, v_f, 2, hurwitz_gains(wn3, eps3, 3))
     return sp.Matrix.vstack(rhs1, rhs3)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from . import closed_loop, loop_breaks, reference, sliding_mode
+from . import closed_loop, loop_breaks, reference, sampled, sliding_mode
 from ..emit import casadi_functions as emit
 from ..mechanics import symbols as s
 from pvtol.contract.assumptions import DESIGN_SCHEMA, RULES
@@ -20,6 +20,7 @@ class ControlDerivation:
     design: dict
     smc_sliding: tuple  # (A_eq_h, A_eq_theta)
     law_of: dict  # controller name -> the controller whose generated functions (the same law) it runs
+    sampled: dict  # controller name -> sampled.SampledLoop (the emitted loops only)
 
 
 _REFERENCE = [("reference", key) for key in ("sigma_1", "c_1", "sigma_2", "c_2", "A_ref")]
@@ -86,7 +87,9 @@ def derive_control(md, design) -> ControlDerivation:
         sliding_mode.sliding_dynamics(md.full.A_Lh, md.full.B_Lh, K1),
         sliding_mode.sliding_dynamics(md.full.A_Ltheta, md.full.B_Ltheta, K2),
     )
-    return ControlDerivation(loops=loops, defaults=defaults, design=design, smc_sliding=sliding, law_of=law_of)
+    sampled_loops = {n: sampled.sampled(md, loop) for n, loop in loops.items() if n not in law_of}
+    return ControlDerivation(loops=loops, defaults=defaults, design=design, smc_sliding=sliding, law_of=law_of,
+                             sampled=sampled_loops)
 
 
 def emitted_loops(cd) -> dict:
@@ -175,6 +178,7 @@ def control_specs(md, cd) -> list:
                 f"controller_{cn}", f"Control law of {name} from the full state: u = (u_1, u_2).",
                 "derive/control/sliding_mode.py", [("x", s.state, "plant state"), t_in, pm_in, k_in],
                 [("u", loop.parts["u"], "(u_1, u_2)")], names))
+    specs += sampled_specs(md, cd)
     smc = cd.loops["smc"]
     specs.append(F(
         "smc_sliding_dynamics",
@@ -182,6 +186,51 @@ def control_specs(md, cd) -> list:
         "derive/control/sliding_mode.py", [p_in, ("k", smc.k, "gains of smc or smc-printed (same layout)")],
         [("A_eq_h", cd.smc_sliding[0], "on sigma_y = 0, (A2)"),
          ("A_eq_theta", cd.smc_sliding[1], "on sigma = 0, (A3)")], code_names(smc)))
+    return specs
+
+
+def sampled_specs(md, cd) -> list:
+    """The sampled-data controller of every emitted loop (derive/control/sampled.py).
+
+    ``sampled_law_<c>``: the command, the observers' drive and the held signals at a sample;
+    ``observer_matrices_<c>`` (ADRC): the observers' linear form; ``sampled_integrands_<c>``:
+    the index integrands of the plant state and the input it receives.
+    """
+    F = emit.FunctionSpec
+    pm_in = ("p_model", [s.MODEL_OF[x] for x in md.p], "the controller's model of the parameters (same order as p)")
+    specs = []
+    for name, sl in cd.sampled.items():
+        loop, cn = cd.loops[name], code_name(name)
+        names = {**code_names(loop), **dict(zip(sampled.M, sampled.M_CODE)), **dict(zip(sampled.NU, sampled.NU_CODE)),
+                 sampled.ALPHA_D_HELD: "alpha_d_held"}
+        k_in = ("k", loop.k, f"gains of {name}, see pvtol.gain_names({name!r})")
+        z_what = ("measured positions (x_v, y_v, alpha, theta), Assumption 2" if sl.xo
+                  else "the plant state as the controller reads it (A4)-(A5): positions, then rates")
+        law_in = [("z", sl.z, z_what), ("xo", sl.xo, "observer state"), ("t", [s.t], "sample time (s)"), pm_in, k_in]
+        specs.append(F(
+            f"sampled_law_{cn}",
+            f"The law of {name} at a sample t_k: the command u_k, the observers' measured outputs m and\n"
+            "known inputs nu, and the signals y it holds until the next sample.\n"
+            f"Signals y: {', '.join(sl.outputs)}.",
+            "derive/control/sampled.py", law_in,
+            [("u", sl.u, "(u_1, u_2) commanded"), ("m", sl.m, "measured outputs of the observers (e_1alpha, e_1y, F_1, F_3)"),
+             ("nu", sl.nu, "known inputs of the observers (u_2, r_1delta, v_f)"),
+             ("y", sp.Matrix([sl.outputs[n] for n in sl.outputs]), "held signals")], names))
+        if sl.xo:
+            specs.append(F(
+                f"observer_matrices_{cn}",
+                f"The observers (15), (30), (44) of {name} in linear form: xo' = A_o xo + B_m m + B_nu nu.",
+                "derive/control/sampled.py", [pm_in, k_in],
+                [("A_o", sl.A_o, "observer state matrix"), ("B_m", sl.B_m, "input matrix of m"),
+                 ("B_nu", sl.B_nu, "input matrix of nu")], names))
+        specs.append(F(
+            f"sampled_integrands_{cn}",
+            f"Index integrands of the sampled loop of {name}: {', '.join(loop.index_names)}, of the plant state,\n"
+            "the input (u_1, u_2) the plant receives and the alpha set point held from the last sample.",
+            "derive/control/sampled.py",
+            [("x", s.state, "plant state"), ("u", list(s.u), "(u_1, u_2) received by the plant"),
+             ("t", [s.t], "time (s)"), ("alpha_d", [sampled.ALPHA_D_HELD], "alpha_d held from the last sample"), k_in],
+            [("L", sl.integrands, "index integrands")], names))
     return specs
 
 
@@ -211,5 +260,43 @@ def manifest_entry(cd) -> dict:
             "observer_states": len(loop.state) - len(s.state),
             # the gain that scales y_d: 0 for hover (equilibria, linearizations at hover)
             "reference_amplitude": reference.CODE_NAMES[reference.amplitude],
+            "sampled": sampled_entry(cd, cd.law_of.get(name, name)),
         }
     return out
+
+
+def sampled_entry(cd, law: str) -> dict:
+    """The manifest's description of the sampled-data controller of ``law`` (derive/control/sampled.py)."""
+    sl, cn = cd.sampled[law], code_name(law)
+    return {
+        "law_function": f"sampled_law_{cn}",
+        "observer_matrices_function": f"observer_matrices_{cn}" if sl.xo else None,
+        "integrands_function": f"sampled_integrands_{cn}",
+        "reads": [s.CODE_NAMES[x] for x in sl.z],
+        "observer_names": cd.loops[law].state_code[len(s.state):],
+        "m_names": sampled.M_CODE if sl.xo else [],
+        "nu_names": sampled.NU_CODE if sl.xo else [],
+        "output_names": list(sl.outputs),
+        "patterns": _discrete_patterns(sl),
+    }
+
+
+def _discrete_patterns(sl) -> dict:
+    """The structural non-zeros [row, column] of every discretization of the observers (sampled.py).
+
+    exp(A_o T) and its integrals against B_m, B_nu can be non-zero only where A_o's graph
+    reaches: the pattern of (I + |A_o|)^n, times B's. The runtime and the kernels carry
+    Phi, Gamma_m, Gamma_0, Gamma_1 on these patterns only.
+    """
+    n = len(sl.xo)
+    if n == 0:
+        return {"Phi": [], "Gamma_m": [], "Gamma_0": [], "Gamma_1": []}
+    reach = [[i == j or sl.A_o[i, j] != 0 for j in range(n)] for i in range(n)]
+    for _ in range(n):
+        reach = [[any(reach[i][l] and reach[l][j] for l in range(n)) for j in range(n)] for i in range(n)]
+
+    def times(B):
+        return [[r, c] for r in range(n) for c in range(B.shape[1]) if any(reach[r][l] and B[l, c] != 0 for l in range(n))]
+
+    phi = [[r, c] for r in range(n) for c in range(n) if reach[r][c]]
+    return {"Phi": phi, "Gamma_m": times(sl.B_m), "Gamma_0": times(sl.B_nu), "Gamma_1": times(sl.B_nu)}

@@ -228,7 +228,10 @@ def load_assumptions(path=DEFAULT_ASSUMPTIONS) -> Assumptions:
 #: What a value of each kind of DESIGN_SCHEMA must satisfy. The generated
 #: manifest carries the rule of every gain entry (pvtol checks gain overrides
 #: with ``rule_error``); "<= NAME" compares with another entry.
-RULES = {"+": "> 0", "(0,1)": "in (0, 1)", "any": "finite"}
+RULES = {"+": "> 0", "(0,1)": "in (0, 1)", "any": "finite", ">=0": ">= 0"}
+
+#: How the observers of a sampled controller advance over a period (pvtol/core/implementation.py)
+DISCRETIZATIONS = ("forward-euler", "zoh")
 
 
 def rule_error(where: str, value: float, rule: str, others=None) -> str | None:
@@ -241,6 +244,8 @@ def rule_error(where: str, value: float, rule: str, others=None) -> str | None:
         ok = 0 < value < 1
     elif rule == "finite":
         ok = True
+    elif rule == ">= 0":
+        ok = value >= 0
     elif rule.startswith("<= "):
         other = rule[3:]
         ok = value <= others[other]
@@ -287,6 +292,18 @@ DESIGN_SCHEMA = {
         "damping_max": "+",
         "rk4_bound": "+",
         "softmax_beta": "+",
+    },
+    "implementation": {
+        "sample_period": ">=0",
+        "discretization": "discretization",
+        "delay": ">=0",
+        "actuator_lag": "vector>=0:2",
+        "u1_min": "limit",
+        "u1_max": "limit",
+        "u2_max": "limit",
+        "rate_max": "vector-limit:2",
+        "noise_std": "vector>=0:4",
+        "quantization": "vector>=0:4",
     },
     "simulation": {
         "dt": "+",
@@ -342,6 +359,13 @@ def hold_error(dt: float, period: float) -> str:
     return ""
 
 
+def _limit(path, where: str, raw) -> float:
+    """A limit of design.toml: a number, inf or -inf (no limit), not NaN."""
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)) or raw != raw:
+        raise AssumptionsError(f"{path}: {where} = {raw!r}; allowed: a number, inf or -inf (no limit)")
+    return float(raw)
+
+
 def load_design(path=DEFAULT_DESIGN) -> dict:
     """Read and check the design file (gains, reference, wind, simulation).
 
@@ -378,13 +402,28 @@ def load_design(path=DEFAULT_DESIGN) -> dict:
                 raise AssumptionsError(f"{path}: key {key!r} missing from [{table}]")
             raw = given[key]
             where = f"[{table}] {key}"
-            if kind.startswith("vector:"):
+            if kind == "discretization":
+                if raw not in DISCRETIZATIONS:
+                    raise AssumptionsError(f"{path}: {where} = {raw!r}; allowed: "
+                                           + ", ".join(map(repr, DISCRETIZATIONS)))
+                out[table][key] = raw
+            elif kind == "limit":
+                out[table][key] = _limit(path, where, raw)
+            elif kind.startswith("vector"):
                 n = int(kind.split(":")[1])
                 if not isinstance(raw, list) or len(raw) != n:
                     raise AssumptionsError(
                         f"{path}: {where} = {raw!r}; allowed: a list of {n} numbers"
                     )
+                if kind.startswith("vector-limit:"):
+                    out[table][key] = [_limit(path, f"{where}[{i}]", v) for i, v in enumerate(raw)]
+                    continue
                 out[table][key] = [_number(path, f"{where}[{i}]", v) for i, v in enumerate(raw)]
+                if kind.startswith("vector>=0:"):
+                    for i, v in enumerate(out[table][key]):
+                        why = rule_error(f"{where}[{i}]", v, ">= 0")
+                        if why:
+                            raise AssumptionsError(f"{path}: {why}")
             else:
                 value = _number(path, where, raw)
                 why = rule_error(where, value, RULES[kind])

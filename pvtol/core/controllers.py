@@ -40,7 +40,14 @@ def tag(gen, controller: str, matched: bool = False) -> str:
     return function_name(gen, controller, matched).removeprefix("closed_loop_")
 
 
-def compiled_entry(gen, controller: str, matched: bool = False) -> dict:
-    """The manifest's entry of the C of ``controller``'s closed loop (split, or designed on the plant)."""
+#: the third kind of loop besides split (False) and designed on the plant (True): the sampled-data loop
+#: (pvtol/contract/sampled.py), whose implementation's numbers follow the gains in k
+SAMPLED = "sampled"
+
+
+def compiled_entry(gen, controller: str, matched=False) -> dict:
+    """The manifest's entry of the C of ``controller``'s closed loop (split, designed on the plant, or SAMPLED)."""
     entry = gen.manifest["compiled"]["controllers"][check(gen, controller)]
+    if matched == SAMPLED:
+        return entry[SAMPLED]
     return entry["matched"] if matched else entry

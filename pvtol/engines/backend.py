@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contract import rk4
-from ..core.controllers import designed_on_plant
+from ..contract import rk4, sampled as sampled_loop
+from ..core.controllers import SAMPLED, designed_on_plant
 
 
 class Backend:
@@ -52,6 +52,17 @@ class Backend:
         d = fn(u.T, np.repeat(scale[:, None], u.shape[0], axis=1))
         return np.ascontiguousarray(np.asarray(d, dtype=float).T)
 
+    def noise(self, u, std) -> np.ndarray:
+        """The measurement noise (n x 4) of uniform numbers u (n x 4): generated ``noise_from_uniform``
+        (derive/control/sensor_noise.py), in the CasADi virtual machine."""
+        u = _f64(u)
+        std = _f64(std).reshape(-1)
+        if u.shape[0] == 0:
+            return np.zeros((0, std.size))
+        fn = self.gen.load("noise_from_uniform").map(u.shape[0])
+        n = fn(u.T, np.repeat(std[:, None], u.shape[0], axis=1))
+        return np.ascontiguousarray(np.asarray(n, dtype=float).T)
+
     def output_size(self, controller: str) -> int:
         """Number of closed-loop outputs y: the manifest's ``output_names`` (``self.gen`` is the backend's Generated)."""
         return len(self.gen.controller(controller)["output_names"])
@@ -84,7 +95,7 @@ class Backend:
         for r in range(0, rows, chunk):
             ev.run([r, r, r, 0, 0, 0, 0], r + 1)
 
-    def trajectory_signals(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> tuple:
+    def trajectory_signals(self, controller, n_steps, xa0, t, d, p, p_model, k, dt, sampled=False) -> tuple:
         """``trajectory``, the outputs and the divergence check in one pass (``trajectory_signals_<c>``).
 
         ``t`` holds the n_steps + 1 sample times (step j from t[j]; t[n_steps] the end), ``d`` the
@@ -100,11 +111,19 @@ class Backend:
             Row j the running values of pvtol.contract.rk4.SIGNALS_MONITOR over samples 0 .. j: alive
             (1.0 while every state was admissible), then max|x_v|, max|theta| and min y_v over the
             admissible ones. Row 0 assumes ``xa0`` admissible.
+
+        With ``sampled`` the sampled-data loop runs (pvtol/contract/sampled.py): ``d`` holds its
+        per-step rows (``D_ROWS``), ``k`` the gains and then the implementation's numbers q, and
+        Y the held signals then the input the plant receives.
         """
-        matched = designed_on_plant(p, p_model)
+        matched = SAMPLED if sampled else designed_on_plant(p, p_model)
         ev = self.evaluator(controller, "trajectory_signals", matched)
-        names = self.gen.controller(controller)["state_names"]
+        info = self.gen.controller(controller)
+        names = info["state_names"]
         n, n_y = xa0.size, self.output_size(controller)
+        if sampled:
+            names = sampled_state_names(info)
+            n_y = len(info["sampled"]["output_names"]) + 2
         t = _f64(t)
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
             raise ValueError(f"n_steps = {n_steps!r} must be an integer >= 1")
@@ -137,16 +156,17 @@ class Backend:
             ev.run([r, r, r, 0, 0, 0], r)
         return out[:m]
 
-    def indices(self, controller, n_steps, xa0, t, d, p, p_model, k, dt) -> np.ndarray:
-        """Final accumulator (xa, max|x|, max|theta|, alive, t_end) of the monitored steps."""
+    def indices(self, controller, n_steps, xa0, t, d, p, p_model, k, dt, sampled=False) -> np.ndarray:
+        """Final accumulator (xa, max|x|, max|theta|, alive, t_end) of the monitored steps (``sampled``: as above)."""
         n = xa0.size
         chunk = self.chunk
         acc = np.empty((2, n + len(rk4.MONITOR)))  # the accumulator ping-pongs between the rows
-        acc[0] = initial_accumulator(xa0, self.gen.controller(controller)["state_names"])
+        info = self.gen.controller(controller)
+        acc[0] = initial_accumulator(xa0, sampled_state_names(info) if sampled else info["state_names"])
         t, d = _f64(t), _f64(d)
         shared = [_f64(p), _f64(p_model), _f64(k), np.array([float(dt)])]
         full, rem = divmod(n_steps, chunk)
-        matched = designed_on_plant(p, p_model)
+        matched = SAMPLED if sampled else designed_on_plant(p, p_model)
         row = 0
         for role, count, stride in (("indices", full, chunk), ("monitored_step", rem, 1)):
             if not count:
@@ -158,6 +178,12 @@ class Backend:
                 ev.run([row, first + c * stride, first + c * stride, 0, 0, 0, 0], 1 - row)
                 row = 1 - row
         return acc[row].copy()
+
+
+def sampled_state_names(info) -> list:
+    """The state names of the sampled loop of a controller (``info``: its manifest entry), before the integrals."""
+    n_plant = len(info["state_names"]) - info["observer_states"]
+    return sampled_loop.state_names(info["state_names"][:n_plant], info["sampled"])
 
 
 def initial_accumulator(xa0, state_names) -> np.ndarray:

@@ -21,7 +21,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..core.controllers import check, compiled_entry
+from ..core.controllers import SAMPLED, check, compiled_entry
 from .backend import Backend, check_buffers, check_rows, check_whole
 from .toolchain import CompilerUnavailable, address, load_library
 
@@ -162,13 +162,14 @@ class Compiled(Backend):
         self._local = threading.local()
         # compile everything up front (failures show here), one compiler process per core
         jobs = [(c, matched) for c in info["controllers"] for matched in (False, True)]
+        # (the sampled loops, rk4_<tag>_sampled.c, are compiled on first use)
         with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
             for job in [pool.submit(self.library, c, matched) for c, matched in jobs]:
                 job.result()
 
     def library(self, controller, matched: bool = False) -> Path:
         """The compiled rk4_<tag>.c of the controller's split loop (or of its loop designed on the plant)."""
-        key = (controller, bool(matched))
+        key = (controller, matched if matched == SAMPLED else bool(matched))
         if key not in self._libs:
             self._libs[key] = load_library(self.gen.path(compiled_entry(self.gen, controller, matched)["source"]))
         return self._libs[key][0]
@@ -178,7 +179,7 @@ class Compiled(Backend):
         cache = getattr(self._local, "evaluators", None)
         if cache is None:
             cache = self._local.evaluators = {}
-        key = (controller, role, bool(matched))
+        key = (controller, role, matched if matched == SAMPLED else bool(matched))
         if key not in cache:
             self.library(controller, matched)
             name = compiled_entry(self.gen, controller, matched)["functions"][role]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contract import rk4
-from ..core.controllers import function_name, tag
+from ..contract import rk4, sampled
+from ..core.controllers import SAMPLED, function_name, tag
 from .backend import Backend, check_buffers, check_rows, check_whole
 
 
@@ -56,10 +56,17 @@ class VirtualMachine(Backend):
 
     def functions(self, controller, matched: bool = False) -> dict:
         """The RK4 functions of the controller's split loop (or, ``matched``, of its loop designed on the plant)."""
-        key = (controller, bool(matched))
+        key = (controller, matched if matched == SAMPLED else bool(matched))
         if key not in self._fns:
-            cl = self.gen.load(function_name(self.gen, controller, matched))
             sim = self.gen.design["simulation"]
+            if matched == SAMPLED:
+                parts = sampled_parts(self.gen, controller)
+                names = sampled.state_names(self.gen.controller(controller)["state_names"][:parts.n_plant],
+                                            parts.entry)
+                self._fns[key] = sampled.functions(parts, tag(self.gen, controller), names, sim["position_bound"],
+                                                   sim["rate_bound"])
+                return self._fns[key]
+            cl = self.gen.load(function_name(self.gen, controller, matched))
             names = self.gen.controller(controller)["state_names"]
             self._fns[key] = rk4.functions(cl, tag(self.gen, controller, matched), names, sim["position_bound"],
                                            sim["rate_bound"])
@@ -67,3 +74,15 @@ class VirtualMachine(Backend):
 
     def evaluator(self, controller, role, matched=False):
         return _VMEvaluator(self.functions(controller, matched)[role])
+
+
+def sampled_parts(gen, controller) -> sampled.Parts:
+    """The generated pieces of the sampled loop of ``controller`` (pvtol/contract/sampled.py)."""
+    info = gen.controller(controller)
+    entry = info["sampled"]
+    n_plant = gen.plant_states(controller)
+    reads = entry["reads"]
+    if list(info["state_names"][:len(reads)]) != list(reads):
+        raise AssertionError(f"the sampled law of {controller} reads {reads}, not the first plant states")
+    return sampled.Parts(gen.load("plant_ode"), gen.load(entry["law_function"]), gen.load(entry["integrands_function"]),
+                         entry, n_plant, len(info["gain_names"]))

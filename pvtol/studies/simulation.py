@@ -16,10 +16,10 @@ import numpy as np
 
 from ..contract import rk4
 
-from ..core import gains
+from ..core import gains, implementation
 from ..engines import wind
 from ..engines.select import default_backend
-from ..engines.backend import check_backend
+from ..engines.backend import check_backend, sampled_state_names
 from ..core.validation import (check_generated, check_memory, finite_scalar, resolve_model_parameters,
                                resolve_parameters, step_count, wind_seed as check_wind_seed)
 
@@ -85,6 +85,9 @@ class SimulationResult:
         The plant's parameters and the controller's model of them.
     state_names : list of str
         Names of the columns of ``x`` (``x[:, r.state_names.index("theta")]`` is theta).
+    implementation : dict or None
+        The implementation model of a sampled-data run (``Implementation.as_dict``); None for the
+        continuous loop.
     """
 
     controller: str
@@ -101,6 +104,7 @@ class SimulationResult:
     parameters: np.ndarray = field(default=None)
     model_parameters: np.ndarray = field(default=None)
     state_names: list = field(default=None)
+    implementation: dict = field(default=None)
 
 
 def initial_state(gen, controller, theta0) -> np.ndarray:
@@ -301,7 +305,9 @@ def check_step(gen, controller, p, pm, k, dt) -> None:
 
 
 def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=None, parameters=None,
-             gains_override=None, generated=None, backend=None, model_parameters=None) -> SimulationResult:
+             gains_override=None, generated=None, backend=None, model_parameters=None, sample_period=None,
+             discretization=None, delay=None, noise=None, quantization=None, actuator_lag=None, limits=None,
+             noise_seed=None) -> SimulationResult:
     """Run the Section 4 scenario with one controller.
 
     Parameters
@@ -334,6 +340,14 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         terms, input gains, flat output, hover thrust, LQR surfaces); a dict of
         some names (the others from assumptions.toml) or a full vector;
         default: the same as ``parameters``.
+    sample_period, discretization, delay, noise, quantization, actuator_lag, limits : optional
+        The implementation model (pvtol.core.implementation; defaults: ``[implementation]`` of
+        design.toml, the continuous loop). With a sample period the sampled-data loop runs
+        (pvtol/contract/sampled.py): ``u`` is then the input the plant receives, ``signals``
+        the controller's signals held from its last sample, ``observer`` its discrete observers.
+    noise_seed : int or numpy.random.SeedSequence, optional
+        Seed of the measurement noise (its own stream, ``implementation.noise_stream``);
+        default: ``wind_seed``, or 0 without wind.
 
     Returns
     -------
@@ -367,6 +381,10 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         p = resolve_parameters(gen, parameters)
         pm = resolve_model_parameters(gen, model_parameters, p)
         k = gains.gain_vector(gen, controller, pm, gains_override)
+    impl = implementation.resolve(gen.design, dt, sample_period, discretization, delay, noise, quantization,
+                                  actuator_lag, limits)
+    if not impl.ideal:
+        return _simulate_sampled(gen, controller, impl, run, wind_seed, noise_seed, p, pm, k, backend)
     check_step(gen, controller, p, pm, k, dt)
     be = backend or default_backend(gen)
     d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=run.hold, generated=gen, backend=be)
@@ -396,6 +414,64 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         observer=X[:, n_plant:n_x], observer_names=info["state_names"][n_plant:],
         signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
         divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
+    )
+
+
+def check_lag(impl, dt) -> None:
+    """Refuse an actuator lag that RK4 at step ``dt`` cannot integrate: -dt/tau outside its region (z >= -2.785)."""
+    for i, tau in enumerate(impl.actuator_lag):
+        if tau > 0 and dt / tau > 2.785:
+            raise ValueError(f"actuator_lag[{i}] = {tau!r} s is too fast for RK4 at dt = {dt!r}: -dt/tau = "
+                             f"{-dt / tau:.3g} is outside RK4's stability region (z >= -2.785); use dt < {2.785 * tau:.4g} "
+                             "or a slower lag")
+
+
+def sampled_initial_state(gen, controller, xa0) -> np.ndarray:
+    """The sampled loop's state at t = 0 from the continuous one's ``xa0``: the same plant, everything else 0."""
+    info = gen.controller(controller)
+    n_plant = gen.plant_states(controller)
+    n_x = len(sampled_state_names(info))
+    out = np.zeros(n_x + len(info["index_names"]))
+    out[:n_plant] = xa0[:n_plant]
+    return out
+
+
+def _simulate_sampled(gen, controller, impl, run, wind_seed, noise_seed, p, pm, k, backend) -> SimulationResult:
+    """simulate() of the sampled-data loop (pvtol/contract/sampled.py)."""
+    info = gen.controller(controller)
+    n_steps, dt = run.n_steps, run.dt
+    check_lag(impl, dt)
+    be = backend or default_backend(gen)
+    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=run.hold, generated=gen, backend=be)
+    noise_seed = (wind_seed if wind_seed is not None else 0) if noise_seed is None else check_wind_seed(noise_seed)
+    ds = implementation.step_inputs(impl, d, n_steps, dt, noise_seed, be.noise)
+    kq = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
+    t = np.arange(n_steps + 1, dtype=float)
+    t *= dt
+    xa0 = sampled_initial_state(gen, controller, run.xa0)
+    names = sampled_state_names(info)
+    n_x, n_plant, n_o = len(names), gen.plant_states(controller), info["observer_states"]
+    X, Y, M = be.trajectory_signals(controller, n_steps, xa0, t, ds, p, pm, kq, dt, sampled=True)
+    monitor = dict(zip(rk4.SIGNALS_MONITOR, M[-1].tolist()))
+    first, why = (None, None) if monitor["alive"] > 0 else health(gen, X, names, M[:, _ALIVE])
+    last = X.shape[0] if first is None else first
+    X, Y = X[:last], Y[:last]
+    out_names = info["sampled"]["output_names"]
+    signals = dict(zip(out_names, Y[:, :len(out_names)].T))
+    integrals = dict(zip(info["index_names"], X[:, n_x:].T))
+    metrics = dict(zip(info["index_names"], X[-1, n_x:].tolist()))
+    for key in ("max_abs_x", "max_abs_theta", "min_y"):
+        metrics[key] = monitor[key]
+    metrics["below_ground"] = bool(metrics["min_y"] < 0)
+    metrics["diverged"] = first is not None
+    metrics["t_end"] = float(t[last - 1])
+    divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
+    return SimulationResult(
+        controller=controller, t=t[:last], x=X[:, :n_plant], u=Y[:, len(out_names):],
+        observer=X[:, n_plant:n_plant + n_o], observer_names=info["state_names"][n_plant:],
+        signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
+        divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
+        implementation=impl.as_dict(),
     )
 
 

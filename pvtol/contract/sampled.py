@@ -1,0 +1,244 @@
+"""The sampled-data closed loop as one RK4 step of the plant: CasADi functions shared by generator and runtime.
+
+A flight computer samples at t_k = k T_s: it reads the measurements (with
+their noise and quantization), computes u_k from its observer state
+(``sampled_law_<c>``), advances its observers by one discrete step
+
+    xo_{k+1} = Phi xo_k + Gamma_m m_k + Gamma_0 nu_k + Gamma_1 nu_{k-1}
+
+(Phi and the Gammas from a discretization of ``observer_matrices_<c>``, see
+pvtol/core/implementation.py), and holds u_k: it reaches the actuators
+``delay`` after t_k, u_{k-1} acting until then. The actuators clip the command
+to their limits and follow it with a first-order lag (rate-limited), which the
+controller does not know. The plant is integrated by fixed-step RK4 with dt
+dividing T_s, the input it receives held over each step.
+
+So that one function serves every sample period and delay, the sampling is a
+schedule of flags in the per-step input ``d`` (``D_ROWS``): the wind, the noise
+added at the step's sample, and whether the step starts with a sample, with the
+delayed command taking over before or after it, and whether it is the first.
+The implementation's numbers (the discrete observer, lags, limits, quantization
+steps) follow the gains in ``k`` (``kq = (k, q)``, ``Q_LAYOUT``), so that the
+step has the continuous step's signature, ``(xa, t, d, p, p_model, kq, dt)``,
+and every chunked function of pvtol/contract/rk4.py (monitored step, trajectory,
+index fold) and every driver of the runtime apply to it unchanged.
+
+The state xa is (plant, observers, actuators, held commands, last observer
+inputs, held signals, index integrals) (``state_names``).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from . import rk4
+
+#: rows of the per-step input d: the wind, the measurement noise added at a sample, and the schedule
+D_ROWS = ("d_x", "d_y", "d_alpha", "noise_x_v", "noise_y_v", "noise_alpha", "noise_theta",
+          "sample", "switch_before", "switch_after", "first")
+#: the measured channels, in the order of the noise and quantization entries
+CHANNELS = ("x_v", "y_v", "alpha", "theta")
+#: the implementation's numbers after the discrete observer's entries in q: (name, entries)
+Q_TAIL = (("inv_tau", 2), ("lagged", 2), ("u1_min", 1), ("u1_max", 1), ("u2_max", 1), ("rate_max", 2),
+          ("quantization", 4))
+
+
+def q_layout(observer: dict) -> list:
+    """(name, entries) of q: the discrete observer's matrices on their patterns, then Q_TAIL.
+
+    ``observer`` is the manifest's ``sampled`` entry of a controller: its ``patterns`` give the
+    structural non-zeros (row, column) of Phi, Gamma_m, Gamma_0 and Gamma_1 (empty without observer).
+    """
+    pat = observer["patterns"]
+    return [(n, len(pat[n])) for n in ("Phi", "Gamma_m", "Gamma_0", "Gamma_1")] + list(Q_TAIL)
+
+
+def q_size(observer: dict) -> int:
+    """Entries of q (``q_layout``)."""
+    return sum(n for _, n in q_layout(observer))
+
+
+def state_names(plant_names, entry: dict) -> list:
+    """Names of the entries of the sampled loop's state xa before its index integrals (``entry``: manifest's ``sampled``)."""
+    nu = entry["nu_names"]
+    return (list(plant_names) + list(entry["observer_names"]) + ["actuator_u_1", "actuator_u_2"]
+            + ["u_1_acting", "u_2_acting", "u_1_next", "u_2_next"] + [f"{n}_last" for n in nu]
+            + [f"{n}_held" for n in entry["output_names"]])
+
+
+def _split(v, sizes):
+    out, i = [], 0
+    for n in sizes:
+        out.append(v[i:i + n])
+        i += n
+    return out
+
+
+def _on_pattern(values, pattern, shape):
+    """The SX matrix of ``shape`` with ``values`` at the (row, column) entries of ``pattern``, zero elsewhere."""
+    rows, cols = shape
+    m = ca.SX.zeros(rows, cols)
+    for i, (r, c) in enumerate(pattern):
+        m[r, c] = values[i]
+    return m
+
+
+def _sat(v, lo, hi):
+    return ca.fmin(ca.fmax(v, lo), hi)
+
+
+def _quantized(z, step):
+    """``z`` rounded to the nearest multiple of ``step`` where step > 0, ``z`` itself where step is 0."""
+    return ca.if_else(step > 0, step * ca.floor(z / ca.if_else(step > 0, step, 1) + 0.5), z)
+
+
+class Parts:
+    """The generated functions of one sampled loop and their sizes (from the manifest's ``sampled`` entry)."""
+
+    def __init__(self, plant, law, integrands, entry: dict, n_plant: int, n_k: int):
+        self.plant, self.law, self.integrands, self.entry = plant, law, integrands, entry
+        self.n_plant, self.n_k = n_plant, n_k
+        self.n_o = len(entry["observer_names"])
+        self.n_m, self.n_nu, self.n_y = len(entry["m_names"]), len(entry["nu_names"]), len(entry["output_names"])
+        self.n_z = law.size1_in("z")
+        self.n_L = integrands.size1_out("L")
+        self.n_x = self.n_plant + self.n_o + 2 + 4 + self.n_nu + self.n_y
+        self.i_alpha_d = entry["output_names"].index("alpha_d")
+        self.measured = [list(entry["reads"]).index(c) for c in CHANNELS]
+
+
+def _stage_rhs(parts: Parts, x, a, u_cmd, alpha_d, tau, d, p, k, inv_tau, lagged, rate):
+    """(plant state, actuators, index integrals)' at one RK4 stage, the command ``u_cmd`` held."""
+    u_plant = ca.if_else(lagged > 0, a, u_cmd)
+    xdot = parts.plant(x, u_plant, d, p)
+    adot = ca.if_else(lagged > 0, _sat((u_cmd - a) * inv_tau, -rate, rate), 0)
+    L = parts.integrands(x, u_plant, tau, alpha_d, k)
+    return ca.vertcat(xdot, adot, L), u_plant
+
+
+def _sample(parts: Parts, x_meas, noise, xo, nu_last, t, pm, k, q, first):
+    """The controller at a sample: measurements with noise and quantization, the law, the discrete observers.
+
+    Returns (u_k, xo_{k+1}, nu_k, y_k). ``x_meas`` holds the plant state entries the law reads
+    (``reads``: the positions for ADRC, every state for the sliding mode), ``noise`` the noise
+    of CHANNELS, ``first`` 1 at the first sample (nu_{k-1} := nu_k: there is no earlier one).
+    """
+    z = [x_meas[i] for i in range(parts.n_z)]
+    for j, i in enumerate(parts.measured):
+        z[i] = _quantized(x_meas[i] + noise[j], q["quantization"][j])
+    u_k, m_k, nu_k, y_k = parts.law(ca.vertcat(*z), xo, t, pm, k)
+    if not parts.n_o:
+        return u_k, xo, nu_k, y_k
+    pat = parts.entry["patterns"]
+    nu_prev = ca.if_else(first, nu_k, nu_last)
+    xo_next = (ca.mtimes(_on_pattern(q["Phi"], pat["Phi"], (parts.n_o, parts.n_o)), xo)
+               + ca.mtimes(_on_pattern(q["Gamma_m"], pat["Gamma_m"], (parts.n_o, parts.n_m)), m_k)
+               + ca.mtimes(_on_pattern(q["Gamma_0"], pat["Gamma_0"], (parts.n_o, parts.n_nu)), nu_k)
+               + ca.mtimes(_on_pattern(q["Gamma_1"], pat["Gamma_1"], (parts.n_o, parts.n_nu)), nu_prev))
+    return u_k, xo_next, nu_k, y_k
+
+
+def _q_entries(parts: Parts, qv) -> dict:
+    """The entries of the implementation vector ``qv`` by name (``q_layout``)."""
+    layout = q_layout(parts.entry)
+    return dict(zip([n for n, _ in layout], _split(qv, [n for _, n in layout])))
+
+
+def controller_step(parts: Parts, name: str) -> ca.Function:
+    """The controller alone at one sample, as the sampled step runs it: the flight code's step.
+
+    ``name(z, noise, xo, nu_last, t, p_model, k, first) -> (u, xo_next, nu, y)``, z the plant
+    state entries the law reads (before noise), k the gains then q. The same expressions as
+    the sampled step's sample, so that code generated from it computes the simulation's bits.
+    """
+    z = ca.SX.sym("z", parts.n_z)
+    noise = ca.SX.sym("noise", len(CHANNELS))
+    xo, nu_last = ca.SX.sym("xo", parts.n_o), ca.SX.sym("nu_last", parts.n_nu)
+    t, first = ca.SX.sym("t"), ca.SX.sym("first")
+    pm = ca.SX.sym("p_model", parts.law.size1_in("p_model"))
+    kq = ca.SX.sym("k", parts.n_k + sum(n for _, n in q_layout(parts.entry)))
+    out = _sample(parts, z, noise, xo, nu_last, t, pm, kq[:parts.n_k], _q_entries(parts, kq[parts.n_k:]), first)
+    return ca.Function(name, [z, noise, xo, nu_last, t, pm, kq, first], list(out),
+                       ["z", "noise", "xo", "nu_last", "t", "p_model", "k", "first"], ["u", "xo_next", "nu", "y"])
+
+
+def _step_exprs(parts: Parts):
+    """The symbols of one sampled step and its results: (inputs, xa_next, (held signals, u received))."""
+    n_xa = parts.n_x + parts.n_L
+    xa, t, dt = ca.SX.sym("xa", n_xa), ca.SX.sym("t"), ca.SX.sym("dt")
+    d = ca.SX.sym("d", len(D_ROWS))
+    p = ca.SX.sym("p", parts.plant.size1_in("p"))
+    pm = ca.SX.sym("p_model", parts.law.size1_in("p_model"))
+    kq = ca.SX.sym("k", parts.n_k + sum(n for _, n in q_layout(parts.entry)))
+    k = kq[:parts.n_k]
+    q = _q_entries(parts, kq[parts.n_k:])
+    x, xo, a, u_act, u_next, nu_last, y_h, L = _split(
+        xa, [parts.n_plant, parts.n_o, 2, 2, 2, parts.n_nu, parts.n_y, parts.n_L])
+    wind, noise = d[0:3], d[3:7]
+    sample, switch_before, switch_after, first = d[7], d[8], d[9], d[10]
+
+    # the delayed command takes over at the sample that follows it (delay = T_s)
+    u_act = ca.if_else(switch_before, u_next, u_act)
+    # the sample (pvtol's flight code runs the same: controller_step)
+    u_k, xo_k, nu_k, y_k = _sample(parts, x, noise, xo, nu_last, t, pm, k, q, first)
+    if parts.n_o:
+        xo = ca.if_else(sample, xo_k, xo)
+        nu_last = ca.if_else(sample, nu_k, nu_last)
+    u_next = ca.if_else(sample, u_k, u_next)
+    y_h = ca.if_else(sample, y_k, y_h)
+    # without delay the new command acts at once
+    u_act = ca.if_else(switch_after, u_next, u_act)
+    # the actuators: the command clipped to the limits, a first-order lag (rate-limited) from the first command
+    u_cmd = ca.vertcat(_sat(u_act[0], q["u1_min"], q["u1_max"]), _sat(u_act[1], -q["u2_max"], q["u2_max"]))
+    a = ca.if_else(first, u_cmd, a)
+    alpha_d = y_h[parts.i_alpha_d]
+
+    def f(z_, tau):
+        return _stage_rhs(parts, z_[:parts.n_plant], z_[parts.n_plant:parts.n_plant + 2], u_cmd, alpha_d, tau,
+                          wind, p, k, q["inv_tau"], q["lagged"], q["rate_max"])
+
+    s0 = ca.vertcat(x, a, L)
+    k1, u_recv = f(s0, t)
+    k2 = f(s0 + dt / 2 * k1, t + dt / 2)[0]
+    k3 = f(s0 + dt / 2 * k2, t + dt / 2)[0]
+    k4 = f(s0 + dt * k3, t + dt)[0]
+    s1 = s0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    n_p = parts.n_plant
+    nxt = ca.vertcat(s1[:n_p], xo, s1[n_p:n_p + 2], u_act, u_next, nu_last, y_h, s1[n_p + 2:])
+    return (xa, t, d, p, pm, kq, dt), nxt, ca.vertcat(y_h, u_recv)
+
+
+def step(parts: Parts, name: str) -> ca.Function:
+    """One sampled step: ``name(xa, t, d, p, p_model, k, dt) -> xa_next`` (k: the gains, then q)."""
+    syms, nxt, _ = _step_exprs(parts)
+    return ca.Function(name, list(syms), [ca.cse(nxt)], rk4._STEP_NAMES, ["xa_next"])
+
+
+def signals_step(parts: Parts, state_names, position_bound: float, rate_bound: float, name: str) -> ca.Function:
+    """As rk4.signals_step: acc = (xa, y, SIGNALS_MONITOR), y the held signals and the input the plant receives."""
+    (xa, *rest), nxt, y = _step_exprs(parts)
+    n_xa = xa.size1()
+    acc = ca.SX.sym("acc", n_xa + y.size1() + len(rk4.SIGNALS_MONITOR))
+    alive, max_x, max_th, min_y = (acc[n_xa + y.size1() + i] for i in range(len(rk4.SIGNALS_MONITOR)))
+    live = (alive > 0) * rk4.healthy(nxt, state_names, position_bound, rate_bound)
+    out = ca.vertcat(nxt, y, live, *rk4._extremes(nxt, live, (max_x, max_th, min_y), state_names))
+    out = ca.cse(ca.substitute(out, xa, acc[:n_xa]))
+    return ca.Function(name, [acc, *rest], [out], ["acc", *rk4._STEP_NAMES[1:]], ["acc_next"])
+
+
+def functions(parts: Parts, tag: str, state_names, position_bound: float, rate_bound: float) -> dict:
+    """Every chunked function of the sampled loop, by role, as rk4.functions gives them for the continuous one.
+
+    ``signals`` (the outputs of given states) has no sampled counterpart: the held signals are states.
+    """
+    st = step(parts, f"sampled_step_{tag}")
+    mon = rk4.monitored_step(st, state_names, position_bound, rate_bound, f"sampled_monitored_step_{tag}")
+    sig = signals_step(parts, state_names, position_bound, rate_bound, f"sampled_signals_step_{tag}")
+    return {
+        "step": st,
+        "monitored_step": mon,
+        "trajectory": rk4.trajectory(st, rk4.CHUNK, f"sampled_trajectory_{tag}"),
+        "signals_step": sig,
+        "trajectory_signals": rk4.trajectory_signals(sig, rk4.CHUNK, f"sampled_trajectory_signals_{tag}"),
+        "indices": rk4.indices(mon, rk4.CHUNK, f"sampled_indices_{tag}"),
+    }
