@@ -37,7 +37,7 @@ _API = {
                      "parameter_names"], "pvtol.core.defaults"),
     "analyze": "pvtol.studies.analysis",
     **dict.fromkeys(["MarginsResult", "margins"], "pvtol.studies.margins"),
-    **dict.fromkeys(["StabilityMap", "stability_map"], "pvtol.studies.stability_map"),
+    **dict.fromkeys(["StabilityMap", "stability_boundary", "stability_map"], "pvtol.studies.stability_map"),
     **dict.fromkeys(["MonteCarloResult", "montecarlo"], "pvtol.studies.monte_carlo"),
     **dict.fromkeys(["SimulationResult", "simulate"], "pvtol.studies.simulation"),
     **dict.fromkeys(["statespace", "system_names"], "pvtol.studies.statespace"),

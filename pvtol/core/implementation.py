@@ -148,6 +148,9 @@ def resolve(design: dict, dt: float, sample_period=None, discretization=None, de
             quantization=None, actuator_lag=None, limits=None) -> Implementation:
     """The Implementation of the keywords (None: design.toml's), checked against the RK4 step ``dt``.
 
+    ``dt`` None: no RK4 grid (the exact linear analysis, pvtol.studies.sampled_analysis): T_s and
+    the delay need not be multiples of a step.
+
     Raises
     ------
     ValueError
@@ -201,15 +204,17 @@ def resolve(design: dict, dt: float, sample_period=None, discretization=None, de
             raise ValueError(f"{', '.join(extras)} given without a sample_period: the continuous loop is the ideal "
                              "one; give sample_period (e.g. sample_period = dt, a controller sampled at every RK4 step)")
         return Implementation(discretization=method, noise=noise, quantization=quant, limits=lim)
-    dt = float(dt)
-    n = round(T / dt)
-    if n < 1 or abs(n * dt - T) > 1e-9 * T:
-        raise ValueError(f"sample_period = {T!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 1, 2, ...")
+    if dt is not None:
+        dt = float(dt)
+        n = round(T / dt)
+        if n < 1 or abs(n * dt - T) > 1e-9 * T:
+            raise ValueError(f"sample_period = {T!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 1, 2, ...")
     if delay > T * (1 + 1e-9):
         raise ValueError(f"delay = {delay!r} is outside [0, sample_period] = [0, {T!r}]")
-    nd = round(delay / dt)
-    if abs(nd * dt - delay) > 1e-9 * max(T, dt):
-        raise ValueError(f"delay = {delay!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 0 .. {n}")
+    if dt is not None:
+        nd = round(delay / dt)
+        if abs(nd * dt - delay) > 1e-9 * max(T, dt):
+            raise ValueError(f"delay = {delay!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 0 .. {n}")
     return Implementation(sample_period=T, discretization=method, delay=delay, noise=noise, quantization=quant,
                           actuator_lag=lag, limits=lim)
 

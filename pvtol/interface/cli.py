@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..contract.assumptions import DISCRETIZATIONS
 from ..core.defaults import controller_names
 from ..core.generated import GeneratedMismatchError, default_generated
 from ..engines.toolchain import CompilerUnavailable
@@ -500,7 +501,7 @@ def cmd_convergence(args) -> int:
 
 
 def cmd_map(args) -> int:
-    from ..studies.stability_map import parse_range, stability_map, write
+    from ..studies.stability_map import IMPLEMENTATION_AXES, parse_range, stability_map, write
 
     axes = {}
     for text in args.axis:
@@ -514,7 +515,7 @@ def cmd_map(args) -> int:
     res = stability_map(args.controller, axes, vary=args.vary, gains_override=_gains(args, args.controller),
                         **_plant_and_model(args),
                         log=tuple(args.log or ()), index=args.index, runs=args.runs, seed=args.seed,
-                        progress=_progress(args) if args.index is not None else False)
+                        progress=_progress(args) if args.index is not None else False, **_map_implementation(args))
     paths = write(res, args.out)
     n = res.max_real.size
     print(f"{res.controller}: {n} grid points over {', '.join(res.axes)}"
@@ -529,8 +530,35 @@ def cmd_map(args) -> int:
             print(f"along {name} through the nominal point: max Re = 0 at {where}")
         else:
             print(f"along {name} through the nominal point: no stability boundary in the range")
+    for name in res.axes:
+        if name in IMPLEMENTATION_AXES and res.crossings.get(name) is not None:
+            line = _largest_stable(name, res.axes[name], res.stable.reshape(res.max_real.shape), res.crossings[name],
+                                   list(res.axes).index(name))
+            if line:
+                print(line)
     print("written: " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _map_implementation(args) -> dict:
+    """The implementation keywords of `pvtol map` (None where not given: design.toml's)."""
+    lag = args.actuator_lag
+    if lag is not None and len(lag) not in (1, 2):
+        raise ValueError(f"--actuator-lag {' '.join(map(str, lag))}: allowed: one tau (s) for both inputs, or two")
+    return {"sample_period": args.sample_period, "delay": args.delay, "discretization": args.discretization,
+            "actuator_lag": None if lag is None else (lag[0] if len(lag) == 1 else tuple(lag))}
+
+
+def _largest_stable(name, values, stable, crossings, axis) -> str:
+    """The line of the largest stable value along an implementation axis (its first crossing from a stable start)."""
+    first = stable.take(0, axis=axis)
+    if stable.ndim > 1 or not bool(first):
+        return ""
+    if stable.all():
+        return f"largest stable {name}: stable over the whole range (up to {values.max():.6g})"
+    if crossings and crossings[0]["from"] == "stable":
+        return f"largest stable {name}: {crossings[0]['value']:.6g} (bisected crossing, rho = 1)"
+    return ""
 
 
 def _int_at_least(minimum: int):
@@ -713,6 +741,14 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--runs", type=_int_at_least(1), default=None, help="crosswind runs per point (with --index)")
     mp.add_argument("--seed", type=_int_at_least(0), default=0, help="wind seed of every point (default 0)")
     _add_progress_option(mp, "progress line (nonlinear maps)")
+    mp.add_argument("--sample-period", type=float, default=None, metavar="T_S",
+                    help="the sampled-data loop's period (s): the map of its equivalent abscissa log(rho)/T_s; "
+                         "also an --axis (sample_period, delay, actuator_lag)")
+    mp.add_argument("--delay", type=float, default=None, metavar="S", help="computation delay in [0, T_s] (s)")
+    mp.add_argument("--discretization", choices=DISCRETIZATIONS, default=None,
+                    help="of the observers (default design.toml's)")
+    mp.add_argument("--actuator-lag", type=float, nargs="+", default=None, metavar="TAU",
+                    help="first-order lag (s) of both inputs, or of u1 and u2")
     mp.add_argument("--out", default="results/maps", metavar="DIR", help="output directory (default results/maps)")
     _add_gains_option(mp, "gains file (pvtol tune's output) for the gains not on an axis; default design.toml's")
     _add_parameter_options(mp)

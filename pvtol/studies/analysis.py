@@ -6,11 +6,13 @@ import numpy as np
 
 from ..core import gains
 from ..core.controllers import check, function_name
+from . import sampled_analysis
 from .equilibrium import hover_equilibrium, jacobian
 
 
-def analyze(controller="adrc", parameters=None, gains_override=None, generated=None, model_parameters=None) -> dict:
-    """Closed-loop eigenvalues at hover.
+def analyze(controller="adrc", parameters=None, gains_override=None, generated=None, model_parameters=None,
+            sample_period=None, delay=None, discretization=None, actuator_lag=None) -> dict:
+    """Closed-loop eigenvalues at hover: of the continuous loop, or of the sampled-data loop at its samples.
 
     For the ADRC variants: the eigenvalues of the Jacobian of the whole closed
     loop (plant and observers) at its hover equilibrium. With the controller
@@ -28,6 +30,16 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     eigenvalue of each that belongs to the surface itself (reached in finite
     time by the switching term).
 
+    With a sample period (or an actuator lag) the loop of the implementation
+    model is analyzed instead (pvtol.studies.sampled_analysis): with
+    ``sample_period`` the discrete-time closed loop at the sample instants
+    (plant and lagged actuators held exactly over the period, the delay split,
+    the discrete observers of ``discretization``), its ``spectral_radius`` and
+    ``equivalent_abscissa`` log(rho) / T_s; with ``actuator_lag`` alone the
+    continuous loop with the actuator states. Both at the continuous loop's hover
+    equilibrium, which is the sampled loop's fixed point too (see that module).
+    The sliding-mode laws have no linearization: these are refused for them.
+
     Parameters
     ----------
     controller : str
@@ -40,6 +52,14 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         Another generated/ directory.
     model_parameters : dict or sequence, optional
         The controller's model of the parameters; default: the same as ``parameters``.
+    sample_period : float, optional
+        T_s (s) of the sampled-data loop; default ``[implementation]`` of design.toml (0: continuous).
+    delay : float, optional
+        Computation delay in [0, T_s] (s): u_k acts from t_k + delay, u_{k-1} before.
+    discretization : {'forward-euler', 'zoh'}, optional
+        Of the observers (pvtol.core.implementation.discrete_observer).
+    actuator_lag : float or (float, float), optional
+        First-order lag tau (s) of (u_1, u_2) (one value: both); 0: none.
 
     Returns
     -------
@@ -49,6 +69,16 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         or None), ``residual`` (``max |xdot|`` there) and ``reason`` ('' or why there
         are no eigenvalues); ``parameters`` and ``model_parameters``; ``provenance``
         (see ``provenance``: the manifest's hashes, the parameter values and gains used).
+        With a sample period: ``eigenvalues`` of the discrete loop, ``spectral_radius``,
+        ``stable`` (rho < 1), ``equivalent_abscissa`` (log(rho) / T_s, 1/s), no ``max_real``;
+        with a lag alone: ``max_real`` and ``stable`` of the continuous loop with its actuators.
+        Both add ``sample_period``, ``delay``, ``discretization`` and ``actuator_lag`` (the
+        values used) and ``states`` (the size of the analyzed loop).
+
+    Raises
+    ------
+    ValueError
+        For bad input (named), and for a sample period or lag with a sliding-mode law.
     """
     from ..core.generated import default_generated
     from ..core.validation import check_generated, resolve_model_parameters, resolve_parameters
@@ -60,6 +90,9 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     k = gains.gain_vector(gen, controller, pm, gains_override)
     out = {"controller": controller, "parameters": p.tolist(), "model_parameters": pm.tolist(),
            "equilibrium": None, "residual": 0.0, "reason": "", "provenance": provenance(gen, controller, p, pm, k)}
+    setting = sampled_analysis.resolve_setting(gen.design, sample_period, discretization, delay, actuator_lag)
+    if setting.sample_period is not None or any(setting.lagged):
+        return _implementation(gen, controller, p, pm, k, setting, out)
     ev, method, eq = hover_eigenvalues(gen, controller, p, pm, k)
     if eq is not None:
         out["residual"] = eq.residual
@@ -76,6 +109,40 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         "max_real": max_real,
         "stable": bool(max_real < 0),
     }
+
+
+def _implementation(gen, controller, p, pm, k, setting, out) -> dict:
+    """analyze() of the implementation model's linear loop (pvtol.studies.sampled_analysis)."""
+    sampled_analysis.linearizable(gen, controller)
+    used = {"sample_period": setting.sample_period, "delay": setting.delay,
+            "discretization": setting.discretization if setting.sample_period is not None else None,
+            "actuator_lag": list(setting.actuator_lag)}
+    eq = hover_equilibrium(gen, controller, p, pm, k)
+    out = {**out, **used, "residual": eq.residual}
+    discrete = setting.sample_period is not None
+    if not eq.found:
+        empty = ({"spectral_radius": float("nan"), "equivalent_abscissa": float("nan")} if discrete
+                 else {"max_real": float("nan")})
+        return {**out, "method": eq.method, "eigenvalues": [], **empty, "stable": None, "reason": eq.reason,
+                "states": 0}
+    ev, M = sampled_analysis.eigen(gen, controller, eq.x, p, pm, k, setting)
+    ev = ev[np.lexsort((ev.imag, ev.real))]
+    lags = ", ".join(f"tau_u{i + 1} = {v:g} s" for i, v in enumerate(setting.actuator_lag) if v > 0)
+    where = f"at the hover equilibrium ({eq.method})"
+    res = {**out, "equilibrium": eq.x.tolist(), "eigenvalues": [[float(z.real), float(z.imag)] for z in ev],
+           "states": int(M.shape[0])}
+    if discrete:
+        rho = float(np.abs(ev).max())
+        res["method"] = (f"eigenvalues of the sampled-data loop at its samples, T_s = {setting.sample_period:g} s, "
+                         f"delay {setting.delay:g} s, {setting.discretization} observers"
+                         + (f", actuators {lags}" if lags else "") + f", {where}; plant held exactly (expm)")
+        res.update(spectral_radius=rho, stable=bool(rho < 1),
+                   equivalent_abscissa=float(np.log(rho) / setting.sample_period) if rho > 0 else float("-inf"))
+        return res
+    max_real = float(ev.real.max())
+    res["method"] = f"eigenvalues of the continuous loop with its actuators ({lags}), {where}"
+    res.update(max_real=max_real, stable=bool(max_real < 0))
+    return res
 
 
 def hover_eigenvalues(gen, controller, p, pm, k) -> tuple:

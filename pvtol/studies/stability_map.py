@@ -20,6 +20,19 @@ CasADi maps over all points at once, the eigenvalues by numpy's batched
 LAPACK. For the sliding-mode loops it is the largest real part of the
 equivalent-control dynamics on the sliding surfaces (``smc_sliding_dynamics``),
 as ``analyze`` reports it. A point without equilibrium is NaN with a reason.
+
+The implementation model's linear loop (pvtol.studies.sampled_analysis) maps
+over the axes ``sample_period``, ``delay`` and ``actuator_lag`` (one lag for
+both inputs), alone or with a parameter or gain axis, and over any grid given
+the keywords ``sample_period``, ``delay``, ``discretization``, ``actuator_lag``:
+a point's value is then the equivalent abscissa log(rho) / T_s of the discrete
+loop (rho its spectral radius: negative where rho < 1), or with lags alone the
+spectral abscissa of the continuous loop with its actuators.
+``stability_boundary`` bisects the largest stable value along one such axis.
+Noise and quantization have no effect on a linear analysis: they are no axes.
+
+The eigenvalues of a linear map are computed in chunks of points on every core
+(numpy's LAPACK releases the GIL), each point by the same calls as alone.
 """
 
 from __future__ import annotations
@@ -40,6 +53,12 @@ from .equilibrium import MAX_ITER, TOLERANCE, _functions, _params
 from .simulation import metric_keys as pvtol_metric_keys
 from ..core.units import label as unit_label
 from ..core.units import unit
+from . import sampled_analysis
+
+#: the axes of the implementation model a linear map takes (actuator_lag: the same lag for both inputs)
+IMPLEMENTATION_AXES = ("sample_period", "delay", "actuator_lag")
+#: implementation keywords that have no linear effect (refused as axes, by name)
+NO_LINEAR_EFFECT = ("noise", "quantization", "limits")
 
 VARY = ("both", "plant", "model")
 
@@ -74,6 +93,10 @@ class StabilityMap:
         Per axis, where max_real changes sign along it through the nominal point.
     index : str or None
         The index of a nonlinear map (None: the linearization).
+    implementation : dict or None
+        The implementation model of a linear map of the sampled loop or of the actuator lags
+        (``discrete``: whether the values are equivalent abscissas log(rho)/T_s, and the
+        keywords away from the axes); None: the continuous loop.
     """
 
     controller: str
@@ -86,6 +109,7 @@ class StabilityMap:
     method: str = ""
     crossings: dict = field(default_factory=dict)
     index: str | None = None
+    implementation: dict | None = None
 
     @property
     def stable(self) -> np.ndarray:
@@ -103,6 +127,8 @@ class StabilityMap:
     @property
     def label(self) -> str:
         """What ``max_real`` holds, for axes and colour bars."""
+        if self.index is None and self.implementation and self.implementation.get("discrete"):
+            return "equivalent abscissa log(rho)/T_s at hover (1/s)"
         if self.index is None:
             return "max Re(eigenvalue) at hover (1/s)"
         if self.index == "diverged":
@@ -137,6 +163,8 @@ class StabilityMap:
         names = list(self.axes)
         title = (f"{self.controller}: largest real part of the closed-loop eigenvalues at hover"
                  if self.index is None else f"{self.controller}: {self.method}")
+        if self.index is None and self.implementation and self.implementation.get("discrete"):
+            title = f"{self.controller}: equivalent abscissa log(rho)/T_s of the sampled-data loop at hover"
         if self.vary:
             title += {"both": "\n(plant and controller's model varied together: redesigned at each point)",
                       "plant": "\n(plant varied, controller at its design)",
@@ -194,7 +222,7 @@ class StabilityMap:
         """Axes, nominal point and the stability boundary crossings along each axis through the nominal point."""
         return {"controller": self.controller, "vary": self.vary, "method": self.method, "index": self.index,
                 "axes": {n: [float(v) for v in a] for n, a in self.axes.items()},
-                "nominal": self.nominal, "crossings": self.crossings,
+                "nominal": self.nominal, "crossings": self.crossings, "implementation": self.implementation,
                 "stable_fraction": float(self.stable.mean()),
                 "no_equilibrium": int(np.isnan(self.max_real).sum())}
 
@@ -218,6 +246,12 @@ def parse_range(text: str, option="--axis") -> tuple:
     return name, values
 
 
+def _no_linear_effect(name) -> str:
+    return (f"axis {name!r}: {name.split('_')[0]} has no effect on a linear analysis (the loop linearized at "
+            "hover sees no measurement noise, no quantization and no inactive limit); study it by simulation: "
+            "pvtol.simulate or pvtol.montecarlo with noise= (CLI: --noise)")
+
+
 def _check_axes(gen, controller, axes, vary, nonlinear=False):
     if not isinstance(axes, dict) or not 1 <= len(axes) <= 2:
         raise ValueError(f"axes = {axes!r}: allowed: a dict of one or two names to value arrays")
@@ -229,6 +263,14 @@ def _check_axes(gen, controller, axes, vary, nonlinear=False):
             kinds[name] = "parameter"
         elif name in gnames:
             kinds[name] = "gain"
+        elif name in IMPLEMENTATION_AXES:
+            if nonlinear:
+                raise ValueError(f"axis {name!r} is an axis of the linear analysis of the sampled loop; a nonlinear "
+                                 "map (index=) of it is not available: run pvtol.simulate(..., "
+                                 f"{name}=...) per value")
+            kinds[name] = "implementation"
+        elif name.startswith(NO_LINEAR_EFFECT):
+            raise ValueError(_no_linear_effect(name))
         elif name == "theta0":
             if not nonlinear:
                 raise ValueError("axis 'theta0' (the initial pendulum angle) needs a nonlinear map: give index= "
@@ -236,7 +278,8 @@ def _check_axes(gen, controller, axes, vary, nonlinear=False):
             kinds[name] = "initial"
         else:
             raise ValueError(f"axis {name!r} is neither a parameter ({', '.join(pnames)}) nor a gain of "
-                             f"{controller} ({', '.join(gnames)})" + (", nor theta0" if nonlinear else ""))
+                             f"{controller} ({', '.join(gnames)})" + (", nor theta0" if nonlinear else
+                                                                       f", nor one of {', '.join(IMPLEMENTATION_AXES)}"))
         try:
             v = np.asarray(values, dtype=float).ravel()
         except (TypeError, ValueError):
@@ -250,6 +293,12 @@ def _check_axes(gen, controller, axes, vary, nonlinear=False):
                 why = physical_error(name, float(x))
                 if why:
                     raise ValueError(f"axis {name!r}: value {float(x)!r} is not physical: {why}")
+        if kinds[name] == "implementation":
+            low_ok = v > 0 if name == "sample_period" else v >= 0
+            if not np.all(low_ok):
+                bad = float(v[~low_ok][0])
+                raise ValueError(f"axis {name!r}: value {bad!r}; allowed: "
+                                 + ("a period > 0 (s)" if name == "sample_period" else "a number >= 0 (s)"))
         if kinds[name] == "initial" and np.any(np.abs(v) >= np.pi / 2):
             raise ValueError("axis 'theta0': |theta0| must be < pi/2 (the pendulum above the horizontal)")
         out[name] = v
@@ -327,6 +376,40 @@ def _mapped(fn, columns) -> list:
     return [r.transpose(0, 2, 1) for r in outs]
 
 
+def _abscissa(A) -> np.ndarray:
+    """max Re(eig) of a stack of matrices (n, size, size), in chunks on every core (sampled_analysis.in_chunks)."""
+    return sampled_analysis.in_chunks(lambda a: np.linalg.eigvals(a).real.max(axis=1), A.shape[0], A)
+
+
+def _params_columns(gen, controller, P, PM, K) -> np.ndarray:
+    """The columns of pvtol.studies.equilibrium's params (p, p_model, k with the reference amplitude 0)."""
+    K = np.array(K, dtype=float)
+    info = gen.controller(controller)
+    amplitude = info["reference_amplitude"]
+    if amplitude in info["gain_names"]:
+        K[info["gain_names"].index(amplitude)] = 0.0
+    return np.vstack([P, PM, K])
+
+
+def _newton(gen, controller, P, PM, K, idx):
+    """(X, ok, R) of the points ``idx``: Newton's root from the zero state, converged or not, and its residual."""
+    F, J, solver = _functions(gen, controller)
+    par = np.stack([_params(gen, controller, P[:, j], PM[:, j], K[:, j]) for j in idx], axis=1)
+    nx = F.size1_in(0)
+    with np.errstate(all="ignore"):
+        (X,) = _mapped(solver, [np.zeros((nx, idx.size)), par])
+        X = X[:, :, 0].T  # (nx, points)
+        (R,) = _mapped(F, [X, par])
+        R = np.abs(R[:, :, 0]).max(axis=1)
+    ok = np.isfinite(R) & (R <= TOLERANCE) & np.all(np.isfinite(X), axis=0)
+    return X, ok, R, par
+
+
+def _no_equilibrium(r) -> str:
+    return (f"no hover equilibrium: Newton's method did not converge from the zero state "
+            f"(residual {r:.3g} after at most {MAX_ITER} iterations)")
+
+
 def _adrc_max_real(gen, controller, P, PM, K):
     n = P.shape[1]
     out = np.full(n, np.nan)
@@ -335,24 +418,40 @@ def _adrc_max_real(gen, controller, P, PM, K):
     name = f"{function_name(gen, controller)}_linearization"
     if same.any():
         (A,) = _mapped(gen.load(name), [P[:, same], K[:, same]])
-        out[same] = np.linalg.eigvals(A).real.max(axis=1)
+        out[same] = _abscissa(A)
     idx = np.flatnonzero(~same)
     if idx.size:
-        F, J, solver = _functions(gen, controller)
-        par = np.stack([_params(gen, controller, P[:, j], PM[:, j], K[:, j]) for j in idx], axis=1)
-        nx = F.size1_in(0)
-        with np.errstate(all="ignore"):
-            (X,) = _mapped(solver, [np.zeros((nx, idx.size)), par])
-            X = X[:, :, 0].T  # (nx, points)
-            (R,) = _mapped(F, [X, par])
-            R = np.abs(R[:, :, 0]).max(axis=1)
-        ok = np.isfinite(R) & (R <= TOLERANCE) & np.all(np.isfinite(X), axis=0)
+        X, ok, R, par = _newton(gen, controller, P, PM, K, idx)
+        _, J, _ = _functions(gen, controller)
         if ok.any():
             (A,) = _mapped(J, [X[:, ok], par[:, ok]])
-            out[idx[ok]] = np.linalg.eigvals(A).real.max(axis=1)
+            out[idx[ok]] = _abscissa(A)
         for j, r in zip(idx[~ok], R[~ok]):
-            reason[j] = (f"no hover equilibrium: Newton's method did not converge from the zero state "
-                         f"(residual {r:.3g} after at most {MAX_ITER} iterations)")
+            reason[j] = _no_equilibrium(r)
+    return out, reason
+
+
+def _implementation_values(gen, controller, P, PM, K, settings):
+    """Per point: the equivalent abscissa (sampled loop) or the abscissa with actuator lags (pvtol.studies.sampled_analysis)."""
+    sampled_analysis.linearizable(gen, controller)
+    n = P.shape[1]
+    out = np.full(n, np.nan)
+    reason = np.full(n, "", dtype=object)
+    F = _functions(gen, controller)[0]
+    X = np.zeros((F.size1_in(0), n))
+    ok = np.ones(n, dtype=bool)
+    idx = np.flatnonzero(~np.all(P == PM, axis=0))  # p = p_model: the zero state
+    if idx.size:
+        Xn, okn, R, _ = _newton(gen, controller, P, PM, K, idx)
+        X[:, idx] = np.where(okn, Xn, 0.0)
+        ok[idx] = okn
+        for j, r in zip(idx[~okn], R[~okn]):
+            reason[j] = _no_equilibrium(r)
+    if ok.any():
+        fn = sampled_analysis.jacobians(gen, controller)
+        par = _params_columns(gen, controller, P, PM, K)
+        jac = dict(zip(fn.name_out(), _mapped(fn, [X[:, ok], par[:, ok]])))
+        out[ok] = sampled_analysis.evaluate(jac, [settings[j] for j in np.flatnonzero(ok)])
     return out, reason
 
 
@@ -362,17 +461,46 @@ def _smc_max_real(gen, P, K):
     res = dict(zip(fn.name_out(), _mapped(fn, [P, K])))
     out = np.full(n, -np.inf)
     for key in ("A_eq_h", "A_eq_theta"):
-        ev = np.linalg.eigvals(res[key])
+        ev = sampled_analysis.in_chunks(np.linalg.eigvals, n, res[key])
         drop = np.argmin(np.abs(ev), axis=1)  # the surface's own zero eigenvalue
         ev[np.arange(n), drop] = -np.inf
         out = np.maximum(out, ev.real.max(axis=1))
     return out, np.full(n, "", dtype=object)
 
 
-def _evaluate(gen, controller, P, PM, K):
+def _evaluate(gen, controller, P, PM, K, settings=None):
+    if settings is not None:
+        return _implementation_values(gen, controller, P, PM, K, settings)
     if f"{function_name(gen, controller)}_linearization" in gen.manifest["functions"]:
         return _adrc_max_real(gen, controller, P, PM, K)
     return _smc_max_real(gen, P, K)
+
+
+def _settings(gen, axes, kinds, base):
+    """One sampled_analysis.Setting per grid point (C order) from the implementation axes and ``base``; None
+    when there is no implementation axis and ``base`` is the ideal loop (the continuous map of today)."""
+    impl = [nm for nm in axes if kinds[nm] == "implementation"]
+    if not impl and base.sample_period is None and not any(base.lagged):
+        return None
+    grids = np.meshgrid(*axes.values(), indexing="ij")
+    flat = {nm: g.ravel() for nm, g in zip(axes, grids) if nm in impl}
+    n = grids[0].size
+    if "delay" in flat and base.sample_period is None and "sample_period" not in flat:
+        raise ValueError("axis 'delay' needs a sample period: give sample_period= (CLI: --sample-period) or a "
+                         "sample_period axis")
+    cache, out = {}, []
+    for j in range(n):
+        T = float(flat["sample_period"][j]) if "sample_period" in flat else base.sample_period
+        delay = float(flat["delay"][j]) if "delay" in flat else base.delay
+        lag = (float(flat["actuator_lag"][j]),) * 2 if "actuator_lag" in flat else base.actuator_lag
+        key = (T, delay, lag)
+        if key not in cache:
+            try:
+                cache[key] = sampled_analysis.resolve_setting(gen.design, T, base.discretization, delay, lag)
+            except ValueError as exc:
+                raise ValueError(f"grid point {dict(zip(impl, (flat[nm][j] for nm in impl)))}: {exc}") from None
+        out.append(cache[key])
+    return out
 
 
 def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_, progress):
@@ -405,7 +533,8 @@ def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_
 
 def stability_map(controller, axes, vary=None, parameters=None, model_parameters=None, gains_override=None,
                   generated=None, log=(), crossings=True, index=None, runs=None, seed=0, theta0=None,
-                  math="fast", progress=None) -> StabilityMap:
+                  math="fast", progress=None, sample_period=None, delay=None, discretization=None,
+                  actuator_lag=None) -> StabilityMap:
     """The spectral abscissa of ``controller``'s closed loop at hover over a grid of one or two axes.
 
     Parameters
@@ -415,7 +544,8 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
     axes : dict of str to array_like
         One or two names, in order, to their values: a parameter (``parameter_names``,
         including any symbol moved to ``[parameters]`` in assumptions.toml) or a gain
-        of the controller (``gain_names``).
+        of the controller (``gain_names``), or of the implementation model:
+        ``sample_period``, ``delay`` (both s) or ``actuator_lag`` (s, both inputs).
     vary : {'both', 'plant', 'model'}, optional
         What the parameter axes move (see the module docstring); default 'both'
         for parameter axes; must be None for gain axes.
@@ -449,10 +579,22 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         Elementary functions of the Monte Carlo kernel (nonlinear maps).
     progress : bool, optional
         A progress line per grid point on stderr (nonlinear maps); default when stderr is a terminal.
+    sample_period, delay, discretization, actuator_lag : optional
+        The implementation model away from the axes (as for ``pvtol.analyze``; defaults:
+        ``[implementation]`` of design.toml). With a sample period a point's value is the
+        equivalent abscissa log(rho) / T_s of the sampled-data loop; with lags alone the
+        abscissa of the continuous loop with its actuators. Linear maps only.
 
     Returns
     -------
     StabilityMap
+
+    Raises
+    ------
+    ValueError
+        For bad input, named: an axis that is not a parameter, gain or implementation axis (a noise
+        or quantization axis: no linear effect), a value out of its range (a delay above the
+        sample period at a grid point), a sliding-mode law with a sample period or lag.
 
     Examples
     --------
@@ -474,6 +616,13 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
             raise ValueError(f"index = {index!r}; allowed for {controller}: {', '.join(allowed)}")
         if runs is None:
             raise ValueError(f"index = {index!r} needs runs= (CLI: --runs N): the crosswind runs per grid point")
+    impl_given = {k: v for k, v in (("sample_period", sample_period), ("delay", delay),
+                                    ("discretization", discretization), ("actuator_lag", actuator_lag))
+                  if v is not None}
+    if index is not None and impl_given:
+        raise ValueError(f"{', '.join(impl_given)} given with index = {index!r}: the implementation model is "
+                         "for linear maps here (the sampled loop's nonlinear runs: pvtol.simulate)")
+    base = sampled_analysis.resolve_setting(gen.design, sample_period, discretization, delay, actuator_lag)
     axes, kinds = _check_axes(gen, controller, axes, vary, nonlinear=index is not None)
     if vary is None and any(k == "parameter" for k in kinds.values()):
         vary = "both"
@@ -489,8 +638,9 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         pm0 = resolve_model_parameters(gen, model_parameters, p0)
     gains.gain_vector(gen, controller, pm0, gains_override)  # bad overrides fail here, named
     P, PM, K = _points(gen, controller, axes, kinds, vary, p0, pm0, gains_override)
+    settings = _settings(gen, axes, kinds, base) if index is None else None
     if index is None:
-        values, reasons = _evaluate(gen, controller, P, PM, K)
+        values, reasons = _evaluate(gen, controller, P, PM, K, settings)
     else:
         values, reasons = _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math,
                                      sys.stderr.isatty() if progress is None else bool(progress))
@@ -499,9 +649,12 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
     k0 = gains.gain_vector(gen, controller, pm0, gains_override)
     gnames = gen.controller(controller)["gain_names"]
     th0 = gen.design["simulation"]["theta0"] if theta0 is None else theta0
+    at_base = {"sample_period": base.sample_period, "delay": base.delay, "actuator_lag": base.actuator_lag[0]}
     nominal = {n: float(p0[pnames.index(n)] if vary in ("both", "plant") else pm0[pnames.index(n)])
-               if kinds[n] == "parameter" else float(th0) if kinds[n] == "initial" else float(k0[gnames.index(n)])
+               if kinds[n] == "parameter" else float(th0) if kinds[n] == "initial" else
+               at_base[n] if kinds[n] == "implementation" else float(k0[gnames.index(n)])
                for n in axes}
+    nominal = {n: v for n, v in nominal.items() if v is not None}  # no sample period: the continuous loop
     if index is not None:
         method = (f"{'fraction of diverged runs' if index == 'diverged' else f'mean {index} over completed runs'}"
                   f" of {runs} crosswind runs per point (seed {seed}), the 30 s scenario")
@@ -510,19 +663,39 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
                   "p_model = p, Newton's method and AD elsewhere)")
     else:
         method = "equivalent-control dynamics on the sliding surfaces (smc_sliding_dynamics)"
+    implementation = None
+    if settings is not None:
+        discrete = base.sample_period is not None or "sample_period" in axes
+        implementation = {"discrete": discrete, "sample_period": base.sample_period, "delay": base.delay,
+                          "discretization": base.discretization, "actuator_lag": list(base.actuator_lag)}
+        method = ("equivalent abscissa log(rho)/T_s of the sampled-data loop at its samples (plant and lagged "
+                  f"actuators held exactly, {base.discretization} observers)" if discrete else
+                  "spectral abscissa of the continuous loop with its actuator lags") + \
+            ", at the continuous loop's hover equilibrium (pvtol.studies.sampled_analysis)"
     result = StabilityMap(controller, axes, vary, values.reshape(shape), reasons.reshape(shape), nominal,
-                          tuple(log), method, index=index)
+                          tuple(log), method, index=index, implementation=implementation)
     if crossings and index is None:
-        result.crossings = {n: _crossings(gen, controller, n, axes[n], kinds, vary, p0, pm0, gains_override)
-                            for n in axes}
+        def along(name, v):
+            sub = {name: np.atleast_1d(v)}
+            P1, PM1, K1 = _points(gen, controller, sub, kinds, vary, p0, pm0, gains_override)
+            return _evaluate(gen, controller, P1, PM1, K1, _settings(gen, sub, kinds, base))[0]
+
+        result.crossings = {}
+        for n in axes:
+            try:
+                result.crossings[n] = _crossings(along, n, axes[n])
+            except ValueError:  # the axis alone is no loop (a delay axis without a sample period)
+                result.crossings[n] = []
     return result
 
 
-def _crossings(gen, controller, name, values, kinds, vary, p0, pm0, overrides, refine=40) -> list:
-    """Where max_real changes sign along ``name`` (the other axes at nominal), bisected to 1e-6 relative."""
+def _crossings(along, name, values, refine=40) -> list:
+    """Where the value changes sign along ``name`` (the other axes at nominal), bisected to 1e-6 relative.
+
+    ``along(name, values)`` gives the map's values at those points of the axis.
+    """
     def f(v):
-        P, PM, K = _points(gen, controller, {name: np.atleast_1d(v)}, kinds, vary, p0, pm0, overrides)
-        return _evaluate(gen, controller, P, PM, K)[0]
+        return along(name, v)
 
     lo, hi = float(values.min()), float(values.max())
     grid = np.linspace(lo, hi, max(refine, values.size)) if lo < hi else np.array([lo])
@@ -542,9 +715,76 @@ def _crossings(gen, controller, name, values, kinds, vary, p0, pm0, overrides, r
                 b, fb = m, fm
             if b - a <= 1e-6 * max(1.0, abs(m)):
                 break
-        out.append({"value": 0.5 * (a + b), "from": "stable" if fa < 0 else "unstable",
+        out.append({"value": float(0.5 * (a + b)), "from": "stable" if fa < 0 else "unstable",
                     "to": "stable" if fb < 0 else "unstable"})
     return out
+
+
+#: the default search range of ``stability_boundary`` per axis (s); a delay's is [0, T_s]
+BOUNDARY_RANGE = {"sample_period": (1e-4, 0.1), "actuator_lag": (0.0, 0.5)}
+
+
+def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) -> dict:
+    """The largest stable value of an implementation axis: the first stable-to-unstable crossing from ``lo``.
+
+    The value (the equivalent abscissa, or the abscissa with lags) is evaluated on ``points`` values
+    from ``lo`` to ``hi`` and the first change of sign after a stable start is bisected to 1e-6
+    relative (``StabilityMap.crossings``).
+
+    Parameters
+    ----------
+    controller : str
+        An ADRC variant (the sliding-mode laws have no linearization).
+    axis : {'sample_period', 'delay', 'actuator_lag'}
+    lo, hi : float, optional
+        The search range; defaults ``BOUNDARY_RANGE`` (delay: [0, sample_period]).
+    points : int
+        Values of the scan before the bisection.
+    **kwargs
+        Of ``stability_map``: the implementation model away from the axis (``sample_period``,
+        ``delay``, ``discretization``, ``actuator_lag``), ``parameters``, ``model_parameters``,
+        ``gains_override``, ``generated``.
+
+    Returns
+    -------
+    dict
+        ``axis``, ``value`` (the largest stable value: the bisected crossing; None when the whole
+        range is stable or its start unstable), ``stable_throughout`` (bool), ``stable_at_lo``
+        (bool), ``crossings`` (every crossing in the range), ``range`` ([lo, hi]), ``method`` and
+        ``implementation`` (the keywords used).
+
+    Examples
+    --------
+    >>> pvtol.stability_boundary("adrc", "sample_period", discretization="zoh")["value"]  # doctest: +SKIP
+    """
+    if axis not in IMPLEMENTATION_AXES:
+        if isinstance(axis, str) and axis.startswith(NO_LINEAR_EFFECT):
+            raise ValueError(_no_linear_effect(axis))
+        raise ValueError(f"axis = {axis!r}; allowed: {', '.join(IMPLEMENTATION_AXES)}")
+    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
+        raise ValueError(f"points = {points!r}; allowed: an integer >= 2")
+    if axis == "delay":
+        T = kwargs.get("sample_period")
+        if T is None:
+            raise ValueError("axis 'delay' needs a sample period: give sample_period=")
+        default = (0.0, float(T))
+    else:
+        default = BOUNDARY_RANGE[axis]
+    lo = default[0] if lo is None else lo
+    hi = default[1] if hi is None else hi
+    for nm, v in (("lo", lo), ("hi", hi)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+            raise ValueError(f"{nm} = {v!r}; allowed: a finite number")
+    if not lo < hi:
+        raise ValueError(f"lo = {lo!r}, hi = {hi!r}; allowed: lo < hi")
+    grid = np.linspace(float(lo), float(hi), points)
+    m = stability_map(controller, {axis: grid}, **kwargs)
+    cross = m.crossings[axis]
+    stable0 = bool(m.stable[0])
+    value = cross[0]["value"] if stable0 and cross and cross[0]["from"] == "stable" else None
+    return {"axis": axis, "value": value, "stable_throughout": bool(m.stable.all()), "stable_at_lo": stable0,
+            "crossings": cross, "range": [float(lo), float(hi)], "method": m.method,
+            "implementation": m.implementation}
 
 
 def write(result: StabilityMap, out_dir) -> list:
@@ -559,4 +799,4 @@ def write(result: StabilityMap, out_dir) -> list:
     return paths
 
 
-__all__ = ["StabilityMap", "parse_range", "stability_map", "write"]
+__all__ = ["StabilityMap", "parse_range", "stability_boundary", "stability_map", "write"]

@@ -1,0 +1,279 @@
+"""The linear analysis of the implementation model at hover: sampled-data loop, computation delay, actuator lags.
+
+The closed loop of pvtol/contract/sampled.py linearized at the hover equilibrium,
+from the generated pieces alone (nothing retyped):
+
+* the plant ``plant_ode`` (the Lagrangian model (1)-(4)) and its Jacobians
+  A_x = df/dx, B_u = df/du at the equilibrium, by CasADi's automatic
+  differentiation; a channel with a first-order lag tau_i adds the actuator state
+  a_i' = (u_i - a_i) / tau_i, whose output the plant receives; a channel without
+  lag feeds the plant directly. Together: w' = A_w w + B_w u, w = (x, a_lagged);
+* the controller ``sampled_law_<c>``: the command u, the observers' measured
+  outputs m and known inputs nu as functions of the measured positions z and the
+  observer state xo, differentiated at the equilibrium;
+* the observers' linear form xo' = A_o xo + B_m m + B_nu nu of
+  ``observer_matrices_<c>`` (the ESOs (15), (30), (44); derive/control/sampled.py).
+
+**Discrete time** (a sample period T_s): at the sample instants t_k the loop is
+s_{k+1} = M s_k with s = (w, xo) and, when delay > 0, (nu_{k-1}, u_{k-1}) as well:
+
+    u_k = G_ux x_k + G_uo xo_k,  m_k = G_mx x_k + G_mo xo_k,  nu_k = G_nx x_k + G_no xo_k,
+    w_{k+1} = E_T w_k + E_{T-delay} Psi_delay B_w u_{k-1} + Psi_{T-delay} B_w u_k,
+    xo_{k+1} = Phi xo_k + Gamma_m m_k + Gamma_0 nu_k + Gamma_1 nu_{k-1},
+
+E_tau = exp(A_w tau) and Psi_tau = int_0^tau exp(A_w s) ds (the plant's exact
+zero-order hold with the delay split: u_{k-1} over [0, delay), u_k after), and
+Phi, Gamma_m, Gamma_0, Gamma_1 of ``pvtol.core.implementation.discrete_observer``,
+the very matrices the simulation runs. Its eigenvalues mu, the spectral radius
+rho = max |mu| (stable: rho < 1) and the equivalent abscissa log(rho) / T_s, the
+continuous-time rate that decays as fast per second (a continuous eigenvalue
+lambda appears as mu = exp(lambda T_s)), so that discrete and continuous maps
+compare.
+
+**Continuous time with actuator lags** (no sample period): the same pieces with
+the observers continuous, (w, xo)' = A_cl (w, xo), and its spectral abscissa.
+Without lag it is the Jacobian of the continuous closed loop
+(``closed_loop_<c>``), built here from other generated functions.
+
+The equilibrium is the continuous loop's hover equilibrium
+(pvtol.studies.equilibrium; the zero state when p_model = p), with the reference
+amplitude 0. It is a fixed point of the sampled loop too: there xdot = f(x, u) = 0
+with u constant and A_o xo + B_m m + B_nu nu = 0 with m, nu constant, so the plant,
+held at that u over any interval, stays; the lag states sit at a = u; and every
+discretization of the observers (forward Euler xo + T f, the exact flow of a
+constant input) maps xo to itself, whatever the delay, since nu_{k-1} = nu_k.
+
+The sliding-mode laws have no linearization (their switching term is a sign
+function of the surfaces): they are refused here, to be studied by simulation.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ..core import implementation
+
+#: the implementation keywords the linear analysis takes (the others, noise and limits, have no linear effect)
+KEYWORDS = ("sample_period", "discretization", "delay", "actuator_lag")
+#: points per chunk of a threaded evaluation (each chunk's eigenvalues are one batched LAPACK call)
+CHUNK = 256
+
+
+def threads() -> int:
+    """Threads of a linear map's evaluation: every core (``os.sched_getaffinity`` where available)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def in_chunks(fn, n: int, *arrays):
+    """``fn(*chunk)`` over chunks of the leading axis of ``arrays`` on ``threads()`` threads, concatenated.
+
+    Each point is computed by the same calls whatever the chunking (numpy's LAPACK per matrix of a
+    stack), so the result is the serial evaluation's, bit for bit; LAPACK releases the GIL.
+    """
+    if n <= CHUNK or threads() == 1:
+        return fn(*arrays)
+    bounds = list(range(0, n, CHUNK)) + [n]
+    with ThreadPoolExecutor(threads()) as pool:
+        parts = list(pool.map(lambda ab: fn(*(a[ab[0]:ab[1]] for a in arrays)), zip(bounds[:-1], bounds[1:])))
+    return np.concatenate(parts)
+
+
+def linearizable(gen, controller) -> None:
+    """Raise ValueError unless ``controller`` has observers in linear form (the ADRC variants)."""
+    entry = gen.controller(controller)["sampled"]
+    if entry["observer_matrices_function"] is None:
+        raise ValueError(
+            f"controller {controller!r}: the sliding-mode law has no linearization (its switching term is a sign "
+            "function of the sliding surfaces), so its sampled-data loop, delay and actuator lags have no "
+            "eigenvalues; study them by simulation instead: pvtol.simulate(controller, sample_period=..., "
+            "actuator_lag=...) or pvtol.montecarlo (CLI: pvtol simulate --sample-period ...)")
+
+
+@lru_cache(maxsize=None)
+def jacobians(gen, controller) -> ca.Function:
+    """The loop's Jacobians at a state, by AD of the generated plant_ode, sampled_law_<c>, observer_matrices_<c>.
+
+    ``f(x, params) -> (A_x, B_u, G_ux, G_uo, G_mx, G_mo, G_nx, G_no, A_o, B_m, B_nu)``, x the continuous
+    closed loop's state (plant, observers), params = (p, p_model, k) as pvtol.studies.equilibrium builds
+    them (the reference amplitude 0), the law at t = 0 without wind.
+    """
+    linearizable(gen, controller)
+    info = gen.controller(controller)
+    entry = info["sampled"]
+    plant = gen.load("plant_ode")
+    law = gen.load(entry["law_function"])
+    obs = gen.load(entry["observer_matrices_function"])
+    n_p = gen.plant_states(controller)
+    names = info["state_names"][:n_p]
+    x = ca.SX.sym("x", len(info["state_names"]))
+    p = ca.SX.sym("p", plant.size1_in("p"))
+    pm = ca.SX.sym("p_model", law.size1_in("p_model"))
+    k = ca.SX.sym("k", law.size1_in("k"))
+    xp, xo = x[:n_p], x[n_p:]
+    z = ca.vertcat(*[xp[names.index(r)] for r in entry["reads"]])
+    lw = law(z=z, xo=xo, t=0, p_model=pm, k=k)
+    u, m, nu = lw["u"], lw["m"], lw["nu"]
+    f = plant(x=xp, u=u, d=ca.DM.zeros(plant.size1_in("d")), p=p)["xdot"]
+    uu = ca.SX.sym("u", 2)
+    fu = plant(x=xp, u=uu, d=ca.DM.zeros(plant.size1_in("d")), p=p)["xdot"]
+    B_u = ca.substitute(ca.jacobian(fu, uu), uu, u)
+    A_x = ca.substitute(ca.jacobian(fu, xp), uu, u)
+    del f
+    mats = obs(p_model=pm, k=k)
+    outs = [A_x, B_u] + [ca.jacobian(v, w) for v in (u, m, nu) for w in (xp, xo)] + [mats["A_o"], mats["B_m"],
+                                                                                    mats["B_nu"]]
+    names_out = ["A_x", "B_u", "G_ux", "G_uo", "G_mx", "G_mo", "G_nx", "G_no", "A_o", "B_m", "B_nu"]
+    return ca.Function(f"sampled_jacobians_{controller.replace('-', '_')}", [x, ca.vertcat(p, pm, k)],
+                       [ca.densify(o) for o in outs], ["x", "params"], names_out)
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One point's implementation for the linear analysis: T_s (None: continuous), delay, lags, discretization."""
+
+    sample_period: float | None
+    delay: float
+    actuator_lag: tuple
+    discretization: str
+
+    @property
+    def lagged(self) -> tuple:
+        return tuple(v > 0 for v in self.actuator_lag)
+
+
+def resolve_setting(design, sample_period=None, discretization=None, delay=None, actuator_lag=None) -> Setting:
+    """The checked Setting of the keywords (None: design.toml's ``[implementation]``), via implementation.resolve.
+
+    A lag without a sample period is the continuous loop with actuator states (resolve itself takes
+    lags with a sample period only, the simulation's rule: checked there with a stand-in period).
+    """
+    if sample_period is None and implementation.defaults(design)["sample_period"] is None:
+        impl = implementation.resolve(design, None, None, discretization, delay, None, None, None, None)
+        lag = implementation.resolve(design, None, 1.0, None, 0.0, None, None, actuator_lag, None).actuator_lag
+        return Setting(None, 0.0, tuple(lag), impl.discretization)
+    impl = implementation.resolve(design, None, sample_period, discretization, delay, None, None, actuator_lag,
+                                  None)
+    return Setting(impl.sample_period, impl.delay, tuple(impl.actuator_lag), impl.discretization)
+
+
+def _plant_blocks(A_x, B_u, lag):
+    """(A_w, B_w) of the plant with its lagged actuators, one point (lag: (tau_1, tau_2), 0: none)."""
+    n_p = A_x.shape[0]
+    on = [i for i, v in enumerate(lag) if v > 0]
+    n_w = n_p + len(on)
+    A_w = np.zeros((n_w, n_w))
+    B_w = np.zeros((n_w, 2))
+    A_w[:n_p, :n_p] = A_x
+    for i in range(2):
+        if lag[i] > 0:
+            j = n_p + on.index(i)
+            A_w[:n_p, j] = B_u[:, i]
+            A_w[j, j] = -1.0 / lag[i]
+            B_w[j, i] = 1.0 / lag[i]
+        else:
+            B_w[:n_p, i] = B_u[:, i]
+    return A_w, B_w
+
+
+def continuous_matrix(J: dict, lag) -> np.ndarray:
+    """A_cl of (w, xo)' at one point: J the ``jacobians`` outputs there (2-D arrays), lag (tau_1, tau_2)."""
+    A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], lag)
+    n_p, n_w, n_o = J["A_x"].shape[0], A_w.shape[0], J["A_o"].shape[0]
+    A = np.zeros((n_w + n_o, n_w + n_o))
+    A[:n_w, :n_w] = A_w
+    A[:n_w, :n_p] += B_w @ J["G_ux"]
+    A[:n_w, n_w:] = B_w @ J["G_uo"]
+    A[n_w:, :n_p] = J["B_m"] @ J["G_mx"] + J["B_nu"] @ J["G_nx"]
+    A[n_w:, n_w:] = J["A_o"] + J["B_m"] @ J["G_mo"] + J["B_nu"] @ J["G_no"]
+    return A
+
+
+def discrete_matrix(J: dict, setting: Setting) -> np.ndarray:
+    """M of s_{k+1} = M s_k at one point (see the module docstring): J the ``jacobians`` outputs there."""
+    T, delay = setting.sample_period, setting.delay
+    A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], setting.actuator_lag)
+    n_p, n_w, n_o = J["A_x"].shape[0], A_w.shape[0], J["A_o"].shape[0]
+    n_nu = J["B_nu"].shape[1]
+    # the plant's exact hold with the split: the zero-order hold of discrete_observer with no held m
+    E, _, G0w, G1w = implementation.discrete_observer(A_w, np.zeros((n_w, 0)), B_w, T, delay, "zoh")
+    Phi, Gm, G0, G1 = implementation.discrete_observer(J["A_o"], J["B_m"], J["B_nu"], T, delay,
+                                                       setting.discretization)
+    late = delay > 0
+    n = n_w + n_o + (n_nu + 2 if late else 0)
+    M = np.zeros((n, n))
+    M[:n_w, :n_w] = E
+    M[:n_w, :n_p] += G0w @ J["G_ux"]
+    M[:n_w, n_w:n_w + n_o] = G0w @ J["G_uo"]
+    M[n_w:n_w + n_o, :n_p] = Gm @ J["G_mx"] + G0 @ J["G_nx"]
+    M[n_w:n_w + n_o, n_w:n_w + n_o] = Phi + Gm @ J["G_mo"] + G0 @ J["G_no"]
+    if late:
+        i_nu, i_u = n_w + n_o, n_w + n_o + n_nu
+        M[n_w:n_w + n_o, i_nu:i_u] = G1
+        M[:n_w, i_u:] = G1w
+        M[i_nu:i_u, :n_p], M[i_nu:i_u, n_w:n_w + n_o] = J["G_nx"], J["G_no"]
+        M[i_u:, :n_p], M[i_u:, n_w:n_w + n_o] = J["G_ux"], J["G_uo"]
+    return M
+
+
+def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
+    """Per point: the spectral abscissa (continuous) or the equivalent abscissa log(rho) / T_s (discrete).
+
+    ``eigenvalues``: (n, size) per point, ``settings``: n Settings.
+    """
+    out = np.empty(len(settings))
+    for j, s in enumerate(settings):
+        ev = eigenvalues[j]
+        if s.sample_period is None:
+            out[j] = ev.real.max()
+        else:
+            with np.errstate(divide="ignore"):
+                out[j] = math.log(np.abs(ev).max()) / s.sample_period if np.abs(ev).max() > 0 else -np.inf
+    return out
+
+
+def point_matrix(J: dict, setting: Setting) -> np.ndarray:
+    """The matrix whose eigenvalues decide one point: ``discrete_matrix`` or ``continuous_matrix``."""
+    return continuous_matrix(J, setting.actuator_lag) if setting.sample_period is None else discrete_matrix(J, setting)
+
+
+def evaluate(jac: dict, settings) -> np.ndarray:
+    """The value (``values``) of n points: ``jac`` {output: (n, rows, cols)}, ``settings`` n Settings.
+
+    Points of one structure (size of the matrix) are stacked; matrices and eigenvalues are computed
+    in chunks on every core (``in_chunks``), each point by the same calls as alone.
+    """
+    n = len(settings)
+    keys = list(jac)
+
+    def chunk(idx):
+        out = np.empty(idx.size)
+        mats = [point_matrix({key: jac[key][j] for key in keys}, settings[j]) for j in idx]
+        sizes = np.array([m.shape[0] for m in mats])
+        for size in np.unique(sizes):
+            sel = np.flatnonzero(sizes == size)
+            ev = np.linalg.eigvals(np.stack([mats[i] for i in sel]))
+            out[sel] = values(ev, [settings[idx[i]] for i in sel])
+        return out
+
+    return in_chunks(chunk, n, np.arange(n))
+
+
+def eigen(gen, controller, x_eq, p, pm, k, setting: Setting) -> tuple:
+    """(eigenvalues, matrix) of one point at the equilibrium ``x_eq`` (``pvtol.analyze``'s evaluation)."""
+    from .equilibrium import _params
+
+    fn = jacobians(gen, controller)
+    out = fn(x=np.asarray(x_eq, dtype=float), params=_params(gen, controller, p, pm, k))
+    J = {key: np.array(out[key], dtype=float) for key in fn.name_out()}
+    M = point_matrix(J, setting)
+    return np.linalg.eigvals(M), M
