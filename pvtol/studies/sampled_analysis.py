@@ -49,6 +49,7 @@ function of the surfaces): they are refused here, to be studied by simulation.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -78,14 +79,30 @@ def in_chunks(fn, n: int, *arrays):
     """``fn(*chunk)`` over chunks of the leading axis of ``arrays`` on ``threads()`` threads, concatenated.
 
     Each point is computed by the same calls whatever the chunking (numpy's LAPACK per matrix of a
-    stack), so the result is the serial evaluation's, bit for bit; LAPACK releases the GIL.
+    stack), so the result is the serial evaluation's, bit for bit; LAPACK releases the GIL. OpenBLAS
+    runs on one thread meanwhile (``one_blas_thread``).
     """
     if n <= CHUNK or threads() == 1:
-        return fn(*arrays)
+        with one_blas_thread():
+            return fn(*arrays)
     bounds = list(range(0, n, CHUNK)) + [n]
-    with ThreadPoolExecutor(threads()) as pool:
+    with one_blas_thread(), ThreadPoolExecutor(threads()) as pool:
         parts = list(pool.map(lambda ab: fn(*(a[ab[0]:ab[1]] for a in arrays)), zip(bounds[:-1], bounds[1:])))
     return np.concatenate(parts)
+
+
+def one_blas_thread():
+    """A context with OpenBLAS on one thread (threadpoolctl): the threads of ``in_chunks`` are the parallelism.
+
+    OpenBLAS's own threads on matrices of this size only wait for each other, and on a busy machine
+    they cost far more than they compute (a 32 x 32 expm: 0.1 ms on one thread, 18 ms on two
+    measured with the machine's other cores busy).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a dependency; without it OpenBLAS keeps its threads
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
 
 
 def linearizable(gen, controller) -> None:

@@ -351,18 +351,20 @@ def _mapped(fn, columns) -> list:
     """``fn`` at n points at once (``fn.map(n)``), its outputs as numpy arrays (n, rows, cols).
 
     ``columns``: one (rows_i, n) array per input, column j the point j. The map is built
-    once per function and n, and evaluated through CasADi's buffer interface straight
+    once per function, n and number of threads (every core for large n), and evaluated through CasADi's buffer interface straight
     into numpy memory (no conversion of its large dense outputs).
     """
     n = columns[0].shape[1]
-    key = (id(fn), n)
+    workers = sampled_analysis.threads() if n >= 2 * sampled_analysis.CHUNK else 1
+    key = (id(fn), n, workers)
     if key not in _MAPS:
         if len(_MAPS) > 32:
             _MAPS.clear()
         # the buffers hold dense matrices: densify outputs that CasADi stores sparse (Jacobians)
         args = [ca.MX.sym(f"i{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
         dense = ca.Function(f"{fn.name()}_dense", args, [ca.densify(o) for o in fn.call(args)])
-        fm = dense.map(n)
+        # every core: CasADi's thread map evaluates each point by the same code as the serial map
+        fm = dense.map(n, "thread", workers) if workers > 1 else dense.map(n)
         buf, run = fm.buffer()
         _MAPS[key] = (fn, fm, buf, run)  # fn kept: its id stays unique while cached
     _, fm, buf, run = _MAPS[key]
