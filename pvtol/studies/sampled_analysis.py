@@ -271,6 +271,7 @@ def evaluate(jac: dict, settings) -> np.ndarray:
     """
     n = len(settings)
     keys = list(jac)
+    jac = {key: np.ascontiguousarray(jac[key]) for key in keys}  # C order, as one point alone: the same products
 
     def chunk(idx):
         out = np.empty(idx.size)
