@@ -387,6 +387,29 @@ def run_overhead(math="fast", runs=480, numpy_path=False):
             "outside_us": (r.elapsed - inside[0]) / runs * 1e6}
 
 
+def map_rates(reps) -> dict:
+    """The linear maps' points/s: 100 x 100 (m_p, l_p) continuous maps and 100 x 100 maps of the sampled loop.
+
+    Every core (pvtol.studies.sampled_analysis.threads); one untimed call first builds the CasADi maps.
+    """
+    fig = {}
+    grid = {"m_p": np.linspace(0.05, 2.0, 100), "l_p": np.linspace(0.1, 1.5, 100)}
+    for vary in ("both", "plant"):
+        pvtol.stability_map(CONTROLLER, grid, vary=vary, crossings=False)
+        sec = median_time(lambda: pvtol.stability_map(CONTROLLER, grid, vary=vary, crossings=False), reps)
+        fig[f"stability_map_points_per_s_{vary}"] = 1e4 / sec
+        print(f"stability map 100 x 100 (m_p, l_p), vary = {vary}: {1e4 / sec:.0f} points/s "
+              f"(vary = plant solves a Newton equilibrium at every point)")
+    sampled = {"sample_period": np.linspace(0.001, 0.05, 100), "omega_n_alpha": np.linspace(5.0, 40.0, 100)}
+    for method, key in (("forward-euler", "sampled"), ("zoh", "sampled_zoh")):
+        pvtol.stability_map(CONTROLLER, sampled, discretization=method, crossings=False)
+        sec = median_time(lambda: pvtol.stability_map(CONTROLLER, sampled, discretization=method, crossings=False),
+                          reps)
+        fig[f"stability_map_points_per_s_{key}"] = 1e4 / sec
+        print(f"map of the sampled loop 100 x 100 (sample_period, omega_n_alpha), {method}: {1e4 / sec:.0f} points/s")
+    return fig
+
+
 def _cpu_mhz():
     try:
         vals = [float(ln.split(":")[1]) for ln in open("/proc/cpuinfo") if ln.startswith("cpu MHz")]
@@ -671,13 +694,7 @@ def main(argv=None):
               + f"{fig['montecarlo_floor_runs_per_s']:.0f} runs/s; fast Monte Carlo at "
               + f"{fig['montecarlo_floor_share']:.0%} of it, timed in turn")
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs")
-    # stability maps: a 100 x 100 linear map, equilibria and eigenvalues included
-    grid = {"m_p": np.linspace(0.05, 2.0, 100), "l_p": np.linspace(0.1, 1.5, 100)}
-    for vary in ("both", "plant"):
-        sec = median_time(lambda: pvtol.stability_map(CONTROLLER, grid, vary=vary, crossings=False), reps)
-        fig[f"stability_map_points_per_s_{vary}"] = 1e4 / sec
-        print(f"stability map 100 x 100 (m_p, l_p), vary = {vary}: {1e4 / sec:.0f} points/s "
-              f"(vary = plant solves a Newton equilibrium at every point)")
+    fig.update(map_rates(reps))
     # not a speed figure, but what every comparison of the controllers rests on (their rankings across dt)
     from pvtol.studies.convergence import dt_convergence, format_table, rankings
     conv = dt_convergence()

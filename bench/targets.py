@@ -87,10 +87,15 @@ TARGETS = (
            "A `pvtol.sweep` of at least 20,000 runs on the local cluster (a worker a core), its runs/s while "
            "computing over `pvtol.montecarlo`'s on as many runs, each sweep against the mean of the calls "
            "before and after it, the median of the sweeps.", "issue 11"),
-    Target("linear stability map, `vary=both`", "stability_map_points_per_s_both", ">=", 5000, "points/s", 0,
-           "`pvtol.stability_map` over 100 × 100 (m_p, l_p), equilibria and eigenvalues included.", "issue 9"),
-    Target("linear stability map, `vary=plant`", "stability_map_points_per_s_plant", ">=", 5000, "points/s", 0,
-           "The same map with a Newton equilibrium of the plant at every point.", "issue 9"),
+    Target("linear stability map, `vary=both`", "stability_map_points_per_s_both", ">=", 8000, "points/s", 0,
+           "`pvtol.stability_map` over 100 × 100 (m_p, l_p), equilibria and eigenvalues included, on every core "
+           "(issue 9 set 5,000 points/s, issue 24 raised it to 8,000 on a 2-core machine).", "issues 9, 24"),
+    Target("linear stability map, `vary=plant`", "stability_map_points_per_s_plant", ">=", 8000, "points/s", 0,
+           "The same map with a Newton equilibrium of the plant at every point.", "issues 9, 24"),
+    Target("linear map of the sampled loop", "stability_map_points_per_s_sampled", ">=", 8000, "points/s", 0,
+           "`pvtol.stability_map` of the sampled-data loop over 100 × 100 (sample_period 0.001-0.05 s, "
+           "omega_n_alpha 5-40 rad/s), forward-euler observers: the equivalent abscissa log(rho)/T_s of every "
+           "point, on every core.", "issue 24"),
     Target("tune: gradient over one objective", "tune_gradient_over_objective", "<=", 10, "×", 1,
            "`pvtol tune`'s objective (8 seeds × 3000 steps, one thread) and its reverse-mode gradient over "
            "every gain, timed in turn, the median of the pairs' ratios.", "issue 10"),
@@ -313,6 +318,9 @@ def studies_rows(f) -> list[list[str]]:
             f" ms ({g('simulate_over_trajectory.ratio'):.2f}×, the median of the pairs' ratios)"]),
         _row("stability map 100 × 100, `vary=both` / `vary=plant`", lambda: [
             f"{g('stability_map_points_per_s_both'):,.0f} / {g('stability_map_points_per_s_plant'):,.0f} points/s"]),
+        _row("map of the sampled loop 100 × 100 (sample_period, omega_n_alpha), forward-euler / zoh", lambda: [
+            f"{g('stability_map_points_per_s_sampled'):,.0f} / {g('stability_map_points_per_s_sampled_zoh'):,.0f} "
+            "points/s"]),
     ]
     return rows
 

@@ -267,5 +267,19 @@ def test_cli_map_reports_the_largest_stable_period(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     b = stability_boundary("adrc", "sample_period", lo=0.001, hi=0.05, points=25, discretization="zoh")
-    assert f"largest stable sample_period: {b['value']:.6g}" in out
+    assert f"largest stable sample_period: {b['value']:.6g} (bisected)" in out
     assert (tmp_path / "map_adrc_sample_period.json").is_file()
+
+
+def test_boundaries_per_value_of_the_other_axis():
+    """A 2-D map's boundaries along sample_period, one per omega_n_alpha, are stability_boundary's there."""
+    Ts = np.linspace(1e-4, 0.1, 40)
+    m = pvtol.stability_map("adrc", {"omega_n_alpha": [20.0, 30.0], "sample_period": Ts})
+    rows = m.boundaries["sample_period"]
+    assert [r["at"] for r in rows] == [{"omega_n_alpha": 20.0}, {"omega_n_alpha": 30.0}]
+    for r in rows:
+        b = stability_boundary("adrc", "sample_period", gains_override=dict(r["at"]))
+        assert r["value"] == pytest.approx(b["value"], rel=2e-6)  # two bisections to 1e-6 relative
+        assert pvtol.analyze("adrc", sample_period=r["value"] * (1 - 1e-5), gains_override=dict(r["at"]))["stable"]
+        assert not pvtol.analyze("adrc", sample_period=r["value"] * (1 + 1e-5), gains_override=dict(r["at"]))["stable"]
+    assert "omega_n_alpha" not in m.boundaries  # a gain axis has no boundary of its own

@@ -501,7 +501,7 @@ def cmd_convergence(args) -> int:
 
 
 def cmd_map(args) -> int:
-    from ..studies.stability_map import IMPLEMENTATION_AXES, parse_range, stability_map, write
+    from ..studies.stability_map import parse_range, stability_map, write
 
     axes = {}
     for text in args.axis:
@@ -530,12 +530,15 @@ def cmd_map(args) -> int:
             print(f"along {name} through the nominal point: max Re = 0 at {where}")
         else:
             print(f"along {name} through the nominal point: no stability boundary in the range")
-    for name in res.axes:
-        if name in IMPLEMENTATION_AXES and res.crossings.get(name) is not None:
-            line = _largest_stable(name, res.axes[name], res.stable.reshape(res.max_real.shape), res.crossings[name],
-                                   list(res.axes).index(name))
-            if line:
-                print(line)
+    for name, rows in res.boundaries.items():
+        for b in rows:
+            at = "".join(f" at {k} = {v:.6g}" for k, v in b["at"].items())
+            if b["stable_throughout"]:
+                print(f"largest stable {name}{at}: stable over the whole range (up to {res.axes[name].max():.6g})")
+            elif b["value"] is None:
+                print(f"largest stable {name}{at}: unstable at the range's first value {res.axes[name][0]:.6g}")
+            else:
+                print(f"largest stable {name}{at}: {b['value']:.6g} (bisected)")
     print("written: " + ", ".join(str(p) for p in paths))
     return 0
 
@@ -547,18 +550,6 @@ def _map_implementation(args) -> dict:
         raise ValueError(f"--actuator-lag {' '.join(map(str, lag))}: allowed: one tau (s) for both inputs, or two")
     return {"sample_period": args.sample_period, "delay": args.delay, "discretization": args.discretization,
             "actuator_lag": None if lag is None else (lag[0] if len(lag) == 1 else tuple(lag))}
-
-
-def _largest_stable(name, values, stable, crossings, axis) -> str:
-    """The line of the largest stable value along an implementation axis (its first crossing from a stable start)."""
-    first = stable.take(0, axis=axis)
-    if stable.ndim > 1 or not bool(first):
-        return ""
-    if stable.all():
-        return f"largest stable {name}: stable over the whole range (up to {values.max():.6g})"
-    if crossings and crossings[0]["from"] == "stable":
-        return f"largest stable {name}: {crossings[0]['value']:.6g} (bisected crossing, rho = 1)"
-    return ""
 
 
 def _int_at_least(minimum: int):

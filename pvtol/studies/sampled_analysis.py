@@ -215,16 +215,29 @@ def continuous_matrix(J: dict, lag) -> np.ndarray:
     return A
 
 
-def discrete_matrix(J: dict, setting: Setting) -> np.ndarray:
-    """M of s_{k+1} = M s_k at one point (see the module docstring): J the ``jacobians`` outputs there."""
+def _discrete(A, B_m, B_nu, T, delay, method, cache):
+    """implementation.discrete_observer, its result kept in ``cache`` (a dict, or None) for the same inputs."""
+    if cache is None:
+        return implementation.discrete_observer(A, B_m, B_nu, T, delay, method)
+    key = (A.tobytes(), B_m.tobytes(), B_nu.tobytes(), A.shape, B_m.shape, B_nu.shape, T, delay, method)
+    if key not in cache:
+        cache[key] = implementation.discrete_observer(A, B_m, B_nu, T, delay, method)
+    return cache[key]
+
+
+def discrete_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
+    """M of s_{k+1} = M s_k at one point (see the module docstring): J the ``jacobians`` outputs there.
+
+    ``cache``: a dict that keeps the discretizations of the plant and the observers over the points
+    of a map (a sample_period axis holds the plant's for every gain), the same numbers as computed anew.
+    """
     T, delay = setting.sample_period, setting.delay
     A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], setting.actuator_lag)
     n_p, n_w, n_o = J["A_x"].shape[0], A_w.shape[0], J["A_o"].shape[0]
     n_nu = J["B_nu"].shape[1]
     # the plant's exact hold with the split: the zero-order hold of discrete_observer with no held m
-    E, _, G0w, G1w = implementation.discrete_observer(A_w, np.zeros((n_w, 0)), B_w, T, delay, "zoh")
-    Phi, Gm, G0, G1 = implementation.discrete_observer(J["A_o"], J["B_m"], J["B_nu"], T, delay,
-                                                       setting.discretization)
+    E, _, G0w, G1w = _discrete(A_w, np.zeros((n_w, 0)), B_w, T, delay, "zoh", cache)
+    Phi, Gm, G0, G1 = _discrete(J["A_o"], J["B_m"], J["B_nu"], T, delay, setting.discretization, cache)
     late = delay > 0
     n = n_w + n_o + (n_nu + 2 if late else 0)
     M = np.zeros((n, n))
@@ -258,9 +271,11 @@ def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
     return out
 
 
-def point_matrix(J: dict, setting: Setting) -> np.ndarray:
+def point_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
     """The matrix whose eigenvalues decide one point: ``discrete_matrix`` or ``continuous_matrix``."""
-    return continuous_matrix(J, setting.actuator_lag) if setting.sample_period is None else discrete_matrix(J, setting)
+    if setting.sample_period is None:
+        return continuous_matrix(J, setting.actuator_lag)
+    return discrete_matrix(J, setting, cache)
 
 
 def evaluate(jac: dict, settings) -> np.ndarray:
@@ -275,7 +290,8 @@ def evaluate(jac: dict, settings) -> np.ndarray:
 
     def chunk(idx):
         out = np.empty(idx.size)
-        mats = [point_matrix({key: jac[key][j] for key in keys}, settings[j]) for j in idx]
+        cache = {}  # per chunk (per thread): a point's numbers do not depend on the chunking
+        mats = [point_matrix({key: jac[key][j] for key in keys}, settings[j], cache) for j in idx]
         sizes = np.array([m.shape[0] for m in mats])
         for size in np.unique(sizes):
             sel = np.flatnonzero(sizes == size)

@@ -97,6 +97,10 @@ class StabilityMap:
         The implementation model of a linear map of the sampled loop or of the actuator lags
         (``discrete``: whether the values are equivalent abscissas log(rho)/T_s, and the
         keywords away from the axes); None: the continuous loop.
+    boundaries : dict
+        Per implementation axis: the largest stable value along it (its first stable-to-unstable
+        crossing from the axis' first value, bisected to 1e-6 relative) at each value of the other
+        axis (``_boundaries``); empty without such an axis.
     """
 
     controller: str
@@ -110,6 +114,7 @@ class StabilityMap:
     crossings: dict = field(default_factory=dict)
     index: str | None = None
     implementation: dict | None = None
+    boundaries: dict = field(default_factory=dict)
 
     @property
     def stable(self) -> np.ndarray:
@@ -223,6 +228,7 @@ class StabilityMap:
         return {"controller": self.controller, "vary": self.vary, "method": self.method, "index": self.index,
                 "axes": {n: [float(v) for v in a] for n, a in self.axes.items()},
                 "nominal": self.nominal, "crossings": self.crossings, "implementation": self.implementation,
+                "boundaries": self.boundaries,
                 "stable_fraction": float(self.stable.mean()),
                 "no_equilibrium": int(np.isnan(self.max_real).sum())}
 
@@ -682,6 +688,8 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
             P1, PM1, K1 = _points(gen, controller, sub, kinds, vary, p0, pm0, gains_override)
             return _evaluate(gen, controller, P1, PM1, K1, _settings(gen, sub, kinds, base))[0]
 
+        result.boundaries = {n: _boundaries(gen, controller, n, axes, kinds, vary, p0, pm0, gains_override, base,
+                                            result.max_real) for n in axes if kinds[n] == "implementation"}
         result.crossings = {}
         for n in axes:
             try:
@@ -722,6 +730,46 @@ def _crossings(along, name, values, refine=40) -> list:
     return out
 
 
+def _boundaries(gen, controller, name, axes, kinds, vary, p0, pm0, overrides, base, grid_values) -> list:
+    """The largest stable value along the implementation axis ``name`` at each value of the other axis.
+
+    Returns a list of {"at": {other axis: value} (empty for a 1-D map), "value": the first
+    stable-to-unstable crossing from the axis' first value, bisected to 1e-6 relative (None if the
+    first value is unstable or no such crossing is in the range), "stable_throughout": bool}.
+    """
+    names = list(axes)
+    i = names.index(name)
+    values = grid_values if len(names) == 1 else np.moveaxis(grid_values, i, 0)
+    others = [m for m in names if m != name]
+    out = []
+    for j in range(1 if not others else axes[others[0]].size):
+        at = {} if not others else {others[0]: float(axes[others[0]][j])}
+        col = values if not others else values[:, j]
+        v = axes[name]
+        entry = {"at": at, "value": None, "stable_throughout": bool(np.all(col < 0))}
+        if np.isfinite(col[0]) and col[0] < 0 and not entry["stable_throughout"]:
+            k = int(np.argmax(~(col < 0)))  # the first point not stable (unstable or without equilibrium)
+
+            def f(x):
+                sub = {**{m: np.array([at[m]]) for m in others}, name: np.array([x])}
+                sub = {m: sub[m] for m in names}
+                P, PM, K = _points(gen, controller, sub, kinds, vary, p0, pm0, overrides)
+                return _evaluate(gen, controller, P, PM, K, _settings(gen, sub, kinds, base))[0][0]
+
+            a, b = float(v[k - 1]), float(v[k])
+            for _ in range(80):
+                m = 0.5 * (a + b)
+                if f(m) < 0:
+                    a = m
+                else:
+                    b = m
+                if abs(b - a) <= 1e-6 * abs(m):
+                    break
+            entry["value"] = 0.5 * (a + b)
+        out.append(entry)
+    return out
+
+
 #: the default search range of ``stability_boundary`` per axis (s); a delay's is [0, T_s]
 BOUNDARY_RANGE = {"sample_period": (1e-4, 0.1), "actuator_lag": (0.0, 0.5)}
 
@@ -731,7 +779,7 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
 
     The value (the equivalent abscissa, or the abscissa with lags) is evaluated on ``points`` values
     from ``lo`` to ``hi`` and the first change of sign after a stable start is bisected to 1e-6
-    relative (``StabilityMap.crossings``).
+    relative (``StabilityMap.boundaries``).
 
     Parameters
     ----------
@@ -752,8 +800,8 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
     dict
         ``axis``, ``value`` (the largest stable value: the bisected crossing; None when the whole
         range is stable or its start unstable), ``stable_throughout`` (bool), ``stable_at_lo``
-        (bool), ``crossings`` (every crossing in the range), ``range`` ([lo, hi]), ``method`` and
-        ``implementation`` (the keywords used).
+        (bool), ``crossings`` (every change of sign in the range, ``StabilityMap.crossings``),
+        ``range`` ([lo, hi]), ``method`` and ``implementation`` (the keywords used).
 
     Examples
     --------
@@ -781,12 +829,10 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
         raise ValueError(f"lo = {lo!r}, hi = {hi!r}; allowed: lo < hi")
     grid = np.linspace(float(lo), float(hi), points)
     m = stability_map(controller, {axis: grid}, **kwargs)
-    cross = m.crossings[axis]
-    stable0 = bool(m.stable[0])
-    value = cross[0]["value"] if stable0 and cross and cross[0]["from"] == "stable" else None
-    return {"axis": axis, "value": value, "stable_throughout": bool(m.stable.all()), "stable_at_lo": stable0,
-            "crossings": cross, "range": [float(lo), float(hi)], "method": m.method,
-            "implementation": m.implementation}
+    b = m.boundaries[axis][0]
+    return {"axis": axis, "value": b["value"], "stable_throughout": b["stable_throughout"],
+            "stable_at_lo": bool(m.stable[0]), "crossings": m.crossings[axis], "range": [float(lo), float(hi)],
+            "method": m.method, "implementation": m.implementation}
 
 
 def write(result: StabilityMap, out_dir) -> list:
