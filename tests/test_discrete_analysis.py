@@ -48,6 +48,27 @@ def test_without_lag_the_pieces_give_the_continuous_loop():
     assert r1 == r0  # no lag, no sample period: today's analysis, unchanged
 
 
+def test_with_a_wrong_model_the_pieces_give_the_jacobian_at_newtons_equilibrium():
+    """p_model != p: at the Newton equilibrium the pieces give the closed loop's AD Jacobian there (within a
+    backward error of it), and a small sample period the continuous abscissa at first order."""
+    from pvtol.studies.equilibrium import hover_equilibrium, jacobian
+
+    pm = GEN.default_parameters().copy()
+    pm[GEN.parameter_names().index("m_p")] = 0.36
+    k = gains.gain_vector(GEN, "adrc", pm, None)
+    eq = hover_equilibrium(GEN, "adrc", P, pm, k)
+    assert eq.found and np.abs(eq.x).max() > 0
+    A = jacobian(GEN, "adrc", eq.x, P, pm, k)
+    M = sa.eigen(GEN, "adrc", eq.x, P, pm, k, sa.Setting(None, 0.0, (0.0, 0.0), "zoh"))[1]
+    _, (scale, _) = sla.matrix_balance(A, permute=False, separate=True)
+    _, e = backward_error(A)
+    assert np.linalg.norm((M - A) * scale[None, :] / scale[:, None], 2) <= e
+    lam = pvtol.analyze("adrc", model_parameters=pm)["max_real"]
+    errs = [abs(pvtol.analyze("adrc", model_parameters=pm, sample_period=T)["equivalent_abscissa"] - lam)
+            for T in (1e-3, 1e-4)]
+    assert 5 < errs[0] / errs[1] < 20, errs
+
+
 def test_defaults_are_todays_result():
     """No implementation keyword: the same keys and values as the continuous analysis (no new fields)."""
     r = pvtol.analyze("adrc")
@@ -218,6 +239,8 @@ def test_delay_costs_stability():
 def test_bad_values_refused_by_name(kwargs, match):
     with pytest.raises(ValueError, match=match):
         pvtol.analyze("adrc", **kwargs)
+    with pytest.raises(ValueError, match=match):
+        pvtol.stability_map("adrc", {"m_p": [0.3, 0.4]}, **kwargs)
 
 
 @pytest.mark.parametrize("kwargs", [{"sample_period": 0.01}, {"actuator_lag": 0.02}])

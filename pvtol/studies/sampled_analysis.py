@@ -61,8 +61,6 @@ import numpy as np
 
 from ..core import implementation
 
-#: the implementation keywords the linear analysis takes (the others, noise and limits, have no linear effect)
-KEYWORDS = ("sample_period", "discretization", "delay", "actuator_lag")
 #: points per chunk of a threaded evaluation (each chunk's eigenvalues are one batched LAPACK call)
 CHUNK = 256
 
@@ -113,7 +111,7 @@ def linearizable(gen, controller) -> None:
             f"controller {controller!r}: the sliding-mode law has no linearization (its switching term is a sign "
             "function of the sliding surfaces), so its sampled-data loop, delay and actuator lags have no "
             "eigenvalues; study them by simulation instead: pvtol.simulate(controller, sample_period=..., "
-            "actuator_lag=...) or pvtol.montecarlo (CLI: pvtol simulate --sample-period ...)")
+            "actuator_lag=...)")
 
 
 @lru_cache(maxsize=None)
@@ -140,12 +138,11 @@ def jacobians(gen, controller) -> ca.Function:
     z = ca.vertcat(*[xp[names.index(r)] for r in entry["reads"]])
     lw = law(z=z, xo=xo, t=0, p_model=pm, k=k)
     u, m, nu = lw["u"], lw["m"], lw["nu"]
-    f = plant(x=xp, u=u, d=ca.DM.zeros(plant.size1_in("d")), p=p)["xdot"]
-    uu = ca.SX.sym("u", 2)
+    # the plant's Jacobians in x and u at its own input, then evaluated at the law's command
+    uu = ca.SX.sym("u", plant.size1_in("u"))
     fu = plant(x=xp, u=uu, d=ca.DM.zeros(plant.size1_in("d")), p=p)["xdot"]
     B_u = ca.substitute(ca.jacobian(fu, uu), uu, u)
     A_x = ca.substitute(ca.jacobian(fu, xp), uu, u)
-    del f
     mats = obs(p_model=pm, k=k)
     outs = [A_x, B_u] + [ca.jacobian(v, w) for v in (u, m, nu) for w in (xp, xo)] + [mats["A_o"], mats["B_m"],
                                                                                     mats["B_nu"]]

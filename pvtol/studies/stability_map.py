@@ -255,7 +255,7 @@ def parse_range(text: str, option="--axis") -> tuple:
 def _no_linear_effect(name) -> str:
     return (f"axis {name!r}: {name.split('_')[0]} has no effect on a linear analysis (the loop linearized at "
             "hover sees no measurement noise, no quantization and no inactive limit); study it by simulation: "
-            "pvtol.simulate or pvtol.montecarlo with noise= (CLI: --noise)")
+            "pvtol.simulate(..., sample_period=..., noise={channel: std})")
 
 
 def _check_axes(gen, controller, axes, vary, nonlinear=False):
