@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow portability run robustness derive bench docs clean check-generated wheel-check
+.PHONY: install test test-slow portability run robustness vehicle derive bench docs clean check-generated wheel-check
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
@@ -54,6 +54,10 @@ robustness: $(STAMP)
 	$(VENV)/bin/pvtol margins --out results/robustness
 	for c in adrc smc; do $(VENV)/bin/pvtol montecarlo --controller $$c --runs 2000 --seed 1 --no-progress \
 		--parameter m_p=uniform:0.2:0.4 --parameter l_p=normal:0.5:0.05 --csv results/robustness/robust_$$c.csv; done
+
+# the scenario as a flight computer runs it (docs/vehicle.md): about 10 minutes on 2 cores
+vehicle: $(STAMP)
+	$(VENV)/bin/pvtol vehicle --runs 100 --seed 1 --no-progress --out results/vehicle
 
 derive: $(STAMP)
 	$(PY) -m derive

@@ -59,6 +59,14 @@ KEYWORDS = ("sample_period", "discretization", "delay", "noise", "quantization",
 NOISE_STREAM = 0x6E6F697365  # "noise"
 
 
+def _zeros() -> dict:
+    return dict.fromkeys(CHANNELS, 0.0)
+
+
+def _no_limits() -> dict:
+    return {"u1_min": -math.inf, "u1_max": math.inf, "u2_max": math.inf, "u1_rate": math.inf, "u2_rate": math.inf}
+
+
 @dataclass(frozen=True)
 class Implementation:
     """A checked implementation model (``resolve``); ``ideal`` when it is the continuous loop of the paper."""
@@ -66,10 +74,16 @@ class Implementation:
     sample_period: float | None = None
     discretization: str = "forward-euler"
     delay: float = 0.0
-    noise: dict = field(default_factory=dict)
-    quantization: dict = field(default_factory=dict)
+    noise: dict = field(default_factory=_zeros)
+    quantization: dict = field(default_factory=_zeros)
     actuator_lag: tuple = (0.0, 0.0)
-    limits: dict = field(default_factory=dict)
+    limits: dict = field(default_factory=_no_limits)
+
+    def __post_init__(self):
+        # a partial dict (built by hand, not by ``resolve``) is completed with the ideal values
+        object.__setattr__(self, "noise", {**_zeros(), **self.noise})
+        object.__setattr__(self, "quantization", {**_zeros(), **self.quantization})
+        object.__setattr__(self, "limits", {**_no_limits(), **self.limits})
 
     @property
     def ideal(self) -> bool:
@@ -158,7 +172,7 @@ def resolve(design: dict, dt: float, sample_period=None, discretization=None, de
     base = defaults(design)
     T = base["sample_period"] if sample_period is None else sample_period
     if T is not None:
-        T = _number("sample_period", T, low=0)
+        T = _number("sample_period", T)
         if T <= 0:
             raise ValueError(f"sample_period = {sample_period!r}; allowed: a number > 0 (s), or None for the "
                              "continuous loop")

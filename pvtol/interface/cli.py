@@ -499,6 +499,28 @@ def cmd_convergence(args) -> int:
     return 0
 
 
+def cmd_vehicle(args) -> int:
+    from ..studies import vehicle
+    from .figures import chattering_figure
+
+    out = Path(args.out)
+    _check_directory("--out", out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = vehicle.flight_computer_study(runs=args.runs, seed=args.seed, threads=args.threads,
+                                         progress=not args.no_progress)
+    chatter = vehicle.chattering_study(seed=args.seed)
+    bandwidth = vehicle.bandwidth_study(seeds=args.bandwidth_seeds, seed=args.seed)
+    text = vehicle.render(rows, chatter, bandwidth)
+    (out / "vehicle.md").write_text(text)
+    with open(out / "vehicle.json", "w") as fh:
+        json.dump({"monte_carlo": [r.__dict__ for r in rows], "chattering": chatter, "bandwidth": bandwidth}, fh,
+                  indent=2, default=float)
+    fig = chattering_figure(out / "smc_chattering.png", seed=args.seed)
+    print(text)
+    print(f"written: {out / 'vehicle.md'}, {out / 'vehicle.json'}, {fig}")
+    return 0
+
+
 def cmd_map(args) -> int:
     from ..studies.stability_map import parse_range, stability_map, write
 
@@ -760,6 +782,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help=argparse.SUPPRESS)  # deprecated spelling of --csv
     _add_json_option(v, "the table")
     v.set_defaults(func=cmd_convergence)
+    vh = _command(sub, "vehicle", "the scenario as a flight computer runs it: rates, noise, motors, limits",
+                  "Section 4 for adrc and smc sampled at 100, 200 and 500 Hz, with sensor noise, motor lags and "
+                  "limits (pvtol.studies.vehicle), against the ideal loop; the sampled sign law's chattering; "
+                  "the cost of observer bandwidth under noise. Tables in OUT/vehicle.md.")
+    vh.add_argument("--runs", type=_int_at_least(1), default=100, help="Monte Carlo runs a configuration")
+    vh.add_argument("--seed", type=_int_at_least(0), default=1, help="seed of the crosswind (and noise) streams")
+    vh.add_argument("--bandwidth-seeds", type=_int_at_least(1), default=8,
+                    help="crosswind seeds a point of the bandwidth study")
+    vh.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads")
+    vh.add_argument("--no-progress", action="store_true", help="no progress bar")
+    vh.add_argument("--out", default="results/vehicle", metavar="DIR", help="output directory (default results/vehicle)")
+    vh.set_defaults(func=cmd_vehicle)
     return ap
 
 

@@ -177,3 +177,30 @@ def write_figures(results, out_dir, title_suffix="", labels=None) -> list[Path]:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def chattering_figure(path, seed=1, rates=(100, 500), window=(14.0, 14.1)) -> Path:
+    """u_2 of smc on the plateau, continuous and sampled at ``rates`` Hz (pvtol.studies.vehicle): one PNG.
+
+    The continuous sign law switches where the sliding variable crosses zero inside the RK4 stages;
+    a sampled one holds each sign over a period and switches at the sample rate.
+    """
+    from ..studies.monte_carlo import run_seed
+    from ..studies.simulation import simulate
+    from ..studies.vehicle import DT
+
+    fig, axes = plt.subplots(len(rates) + 1, 1, figsize=(8, 1.8 * (len(rates) + 1)), sharex=True)
+    for ax, rate in zip(axes, (None, *rates)):
+        kw = {} if rate is None else {"sample_period": 1 / rate}
+        r = simulate("smc", wind_seed=run_seed(seed, 0), dt=DT, **kw)
+        on = (r.t >= window[0]) & (r.t <= window[1])
+        ax.step(r.t[on], r.u[on, 1], where="post", lw=0.8)
+        ax.set_ylabel("u_2 (N m)")
+        ax.set_title("continuous (every RK4 stage)" if rate is None else f"sampled at {rate:g} Hz", fontsize=9)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(f"smc: the sign law's u_2, dt = {DT:g} s, crosswind run_seed({seed}, 0)", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,188 @@
+"""The paper's scenario as a flight computer runs it: sample rates, sensor noise, motor lag, limits.
+
+The paper claims its scheme "behaves well even in this undesirable realistic
+scenario" of random crosswind, but every loop it simulates is ideal: the
+controller evaluated continuously, perfect measurements, instantaneous
+actuators. ``flight_computer_study`` runs Section 4's scenario (Monte Carlo
+over crosswind seeds) for ``adrc`` and ``smc`` under the implementation models
+of ``CONFIGURATIONS`` at the rates of ``RATES``, against the ideal loop;
+``chattering_study`` measures what a sampled sign law does to u_2;
+``bandwidth_study`` what the observers' bandwidth costs under noise. The
+numbers are in docs/vehicle.md, made by ``pvtol vehicle`` (``make vehicle``).
+
+The sensor and actuator figures (``SENSORS``, ``MOTORS``, ``limits``) are
+typical of a small UAV, chosen as follows:
+
+* x_v, y_v: 0.5 mm std, the position jitter of a motion-capture system
+  (OptiTrack and Vicon quote sub-millimetre precision over a small volume);
+* alpha: 0.2 deg std (3.5e-3 rad), the attitude noise of a MEMS IMU with an
+  attitude filter (roll noise of a few tenths of a degree);
+* theta: a 12-bit magnetic angle encoder on the pendulum's pivot (AS5600
+  class): quantization 2 pi / 4096 = 1.53e-3 rad, plus 0.5e-3 rad std;
+* motors: first-order lags of 20 ms (small brushless rotors) and 50 ms
+  (larger propellers, slow electronic speed controllers);
+* limits: thrust u_1 in [0, 2 g (m_v + m_p)] (thrust-to-weight ratio 2, no
+  reverse thrust) and |u_2| <= 10 N m (two rotors of half that thrust at about
+  1 m from the axis: i_v = 1 kg m^2 is a vehicle of that size).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.generated import default_generated
+from .monte_carlo import montecarlo, run_seed
+from .simulation import simulate
+
+#: flight-computer sample rates (Hz)
+RATES = (100, 200, 500)
+#: RK4 step of every run: divides 1/100, 1/200, 1/500 s and the wind period (0.01 s)
+DT = 0.001
+#: measurement noise std per channel (m, m, rad, rad), see the module docstring
+SENSORS = {"x_v": 5e-4, "y_v": 5e-4, "alpha": math.radians(0.2), "theta": 5e-4}
+#: quantization of the pendulum encoder: 12 bits a turn
+QUANTIZATION = {"theta": 2 * math.pi / 4096}
+#: motor time constants (s)
+MOTORS = (0.02, 0.05)
+#: torque limit (N m); the thrust limits follow from the hover thrust (``limits``)
+U2_MAX = 10.0
+
+
+def limits(gen=None) -> dict:
+    """Thrust in [0, 2 g (m_v + m_p)] at the nominal parameters, |u_2| <= U2_MAX."""
+    gen = gen or default_generated()
+    p = dict(zip(gen.parameter_names(), gen.manifest["parameters"]["defaults"]))
+    return {"u1_min": 0.0, "u1_max": 2 * p["g"] * (p["m_v"] + p["m_p"]), "u2_max": U2_MAX}
+
+
+def configurations(gen=None) -> dict:
+    """The implementation models of the study at a rate: name -> keywords (sample_period set by the caller)."""
+    lim = limits(gen)
+    return {
+        "sampled": {},
+        "sensors": {"noise": SENSORS, "quantization": QUANTIZATION},
+        "flight, 20 ms motors": {"noise": SENSORS, "quantization": QUANTIZATION, "actuator_lag": MOTORS[0],
+                                 "limits": lim},
+        "flight, 50 ms motors": {"noise": SENSORS, "quantization": QUANTIZATION, "actuator_lag": MOTORS[1],
+                                 "limits": lim},
+    }
+
+
+@dataclass
+class Row:
+    """One Monte Carlo of the study: its controller, rate, configuration and summary."""
+
+    controller: str
+    rate: float | None  # Hz; None: the ideal (continuous) loop
+    configuration: str
+    runs: int
+    diverged: int
+    below_ground: int
+    indices: dict  # index -> {mean, p95, worst}
+
+
+def flight_computer_study(controllers=("adrc", "smc"), runs=100, seed=1, threads=None, progress=False,
+                          generated=None) -> list:
+    """Monte Carlo of Section 4 (crosswind seeds ``run_seed(seed, i)``) for every controller, rate and configuration.
+
+    Returns a list of Row, the ideal loop first for each controller (at the same dt).
+    """
+    gen = generated or default_generated()
+    rows = []
+    for c in controllers:
+        mc = montecarlo(c, runs=runs, seed=seed, dt=DT, threads=threads, progress=progress, generated=gen)
+        rows.append(_row(c, None, "ideal (continuous)", mc))
+        for rate in RATES:
+            for name, kw in configurations(gen).items():
+                mc = montecarlo(c, runs=runs, seed=seed, dt=DT, threads=threads, progress=progress, generated=gen,
+                                sample_period=1 / rate, **kw)
+                rows.append(_row(c, rate, name, mc))
+    return rows
+
+
+def _row(controller, rate, name, mc) -> Row:
+    sm = mc.summary
+    return Row(controller, rate, name, len(mc.runs["diverged"]), sm["diverged"], sm["below_ground"],
+               {k: {"mean": s["mean"], "p95": s["p95"], "worst": s["worst"]} for k, s in sm["indices"].items()})
+
+
+def switching_rate(u2: np.ndarray, t: np.ndarray) -> float:
+    """Sign changes of u_2 per second over the samples ``t``."""
+    s = np.sign(u2)
+    return float(np.count_nonzero(s[1:] * s[:-1] < 0) / (t[-1] - t[0]))
+
+
+def chattering_study(controller="smc", rates=RATES, seed=1, window=(12.0, 18.0), generated=None) -> list:
+    """What a sampled sign law does to u_2: its switching rate and rms on the plateau, and the indices.
+
+    Returns dicts (rate, switching per s, rms u_2, int_u2_sq, int_alpha_sq, ise_ey, diverged), the
+    continuous loop (rate None) first; ``window`` is the part of the plateau examined (s).
+    """
+    gen = generated or default_generated()
+    out = []
+    for rate in (None, *rates):
+        kw = {} if rate is None else {"sample_period": 1 / rate}
+        r = simulate(controller, wind_seed=run_seed(seed, 0), dt=DT, generated=gen, **kw)
+        on = (r.t >= window[0]) & (r.t <= window[1])
+        u2 = r.u[on, 1]
+        out.append({"rate": rate, "switching_per_s": switching_rate(u2, r.t[on]),
+                    "rms_u2": float(np.sqrt(np.mean(u2**2))), "diverged": r.metrics["diverged"],
+                    **{k: r.metrics[k] for k in ("int_u2_sq", "int_alpha_sq", "ise_ey")}})
+    return out
+
+
+def bandwidth_study(omega_alpha=(15.0, 20.0, 40.0), omega_F3=(0.25, 0.5, 1.0), rate=200, seeds=8, seed=1,
+                    window=(12.0, 18.0), generated=None) -> list:
+    """What the observer bandwidth costs under noise: u_2's variance and int alpha^2 against omega_n of the
+    alpha and F3 observers, adrc at ``rate`` Hz with the SENSORS noise, mean over ``seeds`` crosswind seeds.
+
+    Returns dicts (omega_n_alpha, omega_n_F3, var_u2 on the plateau ``window``, int_alpha_sq, ise_ey,
+    diverged runs), with and without noise (``noise`` True/False).
+    """
+    gen = generated or default_generated()
+    out = []
+    for wa in omega_alpha:
+        for wf in omega_F3:
+            for noisy in (False, True):
+                var, ia, ie, div = [], [], [], 0
+                for i in range(seeds):
+                    r = simulate("adrc", wind_seed=run_seed(seed, i), dt=DT, generated=gen, sample_period=1 / rate,
+                                 gains_override={"omega_n_alpha": wa, "omega_n_F3": wf},
+                                 **({"noise": SENSORS, "quantization": QUANTIZATION} if noisy else {}))
+                    div += bool(r.metrics["diverged"])
+                    on = (r.t >= window[0]) & (r.t <= window[1])
+                    var.append(float(np.var(r.u[on, 1])) if on.any() else math.nan)
+                    ia.append(r.metrics["int_alpha_sq"])
+                    ie.append(r.metrics["ise_ey"])
+                out.append({"omega_n_alpha": wa, "omega_n_F3": wf, "noise": noisy, "var_u2": float(np.mean(var)),
+                            "int_alpha_sq": float(np.mean(ia)), "ise_ey": float(np.mean(ie)), "diverged": div})
+    return out
+
+
+def render(rows, chatter, bandwidth) -> str:
+    """The three studies as Markdown tables."""
+    lines = ["### Section 4 under implementation models (Monte Carlo over crosswind seeds)", "",
+             "| controller | rate | configuration | runs | diverged | int_alpha_sq mean | p95 | ise_ey mean | p95 "
+             "| int_u2_sq mean |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        ia, ie, iu = r.indices["int_alpha_sq"], r.indices["ise_ey"], r.indices["int_u2_sq"]
+        rate = "continuous" if r.rate is None else f"{r.rate:g} Hz"
+        lines.append(f"| {r.controller} | {rate} | {r.configuration} | {r.runs} | {r.diverged} | {ia['mean']:.4g} "
+                     f"| {ia['p95']:.4g} | {ie['mean']:.4g} | {ie['p95']:.4g} | {iu['mean']:.4g} |")
+    lines += ["", "### The sampled sign law (smc, one crosswind seed, plateau 12-18 s)", "",
+              "| rate | u_2 sign changes per s | rms u_2 (N m) | int_u2_sq | int_alpha_sq | ise_ey | diverged |",
+              "|---|---|---|---|---|---|---|"]
+    for c in chatter:
+        rate = "continuous (every RK4 stage)" if c["rate"] is None else f"{c['rate']:g} Hz"
+        lines.append(f"| {rate} | {c['switching_per_s']:.0f} | {c['rms_u2']:.3g} | {c['int_u2_sq']:.4g} "
+                     f"| {c['int_alpha_sq']:.4g} | {c['ise_ey']:.4g} | {c['diverged']} |")
+    lines += ["", "### Observer bandwidth under noise (adrc, 200 Hz, mean over seeds)", "",
+              "| omega_n_alpha | omega_n_F3 | noise | var u_2 on the plateau (N^2 m^2) | int_alpha_sq | ise_ey "
+              "| diverged |", "|---|---|---|---|---|---|---|"]
+    for b in bandwidth:
+        lines.append(f"| {b['omega_n_alpha']:g} | {b['omega_n_F3']:g} | {'yes' if b['noise'] else 'no'} "
+                     f"| {b['var_u2']:.4g} | {b['int_alpha_sq']:.4g} | {b['ise_ey']:.4g} | {b['diverged']} |")
+    return "\n".join(lines) + "\n"
