@@ -212,6 +212,25 @@ def _stability(md, cd, assumptions):
     return lines
 
 
+def _sampled_section(cd) -> str:
+    """The sampled-data form of the observers (derive/control/sampled.py): not in the paper."""
+    sl = cd.sampled["adrc"]
+    blocks = [("alpha, (15)", 0, 4), ("height, (30)", 4, 8), ("F_1, (44)", 8, 10), ("F_3, (44)", 10, 16)]
+    lines = ["\n## The controller as a flight computer runs it (not in the paper)\n",
+             "The paper evaluates its controllers continuously. For a sampled controller "
+             "(`sample_period`, docs/implementation-model.md) the observers (15), (30), (44) are written in their "
+             "linear form $\\dot{\\hat x}_o = A_o \\hat x_o + B_m m + B_\\nu \\nu$, $m = (e_{1\\alpha}, e_{1y}, F_1, F_3)$ "
+             "the measured outputs they track, $\\nu = (u_2, r_{1\\delta}, v_f)$ their known inputs, derived from the "
+             "same expressions as the continuous loops and checked against them entry by entry; every "
+             "discretization (forward Euler, the zero-order hold, with a computation delay) is a function of "
+             "these matrices. $A_o$ is block diagonal; its blocks, with the rows of $[B_m\\ B_\\nu]$:\n"]
+    for name, a, b in blocks:
+        A = sl.A_o[a:b, a:b]
+        B = sp.Matrix.hstack(sl.B_m[a:b, :], sl.B_nu[a:b, :])
+        lines.append(f"- {name}: $A = {sp.latex(A)}$, $[B_m\\ B_\\nu] = {sp.latex(B)}$\n")
+    return "".join(lines)
+
+
 def render(assumptions: Assumptions, md, cd, header: str) -> str:
     """The text of EQUATIONS.md."""
     out = [header.replace("# ", "<!-- ", 1).rstrip("\n").replace("\n# ", " -->\n<!-- ") + " -->\n"]
@@ -298,6 +317,7 @@ def render(assumptions: Assumptions, md, cd, header: str) -> str:
         "(velocities included), as Appendix A implies; the ADRC scheme uses positions only (Assumption 2).\n"
     )
 
+    out.append(_sampled_section(cd))
     out.append("\n## Section 4: crosswind\n")
     out.append(
         "Section 4 draws $d = (s_x w_x,\\ s_y w_y,\\ s_\\alpha w_\\alpha)$ ($s$: `[wind] scale` of design.toml), each $w$ from "
