@@ -162,25 +162,31 @@ def controller_step(parts: Parts, name: str) -> ca.Function:
                        ["z", "noise", "xo", "nu_last", "t", "p_model", "k", "first"], ["u", "xo_next", "nu", "y"])
 
 
-def _step_exprs(parts: Parts):
-    """The symbols of one sampled step and its results: (inputs, xa_next, (held signals, u received))."""
+def _step_symbols(parts: Parts):
+    """The symbols of one sampled step, (xa, t, d, p, p_model, kq, dt), and kq's gains and q by name."""
     n_xa = parts.n_x + parts.n_L
     xa, t, dt = ca.SX.sym("xa", n_xa), ca.SX.sym("t"), ca.SX.sym("dt")
     d = ca.SX.sym("d", len(D_ROWS))
     p = ca.SX.sym("p", parts.plant.size1_in("p"))
     pm = ca.SX.sym("p_model", parts.law.size1_in("p_model"))
     kq = ca.SX.sym("k", parts.n_k + sum(n for _, n in q_layout(parts.entry)))
-    k = kq[:parts.n_k]
-    q = _q_entries(parts, kq[parts.n_k:])
-    x, xo, a, u_act, u_next, nu_last, y_h, L = _split(
-        xa, [parts.n_plant, parts.n_o, 2, 2, 2, parts.n_nu, parts.n_y, parts.n_L])
-    wind, noise = d[0:3], d[3:7]
-    sample, switch_before, switch_after, first = d[7], d[8], d[9], d[10]
+    return (xa, t, d, p, pm, kq, dt), kq[:parts.n_k], _q_entries(parts, kq[parts.n_k:])
 
-    # the delayed command takes over at the sample that follows it (delay = T_s)
-    u_act = ca.if_else(switch_before, u_next, u_act)
-    # the sample (pvtol's flight code runs the same: controller_step)
-    u_k, xo_k, nu_k, y_k = _sample(parts, x, noise, xo, nu_last, t, pm, k, q, first)
+
+def _split_state(parts: Parts, xa):
+    """(x, xo, a, u_act, u_next, nu_last, y_h, L): the parts of the sampled loop's state xa."""
+    return _split(xa, [parts.n_plant, parts.n_o, 2, 2, 2, parts.n_nu, parts.n_y, parts.n_L])
+
+
+def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
+    """The rest of one sampled step from the sample's results ``sampled_out`` = (u_k, xo_k, nu_k, y_k).
+
+    The results are taken where the step starts with a sample; then the actuators and the
+    plant over one RK4 step. Returns (xa_next, (held signals, u received)).
+    """
+    x, xo, a, _, u_next, nu_last, y_h, L = _split_state(parts, xa)
+    sample, switch_after, first = d[7], d[9], d[10]
+    u_k, xo_k, nu_k, y_k = sampled_out
     if parts.n_o:
         xo = ca.if_else(sample, xo_k, xo)
         nu_last = ca.if_else(sample, nu_k, nu_last)
@@ -195,7 +201,7 @@ def _step_exprs(parts: Parts):
 
     def f(z_, tau):
         return _stage_rhs(parts, z_[:parts.n_plant], z_[parts.n_plant:parts.n_plant + 2], u_cmd, alpha_d, tau,
-                          wind, p, k, q["inv_tau"], q["lagged"], q["rate_max"])
+                          d[0:3], p, k, q["inv_tau"], q["lagged"], q["rate_max"])
 
     s0 = ca.vertcat(x, a, L)
     k1, u_recv = f(s0, t)
@@ -205,7 +211,40 @@ def _step_exprs(parts: Parts):
     s1 = s0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     n_p = parts.n_plant
     nxt = ca.vertcat(s1[:n_p], xo, s1[n_p:n_p + 2], u_act, u_next, nu_last, y_h, s1[n_p + 2:])
-    return (xa, t, d, p, pm, kq, dt), nxt, ca.vertcat(y_h, u_recv)
+    return nxt, ca.vertcat(y_h, u_recv)
+
+
+def _step_exprs(parts: Parts):
+    """The symbols of one sampled step and its results: (inputs, xa_next, (held signals, u received))."""
+    syms, k, q = _step_symbols(parts)
+    xa, t, d, p, pm, _, dt = syms
+    x, xo, _, u_act, u_next, nu_last, _, _ = _split_state(parts, xa)
+    # the delayed command takes over at the sample that follows it (delay = T_s)
+    u_act = ca.if_else(d[8], u_next, u_act)
+    # the sample (pvtol's flight code runs the same: controller_step)
+    out = _sample(parts, x, d[3:7], xo, nu_last, t, pm, k, q, d[10])
+    nxt, y = _after_sample(parts, xa, t, d, p, k, q, dt, u_act, out)
+    return syms, nxt, y
+
+
+def plant_step(parts: Parts, name: str) -> ca.Function:
+    """One sampled step with the sample's results as inputs: the plant side of a software-in-the-loop run.
+
+    ``name(xa, t, d, p, k, dt, u_k, xo_k, nu_k, y_k) -> (xa_next, y)``: the step of ``step`` with
+    the controller's results at the step's sample (``controller_step``: the flight code's) given
+    instead of computed, so that [flight code at the samples] + [this at every step] is the
+    sampled loop, operation for operation; they are read only where the step has a sample.
+    y holds the held signals and the input the plant receives (as ``signals_step``).
+    """
+    syms, k, q = _step_symbols(parts)
+    xa, t, d, p, _, kq, dt = syms
+    _, _, _, u_act, u_next, _, _, _ = _split_state(parts, xa)
+    u_act = ca.if_else(d[8], u_next, u_act)
+    ins = (ca.SX.sym("u_k", 2), ca.SX.sym("xo_k", parts.n_o), ca.SX.sym("nu_k", parts.n_nu),
+           ca.SX.sym("y_k", parts.n_y))
+    nxt, y = _after_sample(parts, xa, t, d, p, k, q, dt, u_act, ins)
+    return ca.Function(name, [xa, t, d, p, kq, dt, *ins], [nxt, y],
+                       ["xa", "t", "d", "p", "k", "dt", "u_k", "xo_k", "nu_k", "y_k"], ["xa_next", "y"])
 
 
 def step(parts: Parts, name: str) -> ca.Function:
