@@ -36,6 +36,7 @@ _API = {
     **dict.fromkeys(["controller_names", "default_gains", "default_parameters", "function_names", "gain_names", "load",
                      "parameter_names"], "pvtol.core.defaults"),
     "analyze": "pvtol.studies.analysis",
+    "export": "pvtol.engines.flight_code",
     **dict.fromkeys(["MarginsResult", "margins"], "pvtol.studies.margins"),
     **dict.fromkeys(["StabilityMap", "stability_map"], "pvtol.studies.stability_map"),
     **dict.fromkeys(["MonteCarloResult", "montecarlo"], "pvtol.studies.monte_carlo"),

@@ -750,6 +750,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help=argparse.SUPPRESS)  # deprecated spelling
     _add_gains_option(t, "starting gains (a gains file; default design.toml's)")
     t.set_defaults(func=cmd_tune)
+    x = _command(sub, "export", "the sampled controller as a self-contained C99 library (flight code)",
+                 "Write the sampled controller as C99 flight code into --out: pvtol_<c>.h and pvtol_<c>.c (no heap, "
+                 "no global state, <math.h> only; init, step, reset), an interface document pvtol_<c>.md, a "
+                 "minimal flight loop example_<c>.c and pvtol_<c>.json. In double precision its step computes "
+                 "what `pvtol simulate` computes at the samples, bit for bit (docs/implementing.md).")
+    x.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
+    x.add_argument("--sample-period", type=float, required=True, metavar="T_s",
+                   help="sample period (s) of the defaults; a multiple of the RK4 step dt")
+    x.add_argument("--discretization", default=None, help="the discrete observer: forward-euler (zoh is refused: "
+                   "no matrix exponential in the C)")
+    x.add_argument("--delay", type=float, default=None, help="computation delay (s) in [0, T_s] (default 0)")
+    x.add_argument("--precision", choices=("double", "single"), default="double", help="real type (default double)")
+    x.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    x.add_argument("--gains", default=None, metavar="FILE", help="gains file (as `pvtol tune` writes it) for the "
+                   "defaults; default design.toml's")
+    x.add_argument("--model-parameter", action="append", metavar="NAME=VALUE", default=None,
+                   help="a parameter of the controller's model (a number); repeatable; default assumptions.toml's")
+    x.set_defaults(func=cmd_export)
     v = _command(sub, "convergence", "every index of every controller at dt = 0.01, 0.005, 0.0025",
                  "Every index of every controller at dt = 0.01, 0.005 and 0.0025 s, with and without wind, and "
                  "which rankings of the controllers hold across dt.")
@@ -761,6 +779,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_json_option(v, "the table")
     v.set_defaults(func=cmd_convergence)
     return ap
+
+
+def cmd_export(args) -> int:
+    """`pvtol export`: the flight code of one controller (pvtol.export)."""
+    from ..core.generated import default_generated
+    from ..engines.flight_code import export
+    from ..studies.tuning import load_gains
+
+    gen = default_generated()
+    override = None if args.gains is None else load_gains(args.gains, args.controller, gen)
+    pm = _numbers("--model-parameter", _parameters("--model-parameter", args.model_parameter))
+    exp = export(args.controller, args.sample_period, args.out, discretization=args.discretization,
+                 delay=args.delay, precision=args.precision, gains_override=override, model_parameters=pm,
+                 generated=gen)
+    print(f"wrote {', '.join(str(p) for p in exp.files.values())}")
+    return 0
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,421 @@
+"""Flight code: the sampled controller as a self-contained C99 library (``pvtol export``).
+
+The library is C that CasADi's code generator writes from the very functions the
+simulation's sampled step evaluates: ``controller_step`` of pvtol/contract/sampled.py
+(the law, the measurement quantization and the discrete observers, ``_sample``) and the
+generated ``observer_matrices_<c>`` (A_o, B_m, B_nu of the model parameters and the
+gains), wrapped by the templates of pvtol/engines/templates/flight/. Only the bodies of
+CasADi's functions are kept (its exported boilerplate, sparsity arrays and calling
+convention are dropped); they read no work array, so that a step needs only its
+locals. The wrapper keeps the whole state in a caller-owned struct: no heap, no
+mutable global or static state, nothing but ``<math.h>``.
+
+``init`` computes the discrete observer from the parameter struct, in C, with the
+operations of ``pvtol.core.implementation.discrete_observer`` (forward Euler:
+Phi = I + T A entry by entry, Gamma_m = T B_m, Gamma_0 = (T - delay) B_nu,
+Gamma_1 = delay B_nu), so that retuning a gain or a model parameter needs no
+regeneration, and a double-precision build computes the simulation's bits. The
+zero-order hold (matrix exponentials) is refused: the library has no expm.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import string
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..contract import sampled
+from ..core import gains as gains_mod
+from ..core import implementation
+from ..core.units import UNITS
+from ..core.validation import check_generated, resolve_model_parameters, resolve_parameters
+from .vm import sampled_parts
+
+#: the precisions of the exported C: its real type
+PRECISIONS = {"double": "double", "single": "float"}
+#: the discretizations the exported init computes (the zero-order hold would need a matrix exponential in C)
+EXPORTABLE_DISCRETIZATIONS = ("forward-euler",)
+#: CasADi's helpers the law's C may call, as the library defines them: (C99 body, math.h functions it calls)
+_HELPERS = {
+    "casadi_sq": ("return x*x;", ()),
+    "casadi_fmin": ("return fmin(x, y);", ("fmin",)),
+    "casadi_fmax": ("return fmax(x, y);", ("fmax",)),
+    "casadi_sign": ("return x<0 ? -1 : x>0 ? 1 : x;", ()),
+}
+_HELPER_ARGS = {"casadi_sq": 1, "casadi_sign": 1, "casadi_fmin": 2, "casadi_fmax": 2}
+#: the <math.h> functions the generated bodies may call; their float versions end in f
+MATH_FUNCTIONS = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log",
+                  "sqrt", "pow", "floor", "ceil", "fabs", "fmin", "fmax", "fmod", "erf", "log1p", "expm1", "hypot")
+#: the rows of the implementation vector q the controller reads (the actuator entries are the plant's)
+CONTROLLER_Q = ("Phi", "Gamma_m", "Gamma_0", "Gamma_1", "quantization")
+#: the build flags the library is verified with (tests/test_flight_code.py)
+WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow")
+#: no FMA contraction: each operation rounds as in the simulation
+MATH_FLAGS = ("-ffp-contract=off",)
+
+_TEMPLATES = "templates/flight"
+
+
+@dataclass(frozen=True)
+class Export:
+    """What ``export`` wrote: the files, and the numbers a software-in-the-loop run needs.
+
+    Attributes
+    ----------
+    directory : Path
+        The output directory.
+    files : dict
+        {role: Path} of the header, the source, the interface document, the example, the metadata.
+    meta : dict
+        The contents of pvtol_<c>.json: sizes, names, defaults, precision, sample period.
+    """
+
+    directory: Path
+    files: dict
+    meta: dict
+
+
+def c_name(controller: str) -> str:
+    """The C identifier stem of a controller: 'adrc-printed' -> 'adrc_printed'."""
+    return re.sub(r"[^0-9A-Za-z_]", "_", controller)
+
+
+def exportable(gen, controller: str):
+    """None where ``controller`` can be exported, else the reason it cannot (a sentence)."""
+    names = gen.controller_names()
+    if controller not in names:
+        return f"controller = {controller!r}; allowed: {', '.join(names)}"
+    entry = gen.controller(controller).get("sampled")
+    if not entry:
+        return f"{controller} has no sampled law in generated/manifest.json (nothing to run at the samples)"
+    return None
+
+
+def _literal(value: float, real: str) -> str:
+    """A C literal that reads back as exactly ``value`` (rounded to float in single precision)."""
+    v = float(np.float32(value)) if real == "float" else float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"cannot write {value!r} as a C literal of the exported defaults: not finite")
+    text = repr(v)
+    if "e" not in text and "." not in text:
+        text += ".0"
+    return text + ("f" if real == "float" else "")
+
+
+def _body(fn: ca.Function, real: str, prefix: str) -> tuple:
+    """(C body of ``fn``, math.h functions called, helpers used): CasADi's code of fn without its boilerplate.
+
+    In single precision every literal becomes a float literal and every math function its float
+    version, so that nothing is promoted to double (-Wdouble-promotion).
+    """
+    cg = ca.CodeGenerator(f"{prefix}tmp.c", {"casadi_real": real, "with_header": False})
+    cg.add(fn)
+    code = cg.dump()
+    m = re.search(r"static int casadi_f0\(const casadi_real\*\* arg, casadi_real\*\* res, casadi_int\* iw, "
+                  r"casadi_real\* w, int mem\) \{\n(.*?)\n  return 0;\n\}\n", code, re.S)
+    if m is None:
+        raise AssertionError(f"CasADi's C of {fn.name()} does not have the expected form (casadi_f0)")
+    body = m.group(1)
+    if re.search(r"\b(iw|w|mem)\b", body) or re.search(r"\bcasadi_f\d", body):
+        raise AssertionError(f"CasADi's C of {fn.name()} uses work arrays or calls: the export keeps locals only")
+    helpers = sorted(set(re.findall(r"\b(casadi_\w+)\(", body)))
+    unknown = [h for h in helpers if h not in _HELPERS]
+    if unknown:
+        raise AssertionError(f"CasADi's C of {fn.name()} calls {unknown}, which the export does not define")
+    calls = set(re.findall(r"\b([a-z][a-z0-9]*)\(", body)) - {"if"}
+    unknown = sorted(calls - set(MATH_FUNCTIONS))
+    if unknown:
+        raise AssertionError(f"CasADi's C of {fn.name()} calls {unknown}, not in the export's list of math functions")
+    used = set(calls)
+    for h in helpers:
+        used.update(_HELPERS[h][1])
+    if real == "float":
+        body = re.sub(r"(?<![\w.])((?:\d+\.\d*|\.\d+)(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])", r"\1f", body)
+        body = re.sub(r"\b(" + "|".join(MATH_FUNCTIONS) + r")\(", r"\1f(", body)
+    body = body.replace("casadi_real", f"{prefix}real")
+    body = re.sub(r"\bcasadi_(\w+)\(", rf"{prefix}\1(", body)
+    return body, used, helpers
+
+
+def _helper_code(helpers, real: str, prefix: str) -> str:
+    out = []
+    for h in helpers:
+        code, _ = _HELPERS[h]
+        if real == "float":
+            code = re.sub(r"\b(fmin|fmax)\(", r"\1f(", code)
+        args = "x" if _HELPER_ARGS[h] == 1 else "x, y"
+        params = ", ".join(f"{prefix}real {a}" for a in args.split(", "))
+        out.append(f"static {prefix}real {prefix}{h[len('casadi_'):]}({params}) {{ {code} }}")
+    return "\n".join(out)
+
+
+def _controller_reads(parts, fn) -> list:
+    """The names of the q rows controller_step reads (its k input after the gains)."""
+    layout = sampled.q_layout(parts.entry)
+    k_sym = ca.SX.sym("k_probe", fn.size1_in("k"))
+    args = [ca.SX.sym(f"a{i}", fn.size1_in(i)) for i in range(fn.n_in())]
+    args[fn.index_in("k")] = k_sym
+    out = ca.vertcat(*fn(*args))
+    dep = np.array(ca.DM(ca.jacobian(out, k_sym).sparsity(), 1)).sum(axis=0) > 0
+    read, i = [], parts.n_k
+    for name, n in layout:
+        if n and dep[i:i + n].any():
+            read.append(name)
+        i += n
+    return read
+
+
+def _fill(template: str, **values) -> str:
+    return string.Template(resources.files(__package__).joinpath(_TEMPLATES, template).read_text()).substitute(values)
+
+
+def _array(values, real) -> str:
+    return "{" + ", ".join(_literal(v, real) for v in values) + "}"
+
+
+def _comment_list(names, units=True) -> str:
+    return "\n".join(f" *   [{i}] {n}" + (f" ({UNITS[n]})" if units and n in UNITS else "") for i, n in enumerate(names))
+
+
+def export(controller="adrc", sample_period=None, out="flight", discretization=None, delay=None, precision="double",
+           gains_override=None, model_parameters=None, quantization=None, generated=None) -> Export:
+    """Write the sampled controller as a self-contained C99 library (the flight code of issue 25).
+
+    Writes ``out/pvtol_<c>.h``, ``out/pvtol_<c>.c`` (``<c>``: the controller's name with ``-``
+    as ``_``), ``out/pvtol_<c>.md`` (the interface: inputs, outputs, order, units, sign
+    conventions, sample period, assumptions), ``out/example_<c>.c`` (a minimal flight loop)
+    and ``out/pvtol_<c>.json`` (the numbers of the interface, for software-in-the-loop tests).
+    The step computes what ``pvtol.simulate(..., sample_period=T_s)`` computes at each
+    sample (pvtol/contract/sampled.py ``controller_step``; the law of (16), (31), (46) with
+    the discrete observers of (15), (30), (44), or the sliding mode (A4)-(A5)).
+
+    Parameters
+    ----------
+    controller : str
+        One of the manifest's controllers (``pvtol.controller_names()``).
+    sample_period : float
+        T_s (s) of the defaults in the parameter struct (> 0); default ``[implementation]``
+        of design.toml, which must then give one. Overridable at init.
+    out : str or Path
+        Output directory (created).
+    discretization : {'forward-euler'}, optional
+        The discrete observer init computes; 'zoh' is refused (no matrix exponential in C).
+    delay : float, optional
+        Computation delay of the defaults (s, in [0, T_s]); default design.toml's.
+    precision : {'double', 'single'}
+        The real type of the library (double or float).
+    gains_override : dict, optional
+        {gain name: value} replacing design.toml's gains in the defaults (e.g. a gains file
+        read by ``pvtol.load_gains``); each checked against its rule.
+    model_parameters : dict or sequence, optional
+        The controller's model of the plant in the defaults; default assumptions.toml's.
+    quantization : dict, optional
+        {channel: step} the controller rounds its measurements to (as ``simulate``'s).
+    generated : pvtol.Generated, optional
+        Another generated/ directory.
+
+    Returns
+    -------
+    Export
+
+    Raises
+    ------
+    ValueError
+        For an unknown controller, precision or discretization (zoh: refused, why), no or a
+        bad sample period or delay, a bad gain, model parameter or quantization step.
+    """
+    from ..core.generated import default_generated
+
+    gen = check_generated(generated) or default_generated()
+    why = exportable(gen, controller)
+    if why:
+        raise ValueError(why)
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision = {precision!r}; allowed: {', '.join(map(repr, PRECISIONS))}")
+    real = PRECISIONS[precision]
+    dt = gen.design["simulation"]["dt"]
+    if sample_period is None and not gen.design["implementation"]["sample_period"]:
+        raise ValueError("sample_period: none given and design.toml's [implementation] sample_period is 0 (the "
+                         "continuous loop); the flight code runs at a sample period: give one, e.g. 0.01")
+    impl = implementation.resolve(gen.design, dt, sample_period,
+                                  discretization, delay, None, quantization)
+    if impl.discretization not in EXPORTABLE_DISCRETIZATIONS:
+        raise ValueError(f"discretization = {impl.discretization!r} cannot be exported: init would need the matrix "
+                         "exponentials of the zero-order hold in C, which the library does not have; allowed: "
+                         + ", ".join(map(repr, EXPORTABLE_DISCRETIZATIONS)))
+    pm = resolve_model_parameters(gen, model_parameters, resolve_parameters(gen, None))
+    k = gains_mod.gain_vector(gen, controller, pm, gains_override)
+    info = gen.controller(controller)
+    parts = sampled_parts(gen, controller)
+    entry = parts.entry
+    cn = c_name(controller)
+    P = f"pvtol_{cn}_"
+    U = P.upper()
+    fn = sampled.controller_step(parts, f"{P}law")
+    reads = _controller_reads(parts, fn)
+    if not set(reads) <= set(CONTROLLER_Q):
+        raise AssertionError(f"controller_step of {controller} reads {reads} of q; the export fills {CONTROLLER_Q}")
+    law_body, law_math, law_helpers = _body(fn, real, P)
+    has_obs = parts.n_o > 0
+    om_body, om_math, om_helpers = ("", set(), [])
+    if has_obs:
+        om = gen.load(entry["observer_matrices_function"])
+        om_body, om_math, om_helpers = _body(om, real, P)
+        shapes = [om.size_out(i) for i in range(om.n_out())]
+        if shapes != [(parts.n_o, parts.n_o), (parts.n_o, parts.n_m), (parts.n_o, parts.n_nu)] or any(
+                om.sparsity_out(i).nnz() != r * c for i, (r, c) in enumerate(shapes)):
+            raise AssertionError(f"{om.name()} does not give dense A_o, B_m, B_nu of the observer's sizes")
+    math_used = sorted(law_math | om_math)
+    helpers = sorted(set(law_helpers) | set(om_helpers))
+    q_names = [n for n, _ in sampled.q_layout(entry)]
+    n_kq = parts.n_k + sampled.q_size(entry)
+    offsets, i = {}, parts.n_k
+    for name, n in sampled.q_layout(entry):
+        offsets[name] = i
+        i += n
+    z_names = list(entry["reads"])
+    y_names = list(entry["output_names"])
+    pm_names = list(gen.parameter_names())
+    if len(pm_names) != fn.size1_in("p_model"):
+        raise AssertionError("the law's p_model has not the manifest's parameters")
+    pat = entry["patterns"]
+
+    def pattern_array(key):
+        return ", ".join(f"{r}, {c}" for r, c in pat[key]) or "0"
+
+    defaults = {"k": k.tolist(), "p_model": pm.tolist(), "sample_period": impl.sample_period, "delay": impl.delay,
+                "quantization": [impl.quantization[c] for c in implementation.CHANNELS]}
+    macros = "\n".join(
+        [f"#define {U}K_{n.upper()} {i}" for i, n in enumerate(info["gain_names"])]
+        + [f"#define {U}P_{n.upper()} {i}" for i, n in enumerate(pm_names)]
+        + [f"#define {U}Z_{n.upper()} {i}" for i, n in enumerate(z_names)]
+        + [f"#define {U}Y_{n.upper()} {i}" for i, n in enumerate(y_names)]
+        + [f"#define {U}XO_{n.upper()} {i}" for i, n in enumerate(entry["observer_names"])])
+    values = dict(
+        P=P, U=U, c=cn, controller=controller, real=real, precision=precision,
+        casadi=ca.__version__, manifest=gen.manifest.get("manifest_sha256", "")[:16],
+        n_k=parts.n_k, n_pm=len(pm_names), n_z=parts.n_z, n_y=parts.n_y, n_o=parts.n_o, n_nu=parts.n_nu,
+        n_m=parts.n_m, n_kq=n_kq, n_o_arr=max(parts.n_o, 1), n_nu_arr=max(parts.n_nu, 1),
+        discretization=impl.discretization, math_list=", ".join(math_used) or "none",
+        sample_period=repr(impl.sample_period), delay=repr(impl.delay),
+        macros=macros, gain_list=_comment_list(info["gain_names"]), pm_list=_comment_list(pm_names),
+        z_list=_comment_list(z_names), y_list=_comment_list(y_names),
+        xo_list=_comment_list(entry["observer_names"]) or " *   (none: this law has no observer)",
+        has_obs=int(has_obs), helpers=_helper_code(helpers, real, P), law_body=law_body,
+        om_body=om_body or "  (void)arg; (void)res;",
+        d_k=_array(k, real), d_pm=_array(pm, real), d_T=_literal(impl.sample_period, real),
+        d_delay=_literal(impl.delay, real), d_quant=_array(defaults["quantization"], real),
+        n_phi=len(pat["Phi"]), n_gm=len(pat["Gamma_m"]), n_g0=len(pat["Gamma_0"]), n_g1=len(pat["Gamma_1"]),
+        pat_phi=pattern_array("Phi"), pat_gm=pattern_array("Gamma_m"), pat_g0=pattern_array("Gamma_0"),
+        pat_g1=pattern_array("Gamma_1"), off_phi=offsets["Phi"], off_gm=offsets["Gamma_m"],
+        off_g0=offsets["Gamma_0"], off_g1=offsets["Gamma_1"], off_quant=offsets["quantization"],
+        n_channels=len(implementation.CHANNELS),
+        measured=", ".join(str(i) for i in parts.measured),
+    )
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"header": out / f"pvtol_{cn}.h", "source": out / f"pvtol_{cn}.c",
+             "interface": out / f"pvtol_{cn}.md", "example": out / f"example_{cn}.c", "meta": out / f"pvtol_{cn}.json"}
+    files["header"].write_text(_fill("flight.in.h", **values))
+    files["source"].write_text(_fill("flight.in.c", **values))
+    files["example"].write_text(_fill("example.in.c", **values))
+    meta = {"controller": controller, "c_name": cn, "prefix": P, "precision": precision, "real": real,
+            "discretization": impl.discretization, "defaults": defaults, "gain_names": list(info["gain_names"]),
+            "model_parameter_names": pm_names, "measurement_names": z_names, "signal_names": y_names,
+            "observer_names": list(entry["observer_names"]), "nu_names": list(entry["nu_names"]),
+            "sizes": {"k": parts.n_k, "p_model": len(pm_names), "z": parts.n_z, "y": parts.n_y, "xo": parts.n_o,
+                      "nu": parts.n_nu, "kq": n_kq},
+            "q_layout": [[n, c] for n, c in sampled.q_layout(entry)], "math_functions": math_used,
+            "manifest_sha256": gen.manifest.get("manifest_sha256")}
+    files["meta"].write_text(json.dumps(meta, indent=1) + "\n")
+    files["interface"].write_text(_interface(meta, impl, entry, q_names))
+    return Export(out, files, meta)
+
+
+def _unit(name: str) -> str:
+    return UNITS.get(name, "–")
+
+
+def _interface(meta: dict, impl, entry, q_names) -> str:
+    """The interface document (Markdown) of one export."""
+    c, P = meta["controller"], meta["prefix"]
+    full_state = meta["sizes"]["z"] > len(implementation.CHANNELS)
+    rows = "\n".join(f"| {i} | `{n}` | {_unit(n)} |" for i, n in enumerate(meta["measurement_names"]))
+    ys = "\n".join(f"| {i} | `{n}` | {_unit(n)} |" for i, n in enumerate(meta["signal_names"]))
+    gains_rows = "\n".join(f"| {i} | `{n}` | {v!r} | {_unit(n)} |"
+                           for i, (n, v) in enumerate(zip(meta["gain_names"], meta["defaults"]["k"])))
+    pm_rows = "\n".join(f"| {i} | `{n}` | {v!r} | {_unit(n)} |" for i, (n, v) in
+                        enumerate(zip(meta["model_parameter_names"], meta["defaults"]["p_model"])))
+    xo = ", ".join(f"`{n}`" for n in meta["observer_names"]) or "none (the sliding mode has no observer)"
+    meas = ("the **full plant state** (the sliding-mode law (A4)-(A5) reads positions and velocities; "
+            "noise and quantization apply to the first four)" if full_state else "the four measured positions")
+    return f"""# `{P}*`: the sampled `{c}` controller ({meta['precision']} precision)
+
+Generated by `pvtol export` from the symbolic design (pvtol/contract/sampled.py
+`controller_step`, CasADi {ca.__version__}); the same operations as
+`pvtol.simulate(..., sample_period=T_s)` at each sample.
+
+## Calls
+- `int {P}init({P}controller *ctl, const {P}params *params)`: checks the parameters,
+  computes the discrete observer ({meta['discretization']}) and resets the state; 0 on success,
+  a negative `{P.upper()}E_*` code naming the bad parameter otherwise (the state is then unusable).
+  `&{P}default_params` holds the exported defaults; copy it, change entries, pass the copy.
+- `void {P}reset({P}controller *ctl)`: back to the first sample (observer state 0, no earlier input).
+- `void {P}step({P}controller *ctl, {P}real t, const {P}real z[{P.upper()}N_Z], {P}output *out)`:
+  one sample at time `t` (s, on the reference's clock: t = k T_s at sample k, t = 0 at the first).
+  Call it once per period, read the inputs at the sample, apply `out->u` at once (or after the
+  computation delay the defaults assume, {impl.delay!r} s).
+
+Everything lives in the caller's `{P}controller`: no heap, no global or static mutable state;
+several instances run side by side. It needs `<math.h>` only ({', '.join(meta['math_functions']) or 'none'}).
+
+## Inputs z, in this order ({meas})
+| index | name | unit |
+|---|---|---|
+{rows}
+
+SI units; positions of the vehicle's centre of mass (x_v to the right, y_v up), angles in rad
+counter-clockwise from the vertical (alpha: the vehicle's roll; theta: the pendulum).
+
+## Outputs
+`out->u[0]` = u_1 (N, the total thrust f_1 + f_2), `out->u[1]` = u_2 (N m, the torque about the
+centre of mass). The controller does **not** clip them: the actuator limits (u1_min, u1_max,
+u2_max), lags and rate limits are the plant's. `out->signals` (the flight log), in this order:
+
+| index | name | unit |
+|---|---|---|
+{ys}
+
+`out->estimates`: the observer state the step used ({xo}).
+
+## Parameters (`{P}params`, defaults)
+Sample period T_s = {impl.sample_period!r} s, delay = {impl.delay!r} s, quantization steps
+{meta['defaults']['quantization']} of ({', '.join(implementation.CHANNELS)}) (0: none).
+
+| index | gain | default | unit |
+|---|---|---|---|
+{gains_rows}
+
+| index | model parameter | default | unit |
+|---|---|---|---|
+{pm_rows}
+
+## What the controller assumes
+- It is called exactly every T_s (the sample period of its parameters), with t advancing by T_s;
+  the observers are discretized for that period ({meta['discretization']}): another rate needs another
+  `params.sample_period` at init.
+- The input it computed at sample k acts from t_k + delay to t_(k+1) + delay (the observer is fed
+  that input: (1 - delay/T_s) nu_k + (delay/T_s) nu_(k-1)).
+- The model parameters are the controller's model of the plant (its cancellations, input gains,
+  flat output, hover thrust); gains the design computes from the model (the sliding surfaces' LQR)
+  are in the gains: change them together.
+- The measurements are rounded to the quantization steps (after their noise), as in the simulation.
+- Its rows of the implementation vector: {', '.join(n for n in q_names if n in CONTROLLER_Q)}.
+"""

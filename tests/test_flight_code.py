@@ -1,0 +1,243 @@
+"""The exported flight code (issue 25): warning-free C99, no heap, and in the loop equal to ``pvtol.simulate``.
+
+Software in the loop: the library, compiled and loaded with ctypes, runs at the samples; the plant
+side of the sampled step (``sampled.plant_step``, the wind, the noise, the actuators, RK4) runs in
+the CasADi VM between them. In double precision the run is ``simulate(..., sample_period=T_s)``
+bit for bit: the library's step is CasADi's C of ``controller_step``, the same operations as
+the simulation's sample, and init computes the discrete observer with numpy's operations, all
+built with -ffp-contract=off (no FMA contraction) and without -ffast-math.
+"""
+
+import ctypes
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import pvtol
+from pvtol.contract import sampled
+from pvtol.core import gains, implementation
+from pvtol.core.generated import default_generated
+from pvtol.engines import flight_code
+from pvtol.engines.vm import sampled_parts
+from pvtol.interface.cli import main
+
+T_S = 0.02
+#: the scenario of the software-in-the-loop runs: wind, noise on every channel, a delay, a quantization
+SCENARIO = {"wind_seed": 3, "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.001, "theta": 0.001},
+            "delay": 0.01, "quantization": {"alpha": 1e-4}}
+CC = shutil.which("gcc") or shutil.which("cc")
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (apt-get install gcc)")
+
+
+def _compile(src_dir, stem, out, extra=(), cc=None):
+    cmd = [cc or CC, *flight_code.WARNING_FLAGS, *flight_code.MATH_FLAGS, "-O2", *extra, str(src_dir / f"{stem}.c"),
+           "-o", str(out)]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return out
+
+
+class Library:
+    """The exported library loaded with ctypes: init, step, reset on one controller struct."""
+
+    def __init__(self, path, meta):
+        real = ctypes.c_double if meta["real"] == "double" else ctypes.c_float
+        sz = meta["sizes"]
+        self.meta, self.real = meta, real
+        n_o, n_nu = max(sz["xo"], 1), max(sz["nu"], 1)
+
+        class Params(ctypes.Structure):
+            _fields_ = [("k", real * sz["k"]), ("p_model", real * sz["p_model"]), ("sample_period", real),
+                        ("delay", real), ("quantization", real * 4)]
+
+        class Controller(ctypes.Structure):
+            _fields_ = [("kq", real * sz["kq"]), ("p_model_c", real * sz["p_model"]), ("xo", real * n_o),
+                        ("nu_last", real * n_nu), ("first", ctypes.c_int)]
+
+        class Output(ctypes.Structure):
+            _fields_ = [("u", real * 2), ("signals", real * sz["y"]), ("estimates", real * n_o)]
+
+        self.lib = ctypes.CDLL(str(path))
+        P = meta["prefix"]
+        self.params = Params.in_dll(self.lib, f"{P}default_params")
+        self.ctl, self.out = Controller(), Output()
+        self.Params = Params
+        self._init, self._step = getattr(self.lib, f"{P}init"), getattr(self.lib, f"{P}step")
+        self._init.restype = ctypes.c_int
+        self._step.argtypes = [ctypes.c_void_p, real, ctypes.c_void_p, ctypes.c_void_p]
+        self._z = (real * sz["z"])()
+
+    def init(self, params=None):
+        return self._init(ctypes.byref(self.ctl), ctypes.byref(params or self.params))
+
+    def step(self, t, z):
+        self._z[:] = list(z)
+        self._step(ctypes.byref(self.ctl), t, ctypes.byref(self._z), ctypes.byref(self.out))
+        sz = self.meta["sizes"]
+        return (np.array(self.out.u[:]), np.array(self.ctl.xo[:sz["xo"]]), np.array(self.ctl.nu_last[:sz["nu"]]),
+                np.array(self.out.signals[:]))
+
+
+@pytest.fixture(scope="module")
+def gen():
+    return default_generated()
+
+
+def _build(tmp_path_factory, controller, precision="double", sample_period=T_S, extra=(), **kw):
+    d = tmp_path_factory.mktemp(f"flight_{controller}_{precision}")
+    exp = pvtol.export(controller, sample_period, d, precision=precision, delay=SCENARIO["delay"],
+                       quantization=SCENARIO["quantization"], **kw)
+    so = _compile(d, f"pvtol_{exp.meta['c_name']}", d / "lib.so", ("-shared", "-fPIC", *extra))
+    return exp, Library(so, exp.meta)
+
+
+def sil(gen, lib, controller, sample_period=T_S):
+    """(simulate's result, the software-in-the-loop states (n_steps + 1, n_x), held signals and u received)."""
+    res = pvtol.simulate(controller, sample_period=sample_period, **SCENARIO)
+    assert not res.metrics["diverged"]
+    parts = sampled_parts(gen, controller)
+    ps = sampled.plant_step(parts, "sil_plant_step")
+    dt = res.t[1] - res.t[0]
+    impl = implementation.resolve(gen.design, dt, sample_period, None, SCENARIO["delay"], SCENARIO["noise"],
+                                  SCENARIO["quantization"])
+    n_steps = res.t.size - 1
+    from pvtol.engines.vm import VirtualMachine
+    ds = implementation.step_inputs(impl, res.wind, n_steps, dt, SCENARIO["wind_seed"], VirtualMachine(gen).noise)
+    p, pm = res.parameters, res.model_parameters
+    k = gains.gain_vector(gen, controller, pm)  # simulate's: the design's gains at the model
+    kq = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
+    n_xa = parts.n_x + parts.n_L
+    xa = np.zeros(n_xa)
+    xa[:parts.n_plant] = res.x[0]
+    assert lib.init() == 0
+    X, Y = [xa], []
+    held = (np.zeros(2), np.zeros(parts.n_o), np.zeros(parts.n_nu), np.zeros(parts.n_y))
+    for j in range(n_steps):
+        if ds[j, 7]:
+            z = xa[:parts.n_z].copy()
+            z[parts.measured] += ds[j, 3:7]  # the measurement with its noise, as the sample adds it
+            held = lib.step(res.t[j], z)
+        xa_next, y = ps(xa, res.t[j], ds[j], p, kq, dt, *held)
+        Y.append(np.array(y).ravel())
+        xa = np.array(xa_next).ravel()
+        X.append(xa)
+    return res, np.array(X), np.array(Y), parts
+
+
+@needs_cc
+@pytest.mark.parametrize("controller", ["adrc", "smc"])
+def test_sil_reproduces_simulate_bit_for_bit(gen, tmp_path_factory, controller):
+    exp, lib = _build(tmp_path_factory, controller)
+    res, X, Y, parts = sil(gen, lib, controller)
+    n_p, n_o = parts.n_plant, parts.n_o
+    assert np.array_equal(X[:, :n_p], res.x)
+    assert np.array_equal(X[:, n_p:n_p + n_o], res.observer)
+    n_y = parts.n_y
+    assert np.array_equal(Y[:, n_y:], res.u[:-1])
+    for i, name in enumerate(exp.meta["signal_names"]):
+        assert np.array_equal(Y[:, i], res.signals[name][:-1]), name
+
+
+@needs_cc
+def test_sil_fails_for_a_changed_gain_or_sample_period(gen, tmp_path_factory):
+    """The comparison can fail: a gain changed in the export, or the export's wrong sample period."""
+    name = gen.controller("adrc")["gain_names"][2]
+    k = dict(zip(gen.controller("adrc")["gain_names"], pvtol.default_gains("adrc")))
+    _, lib = _build(tmp_path_factory, "adrc", gains_override={name: k[name] * (1 + 1e-6)})
+    res, X, _, parts = sil(gen, lib, "adrc")
+    assert not np.array_equal(X[:, :parts.n_plant], res.x)
+    _, lib = _build(tmp_path_factory, "adrc", sample_period=2 * T_S)
+    res, X, _, parts = sil(gen, lib, "adrc")
+    assert not np.array_equal(X[:, :parts.n_plant], res.x)
+
+
+@needs_cc
+def test_single_precision_flies_the_scenario(gen, tmp_path_factory):
+    """Single precision flies the scenario; its deviation from double, state by state and index by index, is
+    below what the scenario's own sensor noise changes (the double run with noise against the one without)."""
+    _, lib = _build(tmp_path_factory, "adrc", precision="single", extra=("-Wdouble-promotion",))
+    res, X, _, parts = sil(gen, lib, "adrc")
+    quiet = pvtol.simulate("adrc", sample_period=T_S, **{**SCENARIO, "noise": None})
+    dev = np.abs(X[:, :4] - res.x[:, :4]).max(axis=0)
+    noise_effect = np.abs(quiet.x[:, :4] - res.x[:, :4]).max(axis=0)
+    names = gen.controller("adrc")["index_names"]
+    single = dict(zip(names, X[-1, parts.n_x:]))
+    print("state: single - double | noise's effect (max over the run)")
+    for n, a, b in zip(res.state_names, dev, noise_effect):
+        print(f"  {n}: {a:.3g} | {b:.3g}")
+    print("index: double, single, relative deviation | noise's relative effect")
+    for n in names:
+        rel = abs(single[n] - res.metrics[n]) / abs(res.metrics[n])
+        eff = abs(quiet.metrics[n] - res.metrics[n]) / abs(res.metrics[n])
+        print(f"  {n}: {res.metrics[n]:.9g}, {single[n]:.9g}, {rel:.3g} | {eff:.3g}")
+        assert rel < eff, n
+    assert np.all(np.isfinite(X)) and np.all(dev < noise_effect), (dev, noise_effect)
+    assert np.any(dev > 0)  # it is float: not the double bits
+
+
+@needs_cc
+@pytest.mark.parametrize("precision", ["double", "single"])
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+def test_warning_free_sanitized_and_no_heap(tmp_path, cc, precision):
+    if shutil.which(cc) is None:
+        pytest.skip(f"{cc} is not installed (apt-get install {cc})")
+    extra = ("-Wdouble-promotion",) if precision == "single" else ()
+    for controller in pvtol.controller_names():
+        exp = pvtol.export(controller, T_S, tmp_path / controller, precision=precision)
+        stem = f"pvtol_{exp.meta['c_name']}"
+        obj = _compile(tmp_path / controller, stem, tmp_path / controller / f"{stem}.o", ("-c", *extra), cc=cc)
+        symbols = subprocess.run(["nm", str(obj)], check=True, capture_output=True, text=True).stdout
+        undefined = {ln.split()[-1] for ln in symbols.splitlines() if " U " in ln}
+        assert not undefined & {"malloc", "free", "calloc", "realloc"}, undefined
+        # the compilers may turn the zeroing loops into memset (which every C environment, freestanding too, has)
+        allowed = set(flight_code.MATH_FUNCTIONS) | {f + "f" for f in flight_code.MATH_FUNCTIONS} | {"memset", "memcpy"}
+        assert undefined <= allowed, undefined
+        assert not [ln for ln in symbols.splitlines() if ln.split()[-2:-1] in (["B"], ["b"], ["D"], ["d"])], symbols
+        exe = tmp_path / controller / "example"
+        subprocess.run([cc, *flight_code.WARNING_FLAGS, *extra, "-O1", "-g", "-fsanitize=address,undefined",
+                        "-fno-sanitize-recover=all", str(tmp_path / controller / f"example_{exp.meta['c_name']}.c"),
+                        str(tmp_path / controller / f"{stem}.c"), "-lm", "-o", str(exe)], check=True)
+        run = subprocess.run([str(exe)], capture_output=True, text=True, check=True)
+        assert run.stdout.count("u_1 =") == 5
+
+
+@needs_cc
+def test_init_refuses_bad_parameters(tmp_path_factory):
+    _, lib = _build(tmp_path_factory, "adrc")
+    params = lib.Params.from_buffer_copy(lib.params)
+    assert lib.init(params) == 0
+    params.sample_period = 0.0
+    assert lib.init(params) == -1
+    params.sample_period, params.delay = T_S, 2 * T_S
+    assert lib.init(params) == -2
+    params.delay, params.quantization[1] = 0.0, -1.0
+    assert lib.init(params) == -3
+
+
+def test_export_refuses_with_reasons(tmp_path):
+    with pytest.raises(ValueError, match="cannot be exported: init would need the matrix exponentials"):
+        pvtol.export("adrc", T_S, tmp_path, discretization="zoh")
+    with pytest.raises(ValueError, match="controller = 'nope'; allowed: adrc"):
+        pvtol.export("nope", T_S, tmp_path)
+    with pytest.raises(ValueError, match="precision = 'half'"):
+        pvtol.export("adrc", T_S, tmp_path, precision="half")
+    with pytest.raises(ValueError, match="not a multiple of dt"):
+        pvtol.export("adrc", 0.015, tmp_path)
+    with pytest.raises(ValueError, match="none given"):
+        pvtol.export("adrc", None, tmp_path)
+
+
+def test_cli_export(tmp_path, capsys):
+    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--precision", "single",
+                 "--model-parameter", "m_p=0.3", "--out", str(tmp_path)]) == 0
+    meta = json.loads((tmp_path / "pvtol_adrc.json").read_text())
+    assert meta["precision"] == "single" and meta["defaults"]["sample_period"] == 0.01
+    names = meta["model_parameter_names"]
+    assert meta["defaults"]["p_model"][names.index("m_p")] == 0.3
+    for f in ("pvtol_adrc.h", "pvtol_adrc.c", "pvtol_adrc.md", "example_adrc.c"):
+        assert (tmp_path / f).is_file()
+    assert "wrote" in capsys.readouterr().out
+    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "zoh",
+                 "--out", str(tmp_path)]) == 2
