@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import implementation
 from ..core.defaults import controller_names
 from ..core.generated import GeneratedMismatchError, default_generated
 from ..engines.toolchain import CompilerUnavailable
@@ -214,6 +215,107 @@ def _controller_list(names):
     return parse
 
 
+#: the flag of each implementation keyword (pvtol.core.implementation.KEYWORDS)
+IMPLEMENTATION_FLAGS = {"sample_period": "--sample-period", "discretization": "--discretization", "delay": "--delay",
+                        "noise": "--noise", "quantization": "--quantization", "actuator_lag": "--actuator-lag",
+                        "limits": "--limit"}
+
+
+def _number_at_least(minimum: float, what: str, strict=False, allow_inf=False):
+    """An argparse type: a float >= minimum (> with ``strict``), finite unless ``allow_inf``."""
+
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {what}") from None
+        if v != v or (not allow_inf and v in (float("inf"), float("-inf"))) or (v <= minimum if strict else
+                                                                                 v < minimum):
+            raise argparse.ArgumentTypeError(f"{text!r}; allowed: {what}")
+        return v
+
+    return parse
+
+
+def _lag(text):
+    """``--actuator-lag``: one tau >= 0 for both inputs, or TAU_U1,TAU_U2."""
+    parts = text.split(",")
+    if len(parts) not in (1, 2):
+        raise argparse.ArgumentTypeError(f"{text!r}; allowed: one tau >= 0 (s) for both inputs, or TAU_U1,TAU_U2")
+    one = _number_at_least(0.0, "one tau >= 0 (s) for both inputs, or TAU_U1,TAU_U2")
+    values = [one(p) for p in parts]
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+class _NamedValues(argparse.Action):
+    """A repeatable ``--flag NAME=VALUE`` into a dict {NAME: VALUE}: NAME one of ``names``, VALUE by ``value``."""
+
+    def __init__(self, option_strings, dest, names=(), value=None, **kw):
+        self.names, self.value = tuple(names), value
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(self, parser, namespace, text, option_string=None):
+        name, sep, raw = text.partition("=")
+        if not sep or not name or not raw:
+            raise argparse.ArgumentError(self, f"{text!r}: expected NAME=VALUE, NAME one of {', '.join(self.names)}")
+        if name not in self.names:
+            raise argparse.ArgumentError(self, f"unknown name {name!r}; allowed: {', '.join(self.names)}")
+        try:
+            v = self.value(raw)
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentError(self, f"{name}={exc}") from None
+        given = dict(getattr(namespace, self.dest, None) or {})
+        if name in given:
+            raise argparse.ArgumentError(self, f"{name} is given twice")
+        given[name] = v
+        setattr(namespace, self.dest, given)
+
+
+def _add_implementation_options(parser):
+    """The implementation model's flags (pvtol.core.implementation), one group, the same on every command."""
+    channels = ", ".join(implementation.CHANNELS)
+    g = parser.add_argument_group(
+        "implementation model", "how the controller runs on the vehicle (pvtol.core.implementation); default: "
+        "[implementation] of design.toml, the continuous (ideal) loop. Every flag but --sample-period needs one.")
+    g.add_argument("--sample-period", type=_number_at_least(0.0, "a number > 0 (s), a multiple of dt", strict=True),
+                   default=None, metavar="T_S", help="sample period of the controller (s), a multiple of dt")
+    g.add_argument("--discretization", choices=implementation.DISCRETIZATIONS, default=None,
+                   help="discretization of the observers (default forward-euler)")
+    g.add_argument("--delay", type=_number_at_least(0.0, "a number in [0, T_s] (s), a multiple of dt"), default=None,
+                   metavar="SECONDS", help="computation delay in [0, T_s] (s), a multiple of dt")
+    g.add_argument("--noise", action=_NamedValues, names=implementation.CHANNELS,
+                   value=_number_at_least(0.0, "a standard deviation >= 0 (m or rad)"), default=None,
+                   metavar="NAME=STD", help=f"white Gaussian noise on a measured channel ({channels}); repeatable")
+    g.add_argument("--quantization", action=_NamedValues, names=implementation.CHANNELS,
+                   value=_number_at_least(0.0, "a step >= 0 (m or rad)"), default=None,
+                   metavar="NAME=STEP", help=f"quantization step of a measured channel ({channels}); repeatable")
+    g.add_argument("--actuator-lag", type=_lag, default=None, metavar="TAU[,TAU_U2]",
+                   help="first-order lag of the actuators (s): one value for both inputs, or U1,U2")
+    g.add_argument("--limit", action=_NamedValues, names=implementation.LIMIT_KEYS,
+                   value=_number_at_least(float("-inf"), "a number (inf: no limit)", allow_inf=True), default=None,
+                   metavar="NAME=VALUE", help=f"an actuator limit ({', '.join(implementation.LIMIT_KEYS)}; the rate "
+                   "limits need a lag); repeatable")
+    parser.set_defaults(implementation_parser=parser)
+
+
+def _implementation(args, dt=None) -> dict:
+    """The implementation keywords of the flags (only those given), checked by ``implementation.resolve`` at
+    ``dt`` (default design.toml's): a bad combination is an argparse error naming the flag (exit status 2)."""
+    kw = {key: getattr(args, "limit" if key == "limits" else key) for key in implementation.KEYWORDS}
+    kw = {key: v for key, v in kw.items() if v is not None}
+    if kw and dt is not False:
+        gen = default_generated()
+        step = gen.design["simulation"]["dt"] if dt is None else dt
+        try:
+            implementation.resolve(gen.design, step, **kw)
+        except ValueError as exc:
+            text = str(exc)
+            key = next((k for k in implementation.KEYWORDS if text.startswith(k)), None)
+            flag = IMPLEMENTATION_FLAGS.get(key)
+            args.implementation_parser.error(f"argument {flag}: {text}" if flag else text)
+    return kw
+
+
 def _progress(args):
     """``progress=`` of the studies: False with ``--no-progress``, else None (on when stderr is a terminal)."""
     return False if args.no_progress else None
@@ -241,17 +343,20 @@ def cmd_simulate(args) -> int:
     overrides = [None if path is None else load_gains(path, c) for c, path in variants]  # bad files fail here
     labels = [label(c, None if path is None else Path(path).name) for c, path in variants]
     plant_and_model = _plant_and_model(args)  # and bad --parameter, --model-parameter options
+    impl = _implementation(args, args.dt)  # and bad implementation flags, before any run
     rows, provs = [], []
     for seed in winds:
         tag = "no-wind" if seed is None else f"wind-seed-{seed}"
         results = []
         for (c, path), name, override in zip(variants, names, overrides):
             r = simulate(c, wind_seed=seed, theta0=args.theta0, dt=args.dt, horizon=args.horizon,
-                               gains_override=override, **plant_and_model)
+                               gains_override=override, **plant_and_model, **impl)
             results.append(r)
             prov = provenance(gen, c, r.parameters, r.model_parameters,
                               gain_vector(gen, c, r.model_parameters, override), path)
             prov["variant"] = name
+            if r.implementation is not None:
+                prov["implementation"] = r.implementation
             if seed == winds[0]:
                 provs.append(prov)
             d = out / tag / _variant_directory(c, path)
@@ -343,15 +448,18 @@ def cmd_montecarlo(args) -> int:
         if out.is_dir():
             raise ValueError(f"{opt} {out}: is a directory; give the path of a CSV file")
         _check_directory(opt, out.parent, f"{opt} {out}")
+    impl = _implementation(args)
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
                      gains_override=_gains(args, args.controller),
                      progress=_progress(args), math="exact" if args.exact else "fast",
-                     **_plant_and_model(args, distributions=True))
+                     **_plant_and_model(args, distributions=True), **impl)
     text = sys.stderr if args.json else sys.stdout
     if args.json:
         print(json.dumps({"controller": res.controller, "runs": len(res.runs["diverged"]), "seed": res.seed,
                           "drawn": list(res.parameters), "math": res.math, "summary": res.summary,
-                          "gains_file": _gains_file(args, args.controller)}, indent=2, default=float))
+                          "gains_file": _gains_file(args, args.controller),
+                          **({"implementation": res.implementation} if res.implementation is not None else {})},
+                         indent=2, default=float))
     else:
         drawn = "".join(f", {key} drawn per run" for key in res.parameters)
         print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}{drawn}")
@@ -457,7 +565,7 @@ def cmd_sweep(args) -> int:
                          "example spec; `pvtol sweep-plot DIR` draws a sweep)")
     try:
         res = sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                    progress=_progress(args))
+                    progress=_progress(args), implementation=_implementation(args, dt=False) or None)
     except SweepError as exc:
         print(f"pvtol: error: {exc}", file=sys.stderr)
         return 2
@@ -633,6 +741,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gains_option(s, "gains file (as `pvtol tune` writes it) for every controller run; NAME=FILE (repeatable): "
                          "an added run of controller NAME with the gains of FILE, e.g. --gains adrc=tuned.toml")
     _add_json_option(s, "the metrics of every run and their provenance")
+    _add_implementation_options(s)
     s.set_defaults(func=cmd_simulate)
     a = _command(sub, "analyze", "closed-loop eigenvalues at hover",
                  "The eigenvalues of the closed loop linearized at its hover equilibrium (for the sliding-mode laws: "
@@ -672,6 +781,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gains_option(m)
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
+    _add_implementation_options(m)
     m.set_defaults(func=cmd_montecarlo)
     w = _command(sub, "sweep", "a grid of gains and parameters, many wind seeds per point, on Dask",
                  "Run a sweep spec (TOML: controllers, axes of parameters and gains, wind seeds per point) on a "
@@ -688,6 +798,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "wait for this many")
     _add_progress_option(w)
     w.add_argument("--plot", default=None, metavar="DIR", help="deprecated: use `pvtol sweep-plot DIR`")
+    _add_implementation_options(w)
     w.set_defaults(func=cmd_sweep)
     wp = _command(sub, "sweep-plot", "heatmaps and distributions of a sweep (PNG)",
                   "Draw the heatmaps (per controller and index over the sweep's axes) and the distributions of a "

@@ -33,14 +33,14 @@ import numpy as np
 
 from ..contract import rk4
 
-from ..core import gains
+from ..core import gains, implementation
 from ..engines.select import default_backend
-from ..engines.backend import initial_accumulator
+from ..engines.backend import initial_accumulator, sampled_state_names
 from ..contract.assumptions import physical_error, rule_error
 from .distributions import draw_parameters, split
 from ..engines.batch import MATH
 from ..engines.toolchain import CompilerUnavailable
-from .simulation import initial_state, metric_keys
+from .simulation import check_lag, initial_state, metric_keys, sampled_initial_state
 from ..engines.backend import check_backend
 from ..core.validation import (check_generated, check_memory, integer, resolve_model_parameters, resolve_parameters,
                                step_count)
@@ -82,6 +82,9 @@ class MonteCarloResult:
     parameters : dict of str to ndarray (N,)
         Robust Monte Carlo: each drawn plant parameter of every run (empty if
         none is drawn; the others are the same in every run).
+    implementation : dict or None
+        The implementation model of sampled-data runs (``Implementation.as_dict``,
+        pvtol.core.implementation); None for the continuous (ideal) loop.
     """
 
     controller: str
@@ -93,6 +96,7 @@ class MonteCarloResult:
     math: str
     first_run: int = 0
     parameters: dict = field(default_factory=dict)
+    implementation: dict = field(default=None)
 
     @property
     def diverged_runs(self) -> dict:
@@ -116,7 +120,14 @@ class MonteCarloResult:
             text += f" (excluded; diverged at t = {dt['min']:.2f} .. {dt['max']:.2f} s, median {dt['p50']:.2f} s)"
         text += (f"\nbelow the ground (min y < 0; the model has no ground contact): {sm['below_ground']}"
                  f"\n{n / self.elapsed:.0f} runs/s on {self.threads} thread(s), math: {self.math}")
+        if self.implementation is not None:
+            text += f"\nimplementation: {_describe(self.implementation)}"
         return out + text
+
+
+def _describe(model: dict) -> str:
+    """``Implementation.describe`` of an ``Implementation.as_dict``."""
+    return implementation.Implementation(**{**model, "actuator_lag": tuple(model["actuator_lag"])}).describe()
 
 
 #: default runs per work item (one kernel call): few enough for the threads to share the work
@@ -188,7 +199,9 @@ class _Progress:
 
 def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, progress=None,
                dt=None, horizon=None, theta0=None, parameters=None, gains_override=None, generated=None,
-               backend=None, math="fast", model_parameters=None, first_run=0) -> MonteCarloResult:
+               backend=None, math="fast", model_parameters=None, first_run=0, sample_period=None,
+               discretization=None, delay=None, noise=None, quantization=None, actuator_lag=None,
+               limits=None) -> MonteCarloResult:
     """Indices of ``runs`` independent crosswind realisations and their summary.
 
     Parameters
@@ -232,11 +245,21 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, p
         ``first_run + runs - 1`` of the batch with ``seed`` (``runs[key][j]``
         is run ``first_run + j``), so a batch split into blocks gives the
         same runs as in one piece (pvtol.sweep evaluates blocks so).
+    sample_period, discretization, delay, noise, quantization, actuator_lag, limits : optional
+        The implementation model, as for ``pvtol.simulate`` (pvtol.core.implementation;
+        defaults: ``[implementation]`` of design.toml, the continuous loop). With a
+        sample period every run is the sampled-data loop (pvtol/contract/sampled.py),
+        run one at a time by the compiled fold (or the VM): run i is
+        ``pvtol.simulate`` with ``wind_seed=run_seed(seed, i)`` and the same
+        keywords, bit for bit, its measurement noise drawn from its own stream
+        (``implementation.noise_stream(run_seed(seed, i))``, apart from its wind),
+        so it too depends on (seed, i) alone; ``math`` does not apply.
 
     Returns
     -------
     MonteCarloResult
-        With the drawn parameters of every run in ``parameters``.
+        With the drawn parameters of every run in ``parameters`` and the
+        implementation model in ``implementation`` (None: the continuous loop).
 
     Raises
     ------
@@ -274,6 +297,9 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, p
     pm = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, pm, gains_override)
     xa0 = initial_state(gen, controller, sim["theta0"] if theta0 is None else theta0)
+    impl = implementation.resolve(gen.design, dt, sample_period, discretization, delay, noise, quantization,
+                                  actuator_lag, limits)
+    check_lag(impl, dt)
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
     acc0 = initial_accumulator(xa0, info["state_names"])
@@ -285,13 +311,14 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, p
         return np.tile(acc0, (n, 1)), every[start:stop], np.tile(pm, (n, 1)), np.tile(k, (n, 1))
 
     out, elapsed, used = _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk,
-                                   progress, (acc0, p, pm, k), drawn_rows if dists else None, "montecarlo")
+                                   progress, (acc0, p, pm, k), drawn_rows if dists else None, "montecarlo", impl)
     drawn = {key: every[:, names.index(key)].copy() for key in names if key in dists}
-    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used, first_run, drawn)
+    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used, first_run, drawn,
+                            None if impl.ideal else impl.as_dict())
 
 
 def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk, progress, shared, rows,
-              caller):
+              caller, impl=None):
     """Per-run metrics of runs first_run .. first_run + runs - 1, in chunks on ``threads`` threads.
 
     ``shared`` = (acc0, p, p_model, k) of every run; ``rows(start, stop)``, if
@@ -299,8 +326,11 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
     (local run numbers). A chunk whose rows are all equal goes through the
     per-batch kernel, another through the per-run kernel: the two give the same
     bits (derive/emit/batch_kernels.py), so the choice never changes a result.
+    With a sampled ``impl`` (pvtol.core.implementation.Implementation) every run
+    is the sampled-data loop, one run at a time (``_sampled_runs``).
     Returns (metrics, elapsed, math used).
     """
+    sampled = impl is not None and not impl.ideal
     info = gen.controller(controller)
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
     n_hold = hold(gen, dt)
@@ -315,7 +345,10 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
     bar = _Progress(runs, sys.stderr.isatty() if progress is None else progress)
 
     kernel = None
-    if hasattr(be, "batch"):
+    if sampled:
+        n_x = len(sampled_state_names(info))  # the accumulator of the sampled loop: its own states first
+        one_run = _sampled_runs(gen, controller, be, impl, seed, first_run, steps, dt, t, scale, n_hold, n_w, n_xa)
+    elif hasattr(be, "batch"):
         try:
             kernel = be.batch(controller, math)
         except CompilerUnavailable as exc:
@@ -330,6 +363,9 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
         else:
             acc0, p, pm, k = rows(start, stop)
             same = all((a == a[0]).all() for a in (acc0, p, pm, k))
+        if sampled:
+            each = (lambda j: (acc0, p, pm, k)) if rows is None else (lambda j: (acc0[j], p[j], pm[j], k[j]))
+            return np.stack([one_run(start + j, *each(j)) for j in range(stop - start)])
         if kernel is not None and kernel.seeded and (rows is None or same):
             # the kernel draws each run's wind itself (numpy's generator in C, the same numbers):
             # no SeedSequence is made in Python
@@ -383,6 +419,31 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
     return out, elapsed, used
 
 
+def _sampled_runs(gen, controller, be, impl, seed, first_run, steps, dt, t, scale, n_hold, n_w, n_xa):
+    """``one(i, acc0, p, p_model, k)``: the final accumulator of run ``i`` (local number) of the sampled loop.
+
+    Run i is ``pvtol.simulate(..., wind_seed=run_seed(seed, first_run + i))`` with the implementation
+    ``impl``: the same wind, the noise of ``implementation.noise_stream`` of that seed, the step inputs of
+    ``implementation.step_inputs`` and ``kq = (k, q)`` with q of the run's model and gains
+    (``implementation.q_vector``, made once per distinct (p_model, k)). ``acc0`` is the run's continuous
+    accumulator, whose first ``n_xa`` entries give the plant's initial state.
+    """
+    q_of = {}
+
+    def one(i, acc0, p, pm, k):
+        s = run_seed(seed, first_run + i)
+        key = (pm.tobytes(), k.tobytes())
+        q = q_of.get(key)
+        if q is None:  # a race between threads computes the same q twice: the same numbers
+            q = q_of[key] = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
+        d = held(be.wind(uniforms(s, n_w), scale), steps, n_hold)
+        ds = implementation.step_inputs(impl, d, steps, dt, s, be.noise)
+        xa0 = sampled_initial_state(gen, controller, acc0[:n_xa])
+        return be.indices(controller, steps, xa0, t, ds, p, pm, q, dt, sampled=True)
+
+    return one
+
+
 def _rows(name, value, width, runs):
     """``value`` as a float array (width,) or (runs, width), finite; a ValueError naming ``name``."""
     try:
@@ -399,7 +460,9 @@ def _rows(name, value, width, runs):
 
 
 def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=None, dt=None, horizon=None,
-                  threads=None, chunk=None, math="fast", generated=None, backend=None) -> dict:
+                  threads=None, chunk=None, math="fast", generated=None, backend=None, sample_period=None,
+                  discretization=None, delay=None, noise=None, quantization=None, actuator_lag=None,
+                  limits=None) -> dict:
     """Per-run metrics of runs that each have their own plant, model, gains and initial angle.
 
     Run ``j`` (0 <= j < R) is run ``first_run + j`` of the batch ``seed``: its
@@ -439,6 +502,11 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
         As for ``montecarlo``.
     generated : pvtol.Generated, optional
     backend : pvtol.engines.backend.Backend, optional
+    sample_period, discretization, delay, noise, quantization, actuator_lag, limits : optional
+        The implementation model, as for ``montecarlo`` (one for every run): with a
+        sample period run j is ``pvtol.simulate`` of the sampled loop with those
+        keywords and ``wind_seed=run_seed(seed, first_run + j)``, its q
+        (``implementation.q_vector``) from its own model and gains.
 
     Returns
     -------
@@ -497,6 +565,9 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
     horizon = sim["horizon"] if horizon is None else horizon
     steps = step_count(dt, horizon)
     dt = float(dt)
+    impl = implementation.resolve(gen.design, dt, sample_period, discretization, delay, noise, quantization,
+                                  actuator_lag, limits)
+    check_lag(impl, dt)
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
     starts = {float(v): initial_accumulator(initial_state(gen, controller, float(v)), info["state_names"])
@@ -508,5 +579,5 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
                      for a in (acc0, p, p_model, k))
 
     out, _, _ = _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk, False,
-                          None, rows, "evaluate_runs")
+                          None, rows, "evaluate_runs", impl)
     return out

@@ -168,7 +168,7 @@ def _check_arguments(scheduler, workers, progress):
     return workers
 
 
-def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult:
+def sweep(spec, out, scheduler=None, workers=None, progress=None, implementation=None) -> SweepResult:
     """Run a sweep: every grid point of ``spec`` over its wind seeds, on Dask, into a Parquet dataset in ``out``.
 
     Parameters
@@ -189,6 +189,9 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
     progress : bool, optional
         Progress bar on stderr (tasks, runs, runs per second); default when
         stderr is a terminal.
+    implementation : dict, optional
+        Implementation keywords (sample_period, delay, noise, ...: pvtol.core.implementation)
+        set over the spec's ``[implementation]`` table, key by key, for every point.
 
     Returns
     -------
@@ -207,7 +210,7 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
     t0 = time.perf_counter()
     workers = _check_arguments(scheduler, workers, progress)
     gen = default_generated()
-    s = load_spec(spec, gen)
+    s = load_spec(spec, gen, implementation)
     store = Store(out, s, gen)
     store.open()
     if store.previous:

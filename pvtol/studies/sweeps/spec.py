@@ -27,12 +27,22 @@ the wind seeds per point and the scenario::
     samples = 4
     seed = 7
 
+    [implementation]                # optional: every point's implementation model (pvtol.core.implementation)
+    sample_period = 0.01            # keys as the keywords of pvtol.montecarlo: sample_period, discretization,
+    noise = {theta = 0.002}         # delay, noise, quantization, actuator_lag, limits
+    [axes.delay]                    # an implementation axis (IMPLEMENTATION_AXES): sample_period, delay,
+    values = [0.0, 0.005, 0.01]     # actuator_lag (both inputs), noise_std_<channel> (x_v, y_v, alpha, theta)
+
 The points are the Cartesian product of the controllers and the axes, in
 that order (the controller outermost, then the axes as written). Every point
 runs the same wind seeds, so points are compared on the same realisations.
 A parameter that no axis varies keeps its assumptions.toml value in the
 plant and in the model; a gain that no axis varies keeps its design.toml
-value (for smc, K_L1 and K_L2 by LQR at the model's parameters).
+value (for smc, K_L1 and K_L2 by LQR at the model's parameters). An
+implementation axis sets its keyword over ``[implementation]`` (a noise std
+axis one channel of its ``noise``); without either, the continuous loop runs.
+Every point's implementation is checked as ``pvtol.montecarlo`` would
+(``implementation.resolve``) before any task starts.
 """
 
 from __future__ import annotations
@@ -49,12 +59,16 @@ import numpy as np
 
 from ...contract.assumptions import physical_error
 
-from ...core import gains
+from ...core import gains, implementation
 from ...engines.batch import MATH
 from ...core.validation import finite_scalar, integer, resolve_model_parameters, resolve_parameters, step_count
 from ...engines.wind import hold
 
-TOP_KEYS = ("name", "controllers", "seeds", "seed", "block", "math", "scenario", "axes")
+TOP_KEYS = ("name", "controllers", "seeds", "seed", "block", "math", "scenario", "axes", "implementation")
+#: the prefix of a noise std axis: noise_std_<channel>, one of implementation.CHANNELS
+NOISE_AXIS = "noise_std_"
+#: the implementation keywords that can be axes (each a number; actuator_lag: the lag of both inputs)
+IMPLEMENTATION_AXES = ("sample_period", "delay", "actuator_lag") + tuple(NOISE_AXIS + c for c in implementation.CHANNELS)
 SCENARIO_KEYS = ("horizon", "dt", "theta0")
 AXIS_KEYS = ("vary", "values", "range", "num", "uniform", "normal", "samples", "seed")
 VARY = ("plant", "model", "both")
@@ -77,7 +91,7 @@ class Axis:
     """One axis of the grid: a gain or a parameter and its values."""
 
     name: str
-    kind: str  # "parameter" or "gain"
+    kind: str  # "parameter", "gain" or "implementation" (IMPLEMENTATION_AXES)
     vary: str | None  # for a parameter: "plant", "model" or "both"
     values: tuple
 
@@ -106,6 +120,9 @@ class Spec:
     axes : list of Axis
     source : str
         The file it was read from, or ``"<dict>"``.
+    implementation : dict
+        The ``[implementation]`` table: implementation keywords of every point
+        (empty: design.toml's, the continuous loop), under the implementation axes.
     """
 
     name: str
@@ -117,6 +134,7 @@ class Spec:
     scenario: dict
     axes: list
     source: str
+    implementation: dict = field(default_factory=dict)
 
     @property
     def n_points(self) -> int:
@@ -138,10 +156,16 @@ class Spec:
     def arguments(self, point: Point) -> dict:
         """The ``pvtol.montecarlo`` keyword arguments of ``point`` (without runs and first_run)."""
         plant, model, gain = {}, {}, {}
+        impl = {k: dict(v) if isinstance(v, dict) else v for k, v in self.implementation.items()}
         for a in self.axes:
             v = point.coords[a.name]
             if a.kind == "gain":
                 gain[a.name] = v
+            elif a.kind == "implementation":
+                if a.name.startswith(NOISE_AXIS):
+                    impl["noise"] = {**impl.get("noise", {}), a.name[len(NOISE_AXIS):]: v}
+                else:
+                    impl[a.name] = v
             else:
                 if a.vary in ("plant", "both"):
                     plant[a.name] = v
@@ -149,14 +173,23 @@ class Spec:
                     model[a.name] = v
         # the model is given explicitly: a parameter varied in the plant only stays nominal in the model
         return {"controller": point.controller, "seed": self.seed, "parameters": plant, "model_parameters": model,
-                "gains_override": gain, "math": self.math, **self.scenario}
+                "gains_override": gain, "math": self.math, **self.scenario, **impl}
 
     def canonical(self) -> dict:
-        """Everything that defines the runs, as JSON-able data (what the fingerprint hashes)."""
-        return {"name": self.name, "controllers": list(self.controllers), "seeds": self.seeds, "seed": self.seed,
-                "block": self.block, "math": self.math, "scenario": dict(self.scenario),
-                "axes": [{"name": a.name, "kind": a.kind, "vary": a.vary, "values": [repr(v) for v in a.values]}
-                         for a in self.axes]}
+        """Everything that defines the runs, as JSON-able data (what the fingerprint hashes).
+
+        ``implementation`` is there only when the spec has that table (a spec without it keeps its fingerprint).
+        """
+        out = {"name": self.name, "controllers": list(self.controllers), "seeds": self.seeds, "seed": self.seed,
+               "block": self.block, "math": self.math, "scenario": dict(self.scenario),
+               "axes": [{"name": a.name, "kind": a.kind, "vary": a.vary, "values": [repr(v) for v in a.values]}
+                        for a in self.axes]}
+        if self.implementation:
+            out["implementation"] = {k: ({c: repr(x) for c, x in v.items()} if isinstance(v, dict) else
+                                         [repr(x) for x in v] if isinstance(v, (list, tuple)) else
+                                         v if isinstance(v, str) else repr(v))
+                                     for k, v in self.implementation.items()}
+        return out
 
     def fingerprint(self, gen) -> str:
         """SHA-256 of the canonical spec and the generated/ fingerprint: names the sweep's sub-directory."""
@@ -237,7 +270,7 @@ def _values(name, ax) -> tuple:
     return tuple(float(v) for v in out)
 
 
-def load_spec(spec, gen) -> Spec:
+def load_spec(spec, gen, implementation=None) -> Spec:
     """Read and check a sweep spec, from a TOML file or a dict, against the generated/ in use.
 
     Parameters
@@ -246,6 +279,9 @@ def load_spec(spec, gen) -> Spec:
         A TOML file, or a dict with the same keys.
     gen : pvtol.Generated
         Gives the controllers, parameters, gains and scenario defaults.
+    implementation : dict, optional
+        Implementation keywords set over the spec's ``[implementation]`` table,
+        key by key (the command line's flags); part of the fingerprint.
 
     Returns
     -------
@@ -272,6 +308,11 @@ def load_spec(spec, gen) -> Spec:
         source = str(path)
     else:
         raise SpecError(f"spec = {spec!r}: expected the path of a TOML file or a dict")
+    if implementation:
+        if not isinstance(implementation, dict):
+            raise SpecError(f"implementation = {implementation!r}: expected a dict of implementation keywords")
+        table = data.get("implementation", {})
+        data = {**data, "implementation": {**(table if isinstance(table, dict) else {}), **implementation}}
     try:
         return _check(data, source, gen)
     except SpecError as exc:
@@ -313,6 +354,8 @@ def _check(data, source, gen) -> Spec:
     except ValueError as exc:
         raise SpecError(f"[scenario]: {exc}") from None
 
+    impl = _implementation_table(data.get("implementation", {}))
+
     axes_in = data.get("axes", {})
     if not isinstance(axes_in, dict):
         raise SpecError(f"axes = {axes_in!r}: expected tables [axes.NAME]")
@@ -320,8 +363,19 @@ def _check(data, source, gen) -> Spec:
     gain_sets = {c: gen.controller(c)["gain_names"] for c in controllers}
     axes = []
     for name, ax in axes_in.items():
+        if name in implementation.KEYWORDS and name not in IMPLEMENTATION_AXES:
+            raise SpecError(f"axes.{name}: {name} is not an axis (set it in [implementation]); the implementation "
+                            f"axes are {', '.join(IMPLEMENTATION_AXES)}")
+        if name.startswith(NOISE_AXIS) and name not in IMPLEMENTATION_AXES:
+            raise SpecError(f"axes.{name}: unknown noise channel {name[len(NOISE_AXIS):]!r}; allowed: "
+                            f"{', '.join(NOISE_AXIS + c for c in implementation.CHANNELS)}")
         _table(f"[axes.{name}]", ax, AXIS_KEYS)
-        if name in params:
+        if name in IMPLEMENTATION_AXES:
+            kind, vary = "implementation", None
+            if "vary" in ax:
+                raise SpecError(f"axes.{name}.vary: {name} is an implementation keyword, not a parameter; vary is "
+                                "for parameters")
+        elif name in params:
             kind = "parameter"
             vary = ax.get("vary")
             if vary not in VARY:
@@ -337,8 +391,9 @@ def _check(data, source, gen) -> Spec:
                 raise SpecError(f"axes.{name}.vary: {name} is a gain, not a parameter; vary is for parameters")
         else:
             every = sorted({g for gs in gain_sets.values() for g in gs})
-            raise SpecError(f"unknown axis {name!r}: neither a parameter ({', '.join(params)}) nor a gain of "
-                            f"{', '.join(controllers)} ({', '.join(every)})")
+            raise SpecError(f"unknown axis {name!r}: neither a parameter ({', '.join(params)}), a gain of "
+                            f"{', '.join(controllers)} ({', '.join(every)}) nor an implementation keyword "
+                            f"({', '.join(IMPLEMENTATION_AXES)})")
         values = _values(name, ax)
         if kind == "parameter":
             for v in values:
@@ -347,19 +402,50 @@ def _check(data, source, gen) -> Spec:
                     raise SpecError(f"axes.{name}: {why}")
         axes.append(Axis(name, kind, vary, values))
 
-    spec = Spec(study, list(controllers), seeds, seed, block, math, scenario, axes, source)
+    spec = Spec(study, list(controllers), seeds, seed, block, math, scenario, axes, source, impl)
     _check_points(spec, gen)
     return spec
 
 
+def _implementation_table(table) -> dict:
+    """The ``[implementation]`` table, its keys and their kinds checked (the values by ``implementation.resolve``)."""
+    _table("[implementation]", table, implementation.KEYWORDS)
+    out = {}
+    for key, value in table.items():
+        where = f"implementation.{key}"
+        if key == "discretization":
+            if not isinstance(value, str):
+                raise SpecError(f"{where} = {value!r}: expected a name, one of "
+                                f"{', '.join(map(repr, implementation.DISCRETIZATIONS))}")
+            out[key] = value
+        elif key in ("noise", "quantization", "limits"):
+            if not isinstance(value, dict):
+                allowed = implementation.LIMIT_KEYS if key == "limits" else implementation.CHANNELS
+                raise SpecError(f"{where} = {value!r}: expected a table of {', '.join(allowed)}")
+            out[key] = {name: _number(f"{where}.{name}", v) if not (isinstance(v, float) and _math.isinf(v)) else v
+                        for name, v in value.items()}
+        elif key == "actuator_lag" and isinstance(value, (list, tuple)):
+            if len(value) != 2:
+                raise SpecError(f"{where} = {value!r}: expected one tau (s) for both inputs, or [tau_u1, tau_u2]")
+            out[key] = tuple(_number(f"{where}[{i}]", v) for i, v in enumerate(value))
+        else:
+            out[key] = _number(where, value)
+    return out
+
+
 def _check_points(spec: Spec, gen) -> None:
     """Every point's parameters and gains as pvtol.montecarlo would check them, before any task starts."""
+    from ..simulation import check_lag
+
     for point in spec.points():
         args = spec.arguments(point)
         try:
             p = resolve_parameters(gen, args["parameters"])
             pm = resolve_model_parameters(gen, args["model_parameters"], p)
             gains.gain_vector(gen, point.controller, pm, args["gains_override"])
+            impl = implementation.resolve(gen.design, spec.scenario["dt"],
+                                          **{k: args[k] for k in implementation.KEYWORDS if k in args})
+            check_lag(impl, spec.scenario["dt"])
         except ValueError as exc:
             coords = ", ".join(f"{k} = {v!r}" for k, v in point.coords.items())
             raise SpecError(f"point {point.index} ({point.controller}{', ' if coords else ''}{coords}): {exc}") \
