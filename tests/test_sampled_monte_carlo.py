@@ -301,3 +301,39 @@ def test_cli_simulate_draws_the_sampled_runs(tmp_path, capsys):
     assert code == 0, err
     assert len(list((tmp_path / "wind-seed-1").glob("*.png"))) >= 1 and "implementation" in json.loads(
         (tmp_path / "no-wind" / "adrc" / "metrics.json").read_text())["provenance"]
+
+
+def test_cli_sweep_passes_the_flags_over_the_spec(tmp_path, capsys, monkeypatch):
+    """`pvtol sweep SPEC --sample-period ... --noise ...`: the flags reach pvtol.sweep as its implementation; a
+    bad combination with the spec is named (exit 2) before any cluster starts."""
+    import pvtol.studies.sweeps as sweeps
+
+    path = tmp_path / "spec.toml"
+    path.write_text('name = "t"\ncontrollers = ["adrc"]\nseeds = 2\n[scenario]\nhorizon = 1.0\n')
+    code, out, err = _run(["sweep", str(path), "--out", str(tmp_path / "o"), "--noise", "theta=0.01"], capsys)
+    assert code == 2 and "point 0 (adrc): noise given without a sample_period" in err, err
+    seen = {}
+
+    def fake(spec, out, **kw):
+        seen.update(kw)
+        raise sweeps.SweepError("stopped by the test")
+
+    monkeypatch.setattr(sweeps, "sweep", fake)
+    code, out, err = _run(["sweep", str(path), "--out", str(tmp_path / "o"), "--sample-period", "0.02",
+                           "--noise", "theta=0.01", "--actuator-lag", "0.03"], capsys)
+    assert code == 2 and "stopped by the test" in err
+    assert seen["implementation"] == {"sample_period": 0.02, "noise": {"theta": 0.01}, "actuator_lag": 0.03}
+
+
+@pytest.mark.slow
+def test_sampled_sweep_on_a_local_cluster_is_montecarlo_of_its_points(tmp_path):
+    from pvtol.studies.sweeps import read_sweep, sweep
+
+    spec = {**SPEC, "seeds": 3, "block": 2}
+    res = sweep(spec, tmp_path / "o", workers=1, progress=False)
+    assert res.runs_done == 12
+    df = read_sweep(tmp_path / "o")
+    rows = df[(df["sample_period"] == 0.02) & (df["noise_std_x_v"] == 0.01)].sort_values("run")
+    ref = montecarlo("adrc", runs=3, seed=0, horizon=1.0, threads=1, progress=False, sample_period=0.02,
+                     noise={"theta": 0.004, "x_v": 0.01}, actuator_lag=(0.03, 0.02), limits={"u2_max": 20.0})
+    np.testing.assert_array_equal(rows["int_alpha_sq"].to_numpy(), ref.runs["int_alpha_sq"])

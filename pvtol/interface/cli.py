@@ -563,9 +563,10 @@ def cmd_sweep(args) -> int:
     if not args.spec or not args.out:
         raise ValueError("expected `pvtol sweep SPEC.toml --out DIR` (`pvtol sweep --example > SPEC.toml` writes an "
                          "example spec; `pvtol sweep-plot DIR` draws a sweep)")
+    impl = _implementation(args, dt=False)  # checked with the spec's dt, per point, by pvtol.sweep
     try:
         res = sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                    progress=_progress(args), implementation=_implementation(args, dt=False) or None)
+                    progress=_progress(args), **({"implementation": impl} if impl else {}))
     except SweepError as exc:
         print(f"pvtol: error: {exc}", file=sys.stderr)
         return 2

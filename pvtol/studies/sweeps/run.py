@@ -105,6 +105,7 @@ class SweepResult:
 
 def _warm_cache(spec, gen):
     """Compile the spec's kernels into this machine's cache once, before the local workers start."""
+    from ...core.controllers import SAMPLED
     from ...engines.select import default_backend
     from ...engines.toolchain import CompilerUnavailable
 
@@ -115,6 +116,8 @@ def _warm_cache(spec, gen):
             if hasattr(be, "batch"):
                 for c in spec.controllers:
                     be.batch(c, spec.math)
+                    if spec.sampled:
+                        be.library(c, SAMPLED)
     except CompilerUnavailable:
         pass  # the workers fall back to the virtual machine and the sweep says so
 
@@ -259,7 +262,7 @@ def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, s
     from tqdm import tqdm
 
     try:  # every worker present loads pvtol and its kernels now, not inside the first task
-        client.run(prepare, s.controllers, s.math, gen.fingerprint)
+        client.run(prepare, s.controllers, s.math, gen.fingerprint, s.sampled)
     except Exception as exc:  # noqa: BLE001 - a worker's own error, e.g. WorkerMismatch
         raise SweepError(f"preparing the workers failed: {type(exc).__name__}: {exc}") from None
     n_workers = max(len(client.scheduler_info()["workers"]), 1)

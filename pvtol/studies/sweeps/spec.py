@@ -142,6 +142,11 @@ class Spec:
         return len(self.controllers) * _math.prod(len(a.values) for a in self.axes)
 
     @property
+    def sampled(self) -> bool:
+        """Whether some point may run the sampled-data loop (an ``[implementation]`` table or axis)."""
+        return bool(self.implementation) or any(a.kind == "implementation" for a in self.axes)
+
+    @property
     def n_runs(self) -> int:
         """Number of runs of the sweep."""
         return self.n_points * self.seeds

@@ -55,7 +55,7 @@ def _worker_generated(fingerprint: str):
     return gen
 
 
-def prepare(controllers, math: str, fingerprint: str) -> str:
+def prepare(controllers, math: str, fingerprint: str, sampled: bool = False) -> str:
     """Load pvtol and compile (or load from the worker's cache) the kernels of ``controllers`` on this worker.
 
     Parameters
@@ -64,12 +64,15 @@ def prepare(controllers, math: str, fingerprint: str) -> str:
     math : {'fast', 'exact'}
     fingerprint : str
         The driver's generated/ fingerprint; the worker's must be the same.
+    sampled : bool
+        Also the sampled-data loops (``Spec.sampled``: runs under an implementation model).
 
     Returns
     -------
     str
         The evaluation path this worker will use: 'compiled' or 'casadi-vm'.
     """
+    from ...core.controllers import SAMPLED
     from ...engines.select import default_backend
     from ...engines.toolchain import CompilerUnavailable
 
@@ -82,6 +85,8 @@ def prepare(controllers, math: str, fingerprint: str) -> str:
         try:
             for c in controllers:
                 be.batch(c, math)
+                if sampled:
+                    be.library(c, SAMPLED)
         except CompilerUnavailable:
             return "casadi-vm"
     return "compiled"
