@@ -22,9 +22,10 @@ from pvtol.studies.monte_carlo import evaluate_runs, montecarlo, run_seed
 from pvtol.studies.sweeps import SpecError, load_spec
 from pvtol.studies.sweeps.tasks import evaluate
 
-#: a flight computer at 50 Hz with a 10 ms computation delay, noisy position and angles, lagged saturated motors
+#: a flight computer at 50 Hz with a 10 ms computation delay, noisy position and angles, a quantized height,
+#: lagged, saturated, rate-limited motors
 VEHICLE = {"sample_period": 0.02, "delay": 0.01, "noise": {"x_v": 0.01, "alpha": 0.002, "theta": 0.004},
-           "actuator_lag": (0.03, 0.02), "limits": {"u2_max": 20.0, "u1_rate": 200.0}}
+           "quantization": {"y_v": 0.001}, "actuator_lag": (0.03, 0.02), "limits": {"u2_max": 20.0, "u1_rate": 200.0}}
 
 
 @pytest.fixture(scope="module")
@@ -141,7 +142,8 @@ BAD = [
     ({"sample_period": 0.015}, r"sample_period = 0\.015 is not a multiple of dt = 0\.01"),
     ({"sample_period": 0.02, "delay": 0.03}, r"delay = 0\.03 is outside \[0, sample_period\] = \[0, 0\.02\]"),
     ({"sample_period": 0.02, "delay": -0.01}, r"delay = -0\.01; allowed: a number >= 0"),
-    ({"sample_period": 0.02, "discretization": "tustin"}, r"discretization = 'tustin'; allowed: 'forward-euler', 'zoh'"),
+    ({"sample_period": 0.02, "discretization": "tustin"},
+     r"discretization = 'tustin'; allowed: 'forward-euler', 'zoh'"),
     ({"sample_period": 0.02, "noise": {"z": 0.1}}, r"noise: unknown channel 'z'; allowed: x_v, y_v, alpha, theta"),
     ({"sample_period": 0.02, "noise": {"theta": -0.1}}, r"noise\['theta'\] = -0\.1; allowed: a number >= 0"),
     ({"sample_period": 0.02, "limits": {"u1_rate": 10.0}}, r"limits\['u1_rate'\] = 10\.0 needs a lag on that input"),
@@ -210,7 +212,8 @@ def test_sweep_without_implementation_keeps_its_fingerprint(gen):
      r"point 0 \(adrc, sample_period = 0\.01, noise_std_x_v = 0\.0\): discretization = 'tustin'"),
     ({"axes": {"sample_period": {"values": [0.01, 0.02]}, "delay": {"values": [0.015]}}},
      r"point 0 .*delay = 0\.015 is outside \[0, sample_period\] = \[0, 0\.01\]"),
-    ({"axes": {"delay": {"values": [0.01]}}}, r"point 0 \(adrc, delay = 0\.01\): delay, noise, actuator_lag, limits given without a sample_period"),
+    ({"axes": {"delay": {"values": [0.01]}}},
+     r"point 0 \(adrc, delay = 0\.01\): delay, noise, actuator_lag, limits given without a sample_period"),
     ({"implementation": {"sample_period": 0.02, "noise": {"theta": -1.0}}, "axes": {}},
      r"noise\['theta'\] = -1\.0; allowed: a number >= 0"),
     ({"implementation": {"noise": 0.1}}, r"implementation\.noise = 0\.1: expected a table of x_v, y_v, alpha, theta"),
@@ -263,6 +266,10 @@ def test_every_command_has_the_implementation_flags(command):
     (["--sample-period", "0.02", "--quantization", "y_v=-0.1"], r"argument --quantization: y_v='-0\.1'; allowed"),
     (["--noise", "theta=0.01"], r"argument --noise: noise given without a sample_period"),
     (["--actuator-lag", "0.03"], r"argument --actuator-lag: actuator_lag given without a sample_period"),
+    (["--sample-period", "0.02", "--actuator-lag", "0.001"], r"argument --actuator-lag: actuator_lag\[0\] = 0\.001 s "
+                                                             r"is too fast for RK4 at dt = 0\.01"),
+    (["--sample-period", "0.02", "--limit", "u2_max=0"], r"argument --limit: limits\['u2_max'\] = 0\.0; allowed: a "
+                                                         r"number > 0, or inf"),
 ])
 def test_cli_bad_implementation_flags_exit_2_naming_the_flag(flags, message, capsys):
     code, out, err = _run(["montecarlo", "--runs", "1", "--no-progress", *flags], capsys)

@@ -306,8 +306,10 @@ def _implementation(args, dt=None) -> dict:
     if kw and dt is not False:
         gen = default_generated()
         step = gen.design["simulation"]["dt"] if dt is None else dt
+        from ..studies.simulation import check_lag
+
         try:
-            implementation.resolve(gen.design, step, **kw)
+            check_lag(implementation.resolve(gen.design, step, **kw), step)
         except ValueError as exc:
             text = str(exc)
             key = next((k for k in implementation.KEYWORDS if text.startswith(k)), None)

@@ -68,7 +68,8 @@ TOP_KEYS = ("name", "controllers", "seeds", "seed", "block", "math", "scenario",
 #: the prefix of a noise std axis: noise_std_<channel>, one of implementation.CHANNELS
 NOISE_AXIS = "noise_std_"
 #: the implementation keywords that can be axes (each a number; actuator_lag: the lag of both inputs)
-IMPLEMENTATION_AXES = ("sample_period", "delay", "actuator_lag") + tuple(NOISE_AXIS + c for c in implementation.CHANNELS)
+IMPLEMENTATION_AXES = (("sample_period", "delay", "actuator_lag")
+                       + tuple(NOISE_AXIS + c for c in implementation.CHANNELS))
 SCENARIO_KEYS = ("horizon", "dt", "theta0")
 AXIS_KEYS = ("vary", "values", "range", "num", "uniform", "normal", "samples", "seed")
 VARY = ("plant", "model", "both")
