@@ -240,7 +240,7 @@ def _run(args, capsys):
     return code, cap.out, cap.err
 
 
-@pytest.mark.parametrize("command", ["simulate", "montecarlo", "sweep"])
+@pytest.mark.parametrize("command", ["simulate", "montecarlo", "sweep", "tune"])
 def test_every_command_has_the_implementation_flags(command):
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices[command]
@@ -344,3 +344,80 @@ def test_sampled_sweep_on_a_local_cluster_is_montecarlo_of_its_points(tmp_path):
     ref = montecarlo("adrc", runs=3, seed=0, horizon=1.0, threads=1, progress=False, sample_period=0.02,
                      noise={"theta": 0.004, "x_v": 0.01}, actuator_lag=(0.03, 0.02), limits={"u2_max": 20.0})
     np.testing.assert_array_equal(rows["int_alpha_sq"].to_numpy(), ref.runs["int_alpha_sq"])
+
+
+# --- tune ----------------------------------------------------------------------------------------------------
+
+def test_tune_refuses_what_it_cannot_differentiate(capsys):
+    from pvtol.studies.tuning import tune
+
+    with pytest.raises(ValueError, match=r"discretization = 'zoh': the tuning gradient differentiates the discrete "
+                                         r"observer of 'forward-euler' only"):
+        tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False, sample_period=0.02, discretization="zoh")
+    with pytest.raises(ValueError, match="noise given without a sample_period"):
+        tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False, noise={"theta": 0.01})
+    code, out, err = _run(["tune", "--gains-out", "/nonexistent-dir-pvtol/t.toml", "--sample-period", "0.02",
+                           "--discretization", "zoh"], capsys)
+    assert code == 2 and "argument --discretization: 'zoh': tune differentiates" in err, err
+    code, out, err = _run(["tune", "--noise", "theta=0.01"], capsys)
+    assert code == 2 and "argument --noise: noise given without a sample_period" in err, err
+
+
+def _sampled_runset(gen, kw, steps=300, seeds=2):
+    from pvtol.engines import wind
+    from pvtol.engines.select import default_backend
+    from pvtol.studies import simulation
+    from pvtol.studies.tuning.objective import RunSet, weight_vector
+
+    be = default_backend(gen)
+    impl = implementation.resolve(gen.design, 0.01, **kw)
+    ds = []
+    for i in range(seeds):
+        d = wind.held(be.wind(wind.uniforms(run_seed(7, i), steps), gen.design["wind"]["scale"]), steps, 1)
+        ds.append(implementation.step_inputs(impl, d, steps, 0.01, run_seed(7, i), be.noise))
+    return RunSet(gen, "adrc", [gen.default_parameters()], gen.default_parameters(), ds,
+                  simulation.initial_state(gen, "adrc", 0.1), 0.01, weight_vector(gen, "adrc"), threads=1, impl=impl)
+
+
+@pytest.mark.slow
+def test_sampled_objective_is_montecarlo_and_its_gradient_the_differences(gen):
+    """The tuning fold of the sampled loop: J is montecarlo's weighted indices of the same runs (noise, delay,
+    lag); dJ/dk through the discrete observer (q of k) against central differences, every decision gain.
+    Step and tolerance as tests/test_tuning.py argues them (300 steps here: less rounding than its 3000)."""
+    from pvtol.studies.tuning.objective import weight_vector
+    from pvtol.studies.tuning.tune import decision_gains
+
+    kw = {"sample_period": 0.02, "delay": 0.01, "noise": {"theta": 0.004, "x_v": 0.01}, "actuator_lag": 0.03}
+    rs = _sampled_runset(gen, kw)
+    k = pvtol.core.gains.default_gains(gen, "adrc")
+    out = rs.evaluate(k, gradient=True)
+    mc = montecarlo("adrc", runs=2, seed=7, horizon=3.0, progress=False, **kw)
+    w = weight_vector(gen, "adrc")
+    expect = sum(w[i] * mc.runs[n] for i, n in enumerate(gen.controller("adrc")["index_names"]))
+    np.testing.assert_allclose(out[:, 0], expect, rtol=1e-12)
+    names = gen.controller("adrc")["gain_names"]
+    exact, fd = [], []
+    for n in decision_gains(gen, "adrc"):
+        i = names.index(n)
+        h = 1e-5 * abs(k[i])
+        kp, km = k.copy(), k.copy()
+        kp[i] += h
+        km[i] -= h
+        fd.append((rs.evaluate(kp)[0, 0] - rs.evaluate(km)[0, 0]) / (2 * h))
+        exact.append(out[0, 2 + i])
+    exact = np.array(exact)
+    assert np.max(np.abs(exact - np.array(fd))) <= 1e-6 * np.max(np.abs(exact))
+
+
+@pytest.mark.slow
+def test_tune_under_the_implementation_model(gen):
+    """A short tune of the sampled loop: its result records the model, and its nominal runs are simulate's."""
+    from pvtol.studies.tuning import tune
+
+    kw = {"sample_period": 0.02, "noise": {"theta": 0.004}, "actuator_lag": 0.03}
+    r = tune("adrc", gains=["omega_n_alpha", "k_alpha_1"], seeds=1, max_iter=2, heldout_runs=8, progress=False,
+             **kw)
+    assert r.implementation == implementation.resolve(gen.design, 0.01, **kw).as_dict()
+    assert r.heldout["tuned"]["runs"] == 8 and "implementation: T_s = 0.02 s" in r.toml(gen)
+    s = pvtol.simulate("adrc", gains_override=r.gains, **kw)
+    assert r.nominal["tuned"] == s.metrics

@@ -515,9 +515,13 @@ def cmd_tune(args) -> int:
         if path.is_dir():
             raise ValueError(f"{option} {path}: is a directory; give a file path")
         _check_directory(option, path.parent, f"{path}")
+    impl = _implementation(args)
+    if impl.get("discretization", "forward-euler") != "forward-euler":
+        args.implementation_parser.error(f"argument --discretization: {impl['discretization']!r}: tune differentiates "
+                                         "the discrete observer of 'forward-euler' only; allowed: forward-euler")
     res = tune(args.controller, gains=args.gain, seeds=args.seeds, box=_box(args.box), sigma=args.sigma,
                seed=args.seed, max_iter=args.max_iter, heldout_runs=args.heldout_runs, progress=not args.no_progress,
-               threads=args.threads, start=_gains(args, args.controller))
+               threads=args.threads, start=_gains(args, args.controller), **impl)
     for _, path in outs:
         path.parent.mkdir(parents=True, exist_ok=True)
     res.save(args.gains_out)
@@ -863,6 +867,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", dest="no_progress", action=_Deprecated, nargs=0, new="--no-progress",
                    help=argparse.SUPPRESS)  # deprecated spelling
     _add_gains_option(t, "starting gains (a gains file; default design.toml's)")
+    _add_implementation_options(t)
     t.set_defaults(func=cmd_tune)
     v = _command(sub, "convergence", "every index of every controller at dt = 0.01, 0.005, 0.0025",
                  "Every index of every controller at dt = 0.01, 0.005 and 0.0025 s, with and without wind, and "

@@ -15,6 +15,15 @@ compiled into the compile cache (pvtol/engines/compiled.py), as the forward path
 
 Nothing of the model or the laws is retyped here: every formula comes from
 generated/ through pvtol/contract/rk4.py's builders.
+
+Under an implementation model with a sample period (pvtol.core.implementation)
+the fold is the sampled-data loop's (pvtol/contract/sampled.py) and its gains
+input is ``kq = (k, q)``: the discrete observer's entries of q are built
+symbolically from the generated ``observer_matrices_<c>`` at (p_model, k) by
+``implementation.discrete_observer``, so dJ/dk goes through the observer's
+discretization too; the rest of q (lags, limits, quantization) does not depend
+on k. Only the forward-Euler discretization is differentiated so (the zero-order
+hold's matrix exponential is not built symbolically).
 """
 
 from __future__ import annotations
@@ -30,8 +39,10 @@ import numpy as np
 
 from ...contract import rk4
 
+from ...core import implementation
+from ...core.controllers import SAMPLED
 from ...engines.vm import VirtualMachine
-from ...engines.backend import initial_accumulator
+from ...engines.backend import initial_accumulator, sampled_state_names
 from ...engines.compiled import CFunction
 from ...engines.toolchain import CompilerUnavailable, cache_dir, load_library
 from ...core.controllers import tag
@@ -70,25 +81,62 @@ def weight_vector(gen, controller, weights=None) -> np.ndarray:
     return np.array([given.get(n, 0.0) for n in names], dtype=float)
 
 
-def build_functions(gen, controller, steps: int) -> dict:
+def check_differentiable(impl) -> None:
+    """Refuse (ValueError) an implementation model whose objective is not differentiated (``build_functions``)."""
+    if impl is not None and not impl.ideal and impl.discretization != "forward-euler":
+        raise ValueError(f"discretization = {impl.discretization!r}: the tuning gradient differentiates the "
+                         "discrete observer of 'forward-euler' only (the zero-order hold's matrix exponential "
+                         "is not built symbolically); allowed under tune: 'forward-euler'")
+
+
+def sampled_q(gen, controller, pm, k, impl, tail):
+    """q of the sampled step as an expression of (p_model, k): the discrete observer's entries on their patterns
+    (``implementation.discrete_observer`` of the generated ``observer_matrices_<c>``), then ``tail``, the numbers
+    of q that do not depend on the gains (``implementation.q_vector``'s lags, limits and quantization steps)."""
+    check_differentiable(impl)
+    entry = gen.controller(controller)["sampled"]
+    pat = entry["patterns"]
+    parts = []
+    if pat["Phi"]:
+        out = gen.load(entry["observer_matrices_function"])(p_model=pm, k=k)
+        mats = implementation.discrete_observer(out["A_o"], out["B_m"], out["B_nu"], impl.sample_period,
+                                                impl.delay, impl.discretization)
+        for key, M in zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats):
+            parts += [M[r, c] for r, c in pat[key]]
+    return ca.vertcat(*parts, ca.DM(np.asarray(tail, dtype=float)))
+
+
+def q_tail(gen, controller, pm, k, impl) -> np.ndarray:
+    """The entries of ``implementation.q_vector`` after the discrete observer's (they do not depend on k)."""
+    pat = gen.controller(controller)["sampled"]["patterns"]
+    n_obs = sum(len(pat[key]) for key in ("Phi", "Gamma_m", "Gamma_0", "Gamma_1"))
+    return implementation.q_vector(gen, controller, pm, k, impl)[n_obs:]
+
+
+def build_functions(gen, controller, steps: int, impl=None, tail=None) -> dict:
     """CasADi functions of one run over ``steps`` steps: ``J`` and ``grad`` (MX, over generated functions).
 
     ``tune_J_<c>(acc0, t[1 x steps], d[3 x steps], p, p_model, k, dt, w) -> [J, alive]`` and
-    ``tune_grad_<c>(...) -> [J, alive, dJ/dk]`` (dJ/dk over every entry of k).
+    ``tune_grad_<c>(...) -> [J, alive, dJ/dk]`` (dJ/dk over every entry of k). With a sampled
+    ``impl`` (pvtol.core.implementation.Implementation) the sampled-data loop's fold, d of its
+    ``sampled.D_ROWS`` rows, and the step's q from (p_model, k) (``sampled_q``, with ``tail``).
     """
-    fns = VirtualMachine(gen).functions(controller)
+    sampled = impl is not None and not impl.ideal
+    fns = VirtualMachine(gen).functions(controller, SAMPLED if sampled else False)
     chunk_fn, step_fn = fns["indices"], fns["monitored_step"]
     chunk = chunk_fn.size2_in(1)
     full, rem = divmod(steps, chunk)
     n_acc = chunk_fn.size1_in(0)
     info = gen.controller(controller)
-    n_x, n_i = len(info["state_names"]), len(info["index_names"])
+    n_x = len(sampled_state_names(info) if sampled else info["state_names"])
+    n_i = len(info["index_names"])
     acc0 = ca.MX.sym("acc0", n_acc)
     t = ca.MX.sym("t", 1, steps)
-    d = ca.MX.sym("d", 3, steps)
+    d = ca.MX.sym("d", chunk_fn.size1_in(2), steps)
     p = ca.MX.sym("p", chunk_fn.size1_in(3))
     pm = ca.MX.sym("p_model", chunk_fn.size1_in(4))
-    k = ca.MX.sym("k", chunk_fn.size1_in(5))
+    k = ca.MX.sym("k", len(info["gain_names"]) if sampled else chunk_fn.size1_in(5))
+    kq = ca.vertcat(k, sampled_q(gen, controller, pm, k, impl, tail)) if sampled else k
     dt = ca.MX.sym("dt")
     w = ca.MX.sym("w", n_i)
     acc = acc0
@@ -96,7 +144,7 @@ def build_functions(gen, controller, steps: int) -> dict:
     for fn, count, lo, hi in ((chunk_fn, full, 0, full * chunk), (step_fn, rem, full * chunk, steps)):
         if count:
             rep = lambda s: ca.repmat(s, 1, count)  # noqa: E731
-            acc = fn.fold(count)(acc, t[:, lo:hi], d[:, lo:hi], rep(p), rep(pm), rep(k), rep(dt))
+            acc = fn.fold(count)(acc, t[:, lo:hi], d[:, lo:hi], rep(p), rep(pm), rep(kq), rep(dt))
     J = ca.dot(w, acc[n_x:n_x + n_i])
     alive = acc[n_acc - len(rk4.MONITOR) + rk4.MONITOR.index("alive")]
     c = tag(gen, controller)
@@ -127,25 +175,43 @@ class RunSet:
     p_model : ndarray
         The controller's model of the parameters (the same for every run).
     winds : list of ndarray (steps, 3)
-        Wind sequences (each plant runs each).
+        Wind sequences (each plant runs each); with ``impl``, each run's per-step input
+        of the sampled loop instead (``implementation.step_inputs``: wind, noise, schedule).
     xa0 : ndarray
-        Initial closed-loop state with zero integrals.
+        Initial closed-loop state with zero integrals (the continuous loop's; with ``impl``
+        the sampled loop's state is made from its plant part).
     dt : float
     weights : ndarray
         Over the controller's index names (``weight_vector``).
     threads : int, optional
         Worker threads (default: every core).
+    impl : pvtol.core.implementation.Implementation, optional
+        The implementation model of the runs (default: the continuous loop); with a
+        sample period, forward Euler only (``check_differentiable``).
     """
 
-    def __init__(self, gen, controller, plants, p_model, winds, xa0, dt, weights, threads=None):
+    def __init__(self, gen, controller, plants, p_model, winds, xa0, dt, weights, threads=None, impl=None):
         self.gen, self.controller = gen, controller
         steps = winds[0].shape[0]
         self.steps = steps
-        self.fns = build_functions(gen, controller, steps)
-        self.plants = [np.ascontiguousarray(p, dtype=float) for p in plants]
+        self.impl = None if impl is None or impl.ideal else impl
         self.p_model = np.ascontiguousarray(p_model, dtype=float)
+        info = gen.controller(controller)
+        if self.impl is not None:
+            from ..simulation import sampled_initial_state
+
+            check_differentiable(self.impl)
+            from ...core.gains import default_gains
+
+            # the tail of q does not depend on the gains: taken at the default ones
+            tail = q_tail(gen, controller, self.p_model, default_gains(gen, controller), self.impl)
+            self.fns = build_functions(gen, controller, steps, self.impl, tail)
+            self.acc0 = initial_accumulator(sampled_initial_state(gen, controller, xa0), sampled_state_names(info))
+        else:
+            self.fns = build_functions(gen, controller, steps)
+            self.acc0 = initial_accumulator(xa0, info["state_names"])
+        self.plants = [np.ascontiguousarray(p, dtype=float) for p in plants]
         self.winds = [np.ascontiguousarray(w, dtype=float) for w in winds]
-        self.acc0 = initial_accumulator(xa0, gen.controller(controller)["state_names"])
         self.t = np.ascontiguousarray(dt * np.arange(steps))
         self.dt = np.array([float(dt)])
         self.w = np.ascontiguousarray(weights, dtype=float)

@@ -12,6 +12,11 @@ nominal plant) and the crosswind seeds run_seed(seed, i), i < seeds, of
 sum_i w_i index_i over the paper's 30 s scenario (pvtol.studies.tuning.objective),
 controller at the nominal model; gradient by CasADi's reverse mode, compiled.
 
+Under an implementation model (``sample_period=`` and the other keywords of
+``pvtol.simulate``; forward Euler only) the objective's runs, the nominal runs
+and the held-out Monte Carlo are the sampled-data loop's, each run's noise from
+its seed; the constraints stay those of the continuous loop at hover.
+
 Constraints, at every plant: the smooth spectral abscissa at hover
 <= -sigma (pvtol.studies.tuning.stability), and max |lambda| dt <= rk4_bound (the
 fixed-step RK4 stays accurate, so the optimizer cannot win by integration
@@ -34,15 +39,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from ...core import gains as gains_mod
+from ...core import gains as gains_mod, implementation
 from ...engines import wind as wind_mod
 from ...engines.select import default_backend
 from ...core.controllers import check, function_name
 from ..monte_carlo import run_seed, summarize
-from ..simulation import initial_state
+from ..simulation import check_lag, initial_state
 from ...core.validation import check_generated, finite_scalar, integer, resolve_parameters, step_count
 from .gains_file import GAIN_TABLES, gains_toml, write_text_atomic
-from .objective import WEIGHTED, RunSet, weight_vector
+from .objective import WEIGHTED, RunSet, check_differentiable, weight_vector
 from .stability import HoverStability
 
 #: phase 2: trust box (in log k) of each SLSQP round, iterations a round, least relative gain a round
@@ -153,6 +158,8 @@ class TuneResult:
         ``start``/``tuned``: the indices of the no-wind scenario at the nominal plant.
     heldout : dict
         ``start``/``tuned``: Monte Carlo summaries over held-out plants and seeds (``runs``, ``plants``).
+    implementation : dict or None
+        The implementation model of every run (``Implementation.as_dict``); None: the continuous loop.
     elapsed : float
         Wall time of the tuning (s).
     message : str
@@ -179,6 +186,7 @@ class TuneResult:
     heldout: dict = field(default_factory=dict)
     elapsed: float = 0.0
     message: str = ""
+    implementation: dict = field(default=None)
 
     def toml(self, gen=None) -> str:
         """The gains file text (design.toml's loop tables) with a header saying how it was made."""
@@ -191,7 +199,8 @@ class TuneResult:
                   f"{len(self.plants)} plants ({box}), controller at the nominal model\n"
                   f"stability margin asked: sigma = {self.sigma:g}; reached: {self.sigma_achieved:.4g} "
                   f"({'feasible' if self.feasible else 'NOT feasible'})\n"
-                  f"load with pvtol.load_gains(path) or --gains FILE")
+                  + (f"implementation: {_describe(self.implementation)}\n" if self.implementation else "")
+                  + "load with pvtol.load_gains(path) or --gains FILE")
         return gains_toml(self.gains, self.controller, gen, header)
 
     def save(self, path, gen=None) -> None:
@@ -207,6 +216,7 @@ class TuneResult:
             "plants": [p.tolist() for p in self.plants], "box": {k: list(v) for k, v in self.box.items()},
             "seeds": self.seeds, "seed": self.seed, "eigen": self.eigen, "nominal": self.nominal,
             "heldout": self.heldout, "elapsed": self.elapsed, "message": self.message,
+            **({"implementation": self.implementation} if self.implementation is not None else {}),
         }
 
     def plot(self, path) -> None:
@@ -253,13 +263,17 @@ def _say(progress, text):
         print(text, file=sys.stderr, flush=True)
 
 
-def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=None) -> dict:
+def _describe(model: dict) -> str:
+    return implementation.Implementation(**{**model, "actuator_lag": tuple(model["actuator_lag"])}).describe()
+
+
+def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=None, impl=None) -> dict:
     """A Monte Carlo over plants and seeds that the objective did not use (``runs`` runs in all).
 
     With a box: ``runs // 8`` plants drawn uniformly from it (numpy's Generator of
     ``seed + 1``), 8 crosswind runs each, plant j with ``pvtol.montecarlo(seed = seed + 1 + j)``;
     without: ``runs`` runs at the nominal plant, ``montecarlo(seed = seed + 1)``.
-    The controller is at ``p_model`` throughout.
+    The controller is at ``p_model`` throughout; ``impl``: the implementation keywords of every run.
     """
     from ..monte_carlo import montecarlo
 
@@ -273,7 +287,8 @@ def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=N
     parts = []
     for j, plant in enumerate(plants):
         r = montecarlo(controller, runs=per, seed=seed + 1 + j, parameters=plant or None, model_parameters=p_model,
-                       gains_override=gains_override, generated=gen, threads=threads, progress=False)
+                       gains_override=gains_override, generated=gen, threads=threads, progress=False,
+                       **(impl or {}))
         parts.append(r.runs)
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     out = summarize(merged)
@@ -283,7 +298,9 @@ def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=N
 
 
 def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None, seed=None, max_iter=100,
-         heldout_runs=1000, start=None, progress=True, threads=None, generated=None) -> TuneResult:
+         heldout_runs=1000, start=None, progress=True, threads=None, generated=None, sample_period=None,
+         discretization=None, delay=None, noise=None, quantization=None, actuator_lag=None,
+         limits=None) -> TuneResult:
     """Tune gains of an ADRC loop: exact gradients of the weighted 30 s indices, stability at hover as constraint.
 
     Parameters
@@ -316,6 +333,13 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
         Worker threads of the objective and the Monte Carlo (default: every core).
     generated : pvtol.Generated, optional
         Another generated/ directory.
+    sample_period, discretization, delay, noise, quantization, actuator_lag, limits : optional
+        The implementation model of the runs, as for ``pvtol.simulate`` (default: the
+        continuous loop). With a sample period the objective's runs are the sampled-data
+        loop's (run i's noise from ``run_seed(seed, i)``), differentiated through the
+        discrete observer: ``discretization`` must be 'forward-euler'. The held-out
+        Monte Carlo and the nominal runs use it too; the stability constraints are the
+        continuous loop's at hover.
 
     Returns
     -------
@@ -326,7 +350,8 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     ValueError
         For bad input, naming it: an unknown gain name (the allowed listed), a
         box with an unknown parameter or lo >= hi or non-physical bounds,
-        sigma < 0, a sliding-mode controller.
+        sigma < 0, a sliding-mode controller, a bad implementation model or
+        one with the 'zoh' discretization.
     """
     from ...core.generated import default_generated
 
@@ -367,6 +392,12 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     sim = gen.design["simulation"]
     dt = float(sim["dt"])
     steps = step_count(dt, sim["horizon"])
+    impl_kw = {key: v for key, v in zip(implementation.KEYWORDS, (sample_period, discretization, delay, noise,
+                                                                   quantization, actuator_lag, limits))
+               if v is not None}
+    impl = implementation.resolve(gen.design, dt, **impl_kw)
+    check_lag(impl, dt)
+    check_differentiable(impl)
     p_model = gen.default_parameters()
     all_names = gen.controller(controller)["gain_names"]
     k0 = gains_mod.gain_vector(gen, controller, p_model, start)
@@ -384,8 +415,11 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
     winds = [wind_mod.held(be.wind(wind_mod.uniforms(run_seed(seed, i), n_w), scale), steps, hold)
              for i in range(seeds)]
+    if not impl.ideal:  # each run's per-step input of the sampled loop: its wind, its noise, the schedule
+        winds = [implementation.step_inputs(impl, d, steps, dt, run_seed(seed, i), be.noise)
+                 for i, d in enumerate(winds)]
     runset = RunSet(gen, controller, plants, p_model, winds, initial_state(gen, controller, sim["theta0"]), dt, w,
-                    threads=threads)
+                    threads=threads, impl=impl)
     stabs = [HoverStability(gen, controller, p, p_model, tu["softmax_beta"], dt) for p in plants]
     rk4_bound = float(tu["rk4_bound"])
     _say(progress, f"tune {controller}: {len(names)} gains, {len(plants)} plant(s) x {seeds} seeds x {steps} steps; "
@@ -426,7 +460,7 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
         return cache[key]
 
     result = TuneResult(controller, names, start_gains, dict(start_gains), sigma=sigma, plants=plants, box=box,
-                        seeds=seeds, seed=seed)
+                        seeds=seeds, seed=seed, implementation=None if impl.ideal else impl.as_dict())
 
     # -- phase 1: stabilize (minimize the worst smooth abscissa), if the start breaks the margin
     z = z0.copy()
@@ -581,11 +615,11 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     from ..simulation import simulate
 
     for label, g in (("start", result.start), ("tuned", result.gains)):
-        r = simulate(controller, gains_override=g, generated=gen)
+        r = simulate(controller, gains_override=g, generated=gen, **impl_kw)
         result.nominal[label] = {kk: v for kk, v in r.metrics.items()}
     if heldout_runs:
         for label, g in (("start", result.start), ("tuned", result.gains)):
-            result.heldout[label] = heldout(gen, controller, g, box, p_model, seed, heldout_runs, threads)
+            result.heldout[label] = heldout(gen, controller, g, box, p_model, seed, heldout_runs, threads, impl_kw)
     result.elapsed = time.perf_counter() - t_start
     _say(progress, f"tune {controller}: sigma reached {result.sigma_achieved:.4g} "
                    f"({'feasible' if result.feasible else 'not feasible'} for sigma = {sigma:g}) "
