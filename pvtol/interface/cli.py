@@ -276,7 +276,8 @@ def _add_implementation_options(parser):
     channels = ", ".join(implementation.CHANNELS)
     g = parser.add_argument_group(
         "implementation model", "how the controller runs on the vehicle (pvtol.core.implementation); default: "
-        "[implementation] of design.toml, the continuous (ideal) loop. Every flag but --sample-period needs one.")
+        "[implementation] of design.toml, the continuous (ideal) loop. --delay, --noise, --quantization, "
+        "--actuator-lag and --limit need --sample-period.")
     g.add_argument("--sample-period", type=_number_at_least(0.0, "a number > 0 (s), a multiple of dt", strict=True),
                    default=None, metavar="T_S", help="sample period of the controller (s), a multiple of dt")
     g.add_argument("--discretization", choices=implementation.DISCRETIZATIONS, default=None,
@@ -794,7 +795,8 @@ def build_parser() -> argparse.ArgumentParser:
                  "Run a sweep spec (TOML: controllers, axes of parameters and gains, wind seeds per point) on a "
                  "Dask cluster (a local one by default) and write its runs as a Parquet dataset into "
                  "--out DIR/<fingerprint>/; the same command again resumes. `pvtol sweep --example` prints a "
-                 "commented example spec; `pvtol sweep-plot DIR` draws the result.")
+                 "commented example spec; `pvtol sweep-plot DIR` draws the result. The implementation flags set "
+                 "keys of the spec's [implementation] table for every point (its axes still apply over them).")
     w.add_argument("spec", nargs="?", help="the sweep spec (TOML; `pvtol sweep --example` prints one)")
     w.add_argument("--out", default=None, metavar="DIR", help="output directory (the same command again resumes)")
     w.add_argument("--example", action="store_true", help="print a commented example spec on stdout and exit")
