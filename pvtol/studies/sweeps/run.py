@@ -105,6 +105,7 @@ class SweepResult:
 
 def _warm_cache(spec, gen):
     """Compile the spec's kernels into this machine's cache once, before the local workers start."""
+    from ...core.controllers import SAMPLED
     from ...engines.select import default_backend
     from ...engines.toolchain import CompilerUnavailable
 
@@ -115,6 +116,8 @@ def _warm_cache(spec, gen):
             if hasattr(be, "batch"):
                 for c in spec.controllers:
                     be.batch(c, spec.math)
+                    if spec.sampled:
+                        be.library(c, SAMPLED)
     except CompilerUnavailable:
         pass  # the workers fall back to the virtual machine and the sweep says so
 
@@ -168,7 +171,7 @@ def _check_arguments(scheduler, workers, progress):
     return workers
 
 
-def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult:
+def sweep(spec, out, scheduler=None, workers=None, progress=None, implementation=None) -> SweepResult:
     """Run a sweep: every grid point of ``spec`` over its wind seeds, on Dask, into a Parquet dataset in ``out``.
 
     Parameters
@@ -189,6 +192,9 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
     progress : bool, optional
         Progress bar on stderr (tasks, runs, runs per second); default when
         stderr is a terminal.
+    implementation : dict, optional
+        Implementation keywords (sample_period, delay, noise, ...: pvtol.core.implementation)
+        set over the spec's ``[implementation]`` table, key by key, for every point.
 
     Returns
     -------
@@ -207,7 +213,7 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None) -> SweepResult
     t0 = time.perf_counter()
     workers = _check_arguments(scheduler, workers, progress)
     gen = default_generated()
-    s = load_spec(spec, gen)
+    s = load_spec(spec, gen, implementation)
     store = Store(out, s, gen)
     store.open()
     if store.previous:
@@ -256,7 +262,7 @@ def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, s
     from tqdm import tqdm
 
     try:  # every worker present loads pvtol and its kernels now, not inside the first task
-        client.run(prepare, s.controllers, s.math, gen.fingerprint)
+        client.run(prepare, s.controllers, s.math, gen.fingerprint, s.sampled)
     except Exception as exc:  # noqa: BLE001 - a worker's own error, e.g. WorkerMismatch
         raise SweepError(f"preparing the workers failed: {type(exc).__name__}: {exc}") from None
     n_workers = max(len(client.scheduler_info()["workers"]), 1)
