@@ -9,6 +9,8 @@ evaluator of a single function differs between the paths.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..contract import rk4, sampled as sampled_loop
@@ -59,7 +61,7 @@ class Backend:
         std = _f64(std).reshape(-1)
         if u.shape[0] == 0:
             return np.zeros((0, std.size))
-        fn = self.gen.load("noise_from_uniform").map(u.shape[0])
+        fn = _noise_map(self.gen, u.shape[0])
         n = fn(u.T, np.repeat(std[:, None], u.shape[0], axis=1))
         return np.ascontiguousarray(np.asarray(n, dtype=float).T)
 
@@ -178,6 +180,12 @@ class Backend:
                 ev.run([row, first + c * stride, first + c * stride, 0, 0, 0, 0], 1 - row)
                 row = 1 - row
         return acc[row].copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _noise_map(gen, n: int):
+    """``noise_from_uniform`` of ``gen`` mapped over n samples: made once per size (a map takes milliseconds to build)."""
+    return gen.load("noise_from_uniform").map(n)
 
 
 def sampled_state_names(info) -> list:
