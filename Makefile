@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow portability run robustness derive bench docs clean check-generated wheel-check
+.PHONY: install test test-slow portability run robustness vehicle derive bench docs clean check-generated wheel-check
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
@@ -27,9 +27,9 @@ test-slow: $(STAMP)
 # cache's key: each target's libraries sit beside the others, none is shared.
 PORTABILITY_LAPACK := tests/test_conditioning.py tests/test_tuning.py tests/test_model_mismatch.py \
 	tests/test_stability_map.py tests/test_margins.py tests/test_closed_loop.py tests/test_errata.py \
-	tests/test_linearization_flatness.py
+	tests/test_linearization_flatness.py tests/test_sampled.py
 PORTABILITY_C := tests/test_compiled.py tests/test_batch.py tests/test_seeds.py tests/test_robust_monte_carlo.py \
-	tests/test_wind.py tests/test_model_mismatch.py tests/test_tuning.py
+	tests/test_wind.py tests/test_model_mismatch.py tests/test_tuning.py tests/test_sampled.py
 CORETYPE := $(PY) -c "import numpy, scipy.linalg; from threadpoolctl import threadpool_info as i; \
 	print('OpenBLAS core:', sorted({(d.get('architecture'), d.get('version')) for d in i() if d.get('internal_api') == 'openblas'}))"
 portability: $(STAMP)
@@ -54,6 +54,10 @@ robustness: $(STAMP)
 	$(VENV)/bin/pvtol margins --out results/robustness
 	for c in adrc smc; do $(VENV)/bin/pvtol montecarlo --controller $$c --runs 2000 --seed 1 --no-progress \
 		--parameter m_p=uniform:0.2:0.4 --parameter l_p=normal:0.5:0.05 --csv results/robustness/robust_$$c.csv; done
+
+# the scenario as a flight computer runs it (docs/vehicle.md): about 10 minutes on 2 cores
+vehicle: $(STAMP)
+	$(VENV)/bin/pvtol vehicle --runs 100 --seed 1 --no-progress --out results/vehicle
 
 derive: $(STAMP)
 	$(PY) -m derive

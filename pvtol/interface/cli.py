@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..contract.assumptions import DISCRETIZATIONS
+from ..core import implementation
 from ..core.defaults import controller_names
 from ..core.generated import GeneratedMismatchError, default_generated
 from ..engines.toolchain import CompilerUnavailable
@@ -215,6 +216,110 @@ def _controller_list(names):
     return parse
 
 
+#: the flag of each implementation keyword (pvtol.core.implementation.KEYWORDS)
+IMPLEMENTATION_FLAGS = {"sample_period": "--sample-period", "discretization": "--discretization", "delay": "--delay",
+                        "noise": "--noise", "quantization": "--quantization", "actuator_lag": "--actuator-lag",
+                        "limits": "--limit"}
+
+
+def _number_at_least(minimum: float, what: str, strict=False, allow_inf=False):
+    """An argparse type: a float >= minimum (> with ``strict``), finite unless ``allow_inf``."""
+
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {what}") from None
+        if v != v or (not allow_inf and v in (float("inf"), float("-inf"))) or (v <= minimum if strict else
+                                                                                 v < minimum):
+            raise argparse.ArgumentTypeError(f"{text!r}; allowed: {what}")
+        return v
+
+    return parse
+
+
+def _lag(text):
+    """``--actuator-lag``: one tau >= 0 for both inputs, or TAU_U1,TAU_U2."""
+    parts = text.split(",")
+    if len(parts) not in (1, 2):
+        raise argparse.ArgumentTypeError(f"{text!r}; allowed: one tau >= 0 (s) for both inputs, or TAU_U1,TAU_U2")
+    one = _number_at_least(0.0, "one tau >= 0 (s) for both inputs, or TAU_U1,TAU_U2")
+    values = [one(p) for p in parts]
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+class _NamedValues(argparse.Action):
+    """A repeatable ``--flag NAME=VALUE`` into a dict {NAME: VALUE}: NAME one of ``names``, VALUE by ``value``."""
+
+    def __init__(self, option_strings, dest, names=(), value=None, **kw):
+        self.names, self.value = tuple(names), value
+        super().__init__(option_strings, dest, **kw)
+
+    def __call__(self, parser, namespace, text, option_string=None):
+        name, sep, raw = text.partition("=")
+        if not sep or not name or not raw:
+            raise argparse.ArgumentError(self, f"{text!r}: expected NAME=VALUE, NAME one of {', '.join(self.names)}")
+        if name not in self.names:
+            raise argparse.ArgumentError(self, f"unknown name {name!r}; allowed: {', '.join(self.names)}")
+        try:
+            v = self.value(raw)
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentError(self, f"{name}={exc}") from None
+        given = dict(getattr(namespace, self.dest, None) or {})
+        if name in given:
+            raise argparse.ArgumentError(self, f"{name} is given twice")
+        given[name] = v
+        setattr(namespace, self.dest, given)
+
+
+def _add_implementation_options(parser):
+    """The implementation model's flags (pvtol.core.implementation), one group, the same on every command."""
+    channels = ", ".join(implementation.CHANNELS)
+    g = parser.add_argument_group(
+        "implementation model", "how the controller runs on the vehicle (pvtol.core.implementation); default: "
+        "[implementation] of design.toml, the continuous (ideal) loop. --delay, --noise, --quantization, "
+        "--actuator-lag and --limit need --sample-period.")
+    g.add_argument("--sample-period", type=_number_at_least(0.0, "a number > 0 (s), a multiple of dt", strict=True),
+                   default=None, metavar="T_S", help="sample period of the controller (s), a multiple of dt")
+    g.add_argument("--discretization", choices=implementation.DISCRETIZATIONS, default=None,
+                   help="discretization of the observers (default forward-euler)")
+    g.add_argument("--delay", type=_number_at_least(0.0, "a number in [0, T_s] (s), a multiple of dt"), default=None,
+                   metavar="SECONDS", help="computation delay in [0, T_s] (s), a multiple of dt")
+    g.add_argument("--noise", action=_NamedValues, names=implementation.CHANNELS,
+                   value=_number_at_least(0.0, "a standard deviation >= 0 (m or rad)"), default=None,
+                   metavar="NAME=STD", help=f"white Gaussian noise on a measured channel ({channels}); repeatable")
+    g.add_argument("--quantization", action=_NamedValues, names=implementation.CHANNELS,
+                   value=_number_at_least(0.0, "a step >= 0 (m or rad)"), default=None,
+                   metavar="NAME=STEP", help=f"quantization step of a measured channel ({channels}); repeatable")
+    g.add_argument("--actuator-lag", type=_lag, default=None, metavar="TAU[,TAU_U2]",
+                   help="first-order lag of the actuators (s): one value for both inputs, or U1,U2")
+    g.add_argument("--limit", action=_NamedValues, names=implementation.LIMIT_KEYS,
+                   value=_number_at_least(float("-inf"), "a number (inf: no limit)", allow_inf=True), default=None,
+                   metavar="NAME=VALUE", help=f"an actuator limit ({', '.join(implementation.LIMIT_KEYS)}; the rate "
+                   "limits need a lag); repeatable")
+    parser.set_defaults(implementation_parser=parser)
+
+
+def _implementation(args, dt=None) -> dict:
+    """The implementation keywords of the flags (only those given), checked by ``implementation.resolve`` at
+    ``dt`` (default design.toml's): a bad combination is an argparse error naming the flag (exit status 2)."""
+    kw = {key: getattr(args, "limit" if key == "limits" else key) for key in implementation.KEYWORDS}
+    kw = {key: v for key, v in kw.items() if v is not None}
+    if kw and dt is not False:
+        gen = default_generated()
+        step = gen.design["simulation"]["dt"] if dt is None else dt
+        from ..studies.simulation import check_lag
+
+        try:
+            check_lag(implementation.resolve(gen.design, step, **kw), step)
+        except ValueError as exc:
+            text = str(exc)
+            key = next((k for k in implementation.KEYWORDS if text.startswith(k)), None)
+            flag = IMPLEMENTATION_FLAGS.get(key)
+            args.implementation_parser.error(f"argument {flag}: {text}" if flag else text)
+    return kw
+
+
 def _progress(args):
     """``progress=`` of the studies: False with ``--no-progress``, else None (on when stderr is a terminal)."""
     return False if args.no_progress else None
@@ -242,17 +347,20 @@ def cmd_simulate(args) -> int:
     overrides = [None if path is None else load_gains(path, c) for c, path in variants]  # bad files fail here
     labels = [label(c, None if path is None else Path(path).name) for c, path in variants]
     plant_and_model = _plant_and_model(args)  # and bad --parameter, --model-parameter options
+    impl = _implementation(args, args.dt)  # and bad implementation flags, before any run
     rows, provs = [], []
     for seed in winds:
         tag = "no-wind" if seed is None else f"wind-seed-{seed}"
         results = []
         for (c, path), name, override in zip(variants, names, overrides):
             r = simulate(c, wind_seed=seed, theta0=args.theta0, dt=args.dt, horizon=args.horizon,
-                               gains_override=override, **plant_and_model)
+                               gains_override=override, **plant_and_model, **impl)
             results.append(r)
             prov = provenance(gen, c, r.parameters, r.model_parameters,
                               gain_vector(gen, c, r.model_parameters, override), path)
             prov["variant"] = name
+            if r.implementation is not None:
+                prov["implementation"] = r.implementation
             if seed == winds[0]:
                 provs.append(prov)
             d = out / tag / _variant_directory(c, path)
@@ -344,15 +452,18 @@ def cmd_montecarlo(args) -> int:
         if out.is_dir():
             raise ValueError(f"{opt} {out}: is a directory; give the path of a CSV file")
         _check_directory(opt, out.parent, f"{opt} {out}")
+    impl = _implementation(args)
     res = montecarlo(args.controller, runs=args.runs, seed=args.seed, threads=args.threads,
                      gains_override=_gains(args, args.controller),
                      progress=_progress(args), math="exact" if args.exact else "fast",
-                     **_plant_and_model(args, distributions=True))
+                     **_plant_and_model(args, distributions=True), **impl)
     text = sys.stderr if args.json else sys.stdout
     if args.json:
         print(json.dumps({"controller": res.controller, "runs": len(res.runs["diverged"]), "seed": res.seed,
                           "drawn": list(res.parameters), "math": res.math, "summary": res.summary,
-                          "gains_file": _gains_file(args, args.controller)}, indent=2, default=float))
+                          "gains_file": _gains_file(args, args.controller),
+                          **({"implementation": res.implementation} if res.implementation is not None else {})},
+                         indent=2, default=float))
     else:
         drawn = "".join(f", {key} drawn per run" for key in res.parameters)
         print(f"{res.controller}: {len(res.runs['diverged'])} crosswind realisations, seed {res.seed}{drawn}")
@@ -406,9 +517,13 @@ def cmd_tune(args) -> int:
         if path.is_dir():
             raise ValueError(f"{option} {path}: is a directory; give a file path")
         _check_directory(option, path.parent, f"{path}")
+    impl = _implementation(args)
+    if impl.get("discretization", "forward-euler") != "forward-euler":
+        args.implementation_parser.error(f"argument --discretization: {impl['discretization']!r}: tune differentiates "
+                                         "the discrete observer of 'forward-euler' only; allowed: forward-euler")
     res = tune(args.controller, gains=args.gain, seeds=args.seeds, box=_box(args.box), sigma=args.sigma,
                seed=args.seed, max_iter=args.max_iter, heldout_runs=args.heldout_runs, progress=not args.no_progress,
-               threads=args.threads, start=_gains(args, args.controller))
+               threads=args.threads, start=_gains(args, args.controller), **impl)
     for _, path in outs:
         path.parent.mkdir(parents=True, exist_ok=True)
     res.save(args.gains_out)
@@ -456,9 +571,10 @@ def cmd_sweep(args) -> int:
     if not args.spec or not args.out:
         raise ValueError("expected `pvtol sweep SPEC.toml --out DIR` (`pvtol sweep --example > SPEC.toml` writes an "
                          "example spec; `pvtol sweep-plot DIR` draws a sweep)")
+    impl = _implementation(args, dt=False)  # checked with the spec's dt, per point, by pvtol.sweep
     try:
         res = sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                    progress=_progress(args))
+                    progress=_progress(args), **({"implementation": impl} if impl else {}))
     except SweepError as exc:
         print(f"pvtol: error: {exc}", file=sys.stderr)
         return 2
@@ -497,6 +613,28 @@ def cmd_convergence(args) -> int:
             w.writeheader()
             w.writerows(rows)
         print(f"table written to {out}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def cmd_vehicle(args) -> int:
+    from ..studies import vehicle
+    from .figures import chattering_figure
+
+    out = Path(args.out)
+    _check_directory("--out", out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = vehicle.flight_computer_study(runs=args.runs, seed=args.seed, threads=args.threads,
+                                         progress=not args.no_progress)
+    chatter = vehicle.chattering_study(seed=args.seed)
+    bandwidth = vehicle.bandwidth_study(seeds=args.bandwidth_seeds, seed=args.seed)
+    text = vehicle.render(rows, chatter, bandwidth)
+    (out / "vehicle.md").write_text(text)
+    with open(out / "vehicle.json", "w") as fh:
+        json.dump({"monte_carlo": [r.__dict__ for r in rows], "chattering": chatter, "bandwidth": bandwidth}, fh,
+                  indent=2, default=float)
+    fig = chattering_figure(out / "smc_chattering.png", seed=args.seed)
+    print(text)
+    print(f"written: {out / 'vehicle.md'}, {out / 'vehicle.json'}, {fig}")
     return 0
 
 
@@ -652,6 +790,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gains_option(s, "gains file (as `pvtol tune` writes it) for every controller run; NAME=FILE (repeatable): "
                          "an added run of controller NAME with the gains of FILE, e.g. --gains adrc=tuned.toml")
     _add_json_option(s, "the metrics of every run and their provenance")
+    _add_implementation_options(s)
     s.set_defaults(func=cmd_simulate)
     a = _command(sub, "analyze", "closed-loop eigenvalues at hover",
                  "The eigenvalues of the closed loop linearized at its hover equilibrium (for the sliding-mode laws: "
@@ -691,12 +830,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gains_option(m)
     m.add_argument("--exact", action="store_true",
                    help="scalar libm in every lane: run i is bit for bit `simulate` with its seed (slower)")
+    _add_implementation_options(m)
     m.set_defaults(func=cmd_montecarlo)
     w = _command(sub, "sweep", "a grid of gains and parameters, many wind seeds per point, on Dask",
                  "Run a sweep spec (TOML: controllers, axes of parameters and gains, wind seeds per point) on a "
                  "Dask cluster (a local one by default) and write its runs as a Parquet dataset into "
                  "--out DIR/<fingerprint>/; the same command again resumes. `pvtol sweep --example` prints a "
-                 "commented example spec; `pvtol sweep-plot DIR` draws the result.")
+                 "commented example spec; `pvtol sweep-plot DIR` draws the result. The implementation flags set "
+                 "keys of the spec's [implementation] table for every point (its axes still apply over them).")
     w.add_argument("spec", nargs="?", help="the sweep spec (TOML; `pvtol sweep --example` prints one)")
     w.add_argument("--out", default=None, metavar="DIR", help="output directory (the same command again resumes)")
     w.add_argument("--example", action="store_true", help="print a commented example spec on stdout and exit")
@@ -707,6 +848,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "wait for this many")
     _add_progress_option(w)
     w.add_argument("--plot", default=None, metavar="DIR", help="deprecated: use `pvtol sweep-plot DIR`")
+    _add_implementation_options(w)
     w.set_defaults(func=cmd_sweep)
     wp = _command(sub, "sweep-plot", "heatmaps and distributions of a sweep (PNG)",
                   "Draw the heatmaps (per controller and index over the sweep's axes) and the distributions of a "
@@ -776,7 +918,26 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", dest="no_progress", action=_Deprecated, nargs=0, new="--no-progress",
                    help=argparse.SUPPRESS)  # deprecated spelling
     _add_gains_option(t, "starting gains (a gains file; default design.toml's)")
+    _add_implementation_options(t)
     t.set_defaults(func=cmd_tune)
+    x = _command(sub, "export", "the sampled controller as a self-contained C99 library (flight code)",
+                 "Write the sampled controller as C99 flight code into --out: pvtol_<c>.h and pvtol_<c>.c (no heap, "
+                 "no global state, <math.h> only; init, step, reset), an interface document pvtol_<c>.md, a "
+                 "minimal flight loop example_<c>.c and pvtol_<c>.json. In double precision its step computes "
+                 "what `pvtol simulate` computes at the samples, bit for bit (docs/implementing.md).")
+    x.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
+    x.add_argument("--sample-period", type=float, required=True, metavar="T_s",
+                   help="sample period (s) of the defaults; a multiple of the RK4 step dt")
+    x.add_argument("--discretization", default=None, help="the discrete observer: forward-euler (zoh is refused: "
+                   "no matrix exponential in the C)")
+    x.add_argument("--delay", type=float, default=None, help="computation delay (s) in [0, T_s] (default 0)")
+    x.add_argument("--precision", choices=("double", "single"), default="double", help="real type (default double)")
+    x.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    x.add_argument("--gains", default=None, metavar="FILE", help="gains file (as `pvtol tune` writes it) for the "
+                   "defaults; default design.toml's")
+    x.add_argument("--model-parameter", action="append", metavar="NAME=VALUE", default=None,
+                   help="a parameter of the controller's model (a number); repeatable; default assumptions.toml's")
+    x.set_defaults(func=cmd_export)
     v = _command(sub, "convergence", "every index of every controller at dt = 0.01, 0.005, 0.0025",
                  "Every index of every controller at dt = 0.01, 0.005 and 0.0025 s, with and without wind, and "
                  "which rankings of the controllers hold across dt.")
@@ -787,7 +948,35 @@ def build_parser() -> argparse.ArgumentParser:
                    help=argparse.SUPPRESS)  # deprecated spelling of --csv
     _add_json_option(v, "the table")
     v.set_defaults(func=cmd_convergence)
+    vh = _command(sub, "vehicle", "the scenario as a flight computer runs it: rates, noise, motors, limits",
+                  "Section 4 for adrc and smc sampled at 100, 200 and 500 Hz, with sensor noise, motor lags and "
+                  "limits (pvtol.studies.vehicle), against the ideal loop; the sampled sign law's chattering; "
+                  "the cost of observer bandwidth under noise. Tables in OUT/vehicle.md.")
+    vh.add_argument("--runs", type=_int_at_least(1), default=100, help="Monte Carlo runs a configuration")
+    vh.add_argument("--seed", type=_int_at_least(0), default=1, help="seed of the crosswind (and noise) streams")
+    vh.add_argument("--bandwidth-seeds", type=_int_at_least(1), default=8,
+                    help="crosswind seeds a point of the bandwidth study")
+    vh.add_argument("--threads", type=_int_at_least(1), default=None, help="worker threads")
+    vh.add_argument("--no-progress", action="store_true", help="no progress bar")
+    vh.add_argument("--out", default="results/vehicle", metavar="DIR", help="output directory (default results/vehicle)")
+    vh.set_defaults(func=cmd_vehicle)
     return ap
+
+
+def cmd_export(args) -> int:
+    """`pvtol export`: the flight code of one controller (pvtol.export)."""
+    from ..core.generated import default_generated
+    from ..engines.flight_code import export
+    from ..studies.tuning import load_gains
+
+    gen = default_generated()
+    override = None if args.gains is None else load_gains(args.gains, args.controller, gen)
+    pm = _numbers("--model-parameter", _parameters("--model-parameter", args.model_parameter))
+    exp = export(args.controller, args.sample_period, args.out, discretization=args.discretization,
+                 delay=args.delay, precision=args.precision, gains_override=override, model_parameters=pm,
+                 generated=gen)
+    print(f"wrote {', '.join(str(p) for p in exp.files.values())}")
+    return 0
 
 
 def main(argv=None) -> int:
