@@ -178,8 +178,11 @@ def test_single_precision_flies_the_scenario(gen, tmp_path_factory):
 
 
 @needs_cc
-@pytest.mark.parametrize("precision", ["double", "single"])
-@pytest.mark.parametrize("cc", ["gcc", "clang"])
+@pytest.mark.parametrize(("cc", "precision"), [
+    ("gcc", "double"),  # the default suite builds one case (~12 s: every controller, sanitized); the rest are slow
+    pytest.param("gcc", "single", marks=pytest.mark.slow),
+    pytest.param("clang", "double", marks=pytest.mark.slow),
+    pytest.param("clang", "single", marks=pytest.mark.slow)])
 def test_warning_free_sanitized_and_no_heap(tmp_path, cc, precision):
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} is not installed (apt-get install {cc})")
