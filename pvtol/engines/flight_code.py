@@ -14,7 +14,9 @@ mutable global or static state, nothing but ``<math.h>``.
 operations of ``pvtol.core.implementation.discrete_observer`` (forward Euler:
 Phi = I + T A entry by entry, Gamma_m = T B_m, Gamma_0 = (T - delay) B_nu,
 Gamma_1 = delay B_nu), so that retuning a gain or a model parameter needs no
-regeneration, and a double-precision build computes the simulation's bits. The
+regeneration, and a double-precision build computes the simulation's bits. It computes
+only the entries of A_o, B_m, B_nu on the manifest's patterns, written where Phi and the
+Gammas go in the coefficients and scaled there in place: no dense matrix on its stack. The
 zero-order hold (matrix exponentials) is refused: the library has no expm.
 """
 
@@ -156,6 +158,41 @@ def _helper_code(helpers, real: str, prefix: str) -> str:
     return "\n".join(out)
 
 
+def _observer_entries(om: ca.Function, pat: dict, prefix: str) -> ca.Function:
+    """(p_model, k) -> the entries of A_o, B_m, B_nu on the patterns of Phi, Gamma_m, Gamma_0, Gamma_1.
+
+    One output row of kq's order per pattern entry (the same expressions as ``om``'s, so the same
+    bits), so that init writes them into the coefficients in place: no dense temporaries on its stack.
+    """
+    args = [ca.SX.sym(om.name_in(i), om.sparsity_in(i)) for i in range(om.n_in())]
+    A, Bm, Bnu = om(*args)
+    rows = [A[r, c] for r, c in pat["Phi"]] + [Bm[r, c] for r, c in pat["Gamma_m"]] + [
+        Bnu[r, c] for r, c in pat["Gamma_0"]] + [Bnu[r, c] for r, c in pat["Gamma_1"]]
+    return ca.Function(f"{prefix}observer_entries", args, [ca.vertcat(*rows)])
+
+
+#: CasADi's instructions that are no arithmetic: reading inputs, writing outputs, constants
+_NOT_OPERATIONS = ("input", "output", "const", "parameter")
+
+
+def operation_counts(fn: ca.Function) -> dict:
+    """{operation: count} of the arithmetic of an SX function (its generated C: one operation a line).
+
+    CasADi's names: add, sub, mul, div, neg, sq; comparisons (lt, le, eq, not, ...); if_else_zero (a
+    select); the math functions (sin, floor, fmin, ...); and "total". Inputs, outputs and constants are
+    not counted.
+    """
+    names = {getattr(ca, n): n[3:].lower() for n in dir(ca) if n.startswith("OP_")}
+    counts = {}
+    for i in range(fn.n_instructions()):
+        name = names.get(fn.instruction_id(i), "other")
+        if name not in _NOT_OPERATIONS:
+            counts[name] = counts.get(name, 0) + 1
+    counts = dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+    counts["total"] = sum(counts.values())
+    return counts
+
+
 def _controller_reads(parts, fn) -> list:
     """The names of the q rows controller_step reads (its k input after the gains)."""
     layout = sampled.q_layout(parts.entry)
@@ -264,14 +301,15 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         raise AssertionError(f"controller_step of {controller} reads {reads} of q; the export fills {CONTROLLER_Q}")
     law_body, law_math, law_helpers = _body(fn, real, P)
     has_obs = parts.n_o > 0
-    om_body, om_math, om_helpers = ("", set(), [])
+    om_body, om_math, om_helpers, entries = ("", set(), [], None)
     if has_obs:
         om = gen.load(entry["observer_matrices_function"])
-        om_body, om_math, om_helpers = _body(om, real, P)
         shapes = [om.size_out(i) for i in range(om.n_out())]
         if shapes != [(parts.n_o, parts.n_o), (parts.n_o, parts.n_m), (parts.n_o, parts.n_nu)] or any(
                 om.sparsity_out(i).nnz() != r * c for i, (r, c) in enumerate(shapes)):
             raise AssertionError(f"{om.name()} does not give dense A_o, B_m, B_nu of the observer's sizes")
+        entries = _observer_entries(om, entry["patterns"], P)
+        om_body, om_math, om_helpers = _body(entries, real, P)
     math_used = sorted(law_math | om_math)
     helpers = sorted(set(law_helpers) | set(om_helpers))
     q_names = [n for n, _ in sampled.q_layout(entry)]
@@ -286,6 +324,12 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
     if len(pm_names) != fn.size1_in("p_model"):
         raise AssertionError("the law's p_model has not the manifest's parameters")
     pat = entry["patterns"]
+    if has_obs and ([offsets[n] for n in ("Gamma_m", "Gamma_0", "Gamma_1")] != [
+            offsets["Phi"] + len(pat["Phi"]), offsets["Phi"] + len(pat["Phi"]) + len(pat["Gamma_m"]),
+            offsets["Phi"] + len(pat["Phi"]) + len(pat["Gamma_m"]) + len(pat["Gamma_0"])]
+            or om.size1_in(1) > parts.n_k):
+        raise AssertionError("the discrete observer's rows of q are not contiguous (Phi, Gamma_m, Gamma_0, "
+                             "Gamma_1), or the observer matrices read more than the gains: init writes them in place")
 
     def pattern_array(key):
         return ", ".join(f"{r}, {c}" for r, c in pat[key]) or "0"
@@ -333,6 +377,8 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
             "sizes": {"k": parts.n_k, "p_model": len(pm_names), "z": parts.n_z, "y": parts.n_y, "xo": parts.n_o,
                       "nu": parts.n_nu, "kq": n_kq},
             "q_layout": [[n, c] for n, c in sampled.q_layout(entry)], "math_functions": math_used,
+            "operations": {"step": operation_counts(fn),
+                           "init_observer": operation_counts(entries) if has_obs else {"total": 0}},
             "manifest_sha256": gen.manifest.get("manifest_sha256")}
     files["meta"].write_text(json.dumps(meta, indent=1) + "\n")
     files["interface"].write_text(_interface(meta, impl, entry, q_names))

@@ -23,16 +23,14 @@ ${law_body}
 }
 
 #if ${U}HAS_OBSERVER
-/* (p_model, k) -> (A_o, B_m, B_nu), dense, column-major */
-static void ${P}observer_matrices(const ${P}real **arg, ${P}real **res) {
+/* (p_model, k) -> the entries of A_o, B_m, B_nu on the patterns of Phi, Gamma_m, Gamma_0, Gamma_1,
+ * in kq's order (generated/manifest.json); the generated observer matrices' expressions */
+static void ${P}observer_entries(const ${P}real **arg, ${P}real **res) {
 ${om_body}
 }
 
-/* (row, column) of the entries of Phi, Gamma_m, Gamma_0, Gamma_1 in kq (generated/manifest.json) */
+/* (row, column) of the entries of Phi in kq (generated/manifest.json) */
 static const int ${P}pat_phi[2 * ${n_phi}] = {${pat_phi}};
-static const int ${P}pat_gm[2 * ${n_gm}] = {${pat_gm}};
-static const int ${P}pat_g0[2 * ${n_g0}] = {${pat_g0}};
-static const int ${P}pat_g1[2 * ${n_g1}] = {${pat_g1}};
 #endif
 
 void ${P}reset(${P}controller *ctl) {
@@ -60,28 +58,24 @@ int ${P}init(${P}controller *ctl, const ${P}params *params) {
 #if ${U}HAS_OBSERVER
   {
     /* forward Euler, as pvtol.core.implementation.discrete_observer: Phi = I + T A,
-     * Gamma_m = T B_m, Gamma_0 = (T - delay) B_nu, Gamma_1 = delay B_nu (entry by entry) */
-    const int n = ${n_o};
+     * Gamma_m = T B_m, Gamma_0 = (T - delay) B_nu, Gamma_1 = delay B_nu (entry by entry, in place:
+     * the entries of A_o, B_m, B_nu are written where Phi, Gamma_m, Gamma_0, Gamma_1 go) */
     const ${P}real late = T - params->delay, delay = params->delay;
-    ${P}real A[${n_o} * ${n_o}], Bm[${n_o} * ${n_m}], Bnu[${n_o} * ${n_nu}];
+    ${P}real *q = ctl->coef.kq + ${off_phi};
     const ${P}real *arg[2];
-    ${P}real *res[3];
+    ${P}real *res[1];
     arg[0] = ctl->coef.p_model;
     arg[1] = ctl->coef.kq;
-    res[0] = A;
-    res[1] = Bm;
-    res[2] = Bnu;
-    ${P}observer_matrices(arg, res);
-    for (i = 0; i < ${n_phi}; ++i) {
-      const int r = ${P}pat_phi[2 * i], c = ${P}pat_phi[2 * i + 1];
-      ctl->coef.kq[${off_phi} + i] = (r == c ? (${P}real)1 : (${P}real)0) + T * A[c * n + r];
-    }
-    for (i = 0; i < ${n_gm}; ++i)
-      ctl->coef.kq[${off_gm} + i] = T * Bm[${P}pat_gm[2 * i + 1] * n + ${P}pat_gm[2 * i]];
-    for (i = 0; i < ${n_g0}; ++i)
-      ctl->coef.kq[${off_g0} + i] = late * Bnu[${P}pat_g0[2 * i + 1] * n + ${P}pat_g0[2 * i]];
-    for (i = 0; i < ${n_g1}; ++i)
-      ctl->coef.kq[${off_g1} + i] = delay * Bnu[${P}pat_g1[2 * i + 1] * n + ${P}pat_g1[2 * i]];
+    res[0] = q;
+    ${P}observer_entries(arg, res);
+    for (i = 0; i < ${n_phi}; ++i)
+      q[i] = (${P}pat_phi[2 * i] == ${P}pat_phi[2 * i + 1] ? (${P}real)1 : (${P}real)0) + T * q[i];
+    q += ${n_phi};
+    for (i = 0; i < ${n_gm}; ++i) q[i] = T * q[i];
+    q += ${n_gm};
+    for (i = 0; i < ${n_g0}; ++i) q[i] = late * q[i];
+    q += ${n_g0};
+    for (i = 0; i < ${n_g1}; ++i) q[i] = delay * q[i];
   }
 #endif
   for (i = 0; i < ${U}N_CHANNELS; ++i) ctl->coef.kq[${off_quant} + i] = params->quantization[i];
