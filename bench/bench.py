@@ -45,6 +45,7 @@ from pvtol.studies.monte_carlo import montecarlo  # noqa: E402
 from pvtol.studies.simulation import initial_state  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "bench"))
+import flight  # noqa: E402
 import targets  # noqa: E402
 
 CONTROLLER = "adrc"
@@ -620,6 +621,16 @@ def main(argv=None):
     fig.update(ic)
     kc = kernel_count(gen, n_mc, 3 if args.quick else 7)
     fig.update(kc)
+
+    fl = flight.cost()  # the exported flight code (issue 25): bench/flight.py
+    fig["flight"] = fl
+    dbl, sgl, m4 = fl["double"], fl["single"], fl["cortex_m4f"]
+    print(f"exported {flight.CONTROLLER} step (C harness, {fl['samples']} recorded samples a pass): "
+          f"{dbl['step_ns']:.0f} ns double, {sgl['step_ns']:.0f} ns single (medians); "
+          f"{fl['operations']['step']['total']} operations; stack of step / init {dbl['stack']['step']} / "
+          f"{dbl['stack']['init']} B; text {dbl['text']} B; state {dbl['structs']['state']} B of "
+          f"{dbl['structs']['controller']} B" + (f"; Cortex-M4F text {m4['text']} B, stack {m4['stack']['step']} B"
+                                                 if m4 else "; no Cortex-M4F toolchain"))
 
     big = 10_000 if args.quick else 100_000
     mib, el, div = memory_run(big)

@@ -99,6 +99,19 @@ TARGETS = (
     Target("a whole `pvtol tune` of `adrc` over the box", "tune_box_s", "<=", 600, "s", 0,
            "m_p in [0.15, 0.6], l_p in [0.35, 0.75], the 1,000-run held-out check included (not in `--quick`).",
            "issue 10"),
+    Target("exported `adrc` step, double precision", "flight.double.step_ns", "<=", 1000, "ns", 0,
+           "`pvtol export` of `adrc` (T_s = 0.02 s), compiled with gcc -O2 -ffp-contract=off: one `step` timed in "
+           "C (bench/flight_harness.c, clock_gettime around passes over the 1,500 recorded samples of a closed "
+           "loop, init not timed), the median over 301 passes of three processes.", "issue 25"),
+    Target("exported `adrc`: stack of step", "flight.double.stack.step", "<=", 1024, "B", 0,
+           "`-fstack-usage` of `step` and of the library's functions it calls that the compiler did not inline "
+           "(the law), double precision, x86-64 (the math library's own frames not counted).", "issue 25"),
+    Target("exported `adrc`: stack of init", "flight.double.stack.init", "<=", 1024, "B", 0,
+           "The same for `init` (with the observer entries and `reset`).", "issue 25"),
+    Target("exported `adrc`: the state struct", "flight.double.structs.state", "<=", 512, "B", 0,
+           "sizeof `pvtol_adrc_state`, the state a step changes (observer state, last inputs, first flag), double "
+           "precision; the coefficients init computes (`pvtol_adrc_coefficients`, constant between inits) are "
+           "apart, the whole `pvtol_adrc_controller` is in the measured table.", "issue 25"),
     Target("peak memory of a 100,000-run Monte Carlo", "montecarlo_peak_mib.100000", "<", 1024, "MiB", 0,
            "The peak resident memory of a fresh process running `pvtol.montecarlo` of 100,000 runs (`--quick` "
            "runs 10,000).", "issue 4"),
@@ -328,6 +341,42 @@ def tuning_rows(f) -> list[list[str]]:
     ]
 
 
+def flight_rows(f) -> list[list[str]]:
+    """The exported flight code of `adrc` (bench/flight.py): double / single precision on x86-64, the Cortex-M4F."""
+    g = lambda key: _get(f, key)  # noqa: E731
+
+    def both(key, fmt="{:,.0f}"):
+        return " / ".join(fmt.format(g(f"flight.{p}.{key}")) for p in ("double", "single"))
+
+    def ops(key):
+        counts = g(f"flight.operations.{key}")
+        top = ", ".join(f"{n} {c}" for n, c in counts.items() if n != "total")
+        return f"{counts['total']:,} ({top})"
+
+    return [
+        _row("time per step, double / single (median; least)", lambda: [
+            f"{both('step_ns')} ns (least {both('step_ns_least')} ns)"]),
+        _row("instructions per step (callgrind), double / single", lambda: [both("instructions_per_step")]),
+        _row("operations of a step (CasADi's instructions)", lambda: [ops("step")]),
+        _row("operations of init's observer entries", lambda: [ops("init_observer")]),
+        _row("object: text / data / bss (bytes), double; single", lambda: [
+            "; ".join(f"{g(f'flight.{p}.text'):,} / {g(f'flight.{p}.data'):,} / {g(f'flight.{p}.bss'):,}"
+                      for p in ("double", "single"))]),
+        _row("stack of step / init (bytes), double; single", lambda: [
+            "; ".join(f"{g(f'flight.{p}.stack.step'):,} / {g(f'flight.{p}.stack.init'):,}"
+                      for p in ("double", "single"))]),
+        _row("sizeof state / controller / params / output (bytes), double; single", lambda: [
+            "; ".join(" / ".join(f"{g(f'flight.{p}.structs.{n}'):,}" for n in ("state", "controller", "params",
+                                                                             "output"))
+                      for p in ("double", "single"))]),
+        _row("Cortex-M4F, single (arm-none-eabi-gcc -O2): text / data / bss; stack of step / init; sizeof state / "
+             "controller (bytes)", lambda: [
+                 f"{g('flight.cortex_m4f.text'):,} / {g('flight.cortex_m4f.data'):,} / {g('flight.cortex_m4f.bss'):,}; "
+                 f"{g('flight.cortex_m4f.stack.step'):,} / {g('flight.cortex_m4f.stack.init'):,}; "
+                 f"{g('flight.cortex_m4f.structs.state'):,} / {g('flight.cortex_m4f.structs.controller'):,}"]),
+    ]
+
+
 def suite_rows(f) -> list[list[str]]:
     g = lambda key: _get(f, key)  # noqa: E731
     return [
@@ -393,6 +442,10 @@ def render_page(figures: dict, results=None, *, date: str, mode: str) -> str:
         "### Tuning",
         "",
         markdown_table(["what", "measured"], tuning_rows(figures)),
+        "",
+        "### The exported flight code (`pvtol export`, `adrc`, T_s = 0.02 s)",
+        "",
+        markdown_table(["what", "measured"], flight_rows(figures)),
         "",
         "### The symbolic stage and the test suite",
         "",
