@@ -4,7 +4,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow portability run robustness vehicle derive bench docs clean check-generated wheel-check
+.PHONY: install test test-slow portability run robustness vehicle derive bench flight-cross docs clean check-generated \
+	wheel-check
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
@@ -64,6 +65,12 @@ derive: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/bench.py --suite
+
+# the exported flight code (issue 25, docs/implementing.md) on other targets: adrc built for a Cortex-M4F
+# (arm-none-eabi-gcc, single precision: code size, stack) and the double-precision software-in-the-loop
+# replay on aarch64 under qemu-user, bit for bit against x86-64; each skipped, saying why, without its tools
+flight-cross: $(STAMP)
+	$(PY) bench/flight.py --cross
 
 # the HTML documentation of docs/ into docs/_build/html; every warning (and every unresolved
 # reference: -n) is an error, all of them reported (--keep-going); every page read afresh (-E), so

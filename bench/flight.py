@@ -42,8 +42,8 @@ M4_CC, M4_SIZE = "arm-none-eabi-gcc", "arm-none-eabi-size"
 A64_CC, QEMU = "aarch64-linux-gnu-gcc", "qemu-aarch64"
 A64_SYSROOT = "/usr/aarch64-linux-gnu"
 #: the Debian packages of the cross toolchains
-PACKAGES = {M4_CC: "gcc-arm-none-eabi libnewlib-arm-none-eabi", A64_CC: "gcc-aarch64-linux-gnu",
-            QEMU: "qemu-user"}
+PACKAGES = {M4_CC: "gcc-arm-none-eabi libnewlib-arm-none-eabi", M4_SIZE: "gcc-arm-none-eabi",
+            A64_CC: "gcc-aarch64-linux-gnu", QEMU: "qemu-user", f"{A64_SYSROOT}/lib": "libc6-arm64-cross"}
 #: the closed loop the measurements are recorded from: wind, noise on every channel, a delay
 SCENARIO = {"wind_seed": 3, "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.001, "theta": 0.001},
             "delay": 0.01}
@@ -54,7 +54,7 @@ def missing(*tools):
     gone = [t for t in tools if shutil.which(t) is None]
     if QEMU in tools and QEMU not in gone and not Path(A64_SYSROOT, "lib").is_dir():
         gone.append(f"{A64_SYSROOT}/lib")
-    pkgs = " ".join(dict.fromkeys(PACKAGES.get(t, "libc6-arm64-cross") for t in gone))
+    pkgs = " ".join(dict.fromkeys(w for t in gone for w in PACKAGES[t].split()))
     return (f"{', '.join(gone)} not installed (apt-get install {pkgs})") if gone else None
 
 

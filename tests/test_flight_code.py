@@ -9,9 +9,12 @@ built with -ffp-contract=off (no FMA contraction) and without -ffast-math.
 """
 
 import ctypes
+import importlib.util
 import json
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,6 +33,19 @@ SCENARIO = {"wind_seed": 3, "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.001
             "delay": 0.01, "quantization": {"alpha": 1e-4}}
 CC = shutil.which("gcc") or shutil.which("cc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (apt-get install gcc)")
+
+
+def _load_bench_flight():
+    """bench/flight.py (the cost and cross builds of make bench and make flight-cross), as a module."""
+    spec = importlib.util.spec_from_file_location("bench_flight_under_test",
+                                                  Path(__file__).resolve().parent.parent / "bench" / "flight.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+FLIGHT = _load_bench_flight()
 
 
 def _compile(src_dir, stem, out, extra=(), cc=None):
@@ -244,3 +260,52 @@ def test_cli_export(tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
     assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "zoh",
                  "--out", str(tmp_path)]) == 2
+
+
+def _needs(*tools):
+    why = FLIGHT.missing(*tools)
+    if why:
+        pytest.skip(why)
+
+
+def test_cortex_m4f_build_is_warning_free_small_and_heap_free(tmp_path):
+    """make flight-cross's Cortex-M4F build (single precision, hard float): -Werror with -Wdouble-promotion (no
+    double arithmetic on a single-precision FPU), no heap, no writable data, and the stack targets of make bench."""
+    _needs(FLIGHT.M4_CC, FLIGHT.M4_SIZE)
+    cost = FLIGHT.m4_cost(tmp_path)
+    print(f"Cortex-M4F: {cost}")
+    assert cost["data"] == 0 and cost["bss"] == 0, cost
+    assert 0 < cost["stack"]["step"] <= 1024 and 0 < cost["stack"]["init"] <= 1024, cost["stack"]
+    assert cost["structs"]["state"] <= 512, cost["structs"]
+    obj = next(tmp_path.glob("m4/*.o"))
+    nm = shutil.which("arm-none-eabi-nm") or "nm"
+    symbols = subprocess.run([nm, str(obj)], check=True, capture_output=True, text=True).stdout
+    undefined = {ln.split()[-1] for ln in symbols.splitlines() if " U " in ln}
+    allowed = {f + "f" for f in flight_code.MATH_FUNCTIONS} | {"memset", "memcpy"}
+    assert undefined <= allowed, undefined  # float math only: no sin (double) where sinf is meant
+
+
+def test_aarch64_replays_the_closed_loop_bit_for_bit(tmp_path):
+    """The double-precision library on aarch64 (qemu-user) on the measurements of a recorded closed loop: its outputs
+    (u, observer state, signals) at every sample are the x86-64 build's bit for bit, and those are pvtol.simulate's;
+    a build that lets aarch64's gcc contract FMAs (-ffp-contract=fast, its default) is not: the comparison can fail."""
+    _needs(FLIGHT.A64_CC, FLIGHT.QEMU)
+    rec = FLIGHT.recorded_run()
+    out = FLIGHT.aarch64_replay(tmp_path, rec)
+    assert out["samples"] == len(rec[0]) > 100
+    assert out["equal_to_simulate"] and out["equal_to_native"], out
+    exp = FLIGHT.export(tmp_path / "fma", "double")
+    samples = FLIGHT.samples_text(rec[0], rec[1])
+    _, native = FLIGHT.replay(FLIGHT.build_harness(exp), samples)
+    fused, lines = FLIGHT.replay(FLIGHT.build_harness(exp, FLIGHT.A64_CC, ("-static", "-ffp-contract=fast")),
+                                 samples, (FLIGHT.QEMU, "-L", FLIGHT.A64_SYSROOT))
+    assert lines != native
+    assert np.all(np.isfinite(fused))
+
+
+def test_missing_cross_tools_are_named_with_their_debian_packages(monkeypatch):
+    monkeypatch.setattr(FLIGHT.shutil, "which", lambda tool: None)
+    why = FLIGHT.missing(FLIGHT.M4_CC, FLIGHT.A64_CC, FLIGHT.QEMU)
+    assert why == ("arm-none-eabi-gcc, aarch64-linux-gnu-gcc, qemu-aarch64 not installed (apt-get install "
+                   "gcc-arm-none-eabi libnewlib-arm-none-eabi gcc-aarch64-linux-gnu qemu-user)"), why
+    assert FLIGHT.m4_cost("unused") is None and FLIGHT.aarch64_replay("unused") is None
