@@ -67,12 +67,18 @@ def build_flags(precision):
             *(["-Wdouble-promotion"] if precision == "single" else [])]
 
 
+#: the library's functions and the static functions of its file each calls (pvtol/engines/templates/flight)
+CALLS = {"step": ("law",), "law": ("sq", "fmin", "fmax", "sign"),
+         "init": ("observer_entries", "reset", "phi_psi", "apply"), "observer_entries": ("sq", "fmin", "fmax", "sign"),
+         "phi_psi": ("find", "matmul"), "apply": ("find",)}
+
+
 def object_cost(exp, cc="gcc", size="size", extra=()):
     """{text, data, bss (bytes, ``size``), stack: {step, init} (bytes, ``-fstack-usage``)} of the library's object.
 
-    A function's stack is its own frame plus those of the file's functions it calls that the compiler did
-    not inline (the law into step; the observer entries and reset into init), so the figure is the deepest
-    use of the library's code; the math library's functions (libm) are not counted.
+    A function's stack is its own frame plus the deepest of those of the file's functions it calls that the
+    compiler did not inline (``CALLS``), so the figure is the deepest use of the library's code; the math
+    library's functions (libm) are not counted.
     """
     d, stem = Path(exp.directory), f"pvtol_{exp.meta['c_name']}"
     obj = d / f"{stem}.{cc.replace('-', '_')}.o"
@@ -85,8 +91,11 @@ def object_cost(exp, cc="gcc", size="size", extra=()):
             raise AssertionError(f"{where}: a dynamic stack ({kind}): the export keeps fixed-size locals only")
         su[where.rsplit(":", 1)[-1]] = int(nbytes)
     P = exp.meta["prefix"]
-    calls = {"step": ["step", "law"], "init": ["init", "observer_entries", "reset"]}
-    stack = {fn: sum(su.get(P + f, 0) for f in chain) for fn, chain in calls.items()}
+
+    def deepest(fn):  # its frame and the deepest of its callees' (a callee inlined has no frame of its own)
+        return su.get(P + fn, 0) + max([deepest(g) for g in CALLS.get(fn, ())] or [0])
+
+    stack = {fn: deepest(fn) for fn in ("step", "init")}
     out = subprocess.run([size, str(obj)], check=True, capture_output=True, text=True).stdout.splitlines()
     text, data, bss = (int(v) for v in out[1].split()[:3])
     return {"text": text, "data": data, "bss": bss, "stack": stack, "frames": su}
@@ -227,6 +236,8 @@ def cost(tmp=None):
                               "data": c["data"], "bss": c["bss"], "stack": c["stack"],
                               "instructions_per_step": instructions_per_step(exe, samples, len(t), tmp)}
             out["operations"] = exp.meta["operations"]
+        zoh = object_cost(export(tmp / "zoh", "double", discretization="zoh"))
+        out["zoh"] = {"text": zoh["text"], "stack": zoh["stack"]}
         out["samples"] = len(t)
         out["cortex_m4f"] = m4_cost(tmp)
     return out

@@ -107,7 +107,9 @@ TARGETS = (
            "`-fstack-usage` of `step` and of the library's functions it calls that the compiler did not inline "
            "(the law), double precision, x86-64 (the math library's own frames not counted).", "issue 25"),
     Target("exported `adrc`: stack of init", "flight.double.stack.init", "<=", 1024, "B", 0,
-           "The same for `init` (with the observer entries and `reset`).", "issue 25"),
+           "The same for `init` (with the observer entries and `reset`) of the default forward-Euler export; the "
+           "zero-order-hold export's init (its matrix exponentials, three 6 × 6 work matrices) is in the measured "
+           "table, without a target.", "issue 25"),
     Target("exported `adrc`: the state struct", "flight.double.structs.state", "<=", 512, "B", 0,
            "sizeof `pvtol_adrc_state`, the state a step changes (observer state, last inputs, first flag), double "
            "precision; the coefficients init computes (`pvtol_adrc_coefficients`, constant between inits) are "
@@ -365,6 +367,8 @@ def flight_rows(f) -> list[list[str]]:
         _row("stack of step / init (bytes), double; single", lambda: [
             "; ".join(f"{g(f'flight.{p}.stack.step'):,} / {g(f'flight.{p}.stack.init'):,}"
                       for p in ("double", "single"))]),
+        _row("the zero-order-hold export, double: text; stack of step / init (bytes)", lambda: [
+            f"{g('flight.zoh.text'):,}; {g('flight.zoh.stack.step'):,} / {g('flight.zoh.stack.init'):,}"]),
         _row("sizeof state / controller / params / output (bytes), double; single", lambda: [
             "; ".join(" / ".join(f"{g(f'flight.{p}.structs.{n}'):,}" for n in ("state", "controller", "params",
                                                                              "output"))

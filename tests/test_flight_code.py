@@ -11,6 +11,7 @@ built with -ffp-contract=off (no FMA contraction) and without -ffast-math.
 import ctypes
 import importlib.util
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -101,26 +102,26 @@ def gen():
     return default_generated()
 
 
-def _build(tmp_path_factory, controller, precision="double", sample_period=T_S, extra=(), **kw):
+def _build(tmp_path_factory, controller, precision="double", sample_period=T_S, extra=(), scenario=SCENARIO, **kw):
     d = tmp_path_factory.mktemp(f"flight_{controller}_{precision}")
-    exp = pvtol.export(controller, sample_period, d, precision=precision, delay=SCENARIO["delay"],
-                       quantization=SCENARIO["quantization"], **kw)
+    exp = pvtol.export(controller, sample_period, d, precision=precision, delay=scenario["delay"],
+                       quantization=scenario.get("quantization"), **kw)
     so = _compile(d, f"pvtol_{exp.meta['c_name']}", d / "lib.so", ("-shared", "-fPIC", *extra))
     return exp, Library(so, exp.meta)
 
 
-def sil(gen, lib, controller, sample_period=T_S):
+def sil(gen, lib, controller, sample_period=T_S, discretization=None, scenario=SCENARIO, coefficients=None):
     """(simulate's result, the software-in-the-loop states (n_steps + 1, n_x), held signals and u received)."""
-    res = pvtol.simulate(controller, sample_period=sample_period, **SCENARIO)
+    res = pvtol.simulate(controller, sample_period=sample_period, discretization=discretization, **scenario)
     assert not res.metrics["diverged"]
     parts = sampled_parts(gen, controller)
     ps = sampled.plant_step(parts, "sil_plant_step")
     dt = res.t[1] - res.t[0]
-    impl = implementation.resolve(gen.design, dt, sample_period, None, SCENARIO["delay"], SCENARIO["noise"],
-                                  SCENARIO["quantization"])
+    impl = implementation.resolve(gen.design, dt, sample_period, discretization, scenario["delay"], scenario["noise"],
+                                  scenario.get("quantization"))
     n_steps = res.t.size - 1
     from pvtol.engines.vm import VirtualMachine
-    ds = implementation.step_inputs(impl, res.wind, n_steps, dt, SCENARIO["wind_seed"], VirtualMachine(gen).noise)
+    ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], VirtualMachine(gen).noise)
     p, pm = res.parameters, res.model_parameters
     k = gains.gain_vector(gen, controller, pm)  # simulate's: the design's gains at the model
     kq = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
@@ -128,6 +129,8 @@ def sil(gen, lib, controller, sample_period=T_S):
     xa = np.zeros(n_xa)
     xa[:parts.n_plant] = res.x[0]
     assert lib.init() == 0
+    if coefficients is not None:  # the controller's coefficients replaced after init (kq: gains, then q)
+        lib.ctl.kq[:] = list(coefficients)
     X, Y = [xa], []
     held = (np.zeros(2), np.zeros(parts.n_o), np.zeros(parts.n_nu), np.zeros(parts.n_y))
     for j in range(n_steps):
@@ -195,18 +198,23 @@ def test_single_precision_flies_the_scenario(gen, tmp_path_factory):
 
 @needs_cc
 @pytest.mark.parametrize(("cc", "precision"), [
-    ("gcc", "double"),  # the default suite builds one case (~12 s: every controller, sanitized); the rest are slow
+    ("gcc", "double"),  # the default suite builds one case; the other compilers and precisions are slow
     pytest.param("gcc", "single", marks=pytest.mark.slow),
     pytest.param("clang", "double", marks=pytest.mark.slow),
     pytest.param("clang", "single", marks=pytest.mark.slow)])
 def test_warning_free_sanitized_and_no_heap(tmp_path, cc, precision):
+    """Every controller (and adrc's zero-order hold) builds warning-free, without heap or writable data; the
+    example runs under ASan and UBSan: every export in the slow cases, in the default one (gcc, double) those
+    whose C differs (the printed variants have the same template and the same kind of law as theirs)."""
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} is not installed (apt-get install {cc})")
     extra = ("-Wdouble-promotion",) if precision == "single" else ()
-    for controller in pvtol.controller_names():
-        exp = pvtol.export(controller, T_S, tmp_path / controller, precision=precision)
+    default_case = (cc, precision) == ("gcc", "double")
+    for controller, discretization in [(c, None) for c in pvtol.controller_names()] + [("adrc", "zoh")]:
+        d = tmp_path / f"{controller}-{discretization or 'default'}"
+        exp = pvtol.export(controller, T_S, d, precision=precision, discretization=discretization)
         stem = f"pvtol_{exp.meta['c_name']}"
-        obj = _compile(tmp_path / controller, stem, tmp_path / controller / f"{stem}.o", ("-c", *extra), cc=cc)
+        obj = _compile(d, stem, d / f"{stem}.o", ("-c", *extra), cc=cc)
         symbols = subprocess.run(["nm", str(obj)], check=True, capture_output=True, text=True).stdout
         undefined = {ln.split()[-1] for ln in symbols.splitlines() if " U " in ln}
         assert not undefined & {"malloc", "free", "calloc", "realloc"}, undefined
@@ -214,12 +222,100 @@ def test_warning_free_sanitized_and_no_heap(tmp_path, cc, precision):
         allowed = set(flight_code.MATH_FUNCTIONS) | {f + "f" for f in flight_code.MATH_FUNCTIONS} | {"memset", "memcpy"}
         assert undefined <= allowed, undefined
         assert not [ln for ln in symbols.splitlines() if ln.split()[-2:-1] in (["B"], ["b"], ["D"], ["d"])], symbols
-        exe = tmp_path / controller / "example"
+        if default_case and controller.endswith("-printed"):
+            continue
+        exe = d / "example"
         subprocess.run([cc, *flight_code.WARNING_FLAGS, *extra, "-O1", "-g", "-fsanitize=address,undefined",
-                        "-fno-sanitize-recover=all", str(tmp_path / controller / f"example_{exp.meta['c_name']}.c"),
-                        str(tmp_path / controller / f"{stem}.c"), "-lm", "-o", str(exe)], check=True)
+                        "-fno-sanitize-recover=all", str(d / f"example_{exp.meta['c_name']}.c"),
+                        str(d / f"{stem}.c"), "-lm", "-o", str(exe)], check=True)
         run = subprocess.run([str(exe)], capture_output=True, text=True, check=True)
         assert run.stdout.count("u_1 =") == 5
+
+
+def expm_tolerance(A, tau, unit):
+    """The relative error allowed between two matrix exponentials of A tau (the library's and scipy's), of
+    unit roundoff ``unit``: unit ||A tau||_1 (s + 1), s = ceil(log2(||A tau||_1 / (1/2))) the squarings of the
+    library's scaling (each squaring can double the relative error of the step before; the condition of exp
+    at A tau is about ||A tau||_1 for these observers' companion blocks: Higham 2005, section 2)."""
+    norm = np.linalg.norm(A * tau, 1)
+    s = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0 else 0
+    return unit * norm * (s + 1)
+
+
+def _zoh_reference(gen, exp, T, delay):
+    """(Phi, Gamma_m, Gamma_0, Gamma_1) of discrete_observer (scipy's expm), as the entries of kq; A_o."""
+    pm, k = np.array(exp.meta["defaults"]["p_model"]), np.array(exp.meta["defaults"]["k"])
+    A, Bm, Bnu = implementation.observer_matrices(gen, exp.meta["controller"], pm, k)
+    mats = implementation.discrete_observer(A, Bm, Bnu, T, delay, "zoh")
+    pat = gen.controller(exp.meta["controller"])["sampled"]["patterns"]
+    return {key: np.array([M[r, c] for r, c in pat[key]]) for key, M in
+            zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats)}, A
+
+
+@needs_cc
+@pytest.mark.parametrize("precision", ["double", "single"])
+@pytest.mark.parametrize("delay", [0.0, 0.01, T_S])
+def test_zoh_init_matches_scipys_expm_within_its_conditioning(gen, tmp_path_factory, precision, delay):
+    """init's zero-order hold (its own scaling and squaring, block by block) against discrete_observer (scipy's
+    expm of the whole augmented matrix): each of Phi, Gamma_m, Gamma_0, Gamma_1 within expm_tolerance of the
+    largest entry of the matrix, and no more (a wrong sample period is out)."""
+    d = tmp_path_factory.mktemp(f"zoh_{precision}")
+    exp = pvtol.export("adrc", T_S, d, discretization="zoh", delay=delay, precision=precision)
+    lib = Library(_compile(d, "pvtol_adrc", d / "lib.so", ("-shared", "-fPIC", "-Wdouble-promotion")), exp.meta)
+    assert lib.init() == 0
+    ref, A = _zoh_reference(gen, exp, T_S, delay)
+    unit = np.finfo(np.float64 if precision == "double" else np.float32).eps / 2
+    tol = expm_tolerance(A, T_S, unit)
+    kq = np.array(lib.ctl.kq[:])
+    offsets = dict(zip(*zip(*[(n, o) for n, o in _offsets(exp.meta)])))
+    for key, want in ref.items():
+        got = kq[offsets[key]:offsets[key] + want.size]
+        scale = np.abs(want).max()
+        err = np.abs(got - want).max() / scale if scale else np.abs(got).max()
+        print(f"{precision}, delay {delay}: {key} relative error {err:.3g} (tolerance {tol:.3g})")
+        assert err <= tol, (key, err, tol)
+    wrong, _ = _zoh_reference(gen, exp, 1.01 * T_S, delay)
+    assert np.abs(kq[offsets["Phi"]:offsets["Phi"] + wrong["Phi"].size] - wrong["Phi"]).max() > \
+        tol * np.abs(wrong["Phi"]).max()
+
+
+def _offsets(meta):
+    i = meta["sizes"]["k"]
+    for name, n in meta["q_layout"]:
+        yield name, i
+        i += n
+
+
+@needs_cc
+@pytest.mark.slow
+def test_zoh_closed_loop_within_the_loops_response_to_the_expm_tolerance(gen, tmp_path_factory):
+    """The zoh export in the loop. With scipy's coefficients put into the controller after init, the run is
+    simulate(..., discretization='zoh') bit for bit: the step is the same, only init's exponentials differ. With
+    init's own, the run deviates from it by no more than with scipy's coefficients each moved by the expm
+    tolerance (random signs): the loop's response to the coefficients' stated error. No quantization here: a
+    measurement on the edge of a quantization step jumps by a whole step for a difference of one bit."""
+    scenario = {k: v for k, v in SCENARIO.items() if k != "quantization"}
+    exp, lib = _build(tmp_path_factory, "adrc", discretization="zoh", scenario=scenario)
+    ref, A = _zoh_reference(gen, exp, T_S, scenario["delay"])
+    assert lib.init() == 0
+    kq = np.array(lib.ctl.kq[:])
+    for name, o in _offsets(exp.meta):
+        if name in ref:
+            kq[o:o + ref[name].size] = ref[name]
+    res, X, _, parts = sil(gen, lib, "adrc", discretization="zoh", scenario=scenario, coefficients=kq)
+    n_p = parts.n_plant
+    assert np.array_equal(X[:, :n_p], res.x)
+    tol = expm_tolerance(A, T_S, np.finfo(np.float64).eps / 2)
+    signs = np.random.default_rng(5).choice([-1.0, 1.0], kq.size)
+    moved = kq.copy()
+    q0 = exp.meta["sizes"]["k"]
+    moved[q0:] *= 1 + tol * signs[q0:]
+    _, Xm, _, _ = sil(gen, lib, "adrc", discretization="zoh", scenario=scenario, coefficients=moved)
+    _, Xc, _, _ = sil(gen, lib, "adrc", discretization="zoh", scenario=scenario)
+    bound = np.abs(Xm[:, :4] - res.x[:, :4]).max(axis=0)
+    dev = np.abs(Xc[:, :4] - res.x[:, :4]).max(axis=0)
+    print(f"zoh in the loop: |C - simulate| {dev} <= the response to the tolerance {tol:.3g}: {bound}")
+    assert np.all(bound > 0) and np.all(dev <= bound), (dev, bound)
 
 
 @needs_cc
@@ -236,8 +332,8 @@ def test_init_refuses_bad_parameters(tmp_path_factory):
 
 
 def test_export_refuses_with_reasons(tmp_path):
-    with pytest.raises(ValueError, match="cannot be exported: init would need the matrix exponentials"):
-        pvtol.export("adrc", T_S, tmp_path, discretization="zoh")
+    with pytest.raises(ValueError, match="discretization = 'tustin'; allowed: 'forward-euler', 'zoh'"):
+        pvtol.export("adrc", T_S, tmp_path, discretization="tustin")
     with pytest.raises(ValueError, match="controller = 'nope'; allowed: adrc"):
         pvtol.export("nope", T_S, tmp_path)
     with pytest.raises(ValueError, match="precision = 'half'"):
@@ -258,8 +354,11 @@ def test_cli_export(tmp_path, capsys):
     for f in ("pvtol_adrc.h", "pvtol_adrc.c", "pvtol_adrc.md", "example_adrc.c"):
         assert (tmp_path / f).is_file()
     assert "wrote" in capsys.readouterr().out
-    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "zoh",
+    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "tustin",
                  "--out", str(tmp_path)]) == 2
+    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "zoh",
+                 "--out", str(tmp_path)]) == 0
+    assert json.loads((tmp_path / "pvtol_adrc.json").read_text())["discretization"] == "zoh"
 
 
 def _needs(*tools):

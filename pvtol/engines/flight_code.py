@@ -16,8 +16,15 @@ Phi = I + T A entry by entry, Gamma_m = T B_m, Gamma_0 = (T - delay) B_nu,
 Gamma_1 = delay B_nu), so that retuning a gain or a model parameter needs no
 regeneration, and a double-precision build computes the simulation's bits. It computes
 only the entries of A_o, B_m, B_nu on the manifest's patterns, written where Phi and the
-Gammas go in the coefficients and scaled there in place: no dense matrix on its stack. The
-zero-order hold (matrix exponentials) is refused: the library has no expm.
+Gammas go in the coefficients and scaled there in place: no dense matrix on its stack.
+
+The zero-order hold (``discretization="zoh"``): init computes the exponentials of the
+augmented matrices [[A, I], [0, 0]] tau of discrete_observer (tau = T, T - delay, delay)
+itself, block by block over the observer's diagonal blocks (``observer_blocks``), by
+scaling and squaring a degree-14 Taylor series (the template's ``phi_psi``): deterministic,
+no heap, but not scipy's Pade and not its operation order, so its coefficients agree with
+the simulation's to the exponential's conditioning (tests/test_flight_code.py states the
+tolerance), not bit for bit.
 """
 
 from __future__ import annotations
@@ -42,8 +49,8 @@ from .vm import sampled_parts
 
 #: the precisions of the exported C: its real type
 PRECISIONS = {"double": "double", "single": "float"}
-#: the discretizations the exported init computes (the zero-order hold would need a matrix exponential in C)
-EXPORTABLE_DISCRETIZATIONS = ("forward-euler",)
+#: the discretizations the exported init computes (the zero-order hold by its own matrix exponential, in C)
+EXPORTABLE_DISCRETIZATIONS = ("forward-euler", "zoh")
 #: CasADi's helpers the law's C may call, as the library defines them: (C99 body, math.h functions it calls)
 _HELPERS = {
     "casadi_sq": ("return x*x;", ()),
@@ -171,6 +178,26 @@ def _observer_entries(om: ca.Function, pat: dict, prefix: str) -> ca.Function:
     return ca.Function(f"{prefix}observer_entries", args, [ca.vertcat(*rows)])
 
 
+def observer_blocks(pattern, n: int) -> list:
+    """The diagonal blocks of the observer: the connected parts of Phi's pattern [(row, column), ...] over n states,
+    each a sorted list of state indices, in the order of their first state. Phi's pattern holds every entry of
+    A_o (the manifest's patterns), so exp(A_o tau) is block by block."""
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for r, c in pattern:
+        parent[root(r)] = root(c)
+    groups = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return sorted(groups.values(), key=lambda g: g[0])
+
+
 #: CasADi's instructions that are no arithmetic: reading inputs, writing outputs, constants
 _NOT_OPERATIONS = ("input", "output", "const", "parameter")
 
@@ -242,8 +269,9 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         of design.toml, which must then give one. Overridable at init.
     out : str or Path
         Output directory (created).
-    discretization : {'forward-euler'}, optional
-        The discrete observer init computes; 'zoh' is refused (no matrix exponential in C).
+    discretization : {'forward-euler', 'zoh'}, optional
+        The discrete observer init computes (default design.toml's); 'zoh' by the library's own
+        matrix exponential (not scipy's bits: within the exponential's conditioning).
     delay : float, optional
         Computation delay of the defaults (s, in [0, T_s]); default design.toml's.
     precision : {'double', 'single'}
@@ -265,7 +293,7 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
     Raises
     ------
     ValueError
-        For an unknown controller, precision or discretization (zoh: refused, why), no or a
+        For an unknown controller, precision or discretization, no or a
         bad sample period or delay, a bad gain, model parameter or quantization step.
     """
     from ..core.generated import default_generated
@@ -284,8 +312,7 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
     impl = implementation.resolve(gen.design, dt, sample_period,
                                   discretization, delay, None, quantization)
     if impl.discretization not in EXPORTABLE_DISCRETIZATIONS:
-        raise ValueError(f"discretization = {impl.discretization!r} cannot be exported: init would need the matrix "
-                         "exponentials of the zero-order hold in C, which the library does not have; allowed: "
+        raise ValueError(f"discretization = {impl.discretization!r} cannot be exported; allowed: "
                          + ", ".join(map(repr, EXPORTABLE_DISCRETIZATIONS)))
     pm = resolve_model_parameters(gen, model_parameters, resolve_parameters(gen, None))
     k = gains_mod.gain_vector(gen, controller, pm, gains_override)
@@ -331,6 +358,9 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         raise AssertionError("the discrete observer's rows of q are not contiguous (Phi, Gamma_m, Gamma_0, "
                              "Gamma_1), or the observer matrices read more than the gains: init writes them in place")
 
+    blocks = observer_blocks(pat["Phi"], parts.n_o) if has_obs else [[0]]
+    starts = np.cumsum([0] + [len(b) for b in blocks]).tolist()
+
     def pattern_array(key):
         return ", ".join(f"{r}, {c}" for r, c in pat[key]) or "0"
 
@@ -360,7 +390,9 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         pat_phi=pattern_array("Phi"), pat_gm=pattern_array("Gamma_m"), pat_g0=pattern_array("Gamma_0"),
         pat_g1=pattern_array("Gamma_1"), off_phi=offsets["Phi"], off_gm=offsets["Gamma_m"],
         off_g0=offsets["Gamma_0"], off_g1=offsets["Gamma_1"], off_quant=offsets["quantization"],
-        n_channels=len(implementation.CHANNELS),
+        n_channels=len(implementation.CHANNELS), zoh=int(impl.discretization == "zoh"),
+        nb_max=max(len(b) for b in blocks), n_blocks=len(blocks), blk=", ".join(str(i) for b in blocks for i in b),
+        blk_start=", ".join(map(str, starts)),
         measured=", ".join(str(i) for i in parts.measured),
     )
     out = Path(out)
@@ -400,6 +432,10 @@ def _interface(meta: dict, impl, entry, q_names) -> str:
     pm_rows = "\n".join(f"| {i} | `{n}` | {v!r} | {_unit(n)} |" for i, (n, v) in
                         enumerate(zip(meta["model_parameter_names"], meta["defaults"]["p_model"])))
     xo = ", ".join(f"`{n}`" for n in meta["observer_names"]) or "none (the sliding mode has no observer)"
+    zoh_note = ("- The zero-order hold: init computes its matrix exponentials itself (scaling and squaring of a "
+                "Taylor series,\n  block by block), so its coefficients agree with the simulation's to the "
+                "exponential's\n  conditioning, not bit for bit (docs/implementing.md).\n"
+                if meta["discretization"] == "zoh" and meta["sizes"]["xo"] else "")
     meas = ("the **full plant state** (the sliding-mode law (A4)-(A5) reads positions and velocities; "
             "noise and quantization apply to the first four)" if full_state else "the four measured positions")
     return f"""# `{P}*`: the sampled `{c}` controller ({meta['precision']} precision)
@@ -464,4 +500,4 @@ Sample period T_s = {impl.sample_period!r} s, delay = {impl.delay!r} s, quantiza
   are in the gains: change them together.
 - The measurements are rounded to the quantization steps (after their noise), as in the simulation.
 - Its rows of the implementation vector: {', '.join(n for n in q_names if n in CONTROLLER_Q)}.
-"""
+{zoh_note}"""

@@ -780,8 +780,8 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
     x.add_argument("--sample-period", type=float, required=True, metavar="T_s",
                    help="sample period (s) of the defaults; a multiple of the RK4 step dt")
-    x.add_argument("--discretization", default=None, help="the discrete observer: forward-euler (zoh is refused: "
-                   "no matrix exponential in the C)")
+    x.add_argument("--discretization", default=None, help="the discrete observer: forward-euler or zoh (init "
+                   "computes its matrix exponentials in C; docs/implementing.md); default design.toml's")
     x.add_argument("--delay", type=float, default=None, help="computation delay (s) in [0, T_s] (default 0)")
     x.add_argument("--precision", choices=("double", "single"), default="double", help="real type (default double)")
     x.add_argument("--out", required=True, metavar="DIR", help="output directory")

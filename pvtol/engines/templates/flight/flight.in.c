@@ -33,6 +33,113 @@ ${om_body}
 static const int ${P}pat_phi[2 * ${n_phi}] = {${pat_phi}};
 #endif
 
+#define ${U}ZOH ${zoh}
+#if ${U}HAS_OBSERVER && ${U}ZOH
+/* the zero-order hold: the observer's diagonal blocks (the connected parts of Phi's pattern), the observer
+ * indices of block b being blk[blk_start[b]] .. blk[blk_start[b + 1] - 1]; the largest has NB of them */
+#define ${U}NB ${nb_max}
+#define ${U}N_BLOCKS ${n_blocks}
+#define ${U}TAYLOR 14   /* degree of the Taylor series at ||X||_1 <= 1/2: its remainder < 2^-15 / 15! < 2e-17 */
+static const int ${P}blk[${n_o}] = {${blk}};
+static const int ${P}blk_start[${n_blocks} + 1] = {${blk_start}};
+static const int ${P}pat_gm[2 * ${n_gm}] = {${pat_gm}};
+static const int ${P}pat_g0[2 * ${n_g0}] = {${pat_g0}};
+static const int ${P}pat_g1[2 * ${n_g1}] = {${pat_g1}};
+
+/* the index of (r, c) in a pattern of n entries, -1 where it is not there */
+static int ${P}find(const int *pat, int n, int r, int c) {
+  int i;
+  for (i = 0; i < n; ++i)
+    if (pat[2 * i] == r && pat[2 * i + 1] == c) return i;
+  return -1;
+}
+
+/* C = A B (+ D where D is not null), nb x nb, column-major */
+static void ${P}matmul(const ${P}real *A, const ${P}real *B, const ${P}real *D, ${P}real *C, int nb) {
+  int i, j, l;
+  for (j = 0; j < nb; ++j)
+    for (i = 0; i < nb; ++i) {
+      ${P}real acc = D ? D[i + j * nb] : (${P}real)0;
+      for (l = 0; l < nb; ++l) acc += A[i + l * nb] * B[l + j * nb];
+      C[i + j * nb] = acc;
+    }
+}
+
+/* exp([[A, I], [0, 0]] tau) = [[Phi, Psi], [0, I]] of one block of nb observer states, A read from its Phi
+ * places in q (where init's observer entries put it). Scaling and squaring of the Taylor series: X = A tau 2^-s
+ * with ||X||_1 <= 1/2 (s the least such; a power of two scales exactly), H = sum_k X^k / (k + 1)! (degree TAYLOR,
+ * Horner), Phi = I + X H, Psi = tau 2^-s H; then s times [[Phi, Psi], [0, I]]^2 = [[Phi Phi, Phi Psi + Psi],
+ * [0, I]]. w holds 3 NB x NB matrices; *phi and *psi point into it. Only +, *, / and comparisons: deterministic. */
+static void ${P}phi_psi(const ${P}real *qphi, const int *blk, int nb, ${P}real tau, ${P}real *w, ${P}real **phi,
+                        ${P}real **psi) {
+  ${P}real *X = w, *H = w + ${U}NB * ${U}NB, *S = w + 2 * ${U}NB * ${U}NB, *tmp;
+  ${P}real norm = 0, scale = 1;
+  int i, j, k, s = 0;
+  for (j = 0; j < nb; ++j) {
+    ${P}real col = 0;
+    for (i = 0; i < nb; ++i) {
+      const int at = ${P}find(${P}pat_phi, ${n_phi}, blk[i], blk[j]);
+      const ${P}real x = at >= 0 ? tau * qphi[at] : (${P}real)0;
+      X[i + j * nb] = x;
+      col += x < 0 ? -x : x;
+    }
+    if (col > norm) norm = col;
+  }
+  while (norm > (${P}real)0.5) {
+    norm *= (${P}real)0.5;
+    scale *= (${P}real)0.5;
+    ++s;
+  }
+  for (i = 0; i < nb * nb; ++i) {
+    X[i] *= scale;
+    H[i] = i % (nb + 1) == 0 ? (${P}real)1 : (${P}real)0;
+  }
+  for (k = ${U}TAYLOR; k >= 1; --k) {  /* H = I + X H / (k + 1) */
+    ${P}matmul(X, H, 0, S, nb);
+    for (i = 0; i < nb * nb; ++i) H[i] = (i % (nb + 1) == 0 ? (${P}real)1 : (${P}real)0) + S[i] / (${P}real)(k + 1);
+  }
+  ${P}matmul(X, H, 0, S, nb);  /* Phi = I + X H into S, Psi = tau 2^-s H in H; X is free */
+  for (i = 0; i < nb * nb; ++i) {
+    S[i] += i % (nb + 1) == 0 ? (${P}real)1 : (${P}real)0;
+    H[i] *= tau * scale;
+  }
+  *phi = S;
+  *psi = H;
+  for (k = 0; k < s; ++k) {
+    ${P}matmul(*phi, *psi, *psi, X, nb);  /* Psi <- Phi Psi + Psi */
+    tmp = *psi;
+    *psi = X;
+    X = tmp;
+    ${P}matmul(*phi, *phi, 0, X, nb);  /* Phi <- Phi Phi */
+    tmp = *phi;
+    *phi = X;
+    X = tmp;
+  }
+}
+
+/* in place, column by column: the entries of q on a pattern in the block's rows (a matrix B of cols columns)
+ * become those of M B (M: nb x nb of the block); entries of M B off the pattern are 0 (the manifest's patterns) */
+static void ${P}apply(const ${P}real *M, const int *blk, int nb, const int *pat, int n, ${P}real *q, int cols) {
+  ${P}real v[${U}NB], y[${U}NB];
+  int i, l, c;
+  for (c = 0; c < cols; ++c) {
+    for (i = 0; i < nb; ++i) {
+      const int at = ${P}find(pat, n, blk[i], c);
+      v[i] = at >= 0 ? q[at] : (${P}real)0;
+    }
+    for (i = 0; i < nb; ++i) {
+      ${P}real acc = 0;
+      for (l = 0; l < nb; ++l) acc += M[i + l * nb] * v[l];
+      y[i] = acc;
+    }
+    for (i = 0; i < nb; ++i) {
+      const int at = ${P}find(pat, n, blk[i], c);
+      if (at >= 0) q[at] = y[i];
+    }
+  }
+}
+#endif
+
 void ${P}reset(${P}controller *ctl) {
   int i;
   for (i = 0; i < ${n_o_arr}; ++i) ctl->state.xo[i] = 0;
@@ -55,7 +162,40 @@ int ${P}init(${P}controller *ctl, const ${P}params *params) {
   for (i = 0; i < ${U}N_KQ; ++i) ctl->coef.kq[i] = 0;  /* the actuator entries of q: the plant's, unread */
   for (i = 0; i < ${U}N_K; ++i) ctl->coef.kq[i] = params->k[i];
   for (i = 0; i < ${U}N_P_MODEL; ++i) ctl->coef.p_model[i] = params->p_model[i];
-#if ${U}HAS_OBSERVER
+#if ${U}HAS_OBSERVER && ${U}ZOH
+  {
+    /* the zero-order hold, as pvtol.core.implementation.discrete_observer (there one expm of the whole
+     * augmented matrix, scipy's Pade; here block by block, ${P}phi_psi): Phi = Phi(T), Gamma_m = Psi(T) B_m,
+     * Gamma_0 = Psi(T - delay) B_nu, Gamma_1 = Phi(T - delay) Psi(delay) B_nu. The observer entries put A_o,
+     * B_m, B_nu where Phi, Gamma_m, Gamma_0 (and again Gamma_1) go; each is replaced in place, A last. */
+    const ${P}real late = T - params->delay, delay = params->delay;
+    ${P}real *q = ctl->coef.kq + ${off_phi};
+    ${P}real *qgm = q + ${n_phi}, *qg0 = q + ${n_phi} + ${n_gm}, *qg1 = q + ${n_phi} + ${n_gm} + ${n_g0};
+    ${P}real w[3 * ${U}NB * ${U}NB], *phi, *psi;
+    const ${P}real *arg[2];
+    ${P}real *res[1];
+    int b, j;
+    arg[0] = ctl->coef.p_model;
+    arg[1] = ctl->coef.kq;
+    res[0] = q;
+    ${P}observer_entries(arg, res);
+    for (b = 0; b < ${U}N_BLOCKS; ++b) {
+      const int *blk = ${P}blk + ${P}blk_start[b], nb = ${P}blk_start[b + 1] - ${P}blk_start[b];
+      ${P}phi_psi(q, blk, nb, delay, w, &phi, &psi);
+      ${P}apply(psi, blk, nb, ${P}pat_g1, ${n_g1}, qg1, ${U}N_NU);  /* Psi(delay) B_nu */
+      ${P}phi_psi(q, blk, nb, late, w, &phi, &psi);
+      ${P}apply(psi, blk, nb, ${P}pat_g0, ${n_g0}, qg0, ${U}N_NU);  /* Gamma_0 */
+      ${P}apply(phi, blk, nb, ${P}pat_g1, ${n_g1}, qg1, ${U}N_NU);  /* Gamma_1 */
+      ${P}phi_psi(q, blk, nb, T, w, &phi, &psi);
+      ${P}apply(psi, blk, nb, ${P}pat_gm, ${n_gm}, qgm, ${n_m});  /* Gamma_m */
+      for (j = 0; j < nb; ++j)  /* Phi, after the block's last read of A */
+        for (i = 0; i < nb; ++i) {
+          const int at = ${P}find(${P}pat_phi, ${n_phi}, blk[i], blk[j]);
+          if (at >= 0) q[at] = phi[i + j * nb];
+        }
+    }
+  }
+#elif ${U}HAS_OBSERVER
   {
     /* forward Euler, as pvtol.core.implementation.discrete_observer: Phi = I + T A,
      * Gamma_m = T B_m, Gamma_0 = (T - delay) B_nu, Gamma_1 = delay B_nu (entry by entry, in place:
