@@ -19,7 +19,7 @@ from . import PINNED
 from .control import scheme as control, crosswind as wind, sensor_noise
 from .emit import casadi_functions as emit, batch_kernels as emit_batch, numpy_reference as emit_numpy
 from .paper import report
-from pvtol.contract import rk4, sampled as sampled_loop
+from pvtol.contract import kernel_symbols, rk4, sampled as sampled_loop
 from .mechanics import flat_output as fo
 from .mechanics import symbols as s
 from pvtol.contract.assumptions import load_assumptions, load_design, manifest_sha256, sha256_of, source_hash
@@ -227,6 +227,8 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
         tmp = Path(tmp)
         (tmp / "wind_from_uniform.py").write_bytes(files["wind_from_uniform.py"])
         wind_map = _import_file(tmp / "wind_from_uniform.py").build()
+        (tmp / "noise_from_uniform.py").write_bytes(files["noise_from_uniform.py"])
+        noise_map = _import_file(tmp / "noise_from_uniform.py").build()
         for name, (template, text) in emit_batch.HEADERS.items():
             files[name] = (_c_header(header_tmpl, f"derive/emit/templates/{template}") + text).encode()
         files["wind.c"] = emit_batch.render_wind(wind_map, _c_header(header_tmpl, "derive/emit/batch_kernels.py")).encode()
@@ -238,7 +240,8 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
             # the loop designed on the plant (closed_loop_<tag>_matched), run when p_model equals p
             entry["controllers"][name]["matched"] = _emit_loop_c(files, tmp, f"{tag}_matched", states, sim,
                                                                  wind_map, header_tmpl, f"closed_loop_{tag}_matched")
-            entry["controllers"][name]["sampled"] = _emit_sampled_c(files, tmp, cd, name, sim, header_tmpl)
+            entry["controllers"][name]["sampled"] = _emit_sampled_c(files, tmp, cd, name, sim, header_tmpl,
+                                                                      wind_map, noise_map)
     for name, source in cd.law_of.items():  # the same law: the same compiled code
         entry["controllers"][name] = entry["controllers"][source]
     return entry
@@ -273,8 +276,9 @@ def _emit_loop_c(files: dict, tmp: Path, tag: str, state_names, sim: dict, wind_
     }
 
 
-def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmpl: str) -> dict:
-    """rk4_<tag>_sampled.c: the sampled-data loop of ``name`` (pvtol/contract/sampled.py); its manifest entry."""
+def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmpl: str, wind_map, noise_map) -> dict:
+    """rk4_<tag>_sampled.c and batch_<tag>_sampled.c: the sampled-data loop of ``name`` (pvtol/contract/sampled.py)
+    and its Monte Carlo kernel (wind and noise drawn in C); their manifest entry."""
     tag = control.code_name(name)
     built = {}
     for module in ("plant_ode", f"sampled_law_{tag}", f"sampled_integrands_{tag}"):
@@ -292,8 +296,18 @@ def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmp
         cg.add(fn)
     cg.generate(str(tmp) + "/")
     files[cname] = (_c_header(header_tmpl, "pvtol/contract/sampled.py") + (tmp / cname).read_text()).encode()
+    bname = f"batch_{tag}_sampled.c"
+    mon = fns["monitored_step"]
+    files[bname] = emit_batch.render_sampled(tag, mon, wind_map, noise_map,
+                                             _c_header(header_tmpl, "derive/emit/batch_kernels.py"),
+                                             sampled_loop.D_ROWS).encode()
+    batch = {"source": bname, "kernel": kernel_symbols.SAMPLED_KERNEL.format(tag=tag),
+             "math": kernel_symbols.SAMPLED_MATH.format(tag=tag), "lanes": emit_batch.LANES, "tag": tag,
+             "stream_max": emit_batch.STREAM_MAX,
+             "sizes": {n: int(mon.size1_in(n)) for n in ("acc", "d", "p", "p_model", "k")}
+             | {"wind": int(wind_map.size1_out(0)), "noise": int(noise_map.size1_out(0))}}
     return {"source": cname, "functions": {role: fn.name() for role, fn in fns.items()},
-            "state_size": int(fns["step"].size1_in("xa"))}
+            "state_size": int(fns["step"].size1_in("xa")), "batch": batch}
 
 
 def run(assumptions_path, design_path, out_dir) -> dict[str, bytes]:

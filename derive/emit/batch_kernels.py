@@ -193,7 +193,8 @@ class _Kernel:
     """The instruction list of one SX function, classified and printed as C."""
 
     def __init__(self, fn: ca.Function, classes: dict, scalar_inputs: dict, lane_inputs: dict, outputs: dict):
-        """classes: input index -> 'c' | 'u' | 'l' | 'v' (see _combine); scalar_inputs: index -> C of input nz ``{}``;
+        """classes: input index -> 'c' | 'u' | 'l' | 'v' (see _combine), or a sequence of them, one per entry;
+        scalar_inputs: index -> C of input nz ``{}``;
         lane_inputs: index -> C array of lane-major input (nz i at [4 i]); outputs: index -> C array."""
         if not fn.is_a("SXFunction"):
             raise TypeError(f"{fn.name()}: only SX functions can be emitted as lane code")
@@ -229,6 +230,8 @@ class _Kernel:
                 c, text = "c", _const(fn.instruction_constant(k))
             elif op == "INPUT":
                 c = classes[i[0]]
+                if not isinstance(c, str):  # one class per entry of the input (the sampled step's d)
+                    c = c[i[1]]
                 text = (scalar_inputs[i[0]].format(i[1]) if c in "cu"
                         else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})")
             else:
@@ -584,3 +587,105 @@ def render_wind(wind: ca.Function, header: str) -> str:
         flat_c,
         _WIND_DRIVER.replace("N_CF", str(n_cf)).replace("WIND_FLAT_ARGS", args).replace("WIND_PAD_ARGS", pad),
     ])
+
+
+# -- the sampled-data loop --------------------------------------------------------------------------
+#: the rows of the sampled step's d that are its schedule (the same in every lane, read as scalars)
+SCHEDULE_ROWS = ("sample", "switch_before", "switch_after", "first")
+#: uint32 words of the noise stream's further spawn-key entries the driver takes at most
+STREAM_MAX = 6
+_SAMPLED_DRIVER = _template("batch_sampled.in.c")
+
+
+def _noise_c(nmap: _Kernel, suffix: str) -> str:
+    """C of ``noise_<suffix>``: the noise map on the uniform numbers of LANES runs (lane-major), its std as invariants."""
+    nl = ", ".join(f"const double* restrict u_{g}, double* restrict d_{g}" for g in range(GROUPS))
+    return (nmap.invariants_c(f"noise_invariants_{suffix}", "const double* restrict std")
+            + f"/* the measurement noise of {LANES} runs from their uniform numbers */\n"
+            f"static inline void noise_{suffix}(const double* restrict c, {nl}) {{\n  "
+            + "\n  ".join(nmap.load_invariants() + _interleave(nmap.lane, GROUPS)) + "\n}\n")
+
+
+def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: ca.Function, header: str,
+                   d_rows) -> str:
+    """C source of the Monte Carlo kernel of the sampled-data loop of controller ``tag``: ``pvtol_batch_sampled_<tag>``.
+
+    ``monitored`` is the sampled loop's monitored step (pvtol/contract/sampled.py), ``d_rows`` the names of
+    the rows of its d (``sampled.D_ROWS``): the wind (``wind``'s outputs, first), the noise (``noise``'s,
+    ``noise_from_uniform``), and the schedule (SCHEDULE_ROWS). The step is translated as for the per-run
+    kernel (``_render_lanes``: p, p_model and k, the gains followed by q, per lane), with the schedule rows
+    of d as uniform values (class 'u', one scalar per step, computed by the driver from the step index),
+    the wind and noise rows as lane values. The noise map is translated as the wind map: its log and sqrt
+    are a libm call per lane and a vector square root (exact in both builds), so the noise is bit for bit
+    ``pvtol.core.implementation.step_inputs``'s; the fast build changes only the sin, cos, atan, exp of the
+    step's lane values (libmvec), as in the continuous loop's kernel.
+    """
+    d_rows = list(d_rows)
+    n_d, n_w, n_n = len(d_rows), wind.size1_out(0), noise.size1_out(0)
+    if monitored.size1_in("d") != n_d:
+        raise ValueError(f"{monitored.name()} takes d of {monitored.size1_in('d')} rows, d_rows names {n_d}")
+    missing = [r for r in SCHEDULE_ROWS if r not in d_rows]
+    if missing:
+        raise ValueError(f"d_rows {d_rows} lacks the schedule rows {missing}")
+    row_noise = n_w  # the noise rows follow the wind's
+    if any(d_rows.index(r) < n_w + n_n for r in SCHEDULE_ROWS) or noise.size1_in("u") != n_n:
+        raise ValueError(f"d_rows {d_rows}: expected the {n_w} wind rows, then the {n_n} noise rows, then the schedule")
+    names = monitored.name_in()
+    pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
+    n_acc, n_p, n_k = (monitored.size1_in(n) for n in ("acc", "p", "k"))
+    if monitored.size1_in("p_model") != n_p:
+        raise ValueError(f"p_model has {monitored.size1_in('p_model')} values, p {n_p}")
+    schedule = {d_rows.index(r) for r in SCHEDULE_ROWS}
+    step = _Kernel(
+        monitored,
+        {pos["acc"]: "v", pos["d"]: tuple("u" if i in schedule else "v" for i in range(n_d)), pos["t"]: "u",
+         pos["p"]: "l", pos["p_model"]: "l", pos["k"]: "l", pos["dt"]: "c"},
+        {pos["t"]: "t", pos["dt"]: "dt", pos["d"]: "fl[{}]"},
+        {pos["acc"]: "acc", pos["d"]: "d", pos["p"]: "p", pos["p_model"]: "pm", pos["k"]: "k"},
+        {0: "nxt"},
+    )
+    wmap = _wind_kernel(wind)
+    nn = noise.name_in()
+    nmap = _Kernel(noise, {nn.index("u"): "v", nn.index("std"): "c"}, {nn.index("std"): "std[{}]"},
+                   {nn.index("u"): "u"}, {0: "d"})
+    ts = f"{tag}_sampled"
+    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
+                      f"const double* restrict cl_{g}" for g in range(GROUPS))
+    n_cl = max(len(step.stored_lane()), 1)
+    body = step.load_invariants() + _lane_invariants_at_use(
+        step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
+    step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
+                          f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
+    wind_args = ", ".join(f"uw + {WIDTH * g} * NW, dd + {WIDTH * g} * ND" for g in range(GROUPS))
+    noise_args = ", ".join(f"un + {WIDTH * g} * NN, dd + {WIDTH * g} * ND + {WIDTH} * ROW_NOISE" for g in range(GROUPS))
+    rows = "".join(f"#define ROW_{r.upper()} {d_rows.index(r)}\n" for r in SCHEDULE_ROWS)
+    driver = _SAMPLED_DRIVER
+    for key, value in (("RUNS_PADDED", _RUNS_PADDED), ("STEP_ARGS", step_args), ("WIND_ARGS", wind_args),
+                       ("NOISE_ARGS", noise_args), ("N_CS", str(max(len(step.invariant), 1))),
+                       ("N_CW", str(max(len(wmap.invariant), 1))), ("N_CN", str(max(len(nmap.invariant), 1))),
+                       ("N_CL", str(n_cl)), ("N_P", str(n_p)), ("N_K", str(n_k)), ("TAG", tag)):
+        driver = driver.replace(key, value)
+    src = [
+        header,
+        f"/* Monte Carlo kernel of the sampled-data loop of {tag}: {monitored.name()}, {wind.name()} and\n"
+        f"   {noise.name()}, {LANES} runs at a time ({GROUPS} groups of {WIDTH} lanes), each with its own p, p_model\n"
+        "   and k (the gains, then q). Emitted from their CasADi instruction lists by derive/emit/batch_kernels.py\n"
+        "   (render_sampled); see there for what each value class means. */\n",
+        _INCLUDES,
+        f"#define NACC {n_acc}\n#define ND {n_d}\n#define NW {n_w}\n#define NN {n_n}\n#define LANES {LANES}\n"
+        f"#define ROW_NOISE {row_noise}\n{rows}#define STREAM_MAX {STREAM_MAX}\n",
+        _SAME,
+        step.invariants_c(f"step_invariants_lanes_{ts}", "double dt"),
+        f"/* the lane invariants (functions of p, p_model, k, dt) of one group of {WIDTH} runs */\n",
+        step.lane_invariants_c(f"step_lane_invariants_{ts}",
+                               "const double* restrict p, const double* restrict pm, const double* restrict k"),
+        _lanes_agree_c(ts, step),
+        f"/* one monitored sampled step of {LANES} runs, each with its own lane invariants cl; fl: the schedule rows\n"
+        f"   of d (the same in every lane); same: lanes_agree_{ts} */\n"
+        f"static inline void step_{ts}(const double* restrict c, int same, double t, const double* restrict fl, "
+        f"{lanes}) {{\n  " + "\n  ".join(body) + "\n}\n",
+        _wind_c(wmap, ts),
+        _noise_c(nmap, ts),
+        driver,
+    ]
+    return "\n".join(src)

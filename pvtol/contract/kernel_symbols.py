@@ -21,3 +21,8 @@ UNIFORMS_POOL = "pvtol_uniforms_pool"
 WIND_POOL = "pvtol_wind_pool"
 STREAM_UNIFORMS = "pvtol_stream_uniforms"
 WIND_SEED = "pvtol_wind_seed"
+
+#: the Monte Carlo kernel of the sampled-data loop (generated/batch_<tag>_sampled.c): the per-run kernel with the
+#: wind and the measurement noise drawn in C and the schedule made there, and the name of its math build
+SAMPLED_KERNEL = "pvtol_batch_sampled_{tag}"
+SAMPLED_MATH = "pvtol_math_{tag}_sampled"

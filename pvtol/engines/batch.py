@@ -38,7 +38,8 @@ import warnings
 import numpy as np
 
 from ..contract import kernel_symbols as symbols
-from ..core.controllers import check, compiled_entry, designed_on_plant
+from ..core.controllers import SAMPLED, check, compiled_entry, designed_on_plant
+from ..core.implementation import CHANNELS, NOISE_STREAM, Implementation
 from .backend import _f64
 from .toolchain import CompilerUnavailable, address, load_library
 from .seeds import seed_pool, seed_words
@@ -446,6 +447,144 @@ def _call_uniforms(f, seed, run, count) -> np.ndarray:
     out = np.empty(int(count))
     _c_call(f, words, words.size, int(run), out.size, out)
     return out
+
+
+class SampledBatchKernel:
+    """The compiled Monte Carlo kernel of one controller's sampled-data loop (generated/batch_<c>_sampled.c).
+
+    The monitored step of the sampled loop (pvtol/contract/sampled.py) translated into lane code as the
+    continuous loop's per-run kernel (derive/emit/batch_kernels.py ``render_sampled``): 8 runs advance
+    together, each with its own start, plant p, model p_model and k = (gains, q), q the implementation's
+    numbers (``pvtol.core.implementation.q_vector``, which depend on p_model and the gains). The kernel
+    draws each run's wind and measurement noise itself (numpy's SeedSequence, PCG64 and
+    ``Generator.random`` translated to C, bit for bit) and makes the schedule rows of d (sample,
+    switch_before, switch_after, first) from the step index, N = T_s/dt and the delay in steps D, so
+    that the rows of d are those of ``pvtol.core.implementation.step_inputs``:
+
+    * wind of run i of a batch with seed S: ``SeedSequence(S, spawn_key=(i,))``, as ``BatchKernel.run_lanes_seeded``;
+    * noise: ``numpy.random.default_rng(implementation.noise_stream(SeedSequence(S, spawn_key=(i,))))``,
+      i.e. ``SeedSequence(S, spawn_key=(i, NOISE_STREAM))``, 4 uniform numbers a sample mapped by the
+      generated ``noise_from_uniform`` (AS 241) times the std of each channel; none when no std is > 0.
+
+    So run i is ``pvtol.simulate(..., wind_seed=SeedSequence(S, spawn_key=(i,)))`` of the sampled loop (its
+    noise seed defaulting to its wind seed). ``math="exact"``: bit for bit the per-run evaluation in the
+    CasADi VM (``VirtualMachine.indices(..., sampled=True)``). ``math="fast"``: the sin, cos, atan and exp of
+    the step's lane values from libmvec (within 4 ulp, as ``BatchKernel``); the noise map (log: a libm
+    call per lane; sqrt: correctly rounded) is exact in both builds.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+    math : {'fast', 'exact'}
+        Elementary functions from libmvec (fast) or per lane from libm (exact); where libmvec or AVX2
+        is missing the fast build is the exact one (``math`` of the instance says which).
+    """
+
+    def __init__(self, gen, controller: str, math: str = "fast"):
+        controller = check(gen, controller)
+        if math not in MATH:
+            raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
+        info = compiled_entry(gen, controller, SAMPLED).get("batch")
+        if info is None:
+            raise CompilerUnavailable("generated/ has no Monte Carlo kernel of the sampled loops: run `make derive`")
+        src = gen.path(info["source"])
+        extra, libs, variant = _FAST if math == "fast" else _EXACT
+        try:
+            path, lib = load_library(src, extra, libs, variant)
+        except CompilerUnavailable as exc:
+            if math != "fast":
+                raise
+            with _LOCK:
+                if src.name not in _WARNED:
+                    warnings.warn(f"pvtol: fast Monte Carlo kernel unavailable ({exc}); using the exact one",
+                                  RuntimeWarning, stacklevel=2)
+                    _WARNED.add(src.name)
+            path, lib = load_library(src, *_EXACT)
+        self.controller, self.path, self.lanes = controller, path, int(info["lanes"])
+        #: sizes of acc, d (the sampled step's rows), p, p_model, k (gains and q), wind, noise
+        self.sizes = dict(info["sizes"])
+        self._stream_max = int(info["stream_max"])
+        name = getattr(lib, info["math"])
+        name.restype = ctypes.c_char_p
+        #: the elementary functions of this build: 'libmvec' or 'libm'
+        self.math = name().decode()
+        self._f = getattr(lib, info["kernel"])
+        self._f.argtypes = ([ctypes.c_long] + [ctypes.c_void_p] * 2 + [ctypes.c_long, ctypes.c_void_p]
+                            + [ctypes.c_long] * 5 + [ctypes.c_int] + [ctypes.c_void_p] * 5 + [ctypes.c_double]
+                            + [ctypes.c_void_p] * 3)
+        self._f.restype = ctypes.c_int
+        self._lib = lib
+
+    def run(self, seed, run_index, acc0, t, p, p_model, kq, dt, impl, scale, hold=1, out=None) -> np.ndarray:
+        """Final accumulators of the sampled loop's runs ``run_index`` of a batch with ``seed``.
+
+        Parameters
+        ----------
+        seed : int
+            Seed of the batch (an integer >= 0, of any size).
+        run_index : sequence of int
+            Each row's run index (0 <= index < 2**64): its wind and noise streams (class docstring).
+        acc0 : ndarray (runs, n_acc)
+            Each run's initial accumulator: ``initial_accumulator`` of the sampled loop's initial state
+            (``pvtol.studies.simulation.sampled_initial_state``) with its state names.
+        t : ndarray (steps,)
+            Step times (step j from t[j]).
+        p, p_model : ndarray (runs, n_p)
+            Each run's plant parameters and the controller's model of them.
+        kq : ndarray (runs, n_k + n_q)
+            Each run's gains followed by its ``implementation.q_vector(gen, controller, p_model, k, impl)``.
+        dt : float
+            The RK4 step (T_s and the delay are multiples of it: ``implementation.resolve``).
+        impl : pvtol.core.implementation.Implementation
+            The implementation model (not the ideal loop): its sample period, delay and noise std.
+        scale : ndarray (3,)
+            Wind scale.
+        hold : int
+            Steps per wind sample.
+        out : ndarray (runs, n_acc), optional
+            Where to write (C-contiguous float64).
+
+        Returns
+        -------
+        ndarray (runs, n_acc)
+        """
+        if not isinstance(impl, Implementation) or impl.ideal:
+            raise ValueError(f"impl = {impl!r}: expected a sampled Implementation (implementation.resolve with a "
+                             "sample_period)")
+        words, index = _seed_words(seed), _run_index(run_index)
+        runs = index.size
+        acc0, t, p, p_model, kq, scale = (_f64(a) for a in (acc0, t, p, p_model, kq, scale))
+        for name, a, n, shape in (("acc0", acc0, "acc", (runs,)), ("p", p, "p", (runs,)),
+                                  ("p_model", p_model, "p_model", (runs,)), ("kq", kq, "k", (runs,)),
+                                  ("scale", scale, "wind", ())):
+            if a.shape != (*shape, self.sizes[n]):
+                want = f"({', '.join(str(s) for s in (*shape, self.sizes[n]))}{',' if not shape else ''})"
+                raise ValueError(f"{name} has shape {a.shape}; the sampled kernel of {self.controller} takes {want}")
+        if t.ndim != 1:
+            raise ValueError(f"t has shape {t.shape}; expected (steps,)")
+        if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
+            raise ValueError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
+        dt = float(dt)
+        n_sample, n_delay = round(impl.sample_period / dt), round(impl.delay / dt)
+        if n_sample < 1 or abs(n_sample * dt - impl.sample_period) > 1e-9 * impl.sample_period \
+                or abs(n_delay * dt - impl.delay) > 1e-9 * max(impl.sample_period, dt):
+            raise ValueError(f"dt = {dt!r}: sample_period = {impl.sample_period!r} and delay = {impl.delay!r} must be "
+                             "multiples of it (implementation.resolve at this dt)")
+        std = np.array([impl.noise.get(c, 0.0) for c in CHANNELS], dtype=float)
+        if std.size != self.sizes["noise"]:
+            raise AssertionError(f"{len(CHANNELS)} noise channels, the kernel maps {self.sizes['noise']}")
+        stream = seed_words(NOISE_STREAM)
+        if not 1 <= stream.size <= self._stream_max:
+            raise AssertionError(f"NOISE_STREAM has {stream.size} words; the kernel takes 1 .. {self._stream_max}")
+        if out is None:
+            out = np.empty((runs, self.sizes["acc"]))
+        elif out.shape != (runs, self.sizes["acc"]) or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, self.sizes['acc'])}")
+        if runs:
+            _c_call(self._f, runs, index, words, words.size, stream, stream.size, t.size, int(hold), n_sample, n_delay,
+                    int(impl.noisy), acc0, t, p, p_model, kq, dt, scale, std, out)
+        return out
 
 
 class WindMap:
