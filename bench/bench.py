@@ -352,6 +352,65 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     return rates
 
 
+#: the flight computer of the sampled kernel's figure: 100 Hz (a sample every RK4 step at DT, the most work per
+#: step), the command acting at once, noise on every measured channel (m, m, rad, rad), a 30 ms lag on both
+#: motors, thrust and torque limits
+SAMPLED_BENCH = {"sample_period": DT, "delay": 0.0,
+                 "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.002, "theta": 0.003},
+                 "actuator_lag": 0.03, "limits": {"u1_max": 30.0, "u2_max": 2.0}}
+
+
+def sampled_kernel_rates(gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, controller=CONTROLLER):
+    """Runs/s of the sampled loop's Monte Carlo kernel (``SAMPLED_BENCH``: noise and actuator lag, the wind and
+    the noise drawn in C, k and q per lane) and of the continuous loop's seeded kernel (what ``montecarlo`` runs)
+    on the same runs, STEPS steps, ``chunk`` runs a call on ``threads`` threads, timed in turn (each first in
+    every other repeat); ``ratio``: the median over the repeats of the sampled kernel's runs/s over the
+    continuous one's in the same repeat (issue 24: >= 0.9)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pvtol.core import implementation
+    from pvtol.engines.backend import initial_accumulator, sampled_state_names
+    from pvtol.engines.batch import BatchKernel, SampledBatchKernel
+    from pvtol.studies.simulation import sampled_initial_state
+
+    info = gen.controller(controller)
+    impl = implementation.resolve(gen.design, DT, **SAMPLED_BENCH)
+    t = DT * np.arange(STEPS)
+    scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
+    hold = wind.hold(gen, DT)
+    cont = BatchKernel(gen, controller, "fast")
+    samp = SampledBatchKernel(gen, controller, "fast")
+    acc_c = initial_accumulator(xa0, info["state_names"])
+    acc_s = initial_accumulator(sampled_initial_state(gen, controller, xa0), sampled_state_names(info))
+    kq = np.concatenate([k, implementation.q_vector(gen, controller, p, k, impl)])
+    rows = [np.tile(a, (runs, 1)) for a in (acc_s, p, p, kq)]
+    starts = range(0, runs, chunk)
+
+    def continuous(s):
+        cont.run_seeded(3, s, min(chunk, runs - s), acc_c, t, p, p, k, DT, scale, hold)
+
+    def sampled(s):
+        e = min(s + chunk, runs)
+        samp.run(3, range(s, e), *(a[s:e] for a in rows[:1]), t, *(a[s:e] for a in rows[1:]), DT, impl, scale, hold)
+
+    kinds = {"continuous": continuous, "sampled": sampled}
+    times = {key: [] for key in kinds}
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for fn in kinds.values():
+            list(pool.map(fn, starts[:threads]))  # warm
+        for r in range(repeats):
+            order = list(kinds.items())
+            for key, fn in order[r % 2:] + order[:r % 2]:
+                t0 = time.perf_counter()
+                list(pool.map(fn, starts))
+                times[key].append(time.perf_counter() - t0)
+    out = {key: runs / statistics.median(v) for key, v in times.items()}
+    out["ratios"] = [c / s for c, s in zip(times["continuous"], times["sampled"])]
+    out["ratio"] = statistics.median(out["ratios"])
+    out["math"] = samp.math
+    return out
+
+
 def run_overhead(math="fast", runs=480, numpy_path=False):
     """Per run of a 1-thread Monte Carlo: wall time, time in the kernel's C call, and the rest (outside the kernel).
 
@@ -587,6 +646,11 @@ def main(argv=None):
     # the same on one thread (no target: what the kernels cost apart from the two cores' sharing)
     kr1 = kernel_rates(comp, gen, p, k, xa0, 128 if args.quick else 256, threads=1, repeats=2 * reps + 5)
     fig["kernel_lanes_over_batch_1_thread"] = kr1["lanes_over_batch"]
+    sk = sampled_kernel_rates(gen, p, k, xa0, 256 if args.quick else 512, repeats=2 * reps + 5)
+    fig["sampled_kernel_runs_per_s_2_threads"] = sk["sampled"]
+    fig["sampled_kernel_continuous_runs_per_s_2_threads"] = sk["continuous"]
+    fig["sampled_kernel_over_continuous"] = sk["ratio"]
+    fig["sampled_kernel_over_continuous_pairs"] = sk["ratios"]
     robust = {"m_p": ("uniform", 0.2, 0.4), "l_p": ("normal", 0.5, 0.05)}
     montecarlo(CONTROLLER, runs=16, seed=3, threads=2, progress=False, parameters=robust)  # warm
     pairs = [(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed,
@@ -649,6 +713,9 @@ def main(argv=None):
           f"the repeats' ratios, {min(kr['lanes_over_batch_pairs']):.2f}-{max(kr['lanes_over_batch_pairs']):.2f}"
           f"), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s; on 1 thread "
           f"{fig['kernel_lanes_over_batch_1_thread']:.2f}x")
+    print(f"sampled loop's kernel (100 Hz, noise, lag, limits; 2 threads): {sk['sampled']:.0f} runs/s, the "
+          f"continuous loop's seeded kernel {sk['continuous']:.0f} runs/s; {sk['ratio']:.2f}x, the median of the "
+          f"repeats' ratios ({min(sk['ratios']):.2f}-{max(sk['ratios']):.2f})")
     print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
           f"({robust_ratio:.2f}x the plain one, measured alternately)")
     sd, npy = over["seeded"], over["numpy"]

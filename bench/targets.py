@@ -83,6 +83,11 @@ TARGETS = (
            "The Monte Carlo kernels alone on two threads (uniform numbers drawn beforehand): the per-run kernel "
            "with every row equal over the per-batch kernel, timed in turn, the median of the repeats' ratios "
            "(issue 9: within 10 %).", "issue 9"),
+    Target("sampled kernel over the continuous kernel", "sampled_kernel_over_continuous", ">=", 0.9, "×", 2,
+           "The Monte Carlo kernel of the sampled loop of `adrc` (100 Hz at dt = 0.01 s: a sample every RK4 "
+           "step; noise on x, y, alpha, theta, a 30 ms actuator lag, limits; wind and noise drawn in C, gains "
+           "and q per run) over the continuous loop's seeded kernel, on two threads, timed in turn, the median "
+           "of the repeats' ratios of runs/s.", "issue 24"),
     Target("sweep over Monte Carlo", "sweep_ratio", ">=", 0.9, "×", 2,
            "A `pvtol.sweep` of at least 20,000 runs on the local cluster (a worker a core), its runs/s while "
            "computing over `pvtol.montecarlo`'s on as many runs, each sweep against the mean of the calls "
