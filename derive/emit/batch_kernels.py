@@ -114,16 +114,17 @@ _VECTOR = {
 _SCALAR.update({op: f + "({0})" for op, f in _LIBM_UNARY.items()})
 _SCALAR.update({op: f + "({0},{1})" for op, f in _LIBM_BINARY.items()})
 _VECTOR.update({op: f"v_lanes({f},{{0}})" for op, f in _LIBM_UNARY.items()})
+_VECTOR["LOG"] = "v_log({0})"  # libmvec's in the fast build (the noise map's tails), libm's per lane otherwise
 _VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items()})
 
 #: as _VECTOR, but sin, cos, atan, exp per lane from scalar libm (in both builds): the lane code of the lane
 #: invariants (once per run), which the per-batch kernel computes as scalars
 _EXACT_VECTOR = dict(_VECTOR, SIN="v_lanes(sin,{0})", COS="v_lanes(cos,{0})", ATAN="v_lanes(atan,{0})",
-                     EXP="v_lanes(exp,{0})")
+                     EXP="v_lanes(exp,{0})", LOG="v_lanes(log,{0})")
 
 #: the lane code of values of t and per-run inputs: scalar libm functions, called once if the lanes agree
 _UNIFORM_VECTOR = dict(_VECTOR, SIN="v_same(sin,{0})", COS="v_same(cos,{0})", ATAN="v_same(atan,{0})",
-                       EXP="v_same(exp,{0})")
+                       EXP="v_same(exp,{0})", LOG="v_same(log,{0})")
 
 
 def _sincos_pairs(fn: ca.Function) -> dict:
@@ -200,6 +201,8 @@ class _Kernel:
             raise TypeError(f"{fn.name()}: only SX functions can be emitted as lane code")
         self.fn = fn
         self.invariant, self.uniform, self.lane = [], [], []
+        # per line of self.lane: (lane variables it defines, operation, its arguments' (variable, class), text)
+        self.lane_meta = []
         cls, name = {}, {}
         self.used = set()  # invariants read by the per-step code
         self.lane_invariant = []  # class 'l' (see _combine): computed once per lane group, as vectors
@@ -224,6 +227,7 @@ class _Kernel:
                 elif cls[w] == "l":
                     self.used_lane.add(name[w])
                 self.lane.append(f"v_st({outputs[o[0]]} + {WIDTH * o[1]}, {src});")
+                self.lane_meta.append(((), op, ((name[w], cls[w]),), None))
                 continue
             count += 1
             if op == "CONST":
@@ -254,6 +258,8 @@ class _Kernel:
                 else:
                     text = _SCALAR[op].format(*(name[a] for a in args))
             var = f"{'v' if c == 'w' else c}{count}"
+            # the arguments' (variable, class), read before the output's work register is renamed (reused)
+            read = () if op in ("CONST", "INPUT") else tuple((name[a], cls[a]) for a in args)
             cls[o[0]], name[o[0]] = c, var
             if var in paired:  # set with its partner (v_sincos below)
                 continue
@@ -262,6 +268,7 @@ class _Kernel:
                 paired.add(partner)
                 s_var, c_var = (var, partner) if op == "SIN" else (partner, var)
                 self.lane.append(f"V {s_var}, {c_var}; v_sincos({name[i[0]]}, &{s_var}, &{c_var});")
+                self.lane_meta.append(((s_var, c_var), "SINCOS", read, None))
                 continue
             if c == "c":
                 self.invariant.append((var, text))
@@ -273,6 +280,57 @@ class _Kernel:
                 self.lane_uniform.append((var, text, scalar))
             else:
                 self.lane.append(f"const V {var} = {text};")
+                self.lane_meta.append(((var,), op, read, text))
+
+    def lazy_lane(self, min_cone: int = 8) -> list:
+        """``self.lane`` with each value that only an if-else reads computed only where some lane takes it.
+
+        A lane value x read by ``IF_ELSE_ZERO(c, x)`` alone, with what only x reads (its exclusive cone, at
+        least ``min_cone`` lines), is computed inside ``if (v_any(c))``: where no lane's c holds, the
+        result is +0.0 in every lane, what ``v_and`` gives of any x, so the bits are the same; cones nest
+        (the tail of a distribution inside its sign's if-else). The cone's lines move down to the if-else,
+        which is safe as nothing else reads them. Used for the noise map (its three branches, of which each
+        value takes one).
+        """
+        lines, meta = self.lane, self.lane_meta
+        defined = {v: j for j, (defs, _, _, _) in enumerate(meta) for v in defs}
+        users = {}
+        for j, (_, _, args, _) in enumerate(meta):
+            for v, c in args:
+                if c == "v":
+                    users.setdefault(v, set()).add(j)
+        cones = {}
+        for i, (defs, op, args, _) in enumerate(meta):
+            if op != "IF_ELSE_ZERO" or args[0][1] != "v" or args[1][1] != "v":
+                continue
+            (cond, _), (x, _) = args
+            if cond == x or users.get(x) != {i}:
+                continue
+            cone = {defined[x]}
+            for j in range(defined[x] - 1, -1, -1):
+                d = meta[j][0]
+                if d and cond not in d and all(users.get(v) and users[v] <= cone | {i} for v in d):
+                    cone.add(j)
+            if len(cone) >= min_cone:
+                cones[i] = cone
+        owner = {}  # line -> the if-else of the smallest cone holding it (cones nest or are apart)
+        for i, cone in sorted(cones.items(), key=lambda kv: -len(kv[1])):
+            for j in cone:
+                owner[j] = i
+
+        def render(level) -> list:
+            out = []
+            for j in sorted(j for j in range(len(lines)) if owner.get(j) == level):
+                if j not in cones:
+                    out.append(lines[j])
+                    continue
+                var, (_, _, ((cond, _), _), text) = meta[j][0][0], meta[j]
+                body = render(j)
+                out.append(f"V {var};\nif (v_any({cond})) {{\n" + "".join(f"  {b}\n" for b in body)
+                           + f"  {var} = {text};\n}} else {{\n  {var} = V_B(0.0);\n}}")
+            return out
+
+        return render(None)
 
     def invariants_c(self, fname: str, params: str) -> str:
         body = "".join(f"  const double {v} = {t};\n" for v, t in self.invariant)
@@ -594,6 +652,8 @@ def render_wind(wind: ca.Function, header: str) -> str:
 SCHEDULE_ROWS = ("sample", "switch_before", "switch_after", "first")
 #: uint32 words of the noise stream's further spawn-key entries the driver takes at most
 STREAM_MAX = 6
+#: samples whose noise the driver draws and maps at a time (each lane's uniform numbers by rng_fill)
+NOISE_BLOCK = 32
 _SAMPLED_DRIVER = _template("batch_sampled.in.c")
 
 
@@ -603,7 +663,8 @@ def _noise_c(nmap: _Kernel, suffix: str) -> str:
     return (nmap.invariants_c(f"noise_invariants_{suffix}", "const double* restrict std")
             + f"/* the measurement noise of {LANES} runs from their uniform numbers */\n"
             f"static inline void noise_{suffix}(const double* restrict c, {nl}) {{\n  "
-            + "\n  ".join(nmap.load_invariants() + _interleave(nmap.lane, GROUPS)) + "\n}\n")
+            + "\n  ".join(line.replace("\n", "\n  ")
+                           for line in nmap.load_invariants() + _interleave(nmap.lazy_lane(), GROUPS)) + "\n}\n")
 
 
 def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: ca.Function, header: str,
@@ -657,7 +718,7 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: c
     step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
                           f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
     wind_args = ", ".join(f"uw + {WIDTH * g} * NW, dd + {WIDTH * g} * ND" for g in range(GROUPS))
-    noise_args = ", ".join(f"un + {WIDTH * g} * NN, dd + {WIDTH * g} * ND + {WIDTH} * ROW_NOISE" for g in range(GROUPS))
+    noise_args = ", ".join(f"un + {WIDTH * g} * NN, nb[b] + {WIDTH * g} * NN" for g in range(GROUPS))
     rows = "".join(f"#define ROW_{r.upper()} {d_rows.index(r)}\n" for r in SCHEDULE_ROWS)
     driver = _SAMPLED_DRIVER
     for key, value in (("RUNS_PADDED", _RUNS_PADDED), ("STEP_ARGS", step_args), ("WIND_ARGS", wind_args),
@@ -673,7 +734,7 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: c
         "   (render_sampled); see there for what each value class means. */\n",
         _INCLUDES,
         f"#define NACC {n_acc}\n#define ND {n_d}\n#define NW {n_w}\n#define NN {n_n}\n#define LANES {LANES}\n"
-        f"#define ROW_NOISE {row_noise}\n{rows}#define STREAM_MAX {STREAM_MAX}\n",
+        f"#define ROW_NOISE {row_noise}\n{rows}#define STREAM_MAX {STREAM_MAX}\n#define NOISE_BLOCK {NOISE_BLOCK}\n",
         _SAME,
         step.invariants_c(f"step_invariants_lanes_{ts}", "double dt"),
         f"/* the lane invariants (functions of p, p_model, k, dt) of one group of {WIDTH} runs */\n",

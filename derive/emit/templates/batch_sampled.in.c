@@ -24,7 +24,7 @@ static void rng_run_stream(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t r
    - its noise: row j of numpy.random.default_rng(SeedSequence(S, spawn_key=(run, *stream))).random((n, NN))
      mapped with the standard deviations std [NN] by the noise map at sample j (step j n_sample), if `noisy`;
      zero otherwise and between the samples (stream [n_stream], 1 <= n_stream <= STREAM_MAX: the uint32 words
-     of the further spawn-key entries);
+     of the further spawn-key entries); drawn and mapped NOISE_BLOCK samples at a time;
    - the schedule of step s (pvtol.core.implementation.step_inputs), j = s % n_sample, D = n_delay:
      sample = (j == 0); switch_before = (D == n_sample ? j == 0 && s > 0 : D > 0 && j == D);
      switch_after = (j == 0 && D == 0) || s == 0; first = (s == 0).
@@ -47,7 +47,12 @@ PVTOL_EXPORT int pvtol_batch_sampled_TAG(long runs, const uint64_t* run_index, c
   for (long r0 = 0; r0 < runs; r0 += LANES) {
     double acc[2][LANES * NACC] __attribute__((aligned(32)));
     double uw[LANES * NW] __attribute__((aligned(32)));
+    /* the noise of NOISE_BLOCK samples at a time: each lane's uniform numbers (rng_fill: its four-way draws),
+       then their noise, lane-major as the rows of d hold it (a sample's NN rows of a group of 4 lanes at once) */
+    double ub[LANES][NOISE_BLOCK * NN] __attribute__((aligned(32)));
     double un[LANES * NN] __attribute__((aligned(32)));
+    double nb[NOISE_BLOCK][LANES * NN] __attribute__((aligned(32)));
+    long block = NOISE_BLOCK; /* samples of nb used */
     double dd[LANES * ND] __attribute__((aligned(32)));
     double pp[LANES * N_P] __attribute__((aligned(32)));
     double ppm[LANES * N_P] __attribute__((aligned(32)));
@@ -72,21 +77,30 @@ RUNS_PADDED    rng_pcg64 rng[LANES], rng_noise[LANES];
     const int same = lanes_agree_TAG_sampled(cl);
     memset(dd, 0, sizeof dd);
     int cur = 0;
-    for (long s = 0; s < steps; ++s) {
-      if (s % hold == 0) { /* a new wind sample: the lane's next NW uniform numbers, in order */
+    long h = 0, j = 0; /* s % hold, s % n_sample */
+    for (long s = 0; s < steps; ++s, h = h + 1 == hold ? 0 : h + 1, j = j + 1 == n_sample ? 0 : j + 1) {
+      if (h == 0) { /* a new wind sample: the lane's next NW uniform numbers, in order */
         for (int i = 0; i < NW; ++i)
           for (int l = 0; l < LANES; ++l) uw[(l / 4) * 4 * NW + 4 * i + l % 4] = rng_double(&rng[l]);
         wind_TAG_sampled(cw, WIND_ARGS);
       }
-      const long j = s % n_sample;
       fl[ROW_SAMPLE] = j == 0;
       fl[ROW_SWITCH_BEFORE] = n_delay == n_sample ? j == 0 && s > 0 : n_delay > 0 && j == n_delay;
       fl[ROW_SWITCH_AFTER] = (j == 0 && n_delay == 0) || s == 0;
       fl[ROW_FIRST] = s == 0;
-      if (noisy && j == 0) { /* a sample: the lane's next NN uniform numbers of its noise, in order */
-        for (int i = 0; i < NN; ++i)
-          for (int l = 0; l < LANES; ++l) un[(l / 4) * 4 * NN + 4 * i + l % 4] = rng_double(&rng_noise[l]);
-        noise_TAG_sampled(cn, NOISE_ARGS);
+      if (noisy && j == 0) { /* a sample: the noise of the lane's next NN uniform numbers of its stream, in order */
+        if (block == NOISE_BLOCK) { /* the next NOISE_BLOCK samples' (past the run's end: drawn, never used) */
+          for (int l = 0; l < LANES; ++l) rng_fill(&rng_noise[l], NOISE_BLOCK * NN, ub[l]);
+          for (long b = 0; b < NOISE_BLOCK; ++b) {
+            for (int i = 0; i < NN; ++i)
+              for (int l = 0; l < LANES; ++l) un[(l / 4) * 4 * NN + 4 * i + l % 4] = ub[l][b * NN + i];
+            noise_TAG_sampled(cn, NOISE_ARGS);
+          }
+          block = 0;
+        }
+        for (int g = 0; g < LANES / 4; ++g)
+          memcpy(dd + g * 4 * ND + 4 * ROW_NOISE, nb[block] + g * 4 * NN, 4 * NN * sizeof(double));
+        ++block;
       } else if (noisy && j == 1) { /* no noise between the samples */
         for (int g = 0; g < LANES / 4; ++g)
           for (int i = 0; i < NN; ++i)

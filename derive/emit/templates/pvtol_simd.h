@@ -22,6 +22,11 @@ static inline V v_sel(M m, V a, V b) { return (V)((m & (M)a) | (~m & (M)b)); }
 static inline V v_and(M m, V a) { return (V)(m & (M)a); }
 static inline V v_bool(M m) { return (V)(m & (M)V_ONE); }
 static inline V v_fabs(V a) { return (V)((M)a & ~(M)V_B(-0.0)); }
+/* whether some lane of a is nonzero (as v_and reads a condition: a != 0) */
+static inline int v_any(V a) {
+  const M m = a != 0;
+  return (m[0] | m[1] | m[2] | m[3]) != 0;
+}
 /* fmax/fmin of C99: a NaN operand loses to a number */
 static inline V v_fmax(V a, V b) { return v_sel((a > b) | (b != b), a, b); }
 static inline V v_fmin(V a, V b) { return v_sel((a < b) | (b != b), a, b); }
@@ -45,17 +50,19 @@ static inline V v_sqrt(V a) { return (V)_mm256_sqrt_pd((__m256d)a); }
 static inline V v_sqrt(V a) { return v_lanes(sqrt, a); }
 #endif
 #if defined(PVTOL_FAST_MATH) && defined(__AVX2__) && defined(__FMA__) && defined(__GLIBC__)
-/* glibc's vector math (libmvec, AVX2 variants; link with -lmvec) */
+/* glibc's vector math (libmvec, AVX2 variants, within 4 ulp; link with -lmvec) */
 #define PVTOL_MATH "libmvec"
 #define PVTOL_MATH_LIBMVEC
 __m256d _ZGVdN4v_sin(__m256d);
 __m256d _ZGVdN4v_cos(__m256d);
 __m256d _ZGVdN4v_atan(__m256d);
 __m256d _ZGVdN4v_exp(__m256d);
+__m256d _ZGVdN4v_log(__m256d);
 static inline V v_sin(V a) { return (V)_ZGVdN4v_sin((__m256d)a); }
 static inline V v_cos(V a) { return (V)_ZGVdN4v_cos((__m256d)a); }
 static inline V v_atan(V a) { return (V)_ZGVdN4v_atan((__m256d)a); }
 static inline V v_exp(V a) { return (V)_ZGVdN4v_exp((__m256d)a); }
+static inline V v_log(V a) { return (V)_ZGVdN4v_log((__m256d)a); }
 #else
 /* exact mode: every lane calls the scalar libm function, as the one-run code does */
 #define PVTOL_MATH "libm"
@@ -63,6 +70,7 @@ static inline V v_sin(V a) { return v_lanes(sin, a); }
 static inline V v_cos(V a) { return v_lanes(cos, a); }
 static inline V v_atan(V a) { return v_lanes(atan, a); }
 static inline V v_exp(V a) { return v_lanes(exp, a); }
+static inline V v_log(V a) { return v_lanes(log, a); }
 #endif
 /* sin and cos of one value. Exact mode with glibc: one sincos call a lane, as GCC makes of the one-run code's
    sin and cos of one argument (glibc's sincos gives sin's and cos's bits); otherwise v_sin and v_cos. */
