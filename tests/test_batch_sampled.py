@@ -133,3 +133,21 @@ def test_bad_inputs_are_refused_by_name(gen):
         kern.run(0, [0, -1], acc0, t, p, pm, kq, dt, impl, scale, hold)
     with pytest.raises(ValueError, match="math"):
         SampledBatchKernel(gen, "adrc", "quick")
+
+
+def test_fast_kernel_against_exact(gen):
+    """The fast build (libmvec's sin, cos, atan, exp of the step's lane values and log of the noise map's tails,
+    each within 4 ulp) moves an adrc run's accumulator in the last bits only, as the continuous loop's kernels
+    (tests/test_batch.py: 1e-12 relative over 3000 steps; these runs are 120 steps of the same stable loop)."""
+    fast = SampledBatchKernel(gen, "adrc", "fast")
+    if fast.math != "libmvec":
+        pytest.skip(f"libmvec unavailable (the fast kernel uses {fast.math}): fast-vs-exact not tested")
+    dt = gen.design["simulation"]["dt"]
+    impl = implementation.resolve(gen.design, dt, sample_period=dt, **FULL)
+    runs = list(range(16))
+    args = _setup(gen, "adrc", impl, runs, spread=True)[:-1]
+    acc0, t, p, pm, kq, dt, scale, hold = args
+    a = fast.run(9, runs, acc0, t, p, pm, kq, dt, impl, scale, hold)
+    b = SampledBatchKernel(gen, "adrc", "exact").run(9, runs, acc0, t, p, pm, kq, dt, impl, scale, hold)
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+    assert np.any(a != b)  # the builds do differ (else this tests nothing)

@@ -15,9 +15,10 @@ together. Every work value of the algorithm is classified:
 Each instruction becomes the same IEEE operation as in CasADi's own C and
 its virtual machine (no reassociation, no contraction: compile with
 -ffp-contract=off), so the kernel's arithmetic is bit-for-bit that of
-``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp of lane
-values can differ: compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2
-and glibc they are glibc's vector functions (libmvec, within 4 ulp);
+``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp (and log,
+which only the sampled loop's noise map has) of lane values can differ:
+compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2 and glibc they are
+glibc's vector functions (libmvec, within 4 ulp);
 otherwise each lane calls the scalar libm function, which is the exact mode.
 There sin and cos of one lane value are one ``sincos`` call a lane (with
 glibc), as GCC compiles the sin and cos of one argument in the one-run code
@@ -54,6 +55,20 @@ of ``pvtol.simulate`` (from a SeedSequence's pool), and the wind map with
 the same operations on each value, laid out for one run: its values in row
 order, LANES of them mapped as they lie by the code of one component
 (``_wind_one``), the scales read as lane vectors.
+
+The sampled-data loop (pvtol/contract/sampled.py) has its own kernel,
+generated/batch_<c>_sampled.c (``render_sampled``): the per-run kernel of its
+monitored step (k: the gains, then the implementation's numbers q, per lane),
+whose d has the wind, the measurement noise and the schedule rows; the
+schedule (one value for every lane) is made by the driver from the step
+index, N = T_s/dt and the delay in steps, and read as uniform scalars (an
+input can have one class per entry). The driver draws the wind as above and
+each run's noise from its own stream (SeedSequence(S, spawn_key=(run,
+NOISE_STREAM))) and maps it with ``noise_from_uniform`` translated like the
+wind map, a block of samples at a time. In that map each value takes one of
+three branches (AS 241): ``_Kernel.lazy_lane`` computes a branch only when
+some lane of the vector takes it, the other lanes' result being the +0.0 that
+the if-else gives them anyway, so the bits do not change.
 """
 
 from __future__ import annotations
@@ -676,10 +691,11 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: c
     ``noise_from_uniform``), and the schedule (SCHEDULE_ROWS). The step is translated as for the per-run
     kernel (``_render_lanes``: p, p_model and k, the gains followed by q, per lane), with the schedule rows
     of d as uniform values (class 'u', one scalar per step, computed by the driver from the step index),
-    the wind and noise rows as lane values. The noise map is translated as the wind map: its log and sqrt
-    are a libm call per lane and a vector square root (exact in both builds), so the noise is bit for bit
-    ``pvtol.core.implementation.step_inputs``'s; the fast build changes only the sin, cos, atan, exp of the
-    step's lane values (libmvec), as in the continuous loop's kernel.
+    the wind and noise rows as lane values. The noise map is translated as the wind map, its branches lazy
+    (``_Kernel.lazy_lane``); its sqrt is a vector square root (correctly rounded), its log a libm call per
+    lane in the exact build, so the noise is bit for bit ``pvtol.core.implementation.step_inputs``'s. The
+    fast build takes the log of libmvec (within 4 ulp) and the sin, cos, atan, exp of the step's lane values
+    from libmvec, as in the continuous loop's kernel.
     """
     d_rows = list(d_rows)
     n_d, n_w, n_n = len(d_rows), wind.size1_out(0), noise.size1_out(0)

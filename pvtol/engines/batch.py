@@ -22,6 +22,10 @@ come in two builds:
 Where libmvec or AVX2 is missing, the fast build is the exact one
 (``BatchKernel.math`` says which it is).
 
+``SampledBatchKernel`` is the kernel of the sampled-data loop (generated/batch_<controller>_sampled.c):
+per-run p, p_model and k = (gains, q), the wind and the measurement noise drawn in C, the sampling
+schedule made there.
+
 ``BatchKernel.run`` takes every run's uniform numbers; ``BatchKernel.run_seeded``
 takes the batch's seed and the index of its first run and draws each run's
 numbers inside the kernel, bit for bit those of
@@ -469,8 +473,9 @@ class SampledBatchKernel:
     So run i is ``pvtol.simulate(..., wind_seed=SeedSequence(S, spawn_key=(i,)))`` of the sampled loop (its
     noise seed defaulting to its wind seed). ``math="exact"``: bit for bit the per-run evaluation in the
     CasADi VM (``VirtualMachine.indices(..., sampled=True)``). ``math="fast"``: the sin, cos, atan and exp of
-    the step's lane values from libmvec (within 4 ulp, as ``BatchKernel``); the noise map (log: a libm
-    call per lane; sqrt: correctly rounded) is exact in both builds.
+    the step's lane values from libmvec (within 4 ulp, as ``BatchKernel``), and the log of the noise map's
+    tails too, so that a run's noise and indices differ from the VM's in the last bits (the sliding mode's
+    indices more, as in ``BatchKernel``); the noise map's sqrt is correctly rounded in both builds.
 
     Parameters
     ----------
