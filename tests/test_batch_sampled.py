@@ -112,6 +112,15 @@ def test_run_does_not_depend_on_batch_or_lane(gen, math):
     assert np.all(np.any(silent != together, axis=1))  # every run moves with its noise
 
 
+def test_compiled_backend_hands_out_one_kernel_per_build(gen):
+    from pvtol.engines.compiled import compiled_backend
+
+    comp = compiled_backend(gen)
+    kern = comp.sampled_batch("adrc", "exact")
+    assert kern is comp.sampled_batch("adrc", "exact") and kern.math == "libm" and kern.controller == "adrc"
+    assert kern is not comp.sampled_batch("smc", "exact")
+
+
 def test_bad_inputs_are_refused_by_name(gen):
     dt = gen.design["simulation"]["dt"]
     impl = implementation.resolve(gen.design, dt, sample_period=2 * dt)

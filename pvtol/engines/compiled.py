@@ -196,6 +196,17 @@ class Compiled(Backend):
                 self._kernels[key] = BatchKernel(self.gen, controller, math)
             return self._kernels[key]
 
+    def sampled_batch(self, controller, math="fast"):
+        """The Monte Carlo kernel of ``controller``'s sampled-data loop (pvtol.engines.batch.SampledBatchKernel),
+        compiled on first use."""
+        from .batch import SampledBatchKernel
+
+        key = (check(self.gen, controller), math, SAMPLED)
+        with _LOCK_KERNELS:
+            if key not in self._kernels:
+                self._kernels[key] = SampledBatchKernel(self.gen, controller, math)
+            return self._kernels[key]
+
     def wind(self, u, scale) -> np.ndarray:
         """The wind of uniform numbers u (n x 3) by generated/wind.c (the same bits as the VM's)."""
         return self._wind_map()(u, scale)
