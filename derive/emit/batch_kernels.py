@@ -15,9 +15,10 @@ together. Every work value of the algorithm is classified:
 Each instruction becomes the same IEEE operation as in CasADi's own C and
 its virtual machine (no reassociation, no contraction: compile with
 -ffp-contract=off), so the kernel's arithmetic is bit-for-bit that of
-``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp of lane
-values can differ: compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2
-and glibc they are glibc's vector functions (libmvec, within 4 ulp);
+``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp (and log,
+which only the sampled loop's noise map has) of lane values can differ:
+compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2 and glibc they are
+glibc's vector functions (libmvec, within 4 ulp);
 otherwise each lane calls the scalar libm function, which is the exact mode.
 There sin and cos of one lane value are one ``sincos`` call a lane (with
 glibc), as GCC compiles the sin and cos of one argument in the one-run code
@@ -54,6 +55,20 @@ of ``pvtol.simulate`` (from a SeedSequence's pool), and the wind map with
 the same operations on each value, laid out for one run: its values in row
 order, LANES of them mapped as they lie by the code of one component
 (``_wind_one``), the scales read as lane vectors.
+
+The sampled-data loop (pvtol/contract/sampled.py) has its own kernel,
+generated/batch_<c>_sampled.c (``render_sampled``): the per-run kernel of its
+monitored step (k: the gains, then the implementation's numbers q, per lane),
+whose d has the wind, the measurement noise and the schedule rows; the
+schedule (one value for every lane) is made by the driver from the step
+index, N = T_s/dt and the delay in steps, and read as uniform scalars (an
+input can have one class per entry). The driver draws the wind as above and
+each run's noise from its own stream (SeedSequence(S, spawn_key=(run,
+NOISE_STREAM))) and maps it with ``noise_from_uniform`` translated like the
+wind map, a block of samples at a time. In that map each value takes one of
+three branches (AS 241): ``_Kernel.lazy_lane`` computes a branch only when
+some lane of the vector takes it, the other lanes' result being the +0.0 that
+the if-else gives them anyway, so the bits do not change.
 """
 
 from __future__ import annotations
@@ -114,16 +129,17 @@ _VECTOR = {
 _SCALAR.update({op: f + "({0})" for op, f in _LIBM_UNARY.items()})
 _SCALAR.update({op: f + "({0},{1})" for op, f in _LIBM_BINARY.items()})
 _VECTOR.update({op: f"v_lanes({f},{{0}})" for op, f in _LIBM_UNARY.items()})
+_VECTOR["LOG"] = "v_log({0})"  # libmvec's in the fast build (the noise map's tails), libm's per lane otherwise
 _VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items()})
 
 #: as _VECTOR, but sin, cos, atan, exp per lane from scalar libm (in both builds): the lane code of the lane
 #: invariants (once per run), which the per-batch kernel computes as scalars
 _EXACT_VECTOR = dict(_VECTOR, SIN="v_lanes(sin,{0})", COS="v_lanes(cos,{0})", ATAN="v_lanes(atan,{0})",
-                     EXP="v_lanes(exp,{0})")
+                     EXP="v_lanes(exp,{0})", LOG="v_lanes(log,{0})")
 
 #: the lane code of values of t and per-run inputs: scalar libm functions, called once if the lanes agree
 _UNIFORM_VECTOR = dict(_VECTOR, SIN="v_same(sin,{0})", COS="v_same(cos,{0})", ATAN="v_same(atan,{0})",
-                       EXP="v_same(exp,{0})")
+                       EXP="v_same(exp,{0})", LOG="v_same(log,{0})")
 
 
 def _sincos_pairs(fn: ca.Function) -> dict:
@@ -193,12 +209,15 @@ class _Kernel:
     """The instruction list of one SX function, classified and printed as C."""
 
     def __init__(self, fn: ca.Function, classes: dict, scalar_inputs: dict, lane_inputs: dict, outputs: dict):
-        """classes: input index -> 'c' | 'u' | 'l' | 'v' (see _combine); scalar_inputs: index -> C of input nz ``{}``;
+        """classes: input index -> 'c' | 'u' | 'l' | 'v' (see _combine), or a sequence of them, one per entry;
+        scalar_inputs: index -> C of input nz ``{}``;
         lane_inputs: index -> C array of lane-major input (nz i at [4 i]); outputs: index -> C array."""
         if not fn.is_a("SXFunction"):
             raise TypeError(f"{fn.name()}: only SX functions can be emitted as lane code")
         self.fn = fn
         self.invariant, self.uniform, self.lane = [], [], []
+        # per line of self.lane: (lane variables it defines, operation, its arguments' (variable, class), text)
+        self.lane_meta = []
         cls, name = {}, {}
         self.used = set()  # invariants read by the per-step code
         self.lane_invariant = []  # class 'l' (see _combine): computed once per lane group, as vectors
@@ -223,12 +242,15 @@ class _Kernel:
                 elif cls[w] == "l":
                     self.used_lane.add(name[w])
                 self.lane.append(f"v_st({outputs[o[0]]} + {WIDTH * o[1]}, {src});")
+                self.lane_meta.append(((), op, ((name[w], cls[w]),), None))
                 continue
             count += 1
             if op == "CONST":
                 c, text = "c", _const(fn.instruction_constant(k))
             elif op == "INPUT":
                 c = classes[i[0]]
+                if not isinstance(c, str):  # one class per entry of the input (the sampled step's d)
+                    c = c[i[1]]
                 text = (scalar_inputs[i[0]].format(i[1]) if c in "cu"
                         else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})")
             else:
@@ -251,6 +273,8 @@ class _Kernel:
                 else:
                     text = _SCALAR[op].format(*(name[a] for a in args))
             var = f"{'v' if c == 'w' else c}{count}"
+            # the arguments' (variable, class), read before the output's work register is renamed (reused)
+            read = () if op in ("CONST", "INPUT") else tuple((name[a], cls[a]) for a in args)
             cls[o[0]], name[o[0]] = c, var
             if var in paired:  # set with its partner (v_sincos below)
                 continue
@@ -259,6 +283,7 @@ class _Kernel:
                 paired.add(partner)
                 s_var, c_var = (var, partner) if op == "SIN" else (partner, var)
                 self.lane.append(f"V {s_var}, {c_var}; v_sincos({name[i[0]]}, &{s_var}, &{c_var});")
+                self.lane_meta.append(((s_var, c_var), "SINCOS", read, None))
                 continue
             if c == "c":
                 self.invariant.append((var, text))
@@ -270,6 +295,57 @@ class _Kernel:
                 self.lane_uniform.append((var, text, scalar))
             else:
                 self.lane.append(f"const V {var} = {text};")
+                self.lane_meta.append(((var,), op, read, text))
+
+    def lazy_lane(self, min_cone: int = 8) -> list:
+        """``self.lane`` with each value that only an if-else reads computed only where some lane takes it.
+
+        A lane value x read by ``IF_ELSE_ZERO(c, x)`` alone, with what only x reads (its exclusive cone, at
+        least ``min_cone`` lines), is computed inside ``if (v_any(c))``: where no lane's c holds, the
+        result is +0.0 in every lane, what ``v_and`` gives of any x, so the bits are the same; cones nest
+        (the tail of a distribution inside its sign's if-else). The cone's lines move down to the if-else,
+        which is safe as nothing else reads them. Used for the noise map (its three branches, of which each
+        value takes one).
+        """
+        lines, meta = self.lane, self.lane_meta
+        defined = {v: j for j, (defs, _, _, _) in enumerate(meta) for v in defs}
+        users = {}
+        for j, (_, _, args, _) in enumerate(meta):
+            for v, c in args:
+                if c == "v":
+                    users.setdefault(v, set()).add(j)
+        cones = {}
+        for i, (defs, op, args, _) in enumerate(meta):
+            if op != "IF_ELSE_ZERO" or args[0][1] != "v" or args[1][1] != "v":
+                continue
+            (cond, _), (x, _) = args
+            if cond == x or users.get(x) != {i}:
+                continue
+            cone = {defined[x]}
+            for j in range(defined[x] - 1, -1, -1):
+                d = meta[j][0]
+                if d and cond not in d and all(users.get(v) and users[v] <= cone | {i} for v in d):
+                    cone.add(j)
+            if len(cone) >= min_cone:
+                cones[i] = cone
+        owner = {}  # line -> the if-else of the smallest cone holding it (cones nest or are apart)
+        for i, cone in sorted(cones.items(), key=lambda kv: -len(kv[1])):
+            for j in cone:
+                owner[j] = i
+
+        def render(level) -> list:
+            out = []
+            for j in sorted(j for j in range(len(lines)) if owner.get(j) == level):
+                if j not in cones:
+                    out.append(lines[j])
+                    continue
+                var, (_, _, ((cond, _), _), text) = meta[j][0][0], meta[j]
+                body = render(j)
+                out.append(f"V {var};\nif (v_any({cond})) {{\n" + "".join(f"  {b}\n" for b in body)
+                           + f"  {var} = {text};\n}} else {{\n  {var} = V_B(0.0);\n}}")
+            return out
+
+        return render(None)
 
     def invariants_c(self, fname: str, params: str) -> str:
         body = "".join(f"  const double {v} = {t};\n" for v, t in self.invariant)
@@ -584,3 +660,109 @@ def render_wind(wind: ca.Function, header: str) -> str:
         flat_c,
         _WIND_DRIVER.replace("N_CF", str(n_cf)).replace("WIND_FLAT_ARGS", args).replace("WIND_PAD_ARGS", pad),
     ])
+
+
+# -- the sampled-data loop --------------------------------------------------------------------------
+#: the rows of the sampled step's d that are its schedule (the same in every lane, read as scalars)
+SCHEDULE_ROWS = ("sample", "switch_before", "switch_after", "first")
+#: uint32 words of the noise stream's further spawn-key entries the driver takes at most
+STREAM_MAX = 6
+#: samples whose noise the driver draws and maps at a time (each lane's uniform numbers by rng_fill)
+NOISE_BLOCK = 32
+_SAMPLED_DRIVER = _template("batch_sampled.in.c")
+
+
+def _noise_c(nmap: _Kernel, suffix: str) -> str:
+    """C of ``noise_<suffix>``: the noise map on the uniform numbers of LANES runs (lane-major), its std as invariants."""
+    nl = ", ".join(f"const double* restrict u_{g}, double* restrict d_{g}" for g in range(GROUPS))
+    return (nmap.invariants_c(f"noise_invariants_{suffix}", "const double* restrict std")
+            + f"/* the measurement noise of {LANES} runs from their uniform numbers */\n"
+            f"static inline void noise_{suffix}(const double* restrict c, {nl}) {{\n  "
+            + "\n  ".join(line.replace("\n", "\n  ")
+                           for line in nmap.load_invariants() + _interleave(nmap.lazy_lane(), GROUPS)) + "\n}\n")
+
+
+def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: ca.Function, header: str,
+                   d_rows) -> str:
+    """C source of the Monte Carlo kernel of the sampled-data loop of controller ``tag``: ``pvtol_batch_sampled_<tag>``.
+
+    ``monitored`` is the sampled loop's monitored step (pvtol/contract/sampled.py), ``d_rows`` the names of
+    the rows of its d (``sampled.D_ROWS``): the wind (``wind``'s outputs, first), the noise (``noise``'s,
+    ``noise_from_uniform``), and the schedule (SCHEDULE_ROWS). The step is translated as for the per-run
+    kernel (``_render_lanes``: p, p_model and k, the gains followed by q, per lane), with the schedule rows
+    of d as uniform values (class 'u', one scalar per step, computed by the driver from the step index),
+    the wind and noise rows as lane values. The noise map is translated as the wind map, its branches lazy
+    (``_Kernel.lazy_lane``); its sqrt is a vector square root (correctly rounded), its log a libm call per
+    lane in the exact build, so the noise is bit for bit ``pvtol.core.implementation.step_inputs``'s. The
+    fast build takes the log of libmvec (within 4 ulp) and the sin, cos, atan, exp of the step's lane values
+    from libmvec, as in the continuous loop's kernel.
+    """
+    d_rows = list(d_rows)
+    n_d, n_w, n_n = len(d_rows), wind.size1_out(0), noise.size1_out(0)
+    if monitored.size1_in("d") != n_d:
+        raise ValueError(f"{monitored.name()} takes d of {monitored.size1_in('d')} rows, d_rows names {n_d}")
+    missing = [r for r in SCHEDULE_ROWS if r not in d_rows]
+    if missing:
+        raise ValueError(f"d_rows {d_rows} lacks the schedule rows {missing}")
+    row_noise = n_w  # the noise rows follow the wind's
+    if any(d_rows.index(r) < n_w + n_n for r in SCHEDULE_ROWS) or noise.size1_in("u") != n_n:
+        raise ValueError(f"d_rows {d_rows}: expected the {n_w} wind rows, then the {n_n} noise rows, then the schedule")
+    names = monitored.name_in()
+    pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
+    n_acc, n_p, n_k = (monitored.size1_in(n) for n in ("acc", "p", "k"))
+    if monitored.size1_in("p_model") != n_p:
+        raise ValueError(f"p_model has {monitored.size1_in('p_model')} values, p {n_p}")
+    schedule = {d_rows.index(r) for r in SCHEDULE_ROWS}
+    step = _Kernel(
+        monitored,
+        {pos["acc"]: "v", pos["d"]: tuple("u" if i in schedule else "v" for i in range(n_d)), pos["t"]: "u",
+         pos["p"]: "l", pos["p_model"]: "l", pos["k"]: "l", pos["dt"]: "c"},
+        {pos["t"]: "t", pos["dt"]: "dt", pos["d"]: "fl[{}]"},
+        {pos["acc"]: "acc", pos["d"]: "d", pos["p"]: "p", pos["p_model"]: "pm", pos["k"]: "k"},
+        {0: "nxt"},
+    )
+    wmap = _wind_kernel(wind)
+    nn = noise.name_in()
+    nmap = _Kernel(noise, {nn.index("u"): "v", nn.index("std"): "c"}, {nn.index("std"): "std[{}]"},
+                   {nn.index("u"): "u"}, {0: "d"})
+    ts = f"{tag}_sampled"
+    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
+                      f"const double* restrict cl_{g}" for g in range(GROUPS))
+    n_cl = max(len(step.stored_lane()), 1)
+    body = step.load_invariants() + _lane_invariants_at_use(
+        step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
+    step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
+                          f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
+    wind_args = ", ".join(f"uw + {WIDTH * g} * NW, dd + {WIDTH * g} * ND" for g in range(GROUPS))
+    noise_args = ", ".join(f"un + {WIDTH * g} * NN, nb[b] + {WIDTH * g} * NN" for g in range(GROUPS))
+    rows = "".join(f"#define ROW_{r.upper()} {d_rows.index(r)}\n" for r in SCHEDULE_ROWS)
+    driver = _SAMPLED_DRIVER
+    for key, value in (("RUNS_PADDED", _RUNS_PADDED), ("STEP_ARGS", step_args), ("WIND_ARGS", wind_args),
+                       ("NOISE_ARGS", noise_args), ("N_CS", str(max(len(step.invariant), 1))),
+                       ("N_CW", str(max(len(wmap.invariant), 1))), ("N_CN", str(max(len(nmap.invariant), 1))),
+                       ("N_CL", str(n_cl)), ("N_P", str(n_p)), ("N_K", str(n_k)), ("TAG", tag)):
+        driver = driver.replace(key, value)
+    src = [
+        header,
+        f"/* Monte Carlo kernel of the sampled-data loop of {tag}: {monitored.name()}, {wind.name()} and\n"
+        f"   {noise.name()}, {LANES} runs at a time ({GROUPS} groups of {WIDTH} lanes), each with its own p, p_model\n"
+        "   and k (the gains, then q). Emitted from their CasADi instruction lists by derive/emit/batch_kernels.py\n"
+        "   (render_sampled); see there for what each value class means. */\n",
+        _INCLUDES,
+        f"#define NACC {n_acc}\n#define ND {n_d}\n#define NW {n_w}\n#define NN {n_n}\n#define LANES {LANES}\n"
+        f"#define ROW_NOISE {row_noise}\n{rows}#define STREAM_MAX {STREAM_MAX}\n#define NOISE_BLOCK {NOISE_BLOCK}\n",
+        _SAME,
+        step.invariants_c(f"step_invariants_lanes_{ts}", "double dt"),
+        f"/* the lane invariants (functions of p, p_model, k, dt) of one group of {WIDTH} runs */\n",
+        step.lane_invariants_c(f"step_lane_invariants_{ts}",
+                               "const double* restrict p, const double* restrict pm, const double* restrict k"),
+        _lanes_agree_c(ts, step),
+        f"/* one monitored sampled step of {LANES} runs, each with its own lane invariants cl; fl: the schedule rows\n"
+        f"   of d (the same in every lane); same: lanes_agree_{ts} */\n"
+        f"static inline void step_{ts}(const double* restrict c, int same, double t, const double* restrict fl, "
+        f"{lanes}) {{\n  " + "\n  ".join(body) + "\n}\n",
+        _wind_c(wmap, ts),
+        _noise_c(nmap, ts),
+        driver,
+    ]
+    return "\n".join(src)
