@@ -56,7 +56,7 @@ def test_sampled_noisy_montecarlo_whatever_threads_and_chunk(gen):
 @pytest.mark.parametrize("controller", ["adrc", "smc"])
 def test_sampled_run_is_simulate_of_its_seed(gen, controller):
     """Run i: simulate with wind_seed = run_seed(seed, i) and the same implementation, every metric to the bit."""
-    mc = montecarlo(controller, runs=4, seed=2, threads=2, chunk=3, progress=False, horizon=2.0, **VEHICLE)
+    mc = montecarlo(controller, runs=4, seed=2, threads=2, chunk=3, progress=False, math="exact", horizon=2.0, **VEHICLE)
     assert mc.implementation == implementation.resolve(gen.design, 0.01, **VEHICLE).as_dict()
     assert not mc.runs["diverged"].any()
     for i in (0, 3):
@@ -71,7 +71,7 @@ def test_noise_is_its_own_stream(gen):
     quiet = {"sample_period": 0.02}
     base = montecarlo("adrc", runs=3, seed=5, progress=False, horizon=2.0, **quiet)
     zero = montecarlo("adrc", runs=3, seed=5, progress=False, horizon=2.0, noise={"theta": 0.0}, **quiet)
-    noisy = montecarlo("adrc", runs=3, seed=5, progress=False, horizon=2.0, noise={"theta": 0.01}, **quiet)
+    noisy = montecarlo("adrc", runs=3, seed=5, progress=False, math="exact", horizon=2.0, noise={"theta": 0.01}, **quiet)
     _equal_runs(base.runs, zero.runs)
     assert (noisy.runs["int_alpha_sq"] != base.runs["int_alpha_sq"]).all()
     # run 1 with its noise from run_seed(5, 1), and with the noise of another seed: different results
@@ -85,7 +85,7 @@ def test_sampled_loop_on_the_vm_is_the_compiled_one(gen):
     """The compiled C of the sampled loop and the CasADi VM: the same bits (noise, lag, limits, delay, zoh)."""
     kw = {**VEHICLE, "discretization": "zoh"}
     vm = montecarlo("adrc", runs=2, seed=9, progress=False, horizon=1.0, backend=VirtualMachine(gen), **kw)
-    c = montecarlo("adrc", runs=2, seed=9, progress=False, horizon=1.0, **kw)
+    c = montecarlo("adrc", runs=2, seed=9, progress=False, math="exact", horizon=1.0, **kw)
     assert vm.math == "casadi-vm" and c.math != "casadi-vm"
     _equal_runs(vm.runs, c.runs)
 
@@ -108,7 +108,7 @@ def test_continuous_path_unchanged(gen):
 def test_robust_sampled_montecarlo_is_simulate_of_its_draw(gen):
     """Drawn plants (each run its own rows) under the implementation model: run i is simulate of its draw."""
     dists = {"m_p": ("uniform", 0.2, 0.4)}
-    mc = montecarlo("adrc", runs=3, seed=1, chunk=2, threads=2, progress=False, horizon=2.0, parameters=dists,
+    mc = montecarlo("adrc", runs=3, seed=1, chunk=2, threads=2, progress=False, math="exact", horizon=2.0, parameters=dists,
                     **VEHICLE)
     nominal = dict(zip(gen.parameter_names(), gen.default_parameters()))
     for i in (0, 2):
@@ -126,10 +126,10 @@ def test_evaluate_runs_sampled_each_row_its_own_q(gen):
     pm[:, names.index("m_p")] = [0.28, 0.3, 0.33]
     k = np.stack([pvtol.core.gains.gain_vector(gen, "adrc", pm[j], {"omega_n_alpha": 8.0 + j}) for j in range(3)])
     kw = {**VEHICLE, "discretization": "zoh"}
-    got = evaluate_runs("adrc", p, pm, k, [0.1, 0.05, 0.1], seed=6, first_run=2, horizon=2.0, threads=2, chunk=2,
-                        **kw)
-    one = evaluate_runs("adrc", p, pm, k, [0.1, 0.05, 0.1], seed=6, first_run=2, horizon=2.0, threads=1, chunk=3,
-                        **kw)
+    got = evaluate_runs("adrc", p, pm, k, [0.1, 0.05, 0.1], seed=6, first_run=2, horizon=2.0, math="exact",
+                        threads=2, chunk=2, **kw)
+    one = evaluate_runs("adrc", p, pm, k, [0.1, 0.05, 0.1], seed=6, first_run=2, horizon=2.0, math="exact",
+                        threads=1, chunk=3, **kw)
     _equal_runs(got, one)
     for j in range(3):
         r = pvtol.simulate("adrc", wind_seed=run_seed(6, 2 + j), horizon=2.0, parameters=p[j], model_parameters=pm[j],

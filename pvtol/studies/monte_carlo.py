@@ -327,7 +327,8 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
     per-batch kernel, another through the per-run kernel: the two give the same
     bits (derive/emit/batch_kernels.py), so the choice never changes a result.
     With a sampled ``impl`` (pvtol.core.implementation.Implementation) every run
-    is the sampled-data loop, one run at a time (``_sampled_runs``).
+    is the sampled-data loop: in the compiled sampled kernel (``Compiled.sampled_batch``:
+    wind, noise and schedule drawn in C), else one run at a time (``_sampled_runs``).
     Returns (metrics, elapsed, math used).
     """
     sampled = impl is not None and not impl.ideal
@@ -344,10 +345,16 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
     out = {key: np.empty(runs) for key in metric_keys(gen, controller)}
     bar = _Progress(runs, sys.stderr.isatty() if progress is None else progress)
 
-    kernel = None
+    kernel = sampled_kernel = None
     if sampled:
         n_x = len(sampled_state_names(info))  # the accumulator of the sampled loop: its own states first
         one_run = _sampled_runs(gen, controller, be, impl, seed, first_run, steps, dt, t, scale, n_hold, n_w, n_xa)
+        if hasattr(be, "sampled_batch"):
+            try:
+                sampled_kernel = be.sampled_batch(controller, math)
+            except CompilerUnavailable as exc:
+                warnings.warn(f"pvtol: the sampled loop's Monte Carlo kernel is unavailable ({exc}); running the "
+                              "compiled fold one run at a time", RuntimeWarning, stacklevel=3)
     elif hasattr(be, "batch"):
         try:
             kernel = be.batch(controller, math)
@@ -355,6 +362,7 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
             warnings.warn(f"pvtol: Monte Carlo kernel unavailable ({exc}); running the compiled fold one run at a time",
                           RuntimeWarning, stacklevel=3)
     n_idx = len(names)
+    q_cache = {}
 
     def accumulators(start, stop):
         if rows is None:
@@ -365,6 +373,10 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
             same = all((a == a[0]).all() for a in (acc0, p, pm, k))
         if sampled:
             each = (lambda j: (acc0, p, pm, k)) if rows is None else (lambda j: (acc0[j], p[j], pm[j], k[j]))
+            if sampled_kernel is not None:  # wind, noise and schedule drawn in C, each run in its lane
+                a0s, ps, pms, kqs = _sampled_rows(gen, controller, impl, n_xa, each, stop - start, q_cache)
+                return sampled_kernel.run(seed, first_run + start + np.arange(stop - start, dtype=np.uint64),
+                                          a0s, t, ps, pms, kqs, dt, impl, scale, n_hold)
             return np.stack([one_run(start + j, *each(j)) for j in range(stop - start)])
         if kernel is not None and kernel.seeded and (rows is None or same):
             # the kernel draws each run's wind itself (numpy's generator in C, the same numbers):
@@ -415,8 +427,27 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
             for f in [pool.submit(work, s) for s in starts]:
                 f.result()
     elapsed = time.perf_counter() - t0
-    used = kernel.math if kernel is not None else ("libm (compiled fold)" if hasattr(be, "batch") else "casadi-vm")
+    used = (kernel or sampled_kernel).math if (kernel or sampled_kernel) is not None else (
+        "libm (compiled fold)" if hasattr(be, "batch") else "casadi-vm")
     return out, elapsed, used
+
+
+def _sampled_rows(gen, controller, impl, n_xa, each, n, q_cache) -> tuple:
+    """(acc0, p, p_model, kq) rows of ``n`` runs for the sampled kernel: each run's sampled initial accumulator and
+    its gains followed by q (``implementation.q_vector``, made once per distinct (p_model, k) in ``q_cache``)."""
+    names = sampled_state_names(gen.controller(controller))
+    acc0, p, pm, kq = [], [], [], []
+    for j in range(n):
+        a0, pj, pmj, kj = each(j)
+        key = (pmj.tobytes(), kj.tobytes())
+        q = q_cache.get(key)
+        if q is None:  # a race between threads computes the same q twice: the same numbers
+            q = q_cache[key] = np.concatenate([kj, implementation.q_vector(gen, controller, pmj, kj, impl)])
+        acc0.append(initial_accumulator(sampled_initial_state(gen, controller, a0[:n_xa]), names))
+        p.append(pj)
+        pm.append(pmj)
+        kq.append(q)
+    return tuple(np.ascontiguousarray(np.stack(a), dtype=float) for a in (acc0, p, pm, kq))
 
 
 def _sampled_runs(gen, controller, be, impl, seed, first_run, steps, dt, t, scale, n_hold, n_w, n_xa):
