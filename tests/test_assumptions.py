@@ -161,6 +161,7 @@ def test_interrupted_derive_leaves_old_or_new_tree(tmp_path, generated_copy, new
     assert not list(tmp_path.glob(".generated.*")), err[-2000:]
 
 
+@pytest.mark.slow  # the test of the test: in make test-slow
 def test_interrupt_test_catches_a_naive_writer(tmp_path, generated_copy, new_tree):
     """The test of the test: a delete-then-write writer, interrupted the same way, leaves a mix."""
     old = _tree_hash(generated_copy)

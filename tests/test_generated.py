@@ -21,7 +21,7 @@ def _derive_into(out, seed):
     return {p.name: p.read_bytes() for p in out.iterdir()}
 
 
-@pytest.mark.parametrize("seed", [1, 12345])
+@pytest.mark.parametrize("seed", [1, pytest.param(12345, marks=pytest.mark.slow)])  # a second hash seed: slow
 def test_regeneration_is_byte_identical(tmp_path, seed):
     fresh = _derive_into(tmp_path / "gen", seed)
     committed = {p.name: p.read_bytes() for p in GEN.iterdir() if p.is_file()}
