@@ -56,9 +56,9 @@ robustness: $(STAMP)
 	for c in adrc smc; do $(VENV)/bin/pvtol montecarlo --controller $$c --runs 2000 --seed 1 --no-progress \
 		--parameter m_p=uniform:0.2:0.4 --parameter l_p=normal:0.5:0.05 --csv results/robustness/robust_$$c.csv; done
 
-# the scenario as a flight computer runs it (docs/vehicle.md): about 10 minutes on 2 cores
+# the scenario as a flight computer runs it (docs/vehicle.md)
 vehicle: $(STAMP)
-	$(VENV)/bin/pvtol vehicle --runs 100 --seed 1 --no-progress --out results/vehicle
+	$(VENV)/bin/pvtol vehicle --runs 200 --seed 1 --no-progress --out results/vehicle
 
 derive: $(STAMP)
 	$(PY) -m derive

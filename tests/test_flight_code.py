@@ -338,8 +338,11 @@ def test_export_refuses_with_reasons(tmp_path):
         pvtol.export("nope", T_S, tmp_path)
     with pytest.raises(ValueError, match="precision = 'half'"):
         pvtol.export("adrc", T_S, tmp_path, precision="half")
-    with pytest.raises(ValueError, match="not a multiple of dt"):
-        pvtol.export("adrc", 0.015, tmp_path)
+    with pytest.raises(ValueError, match="sample_period = -0.01; allowed: a number > 0"):
+        pvtol.export("adrc", -0.01, tmp_path)
+    with pytest.raises(ValueError, match=r"delay = 0.02 is outside \[0, sample_period\]"):
+        pvtol.export("adrc", 0.015, tmp_path, delay=0.02)
+    assert pvtol.export("adrc", 0.0025, tmp_path / "any-rate")  # a flight computer's rate needs no RK4 grid
     with pytest.raises(ValueError, match="none given"):
         pvtol.export("adrc", None, tmp_path)
 

@@ -305,12 +305,11 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
     if precision not in PRECISIONS:
         raise ValueError(f"precision = {precision!r}; allowed: {', '.join(map(repr, PRECISIONS))}")
     real = PRECISIONS[precision]
-    dt = gen.design["simulation"]["dt"]
     if sample_period is None and not gen.design["implementation"]["sample_period"]:
         raise ValueError("sample_period: none given and design.toml's [implementation] sample_period is 0 (the "
                          "continuous loop); the flight code runs at a sample period: give one, e.g. 0.01")
-    impl = implementation.resolve(gen.design, dt, sample_period,
-                                  discretization, delay, None, quantization)
+    # no RK4 grid: the flight computer's period is any T_s > 0 (the simulation checks its own dt against it)
+    impl = implementation.resolve(gen.design, None, sample_period, discretization, delay, None, quantization)
     if impl.discretization not in EXPORTABLE_DISCRETIZATIONS:
         raise ValueError(f"discretization = {impl.discretization!r} cannot be exported; allowed: "
                          + ", ".join(map(repr, EXPORTABLE_DISCRETIZATIONS)))

@@ -61,13 +61,14 @@ def limits(gen=None) -> dict:
 def configurations(gen=None) -> dict:
     """The implementation models of the study at a rate: name -> keywords (sample_period set by the caller)."""
     lim = limits(gen)
+    sensors = {"noise": SENSORS, "quantization": QUANTIZATION}
     return {
         "sampled": {},
-        "sensors": {"noise": SENSORS, "quantization": QUANTIZATION},
-        "flight, 20 ms motors": {"noise": SENSORS, "quantization": QUANTIZATION, "actuator_lag": MOTORS[0],
-                                 "limits": lim},
-        "flight, 50 ms motors": {"noise": SENSORS, "quantization": QUANTIZATION, "actuator_lag": MOTORS[1],
-                                 "limits": lim},
+        "sensors": sensors,
+        "sensors, 20 ms motors": {**sensors, "actuator_lag": MOTORS[0]},
+        "sensors, 50 ms motors": {**sensors, "actuator_lag": MOTORS[1]},
+        "sensors, limits": {**sensors, "limits": lim},
+        "sensors, 20 ms motors, limits": {**sensors, "actuator_lag": MOTORS[0], "limits": lim},
     }
 
 
