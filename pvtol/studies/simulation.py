@@ -401,12 +401,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     out_names = info["output_names"]
     signals = dict(zip(out_names, Y.T))  # Y[:, i] by name (the rows of Y.T are those views)
     integrals = dict(zip(info["index_names"], X[:, n_x:].T))
-    metrics = dict(zip(info["index_names"], X[-1, n_x:].tolist()))
-    for key in ("max_abs_x", "max_abs_theta", "min_y"):
-        metrics[key] = monitor[key]
-    metrics["below_ground"] = bool(metrics["min_y"] < 0)
-    metrics["diverged"] = first is not None
-    metrics["t_end"] = float(t[last - 1])
+    metrics = _metrics(info["index_names"], X[-1, n_x:], monitor, first, float(t[last - 1]))
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
     n_plant = lay.n_plant
     return SimulationResult(
@@ -415,6 +410,17 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
         divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
     )
+
+
+def _metrics(index_names, integrals, monitor, first, t_end) -> dict:
+    """A run's ``metrics``: its indices (the final ``integrals``), the extremes of ``monitor``, divergence."""
+    metrics = dict(zip(index_names, integrals.tolist()))
+    for key in ("max_abs_x", "max_abs_theta", "min_y"):
+        metrics[key] = monitor[key]
+    metrics["below_ground"] = bool(metrics["min_y"] < 0)
+    metrics["diverged"] = first is not None
+    metrics["t_end"] = t_end
+    return metrics
 
 
 def check_lag(impl, dt) -> None:
@@ -459,12 +465,7 @@ def _simulate_sampled(gen, controller, impl, run, wind_seed, noise_seed, p, pm, 
     out_names = info["sampled"]["output_names"]
     signals = dict(zip(out_names, Y[:, :len(out_names)].T))
     integrals = dict(zip(info["index_names"], X[:, n_x:].T))
-    metrics = dict(zip(info["index_names"], X[-1, n_x:].tolist()))
-    for key in ("max_abs_x", "max_abs_theta", "min_y"):
-        metrics[key] = monitor[key]
-    metrics["below_ground"] = bool(metrics["min_y"] < 0)
-    metrics["diverged"] = first is not None
-    metrics["t_end"] = float(t[last - 1])
+    metrics = _metrics(info["index_names"], X[-1, n_x:], monitor, first, float(t[last - 1]))
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
     return SimulationResult(
         controller=controller, t=t[:last], x=X[:, :n_plant], u=Y[:, len(out_names):],
