@@ -88,8 +88,18 @@ def case(request) -> Case:
 #: each. Every other test is grouped with the tests of its file (as ``--dist loadfile``): ``--dist loadgroup``.
 CHANGED_GROUP = "changed-assumptions"
 
+#: Tests of the changed assumptions that ``make test`` leaves to ``make test-slow``: that group runs on one
+#: worker, the suite's longest chain. Every emitted function against sympy (39 s) stays in ``make test`` on the
+#: default assumptions; on the changed ones the closed loop is still checked (test_closed_loop.py).
+SLOW_ON_CHANGED = ("test_emitted_equal_sympy",)
+
 
 def pytest_collection_modifyitems(config, items):
+    # before the deselection of ``-m 'not slow'`` (a conftest's hook runs ahead of pytest's own)
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        if item.originalname in SLOW_ON_CHANGED and callspec is not None and callspec.params.get("case") == "changed":
+            item.add_marker(pytest.mark.slow)
     for item in items:
         callspec = getattr(item, "callspec", None)
         changed = "changed_case" in item.fixturenames or (

@@ -58,6 +58,23 @@ _VARIANT_LOCK = threading.Lock()  # loading the kernel designed on the plant (it
 _WARNED = set()
 
 
+def _load_kernel(src, math: str):
+    """(path, ctypes library) of the kernel source ``src`` built for ``math``; the exact build, with one warning
+    a source, where the fast one (libmvec) does not build."""
+    extra, libs, variant = _FAST if math == "fast" else _EXACT
+    try:
+        return load_library(src, extra, libs, variant)
+    except CompilerUnavailable as exc:
+        if math != "fast":
+            raise
+        with _LOCK:
+            if src.name not in _WARNED:
+                warnings.warn(f"pvtol: fast Monte Carlo kernel unavailable ({exc}); using the exact one",
+                              RuntimeWarning, stacklevel=3)
+                _WARNED.add(src.name)
+        return load_library(src, *_EXACT)
+
+
 class BatchKernel:
     """The compiled Monte Carlo kernel of one controller.
 
@@ -83,19 +100,7 @@ class BatchKernel:
         info = compiled_entry(gen, controller, matched).get("batch")
         if info is None:
             raise CompilerUnavailable("generated/ has no Monte Carlo kernels: run `make derive`")
-        src = gen.path(info["source"])
-        extra, libs, variant = _FAST if math == "fast" else _EXACT
-        try:
-            path, lib = load_library(src, extra, libs, variant)
-        except CompilerUnavailable as exc:
-            if math != "fast":
-                raise
-            with _LOCK:
-                if src.name not in _WARNED:
-                    warnings.warn(f"pvtol: fast Monte Carlo kernel unavailable ({exc}); using the exact one",
-                                  RuntimeWarning, stacklevel=2)
-                    _WARNED.add(src.name)
-            path, lib = load_library(src, *_EXACT)
+        path, lib = _load_kernel(gen.path(info["source"]), math)
         self._load(controller, info, path, lib, info["tag"])
 
     @classmethod
@@ -493,19 +498,7 @@ class SampledBatchKernel:
         info = compiled_entry(gen, controller, SAMPLED).get("batch")
         if info is None:
             raise CompilerUnavailable("generated/ has no Monte Carlo kernel of the sampled loops: run `make derive`")
-        src = gen.path(info["source"])
-        extra, libs, variant = _FAST if math == "fast" else _EXACT
-        try:
-            path, lib = load_library(src, extra, libs, variant)
-        except CompilerUnavailable as exc:
-            if math != "fast":
-                raise
-            with _LOCK:
-                if src.name not in _WARNED:
-                    warnings.warn(f"pvtol: fast Monte Carlo kernel unavailable ({exc}); using the exact one",
-                                  RuntimeWarning, stacklevel=2)
-                    _WARNED.add(src.name)
-            path, lib = load_library(src, *_EXACT)
+        path, lib = _load_kernel(gen.path(info["source"]), math)
         self.controller, self.path, self.lanes = controller, path, int(info["lanes"])
         #: sizes of acc, d (the sampled step's rows), p, p_model, k (gains and q), wind, noise
         self.sizes = dict(info["sizes"])
