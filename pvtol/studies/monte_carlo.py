@@ -432,6 +432,16 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
     return out, elapsed, used
 
 
+def _kq(gen, controller, impl, pm, k, cache) -> np.ndarray:
+    """The gains ``k`` followed by their q (``implementation.q_vector`` at ``pm``), made once per (p_model, k) in
+    ``cache`` (a race between threads computes the same q twice: the same numbers)."""
+    key = (pm.tobytes(), k.tobytes())
+    kq = cache.get(key)
+    if kq is None:
+        kq = cache[key] = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
+    return kq
+
+
 def _sampled_rows(gen, controller, impl, n_xa, each, n, q_cache) -> tuple:
     """(acc0, p, p_model, kq) rows of ``n`` runs for the sampled kernel: each run's sampled initial accumulator and
     its gains followed by q (``implementation.q_vector``, made once per distinct (p_model, k) in ``q_cache``)."""
@@ -439,10 +449,7 @@ def _sampled_rows(gen, controller, impl, n_xa, each, n, q_cache) -> tuple:
     acc0, p, pm, kq = [], [], [], []
     for j in range(n):
         a0, pj, pmj, kj = each(j)
-        key = (pmj.tobytes(), kj.tobytes())
-        q = q_cache.get(key)
-        if q is None:  # a race between threads computes the same q twice: the same numbers
-            q = q_cache[key] = np.concatenate([kj, implementation.q_vector(gen, controller, pmj, kj, impl)])
+        q = _kq(gen, controller, impl, pmj, kj, q_cache)
         acc0.append(initial_accumulator(sampled_initial_state(gen, controller, a0[:n_xa]), names))
         p.append(pj)
         pm.append(pmj)
@@ -463,10 +470,7 @@ def _sampled_runs(gen, controller, be, impl, seed, first_run, steps, dt, t, scal
 
     def one(i, acc0, p, pm, k):
         s = run_seed(seed, first_run + i)
-        key = (pm.tobytes(), k.tobytes())
-        q = q_of.get(key)
-        if q is None:  # a race between threads computes the same q twice: the same numbers
-            q = q_of[key] = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
+        q = _kq(gen, controller, impl, pm, k, q_of)
         d = held(be.wind(uniforms(s, n_w), scale), steps, n_hold)
         ds = implementation.step_inputs(impl, d, steps, dt, s, be.noise)
         xa0 = sampled_initial_state(gen, controller, acc0[:n_xa])
