@@ -242,6 +242,8 @@ def split_keywords(kwargs: dict) -> dict:
 def _phi_psi(A: np.ndarray, tau: float) -> tuple:
     """(exp(A tau), int_0^tau exp(A s) ds) from one exponential of the augmented matrix [[A, I], [0, 0]] tau."""
     n = A.shape[0]
+    if tau == 0 and np.all(np.isfinite(A)):  # what expm gives of the zero matrix, without calling it
+        return np.eye(n), np.zeros((n, n))
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n], M[:n, n:] = A, np.eye(n)
     E = scipy.linalg.expm(M * tau)
@@ -257,9 +259,16 @@ def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T: float
     if method == "forward-euler":
         return np.eye(n) + T * A, T * B_m, (T - delay) * B_nu, delay * B_nu
     if method == "zoh":
-        phi, psi = _phi_psi(A, T)
-        phi_late, psi_late = _phi_psi(A, T - delay)
-        _, psi_early = _phi_psi(A, delay)
+        flows = {}  # one exponential a distinct interval (delay 0 or T_s: two of the three are one)
+
+        def flow(tau):
+            if tau not in flows:
+                flows[tau] = _phi_psi(A, tau)
+            return flows[tau]
+
+        phi, psi = flow(T)
+        phi_late, psi_late = flow(T - delay)
+        _, psi_early = flow(delay)
         return phi, psi @ B_m, psi_late @ B_nu, phi_late @ psi_early @ B_nu
     raise ValueError(f"discretization = {method!r}; allowed: {', '.join(map(repr, DISCRETIZATIONS))}")
 

@@ -180,35 +180,39 @@ def resolve_setting(design, sample_period=None, discretization=None, delay=None,
     return Setting(impl.sample_period, impl.delay, tuple(impl.actuator_lag), impl.discretization)
 
 
-def _plant_blocks(A_x, B_u, lag):
-    """(A_w, B_w) of the plant with its lagged actuators, one point (lag: (tau_1, tau_2), 0: none)."""
-    n_p = A_x.shape[0]
-    on = [i for i, v in enumerate(lag) if v > 0]
+def _plant_blocks(A_x, B_u, lags):
+    """(A_w, B_w) of the plant with its lagged actuators at m points of one lag pattern.
+
+    A_x (m, n_p, n_p), B_u (m, n_p, 2); ``lags`` (m, 2) of the points (tau_1, tau_2; 0: no lag), every
+    point lagged on the same channels.
+    """
+    m, n_p = A_x.shape[0], A_x.shape[1]
+    on = [i for i in range(2) if lags[0, i] > 0]
     n_w = n_p + len(on)
-    A_w = np.zeros((n_w, n_w))
-    B_w = np.zeros((n_w, 2))
-    A_w[:n_p, :n_p] = A_x
+    A_w = np.zeros((m, n_w, n_w))
+    B_w = np.zeros((m, n_w, 2))
+    A_w[:, :n_p, :n_p] = A_x
     for i in range(2):
-        if lag[i] > 0:
+        if i in on:
             j = n_p + on.index(i)
-            A_w[:n_p, j] = B_u[:, i]
-            A_w[j, j] = -1.0 / lag[i]
-            B_w[j, i] = 1.0 / lag[i]
+            A_w[:, :n_p, j] = B_u[:, :, i]
+            A_w[:, j, j] = -1.0 / lags[:, i]
+            B_w[:, j, i] = 1.0 / lags[:, i]
         else:
-            B_w[:n_p, i] = B_u[:, i]
+            B_w[:, :n_p, i] = B_u[:, :, i]
     return A_w, B_w
 
 
-def continuous_matrix(J: dict, lag) -> np.ndarray:
-    """A_cl of (w, xo)' at one point: J the ``jacobians`` outputs there (2-D arrays), lag (tau_1, tau_2)."""
-    A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], lag)
-    n_p, n_w, n_o = J["A_x"].shape[0], A_w.shape[0], J["A_o"].shape[0]
-    A = np.zeros((n_w + n_o, n_w + n_o))
-    A[:n_w, :n_w] = A_w
-    A[:n_w, :n_p] += B_w @ J["G_ux"]
-    A[:n_w, n_w:] = B_w @ J["G_uo"]
-    A[n_w:, :n_p] = J["B_m"] @ J["G_mx"] + J["B_nu"] @ J["G_nx"]
-    A[n_w:, n_w:] = J["A_o"] + J["B_m"] @ J["G_mo"] + J["B_nu"] @ J["G_no"]
+def _continuous_matrices(J: dict, lags) -> np.ndarray:
+    """A_cl of (w, xo)' at m points of one lag pattern: J the ``jacobians`` outputs there (m, rows, cols)."""
+    A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], lags)
+    m, n_p, n_w, n_o = A_w.shape[0], J["A_x"].shape[1], A_w.shape[1], J["A_o"].shape[1]
+    A = np.zeros((m, n_w + n_o, n_w + n_o))
+    A[:, :n_w, :n_w] = A_w
+    A[:, :n_w, :n_p] += B_w @ J["G_ux"]
+    A[:, :n_w, n_w:] = B_w @ J["G_uo"]
+    A[:, n_w:, :n_p] = J["B_m"] @ J["G_mx"] + J["B_nu"] @ J["G_nx"]
+    A[:, n_w:, n_w:] = J["A_o"] + J["B_m"] @ J["G_mo"] + J["B_nu"] @ J["G_no"]
     return A
 
 
@@ -222,34 +226,84 @@ def _discrete(A, B_m, B_nu, T, delay, method, cache):
     return cache[key]
 
 
-def discrete_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
-    """M of s_{k+1} = M s_k at one point (see the module docstring): J the ``jacobians`` outputs there.
+def _observers(J: dict, settings, cache) -> tuple:
+    """(Phi, Gamma_m, Gamma_0, Gamma_1) stacked over the points: implementation.discrete_observer's numbers.
+
+    Forward Euler is its formula on the stacks (the same elementwise operations, point by point); the
+    zero-order hold one exponential per distinct point (``cache``).
+    """
+    A, B_m, B_nu = J["A_o"], J["B_m"], J["B_nu"]
+    method = settings[0].discretization
+    if method == "forward-euler":
+        T = np.array([s.sample_period for s in settings])[:, None, None]
+        delay = np.array([s.delay for s in settings])[:, None, None]
+        return np.eye(A.shape[1]) + T * A, T * B_m, (T - delay) * B_nu, delay * B_nu
+    mats = [_discrete(A[j], B_m[j], B_nu[j], s.sample_period, s.delay, method, cache) for j, s in enumerate(settings)]
+    return tuple(np.stack(parts) for parts in zip(*mats))
+
+
+def _discrete_matrices(J: dict, settings, lags, cache) -> np.ndarray:
+    """M of s_{k+1} = M s_k at m points of one structure (see the module docstring): J the ``jacobians``
+    outputs there (m, rows, cols), ``settings`` theirs (one lag pattern, all with or all without delay).
 
     ``cache``: a dict that keeps the discretizations of the plant and the observers over the points
     of a map (a sample_period axis holds the plant's for every gain), the same numbers as computed anew.
     """
-    T, delay = setting.sample_period, setting.delay
-    A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], setting.actuator_lag)
-    n_p, n_w, n_o = J["A_x"].shape[0], A_w.shape[0], J["A_o"].shape[0]
-    n_nu = J["B_nu"].shape[1]
+    A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], lags)
+    m, n_p, n_w, n_o = A_w.shape[0], J["A_x"].shape[1], A_w.shape[1], J["A_o"].shape[1]
+    n_nu = J["B_nu"].shape[2]
     # the plant's exact hold with the split: the zero-order hold of discrete_observer with no held m
-    E, _, G0w, G1w = _discrete(A_w, np.zeros((n_w, 0)), B_w, T, delay, "zoh", cache)
-    Phi, Gm, G0, G1 = _discrete(J["A_o"], J["B_m"], J["B_nu"], T, delay, setting.discretization, cache)
-    late = delay > 0
+    none = np.zeros((n_w, 0))
+    plant = [_discrete(A_w[j], none, B_w[j], s.sample_period, s.delay, "zoh", cache) for j, s in enumerate(settings)]
+    E, G0w, G1w = (np.stack([pl[i] for pl in plant]) for i in (0, 2, 3))
+    Phi, Gm, G0, G1 = _observers(J, settings, cache)
+    late = settings[0].delay > 0
     n = n_w + n_o + (n_nu + 2 if late else 0)
-    M = np.zeros((n, n))
-    M[:n_w, :n_w] = E
-    M[:n_w, :n_p] += G0w @ J["G_ux"]
-    M[:n_w, n_w:n_w + n_o] = G0w @ J["G_uo"]
-    M[n_w:n_w + n_o, :n_p] = Gm @ J["G_mx"] + G0 @ J["G_nx"]
-    M[n_w:n_w + n_o, n_w:n_w + n_o] = Phi + Gm @ J["G_mo"] + G0 @ J["G_no"]
+    M = np.zeros((m, n, n))
+    M[:, :n_w, :n_w] = E
+    M[:, :n_w, :n_p] += G0w @ J["G_ux"]
+    M[:, :n_w, n_w:n_w + n_o] = G0w @ J["G_uo"]
+    M[:, n_w:n_w + n_o, :n_p] = Gm @ J["G_mx"] + G0 @ J["G_nx"]
+    M[:, n_w:n_w + n_o, n_w:n_w + n_o] = Phi + Gm @ J["G_mo"] + G0 @ J["G_no"]
     if late:
         i_nu, i_u = n_w + n_o, n_w + n_o + n_nu
-        M[n_w:n_w + n_o, i_nu:i_u] = G1
-        M[:n_w, i_u:] = G1w
-        M[i_nu:i_u, :n_p], M[i_nu:i_u, n_w:n_w + n_o] = J["G_nx"], J["G_no"]
-        M[i_u:, :n_p], M[i_u:, n_w:n_w + n_o] = J["G_ux"], J["G_uo"]
+        M[:, n_w:n_w + n_o, i_nu:i_u] = G1
+        M[:, :n_w, i_u:] = G1w
+        M[:, i_nu:i_u, :n_p], M[:, i_nu:i_u, n_w:n_w + n_o] = J["G_nx"], J["G_no"]
+        M[:, i_u:, :n_p], M[:, i_u:, n_w:n_w + n_o] = J["G_ux"], J["G_uo"]
     return M
+
+
+def _structure(setting: Setting) -> tuple:
+    """What fixes the shape of a point's matrix: sampled or not, the lagged channels, a delay or none."""
+    return setting.sample_period is None, setting.lagged, setting.sample_period is not None and setting.delay > 0
+
+
+def point_matrices(J: dict, settings, cache=None) -> np.ndarray:
+    """The matrices whose eigenvalues decide m points of one ``_structure``: J the ``jacobians`` outputs
+    there (m, rows, cols). Each point's matrix is the same whatever the other points (stacked products
+    are computed matrix by matrix, as for one)."""
+    lags = np.array([s.actuator_lag for s in settings], dtype=float).reshape(len(settings), 2)
+    if settings[0].sample_period is None:
+        return _continuous_matrices(J, lags)
+    return _discrete_matrices(J, settings, lags, cache)
+
+
+def point_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
+    """The matrix of one point (``point_matrices``): J the ``jacobians`` outputs there (2-D arrays)."""
+    return point_matrices({key: np.asarray(v)[None] for key, v in J.items()}, [setting], cache)[0]
+
+
+def discrete_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
+    """M of s_{k+1} = M s_k at one point with a sample period (``point_matrices``)."""
+    if setting.sample_period is None:
+        raise ValueError("discrete_matrix needs a setting with a sample period")
+    return point_matrix(J, setting, cache)
+
+
+def continuous_matrix(J: dict, lag) -> np.ndarray:
+    """A_cl of (w, xo)' at one point with the actuator lags ``lag`` (tau_1, tau_2) (``point_matrices``)."""
+    return point_matrix(J, Setting(None, 0.0, tuple(lag), "forward-euler"))
 
 
 def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
@@ -257,22 +311,15 @@ def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
 
     ``eigenvalues``: (n, size) per point, ``settings``: n Settings.
     """
+    real_max = eigenvalues.real.max(axis=1)
+    rho = np.abs(eigenvalues).max(axis=1)
     out = np.empty(len(settings))
     for j, s in enumerate(settings):
-        ev = eigenvalues[j]
         if s.sample_period is None:
-            out[j] = ev.real.max()
+            out[j] = real_max[j]
         else:
-            with np.errstate(divide="ignore"):
-                out[j] = math.log(np.abs(ev).max()) / s.sample_period if np.abs(ev).max() > 0 else -np.inf
+            out[j] = math.log(rho[j]) / s.sample_period if rho[j] > 0 else -np.inf
     return out
-
-
-def point_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
-    """The matrix whose eigenvalues decide one point: ``discrete_matrix`` or ``continuous_matrix``."""
-    if setting.sample_period is None:
-        return continuous_matrix(J, setting.actuator_lag)
-    return discrete_matrix(J, setting, cache)
 
 
 def evaluate(jac: dict, settings) -> np.ndarray:
@@ -288,12 +335,14 @@ def evaluate(jac: dict, settings) -> np.ndarray:
     def chunk(idx):
         out = np.empty(idx.size)
         cache = {}  # per chunk (per thread): a point's numbers do not depend on the chunking
-        mats = [point_matrix({key: jac[key][j] for key in keys}, settings[j], cache) for j in idx]
-        sizes = np.array([m.shape[0] for m in mats])
-        for size in np.unique(sizes):
-            sel = np.flatnonzero(sizes == size)
-            ev = np.linalg.eigvals(np.stack([mats[i] for i in sel]))
-            out[sel] = values(ev, [settings[idx[i]] for i in sel])
+        groups = {}
+        for i, j in enumerate(idx):
+            groups.setdefault(_structure(settings[j]), []).append(i)
+        for sel in groups.values():
+            sel = np.array(sel)
+            pts = [settings[j] for j in idx[sel]]
+            mats = point_matrices({key: jac[key][idx[sel]] for key in keys}, pts, cache)
+            out[sel] = values(np.linalg.eigvals(mats), pts)
         return out
 
     return in_chunks(chunk, n, np.arange(n))

@@ -343,10 +343,15 @@ def _points(gen, controller, axes, kinds, vary, p0, pm0, overrides):
     else:  # gains per point: a gain axis, or LQR surfaces redesigned at each model
         K = np.empty((len(info["gain_names"]), n))
         flat = {nm: g.ravel() for nm, g in zip(axes, grids)}
+        seen = {}  # a gain vector per distinct (model, gain values): a grid repeats them along its other axes
         for j in range(n):
-            over = dict(overrides or {})
-            over.update({nm: flat[nm][j] for nm in gain_axes})
-            K[:, j] = gains.gain_vector(gen, controller, PM[:, j], over)
+            at = tuple(float(flat[nm][j]) for nm in gain_axes)
+            key = (PM[:, j].tobytes(), at)
+            if key not in seen:
+                over = dict(overrides or {})
+                over.update(zip(gain_axes, at))
+                seen[key] = gains.gain_vector(gen, controller, PM[:, j], over)
+            K[:, j] = seen[key]
     return P, PM, K
 
 
