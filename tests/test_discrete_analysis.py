@@ -8,6 +8,8 @@ stable sample period and lag that the linear analysis bisects separate bounded r
 diverged ones (0.9 x and 1.1 x the boundary).
 """
 
+import json
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -277,10 +279,59 @@ def test_bad_boundary_requests_refused_by_name():
         stability_boundary("adrc", "sample_period", lo=0.1, hi=0.01)
     with pytest.raises(ValueError, match="points = 1"):
         stability_boundary("adrc", "sample_period", points=1)
-    with pytest.raises(ValueError, match="index"):
-        pvtol.stability_map("adrc", {"m_p": [0.3]}, index="diverged", runs=2, sample_period=0.01)
-    with pytest.raises(ValueError, match="axis 'sample_period' is an axis of the linear analysis"):
-        pvtol.stability_map("adrc", {"sample_period": [0.01]}, index="diverged", runs=2)
+
+
+def test_nonlinear_map_over_implementation_axes_is_montecarlo_per_point():
+    """index= over sample_period and a noise std: each point is pvtol.montecarlo of that implementation."""
+    axes = {"sample_period": [0.01, 0.02], "noise_std_alpha": [0.0, 0.005]}
+    m = pvtol.stability_map("adrc", axes, index="ise_ey", runs=3, seed=2, noise={"x_v": 0.001}, actuator_lag=0.02)
+    assert "sampled-data loop" in m.method and m.implementation["keywords"]["noise"] == {"x_v": 0.001}
+    for i, T in enumerate(axes["sample_period"]):
+        for j, s in enumerate(axes["noise_std_alpha"]):
+            mc = pvtol.montecarlo("adrc", runs=3, seed=2, sample_period=T, noise={"x_v": 0.001, "alpha": s},
+                                  actuator_lag=0.02, progress=False)
+            assert m.max_real[i, j] == mc.summary["indices"]["ise_ey"]["mean"]
+    assert m.max_real[0, 1] != m.max_real[0, 0]  # the noise axis acts
+    # at another RK4 step: a period that is a multiple of it only
+    f = pvtol.stability_map("adrc", {"sample_period": [0.005]}, index="diverged", runs=2, dt=0.005)
+    mc = pvtol.montecarlo("adrc", runs=2, sample_period=0.005, dt=0.005, progress=False)
+    assert "dt = 0.005 s" in f.method and f.max_real[0] == mc.summary["diverged"] / 2
+
+
+@pytest.mark.parametrize("axes, kw, match", [
+    ({"noise_std_wind": [0.1]}, {}, "unknown noise channel 'wind'; allowed: noise_std_x_v"),
+    ({"noise_std_alpha": [-0.1]}, {"sample_period": 0.01}, "value -0.1; allowed: a standard deviation >= 0"),
+    ({"noise_std_alpha": [0.0, 0.1]}, {}, r"grid point \{'noise_std_alpha': 0.1\}: noise given without a sample"),
+    ({"delay": [0.0, 0.02]}, {"sample_period": 0.01}, r"grid point \{'delay': 0.02\}: delay = 0.02 is outside"),
+    ({"sample_period": [0.015]}, {}, r"grid point \{'sample_period': 0.015\}: .*multiple"),
+    ({"quantization_alpha": [0.1]}, {}, "set quantization and limits as keywords"),
+    ({"m_p": [0.3]}, {"limits": {"u9": 1.0}, "sample_period": 0.01}, "limits: unknown key 'u9'"),
+    ({"m_p": [0.3]}, {"dt": -0.01}, r"dt = -0.01; allowed: a step > 0"),
+    ({"m_p": [0.3]}, {"dt": "0.01"}, "dt"),
+])
+def test_nonlinear_implementation_axes_refused_by_name(axes, kw, match):
+    """Every bad point is refused, named, before any run (a mistake at the grid's end loses no work)."""
+    with pytest.raises(ValueError, match=match):
+        pvtol.stability_map("adrc", axes, index="diverged", runs=2, **kw)
+
+
+def test_linear_maps_refuse_the_keywords_without_linear_effect():
+    for key, value in (("noise", {"alpha": 0.01}), ("quantization", {"x_v": 0.001}), ("limits", {"u2_max": 5.0})):
+        with pytest.raises(ValueError, match=f"{key} = .* given to a linear map: {key} has no effect"):
+            pvtol.stability_map("adrc", {"m_p": [0.3]}, **{key: value})
+    with pytest.raises(ValueError, match="dt = 0.001 is the RK4 step of a nonlinear map's runs"):
+        pvtol.stability_map("adrc", {"m_p": [0.3]}, dt=0.001)
+
+
+def test_cli_nonlinear_map_over_a_noise_axis(tmp_path, capsys):
+    from pvtol.interface.cli import main
+
+    assert main(["map", "--axis", "noise_std_theta=0:0.01:2", "--sample-period", "0.01", "--noise", "x_v=0.001",
+                 "--index", "diverged", "--runs", "2", "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "map_adrc_noise_std_theta.json").read_text())
+    assert data["implementation"]["keywords"] == {"sample_period": 0.01, "noise": {"x_v": 0.001}}
+    assert main(["map", "--axis", "m_p=0.2,0.3", "--noise", "x_v=0.001", "--out", str(tmp_path)]) == 2
+    assert "noise = {'x_v': 0.001} given to a linear map" in capsys.readouterr().err
 
 
 def test_cli_map_reports_the_largest_stable_period(tmp_path, capsys):

@@ -55,6 +55,11 @@ CHANNELS = sampled.CHANNELS
 LIMIT_KEYS = ("u1_min", "u1_max", "u2_max", "u1_rate", "u2_rate")
 #: the keyword arguments of the implementation model, as every entry point takes them
 KEYWORDS = ("sample_period", "discretization", "delay", "noise", "quantization", "actuator_lag", "limits")
+#: the prefix of a noise std axis of a study (sweeps, nonlinear maps): noise_std_<channel>, one of CHANNELS
+NOISE_AXIS = "noise_std_"
+#: the implementation keywords a study can take as axes, each a number (actuator_lag: the lag of both inputs;
+#: a noise axis: the std of one channel)
+AXES = ("sample_period", "delay", "actuator_lag") + tuple(NOISE_AXIS + c for c in CHANNELS)
 #: the spawn key of a run's measurement-noise stream under its seed (the wind uses the seed itself)
 NOISE_STREAM = 0x6E6F697365  # "noise"
 
@@ -156,6 +161,20 @@ def _channels(name, given, base) -> dict:
             raise ValueError(f"{name}: unknown channel {ch!r}; allowed: {', '.join(CHANNELS)}")
         out[ch] = _number(f"{name}[{ch!r}]", v, low=0)
     return out
+
+
+def axis_keywords(base: dict, coords: dict) -> dict:
+    """The implementation keywords of a study's point: ``base`` (keywords) with its implementation axes
+    ``coords`` ({name in AXES: value}) set, a noise axis setting one channel of ``noise``."""
+    kw = {key: dict(v) if isinstance(v, dict) else v for key, v in base.items()}
+    for name, v in coords.items():
+        if name.startswith(NOISE_AXIS):
+            kw["noise"] = {**(kw.get("noise") or {}), name[len(NOISE_AXIS):]: v}
+        elif name in AXES:
+            kw[name] = v
+        else:
+            raise ValueError(f"{name!r} is not an implementation axis; allowed: {', '.join(AXES)}")
+    return kw
 
 
 def resolve(design: dict, dt: float, sample_period=None, discretization=None, delay=None, noise=None,

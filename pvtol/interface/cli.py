@@ -687,7 +687,8 @@ def _map_implementation(args) -> dict:
     if lag is not None and len(lag) not in (1, 2):
         raise ValueError(f"--actuator-lag {' '.join(map(str, lag))}: allowed: one tau (s) for both inputs, or two")
     return {"sample_period": args.sample_period, "delay": args.delay, "discretization": args.discretization,
-            "actuator_lag": None if lag is None else (lag[0] if len(lag) == 1 else tuple(lag))}
+            "actuator_lag": None if lag is None else (lag[0] if len(lag) == 1 else tuple(lag)),
+            "noise": args.noise, "quantization": args.quantization, "limits": args.limit, "dt": args.dt}
 
 
 def _int_at_least(minimum: int):
@@ -862,8 +863,9 @@ def build_parser() -> argparse.ArgumentParser:
                   "writes a CSV, a JSON and a PNG into --out.")
     mp.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
     mp.add_argument("--axis", action="append", required=True, metavar="NAME=LO:HI:N",
-                    help="a parameter or gain (or theta0, nonlinear maps) and its values: LO:HI:N or V1,V2,...; "
-                         "once or twice")
+                    help="a parameter, a gain, an implementation axis (sample_period, delay, actuator_lag; "
+                         "nonlinear maps also noise_std_<channel>), or theta0 (nonlinear maps), and its values: "
+                         "LO:HI:N or V1,V2,...; once or twice")
     mp.add_argument("--vary", choices=("both", "plant", "model"), default=None,
                     help="what the parameter axes move: plant and model together (default), the plant only "
                          "(controller at its design), or the controller's model only")
@@ -882,6 +884,20 @@ def build_parser() -> argparse.ArgumentParser:
                     help="of the observers (default design.toml's)")
     mp.add_argument("--actuator-lag", type=float, nargs="+", default=None, metavar="TAU",
                     help="first-order lag (s) of both inputs, or of u1 and u2")
+    channels = ", ".join(implementation.CHANNELS)
+    mp.add_argument("--dt", type=_number_at_least(0.0, "a step > 0 (s)", strict=True), default=None, metavar="S",
+                    help="nonlinear maps: the RK4 step of the runs (default design.toml's)")
+    mp.add_argument("--noise", action=_NamedValues, names=implementation.CHANNELS,
+                    value=_number_at_least(0.0, "a standard deviation >= 0 (m or rad)"), default=None,
+                    metavar="NAME=STD", help=f"nonlinear maps: white Gaussian noise on a measured channel ({channels}; "
+                    "also an --axis noise_std_<channel>); repeatable")
+    mp.add_argument("--quantization", action=_NamedValues, names=implementation.CHANNELS,
+                    value=_number_at_least(0.0, "a step >= 0 (m or rad)"), default=None, metavar="NAME=STEP",
+                    help=f"nonlinear maps: quantization step of a measured channel ({channels}); repeatable")
+    mp.add_argument("--limit", action=_NamedValues, names=implementation.LIMIT_KEYS,
+                    value=_number_at_least(float("-inf"), "a number (inf: no limit)", allow_inf=True), default=None,
+                    metavar="NAME=VALUE", help=f"nonlinear maps: an actuator limit ({', '.join(implementation.LIMIT_KEYS)});"
+                    " repeatable")
     mp.add_argument("--out", default="results/maps", metavar="DIR", help="output directory (default results/maps)")
     _add_gains_option(mp, "gains file (pvtol tune's output) for the gains not on an axis; default design.toml's")
     _add_parameter_options(mp)

@@ -46,7 +46,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..core import gains
+from ..core import gains, implementation
 from ..core.controllers import check, function_name
 from ..contract.assumptions import physical_error
 from .equilibrium import MAX_ITER, TOLERANCE, _functions, _params
@@ -57,7 +57,9 @@ from . import sampled_analysis
 
 #: the axes of the implementation model a linear map takes (actuator_lag: the same lag for both inputs)
 IMPLEMENTATION_AXES = ("sample_period", "delay", "actuator_lag")
-#: implementation keywords that have no linear effect (refused as axes, by name)
+#: the further ones of a nonlinear map (index=): the noise std of a channel, noise_std_<channel>
+NONLINEAR_IMPLEMENTATION_AXES = tuple(a for a in implementation.AXES if a not in IMPLEMENTATION_AXES)
+#: implementation keywords that have no linear effect (refused as axes and keywords of linear maps, by name)
 NO_LINEAR_EFFECT = ("noise", "quantization", "limits")
 
 VARY = ("both", "plant", "model")
@@ -255,7 +257,8 @@ def parse_range(text: str, option="--axis") -> tuple:
 def _no_linear_effect(name) -> str:
     return (f"axis {name!r}: {name.split('_')[0]} has no effect on a linear analysis (the loop linearized at "
             "hover sees no measurement noise, no quantization and no inactive limit); study it by simulation: "
-            "pvtol.simulate(..., sample_period=..., noise={channel: std})")
+            "pvtol.simulate(..., sample_period=..., noise={channel: std}), or in a nonlinear map (index=, runs=) "
+            "over noise_std_<channel>")
 
 
 def _check_axes(gen, controller, axes, vary, nonlinear=False):
@@ -269,14 +272,15 @@ def _check_axes(gen, controller, axes, vary, nonlinear=False):
             kinds[name] = "parameter"
         elif name in gnames:
             kinds[name] = "gain"
-        elif name in IMPLEMENTATION_AXES:
-            if nonlinear:
-                raise ValueError(f"axis {name!r} is an axis of the linear analysis of the sampled loop; a nonlinear "
-                                 "map (index=) of it is not available: run pvtol.simulate(..., "
-                                 f"{name}=...) per value")
+        elif name in IMPLEMENTATION_AXES or (nonlinear and name in NONLINEAR_IMPLEMENTATION_AXES):
             kinds[name] = "implementation"
+        elif nonlinear and name.startswith(implementation.NOISE_AXIS):
+            raise ValueError(f"axis {name!r}: unknown noise channel {name[len(implementation.NOISE_AXIS):]!r}; "
+                             f"allowed: {', '.join(NONLINEAR_IMPLEMENTATION_AXES)}")
         elif name.startswith(NO_LINEAR_EFFECT):
-            raise ValueError(_no_linear_effect(name))
+            raise ValueError(_no_linear_effect(name) if not nonlinear else
+                             f"axis {name!r} is not an axis of a map; the implementation axes are "
+                             f"{', '.join(implementation.AXES)} (set quantization and limits as keywords)")
         elif name == "theta0":
             if not nonlinear:
                 raise ValueError("axis 'theta0' (the initial pendulum angle) needs a nonlinear map: give index= "
@@ -284,8 +288,9 @@ def _check_axes(gen, controller, axes, vary, nonlinear=False):
             kinds[name] = "initial"
         else:
             raise ValueError(f"axis {name!r} is neither a parameter ({', '.join(pnames)}) nor a gain of "
-                             f"{controller} ({', '.join(gnames)})" + (", nor theta0" if nonlinear else
-                                                                       f", nor one of {', '.join(IMPLEMENTATION_AXES)}"))
+                             f"{controller} ({', '.join(gnames)})"
+                             + (f", nor theta0, nor one of {', '.join(implementation.AXES)}" if nonlinear else
+                                f", nor one of {', '.join(IMPLEMENTATION_AXES)}"))
         try:
             v = np.asarray(values, dtype=float).ravel()
         except (TypeError, ValueError):
@@ -304,7 +309,9 @@ def _check_axes(gen, controller, axes, vary, nonlinear=False):
             if not np.all(low_ok):
                 bad = float(v[~low_ok][0])
                 raise ValueError(f"axis {name!r}: value {bad!r}; allowed: "
-                                 + ("a period > 0 (s)" if name == "sample_period" else "a number >= 0 (s)"))
+                                 + ("a period > 0 (s)" if name == "sample_period" else
+                                    "a standard deviation >= 0 (m or rad)" if name.startswith(
+                                        implementation.NOISE_AXIS) else "a number >= 0 (s)"))
         if kinds[name] == "initial" and np.any(np.abs(v) >= np.pi / 2):
             raise ValueError("axis 'theta0': |theta0| must be < pi/2 (the pendulum above the horizontal)")
         out[name] = v
@@ -516,8 +523,33 @@ def _settings(gen, axes, kinds, base):
     return out
 
 
-def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_, progress):
-    """Each grid point by ``runs`` crosswind runs of the Section 4 scenario (pvtol.montecarlo)."""
+def _point_implementations(gen, axes, kinds, impl_base, dt) -> list:
+    """The implementation keywords of every grid point (C order) of a nonlinear map: ``impl_base`` with the
+    point's implementation axes set (``implementation.axis_keywords``), each distinct one checked at the
+    RK4 step ``dt`` before any run (``implementation.resolve``, ``check_lag``: what pvtol.montecarlo checks)."""
+    from .simulation import check_lag
+
+    names = [nm for nm in axes if kinds[nm] == "implementation"]
+    grids = np.meshgrid(*axes.values(), indexing="ij")
+    flat = {nm: g.ravel() for nm, g in zip(axes, grids) if nm in names}
+    out, seen = [], {}
+    for j in range(grids[0].size):
+        coords = tuple((nm, float(flat[nm][j])) for nm in names)
+        if coords not in seen:
+            kw = implementation.axis_keywords(impl_base, dict(coords))
+            try:
+                check_lag(implementation.resolve(gen.design, dt, **kw), dt)
+            except ValueError as exc:
+                where = f"grid point {dict(coords)}: " if coords else ""
+                raise ValueError(f"{where}{exc}") from None
+            seen[coords] = kw
+        out.append(seen[coords])
+    return out
+
+
+def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_, progress, impl, dt):
+    """Each grid point by ``runs`` crosswind runs of the Section 4 scenario (pvtol.montecarlo); ``impl`` the
+    points' implementation keywords (``_point_implementations``)."""
     from .monte_carlo import montecarlo
 
     grids = np.meshgrid(*axes.values(), indexing="ij")
@@ -530,7 +562,7 @@ def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_
         th = flat["theta0"][j] if "theta0" in flat else theta0
         res = montecarlo(controller, runs=runs, seed=seed, parameters=P[:, j], model_parameters=PM[:, j],
                          gains_override=dict(zip(gnames, K[:, j])), theta0=th, progress=False, math=math_,
-                         generated=gen)
+                         generated=gen, dt=dt, **impl[j])
         if index == "diverged":
             out[j] = res.summary["diverged"] / runs
         elif res.summary["completed"]:
@@ -547,7 +579,7 @@ def _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math_
 def stability_map(controller, axes, vary=None, parameters=None, model_parameters=None, gains_override=None,
                   generated=None, log=(), crossings=True, index=None, runs=None, seed=0, theta0=None,
                   math="fast", progress=None, sample_period=None, delay=None, discretization=None,
-                  actuator_lag=None) -> StabilityMap:
+                  actuator_lag=None, noise=None, quantization=None, limits=None, dt=None) -> StabilityMap:
     """The spectral abscissa of ``controller``'s closed loop at hover over a grid of one or two axes.
 
     Parameters
@@ -558,7 +590,9 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         One or two names, in order, to their values: a parameter (``parameter_names``,
         including any symbol moved to ``[parameters]`` in assumptions.toml) or a gain
         of the controller (``gain_names``), or of the implementation model:
-        ``sample_period``, ``delay`` (both s) or ``actuator_lag`` (s, both inputs).
+        ``sample_period``, ``delay`` (both s) or ``actuator_lag`` (s, both inputs), and in a
+        nonlinear map (``index``) also ``noise_std_<channel>`` (the noise std of x_v, y_v, alpha
+        or theta: m or rad).
     vary : {'both', 'plant', 'model'}, optional
         What the parameter axes move (see the module docstring); default 'both'
         for parameter axes; must be None for gain axes.
@@ -581,7 +615,9 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         ``seed``), and the map holds the fraction of diverged runs
         (``index='diverged'``) or the mean of an index over the completed runs
         (any key of ``metric_keys``, e.g. 'ise_ey'). The axes may then include
-        ``theta0``. The result's ``max_real`` holds these values.
+        ``theta0`` and ``noise_std_<channel>``, and each point runs the implementation model
+        of its axes and keywords (the sampled-data loop, when it has a sample period). The
+        result's ``max_real`` holds these values.
     runs : int, optional
         Runs per point (required with ``index``).
     seed : int
@@ -596,7 +632,13 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         The implementation model away from the axes (as for ``pvtol.analyze``; defaults:
         ``[implementation]`` of design.toml). With a sample period a point's value is the
         equivalent abscissa log(rho) / T_s of the sampled-data loop; with lags alone the
-        abscissa of the continuous loop with its actuators. Linear maps only.
+        abscissa of the continuous loop with its actuators. In a nonlinear map, the runs'.
+    noise, quantization, limits : dict, optional
+        The rest of the implementation model (as for ``pvtol.montecarlo``): nonlinear maps only,
+        as they have no effect on the linearization at hover.
+    dt : float, optional
+        The RK4 step of a nonlinear map's runs (default design.toml's; sample periods and delays
+        are multiples of it).
 
     Returns
     -------
@@ -606,8 +648,9 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
     ------
     ValueError
         For bad input, named: an axis that is not a parameter, gain or implementation axis (a noise
-        or quantization axis: no linear effect), a value out of its range (a delay above the
-        sample period at a grid point), a sliding-mode law with a sample period or lag.
+        axis or keyword of a linear map: no linear effect), a value out of its range (a delay
+        above the sample period at a grid point), a sliding-mode law with a sample period or lag
+        in a linear map.
 
     Examples
     --------
@@ -630,12 +673,24 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         if runs is None:
             raise ValueError(f"index = {index!r} needs runs= (CLI: --runs N): the crosswind runs per grid point")
     impl_given = {k: v for k, v in (("sample_period", sample_period), ("delay", delay),
-                                    ("discretization", discretization), ("actuator_lag", actuator_lag))
+                                    ("discretization", discretization), ("actuator_lag", actuator_lag),
+                                    ("noise", noise), ("quantization", quantization), ("limits", limits))
                   if v is not None}
-    if index is not None and impl_given:
-        raise ValueError(f"{', '.join(impl_given)} given with index = {index!r}: the implementation model is "
-                         "for linear maps here (the sampled loop's nonlinear runs: pvtol.simulate)")
-    base = sampled_analysis.resolve_setting(gen.design, sample_period, discretization, delay, actuator_lag)
+    if index is None and dt is not None:
+        raise ValueError(f"dt = {dt!r} is the RK4 step of a nonlinear map's runs: give index= too (a linear map "
+                         "has no time step)")
+    if index is not None:
+        from ..core.validation import finite_scalar
+
+        dt = float(gen.design["simulation"]["dt"] if dt is None else finite_scalar("dt", dt))
+        if dt <= 0:
+            raise ValueError(f"dt = {dt!r}; allowed: a step > 0 (s)")
+    if index is None:
+        for key in NO_LINEAR_EFFECT:
+            if key in impl_given:
+                raise ValueError(f"{key} = {impl_given[key]!r} given to a linear map: {key} has no effect on the "
+                                 "loop linearized at hover; give index= (a nonlinear map) or leave it out")
+        base = sampled_analysis.resolve_setting(gen.design, sample_period, discretization, delay, actuator_lag)
     axes, kinds = _check_axes(gen, controller, axes, vary, nonlinear=index is not None)
     if vary is None and any(k == "parameter" for k in kinds.values()):
         vary = "both"
@@ -655,14 +710,24 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
     if index is None:
         values, reasons = _evaluate(gen, controller, P, PM, K, settings)
     else:
+        point_impl = _point_implementations(gen, axes, kinds, impl_given, dt)
         values, reasons = _nonlinear(gen, controller, axes, P, PM, K, index, runs, seed, theta0, math,
-                                     sys.stderr.isatty() if progress is None else bool(progress))
+                                     sys.stderr.isatty() if progress is None else bool(progress), point_impl, dt)
     shape = tuple(v.size for v in axes.values())
     pnames = gen.parameter_names()
     k0 = gains.gain_vector(gen, controller, pm0, gains_override)
     gnames = gen.controller(controller)["gain_names"]
     th0 = gen.design["simulation"]["theta0"] if theta0 is None else theta0
-    at_base = {"sample_period": base.sample_period, "delay": base.delay, "actuator_lag": base.actuator_lag[0]}
+    if index is None:
+        at_base = {"sample_period": base.sample_period, "delay": base.delay, "actuator_lag": base.actuator_lag[0]}
+    else:  # the keywords given, else design.toml's
+        kw = {**implementation.defaults(gen.design), **impl_given}
+        lag = kw["actuator_lag"]
+        at_base = {"sample_period": kw["sample_period"], "delay": kw["delay"],
+                   "actuator_lag": float(lag) if np.ndim(lag) == 0 else float(lag[0])}
+        at_base.update({implementation.NOISE_AXIS + c: {**implementation.defaults(gen.design)["noise"],
+                                                         **(kw["noise"] or {})}.get(c, 0.0)
+                        for c in implementation.CHANNELS})
     nominal = {n: float(p0[pnames.index(n)] if vary in ("both", "plant") else pm0[pnames.index(n)])
                if kinds[n] == "parameter" else float(th0) if kinds[n] == "initial" else
                at_base[n] if kinds[n] == "implementation" else float(k0[gnames.index(n)])
@@ -670,23 +735,31 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
     nominal = {n: v for n, v in nominal.items() if v is not None}  # no sample period: the continuous loop
     if index is not None:
         method = (f"{'fraction of diverged runs' if index == 'diverged' else f'mean {index} over completed runs'}"
-                  f" of {runs} crosswind runs per point (seed {seed}), the 30 s scenario")
+                  f" of {runs} crosswind runs per point (seed {seed}), the 30 s scenario at dt = {dt:g} s")
+        sampled_runs = any(kw.get("sample_period") is not None for kw in point_impl)
+        if sampled_runs:
+            method += ", the sampled-data loop (pvtol.core.implementation)"
     elif f"{function_name(gen, controller)}_linearization" in gen.manifest["functions"]:
         method = ("Jacobian of the closed loop at its hover equilibrium (generated linearization where "
                   "p_model = p, Newton's method and AD elsewhere)")
     else:
         method = "equivalent-control dynamics on the sliding surfaces (smc_sliding_dynamics)"
-    implementation = None
+    impl_info = None
+    if index is not None and (impl_given or "implementation" in kinds.values()):
+        # the runs' implementation keywords away from the axes, as given (JSON-able)
+        impl_info = {"discrete": False, "keywords": {k: dict(v) if isinstance(v, dict) else
+                                                          list(v) if isinstance(v, tuple) else v
+                                                          for k, v in impl_given.items()}}
     if settings is not None:
         discrete = base.sample_period is not None or "sample_period" in axes
-        implementation = {"discrete": discrete, "sample_period": base.sample_period, "delay": base.delay,
+        impl_info = {"discrete": discrete, "sample_period": base.sample_period, "delay": base.delay,
                           "discretization": base.discretization, "actuator_lag": list(base.actuator_lag)}
         method = ("equivalent abscissa log(rho)/T_s of the sampled-data loop at its samples (plant and lagged "
                   f"actuators held exactly, {base.discretization} observers)" if discrete else
                   "spectral abscissa of the continuous loop with its actuator lags") + \
             ", at the continuous loop's hover equilibrium (pvtol.studies.sampled_analysis)"
     result = StabilityMap(controller, axes, vary, values.reshape(shape), reasons.reshape(shape), nominal,
-                          tuple(log), method, index=index, implementation=implementation)
+                          tuple(log), method, index=index, implementation=impl_info)
     if crossings and index is None:
         def along(name, v):
             sub = {name: np.atleast_1d(v)}

@@ -66,10 +66,9 @@ from ...engines.wind import hold
 
 TOP_KEYS = ("name", "controllers", "seeds", "seed", "block", "math", "scenario", "axes", "implementation")
 #: the prefix of a noise std axis: noise_std_<channel>, one of implementation.CHANNELS
-NOISE_AXIS = "noise_std_"
+NOISE_AXIS = implementation.NOISE_AXIS
 #: the implementation keywords that can be axes (each a number; actuator_lag: the lag of both inputs)
-IMPLEMENTATION_AXES = (("sample_period", "delay", "actuator_lag")
-                       + tuple(NOISE_AXIS + c for c in implementation.CHANNELS))
+IMPLEMENTATION_AXES = implementation.AXES
 SCENARIO_KEYS = ("horizon", "dt", "theta0")
 AXIS_KEYS = ("vary", "values", "range", "num", "uniform", "normal", "samples", "seed")
 VARY = ("plant", "model", "both")
@@ -162,16 +161,14 @@ class Spec:
     def arguments(self, point: Point) -> dict:
         """The ``pvtol.montecarlo`` keyword arguments of ``point`` (without runs and first_run)."""
         plant, model, gain = {}, {}, {}
-        impl = {k: dict(v) if isinstance(v, dict) else v for k, v in self.implementation.items()}
+        impl = implementation.axis_keywords(self.implementation, {a.name: point.coords[a.name] for a in self.axes
+                                                                 if a.kind == "implementation"})
         for a in self.axes:
             v = point.coords[a.name]
             if a.kind == "gain":
                 gain[a.name] = v
             elif a.kind == "implementation":
-                if a.name.startswith(NOISE_AXIS):
-                    impl["noise"] = {**impl.get("noise", {}), a.name[len(NOISE_AXIS):]: v}
-                else:
-                    impl[a.name] = v
+                continue
             else:
                 if a.vary in ("plant", "both"):
                     plant[a.name] = v
