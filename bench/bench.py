@@ -361,12 +361,18 @@ SAMPLED_BENCH = {"sample_period": DT, "delay": 0.0,
                  "actuator_lag": 0.03, "limits": {"u1_max": 30.0, "u2_max": 2.0}}
 
 
-def sampled_kernel_rates(gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, controller=CONTROLLER):
-    """Runs/s of the sampled loop's Monte Carlo kernel (``SAMPLED_BENCH``: noise and actuator lag, the wind and
-    the noise drawn in C, k and q per lane) and of the continuous loop's seeded kernel (what ``montecarlo`` runs)
-    on the same runs, STEPS steps, ``chunk`` runs a call on ``threads`` threads, timed in turn (each first in
-    every other repeat); ``ratio``: the median over the repeats of the sampled kernel's runs/s over the
-    continuous one's in the same repeat (issue 24: >= 0.9)."""
+#: the flight computers of the studies (docs/vehicle.md): the plant at dt = 1 ms, the controller at these rates
+STUDY_RATES_HZ = (100, 200, 500)
+STUDY_DT = 0.001
+
+
+def sampled_kernel_rates(gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, controller=CONTROLLER, dt=DT,
+                         sample_period=DT):
+    """Runs/s of the sampled loop's Monte Carlo kernel (``SAMPLED_BENCH`` at ``sample_period``: noise and actuator
+    lag, the wind and the noise drawn in C, k and q per lane) and of the continuous loop's seeded kernel (what
+    ``montecarlo`` runs) on the same runs, STEPS steps of ``dt``, ``chunk`` runs a call on ``threads`` threads,
+    timed in turn (each first in every other repeat); ``ratio``: the median over the repeats of the sampled
+    kernel's runs/s over the continuous one's in the same repeat (issue 24: >= 0.9 at a sample every step)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from pvtol.core import implementation
@@ -375,10 +381,10 @@ def sampled_kernel_rates(gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, c
     from pvtol.studies.simulation import sampled_initial_state
 
     info = gen.controller(controller)
-    impl = implementation.resolve(gen.design, DT, **SAMPLED_BENCH)
-    t = DT * np.arange(STEPS)
+    impl = implementation.resolve(gen.design, dt, **{**SAMPLED_BENCH, "sample_period": sample_period})
+    t = dt * np.arange(STEPS)
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
-    hold = wind.hold(gen, DT)
+    hold = wind.hold(gen, dt)
     cont = BatchKernel(gen, controller, "fast")
     samp = SampledBatchKernel(gen, controller, "fast")
     acc_c = initial_accumulator(xa0, info["state_names"])
@@ -388,11 +394,11 @@ def sampled_kernel_rates(gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, c
     starts = range(0, runs, chunk)
 
     def continuous(s):
-        cont.run_seeded(3, s, min(chunk, runs - s), acc_c, t, p, p, k, DT, scale, hold)
+        cont.run_seeded(3, s, min(chunk, runs - s), acc_c, t, p, p, k, dt, scale, hold)
 
     def sampled(s):
         e = min(s + chunk, runs)
-        samp.run(3, range(s, e), *(a[s:e] for a in rows[:1]), t, *(a[s:e] for a in rows[1:]), DT, impl, scale, hold)
+        samp.run(3, range(s, e), *(a[s:e] for a in rows[:1]), t, *(a[s:e] for a in rows[1:]), dt, impl, scale, hold)
 
     kinds = {"continuous": continuous, "sampled": sampled}
     times = {key: [] for key in kinds}
@@ -675,6 +681,10 @@ def main(argv=None):
     fig["sampled_kernel_continuous_runs_per_s_2_threads"] = sk["continuous"]
     fig["sampled_kernel_over_continuous"] = sk["ratio"]
     fig["sampled_kernel_over_continuous_pairs"] = sk["ratios"]
+    # the same at the studies' flight computers (no target): a sample every dt / T_s steps, the noise with it
+    fig["sampled_kernel_over_continuous_at_rates"] = {
+        str(hz): sampled_kernel_rates(gen, p, k, xa0, 256 if args.quick else 512, repeats=reps + 3, dt=STUDY_DT,
+                                      sample_period=1.0 / hz)["ratio"] for hz in STUDY_RATES_HZ}
     robust = {"m_p": ("uniform", 0.2, 0.4), "l_p": ("normal", 0.5, 0.05)}
     montecarlo(CONTROLLER, runs=16, seed=3, threads=2, progress=False, parameters=robust)  # warm
     pairs = [(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed,
@@ -749,7 +759,8 @@ def main(argv=None):
           f"{fig['kernel_lanes_over_batch_1_thread']:.2f}x")
     print(f"sampled loop's kernel (100 Hz, noise, lag, limits; 2 threads): {sk['sampled']:.0f} runs/s, the "
           f"continuous loop's seeded kernel {sk['continuous']:.0f} runs/s; {sk['ratio']:.2f}x, the median of the "
-          f"repeats' ratios ({min(sk['ratios']):.2f}-{max(sk['ratios']):.2f})")
+          f"repeats' ratios ({min(sk['ratios']):.2f}-{max(sk['ratios']):.2f}); at dt = {STUDY_DT} s and "
+          + ", ".join(f"{hz} Hz {r:.2f}x" for hz, r in fig["sampled_kernel_over_continuous_at_rates"].items()))
     print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
           f"({robust_ratio:.2f}x the plain one, measured alternately)")
     sd, npy = over["seeded"], over["numpy"]

@@ -336,6 +336,8 @@ def studies_rows(f) -> list[list[str]]:
         _row("`pvtol.simulate` / the bare compiled trajectory, timed in turn (medians)", lambda: [
             f"{g('simulate_over_trajectory.simulate_s') * 1e3:.2f} / {g('simulate_over_trajectory.trajectory_s') * 1e3:.2f}"
             f" ms ({g('simulate_over_trajectory.ratio'):.2f}×, the median of the pairs' ratios)"]),
+        _row("sampled kernel over the continuous kernel at the studies' rates (dt = 1 ms; no target)", lambda: [
+            ", ".join(f"{hz} Hz {r:.2f}×" for hz, r in g('sampled_kernel_over_continuous_at_rates').items())]),
         _row("stability map 100 × 100, `vary=both` / `vary=plant`", lambda: [
             f"{g('stability_map_points_per_s_both'):,.0f} / {g('stability_map_points_per_s_plant'):,.0f} points/s"]),
         _row("map of the sampled loop 100 × 100 (sample_period, omega_n_alpha), forward-euler / zoh", lambda: [
