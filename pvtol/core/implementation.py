@@ -273,9 +273,12 @@ def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T: float
     """(Phi, Gamma_m, Gamma_0, Gamma_1) of one period of xo' = A xo + B_m m + B_nu nu (see the module docstring).
 
     m is held over the period; nu is nu_{k-1} over [0, delay) and nu_k over [delay, T).
+    Forward Euler also takes stacks: A, B_m, B_nu (points, rows, cols) with T and delay (points,),
+    each point's matrices the ones it has alone (the same elementwise operations).
     """
-    n = A.shape[0]
+    n = A.shape[-1]
     if method == "forward-euler":
+        T, delay = (np.asarray(v, dtype=float)[..., None, None] for v in (T, delay))
         return np.eye(n) + T * A, T * B_m, (T - delay) * B_nu, delay * B_nu
     if method == "zoh":
         flows = {}  # one exponential a distinct interval (delay 0 or T_s: two of the three are one)

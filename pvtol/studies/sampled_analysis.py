@@ -229,15 +229,14 @@ def _discrete(A, B_m, B_nu, T, delay, method, cache):
 def _observers(J: dict, settings, cache) -> tuple:
     """(Phi, Gamma_m, Gamma_0, Gamma_1) stacked over the points: implementation.discrete_observer's numbers.
 
-    Forward Euler is its formula on the stacks (the same elementwise operations, point by point); the
-    zero-order hold one exponential per distinct point (``cache``).
+    Forward Euler on the stacks at once; the zero-order hold one exponential per distinct point
+    (``cache``).
     """
     A, B_m, B_nu = J["A_o"], J["B_m"], J["B_nu"]
     method = settings[0].discretization
     if method == "forward-euler":
-        T = np.array([s.sample_period for s in settings])[:, None, None]
-        delay = np.array([s.delay for s in settings])[:, None, None]
-        return np.eye(A.shape[1]) + T * A, T * B_m, (T - delay) * B_nu, delay * B_nu
+        return implementation.discrete_observer(A, B_m, B_nu, [s.sample_period for s in settings],
+                                                [s.delay for s in settings], method)
     mats = [_discrete(A[j], B_m[j], B_nu[j], s.sample_period, s.delay, method, cache) for j, s in enumerate(settings)]
     return tuple(np.stack(parts) for parts in zip(*mats))
 

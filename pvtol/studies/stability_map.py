@@ -632,7 +632,8 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
         The implementation model away from the axes (as for ``pvtol.analyze``; defaults:
         ``[implementation]`` of design.toml). With a sample period a point's value is the
         equivalent abscissa log(rho) / T_s of the sampled-data loop; with lags alone the
-        abscissa of the continuous loop with its actuators. In a nonlinear map, the runs'.
+        abscissa of the continuous loop with its actuators. In a nonlinear map, the
+        implementation model of the runs (with the keywords below).
     noise, quantization, limits : dict, optional
         The rest of the implementation model (as for ``pvtol.montecarlo``): nonlinear maps only,
         as they have no effect on the linearization at hover.
@@ -721,13 +722,13 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
     if index is None:
         at_base = {"sample_period": base.sample_period, "delay": base.delay, "actuator_lag": base.actuator_lag[0]}
     else:  # the keywords given, else design.toml's
-        kw = {**implementation.defaults(gen.design), **impl_given}
-        lag = kw["actuator_lag"]
-        at_base = {"sample_period": kw["sample_period"], "delay": kw["delay"],
-                   "actuator_lag": float(lag) if np.ndim(lag) == 0 else float(lag[0])}
-        at_base.update({implementation.NOISE_AXIS + c: {**implementation.defaults(gen.design)["noise"],
-                                                         **(kw["noise"] or {})}.get(c, 0.0)
-                        for c in implementation.CHANNELS})
+        defaults = implementation.defaults(gen.design)
+        lag = impl_given.get("actuator_lag", defaults["actuator_lag"])
+        noise_at = {**defaults["noise"], **impl_given.get("noise", {})}
+        at_base = {"sample_period": impl_given.get("sample_period", defaults["sample_period"]),
+                   "delay": impl_given.get("delay", defaults["delay"]),
+                   "actuator_lag": float(lag) if np.ndim(lag) == 0 else float(lag[0]),
+                   **{implementation.NOISE_AXIS + c: noise_at.get(c, 0.0) for c in implementation.CHANNELS}}
     nominal = {n: float(p0[pnames.index(n)] if vary in ("both", "plant") else pm0[pnames.index(n)])
                if kinds[n] == "parameter" else float(th0) if kinds[n] == "initial" else
                at_base[n] if kinds[n] == "implementation" else float(k0[gnames.index(n)])
@@ -736,8 +737,7 @@ def stability_map(controller, axes, vary=None, parameters=None, model_parameters
     if index is not None:
         method = (f"{'fraction of diverged runs' if index == 'diverged' else f'mean {index} over completed runs'}"
                   f" of {runs} crosswind runs per point (seed {seed}), the 30 s scenario at dt = {dt:g} s")
-        sampled_runs = any(kw.get("sample_period") is not None for kw in point_impl)
-        if sampled_runs:
+        if any(point.get("sample_period", defaults["sample_period"]) is not None for point in point_impl):
             method += ", the sampled-data loop (pvtol.core.implementation)"
     elif f"{function_name(gen, controller)}_linearization" in gen.manifest["functions"]:
         method = ("Jacobian of the closed loop at its hover equilibrium (generated linearization where "
