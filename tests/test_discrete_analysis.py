@@ -32,8 +32,9 @@ def _matrix(setting):
 
 
 def test_without_lag_the_pieces_give_the_continuous_loop():
-    """continuous_matrix without lag equals closed_loop_adrc_linearization within a backward error, and its
-    eigenvalues are today's within twice their conditioning bound (tests/conditioning.py)."""
+    """The continuous loop's matrix without lag (sa.point_matrices) equals closed_loop_adrc_linearization
+    within a backward error, and its eigenvalues are today's within twice their conditioning bound
+    (tests/conditioning.py)."""
     A = np.array(GEN.load("closed_loop_adrc_linearization")(p=P, k=K)["A_cl"])
     M = _matrix(sa.Setting(None, 0.0, (0.0, 0.0), "forward-euler"))
     # M - A in the balanced coordinates of A is within the eigensolver's own backward error

@@ -300,10 +300,6 @@ def discrete_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
     return point_matrix(J, setting, cache)
 
 
-def continuous_matrix(J: dict, lag) -> np.ndarray:
-    """A_cl of (w, xo)' at one point with the actuator lags ``lag`` (tau_1, tau_2) (``point_matrices``)."""
-    return point_matrix(J, Setting(None, 0.0, tuple(lag), "forward-euler"))
-
 
 def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
     """Per point: the spectral abscissa (continuous) or the equivalent abscissa log(rho) / T_s (discrete).
