@@ -272,9 +272,23 @@ class _NamedValues(argparse.Action):
         setattr(namespace, self.dest, given)
 
 
+def _add_measurement_options(g, where=""):
+    """--noise, --quantization and --limit (pvtol.core.implementation) on ``g``; ``where`` opens their help."""
+    channels = ", ".join(implementation.CHANNELS)
+    g.add_argument("--noise", action=_NamedValues, names=implementation.CHANNELS,
+                   value=_number_at_least(0.0, "a standard deviation >= 0 (m or rad)"), default=None,
+                   metavar="NAME=STD", help=f"{where}white Gaussian noise on a measured channel ({channels}); repeatable")
+    g.add_argument("--quantization", action=_NamedValues, names=implementation.CHANNELS,
+                   value=_number_at_least(0.0, "a step >= 0 (m or rad)"), default=None,
+                   metavar="NAME=STEP", help=f"{where}quantization step of a measured channel ({channels}); repeatable")
+    g.add_argument("--limit", action=_NamedValues, names=implementation.LIMIT_KEYS,
+                   value=_number_at_least(float("-inf"), "a number (inf: no limit)", allow_inf=True), default=None,
+                   metavar="NAME=VALUE", help=f"{where}an actuator limit ({', '.join(implementation.LIMIT_KEYS)}; the "
+                   "rate limits need a lag); repeatable")
+
+
 def _add_implementation_options(parser):
     """The implementation model's flags (pvtol.core.implementation), one group, the same on every command."""
-    channels = ", ".join(implementation.CHANNELS)
     g = parser.add_argument_group(
         "implementation model", "how the controller runs on the vehicle (pvtol.core.implementation); default: "
         "[implementation] of design.toml, the continuous (ideal) loop. --delay, --noise, --quantization, "
@@ -285,18 +299,9 @@ def _add_implementation_options(parser):
                    help="discretization of the observers (default forward-euler)")
     g.add_argument("--delay", type=_number_at_least(0.0, "a number in [0, T_s] (s), a multiple of dt"), default=None,
                    metavar="SECONDS", help="computation delay in [0, T_s] (s), a multiple of dt")
-    g.add_argument("--noise", action=_NamedValues, names=implementation.CHANNELS,
-                   value=_number_at_least(0.0, "a standard deviation >= 0 (m or rad)"), default=None,
-                   metavar="NAME=STD", help=f"white Gaussian noise on a measured channel ({channels}); repeatable")
-    g.add_argument("--quantization", action=_NamedValues, names=implementation.CHANNELS,
-                   value=_number_at_least(0.0, "a step >= 0 (m or rad)"), default=None,
-                   metavar="NAME=STEP", help=f"quantization step of a measured channel ({channels}); repeatable")
     g.add_argument("--actuator-lag", type=_lag, default=None, metavar="TAU[,TAU_U2]",
                    help="first-order lag of the actuators (s): one value for both inputs, or U1,U2")
-    g.add_argument("--limit", action=_NamedValues, names=implementation.LIMIT_KEYS,
-                   value=_number_at_least(float("-inf"), "a number (inf: no limit)", allow_inf=True), default=None,
-                   metavar="NAME=VALUE", help=f"an actuator limit ({', '.join(implementation.LIMIT_KEYS)}; the rate "
-                   "limits need a lag); repeatable")
+    _add_measurement_options(g)
     parser.set_defaults(implementation_parser=parser)
 
 
@@ -884,20 +889,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="of the observers (default design.toml's)")
     mp.add_argument("--actuator-lag", type=float, nargs="+", default=None, metavar="TAU",
                     help="first-order lag (s) of both inputs, or of u1 and u2")
-    channels = ", ".join(implementation.CHANNELS)
     mp.add_argument("--dt", type=_number_at_least(0.0, "a step > 0 (s)", strict=True), default=None, metavar="S",
                     help="nonlinear maps: the RK4 step of the runs (default design.toml's)")
-    mp.add_argument("--noise", action=_NamedValues, names=implementation.CHANNELS,
-                    value=_number_at_least(0.0, "a standard deviation >= 0 (m or rad)"), default=None,
-                    metavar="NAME=STD", help=f"nonlinear maps: white Gaussian noise on a measured channel ({channels}; "
-                    "also an --axis noise_std_<channel>); repeatable")
-    mp.add_argument("--quantization", action=_NamedValues, names=implementation.CHANNELS,
-                    value=_number_at_least(0.0, "a step >= 0 (m or rad)"), default=None, metavar="NAME=STEP",
-                    help=f"nonlinear maps: quantization step of a measured channel ({channels}); repeatable")
-    mp.add_argument("--limit", action=_NamedValues, names=implementation.LIMIT_KEYS,
-                    value=_number_at_least(float("-inf"), "a number (inf: no limit)", allow_inf=True), default=None,
-                    metavar="NAME=VALUE", help=f"nonlinear maps: an actuator limit ({', '.join(implementation.LIMIT_KEYS)});"
-                    " repeatable")
+    _add_measurement_options(mp, "nonlinear maps (a noise std is also an --axis noise_std_<channel>): ")
     mp.add_argument("--out", default="results/maps", metavar="DIR", help="output directory (default results/maps)")
     _add_gains_option(mp, "gains file (pvtol tune's output) for the gains not on an axis; default design.toml's")
     _add_parameter_options(mp)
