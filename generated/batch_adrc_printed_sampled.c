@@ -456,8 +456,9 @@ static int lanes_agree_adrc_printed_sampled(const double* restrict cl) {
 }
 
 /* one monitored sampled step of 8 runs, each with its own lane invariants cl; fl: the schedule rows
-   of d (the same in every lane); same: lanes_agree_adrc_printed_sampled */
-static inline void step_adrc_printed_sampled(const double* restrict c, int same, double t, const double* restrict fl, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
+   of d (the same in every lane); same: lanes_agree_adrc_printed_sampled. Always inlined, so that the driver's calls
+   with a constant schedule are compiled with its flags folded in (IEEE-exact folds only: the same bits) */
+static inline __attribute__((always_inline)) void step_adrc_printed_sampled(const double* restrict c, int same, double t, const double* restrict fl, const double* restrict acc_0, const double* restrict d_0, double* restrict nxt_0, const double* restrict cl_0, const double* restrict acc_1, const double* restrict d_1, double* restrict nxt_1, const double* restrict cl_1) {
   const double c1 = c[0];
   const double c5 = c[1];
   const double c7 = c[3];
@@ -4980,6 +4981,8 @@ PVTOL_EXPORT int pvtol_batch_sampled_adrc_printed(long runs, const uint64_t* run
     double kk[LANES * 153] __attribute__((aligned(32)));
     double cl[LANES * 180] __attribute__((aligned(32)));
     double fl[ND] = {0}; /* the schedule: the same in every lane, read as scalars */
+    static const double SCHEDULE_SAMPLE[ND] = {[ROW_SAMPLE] = 1, [ROW_SWITCH_AFTER] = 1};
+    static const double SCHEDULE_BETWEEN[ND] = {0};
     long run[LANES];
     for (int l = 0; l < LANES; ++l) run[l] = r0 + l < runs ? r0 + l : runs - 1; /* pad with the last run */
     rng_pcg64 rng[LANES], rng_noise[LANES];
@@ -5029,7 +5032,12 @@ PVTOL_EXPORT int pvtol_batch_sampled_adrc_printed(long runs, const uint64_t* run
           for (int i = 0; i < NN; ++i)
             for (int l = 0; l < 4; ++l) dd[g * 4 * ND + 4 * (ROW_NOISE + i) + l] = 0.0;
       }
-      step_adrc_printed_sampled(cs, same, t[s], fl, acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 180, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 180);
+      /* the two schedules of most steps as constants (a sample acting at once; a step between the samples),
+         each call a copy of the step with its flags folded in; the other steps (the first, the switches of a
+         delay) with the flags of fl */
+      if (s > 0 && j == 0 && n_delay == 0) step_adrc_printed_sampled(cs, same, t[s], SCHEDULE_SAMPLE, acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 180, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 180);
+      else if (s > 0 && j != 0 && j != n_delay) step_adrc_printed_sampled(cs, same, t[s], SCHEDULE_BETWEEN, acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 180, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 180);
+      else step_adrc_printed_sampled(cs, same, t[s], fl, acc[cur] + 0 * NACC, dd + 0 * ND, acc[1 - cur] + 0 * NACC, cl + 0 * 180, acc[cur] + 4 * NACC, dd + 4 * ND, acc[1 - cur] + 4 * NACC, cl + 4 * 180);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

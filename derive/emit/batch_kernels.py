@@ -758,8 +758,10 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: c
                                "const double* restrict p, const double* restrict pm, const double* restrict k"),
         _lanes_agree_c(ts, step),
         f"/* one monitored sampled step of {LANES} runs, each with its own lane invariants cl; fl: the schedule rows\n"
-        f"   of d (the same in every lane); same: lanes_agree_{ts} */\n"
-        f"static inline void step_{ts}(const double* restrict c, int same, double t, const double* restrict fl, "
+        f"   of d (the same in every lane); same: lanes_agree_{ts}. Always inlined, so that the driver's calls\n"
+        "   with a constant schedule are compiled with its flags folded in (IEEE-exact folds only: the same bits) */\n"
+        f"static inline __attribute__((always_inline)) void step_{ts}(const double* restrict c, int same, double t, "
+        "const double* restrict fl, "
         f"{lanes}) {{\n  " + "\n  ".join(body) + "\n}\n",
         _wind_c(wmap, ts),
         _noise_c(nmap, ts),

@@ -59,6 +59,8 @@ PVTOL_EXPORT int pvtol_batch_sampled_TAG(long runs, const uint64_t* run_index, c
     double kk[LANES * N_K] __attribute__((aligned(32)));
     double cl[LANES * N_CL] __attribute__((aligned(32)));
     double fl[ND] = {0}; /* the schedule: the same in every lane, read as scalars */
+    static const double SCHEDULE_SAMPLE[ND] = {[ROW_SAMPLE] = 1, [ROW_SWITCH_AFTER] = 1};
+    static const double SCHEDULE_BETWEEN[ND] = {0};
 RUNS_PADDED    rng_pcg64 rng[LANES], rng_noise[LANES];
     for (int l = 0; l < LANES; ++l) {
       rng_run(&rng[l], seed, n_seed, run_index[run[l]]);
@@ -106,7 +108,12 @@ RUNS_PADDED    rng_pcg64 rng[LANES], rng_noise[LANES];
           for (int i = 0; i < NN; ++i)
             for (int l = 0; l < 4; ++l) dd[g * 4 * ND + 4 * (ROW_NOISE + i) + l] = 0.0;
       }
-      step_TAG_sampled(cs, same, t[s], fl, STEP_ARGS);
+      /* the two schedules of most steps as constants (a sample acting at once; a step between the samples),
+         each call a copy of the step with its flags folded in; the other steps (the first, the switches of a
+         delay) with the flags of fl */
+      if (s > 0 && j == 0 && n_delay == 0) step_TAG_sampled(cs, same, t[s], SCHEDULE_SAMPLE, STEP_ARGS);
+      else if (s > 0 && j != 0 && j != n_delay) step_TAG_sampled(cs, same, t[s], SCHEDULE_BETWEEN, STEP_ARGS);
+      else step_TAG_sampled(cs, same, t[s], fl, STEP_ARGS);
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)
