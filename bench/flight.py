@@ -123,7 +123,7 @@ def recorded_run(controller=CONTROLLER, sample_period=SAMPLE_PERIOD, scenario=SC
     exported step must reproduce there."""
     from pvtol.core import implementation
     from pvtol.core.generated import default_generated
-    from pvtol.engines.vm import VirtualMachine, sampled_parts
+    from pvtol.engines.vm import sampled_parts
 
     gen = default_generated()
     res = pvtol.simulate(controller, sample_period=sample_period, **scenario)
@@ -131,7 +131,7 @@ def recorded_run(controller=CONTROLLER, sample_period=SAMPLE_PERIOD, scenario=SC
     impl = implementation.resolve(gen.design, dt, sample_period, None, scenario.get("delay"), scenario.get("noise"),
                                   scenario.get("quantization"))
     n_steps = res.t.size - 1
-    ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], VirtualMachine(gen).noise)
+    ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], gen)
     parts = sampled_parts(gen, controller)
     at = np.flatnonzero(ds[:, 7])
     z = res.x[at][:, :parts.n_z].copy()

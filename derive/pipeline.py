@@ -153,7 +153,7 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
     design = load_design(design_path)
     md = derive_model(assumptions)
     cd = control.derive_control(md, design)
-    specs = model_specs(md) + control.control_specs(md, cd) + [wind.spec(), sensor_noise.spec()]
+    specs = model_specs(md) + control.control_specs(md, cd) + [wind.spec()]
 
     a_hash = assumptions.hash
     header_tmpl = (
@@ -178,6 +178,10 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
          for n, loop in control.emitted_loops(cd).items()},
         header_tmpl.format(source="derive/emit/numpy_reference.py"),
     ).encode()
+    zig = sensor_noise.tables()
+    files["ziggurat.py"] = sensor_noise.render_module(zig, header_tmpl.format(source="derive/control/sensor_noise.py")).encode()
+    files[emit_batch.ZIGGURAT_HEADER] = (_c_header(header_tmpl, f"derive/emit/templates/{emit_batch.ZIGGURAT_TEMPLATE}")
+                                         + emit_batch.render_ziggurat(sensor_noise.render_c_tables(zig))).encode()
     compiled = emit_c(files, cd, design, header_tmpl)
     files["EQUATIONS.md"] = report.render(assumptions, md, cd, header_tmpl.format(source="derive/paper/report.py")).encode()
     manifest = {
@@ -227,8 +231,6 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
         tmp = Path(tmp)
         (tmp / "wind_from_uniform.py").write_bytes(files["wind_from_uniform.py"])
         wind_map = _import_file(tmp / "wind_from_uniform.py").build()
-        (tmp / "noise_from_uniform.py").write_bytes(files["noise_from_uniform.py"])
-        noise_map = _import_file(tmp / "noise_from_uniform.py").build()
         for name, (template, text) in emit_batch.HEADERS.items():
             files[name] = (_c_header(header_tmpl, f"derive/emit/templates/{template}") + text).encode()
         files["wind.c"] = emit_batch.render_wind(wind_map, _c_header(header_tmpl, "derive/emit/batch_kernels.py")).encode()
@@ -240,8 +242,7 @@ def emit_c(files: dict, cd, design: dict, header_tmpl: str) -> dict:
             # the loop designed on the plant (closed_loop_<tag>_matched), run when p_model equals p
             entry["controllers"][name]["matched"] = _emit_loop_c(files, tmp, f"{tag}_matched", states, sim,
                                                                  wind_map, header_tmpl, f"closed_loop_{tag}_matched")
-            entry["controllers"][name]["sampled"] = _emit_sampled_c(files, tmp, cd, name, sim, header_tmpl,
-                                                                      wind_map, noise_map)
+            entry["controllers"][name]["sampled"] = _emit_sampled_c(files, tmp, cd, name, sim, header_tmpl, wind_map)
     for name, source in cd.law_of.items():  # the same law: the same compiled code
         entry["controllers"][name] = entry["controllers"][source]
     return entry
@@ -276,7 +277,7 @@ def _emit_loop_c(files: dict, tmp: Path, tag: str, state_names, sim: dict, wind_
     }
 
 
-def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmpl: str, wind_map, noise_map) -> dict:
+def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmpl: str, wind_map) -> dict:
     """rk4_<tag>_sampled.c and batch_<tag>_sampled.c: the sampled-data loop of ``name`` (pvtol/contract/sampled.py)
     and its Monte Carlo kernel (wind and noise drawn in C); their manifest entry."""
     tag = control.code_name(name)
@@ -298,14 +299,14 @@ def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmp
     files[cname] = (_c_header(header_tmpl, "pvtol/contract/sampled.py") + (tmp / cname).read_text()).encode()
     bname = f"batch_{tag}_sampled.c"
     mon = fns["monitored_step"]
-    files[bname] = emit_batch.render_sampled(tag, mon, wind_map, noise_map,
+    files[bname] = emit_batch.render_sampled(tag, mon, wind_map, len(sampled_loop.CHANNELS),
                                              _c_header(header_tmpl, "derive/emit/batch_kernels.py"),
                                              sampled_loop.D_ROWS).encode()
     batch = {"source": bname, "kernel": kernel_symbols.SAMPLED_KERNEL.format(tag=tag),
              "math": kernel_symbols.SAMPLED_MATH.format(tag=tag), "lanes": emit_batch.LANES, "tag": tag,
              "stream_max": emit_batch.STREAM_MAX,
              "sizes": {n: int(mon.size1_in(n)) for n in ("acc", "d", "p", "p_model", "k")}
-             | {"wind": int(wind_map.size1_out(0)), "noise": int(noise_map.size1_out(0))}}
+             | {"wind": int(wind_map.size1_out(0)), "noise": len(sampled_loop.CHANNELS)}}
     return {"source": cname, "functions": {role: fn.name() for role, fn in fns.items()},
             "state_size": int(fns["step"].size1_in("xa")), "batch": batch}
 

@@ -6,6 +6,7 @@
 
 #include "pvtol_simd.h"
 #include "pvtol_rng.h"
+#include "pvtol_ziggurat.h"
 
 #define ND 3
 #define LANES 8
@@ -197,6 +198,18 @@ PVTOL_EXPORT int pvtol_uniforms_pool(const uint32_t* pool, long pool_size, long 
   rng_pcg64 g;
   rng_seed(&g, pool, pool_size);
   rng_fill(&g, count, out);
+  return 0;
+}
+
+/* The first `count` standard normals of the ziggurat (pvtol_ziggurat.h) on the words of PCG64 of the
+   SeedSequence with this pool (pool [pool_size], any entropy and spawn key), in order: the measurement noise of
+   the sampled kernels, whose noise stream is such a SeedSequence. Returns 0, or 2 if pool_size < 1. */
+PVTOL_EXPORT int pvtol_normals_pool(const uint32_t* pool, long pool_size, long count, double* out) {
+  if (pool_size < 1) return 2;
+  zig_words w;
+  rng_seed(&w.g, pool, pool_size);
+  zig_start(&w);
+  zig_normals(&w, count, out);
   return 0;
 }
 

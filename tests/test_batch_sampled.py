@@ -48,7 +48,7 @@ def _vm_run(gen, vm, controller, impl, seed, run, xa0, t, p, pm, kq, dt, scale, 
     """The VM's final accumulator of run ``run`` of the batch ``seed``: d from implementation.step_inputs."""
     ws = run_seed(seed, run)
     d = wind.wind_sequence(ws, STEPS, scale, hold=hold, generated=gen, backend=vm)
-    ds = implementation.step_inputs(impl, d, STEPS, dt, ws, vm.noise)
+    ds = implementation.step_inputs(impl, d, STEPS, dt, ws, gen)
     return vm.indices(controller, STEPS, xa0, t, ds, p, pm, kq, dt, sampled=True)
 
 
@@ -145,8 +145,8 @@ def test_bad_inputs_are_refused_by_name(gen):
 
 
 def test_fast_kernel_against_exact(gen):
-    """The fast build (libmvec's sin, cos, atan, exp of the step's lane values and log of the noise map's tails,
-    each within 4 ulp) moves an adrc run's accumulator in the last bits only, as the continuous loop's kernels
+    """The fast build (libmvec's sin, cos, atan, exp of the step's lane values, each within 4 ulp; the noise is the
+    same in both builds) moves an adrc run's accumulator in the last bits only, as the continuous loop's kernels
     (tests/test_batch.py: 1e-12 relative over 3000 steps; these runs are 120 steps of the same stable loop)."""
     fast = SampledBatchKernel(gen, "adrc", "fast")
     if fast.math != "libmvec":

@@ -120,8 +120,7 @@ def sil(gen, lib, controller, sample_period=T_S, discretization=None, scenario=S
     impl = implementation.resolve(gen.design, dt, sample_period, discretization, scenario["delay"], scenario["noise"],
                                   scenario.get("quantization"))
     n_steps = res.t.size - 1
-    from pvtol.engines.vm import VirtualMachine
-    ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], VirtualMachine(gen).noise)
+    ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], gen)
     p, pm = res.parameters, res.model_parameters
     k = gains.gain_vector(gen, controller, pm)  # simulate's: the design's gains at the model
     kq = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])

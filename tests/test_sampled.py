@@ -1,19 +1,16 @@
 """The sampled-data loop (issue 24): the implementation model, its discrete observers, noise and actuators.
 
 What is checked: the schedule of samples and delays, the discrete observer
-matrices against their definitions, the noise map against the normal quantile,
+matrices against their definitions (the noise's ziggurat: tests/test_ziggurat.py),
 the compiled C against the VM bit for bit, noise reproducibility, limits and
 quantization as the plant and the law see them, convergence to the continuous
 loop as T_s -> 0, and every bad value refused by name.
 """
 
-import math
-
 import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg
-import scipy.special
 
 import pvtol
 from pvtol.contract import sampled
@@ -166,29 +163,6 @@ def test_patterns_hold_every_discretization(gen):
 
 
 # -- the noise -------------------------------------------------------------------------------------
-def test_noise_map_is_the_normal_quantile(vm):
-    """noise_from_uniform(u) = Phi^-1(u + 2^-54): on numpy's uniforms (q = u - 1/2 + 2^-54 exact), AS 241's accuracy."""
-    rng = np.random.default_rng(11)
-    u = np.concatenate([rng.random((4000, 4)),
-                        np.ldexp(np.array([[0, 1, 2**20, 2**52], [2**53 - 1, 2**53 - 2**20, 2**45, 7]], float), -53)])
-    n = vm.noise(u, np.ones(4))
-    ref = scipy.special.ndtri(u + 2.0**-54)  # u + 2^-54 is exact for these u but near 1 (rounded: skip those)
-    ok = u < 0.75
-    # AS 241 is accurate to about 1e-16 relative; ndtri to a few ulps: 16 ulps of max(1, |w|)
-    assert np.all(np.abs(n[ok] - ref[ok]) <= 16 * EPS * np.maximum(1, np.abs(ref[ok])))
-    assert np.isfinite(n).all() and np.abs(n).max() < 8.3
-    assert np.array_equal(vm.noise(u, np.full(4, 0.5)), 0.5 * n)  # std times w, exactly (a power of 2)
-
-
-def test_noise_statistics(vm):
-    """A standard normal: mean and variance of 2e5 draws within 5 standard errors."""
-    u = np.random.default_rng(5).random((50000, 4))
-    w = vm.noise(u, np.ones(4)).ravel()
-    n = w.size
-    assert abs(w.mean()) < 5 / math.sqrt(n)
-    assert abs(w.var() - 1) < 5 * math.sqrt(2 / n)
-
-
 def test_noise_reproducible_and_apart_from_the_wind(gen):
     """The noise of a seed is drawn per sample up front: a longer run starts with the same noise, and turning on
     another channel or another std does not change a channel's draws; the wind does not depend on the noise."""
@@ -201,8 +175,8 @@ def test_noise_reproducible_and_apart_from_the_wind(gen):
     impl2 = implementation.Implementation(sample_period=0.02, noise={"x_v": 1e-2, "y_v": 0.0, "alpha": 0.0,
                                                                       "theta": 1e-3})
     be = default_backend(gen)
-    d1 = implementation.step_inputs(impl, np.zeros((400, 3)), 400, 0.01, 7, be.noise)
-    d2 = implementation.step_inputs(impl2, np.zeros((400, 3)), 400, 0.01, 7, be.noise)
+    d1 = implementation.step_inputs(impl, np.zeros((400, 3)), 400, 0.01, 7, gen)
+    d2 = implementation.step_inputs(impl2, np.zeros((400, 3)), 400, 0.01, 7, gen)
     assert np.array_equal(d1[:, 6], d2[:, 6]) and d2[:, 3].any() and not d1[:, 3].any()
     assert np.array_equal(a.wind, pvtol.simulate("adrc", horizon=4.0, **kw).wind)
     assert not np.array_equal(a.x, pvtol.simulate("adrc", horizon=4.0, **kw).x)

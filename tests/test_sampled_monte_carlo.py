@@ -374,7 +374,7 @@ def _sampled_runset(gen, kw, steps=300, seeds=2):
     ds = []
     for i in range(seeds):
         d = wind.held(be.wind(wind.uniforms(run_seed(7, i), steps), gen.design["wind"]["scale"]), steps, 1)
-        ds.append(implementation.step_inputs(impl, d, steps, 0.01, run_seed(7, i), be.noise))
+        ds.append(implementation.step_inputs(impl, d, steps, 0.01, run_seed(7, i), gen))
     return RunSet(gen, "adrc", [gen.default_parameters()], gen.default_parameters(), ds,
                   simulation.initial_state(gen, "adrc", 0.1), 0.01, weight_vector(gen, "adrc"), threads=1, impl=impl)
 

@@ -15,8 +15,8 @@ together. Every work value of the algorithm is classified:
 Each instruction becomes the same IEEE operation as in CasADi's own C and
 its virtual machine (no reassociation, no contraction: compile with
 -ffp-contract=off), so the kernel's arithmetic is bit-for-bit that of
-``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp (and log,
-which only the sampled loop's noise map has) of lane values can differ:
+``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp (and log) of
+lane values can differ:
 compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2 and glibc they are
 glibc's vector functions (libmvec, within 4 ulp);
 otherwise each lane calls the scalar libm function, which is the exact mode.
@@ -64,11 +64,10 @@ schedule (one value for every lane) is made by the driver from the step
 index, N = T_s/dt and the delay in steps, and read as uniform scalars (an
 input can have one class per entry). The driver draws the wind as above and
 each run's noise from its own stream (SeedSequence(S, spawn_key=(run,
-NOISE_STREAM))) and maps it with ``noise_from_uniform`` translated like the
-wind map, a block of samples at a time. In that map each value takes one of
-three branches (AS 241): ``_Kernel.lazy_lane`` computes a branch only when
-some lane of the vector takes it, the other lanes' result being the +0.0 that
-the if-else gives them anyway, so the bits do not change.
+NOISE_STREAM))): standard normal numbers by the ziggurat of
+generated/pvtol_ziggurat.h (derive/control/sensor_noise.py; integer and IEEE
+arithmetic, libm's exp and log on its rare slow path, so bit for bit the
+runtime's reference in every build), a block of samples at a time.
 """
 
 from __future__ import annotations
@@ -129,7 +128,7 @@ _VECTOR = {
 _SCALAR.update({op: f + "({0})" for op, f in _LIBM_UNARY.items()})
 _SCALAR.update({op: f + "({0},{1})" for op, f in _LIBM_BINARY.items()})
 _VECTOR.update({op: f"v_lanes({f},{{0}})" for op, f in _LIBM_UNARY.items()})
-_VECTOR["LOG"] = "v_log({0})"  # libmvec's in the fast build (the noise map's tails), libm's per lane otherwise
+_VECTOR["LOG"] = "v_log({0})"  # libmvec's in the fast build, libm's per lane otherwise
 _VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items()})
 
 #: as _VECTOR, but sin, cos, atan, exp per lane from scalar libm (in both builds): the lane code of the lane
@@ -194,6 +193,15 @@ _RNG = (_template("pvtol_rng.in.h")
 #: the headers of the kernels and of wind.c, written once into generated/ beside them: name -> (template, text)
 HEADERS = {"pvtol_simd.h": ("pvtol_simd.h", _PRELUDE), "pvtol_rng.h": ("pvtol_rng.in.h", _RNG)}
 _INCLUDES = "".join(f'#include "{name}"\n' for name in HEADERS)
+#: the header of the measurement noise's ziggurat (``render_ziggurat``), included by the sampled kernels and wind.c
+ZIGGURAT_HEADER = "pvtol_ziggurat.h"
+ZIGGURAT_TEMPLATE = "pvtol_ziggurat.in.h"
+
+
+def render_ziggurat(tables_c: str) -> str:
+    """generated/pvtol_ziggurat.h: the ziggurat's C (its template) with ``tables_c``, the definitions of its tables
+    (derive/control/sensor_noise.py ``render_c_tables``)."""
+    return _template(ZIGGURAT_TEMPLATE).replace("ZIG_TABLES\n", tables_c)
 
 
 
@@ -217,7 +225,6 @@ class _Kernel:
         self.fn = fn
         self.invariant, self.uniform, self.lane = [], [], []
         # per line of self.lane: (lane variables it defines, operation, its arguments' (variable, class), text)
-        self.lane_meta = []
         cls, name = {}, {}
         self.used = set()  # invariants read by the per-step code
         self.lane_invariant = []  # class 'l' (see _combine): computed once per lane group, as vectors
@@ -242,7 +249,6 @@ class _Kernel:
                 elif cls[w] == "l":
                     self.used_lane.add(name[w])
                 self.lane.append(f"v_st({outputs[o[0]]} + {WIDTH * o[1]}, {src});")
-                self.lane_meta.append(((), op, ((name[w], cls[w]),), None))
                 continue
             count += 1
             if op == "CONST":
@@ -283,7 +289,6 @@ class _Kernel:
                 paired.add(partner)
                 s_var, c_var = (var, partner) if op == "SIN" else (partner, var)
                 self.lane.append(f"V {s_var}, {c_var}; v_sincos({name[i[0]]}, &{s_var}, &{c_var});")
-                self.lane_meta.append(((s_var, c_var), "SINCOS", read, None))
                 continue
             if c == "c":
                 self.invariant.append((var, text))
@@ -295,57 +300,6 @@ class _Kernel:
                 self.lane_uniform.append((var, text, scalar))
             else:
                 self.lane.append(f"const V {var} = {text};")
-                self.lane_meta.append(((var,), op, read, text))
-
-    def lazy_lane(self, min_cone: int = 8) -> list:
-        """``self.lane`` with each value that only an if-else reads computed only where some lane takes it.
-
-        A lane value x read by ``IF_ELSE_ZERO(c, x)`` alone, with what only x reads (its exclusive cone, at
-        least ``min_cone`` lines), is computed inside ``if (v_any(c))``: where no lane's c holds, the
-        result is +0.0 in every lane, what ``v_and`` gives of any x, so the bits are the same; cones nest
-        (the tail of a distribution inside its sign's if-else). The cone's lines move down to the if-else,
-        which is safe as nothing else reads them. Used for the noise map (its three branches, of which each
-        value takes one).
-        """
-        lines, meta = self.lane, self.lane_meta
-        defined = {v: j for j, (defs, _, _, _) in enumerate(meta) for v in defs}
-        users = {}
-        for j, (_, _, args, _) in enumerate(meta):
-            for v, c in args:
-                if c == "v":
-                    users.setdefault(v, set()).add(j)
-        cones = {}
-        for i, (defs, op, args, _) in enumerate(meta):
-            if op != "IF_ELSE_ZERO" or args[0][1] != "v" or args[1][1] != "v":
-                continue
-            (cond, _), (x, _) = args
-            if cond == x or users.get(x) != {i}:
-                continue
-            cone = {defined[x]}
-            for j in range(defined[x] - 1, -1, -1):
-                d = meta[j][0]
-                if d and cond not in d and all(users.get(v) and users[v] <= cone | {i} for v in d):
-                    cone.add(j)
-            if len(cone) >= min_cone:
-                cones[i] = cone
-        owner = {}  # line -> the if-else of the smallest cone holding it (cones nest or are apart)
-        for i, cone in sorted(cones.items(), key=lambda kv: -len(kv[1])):
-            for j in cone:
-                owner[j] = i
-
-        def render(level) -> list:
-            out = []
-            for j in sorted(j for j in range(len(lines)) if owner.get(j) == level):
-                if j not in cones:
-                    out.append(lines[j])
-                    continue
-                var, (_, _, ((cond, _), _), text) = meta[j][0][0], meta[j]
-                body = render(j)
-                out.append(f"V {var};\nif (v_any({cond})) {{\n" + "".join(f"  {b}\n" for b in body)
-                           + f"  {var} = {text};\n}} else {{\n  {var} = V_B(0.0);\n}}")
-            return out
-
-        return render(None)
 
     def invariants_c(self, fname: str, params: str) -> str:
         body = "".join(f"  const double {v} = {t};\n" for v, t in self.invariant)
@@ -655,7 +609,7 @@ def render_wind(wind: ca.Function, header: str) -> str:
         header,
         f"/* {wind.name()} over many samples, {LANES} values at a time, with the operations of the Monte Carlo\n"
         "   kernels' wind (generated/batch_<controller>.c). Emitted by derive/emit/batch_kernels.py. */\n",
-        _INCLUDES,
+        _INCLUDES + f'#include "{ZIGGURAT_HEADER}"\n',
         f"#define ND {n_d}\n#define LANES {LANES}\n#define SP_PERIOD {period}\n#define WIND_BLOCK {WIND_BLOCK}\n",
         flat_c,
         _WIND_DRIVER.replace("N_CF", str(n_cf)).replace("WIND_FLAT_ARGS", args).replace("WIND_PAD_ARGS", pad),
@@ -667,45 +621,33 @@ def render_wind(wind: ca.Function, header: str) -> str:
 SCHEDULE_ROWS = ("sample", "switch_before", "switch_after", "first")
 #: uint32 words of the noise stream's further spawn-key entries the driver takes at most
 STREAM_MAX = 6
-#: samples whose noise the driver draws and maps at a time (each lane's uniform numbers by rng_fill)
+#: samples whose noise the driver draws at a time (each lane's normals by zig_normals)
 NOISE_BLOCK = 32
 _SAMPLED_DRIVER = _template("batch_sampled.in.c")
 
 
-def _noise_c(nmap: _Kernel, suffix: str) -> str:
-    """C of ``noise_<suffix>``: the noise map on the uniform numbers of LANES runs (lane-major), its std as invariants."""
-    nl = ", ".join(f"const double* restrict u_{g}, double* restrict d_{g}" for g in range(GROUPS))
-    return (nmap.invariants_c(f"noise_invariants_{suffix}", "const double* restrict std")
-            + f"/* the measurement noise of {LANES} runs from their uniform numbers */\n"
-            f"static inline void noise_{suffix}(const double* restrict c, {nl}) {{\n  "
-            + "\n  ".join(line.replace("\n", "\n  ")
-                           for line in nmap.load_invariants() + _interleave(nmap.lazy_lane(), GROUPS)) + "\n}\n")
-
-
-def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: ca.Function, header: str,
+def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise: int, header: str,
                    d_rows) -> str:
     """C source of the Monte Carlo kernel of the sampled-data loop of controller ``tag``: ``pvtol_batch_sampled_<tag>``.
 
     ``monitored`` is the sampled loop's monitored step (pvtol/contract/sampled.py), ``d_rows`` the names of
-    the rows of its d (``sampled.D_ROWS``): the wind (``wind``'s outputs, first), the noise (``noise``'s,
-    ``noise_from_uniform``), and the schedule (SCHEDULE_ROWS). The step is translated as for the per-run
-    kernel (``_render_lanes``: p, p_model and k, the gains followed by q, per lane), with the schedule rows
-    of d as uniform values (class 'u', one scalar per step, computed by the driver from the step index),
-    the wind and noise rows as lane values. The noise map is translated as the wind map, its branches lazy
-    (``_Kernel.lazy_lane``); its sqrt is a vector square root (correctly rounded), its log a libm call per
-    lane in the exact build, so the noise is bit for bit ``pvtol.core.implementation.step_inputs``'s. The
-    fast build takes the log of libmvec (within 4 ulp) and the sin, cos, atan, exp of the step's lane values
-    from libmvec, as in the continuous loop's kernel.
+    the rows of its d (``sampled.D_ROWS``): the wind (``wind``'s outputs, first), the ``n_noise`` noise rows,
+    and the schedule (SCHEDULE_ROWS). The step is translated as for the per-run kernel (``_render_lanes``:
+    p, p_model and k, the gains followed by q, per lane), with the schedule rows of d as uniform values
+    (class 'u', one scalar per step, computed by the driver from the step index), the wind and noise rows as
+    lane values. The noise is the ziggurat's (generated/pvtol_ziggurat.h), drawn per lane, the same bits in
+    both builds; the fast build takes the sin, cos, atan, exp of the step's lane values from libmvec, as in
+    the continuous loop's kernel.
     """
     d_rows = list(d_rows)
-    n_d, n_w, n_n = len(d_rows), wind.size1_out(0), noise.size1_out(0)
+    n_d, n_w, n_n = len(d_rows), wind.size1_out(0), int(n_noise)
     if monitored.size1_in("d") != n_d:
         raise ValueError(f"{monitored.name()} takes d of {monitored.size1_in('d')} rows, d_rows names {n_d}")
     missing = [r for r in SCHEDULE_ROWS if r not in d_rows]
     if missing:
         raise ValueError(f"d_rows {d_rows} lacks the schedule rows {missing}")
     row_noise = n_w  # the noise rows follow the wind's
-    if any(d_rows.index(r) < n_w + n_n for r in SCHEDULE_ROWS) or noise.size1_in("u") != n_n:
+    if any(d_rows.index(r) < n_w + n_n for r in SCHEDULE_ROWS):
         raise ValueError(f"d_rows {d_rows}: expected the {n_w} wind rows, then the {n_n} noise rows, then the schedule")
     names = monitored.name_in()
     pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
@@ -722,9 +664,6 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: c
         {0: "nxt"},
     )
     wmap = _wind_kernel(wind)
-    nn = noise.name_in()
-    nmap = _Kernel(noise, {nn.index("u"): "v", nn.index("std"): "c"}, {nn.index("std"): "std[{}]"},
-                   {nn.index("u"): "u"}, {0: "d"})
     ts = f"{tag}_sampled"
     lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
                       f"const double* restrict cl_{g}" for g in range(GROUPS))
@@ -734,21 +673,19 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: c
     step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
                           f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
     wind_args = ", ".join(f"uw + {WIDTH * g} * NW, dd + {WIDTH * g} * ND" for g in range(GROUPS))
-    noise_args = ", ".join(f"un + {WIDTH * g} * NN, nb[b] + {WIDTH * g} * NN" for g in range(GROUPS))
     rows = "".join(f"#define ROW_{r.upper()} {d_rows.index(r)}\n" for r in SCHEDULE_ROWS)
     driver = _SAMPLED_DRIVER
     for key, value in (("RUNS_PADDED", _RUNS_PADDED), ("STEP_ARGS", step_args), ("WIND_ARGS", wind_args),
-                       ("NOISE_ARGS", noise_args), ("N_CS", str(max(len(step.invariant), 1))),
-                       ("N_CW", str(max(len(wmap.invariant), 1))), ("N_CN", str(max(len(nmap.invariant), 1))),
+                       ("N_CS", str(max(len(step.invariant), 1))), ("N_CW", str(max(len(wmap.invariant), 1))),
                        ("N_CL", str(n_cl)), ("N_P", str(n_p)), ("N_K", str(n_k)), ("TAG", tag)):
         driver = driver.replace(key, value)
     src = [
         header,
         f"/* Monte Carlo kernel of the sampled-data loop of {tag}: {monitored.name()}, {wind.name()} and\n"
-        f"   {noise.name()}, {LANES} runs at a time ({GROUPS} groups of {WIDTH} lanes), each with its own p, p_model\n"
+        f"   the ziggurat's noise, {LANES} runs at a time ({GROUPS} groups of {WIDTH} lanes), each with its own p, p_model\n"
         "   and k (the gains, then q). Emitted from their CasADi instruction lists by derive/emit/batch_kernels.py\n"
         "   (render_sampled); see there for what each value class means. */\n",
-        _INCLUDES,
+        _INCLUDES + f'#include "{ZIGGURAT_HEADER}"\n',
         f"#define NACC {n_acc}\n#define ND {n_d}\n#define NW {n_w}\n#define NN {n_n}\n#define LANES {LANES}\n"
         f"#define ROW_NOISE {row_noise}\n{rows}#define STREAM_MAX {STREAM_MAX}\n#define NOISE_BLOCK {NOISE_BLOCK}\n",
         _SAME,
@@ -764,7 +701,6 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, noise: c
         "const double* restrict fl, "
         f"{lanes}) {{\n  " + "\n  ".join(body) + "\n}\n",
         _wind_c(wmap, ts),
-        _noise_c(nmap, ts),
         driver,
     ]
     return "\n".join(src)

@@ -120,6 +120,7 @@ class Generated:
                     f"{have[:12]}...: {self.cure}"
                 )
         self._cache: dict[str, ca.Function] = {}
+        self._modules: dict = {}
 
     @property
     def cure(self) -> str:
@@ -155,6 +156,12 @@ class Generated:
         if hashlib.sha256(data).hexdigest() != self.manifest["files"][filename]:
             raise GeneratedMismatchError(f"{path} differs from what `make derive` wrote: {self.cure}")
         return path
+
+    def ziggurat(self):
+        """generated/ziggurat.py: the tables of the measurement noise's ziggurat (pvtol/core/ziggurat.py)."""
+        if "ziggurat.py" not in self._modules:
+            self._modules["ziggurat.py"] = self.module("ziggurat.py")
+        return self._modules["ziggurat.py"]
 
     def module(self, filename: str):
         """Import a generated Python module (checked against the manifest)."""

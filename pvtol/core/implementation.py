@@ -48,6 +48,7 @@ import scipy.linalg
 
 from ..contract import sampled
 from ..contract.assumptions import DISCRETIZATIONS
+from . import ziggurat
 
 #: the measured channels (noise and quantization keys)
 CHANNELS = sampled.CHANNELS
@@ -338,19 +339,20 @@ def noise_stream(seed) -> np.random.SeedSequence:
     return np.random.SeedSequence(int(seed), spawn_key=(NOISE_STREAM,))
 
 
-def noise_uniforms(noise_seed, n_samples: int) -> np.ndarray:
-    """The uniform numbers (n_samples x 4) behind a run's measurement noise: its own stream (``noise_stream``)."""
-    return np.random.default_rng(noise_stream(noise_seed)).random((n_samples, len(CHANNELS)))
+def noise_normals(gen, noise_seed, n_samples: int) -> np.ndarray:
+    """The standard normals (n_samples x 4) behind a run's measurement noise, a row a sample: the ziggurat
+    (pvtol/core/ziggurat.py, its tables from ``gen``) on the run's own stream (``noise_stream``), in order."""
+    z = ziggurat.standard_normals(np.random.PCG64(noise_stream(noise_seed)), n_samples * len(CHANNELS), gen.ziggurat())
+    return z.reshape(n_samples, len(CHANNELS))
 
 
-def step_inputs(impl: Implementation, wind: np.ndarray, n_steps: int, dt: float, noise_seed, noise_map) -> np.ndarray:
+def step_inputs(impl: Implementation, wind: np.ndarray, n_steps: int, dt: float, noise_seed, gen) -> np.ndarray:
     """The per-step input d of the sampled step (``sampled.D_ROWS``): wind, noise at the samples, the schedule.
 
-    Sample j (at step j N, N = T_s / dt) adds the noise of row j of ``noise_uniforms``,
-    mapped by ``noise_map(u, std)`` (a Backend's ``noise``: the generated
-    ``noise_from_uniform``, derive/control/sensor_noise.py): every channel is drawn
-    whether its std is 0 or not, so one run's noise does not depend on which channels
-    are noisy, on chunks or on threads.
+    Sample j (at step j N, N = T_s / dt) adds row j of ``noise_normals`` (of ``gen``'s
+    ziggurat) times the std of each channel: every channel is drawn whether its std is
+    0 or not, so one run's noise does not depend on which channels are noisy, on
+    chunks or on threads.
     """
     N = round(impl.sample_period / dt)
     D = round(impl.delay / dt)
@@ -370,5 +372,5 @@ def step_inputs(impl: Implementation, wind: np.ndarray, n_steps: int, dt: float,
     if impl.noisy:
         n_samples = int(on.sum())
         std = np.array([impl.noise[c] for c in CHANNELS])
-        d[on, 3:7] = noise_map(noise_uniforms(noise_seed, n_samples), std)
+        d[on, 3:7] = noise_normals(gen, noise_seed, n_samples) * std
     return d

@@ -9,7 +9,6 @@ evaluator of a single function differs between the paths.
 
 from __future__ import annotations
 
-import functools
 
 import numpy as np
 
@@ -53,17 +52,6 @@ class Backend:
         fn = self.gen.load("wind_from_uniform").map(u.shape[0])
         d = fn(u.T, np.repeat(scale[:, None], u.shape[0], axis=1))
         return np.ascontiguousarray(np.asarray(d, dtype=float).T)
-
-    def noise(self, u, std) -> np.ndarray:
-        """The measurement noise (n x 4) of uniform numbers u (n x 4): generated ``noise_from_uniform``
-        (derive/control/sensor_noise.py), in the CasADi virtual machine."""
-        u = _f64(u)
-        std = _f64(std).reshape(-1)
-        if u.shape[0] == 0:
-            return np.zeros((0, std.size))
-        fn = _noise_map(self.gen, u.shape[0])
-        n = fn(u.T, np.repeat(std[:, None], u.shape[0], axis=1))
-        return np.ascontiguousarray(np.asarray(n, dtype=float).T)
 
     def output_size(self, controller: str) -> int:
         """Number of closed-loop outputs y: the manifest's ``output_names`` (``self.gen`` is the backend's Generated)."""
@@ -180,12 +168,6 @@ class Backend:
                 ev.run([row, first + c * stride, first + c * stride, 0, 0, 0, 0], 1 - row)
                 row = 1 - row
         return acc[row].copy()
-
-
-@functools.lru_cache(maxsize=16)
-def _noise_map(gen, n: int):
-    """``noise_from_uniform`` of ``gen`` mapped over n samples: made once per size (a map takes milliseconds to build)."""
-    return gen.load("noise_from_uniform").map(n)
 
 
 def sampled_state_names(info) -> list:

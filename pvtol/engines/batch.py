@@ -42,6 +42,7 @@ import warnings
 import numpy as np
 
 from ..contract import kernel_symbols as symbols
+from ..core import validation
 from ..core.controllers import SAMPLED, check, compiled_entry, designed_on_plant
 from ..core.implementation import CHANNELS, NOISE_STREAM, Implementation
 from .backend import _f64
@@ -451,8 +452,7 @@ def _call_uniforms(f, seed, run, count) -> np.ndarray:
     words = _seed_words(seed)
     if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or not 0 <= run < 2 ** 64:
         raise ValueError(f"run = {run!r} must be an integer in [0, 2**64)")
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
-        raise ValueError(f"count = {count!r} must be an integer >= 0")
+    count = validation.integer("count", count, 0)
     out = np.empty(int(count))
     _c_call(f, words, words.size, int(run), out.size, out)
     return out
@@ -471,16 +471,17 @@ class SampledBatchKernel:
     that the rows of d are those of ``pvtol.core.implementation.step_inputs``:
 
     * wind of run i of a batch with seed S: ``SeedSequence(S, spawn_key=(i,))``, as ``BatchKernel.run_lanes_seeded``;
-    * noise: ``numpy.random.default_rng(implementation.noise_stream(SeedSequence(S, spawn_key=(i,))))``,
-      i.e. ``SeedSequence(S, spawn_key=(i, NOISE_STREAM))``, 4 uniform numbers a sample mapped by the
-      generated ``noise_from_uniform`` (AS 241) times the std of each channel; none when no std is > 0.
+    * noise: ``PCG64(implementation.noise_stream(SeedSequence(S, spawn_key=(i,))))``, i.e. of
+      ``SeedSequence(S, spawn_key=(i, NOISE_STREAM))``, 4 normals a sample of the ziggurat
+      (``implementation.noise_normals``, generated/pvtol_ziggurat.h) times the std of each channel; none
+      when no std is > 0.
 
     So run i is ``pvtol.simulate(..., wind_seed=SeedSequence(S, spawn_key=(i,)))`` of the sampled loop (its
     noise seed defaulting to its wind seed). ``math="exact"``: bit for bit the per-run evaluation in the
     CasADi VM (``VirtualMachine.indices(..., sampled=True)``). ``math="fast"``: the sin, cos, atan and exp of
-    the step's lane values from libmvec (within 4 ulp, as ``BatchKernel``), and the log of the noise map's
-    tails too, so that a run's noise and indices differ from the VM's in the last bits (the sliding mode's
-    indices more, as in ``BatchKernel``); the noise map's sqrt is correctly rounded in both builds.
+    the step's lane values from libmvec (within 4 ulp, as ``BatchKernel``), so that a run's indices differ
+    from the VM's in the last bits (the sliding mode's more, as in ``BatchKernel``); its noise is the same
+    in both builds (integer and IEEE arithmetic, libm's exp and log on the ziggurat's slow path).
 
     Parameters
     ----------
@@ -604,6 +605,9 @@ class WindMap:
         self._uniforms_pool.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_void_p]
         self._uniforms_pool.restype = ctypes.c_int
         self._uniforms_run = _uniforms_function(lib, symbols.UNIFORMS_RUN)
+        self._normals_pool = getattr(lib, symbols.NORMALS_POOL)
+        self._normals_pool.argtypes = self._uniforms_pool.argtypes
+        self._normals_pool.restype = ctypes.c_int
         self._stream = getattr(lib, symbols.STREAM_UNIFORMS)
         self._stream.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_uint64, ctypes.c_long, ctypes.c_uint32,
                                  ctypes.c_long, ctypes.c_void_p]
@@ -613,10 +617,18 @@ class WindMap:
     def uniforms(self, pool, count) -> np.ndarray:
         """The first ``count`` uniform numbers of ``numpy.random.default_rng(seq)``, seq a SeedSequence of ``pool``."""
         pool = _pool(pool)
-        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
-            raise ValueError(f"count = {count!r} must be an integer >= 0")
+        count = validation.integer("count", count, 0)
         out = np.empty(int(count))
         self._uniforms_pool(address(pool), pool.size, out.size, address(out))
+        return out
+
+    def normals(self, pool, count) -> np.ndarray:
+        """The first ``count`` normals of the measurement noise's ziggurat on the stream of PCG64(seq), seq a
+        SeedSequence of ``pool``, drawn in C (generated/pvtol_ziggurat.h, as the sampled kernels draw them)."""
+        pool = _pool(pool)
+        count = validation.integer("count", count, 0)
+        out = np.empty(int(count))
+        self._normals_pool(address(pool), pool.size, out.size, address(out))
         return out
 
     def run_uniforms(self, seed, run, count) -> np.ndarray:

@@ -472,7 +472,7 @@ def _sampled_runs(gen, controller, be, impl, seed, first_run, steps, dt, t, scal
         s = run_seed(seed, first_run + i)
         q = _kq(gen, controller, impl, pm, k, q_of)
         d = held(be.wind(uniforms(s, n_w), scale), steps, n_hold)
-        ds = implementation.step_inputs(impl, d, steps, dt, s, be.noise)
+        ds = implementation.step_inputs(impl, d, steps, dt, s, gen)
         xa0 = sampled_initial_state(gen, controller, acc0[:n_xa])
         return be.indices(controller, steps, xa0, t, ds, p, pm, q, dt, sampled=True)
 

@@ -450,7 +450,7 @@ def _simulate_sampled(gen, controller, impl, run, wind_seed, noise_seed, p, pm, 
     be = backend or default_backend(gen)
     d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=run.hold, generated=gen, backend=be)
     noise_seed = (wind_seed if wind_seed is not None else 0) if noise_seed is None else check_wind_seed(noise_seed)
-    ds = implementation.step_inputs(impl, d, n_steps, dt, noise_seed, be.noise)
+    ds = implementation.step_inputs(impl, d, n_steps, dt, noise_seed, gen)
     kq = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
     t = np.arange(n_steps + 1, dtype=float)
     t *= dt

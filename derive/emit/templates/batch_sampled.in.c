@@ -21,10 +21,10 @@ static void rng_run_stream(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t r
    Row r is run run_index[r] of a batch with seed S (seed [n_seed], uint32 words, least significant first):
    - its wind: the uniform numbers of numpy.random.default_rng(SeedSequence(S, spawn_key=(run,))).random(
      (samples, NW)) in row order, one wind sample held over `hold` steps (as pvtol_batch_lanes_seeded_<c>);
-   - its noise: row j of numpy.random.default_rng(SeedSequence(S, spawn_key=(run, *stream))).random((n, NN))
-     mapped with the standard deviations std [NN] by the noise map at sample j (step j n_sample), if `noisy`;
-     zero otherwise and between the samples (stream [n_stream], 1 <= n_stream <= STREAM_MAX: the uint32 words
-     of the further spawn-key entries); drawn and mapped NOISE_BLOCK samples at a time;
+   - its noise: at sample j (step j n_sample), if `noisy`, normals j NN .. j NN + NN - 1 of the ziggurat
+     (pvtol_ziggurat.h) on the words of PCG64(SeedSequence(S, spawn_key=(run, *stream))) times the standard
+     deviations std [NN]; zero otherwise and between the samples (stream [n_stream], 1 <= n_stream <=
+     STREAM_MAX: the uint32 words of the further spawn-key entries); drawn NOISE_BLOCK samples at a time;
    - the schedule of step s (pvtol.core.implementation.step_inputs), j = s % n_sample, D = n_delay:
      sample = (j == 0); switch_before = (D == n_sample ? j == 0 && s > 0 : D > 0 && j == D);
      switch_after = (j == 0 && D == 0) || s == 0; first = (s == 0).
@@ -40,17 +40,15 @@ PVTOL_EXPORT int pvtol_batch_sampled_TAG(long runs, const uint64_t* run_index, c
   if (hold < 1) return 1;
   if (n_seed < 1 || n_stream < 1 || n_stream > STREAM_MAX) return 2;
   if (n_sample < 1 || n_delay < 0 || n_delay > n_sample) return 3;
-  double cs[N_CS], cw[N_CW], cn[N_CN];
+  double cs[N_CS], cw[N_CW];
   step_invariants_lanes_TAG_sampled(dt, cs);
   wind_invariants_TAG_sampled(scale, cw);
-  noise_invariants_TAG_sampled(std, cn);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
     double acc[2][LANES * NACC] __attribute__((aligned(32)));
     double uw[LANES * NW] __attribute__((aligned(32)));
-    /* the noise of NOISE_BLOCK samples at a time: each lane's uniform numbers (rng_fill: its four-way draws),
-       then their noise, lane-major as the rows of d hold it (a sample's NN rows of a group of 4 lanes at once) */
-    double ub[LANES][NOISE_BLOCK * NN] __attribute__((aligned(32)));
-    double un[LANES * NN] __attribute__((aligned(32)));
+    /* the noise of NOISE_BLOCK samples at a time: each lane's normals (zig_normals), times the std of their
+       channels, lane-major as the rows of d hold them (a sample's NN rows of a group of 4 lanes at once) */
+    double zb[NOISE_BLOCK * NN];
     double nb[NOISE_BLOCK][LANES * NN] __attribute__((aligned(32)));
     long block = NOISE_BLOCK; /* samples of nb used */
     double dd[LANES * ND] __attribute__((aligned(32)));
@@ -61,10 +59,12 @@ PVTOL_EXPORT int pvtol_batch_sampled_TAG(long runs, const uint64_t* run_index, c
     double fl[ND] = {0}; /* the schedule: the same in every lane, read as scalars */
     static const double SCHEDULE_SAMPLE[ND] = {[ROW_SAMPLE] = 1, [ROW_SWITCH_AFTER] = 1};
     static const double SCHEDULE_BETWEEN[ND] = {0};
-RUNS_PADDED    rng_pcg64 rng[LANES], rng_noise[LANES];
+RUNS_PADDED    rng_pcg64 rng[LANES];
+    zig_words noise_words[LANES];
     for (int l = 0; l < LANES; ++l) {
       rng_run(&rng[l], seed, n_seed, run_index[run[l]]);
-      rng_run_stream(&rng_noise[l], seed, n_seed, run_index[run[l]], stream, n_stream);
+      rng_run_stream(&noise_words[l].g, seed, n_seed, run_index[run[l]], stream, n_stream);
+      zig_start(&noise_words[l]);
     }
     for (int g = 0; g < LANES / 4; ++g)
       for (int l = 0; l < 4; ++l) {
@@ -90,13 +90,12 @@ RUNS_PADDED    rng_pcg64 rng[LANES], rng_noise[LANES];
       fl[ROW_SWITCH_BEFORE] = n_delay == n_sample ? j == 0 && s > 0 : n_delay > 0 && j == n_delay;
       fl[ROW_SWITCH_AFTER] = (j == 0 && n_delay == 0) || s == 0;
       fl[ROW_FIRST] = s == 0;
-      if (noisy && j == 0) { /* a sample: the noise of the lane's next NN uniform numbers of its stream, in order */
+      if (noisy && j == 0) { /* a sample: the lane's next NN normals of its stream, in order */
         if (block == NOISE_BLOCK) { /* the next NOISE_BLOCK samples' (past the run's end: drawn, never used) */
-          for (int l = 0; l < LANES; ++l) rng_fill(&rng_noise[l], NOISE_BLOCK * NN, ub[l]);
-          for (long b = 0; b < NOISE_BLOCK; ++b) {
-            for (int i = 0; i < NN; ++i)
-              for (int l = 0; l < LANES; ++l) un[(l / 4) * 4 * NN + 4 * i + l % 4] = ub[l][b * NN + i];
-            noise_TAG_sampled(cn, NOISE_ARGS);
+          for (int l = 0; l < LANES; ++l) {
+            zig_normals(&noise_words[l], NOISE_BLOCK * NN, zb);
+            for (long b = 0; b < NOISE_BLOCK; ++b)
+              for (int i = 0; i < NN; ++i) nb[b][(l / 4) * 4 * NN + 4 * i + l % 4] = zb[b * NN + i] * std[i];
           }
           block = 0;
         }

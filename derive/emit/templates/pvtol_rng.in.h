@@ -92,13 +92,19 @@ static void rng_seed(rng_pcg64* g, const uint32_t* pool, long pool_size) {
   g->state = rng_muladd(RNG_U128(0, 0), RNG_MULT, g->inc);
   g->state = rng_muladd(rng_add(g->state, initstate), RNG_MULT, g->inc);
 }
-/* The double of Generator.random() from a state just stepped to */
-static inline double rng_output(rng_u128 state) {
+/* The 64-bit output (XSL-RR) of a state just stepped to: PCG64's random_raw */
+static inline uint64_t rng_raw(rng_u128 state) {
   const uint64_t hi = RNG_HI(state), x = hi ^ RNG_LO(state);
   const unsigned rot = (unsigned)(hi >> 58);
-  /* below 2^53, so the signed conversion is exact (and cheaper than the unsigned one without AVX-512) */
-  return (double)(int64_t)((x >> rot | x << ((-rot) & 63)) >> 11) * (1.0 / 9007199254740992.0);
+  return x >> rot | x << ((-rot) & 63);
 }
+/* The double of Generator.random() from a 64-bit output: (w >> 11) 2^-53 */
+static inline double rng_double_of(uint64_t w) {
+  /* below 2^53, so the signed conversion is exact (and cheaper than the unsigned one without AVX-512) */
+  return (double)(int64_t)(w >> 11) * (1.0 / 9007199254740992.0);
+}
+/* The double of Generator.random() from a state just stepped to */
+static inline double rng_output(rng_u128 state) { return rng_double_of(rng_raw(state)); }
 /* Generator.random(): the next double in [0, 1) */
 static inline double rng_double(rng_pcg64* g) {
   g->state = rng_muladd(g->state, RNG_MULT, g->inc);
@@ -108,10 +114,15 @@ static inline double rng_double(rng_pcg64* g) {
    step state -> state RNG_MULT^4 + inc RNG_SUM4 (written by derive/emit/batch_kernels.py) */
 #define RNG_MULT4 RNG_U128(MULT4_HI, MULT4_LO)
 #define RNG_SUM4 RNG_U128(SUM4_HI, SUM4_LO)
-/* The next `count` doubles of one generator, as `count` calls of rng_double: four states a draw apart, each
-   stepped four draws at a time, so that four independent multiplications overlap instead of one chain of
-   them (a third of the time for a run's 9,000 numbers). */
-static void rng_fill(rng_pcg64* g, long count, double* out) {
+/* random_raw(): the next 64-bit output */
+static inline uint64_t rng_next_raw(rng_pcg64* g) {
+  g->state = rng_muladd(g->state, RNG_MULT, g->inc);
+  return rng_raw(g->state);
+}
+/* The 64-bit outputs of the next `count` draws of one generator, as `count` calls of rng_next_raw: four states
+   a draw apart, each stepped four draws at a time, so that four independent multiplications overlap instead of
+   one chain of them (a third of the time for a run's 9,000 numbers); the last ones singly. */
+static void rng_fill_raw(rng_pcg64* g, long count, uint64_t* out) {
   long i = 0;
   if (count >= 8) {
     const rng_u128 inc4 = rng_muladd(g->inc, RNG_SUM4, RNG_U128(0, 0));
@@ -119,10 +130,10 @@ static void rng_fill(rng_pcg64* g, long count, double* out) {
     rng_u128 s1 = rng_muladd(s0, RNG_MULT, g->inc), s2 = rng_muladd(s1, RNG_MULT, g->inc);
     rng_u128 s3 = rng_muladd(s2, RNG_MULT, g->inc);
     for (;;) { /* s0 .. s3: the states of draws i .. i + 3 */
-      out[i] = rng_output(s0);
-      out[i + 1] = rng_output(s1);
-      out[i + 2] = rng_output(s2);
-      out[i + 3] = rng_output(s3);
+      out[i] = rng_raw(s0);
+      out[i + 1] = rng_raw(s1);
+      out[i + 2] = rng_raw(s2);
+      out[i + 3] = rng_raw(s3);
       i += 4;
       if (i + 4 > count) break;
       s0 = rng_muladd(s0, RNG_MULT4, inc4);
@@ -130,9 +141,18 @@ static void rng_fill(rng_pcg64* g, long count, double* out) {
       s2 = rng_muladd(s2, RNG_MULT4, inc4);
       s3 = rng_muladd(s3, RNG_MULT4, inc4);
     }
-    g->state = s3; /* the state of draw i - 1: the next rng_double gives draw i */
+    g->state = s3; /* the state of draw i - 1: the next draw is draw i */
   }
-  for (; i < count; ++i) out[i] = rng_double(g);
+  for (; i < count; ++i) out[i] = rng_next_raw(g);
+}
+/* The next `count` doubles of Generator.random(): rng_fill_raw's outputs, 64 at a time, as rng_output makes them */
+static void rng_fill(rng_pcg64* g, long count, double* out) {
+  uint64_t raw[64];
+  for (long i = 0; i < count; i += 64) {
+    const long n = count - i < 64 ? count - i : 64;
+    rng_fill_raw(g, n, raw);
+    for (long m = 0; m < n; ++m) out[i + m] = rng_double_of(raw[m]);
+  }
 }
 static void rng_run(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t run) {
   uint32_t pool[RNG_POOL];

@@ -42,6 +42,18 @@ PVTOL_EXPORT int pvtol_uniforms_pool(const uint32_t* pool, long pool_size, long 
   return 0;
 }
 
+/* The first `count` standard normals of the ziggurat (pvtol_ziggurat.h) on the words of PCG64 of the
+   SeedSequence with this pool (pool [pool_size], any entropy and spawn key), in order: the measurement noise of
+   the sampled kernels, whose noise stream is such a SeedSequence. Returns 0, or 2 if pool_size < 1. */
+PVTOL_EXPORT int pvtol_normals_pool(const uint32_t* pool, long pool_size, long count, double* out) {
+  if (pool_size < 1) return 2;
+  zig_words w;
+  rng_seed(&w.g, pool, pool_size);
+  zig_start(&w);
+  zig_normals(&w, count, out);
+  return 0;
+}
+
 /* pvtol_uniforms_run: as pvtol_uniforms_<controller> of the Monte Carlo kernels (the same code). */
 PVTOL_EXPORT int pvtol_uniforms_run(const uint32_t* seed, long n_seed, uint64_t run, long count, double* out) {
   if (n_seed < 1) return 2;

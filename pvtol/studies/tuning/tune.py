@@ -416,7 +416,7 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     winds = [wind_mod.held(be.wind(wind_mod.uniforms(run_seed(seed, i), n_w), scale), steps, hold)
              for i in range(seeds)]
     if not impl.ideal:  # each run's per-step input of the sampled loop: its wind, its noise, the schedule
-        winds = [implementation.step_inputs(impl, d, steps, dt, run_seed(seed, i), be.noise)
+        winds = [implementation.step_inputs(impl, d, steps, dt, run_seed(seed, i), gen)
                  for i, d in enumerate(winds)]
     runset = RunSet(gen, controller, plants, p_model, winds, initial_state(gen, controller, sim["theta0"]), dt, w,
                     threads=threads, impl=impl)
