@@ -101,6 +101,10 @@ TARGETS = (
            "`pvtol.stability_map` of the sampled-data loop over 100 × 100 (sample_period 0.001-0.05 s, "
            "omega_n_alpha 5-40 rad/s), forward-euler observers: the equivalent abscissa log(rho)/T_s of every "
            "point, on every core.", "issue 24"),
+    Target("linear map of the sampled loop, zoh observers", "stability_map_points_per_s_sampled_zoh", ">=", 8000,
+           "points/s", 0,
+           "The same map with the observers discretized exactly (zero-order hold): a matrix exponential of the "
+           "plant and of each observer block a point (pvtol.core.exponential, on stacks).", "issue 24"),
     Target("tune: gradient over one objective", "tune_gradient_over_objective", "<=", 10, "×", 1,
            "`pvtol tune`'s objective (8 seeds × 3000 steps, one thread) and its reverse-mode gradient over "
            "every gain, timed in turn, the median of the pairs' ratios.", "issue 10"),

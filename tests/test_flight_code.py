@@ -232,7 +232,7 @@ def test_warning_free_sanitized_and_no_heap(tmp_path, cc, precision):
 
 
 def expm_tolerance(A, tau, unit):
-    """The relative error allowed between two matrix exponentials of A tau (the library's and scipy's), of
+    """The relative error allowed between two matrix exponentials of A tau (the library's and the runtime's), of
     unit roundoff ``unit``: unit ||A tau||_1 (s + 1), s = ceil(log2(||A tau||_1 / (1/2))) the squarings of the
     library's scaling (each squaring can double the relative error of the step before; the condition of exp
     at A tau is about ||A tau||_1 for these observers' companion blocks: Higham 2005, section 2)."""
@@ -242,10 +242,12 @@ def expm_tolerance(A, tau, unit):
 
 
 def _zoh_reference(gen, exp, T, delay):
-    """(Phi, Gamma_m, Gamma_0, Gamma_1) of discrete_observer (scipy's expm), as the entries of kq; A_o."""
+    """(Phi, Gamma_m, Gamma_0, Gamma_1) of discrete_observer (the simulation's: pvtol.core.exponential on the
+    observer's blocks), as the entries of kq; A_o."""
     pm, k = np.array(exp.meta["defaults"]["p_model"]), np.array(exp.meta["defaults"]["k"])
     A, Bm, Bnu = implementation.observer_matrices(gen, exp.meta["controller"], pm, k)
-    mats = implementation.discrete_observer(A, Bm, Bnu, T, delay, "zoh")
+    mats = implementation.discrete_observer(A, Bm, Bnu, T, delay, "zoh",
+                                            implementation.observer_blocks(gen, exp.meta["controller"]))
     pat = gen.controller(exp.meta["controller"])["sampled"]["patterns"]
     return {key: np.array([M[r, c] for r, c in pat[key]]) for key, M in
             zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats)}, A
@@ -254,9 +256,9 @@ def _zoh_reference(gen, exp, T, delay):
 @needs_cc
 @pytest.mark.parametrize("precision", ["double", "single"])
 @pytest.mark.parametrize("delay", [0.0, 0.01, T_S])
-def test_zoh_init_matches_scipys_expm_within_its_conditioning(gen, tmp_path_factory, precision, delay):
-    """init's zero-order hold (its own scaling and squaring, block by block) against discrete_observer (scipy's
-    expm of the whole augmented matrix): each of Phi, Gamma_m, Gamma_0, Gamma_1 within expm_tolerance of the
+def test_zoh_init_matches_the_simulations_within_its_conditioning(gen, tmp_path_factory, precision, delay):
+    """init's zero-order hold (its own scaling and squaring in C, block by block) against discrete_observer (the
+    same algorithm in numpy, other operation order): each of Phi, Gamma_m, Gamma_0, Gamma_1 within expm_tolerance of the
     largest entry of the matrix, and no more (a wrong sample period is out)."""
     d = tmp_path_factory.mktemp(f"zoh_{precision}")
     exp = pvtol.export("adrc", T_S, d, discretization="zoh", delay=delay, precision=precision)
@@ -288,9 +290,9 @@ def _offsets(meta):
 @needs_cc
 @pytest.mark.slow
 def test_zoh_closed_loop_within_the_loops_response_to_the_expm_tolerance(gen, tmp_path_factory):
-    """The zoh export in the loop. With scipy's coefficients put into the controller after init, the run is
-    simulate(..., discretization='zoh') bit for bit: the step is the same, only init's exponentials differ. With
-    init's own, the run deviates from it by no more than with scipy's coefficients each moved by the expm
+    """The zoh export in the loop. With the simulation's coefficients put into the controller after init, the run
+    is simulate(..., discretization='zoh') bit for bit: the step is the same, only init's exponentials differ. With
+    init's own, the run deviates from it by no more than with the simulation's coefficients each moved by the expm
     tolerance (random signs): the loop's response to the coefficients' stated error. No quantization here: a
     measurement on the edge of a quantization step jumps by a whole step for a difference of one bit."""
     scenario = {k: v for k, v in SCENARIO.items() if k != "quantization"}

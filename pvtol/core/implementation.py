@@ -40,15 +40,19 @@ the one symbolic observer.
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
-import scipy.linalg
+import scipy.sparse
+import scipy.sparse.csgraph
 
 from ..contract import sampled
 from ..contract.assumptions import DISCRETIZATIONS
-from . import ziggurat
+from . import exponential, ziggurat
 
 #: the measured channels (noise and quantization keys)
 CHANNELS = sampled.CHANNELS
@@ -259,41 +263,69 @@ def split_keywords(kwargs: dict) -> dict:
 
 
 # -- the discrete observer -------------------------------------------------------------------------
-def _phi_psi(A: np.ndarray, tau: float) -> tuple:
-    """(exp(A tau), int_0^tau exp(A s) ds) from one exponential of the augmented matrix [[A, I], [0, 0]] tau."""
-    n = A.shape[0]
-    if tau == 0 and np.all(np.isfinite(A)):  # what expm gives of the zero matrix, without calling it
-        return np.eye(n), np.zeros((n, n))
-    M = np.zeros((2 * n, 2 * n))
-    M[:n, :n], M[:n, n:] = A, np.eye(n)
-    E = scipy.linalg.expm(M * tau)
-    return E[:n, :n], E[:n, n:]
-
-
-def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T: float, delay: float, method: str) -> tuple:
+def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T, delay, method: str,
+                      blocks=None) -> tuple:
     """(Phi, Gamma_m, Gamma_0, Gamma_1) of one period of xo' = A xo + B_m m + B_nu nu (see the module docstring).
 
-    m is held over the period; nu is nu_{k-1} over [0, delay) and nu_k over [delay, T).
-    Forward Euler also takes stacks: A, B_m, B_nu (points, rows, cols) with T and delay (points,),
-    each point's matrices the ones it has alone (the same elementwise operations).
+    m is held over the period; nu is nu_{k-1} over [0, delay) and nu_k over [delay, T). A, B_m, B_nu are
+    one system's matrices with scalars T and delay, or stacks (points, rows, cols) with T and delay (points,):
+    each point's matrices are the ones it has alone (the same operations). The zero-order hold takes its
+    exponentials from ``exponential.flows`` on A with [B_m, B_nu] beside it, ``blocks`` (``observer_blocks``)
+    the observer's separate diagonal blocks, or None.
     """
-    n = A.shape[-1]
+    if isinstance(A, (ca.SX, ca.MX)):  # CasADi expressions of (p_model, k): the tuner's gradient (forward Euler)
+        if method != "forward-euler":
+            raise ValueError(f"discretization = {method!r}: only 'forward-euler' is built as an expression")
+        return ca.DM.eye(A.shape[0]) + T * A, T * B_m, (T - delay) * B_nu, delay * B_nu
+    single = np.ndim(A) == 2
+    A, B_m, B_nu = (np.asarray(M, dtype=float)[None] if single else np.asarray(M, dtype=float) for M in (A, B_m, B_nu))
+    m, n = A.shape[0], A.shape[-1]
+    T, delay = (np.broadcast_to(np.asarray(v, dtype=float), (m,)) for v in (T, delay))
     if method == "forward-euler":
-        T, delay = (np.asarray(v, dtype=float)[..., None, None] for v in (T, delay))
-        return np.eye(n) + T * A, T * B_m, (T - delay) * B_nu, delay * B_nu
-    if method == "zoh":
-        flows = {}  # one exponential a distinct interval (delay 0 or T_s: two of the three are one)
+        t, d = T[:, None, None], delay[:, None, None]
+        out = (np.eye(n) + t * A, t * B_m, (t - d) * B_nu, d * B_nu)
+    elif method == "zoh":
+        B, n_m = np.concatenate([B_m, B_nu], axis=-1), B_m.shape[-1]
+        phi, psi_b = exponential.flows(A, B, T, blocks)
+        if np.all(delay == 0):  # nu_k over the whole period; Psi(0) = 0
+            phi_late, psi_b_late, psi_b_early = phi, psi_b, np.zeros_like(psi_b)
+        elif np.all(delay == T):  # nu_{k-1} over the whole period
+            phi_late, psi_b_late, psi_b_early = np.broadcast_to(np.eye(n), A.shape), np.zeros_like(psi_b), psi_b
+        else:
+            phi_late, psi_b_late = exponential.flows(A, B, T - delay, blocks)
+            psi_b_early = exponential.flows(A, B, delay, blocks)[1]
+        out = (phi, psi_b[..., :n_m], psi_b_late[..., n_m:], phi_late @ psi_b_early[..., n_m:])
+    else:
+        raise ValueError(f"discretization = {method!r}; allowed: {', '.join(map(repr, DISCRETIZATIONS))}")
+    return tuple(M[0] for M in out) if single else out
 
-        def flow(tau):
-            if tau not in flows:
-                flows[tau] = _phi_psi(A, tau)
-            return flows[tau]
 
-        phi, psi = flow(T)
-        phi_late, psi_late = flow(T - delay)
-        _, psi_early = flow(delay)
-        return phi, psi @ B_m, psi_late @ B_nu, phi_late @ psi_early @ B_nu
-    raise ValueError(f"discretization = {method!r}; allowed: {', '.join(map(repr, DISCRETIZATIONS))}")
+@functools.lru_cache(maxsize=None)
+def _blocks_of(patterns_json: str, n_m: int) -> tuple:
+    patterns = json.loads(patterns_json)
+    phi = patterns["Phi"]
+    n = 1 + max((max(r, c) for r, c in phi), default=-1)
+    if n == 0:
+        return ()
+    rows, cols = zip(*phi)
+    graph = scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    count, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    out = []
+    for b in sorted(range(count), key=lambda b: int(np.flatnonzero(label == b)[0])):  # in the order of their first state
+        members = np.flatnonzero(label == b)
+        inside = set(members.tolist())
+        c_m = sorted({c for r, c in patterns["Gamma_m"] if r in inside})
+        c_nu = sorted({n_m + c for key in ("Gamma_0", "Gamma_1") for r, c in patterns[key] if r in inside})
+        out.append((members, np.array(c_m + c_nu, dtype=int)))
+    return tuple(out)
+
+
+def observer_blocks(gen, controller: str) -> tuple:
+    """The diagonal blocks of a controller's observers, as ``exponential.flows`` takes them: the connected parts
+    of the structural pattern of Phi (the manifest's; for adrc 4, 4, 2 and 6 states, one a loop's ESO), each with
+    the columns of [B_m, B_nu] that its rows read (those of Gamma_m, Gamma_0 and Gamma_1 there)."""
+    entry = gen.controller(controller)["sampled"]
+    return _blocks_of(json.dumps(entry["patterns"], sort_keys=True), len(entry["m_names"]))
 
 
 def observer_matrices(gen, controller: str, pm, k) -> tuple:
@@ -313,7 +345,7 @@ def q_vector(gen, controller: str, pm, k, impl: Implementation) -> np.ndarray:
     out = []
     if pat["Phi"]:
         mats = discrete_observer(*observer_matrices(gen, controller, pm, k), impl.sample_period, impl.delay,
-                                 impl.discretization)
+                                 impl.discretization, observer_blocks(gen, controller))
         for key, M in zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats):
             on = np.zeros(M.shape, dtype=bool)
             for r, c in pat[key]:

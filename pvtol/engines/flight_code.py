@@ -19,12 +19,12 @@ only the entries of A_o, B_m, B_nu on the manifest's patterns, written where Phi
 Gammas go in the coefficients and scaled there in place: no dense matrix on its stack.
 
 The zero-order hold (``discretization="zoh"``): init computes the exponentials of the
-augmented matrices [[A, I], [0, 0]] tau of discrete_observer (tau = T, T - delay, delay)
-itself, block by block over the observer's diagonal blocks (``observer_blocks``), by
-scaling and squaring a degree-14 Taylor series (the template's ``phi_psi``): deterministic,
-no heap, but not scipy's Pade and not its operation order, so its coefficients agree with
-the simulation's to the exponential's conditioning (tests/test_flight_code.py states the
-tolerance), not bit for bit.
+augmented matrices [[A, I], [0, 0]] tau (tau = T, T - delay, delay) itself, block by block over
+the observer's diagonal blocks (``implementation.observer_blocks``), by scaling and squaring a
+degree-14 Taylor series (the template's ``phi_psi``): deterministic, no heap. The simulation's
+discrete_observer runs the same algorithm in numpy (pvtol.core.exponential, on [[A, B], [0, 0]]
+with BLAS products), in another operation order, so the coefficients agree to the exponential's
+conditioning (tests/test_flight_code.py states the tolerance), not bit for bit.
 """
 
 from __future__ import annotations
@@ -178,26 +178,6 @@ def _observer_entries(om: ca.Function, pat: dict, prefix: str) -> ca.Function:
     return ca.Function(f"{prefix}observer_entries", args, [ca.vertcat(*rows)])
 
 
-def observer_blocks(pattern, n: int) -> list:
-    """The diagonal blocks of the observer: the connected parts of Phi's pattern [(row, column), ...] over n states,
-    each a sorted list of state indices, in the order of their first state. Phi's pattern holds every entry of
-    A_o (the manifest's patterns), so exp(A_o tau) is block by block."""
-    parent = list(range(n))
-
-    def root(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for r, c in pattern:
-        parent[root(r)] = root(c)
-    groups = {}
-    for i in range(n):
-        groups.setdefault(root(i), []).append(i)
-    return sorted(groups.values(), key=lambda g: g[0])
-
-
 #: CasADi's instructions that are no arithmetic: reading inputs, writing outputs, constants
 _NOT_OPERATIONS = ("input", "output", "const", "parameter")
 
@@ -271,7 +251,7 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         Output directory (created).
     discretization : {'forward-euler', 'zoh'}, optional
         The discrete observer init computes (default design.toml's); 'zoh' by the library's own
-        matrix exponential (not scipy's bits: within the exponential's conditioning).
+        matrix exponential (not the simulation's bits: within the exponential's conditioning).
     delay : float, optional
         Computation delay of the defaults (s, in [0, T_s]); default design.toml's.
     precision : {'double', 'single'}
@@ -357,7 +337,7 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         raise AssertionError("the discrete observer's rows of q are not contiguous (Phi, Gamma_m, Gamma_0, "
                              "Gamma_1), or the observer matrices read more than the gains: init writes them in place")
 
-    blocks = observer_blocks(pat["Phi"], parts.n_o) if has_obs else [[0]]
+    blocks = [rows.tolist() for rows, _ in implementation.observer_blocks(gen, controller)] if has_obs else [[0]]
     starts = np.cumsum([0] + [len(b) for b in blocks]).tolist()
 
     def pattern_array(key):

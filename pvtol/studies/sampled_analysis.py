@@ -216,46 +216,46 @@ def _continuous_matrices(J: dict, lags) -> np.ndarray:
     return A
 
 
-def _discrete(A, B_m, B_nu, T, delay, method, cache):
-    """implementation.discrete_observer, its result kept in ``cache`` (a dict, or None) for the same inputs."""
-    if cache is None:
-        return implementation.discrete_observer(A, B_m, B_nu, T, delay, method)
-    key = (A.tobytes(), B_m.tobytes(), B_nu.tobytes(), A.shape, B_m.shape, B_nu.shape, T, delay, method)
-    if key not in cache:
-        cache[key] = implementation.discrete_observer(A, B_m, B_nu, T, delay, method)
-    return cache[key]
+def _unique(*arrays) -> tuple:
+    """(first, inverse): the first point of each distinct system of the stacks ``arrays`` (m, ...), by the
+    bytes of its rows, and each point's, so that a stack's discretizations are computed once a system."""
+    key = np.concatenate([np.ascontiguousarray(a, dtype=float).reshape(a.shape[0], -1) for a in arrays], axis=1)
+    seen, first = {}, []
+    inverse = np.empty(key.shape[0], dtype=int)
+    for j, row in enumerate(key):
+        inverse[j] = seen.setdefault(row.tobytes(), len(first))
+        if inverse[j] == len(first):
+            first.append(j)
+    return np.array(first, dtype=int), inverse
 
 
-def _observers(J: dict, settings, cache) -> tuple:
-    """(Phi, Gamma_m, Gamma_0, Gamma_1) stacked over the points: implementation.discrete_observer's numbers.
-
-    Forward Euler on the stacks at once; the zero-order hold one exponential per distinct point
-    (``cache``).
-    """
-    A, B_m, B_nu = J["A_o"], J["B_m"], J["B_nu"]
-    method = settings[0].discretization
-    if method == "forward-euler":
-        return implementation.discrete_observer(A, B_m, B_nu, [s.sample_period for s in settings],
-                                                [s.delay for s in settings], method)
-    mats = [_discrete(A[j], B_m[j], B_nu[j], s.sample_period, s.delay, method, cache) for j, s in enumerate(settings)]
-    return tuple(np.stack(parts) for parts in zip(*mats))
-
-
-def _discrete_matrices(J: dict, settings, lags, cache) -> np.ndarray:
+def _discrete_matrices(J: dict, settings, lags, blocks) -> np.ndarray:
     """M of s_{k+1} = M s_k at m points of one structure (see the module docstring): J the ``jacobians``
-    outputs there (m, rows, cols), ``settings`` theirs (one lag pattern, all with or all without delay).
+    outputs there (m, rows, cols), ``settings`` theirs (one lag pattern, all with or all without delay),
+    ``blocks`` the observers' (``implementation.observer_blocks``).
 
-    ``cache``: a dict that keeps the discretizations of the plant and the observers over the points
-    of a map (a sample_period axis holds the plant's for every gain), the same numbers as computed anew.
+    The plant's and the observers' discretizations are ``implementation.discrete_observer`` on the stacks,
+    once per distinct system (a sample_period axis holds the plant's for every gain).
     """
     A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], lags)
     m, n_p, n_w, n_o = A_w.shape[0], J["A_x"].shape[1], A_w.shape[1], J["A_o"].shape[1]
     n_nu = J["B_nu"].shape[2]
+    T = np.array([s.sample_period for s in settings], dtype=float)
+    delay = np.array([s.delay for s in settings], dtype=float)
     # the plant's exact hold with the split: the zero-order hold of discrete_observer with no held m
-    none = np.zeros((n_w, 0))
-    plant = [_discrete(A_w[j], none, B_w[j], s.sample_period, s.delay, "zoh", cache) for j, s in enumerate(settings)]
-    E, G0w, G1w = (np.stack([pl[i] for pl in plant]) for i in (0, 2, 3))
-    Phi, Gm, G0, G1 = _observers(J, settings, cache)
+    first, inv = _unique(A_w, B_w, T, delay)
+    plant = implementation.discrete_observer(A_w[first], np.zeros((first.size, n_w, 0)), B_w[first], T[first],
+                                             delay[first], "zoh")
+    E, G0w, G1w = (plant[i][inv] for i in (0, 2, 3))
+    method = settings[0].discretization
+    A, B_m, B_nu = J["A_o"], J["B_m"], J["B_nu"]
+    if method == "forward-euler":  # elementwise: cheaper than finding the distinct ones
+        Phi, Gm, G0, G1 = implementation.discrete_observer(A, B_m, B_nu, T, delay, method)
+    else:
+        first, inv = _unique(A, B_m, B_nu, T, delay)
+        obs = implementation.discrete_observer(A[first], B_m[first], B_nu[first], T[first], delay[first], method,
+                                               blocks)
+        Phi, Gm, G0, G1 = (o[inv] for o in obs)
     late = settings[0].delay > 0
     n = n_w + n_o + (n_nu + 2 if late else 0)
     M = np.zeros((m, n, n))
@@ -278,27 +278,27 @@ def _structure(setting: Setting) -> tuple:
     return setting.sample_period is None, setting.lagged, setting.sample_period is not None and setting.delay > 0
 
 
-def point_matrices(J: dict, settings, cache=None) -> np.ndarray:
+def point_matrices(J: dict, settings, blocks=None) -> np.ndarray:
     """The matrices whose eigenvalues decide m points of one ``_structure``: J the ``jacobians`` outputs
-    there (m, rows, cols). Each point's matrix is the same whatever the other points (stacked products
-    are computed matrix by matrix, as for one)."""
+    there (m, rows, cols), ``blocks`` the observers' (``implementation.observer_blocks``). Each point's
+    matrix is the same whatever the other points (stacked products are computed matrix by matrix, as for
+    one)."""
     lags = np.array([s.actuator_lag for s in settings], dtype=float).reshape(len(settings), 2)
     if settings[0].sample_period is None:
         return _continuous_matrices(J, lags)
-    return _discrete_matrices(J, settings, lags, cache)
+    return _discrete_matrices(J, settings, lags, blocks)
 
 
-def point_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
+def point_matrix(J: dict, setting: Setting, blocks=None) -> np.ndarray:
     """The matrix of one point (``point_matrices``): J the ``jacobians`` outputs there (2-D arrays)."""
-    return point_matrices({key: np.asarray(v)[None] for key, v in J.items()}, [setting], cache)[0]
+    return point_matrices({key: np.asarray(v)[None] for key, v in J.items()}, [setting], blocks)[0]
 
 
-def discrete_matrix(J: dict, setting: Setting, cache=None) -> np.ndarray:
+def discrete_matrix(J: dict, setting: Setting, blocks=None) -> np.ndarray:
     """M of s_{k+1} = M s_k at one point with a sample period (``point_matrices``)."""
     if setting.sample_period is None:
         raise ValueError("discrete_matrix needs a setting with a sample period")
-    return point_matrix(J, setting, cache)
-
+    return point_matrix(J, setting, blocks)
 
 
 def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
@@ -317,7 +317,7 @@ def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
     return out
 
 
-def evaluate(jac: dict, settings) -> np.ndarray:
+def evaluate(jac: dict, settings, blocks=None) -> np.ndarray:
     """The value (``values``) of n points: ``jac`` {output: (n, rows, cols)}, ``settings`` n Settings.
 
     Points of one structure (size of the matrix) are stacked; matrices and eigenvalues are computed
@@ -329,14 +329,13 @@ def evaluate(jac: dict, settings) -> np.ndarray:
 
     def chunk(idx):
         out = np.empty(idx.size)
-        cache = {}  # per chunk (per thread): a point's numbers do not depend on the chunking
         groups = {}
         for i, j in enumerate(idx):
             groups.setdefault(_structure(settings[j]), []).append(i)
         for sel in groups.values():
             sel = np.array(sel)
             pts = [settings[j] for j in idx[sel]]
-            mats = point_matrices({key: jac[key][idx[sel]] for key in keys}, pts, cache)
+            mats = point_matrices({key: jac[key][idx[sel]] for key in keys}, pts, blocks)
             out[sel] = values(np.linalg.eigvals(mats), pts)
         return out
 
@@ -350,5 +349,5 @@ def eigen(gen, controller, x_eq, p, pm, k, setting: Setting) -> tuple:
     fn = jacobians(gen, controller)
     out = fn(x=np.asarray(x_eq, dtype=float), params=_params(gen, controller, p, pm, k))
     J = {key: np.array(out[key], dtype=float) for key in fn.name_out()}
-    M = point_matrix(J, setting)
+    M = point_matrix(J, setting, implementation.observer_blocks(gen, controller))
     return np.linalg.eigvals(M), M

@@ -471,7 +471,8 @@ def _implementation_values(gen, controller, P, PM, K, settings):
         fn = sampled_analysis.jacobians(gen, controller)
         par = _params_columns(gen, controller, P, PM, K)
         jac = dict(zip(fn.name_out(), _mapped(fn, [X[:, ok], par[:, ok]])))
-        out[ok] = sampled_analysis.evaluate(jac, [settings[j] for j in np.flatnonzero(ok)])
+        out[ok] = sampled_analysis.evaluate(jac, [settings[j] for j in np.flatnonzero(ok)],
+                                            implementation.observer_blocks(gen, controller))
     return out, reason
 
 

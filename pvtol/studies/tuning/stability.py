@@ -40,6 +40,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 import scipy.linalg as sla
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 
 
 from ..equilibrium import _params, hover_equilibrium, hover_rhs
@@ -62,24 +64,14 @@ def _functions(gen, controller):
 
 
 def clusters(ev: np.ndarray) -> list:
-    """Index lists of eigenvalues closer than CLUSTER_TOL * (1 + |lambda|) (transitively)."""
-    n = ev.size
-    parent = list(range(n))
-
-    def root(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i in range(n):
-        for j in range(i + 1, n):
-            if abs(ev[i] - ev[j]) <= CLUSTER_TOL * (1 + min(abs(ev[i]), abs(ev[j]))):
-                parent[root(i)] = root(j)
-    groups: dict = {}
-    for i in range(n):
-        groups.setdefault(root(i), []).append(i)
-    return sorted(groups.values(), key=lambda g: min(g))
+    """Index lists of eigenvalues closer than CLUSTER_TOL * (1 + |lambda|) (transitively): the connected
+    components of that closeness graph (scipy.sparse.csgraph), each sorted, in the order of their first index."""
+    ev = np.asarray(ev)
+    mag = np.abs(ev)
+    close = np.abs(ev[:, None] - ev[None, :]) <= CLUSTER_TOL * (1 + np.minimum(mag[:, None], mag[None, :]))
+    count, label = connected_components(csr_matrix(close), directed=False)
+    groups = [np.flatnonzero(label == c).tolist() for c in range(count)]
+    return sorted(groups, key=lambda g: g[0])
 
 
 def projector(A: np.ndarray, members: np.ndarray) -> np.ndarray:

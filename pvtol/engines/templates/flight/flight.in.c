@@ -164,8 +164,8 @@ int ${P}init(${P}controller *ctl, const ${P}params *params) {
   for (i = 0; i < ${U}N_P_MODEL; ++i) ctl->coef.p_model[i] = params->p_model[i];
 #if ${U}HAS_OBSERVER && ${U}ZOH
   {
-    /* the zero-order hold, as pvtol.core.implementation.discrete_observer (there one expm of the whole
-     * augmented matrix, scipy's Pade; here block by block, ${P}phi_psi): Phi = Phi(T), Gamma_m = Psi(T) B_m,
+    /* the zero-order hold, as pvtol.core.implementation.discrete_observer (there pvtol.core.exponential on
+     * [[A, B], [0, 0]], numpy's products; here [[A, I], [0, 0]], ${P}phi_psi): Phi = Phi(T), Gamma_m = Psi(T) B_m,
      * Gamma_0 = Psi(T - delay) B_nu, Gamma_1 = Phi(T - delay) Psi(delay) B_nu. The observer entries put A_o,
      * B_m, B_nu where Phi, Gamma_m, Gamma_0 (and again Gamma_1) go; each is replaced in place, A last. */
     const ${P}real late = T - params->delay, delay = params->delay;
