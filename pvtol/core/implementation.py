@@ -41,7 +41,6 @@ the one symbolic observer.
 from __future__ import annotations
 
 import functools
-import json
 import math
 from dataclasses import dataclass, field
 
@@ -301,31 +300,26 @@ def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T, delay
 
 
 @functools.lru_cache(maxsize=None)
-def _blocks_of(patterns_json: str, n_m: int) -> tuple:
-    patterns = json.loads(patterns_json)
-    phi = patterns["Phi"]
-    n = 1 + max((max(r, c) for r, c in phi), default=-1)
-    if n == 0:
-        return ()
-    rows, cols = zip(*phi)
-    graph = scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    count, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
-    out = []
-    for b in sorted(range(count), key=lambda b: int(np.flatnonzero(label == b)[0])):  # in the order of their first state
-        members = np.flatnonzero(label == b)
-        inside = set(members.tolist())
-        c_m = sorted({c for r, c in patterns["Gamma_m"] if r in inside})
-        c_nu = sorted({n_m + c for key in ("Gamma_0", "Gamma_1") for r, c in patterns[key] if r in inside})
-        out.append((members, np.array(c_m + c_nu, dtype=int)))
-    return tuple(out)
-
-
 def observer_blocks(gen, controller: str) -> tuple:
     """The diagonal blocks of a controller's observers, as ``exponential.flows`` takes them: the connected parts
-    of the structural pattern of Phi (the manifest's; for adrc 4, 4, 2 and 6 states, one a loop's ESO), each with
-    the columns of [B_m, B_nu] that its rows read (those of Gamma_m, Gamma_0 and Gamma_1 there)."""
+    of the structural pattern of Phi (the manifest's; for adrc 4, 4, 2 and 6 states, one a loop's ESO), in the
+    order of their first state, each with the columns of [B_m, B_nu] that its rows read (those of Gamma_m,
+    Gamma_0 and Gamma_1 there). Empty without observer."""
     entry = gen.controller(controller)["sampled"]
-    return _blocks_of(json.dumps(entry["patterns"], sort_keys=True), len(entry["m_names"]))
+    pat, n_m = entry["patterns"], len(entry["m_names"])
+    if not pat["Phi"]:
+        return ()
+    rows, cols = zip(*pat["Phi"])
+    n = 1 + max(max(rows), max(cols))
+    _, label = scipy.sparse.csgraph.connected_components(
+        scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)), directed=False)
+    out = []
+    for members in sorted((np.flatnonzero(label == b) for b in np.unique(label)), key=lambda g: g[0]):
+        inside = set(members.tolist())
+        c_m = sorted({c for r, c in pat["Gamma_m"] if r in inside})
+        c_nu = sorted({n_m + c for key in ("Gamma_0", "Gamma_1") for r, c in pat[key] if r in inside})
+        out.append((members, np.array(c_m + c_nu, dtype=int)))
+    return tuple(out)
 
 
 def observer_matrices(gen, controller: str, pm, k) -> tuple:
