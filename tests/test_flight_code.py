@@ -358,8 +358,12 @@ def test_cli_export(tmp_path, capsys):
     for f in ("pvtol_adrc.h", "pvtol_adrc.c", "pvtol_adrc.md", "example_adrc.c"):
         assert (tmp_path / f).is_file()
     assert "wrote" in capsys.readouterr().out
-    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "tustin",
-                 "--out", str(tmp_path)]) == 2
+    with pytest.raises(SystemExit) as exc:  # refused by argparse, as on every command: exit status 2
+        main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "tustin",
+              "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--discretization" in err and "'tustin'" in err and "forward-euler" in err and "zoh" in err
     assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "zoh",
                  "--out", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "pvtol_adrc.json").read_text())["discretization"] == "zoh"

@@ -293,16 +293,22 @@ def _add_implementation_options(parser):
         "implementation model", "how the controller runs on the vehicle (pvtol.core.implementation); default: "
         "[implementation] of design.toml, the continuous (ideal) loop. --delay, --noise, --quantization, "
         "--actuator-lag and --limit need --sample-period.")
-    g.add_argument("--sample-period", type=_number_at_least(0.0, "a number > 0 (s), a multiple of dt", strict=True),
-                   default=None, metavar="T_S", help="sample period of the controller (s), a multiple of dt")
-    g.add_argument("--discretization", choices=implementation.DISCRETIZATIONS, default=None,
-                   help="discretization of the observers (default forward-euler)")
-    g.add_argument("--delay", type=_number_at_least(0.0, "a number in [0, T_s] (s), a multiple of dt"), default=None,
-                   metavar="SECONDS", help="computation delay in [0, T_s] (s), a multiple of dt")
+    _add_timing_options(g, "sample period of the controller (s), a multiple of dt",
+                        "discretization of the observers (default forward-euler)")
     g.add_argument("--actuator-lag", type=_lag, default=None, metavar="TAU[,TAU_U2]",
                    help="first-order lag of the actuators (s): one value for both inputs, or U1,U2")
     _add_measurement_options(g)
     parser.set_defaults(implementation_parser=parser)
+
+
+def _add_timing_options(g, period_help: str, discretization_help: str, required: bool = False) -> None:
+    """--sample-period, --discretization and --delay (pvtol.core.implementation) on ``g``, the same syntax on every
+    command that takes them (simulate's group, map, export)."""
+    g.add_argument("--sample-period", type=_number_at_least(0.0, "a number > 0 (s), a multiple of dt", strict=True),
+                   default=None, required=required, metavar="T_S", help=period_help)
+    g.add_argument("--discretization", choices=implementation.DISCRETIZATIONS, default=None, help=discretization_help)
+    g.add_argument("--delay", type=_number_at_least(0.0, "a number in [0, T_s] (s), a multiple of dt"), default=None,
+                   metavar="SECONDS", help="computation delay in [0, T_s] (s), a multiple of dt")
 
 
 def _implementation(args, dt=None) -> dict:
@@ -688,12 +694,9 @@ def cmd_map(args) -> int:
 
 def _map_implementation(args) -> dict:
     """The implementation keywords of `pvtol map` (None where not given: design.toml's)."""
-    lag = args.actuator_lag
-    if lag is not None and len(lag) not in (1, 2):
-        raise ValueError(f"--actuator-lag {' '.join(map(str, lag))}: allowed: one tau (s) for both inputs, or two")
     return {"sample_period": args.sample_period, "delay": args.delay, "discretization": args.discretization,
-            "actuator_lag": None if lag is None else (lag[0] if len(lag) == 1 else tuple(lag)),
-            "noise": args.noise, "quantization": args.quantization, "limits": args.limit, "dt": args.dt}
+            "actuator_lag": args.actuator_lag, "noise": args.noise, "quantization": args.quantization,
+            "limits": args.limit, "dt": args.dt}
 
 
 def _int_at_least(minimum: int):
@@ -881,14 +884,11 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--runs", type=_int_at_least(1), default=None, help="crosswind runs per point (with --index)")
     mp.add_argument("--seed", type=_int_at_least(0), default=0, help="wind seed of every point (default 0)")
     _add_progress_option(mp, "progress line (nonlinear maps)")
-    mp.add_argument("--sample-period", type=float, default=None, metavar="T_S",
-                    help="the sampled-data loop's period (s): the map of its equivalent abscissa log(rho)/T_s; "
-                         "also an --axis (sample_period, delay, actuator_lag)")
-    mp.add_argument("--delay", type=float, default=None, metavar="S", help="computation delay in [0, T_s] (s)")
-    mp.add_argument("--discretization", choices=DISCRETIZATIONS, default=None,
-                    help="of the observers (default design.toml's)")
-    mp.add_argument("--actuator-lag", type=float, nargs="+", default=None, metavar="TAU",
-                    help="first-order lag (s) of both inputs, or of u1 and u2")
+    _add_timing_options(mp, "the sampled-data loop's period (s): the map of its equivalent abscissa log(rho)/T_s; "
+                            "also an --axis (sample_period, delay, actuator_lag)",
+                        "of the observers (default design.toml's)")
+    mp.add_argument("--actuator-lag", type=_lag, default=None, metavar="TAU[,TAU_U2]",
+                    help="first-order lag (s): one value for both inputs, or U1,U2")
     mp.add_argument("--dt", type=_number_at_least(0.0, "a step > 0 (s)", strict=True), default=None, metavar="S",
                     help="nonlinear maps: the RK4 step of the runs (default design.toml's)")
     _add_measurement_options(mp, "nonlinear maps (a noise std is also an --axis noise_std_<channel>): ")
@@ -936,11 +936,9 @@ def build_parser() -> argparse.ArgumentParser:
                  "minimal flight loop example_<c>.c and pvtol_<c>.json. In double precision its step computes "
                  "what `pvtol simulate` computes at the samples, bit for bit (docs/implementing.md).")
     x.add_argument("--controller", default="adrc", choices=names, help="controller (default adrc)")
-    x.add_argument("--sample-period", type=float, required=True, metavar="T_s",
-                   help="sample period (s) of the defaults; a multiple of the RK4 step dt")
-    x.add_argument("--discretization", default=None, help="the discrete observer: forward-euler or zoh (init "
-                   "computes its matrix exponentials in C; docs/implementing.md); default design.toml's")
-    x.add_argument("--delay", type=float, default=None, help="computation delay (s) in [0, T_s] (default 0)")
+    _add_timing_options(x, "sample period (s) of the defaults; a multiple of the RK4 step dt",
+                        "the discrete observer (zoh: init computes its matrix exponentials in C; "
+                        "docs/implementing.md); default design.toml's", required=True)
     x.add_argument("--precision", choices=("double", "single"), default="double", help="real type (default double)")
     x.add_argument("--out", required=True, metavar="DIR", help="output directory")
     x.add_argument("--gains", default=None, metavar="FILE", help="gains file (as `pvtol tune` writes it) for the "
