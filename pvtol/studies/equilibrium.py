@@ -13,6 +13,23 @@ found by Newton's method (CasADi's ``rootfinder``, plugin ``newton``, on the
 generated function and its exact Jacobian by automatic differentiation), and
 the loop is linearized there by the same automatic differentiation. Nothing of
 the model is retyped here: both come from the generated ``closed_loop_<c>``.
+
+**When a root counts as found** (``converged``). An absolute bound on the
+residual alone refuses roots that Newton's method has found to rounding: the
+equations mix terms of very different size (the alpha observer's last state
+has lambda_4 = omega_n^4 = 1.6e5 times the observation error), so the residual of the root computed
+in floating point stalls at a level set by the largest terms it sums, about
+1e-10 for adrc over the README's map, above any fixed absolute bound one could
+defend for another plant. The test is instead the one of the equations' own
+scale and conditioning: the root is accepted when the residual is below
+``TOLERANCE`` or when the next Newton correction, J(x)^-1 xdot(x), is below
+``STEP_TOLERANCE`` relative to the state, max |dx| <= STEP_TOLERANCE (1 + max |x|):
+then the residual left is rounding that no further iteration removes, and x is
+known to that relative accuracy (the correction is the residual mapped through
+the inverse Jacobian, so an ill-conditioned root gets a large correction and is
+refused). Where there is no root, Newton's method stalls at a point with a
+residual of the size of the equations and a large (or, where J is singular,
+undefined) correction: "no equilibrium" with that reason.
 """
 
 from __future__ import annotations
@@ -28,6 +45,9 @@ from ..core.controllers import function_name
 #: Newton's stopping rule on the residual (max norm of xdot) and its iteration cap
 TOLERANCE = 1e-10
 MAX_ITER = 50
+#: a root whose residual stalls above TOLERANCE is accepted when the next Newton correction is below
+#: STEP_TOLERANCE (1 + max |x|): converged to rounding (module docstring; ``converged``)
+STEP_TOLERANCE = 1e-9
 
 
 @dataclass
@@ -41,7 +61,8 @@ class Equilibrium:
     residual : float
         max |xdot(x)| there (inf if not found).
     found : bool
-        Whether Newton's method converged to a residual below ``TOLERANCE``.
+        Whether Newton's method converged (``converged``: a residual below ``TOLERANCE``, or a next
+        correction below ``STEP_TOLERANCE`` relative to the state).
     method : str
         How it was obtained.
     reason : str
@@ -82,6 +103,41 @@ def _functions(gen, controller):
     return F, J, solver
 
 
+def converged(X, R, A) -> tuple:
+    """(ok, correction) of candidate roots: converged, and the size of the next Newton correction.
+
+    Parameters
+    ----------
+    X : ndarray (points, n)
+        The states Newton's method returned.
+    R : ndarray (points, n)
+        The residuals xdot there.
+    A : ndarray (points, n, n)
+        The Jacobians d xdot / dx there.
+
+    Returns
+    -------
+    ok : ndarray of bool (points,)
+        Finite, and max |R| <= TOLERANCE or max |A^-1 R| <= STEP_TOLERANCE (1 + max |X|) (the module
+        docstring says why).
+    correction : ndarray (points,)
+        max |A^-1 R| (inf where A is singular or a value is not finite).
+    """
+    X, R, A = (np.asarray(v, dtype=float) for v in (X, R, A))
+    finite = np.isfinite(X).all(axis=1) & np.isfinite(R).all(axis=1) & np.isfinite(A).all(axis=(1, 2))
+    correction = np.full(X.shape[0], np.inf)
+    for j in np.flatnonzero(finite):
+        try:
+            correction[j] = float(np.max(np.abs(np.linalg.solve(A[j], R[j]))))
+        except np.linalg.LinAlgError:  # a singular Jacobian: no correction, no verdict of convergence
+            pass
+    with np.errstate(invalid="ignore"):
+        residual = np.where(finite, np.abs(np.where(finite[:, None], R, 0.0)).max(axis=1, initial=0.0), np.inf)
+        bound = STEP_TOLERANCE * (1.0 + np.abs(np.where(finite[:, None], X, 0.0)).max(axis=1, initial=0.0))
+        ok = finite & ((residual <= TOLERANCE) | (correction <= bound))
+    return ok, correction
+
+
 def _params(gen, controller, p, p_model, k):
     k = np.array(k, dtype=float)
     info = gen.controller(controller)
@@ -108,7 +164,7 @@ def hover_equilibrium(gen, controller, p, p_model, k, x0=None) -> Equilibrium:
     -------
     Equilibrium
     """
-    F, _, solver = _functions(gen, controller)
+    F, J, solver = _functions(gen, controller)
     par = _params(gen, controller, p, p_model, k)
     n = F.size1_in(0)
     start = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float)
@@ -118,13 +174,24 @@ def hover_equilibrium(gen, controller, p, p_model, k, x0=None) -> Equilibrium:
     with np.errstate(all="ignore"):
         x = np.array(solver(start, par), dtype=float).ravel()
         res = np.array(F(x, par), dtype=float).ravel()
+        A = np.array(J(x, par), dtype=float)
     residual = float(np.max(np.abs(res))) if np.all(np.isfinite(res)) else float("inf")
     method = f"Newton's method (casadi rootfinder 'newton') on closed_loop_{controller.replace('-', '_')}"
-    if not np.all(np.isfinite(x)) or residual > TOLERANCE:
-        return Equilibrium(None, residual, False, method,
-                           f"Newton's method did not converge from the zero state (residual {residual:.3g} "
-                           f"after at most {MAX_ITER} iterations): no hover equilibrium was found")
+    ok, correction = converged(x[None], res[None], A[None])
+    if not ok[0]:
+        return Equilibrium(None, residual, False, method, no_equilibrium(residual, float(correction[0]), x))
     return Equilibrium(x, residual, True, method)
+
+
+def no_equilibrium(residual: float, correction: float, x) -> str:
+    """Why Newton's method found no hover equilibrium, from its residual and its next correction there."""
+    size = float(np.max(np.abs(x))) if np.all(np.isfinite(x)) else float("inf")
+    why = ("the state is not finite" if not np.isfinite(size) else
+           "the Jacobian is singular there" if not np.isfinite(correction) else
+           f"its next correction {correction:.3g} exceeds {STEP_TOLERANCE:g} (1 + max |x|) = "
+           f"{STEP_TOLERANCE * (1 + size):.3g}")
+    return (f"no hover equilibrium: Newton's method did not converge from the zero state in {MAX_ITER} "
+            f"iterations (residual {residual:.3g} > {TOLERANCE:g}, and {why})")
 
 
 def jacobian(gen, controller, x, p, p_model, k) -> np.ndarray:

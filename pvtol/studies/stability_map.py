@@ -49,7 +49,7 @@ import numpy as np
 from ..core import gains, implementation
 from ..core.controllers import check, function_name
 from ..contract.assumptions import physical_error
-from .equilibrium import MAX_ITER, TOLERANCE, _functions, _params
+from .equilibrium import _functions, _params, converged, no_equilibrium
 from .simulation import metric_keys as pvtol_metric_keys
 from ..core.units import label as unit_label
 from ..core.units import unit
@@ -412,7 +412,8 @@ def _params_columns(gen, controller, P, PM, K) -> np.ndarray:
 
 
 def _newton(gen, controller, P, PM, K, idx):
-    """(X, ok, R) of the points ``idx``: Newton's root from the zero state, converged or not, and its residual."""
+    """(X, ok, reasons, par) of the points ``idx``: Newton's root from the zero state, whether it converged
+    (pvtol.studies.equilibrium.converged) and, where not, why."""
     F, J, solver = _functions(gen, controller)
     par = np.stack([_params(gen, controller, P[:, j], PM[:, j], K[:, j]) for j in idx], axis=1)
     nx = F.size1_in(0)
@@ -420,14 +421,14 @@ def _newton(gen, controller, P, PM, K, idx):
         (X,) = _mapped(solver, [np.zeros((nx, idx.size)), par])
         X = X[:, :, 0].T  # (nx, points)
         (R,) = _mapped(F, [X, par])
-        R = np.abs(R[:, :, 0]).max(axis=1)
-    ok = np.isfinite(R) & (R <= TOLERANCE) & np.all(np.isfinite(X), axis=0)
-    return X, ok, R, par
-
-
-def _no_equilibrium(r) -> str:
-    return (f"no hover equilibrium: Newton's method did not converge from the zero state "
-            f"(residual {r:.3g} after at most {MAX_ITER} iterations)")
+        (A,) = _mapped(J, [X, par])
+    R = R[:, :, 0]
+    ok, correction = converged(X.T, R, A)
+    with np.errstate(invalid="ignore"):
+        residual = np.where(np.isfinite(R).all(axis=1), np.abs(R).max(axis=1), np.inf)
+    reasons = {j: no_equilibrium(float(r), float(c), X[:, i]) for i, (j, r, c) in
+               enumerate(zip(idx, residual, correction)) if not ok[i]}
+    return X, ok, reasons, par
 
 
 def _adrc_max_real(gen, controller, P, PM, K):
@@ -441,13 +442,13 @@ def _adrc_max_real(gen, controller, P, PM, K):
         out[same] = _abscissa(A)
     idx = np.flatnonzero(~same)
     if idx.size:
-        X, ok, R, par = _newton(gen, controller, P, PM, K, idx)
+        X, ok, reasons, par = _newton(gen, controller, P, PM, K, idx)
         _, J, _ = _functions(gen, controller)
         if ok.any():
             (A,) = _mapped(J, [X[:, ok], par[:, ok]])
             out[idx[ok]] = _abscissa(A)
-        for j, r in zip(idx[~ok], R[~ok]):
-            reason[j] = _no_equilibrium(r)
+        for j, why in reasons.items():
+            reason[j] = why
     return out, reason
 
 
@@ -462,11 +463,11 @@ def _implementation_values(gen, controller, P, PM, K, settings):
     ok = np.ones(n, dtype=bool)
     idx = np.flatnonzero(~np.all(P == PM, axis=0))  # p = p_model: the zero state
     if idx.size:
-        Xn, okn, R, _ = _newton(gen, controller, P, PM, K, idx)
+        Xn, okn, reasons, _ = _newton(gen, controller, P, PM, K, idx)
         X[:, idx] = np.where(okn, Xn, 0.0)
         ok[idx] = okn
-        for j, r in zip(idx[~okn], R[~okn]):
-            reason[j] = _no_equilibrium(r)
+        for j, why in reasons.items():
+            reason[j] = why
     if ok.any():
         fn = sampled_analysis.jacobians(gen, controller)
         par = _params_columns(gen, controller, P, PM, K)
