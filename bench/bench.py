@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 import pvtol  # noqa: E402
 from pvtol.engines import reference_loop, wind  # noqa: E402
-from pvtol.derive.emit import batch_kernels as emit_batch  # noqa: E402
+from derive.emit import batch_kernels as emit_batch  # noqa: E402
 from pvtol.engines.vm import VirtualMachine  # noqa: E402
 from pvtol.engines.compiled import compiled_backend  # noqa: E402
 from pvtol.studies.monte_carlo import montecarlo  # noqa: E402
@@ -381,7 +381,7 @@ def sampled_kernel_rates(gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, c
     from pvtol.studies.simulation import sampled_initial_state
 
     info = gen.controller(controller)
-    impl = implementation.resolve(gen.design, dt, **{**SAMPLED_BENCH, "sample_period": sample_period})
+    impl = implementation.resolve(gen.design, keywords=dict(**{**SAMPLED_BENCH, "sample_period": sample_period}), dt=dt)
     t = dt * np.arange(STEPS)
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
     hold = wind.hold(gen, dt)

@@ -128,8 +128,7 @@ def recorded_run(controller=CONTROLLER, sample_period=SAMPLE_PERIOD, scenario=SC
     gen = default_generated()
     res = pvtol.simulate(controller, sample_period=sample_period, **scenario)
     dt = res.t[1] - res.t[0]
-    impl = implementation.resolve(gen.design, dt, sample_period, None, scenario.get("delay"), scenario.get("noise"),
-                                  scenario.get("quantization"))
+    impl = res.implementation  # what simulate ran
     n_steps = res.t.size - 1
     ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], gen)
     parts = sampled_parts(gen, controller)

@@ -20,15 +20,10 @@ Examples
 from __future__ import annotations
 
 import importlib
-import os
 
-# The repository has derive/ and generated/ beside pvtol/; the wheel nests
-# them as pvtol/derive and pvtol/generated (pyproject.toml). In a checkout
-# (editable install or PYTHONPATH) the repository root is searched too, so
-# that `pvtol.derive` is this checkout's derive/, whatever else is installed.
-_ROOT = os.path.dirname(os.path.abspath(__path__[0]))
-if not os.path.isdir(os.path.join(__path__[0], "derive")) and os.path.isfile(os.path.join(_ROOT, "pyproject.toml")):
-    __path__.append(_ROOT)
+# The wheel nests derive/ and generated/ as pvtol/derive and pvtol/generated (pyproject.toml); in a checkout
+# they are the repository's derive/ (imported as `derive`, as `python -m derive` does) and generated/ (found by
+# path, pvtol.core.generated). Nothing else of the repository (bench/, tests/, docs/) is part of the package.
 
 #: public name -> the module that defines it
 _API = {
@@ -36,9 +31,13 @@ _API = {
     **dict.fromkeys(["controller_names", "default_gains", "default_parameters", "function_names", "gain_names", "load",
                      "parameter_names"], "pvtol.core.defaults"),
     "analyze": "pvtol.studies.analysis",
+    **dict.fromkeys(["Implementation"], "pvtol.core.implementation"),
+    **dict.fromkeys(["Crosswind", "HeightProfile", "Scenario"], "pvtol.core.scenario"),
+    "nonlinear_map": "pvtol.studies.nonlinear_map",
     "export": "pvtol.engines.flight_code",
     **dict.fromkeys(["MarginsResult", "margins"], "pvtol.studies.margins"),
-    **dict.fromkeys(["StabilityMap", "stability_boundary", "stability_map"], "pvtol.studies.stability_map"),
+    "StabilityMap": "pvtol.studies.map_grid",
+    **dict.fromkeys(["stability_boundary", "stability_map"], "pvtol.studies.stability_map"),
     **dict.fromkeys(["MonteCarloResult", "montecarlo"], "pvtol.studies.monte_carlo"),
     **dict.fromkeys(["SimulationResult", "simulate"], "pvtol.studies.simulation"),
     **dict.fromkeys(["statespace", "system_names"], "pvtol.studies.statespace"),

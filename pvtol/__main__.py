@@ -1,4 +1,4 @@
-"""``python -m pvtol``: the command line (pvtol/interface/cli.py)."""
+"""``python -m pvtol``: the command line (pvtol/interface/cli/)."""
 
 import sys
 

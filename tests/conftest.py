@@ -20,7 +20,7 @@ import pytest
 
 import pvtol
 from pvtol.contract.assumptions import load_assumptions, load_design
-from pvtol.derive.mechanics.model import derive_model
+from derive.mechanics.model import derive_model
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -80,7 +80,7 @@ def test_runtime_needs_no_sympy():
         "import sys, importlib, pkgutil\n"
         "sys.modules['sympy'] = None  # any `import sympy` now fails\n"
         "import pvtol\n"
-        "skip = ('pvtol.derive', 'pvtol.generated', 'pvtol.__main__')\n"
+        "skip = ('pvtol.derive', 'pvtol.generated', 'pvtol.__main__', 'pvtol.interface.cli.__main__')\n"
         "for m in pkgutil.walk_packages(pvtol.__path__[:1], 'pvtol.'):\n"
         "    if not m.name.startswith(skip):\n"
         "        importlib.import_module(m.name)\n"

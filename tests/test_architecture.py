@@ -4,7 +4,10 @@ Every import is read from the source (module level and inside functions alike, s
 still a dependency), resolved to the module it names, and checked: each module imports only its own
 layer or the layers below it, the runtime imports nothing of the symbolic stage, the symbolic stage
 nothing of the runtime but the contract, no module of the package imports its root, and the graph has
-no circle.
+no circle. One kind of import is apart, the hand-off of a result's ``plot`` method to the figures of the
+interface (python-control's ``FrequencyResponseData.plot`` hands off to ``freqplot`` so): allowed only in a
+method named ``plot`` of a studies module, only of ``pvtol.interface.figures``, and nothing else of the
+runtime draws (no module outside the interface imports matplotlib).
 """
 
 import ast
@@ -47,12 +50,37 @@ def _canonical(name: str) -> str:
     return name[len("pvtol."):] if name == "pvtol.derive" or name.startswith("pvtol.derive.") else name
 
 
-def imports(modules: dict) -> dict:
-    """{module: {(imported module, line)}} for the imports that name a module of pvtol/ or derive/."""
+#: where a result's plot method hands off to the interface: (the importing layer's prefix, the imported prefix)
+HAND_OFF = ("pvtol.studies", "pvtol.interface.figures")
+
+
+def _plot_methods(tree) -> set:
+    """The ids of the import nodes inside a method named ``plot`` (a function named plot in a class)."""
+    out = set()
+    for cls in ast.walk(tree):
+        if isinstance(cls, ast.ClassDef):
+            for fn in cls.body:
+                if isinstance(fn, ast.FunctionDef) and fn.name == "plot":
+                    out.update(id(n) for n in ast.walk(fn) if isinstance(n, (ast.Import, ast.ImportFrom)))
+    return out
+
+
+def imports(modules: dict, hand_offs: dict | None = None) -> dict:
+    """{module: {(imported module, line)}} for the imports that name a module of pvtol/ or derive/.
+
+    The plot hand-offs (``HAND_OFF``) go into ``hand_offs`` instead, where given.
+    """
     graph = {}
     for name, (path, is_package) in modules.items():
         found = set()
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        tree = ast.parse(path.read_text(), str(path))
+        in_plot = _plot_methods(tree)
+        for node in ast.walk(tree):
+            if id(node) in in_plot and hand_offs is not None and name.startswith(HAND_OFF[0]):
+                target = _resolve(name, is_package, node)
+                if target.startswith(HAND_OFF[1]):
+                    hand_offs.setdefault(name, set()).add((target, node.lineno))
+                    continue
             if isinstance(node, ast.Import):
                 for alias in node.names:
                     found.add((_canonical(alias.name), node.lineno))
@@ -72,6 +100,17 @@ def imports(modules: dict) -> dict:
     return graph
 
 
+def _resolve(name, is_package, node) -> str:
+    """The module an import node names (its first name for a plain import)."""
+    if isinstance(node, ast.Import):
+        return _canonical(node.names[0].name)
+    if node.level:
+        base = name.split(".") if is_package else name.split(".")[:-1]
+        base = base[:len(base) - node.level + 1]
+        return ".".join(base + ([node.module] if node.module else []))
+    return _canonical(node.module)
+
+
 def layer(name: str):
     table = RUNTIME if name.startswith("pvtol") else SYMBOLIC
     for prefix, level in table:
@@ -81,7 +120,8 @@ def layer(name: str):
 
 
 MODULES = _modules()
-GRAPH = imports(MODULES)
+HAND_OFFS: dict = {}
+GRAPH = imports(MODULES, HAND_OFFS)
 
 
 def test_every_module_sits_in_a_layer():
@@ -172,3 +212,26 @@ def test_the_checks_catch_each_kind_of_violation(graph, expected):
 def test_the_cycle_check_catches_a_circle():
     graph = {"a": {("b", 1)}, "b": {("c", 1)}, "c": {("a", 1)}, "d": {("a", 1)}}
     assert _cycles(graph) == [["a", "b", "c"]]
+
+
+def test_plot_hand_offs_go_to_the_figures_only():
+    """The hand-offs exist (every result that draws has one) and go to modules of pvtol.interface.figures."""
+    assert set(HAND_OFFS) >= {"pvtol.studies.map_grid", "pvtol.studies.margins", "pvtol.studies.simulation",
+                              "pvtol.studies.tuning.tune"}, HAND_OFFS
+    for mod, targets in HAND_OFFS.items():
+        for target, line in targets:
+            assert target in MODULES and target.startswith(HAND_OFF[1]), f"{mod} (line {line}) hands off to {target}"
+
+
+def test_only_the_interface_draws():
+    """No module outside pvtol/interface/ imports matplotlib (python-control, which the studies use for margins,
+    imports it itself: that is the library's, not a drawing of pvtol's)."""
+    bad = []
+    for name, (path, _) in MODULES.items():
+        if name.startswith("pvtol.interface") or not name.startswith("pvtol"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+            bad += [f"{name} (line {node.lineno}) imports {n}" for n in names if n.split(".")[0] == "matplotlib"]
+    assert bad == []

@@ -14,7 +14,7 @@ import pytest
 import pvtol
 
 from pvtol.contract.assumptions import AssumptionsError, load_assumptions, load_design
-from pvtol.derive.emit.writer import write_tree
+from derive.emit.writer import write_tree
 
 from conftest import ROOT, run_derive
 

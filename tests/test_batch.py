@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.derive.emit import batch_kernels as emit_batch
+from derive.emit import batch_kernels as emit_batch
 from pvtol.contract import rk4
 from pvtol.engines import wind
 from pvtol.engines.select import default_backend

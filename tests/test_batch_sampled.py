@@ -61,7 +61,7 @@ def _vm_run(gen, vm, controller, impl, seed, run, xa0, t, p, pm, kq, dt, scale, 
 ])
 def test_exact_kernel_is_the_vm_bit_for_bit(gen, vm, controller, n_sample, n_delay, seed, runs):
     dt = gen.design["simulation"]["dt"]
-    impl = implementation.resolve(gen.design, dt, sample_period=n_sample * dt, delay=n_delay * dt, **FULL)
+    impl = implementation.resolve(gen.design, keywords=dict(sample_period=n_sample * dt, delay=n_delay * dt, **FULL), dt=dt)
     acc0, t, p, pm, kq, dt, scale, hold, xa0 = _setup(gen, controller, impl, runs, spread=True)
     out = SampledBatchKernel(gen, controller, "exact").run(seed, runs, acc0, t, p, pm, kq, dt, impl, scale, hold)
     for j, r in enumerate(runs):
@@ -73,8 +73,8 @@ def test_exact_kernel_is_the_vm_bit_for_bit(gen, vm, controller, n_sample, n_del
 def test_exact_kernel_without_noise_and_with_quantization(gen, vm, controller):
     """No std > 0: the noise rows stay zero (no noise drawn), as step_inputs leaves them; quantized measurements."""
     dt = gen.design["simulation"]["dt"]
-    impl = implementation.resolve(gen.design, dt, sample_period=2 * dt, quantization={"x_v": 0.001, "alpha": 0.002},
-                                  actuator_lag=0.04)
+    impl = implementation.resolve(gen.design, keywords=dict(sample_period=2 * dt, quantization={"x_v": 0.001, "alpha": 0.002},
+                                  actuator_lag=0.04), dt=dt)
     assert not impl.noisy
     runs = [2, 6]
     acc0, t, p, pm, kq, dt, scale, hold, xa0 = _setup(gen, controller, impl, runs, spread=False)
@@ -89,7 +89,7 @@ def test_run_does_not_depend_on_batch_or_lane(gen, math):
     """A run's accumulator is the same alone, in any lane of a larger batch (padded or not), with equal rows
     around it (the lanes-agree path) or rows apart; and the noise does act on it."""
     dt = gen.design["simulation"]["dt"]
-    impl = implementation.resolve(gen.design, dt, sample_period=2 * dt, delay=dt, **FULL)
+    impl = implementation.resolve(gen.design, keywords=dict(sample_period=2 * dt, delay=dt, **FULL), dt=dt)
     kern = SampledBatchKernel(gen, "adrc", math)
     runs = list(range(20, 31))  # 11 runs: one lane group of 8 and a padded one
     acc0, t, p, pm, kq, dt, scale, hold, _ = _setup(gen, "adrc", impl, runs, spread=False)
@@ -106,8 +106,8 @@ def test_run_does_not_depend_on_batch_or_lane(gen, math):
     pm2[5], kq2[5] = pm[5], kq[5]
     apart = kern.run(3, runs, acc0, t, p, pm2, kq2, dt, impl, scale, hold)
     np.testing.assert_array_equal(apart[5], together[5])
-    quiet = implementation.resolve(gen.design, dt, sample_period=2 * dt, delay=dt,
-                                   **{**FULL, "noise": dict.fromkeys(NOISE, 0.0)})
+    quiet = implementation.resolve(gen.design, keywords=dict(sample_period=2 * dt, delay=dt,
+                                   **{**FULL, "noise": dict.fromkeys(NOISE, 0.0)}), dt=dt)
     silent = kern.run(3, runs, acc0, t, p, pm, kq, dt, quiet, scale, hold)
     assert np.all(np.any(silent != together, axis=1))  # every run moves with its noise
 
@@ -123,11 +123,11 @@ def test_compiled_backend_hands_out_one_kernel_per_build(gen):
 
 def test_bad_inputs_are_refused_by_name(gen):
     dt = gen.design["simulation"]["dt"]
-    impl = implementation.resolve(gen.design, dt, sample_period=2 * dt)
+    impl = implementation.resolve(gen.design, keywords=dict(sample_period=2 * dt), dt=dt)
     kern = SampledBatchKernel(gen, "adrc", "exact")
     acc0, t, p, pm, kq, dt, scale, hold, _ = _setup(gen, "adrc", impl, [0, 1], spread=False)
     with pytest.raises(ValueError, match="sampled Implementation"):
-        kern.run(0, [0, 1], acc0, t, p, pm, kq, dt, implementation.resolve(gen.design, dt), scale, hold)
+        kern.run(0, [0, 1], acc0, t, p, pm, kq, dt, implementation.resolve(gen.design, dt=dt), scale, hold)
     with pytest.raises(ValueError, match="kq has shape"):
         kern.run(0, [0, 1], acc0, t, p, pm, kq[:, :-1], dt, impl, scale, hold)
     with pytest.raises(ValueError, match="acc0 has shape"):
@@ -152,7 +152,7 @@ def test_fast_kernel_against_exact(gen):
     if fast.math != "libmvec":
         pytest.skip(f"libmvec unavailable (the fast kernel uses {fast.math}): fast-vs-exact not tested")
     dt = gen.design["simulation"]["dt"]
-    impl = implementation.resolve(gen.design, dt, sample_period=dt, **FULL)
+    impl = implementation.resolve(gen.design, keywords=dict(sample_period=dt, **FULL), dt=dt)
     runs = list(range(16))
     args = _setup(gen, "adrc", impl, runs, spread=True)[:-1]
     acc0, t, p, pm, kq, dt, scale, hold = args

@@ -17,6 +17,7 @@ import pytest
 
 import pvtol
 from pvtol.interface import cli, figures
+from pvtol.studies import analysis
 from pvtol.studies import simulation
 from pvtol.studies.tuning.gains_file import gains_toml
 
@@ -185,7 +186,7 @@ def test_label_of_tuned_gains_is_not_the_proposed_design():
 
 # -- section 5: dt against RK4's stability region ------------------------------------------------------------
 def test_rk4_stability_polynomial():
-    R = simulation.rk4_amplification
+    R = analysis.rk4_amplification
     assert R(-2.78) < 1 < R(-2.79)  # the real-axis limit, 2.785
     assert R(2.82j) <= 1 < R(2.84j)  # the imaginary-axis limit, 2 sqrt 2
     assert R(0) == 1 and R(-1) < 1 and R(0.1) > 1
@@ -196,8 +197,8 @@ def test_simulate_refuses_a_dt_beyond_rk4_stability(capsys, tmp_path):
         pvtol.simulate("adrc", dt=0.3)
     bound = float(str(err.value).rsplit("dt < ", 1)[1])
     ev = np.array([complex(*e) for e in pvtol.analyze("adrc")["eigenvalues"]])
-    assert (simulation.rk4_amplification(ev * bound * 0.999) <= 1).all()
-    assert (simulation.rk4_amplification(ev * bound * 1.01) > 1).any()
+    assert (analysis.rk4_amplification(ev * bound * 0.999) <= 1).all()
+    assert (analysis.rk4_amplification(ev * bound * 1.01) > 1).any()
     code, out, err = _run(["simulate", "--dt", "0.3", "--no-wind", "--out", str(tmp_path / "r")], capsys)
     assert code == 2 and "dt = 0.3" in err and "stability region" in err and "int_alpha_sq" not in out
 

@@ -134,9 +134,8 @@ def test_bad_input(kwargs, words):
 def test_cli_bad_input_exit_code(capsys):
     assert cli.main(["simulate", "--dt", "-1", "--out", "/tmp/never"]) == 2
     assert "dt = -1.0" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["simulate", "--controller", "pid"])
-    assert exc.value.code != 0
+    assert cli.main(["simulate", "--controller", "pid"]) == 2
+    assert "invalid choice: 'pid'" in capsys.readouterr().err
 
 
 def test_cli_analyze_json(capsys):

@@ -227,9 +227,8 @@ def test_cli_montecarlo(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "int_alpha_sq" in text and "ise_e_alpha" in text and "diverged: 0" in text
     assert out.read_text().count("\n") == 6
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["montecarlo", "--runs", "0"])
-    assert exc.value.code != 0
+    assert cli.main(["montecarlo", "--runs", "0"]) == 2
+    assert "argument --runs: '0' must be >= 1" in capsys.readouterr().err
 
 
 def test_montecarlo_gain_study_matches_simulate():

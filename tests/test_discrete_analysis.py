@@ -15,6 +15,7 @@ import pytest
 import scipy.linalg as sla
 
 import pvtol
+from pvtol.core.implementation import Implementation
 from conditioning import backward_error, eigenvalue_bound
 from pvtol.core import gains
 from pvtol.studies import sampled_analysis as sa
@@ -36,7 +37,7 @@ def test_without_lag_the_pieces_give_the_continuous_loop():
     within a backward error, and its eigenvalues are today's within twice their conditioning bound
     (tests/conditioning.py)."""
     A = np.array(GEN.load("closed_loop_adrc_linearization")(p=P, k=K)["A_cl"])
-    M = _matrix(sa.Setting(None, 0.0, (0.0, 0.0), "forward-euler"))
+    M = _matrix(Implementation(discretization="forward-euler"))
     # M - A in the balanced coordinates of A is within the eigensolver's own backward error
     _, (scale, _) = sla.matrix_balance(A, permute=False, separate=True)
     E = (M - A) * scale[None, :] / scale[:, None]
@@ -62,7 +63,7 @@ def test_with_a_wrong_model_the_pieces_give_the_jacobian_at_newtons_equilibrium(
     eq = hover_equilibrium(GEN, "adrc", P, pm, k)
     assert eq.found and np.abs(eq.x).max() > 0
     A = jacobian(GEN, "adrc", eq.x, P, pm, k)
-    M = sa.eigen(GEN, "adrc", eq.x, P, pm, k, sa.Setting(None, 0.0, (0.0, 0.0), "zoh"))[1]
+    M = sa.eigen(GEN, "adrc", eq.x, P, pm, k, Implementation(discretization="zoh"))[1]
     _, (scale, _) = sla.matrix_balance(A, permute=False, separate=True)
     _, e = backward_error(A)
     assert np.linalg.norm((M - A) * scale[None, :] / scale[:, None], 2) <= e
@@ -112,8 +113,8 @@ def test_forward_euler_and_zoh_differ_only_in_the_observers():
     """With the same plant hold, the two discretizations share the plant rows and differ at O(T^2) in the
     observers: the observer block of zoh minus forward Euler is the expm's second-order term."""
     T = 0.002
-    fe = _matrix(sa.Setting(T, 0.0, (0.0, 0.0), "forward-euler"))
-    zo = _matrix(sa.Setting(T, 0.0, (0.0, 0.0), "zoh"))
+    fe = _matrix(Implementation(sample_period=T, discretization="forward-euler"))
+    zo = _matrix(Implementation(sample_period=T, discretization="zoh"))
     np.testing.assert_array_equal(fe[:8], zo[:8])
     A_o = np.array(GEN.load("observer_matrices_adrc")(p_model=P, k=K)["A_o"])
     diff = zo[8:, 8:] - fe[8:, 8:]
@@ -133,7 +134,7 @@ def test_the_matrix_is_one_period_of_the_sampled_simulation(method, delay, lag):
     """From hover with a small pendulum angle theta0, the sampled simulation's plant at the samples is the
     discrete matrix's prediction to second order: the relative deviation falls tenfold with theta0."""
     T, N, n = 0.02, 10, 100
-    setting = sa.Setting(T, delay, lag, method)
+    setting = Implementation(sample_period=T, delay=delay, actuator_lag=lag, discretization=method)
     fn = sa.jacobians(GEN, "adrc")
     from pvtol.studies.equilibrium import _params
     J = {k: np.array(v) for k, v in fn(x=X0, params=_params(GEN, "adrc", P, P, K)).items()}
@@ -194,7 +195,7 @@ def test_map_values_are_the_analysis():
     """A sample_period x omega_n_alpha map holds analyze's equivalent abscissa at every point."""
     Ts, wn = np.array([0.005, 0.02, 0.04]), np.array([10.0, 20.0])
     m = pvtol.stability_map("adrc", {"sample_period": Ts, "omega_n_alpha": wn}, discretization="zoh", crossings=False)
-    assert m.implementation["discrete"] and "equivalent abscissa" in m.label
+    assert m.quantity == "equivalent_abscissa" and "equivalent abscissa" in m.label
     for i, T in enumerate(Ts):
         for j, w in enumerate(wn):
             r = pvtol.analyze("adrc", sample_period=T, discretization="zoh", gains_override={"omega_n_alpha": w})
@@ -285,8 +286,8 @@ def test_bad_boundary_requests_refused_by_name():
 def test_nonlinear_map_over_implementation_axes_is_montecarlo_per_point():
     """index= over sample_period and a noise std: each point is pvtol.montecarlo of that implementation."""
     axes = {"sample_period": [0.01, 0.02], "noise_std_alpha": [0.0, 0.005]}
-    m = pvtol.stability_map("adrc", axes, index="ise_ey", runs=3, seed=2, noise={"x_v": 0.001}, actuator_lag=0.02)
-    assert "sampled-data loop" in m.method and m.implementation["keywords"]["noise"] == {"x_v": 0.001}
+    m = pvtol.nonlinear_map("adrc", axes, "ise_ey", 3, seed=2, noise={"x_v": 0.001}, actuator_lag=0.02)
+    assert "sampled-data loop" in m.method and m.implementation.noise["x_v"] == 0.001
     for i, T in enumerate(axes["sample_period"]):
         for j, s in enumerate(axes["noise_std_alpha"]):
             mc = pvtol.montecarlo("adrc", runs=3, seed=2, sample_period=T, noise={"x_v": 0.001, "alpha": s},
@@ -294,7 +295,7 @@ def test_nonlinear_map_over_implementation_axes_is_montecarlo_per_point():
             assert m.max_real[i, j] == mc.summary["indices"]["ise_ey"]["mean"]
     assert m.max_real[0, 1] != m.max_real[0, 0]  # the noise axis acts
     # at another RK4 step: a period that is a multiple of it only
-    f = pvtol.stability_map("adrc", {"sample_period": [0.005]}, index="diverged", runs=2, dt=0.005)
+    f = pvtol.nonlinear_map("adrc", {"sample_period": [0.005]}, "diverged", 2, dt=0.005)
     mc = pvtol.montecarlo("adrc", runs=2, sample_period=0.005, dt=0.005, progress=False)
     assert "dt = 0.005 s" in f.method and f.max_real[0] == mc.summary["diverged"] / 2
 
@@ -305,15 +306,15 @@ def test_nonlinear_map_over_implementation_axes_is_montecarlo_per_point():
     ({"noise_std_alpha": [0.0, 0.1]}, {}, r"grid point \{'noise_std_alpha': 0.1\}: noise given without a sample"),
     ({"delay": [0.0, 0.02]}, {"sample_period": 0.01}, r"grid point \{'delay': 0.02\}: delay = 0.02 is outside"),
     ({"sample_period": [0.015]}, {}, r"grid point \{'sample_period': 0.015\}: .*multiple"),
-    ({"quantization_alpha": [0.1]}, {}, "set quantization and limits as keywords"),
+    ({"quantization_alpha": [0.1]}, {}, "set quantization and limits in implementation="),
     ({"m_p": [0.3]}, {"limits": {"u9": 1.0}, "sample_period": 0.01}, "limits: unknown key 'u9'"),
-    ({"m_p": [0.3]}, {"dt": -0.01}, r"dt = -0.01; allowed: a step > 0"),
+    ({"m_p": [0.3]}, {"dt": -0.01}, r"dt = -0.01; allowed: a number > 0"),
     ({"m_p": [0.3]}, {"dt": "0.01"}, "dt"),
 ])
 def test_nonlinear_implementation_axes_refused_by_name(axes, kw, match):
     """Every bad point is refused, named, before any run (a mistake at the grid's end loses no work)."""
     with pytest.raises(ValueError, match=match):
-        pvtol.stability_map("adrc", axes, index="diverged", runs=2, **kw)
+        pvtol.nonlinear_map("adrc", axes, "diverged", 2, **kw)
 
 
 def test_linear_maps_refuse_the_keywords_without_linear_effect():
@@ -329,10 +330,12 @@ def test_cli_nonlinear_map_over_a_noise_axis(tmp_path, capsys):
 
     assert main(["map", "--axis", "noise_std_theta=0:0.01:2", "--sample-period", "0.01", "--noise", "x_v=0.001",
                  "--index", "diverged", "--runs", "2", "--out", str(tmp_path)]) == 0
-    data = json.loads((tmp_path / "map_adrc_noise_std_theta.json").read_text())
-    assert data["implementation"]["keywords"] == {"sample_period": 0.01, "noise": {"x_v": 0.001}}
+    (path,) = tmp_path.glob("map_adrc_noise_std_theta_diverged_fraction_forward_euler_T0.01s_2runs_seed0_*.json")
+    data = json.loads(path.read_text())
+    assert data["implementation"]["sample_period"] == 0.01 and data["implementation"]["noise"]["x_v"] == 0.001
+    assert data["quantity"] == "diverged_fraction"
     assert main(["map", "--axis", "m_p=0.2,0.3", "--noise", "x_v=0.001", "--out", str(tmp_path)]) == 2
-    assert "noise = {'x_v': 0.001} given to a linear map" in capsys.readouterr().err
+    assert "--noise is for nonlinear maps (--index): noise has no effect" in capsys.readouterr().err
 
 
 def test_cli_map_reports_the_largest_stable_period(tmp_path, capsys):
@@ -343,7 +346,7 @@ def test_cli_map_reports_the_largest_stable_period(tmp_path, capsys):
     out = capsys.readouterr().out
     b = stability_boundary("adrc", "sample_period", lo=0.001, hi=0.05, points=25, discretization="zoh")
     assert f"largest stable sample_period: {b['value']:.6g} (bisected)" in out
-    assert (tmp_path / "map_adrc_sample_period.json").is_file()
+    assert (tmp_path / "map_adrc_sample_period_zoh.json").is_file()
 
 
 def test_boundaries_per_value_of_the_other_axis():

@@ -11,7 +11,7 @@ import pytest
 import sympy as sp
 
 import pvtol
-from pvtol.derive.paper import printed, printed_gains, report
+from derive.paper import printed, printed_gains, report
 from pvtol.core.statefbk import lqr
 
 GEN = pvtol.default_generated()

@@ -1,4 +1,4 @@
-"""The figures (pvtol/interface/figures.py, the stability map's plot, pvtol/interface/sweep_plot.py): units on every axis,
+"""The figures (pvtol/interface/figures/: the scenario's, the stability map's, the sweep's): units on every axis,
 the sliding mode's chattering inputs drawn readably, the sweep's diverged runs marked and counted.
 
 The figures are read back as matplotlib objects: ``Figure.savefig`` is wrapped to keep each figure.
@@ -13,10 +13,10 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 import pvtol
-from pvtol.interface import figures
+from pvtol.interface.figures import scenario as figures
 from pvtol.studies.stability_map import stability_map
 from pvtol.studies.sweeps import load_spec
-from pvtol.interface.sweep_plot import plot_sweep
+from pvtol.interface.figures.sweeps import plot_sweep
 from pvtol.studies.sweeps.store import Store
 from pvtol.studies.sweeps.tasks import evaluate, split
 from pvtol.core.units import UNITS, label

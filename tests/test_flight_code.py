@@ -117,8 +117,7 @@ def sil(gen, lib, controller, sample_period=T_S, discretization=None, scenario=S
     parts = sampled_parts(gen, controller)
     ps = sampled.plant_step(parts, "sil_plant_step")
     dt = res.t[1] - res.t[0]
-    impl = implementation.resolve(gen.design, dt, sample_period, discretization, scenario["delay"], scenario["noise"],
-                                  scenario.get("quantization"))
+    impl = res.implementation  # what simulate ran
     n_steps = res.t.size - 1
     ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], gen)
     p, pm = res.parameters, res.model_parameters
@@ -358,10 +357,9 @@ def test_cli_export(tmp_path, capsys):
     for f in ("pvtol_adrc.h", "pvtol_adrc.c", "pvtol_adrc.md", "example_adrc.c"):
         assert (tmp_path / f).is_file()
     assert "wrote" in capsys.readouterr().out
-    with pytest.raises(SystemExit) as exc:  # refused by argparse, as on every command: exit status 2
-        main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "tustin",
-              "--out", str(tmp_path)])
-    assert exc.value.code == 2
+    # refused by argparse, as on every command: exit status 2
+    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "tustin",
+                 "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "--discretization" in err and "'tustin'" in err and "forward-euler" in err and "zoh" in err
     assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "zoh",

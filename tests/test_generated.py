@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-import pvtol.derive as derive
+import derive
 from conftest import ROOT
 
 GEN = ROOT / "generated"

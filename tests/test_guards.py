@@ -338,7 +338,7 @@ def test_cli_montecarlo_out_on_a_directory_before_the_runs(tmp_path):
 
 @pytest.mark.parametrize("args, words", [
     (["simulate", "--dt", "1e-6"], "30000000 RK4 steps; at most 1000000"),
-    (["simulate", "--theta0", "nan"], "theta0 = nan is not finite"),
+    (["simulate", "--theta0", "nan"], "argument --theta0: 'nan'; allowed: a number"),
     (["simulate", "--wind-seed", "-1"], "'-1' must be >= 0"),
     (["montecarlo", "--threads", "0"], "'0' must be >= 1"),
     (["simulate", "--controller", "pid"], "invalid choice: 'pid'"),

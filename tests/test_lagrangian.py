@@ -10,8 +10,8 @@ generalized forces of (2). The accelerations must equal the project's q''.
 import sympy as sp
 from sympy.physics import mechanics as me
 
-from pvtol.derive.mechanics import symbols as s
-from pvtol.derive.mechanics.simplify import is_zero
+from derive.mechanics import symbols as s
+from derive.mechanics.simplify import is_zero
 
 
 def mechanics_qdd(fixed: dict):

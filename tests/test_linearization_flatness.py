@@ -4,8 +4,8 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from pvtol.derive.mechanics import flat_output as fo
-from pvtol.derive.mechanics import symbols as s
+from derive.mechanics import flat_output as fo
+from derive.mechanics import symbols as s
 
 
 def _ad_jacobians(f, names_x, x0, names_u, u0, fixed_inputs):

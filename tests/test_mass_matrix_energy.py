@@ -5,7 +5,7 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pvtol.derive.mechanics.simplify import trig_normal
+from derive.mechanics.simplify import trig_normal
 
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

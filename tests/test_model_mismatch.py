@@ -192,4 +192,4 @@ def test_cli_parameters(capsys):
     assert cli.main(["analyze", "--parameter", "m_p0.4"]) == 2
     assert "expected NAME=VALUE" in capsys.readouterr().err
     assert cli.main(["simulate", "--no-wind", "--horizon", "0.5", "--parameter", "m_p=abc", "--out", "/tmp/x"]) == 2
-    assert "--parameter m_p='abc': not a number" in capsys.readouterr().err
+    assert "argument --parameter: m_p='abc' is not a number" in capsys.readouterr().err

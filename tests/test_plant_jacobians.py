@@ -16,7 +16,7 @@ import sympy as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pvtol.derive.mechanics import symbols as s
+from derive.mechanics import symbols as s
 
 VARS = list(s.q) + list(s.dq) + list(s.u) + list(s.d)
 

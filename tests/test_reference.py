@@ -6,7 +6,7 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pvtol.derive.control import reference as r
+from derive.control import reference as r
 
 
 @settings(max_examples=100, deadline=None)

@@ -158,7 +158,7 @@ def test_cli_bad_distribution_exits_2(value, message, capsys):
 
 def test_cli_model_parameter_takes_no_distribution(capsys):
     assert cli.main(["montecarlo", "--runs", "2", "--no-progress", "--model-parameter", "m_p=uniform:0.2:0.4"]) == 2
-    assert "--model-parameter m_p='uniform:0.2:0.4': not a number" in capsys.readouterr().err
+    assert "argument --model-parameter: m_p='uniform:0.2:0.4' is not a number" in capsys.readouterr().err
 
 
 def _table_rows(gen, controller, runs):

@@ -39,10 +39,10 @@ def _k(gen, controller):
 
 # -- the implementation model ----------------------------------------------------------------------
 def test_defaults_are_the_ideal_loop(gen):
-    impl = resolve(gen.design, 0.01)
-    assert impl.ideal and not impl.noisy
+    impl = resolve(gen.design, dt=0.01)
+    assert impl.ideal and not impl.noisy and impl == pvtol.Implementation()
     assert impl.describe() == "continuous (ideal) loop"
-    assert pvtol.simulate("adrc").implementation is None
+    assert pvtol.simulate("adrc").implementation.ideal
 
 
 @pytest.mark.parametrize("kw, words", [
@@ -61,7 +61,7 @@ def test_defaults_are_the_ideal_loop(gen):
     (dict(sample_period=0.01, limits={"u1_min": 5.0, "u1_max": 1.0}), ["u1_min = 5.0 > u1_max = 1.0"]),
     (dict(sample_period=0.01, limits={"u2_max": 0.0}), ["limits['u2_max'] = 0.0", "> 0"]),
     (dict(sample_period=0.01, limits={"u1_rate": 10.0}), ["limits['u1_rate']", "needs a lag", "actuator_lag[0]"]),
-    (dict(actuator_lag=0.03), ["actuator_lag given without a sample_period"]),
+    (dict(actuator_lag=0.03), ["actuator_lag = (0.03, 0.03) given without a sample_period"]),
     (dict(noise={"x_v": 0.01}), ["noise given without a sample_period"]),
     (dict(sample_period=0.01, actuator_lag=0.002), ["actuator_lag[0] = 0.002", "too fast for RK4"]),
 ])

@@ -17,7 +17,9 @@ import pytest
 import pvtol
 from pvtol.core import implementation
 from pvtol.engines.vm import VirtualMachine
-from pvtol.interface import cli, figures
+from pvtol.interface import cli
+from pvtol.interface import figures
+from pvtol.interface.cli.options import IMPLEMENTATION_FLAGS
 from pvtol.studies.monte_carlo import evaluate_runs, montecarlo, run_seed
 from pvtol.studies.sweeps import SpecError, load_spec
 from pvtol.studies.sweeps.tasks import evaluate
@@ -57,7 +59,7 @@ def test_sampled_noisy_montecarlo_whatever_threads_and_chunk(gen):
 def test_sampled_run_is_simulate_of_its_seed(gen, controller):
     """Run i: simulate with wind_seed = run_seed(seed, i) and the same implementation, every metric to the bit."""
     mc = montecarlo(controller, runs=4, seed=2, threads=2, chunk=3, progress=False, math="exact", horizon=2.0, **VEHICLE)
-    assert mc.implementation == implementation.resolve(gen.design, 0.01, **VEHICLE).as_dict()
+    assert mc.implementation == implementation.resolve(gen.design, keywords=dict(**VEHICLE), dt=0.01)
     assert not mc.runs["diverged"].any()
     for i in (0, 3):
         r = pvtol.simulate(controller, wind_seed=run_seed(2, i), horizon=2.0, **VEHICLE)
@@ -97,7 +99,7 @@ def test_continuous_path_unchanged(gen):
     b = montecarlo("adrc", runs=8, seed=4, progress=False, horizon=2.0, math="exact", sample_period=None,
                    noise={"theta": 0.0}, discretization="forward-euler")
     _equal_runs(a.runs, b.runs)
-    assert a.implementation is None and b.implementation is None and a.math == "libm"
+    assert a.implementation.ideal and b.implementation.ideal and a.math == "libm"
     assert "implementation" not in a.table()
     sampled = montecarlo("adrc", runs=2, seed=4, progress=False, horizon=2.0, sample_period=0.01)
     assert "implementation: T_s = 0.01 s (100 Hz), forward-euler" in sampled.table()
@@ -148,7 +150,7 @@ BAD = [
     ({"sample_period": 0.02, "noise": {"theta": -0.1}}, r"noise\['theta'\] = -0\.1; allowed: a number >= 0"),
     ({"sample_period": 0.02, "limits": {"u1_rate": 10.0}}, r"limits\['u1_rate'\] = 10\.0 needs a lag on that input"),
     ({"noise": {"theta": 0.01}}, r"noise given without a sample_period"),
-    ({"actuator_lag": 0.03}, r"actuator_lag given without a sample_period"),
+    ({"actuator_lag": 0.03}, r"actuator_lag = \(0\.03, 0\.03\) given without a sample_period"),
     ({"sample_period": 0.02, "actuator_lag": 0.001}, r"actuator_lag\[0\] = 0\.001 s is too fast for RK4"),
 ]
 
@@ -178,8 +180,9 @@ def test_sweep_implementation_axes_and_fixed_settings(gen):
     s = load_spec(SPEC, gen)
     assert [a.kind for a in s.axes] == ["implementation", "implementation"] and s.n_points == 4
     args = s.arguments(list(s.points())[3])
-    assert args["sample_period"] == 0.02 and args["noise"] == {"theta": 0.004, "x_v": 0.01}
-    assert args["actuator_lag"] == (0.03, 0.02) and args["limits"] == {"u2_max": 20.0}
+    impl = args["implementation"]
+    assert impl.sample_period == 0.02 and impl.noise == {"theta": 0.004, "x_v": 0.01, "y_v": 0.0, "alpha": 0.0}
+    assert impl.actuator_lag == (0.03, 0.02) and impl.limits["u2_max"] == 20.0
     # a block evaluated as a worker does is montecarlo of its point
     out = evaluate(args, 1, 2, gen.fingerprint)
     ref = montecarlo("adrc", runs=3, seed=0, horizon=1.0, threads=1, progress=False, sample_period=0.02,
@@ -187,10 +190,10 @@ def test_sweep_implementation_axes_and_fixed_settings(gen):
     for key in ref.runs:
         np.testing.assert_array_equal(out["runs"][key], ref.runs[key][1:], err_msg=key)
     # the flags of the command line set keys of [implementation]; they are part of the fingerprint
-    over = load_spec(SPEC, gen, implementation={"delay": 0.01, "noise": {"alpha": 0.001}})
+    over = load_spec(SPEC, gen, keywords={"delay": 0.01, "noise": {"alpha": 0.001}})
     assert over.implementation["delay"] == 0.01 and over.implementation["noise"] == {"alpha": 0.001}
     assert over.fingerprint(gen) != s.fingerprint(gen)
-    assert s.arguments(list(s.points())[0])["noise"] == {"theta": 0.004, "x_v": 0.0}
+    assert s.arguments(list(s.points())[0])["implementation"].noise["x_v"] == 0.0
 
 
 def test_sweep_without_implementation_keeps_its_fingerprint(gen):
@@ -213,7 +216,7 @@ def test_sweep_without_implementation_keeps_its_fingerprint(gen):
     ({"axes": {"sample_period": {"values": [0.01, 0.02]}, "delay": {"values": [0.015]}}},
      r"point 0 .*delay = 0\.015 is outside \[0, sample_period\] = \[0, 0\.01\]"),
     ({"axes": {"delay": {"values": [0.01]}}},
-     r"point 0 \(adrc, delay = 0\.01\): delay, noise, actuator_lag, limits given without a sample_period"),
+     r"point 0 \(adrc, delay = 0\.01\): delay, noise, limits given without a sample_period"),
     ({"implementation": {"sample_period": 0.02, "noise": {"theta": -1.0}}, "axes": {}},
      r"noise\['theta'\] = -1\.0; allowed: a number >= 0"),
     ({"implementation": {"noise": 0.1}}, r"implementation\.noise = 0\.1: expected a table of x_v, y_v, alpha, theta"),
@@ -245,9 +248,9 @@ def test_every_command_has_the_implementation_flags(command):
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices[command]
     flags = {o for a in sub._actions for o in a.option_strings}
-    assert set(cli.IMPLEMENTATION_FLAGS.values()) <= flags
+    assert set(IMPLEMENTATION_FLAGS.values()) <= flags
     group = next(g for g in sub._action_groups if g.title == "implementation model")
-    assert {o for a in group._group_actions for o in a.option_strings} == set(cli.IMPLEMENTATION_FLAGS.values())
+    assert {o for a in group._group_actions for o in a.option_strings} == set(IMPLEMENTATION_FLAGS.values())
 
 
 @pytest.mark.parametrize("flags, message", [
@@ -265,7 +268,7 @@ def test_every_command_has_the_implementation_flags(command):
     (["--sample-period", "0.02", "--actuator-lag", "0.1,0.2,0.3"], r"argument --actuator-lag: '0\.1,0\.2,0\.3'"),
     (["--sample-period", "0.02", "--quantization", "y_v=-0.1"], r"argument --quantization: y_v='-0\.1'; allowed"),
     (["--noise", "theta=0.01"], r"argument --noise: noise given without a sample_period"),
-    (["--actuator-lag", "0.03"], r"argument --actuator-lag: actuator_lag given without a sample_period"),
+    (["--actuator-lag", "0.03"], r"argument --actuator-lag: actuator_lag = \(0\.03, 0\.03\) given without a sample_period"),
     (["--sample-period", "0.02", "--actuator-lag", "0.001"], r"argument --actuator-lag: actuator_lag\[0\] = 0\.001 s "
                                                              r"is too fast for RK4 at dt = 0\.01"),
     (["--sample-period", "0.02", "--limit", "u2_max=0"], r"argument --limit: limits\['u2_max'\] = 0\.0; allowed: a "
@@ -288,7 +291,7 @@ def test_cli_montecarlo_and_simulate_under_the_implementation(tmp_path, capsys, 
     assert code == 0, err
     res = json.loads(out)
     ref = montecarlo("adrc", runs=3, seed=2, progress=False, **kw)
-    assert res["implementation"] == json.loads(json.dumps(ref.implementation)) and ref.summary["completed"] == 3
+    assert res["implementation"] == json.loads(json.dumps(ref.implementation.as_dict())) and ref.summary["completed"] == 3
     assert res["summary"]["indices"]["int_alpha_sq"]["mean"] == ref.summary["indices"]["int_alpha_sq"]["mean"]
     code, out, err = _run(["simulate", "--controller", "adrc", "--wind-seed", "3", "--horizon", "2",
                            "--out", str(tmp_path), "--json", *flags], capsys)
@@ -296,7 +299,7 @@ def test_cli_montecarlo_and_simulate_under_the_implementation(tmp_path, capsys, 
     r = pvtol.simulate("adrc", wind_seed=3, horizon=2.0, **kw)
     metrics = json.loads((tmp_path / "wind-seed-3" / "adrc" / "metrics.json").read_text())
     assert metrics["int_alpha_sq"] == r.metrics["int_alpha_sq"]
-    assert metrics["provenance"]["implementation"] == json.loads(json.dumps(r.implementation))
+    assert metrics["provenance"]["implementation"] == json.loads(json.dumps(r.implementation.as_dict()))
     assert len(drawn) == 1 and drawn[0][0].implementation == r.implementation
 
 
@@ -329,7 +332,8 @@ def test_cli_sweep_passes_the_flags_over_the_spec(tmp_path, capsys, monkeypatch)
     code, out, err = _run(["sweep", str(path), "--out", str(tmp_path / "o"), "--sample-period", "0.02",
                            "--noise", "theta=0.01", "--actuator-lag", "0.03"], capsys)
     assert code == 2 and "stopped by the test" in err
-    assert seen["implementation"] == {"sample_period": 0.02, "noise": {"theta": 0.01}, "actuator_lag": 0.03}
+    assert seen == {"scheduler": None, "workers": None, "progress": None, "sample_period": 0.02,
+                    "noise": {"theta": 0.01}, "actuator_lag": 0.03}
 
 
 @pytest.mark.slow
@@ -370,7 +374,7 @@ def _sampled_runset(gen, kw, steps=300, seeds=2):
     from pvtol.studies.tuning.objective import RunSet, weight_vector
 
     be = default_backend(gen)
-    impl = implementation.resolve(gen.design, 0.01, **kw)
+    impl = implementation.resolve(gen.design, keywords=dict(**kw), dt=0.01)
     ds = []
     for i in range(seeds):
         d = wind.held(be.wind(wind.uniforms(run_seed(7, i), steps), gen.design["wind"]["scale"]), steps, 1)
@@ -417,7 +421,7 @@ def test_tune_under_the_implementation_model(gen):
     kw = {"sample_period": 0.02, "noise": {"theta": 0.004}, "actuator_lag": 0.03}
     r = tune("adrc", gains=["omega_n_alpha", "k_alpha_1"], seeds=1, max_iter=2, heldout_runs=8, progress=False,
              **kw)
-    assert r.implementation == implementation.resolve(gen.design, 0.01, **kw).as_dict()
+    assert r.implementation == implementation.resolve(gen.design, keywords=dict(**kw), dt=0.01).as_dict()
     assert r.heldout["tuned"]["runs"] == 8 and "implementation: T_s = 0.02 s" in r.toml(gen)
     s = pvtol.simulate("adrc", gains_override=r.gains, **kw)
     assert r.nominal["tuned"] == s.metrics

@@ -22,7 +22,7 @@ from pvtol.engines.select import default_backend
 from pvtol.engines.backend import initial_accumulator
 from pvtol.engines.batch import BatchKernel, _call_uniforms, _uniforms_function
 from pvtol.engines.toolchain import compile_source
-from pvtol.derive.emit import batch_kernels as emit_batch
+from derive.emit import batch_kernels as emit_batch
 from pvtol.studies.monte_carlo import montecarlo, run_seed
 from pvtol.studies.simulation import initial_state
 

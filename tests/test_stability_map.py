@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.studies.stability_map import parse_range, stability_map
+from pvtol.studies.stability_map import stability_map
 
 from conditioning import analyze_abscissa_bound
 
@@ -53,28 +53,46 @@ def test_crossings_bound_the_stable_interval():
         assert inside["stable"] and not outside["stable"]
 
 
-def test_nonlinear_map_is_montecarlo_per_point():
-    m = stability_map("adrc", {"m_p": [0.25, 0.45]}, vary="plant", index="diverged", runs=8, seed=3)
-    for v, got in zip([0.25, 0.45], m.max_real):
-        mc = pvtol.montecarlo("adrc", runs=8, seed=3, parameters={"m_p": v}, model_parameters={}, progress=False)
-        assert got == mc.summary["diverged"] / 8
-    e = stability_map("adrc", {"theta0": [0.05, 0.1]}, index="ise_ey", runs=4, seed=1)
-    mc = pvtol.montecarlo("adrc", runs=4, seed=1, theta0=0.05, progress=False)
-    assert e.max_real[0] == mc.summary["indices"]["ise_ey"]["mean"]
-
-
 def test_outputs(tmp_path, capsys):
     from pvtol.interface import cli
 
     assert cli.main(["map", "--axis", "m_p=0.15:0.5:8", "--axis", "l_p=0.3,0.5,0.8", "--vary", "plant",
                      "--log", "m_p", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "max Re = 0 at" in out
+    assert "max_real = 0 at" in out
     stem = tmp_path / "map_adrc_m_p_l_p_plant"
     assert stem.with_suffix(".png").stat().st_size > 1000
     assert stem.with_suffix(".csv").read_text().count("\n") == 8 * 3 + 1
     data = json.loads(stem.with_suffix(".json").read_text())
     assert data["nominal"] == {"m_p": 0.3, "l_p": 0.5} and len(data["crossings"]["m_p"]) == 2
+    assert data["quantity"] == "max_real" and data["axis_units"] == {"m_p": "kg", "l_p": "m"}
+    head = stem.with_suffix(".csv").read_text().splitlines()[0]
+    assert head == "m_p (kg),l_p (m),max_real (1/s),stable,reason"
+
+
+def test_maps_that_differ_are_files_that_differ(tmp_path):
+    """The forward-Euler and zoh maps of sample_period, a map at another fixed period or with a gains override,
+    and a nonlinear map of the same axis: each its own files (they used to overwrite map_adrc_sample_period.*)."""
+    from pvtol.interface.figures.maps import write_map
+    from pvtol.studies.nonlinear_map import nonlinear_map
+
+    T = {"sample_period": [0.01, 0.02]}
+    maps = [stability_map("adrc", T, crossings=False),
+            stability_map("adrc", T, discretization="zoh", crossings=False),
+            stability_map("adrc", T, actuator_lag=0.02, crossings=False),
+            stability_map("adrc", T, gains_override={"K_1": 1.1}, crossings=False),
+            stability_map("adrc", {"m_p": [0.3, 0.4]}, sample_period=0.01, crossings=False),
+            stability_map("adrc", {"m_p": [0.3, 0.4]}, sample_period=0.02, crossings=False),
+            nonlinear_map("adrc", T, "diverged", 2, horizon=1.0)]
+    stems = [m.stem for m in maps]
+    assert len(set(stems)) == len(stems), stems
+    assert stems[0] == "map_adrc_sample_period_forward_euler" and stems[1] == "map_adrc_sample_period_zoh"
+    assert maps[-1].quantity == "diverged_fraction" and "diverged_fraction" in stems[-1]
+    for m in maps:
+        write_map(m, tmp_path)
+    assert len(list(tmp_path.glob("*.csv"))) == len(maps)
+    head = (tmp_path / f"{stems[-1]}.csv").read_text().splitlines()[0]
+    assert head == "sample_period (s),diverged_fraction,stable,reason"  # not max_real
 
 
 @pytest.mark.parametrize("kwargs, words", [
@@ -85,19 +103,9 @@ def test_outputs(tmp_path, capsys):
     (dict(axes={"K_1": [1.0]}, vary="plant"), "the axes K_1 take no vary"),
     (dict(axes={"m_p": [0.3]}, vary="sideways"), "vary = 'sideways'; allowed: both, plant, model"),
     (dict(axes={"m_p": [0.3]}, runs=4), "runs is for nonlinear maps"),
-    (dict(axes={"m_p": [0.3]}, index="ise_ey"), "needs runs="),
-    (dict(axes={"m_p": [0.3]}, index="speed", runs=2), "index = 'speed'; allowed"),
     (dict(axes={"theta0": [0.1]}), "axis 'theta0' .* needs a nonlinear map"),
     (dict(axes={"m_p": [0.3], "l_p": [0.5], "g": [9.8]}), "one or two names"),
 ])
 def test_bad_input(kwargs, words):
     with pytest.raises(ValueError, match=words):
         stability_map("adrc", **kwargs)
-
-
-def test_parse_range():
-    assert parse_range("m_p=0.1:0.3:3")[0] == "m_p"
-    np.testing.assert_allclose(parse_range("m_p=0.1:0.3:3")[1], [0.1, 0.2, 0.3])
-    np.testing.assert_allclose(parse_range("l_p=0.4,0.5")[1], [0.4, 0.5])
-    with pytest.raises(ValueError, match="expected NAME=LO:HI:N"):
-        parse_range("m_p=0.1:0.3")

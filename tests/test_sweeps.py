@@ -73,7 +73,7 @@ def test_points_vary_plant_model_or_both():
     c = pts[5].coords
     assert a["parameters"] == {"m_p": c["m_p"], "m_v": c["m_v"]}
     assert a["model_parameters"] == {"l_p": c["l_p"], "m_v": c["m_v"]}
-    assert a["gains_override"] == {"sigma_1": 1.5} and a["horizon"] == 1.0 and a["dt"] == 0.01
+    assert a["gains_override"] == {"sigma_1": 1.5} and a["scenario"] == pvtol.Scenario(horizon=1.0, dt=0.01, theta0=0.1)
     tasks = split(load_spec(spec(seeds=10, block=4), gen))
     assert [(t.point, t.first, t.count) for t in tasks] == [(0, 0, 4), (0, 4, 4), (0, 8, 2),
                                                             (1, 0, 4), (1, 4, 4), (1, 8, 2)]

@@ -188,7 +188,7 @@ def _cli(args):
     (["--box", "m_p=0.6:0.15"], "lo must be < hi"),
     (["--box", "m_p=0.1"], "expected NAME=LO:HI"),
     (["--box", "x=0.1:0.2"], "unknown parameter 'x'"),
-    (["--sigma", "-1"], "sigma = -1.0"),
+    (["--sigma", "-1"], "argument --sigma: '-1'; allowed: a number >= 0"),
 ])
 def test_cli_tune_bad_input_writes_nothing(tmp_path, args, message):
     out = tmp_path / "t.toml"

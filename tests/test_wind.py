@@ -55,7 +55,7 @@ def test_wind_map_of_one_run_is_one_components_code(gen):
     naming the component; its value is the component's for any u and scale."""
     import casadi as ca
 
-    from pvtol.derive.emit import batch_kernels as emit_batch
+    from derive.emit import batch_kernels as emit_batch
 
     fn = gen.load("wind_from_uniform")
     one = emit_batch._wind_one(fn)

@@ -1,24 +1,29 @@
 """The implementation model: how the controller runs on the vehicle (sampling, delay, noise, actuators).
 
-One description, with defaults in ``[implementation]`` of design.toml (the ideal
-loop of the paper: continuous, perfect sensors, instantaneous actuators) and the
-same keywords on every entry point (``simulate``, ``montecarlo``, ``analyze``,
-``stability_map``, ``sweep``, the CLI):
+One value object, ``Implementation``, that every study takes as ``implementation=``
+(``simulate``, ``montecarlo``, ``evaluate_runs``, ``analyze``, ``margins``,
+``stability_map``, ``stability_boundary``, ``tune``, ``export``, ``sweep``,
+``vehicle``) and the command line builds from its flags. ``Implementation()`` is the
+ideal loop of the paper (continuous, perfect sensors, instantaneous actuators);
+where a study is given none it uses ``[implementation]`` of design.toml
+(``Implementation.from_design``). The keywords below may also be given to a study
+loose, as a shorthand: they replace those fields of its implementation
+(``Implementation.replace``), through the same checks (``resolve``).
 
 sample_period : float or None
-    T_s (s); None (or 0 in design.toml): the continuous loop. At t_k = k T_s the
-    controller reads its measurements, computes u_k and advances its observers
-    by one step of ``discretization``; u_k is held until the next sample.
+    T_s (s); None: the continuous loop. At t_k = k T_s the controller reads its
+    measurements, computes u_k and advances its observers by one step of
+    ``discretization``; u_k is held until the next sample.
 discretization : {'forward-euler', 'zoh'}
     'forward-euler': xo_{k+1} = xo_k + T_s f(xo_k, m_k, nu_k), the classical
     discrete ESO. 'zoh': the exact discretization of the observers' linear
     dynamics (derive/control/sampled.py) with m held over the period and nu as the
     plant receives it.
 delay : float
-    Computation delay in [0, T_s] (a multiple of dt): u_k reaches the actuators at
-    t_k + delay, u_{k-1} acting until then. The observers are fed the input as it
-    acts: forward Euler with its mean over the period, (1 - delay/T_s) nu_k +
-    (delay/T_s) nu_{k-1}; the zero-order hold with the exact split.
+    Computation delay in [0, T_s] (s): u_k reaches the actuators at t_k + delay,
+    u_{k-1} acting until then. The observers are fed the input as it acts: forward
+    Euler with its mean over the period, (1 - delay/T_s) nu_k + (delay/T_s) nu_{k-1};
+    the zero-order hold with the exact split.
 noise : dict
     {channel: std} of white Gaussian noise on the measured channels x_v, y_v,
     alpha, theta (m, m, rad, rad), drawn once per sample from the run's own
@@ -26,11 +31,18 @@ noise : dict
 quantization : dict
     {channel: step} of the measurements (after the noise); 0: none.
 actuator_lag : float or (float, float)
-    First-order lag tau (s) of (u_1, u_2), one value for both; 0: none.
+    First-order lag tau (s) of (u_1, u_2), one value for both; 0: none. Without a
+    sample period only the linear analysis takes it (the continuous loop with its
+    actuator states): a simulation runs lags in the sampled loop only.
 limits : dict
     u1_min, u1_max (N), u2_max (N m, |u_2| <= u2_max), u1_rate, u2_rate (N/s, N m/s:
     rate limits of a lagged actuator). The controller knows neither the lags nor
     the limits, as it does not know the true plant.
+
+What can be checked without an RK4 step is checked when the object is made
+(``__post_init__``: a ValueError naming the field, the value and what is allowed);
+what depends on the step, by ``at_step(dt)``: T_s and the delay multiples of dt, each
+lag integrable by RK4 at dt.
 
 The discrete observer of a period is xo_{k+1} = Phi xo_k + Gamma_m m_k + Gamma_0 nu_k
 + Gamma_1 nu_{k-1}; ``discrete_observer`` computes the four matrices from the
@@ -40,6 +52,7 @@ the one symbolic observer.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -52,12 +65,13 @@ import scipy.sparse.csgraph
 from ..contract import sampled
 from ..contract.assumptions import DISCRETIZATIONS
 from . import exponential, ziggurat
+from .frozen import FrozenDict
 
 #: the measured channels (noise and quantization keys)
 CHANNELS = sampled.CHANNELS
 #: the keys of ``limits``
 LIMIT_KEYS = ("u1_min", "u1_max", "u2_max", "u1_rate", "u2_rate")
-#: the keyword arguments of the implementation model, as every entry point takes them
+#: the fields of ``Implementation``: the keywords of its shorthand on every entry point
 KEYWORDS = ("sample_period", "discretization", "delay", "noise", "quantization", "actuator_lag", "limits")
 #: the prefix of a noise std axis of a study (sweeps, nonlinear maps): noise_std_<channel>, one of CHANNELS
 NOISE_AXIS = "noise_std_"
@@ -66,6 +80,8 @@ NOISE_AXIS = "noise_std_"
 AXES = ("sample_period", "delay", "actuator_lag") + tuple(NOISE_AXIS + c for c in CHANNELS)
 #: the spawn key of a run's measurement-noise stream under its seed (the wind uses the seed itself)
 NOISE_STREAM = 0x6E6F697365  # "noise"
+#: the largest -dt / tau on RK4's real stability interval [-2.785, 0]
+RK4_REAL_LIMIT = 2.785
 
 
 def _zeros() -> dict:
@@ -76,9 +92,87 @@ def _no_limits() -> dict:
     return {"u1_min": -math.inf, "u1_max": math.inf, "u2_max": math.inf, "u1_rate": math.inf, "u2_rate": math.inf}
 
 
+def _number(name, value, low=None, allow_inf=False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} = {value!r}; allowed: a number" + (f" >= {low}" if low is not None else ""))
+    value = float(value)
+    if math.isnan(value) or (not allow_inf and math.isinf(value)):
+        raise ValueError(f"{name} = {value!r}; allowed: a finite number" + (f" >= {low}" if low is not None else ""))
+    if low is not None and value < low:
+        raise ValueError(f"{name} = {value!r}; allowed: a number >= {low}")
+    return value
+
+
+def _channels(name, given) -> FrozenDict:
+    if not isinstance(given, dict):
+        raise ValueError(f"{name} = {given!r}; allowed: a dict {{channel: value}} of the channels {', '.join(CHANNELS)}")
+    out = _zeros()
+    for ch, v in given.items():
+        if ch not in CHANNELS:
+            raise ValueError(f"{name}: unknown channel {ch!r}; allowed: {', '.join(CHANNELS)}")
+        out[ch] = _number(f"{name}[{ch!r}]", v, low=0)
+    return FrozenDict(out)
+
+
+def _lag(value) -> tuple:
+    lag = value
+    if isinstance(lag, (int, float, np.integer, np.floating)) and not isinstance(lag, bool):
+        lag = (lag, lag)
+    if not isinstance(lag, (tuple, list)) or len(lag) != 2:
+        raise ValueError(f"actuator_lag = {value!r}; allowed: one tau >= 0 (s) for both inputs, or (tau_u1, tau_u2)")
+    return tuple(_number(f"actuator_lag[{i}]", v, low=0) for i, v in enumerate(lag))
+
+
+def _limits(given) -> FrozenDict:
+    if not isinstance(given, dict):
+        raise ValueError(f"limits = {given!r}; allowed: a dict of {', '.join(LIMIT_KEYS)}")
+    lim = _no_limits()
+    for key, v in given.items():
+        if key not in LIMIT_KEYS:
+            raise ValueError(f"limits: unknown key {key!r}; allowed: {', '.join(LIMIT_KEYS)}")
+        lim[key] = _number(f"limits[{key!r}]", v, allow_inf=True)
+    for key in ("u2_max", "u1_rate", "u2_rate"):
+        if not lim[key] > 0:
+            raise ValueError(f"limits[{key!r}] = {lim[key]!r}; allowed: a number > 0, or inf (no limit)")
+    if lim["u1_min"] > lim["u1_max"]:
+        raise ValueError(f"limits: u1_min = {lim['u1_min']!r} > u1_max = {lim['u1_max']!r}")
+    return FrozenDict(lim)
+
+
 @dataclass(frozen=True)
 class Implementation:
-    """A checked implementation model (``resolve``); ``ideal`` when it is the continuous loop of the paper."""
+    """How the controller runs on the vehicle; checked when made.
+
+    ``Implementation()`` is the ideal loop of the paper. The dict fields may be given in part: the
+    channels or limits left out are the ideal ones (no noise, no quantization, no limit). The object
+    is immutable and hashable; ``replace`` gives a changed copy.
+
+    Parameters
+    ----------
+    sample_period : float or None
+        T_s (s); None: the continuous loop.
+    discretization : {'forward-euler', 'zoh'}
+        Of the discrete observers.
+    delay : float
+        Computation delay in [0, T_s] (s).
+    noise : dict
+        {channel: std} on x_v, y_v, alpha, theta (m, m, rad, rad), per sample.
+    quantization : dict
+        {channel: step} of the measurements (m or rad); 0: none.
+    actuator_lag : float or (float, float)
+        First-order lag tau (s) of (u_1, u_2), one value for both; 0: none.
+    limits : dict
+        u1_min, u1_max (N), u2_max (N m), u1_rate, u2_rate (N/s, N m/s); inf: none.
+
+    The module docstring says what each does in the loop.
+
+    Examples
+    --------
+    >>> impl = pvtol.Implementation(sample_period=0.005, noise={"alpha": 3.5e-3}, actuator_lag=0.02)
+    >>> r = pvtol.simulate("adrc", implementation=impl, dt=0.001)  # doctest: +SKIP
+    >>> impl.replace(delay=0.005).describe()
+    'T_s = 0.005 s (200 Hz), forward-euler; delay 0.005 s; lag tau = 0.02, 0.02 s; noise std alpha=0.0035'
+    """
 
     sample_period: float | None = None
     discretization: str = "forward-euler"
@@ -89,23 +183,69 @@ class Implementation:
     limits: dict = field(default_factory=_no_limits)
 
     def __post_init__(self):
-        # a partial dict (built by hand, not by ``resolve``) is completed with the ideal values
-        object.__setattr__(self, "noise", {**_zeros(), **self.noise})
-        object.__setattr__(self, "quantization", {**_zeros(), **self.quantization})
-        object.__setattr__(self, "limits", {**_no_limits(), **self.limits})
+        T = self.sample_period
+        if T is not None:
+            T = _number("sample_period", T)
+            if T <= 0:
+                raise ValueError(f"sample_period = {self.sample_period!r}; allowed: a number > 0 (s), or None for "
+                                 "the continuous loop")
+        if self.discretization not in DISCRETIZATIONS:
+            raise ValueError(f"discretization = {self.discretization!r}; allowed: "
+                             f"{', '.join(map(repr, DISCRETIZATIONS))}")
+        delay = _number("delay", self.delay, low=0)
+        noise, quant = _channels("noise", self.noise), _channels("quantization", self.quantization)
+        lag, lim = _lag(self.actuator_lag), _limits(self.limits)
+        for i, key in enumerate(("u1_rate", "u2_rate")):
+            if math.isfinite(lim[key]) and lag[i] == 0:
+                raise ValueError(f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): "
+                                 "the rate limit acts on the lagged actuator's output")
+        if T is None:
+            extras = [name for name, on in (
+                ("delay", delay > 0), ("noise", any(v > 0 for v in noise.values())),
+                ("quantization", any(v > 0 for v in quant.values())),
+                ("limits", any(math.isfinite(lim[k]) for k in LIMIT_KEYS))) if on]
+            if extras:
+                raise ValueError(f"{', '.join(extras)} given without a sample_period: the continuous loop is the "
+                                 "ideal one; give sample_period (e.g. sample_period = dt, a controller sampled at "
+                                 "every RK4 step)")
+        elif delay > T * (1 + 1e-9):
+            raise ValueError(f"delay = {delay!r} is outside [0, sample_period] = [0, {T!r}]")
+        for name, v in (("sample_period", T), ("delay", delay), ("noise", noise), ("quantization", quant),
+                        ("actuator_lag", lag), ("limits", lim)):
+            object.__setattr__(self, name, v)
+
+    def __hash__(self):
+        return hash(self.key())
+
+    def key(self) -> tuple:
+        """The fields as a tuple of numbers and strings: what makes two implementations the same."""
+        return (self.sample_period, self.discretization, self.delay, tuple(self.noise.values()),
+                tuple(self.quantization.values()), self.actuator_lag, tuple(self.limits.values()))
 
     @property
     def ideal(self) -> bool:
-        """The continuous loop with perfect sensors and actuators (the generated closed loops run)."""
+        """No sample period: the continuous loop (the generated closed loops run; lags in the analysis only)."""
         return self.sample_period is None
 
     @property
     def noisy(self) -> bool:
         return any(v > 0 for v in self.noise.values())
 
+    @property
+    def lagged(self) -> tuple:
+        """(u_1 lagged, u_2 lagged)."""
+        return tuple(v > 0 for v in self.actuator_lag)
+
+    @property
+    def limited(self) -> bool:
+        """Whether any limit is finite."""
+        return any(math.isfinite(v) for v in self.limits.values())
+
     def describe(self) -> str:
         """One line for tables and figure titles."""
         if self.ideal:
+            if any(self.actuator_lag):
+                return "continuous loop, lag tau = " + ", ".join(f"{v:g}" for v in self.actuator_lag) + " s"
             return "continuous (ideal) loop"
         parts = [f"T_s = {self.sample_period:g} s ({1 / self.sample_period:g} Hz), {self.discretization}"]
         if self.delay:
@@ -121,15 +261,82 @@ class Implementation:
             parts.append("quantization " + ", ".join(f"{k}={v:g}" for k, v in self.quantization.items() if v > 0))
         return "; ".join(parts)
 
+    def __repr__(self) -> str:
+        return f"Implementation({self.describe()})"
+
     def as_dict(self) -> dict:
-        """The keywords that give this model back (JSON-friendly)."""
+        """The fields as plain data (JSON-friendly): ``Implementation(**d)`` gives the object back."""
         return {"sample_period": self.sample_period, "discretization": self.discretization, "delay": self.delay,
                 "noise": dict(self.noise), "quantization": dict(self.quantization),
                 "actuator_lag": list(self.actuator_lag), "limits": dict(self.limits)}
 
+    def replace(self, **keywords) -> Implementation:
+        """A copy with the given fields changed (None: unchanged), checked as a new object.
+
+        ``noise``, ``quantization`` and ``limits`` change the channels or keys they name and keep the
+        others; ``actuator_lag`` may be one tau for both inputs.
+
+        Raises
+        ------
+        ValueError
+            For a keyword that is no field (naming the allowed ones), or a value a new object refuses.
+        """
+        unknown = [k for k in keywords if k not in KEYWORDS]
+        if unknown:
+            raise ValueError(f"unknown implementation keyword(s) {', '.join(map(repr, unknown))}; allowed: "
+                             f"{', '.join(KEYWORDS)}")
+        changes = {}
+        for key, v in keywords.items():
+            if v is None:
+                continue
+            if key in ("noise", "quantization", "limits"):
+                if not isinstance(v, dict):
+                    raise ValueError(f"{key} = {v!r}; allowed: a dict of "
+                                     f"{', '.join(LIMIT_KEYS if key == 'limits' else CHANNELS)}")
+                v = {**getattr(self, key), **v}
+            changes[key] = v
+        return dataclasses.replace(self, **changes) if changes else self
+
+    def at_step(self, dt: float) -> Implementation:
+        """This implementation checked for a simulation with RK4 at step ``dt`` (returned for chaining).
+
+        Raises
+        ------
+        ValueError
+            T_s or the delay not a multiple of dt, a lag without a sample period (the simulated continuous
+            loop is the generated one, without actuators), or a lag too fast for RK4 at dt (-dt / tau
+            outside RK4's stability region, z >= -2.785).
+        """
+        dt = float(dt)
+        T = self.sample_period
+        if T is None:
+            if any(self.actuator_lag):
+                raise ValueError(f"actuator_lag = {self.actuator_lag!r} given without a sample_period: a simulated "
+                                 "continuous loop is the generated one, which has no actuator states; give "
+                                 "sample_period (e.g. sample_period = dt, a controller sampled at every RK4 step)")
+            return self
+        n = round(T / dt)
+        if n < 1 or abs(n * dt - T) > 1e-9 * T:
+            raise ValueError(f"sample_period = {T!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 1, 2, ... "
+                             "(choose dt with the scenario's dt, e.g. dt = T_s / n)")
+        nd = round(self.delay / dt)
+        if abs(nd * dt - self.delay) > 1e-9 * max(T, dt):
+            raise ValueError(f"delay = {self.delay!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 0 .. {n}")
+        for i, tau in enumerate(self.actuator_lag):
+            if tau > 0 and dt / tau > RK4_REAL_LIMIT:
+                raise ValueError(f"actuator_lag[{i}] = {tau!r} s is too fast for RK4 at dt = {dt!r}: -dt/tau = "
+                                 f"{-dt / tau:.3g} is outside RK4's stability region (z >= -{RK4_REAL_LIMIT}); use "
+                                 f"dt < {RK4_REAL_LIMIT * tau:.4g} or a slower lag")
+        return self
+
+    @classmethod
+    def from_design(cls, design: dict) -> Implementation:
+        """The implementation of design.toml's ``[implementation]`` table (the studies' default)."""
+        return cls(**defaults(design))
+
 
 def defaults(design: dict) -> dict:
-    """The keywords of design.toml's ``[implementation]`` table."""
+    """The fields of design.toml's ``[implementation]`` table, as ``Implementation`` takes them."""
     d = design["implementation"]
     return {
         "sample_period": d["sample_period"] or None,
@@ -143,122 +350,71 @@ def defaults(design: dict) -> dict:
     }
 
 
-def _number(name, value, low=None, allow_inf=False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} = {value!r}; allowed: a number" + (f" >= {low}" if low is not None else ""))
-    value = float(value)
-    if math.isnan(value) or (not allow_inf and math.isinf(value)):
-        raise ValueError(f"{name} = {value!r}; allowed: a finite number" + (f" >= {low}" if low is not None else ""))
-    if low is not None and value < low:
-        raise ValueError(f"{name} = {value!r}; allowed: a number >= {low}")
-    return value
+def resolve(design: dict, implementation: Implementation | None = None, keywords: dict | None = None,
+            dt: float | None = None) -> Implementation:
+    """The one path from a study's arguments to its checked Implementation.
 
-
-def _channels(name, given, base) -> dict:
-    if given is None:
-        return dict(base)
-    if not isinstance(given, dict):
-        raise ValueError(f"{name} = {given!r}; allowed: a dict {{channel: value}} of the channels {', '.join(CHANNELS)}")
-    out = dict(base)
-    for ch, v in given.items():
-        if ch not in CHANNELS:
-            raise ValueError(f"{name}: unknown channel {ch!r}; allowed: {', '.join(CHANNELS)}")
-        out[ch] = _number(f"{name}[{ch!r}]", v, low=0)
-    return out
-
-
-def axis_keywords(base: dict, coords: dict) -> dict:
-    """The implementation keywords of a study's point: ``base`` (keywords) with its implementation axes
-    ``coords`` ({name in AXES: value}) set, a noise axis setting one channel of ``noise``."""
-    kw = {key: dict(v) if isinstance(v, dict) else v for key, v in base.items()}
-    for name, v in coords.items():
-        if name.startswith(NOISE_AXIS):
-            kw["noise"] = {**(kw.get("noise") or {}), name[len(NOISE_AXIS):]: v}
-        elif name in AXES:
-            kw[name] = v
-        else:
-            raise ValueError(f"{name!r} is not an implementation axis; allowed: {', '.join(AXES)}")
-    return kw
-
-
-def resolve(design: dict, dt: float, sample_period=None, discretization=None, delay=None, noise=None,
-            quantization=None, actuator_lag=None, limits=None) -> Implementation:
-    """The Implementation of the keywords (None: design.toml's), checked against the RK4 step ``dt``.
-
-    ``dt`` None: no RK4 grid (the exact linear analysis, pvtol.studies.sampled_analysis): T_s and
-    the delay need not be multiples of a step.
+    Parameters
+    ----------
+    design : dict
+        The design (``gen.design``): its ``[implementation]`` is the default.
+    implementation : Implementation, optional
+        The study's ``implementation=``; default ``Implementation.from_design(design)``.
+    keywords : dict, optional
+        The loose shorthand ({field: value}, None: not given), applied by ``Implementation.replace``.
+    dt : float, optional
+        The RK4 step of a simulation (``at_step``); None for the linear analysis.
 
     Raises
     ------
     ValueError
-        Naming the keyword at fault: T_s not a multiple of dt, delay outside [0, T_s] or not a
-        multiple of dt, an unknown discretization, channel or limit, a negative std, lag or step, a
-        rate limit without a lag, u1_min > u1_max, or any of these without a sample period.
+        For an ``implementation`` that is not an Implementation, and whatever ``replace`` and ``at_step``
+        refuse (naming the field).
     """
-    base = defaults(design)
-    T = base["sample_period"] if sample_period is None else sample_period
-    if T is not None:
-        T = _number("sample_period", T)
-        if T <= 0:
-            raise ValueError(f"sample_period = {sample_period!r}; allowed: a number > 0 (s), or None for the "
-                             "continuous loop")
-    method = base["discretization"] if discretization is None else discretization
-    if method not in DISCRETIZATIONS:
-        raise ValueError(f"discretization = {method!r}; allowed: {', '.join(map(repr, DISCRETIZATIONS))}")
-    delay = _number("delay", base["delay"] if delay is None else delay, low=0)
-    noise = _channels("noise", noise, base["noise"])
-    quant = _channels("quantization", quantization, base["quantization"])
-    lag = base["actuator_lag"] if actuator_lag is None else actuator_lag
-    if isinstance(lag, (int, float, np.integer, np.floating)) and not isinstance(lag, bool):
-        lag = (lag, lag)
-    if not isinstance(lag, (tuple, list)) or len(lag) != 2:
-        raise ValueError(f"actuator_lag = {actuator_lag!r}; allowed: one tau >= 0 (s) for both inputs, or (tau_u1, "
-                         "tau_u2)")
-    lag = tuple(_number(f"actuator_lag[{i}]", v, low=0) for i, v in enumerate(lag))
-    lim = dict(base["limits"])
-    if limits is not None:
-        if not isinstance(limits, dict):
-            raise ValueError(f"limits = {limits!r}; allowed: a dict of {', '.join(LIMIT_KEYS)}")
-        for key, v in limits.items():
-            if key not in LIMIT_KEYS:
-                raise ValueError(f"limits: unknown key {key!r}; allowed: {', '.join(LIMIT_KEYS)}")
-            lim[key] = _number(f"limits[{key!r}]", v, allow_inf=True)
-    for key in ("u2_max", "u1_rate", "u2_rate"):
-        if not lim[key] > 0:
-            raise ValueError(f"limits[{key!r}] = {lim[key]!r}; allowed: a number > 0, or inf (no limit)")
-    if lim["u1_min"] > lim["u1_max"]:
-        raise ValueError(f"limits: u1_min = {lim['u1_min']!r} > u1_max = {lim['u1_max']!r}")
-    for i, key in enumerate(("u1_rate", "u2_rate")):
-        if math.isfinite(lim[key]) and lag[i] == 0:
-            raise ValueError(f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): the "
-                             "rate limit acts on the lagged actuator's output")
-    if T is None:
-        extras = [name for name, on in (
-            ("delay", delay > 0), ("noise", any(v > 0 for v in noise.values())),
-            ("quantization", any(v > 0 for v in quant.values())), ("actuator_lag", any(lag)),
-            ("limits", any(math.isfinite(lim[k]) for k in LIMIT_KEYS))) if on]
-        if extras:
-            raise ValueError(f"{', '.join(extras)} given without a sample_period: the continuous loop is the ideal "
-                             "one; give sample_period (e.g. sample_period = dt, a controller sampled at every RK4 step)")
-        return Implementation(discretization=method, noise=noise, quantization=quant, limits=lim)
-    if dt is not None:
-        dt = float(dt)
-        n = round(T / dt)
-        if n < 1 or abs(n * dt - T) > 1e-9 * T:
-            raise ValueError(f"sample_period = {T!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 1, 2, ...")
-    if delay > T * (1 + 1e-9):
-        raise ValueError(f"delay = {delay!r} is outside [0, sample_period] = [0, {T!r}]")
-    if dt is not None:
-        nd = round(delay / dt)
-        if abs(nd * dt - delay) > 1e-9 * max(T, dt):
-            raise ValueError(f"delay = {delay!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 0 .. {n}")
-    return Implementation(sample_period=T, discretization=method, delay=delay, noise=noise, quantization=quant,
-                          actuator_lag=lag, limits=lim)
+    if implementation is None:
+        implementation = Implementation.from_design(design)
+    elif isinstance(implementation, dict):
+        implementation = Implementation(**_known(implementation))
+    elif not isinstance(implementation, Implementation):
+        raise ValueError(f"implementation = {implementation!r}; allowed: a pvtol.Implementation (or a dict of its "
+                         f"fields {', '.join(KEYWORDS)}), or None for design.toml's [implementation]")
+    if keywords:
+        implementation = implementation.replace(**keywords)
+    return implementation if dt is None else implementation.at_step(dt)
 
 
-def split_keywords(kwargs: dict) -> dict:
-    """The implementation keywords of ``kwargs`` (removed from it)."""
-    return {k: kwargs.pop(k) for k in KEYWORDS if k in kwargs}
+def _known(d: dict) -> dict:
+    unknown = [k for k in d if k not in KEYWORDS]
+    if unknown:
+        raise ValueError(f"implementation: unknown field(s) {', '.join(map(repr, unknown))}; allowed: "
+                         f"{', '.join(KEYWORDS)}")
+    return d
+
+
+def axis_value(impl: Implementation, name: str):
+    """The value of the implementation axis ``name`` (one of AXES) in ``impl``: a lag axis is u_1's lag."""
+    if name.startswith(NOISE_AXIS):
+        return impl.noise[name[len(NOISE_AXIS):]]
+    if name == "actuator_lag":
+        return impl.actuator_lag[0]
+    if name in AXES:
+        return getattr(impl, name)
+    raise ValueError(f"{name!r} is not an implementation axis; allowed: {', '.join(AXES)}")
+
+
+def at_axes(impl: Implementation, coords: dict, keywords: dict | None = None) -> Implementation:
+    """``impl`` with the shorthand ``keywords`` and the implementation axes ``coords`` ({name in AXES: value}) set in
+    one ``Implementation.replace``, so that a keyword may rest on an axis (noise over a sample_period axis): a
+    noise axis sets one channel over the keyword's ``noise``, a lag axis the lag of both inputs."""
+    kw = {k: dict(v) if isinstance(v, dict) else v for k, v in (keywords or {}).items()}
+    for name, v in coords.items():
+        if name.startswith(NOISE_AXIS) and name in AXES:
+            kw["noise"] = {**kw.get("noise", {}), name[len(NOISE_AXIS):]: v}
+        elif name in AXES:
+            kw[name] = v
+        else:
+            raise ValueError(f"{name!r} is not an implementation axis; allowed: {', '.join(AXES)}")
+    return impl.replace(**kw)
 
 
 # -- the discrete observer -------------------------------------------------------------------------

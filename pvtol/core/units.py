@@ -46,6 +46,9 @@ UNITS = {
     "K_L1_1": "N/m", "K_L1_2": "N·s/m",
     "K_L2_1": "N·m/rad", "K_L2_2": "N·m·s/rad", "K_L2_3": "N", "K_L2_4": "N·s", "K_L2_5": "N·m/rad",
     "K_L2_6": "N·m·s/rad",
+    # the implementation model's and the scenario's axes
+    "sample_period": "s", "delay": "s", "actuator_lag": "s", "dt": "s", "horizon": "s", "theta0": "rad",
+    "noise_std_x_v": "m", "noise_std_y_v": "m", "noise_std_alpha": "rad", "noise_std_theta": "rad",
     # per-run results of a sweep or Monte Carlo
     "max_abs_x": "m", "max_abs_theta": "rad", "min_y": "m",
     "below_ground": NO_UNIT, "diverged": NO_UNIT, "diverged_fraction": NO_UNIT, "t_end": "s",

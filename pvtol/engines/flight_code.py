@@ -42,7 +42,9 @@ import numpy as np
 
 from ..contract import sampled
 from ..core import gains as gains_mod
-from ..core import implementation
+from ..core import implementation as implementation_model
+from ..core.options import options
+from ..core.scenario import reference_gains
 from ..core.units import UNITS
 from ..core.validation import check_generated, resolve_model_parameters, resolve_parameters
 from .vm import sampled_parts
@@ -228,8 +230,8 @@ def _comment_list(names, units=True) -> str:
     return "\n".join(f" *   [{i}] {n}" + (f" ({UNITS[n]})" if units and n in UNITS else "") for i, n in enumerate(names))
 
 
-def export(controller="adrc", sample_period=None, out="flight", discretization=None, delay=None, precision="double",
-           gains_override=None, model_parameters=None, quantization=None, generated=None) -> Export:
+def export(controller="adrc", sample_period=None, out="flight", *, implementation=None, scenario=None,
+           precision="double", gains_override=None, model_parameters=None, generated=None, **shorthand) -> Export:
     """Write the sampled controller as a self-contained C99 library (the flight code of issue 25).
 
     Writes ``out/pvtol_<c>.h``, ``out/pvtol_<c>.c`` (``<c>``: the controller's name with ``-``
@@ -245,15 +247,20 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
     controller : str
         One of the manifest's controllers (``pvtol.controller_names()``).
     sample_period : float
-        T_s (s) of the defaults in the parameter struct (> 0); default ``[implementation]``
-        of design.toml, which must then give one. Overridable at init.
+        T_s (s) of the defaults in the parameter struct (> 0), a shorthand of
+        ``implementation.sample_period``; the implementation (default ``[implementation]`` of
+        design.toml) must give one. Overridable at init.
     out : str or Path
         Output directory (created).
-    discretization : {'forward-euler', 'zoh'}, optional
-        The discrete observer init computes (default design.toml's); 'zoh' by the library's own
-        matrix exponential (not the simulation's bits: within the exponential's conditioning).
-    delay : float, optional
-        Computation delay of the defaults (s, in [0, T_s]); default design.toml's.
+    implementation : pvtol.Implementation, optional
+        What the controller implements: the sample period, the discrete observer init
+        computes (``discretization``: 'zoh' by the library's own matrix exponential, not the
+        simulation's bits: within the exponential's conditioning), the computation delay and
+        the quantization steps it rounds its measurements to. The noise, lags and limits are the
+        plant's and its sensors', not the controller's: the flight code holds none of them.
+    scenario : pvtol.Scenario, optional
+        Its reference y_d (``HeightProfile``) gives the reference gains of the defaults; the rest
+        of a scenario (horizon, dt, wind) is the simulation's.
     precision : {'double', 'single'}
         The real type of the library (double or float).
     gains_override : dict, optional
@@ -261,10 +268,10 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         read by ``pvtol.load_gains``); each checked against its rule.
     model_parameters : dict or sequence, optional
         The controller's model of the plant in the defaults; default assumptions.toml's.
-    quantization : dict, optional
-        {channel: step} the controller rounds its measurements to (as ``simulate``'s).
     generated : pvtol.Generated, optional
         Another generated/ directory.
+    **shorthand
+        The implementation's fields loose (``discretization``, ``delay``, ``quantization``, ...).
 
     Returns
     -------
@@ -285,16 +292,18 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
     if precision not in PRECISIONS:
         raise ValueError(f"precision = {precision!r}; allowed: {', '.join(map(repr, PRECISIONS))}")
     real = PRECISIONS[precision]
-    if sample_period is None and not gen.design["implementation"]["sample_period"]:
-        raise ValueError("sample_period: none given and design.toml's [implementation] sample_period is 0 (the "
-                         "continuous loop); the flight code runs at a sample period: give one, e.g. 0.01")
     # no RK4 grid: the flight computer's period is any T_s > 0 (the simulation checks its own dt against it)
-    impl = implementation.resolve(gen.design, None, sample_period, discretization, delay, None, quantization)
+    _, impl = options(gen, scenario, implementation, {**shorthand, "sample_period": sample_period}, "export",
+                      simulated=False, allowed=implementation_model.KEYWORDS)
+    if impl.sample_period is None:
+        raise ValueError("sample_period: none given, and the implementation (design.toml's [implementation] by "
+                         "default) has none (the continuous loop); the flight code runs at a sample period: give "
+                         "one, e.g. 0.01")
     if impl.discretization not in EXPORTABLE_DISCRETIZATIONS:
         raise ValueError(f"discretization = {impl.discretization!r} cannot be exported; allowed: "
                          + ", ".join(map(repr, EXPORTABLE_DISCRETIZATIONS)))
     pm = resolve_model_parameters(gen, model_parameters, resolve_parameters(gen, None))
-    k = gains_mod.gain_vector(gen, controller, pm, gains_override)
+    k = gains_mod.gain_vector(gen, controller, pm, reference_gains(scenario, gains_override))
     info = gen.controller(controller)
     parts = sampled_parts(gen, controller)
     entry = parts.entry
@@ -337,14 +346,14 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         raise AssertionError("the discrete observer's rows of q are not contiguous (Phi, Gamma_m, Gamma_0, "
                              "Gamma_1), or the observer matrices read more than the gains: init writes them in place")
 
-    blocks = [rows.tolist() for rows, _ in implementation.observer_blocks(gen, controller)] if has_obs else [[0]]
+    blocks = [rows.tolist() for rows, _ in implementation_model.observer_blocks(gen, controller)] if has_obs else [[0]]
     starts = np.cumsum([0] + [len(b) for b in blocks]).tolist()
 
     def pattern_array(key):
         return ", ".join(f"{r}, {c}" for r, c in pat[key]) or "0"
 
     defaults = {"k": k.tolist(), "p_model": pm.tolist(), "sample_period": impl.sample_period, "delay": impl.delay,
-                "quantization": [impl.quantization[c] for c in implementation.CHANNELS]}
+                "quantization": [impl.quantization[c] for c in implementation_model.CHANNELS]}
     macros = "\n".join(
         [f"#define {U}K_{n.upper()} {i}" for i, n in enumerate(info["gain_names"])]
         + [f"#define {U}P_{n.upper()} {i}" for i, n in enumerate(pm_names)]
@@ -369,7 +378,7 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         pat_phi=pattern_array("Phi"), pat_gm=pattern_array("Gamma_m"), pat_g0=pattern_array("Gamma_0"),
         pat_g1=pattern_array("Gamma_1"), off_phi=offsets["Phi"], off_gm=offsets["Gamma_m"],
         off_g0=offsets["Gamma_0"], off_g1=offsets["Gamma_1"], off_quant=offsets["quantization"],
-        n_channels=len(implementation.CHANNELS), zoh=int(impl.discretization == "zoh"),
+        n_channels=len(implementation_model.CHANNELS), zoh=int(impl.discretization == "zoh"),
         nb_max=max(len(b) for b in blocks), n_blocks=len(blocks), blk=", ".join(str(i) for b in blocks for i in b),
         blk_start=", ".join(map(str, starts)),
         measured=", ".join(str(i) for i in parts.measured),
@@ -403,7 +412,7 @@ def _unit(name: str) -> str:
 def _interface(meta: dict, impl, entry, q_names) -> str:
     """The interface document (Markdown) of one export."""
     c, P = meta["controller"], meta["prefix"]
-    full_state = meta["sizes"]["z"] > len(implementation.CHANNELS)
+    full_state = meta["sizes"]["z"] > len(implementation_model.CHANNELS)
     rows = "\n".join(f"| {i} | `{n}` | {_unit(n)} |" for i, n in enumerate(meta["measurement_names"]))
     ys = "\n".join(f"| {i} | `{n}` | {_unit(n)} |" for i, n in enumerate(meta["signal_names"]))
     gains_rows = "\n".join(f"| {i} | `{n}` | {v!r} | {_unit(n)} |"
@@ -458,7 +467,7 @@ u2_max), lags and rate limits are the plant's. `out->signals` (the flight log), 
 
 ## Parameters (`{P}params`, defaults)
 Sample period T_s = {impl.sample_period!r} s, delay = {impl.delay!r} s, quantization steps
-{meta['defaults']['quantization']} of ({', '.join(implementation.CHANNELS)}) (0: none).
+{meta['defaults']['quantization']} of ({', '.join(implementation_model.CHANNELS)}) (0: none).
 
 | index | gain | default | unit |
 |---|---|---|---|

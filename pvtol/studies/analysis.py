@@ -5,13 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..core import gains
+from ..core import implementation as implementation_model
+from ..core.options import options
 from ..core.controllers import check, function_name
 from . import sampled_analysis
 from .equilibrium import hover_equilibrium, jacobian
 
 
-def analyze(controller="adrc", parameters=None, gains_override=None, generated=None, model_parameters=None,
-            sample_period=None, delay=None, discretization=None, actuator_lag=None) -> dict:
+def analyze(controller="adrc", *, implementation=None, scenario=None, parameters=None, model_parameters=None,
+            gains_override=None, generated=None, **shorthand) -> dict:
     """Closed-loop eigenvalues at hover: of the continuous loop, or of the sampled-data loop at its samples.
 
     For the ADRC variants: the eigenvalues of the Jacobian of the whole closed
@@ -30,7 +32,7 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     eigenvalue of each that belongs to the surface itself (reached in finite
     time by the switching term).
 
-    With a sample period (or an actuator lag) the loop of the implementation
+    With a sample period (or an actuator lag) in ``implementation`` the loop of the implementation
     model is analyzed instead (pvtol.studies.sampled_analysis): with
     ``sample_period`` the discrete-time closed loop at the sample instants
     (plant and lagged actuators held exactly over the period, the delay split,
@@ -40,26 +42,33 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     equilibrium, which is the sampled loop's fixed point too (see that module).
     The sliding-mode laws have no linearization: these are refused for them.
 
+    The scenario's RK4 step dt is judged against the continuous loop's eigenvalues (``rk4``):
+    whether RK4 at that step is stable for every stable mode (lambda dt inside its stability
+    region) and ``max |lambda| dt``, the accuracy bound ``[tuning] rk4_bound`` of design.toml,
+    as ``simulate`` checks them before a run.
+
     Parameters
     ----------
     controller : str
         One of the manifest's controllers (``pvtol.controller_names()``).
+    implementation : pvtol.Implementation, optional
+        The implementation model (pvtol.core.implementation); default ``[implementation]`` of
+        design.toml. Its sample period, delay, discretization and actuator lags enter the linear
+        loop; noise, quantization and inactive limits have no linear effect.
+    scenario : pvtol.Scenario, optional
+        Its RK4 step ``dt`` is the one judged in ``rk4`` (default design.toml's); the rest of a
+        scenario (horizon, reference, wind) does not enter a loop at hover.
     parameters : dict or sequence, optional
         The plant's parameters (see ``parameter_names``); defaults from assumptions.toml.
+    model_parameters : dict or sequence, optional
+        The controller's model of the parameters; default: the same as ``parameters``.
     gains_override : dict, optional
         {gain name: value} replacing entries of the default ``k``.
     generated : pvtol.Generated, optional
         Another generated/ directory.
-    model_parameters : dict or sequence, optional
-        The controller's model of the parameters; default: the same as ``parameters``.
-    sample_period : float, optional
-        T_s (s) of the sampled-data loop; default ``[implementation]`` of design.toml (0: continuous).
-    delay : float, optional
-        Computation delay in [0, T_s] (s): u_k acts from t_k + delay, u_{k-1} before.
-    discretization : {'forward-euler', 'zoh'}, optional
-        Of the observers (pvtol.core.implementation.discrete_observer).
-    actuator_lag : float or (float, float), optional
-        First-order lag tau (s) of (u_1, u_2) (one value: both); 0: none.
+    **shorthand
+        ``dt`` and the implementation's fields loose (``sample_period``, ``delay``,
+        ``discretization``, ``actuator_lag``, ...), as for ``pvtol.simulate``.
 
     Returns
     -------
@@ -73,7 +82,10 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         ``stable`` (rho < 1), ``equivalent_abscissa`` (log(rho) / T_s, 1/s), no ``max_real``;
         with a lag alone: ``max_real`` and ``stable`` of the continuous loop with its actuators.
         Both add ``sample_period``, ``delay``, ``discretization`` and ``actuator_lag`` (the
-        values used) and ``states`` (the size of the analyzed loop).
+        values used) and ``states`` (the size of the analyzed loop). ``implementation`` (its
+        ``as_dict``) and, for the continuous loop of an ADRC variant, ``rk4``: ``dt``,
+        ``max_abs_lambda_dt`` and ``stable`` (RK4 at dt stable for every stable mode) and
+        ``accurate`` (``max_abs_lambda_dt <= rk4_bound``).
 
     Raises
     ------
@@ -85,14 +97,16 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
 
     gen = check_generated(generated) or default_generated()
     check(gen, controller)
+    scn, impl = options(gen, scenario, implementation, shorthand, "analyze", simulated=False,
+                        allowed=("dt",) + implementation_model.KEYWORDS)
     p = resolve_parameters(gen, parameters)
     pm = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, pm, gains_override)
     out = {"controller": controller, "parameters": p.tolist(), "model_parameters": pm.tolist(),
-           "equilibrium": None, "residual": 0.0, "reason": "", "provenance": provenance(gen, controller, p, pm, k)}
-    setting = sampled_analysis.resolve_setting(gen.design, sample_period, discretization, delay, actuator_lag)
-    if setting.sample_period is not None or any(setting.lagged):
-        return _implementation(gen, controller, p, pm, k, setting, out)
+           "equilibrium": None, "residual": 0.0, "reason": "", "provenance": provenance(gen, controller, p, pm, k),
+           "implementation": impl.as_dict()}
+    if impl.sample_period is not None or any(impl.lagged):
+        return _implementation(gen, controller, p, pm, k, impl, out)
     ev, method, eq = hover_eigenvalues(gen, controller, p, pm, k)
     if eq is not None:
         out["residual"] = eq.residual
@@ -102,6 +116,8 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
         out["equilibrium"] = eq.x.tolist()
     ev = ev[np.lexsort((ev.imag, ev.real))]
     max_real = float(ev.real.max())
+    if eq is not None:  # the loop's own eigenvalues (not the sliding mode's reduced dynamics): RK4 at dt
+        out["rk4"] = rk4_verdict(ev, scn.dt, float(gen.design["tuning"]["rk4_bound"]))
     return {
         **out,
         "method": method,
@@ -111,9 +127,35 @@ def analyze(controller="adrc", parameters=None, gains_override=None, generated=N
     }
 
 
-def _implementation(gen, controller, p, pm, k, setting, out) -> dict:
+def rk4_amplification(z) -> np.ndarray:
+    """|R(z)| of RK4, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24: a mode exp(lambda t) is stable under RK4 at step dt iff
+    |R(lambda dt)| <= 1 (on the real axis for -2.785 <= z <= 0, on the imaginary axis for |z| <= 2.83)."""
+    z = np.asarray(z, dtype=complex)
+    return np.abs(1 + z * (1 + z * (1 / 2 + z * (1 / 6 + z / 24))))
+
+
+def rk4_verdict(ev, dt: float, bound: float) -> dict:
+    """RK4 at step ``dt`` for a loop of eigenvalues ``ev``: ``stable`` (every stable mode has |R(lambda dt)| <= 1;
+    the unstable ones are the loop's own), ``max_abs_lambda_dt``, ``accurate`` (<= ``bound``), and
+    ``largest_stable_dt`` (the largest step at which every stable mode stays inside RK4's region, bisected)."""
+    ev = np.asarray(ev, dtype=complex)
+    stable = ev[ev.real < 0]
+    lo, hi = 0.0, max(dt, 1e-12)
+    while stable.size and (rk4_amplification(stable * hi) <= 1.0).all() and hi < 1e6:
+        lo, hi = hi, 2 * hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if (rk4_amplification(stable * mid) <= 1.0).all() else (lo, mid)
+    top = float(np.abs(ev).max()) * dt if ev.size else 0.0
+    return {"dt": float(dt), "stable": bool(not stable.size or (rk4_amplification(stable * dt) <= 1.0).all()),
+            "max_abs_lambda_dt": top, "accurate": bool(top <= bound), "bound": bound,
+            "largest_stable_dt": float(lo) if stable.size else float("inf")}
+
+
+def _implementation(gen, controller, p, pm, k, impl, out) -> dict:
     """analyze() of the implementation model's linear loop (pvtol.studies.sampled_analysis)."""
     sampled_analysis.linearizable(gen, controller)
+    setting = impl
     used = {"sample_period": setting.sample_period, "delay": setting.delay,
             "discretization": setting.discretization if setting.sample_period is not None else None,
             "actuator_lag": list(setting.actuator_lag)}

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import implementation as implementation_model
+
 # python-control is imported in the functions that use it: its import (scipy.signal, matplotlib) takes about
 # 1.6 s, which `import pvtol` (every CLI command, every sweep worker) would pay for simulate or montecarlo too
 
@@ -142,16 +144,16 @@ class MarginsResult:
                 "disk GM dB", "disk PM deg", "P", "N", "Z"]
         rows = [head]
         for r in self.loops:
-            rows.append([r.loop, r.point, _fmt(r.gain_margin_upper), _fmt(r.gain_margin_lower), _fmt(r.phase_margin),
-                         _fmt(r.gain_crossover), _fmt(r.delay_margin), _fmt(r.stability_margin),
-                         _fmt(r.disk_margin), _fmt(r.disk_gain_margin_db), _fmt(r.disk_phase_margin_deg),
+            rows.append([r.loop, r.point, fmt(r.gain_margin_upper), fmt(r.gain_margin_lower), fmt(r.phase_margin),
+                         fmt(r.gain_crossover), fmt(r.delay_margin), fmt(r.stability_margin),
+                         fmt(r.disk_margin), fmt(r.disk_gain_margin_db), fmt(r.disk_phase_margin_deg),
                          str(r.open_loop_unstable), str(r.encirclements), str(r.closed_loop_unstable)])
         widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
         lines = ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows]
         m = self.multiloop
         lines += ["", f"{self.note()}",
-                  f"multi-loop disk margin at the plant input (u_1, u_2): alpha = {_fmt(m['disk_margin'])}, "
-                  f"gain {_fmt(m['disk_gain_margin_db'])} dB, phase {_fmt(m['disk_phase_margin_deg'])} deg",
+                  f"multi-loop disk margin at the plant input (u_1, u_2): alpha = {fmt(m['disk_margin'])}, "
+                  f"gain {fmt(m['disk_gain_margin_db'])} dB, phase {fmt(m['disk_phase_margin_deg'])} deg",
                   f"  ({m['what']})",
                   "GM up/low: factors of L (phase crossovers); DM: delay margin; P: poles of L right of the "
                   "contour Re s = sigma; N: clockwise encirclements of -1; Z = N + P closed-loop poles there"]
@@ -178,48 +180,19 @@ class MarginsResult:
                 "note": self.note(), "loops": loops, "multiloop": clean(self.multiloop)}
 
     def plot(self, directory) -> list:
-        """Bode and Nyquist plots of every loop as PNG files in ``directory``.
-
-        Parameters
-        ----------
-        directory : path-like
-            Created if missing.
+        """Bode and Nyquist plots of every loop as PNG files in ``directory`` (pvtol.interface.figures.margins).
 
         Returns
         -------
         list of pathlib.Path
             The files written: ``bode_<c>_<point>.png`` and ``nyquist_<c>_<point>.png``.
         """
-        import matplotlib
+        from ..interface.figures.margins import plot_margins  # the hand-off to the interface (docs/architecture.md)
 
-        matplotlib.use("Agg")  # before python-control, which imports pyplot
-        import control
-        import matplotlib.pyplot as plt
-
-        out = Path(directory)
-        out.mkdir(parents=True, exist_ok=True)
-        tag = self.controller.replace("-", "_")
-        written = []
-        for r in self.loops:
-            plt.figure(figsize=(7, 6))
-            control.bode_plot(r.L, omega=OMEGA, dB=True, title=f"{self.controller}: {r.loop} loop broken at "
-                              f"{r.point}; PM {_fmt(r.phase_margin)} deg at {_fmt(r.gain_crossover)} rad/s")
-            path = out / f"bode_{tag}_{r.point}.png"
-            plt.gcf().savefig(path, dpi=110)
-            plt.close("all")
-            written.append(path)
-            plt.figure(figsize=(6.5, 6))
-            control.nyquist_plot(r.L, omega=OMEGA, warn_encirclements=False,
-                                 title=f"{self.controller}: L at {r.point}; P = {r.open_loop_unstable}, "
-                                 f"N = {r.encirclements} (on Re s = {r.nyquist_shift:.3g})")
-            path = out / f"nyquist_{tag}_{r.point}.png"
-            plt.gcf().savefig(path, dpi=110)
-            plt.close("all")
-            written.append(path)
-        return written
+        return plot_margins(self, directory)
 
 
-def _fmt(v) -> str:
+def fmt(v) -> str:
     if v is None:
         return "-"
     v = float(v)
@@ -304,8 +277,8 @@ def loop_margins(closed: control.StateSpace, loop: str, point: str, stable: bool
                         "phase_margins": pm.tolist(), "stability_margins": np.atleast_1d(sm).tolist()})
 
 
-def margins(controller="adrc", parameters=None, gains_override=None, generated=None,
-            model_parameters=None) -> MarginsResult:
+def margins(controller="adrc", *, implementation=None, parameters=None, model_parameters=None,
+            gains_override=None, generated=None, **shorthand) -> MarginsResult:
     """Gain, phase, delay and disk margins of every loop of an ADRC variant at hover.
 
     See the module docstring for where each loop is broken. The multi-loop disk
@@ -320,14 +293,21 @@ def margins(controller="adrc", parameters=None, gains_override=None, generated=N
     controller : {'adrc', 'adrc-printed'}
         The sliding-mode controllers raise a ValueError: margins of the
         linearization do not apply to a discontinuous law.
+    implementation : pvtol.Implementation, optional
+        Default ``[implementation]`` of design.toml. The margins are those of the continuous
+        loop: an implementation with a sample period or actuator lags is refused (ValueError
+        saying what to use instead: ``pvtol.analyze`` and ``pvtol.stability_boundary`` give that
+        loop's spectral radius and its largest stable period, delay and lag).
     parameters : dict or sequence, optional
-        Model parameters (see ``parameter_names``); defaults from assumptions.toml.
+        The plant's parameters (see ``parameter_names``); defaults from assumptions.toml.
+    model_parameters : dict or sequence, optional
+        The controller's model of the parameters; default: the same as ``parameters``.
     gains_override : dict, optional
         {gain name: value} replacing entries of the default ``k``.
     generated : pvtol.Generated, optional
         Another generated/ directory.
-    model_parameters : dict or sequence, optional
-        The controller's model of the parameters; default: the same as ``parameters``.
+    **shorthand
+        The implementation's fields loose, as for ``pvtol.analyze``.
 
     Returns
     -------
@@ -335,11 +315,22 @@ def margins(controller="adrc", parameters=None, gains_override=None, generated=N
     """
     import control
 
+    from ..core.generated import default_generated
+    from ..core.options import options
+
     why = not_applicable(controller)
     if why:
         raise ValueError(why)
-    closed = statespace(f"closed_loop_{controller.replace('-', '_')}", parameters, gains_override, generated,
-                        model_parameters)
+    gen = generated or default_generated()
+    _, impl = options(gen, None, implementation, shorthand, "margins", simulated=False,
+                      allowed=implementation_model.KEYWORDS)
+    if not impl.ideal or any(impl.actuator_lag):
+        raise ValueError(f"implementation = {impl!r}: margins are computed for the continuous loop only; for the "
+                         "sampled loop or actuator lags use pvtol.analyze(..., implementation=...) (spectral "
+                         "radius, equivalent abscissa) and pvtol.stability_boundary (the largest stable sample "
+                         "period, delay or lag)")
+    closed = statespace(f"closed_loop_{controller.replace('-', '_')}", parameters=parameters,
+                        gains_override=gains_override, generated=gen, model_parameters=model_parameters)
     max_real = float(np.linalg.eigvals(closed.A).real.max())
     stable = max_real < 0
     loops = [loop_margins(closed, loop, point, stable) for loop, point in LOOPS]

@@ -33,19 +33,23 @@ import numpy as np
 
 from ..contract import rk4
 
-from ..core import gains, implementation
+from ..core import gains
+from ..core import implementation as impl_model
+from ..core.implementation import Implementation
+from ..core.scenario import Scenario
 from ..engines.select import default_backend
 from ..engines.backend import initial_accumulator, sampled_state_names
 from ..contract.assumptions import physical_error, rule_error
 from .distributions import draw_parameters, split
 from ..engines.batch import MATH
 from ..engines.toolchain import CompilerUnavailable
-from .simulation import check_lag, initial_state, metric_keys, sampled_initial_state
+from .simulation import initial_state, metric_keys, sampled_initial_state
+from ..core.options import SHORTHAND, options
+from ..core.scenario import reference_gains
 from ..engines.backend import check_backend
-from ..core.validation import (check_generated, check_memory, integer, resolve_model_parameters, resolve_parameters,
-                               step_count)
+from ..core.validation import check_generated, check_memory, integer, resolve_model_parameters, resolve_parameters
 from ..engines.seeds import uniforms
-from ..engines.wind import held, hold, samples
+from ..engines.wind import held, samples
 
 PERCENTILES = (5, 50, 95)
 #: run keys that are flags or times, not indices: counted or reported apart, not summarized
@@ -82,9 +86,10 @@ class MonteCarloResult:
     parameters : dict of str to ndarray (N,)
         Robust Monte Carlo: each drawn plant parameter of every run (empty if
         none is drawn; the others are the same in every run).
-    implementation : dict or None
-        The implementation model of sampled-data runs (``Implementation.as_dict``,
-        pvtol.core.implementation); None for the continuous (ideal) loop.
+    implementation : pvtol.Implementation
+        How the controller ran in every run (``implementation.ideal``: the continuous loop).
+    scenario : pvtol.Scenario
+        What every run flew through (resolved).
     """
 
     controller: str
@@ -96,7 +101,32 @@ class MonteCarloResult:
     math: str
     first_run: int = 0
     parameters: dict = field(default_factory=dict)
-    implementation: dict = field(default=None)
+    implementation: Implementation = field(default_factory=Implementation)
+    scenario: Scenario = field(default=None)
+
+    def __repr__(self) -> str:
+        sm = self.summary
+        impl = "" if self.implementation.ideal else f"; {self.implementation.describe()}"
+        unsettled = f", unsettled {sm['unsettled']}" if "unsettled" in sm else ""
+        return (f"MonteCarloResult({self.controller}, {len(self.runs['diverged'])} runs of seed {self.seed}: completed "
+                f"{sm['completed']}, diverged {sm['diverged']}{unsettled}; math {self.math}{impl})")
+
+    def to_dataframe(self):
+        """The runs as a pandas DataFrame: a row per run (indexed by its number in the batch), a column per metric
+        (``metric_keys``) and per drawn parameter; the units in ``DataFrame.attrs["units"]`` ({column: unit})."""
+        import pandas as pd
+
+        from ..core.units import unit
+
+        n = len(self.runs["diverged"])
+        cols = {**{k: np.asarray(v) for k, v in self.parameters.items()}, **self.runs}
+        df = pd.DataFrame(cols, index=pd.Index(self.first_run + np.arange(n), name="run"))
+        for key in ("diverged", "below_ground", "settled"):
+            if key in df:
+                df[key] = df[key] > 0
+        df.attrs["units"] = {c: u for c in df.columns if (u := unit(c))}
+        df.attrs["controller"] = self.controller
+        return df
 
     @property
     def diverged_runs(self) -> dict:
@@ -120,14 +150,9 @@ class MonteCarloResult:
             text += f" (excluded; diverged at t = {dt['min']:.2f} .. {dt['max']:.2f} s, median {dt['p50']:.2f} s)"
         text += (f"\nbelow the ground (min y < 0; the model has no ground contact): {sm['below_ground']}"
                  f"\n{n / self.elapsed:.0f} runs/s on {self.threads} thread(s), math: {self.math}")
-        if self.implementation is not None:
-            text += f"\nimplementation: {_describe(self.implementation)}"
+        if not self.implementation.ideal:
+            text += f"\nimplementation: {self.implementation.describe()}"
         return out + text
-
-
-def _describe(model: dict) -> str:
-    """``Implementation.describe`` of an ``Implementation.as_dict``."""
-    return implementation.Implementation(**{**model, "actuator_lag": tuple(model["actuator_lag"])}).describe()
 
 
 #: default runs per work item (one kernel call): few enough for the threads to share the work
@@ -197,11 +222,9 @@ class _Progress:
                 sys.stderr.flush()
 
 
-def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, progress=None,
-               dt=None, horizon=None, theta0=None, parameters=None, gains_override=None, generated=None,
-               backend=None, math="fast", model_parameters=None, first_run=0, sample_period=None,
-               discretization=None, delay=None, noise=None, quantization=None, actuator_lag=None,
-               limits=None) -> MonteCarloResult:
+def montecarlo(controller="adrc", runs=1000, seed=0, *, scenario=None, implementation=None, threads=None,
+               chunk=None, progress=None, parameters=None, model_parameters=None, gains_override=None,
+               generated=None, backend=None, math="fast", first_run=0, **shorthand) -> MonteCarloResult:
     """Indices of ``runs`` independent crosswind realisations and their summary.
 
     Parameters
@@ -220,8 +243,13 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, p
         Python work per call (about 80 us) is then about 1 us a run.
     progress : bool, optional
         Progress bar on stderr; default when stderr is a terminal.
-    dt, horizon, theta0, gains_override
-        As for ``pvtol.simulate``.
+    scenario, implementation, gains_override
+        As for ``pvtol.simulate``. With a sample period every run is the sampled-data loop
+        (pvtol/contract/sampled.py), in the sampled Monte Carlo kernel: run i is
+        ``pvtol.simulate`` with ``wind_seed=run_seed(seed, i)`` and the same options, bit for bit
+        with ``math="exact"``, its measurement noise drawn from its own stream
+        (``implementation.noise_stream(run_seed(seed, i))``, apart from its wind), so it too
+        depends on (seed, i) alone.
     parameters : dict or sequence, optional
         As for ``pvtol.simulate``; in a dict a value may also be a distribution,
         ``("uniform", lo, hi)`` or ``("normal", mean, std)`` (or the text
@@ -245,21 +273,14 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, p
         ``first_run + runs - 1`` of the batch with ``seed`` (``runs[key][j]``
         is run ``first_run + j``), so a batch split into blocks gives the
         same runs as in one piece (pvtol.sweep evaluates blocks so).
-    sample_period, discretization, delay, noise, quantization, actuator_lag, limits : optional
-        The implementation model, as for ``pvtol.simulate`` (pvtol.core.implementation;
-        defaults: ``[implementation]`` of design.toml, the continuous loop). With a
-        sample period every run is the sampled-data loop (pvtol/contract/sampled.py),
-        run one at a time by the compiled fold (or the VM): run i is
-        ``pvtol.simulate`` with ``wind_seed=run_seed(seed, i)`` and the same
-        keywords, bit for bit, its measurement noise drawn from its own stream
-        (``implementation.noise_stream(run_seed(seed, i))``, apart from its wind),
-        so it too depends on (seed, i) alone; ``math`` does not apply.
+    **shorthand
+        The scenario's and the implementation's fields loose, as for ``pvtol.simulate``.
 
     Returns
     -------
     MonteCarloResult
-        With the drawn parameters of every run in ``parameters`` and the
-        implementation model in ``implementation`` (None: the continuous loop).
+        With the drawn parameters of every run in ``parameters``, the implementation and the
+        scenario of the runs.
 
     Raises
     ------
@@ -286,20 +307,14 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, p
     gen = check_generated(generated) or default_generated()
     info = gen.controller(controller)
     check_backend(backend, gen)
-    sim = gen.design["simulation"]
-    dt = sim["dt"] if dt is None else dt
-    horizon = sim["horizon"] if horizon is None else horizon
-    steps = step_count(dt, horizon)
-    dt = float(dt)
+    scn, impl = options(gen, scenario, implementation, shorthand, "montecarlo")
+    steps, dt = scn.steps, scn.dt
     names = gen.parameter_names()
     fixed, dists = split(parameters, names)
     p = resolve_parameters(gen, fixed)  # a drawn parameter's entry stays nominal: the model's default
     pm = resolve_model_parameters(gen, model_parameters, p)
-    k = gains.gain_vector(gen, controller, pm, gains_override)
-    xa0 = initial_state(gen, controller, sim["theta0"] if theta0 is None else theta0)
-    impl = implementation.resolve(gen.design, dt, sample_period, discretization, delay, noise, quantization,
-                                  actuator_lag, limits)
-    check_lag(impl, dt)
+    k = gains.gain_vector(gen, controller, pm, reference_gains(scenario, gains_override))
+    xa0 = initial_state(gen, controller, scn.theta0)
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
     acc0 = initial_accumulator(xa0, info["state_names"])
@@ -310,15 +325,15 @@ def montecarlo(controller="adrc", runs=1000, seed=0, threads=None, chunk=None, p
         every[start:stop] = draw_parameters(names, p, dists, seed, range(first_run + start, first_run + stop), be)
         return np.tile(acc0, (n, 1)), every[start:stop], np.tile(pm, (n, 1)), np.tile(k, (n, 1))
 
-    out, elapsed, used = _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk,
+    out, elapsed, used = _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, chunk,
                                    progress, (acc0, p, pm, k), drawn_rows if dists else None, "montecarlo", impl)
     drawn = {key: every[:, names.index(key)].copy() for key in names if key in dists}
     return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used, first_run, drawn,
-                            None if impl.ideal else impl.as_dict())
+                            impl, scn)
 
 
-def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk, progress, shared, rows,
-              caller, impl=None):
+def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, chunk, progress, shared, rows,
+              caller, impl):
     """Per-run metrics of runs first_run .. first_run + runs - 1, in chunks on ``threads`` threads.
 
     ``shared`` = (acc0, p, p_model, k) of every run; ``rows(start, stop)``, if
@@ -329,12 +344,13 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threa
     With a sampled ``impl`` (pvtol.core.implementation.Implementation) every run
     is the sampled-data loop: in the compiled sampled kernel (``Compiled.sampled_batch``:
     wind, noise and schedule drawn in C), else one run at a time (``_sampled_runs``).
-    Returns (metrics, elapsed, math used).
+    ``scn`` is the runs' resolved scenario. Returns (metrics, elapsed, math used).
     """
-    sampled = impl is not None and not impl.ideal
+    sampled = not impl.ideal
     info = gen.controller(controller)
-    scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
-    n_hold = hold(gen, dt)
+    steps, dt = scn.steps, scn.dt
+    scale = scn.wind_scale()
+    n_hold = scn.wind_hold()
     n_w = samples(steps, n_hold)
     t = dt * np.arange(steps)
     check_memory(f"{caller}: {threads} thread(s) x chunk = {min(chunk, runs)} runs x {steps} steps of uniform "
@@ -438,7 +454,7 @@ def _kq(gen, controller, impl, pm, k, cache) -> np.ndarray:
     key = (pm.tobytes(), k.tobytes())
     kq = cache.get(key)
     if kq is None:
-        kq = cache[key] = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
+        kq = cache[key] = np.concatenate([k, impl_model.q_vector(gen, controller, pm, k, impl)])
     return kq
 
 
@@ -472,7 +488,7 @@ def _sampled_runs(gen, controller, be, impl, seed, first_run, steps, dt, t, scal
         s = run_seed(seed, first_run + i)
         q = _kq(gen, controller, impl, pm, k, q_of)
         d = held(be.wind(uniforms(s, n_w), scale), steps, n_hold)
-        ds = implementation.step_inputs(impl, d, steps, dt, s, gen)
+        ds = impl_model.step_inputs(impl, d, steps, dt, s, gen)
         xa0 = sampled_initial_state(gen, controller, acc0[:n_xa])
         return be.indices(controller, steps, xa0, t, ds, p, pm, q, dt, sampled=True)
 
@@ -494,10 +510,9 @@ def _rows(name, value, width, runs):
     return a
 
 
-def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=None, dt=None, horizon=None,
-                  threads=None, chunk=None, math="fast", generated=None, backend=None, sample_period=None,
-                  discretization=None, delay=None, noise=None, quantization=None, actuator_lag=None,
-                  limits=None) -> dict:
+def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=None, *, scenario=None,
+                  implementation=None, threads=None, chunk=None, math="fast", generated=None, backend=None,
+                  **shorthand) -> dict:
     """Per-run metrics of runs that each have their own plant, model, gains and initial angle.
 
     Run ``j`` (0 <= j < R) is run ``first_run + j`` of the batch ``seed``: its
@@ -527,8 +542,12 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
         Batch index of the first run (a block of a larger batch).
     runs : int, optional
         R, needed only if no argument has a row per run.
-    dt, horizon : float, optional
-        As for ``pvtol.simulate``.
+    scenario, implementation : optional
+        As for ``montecarlo`` (one for every run; the scenario's theta0 is not used: ``theta0`` is
+        each run's, and its reference is not used: ``k`` holds each run's): with a sample period
+        run j is ``pvtol.simulate`` of the sampled loop with those options and
+        ``wind_seed=run_seed(seed, first_run + j)``, its q (``implementation.q_vector``) from its own
+        model and gains.
     threads : int, optional
         Worker threads, default every core.
     chunk : int, optional
@@ -537,11 +556,8 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
         As for ``montecarlo``.
     generated : pvtol.Generated, optional
     backend : pvtol.engines.backend.Backend, optional
-    sample_period, discretization, delay, noise, quantization, actuator_lag, limits : optional
-        The implementation model, as for ``montecarlo`` (one for every run): with a
-        sample period run j is ``pvtol.simulate`` of the sampled loop with those
-        keywords and ``wind_seed=run_seed(seed, first_run + j)``, its q
-        (``implementation.q_vector``) from its own model and gains.
+    **shorthand
+        ``dt``, ``horizon`` and the implementation's fields loose, as for ``pvtol.simulate``.
 
     Returns
     -------
@@ -595,14 +611,8 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
             why = rule_error(f"k: gain {key} of {controller}", values[key], rule, values)
             if why:
                 raise ValueError(why)
-    sim = gen.design["simulation"]
-    dt = sim["dt"] if dt is None else dt
-    horizon = sim["horizon"] if horizon is None else horizon
-    steps = step_count(dt, horizon)
-    dt = float(dt)
-    impl = implementation.resolve(gen.design, dt, sample_period, discretization, delay, noise, quantization,
-                                  actuator_lag, limits)
-    check_lag(impl, dt)
+    scn, impl = options(gen, scenario, implementation, shorthand, "evaluate_runs",
+                        allowed=tuple(a for a in SHORTHAND if a != "theta0"))
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
     starts = {float(v): initial_accumulator(initial_state(gen, controller, float(v)), info["state_names"])
@@ -613,6 +623,6 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
         return tuple(np.ascontiguousarray(np.broadcast_to(a, (runs, a.shape[-1]))[start:stop])
                      for a in (acc0, p, p_model, k))
 
-    out, _, _ = _evaluate(gen, controller, be, math, runs, seed, first_run, steps, dt, threads, chunk, False,
+    out, _, _ = _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, chunk, False,
                           None, rows, "evaluate_runs", impl)
     return out

@@ -53,13 +53,13 @@ import contextlib
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
 from ..core import implementation
+from ..core.implementation import Implementation
 
 #: points per chunk of a threaded evaluation (each chunk's eigenvalues are one batched LAPACK call)
 CHUNK = 256
@@ -151,35 +151,6 @@ def jacobians(gen, controller) -> ca.Function:
                        [ca.densify(o) for o in outs], ["x", "params"], names_out)
 
 
-@dataclass(frozen=True)
-class Setting:
-    """One point's implementation for the linear analysis: T_s (None: continuous), delay, lags, discretization."""
-
-    sample_period: float | None
-    delay: float
-    actuator_lag: tuple
-    discretization: str
-
-    @property
-    def lagged(self) -> tuple:
-        return tuple(v > 0 for v in self.actuator_lag)
-
-
-def resolve_setting(design, sample_period=None, discretization=None, delay=None, actuator_lag=None) -> Setting:
-    """The checked Setting of the keywords (None: design.toml's ``[implementation]``), via implementation.resolve.
-
-    A lag without a sample period is the continuous loop with actuator states (resolve itself takes
-    lags with a sample period only, the simulation's rule: checked there with a stand-in period).
-    """
-    if sample_period is None and implementation.defaults(design)["sample_period"] is None:
-        impl = implementation.resolve(design, None, None, discretization, delay, None, None, None, None)
-        lag = implementation.resolve(design, None, 1.0, None, 0.0, None, None, actuator_lag, None).actuator_lag
-        return Setting(None, 0.0, tuple(lag), impl.discretization)
-    impl = implementation.resolve(design, None, sample_period, discretization, delay, None, None, actuator_lag,
-                                  None)
-    return Setting(impl.sample_period, impl.delay, tuple(impl.actuator_lag), impl.discretization)
-
-
 def _plant_blocks(A_x, B_u, lags):
     """(A_w, B_w) of the plant with its lagged actuators at m points of one lag pattern.
 
@@ -229,9 +200,9 @@ def _unique(*arrays) -> tuple:
     return np.array(first, dtype=int), inverse
 
 
-def _discrete_matrices(J: dict, settings, lags, blocks) -> np.ndarray:
+def _discrete_matrices(J: dict, impls, lags, blocks) -> np.ndarray:
     """M of s_{k+1} = M s_k at m points of one structure (see the module docstring): J the ``jacobians``
-    outputs there (m, rows, cols), ``settings`` theirs (one lag pattern, all with or all without delay),
+    outputs there (m, rows, cols), ``impls`` theirs (one lag pattern, all with or all without delay),
     ``blocks`` the observers' (``implementation.observer_blocks``).
 
     The plant's and the observers' discretizations are ``implementation.discrete_observer`` on the stacks,
@@ -240,14 +211,14 @@ def _discrete_matrices(J: dict, settings, lags, blocks) -> np.ndarray:
     A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], lags)
     m, n_p, n_w, n_o = A_w.shape[0], J["A_x"].shape[1], A_w.shape[1], J["A_o"].shape[1]
     n_nu = J["B_nu"].shape[2]
-    T = np.array([s.sample_period for s in settings], dtype=float)
-    delay = np.array([s.delay for s in settings], dtype=float)
+    T = np.array([s.sample_period for s in impls], dtype=float)
+    delay = np.array([s.delay for s in impls], dtype=float)
     # the plant's exact hold with the split: the zero-order hold of discrete_observer with no held m
     first, inv = _unique(A_w, B_w, T, delay)
     plant = implementation.discrete_observer(A_w[first], np.zeros((first.size, n_w, 0)), B_w[first], T[first],
                                              delay[first], "zoh")
     E, G0w, G1w = (plant[i][inv] for i in (0, 2, 3))
-    method = settings[0].discretization
+    method = impls[0].discretization
     A, B_m, B_nu = J["A_o"], J["B_m"], J["B_nu"]
     if method == "forward-euler":  # elementwise: cheaper than finding the distinct ones
         Phi, Gm, G0, G1 = implementation.discrete_observer(A, B_m, B_nu, T, delay, method)
@@ -256,7 +227,7 @@ def _discrete_matrices(J: dict, settings, lags, blocks) -> np.ndarray:
         obs = implementation.discrete_observer(A[first], B_m[first], B_nu[first], T[first], delay[first], method,
                                                blocks)
         Phi, Gm, G0, G1 = (o[inv] for o in obs)
-    late = settings[0].delay > 0
+    late = impls[0].delay > 0
     n = n_w + n_o + (n_nu + 2 if late else 0)
     M = np.zeros((m, n, n))
     M[:, :n_w, :n_w] = E
@@ -273,43 +244,43 @@ def _discrete_matrices(J: dict, settings, lags, blocks) -> np.ndarray:
     return M
 
 
-def _structure(setting: Setting) -> tuple:
+def _structure(impl: Implementation) -> tuple:
     """What fixes the shape of a point's matrix: sampled or not, the lagged channels, a delay or none."""
-    return setting.sample_period is None, setting.lagged, setting.sample_period is not None and setting.delay > 0
+    return impl.sample_period is None, impl.lagged, impl.sample_period is not None and impl.delay > 0
 
 
-def point_matrices(J: dict, settings, blocks=None) -> np.ndarray:
+def point_matrices(J: dict, impls, blocks=None) -> np.ndarray:
     """The matrices whose eigenvalues decide m points of one ``_structure``: J the ``jacobians`` outputs
     there (m, rows, cols), ``blocks`` the observers' (``implementation.observer_blocks``). Each point's
     matrix is the same whatever the other points (stacked products are computed matrix by matrix, as for
     one)."""
-    lags = np.array([s.actuator_lag for s in settings], dtype=float).reshape(len(settings), 2)
-    if settings[0].sample_period is None:
+    lags = np.array([s.actuator_lag for s in impls], dtype=float).reshape(len(impls), 2)
+    if impls[0].sample_period is None:
         return _continuous_matrices(J, lags)
-    return _discrete_matrices(J, settings, lags, blocks)
+    return _discrete_matrices(J, impls, lags, blocks)
 
 
-def point_matrix(J: dict, setting: Setting, blocks=None) -> np.ndarray:
+def point_matrix(J: dict, impl: Implementation, blocks=None) -> np.ndarray:
     """The matrix of one point (``point_matrices``): J the ``jacobians`` outputs there (2-D arrays)."""
-    return point_matrices({key: np.asarray(v)[None] for key, v in J.items()}, [setting], blocks)[0]
+    return point_matrices({key: np.asarray(v)[None] for key, v in J.items()}, [impl], blocks)[0]
 
 
-def discrete_matrix(J: dict, setting: Setting, blocks=None) -> np.ndarray:
+def discrete_matrix(J: dict, impl: Implementation, blocks=None) -> np.ndarray:
     """M of s_{k+1} = M s_k at one point with a sample period (``point_matrices``)."""
-    if setting.sample_period is None:
-        raise ValueError("discrete_matrix needs a setting with a sample period")
-    return point_matrix(J, setting, blocks)
+    if impl.sample_period is None:
+        raise ValueError("discrete_matrix needs an implementation with a sample period")
+    return point_matrix(J, impl, blocks)
 
 
-def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
+def values(eigenvalues: np.ndarray, impls) -> np.ndarray:
     """Per point: the spectral abscissa (continuous) or the equivalent abscissa log(rho) / T_s (discrete).
 
-    ``eigenvalues``: (n, size) per point, ``settings``: n Settings.
+    ``eigenvalues``: (n, size) per point, ``impls``: n Implementations.
     """
     real_max = eigenvalues.real.max(axis=1)
     rho = np.abs(eigenvalues).max(axis=1)
-    out = np.empty(len(settings))
-    for j, s in enumerate(settings):
+    out = np.empty(len(impls))
+    for j, s in enumerate(impls):
         if s.sample_period is None:
             out[j] = real_max[j]
         else:
@@ -317,13 +288,13 @@ def values(eigenvalues: np.ndarray, settings) -> np.ndarray:
     return out
 
 
-def evaluate(jac: dict, settings, blocks=None) -> np.ndarray:
-    """The value (``values``) of n points: ``jac`` {output: (n, rows, cols)}, ``settings`` n Settings.
+def evaluate(jac: dict, impls, blocks=None) -> np.ndarray:
+    """The value (``values``) of n points: ``jac`` {output: (n, rows, cols)}, ``impls`` n Implementations.
 
     Points of one structure (size of the matrix) are stacked; matrices and eigenvalues are computed
     in chunks on every core (``in_chunks``), each point by the same calls as alone.
     """
-    n = len(settings)
+    n = len(impls)
     keys = list(jac)
     jac = {key: np.ascontiguousarray(jac[key]) for key in keys}  # C order, as one point alone: the same products
 
@@ -331,10 +302,10 @@ def evaluate(jac: dict, settings, blocks=None) -> np.ndarray:
         out = np.empty(idx.size)
         groups = {}
         for i, j in enumerate(idx):
-            groups.setdefault(_structure(settings[j]), []).append(i)
+            groups.setdefault(_structure(impls[j]), []).append(i)
         for sel in groups.values():
             sel = np.array(sel)
-            pts = [settings[j] for j in idx[sel]]
+            pts = [impls[j] for j in idx[sel]]
             mats = point_matrices({key: jac[key][idx[sel]] for key in keys}, pts, blocks)
             out[sel] = values(np.linalg.eigvals(mats), pts)
         return out
@@ -342,12 +313,12 @@ def evaluate(jac: dict, settings, blocks=None) -> np.ndarray:
     return in_chunks(chunk, n, np.arange(n))
 
 
-def eigen(gen, controller, x_eq, p, pm, k, setting: Setting) -> tuple:
+def eigen(gen, controller, x_eq, p, pm, k, impl: Implementation) -> tuple:
     """(eigenvalues, matrix) of one point at the equilibrium ``x_eq`` (``pvtol.analyze``'s evaluation)."""
     from .equilibrium import _params
 
     fn = jacobians(gen, controller)
     out = fn(x=np.asarray(x_eq, dtype=float), params=_params(gen, controller, p, pm, k))
     J = {key: np.array(out[key], dtype=float) for key in fn.name_out()}
-    M = point_matrix(J, setting, implementation.observer_blocks(gen, controller))
+    M = point_matrix(J, impl, implementation.observer_blocks(gen, controller))
     return np.linalg.eigvals(M), M

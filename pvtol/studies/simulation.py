@@ -16,12 +16,17 @@ import numpy as np
 
 from ..contract import rk4
 
-from ..core import gains, implementation
+from ..core import gains
+from ..core import implementation as impl_model
+from ..core.implementation import Implementation
+from ..core.options import options
+from ..core.scenario import Scenario, reference_gains
 from ..engines import wind
+from .analysis import hover_eigenvalues, rk4_amplification, rk4_verdict
 from ..engines.select import default_backend
 from ..engines.backend import check_backend, sampled_state_names
 from ..core.validation import (check_generated, check_memory, finite_scalar, resolve_model_parameters,
-                               resolve_parameters, step_count, wind_seed as check_wind_seed)
+                               resolve_parameters, wind_seed as check_wind_seed)
 
 #: What every run reports besides its controller's indices (``index_names`` in the manifest):
 #: largest |x_v| and |theta|, lowest y_v, whether y_v went below the ground (y_v < 0: the
@@ -85,9 +90,12 @@ class SimulationResult:
         The plant's parameters and the controller's model of them.
     state_names : list of str
         Names of the columns of ``x`` (``x[:, r.state_names.index("theta")]`` is theta).
-    implementation : dict or None
-        The implementation model of a sampled-data run (``Implementation.as_dict``); None for the
-        continuous loop.
+    implementation : pvtol.Implementation
+        How the controller ran (``implementation.ideal``: the continuous loop).
+    scenario : pvtol.Scenario
+        What it flew through (resolved: every field given).
+
+    ``to_dataframe()`` gives the run as a table, ``plot()`` as a figure, ``repr`` as one line.
     """
 
     controller: str
@@ -104,7 +112,41 @@ class SimulationResult:
     parameters: np.ndarray = field(default=None)
     model_parameters: np.ndarray = field(default=None)
     state_names: list = field(default=None)
-    implementation: dict = field(default=None)
+    implementation: Implementation = field(default=None)
+    scenario: Scenario = field(default=None)
+
+    def __repr__(self) -> str:
+        m = self.metrics
+        end = self.divergence or f"completed {m['t_end']:g} s"
+        impl = "" if self.implementation is None or self.implementation.ideal else f"; {self.implementation.describe()}"
+        keys = [k for k in ("ise_ey", "int_alpha_sq") if k in m]
+        return (f"SimulationResult({self.controller}, {self.t.size} samples, {end}"
+                + "".join(f", {k}={m[k]:.4g}" for k in keys) + f", settled={m.get('settled')}{impl})")
+
+    def to_dataframe(self):
+        """The run as a pandas DataFrame: a row per sample (indexed by t), a column per plant state (``x``),
+        applied input (``u_1``, ``u_2``: what the plant received), controller signal (``signal.<name>``: the
+        commanded u among them in the sampled loop) and running integral (``integral.<name>``). The unit of
+        every column is in ``DataFrame.attrs["units"]`` ({column: unit}; pvtol.core.units)."""
+        import pandas as pd
+
+        from ..core.units import unit
+
+        cols = {n: self.x[:, i] for i, n in enumerate(self.state_names)}
+        cols.update({f"u_{i + 1}": self.u[:, i] for i in range(self.u.shape[1])})
+        cols.update({f"signal.{n}": v for n, v in self.signals.items()})
+        cols.update({f"integral.{n}": v for n, v in self.integrals.items()})
+        df = pd.DataFrame(cols, index=pd.Index(self.t, name="t"))
+        df.attrs["units"] = {c: u for c in ["t", *df.columns] if (u := unit(c.split(".", 1)[-1]))}
+        df.attrs["controller"] = self.controller
+        return df
+
+    def plot(self, path=None, panels=None):
+        """The run's states and inputs against t, with units (pvtol.interface.figures.plot_run): the commanded and
+        the applied input where limits or lags act. Saved as a PNG at ``path`` if given; returns the Figure."""
+        from ..interface.figures.scenario import RUN_PANELS, plot_run  # the hand-off to the interface
+
+        return plot_run(self, path, RUN_PANELS if panels is None else panels)
 
 
 def initial_state(gen, controller, theta0) -> np.ndarray:
@@ -146,7 +188,7 @@ def _layout(gen, controller) -> _Layout:
 
 @dataclass(frozen=True)
 class _Run:
-    """What simulate makes of (controller, theta0, dt, horizon, with wind or not): checked, then kept."""
+    """What simulate makes of (controller, scenario, with wind or not): checked, then kept."""
 
     n_steps: int
     dt: float
@@ -154,36 +196,23 @@ class _Run:
     xa0: np.ndarray  # read-only: the initial state, admissible
 
 
-def _run_inputs(gen, controller, theta0, dt, horizon, windy: bool) -> _Run:
-    """The _Run of simulate's arguments (None: design.toml's); made once for plain numbers (``_run_cache``)."""
-    if all(v is None or type(v) is float or type(v) is int for v in (theta0, dt, horizon)):
-        return _run_cache(gen, controller, theta0, dt, horizon, windy)  # typed: 1 and 1.0 apart, no bools
-    return _make_run(gen, controller, theta0, dt, horizon, windy)
-
-
-def _make_run(gen, controller, theta0, dt, horizon, windy: bool) -> _Run:
-    """Check simulate's scenario arguments (ValueError naming the one at fault) and make its _Run."""
-    sim = gen.design["simulation"]
+@functools.lru_cache(maxsize=32)  # each holds its Generated alive
+def _run_inputs(gen, controller, scn, windy: bool) -> _Run:
+    """Check the resolved scenario ``scn`` for a run of ``controller`` (ValueError naming the field) and make
+    its _Run, once per (controller, scenario, wind or not)."""
     lay = _layout(gen, controller)
-    theta0 = sim["theta0"] if theta0 is None else theta0
-    dt = sim["dt"] if dt is None else dt
-    horizon = sim["horizon"] if horizon is None else horizon
-    n_steps = step_count(dt, horizon)
+    n_steps, dt = scn.steps, scn.dt
     # trajectory (with the states as returned and stacked), padded t and d, wind, outputs, signals
-    check_memory(lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {horizon!r})",
+    check_memory(lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {scn.horizon!r})",
                  8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"]) * (3 * lay.n_xa + lay.n_x + lay.n_y + 16),
                  "use a larger dt or a shorter horizon")
-    dt = float(dt)
-    xa0 = initial_state(gen, controller, theta0)
+    xa0 = initial_state(gen, controller, scn.theta0)
     first, why = health(gen, xa0[None, :], lay.state_names)
     if first is not None:
         raise ValueError(f"the initial state is already outside the admissible region: {why}")
-    hold = wind.hold(gen, dt) if windy else 1
+    hold = scn.wind_hold() if windy else 1
     xa0.flags.writeable = False
     return _Run(n_steps=n_steps, dt=dt, hold=hold, xa0=xa0)
-
-
-_run_cache = functools.lru_cache(maxsize=32, typed=True)(_make_run)  # each holds its Generated alive
 
 
 @functools.lru_cache(maxsize=16)
@@ -243,18 +272,9 @@ def health(gen, X: np.ndarray, state_names, admissible=None):
     return first, why
 
 
-def rk4_amplification(z) -> np.ndarray:
-    """|R(z)| of RK4, R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24: a mode exp(lambda t) is stable under RK4 at step dt iff
-    |R(lambda dt)| <= 1 (on the real axis for -2.785 <= z <= 0, on the imaginary axis for |z| <= 2.83)."""
-    z = np.asarray(z, dtype=complex)
-    return np.abs(1 + z * (1 + z * (1 / 2 + z * (1 / 6 + z / 24))))
-
-
 @functools.lru_cache(maxsize=64)  # each holds its Generated alive
 def _hover_spectrum(gen, controller, p: bytes, pm: bytes, k: bytes):
     """The closed loop's eigenvalues at hover (pvtol.analysis.hover_eigenvalues), None without an equilibrium."""
-    from .analysis import hover_eigenvalues
-
     ev, _, _ = hover_eigenvalues(gen, controller, *(np.frombuffer(b) for b in (p, pm, k)))
     if ev is not None:
         ev.flags.writeable = False
@@ -274,18 +294,16 @@ def _step_verdict(gen, controller, p: bytes, pm: bytes, k: bytes, dt: float) -> 
         return None, None
     stable = ev[ev.real < 0]
     where = f"the closed loop of {controller} at hover"
-    if stable.size and (rk4_amplification(stable * dt) > 1.0).any():
+    bound = float(gen.design["tuning"]["rk4_bound"])
+    verdict = rk4_verdict(ev, dt, bound)
+    if not verdict["stable"]:
         bad = stable[np.argmax(rk4_amplification(stable * dt))]
-        lo, hi = 0.0, dt  # the largest step at which every stable lambda dt is inside the region (bisection)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if (rk4_amplification(stable * mid) <= 1.0).all() else (lo, mid)
         return (f"dt = {dt!r}: RK4 is unstable for {where}: its eigenvalue {bad.real:.4g}{bad.imag:+.4g}j gives "
                 f"lambda dt = {bad.real * dt:.3g}{bad.imag * dt:+.3g}j, outside RK4's stability region "
                 f"|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 (|R| = {rk4_amplification(bad * dt):.3g}; on the real "
-                f"axis z >= -2.785); the run would diverge by the integrator alone: use dt < {lo:.4g}"), None
-    bound = float(gen.design["tuning"]["rk4_bound"])
-    top = float(np.abs(ev).max()) * dt
+                f"axis z >= -2.785); the run would diverge by the integrator alone: use dt < "
+                f"{verdict['largest_stable_dt']:.4g}"), None
+    top = verdict["max_abs_lambda_dt"]
     if top > bound:
         return None, (f"dt = {dt!r}: max |lambda| dt = {top:.3g} for {where}, above [tuning] rk4_bound = {bound:g} of "
                       f"design.toml: RK4 is stable but inaccurate (use dt <= {bound / np.abs(ev).max():.3g})")
@@ -304,10 +322,9 @@ def check_step(gen, controller, p, pm, k, dt) -> None:
         warnings.warn(warning, RuntimeWarning, stacklevel=3)
 
 
-def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=None, parameters=None,
-             gains_override=None, generated=None, backend=None, model_parameters=None, sample_period=None,
-             discretization=None, delay=None, noise=None, quantization=None, actuator_lag=None, limits=None,
-             noise_seed=None) -> SimulationResult:
+def simulate(controller="adrc", wind_seed=None, *, scenario=None, implementation=None, parameters=None,
+             model_parameters=None, gains_override=None, generated=None, backend=None, noise_seed=None,
+             **shorthand) -> SimulationResult:
     """Run the Section 4 scenario with one controller.
 
     Parameters
@@ -316,16 +333,25 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         One of the manifest's controllers (``pvtol.controller_names()``: 'adrc', 'adrc-printed', 'smc', ...).
     wind_seed : int, numpy.random.SeedSequence or None
         Seed of the crosswind (an integer >= 0); None means no wind.
-    theta0 : float, optional
-        Initial pendulum angle (rad); default from design.toml (0.1).
-    dt, horizon : float, optional
-        RK4 step and final time (s); defaults from design.toml ``[simulation]``. horizon
-        must be a multiple of dt, and with wind dt must divide the wind period
-        (``[wind] period``: the wind is a zero-order hold at that period).
+    scenario : pvtol.Scenario, optional
+        What the vehicle flies through: horizon, RK4 step dt, theta0, the reference y_d, the crosswind
+        model (pvtol.core.scenario); default design.toml's (the paper's Section 4). The horizon must be a
+        multiple of dt, and with wind dt must divide the wind period (the wind is a zero-order hold there).
+    implementation : pvtol.Implementation, optional
+        How the controller runs (pvtol.core.implementation): sample period, discretization, delay, noise,
+        quantization, actuator lags and limits; default ``[implementation]`` of design.toml, the
+        continuous loop. With a sample period the sampled-data loop runs (pvtol/contract/sampled.py):
+        ``u`` is then the input the plant receives, ``signals`` the controller's signals held from its
+        last sample (``u_cmd`` among them where limits or lags act), ``observer`` its discrete observers.
     parameters : dict or sequence, optional
         The true plant's parameters (see ``parameter_names``): a dict of some
         names (the others from assumptions.toml) or a full vector; default:
         assumptions.toml.
+    model_parameters : dict or sequence, optional
+        The parameters the controller was designed with (its cancellation
+        terms, input gains, flat output, hover thrust, LQR surfaces); a dict of
+        some names (the others from assumptions.toml) or a full vector;
+        default: the same as ``parameters``.
     gains_override : dict, optional
         {gain name: value} replacing entries of the default ``k``; each must
         satisfy its rule (``gain_rules`` of the manifest, e.g. sigma_1 > 0).
@@ -335,19 +361,13 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     backend : pvtol.engines.backend.Backend, optional
         Evaluation path, built for ``generated``; default: compiled C if a
         compiler works, else the CasADi VM.
-    model_parameters : dict or sequence, optional
-        The parameters the controller was designed with (its cancellation
-        terms, input gains, flat output, hover thrust, LQR surfaces); a dict of
-        some names (the others from assumptions.toml) or a full vector;
-        default: the same as ``parameters``.
-    sample_period, discretization, delay, noise, quantization, actuator_lag, limits : optional
-        The implementation model (pvtol.core.implementation; defaults: ``[implementation]`` of
-        design.toml, the continuous loop). With a sample period the sampled-data loop runs
-        (pvtol/contract/sampled.py): ``u`` is then the input the plant receives, ``signals``
-        the controller's signals held from its last sample, ``observer`` its discrete observers.
     noise_seed : int or numpy.random.SeedSequence, optional
         Seed of the measurement noise (its own stream, ``implementation.noise_stream``);
         default: ``wind_seed``, or 0 without wind.
+    **shorthand
+        The fields of ``scenario`` (``dt``, ``horizon``, ``theta0``) and of ``implementation``
+        (``sample_period``, ``discretization``, ``delay``, ``noise``, ``quantization``,
+        ``actuator_lag``, ``limits``) given loose: each replaces that field (pvtol.core.options).
 
     Returns
     -------
@@ -360,6 +380,8 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         than ``pvtol.core.validation.MAX_STEPS`` steps or ``MAX_RUN_BYTES`` of memory,
         and for a dt at which RK4 is unstable for the closed loop's eigenvalues
         at hover (lambda dt outside ``|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1``).
+    TypeError
+        For a keyword that is neither an argument nor of the shorthand.
 
     Warns
     -----
@@ -372,22 +394,22 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
     lay = _layout(gen, controller)
     wind_seed = check_wind_seed(wind_seed)
     check_backend(backend, gen)
-    run = _run_inputs(gen, controller, theta0, dt, horizon, wind_seed is not None)
+    scn, impl = options(gen, scenario, implementation, shorthand, "simulate")
+    run = _run_inputs(gen, controller, scn, wind_seed is not None)
     n_steps, dt = run.n_steps, run.dt
-    if parameters is None and model_parameters is None and gains_override is None:
+    override = reference_gains(scenario, gains_override)
+    if parameters is None and model_parameters is None and override is None:
         p, k = _default_inputs(gen, controller)  # checked once; k read by the kernel only
         p, pm = p.copy(), p.copy()
     else:
         p = resolve_parameters(gen, parameters)
         pm = resolve_model_parameters(gen, model_parameters, p)
-        k = gains.gain_vector(gen, controller, pm, gains_override)
-    impl = implementation.resolve(gen.design, dt, sample_period, discretization, delay, noise, quantization,
-                                  actuator_lag, limits)
+        k = gains.gain_vector(gen, controller, pm, override)
     if not impl.ideal:
-        return _simulate_sampled(gen, controller, impl, run, wind_seed, noise_seed, p, pm, k, backend)
+        return _simulate_sampled(gen, controller, scn, impl, run, wind_seed, noise_seed, p, pm, k, backend)
     check_step(gen, controller, p, pm, k, dt)
     be = backend or default_backend(gen)
-    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=run.hold, generated=gen, backend=be)
+    d = wind.wind_sequence(wind_seed, n_steps, scn.wind.scale, hold=run.hold, generated=gen, backend=be)
     t = np.arange(n_steps + 1, dtype=float)
     t *= dt  # j * dt, as dt * np.arange(n_steps + 1), in place
 
@@ -409,6 +431,7 @@ def simulate(controller="adrc", wind_seed=None, theta0=None, dt=None, horizon=No
         observer=X[:, n_plant:n_x], observer_names=info["state_names"][n_plant:],
         signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
         divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
+        implementation=impl, scenario=scn,
     )
 
 
@@ -423,15 +446,6 @@ def _metrics(index_names, integrals, monitor, first, t_end) -> dict:
     return metrics
 
 
-def check_lag(impl, dt) -> None:
-    """Refuse an actuator lag that RK4 at step ``dt`` cannot integrate: -dt/tau outside its region (z >= -2.785)."""
-    for i, tau in enumerate(impl.actuator_lag):
-        if tau > 0 and dt / tau > 2.785:
-            raise ValueError(f"actuator_lag[{i}] = {tau!r} s is too fast for RK4 at dt = {dt!r}: -dt/tau = "
-                             f"{-dt / tau:.3g} is outside RK4's stability region (z >= -2.785); use dt < {2.785 * tau:.4g} "
-                             "or a slower lag")
-
-
 def sampled_initial_state(gen, controller, xa0) -> np.ndarray:
     """The sampled loop's state at t = 0 from the continuous one's ``xa0``: the same plant, everything else 0."""
     info = gen.controller(controller)
@@ -442,16 +456,15 @@ def sampled_initial_state(gen, controller, xa0) -> np.ndarray:
     return out
 
 
-def _simulate_sampled(gen, controller, impl, run, wind_seed, noise_seed, p, pm, k, backend) -> SimulationResult:
+def _simulate_sampled(gen, controller, scn, impl, run, wind_seed, noise_seed, p, pm, k, backend) -> SimulationResult:
     """simulate() of the sampled-data loop (pvtol/contract/sampled.py)."""
     info = gen.controller(controller)
     n_steps, dt = run.n_steps, run.dt
-    check_lag(impl, dt)
     be = backend or default_backend(gen)
-    d = wind.wind_sequence(wind_seed, n_steps, gen.design["wind"]["scale"], hold=run.hold, generated=gen, backend=be)
+    d = wind.wind_sequence(wind_seed, n_steps, scn.wind.scale, hold=run.hold, generated=gen, backend=be)
     noise_seed = (wind_seed if wind_seed is not None else 0) if noise_seed is None else check_wind_seed(noise_seed)
-    ds = implementation.step_inputs(impl, d, n_steps, dt, noise_seed, gen)
-    kq = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
+    ds = impl_model.step_inputs(impl, d, n_steps, dt, noise_seed, gen)
+    kq = np.concatenate([k, impl_model.q_vector(gen, controller, pm, k, impl)])
     t = np.arange(n_steps + 1, dtype=float)
     t *= dt
     xa0 = sampled_initial_state(gen, controller, run.xa0)
@@ -472,7 +485,7 @@ def _simulate_sampled(gen, controller, impl, run, wind_seed, noise_seed, p, pm, 
         observer=X[:, n_plant:n_plant + n_o], observer_names=info["state_names"][n_plant:],
         signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
         divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
-        implementation=impl.as_dict(),
+        implementation=impl, scenario=scn,
     )
 
 

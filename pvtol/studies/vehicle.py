@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.generated import default_generated
+from ..core.implementation import Implementation
+from ..core.scenario import Scenario
 from .monte_carlo import montecarlo, run_seed
 from .simulation import simulate
 
@@ -58,11 +60,13 @@ def limits(gen=None) -> dict:
     return {"u1_min": 0.0, "u1_max": 2 * p["g"] * (p["m_v"] + p["m_p"]), "u2_max": U2_MAX}
 
 
-def configurations(gen=None) -> dict:
-    """The implementation models of the study at a rate: name -> keywords (sample_period set by the caller)."""
+def configurations(gen=None, rate=None, base: Implementation | None = None) -> dict:
+    """The implementation models of the study at ``rate`` (Hz): name -> Implementation, each ``base`` (default
+    the ideal loop's fields: forward Euler, no delay) with the configuration's fields and T_s = 1 / rate set."""
     lim = limits(gen)
+    base = Implementation() if base is None else base
     sensors = {"noise": SENSORS, "quantization": QUANTIZATION}
-    return {
+    kw = {
         "sampled": {},
         "sensors": sensors,
         "sensors, 20 ms motors": {**sensors, "actuator_lag": MOTORS[0]},
@@ -70,6 +74,8 @@ def configurations(gen=None) -> dict:
         "sensors, limits": {**sensors, "limits": lim},
         "sensors, 20 ms motors, limits": {**sensors, "actuator_lag": MOTORS[0], "limits": lim},
     }
+    period = None if rate is None else 1 / rate
+    return {name: base.replace(sample_period=period, **k) for name, k in kw.items()}
 
 
 @dataclass
@@ -85,21 +91,50 @@ class Row:
     indices: dict  # index -> {mean, p95, worst}
 
 
-def flight_computer_study(controllers=("adrc", "smc"), runs=100, seed=1, threads=None, progress=False,
-                          generated=None) -> list:
+def study_scenario(scenario: Scenario | None) -> Scenario:
+    """The study's scenario: ``scenario`` (default design.toml's) at the RK4 step DT unless it gives its own dt."""
+    scenario = Scenario() if scenario is None else scenario
+    return scenario if scenario.dt is not None else scenario.replace(dt=DT)
+
+
+def flight_computer_study(controllers=("adrc", "smc"), runs=100, seed=1, *, scenario=None, implementation=None,
+                          gains_override=None, rates=RATES, threads=None, progress=False, generated=None) -> list:
     """Monte Carlo of Section 4 (crosswind seeds ``run_seed(seed, i)``) for every controller, rate and configuration.
 
-    Returns a list of Row, the ideal loop first for each controller (at the same dt).
+    Parameters
+    ----------
+    controllers : sequence of str
+    runs, seed : int
+        Runs a configuration, and the seed of their crosswind and noise streams.
+    scenario : pvtol.Scenario, optional
+        Default design.toml's at dt = DT (``study_scenario``).
+    implementation : pvtol.Implementation, optional
+        The base of every configuration (``configurations``): e.g. the zoh discretization or a delay;
+        default the ideal loop's fields.
+    gains_override : dict, optional
+        Gains of the ADRC variants (a tuned gains file); the sliding mode keeps its own.
+    rates : sequence of float
+        Sample rates (Hz).
+    threads, progress, generated
+        As for ``pvtol.montecarlo``.
+
+    Returns
+    -------
+    list of Row
+        The ideal loop first for each controller (at the same dt), then every rate and configuration.
     """
     gen = generated or default_generated()
+    scn = study_scenario(scenario)
     rows = []
     for c in controllers:
-        mc = montecarlo(c, runs=runs, seed=seed, dt=DT, threads=threads, progress=progress, generated=gen)
+        over = gains_override if c.startswith("adrc") else None
+        mc = montecarlo(c, runs=runs, seed=seed, scenario=scn, implementation=Implementation(), threads=threads,
+                        progress=progress, generated=gen, gains_override=over)
         rows.append(_row(c, None, "ideal (continuous)", mc))
-        for rate in RATES:
-            for name, kw in configurations(gen).items():
-                mc = montecarlo(c, runs=runs, seed=seed, dt=DT, threads=threads, progress=progress, generated=gen,
-                                sample_period=1 / rate, **kw)
+        for rate in rates:
+            for name, impl in configurations(gen, rate, implementation).items():
+                mc = montecarlo(c, runs=runs, seed=seed, scenario=scn, implementation=impl, threads=threads,
+                                progress=progress, generated=gen, gains_override=over)
                 rows.append(_row(c, rate, name, mc))
     return rows
 
@@ -125,8 +160,8 @@ def chattering_study(controller="smc", rates=RATES, seed=1, window=(12.0, 18.0),
     gen = generated or default_generated()
     out = []
     for rate in (None, *rates):
-        kw = {} if rate is None else {"sample_period": 1 / rate}
-        r = simulate(controller, wind_seed=run_seed(seed, 0), dt=DT, generated=gen, **kw)
+        r = simulate(controller, wind_seed=run_seed(seed, 0), scenario=study_scenario(None), generated=gen,
+                     implementation=Implementation(sample_period=None if rate is None else 1 / rate))
         on = (r.t >= window[0]) & (r.t <= window[1])
         u2 = r.u[on, 1]
         out.append({"rate": rate, "switching_per_s": switching_rate(u2, r.t[on]),
@@ -150,9 +185,10 @@ def bandwidth_study(omega_alpha=(15.0, 20.0, 40.0), omega_F3=(0.25, 0.5, 1.0), r
             for noisy in (False, True):
                 var, ia, ie, div = [], [], [], 0
                 for i in range(seeds):
-                    r = simulate("adrc", wind_seed=run_seed(seed, i), dt=DT, generated=gen, sample_period=1 / rate,
-                                 gains_override={"omega_n_alpha": wa, "omega_n_F3": wf},
-                                 **({"noise": SENSORS, "quantization": QUANTIZATION} if noisy else {}))
+                    impl = Implementation(sample_period=1 / rate,
+                                          **({"noise": SENSORS, "quantization": QUANTIZATION} if noisy else {}))
+                    r = simulate("adrc", wind_seed=run_seed(seed, i), scenario=study_scenario(None), generated=gen,
+                                 implementation=impl, gains_override={"omega_n_alpha": wa, "omega_n_F3": wf})
                     div += bool(r.metrics["diverged"])
                     on = (r.t >= window[0]) & (r.t <= window[1])
                     var.append(float(np.var(r.u[on, 1])) if on.any() else math.nan)

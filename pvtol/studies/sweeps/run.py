@@ -21,6 +21,8 @@ import warnings
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
+from ...core.implementation import KEYWORDS as IMPLEMENTATION_KEYWORDS
+from ...core.options import split as split_shorthand
 from .spec import load_spec
 from .store import Store
 from .tasks import evaluate, prepare, split
@@ -171,7 +173,8 @@ def _check_arguments(scheduler, workers, progress):
     return workers
 
 
-def sweep(spec, out, scheduler=None, workers=None, progress=None, implementation=None) -> SweepResult:
+def sweep(spec, out, scheduler=None, workers=None, progress=None, *, implementation=None, scenario=None,
+          **shorthand) -> SweepResult:
     """Run a sweep: every grid point of ``spec`` over its wind seeds, on Dask, into a Parquet dataset in ``out``.
 
     Parameters
@@ -192,9 +195,15 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None, implementation
     progress : bool, optional
         Progress bar on stderr (tasks, runs, runs per second); default when
         stderr is a terminal.
-    implementation : dict, optional
+    implementation : pvtol.Implementation, optional
+        The implementation under the spec's ``[implementation]`` table and its implementation
+        axes (default design.toml's ``[implementation]``).
+    scenario : pvtol.Scenario, optional
+        The scenario under the spec's ``[scenario]`` table (its reference and crosswind model).
+    **shorthand
         Implementation keywords (sample_period, delay, noise, ...: pvtol.core.implementation)
-        set over the spec's ``[implementation]`` table, key by key, for every point.
+        set over the spec's ``[implementation]`` table, key by key, for every point (the command
+        line's flags).
 
     Returns
     -------
@@ -213,7 +222,8 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None, implementation
     t0 = time.perf_counter()
     workers = _check_arguments(scheduler, workers, progress)
     gen = default_generated()
-    s = load_spec(spec, gen, implementation)
+    _, keywords = split_shorthand(shorthand, "sweep", IMPLEMENTATION_KEYWORDS)
+    s = load_spec(spec, gen, keywords, implementation, scenario)
     store = Store(out, s, gen)
     store.open()
     if store.previous:

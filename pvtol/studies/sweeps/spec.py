@@ -42,7 +42,7 @@ value (for smc, K_L1 and K_L2 by LQR at the model's parameters). An
 implementation axis sets its keyword over ``[implementation]`` (a noise std
 axis one channel of its ``noise``); without either, the continuous loop runs.
 Every point's implementation is checked as ``pvtol.montecarlo`` would
-(``implementation.resolve``) before any task starts.
+(``Implementation.at_step``) before any task starts.
 """
 
 from __future__ import annotations
@@ -60,9 +60,10 @@ import numpy as np
 from ...contract.assumptions import physical_error
 
 from ...core import gains, implementation
+from ...core.implementation import Implementation
+from ...core.scenario import Scenario, reference_gains
 from ...engines.batch import MATH
-from ...core.validation import finite_scalar, integer, resolve_model_parameters, resolve_parameters, step_count
-from ...engines.wind import hold
+from ...core.validation import finite_scalar, integer, resolve_model_parameters, resolve_parameters
 
 TOP_KEYS = ("name", "controllers", "seeds", "seed", "block", "math", "scenario", "axes", "implementation")
 #: the prefix of a noise std axis: noise_std_<channel>, one of implementation.CHANNELS
@@ -121,8 +122,14 @@ class Spec:
     source : str
         The file it was read from, or ``"<dict>"``.
     implementation : dict
-        The ``[implementation]`` table: implementation keywords of every point
-        (empty: design.toml's, the continuous loop), under the implementation axes.
+        The ``[implementation]`` table: implementation keywords of every point, over ``base``,
+        under the implementation axes.
+    base : pvtol.Implementation
+        The implementation under the table (``sweep(implementation=...)``; default design.toml's
+        ``[implementation]``, the continuous loop).
+    world : pvtol.Scenario
+        The scenario under ``[scenario]`` (``sweep(scenario=...)``: its reference and wind); default
+        design.toml's.
     """
 
     name: str
@@ -135,6 +142,8 @@ class Spec:
     axes: list
     source: str
     implementation: dict = field(default_factory=dict)
+    base: Implementation | None = None
+    world: Scenario = field(default_factory=Scenario)
 
     @property
     def n_points(self) -> int:
@@ -143,8 +152,10 @@ class Spec:
 
     @property
     def sampled(self) -> bool:
-        """Whether some point may run the sampled-data loop (an ``[implementation]`` table or axis)."""
-        return bool(self.implementation) or any(a.kind == "implementation" for a in self.axes)
+        """Whether some point may run the sampled-data loop (an implementation with a sample period, or an axis)."""
+        base = self.base if self.base is not None else Implementation()
+        return (bool(self.implementation) or not base.ideal
+                or any(a.kind == "implementation" for a in self.axes))
 
     @property
     def n_runs(self) -> int:
@@ -158,11 +169,19 @@ class Spec:
         for i, (c, *values) in enumerate(grid):
             yield Point(i, c, dict(zip(names, values)))
 
+    def point_implementation(self, point: Point) -> Implementation:
+        """The Implementation of ``point``: ``base``, the ``[implementation]`` table, the point's implementation axes."""
+        base = self.base if self.base is not None else Implementation()
+        return implementation.at_axes(base, {a.name: point.coords[a.name] for a in self.axes
+                                             if a.kind == "implementation"}, self.implementation)
+
+    def point_scenario(self) -> Scenario:
+        """The Scenario of every point: ``world`` with the ``[scenario]`` table (horizon, dt, theta0)."""
+        return self.world.replace(**self.scenario)
+
     def arguments(self, point: Point) -> dict:
         """The ``pvtol.montecarlo`` keyword arguments of ``point`` (without runs and first_run)."""
         plant, model, gain = {}, {}, {}
-        impl = implementation.axis_keywords(self.implementation, {a.name: point.coords[a.name] for a in self.axes
-                                                                 if a.kind == "implementation"})
         for a in self.axes:
             v = point.coords[a.name]
             if a.kind == "gain":
@@ -176,7 +195,8 @@ class Spec:
                     model[a.name] = v
         # the model is given explicitly: a parameter varied in the plant only stays nominal in the model
         return {"controller": point.controller, "seed": self.seed, "parameters": plant, "model_parameters": model,
-                "gains_override": gain, "math": self.math, **self.scenario, **impl}
+                "gains_override": gain, "math": self.math, "scenario": self.point_scenario(),
+                "implementation": self.point_implementation(point)}
 
     def canonical(self) -> dict:
         """Everything that defines the runs, as JSON-able data (what the fingerprint hashes).
@@ -192,12 +212,25 @@ class Spec:
                                          [repr(x) for x in v] if isinstance(v, (list, tuple)) else
                                          v if isinstance(v, str) else repr(v))
                                      for k, v in self.implementation.items()}
+        if self.base is not None:  # given as an object (pvtol.sweep(implementation=...))
+            out["base_implementation"] = _canonical(self.base.as_dict())
+        if self.world != Scenario():  # a reference or wind of sweep(scenario=...)
+            out["world"] = _canonical(self.world.as_dict())
         return out
 
     def fingerprint(self, gen) -> str:
         """SHA-256 of the canonical spec and the generated/ fingerprint: names the sweep's sub-directory."""
         text = json.dumps({"spec": self.canonical(), "generated": gen.fingerprint}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _canonical(v):
+    """Plain data with every number as its repr (exact, as the fingerprint needs)."""
+    if isinstance(v, dict):
+        return {k: _canonical(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_canonical(x) for x in v]
+    return v if v is None or isinstance(v, str) else repr(v)
 
 
 def _table(where, value, allowed):
@@ -273,7 +306,7 @@ def _values(name, ax) -> tuple:
     return tuple(float(v) for v in out)
 
 
-def load_spec(spec, gen, implementation=None) -> Spec:
+def load_spec(spec, gen, keywords=None, implementation=None, scenario=None) -> Spec:
     """Read and check a sweep spec, from a TOML file or a dict, against the generated/ in use.
 
     Parameters
@@ -282,9 +315,15 @@ def load_spec(spec, gen, implementation=None) -> Spec:
         A TOML file, or a dict with the same keys.
     gen : pvtol.Generated
         Gives the controllers, parameters, gains and scenario defaults.
-    implementation : dict, optional
+    keywords : dict, optional
         Implementation keywords set over the spec's ``[implementation]`` table,
         key by key (the command line's flags); part of the fingerprint.
+    implementation : pvtol.Implementation, optional
+        The implementation under the spec's ``[implementation]`` table (default design.toml's);
+        part of the fingerprint.
+    scenario : pvtol.Scenario, optional
+        The scenario under the spec's ``[scenario]`` table (its reference and crosswind; horizon,
+        dt and theta0 where the table does not give them); part of the fingerprint.
 
     Returns
     -------
@@ -311,18 +350,23 @@ def load_spec(spec, gen, implementation=None) -> Spec:
         source = str(path)
     else:
         raise SpecError(f"spec = {spec!r}: expected the path of a TOML file or a dict")
-    if implementation:
-        if not isinstance(implementation, dict):
-            raise SpecError(f"implementation = {implementation!r}: expected a dict of implementation keywords")
+    if keywords:
+        if not isinstance(keywords, dict):
+            raise SpecError(f"keywords = {keywords!r}: expected a dict of implementation keywords")
         table = data.get("implementation", {})
-        data = {**data, "implementation": {**(table if isinstance(table, dict) else {}), **implementation}}
+        data = {**data, "implementation": {**(table if isinstance(table, dict) else {}), **keywords}}
+    if implementation is not None and not isinstance(implementation, Implementation):
+        raise SpecError(f"implementation = {implementation!r}: expected a pvtol.Implementation (the base of the "
+                        "spec's [implementation] table)")
+    if scenario is not None and not isinstance(scenario, Scenario):
+        raise SpecError(f"scenario = {scenario!r}: expected a pvtol.Scenario (the base of the spec's [scenario])")
     try:
-        return _check(data, source, gen)
+        return _check(data, source, gen, implementation, scenario or Scenario())
     except SpecError as exc:
         raise SpecError(f"sweep spec {source}: {exc}") from None
 
 
-def _check(data, source, gen) -> Spec:
+def _check(data, source, gen, base, world) -> Spec:
     _table("the spec", data, TOP_KEYS)
     for key in ("name", "controllers", "seeds"):
         if key not in data:
@@ -348,14 +392,13 @@ def _check(data, source, gen) -> Spec:
     if math not in MATH:
         raise SpecError(f"math = {math!r}; allowed: {', '.join(MATH)}")
 
-    sim = gen.design["simulation"]
     sc = _table("[scenario]", data.get("scenario", {}), SCENARIO_KEYS)
-    scenario = {k: _number(f"scenario.{k}", sc.get(k, sim[k])) for k in SCENARIO_KEYS}
     try:
-        step_count(scenario["dt"], scenario["horizon"])
-        hold(gen, scenario["dt"])
+        resolved = world.replace(**{k: _number(f"scenario.{k}", v) for k, v in sc.items()}).resolve(gen.design)
+        resolved.wind_hold()
     except ValueError as exc:
         raise SpecError(f"[scenario]: {exc}") from None
+    scenario = {k: getattr(resolved, k) for k in SCENARIO_KEYS}
 
     impl = _implementation_table(data.get("implementation", {}))
 
@@ -405,7 +448,11 @@ def _check(data, source, gen) -> Spec:
                     raise SpecError(f"axes.{name}: {why}")
         axes.append(Axis(name, kind, vary, values))
 
-    spec = Spec(study, list(controllers), seeds, seed, block, math, scenario, axes, source, impl)
+    if base is None and not gen.design["implementation"]["sample_period"]:
+        base_impl = None  # design.toml's, the continuous loop: the spec's fingerprint stays what it was
+    else:
+        base_impl = base if base is not None else Implementation.from_design(gen.design)
+    spec = Spec(study, list(controllers), seeds, seed, block, math, scenario, axes, source, impl, base_impl, world)
     _check_points(spec, gen)
     return spec
 
@@ -437,18 +484,15 @@ def _implementation_table(table) -> dict:
 
 
 def _check_points(spec: Spec, gen) -> None:
-    """Every point's parameters and gains as pvtol.montecarlo would check them, before any task starts."""
-    from ..simulation import check_lag
-
+    """Every point's parameters, gains and implementation as pvtol.montecarlo would check them, before any task
+    starts."""
     for point in spec.points():
-        args = spec.arguments(point)
         try:
+            args = spec.arguments(point)
             p = resolve_parameters(gen, args["parameters"])
             pm = resolve_model_parameters(gen, args["model_parameters"], p)
-            gains.gain_vector(gen, point.controller, pm, args["gains_override"])
-            impl = implementation.resolve(gen.design, spec.scenario["dt"],
-                                          **{k: args[k] for k in implementation.KEYWORDS if k in args})
-            check_lag(impl, spec.scenario["dt"])
+            gains.gain_vector(gen, point.controller, pm, reference_gains(spec.world, args["gains_override"]))
+            args["implementation"].at_step(spec.scenario["dt"])
         except ValueError as exc:
             coords = ", ".join(f"{k} = {v!r}" for k, v in point.coords.items())
             raise SpecError(f"point {point.index} ({point.controller}{', ' if coords else ''}{coords}): {exc}") \

@@ -39,12 +39,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from ...core import gains as gains_mod, implementation
+from ...core import gains as gains_mod
+from ...core.implementation import Implementation, step_inputs
+from ...core.scenario import Scenario
 from ...engines import wind as wind_mod
 from ...engines.select import default_backend
 from ...core.controllers import check, function_name
 from ..monte_carlo import run_seed, summarize
-from ..simulation import check_lag, initial_state
+from ..simulation import initial_state
+from ...core.options import options
 from ...core.validation import check_generated, finite_scalar, integer, resolve_parameters, step_count
 from .gains_file import GAIN_TABLES, gains_toml, write_text_atomic
 from .objective import WEIGHTED, RunSet, check_differentiable, weight_vector
@@ -158,8 +161,10 @@ class TuneResult:
         ``start``/``tuned``: the indices of the no-wind scenario at the nominal plant.
     heldout : dict
         ``start``/``tuned``: Monte Carlo summaries over held-out plants and seeds (``runs``, ``plants``).
-    implementation : dict or None
-        The implementation model of every run (``Implementation.as_dict``); None: the continuous loop.
+    implementation : pvtol.Implementation
+        How the controller ran in every run (``implementation.ideal``: the continuous loop).
+    scenario : pvtol.Scenario
+        What every run flew through (resolved).
     elapsed : float
         Wall time of the tuning (s).
     message : str
@@ -186,7 +191,8 @@ class TuneResult:
     heldout: dict = field(default_factory=dict)
     elapsed: float = 0.0
     message: str = ""
-    implementation: dict = field(default=None)
+    implementation: Implementation = field(default_factory=Implementation)
+    scenario: Scenario = field(default=None)
 
     def toml(self, gen=None) -> str:
         """The gains file text (design.toml's loop tables) with a header saying how it was made."""
@@ -199,9 +205,26 @@ class TuneResult:
                   f"{len(self.plants)} plants ({box}), controller at the nominal model\n"
                   f"stability margin asked: sigma = {self.sigma:g}; reached: {self.sigma_achieved:.4g} "
                   f"({'feasible' if self.feasible else 'NOT feasible'})\n"
-                  + (f"implementation: {_describe(self.implementation)}\n" if self.implementation else "")
+                  + (f"implementation: {self.implementation.describe()}\n" if not self.implementation.ideal else "")
                   + "load with pvtol.load_gains(path) or --gains FILE")
         return gains_toml(self.gains, self.controller, gen, header)
+
+    def report(self) -> str:
+        """The result as text: the margin reached and the verdict, the eigenvalues and the held-out checks."""
+        lines = [f"sigma reached: {self.sigma_achieved:.4g} (asked {self.sigma:g}): "
+                 f"{'feasible' if self.feasible else 'NOT feasible'}; {self.message or 'ok'}"]
+        for label in ("start", "tuned"):
+            e = self.eigen.get(label)
+            if e:
+                lines.append(f"{label}: max Re at hover per plant {', '.join(f'{v:+.4f}' for v in e['max_real'])}; "
+                             f"max |lambda| dt {max(e['rk4']):.3f}")
+            h = self.heldout.get(label)
+            if h:
+                means = ", ".join(f"{k} {h['indices'][k]['mean']:.4g}" for k in ("int_alpha_sq", "ise_ey",
+                                                                                 "int_u1_sq", "int_u2_sq"))
+                lines.append(f"  held-out: {h['runs']} runs over {h['plants']} plant(s), diverged {h['diverged']}; "
+                             f"means {means}")
+        return "\n".join(lines)
 
     def save(self, path, gen=None) -> None:
         """Write the gains file (atomically)."""
@@ -216,46 +239,15 @@ class TuneResult:
             "plants": [p.tolist() for p in self.plants], "box": {k: list(v) for k, v in self.box.items()},
             "seeds": self.seeds, "seed": self.seed, "eigen": self.eigen, "nominal": self.nominal,
             "heldout": self.heldout, "elapsed": self.elapsed, "message": self.message,
-            **({"implementation": self.implementation} if self.implementation is not None else {}),
+            "implementation": self.implementation.as_dict(), "scenario": self.scenario.as_dict(),
         }
 
-    def plot(self, path) -> None:
-        """Convergence (objective, constraint) and the held-out indices before and after, as one PNG.
+    def plot(self, path):
+        """Convergence (objective, constraint) and the held-out indices before and after, as one PNG
+        (pvtol.interface.figures.tuning). Returns the path."""
+        from ...interface.figures.tuning import plot_tuning  # the hand-off to the interface (docs/architecture.md)
 
-        Parameters
-        ----------
-        path : str or Path
-            The PNG to write.
-        """
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(1, 3, figsize=(14, 4))
-        if self.objective:
-            ax[0].plot(self.objective, "o-")
-        ax[0].set(title="objective (mean weighted indices)", xlabel="iteration (phase 2)", yscale="log")
-        n1 = len(self.phase1)
-        ax[1].plot(range(-n1, 0), self.phase1, "o-", color="tab:red", label="phase 1")
-        ax[1].plot(range(len(self.constraint)), self.constraint, "o-", color="tab:blue", label="phase 2")
-        ax[1].axhline(-self.sigma, color="k", ls="--", label=f"-sigma = {-self.sigma:g}")
-        ax[1].set(title="worst smooth spectral abscissa", xlabel="iteration", yscale="symlog")
-        ax[1].legend()
-        keys = [k for k in WEIGHTED if k in self.heldout.get("start", {}).get("indices", {})]
-        if keys:
-            before = np.array([self.heldout["start"]["indices"][k]["mean"] for k in keys])
-            after = np.array([self.heldout["tuned"]["indices"][k]["mean"] for k in keys])
-            x = np.arange(len(keys))
-            ax[2].bar(x - 0.2, np.nan_to_num(before), 0.4, label="start (none if every run diverged)")
-            ax[2].bar(x + 0.2, after, 0.4, label="tuned")
-            ax[2].set_xticks(x, keys)
-            d0, d1 = self.heldout["start"]["diverged"], self.heldout["tuned"]["diverged"]
-            ax[2].set(title=f"held-out means, completed runs (diverged {d0} -> {d1})", yscale="log")
-            ax[2].legend()
-        fig.tight_layout()
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        return plot_tuning(self, path)
 
 
 def _say(progress, text):
@@ -263,17 +255,14 @@ def _say(progress, text):
         print(text, file=sys.stderr, flush=True)
 
 
-def _describe(model: dict) -> str:
-    return implementation.Implementation(**{**model, "actuator_lag": tuple(model["actuator_lag"])}).describe()
-
-
-def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=None, impl=None) -> dict:
+def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=None, scenario=None,
+            implementation=None) -> dict:
     """A Monte Carlo over plants and seeds that the objective did not use (``runs`` runs in all).
 
     With a box: ``runs // 8`` plants drawn uniformly from it (numpy's Generator of
     ``seed + 1``), 8 crosswind runs each, plant j with ``pvtol.montecarlo(seed = seed + 1 + j)``;
     without: ``runs`` runs at the nominal plant, ``montecarlo(seed = seed + 1)``.
-    The controller is at ``p_model`` throughout; ``impl``: the implementation keywords of every run.
+    The controller is at ``p_model`` throughout; ``scenario`` and ``implementation`` those of every run.
     """
     from ..monte_carlo import montecarlo
 
@@ -288,7 +277,7 @@ def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=N
     for j, plant in enumerate(plants):
         r = montecarlo(controller, runs=per, seed=seed + 1 + j, parameters=plant or None, model_parameters=p_model,
                        gains_override=gains_override, generated=gen, threads=threads, progress=False,
-                       **(impl or {}))
+                       scenario=scenario, implementation=implementation)
         parts.append(r.runs)
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     out = summarize(merged)
@@ -297,10 +286,9 @@ def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=N
     return out
 
 
-def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None, seed=None, max_iter=100,
-         heldout_runs=1000, start=None, progress=True, threads=None, generated=None, sample_period=None,
-         discretization=None, delay=None, noise=None, quantization=None, actuator_lag=None,
-         limits=None) -> TuneResult:
+def tune(controller, gains=None, *, seeds=None, box=None, sigma=None, weights=None, seed=None, max_iter=100,
+         heldout_runs=1000, start=None, progress=True, threads=None, generated=None, scenario=None,
+         implementation=None, **shorthand) -> TuneResult:
     """Tune gains of an ADRC loop: exact gradients of the weighted 30 s indices, stability at hover as constraint.
 
     Parameters
@@ -333,13 +321,16 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
         Worker threads of the objective and the Monte Carlo (default: every core).
     generated : pvtol.Generated, optional
         Another generated/ directory.
-    sample_period, discretization, delay, noise, quantization, actuator_lag, limits : optional
-        The implementation model of the runs, as for ``pvtol.simulate`` (default: the
+    scenario : pvtol.Scenario, optional
+        The scenario of every run (its dt, horizon, theta0, reference, wind); default design.toml's.
+    implementation : pvtol.Implementation, optional
+        The implementation model of the runs, as for ``pvtol.simulate`` (default: design.toml's, the
         continuous loop). With a sample period the objective's runs are the sampled-data
         loop's (run i's noise from ``run_seed(seed, i)``), differentiated through the
         discrete observer: ``discretization`` must be 'forward-euler'. The held-out
-        Monte Carlo and the nominal runs use it too; the stability constraints are the
-        continuous loop's at hover.
+        Monte Carlo and the nominal runs use it too, and the stability constraint is that loop's.
+    **shorthand
+        The scenario's and the implementation's fields loose, as for ``pvtol.simulate``.
 
     Returns
     -------
@@ -389,14 +380,8 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     w = weight_vector(gen, controller, weights)
     threads = integer("threads", threads, 1, allow_none=True)
 
-    sim = gen.design["simulation"]
-    dt = float(sim["dt"])
-    steps = step_count(dt, sim["horizon"])
-    impl_kw = {key: v for key, v in zip(implementation.KEYWORDS, (sample_period, discretization, delay, noise,
-                                                                   quantization, actuator_lag, limits))
-               if v is not None}
-    impl = implementation.resolve(gen.design, dt, **impl_kw)
-    check_lag(impl, dt)
+    scn, impl = options(gen, scenario, implementation, shorthand, "tune")
+    dt, steps = scn.dt, scn.steps
     check_differentiable(impl)
     p_model = gen.default_parameters()
     all_names = gen.controller(controller)["gain_names"]
@@ -410,15 +395,15 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
 
     plants = box_plants(gen, box)
     be = default_backend(gen)
-    hold = wind_mod.hold(gen, dt)
+    hold = scn.wind_hold()
     n_w = wind_mod.samples(steps, hold)
-    scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
+    scale = scn.wind_scale()
     winds = [wind_mod.held(be.wind(wind_mod.uniforms(run_seed(seed, i), n_w), scale), steps, hold)
              for i in range(seeds)]
     if not impl.ideal:  # each run's per-step input of the sampled loop: its wind, its noise, the schedule
-        winds = [implementation.step_inputs(impl, d, steps, dt, run_seed(seed, i), gen)
+        winds = [step_inputs(impl, d, steps, dt, run_seed(seed, i), gen)
                  for i, d in enumerate(winds)]
-    runset = RunSet(gen, controller, plants, p_model, winds, initial_state(gen, controller, sim["theta0"]), dt, w,
+    runset = RunSet(gen, controller, plants, p_model, winds, initial_state(gen, controller, scn.theta0), dt, w,
                     threads=threads, impl=impl)
     stabs = [HoverStability(gen, controller, p, p_model, tu["softmax_beta"], dt) for p in plants]
     rk4_bound = float(tu["rk4_bound"])
@@ -460,7 +445,7 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
         return cache[key]
 
     result = TuneResult(controller, names, start_gains, dict(start_gains), sigma=sigma, plants=plants, box=box,
-                        seeds=seeds, seed=seed, implementation=None if impl.ideal else impl.as_dict())
+                        seeds=seeds, seed=seed, implementation=impl, scenario=scn)
 
     # -- phase 1: stabilize (minimize the worst smooth abscissa), if the start breaks the margin
     z = z0.copy()
@@ -615,11 +600,11 @@ def tune(controller, gains=None, seeds=None, box=None, sigma=None, weights=None,
     from ..simulation import simulate
 
     for label, g in (("start", result.start), ("tuned", result.gains)):
-        r = simulate(controller, gains_override=g, generated=gen, **impl_kw)
+        r = simulate(controller, gains_override=g, generated=gen, scenario=scn, implementation=impl)
         result.nominal[label] = {kk: v for kk, v in r.metrics.items()}
     if heldout_runs:
         for label, g in (("start", result.start), ("tuned", result.gains)):
-            result.heldout[label] = heldout(gen, controller, g, box, p_model, seed, heldout_runs, threads, impl_kw)
+            result.heldout[label] = heldout(gen, controller, g, box, p_model, seed, heldout_runs, threads, scn, impl)
     result.elapsed = time.perf_counter() - t_start
     _say(progress, f"tune {controller}: sigma reached {result.sigma_achieved:.4g} "
                    f"({'feasible' if result.feasible else 'not feasible'} for sigma = {sigma:g}) "

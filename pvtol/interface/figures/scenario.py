@@ -10,7 +10,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from ..core.units import label as unit_label  # noqa: E402
+from ...core.units import label as unit_label  # noqa: E402
 
 STYLES = {"adrc": dict(ls="-", color="C0"), "adrc-printed": dict(ls=":", color="C2"), "smc": dict(ls="-.", color="C3"),
           "smc-printed": dict(ls="--", color="C1")}
@@ -74,10 +74,31 @@ def _switching_window(t, u, window):
     return float(t[min(i, len(t) - 1)])
 
 
+def applied_input(r, i: str):
+    """u_i as the plant received it where the implementation's limits or lags make it differ from the command
+    (``r.u``; ``r.signals`` holds the command), else None."""
+    impl = getattr(r, "implementation", None)
+    if impl is None or impl.ideal or not (impl.limited or any(impl.actuator_lag)):
+        return None
+    applied = np.asarray(r.u[:, int(i) - 1], dtype=float)
+    return None if np.array_equal(applied, np.asarray(r.signals[f"u_{i}"], dtype=float)) else applied
+
+
 def _plot_input(ax, r, i: str, labels=None):
-    """Panel of u_i of one run; a chattering input as its running mean in its min/max envelope, plus an inset."""
+    """Panel of u_i of one run; a chattering input as its running mean in its min/max envelope, plus an inset.
+
+    Where limits or lags act (``applied_input``), the command and what the plant received, each labelled.
+    """
     u = np.asarray(r.signals[f"u_{i}"], dtype=float)
     ylabel = unit_label(f"u_{i}", f"$u_{i}$")
+    applied = applied_input(r, i)
+    if applied is not None:
+        name = label(r.controller) if labels is None else labels[0]
+        _plot(ax, [r], _sig(f"u_{i}"), ylabel, [f"{name}: commanded"])
+        ax.plot(r.t, applied, color="k", lw=0.9, ls="--", label="applied (after the actuators' limits and lags)")
+        ax.set_title(r.implementation.describe(), fontsize=6)
+        ax.legend(fontsize=7)
+        return
     if not chatters(u):
         _plot(ax, [r], _sig(f"u_{i}"), ylabel, labels)
         return
@@ -179,15 +200,58 @@ def write_figures(results, out_dir, title_suffix="", labels=None) -> list[Path]:
     return paths
 
 
+#: what ``plot_run`` draws by default: plant states and inputs
+RUN_PANELS = ("y_v", "x_v", "alpha", "theta", "u_1", "u_2")
+
+
+def plot_run(result, path=None, panels=RUN_PANELS):
+    """One run (a SimulationResult) as a column of panels against t: plant states by their names, signals (the
+    controller's outputs: u_1, u_2, y_d, O_alpha, ...) by theirs, each with its unit; u_i with what the plant
+    received where limits or lags act. Saved as a PNG at ``path`` if given. Returns the matplotlib Figure.
+
+    Parameters
+    ----------
+    result : pvtol.SimulationResult
+    path : str or Path, optional
+    panels : sequence of str
+        State names (``result.state_names``) or signal names (``result.signals``).
+    """
+    unknown = [p for p in panels if p not in result.state_names and p not in result.signals]
+    if unknown:
+        raise ValueError(f"panels: unknown name(s) {', '.join(map(repr, unknown))}; allowed: the states "
+                         f"{', '.join(result.state_names)} and the signals {', '.join(result.signals)}")
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 1.9 * len(panels)), sharex=True, squeeze=False)
+    for ax, name in zip(axes[:, 0], panels):
+        if name in ("u_1", "u_2"):
+            _plot_input(ax, result, name[-1])
+        elif name in result.state_names:
+            _plot(ax, [result], _state(name), unit_label(name))
+            if name == "y_v" and "y_d" in result.signals:
+                ax.plot(result.t, result.signals["y_d"], "k--", lw=0.8, label=r"$y_d$")
+                ax.legend(fontsize=7)
+        else:
+            _plot(ax, [result], _sig(name), unit_label(name))
+        if ax is not axes[-1, 0]:
+            ax.set_xlabel("")
+    what = result.implementation.describe() if result.implementation is not None else ""
+    fig.suptitle(f"{label(result.controller)}" + (f"; {result.divergence}" if result.divergence else "")
+                 + (f"\n{what}" if what else ""), fontsize=9)
+    fig.tight_layout()
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    return fig
+
+
 def chattering_figure(path, seed=1, rates=(100, 500), window=(14.0, 14.1)) -> Path:
     """u_2 of smc on the plateau, continuous and sampled at ``rates`` Hz (pvtol.studies.vehicle): one PNG.
 
     The continuous sign law switches where the sliding variable crosses zero inside the RK4 stages;
     a sampled one holds each sign over a period and switches at the sample rate.
     """
-    from ..studies.monte_carlo import run_seed
-    from ..studies.simulation import simulate
-    from ..studies.vehicle import DT
+    from ...studies.monte_carlo import run_seed
+    from ...studies.simulation import simulate
+    from ...studies.vehicle import DT
 
     fig, axes = plt.subplots(len(rates) + 1, 1, figsize=(8, 1.8 * (len(rates) + 1)), sharex=True)
     for ax, rate in zip(axes, (None, *rates)):

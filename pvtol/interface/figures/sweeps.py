@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import json
 
-from ..core.units import label as unit_label
-from ..studies.monte_carlo import FLAGS
-from ..studies.sweeps.store import read_sweep, sweep_directory
+from ...core.units import label as unit_label
+from ...studies.monte_carlo import FLAGS
+from ...studies.sweeps.store import read_sweep, sweep_directory
 
 MAX_BOXES = 40
 
