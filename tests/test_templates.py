@@ -1,8 +1,15 @@
 """The C templates (pvtol/contract/templates.py): filled strictly, and every shipped template by its real path."""
 
+from pathlib import Path
+
 import pytest
 
+from pvtol.contract import templates
 from pvtol.contract.templates import CTemplate, TemplateError
+from pvtol.engines import flight_code
+
+ROOT = Path(__file__).resolve().parent.parent
+FLIGHT_TEMPLATES = ROOT / "pvtol" / "engines" / "templates" / "flight"
 
 
 def test_a_missing_placeholder_raises_naming_it_and_the_file():
@@ -58,3 +65,32 @@ def test_read_names_the_template_by_its_path(tmp_path):
     assert t.name == str(path) and t.fill(N=2) == "2\n"
     with pytest.raises(TemplateError, match="k.in.c: no value"):
         t.fill()
+
+
+@pytest.fixture
+def filled(monkeypatch):
+    """{template name: how often it was filled} while the test runs (every fill of CTemplate recorded)."""
+    seen = {}
+    fill = CTemplate.fill
+
+    def recording(self, **values):
+        seen[Path(self.name).name] = seen.get(Path(self.name).name, 0) + 1
+        return fill(self, **values)
+
+    monkeypatch.setattr(templates.CTemplate, "fill", recording)
+    return seen
+
+
+def _shipped(directory: Path) -> set:
+    names = {p.name for p in directory.iterdir() if p.name.endswith((".in.c", ".in.h"))}
+    for name in names:
+        CTemplate.read(directory / name)  # every $ of each is a placeholder or $$
+    return names
+
+
+@pytest.mark.parametrize("discretization, precision", [("forward-euler", "double"), ("zoh", "single")])
+def test_every_flight_template_is_filled_by_the_export(filled, tmp_path, discretization, precision):
+    ex = flight_code.export("adrc", 0.01, tmp_path, discretization=discretization, precision=precision)
+    assert filled == {name: 1 for name in _shipped(FLIGHT_TEMPLATES)}
+    for key in ("header", "source", "example"):
+        assert "${" not in ex.files[key].read_text()

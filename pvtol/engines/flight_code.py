@@ -32,7 +32,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import string
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -41,6 +40,7 @@ import casadi as ca
 import numpy as np
 
 from ..contract import sampled
+from ..contract.templates import CTemplate
 from ..core import gains as gains_mod
 from ..core import implementation
 from ..core.units import UNITS
@@ -217,7 +217,8 @@ def _controller_reads(parts, fn) -> list:
 
 
 def _fill(template: str, **values) -> str:
-    return string.Template(resources.files(__package__).joinpath(_TEMPLATES, template).read_text()).substitute(values)
+    """The flight template ``template`` (in engines/templates/flight/) filled with ``values``, every one used."""
+    return CTemplate.read(resources.files(__package__).joinpath(_TEMPLATES, template)).fill(**values)
 
 
 def _array(values, real) -> str:
@@ -351,36 +352,39 @@ def export(controller="adrc", sample_period=None, out="flight", discretization=N
         + [f"#define {U}Z_{n.upper()} {i}" for i, n in enumerate(z_names)]
         + [f"#define {U}Y_{n.upper()} {i}" for i, n in enumerate(y_names)]
         + [f"#define {U}XO_{n.upper()} {i}" for i, n in enumerate(entry["observer_names"])])
-    values = dict(
-        P=P, U=U, c=cn, controller=controller, real=real, precision=precision,
-        casadi=ca.__version__, manifest=gen.manifest.get("manifest_sha256", "")[:16],
-        n_k=parts.n_k, n_pm=len(pm_names), n_z=parts.n_z, n_y=parts.n_y, n_o=parts.n_o, n_nu=parts.n_nu,
-        n_m=parts.n_m, n_kq=n_kq, n_o_arr=max(parts.n_o, 1), n_nu_arr=max(parts.n_nu, 1),
+    # each template's values, every one of them used (CTemplate.fill): those of all three, of the header and the
+    # source both, of the header, of the source
+    names = dict(P=P, U=U, c=cn, controller=controller)
+    both = dict(casadi=ca.__version__, n_o=parts.n_o, n_o_arr=max(parts.n_o, 1), n_nu_arr=max(parts.n_nu, 1))
+    header = dict(
+        real=real, precision=precision, manifest=gen.manifest.get("manifest_sha256", "")[:16],
+        n_k=parts.n_k, n_pm=len(pm_names), n_z=parts.n_z, n_y=parts.n_y, n_nu=parts.n_nu, n_kq=n_kq,
         discretization=impl.discretization, math_list=", ".join(math_used) or "none",
         sample_period=repr(impl.sample_period), delay=repr(impl.delay),
         macros=macros, gain_list=_comment_list(info["gain_names"]), pm_list=_comment_list(pm_names),
         z_list=_comment_list(z_names), y_list=_comment_list(y_names),
         xo_list=_comment_list(entry["observer_names"]) or " *   (none: this law has no observer)",
-        has_obs=int(has_obs), helpers=_helper_code(helpers, real, P), law_body=law_body,
+        n_channels=len(implementation.CHANNELS),
+    )
+    source = dict(
+        n_m=parts.n_m, has_obs=int(has_obs), helpers=_helper_code(helpers, real, P), law_body=law_body,
         om_body=om_body or "  (void)arg; (void)res;",
         d_k=_array(k, real), d_pm=_array(pm, real), d_T=_literal(impl.sample_period, real),
         d_delay=_literal(impl.delay, real), d_quant=_array(defaults["quantization"], real),
         n_phi=len(pat["Phi"]), n_gm=len(pat["Gamma_m"]), n_g0=len(pat["Gamma_0"]), n_g1=len(pat["Gamma_1"]),
         pat_phi=pattern_array("Phi"), pat_gm=pattern_array("Gamma_m"), pat_g0=pattern_array("Gamma_0"),
-        pat_g1=pattern_array("Gamma_1"), off_phi=offsets["Phi"], off_gm=offsets["Gamma_m"],
-        off_g0=offsets["Gamma_0"], off_g1=offsets["Gamma_1"], off_quant=offsets["quantization"],
-        n_channels=len(implementation.CHANNELS), zoh=int(impl.discretization == "zoh"),
+        pat_g1=pattern_array("Gamma_1"), off_phi=offsets["Phi"], off_quant=offsets["quantization"],
+        zoh=int(impl.discretization == "zoh"),
         nb_max=max(len(b) for b in blocks), n_blocks=len(blocks), blk=", ".join(str(i) for b in blocks for i in b),
         blk_start=", ".join(map(str, starts)),
-        measured=", ".join(str(i) for i in parts.measured),
     )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = {"header": out / f"pvtol_{cn}.h", "source": out / f"pvtol_{cn}.c",
              "interface": out / f"pvtol_{cn}.md", "example": out / f"example_{cn}.c", "meta": out / f"pvtol_{cn}.json"}
-    files["header"].write_text(_fill("flight.in.h", **values))
-    files["source"].write_text(_fill("flight.in.c", **values))
-    files["example"].write_text(_fill("example.in.c", **values))
+    files["header"].write_text(_fill("flight.in.h", **names, **both, **header))
+    files["source"].write_text(_fill("flight.in.c", **names, **both, **source))
+    files["example"].write_text(_fill("example.in.c", **names))
     meta = {"controller": controller, "c_name": cn, "prefix": P, "precision": precision, "real": real,
             "discretization": impl.discretization, "defaults": defaults, "gain_names": list(info["gain_names"]),
             "model_parameter_names": pm_names, "measurement_names": z_names, "signal_names": y_names,
