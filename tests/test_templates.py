@@ -1,15 +1,20 @@
 """The C templates (pvtol/contract/templates.py): filled strictly, and every shipped template by its real path."""
 
+import importlib
 from pathlib import Path
 
 import pytest
 
 from pvtol.contract import templates
+from pvtol.contract.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN
 from pvtol.contract.templates import CTemplate, TemplateError
+from pvtol.derive import pipeline
+from pvtol.derive.emit import batch_kernels
 from pvtol.engines import flight_code
 
 ROOT = Path(__file__).resolve().parent.parent
 FLIGHT_TEMPLATES = ROOT / "pvtol" / "engines" / "templates" / "flight"
+EMIT_TEMPLATES = ROOT / "derive" / "emit" / "templates"
 
 
 def test_a_missing_placeholder_raises_naming_it_and_the_file():
@@ -94,3 +99,15 @@ def test_every_flight_template_is_filled_by_the_export(filled, tmp_path, discret
     assert filled == {name: 1 for name in _shipped(FLIGHT_TEMPLATES)}
     for key in ("header", "source", "example"):
         assert "${" not in ex.files[key].read_text()
+
+
+def test_every_emitter_template_is_filled_by_the_derivation(filled):
+    """``make derive``'s path in this process: the emitter's module (whose fixed pieces are filled at import) loaded
+    afresh, then every file of generated/ rendered; each template of derive/emit/templates filled, none left over."""
+    importlib.reload(batch_kernels)
+    files = pipeline.render(DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN)
+    assert set(filled) == _shipped(EMIT_TEMPLATES)
+    c_files = [name for name in files if name.endswith((".c", ".h"))]
+    assert any(name.startswith("batch_") for name in c_files) and "wind.c" in c_files
+    for name in c_files:
+        assert b"${" not in files[name], name

@@ -80,6 +80,7 @@ import casadi as ca
 
 from pvtol.contract.kernel_symbols import (GROUPS, LANES, LANES_SEEDED, SEEDED, STREAM_UNIFORMS, UNIFORMS,
                                           UNIFORMS_POOL, UNIFORMS_RUN, WIDTH, WIND_POOL, WIND_SEED)
+from pvtol.contract.templates import CTemplate
 
 #: PCG64's multiplier (numpy's PCG_DEFAULT_MULTIPLIER_128), and what four steps of the generator multiply and add
 #: (RNG_MULT4, RNG_SUM4 of _RNG, for rng_fill)
@@ -87,13 +88,14 @@ PCG_MULT = (2549297995355413924 << 64) | 4865540595714422341
 PCG_MULT4 = pow(PCG_MULT, 4, 2**128)
 PCG_SUM4 = (1 + PCG_MULT + pow(PCG_MULT, 2, 2**128) + pow(PCG_MULT, 3, 2**128)) % 2**128
 
-#: the hand-written C: real .h/.c files beside this module, filled (placeholders in capitals) or included as they are
+#: the hand-written C: real .h/.c files beside this module, the *.in.c, *.in.h filled (CTemplate: placeholders
+#: ${IN_CAPITALS}), the others included as they are
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
 
-def _template(name: str) -> str:
-    """The text of ``templates/<name>``."""
-    return (TEMPLATES / name).read_text()
+def _template(name: str) -> CTemplate:
+    """The template ``templates/<name>``."""
+    return CTemplate.read(TEMPLATES / name)
 
 
 _OPS = {getattr(ca, a): a[3:] for a in dir(ca) if a.startswith("OP_")}
@@ -184,11 +186,11 @@ def _combine(classes) -> str:
     return "l" if "l" in s else "u" if "u" in s else "c"
 
 
-_PRELUDE = _template("pvtol_simd.h")
-_RNG = (_template("pvtol_rng.in.h")
-        .replace("MULT_HI", f"{PCG_MULT >> 64}ULL").replace("MULT_LO", f"{PCG_MULT % 2**64}ULL")
-        .replace("MULT4_HI", f"{PCG_MULT4 >> 64}ULL").replace("MULT4_LO", f"{PCG_MULT4 % 2**64}ULL")
-        .replace("SUM4_HI", f"{PCG_SUM4 >> 64}ULL").replace("SUM4_LO", f"{PCG_SUM4 % 2**64}ULL"))
+_PRELUDE = (TEMPLATES / "pvtol_simd.h").read_text()
+_RNG = _template("pvtol_rng.in.h").fill(
+    MULT_HI=f"{PCG_MULT >> 64}ULL", MULT_LO=f"{PCG_MULT % 2**64}ULL",
+    MULT4_HI=f"{PCG_MULT4 >> 64}ULL", MULT4_LO=f"{PCG_MULT4 % 2**64}ULL",
+    SUM4_HI=f"{PCG_SUM4 >> 64}ULL", SUM4_LO=f"{PCG_SUM4 % 2**64}ULL")
 
 #: the headers of the kernels and of wind.c, written once into generated/ beside them: name -> (template, text)
 HEADERS = {"pvtol_simd.h": ("pvtol_simd.h", _PRELUDE), "pvtol_rng.h": ("pvtol_rng.in.h", _RNG)}
@@ -201,7 +203,7 @@ ZIGGURAT_TEMPLATE = "pvtol_ziggurat.in.h"
 def render_ziggurat(tables_c: str) -> str:
     """generated/pvtol_ziggurat.h: the ziggurat's C (its template) with ``tables_c``, the definitions of its tables
     (derive/control/sensor_noise.py ``render_c_tables``)."""
-    return _template(ZIGGURAT_TEMPLATE).replace("ZIG_TABLES\n", tables_c)
+    return _template(ZIGGURAT_TEMPLATE).fill(ZIG_TABLES=tables_c)
 
 
 
@@ -366,6 +368,7 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
     lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}"
                       for g in range(GROUPS))
     ind = "\n  ".join
+    driver, seeded = _drivers(tag, n_cs, n_cw)
     src = [
         header,
         f"/* Monte Carlo kernel of {tag}: {monitored.name()} and {wind.name()}, {LANES} runs at a time\n"
@@ -379,11 +382,9 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
         f"static inline void step_{tag}(const double* restrict c, double t, {lanes}) {{\n  "
         + ind(step.load_invariants() + step.uniform + _interleave(step.lane, GROUPS)) + "\n}\n",
         _wind_c(wmap, tag),
-        _DRIVER.replace("TAG", tag).replace("N_CS", str(n_cs)).replace("N_CW", str(n_cw))
-        .replace("WIND_ARGS", _WIND_ARGS).replace("STEP_ARGS", _STEP_ARGS),
+        driver,
         _render_lanes(tag, monitored, n_cw),
-        _SEEDED_DRIVER.replace("TAG", tag).replace("N_CS", str(n_cs)).replace("N_CW", str(n_cw))
-        .replace("WIND_ARGS", _WIND_ARGS).replace("STEP_ARGS", _STEP_ARGS),
+        seeded,
     ]
     return "\n".join(src)
 
@@ -417,8 +418,9 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
     )
     lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
                       f"const double* restrict cl_{g}" for g in range(GROUPS))
+    n_cl = max(len(step.stored_lane()), 1)
     step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
-                          f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
+                          f"cl + {WIDTH * g} * {n_cl}" for g in range(GROUPS))
     body = step.load_invariants() + _lane_invariants_at_use(
         step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
     text = [
@@ -432,9 +434,7 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
         f"/* one monitored RK4 step of {LANES} runs, each with its own lane invariants cl; same: lanes_agree_{tag} */\n"
         f"static inline void step_lanes_{tag}(const double* restrict c, int same, double t, {lanes}) {{\n  "
         + "\n  ".join(body) + "\n}\n",
-        _LANES_DRIVER.replace("STEP_ARGS", step_args).replace("WIND_ARGS", _WIND_ARGS).replace("TAG", tag)
-        .replace("N_CS", str(max(len(step.invariant), 1))).replace("N_CW", str(n_cw))
-        .replace("N_CL", str(max(len(step.stored_lane()), 1))).replace("N_P", str(n_p)).replace("N_K", str(n_k)),
+        _lanes_drivers(tag, step_args, max(len(step.invariant), 1), n_cw, n_cl, n_p, n_k),
     ]
     return "\n".join(text)
 
@@ -491,6 +491,7 @@ def _lanes_agree_c(tag: str, step: _Kernel) -> str:
     bits in every lane of every group (then the step computes those values as scalars: _lane_uniform_code)."""
     stored = step.stored_lane()
     idx = sorted(stored.index(v) for v in step.uniform_lane_inputs)
+    n_cl = max(len(stored), 1)  # the lane invariants of a group in cl
     head = (f"/* 1 if every lane of the {GROUPS} groups' lane invariants cl holds the same bits of each one the\n"
             f"   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */\n"
             f"static int lanes_agree_{tag}(const double* restrict cl) {{\n")
@@ -501,45 +502,59 @@ def _lanes_agree_c(tag: str, step: _Kernel) -> str:
         f"  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)\n"
         f"    for (int g = 0; g < {GROUPS}; ++g)\n"
         f"      for (int l = 0; l < {WIDTH}; ++l)\n"
-        f"        if (memcmp(cl + g * {WIDTH} * N_CL + {WIDTH} * idx[i] + l, cl + {WIDTH} * idx[i], sizeof(double)))\n"
+        f"        if (memcmp(cl + g * {WIDTH} * {n_cl} + {WIDTH} * idx[i] + l, cl + {WIDTH} * idx[i], sizeof(double)))\n"
         f"          return 0;\n"
-        f"  return 1;\n}}\n").replace("N_CL", str(max(len(stored), 1)))
+        f"  return 1;\n}}\n")
 
 
-_SAME = _template("v_same.in.c")
+_SAME = _template("v_same.in.c").fill()
 
 #: the pieces of the drivers, per batch (_BATCH_LOOP) and per run (_LANES_LOOP): the runs of a group of LANES
 #: (the last run padding the group), each lane's generator of the batch's run, and the wind sample from the uniform
 #: numbers passed in or from the lane's generator
-_RUNS_PADDED = _template("runs_padded.in.c")
-_RUNS_SEEDED = _template("runs_seeded.in.c")
+_RUNS_PADDED = _template("runs_padded.in.c").fill()
+_RUNS_SEEDED = _template("runs_seeded.in.c").fill()
+_RUNS_SEEDED_LANES = _template("runs_seeded_lanes.in.c").fill(RUNS_PADDED=_RUNS_PADDED)
 _WIND_FROM_U = _template("wind_from_u.in.c")
 _WIND_DRAWN = _template("wind_drawn.in.c")
 _BATCH_LOOP = _template("batch_loop.in.c")
-
 _LANES_LOOP = _template("lanes_loop.in.c")
-
-#: the per-run drivers: the wind's uniform numbers passed in (pvtol_batch_lanes_TAG) or drawn by a generator per
-#: lane (pvtol_batch_lanes_seeded_TAG); one loop (_LANES_LOOP), the two differing where the numbers come from
-_LANES_DRIVER = (_template("batch_lanes_head.in.c")
-    + _LANES_LOOP.replace("RUN_SETUP", _RUNS_PADDED).replace("WIND_SAMPLE", _WIND_FROM_U)
-    + _template("batch_lanes_seeded_head.in.c")
-    + _LANES_LOOP.replace("RUN_SETUP", _template("runs_seeded_lanes.in.c").replace("RUNS_PADDED", _RUNS_PADDED))
-    .replace("WIND_SAMPLE", _WIND_DRAWN))
-
+#: the heads of the drivers (their signatures and invariants) and the seeded kernel's generator alone
+_BATCH_HEAD = _template("batch_head.in.c")
+_BATCH_SEEDED_HEAD = _template("batch_seeded_head.in.c")
+_UNIFORMS_C = _template("uniforms.in.c")
+_LANES_HEAD = _template("batch_lanes_head.in.c")
+_LANES_SEEDED_HEAD = _template("batch_lanes_seeded_head.in.c")
 
 _WIND_ARGS = ", ".join(f"uu + {WIDTH * g} * ND, dd + {WIDTH * g} * ND" for g in range(GROUPS))
 _STEP_ARGS = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC"
                        for g in range(GROUPS))
 
 
-_DRIVER = (_template("batch_head.in.c")
-    + _BATCH_LOOP.replace("RUN_SETUP", _RUNS_PADDED).replace("WIND_SAMPLE", _WIND_FROM_U)
-    + "\n")
+def _drivers(tag: str, n_cs: int, n_cw: int) -> tuple:
+    """C of the per-batch drivers: ``pvtol_batch_<tag>`` (the wind's uniform numbers passed in) and
+    ``pvtol_batch_seeded_<tag>`` (drawn by a generator per lane) with ``pvtol_uniforms_<tag>``; one loop
+    (_BATCH_LOOP), the two differing where the numbers come from."""
+    def loop(run_setup, wind_sample):
+        return _BATCH_LOOP.fill(TAG=tag, STEP_ARGS=_STEP_ARGS, RUN_SETUP=run_setup,
+                                WIND_SAMPLE=wind_sample.fill(TAG=tag, WIND_ARGS=_WIND_ARGS))
 
-_SEEDED_DRIVER = (_template("batch_seeded_head.in.c")
-    + _BATCH_LOOP.replace("RUN_SETUP", _RUNS_SEEDED).replace("WIND_SAMPLE", _WIND_DRAWN)
-    + _template("uniforms.in.c"))
+    return (_BATCH_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw) + loop(_RUNS_PADDED, _WIND_FROM_U) + "\n",
+            _BATCH_SEEDED_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw) + loop(_RUNS_SEEDED, _WIND_DRAWN)
+            + _UNIFORMS_C.fill(TAG=tag))
+
+
+def _lanes_drivers(tag: str, step_args: str, n_cs: int, n_cw: int, n_cl: int, n_p: int, n_k: int) -> str:
+    """C of the per-run drivers: the wind's uniform numbers passed in (``pvtol_batch_lanes_<tag>``) or drawn by a
+    generator per lane (``pvtol_batch_lanes_seeded_<tag>``); one loop (_LANES_LOOP), the two differing where the
+    numbers come from."""
+    def loop(run_setup, wind_sample):
+        return _LANES_LOOP.fill(TAG=tag, STEP_ARGS=step_args, N_CL=n_cl, N_P=n_p, N_K=n_k, RUN_SETUP=run_setup,
+                                WIND_SAMPLE=wind_sample.fill(TAG=tag, WIND_ARGS=_WIND_ARGS))
+
+    return (_LANES_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw, N_P=n_p, N_K=n_k) + loop(_RUNS_PADDED, _WIND_FROM_U)
+            + _LANES_SEEDED_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw) + loop(_RUNS_SEEDED_LANES, _WIND_DRAWN))
+
 
 _WIND_DRIVER = _template("wind_driver.in.c")
 
@@ -612,7 +627,7 @@ def render_wind(wind: ca.Function, header: str) -> str:
         _INCLUDES + f'#include "{ZIGGURAT_HEADER}"\n',
         f"#define ND {n_d}\n#define LANES {LANES}\n#define SP_PERIOD {period}\n#define WIND_BLOCK {WIND_BLOCK}\n",
         flat_c,
-        _WIND_DRIVER.replace("N_CF", str(n_cf)).replace("WIND_FLAT_ARGS", args).replace("WIND_PAD_ARGS", pad),
+        _WIND_DRIVER.fill(N_CF=n_cf, WIND_FLAT_ARGS=args, WIND_PAD_ARGS=pad),
     ])
 
 
@@ -671,14 +686,12 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise:
     body = step.load_invariants() + _lane_invariants_at_use(
         step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
     step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
-                          f"cl + {WIDTH * g} * N_CL" for g in range(GROUPS))
+                          f"cl + {WIDTH * g} * {n_cl}" for g in range(GROUPS))
     wind_args = ", ".join(f"uw + {WIDTH * g} * NW, dd + {WIDTH * g} * ND" for g in range(GROUPS))
     rows = "".join(f"#define ROW_{r.upper()} {d_rows.index(r)}\n" for r in SCHEDULE_ROWS)
-    driver = _SAMPLED_DRIVER
-    for key, value in (("RUNS_PADDED", _RUNS_PADDED), ("STEP_ARGS", step_args), ("WIND_ARGS", wind_args),
-                       ("N_CS", str(max(len(step.invariant), 1))), ("N_CW", str(max(len(wmap.invariant), 1))),
-                       ("N_CL", str(n_cl)), ("N_P", str(n_p)), ("N_K", str(n_k)), ("TAG", tag)):
-        driver = driver.replace(key, value)
+    driver = _SAMPLED_DRIVER.fill(RUNS_PADDED=_RUNS_PADDED, STEP_ARGS=step_args, WIND_ARGS=wind_args,
+                                  N_CS=max(len(step.invariant), 1), N_CW=max(len(wmap.invariant), 1), N_CL=n_cl,
+                                  N_P=n_p, N_K=n_k, TAG=tag)
     src = [
         header,
         f"/* Monte Carlo kernel of the sampled-data loop of {tag}: {monitored.name()}, {wind.name()} and\n"

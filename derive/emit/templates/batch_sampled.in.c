@@ -1,6 +1,6 @@
 
 /* Which elementary functions this build uses: "libmvec" or "libm". */
-PVTOL_EXPORT const char* pvtol_math_TAG_sampled(void) { return PVTOL_MATH; }
+PVTOL_EXPORT const char* pvtol_math_${TAG}_sampled(void) { return PVTOL_MATH; }
 
 /* PCG64 of SeedSequence(S, spawn_key=(run, *stream)) (S: s [n_s]): the spawn key's uint32 words are those of
    run (one, or two from 2^32 on), then stream [n_stream], the words of the further entries (numpy concatenates
@@ -28,11 +28,11 @@ static void rng_run_stream(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t r
    - the schedule of step s (pvtol.core.implementation.step_inputs), j = s % n_sample, D = n_delay:
      sample = (j == 0); switch_before = (D == n_sample ? j == 0 && s > 0 : D > 0 && j == D);
      switch_after = (j == 0 && D == 0) || s == 0; first = (s == 0).
-   acc0 [runs][NACC]: initial accumulators; t [steps]: step times; p, pm (p_model) [runs][N_P]; k [runs][N_K]:
+   acc0 [runs][NACC]: initial accumulators; t [steps]: step times; p, pm (p_model) [runs][${N_P}]; k [runs][${N_K}]:
    the gains, then the implementation's numbers q; scale [NW]: wind scale; out [runs][NACC].
    Returns 0, 1 if hold < 1, 2 if n_seed < 1 or n_stream is outside [1, STREAM_MAX], 3 if n_sample < 1 or
    n_delay is outside [0, n_sample]. */
-PVTOL_EXPORT int pvtol_batch_sampled_TAG(long runs, const uint64_t* run_index, const uint32_t* seed, long n_seed,
+PVTOL_EXPORT int pvtol_batch_sampled_${TAG}(long runs, const uint64_t* run_index, const uint32_t* seed, long n_seed,
                                          const uint32_t* stream, long n_stream, long steps, long hold,
                                          long n_sample, long n_delay, int noisy, const double* acc0,
                                          const double* t, const double* p, const double* pm, const double* k,
@@ -40,9 +40,9 @@ PVTOL_EXPORT int pvtol_batch_sampled_TAG(long runs, const uint64_t* run_index, c
   if (hold < 1) return 1;
   if (n_seed < 1 || n_stream < 1 || n_stream > STREAM_MAX) return 2;
   if (n_sample < 1 || n_delay < 0 || n_delay > n_sample) return 3;
-  double cs[N_CS], cw[N_CW];
-  step_invariants_lanes_TAG_sampled(dt, cs);
-  wind_invariants_TAG_sampled(scale, cw);
+  double cs[${N_CS}], cw[${N_CW}];
+  step_invariants_lanes_${TAG}_sampled(dt, cs);
+  wind_invariants_${TAG}_sampled(scale, cw);
   for (long r0 = 0; r0 < runs; r0 += LANES) {
     double acc[2][LANES * NACC] __attribute__((aligned(32)));
     double uw[LANES * NW] __attribute__((aligned(32)));
@@ -52,14 +52,14 @@ PVTOL_EXPORT int pvtol_batch_sampled_TAG(long runs, const uint64_t* run_index, c
     double nb[NOISE_BLOCK][LANES * NN] __attribute__((aligned(32)));
     long block = NOISE_BLOCK; /* samples of nb used */
     double dd[LANES * ND] __attribute__((aligned(32)));
-    double pp[LANES * N_P] __attribute__((aligned(32)));
-    double ppm[LANES * N_P] __attribute__((aligned(32)));
-    double kk[LANES * N_K] __attribute__((aligned(32)));
-    double cl[LANES * N_CL] __attribute__((aligned(32)));
+    double pp[LANES * ${N_P}] __attribute__((aligned(32)));
+    double ppm[LANES * ${N_P}] __attribute__((aligned(32)));
+    double kk[LANES * ${N_K}] __attribute__((aligned(32)));
+    double cl[LANES * ${N_CL}] __attribute__((aligned(32)));
     double fl[ND] = {0}; /* the schedule: the same in every lane, read as scalars */
     static const double SCHEDULE_SAMPLE[ND] = {[ROW_SAMPLE] = 1, [ROW_SWITCH_AFTER] = 1};
     static const double SCHEDULE_BETWEEN[ND] = {0};
-RUNS_PADDED    rng_pcg64 rng[LANES];
+${RUNS_PADDED}    rng_pcg64 rng[LANES];
     zig_words noise_words[LANES];
     for (int l = 0; l < LANES; ++l) {
       rng_run(&rng[l], seed, n_seed, run_index[run[l]]);
@@ -70,13 +70,13 @@ RUNS_PADDED    rng_pcg64 rng[LANES];
       for (int l = 0; l < 4; ++l) {
         const long r = run[4 * g + l];
         for (int i = 0; i < NACC; ++i) acc[0][g * 4 * NACC + 4 * i + l] = acc0[r * NACC + i];
-        for (int i = 0; i < N_P; ++i) pp[g * 4 * N_P + 4 * i + l] = p[r * N_P + i];
-        for (int i = 0; i < N_P; ++i) ppm[g * 4 * N_P + 4 * i + l] = pm[r * N_P + i];
-        for (int i = 0; i < N_K; ++i) kk[g * 4 * N_K + 4 * i + l] = k[r * N_K + i];
+        for (int i = 0; i < ${N_P}; ++i) pp[g * 4 * ${N_P} + 4 * i + l] = p[r * ${N_P} + i];
+        for (int i = 0; i < ${N_P}; ++i) ppm[g * 4 * ${N_P} + 4 * i + l] = pm[r * ${N_P} + i];
+        for (int i = 0; i < ${N_K}; ++i) kk[g * 4 * ${N_K} + 4 * i + l] = k[r * ${N_K} + i];
       }
     for (int g = 0; g < LANES / 4; ++g)
-      step_lane_invariants_TAG_sampled(cs, pp + g * 4 * N_P, ppm + g * 4 * N_P, kk + g * 4 * N_K, cl + g * 4 * N_CL);
-    const int same = lanes_agree_TAG_sampled(cl);
+      step_lane_invariants_${TAG}_sampled(cs, pp + g * 4 * ${N_P}, ppm + g * 4 * ${N_P}, kk + g * 4 * ${N_K}, cl + g * 4 * ${N_CL});
+    const int same = lanes_agree_${TAG}_sampled(cl);
     memset(dd, 0, sizeof dd);
     int cur = 0;
     long h = 0, j = 0; /* s % hold, s % n_sample */
@@ -84,7 +84,7 @@ RUNS_PADDED    rng_pcg64 rng[LANES];
       if (h == 0) { /* a new wind sample: the lane's next NW uniform numbers, in order */
         for (int i = 0; i < NW; ++i)
           for (int l = 0; l < LANES; ++l) uw[(l / 4) * 4 * NW + 4 * i + l % 4] = rng_double(&rng[l]);
-        wind_TAG_sampled(cw, WIND_ARGS);
+        wind_${TAG}_sampled(cw, ${WIND_ARGS});
       }
       fl[ROW_SAMPLE] = j == 0;
       fl[ROW_SWITCH_BEFORE] = n_delay == n_sample ? j == 0 && s > 0 : n_delay > 0 && j == n_delay;
@@ -110,9 +110,9 @@ RUNS_PADDED    rng_pcg64 rng[LANES];
       /* the two schedules of most steps as constants (a sample acting at once; a step between the samples),
          each call a copy of the step with its flags folded in; the other steps (the first, the switches of a
          delay) with the flags of fl */
-      if (s > 0 && j == 0 && n_delay == 0) step_TAG_sampled(cs, same, t[s], SCHEDULE_SAMPLE, STEP_ARGS);
-      else if (s > 0 && j != 0 && j != n_delay) step_TAG_sampled(cs, same, t[s], SCHEDULE_BETWEEN, STEP_ARGS);
-      else step_TAG_sampled(cs, same, t[s], fl, STEP_ARGS);
+      if (s > 0 && j == 0 && n_delay == 0) step_${TAG}_sampled(cs, same, t[s], SCHEDULE_SAMPLE, ${STEP_ARGS});
+      else if (s > 0 && j != 0 && j != n_delay) step_${TAG}_sampled(cs, same, t[s], SCHEDULE_BETWEEN, ${STEP_ARGS});
+      else step_${TAG}_sampled(cs, same, t[s], fl, ${STEP_ARGS});
       cur = 1 - cur;
     }
     for (int l = 0; l < LANES && r0 + l < runs; ++l)

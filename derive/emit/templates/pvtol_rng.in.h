@@ -72,7 +72,7 @@ static inline rng_u128 rng_muladd(rng_u128 a, rng_u128 b, rng_u128 c) {
 }
 #endif
 typedef struct { rng_u128 state, inc; } rng_pcg64;
-#define RNG_MULT RNG_U128(MULT_HI, MULT_LO) /* PCG_DEFAULT_MULTIPLIER_128 */
+#define RNG_MULT RNG_U128(${MULT_HI}, ${MULT_LO}) /* PCG_DEFAULT_MULTIPLIER_128 */
 /* Word i (uint32) of SeedSequence.generate_state for a SeedSequence with this pool, the words taken in order
    from i = 0 with *hash_const = INIT_B (0x8b51f9dd) before the first */
 static inline uint32_t rng_state_word(const uint32_t* pool, long pool_size, long i, uint32_t* hash_const) {
@@ -112,8 +112,8 @@ static inline double rng_double(rng_pcg64* g) {
 }
 /* RNG_MULT^4 and 1 + RNG_MULT + RNG_MULT^2 + RNG_MULT^3 (mod 2^128): four steps of the generator are one
    step state -> state RNG_MULT^4 + inc RNG_SUM4 (written by derive/emit/batch_kernels.py) */
-#define RNG_MULT4 RNG_U128(MULT4_HI, MULT4_LO)
-#define RNG_SUM4 RNG_U128(SUM4_HI, SUM4_LO)
+#define RNG_MULT4 RNG_U128(${MULT4_HI}, ${MULT4_LO})
+#define RNG_SUM4 RNG_U128(${SUM4_HI}, ${SUM4_LO})
 /* random_raw(): the next 64-bit output */
 static inline uint64_t rng_next_raw(rng_pcg64* g) {
   g->state = rng_muladd(g->state, RNG_MULT, g->inc);

@@ -8,8 +8,7 @@
 #include <math.h>
 #include <stdint.h>
 #include "pvtol_rng.h"
-ZIG_TABLES
-/* The 32-bit words of one generator, in order: ZIG_BUF outputs drawn at a time (rng_fill_raw) */
+${ZIG_TABLES}/* The 32-bit words of one generator, in order: ZIG_BUF outputs drawn at a time (rng_fill_raw) */
 #define ZIG_BUF 64
 typedef struct {
   rng_pcg64 g;

@@ -7,13 +7,13 @@ static void wind_values(const double* restrict cf, const double* restrict sp, lo
   long j = 0;
   for (; j + LANES <= m; j += LANES) {
     const double* s = sp + j % SP_PERIOD;
-    wind_flat(cf, WIND_FLAT_ARGS);
+    wind_flat(cf, ${WIND_FLAT_ARGS});
   }
   if (j < m) { /* the last values, padded */
     double uu[LANES] __attribute__((aligned(32))), dd[LANES] __attribute__((aligned(32)));
     const double* s = sp + j % SP_PERIOD;
     for (long i = 0; i < LANES; ++i) uu[i] = j + i < m ? u[j + i] : 0.5;
-    wind_flat(cf, WIND_PAD_ARGS);
+    wind_flat(cf, ${WIND_PAD_ARGS});
     for (long i = 0; j + i < m; ++i) d[j + i] = dd[i];
   }
 }
@@ -25,7 +25,7 @@ static void wind_scale_pattern(const double* restrict scale, double* restrict sp
 /* The wind map alone over n samples: u [n][ND] -> d [n][ND] (the operations of the kernels' wind, in the same
    order for each value: the same bits). u and d must not overlap. */
 PVTOL_EXPORT int pvtol_wind_map(long n, const double* u, const double* scale, double* d) {
-  double cf[N_CF], sp[SP_PERIOD + LANES];
+  double cf[${N_CF}], sp[SP_PERIOD + LANES];
   wind_invariants_flat(cf);
   wind_scale_pattern(scale, sp);
   wind_values(cf, sp, n * ND, u, d);
@@ -93,7 +93,7 @@ PVTOL_EXPORT int pvtol_wind_pool(const uint32_t* pool, long pool_size, long n, c
   if (pool_size < 1) return 2;
   rng_pcg64 g;
   rng_seed(&g, pool, pool_size);
-  double cf[N_CF], sp[SP_PERIOD + LANES], u[WIND_BLOCK] __attribute__((aligned(32)));
+  double cf[${N_CF}], sp[SP_PERIOD + LANES], u[WIND_BLOCK] __attribute__((aligned(32)));
   wind_invariants_flat(cf);
   wind_scale_pattern(scale, sp);
   /* the uniform numbers a block at a time (a whole number of rows and of scale periods), each mapped while in L1 */
