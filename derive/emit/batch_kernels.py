@@ -1,31 +1,22 @@
-"""The Monte Carlo kernel: many runs of the monitored RK4 step at once, in SIMD lanes, as C.
+"""The Monte Carlo kernels: many runs of the monitored RK4 step at once, in SIMD lanes, as C files.
 
 CasADi's code generator writes one run at a time (generated/rk4_<c>.c). For
 Monte Carlo batches this module emits generated/batch_<c>.c: the monitored
-RK4 step (pvtol/contract/rk4.py) and the wind map (derive/control/crosswind.py) translated
-instruction by instruction from their CasADi SX algorithms into C on lane
-vectors of 4 doubles (GCC/Clang vector extensions: AVX2 on x86-64, plain
-scalar code elsewhere), two lane groups interleaved, so 8 runs advance
-together. Every work value of the algorithm is classified:
+RK4 step (pvtol/contract/rk4.py) and the wind map (derive/control/crosswind.py),
+their CasADi SX algorithms printed instruction by instruction as C on lane
+vectors of 4 doubles (derive/emit/c_printer.py), two lane groups interleaved,
+so 8 runs advance together, and the drivers around them, filled from the
+templates beside this module. Every work value of the algorithm is in one of
+the printer's classes:
 
 * invariant: depends on p, k, dt and constants only; computed once per batch;
 * uniform: depends on t as well, equal in every lane; computed once per step;
 * lane: depends on the state or the wind; one vector operation for all lanes.
 
-Each instruction becomes the same IEEE operation as in CasADi's own C and
-its virtual machine (no reassociation, no contraction: compile with
--ffp-contract=off), so the kernel's arithmetic is bit-for-bit that of
-``pvtol.simulate``. Only the elementary functions sin, cos, atan, exp (and log) of
-lane values can differ:
-compiled with ``-DPVTOL_FAST_MATH`` on x86-64 with AVX2 and glibc they are
-glibc's vector functions (libmvec, within 4 ulp);
-otherwise each lane calls the scalar libm function, which is the exact mode.
-There sin and cos of one lane value are one ``sincos`` call a lane (with
-glibc), as GCC compiles the sin and cos of one argument in the one-run code
-(generated/rk4_<c>.c), a third fewer calls; glibc's sincos returns sin's and
-cos's bits (tests/test_batch.py checks the lane code against CasADi).
-Invariant and uniform values, and every other libm operation, are scalar
-libm calls in both builds.
+Each instruction is the same IEEE operation as in CasADi's own C, so the
+kernel's arithmetic is bit-for-bit that of ``pvtol.simulate`` but for the
+elementary functions of lane values in the fast build (libmvec; the printer's
+docstring says which).
 
 Each file has two drivers over the same instruction list:
 ``pvtol_batch_<c>`` takes p, p_model, k and the initial accumulator once for
@@ -72,7 +63,6 @@ runtime's reference in every build), a block of samples at a time.
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 
@@ -82,108 +72,22 @@ from pvtol.contract.kernel_symbols import (GROUPS, LANES, LANES_SEEDED, SEEDED, 
                                           UNIFORMS_POOL, UNIFORMS_RUN, WIDTH, WIND_POOL, WIND_SEED)
 from pvtol.contract.templates import CTemplate
 
+from .c_printer import LaneCode, interleave, scalar_twin
+
 #: PCG64's multiplier (numpy's PCG_DEFAULT_MULTIPLIER_128), and what four steps of the generator multiply and add
 #: (RNG_MULT4, RNG_SUM4 of _RNG, for rng_fill)
 PCG_MULT = (2549297995355413924 << 64) | 4865540595714422341
 PCG_MULT4 = pow(PCG_MULT, 4, 2**128)
 PCG_SUM4 = (1 + PCG_MULT + pow(PCG_MULT, 2, 2**128) + pow(PCG_MULT, 3, 2**128)) % 2**128
 
-#: the hand-written C: real .h/.c files beside this module, the *.in.c, *.in.h filled (CTemplate: placeholders
-#: ${IN_CAPITALS}), the others included as they are
+#: the hand-written C: real .h/.c files beside this module; the *.in.c, *.in.h are templates (CTemplate: ${NAME}
+#: placeholders) filled here, the others included as they are
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
 
 def _template(name: str) -> CTemplate:
     """The template ``templates/<name>``."""
     return CTemplate.read(TEMPLATES / name)
-
-
-_OPS = {getattr(ca, a): a[3:] for a in dir(ca) if a.startswith("OP_")}
-
-#: further operations that are one libm call: each lane calls it (exact in both builds, no vector version)
-_LIBM_UNARY = {"TAN": "tan", "ASIN": "asin", "ACOS": "acos", "SINH": "sinh", "COSH": "cosh", "TANH": "tanh",
-               "ASINH": "asinh", "ACOSH": "acosh", "ATANH": "atanh", "LOG": "log", "LOG1P": "log1p",
-               "EXPM1": "expm1", "ERF": "erf", "FLOOR": "floor", "CEIL": "ceil"}
-_LIBM_BINARY = {"POW": "pow", "CONSTPOW": "pow", "ATAN2": "atan2", "FMOD": "fmod", "COPYSIGN": "copysign"}
-_UNARY = {"ASSIGN", "NEG", "TWICE", "SQ", "INV", "FABS", "SIGN", "SQRT", "NOT", "SIN", "COS", "ATAN", "EXP",
-          *_LIBM_UNARY}
-
-#: scalar C of each operation, as CasADi's code generator writes it
-_SCALAR = {
-    "ASSIGN": "{0}", "ADD": "{0}+{1}", "SUB": "{0}-{1}", "MUL": "{0}*{1}", "DIV": "{0}/{1}", "NEG": "-{0}",
-    "TWICE": "2.*{0}", "SQ": "{0}*{0}", "INV": "1./{0}", "FABS": "fabs({0})", "SQRT": "sqrt({0})",
-    "SIGN": "pvtol_sign({0})", "LT": "({0}<{1})", "LE": "({0}<={1})", "EQ": "({0}=={1})", "NE": "({0}!={1})",
-    "AND": "({0}&&{1})", "OR": "({0}||{1})", "NOT": "(!{0})", "IF_ELSE_ZERO": "({0}?{1}:0)",
-    "FMAX": "fmax({0},{1})", "FMIN": "fmin({0},{1})", "SIN": "sin({0})", "COS": "cos({0})",
-    "ATAN": "atan({0})", "EXP": "exp({0})",
-}
-
-#: vector C of each operation (macros and inline functions of _PRELUDE)
-_VECTOR = {
-    "ASSIGN": "{0}", "ADD": "{0}+{1}", "SUB": "{0}-{1}", "MUL": "{0}*{1}", "DIV": "{0}/{1}", "NEG": "-{0}",
-    "TWICE": "{0}+{0}", "SQ": "{0}*{0}", "INV": "V_ONE/{0}", "FABS": "v_fabs({0})", "SQRT": "v_sqrt({0})",
-    "SIGN": "v_sign({0})", "LT": "v_bool({0}<{1})", "LE": "v_bool({0}<={1})", "EQ": "v_bool({0}=={1})",
-    "NE": "v_bool({0}!={1})", "AND": "v_bool(({0}!=0)&({1}!=0))", "OR": "v_bool(({0}!=0)|({1}!=0))",
-    "NOT": "v_bool({0}==0)", "IF_ELSE_ZERO": "v_and({0}!=0,{1})", "FMAX": "v_fmax({0},{1})",
-    "FMIN": "v_fmin({0},{1})", "SIN": "v_sin({0})", "COS": "v_cos({0})", "ATAN": "v_atan({0})", "EXP": "v_exp({0})",
-}
-_SCALAR.update({op: f + "({0})" for op, f in _LIBM_UNARY.items()})
-_SCALAR.update({op: f + "({0},{1})" for op, f in _LIBM_BINARY.items()})
-_VECTOR.update({op: f"v_lanes({f},{{0}})" for op, f in _LIBM_UNARY.items()})
-_VECTOR["LOG"] = "v_log({0})"  # libmvec's in the fast build, libm's per lane otherwise
-_VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items()})
-
-#: as _VECTOR, but sin, cos, atan, exp per lane from scalar libm (in both builds): the lane code of the lane
-#: invariants (once per run), which the per-batch kernel computes as scalars
-_EXACT_VECTOR = dict(_VECTOR, SIN="v_lanes(sin,{0})", COS="v_lanes(cos,{0})", ATAN="v_lanes(atan,{0})",
-                     EXP="v_lanes(exp,{0})", LOG="v_lanes(log,{0})")
-
-#: the lane code of values of t and per-run inputs: scalar libm functions, called once if the lanes agree
-_UNIFORM_VECTOR = dict(_VECTOR, SIN="v_same(sin,{0})", COS="v_same(cos,{0})", ATAN="v_same(atan,{0})",
-                       EXP="v_same(exp,{0})", LOG="v_same(log,{0})")
-
-
-def _sincos_pairs(fn: ca.Function) -> dict:
-    """The sin and cos instructions of one work value: each instruction -> its partner's variable number.
-
-    Variables are numbered as _Kernel numbers them (every instruction but
-    OUTPUT, from 1); a value is its writing instruction, as work registers
-    are reused.
-    """
-    written, number, seen = {}, {}, {}
-    count = 0
-    for k in range(fn.n_instructions()):
-        op = _OPS[fn.instruction_id(k)]
-        if op == "OUTPUT":
-            continue
-        count += 1
-        number[k] = count
-        if op in ("SIN", "COS"):
-            seen.setdefault(written[fn.instruction_input(k)[0]], {}).setdefault(op, []).append(k)
-        written[fn.instruction_output(k)[0]] = k
-    pairs = {}
-    for ops in seen.values():
-        if len(ops.get("SIN", ())) == 1 and len(ops.get("COS", ())) == 1:
-            (a,), (b,) = ops["SIN"], ops["COS"]
-            pairs[a], pairs[b] = number[b], number[a]
-    return pairs
-
-
-def _combine(classes) -> str:
-    """The class of an operation's result from its arguments' classes.
-
-    'c' invariant, 'u' uniform (t), 'v' lane (the state, the wind) as in the
-    module docstring; the per-run kernel adds 'l' (a lane invariant: depends
-    on per-run inputs p, p_model, k, not on t or the state; one vector per
-    lane group for the whole run) and 'w' (lane-valued, from 'u' and 'l', not
-    from the state). For 'c', 'u', 'v' alone this is the order c < u < v.
-    """
-    s = set(classes)
-    if "v" in s:
-        return "v"
-    if "w" in s or {"u", "l"} <= s:
-        return "w"
-    return "l" if "l" in s else "u" if "u" in s else "c"
 
 
 _PRELUDE = (TEMPLATES / "pvtol_simd.h").read_text()
@@ -206,145 +110,8 @@ def render_ziggurat(tables_c: str) -> str:
     return _template(ZIGGURAT_TEMPLATE).fill(ZIG_TABLES=tables_c)
 
 
-
-def _const(c: float) -> str:
-    if math.isnan(c):
-        return "NAN"
-    if math.isinf(c):
-        return "INFINITY" if c > 0 else "-INFINITY"
-    return repr(float(c))
-
-
-class _Kernel:
-    """The instruction list of one SX function, classified and printed as C."""
-
-    def __init__(self, fn: ca.Function, classes: dict, scalar_inputs: dict, lane_inputs: dict, outputs: dict):
-        """classes: input index -> 'c' | 'u' | 'l' | 'v' (see _combine), or a sequence of them, one per entry;
-        scalar_inputs: index -> C of input nz ``{}``;
-        lane_inputs: index -> C array of lane-major input (nz i at [4 i]); outputs: index -> C array."""
-        if not fn.is_a("SXFunction"):
-            raise TypeError(f"{fn.name()}: only SX functions can be emitted as lane code")
-        self.fn = fn
-        self.invariant, self.uniform, self.lane = [], [], []
-        # per line of self.lane: (lane variables it defines, operation, its arguments' (variable, class), text)
-        cls, name = {}, {}
-        self.used = set()  # invariants read by the per-step code
-        self.lane_invariant = []  # class 'l' (see _combine): computed once per lane group, as vectors
-        self.used_lane = set()  # lane invariants read by the per-step code
-        self.used_by_lane = set()  # invariants read by the lane invariants
-        # class 'w': per step, before the lane code (no state needed), as (variable, its lane code, its scalar
-        # code): the scalar one, for a step whose lanes all hold the same lane invariants these read, is the
-        # per-batch kernel's uniform code ('u'), each lane invariant read from lane 0 (_lane_uniform_code)
-        self.lane_uniform = []
-        self.uniform_lane_inputs = set()  # the lane invariants read by 'w' values
-        count = 0
-        pair = _sincos_pairs(fn)  # instruction of a sin/cos pair -> the variable number of the other one
-        paired = set()  # lane variables a sin/cos pair's first instruction has set
-        for k in range(fn.n_instructions()):
-            op = _OPS[fn.instruction_id(k)]
-            i, o = fn.instruction_input(k), fn.instruction_output(k)
-            if op == "OUTPUT":
-                w = i[0]
-                src = name[w] if cls[w] in "lwv" else f"V_B({name[w]})"
-                if cls[w] == "c":
-                    self.used.add(name[w])
-                elif cls[w] == "l":
-                    self.used_lane.add(name[w])
-                self.lane.append(f"v_st({outputs[o[0]]} + {WIDTH * o[1]}, {src});")
-                continue
-            count += 1
-            if op == "CONST":
-                c, text = "c", _const(fn.instruction_constant(k))
-            elif op == "INPUT":
-                c = classes[i[0]]
-                if not isinstance(c, str):  # one class per entry of the input (the sampled step's d)
-                    c = c[i[1]]
-                text = (scalar_inputs[i[0]].format(i[1]) if c in "cu"
-                        else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})")
-            else:
-                if op not in _SCALAR:
-                    raise NotImplementedError(f"{fn.name()}: operation {op} has no lane code (derive/emit/batch_kernels.py)")
-                args = [i[0]] if op in _UNARY else list(i[:2])
-                c = _combine(cls[a] for a in args)
-                if c in "uwv":
-                    self.used.update(name[a] for a in args if cls[a] == "c")
-                    self.used_lane.update(name[a] for a in args if cls[a] == "l")
-                if c == "w":
-                    self.uniform_lane_inputs.update(name[a] for a in args if cls[a] == "l")
-                    scalar = _SCALAR[op].format(*(_lane0(name[a]) if cls[a] == "l" else _scalar(name[a])
-                                                  if cls[a] == "w" else name[a] for a in args))
-                elif c == "l":
-                    self.used_by_lane.update(name[a] for a in args if cls[a] == "c")
-                if c in "lwv":  # a lane vector, scalars broadcast; lane invariants with scalar libm functions
-                    table = _EXACT_VECTOR if c == "l" else _UNIFORM_VECTOR if c == "w" else _VECTOR
-                    text = table[op].format(*(name[a] if cls[a] in "lwv" else f"V_B({name[a]})" for a in args))
-                else:
-                    text = _SCALAR[op].format(*(name[a] for a in args))
-            var = f"{'v' if c == 'w' else c}{count}"
-            # the arguments' (variable, class), read before the output's work register is renamed (reused)
-            read = () if op in ("CONST", "INPUT") else tuple((name[a], cls[a]) for a in args)
-            cls[o[0]], name[o[0]] = c, var
-            if var in paired:  # set with its partner (v_sincos below)
-                continue
-            if c == "v" and k in pair:  # sin and cos of one lane value: one call for both
-                partner = f"v{pair[k]}"
-                paired.add(partner)
-                s_var, c_var = (var, partner) if op == "SIN" else (partner, var)
-                self.lane.append(f"V {s_var}, {c_var}; v_sincos({name[i[0]]}, &{s_var}, &{c_var});")
-                continue
-            if c == "c":
-                self.invariant.append((var, text))
-            elif c == "l":
-                self.lane_invariant.append((var, text))
-            elif c == "u":
-                self.uniform.append(f"const double {var} = {text};")
-            elif c == "w":
-                self.lane_uniform.append((var, text, scalar))
-            else:
-                self.lane.append(f"const V {var} = {text};")
-
-    def invariants_c(self, fname: str, params: str) -> str:
-        body = "".join(f"  const double {v} = {t};\n" for v, t in self.invariant)
-        body += "".join(f"  c[{j}] = {v};\n" for j, (v, _) in enumerate(self.invariant))
-        params = f"{params}, double* restrict c" if params else "double* restrict c"
-        return f"static void {fname}({params}) {{\n{body}}}\n"
-
-    def load_invariants(self) -> list:
-        return [f"const double {v} = c[{j}];" for j, (v, _) in enumerate(self.invariant) if v in self.used]
-
-    def stored_lane(self) -> list:
-        """The lane invariants the per-step code reads, in the order they are stored."""
-        return [v for v, _ in self.lane_invariant if v in self.used_lane]
-
-    def lane_invariants_c(self, fname: str, params: str) -> str:
-        """C computing the lane invariants of one group of lanes (lane-major inputs) into ``cl``."""
-        body = "".join(f"  const double {v} = c[{j}];\n" for j, (v, _) in enumerate(self.invariant)
-                       if v in self.used_by_lane)
-        body += "".join(f"  const V {v} = {t};\n" for v, t in self.lane_invariant)
-        body += "".join(f"  v_st(cl + {WIDTH * j}, {v});\n" for j, v in enumerate(self.stored_lane()))
-        return f"static void {fname}(const double* restrict c, {params}, double* restrict cl) {{\n{body}}}\n"
-
-
-def _lane0(var: str) -> str:
-    """Lane 0 of the first lane group's vector ``var`` (a lane invariant, suffixed _0 as _interleave names it)."""
-    return f"{var}_0[0]"
-
-
-def _scalar(var: str) -> str:
-    """The scalar twin s<n> of the 'w' lane variable v<n> (_lane_uniform_code)."""
-    return f"s{var[1:]}"
-
-
+#: the per-batch kernel's and the wind's lane variables and arrays, suffixed per lane group (interleave)
 _GROUPED = re.compile(r"\b(v\d+|acc|nxt|d|u)\b")
-
-
-def _interleave(lines: list, groups: int, pat=_GROUPED) -> list:
-    """Each lane statement once per lane group, the groups' variables and arrays suffixed _0, _1, ..."""
-    out = []
-    for line in lines:
-        for g in range(groups):
-            out.append(pat.sub(lambda m: f"{m.group(1)}_{g}", line))
-    return out
 
 
 def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> str:
@@ -355,7 +122,7 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
         raise ValueError(f"wind map gives {wind.size1_out(0)} values, the step takes {n_d}")
     names = monitored.name_in()
     pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
-    step = _Kernel(
+    step = LaneCode(
         monitored,
         {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "c", pos["p_model"]: "c", pos["k"]: "c",
          pos["dt"]: "c"},
@@ -380,7 +147,7 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
                           "const double* restrict k, double dt"),
         f"/* one monitored RK4 step of {LANES} runs; arrays lane-major: value i of lane l at [4 i + l] */\n"
         f"static inline void step_{tag}(const double* restrict c, double t, {lanes}) {{\n  "
-        + ind(step.load_invariants() + step.uniform + _interleave(step.lane, GROUPS)) + "\n}\n",
+        + ind(step.load_invariants() + step.uniform + interleave(step.lane, GROUPS, _GROUPED)) + "\n}\n",
         _wind_c(wmap, tag),
         driver,
         _render_lanes(tag, monitored, n_cw),
@@ -408,7 +175,7 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
     n_acc, n_p, n_k = (monitored.size1_in(n) for n in ("acc", "p", "k"))
     if monitored.size1_in("p_model") != n_p:
         raise ValueError(f"p_model has {monitored.size1_in('p_model')} values, p {n_p}")
-    step = _Kernel(
+    step = LaneCode(
         monitored,
         {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "l", pos["p_model"]: "l", pos["k"]: "l",
          pos["dt"]: "c"},
@@ -422,7 +189,7 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
     step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
                           f"cl + {WIDTH * g} * {n_cl}" for g in range(GROUPS))
     body = step.load_invariants() + _lane_invariants_at_use(
-        step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
+        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
     text = [
         f"/* The per-run kernel of {tag}: p, p_model, k per run (lane inputs); dt, t as above. */\n",
         _SAME,
@@ -464,7 +231,7 @@ def _lane_invariants_at_use(lines: list, stored: list) -> list:
 _LANE_INVARIANT = re.compile(r"\b(l\d+)_(\d+)\b(\[0\])?")
 
 
-def _lane_uniform_code(step: _Kernel) -> list:
+def _lane_uniform_code(step: LaneCode) -> list:
     """The per-run step's 'w' values (of t and the lane invariants: the reference trajectory): as scalars if ``same``.
 
     When every lane holds the same lane invariants that these values read (runs
@@ -478,15 +245,15 @@ def _lane_uniform_code(step: _Kernel) -> list:
     if not step.lane_uniform:
         return ["(void)same;"]
     declared = [f"V {', '.join(f'{v}_{g}' for g in range(GROUPS))};" for v, _, _ in step.lane_uniform]
-    scalar = [f"const double {_scalar(v)} = {text};" for v, _, text in step.lane_uniform]
-    broadcast = [" = ".join(f"{v}_{g}" for g in range(GROUPS)) + f" = V_B({_scalar(v)});"
+    scalar = [f"const double {scalar_twin(v)} = {text};" for v, _, text in step.lane_uniform]
+    broadcast = [" = ".join(f"{v}_{g}" for g in range(GROUPS)) + f" = V_B({scalar_twin(v)});"
                  for v, _, _ in step.lane_uniform]
-    lanes = _interleave([f"{v} = {text};" for v, text, _ in step.lane_uniform], GROUPS, _GROUPED_LANES)
+    lanes = interleave([f"{v} = {text};" for v, text, _ in step.lane_uniform], GROUPS, _GROUPED_LANES)
     return (declared + ["if (same) { /* every lane holds the same lane invariants these read */"]
             + [f"  {line}" for line in scalar + broadcast] + ["} else {"] + [f"  {line}" for line in lanes] + ["}"])
 
 
-def _lanes_agree_c(tag: str, step: _Kernel) -> str:
+def _lanes_agree_c(tag: str, step: LaneCode) -> str:
     """C of ``lanes_agree_<tag>(cl)``: 1 if the lane groups' invariants ``cl`` that the 'w' values read hold the same
     bits in every lane of every group (then the step computes those values as scalars: _lane_uniform_code)."""
     stored = step.stored_lane()
@@ -559,18 +326,18 @@ def _lanes_drivers(tag: str, step_args: str, n_cs: int, n_cw: int, n_cl: int, n_
 _WIND_DRIVER = _template("wind_driver.in.c")
 
 
-def _wind_kernel(wind: ca.Function) -> _Kernel:
+def _wind_kernel(wind: ca.Function) -> LaneCode:
     names = wind.name_in()
-    return _Kernel(wind, {names.index("u"): "v", names.index("scale"): "c"},
+    return LaneCode(wind, {names.index("u"): "v", names.index("scale"): "c"},
                    {names.index("scale"): "scale[{}]"}, {names.index("u"): "u"}, {0: "d"})
 
 
-def _wind_c(wmap: _Kernel, suffix: str) -> str:
+def _wind_c(wmap: LaneCode, suffix: str) -> str:
     wl = ", ".join(f"const double* restrict u_{g}, double* restrict d_{g}" for g in range(GROUPS))
     return (wmap.invariants_c(f"wind_invariants_{suffix}", "const double* restrict scale")
             + f"/* the wind of {LANES} runs from their uniform numbers */\n"
             f"static inline void wind_{suffix}(const double* restrict c, {wl}) {{\n  "
-            + "\n  ".join(wmap.load_invariants() + _interleave(wmap.lane, GROUPS)) + "\n}\n")
+            + "\n  ".join(wmap.load_invariants() + interleave(wmap.lane, GROUPS, _GROUPED)) + "\n}\n")
 
 
 def _wind_one(wind: ca.Function) -> ca.Function:
@@ -590,13 +357,13 @@ def _wind_one(wind: ca.Function) -> ca.Function:
 def _wind_flat_c(wind: ca.Function) -> tuple:
     """C of ``wind_flat``: the lane code of one component on two vectors of values of any components (their
     scales as lane vectors), and of its constants; and the number of these."""
-    flat = _Kernel(_wind_one(wind), {0: "v", 1: "v"}, {}, {0: "u", 1: "s"}, {0: "d"})
+    flat = LaneCode(_wind_one(wind), {0: "v", 1: "v"}, {}, {0: "u", 1: "s"}, {0: "d"})
     wl = ", ".join(f"const double* restrict u_{g}, const double* restrict s_{g}, double* restrict d_{g}"
                    for g in range(GROUPS))
     return (flat.invariants_c("wind_invariants_flat", "")
             + f"/* the wind of {LANES} values of any components from their uniform numbers and scales */\n"
             f"static inline void wind_flat(const double* restrict c, {wl}) {{\n  "
-            + "\n  ".join(flat.load_invariants() + _interleave(flat.lane, GROUPS, _GROUPED_FLAT)) + "\n}\n",
+            + "\n  ".join(flat.load_invariants() + interleave(flat.lane, GROUPS, _GROUPED_FLAT)) + "\n}\n",
             max(len(flat.invariant), 1))
 
 
@@ -670,7 +437,7 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise:
     if monitored.size1_in("p_model") != n_p:
         raise ValueError(f"p_model has {monitored.size1_in('p_model')} values, p {n_p}")
     schedule = {d_rows.index(r) for r in SCHEDULE_ROWS}
-    step = _Kernel(
+    step = LaneCode(
         monitored,
         {pos["acc"]: "v", pos["d"]: tuple("u" if i in schedule else "v" for i in range(n_d)), pos["t"]: "u",
          pos["p"]: "l", pos["p_model"]: "l", pos["k"]: "l", pos["dt"]: "c"},
@@ -684,7 +451,7 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise:
                       f"const double* restrict cl_{g}" for g in range(GROUPS))
     n_cl = max(len(step.stored_lane()), 1)
     body = step.load_invariants() + _lane_invariants_at_use(
-        step.uniform + _lane_uniform_code(step) + _interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
+        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
     step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
                           f"cl + {WIDTH * g} * {n_cl}" for g in range(GROUPS))
     wind_args = ", ".join(f"uw + {WIDTH * g} * NW, dd + {WIDTH * g} * ND" for g in range(GROUPS))
