@@ -379,3 +379,121 @@ def test_worker_without_compiler_completes_on_the_vm(tmp_path, monkeypatch, caps
     ref = montecarlo("adrc", runs=6, seed=0, horizon=1.0, parameters={"m_p": 0.35}, model_parameters={},
                      math="exact", progress=False)
     np.testing.assert_allclose(df[df["point"] == 1]["ise_ey"].to_numpy(), ref.runs["ise_ey"], rtol=1e-10)
+
+
+# --- the local cluster's start --------------------------------------------------------------------------------
+
+KILL_AT_START = """\
+import os
+import signal
+
+MARKER = {marker!r}
+
+
+def dask_setup(worker):  # a worker preload: runs in each worker process as it starts, before it joins
+    if MARKER:
+        try:
+            os.close(os.open(MARKER, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            return  # killed once already: this start succeeds
+    os.kill(os.getpid(), signal.SIGKILL)  # as the out-of-memory killer would
+"""
+
+
+def _kill_at_start(tmp_path, marker):
+    """dask config: a worker preload that kills its worker process as it starts (the first start only, with a
+    marker file: the first worker to create it dies; every start, without one), and short waits between the
+    attempts (Dask's distributed.comm.retry.delay.min, which the start's retries take)."""
+    import distributed  # noqa: F401 - its defaults in dask.config before dask.config.set, which would drop them after
+
+    preload = tmp_path / "kill_at_start.py"
+    preload.write_text(KILL_AT_START.format(marker=str(marker) if marker else ""))
+    return {"distributed.worker.preload": [str(preload)], "distributed.comm.retry.delay.min": "0.1s"}
+
+
+def _spec_file(tmp_path, seeds=4):
+    path = tmp_path / "spec.toml"
+    path.write_text(f'name = "t"\ncontrollers = ["adrc"]\nseeds = {seeds}\nblock = 2\n[scenario]\nhorizon = 1.0\n'
+                    '[axes.m_p]\nvary = "plant"\nvalues = [0.25, 0.35]\n')
+    return path
+
+
+def test_worker_killed_as_the_local_cluster_starts_is_retried(tmp_path, capsys):
+    import dask
+
+    marker = tmp_path / "killed-once"
+    with dask.config.set(_kill_at_start(tmp_path, marker)):
+        status = cli.main(["sweep", str(_spec_file(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "2",
+                           "--no-progress"])
+    err = capsys.readouterr().err
+    assert status == 0, err
+    assert marker.exists(), "no worker was killed"
+    assert "the local cluster did not start (attempt 1 of 3, 2 worker(s): Nanny failed to start" in err
+    assert "was killed by signal 9" in err and "starting it again in 0.1 s with 2 worker(s)" in err
+    assert "started at attempt 2 of 3, with 2 worker(s)" in err
+    assert "__main__" not in err and "Traceback" not in err
+    df = read_sweep(tmp_path / "o")
+    assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(2) for i in range(4)]
+    ref = montecarlo("adrc", runs=4, seed=0, horizon=1.0, parameters={"m_p": 0.35}, model_parameters={},
+                     progress=False)
+    np.testing.assert_array_equal(df[df["point"] == 1]["ise_ey"].to_numpy(), ref.runs["ise_ey"])
+
+
+def test_local_cluster_that_never_starts_is_a_clear_error(tmp_path, capsys):
+    import dask
+
+    with dask.config.set(_kill_at_start(tmp_path, None)):
+        status = cli.main(["sweep", str(_spec_file(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "2"])
+    err = capsys.readouterr().err
+    assert status == 2
+    lines = err.strip().splitlines()
+    assert lines[0].startswith("pvtol sweep: the local cluster did not start (attempt 1 of 3, 2 worker(s): ")
+    assert lines[1].startswith("pvtol sweep: the local cluster did not start (attempt 2 of 3, 2 worker(s): ")
+    assert "starting it again in 0.2 s with 1 worker(s)" in lines[1]  # the wait doubles; the last, half the workers
+    assert lines[-1].startswith("pvtol: error: the local cluster did not start in 3 attempts (with 2, 2 and 1 "
+                                "worker(s)); the last: Nanny failed to start")
+    assert "was killed by signal 9" in lines[-1] and "fewer workers" in lines[-1]
+    assert "__main__" not in err and "Traceback" not in err
+    assert not list((tmp_path / "o").glob("*/runs/*.parquet"))
+
+
+def test_script_calling_sweep_unguarded_is_told_of_main(tmp_path):
+    """The one cause of a failed start that is the script's: pvtol.sweep outside `if __name__ == '__main__':`,
+    called again by every spawned worker as it imports the main module. Said once, not retried."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(f"import pvtol\npvtol.sweep({spec()!r}, {str(tmp_path / 'o')!r}, workers=1, progress=False)\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last == ("pvtol.studies.sweeps.run.SweepError: the local cluster did not start: its worker processes, "
+                    f"which are spawned and so import the main module ({script}) first, called pvtol.sweep there; "
+                    "a script must call pvtol.sweep under `if __name__ == '__main__':`")
+    # the worker says it too, before any cluster of its own; and the start is not retried
+    assert f"imported its parent's main module ({script}): the script calls pvtol.sweep at import" in proc.stderr
+    assert "attempt 1 of 3" not in proc.stderr and "bootstrapping phase" not in proc.stderr
+
+
+def _prepare_killed_once(controllers, math, fingerprint, sampled, marker):
+    """pvtol.studies.sweeps.tasks.prepare, but the first worker to run it is killed instead."""
+    from pvtol.studies.sweeps.tasks import prepare
+
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return prepare(controllers, math, fingerprint, sampled)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_worker_killed_while_it_loads_its_kernels(tmp_path, monkeypatch, capsys):
+    import functools
+
+    import pvtol.studies.sweeps.run as run
+
+    marker = tmp_path / "killed-once"
+    monkeypatch.setattr(run, "prepare", functools.partial(_prepare_killed_once, marker=str(marker)))
+    res = sweep(spec(seeds=6, block=2), tmp_path / "o", workers=2, progress=False)
+    assert marker.exists() and res.runs_done == 12
+    assert "ended while it loaded its kernels" in capsys.readouterr().err
+    df = read_sweep(tmp_path / "o")
+    assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(2) for i in range(6)]

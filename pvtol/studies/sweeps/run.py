@@ -16,10 +16,12 @@ import contextlib
 import logging
 import os
 import sys
+import tempfile
 import time
 import warnings
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from .spec import load_spec
 from .store import Store
@@ -29,6 +31,11 @@ from .tasks import evaluate, prepare, split
 CONNECT_TIMEOUT = 5
 #: seconds to wait for the workers asked for (``workers=`` with a scheduler)
 WORKERS_TIMEOUT = 60
+#: attempts at starting the local cluster (``_local_cluster``): the last with half the workers
+START_ATTEMPTS = 3
+#: the environment variable naming, while the local cluster starts, the directory where a worker process that ran
+#: the script's unguarded call of pvtol.sweep says so (``_refuse_in_bootstrap``)
+BOOTSTRAP_REPORT = "PVTOL_SWEEP_BOOTSTRAP_REPORT"
 #: Dask settings of the local cluster (not of a cluster given by address). Its workers share the machine's cores
 #: with the driver, the scheduler and the nannies, which run in this process: no dashboard, hence no statistical
 #: profiler sampling each worker's stack every 10 ms for it, and the event-loop tick and system and memory monitors
@@ -122,22 +129,139 @@ def _warm_cache(spec, gen):
         pass  # the workers fall back to the virtual machine and the sweep says so
 
 
+class _WorkerExits(logging.Handler):
+    """Keeps what distributed's nannies say of a worker process that ended ("Worker process 4242 was killed by
+    signal 9"): while the local cluster starts, the reason its start failed."""
+
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.seen = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        if text.startswith("Worker process "):
+            self.seen.append(text)
+
+
+def _causes(exc) -> str:
+    """The messages of an exception and its causes, outermost first (distributed's "Nanny failed to start." says
+    little without "Nanny failed to start worker process" or a worker's own error under it)."""
+    texts = []
+    while exc is not None:
+        text = " ".join(str(exc).split()).rstrip(".") or type(exc).__name__
+        if text not in texts:
+            texts.append(text)
+        exc = exc.__cause__ or exc.__context__
+    return ": ".join(texts)
+
+
+def _main_module(name="__main__") -> str:
+    main = sys.modules.get(name)
+    return getattr(main, "__file__", None) or getattr(getattr(main, "__spec__", None), "name", None) or "?"
+
+
+def _refuse_in_bootstrap() -> None:
+    """Refuse a sweep called while this process, spawned by multiprocessing, runs its parent's main module.
+
+    A spawned process (each worker of a local cluster is one) imports the main module of its parent before it
+    runs its target; a script that calls ``pvtol.sweep`` outside ``if __name__ == '__main__':`` therefore calls
+    it again in every worker, where it would start a cluster of its own. This is the state that makes
+    multiprocessing refuse to start a process ("An attempt has been made to start a new process before the
+    current process has finished its bootstrapping phase", its flag ``_inheriting``). The refusal is also
+    written into the directory ``$PVTOL_SWEEP_BOOTSTRAP_REPORT`` names, which the starting driver reads: so it
+    tells this cause of a failed start from the others.
+    """
+    import multiprocessing
+
+    if not getattr(multiprocessing.current_process(), "_inheriting", False):
+        return
+    message = (f"pvtol.sweep was called while this process, spawned by multiprocessing, imported its parent's main "
+               f"module ({_main_module('__mp_main__')}): the script calls pvtol.sweep at import; call it under "
+               "`if __name__ == '__main__':`")
+    report = os.environ.get(BOOTSTRAP_REPORT)
+    if report:
+        with contextlib.suppress(OSError):
+            (Path(report) / f"{os.getpid()}").write_text(message + "\n")
+    raise SweepError(message)
+
+
+@contextlib.contextmanager
+def _environment(name, value):
+    old = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = old
+
+
+def _local_cluster(n: int):
+    """Start the local cluster of ``n`` workers, retrying a start that fails (say, a worker killed by the
+    out-of-memory killer while it starts: distributed then fails the whole start and does not retry it).
+
+    Up to ``START_ATTEMPTS`` attempts, the last with half the workers (at least one); between two, the wait of
+    Dask's own retries (``distributed.comm.retry.delay.min``, doubling, at most ``...delay.max``). Each failure
+    is said on stderr with its cause and what is tried next. A start that fails because the worker processes
+    ran the script's unguarded call of ``pvtol.sweep`` (``_refuse_in_bootstrap``) is not retried: the error
+    says so, and only then mentions ``__main__``.
+    """
+    import dask
+    from dask.utils import parse_timedelta
+    from distributed import LocalCluster
+
+    delay = parse_timedelta(dask.config.get("distributed.comm.retry.delay.min"), default="s")
+    longest = parse_timedelta(dask.config.get("distributed.comm.retry.delay.max"), default="s")
+    plan = [n] * (START_ATTEMPTS - 1) + [max(1, n // 2)]
+    failures = []
+    nanny_log = logging.getLogger("distributed.nanny")
+    with tempfile.TemporaryDirectory(prefix="pvtol-sweep-start-") as report:
+        for attempt, count in enumerate(plan, 1):
+            exits = _WorkerExits()
+            nanny_log.addHandler(exits)
+            try:
+                # no dashboard; the scheduler's HTTP server (health and metrics routes, always started) on a free
+                # port: with dashboard_address=None it takes 8787, and a second sweep on the machine warns
+                with _environment(BOOTSTRAP_REPORT, report):
+                    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                           dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
+                                           silence_logs=logging.ERROR)
+            except (RuntimeError, OSError, TimeoutError) as exc:
+                why = _causes(exc) + "".join(f"; {e}" for e in exits.seen)
+            else:
+                if failures:
+                    print(f"pvtol sweep: the local cluster started at attempt {attempt} of {START_ATTEMPTS}, with "
+                          f"{count} worker(s)", file=sys.stderr)
+                return cluster
+            finally:
+                nanny_log.removeHandler(exits)
+            if any(Path(report).iterdir()):
+                raise SweepError(f"the local cluster did not start: its worker processes, which are spawned and so "
+                                 f"import the main module ({_main_module()}) first, called pvtol.sweep there; a "
+                                 "script must call pvtol.sweep under `if __name__ == '__main__':`") from None
+            failures.append(why)
+            if attempt == len(plan):
+                break
+            print(f"pvtol sweep: the local cluster did not start (attempt {attempt} of {START_ATTEMPTS}, {count} "
+                  f"worker(s): {why}); starting it again in {delay:g} s with {plan[attempt]} worker(s)",
+                  file=sys.stderr)
+            time.sleep(delay)
+            delay = min(2 * delay, longest)
+    raise SweepError(f"the local cluster did not start in {START_ATTEMPTS} attempts (with "
+                     f"{', '.join(map(str, plan[:-1]))} and {plan[-1]} worker(s)); the last: {failures[-1]}. Is the "
+                     "machine short of memory (a worker killed as it starts)? Ask for fewer workers (--workers), or "
+                     "give a cluster's address (--scheduler)")
+
+
 def _client(scheduler, workers, spec, gen):
     """(client, cluster or None): connect to ``scheduler``, or start a local cluster."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler is None:
-        n = workers or os.cpu_count() or 1
         _warm_cache(spec, gen)
-        try:
-            # no dashboard; the scheduler's HTTP server (health and metrics routes, always started) on a free
-            # port: with dashboard_address=None it takes 8787, and a second sweep on the machine warns
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
-                                   silence_logs=logging.ERROR)
-        except RuntimeError as exc:
-            raise SweepError(f"the local cluster did not start ({exc}); the worker processes are spawned, so a "
-                             "script must call pvtol.sweep under `if __name__ == '__main__':`") from None
+        cluster = _local_cluster(workers or os.cpu_count() or 1)
         return Client(cluster), cluster
     if isinstance(scheduler, str):
         try:
@@ -206,10 +330,13 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None, implementation
         For a bad spec, argument or output directory, or an unreachable
         scheduler (within a few seconds), before any task starts.
     SweepError
-        If a task fails on the workers.
+        If a task fails on the workers, or the local cluster did not start
+        (after ``START_ATTEMPTS`` attempts; at once for a script that calls
+        ``sweep`` outside ``if __name__ == '__main__':``).
     """
     from ...core.generated import default_generated
 
+    _refuse_in_bootstrap()
     t0 = time.perf_counter()
     workers = _check_arguments(scheduler, workers, progress)
     gen = default_generated()
@@ -261,10 +388,17 @@ def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, s
     from distributed import as_completed
     from tqdm import tqdm
 
-    try:  # every worker present loads pvtol and its kernels now, not inside the first task
-        client.run(prepare, s.controllers, s.math, gen.fingerprint, s.sampled)
-    except Exception as exc:  # noqa: BLE001 - a worker's own error, e.g. WorkerMismatch
-        raise SweepError(f"preparing the workers failed: {type(exc).__name__}: {exc}") from None
+    # every worker present loads pvtol and its kernels now, not inside the first task
+    prepared = client.run(prepare, s.controllers, s.math, gen.fingerprint, s.sampled, on_error="return")
+    for worker, answer in sorted(prepared.items()):
+        if isinstance(answer, OSError):  # the worker ended (CommClosedError is an OSError): the scheduler gives its
+            # tasks to the others; restarted by its nanny, it loads its kernels in its first task, as a worker that
+            # joins later does
+            print(f"pvtol sweep: worker {worker} ended while it loaded its kernels ({type(answer).__name__}: "
+                  f"{answer}); the sweep goes on with the others (and with it again if its nanny restarts it)",
+                  file=sys.stderr)
+        elif isinstance(answer, BaseException):  # a worker's own error, e.g. WorkerMismatch
+            raise SweepError(f"preparing the workers failed: {type(answer).__name__}: {answer}")
     n_workers = max(len(client.scheduler_info()["workers"]), 1)
     window = max(4 * n_workers, 8)
     n_tasks = sum(len(b) for b in blocks.values())
