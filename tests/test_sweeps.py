@@ -309,6 +309,7 @@ def test_interrupted_driver_resumes_without_partial_rows(cluster, tmp_path):
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the driver, its scheduler and its workers: no clean-up at all
         proc.wait()
+        proc.stderr.close()
     written = len(list(out.glob("*/runs/p*.parquet")))
     assert 6 <= written < 4 * FAULT["seeds"] // FAULT["block"]
     res = sweep(FAULT, out, scheduler=c.scheduler_address, progress=False)
@@ -497,3 +498,116 @@ def test_worker_killed_while_it_loads_its_kernels(tmp_path, monkeypatch, capsys)
     assert "ended while it loaded its kernels" in capsys.readouterr().err
     df = read_sweep(tmp_path / "o")
     assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(2) for i in range(6)]
+
+
+# --- damaged parts ------------------------------------------------------------------------------------------
+
+DAMAGE = {"name": "damage", "controllers": ["adrc", "smc"], "seeds": 8, "block": 2, "scenario": {"horizon": 1.0},
+          "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}}}
+
+
+def _column_chunk(path, name):
+    """(offset, size) of a column's chunk in a one-row-group Parquet file."""
+    import pyarrow.parquet as pq
+
+    rg = pq.read_metadata(path).row_group(0)
+    col = next(rg.column(i) for i in range(rg.num_columns) if rg.column(i).path_in_schema == name)
+    start = col.dictionary_page_offset if col.has_dictionary_page else col.data_page_offset
+    return start, col.total_compressed_size
+
+
+def _damage(parts):
+    """Damage four parts of a sweep's runs/ (sorted), each as the issue's faults would; {part: kind}."""
+    truncated, corrupted, moved, index = parts[0], parts[3], parts[9], parts[12]
+    data = truncated.read_bytes()
+    truncated.write_bytes(data[:len(data) // 2])  # a full disk, a copy cut short
+    start, size = _column_chunk(corrupted, "run")  # bytes overwritten in a column a resume reads
+    data = bytearray(corrupted.read_bytes())
+    data[start + size // 2:start + size // 2 + 16] = bytes(16)
+    corrupted.write_bytes(bytes(data))
+    moved.write_bytes(parts[1].read_bytes())  # the rows of another block under this one's name
+    start, size = _column_chunk(index, "ise_ey")  # one byte of an index column, which a resume's check skips
+    data = bytearray(index.read_bytes())
+    data[start + size - 8] ^= 0x5A
+    index.write_bytes(bytes(data))
+    return {truncated: "magic bytes", corrupted: "does not read", moved: "another block's", index: "checksum"}
+
+
+def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsys):
+    import pandas as pd
+
+    c, _ = cluster
+    ref = sweep(DAMAGE, tmp_path / "ref", scheduler=c.scheduler_address, progress=False)
+    out = tmp_path / "out"
+    first = sweep(DAMAGE, out, scheduler=c.scheduler_address, progress=False)
+    parts = sorted(first.directory.glob("runs/p*.parquet"))
+    assert len(parts) == 16
+    kinds = _damage(parts)
+    damaged_bytes = {p: p.read_bytes() for p in kinds}
+    stray = first.directory / "runs" / "p0000000-r000000000-000000002 (copy).parquet"
+    stray.write_bytes(parts[2].read_bytes())
+    capsys.readouterr()
+    assert cli.main(["sweep", _toml(tmp_path, DAMAGE), "--out", str(out), "--scheduler", c.scheduler_address,
+                     "--no-progress"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    said = [line for line in err if line.startswith("pvtol sweep: ") and "set aside as" in line]
+    assert len(said) == 5, err
+    kept = sorted((first.directory / "damaged").iterdir())
+    assert len(kept) == 5 and all(k.name.split(".parquet.")[1].endswith("Z") for k in kept)
+    for part, kind in kinds.items():
+        line = next(line for line in said if line.startswith(f"pvtol sweep: {part}: "))
+        assert kind in line, line
+        assert line.endswith("is computed again"), line
+        copy = next(k for k in kept if k.name.startswith(part.name + "."))
+        assert copy.read_bytes() == damaged_bytes[part] and line.split("set aside as ")[1].startswith(str(copy))
+    assert "rows are another block's (point 0, runs 2..3, adrc), not its name's (point 2, runs 2..3, smc)" in \
+        next(line for line in said if str(parts[9]) in line)
+    assert any(f"{stray}: its name is no task's of this sweep" in line and "nothing is computed for it" in line
+               for line in said)
+    # the dataset and the summary are those of the undamaged sweep, bit for bit
+    for part in parts:
+        good = ref.directory / "runs" / part.name
+        assert part.read_bytes() == good.read_bytes(), part
+    pd.testing.assert_frame_equal(read_sweep(out), read_sweep(ref.directory), check_exact=True)
+    pd.testing.assert_frame_equal(read_sweep(out, summary=True), read_sweep(ref.directory, summary=True),
+                                  check_exact=True)
+    again = sweep(DAMAGE, out, scheduler=c.scheduler_address, progress=False)
+    assert again.skipped == again.tasks and not again.damaged and len(list(kept[0].parent.iterdir())) == 5
+
+
+def _toml(tmp_path, data) -> str:
+    """A spec dict as a TOML file (flat tables only)."""
+    lines = [f"{k} = {v!r}".replace("'", '"') for k, v in data.items() if not isinstance(v, dict)]
+    lines += ["[scenario]"] + [f"{k} = {v!r}" for k, v in data["scenario"].items()]
+    for name, ax in data["axes"].items():
+        lines += [f"[axes.{name}]"] + [f"{k} = {v!r}".replace("'", '"') for k, v in ax.items()]
+    path = tmp_path / "spec.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def test_damage_found_by_the_summary_is_counted_and_computed_again(cluster, tmp_path, capsys):
+    """A byte of an index column (pages the resume's check does not read): found by the summary's read, set aside,
+    computed again on the same cluster; the result counts it as computed, not skipped."""
+    c, _ = cluster
+    first = sweep(DAMAGE, tmp_path / "o", scheduler=c.scheduler_address, progress=False)
+    part = sorted(first.directory.glob("runs/p*.parquet"))[5]
+    start, size = _column_chunk(part, "int_u2_sq")
+    data = bytearray(part.read_bytes())
+    data[start + size - 8] ^= 0x5A
+    part.write_bytes(bytes(data))
+    gen = pvtol.default_generated()
+    s = load_spec(DAMAGE, gen)
+    good, damaged = Store(tmp_path / "o", s, gen).check(split(s), list(s.points()))
+    assert len(good) == 16 and not damaged  # the cheap check reads the footer and the block's columns only
+    res = sweep(DAMAGE, tmp_path / "o", scheduler=c.scheduler_address, progress=False)
+    assert [d.part for d in res.damaged] == [part] and res.damaged[0].task.name == part.stem
+    assert "checksum" in res.damaged[0].reason
+    assert res.skipped == 15 and res.runs_done == 2
+    assert f"pvtol sweep: {part}: does not read (" in capsys.readouterr().err
+    check_exactly_once_of(tmp_path / "o", DAMAGE)
+
+
+def check_exactly_once_of(out, s):
+    df = read_sweep(out)
+    assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(4) for i in range(s["seeds"])]

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .spec import load_spec
-from .store import Store
+from .store import DamagedPart, Store
 from .tasks import evaluate, prepare, split
 
 #: seconds to wait for a scheduler to answer before saying it is unreachable
@@ -92,6 +92,10 @@ class SweepResult:
         Tasks computed now per evaluation path ('libmvec', 'libm', 'casadi-vm').
     workers : dict
         Tasks computed now per worker (host:pid).
+    damaged : list of pvtol.studies.sweeps.store.Damaged
+        The parts found damaged and set aside into ``damaged/`` (``part``,
+        ``reason``, ``kept``: where it is now, ``task``: the block computed
+        again, or None for a file whose name is no task's of the sweep).
     """
 
     directory: object
@@ -103,6 +107,7 @@ class SweepResult:
     compute_elapsed: float
     math: dict = field(default_factory=dict)
     workers: dict = field(default_factory=dict)
+    damaged: list = field(default_factory=list)
 
     @property
     def runs_per_s(self) -> float:
@@ -202,8 +207,8 @@ def _local_cluster(n: int):
     """Start the local cluster of ``n`` workers, retrying a start that fails (say, a worker killed by the
     out-of-memory killer while it starts: distributed then fails the whole start and does not retry it).
 
-    Up to ``START_ATTEMPTS`` attempts, the last with half the workers (at least one); between two, the wait of
-    Dask's own retries (``distributed.comm.retry.delay.min``, doubling, at most ``...delay.max``). Each failure
+    Up to ``START_ATTEMPTS`` attempts, the last with half the workers (at least one); between two, the delay of
+    Dask's retries (``distributed.comm.retry.delay.min``), doubled each time, at most ``...delay.max``. Each failure
     is said on stderr with its cause and what is tried next. A start that fails because the worker processes
     ran the script's unguarded call of ``pvtol.sweep`` (``_refuse_in_bootstrap``) is not retried: the error
     says so, and only then mentions ``__main__``.
@@ -348,40 +353,83 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None, implementation
               f"({store.previous}): this one is {store.directory.name}, started afresh", file=sys.stderr)
     points = list(s.points())
     tasks = split(s)
-    written = store.done()
-    todo = [t for t in tasks if t.name not in written]
+    written, damaged = store.check(tasks, points)
+    _say_damaged(damaged)
+    todo = [t for t in tasks if t.name not in written]  # a damaged part's block included
     blocks = defaultdict(list)
     for t in tasks:
         blocks[t.point].append(t)
     left = Counter(t.point for t in todo)
     math, by_worker = Counter(), Counter()
-    runs_done = 0
+    runs_done, computed = 0, 0
     compute = 0.0
-    if todo:
-        import dask
-        import distributed  # noqa: F401 - its defaults in dask.config first: set() then changes them, and restores them
+    recomputed = set()  # the blocks found damaged by a summary's read in this call, computed again
+    show = progress  # None: tqdm's own test, a bar only when stderr is a terminal
+    with contextlib.ExitStack() as stack:
+        client = cluster = None
+        while True:
+            if todo:
+                if client is None:
+                    import dask
+                    import distributed  # noqa: F401 - its defaults in dask.config first: set() then changes them,
+                    # and restores them
 
-        with dask.config.set(LOCAL_CLUSTER_CONFIG if scheduler is None else {}):
-            client, cluster = _client(scheduler, workers, s, gen)
-            show = progress  # None: tqdm's own test, a bar only when stderr is a terminal
-            try:
-                runs_done, compute = _drive(client, s, gen, store, points, blocks, todo, left, math,
-                                            by_worker, show)
-                if cluster is not None:  # every result is in: the local cluster's close is not an error
-                    with contextlib.suppress(OSError):  # a worker already gone (CommClosedError is an OSError)
-                        client.run(quiet_shutdown)
-            finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
-    # the summaries of the complete points, after the compute: reading their files back takes the driver's CPU,
-    # which on a local cluster the workers use
-    store.write_summary([store.summary_row(points[p], blocks[p]) for p in sorted(blocks) if left[p] == 0])
+                    stack.enter_context(dask.config.set(LOCAL_CLUSTER_CONFIG if scheduler is None else {}))
+                    client, cluster = _client(scheduler, workers, s, gen)
+                    stack.callback(_close, client, cluster)
+                n, elapsed = _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, show)
+                runs_done, compute, computed = runs_done + n, compute + elapsed, computed + len(todo)
+            # the summaries of the complete points, after the compute: reading their files back takes the
+            # driver's CPU, which on a local cluster the workers use. Their reads are the first of the index
+            # columns since the parts were checked: a part whose pages turn out damaged is computed again.
+            rows, found = _summaries(store, points, blocks, left)
+            if not found:
+                break
+            again = [d.task.name for d in found if d.task.name in recomputed]
+            damaged += found
+            _say_damaged(found)
+            if again:
+                raise SweepError(f"{len(again)} part(s) computed again in this sweep are damaged again "
+                                 f"({', '.join(again[:3])}): is the disk of {store.directory} failing?")
+            todo = [d.task for d in found]
+            recomputed.update(t.name for t in todo)
+            for t in todo:
+                left[t.point] += 1
+        if cluster is not None:  # every result is in: the local cluster's close is not an error
+            with contextlib.suppress(OSError):  # a worker already gone (CommClosedError is an OSError)
+                client.run(quiet_shutdown)
+    store.write_summary(rows)
     if math.get("casadi-vm"):
         print(f"pvtol sweep: {math['casadi-vm']} of {sum(math.values())} tasks ran on the CasADi virtual machine "
               "(no working C compiler on their worker): completed, exact, slower", file=sys.stderr)
-    return SweepResult(store.directory, len(tasks), len(tasks) - len(todo), s.n_runs, runs_done,
-                       time.perf_counter() - t0, compute, dict(math), dict(by_worker))
+    return SweepResult(store.directory, len(tasks), len(tasks) - computed, s.n_runs, runs_done,
+                       time.perf_counter() - t0, compute, dict(math), dict(by_worker), damaged)
+
+
+def _close(client, cluster) -> None:
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def _say_damaged(damaged) -> None:
+    """One line on stderr per part set aside: the file, why, where it is kept, what is computed again."""
+    for d in damaged:
+        then = f"its block ({d.task.runs}) is computed again" if d.task else "nothing is computed for it"
+        print(f"pvtol sweep: {d.part}: {d.reason}; set aside as {d.kept}; {then}", file=sys.stderr)
+
+
+def _summaries(store, points, blocks, left) -> tuple:
+    """(the summary rows of the complete points, a ``Damaged`` per part found damaged by the read and set aside)."""
+    rows, found = [], []
+    for p in sorted(blocks):
+        if left[p]:
+            continue
+        try:
+            rows.append(store.summary_row(points[p], blocks[p]))
+        except DamagedPart as exc:
+            found += [store.set_aside(path, reason, task) for path, reason, task in exc.parts]
+    return rows, found
 
 
 def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, show):

@@ -4,8 +4,9 @@ Layout of ``DIR``::
 
     DIR/sweep.json                  the study's name and its sweeps (one per spec and generated/)
     DIR/<fingerprint>/spec.json     the checked spec, the generated/ fingerprint, the points
-    DIR/<fingerprint>/runs/*.parquet    one file per task, one row per run (a Parquet dataset)
+    DIR/<fingerprint>/runs/*.parquet    one file (a part) per task, one row per run (a Parquet dataset)
     DIR/<fingerprint>/summary.parquet   one row per point, written when every task is done
+    DIR/<fingerprint>/damaged/          parts found damaged, set aside: <part>.parquet.<UTC time>
 
 ``<fingerprint>`` is the first 16 hex digits of ``Spec.fingerprint``: a
 changed spec or a re-derived generated/ gets another sub-directory, and the
@@ -13,6 +14,15 @@ same command finds its own again and skips every task whose file exists. A
 task's file is written under a temporary name starting with '.' (which
 Parquet readers skip) and renamed when complete, so an interrupted sweep
 leaves whole files only; temporary leftovers are removed on the next start.
+
+A part can still be damaged after it was written (a full disk, a copy gone
+wrong): every page is written with its CRC (Parquet's page checksums) and
+verified whenever it is read, so a damaged byte is an error rather than a
+wrong number. A resume checks each part (``part_problem``: its footer, its
+schema, and its rows' point, runs and controller against the block its name
+gives), sets a bad one aside into ``damaged/`` (never deleted) and computes
+its block again; a part whose index columns turn out damaged when the
+summary reads them is set aside and computed again the same way.
 """
 
 from __future__ import annotations
@@ -20,6 +30,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,10 +40,107 @@ from ..simulation import metric_keys
 
 MARKER = "sweep.json"
 STATS = ("mean", "std", *[f"p{q}" for q in PERCENTILES], "worst")
+#: the columns that tie a part to its block, read (with the footer) by each resume's check
+BLOCK_COLUMNS = ("point", "controller", "run")
+#: where the damaged parts of a sweep are set aside, beside runs/
+DAMAGED = "damaged"
+#: every page of a part with its CRC-32, verified on every read: of 654 single-byte damages to a part of 1,000 rows
+#: and 4 columns written without them, 586 read back as other numbers without an error; with them, none did
+WRITE_OPTIONS = {"write_page_checksum": True}
+READ_OPTIONS = {"page_checksum_verification": True}
 
 
 class SweepDirectoryError(ValueError):
     """The output directory cannot take this sweep (another study's, or not a sweep directory)."""
+
+
+class DamagedPart(SweepDirectoryError):
+    """Parts of runs/ that are not their blocks': they do not read, their columns are not the sweep's, or their
+    rows are another block's. ``parts``: [(path, reason, task or None)]; the message names the first."""
+
+    def __init__(self, parts, hint=""):
+        self.parts = list(parts)
+        path, reason, _ = self.parts[0]
+        more = f" (and {len(self.parts) - 1} other part(s))" if len(self.parts) > 1 else ""
+        super().__init__(f"{path}: {reason}{more}{hint}")
+
+
+@dataclass(frozen=True)
+class Damaged:
+    """A part set aside: where it was, why, where it is now, and the task that writes it again (None if its name is
+    no task's of the sweep)."""
+
+    part: Path
+    reason: str
+    kept: Path
+    task: object
+
+
+def _message(exc) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _blocks(values) -> str:
+    """'runs 0..999' of a run column, in words (its distinct ranges, at most three)."""
+    runs = np.unique(values)
+    if runs.size == 0:
+        return "no runs"
+    cuts = np.flatnonzero(np.diff(runs) != 1) + 1
+    spans = [f"{r[0]}..{r[-1]}" if r.size > 1 else f"{r[0]}" for r in np.split(runs, cuts)]
+    return "runs " + ", ".join(spans[:3]) + (", ..." if len(spans) > 3 else "")
+
+
+def part_problem(path, task, controller, schema=None):
+    """Why the file at ``path`` is not the part of ``task``'s block, or None if it is.
+
+    Reads the footer and the columns ``BLOCK_COLUMNS`` only (their pages' checksums verified): the file must
+    read, have ``schema`` (if given), ``task.count`` rows, and be the rows of point ``task.point``, runs
+    ``task.first`` .. ``task.first + task.count - 1`` in order, of ``controller``.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+    task : pvtol.studies.sweeps.tasks.Task
+    controller : str
+    schema : pyarrow.Schema, optional
+
+    Returns
+    -------
+    str or None
+        The reason, in words.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        with pq.ParquetFile(path, **READ_OPTIONS) as f:
+            found = f.schema_arrow
+            if schema is not None and not found.equals(schema):
+                return f"its columns are not the sweep's ({_schema_difference(found, schema)})"
+            rows = f.metadata.num_rows
+            if rows != task.count:
+                return f"{rows} rows, its block ({task.runs}) has {task.count}"
+            table = f.read(columns=list(BLOCK_COLUMNS), use_threads=False)  # threads: 4 times slower, small files
+    except (OSError, pa.ArrowException) as exc:
+        return f"does not read ({_message(exc)})"
+    point = table.column("point").to_numpy(zero_copy_only=False)
+    run = table.column("run").to_numpy(zero_copy_only=False)
+    names = table.column("controller").unique().to_pylist()
+    if not ((point == task.point).all() and np.array_equal(run, np.arange(task.first, task.first + task.count))
+            and names == [controller]):
+        points = ", ".join(str(p) for p in np.unique(point)[:3])
+        return (f"its rows are another block's (point {points}, {_blocks(run)}, {', '.join(map(str, names))}), "
+                f"not its name's ({task.runs}, {controller})")
+    return None
+
+
+def _schema_difference(found, schema) -> str:
+    have = {f.name: f.type for f in found}
+    want = {f.name: f.type for f in schema}
+    diff = [f"no {n}" for n in want if n not in have]
+    diff += [f"{n} is {have[n]}, not {want[n]}" for n in want if n in have and have[n] != want[n]]
+    diff += [f"an extra {n}" for n in have if n not in want]
+    return ", ".join(diff[:4]) + (", ..." if len(diff) > 4 else "") if diff else "the columns' order differs"
 
 
 def _write_json(path: Path, data) -> None:
@@ -133,6 +241,48 @@ class Store:
         """Names of the tasks whose file is written."""
         return {p.stem for p in self.runs_dir.glob("p*.parquet")}
 
+    def check(self, tasks, points) -> tuple:
+        """Check every part of runs/ against its block (``part_problem``); set aside each that is not its block's.
+
+        Parameters
+        ----------
+        tasks : list of pvtol.studies.sweeps.tasks.Task
+            The sweep's tasks.
+        points : list of pvtol.studies.sweeps.spec.Point
+
+        Returns
+        -------
+        (set, list)
+            The names of the good parts, and a ``Damaged`` per part set aside (a file whose name is no task's
+            of the sweep included).
+        """
+        by_name = {t.name: t for t in tasks}
+        good, damaged = set(), []
+        for path in sorted(self.runs_dir.glob("p*.parquet")):
+            task = by_name.get(path.stem)
+            if task is None:
+                reason = "its name is no task's of this sweep"
+            else:
+                reason = part_problem(path, task, points[task.point].controller, self.schema)
+            if reason is None:
+                good.add(path.stem)
+            else:
+                damaged.append(self.set_aside(path, reason, task))
+        return good, damaged
+
+    def set_aside(self, path, reason, task) -> Damaged:
+        """Move a damaged part into damaged/ (as ``<part>.parquet.<UTC time>``), out of the dataset; kept."""
+        folder = self.directory / DAMAGED
+        folder.mkdir(exist_ok=True)
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        kept = folder / f"{path.name}.{stamp}"
+        n = 1
+        while kept.exists():
+            n += 1
+            kept = folder / f"{path.name}.{stamp}-{n}"
+        os.replace(path, kept)
+        return Damaged(Path(path), reason, kept, task)
+
     def table(self, point, task, result):
         """The rows of a task's result: one per run, the point's coordinates, the run index, every index."""
         import pyarrow as pa
@@ -161,16 +311,30 @@ class Store:
         table = self.table(point, task, result)
         final = self.path(task)
         tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
-        pq.write_table(table, tmp)
+        pq.write_table(table, tmp, **WRITE_OPTIONS)
         os.replace(tmp, final)
 
     def read_point(self, point, tasks) -> dict:
-        """Per-run arrays of one point (the indices of its controller) from its tasks' files, in run order."""
+        """Per-run arrays of one point (the indices of its controller) from its tasks' files, in run order.
+
+        Raises
+        ------
+        DamagedPart
+            Naming every part of the point that does not read (a page whose checksum fails included).
+        """
         import pyarrow as pa
         import pyarrow.parquet as pq
 
         keys = metric_keys(self.gen, point.controller)
-        table = pa.concat_tables([pq.read_table(self.path(t), columns=keys) for t in tasks])
+        tables, bad = [], []
+        for t in tasks:
+            try:
+                tables.append(pq.read_table(self.path(t), columns=keys, use_threads=False, **READ_OPTIONS))
+            except (OSError, pa.ArrowException) as exc:
+                bad.append((self.path(t), f"does not read ({_message(exc)})", t))
+        if bad:
+            raise DamagedPart(bad)
+        table = pa.concat_tables(tables)
         return {k: table.column(k).to_numpy().astype(float) for k in keys}
 
     def summary_row(self, point, tasks) -> dict:

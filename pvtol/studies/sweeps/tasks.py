@@ -32,6 +32,11 @@ class Task:
         """The task's file stem in the sweep directory (sortable: point, then first run)."""
         return f"p{self.point:07d}-r{self.first:09d}-{self.first + self.count:09d}"
 
+    @property
+    def runs(self) -> str:
+        """The block in words: 'point 3, runs 1000..1999'."""
+        return f"point {self.point}, runs {self.first}..{self.first + self.count - 1}"
+
 
 def split(spec) -> list:
     """Every task of a spec, in point order: each point's seeds in blocks of ``spec.block`` runs."""
