@@ -517,8 +517,11 @@ def _column_chunk(path, name):
 
 
 def _damage(parts):
-    """Damage four parts of a sweep's runs/ (sorted), each as the issue's faults would; {part: kind}."""
-    truncated, corrupted, moved, index = parts[0], parts[3], parts[9], parts[12]
+    """Damage five parts of a sweep's runs/ (sorted), each as the issue's faults would; {part: kind}."""
+    import pyarrow.parquet as pq
+
+    truncated, corrupted, other, moved, index = parts[0], parts[3], parts[6], parts[9], parts[12]
+    pq.write_table(pq.read_table(other).drop_columns(["math"]), other)  # a part of another sweep's columns
     data = truncated.read_bytes()
     truncated.write_bytes(data[:len(data) // 2])  # a full disk, a copy cut short
     start, size = _column_chunk(corrupted, "run")  # bytes overwritten in a column a resume reads
@@ -530,7 +533,8 @@ def _damage(parts):
     data = bytearray(index.read_bytes())
     data[start + size - 8] ^= 0x5A
     index.write_bytes(bytes(data))
-    return {truncated: "magic bytes", corrupted: "does not read", moved: "another block's", index: "checksum"}
+    return {truncated: "magic bytes", corrupted: "does not read", other: "its columns are not the sweep's (no math)",
+            moved: "another block's", index: "checksum"}
 
 
 def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsys):
@@ -547,13 +551,27 @@ def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsy
     stray = first.directory / "runs" / "p0000000-r000000000-000000002 (copy).parquet"
     stray.write_bytes(parts[2].read_bytes())
     capsys.readouterr()
+    # read_sweep names the first damaged part, in one line, before and after a damage earlier in the order
+    with pytest.raises(SweepDirectoryError, match=r"^\S+p0000000-r000000000-000000002 \(copy\)\.parquet: its name "
+                                                  r"is no task's"):
+        read_sweep(out)
+    stray.unlink()
+    with pytest.raises(SweepDirectoryError) as err:
+        read_sweep(out)
+    assert str(err.value).startswith(f"{parts[0]}: does not read (Parquet magic bytes not found in footer")
+    assert "\n" not in str(err.value) and "run the sweep again" in str(err.value)
+    assert cli.main(["sweep-plot", str(out)]) == 2
+    line = capsys.readouterr().err
+    assert line.startswith(f"pvtol: error: {parts[0]}: does not read") and line.count("\n") == 1
+    stray.write_bytes(parts[2].read_bytes())
+
     assert cli.main(["sweep", _toml(tmp_path, DAMAGE), "--out", str(out), "--scheduler", c.scheduler_address,
                      "--no-progress"]) == 0
     err = capsys.readouterr().err.splitlines()
     said = [line for line in err if line.startswith("pvtol sweep: ") and "set aside as" in line]
-    assert len(said) == 5, err
+    assert len(said) == 6, err
     kept = sorted((first.directory / "damaged").iterdir())
-    assert len(kept) == 5 and all(k.name.split(".parquet.")[1].endswith("Z") for k in kept)
+    assert len(kept) == 6 and all(k.name.split(".parquet.")[1].endswith("Z") for k in kept)
     for part, kind in kinds.items():
         line = next(line for line in said if line.startswith(f"pvtol sweep: {part}: "))
         assert kind in line, line
@@ -572,7 +590,7 @@ def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsy
     pd.testing.assert_frame_equal(read_sweep(out, summary=True), read_sweep(ref.directory, summary=True),
                                   check_exact=True)
     again = sweep(DAMAGE, out, scheduler=c.scheduler_address, progress=False)
-    assert again.skipped == again.tasks and not again.damaged and len(list(kept[0].parent.iterdir())) == 5
+    assert again.skipped == again.tasks and not again.damaged and len(list(kept[0].parent.iterdir())) == 6
 
 
 def _toml(tmp_path, data) -> str:
@@ -600,6 +618,9 @@ def test_damage_found_by_the_summary_is_counted_and_computed_again(cluster, tmp_
     s = load_spec(DAMAGE, gen)
     good, damaged = Store(tmp_path / "o", s, gen).check(split(s), list(s.points()))
     assert len(good) == 16 and not damaged  # the cheap check reads the footer and the block's columns only
+    with pytest.raises(SweepDirectoryError, match=f"^{part}: does not read \\(could not verify page integrity, CRC "
+                                                  "checksum verification failed"):
+        read_sweep(tmp_path / "o")  # the whole read verifies every page's checksum, and names the part
     res = sweep(DAMAGE, tmp_path / "o", scheduler=c.scheduler_address, progress=False)
     assert [d.part for d in res.damaged] == [part] and res.damaged[0].task.name == part.stem
     assert "checksum" in res.damaged[0].reason

@@ -5,6 +5,7 @@ Layout of ``DIR``::
     DIR/sweep.json                  the study's name and its sweeps (one per spec and generated/)
     DIR/<fingerprint>/spec.json     the checked spec, the generated/ fingerprint, the points
     DIR/<fingerprint>/runs/*.parquet    one file (a part) per task, one row per run (a Parquet dataset)
+    DIR/<fingerprint>/runs/_common_metadata   the dataset's schema (Parquet's convention)
     DIR/<fingerprint>/summary.parquet   one row per point, written when every task is done
     DIR/<fingerprint>/damaged/          parts found damaged, set aside: <part>.parquet.<UTC time>
 
@@ -23,6 +24,7 @@ schema, and its rows' point, runs and controller against the block its name
 gives), sets a bad one aside into ``damaged/`` (never deleted) and computes
 its block again; a part whose index columns turn out damaged when the
 summary reads them is set aside and computed again the same way.
+``read_sweep`` names a damaged part instead of pyarrow's error.
 """
 
 from __future__ import annotations
@@ -37,13 +39,16 @@ import numpy as np
 
 from ..monte_carlo import FLAGS, PERCENTILES, summarize
 from ..simulation import metric_keys
+from .tasks import blocks
 
 MARKER = "sweep.json"
 STATS = ("mean", "std", *[f"p{q}" for q in PERCENTILES], "worst")
-#: the columns that tie a part to its block, read (with the footer) by each resume's check
+#: the columns that tie a part to its block, read (with the footer) by each resume's check and by read_sweep
 BLOCK_COLUMNS = ("point", "controller", "run")
 #: where the damaged parts of a sweep are set aside, beside runs/
 DAMAGED = "damaged"
+#: the schema of the runs dataset, in runs/ (Parquet's ``_common_metadata``: readers skip names starting with '_')
+COMMON_METADATA = "_common_metadata"
 #: every page of a part with its CRC-32, verified on every read: of 654 single-byte damages to a part of 1,000 rows
 #: and 4 columns written without them, 586 read back as other numbers without an error; with them, none did
 WRITE_OPTIONS = {"write_page_checksum": True}
@@ -232,6 +237,15 @@ class Store:
             leftover.unlink(missing_ok=True)
         for leftover in self.directory.glob(".*"):
             leftover.unlink(missing_ok=True)
+        self._write_common_metadata()
+
+    def _write_common_metadata(self) -> None:
+        import pyarrow.parquet as pq
+
+        final = self.runs_dir / COMMON_METADATA
+        tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+        pq.write_metadata(self.schema, tmp)
+        os.replace(tmp, final)
 
     def path(self, task) -> Path:
         """The Parquet file of a task."""
@@ -414,8 +428,17 @@ def read_sweep(out, summary=False, fingerprint=None):
     -------
     pandas.DataFrame
         The runs sorted by point and run.
+
+    Raises
+    ------
+    DamagedPart
+        If a part of runs/ is damaged (it does not read, its columns are not
+        the sweep's, its rows are not its block's): the message names the
+        file and why. Running the sweep again sets it aside and recomputes it.
     """
+    import pyarrow as pa
     import pyarrow.dataset as ds
+    import pyarrow.parquet as pq
 
     d = sweep_directory(out, fingerprint)
     if summary:
@@ -425,8 +448,39 @@ def read_sweep(out, summary=False, fingerprint=None):
         if not path.is_file():
             raise SweepDirectoryError(f"{d}: no summary.parquet: the sweep is not finished; run it again to finish")
         return pd.read_parquet(path)
-    files = sorted(str(p) for p in (d / "runs").glob("p*.parquet"))
+    runs = d / "runs"
+    files = sorted(runs.glob("p*.parquet"))
     if not files:
         raise SweepDirectoryError(f"{d}: no runs written yet")
-    df = ds.dataset(files, format="parquet").to_table().to_pandas()
+    hint = "; run the sweep again (the same spec and --out): it sets the part aside and computes its block again"
+    try:
+        info = json.loads((d / "spec.json").read_text())
+        controllers = {p["point"]: p["controller"] for p in info["points"]}
+        tasks = {t.name: t for t in blocks(len(controllers), info["spec"]["seeds"], info["spec"]["block"])}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SweepDirectoryError(f"{d / 'spec.json'}: not a sweep's spec ({_message(exc)})") from None
+    schema = None
+    if (runs / COMMON_METADATA).is_file():  # written by every sweep since the parts are checked
+        try:
+            schema = pq.read_schema(runs / COMMON_METADATA)
+        except (OSError, pa.ArrowException) as exc:
+            raise SweepDirectoryError(f"{runs / COMMON_METADATA}: does not read ({_message(exc)}); run the sweep "
+                                      "again to write it again") from None
+    for path in files:
+        task = tasks.get(path.stem)
+        reason = ("its name is no task's of this sweep" if task is None else
+                  part_problem(path, task, controllers[task.point], schema))
+        if reason is not None:
+            raise DamagedPart([(path, reason, task)], hint)
+    scan = ds.ParquetFileFormat(default_fragment_scan_options=ds.ParquetFragmentScanOptions(**READ_OPTIONS))
+    try:
+        table = ds.dataset([str(p) for p in files], schema=schema, format=scan).to_table()
+    except (OSError, pa.ArrowException):  # a page of an index column: which file?
+        for path in files:
+            try:
+                pq.read_table(path, schema=schema, **READ_OPTIONS)
+            except (OSError, pa.ArrowException) as exc:
+                raise DamagedPart([(path, f"does not read ({_message(exc)})", tasks[path.stem])], hint) from None
+        raise
+    df = table.to_pandas()
     return df.sort_values(["point", "run"], kind="stable").reset_index(drop=True)

@@ -40,8 +40,12 @@ class Task:
 
 def split(spec) -> list:
     """Every task of a spec, in point order: each point's seeds in blocks of ``spec.block`` runs."""
-    return [Task(p, a, min(spec.block, spec.seeds - a))
-            for p in range(spec.n_points) for a in range(0, spec.seeds, spec.block)]
+    return blocks(spec.n_points, spec.seeds, spec.block)
+
+
+def blocks(n_points: int, seeds: int, block: int) -> list:
+    """Every task of ``n_points`` points of ``seeds`` runs each, in blocks of ``block`` runs (``split``)."""
+    return [Task(p, a, min(block, seeds - a)) for p in range(n_points) for a in range(0, seeds, block)]
 
 
 class WorkerMismatch(RuntimeError):
