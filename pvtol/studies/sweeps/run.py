@@ -7,7 +7,10 @@ The driver keeps a bounded window of tasks in flight, writes each result as
 it arrives (the workers return rows, so they need no access to ``out``) and,
 after the last one, summarizes every complete point. If a worker dies, the
 scheduler runs its tasks again elsewhere; a task's result is written once,
-under the task's name.
+under the task's name. A local cluster whose start fails (a worker killed as
+it starts) is started again (``_local_cluster``); a resume computes again the
+blocks of the parts it finds damaged (``Store.check``, and the summary's
+reads), which the store sets aside.
 """
 
 from __future__ import annotations
