@@ -309,6 +309,7 @@ def test_interrupted_driver_resumes_without_partial_rows(cluster, tmp_path):
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the driver, its scheduler and its workers: no clean-up at all
         proc.wait()
+        proc.stderr.close()
     written = len(list(out.glob("*/runs/p*.parquet")))
     assert 6 <= written < 4 * FAULT["seeds"] // FAULT["block"]
     res = sweep(FAULT, out, scheduler=c.scheduler_address, progress=False)
@@ -379,3 +380,255 @@ def test_worker_without_compiler_completes_on_the_vm(tmp_path, monkeypatch, caps
     ref = montecarlo("adrc", runs=6, seed=0, horizon=1.0, parameters={"m_p": 0.35}, model_parameters={},
                      math="exact", progress=False)
     np.testing.assert_allclose(df[df["point"] == 1]["ise_ey"].to_numpy(), ref.runs["ise_ey"], rtol=1e-10)
+
+
+# --- the local cluster's start --------------------------------------------------------------------------------
+
+KILL_AT_START = """\
+import os
+import signal
+
+MARKER = {marker!r}
+
+
+def dask_setup(worker):  # a worker preload: runs in each worker process as it starts, before it joins
+    if MARKER:
+        try:
+            os.close(os.open(MARKER, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            return  # killed once already: this start succeeds
+    os.kill(os.getpid(), signal.SIGKILL)  # as the out-of-memory killer would
+"""
+
+
+def _kill_at_start(tmp_path, marker):
+    """dask config: a worker preload that kills its worker process as it starts (the first start only, with a
+    marker file: the first worker to create it dies; every start, without one), and short waits between the
+    attempts (Dask's distributed.comm.retry.delay.min, which the start's retries take)."""
+    import distributed  # noqa: F401 - its defaults in dask.config before dask.config.set, which would drop them after
+
+    preload = tmp_path / "kill_at_start.py"
+    preload.write_text(KILL_AT_START.format(marker=str(marker) if marker else ""))
+    return {"distributed.worker.preload": [str(preload)], "distributed.comm.retry.delay.min": "0.1s"}
+
+
+def _spec_file(tmp_path, seeds=4):
+    path = tmp_path / "spec.toml"
+    path.write_text(f'name = "t"\ncontrollers = ["adrc"]\nseeds = {seeds}\nblock = 2\n[scenario]\nhorizon = 1.0\n'
+                    '[axes.m_p]\nvary = "plant"\nvalues = [0.25, 0.35]\n')
+    return path
+
+
+def test_worker_killed_as_the_local_cluster_starts_is_retried(tmp_path, capsys):
+    import dask
+
+    marker = tmp_path / "killed-once"
+    with dask.config.set(_kill_at_start(tmp_path, marker)):
+        status = cli.main(["sweep", str(_spec_file(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "2",
+                           "--no-progress"])
+    err = capsys.readouterr().err
+    assert status == 0, err
+    assert marker.exists(), "no worker was killed"
+    assert "the local cluster did not start (attempt 1 of 3, 2 worker(s): Nanny failed to start" in err
+    assert "was killed by signal 9" in err and "starting it again in 0.1 s with 2 worker(s)" in err
+    assert "started at attempt 2 of 3, with 2 worker(s)" in err
+    assert "__main__" not in err and "Traceback" not in err
+    df = read_sweep(tmp_path / "o")
+    assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(2) for i in range(4)]
+    ref = montecarlo("adrc", runs=4, seed=0, horizon=1.0, parameters={"m_p": 0.35}, model_parameters={},
+                     progress=False)
+    np.testing.assert_array_equal(df[df["point"] == 1]["ise_ey"].to_numpy(), ref.runs["ise_ey"])
+
+
+def test_local_cluster_that_never_starts_is_a_clear_error(tmp_path, capsys):
+    import dask
+
+    with dask.config.set(_kill_at_start(tmp_path, None)):
+        status = cli.main(["sweep", str(_spec_file(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "2"])
+    err = capsys.readouterr().err
+    assert status == 2
+    lines = err.strip().splitlines()
+    assert lines[0].startswith("pvtol sweep: the local cluster did not start (attempt 1 of 3, 2 worker(s): ")
+    assert lines[1].startswith("pvtol sweep: the local cluster did not start (attempt 2 of 3, 2 worker(s): ")
+    assert "starting it again in 0.2 s with 1 worker(s)" in lines[1]  # the wait doubles; the last, half the workers
+    assert lines[-1].startswith("pvtol: error: the local cluster did not start in 3 attempts (with 2, 2 and 1 "
+                                "worker(s)); the last: Nanny failed to start")
+    assert "was killed by signal 9" in lines[-1] and "fewer workers" in lines[-1]
+    assert "__main__" not in err and "Traceback" not in err
+    assert not list((tmp_path / "o").glob("*/runs/*.parquet"))
+
+
+def test_script_calling_sweep_unguarded_is_told_of_main(tmp_path):
+    """The one cause of a failed start that is the script's: pvtol.sweep outside `if __name__ == '__main__':`,
+    called again by every spawned worker as it imports the main module. Said once, not retried."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(f"import pvtol\npvtol.sweep({spec()!r}, {str(tmp_path / 'o')!r}, workers=1, progress=False)\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last == ("pvtol.studies.sweeps.run.SweepError: the local cluster did not start: its worker processes, "
+                    f"which are spawned and so import the main module ({script}) first, called pvtol.sweep there; "
+                    "a script must call pvtol.sweep under `if __name__ == '__main__':`")
+    # the worker says it too, before any cluster of its own; and the start is not retried
+    assert f"imported its parent's main module ({script}): the script calls pvtol.sweep at import" in proc.stderr
+    assert "attempt 1 of 3" not in proc.stderr and "bootstrapping phase" not in proc.stderr
+
+
+def _prepare_killed_once(controllers, math, fingerprint, sampled, marker):
+    """pvtol.studies.sweeps.tasks.prepare, but the first worker to run it is killed instead."""
+    from pvtol.studies.sweeps.tasks import prepare
+
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return prepare(controllers, math, fingerprint, sampled)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_worker_killed_while_it_loads_its_kernels(tmp_path, monkeypatch, capsys):
+    import functools
+
+    import pvtol.studies.sweeps.run as run
+
+    marker = tmp_path / "killed-once"
+    monkeypatch.setattr(run, "prepare", functools.partial(_prepare_killed_once, marker=str(marker)))
+    res = sweep(spec(seeds=6, block=2), tmp_path / "o", workers=2, progress=False)
+    assert marker.exists() and res.runs_done == 12
+    assert "ended while it loaded its kernels" in capsys.readouterr().err
+    df = read_sweep(tmp_path / "o")
+    assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(2) for i in range(6)]
+
+
+# --- damaged parts ------------------------------------------------------------------------------------------
+
+DAMAGE = {"name": "damage", "controllers": ["adrc", "smc"], "seeds": 8, "block": 2, "scenario": {"horizon": 1.0},
+          "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}}}
+
+
+def _column_chunk(path, name):
+    """(offset, size) of a column's chunk in a one-row-group Parquet file."""
+    import pyarrow.parquet as pq
+
+    rg = pq.read_metadata(path).row_group(0)
+    col = next(rg.column(i) for i in range(rg.num_columns) if rg.column(i).path_in_schema == name)
+    start = col.dictionary_page_offset if col.has_dictionary_page else col.data_page_offset
+    return start, col.total_compressed_size
+
+
+def _damage(parts):
+    """Damage five parts of a sweep's runs/ (sorted), each as the issue's faults would; {part: kind}."""
+    import pyarrow.parquet as pq
+
+    truncated, corrupted, other, moved, index = parts[0], parts[3], parts[6], parts[9], parts[12]
+    pq.write_table(pq.read_table(other).drop_columns(["math"]), other)  # a part of another sweep's columns
+    data = truncated.read_bytes()
+    truncated.write_bytes(data[:len(data) // 2])  # a full disk, a copy cut short
+    start, size = _column_chunk(corrupted, "run")  # bytes overwritten in a column a resume reads
+    data = bytearray(corrupted.read_bytes())
+    data[start + size // 2:start + size // 2 + 16] = bytes(16)
+    corrupted.write_bytes(bytes(data))
+    moved.write_bytes(parts[1].read_bytes())  # the rows of another block under this one's name
+    start, size = _column_chunk(index, "ise_ey")  # one byte of an index column, which a resume's check skips
+    data = bytearray(index.read_bytes())
+    data[start + size - 8] ^= 0x5A
+    index.write_bytes(bytes(data))
+    return {truncated: "magic bytes", corrupted: "does not read", other: "its columns are not the sweep's (no math)",
+            moved: "another block's", index: "checksum"}
+
+
+def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsys):
+    import pandas as pd
+
+    c, _ = cluster
+    ref = sweep(DAMAGE, tmp_path / "ref", scheduler=c.scheduler_address, progress=False)
+    out = tmp_path / "out"
+    first = sweep(DAMAGE, out, scheduler=c.scheduler_address, progress=False)
+    parts = sorted(first.directory.glob("runs/p*.parquet"))
+    assert len(parts) == 16
+    kinds = _damage(parts)
+    damaged_bytes = {p: p.read_bytes() for p in kinds}
+    stray = first.directory / "runs" / "p0000000-r000000000-000000002 (copy).parquet"
+    stray.write_bytes(parts[2].read_bytes())
+    capsys.readouterr()
+    # read_sweep names the first damaged part, in one line, before and after a damage earlier in the order
+    with pytest.raises(SweepDirectoryError, match=r"^\S+p0000000-r000000000-000000002 \(copy\)\.parquet: its name "
+                                                  r"is no task's"):
+        read_sweep(out)
+    stray.unlink()
+    with pytest.raises(SweepDirectoryError) as err:
+        read_sweep(out)
+    assert str(err.value).startswith(f"{parts[0]}: does not read (Parquet magic bytes not found in footer")
+    assert "\n" not in str(err.value) and "run the sweep again" in str(err.value)
+    assert cli.main(["sweep-plot", str(out)]) == 2
+    line = capsys.readouterr().err
+    assert line.startswith(f"pvtol: error: {parts[0]}: does not read") and line.count("\n") == 1
+    stray.write_bytes(parts[2].read_bytes())
+
+    assert cli.main(["sweep", _toml(tmp_path, DAMAGE), "--out", str(out), "--scheduler", c.scheduler_address,
+                     "--no-progress"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    said = [line for line in err if line.startswith("pvtol sweep: ") and "set aside as" in line]
+    assert len(said) == 6, err
+    kept = sorted((first.directory / "damaged").iterdir())
+    assert len(kept) == 6 and all(k.name.split(".parquet.")[1].endswith("Z") for k in kept)
+    for part, kind in kinds.items():
+        line = next(line for line in said if line.startswith(f"pvtol sweep: {part}: "))
+        assert kind in line, line
+        assert line.endswith("is computed again"), line
+        copy = next(k for k in kept if k.name.startswith(part.name + "."))
+        assert copy.read_bytes() == damaged_bytes[part] and line.split("set aside as ")[1].startswith(str(copy))
+    assert "rows are another block's (point 0, runs 2..3, adrc), not its name's (point 2, runs 2..3, smc)" in \
+        next(line for line in said if str(parts[9]) in line)
+    assert any(f"{stray}: its name is no task's of this sweep" in line and "nothing is computed for it" in line
+               for line in said)
+    # the dataset and the summary are those of the undamaged sweep, bit for bit
+    for part in parts:
+        good = ref.directory / "runs" / part.name
+        assert part.read_bytes() == good.read_bytes(), part
+    pd.testing.assert_frame_equal(read_sweep(out), read_sweep(ref.directory), check_exact=True)
+    pd.testing.assert_frame_equal(read_sweep(out, summary=True), read_sweep(ref.directory, summary=True),
+                                  check_exact=True)
+    again = sweep(DAMAGE, out, scheduler=c.scheduler_address, progress=False)
+    assert again.skipped == again.tasks and not again.damaged and len(list(kept[0].parent.iterdir())) == 6
+
+
+def _toml(tmp_path, data) -> str:
+    """A spec dict as a TOML file (flat tables only)."""
+    lines = [f"{k} = {v!r}".replace("'", '"') for k, v in data.items() if not isinstance(v, dict)]
+    lines += ["[scenario]"] + [f"{k} = {v!r}" for k, v in data["scenario"].items()]
+    for name, ax in data["axes"].items():
+        lines += [f"[axes.{name}]"] + [f"{k} = {v!r}".replace("'", '"') for k, v in ax.items()]
+    path = tmp_path / "spec.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def test_damage_found_by_the_summary_is_counted_and_computed_again(cluster, tmp_path, capsys):
+    """A byte of an index column (pages the resume's check does not read): found by the summary's read, set aside,
+    computed again on the same cluster; the result counts it as computed, not skipped."""
+    c, _ = cluster
+    first = sweep(DAMAGE, tmp_path / "o", scheduler=c.scheduler_address, progress=False)
+    part = sorted(first.directory.glob("runs/p*.parquet"))[5]
+    start, size = _column_chunk(part, "int_u2_sq")
+    data = bytearray(part.read_bytes())
+    data[start + size - 8] ^= 0x5A
+    part.write_bytes(bytes(data))
+    gen = pvtol.default_generated()
+    s = load_spec(DAMAGE, gen)
+    good, damaged = Store(tmp_path / "o", s, gen).check(split(s), list(s.points()))
+    assert len(good) == 16 and not damaged  # the cheap check reads the footer and the block's columns only
+    with pytest.raises(SweepDirectoryError, match=f"^{part}: does not read \\(could not verify page integrity, CRC "
+                                                  "checksum verification failed"):
+        read_sweep(tmp_path / "o")  # the whole read verifies every page's checksum, and names the part
+    res = sweep(DAMAGE, tmp_path / "o", scheduler=c.scheduler_address, progress=False)
+    assert [d.part for d in res.damaged] == [part] and res.damaged[0].task.name == part.stem
+    assert "checksum" in res.damaged[0].reason
+    assert res.skipped == 15 and res.runs_done == 2
+    assert f"pvtol sweep: {part}: does not read (" in capsys.readouterr().err
+    check_exactly_once_of(tmp_path / "o", DAMAGE)
+
+
+def check_exactly_once_of(out, s):
+    df = read_sweep(out)
+    assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(4) for i in range(s["seeds"])]
