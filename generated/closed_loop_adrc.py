@@ -5,7 +5,7 @@
 
 Closed loop of flatness-based ADRC, r_2delta from the flatness inverse (37) with F^(4) = v_f on the nonlinear plant (3).
 Outputs y: u_1, u_2, alpha_d, y_d, e_y, r_1, r_2, v_f, F_1, F_3, O_alpha, O_y, O_F1, O_F3, O_F2, O_F4, r1_saturated.
-Integrands L of the indices: int_alpha_sq, int_u1_sq, int_u2_sq, ise_ey, ise_e_alpha.
+Integrands L of the indices: int_alpha_sq, int_u1_sq, int_u2_sq, ise_ey, hover_alpha_sq, hover_theta_sq, ise_e_alpha.
 
 Inputs
 ------
@@ -28,7 +28,7 @@ xdot : 24x1
     closed-loop state derivative
 y : 17x1
     signals
-L : 5x1
+L : 7x1
     index integrands
 """
 
@@ -37,7 +37,7 @@ import casadi as ca
 NAME = "closed_loop_adrc"
 INPUTS = ("x", "t", "d", "p", "p_model", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 59 + 46  # intermediate terms + output entries
+OPERATION_COUNT = 61 + 48  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -176,8 +176,10 @@ def build() -> ca.Function:
     _c56 = 12*epsilon_F3**2
     _c57 = omega_n_F3**3
     _c58 = omega_n_F3**4
+    _c59 = alpha**2
+    _c60 = ca.if_else((c_2 >= t), 1, 0)*ca.if_else((t >= (1/2)*c_1 + (1/2)*c_2), 1, 0)
     # outputs
     xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c31 + _c10*_c5 - _c2*_c31*_c5*_c6*m_p + _c31*_c4), -_c8*(_c3*_c33 - _c32*m_v - _c33 + _c35*_c36) - _c8*(-_c10*_c2 + _c3*_c38 + _c31*_c34*_c36 - _c37*m_v - _c38 + _c9*g + g*m_v**2), _c44 + d_alpha, _c31*_c45*(-_c34 + _c5*_c6) + _c45*(-_c35 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c47, -_c43 + _c46*(4*epsilon_alpha**2*_c48 + 2*_c48), D2_alpha_hat + omega_n_alpha**3*_c47, omega_n_alpha**4*_c46, e2_y_hat + omega_n_y*_c50, D1_y_hat + _c49*(4*epsilon_y**2*_c51 + 2*_c51) - (-_c22 + _c29)/_c13, D2_y_hat + omega_n_y**3*_c50, omega_n_y**4*_c49, 2*epsilon_F1*omega_n_F1*_c52 + F2_hat, omega_n_F1**2*_c52 + _c18, F4_hat + omega_n_F3*_c54, -_c19 + _c53*(_c55*_c56 + 3*_c55), z2_hat + _c53*(8*epsilon_F3**3*_c57 + 12*epsilon_F3*_c57), z3_hat + _c53*(_c56*_c58 + 3*_c58), z4_hat + omega_n_F3**5*_c54, omega_n_F3**6*_c53))
     y = ca.SX(ca.vertcat(_c31, _c44, -_c40, _c26, _c27, _c29, -_c39, -_c20, _c16, _c18, _c46, _c49, _c52, _c53, dtheta - dx_v*_c14 - F2_hat, dtheta*_c17 - F4_hat, ca.if_else((_c23 > _c28), 1, 0)))
-    L = ca.SX(ca.vertcat(alpha**2, _c30, _c44**2, _c27**2, _c42**2))
+    L = ca.SX(ca.vertcat(_c59, _c30, _c44**2, _c27**2, _c59*_c60, _c60*theta**2, _c42**2))
     return ca.Function(NAME, [x, t, d, p, p_model, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

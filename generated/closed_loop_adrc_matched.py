@@ -29,7 +29,7 @@ xdot : 24x1
     closed-loop state derivative
 y : 17x1
     signals
-L : 5x1
+L : 7x1
     index integrands
 """
 
@@ -38,7 +38,7 @@ import casadi as ca
 NAME = "closed_loop_adrc_matched"
 INPUTS = ("x", "t", "d", "p", "p_model", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 61 + 46  # intermediate terms + output entries
+OPERATION_COUNT = 63 + 48  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -179,8 +179,10 @@ def build() -> ca.Function:
     _c58 = 12*epsilon_F3**2
     _c59 = omega_n_F3**3
     _c60 = omega_n_F3**4
+    _c61 = alpha**2
+    _c62 = ca.if_else((c_2 >= t), 1, 0)*ca.if_else((t >= (1/2)*c_1 + (1/2)*c_2), 1, 0)
     # outputs
     xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c10*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c10*(_c1*_c33 + _c12*_c5 - _c2*_c33*_c5*_c6*m_p + _c33*_c4), -_c10*(_c3*_c35 - _c34*m_v - _c35 + _c37*_c38) - _c10*(_c11*g - _c12*_c2 + _c14*g + _c3*_c40 + _c33*_c36*_c38 - _c39*m_v - _c40), _c46 + d_alpha, _c33*_c47*(-_c36 + _c5*_c6) + _c47*(-_c37 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c49, -_c45 + _c48*(4*epsilon_alpha**2*_c50 + 2*_c50), D2_alpha_hat + omega_n_alpha**3*_c49, omega_n_alpha**4*_c48, e2_y_hat + omega_n_y*_c52, D1_y_hat + _c51*(4*epsilon_y**2*_c53 + 2*_c53) - _c8*(-_c24 + _c31), D2_y_hat + omega_n_y**3*_c52, omega_n_y**4*_c51, 2*epsilon_F1*omega_n_F1*_c54 + F2_hat, omega_n_F1**2*_c54 + _c20, F4_hat + omega_n_F3*_c56, -_c21 + _c55*(_c57*_c58 + 3*_c57), z2_hat + _c55*(8*epsilon_F3**3*_c59 + 12*epsilon_F3*_c59), z3_hat + _c55*(_c58*_c60 + 3*_c60), z4_hat + omega_n_F3**5*_c56, omega_n_F3**6*_c55))
     y = ca.SX(ca.vertcat(_c33, _c46, -_c42, _c28, _c29, _c31, -_c41, -_c22, _c18, _c20, _c48, _c51, _c54, _c55, dtheta - dx_v*_c16 - F2_hat, dtheta*_c19 - F4_hat, ca.if_else((_c25 > _c30), 1, 0)))
-    L = ca.SX(ca.vertcat(alpha**2, _c32, _c46**2, _c29**2, _c44**2))
+    L = ca.SX(ca.vertcat(_c61, _c32, _c46**2, _c29**2, _c61*_c62, _c62*theta**2, _c44**2))
     return ca.Function(NAME, [x, t, d, p, p_model, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

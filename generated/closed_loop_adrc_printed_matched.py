@@ -29,7 +29,7 @@ xdot : 24x1
     closed-loop state derivative
 y : 17x1
     signals
-L : 5x1
+L : 7x1
     index integrands
 """
 
@@ -38,7 +38,7 @@ import casadi as ca
 NAME = "closed_loop_adrc_printed_matched"
 INPUTS = ("x", "t", "d", "p", "p_model", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 58 + 46  # intermediate terms + output entries
+OPERATION_COUNT = 60 + 48  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -176,8 +176,10 @@ def build() -> ca.Function:
     _c55 = 12*epsilon_F3**2
     _c56 = omega_n_F3**3
     _c57 = omega_n_F3**4
+    _c58 = alpha**2
+    _c59 = ca.if_else((c_2 >= t), 1, 0)*ca.if_else((t >= (1/2)*c_1 + (1/2)*c_2), 1, 0)
     # outputs
     xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c10*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c10*(_c1*_c30 + _c12*_c5 - _c2*_c30*_c5*_c6*m_p + _c30*_c4), -_c10*(_c3*_c32 - _c31*m_v - _c32 + _c34*_c35) - _c10*(_c11*g - _c12*_c2 + _c13*g + _c3*_c37 + _c30*_c33*_c35 - _c36*m_v - _c37), _c43 + d_alpha, _c30*_c44*(-_c33 + _c5*_c6) + _c44*(-_c34 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c46, -_c42 + _c45*(4*epsilon_alpha**2*_c47 + 2*_c47), D2_alpha_hat + omega_n_alpha**3*_c46, omega_n_alpha**4*_c45, e2_y_hat + omega_n_y*_c49, D1_y_hat + _c48*(4*epsilon_y**2*_c50 + 2*_c50) - _c8*(-_c21 + _c28), D2_y_hat + omega_n_y**3*_c49, omega_n_y**4*_c48, 2*epsilon_F1*omega_n_F1*_c51 + F2_hat, omega_n_F1**2*_c51 + _c18, F4_hat + omega_n_F3*_c53, -_c19 + _c52*(_c54*_c55 + 3*_c54), z2_hat + _c52*(8*epsilon_F3**3*_c56 + 12*epsilon_F3*_c56), z3_hat + _c52*(_c55*_c57 + 3*_c57), z4_hat + omega_n_F3**5*_c53, omega_n_F3**6*_c52))
     y = ca.SX(ca.vertcat(_c30, _c43, -_c39, _c25, _c26, _c28, -_c38, _c20, _c16, _c18, _c45, _c48, _c51, _c52, dtheta - dx_v*_c14 - F2_hat, dtheta*_c17 - F4_hat, ca.if_else((_c22 > _c27), 1, 0)))
-    L = ca.SX(ca.vertcat(alpha**2, _c29, _c43**2, _c26**2, _c41**2))
+    L = ca.SX(ca.vertcat(_c58, _c29, _c43**2, _c26**2, _c58*_c59, _c59*theta**2, _c41**2))
     return ca.Function(NAME, [x, t, d, p, p_model, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

@@ -5,7 +5,7 @@
 
 Closed loop of sliding-mode control (A4)-(A5), LQR surfaces, full state on the nonlinear plant (3).
 Outputs y: u_1, u_2, alpha_d, y_d, e_y, sigma_y, sigma.
-Integrands L of the indices: int_alpha_sq, int_u1_sq, int_u2_sq, ise_ey.
+Integrands L of the indices: int_alpha_sq, int_u1_sq, int_u2_sq, ise_ey, hover_alpha_sq, hover_theta_sq.
 
 Inputs
 ------
@@ -28,7 +28,7 @@ xdot : 8x1
     closed-loop state derivative
 y : 7x1
     signals
-L : 4x1
+L : 6x1
     index integrands
 """
 
@@ -37,7 +37,7 @@ import casadi as ca
 NAME = "closed_loop_smc"
 INPUTS = ("x", "t", "d", "p", "p_model", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 31 + 19  # intermediate terms + output entries
+OPERATION_COUNT = 33 + 21  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -125,8 +125,10 @@ def build() -> ca.Function:
     _c28 = ca.sign(_c27)
     _c29 = -_c28*v_2
     _c30 = _c7/l_p
+    _c31 = alpha**2
+    _c32 = ca.if_else((c_2 >= t), 1, 0)*ca.if_else((t >= (1/2)*c_1 + (1/2)*c_2), 1, 0)
     # outputs
     xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c19 + _c10*_c5 - _c19*_c2*_c5*_c6*m_p + _c19*_c4), -_c8*(-_c20*m_v + _c21*_c3 - _c21 + _c23*_c24) - _c8*(-_c10*_c2 + _c19*_c22*_c24 - _c25*m_v + _c26*_c3 - _c26 + _c9*g + g*m_v**2), _c29 + d_alpha, _c19*_c30*(-_c22 + _c5*_c6) + _c30*(-_c23 + _c5*_c6*d_y)))
     y = ca.SX(ca.vertcat(_c19, _c29, 0, _c16, _c17, _c18, _c27))
-    L = ca.SX(ca.vertcat(alpha**2, _c19**2, _c28**2*v_2**2, _c17**2))
+    L = ca.SX(ca.vertcat(_c31, _c19**2, _c28**2*v_2**2, _c17**2, _c31*_c32, _c32*theta**2))
     return ca.Function(NAME, [x, t, d, p, p_model, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

@@ -29,7 +29,7 @@ xdot : 8x1
     closed-loop state derivative
 y : 7x1
     signals
-L : 4x1
+L : 6x1
     index integrands
 """
 
@@ -38,7 +38,7 @@ import casadi as ca
 NAME = "closed_loop_smc_matched"
 INPUTS = ("x", "t", "d", "p", "p_model", "k",)
 OUTPUTS = ("xdot", "y", "L",)
-OPERATION_COUNT = 32 + 19  # intermediate terms + output entries
+OPERATION_COUNT = 34 + 21  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -127,8 +127,10 @@ def build() -> ca.Function:
     _c29 = ca.sign(_c28)
     _c30 = -_c29*v_2
     _c31 = _c7/l_p
+    _c32 = alpha**2
+    _c33 = ca.if_else((c_2 >= t), 1, 0)*ca.if_else((t >= (1/2)*c_1 + (1/2)*c_2), 1, 0)
     # outputs
     xdot = ca.SX(ca.vertcat(dx_v, dy_v, dalpha, dtheta, _c9*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c9*(_c1*_c20 + _c11*_c5 - _c2*_c20*_c5*_c6*m_p + _c20*_c4), -_c9*(-_c21*m_v + _c22*_c3 - _c22 + _c24*_c25) - _c9*(_c10*g - _c11*_c2 + _c20*_c23*_c25 - _c26*m_v + _c27*_c3 - _c27 + g*m_v**2), _c30 + d_alpha, _c20*_c31*(-_c23 + _c5*_c6) + _c31*(-_c24 + _c5*_c6*d_y)))
     y = ca.SX(ca.vertcat(_c20, _c30, 0, _c17, _c18, _c19, _c28))
-    L = ca.SX(ca.vertcat(alpha**2, _c20**2, _c29**2*v_2**2, _c18**2))
+    L = ca.SX(ca.vertcat(_c32, _c20**2, _c29**2*v_2**2, _c18**2, _c32*_c33, _c33*theta**2))
     return ca.Function(NAME, [x, t, d, p, p_model, k], [xdot, y, L], list(INPUTS), list(OUTPUTS))

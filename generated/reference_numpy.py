@@ -77,9 +77,11 @@ def closed_loop_adrc(x, t, d, p, p_model, k):
     _c56 = 12*epsilon_F3**2
     _c57 = omega_n_F3**3
     _c58 = omega_n_F3**4
+    _c59 = alpha**2
+    _c60 = numpy.select([numpy.greater_equal(c_2, t),True], [1,0], default=numpy.nan)*numpy.select([numpy.greater_equal(t, (1/2)*c_1 + (1/2)*c_2),True], [1,0], default=numpy.nan)
     xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c31 + _c10*_c5 - _c2*_c31*_c5*_c6*m_p + _c31*_c4), -_c8*(_c3*_c33 - _c32*m_v - _c33 + _c35*_c36) - _c8*(-_c10*_c2 + _c3*_c38 + _c31*_c34*_c36 - _c37*m_v - _c38 + _c9*g + g*m_v**2), _c44 + d_alpha, _c31*_c45*(-_c34 + _c5*_c6) + _c45*(-_c35 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c47, -_c43 + _c46*(4*epsilon_alpha**2*_c48 + 2*_c48), D2_alpha_hat + omega_n_alpha**3*_c47, omega_n_alpha**4*_c46, e2_y_hat + omega_n_y*_c50, D1_y_hat + _c49*(4*epsilon_y**2*_c51 + 2*_c51) - (-_c22 + _c29)/_c13, D2_y_hat + omega_n_y**3*_c50, omega_n_y**4*_c49, 2*epsilon_F1*omega_n_F1*_c52 + F2_hat, omega_n_F1**2*_c52 + _c18, F4_hat + omega_n_F3*_c54, -_c19 + _c53*(_c55*_c56 + 3*_c55), z2_hat + _c53*(8*epsilon_F3**3*_c57 + 12*epsilon_F3*_c57), z3_hat + _c53*(_c56*_c58 + 3*_c58), z4_hat + omega_n_F3**5*_c54, omega_n_F3**6*_c53], dtype=float)
     y = numpy.array([_c31, _c44, -_c40, _c26, _c27, _c29, -_c39, -_c20, _c16, _c18, _c46, _c49, _c52, _c53, dtheta - dx_v*_c14 - F2_hat, dtheta*_c17 - F4_hat, numpy.select([numpy.greater(_c23, _c28),True], [1,0], default=numpy.nan)], dtype=float)
-    L = numpy.array([alpha**2, _c30, _c44**2, _c27**2, _c42**2], dtype=float)
+    L = numpy.array([_c59, _c30, _c44**2, _c27**2, _c59*_c60, _c60*theta**2, _c42**2], dtype=float)
     return xdot, y, L
 
 
@@ -146,9 +148,11 @@ def closed_loop_adrc_printed(x, t, d, p, p_model, k):
     _c53 = 12*epsilon_F3**2
     _c54 = omega_n_F3**3
     _c55 = omega_n_F3**4
+    _c56 = alpha**2
+    _c57 = numpy.select([numpy.greater_equal(c_2, t),True], [1,0], default=numpy.nan)*numpy.select([numpy.greater_equal(t, (1/2)*c_1 + (1/2)*c_2),True], [1,0], default=numpy.nan)
     xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c28 + _c10*_c5 - _c2*_c28*_c5*_c6*m_p + _c28*_c4), -_c8*(-_c29*m_v + _c3*_c30 - _c30 + _c32*_c33) - _c8*(-_c10*_c2 + _c28*_c31*_c33 + _c3*_c35 - _c34*m_v - _c35 + _c9*g + g*m_v**2), _c41 + d_alpha, _c28*_c42*(-_c31 + _c5*_c6) + _c42*(-_c32 + _c5*_c6*d_y), e2_alpha_hat + omega_n_alpha*_c44, -_c40 + _c43*(4*epsilon_alpha**2*_c45 + 2*_c45), D2_alpha_hat + omega_n_alpha**3*_c44, omega_n_alpha**4*_c43, e2_y_hat + omega_n_y*_c47, D1_y_hat + _c46*(4*epsilon_y**2*_c48 + 2*_c48) - (-_c19 + _c26)/_c18, D2_y_hat + omega_n_y**3*_c47, omega_n_y**4*_c46, 2*epsilon_F1*omega_n_F1*_c49 + F2_hat, omega_n_F1**2*_c49 + _c15, F4_hat + omega_n_F3*_c51, -_c16 + _c50*(_c52*_c53 + 3*_c52), z2_hat + _c50*(8*epsilon_F3**3*_c54 + 12*epsilon_F3*_c54), z3_hat + _c50*(_c53*_c55 + 3*_c55), z4_hat + omega_n_F3**5*_c51, omega_n_F3**6*_c50], dtype=float)
     y = numpy.array([_c28, _c41, -_c37, _c23, _c24, _c26, -_c36, _c17, _c13, _c15, _c43, _c46, _c49, _c50, dtheta - dx_v*_c11 - F2_hat, dtheta*_c14 - F4_hat, numpy.select([numpy.greater(_c20, _c25),True], [1,0], default=numpy.nan)], dtype=float)
-    L = numpy.array([alpha**2, _c27, _c41**2, _c24**2, _c39**2], dtype=float)
+    L = numpy.array([_c56, _c27, _c41**2, _c24**2, _c56*_c57, _c57*theta**2, _c39**2], dtype=float)
     return xdot, y, L
 
 
@@ -190,7 +194,9 @@ def closed_loop_smc(x, t, d, p, p_model, k):
     _c28 = numpy.sign(_c27)
     _c29 = -_c28*v_2
     _c30 = _c7/l_p
+    _c31 = alpha**2
+    _c32 = numpy.select([numpy.greater_equal(c_2, t),True], [1,0], default=numpy.nan)*numpy.select([numpy.greater_equal(t, (1/2)*c_1 + (1/2)*c_2),True], [1,0], default=numpy.nan)
     xdot = numpy.array([dx_v, dy_v, dalpha, dtheta, _c8*(-_c1*d_x + _c2*_c5*_c6*d_y*m_p - _c4*d_x) - _c8*(_c1*_c19 + _c10*_c5 - _c19*_c2*_c5*_c6*m_p + _c19*_c4), -_c8*(-_c20*m_v + _c21*_c3 - _c21 + _c23*_c24) - _c8*(-_c10*_c2 + _c19*_c22*_c24 - _c25*m_v + _c26*_c3 - _c26 + _c9*g + g*m_v**2), _c29 + d_alpha, _c19*_c30*(-_c22 + _c5*_c6) + _c30*(-_c23 + _c5*_c6*d_y)], dtype=float)
     y = numpy.array([_c19, _c29, 0, _c16, _c17, _c18, _c27], dtype=float)
-    L = numpy.array([alpha**2, _c19**2, _c28**2*v_2**2, _c17**2], dtype=float)
+    L = numpy.array([_c31, _c19**2, _c28**2*v_2**2, _c17**2, _c31*_c32, _c32*theta**2], dtype=float)
     return xdot, y, L

@@ -3,7 +3,7 @@
 
 """sampled_integrands_smc: generated from derive/control/sampled.py.
 
-Index integrands of the sampled loop of smc: int_alpha_sq, int_u1_sq, int_u2_sq, ise_ey, of the plant state,
+Index integrands of the sampled loop of smc: int_alpha_sq, int_u1_sq, int_u2_sq, ise_ey, hover_alpha_sq, hover_theta_sq, of the plant state,
 the input (u_1, u_2) the plant receives and the alpha set point held from the last sample.
 
 Inputs
@@ -21,7 +21,7 @@ k : vector of 15
 
 Outputs
 -------
-L : 4x1
+L : 6x1
     index integrands
 """
 
@@ -30,7 +30,7 @@ import casadi as ca
 NAME = "sampled_integrands_smc"
 INPUTS = ("x", "u", "t", "alpha_d", "k",)
 OUTPUTS = ("L",)
-OPERATION_COUNT = 1 + 4  # intermediate terms + output entries
+OPERATION_COUNT = 3 + 6  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
@@ -76,7 +76,9 @@ def build() -> ca.Function:
         A_ref,
     ) = ca.vertsplit(k)
     # intermediate terms
-    _c0 = -t
+    _c0 = alpha**2
+    _c1 = -t
+    _c2 = ca.if_else((c_2 >= t), 1, 0)*ca.if_else((t >= (1/2)*c_1 + (1/2)*c_2), 1, 0)
     # outputs
-    L = ca.SX(ca.vertcat(alpha**2, u_1**2, u_2**2, (A_ref*ca.exp(-1/2*ca.fmax(0, -_c0 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c0 - c_1)**2/sigma_1**2) - y_v)**2))
+    L = ca.SX(ca.vertcat(_c0, u_1**2, u_2**2, (A_ref*ca.exp(-1/2*ca.fmax(0, -_c1 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c1 - c_1)**2/sigma_1**2) - y_v)**2, _c0*_c2, _c2*theta**2))
     return ca.Function(NAME, [x, u, t, alpha_d, k], [L], list(INPUTS), list(OUTPUTS))

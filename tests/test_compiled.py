@@ -45,6 +45,7 @@ def test_compiled_equals_vm(gen, compiled, controller, horizon):
     np.testing.assert_allclose(a.observer, b.observer, rtol=1e-12, atol=1e-12)
     for key in a.signals:
         np.testing.assert_allclose(a.signals[key], b.signals[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    assert a.metrics.pop("settled") == b.metrics.pop("settled")
     assert a.metrics == pytest.approx(b.metrics, rel=1e-12, abs=1e-12)
 
 

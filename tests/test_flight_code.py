@@ -185,10 +185,18 @@ def test_single_precision_flies_the_scenario(gen, tmp_path_factory):
     for n, a, b in zip(res.state_names, dev, noise_effect):
         print(f"  {n}: {a:.3g} | {b:.3g}")
     print("index: double, single, relative deviation | noise's relative effect")
+    band = gen.design["simulation"]["settle_band"]
     for n in names:
         rel = abs(single[n] - res.metrics[n]) / abs(res.metrics[n])
         eff = abs(quiet.metrics[n] - res.metrics[n]) / abs(res.metrics[n])
         print(f"  {n}: {res.metrics[n]:.9g}, {single[n]:.9g}, {rel:.3g} | {eff:.3g}")
+        if n.startswith("hover_"):
+            # the hover window's integrals of alpha^2, theta^2 sum squares of angles of 1e-3 rad: their relative
+            # deviation is no test of precision; what they feed, the RMS against settle_band, moves by far less
+            # than the band
+            rms = [np.sqrt(v / 5.0) for v in (single[n], res.metrics[n])]
+            assert abs(rms[0] - rms[1]) < 1e-3 * band, n
+            continue
         assert rel < eff, n
     assert np.all(np.isfinite(X)) and np.all(dev < noise_effect), (dev, noise_effect)
     assert np.any(dev > 0)  # it is float: not the double bits

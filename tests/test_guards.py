@@ -60,16 +60,23 @@ def _python(code, cwd, env=None):
 def test_cfunction_checks_sizes(compiled, name, bad):
     ev = compiled.evaluator("adrc", "trajectory")
     assert isinstance(ev, CFunction)
-    args = {"xa": np.zeros((101, 29)), "t": np.zeros(100), "d": np.zeros((100, 3)), "p": np.zeros(4),
+    n_xa = _n_xa("adrc")
+    args = {"xa": np.zeros((101, n_xa)), "t": np.zeros(100), "d": np.zeros((100, 3)), "p": np.zeros(4),
             "p_model": np.zeros(4), "k": np.zeros(22), "dt": np.zeros(1)}
     args[name] = bad
     with pytest.raises(ValueError, match=rf"trajectory_adrc: {name} has shape"):
-        ev.bind(list(args.values()), np.zeros((101, 29)))
+        ev.bind(list(args.values()), np.zeros((101, n_xa)))
+
+
+def _n_xa(controller) -> int:
+    """Entries of the closed loop's RK4 state with its index integrals (the trajectory's rows)."""
+    info = pvtol.default_generated().controller(controller)
+    return len(info["state_names"]) + len(info["index_names"])
 
 
 def test_cfunction_checks_rows(compiled):
     ev = compiled.evaluator("adrc", "trajectory")
-    buf = np.zeros((101, 29))
+    buf = np.zeros((101, _n_xa("adrc")))
     ev.bind([buf, np.zeros(100), np.zeros((100, 3)), np.zeros(4), np.zeros(4), np.zeros(22), np.zeros(1)], buf)
     with pytest.raises(ValueError, match=r"t would use rows 50..149 of a buffer of 100 rows"):
         ev.run([0, 50, 0, 0, 0, 0, 0], 1)
@@ -80,8 +87,8 @@ def test_cfunction_checks_rows(compiled):
 def test_vm_evaluator_checks_sizes(gen):
     ev = VirtualMachine(gen).evaluator("smc", "trajectory")
     with pytest.raises(ValueError, match=r"p has shape \(5,\)"):
-        ev.bind([np.zeros((101, 12)), np.zeros(100), np.zeros((100, 3)), np.zeros(5), np.zeros(4), np.zeros(15),
-                 np.zeros(1)], np.zeros((101, 12)))
+        ev.bind([np.zeros((101, _n_xa("smc"))), np.zeros(100), np.zeros((100, 3)), np.zeros(5), np.zeros(4),
+                 np.zeros(15), np.zeros(1)], np.zeros((101, _n_xa("smc"))))
 
 
 def test_backend_of_another_generated_is_refused(changed_case, compiled):

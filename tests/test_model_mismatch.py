@@ -42,7 +42,9 @@ def test_nominal_results_as_before_the_split(backend, monkeypatch):
             continue  # the Monte Carlo kernels are compiled only
         if "metrics" in entry:
             r = pvtol.simulate(c, wind_seed=entry["wind_seed"])
-            assert r.metrics == entry["metrics"], c
+            # the metrics recorded then, bit for bit; the ones added since (the settled index) beside them
+            assert {k: r.metrics[k] for k in entry["metrics"]} == entry["metrics"], c
+            assert set(r.metrics) - set(entry["metrics"]) == {"hover_alpha_sq", "hover_theta_sq", "settled"}, c
             assert r.x[-1][:len(entry["x_final"])].tolist() == entry["x_final"], c
         else:
             m = pvtol.montecarlo(c, runs=8, seed=entry["montecarlo_seed"], progress=False, math="exact")

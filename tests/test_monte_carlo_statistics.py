@@ -41,7 +41,7 @@ def test_unstable_loop_does_not_look_best():
 def test_indices_say_what_they_are():
     gen = pvtol.default_generated()
     common = common_index_names(gen)
-    assert common == ["int_alpha_sq", "int_u1_sq", "int_u2_sq", "ise_ey"]
+    assert common == ["int_alpha_sq", "int_u1_sq", "int_u2_sq", "ise_ey", "hover_alpha_sq", "hover_theta_sq"]
     assert "ise_e_alpha" in gen.controller("adrc")["index_names"]
     assert "ise_e_alpha" not in gen.controller("smc")["index_names"]
     a = pvtol.simulate("adrc", horizon=5.0)
@@ -53,6 +53,19 @@ def test_indices_say_what_they_are():
                       (a, "ise_e_alpha", lambda r: (r.signals["alpha_d"] - r.x[:, 2]) ** 2)):
         assert r.metrics[key] == pytest.approx(scipy.integrate.trapezoid(f(r), dx=dt), rel=2e-3), key
     assert list(a.metrics) == metric_keys(gen, "adrc")
+
+
+def test_hover_indices_integrate_over_the_hover_window():
+    """hover_alpha_sq, hover_theta_sq: RK4 quadratures of alpha^2, theta^2 over [(c_1 + c_2)/2, c_2] = [15, 20] s
+    (the trapezoidal rule of the samples there agrees within the window's edge steps), zero before it."""
+    r = pvtol.simulate("adrc", wind_seed=3)
+    on = (r.t >= 15.0) & (r.t <= 20.0)
+    for key, name in (("hover_alpha_sq", "alpha"), ("hover_theta_sq", "theta")):
+        v = r.x[on, r.state_names.index(name)] ** 2
+        assert r.metrics[key] == pytest.approx(scipy.integrate.trapezoid(v, dx=0.01), rel=1e-2), key
+        assert r.integrals[key][r.t < 15.0 - 0.01].max() == 0.0 and r.integrals[key][-1] == r.metrics[key]
+    short = pvtol.simulate("adrc", horizon=12.0)
+    assert short.metrics["hover_alpha_sq"] == 0.0 and short.metrics["settled"] is None  # the window not reached
 
 
 def test_min_y_and_below_ground():

@@ -7,6 +7,7 @@ import pytest
 from scipy import stats
 
 import pvtol
+from metrics import same
 from pvtol.interface import cli
 from pvtol.engines.vm import VirtualMachine
 from pvtol.engines.select import default_backend
@@ -48,7 +49,7 @@ def test_robust_run_is_simulate_of_its_draw(gen, controller):
         r = pvtol.simulate(controller, wind_seed=run_seed(2, i), horizon=3.0, parameters=plant,
                            model_parameters=nominal)
         for key, value in r.metrics.items():
-            assert mc.runs[key][i] == float(value), (key, i)
+            assert same(mc.runs[key][i], value), (key, i)
 
 
 def test_robust_montecarlo_keeps_the_wind_and_plain_montecarlo(gen):
@@ -62,7 +63,7 @@ def test_robust_montecarlo_keeps_the_wind_and_plain_montecarlo(gen):
         one = montecarlo("adrc", runs=i + 1, seed=4, progress=False, math="exact", horizon=2.0,
                          parameters={"m_p": float(robust.parameters["m_p"][i])}, model_parameters={"m_p": 0.3})
         for key in plain.runs:
-            assert one.runs[key][i] == robust.runs[key][i], key
+            assert same(one.runs[key][i], robust.runs[key][i]), key
 
 
 def test_robust_montecarlo_on_the_vm(gen):
@@ -181,7 +182,7 @@ def test_evaluate_runs_is_simulate_of_each_row(gen, controller):
         r = pvtol.simulate(controller, wind_seed=run_seed(3, 5 + j), horizon=3.0, parameters=p[j],
                            model_parameters=pm[j], gains_override={"A_ref": 0.8 + 0.05 * j}, theta0=th[j])
         for key, value in r.metrics.items():
-            assert got[key][j] == float(value), (key, j)
+            assert same(got[key][j], value), (key, j)
 
 
 def test_evaluate_runs_whatever_chunk_threads_and_kernel(gen):

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import pvtol
+from metrics import same
 from pvtol.core import implementation
 from pvtol.engines.vm import VirtualMachine
 from pvtol.interface import cli
@@ -52,7 +53,8 @@ def test_sampled_noisy_montecarlo_whatever_threads_and_chunk(gen):
         np.testing.assert_array_equal(a.runs[key][2:], tail.runs[key], err_msg=key)
     assert np.unique(a.runs["int_alpha_sq"]).size == 5 and not a.runs["diverged"].any()
     assert set(a.runs) == set(pvtol.studies.simulation.metric_keys(gen, "adrc"))
-    assert set(a.summary) == {"indices", "completed", "diverged", "below_ground", "divergence_times"}
+    assert set(a.summary) == {"indices", "completed", "diverged", "unsettled", "settle_undefined", "below_ground",
+                              "divergence_times"}
 
 
 @pytest.mark.parametrize("controller", ["adrc", "smc"])
@@ -64,7 +66,7 @@ def test_sampled_run_is_simulate_of_its_seed(gen, controller):
     for i in (0, 3):
         r = pvtol.simulate(controller, wind_seed=run_seed(2, i), horizon=2.0, **VEHICLE)
         for key, value in r.metrics.items():
-            assert mc.runs[key][i] == float(value), (key, i)
+            assert same(mc.runs[key][i], value), (key, i)
 
 
 def test_noise_is_its_own_stream(gen):
@@ -117,7 +119,7 @@ def test_robust_sampled_montecarlo_is_simulate_of_its_draw(gen):
         r = pvtol.simulate("adrc", wind_seed=run_seed(1, i), horizon=2.0, model_parameters=nominal,
                            parameters={**nominal, "m_p": mc.parameters["m_p"][i]}, **VEHICLE)
         for key, value in r.metrics.items():
-            assert mc.runs[key][i] == float(value), (key, i)
+            assert same(mc.runs[key][i], value), (key, i)
 
 
 def test_evaluate_runs_sampled_each_row_its_own_q(gen):
@@ -137,7 +139,7 @@ def test_evaluate_runs_sampled_each_row_its_own_q(gen):
         r = pvtol.simulate("adrc", wind_seed=run_seed(6, 2 + j), horizon=2.0, parameters=p[j], model_parameters=pm[j],
                            gains_override={"omega_n_alpha": 8.0 + j}, theta0=[0.1, 0.05, 0.1][j], **kw)
         for key, value in r.metrics.items():
-            assert got[key][j] == float(value), (key, j)
+            assert same(got[key][j], value), (key, j)
 
 
 BAD = [

@@ -267,7 +267,8 @@ def test_seeded_lanes_refuse_bad_input(gen, kernel):
         kernel.run_lanes_seeded(1, [0, 2 ** 64], *args)
     with pytest.raises(ValueError, match="run_index holds True"):
         kernel.run_lanes_seeded(1, [True, 1], *args)
-    with pytest.raises(ValueError, match=r"acc0 has shape \(2, 34\); the kernel of adrc takes \(3, 34\)"):
+    n = args[0].shape[1]  # the accumulator: state, index integrals, monitor
+    with pytest.raises(ValueError, match=rf"acc0 has shape \(2, {n}\); the kernel of adrc takes \(3, {n}\)"):
         kernel.run_lanes_seeded(1, [0, 1, 2], *args)
     with pytest.raises(ValueError, match="hold = 0"):
         kernel.run_lanes_seeded(1, [0, 1], *args, hold=0)

@@ -632,3 +632,28 @@ def test_damage_found_by_the_summary_is_counted_and_computed_again(cluster, tmp_
 def check_exactly_once_of(out, s):
     df = read_sweep(out)
     assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(4) for i in range(s["seeds"])]
+
+
+def test_sweeps_count_unsettled_runs_apart(tmp_path):
+    """A point in a sustained oscillation (zoh at 29 ms) neither diverges nor settles: its runs say settled = False,
+    its summary counts them as unsettled, and sweep-plot draws the fraction diverged or not settled."""
+    from pvtol.interface.figures.sweeps import plot_sweep
+    from pvtol.studies.sweeps.tasks import evaluate
+
+    gen = pvtol.default_generated()
+    s = load_spec({"name": "settle", "controllers": ["adrc"], "seeds": 2, "scenario": {"horizon": 21.0, "dt": 0.001},
+                   "implementation": {"discretization": "zoh"},
+                   "axes": {"sample_period": {"values": [0.027, 0.029]}}}, gen)
+    store = Store(tmp_path, s, gen)
+    store.open()
+    points = list(s.points())
+    for t in split(s):
+        store.write(points[t.point], t, evaluate(s.arguments(points[t.point]), t.first, t.count, gen.fingerprint))
+    blocks = [[t for t in split(s) if t.point == p.index] for p in points]
+    store.write_summary([store.summary_row(p, blocks[p.index]) for p in points])
+    runs = read_sweep(tmp_path)
+    assert runs.groupby("sample_period")["settled"].apply(list).to_dict() == {0.027: [1.0, 1.0], 0.029: [0.0, 0.0]}
+    summ = read_sweep(tmp_path, summary=True).sort_values("sample_period")
+    assert summ["diverged"].tolist() == [0, 0] and summ["unsettled"].tolist() == [0, 2]
+    names = {p.name for p in plot_sweep(tmp_path)}
+    assert "curve_adrc_settled.png" in names and "curve_adrc_diverged.png" in names

@@ -52,6 +52,8 @@ COMMON_INDICES = {
     "int_u1_sq": "u_1^2: thrust effort",
     "int_u2_sq": "u_2^2: roll-torque effort",
     "ise_ey": "(y_d - y)^2: height tracking error",
+    "hover_alpha_sq": "alpha^2 over the hover window [(c_1 + c_2)/2, c_2] of y_d's plateau: whether the loop settled",
+    "hover_theta_sq": "theta^2 over the hover window [(c_1 + c_2)/2, c_2] of y_d's plateau: whether the loop settled",
 }
 #: Indices of the ADRC loops only: the alpha loop (16) tracks alpha_d of (18), not 0.
 ADRC_INDICES = {"ise_e_alpha": "(alpha_d - alpha)^2: tracking error of the alpha loop (16)"}
@@ -104,9 +106,17 @@ REF_GAINS = list(reference.REFERENCE)
 REF_CODE = [reference.CODE_NAMES[x] for x in REF_GAINS]
 
 
+def hover_window():
+    """1 on the hover window [(c_1 + c_2)/2, c_2], the second half of y_d's plateau, else 0: where a loop that
+    settled holds the vehicle and the pendulum still (the settled index of pvtol.studies.simulation)."""
+    start = (reference.c_1 + reference.c_2) / 2
+    return (sp.Piecewise((1, s.t >= start), (0, True)) * sp.Piecewise((1, s.t <= reference.c_2), (0, True)))
+
+
 def index_integrands(u_1, u_2, e_y, alpha_d=None) -> sp.Matrix:
     """The integrands of COMMON_INDICES, then of ADRC_INDICES where ``alpha_d`` (the alpha loop's set point) is given."""
-    common = [s.alpha**2, u_1**2, u_2**2, e_y**2]
+    w = hover_window()
+    common = [s.alpha**2, u_1**2, u_2**2, e_y**2, w * s.alpha**2, w * s.theta**2]
     return sp.Matrix(common + ([] if alpha_d is None else [(alpha_d - s.alpha) ** 2]))
 
 

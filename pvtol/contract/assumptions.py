@@ -309,6 +309,7 @@ DESIGN_SCHEMA = {
         "dt": "+",
         "horizon": "+",
         "theta0": "any",
+        "settle_band": "+",
         "position_bound": "+",
         "rate_bound": "+",
     },

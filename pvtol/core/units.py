@@ -33,7 +33,7 @@ UNITS = {
     "O_alpha": "rad", "O_y": "m", "O_F1": "rad", "O_F3": "rad/s²", "F_1": "rad", "F_3": "rad/s²",
     # integral indices over the horizon
     "int_alpha_sq": "rad²·s", "int_u1_sq": "N²·s", "int_u2_sq": "N²·m²·s", "ise_ey": "m²·s",
-    "ise_e_alpha": "rad²·s",
+    "ise_e_alpha": "rad²·s", "hover_alpha_sq": "rad²·s", "hover_theta_sq": "rad²·s",
     # the ADRC gains (design.toml's loop tables, whose keys are these names)
     "k_alpha_1": "1/s²", "k_alpha_2": "1/s", "omega_n_alpha": "rad/s", "epsilon_alpha": NO_UNIT,
     "k_y_1": "1/s²", "k_y_2": "1/s", "omega_n_y": "rad/s", "epsilon_y": NO_UNIT,
@@ -51,7 +51,7 @@ UNITS = {
     "noise_std_x_v": "m", "noise_std_y_v": "m", "noise_std_alpha": "rad", "noise_std_theta": "rad",
     # per-run results of a sweep or Monte Carlo
     "max_abs_x": "m", "max_abs_theta": "rad", "min_y": "m",
-    "below_ground": NO_UNIT, "diverged": NO_UNIT, "diverged_fraction": NO_UNIT, "t_end": "s",
+    "below_ground": NO_UNIT, "diverged": NO_UNIT, "settled": NO_UNIT, "unsettled_fraction": NO_UNIT, "diverged_fraction": NO_UNIT, "t_end": "s",
 }
 
 

@@ -43,7 +43,7 @@ from ..contract.assumptions import physical_error, rule_error
 from .distributions import draw_parameters, split
 from ..engines.batch import MATH
 from ..engines.toolchain import CompilerUnavailable
-from .simulation import initial_state, metric_keys, sampled_initial_state
+from .simulation import SETTLE_INDICES, initial_state, metric_keys, sampled_initial_state, settled_verdict
 from ..core.options import SHORTHAND, options
 from ..core.scenario import reference_gains
 from ..engines.backend import check_backend
@@ -53,7 +53,7 @@ from ..engines.wind import held, samples
 
 PERCENTILES = (5, 50, 95)
 #: run keys that are flags or times, not indices: counted or reported apart, not summarized
-FLAGS = ("below_ground", "diverged", "t_end")
+FLAGS = ("below_ground", "diverged", "settled", "t_end")
 #: indices whose worst value is the smallest
 LOWER_IS_WORSE = ("min_y",)
 
@@ -67,13 +67,16 @@ class MonteCarloResult:
     controller : str
     seed : int
     runs : dict of str to ndarray (N,)
-        Every key of ``metric_keys`` for every run (``diverged`` and ``below_ground`` as 0/1).
+        Every key of ``metric_keys`` for every run (``diverged``, ``below_ground`` and ``settled`` as
+        0/1; ``settled`` NaN where the horizon ends before the hover window).
     summary : dict
         Per index: ``mean``, ``std``, ``p5``, ``p50``, ``p95``, ``worst`` over the
         completed runs only (a diverged run's integrals stop when it diverges, so
-        they would make an unstable loop look good); ``completed``, ``diverged``
-        and ``below_ground`` (counts); ``divergence_times`` ({min, p50, max} of
-        the diverged runs' t_end, or None).
+        they would make an unstable loop look good); ``completed``, ``diverged``,
+        ``unsettled`` (completed runs that did not settle: pvtol.studies.simulation.SETTLED),
+        ``settle_undefined`` (completed runs whose horizon ends before the hover window) and
+        ``below_ground`` (counts); ``divergence_times`` ({min, p50, max} of the diverged
+        runs' t_end, or None).
     elapsed : float
         Wall time in seconds.
     threads : int
@@ -144,7 +147,9 @@ class MonteCarloResult:
         out = "\n".join("  ".join(c.rjust(w[i]) for i, c in enumerate(r)) for r in lines)
         n, sm = len(self.runs["diverged"]), self.summary
         text = (f"\n\nruns: {n}, completed: {sm['completed']} (the statistics above are over these), "
-                f"diverged: {sm['diverged']}")
+                f"diverged: {sm['diverged']}, completed but not settled: {sm['unsettled']}"
+                + (f" (and {sm['settle_undefined']} whose horizon ends before the hover window)"
+                   if sm["settle_undefined"] else ""))
         if sm["divergence_times"]:
             dt = sm["divergence_times"]
             text += f" (excluded; diverged at t = {dt['min']:.2f} .. {dt['max']:.2f} s, median {dt['p50']:.2f} s)"
@@ -180,6 +185,7 @@ def summarize(runs: dict) -> dict:
     """
     diverged = runs["diverged"] > 0
     ok = ~diverged
+    settled = np.asarray(runs.get("settled", np.full(diverged.shape, np.nan)), dtype=float)
     stats = {}
     for key, v in runs.items():
         if key in FLAGS:
@@ -197,6 +203,8 @@ def summarize(runs: dict) -> dict:
         "indices": stats,
         "completed": int(ok.sum()),
         "diverged": int(diverged.sum()),
+        "unsettled": int((ok & (settled == 0)).sum()),
+        "settle_undefined": int((ok & np.isnan(settled)).sum()),
         "below_ground": int((runs["below_ground"] > 0).sum()),
         "divergence_times": ({"min": float(times.min()), "p50": float(np.median(times)), "max": float(times.max())}
                              if times.size else None),
@@ -381,11 +389,18 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
     q_cache = {}
 
     def accumulators(start, stop):
+        """(final accumulators, gains k of the runs: one row, or a row a run) of the chunk's runs."""
+        if rows is None:
+            return _accumulators(start, stop), shared[3]
+        got = rows(start, stop)
+        return _accumulators(start, stop, got), got[3]
+
+    def _accumulators(start, stop, got=None):
         if rows is None:
             acc0, p, pm, k = shared
             same = True
         else:
-            acc0, p, pm, k = rows(start, stop)
+            acc0, p, pm, k = got
             same = all((a == a[0]).all() for a in (acc0, p, pm, k))
         if sampled:
             each = (lambda j: (acc0, p, pm, k)) if rows is None else (lambda j: (acc0[j], p[j], pm[j], k[j]))
@@ -421,7 +436,7 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
 
     def work(start):
         stop = min(start + chunk, runs)
-        acc = accumulators(start, stop)
+        acc, k_runs = accumulators(start, stop)
         for j, key in enumerate(names):
             out[key][start:stop] = acc[:, n_x + j]
         mon = {m: acc[:, n_x + n_idx + j] for j, m in enumerate(rk4.MONITOR)}
@@ -431,6 +446,10 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
         out["below_ground"][start:stop] = np.where(mon["min_y"] < 0, 1.0, 0.0)
         out["diverged"][start:stop] = np.where(mon["alive"] > 0, 0.0, 1.0)
         out["t_end"][start:stop] = np.round(mon["t_end"] / dt) * dt  # on the sample grid, as simulate reports it
+        out["settled"][start:stop] = settled_verdict(gen, controller, {key: out[key][start:stop] for key in
+                                                                       SETTLE_INDICES},
+                                                     np.atleast_2d(k_runs), out["t_end"][start:stop],
+                                                     out["diverged"][start:stop] > 0)
         bar.add(stop - start)
 
     t0 = time.perf_counter()

@@ -26,8 +26,8 @@ from .map_grid import (StabilityMap, away_from_axes, base_point, check_axes, che
                        nominal_point, options_of, points)
 from .simulation import metric_keys
 
-#: the verdicts a nonlinear map can hold besides an index's mean: index -> (quantity, summary count)
-VERDICTS = {"diverged": ("diverged_fraction", "diverged"), "settled": ("unsettled_fraction", "unsettled")}
+#: the verdicts a nonlinear map can hold besides an index's mean: index -> the quantity of its map
+VERDICTS = {"diverged": ("diverged_fraction",), "settled": ("unsettled_fraction",)}
 
 
 def map_indices(gen, controller) -> list:
@@ -112,8 +112,10 @@ def nonlinear_map(controller, axes, index, runs, *, vary=None, seed=0, scenario=
         res = montecarlo(controller, runs=runs, seed=seed, scenario=at, implementation=impls[j],
                          parameters=P[:, j], model_parameters=PM[:, j], gains_override=dict(zip(gnames, K[:, j])),
                          progress=False, math=math, generated=gen)
-        if index in VERDICTS:
-            out[j] = res.summary[VERDICTS[index][1]] / runs
+        if index == "diverged":
+            out[j] = res.summary["diverged"] / runs
+        elif index == "settled":  # diverged or completed and not settled
+            out[j] = (res.summary["diverged"] + res.summary["unsettled"]) / runs
         elif res.summary["completed"]:
             out[j] = res.summary["indices"][index]["mean"]
         else:

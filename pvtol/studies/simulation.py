@@ -31,8 +31,55 @@ from ..core.validation import (check_generated, check_memory, finite_scalar, res
 #: What every run reports besides its controller's indices (``index_names`` in the manifest):
 #: largest |x_v| and |theta|, lowest y_v, whether y_v went below the ground (y_v < 0: the
 #: model has no ground contact, so such a run flies on through the ground), whether and
-#: when the run diverged.
-RUN_KEYS = ("max_abs_x", "max_abs_theta", "min_y", "below_ground", "diverged", "t_end")
+#: when the run diverged, whether it settled (``SETTLED``).
+RUN_KEYS = ("max_abs_x", "max_abs_theta", "min_y", "below_ground", "diverged", "settled", "t_end")
+
+#: The settled index. A run has settled when it did not diverge and, over the hover window (the second half of
+#: y_d's plateau, [(c_1 + c_2)/2, c_2]: [15, 20] s in Section 4), the RMS of alpha and of theta are both below
+#: ``[simulation] settle_band`` of design.toml (0.05 rad): a loop at rest at hover there, or moved by the wind
+#: only as much as a damped loop is (the ideal loop's own no-wind response: 0.002 rad; with the crosswind of
+#: Section 4: 0.005 rad), not one in a sustained oscillation (the sampled loop at T_s = 29 ms, zoh: 0.12 rad,
+#: though it never diverges). The RMS comes from the generated indices ``hover_alpha_sq`` and ``hover_theta_sq``
+#: (the integrals of alpha^2 and theta^2 over the window: derive/control/closed_loop.py ``hover_window``), so
+#: every path (simulate, the Monte Carlo kernels, sweeps) computes it the same. None (NaN in a Monte Carlo)
+#: where the horizon ends before the window does.
+SETTLED = "settled"
+#: the indices of the settled check: (index, state) pairs
+SETTLE_INDICES = ("hover_alpha_sq", "hover_theta_sq")
+
+
+def hover_window(gen, controller, k) -> tuple:
+    """(start, end) of the hover window of the gains ``k`` (a row, or a row a run): [(c_1 + c_2)/2, c_2]."""
+    names = gen.controller(controller)["gain_names"]
+    k = np.atleast_2d(np.asarray(k, dtype=float))
+    c_1, c_2 = k[:, names.index("c_1")], k[:, names.index("c_2")]
+    return (c_1 + c_2) / 2, c_2
+
+
+def settled_verdict(gen, controller, integrals: dict, k, t_end, diverged) -> np.ndarray:
+    """``SETTLED`` of runs: 1.0, 0.0, or NaN where a run's horizon ends before its hover window ends.
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+    integrals : dict
+        ``hover_alpha_sq`` and ``hover_theta_sq`` of the runs (arrays).
+    k : ndarray
+        The runs' gains: one row for all, or a row a run.
+    t_end, diverged : ndarray
+        The runs' end times (s) and divergence flags.
+    """
+    start, end = hover_window(gen, controller, k)
+    length = np.maximum(end - start, 0.0)
+    band = float(gen.design["simulation"]["settle_band"])
+    diverged = np.asarray(diverged, dtype=bool)
+    t_end = np.asarray(t_end, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = [np.sqrt(np.asarray(integrals[key], dtype=float) / length) for key in SETTLE_INDICES]
+        still = np.logical_and.reduce([r <= band for r in rms]) & (length > 0)
+    out = np.where(still & ~diverged, 1.0, 0.0)
+    return np.where(~diverged & (t_end < end * (1 - 1e-12)), np.nan, out)
 
 _ALIVE = rk4.SIGNALS_MONITOR.index("alive")  # the column of the running admissibility in trajectory_signals' M
 
@@ -423,7 +470,7 @@ def simulate(controller="adrc", wind_seed=None, *, scenario=None, implementation
     out_names = info["output_names"]
     signals = dict(zip(out_names, Y.T))  # Y[:, i] by name (the rows of Y.T are those views)
     integrals = dict(zip(info["index_names"], X[:, n_x:].T))
-    metrics = _metrics(info["index_names"], X[-1, n_x:], monitor, first, float(t[last - 1]))
+    metrics = _metrics(gen, controller, k, info["index_names"], X[-1, n_x:], monitor, first, float(t[last - 1]))
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
     n_plant = lay.n_plant
     return SimulationResult(
@@ -435,13 +482,16 @@ def simulate(controller="adrc", wind_seed=None, *, scenario=None, implementation
     )
 
 
-def _metrics(index_names, integrals, monitor, first, t_end) -> dict:
-    """A run's ``metrics``: its indices (the final ``integrals``), the extremes of ``monitor``, divergence."""
+def _metrics(gen, controller, k, index_names, integrals, monitor, first, t_end) -> dict:
+    """A run's ``metrics``: its indices (the final ``integrals``), the extremes of ``monitor``, divergence, settled."""
     metrics = dict(zip(index_names, integrals.tolist()))
     for key in ("max_abs_x", "max_abs_theta", "min_y"):
         metrics[key] = monitor[key]
     metrics["below_ground"] = bool(metrics["min_y"] < 0)
     metrics["diverged"] = first is not None
+    verdict = float(settled_verdict(gen, controller, {key: [metrics[key]] for key in SETTLE_INDICES}, k,
+                                    [t_end], [first is not None])[0])
+    metrics["settled"] = None if np.isnan(verdict) else bool(verdict)
     metrics["t_end"] = t_end
     return metrics
 
@@ -478,7 +528,7 @@ def _simulate_sampled(gen, controller, scn, impl, run, wind_seed, noise_seed, p,
     out_names = info["sampled"]["output_names"]
     signals = dict(zip(out_names, Y[:, :len(out_names)].T))
     integrals = dict(zip(info["index_names"], X[:, n_x:].T))
-    metrics = _metrics(info["index_names"], X[-1, n_x:], monitor, first, float(t[last - 1]))
+    metrics = _metrics(gen, controller, k, info["index_names"], X[-1, n_x:], monitor, first, float(t[last - 1]))
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
     return SimulationResult(
         controller=controller, t=t[:last], x=X[:, :n_plant], u=Y[:, len(out_names):],

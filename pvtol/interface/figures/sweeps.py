@@ -68,11 +68,17 @@ def plot_sweep(out, fingerprint=None) -> list:
         written.append(path)
 
     summary = summary.assign(diverged_fraction=summary["diverged"] / summary["runs"])
+    verdicts = [("diverged", "diverged_fraction")]
+    if "unsettled" in summary:  # a sweep written before the settled index has no such count
+        summary = summary.assign(unsettled_fraction=(summary["diverged"] + summary["unsettled"]) / summary["runs"])
+        verdicts.append(("settled", "unsettled_fraction"))
+    whats = {"diverged": "fraction of runs diverged", "settled": "fraction of runs diverged or not settled"}
     for c, sc in summary.groupby("controller", sort=False):
-        for key, col in [(k, f"{k}_p50") for k in indices] + [("diverged", "diverged_fraction")]:
+        for key, col in [(k, f"{k}_p50") for k in indices] + verdicts:
             if sc[col].isna().all():
                 continue  # an index this controller does not define
-            what = "fraction of runs diverged" if key == "diverged" else f"median {key} (completed runs)"
+            verdict = key in whats
+            what = whats.get(key, f"median {key} (completed runs)")
             if len(axes) >= 2:
                 rest = axes[2:]
                 grid = sc.groupby([axes[1], axes[0]])[col].median().unstack()
@@ -82,18 +88,17 @@ def plot_sweep(out, fingerprint=None) -> list:
                 ax.set_yticks(range(grid.shape[0]), [f"{v:.4g}" for v in grid.index])
                 ax.set_xlabel(unit_label(axes[0]))
                 ax.set_ylabel(unit_label(axes[1]))
-                fig.colorbar(im, ax=ax, label=unit_label(key if key != "diverged" else "diverged_fraction",
-                                                         what if key == "diverged" else key))
+                fig.colorbar(im, ax=ax, label=unit_label(col, what) if verdict else unit_label(key))
                 ax.set_title(f"{c}: {what}" + (f"\nmedian over {', '.join(rest)}" if rest else ""), fontsize=9)
                 save(fig, f"heatmap_{c}_{key}")
             elif len(axes) == 1:
                 g = sc.sort_values(axes[0])
                 fig, ax = plt.subplots(figsize=(6, 4))
-                ax.plot(g[axes[0]], g[col], "o-", label="median" if key != "diverged" else "diverged")
-                if key != "diverged":
+                ax.plot(g[axes[0]], g[col], "o-", label=what if verdict else "median")
+                if not verdict:
                     ax.fill_between(g[axes[0]], g[f"{key}_p5"], g[f"{key}_p95"], alpha=0.3, label="p5 .. p95")
                 ax.set_xlabel(unit_label(axes[0]))
-                ax.set_ylabel(unit_label("diverged_fraction", what) if key == "diverged" else unit_label(key))
+                ax.set_ylabel(unit_label(col, what) if verdict else unit_label(key))
                 ax.legend()
                 ax.set_title(f"{c}: {what}", fontsize=9)
                 save(fig, f"curve_{c}_{key}")

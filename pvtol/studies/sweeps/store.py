@@ -357,7 +357,7 @@ class Store:
         s = summarize(runs)
         row = {"point": point.index, "controller": point.controller, **point.coords,
                "runs": int(runs["diverged"].size), "completed": s["completed"], "diverged": s["diverged"],
-               "below_ground": s["below_ground"]}
+               "unsettled": s["unsettled"], "below_ground": s["below_ground"]}
         times = s["divergence_times"] or {}
         row.update({f"t_diverged_{q}": times.get(q, float("nan")) for q in ("min", "p50", "max")})
         for k in self.keys:
