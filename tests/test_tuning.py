@@ -42,7 +42,7 @@ def test_objective_is_the_montecarlo_fold():
     w = weight_vector(gen, "adrc")
     expect = sum(w[i] * mc.runs[n] for i, n in enumerate(gen.controller("adrc")["index_names"]))
     np.testing.assert_allclose(out[:, 0], expect, rtol=1e-12)
-    assert np.all(out[:, 1] == 1)
+    assert np.all(out[:, 1] == 1) and np.allclose(out[:, 2], mc.runs["t_end"], rtol=1e-12)
 
 
 @pytest.mark.parametrize("plant", [{}, {"m_p": 0.25, "l_p": 0.55}])
@@ -57,7 +57,7 @@ def test_gradient_against_central_differences(plant):
     p = pvtol.core.validation.resolve_parameters(gen, plant)
     rs = _runset(gen, "adrc", [p])
     k = gains_mod.default_gains(gen, "adrc")
-    g = rs.evaluate(k, gradient=True)[0, 2:]
+    g = rs.evaluate(k, gradient=True)[0, 3:]
     names = gen.controller("adrc")["gain_names"]
     fd = []
     for n in decision_gains(gen, "adrc"):
@@ -261,3 +261,87 @@ def test_committed_box_design_is_stable_at_every_vertex():
         for l_p in (0.35, 0.75):
             a = pvtol.analyze("adrc", parameters={"m_p": m_p, "l_p": l_p}, model_parameters={}, gains_override=g)
             assert a["stable"] and a["max_real"] <= -0.2, (m_p, l_p, a["max_real"])
+
+
+# -- the verdict: feasible only where the loop tuned for holds ------------------------------------------------
+#: a vehicle that no gains of the scheme fly: 100 Hz, 50 ms motors and a 3 N m torque limit; every run diverges
+DOOMED = {"sample_period": 0.01, "actuator_lag": 0.05, "limits": {"u2_max": 3.0}}
+
+
+def test_every_run_diverging_is_not_feasible_and_says_why():
+    """The gains of this tune keep the linear constraint, yet every run of the objective and of the held-out check
+    diverges: NOT feasible, each cause named (the old tuner reported the margin alone: 'feasible')."""
+    r = tune("adrc", seeds=2, max_iter=3, heldout_runs=8, progress=False, horizon=10.0, **DOOMED)
+    assert not r.feasible and r.message.startswith("NOT feasible: ")
+    assert "objective runs diverge" in r.message and "held-out Monte Carlo: 8 of 8 runs diverge" in r.message
+    assert r.checks["heldout_diverged"] == 8 and r.checks["objective_runs_diverged"] == 2
+    assert "sampled-data loop" in r.constraint_loop and "lag tau = 0.05" in r.constraint_loop
+
+
+def test_the_objective_keeps_a_slope_where_every_run_diverges():
+    """Where every run diverges, the objective is DEAD_RUN (2 - the fraction flown) plus the integrals until the fall
+    scaled to the horizon: its gradient is not zero, and it is the central difference of the objective where the
+    runs fall at the same step (the part that does not jump)."""
+    from pvtol.studies.tuning.tune import DEAD_RUN, TuneProblem
+
+    pr = TuneProblem("adrc", None, 2, None, None, None, None, 1, 0, None, None, None, None, None,
+                     {"horizon": 10.0, **DOOMED})
+    z = pr.z0
+    J, g, dead = pr.obj(z, True)
+    assert dead == 2 and J > DEAD_RUN and np.linalg.norm(g) > 0
+    d = g / np.linalg.norm(g)
+    h = 1e-6
+    up, down = pr.obj(z + h * d, False), pr.obj(z - h * d, False)
+    out = [pr.runset.evaluate(pr.k_of(z + s * h * d)) for s in (1, -1)]
+    assert np.array_equal(out[0][:, 2], out[1][:, 2])  # the same fall: the difference is the slope's
+    assert (up[0] - down[0]) / (2 * h) == pytest.approx(g @ d, rel=1e-4)
+
+
+def test_a_feasible_tune_says_what_holds_and_the_sampled_constraint_is_analyze():
+    r = tune("adrc", seeds=1, max_iter=2, heldout_runs=8, progress=False, sample_period=0.02, horizon=25.0, sigma=0.1)
+    assert r.feasible and r.message.startswith("feasible: ") and r.checks["heldout_diverged"] == 0
+    a = pvtol.analyze("adrc", sample_period=0.02, gains_override=r.gains)
+    # the tuner's true value is analyze's equivalent abscissa of the sampled loop (the same matrix and eigvals)
+    assert r.eigen["tuned"]["max_real"][0] == pytest.approx(a["equivalent_abscissa"], abs=1e-9)
+    assert -r.sigma_achieved == pytest.approx(a["equivalent_abscissa"], abs=1e-9)
+
+
+def test_a_200_hz_tune_at_its_own_step():
+    """dt = T_s = 5 ms: the scenario's step (the old tuner ran at design.toml's dt = 10 ms and refused T_s = 5 ms)."""
+    r = tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False, dt=0.005, sample_period=0.005,
+             horizon=2.0)
+    assert r.scenario.dt == 0.005 and r.implementation.sample_period == 0.005 and r.message
+    with pytest.raises(ValueError, match=r"sample_period = 0\.005 is not a multiple of dt = 0\.01"):
+        tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False, sample_period=0.005)
+
+
+def test_cli_infeasible_exits_1_and_writes_no_gains_unless_asked(tmp_path):
+    out = tmp_path / "g.toml"
+    flags = ["tune", "--seeds", "1", "--max-iter", "1", "--heldout-runs", "8", "--no-progress", "--horizon", "10",
+             "--sample-period", "0.01", "--actuator-lag", "0.05", "--limit", "u2_max=3", "--gains-out", str(out)]
+    proc = _cli(flags)
+    assert proc.returncode == 1 and not out.exists(), proc.stderr
+    assert "NOT feasible" in proc.stderr and "no gains file written (--allow-infeasible writes it)" in proc.stderr
+    proc = _cli([*flags, "--allow-infeasible"])
+    assert proc.returncode == 1 and out.is_file() and "NOT feasible" in out.read_text()
+    proc = _cli(["tune", "--sample-period", "0.005", "--no-progress"])
+    assert proc.returncode == 2 and "not a multiple of dt = 0.01" in proc.stderr and "--dt" in proc.stderr
+
+
+@pytest.mark.parametrize("impl", [None, pvtol.Implementation(sample_period=0.02, actuator_lag=0.02)])
+def test_compiled_tuning_functions_are_the_vm(impl):
+    """The compiled J and gradient of a run are the CasADi VM's (the continuous and the sampled loop): the sampled
+    loop's compiled J once read 0 (every run diverged at t = 0) on an AVX-512 build (TUNE_CFLAGS)."""
+    from pvtol.studies.tuning.tune import TuneProblem
+
+    pr = TuneProblem("adrc", None, 1, None, None, None, None, 1, 0, None, None, None, None, impl,
+                     {"horizon": 3.0})
+    assert pr.runset.lib is not None, pr.runset.path
+    k = pr.k_of(pr.z0)
+    rs = pr.runset
+    for role in ("J", "grad"):
+        got = rs.evaluate(k, gradient=role == "grad")[0]
+        fn = rs.fns[role]
+        want = np.array(fn(rs.acc0, rs.t, rs.winds[0].T, rs.plants[0], rs.p_model, k, rs.dt[0], rs.w)).ravel()
+        assert got[1] == 1 and want[1] == 1  # alive: the run flies
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12, err_msg=role)

@@ -107,6 +107,5 @@ def run(args) -> int:
         print(f"gains written to {gains_path}" + ("" if res.feasible else " (NOT feasible: --allow-infeasible)"),
               file=said)
     else:
-        print(f"pvtol tune: NOT feasible: {res.message}; no gains file written (--allow-infeasible writes it)",
-              file=sys.stderr)
+        print(f"pvtol tune: {res.message}; no gains file written (--allow-infeasible writes it)", file=sys.stderr)
     return 0 if res.feasible else 1

@@ -81,6 +81,14 @@ def weight_vector(gen, controller, weights=None) -> np.ndarray:
     return np.array([given.get(n, 0.0) for n in names], dtype=float)
 
 
+#: flags added to the tuning functions' build: gcc 12.2 with AVX-512 (-march=native on an AMD EPYC with avx512f, or
+#: -march=x86-64-v4) loop-vectorizes the sampled loop's tune_J_<c> and tune_grad_<c> into code that returns zeros
+#: where the CasADi VM gives the objective (every run then reads as diverged at t = 0); -O1, -mno-avx512f and
+#: -fno-tree-loop-vectorize each give the VM's numbers. The functions are scalar code whose loops are copies of a
+#: few entries: nothing is lost. tests/test_tuning.py checks the compiled functions against the VM.
+TUNE_CFLAGS = ("-fno-tree-loop-vectorize",)
+
+
 def check_differentiable(impl) -> None:
     """Refuse (ValueError) an implementation model whose objective is not differentiated (``build_functions``)."""
     if impl is not None and not impl.ideal and impl.discretization != "forward-euler":
@@ -116,8 +124,9 @@ def q_tail(gen, controller, pm, k, impl) -> np.ndarray:
 def build_functions(gen, controller, steps: int, impl=None, tail=None) -> dict:
     """CasADi functions of one run over ``steps`` steps: ``J`` and ``grad`` (MX, over generated functions).
 
-    ``tune_J_<c>(acc0, t[1 x steps], d[3 x steps], p, p_model, k, dt, w) -> [J, alive]`` and
-    ``tune_grad_<c>(...) -> [J, alive, dJ/dk]`` (dJ/dk over every entry of k). With a sampled
+    ``tune_J_<c>(acc0, t[1 x steps], d[3 x steps], p, p_model, k, dt, w) -> [J, alive, t_end]`` and
+    ``tune_grad_<c>(...) -> [J, alive, t_end, dJ/dk]`` (dJ/dk over every entry of k; the integrals of a
+    diverged run stop when it diverges, t_end says when). With a sampled
     ``impl`` (pvtol.core.implementation.Implementation) the sampled-data loop's fold, d of its
     ``sampled.D_ROWS`` rows, and the step's q from (p_model, k) (``sampled_q``, with ``tail``).
     """
@@ -147,11 +156,12 @@ def build_functions(gen, controller, steps: int, impl=None, tail=None) -> dict:
             acc = fn.fold(count)(acc, t[:, lo:hi], d[:, lo:hi], rep(p), rep(pm), rep(kq), rep(dt))
     J = ca.dot(w, acc[n_x:n_x + n_i])
     alive = acc[n_acc - len(rk4.MONITOR) + rk4.MONITOR.index("alive")]
+    t_end = acc[n_acc - len(rk4.MONITOR) + rk4.MONITOR.index("t_end")]
     c = tag(gen, controller)
     ins, names = [acc0, t, d, p, pm, k, dt, w], ["acc0", "t", "d", "p", "p_model", "k", "dt", "w"]
     return {
-        "J": ca.Function(f"tune_J_{c}", ins, [ca.vertcat(J, alive)], names, ["out"]),
-        "grad": ca.Function(f"tune_grad_{c}", ins, [ca.vertcat(J, alive, ca.gradient(J, k))], names, ["out"]),
+        "J": ca.Function(f"tune_J_{c}", ins, [ca.vertcat(J, alive, t_end)], names, ["out"]),
+        "grad": ca.Function(f"tune_grad_{c}", ins, [ca.vertcat(J, alive, t_end, ca.gradient(J, k))], names, ["out"]),
     }
 
 
@@ -236,7 +246,7 @@ class RunSet:
             tmp = path.with_suffix(f".c.{os.getpid()}.tmp")
             tmp.write_text(src)
             os.replace(tmp, path)
-        lib_path, lib = load_library(path)
+        lib_path, lib = load_library(path, extra=TUNE_CFLAGS)
         self.path = f"compiled C ({lib_path.name})"
         return lib
 
@@ -257,7 +267,7 @@ class RunSet:
     def _one(self, role, k, run):
         i, j = run
         ev = self._evaluator(role)
-        n_out = 2 + (self.n_k if role == "grad" else 0)
+        n_out = 3 + (self.n_k if role == "grad" else 0)
         if isinstance(ev, CFunction):
             out = np.empty(n_out)
             ev.bind([self.acc0, self.t, self.winds[j], self.plants[i], self.p_model, k, self.dt, self.w], out)
@@ -267,7 +277,7 @@ class RunSet:
                              self.w), dtype=float).ravel()
 
     def evaluate(self, k, gradient=False) -> np.ndarray:
-        """Per run [J, alive] (or [J, alive, dJ/dk...] with ``gradient``), rows in ``runs`` order."""
+        """Per run [J, alive, t_end] (or [J, alive, t_end, dJ/dk...] with ``gradient``), rows in ``runs`` order."""
         k = np.ascontiguousarray(k, dtype=float)
         role = "grad" if gradient else "J"
         runs = self.runs

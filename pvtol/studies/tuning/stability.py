@@ -162,3 +162,109 @@ class HoverStability:
             total = phi_par - F_par.T @ y
             out[key] = total[n_p:]
         return out
+
+
+#: the relative step of the central differences of the sampled loop's constraint gradient (in each gain)
+FD_STEP = 1e-6
+
+
+def smooth_equivalent_abscissa(M: np.ndarray, beta: float, T: float):
+    """(s, equivalent abscissa, eigenvalues) of a sampled loop's matrix M: the smooth maximum over the clusters of its
+    eigenvalues' continuous equivalents lambda = log(mu) / T (as ``smooth_abscissa`` over Re), and the true log(rho) / T.
+
+    A continuous eigenvalue lambda appears as mu = exp(lambda T), Re(log(mu) / T) = log|mu| / T: the two constraints
+    read alike, and clustering the equivalents (not the mu) keeps CLUSTER_TOL in the same units as the continuous
+    constraint's (a spread of 1e-3 in mu is one of 1e-3 / T in rate). Eigenvalues at 0 (held states a loop may have)
+    do not bound the decay and are left out.
+    """
+    ev = np.linalg.eigvals(M)
+    keep = np.abs(ev) > 1e-300
+    lam = np.log(ev[keep].astype(complex)) / T
+    groups = clusters(lam)
+    rates = np.array([lam[g].real.mean() for g in groups])
+    sizes = np.array([len(g) for g in groups], dtype=float)
+    top = rates.max()
+    s = top + np.log((sizes * np.exp(beta * (rates - top))).sum()) / beta
+    rho = np.abs(ev).max()
+    return float(s), float(np.log(rho) / T) if rho > 0 else -np.inf, ev
+
+
+class SampledHoverStability:
+    """The stability constraint of the loop a tune is for, when it is the sampled-data loop (or has actuator lags).
+
+    The matrix is pvtol.studies.sampled_analysis's (the loop of ``implementation`` at its samples, the plant and
+    lagged actuators held exactly, the delay split, the discrete observers) at the hover equilibrium of the
+    gains, whose spectral radius ``pvtol.analyze`` reports: the constraint is its smooth equivalent abscissa
+    (``smooth_equivalent_abscissa``) <= -sigma, the continuous rate that decays as fast. Its gradient in the gains
+    is by central differences (``FD_STEP`` relative), the equilibrium solved afresh at each. The RK4 bound of the
+    continuous constraint has no counterpart: the observers and the law run at the samples, RK4 integrates only the
+    plant and its actuators, which the gains do not move (``rk4`` reports the plant's max |lambda| dt).
+
+    Parameters
+    ----------
+    gen : pvtol.Generated
+    controller : str
+        An ADRC variant.
+    p, p_model : ndarray
+        The plant and the controller's model of it.
+    beta : float
+        Sharpness of the smooth maximum (1/s).
+    implementation : pvtol.Implementation
+        With a sample period.
+    dt : float
+        RK4 step of the scenario (s), for the plant's ``rk4`` figure.
+    wrt : sequence of int, optional
+        The entries of k whose derivative is wanted (the decision gains); default every entry.
+    """
+
+    def __init__(self, gen, controller, p, p_model, beta, implementation, dt, wrt=None):
+        from .. import sampled_analysis
+
+        if implementation.sample_period is None:
+            raise ValueError("SampledHoverStability needs an implementation with a sample period")
+        self.gen, self.controller, self.impl = gen, controller, implementation
+        self.p, self.p_model = np.asarray(p, dtype=float), np.asarray(p_model, dtype=float)
+        self.beta, self.dt, self.wrt = float(beta), float(dt), wrt
+        self._jac = sampled_analysis.jacobians(gen, controller)
+        self._matrix = sampled_analysis.point_matrix
+        from ...core.implementation import observer_blocks
+
+        self._blocks = observer_blocks(gen, controller)
+        self._x = None
+
+    def _value(self, k):
+        """(s, equivalent abscissa, eigenvalues, x*, plant's max |lambda| dt) at gains k; None without a hover."""
+        eq = hover_equilibrium(self.gen, self.controller, self.p, self.p_model, k, x0=self._x)
+        if not eq.found and self._x is not None:
+            eq = hover_equilibrium(self.gen, self.controller, self.p, self.p_model, k)
+        if not eq.found:
+            return None
+        out = self._jac(x=eq.x, params=_params(self.gen, self.controller, self.p, self.p_model, k))
+        J = {key: np.array(v, dtype=float) for key, v in out.items()}
+        M = self._matrix(J, self.impl, self._blocks)
+        s, eq_abscissa, ev = smooth_equivalent_abscissa(M, self.beta, self.impl.sample_period)
+        plant = float(np.abs(np.linalg.eigvals(J["A_x"])).max()) * self.dt
+        return s, eq_abscissa, ev, eq.x, plant
+
+    def evaluate(self, k) -> dict:
+        """``s``, ``ds_dk``, ``rk4`` (the plant's max |lambda| dt), ``drk4_dk`` (0), ``eigenvalues`` (of the discrete
+        loop), ``max_real`` (its equivalent abscissa log(rho) / T_s); None if no hover equilibrium."""
+        k = np.asarray(k, dtype=float)
+        base = self._value(k)
+        if base is None:
+            return None
+        s, eq_abscissa, ev, x, plant = base
+        self._x = x
+        grad = np.zeros(k.size)
+        for i in (range(k.size) if self.wrt is None else self.wrt):
+            h = FD_STEP * max(abs(k[i]), 1e-12)
+            hi, lo = k.copy(), k.copy()
+            hi[i] += h
+            lo[i] -= h
+            up, down = self._value(hi), self._value(lo)
+            self._x = x  # each difference from the base's equilibrium
+            if up is None or down is None:
+                return None
+            grad[i] = (up[0] - down[0]) / (2 * h)
+        return {"s": s, "ds_dk": grad, "rk4": plant, "drk4_dk": np.zeros(k.size), "eigenvalues": ev,
+                "max_real": eq_abscissa, "equilibrium": x}

@@ -12,20 +12,25 @@ nominal plant) and the crosswind seeds run_seed(seed, i), i < seeds, of
 sum_i w_i index_i over the paper's 30 s scenario (pvtol.studies.tuning.objective),
 controller at the nominal model; gradient by CasADi's reverse mode, compiled.
 
-Under an implementation model (``sample_period=`` and the other keywords of
-``pvtol.simulate``; forward Euler only) the objective's runs, the nominal runs
-and the held-out Monte Carlo are the sampled-data loop's, each run's noise from
-its seed; the constraints stay those of the continuous loop at hover.
+Under an implementation model (``implementation=`` with a sample period; forward Euler
+only) the objective's runs, the nominal runs and the held-out Monte Carlo are the
+sampled-data loop's, each run's noise from its seed, and the stability constraint is
+that loop's (``SampledHoverStability``: the equivalent abscissa log(rho)/T_s of the
+sampled loop with its delay and actuator lags at hover, as ``pvtol.analyze`` computes
+it).
 
-Constraints, at every plant: the smooth spectral abscissa at hover
-<= -sigma (pvtol.studies.tuning.stability), and max |lambda| dt <= rk4_bound (the
-fixed-step RK4 stays accurate, so the optimizer cannot win by integration
-error). Solver: scipy's SLSQP with the exact gradients. When the starting
-gains break the stability constraint (adrc-printed; adrc over a box), a first
-phase minimizes the worst smooth abscissa over the plants alone (the objective
-of an unstable loop is meaningless: its runs diverge); if the margin sigma
-cannot be reached, the second phase keeps the best margin found and the result
-says so (``feasible``).
+Constraints, at every plant: the smooth spectral abscissa at hover <= -sigma
+(pvtol.studies.tuning.stability), and for the continuous loop max |lambda| dt <=
+rk4_bound (the fixed-step RK4 stays accurate, so the optimizer cannot win by
+integration error). Solver: scipy's SLSQP with the exact gradients. The steps
+(``tune``): the problem is built and checked (``TuneProblem``); phase 1
+(``_stabilize``), when the starting gains break the constraint, finds the smallest
+change that meets it (the objective of an unstable loop is meaningless: its runs
+diverge); phase 2 (``_optimize``) lowers the objective under the constraint, fewer
+diverged runs first (a diverged run weighs ``DEAD_RUN`` less the time it flew, plus its
+integrals until it fell: the objective keeps a slope where every run diverges);
+``_verdict`` checks the result on the nominal run and the held-out Monte Carlo. A
+result is feasible only where all of these hold; otherwise ``message`` names why.
 """
 
 from __future__ import annotations
@@ -41,17 +46,17 @@ from scipy.optimize import minimize
 
 from ...core import gains as gains_mod
 from ...core.implementation import Implementation, step_inputs
-from ...core.scenario import Scenario
+from ...core.scenario import Scenario, reference_gains
 from ...engines import wind as wind_mod
 from ...engines.select import default_backend
 from ...core.controllers import check, function_name
 from ..monte_carlo import run_seed, summarize
 from ..simulation import initial_state
 from ...core.options import options
-from ...core.validation import check_generated, finite_scalar, integer, resolve_parameters, step_count
+from ...core.validation import check_generated, finite_scalar, integer, resolve_parameters
 from .gains_file import GAIN_TABLES, gains_toml, write_text_atomic
-from .objective import WEIGHTED, RunSet, check_differentiable, weight_vector
-from .stability import HoverStability
+from .objective import RunSet, check_differentiable, weight_vector
+from .stability import HoverStability, SampledHoverStability
 
 #: phase 2: trust box (in log k) of each SLSQP round, iterations a round, least relative gain a round
 TRUST_STEP = math.log(2.0)
@@ -148,7 +153,10 @@ class TuneResult:
     sigma, sigma_achieved : float
         The margin asked for and the one reached: -(worst true spectral abscissa over the plants).
     feasible : bool
-        Whether every plant reached max Re(lambda) <= -sigma.
+        Whether the result holds the constraints of the loop it was tuned for: the margin at every plant (of the
+        continuous loop, or of the implementation's sampled loop: ``constraint_loop``), no objective run diverged,
+        the nominal run flies and settles, and the held-out Monte Carlo (if any) has no diverged and no unsettled
+        run. ``message`` names every cause that fails, ``checks`` holds each.
     plants : list of ndarray
         The plants of objective and constraint.
     box : dict
@@ -168,7 +176,14 @@ class TuneResult:
     elapsed : float
         Wall time of the tuning (s).
     message : str
-        What the optimizer reported at its end.
+        The verdict, never empty: "feasible: ..." with what holds, or "NOT feasible: ..." with each binding cause.
+    constraint_loop : str
+        The stability constraint of the loop tuned for, in words.
+    checks : dict
+        Each part of the verdict: ``margin`` (bool), ``objective_runs_diverged``, ``nominal_diverged``,
+        ``heldout_diverged``, ``heldout_unsettled`` (None without a held-out check).
+    phase1_failed : bool
+        Whether no stabilizing gains were found.
     """
 
     controller: str
@@ -193,6 +208,9 @@ class TuneResult:
     message: str = ""
     implementation: Implementation = field(default_factory=Implementation)
     scenario: Scenario = field(default=None)
+    constraint_loop: str = ""
+    checks: dict = field(default_factory=dict)
+    phase1_failed: bool = False
 
     def toml(self, gen=None) -> str:
         """The gains file text (design.toml's loop tables) with a header saying how it was made."""
@@ -211,19 +229,19 @@ class TuneResult:
 
     def report(self) -> str:
         """The result as text: the margin reached and the verdict, the eigenvalues and the held-out checks."""
-        lines = [f"sigma reached: {self.sigma_achieved:.4g} (asked {self.sigma:g}): "
-                 f"{'feasible' if self.feasible else 'NOT feasible'}; {self.message or 'ok'}"]
+        lines = [self.message, f"constraint: {self.constraint_loop}; sigma reached {self.sigma_achieved:.4g} "
+                 f"(asked {self.sigma:g})"]
         for label in ("start", "tuned"):
             e = self.eigen.get(label)
             if e:
-                lines.append(f"{label}: max Re at hover per plant {', '.join(f'{v:+.4f}' for v in e['max_real'])}; "
+                lines.append(f"{label}: abscissa at hover per plant (1/s) {', '.join(f'{v:+.4f}' for v in e['max_real'])}; "
                              f"max |lambda| dt {max(e['rk4']):.3f}")
             h = self.heldout.get(label)
             if h:
                 means = ", ".join(f"{k} {h['indices'][k]['mean']:.4g}" for k in ("int_alpha_sq", "ise_ey",
                                                                                  "int_u1_sq", "int_u2_sq"))
-                lines.append(f"  held-out: {h['runs']} runs over {h['plants']} plant(s), diverged {h['diverged']}; "
-                             f"means {means}")
+                lines.append(f"  held-out: {h['runs']} runs over {h['plants']} plant(s), diverged {h['diverged']}, "
+                             f"not settled {h['unsettled']}; means {means}")
         return "\n".join(lines)
 
     def save(self, path, gen=None) -> None:
@@ -248,11 +266,6 @@ class TuneResult:
         from ...interface.figures.tuning import plot_tuning  # the hand-off to the interface (docs/architecture.md)
 
         return plot_tuning(self, path)
-
-
-def _say(progress, text):
-    if progress:
-        print(text, file=sys.stderr, flush=True)
 
 
 def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=None, scenario=None,
@@ -344,272 +357,374 @@ def tune(controller, gains=None, *, seeds=None, box=None, sigma=None, weights=No
         sigma < 0, a sliding-mode controller, a bad implementation model or
         one with the 'zoh' discretization.
     """
-    from ...core.generated import default_generated
-
     t_start = time.perf_counter()
-    gen = check_generated(generated) or default_generated()
-    check(gen, controller)
-    if controller not in tunable_controllers(gen):
-        raise ValueError(f"tune: {controller} is a sliding-mode law (sign functions): its indices are not "
-                         "differentiable in the gains; tune takes the ADRC variants: "
-                         + ", ".join(tunable_controllers(gen)))
-    allowed = decision_gains(gen, controller)
-    if gains is None:
-        names = list(allowed)
+    problem = TuneProblem(controller, gains, seeds, box, sigma, weights, seed, max_iter, heldout_runs, start,
+                          threads, generated, scenario, implementation, shorthand)
+    say = (lambda text: print(text, file=sys.stderr, flush=True)) if progress else (lambda text: None)
+    result = TuneResult(controller, problem.names, problem.start_gains, dict(problem.start_gains),
+                        sigma=problem.sigma, plants=problem.plants, box=problem.box, seeds=problem.seeds,
+                        seed=problem.seed, implementation=problem.impl, scenario=problem.scn,
+                        constraint_loop=problem.loop)
+    say(f"tune {controller}: {len(problem.names)} gains, {len(problem.plants)} plant(s) x {problem.seeds} seeds x "
+        f"{problem.steps} steps; gradient by {problem.runset.path}; constraint: {problem.loop}")
+    z = _stabilize(problem, result, say)
+    if result.phase1_failed:
+        say(result.message)
     else:
-        if isinstance(gains, str) or not all(isinstance(g, str) for g in gains):
-            raise ValueError(f"gains = {gains!r}; allowed: a list of gain names from {', '.join(allowed)}")
-        names = []
-        for g in gains:
-            if g not in allowed:
-                raise ValueError(f"tune: unknown gain {g!r} for {controller}; allowed: {', '.join(allowed)}")
-            if g in names:
-                raise ValueError(f"tune: gain {g!r} is given twice")
-            names.append(g)
-        if not names:
-            raise ValueError(f"gains = []; allowed: at least one gain name from {', '.join(allowed)}")
-    tu = gen.design["tuning"]
-    seeds = integer("seeds", int(tu["seeds"]) if seeds is None else seeds, 1)
-    seed = integer("seed", int(tu["seed"]) if seed is None else seed, 0)
-    sigma = finite_scalar("sigma", tu["sigma"] if sigma is None else sigma)
-    if sigma < 0:
-        raise ValueError(f"sigma = {sigma!r}; allowed: a number >= 0 (the margin of max Re(lambda) <= -sigma)")
-    max_iter = integer("max_iter", max_iter, 1)
-    heldout_runs = integer("heldout_runs", heldout_runs, 0)
-    box = check_box(gen, box)
-    w = weight_vector(gen, controller, weights)
-    threads = integer("threads", threads, 1, allow_none=True)
+        z = _optimize(problem, z, result, say)
+    _verdict(problem, z, result, say)
+    result.elapsed = time.perf_counter() - t_start
+    say(f"tune {controller} in {result.elapsed:.1f} s: {result.message}")
+    return result
 
-    scn, impl = options(gen, scenario, implementation, shorthand, "tune")
-    dt, steps = scn.dt, scn.steps
-    check_differentiable(impl)
-    p_model = gen.default_parameters()
-    all_names = gen.controller(controller)["gain_names"]
-    k0 = gains_mod.gain_vector(gen, controller, p_model, start)
-    idx = [all_names.index(n) for n in names]
-    bounds = np.array([gain_bounds(gen, controller, n) for n in names], dtype=float)
-    z0 = np.log(np.clip(k0[idx], bounds[:, 0], bounds[:, 1]))
-    zb = list(zip(np.log(bounds[:, 0]), np.log(bounds[:, 1])))
-    loop_names = decision_gains(gen, controller)
-    start_gains = {n: float(k0[all_names.index(n)]) for n in loop_names}
 
-    plants = box_plants(gen, box)
-    be = default_backend(gen)
-    hold = scn.wind_hold()
-    n_w = wind_mod.samples(steps, hold)
-    scale = scn.wind_scale()
-    winds = [wind_mod.held(be.wind(wind_mod.uniforms(run_seed(seed, i), n_w), scale), steps, hold)
-             for i in range(seeds)]
-    if not impl.ideal:  # each run's per-step input of the sampled loop: its wind, its noise, the schedule
-        winds = [step_inputs(impl, d, steps, dt, run_seed(seed, i), gen)
-                 for i, d in enumerate(winds)]
-    runset = RunSet(gen, controller, plants, p_model, winds, initial_state(gen, controller, scn.theta0), dt, w,
-                    threads=threads, impl=impl)
-    stabs = [HoverStability(gen, controller, p, p_model, tu["softmax_beta"], dt) for p in plants]
-    rk4_bound = float(tu["rk4_bound"])
-    _say(progress, f"tune {controller}: {len(names)} gains, {len(plants)} plant(s) x {seeds} seeds x {steps} steps; "
-                   f"gradient by {runset.path}")
+#: a run that diverges stops integrating; in the objective it weighs this much more than any run that flies, less
+#: the longer it flew (so an iterate where runs fly longer is better), plus its integrals up to divergence scaled
+#: to the horizon (so the objective keeps the slope of what the run did before it fell)
+DEAD_RUN = 1e3
 
-    def k_of(z):
-        k = k0.copy()
-        k[idx] = np.exp(z)
+
+class TuneProblem:
+    """What ``tune`` optimizes, checked and built once: the decision variables (log k of ``names``) and their
+    bounds, the plants, the objective's runs (``RunSet``) and the stability constraint of the loop tuned for
+    (``HoverStability`` of the continuous loop, or ``SampledHoverStability`` of the implementation's loop), with
+    their values cached per iterate."""
+
+    def __init__(self, controller, gains, seeds, box, sigma, weights, seed, max_iter, heldout_runs, start,
+                 threads, generated, scenario, implementation, shorthand):
+        from ...core.generated import default_generated
+
+        gen = self.gen = check_generated(generated) or default_generated()
+        check(gen, controller)
+        self.controller = controller
+        if controller not in tunable_controllers(gen):
+            raise ValueError(f"tune: {controller} is a sliding-mode law (sign functions): its indices are not "
+                             "differentiable in the gains; tune takes the ADRC variants: "
+                             + ", ".join(tunable_controllers(gen)))
+        self.names = _decision_names(gen, controller, gains)
+        tu = gen.design["tuning"]
+        self.seeds = integer("seeds", int(tu["seeds"]) if seeds is None else seeds, 1)
+        self.seed = integer("seed", int(tu["seed"]) if seed is None else seed, 0)
+        self.sigma = finite_scalar("sigma", tu["sigma"] if sigma is None else sigma)
+        if self.sigma < 0:
+            raise ValueError(f"sigma = {self.sigma!r}; allowed: a number >= 0 (the margin of max Re(lambda) <= -sigma)")
+        self.max_iter = integer("max_iter", max_iter, 1)
+        self.heldout_runs = integer("heldout_runs", heldout_runs, 0)
+        self.box = check_box(gen, box)
+        w = weight_vector(gen, controller, weights)
+        self.threads = integer("threads", threads, 1, allow_none=True)
+        self.scn, self.impl = options(gen, scenario, implementation, shorthand, "tune")
+        self.dt, self.steps = self.scn.dt, self.scn.steps
+        check_differentiable(self.impl)
+        self.p_model = gen.default_parameters()
+        all_names = self.all_names = gen.controller(controller)["gain_names"]
+        self.k0 = gains_mod.gain_vector(gen, controller, self.p_model, reference_gains(scenario, start))
+        self.idx = [all_names.index(n) for n in self.names]
+        bounds = np.array([gain_bounds(gen, controller, n) for n in self.names], dtype=float)
+        self.z0 = np.log(np.clip(self.k0[self.idx], bounds[:, 0], bounds[:, 1]))
+        self.zb = list(zip(np.log(bounds[:, 0]), np.log(bounds[:, 1])))
+        self.loop_names = decision_gains(gen, controller)
+        self.start_gains = {n: float(self.k0[all_names.index(n)]) for n in self.loop_names}
+        self.plants = box_plants(gen, self.box)
+        self.runset = RunSet(gen, controller, self.plants, self.p_model, self._winds(), initial_state(
+            gen, controller, self.scn.theta0), self.dt, w, threads=self.threads, impl=self.impl)
+        beta = tu["softmax_beta"]
+        self.sampled = not self.impl.ideal
+        if self.sampled:
+            self.stabs = [SampledHoverStability(gen, controller, p, self.p_model, beta, self.impl, self.dt, self.idx)
+                          for p in self.plants]
+            self.rk4_bound = None
+            self.loop = (f"the sampled-data loop's equivalent abscissa log(rho)/T_s <= -sigma at hover "
+                         f"({self.impl.describe()})")
+        else:
+            self.stabs = [HoverStability(gen, controller, p, self.p_model, beta, self.dt) for p in self.plants]
+            self.rk4_bound = float(tu["rk4_bound"])
+            self.loop = ("the continuous loop's spectral abscissa <= -sigma at hover, and max |lambda| dt <= "
+                         f"rk4_bound = {self.rk4_bound:g} (RK4 accurate at dt = {self.dt:g} s)")
+        self.cache: dict = {}
+
+    def _winds(self) -> list:
+        """Each seed's per-step input: its crosswind, and under a sample period its noise and the schedule."""
+        be = default_backend(self.gen)
+        hold = self.scn.wind_hold()
+        n_w = wind_mod.samples(self.steps, hold)
+        scale = self.scn.wind_scale()
+        winds = [wind_mod.held(be.wind(wind_mod.uniforms(run_seed(self.seed, i), n_w), scale), self.steps, hold)
+                 for i in range(self.seeds)]
+        if not self.impl.ideal:
+            winds = [step_inputs(self.impl, d, self.steps, self.dt, run_seed(self.seed, i), self.gen)
+                     for i, d in enumerate(winds)]
+        return winds
+
+    def k_of(self, z) -> np.ndarray:
+        k = self.k0.copy()
+        k[self.idx] = np.exp(z)
         return k
 
-    cache: dict = {}
-
-    def stab(z):
+    def stab(self, z) -> tuple:
+        """(smooth values, their gradients in z, rk4 values, gradients, true values) over the plants; a plant without
+        hover equilibrium counts as far unstable."""
         key = ("stab", z.tobytes())
-        if key not in cache:
-            k = k_of(z)
-            res = [s.evaluate(k) for s in stabs]
+        if key not in self.cache:
+            k = self.k_of(z)
+            res = [s.evaluate(k) for s in self.stabs]
             if any(r is None for r in res):  # no hover equilibrium: as bad as unstable
                 res = [r or {"s": 10.0, "ds_dk": np.zeros(k.size), "rk4": 10.0, "drk4_dk": np.zeros(k.size),
                              "max_real": float("inf")} for r in res]
-            s = np.array([r["s"] for r in res])
-            ds = np.array([r["ds_dk"][idx] * np.exp(z) for r in res])
+            sm = np.array([r["s"] for r in res])
+            ds = np.array([r["ds_dk"][self.idx] * np.exp(z) for r in res])
             rk = np.array([r["rk4"] for r in res])
-            drk = np.array([r["drk4_dk"][idx] * np.exp(z) for r in res])
-            cache[key] = (s, ds, rk, drk, np.array([r["max_real"] for r in res]))
-        return cache[key]
+            drk = np.array([r["drk4_dk"][self.idx] * np.exp(z) for r in res])
+            self.cache[key] = (sm, ds, rk, drk, np.array([r["max_real"] for r in res]))
+        return self.cache[key]
 
-    def obj(z, gradient):
+    def stability_rows(self, z, bound_s, margin=0.0, rk4_margin=0.0) -> tuple:
+        """(values, Jacobian) of the inequality constraints c(z) >= 0: bound_s - margin - s per plant, and where the
+        loop is the continuous one, rk4_bound (1 - rk4_margin) - rk per plant."""
+        s, ds, rk, drk, _ = self.stab(z)
+        if self.rk4_bound is None:
+            return bound_s - margin - s, -ds
+        return (np.concatenate([bound_s - margin - s, self.rk4_bound * (1 - rk4_margin) - rk]),
+                np.vstack([-ds, -drk]))
+
+    def obj(self, z, gradient) -> tuple:
+        """(objective, its gradient in z or None, runs that diverged) over the objective's runs (``DEAD_RUN``)."""
         key = ("obj", gradient, z.tobytes())
-        if key not in cache:
-            out = runset.evaluate(k_of(z), gradient)
-            J = float(out[:, 0].mean())
-            dead = int((out[:, 1] <= 0).sum())
-            if dead:  # a diverged run stops integrating: its small integrals must not look good
-                J = 1e3 * (1 + dead)
-            g = out[:, 2:].mean(axis=0)[idx] * np.exp(z) if gradient else None
-            cache[key] = (J, g, dead)
-        return cache[key]
+        if key not in self.cache:
+            out = self.runset.evaluate(self.k_of(z), gradient)
+            J, alive, t_end = out[:, 0], out[:, 1] > 0, out[:, 2]
+            horizon = self.steps * self.dt
+            flown = np.maximum(t_end, self.dt) / horizon
+            scale = np.where(alive, 1.0, 1.0 / flown)
+            value = np.where(alive, J, DEAD_RUN * (2.0 - flown) + J * scale)
+            g = (scale[:, None] * out[:, 3:]).mean(axis=0)[self.idx] * np.exp(z) if gradient else None
+            self.cache[key] = (float(value.mean()), g, int((~alive).sum()))
+        return self.cache[key]
 
-    result = TuneResult(controller, names, start_gains, dict(start_gains), sigma=sigma, plants=plants, box=box,
-                        seeds=seeds, seed=seed, implementation=impl, scenario=scn)
 
-    # -- phase 1: stabilize (minimize the worst smooth abscissa), if the start breaks the margin
-    z = z0.copy()
-    s0 = stab(z)[0]
+def _decision_names(gen, controller, gains) -> list:
+    allowed = decision_gains(gen, controller)
+    if gains is None:
+        return list(allowed)
+    if isinstance(gains, str) or not all(isinstance(g, str) for g in gains):
+        raise ValueError(f"gains = {gains!r}; allowed: a list of gain names from {', '.join(allowed)}")
+    names = []
+    for g in gains:
+        if g not in allowed:
+            raise ValueError(f"tune: unknown gain {g!r} for {controller}; allowed: {', '.join(allowed)}")
+        if g in names:
+            raise ValueError(f"tune: gain {g!r} is given twice")
+        names.append(g)
+    if not names:
+        raise ValueError(f"gains = []; allowed: at least one gain name from {', '.join(allowed)}")
+    return names
+
+
+def _stabilize(pr: TuneProblem, result: TuneResult, say) -> np.ndarray:
+    """Phase 1: when the start breaks the margin, the smallest change of log k that meets it, or failing that
+    the most stable gains (the objective of an unstable loop is meaningless: its runs diverge)."""
+    z = pr.z0.copy()
+    s0 = pr.stab(z)[0]
+    sigma = pr.sigma
     if s0.max() <= -sigma:
-        _say(progress, f"phase 1 skipped: the starting gains already meet the margin sigma = {sigma:g} (worst smooth "
-                       f"abscissa {s0.max():.4g} <= {-sigma:g}); nothing to change")
-    else:
-        r0 = stab(z)[4].max()
-        _say(progress, f"phase 1: worst smooth abscissa {s0.max():.4g} > -sigma = {-sigma:g}: minimizing it first"
-             + (f" (the starting gains' max Re {r0:.4g} already meets the margin; its smooth upper bound, which the "
-                f"constraint uses, does not)" if r0 <= -sigma else ""))
-        y0 = np.append(z, s0.max() + 0.01)
-        t_floor = -sigma - PHASE1_MARGIN
+        say(f"phase 1 skipped: the starting gains already meet the margin sigma = {sigma:g} (worst smooth "
+            f"abscissa {s0.max():.4g} <= {-sigma:g}); nothing to change")
+        return z
+    r0 = pr.stab(z)[4].max()
+    say(f"phase 1: worst smooth abscissa {s0.max():.4g} > -sigma = {-sigma:g}: minimizing it first"
+        + (f" (the starting gains' true abscissa {r0:.4g} already meets the margin; its smooth upper bound, which "
+           f"the constraint uses, does not)" if r0 <= -sigma else ""))
+    t_floor = -sigma - PHASE1_MARGIN
+    it = [0]
+
+    def cb1(y):
+        it[0] += 1
+        worst = pr.stab(y[:-1])[0].max()
+        result.phase1.append(float(worst))
+        say(f"  phase 1 iter {it[0]:3d}  worst smooth abscissa {worst:+.5f}  true {pr.stab(y[:-1])[4].max():+.5f}")
+
+    def cons_min(z):
+        return pr.stability_rows(z, t_floor)[0]
+
+    def cons_min_jac(z):
+        return pr.stability_rows(z, t_floor)[1]
+
+    met = []  # (distance from the start, iterate number, z) of the iterates that meet the constraints
+
+    def cb_min(z):
+        cb1(np.append(z, 0))
+        if cons_min(z).min() >= -1e-6:
+            met.append((float(np.sum((z - pr.z0) ** 2)), it[0], z.copy()))
+
+    res1 = minimize(lambda z: float(np.sum((z - pr.z0) ** 2)), z, jac=lambda z: 2 * (z - pr.z0), method="SLSQP",
+                    bounds=pr.zb, constraints=[{"type": "ineq", "fun": cons_min, "jac": cons_min_jac}],
+                    options={"maxiter": pr.max_iter, "ftol": 1e-10}, callback=cb_min)
+    if cons_min(res1.x).min() >= -1e-6:
+        z = res1.x
+    elif met:  # SLSQP stopped (e.g. at its iteration limit) past iterates that already meet the margin
+        _, n_it, z_met = min(met, key=lambda m: m[0])
+        say(f"  iterate {n_it} already meets the margin (worst smooth abscissa {pr.stab(z_met)[0].max():.5f} <= "
+            f"{t_floor:g}); SLSQP then stopped ({res1.message}) before a smaller change: phase 1 keeps iterate {n_it}")
+        z = z_met
+    else:  # ... else the most stable gains: minimize the worst smooth abscissa t
+        say(f"  no change of the gains met the margin within {pr.max_iter} iteration(s) ({res1.message}); "
+            "minimizing the worst abscissa instead")
+        n_p = len(pr.plants)
 
         def cons1(y):
-            s, ds, rk, drk, _ = stab(y[:-1])
-            return np.concatenate([y[-1] - s, rk4_bound - rk])
+            s, _, rk, _, _ = pr.stab(y[:-1])
+            return np.concatenate([y[-1] - s] + ([] if pr.rk4_bound is None else [pr.rk4_bound - rk]))
 
         def cons1_jac(y):
-            s, ds, rk, drk, _ = stab(y[:-1])
-            top = np.hstack([-ds, np.ones((len(s), 1))])
-            bot = np.hstack([-drk, np.zeros((len(s), 1))])
-            return np.vstack([top, bot])
+            _, ds, _, drk, _ = pr.stab(y[:-1])
+            top = np.hstack([-ds, np.ones((n_p, 1))])
+            return top if pr.rk4_bound is None else np.vstack([top, np.hstack([-drk, np.zeros((n_p, 1))])])
 
-        it = [0]
+        y0 = np.append(z, s0.max() + 0.01)
+        res = minimize(lambda y: y[-1], y0, jac=lambda y: np.eye(y.size)[-1], method="SLSQP",
+                       bounds=pr.zb + [(t_floor, None)], constraints=[{"type": "ineq", "fun": cons1,
+                                                                        "jac": cons1_jac}],
+                       options={"maxiter": pr.max_iter, "ftol": 1e-9}, callback=cb1)
+        z = res.x[:-1]
+    z = np.clip(z, [b[0] for b in pr.zb], [b[1] for b in pr.zb])
+    reached = pr.stab(z)[0].max()
+    say(f"phase 1 done: worst smooth abscissa {reached:.5f}")
+    if reached >= 0:
+        result.phase1_failed = True
+        result.message = (f"no stabilizing gains found: the worst smooth abscissa over the plants is {reached:.4g} "
+                          f">= 0 after phase 1 ({pr.loop}); phase 2 (performance) skipped")
+    return z
 
-        def cb1(y):
-            it[0] += 1
-            worst = stab(y[:-1])[0].max()
-            result.phase1.append(float(worst))
-            _say(progress, f"  phase 1 iter {it[0]:3d}  worst smooth abscissa {worst:+.5f}  "
-                           f"max Re {stab(y[:-1])[4].max():+.5f}")
 
-        # the smallest change of log k that meets the margin (stays near the start's performance) ...
-        def cons_min(z):
-            s, ds, rk, drk, _ = stab(z)
-            return np.concatenate([t_floor - s, rk4_bound - rk])
+def _optimize(pr: TuneProblem, z, result: TuneResult, say) -> np.ndarray:
+    """Phase 2: the weighted indices under the stability constraint, by SLSQP rounds in a trust box of +-TRUST_STEP
+    (log k) about the best iterate, re-centred after each round, until a round gains less than ROUND_TOL.
 
-        def cons_min_jac(z):
-            s, ds, rk, drk, _ = stab(z)
-            return np.vstack([-ds, -drk])
+    The best iterate is the one with the fewest diverged runs, then the lowest objective, among those that keep the
+    constraint: where every run diverges at first, the objective's slope (``DEAD_RUN``) still moves it."""
+    s_reached = pr.stab(z)[0].max()
+    bound_s = -pr.sigma if s_reached <= -pr.sigma + 1e-9 else s_reached  # keep the best margin found
+    if bound_s > -pr.sigma:
+        say(f"the margin sigma = {pr.sigma:g} is not reached over the plants: phase 2 keeps the smooth abscissa "
+            f"<= {bound_s:.4g} (the best phase 1 found)")
+    n_p = len(pr.plants)
 
-        met = []  # (distance from the start, iterate number, z) of the iterates that meet the constraints
+    def cons2(z):
+        return pr.stability_rows(z, bound_s, PHASE2_MARGIN, PHASE2_RK4_MARGIN)[0]
 
-        def cb_min(z):
-            cb1(np.append(z, 0))
-            if cons_min(z).min() >= -1e-6:
-                met.append((float(np.sum((z - z0) ** 2)), it[0], z.copy()))
+    def cons2_jac(z):
+        return pr.stability_rows(z, bound_s, PHASE2_MARGIN, PHASE2_RK4_MARGIN)[1]
 
-        res1 = minimize(lambda z: float(np.sum((z - z0) ** 2)), z, jac=lambda z: 2 * (z - z0), method="SLSQP",
-                        bounds=zb, constraints=[{"type": "ineq", "fun": cons_min, "jac": cons_min_jac}],
-                        options={"maxiter": max_iter, "ftol": 1e-10}, callback=cb_min)
-        if cons_min(res1.x).min() >= -1e-6:
-            res1.x = np.append(res1.x, 0.0)
-        elif met:  # SLSQP stopped (e.g. at its iteration limit) past iterates that already meet the margin
-            _, n_it, z_met = min(met, key=lambda m: m[0])
-            _say(progress, f"  iterate {n_it} already meets the margin (worst smooth abscissa "
-                           f"{stab(z_met)[0].max():.5f} <= {t_floor:g}); SLSQP then stopped ({res1.message}) "
-                           f"before a smaller change: phase 1 keeps iterate {n_it}")
-            res1.x = np.append(z_met, 0.0)
-        else:  # ... else the most stable gains: minimize the worst smooth abscissa t
-            _say(progress, f"  no change of the gains met the margin within {max_iter} iteration(s) ({res1.message}); "
-                           f"minimizing the worst abscissa instead")
-            res1 = minimize(lambda y: y[-1], y0, jac=lambda y: np.eye(y.size)[-1], method="SLSQP",
-                            bounds=zb + [(t_floor, None)],
-                            constraints=[{"type": "ineq", "fun": cons1, "jac": cons1_jac}],
-                            options={"maxiter": max_iter, "ftol": 1e-9}, callback=cb1)
-        z = np.clip(res1.x[:-1], [b[0] for b in zb], [b[1] for b in zb])
-        _say(progress, f"phase 1 done: {res1.message}; worst smooth abscissa {stab(z)[0].max():.5f}")
-    s_reached = stab(z)[0].max()
-    bound_s = -sigma if s_reached <= -sigma + 1e-9 else s_reached  # keep the best margin found
-    if s_reached >= 0:
-        result.message = (f"no stabilizing gains found: the worst smooth spectral abscissa over the plants is "
-                          f"{s_reached:.4g} >= 0 after phase 1; phase 2 (performance) skipped")
-        _say(progress, result.message)
-    else:
-        if bound_s > -sigma:
-            result.message = (f"the margin sigma = {sigma:g} is not reached over the plants: phase 2 keeps the smooth "
-                              f"abscissa <= {bound_s:.4g} (the best phase 1 found)")
-            _say(progress, result.message)
+    def keeps_constraint(z):
+        c = cons2(z)
+        return c[:n_p].min() >= -PHASE2_MARGIN and (pr.rk4_bound is None or
+                                                     c[n_p:].min() >= -pr.rk4_bound * PHASE2_RK4_MARGIN)
 
-        def cons2(z):
-            s, ds, rk, drk, _ = stab(z)
-            return np.concatenate([bound_s - PHASE2_MARGIN - s, rk4_bound * (1 - PHASE2_RK4_MARGIN) - rk])
+    def merit(z):
+        J, _, dead = pr.obj(z, False)
+        return (dead, J)
 
-        def cons2_jac(z):
-            s, ds, rk, drk, _ = stab(z)
-            return np.vstack([-ds, -drk])
+    J_ref = max(pr.obj(z, False)[0], 1e-300)  # the objective is log(J / J_ref): scaled, and its range compressed
 
-        J_ref = obj(z, False)[0]  # the objective is log(J / J_ref): scaled, and its range compressed
+    def f2(z):
+        return math.log(pr.obj(z, False)[0] / J_ref)
 
-        def f2(z):
-            return math.log(obj(z, False)[0] / J_ref)
+    def g2(z):
+        J, g, _ = pr.obj(z, True)
+        return g / J
 
-        def g2(z):
-            J, g, _ = obj(z, True)
-            return g / J
+    best = [z.copy(), merit(z)]
+    last = [z.copy()]
 
-        def feasible(z):
-            c = cons2(z)
-            return not obj(z, False)[2] and c[:len(plants)].min() >= -PHASE2_MARGIN and c[len(plants):].min() >= -rk4_bound * PHASE2_RK4_MARGIN
+    def cb2(zk):
+        J, _, dead = pr.obj(zk, False)
+        s = pr.stab(zk)[0].max()
+        step = float(np.linalg.norm(zk - last[0]))
+        last[0] = zk.copy()
+        ok = keeps_constraint(zk)
+        if ok and merit(zk) < best[1]:
+            best[0], best[1] = zk.copy(), merit(zk)
+        result.objective.append(J)
+        result.constraint.append(float(s))
+        result.step.append(step)
+        say(f"  iter {len(result.objective):3d}  objective {J:.6g}  worst smooth abscissa {s:+.5f} (<= {bound_s:+.4g})"
+            f"  |step| {step:.3g}{'' if ok else '  (breaks the constraint)'}"
+            f"{f'  {dead} run(s) diverged' if dead else ''}")
 
-        best = [z.copy(), J_ref]
-        last = [z.copy()]
+    start_dead = pr.obj(z, False)[2]
+    say(f"phase 2: objective {pr.obj(z, False)[0]:.6g} at the start"
+        + (f" ({start_dead} of {len(pr.runset.runs)} runs diverge: the objective weighs each by DEAD_RUN, less the "
+           f"longer it flew, plus its integrals until it fell)" if start_dead else ""))
+    lo_b, hi_b = np.array([b[0] for b in pr.zb]), np.array([b[1] for b in pr.zb])
+    trust = TRUST_STEP
+    while len(result.objective) < pr.max_iter and trust > TRUST_STEP / 8:
+        centre, before = best[0].copy(), best[1]
+        box_r = list(zip(np.maximum(lo_b, centre - trust), np.minimum(hi_b, centre + trust)))
+        res2 = minimize(f2, centre, jac=g2, method="SLSQP", bounds=box_r,
+                        constraints=[{"type": "ineq", "fun": cons2, "jac": cons2_jac}],
+                        options={"maxiter": max(1, min(ROUND_ITER, pr.max_iter - len(result.objective))),
+                                 "ftol": 1e-10}, callback=cb2)
+        zr = np.clip(res2.x, lo_b, hi_b)
+        if keeps_constraint(zr) and merit(zr) < best[1]:
+            best[0], best[1] = zr.copy(), merit(zr)
+        say(f"  round: {res2.message}; best: {best[1][0]} run(s) diverged, objective {best[1][1]:.6g}")
+        gained = best[1][0] < before[0] or best[1][1] < before[1] * (1 - ROUND_TOL)
+        if not gained:
+            trust /= 2
+    say(f"phase 2 done: objective {J_ref:.6g} -> {best[1][1]:.6g}, runs diverged {start_dead} -> {best[1][0]}")
+    return best[0]
 
-        def cb2(zk):
-            J, _, dead = obj(zk, False)
-            s = stab(zk)[0].max()
-            step = float(np.linalg.norm(zk - last[0]))
-            last[0] = zk.copy()
-            ok = feasible(zk)
-            if ok and J < best[1]:
-                best[0], best[1] = zk.copy(), J
-            result.objective.append(J)
-            result.constraint.append(float(s))
-            result.step.append(step)
-            _say(progress, f"  iter {len(result.objective):3d}  objective {J:.6g}  worst smooth abscissa {s:+.5f} "
-                           f"(<= {bound_s:+.4g})  |step| {step:.3g}{'' if ok else '  (infeasible)'}"
-                           f"{f'  {dead} run(s) diverged' if dead else ''}")
 
-        _say(progress, f"phase 2: objective {J_ref:.6g} at the start")
-        # SLSQP has no step control: it runs in a trust box of +-TRUST_STEP (in log k) about the best
-        # feasible point, re-centred after every round, until a round gains less than ROUND_TOL
-        lo_b, hi_b = np.array([b[0] for b in zb]), np.array([b[1] for b in zb])
-        trust = TRUST_STEP
-        while len(result.objective) < max_iter and trust > TRUST_STEP / 8:
-            centre, J_before = best[0].copy(), best[1]
-            box_r = list(zip(np.maximum(lo_b, centre - trust), np.minimum(hi_b, centre + trust)))
-            res2 = minimize(f2, centre, jac=g2, method="SLSQP", bounds=box_r,
-                            constraints=[{"type": "ineq", "fun": cons2, "jac": cons2_jac}],
-                            options={"maxiter": max(1, min(ROUND_ITER, max_iter - len(result.objective))),
-                                     "ftol": 1e-10}, callback=cb2)
-            zr = np.clip(res2.x, lo_b, hi_b)
-            if feasible(zr) and obj(zr, False)[0] < best[1]:
-                best[0], best[1] = zr.copy(), obj(zr, False)[0]
-            _say(progress, f"  round: {res2.message}; best feasible objective {best[1]:.6g}")
-            if best[1] > J_before * (1 - ROUND_TOL):
-                trust /= 2
-        z = best[0]
-        _say(progress, f"phase 2 done: objective {J_ref:.6g} -> {best[1]:.6g}")
-    k = k_of(z)
-    result.gains = {n: float(k[all_names.index(n)]) for n in loop_names}
-    final = stab(z)
-    result.sigma_achieved = float(-final[4].max())
-    result.feasible = bool(final[4].max() <= -sigma)
-    start_stab = stab(z0)
-    result.eigen = {
-        "start": {"max_real": start_stab[4].tolist(), "rk4": start_stab[2].tolist()},
-        "tuned": {"max_real": final[4].tolist(), "rk4": final[2].tolist(), "smooth": final[0].tolist()},
-    }
+def _verdict(pr: TuneProblem, z, result: TuneResult, say) -> None:
+    """The result's gains, eigenvalues, nominal and held-out runs, and its verdict: feasible only where the loop
+    tuned for keeps the margin at every plant, none of the objective's runs diverges, the nominal run flies, and
+    the held-out Monte Carlo (if any) has no diverged and no unsettled run; ``message`` names each cause that fails."""
     from ..simulation import simulate
 
+    k = pr.k_of(z)
+    result.gains = {n: float(k[pr.all_names.index(n)]) for n in pr.loop_names}
+    final, start = pr.stab(z), pr.stab(pr.z0)
+    result.sigma_achieved = float(-final[4].max())
+    result.eigen = {"start": {"max_real": start[4].tolist(), "rk4": start[2].tolist()},
+                    "tuned": {"max_real": final[4].tolist(), "rk4": final[2].tolist(), "smooth": final[0].tolist()}}
     for label, g in (("start", result.start), ("tuned", result.gains)):
-        r = simulate(controller, gains_override=g, generated=gen, scenario=scn, implementation=impl)
-        result.nominal[label] = {kk: v for kk, v in r.metrics.items()}
-    if heldout_runs:
+        r = simulate(pr.controller, gains_override=g, generated=pr.gen, scenario=pr.scn, implementation=pr.impl)
+        result.nominal[label] = dict(r.metrics)
+    if pr.heldout_runs:
         for label, g in (("start", result.start), ("tuned", result.gains)):
-            result.heldout[label] = heldout(gen, controller, g, box, p_model, seed, heldout_runs, threads, scn, impl)
-    result.elapsed = time.perf_counter() - t_start
-    _say(progress, f"tune {controller}: sigma reached {result.sigma_achieved:.4g} "
-                   f"({'feasible' if result.feasible else 'not feasible'} for sigma = {sigma:g}) "
-                   f"in {result.elapsed:.1f} s")
-    return result
+            result.heldout[label] = heldout(pr.gen, pr.controller, g, pr.box, pr.p_model, pr.seed, pr.heldout_runs,
+                                            pr.threads, pr.scn, pr.impl)
+    dead = pr.obj(z, False)[2]
+    causes = []
+    if result.phase1_failed:
+        causes.append(result.message)
+    elif final[4].max() > -pr.sigma:
+        worst = int(np.argmax(final[4]))
+        causes.append(f"the margin is not reached: {pr.loop.split(' <=')[0]} is {final[4].max():.4g} at plant "
+                      f"{worst} of {len(pr.plants)}, above -sigma = {-pr.sigma:g}")
+    if dead:
+        causes.append(f"{dead} of {len(pr.runset.runs)} objective runs diverge")
+    if result.nominal["tuned"]["diverged"]:
+        causes.append(f"the nominal run (no wind) diverges at t = {result.nominal['tuned']['t_end']:g} s")
+    elif result.nominal["tuned"].get("settled") is False:
+        causes.append("the nominal run (no wind) does not settle at hover")
+    h = result.heldout.get("tuned")
+    if h and (h["diverged"] or h["unsettled"]):
+        start_h = result.heldout["start"]
+        causes.append(f"held-out Monte Carlo: {h['diverged']} of {h['runs']} runs diverge and {h['unsettled']} do "
+                      f"not settle (the start's: {start_h['diverged']} and {start_h['unsettled']})")
+    result.feasible = not causes
+    result.checks = {"margin": bool(final[4].max() <= -pr.sigma), "objective_runs_diverged": dead,
+                     "nominal_diverged": bool(result.nominal["tuned"]["diverged"]),
+                     "heldout_diverged": None if not h else h["diverged"],
+                     "heldout_unsettled": None if not h else h["unsettled"]}
+    if result.feasible:
+        result.message = (f"feasible: {pr.loop.split(' <=')[0]} {final[4].max():.4g} <= -sigma = {-pr.sigma:g} at "
+                          f"every plant, every objective run flies, the nominal run settles"
+                          + (f", the held-out Monte Carlo ({h['runs']} runs) has no diverged or unsettled run" if h
+                             else " (no held-out check: heldout_runs = 0)"))
+    else:
+        result.message = "NOT feasible: " + "; ".join(causes)
 
 
 def grid_abscissa(controller, box, gains_override=None, n=21, generated=None) -> tuple:
