@@ -305,3 +305,34 @@ def test_analyze_and_metrics_carry_their_provenance(tmp_path, capsys):
     assert [s for s in out.splitlines() if s.startswith("provenance:")]
     assert {r["manifest_sha256"] for r in csv.DictReader((out_dir / "metrics.csv").open())} == \
         {m["manifest_sha256"]}
+
+
+# -- only the project's own input errors end as exit status 2 --------------------------------------------------
+def test_a_bug_keeps_its_traceback_and_bad_input_is_one_line(monkeypatch, capsys):
+    """A KeyError (or a ValueError of numpy) inside a command is a bug: it propagates with its traceback instead of
+    exit 2 with a line that hides it; pvtol's InputError is one line and exit 2."""
+    from pvtol.contract.errors import InputError
+    from pvtol.interface.cli import analyze
+
+    def boom(kind):
+        def run(args):
+            raise kind("nope")
+        return run
+
+    for kind in (KeyError, ValueError, RuntimeError):
+        monkeypatch.setattr(analyze, "run", boom(kind))
+        with pytest.raises(kind):
+            cli.main(["analyze"])
+    monkeypatch.setattr(analyze, "run", boom(InputError))
+    assert cli.main(["analyze"]) == 2 and capsys.readouterr().err == "pvtol: error: nope\n"
+    assert issubclass(InputError, ValueError)  # user code catching ValueError keeps working
+
+
+def test_a_warning_is_one_line(monkeypatch, capsys):
+    """A RuntimeWarning of a study reaches stderr as one line, not with its source line."""
+    assert cli.main(["simulate", "--controller", "adrc", "--no-wind", "--dt", "0.05", "--horizon", "1",
+                     "--out", "/tmp/pvtol-warn"]) == 0
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if "rk4_bound" in line]
+    assert len(lines) == 1 and lines[0].startswith("pvtol: warning: dt = 0.05: max |lambda| dt"), err
+    assert "warnings.warn" not in err and ".py:" not in err

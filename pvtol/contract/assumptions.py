@@ -18,6 +18,7 @@ import tomllib
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
+from .errors import InputError
 
 #: The contract (this folder) and the symbolic stage: derive/ beside pvtol/ in a checkout, pvtol/derive in the
 #: wheel (pyproject.toml maps it). Found by path, not imported: the runtime imports nothing of the symbolic stage.
@@ -45,7 +46,7 @@ MODEL_SYMBOLS = {
 TABLES = ("fixed", "parameters")
 
 
-class AssumptionsError(ValueError):
+class AssumptionsError(InputError):
     """An assumptions or design file that cannot be used, with the reason."""
 
 
@@ -251,7 +252,7 @@ def rule_error(where: str, value: float, rule: str, others=None) -> str | None:
         ok = value <= others[other]
         rule = f"<= {other} = {others[other]!r}"
     else:
-        raise ValueError(f"unknown rule {rule!r}")
+        raise InputError(f"unknown rule {rule!r}")
     return None if ok else f"{where} = {value!r}; allowed: a number {rule}"
 
 
@@ -347,7 +348,7 @@ def wind_hold(dt: float, period: float) -> int:
     """
     why = hold_error(dt, period)
     if why:
-        raise ValueError(why)
+        raise InputError(why)
     return round(period / dt)
 
 

@@ -18,6 +18,7 @@ import functools
 import math
 
 import casadi as ca
+from .errors import InputError
 
 #: steps per chunk of the trajectory and index functions
 CHUNK = 100
@@ -36,7 +37,7 @@ def state_index(state_names, name: str) -> int:
     try:
         return list(state_names).index(name)
     except ValueError:
-        raise ValueError(f"the closed loop has no state {name!r}; its states: {', '.join(state_names)}") from None
+        raise InputError(f"the closed loop has no state {name!r}; its states: {', '.join(state_names)}") from None
 
 
 def initial_monitor(xa0, state_names) -> list:

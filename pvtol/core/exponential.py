@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from ..contract.errors import InputError
 
 #: the Taylor series' degree and the 1-norm the scaling brings [[X, Y], [0, 0]] to
 DEGREE = 14
@@ -41,7 +42,7 @@ def _squarings(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     if Y.shape[-1]:
         norm = np.maximum(norm, np.abs(Y).sum(axis=-2).max(axis=-1))
     if not np.all(np.isfinite(norm)):
-        raise ValueError("the exponential of a matrix with an entry that is not finite")
+        raise InputError("the exponential of a matrix with an entry that is not finite")
     mant, expo = np.frexp(norm / NORM)  # norm / NORM = mant 2^expo, mant in [0.5, 1) (0 for 0)
     s = np.where(mant == 0.5, expo - 1, expo)  # log2 of norm / NORM, rounded up
     return np.maximum(s, 0).astype(int)
@@ -86,7 +87,7 @@ def flows(A: np.ndarray, B: np.ndarray, tau, blocks=None) -> tuple:
     for rows, cols in blocks:
         on_a[np.ix_(rows, rows)], on_b[np.ix_(rows, cols)] = True, True
     if np.any(A[:, ~on_a] != 0) or np.any(B[:, ~on_b] != 0):
-        raise ValueError("A or B has non-zero entries outside the blocks given")
+        raise InputError("A or B has non-zero entries outside the blocks given")
     phi, psi_b = np.zeros((m, n, n)), np.zeros((m, n, c))
     for rows, cols in blocks:
         rows, cols = np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)

@@ -8,6 +8,7 @@ from ..contract.assumptions import rule_error
 
 from .statefbk import lqr
 from .validation import finite_scalar
+from ..contract.errors import InputError
 
 
 def sliding_mode_surfaces(gen, p):
@@ -53,13 +54,13 @@ def gain_vector(gen, controller: str, p, overrides=None) -> np.ndarray:
     info = gen.controller(controller)
     names = info["gain_names"]
     if overrides is not None and not isinstance(overrides, dict):
-        raise ValueError(f"gains_override = {overrides!r}; allowed: a dict {{gain name: number}} with names "
+        raise InputError(f"gains_override = {overrides!r}; allowed: a dict {{gain name: number}} with names "
                          f"from {', '.join(names)}")
     k = default_gains(gen, controller, p)
     given = set()
     for key, value in (overrides or {}).items():
         if key not in names:
-            raise ValueError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
+            raise InputError(f"unknown gain {key!r} for {controller}; allowed: {', '.join(names)}")
         k[names.index(key)] = finite_scalar(f"gains_override[{key!r}]", value)
         given.add(key)
     key = (gen.fingerprint, controller, k.tobytes())
@@ -70,7 +71,7 @@ def gain_vector(gen, controller: str, p, overrides=None) -> np.ndarray:
         where = f"gains_override[{name!r}]" if name in given else f"gain {name} of {controller}"
         why = rule_error(where, values[name], rule, values)
         if why:
-            raise ValueError(why)
+            raise InputError(why)
     if len(_VALID) > 4096:
         _VALID.clear()
     _VALID.add(key)

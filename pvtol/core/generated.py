@@ -18,6 +18,7 @@ import numpy as np
 from ..contract import rk4
 from ..contract.assumptions import (DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, load_assumptions, load_design,
                                     manifest_sha256, sha256_of, source_files, source_hash)
+from ..contract.errors import InputError
 
 _PACKAGE = Path(__file__).resolve().parent.parent  # pvtol/
 # An installed wheel has generated/ as pvtol/generated (pyproject.toml); a
@@ -75,7 +76,7 @@ class Generated:
 
     def __init__(self, directory=None, assumptions=None, design=None):
         if directory is not None and not isinstance(directory, (str, os.PathLike)):
-            raise ValueError(f"directory = {directory!r} is not a path")
+            raise InputError(f"directory = {directory!r} is not a path")
         self.directory = Path(directory).resolve() if directory is not None else default_directory()
         self.is_default = self.directory == DEFAULT_DIR.resolve()
         mpath = self.directory / "manifest.json"
@@ -190,7 +191,7 @@ class Generated:
     def controller(self, name: str) -> dict:
         """The manifest entry of controller ``name`` (ValueError naming the allowed ones if unknown)."""
         if not isinstance(name, str) or name not in self.manifest["controllers"]:
-            raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(self.controller_names())}")
+            raise InputError(f"unknown controller {name!r}; allowed: {', '.join(self.controller_names())}")
         return self.manifest["controllers"][name]
 
     def state_index(self, controller: str, name: str) -> int:

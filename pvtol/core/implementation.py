@@ -66,6 +66,7 @@ from ..contract import sampled
 from ..contract.assumptions import DISCRETIZATIONS
 from . import exponential, ziggurat
 from .frozen import FrozenDict
+from ..contract.errors import InputError
 
 #: the measured channels (noise and quantization keys)
 CHANNELS = sampled.CHANNELS
@@ -94,22 +95,22 @@ def _no_limits() -> dict:
 
 def _number(name, value, low=None, allow_inf=False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} = {value!r}; allowed: a number" + (f" >= {low}" if low is not None else ""))
+        raise InputError(f"{name} = {value!r}; allowed: a number" + (f" >= {low}" if low is not None else ""))
     value = float(value)
     if math.isnan(value) or (not allow_inf and math.isinf(value)):
-        raise ValueError(f"{name} = {value!r}; allowed: a finite number" + (f" >= {low}" if low is not None else ""))
+        raise InputError(f"{name} = {value!r}; allowed: a finite number" + (f" >= {low}" if low is not None else ""))
     if low is not None and value < low:
-        raise ValueError(f"{name} = {value!r}; allowed: a number >= {low}")
+        raise InputError(f"{name} = {value!r}; allowed: a number >= {low}")
     return value
 
 
 def _channels(name, given) -> FrozenDict:
     if not isinstance(given, dict):
-        raise ValueError(f"{name} = {given!r}; allowed: a dict {{channel: value}} of the channels {', '.join(CHANNELS)}")
+        raise InputError(f"{name} = {given!r}; allowed: a dict {{channel: value}} of the channels {', '.join(CHANNELS)}")
     out = _zeros()
     for ch, v in given.items():
         if ch not in CHANNELS:
-            raise ValueError(f"{name}: unknown channel {ch!r}; allowed: {', '.join(CHANNELS)}")
+            raise InputError(f"{name}: unknown channel {ch!r}; allowed: {', '.join(CHANNELS)}")
         out[ch] = _number(f"{name}[{ch!r}]", v, low=0)
     return FrozenDict(out)
 
@@ -119,23 +120,23 @@ def _lag(value) -> tuple:
     if isinstance(lag, (int, float, np.integer, np.floating)) and not isinstance(lag, bool):
         lag = (lag, lag)
     if not isinstance(lag, (tuple, list)) or len(lag) != 2:
-        raise ValueError(f"actuator_lag = {value!r}; allowed: one tau >= 0 (s) for both inputs, or (tau_u1, tau_u2)")
+        raise InputError(f"actuator_lag = {value!r}; allowed: one tau >= 0 (s) for both inputs, or (tau_u1, tau_u2)")
     return tuple(_number(f"actuator_lag[{i}]", v, low=0) for i, v in enumerate(lag))
 
 
 def _limits(given) -> FrozenDict:
     if not isinstance(given, dict):
-        raise ValueError(f"limits = {given!r}; allowed: a dict of {', '.join(LIMIT_KEYS)}")
+        raise InputError(f"limits = {given!r}; allowed: a dict of {', '.join(LIMIT_KEYS)}")
     lim = _no_limits()
     for key, v in given.items():
         if key not in LIMIT_KEYS:
-            raise ValueError(f"limits: unknown key {key!r}; allowed: {', '.join(LIMIT_KEYS)}")
+            raise InputError(f"limits: unknown key {key!r}; allowed: {', '.join(LIMIT_KEYS)}")
         lim[key] = _number(f"limits[{key!r}]", v, allow_inf=True)
     for key in ("u2_max", "u1_rate", "u2_rate"):
         if not lim[key] > 0:
-            raise ValueError(f"limits[{key!r}] = {lim[key]!r}; allowed: a number > 0, or inf (no limit)")
+            raise InputError(f"limits[{key!r}] = {lim[key]!r}; allowed: a number > 0, or inf (no limit)")
     if lim["u1_min"] > lim["u1_max"]:
-        raise ValueError(f"limits: u1_min = {lim['u1_min']!r} > u1_max = {lim['u1_max']!r}")
+        raise InputError(f"limits: u1_min = {lim['u1_min']!r} > u1_max = {lim['u1_max']!r}")
     return FrozenDict(lim)
 
 
@@ -187,17 +188,17 @@ class Implementation:
         if T is not None:
             T = _number("sample_period", T)
             if T <= 0:
-                raise ValueError(f"sample_period = {self.sample_period!r}; allowed: a number > 0 (s), or None for "
+                raise InputError(f"sample_period = {self.sample_period!r}; allowed: a number > 0 (s), or None for "
                                  "the continuous loop")
         if self.discretization not in DISCRETIZATIONS:
-            raise ValueError(f"discretization = {self.discretization!r}; allowed: "
+            raise InputError(f"discretization = {self.discretization!r}; allowed: "
                              f"{', '.join(map(repr, DISCRETIZATIONS))}")
         delay = _number("delay", self.delay, low=0)
         noise, quant = _channels("noise", self.noise), _channels("quantization", self.quantization)
         lag, lim = _lag(self.actuator_lag), _limits(self.limits)
         for i, key in enumerate(("u1_rate", "u2_rate")):
             if math.isfinite(lim[key]) and lag[i] == 0:
-                raise ValueError(f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): "
+                raise InputError(f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): "
                                  "the rate limit acts on the lagged actuator's output")
         if T is None:
             extras = [name for name, on in (
@@ -205,11 +206,11 @@ class Implementation:
                 ("quantization", any(v > 0 for v in quant.values())),
                 ("limits", any(math.isfinite(lim[k]) for k in LIMIT_KEYS))) if on]
             if extras:
-                raise ValueError(f"{', '.join(extras)} given without a sample_period: the continuous loop is the "
+                raise InputError(f"{', '.join(extras)} given without a sample_period: the continuous loop is the "
                                  "ideal one; give sample_period (e.g. sample_period = dt, a controller sampled at "
                                  "every RK4 step)")
         elif delay > T * (1 + 1e-9):
-            raise ValueError(f"delay = {delay!r} is outside [0, sample_period] = [0, {T!r}]")
+            raise InputError(f"delay = {delay!r} is outside [0, sample_period] = [0, {T!r}]")
         for name, v in (("sample_period", T), ("delay", delay), ("noise", noise), ("quantization", quant),
                         ("actuator_lag", lag), ("limits", lim)):
             object.__setattr__(self, name, v)
@@ -283,7 +284,7 @@ class Implementation:
         """
         unknown = [k for k in keywords if k not in KEYWORDS]
         if unknown:
-            raise ValueError(f"unknown implementation keyword(s) {', '.join(map(repr, unknown))}; allowed: "
+            raise InputError(f"unknown implementation keyword(s) {', '.join(map(repr, unknown))}; allowed: "
                              f"{', '.join(KEYWORDS)}")
         changes = {}
         for key, v in keywords.items():
@@ -291,7 +292,7 @@ class Implementation:
                 continue
             if key in ("noise", "quantization", "limits"):
                 if not isinstance(v, dict):
-                    raise ValueError(f"{key} = {v!r}; allowed: a dict of "
+                    raise InputError(f"{key} = {v!r}; allowed: a dict of "
                                      f"{', '.join(LIMIT_KEYS if key == 'limits' else CHANNELS)}")
                 v = {**getattr(self, key), **v}
             changes[key] = v
@@ -311,20 +312,20 @@ class Implementation:
         T = self.sample_period
         if T is None:
             if any(self.actuator_lag):
-                raise ValueError(f"actuator_lag = {self.actuator_lag!r} given without a sample_period: a simulated "
+                raise InputError(f"actuator_lag = {self.actuator_lag!r} given without a sample_period: a simulated "
                                  "continuous loop is the generated one, which has no actuator states; give "
                                  "sample_period (e.g. sample_period = dt, a controller sampled at every RK4 step)")
             return self
         n = round(T / dt)
         if n < 1 or abs(n * dt - T) > 1e-9 * T:
-            raise ValueError(f"sample_period = {T!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 1, 2, ... "
+            raise InputError(f"sample_period = {T!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 1, 2, ... "
                              "(choose dt with the scenario's dt, e.g. dt = T_s / n)")
         nd = round(self.delay / dt)
         if abs(nd * dt - self.delay) > 1e-9 * max(T, dt):
-            raise ValueError(f"delay = {self.delay!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 0 .. {n}")
+            raise InputError(f"delay = {self.delay!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 0 .. {n}")
         for i, tau in enumerate(self.actuator_lag):
             if tau > 0 and dt / tau > RK4_REAL_LIMIT:
-                raise ValueError(f"actuator_lag[{i}] = {tau!r} s is too fast for RK4 at dt = {dt!r}: -dt/tau = "
+                raise InputError(f"actuator_lag[{i}] = {tau!r} s is too fast for RK4 at dt = {dt!r}: -dt/tau = "
                                  f"{-dt / tau:.3g} is outside RK4's stability region (z >= -{RK4_REAL_LIMIT}); use "
                                  f"dt < {RK4_REAL_LIMIT * tau:.4g} or a slower lag")
         return self
@@ -376,7 +377,7 @@ def resolve(design: dict, implementation: Implementation | None = None, keywords
     elif isinstance(implementation, dict):
         implementation = Implementation(**_known(implementation))
     elif not isinstance(implementation, Implementation):
-        raise ValueError(f"implementation = {implementation!r}; allowed: a pvtol.Implementation (or a dict of its "
+        raise InputError(f"implementation = {implementation!r}; allowed: a pvtol.Implementation (or a dict of its "
                          f"fields {', '.join(KEYWORDS)}), or None for design.toml's [implementation]")
     if keywords:
         implementation = implementation.replace(**keywords)
@@ -386,7 +387,7 @@ def resolve(design: dict, implementation: Implementation | None = None, keywords
 def _known(d: dict) -> dict:
     unknown = [k for k in d if k not in KEYWORDS]
     if unknown:
-        raise ValueError(f"implementation: unknown field(s) {', '.join(map(repr, unknown))}; allowed: "
+        raise InputError(f"implementation: unknown field(s) {', '.join(map(repr, unknown))}; allowed: "
                          f"{', '.join(KEYWORDS)}")
     return d
 
@@ -399,7 +400,7 @@ def axis_value(impl: Implementation, name: str):
         return impl.actuator_lag[0]
     if name in AXES:
         return getattr(impl, name)
-    raise ValueError(f"{name!r} is not an implementation axis; allowed: {', '.join(AXES)}")
+    raise InputError(f"{name!r} is not an implementation axis; allowed: {', '.join(AXES)}")
 
 
 def at_axes(impl: Implementation, coords: dict, keywords: dict | None = None) -> Implementation:
@@ -413,7 +414,7 @@ def at_axes(impl: Implementation, coords: dict, keywords: dict | None = None) ->
         elif name in AXES:
             kw[name] = v
         else:
-            raise ValueError(f"{name!r} is not an implementation axis; allowed: {', '.join(AXES)}")
+            raise InputError(f"{name!r} is not an implementation axis; allowed: {', '.join(AXES)}")
     return impl.replace(**kw)
 
 
@@ -430,7 +431,7 @@ def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T, delay
     """
     if isinstance(A, (ca.SX, ca.MX)):  # CasADi expressions of (p_model, k): the tuner's gradient (forward Euler)
         if method != "forward-euler":
-            raise ValueError(f"discretization = {method!r}: only 'forward-euler' is built as an expression")
+            raise InputError(f"discretization = {method!r}: only 'forward-euler' is built as an expression")
         return ca.DM.eye(A.shape[0]) + T * A, T * B_m, (T - delay) * B_nu, delay * B_nu
     single = np.ndim(A) == 2
     A, B_m, B_nu = (np.asarray(M, dtype=float)[None] if single else np.asarray(M, dtype=float) for M in (A, B_m, B_nu))
@@ -451,7 +452,7 @@ def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T, delay
             psi_b_early = exponential.flows(A, B, delay, blocks)[1]
         out = (phi, psi_b[..., :n_m], psi_b_late[..., n_m:], phi_late @ psi_b_early[..., n_m:])
     else:
-        raise ValueError(f"discretization = {method!r}; allowed: {', '.join(map(repr, DISCRETIZATIONS))}")
+        raise InputError(f"discretization = {method!r}; allowed: {', '.join(map(repr, DISCRETIZATIONS))}")
     return tuple(M[0] for M in out) if single else out
 
 

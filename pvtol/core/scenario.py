@@ -35,6 +35,7 @@ import numpy as np
 
 from ..contract.assumptions import hold_error
 from .validation import finite_scalar, step_count
+from ..contract.errors import InputError
 
 #: the fields a study takes loose, as a shorthand of its scenario
 KEYWORDS = ("dt", "horizon", "theta0")
@@ -98,15 +99,15 @@ class Crosswind:
             try:
                 scale = tuple(float(v) for v in self.scale)
             except (TypeError, ValueError):
-                raise ValueError(f"wind.scale = {self.scale!r}; allowed: three amplitudes >= 0 (N, N, N m)") from None
+                raise InputError(f"wind.scale = {self.scale!r}; allowed: three amplitudes >= 0 (N, N, N m)") from None
             if len(scale) != 3 or not all(math.isfinite(v) and v >= 0 for v in scale):
-                raise ValueError(f"wind.scale = {self.scale!r}; allowed: three finite amplitudes >= 0 (d_x, d_y, "
+                raise InputError(f"wind.scale = {self.scale!r}; allowed: three finite amplitudes >= 0 (d_x, d_y, "
                                  "d_alpha in N, N, N m)")
             object.__setattr__(self, "scale", scale)
         if self.period is not None:
             period = finite_scalar("wind.period", self.period)
             if period <= 0:
-                raise ValueError(f"wind.period = {self.period!r}; allowed: a hold > 0 (s)")
+                raise InputError(f"wind.period = {self.period!r}; allowed: a hold > 0 (s)")
             object.__setattr__(self, "period", period)
 
     def resolve(self, design: dict) -> Crosswind:
@@ -150,21 +151,21 @@ class Scenario:
             if v is not None:
                 v = finite_scalar(name, v)
                 if name != "theta0" and v <= 0:
-                    raise ValueError(f"{name} = {v!r}; allowed: a number > 0 (s)")
+                    raise InputError(f"{name} = {v!r}; allowed: a number > 0 (s)")
                 if name == "theta0" and abs(v) >= math.pi / 2:
-                    raise ValueError(f"theta0 = {v!r}: the pendulum must start above the horizontal "
+                    raise InputError(f"theta0 = {v!r}: the pendulum must start above the horizontal "
                                      "(|theta0| < pi/2)")
                 object.__setattr__(self, name, v)
         if not isinstance(self.reference, HeightProfile):
-            raise ValueError(f"reference = {self.reference!r}; allowed: a pvtol.HeightProfile")
+            raise InputError(f"reference = {self.reference!r}; allowed: a pvtol.HeightProfile")
         if not isinstance(self.wind, Crosswind):
-            raise ValueError(f"wind = {self.wind!r}; allowed: a pvtol.Crosswind")
+            raise InputError(f"wind = {self.wind!r}; allowed: a pvtol.Crosswind")
 
     def replace(self, **keywords) -> Scenario:
         """A copy with the given fields changed (None: unchanged)."""
         unknown = [k for k in keywords if k not in KEYWORDS + ("reference", "wind")]
         if unknown:
-            raise ValueError(f"unknown scenario keyword(s) {', '.join(map(repr, unknown))}; allowed: "
+            raise InputError(f"unknown scenario keyword(s) {', '.join(map(repr, unknown))}; allowed: "
                              f"{', '.join(KEYWORDS + ('reference', 'wind'))}")
         changes = {k: v for k, v in keywords.items() if v is not None}
         return dataclasses.replace(self, **changes) if changes else self
@@ -194,7 +195,7 @@ class Scenario:
         """
         why = hold_error(self.dt, self.wind.period)
         if why:
-            raise ValueError(why)
+            raise InputError(why)
         return round(self.wind.period / self.dt)
 
     def wind_scale(self) -> np.ndarray:
@@ -226,7 +227,7 @@ def resolve(design: dict, scenario: Scenario | None = None, keywords: dict | Non
     if scenario is None:
         scenario = Scenario()
     elif not isinstance(scenario, Scenario):
-        raise ValueError(f"scenario = {scenario!r}; allowed: a pvtol.Scenario, or None for design.toml's")
+        raise InputError(f"scenario = {scenario!r}; allowed: a pvtol.Scenario, or None for design.toml's")
     if keywords:
         scenario = scenario.replace(**keywords)
     return scenario.resolve(design)
@@ -244,6 +245,6 @@ def reference_gains(scenario: Scenario | None, gains_override: dict | None) -> d
     over = dict(gains_override or {})
     both = sorted(n for n in set(given) & set(over) if float(over[n]) != given[n])
     if both:
-        raise ValueError(f"the reference gain(s) {', '.join(both)} are given by scenario.reference and by "
+        raise InputError(f"the reference gain(s) {', '.join(both)} are given by scenario.reference and by "
                          "gains_override: give them in one place (scenario=Scenario(reference=HeightProfile(...)))")
     return {**over, **given}

@@ -13,6 +13,7 @@ import numpy as np
 
 from .generated import Generated
 from ..contract.assumptions import physical_error
+from ..contract.errors import InputError
 
 #: At most this many RK4 steps per run (10^4 s at the default dt = 0.01 s).
 MAX_STEPS = 1_000_000
@@ -31,10 +32,10 @@ def finite_scalar(name, value) -> float:
         if math.isfinite(v):
             return v
     elif isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} = {value!r} is not a number; allowed: a finite int or float")
+        raise InputError(f"{name} = {value!r} is not a number; allowed: a finite int or float")
     v = float(value)
     if not math.isfinite(v):
-        raise ValueError(f"{name} = {value!r} is not finite")
+        raise InputError(f"{name} = {value!r} is not finite")
     return v
 
 
@@ -44,7 +45,7 @@ def integer(name, value, minimum: int, allow_none: bool = False):
         return None
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < minimum:
         extra = " or None" if allow_none else ""
-        raise ValueError(f"{name} = {value!r}; allowed: an integer >= {minimum}{extra}")
+        raise InputError(f"{name} = {value!r}; allowed: an integer >= {minimum}{extra}")
     return int(value)
 
 
@@ -53,7 +54,7 @@ def wind_seed(seed):
     if seed is None or isinstance(seed, np.random.SeedSequence) or (type(seed) is int and seed >= 0):
         return seed
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise ValueError(f"wind_seed = {seed!r}; allowed: None (no wind), an integer >= 0 "
+        raise InputError(f"wind_seed = {seed!r}; allowed: None (no wind), an integer >= 0 "
                          "or a numpy.random.SeedSequence")
     return int(seed)
 
@@ -61,7 +62,7 @@ def wind_seed(seed):
 def check_generated(generated):
     """``generated`` if it is None or a pvtol.Generated; else a ValueError saying how to make one."""
     if generated is not None and not isinstance(generated, Generated):
-        raise ValueError(f"generated = {generated!r} is not a pvtol.Generated; "
+        raise InputError(f"generated = {generated!r} is not a pvtol.Generated; "
                          f"pass pvtol.Generated({str(generated)!r}) (or set PVTOL_GENERATED)")
     return generated
 
@@ -75,25 +76,25 @@ def resolve_parameters(gen, parameters) -> np.ndarray:
     if isinstance(parameters, dict):
         for key, value in parameters.items():
             if key not in names:
-                raise ValueError(f"unknown parameter {key!r}; allowed: {', '.join(names)}")
+                raise InputError(f"unknown parameter {key!r}; allowed: {', '.join(names)}")
             p[names.index(key)] = finite_scalar(f"parameter {key}", value)
     else:
         if isinstance(parameters, (str, bytes)):
-            raise ValueError(f"parameters = {parameters!r}; allowed: a dict by name or {len(names)} numbers "
+            raise InputError(f"parameters = {parameters!r}; allowed: a dict by name or {len(names)} numbers "
                              f"({', '.join(names)})")
         try:
             arr = np.asarray(parameters, dtype=object)
         except ValueError:
             arr = None
         if arr is None or arr.ndim != 1 or arr.size != len(names):
-            raise ValueError(f"parameters = {parameters!r}; allowed: a dict by name or a flat sequence of "
+            raise InputError(f"parameters = {parameters!r}; allowed: a dict by name or a flat sequence of "
                              f"{len(names)} numbers ({', '.join(names)})")
         for key, value in zip(names, arr):
             p[names.index(key)] = finite_scalar(f"parameter {key}", value)
     for key, value in zip(names, p):
         why = physical_error(key, float(value))
         if why:
-            raise ValueError(f"parameter {why}")
+            raise InputError(f"parameter {why}")
     return p
 
 
@@ -108,7 +109,7 @@ def resolve_model_parameters(gen, model_parameters, p) -> np.ndarray:
     try:
         return resolve_parameters(gen, model_parameters)
     except ValueError as exc:
-        raise ValueError(f"model_parameters: {exc}") from None
+        raise InputError(f"model_parameters: {exc}") from None
 
 
 def step_count(dt, horizon) -> int:
@@ -116,15 +117,15 @@ def step_count(dt, horizon) -> int:
     dt = finite_scalar("dt", dt)
     horizon = finite_scalar("horizon", horizon)
     if dt <= 0:
-        raise ValueError(f"dt = {dt!r} must be > 0")
+        raise InputError(f"dt = {dt!r} must be > 0")
     if horizon <= 0:
-        raise ValueError(f"horizon = {horizon!r} must be > 0")
+        raise InputError(f"horizon = {horizon!r} must be > 0")
     n = round(horizon / dt)
     if n > MAX_STEPS:
-        raise ValueError(f"dt = {dt!r} and horizon = {horizon!r} give {n} RK4 steps; at most {MAX_STEPS} "
+        raise InputError(f"dt = {dt!r} and horizon = {horizon!r} give {n} RK4 steps; at most {MAX_STEPS} "
                          "are allowed (pvtol.core.validation.MAX_STEPS): use a larger dt or a shorter horizon")
     if n < 1 or abs(n * dt - horizon) > 1e-9 * max(1.0, horizon):
-        raise ValueError(f"horizon = {horizon!r} is not a multiple of dt = {dt!r}")
+        raise InputError(f"horizon = {horizon!r} is not a multiple of dt = {dt!r}")
     return n
 
 
@@ -136,5 +137,5 @@ def check_memory(what, n_bytes: int, cure: str) -> None:
     """
     if n_bytes > MAX_RUN_BYTES:
         what = what() if callable(what) else what
-        raise ValueError(f"{what} needs about {n_bytes / 2**20:.0f} MiB; at most {MAX_RUN_BYTES / 2**20:.0f} MiB "
+        raise InputError(f"{what} needs about {n_bytes / 2**20:.0f} MiB; at most {MAX_RUN_BYTES / 2**20:.0f} MiB "
                          f"are allowed (pvtol.core.validation.MAX_RUN_BYTES): {cure}")

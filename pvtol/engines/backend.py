@@ -14,6 +14,7 @@ import numpy as np
 
 from ..contract import rk4, sampled as sampled_loop
 from ..core.controllers import SAMPLED, designed_on_plant
+from ..contract.errors import InputError
 
 
 class Backend:
@@ -116,9 +117,9 @@ class Backend:
             n_y = len(info["sampled"]["output_names"]) + 2
         t = _f64(t)
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
-            raise ValueError(f"n_steps = {n_steps!r} must be an integer >= 1")
+            raise InputError(f"n_steps = {n_steps!r} must be an integer >= 1")
         if t.shape != (n_steps + 1,):
-            raise ValueError(f"t has shape {t.shape}; expected the {n_steps + 1} sample times of {n_steps} steps")
+            raise InputError(f"t has shape {t.shape}; expected the {n_steps + 1} sample times of {n_steps} steps")
         # row j + 1: (state after step j, outputs at sample j, monitor); the row after the last: the final outputs
         buf = np.empty((self._padded_steps(n_steps) + 2, n + n_y + len(rk4.SIGNALS_MONITOR)))
         buf[0, :n] = xa0
@@ -222,20 +223,20 @@ def check_buffers(name, arg_names, shapes, arrays) -> list:
     when a buffer has another dtype, layout or row length, or too few rows.
     """
     if len(arrays) != len(shapes):
-        raise ValueError(f"{name}: {len(arrays) - 1} inputs, expected {len(shapes) - 1}")
+        raise InputError(f"{name}: {len(arrays) - 1} inputs, expected {len(shapes) - 1}")
     rows = []
     for arg, (nrow, ncol), a in zip(arg_names, shapes, arrays):
         if not isinstance(a, np.ndarray) or a.dtype != np.float64 or not a.flags.c_contiguous:
-            raise ValueError(f"{name}: buffers must be C-contiguous float64 ({arg} is not)")
+            raise InputError(f"{name}: buffers must be C-contiguous float64 ({arg} is not)")
         if a.ndim == 2:
             n_rows, width = a.shape
         elif a.ndim == 1:
             n_rows, width = (a.size, 1) if nrow == 1 else (1, a.size)
         else:
-            raise ValueError(f"{name}: {arg} has shape {a.shape}; expected a 1-D or 2-D buffer")
+            raise InputError(f"{name}: {arg} has shape {a.shape}; expected a 1-D or 2-D buffer")
         if width != nrow or n_rows < ncol:
             want = f"({nrow},)" if ncol == 1 and nrow > 1 else f"(>= {ncol}, {nrow})"
-            raise ValueError(f"{name}: {arg} has shape {a.shape}; the function takes {nrow} x {ncol} "
+            raise InputError(f"{name}: {arg} has shape {a.shape}; the function takes {nrow} x {ncol} "
                              f"values: a buffer of shape {want}")
         rows.append(n_rows)
     return rows
@@ -248,14 +249,14 @@ def check_whole(name, arg_names, shapes, arrays) -> None:
     else a ValueError naming the argument.
     """
     if len(arrays) != len(shapes):
-        raise ValueError(f"{name}: {len(arrays) - 1} inputs, expected {len(shapes) - 1}")
+        raise InputError(f"{name}: {len(arrays) - 1} inputs, expected {len(shapes) - 1}")
     for arg, (nrow, ncol), a in zip(arg_names, shapes, arrays):
         if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
                 and a.size == nrow * ncol):
-            raise ValueError(f"{name}: {arg} must be a C-contiguous float64 array of {nrow * ncol} values; "
+            raise InputError(f"{name}: {arg} must be a C-contiguous float64 array of {nrow * ncol} values; "
                              f"got {_describe(a)}")
     if not arrays[-1].flags.writeable:
-        raise ValueError(f"{name}: the array for its output {arg_names[-1]} is read-only")
+        raise InputError(f"{name}: the array for its output {arg_names[-1]} is read-only")
 
 
 def _describe(a) -> str:
@@ -270,7 +271,7 @@ def check_rows(name, arg_names, shapes, rows, starts):
     """Every argument read from row ``starts[i]`` on fits in its buffer (else ValueError)."""
     for arg, (_, ncol), n_rows, r in zip(arg_names, shapes, rows, starts):
         if r < 0 or r + ncol > n_rows:
-            raise ValueError(f"{name}: {arg} would use rows {r}..{r + ncol - 1} of a buffer of {n_rows} rows")
+            raise InputError(f"{name}: {arg} would use rows {r}..{r + ncol - 1} of a buffer of {n_rows} rows")
 
 
 def check_backend(backend, gen):
@@ -283,12 +284,12 @@ def check_backend(backend, gen):
     if backend is None:
         return None
     if not isinstance(backend, Backend):
-        raise ValueError(f"backend = {backend!r} is not a pvtol.engines.backend.Backend; pass e.g. "
+        raise InputError(f"backend = {backend!r} is not a pvtol.engines.backend.Backend; pass e.g. "
                          "pvtol.engines.vm.VirtualMachine(generated) or set PVTOL_BACKEND=vm|c")
     own = backend.gen
     if own is not gen and (own is None or own.directory != gen.directory or own.fingerprint != gen.fingerprint):
         where = "nothing" if own is None else f"{own.directory} (manifest {own.fingerprint[:12]}...)"
-        raise ValueError(f"backend {backend.name} was built for {where}, not for the generated/ in use, "
+        raise InputError(f"backend {backend.name} was built for {where}, not for the generated/ in use, "
                          f"{gen.directory} (manifest {gen.fingerprint[:12]}...): build it for that one, "
                          "e.g. pvtol.engines.backend.default_backend(generated)")
     return backend

@@ -48,6 +48,7 @@ from ..core.implementation import CHANNELS, NOISE_STREAM, Implementation
 from .backend import _f64
 from .toolchain import CompilerUnavailable, address, load_library
 from .seeds import seed_pool, seed_words
+from ..contract.errors import InputError
 
 MATH = ("fast", "exact")
 
@@ -96,7 +97,7 @@ class BatchKernel:
     def __init__(self, gen, controller: str, math: str = "fast", matched: bool = False):
         check(gen, controller)
         if math not in MATH:
-            raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
+            raise InputError(f"math = {math!r}; allowed: {', '.join(MATH)}")
         self._gen, self._math, self.matched, self._on_plant = gen, math, bool(matched), None
         info = compiled_entry(gen, controller, matched).get("batch")
         if info is None:
@@ -309,21 +310,21 @@ class BatchKernel:
             if a.shape != (*shape, self.sizes[n]):
                 want = f"({', '.join(str(s) for s in (*shape, self.sizes[n]))}{',' if not shape else ''})"
                 what = " (one row per run)" if shape else ""
-                raise ValueError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes {want}{what}")
+                raise InputError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes {want}{what}")
         if t.ndim != 1:
-            raise ValueError(f"t has shape {t.shape}; expected (steps,)")
+            raise InputError(f"t has shape {t.shape}; expected (steps,)")
         runs, steps = rows[0] if u is None else u.shape[0], t.size
         if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
-            raise ValueError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
+            raise InputError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
         n_w = -(-steps // int(hold))
         if u is not None and (u.ndim != 3 or u.shape[1:] != (n_w, self.sizes["d"])):
-            raise ValueError(f"u has shape {u.shape}; expected (runs, {n_w}, {self.sizes['d']}) for {steps} steps "
+            raise InputError(f"u has shape {u.shape}; expected (runs, {n_w}, {self.sizes['d']}) for {steps} steps "
                              f"and a wind sample every {hold} steps")
         n_acc = self.sizes["acc"]
         if out is None:
             out = np.empty((runs, n_acc))
         elif out.shape != (runs, n_acc) or out.dtype != np.float64 or not out.flags.c_contiguous:
-            raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, n_acc)}")
+            raise InputError(f"out must be a C-contiguous float64 array of shape {(runs, n_acc)}")
         return acc0, t, u, p, p_model, k, scale, out
 
     @staticmethod
@@ -339,11 +340,11 @@ class BatchKernel:
         for name, a, n in (("acc0", acc0, "acc"), ("p", p, "p"), ("p_model", p_model, "p_model"), ("k", k, "k"),
                            ("scale", scale, "d")):
             if a.shape != (self.sizes[n],):
-                raise ValueError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes ({self.sizes[n]},)")
+                raise InputError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes ({self.sizes[n]},)")
         if t.ndim != 1:
-            raise ValueError(f"t has shape {t.shape}; expected (steps,)")
+            raise InputError(f"t has shape {t.shape}; expected (steps,)")
         if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
-            raise ValueError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
+            raise InputError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
         return acc0, t, p, p_model, k, scale
 
     def run_seeded(self, seed, first_run, runs, acc0, t, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
@@ -374,17 +375,17 @@ class BatchKernel:
         if self._seeded is None:
             raise RuntimeError(f"{self.path} has no {symbols.SEEDED.format(tag='<controller>')}: run `make derive`")
         if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 0:
-            raise ValueError(f"runs = {runs!r} must be an integer >= 0")
+            raise InputError(f"runs = {runs!r} must be an integer >= 0")
         if isinstance(first_run, bool) or not isinstance(first_run, (int, np.integer)) or first_run < 0 \
                 or int(first_run) + max(int(runs), 1) > 2 ** 64:
-            raise ValueError(f"first_run = {first_run!r} must be an integer >= 0 with first_run + runs <= 2**64")
+            raise InputError(f"first_run = {first_run!r} must be an integer >= 0 with first_run + runs <= 2**64")
         words = _seed_words(seed)
         acc0, t, p, p_model, k, scale = self._checked(acc0, t, p, p_model, k, scale, hold)
         runs = int(runs)
         if out is None:
             out = np.empty((runs, acc0.size))
         elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
-            raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
+            raise InputError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
         if runs:
             _c_call(self._seeded, runs, int(first_run), words, words.size, t.size, int(hold), acc0, t, p, p_model, k,
                     float(dt), scale, out)
@@ -419,10 +420,10 @@ def _run_index(run_index) -> np.ndarray:
     try:
         values = list(run_index)
     except TypeError:
-        raise ValueError(f"run_index = {run_index!r}: expected a 1-D sequence of integers in [0, 2**64)") from None
+        raise InputError(f"run_index = {run_index!r}: expected a 1-D sequence of integers in [0, 2**64)") from None
     for x in values:
         if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or not 0 <= x < 2 ** 64:
-            raise ValueError(f"run_index holds {x!r}: each must be an integer in [0, 2**64)")
+            raise InputError(f"run_index holds {x!r}: each must be an integer in [0, 2**64)")
     return np.array([int(x) for x in values], dtype=np.uint64)
 
 
@@ -444,14 +445,14 @@ def _c_call(fn, *args) -> None:
 def _seed_words(seed) -> np.ndarray:
     """The uint32 words of a batch's seed (pvtol.engines.seeds.seed_words), checked to be an integer >= 0."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        raise InputError(f"seed = {seed!r} must be an integer >= 0")
     return seed_words(seed)
 
 
 def _call_uniforms(f, seed, run, count) -> np.ndarray:
     words = _seed_words(seed)
     if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or not 0 <= run < 2 ** 64:
-        raise ValueError(f"run = {run!r} must be an integer in [0, 2**64)")
+        raise InputError(f"run = {run!r} must be an integer in [0, 2**64)")
     count = validation.integer("count", count, 0)
     out = np.empty(int(count))
     _c_call(f, words, words.size, int(run), out.size, out)
@@ -495,7 +496,7 @@ class SampledBatchKernel:
     def __init__(self, gen, controller: str, math: str = "fast"):
         controller = check(gen, controller)
         if math not in MATH:
-            raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
+            raise InputError(f"math = {math!r}; allowed: {', '.join(MATH)}")
         info = compiled_entry(gen, controller, SAMPLED).get("batch")
         if info is None:
             raise CompilerUnavailable("generated/ has no Monte Carlo kernel of the sampled loops: run `make derive`")
@@ -549,7 +550,7 @@ class SampledBatchKernel:
         ndarray (runs, n_acc)
         """
         if not isinstance(impl, Implementation) or impl.ideal:
-            raise ValueError(f"impl = {impl!r}: expected a sampled Implementation (implementation.resolve with a "
+            raise InputError(f"impl = {impl!r}: expected a sampled Implementation (implementation.resolve with a "
                              "sample_period)")
         words, index = _seed_words(seed), _run_index(run_index)
         runs = index.size
@@ -559,16 +560,16 @@ class SampledBatchKernel:
                                   ("scale", scale, "wind", ())):
             if a.shape != (*shape, self.sizes[n]):
                 want = f"({', '.join(str(s) for s in (*shape, self.sizes[n]))}{',' if not shape else ''})"
-                raise ValueError(f"{name} has shape {a.shape}; the sampled kernel of {self.controller} takes {want}")
+                raise InputError(f"{name} has shape {a.shape}; the sampled kernel of {self.controller} takes {want}")
         if t.ndim != 1:
-            raise ValueError(f"t has shape {t.shape}; expected (steps,)")
+            raise InputError(f"t has shape {t.shape}; expected (steps,)")
         if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
-            raise ValueError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
+            raise InputError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
         dt = float(dt)
         n_sample, n_delay = round(impl.sample_period / dt), round(impl.delay / dt)
         if n_sample < 1 or abs(n_sample * dt - impl.sample_period) > 1e-9 * impl.sample_period \
                 or abs(n_delay * dt - impl.delay) > 1e-9 * max(impl.sample_period, dt):
-            raise ValueError(f"dt = {dt!r}: sample_period = {impl.sample_period!r} and delay = {impl.delay!r} must be "
+            raise InputError(f"dt = {dt!r}: sample_period = {impl.sample_period!r} and delay = {impl.delay!r} must be "
                              "multiples of it (implementation.resolve at this dt)")
         std = np.array([impl.noise.get(c, 0.0) for c in CHANNELS], dtype=float)
         if std.size != self.sizes["noise"]:
@@ -579,7 +580,7 @@ class SampledBatchKernel:
         if out is None:
             out = np.empty((runs, self.sizes["acc"]))
         elif out.shape != (runs, self.sizes["acc"]) or out.dtype != np.float64 or not out.flags.c_contiguous:
-            raise ValueError(f"out must be a C-contiguous float64 array of shape {(runs, self.sizes['acc'])}")
+            raise InputError(f"out must be a C-contiguous float64 array of shape {(runs, self.sizes['acc'])}")
         if runs:
             _c_call(self._f, runs, index, words, words.size, stream, stream.size, t.size, int(hold), n_sample, n_delay,
                     int(impl.noisy), acc0, t, p, p_model, kq, dt, scale, std, out)
@@ -642,9 +643,9 @@ class WindMap:
         for name, value, lo, hi in (("first_run", first_run, 0, 2 ** 64), ("runs", runs, 0, 2 ** 63),
                                     ("stream", stream, 0, 2 ** 32), ("n_words", n_words, 0, 2 ** 31)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value < hi:
-                raise ValueError(f"{name} = {value!r} must be an integer in [{lo}, {hi})")
+                raise InputError(f"{name} = {value!r} must be an integer in [{lo}, {hi})")
         if first_run + max(runs - 1, 0) >= 2 ** 64:
-            raise ValueError(f"runs {first_run} .. {first_run + runs - 1} go past 2**64 - 1")
+            raise InputError(f"runs {first_run} .. {first_run + runs - 1} go past 2**64 - 1")
         words, out = _seed_words(seed), np.empty((int(runs), int(n_words)))
         if out.size:
             _c_call(self._stream, words, words.size, int(first_run), out.shape[0], int(stream), out.shape[1], out)
@@ -658,15 +659,15 @@ class WindMap:
         """
         scale = _f64(scale).reshape(-1)
         if scale.size != 3:
-            raise ValueError(f"scale has {scale.size} values; expected 3")
+            raise InputError(f"scale has {scale.size} values; expected 3")
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-            raise ValueError(f"n = {n!r} must be an integer >= 0 (wind samples)")
+            raise InputError(f"n = {n!r} must be an integer >= 0 (wind samples)")
         if isinstance(seed, np.random.SeedSequence):
             f, words = self._pool, seed_pool(seed)
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             f, words = self._seed, seed_words(seed)
         else:
-            raise ValueError(f"seed = {seed!r}; allowed: an integer >= 0 or a numpy.random.SeedSequence")
+            raise InputError(f"seed = {seed!r}; allowed: an integer >= 0 or a numpy.random.SeedSequence")
         d = np.empty((int(n), 3))
         if n:
             _c_call(f, words, words.size, d.shape[0], scale, d)
@@ -675,7 +676,7 @@ class WindMap:
     def __call__(self, u, scale) -> np.ndarray:
         u, scale = _f64(u), _f64(scale).reshape(-1)
         if u.ndim != 2 or u.shape[1] != scale.size:
-            raise ValueError(f"u has shape {u.shape}; expected (n, {scale.size})")
+            raise InputError(f"u has shape {u.shape}; expected (n, {scale.size})")
         d = np.empty_like(u)
         if u.shape[0]:
             self._f(u.shape[0], address(u), address(scale), address(d))
@@ -686,5 +687,5 @@ def _pool(pool) -> np.ndarray:
     """A SeedSequence's entropy pool as a C-contiguous uint32 array (at least one word)."""
     a = np.asarray(pool)
     if a.ndim != 1 or a.size < 1 or a.dtype != np.uint32:
-        raise ValueError(f"pool must be a 1-D uint32 array of >= 1 word (SeedSequence.pool), not {a.dtype} {a.shape}")
+        raise InputError(f"pool must be a 1-D uint32 array of >= 1 word (SeedSequence.pool), not {a.dtype} {a.shape}")
     return np.ascontiguousarray(a)

@@ -24,6 +24,7 @@ import numpy as np
 from ..core.controllers import SAMPLED, check, compiled_entry
 from .backend import Backend, check_buffers, check_rows, check_whole
 from .toolchain import CompilerUnavailable, address, load_library
+from ..contract.errors import InputError
 
 
 def _dense_shape(sp, what) -> tuple:
@@ -83,7 +84,7 @@ class CFunction:
     def bind(self, inputs, out):
         arrays = list(inputs) + [out]
         if len(inputs) != self._n_in:
-            raise ValueError(f"{self.name}: {len(inputs)} inputs, expected {self._n_in}")
+            raise InputError(f"{self.name}: {len(inputs)} inputs, expected {self._n_in}")
         self._rows = check_buffers(self.name, self._names, self._shapes, arrays)
         self._bound = arrays  # alive as long as they are bound
         self._base = [address(a) for a in arrays]
@@ -98,7 +99,7 @@ class CFunction:
         of them at a time). ``run`` checks each start row against these buffers, as after ``bind``.
         """
         if [r for r, _ in self._shapes] != [r for r, _ in other._shapes]:
-            raise ValueError(f"{self.name}: its arguments have rows of {[r for r, _ in self._shapes]} values; "
+            raise InputError(f"{self.name}: its arguments have rows of {[r for r, _ in self._shapes]} values; "
                              f"{other.name}'s, of {[r for r, _ in other._shapes]}")
         self._rows, self._bound, self._base, self._row = other._rows, other._bound, other._base, other._row
         self._last = [n_rows - ncol for (_, ncol), n_rows in zip(self._shapes, self._rows)]
@@ -141,9 +142,9 @@ class CFunction:
                     raise RuntimeError(f"{self.name} returned {status}")
                 return
         if len(rows) != self._n_in:
-            raise ValueError(f"{self.name}: {len(rows)} start rows, expected {self._n_in}")
+            raise InputError(f"{self.name}: {len(rows)} start rows, expected {self._n_in}")
         check_rows(self.name, self._names, self._shapes, self._rows, [*rows, out_row])  # names the argument
-        raise ValueError(f"{self.name}: start rows {list(rows)}, {out_row} outside the bound buffers")
+        raise InputError(f"{self.name}: start rows {list(rows)}, {out_row} outside the bound buffers")
 
 
 class Compiled(Backend):

@@ -48,6 +48,7 @@ from ..core.scenario import reference_gains
 from ..core.units import UNITS
 from ..core.validation import check_generated, resolve_model_parameters, resolve_parameters
 from .vm import sampled_parts
+from ..contract.errors import InputError
 
 #: the precisions of the exported C: its real type
 PRECISIONS = {"double": "double", "single": "float"}
@@ -113,7 +114,7 @@ def _literal(value: float, real: str) -> str:
     """A C literal that reads back as exactly ``value`` (rounded to float in single precision)."""
     v = float(np.float32(value)) if real == "float" else float(value)
     if not math.isfinite(v):
-        raise ValueError(f"cannot write {value!r} as a C literal of the exported defaults: not finite")
+        raise InputError(f"cannot write {value!r} as a C literal of the exported defaults: not finite")
     text = repr(v)
     if "e" not in text and "." not in text:
         text += ".0"
@@ -289,19 +290,19 @@ def export(controller="adrc", sample_period=None, out="flight", *, implementatio
     gen = check_generated(generated) or default_generated()
     why = exportable(gen, controller)
     if why:
-        raise ValueError(why)
+        raise InputError(why)
     if precision not in PRECISIONS:
-        raise ValueError(f"precision = {precision!r}; allowed: {', '.join(map(repr, PRECISIONS))}")
+        raise InputError(f"precision = {precision!r}; allowed: {', '.join(map(repr, PRECISIONS))}")
     real = PRECISIONS[precision]
     # no RK4 grid: the flight computer's period is any T_s > 0 (the simulation checks its own dt against it)
     _, impl = options(gen, scenario, implementation, {**shorthand, "sample_period": sample_period}, "export",
                       simulated=False, allowed=implementation_model.KEYWORDS)
     if impl.sample_period is None:
-        raise ValueError("sample_period: none given, and the implementation (design.toml's [implementation] by "
+        raise InputError("sample_period: none given, and the implementation (design.toml's [implementation] by "
                          "default) has none (the continuous loop); the flight code runs at a sample period: give "
                          "one, e.g. 0.01")
     if impl.discretization not in EXPORTABLE_DISCRETIZATIONS:
-        raise ValueError(f"discretization = {impl.discretization!r} cannot be exported; allowed: "
+        raise InputError(f"discretization = {impl.discretization!r} cannot be exported; allowed: "
                          + ", ".join(map(repr, EXPORTABLE_DISCRETIZATIONS)))
     pm = resolve_model_parameters(gen, model_parameters, resolve_parameters(gen, None))
     k = gains_mod.gain_vector(gen, controller, pm, reference_gains(scenario, gains_override))

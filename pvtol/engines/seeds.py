@@ -8,6 +8,7 @@ draws itself where no compiler is at hand.
 from __future__ import annotations
 
 import numpy as np
+from ..contract.errors import InputError
 
 
 def uniforms(seed, steps: int, out=None) -> np.ndarray:
@@ -34,7 +35,7 @@ def seed_words(seed) -> np.ndarray:
     """
     seed = int(seed)
     if seed < 0:
-        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        raise InputError(f"seed = {seed!r} must be an integer >= 0")
     if seed < 2**32:  # one word (0 too), without the bytes' round trip
         return np.array([seed], dtype=np.uint32)
     n = -(-seed.bit_length() // 32)

@@ -9,6 +9,7 @@ from .backend import Backend
 from .compiled import compiled_backend
 from .toolchain import CompilerUnavailable
 from .vm import VirtualMachine
+from ..contract.errors import InputError
 
 _FALLBACK_WARNED = False
 
@@ -18,7 +19,7 @@ def default_backend(gen) -> Backend:
     global _FALLBACK_WARNED
     choice = os.environ.get("PVTOL_BACKEND", "auto")
     if choice not in ("auto", "c", "vm"):
-        raise ValueError(f"PVTOL_BACKEND={choice!r}; allowed: auto, c, vm")
+        raise InputError(f"PVTOL_BACKEND={choice!r}; allowed: auto, c, vm")
     if choice == "vm":
         return VirtualMachine(gen)
 

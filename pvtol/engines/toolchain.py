@@ -30,6 +30,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from ..contract.errors import InputError
 
 
 #: Compiler flags. No -ffast-math and no FMA contraction (-ffp-contract=off), so that
@@ -73,16 +74,16 @@ def march() -> str:
     """
     value = os.environ.get(MARCH_ENV, "").strip() or "native"
     if value not in MARCHES:
-        raise ValueError(f"{MARCH_ENV}={value!r}: unknown target; allowed: {', '.join(MARCHES)}")
+        raise InputError(f"{MARCH_ENV}={value!r}: unknown target; allowed: {', '.join(MARCHES)}")
     if value == "native":
         return value
     if platform.machine() not in ("x86_64", "AMD64"):
-        raise ValueError(f"{MARCH_ENV}={value!r}: an x86-64 level, but this machine is {platform.machine()}; "
+        raise InputError(f"{MARCH_ENV}={value!r}: an x86-64 level, but this machine is {platform.machine()}; "
                          f"use {MARCH_ENV}=native")
     flags = _cpu_flags()
     missing = [f for f in _LEVEL_FLAGS.get(value, ()) if flags is not None and f not in flags]
     if missing:
-        raise ValueError(f"{MARCH_ENV}={value!r}: this CPU lacks {', '.join(missing)}, which {value} needs "
+        raise InputError(f"{MARCH_ENV}={value!r}: this CPU lacks {', '.join(missing)}, which {value} needs "
                          f"(its code would stop with an illegal instruction); allowed here: a lower level or native")
     return value
 

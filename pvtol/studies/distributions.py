@@ -35,6 +35,7 @@ import numpy as np
 from scipy.special import ndtr, ndtri
 
 from ..contract.assumptions import physical_error
+from ..contract.errors import InputError
 
 #: a normal distribution is truncated to mean +- TRUNCATION std
 TRUNCATION = 3.0
@@ -120,40 +121,40 @@ def parse(name: str, spec) -> Distribution:
     elif isinstance(spec, (tuple, list)):
         parts = list(spec)
     else:
-        raise ValueError(f"parameter {name} = {spec!r}: not a number or a distribution; allowed: a number, "
+        raise InputError(f"parameter {name} = {spec!r}: not a number or a distribution; allowed: a number, "
                          f"{allowed}")
     where = f"parameter {name} = {spec!r}"
     if len(parts) != 3 or not isinstance(parts[0], str):
-        raise ValueError(f"{where}: expected a distribution KIND and two numbers; allowed: {allowed}")
+        raise InputError(f"{where}: expected a distribution KIND and two numbers; allowed: {allowed}")
     kind = parts[0].strip().lower()
     if kind not in KINDS:
-        raise ValueError(f"{where}: unknown distribution {parts[0]!r}; allowed: {allowed}")
+        raise InputError(f"{where}: unknown distribution {parts[0]!r}; allowed: {allowed}")
     values = []
     for label, text in zip(KINDS[kind], parts[1:]):
         if isinstance(spec, str):  # text numbers only in text (a tuple's "0.2" is not a number, as elsewhere)
             try:
                 v = float(text)
             except ValueError:
-                raise ValueError(f"{where}: {kind} {label} = {text!r} is not a number") from None
+                raise InputError(f"{where}: {kind} {label} = {text!r} is not a number") from None
         elif isinstance(text, numbers.Real) and not isinstance(text, (bool, np.bool_)):
             v = float(text)
         else:
-            raise ValueError(f"{where}: {kind} {label} = {text!r} is not a number")
+            raise InputError(f"{where}: {kind} {label} = {text!r} is not a number")
         if not math.isfinite(v):
-            raise ValueError(f"{where}: {kind} {label} = {v!r} is not finite")
+            raise InputError(f"{where}: {kind} {label} = {v!r} is not finite")
         values.append(v)
     a, b = values
     if kind == "uniform" and not a < b:
-        raise ValueError(f"{where}: uniform needs lo < hi, got lo = {a!r}, hi = {b!r}")
+        raise InputError(f"{where}: uniform needs lo < hi, got lo = {a!r}, hi = {b!r}")
     if kind == "normal" and not b > 0:
-        raise ValueError(f"{where}: normal needs std > 0, got std = {b!r}")
+        raise InputError(f"{where}: normal needs std > 0, got std = {b!r}")
     dist = Distribution(name, kind, a, b)
     lo = dist.support[0]  # every physical rule is a lower bound (> 0 or >= 0)
     why = physical_error(name, lo)
     if why:
         what = ("its lower bound lo" if kind == "uniform" else
                 f"mean - {TRUNCATION:g} std (normals are truncated to mean +- {TRUNCATION:g} std)")
-        raise ValueError(f"{where}: draws would not be physical: {what} = {lo!r}; {why}")
+        raise InputError(f"{where}: draws would not be physical: {what} = {lo!r}; {why}")
     return dist
 
 
@@ -179,7 +180,7 @@ def split(parameters, names) -> tuple:
     for key, value in parameters.items():
         if isinstance(value, (str, tuple, list)):
             if key not in names:
-                raise ValueError(f"unknown parameter {key!r}; allowed: {', '.join(names)}")
+                raise InputError(f"unknown parameter {key!r}; allowed: {', '.join(names)}")
             dists[key] = parse(key, value)
         else:
             fixed[key] = value

@@ -30,6 +30,7 @@ from ..contract.assumptions import physical_error
 from ..core import gains, implementation
 from ..core.implementation import Implementation
 from ..core.units import unit
+from ..contract.errors import InputError
 
 VARY = ("both", "plant", "model")
 #: the axes of the implementation model a linear map takes (actuator_lag: the same lag for both inputs)
@@ -243,7 +244,7 @@ def check_axes(gen, controller, axes, vary, nonlinear=False) -> tuple:
     """(axes, kinds): each axis' values as a float array and its kind ('parameter', 'gain', 'implementation',
     'initial'), checked (ValueError naming the axis and the value)."""
     if not isinstance(axes, dict) or not 1 <= len(axes) <= 2:
-        raise ValueError(f"axes = {axes!r}: allowed: a dict of one or two names to value arrays")
+        raise InputError(f"axes = {axes!r}: allowed: a dict of one or two names to value arrays")
     pnames = gen.parameter_names()
     gnames = gen.controller(controller)["gain_names"]
     out, kinds = {}, {}
@@ -255,63 +256,63 @@ def check_axes(gen, controller, axes, vary, nonlinear=False) -> tuple:
         elif name in IMPLEMENTATION_AXES or (nonlinear and name in NONLINEAR_IMPLEMENTATION_AXES):
             kinds[name] = "implementation"
         elif nonlinear and name.startswith(implementation.NOISE_AXIS):
-            raise ValueError(f"axis {name!r}: unknown noise channel {name[len(implementation.NOISE_AXIS):]!r}; "
+            raise InputError(f"axis {name!r}: unknown noise channel {name[len(implementation.NOISE_AXIS):]!r}; "
                              f"allowed: {', '.join(NONLINEAR_IMPLEMENTATION_AXES)}")
         elif name.startswith(NO_LINEAR_EFFECT):
-            raise ValueError(no_linear_effect(name) if not nonlinear else
+            raise InputError(no_linear_effect(name) if not nonlinear else
                              f"axis {name!r} is not an axis of a map; the implementation axes are "
                              f"{', '.join(implementation.AXES)} (set quantization and limits in implementation=)")
         elif name == "theta0":
             if not nonlinear:
-                raise ValueError("axis 'theta0' (the initial pendulum angle) needs a nonlinear map: "
+                raise InputError("axis 'theta0' (the initial pendulum angle) needs a nonlinear map: "
                                  "pvtol.nonlinear_map (CLI: --index and --runs)")
             kinds[name] = "initial"
         else:
-            raise ValueError(f"axis {name!r} is neither a parameter ({', '.join(pnames)}) nor a gain of "
+            raise InputError(f"axis {name!r} is neither a parameter ({', '.join(pnames)}) nor a gain of "
                              f"{controller} ({', '.join(gnames)})"
                              + (f", nor theta0, nor one of {', '.join(implementation.AXES)}" if nonlinear else
                                 f", nor one of {', '.join(IMPLEMENTATION_AXES)}"))
         try:
             v = np.asarray(values, dtype=float).ravel()
         except (TypeError, ValueError):
-            raise ValueError(f"axis {name!r}: values {values!r} are not numbers") from None
+            raise InputError(f"axis {name!r}: values {values!r} are not numbers") from None
         if v.size == 0:
-            raise ValueError(f"axis {name!r}: the range is empty")
+            raise InputError(f"axis {name!r}: the range is empty")
         if not np.all(np.isfinite(v)):
-            raise ValueError(f"axis {name!r}: a value is not finite ({v[~np.isfinite(v)][0]!r})")
+            raise InputError(f"axis {name!r}: a value is not finite ({v[~np.isfinite(v)][0]!r})")
         if kinds[name] == "parameter":
             for x in v:
                 why = physical_error(name, float(x))
                 if why:
-                    raise ValueError(f"axis {name!r}: value {float(x)!r} is not physical: {why}")
+                    raise InputError(f"axis {name!r}: value {float(x)!r} is not physical: {why}")
         if kinds[name] == "implementation":
             low_ok = v > 0 if name == "sample_period" else v >= 0
             if not np.all(low_ok):
                 bad = float(v[~low_ok][0])
-                raise ValueError(f"axis {name!r}: value {bad!r}; allowed: "
+                raise InputError(f"axis {name!r}: value {bad!r}; allowed: "
                                  + ("a period > 0 (s)" if name == "sample_period" else
                                     "a standard deviation >= 0 (m or rad)" if name.startswith(
                                         implementation.NOISE_AXIS) else "a number >= 0 (s)"))
         if kinds[name] == "initial" and np.any(np.abs(v) >= np.pi / 2):
-            raise ValueError("axis 'theta0': |theta0| must be < pi/2 (the pendulum above the horizontal)")
+            raise InputError("axis 'theta0': |theta0| must be < pi/2 (the pendulum above the horizontal)")
         out[name] = v
     if vary is not None and not any(k == "parameter" for k in kinds.values()):
-        raise ValueError(f"vary = {vary!r} applies to parameter axes; the axes "
+        raise InputError(f"vary = {vary!r} applies to parameter axes; the axes "
                          f"{', '.join(n for n, k in kinds.items() if k != 'parameter')} take no vary")
     if vary is not None and vary not in VARY:
-        raise ValueError(f"vary = {vary!r}; allowed: {', '.join(VARY)}")
+        raise InputError(f"vary = {vary!r}; allowed: {', '.join(VARY)}")
     n = int(np.prod([v.size for v in out.values()]))
     if n > MAX_POINTS:
-        raise ValueError(f"{n} grid points; at most {MAX_POINTS} (pvtol.studies.map_grid.MAX_POINTS)")
+        raise InputError(f"{n} grid points; at most {MAX_POINTS} (pvtol.studies.map_grid.MAX_POINTS)")
     return out, kinds
 
 
 def check_log(axes: dict, log) -> tuple:
     for name in log:
         if name not in axes:
-            raise ValueError(f"log axis {name!r} is not an axis ({', '.join(axes)})")
+            raise InputError(f"log axis {name!r} is not an axis ({', '.join(axes)})")
         if np.any(axes[name] <= 0):
-            raise ValueError(f"log axis {name!r}: its values must be > 0")
+            raise InputError(f"log axis {name!r}: its values must be > 0")
     return tuple(log)
 
 
@@ -382,7 +383,7 @@ def implementation_points(axes, kinds, base: Implementation, keywords: dict, dt=
                 seen[coords] = impl if dt is None else impl.at_step(dt)
             except ValueError as exc:
                 where = f"grid point {dict(coords)}: " if coords else ""
-                raise ValueError(f"{where}{exc}") from None
+                raise InputError(f"{where}{exc}") from None
         out.append(seen[coords])
     return out
 

@@ -31,6 +31,7 @@ from ..core import implementation as implementation_model
 # 1.6 s, which `import pvtol` (every CLI command, every sweep worker) would pay for simulate or montecarlo too
 
 from .statespace import BREAK_POINTS, statespace
+from ..contract.errors import InputError
 
 #: (loop, break point) pairs, see the module docstring
 LOOPS = (("alpha", "u_2"), ("height", "u_1"), ("height", "r_1delta"), ("flat", "r_2delta"))
@@ -219,7 +220,7 @@ def open_loop(closed: control.StateSpace, points) -> control.StateSpace:
     points = list(points)
     for pt in points:
         if pt not in BREAK_POINTS:
-            raise ValueError(f"unknown break point {pt!r}; allowed: {', '.join(BREAK_POINTS)}")
+            raise InputError(f"unknown break point {pt!r}; allowed: {', '.join(BREAK_POINTS)}")
     T = closed[points, [f"w_{pt}" for pt in points]]
     L = -control.feedback(T, np.eye(len(points)))
     return control.ss(L.A, L.B, L.C, L.D, states=closed.state_labels, inputs=[f"w_{pt}" for pt in points],
@@ -241,7 +242,7 @@ def _nyquist(L: control.StateSpace, closed_poles) -> tuple:
     candidates = [z.real for z in np.concatenate([ol, closed_poles]) if abs(z) > ORIGIN_RADIUS and z.real > 0]
     sigma = min([0.1] + [0.5 * c for c in candidates])
     if sigma <= ORIGIN_RADIUS:
-        raise ValueError(f"a pole of real part {2 * sigma:.3g} lies within the origin cluster's scale; "
+        raise InputError(f"a pole of real part {2 * sigma:.3g} lies within the origin cluster's scale; "
                          "the shifted Nyquist count cannot separate it")
     shifted = control.ss(L.A - sigma * np.eye(L.nstates), L.B, L.C, L.D)
     resp = control.nyquist_response(shifted, omega=np.concatenate([[0.0], np.logspace(-4, 4, 8000)]),
@@ -320,12 +321,12 @@ def margins(controller="adrc", *, implementation=None, parameters=None, model_pa
 
     why = not_applicable(controller)
     if why:
-        raise ValueError(why)
+        raise InputError(why)
     gen = generated or default_generated()
     _, impl = options(gen, None, implementation, shorthand, "margins", simulated=False,
                       allowed=implementation_model.KEYWORDS)
     if not impl.ideal or any(impl.actuator_lag):
-        raise ValueError(f"implementation = {impl!r}: margins are computed for the continuous loop only; for the "
+        raise InputError(f"implementation = {impl!r}: margins are computed for the continuous loop only; for the "
                          "sampled loop or actuator lags use pvtol.analyze(..., implementation=...) (spectral "
                          "radius, equivalent abscissa) and pvtol.stability_boundary (the largest stable sample "
                          "period, delay or lag)")

@@ -50,6 +50,7 @@ from ..engines.backend import check_backend
 from ..core.validation import check_generated, check_memory, integer, resolve_model_parameters, resolve_parameters
 from ..engines.seeds import uniforms
 from ..engines.wind import held, samples
+from ..contract.errors import InputError
 
 PERCENTILES = (5, 50, 95)
 #: run keys that are flags or times, not indices: counted or reported apart, not summarized
@@ -300,18 +301,18 @@ def montecarlo(controller="adrc", runs=1000, seed=0, *, scenario=None, implement
     from ..core.generated import default_generated
 
     if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
-        raise ValueError(f"runs = {runs!r} must be an integer >= 1")
+        raise InputError(f"runs = {runs!r} must be an integer >= 1")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        raise InputError(f"seed = {seed!r} must be an integer >= 0")
     chunk = CHUNK if chunk is None else chunk
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise ValueError(f"chunk = {chunk!r} must be an integer >= 1")
+        raise InputError(f"chunk = {chunk!r} must be an integer >= 1")
     if math not in MATH:
-        raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
+        raise InputError(f"math = {math!r}; allowed: {', '.join(MATH)}")
     threads = integer("threads", threads, 1, allow_none=True)
     first_run = integer("first_run", first_run, 0)
     if progress is not None and not isinstance(progress, bool):
-        raise ValueError(f"progress = {progress!r}; allowed: True, False or None")
+        raise InputError(f"progress = {progress!r}; allowed: True, False or None")
     gen = check_generated(generated) or default_generated()
     info = gen.controller(controller)
     check_backend(backend, gen)
@@ -519,13 +520,13 @@ def _rows(name, value, width, runs):
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}; allowed: {width} numbers, or one row of {width} per run") from None
+        raise InputError(f"{name} = {value!r}; allowed: {width} numbers, or one row of {width} per run") from None
     if a.ndim not in (1, 2) or a.shape[-1] != width or (a.ndim == 2 and runs is not None and a.shape[0] != runs):
         want = f"({width},) or (runs, {width})" if runs is None else f"({width},) or ({runs}, {width})"
-        raise ValueError(f"{name} has shape {a.shape}; allowed: {want}")
+        raise InputError(f"{name} has shape {a.shape}; allowed: {want}")
     if not np.isfinite(a).all():
         bad = np.argwhere(~np.isfinite(a))[0].tolist()
-        raise ValueError(f"{name}{bad} = {float(a[tuple(bad)])!r} is not finite")
+        raise InputError(f"{name}{bad} = {float(a[tuple(bad)])!r} is not finite")
     return a
 
 
@@ -597,7 +598,7 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
     chunk = integer("chunk", CHUNK if chunk is None else chunk, 1)
     threads = integer("threads", threads, 1, allow_none=True)
     if math not in MATH:
-        raise ValueError(f"math = {math!r}; allowed: {', '.join(MATH)}")
+        raise InputError(f"math = {math!r}; allowed: {', '.join(MATH)}")
     gen = check_generated(generated) or default_generated()
     info = gen.controller(controller)
     check_backend(backend, gen)
@@ -608,28 +609,28 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
     try:
         th = np.asarray(theta0, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"theta0 = {theta0!r}; allowed: a number or one per run") from None
+        raise InputError(f"theta0 = {theta0!r}; allowed: a number or one per run") from None
     if th.ndim > 1 or (th.ndim == 1 and runs is not None and th.size != runs):
-        raise ValueError(f"theta0 has shape {th.shape}; allowed: a number or ({runs or 'runs'},)")
+        raise InputError(f"theta0 has shape {th.shape}; allowed: a number or ({runs or 'runs'},)")
     sizes = {a.shape[0] for a in (p, p_model, k) if a.ndim == 2} | ({th.size} if th.ndim == 1 else set())
     if len(sizes) > 1:
-        raise ValueError(f"p, p_model, k, theta0 have rows for different numbers of runs: {sorted(sizes)}")
+        raise InputError(f"p, p_model, k, theta0 have rows for different numbers of runs: {sorted(sizes)}")
     if runs is None:
         if not sizes:
-            raise ValueError("runs = None, and no argument has a row per run: give runs")
+            raise InputError("runs = None, and no argument has a row per run: give runs")
         runs = sizes.pop()
     for label, a in (("p", p), ("p_model", p_model)):
         for j, key in enumerate(names):
             low = float(np.min(a[..., j]))
             why = physical_error(key, low)
             if why:
-                raise ValueError(f"{label}: parameter {why}")
+                raise InputError(f"{label}: parameter {why}")
     for row in np.unique(np.atleast_2d(k), axis=0):
         values = dict(zip(gain_names, row.tolist()))
         for key, rule in zip(gain_names, info["gain_rules"]):
             why = rule_error(f"k: gain {key} of {controller}", values[key], rule, values)
             if why:
-                raise ValueError(why)
+                raise InputError(why)
     scn, impl = options(gen, scenario, implementation, shorthand, "evaluate_runs",
                         allowed=tuple(a for a in SHORTHAND if a != "theta0"))
     be = backend or default_backend(gen)

@@ -25,6 +25,7 @@ from ..core.scenario import HeightProfile, reference_gains
 from .map_grid import (StabilityMap, away_from_axes, base_point, check_axes, check_log, implementation_points,
                        nominal_point, options_of, points)
 from .simulation import metric_keys
+from ..contract.errors import InputError
 
 #: the verdicts a nonlinear map can hold besides an index's mean: index -> the quantity of its map
 VERDICTS = {"diverged": ("diverged_fraction",), "settled": ("unsettled_fraction",)}
@@ -83,7 +84,7 @@ def nonlinear_map(controller, axes, index, runs, *, vary=None, seed=0, scenario=
     check(gen, controller)
     allowed = map_indices(gen, controller)
     if index not in allowed:
-        raise ValueError(f"index = {index!r}; allowed for {controller}: {', '.join(allowed)}")
+        raise InputError(f"index = {index!r}; allowed for {controller}: {', '.join(allowed)}")
     runs = integer("runs", runs, 1)
     seed = integer("seed", seed, 0)
     scn_kw, impl_kw = split(shorthand, "nonlinear_map")

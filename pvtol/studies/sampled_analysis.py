@@ -60,6 +60,7 @@ import numpy as np
 
 from ..core import implementation
 from ..core.implementation import Implementation
+from ..contract.errors import InputError
 
 #: points per chunk of a threaded evaluation (each chunk's eigenvalues are one batched LAPACK call)
 CHUNK = 256
@@ -107,7 +108,7 @@ def linearizable(gen, controller) -> None:
     """Raise ValueError unless ``controller`` has observers in linear form (the ADRC variants)."""
     entry = gen.controller(controller)["sampled"]
     if entry["observer_matrices_function"] is None:
-        raise ValueError(
+        raise InputError(
             f"controller {controller!r}: the sliding-mode law has no linearization (its switching term is a sign "
             "function of the sliding surfaces), so its sampled-data loop, delay and actuator lags have no "
             "eigenvalues; study them by simulation instead: pvtol.simulate(controller, sample_period=..., "
@@ -268,7 +269,7 @@ def point_matrix(J: dict, impl: Implementation, blocks=None) -> np.ndarray:
 def discrete_matrix(J: dict, impl: Implementation, blocks=None) -> np.ndarray:
     """M of s_{k+1} = M s_k at one point with a sample period (``point_matrices``)."""
     if impl.sample_period is None:
-        raise ValueError("discrete_matrix needs an implementation with a sample period")
+        raise InputError("discrete_matrix needs an implementation with a sample period")
     return point_matrix(J, impl, blocks)
 
 

@@ -27,6 +27,7 @@ from ..engines.select import default_backend
 from ..engines.backend import check_backend, sampled_state_names
 from ..core.validation import (check_generated, check_memory, finite_scalar, resolve_model_parameters,
                                resolve_parameters, wind_seed as check_wind_seed)
+from ..contract.errors import InputError
 
 #: What every run reports besides its controller's indices (``index_names`` in the manifest):
 #: largest |x_v| and |theta|, lowest y_v, whether y_v went below the ground (y_v < 0: the
@@ -202,7 +203,7 @@ def initial_state(gen, controller, theta0) -> np.ndarray:
     lay = _layout(gen, controller)
     theta0 = finite_scalar("theta0", theta0)
     if abs(theta0) >= math.pi / 2:
-        raise ValueError(f"theta0 = {theta0!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
+        raise InputError(f"theta0 = {theta0!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
     x0 = np.zeros(lay.n_xa)
     x0[lay.i_theta] = theta0
     return x0
@@ -256,7 +257,7 @@ def _run_inputs(gen, controller, scn, windy: bool) -> _Run:
     xa0 = initial_state(gen, controller, scn.theta0)
     first, why = health(gen, xa0[None, :], lay.state_names)
     if first is not None:
-        raise ValueError(f"the initial state is already outside the admissible region: {why}")
+        raise InputError(f"the initial state is already outside the admissible region: {why}")
     hold = scn.wind_hold() if windy else 1
     xa0.flags.writeable = False
     return _Run(n_steps=n_steps, dt=dt, hold=hold, xa0=xa0)
@@ -364,7 +365,7 @@ def check_step(gen, controller, p, pm, k, dt) -> None:
     """
     error, warning = _step_verdict(gen, controller, p.tobytes(), pm.tobytes(), k.tobytes(), float(dt))
     if error:
-        raise ValueError(error)
+        raise InputError(error)
     if warning:
         warnings.warn(warning, RuntimeWarning, stacklevel=3)
 

@@ -38,6 +38,7 @@ from . import sampled_analysis
 from .equilibrium import _functions, _params, converged, no_equilibrium
 from .map_grid import (IMPLEMENTATION_AXES, NO_LINEAR_EFFECT, StabilityMap, away_from_axes, base_point, check_axes,
                        check_log, implementation_points, no_linear_effect, nominal_point, options_of, points)
+from ..contract.errors import InputError
 
 _MAPS: dict = {}
 
@@ -189,7 +190,7 @@ def _settings(axes, kinds, base, keywords=None):
             return None
     if "delay" in impl and base.sample_period is None and "sample_period" not in impl and \
             keywords.get("sample_period") is None:
-        raise ValueError("axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...) "
+        raise InputError("axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...) "
                          "(CLI: --sample-period) or a sample_period axis")
     return implementation_points(axes, kinds, base, keywords)
 
@@ -259,7 +260,7 @@ def stability_map(controller, axes, vary=None, *, implementation=None, parameter
         deprecated("stability_map(index=..., runs=...)", "pvtol.nonlinear_map(controller, axes, index, runs, ...)")
         index, runs = shorthand.pop("index", None), shorthand.pop("runs", None)
         if index is None:
-            raise ValueError("runs is for nonlinear maps: give index= too (pvtol.nonlinear_map; CLI: --index)")
+            raise InputError("runs is for nonlinear maps: give index= too (pvtol.nonlinear_map; CLI: --index)")
         return nonlinear_map(controller, axes, index, runs, vary=vary, implementation=implementation,
                              parameters=parameters, model_parameters=model_parameters, gains_override=gains_override,
                              generated=generated, log=log, **shorthand)
@@ -267,10 +268,10 @@ def stability_map(controller, axes, vary=None, *, implementation=None, parameter
     check(gen, controller)
     for key in NO_LINEAR_EFFECT:
         if shorthand.get(key) is not None:
-            raise ValueError(f"{key} = {shorthand[key]!r} given to a linear map: {key} has no effect on the loop "
+            raise InputError(f"{key} = {shorthand[key]!r} given to a linear map: {key} has no effect on the loop "
                              "linearized at hover; use pvtol.nonlinear_map (CLI: --index) or leave it out")
     if shorthand.get("dt") is not None:
-        raise ValueError(f"dt = {shorthand['dt']!r} is the RK4 step of a nonlinear map's runs: a linear map has "
+        raise InputError(f"dt = {shorthand['dt']!r} is the RK4 step of a nonlinear map's runs: a linear map has "
                          "no time step (pvtol.nonlinear_map takes it)")
     _, keywords = split(shorthand, "stability_map",
                         allowed=tuple(k for k in implementation_model.KEYWORDS if k not in NO_LINEAR_EFFECT))
@@ -433,15 +434,15 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
     """
     if axis not in IMPLEMENTATION_AXES:
         if isinstance(axis, str) and axis.startswith(NO_LINEAR_EFFECT):
-            raise ValueError(no_linear_effect(axis))
-        raise ValueError(f"axis = {axis!r}; allowed: {', '.join(IMPLEMENTATION_AXES)}")
+            raise InputError(no_linear_effect(axis))
+        raise InputError(f"axis = {axis!r}; allowed: {', '.join(IMPLEMENTATION_AXES)}")
     if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
-        raise ValueError(f"points = {points!r}; allowed: an integer >= 2")
+        raise InputError(f"points = {points!r}; allowed: an integer >= 2")
     if axis == "delay":
         impl = kwargs.get("implementation")
         T = kwargs.get("sample_period", None if impl is None else impl.sample_period)
         if T is None:
-            raise ValueError("axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...)"
+            raise InputError("axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...)"
                              " or sample_period=")
         default = (0.0, float(T))
     else:
@@ -450,9 +451,9 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
     hi = default[1] if hi is None else hi
     for nm, v in (("lo", lo), ("hi", hi)):
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
-            raise ValueError(f"{nm} = {v!r}; allowed: a finite number")
+            raise InputError(f"{nm} = {v!r}; allowed: a finite number")
     if not lo < hi:
-        raise ValueError(f"lo = {lo!r}, hi = {hi!r}; allowed: lo < hi")
+        raise InputError(f"lo = {lo!r}, hi = {hi!r}; allowed: lo < hi")
     grid = np.linspace(float(lo), float(hi), points)
     m = stability_map(controller, {axis: grid}, **kwargs)
     b = m.boundaries[axis][0]

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..core import gains
 from ..core.controllers import check
+from ..contract.errors import InputError
 
 #: documented orders of the symbolic linearizations (see the generated modules' docstrings)
 _REDUCED = ["x_1", "x_2", "y_1", "y_2", "theta_1", "theta_2"]
@@ -128,13 +129,13 @@ def hover_loop(controller, parameters=None, gains_override=None, generated=None,
     check(gen, controller)
     tag = controller.replace("-", "_")
     if f"controller_{tag}_loops" not in gen.function_names():
-        raise ValueError(
+        raise InputError(
             f"{controller}: no linearization at hover: its law is discontinuous (sign functions of the "
             "sliding surfaces (A4)-(A5)), so it has no Jacobian there" if controller.startswith("smc")
             else f"{controller}: {gen.directory} has no controller_{tag}_loops: run `make derive`")
     amplitude = gen.controller(controller)["reference_amplitude"]
     if gains_override and amplitude in gains_override:
-        raise ValueError(f"gains_override: {amplitude} is 0 at hover (zero reference); "
+        raise InputError(f"gains_override: {amplitude} is 0 at hover (zero reference); "
                          "it cannot be overridden in a linearization at hover")
     p = resolve_parameters(gen, parameters)
     p_model = resolve_model_parameters(gen, model_parameters, p)
@@ -156,12 +157,12 @@ def hover_loop(controller, parameters=None, gains_override=None, generated=None,
                       ["x", "d", "w"], ["xdot", "z", "c", "u"])
     eq = hover_equilibrium(gen, controller, p, p_model, k)
     if not eq.found:
-        raise ValueError(f"{controller}: {eq.reason}; the hover linearization needs one")
+        raise InputError(f"{controller}: {eq.reason}; the hover linearization needs one")
     x0 = eq.x
     at = rhs(x=x0, d=np.zeros(len(WIND)), w=np.zeros(len(BREAK_POINTS)))
     residual = np.abs(np.array(at["xdot"], dtype=float)).max()
     if not residual < 1e-9:
-        raise ValueError(f"{controller}: the hover state is not an equilibrium of the loop with its breaking "
+        raise InputError(f"{controller}: the hover state is not an equilibrium of the loop with its breaking "
                          f"points (|xdot| = {residual:.3g}); the hover linearization needs one")
     return HoverLoop(controller, p, k, x0, np.array(at["u"], dtype=float).ravel(),
                      np.array(at["c"], dtype=float).ravel(), names, rhs)
@@ -204,7 +205,7 @@ def hover_input(gen, p) -> np.ndarray:
         u0 = u0 - np.linalg.lstsq(J, r.ravel(), rcond=None)[0]
     residual = np.abs(np.array(step(u0)[0], dtype=float)).max()
     if not residual < 1e-9:
-        raise ValueError(f"plant_ode: no input holds the plant at rest at hover at these parameters "
+        raise InputError(f"plant_ode: no input holds the plant at rest at hover at these parameters "
                          f"(|xdot| = {residual:.3g})")
     return u0
 
@@ -273,17 +274,17 @@ def statespace(name, parameters=None, gains_override=None, generated=None, model
     if isinstance(name, str) and name.startswith("closed_loop_"):
         controller = name[len("closed_loop_"):].replace("_", "-")
         if controller not in gen.controller_names():
-            raise ValueError(f"unknown system {name!r}; allowed: {', '.join(system_names(gen))}")
+            raise InputError(f"unknown system {name!r}; allowed: {', '.join(system_names(gen))}")
         return _closed_loop(hover_loop(controller, parameters, gains_override, gen, model_parameters))
     if gains_override:
-        raise ValueError(f"gains_override applies to the closed loops only, not to {name!r}")
+        raise InputError(f"gains_override applies to the closed loops only, not to {name!r}")
     if model_parameters is not None:
-        raise ValueError(f"model_parameters applies to the closed loops only, not to {name!r} (a model of the plant)")
+        raise InputError(f"model_parameters applies to the closed loops only, not to {name!r} (a model of the plant)")
     p = resolve_parameters(gen, parameters)
     if name == "plant_ode":
         return _plant(gen, p)
     if name not in LINEARIZATIONS:
-        raise ValueError(f"unknown system {name!r}; allowed: {', '.join(system_names(gen))}")
+        raise InputError(f"unknown system {name!r}; allowed: {', '.join(system_names(gen))}")
     out = gen.load(name)(p=p)
     systems = []
     for a, b, states, inputs, paper in LINEARIZATIONS[name]:

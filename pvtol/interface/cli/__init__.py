@@ -19,6 +19,7 @@ import argparse
 import sys
 import warnings
 
+from ...contract.errors import InputError
 from ...core.generated import GeneratedMismatchError
 from ...engines.toolchain import CompilerUnavailable
 from . import analyze, convergence, export, maps, margins, montecarlo, simulate, sweep, tune, vehicle
@@ -75,9 +76,10 @@ def main(argv=None) -> int:
     -------
     int
         Exit status: 0; 1 where a command's result is a failure it reports (an infeasible tune, an
-        analysis without eigenvalues); 2 after one line on stderr for bad input (a ValueError of
-        pvtol's checks, argparse's own), a generated/ that does not match, an unusable compiler or
-        an output path that cannot be written; 130 on Ctrl-C.
+        analysis without eigenvalues); 2 after one line on stderr for bad input (pvtol's InputError,
+        argparse's own), a generated/ that does not match, an unusable compiler or an output path
+        that cannot be written; 130 on Ctrl-C. Any other exception propagates with its traceback:
+        it is a bug.
     """
     shown = warnings.showwarning
     warnings.showwarning = _one_line
@@ -87,7 +89,7 @@ def main(argv=None) -> int:
             return args.func(args)
         except SystemExit as exc:  # argparse's own exit (--help, a bad option: status 2), or a parser.error
             return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-    except (ValueError, GeneratedMismatchError, CompilerUnavailable) as exc:
+    except (InputError, GeneratedMismatchError, CompilerUnavailable) as exc:
         print(f"pvtol: error: {exc}", file=sys.stderr)
     except OSError as exc:
         print(f"pvtol: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from . import options as opt
+from ...contract.errors import InputError
 
 
 def register(sub, names) -> None:
@@ -35,7 +36,7 @@ def run(args) -> int:
     if args.margins:
         return margins.run(args)
     if args.out:
-        raise ValueError("--out DIR is for the margins' plots: `pvtol margins --out DIR` (or analyze --margins)")
+        raise InputError("--out DIR is for the margins' plots: `pvtol margins --out DIR` (or analyze --margins)")
     path = opt.gains_file(args, args.controller)
     scenario, implementation = opt.study_options(args, "analyze", simulated=False)
     res = analyze(args.controller, scenario=scenario, implementation=implementation,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from . import options as opt
+from ...contract.errors import InputError
 
 
 def register(sub, names) -> None:
@@ -33,7 +34,7 @@ def run(args) -> int:
 
     gen = default_generated()
     if args.parameters:
-        raise ValueError("--parameter: the flight code holds the controller's model only; give --model-parameter")
+        raise InputError("--parameter: the flight code holds the controller's model only; give --model-parameter")
     _, implementation = opt.study_options(args, "export", simulated=False)
     exp = export(args.controller, out=args.out, implementation=implementation, precision=args.precision,
                  gains_override=opt.gains(args, args.controller, gen=gen), model_parameters=args.model_parameters,

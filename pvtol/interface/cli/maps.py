@@ -8,6 +8,7 @@ import numpy as np
 
 from . import options as opt
 from . import values
+from ...contract.errors import InputError
 
 
 def register(sub, names) -> None:
@@ -48,14 +49,14 @@ def run(args) -> int:
 
     axes = dict(args.axis)
     if args.runs is not None and args.index is None:
-        raise ValueError("--runs is for nonlinear maps: give --index too (e.g. --index diverged)")
+        raise InputError("--runs is for nonlinear maps: give --index too (e.g. --index diverged)")
     if args.index is not None and args.runs is None:
-        raise ValueError(f"--index {args.index} needs --runs N: the crosswind runs per grid point")
+        raise InputError(f"--index {args.index} needs --runs N: the crosswind runs per grid point")
     given = opt.shorthand(args)
     if args.index is None:
         for key, flag in opt.FLAGS.items():
             if key in given and key in ("dt", "horizon", "theta0", "noise", "quantization", "limits"):
-                raise ValueError(f"{flag} is for nonlinear maps (--index): "
+                raise InputError(f"{flag} is for nonlinear maps (--index): "
                                  + ("a linear map has no time step or horizon" if key in ("dt", "horizon", "theta0")
                                     else f"{key} has no effect on the loop linearized at hover"))
     opt.check_directory("--out", Path(args.out))

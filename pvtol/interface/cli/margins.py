@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from . import options as opt
+from ...contract.errors import InputError
 
 
 def register(sub, names) -> None:
@@ -35,7 +36,7 @@ def run(args) -> int:
 
     why = not_applicable(args.controller)
     if why:
-        raise ValueError(why)
+        raise InputError(why)
     if args.out:
         opt.check_directory("--out", Path(args.out))
     _, implementation = opt.study_options(args, "margins", simulated=False)

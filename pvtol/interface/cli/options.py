@@ -19,6 +19,7 @@ from ...core.deprecation import deprecated
 from ...core.defaults import controller_names
 from ...core.generated import GeneratedMismatchError, default_generated
 from . import values
+from ...contract.errors import InputError
 
 #: the flag of each field of the scenario and of the implementation
 FLAGS = {"dt": "--dt", "horizon": "--horizon", "theta0": "--theta0",
@@ -78,7 +79,7 @@ def check_directory(option: str, path: Path, label: str | None = None) -> None:
         if a.exists():
             if not a.is_dir():
                 what = "exists and is not a directory" if a == path and label is None else f"{a} is not a directory"
-                raise ValueError(f"{label or f'{option} {path}'}: {what}")
+                raise InputError(f"{label or f'{option} {path}'}: {what}")
             return
 
 
@@ -86,7 +87,7 @@ def check_file(option: str, path) -> Path:
     """The path of an output file, checked before a long run: not a directory, its parent creatable."""
     path = Path(path)
     if path.is_dir():
-        raise ValueError(f"{option} {path}: is a directory; give a file path")
+        raise InputError(f"{option} {path}: is a directory; give a file path")
     check_directory(option, path.parent, f"{option} {path}")
     return path
 
@@ -229,7 +230,7 @@ def gains_items(args) -> list:
         if sep and name in names and path:
             out.append((name, path))
         elif sep and not path and name in names:
-            raise ValueError(f"--gains {text!r}: expected NAME=FILE, e.g. --gains {name}=tuned.toml")
+            raise InputError(f"--gains {text!r}: expected NAME=FILE, e.g. --gains {name}=tuned.toml")
         else:
             out.append((None, text))
     return out
@@ -239,12 +240,12 @@ def gains_file(args, controller):
     """The gains file of ``--gains`` for a command of one ``controller`` (None without the option)."""
     items = gains_items(args)
     if len(items) > 1:
-        raise ValueError(f"--gains is given {len(items)} times; this command runs one controller: give one file")
+        raise InputError(f"--gains is given {len(items)} times; this command runs one controller: give one file")
     if not items:
         return None
     name, path = items[0]
     if name is not None and name != controller:
-        raise ValueError(f"--gains {name}={path}: this command runs {controller} (--controller), not {name}")
+        raise InputError(f"--gains {name}={path}: this command runs {controller} (--controller), not {name}")
     return path
 
 
@@ -265,7 +266,7 @@ def check_gain_values(args, controllers, gen=None) -> None:
     allowed = sorted({n for c in controllers for n in gen.controller(c)["gain_names"]})
     unknown = [k for k in given if k not in allowed]
     if unknown:
-        raise ValueError(f"--gain {unknown[0]}: not a gain of {', '.join(controllers)}; allowed: {', '.join(allowed)}")
+        raise InputError(f"--gain {unknown[0]}: not a gain of {', '.join(controllers)}; allowed: {', '.join(allowed)}")
 
 
 _FROM_ARGS = object()

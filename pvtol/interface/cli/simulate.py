@@ -10,6 +10,7 @@ from pathlib import Path
 from . import options as opt
 from . import values
 from .tables import BELOW_GROUND_NOTE, columns, metrics_table
+from ...contract.errors import InputError
 
 DEFAULT_WIND_SEED = 1
 
@@ -53,15 +54,15 @@ def _variants(args, controllers) -> list:
     items = opt.gains_items(args)
     bare = [path for name, path in items if name is None]
     if len(bare) > 1:
-        raise ValueError(f"--gains FILE is given {len(bare)} times without NAME=: give each file to its controller, "
+        raise InputError(f"--gains FILE is given {len(bare)} times without NAME=: give each file to its controller, "
                          f"e.g. --gains adrc={bare[0]}")
     if bare:
         if len(bare) < len(items):
-            raise ValueError(f"--gains {bare[0]} (for every controller) and --gains NAME=FILE together: "
+            raise InputError(f"--gains {bare[0]} (for every controller) and --gains NAME=FILE together: "
                              f"give every file as NAME=FILE")
         cannot = [c for c in controllers if not takes_gains_file(default_generated(), c)]
         if cannot:
-            raise ValueError(f"--gains {bare[0]}: a gains file without NAME= is for every controller run "
+            raise InputError(f"--gains {bare[0]}: a gains file without NAME= is for every controller run "
                              f"({', '.join(controllers)}), and {', '.join(cannot)} takes no gains file (only the "
                              f"ADRC variants do); give it to one controller with --gains NAME=FILE, e.g. "
                              f"--gains adrc={bare[0]}")
@@ -98,7 +99,7 @@ def run(args) -> int:
     names = [variant_name(c, path) for c, path in variants]
     for i, n in enumerate(names):
         if n in names[:i]:
-            raise ValueError(f"--gains: the run {n!r} is given twice")
+            raise InputError(f"--gains: the run {n!r} is given twice")
     overrides = [opt.gains(args, c, path, gen) for c, path in variants]  # bad files fail here
     labels = [label(c, None if path is None else Path(path).name) for c, path in variants]
     scenario, implementation = opt.study_options(args, "simulate")  # bad flags fail before any run

@@ -6,6 +6,7 @@ import sys
 
 from . import options as opt
 from . import values
+from ...contract.errors import InputError
 
 
 def register(sub, names) -> None:
@@ -42,7 +43,7 @@ def run(args) -> int:
 
     if args.example:
         if args.spec or args.out or args.plot:
-            raise ValueError("--example takes no spec, --out or --plot: `pvtol sweep --example > spec.toml`")
+            raise InputError("--example takes no spec, --out or --plot: `pvtol sweep --example > spec.toml`")
         from ...studies.sweeps.spec import EXAMPLE_SPEC
 
         sys.stdout.write(EXAMPLE_SPEC.read_text())
@@ -50,12 +51,12 @@ def run(args) -> int:
     if args.plot:
         deprecated("`pvtol sweep --plot DIR`", "`pvtol sweep-plot DIR`")
         if args.spec or args.out or args.scheduler or args.workers:
-            raise ValueError("--plot DIR takes no spec, --out, --scheduler or --workers: "
+            raise InputError("--plot DIR takes no spec, --out, --scheduler or --workers: "
                              "`pvtol sweep-plot DIR` draws the sweep in DIR")
         args.directory = args.plot
         return run_plot(args)
     if not args.spec or not args.out:
-        raise ValueError("expected `pvtol sweep SPEC.toml --out DIR` (`pvtol sweep --example > SPEC.toml` writes an "
+        raise InputError("expected `pvtol sweep SPEC.toml --out DIR` (`pvtol sweep --example > SPEC.toml` writes an "
                          "example spec; `pvtol sweep-plot DIR` draws a sweep)")
     keywords = opt.shorthand(args)  # checked with the spec's dt, per point, by pvtol.sweep
     try:

@@ -9,6 +9,7 @@ import sys
 from ...core.deprecation import deprecated
 from . import options as opt
 from . import values
+from ...contract.errors import InputError
 
 
 class _GainOrVaried(values.NamedValues):
@@ -74,7 +75,7 @@ def run(args) -> int:
     if isinstance(args.json, str):  # the old `--json FILE`: the whole result into FILE
         deprecated("--json FILE", "--json-out FILE (--json alone prints the result as JSON on stdout)")
         if args.json_out:
-            raise ValueError("--json FILE and --json-out FILE together: give --json-out FILE only")
+            raise InputError("--json FILE and --json-out FILE together: give --json-out FILE only")
         args.json_out, args.json = args.json, False
     outs = [(o, p) for o, p in ((opt.spelling(args, "gains_out", "--gains-out"), args.gains_out),
                                 ("--plot", args.plot), ("--json-out", args.json_out)) if p]

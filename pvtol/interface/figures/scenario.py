@@ -6,6 +6,7 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
+from ...contract.errors import InputError
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -218,7 +219,7 @@ def plot_run(result, path=None, panels=RUN_PANELS):
     """
     unknown = [p for p in panels if p not in result.state_names and p not in result.signals]
     if unknown:
-        raise ValueError(f"panels: unknown name(s) {', '.join(map(repr, unknown))}; allowed: the states "
+        raise InputError(f"panels: unknown name(s) {', '.join(map(repr, unknown))}; allowed: the states "
                          f"{', '.join(result.state_names)} and the signals {', '.join(result.signals)}")
     fig, axes = plt.subplots(len(panels), 1, figsize=(7, 1.9 * len(panels)), sharex=True, squeeze=False)
     for ax, name in zip(axes[:, 0], panels):

@@ -31,6 +31,7 @@ from ...core.options import split as split_shorthand
 from .spec import load_spec
 from .store import DamagedPart, Store
 from .tasks import evaluate, prepare, split
+from ...contract.errors import InputError
 
 #: seconds to wait for a scheduler to answer before saying it is unreachable
 CONNECT_TIMEOUT = 5
@@ -277,7 +278,7 @@ def _client(scheduler, workers, spec, gen):
         try:
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s")
         except (OSError, TimeoutError) as exc:
-            raise ValueError(f"scheduler {scheduler!r}: no Dask scheduler answered within {CONNECT_TIMEOUT} s "
+            raise InputError(f"scheduler {scheduler!r}: no Dask scheduler answered within {CONNECT_TIMEOUT} s "
                              f"({exc}); start one (`dask scheduler`) or check the address") from None
         if workers:
             try:
@@ -285,10 +286,10 @@ def _client(scheduler, workers, spec, gen):
             except (TimeoutError, OSError):
                 have = len(client.scheduler_info()["workers"])
                 client.close()
-                raise ValueError(f"workers = {workers}: the scheduler {scheduler} has {have} worker(s) after "
+                raise InputError(f"workers = {workers}: the scheduler {scheduler} has {have} worker(s) after "
                                  f"{WORKERS_TIMEOUT} s") from None
         return client, None
-    raise ValueError(f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', or None for a "
+    raise InputError(f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', or None for a "
                      "local cluster")
 
 
@@ -298,10 +299,10 @@ def _check_arguments(scheduler, workers, progress):
     workers = integer("workers", workers, 1, allow_none=True)
     if scheduler is not None:
         if not isinstance(scheduler, str) or "://" not in scheduler and ":" not in scheduler:
-            raise ValueError(f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', "
+            raise InputError(f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', "
                              "or None for a local cluster")
     if progress is not None and not isinstance(progress, bool):
-        raise ValueError(f"progress = {progress!r}; allowed: True, False or None")
+        raise InputError(f"progress = {progress!r}; allowed: True, False or None")
     return workers
 
 

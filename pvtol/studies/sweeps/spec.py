@@ -47,6 +47,8 @@ Every point's implementation is checked as ``pvtol.montecarlo`` would
 
 from __future__ import annotations
 
+from ...contract.errors import InputError
+
 import hashlib
 import itertools
 import json
@@ -83,7 +85,7 @@ DEFAULT_BLOCK = 1000
 EXAMPLE_SPEC = Path(__file__).parent / "example.toml"
 
 
-class SpecError(ValueError):
+class SpecError(InputError):
     """A bad sweep spec; the message names the key, the value and what is allowed."""
 
 

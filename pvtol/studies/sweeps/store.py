@@ -29,6 +29,8 @@ summary reads them is set aside and computed again the same way.
 
 from __future__ import annotations
 
+from ...contract.errors import InputError
+
 import json
 import os
 import time
@@ -55,7 +57,7 @@ WRITE_OPTIONS = {"write_page_checksum": True}
 READ_OPTIONS = {"page_checksum_verification": True}
 
 
-class SweepDirectoryError(ValueError):
+class SweepDirectoryError(InputError):
     """The output directory cannot take this sweep (another study's, or not a sweep directory)."""
 
 

@@ -20,6 +20,7 @@ import tomllib
 from pathlib import Path
 
 from ...contract.assumptions import DESIGN_SCHEMA, renamed_key_error
+from ...contract.errors import InputError
 
 #: the tables of design.toml that a gains file holds, every key of each
 GAIN_TABLES = ("alpha_loop", "height_loop", "flat_loop")
@@ -42,39 +43,39 @@ def read_tables(path) -> dict:
     try:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"gains file {path}: no such file") from None
+        raise InputError(f"gains file {path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"gains file {path}: cannot be read ({exc})") from None
+        raise InputError(f"gains file {path}: cannot be read ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"gains file {path}: not valid TOML ({exc})") from None
+        raise InputError(f"gains file {path}: not valid TOML ({exc})") from None
     for table in data:
         if table not in GAIN_TABLES:
-            raise ValueError(f"gains file {path}: unknown table [{table}]; allowed: "
+            raise InputError(f"gains file {path}: unknown table [{table}]; allowed: "
                              + ", ".join(f"[{t}]" for t in GAIN_TABLES))
     out = {}
     for table in GAIN_TABLES:
         given = data.get(table)
         if not isinstance(given, dict):
-            raise ValueError(f"gains file {path}: table [{table}] is missing (a gains file holds every key of "
+            raise InputError(f"gains file {path}: table [{table}] is missing (a gains file holds every key of "
                              + ", ".join(f"[{t}]" for t in GAIN_TABLES) + ")")
         keys = DESIGN_SCHEMA[table]
         for key in given:
             renamed = renamed_key_error(table, key)
             if renamed:
-                raise ValueError(f"gains file {path}: {renamed}")
+                raise InputError(f"gains file {path}: {renamed}")
             if key not in keys:
-                raise ValueError(f"gains file {path}: unknown key {key!r} in [{table}]; allowed keys: "
+                raise InputError(f"gains file {path}: unknown key {key!r} in [{table}]; allowed keys: "
                                  + ", ".join(keys))
         out[table] = {}
         for key, kind in keys.items():
             if key not in given:
-                raise ValueError(f"gains file {path}: key {key!r} missing from [{table}]")
+                raise InputError(f"gains file {path}: key {key!r} missing from [{table}]")
             raw = given[key]
             where = f"[{table}] {key}"
             if kind.startswith("vector:"):
                 n = int(kind.split(":")[1])
                 if not isinstance(raw, list) or len(raw) != n:
-                    raise ValueError(f"gains file {path}: {where} = {raw!r}; allowed: a list of {n} numbers")
+                    raise InputError(f"gains file {path}: {where} = {raw!r}; allowed: a list of {n} numbers")
                 out[table][key] = [_number(path, f"{where}[{i}]", v) for i, v in enumerate(raw)]
             else:
                 out[table][key] = _number(path, where, raw)
@@ -83,9 +84,9 @@ def read_tables(path) -> dict:
 
 def _number(path, where, raw) -> float:
     if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-        raise ValueError(f"gains file {path}: {where} = {raw!r} is not a number")
+        raise InputError(f"gains file {path}: {where} = {raw!r} is not a number")
     if not math.isfinite(raw):
-        raise ValueError(f"gains file {path}: {where} = {raw!r} is not finite")
+        raise InputError(f"gains file {path}: {where} = {raw!r} is not finite")
     return float(raw)
 
 
@@ -122,7 +123,7 @@ def load_gains(path, controller: str = "adrc", generated=None) -> dict:
     gen = check_generated(generated) or default_generated()
     sources = _sources(gen, controller)
     if not sources:
-        raise ValueError(f"gains file {path}: {controller} has no gains in "
+        raise InputError(f"gains file {path}: {controller} has no gains in "
                          + ", ".join(f"[{t}]" for t in GAIN_TABLES) + "; such files are for the ADRC variants ("
                          + ", ".join(c for c in gen.controller_names() if _sources(gen, c)) + ")")
     tables = read_tables(path)
@@ -133,7 +134,7 @@ def load_gains(path, controller: str = "adrc", generated=None) -> dict:
     try:
         gain_vector(gen, controller, gen.default_parameters(), out)
     except ValueError as exc:
-        raise ValueError(f"gains file {path}: {exc}") from None
+        raise InputError(f"gains file {path}: {exc}") from None
     return out
 
 
@@ -142,7 +143,7 @@ def gains_toml(gains: dict, controller: str, gen, header: str = "") -> str:
     sources = _sources(gen, controller)
     missing = [n for n, _ in sources if n not in gains]
     if missing:
-        raise ValueError(f"gains: {', '.join(missing)} missing; a gains file holds every loop gain")
+        raise InputError(f"gains: {', '.join(missing)} missing; a gains file holds every loop gain")
     tables: dict = {t: {} for t in GAIN_TABLES}
     for name, src in sources:
         entry = tables[src[0]]

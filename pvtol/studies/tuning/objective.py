@@ -46,6 +46,7 @@ from ...engines.backend import initial_accumulator, sampled_state_names
 from ...engines.compiled import CFunction
 from ...engines.toolchain import CompilerUnavailable, cache_dir, load_library
 from ...core.controllers import tag
+from ...contract.errors import InputError
 
 #: the index of ``[tuning]`` weight ``w_<name>`` of design.toml
 WEIGHTED = ("int_alpha_sq", "ise_ey", "int_u1_sq", "int_u2_sq")
@@ -67,17 +68,17 @@ def weight_vector(gen, controller, weights=None) -> np.ndarray:
     given = {n: gen.design["tuning"][f"w_{n}"] for n in WEIGHTED}
     if weights is not None:
         if not isinstance(weights, dict):
-            raise ValueError(f"weights = {weights!r}; allowed: a dict {{index: weight}} with indices from "
+            raise InputError(f"weights = {weights!r}; allowed: a dict {{index: weight}} with indices from "
                              f"{', '.join(WEIGHTED)}")
         for key, value in weights.items():
             if key not in WEIGHTED:
-                raise ValueError(f"unknown index {key!r} in weights; allowed: {', '.join(WEIGHTED)}")
+                raise InputError(f"unknown index {key!r} in weights; allowed: {', '.join(WEIGHTED)}")
             v = finite_scalar(f"weights[{key!r}]", value)
             if v < 0:
-                raise ValueError(f"weights[{key!r}] = {value!r}; allowed: a number >= 0")
+                raise InputError(f"weights[{key!r}] = {value!r}; allowed: a number >= 0")
             given[key] = v
         if not any(given[n] > 0 for n in WEIGHTED):
-            raise ValueError("weights: every weight is 0; allowed: at least one weight > 0")
+            raise InputError("weights: every weight is 0; allowed: at least one weight > 0")
     return np.array([given.get(n, 0.0) for n in names], dtype=float)
 
 
@@ -92,7 +93,7 @@ TUNE_CFLAGS = ("-fno-tree-loop-vectorize",)
 def check_differentiable(impl) -> None:
     """Refuse (ValueError) an implementation model whose objective is not differentiated (``build_functions``)."""
     if impl is not None and not impl.ideal and impl.discretization != "forward-euler":
-        raise ValueError(f"discretization = {impl.discretization!r}: the tuning gradient differentiates the "
+        raise InputError(f"discretization = {impl.discretization!r}: the tuning gradient differentiates the "
                          "discrete observer of 'forward-euler' only (the zero-order hold's matrix exponential "
                          "is not built symbolically); allowed under tune: 'forward-euler'")
 

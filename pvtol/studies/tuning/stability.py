@@ -45,6 +45,7 @@ from scipy.sparse.csgraph import connected_components
 
 
 from ..equilibrium import _params, hover_equilibrium, hover_rhs
+from ...contract.errors import InputError
 
 #: eigenvalues within CLUSTER_TOL * (1 + |lambda|) of each other form one cluster
 CLUSTER_TOL = 1e-3
@@ -221,7 +222,7 @@ class SampledHoverStability:
         from .. import sampled_analysis
 
         if implementation.sample_period is None:
-            raise ValueError("SampledHoverStability needs an implementation with a sample period")
+            raise InputError("SampledHoverStability needs an implementation with a sample period")
         self.gen, self.controller, self.impl = gen, controller, implementation
         self.p, self.p_model = np.asarray(p, dtype=float), np.asarray(p_model, dtype=float)
         self.beta, self.dt, self.wrt = float(beta), float(dt), wrt

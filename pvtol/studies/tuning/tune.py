@@ -57,6 +57,7 @@ from ...core.validation import check_generated, finite_scalar, integer, resolve_
 from .gains_file import GAIN_TABLES, gains_toml, write_text_atomic
 from .objective import RunSet, check_differentiable, weight_vector
 from .stability import HoverStability, SampledHoverStability
+from ...contract.errors import InputError
 
 #: phase 2: trust box (in log k) of each SLSQP round, iterations a round, least relative gain a round
 TRUST_STEP = math.log(2.0)
@@ -101,24 +102,24 @@ def check_box(gen, box) -> dict:
     if box is None:
         return {}
     if not isinstance(box, dict):
-        raise ValueError(f"box = {box!r}; allowed: a dict {{parameter: (lo, hi)}} with parameters from "
+        raise InputError(f"box = {box!r}; allowed: a dict {{parameter: (lo, hi)}} with parameters from "
                          f"{', '.join(gen.parameter_names())}")
     out = {}
     for name, rng in box.items():
         if name not in gen.parameter_names():
-            raise ValueError(f"box: unknown parameter {name!r}; allowed: {', '.join(gen.parameter_names())}")
+            raise InputError(f"box: unknown parameter {name!r}; allowed: {', '.join(gen.parameter_names())}")
         try:
             lo, hi = rng
         except (TypeError, ValueError):
-            raise ValueError(f"box[{name!r}] = {rng!r}; allowed: a pair (lo, hi)") from None
+            raise InputError(f"box[{name!r}] = {rng!r}; allowed: a pair (lo, hi)") from None
         lo, hi = finite_scalar(f"box[{name!r}] lo", lo), finite_scalar(f"box[{name!r}] hi", hi)
         if not lo < hi:
-            raise ValueError(f"box[{name!r}] = ({lo!r}, {hi!r}): lo must be < hi")
+            raise InputError(f"box[{name!r}] = ({lo!r}, {hi!r}): lo must be < hi")
         for v in (lo, hi):
             try:
                 resolve_parameters(gen, {name: v})
             except ValueError as exc:
-                raise ValueError(f"box[{name!r}]: {exc}") from None
+                raise InputError(f"box[{name!r}]: {exc}") from None
         out[name] = (lo, hi)
     return out
 
@@ -398,7 +399,7 @@ class TuneProblem:
         check(gen, controller)
         self.controller = controller
         if controller not in tunable_controllers(gen):
-            raise ValueError(f"tune: {controller} is a sliding-mode law (sign functions): its indices are not "
+            raise InputError(f"tune: {controller} is a sliding-mode law (sign functions): its indices are not "
                              "differentiable in the gains; tune takes the ADRC variants: "
                              + ", ".join(tunable_controllers(gen)))
         self.names = _decision_names(gen, controller, gains)
@@ -407,7 +408,7 @@ class TuneProblem:
         self.seed = integer("seed", int(tu["seed"]) if seed is None else seed, 0)
         self.sigma = finite_scalar("sigma", tu["sigma"] if sigma is None else sigma)
         if self.sigma < 0:
-            raise ValueError(f"sigma = {self.sigma!r}; allowed: a number >= 0 (the margin of max Re(lambda) <= -sigma)")
+            raise InputError(f"sigma = {self.sigma!r}; allowed: a number >= 0 (the margin of max Re(lambda) <= -sigma)")
         self.max_iter = integer("max_iter", max_iter, 1)
         self.heldout_runs = integer("heldout_runs", heldout_runs, 0)
         self.box = check_box(gen, box)
@@ -507,16 +508,16 @@ def _decision_names(gen, controller, gains) -> list:
     if gains is None:
         return list(allowed)
     if isinstance(gains, str) or not all(isinstance(g, str) for g in gains):
-        raise ValueError(f"gains = {gains!r}; allowed: a list of gain names from {', '.join(allowed)}")
+        raise InputError(f"gains = {gains!r}; allowed: a list of gain names from {', '.join(allowed)}")
     names = []
     for g in gains:
         if g not in allowed:
-            raise ValueError(f"tune: unknown gain {g!r} for {controller}; allowed: {', '.join(allowed)}")
+            raise InputError(f"tune: unknown gain {g!r} for {controller}; allowed: {', '.join(allowed)}")
         if g in names:
-            raise ValueError(f"tune: gain {g!r} is given twice")
+            raise InputError(f"tune: gain {g!r} is given twice")
         names.append(g)
     if not names:
-        raise ValueError(f"gains = []; allowed: at least one gain name from {', '.join(allowed)}")
+        raise InputError(f"gains = []; allowed: at least one gain name from {', '.join(allowed)}")
     return names
 
 
@@ -757,7 +758,7 @@ def grid_abscissa(controller, box, gains_override=None, n=21, generated=None) ->
     gen = check_generated(generated) or default_generated()
     box = check_box(gen, box)
     if len(box) != 2:
-        raise ValueError(f"box = {box!r}; allowed: exactly two parameters")
+        raise InputError(f"box = {box!r}; allowed: exactly two parameters")
     n = integer("n", n, 2)
     names = list(box)
     axes = [np.linspace(*box[nm], n) for nm in names]
