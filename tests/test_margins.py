@@ -159,3 +159,12 @@ def test_cli_margins(tmp_path, capsys):
     assert "r_2delta" in out and "multi-loop disk margin" in out
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         f"{kind}_adrc_{pt}.png" for kind in ("bode", "nyquist") for pt in ("u_1", "u_2", "r_1delta", "r_2delta"))
+
+
+def test_margins_result_repr_and_table():
+    m = pvtol.margins("adrc")
+    assert repr(m).startswith("MarginsResult(adrc, stable at hover") and "least disk margin 0.0213" in repr(m)
+    df = m.to_dataframe()
+    assert list(df["loop"]) == [r.loop for r in m.loops] and df.attrs["units"]["delay_margin"] == "s"
+    assert df["disk_margin"].min() == min(r.disk_margin for r in m.loops)
+    assert df.attrs["multiloop"]["disk_margin"] == m.multiloop["disk_margin"]

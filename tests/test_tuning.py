@@ -345,3 +345,11 @@ def test_compiled_tuning_functions_are_the_vm(impl):
         want = np.array(fn(rs.acc0, rs.t, rs.winds[0].T, rs.plants[0], rs.p_model, k, rs.dt[0], rs.w)).ravel()
         assert got[1] == 1 and want[1] == 1  # alive: the run flies
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12, err_msg=role)
+
+
+def test_tune_result_repr_and_table():
+    r = tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False, horizon=5.0)
+    assert repr(r).startswith("TuneResult(adrc, 16 gains, 1 plant(s): ")
+    df = r.to_dataframe()
+    assert list(df.index) == list(r.gains) and df.loc["K_1", "tuned"] == r.gains["K_1"]
+    assert df.attrs["units"]["omega_n_alpha"] == "rad/s" and df.attrs["message"] == r.message

@@ -130,6 +130,31 @@ class MarginsResult:
         """Whether the nominal closed loop is stable (only then are the numbers margins)."""
         return self.closed_loop_max_real < 0
 
+    #: the columns of ``to_dataframe`` with their units
+    COLUMNS = {"loop": None, "point": None, "gain_margin_upper": "–", "gain_margin_lower": "–",
+               "phase_margin": "deg", "gain_crossover": "rad/s", "delay_margin": "s", "stability_margin": "–",
+               "disk_margin": "–", "disk_gain_margin_db": "dB", "disk_phase_margin_deg": "deg",
+               "open_loop_unstable": "–", "encirclements": "–", "closed_loop_unstable": "–"}
+
+    def __repr__(self) -> str:
+        worst = min((r.disk_margin for r in self.loops), default=float("nan"))
+        return (f"MarginsResult({self.controller}, {'stable' if self.stable else 'UNSTABLE'} at hover "
+                f"(max Re {self.closed_loop_max_real:.4g}), {len(self.loops)} loops, least disk margin {worst:.3g}, "
+                f"multi-loop {self.multiloop['disk_margin']:.3g})")
+
+    def to_dataframe(self):
+        """The loops as a pandas DataFrame, a row per loop broken at a point (``COLUMNS``); the units in
+        ``DataFrame.attrs["units"]`` ({column: unit}), the multi-loop disk margin in ``attrs["multiloop"]``."""
+        import pandas as pd
+
+        rows = [{c: (r.closed_loop_unstable if c == "closed_loop_unstable" else getattr(r, c))
+                 for c in self.COLUMNS} for r in self.loops]
+        df = pd.DataFrame(rows, columns=list(self.COLUMNS))
+        df.attrs["units"] = {c: u for c, u in self.COLUMNS.items() if u}
+        df.attrs["multiloop"] = {k: v for k, v in self.multiloop.items() if k != "L"}
+        df.attrs["controller"] = self.controller
+        return df
+
     def note(self) -> str:
         """What the numbers mean for this closed loop."""
         if self.stable:

@@ -228,6 +228,25 @@ class TuneResult:
                   + "load with pvtol.load_gains(path) or --gains FILE")
         return gains_toml(self.gains, self.controller, gen, header)
 
+    def __repr__(self) -> str:
+        return (f"TuneResult({self.controller}, {len(self.names)} gains, {len(self.plants)} plant(s): "
+                f"{'feasible' if self.feasible else 'NOT feasible'}, sigma reached {self.sigma_achieved:.4g} "
+                f"(asked {self.sigma:g}), {len(self.objective)} iterations, {self.elapsed:.1f} s)")
+
+    def to_dataframe(self):
+        """The gains as a pandas DataFrame, a row per loop gain: ``start``, ``tuned`` and their ratio; the units in
+        ``DataFrame.attrs["units"]`` ({gain: unit}), the verdict in ``attrs["feasible"]`` and ``attrs["message"]``."""
+        import pandas as pd
+
+        from ...core.units import unit
+
+        df = pd.DataFrame({"start": self.start, "tuned": self.gains})
+        df.index.name = "gain"
+        df["ratio"] = df["tuned"] / df["start"]
+        df.attrs["units"] = {g: u for g in df.index if (u := unit(g))}
+        df.attrs.update(feasible=self.feasible, message=self.message, controller=self.controller)
+        return df
+
     def report(self) -> str:
         """The result as text: the margin reached and the verdict, the eigenvalues and the held-out checks."""
         lines = [self.message, f"constraint: {self.constraint_loop}; sigma reached {self.sigma_achieved:.4g} "
