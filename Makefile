@@ -5,13 +5,13 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: install test test-slow portability run robustness vehicle derive bench flight-cross docs clean check-generated \
-	wheel-check
+	wheel-check lint
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found (set PYTHON=...)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,derive,docs]'
+	$(PY) -m pip install --quiet -e '.[test,derive,docs,lint]'
 	@touch $(STAMP)
 
 install: $(STAMP)
@@ -21,6 +21,12 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
+
+# ruff (lint, then the format check) over the tree and mypy over pvtol/contract and pvtol/core (pyproject.toml)
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 # docs/portability.md: the tests of LAPACK results under two other OpenBLAS kernels (Haswell: AVX2;
 # Prescott: SSE3), and the tests of the compiled C built for two other targets (x86-64-v3: AVX2 and FMA,

@@ -37,10 +37,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import pvtol  # noqa: E402
-from pvtol.engines import reference_loop, wind  # noqa: E402
 from derive.emit import batch_kernels as emit_batch  # noqa: E402
-from pvtol.engines.vm import VirtualMachine  # noqa: E402
+from pvtol.engines import reference_loop, wind  # noqa: E402
 from pvtol.engines.compiled import compiled_backend  # noqa: E402
+from pvtol.engines.vm import VirtualMachine  # noqa: E402
 from pvtol.studies.monte_carlo import montecarlo  # noqa: E402
 from pvtol.studies.simulation import initial_state  # noqa: E402
 
@@ -122,7 +122,7 @@ def external_loop(comp, p, k, xa0, t, d):
     x = xa0
     outs = []
     for c in range(STEPS // C):
-        X = np.array(f(x, t[None, c * C:(c + 1) * C], d[c * C:(c + 1) * C].T, p, p, k, DT))
+        X = np.array(f(x, t[None, c * C : (c + 1) * C], d[c * C : (c + 1) * C].T, p, p, k, DT))
         outs.append(X.T)
         x = X[:, -1]
     return np.vstack(outs)
@@ -137,8 +137,9 @@ def solve_ivp_run(gen, p, k, xa0):
         out = cl(z[:n], tau, zero, p, p, k)
         return np.concatenate([np.array(out[0]).ravel(), np.array(out[2]).ravel()])
 
-    sol = solve_ivp(rhs, (0.0, STEPS * DT), xa0, method="RK45", rtol=1e-6, atol=1e-9,
-                    t_eval=DT * np.arange(1, STEPS + 1))
+    sol = solve_ivp(
+        rhs, (0.0, STEPS * DT), xa0, method="RK45", rtol=1e-6, atol=1e-9, t_eval=DT * np.arange(1, STEPS + 1)
+    )
     return sol
 
 
@@ -149,15 +150,19 @@ def _build_harness(tmp, harness, src, defines, libs):
 
     exe = Path(tmp) / Path(harness).stem
     flags = [f for f in cflags() if f not in ("-fPIC", "-shared")]
-    subprocess.run([os.environ.get("CC", "cc"), *flags, *defines, str(ROOT / "bench" / harness), str(src),
-                    "-o", str(exe), *libs], check=True)
+    subprocess.run(
+        [os.environ.get("CC", "cc"), *flags, *defines, str(ROOT / "bench" / harness), str(src), "-o", str(exe), *libs],
+        check=True,
+    )
     return exe
 
 
 def _median_us(exe, args, inputs, repeats=5):
     """Median of the microseconds a harness prints first."""
-    runs = [subprocess.run([str(exe), *args], input=inputs, capture_output=True, text=True, check=True)
-            for _ in range(repeats)]
+    runs = [
+        subprocess.run([str(exe), *args], input=inputs, capture_output=True, text=True, check=True)
+        for _ in range(repeats)
+    ]
     return statistics.median(float(r.stdout.split()[0]) for r in runs)
 
 
@@ -168,8 +173,12 @@ def _instructions(tmp, exe, args, inputs):
     may use.)
     """
     with tempfile.NamedTemporaryFile(dir=tmp, suffix=".cg") as cg:
-        proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), *args],
-                              input=inputs, capture_output=True, text=True)
+        proc = subprocess.run(
+            ["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg.name}", str(exe), *args],
+            input=inputs,
+            capture_output=True,
+            text=True,
+        )
         if proc.returncode != 0:
             print(f"(no instruction count: valgrind exited with {proc.returncode} on {Path(exe).name})")
             return None
@@ -227,18 +236,30 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
     sizes = [str(len(acc0)), str(len(p)), str(len(k))]
     cores = os.cpu_count() or 1
     with tempfile.TemporaryDirectory() as tmp:
-        exe = _build_harness(tmp, "kernel_harness.c", src, ["-DPVTOL_FAST_MATH", f"-DKERNEL={info['kernel']}"],
-                             ["-lmvec", "-lm"])
+        exe = _build_harness(
+            tmp, "kernel_harness.c", src, ["-DPVTOL_FAST_MATH", f"-DKERNEL={info['kernel']}"], ["-lmvec", "-lm"]
+        )
         out = {"kernel_run_step_us": _median_us(exe, ["64", str(STEPS), *sizes], inputs)}
-        whole = _build_harness(tmp, "kernel_harness.c", src,
-                               ["-DPVTOL_FAST_MATH", f"-DSEEDED={emit_batch.SEEDED.format(tag=info['tag'])}"],
-                               ["-lmvec", "-lm"])
+        whole = _build_harness(
+            tmp,
+            "kernel_harness.c",
+            src,
+            ["-DPVTOL_FAST_MATH", f"-DSEEDED={emit_batch.SEEDED.format(tag=info['tag'])}"],
+            ["-lmvec", "-lm"],
+        )
 
         per_core = max(64, mc_runs // cores)  # the runs of the montecarlo it is paired with, as long a time
 
         def floor():  # every core runs whole runs (wind drawn in C) at once: the kernel's runs/s on the machine
-            procs = [subprocess.Popen([str(whole), str(per_core), str(STEPS), *sizes], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, text=True) for _ in range(cores)]
+            procs = [
+                subprocess.Popen(
+                    [str(whole), str(per_core), str(STEPS), *sizes],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    text=True,
+                )
+                for _ in range(cores)
+            ]
             for pr in procs:  # every harness gets its inputs (and starts) before any is waited for
                 pr.stdin.write(inputs)
                 pr.stdin.close()
@@ -249,8 +270,10 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
             return sum(1 / (STEPS * u * 1e-6) for u in us)
 
         montecarlo(CONTROLLER, runs=64, seed=3, progress=False)  # warm
-        pairs = [(floor(), mc_runs / montecarlo(CONTROLLER, runs=mc_runs, seed=3, progress=False).elapsed)
-                 for _ in range(repeats)]
+        pairs = [
+            (floor(), mc_runs / montecarlo(CONTROLLER, runs=mc_runs, seed=3, progress=False).elapsed)
+            for _ in range(repeats)
+        ]
         out["montecarlo_floor_runs_per_s"] = statistics.median(f for f, _ in pairs)
         out["montecarlo_floor_share"] = statistics.median(m / f for f, m in pairs)
         out["montecarlo_floor_pairs"] = pairs
@@ -286,8 +309,12 @@ def sweep_rate(runs, repeats):
     from pvtol.studies.sweeps import sweep
 
     seeds = runs // 8
-    spec = {"name": "bench", "controllers": [CONTROLLER], "seeds": seeds,
-            "axes": {"m_p": {"vary": "plant", "range": [0.2, 0.55], "num": 8}}}
+    spec = {
+        "name": "bench",
+        "controllers": [CONTROLLER],
+        "seeds": seeds,
+        "axes": {"m_p": {"vary": "plant", "range": [0.2, 0.55], "num": 8}},
+    }
     compute, whole, mc = [], [], []
 
     def one_montecarlo():
@@ -301,9 +328,13 @@ def sweep_rate(runs, repeats):
         whole.append(res.runs / res.elapsed)
         one_montecarlo()
     ratios = [s / ((a + b) / 2) for s, a, b in zip(compute, mc, mc[1:])]
-    return {"runs_per_s": statistics.median(compute), "runs_per_s_with_start": statistics.median(whole),
-            "montecarlo_runs_per_s": statistics.median(mc), "ratio": statistics.median(ratios),
-            "ratios": ratios}
+    return {
+        "runs_per_s": statistics.median(compute),
+        "runs_per_s_with_start": statistics.median(whole),
+        "montecarlo_runs_per_s": statistics.median(mc),
+        "ratio": statistics.median(ratios),
+        "ratios": ratios,
+    }
 
 
 def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
@@ -330,11 +361,12 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     starts = range(0, runs, chunk)
 
     def batch(s):
-        kern.run(acc0, t, u[s:s + chunk], p, p, k, DT, scale)
+        kern.run(acc0, t, u[s : s + chunk], p, p, k, DT, scale)
 
     def lanes(s, r):
-        kern.run_lanes(*(a[s:s + chunk] for a in r[:1]), t, u[s:s + chunk], *(a[s:s + chunk] for a in r[1:]), DT,
-                       scale)
+        kern.run_lanes(
+            *(a[s : s + chunk] for a in r[:1]), t, u[s : s + chunk], *(a[s : s + chunk] for a in r[1:]), DT, scale
+        )
 
     kinds = {"batch": batch, "lanes_equal": lambda s: lanes(s, rows), "lanes_apart": lambda s: lanes(s, apart)}
     times = {key: [] for key in kinds}
@@ -343,7 +375,7 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
             list(pool.map(fn, starts[:threads]))  # warm
         for r in range(repeats):  # interleaved, so that a busy moment of the machine hits every kind
             order = list(kinds.items())
-            for key, fn in order[r % len(order):] + order[:r % len(order)]:  # each kind first in turn
+            for key, fn in order[r % len(order) :] + order[: r % len(order)]:  # each kind first in turn
                 t0 = time.perf_counter()
                 list(pool.map(fn, starts))
                 times[key].append(time.perf_counter() - t0)
@@ -356,9 +388,13 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
 #: the flight computer of the sampled kernel's figure: 100 Hz (a sample every RK4 step at DT, the most work per
 #: step), the command acting at once, noise on every measured channel (m, m, rad, rad), a 30 ms lag on both
 #: motors, thrust and torque limits
-SAMPLED_BENCH = {"sample_period": DT, "delay": 0.0,
-                 "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.002, "theta": 0.003},
-                 "actuator_lag": 0.03, "limits": {"u1_max": 30.0, "u2_max": 2.0}}
+SAMPLED_BENCH = {
+    "sample_period": DT,
+    "delay": 0.0,
+    "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.002, "theta": 0.003},
+    "actuator_lag": 0.03,
+    "limits": {"u1_max": 30.0, "u2_max": 2.0},
+}
 
 
 #: the flight computers of the studies (docs/vehicle.md): the plant at dt = 1 ms, the controller at these rates
@@ -366,8 +402,9 @@ STUDY_RATES_HZ = (100, 200, 500)
 STUDY_DT = 0.001
 
 
-def sampled_kernel_rates(gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, controller=CONTROLLER, dt=DT,
-                         sample_period=DT):
+def sampled_kernel_rates(
+    gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, controller=CONTROLLER, dt=DT, sample_period=DT
+):
     """Runs/s of the sampled loop's Monte Carlo kernel (``SAMPLED_BENCH`` at ``sample_period``: noise and actuator
     lag, the wind and the noise drawn in C, k and q per lane) and of the continuous loop's seeded kernel (what
     ``montecarlo`` runs) on the same runs, STEPS steps of ``dt``, ``chunk`` runs a call on ``threads`` threads,
@@ -407,7 +444,7 @@ def sampled_kernel_rates(gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, c
             list(pool.map(fn, starts[:threads]))  # warm
         for r in range(repeats):
             order = list(kinds.items())
-            for key, fn in order[r % 2:] + order[:r % 2]:
+            for key, fn in order[r % 2 :] + order[: r % 2]:
                 t0 = time.perf_counter()
                 list(pool.map(fn, starts))
                 times[key].append(time.perf_counter() - t0)
@@ -449,8 +486,11 @@ def run_overhead(math="fast", runs=480, numpy_path=False):
     finally:
         setattr(kern, attr, call)
         BatchKernel.seeded = seeded
-    return {"wall_us": r.elapsed / runs * 1e6, "kernel_us": inside[0] / runs * 1e6,
-            "outside_us": (r.elapsed - inside[0]) / runs * 1e6}
+    return {
+        "wall_us": r.elapsed / runs * 1e6,
+        "kernel_us": inside[0] / runs * 1e6,
+        "outside_us": (r.elapsed - inside[0]) / runs * 1e6,
+    }
 
 
 def map_rates(reps) -> dict:
@@ -462,15 +502,18 @@ def map_rates(reps) -> dict:
     grid = {"m_p": np.linspace(0.05, 2.0, 100), "l_p": np.linspace(0.1, 1.5, 100)}
     for vary in ("both", "plant"):
         pvtol.stability_map(CONTROLLER, grid, vary=vary, crossings=False)
-        sec = median_time(lambda: pvtol.stability_map(CONTROLLER, grid, vary=vary, crossings=False), reps)
+        sec = median_time(lambda vary=vary: pvtol.stability_map(CONTROLLER, grid, vary=vary, crossings=False), reps)
         fig[f"stability_map_points_per_s_{vary}"] = 1e4 / sec
-        print(f"stability map 100 x 100 (m_p, l_p), vary = {vary}: {1e4 / sec:.0f} points/s "
-              f"(vary = plant solves a Newton equilibrium at every point)")
+        print(
+            f"stability map 100 x 100 (m_p, l_p), vary = {vary}: {1e4 / sec:.0f} points/s "
+            f"(vary = plant solves a Newton equilibrium at every point)"
+        )
     sampled = {"sample_period": np.linspace(0.001, 0.05, 100), "omega_n_alpha": np.linspace(5.0, 40.0, 100)}
     for method, key in (("forward-euler", "sampled"), ("zoh", "sampled_zoh")):
         pvtol.stability_map(CONTROLLER, sampled, discretization=method, crossings=False)
-        sec = median_time(lambda: pvtol.stability_map(CONTROLLER, sampled, discretization=method, crossings=False),
-                          reps)
+        sec = median_time(
+            lambda method=method: pvtol.stability_map(CONTROLLER, sampled, discretization=method, crossings=False), reps
+        )
         fig[f"stability_map_points_per_s_{key}"] = 1e4 / sec
         print(f"map of the sampled loop 100 x 100 (sample_period, omega_n_alpha), {method}: {1e4 / sec:.0f} points/s")
     return fig
@@ -498,16 +541,25 @@ def memory_run(runs):
 
 def tuning_figures(quick):
     """pvtol tune: one objective (8 seeds x 3000 steps), its gradient, central differences, a whole box tune."""
+    from pvtol.studies.monte_carlo import run_seed
     from pvtol.studies.tuning import decision_gains, tune
     from pvtol.studies.tuning.objective import RunSet, weight_vector
-    from pvtol.studies.monte_carlo import run_seed
 
     gen = pvtol.default_generated()
     comp = compiled_backend(gen)
     scale = gen.design["wind"]["scale"]
     winds = [wind.held(comp.wind(wind.uniforms(run_seed(2022, i), STEPS), scale), STEPS, 1) for i in range(8)]
-    rs = RunSet(gen, CONTROLLER, [gen.default_parameters()], gen.default_parameters(), winds,
-                initial_state(gen, CONTROLLER, 0.1), DT, weight_vector(gen, CONTROLLER), threads=1)
+    rs = RunSet(
+        gen,
+        CONTROLLER,
+        [gen.default_parameters()],
+        gen.default_parameters(),
+        winds,
+        initial_state(gen, CONTROLLER, 0.1),
+        DT,
+        weight_vector(gen, CONTROLLER),
+        threads=1,
+    )
     k = pvtol.default_gains(CONTROLLER)
     names = gen.controller(CONTROLLER)["gain_names"]
     idx = [names.index(n) for n in decision_gains(gen, CONTROLLER)]
@@ -522,24 +574,32 @@ def tuning_figures(quick):
     reps = 3 if quick else 7
     # each ratio of quantities timed in turn, the median of the pairs' ratios (as the other ratios here): the
     # machine's speed moves between two medians taken apart
-    objective_s, gradient_s, over_objective = paired_times(lambda: rs.evaluate(k), lambda: rs.evaluate(k, True),
-                                                           reps)
+    objective_s, gradient_s, over_objective = paired_times(lambda: rs.evaluate(k), lambda: rs.evaluate(k, True), reps)
     _, central_s, over_gradient = paired_times(lambda: rs.evaluate(k, True), central, 3)
-    f = {"tune_objective_s": objective_s, "tune_gradient_s": gradient_s, "tune_central_differences_s": central_s,
-         "tune_gradient_over_objective": over_objective, "tune_central_differences_over_gradient": over_gradient}
-    print(f"\npvtol tune, {CONTROLLER}, 8 seeds x {STEPS} steps, {len(idx)} gains (1 thread), timed in turn: "
-          f"objective {f['tune_objective_s'] * 1e3:.1f} ms, reverse-mode gradient {f['tune_gradient_s'] * 1e3:.1f} ms "
-          f"({f['tune_gradient_over_objective']:.1f}x the objective, the median of the pairs' ratios), "
-          f"central differences {f['tune_central_differences_s'] * 1e3:.0f} ms "
-          f"({f['tune_central_differences_over_gradient']:.1f}x the gradient)")
+    f = {
+        "tune_objective_s": objective_s,
+        "tune_gradient_s": gradient_s,
+        "tune_central_differences_s": central_s,
+        "tune_gradient_over_objective": over_objective,
+        "tune_central_differences_over_gradient": over_gradient,
+    }
+    print(
+        f"\npvtol tune, {CONTROLLER}, 8 seeds x {STEPS} steps, {len(idx)} gains (1 thread), timed in turn: "
+        f"objective {f['tune_objective_s'] * 1e3:.1f} ms, reverse-mode gradient {f['tune_gradient_s'] * 1e3:.1f} ms "
+        f"({f['tune_gradient_over_objective']:.1f}x the objective, the median of the pairs' ratios), "
+        f"central differences {f['tune_central_differences_s'] * 1e3:.0f} ms "
+        f"({f['tune_central_differences_over_gradient']:.1f}x the gradient)"
+    )
     if not quick:
         t0 = time.perf_counter()
         r = tune(CONTROLLER, box={"m_p": (0.15, 0.6), "l_p": (0.35, 0.75)}, progress=False)
         f["tune_box_s"] = time.perf_counter() - t0
         f["tune_box_sigma_achieved"] = r.sigma_achieved
-        print(f"whole `pvtol tune --controller {CONTROLLER}` over m_p in [0.15, 0.6], l_p in [0.35, 0.75] (with the "
-              f"1000-run held-out check): {f['tune_box_s']:.0f} s; sigma reached "
-              f"{r.sigma_achieved:.3f}")
+        print(
+            f"whole `pvtol tune --controller {CONTROLLER}` over m_p in [0.15, 0.6], l_p in [0.35, 0.75] (with the "
+            f"1000-run held-out check): {f['tune_box_s']:.0f} s; sigma reached "
+            f"{r.sigma_achieved:.3f}"
+        )
     return f
 
 
@@ -551,9 +611,12 @@ def machine_info():
     try:
         from threadpoolctl import threadpool_info
 
-        blas = [f"{Path(i['filepath']).parent.name}: {i.get('architecture', '?')}, {i.get('num_threads', '?')} "
-                f"threads (OpenBLAS {i.get('version', '?')})"
-                for i in threadpool_info() if i.get("internal_api") == "openblas"]
+        blas = [
+            f"{Path(i['filepath']).parent.name}: {i.get('architecture', '?')}, {i.get('num_threads', '?')} "
+            f"threads (OpenBLAS {i.get('version', '?')})"
+            for i in threadpool_info()
+            if i.get("internal_api") == "openblas"
+        ]
         openblas = "; ".join(blas) or "none loaded"
     except ImportError:
         openblas = "unknown (threadpoolctl is not installed)"
@@ -567,12 +630,17 @@ def machine_info():
         compiler = f"{cc}: not found"
     from pvtol.engines.toolchain import _machine, cflags
 
-    return {"cpu": _machine(), "cores": os.cpu_count(), "load": f"{os.getloadavg()[0]:.1f}",
-            "openblas": openblas, "compiler": compiler,
-            "cflags": " ".join(f for f in cflags() if f not in ("-fPIC", "-shared")),
-            "python": platform.python_version(),
-            "packages": f"numpy {np.__version__}, scipy {scipy.__version__}, casadi {casadi.__version__}",
-            "platform": f"{platform.system()} {platform.release()}"}
+    return {
+        "cpu": _machine(),
+        "cores": os.cpu_count(),
+        "load": f"{os.getloadavg()[0]:.1f}",
+        "openblas": openblas,
+        "compiler": compiler,
+        "cflags": " ".join(f for f in cflags() if f not in ("-fPIC", "-shared")),
+        "python": platform.python_version(),
+        "packages": f"numpy {np.__version__}, scipy {scipy.__version__}, casadi {casadi.__version__}",
+        "platform": f"{platform.system()} {platform.release()}",
+    }
 
 
 def finish(fig, args, page=True):
@@ -587,8 +655,9 @@ def finish(fig, args, page=True):
     out.write_text(json.dumps(fig, indent=2) + "\n")
     print(f"\nfigures written to {out}")
     if page:
-        text = targets.render_page(fig, results, date=datetime.date.today().isoformat(),
-                                   mode="quick" if args.quick else "full")
+        text = targets.render_page(
+            fig, results, date=datetime.date.today().isoformat(), mode="quick" if args.quick else "full"
+        )
         page_path = Path(args.out)
         page_path.parent.mkdir(parents=True, exist_ok=True)
         page_path.write_text(text)
@@ -601,13 +670,23 @@ def finish(fig, args, page=True):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(ROOT / "docs" / "performance.md"), metavar="PAGE",
-                    help="the page written from this run (default docs/performance.md)")
-    ap.add_argument("--json", default=str(ROOT / "results" / "bench.json"), metavar="FILE",
-                    help="every figure of the run as JSON (default results/bench.json; --tuning: bench_tuning.json "
-                         "beside it)")
-    ap.add_argument("--quick", action="store_true",
-                    help="fewer repeats, smaller batches, no whole tune: every target's machinery, not its conditions")
+    ap.add_argument(
+        "--out",
+        default=str(ROOT / "docs" / "performance.md"),
+        metavar="PAGE",
+        help="the page written from this run (default docs/performance.md)",
+    )
+    ap.add_argument(
+        "--json",
+        default=str(ROOT / "results" / "bench.json"),
+        metavar="FILE",
+        help="every figure of the run as JSON (default results/bench.json; --tuning: bench_tuning.json beside it)",
+    )
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="fewer repeats, smaller batches, no whole tune: every target's machinery, not its conditions",
+    )
     ap.add_argument("--suite", action="store_true", help="also time `make derive` and the whole test suite")
     ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
     ap.add_argument("--tuning", action="store_true", help="only the figures of pvtol tune (no page)")
@@ -627,23 +706,50 @@ def main(argv=None):
         fig[key] = seconds
         rows.append((label, seconds, note))
 
-    add("naive_loop_s", "Python loop over plant/observer/controller functions (VM)",
-        median_time(lambda: naive_loop(gen, p, k, xa0, t, d), 1 if args.quick else 3))
-    add("step_loop_s", "Python loop over the single RK4 step function (VM)",
-        median_time(lambda: step_loop(vm, p, k, xa0, t, d), reps))
-    add("vm_horizon_s", "horizon function (mapaccum chunks) in the CasADi VM",
-        median_time(lambda: vm.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), reps))
-    add("numpy_reference_s", "plain numpy reference loop (generated numpy code)",
-        median_time(lambda: reference_loop.trajectory(gen, CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), 1 if args.quick else 3))
+    add(
+        "naive_loop_s",
+        "Python loop over plant/observer/controller functions (VM)",
+        median_time(lambda: naive_loop(gen, p, k, xa0, t, d), 1 if args.quick else 3),
+    )
+    add(
+        "step_loop_s",
+        "Python loop over the single RK4 step function (VM)",
+        median_time(lambda: step_loop(vm, p, k, xa0, t, d), reps),
+    )
+    add(
+        "vm_horizon_s",
+        "horizon function (mapaccum chunks) in the CasADi VM",
+        median_time(lambda: vm.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), reps),
+    )
+    add(
+        "numpy_reference_s",
+        "plain numpy reference loop (generated numpy code)",
+        median_time(
+            lambda: reference_loop.trajectory(gen, CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), 1 if args.quick else 3
+        ),
+    )
     sol = solve_ivp_run(gen, p, k, xa0)
-    add("solve_ivp_s", "scipy solve_ivp RK45 (rtol 1e-6, no wind), VM right-hand side",
-        median_time(lambda: solve_ivp_run(gen, p, k, xa0), 1 if args.quick else 3), f"{sol.nfev} evaluations")
-    add("compiled_external_s", "compiled horizon through casadi.external (per-call conversion)",
-        median_time(lambda: external_loop(comp, p, k, xa0, t, d), 20))
-    add("compiled_horizon_s", "compiled horizon, preallocated buffers (trajectory only)",
-        median_time(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), 50))
-    add("compiled_simulate_s", "pvtol.simulate, compiled (all trajectories, signals, indices)",
-        median_time(lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 50))
+    add(
+        "solve_ivp_s",
+        "scipy solve_ivp RK45 (rtol 1e-6, no wind), VM right-hand side",
+        median_time(lambda: solve_ivp_run(gen, p, k, xa0), 1 if args.quick else 3),
+        f"{sol.nfev} evaluations",
+    )
+    add(
+        "compiled_external_s",
+        "compiled horizon through casadi.external (per-call conversion)",
+        median_time(lambda: external_loop(comp, p, k, xa0, t, d), 20),
+    )
+    add(
+        "compiled_horizon_s",
+        "compiled horizon, preallocated buffers (trajectory only)",
+        median_time(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT), 50),
+    )
+    add(
+        "compiled_simulate_s",
+        "pvtol.simulate, compiled (all trajectories, signals, indices)",
+        median_time(lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 50),
+    )
     fig["speedup_over_numpy_reference"] = fig["numpy_reference_s"] / fig["compiled_simulate_s"]
     fig["speedup_over_naive_loop"] = fig["naive_loop_s"] / fig["compiled_simulate_s"]
 
@@ -653,7 +759,8 @@ def main(argv=None):
         montecarlo(CONTROLLER, runs=16, seed=3, threads=threads, progress=False, math=math)  # compiled, warm
         return statistics.median(
             n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=threads, progress=False, math=math).elapsed
-            for _ in range(repeats))
+            for _ in range(repeats)
+        )
 
     montecarlo(CONTROLLER, runs=16, seed=3, threads=1, progress=False)  # compiled, warm
     threads_pairs = [(rate(1, repeats=1), rate(2, repeats=1)) for _ in range(3)]  # in turn: the speed-up of a moment
@@ -683,13 +790,20 @@ def main(argv=None):
     fig["sampled_kernel_over_continuous_pairs"] = sk["ratios"]
     # the same at the studies' flight computers (no target): a sample every dt / T_s steps, the noise with it
     fig["sampled_kernel_over_continuous_at_rates"] = {
-        str(hz): sampled_kernel_rates(gen, p, k, xa0, 256 if args.quick else 512, repeats=reps + 3, dt=STUDY_DT,
-                                      sample_period=1.0 / hz)["ratio"] for hz in STUDY_RATES_HZ}
+        str(hz): sampled_kernel_rates(
+            gen, p, k, xa0, 256 if args.quick else 512, repeats=reps + 3, dt=STUDY_DT, sample_period=1.0 / hz
+        )["ratio"]
+        for hz in STUDY_RATES_HZ
+    }
     robust = {"m_p": ("uniform", 0.2, 0.4), "l_p": ("normal", 0.5, 0.05)}
     montecarlo(CONTROLLER, runs=16, seed=3, threads=2, progress=False, parameters=robust)  # warm
-    pairs = [(n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed,
-              n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False, parameters=robust).elapsed)
-             for _ in range(3)]  # interleaved with plain ones, for the ratio on a shared machine
+    pairs = [
+        (
+            n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False).elapsed,
+            n_mc / montecarlo(CONTROLLER, runs=n_mc, seed=3, threads=2, progress=False, parameters=robust).elapsed,
+        )
+        for _ in range(3)
+    ]  # interleaved with plain ones, for the ratio on a shared machine
     mc_robust = statistics.median(r for _, r in pairs)
     robust_ratio = statistics.median(r / q for q, r in pairs)
     fig["montecarlo_robust_runs_per_s_2_threads"] = mc_robust
@@ -703,11 +817,19 @@ def main(argv=None):
     fig["sweep_montecarlo_runs_per_s"] = sw_mc = swr["montecarlo_runs_per_s"]
     fig["sweep_ratio"] = sw_ratio = swr["ratio"]
     fig["sweep_ratios"] = swr["ratios"]
-    traj_s, sim_s, sim_ratio = paired_times(lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT),
-                                 lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp), 100)
-    fig["simulate_over_trajectory"] = {"trajectory_s": traj_s, "simulate_s": sim_s, "ratio": sim_ratio,
-                                       "ratio_of_medians": sim_s / traj_s}
+    traj_s, sim_s, sim_ratio = paired_times(
+        lambda: comp.trajectory(CONTROLLER, STEPS, xa0, t, d, p, p, k, DT),
+        lambda: pvtol.simulate(CONTROLLER, wind_seed=1, backend=comp),
+        100,
+    )
+    fig["simulate_over_trajectory"] = {
+        "trajectory_s": traj_s,
+        "simulate_s": sim_s,
+        "ratio": sim_ratio,
+        "ratio_of_medians": sim_s / traj_s,
+    }
     n_ov = 160 if args.quick else 480
+
     def median_run(**kw):  # the repeat of median time outside the kernel
         return sorted((run_overhead(runs=n_ov, **kw) for _ in range(3)), key=lambda o: o["outside_us"])[1]
 
@@ -722,12 +844,14 @@ def main(argv=None):
     fl = flight.cost()  # the exported flight code (issue 25): bench/flight.py
     fig["flight"] = fl
     dbl, sgl, m4 = fl["double"], fl["single"], fl["cortex_m4f"]
-    print(f"exported {flight.CONTROLLER} step (C harness, {fl['samples']} recorded samples a pass): "
-          f"{dbl['step_ns']:.0f} ns double, {sgl['step_ns']:.0f} ns single (medians); "
-          f"{fl['operations']['step']['total']} operations; stack of step / init {dbl['stack']['step']} / "
-          f"{dbl['stack']['init']} B; text {dbl['text']} B; state {dbl['structs']['state']} B of "
-          f"{dbl['structs']['controller']} B" + (f"; Cortex-M4F text {m4['text']} B, stack {m4['stack']['step']} B"
-                                                 if m4 else "; no Cortex-M4F toolchain"))
+    print(
+        f"exported {flight.CONTROLLER} step (C harness, {fl['samples']} recorded samples a pass): "
+        f"{dbl['step_ns']:.0f} ns double, {sgl['step_ns']:.0f} ns single (medians); "
+        f"{fl['operations']['step']['total']} operations; stack of step / init {dbl['stack']['step']} / "
+        f"{dbl['stack']['init']} B; text {dbl['text']} B; state {dbl['structs']['state']} B of "
+        f"{dbl['structs']['controller']} B"
+        + (f"; Cortex-M4F text {m4['text']} B, stack {m4['stack']['step']} B" if m4 else "; no Cortex-M4F toolchain")
+    )
 
     big = 10_000 if args.quick else 100_000
     mib, el, div = memory_run(big)
@@ -737,55 +861,84 @@ def main(argv=None):
 
     # --- report ---------------------------------------------------------------
     base = fig["compiled_simulate_s"]
-    print(f"One 30 s run of {CONTROLLER} ({STEPS} RK4 steps, dt = {DT} s) on {fig['machine']['cpu']}, "
-          f"{fig['machine']['cores']} cores; medians")
+    print(
+        f"One 30 s run of {CONTROLLER} ({STEPS} RK4 steps, dt = {DT} s) on {fig['machine']['cpu']}, "
+        f"{fig['machine']['cores']} cores; medians"
+    )
     print(f"{'path':<72} {'time':>11} {'x compiled':>11}")
     for label, sec, note in rows:
         print(f"{label:<72} {sec * 1e3:>8.2f} ms {sec / base:>10.1f}x  {note}")
     print(f"\ncompiled simulate vs numpy reference: {fig['speedup_over_numpy_reference']:.0f}x")
     print(f"compiled simulate vs naive loop:      {fig['speedup_over_naive_loop']:.0f}x")
-    print(f"Monte Carlo (indices only, kernel, fast math): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
-          f"({mc_speedup:.2f}x, 1 and 2 threads timed in turn)")
-    print(f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads; "
-          f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread")
-    print(f"Sweep of {n_sweep} runs on the local cluster ({os.cpu_count()} workers): {sw:.0f} runs/s computing, "
-          f"{sw_whole:.0f} runs/s with the cluster's start; pvtol.montecarlo: {sw_mc:.0f} runs/s; "
-          f"ratio {sw_ratio:.2f}, the median of the sweeps' ratios to the montecarlo calls before and after each "
-          f"({', '.join(f'{r:.2f}' for r in fig['sweep_ratios'])})")
-    print(f"Monte Carlo kernels alone (2 threads, uniforms drawn beforehand): per-batch {kr['batch']:.0f} runs/s, "
-          f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_over_batch']:.2f}x, the median of "
-          f"the repeats' ratios, {min(kr['lanes_over_batch_pairs']):.2f}-{max(kr['lanes_over_batch_pairs']):.2f}"
-          f"), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s; on 1 thread "
-          f"{fig['kernel_lanes_over_batch_1_thread']:.2f}x")
-    print(f"sampled loop's kernel (100 Hz, noise, lag, limits; 2 threads): {sk['sampled']:.0f} runs/s, the "
-          f"continuous loop's seeded kernel {sk['continuous']:.0f} runs/s; {sk['ratio']:.2f}x, the median of the "
-          f"repeats' ratios ({min(sk['ratios']):.2f}-{max(sk['ratios']):.2f}); at dt = {STUDY_DT} s and "
-          + ", ".join(f"{hz} Hz {r:.2f}x" for hz, r in fig["sampled_kernel_over_continuous_at_rates"].items()))
-    print(f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
-          f"({robust_ratio:.2f}x the plain one, measured alternately)")
+    print(
+        f"Monte Carlo (indices only, kernel, fast math): {mc1:.0f} runs/s on 1 thread, {mc2:.0f} runs/s on 2 threads "
+        f"({mc_speedup:.2f}x, 1 and 2 threads timed in turn)"
+    )
+    print(
+        f"Monte Carlo, exact kernel (bit for bit simulate): {mc_exact:.0f} runs/s on 2 threads; "
+        f"compiled fold one run per call: {fold:.0f} runs/s on 1 thread"
+    )
+    print(
+        f"Sweep of {n_sweep} runs on the local cluster ({os.cpu_count()} workers): {sw:.0f} runs/s computing, "
+        f"{sw_whole:.0f} runs/s with the cluster's start; pvtol.montecarlo: {sw_mc:.0f} runs/s; "
+        f"ratio {sw_ratio:.2f}, the median of the sweeps' ratios to the montecarlo calls before and after each "
+        f"({', '.join(f'{r:.2f}' for r in fig['sweep_ratios'])})"
+    )
+    print(
+        f"Monte Carlo kernels alone (2 threads, uniforms drawn beforehand): per-batch {kr['batch']:.0f} runs/s, "
+        f"per-run with equal rows {kr['lanes_equal']:.0f} runs/s ({kr['lanes_over_batch']:.2f}x, the median of "
+        f"the repeats' ratios, {min(kr['lanes_over_batch_pairs']):.2f}-{max(kr['lanes_over_batch_pairs']):.2f}"
+        f"), per-run with m_p apart {kr['lanes_apart']:.0f} runs/s; on 1 thread "
+        f"{fig['kernel_lanes_over_batch_1_thread']:.2f}x"
+    )
+    print(
+        f"sampled loop's kernel (100 Hz, noise, lag, limits; 2 threads): {sk['sampled']:.0f} runs/s, the "
+        f"continuous loop's seeded kernel {sk['continuous']:.0f} runs/s; {sk['ratio']:.2f}x, the median of the "
+        f"repeats' ratios ({min(sk['ratios']):.2f}-{max(sk['ratios']):.2f}); at dt = {STUDY_DT} s and "
+        + ", ".join(f"{hz} Hz {r:.2f}x" for hz, r in fig["sampled_kernel_over_continuous_at_rates"].items())
+    )
+    print(
+        f"robust Monte Carlo (m_p uniform, l_p normal, per-run kernel): {mc_robust:.0f} runs/s on 2 threads "
+        f"({robust_ratio:.2f}x the plain one, measured alternately)"
+    )
     sd, npy = over["seeded"], over["numpy"]
-    print(f"Monte Carlo per run, 1 thread, fast: {sd['outside_us']:.1f} us outside the kernel, "
-          f"{sd['kernel_us']:.0f} us in it (the wind's uniform numbers drawn there), {sd['wall_us']:.0f} us in all; "
-          f"numbers drawn by numpy and passed in: {npy['outside_us']:.1f} us outside, {npy['kernel_us']:.0f} us in it")
+    print(
+        f"Monte Carlo per run, 1 thread, fast: {sd['outside_us']:.1f} us outside the kernel, "
+        f"{sd['kernel_us']:.0f} us in it (the wind's uniform numbers drawn there), {sd['wall_us']:.0f} us in all; "
+        f"numbers drawn by numpy and passed in: {npy['outside_us']:.1f} us outside, {npy['kernel_us']:.0f} us in it"
+    )
     so = fig["simulate_over_trajectory"]
-    print(f"pvtol.simulate vs the bare compiled trajectory, timed in turn: medians {so['simulate_s'] * 1e3:.2f} ms / "
-          f"{so['trajectory_s'] * 1e3:.2f} ms ({so['ratio_of_medians']:.2f}x); median of the pairs' ratios "
-          f"{so['ratio']:.2f}x")
+    print(
+        f"pvtol.simulate vs the bare compiled trajectory, timed in turn: medians {so['simulate_s'] * 1e3:.2f} ms / "
+        f"{so['trajectory_s'] * 1e3:.2f} ms ({so['ratio_of_medians']:.2f}x); median of the pairs' ratios "
+        f"{so['ratio']:.2f}x"
+    )
     if "c_step_us" in ic:
-        print(f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
-              + (f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
-                 if "instructions_per_step" in ic else ""))
+        print(
+            f"one RK4 step in C (one run, CasADi's C): {ic['c_step_us']:.3f} us"
+            + (
+                f", {ic['instructions_per_step']:.0f} instructions (IPC {ic.get('ipc', float('nan')):.2f})"
+                if "instructions_per_step" in ic
+                else ""
+            )
+        )
     if "kernel_run_step_us" in kc:
-        print(f"Monte Carlo kernel per run and step: {kc['kernel_run_step_us']:.3f} us"
-              + (f", {kc['kernel_instructions_per_run_step']:.0f} instructions"
-                 if "kernel_instructions_per_run_step" in kc else "")
-              + f"; compute floor (the kernel alone in C on all {os.cpu_count()} cores at once) "
-              + f"{fig['montecarlo_floor_runs_per_s']:.0f} runs/s; fast Monte Carlo at "
-              + f"{fig['montecarlo_floor_share']:.0%} of it, timed in turn")
+        print(
+            f"Monte Carlo kernel per run and step: {kc['kernel_run_step_us']:.3f} us"
+            + (
+                f", {kc['kernel_instructions_per_run_step']:.0f} instructions"
+                if "kernel_instructions_per_run_step" in kc
+                else ""
+            )
+            + f"; compute floor (the kernel alone in C on all {os.cpu_count()} cores at once) "
+            + f"{fig['montecarlo_floor_runs_per_s']:.0f} runs/s; fast Monte Carlo at "
+            + f"{fig['montecarlo_floor_share']:.0%} of it, timed in turn"
+        )
     print(f"peak memory: {mib:.0f} MiB for {big} runs, {small_mib:.0f} MiB for 1000 runs")
     fig.update(map_rates(reps))
     # not a speed figure, but what every comparison of the controllers rests on (their rankings across dt)
     from pvtol.studies.convergence import dt_convergence, format_table, rankings
+
     conv = dt_convergence()
     fig["dt_convergence"] = conv
     fig["dt_rankings"] = [{**r, "orders": {str(k): v for k, v in r["orders"].items()}} for r in rankings(conv)]
@@ -798,21 +951,30 @@ def main(argv=None):
             derive_times = []
             for _ in range(3):
                 t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "derive", "--out", str(Path(tmp) / "g")], cwd=ROOT, check=True,
-                               capture_output=True)
+                subprocess.run(
+                    [sys.executable, "-m", "derive", "--out", str(Path(tmp) / "g")],
+                    cwd=ROOT,
+                    check=True,
+                    capture_output=True,
+                )
                 derive_times.append(time.perf_counter() - t0)
         fig["derive_s"] = statistics.median(derive_times)
         t0 = time.perf_counter()
-        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rf", "-p", "no:cacheprovider"], cwd=ROOT,
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            [sys.executable, "-m", "pytest", "-q", "-rf", "-p", "no:cacheprovider"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+        )
         fig["test_suite_s"] = time.perf_counter() - t0
         fig["test_suite_result"] = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else proc.stderr[-500:]
         fig["test_suite_failed"] = [ln for ln in proc.stdout.splitlines() if ln.startswith(("FAILED", "ERROR"))]
         fig["test_suite_failures"] = max(len(fig["test_suite_failed"]), int(proc.returncode != 0))
         for ln in fig["test_suite_failed"]:
             print(ln)
-        print(f"make derive: {fig['derive_s']:.1f} s; test suite: {fig['test_suite_s']:.0f} s: "
-              f"{fig['test_suite_result']}")
+        print(
+            f"make derive: {fig['derive_s']:.1f} s; test suite: {fig['test_suite_s']:.0f} s: {fig['test_suite_result']}"
+        )
     return finish(fig, args)
 
 

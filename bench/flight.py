@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import shutil
 import statistics
 import subprocess
@@ -42,11 +41,15 @@ M4_CC, M4_SIZE = "arm-none-eabi-gcc", "arm-none-eabi-size"
 A64_CC, QEMU = "aarch64-linux-gnu-gcc", "qemu-aarch64"
 A64_SYSROOT = "/usr/aarch64-linux-gnu"
 #: the Debian packages of the cross toolchains
-PACKAGES = {M4_CC: "gcc-arm-none-eabi libnewlib-arm-none-eabi", M4_SIZE: "gcc-arm-none-eabi",
-            A64_CC: "gcc-aarch64-linux-gnu", QEMU: "qemu-user", f"{A64_SYSROOT}/lib": "libc6-arm64-cross"}
+PACKAGES = {
+    M4_CC: "gcc-arm-none-eabi libnewlib-arm-none-eabi",
+    M4_SIZE: "gcc-arm-none-eabi",
+    A64_CC: "gcc-aarch64-linux-gnu",
+    QEMU: "qemu-user",
+    f"{A64_SYSROOT}/lib": "libc6-arm64-cross",
+}
 #: the closed loop the measurements are recorded from: wind, noise on every channel, a delay
-SCENARIO = {"wind_seed": 3, "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.001, "theta": 0.001},
-            "delay": 0.01}
+SCENARIO = {"wind_seed": 3, "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.001, "theta": 0.001}, "delay": 0.01}
 
 
 def missing(*tools):
@@ -63,14 +66,23 @@ def export(out, precision="double", controller=CONTROLLER, **kw):
 
 
 def build_flags(precision):
-    return [*flight_code.WARNING_FLAGS, *flight_code.MATH_FLAGS, "-O2",
-            *(["-Wdouble-promotion"] if precision == "single" else [])]
+    return [
+        *flight_code.WARNING_FLAGS,
+        *flight_code.MATH_FLAGS,
+        "-O2",
+        *(["-Wdouble-promotion"] if precision == "single" else []),
+    ]
 
 
 #: the library's functions and the static functions of its file each calls (pvtol/engines/templates/flight)
-CALLS = {"step": ("law",), "law": ("sq", "fmin", "fmax", "sign"),
-         "init": ("observer_entries", "reset", "phi_psi", "apply"), "observer_entries": ("sq", "fmin", "fmax", "sign"),
-         "phi_psi": ("find", "matmul"), "apply": ("find",)}
+CALLS = {
+    "step": ("law",),
+    "law": ("sq", "fmin", "fmax", "sign"),
+    "init": ("observer_entries", "reset", "phi_psi", "apply"),
+    "observer_entries": ("sq", "fmin", "fmax", "sign"),
+    "phi_psi": ("find", "matmul"),
+    "apply": ("find",),
+}
 
 
 def object_cost(exp, cc="gcc", size="size", extra=()):
@@ -82,8 +94,12 @@ def object_cost(exp, cc="gcc", size="size", extra=()):
     """
     d, stem = Path(exp.directory), f"pvtol_{exp.meta['c_name']}"
     obj = d / f"{stem}.{cc.replace('-', '_')}.o"
-    subprocess.run([cc, *build_flags(exp.meta["precision"]), *extra, "-fstack-usage", "-c", str(d / f"{stem}.c"),
-                    "-o", str(obj)], check=True, capture_output=True, text=True)
+    subprocess.run(
+        [cc, *build_flags(exp.meta["precision"]), *extra, "-fstack-usage", "-c", str(d / f"{stem}.c"), "-o", str(obj)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     su = {}
     for line in obj.with_suffix(".su").read_text().splitlines():
         where, nbytes, kind = line.split("\t")
@@ -106,14 +122,19 @@ def struct_sizes(exp, cc, extra=()):
     d, P = Path(exp.directory), exp.meta["prefix"]
     src = d / "sizes.c"
     names = ("state", "controller", "params", "output")
-    src.write_text(f'#include "pvtol_{exp.meta["c_name"]}.h"\n'
-                   + "".join(f"char sizeof_{n}[sizeof({P}{n})];\n" for n in names))
+    src.write_text(
+        f'#include "pvtol_{exp.meta["c_name"]}.h"\n' + "".join(f"char sizeof_{n}[sizeof({P}{n})];\n" for n in names)
+    )
     obj = d / f"sizes.{cc.replace('-', '_')}.o"
-    subprocess.run([cc, "-std=c99", *extra, "-fno-common", "-c", str(src), "-o", str(obj)],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        [cc, "-std=c99", *extra, "-fno-common", "-c", str(src), "-o", str(obj)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     nm = shutil.which(cc.replace("gcc", "nm")) or "nm"
     rows = subprocess.run([nm, "-S", str(obj)], check=True, capture_output=True, text=True).stdout.splitlines()
-    sizes = {ln.split()[-1][len("sizeof_"):]: int(ln.split()[1], 16) for ln in rows if "sizeof_" in ln}
+    sizes = {ln.split()[-1][len("sizeof_") :]: int(ln.split()[1], 16) for ln in rows if "sizeof_" in ln}
     return {n: sizes[n] for n in names}
 
 
@@ -133,7 +154,7 @@ def recorded_run(controller=CONTROLLER, sample_period=SAMPLE_PERIOD, scenario=SC
     ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], gen)
     parts = sampled_parts(gen, controller)
     at = np.flatnonzero(ds[:, 7])
-    z = res.x[at][:, :parts.n_z].copy()
+    z = res.x[at][:, : parts.n_z].copy()
     z[:, parts.measured] += ds[at, 3:7]
     names = gen.controller(controller)["sampled"]["output_names"]
     return res.t[at], z, res.observer[at + 1], {n: res.signals[n][at] for n in names}
@@ -147,17 +168,33 @@ def samples_text(t, z) -> str:
 def build_harness(exp, cc="gcc", extra=(), out=None):
     d, stem = Path(exp.directory), f"pvtol_{exp.meta['c_name']}"
     exe = Path(out or d / f"harness.{cc.replace('-', '_')}")
-    subprocess.run([cc, *build_flags(exp.meta["precision"]), *extra, f'-DPVTOL_HEADER="{stem}.h"',
-                    f"-DPVTOL_PREFIX={exp.meta['prefix']}", f"-DPVTOL_NZ={exp.meta['sizes']['z']}", f"-I{d}",
-                    str(HARNESS), str(d / f"{stem}.c"), "-o", str(exe), "-lm"], check=True, capture_output=True,
-                   text=True)
+    subprocess.run(
+        [
+            cc,
+            *build_flags(exp.meta["precision"]),
+            *extra,
+            f'-DPVTOL_HEADER="{stem}.h"',
+            f"-DPVTOL_PREFIX={exp.meta['prefix']}",
+            f"-DPVTOL_NZ={exp.meta['sizes']['z']}",
+            f"-I{d}",
+            str(HARNESS),
+            str(d / f"{stem}.c"),
+            "-o",
+            str(exe),
+            "-lm",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return exe
 
 
 def replay(exe, samples, runner=()):
     """The harness's replay: per sample (u, observer state, signals) as floats, and the raw lines (hex)."""
-    text = subprocess.run([*runner, str(exe), "replay"], input=samples, check=True, capture_output=True,
-                          text=True).stdout
+    text = subprocess.run(
+        [*runner, str(exe), "replay"], input=samples, check=True, capture_output=True, text=True
+    ).stdout
     lines = text.splitlines()
     return np.array([[float.fromhex(v) for v in ln.split()] for ln in lines]), lines
 
@@ -165,8 +202,12 @@ def replay(exe, samples, runner=()):
 def step_time(exe, samples, passes=301, repeats=3):
     """(median ns per step over ``passes`` passes of the recorded samples, least, sizes) of the harness: the median
     of ``repeats`` processes' medians."""
-    runs = [subprocess.run([str(exe), "time", str(passes)], input=samples, check=True, capture_output=True,
-                           text=True).stdout.split() for _ in range(repeats)]
+    runs = [
+        subprocess.run(
+            [str(exe), "time", str(passes)], input=samples, check=True, capture_output=True, text=True
+        ).stdout.split()
+        for _ in range(repeats)
+    ]
     med = statistics.median(float(r[0]) for r in runs)
     least = min(float(r[1]) for r in runs)
     sizes = dict(zip(("state", "controller", "params", "output"), (int(v) for v in runs[0][3:7])))
@@ -180,12 +221,17 @@ def instructions_per_step(exe, samples, n_samples, tmp):
     counts = []
     for passes in (1, 3):
         cg = Path(tmp) / f"flight.{passes}.cg"
-        proc = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg}", str(exe), "time",
-                               str(passes)], input=samples, capture_output=True, text=True)
+        proc = subprocess.run(
+            ["valgrind", "--tool=callgrind", f"--callgrind-out-file={cg}", str(exe), "time", str(passes)],
+            input=samples,
+            capture_output=True,
+            text=True,
+        )
         if proc.returncode != 0:
             return None
-        counts.append(int([ln for ln in cg.read_text().splitlines() if ln.startswith(("summary:", "totals:"))][-1]
-                          .split()[1]))
+        counts.append(
+            int([ln for ln in cg.read_text().splitlines() if ln.startswith(("summary:", "totals:"))][-1].split()[1])
+        )
     return (counts[1] - counts[0]) / (2 * n_samples)
 
 
@@ -213,10 +259,13 @@ def aarch64_replay(tmp, record=None):
     a64, a64_lines = replay(build_harness(exp, A64_CC, ("-static",)), samples, (QEMU, "-L", A64_SYSROOT))
     n_o = exp.meta["sizes"]["xo"]
     sim = np.hstack([xo, np.column_stack([signals[n] for n in exp.meta["signal_names"]])])
-    return {"samples": len(t), "equal_to_native": a64_lines == native_lines,
-            "equal_to_simulate": bool(np.array_equal(native[:, 2:], sim)), "n_values": int(native[:, 2:2 + n_o].size
-                                                                                       + native[:, 2 + n_o:].size),
-            "max_abs_difference": float(np.abs(a64 - native).max())}
+    return {
+        "samples": len(t),
+        "equal_to_native": a64_lines == native_lines,
+        "equal_to_simulate": bool(np.array_equal(native[:, 2:], sim)),
+        "n_values": int(native[:, 2 : 2 + n_o].size + native[:, 2 + n_o :].size),
+        "max_abs_difference": float(np.abs(a64 - native).max()),
+    }
 
 
 def cost(tmp=None):
@@ -231,9 +280,16 @@ def cost(tmp=None):
             exe = build_harness(exp)
             med, least, sizes = step_time(exe, samples)
             c = object_cost(exp)
-            out[precision] = {"step_ns": med, "step_ns_least": least, "structs": sizes, "text": c["text"],
-                              "data": c["data"], "bss": c["bss"], "stack": c["stack"],
-                              "instructions_per_step": instructions_per_step(exe, samples, len(t), tmp)}
+            out[precision] = {
+                "step_ns": med,
+                "step_ns_least": least,
+                "structs": sizes,
+                "text": c["text"],
+                "data": c["data"],
+                "bss": c["bss"],
+                "stack": c["stack"],
+                "instructions_per_step": instructions_per_step(exe, samples, len(t), tmp),
+            }
             out["operations"] = exp.meta["operations"]
         zoh = object_cost(export(tmp / "zoh", "double", discretization="zoh"))
         out["zoh"] = {"text": zoh["text"], "stack": zoh["stack"]}
@@ -244,7 +300,9 @@ def cost(tmp=None):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cross", action="store_true", help="the Cortex-M4F build and the aarch64 replay (make flight-cross)")
+    ap.add_argument(
+        "--cross", action="store_true", help="the Cortex-M4F build and the aarch64 replay (make flight-cross)"
+    )
     ap.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
@@ -254,16 +312,20 @@ def main(argv=None):
             if m4 is None:
                 print(f"flight-cross: Cortex-M4F skipped: {missing(M4_CC, M4_SIZE)}")
             else:
-                print(f"flight-cross: Cortex-M4F ({m4['compiler']}), {CONTROLLER}, single: text {m4['text']} B, "
-                      f"data {m4['data']} B, bss {m4['bss']} B; stack of step {m4['stack']['step']} B, of init "
-                      f"{m4['stack']['init']} B; sizeof state {m4['structs']['state']} B, controller "
-                      f"{m4['structs']['controller']} B")
+                print(
+                    f"flight-cross: Cortex-M4F ({m4['compiler']}), {CONTROLLER}, single: text {m4['text']} B, "
+                    f"data {m4['data']} B, bss {m4['bss']} B; stack of step {m4['stack']['step']} B, of init "
+                    f"{m4['stack']['init']} B; sizeof state {m4['structs']['state']} B, controller "
+                    f"{m4['structs']['controller']} B"
+                )
             if a64 is None:
                 print(f"flight-cross: aarch64 skipped: {missing(A64_CC, QEMU)}")
             else:
-                print(f"flight-cross: aarch64 under qemu-user, {CONTROLLER}, double, {a64['samples']} samples of "
-                      f"the closed loop: bit for bit the x86-64 build: {a64['equal_to_native']}; the x86-64 build "
-                      f"bit for bit pvtol.simulate: {a64['equal_to_simulate']}")
+                print(
+                    f"flight-cross: aarch64 under qemu-user, {CONTROLLER}, double, {a64['samples']} samples of "
+                    f"the closed loop: bit for bit the x86-64 build: {a64['equal_to_native']}; the x86-64 build "
+                    f"bit for bit pvtol.simulate: {a64['equal_to_simulate']}"
+                )
                 if not (a64["equal_to_native"] and a64["equal_to_simulate"]):
                     print(f"flight-cross: error: the replays differ (max |difference| {a64['max_abs_difference']:.3g})")
                     return 1

@@ -28,8 +28,18 @@ import importlib
 #: public name -> the module that defines it
 _API = {
     **dict.fromkeys(["Generated", "GeneratedMismatchError", "default_generated"], "pvtol.core.generated"),
-    **dict.fromkeys(["controller_names", "default_gains", "default_parameters", "function_names", "gain_names", "load",
-                     "parameter_names"], "pvtol.core.defaults"),
+    **dict.fromkeys(
+        [
+            "controller_names",
+            "default_gains",
+            "default_parameters",
+            "function_names",
+            "gain_names",
+            "load",
+            "parameter_names",
+        ],
+        "pvtol.core.defaults",
+    ),
     "analyze": "pvtol.studies.analysis",
     **dict.fromkeys(["Implementation"], "pvtol.core.implementation"),
     **dict.fromkeys(["Crosswind", "HeightProfile", "Scenario"], "pvtol.core.scenario"),

@@ -77,8 +77,15 @@ def eigenvalue_bound(A, index) -> dict:
     first = kappa * e
     gap = np.abs(ev[:, None] - ev[None, :]) + np.diag(np.full(ev.size, np.inf))
     if first[i] < 0.1 * gap[i].min():
-        return {"value": ev[i], "bound": float(first[i]), "cluster": [i], "mean_bound": float(first[i]),
-                "kappa": float(kappa[i]), "regime": "simple", "ev": ev}
+        return {
+            "value": ev[i],
+            "bound": float(first[i]),
+            "cluster": [i],
+            "mean_bound": float(first[i]),
+            "kappa": float(kappa[i]),
+            "regime": "simple",
+            "ev": ev,
+        }
     # a cluster: the eigenvalues within reach of each other's first-order moves (transitively)
     members = {i}
     while True:
@@ -91,8 +98,15 @@ def eigenvalue_bound(A, index) -> dict:
     m = len(cluster)
     kappa_c = np.linalg.norm(_projector(B, ev[cluster]), 2)
     scale = np.linalg.norm(B, 2)
-    return {"value": ev[i], "bound": float((kappa_c * e / scale) ** (1.0 / m) * scale), "cluster": cluster,
-            "mean_bound": float(kappa_c * e), "kappa": float(kappa_c), "regime": f"cluster of {m}", "ev": ev}
+    return {
+        "value": ev[i],
+        "bound": float((kappa_c * e / scale) ** (1.0 / m) * scale),
+        "cluster": cluster,
+        "mean_bound": float(kappa_c * e),
+        "kappa": float(kappa_c),
+        "regime": f"cluster of {m}",
+        "ev": ev,
+    }
 
 
 def abscissa_bound(A) -> float:
@@ -121,8 +135,8 @@ def analyze_matrices(controller="adrc", parameters=None, model_parameters=None, 
     import pvtol
     from pvtol.core import gains
     from pvtol.core.controllers import function_name
-    from pvtol.studies.equilibrium import hover_equilibrium, jacobian
     from pvtol.core.validation import resolve_model_parameters, resolve_parameters
+    from pvtol.studies.equilibrium import hover_equilibrium, jacobian
 
     gen = pvtol.default_generated()
     p = resolve_parameters(gen, parameters)

@@ -8,7 +8,6 @@ vehicle inertia, other masses and i_p moved to the ``[parameters]`` table.
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -19,8 +18,8 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.contract.assumptions import load_assumptions, load_design
 from derive.mechanics.model import derive_model
+from pvtol.contract.assumptions import load_assumptions, load_design
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -57,7 +56,10 @@ class Case:
 def run_derive(assumptions: Path, out: Path, env=None) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "derive", "--assumptions", str(assumptions), "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=env,
     )
 
 
@@ -103,7 +105,8 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         callspec = getattr(item, "callspec", None)
         changed = "changed_case" in item.fixturenames or (
-            callspec is not None and callspec.params.get("case") == "changed")
+            callspec is not None and callspec.params.get("case") == "changed"
+        )
         item.add_marker(pytest.mark.xdist_group(CHANGED_GROUP if changed else item.nodeid.split("::")[0]))
 
 
@@ -114,8 +117,8 @@ def seed_cache(dest, skip=()):
     machine) and compiles none: a test of one entry need not compile the twelve. ``skip``: names of libraries
     (``rk4_smc.so``) left out. Returns the copied libraries' paths.
     """
-    from pvtol.engines.toolchain import compile_source
     from pvtol.core.controllers import compiled_entry
+    from pvtol.engines.toolchain import compile_source
 
     gen = pvtol.default_generated()
     copied = []

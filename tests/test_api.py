@@ -5,15 +5,23 @@ import shutil
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import ROOT
 
 import pvtol
-from conftest import ROOT
 
 
 def test_public_api():
     names = pvtol.function_names()
-    for n in ("plant_ode", "tangent_linearization", "full_linearization", "controllability", "flat_output",
-              "flat_parametrization", "closed_loop_adrc", "closed_loop_smc"):
+    for n in (
+        "plant_ode",
+        "tangent_linearization",
+        "full_linearization",
+        "controllability",
+        "flat_output",
+        "flat_parametrization",
+        "closed_loop_adrc",
+        "closed_loop_smc",
+    ):
         assert n in names
     assert pvtol.parameter_names() == ["m_v", "m_p", "l_p", "g"]
     np.testing.assert_array_equal(pvtol.default_parameters(), [0.9, 0.3, 0.5, 9.81])
@@ -100,9 +108,11 @@ def test_import_and_simulate_leave_the_heavy_libraries_unloaded():
     import sys
 
     heavy = ("control", "matplotlib", "pandas", "sympy", "scipy.signal")
-    code = ("import sys, pvtol\n"
-            "pvtol.simulate('adrc', wind_seed=1, horizon=0.5)\n"
-            f"print([m for m in {heavy!r} if m in sys.modules])\n")
+    code = (
+        "import sys, pvtol\n"
+        "pvtol.simulate('adrc', wind_seed=1, horizon=0.5)\n"
+        f"print([m for m in {heavy!r} if m in sys.modules])\n"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip().splitlines()[-1] == "[]"
@@ -115,6 +125,9 @@ def test_every_runtime_subpackage_ships():
 
     root = Path(__file__).resolve().parent.parent
     listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    found = {"pvtol." + ".".join(p.parent.relative_to(root / "pvtol").parts) if p.parent != root / "pvtol" else "pvtol"
-             for p in (root / "pvtol").rglob("__init__.py") if "__pycache__" not in p.parts}
+    found = {
+        "pvtol." + ".".join(p.parent.relative_to(root / "pvtol").parts) if p.parent != root / "pvtol" else "pvtol"
+        for p in (root / "pvtol").rglob("__init__.py")
+        if "__pycache__" not in p.parts
+    }
     assert found <= listed, f"not in pyproject.toml's packages: {sorted(found - listed)}"

@@ -18,10 +18,15 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 #: (package prefix, layer): a module's layer is that of the longest prefix it starts with
-RUNTIME = [("pvtol.contract", 0), ("pvtol.core", 1), ("pvtol.engines", 2), ("pvtol.studies", 3),
-           ("pvtol.interface", 4), ("pvtol", 5)]
-SYMBOLIC = [("derive.mechanics", 1), ("derive.emit", 2), ("derive.control", 3), ("derive.paper", 4),
-            ("derive", 5)]
+RUNTIME = [
+    ("pvtol.contract", 0),
+    ("pvtol.core", 1),
+    ("pvtol.engines", 2),
+    ("pvtol.studies", 3),
+    ("pvtol.interface", 4),
+    ("pvtol", 5),
+]
+SYMBOLIC = [("derive.mechanics", 1), ("derive.emit", 2), ("derive.control", 3), ("derive.paper", 4), ("derive", 5)]
 #: the modules of the symbolic stage outside its layer folders: the package, its entry point, the pipeline
 DERIVE_TOP = {"derive", "derive.__main__", "derive.pipeline"}
 #: the modules of the runtime outside its layer folders
@@ -47,7 +52,7 @@ def _modules() -> dict:
 
 def _canonical(name: str) -> str:
     """``pvtol.derive.X`` is the wheel's name of ``derive.X``."""
-    return name[len("pvtol."):] if name == "pvtol.derive" or name.startswith("pvtol.derive.") else name
+    return name[len("pvtol.") :] if name == "pvtol.derive" or name.startswith("pvtol.derive.") else name
 
 
 #: where a result's plot method hands off to the interface: (the importing layer's prefix, the imported prefix)
@@ -87,7 +92,7 @@ def imports(modules: dict, hand_offs: dict | None = None) -> dict:
             elif isinstance(node, ast.ImportFrom):
                 if node.level:
                     base = name.split(".") if is_package else name.split(".")[:-1]
-                    base = base[:len(base) - node.level + 1]
+                    base = base[: len(base) - node.level + 1]
                     target = ".".join(base + ([node.module] if node.module else []))
                 else:
                     target = node.module
@@ -106,7 +111,7 @@ def _resolve(name, is_package, node) -> str:
         return _canonical(node.names[0].name)
     if node.level:
         base = name.split(".") if is_package else name.split(".")[:-1]
-        base = base[:len(base) - node.level + 1]
+        base = base[: len(base) - node.level + 1]
         return ".".join(base + ([node.module] if node.module else []))
     return _canonical(node.module)
 
@@ -190,20 +195,26 @@ def test_contract_imports_nothing_of_sympy_or_the_layers_above():
     for mod in (m for m in MODULES if m.startswith("pvtol.contract")):
         tree = ast.parse(MODULES[mod][0].read_text())
         names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        names |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module
-                  and not n.level}
+        names |= {
+            n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and not n.level
+        }
         assert "sympy" not in names, f"{mod} imports sympy"
         assert all(t.startswith("pvtol.contract") for t, _ in GRAPH[mod]), f"{mod}: {GRAPH[mod]}"
 
 
-@pytest.mark.parametrize("graph, expected", [
-    ({"pvtol.core.gains": {("pvtol.engines.backend", 3)}, "pvtol.engines.backend": set()}, "upward"),
-    ({"pvtol.engines.batch": {("derive.emit.batch_kernels", 1)}, "derive.emit.batch_kernels": set()},
-     "nothing of the symbolic stage"),
-    ({"derive.control.eso": {("pvtol.core.gains", 1)}, "pvtol.core.gains": set()}, "only the contract"),
-    ({"pvtol.studies.analysis": {("pvtol", 1)}, "pvtol": set()}, "imports its root"),
-    ({"derive.mechanics.model": {("derive.control.eso", 2)}, "derive.control.eso": set()}, "upward"),
-])
+@pytest.mark.parametrize(
+    "graph, expected",
+    [
+        ({"pvtol.core.gains": {("pvtol.engines.backend", 3)}, "pvtol.engines.backend": set()}, "upward"),
+        (
+            {"pvtol.engines.batch": {("derive.emit.batch_kernels", 1)}, "derive.emit.batch_kernels": set()},
+            "nothing of the symbolic stage",
+        ),
+        ({"derive.control.eso": {("pvtol.core.gains", 1)}, "pvtol.core.gains": set()}, "only the contract"),
+        ({"pvtol.studies.analysis": {("pvtol", 1)}, "pvtol": set()}, "imports its root"),
+        ({"derive.mechanics.model": {("derive.control.eso", 2)}, "derive.control.eso": set()}, "upward"),
+    ],
+)
 def test_the_checks_catch_each_kind_of_violation(graph, expected):
     bad = _violations(graph)
     assert len(bad) == 1 and expected in bad[0], bad
@@ -216,8 +227,12 @@ def test_the_cycle_check_catches_a_circle():
 
 def test_plot_hand_offs_go_to_the_figures_only():
     """The hand-offs exist (every result that draws has one) and go to modules of pvtol.interface.figures."""
-    assert set(HAND_OFFS) >= {"pvtol.studies.map_grid", "pvtol.studies.margins", "pvtol.studies.simulation",
-                              "pvtol.studies.tuning.tune"}, HAND_OFFS
+    assert set(HAND_OFFS) >= {
+        "pvtol.studies.map_grid",
+        "pvtol.studies.margins",
+        "pvtol.studies.simulation",
+        "pvtol.studies.tuning.tune",
+    }, HAND_OFFS
     for mod, targets in HAND_OFFS.items():
         for target, line in targets:
             assert target in MODULES and target.startswith(HAND_OFF[1]), f"{mod} (line {line}) hands off to {target}"
@@ -231,7 +246,12 @@ def test_only_the_interface_draws():
         if name.startswith("pvtol.interface") or not name.startswith("pvtol"):
             continue
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
-                     [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom) and not node.level
+                else []
+            )
             bad += [f"{name} (line {node.lineno}) imports {n}" for n in names if n.split(".")[0] == "matplotlib"]
     assert bad == []

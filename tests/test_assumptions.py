@@ -10,13 +10,11 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ROOT, run_derive
 
 import pvtol
-
-from pvtol.contract.assumptions import AssumptionsError, load_assumptions, load_design
 from derive.emit.writer import write_tree
-
-from conftest import ROOT, run_derive
+from pvtol.contract.assumptions import AssumptionsError, load_assumptions, load_design
 
 GOOD = {"fixed": {"i_p": "0", "i_v": "1"}, "parameters": {"m_v": "0.9", "m_p": "0.3", "l_p": "0.5", "g": "9.81"}}
 
@@ -137,10 +135,15 @@ def _interrupt_while_writing(tmp_path, target, writer, after=8):
     (tmp_path / "a.toml").write_text(CHANGED)
     env = dict(os.environ, PYTHONHASHSEED="0")  # no re-exec: the patched writes stay in this process
     # a background job of a non-interactive shell starts with SIGINT ignored, and so would derive: restore it
-    proc = subprocess.Popen([sys.executable, "-c", _SLOW_DERIVE, writer, "--assumptions", str(tmp_path / "a.toml"),
-                             "--out", str(target)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_DERIVE, writer, "--assumptions", str(tmp_path / "a.toml"), "--out", str(target)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.monotonic() + 600  # a guard against a hang only: a loaded 2-core machine takes minutes
     for line in proc.stdout:
         if line.startswith("writing") and int(line.split()[1]) >= after:
@@ -208,12 +211,24 @@ def test_bad_design_value(tmp_path):
         load_design(path)
 
 
-@pytest.mark.parametrize("table,new,old,message", [
-    ("alpha_loop", "k_alpha_1 = ", "k_1 = ", "key 'k_1' in [alpha_loop] is the old spelling: it is now k_alpha_1"),
-    ("height_loop", "epsilon_y = ", "epsilon = ", "key 'epsilon' in [height_loop] is the old spelling: it is now "
-                                                  "epsilon_y"),
-    ("reference", "A_ref = ", "amplitude = ", "key 'amplitude' in [reference] is the old spelling: it is now A_ref"),
-])
+@pytest.mark.parametrize(
+    "table,new,old,message",
+    [
+        ("alpha_loop", "k_alpha_1 = ", "k_1 = ", "key 'k_1' in [alpha_loop] is the old spelling: it is now k_alpha_1"),
+        (
+            "height_loop",
+            "epsilon_y = ",
+            "epsilon = ",
+            "key 'epsilon' in [height_loop] is the old spelling: it is now epsilon_y",
+        ),
+        (
+            "reference",
+            "A_ref = ",
+            "amplitude = ",
+            "key 'amplitude' in [reference] is the old spelling: it is now A_ref",
+        ),
+    ],
+)
 def test_design_in_the_old_spelling_is_refused_by_name(tmp_path, table, new, old, message):
     text = (ROOT / "derive" / "design.toml").read_text()
     assert new in text
@@ -225,11 +240,14 @@ def test_design_in_the_old_spelling_is_refused_by_name(tmp_path, table, new, old
 
 
 def test_assumption_and_design_files_parse_and_comment_every_entry():
-    """Both files parse, and every entry of assumptions.toml and of design.toml's gain tables has a comment (its unit)."""
+    """Both files parse, and every entry of assumptions.toml and of design.toml's gain tables has a comment (its
+    unit)."""
     load_assumptions()
     load_design()
-    for name, tables in (("assumptions.toml", ("fixed", "parameters")),
-                         ("design.toml", ("alpha_loop", "height_loop", "flat_loop", "reference"))):
+    for name, tables in (
+        ("assumptions.toml", ("fixed", "parameters")),
+        ("design.toml", ("alpha_loop", "height_loop", "flat_loop", "reference")),
+    ):
         table = None
         for line in (ROOT / "derive" / name).read_text().splitlines():
             if line.startswith("["):

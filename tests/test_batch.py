@@ -2,15 +2,15 @@
 
 import numpy as np
 import pytest
+from metrics import same
 
 import pvtol
-from metrics import same
 from pvtol.contract import rk4
+from pvtol.core.controllers import compiled_entry
 from pvtol.engines import wind
-from pvtol.engines.select import default_backend
 from pvtol.engines.backend import initial_accumulator
 from pvtol.engines.batch import BatchKernel
-from pvtol.core.controllers import compiled_entry
+from pvtol.engines.select import default_backend
 from pvtol.engines.toolchain import compile_source, compiler
 from pvtol.studies.monte_carlo import montecarlo, run_seed
 from pvtol.studies.simulation import initial_state
@@ -122,13 +122,17 @@ def test_generic_vector_code_is_exact_too(gen, tmp_path, monkeypatch):
     acc0 = initial_accumulator(initial_state(gen, "smc", 0.1), gen.controller("smc")["state_names"])
     t = 0.01 * np.arange(400)
     u = np.stack([wind.uniforms(run_seed(3, i), 400) for i in range(8)])
-    np.testing.assert_array_equal(generic.run(acc0, t, u, p, p, k, 0.01, SCALE), avx.run(acc0, t, u, p, p, k, 0.01, SCALE))
+    np.testing.assert_array_equal(
+        generic.run(acc0, t, u, p, p, k, 0.01, SCALE), avx.run(acc0, t, u, p, p, k, 0.01, SCALE)
+    )
 
 
 def test_fast_build_falls_back_to_exact_without_libmvec(gen, tmp_path, monkeypatch):
     cc = tmp_path / "cc-without-libmvec"
-    cc.write_text(f'#!/bin/sh\nfor a in "$@"; do [ "$a" = -lmvec ] && {{ echo "cannot find -lmvec" >&2; exit 1; }}; done\n'
-                  f'exec {compiler()} "$@"\n')
+    cc.write_text(
+        f'#!/bin/sh\nfor a in "$@"; do [ "$a" = -lmvec ] && {{ echo "cannot find -lmvec" >&2; exit 1; }}; done\n'
+        f'exec {compiler()} "$@"\n'
+    )
     cc.chmod(0o755)
     monkeypatch.setenv("PVTOL_CC", str(cc))
     monkeypatch.setenv("PVTOL_CACHE_DIR", str(tmp_path / "cache"))
@@ -164,8 +168,9 @@ def test_lanes_kernel_with_equal_rows_is_run_bit_for_bit(gen, controller, math):
     steps = 300
     t = 0.01 * np.arange(steps)
     u = np.stack([wind.uniforms(run_seed(4, i), steps) for i in range(11)])
-    np.testing.assert_array_equal(kernel.run_lanes(acc0, t, u, p, pm, k, 0.01, SCALE),
-                                  kernel.run(acc0[0], t, u, p[0], pm[0], k[0], 0.01, SCALE))
+    np.testing.assert_array_equal(
+        kernel.run_lanes(acc0, t, u, p, pm, k, 0.01, SCALE), kernel.run(acc0[0], t, u, p[0], pm[0], k[0], 0.01, SCALE)
+    )
 
 
 @pytest.mark.parametrize("controller", ["adrc", "smc"])
@@ -202,14 +207,15 @@ def test_lanes_kernel_reference_by_lane_groups(gen, math, model, pattern):
     assert (p == pm).all(axis=1).all() if model == "plant" else not (p == pm).all(axis=1).any()
     a_ref = np.ones(runs) if pattern == "gains_equal" else 1.0 + 0.1 * (np.arange(runs) // 4)
     k = np.stack([pvtol.core.gains.gain_vector(gen, "adrc", pm[i], {"A_ref": float(a_ref[i])}) for i in range(runs)])
-    acc0 = np.tile(initial_accumulator(initial_state(gen, "adrc", 0.1), gen.controller("adrc")["state_names"]),
-                   (runs, 1))
+    acc0 = np.tile(
+        initial_accumulator(initial_state(gen, "adrc", 0.1), gen.controller("adrc")["state_names"]), (runs, 1)
+    )
     t = 0.01 * np.arange(steps)
     u = np.stack([wind.uniforms(run_seed(9, i), steps) for i in range(runs)])
     got = kernel.run_lanes(acc0, t, u, p, pm, k, 0.01, SCALE)
     assert len({tuple(r) for r in got}) == runs  # every row its own plant
     for i in range(runs):
-        np.testing.assert_array_equal(got[i], kernel.run(acc0[i], t, u[i:i + 1], p[i], pm[i], k[i], 0.01, SCALE)[0])
+        np.testing.assert_array_equal(got[i], kernel.run(acc0[i], t, u[i : i + 1], p[i], pm[i], k[i], 0.01, SCALE)[0])
 
 
 def test_lanes_kernel_checks_sizes(gen):

@@ -40,8 +40,17 @@ def _setup(gen, controller, impl, runs, spread):
         pm[:, 0] *= 1 + 0.04 * np.arange(len(runs))  # each lane its own model: its own q
     kq = np.array([np.concatenate([k, implementation.q_vector(gen, controller, m, k, impl)]) for m in pm])
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
-    return (np.tile(acc0, (len(runs), 1)), dt * np.arange(STEPS), np.tile(p, (len(runs), 1)), pm, kq, dt, scale,
-            wind.hold(gen, dt), xa0)
+    return (
+        np.tile(acc0, (len(runs), 1)),
+        dt * np.arange(STEPS),
+        np.tile(p, (len(runs), 1)),
+        pm,
+        kq,
+        dt,
+        scale,
+        wind.hold(gen, dt),
+        xa0,
+    )
 
 
 def _vm_run(gen, vm, controller, impl, seed, run, xa0, t, p, pm, kq, dt, scale, hold):
@@ -53,15 +62,20 @@ def _vm_run(gen, vm, controller, impl, seed, run, xa0, t, p, pm, kq, dt, scale, 
 
 
 @pytest.mark.parametrize("controller", ["adrc", "smc"])
-@pytest.mark.parametrize("n_sample, n_delay, seed, runs", [
-    (3, 1, 7, [0, 5, 2**32 + 1]),     # a delay inside the period; a run index of two words
-    (2, 2, 123456789012345, [9, 3]),  # delay = T_s; a seed of two words
-    (1, 0, 0, [1]),                   # every step a sample, no delay
-    (4, 0, 11, [40, 41, 42]),         # first_run offsets: runs 40 .. 42
-])
+@pytest.mark.parametrize(
+    "n_sample, n_delay, seed, runs",
+    [
+        (3, 1, 7, [0, 5, 2**32 + 1]),  # a delay inside the period; a run index of two words
+        (2, 2, 123456789012345, [9, 3]),  # delay = T_s; a seed of two words
+        (1, 0, 0, [1]),  # every step a sample, no delay
+        (4, 0, 11, [40, 41, 42]),  # first_run offsets: runs 40 .. 42
+    ],
+)
 def test_exact_kernel_is_the_vm_bit_for_bit(gen, vm, controller, n_sample, n_delay, seed, runs):
     dt = gen.design["simulation"]["dt"]
-    impl = implementation.resolve(gen.design, keywords=dict(sample_period=n_sample * dt, delay=n_delay * dt, **FULL), dt=dt)
+    impl = implementation.resolve(
+        gen.design, keywords=dict(sample_period=n_sample * dt, delay=n_delay * dt, **FULL), dt=dt
+    )
     acc0, t, p, pm, kq, dt, scale, hold, xa0 = _setup(gen, controller, impl, runs, spread=True)
     out = SampledBatchKernel(gen, controller, "exact").run(seed, runs, acc0, t, p, pm, kq, dt, impl, scale, hold)
     for j, r in enumerate(runs):
@@ -73,8 +87,11 @@ def test_exact_kernel_is_the_vm_bit_for_bit(gen, vm, controller, n_sample, n_del
 def test_exact_kernel_without_noise_and_with_quantization(gen, vm, controller):
     """No std > 0: the noise rows stay zero (no noise drawn), as step_inputs leaves them; quantized measurements."""
     dt = gen.design["simulation"]["dt"]
-    impl = implementation.resolve(gen.design, keywords=dict(sample_period=2 * dt, quantization={"x_v": 0.001, "alpha": 0.002},
-                                  actuator_lag=0.04), dt=dt)
+    impl = implementation.resolve(
+        gen.design,
+        keywords=dict(sample_period=2 * dt, quantization={"x_v": 0.001, "alpha": 0.002}, actuator_lag=0.04),
+        dt=dt,
+    )
     assert not impl.noisy
     runs = [2, 6]
     acc0, t, p, pm, kq, dt, scale, hold, xa0 = _setup(gen, controller, impl, runs, spread=False)
@@ -95,19 +112,21 @@ def test_run_does_not_depend_on_batch_or_lane(gen, math):
     acc0, t, p, pm, kq, dt, scale, hold, _ = _setup(gen, "adrc", impl, runs, spread=False)
     together = kern.run(3, runs, acc0, t, p, pm, kq, dt, impl, scale, hold)
     for j in (0, 7, 10):
-        alone = kern.run(3, [runs[j]], acc0[j:j + 1], t, p[j:j + 1], pm[j:j + 1], kq[j:j + 1], dt, impl, scale, hold)
+        alone = kern.run(
+            3, [runs[j]], acc0[j : j + 1], t, p[j : j + 1], pm[j : j + 1], kq[j : j + 1], dt, impl, scale, hold
+        )
         np.testing.assert_array_equal(alone[0], together[j])
     order = np.roll(np.arange(len(runs)), 3)  # every run in another lane
-    moved = kern.run(3, [runs[i] for i in order], acc0[order], t, p[order], pm[order], kq[order], dt, impl, scale,
-                     hold)
+    moved = kern.run(3, [runs[i] for i in order], acc0[order], t, p[order], pm[order], kq[order], dt, impl, scale, hold)
     np.testing.assert_array_equal(moved, together[order])
     # the other lanes with other models (lanes apart): run 25 unchanged
     _, _, _, pm2, kq2, _, _, _, _ = _setup(gen, "adrc", impl, runs, spread=True)
     pm2[5], kq2[5] = pm[5], kq[5]
     apart = kern.run(3, runs, acc0, t, p, pm2, kq2, dt, impl, scale, hold)
     np.testing.assert_array_equal(apart[5], together[5])
-    quiet = implementation.resolve(gen.design, keywords=dict(sample_period=2 * dt, delay=dt,
-                                   **{**FULL, "noise": dict.fromkeys(NOISE, 0.0)}), dt=dt)
+    quiet = implementation.resolve(
+        gen.design, keywords=dict(sample_period=2 * dt, delay=dt, **{**FULL, "noise": dict.fromkeys(NOISE, 0.0)}), dt=dt
+    )
     silent = kern.run(3, runs, acc0, t, p, pm, kq, dt, quiet, scale, hold)
     assert np.all(np.any(silent != together, axis=1))  # every run moves with its noise
 

@@ -27,10 +27,19 @@ T = _load("bench_targets_under_test", BENCH / "targets.py")
 
 def figures(**changes):
     """A run's figures in which every target is met (each figure on the right side of its bound)."""
-    f = {"machine": {"cpu": "x86_64 Test CPU", "cores": 2, "load": "1.0 / 1.5",
-                     "openblas": "Haswell, 2 threads (OpenBLAS 0.3.27)",
-                     "compiler": "cc: gcc 12", "cflags": "-O3", "python": "3.11.2",
-                     "packages": "numpy 2.0, scipy 1.14, casadi 3.8.2", "platform": "Linux 6.1"}}
+    f = {
+        "machine": {
+            "cpu": "x86_64 Test CPU",
+            "cores": 2,
+            "load": "1.0 / 1.5",
+            "openblas": "Haswell, 2 threads (OpenBLAS 0.3.27)",
+            "compiler": "cc: gcc 12",
+            "cflags": "-O3",
+            "python": "3.11.2",
+            "packages": "numpy 2.0, scipy 1.14, casadi 3.8.2",
+            "platform": "Linux 6.1",
+        }
+    }
     for t in T.TARGETS:
         good = t.bound * 2 if t.op in (">=", ">") else t.bound / 2
         node = f
@@ -64,8 +73,13 @@ def test_every_target_is_met_on_figures_beyond_its_bounds_and_missed_on_the_wron
 
 
 def test_a_bound_itself_meets_an_inclusive_target_and_misses_a_strict_one():
-    res = by_name(T.evaluate(figures(simulate_over_trajectory={"ratio": 1.3},
-                                     montecarlo_per_run_us_1_thread={"seeded": {"outside_us": 10.0}})))
+    res = by_name(
+        T.evaluate(
+            figures(
+                simulate_over_trajectory={"ratio": 1.3}, montecarlo_per_run_us_1_thread={"seeded": {"outside_us": 10.0}}
+            )
+        )
+    )
     assert res["simulate_over_trajectory.ratio"].met is True  # <= 1.3
     assert res["montecarlo_per_run_us_1_thread.seeded.outside_us"].met is False  # < 10
 
@@ -90,8 +104,13 @@ def test_a_missing_parent_of_a_nested_figure_is_not_measured():
 
 
 def test_a_figure_that_rounds_onto_its_bound_is_shown_with_the_decimals_that_tell_them_apart():
-    res = by_name(T.evaluate(figures(kernel_lanes_over_batch=0.8996, montecarlo_floor_share=0.8998,
-                                     simulate_over_trajectory={"ratio": 1.27})))
+    res = by_name(
+        T.evaluate(
+            figures(
+                kernel_lanes_over_batch=0.8996, montecarlo_floor_share=0.8998, simulate_over_trajectory={"ratio": 1.27}
+            )
+        )
+    )
     assert T.shown(res["kernel_lanes_over_batch"]) == ("0.8996×", "≥ 0.90×")
     assert T.shown(res["montecarlo_floor_share"]) == ("89.98 %", "≥ 90 %")
     assert T.shown(res["simulate_over_trajectory.ratio"]) == ("1.27×", "≤ 1.30×")
@@ -103,8 +122,10 @@ def test_the_summary_names_each_missed_and_each_not_measured_target():
     res = T.evaluate(f)
     text = T.summary(res)
     n = len(T.TARGETS)
-    assert text == (f"{n - 2} of {n - 1} measured targets met. MISSED: sweep over Monte Carlo. "
-                    "Not measured: a whole pvtol tune of adrc over the box.")
+    assert text == (
+        f"{n - 2} of {n - 1} measured targets met. MISSED: sweep over Monte Carlo. "
+        "Not measured: a whole pvtol tune of adrc over the box."
+    )
     assert "MISSED" in T.targets_text(res).splitlines()[1 + [t.figure for t in T.TARGETS].index("sweep_ratio")]
 
 
@@ -132,7 +153,8 @@ def test_the_page_has_the_targets_machine_date_and_measured_tables():
     assert rows["a whole `pvtol tune` of `adrc` over the box"].endswith("| not measured | ≤ 600 s | not measured |")
     assert rows["`pvtol.simulate` over the bare compiled trajectory"].endswith("| met |")
     assert rows["Python loop over plant, observer and controller functions (VM)"] == (
-        "| Python loop over plant, observer and controller functions (VM) | 3000.00 ms | 2000.0× |")
+        "| Python loop over plant, observer and controller functions (VM) | 3000.00 ms | 2000.0× |"
+    )
     for t in T.TARGETS:  # every target's meaning, with its bound
         assert f"- **{t.name}** ({T.shown(T.Result(t, None, None))[1]}; {t.origin}): {t.means}" in page
     assert "MISSED: sweep over Monte Carlo" in page
@@ -144,8 +166,9 @@ def test_the_page_of_a_run_without_figures_has_the_same_layout_every_figure_not_
     assert "`bench/bench.py --quick`" in empty
     labels = lambda page: [ln.split(" | ")[0] for ln in _table_rows(page)]  # noqa: E731
     assert labels(full) == labels(empty)
-    assert [ln for ln in full.splitlines() if ln.startswith("#")] == \
-           [ln for ln in empty.splitlines() if ln.startswith("#")]
+    assert [ln for ln in full.splitlines() if ln.startswith("#")] == [
+        ln for ln in empty.splitlines() if ln.startswith("#")
+    ]
     for ln in _table_rows(empty):
         cells = [c.strip() for c in ln.strip("|").split(" | ")]
         if len(cells) == 4 and cells[0] in {t.name for t in T.TARGETS}:
@@ -178,8 +201,7 @@ def _written_keys():
     exact, patterns = set(), []
     for node in ast.walk(tree):
         if isinstance(node, ast.JoinedStr):
-            patterns.append("".join(re.escape(v.value) if isinstance(v, ast.Constant) else r"\w+"
-                                    for v in node.values))
+            patterns.append("".join(re.escape(v.value) if isinstance(v, ast.Constant) else r"\w+" for v in node.values))
         elif isinstance(node, ast.Constant) and isinstance(node.value, str):
             exact.add(node.value)
     return exact, patterns
@@ -197,10 +219,20 @@ def test_every_target_reads_a_figure_that_bench_py_writes():
 def test_bench_finish_writes_the_page_and_the_figures_and_fails_only_when_strict(tmp_path, capsys):
     bench = _load("bench_under_test", BENCH / "bench.py")
     f = figures(sweep_ratio=0.5, machine=bench.machine_info())
-    assert set(f["machine"]) == {"cpu", "cores", "load", "openblas", "compiler", "cflags", "python", "packages",
-                                 "platform"}
-    args = argparse.Namespace(json=str(tmp_path / "r" / "bench.json"), out=str(tmp_path / "d" / "performance.md"),
-                              quick=False, strict=False)
+    assert set(f["machine"]) == {
+        "cpu",
+        "cores",
+        "load",
+        "openblas",
+        "compiler",
+        "cflags",
+        "python",
+        "packages",
+        "platform",
+    }
+    args = argparse.Namespace(
+        json=str(tmp_path / "r" / "bench.json"), out=str(tmp_path / "d" / "performance.md"), quick=False, strict=False
+    )
     assert bench.finish(dict(f), args) == 0
     page = (tmp_path / "d" / "performance.md").read_text()
     assert "| sweep over Monte Carlo | 0.50× | ≥ 0.90× | **missed** |" in page

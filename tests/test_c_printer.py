@@ -36,9 +36,22 @@ def _lane_code_against_casadi(f, kern, X, tmp_path, monkeypatch):
 def test_emitter_translates_libm_operations_exactly(tmp_path, monkeypatch):
     """Operations the model does not use today (a changed model may): lane code against CasADi."""
     x = ca.SX.sym("x", 3)
-    exprs = [ca.tan(x[0]), ca.log(x[1]), ca.atan2(x[0], x[2]), x[1] ** 1.5, x[1] ** x[2], ca.floor(7 * x[0]),
-             ca.fmod(x[1], x[2]), ca.asinh(x[0]), ca.expm1(x[2]), ca.erf(x[0]), ca.sign(x[0] - 0.5),
-             ca.fmin(x[0], x[2]), ca.if_else(x[0] < x[2], x[1], -x[1]), ca.logic_or(x[0] > 0.5, x[2] <= 0.2)]
+    exprs = [
+        ca.tan(x[0]),
+        ca.log(x[1]),
+        ca.atan2(x[0], x[2]),
+        x[1] ** 1.5,
+        x[1] ** x[2],
+        ca.floor(7 * x[0]),
+        ca.fmod(x[1], x[2]),
+        ca.asinh(x[0]),
+        ca.expm1(x[2]),
+        ca.erf(x[0]),
+        ca.sign(x[0] - 0.5),
+        ca.fmin(x[0], x[2]),
+        ca.if_else(x[0] < x[2], x[1], -x[1]),
+        ca.logic_or(x[0] > 0.5, x[2] <= 0.2),
+    ]
     f = ca.Function("f", [x], [ca.vertcat(*exprs)])
     kern = c_printer.LaneCode(f, {0: "v"}, {}, {0: "x"}, {0: "y"})
     X = np.random.default_rng(3).uniform(0.05, 1.0, (4, 3))  # 4 lanes
@@ -49,8 +62,21 @@ def test_emitter_pairs_sin_and_cos_of_one_value(tmp_path, monkeypatch):
     """sin and cos of one lane value are one v_sincos (glibc's sincos per lane in the exact build): CasADi's bits."""
     x = ca.SX.sym("x", 3)
     y, z, s = x[0] * x[1], x[1] - x[2], ca.sin(x[2])
-    exprs = [ca.sin(x[0]), 2 * ca.cos(x[0]), ca.cos(y), ca.sin(y) + 1, ca.sin(x[1]), ca.cos(x[2]), s,
-             ca.sin(s), ca.cos(s), ca.sin(z), ca.cos(z), ca.sin(z), ca.cos(7.5)]
+    exprs = [
+        ca.sin(x[0]),
+        2 * ca.cos(x[0]),
+        ca.cos(y),
+        ca.sin(y) + 1,
+        ca.sin(x[1]),
+        ca.cos(x[2]),
+        s,
+        ca.sin(s),
+        ca.cos(s),
+        ca.sin(z),
+        ca.cos(z),
+        ca.sin(z),
+        ca.cos(7.5),
+    ]
     f = ca.Function("f", [x], [ca.vertcat(*exprs)])
     kern = c_printer.LaneCode(f, {0: "v"}, {}, {0: "x"}, {0: "y"})
     # pairs: x0, y, x2, s; alone: sin(x1), and z's two sin nodes and its cos; cos(7.5) is a scalar invariant

@@ -1,4 +1,5 @@
-"""The command line's conventions (pvtol/interface/cli.py) and what a new user tripped on (issue 23, sections 4 and 5)."""
+"""The command line's conventions (pvtol/interface/cli.py) and what a new user tripped on (issue 23, sections 4
+and 5)."""
 
 from __future__ import annotations
 
@@ -17,8 +18,7 @@ import pytest
 
 import pvtol
 from pvtol.interface import cli, figures
-from pvtol.studies import analysis
-from pvtol.studies import simulation
+from pvtol.studies import analysis, simulation
 from pvtol.studies.tuning.gains_file import gains_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,8 +62,9 @@ def test_every_subcommand_has_a_description_and_a_help():
     action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     helps = {c.dest: c.help for c in action._choices_actions}
     subs = _subparsers(parser)
-    assert {"simulate", "analyze", "margins", "montecarlo", "map", "tune", "sweep", "sweep-plot",
-            "convergence"} <= set(subs)
+    assert {"simulate", "analyze", "margins", "montecarlo", "map", "tune", "sweep", "sweep-plot", "convergence"} <= set(
+        subs
+    )
     for name, p in subs.items():
         assert p.description and len(p.description) > 20, name
         assert helps.get(name), name
@@ -113,8 +114,10 @@ def test_margins_is_a_command_and_analyze_margins_still_works(capsys):
     a = json.loads(out)
     code, out, _ = _run(["analyze", "--margins", "--json"], capsys)
     assert code == 0 and json.loads(out) == a
-    assert a["controller"] == "adrc" and a["provenance"]["manifest_sha256"] == \
-        pvtol.default_generated().manifest["manifest_sha256"]
+    assert (
+        a["controller"] == "adrc"
+        and a["provenance"]["manifest_sha256"] == pvtol.default_generated().manifest["manifest_sha256"]
+    )
     code, _, err = _run(["margins", "--controller", "smc"], capsys)
     assert code == 2 and "smc" in err
 
@@ -143,12 +146,27 @@ def test_gains_per_controller_overlaid_on_the_design(tmp_path, capsys, monkeypat
     path, g = _gains_file(tmp_path)
     drawn = []
     real = figures.write_figures
-    monkeypatch.setattr(figures, "write_figures",
-                        lambda results, d, suffix="", labels=None: drawn.append(labels) or real(results, d, suffix,
-                                                                                                  labels))
+    monkeypatch.setattr(
+        figures,
+        "write_figures",
+        lambda results, d, suffix="", labels=None: drawn.append(labels) or real(results, d, suffix, labels),
+    )
     out = tmp_path / "res"
-    code, table, err = _run(["simulate", "--no-wind", "--horizon", "1", "--controllers", "adrc,smc",
-                             "--gains", f"adrc={path}", "--out", str(out)], capsys)
+    code, table, err = _run(
+        [
+            "simulate",
+            "--no-wind",
+            "--horizon",
+            "1",
+            "--controllers",
+            "adrc,smc",
+            "--gains",
+            f"adrc={path}",
+            "--out",
+            str(out),
+        ],
+        capsys,
+    )
     assert code == 0, err
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert [r["variant"] for r in rows] == ["adrc", "smc", "adrc (g.toml)"]
@@ -165,12 +183,26 @@ def test_gains_per_controller_overlaid_on_the_design(tmp_path, capsys, monkeypat
 
 def test_a_bare_gains_file_fits_or_is_refused_naming_name_eq_file(tmp_path, capsys):
     path, _ = _gains_file(tmp_path)
-    code, _, err = _run(["simulate", "--no-wind", "--horizon", "1", "--gains", str(path),
-                         "--out", str(tmp_path / "a")], capsys)
+    code, _, err = _run(
+        ["simulate", "--no-wind", "--horizon", "1", "--gains", str(path), "--out", str(tmp_path / "a")], capsys
+    )
     assert code == 2 and "smc takes no gains file" in err and f"--gains adrc={path}" in err
     assert not (tmp_path / "a").exists()
-    code, _, err = _run(["simulate", "--no-wind", "--horizon", "1", "--controller", "adrc", "--gains", str(path),
-                         "--out", str(tmp_path / "b")], capsys)
+    code, _, err = _run(
+        [
+            "simulate",
+            "--no-wind",
+            "--horizon",
+            "1",
+            "--controller",
+            "adrc",
+            "--gains",
+            str(path),
+            "--out",
+            str(tmp_path / "b"),
+        ],
+        capsys,
+    )
     assert code == 0, err
     rows = list(csv.DictReader((tmp_path / "b" / "metrics.csv").open()))
     assert [r["variant"] for r in rows] == ["adrc (g.toml)"]
@@ -226,8 +258,14 @@ def test_step_check_is_cached():
 def test_progress_not_written_to_a_redirected_stderr(tmp_path):
     err = tmp_path / "err.txt"
     with err.open("w") as fh:
-        proc = subprocess.run([sys.executable, "-m", "pvtol.interface.cli", "montecarlo", "--runs", "64"], cwd=ROOT,
-                              stdout=subprocess.PIPE, stderr=fh, text=True, timeout=300)
+        proc = subprocess.run(
+            [sys.executable, "-m", "pvtol.interface.cli", "montecarlo", "--runs", "64"],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=fh,
+            text=True,
+            timeout=300,
+        )
     assert proc.returncode == 0 and "crosswind realisations" in proc.stdout
     text = err.read_text()
     assert "runs/s" not in text and "\r" not in text and "#" not in text, text
@@ -247,8 +285,9 @@ def test_progress_none_unless_no_progress(monkeypatch, tmp_path, capsys):
     assert _run(["sweep", str(spec), "--out", str(tmp_path / "o")], capsys)[0] == 2 and seen["progress"] is None
     assert _run(["sweep", str(spec), "--out", str(tmp_path / "o"), "--no-progress"], capsys)[0] == 2
     assert seen["progress"] is False
-    code, out, err = _run(["map", "--axis", "m_p=0.3,0.32", "--index", "diverged", "--runs", "2",
-                           "--out", str(tmp_path / "m")], capsys)
+    code, out, err = _run(
+        ["map", "--axis", "m_p=0.3,0.32", "--index", "diverged", "--runs", "2", "--out", str(tmp_path / "m")], capsys
+    )
     assert code == 0 and "/2 grid points" not in out + err and "\r" not in out + err
 
 
@@ -264,7 +303,9 @@ def test_sweep_example_is_a_valid_shipped_spec(tmp_path, capsys):
     assert s.controllers == ["adrc", "smc"]
     assert out == (ROOT / "examples" / "sweep.toml").read_text() == EXAMPLE_SPEC.read_text()
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    assert "pvtol.studies.sweeps" in data["packages"] and data["package-data"]["pvtol.studies.sweeps"] == ["example.toml"]
+    assert "pvtol.studies.sweeps" in data["packages"] and data["package-data"]["pvtol.studies.sweeps"] == [
+        "example.toml"
+    ]
     assert EXAMPLE_SPEC.parent == Path(pvtol.studies.sweeps.__file__).parent
 
 
@@ -287,8 +328,9 @@ def test_analyze_and_metrics_carry_their_provenance(tmp_path, capsys):
     m = gen.manifest
     code, out, _ = _run(["analyze", "--json", "--parameter", "m_p=0.35"], capsys)
     prov = json.loads(out)["provenance"]
-    assert code == 0 and {k: prov[k] for k in ("manifest_sha256", "assumptions_sha256", "design_sha256")} == \
-        {k: m[k] for k in ("manifest_sha256", "assumptions_sha256", "design_sha256")}
+    assert code == 0 and {k: prov[k] for k in ("manifest_sha256", "assumptions_sha256", "design_sha256")} == {
+        k: m[k] for k in ("manifest_sha256", "assumptions_sha256", "design_sha256")
+    }
     assert prov["parameters"]["m_p"] == 0.35 and prov["model_parameters"]["m_p"] == 0.35
     assert list(prov["gains"].values()) == pvtol.default_gains("adrc", {"m_p": 0.35}).tolist()
     code, out, _ = _run(["analyze"], capsys)
@@ -296,15 +338,27 @@ def test_analyze_and_metrics_carry_their_provenance(tmp_path, capsys):
     assert len(line) == 1 and m["manifest_sha256"][:12] in line[0] and "gains adrc: design.toml" in line[0]
     path, g = _gains_file(tmp_path)
     out_dir = tmp_path / "res"
-    code, out, _ = _run(["simulate", "--no-wind", "--horizon", "1", "--controller", "adrc", "--gains",
-                         f"adrc={path}", "--out", str(out_dir)], capsys)
+    code, out, _ = _run(
+        [
+            "simulate",
+            "--no-wind",
+            "--horizon",
+            "1",
+            "--controller",
+            "adrc",
+            "--gains",
+            f"adrc={path}",
+            "--out",
+            str(out_dir),
+        ],
+        capsys,
+    )
     assert code == 0
     met = json.loads((out_dir / "no-wind" / "adrc_gains_g" / "metrics.json").read_text())["provenance"]
     assert met["manifest_sha256"] == m["manifest_sha256"] and met["gains_file"] == str(path)
     assert all(met["gains"][n] == v for n, v in g.items())
     assert [s for s in out.splitlines() if s.startswith("provenance:")]
-    assert {r["manifest_sha256"] for r in csv.DictReader((out_dir / "metrics.csv").open())} == \
-        {m["manifest_sha256"]}
+    assert {r["manifest_sha256"] for r in csv.DictReader((out_dir / "metrics.csv").open())} == {m["manifest_sha256"]}
 
 
 # -- only the project's own input errors end as exit status 2 --------------------------------------------------
@@ -317,6 +371,7 @@ def test_a_bug_keeps_its_traceback_and_bad_input_is_one_line(monkeypatch, capsys
     def boom(kind):
         def run(args):
             raise kind("nope")
+
         return run
 
     for kind in (KeyError, ValueError, RuntimeError):
@@ -330,8 +385,23 @@ def test_a_bug_keeps_its_traceback_and_bad_input_is_one_line(monkeypatch, capsys
 
 def test_a_warning_is_one_line(monkeypatch, capsys):
     """A RuntimeWarning of a study reaches stderr as one line, not with its source line."""
-    assert cli.main(["simulate", "--controller", "adrc", "--no-wind", "--dt", "0.05", "--horizon", "1",
-                     "--out", "/tmp/pvtol-warn"]) == 0
+    assert (
+        cli.main(
+            [
+                "simulate",
+                "--controller",
+                "adrc",
+                "--no-wind",
+                "--dt",
+                "0.05",
+                "--horizon",
+                "1",
+                "--out",
+                "/tmp/pvtol-warn",
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if "rk4_bound" in line]
     assert len(lines) == 1 and lines[0].startswith("pvtol: warning: dt = 0.05: max |lambda| dt"), err

@@ -112,18 +112,21 @@ def test_thrust_saturation_documented_handling():
     assert (np.abs(r.signals["alpha_d"]) < np.pi / 2).all()
 
 
-@pytest.mark.parametrize("kwargs, words", [
-    (dict(controller="pid"), ["unknown controller 'pid'", "adrc"]),
-    (dict(dt=0.0), ["dt = 0.0", "> 0"]),
-    (dict(dt=-0.01), ["dt = -0.01"]),
-    (dict(horizon=0.0), ["horizon = 0.0", "> 0"]),
-    (dict(horizon=1.005), ["not a multiple of dt"]),
-    (dict(theta0=float("nan")), ["theta0", "not finite"]),
-    (dict(theta0=2.0), ["theta0", "pi/2"]),
-    (dict(parameters={"m_v": float("inf")}), ["parameter m_v", "not finite"]),
-    (dict(parameters={"m_q": 1.0}), ["unknown parameter 'm_q'"]),
-    (dict(parameters={"l_p": -1.0}), ["l_p", "not physical"]),
-])
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(controller="pid"), ["unknown controller 'pid'", "adrc"]),
+        (dict(dt=0.0), ["dt = 0.0", "> 0"]),
+        (dict(dt=-0.01), ["dt = -0.01"]),
+        (dict(horizon=0.0), ["horizon = 0.0", "> 0"]),
+        (dict(horizon=1.005), ["not a multiple of dt"]),
+        (dict(theta0=float("nan")), ["theta0", "not finite"]),
+        (dict(theta0=2.0), ["theta0", "pi/2"]),
+        (dict(parameters={"m_v": float("inf")}), ["parameter m_v", "not finite"]),
+        (dict(parameters={"m_q": 1.0}), ["unknown parameter 'm_q'"]),
+        (dict(parameters={"l_p": -1.0}), ["l_p", "not physical"]),
+    ],
+)
 def test_bad_input(kwargs, words):
     with pytest.raises(ValueError) as exc:
         pvtol.simulate(**kwargs)

@@ -8,18 +8,17 @@ import sys
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import ROOT, seed_cache
 
 import pvtol
 from pvtol.contract import rk4
-from pvtol.engines import reference_loop, wind
-from pvtol.engines.vm import VirtualMachine
-from pvtol.engines.select import default_backend
-from pvtol.engines.compiled import CFunction, Compiled
 from pvtol.core.controllers import compiled_entry
+from pvtol.engines import reference_loop, wind
+from pvtol.engines.compiled import CFunction, Compiled
+from pvtol.engines.select import default_backend
+from pvtol.engines.vm import VirtualMachine
 from pvtol.studies.monte_carlo import montecarlo
 from pvtol.studies.simulation import initial_state
-
-from conftest import ROOT, seed_cache
 
 
 @pytest.fixture(scope="module")
@@ -66,13 +65,21 @@ def test_indices_fold_matches_trajectory(gen, compiled):
     for controller in ("adrc", "adrc-printed"):
         r = pvtol.simulate(controller, wind_seed=2, backend=compiled)
         n = len(gen.controller(controller)["state_names"])
-        acc = compiled.indices(controller, 3000, initial_state(gen, controller, 0.1), r.t if len(r.t) == 3000 else
-                               0.01 * np.arange(3000), wind.wind_sequence(2, 3000, gen.design["wind"]["scale"]),
-                               r.parameters, r.parameters, pvtol.default_gains(controller), 0.01)
+        acc = compiled.indices(
+            controller,
+            3000,
+            initial_state(gen, controller, 0.1),
+            r.t if len(r.t) == 3000 else 0.01 * np.arange(3000),
+            wind.wind_sequence(2, 3000, gen.design["wind"]["scale"]),
+            r.parameters,
+            r.parameters,
+            pvtol.default_gains(controller),
+            0.01,
+        )
         names = gen.controller(controller)["index_names"]
         for j, key in enumerate(names):
             assert acc[n + j] == pytest.approx(r.metrics[key], rel=1e-12, abs=1e-15)
-        mon = dict(zip(rk4.MONITOR, acc[-len(rk4.MONITOR):]))
+        mon = dict(zip(rk4.MONITOR, acc[-len(rk4.MONITOR) :]))
         for key in ("max_abs_x", "max_abs_theta", "min_y"):
             assert mon[key] == pytest.approx(r.metrics[key], rel=1e-12), key
         assert bool(mon["alive"] == 0) == r.metrics["diverged"]
@@ -141,15 +148,19 @@ def test_march_is_in_the_flags_and_the_cache_key(tmp_path, monkeypatch):
         assert flags.count(f"-march={value or 'native'}") == 1 and len(flags) == len(comp.CFLAGS)
         libs[value] = comp.compile_source(src)
     assert libs[""] == libs["native"] and libs["x86-64"].parent != libs["native"].parent
-    assert sorted(p.parent.name for p in (tmp_path / "cache").rglob("one.so")) == \
-        sorted({libs["native"].parent.name, libs["x86-64"].parent.name})
+    assert sorted(p.parent.name for p in (tmp_path / "cache").rglob("one.so")) == sorted(
+        {libs["native"].parent.name, libs["x86-64"].parent.name}
+    )
 
 
-@pytest.mark.parametrize("value,message", [
-    ("v3", "PVTOL_MARCH='v3': unknown target; allowed: native, x86-64, x86-64-v2, x86-64-v3, x86-64-v4"),
-    ("haswell", "PVTOL_MARCH='haswell': unknown target"),
-    ("x86-64-v3", "PVTOL_MARCH='x86-64-v3': this CPU lacks avx, avx2, bmi1, bmi2, f16c, fma, abm, movbe, xsave"),
-])
+@pytest.mark.parametrize(
+    "value,message",
+    [
+        ("v3", "PVTOL_MARCH='v3': unknown target; allowed: native, x86-64, x86-64-v2, x86-64-v3, x86-64-v4"),
+        ("haswell", "PVTOL_MARCH='haswell': unknown target"),
+        ("x86-64-v3", "PVTOL_MARCH='x86-64-v3': this CPU lacks avx, avx2, bmi1, bmi2, f16c, fma, abm, movbe, xsave"),
+    ],
+)
 def test_march_bad_value_is_refused_by_name(value, message, monkeypatch):
     from pvtol.engines import toolchain as comp
 
@@ -162,6 +173,7 @@ def test_march_bad_value_is_refused_by_name(value, message, monkeypatch):
     assert message in str(err.value)
     with pytest.raises(ValueError, match="PVTOL_MARCH"):
         comp.compile_source(ROOT / "bench" / "step_harness.c")  # refused before anything is compiled
+
 
 def test_compile_cache_is_keyed_and_reused(tmp_path):
     """A library is found by its key (source, compiler, flags, machine) and reused; a missing one is compiled,
@@ -211,10 +223,16 @@ def test_montecarlo_run_equals_simulate(controller):
         assert mc.summary["diverged"] == 3
 
 
-@pytest.mark.parametrize("kwargs, words", [
-    (dict(runs=0), "runs = 0"), (dict(runs=2.5), "runs = 2.5"), (dict(seed=-1), "seed = -1"),
-    (dict(controller="lqr"), "unknown controller 'lqr'"), (dict(chunk=0), "chunk = 0"),
-])
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(runs=0), "runs = 0"),
+        (dict(runs=2.5), "runs = 2.5"),
+        (dict(seed=-1), "seed = -1"),
+        (dict(controller="lqr"), "unknown controller 'lqr'"),
+        (dict(chunk=0), "chunk = 0"),
+    ],
+)
 def test_montecarlo_bad_input(kwargs, words):
     with pytest.raises(ValueError, match=words):
         montecarlo(**{"runs": 2, **kwargs})
@@ -267,8 +285,15 @@ def test_call_is_bind_and_run(gen, compiled, backend):
     rng = np.random.default_rng(5)
     acc = np.zeros(n)
     acc[:n_xa] = initial_state(gen, "adrc", 0.1) + 0.01 * rng.standard_normal(n_xa)
-    inputs = [acc, np.array([1.25]), np.array([0.1, -0.2, 0.05]), gen.default_parameters(),
-              gen.default_parameters(), pvtol.default_gains("adrc"), np.array([0.01])]
+    inputs = [
+        acc,
+        np.array([1.25]),
+        np.array([0.1, -0.2, 0.05]),
+        gen.default_parameters(),
+        gen.default_parameters(),
+        pvtol.default_gains("adrc"),
+        np.array([0.01]),
+    ]
     want, got = np.empty(n), np.full(n, np.nan)
     ev.bind(inputs, want)
     ev.run([0] * len(inputs), 0)
@@ -306,7 +331,7 @@ def test_bind_as_runs_on_the_buffers_of_the_map(gen, compiled, backend):
     step.bind_as(chunks)
     for row, t_row, d_row in ((steps, steps, steps - 1), (3, 7, 0)):
         want = np.empty(n)
-        step.call([buf[row].copy(), t[t_row:t_row + 1].copy(), d[d_row].copy(), p, p, k, dt], want)
+        step.call([buf[row].copy(), t[t_row : t_row + 1].copy(), d[d_row].copy(), p, p, k, dt], want)
         step.run([row, t_row, d_row, 0, 0, 0, 0], steps + 1)
         np.testing.assert_array_equal(buf[steps + 1], want)
     with pytest.raises(ValueError, match="rk4_step_adrc"):
@@ -316,8 +341,9 @@ def test_bind_as_runs_on_the_buffers_of_the_map(gen, compiled, backend):
 
 
 @pytest.mark.parametrize("backend", ["compiled", "vm"])
-@pytest.mark.parametrize("controller, mismatch", [("adrc", False), ("adrc", True), ("adrc-printed", False),
-                                                  ("smc", True)])
+@pytest.mark.parametrize(
+    "controller, mismatch", [("adrc", False), ("adrc", True), ("adrc-printed", False), ("smc", True)]
+)
 def test_trajectory_signals_is_trajectory_outputs_and_health(gen, compiled, backend, controller, mismatch):
     """The one-pass trajectory_signals: the states of trajectory, the outputs of the signals map, and the
     divergence and extremes of the numpy check over the kept samples, bit for bit (adrc-printed diverges)."""
@@ -334,7 +360,7 @@ def test_trajectory_signals_is_trajectory_outputs_and_health(gen, compiled, back
     names = gen.controller(controller)["state_names"]
     ref = np.vstack([xa0, be.trajectory(controller, steps, xa0, t[:-1], d, p, pm, k, 0.01)])
     np.testing.assert_array_equal(X, ref)
-    np.testing.assert_array_equal(Y, be.outputs(controller, ref[:, :len(names)], t, np.vstack([d, d[-1:]]), p, pm, k))
+    np.testing.assert_array_equal(Y, be.outputs(controller, ref[:, : len(names)], t, np.vstack([d, d[-1:]]), p, pm, k))
     first, why = health(gen, ref, names)
     assert health(gen, X, names, M[:, 0]) == (first, why)
     assert (first is not None) == (controller == "adrc-printed")

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-
 from conditioning import EPS, abscissa_bound, backward_error, cluster_mean_bound, eigenvalue_bound
 
 
 def test_defective_triple_moves_like_eps_to_the_third_and_its_mean_does_not():
-    """A Jordan block of 3 at -1 (beside -3 and -5) under perturbations of size eps: each eigenvalue moves ~eps^(1/3), within the
-    cluster bound, their mean by ~eps, within its bound; a first-order bound would be 1e10 times too small."""
+    """A Jordan block of 3 at -1 (beside -3 and -5) under perturbations of size eps: each eigenvalue moves
+    ~eps^(1/3), within the cluster bound, their mean by ~eps, within its bound; a first-order bound would be 1e10
+    times too small."""
     J = np.triu(np.ones((5, 5))) * 0.5 + np.diag([-3.5, -5.5, -1.5, -1.5, -1.5])  # -3, -5, then the triple
     rng = np.random.default_rng(1)
     moves, mean_moves = [], []

@@ -13,11 +13,11 @@ import json
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from conditioning import backward_error, eigenvalue_bound
 
 import pvtol
-from pvtol.core.implementation import Implementation
-from conditioning import backward_error, eigenvalue_bound
 from pvtol.core import gains
+from pvtol.core.implementation import Implementation
 from pvtol.studies import sampled_analysis as sa
 from pvtol.studies.simulation import initial_state
 from pvtol.studies.stability_map import stability_boundary
@@ -68,8 +68,10 @@ def test_with_a_wrong_model_the_pieces_give_the_jacobian_at_newtons_equilibrium(
     _, e = backward_error(A)
     assert np.linalg.norm((M - A) * scale[None, :] / scale[:, None], 2) <= e
     lam = pvtol.analyze("adrc", model_parameters=pm)["max_real"]
-    errs = [abs(pvtol.analyze("adrc", model_parameters=pm, sample_period=T)["equivalent_abscissa"] - lam)
-            for T in (1e-3, 1e-4)]
+    errs = [
+        abs(pvtol.analyze("adrc", model_parameters=pm, sample_period=T)["equivalent_abscissa"] - lam)
+        for T in (1e-3, 1e-4)
+    ]
     assert 5 < errs[0] / errs[1] < 20, errs
 
 
@@ -77,8 +79,13 @@ def test_defaults_are_todays_result():
     """No implementation keyword: the same keys and values as the continuous analysis (no new fields)."""
     r = pvtol.analyze("adrc")
     assert "spectral_radius" not in r and "sample_period" not in r
-    assert r["max_real"] == pytest.approx(float(np.max(np.real(np.linalg.eigvals(
-        np.array(GEN.load("closed_loop_adrc_linearization")(p=P, k=K)["A_cl"]))))), rel=0, abs=1e-12)
+    assert r["max_real"] == pytest.approx(
+        float(
+            np.max(np.real(np.linalg.eigvals(np.array(GEN.load("closed_loop_adrc_linearization")(p=P, k=K)["A_cl"]))))
+        ),
+        rel=0,
+        abs=1e-12,
+    )
 
 
 @pytest.mark.parametrize("method", ["forward-euler", "zoh"])
@@ -101,8 +108,9 @@ def test_small_periods_tend_to_the_continuous_loop(method):
     ev_c = np.array([complex(*z) for z in pvtol.analyze("adrc")["eigenvalues"]])
     worst = []
     for T in (1e-4, 1e-5):
-        ev_d = np.array([complex(*z) for z in
-                         pvtol.analyze("adrc", sample_period=T, discretization=method)["eigenvalues"]])
+        ev_d = np.array(
+            [complex(*z) for z in pvtol.analyze("adrc", sample_period=T, discretization=method)["eigenvalues"]]
+        )
         cost = np.abs(ev_c[:, None] - np.log(ev_d)[None, :] / T)
         rows, cols = linear_sum_assignment(cost)
         worst.append(cost[rows, cols].max())
@@ -118,7 +126,7 @@ def test_forward_euler_and_zoh_differ_only_in_the_observers():
     np.testing.assert_array_equal(fe[:8], zo[:8])
     A_o = np.array(GEN.load("observer_matrices_adrc")(p_model=P, k=K)["A_o"])
     diff = zo[8:, 8:] - fe[8:, 8:]
-    assert np.linalg.norm(diff, 2) <= np.linalg.norm(A_o @ A_o, 2) * T ** 2  # |expm(AT) - I - AT| <= |A|^2 T^2 e^..
+    assert np.linalg.norm(diff, 2) <= np.linalg.norm(A_o @ A_o, 2) * T**2  # |expm(AT) - I - AT| <= |A|^2 T^2 e^..
 
 
 def _linear_prediction(M, s0, n):
@@ -128,8 +136,10 @@ def _linear_prediction(M, s0, n):
     return np.array(out)
 
 
-@pytest.mark.parametrize("method,delay,lag", [("forward-euler", 0.0, (0.0, 0.0)), ("zoh", 0.01, (0.03, 0.02)),
-                                              ("forward-euler", 0.02, (0.0, 0.025))])
+@pytest.mark.parametrize(
+    "method,delay,lag",
+    [("forward-euler", 0.0, (0.0, 0.0)), ("zoh", 0.01, (0.03, 0.02)), ("forward-euler", 0.02, (0.0, 0.025))],
+)
 def test_the_matrix_is_one_period_of_the_sampled_simulation(method, delay, lag):
     """From hover with a small pendulum angle theta0, the sampled simulation's plant at the samples is the
     discrete matrix's prediction to second order: the relative deviation falls tenfold with theta0."""
@@ -137,17 +147,28 @@ def test_the_matrix_is_one_period_of_the_sampled_simulation(method, delay, lag):
     setting = Implementation(sample_period=T, delay=delay, actuator_lag=lag, discretization=method)
     fn = sa.jacobians(GEN, "adrc")
     from pvtol.studies.equilibrium import _params
+
     J = {k: np.array(v) for k, v in fn(x=X0, params=_params(GEN, "adrc", P, P, K)).items()}
     M = sa.discrete_matrix(J, setting)
     n_l = sum(v > 0 for v in lag)
     rel = []
     for theta0 in (1e-2, 1e-3):
-        r = pvtol.simulate("adrc", theta0=theta0, sample_period=T, dt=T / N, horizon=n * T, discretization=method,
-                           delay=delay, actuator_lag=lag, gains_override={"A_ref": 0.0})
+        r = pvtol.simulate(
+            "adrc",
+            theta0=theta0,
+            sample_period=T,
+            dt=T / N,
+            horizon=n * T,
+            discretization=method,
+            delay=delay,
+            actuator_lag=lag,
+            gains_override={"A_ref": 0.0},
+        )
         x0 = initial_state(GEN, "adrc", theta0)[:8]
         u0, nu0 = J["G_ux"] @ x0, J["G_nx"] @ x0  # the first command acts at once, and is the "previous" one
-        s0 = np.concatenate([x0, u0[[i for i in range(2) if lag[i] > 0]], np.zeros(16)]
-                            + ([nu0, u0] if delay > 0 else []))
+        s0 = np.concatenate(
+            [x0, u0[[i for i in range(2) if lag[i] > 0]], np.zeros(16)] + ([nu0, u0] if delay > 0 else [])
+        )
         assert s0.size == M.shape[0] and 8 + n_l + 16 <= s0.size
         lin = _linear_prediction(M, s0, n)[:, :8]
         sim = r.x[::N]
@@ -188,7 +209,10 @@ def test_largest_actuator_lag_predicts_the_nonlinear_loop():
     assert not _bounded(T, lag=1.1 * tau, n=1)
     # the continuous loop with its lags has its own boundary, near the sampled one at this small T_s
     c = stability_boundary("adrc", "actuator_lag")["value"]
-    assert pvtol.analyze("adrc", actuator_lag=0.99 * c)["stable"] and not pvtol.analyze("adrc", actuator_lag=1.01 * c)["stable"]
+    assert (
+        pvtol.analyze("adrc", actuator_lag=0.99 * c)["stable"]
+        and not pvtol.analyze("adrc", actuator_lag=1.01 * c)["stable"]
+    )
 
 
 def test_map_values_are_the_analysis():
@@ -205,10 +229,14 @@ def test_map_values_are_the_analysis():
 
 def test_threads_give_the_serial_result(monkeypatch):
     """The chunked, threaded evaluation is the serial one, bit for bit (continuous, lagged and sampled maps)."""
-    cases = [({"m_p": np.linspace(0.1, 1.0, 30), "l_p": np.linspace(0.2, 1.0, 30)}, {"vary": "plant"}),
-             ({"m_p": np.linspace(0.1, 1.0, 30), "actuator_lag": np.linspace(0.0, 0.06, 20)}, {}),
-             ({"sample_period": np.linspace(0.001, 0.04, 30), "delay": np.linspace(0.0, 0.001, 10)},
-              {"discretization": "zoh"})]
+    cases = [
+        ({"m_p": np.linspace(0.1, 1.0, 30), "l_p": np.linspace(0.2, 1.0, 30)}, {"vary": "plant"}),
+        ({"m_p": np.linspace(0.1, 1.0, 30), "actuator_lag": np.linspace(0.0, 0.06, 20)}, {}),
+        (
+            {"sample_period": np.linspace(0.001, 0.04, 30), "delay": np.linspace(0.0, 0.001, 10)},
+            {"discretization": "zoh"},
+        ),
+    ]
     for axes, kw in cases:
         out = {}
         for n in (1, 2):
@@ -228,18 +256,21 @@ def test_delay_costs_stability():
     assert b["stable_throughout"] or 0 < b["value"] < 0.02
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    ({"sample_period": -0.01}, "sample_period"),
-    ({"sample_period": 0.0}, "sample_period"),
-    ({"sample_period": "fast"}, "sample_period"),
-    ({"sample_period": 0.01, "discretization": "tustin"}, "discretization"),
-    ({"sample_period": 0.01, "delay": 0.02}, "delay"),
-    ({"sample_period": 0.01, "delay": -0.001}, "delay"),
-    ({"delay": 0.001}, "delay"),
-    ({"actuator_lag": -0.1}, r"actuator_lag\[0\]"),
-    ({"actuator_lag": (0.1, 0.2, 0.3)}, "actuator_lag"),
-    ({"actuator_lag": "slow"}, "actuator_lag"),
-])
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"sample_period": -0.01}, "sample_period"),
+        ({"sample_period": 0.0}, "sample_period"),
+        ({"sample_period": "fast"}, "sample_period"),
+        ({"sample_period": 0.01, "discretization": "tustin"}, "discretization"),
+        ({"sample_period": 0.01, "delay": 0.02}, "delay"),
+        ({"sample_period": 0.01, "delay": -0.001}, "delay"),
+        ({"delay": 0.001}, "delay"),
+        ({"actuator_lag": -0.1}, r"actuator_lag\[0\]"),
+        ({"actuator_lag": (0.1, 0.2, 0.3)}, "actuator_lag"),
+        ({"actuator_lag": "slow"}, "actuator_lag"),
+    ],
+)
 def test_bad_values_refused_by_name(kwargs, match):
     with pytest.raises(ValueError, match=match):
         pvtol.analyze("adrc", **kwargs)
@@ -255,16 +286,19 @@ def test_sliding_mode_refused_with_the_reason(kwargs):
         pvtol.stability_map("smc", {"m_p": [0.3, 0.4]}, **kwargs)
 
 
-@pytest.mark.parametrize("axes,kw,match", [
-    ({"noise_alpha": [0.0, 0.01]}, {}, "noise has no effect on a linear analysis"),
-    ({"noise": [0.0, 0.01]}, {}, "noise has no effect on a linear analysis"),
-    ({"quantization_x_v": [0.0, 0.01]}, {}, "quantization has no effect on a linear analysis"),
-    ({"delay": [0.0, 0.01]}, {}, "axis 'delay' needs a sample period"),
-    ({"delay": [0.0, 0.02]}, {"sample_period": 0.01}, "delay"),
-    ({"sample_period": [0.0, 0.01]}, {}, "axis 'sample_period': value 0.0"),
-    ({"actuator_lag": [-0.01, 0.01]}, {}, "axis 'actuator_lag': value -0.01"),
-    ({"wobble": [1.0]}, {}, "sample_period, delay, actuator_lag"),
-])
+@pytest.mark.parametrize(
+    "axes,kw,match",
+    [
+        ({"noise_alpha": [0.0, 0.01]}, {}, "noise has no effect on a linear analysis"),
+        ({"noise": [0.0, 0.01]}, {}, "noise has no effect on a linear analysis"),
+        ({"quantization_x_v": [0.0, 0.01]}, {}, "quantization has no effect on a linear analysis"),
+        ({"delay": [0.0, 0.01]}, {}, "axis 'delay' needs a sample period"),
+        ({"delay": [0.0, 0.02]}, {"sample_period": 0.01}, "delay"),
+        ({"sample_period": [0.0, 0.01]}, {}, "axis 'sample_period': value 0.0"),
+        ({"actuator_lag": [-0.01, 0.01]}, {}, "axis 'actuator_lag': value -0.01"),
+        ({"wobble": [1.0]}, {}, "sample_period, delay, actuator_lag"),
+    ],
+)
 def test_bad_axes_refused_by_name(axes, kw, match):
     with pytest.raises(ValueError, match=match):
         pvtol.stability_map("adrc", axes, **kw)
@@ -290,8 +324,15 @@ def test_nonlinear_map_over_implementation_axes_is_montecarlo_per_point():
     assert "sampled-data loop" in m.method and m.implementation.noise["x_v"] == 0.001
     for i, T in enumerate(axes["sample_period"]):
         for j, s in enumerate(axes["noise_std_alpha"]):
-            mc = pvtol.montecarlo("adrc", runs=3, seed=2, sample_period=T, noise={"x_v": 0.001, "alpha": s},
-                                  actuator_lag=0.02, progress=False)
+            mc = pvtol.montecarlo(
+                "adrc",
+                runs=3,
+                seed=2,
+                sample_period=T,
+                noise={"x_v": 0.001, "alpha": s},
+                actuator_lag=0.02,
+                progress=False,
+            )
             assert m.max_real[i, j] == mc.summary["indices"]["ise_ey"]["mean"]
     assert m.max_real[0, 1] != m.max_real[0, 0]  # the noise axis acts
     # at another RK4 step: a period that is a multiple of it only
@@ -300,17 +341,20 @@ def test_nonlinear_map_over_implementation_axes_is_montecarlo_per_point():
     assert "dt = 0.005 s" in f.method and f.max_real[0] == mc.summary["diverged"] / 2
 
 
-@pytest.mark.parametrize("axes, kw, match", [
-    ({"noise_std_wind": [0.1]}, {}, "unknown noise channel 'wind'; allowed: noise_std_x_v"),
-    ({"noise_std_alpha": [-0.1]}, {"sample_period": 0.01}, "value -0.1; allowed: a standard deviation >= 0"),
-    ({"noise_std_alpha": [0.0, 0.1]}, {}, r"grid point \{'noise_std_alpha': 0.1\}: noise given without a sample"),
-    ({"delay": [0.0, 0.02]}, {"sample_period": 0.01}, r"grid point \{'delay': 0.02\}: delay = 0.02 is outside"),
-    ({"sample_period": [0.015]}, {}, r"grid point \{'sample_period': 0.015\}: .*multiple"),
-    ({"quantization_alpha": [0.1]}, {}, "set quantization and limits in implementation="),
-    ({"m_p": [0.3]}, {"limits": {"u9": 1.0}, "sample_period": 0.01}, "limits: unknown key 'u9'"),
-    ({"m_p": [0.3]}, {"dt": -0.01}, r"dt = -0.01; allowed: a number > 0"),
-    ({"m_p": [0.3]}, {"dt": "0.01"}, "dt"),
-])
+@pytest.mark.parametrize(
+    "axes, kw, match",
+    [
+        ({"noise_std_wind": [0.1]}, {}, "unknown noise channel 'wind'; allowed: noise_std_x_v"),
+        ({"noise_std_alpha": [-0.1]}, {"sample_period": 0.01}, "value -0.1; allowed: a standard deviation >= 0"),
+        ({"noise_std_alpha": [0.0, 0.1]}, {}, r"grid point \{'noise_std_alpha': 0.1\}: noise given without a sample"),
+        ({"delay": [0.0, 0.02]}, {"sample_period": 0.01}, r"grid point \{'delay': 0.02\}: delay = 0.02 is outside"),
+        ({"sample_period": [0.015]}, {}, r"grid point \{'sample_period': 0.015\}: .*multiple"),
+        ({"quantization_alpha": [0.1]}, {}, "set quantization and limits in implementation="),
+        ({"m_p": [0.3]}, {"limits": {"u9": 1.0}, "sample_period": 0.01}, "limits: unknown key 'u9'"),
+        ({"m_p": [0.3]}, {"dt": -0.01}, r"dt = -0.01; allowed: a number > 0"),
+        ({"m_p": [0.3]}, {"dt": "0.01"}, "dt"),
+    ],
+)
 def test_nonlinear_implementation_axes_refused_by_name(axes, kw, match):
     """Every bad point is refused, named, before any run (a mistake at the grid's end loses no work)."""
     with pytest.raises(ValueError, match=match):
@@ -328,8 +372,26 @@ def test_linear_maps_refuse_the_keywords_without_linear_effect():
 def test_cli_nonlinear_map_over_a_noise_axis(tmp_path, capsys):
     from pvtol.interface.cli import main
 
-    assert main(["map", "--axis", "noise_std_theta=0:0.01:2", "--sample-period", "0.01", "--noise", "x_v=0.001",
-                 "--index", "diverged", "--runs", "2", "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "map",
+                "--axis",
+                "noise_std_theta=0:0.01:2",
+                "--sample-period",
+                "0.01",
+                "--noise",
+                "x_v=0.001",
+                "--index",
+                "diverged",
+                "--runs",
+                "2",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     (path,) = tmp_path.glob("map_adrc_noise_std_theta_diverged_fraction_forward_euler_T0.01s_2runs_seed0_*.json")
     data = json.loads(path.read_text())
     assert data["implementation"]["sample_period"] == 0.01 and data["implementation"]["noise"]["x_v"] == 0.001
@@ -341,8 +403,9 @@ def test_cli_nonlinear_map_over_a_noise_axis(tmp_path, capsys):
 def test_cli_map_reports_the_largest_stable_period(tmp_path, capsys):
     from pvtol.interface.cli import main
 
-    assert main(["map", "--axis", "sample_period=0.001:0.05:25", "--discretization", "zoh",
-                 "--out", str(tmp_path)]) == 0
+    assert (
+        main(["map", "--axis", "sample_period=0.001:0.05:25", "--discretization", "zoh", "--out", str(tmp_path)]) == 0
+    )
     out = capsys.readouterr().out
     b = stability_boundary("adrc", "sample_period", lo=0.001, hi=0.05, points=25, discretization="zoh")
     assert f"largest stable sample_period: {b['value']:.6g} (bisected)" in out

@@ -39,8 +39,12 @@ def test_readme_links_and_figures_exist():
 
 def test_docs_pages_link_to_existing_files():
     """Every relative link and image of the docs/ pages names an existing file."""
-    missing = [(page.name, t) for page in sorted((ROOT / "docs").glob("*.md"))
-               for t in _local_links(page) if not (page.parent / t).is_file()]
+    missing = [
+        (page.name, t)
+        for page in sorted((ROOT / "docs").glob("*.md"))
+        for t in _local_links(page)
+        if not (page.parent / t).is_file()
+    ]
     assert not missing, f"docs/ links to missing files: {missing}"
 
 

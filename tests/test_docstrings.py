@@ -20,7 +20,7 @@ def _section(doc: str, title: str) -> list[str]:
     for i in heads:
         if lines[i].strip() == title:
             end = next((j for j in heads if j > i), len(lines))
-            return lines[i + 2:end]
+            return lines[i + 2 : end]
     return []
 
 
@@ -35,8 +35,11 @@ def _arguments(obj) -> list[str]:
     fn = obj.__init__ if inspect.isclass(obj) else obj
     if fn is object.__init__:
         return []
-    return [p.name for p in inspect.signature(fn).parameters.values()
-            if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+    return [
+        p.name
+        for p in inspect.signature(fn).parameters.values()
+        if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+    ]
 
 
 def test_all_lists_the_api():

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive.control import scheme as control
 from derive import pipeline
+from derive.control import scheme as control
 
 
 @pytest.fixture(scope="module")

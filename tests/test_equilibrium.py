@@ -17,8 +17,9 @@ def test_the_readme_map_has_no_spurious_holes():
     """The README's map over m_p x l_p with the controller at its design: Newton's roots stall at residuals of
     1e-10 to 1.9e-10, rounding of terms up to omega^6; an absolute bound of 1e-10 refused 227 of them as "no
     hover equilibrium". Every point has one (the correction left is below 1e-12 there)."""
-    m = pvtol.stability_map("adrc", {"m_p": np.linspace(0.05, 2.0, 80), "l_p": np.linspace(0.1, 1.5, 60)},
-                            vary="plant", crossings=False)
+    m = pvtol.stability_map(
+        "adrc", {"m_p": np.linspace(0.05, 2.0, 80), "l_p": np.linspace(0.1, 1.5, 60)}, vary="plant", crossings=False
+    )
     assert not np.isnan(m.max_real).any() and not any(m.reason.ravel())
     assert int(m.stable.sum()) == 157  # the formerly refused points were all unstable: the count is unchanged
 

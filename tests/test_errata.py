@@ -8,7 +8,6 @@ plant_ode, and the sliding dynamics by numpy.
 
 import numpy as np
 import pytest
-import sympy as sp
 
 import pvtol
 from derive.paper import printed, printed_gains, report
@@ -59,7 +58,10 @@ def test_53_lacks_hover_thrust():
     p = p_of(PAPER)
     rest = np.zeros(8)
     hover = PAPER["g"] * (PAPER["m_v"] + PAPER["m_p"])
-    ydd = lambda u1: float(np.array(plant(x=rest, u=[u1, 0.0], d=np.zeros(3), p=p)["xdot"])[5, 0])
+
+    def ydd(u1):
+        return float(np.array(plant(x=rest, u=[u1, 0.0], d=np.zeros(3), p=p)["xdot"])[5, 0])
+
     assert ydd(hover) == pytest.approx(0.0, abs=1e-12)
     for u1 in (-5.0, 0.0, 5.0):  # every value -5 sign(.) takes
         assert ydd(u1) == pytest.approx((u1 - hover) / (PAPER["m_v"] + PAPER["m_p"]), rel=1e-12)
@@ -97,8 +99,7 @@ def test_K_L2_not_reproduced_at_printed_parameters_in_either_order():
 
 def test_K_L2_printed_A3_has_no_lqr_gain():
     """(A3) as printed is not controllable, so lqr() has no stabilizing gain for it."""
-    A = np.array(printed.A3_READING.xreplace({s: PAPER[s.name] for s in printed.A3_READING.free_symbols}),
-                 dtype=float)
+    A = np.array(printed.A3_READING.xreplace({s: PAPER[s.name] for s in printed.A3_READING.free_symbols}), dtype=float)
     B = np.zeros((6, 1))
     B[1] = 1.0
     C = np.hstack([np.linalg.matrix_power(A, i) @ B for i in range(6)])
@@ -183,9 +184,9 @@ def test_smc_printed_runs():
 
 
 def test_smc_printed_compiled_matches_virtual_machine():
-    from pvtol.engines.vm import VirtualMachine
-    from pvtol.engines.toolchain import CompilerUnavailable
     from pvtol.engines.compiled import compiled_backend
+    from pvtol.engines.toolchain import CompilerUnavailable
+    from pvtol.engines.vm import VirtualMachine
 
     try:
         c = compiled_backend(GEN)

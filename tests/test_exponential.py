@@ -90,8 +90,8 @@ def test_a_stack_is_its_matrices_alone():
     blocks = implementation.observer_blocks(GEN, "adrc")
     stack_b = exponential.flows(np.repeat(A[None], 9, axis=0), np.repeat(B[None], 9, axis=0), tau, blocks)
     for j in range(9):
-        alone = exponential.flows(A[None], B[None], tau[j:j + 1])
-        alone_b = exponential.flows(A[None], B[None], tau[j:j + 1], blocks)
+        alone = exponential.flows(A[None], B[None], tau[j : j + 1])
+        alone_b = exponential.flows(A[None], B[None], tau[j : j + 1], blocks)
         for s, a, sb, ab in zip(stack, alone, stack_b, alone_b):
             assert np.array_equal(s[j], a[0]) and np.array_equal(sb[j], ab[0])
 

@@ -13,13 +13,13 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 import pvtol
+from pvtol.core.units import UNITS, label
 from pvtol.interface.figures import scenario as figures
+from pvtol.interface.figures.sweeps import plot_sweep
 from pvtol.studies.stability_map import stability_map
 from pvtol.studies.sweeps import load_spec
-from pvtol.interface.figures.sweeps import plot_sweep
 from pvtol.studies.sweeps.store import Store
 from pvtol.studies.sweeps.tasks import evaluate, split
-from pvtol.core.units import UNITS, label
 
 matplotlib.use("Agg")
 
@@ -64,9 +64,9 @@ def test_simulation_figures_have_units_and_readable_chattering(tmp_path, saved):
             assert ax.get_xlabel() == "t (s)", (stem, ax.get_xlabel())
             assert ax.get_ylabel().endswith(")") and " (" in ax.get_ylabel(), (stem, ax.get_ylabel())
     assert [ax.get_ylabel() for ax in _main_axes(saved["fig07_u2"])] == ["$u_2$ (N·m)"] * 2 + [
-        r"$\int u_2^2 dt$ (N²·m²·s)"]
-    assert [ax.get_ylabel() for ax in _main_axes(saved["fig10_u1"])] == ["$u_1$ (N)"] * 2 + [
-        r"$\int u_1^2 dt$ (N²·s)"]
+        r"$\int u_2^2 dt$ (N²·m²·s)"
+    ]
+    assert [ax.get_ylabel() for ax in _main_axes(saved["fig10_u1"])] == ["$u_1$ (N)"] * 2 + [r"$\int u_1^2 dt$ (N²·s)"]
     assert _main_axes(saved["fig16_O_F1"])[0].get_ylabel() == "$O_{F_1}$ (rad)"
     # the sliding mode's inputs chatter, the ADRC's do not: the sliding-mode panel draws the running mean in
     # its min/max band, with an inset over INSET_WINDOW seconds showing the switching
@@ -84,7 +84,7 @@ def test_simulation_figures_have_units_and_readable_chattering(tmp_path, saved):
         mean = smc_ax.get_lines()[0].get_ydata()
         n = round(figures.ENVELOPE_WINDOW / 0.01)  # the centred running mean, the ends padded with u's end values
         padded = np.concatenate([[u[0]] * (n // 2), u, [u[-1]] * (n - 1 - n // 2)])
-        np.testing.assert_allclose(mean, [padded[j:j + n].mean() for j in range(len(u))], rtol=1e-12)
+        np.testing.assert_allclose(mean, [padded[j : j + n].mean() for j in range(len(u))], rtol=1e-12)
         assert np.mean(mean != u) > 0.5  # a mean, not the raw switching
 
 
@@ -102,8 +102,16 @@ def test_map_axes_have_units(tmp_path, saved):
 def test_sweep_distribution_labels_points_and_marks_what_diverged(tmp_path, saved):
     """adrc-printed diverges at 0.78 s (its loop is unstable at hover): its points are labelled, marked, counted."""
     gen = pvtol.default_generated()
-    s = load_spec({"name": "f", "controllers": ["adrc", "adrc-printed"], "seeds": 3, "scenario": {"horizon": 1.0},
-                   "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}}}, gen)
+    s = load_spec(
+        {
+            "name": "f",
+            "controllers": ["adrc", "adrc-printed"],
+            "seeds": 3,
+            "scenario": {"horizon": 1.0},
+            "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}},
+        },
+        gen,
+    )
     store = Store(tmp_path, s, gen)
     store.open()
     points = list(s.points())

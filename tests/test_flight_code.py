@@ -30,16 +30,21 @@ from pvtol.interface.cli import main
 
 T_S = 0.02
 #: the scenario of the software-in-the-loop runs: wind, noise on every channel, a delay, a quantization
-SCENARIO = {"wind_seed": 3, "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.001, "theta": 0.001},
-            "delay": 0.01, "quantization": {"alpha": 1e-4}}
+SCENARIO = {
+    "wind_seed": 3,
+    "noise": {"x_v": 0.002, "y_v": 0.002, "alpha": 0.001, "theta": 0.001},
+    "delay": 0.01,
+    "quantization": {"alpha": 1e-4},
+}
 CC = shutil.which("gcc") or shutil.which("cc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (apt-get install gcc)")
 
 
 def _load_bench_flight():
     """bench/flight.py (the cost and cross builds of make bench and make flight-cross), as a module."""
-    spec = importlib.util.spec_from_file_location("bench_flight_under_test",
-                                                  Path(__file__).resolve().parent.parent / "bench" / "flight.py")
+    spec = importlib.util.spec_from_file_location(
+        "bench_flight_under_test", Path(__file__).resolve().parent.parent / "bench" / "flight.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod
     spec.loader.exec_module(mod)
@@ -50,8 +55,16 @@ FLIGHT = _load_bench_flight()
 
 
 def _compile(src_dir, stem, out, extra=(), cc=None):
-    cmd = [cc or CC, *flight_code.WARNING_FLAGS, *flight_code.MATH_FLAGS, "-O2", *extra, str(src_dir / f"{stem}.c"),
-           "-o", str(out)]
+    cmd = [
+        cc or CC,
+        *flight_code.WARNING_FLAGS,
+        *flight_code.MATH_FLAGS,
+        "-O2",
+        *extra,
+        str(src_dir / f"{stem}.c"),
+        "-o",
+        str(out),
+    ]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     return out
 
@@ -66,12 +79,22 @@ class Library:
         n_o, n_nu = max(sz["xo"], 1), max(sz["nu"], 1)
 
         class Params(ctypes.Structure):
-            _fields_ = [("k", real * sz["k"]), ("p_model", real * sz["p_model"]), ("sample_period", real),
-                        ("delay", real), ("quantization", real * 4)]
+            _fields_ = [
+                ("k", real * sz["k"]),
+                ("p_model", real * sz["p_model"]),
+                ("sample_period", real),
+                ("delay", real),
+                ("quantization", real * 4),
+            ]
 
         class Controller(ctypes.Structure):
-            _fields_ = [("kq", real * sz["kq"]), ("p_model_c", real * sz["p_model"]), ("xo", real * n_o),
-                        ("nu_last", real * n_nu), ("first", ctypes.c_int)]
+            _fields_ = [
+                ("kq", real * sz["kq"]),
+                ("p_model_c", real * sz["p_model"]),
+                ("xo", real * n_o),
+                ("nu_last", real * n_nu),
+                ("first", ctypes.c_int),
+            ]
 
         class Output(ctypes.Structure):
             _fields_ = [("u", real * 2), ("signals", real * sz["y"]), ("estimates", real * n_o)]
@@ -93,8 +116,12 @@ class Library:
         self._z[:] = list(z)
         self._step(ctypes.byref(self.ctl), t, ctypes.byref(self._z), ctypes.byref(self.out))
         sz = self.meta["sizes"]
-        return (np.array(self.out.u[:]), np.array(self.ctl.xo[:sz["xo"]]), np.array(self.ctl.nu_last[:sz["nu"]]),
-                np.array(self.out.signals[:]))
+        return (
+            np.array(self.out.u[:]),
+            np.array(self.ctl.xo[: sz["xo"]]),
+            np.array(self.ctl.nu_last[: sz["nu"]]),
+            np.array(self.out.signals[:]),
+        )
 
 
 @pytest.fixture(scope="module")
@@ -104,8 +131,15 @@ def gen():
 
 def _build(tmp_path_factory, controller, precision="double", sample_period=T_S, extra=(), scenario=SCENARIO, **kw):
     d = tmp_path_factory.mktemp(f"flight_{controller}_{precision}")
-    exp = pvtol.export(controller, sample_period, d, precision=precision, delay=scenario["delay"],
-                       quantization=scenario.get("quantization"), **kw)
+    exp = pvtol.export(
+        controller,
+        sample_period,
+        d,
+        precision=precision,
+        delay=scenario["delay"],
+        quantization=scenario.get("quantization"),
+        **kw,
+    )
     so = _compile(d, f"pvtol_{exp.meta['c_name']}", d / "lib.so", ("-shared", "-fPIC", *extra))
     return exp, Library(so, exp.meta)
 
@@ -125,7 +159,7 @@ def sil(gen, lib, controller, sample_period=T_S, discretization=None, scenario=S
     kq = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
     n_xa = parts.n_x + parts.n_L
     xa = np.zeros(n_xa)
-    xa[:parts.n_plant] = res.x[0]
+    xa[: parts.n_plant] = res.x[0]
     assert lib.init() == 0
     if coefficients is not None:  # the controller's coefficients replaced after init (kq: gains, then q)
         lib.ctl.kq[:] = list(coefficients)
@@ -133,7 +167,7 @@ def sil(gen, lib, controller, sample_period=T_S, discretization=None, scenario=S
     held = (np.zeros(2), np.zeros(parts.n_o), np.zeros(parts.n_nu), np.zeros(parts.n_y))
     for j in range(n_steps):
         if ds[j, 7]:
-            z = xa[:parts.n_z].copy()
+            z = xa[: parts.n_z].copy()
             z[parts.measured] += ds[j, 3:7]  # the measurement with its noise, as the sample adds it
             held = lib.step(res.t[j], z)
         xa_next, y = ps(xa, res.t[j], ds[j], p, kq, dt, *held)
@@ -150,7 +184,7 @@ def test_sil_reproduces_simulate_bit_for_bit(gen, tmp_path_factory, controller):
     res, X, Y, parts = sil(gen, lib, controller)
     n_p, n_o = parts.n_plant, parts.n_o
     assert np.array_equal(X[:, :n_p], res.x)
-    assert np.array_equal(X[:, n_p:n_p + n_o], res.observer)
+    assert np.array_equal(X[:, n_p : n_p + n_o], res.observer)
     n_y = parts.n_y
     assert np.array_equal(Y[:, n_y:], res.u[:-1])
     for i, name in enumerate(exp.meta["signal_names"]):
@@ -164,10 +198,10 @@ def test_sil_fails_for_a_changed_gain_or_sample_period(gen, tmp_path_factory):
     k = dict(zip(gen.controller("adrc")["gain_names"], pvtol.default_gains("adrc")))
     _, lib = _build(tmp_path_factory, "adrc", gains_override={name: k[name] * (1 + 1e-6)})
     res, X, _, parts = sil(gen, lib, "adrc")
-    assert not np.array_equal(X[:, :parts.n_plant], res.x)
+    assert not np.array_equal(X[:, : parts.n_plant], res.x)
     _, lib = _build(tmp_path_factory, "adrc", sample_period=2 * T_S)
     res, X, _, parts = sil(gen, lib, "adrc")
-    assert not np.array_equal(X[:, :parts.n_plant], res.x)
+    assert not np.array_equal(X[:, : parts.n_plant], res.x)
 
 
 @needs_cc
@@ -180,7 +214,7 @@ def test_single_precision_flies_the_scenario(gen, tmp_path_factory):
     dev = np.abs(X[:, :4] - res.x[:, :4]).max(axis=0)
     noise_effect = np.abs(quiet.x[:, :4] - res.x[:, :4]).max(axis=0)
     names = gen.controller("adrc")["index_names"]
-    single = dict(zip(names, X[-1, parts.n_x:]))
+    single = dict(zip(names, X[-1, parts.n_x :]))
     print("state: single - double | noise's effect (max over the run)")
     for n, a, b in zip(res.state_names, dev, noise_effect):
         print(f"  {n}: {a:.3g} | {b:.3g}")
@@ -203,11 +237,15 @@ def test_single_precision_flies_the_scenario(gen, tmp_path_factory):
 
 
 @needs_cc
-@pytest.mark.parametrize(("cc", "precision"), [
-    ("gcc", "double"),  # the default suite builds one case; the other compilers and precisions are slow
-    pytest.param("gcc", "single", marks=pytest.mark.slow),
-    pytest.param("clang", "double", marks=pytest.mark.slow),
-    pytest.param("clang", "single", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    ("cc", "precision"),
+    [
+        ("gcc", "double"),  # the default suite builds one case; the other compilers and precisions are slow
+        pytest.param("gcc", "single", marks=pytest.mark.slow),
+        pytest.param("clang", "double", marks=pytest.mark.slow),
+        pytest.param("clang", "single", marks=pytest.mark.slow),
+    ],
+)
 def test_warning_free_sanitized_and_no_heap(tmp_path, cc, precision):
     """Every controller (and adrc's zero-order hold) builds warning-free, without heap or writable data; the
     example runs under ASan and UBSan: every export in the slow cases, in the default one (gcc, double) those
@@ -231,9 +269,23 @@ def test_warning_free_sanitized_and_no_heap(tmp_path, cc, precision):
         if default_case and controller.endswith("-printed"):
             continue
         exe = d / "example"
-        subprocess.run([cc, *flight_code.WARNING_FLAGS, *extra, "-O1", "-g", "-fsanitize=address,undefined",
-                        "-fno-sanitize-recover=all", str(d / f"example_{exp.meta['c_name']}.c"),
-                        str(d / f"{stem}.c"), "-lm", "-o", str(exe)], check=True)
+        subprocess.run(
+            [
+                cc,
+                *flight_code.WARNING_FLAGS,
+                *extra,
+                "-O1",
+                "-g",
+                "-fsanitize=address,undefined",
+                "-fno-sanitize-recover=all",
+                str(d / f"example_{exp.meta['c_name']}.c"),
+                str(d / f"{stem}.c"),
+                "-lm",
+                "-o",
+                str(exe),
+            ],
+            check=True,
+        )
         run = subprocess.run([str(exe)], capture_output=True, text=True, check=True)
         assert run.stdout.count("u_1 =") == 5
 
@@ -253,11 +305,13 @@ def _zoh_reference(gen, exp, T, delay):
     observer's blocks), as the entries of kq; A_o."""
     pm, k = np.array(exp.meta["defaults"]["p_model"]), np.array(exp.meta["defaults"]["k"])
     A, Bm, Bnu = implementation.observer_matrices(gen, exp.meta["controller"], pm, k)
-    mats = implementation.discrete_observer(A, Bm, Bnu, T, delay, "zoh",
-                                            implementation.observer_blocks(gen, exp.meta["controller"]))
+    mats = implementation.discrete_observer(
+        A, Bm, Bnu, T, delay, "zoh", implementation.observer_blocks(gen, exp.meta["controller"])
+    )
     pat = gen.controller(exp.meta["controller"])["sampled"]["patterns"]
-    return {key: np.array([M[r, c] for r, c in pat[key]]) for key, M in
-            zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats)}, A
+    return {
+        key: np.array([M[r, c] for r, c in pat[key]]) for key, M in zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats)
+    }, A
 
 
 @needs_cc
@@ -277,14 +331,16 @@ def test_zoh_init_matches_the_simulations_within_its_conditioning(gen, tmp_path_
     kq = np.array(lib.ctl.kq[:])
     offsets = dict(zip(*zip(*[(n, o) for n, o in _offsets(exp.meta)])))
     for key, want in ref.items():
-        got = kq[offsets[key]:offsets[key] + want.size]
+        got = kq[offsets[key] : offsets[key] + want.size]
         scale = np.abs(want).max()
         err = np.abs(got - want).max() / scale if scale else np.abs(got).max()
         print(f"{precision}, delay {delay}: {key} relative error {err:.3g} (tolerance {tol:.3g})")
         assert err <= tol, (key, err, tol)
     wrong, _ = _zoh_reference(gen, exp, 1.01 * T_S, delay)
-    assert np.abs(kq[offsets["Phi"]:offsets["Phi"] + wrong["Phi"].size] - wrong["Phi"]).max() > \
-        tol * np.abs(wrong["Phi"]).max()
+    assert (
+        np.abs(kq[offsets["Phi"] : offsets["Phi"] + wrong["Phi"].size] - wrong["Phi"]).max()
+        > tol * np.abs(wrong["Phi"]).max()
+    )
 
 
 def _offsets(meta):
@@ -309,7 +365,7 @@ def test_zoh_closed_loop_within_the_loops_response_to_the_expm_tolerance(gen, tm
     kq = np.array(lib.ctl.kq[:])
     for name, o in _offsets(exp.meta):
         if name in ref:
-            kq[o:o + ref[name].size] = ref[name]
+            kq[o : o + ref[name].size] = ref[name]
     res, X, _, parts = sil(gen, lib, "adrc", discretization="zoh", scenario=scenario, coefficients=kq)
     n_p = parts.n_plant
     assert np.array_equal(X[:, :n_p], res.x)
@@ -356,8 +412,24 @@ def test_export_refuses_with_reasons(tmp_path):
 
 
 def test_cli_export(tmp_path, capsys):
-    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--precision", "single",
-                 "--model-parameter", "m_p=0.3", "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "export",
+                "--controller",
+                "adrc",
+                "--sample-period",
+                "0.01",
+                "--precision",
+                "single",
+                "--model-parameter",
+                "m_p=0.3",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     meta = json.loads((tmp_path / "pvtol_adrc.json").read_text())
     assert meta["precision"] == "single" and meta["defaults"]["sample_period"] == 0.01
     names = meta["model_parameter_names"]
@@ -366,12 +438,40 @@ def test_cli_export(tmp_path, capsys):
         assert (tmp_path / f).is_file()
     assert "wrote" in capsys.readouterr().out
     # refused by argparse, as on every command: exit status 2
-    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "tustin",
-                 "--out", str(tmp_path)]) == 2
+    assert (
+        main(
+            [
+                "export",
+                "--controller",
+                "adrc",
+                "--sample-period",
+                "0.01",
+                "--discretization",
+                "tustin",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "--discretization" in err and "'tustin'" in err and "forward-euler" in err and "zoh" in err
-    assert main(["export", "--controller", "adrc", "--sample-period", "0.01", "--discretization", "zoh",
-                 "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "export",
+                "--controller",
+                "adrc",
+                "--sample-period",
+                "0.01",
+                "--discretization",
+                "zoh",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "pvtol_adrc.json").read_text())["discretization"] == "zoh"
 
 
@@ -410,8 +510,11 @@ def test_aarch64_replays_the_closed_loop_bit_for_bit(tmp_path):
     exp = FLIGHT.export(tmp_path / "fma", "double")
     samples = FLIGHT.samples_text(rec[0], rec[1])
     _, native = FLIGHT.replay(FLIGHT.build_harness(exp), samples)
-    fused, lines = FLIGHT.replay(FLIGHT.build_harness(exp, FLIGHT.A64_CC, ("-static", "-ffp-contract=fast")),
-                                 samples, (FLIGHT.QEMU, "-L", FLIGHT.A64_SYSROOT))
+    fused, lines = FLIGHT.replay(
+        FLIGHT.build_harness(exp, FLIGHT.A64_CC, ("-static", "-ffp-contract=fast")),
+        samples,
+        (FLIGHT.QEMU, "-L", FLIGHT.A64_SYSROOT),
+    )
     assert lines != native
     assert np.all(np.isfinite(fused))
 
@@ -419,6 +522,8 @@ def test_aarch64_replays_the_closed_loop_bit_for_bit(tmp_path):
 def test_missing_cross_tools_are_named_with_their_debian_packages(monkeypatch):
     monkeypatch.setattr(FLIGHT.shutil, "which", lambda tool: None)
     why = FLIGHT.missing(FLIGHT.M4_CC, FLIGHT.A64_CC, FLIGHT.QEMU)
-    assert why == ("arm-none-eabi-gcc, aarch64-linux-gnu-gcc, qemu-aarch64 not installed (apt-get install "
-                   "gcc-arm-none-eabi libnewlib-arm-none-eabi gcc-aarch64-linux-gnu qemu-user)"), why
+    assert why == (
+        "arm-none-eabi-gcc, aarch64-linux-gnu-gcc, qemu-aarch64 not installed (apt-get install "
+        "gcc-arm-none-eabi libnewlib-arm-none-eabi gcc-aarch64-linux-gnu qemu-user)"
+    ), why
     assert FLIGHT.m4_cost("unused") is None and FLIGHT.aarch64_replay("unused") is None

@@ -6,17 +6,18 @@ import subprocess
 import sys
 
 import pytest
+from conftest import ROOT
 
 import derive
-from conftest import ROOT
 
 GEN = ROOT / "generated"
 
 
 def _derive_into(out, seed):
     env = dict(os.environ, PYTHONHASHSEED=str(seed))
-    proc = subprocess.run([sys.executable, "-m", "derive", "--out", str(out)], cwd=ROOT, env=env,
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "derive", "--out", str(out)], cwd=ROOT, env=env, capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stderr
     return {p.name: p.read_bytes() for p in out.iterdir()}
 
@@ -32,7 +33,7 @@ def test_regeneration_is_byte_identical(tmp_path, seed):
 
 def test_headers_name_source_versions_and_hash():
     manifest = json.loads((GEN / "manifest.json").read_text())
-    for name, info in manifest["functions"].items():
+    for info in manifest["functions"].values():
         head = (GEN / info["module"]).read_text().splitlines()[:2]
         assert "DO NOT EDIT" in head[0] and info["source"] in head[0]
         assert f"sympy {derive.PINNED['sympy']}" in head[1] and f"casadi {derive.PINNED['casadi']}" in head[1]

@@ -12,15 +12,14 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import ROOT, seed_cache
 
 import pvtol
 from pvtol.contract import rk4
 from pvtol.core import validation
-from pvtol.engines.vm import VirtualMachine
-from pvtol.engines.select import default_backend
 from pvtol.engines.compiled import CFunction
-
-from conftest import ROOT, seed_cache
+from pvtol.engines.select import default_backend
+from pvtol.engines.vm import VirtualMachine
 
 CLI = [sys.executable, "-m", "pvtol.interface.cli"]
 
@@ -55,14 +54,23 @@ def _python(code, cwd, env=None):
 
 
 # -- buffers -------------------------------------------------------------------------------------
-@pytest.mark.parametrize("name, bad", [("p", np.zeros(1)), ("p", np.zeros(5)), ("k", np.zeros(5)),
-                                       ("k", np.zeros(23)), ("d", np.zeros((100, 2)))])
+@pytest.mark.parametrize(
+    "name, bad",
+    [("p", np.zeros(1)), ("p", np.zeros(5)), ("k", np.zeros(5)), ("k", np.zeros(23)), ("d", np.zeros((100, 2)))],
+)
 def test_cfunction_checks_sizes(compiled, name, bad):
     ev = compiled.evaluator("adrc", "trajectory")
     assert isinstance(ev, CFunction)
     n_xa = _n_xa("adrc")
-    args = {"xa": np.zeros((101, n_xa)), "t": np.zeros(100), "d": np.zeros((100, 3)), "p": np.zeros(4),
-            "p_model": np.zeros(4), "k": np.zeros(22), "dt": np.zeros(1)}
+    args = {
+        "xa": np.zeros((101, n_xa)),
+        "t": np.zeros(100),
+        "d": np.zeros((100, 3)),
+        "p": np.zeros(4),
+        "p_model": np.zeros(4),
+        "k": np.zeros(22),
+        "dt": np.zeros(1),
+    }
     args[name] = bad
     with pytest.raises(ValueError, match=rf"trajectory_adrc: {name} has shape"):
         ev.bind(list(args.values()), np.zeros((101, n_xa)))
@@ -87,12 +95,24 @@ def test_cfunction_checks_rows(compiled):
 def test_vm_evaluator_checks_sizes(gen):
     ev = VirtualMachine(gen).evaluator("smc", "trajectory")
     with pytest.raises(ValueError, match=r"p has shape \(5,\)"):
-        ev.bind([np.zeros((101, _n_xa("smc"))), np.zeros(100), np.zeros((100, 3)), np.zeros(5), np.zeros(4),
-                 np.zeros(15), np.zeros(1)], np.zeros((101, _n_xa("smc"))))
+        ev.bind(
+            [
+                np.zeros((101, _n_xa("smc"))),
+                np.zeros(100),
+                np.zeros((100, 3)),
+                np.zeros(5),
+                np.zeros(4),
+                np.zeros(15),
+                np.zeros(1),
+            ],
+            np.zeros((101, _n_xa("smc"))),
+        )
 
 
 def test_backend_of_another_generated_is_refused(changed_case, compiled):
-    with pytest.raises(ValueError, match=r"backend compiled-c was built for .*generated.*, not for the generated/ in use"):
+    with pytest.raises(
+        ValueError, match=r"backend compiled-c was built for .*generated.*, not for the generated/ in use"
+    ):
         pvtol.simulate("adrc", generated=changed_case.gen, backend=compiled, horizon=0.1)
     with pytest.raises(ValueError, match="backend casadi-vm was built for"):
         pvtol.montecarlo("adrc", runs=1, generated=changed_case.gen, backend=VirtualMachine(pvtol.default_generated()))
@@ -105,8 +125,11 @@ def test_edited_manifest_is_refused(tmp_path):
     m = json.loads((copy / "manifest.json").read_text())
     m["controllers"]["adrc"]["gain_defaults"][0] = 30.0  # k_alpha_1
     (copy / "manifest.json").write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")
-    with pytest.raises(pvtol.GeneratedMismatchError, match=r"manifest.json differs from what `make derive` wrote.*"
-                       r"run `make derive`"):
+    with pytest.raises(
+        pvtol.GeneratedMismatchError,
+        match=r"manifest.json differs from what `make derive` wrote.*"
+        r"run `make derive`",
+    ):
         pvtol.Generated(copy)
     (copy / "manifest.json").write_text("{not json")
     with pytest.raises(pvtol.GeneratedMismatchError, match="not valid JSON"):
@@ -115,7 +138,9 @@ def test_edited_manifest_is_refused(tmp_path):
 
 def test_other_rk4_chunk_is_refused(monkeypatch):
     monkeypatch.setattr(rk4, "CHUNK", 50)
-    with pytest.raises(pvtol.GeneratedMismatchError, match=r"CHUNK = 100, pvtol/contract/rk4.py now has 50: run `make derive`"):
+    with pytest.raises(
+        pvtol.GeneratedMismatchError, match=r"CHUNK = 100, pvtol/contract/rk4.py now has 50: run `make derive`"
+    ):
         pvtol.Generated(ROOT / "generated")
 
 
@@ -193,8 +218,10 @@ def test_corrupted_cache_entry_is_rebuilt(tmp_path):
 def test_library_that_cannot_be_loaded_falls_back_to_the_vm(tmp_path):
     """A compiler whose output cannot be loaded: rebuilt once, then the VM, with a warning."""
     cc = tmp_path / "cc-broken"
-    cc.write_text('#!/bin/sh\nout=""\nprev=""\nfor a in "$@"; do [ "$prev" = -o ] && out="$a"; prev="$a"; done\n'
-                  '[ -n "$out" ] && printf "not an ELF file" > "$out"\nexit 0\n')
+    cc.write_text(
+        '#!/bin/sh\nout=""\nprev=""\nfor a in "$@"; do [ "$prev" = -o ] && out="$a"; prev="$a"; done\n'
+        '[ -n "$out" ] && printf "not an ELF file" > "$out"\nexit 0\n'
+    )
     cc.chmod(0o755)
     env = dict(os.environ, PVTOL_CACHE_DIR=str(tmp_path / "cache"), PVTOL_CC=str(cc))
     env.pop("PVTOL_BACKEND", None)
@@ -208,7 +235,10 @@ def test_library_that_cannot_be_loaded_falls_back_to_the_vm(tmp_path):
 # -- bad input -----------------------------------------------------------------------------------
 BAD_SIMULATE = [
     (dict(gains_override={"sigma_1": 0.0}), "gains_override['sigma_1'] = 0.0; allowed: a number > 0"),
-    (dict(gains_override={"r1_min_fraction": -0.1}), "gains_override['r1_min_fraction'] = -0.1; allowed: a number in (0, 1)"),
+    (
+        dict(gains_override={"r1_min_fraction": -0.1}),
+        "gains_override['r1_min_fraction'] = -0.1; allowed: a number in (0, 1)",
+    ),
     (dict(gains_override={"r1_min_fraction": 1.0}), "in (0, 1)"),
     (dict(gains_override={"epsilon_y": -0.7}), "gains_override['epsilon_y'] = -0.7"),
     (dict(gains_override={"omega_n_F3": 0}), "gains_override['omega_n_F3'] = 0"),
@@ -216,7 +246,10 @@ BAD_SIMULATE = [
     (dict(gains_override={"A_ref": float("inf")}), "gains_override['A_ref'] = inf is not finite"),
     (dict(gains_override={"A_ref": "1.0"}), "gains_override['A_ref'] = '1.0' is not a number"),
     (dict(gains_override=[("A_ref", 1.0)]), "gains_override = [('A_ref', 1.0)]; allowed: a dict"),
-    (dict(generated="generated"), "generated = 'generated' is not a pvtol.Generated; pass pvtol.Generated('generated')"),
+    (
+        dict(generated="generated"),
+        "generated = 'generated' is not a pvtol.Generated; pass pvtol.Generated('generated')",
+    ),
     (dict(backend="vm"), "backend = 'vm' is not a pvtol.engines.backend.Backend"),
     (dict(wind_seed=True), "wind_seed = True; allowed: None (no wind), an integer >= 0"),
     (dict(wind_seed=1.5), "wind_seed = 1.5"),
@@ -232,8 +265,10 @@ BAD_SIMULATE = [
     (dict(parameters="0.9 0.3 0.5 9.81"), "parameters = '0.9 0.3 0.5 9.81'"),
     (dict(parameters={"g": "9.81"}), "parameter g = '9.81' is not a number"),
     (dict(controller=3), "unknown controller 3; allowed: adrc"),
-    (dict(dt=1e-6, horizon=30.0), f"dt = 1e-06 and horizon = 30.0 give 30000000 RK4 steps; at most "
-     f"{validation.MAX_STEPS} are allowed"),
+    (
+        dict(dt=1e-6, horizon=30.0),
+        f"dt = 1e-06 and horizon = 30.0 give 30000000 RK4 steps; at most {validation.MAX_STEPS} are allowed",
+    ),
     (dict(dt=1e-4, horizon=100.0), "a run of adrc over 1000000 steps (dt = 0.0001, horizon = 100.0) needs about"),
     (dict(dt=1e-4, horizon=100.0), "MiB are allowed (pvtol.core.validation.MAX_RUN_BYTES)"),
 ]
@@ -261,8 +296,9 @@ def test_simulate_checks_a_scenario_once_and_shares_no_array(gen):
         arr[...] = -1.0  # writable, and the next run is not changed by it
     b = pvtol.simulate(horizon=0.5, wind_seed=1)
     names = gen.parameter_names()
-    ref = pvtol.simulate(horizon=0.5, wind_seed=1, parameters=dict(zip(names, gen.default_parameters().tolist())),
-                         gains_override={})  # the path that checks everything on each call
+    ref = pvtol.simulate(
+        horizon=0.5, wind_seed=1, parameters=dict(zip(names, gen.default_parameters().tolist())), gains_override={}
+    )  # the path that checks everything on each call
     for f in ("t", "x", "u", "observer", "wind", "parameters", "model_parameters"):
         assert np.array_equal(getattr(b, f), getattr(ref, f)), f
     assert b.metrics == ref.metrics
@@ -343,13 +379,16 @@ def test_cli_montecarlo_out_on_a_directory_before_the_runs(tmp_path):
     assert "crosswind realisations" not in proc.stdout  # refused before any run
 
 
-@pytest.mark.parametrize("args, words", [
-    (["simulate", "--dt", "1e-6"], "30000000 RK4 steps; at most 1000000"),
-    (["simulate", "--theta0", "nan"], "argument --theta0: 'nan'; allowed: a number"),
-    (["simulate", "--wind-seed", "-1"], "'-1' must be >= 0"),
-    (["montecarlo", "--threads", "0"], "'0' must be >= 1"),
-    (["simulate", "--controller", "pid"], "invalid choice: 'pid'"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["simulate", "--dt", "1e-6"], "30000000 RK4 steps; at most 1000000"),
+        (["simulate", "--theta0", "nan"], "argument --theta0: 'nan'; allowed: a number"),
+        (["simulate", "--wind-seed", "-1"], "'-1' must be >= 0"),
+        (["montecarlo", "--threads", "0"], "'0' must be >= 1"),
+        (["simulate", "--controller", "pid"], "invalid choice: 'pid'"),
+    ],
+)
 def test_cli_bad_input(tmp_path, args, words):
     proc = _cli([*args, *(["--out", str(tmp_path / "x")] if args[0] == "simulate" else [])])
     assert proc.returncode == 2 and words in proc.stderr, proc.stderr

@@ -41,7 +41,8 @@ def mechanics_qdd(fixed: dict):
     plain = {x: s.x_v, y: s.y_v, a: s.alpha, th: s.theta, xd: s.dx_v, yd: s.dy_v, ad: s.dalpha, thd: s.dtheta}
     ordered = sorted(plain.items(), key=lambda kv: -len(kv[0].args) if kv[0].args else 0)
     return rhs.subs({k: v for k, v in plain.items() if k in (xd, yd, ad, thd)}).subs(
-        {k: v for k, v in ordered if k in (x, y, a, th)})
+        {k: v for k, v in ordered if k in (x, y, a, th)}
+    )
 
 
 def test_lagranges_method_agrees(case):

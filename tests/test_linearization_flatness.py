@@ -5,14 +5,18 @@ import numpy as np
 import sympy as sp
 
 from derive.mechanics import flat_output as fo
-from derive.mechanics import symbols as s
 
 
 def _ad_jacobians(f, names_x, x0, names_u, u0, fixed_inputs):
     syms = {n: ca.SX.sym(n, f.size1_in(n)) for n in f.name_in()}
     out = f(**syms)["xdot"]
-    J = ca.Function("J", list(syms.values()), [ca.jacobian(out, syms[names_x]), ca.jacobian(out, syms[names_u])],
-                    list(syms), ["Jx", "Ju"])
+    J = ca.Function(
+        "J",
+        list(syms.values()),
+        [ca.jacobian(out, syms[names_x]), ca.jacobian(out, syms[names_u])],
+        list(syms),
+        ["Jx", "Ju"],
+    )
     vals = dict(fixed_inputs)
     vals[names_x] = x0
     vals[names_u] = u0
@@ -24,8 +28,9 @@ def test_tangent_linearization_is_ad_jacobian_of_reduced_model(case):
     p = case.p
     pn = dict(zip(case.gen.parameter_names(), p))
     hover_r = np.array([pn["g"] * (pn["m_v"] + pn["m_p"]), 0.0])
-    A_ad, B_ad = _ad_jacobians(case.gen.load("reduced_model"), "x", np.zeros(6), "r", hover_r,
-                               {"d": np.zeros(3), "p": p})
+    A_ad, B_ad = _ad_jacobians(
+        case.gen.load("reduced_model"), "x", np.zeros(6), "r", hover_r, {"d": np.zeros(3), "p": p}
+    )
     lin = case.gen.load("tangent_linearization")(p=p)
     np.testing.assert_allclose(np.array(lin["A"]), A_ad, atol=1e-12)
     np.testing.assert_allclose(np.array(lin["B"]), B_ad, atol=1e-12)
@@ -75,7 +80,7 @@ def test_flat_output_relative_degree(case):
 
 def test_parametrization_reproduces_state_exactly(case):
     flat = case.md.flat
-    A, B = case.md.tangent.A_hp, case.md.tangent.B_hp
+    A = case.md.tangent.A_hp
     X = sp.Matrix(sp.symbols("x1 x2 th1 th2"))
     r = sp.Symbol("r")
     Fs = [(flat.c_f * A**i * X)[0] for i in range(4)] + [(flat.c_f * A**4 * X)[0] + flat.b_f * r]
@@ -93,7 +98,9 @@ def test_parametrization_reproduces_state_exactly(case):
     for _ in range(20):
         x = rng.normal(size=4)
         rr = rng.normal()
-        F = np.concatenate([T @ x, [c_f @ np.linalg.matrix_power(A_n, 4) @ x + c_f @ np.linalg.matrix_power(A_n, 3) @ B_n * rr]])
+        F = np.concatenate(
+            [T @ x, [c_f @ np.linalg.matrix_power(A_n, 4) @ x + c_f @ np.linalg.matrix_power(A_n, 3) @ B_n * rr]]
+        )
         out = case.gen.load("flat_parametrization")(F=F, p=p)
         np.testing.assert_allclose(np.array(out["X_hp"]).ravel(), x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(float(out["r_2delta"]), rr, rtol=1e-10, atol=1e-10)

@@ -11,7 +11,6 @@ after the transients, and compared with L(jw) from ``pvtol.studies.margins.open_
 """
 
 import casadi as ca
-import control
 import numpy as np
 import pytest
 
@@ -86,11 +85,14 @@ def test_loop_transfer_matches_nonlinear_injection(adrc, point, amp, omegas):
         want = complex(L(1j * omega))
         gain_err = abs(abs(measured) / abs(want) - 1)
         phase_err = np.degrees(abs(np.angle(measured / want)))
-        print(f"{point} w={omega}: |L| measured {abs(measured):.5g}, model {abs(want):.5g} ({gain_err:.2%}); "
-              f"phase error {phase_err:.3f} deg")
+        print(
+            f"{point} w={omega}: |L| measured {abs(measured):.5g}, model {abs(want):.5g} ({gain_err:.2%}); "
+            f"phase error {phase_err:.3f} deg"
+        )
         assert gain_err < 0.01 and phase_err < 0.5, (
             f"{point} at {omega} rad/s: measured {measured:.4g}, L(jw) = {want:.4g} "
-            f"(gain error {gain_err:.2%}, phase error {phase_err:.2f} deg)")
+            f"(gain error {gain_err:.2%}, phase error {phase_err:.2f} deg)"
+        )
 
 
 def test_closed_loop_statespace_is_the_generated_jacobian():
@@ -98,7 +100,9 @@ def test_closed_loop_statespace_is_the_generated_jacobian():
     p = pvtol.default_parameters()
     for c in ("adrc", "adrc-printed"):
         sys_ = statespace(f"closed_loop_{c.replace('-', '_')}")
-        A = np.array(pvtol.load(f"closed_loop_{c.replace('-', '_')}_linearization")(p=p, k=pvtol.default_gains(c))["A_cl"])
+        A = np.array(
+            pvtol.load(f"closed_loop_{c.replace('-', '_')}_linearization")(p=p, k=pvtol.default_gains(c))["A_cl"]
+        )
         np.testing.assert_allclose(sys_.A, A, rtol=1e-10, atol=1e-10)
         assert sys_.state_labels == pvtol.default_generated().controller(c)["state_names"]
         assert sys_.input_labels == ["d_x", "d_y", "d_alpha"] + [f"w_{b}" for b in BREAK_POINTS]
@@ -112,8 +116,9 @@ def test_plant_statespace_is_appendix_a():
     np.testing.assert_allclose(P.A[np.ix_(perm, perm)], A1.A, atol=1e-12)
     np.testing.assert_allclose(P.B[perm, :2], A1.B, atol=1e-12)
     # the hover input found from plant_ode alone is the ADRC law's at its equilibrium
-    np.testing.assert_allclose(hover_input(pvtol.default_generated(), pvtol.default_parameters()),
-                               hover_loop("adrc").u0, rtol=1e-12)
+    np.testing.assert_allclose(
+        hover_input(pvtol.default_generated(), pvtol.default_parameters()), hover_loop("adrc").u0, rtol=1e-12
+    )
 
 
 def test_statespace_names_and_errors():
@@ -158,7 +163,8 @@ def test_cli_margins(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "r_2delta" in out and "multi-loop disk margin" in out
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        f"{kind}_adrc_{pt}.png" for kind in ("bode", "nyquist") for pt in ("u_1", "u_2", "r_1delta", "r_2delta"))
+        f"{kind}_adrc_{pt}.png" for kind in ("bode", "nyquist") for pt in ("u_1", "u_2", "r_1delta", "r_2delta")
+    )
 
 
 def test_margins_result_repr_and_table():

@@ -7,12 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conditioning import abscissa_bound, analyze_matrices, cluster_mean_bound
 
 import pvtol
 from pvtol.core.controllers import function_name
 from pvtol.studies.equilibrium import hover_equilibrium, jacobian
-
-from conditioning import abscissa_bound, analyze_matrices, cluster_mean_bound
 
 GOLDEN = Path(__file__).parent / "golden" / "pre_split_metrics.json"
 
@@ -45,7 +44,7 @@ def test_nominal_results_as_before_the_split(backend, monkeypatch):
             # the metrics recorded then, bit for bit; the ones added since (the settled index) beside them
             assert {k: r.metrics[k] for k in entry["metrics"]} == entry["metrics"], c
             assert set(r.metrics) - set(entry["metrics"]) == {"hover_alpha_sq", "hover_theta_sq", "settled"}, c
-            assert r.x[-1][:len(entry["x_final"])].tolist() == entry["x_final"], c
+            assert r.x[-1][: len(entry["x_final"])].tolist() == entry["x_final"], c
         else:
             m = pvtol.montecarlo(c, runs=8, seed=entry["montecarlo_seed"], progress=False, math="exact")
             for key, values in entry["runs"].items():
@@ -63,13 +62,19 @@ def test_split_loop_equals_the_nominal_loop_at_model_equal_plant():
         assert nominal.name_in() == split.name_in()
         k = pvtol.default_gains(c)
         for _ in range(20):
-            args = {"x": rng.uniform(-0.3, 0.3, split.size1_in("x")), "t": rng.uniform(0, 30),
-                    "d": rng.uniform(-1, 1, 3), "p": p, "k": k}
+            args = {
+                "x": rng.uniform(-0.3, 0.3, split.size1_in("x")),
+                "t": rng.uniform(0, 30),
+                "d": rng.uniform(-1, 1, 3),
+                "p": p,
+                "k": k,
+            }
             a = split(**args, p_model=p)
             b = nominal(**args, p_model=np.full(p.size, np.nan))  # p_model is not read
             for out in split.name_out():
-                np.testing.assert_allclose(np.asarray(b[out]), np.asarray(a[out]), rtol=1e-12, atol=1e-12,
-                                           err_msg=f"{c} {out}")
+                np.testing.assert_allclose(
+                    np.asarray(b[out]), np.asarray(a[out]), rtol=1e-12, atol=1e-12, err_msg=f"{c} {out}"
+                )
 
 
 def test_designed_on_plant_is_array_equal():
@@ -77,9 +82,18 @@ def test_designed_on_plant_is_array_equal():
     from pvtol.core.controllers import designed_on_plant
 
     p = pvtol.default_generated().default_parameters()
-    cases = [(p, p.copy()), (p, np.nextafter(p, np.inf)), (p, list(p)), (list(p), tuple(p)), (p, p[:3]),
-             (np.array([0.0, 1.0]), np.array([-0.0, 1.0])), (np.array([np.nan]), np.array([np.nan])),
-             (p, p.astype(np.float32)), (p.reshape(2, 2), p.reshape(2, 2).copy()), (p.reshape(2, 2), p)]
+    cases = [
+        (p, p.copy()),
+        (p, np.nextafter(p, np.inf)),
+        (p, list(p)),
+        (list(p), tuple(p)),
+        (p, p[:3]),
+        (np.array([0.0, 1.0]), np.array([-0.0, 1.0])),
+        (np.array([np.nan]), np.array([np.nan])),
+        (p, p.astype(np.float32)),
+        (p.reshape(2, 2), p.reshape(2, 2).copy()),
+        (p.reshape(2, 2), p),
+    ]
     for a, b in cases:
         assert designed_on_plant(a, b) == np.array_equal(np.asarray(a, float), np.asarray(b, float)), (a, b)
 
@@ -107,8 +121,9 @@ def test_mismatch_acts_on_the_controller_only():
     ctrl = gen.load("controller_adrc")
     x = plant.x[-1]
     xo = plant.observer[-1]
-    u = np.array(ctrl(z=x[:4], xo=xo, t=plant.t[-1], p_model=plant.model_parameters,
-                      k=pvtol.default_gains("adrc"))["u"]).ravel()
+    u = np.array(
+        ctrl(z=x[:4], xo=xo, t=plant.t[-1], p_model=plant.model_parameters, k=pvtol.default_gains("adrc"))["u"]
+    ).ravel()
     np.testing.assert_allclose(u, plant.u[-1], rtol=1e-12)
 
 

@@ -16,9 +16,13 @@ from pvtol.studies.simulation import common_index_names, health, metric_keys
 
 
 def test_summary_leaves_diverged_runs_out():
-    runs = {"ise_ey": np.array([1.0, 2.0, 3.0, 0.001]), "min_y": np.array([-1.0, 0.0, 1.0, 5.0]),
-            "below_ground": np.array([1.0, 0, 0, 0]), "diverged": np.array([0, 0, 0, 1.0]),
-            "t_end": np.array([30, 30, 30, 0.8])}
+    runs = {
+        "ise_ey": np.array([1.0, 2.0, 3.0, 0.001]),
+        "min_y": np.array([-1.0, 0.0, 1.0, 5.0]),
+        "below_ground": np.array([1.0, 0, 0, 0]),
+        "diverged": np.array([0, 0, 0, 1.0]),
+        "t_end": np.array([30, 30, 30, 0.8]),
+    }
     s = summarize(runs)
     assert s["completed"] == 3 and s["diverged"] == 1 and s["below_ground"] == 1
     assert s["indices"]["ise_ey"]["mean"] == pytest.approx(2.0) and s["indices"]["ise_ey"]["worst"] == 3.0
@@ -48,9 +52,11 @@ def test_indices_say_what_they_are():
     s = pvtol.simulate("smc", horizon=5.0)
     dt = 0.01
     # RK4 quadratures of alpha^2 and (alpha_d - alpha)^2, against the trapezoidal rule of the samples
-    for r, key, f in ((a, "int_alpha_sq", r_alpha2 := lambda r: r.x[:, 2] ** 2),
-                      (s, "int_alpha_sq", r_alpha2),
-                      (a, "ise_e_alpha", lambda r: (r.signals["alpha_d"] - r.x[:, 2]) ** 2)):
+    for r, key, f in (
+        (a, "int_alpha_sq", r_alpha2 := lambda r: r.x[:, 2] ** 2),
+        (s, "int_alpha_sq", r_alpha2),
+        (a, "ise_e_alpha", lambda r: (r.signals["alpha_d"] - r.x[:, 2]) ** 2),
+    ):
         assert r.metrics[key] == pytest.approx(scipy.integrate.trapezoid(f(r), dx=dt), rel=2e-3), key
     assert list(a.metrics) == metric_keys(gen, "adrc")
 

@@ -24,8 +24,11 @@ def test_nonlinear_map_is_montecarlo_per_point():
 
 
 def test_the_old_spelling_warns_and_gives_the_same_map():
-    with pytest.warns(PvtolDeprecationWarning, match=r"stability_map\(index=\.\.\., runs=\.\.\.\) is deprecated; use "
-                      r"pvtol\.nonlinear_map"):
+    with pytest.warns(
+        PvtolDeprecationWarning,
+        match=r"stability_map\(index=\.\.\., runs=\.\.\.\) is deprecated; use "
+        r"pvtol\.nonlinear_map",
+    ):
         old = stability_map("adrc", {"m_p": [0.25]}, vary="plant", index="diverged", runs=2, horizon=1.0)
     new = nonlinear_map("adrc", {"m_p": [0.25]}, "diverged", 2, vary="plant", horizon=1.0)
     assert (old.values == new.values).all() and old.stem == new.stem
@@ -34,12 +37,15 @@ def test_the_old_spelling_warns_and_gives_the_same_map():
         nonlinear_map("adrc", {"m_p": [0.25]}, "diverged", 1, vary="plant", horizon=0.5)
 
 
-@pytest.mark.parametrize("args, kwargs, words", [
-    (("ise_ey", None), {}, "runs = None"),
-    (("speed", 2), {}, "index = 'speed'; allowed"),
-    (("diverged", 0), {}, "runs = 0"),
-    (("diverged", 2), {"wobble": 1}, "unexpected keyword argument.*'wobble'"),
-])
+@pytest.mark.parametrize(
+    "args, kwargs, words",
+    [
+        (("ise_ey", None), {}, "runs = None"),
+        (("speed", 2), {}, "index = 'speed'; allowed"),
+        (("diverged", 0), {}, "runs = 0"),
+        (("diverged", 2), {"wobble": 1}, "unexpected keyword argument.*'wobble'"),
+    ],
+)
 def test_bad_input(args, kwargs, words):
     with pytest.raises((ValueError, TypeError), match=words):
         nonlinear_map("adrc", {"m_p": [0.3]}, *args, **kwargs)

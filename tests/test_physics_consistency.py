@@ -12,7 +12,6 @@ computed by different expression trees, in double precision.
 """
 
 import numpy as np
-import pytest
 
 N_STATES = 100
 
@@ -44,8 +43,14 @@ def test_reduced_model_is_plant_under_18(case):
 
 def _controller_args(fn, x, n_plant, names, t, p_model, k):
     plant = x[:n_plant]
-    values = {"x": plant, "z": plant[[names.index(n) for n in ("x_v", "y_v", "alpha", "theta")]],
-              "xo": x[n_plant:], "t": t, "p_model": p_model, "k": k}
+    values = {
+        "x": plant,
+        "z": plant[[names.index(n) for n in ("x_v", "y_v", "alpha", "theta")]],
+        "xo": x[n_plant:],
+        "t": t,
+        "p_model": p_model,
+        "k": k,
+    }
     return [values[n] for n in fn.name_in()]
 
 

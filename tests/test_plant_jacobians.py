@@ -50,8 +50,19 @@ def _finite_difference(f, z, p):
 angles = st.floats(-1.3, 1.3)
 rates = st.floats(-5, 5)
 states = st.tuples(
-    st.floats(-10, 10), st.floats(-10, 10), angles, angles, rates, rates, rates, rates,
-    st.floats(0, 30), st.floats(-10, 10), st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1),
+    st.floats(-10, 10),
+    st.floats(-10, 10),
+    angles,
+    angles,
+    rates,
+    rates,
+    rates,
+    rates,
+    st.floats(0, 30),
+    st.floats(-10, 10),
+    st.floats(-1, 1),
+    st.floats(-1, 1),
+    st.floats(-1, 1),
 )
 
 

@@ -4,13 +4,13 @@ import csv
 
 import numpy as np
 import pytest
+from metrics import same
 from scipy import stats
 
 import pvtol
-from metrics import same
-from pvtol.interface import cli
-from pvtol.engines.vm import VirtualMachine
 from pvtol.engines.select import default_backend
+from pvtol.engines.vm import VirtualMachine
+from pvtol.interface import cli
 from pvtol.studies.distributions import TRUNCATION, draw_parameters, parse
 from pvtol.studies.monte_carlo import evaluate_runs, montecarlo, run_seed
 
@@ -40,14 +40,24 @@ def test_robust_montecarlo_whatever_chunk_and_threads(gen):
 @pytest.mark.parametrize("controller", ["adrc", "smc"])
 def test_robust_run_is_simulate_of_its_draw(gen, controller):
     """Run i: simulate with its wind seed, its drawn plant, the nominal model (exact build, every metric)."""
-    mc = montecarlo(controller, runs=9, seed=2, chunk=4, threads=2, progress=False, math="exact", horizon=3.0,
-                    parameters={**ROBUST, "m_v": 0.95})
+    mc = montecarlo(
+        controller,
+        runs=9,
+        seed=2,
+        chunk=4,
+        threads=2,
+        progress=False,
+        math="exact",
+        horizon=3.0,
+        parameters={**ROBUST, "m_v": 0.95},
+    )
     names = gen.parameter_names()
     nominal = dict(zip(names, gen.default_parameters()), m_v=0.95)
     for i in (0, 5, 8):
         plant = {**nominal, "m_p": mc.parameters["m_p"][i], "l_p": mc.parameters["l_p"][i]}
-        r = pvtol.simulate(controller, wind_seed=run_seed(2, i), horizon=3.0, parameters=plant,
-                           model_parameters=nominal)
+        r = pvtol.simulate(
+            controller, wind_seed=run_seed(2, i), horizon=3.0, parameters=plant, model_parameters=nominal
+        )
         for key, value in r.metrics.items():
             assert same(mc.runs[key][i], value), (key, i)
 
@@ -55,13 +65,29 @@ def test_robust_run_is_simulate_of_its_draw(gen, controller):
 def test_robust_montecarlo_keeps_the_wind_and_plain_montecarlo(gen):
     """A plain Monte Carlo draws nothing; robust run i is plain run i of the same seed (the same wind) with
     the drawn plant given as a number: the same indices."""
-    robust = montecarlo("adrc", runs=3, seed=4, progress=False, math="exact", horizon=2.0,
-                        parameters={"m_p": ("uniform", 0.25, 0.35)}, model_parameters={"m_p": 0.3})
+    robust = montecarlo(
+        "adrc",
+        runs=3,
+        seed=4,
+        progress=False,
+        math="exact",
+        horizon=2.0,
+        parameters={"m_p": ("uniform", 0.25, 0.35)},
+        model_parameters={"m_p": 0.3},
+    )
     plain = montecarlo("adrc", runs=3, seed=4, progress=False, math="exact", horizon=2.0)
     assert plain.parameters == {}
     for i in range(3):
-        one = montecarlo("adrc", runs=i + 1, seed=4, progress=False, math="exact", horizon=2.0,
-                         parameters={"m_p": float(robust.parameters["m_p"][i])}, model_parameters={"m_p": 0.3})
+        one = montecarlo(
+            "adrc",
+            runs=i + 1,
+            seed=4,
+            progress=False,
+            math="exact",
+            horizon=2.0,
+            parameters={"m_p": float(robust.parameters["m_p"][i])},
+            model_parameters={"m_p": 0.3},
+        )
         for key in plain.runs:
             assert same(one.runs[key][i], robust.runs[key][i]), key
 
@@ -101,25 +127,34 @@ def test_draws_in_c_are_numpys(gen):
     dists = {"m_p": parse("m_p", ROBUST["m_p"]), "l_p": parse("l_p", ROBUST["l_p"])}
     compiled = default_backend(gen)
     assert hasattr(compiled, "stream_uniforms") and not hasattr(VirtualMachine(gen), "stream_uniforms")
-    for runs in (range(300), range(2 ** 32 - 150, 2 ** 32 + 150)):
-        np.testing.assert_array_equal(draw_parameters(names, p0, dists, 11, runs, compiled),
-                                      draw_parameters(names, p0, dists, 11, runs))
-    np.testing.assert_array_equal(draw_parameters(names, p0, dists, 11, [5, 2, 9], compiled),
-                                  draw_parameters(names, p0, dists, 11, range(10))[[5, 2, 9]])
+    for runs in (range(300), range(2**32 - 150, 2**32 + 150)):
+        np.testing.assert_array_equal(
+            draw_parameters(names, p0, dists, 11, runs, compiled), draw_parameters(names, p0, dists, 11, runs)
+        )
+    np.testing.assert_array_equal(
+        draw_parameters(names, p0, dists, 11, [5, 2, 9], compiled),
+        draw_parameters(names, p0, dists, 11, range(10))[[5, 2, 9]],
+    )
 
 
-@pytest.mark.parametrize("spec, message", [
-    (("gamma", 1, 2), r"m_p = \('gamma', 1, 2\): unknown distribution 'gamma'; allowed: uniform:LO:HI, normal:MEAN:STD"),
-    (("uniform", 0.4, 0.2), "m_p .* uniform needs lo < hi, got lo = 0.4, hi = 0.2"),
-    (("uniform", 0.3, 0.3), "uniform needs lo < hi"),
-    (("normal", 0.3, 0.0), "m_p .* normal needs std > 0, got std = 0.0"),
-    (("normal", 0.3, float("inf")), "normal std = inf is not finite"),
-    (("uniform", 0.0, 0.4), "m_p .* lower bound lo = 0.0; m_p = 0.0 is not physical"),
-    (("normal", 0.3, 0.2), r"m_p .* mean - 3 std .* is not physical: m_p is the mass"),
-    (("uniform", 0.2), "expected a distribution KIND and two numbers"),
-    ("uniform:0.2:heavy", "uniform hi = 'heavy' is not a number"),
-    (("uniform", "0.2", 0.4), "uniform lo = '0.2' is not a number"),
-])
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        (
+            ("gamma", 1, 2),
+            r"m_p = \('gamma', 1, 2\): unknown distribution 'gamma'; allowed: uniform:LO:HI, normal:MEAN:STD",
+        ),
+        (("uniform", 0.4, 0.2), "m_p .* uniform needs lo < hi, got lo = 0.4, hi = 0.2"),
+        (("uniform", 0.3, 0.3), "uniform needs lo < hi"),
+        (("normal", 0.3, 0.0), "m_p .* normal needs std > 0, got std = 0.0"),
+        (("normal", 0.3, float("inf")), "normal std = inf is not finite"),
+        (("uniform", 0.0, 0.4), "m_p .* lower bound lo = 0.0; m_p = 0.0 is not physical"),
+        (("normal", 0.3, 0.2), r"m_p .* mean - 3 std .* is not physical: m_p is the mass"),
+        (("uniform", 0.2), "expected a distribution KIND and two numbers"),
+        ("uniform:0.2:heavy", "uniform hi = 'heavy' is not a number"),
+        (("uniform", "0.2", 0.4), "uniform lo = '0.2' is not a number"),
+    ],
+)
 def test_bad_distributions_are_refused_up_front(spec, message):
     with pytest.raises(ValueError, match=message):
         montecarlo("adrc", runs=2, progress=False, horizon=0.1, parameters={"m_p": spec})
@@ -132,25 +167,52 @@ def test_unknown_parameter_of_a_distribution():
 
 def test_cli_robust_montecarlo_writes_the_draws(tmp_path, capsys):
     out = tmp_path / "mc.csv"
-    argv = ["montecarlo", "--runs", "9", "--seed", "3", "--no-progress", "--threads", "2", "--exact",
-            "--parameter", "m_p=uniform:0.2:0.4", "--parameter", "l_p=normal:0.5:0.05", "--out", str(out)]
+    argv = [
+        "montecarlo",
+        "--runs",
+        "9",
+        "--seed",
+        "3",
+        "--no-progress",
+        "--threads",
+        "2",
+        "--exact",
+        "--parameter",
+        "m_p=uniform:0.2:0.4",
+        "--parameter",
+        "l_p=normal:0.5:0.05",
+        "--out",
+        str(out),
+    ]
     assert cli.main(argv) == 0
     assert "m_p drawn per run, l_p drawn per run" in capsys.readouterr().out
     rows = list(csv.DictReader(open(out)))
-    ref = montecarlo("adrc", runs=9, seed=3, progress=False, math="exact", parameters={"m_p": "uniform:0.2:0.4",
-                                                                                       "l_p": "normal:0.5:0.05"})
+    ref = montecarlo(
+        "adrc",
+        runs=9,
+        seed=3,
+        progress=False,
+        math="exact",
+        parameters={"m_p": "uniform:0.2:0.4", "l_p": "normal:0.5:0.05"},
+    )
     assert len(rows) == 9 and list(rows[0])[:3] == ["run", "m_p", "l_p"]
     for i, row in enumerate(rows):
         assert float(row["m_p"]) == ref.parameters["m_p"][i] and float(row["l_p"]) == ref.parameters["l_p"][i]
         assert float(row["ise_ey"]) == ref.runs["ise_ey"][i]
 
 
-@pytest.mark.parametrize("value, message", [
-    ("m_p=weibull:1:2", "m_p = 'weibull:1:2': unknown distribution 'weibull'; allowed: uniform:LO:HI, normal:MEAN:STD"),
-    ("m_p=uniform:0.4:0.2", "uniform needs lo < hi"),
-    ("m_p=normal:0.3:-1", "normal needs std > 0"),
-    ("m_p=uniform:-1:0.4", "not physical"),
-])
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        (
+            "m_p=weibull:1:2",
+            "m_p = 'weibull:1:2': unknown distribution 'weibull'; allowed: uniform:LO:HI, normal:MEAN:STD",
+        ),
+        ("m_p=uniform:0.4:0.2", "uniform needs lo < hi"),
+        ("m_p=normal:0.3:-1", "normal needs std > 0"),
+        ("m_p=uniform:-1:0.4", "not physical"),
+    ],
+)
 def test_cli_bad_distribution_exits_2(value, message, capsys):
     assert cli.main(["montecarlo", "--runs", "2", "--no-progress", "--parameter", value]) == 2
     err = capsys.readouterr().err
@@ -179,8 +241,15 @@ def test_evaluate_runs_is_simulate_of_each_row(gen, controller):
     p, pm, k, th = _table_rows(gen, controller, 7)
     got = evaluate_runs(controller, p, pm, k, th, seed=3, first_run=5, horizon=3.0, math="exact", threads=2, chunk=4)
     for j in (0, 3, 6):
-        r = pvtol.simulate(controller, wind_seed=run_seed(3, 5 + j), horizon=3.0, parameters=p[j],
-                           model_parameters=pm[j], gains_override={"A_ref": 0.8 + 0.05 * j}, theta0=th[j])
+        r = pvtol.simulate(
+            controller,
+            wind_seed=run_seed(3, 5 + j),
+            horizon=3.0,
+            parameters=p[j],
+            model_parameters=pm[j],
+            gains_override={"A_ref": 0.8 + 0.05 * j},
+            theta0=th[j],
+        )
         for key, value in r.metrics.items():
             assert same(got[key][j], value), (key, j)
 
@@ -198,8 +267,17 @@ def test_evaluate_runs_whatever_chunk_threads_and_kernel(gen):
     # the block's gains to the bit: its A_ref is 0.8 + 0.05 = 0.8500000000000001, not 0.85 (with 0.85 the runs
     # differ in the last bit of ise_ey under -march=x86-64, where the fast build is the exact one)
     gains = dict(zip(pvtol.gain_names("smc"), k[1]))
-    mc = montecarlo("smc", runs=16, seed=5, horizon=4.0, progress=False, parameters=p[1], model_parameters=pm[1],
-                    gains_override=gains, theta0=th[1])
+    mc = montecarlo(
+        "smc",
+        runs=16,
+        seed=5,
+        horizon=4.0,
+        progress=False,
+        parameters=p[1],
+        model_parameters=pm[1],
+        gains_override=gains,
+        theta0=th[1],
+    )
     for key in a:
         np.testing.assert_array_equal(a[key][8:16], mc.runs[key][8:16])
 

@@ -7,7 +7,6 @@ quantization as the plant and the law see them, convergence to the continuous
 loop as T_s -> 0, and every bad value refused by name.
 """
 
-import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg
@@ -45,26 +44,29 @@ def test_defaults_are_the_ideal_loop(gen):
     assert pvtol.simulate("adrc").implementation.ideal
 
 
-@pytest.mark.parametrize("kw, words", [
-    (dict(sample_period=0.015), ["sample_period = 0.015", "not a multiple of dt = 0.01"]),
-    (dict(sample_period=-0.01), ["sample_period", "> 0"]),
-    (dict(sample_period=0.02, delay=0.03), ["delay = 0.03", "outside [0, sample_period]"]),
-    (dict(sample_period=0.02, delay=0.005), ["delay = 0.005", "not a multiple of dt"]),
-    (dict(sample_period=0.01, discretization="tustin"), ["discretization = 'tustin'", "'forward-euler'", "'zoh'"]),
-    (dict(sample_period=0.01, noise={"z": 0.1}), ["unknown channel 'z'", "x_v, y_v, alpha, theta"]),
-    (dict(sample_period=0.01, noise={"theta": -1.0}), ["noise['theta']", ">= 0"]),
-    (dict(sample_period=0.01, noise=0.1), ["noise = 0.1", "dict"]),
-    (dict(sample_period=0.01, quantization={"alpha": float("nan")}), ["quantization['alpha']", "finite"]),
-    (dict(sample_period=0.01, actuator_lag=(0.1,)), ["actuator_lag", "(tau_u1, tau_u2)"]),
-    (dict(sample_period=0.01, actuator_lag=-0.02), ["actuator_lag[0]", ">= 0"]),
-    (dict(sample_period=0.01, limits={"u3_max": 1.0}), ["unknown key 'u3_max'", "u1_min"]),
-    (dict(sample_period=0.01, limits={"u1_min": 5.0, "u1_max": 1.0}), ["u1_min = 5.0 > u1_max = 1.0"]),
-    (dict(sample_period=0.01, limits={"u2_max": 0.0}), ["limits['u2_max'] = 0.0", "> 0"]),
-    (dict(sample_period=0.01, limits={"u1_rate": 10.0}), ["limits['u1_rate']", "needs a lag", "actuator_lag[0]"]),
-    (dict(actuator_lag=0.03), ["actuator_lag = (0.03, 0.03) given without a sample_period"]),
-    (dict(noise={"x_v": 0.01}), ["noise given without a sample_period"]),
-    (dict(sample_period=0.01, actuator_lag=0.002), ["actuator_lag[0] = 0.002", "too fast for RK4"]),
-])
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        (dict(sample_period=0.015), ["sample_period = 0.015", "not a multiple of dt = 0.01"]),
+        (dict(sample_period=-0.01), ["sample_period", "> 0"]),
+        (dict(sample_period=0.02, delay=0.03), ["delay = 0.03", "outside [0, sample_period]"]),
+        (dict(sample_period=0.02, delay=0.005), ["delay = 0.005", "not a multiple of dt"]),
+        (dict(sample_period=0.01, discretization="tustin"), ["discretization = 'tustin'", "'forward-euler'", "'zoh'"]),
+        (dict(sample_period=0.01, noise={"z": 0.1}), ["unknown channel 'z'", "x_v, y_v, alpha, theta"]),
+        (dict(sample_period=0.01, noise={"theta": -1.0}), ["noise['theta']", ">= 0"]),
+        (dict(sample_period=0.01, noise=0.1), ["noise = 0.1", "dict"]),
+        (dict(sample_period=0.01, quantization={"alpha": float("nan")}), ["quantization['alpha']", "finite"]),
+        (dict(sample_period=0.01, actuator_lag=(0.1,)), ["actuator_lag", "(tau_u1, tau_u2)"]),
+        (dict(sample_period=0.01, actuator_lag=-0.02), ["actuator_lag[0]", ">= 0"]),
+        (dict(sample_period=0.01, limits={"u3_max": 1.0}), ["unknown key 'u3_max'", "u1_min"]),
+        (dict(sample_period=0.01, limits={"u1_min": 5.0, "u1_max": 1.0}), ["u1_min = 5.0 > u1_max = 1.0"]),
+        (dict(sample_period=0.01, limits={"u2_max": 0.0}), ["limits['u2_max'] = 0.0", "> 0"]),
+        (dict(sample_period=0.01, limits={"u1_rate": 10.0}), ["limits['u1_rate']", "needs a lag", "actuator_lag[0]"]),
+        (dict(actuator_lag=0.03), ["actuator_lag = (0.03, 0.03) given without a sample_period"]),
+        (dict(noise={"x_v": 0.01}), ["noise given without a sample_period"]),
+        (dict(sample_period=0.01, actuator_lag=0.002), ["actuator_lag[0] = 0.002", "too fast for RK4"]),
+    ],
+)
 def test_bad_values_refused_by_name(kw, words):
     with pytest.raises(ValueError) as err:
         pvtol.simulate("adrc", horizon=0.1, **kw)
@@ -73,14 +75,15 @@ def test_bad_values_refused_by_name(kw, words):
 
 
 def test_design_toml_implementation_checked(tmp_path):
-    from pvtol.contract.assumptions import AssumptionsError, DEFAULT_DESIGN, load_design
+    from pvtol.contract.assumptions import DEFAULT_DESIGN, AssumptionsError, load_design
 
     text = DEFAULT_DESIGN.read_text()
-    for old, new, words in [('discretization = "forward-euler"', 'discretization = "tustin"', ["tustin", "allowed"]),
-                            ("delay = 0.0 ", "delay = -1.0 ", ["[implementation] delay = -1.0", ">= 0"]),
-                            ("u1_max = inf", "u1_max = nan", ["[implementation] u1_max", "inf or -inf"]),
-                            ("noise_std = [0.0, 0.0, 0.0, 0.0]", "noise_std = [0.0, -1.0, 0.0, 0.0]",
-                             ["noise_std[1] = -1.0"])]:
+    for old, new, words in [
+        ('discretization = "forward-euler"', 'discretization = "tustin"', ["tustin", "allowed"]),
+        ("delay = 0.0 ", "delay = -1.0 ", ["[implementation] delay = -1.0", ">= 0"]),
+        ("u1_max = inf", "u1_max = nan", ["[implementation] u1_max", "inf or -inf"]),
+        ("noise_std = [0.0, 0.0, 0.0, 0.0]", "noise_std = [0.0, -1.0, 0.0, 0.0]", ["noise_std[1] = -1.0"]),
+    ]:
         assert old in text
         bad = tmp_path / "design.toml"
         bad.write_text(text.replace(old, new))
@@ -120,8 +123,11 @@ def test_observer_matrices_reproduce_the_continuous_observer(gen):
         lin = A @ xo + Bm @ np.array(out["m"]).ravel() + Bn @ np.array(out["nu"]).ravel()
         ref = np.array(obs(z=z, xo=xo, t=t, p_model=p, k=k)["xo_dot"]).ravel()
         # the same sums in another order: a few ulps of the largest term
-        scale = np.abs(A) @ np.abs(xo) + np.abs(Bm) @ np.abs(np.array(out["m"]).ravel()) \
+        scale = (
+            np.abs(A) @ np.abs(xo)
+            + np.abs(Bm) @ np.abs(np.array(out["m"]).ravel())
             + np.abs(Bn) @ np.abs(np.array(out["nu"]).ravel())
+        )
         assert np.all(np.abs(lin - ref) <= 64 * EPS * (scale + 1e-300))
 
 
@@ -136,14 +142,17 @@ def test_discretizations_against_their_definitions():
     phi, gm, g0, g1 = discrete_observer(A, Bm, Bn, T, delay, "zoh")
     # the exact solution of xo' = A xo + B_m m + B_nu nu over one period, by a fine RK4 (error ~ (h |A|)^4)
     x0, m, nu_new, nu_old = rng.normal(size=5), rng.normal(size=2), rng.normal(size=3), rng.normal(size=3)
-    h, x, s = T / 4000, x0.copy(), 0.0
+    h, x = T / 4000, x0.copy()
     for i in range(4000):
         nu = nu_old if (i + 0.5) * h < delay else nu_new
 
-        def f(v):
+        def f(v, nu=nu):
             return A @ v + Bm @ m + Bn @ nu
 
-        k1 = f(x); k2 = f(x + h / 2 * k1); k3 = f(x + h / 2 * k2); k4 = f(x + h * k3)
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     exact = phi @ x0 + gm @ m + g0 @ nu_new + g1 @ nu_old
     norm_a = np.linalg.norm(A, 2)
@@ -169,12 +178,13 @@ def test_noise_reproducible_and_apart_from_the_wind(gen):
     kw = dict(sample_period=0.02, wind_seed=7)
     a = pvtol.simulate("adrc", horizon=4.0, noise={"theta": 1e-3}, **kw)
     b = pvtol.simulate("adrc", horizon=8.0, noise={"theta": 1e-3}, **kw)
-    assert np.array_equal(a.x, b.x[:a.x.shape[0]])
-    impl = implementation.Implementation(sample_period=0.02, noise={"x_v": 0.0, "y_v": 0.0, "alpha": 0.0,
-                                                                     "theta": 1e-3})
-    impl2 = implementation.Implementation(sample_period=0.02, noise={"x_v": 1e-2, "y_v": 0.0, "alpha": 0.0,
-                                                                      "theta": 1e-3})
-    be = default_backend(gen)
+    assert np.array_equal(a.x, b.x[: a.x.shape[0]])
+    impl = implementation.Implementation(
+        sample_period=0.02, noise={"x_v": 0.0, "y_v": 0.0, "alpha": 0.0, "theta": 1e-3}
+    )
+    impl2 = implementation.Implementation(
+        sample_period=0.02, noise={"x_v": 1e-2, "y_v": 0.0, "alpha": 0.0, "theta": 1e-3}
+    )
     d1 = implementation.step_inputs(impl, np.zeros((400, 3)), 400, 0.01, 7, gen)
     d2 = implementation.step_inputs(impl2, np.zeros((400, 3)), 400, 0.01, 7, gen)
     assert np.array_equal(d1[:, 6], d2[:, 6]) and d2[:, 3].any() and not d1[:, 3].any()
@@ -187,9 +197,18 @@ def test_noise_reproducible_and_apart_from_the_wind(gen):
 # -- the closed loop -------------------------------------------------------------------------------
 CASES = [
     ("adrc", dict(sample_period=0.01)),
-    ("adrc", dict(sample_period=0.02, discretization="zoh", delay=0.01, actuator_lag=(0.03, 0.02),
-                  noise={"x_v": 2e-3, "y_v": 2e-3, "alpha": 1e-3, "theta": 1e-3}, wind_seed=3,
-                  limits={"u1_max": 40.0, "u2_max": 5.0, "u1_rate": 400.0})),
+    (
+        "adrc",
+        dict(
+            sample_period=0.02,
+            discretization="zoh",
+            delay=0.01,
+            actuator_lag=(0.03, 0.02),
+            noise={"x_v": 2e-3, "y_v": 2e-3, "alpha": 1e-3, "theta": 1e-3},
+            wind_seed=3,
+            limits={"u1_max": 40.0, "u2_max": 5.0, "u1_rate": 400.0},
+        ),
+    ),
     ("adrc-printed", dict(sample_period=0.01, delay=0.01, quantization={"x_v": 1e-3, "theta": 1e-3})),
     ("smc", dict(sample_period=0.01, noise={"theta": 1e-3}, wind_seed=4, actuator_lag=0.02)),
 ]
@@ -232,7 +251,8 @@ def test_quantized_measurement_reaches_the_law():
 
 
 def test_actuator_lag_is_a_first_order_response():
-    """With a lag tau the received u_1 moves towards the command by 1 - exp(-dt/tau) a step (RK4's error ~ (dt/tau)^5)."""
+    """With a lag tau the received u_1 moves towards the command by 1 - exp(-dt/tau) a step (RK4's error ~
+    (dt/tau)^5)."""
     tau = 0.05
     r = pvtol.simulate("adrc", horizon=12.0, dt=0.005, sample_period=0.01, actuator_lag=(tau, tau))
     cmd = r.signals["u_1"]
@@ -250,8 +270,10 @@ def test_actuator_lag_is_a_first_order_response():
 def test_sampling_converges_to_the_continuous_loop():
     """The indices of the sampled loop tend to the continuous loop's at O(T_s) (forward Euler, a held input)."""
     ref = pvtol.simulate("adrc", dt=0.0005).metrics["int_alpha_sq"]
-    err = [abs(pvtol.simulate("adrc", dt=0.0005, sample_period=T).metrics["int_alpha_sq"] - ref)
-           for T in (0.004, 0.002, 0.001)]
+    err = [
+        abs(pvtol.simulate("adrc", dt=0.0005, sample_period=T).metrics["int_alpha_sq"] - ref)
+        for T in (0.004, 0.002, 0.001)
+    ]
     assert err[0] > err[1] > err[2]
     for coarse, fine in zip(err, err[1:]):
         assert 1.5 < coarse / fine < 2.7  # first order: halving T_s halves the error

@@ -1,4 +1,5 @@
-"""The simulation's verdicts (pvtol.studies.simulation): settled, against a sustained oscillation that never diverges."""
+"""The simulation's verdicts (pvtol.studies.simulation): settled, against a sustained oscillation that never
+diverges."""
 
 from __future__ import annotations
 
@@ -48,9 +49,14 @@ def test_the_verdict_follows_the_window_and_the_band():
     length = 5.0
     just = (BAND * 0.999) ** 2 * length
     over = (BAND * 1.001) ** 2 * length
-    got = settled_verdict(GEN, "adrc", {"hover_alpha_sq": [just, over, just, just],
-                                        "hover_theta_sq": [just, just, just, just]},
-                          k, [30.0, 30.0, 19.0, 30.0], [False, False, False, True])
+    got = settled_verdict(
+        GEN,
+        "adrc",
+        {"hover_alpha_sq": [just, over, just, just], "hover_theta_sq": [just, just, just, just]},
+        k,
+        [30.0, 30.0, 19.0, 30.0],
+        [False, False, False, True],
+    )
     assert got[0] == 1.0 and got[1] == 0.0 and np.isnan(got[2]) and got[3] == 0.0
     k2 = k.copy()
     names = GEN.controller("adrc")["gain_names"]
@@ -60,8 +66,9 @@ def test_the_verdict_follows_the_window_and_the_band():
 
 
 def test_monte_carlo_counts_unsettled_runs_apart():
-    mc = pvtol.montecarlo("adrc", runs=4, seed=1, dt=0.001, sample_period=0.029, discretization="zoh",
-                          horizon=21.0, progress=False)
+    mc = pvtol.montecarlo(
+        "adrc", runs=4, seed=1, dt=0.001, sample_period=0.029, discretization="zoh", horizon=21.0, progress=False
+    )
     assert mc.summary["diverged"] == 0 and mc.summary["unsettled"] == 4 and mc.summary["completed"] == 4
     assert "completed but not settled: 4" in mc.table()
     assert (mc.runs["settled"] == 0).all()
@@ -72,8 +79,9 @@ def test_monte_carlo_counts_unsettled_runs_apart():
 
 
 def test_nonlinear_map_of_settled():
-    m = pvtol.nonlinear_map("adrc", {"sample_period": [0.027, 0.029]}, "settled", 2, dt=0.001, horizon=21.0,
-                            discretization="zoh")
+    m = pvtol.nonlinear_map(
+        "adrc", {"sample_period": [0.027, 0.029]}, "settled", 2, dt=0.001, horizon=21.0, discretization="zoh"
+    )
     assert m.quantity == "unsettled_fraction" and m.values.tolist() == [0.0, 1.0]
     assert m.stable.tolist() == [True, False]
 

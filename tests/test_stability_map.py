@@ -6,11 +6,10 @@ import json
 
 import numpy as np
 import pytest
+from conditioning import analyze_abscissa_bound
 
 import pvtol
 from pvtol.studies.stability_map import stability_map
-
-from conditioning import analyze_abscissa_bound
 
 
 @pytest.mark.parametrize("vary", ["both", "plant", "model"])
@@ -21,8 +20,11 @@ def test_map_equals_analyze(vary):
     for i, a in enumerate(mp):
         for j, b in enumerate(lp):
             point = {"m_p": a, "l_p": b}
-            kw = {"both": dict(parameters=point), "plant": dict(parameters=point, model_parameters={}),
-                  "model": dict(model_parameters=point)}[vary]
+            kw = {
+                "both": dict(parameters=point),
+                "plant": dict(parameters=point, model_parameters={}),
+                "model": dict(model_parameters=point),
+            }[vary]
             ref = pvtol.analyze("adrc", **kw)
             # the same matrices by another evaluation (CasADi's map, Newton in a batch): within twice the
             # abscissa's conditioning bound (tests/conditioning.py; up to 1e-5 near the F3 observer's triple;
@@ -56,8 +58,24 @@ def test_crossings_bound_the_stable_interval():
 def test_outputs(tmp_path, capsys):
     from pvtol.interface import cli
 
-    assert cli.main(["map", "--axis", "m_p=0.15:0.5:8", "--axis", "l_p=0.3,0.5,0.8", "--vary", "plant",
-                     "--log", "m_p", "--out", str(tmp_path)]) == 0
+    assert (
+        cli.main(
+            [
+                "map",
+                "--axis",
+                "m_p=0.15:0.5:8",
+                "--axis",
+                "l_p=0.3,0.5,0.8",
+                "--vary",
+                "plant",
+                "--log",
+                "m_p",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "max_real = 0 at" in out
     stem = tmp_path / "map_adrc_m_p_l_p_plant"
@@ -77,13 +95,15 @@ def test_maps_that_differ_are_files_that_differ(tmp_path):
     from pvtol.studies.nonlinear_map import nonlinear_map
 
     T = {"sample_period": [0.01, 0.02]}
-    maps = [stability_map("adrc", T, crossings=False),
-            stability_map("adrc", T, discretization="zoh", crossings=False),
-            stability_map("adrc", T, actuator_lag=0.02, crossings=False),
-            stability_map("adrc", T, gains_override={"K_1": 1.1}, crossings=False),
-            stability_map("adrc", {"m_p": [0.3, 0.4]}, sample_period=0.01, crossings=False),
-            stability_map("adrc", {"m_p": [0.3, 0.4]}, sample_period=0.02, crossings=False),
-            nonlinear_map("adrc", T, "diverged", 2, horizon=1.0)]
+    maps = [
+        stability_map("adrc", T, crossings=False),
+        stability_map("adrc", T, discretization="zoh", crossings=False),
+        stability_map("adrc", T, actuator_lag=0.02, crossings=False),
+        stability_map("adrc", T, gains_override={"K_1": 1.1}, crossings=False),
+        stability_map("adrc", {"m_p": [0.3, 0.4]}, sample_period=0.01, crossings=False),
+        stability_map("adrc", {"m_p": [0.3, 0.4]}, sample_period=0.02, crossings=False),
+        nonlinear_map("adrc", T, "diverged", 2, horizon=1.0),
+    ]
     stems = [m.stem for m in maps]
     assert len(set(stems)) == len(stems), stems
     assert stems[0] == "map_adrc_sample_period_forward_euler" and stems[1] == "map_adrc_sample_period_zoh"
@@ -95,17 +115,20 @@ def test_maps_that_differ_are_files_that_differ(tmp_path):
     assert head == "sample_period (s),diverged_fraction,stable,reason"  # not max_real
 
 
-@pytest.mark.parametrize("kwargs, words", [
-    (dict(axes={"m_x": [1.0]}), "axis 'm_x' is neither a parameter"),
-    (dict(axes={"m_p": []}), "axis 'm_p': the range is empty"),
-    (dict(axes={"m_p": [0.3, np.inf]}), "axis 'm_p': a value is not finite"),
-    (dict(axes={"m_p": [0.3, -1.0]}), "axis 'm_p': value -1.0 is not physical"),
-    (dict(axes={"K_1": [1.0]}, vary="plant"), "the axes K_1 take no vary"),
-    (dict(axes={"m_p": [0.3]}, vary="sideways"), "vary = 'sideways'; allowed: both, plant, model"),
-    (dict(axes={"m_p": [0.3]}, runs=4), "runs is for nonlinear maps"),
-    (dict(axes={"theta0": [0.1]}), "axis 'theta0' .* needs a nonlinear map"),
-    (dict(axes={"m_p": [0.3], "l_p": [0.5], "g": [9.8]}), "one or two names"),
-])
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(axes={"m_x": [1.0]}), "axis 'm_x' is neither a parameter"),
+        (dict(axes={"m_p": []}), "axis 'm_p': the range is empty"),
+        (dict(axes={"m_p": [0.3, np.inf]}), "axis 'm_p': a value is not finite"),
+        (dict(axes={"m_p": [0.3, -1.0]}), "axis 'm_p': value -1.0 is not physical"),
+        (dict(axes={"K_1": [1.0]}, vary="plant"), "the axes K_1 take no vary"),
+        (dict(axes={"m_p": [0.3]}, vary="sideways"), "vary = 'sideways'; allowed: both, plant, model"),
+        (dict(axes={"m_p": [0.3]}, runs=4), "runs is for nonlinear maps"),
+        (dict(axes={"theta0": [0.1]}), "axis 'theta0' .* needs a nonlinear map"),
+        (dict(axes={"m_p": [0.3], "l_p": [0.5], "g": [9.8]}), "one or two names"),
+    ],
+)
 def test_bad_input(kwargs, words):
     with pytest.raises(ValueError, match=words):
         stability_map("adrc", **kwargs)

@@ -30,8 +30,13 @@ from pvtol.studies.sweeps.tasks import split
 
 ROOT = Path(__file__).resolve().parent.parent
 
-BASE = {"name": "t", "controllers": ["adrc"], "seeds": 4, "scenario": {"horizon": 1.0},
-        "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}}}
+BASE = {
+    "name": "t",
+    "controllers": ["adrc"],
+    "seeds": 4,
+    "scenario": {"horizon": 1.0},
+    "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}},
+}
 
 
 def spec(**changes):
@@ -41,11 +46,14 @@ def spec(**changes):
 
 # --- blocks -------------------------------------------------------------------------------------------------
 
+
 def test_blocks_are_the_runs_of_one_batch():
     gen = pvtol.default_generated()
     whole = montecarlo("adrc", runs=20, seed=5, horizon=2.0, threads=1, progress=False)
-    parts = [montecarlo("adrc", runs=b - a, seed=5, first_run=a, horizon=2.0, threads=1, progress=False)
-             for a, b in ((0, 7), (7, 8), (8, 20))]
+    parts = [
+        montecarlo("adrc", runs=b - a, seed=5, first_run=a, horizon=2.0, threads=1, progress=False)
+        for a, b in ((0, 7), (7, 8), (8, 20))
+    ]
     for key in whole.runs:
         np.testing.assert_array_equal(np.concatenate([p.runs[key] for p in parts]), whole.runs[key], err_msg=key)
     # run 13 is simulate with wind seed run_seed(5, 13) (the exact kernel is simulate bit for bit)
@@ -59,10 +67,18 @@ def test_blocks_are_the_runs_of_one_batch():
 
 def test_points_vary_plant_model_or_both():
     gen = pvtol.default_generated()
-    s = load_spec(spec(controllers=["adrc", "smc"], axes={
-        "m_p": {"vary": "plant", "values": [0.2, 0.4]}, "l_p": {"vary": "model", "range": [0.4, 0.6], "num": 3},
-        "m_v": {"vary": "both", "uniform": [0.8, 1.0], "samples": 2, "seed": 3},
-        "sigma_1": {"values": [1.5]}}), gen)
+    s = load_spec(
+        spec(
+            controllers=["adrc", "smc"],
+            axes={
+                "m_p": {"vary": "plant", "values": [0.2, 0.4]},
+                "l_p": {"vary": "model", "range": [0.4, 0.6], "num": 3},
+                "m_v": {"vary": "both", "uniform": [0.8, 1.0], "samples": 2, "seed": 3},
+                "sigma_1": {"values": [1.5]},
+            },
+        ),
+        gen,
+    )
     assert s.n_points == 2 * 2 * 3 * 2 * 1 and s.n_runs == 4 * s.n_points
     pts = list(s.points())
     assert [p.controller for p in pts[:12]] == ["adrc"] * 12 and pts[-1].controller == "smc"
@@ -75,31 +91,40 @@ def test_points_vary_plant_model_or_both():
     assert a["model_parameters"] == {"l_p": c["l_p"], "m_v": c["m_v"]}
     assert a["gains_override"] == {"sigma_1": 1.5} and a["scenario"] == pvtol.Scenario(horizon=1.0, dt=0.01, theta0=0.1)
     tasks = split(load_spec(spec(seeds=10, block=4), gen))
-    assert [(t.point, t.first, t.count) for t in tasks] == [(0, 0, 4), (0, 4, 4), (0, 8, 2),
-                                                            (1, 0, 4), (1, 4, 4), (1, 8, 2)]
+    assert [(t.point, t.first, t.count) for t in tasks] == [
+        (0, 0, 4),
+        (0, 4, 4),
+        (0, 8, 2),
+        (1, 0, 4),
+        (1, 4, 4),
+        (1, 8, 2),
+    ]
 
 
-@pytest.mark.parametrize("changes, message", [
-    ({"colour": 1}, "unknown key 'colour'"),
-    ({"controllers": ["adrc", "pid"]}, "unknown controller 'pid'"),
-    ({"seeds": 0}, "seeds = 0"),
-    ({"seeds": -3}, "seeds = -3"),
-    ({"name": None}, "missing key 'name'"),
-    ({"scenario": {"horizon": 1.0, "dtt": 0.1}}, r"\[scenario\]: unknown key 'dtt'"),
-    ({"scenario": {"horizon": 1.005}}, "horizon"),
-    ({"axes": {"mass": {"values": [1.0]}}}, "unknown axis 'mass'"),
-    ({"axes": {"m_p": {"vary": "plant", "values": []}}}, "axes.m_p is empty"),
-    ({"axes": {"m_p": {"vary": "plant", "range": [0.1, 0.2], "num": 0}}}, "axes.m_p is empty"),
-    ({"axes": {"m_p": {"vary": "plant", "values": [0.3, -0.1]}}}, "m_p = -0.1 is not physical"),
-    ({"axes": {"m_p": {"values": [0.3]}}}, "axes.m_p.vary = None"),
-    ({"axes": {"m_p": {"vary": "controller", "values": [0.3]}}}, "allowed: plant, model, both"),
-    ({"axes": {"m_p": {"vary": "plant", "values": [0.3], "colour": 2}}}, r"\[axes.m_p\]: unknown key 'colour'"),
-    ({"axes": {"sigma_1": {"values": [1.0, 0.0]}}}, r"gains_override\['sigma_1'\] = 0.0"),
-    ({"axes": {"c_1": {"values": [5.0, 25.0]}}}, r"point 1 \(adrc, c_1 = 25.0\)"),
-    ({"controllers": ["adrc", "smc"], "axes": {"omega_n_y": {"values": [1.0]}}}, "not a gain of smc"),
-    ({"math": "quick"}, "math = 'quick'"),
-    ({"axes": {"m_p": {"vary": "plant", "uniform": [0.2, 0.4], "samples": 3}}}, "needs samples .* and seed"),
-])
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"colour": 1}, "unknown key 'colour'"),
+        ({"controllers": ["adrc", "pid"]}, "unknown controller 'pid'"),
+        ({"seeds": 0}, "seeds = 0"),
+        ({"seeds": -3}, "seeds = -3"),
+        ({"name": None}, "missing key 'name'"),
+        ({"scenario": {"horizon": 1.0, "dtt": 0.1}}, r"\[scenario\]: unknown key 'dtt'"),
+        ({"scenario": {"horizon": 1.005}}, "horizon"),
+        ({"axes": {"mass": {"values": [1.0]}}}, "unknown axis 'mass'"),
+        ({"axes": {"m_p": {"vary": "plant", "values": []}}}, "axes.m_p is empty"),
+        ({"axes": {"m_p": {"vary": "plant", "range": [0.1, 0.2], "num": 0}}}, "axes.m_p is empty"),
+        ({"axes": {"m_p": {"vary": "plant", "values": [0.3, -0.1]}}}, "m_p = -0.1 is not physical"),
+        ({"axes": {"m_p": {"values": [0.3]}}}, "axes.m_p.vary = None"),
+        ({"axes": {"m_p": {"vary": "controller", "values": [0.3]}}}, "allowed: plant, model, both"),
+        ({"axes": {"m_p": {"vary": "plant", "values": [0.3], "colour": 2}}}, r"\[axes.m_p\]: unknown key 'colour'"),
+        ({"axes": {"sigma_1": {"values": [1.0, 0.0]}}}, r"gains_override\['sigma_1'\] = 0.0"),
+        ({"axes": {"c_1": {"values": [5.0, 25.0]}}}, r"point 1 \(adrc, c_1 = 25.0\)"),
+        ({"controllers": ["adrc", "smc"], "axes": {"omega_n_y": {"values": [1.0]}}}, "not a gain of smc"),
+        ({"math": "quick"}, "math = 'quick'"),
+        ({"axes": {"m_p": {"vary": "plant", "uniform": [0.2, 0.4], "samples": 3}}}, "needs samples .* and seed"),
+    ],
+)
 def test_bad_spec_is_named_before_anything_runs(changes, message, tmp_path):
     with pytest.raises(SpecError, match=message):
         load_spec(spec(**changes), pvtol.default_generated())
@@ -142,8 +167,18 @@ def test_store_summary_and_plots_of_blocks_evaluated_in_process(tmp_path, capsys
     from pvtol.studies.sweeps.tasks import evaluate
 
     gen = pvtol.default_generated()
-    s = load_spec(spec(controllers=["adrc", "smc"], seeds=5, block=2, axes={
-        "m_p": {"vary": "plant", "values": [0.25, 0.35]}, "l_p": {"vary": "both", "values": [0.45, 0.5, 0.55]}}), gen)
+    s = load_spec(
+        spec(
+            controllers=["adrc", "smc"],
+            seeds=5,
+            block=2,
+            axes={
+                "m_p": {"vary": "plant", "values": [0.25, 0.35]},
+                "l_p": {"vary": "both", "values": [0.45, 0.5, 0.55]},
+            },
+        ),
+        gen,
+    )
     store = Store(tmp_path, s, gen)
     store.open()
     points = list(s.points())
@@ -153,8 +188,16 @@ def test_store_summary_and_plots_of_blocks_evaluated_in_process(tmp_path, capsys
     store.write_summary([store.summary_row(p, blocks[p.index]) for p in points])
     df = read_sweep(tmp_path)
     assert len(df) == 60 and set(zip(df["point"], df["run"])) == {(p, i) for p in range(12) for i in range(5)}
-    ref = montecarlo("smc", runs=5, seed=0, horizon=1.0, parameters={"m_p": 0.35, "l_p": 0.5},
-                     model_parameters={"l_p": 0.5}, threads=1, progress=False)
+    ref = montecarlo(
+        "smc",
+        runs=5,
+        seed=0,
+        horizon=1.0,
+        parameters={"m_p": 0.35, "l_p": 0.5},
+        model_parameters={"l_p": 0.5},
+        threads=1,
+        progress=False,
+    )
     rows = df[(df["controller"] == "smc") & (df["m_p"] == 0.35) & (df["l_p"] == 0.5)]
     np.testing.assert_array_equal(rows["int_u2_sq"].to_numpy(), ref.runs["int_u2_sq"])
     summ = read_sweep(tmp_path, summary=True)
@@ -183,17 +226,25 @@ def test_unreachable_scheduler_fails_fast(tmp_path, capsys, monkeypatch):
 
 # --- on a local cluster -------------------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def cluster():
     from distributed import Client, LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as c, Client(c) as client:
+    with (
+        LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as c,
+        Client(c) as client,
+    ):
         yield c, client
 
 
-FAULT = {"name": "fault", "controllers": ["adrc", "smc"], "seeds": 400, "block": 20,
-         "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}}}
+FAULT = {
+    "name": "fault",
+    "controllers": ["adrc", "smc"],
+    "seeds": 400,
+    "block": 20,
+    "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}},
+}
 
 
 def check_exactly_once(out, s):
@@ -214,7 +265,7 @@ def test_killed_worker_every_run_exactly_once(cluster, tmp_path):
     def driver():
         try:
             results.append(sweep(FAULT, out, scheduler=c.scheduler_address, progress=False))
-        except Exception as exc:  # noqa: BLE001 - reported below
+        except Exception as exc:
             errors.append(exc)
 
     th = threading.Thread(target=driver)
@@ -232,8 +283,15 @@ def test_killed_worker_every_run_exactly_once(cluster, tmp_path):
     df = check_exactly_once(out, FAULT)
     # every run of a point is pvtol.montecarlo's run of that point (same kernel, same seeds)
     for point, controller, m_p in ((1, "adrc", 0.35), (2, "smc", 0.25)):
-        ref = montecarlo(controller, runs=FAULT["seeds"], seed=0, threads=2, progress=False,
-                         parameters={"m_p": m_p}, model_parameters={})
+        ref = montecarlo(
+            controller,
+            runs=FAULT["seeds"],
+            seed=0,
+            threads=2,
+            progress=False,
+            parameters={"m_p": m_p},
+            model_parameters={},
+        )
         rows = df[df["point"] == point].sort_values("run")
         assert (rows["controller"] == controller).all() and (rows["m_p"] == m_p).all()
         for key in ("ise_ey", "int_u1_sq", "max_abs_theta", "min_y", "t_end"):
@@ -273,7 +331,7 @@ def test_killed_worker_of_the_local_cluster_every_run_exactly_once(tmp_path):
     def driver():
         try:
             results.append(sweep(FAULT, out, progress=False))
-        except Exception as exc:  # noqa: BLE001 - reported below
+        except Exception as exc:
             errors.append(exc)
 
     th = threading.Thread(target=driver)
@@ -281,8 +339,11 @@ def test_killed_worker_of_the_local_cluster_every_run_exactly_once(tmp_path):
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list(out.glob("*/runs/p*.parquet"))) < 4:
         time.sleep(0.02)
-    workers = [c for c in psutil.Process().children(recursive=True)
-               if c.pid not in before and "spawn_main" in " ".join(c.cmdline())]
+    workers = [
+        c
+        for c in psutil.Process().children(recursive=True)
+        if c.pid not in before and "spawn_main" in " ".join(c.cmdline())
+    ]
     assert workers, "no worker process of the local cluster found"
     written_before = len(list(out.glob("*/runs/p*.parquet")))
     workers[0].kill()
@@ -296,11 +357,14 @@ def test_killed_worker_of_the_local_cluster_every_run_exactly_once(tmp_path):
 def test_interrupted_driver_resumes_without_partial_rows(cluster, tmp_path):
     c, _ = cluster
     out = tmp_path / "out"
-    code = ("import pvtol\nif __name__ == '__main__':\n"
-            f"    pvtol.sweep({FAULT!r}, {str(out)!r}, workers=2, progress=False)\n")
+    code = (
+        "import pvtol\nif __name__ == '__main__':\n"
+        f"    pvtol.sweep({FAULT!r}, {str(out)!r}, workers=2, progress=False)\n"
+    )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and len(list(out.glob("*/runs/p*.parquet"))) < 6:
@@ -313,7 +377,7 @@ def test_interrupted_driver_resumes_without_partial_rows(cluster, tmp_path):
     written = len(list(out.glob("*/runs/p*.parquet")))
     assert 6 <= written < 4 * FAULT["seeds"] // FAULT["block"]
     res = sweep(FAULT, out, scheduler=c.scheduler_address, progress=False)
-    assert res.skipped >= written and res.runs_done == res.runs - FAULT['block'] * res.skipped
+    assert res.skipped >= written and res.runs_done == res.runs - FAULT["block"] * res.skipped
     check_exactly_once(out, FAULT)
     assert not [p for p in out.rglob(".*")], "temporary files left"
 
@@ -377,8 +441,9 @@ def test_worker_without_compiler_completes_on_the_vm(tmp_path, monkeypatch, caps
     df = read_sweep(tmp_path / "o")
     assert (df["math"] == "casadi-vm").all() and len(df) == 12
     monkeypatch.delenv("PVTOL_CC")
-    ref = montecarlo("adrc", runs=6, seed=0, horizon=1.0, parameters={"m_p": 0.35}, model_parameters={},
-                     math="exact", progress=False)
+    ref = montecarlo(
+        "adrc", runs=6, seed=0, horizon=1.0, parameters={"m_p": 0.35}, model_parameters={}, math="exact", progress=False
+    )
     np.testing.assert_allclose(df[df["point"] == 1]["ise_ey"].to_numpy(), ref.runs["ise_ey"], rtol=1e-10)
 
 
@@ -414,8 +479,10 @@ def _kill_at_start(tmp_path, marker):
 
 def _spec_file(tmp_path, seeds=4):
     path = tmp_path / "spec.toml"
-    path.write_text(f'name = "t"\ncontrollers = ["adrc"]\nseeds = {seeds}\nblock = 2\n[scenario]\nhorizon = 1.0\n'
-                    '[axes.m_p]\nvary = "plant"\nvalues = [0.25, 0.35]\n')
+    path.write_text(
+        f'name = "t"\ncontrollers = ["adrc"]\nseeds = {seeds}\nblock = 2\n[scenario]\nhorizon = 1.0\n'
+        '[axes.m_p]\nvary = "plant"\nvalues = [0.25, 0.35]\n'
+    )
     return path
 
 
@@ -424,8 +491,9 @@ def test_worker_killed_as_the_local_cluster_starts_is_retried(tmp_path, capsys):
 
     marker = tmp_path / "killed-once"
     with dask.config.set(_kill_at_start(tmp_path, marker)):
-        status = cli.main(["sweep", str(_spec_file(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "2",
-                           "--no-progress"])
+        status = cli.main(
+            ["sweep", str(_spec_file(tmp_path)), "--out", str(tmp_path / "o"), "--workers", "2", "--no-progress"]
+        )
     err = capsys.readouterr().err
     assert status == 0, err
     assert marker.exists(), "no worker was killed"
@@ -435,8 +503,7 @@ def test_worker_killed_as_the_local_cluster_starts_is_retried(tmp_path, capsys):
     assert "__main__" not in err and "Traceback" not in err
     df = read_sweep(tmp_path / "o")
     assert sorted(zip(df["point"], df["run"])) == [(p, i) for p in range(2) for i in range(4)]
-    ref = montecarlo("adrc", runs=4, seed=0, horizon=1.0, parameters={"m_p": 0.35}, model_parameters={},
-                     progress=False)
+    ref = montecarlo("adrc", runs=4, seed=0, horizon=1.0, parameters={"m_p": 0.35}, model_parameters={}, progress=False)
     np.testing.assert_array_equal(df[df["point"] == 1]["ise_ey"].to_numpy(), ref.runs["ise_ey"])
 
 
@@ -451,8 +518,10 @@ def test_local_cluster_that_never_starts_is_a_clear_error(tmp_path, capsys):
     assert lines[0].startswith("pvtol sweep: the local cluster did not start (attempt 1 of 3, 2 worker(s): ")
     assert lines[1].startswith("pvtol sweep: the local cluster did not start (attempt 2 of 3, 2 worker(s): ")
     assert "starting it again in 0.2 s with 1 worker(s)" in lines[1]  # the wait doubles; the last, half the workers
-    assert lines[-1].startswith("pvtol: error: the local cluster did not start in 3 attempts (with 2, 2 and 1 "
-                                "worker(s)); the last: Nanny failed to start")
+    assert lines[-1].startswith(
+        "pvtol: error: the local cluster did not start in 3 attempts (with 2, 2 and 1 "
+        "worker(s)); the last: Nanny failed to start"
+    )
     assert "was killed by signal 9" in lines[-1] and "fewer workers" in lines[-1]
     assert "__main__" not in err and "Traceback" not in err
     assert not list((tmp_path / "o").glob("*/runs/*.parquet"))
@@ -467,9 +536,11 @@ def test_script_calling_sweep_unguarded_is_told_of_main(tmp_path):
     proc = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1
     last = proc.stderr.strip().splitlines()[-1]
-    assert last == ("pvtol.studies.sweeps.run.SweepError: the local cluster did not start: its worker processes, "
-                    f"which are spawned and so import the main module ({script}) first, called pvtol.sweep there; "
-                    "a script must call pvtol.sweep under `if __name__ == '__main__':`")
+    assert last == (
+        "pvtol.studies.sweeps.run.SweepError: the local cluster did not start: its worker processes, "
+        f"which are spawned and so import the main module ({script}) first, called pvtol.sweep there; "
+        "a script must call pvtol.sweep under `if __name__ == '__main__':`"
+    )
     # the worker says it too, before any cluster of its own; and the start is not retried
     assert f"imported its parent's main module ({script}): the script calls pvtol.sweep at import" in proc.stderr
     assert "attempt 1 of 3" not in proc.stderr and "bootstrapping phase" not in proc.stderr
@@ -502,8 +573,14 @@ def test_worker_killed_while_it_loads_its_kernels(tmp_path, monkeypatch, capsys)
 
 # --- damaged parts ------------------------------------------------------------------------------------------
 
-DAMAGE = {"name": "damage", "controllers": ["adrc", "smc"], "seeds": 8, "block": 2, "scenario": {"horizon": 1.0},
-          "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}}}
+DAMAGE = {
+    "name": "damage",
+    "controllers": ["adrc", "smc"],
+    "seeds": 8,
+    "block": 2,
+    "scenario": {"horizon": 1.0},
+    "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}},
+}
 
 
 def _column_chunk(path, name):
@@ -523,18 +600,23 @@ def _damage(parts):
     truncated, corrupted, other, moved, index = parts[0], parts[3], parts[6], parts[9], parts[12]
     pq.write_table(pq.read_table(other).drop_columns(["math"]), other)  # a part of another sweep's columns
     data = truncated.read_bytes()
-    truncated.write_bytes(data[:len(data) // 2])  # a full disk, a copy cut short
+    truncated.write_bytes(data[: len(data) // 2])  # a full disk, a copy cut short
     start, size = _column_chunk(corrupted, "run")  # bytes overwritten in a column a resume reads
     data = bytearray(corrupted.read_bytes())
-    data[start + size // 2:start + size // 2 + 16] = bytes(16)
+    data[start + size // 2 : start + size // 2 + 16] = bytes(16)
     corrupted.write_bytes(bytes(data))
     moved.write_bytes(parts[1].read_bytes())  # the rows of another block under this one's name
     start, size = _column_chunk(index, "ise_ey")  # one byte of an index column, which a resume's check skips
     data = bytearray(index.read_bytes())
     data[start + size - 8] ^= 0x5A
     index.write_bytes(bytes(data))
-    return {truncated: "magic bytes", corrupted: "does not read", other: "its columns are not the sweep's (no math)",
-            moved: "another block's", index: "checksum"}
+    return {
+        truncated: "magic bytes",
+        corrupted: "does not read",
+        other: "its columns are not the sweep's (no math)",
+        moved: "another block's",
+        index: "checksum",
+    }
 
 
 def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsys):
@@ -552,8 +634,11 @@ def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsy
     stray.write_bytes(parts[2].read_bytes())
     capsys.readouterr()
     # read_sweep names the first damaged part, in one line, before and after a damage earlier in the order
-    with pytest.raises(SweepDirectoryError, match=r"^\S+p0000000-r000000000-000000002 \(copy\)\.parquet: its name "
-                                                  r"is no task's"):
+    with pytest.raises(
+        SweepDirectoryError,
+        match=r"^\S+p0000000-r000000000-000000002 \(copy\)\.parquet: its name "
+        r"is no task's",
+    ):
         read_sweep(out)
     stray.unlink()
     with pytest.raises(SweepDirectoryError) as err:
@@ -565,8 +650,12 @@ def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsy
     assert line.startswith(f"pvtol: error: {parts[0]}: does not read") and line.count("\n") == 1
     stray.write_bytes(parts[2].read_bytes())
 
-    assert cli.main(["sweep", _toml(tmp_path, DAMAGE), "--out", str(out), "--scheduler", c.scheduler_address,
-                     "--no-progress"]) == 0
+    assert (
+        cli.main(
+            ["sweep", _toml(tmp_path, DAMAGE), "--out", str(out), "--scheduler", c.scheduler_address, "--no-progress"]
+        )
+        == 0
+    )
     err = capsys.readouterr().err.splitlines()
     said = [line for line in err if line.startswith("pvtol sweep: ") and "set aside as" in line]
     assert len(said) == 6, err
@@ -578,17 +667,21 @@ def test_damaged_parts_are_set_aside_and_computed_again(cluster, tmp_path, capsy
         assert line.endswith("is computed again"), line
         copy = next(k for k in kept if k.name.startswith(part.name + "."))
         assert copy.read_bytes() == damaged_bytes[part] and line.split("set aside as ")[1].startswith(str(copy))
-    assert "rows are another block's (point 0, runs 2..3, adrc), not its name's (point 2, runs 2..3, smc)" in \
-        next(line for line in said if str(parts[9]) in line)
-    assert any(f"{stray}: its name is no task's of this sweep" in line and "nothing is computed for it" in line
-               for line in said)
+    assert "rows are another block's (point 0, runs 2..3, adrc), not its name's (point 2, runs 2..3, smc)" in next(
+        line for line in said if str(parts[9]) in line
+    )
+    assert any(
+        f"{stray}: its name is no task's of this sweep" in line and "nothing is computed for it" in line
+        for line in said
+    )
     # the dataset and the summary are those of the undamaged sweep, bit for bit
     for part in parts:
         good = ref.directory / "runs" / part.name
         assert part.read_bytes() == good.read_bytes(), part
     pd.testing.assert_frame_equal(read_sweep(out), read_sweep(ref.directory), check_exact=True)
-    pd.testing.assert_frame_equal(read_sweep(out, summary=True), read_sweep(ref.directory, summary=True),
-                                  check_exact=True)
+    pd.testing.assert_frame_equal(
+        read_sweep(out, summary=True), read_sweep(ref.directory, summary=True), check_exact=True
+    )
     again = sweep(DAMAGE, out, scheduler=c.scheduler_address, progress=False)
     assert again.skipped == again.tasks and not again.damaged and len(list(kept[0].parent.iterdir())) == 6
 
@@ -618,8 +711,10 @@ def test_damage_found_by_the_summary_is_counted_and_computed_again(cluster, tmp_
     s = load_spec(DAMAGE, gen)
     good, damaged = Store(tmp_path / "o", s, gen).check(split(s), list(s.points()))
     assert len(good) == 16 and not damaged  # the cheap check reads the footer and the block's columns only
-    with pytest.raises(SweepDirectoryError, match=f"^{part}: does not read \\(could not verify page integrity, CRC "
-                                                  "checksum verification failed"):
+    with pytest.raises(
+        SweepDirectoryError,
+        match=f"^{part}: does not read \\(could not verify page integrity, CRC checksum verification failed",
+    ):
         read_sweep(tmp_path / "o")  # the whole read verifies every page's checksum, and names the part
     res = sweep(DAMAGE, tmp_path / "o", scheduler=c.scheduler_address, progress=False)
     assert [d.part for d in res.damaged] == [part] and res.damaged[0].task.name == part.stem
@@ -641,9 +736,17 @@ def test_sweeps_count_unsettled_runs_apart(tmp_path):
     from pvtol.studies.sweeps.tasks import evaluate
 
     gen = pvtol.default_generated()
-    s = load_spec({"name": "settle", "controllers": ["adrc"], "seeds": 2, "scenario": {"horizon": 21.0, "dt": 0.001},
-                   "implementation": {"discretization": "zoh"},
-                   "axes": {"sample_period": {"values": [0.027, 0.029]}}}, gen)
+    s = load_spec(
+        {
+            "name": "settle",
+            "controllers": ["adrc"],
+            "seeds": 2,
+            "scenario": {"horizon": 21.0, "dt": 0.001},
+            "implementation": {"discretization": "zoh"},
+            "axes": {"sample_period": {"values": [0.027, 0.029]}},
+        },
+        gen,
+    )
     store = Store(tmp_path, s, gen)
     store.open()
     points = list(s.points())

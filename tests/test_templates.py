@@ -5,11 +5,11 @@ from pathlib import Path
 
 import pytest
 
+from derive import pipeline
+from derive.emit import batch_kernels
 from pvtol.contract import templates
 from pvtol.contract.assumptions import DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN
 from pvtol.contract.templates import CTemplate, TemplateError
-from derive import pipeline
-from derive.emit import batch_kernels
 from pvtol.engines import flight_code
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -19,8 +19,11 @@ EMIT_TEMPLATES = ROOT / "derive" / "emit" / "templates"
 
 def test_a_missing_placeholder_raises_naming_it_and_the_file():
     t = CTemplate("void step_${TAG}(double c[${N_CS}]);\n", "derive/emit/templates/step.in.c")
-    with pytest.raises(TemplateError, match=r"derive/emit/templates/step\.in\.c: no value for the placeholder\(s\) "
-                                            r"N_CS$"):
+    with pytest.raises(
+        TemplateError,
+        match=r"derive/emit/templates/step\.in\.c: no value for the placeholder\(s\) "
+        r"N_CS$",
+    ):
         t.fill(TAG="adrc")
 
 
@@ -37,8 +40,11 @@ def test_an_unused_value_raises_naming_it_and_the_file():
 
 
 def test_missing_and_unused_are_reported_together():
-    with pytest.raises(TemplateError, match=r"x\.in\.c: no value for the placeholder\(s\) TAG; no placeholder for "
-                                            r"the value\(s\) tag$"):
+    with pytest.raises(
+        TemplateError,
+        match=r"x\.in\.c: no value for the placeholder\(s\) TAG; no placeholder for "
+        r"the value\(s\) tag$",
+    ):
         CTemplate("${TAG}", "x.in.c").fill(tag="adrc")
 
 

@@ -7,19 +7,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conditioning import analyze_abscissa_bound
 
 import pvtol
 from pvtol.core import gains as gains_mod
-from pvtol.studies import simulation
 from pvtol.engines import wind
 from pvtol.engines.select import default_backend
+from pvtol.studies import simulation
 from pvtol.studies.monte_carlo import run_seed
 from pvtol.studies.tuning import decision_gains, load_gains, tune
 from pvtol.studies.tuning.gains_file import gains_toml
 from pvtol.studies.tuning.objective import RunSet, weight_vector
 from pvtol.studies.tuning.stability import HoverStability
-
-from conditioning import analyze_abscissa_bound
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,8 +28,17 @@ def _runset(gen, controller, plants, seeds=1):
     steps = 3000
     scale = gen.design["wind"]["scale"]
     winds = [wind.held(be.wind(wind.uniforms(run_seed(7, i), steps), scale), steps, 1) for i in range(seeds)]
-    return RunSet(gen, controller, plants, gen.default_parameters(), winds,
-                  simulation.initial_state(gen, controller, 0.1), 0.01, weight_vector(gen, controller), threads=1)
+    return RunSet(
+        gen,
+        controller,
+        plants,
+        gen.default_parameters(),
+        winds,
+        simulation.initial_state(gen, controller, 0.1),
+        0.01,
+        weight_vector(gen, controller),
+        threads=1,
+    )
 
 
 def test_objective_is_the_montecarlo_fold():
@@ -109,23 +117,34 @@ def test_gains_file_round_trip(tmp_path):
     assert pvtol.analyze("adrc", gains_override=load_gains(path)) == pvtol.analyze("adrc", gains_override=g)
 
 
-@pytest.mark.parametrize("edit,message", [
-    (lambda t: t.replace("k_alpha_2 = ", "k_alpha_3 = ", 1), "unknown key 'k_alpha_3' in [alpha_loop]"),
-    (lambda t: t.replace("epsilon_F3 = ", "# epsilon_F3 = "), "key 'epsilon_F3' missing from [flat_loop]"),
-    (lambda t: t.replace("omega_n_alpha = ", "omega_n_alpha = nan #", 1),
-     "[alpha_loop] omega_n_alpha = nan is not finite"),
-    (lambda t: t.replace("omega_n_alpha = ", "omega_n_alpha = -", 1), "omega_n_alpha"),
-    (lambda t: t + "\n[sliding_mode]\nv_1 = 5.0\n", "unknown table [sliding_mode]"),
-    (lambda t: t.replace("K_2 = ", "K_2 = true #", 1), "[flat_loop] K_2 = True is not a number"),
-    (lambda t: t.replace("[height_loop]", "[height]"), "unknown table [height]"),
-    # the old spelling, before the keys were the gains' names: refused, naming the old key and the new one
-    (lambda t: t.replace("k_alpha_1 = ", "k_1 = ", 1), "key 'k_1' in [alpha_loop] is the old spelling: it is now "
-                                                       "k_alpha_1"),
-    (lambda t: t.replace("omega_n_y = ", "omega_n = ", 1), "key 'omega_n' in [height_loop] is the old spelling: "
-                                                           "it is now omega_n_y"),
-    (lambda t: t.replace("K_1 = ", "K = [1.0, 3.0, 4.2, 3.0]\nK_0 = ", 1),
-     "key 'K' in [flat_loop] is the old spelling: it is now K_1, K_2, K_3, K_4 (one key each)"),
-])
+@pytest.mark.parametrize(
+    "edit,message",
+    [
+        (lambda t: t.replace("k_alpha_2 = ", "k_alpha_3 = ", 1), "unknown key 'k_alpha_3' in [alpha_loop]"),
+        (lambda t: t.replace("epsilon_F3 = ", "# epsilon_F3 = "), "key 'epsilon_F3' missing from [flat_loop]"),
+        (
+            lambda t: t.replace("omega_n_alpha = ", "omega_n_alpha = nan #", 1),
+            "[alpha_loop] omega_n_alpha = nan is not finite",
+        ),
+        (lambda t: t.replace("omega_n_alpha = ", "omega_n_alpha = -", 1), "omega_n_alpha"),
+        (lambda t: t + "\n[sliding_mode]\nv_1 = 5.0\n", "unknown table [sliding_mode]"),
+        (lambda t: t.replace("K_2 = ", "K_2 = true #", 1), "[flat_loop] K_2 = True is not a number"),
+        (lambda t: t.replace("[height_loop]", "[height]"), "unknown table [height]"),
+        # the old spelling, before the keys were the gains' names: refused, naming the old key and the new one
+        (
+            lambda t: t.replace("k_alpha_1 = ", "k_1 = ", 1),
+            "key 'k_1' in [alpha_loop] is the old spelling: it is now k_alpha_1",
+        ),
+        (
+            lambda t: t.replace("omega_n_y = ", "omega_n = ", 1),
+            "key 'omega_n' in [height_loop] is the old spelling: it is now omega_n_y",
+        ),
+        (
+            lambda t: t.replace("K_1 = ", "K = [1.0, 3.0, 4.2, 3.0]\nK_0 = ", 1),
+            "key 'K' in [flat_loop] is the old spelling: it is now K_1, K_2, K_3, K_4 (one key each)",
+        ),
+    ],
+)
 def test_gains_file_bad_input(tmp_path, edit, message):
     gen = pvtol.default_generated()
     path = tmp_path / "g.toml"
@@ -142,18 +161,21 @@ def test_gains_file_for_the_sliding_mode_and_missing_file(tmp_path):
         load_gains(tmp_path / "x.toml")
 
 
-@pytest.mark.parametrize("kwargs,message", [
-    ({"controller": "smc"}, "sliding-mode law"),
-    ({"gains": ["k_alpha_1", "sigma_1"]}, "unknown gain 'sigma_1' for adrc; allowed: k_alpha_1"),
-    ({"box": {"m_q": (0.1, 0.2)}}, "unknown parameter 'm_q'"),
-    ({"box": {"m_p": (0.6, 0.15)}}, "lo must be < hi"),
-    ({"box": {"m_p": (0.3, 0.3)}}, "lo must be < hi"),
-    ({"box": {"l_p": (-0.1, 0.5)}}, "box['l_p']"),
-    ({"box": {"m_p": (0.1, float("inf"))}}, "is not finite"),
-    ({"sigma": -0.1}, "sigma = -0.1"),
-    ({"seeds": 0}, "seeds = 0"),
-    ({"weights": {"ise_x": 1.0}}, "unknown index 'ise_x'"),
-])
+@pytest.mark.parametrize(
+    "kwargs,message",
+    [
+        ({"controller": "smc"}, "sliding-mode law"),
+        ({"gains": ["k_alpha_1", "sigma_1"]}, "unknown gain 'sigma_1' for adrc; allowed: k_alpha_1"),
+        ({"box": {"m_q": (0.1, 0.2)}}, "unknown parameter 'm_q'"),
+        ({"box": {"m_p": (0.6, 0.15)}}, "lo must be < hi"),
+        ({"box": {"m_p": (0.3, 0.3)}}, "lo must be < hi"),
+        ({"box": {"l_p": (-0.1, 0.5)}}, "box['l_p']"),
+        ({"box": {"m_p": (0.1, float("inf"))}}, "is not finite"),
+        ({"sigma": -0.1}, "sigma = -0.1"),
+        ({"seeds": 0}, "seeds = 0"),
+        ({"weights": {"ise_x": 1.0}}, "unknown index 'ise_x'"),
+    ],
+)
 def test_tune_bad_input(kwargs, message):
     kwargs = {"controller": "adrc", **kwargs}
     with pytest.raises(ValueError) as err:
@@ -182,14 +204,17 @@ def _cli(args):
     return _Proc(code, out.getvalue(), err.getvalue())
 
 
-@pytest.mark.parametrize("args,message", [
-    (["--controller", "smc"], "invalid choice: 'smc' (choose from 'adrc', 'adrc-printed')"),
-    (["--gain", "nope"], "unknown gain 'nope'"),
-    (["--box", "m_p=0.6:0.15"], "lo must be < hi"),
-    (["--box", "m_p=0.1"], "expected NAME=LO:HI"),
-    (["--box", "x=0.1:0.2"], "unknown parameter 'x'"),
-    (["--sigma", "-1"], "argument --sigma: '-1'; allowed: a number >= 0"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--controller", "smc"], "invalid choice: 'smc' (choose from 'adrc', 'adrc-printed')"),
+        (["--gain", "nope"], "unknown gain 'nope'"),
+        (["--box", "m_p=0.6:0.15"], "lo must be < hi"),
+        (["--box", "m_p=0.1"], "expected NAME=LO:HI"),
+        (["--box", "x=0.1:0.2"], "unknown parameter 'x'"),
+        (["--sigma", "-1"], "argument --sigma: '-1'; allowed: a number >= 0"),
+    ],
+)
 def test_cli_tune_bad_input_writes_nothing(tmp_path, args, message):
     out = tmp_path / "t.toml"
     proc = _cli(["tune", *args, "--out", str(out), "--quiet"])
@@ -209,8 +234,11 @@ def test_cli_gains_option(tmp_path):
     assert json.loads(proc.stdout)["max_real"] == pvtol.analyze("adrc", gains_override=g)["max_real"]
     bad = tmp_path / "bad.toml"
     bad.write_text("[alpha_loop]\nk_1 = 1.0\n")
-    for cmd in (["analyze"], ["montecarlo", "--runs", "2", "--no-progress"], ["simulate", "--controller", "adrc",
-                                                                            "--out", str(tmp_path / "res")]):
+    for cmd in (
+        ["analyze"],
+        ["montecarlo", "--runs", "2", "--no-progress"],
+        ["simulate", "--controller", "adrc", "--out", str(tmp_path / "res")],
+    ):
         proc = _cli([*cmd, "--gains", str(bad)])
         assert proc.returncode == 2 and f"gains file {bad}" in proc.stderr, proc.stderr
     assert not (tmp_path / "res").exists()
@@ -284,8 +312,9 @@ def test_the_objective_keeps_a_slope_where_every_run_diverges():
     runs fall at the same step (the part that does not jump)."""
     from pvtol.studies.tuning.tune import DEAD_RUN, TuneProblem
 
-    pr = TuneProblem("adrc", None, 2, None, None, None, None, 1, 0, None, None, None, None, None,
-                     {"horizon": 10.0, **DOOMED})
+    pr = TuneProblem(
+        "adrc", None, 2, None, None, None, None, 1, 0, None, None, None, None, None, {"horizon": 10.0, **DOOMED}
+    )
     z = pr.z0
     J, g, dead = pr.obj(z, True)
     assert dead == 2 and J > DEAD_RUN and np.linalg.norm(g) > 0
@@ -308,8 +337,7 @@ def test_a_feasible_tune_says_what_holds_and_the_sampled_constraint_is_analyze()
 
 def test_a_200_hz_tune_at_its_own_step():
     """dt = T_s = 5 ms: the scenario's step (the old tuner ran at design.toml's dt = 10 ms and refused T_s = 5 ms)."""
-    r = tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False, dt=0.005, sample_period=0.005,
-             horizon=2.0)
+    r = tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False, dt=0.005, sample_period=0.005, horizon=2.0)
     assert r.scenario.dt == 0.005 and r.implementation.sample_period == 0.005 and r.message
     with pytest.raises(ValueError, match=r"sample_period = 0\.005 is not a multiple of dt = 0\.01"):
         tune("adrc", seeds=1, max_iter=1, heldout_runs=0, progress=False, sample_period=0.005)
@@ -317,8 +345,26 @@ def test_a_200_hz_tune_at_its_own_step():
 
 def test_cli_infeasible_exits_1_and_writes_no_gains_unless_asked(tmp_path):
     out = tmp_path / "g.toml"
-    flags = ["tune", "--seeds", "1", "--max-iter", "1", "--heldout-runs", "8", "--no-progress", "--horizon", "10",
-             "--sample-period", "0.01", "--actuator-lag", "0.05", "--limit", "u2_max=3", "--gains-out", str(out)]
+    flags = [
+        "tune",
+        "--seeds",
+        "1",
+        "--max-iter",
+        "1",
+        "--heldout-runs",
+        "8",
+        "--no-progress",
+        "--horizon",
+        "10",
+        "--sample-period",
+        "0.01",
+        "--actuator-lag",
+        "0.05",
+        "--limit",
+        "u2_max=3",
+        "--gains-out",
+        str(out),
+    ]
     proc = _cli(flags)
     assert proc.returncode == 1 and not out.exists(), proc.stderr
     assert "NOT feasible" in proc.stderr and "no gains file written (--allow-infeasible writes it)" in proc.stderr
@@ -334,8 +380,7 @@ def test_compiled_tuning_functions_are_the_vm(impl):
     loop's compiled J once read 0 (every run diverged at t = 0) on an AVX-512 build (TUNE_CFLAGS)."""
     from pvtol.studies.tuning.tune import TuneProblem
 
-    pr = TuneProblem("adrc", None, 1, None, None, None, None, 1, 0, None, None, None, None, impl,
-                     {"horizon": 3.0})
+    pr = TuneProblem("adrc", None, 1, None, None, None, None, 1, 0, None, None, None, None, impl, {"horizon": 3.0})
     assert pr.runset.lib is not None, pr.runset.path
     k = pr.k_of(pr.z0)
     rs = pr.runset

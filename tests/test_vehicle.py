@@ -17,7 +17,8 @@ def test_sampled_sign_law_chatters_at_the_sample_rate():
 
 
 def test_observer_bandwidth_amplifies_noise():
-    """Under the SENSORS noise, u_2's variance grows with the alpha observer's bandwidth; without noise it barely does."""
+    """Under the SENSORS noise, u_2's variance grows with the alpha observer's bandwidth; without noise it barely
+    does."""
     rows = vehicle.bandwidth_study(omega_alpha=(20.0, 40.0), omega_F3=(0.5,), seeds=1)
     by = {(r["omega_n_alpha"], r["noise"]): r for r in rows}
     assert not any(r["diverged"] for r in rows)

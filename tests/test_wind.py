@@ -7,8 +7,8 @@ from scipy import stats
 
 import pvtol
 from pvtol.engines import wind
-from pvtol.engines.vm import VirtualMachine
 from pvtol.engines.select import default_backend
+from pvtol.engines.vm import VirtualMachine
 
 SCALE = [0.5, 1.0, 0.5]
 
@@ -36,8 +36,10 @@ def test_wind_map_c_equals_vm_and_is_accurate(gen):
     assert w[0] == -w[4] and w[2] == -w[3]  # symmetric: u and 1 - 2^-53 - u
     mpmath.mp.dps = 40
     c = mpmath.erf(1 / mpmath.sqrt(2))
-    exact = [float(mpmath.sqrt(2) * mpmath.erfinv(2 * c * (mpmath.mpf(x) + mpmath.mpf(2) ** -54 - mpmath.mpf(1) / 2)))
-             for x in u[:2000]]
+    exact = [
+        float(mpmath.sqrt(2) * mpmath.erfinv(2 * c * (mpmath.mpf(x) + mpmath.mpf(2) ** -54 - mpmath.mpf(1) / 2)))
+        for x in u[:2000]
+    ]
     assert np.max(np.abs(w[:2000] - exact)) < 1e-15
 
 

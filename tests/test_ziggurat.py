@@ -43,18 +43,23 @@ def test_tables_are_the_literatures_and_every_box_has_area_v(tables):
     assert tables.R == 3.6541528853610088  # printed to 17 digits: one double
     # V is the area of the strip and the tail at R (libm's erfc: a few ulps); the printed 4.92867323399e-3
     # agrees to 11 digits (its 12th is not V(R)'s: 4.928673233975e-3)
-    assert abs(tables.V - (tables.R * math.exp(-tables.R ** 2 / 2)
-                           + math.sqrt(math.pi / 2) * math.erfc(tables.R / math.sqrt(2)))) <= 8 * EPS * tables.V
+    assert (
+        abs(
+            tables.V
+            - (tables.R * math.exp(-(tables.R**2) / 2) + math.sqrt(math.pi / 2) * math.erfc(tables.R / math.sqrt(2)))
+        )
+        <= 8 * EPS * tables.V
+    )
     assert abs(tables.V - 4.92867323399e-3) <= 5e-12 * tables.V
-    x = np.array(tables.W) * 2.0 ** tables.J_BITS  # exact: W_i = X_i 2^-23
+    x = np.array(tables.W) * 2.0**tables.J_BITS  # exact: W_i = X_i 2^-23
     f = np.array(tables.F)
     # F_{i+1} - F_i loses the digits that F_{i+1} and F_i share: at most 1 / (1 - F_255) ~ 44 of them (the top
     # box), so a box's area carries a relative error of a few 100 ulps at most
     area = x[1:] * (f[2:] - f[1:-1])
     assert np.all(np.abs(area - tables.V) <= 512 * EPS * tables.V)
-    assert abs(x[0] * math.exp(-tables.R ** 2 / 2) - tables.V) <= 8 * EPS * tables.V
+    assert abs(x[0] * math.exp(-(tables.R**2) / 2) - tables.V) <= 8 * EPS * tables.V
     k = np.array(tables.K)
-    assert k[-1] == 0 and np.all(k[:-1] > 0) and np.all(k < 2 ** tables.J_BITS)
+    assert k[-1] == 0 and np.all(k[:-1] > 0) and np.all(k < 2**tables.J_BITS)
 
 
 def test_c_is_the_reference_bit_for_bit(gen, tables):

@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
-from . import alpha_adrc, flat_adrc, height_adrc, reference, sliding_mode
 from ..mechanics import symbols as s
+from . import alpha_adrc, flat_adrc, height_adrc, reference, sliding_mode
 
 r1_min_fraction = sp.Symbol("r_{1,min}", positive=True)
 
@@ -110,11 +110,12 @@ def hover_window():
     """1 on the hover window [(c_1 + c_2)/2, c_2], the second half of y_d's plateau, else 0: where a loop that
     settled holds the vehicle and the pendulum still (the settled index of pvtol.studies.simulation)."""
     start = (reference.c_1 + reference.c_2) / 2
-    return (sp.Piecewise((1, s.t >= start), (0, True)) * sp.Piecewise((1, s.t <= reference.c_2), (0, True)))
+    return sp.Piecewise((1, s.t >= start), (0, True)) * sp.Piecewise((1, s.t <= reference.c_2), (0, True))
 
 
 def index_integrands(u_1, u_2, e_y, alpha_d=None) -> sp.Matrix:
-    """The integrands of COMMON_INDICES, then of ADRC_INDICES where ``alpha_d`` (the alpha loop's set point) is given."""
+    """The integrands of COMMON_INDICES, then of ADRC_INDICES where ``alpha_d`` (the alpha loop's set point) is
+    given."""
     w = hover_window()
     common = [s.alpha**2, u_1**2, u_2**2, e_y**2, w * s.alpha**2, w * s.theta**2]
     return sp.Matrix(common + ([] if alpha_d is None else [(alpha_d - s.alpha) ** 2]))
@@ -167,8 +168,16 @@ def _adrc_signals(md, variant: str, saturate: bool, inject=None, model=s.to_mode
     F_1, F_3 = flat_adrc.measured_flat(tan, flat)
     F_true = flat_adrc.true_flat(tan, flat)
     outputs = {
-        "u_1": u_1, "u_2": u_2, "alpha_d": alpha_d, "y_d": y_d, "e_y": e_1y,
-        "r_1": r_1_applied, "r_2": r_2, "v_f": v_f, "F_1": F_1, "F_3": F_3,
+        "u_1": u_1,
+        "u_2": u_2,
+        "alpha_d": alpha_d,
+        "y_d": y_d,
+        "e_y": e_1y,
+        "r_1": r_1_applied,
+        "r_2": r_2,
+        "v_f": v_f,
+        "F_1": F_1,
+        "F_3": F_3,
         "O_alpha": e_1alpha - alpha_adrc.STATE[0],
         "O_y": e_1y - height_adrc.STATE[0],
         "O_F1": F_1 - flat_adrc.STATE_F1[0],
@@ -195,9 +204,7 @@ def _adrc_loop(md, variant: str, model):
 def adrc(md, variant: str) -> ClosedLoop:
     """The ADRC closed loop; ``variant`` is 'inverse' (adrc) or 'printed' (adrc-printed)."""
     name = {"inverse": "adrc", "printed": "adrc-printed"}[variant]
-    obs_state = list(alpha_adrc.STATE) + list(height_adrc.STATE) + list(flat_adrc.STATE_F1) + list(
-        flat_adrc.STATE_F3
-    )
+    obs_state = list(alpha_adrc.STATE) + list(height_adrc.STATE) + list(flat_adrc.STATE_F1) + list(flat_adrc.STATE_F3)
     obs_code = alpha_adrc.CODE + height_adrc.CODE + flat_adrc.CODE
     k = list(alpha_adrc.GAINS) + list(height_adrc.GAINS) + list(flat_adrc.GAINS) + [r1_min_fraction] + REF_GAINS
     k_code = alpha_adrc.GAIN_CODE + height_adrc.GAIN_CODE + flat_adrc.GAIN_CODE + ["r1_min_fraction"] + REF_CODE
@@ -243,8 +250,13 @@ def smc(md, name: str = "smc") -> ClosedLoop:
     def loop(model):
         u_1m = model(u_1.xreplace(md.fixed))  # the hover thrust of (A4) from the controller's model
         outputs = {
-            "u_1": u_1m, "u_2": u_2, "alpha_d": sp.Integer(0), "y_d": y_d, "e_y": e_y,
-            "sigma_y": sig_y, "sigma": sig,
+            "u_1": u_1m,
+            "u_2": u_2,
+            "alpha_d": sp.Integer(0),
+            "y_d": y_d,
+            "e_y": e_y,
+            "sigma_y": sig_y,
+            "sigma": sig,
         }
         return _plant_rhs(md, u_1m, u_2), outputs, index_integrands(u_1m, u_2, e_y)
 
@@ -253,5 +265,17 @@ def smc(md, name: str = "smc") -> ClosedLoop:
     k = list(sliding_mode.GAINS) + list(sliding_mode.K_L1) + list(sliding_mode.K_L2) + REF_GAINS
     k_code = sliding_mode.GAIN_CODE + REF_CODE
     parts = {"u": sp.Matrix([outputs["u_1"], u_2])}
-    return ClosedLoop(name, list(s.state), [s.CODE_NAMES[x] for x in s.state], k, k_code,
-                      xdot, outputs, integrands, list(COMMON_INDICES), None, parts, nom)
+    return ClosedLoop(
+        name,
+        list(s.state),
+        [s.CODE_NAMES[x] for x in s.state],
+        k,
+        k_code,
+        xdot,
+        outputs,
+        integrands,
+        list(COMMON_INDICES),
+        None,
+        parts,
+        nom,
+    )

@@ -27,15 +27,31 @@ import sympy as sp
 from ..emit import casadi_functions as emit
 
 #: Wichura (1988), Algorithm AS 241, PPND16, |q| <= 0.425: Phi^-1(1/2 + q) = q A(r) / B(r), r = 0.180625 - q^2
-AS241_A = ("3.3871328727963666080", "1.3314166789178437745e2", "1.9715909503065514427e3",
-           "1.3731693765509461125e4", "4.5921953931549871457e4", "6.7265770927008700853e4",
-           "3.3430575583588128105e4", "2.5090809287301226727e3")
-AS241_B = ("1", "4.2313330701600911252e1", "6.8718700749205790830e2", "5.3941960214247511077e3",
-           "2.1213794301586595867e4", "3.9307895800092710610e4", "2.8729085735721942674e4",
-           "5.2264952788528545610e3")
+AS241_A = (
+    "3.3871328727963666080",
+    "1.3314166789178437745e2",
+    "1.9715909503065514427e3",
+    "1.3731693765509461125e4",
+    "4.5921953931549871457e4",
+    "6.7265770927008700853e4",
+    "3.3430575583588128105e4",
+    "2.5090809287301226727e3",
+)
+AS241_B = (
+    "1",
+    "4.2313330701600911252e1",
+    "6.8718700749205790830e2",
+    "5.3941960214247511077e3",
+    "2.1213794301586595867e4",
+    "3.9307895800092710610e4",
+    "2.8729085735721942674e4",
+    "5.2264952788528545610e3",
+)
 AS241_R0 = "0.180625"  # 0.425^2
-AS241_SUMMARY = ("$w = v\\,c\\,A(r)/B(r)$, $v = u - 1/2 + 2^{-54}$, $c = \\operatorname{erf}(1/\\sqrt2)$, "
-                 "$r = 0.180625 - c^2 v^2$, $A, B$ of degree 7, absolute error below $10^{-15}$ (tests/test_batch.py)")
+AS241_SUMMARY = (
+    "$w = v\\,c\\,A(r)/B(r)$, $v = u - 1/2 + 2^{-54}$, $c = \\operatorname{erf}(1/\\sqrt2)$, "
+    "$r = 0.180625 - c^2 v^2$, $A, B$ of degree 7, absolute error below $10^{-15}$ (tests/test_batch.py)"
+)
 
 #: half the spacing of numpy's uniform doubles: u + HALF_ULP lies in (0, 1)
 HALF_ULP = sp.Rational(1, 2**54)
@@ -72,7 +88,9 @@ def spec() -> emit.FunctionSpec:
         "Crosswind of Section 4 from uniform numbers: d_i = scale_i w_i, w_i a standard normal truncated\n"
         "to (-1, 1), by inversion of its CDF (AS 241 central branch); see derive/control/crosswind.py.",
         "derive/control/crosswind.py",
-        [("u", list(u), "uniform numbers in [0, 1), one per wind component"),
-         ("scale", list(scale), "(d_x, d_y, d_alpha) per unit w, design.toml [wind] scale")],
+        [
+            ("u", list(u), "uniform numbers in [0, 1), one per wind component"),
+            ("scale", list(scale), "(d_x, d_y, d_alpha) per unit w, design.toml [wind] scale"),
+        ],
         [("d", d, "wind amplitudes (d_x, d_y, d_alpha)")],
     )

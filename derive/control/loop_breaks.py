@@ -51,5 +51,6 @@ def signals(md, variant: str):
         The controller's commands at POINTS (r_1delta as the deviation of the applied r_1 from hover).
     """
     u_1, u_2, _, _, observers, _, commands = closed_loop._adrc_signals(
-        md, variant, saturate=True, inject=dict(zip(POINTS, W)))
+        md, variant, saturate=True, inject=dict(zip(POINTS, W))
+    )
     return sp.Matrix([u_1, u_2]), observers, sp.Matrix([commands[k] for k in POINTS])

@@ -9,9 +9,7 @@ import sympy as sp
 
 from ..mechanics.symbols import t
 
-sigma_1, c_1, sigma_2, c_2, amplitude = REFERENCE = sp.symbols(
-    "sigma_1 c_1 sigma_2 c_2 A_ref", real=True
-)
+sigma_1, c_1, sigma_2, c_2, amplitude = REFERENCE = sp.symbols("sigma_1 c_1 sigma_2 c_2 A_ref", real=True)
 CODE_NAMES = {sigma_1: "sigma_1", c_1: "c_1", sigma_2: "sigma_2", c_2: "c_2", amplitude: "A_ref"}
 
 

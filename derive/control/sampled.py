@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from . import alpha_adrc, closed_loop, flat_adrc, height_adrc, reference
 from ..mechanics import symbols as s
+from . import alpha_adrc, closed_loop, flat_adrc, height_adrc, reference
 
 #: the measured outputs each ESO tracks (placeholders of the values held over a period)
 M = sp.symbols("m_{e1alpha} m_{e1y} m_{F1} m_{F3}", real=True)
@@ -103,15 +103,18 @@ def adrc(md, loop) -> SampledLoop:
     """The sampled form of the ADRC loop ``loop`` (closed_loop.adrc)."""
     variant = loop.parts["variant"]
     u_1, u_2, alpha_d, e_1y, observers, outputs, commands = closed_loop._adrc_signals(
-        md, variant, saturate=True, model=s.to_model)
+        md, variant, saturate=True, model=s.to_model
+    )
     m = sp.Matrix([alpha_d - s.alpha, e_1y, outputs["F_1"], outputs["F_3"]])
     nu = sp.Matrix([commands["u_2"], commands["r_1delta"], outputs["v_f"]])
     # the observers of (15), (30), (44) driven by placeholders, in the controller's model p_model
-    placeholder = s.to_model(sp.Matrix.vstack(
-        alpha_adrc.observer(md.lagrangian, M[0], NU[0]),
-        height_adrc.observer(md.tangent, M[1], NU[1]),
-        flat_adrc.observer(md.tangent, md.flat, NU[2], measured=(M[2], M[3])),
-    ))
+    placeholder = s.to_model(
+        sp.Matrix.vstack(
+            alpha_adrc.observer(md.lagrangian, M[0], NU[0]),
+            height_adrc.observer(md.tangent, M[1], NU[1]),
+            flat_adrc.observer(md.tangent, md.flat, NU[2], measured=(M[2], M[3])),
+        )
+    )
     xo = list(loop.parts["obs_state"])
     A_o, B_m, B_nu = placeholder.jacobian(xo), placeholder.jacobian(list(M)), placeholder.jacobian(list(NU))
     linear = A_o * sp.Matrix(xo) + B_m * sp.Matrix(M) + B_nu * sp.Matrix(NU)
@@ -120,16 +123,16 @@ def adrc(md, loop) -> SampledLoop:
         if mat.free_symbols & (set(xo) | set(M) | set(NU) | set(s.state) | {s.t}):
             raise AssertionError(f"{loop.name}: an observer matrix depends on a signal")
     drive = dict(zip(M, m)) | dict(zip(NU, nu))
-    _check_zero(f"{loop.name}: the linear form is not the continuous loop's observer",
-                linear.xreplace(drive) - observers)
+    _check_zero(
+        f"{loop.name}: the linear form is not the continuous loop's observer", linear.xreplace(drive) - observers
+    )
     u = sp.Matrix([u_1, u_2])
     allowed = set(MEASURED) | set(xo) | {s.t} | set(s.MODEL_OF.values()) | set(loop.k)
     for what, e in (("u", u), ("m", m), ("nu", nu)):
         if sp.Matrix(e).free_symbols - allowed:
             raise AssertionError(f"{loop.name}: {what} of the sampled law reads an unmeasured signal")
     integrands = closed_loop.index_integrands(s.u_1, s.u_2, reference.y_d()[0] - s.y_v, ALPHA_D_HELD)
-    return SampledLoop(loop.name, MEASURED, xo, u, m, nu, _outputs_read(outputs, allowed), A_o, B_m, B_nu,
-                       integrands)
+    return SampledLoop(loop.name, MEASURED, xo, u, m, nu, _outputs_read(outputs, allowed), A_o, B_m, B_nu, integrands)
 
 
 def smc(md, loop) -> SampledLoop:
@@ -140,8 +143,19 @@ def smc(md, loop) -> SampledLoop:
         raise AssertionError(f"{loop.name}: the sampled law reads a signal it has no measurement of")
     empty = sp.zeros(0, 1)
     integrands = closed_loop.index_integrands(s.u_1, s.u_2, reference.y_d()[0] - s.y_v)
-    return SampledLoop(loop.name, list(s.state), [], u, empty, empty, _outputs_read(loop.outputs, allowed),
-                       sp.zeros(0, 0), sp.zeros(0, 0), sp.zeros(0, 0), integrands)
+    return SampledLoop(
+        loop.name,
+        list(s.state),
+        [],
+        u,
+        empty,
+        empty,
+        _outputs_read(loop.outputs, allowed),
+        sp.zeros(0, 0),
+        sp.zeros(0, 0),
+        sp.zeros(0, 0),
+        integrands,
+    )
 
 
 def sampled(md, loop) -> SampledLoop:

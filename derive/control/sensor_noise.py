@@ -115,29 +115,40 @@ def tables() -> dict:
 
 def render_module(t: dict, header: str) -> str:
     """generated/ziggurat.py: the tables, for the runtime's reference (pvtol/core/ziggurat.py)."""
+
     def floats(name, values):
-        rows = [", ".join(repr(v) for v in values[i:i + 4]) for i in range(0, len(values), 4)]
+        rows = [", ".join(repr(v) for v in values[i : i + 4]) for i in range(0, len(values), 4)]
         return f"{name} = (\n" + "".join(f"    {r},\n" for r in rows) + ")\n"
 
     def ints(name, values):
-        rows = [", ".join(str(v) for v in values[i:i + 8]) for i in range(0, len(values), 8)]
+        rows = [", ".join(str(v) for v in values[i : i + 8]) for i in range(0, len(values), 8)]
         return f"{name} = (\n" + "".join(f"    {r},\n" for r in rows) + ")\n"
 
-    return (header + '\n"""The ziggurat of the measurement noise: its tables, derived in derive/control/sensor_noise.py.\n\n'
-            "R: the base strip's edge; V: each box's area; W[i] = X_i / 2^23; K[i] = floor(2^23 X_{i+1} / X_i);\n"
-            'F[i] = exp(-X_i^2 / 2) (F[256] = 1).\n"""\n\n'
-            f"BOXES = {BOXES}\nJ_BITS = {J_BITS}\nR = {t['R']!r}\nV = {t['V']!r}\n"
-            + floats("W", t["W"]) + ints("K", t["K"]) + floats("F", t["F"]))
+    return (
+        header
+        + '\n"""The ziggurat of the measurement noise: its tables, derived in derive/control/sensor_noise.py.\n\n'
+        "R: the base strip's edge; V: each box's area; W[i] = X_i / 2^23; K[i] = floor(2^23 X_{i+1} / X_i);\n"
+        'F[i] = exp(-X_i^2 / 2) (F[256] = 1).\n"""\n\n'
+        f"BOXES = {BOXES}\nJ_BITS = {J_BITS}\nR = {t['R']!r}\nV = {t['V']!r}\n"
+        + floats("W", t["W"])
+        + ints("K", t["K"])
+        + floats("F", t["F"])
+    )
 
 
 def render_c_tables(t: dict) -> str:
     """The C definitions of the tables (hexadecimal floats: exactly the doubles above)."""
+
     def floats(name, values):
-        rows = [", ".join(v.hex() for v in values[i:i + 4]) for i in range(0, len(values), 4)]
+        rows = [", ".join(v.hex() for v in values[i : i + 4]) for i in range(0, len(values), 4)]
         return f"static const double {name}[{len(values)}] = {{\n" + "".join(f"  {r},\n" for r in rows) + "};\n"
 
-    rows = [", ".join(f"{v}u" for v in t["K"][i:i + 8]) for i in range(0, BOXES, 8)]
-    return (f"#define ZIG_BOXES {BOXES}\n#define ZIG_J_BITS {J_BITS}\nstatic const double ZIG_R = {t['R'].hex()};\n"
-            + floats("ZIG_W", t["W"])
-            + f"static const uint32_t ZIG_K[{BOXES}] = {{\n" + "".join(f"  {r},\n" for r in rows) + "};\n"
-            + floats("ZIG_F", t["F"]))
+    rows = [", ".join(f"{v}u" for v in t["K"][i : i + 8]) for i in range(0, BOXES, 8)]
+    return (
+        f"#define ZIG_BOXES {BOXES}\n#define ZIG_J_BITS {J_BITS}\nstatic const double ZIG_R = {t['R'].hex()};\n"
+        + floats("ZIG_W", t["W"])
+        + f"static const uint32_t ZIG_K[{BOXES}] = {{\n"
+        + "".join(f"  {r},\n" for r in rows)
+        + "};\n"
+        + floats("ZIG_F", t["F"])
+    )

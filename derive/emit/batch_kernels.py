@@ -68,8 +68,11 @@ from pathlib import Path
 
 import casadi as ca
 
-from pvtol.contract.kernel_symbols import (GROUPS, LANES, LANES_SEEDED, SEEDED, STREAM_UNIFORMS, UNIFORMS,
-                                          UNIFORMS_POOL, UNIFORMS_RUN, WIDTH, WIND_POOL, WIND_SEED)
+from pvtol.contract.kernel_symbols import (
+    GROUPS,
+    LANES,
+    WIDTH,
+)
 from pvtol.contract.templates import CTemplate
 
 from .c_printer import LaneCode, interleave, scalar_twin
@@ -92,9 +95,13 @@ def _template(name: str) -> CTemplate:
 
 _PRELUDE = (TEMPLATES / "pvtol_simd.h").read_text()
 _RNG = _template("pvtol_rng.in.h").fill(
-    MULT_HI=f"{PCG_MULT >> 64}ULL", MULT_LO=f"{PCG_MULT % 2**64}ULL",
-    MULT4_HI=f"{PCG_MULT4 >> 64}ULL", MULT4_LO=f"{PCG_MULT4 % 2**64}ULL",
-    SUM4_HI=f"{PCG_SUM4 >> 64}ULL", SUM4_LO=f"{PCG_SUM4 % 2**64}ULL")
+    MULT_HI=f"{PCG_MULT >> 64}ULL",
+    MULT_LO=f"{PCG_MULT % 2**64}ULL",
+    MULT4_HI=f"{PCG_MULT4 >> 64}ULL",
+    MULT4_LO=f"{PCG_MULT4 % 2**64}ULL",
+    SUM4_HI=f"{PCG_SUM4 >> 64}ULL",
+    SUM4_LO=f"{PCG_SUM4 % 2**64}ULL",
+)
 
 #: the headers of the kernels and of wind.c, written once into generated/ beside them: name -> (template, text)
 HEADERS = {"pvtol_simd.h": ("pvtol_simd.h", _PRELUDE), "pvtol_rng.h": ("pvtol_rng.in.h", _RNG)}
@@ -124,16 +131,24 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
     pos = {n: names.index(n) for n in ("acc", "t", "d", "p", "p_model", "k", "dt")}
     step = LaneCode(
         monitored,
-        {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "c", pos["p_model"]: "c", pos["k"]: "c",
-         pos["dt"]: "c"},
+        {
+            pos["acc"]: "v",
+            pos["d"]: "v",
+            pos["t"]: "u",
+            pos["p"]: "c",
+            pos["p_model"]: "c",
+            pos["k"]: "c",
+            pos["dt"]: "c",
+        },
         {pos["t"]: "t", pos["p"]: "p[{}]", pos["p_model"]: "pm[{}]", pos["k"]: "k[{}]", pos["dt"]: "dt"},
         {pos["acc"]: "acc", pos["d"]: "d"},
         {0: "nxt"},
     )
     wmap = _wind_kernel(wind)
     n_cs, n_cw = max(len(step.invariant), 1), max(len(wmap.invariant), 1)
-    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}"
-                      for g in range(GROUPS))
+    lanes = ", ".join(
+        f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}" for g in range(GROUPS)
+    )
     ind = "\n  ".join
     driver, seeded = _drivers(tag, n_cs, n_cw)
     src = [
@@ -143,11 +158,14 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
         "   derive/emit/batch_kernels.py; see there for what each value class means. */\n",
         _INCLUDES,
         f"#define NACC {n_acc}\n#define ND {n_d}\n#define LANES {LANES}\n",
-        step.invariants_c(f"step_invariants_{tag}", "const double* restrict p, const double* restrict pm, "
-                          "const double* restrict k, double dt"),
+        step.invariants_c(
+            f"step_invariants_{tag}",
+            "const double* restrict p, const double* restrict pm, const double* restrict k, double dt",
+        ),
         f"/* one monitored RK4 step of {LANES} runs; arrays lane-major: value i of lane l at [4 i + l] */\n"
         f"static inline void step_{tag}(const double* restrict c, double t, {lanes}) {{\n  "
-        + ind(step.load_invariants() + step.uniform + interleave(step.lane, GROUPS, _GROUPED)) + "\n}\n",
+        + ind(step.load_invariants() + step.uniform + interleave(step.lane, GROUPS, _GROUPED))
+        + "\n}\n",
         _wind_c(wmap, tag),
         driver,
         _render_lanes(tag, monitored, n_cw),
@@ -177,30 +195,47 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
         raise ValueError(f"p_model has {monitored.size1_in('p_model')} values, p {n_p}")
     step = LaneCode(
         monitored,
-        {pos["acc"]: "v", pos["d"]: "v", pos["t"]: "u", pos["p"]: "l", pos["p_model"]: "l", pos["k"]: "l",
-         pos["dt"]: "c"},
+        {
+            pos["acc"]: "v",
+            pos["d"]: "v",
+            pos["t"]: "u",
+            pos["p"]: "l",
+            pos["p_model"]: "l",
+            pos["k"]: "l",
+            pos["dt"]: "c",
+        },
         {pos["t"]: "t", pos["dt"]: "dt"},
         {pos["acc"]: "acc", pos["d"]: "d", pos["p"]: "p", pos["p_model"]: "pm", pos["k"]: "k"},
         {0: "nxt"},
     )
-    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
-                      f"const double* restrict cl_{g}" for g in range(GROUPS))
+    lanes = ", ".join(
+        f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
+        f"const double* restrict cl_{g}"
+        for g in range(GROUPS)
+    )
     n_cl = max(len(step.stored_lane()), 1)
-    step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
-                          f"cl + {WIDTH * g} * {n_cl}" for g in range(GROUPS))
+    step_args = ", ".join(
+        f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
+        f"cl + {WIDTH * g} * {n_cl}"
+        for g in range(GROUPS)
+    )
     body = step.load_invariants() + _lane_invariants_at_use(
-        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
+        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane()
+    )
     text = [
         f"/* The per-run kernel of {tag}: p, p_model, k per run (lane inputs); dt, t as above. */\n",
         _SAME,
         step.invariants_c(f"step_invariants_lanes_{tag}", "double dt"),
         f"/* the lane invariants (functions of p, p_model, k, dt) of one group of {WIDTH} runs */\n",
-        step.lane_invariants_c(f"step_lane_invariants_{tag}",
-                               "const double* restrict p, const double* restrict pm, const double* restrict k"),
+        step.lane_invariants_c(
+            f"step_lane_invariants_{tag}",
+            "const double* restrict p, const double* restrict pm, const double* restrict k",
+        ),
         _lanes_agree_c(tag, step),
         f"/* one monitored RK4 step of {LANES} runs, each with its own lane invariants cl; same: lanes_agree_{tag} */\n"
         f"static inline void step_lanes_{tag}(const double* restrict c, int same, double t, {lanes}) {{\n  "
-        + "\n  ".join(body) + "\n}\n",
+        + "\n  ".join(body)
+        + "\n}\n",
         _lanes_drivers(tag, step_args, max(len(step.invariant), 1), n_cw, n_cl, n_p, n_k),
     ]
     return "\n".join(text)
@@ -246,11 +281,18 @@ def _lane_uniform_code(step: LaneCode) -> list:
         return ["(void)same;"]
     declared = [f"V {', '.join(f'{v}_{g}' for g in range(GROUPS))};" for v, _, _ in step.lane_uniform]
     scalar = [f"const double {scalar_twin(v)} = {text};" for v, _, text in step.lane_uniform]
-    broadcast = [" = ".join(f"{v}_{g}" for g in range(GROUPS)) + f" = V_B({scalar_twin(v)});"
-                 for v, _, _ in step.lane_uniform]
+    broadcast = [
+        " = ".join(f"{v}_{g}" for g in range(GROUPS)) + f" = V_B({scalar_twin(v)});" for v, _, _ in step.lane_uniform
+    ]
     lanes = interleave([f"{v} = {text};" for v, text, _ in step.lane_uniform], GROUPS, _GROUPED_LANES)
-    return (declared + ["if (same) { /* every lane holds the same lane invariants these read */"]
-            + [f"  {line}" for line in scalar + broadcast] + ["} else {"] + [f"  {line}" for line in lanes] + ["}"])
+    return (
+        declared
+        + ["if (same) { /* every lane holds the same lane invariants these read */"]
+        + [f"  {line}" for line in scalar + broadcast]
+        + ["} else {"]
+        + [f"  {line}" for line in lanes]
+        + ["}"]
+    )
 
 
 def _lanes_agree_c(tag: str, step: LaneCode) -> str:
@@ -259,9 +301,11 @@ def _lanes_agree_c(tag: str, step: LaneCode) -> str:
     stored = step.stored_lane()
     idx = sorted(stored.index(v) for v in step.uniform_lane_inputs)
     n_cl = max(len(stored), 1)  # the lane invariants of a group in cl
-    head = (f"/* 1 if every lane of the {GROUPS} groups' lane invariants cl holds the same bits of each one the\n"
-            f"   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */\n"
-            f"static int lanes_agree_{tag}(const double* restrict cl) {{\n")
+    head = (
+        f"/* 1 if every lane of the {GROUPS} groups' lane invariants cl holds the same bits of each one the\n"
+        f"   reference's lane code reads (runs with equal gains): the step then computes it once, as scalars */\n"
+        f"static int lanes_agree_{tag}(const double* restrict cl) {{\n"
+    )
     if not idx:
         return head + "  (void)cl;\n  return 1;\n}\n"
     return head + (
@@ -269,9 +313,11 @@ def _lanes_agree_c(tag: str, step: LaneCode) -> str:
         f"  for (unsigned i = 0; i < sizeof idx / sizeof idx[0]; ++i)\n"
         f"    for (int g = 0; g < {GROUPS}; ++g)\n"
         f"      for (int l = 0; l < {WIDTH}; ++l)\n"
-        f"        if (memcmp(cl + g * {WIDTH} * {n_cl} + {WIDTH} * idx[i] + l, cl + {WIDTH} * idx[i], sizeof(double)))\n"
+        f"        if (memcmp(cl + g * {WIDTH} * {n_cl} + {WIDTH} * idx[i] + l, "
+        f"cl + {WIDTH} * idx[i], sizeof(double)))\n"
         f"          return 0;\n"
-        f"  return 1;\n}}\n")
+        f"  return 1;\n}}\n"
+    )
 
 
 _SAME = _template("v_same.in.c").fill()
@@ -294,33 +340,54 @@ _LANES_HEAD = _template("batch_lanes_head.in.c")
 _LANES_SEEDED_HEAD = _template("batch_lanes_seeded_head.in.c")
 
 _WIND_ARGS = ", ".join(f"uu + {WIDTH * g} * ND, dd + {WIDTH * g} * ND" for g in range(GROUPS))
-_STEP_ARGS = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC"
-                       for g in range(GROUPS))
+_STEP_ARGS = ", ".join(
+    f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC" for g in range(GROUPS)
+)
 
 
 def _drivers(tag: str, n_cs: int, n_cw: int) -> tuple:
     """C of the per-batch drivers: ``pvtol_batch_<tag>`` (the wind's uniform numbers passed in) and
     ``pvtol_batch_seeded_<tag>`` (drawn by a generator per lane) with ``pvtol_uniforms_<tag>``; one loop
     (_BATCH_LOOP), the two differing where the numbers come from."""
-    def loop(run_setup, wind_sample):
-        return _BATCH_LOOP.fill(TAG=tag, STEP_ARGS=_STEP_ARGS, RUN_SETUP=run_setup,
-                                WIND_SAMPLE=wind_sample.fill(TAG=tag, WIND_ARGS=_WIND_ARGS))
 
-    return (_BATCH_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw) + loop(_RUNS_PADDED, _WIND_FROM_U) + "\n",
-            _BATCH_SEEDED_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw) + loop(_RUNS_SEEDED, _WIND_DRAWN)
-            + _UNIFORMS_C.fill(TAG=tag))
+    def loop(run_setup, wind_sample):
+        return _BATCH_LOOP.fill(
+            TAG=tag,
+            STEP_ARGS=_STEP_ARGS,
+            RUN_SETUP=run_setup,
+            WIND_SAMPLE=wind_sample.fill(TAG=tag, WIND_ARGS=_WIND_ARGS),
+        )
+
+    return (
+        _BATCH_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw) + loop(_RUNS_PADDED, _WIND_FROM_U) + "\n",
+        _BATCH_SEEDED_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw)
+        + loop(_RUNS_SEEDED, _WIND_DRAWN)
+        + _UNIFORMS_C.fill(TAG=tag),
+    )
 
 
 def _lanes_drivers(tag: str, step_args: str, n_cs: int, n_cw: int, n_cl: int, n_p: int, n_k: int) -> str:
     """C of the per-run drivers: the wind's uniform numbers passed in (``pvtol_batch_lanes_<tag>``) or drawn by a
     generator per lane (``pvtol_batch_lanes_seeded_<tag>``); one loop (_LANES_LOOP), the two differing where the
     numbers come from."""
-    def loop(run_setup, wind_sample):
-        return _LANES_LOOP.fill(TAG=tag, STEP_ARGS=step_args, N_CL=n_cl, N_P=n_p, N_K=n_k, RUN_SETUP=run_setup,
-                                WIND_SAMPLE=wind_sample.fill(TAG=tag, WIND_ARGS=_WIND_ARGS))
 
-    return (_LANES_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw, N_P=n_p, N_K=n_k) + loop(_RUNS_PADDED, _WIND_FROM_U)
-            + _LANES_SEEDED_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw) + loop(_RUNS_SEEDED_LANES, _WIND_DRAWN))
+    def loop(run_setup, wind_sample):
+        return _LANES_LOOP.fill(
+            TAG=tag,
+            STEP_ARGS=step_args,
+            N_CL=n_cl,
+            N_P=n_p,
+            N_K=n_k,
+            RUN_SETUP=run_setup,
+            WIND_SAMPLE=wind_sample.fill(TAG=tag, WIND_ARGS=_WIND_ARGS),
+        )
+
+    return (
+        _LANES_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw, N_P=n_p, N_K=n_k)
+        + loop(_RUNS_PADDED, _WIND_FROM_U)
+        + _LANES_SEEDED_HEAD.fill(TAG=tag, N_CS=n_cs, N_CW=n_cw)
+        + loop(_RUNS_SEEDED_LANES, _WIND_DRAWN)
+    )
 
 
 _WIND_DRIVER = _template("wind_driver.in.c")
@@ -328,16 +395,24 @@ _WIND_DRIVER = _template("wind_driver.in.c")
 
 def _wind_kernel(wind: ca.Function) -> LaneCode:
     names = wind.name_in()
-    return LaneCode(wind, {names.index("u"): "v", names.index("scale"): "c"},
-                   {names.index("scale"): "scale[{}]"}, {names.index("u"): "u"}, {0: "d"})
+    return LaneCode(
+        wind,
+        {names.index("u"): "v", names.index("scale"): "c"},
+        {names.index("scale"): "scale[{}]"},
+        {names.index("u"): "u"},
+        {0: "d"},
+    )
 
 
 def _wind_c(wmap: LaneCode, suffix: str) -> str:
     wl = ", ".join(f"const double* restrict u_{g}, double* restrict d_{g}" for g in range(GROUPS))
-    return (wmap.invariants_c(f"wind_invariants_{suffix}", "const double* restrict scale")
-            + f"/* the wind of {LANES} runs from their uniform numbers */\n"
-            f"static inline void wind_{suffix}(const double* restrict c, {wl}) {{\n  "
-            + "\n  ".join(wmap.load_invariants() + interleave(wmap.lane, GROUPS, _GROUPED)) + "\n}\n")
+    return (
+        wmap.invariants_c(f"wind_invariants_{suffix}", "const double* restrict scale")
+        + f"/* the wind of {LANES} runs from their uniform numbers */\n"
+        f"static inline void wind_{suffix}(const double* restrict c, {wl}) {{\n  "
+        + "\n  ".join(wmap.load_invariants() + interleave(wmap.lane, GROUPS, _GROUPED))
+        + "\n}\n"
+    )
 
 
 def _wind_one(wind: ca.Function) -> ca.Function:
@@ -358,13 +433,17 @@ def _wind_flat_c(wind: ca.Function) -> tuple:
     """C of ``wind_flat``: the lane code of one component on two vectors of values of any components (their
     scales as lane vectors), and of its constants; and the number of these."""
     flat = LaneCode(_wind_one(wind), {0: "v", 1: "v"}, {}, {0: "u", 1: "s"}, {0: "d"})
-    wl = ", ".join(f"const double* restrict u_{g}, const double* restrict s_{g}, double* restrict d_{g}"
-                   for g in range(GROUPS))
-    return (flat.invariants_c("wind_invariants_flat", "")
-            + f"/* the wind of {LANES} values of any components from their uniform numbers and scales */\n"
-            f"static inline void wind_flat(const double* restrict c, {wl}) {{\n  "
-            + "\n  ".join(flat.load_invariants() + interleave(flat.lane, GROUPS, _GROUPED_FLAT)) + "\n}\n",
-            max(len(flat.invariant), 1))
+    wl = ", ".join(
+        f"const double* restrict u_{g}, const double* restrict s_{g}, double* restrict d_{g}" for g in range(GROUPS)
+    )
+    return (
+        flat.invariants_c("wind_invariants_flat", "")
+        + f"/* the wind of {LANES} values of any components from their uniform numbers and scales */\n"
+        f"static inline void wind_flat(const double* restrict c, {wl}) {{\n  "
+        + "\n  ".join(flat.load_invariants() + interleave(flat.lane, GROUPS, _GROUPED_FLAT))
+        + "\n}\n",
+        max(len(flat.invariant), 1),
+    )
 
 
 _GROUPED_FLAT = re.compile(r"\b(v\d+|d|u|s)\b")
@@ -387,15 +466,17 @@ def render_wind(wind: ca.Function, header: str) -> str:
     flat_c, n_cf = _wind_flat_c(wind)
     args = ", ".join(f"u + j + {WIDTH * g}, s + {WIDTH * g}, d + j + {WIDTH * g}" for g in range(GROUPS))
     pad = ", ".join(f"uu + {WIDTH * g}, s + {WIDTH * g}, dd + {WIDTH * g}" for g in range(GROUPS))
-    return "\n".join([
-        header,
-        f"/* {wind.name()} over many samples, {LANES} values at a time, with the operations of the Monte Carlo\n"
-        "   kernels' wind (generated/batch_<controller>.c). Emitted by derive/emit/batch_kernels.py. */\n",
-        _INCLUDES + f'#include "{ZIGGURAT_HEADER}"\n',
-        f"#define ND {n_d}\n#define LANES {LANES}\n#define SP_PERIOD {period}\n#define WIND_BLOCK {WIND_BLOCK}\n",
-        flat_c,
-        _WIND_DRIVER.fill(N_CF=n_cf, WIND_FLAT_ARGS=args, WIND_PAD_ARGS=pad),
-    ])
+    return "\n".join(
+        [
+            header,
+            f"/* {wind.name()} over many samples, {LANES} values at a time, with the operations of the Monte Carlo\n"
+            "   kernels' wind (generated/batch_<controller>.c). Emitted by derive/emit/batch_kernels.py. */\n",
+            _INCLUDES + f'#include "{ZIGGURAT_HEADER}"\n',
+            f"#define ND {n_d}\n#define LANES {LANES}\n#define SP_PERIOD {period}\n#define WIND_BLOCK {WIND_BLOCK}\n",
+            flat_c,
+            _WIND_DRIVER.fill(N_CF=n_cf, WIND_FLAT_ARGS=args, WIND_PAD_ARGS=pad),
+        ]
+    )
 
 
 # -- the sampled-data loop --------------------------------------------------------------------------
@@ -408,8 +489,7 @@ NOISE_BLOCK = 32
 _SAMPLED_DRIVER = _template("batch_sampled.in.c")
 
 
-def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise: int, header: str,
-                   d_rows) -> str:
+def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise: int, header: str, d_rows) -> str:
     """C source of the Monte Carlo kernel of the sampled-data loop of controller ``tag``: ``pvtol_batch_sampled_<tag>``.
 
     ``monitored`` is the sampled loop's monitored step (pvtol/contract/sampled.py), ``d_rows`` the names of
@@ -439,30 +519,53 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise:
     schedule = {d_rows.index(r) for r in SCHEDULE_ROWS}
     step = LaneCode(
         monitored,
-        {pos["acc"]: "v", pos["d"]: tuple("u" if i in schedule else "v" for i in range(n_d)), pos["t"]: "u",
-         pos["p"]: "l", pos["p_model"]: "l", pos["k"]: "l", pos["dt"]: "c"},
+        {
+            pos["acc"]: "v",
+            pos["d"]: tuple("u" if i in schedule else "v" for i in range(n_d)),
+            pos["t"]: "u",
+            pos["p"]: "l",
+            pos["p_model"]: "l",
+            pos["k"]: "l",
+            pos["dt"]: "c",
+        },
         {pos["t"]: "t", pos["dt"]: "dt", pos["d"]: "fl[{}]"},
         {pos["acc"]: "acc", pos["d"]: "d", pos["p"]: "p", pos["p_model"]: "pm", pos["k"]: "k"},
         {0: "nxt"},
     )
     wmap = _wind_kernel(wind)
     ts = f"{tag}_sampled"
-    lanes = ", ".join(f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
-                      f"const double* restrict cl_{g}" for g in range(GROUPS))
+    lanes = ", ".join(
+        f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
+        f"const double* restrict cl_{g}"
+        for g in range(GROUPS)
+    )
     n_cl = max(len(step.stored_lane()), 1)
     body = step.load_invariants() + _lane_invariants_at_use(
-        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane())
-    step_args = ", ".join(f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
-                          f"cl + {WIDTH * g} * {n_cl}" for g in range(GROUPS))
+        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane()
+    )
+    step_args = ", ".join(
+        f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
+        f"cl + {WIDTH * g} * {n_cl}"
+        for g in range(GROUPS)
+    )
     wind_args = ", ".join(f"uw + {WIDTH * g} * NW, dd + {WIDTH * g} * ND" for g in range(GROUPS))
     rows = "".join(f"#define ROW_{r.upper()} {d_rows.index(r)}\n" for r in SCHEDULE_ROWS)
-    driver = _SAMPLED_DRIVER.fill(RUNS_PADDED=_RUNS_PADDED, STEP_ARGS=step_args, WIND_ARGS=wind_args,
-                                  N_CS=max(len(step.invariant), 1), N_CW=max(len(wmap.invariant), 1), N_CL=n_cl,
-                                  N_P=n_p, N_K=n_k, TAG=tag)
+    driver = _SAMPLED_DRIVER.fill(
+        RUNS_PADDED=_RUNS_PADDED,
+        STEP_ARGS=step_args,
+        WIND_ARGS=wind_args,
+        N_CS=max(len(step.invariant), 1),
+        N_CW=max(len(wmap.invariant), 1),
+        N_CL=n_cl,
+        N_P=n_p,
+        N_K=n_k,
+        TAG=tag,
+    )
     src = [
         header,
         f"/* Monte Carlo kernel of the sampled-data loop of {tag}: {monitored.name()}, {wind.name()} and\n"
-        f"   the ziggurat's noise, {LANES} runs at a time ({GROUPS} groups of {WIDTH} lanes), each with its own p, p_model\n"
+        f"   the ziggurat's noise, {LANES} runs at a time ({GROUPS} groups of {WIDTH} lanes), "
+        f"each with its own p, p_model\n"
         "   and k (the gains, then q). Emitted from their CasADi instruction lists by derive/emit/batch_kernels.py\n"
         "   (render_sampled); see there for what each value class means. */\n",
         _INCLUDES + f'#include "{ZIGGURAT_HEADER}"\n',
@@ -471,8 +574,10 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise:
         _SAME,
         step.invariants_c(f"step_invariants_lanes_{ts}", "double dt"),
         f"/* the lane invariants (functions of p, p_model, k, dt) of one group of {WIDTH} runs */\n",
-        step.lane_invariants_c(f"step_lane_invariants_{ts}",
-                               "const double* restrict p, const double* restrict pm, const double* restrict k"),
+        step.lane_invariants_c(
+            f"step_lane_invariants_{ts}",
+            "const double* restrict p, const double* restrict pm, const double* restrict k",
+        ),
         _lanes_agree_c(ts, step),
         f"/* one monitored sampled step of {LANES} runs, each with its own lane invariants cl; fl: the schedule rows\n"
         f"   of d (the same in every lane); same: lanes_agree_{ts}. Always inlined, so that the driver's calls\n"

@@ -41,31 +41,99 @@ from pvtol.contract.kernel_symbols import WIDTH
 _OPS = {getattr(ca, a): a[3:] for a in dir(ca) if a.startswith("OP_")}
 
 #: further operations that are one libm call: each lane calls it (exact in both builds, no vector version)
-_LIBM_UNARY = {"TAN": "tan", "ASIN": "asin", "ACOS": "acos", "SINH": "sinh", "COSH": "cosh", "TANH": "tanh",
-               "ASINH": "asinh", "ACOSH": "acosh", "ATANH": "atanh", "LOG": "log", "LOG1P": "log1p",
-               "EXPM1": "expm1", "ERF": "erf", "FLOOR": "floor", "CEIL": "ceil"}
+_LIBM_UNARY = {
+    "TAN": "tan",
+    "ASIN": "asin",
+    "ACOS": "acos",
+    "SINH": "sinh",
+    "COSH": "cosh",
+    "TANH": "tanh",
+    "ASINH": "asinh",
+    "ACOSH": "acosh",
+    "ATANH": "atanh",
+    "LOG": "log",
+    "LOG1P": "log1p",
+    "EXPM1": "expm1",
+    "ERF": "erf",
+    "FLOOR": "floor",
+    "CEIL": "ceil",
+}
 _LIBM_BINARY = {"POW": "pow", "CONSTPOW": "pow", "ATAN2": "atan2", "FMOD": "fmod", "COPYSIGN": "copysign"}
-_UNARY = {"ASSIGN", "NEG", "TWICE", "SQ", "INV", "FABS", "SIGN", "SQRT", "NOT", "SIN", "COS", "ATAN", "EXP",
-          *_LIBM_UNARY}
+_UNARY = {
+    "ASSIGN",
+    "NEG",
+    "TWICE",
+    "SQ",
+    "INV",
+    "FABS",
+    "SIGN",
+    "SQRT",
+    "NOT",
+    "SIN",
+    "COS",
+    "ATAN",
+    "EXP",
+    *_LIBM_UNARY,
+}
 
 #: scalar C of each operation, as CasADi's code generator writes it
 _SCALAR = {
-    "ASSIGN": "{0}", "ADD": "{0}+{1}", "SUB": "{0}-{1}", "MUL": "{0}*{1}", "DIV": "{0}/{1}", "NEG": "-{0}",
-    "TWICE": "2.*{0}", "SQ": "{0}*{0}", "INV": "1./{0}", "FABS": "fabs({0})", "SQRT": "sqrt({0})",
-    "SIGN": "pvtol_sign({0})", "LT": "({0}<{1})", "LE": "({0}<={1})", "EQ": "({0}=={1})", "NE": "({0}!={1})",
-    "AND": "({0}&&{1})", "OR": "({0}||{1})", "NOT": "(!{0})", "IF_ELSE_ZERO": "({0}?{1}:0)",
-    "FMAX": "fmax({0},{1})", "FMIN": "fmin({0},{1})", "SIN": "sin({0})", "COS": "cos({0})",
-    "ATAN": "atan({0})", "EXP": "exp({0})",
+    "ASSIGN": "{0}",
+    "ADD": "{0}+{1}",
+    "SUB": "{0}-{1}",
+    "MUL": "{0}*{1}",
+    "DIV": "{0}/{1}",
+    "NEG": "-{0}",
+    "TWICE": "2.*{0}",
+    "SQ": "{0}*{0}",
+    "INV": "1./{0}",
+    "FABS": "fabs({0})",
+    "SQRT": "sqrt({0})",
+    "SIGN": "pvtol_sign({0})",
+    "LT": "({0}<{1})",
+    "LE": "({0}<={1})",
+    "EQ": "({0}=={1})",
+    "NE": "({0}!={1})",
+    "AND": "({0}&&{1})",
+    "OR": "({0}||{1})",
+    "NOT": "(!{0})",
+    "IF_ELSE_ZERO": "({0}?{1}:0)",
+    "FMAX": "fmax({0},{1})",
+    "FMIN": "fmin({0},{1})",
+    "SIN": "sin({0})",
+    "COS": "cos({0})",
+    "ATAN": "atan({0})",
+    "EXP": "exp({0})",
 }
 
 #: vector C of each operation (macros and inline functions of templates/pvtol_simd.h)
 _VECTOR = {
-    "ASSIGN": "{0}", "ADD": "{0}+{1}", "SUB": "{0}-{1}", "MUL": "{0}*{1}", "DIV": "{0}/{1}", "NEG": "-{0}",
-    "TWICE": "{0}+{0}", "SQ": "{0}*{0}", "INV": "V_ONE/{0}", "FABS": "v_fabs({0})", "SQRT": "v_sqrt({0})",
-    "SIGN": "v_sign({0})", "LT": "v_bool({0}<{1})", "LE": "v_bool({0}<={1})", "EQ": "v_bool({0}=={1})",
-    "NE": "v_bool({0}!={1})", "AND": "v_bool(({0}!=0)&({1}!=0))", "OR": "v_bool(({0}!=0)|({1}!=0))",
-    "NOT": "v_bool({0}==0)", "IF_ELSE_ZERO": "v_and({0}!=0,{1})", "FMAX": "v_fmax({0},{1})",
-    "FMIN": "v_fmin({0},{1})", "SIN": "v_sin({0})", "COS": "v_cos({0})", "ATAN": "v_atan({0})", "EXP": "v_exp({0})",
+    "ASSIGN": "{0}",
+    "ADD": "{0}+{1}",
+    "SUB": "{0}-{1}",
+    "MUL": "{0}*{1}",
+    "DIV": "{0}/{1}",
+    "NEG": "-{0}",
+    "TWICE": "{0}+{0}",
+    "SQ": "{0}*{0}",
+    "INV": "V_ONE/{0}",
+    "FABS": "v_fabs({0})",
+    "SQRT": "v_sqrt({0})",
+    "SIGN": "v_sign({0})",
+    "LT": "v_bool({0}<{1})",
+    "LE": "v_bool({0}<={1})",
+    "EQ": "v_bool({0}=={1})",
+    "NE": "v_bool({0}!={1})",
+    "AND": "v_bool(({0}!=0)&({1}!=0))",
+    "OR": "v_bool(({0}!=0)|({1}!=0))",
+    "NOT": "v_bool({0}==0)",
+    "IF_ELSE_ZERO": "v_and({0}!=0,{1})",
+    "FMAX": "v_fmax({0},{1})",
+    "FMIN": "v_fmin({0},{1})",
+    "SIN": "v_sin({0})",
+    "COS": "v_cos({0})",
+    "ATAN": "v_atan({0})",
+    "EXP": "v_exp({0})",
 }
 _SCALAR.update({op: f + "({0})" for op, f in _LIBM_UNARY.items()})
 _SCALAR.update({op: f + "({0},{1})" for op, f in _LIBM_BINARY.items()})
@@ -75,12 +143,24 @@ _VECTOR.update({op: f"v_lanes2({f},{{0}},{{1}})" for op, f in _LIBM_BINARY.items
 
 #: as _VECTOR, but sin, cos, atan, exp per lane from scalar libm (in both builds): the lane code of the lane
 #: invariants (once per run), which the per-batch kernel computes as scalars
-_EXACT_VECTOR = dict(_VECTOR, SIN="v_lanes(sin,{0})", COS="v_lanes(cos,{0})", ATAN="v_lanes(atan,{0})",
-                     EXP="v_lanes(exp,{0})", LOG="v_lanes(log,{0})")
+_EXACT_VECTOR = dict(
+    _VECTOR,
+    SIN="v_lanes(sin,{0})",
+    COS="v_lanes(cos,{0})",
+    ATAN="v_lanes(atan,{0})",
+    EXP="v_lanes(exp,{0})",
+    LOG="v_lanes(log,{0})",
+)
 
 #: the lane code of values of t and per-run inputs: scalar libm functions, called once if the lanes agree
-_UNIFORM_VECTOR = dict(_VECTOR, SIN="v_same(sin,{0})", COS="v_same(cos,{0})", ATAN="v_same(atan,{0})",
-                       EXP="v_same(exp,{0})", LOG="v_same(log,{0})")
+_UNIFORM_VECTOR = dict(
+    _VECTOR,
+    SIN="v_same(sin,{0})",
+    COS="v_same(cos,{0})",
+    ATAN="v_same(atan,{0})",
+    EXP="v_same(exp,{0})",
+    LOG="v_same(log,{0})",
+)
 
 
 def _sincos_pairs(fn: ca.Function) -> dict:
@@ -179,12 +259,12 @@ class LaneCode:
                 c = classes[i[0]]
                 if not isinstance(c, str):  # one class per entry of the input (the sampled step's d)
                     c = c[i[1]]
-                text = (scalar_inputs[i[0]].format(i[1]) if c in "cu"
-                        else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})")
+                text = scalar_inputs[i[0]].format(i[1]) if c in "cu" else f"v_ld({lane_inputs[i[0]]} + {WIDTH * i[1]})"
             else:
                 if op not in _SCALAR:
-                    raise NotImplementedError(f"{fn.name()}: operation {op} has no lane code "
-                                              "(derive/emit/c_printer.py)")
+                    raise NotImplementedError(
+                        f"{fn.name()}: operation {op} has no lane code (derive/emit/c_printer.py)"
+                    )
                 args = [i[0]] if op in _UNARY else list(i[:2])
                 c = _combine(cls[a] for a in args)
                 if c in "uwv":
@@ -192,8 +272,12 @@ class LaneCode:
                     self.used_lane.update(name[a] for a in args if cls[a] == "l")
                 if c == "w":
                     self.uniform_lane_inputs.update(name[a] for a in args if cls[a] == "l")
-                    scalar = _SCALAR[op].format(*(_lane0(name[a]) if cls[a] == "l" else scalar_twin(name[a])
-                                                  if cls[a] == "w" else name[a] for a in args))
+                    scalar = _SCALAR[op].format(
+                        *(
+                            _lane0(name[a]) if cls[a] == "l" else scalar_twin(name[a]) if cls[a] == "w" else name[a]
+                            for a in args
+                        )
+                    )
                 elif c == "l":
                     self.used_by_lane.update(name[a] for a in args if cls[a] == "c")
                 if c in "lwv":  # a lane vector, scalars broadcast; lane invariants with scalar libm functions
@@ -202,8 +286,6 @@ class LaneCode:
                 else:
                     text = _SCALAR[op].format(*(name[a] for a in args))
             var = f"{'v' if c == 'w' else c}{count}"
-            # the arguments' (variable, class), read before the output's work register is renamed (reused)
-            read = () if op in ("CONST", "INPUT") else tuple((name[a], cls[a]) for a in args)
             cls[o[0]], name[o[0]] = c, var
             if var in paired:  # set with its partner (v_sincos below)
                 continue
@@ -239,8 +321,9 @@ class LaneCode:
 
     def lane_invariants_c(self, fname: str, params: str) -> str:
         """C computing the lane invariants of one group of lanes (lane-major inputs) into ``cl``."""
-        body = "".join(f"  const double {v} = c[{j}];\n" for j, (v, _) in enumerate(self.invariant)
-                       if v in self.used_by_lane)
+        body = "".join(
+            f"  const double {v} = c[{j}];\n" for j, (v, _) in enumerate(self.invariant) if v in self.used_by_lane
+        )
         body += "".join(f"  const V {v} = {t};\n" for v, t in self.lane_invariant)
         body += "".join(f"  v_st(cl + {WIDTH * j}, {v});\n" for j, v in enumerate(self.stored_lane()))
         return f"static void {fname}(const double* restrict c, {params}, double* restrict cl) {{\n{body}}}\n"
@@ -262,5 +345,5 @@ def interleave(lines: list, groups: int, pat) -> list:
     out = []
     for line in lines:
         for g in range(groups):
-            out.append(pat.sub(lambda m: f"{m.group(1)}_{g}", line))
+            out.append(pat.sub(lambda m, g=g: f"{m.group(1)}_{g}", line))
     return out

@@ -48,9 +48,19 @@ class CasadiPrinter(PythonCodePrinter):
     """Print sympy expressions as Python that builds CasADi SX expressions."""
 
     _ca_functions = {
-        "sin": "sin", "cos": "cos", "tan": "tan", "exp": "exp", "log": "log",
-        "sqrt": "sqrt", "atan": "atan", "asin": "asin", "acos": "acos",
-        "atan2": "atan2", "Abs": "fabs", "sign": "sign", "tanh": "tanh",
+        "sin": "sin",
+        "cos": "cos",
+        "tan": "tan",
+        "exp": "exp",
+        "log": "log",
+        "sqrt": "sqrt",
+        "atan": "atan",
+        "asin": "asin",
+        "acos": "acos",
+        "atan2": "atan2",
+        "Abs": "fabs",
+        "sign": "sign",
+        "tanh": "tanh",
     }
 
     def __init__(self, names: dict):
@@ -143,8 +153,7 @@ def _matrix_code(printer, M: sp.Matrix) -> str:
     if cols == 1:
         return "ca.vertcat(" + ", ".join(printer.doprint(e) for e in M) + ")"
     body = ",\n        ".join(
-        "ca.horzcat(" + ", ".join(printer.doprint(M[i, j]) for j in range(cols)) + ")"
-        for i in range(rows)
+        "ca.horzcat(" + ", ".join(printer.doprint(M[i, j]) for j in range(cols)) + ")" for i in range(rows)
     )
     return "ca.vertcat(\n        " + body + ",\n    )"
 
@@ -193,14 +202,12 @@ def render_function(spec: FunctionSpec, header: str) -> str:
     out_lines = []
     for (out_name, _, _), M in zip(spec.outputs, out_exprs):
         n = len(M)
-        Mr = sp.Matrix(M.shape[0], M.shape[1], reduced[k:k + n])
+        Mr = sp.Matrix(M.shape[0], M.shape[1], reduced[k : k + n])
         k += n
         out_lines.append(f"    {out_name} = ca.SX({_matrix_code(printer, Mr)})")
 
     in_doc = "\n".join(f"{n} : vector of {m}\n    {d}" for n, m, d in sig_in)
-    out_doc = "\n".join(
-        f"{n} : {sp.Matrix(o).shape[0]}x{sp.Matrix(o).shape[1]}\n    {d}" for n, o, d in spec.outputs
-    )
+    out_doc = "\n".join(f"{n} : {sp.Matrix(o).shape[0]}x{sp.Matrix(o).shape[1]}\n    {d}" for n, o, d in spec.outputs)
     doc = textwrap.dedent(spec.doc).strip()
     in_names = ", ".join(f'"{n}"' for n, _, _ in spec.inputs)
     out_names = ", ".join(f'"{n}"' for n, _, _ in spec.outputs)

@@ -46,15 +46,23 @@ def render_module(loops: dict, header: str) -> str:
             printer._names[sym] = str(sym)
         nx, ny = len(loop.xdot), len(loop.outputs)
         body = [f"def {fname}(x, t, d, p, p_model, k):", f'    """{loop.name}: (xdot, y, L) at one point."""']
-        for group, syms in (("x", loop.state), ("d", list(s.d)), ("p", p_syms),
-                            ("p_model", [s.MODEL_OF[v] for v in p_syms]), ("k", loop.k)):
+        for group, syms in (
+            ("x", loop.state),
+            ("d", list(s.d)),
+            ("p", p_syms),
+            ("p_model", [s.MODEL_OF[v] for v in p_syms]),
+            ("k", loop.k),
+        ):
             targets = ", ".join(printer._names.get(v, str(v)) for v in syms)
             body.append(f"    ({targets},) = {group}")
         body += [f"    {sym} = {printer.doprint(val)}" for sym, val in repl]
-        vec = lambda es: "numpy.array([" + ", ".join(printer.doprint(e) for e in es) + "], dtype=float)"  # noqa: E731
+
+        def vec(es, printer=printer):
+            return "numpy.array([" + ", ".join(printer.doprint(e) for e in es) + "], dtype=float)"
+
         body.append(f"    xdot = {vec(reduced[:nx])}")
-        body.append(f"    y = {vec(reduced[nx:nx + ny])}")
-        body.append(f"    L = {vec(reduced[nx + ny:])}")
+        body.append(f"    y = {vec(reduced[nx : nx + ny])}")
+        body.append(f"    L = {vec(reduced[nx + ny :])}")
         body.append("    return xdot, y, L")
         bodies += ["", *body, ""]
         imports |= set(printer.module_imports) | {"numpy"}

@@ -65,6 +65,16 @@ def derive(A: sp.Matrix, B: sp.Matrix, theta_index: int = 2) -> FlatOutput:
     r2_of_F = sp.factor((F_SYMS[n] - (a * Fvec)[0]) / b_f)
     F4 = sp.expand((a * Fvec)[0] + b_f * r_2delta)
     return FlatOutput(
-        C_k=C_k, det_C_k=det_C_k, rank_C_k=rank, Gamma=Gamma, c_f=c_f, T=T, T_inv=T_inv,
-        a=a, b_f=b_f, X_of_F=X_of_F, r2_of_F=r2_of_F, F4=F4,
+        C_k=C_k,
+        det_C_k=det_C_k,
+        rank_C_k=rank,
+        Gamma=Gamma,
+        c_f=c_f,
+        T=T,
+        T_inv=T_inv,
+        a=a,
+        b_f=b_f,
+        X_of_F=X_of_F,
+        r2_of_F=r2_of_F,
+        F4=F4,
     )

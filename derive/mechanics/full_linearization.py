@@ -32,15 +32,13 @@ class FullLinearization:
 def first_order(lag) -> sp.Matrix:
     """The plant as x' = f(x, u, d) in the state order of Appendix A."""
     acc = dict(zip(s.q, lag.qdd))
-    return sp.Matrix(
-        [s.dy_v, acc[s.y_v], s.dalpha, acc[s.alpha], s.dx_v, acc[s.x_v], s.dtheta, acc[s.theta]]
-    )
+    return sp.Matrix([s.dy_v, acc[s.y_v], s.dalpha, acc[s.alpha], s.dx_v, acc[s.x_v], s.dtheta, acc[s.theta]])
 
 
 def derive(lag, fixed: dict) -> FullLinearization:
     point = {v: 0 for v in STATE}
-    point.update({s.u_1: (s.g * (s.m_v + s.m_p)).subs(fixed), s.u_2: 0,
-                  s.d_x: 0, s.d_y: 0, s.d_alpha: 0})
+    point.update({s.u_1: (s.g * (s.m_v + s.m_p)).subs(fixed), s.u_2: 0, s.d_x: 0, s.d_y: 0, s.d_alpha: 0})
     A, B, (A_h, B_h), (A_t, B_t) = linearize_split(
-        first_order(lag), STATE, [s.u_1, s.u_2], point, ([0, 1], 0), ([2, 3, 4, 5, 6, 7], 1), "full model")
+        first_order(lag), STATE, [s.u_1, s.u_2], point, ([0, 1], 0), ([2, 3, 4, 5, 6, 7], 1), "full model"
+    )
     return FullLinearization(A_L=A, B_L=B, A_Lh=A_h, B_Lh=B_h, A_Ltheta=A_t, B_Ltheta=B_t)

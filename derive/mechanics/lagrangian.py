@@ -62,10 +62,7 @@ def kinematics():
 
 def _time_derivative(expr):
     """d/dt of an expression in q and q' (chain rule, q'' as symbols)."""
-    return sum(
-        sp.diff(expr, qi) * dqi + sp.diff(expr, dqi) * ddqi
-        for qi, dqi, ddqi in zip(s.q, s.dq, s.ddq)
-    )
+    return sum(sp.diff(expr, qi) * dqi + sp.diff(expr, dqi) * ddqi for qi, dqi, ddqi in zip(s.q, s.dq, s.ddq))
 
 
 def energies():
@@ -93,9 +90,7 @@ def derive(subs: dict) -> LagrangianModel:
     energy = sp.expand(trig_normal(K_v + K_p + P_v + P_p))
 
     # Euler-Lagrange equations (2): d/dt dL/dq' - dL/dq
-    el = sp.Matrix(
-        [sp.expand(_time_derivative(sp.diff(L, dqi)) - sp.diff(L, qi)) for qi, dqi in zip(s.q, s.dq)]
-    )
+    el = sp.Matrix([sp.expand(_time_derivative(sp.diff(L, dqi)) - sp.diff(L, qi)) for qi, dqi in zip(s.q, s.dq)])
     M = el.jacobian(s.ddq).applyfunc(trig_normal)
     h = sp.expand(el - M * sp.Matrix(s.ddq))
     G = h.subs({dqi: 0 for dqi in s.dq}).applyfunc(trig_normal)
@@ -105,8 +100,7 @@ def derive(subs: dict) -> LagrangianModel:
         for j in range(n):
             C[k, j] = trig_normal(
                 sum(
-                    (sp.diff(M[k, j], s.q[i]) + sp.diff(M[k, i], s.q[j]) - sp.diff(M[i, j], s.q[k]))
-                    * s.dq[i]
+                    (sp.diff(M[k, j], s.q[i]) + sp.diff(M[k, i], s.q[j]) - sp.diff(M[i, j], s.q[k])) * s.dq[i]
                     for i in range(n)
                 )
                 / 2
@@ -121,6 +115,4 @@ def derive(subs: dict) -> LagrangianModel:
     adj = M.adjugate().applyfunc(trig_normal)
     D = (adj * d).applyfunc(lambda e: trig_normal(e / det))
     qdd = (adj * (U - C * sp.Matrix(s.dq) - G)).applyfunc(lambda e: trig_normal(e / det)) + D
-    return LagrangianModel(
-        L=L, energy=energy, M=M, C=C, G=G, U=U, d=d, qdd=qdd, D=D, euler_lagrange=el
-    )
+    return LagrangianModel(L=L, energy=energy, M=M, C=C, G=G, U=U, d=d, qdd=qdd, D=D, euler_lagrange=el)

@@ -12,10 +12,10 @@ from fractions import Fraction
 
 import sympy as sp
 
-from . import flat_output, full_linearization, lagrangian, reduced_model
-from . import symbols as s
-from . import tangent_linearization
 from pvtol.contract.assumptions import Assumptions
+
+from . import flat_output, full_linearization, lagrangian, reduced_model, tangent_linearization
+from . import symbols as s
 
 
 @dataclass

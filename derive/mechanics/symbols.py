@@ -11,9 +11,7 @@ t = sp.Symbol("t", real=True)
 
 x_v, y_v, alpha, theta = q = sp.symbols("x_v y_v alpha theta", real=True)
 dx_v, dy_v, dalpha, dtheta = dq = sp.symbols(r"\dot{x}_v \dot{y}_v \dot{\alpha} \dot{\theta}", real=True)
-ddx_v, ddy_v, ddalpha, ddtheta = ddq = sp.symbols(
-    r"\ddot{x}_v \ddot{y}_v \ddot{\alpha} \ddot{\theta}", real=True
-)
+ddx_v, ddy_v, ddalpha, ddtheta = ddq = sp.symbols(r"\ddot{x}_v \ddot{y}_v \ddot{\alpha} \ddot{\theta}", real=True)
 u_1, u_2 = u = sp.symbols("u_1 u_2", real=True)
 d_x, d_y, d_alpha = d = sp.symbols(r"d_x d_y d_\alpha", real=True)
 r_1, r_2 = r = sp.symbols("r_1 r_2", real=True)
@@ -33,11 +31,28 @@ state = list(q) + list(dq)
 
 #: names used in generated code for the symbols above
 CODE_NAMES = {
-    x_v: "x_v", y_v: "y_v", alpha: "alpha", theta: "theta",
-    dx_v: "dx_v", dy_v: "dy_v", dalpha: "dalpha", dtheta: "dtheta",
-    u_1: "u_1", u_2: "u_2", d_x: "d_x", d_y: "d_y", d_alpha: "d_alpha",
-    r_1: "r_1", r_2: "r_2", t: "t",
-    m_v: "m_v", m_p: "m_p", l_p: "l_p", g: "g", i_v: "i_v", i_p: "i_p",
+    x_v: "x_v",
+    y_v: "y_v",
+    alpha: "alpha",
+    theta: "theta",
+    dx_v: "dx_v",
+    dy_v: "dy_v",
+    dalpha: "dalpha",
+    dtheta: "dtheta",
+    u_1: "u_1",
+    u_2: "u_2",
+    d_x: "d_x",
+    d_y: "d_y",
+    d_alpha: "d_alpha",
+    r_1: "r_1",
+    r_2: "r_2",
+    t: "t",
+    m_v: "m_v",
+    m_p: "m_p",
+    l_p: "l_p",
+    g: "g",
+    i_v: "i_v",
+    i_p: "i_p",
 }
 
 #: The controller's model of each parameter (issue: plant and model apart): the

@@ -40,5 +40,6 @@ def derive(reduced, fixed: dict) -> TangentLinearization:
     """Jacobians of ``reduced.f`` at hover and their split into (26), (27)."""
     point = {k: sp.sympify(v).subs(fixed) for k, v in hover_point().items()}
     A, B, (A_h, B_h), (A_hp, B_hp) = linearize_split(
-        reduced.f, STATE, [s.r_1, s.r_2], point, ([2, 3], 0), ([0, 1, 4, 5], 1), "reduced model")
+        reduced.f, STATE, [s.r_1, s.r_2], point, ([2, 3], 0), ([0, 1, 4, 5], 1), "reduced model"
+    )
     return TangentLinearization(A=A, B=B, A_h=A_h, B_h=B_h, A_hp=A_hp, B_hp=B_hp, hover=point)

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from . import printed
 from ..mechanics import symbols as s
+from . import printed
 
 #: printed parameters of Section 4
 PRINTED_PARAMETERS = {"m_v": 0.9, "m_p": 0.3, "l_p": 0.5, "g": 9.81}
@@ -151,8 +151,11 @@ def k_l1_symbolic(full):
         Pn = P.xreplace(sol).xreplace(at)
         if all(v.is_real and v > 0 for v in Pn.eigenvals()):  # the stabilizing (P > 0) solution
             K = B.T * P.xreplace(sol)
-            return K.applyfunc(lambda e: sp.simplify(e.replace(
-                lambda x: x.is_Pow and x.exp == sp.S.Half, lambda x: sp.sqrt(sp.factor(x.base)))))
+            return K.applyfunc(
+                lambda e: sp.simplify(
+                    e.replace(lambda x: x.is_Pow and x.exp == sp.S.Half, lambda x: sp.sqrt(sp.factor(x.base)))
+                )
+            )
     raise AssertionError("no positive definite solution of the Riccati equation of (A2)")
 
 
@@ -259,9 +262,8 @@ def derive_findings(md, design) -> GainFindings:
     f_A = sp.lambdify(args, A_t, "numpy")
     B_num = _numeric(B_t, pp)
 
-    def K2(values):  # noqa: F811 -- the fast form for the grids
-        return [float(v) for v in lqr_gain(np.array(f_A(*[values[k] for k in PRINTED_PARAMETERS]), dtype=float),
-                                            B_num)]
+    def K2(values):
+        return [float(v) for v in lqr_gain(np.array(f_A(*[values[k] for k in PRINTED_PARAMETERS]), dtype=float), B_num)]
 
     if B_t.free_symbols:
         raise AssertionError("B_Ltheta is expected to be constant")
@@ -286,9 +288,19 @@ def derive_findings(md, design) -> GainFindings:
                     best = (dist, (float(r), float(lp), K))
     signs = all(np.sign(a) == np.sign(b) for a, b in zip(K2p, K2d))
     return GainFindings(
-        K_L1_printed=K1p, K_L2_printed=K2p, K_L1_symbolic=K1s, K_L1_at_printed=K1n, M_range=(lo, hi),
-        K_L2_derived=K2d, K_L2_printed_model=K2pm, rank_derived=rank_derived, rank_printed=rank_printed,
-        dev_derived_a3=deviation(K2d, K2p), dev_derived_52=deviation(in_order_52(K2d), K2p),
-        single=single, region=region,
-        closest=best[1] if best else None, signs_agree=bool(signs),
+        K_L1_printed=K1p,
+        K_L2_printed=K2p,
+        K_L1_symbolic=K1s,
+        K_L1_at_printed=K1n,
+        M_range=(lo, hi),
+        K_L2_derived=K2d,
+        K_L2_printed_model=K2pm,
+        rank_derived=rank_derived,
+        rank_printed=rank_printed,
+        dev_derived_a3=deviation(K2d, K2p),
+        dev_derived_52=deviation(in_order_52(K2d), K2p),
+        single=single,
+        region=region,
+        closest=best[1] if best else None,
+        signs_agree=bool(signs),
     )

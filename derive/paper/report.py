@@ -6,13 +6,15 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from ..control import alpha_adrc, flat_adrc, height_adrc, sliding_mode, crosswind as wind
-from . import printed, printed_gains
-from ..mechanics import symbols as s
 from pvtol.contract.assumptions import Assumptions
-from ..mechanics.model import derive_model
+
+from ..control import alpha_adrc, flat_adrc, height_adrc, sliding_mode
+from ..control import crosswind as wind
 from ..control.observer_gains import hurwitz_gains
+from ..mechanics import symbols as s
+from ..mechanics.model import derive_model
 from ..mechanics.simplify import is_zero
+from . import printed, printed_gains
 
 PAPER_FIXED = {"i_p": 0, "i_v": 1}
 
@@ -81,51 +83,101 @@ def _control_decisions(md):
     r1d = sp.Symbol(r"r_{1\delta}")
     e_a, e_y = sp.symbols(r"e_{1\alpha} e_{1y}")
     rows = [
-        ("(14)-(15)", r"input of $\dot{\hat e}_{2\alpha}$", r"+u_2", sp.latex(b_a * s.u_2),
-         "real sign error" if b_a != 1 else "agrees",
-         r"(14) itself has $-u_2$: the ESO must carry the model's input gain $b_\alpha = -1/i_v$."),
-        ("(16)", r"$u_2$", r"k_{\alpha1}e_{1\alpha} + k_{\alpha2}\hat e_{2\alpha} - \hat D_{1\alpha_d}",
-         sp.latex((-k1 * e_a - k2 * e2 - D1) / b_a), "real sign error",
-         r"with $\ddot e_\alpha = b_\alpha u_2 + D$ the law $u_2 = (-k_1 e_1 - k_2 \hat e_2 - \hat D_1)/b_\alpha$ "
-         r"gives (17); the printed sign of $\hat D$ doubles the disturbance instead of cancelling it."),
-        ("(30)", r"input of $\dot{\hat e}_{2y}$", r"+u_2", sp.latex(b_y * r1d),
-         "typesetting glitch and real error",
-         r"$u_2$ stands for $r_{1\delta}$; (29) has $-r_{1\delta}/(m_v+m_p)$, so the ESO carries $b_y r_{1\delta}$."),
-        ("(31)", r"$r_{1\delta}$", r"(m_v + m_p)(-k_{y1}e_{1y} - k_{y2}\hat{e}_{2y} - \hat{D}_{1y_d})",
-         sp.latex(sp.factor((-ky1 * e_y - ky2 * ey2 - Dy1) / b_y)), "real sign error",
-         r"with $b_y = -1/(m_v+m_p)$ the printed law is positive feedback on $e_y$."),
-        ("(44)", "cascaded observers",
-         r"\dot{\hat F}_1 = F_2 + \dots,\ \dot{\hat F}_3 = F_4 + \dots,\ \dot{\hat z}_2 = \hat z_2 + \dots,\ \dot{\hat z}_3 = \hat z_2 + \dots",
-         r"\dot{\hat F}_1 = \hat F_2 + \dots,\ \dot{\hat F}_3 = \hat F_4 + \dots,\ \dot{\hat z}_2 = \hat z_3 + \dots,\ \dot{\hat z}_3 = \hat z_4 + \dots",
-         "typesetting glitch", "unmeasured $F_2, F_4$ replaced by their estimates; the $z$ chain is an integrator chain."),
+        (
+            "(14)-(15)",
+            r"input of $\dot{\hat e}_{2\alpha}$",
+            r"+u_2",
+            sp.latex(b_a * s.u_2),
+            "real sign error" if b_a != 1 else "agrees",
+            r"(14) itself has $-u_2$: the ESO must carry the model's input gain $b_\alpha = -1/i_v$.",
+        ),
+        (
+            "(16)",
+            r"$u_2$",
+            r"k_{\alpha1}e_{1\alpha} + k_{\alpha2}\hat e_{2\alpha} - \hat D_{1\alpha_d}",
+            sp.latex((-k1 * e_a - k2 * e2 - D1) / b_a),
+            "real sign error",
+            r"with $\ddot e_\alpha = b_\alpha u_2 + D$ the law $u_2 = (-k_1 e_1 - k_2 \hat e_2 - \hat D_1)/b_\alpha$ "
+            r"gives (17); the printed sign of $\hat D$ doubles the disturbance instead of cancelling it.",
+        ),
+        (
+            "(30)",
+            r"input of $\dot{\hat e}_{2y}$",
+            r"+u_2",
+            sp.latex(b_y * r1d),
+            "typesetting glitch and real error",
+            r"$u_2$ stands for $r_{1\delta}$; (29) has $-r_{1\delta}/(m_v+m_p)$, so the ESO carries $b_y r_{1\delta}$.",
+        ),
+        (
+            "(31)",
+            r"$r_{1\delta}$",
+            r"(m_v + m_p)(-k_{y1}e_{1y} - k_{y2}\hat{e}_{2y} - \hat{D}_{1y_d})",
+            sp.latex(sp.factor((-ky1 * e_y - ky2 * ey2 - Dy1) / b_y)),
+            "real sign error",
+            r"with $b_y = -1/(m_v+m_p)$ the printed law is positive feedback on $e_y$.",
+        ),
+        (
+            "(44)",
+            "cascaded observers",
+            r"\dot{\hat F}_1 = F_2 + \dots,\ \dot{\hat F}_3 = F_4 + \dots,\ \dot{\hat z}_2 = \hat z_2 + \dots,\ \dot{\hat z}_3 = \hat z_2 + \dots",
+            r"\dot{\hat F}_1 = \hat F_2 + \dots,\ \dot{\hat F}_3 = \hat F_4 + \dots,\ \dot{\hat z}_2 = \hat z_3 + \dots,\ \dot{\hat z}_3 = \hat z_4 + \dots",
+            "typesetting glitch",
+            "unmeasured $F_2, F_4$ replaced by their estimates; the $z$ chain is an integrator chain.",
+        ),
     ]
     # (46)-(47): K ordering, checked numerically at the printed K
     K = [1.0, 3.0, 4.2, 3.0]
     as46 = np.roots([1, K[3], K[2], K[1], K[0]])
     as47 = np.roots([1, K[0], K[1], K[2], K[3]])
-    rows.append(("(46)-(47)", "closed-loop polynomial of $F$ with $K = [1\\ 3\\ 4.2\\ 3]$",
-                 r"s^4 + K_1 s^3 + K_2 s^2 + K_3 s + K_4",
-                 r"s^4 + K_4 s^3 + K_3 s^2 + K_2 s + K_1",
-                 "real error",
-                 f"(46) feeds $K_1$ back on $F_1$, so the polynomial is the derived one "
-                 f"(max Re of roots {max(as46.real):.3f}, Hurwitz); read as (47) prints it, "
-                 f"it would have max Re {max(as47.real):.3f} (not Hurwitz). The law (46) is used."))
-    rows.append(("(41)", "$r_{2\\delta}$ from $v_f$", r"-v_f \frac{l_p^2 m_v}{g}",
-                 sp.latex(sp.Symbol("v_f") / md.flat.b_f), "agrees",
-                 r"consistent with (39), but it leaves the known term $a(F) = \frac{g(m_v+m_p)}{l_p m_v}\ddot F$ of (38) "
-                 r"to the observer of $\zeta_{x\theta}$; with the printed gains the closed loop is unstable "
-                 r"(see Stability). Controller `adrc` uses the flatness inverse (37) with $F^{(4)} = v_f$ instead."))
+    rows.append(
+        (
+            "(46)-(47)",
+            "closed-loop polynomial of $F$ with $K = [1\\ 3\\ 4.2\\ 3]$",
+            r"s^4 + K_1 s^3 + K_2 s^2 + K_3 s + K_4",
+            r"s^4 + K_4 s^3 + K_3 s^2 + K_2 s + K_1",
+            "real error",
+            f"(46) feeds $K_1$ back on $F_1$, so the polynomial is the derived one "
+            f"(max Re of roots {max(as46.real):.3f}, Hurwitz); read as (47) prints it, "
+            f"it would have max Re {max(as47.real):.3f} (not Hurwitz). The law (46) is used.",
+        )
+    )
+    rows.append(
+        (
+            "(41)",
+            "$r_{2\\delta}$ from $v_f$",
+            r"-v_f \frac{l_p^2 m_v}{g}",
+            sp.latex(sp.Symbol("v_f") / md.flat.b_f),
+            "agrees",
+            r"consistent with (39), but it leaves the known term $a(F) = \frac{g(m_v+m_p)}{l_p m_v}\ddot F$ of (38) "
+            r"to the observer of $\zeta_{x\theta}$; with the printed gains the closed loop is unstable "
+            r"(see Stability). Controller `adrc` uses the flatness inverse (37) with $F^{(4)} = v_f$ instead.",
+        )
+    )
     # observer gain formulas (48)-(51)
     wn, ep = sp.symbols(r"\omega_n \epsilon", positive=True)
     printed_48 = [4 * ep * wn, 2 * wn**2 + 4 * ep**2 * wn**2, 4 * ep * wn**3, wn**4]
     printed_50 = [2 * ep * wn, wn**2]
-    printed_51 = [6 * ep * wn, 3 * wn**2 + 12 * ep**2 * wn**2, 12 * ep * wn**3 + 8 * ep**3 * wn**3,
-                  3 * wn**4 + 12 * ep**2 * wn**4, 6 * ep * wn**5, wn**6]
+    printed_51 = [
+        6 * ep * wn,
+        3 * wn**2 + 12 * ep**2 * wn**2,
+        12 * ep * wn**3 + 8 * ep**3 * wn**3,
+        3 * wn**4 + 12 * ep**2 * wn**4,
+        6 * ep * wn**5,
+        wn**6,
+    ]
     for eq, k, pr in (("(48), (49)", 2, printed_48), ("(50)", 1, printed_50), ("(51)", 3, printed_51)):
         got = hurwitz_gains(wn, ep, k)
         ok = all(sp.expand(a - b) == 0 for a, b in zip(got, pr))
-        rows.append((eq, f"observer gains, $(s^2 + 2\\epsilon\\omega_n s + \\omega_n^2)^{k}$",
-                     sp.latex(pr), sp.latex(got), "agrees" if ok else "real error", ""))
+        rows.append(
+            (
+                eq,
+                f"observer gains, $(s^2 + 2\\epsilon\\omega_n s + \\omega_n^2)^{k}$",
+                sp.latex(pr),
+                sp.latex(got),
+                "agrees" if ok else "real error",
+                "",
+            )
+        )
     return rows
 
 
@@ -144,55 +196,86 @@ def _sliding_mode_rows(md, design):
     v_1 = design["sliding_mode"]["v_1"]
     fall = float(ydd.xreplace({s.u_1: v_1}).xreplace(pp))
     u_1_used = sliding_mode.law(*sp.symbols("y_d dy_d"))[0]
-    rows = [("(53)", "$u_1$ of the sliding mode", r"-5\operatorname{sign}(K_{L1}x_L)",
-             sp.latex(u_1_used).replace("y_{d}", "y_d"), "real error",
-             f"at rest the derived (5) gives $\\ddot y_v = 0$ only for $u_1 = {sp.latex(hover)}$ "
-             f"(= {float(hover.xreplace(pp)):.4g} N at the printed parameters); (53) lacks this term of (A4), "
-             f"so $|u_1| \\le {v_1:g}$ N and $\\ddot y_v \\le {fall:.3f}$ m/s$^2$ upright: the vehicle falls. "
-             "Both `smc` variants use (A4).")]
+    rows = [
+        (
+            "(53)",
+            "$u_1$ of the sliding mode",
+            r"-5\operatorname{sign}(K_{L1}x_L)",
+            sp.latex(u_1_used).replace("y_{d}", "y_d"),
+            "real error",
+            f"at rest the derived (5) gives $\\ddot y_v = 0$ only for $u_1 = {sp.latex(hover)}$ "
+            f"(= {float(hover.xreplace(pp)):.4g} N at the printed parameters); (53) lacks this term of (A4), "
+            f"so $|u_1| \\le {v_1:g}$ N and $\\ddot y_v \\le {fall:.3f}$ m/s$^2$ upright: the vehicle falls. "
+            "Both `smc` variants use (A4).",
+        )
+    ]
     f = printed_gains.derive_findings(md, design)
     K1p, K2p = f.K_L1_printed, f.K_L2_printed
     lo, hi = f.M_range
-    rows.append(("(56)", "$K_{L1}$ on $(y, \\dot y)$", _fmt(K1p),
-                 sp.latex(f.K_L1_symbolic) + " = " + _fmt(f.K_L1_at_printed),
-                 "agrees" if printed_gains.reproduces(f.K_L1_at_printed, K1p) else "real error",
-                 "LQR of the derived (A2), $Q = I$, $R = 1$, Riccati equation solved symbolically; at the printed "
-                 f"parameters it rounds to the printed digits, as it does for ${lo:.4g} \\le m_v + m_p < {hi:.4g}$."))
+    rows.append(
+        (
+            "(56)",
+            "$K_{L1}$ on $(y, \\dot y)$",
+            _fmt(K1p),
+            sp.latex(f.K_L1_symbolic) + " = " + _fmt(f.K_L1_at_printed),
+            "agrees" if printed_gains.reproduces(f.K_L1_at_printed, K1p) else "real error",
+            "LQR of the derived (A2), $Q = I$, $R = 1$, Riccati equation solved symbolically; at the printed "
+            f"parameters it rounds to the printed digits, as it does for ${lo:.4g} \\le m_v + m_p < {hi:.4g}$.",
+        )
+    )
     K2d = f.K_L2_derived
     rp = printed_gains.PRINTED_PARAMETERS
     if f.region:
         rr = np.array(f.region)
         cr, cl, cK = f.closest
-        region = (f"At the printed $g$ the digits are reproduced only for ${rr[:, 0].min():.3g} \\le m_p/m_v \\le "
-                  f"{rr[:, 0].max():.3g}$ and ${rr[:, 1].min():.4g} \\le l_p \\le {rr[:, 1].max():.4g}$ "
-                  f"({len(rr)} points of the grid {len(printed_gains.GRID_RATIO)} x {len(printed_gains.GRID_L_P)} over "
-                  f"$m_p/m_v \\in [{printed_gains.GRID_RATIO[0]:g}, {printed_gains.GRID_RATIO[-1]:g}]$, "
-                  f"$l_p \\in [{printed_gains.GRID_L_P[0]:g}, {printed_gains.GRID_L_P[-1]:g}]$); the nearest to the "
-                  f"printed $m_p/m_v = {rp['m_p'] / rp['m_v']:.4g}$, $l_p = {rp['l_p']:g}$ is $m_p/m_v = {cr:.3g}$, "
-                  f"$l_p = {cl:.4g}$ with $K_{{L2}} = {_fmt(cK, 5)}$: a {'lighter' if cr < rp['m_p'] / rp['m_v'] else 'heavier'} "
-                  f"pendulum relative to the vehicle and a {'shorter' if cl < rp['l_p'] else 'longer'} rod than printed.")
+        region = (
+            f"At the printed $g$ the digits are reproduced only for ${rr[:, 0].min():.3g} \\le m_p/m_v \\le "
+            f"{rr[:, 0].max():.3g}$ and ${rr[:, 1].min():.4g} \\le l_p \\le {rr[:, 1].max():.4g}$ "
+            f"({len(rr)} points of the grid {len(printed_gains.GRID_RATIO)} x {len(printed_gains.GRID_L_P)} over "
+            f"$m_p/m_v \\in [{printed_gains.GRID_RATIO[0]:g}, {printed_gains.GRID_RATIO[-1]:g}]$, "
+            f"$l_p \\in [{printed_gains.GRID_L_P[0]:g}, {printed_gains.GRID_L_P[-1]:g}]$); the nearest to the "
+            f"printed $m_p/m_v = {rp['m_p'] / rp['m_v']:.4g}$, $l_p = {rp['l_p']:g}$ is $m_p/m_v = {cr:.3g}$, "
+            f"$l_p = {cl:.4g}$ with $K_{{L2}} = {_fmt(cK, 5)}$: a {'lighter' if cr < rp['m_p'] / rp['m_v'] else 'heavier'} "
+            f"pendulum relative to the vehicle and a {'shorter' if cl < rp['l_p'] else 'longer'} rod than printed."
+        )
     else:
         region = "No $(m_p/m_v, l_p)$ of the grid at the printed $g$ reproduces the printed digits."
     none_single = [k for k, v in f.single.items() if not v]
-    single = (("Varied alone, no value of " + ", ".join(f"${k}$" for k in none_single)
-               + " (the others printed) reproduces them. ") if none_single else "")
-    printed_model = ("LQR on (A3) as printed does not exist: its controllability rank is "
-                     f"{f.rank_printed} < 6 ($\\ddot x$ and $\\ddot\\theta$ are both multiples of $\\theta - \\alpha$, "
-                     "so a combination of $x$ and $\\theta$ is a double integrator no input reaches), "
-                     "so the printed numbers were not computed from it. "
-                     if f.K_L2_printed_model is None else
-                     f"LQR on (A3) as printed gives ${_fmt(f.K_L2_printed_model)}$. ")
-    rows.append(("(57)", "$K_{L2}$ on $(\\alpha, \\dot\\alpha, x, \\dot x, \\theta, \\dot\\theta)$", _fmt(K2p),
-                 _fmt(K2d), "agrees" if printed_gains.reproduces(K2d, K2p) else "not reproduced",
-                 "LQR of the derived (A3) at the printed parameters, $Q = I$, $R = 1$, $u = -Kx$ "
-                 f"(largest deviation {f.dev_derived_a3:.3g} half-units of the last printed digit). "
-                 "State order: the six printed non-zero entries are the gain over (A3)'s "
-                 "$x_{L\\theta} = (\\alpha, \\dot\\alpha, x, \\dot x, \\theta, \\dot\\theta)$, with the sign pattern of the "
-                 f"derived gain ({'same' if f.signs_agree else 'different'} signs, the $\\theta$ convention of Appendix A); "
-                 "read in the $x_L$ order of (52) in which (57) places them ($x$: 119, $\\alpha$: 1) they deviate by "
-                 f"{f.dev_derived_52:.3g} half-units. {printed_model}{single}{region} "
-                 "Controller `smc-printed` runs with the printed numbers in (A3)'s order; `smc` with LQR at the "
-                 "parameters in use."))
+    single = (
+        (
+            "Varied alone, no value of "
+            + ", ".join(f"${k}$" for k in none_single)
+            + " (the others printed) reproduces them. "
+        )
+        if none_single
+        else ""
+    )
+    printed_model = (
+        "LQR on (A3) as printed does not exist: its controllability rank is "
+        f"{f.rank_printed} < 6 ($\\ddot x$ and $\\ddot\\theta$ are both multiples of $\\theta - \\alpha$, "
+        "so a combination of $x$ and $\\theta$ is a double integrator no input reaches), "
+        "so the printed numbers were not computed from it. "
+        if f.K_L2_printed_model is None
+        else f"LQR on (A3) as printed gives ${_fmt(f.K_L2_printed_model)}$. "
+    )
+    rows.append(
+        (
+            "(57)",
+            "$K_{L2}$ on $(\\alpha, \\dot\\alpha, x, \\dot x, \\theta, \\dot\\theta)$",
+            _fmt(K2p),
+            _fmt(K2d),
+            "agrees" if printed_gains.reproduces(K2d, K2p) else "not reproduced",
+            "LQR of the derived (A3) at the printed parameters, $Q = I$, $R = 1$, $u = -Kx$ "
+            f"(largest deviation {f.dev_derived_a3:.3g} half-units of the last printed digit). "
+            "State order: the six printed non-zero entries are the gain over (A3)'s "
+            "$x_{L\\theta} = (\\alpha, \\dot\\alpha, x, \\dot x, \\theta, \\dot\\theta)$, with the sign pattern of the "
+            f"derived gain ({'same' if f.signs_agree else 'different'} signs, the $\\theta$ convention of Appendix A); "
+            "read in the $x_L$ order of (52) in which (57) places them ($x$: 119, $\\alpha$: 1) they deviate by "
+            f"{f.dev_derived_52:.3g} half-units. {printed_model}{single}{region} "
+            "Controller `smc-printed` runs with the printed numbers in (A3)'s order; `smc` with LQR at the "
+            "parameters in use.",
+        )
+    )
     return rows
 
 
@@ -207,8 +290,10 @@ def _stability(md, cd, assumptions):
         ev = np.linalg.eigvals(A)
         ev = ev[np.lexsort((ev.imag, ev.real))]
         verdict = "stable" if ev.real.max() < 0 else "UNSTABLE"
-        lines.append(f"- `{name}`: largest real part {ev.real.max():.4f} ({verdict}); eigenvalues: "
-                     + ", ".join(f"{z.real:.3f}{z.imag:+.3f}j" for z in ev))
+        lines.append(
+            f"- `{name}`: largest real part {ev.real.max():.4f} ({verdict}); eigenvalues: "
+            + ", ".join(f"{z.real:.3f}{z.imag:+.3f}j" for z in ev)
+        )
     return lines
 
 
@@ -216,14 +301,16 @@ def _sampled_section(cd) -> str:
     """The sampled-data form of the observers (derive/control/sampled.py): not in the paper."""
     sl = cd.sampled["adrc"]
     blocks = [("alpha, (15)", 0, 4), ("height, (30)", 4, 8), ("F_1, (44)", 8, 10), ("F_3, (44)", 10, 16)]
-    lines = ["\n## The controller as a flight computer runs it (not in the paper)\n",
-             "The paper evaluates its controllers continuously. For a sampled controller "
-             "(`sample_period`, docs/implementation-model.md) the observers (15), (30), (44) are written in their "
-             "linear form $\\dot{\\hat x}_o = A_o \\hat x_o + B_m m + B_\\nu \\nu$, $m = (e_{1\\alpha}, e_{1y}, F_1, F_3)$ "
-             "the measured outputs they track, $\\nu = (u_2, r_{1\\delta}, v_f)$ their known inputs, derived from the "
-             "same expressions as the continuous loops and checked against them entry by entry; every "
-             "discretization (forward Euler, the zero-order hold, with a computation delay) is a function of "
-             "these matrices. $A_o$ is block diagonal; its blocks, with the rows of $[B_m\\ B_\\nu]$:\n"]
+    lines = [
+        "\n## The controller as a flight computer runs it (not in the paper)\n",
+        "The paper evaluates its controllers continuously. For a sampled controller "
+        "(`sample_period`, docs/implementation-model.md) the observers (15), (30), (44) are written in their "
+        "linear form $\\dot{\\hat x}_o = A_o \\hat x_o + B_m m + B_\\nu \\nu$, $m = (e_{1\\alpha}, e_{1y}, F_1, F_3)$ "
+        "the measured outputs they track, $\\nu = (u_2, r_{1\\delta}, v_f)$ their known inputs, derived from the "
+        "same expressions as the continuous loops and checked against them entry by entry; every "
+        "discretization (forward Euler, the zero-order hold, with a computation delay) is a function of "
+        "these matrices. $A_o$ is block diagonal; its blocks, with the rows of $[B_m\\ B_\\nu]$:\n",
+    ]
     for name, a, b in blocks:
         A = sl.A_o[a:b, a:b]
         B = sp.Matrix.hstack(sl.B_m[a:b, :], sl.B_nu[a:b, :])
@@ -321,7 +408,7 @@ def render(assumptions: Assumptions, md, cd, header: str) -> str:
     out.append("\n## Section 4: crosswind\n")
     out.append(
         "Section 4 draws $d = (s_x w_x,\\ s_y w_y,\\ s_\\alpha w_\\alpha)$ ($s$: `[wind] scale` of design.toml), each $w$ from "
-        "`rand()`, \"a random number in the interval $(-1, 1)$ with the Gaussian distribution\": read as a standard "
+        '`rand()`, "a random number in the interval $(-1, 1)$ with the Gaussian distribution": read as a standard '
         "normal truncated to $(-1, 1)$, drawn once a step. `wind_from_uniform` (derive/control/crosswind.py) maps a uniform "
         "$u \\in [0, 1)$ to it by inverting the CDF, "
         "$w = \\Phi^{-1}(\\Phi(-1) + (u + 2^{-54})(\\Phi(1) - \\Phi(-1)))$, with the central rational branch of "
@@ -340,7 +427,9 @@ def render(assumptions: Assumptions, md, cd, header: str) -> str:
         kind, derived = verdict(entry, pmd)
         note = "; ".join(x for x in (entry.glitch, entry.note) if x)
         out.append(f"| {entry.eq} | {entry.what} | ${entry.printed}$ | ${_lx(derived)}$ | {kind} | {note} |\n")
-    out.append("\n### Control laws\n\n| eq. | quantity | printed | used | verdict | note |\n|---|---|---|---|---|---|\n")
+    out.append(
+        "\n### Control laws\n\n| eq. | quantity | printed | used | verdict | note |\n|---|---|---|---|---|---|\n"
+    )
     for row in _control_decisions(pmd) + _sliding_mode_rows(pmd, cd.design):
         eq, what, pr, used, kind, note = row
         out.append(f"| {eq} | {what} | ${pr}$ | ${used}$ | {kind} | {note} |\n")

@@ -13,12 +13,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-import pvtol  # noqa: E402
-from pvtol.interface.figures import write_figures  # noqa: E402
-from pvtol.studies.tuning.tune import grid_abscissa  # noqa: E402
+import pvtol
+from pvtol.interface.figures import write_figures
+from pvtol.studies.tuning.tune import grid_abscissa
 
 HERE = Path(__file__).resolve().parent
 FIGURES = HERE.parents[1] / "docs" / "figures" / "tuning"
@@ -44,9 +44,13 @@ def main():
     g2 = pvtol.load_gains(HERE / "adrc_box.toml")
     names, axes, before = grid_abscissa("adrc", BOX, None, 21)
     _, _, after = grid_abscissa("adrc", BOX, g2, 21)
-    out["box_grid_worst_max_real"] = {"start": float(np.nanmax(before)), "tuned": float(np.nanmax(after)),
-                                      "unstable_points_start": int((before >= 0).sum()),
-                                      "unstable_points_tuned": int((after >= 0).sum()), "points": before.size}
+    out["box_grid_worst_max_real"] = {
+        "start": float(np.nanmax(before)),
+        "tuned": float(np.nanmax(after)),
+        "unstable_points_start": int((before >= 0).sum()),
+        "unstable_points_tuned": int((after >= 0).sum()),
+        "points": before.size,
+    }
     out["nominal_no_wind"]["adrc (box-tuned)"] = pvtol.simulate("adrc", gains_override=g2).metrics
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
     lim = max(abs(np.nanmin([before, after])), abs(np.nanmax([before, after])))

@@ -18,6 +18,7 @@ import tomllib
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
+
 from .errors import InputError
 
 #: The contract (this folder) and the symbolic stage: derive/ beside pvtol/ in a checkout, pvtol/derive in the
@@ -140,14 +141,9 @@ def _read_toml(path: Path) -> dict:
 
 def _number(path, where, value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise AssumptionsError(
-            f"{path}: {where} = {value!r} is not a number; "
-            "allowed: a finite int or float"
-        )
+        raise AssumptionsError(f"{path}: {where} = {value!r} is not a number; allowed: a finite int or float")
     if not math.isfinite(value):
-        raise AssumptionsError(
-            f"{path}: {where} = {value!r} is not finite; allowed: a finite number"
-        )
+        raise AssumptionsError(f"{path}: {where} = {value!r} is not finite; allowed: a finite number")
     return float(value)
 
 
@@ -202,8 +198,7 @@ def load_assumptions(path=DEFAULT_ASSUMPTIONS) -> Assumptions:
         for key, raw in data.get(table, {}).items():
             if key not in MODEL_SYMBOLS:
                 raise AssumptionsError(
-                    f"{path}: unknown key {key!r} in [{table}]; allowed keys: "
-                    + ", ".join(MODEL_SYMBOLS)
+                    f"{path}: unknown key {key!r} in [{table}]; allowed keys: " + ", ".join(MODEL_SYMBOLS)
                 )
             if key in seen:
                 raise AssumptionsError(
@@ -236,7 +231,8 @@ DISCRETIZATIONS = ("forward-euler", "zoh")
 
 
 def rule_error(where: str, value: float, rule: str, others=None) -> str | None:
-    """Why ``value`` breaks ``rule`` (one of RULES' values, or "<= NAME" with NAME in ``others``); None if it does not."""
+    """Why ``value`` breaks ``rule`` (one of RULES' values, or "<= NAME" with NAME in ``others``); None if it does
+    not."""
     if not math.isfinite(value):
         return f"{where} = {value!r} is not finite"
     if rule == "> 0":
@@ -272,8 +268,14 @@ DESIGN_SCHEMA = {
         "omega_n_F3": "+",
         "epsilon_F3": "+",
     },
-    "sliding_mode": {"v_1": "+", "v_2": "+", "Q_weight": "+", "R_weight": "+",
-                     "K_L1_printed": "vector:2", "K_L2_printed": "vector:6"},
+    "sliding_mode": {
+        "v_1": "+",
+        "v_2": "+",
+        "Q_weight": "+",
+        "R_weight": "+",
+        "K_L1_printed": "vector:2",
+        "K_L2_printed": "vector:6",
+    },
     "thrust": {"r1_min_fraction": "(0,1)"},
     "reference": {"sigma_1": "+", "c_1": "any", "sigma_2": "+", "c_2": "any", "A_ref": "any"},
     "wind": {"scale": "vector:3", "period": "+"},
@@ -320,10 +322,19 @@ DESIGN_SCHEMA = {
 #: Keys of design.toml and of gains files before they were spelt as the gains' names:
 #: (table, old key) -> the key that replaced it (refused by name, see ``renamed_key_error``).
 RENAMED_KEYS = {
-    **{("alpha_loop", old): new for old, new in
-       (("k_1", "k_alpha_1"), ("k_2", "k_alpha_2"), ("omega_n", "omega_n_alpha"), ("epsilon", "epsilon_alpha"))},
-    **{("height_loop", old): new for old, new in
-       (("k_1", "k_y_1"), ("k_2", "k_y_2"), ("omega_n", "omega_n_y"), ("epsilon", "epsilon_y"))},
+    **{
+        ("alpha_loop", old): new
+        for old, new in (
+            ("k_1", "k_alpha_1"),
+            ("k_2", "k_alpha_2"),
+            ("omega_n", "omega_n_alpha"),
+            ("epsilon", "epsilon_alpha"),
+        )
+    },
+    **{
+        ("height_loop", old): new
+        for old, new in (("k_1", "k_y_1"), ("k_2", "k_y_2"), ("omega_n", "omega_n_y"), ("epsilon", "epsilon_y"))
+    },
     ("flat_loop", "K"): "K_1, K_2, K_3, K_4 (one key each)",
     ("reference", "amplitude"): "A_ref",
 }
@@ -334,8 +345,10 @@ def renamed_key_error(table: str, key: str) -> str | None:
     new = RENAMED_KEYS.get((table, key))
     if new is None:
         return None
-    return (f"key {key!r} in [{table}] is the old spelling: it is now {new}, the gain's name in the manifest's "
-            f"gain_names (allowed keys: {', '.join(DESIGN_SCHEMA[table])})")
+    return (
+        f"key {key!r} in [{table}] is the old spelling: it is now {new}, the gain's name in the manifest's "
+        f"gain_names (allowed keys: {', '.join(DESIGN_SCHEMA[table])})"
+    )
 
 
 def wind_hold(dt: float, period: float) -> int:
@@ -356,8 +369,10 @@ def hold_error(dt: float, period: float) -> str:
     """Why the wind period cannot be held over whole steps of ``dt`` ('' if it can)."""
     m = round(period / dt) if dt > 0 else 0
     if m < 1 or abs(m * dt - period) > 1e-9 * period:
-        return (f"dt = {dt!r} must divide the wind period {period!r} s (the wind is a zero-order hold "
-                f"at that period, [wind] period in design.toml); allowed: dt = period / n, n = 1, 2, ...")
+        return (
+            f"dt = {dt!r} must divide the wind period {period!r} s (the wind is a zero-order hold "
+            f"at that period, [wind] period in design.toml); allowed: dt = period / n, n = 1, 2, ..."
+        )
     return ""
 
 
@@ -394,10 +409,7 @@ def load_design(path=DEFAULT_DESIGN) -> dict:
             if renamed:
                 raise AssumptionsError(f"{path}: {renamed}")
             if key not in keys:
-                raise AssumptionsError(
-                    f"{path}: unknown key {key!r} in [{table}]; allowed keys: "
-                    + ", ".join(keys)
-                )
+                raise AssumptionsError(f"{path}: unknown key {key!r} in [{table}]; allowed keys: " + ", ".join(keys))
         out[table] = {}
         for key, kind in keys.items():
             if key not in given:
@@ -406,17 +418,16 @@ def load_design(path=DEFAULT_DESIGN) -> dict:
             where = f"[{table}] {key}"
             if kind == "discretization":
                 if raw not in DISCRETIZATIONS:
-                    raise AssumptionsError(f"{path}: {where} = {raw!r}; allowed: "
-                                           + ", ".join(map(repr, DISCRETIZATIONS)))
+                    raise AssumptionsError(
+                        f"{path}: {where} = {raw!r}; allowed: " + ", ".join(map(repr, DISCRETIZATIONS))
+                    )
                 out[table][key] = raw
             elif kind == "limit":
                 out[table][key] = _limit(path, where, raw)
             elif kind.startswith("vector"):
                 n = int(kind.split(":")[1])
                 if not isinstance(raw, list) or len(raw) != n:
-                    raise AssumptionsError(
-                        f"{path}: {where} = {raw!r}; allowed: a list of {n} numbers"
-                    )
+                    raise AssumptionsError(f"{path}: {where} = {raw!r}; allowed: a list of {n} numbers")
                 if kind.startswith("vector-limit:"):
                     out[table][key] = [_limit(path, f"{where}[{i}]", v) for i, v in enumerate(raw)]
                     continue

@@ -18,6 +18,7 @@ import functools
 import math
 
 import casadi as ca
+
 from .errors import InputError
 
 #: steps per chunk of the trajectory and index functions
@@ -43,8 +44,13 @@ def state_index(state_names, name: str) -> int:
 def initial_monitor(xa0, state_names) -> list:
     """The MONITOR entries before the first step of a run starting at ``xa0`` (closed-loop state first)."""
     i_x, i_th, i_y = _monitored_columns(tuple(state_names))
-    start = {"max_abs_x": abs(float(xa0[i_x])), "max_abs_theta": abs(float(xa0[i_th])), "min_y": float(xa0[i_y]),
-             "alive": 1.0, "t_end": 0.0}
+    start = {
+        "max_abs_x": abs(float(xa0[i_x])),
+        "max_abs_theta": abs(float(xa0[i_th])),
+        "min_y": float(xa0[i_y]),
+        "alive": 1.0,
+        "t_end": 0.0,
+    }
     return [start[m] for m in MONITOR]
 
 
@@ -56,9 +62,15 @@ def _monitored_columns(state_names: tuple) -> tuple:
 
 def _symbols(closed_loop: ca.Function, n_xa: int) -> tuple:
     """Symbols of the step inputs (xa, t, d, p, p_model, k, dt) of ``closed_loop``, xa of ``n_xa`` entries."""
-    return (ca.SX.sym("xa", n_xa), ca.SX.sym("t"), ca.SX.sym("d", closed_loop.size1_in("d")),
-            ca.SX.sym("p", closed_loop.size1_in("p")), ca.SX.sym("p_model", closed_loop.size1_in("p_model")),
-            ca.SX.sym("k", closed_loop.size1_in("k")), ca.SX.sym("dt"))
+    return (
+        ca.SX.sym("xa", n_xa),
+        ca.SX.sym("t"),
+        ca.SX.sym("d", closed_loop.size1_in("d")),
+        ca.SX.sym("p", closed_loop.size1_in("p")),
+        ca.SX.sym("p_model", closed_loop.size1_in("p_model")),
+        ca.SX.sym("k", closed_loop.size1_in("k")),
+        ca.SX.sym("dt"),
+    )
 
 
 def _rk4(closed_loop: ca.Function, xa, t, d, p, pm, k, dt) -> tuple:
@@ -92,8 +104,9 @@ def rk4_step(closed_loop: ca.Function, name: str) -> ca.Function:
 SIGNALS_MONITOR = ("alive", "max_abs_x", "max_abs_theta", "min_y")
 
 
-def signals_step(closed_loop: ca.Function, state_names, position_bound: float, rate_bound: float,
-                 name: str) -> ca.Function:
+def signals_step(
+    closed_loop: ca.Function, state_names, position_bound: float, rate_bound: float, name: str
+) -> ca.Function:
     """The step of ``trajectory_signals``: ``name(acc, t, d, p, p_model, k, dt) -> acc_next``.
 
     acc = (xa, y, SIGNALS_MONITOR). acc_next holds the state after the step (not
@@ -116,11 +129,15 @@ def signals_step(closed_loop: ca.Function, state_names, position_bound: float, r
 
 def _extremes(nxt, live, running, state_names) -> list:
     """max|x_v|, max|theta|, min y_v (``running``, MONITORED_STATES) updated by the state ``nxt`` while ``live``."""
-    (max_x, max_th, min_y), (i_x, i_th, i_y) = running, (
-        state_index(state_names, MONITORED_STATES[m]) for m in ("max_abs_x", "max_abs_theta", "min_y"))
-    return [ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[i_x])), max_x),
-            ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[i_th])), max_th),
-            ca.if_else(live, ca.fmin(min_y, nxt[i_y]), min_y)]
+    (max_x, max_th, min_y), (i_x, i_th, i_y) = (
+        running,
+        (state_index(state_names, MONITORED_STATES[m]) for m in ("max_abs_x", "max_abs_theta", "min_y")),
+    )
+    return [
+        ca.if_else(live, ca.fmax(max_x, ca.fabs(nxt[i_x])), max_x),
+        ca.if_else(live, ca.fmax(max_th, ca.fabs(nxt[i_th])), max_th),
+        ca.if_else(live, ca.fmin(min_y, nxt[i_y]), min_y),
+    ]
 
 
 NOT_FINITE = "a state is not finite"
@@ -165,8 +182,7 @@ def _pairwise_sum(terms):
     return terms[0]
 
 
-def monitored_step(step: ca.Function, state_names, position_bound: float, rate_bound: float,
-                   name: str) -> ca.Function:
+def monitored_step(step: ca.Function, state_names, position_bound: float, rate_bound: float, name: str) -> ca.Function:
     """A step that also accumulates max|x|, max|theta|, min y, alive and t_end, and freezes once diverged.
 
     ``name(acc, t, d, p, p_model, k, dt) -> acc_next`` with acc = (xa, MONITOR).
@@ -189,8 +205,9 @@ def monitored_step(step: ca.Function, state_names, position_bound: float, rate_b
         live,
         ca.if_else(live, t + dt, t_end),
     )
-    return ca.Function(name, [acc, t, d, p, pm, k, dt], [out], ["acc", "t", "d", "p", "p_model", "k", "dt"],
-                       ["acc_next"])
+    return ca.Function(
+        name, [acc, t, d, p, pm, k, dt], [out], ["acc", "t", "d", "p", "p_model", "k", "dt"], ["acc_next"]
+    )
 
 
 def _named(mapped: ca.Function, base: ca.Function, name: str, shared=("p", "p_model", "k", "dt")) -> ca.Function:
@@ -213,7 +230,8 @@ def _named(mapped: ca.Function, base: ca.Function, name: str, shared=("p", "p_mo
 
 
 def trajectory(step: ca.Function, steps: int, name: str) -> ca.Function:
-    """``steps`` steps as mapaccum: ``name(xa, t[1 x steps], d[3 x steps], p, p_model, k, dt) -> xa_next[n x steps]``."""
+    """``steps`` steps as mapaccum: ``name(xa, t[1 x steps], d[3 x steps], p, p_model, k, dt) -> xa_next[n x
+    steps]``."""
     return _named(step.mapaccum(f"{name}_map", steps), step, name)
 
 

@@ -34,13 +34,31 @@ import casadi as ca
 from . import rk4
 
 #: rows of the per-step input d: the wind, the measurement noise added at a sample, and the schedule
-D_ROWS = ("d_x", "d_y", "d_alpha", "noise_x_v", "noise_y_v", "noise_alpha", "noise_theta",
-          "sample", "switch_before", "switch_after", "first")
+D_ROWS = (
+    "d_x",
+    "d_y",
+    "d_alpha",
+    "noise_x_v",
+    "noise_y_v",
+    "noise_alpha",
+    "noise_theta",
+    "sample",
+    "switch_before",
+    "switch_after",
+    "first",
+)
 #: the measured channels, in the order of the noise and quantization entries
 CHANNELS = ("x_v", "y_v", "alpha", "theta")
 #: the implementation's numbers after the discrete observer's entries in q: (name, entries)
-Q_TAIL = (("inv_tau", 2), ("lagged", 2), ("u1_min", 1), ("u1_max", 1), ("u2_max", 1), ("rate_max", 2),
-          ("quantization", 4))
+Q_TAIL = (
+    ("inv_tau", 2),
+    ("lagged", 2),
+    ("u1_min", 1),
+    ("u1_max", 1),
+    ("u2_max", 1),
+    ("rate_max", 2),
+    ("quantization", 4),
+)
 
 
 def q_layout(observer: dict) -> list:
@@ -59,17 +77,23 @@ def q_size(observer: dict) -> int:
 
 
 def state_names(plant_names, entry: dict) -> list:
-    """Names of the entries of the sampled loop's state xa before its index integrals (``entry``: manifest's ``sampled``)."""
+    """Names of the entries of the sampled loop's state xa before its index integrals (``entry``: manifest's
+    ``sampled``)."""
     nu = entry["nu_names"]
-    return (list(plant_names) + list(entry["observer_names"]) + ["actuator_u_1", "actuator_u_2"]
-            + ["u_1_acting", "u_2_acting", "u_1_next", "u_2_next"] + [f"{n}_last" for n in nu]
-            + [f"{n}_held" for n in entry["output_names"]])
+    return (
+        list(plant_names)
+        + list(entry["observer_names"])
+        + ["actuator_u_1", "actuator_u_2"]
+        + ["u_1_acting", "u_2_acting", "u_1_next", "u_2_next"]
+        + [f"{n}_last" for n in nu]
+        + [f"{n}_held" for n in entry["output_names"]]
+    )
 
 
 def _split(v, sizes):
     out, i = [], 0
     for n in sizes:
-        out.append(v[i:i + n])
+        out.append(v[i : i + n])
         i += n
     return out
 
@@ -131,10 +155,12 @@ def _sample(parts: Parts, x_meas, noise, xo, nu_last, t, pm, k, q, first):
         return u_k, xo, nu_k, y_k
     pat = parts.entry["patterns"]
     nu_prev = ca.if_else(first, nu_k, nu_last)
-    xo_next = (ca.mtimes(_on_pattern(q["Phi"], pat["Phi"], (parts.n_o, parts.n_o)), xo)
-               + ca.mtimes(_on_pattern(q["Gamma_m"], pat["Gamma_m"], (parts.n_o, parts.n_m)), m_k)
-               + ca.mtimes(_on_pattern(q["Gamma_0"], pat["Gamma_0"], (parts.n_o, parts.n_nu)), nu_k)
-               + ca.mtimes(_on_pattern(q["Gamma_1"], pat["Gamma_1"], (parts.n_o, parts.n_nu)), nu_prev))
+    xo_next = (
+        ca.mtimes(_on_pattern(q["Phi"], pat["Phi"], (parts.n_o, parts.n_o)), xo)
+        + ca.mtimes(_on_pattern(q["Gamma_m"], pat["Gamma_m"], (parts.n_o, parts.n_m)), m_k)
+        + ca.mtimes(_on_pattern(q["Gamma_0"], pat["Gamma_0"], (parts.n_o, parts.n_nu)), nu_k)
+        + ca.mtimes(_on_pattern(q["Gamma_1"], pat["Gamma_1"], (parts.n_o, parts.n_nu)), nu_prev)
+    )
     return u_k, xo_next, nu_k, y_k
 
 
@@ -157,9 +183,14 @@ def controller_step(parts: Parts, name: str) -> ca.Function:
     t, first = ca.SX.sym("t"), ca.SX.sym("first")
     pm = ca.SX.sym("p_model", parts.law.size1_in("p_model"))
     kq = ca.SX.sym("k", parts.n_k + sum(n for _, n in q_layout(parts.entry)))
-    out = _sample(parts, z, noise, xo, nu_last, t, pm, kq[:parts.n_k], _q_entries(parts, kq[parts.n_k:]), first)
-    return ca.Function(name, [z, noise, xo, nu_last, t, pm, kq, first], list(out),
-                       ["z", "noise", "xo", "nu_last", "t", "p_model", "k", "first"], ["u", "xo_next", "nu", "y"])
+    out = _sample(parts, z, noise, xo, nu_last, t, pm, kq[: parts.n_k], _q_entries(parts, kq[parts.n_k :]), first)
+    return ca.Function(
+        name,
+        [z, noise, xo, nu_last, t, pm, kq, first],
+        list(out),
+        ["z", "noise", "xo", "nu_last", "t", "p_model", "k", "first"],
+        ["u", "xo_next", "nu", "y"],
+    )
 
 
 def _step_symbols(parts: Parts):
@@ -170,7 +201,7 @@ def _step_symbols(parts: Parts):
     p = ca.SX.sym("p", parts.plant.size1_in("p"))
     pm = ca.SX.sym("p_model", parts.law.size1_in("p_model"))
     kq = ca.SX.sym("k", parts.n_k + sum(n for _, n in q_layout(parts.entry)))
-    return (xa, t, d, p, pm, kq, dt), kq[:parts.n_k], _q_entries(parts, kq[parts.n_k:])
+    return (xa, t, d, p, pm, kq, dt), kq[: parts.n_k], _q_entries(parts, kq[parts.n_k :])
 
 
 def _split_state(parts: Parts, xa):
@@ -200,8 +231,20 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
     alpha_d = y_h[parts.i_alpha_d]
 
     def f(z_, tau):
-        return _stage_rhs(parts, z_[:parts.n_plant], z_[parts.n_plant:parts.n_plant + 2], u_cmd, alpha_d, tau,
-                          d[0:3], p, k, q["inv_tau"], q["lagged"], q["rate_max"])
+        return _stage_rhs(
+            parts,
+            z_[: parts.n_plant],
+            z_[parts.n_plant : parts.n_plant + 2],
+            u_cmd,
+            alpha_d,
+            tau,
+            d[0:3],
+            p,
+            k,
+            q["inv_tau"],
+            q["lagged"],
+            q["rate_max"],
+        )
 
     s0 = ca.vertcat(x, a, L)
     k1, u_recv = f(s0, t)
@@ -210,7 +253,7 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
     k4 = f(s0 + dt * k3, t + dt)[0]
     s1 = s0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     n_p = parts.n_plant
-    nxt = ca.vertcat(s1[:n_p], xo, s1[n_p:n_p + 2], u_act, u_next, nu_last, y_h, s1[n_p + 2:])
+    nxt = ca.vertcat(s1[:n_p], xo, s1[n_p : n_p + 2], u_act, u_next, nu_last, y_h, s1[n_p + 2 :])
     return nxt, ca.vertcat(y_h, u_recv)
 
 
@@ -240,11 +283,20 @@ def plant_step(parts: Parts, name: str) -> ca.Function:
     xa, t, d, p, _, kq, dt = syms
     _, _, _, u_act, u_next, _, _, _ = _split_state(parts, xa)
     u_act = ca.if_else(d[8], u_next, u_act)
-    ins = (ca.SX.sym("u_k", 2), ca.SX.sym("xo_k", parts.n_o), ca.SX.sym("nu_k", parts.n_nu),
-           ca.SX.sym("y_k", parts.n_y))
+    ins = (
+        ca.SX.sym("u_k", 2),
+        ca.SX.sym("xo_k", parts.n_o),
+        ca.SX.sym("nu_k", parts.n_nu),
+        ca.SX.sym("y_k", parts.n_y),
+    )
     nxt, y = _after_sample(parts, xa, t, d, p, k, q, dt, u_act, ins)
-    return ca.Function(name, [xa, t, d, p, kq, dt, *ins], [nxt, y],
-                       ["xa", "t", "d", "p", "k", "dt", "u_k", "xo_k", "nu_k", "y_k"], ["xa_next", "y"])
+    return ca.Function(
+        name,
+        [xa, t, d, p, kq, dt, *ins],
+        [nxt, y],
+        ["xa", "t", "d", "p", "k", "dt", "u_k", "xo_k", "nu_k", "y_k"],
+        ["xa_next", "y"],
+    )
 
 
 def step(parts: Parts, name: str) -> ca.Function:

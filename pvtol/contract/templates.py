@@ -40,8 +40,9 @@ class CTemplate(string.Template):
         self.name = name
         invalid = [m.start() for m in self.pattern.finditer(text) if m.group("invalid") is not None]
         if invalid:
-            where = ", ".join(f"line {text.count(chr(10), 0, i) + 1}, column {i - text.rfind(chr(10), 0, i)}"
-                              for i in invalid)
+            where = ", ".join(
+                f"line {text.count(chr(10), 0, i) + 1}, column {i - text.rfind(chr(10), 0, i)}" for i in invalid
+            )
             raise TemplateError(f"{name}: a '$' that starts no placeholder at {where} (a literal '$' is '$$')")
         #: the placeholders, in the order they first appear
         self.placeholders = tuple(self.get_identifiers())
@@ -63,7 +64,7 @@ class CTemplate(string.Template):
         unused = sorted(set(values) - set(self.placeholders))
         if missing or unused:
             problems = ([f"no value for the placeholder(s) {', '.join(missing)}"] if missing else []) + (
-                [f"no placeholder for the value(s) {', '.join(unused)}"] if unused else [])
+                [f"no placeholder for the value(s) {', '.join(unused)}"] if unused else []
+            )
             raise TemplateError(f"{self.name}: " + "; ".join(problems))
         return self.substitute(values)
-

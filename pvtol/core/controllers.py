@@ -23,8 +23,12 @@ def check(gen, name: str) -> str:
 
 def designed_on_plant(p, p_model) -> bool:
     """Whether the controller's model equals the plant, value for value (then the matched loop runs)."""
-    if type(p) is np.ndarray and type(p_model) is np.ndarray and p.ndim == p_model.ndim == 1 \
-            and p.dtype == p_model.dtype == np.float64:  # the common case, in Python floats (it runs per call)
+    if (
+        type(p) is np.ndarray
+        and type(p_model) is np.ndarray
+        and p.ndim == p_model.ndim == 1
+        and p.dtype == p_model.dtype == np.float64
+    ):  # the common case, in Python floats (it runs per call)
         return p.tolist() == p_model.tolist()
     a, b = np.asarray(p, dtype=float), np.asarray(p_model, dtype=float)
     return a.shape == b.shape and bool((a == b).all())  # numpy.array_equal, without its overhead

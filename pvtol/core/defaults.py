@@ -1,4 +1,5 @@
-"""The public shortcuts over the default Generated: ``pvtol.load``, ``pvtol.controller_names``, ``pvtol.default_gains``...
+"""The public shortcuts over the default Generated: ``pvtol.load``, ``pvtol.controller_names``,
+``pvtol.default_gains``...
 
 Each reads ``default_generated()`` (``$PVTOL_GENERATED``, else the repository's or the wheel's generated/).
 """

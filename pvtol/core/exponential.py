@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from ..contract.errors import InputError
 
 #: the Taylor series' degree and the 1-norm the scaling brings [[X, Y], [0, 0]] to
@@ -91,8 +92,9 @@ def flows(A: np.ndarray, B: np.ndarray, tau, blocks=None) -> tuple:
     phi, psi_b = np.zeros((m, n, n)), np.zeros((m, n, c))
     for rows, cols in blocks:
         rows, cols = np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)
-        E, F = _block(np.ascontiguousarray(A[:, rows[:, None], rows]), np.ascontiguousarray(B[:, rows[:, None], cols]),
-                      tau)
+        E, F = _block(
+            np.ascontiguousarray(A[:, rows[:, None], rows]), np.ascontiguousarray(B[:, rows[:, None], cols]), tau
+        )
         phi[:, rows[:, None], rows] = E
         psi_b[:, rows[:, None], cols] = F
     return phi, psi_b

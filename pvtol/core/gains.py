@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..contract.assumptions import rule_error
-
+from ..contract.errors import InputError
 from .statefbk import lqr
 from .validation import finite_scalar
-from ..contract.errors import InputError
 
 
 def sliding_mode_surfaces(gen, p):
@@ -54,8 +53,9 @@ def gain_vector(gen, controller: str, p, overrides=None) -> np.ndarray:
     info = gen.controller(controller)
     names = info["gain_names"]
     if overrides is not None and not isinstance(overrides, dict):
-        raise InputError(f"gains_override = {overrides!r}; allowed: a dict {{gain name: number}} with names "
-                         f"from {', '.join(names)}")
+        raise InputError(
+            f"gains_override = {overrides!r}; allowed: a dict {{gain name: number}} with names from {', '.join(names)}"
+        )
     k = default_gains(gen, controller, p)
     given = set()
     for key, value in (overrides or {}).items():

@@ -16,8 +16,16 @@ import casadi as ca
 import numpy as np
 
 from ..contract import rk4
-from ..contract.assumptions import (DEFAULT_ASSUMPTIONS, DEFAULT_DESIGN, load_assumptions, load_design,
-                                    manifest_sha256, sha256_of, source_files, source_hash)
+from ..contract.assumptions import (
+    DEFAULT_ASSUMPTIONS,
+    DEFAULT_DESIGN,
+    load_assumptions,
+    load_design,
+    manifest_sha256,
+    sha256_of,
+    source_files,
+    source_hash,
+)
 from ..contract.errors import InputError
 
 _PACKAGE = Path(__file__).resolve().parent.parent  # pvtol/
@@ -86,21 +94,26 @@ class Generated:
             self.manifest = json.loads(mpath.read_text())
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise GeneratedMismatchError(f"{mpath} is not valid JSON ({exc}): {self.cure}") from None
-        if not isinstance(self.manifest, dict) or self.manifest.get("manifest_sha256") != manifest_sha256(self.manifest):
+        if not isinstance(self.manifest, dict) or self.manifest.get("manifest_sha256") != manifest_sha256(
+            self.manifest
+        ):
             raise GeneratedMismatchError(
                 f"{mpath} differs from what `make derive` wrote (its content does not hash to its "
-                f"manifest_sha256): {self.cure}")
+                f"manifest_sha256): {self.cure}"
+            )
         here = source_hash()
         if here is not None and here != self.manifest["derive_source_sha256"]:
             raise GeneratedMismatchError(
                 f"{self.directory} was derived by other sources of the generator (derive/, pvtol/contract/; sha256 "
-                f"{self.manifest['derive_source_sha256'][:12]}...) than the ones on disk ({here[:12]}...): {self.cure}")
+                f"{self.manifest['derive_source_sha256'][:12]}...) than the ones on disk ({here[:12]}...): {self.cure}"
+            )
         compiled = self.manifest.get("compiled") or {}
         for key, now in (("chunk", rk4.CHUNK), ("monitor", list(rk4.MONITOR))):
             if key in compiled and compiled[key] != now:
                 raise GeneratedMismatchError(
                     f"{self.directory} was written with pvtol.contract.rk4 {key.upper()} = {compiled[key]!r}, "
-                    f"pvtol/contract/rk4.py now has {now!r}: {self.cure}")
+                    f"pvtol/contract/rk4.py now has {now!r}: {self.cure}"
+                )
         if self.is_default:
             assumptions = assumptions or DEFAULT_ASSUMPTIONS
             design = design or DEFAULT_DESIGN
@@ -128,8 +141,10 @@ class Generated:
         """What regenerates this directory (the end of every mismatch message)."""
         if self.is_default:
             return "run `make derive`"
-        return (f"run `make derive` (the repository's generated/), or for this directory "
-                f"`python -m derive --assumptions FILE --out {self.directory}`")
+        return (
+            f"run `make derive` (the repository's generated/), or for this directory "
+            f"`python -m derive --assumptions FILE --out {self.directory}`"
+        )
 
     # -- functions --------------------------------------------------------
     def function_names(self) -> list[str]:
@@ -169,6 +184,8 @@ class Generated:
         path = self.path(filename)
         tag = self.manifest["files"][filename][:12]
         spec = importlib.util.spec_from_file_location(f"pvtol_generated_{path.stem}_{tag}", path)
+        if spec is None or spec.loader is None:
+            raise GeneratedMismatchError(f"{path}: not an importable Python module")
         mod = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(mod)
         return mod
@@ -249,8 +266,11 @@ def _file_stamp(path: str, name: str) -> tuple:
 @functools.lru_cache(maxsize=16)
 def _stamp_paths(directory: Path) -> tuple:
     """The paths of the three files ``_stamp`` stats for ``directory`` besides the generator's sources."""
-    return (os.path.join(os.fspath(directory), "manifest.json"), os.fspath(DEFAULT_ASSUMPTIONS),
-            os.fspath(DEFAULT_DESIGN))
+    return (
+        os.path.join(os.fspath(directory), "manifest.json"),
+        os.fspath(DEFAULT_ASSUMPTIONS),
+        os.fspath(DEFAULT_DESIGN),
+    )
 
 
 def default_generated() -> Generated:

@@ -64,9 +64,9 @@ import scipy.sparse.csgraph
 
 from ..contract import sampled
 from ..contract.assumptions import DISCRETIZATIONS
+from ..contract.errors import InputError
 from . import exponential, ziggurat
 from .frozen import FrozenDict
-from ..contract.errors import InputError
 
 #: the measured channels (noise and quantization keys)
 CHANNELS = sampled.CHANNELS
@@ -106,7 +106,9 @@ def _number(name, value, low=None, allow_inf=False) -> float:
 
 def _channels(name, given) -> FrozenDict:
     if not isinstance(given, dict):
-        raise InputError(f"{name} = {given!r}; allowed: a dict {{channel: value}} of the channels {', '.join(CHANNELS)}")
+        raise InputError(
+            f"{name} = {given!r}; allowed: a dict {{channel: value}} of the channels {', '.join(CHANNELS)}"
+        )
     out = _zeros()
     for ch, v in given.items():
         if ch not in CHANNELS:
@@ -188,31 +190,50 @@ class Implementation:
         if T is not None:
             T = _number("sample_period", T)
             if T <= 0:
-                raise InputError(f"sample_period = {self.sample_period!r}; allowed: a number > 0 (s), or None for "
-                                 "the continuous loop")
+                raise InputError(
+                    f"sample_period = {self.sample_period!r}; allowed: a number > 0 (s), or None for "
+                    "the continuous loop"
+                )
         if self.discretization not in DISCRETIZATIONS:
-            raise InputError(f"discretization = {self.discretization!r}; allowed: "
-                             f"{', '.join(map(repr, DISCRETIZATIONS))}")
+            raise InputError(
+                f"discretization = {self.discretization!r}; allowed: {', '.join(map(repr, DISCRETIZATIONS))}"
+            )
         delay = _number("delay", self.delay, low=0)
         noise, quant = _channels("noise", self.noise), _channels("quantization", self.quantization)
         lag, lim = _lag(self.actuator_lag), _limits(self.limits)
         for i, key in enumerate(("u1_rate", "u2_rate")):
             if math.isfinite(lim[key]) and lag[i] == 0:
-                raise InputError(f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): "
-                                 "the rate limit acts on the lagged actuator's output")
+                raise InputError(
+                    f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): "
+                    "the rate limit acts on the lagged actuator's output"
+                )
         if T is None:
-            extras = [name for name, on in (
-                ("delay", delay > 0), ("noise", any(v > 0 for v in noise.values())),
-                ("quantization", any(v > 0 for v in quant.values())),
-                ("limits", any(math.isfinite(lim[k]) for k in LIMIT_KEYS))) if on]
+            extras = [
+                name
+                for name, on in (
+                    ("delay", delay > 0),
+                    ("noise", any(v > 0 for v in noise.values())),
+                    ("quantization", any(v > 0 for v in quant.values())),
+                    ("limits", any(math.isfinite(lim[k]) for k in LIMIT_KEYS)),
+                )
+                if on
+            ]
             if extras:
-                raise InputError(f"{', '.join(extras)} given without a sample_period: the continuous loop is the "
-                                 "ideal one; give sample_period (e.g. sample_period = dt, a controller sampled at "
-                                 "every RK4 step)")
+                raise InputError(
+                    f"{', '.join(extras)} given without a sample_period: the continuous loop is the "
+                    "ideal one; give sample_period (e.g. sample_period = dt, a controller sampled at "
+                    "every RK4 step)"
+                )
         elif delay > T * (1 + 1e-9):
             raise InputError(f"delay = {delay!r} is outside [0, sample_period] = [0, {T!r}]")
-        for name, v in (("sample_period", T), ("delay", delay), ("noise", noise), ("quantization", quant),
-                        ("actuator_lag", lag), ("limits", lim)):
+        for name, v in (
+            ("sample_period", T),
+            ("delay", delay),
+            ("noise", noise),
+            ("quantization", quant),
+            ("actuator_lag", lag),
+            ("limits", lim),
+        ):
             object.__setattr__(self, name, v)
 
     def __hash__(self):
@@ -220,8 +241,15 @@ class Implementation:
 
     def key(self) -> tuple:
         """The fields as a tuple of numbers and strings: what makes two implementations the same."""
-        return (self.sample_period, self.discretization, self.delay, tuple(self.noise.values()),
-                tuple(self.quantization.values()), self.actuator_lag, tuple(self.limits.values()))
+        return (
+            self.sample_period,
+            self.discretization,
+            self.delay,
+            tuple(self.noise.values()),
+            tuple(self.quantization.values()),
+            self.actuator_lag,
+            tuple(self.limits.values()),
+        )
 
     @property
     def ideal(self) -> bool:
@@ -248,7 +276,9 @@ class Implementation:
             if any(self.actuator_lag):
                 return "continuous loop, lag tau = " + ", ".join(f"{v:g}" for v in self.actuator_lag) + " s"
             return "continuous (ideal) loop"
-        parts = [f"T_s = {self.sample_period:g} s ({1 / self.sample_period:g} Hz), {self.discretization}"]
+        T = self.sample_period
+        assert T is not None  # not ideal: a period
+        parts = [f"T_s = {T:g} s ({1 / T:g} Hz), {self.discretization}"]
         if self.delay:
             parts.append(f"delay {self.delay:g} s")
         if any(self.actuator_lag):
@@ -267,9 +297,15 @@ class Implementation:
 
     def as_dict(self) -> dict:
         """The fields as plain data (JSON-friendly): ``Implementation(**d)`` gives the object back."""
-        return {"sample_period": self.sample_period, "discretization": self.discretization, "delay": self.delay,
-                "noise": dict(self.noise), "quantization": dict(self.quantization),
-                "actuator_lag": list(self.actuator_lag), "limits": dict(self.limits)}
+        return {
+            "sample_period": self.sample_period,
+            "discretization": self.discretization,
+            "delay": self.delay,
+            "noise": dict(self.noise),
+            "quantization": dict(self.quantization),
+            "actuator_lag": list(self.actuator_lag),
+            "limits": dict(self.limits),
+        }
 
     def replace(self, **keywords) -> Implementation:
         """A copy with the given fields changed (None: unchanged), checked as a new object.
@@ -284,16 +320,18 @@ class Implementation:
         """
         unknown = [k for k in keywords if k not in KEYWORDS]
         if unknown:
-            raise InputError(f"unknown implementation keyword(s) {', '.join(map(repr, unknown))}; allowed: "
-                             f"{', '.join(KEYWORDS)}")
+            raise InputError(
+                f"unknown implementation keyword(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(KEYWORDS)}"
+            )
         changes = {}
         for key, v in keywords.items():
             if v is None:
                 continue
             if key in ("noise", "quantization", "limits"):
                 if not isinstance(v, dict):
-                    raise InputError(f"{key} = {v!r}; allowed: a dict of "
-                                     f"{', '.join(LIMIT_KEYS if key == 'limits' else CHANNELS)}")
+                    raise InputError(
+                        f"{key} = {v!r}; allowed: a dict of {', '.join(LIMIT_KEYS if key == 'limits' else CHANNELS)}"
+                    )
                 v = {**getattr(self, key), **v}
             changes[key] = v
         return dataclasses.replace(self, **changes) if changes else self
@@ -312,22 +350,28 @@ class Implementation:
         T = self.sample_period
         if T is None:
             if any(self.actuator_lag):
-                raise InputError(f"actuator_lag = {self.actuator_lag!r} given without a sample_period: a simulated "
-                                 "continuous loop is the generated one, which has no actuator states; give "
-                                 "sample_period (e.g. sample_period = dt, a controller sampled at every RK4 step)")
+                raise InputError(
+                    f"actuator_lag = {self.actuator_lag!r} given without a sample_period: a simulated "
+                    "continuous loop is the generated one, which has no actuator states; give "
+                    "sample_period (e.g. sample_period = dt, a controller sampled at every RK4 step)"
+                )
             return self
         n = round(T / dt)
         if n < 1 or abs(n * dt - T) > 1e-9 * T:
-            raise InputError(f"sample_period = {T!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 1, 2, ... "
-                             "(choose dt with the scenario's dt, e.g. dt = T_s / n)")
+            raise InputError(
+                f"sample_period = {T!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 1, 2, ... "
+                "(choose dt with the scenario's dt, e.g. dt = T_s / n)"
+            )
         nd = round(self.delay / dt)
         if abs(nd * dt - self.delay) > 1e-9 * max(T, dt):
             raise InputError(f"delay = {self.delay!r} is not a multiple of dt = {dt!r}; allowed: n * dt, n = 0 .. {n}")
         for i, tau in enumerate(self.actuator_lag):
             if tau > 0 and dt / tau > RK4_REAL_LIMIT:
-                raise InputError(f"actuator_lag[{i}] = {tau!r} s is too fast for RK4 at dt = {dt!r}: -dt/tau = "
-                                 f"{-dt / tau:.3g} is outside RK4's stability region (z >= -{RK4_REAL_LIMIT}); use "
-                                 f"dt < {RK4_REAL_LIMIT * tau:.4g} or a slower lag")
+                raise InputError(
+                    f"actuator_lag[{i}] = {tau!r} s is too fast for RK4 at dt = {dt!r}: -dt/tau = "
+                    f"{-dt / tau:.3g} is outside RK4's stability region (z >= -{RK4_REAL_LIMIT}); use "
+                    f"dt < {RK4_REAL_LIMIT * tau:.4g} or a slower lag"
+                )
         return self
 
     @classmethod
@@ -346,13 +390,19 @@ def defaults(design: dict) -> dict:
         "noise": dict(zip(CHANNELS, d["noise_std"])),
         "quantization": dict(zip(CHANNELS, d["quantization"])),
         "actuator_lag": tuple(d["actuator_lag"]),
-        "limits": {"u1_min": d["u1_min"], "u1_max": d["u1_max"], "u2_max": d["u2_max"],
-                   "u1_rate": d["rate_max"][0], "u2_rate": d["rate_max"][1]},
+        "limits": {
+            "u1_min": d["u1_min"],
+            "u1_max": d["u1_max"],
+            "u2_max": d["u2_max"],
+            "u1_rate": d["rate_max"][0],
+            "u2_rate": d["rate_max"][1],
+        },
     }
 
 
-def resolve(design: dict, implementation: Implementation | None = None, keywords: dict | None = None,
-            dt: float | None = None) -> Implementation:
+def resolve(
+    design: dict, implementation: Implementation | None = None, keywords: dict | None = None, dt: float | None = None
+) -> Implementation:
     """The one path from a study's arguments to its checked Implementation.
 
     Parameters
@@ -377,8 +427,10 @@ def resolve(design: dict, implementation: Implementation | None = None, keywords
     elif isinstance(implementation, dict):
         implementation = Implementation(**_known(implementation))
     elif not isinstance(implementation, Implementation):
-        raise InputError(f"implementation = {implementation!r}; allowed: a pvtol.Implementation (or a dict of its "
-                         f"fields {', '.join(KEYWORDS)}), or None for design.toml's [implementation]")
+        raise InputError(
+            f"implementation = {implementation!r}; allowed: a pvtol.Implementation (or a dict of its "
+            f"fields {', '.join(KEYWORDS)}), or None for design.toml's [implementation]"
+        )
     if keywords:
         implementation = implementation.replace(**keywords)
     return implementation if dt is None else implementation.at_step(dt)
@@ -387,15 +439,16 @@ def resolve(design: dict, implementation: Implementation | None = None, keywords
 def _known(d: dict) -> dict:
     unknown = [k for k in d if k not in KEYWORDS]
     if unknown:
-        raise InputError(f"implementation: unknown field(s) {', '.join(map(repr, unknown))}; allowed: "
-                         f"{', '.join(KEYWORDS)}")
+        raise InputError(
+            f"implementation: unknown field(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(KEYWORDS)}"
+        )
     return d
 
 
 def axis_value(impl: Implementation, name: str):
     """The value of the implementation axis ``name`` (one of AXES) in ``impl``: a lag axis is u_1's lag."""
     if name.startswith(NOISE_AXIS):
-        return impl.noise[name[len(NOISE_AXIS):]]
+        return impl.noise[name[len(NOISE_AXIS) :]]
     if name == "actuator_lag":
         return impl.actuator_lag[0]
     if name in AXES:
@@ -410,7 +463,7 @@ def at_axes(impl: Implementation, coords: dict, keywords: dict | None = None) ->
     kw = {k: dict(v) if isinstance(v, dict) else v for k, v in (keywords or {}).items()}
     for name, v in coords.items():
         if name.startswith(NOISE_AXIS) and name in AXES:
-            kw["noise"] = {**kw.get("noise", {}), name[len(NOISE_AXIS):]: v}
+            kw["noise"] = {**kw.get("noise", {}), name[len(NOISE_AXIS) :]: v}
         elif name in AXES:
             kw[name] = v
         else:
@@ -419,8 +472,7 @@ def at_axes(impl: Implementation, coords: dict, keywords: dict | None = None) ->
 
 
 # -- the discrete observer -------------------------------------------------------------------------
-def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T, delay, method: str,
-                      blocks=None) -> tuple:
+def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T, delay, method: str, blocks=None) -> tuple:
     """(Phi, Gamma_m, Gamma_0, Gamma_1) of one period of xo' = A xo + B_m m + B_nu nu (see the module docstring).
 
     m is held over the period; nu is nu_{k-1} over [0, delay) and nu_k over [delay, T). A, B_m, B_nu are
@@ -456,7 +508,7 @@ def discrete_observer(A: np.ndarray, B_m: np.ndarray, B_nu: np.ndarray, T, delay
     return tuple(M[0] for M in out) if single else out
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def observer_blocks(gen, controller: str) -> tuple:
     """The diagonal blocks of a controller's observers, as ``exponential.flows`` takes them: the connected parts
     of the structural pattern of Phi (the manifest's; for adrc 4, 4, 2 and 6 states, one a loop's ESO), in the
@@ -469,7 +521,8 @@ def observer_blocks(gen, controller: str) -> tuple:
     rows, cols = zip(*pat["Phi"])
     n = 1 + max(max(rows), max(cols))
     _, label = scipy.sparse.csgraph.connected_components(
-        scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)), directed=False)
+        scipy.sparse.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)), directed=False
+    )
     out = []
     for members in sorted((np.flatnonzero(label == b) for b in np.unique(label)), key=lambda g: g[0]):
         inside = set(members.tolist())
@@ -479,24 +532,30 @@ def observer_blocks(gen, controller: str) -> tuple:
     return tuple(out)
 
 
-def observer_matrices(gen, controller: str, pm, k) -> tuple:
+def observer_matrices(gen, controller: str, pm, k) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A_o, B_m, B_nu) of the generated ``observer_matrices_<c>`` at (p_model, k); empty for the sliding mode."""
     entry = gen.controller(controller)["sampled"]
     name = entry["observer_matrices_function"]
     if name is None:
         return np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
     out = gen.load(name)(p_model=pm, k=k)
-    return tuple(np.array(out[key], dtype=float) for key in ("A_o", "B_m", "B_nu"))
+    A_o, B_m, B_nu = (np.array(out[key], dtype=float) for key in ("A_o", "B_m", "B_nu"))
+    return A_o, B_m, B_nu
 
 
 def q_vector(gen, controller: str, pm, k, impl: Implementation) -> np.ndarray:
     """The implementation's numbers q of the sampled step (pvtol/contract/sampled.py ``q_layout``)."""
     entry = gen.controller(controller)["sampled"]
     pat = entry["patterns"]
-    out = []
+    out: list[float] = []
     if pat["Phi"]:
-        mats = discrete_observer(*observer_matrices(gen, controller, pm, k), impl.sample_period, impl.delay,
-                                 impl.discretization, observer_blocks(gen, controller))
+        mats = discrete_observer(
+            *observer_matrices(gen, controller, pm, k),
+            impl.sample_period,
+            impl.delay,
+            impl.discretization,
+            observer_blocks(gen, controller),
+        )
         for key, M in zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats):
             on = np.zeros(M.shape, dtype=bool)
             for r, c in pat[key]:
@@ -537,6 +596,8 @@ def step_inputs(impl: Implementation, wind: np.ndarray, n_steps: int, dt: float,
     0 or not, so one run's noise does not depend on which channels are noisy, on
     chunks or on threads.
     """
+    if impl.sample_period is None:
+        raise InputError("step_inputs: the implementation has no sample period (the continuous loop has no schedule)")
     N = round(impl.sample_period / dt)
     D = round(impl.delay / dt)
     d = np.zeros((n_steps, len(sampled.D_ROWS)))

@@ -30,8 +30,10 @@ def split(shorthand: dict, where: str, allowed=SHORTHAND) -> tuple:
     """
     unknown = [k for k in shorthand if k not in allowed]
     if unknown:
-        raise TypeError(f"{where}() got unexpected keyword argument(s) {', '.join(map(repr, unknown))}; its "
-                        f"shorthand keywords are {', '.join(allowed)} (or give scenario= and implementation=)")
+        raise TypeError(
+            f"{where}() got unexpected keyword argument(s) {', '.join(map(repr, unknown))}; its "
+            f"shorthand keywords are {', '.join(allowed)} (or give scenario= and implementation=)"
+        )
     scn = {k: v for k, v in shorthand.items() if k in scenario_mod.KEYWORDS and v is not None}
     impl = {k: v for k, v in shorthand.items() if k in implementation_mod.KEYWORDS and v is not None}
     return scn, impl
@@ -43,8 +45,9 @@ def _defaults(gen) -> tuple:
     return scn, implementation_mod.resolve(gen.design, None, None, scn.dt)
 
 
-def options(gen, scenario, implementation, shorthand: dict, where: str, simulated: bool = True,
-            allowed=SHORTHAND) -> tuple:
+def options(
+    gen, scenario, implementation, shorthand: dict, where: str, simulated: bool = True, allowed=SHORTHAND
+) -> tuple:
     """(Scenario, Implementation) of a study's arguments: resolved, checked, the implementation at the
     scenario's RK4 step where the study simulates (``simulated``).
 

@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..contract.assumptions import hold_error
-from .validation import finite_scalar, step_count
 from ..contract.errors import InputError
+from .validation import finite_scalar, step_count
 
 #: the fields a study takes loose, as a shorthand of its scenario
 KEYWORDS = ("dt", "horizon", "theta0")
@@ -75,8 +75,12 @@ class HeightProfile:
 
     def resolve(self, design: dict) -> HeightProfile:
         """Every field given: design.toml's ``[reference]`` for the None ones."""
-        return HeightProfile(**{n: float(design["reference"][n]) if getattr(self, n) is None else getattr(self, n)
-                                for n in REFERENCE_GAINS})
+        return HeightProfile(
+            **{
+                n: float(design["reference"][n]) if getattr(self, n) is None else getattr(self, n)
+                for n in REFERENCE_GAINS
+            }
+        )
 
 
 @dataclass(frozen=True)
@@ -101,8 +105,10 @@ class Crosswind:
             except (TypeError, ValueError):
                 raise InputError(f"wind.scale = {self.scale!r}; allowed: three amplitudes >= 0 (N, N, N m)") from None
             if len(scale) != 3 or not all(math.isfinite(v) and v >= 0 for v in scale):
-                raise InputError(f"wind.scale = {self.scale!r}; allowed: three finite amplitudes >= 0 (d_x, d_y, "
-                                 "d_alpha in N, N, N m)")
+                raise InputError(
+                    f"wind.scale = {self.scale!r}; allowed: three finite amplitudes >= 0 (d_x, d_y, "
+                    "d_alpha in N, N, N m)"
+                )
             object.__setattr__(self, "scale", scale)
         if self.period is not None:
             period = finite_scalar("wind.period", self.period)
@@ -112,8 +118,10 @@ class Crosswind:
 
     def resolve(self, design: dict) -> Crosswind:
         w = design["wind"]
-        return Crosswind(tuple(w["scale"]) if self.scale is None else self.scale,
-                         float(w["period"]) if self.period is None else self.period)
+        return Crosswind(
+            tuple(w["scale"]) if self.scale is None else self.scale,
+            float(w["period"]) if self.period is None else self.period,
+        )
 
 
 @dataclass(frozen=True)
@@ -153,8 +161,7 @@ class Scenario:
                 if name != "theta0" and v <= 0:
                     raise InputError(f"{name} = {v!r}; allowed: a number > 0 (s)")
                 if name == "theta0" and abs(v) >= math.pi / 2:
-                    raise InputError(f"theta0 = {v!r}: the pendulum must start above the horizontal "
-                                     "(|theta0| < pi/2)")
+                    raise InputError(f"theta0 = {v!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
                 object.__setattr__(self, name, v)
         if not isinstance(self.reference, HeightProfile):
             raise InputError(f"reference = {self.reference!r}; allowed: a pvtol.HeightProfile")
@@ -165,25 +172,30 @@ class Scenario:
         """A copy with the given fields changed (None: unchanged)."""
         unknown = [k for k in keywords if k not in KEYWORDS + ("reference", "wind")]
         if unknown:
-            raise InputError(f"unknown scenario keyword(s) {', '.join(map(repr, unknown))}; allowed: "
-                             f"{', '.join(KEYWORDS + ('reference', 'wind'))}")
+            raise InputError(
+                f"unknown scenario keyword(s) {', '.join(map(repr, unknown))}; allowed: "
+                f"{', '.join(KEYWORDS + ('reference', 'wind'))}"
+            )
         changes = {k: v for k, v in keywords.items() if v is not None}
         return dataclasses.replace(self, **changes) if changes else self
 
     def resolve(self, design: dict) -> Scenario:
         """Every field given (design.toml's for the None ones), the horizon checked against dt."""
         sim = design["simulation"]
-        out = Scenario(dt=float(sim["dt"]) if self.dt is None else self.dt,
-                       horizon=float(sim["horizon"]) if self.horizon is None else self.horizon,
-                       theta0=float(sim["theta0"]) if self.theta0 is None else self.theta0,
-                       reference=self.reference.resolve(design), wind=self.wind.resolve(design))
+        out = Scenario(
+            dt=float(sim["dt"]) if self.dt is None else self.dt,
+            horizon=float(sim["horizon"]) if self.horizon is None else self.horizon,
+            theta0=float(sim["theta0"]) if self.theta0 is None else self.theta0,
+            reference=self.reference.resolve(design),
+            wind=self.wind.resolve(design),
+        )
         step_count(out.dt, out.horizon)
         return out
 
     @property
     def steps(self) -> int:
         """RK4 steps of the horizon (of a resolved scenario)."""
-        return step_count(self.dt, self.horizon)
+        return step_count(self._given("dt"), self._given("horizon"))
 
     def wind_hold(self) -> int:
         """RK4 steps per crosswind sample (of a resolved scenario): the wind period over dt.
@@ -193,27 +205,43 @@ class Scenario:
         ValueError
             If dt does not divide the wind period.
         """
-        why = hold_error(self.dt, self.wind.period)
+        dt, period = self._given("dt"), self._given("wind.period", self.wind.period)
+        why = hold_error(dt, period)
         if why:
             raise InputError(why)
-        return round(self.wind.period / self.dt)
+        return round(period / dt)
 
     def wind_scale(self) -> np.ndarray:
-        return np.asarray(self.wind.scale, dtype=float)
+        return np.asarray(self._given("wind.scale", self.wind.scale), dtype=float)
+
+    def _given(self, name: str, value=None):
+        """A field of a resolved scenario (``resolve``); an InputError where it is still None (design.toml's)."""
+        value = getattr(self, name) if value is None and "." not in name else value
+        if value is None:
+            raise InputError(
+                f"Scenario.{name} is None (design.toml's): resolve the scenario first "
+                "(pvtol.core.scenario.resolve, or Scenario.resolve(design))"
+            )
+        return value
 
     def describe(self) -> str:
         """One line for tables and figure titles (of a resolved scenario)."""
         r = self.reference
-        return (f"{self.horizon:g} s at dt = {self.dt:g} s, theta0 = {self.theta0:g} rad; y_d to {r.A_ref:g} m "
-                f"(c_1 = {r.c_1:g} s, c_2 = {r.c_2:g} s); crosswind scale {', '.join(f'{v:g}' for v in self.wind.scale)}"
-                f" held {self.wind.period:g} s")
+        return (
+            f"{self.horizon:g} s at dt = {self.dt:g} s, theta0 = {self.theta0:g} rad; y_d to {r.A_ref:g} m "
+            f"(c_1 = {r.c_1:g} s, c_2 = {r.c_2:g} s); crosswind scale {', '.join(f'{v:g}' for v in self.wind_scale())}"
+            f" held {self.wind.period:g} s"
+        )
 
     def as_dict(self) -> dict:
         """The fields as plain data (JSON-friendly)."""
-        return {"dt": self.dt, "horizon": self.horizon, "theta0": self.theta0,
-                "reference": dataclasses.asdict(self.reference),
-                "wind": {"scale": None if self.wind.scale is None else list(self.wind.scale),
-                         "period": self.wind.period}}
+        return {
+            "dt": self.dt,
+            "horizon": self.horizon,
+            "theta0": self.theta0,
+            "reference": dataclasses.asdict(self.reference),
+            "wind": {"scale": None if self.wind.scale is None else list(self.wind.scale), "period": self.wind.period},
+        }
 
 
 def resolve(design: dict, scenario: Scenario | None = None, keywords: dict | None = None) -> Scenario:
@@ -245,6 +273,8 @@ def reference_gains(scenario: Scenario | None, gains_override: dict | None) -> d
     over = dict(gains_override or {})
     both = sorted(n for n in set(given) & set(over) if float(over[n]) != given[n])
     if both:
-        raise InputError(f"the reference gain(s) {', '.join(both)} are given by scenario.reference and by "
-                         "gains_override: give them in one place (scenario=Scenario(reference=HeightProfile(...)))")
+        raise InputError(
+            f"the reference gain(s) {', '.join(both)} are given by scenario.reference and by "
+            "gains_override: give them in one place (scenario=Scenario(reference=HeightProfile(...)))"
+        )
     return {**over, **given}

@@ -11,9 +11,9 @@ import numbers
 
 import numpy as np
 
-from .generated import Generated
 from ..contract.assumptions import physical_error
 from ..contract.errors import InputError
+from .generated import Generated
 
 #: At most this many RK4 steps per run (10^4 s at the default dt = 0.01 s).
 MAX_STEPS = 1_000_000
@@ -54,16 +54,19 @@ def wind_seed(seed):
     if seed is None or isinstance(seed, np.random.SeedSequence) or (type(seed) is int and seed >= 0):
         return seed
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise InputError(f"wind_seed = {seed!r}; allowed: None (no wind), an integer >= 0 "
-                         "or a numpy.random.SeedSequence")
+        raise InputError(
+            f"wind_seed = {seed!r}; allowed: None (no wind), an integer >= 0 or a numpy.random.SeedSequence"
+        )
     return int(seed)
 
 
 def check_generated(generated):
     """``generated`` if it is None or a pvtol.Generated; else a ValueError saying how to make one."""
     if generated is not None and not isinstance(generated, Generated):
-        raise InputError(f"generated = {generated!r} is not a pvtol.Generated; "
-                         f"pass pvtol.Generated({str(generated)!r}) (or set PVTOL_GENERATED)")
+        raise InputError(
+            f"generated = {generated!r} is not a pvtol.Generated; "
+            f"pass pvtol.Generated({str(generated)!r}) (or set PVTOL_GENERATED)"
+        )
     return generated
 
 
@@ -80,15 +83,18 @@ def resolve_parameters(gen, parameters) -> np.ndarray:
             p[names.index(key)] = finite_scalar(f"parameter {key}", value)
     else:
         if isinstance(parameters, (str, bytes)):
-            raise InputError(f"parameters = {parameters!r}; allowed: a dict by name or {len(names)} numbers "
-                             f"({', '.join(names)})")
+            raise InputError(
+                f"parameters = {parameters!r}; allowed: a dict by name or {len(names)} numbers ({', '.join(names)})"
+            )
         try:
             arr = np.asarray(parameters, dtype=object)
         except ValueError:
             arr = None
         if arr is None or arr.ndim != 1 or arr.size != len(names):
-            raise InputError(f"parameters = {parameters!r}; allowed: a dict by name or a flat sequence of "
-                             f"{len(names)} numbers ({', '.join(names)})")
+            raise InputError(
+                f"parameters = {parameters!r}; allowed: a dict by name or a flat sequence of "
+                f"{len(names)} numbers ({', '.join(names)})"
+            )
         for key, value in zip(names, arr):
             p[names.index(key)] = finite_scalar(f"parameter {key}", value)
     for key, value in zip(names, p):
@@ -122,8 +128,10 @@ def step_count(dt, horizon) -> int:
         raise InputError(f"horizon = {horizon!r} must be > 0")
     n = round(horizon / dt)
     if n > MAX_STEPS:
-        raise InputError(f"dt = {dt!r} and horizon = {horizon!r} give {n} RK4 steps; at most {MAX_STEPS} "
-                         "are allowed (pvtol.core.validation.MAX_STEPS): use a larger dt or a shorter horizon")
+        raise InputError(
+            f"dt = {dt!r} and horizon = {horizon!r} give {n} RK4 steps; at most {MAX_STEPS} "
+            "are allowed (pvtol.core.validation.MAX_STEPS): use a larger dt or a shorter horizon"
+        )
     if n < 1 or abs(n * dt - horizon) > 1e-9 * max(1.0, horizon):
         raise InputError(f"horizon = {horizon!r} is not a multiple of dt = {dt!r}")
     return n
@@ -137,5 +145,7 @@ def check_memory(what, n_bytes: int, cure: str) -> None:
     """
     if n_bytes > MAX_RUN_BYTES:
         what = what() if callable(what) else what
-        raise InputError(f"{what} needs about {n_bytes / 2**20:.0f} MiB; at most {MAX_RUN_BYTES / 2**20:.0f} MiB "
-                         f"are allowed (pvtol.core.validation.MAX_RUN_BYTES): {cure}")
+        raise InputError(
+            f"{what} needs about {n_bytes / 2**20:.0f} MiB; at most {MAX_RUN_BYTES / 2**20:.0f} MiB "
+            f"are allowed (pvtol.core.validation.MAX_RUN_BYTES): {cure}"
+        )

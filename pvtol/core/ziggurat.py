@@ -62,7 +62,7 @@ class _Words:
 
     def uniform(self, i: int) -> float:
         """U = (u + 1/2) 2^-32 of word i: in (0, 1), exactly."""
-        return (float(self.word(i)) + 0.5) * 2.0 ** -32
+        return (float(self.word(i)) + 0.5) * 2.0**-32
 
 
 def _slow(words: _Words, pos: int, tables) -> tuple[float, int]:
@@ -111,7 +111,7 @@ def standard_normals(bit_generator: np.random.PCG64, count: int, tables) -> np.n
     while filled < count:
         words.ensure(pos + (count - filled))
         take = min(words.next_unsure(pos) - pos, count - filled)  # the sure words up to the next one that is not
-        out[filled:filled + take] = words.x[pos:pos + take]
+        out[filled : filled + take] = words.x[pos : pos + take]
         filled, pos = filled + take, pos + take
         if filled < count:
             out[filled], pos = _slow(words, pos, tables)

@@ -2,19 +2,20 @@
 
 Both paths evaluate the same functions (pvtol/contract/rk4.py): chunks of ``chunk``
 RK4 steps (the manifest's, which ``Generated`` checks against pvtol.contract.rk4.CHUNK)
-as ``trajectory_<c>`` (mapaccum) and ``indices_<c>`` (fold of the monitored step), and the closed-loop outputs as ``signals_<c>`` (map). The
+as ``trajectory_<c>`` (mapaccum) and ``indices_<c>`` (fold of the monitored step), and the closed-loop outputs as
+``signals_<c>`` (map). The
 driver below strings the chunks together for any number of steps; only the
 evaluator of a single function differs between the paths.
 """
 
 from __future__ import annotations
 
-
 import numpy as np
 
-from ..contract import rk4, sampled as sampled_loop
-from ..core.controllers import SAMPLED, designed_on_plant
+from ..contract import rk4
+from ..contract import sampled as sampled_loop
 from ..contract.errors import InputError
+from ..core.controllers import SAMPLED, designed_on_plant
 
 
 class Backend:
@@ -41,7 +42,8 @@ class Backend:
         raise NotImplementedError
 
     def wind(self, u, scale) -> np.ndarray:
-        """The wind d (n x 3) of uniform numbers u (n x 3): generated ``wind_from_uniform`` (derive/control/crosswind.py).
+        """The wind d (n x 3) of uniform numbers u (n x 3): generated ``wind_from_uniform``
+        (derive/control/crosswind.py).
 
         This one evaluates it in the CasADi virtual machine; the compiled path
         runs the C of generated/wind.c. Both give the same bits.
@@ -55,7 +57,8 @@ class Backend:
         return np.ascontiguousarray(np.asarray(d, dtype=float).T)
 
     def output_size(self, controller: str) -> int:
-        """Number of closed-loop outputs y: the manifest's ``output_names`` (``self.gen`` is the backend's Generated)."""
+        """Number of closed-loop outputs y: the manifest's ``output_names`` (``self.gen`` is the backend's
+        Generated)."""
         return len(self.gen.controller(controller)["output_names"])
 
     # -- trajectories ------------------------------------------------------
@@ -69,7 +72,7 @@ class Backend:
         buf = np.empty((self._padded_steps(n_steps) + 1, xa0.size))  # row 0: xa0, row j: state after step j
         buf[0] = xa0
         self._accumulate(ev, n_steps, buf, t, d, p, p_model, k, dt)
-        return buf[1:n_steps + 1]
+        return buf[1 : n_steps + 1]
 
     def _padded_steps(self, n_steps) -> int:
         """``n_steps`` rounded up to whole chunks."""
@@ -123,9 +126,9 @@ class Backend:
         # row j + 1: (state after step j, outputs at sample j, monitor); the row after the last: the final outputs
         buf = np.empty((self._padded_steps(n_steps) + 2, n + n_y + len(rk4.SIGNALS_MONITOR)))
         buf[0, :n] = xa0
-        buf[0, n:n + n_y] = 0.0  # not read
+        buf[0, n : n + n_y] = 0.0  # not read
         start = rk4.initial_monitor(xa0, names)  # in MONITOR order
-        buf[0, n + n_y:] = [start[i] for i in _SIGNALS_FROM_MONITOR]
+        buf[0, n + n_y :] = [start[i] for i in _SIGNALS_FROM_MONITOR]
         self._accumulate(ev, n_steps, buf, t, d, p, p_model, k, dt)  # t[n_steps] too: bound for the last sample
         # the outputs at the last sample: the y of one more step from it (t[n_steps], the wind of the last step),
         # into row n_steps + 1, whose state and monitor are not returned; on the buffers the chunks were bound to,
@@ -133,7 +136,7 @@ class Backend:
         last = self.evaluator(controller, "signals_step", matched)
         last.bind_as(ev)
         last.run([n_steps, n_steps, n_steps - 1, 0, 0, 0, 0], n_steps + 1)
-        return buf[:n_steps + 1, :n], buf[1:n_steps + 2, n:n + n_y], buf[:n_steps + 1, n + n_y:]
+        return buf[: n_steps + 1, :n], buf[1 : n_steps + 2, n : n + n_y], buf[: n_steps + 1, n + n_y :]
 
     def outputs(self, controller, X, t, d, p, p_model, k) -> np.ndarray:
         """Closed-loop outputs y at the samples (rows of X), (m, ny)."""
@@ -208,8 +211,8 @@ def _padded(a, rows):
     if a.shape[0] == 0 or a.shape[0] >= rows:
         return np.ascontiguousarray(a, dtype=float)
     out = np.empty((rows, *a.shape[1:]))  # one copy, whatever the layout of a
-    out[:a.shape[0]] = a
-    out[a.shape[0]:] = a[-1]
+    out[: a.shape[0]] = a
+    out[a.shape[0] :] = a[-1]
     return out
 
 
@@ -236,8 +239,10 @@ def check_buffers(name, arg_names, shapes, arrays) -> list:
             raise InputError(f"{name}: {arg} has shape {a.shape}; expected a 1-D or 2-D buffer")
         if width != nrow or n_rows < ncol:
             want = f"({nrow},)" if ncol == 1 and nrow > 1 else f"(>= {ncol}, {nrow})"
-            raise InputError(f"{name}: {arg} has shape {a.shape}; the function takes {nrow} x {ncol} "
-                             f"values: a buffer of shape {want}")
+            raise InputError(
+                f"{name}: {arg} has shape {a.shape}; the function takes {nrow} x {ncol} "
+                f"values: a buffer of shape {want}"
+            )
         rows.append(n_rows)
     return rows
 
@@ -251,10 +256,10 @@ def check_whole(name, arg_names, shapes, arrays) -> None:
     if len(arrays) != len(shapes):
         raise InputError(f"{name}: {len(arrays) - 1} inputs, expected {len(shapes) - 1}")
     for arg, (nrow, ncol), a in zip(arg_names, shapes, arrays):
-        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
-                and a.size == nrow * ncol):
-            raise InputError(f"{name}: {arg} must be a C-contiguous float64 array of {nrow * ncol} values; "
-                             f"got {_describe(a)}")
+        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.size == nrow * ncol):
+            raise InputError(
+                f"{name}: {arg} must be a C-contiguous float64 array of {nrow * ncol} values; got {_describe(a)}"
+            )
     if not arrays[-1].flags.writeable:
         raise InputError(f"{name}: the array for its output {arg_names[-1]} is read-only")
 
@@ -284,12 +289,16 @@ def check_backend(backend, gen):
     if backend is None:
         return None
     if not isinstance(backend, Backend):
-        raise InputError(f"backend = {backend!r} is not a pvtol.engines.backend.Backend; pass e.g. "
-                         "pvtol.engines.vm.VirtualMachine(generated) or set PVTOL_BACKEND=vm|c")
+        raise InputError(
+            f"backend = {backend!r} is not a pvtol.engines.backend.Backend; pass e.g. "
+            "pvtol.engines.vm.VirtualMachine(generated) or set PVTOL_BACKEND=vm|c"
+        )
     own = backend.gen
     if own is not gen and (own is None or own.directory != gen.directory or own.fingerprint != gen.fingerprint):
         where = "nothing" if own is None else f"{own.directory} (manifest {own.fingerprint[:12]}...)"
-        raise InputError(f"backend {backend.name} was built for {where}, not for the generated/ in use, "
-                         f"{gen.directory} (manifest {gen.fingerprint[:12]}...): build it for that one, "
-                         "e.g. pvtol.engines.backend.default_backend(generated)")
+        raise InputError(
+            f"backend {backend.name} was built for {where}, not for the generated/ in use, "
+            f"{gen.directory} (manifest {gen.fingerprint[:12]}...): build it for that one, "
+            "e.g. pvtol.engines.backend.default_backend(generated)"
+        )
     return backend

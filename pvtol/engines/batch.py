@@ -42,13 +42,13 @@ import warnings
 import numpy as np
 
 from ..contract import kernel_symbols as symbols
+from ..contract.errors import InputError
 from ..core import validation
 from ..core.controllers import SAMPLED, check, compiled_entry, designed_on_plant
 from ..core.implementation import CHANNELS, NOISE_STREAM, Implementation
 from .backend import _f64
-from .toolchain import CompilerUnavailable, address, load_library
 from .seeds import seed_pool, seed_words
-from ..contract.errors import InputError
+from .toolchain import CompilerUnavailable, address, load_library
 
 MATH = ("fast", "exact")
 
@@ -71,8 +71,11 @@ def _load_kernel(src, math: str):
             raise
         with _LOCK:
             if src.name not in _WARNED:
-                warnings.warn(f"pvtol: fast Monte Carlo kernel unavailable ({exc}); using the exact one",
-                              RuntimeWarning, stacklevel=3)
+                warnings.warn(
+                    f"pvtol: fast Monte Carlo kernel unavailable ({exc}); using the exact one",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
                 _WARNED.add(src.name)
         return load_library(src, *_EXACT)
 
@@ -106,7 +109,7 @@ class BatchKernel:
         self._load(controller, info, path, lib, info["tag"])
 
     @classmethod
-    def from_library(cls, gen, controller: str, path, matched: bool = False) -> "BatchKernel":
+    def from_library(cls, gen, controller: str, path, matched: bool = False) -> BatchKernel:
         """The kernel of ``controller`` from a library compiled elsewhere (other flags, say).
 
         It runs every batch itself (no hand-over to the loop designed on the plant).
@@ -117,11 +120,11 @@ class BatchKernel:
         kernel._load(check(gen, controller), info, path, ctypes.CDLL(str(path)), info["tag"])
         return kernel
 
-    def kernel_for(self, p, p_model) -> "BatchKernel":
+    def kernel_for(self, p, p_model) -> BatchKernel:
         """The kernel that runs a batch at p, p_model: this one, or that of the loop designed on the plant."""
         return self._designed_on_plant() if designed_on_plant(p, p_model) else self
 
-    def _designed_on_plant(self) -> "BatchKernel":
+    def _designed_on_plant(self) -> BatchKernel:
         """The kernel of the loop designed on the plant (loaded on first use); this one if it is that, or if
         it was loaded ``from_library`` (it runs every batch itself)."""
         if self.matched or self._gen is None:
@@ -139,8 +142,12 @@ class BatchKernel:
         #: the elementary functions of this build: 'libmvec' or 'libm'
         self.math = name().decode()
         self._f = getattr(lib, info["kernel"])
-        self._f.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 6 + \
-            [ctypes.c_double] + [ctypes.c_void_p] * 2
+        self._f.argtypes = (
+            [ctypes.c_long, ctypes.c_long, ctypes.c_long]
+            + [ctypes.c_void_p] * 6
+            + [ctypes.c_double]
+            + [ctypes.c_void_p] * 2
+        )
         self._f.restype = ctypes.c_int
         self._f_lanes = getattr(lib, info["lanes_kernel"])
         self._f_lanes.argtypes = self._f.argtypes
@@ -149,16 +156,23 @@ class BatchKernel:
         self._seeded = self._uniforms = None
         if code is not None and hasattr(lib, symbols.SEEDED.format(tag=code)):
             self._seeded = getattr(lib, symbols.SEEDED.format(tag=code))
-            self._seeded.argtypes = [ctypes.c_long, ctypes.c_uint64, ctypes.c_void_p, ctypes.c_long, ctypes.c_long,
-                                     ctypes.c_long] + [ctypes.c_void_p] * 5 + [ctypes.c_double] + [ctypes.c_void_p] * 2
+            self._seeded.argtypes = (
+                [ctypes.c_long, ctypes.c_uint64, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long]
+                + [ctypes.c_void_p] * 5
+                + [ctypes.c_double]
+                + [ctypes.c_void_p] * 2
+            )
             self._seeded.restype = ctypes.c_int
             self._uniforms = _uniforms_function(lib, symbols.UNIFORMS.format(tag=code))
         self._lanes_seeded = None
         if code is not None and hasattr(lib, symbols.LANES_SEEDED.format(tag=code)):
             self._lanes_seeded = getattr(lib, symbols.LANES_SEEDED.format(tag=code))
-            self._lanes_seeded.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long,
-                                           ctypes.c_long, ctypes.c_long] + [ctypes.c_void_p] * 5 + \
-                [ctypes.c_double] + [ctypes.c_void_p] * 2
+            self._lanes_seeded.argtypes = (
+                [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_long]
+                + [ctypes.c_void_p] * 5
+                + [ctypes.c_double]
+                + [ctypes.c_void_p] * 2
+            )
             self._lanes_seeded.restype = ctypes.c_int
         self._lib = lib
 
@@ -235,12 +249,16 @@ class BatchKernel:
         -------
         ndarray (runs, n_acc)
         """
-        acc0, t, u, p, p_model, k, scale, out = self._prepared((_f64(u).shape[0],), acc0, t, u, p, p_model, k,
-                                                               scale, hold, out)
+        acc0, t, u, p, p_model, k, scale, out = self._prepared(
+            (_f64(u).shape[0],), acc0, t, u, p, p_model, k, scale, hold, out
+        )
         return self._per_plant(
-            lambda kernel, acc0, u, p, p_model, k, out:
-                kernel._invoke(kernel._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out),
-            (acc0, u, p, p_model, k), out)
+            lambda kernel, acc0, u, p, p_model, k, out: kernel._invoke(
+                kernel._f_lanes, acc0, t, u, p, p_model, k, dt, scale, hold, out
+            ),
+            (acc0, u, p, p_model, k),
+            out,
+        )
 
     def _per_plant(self, call, rows, out):
         """``call(kernel, *rows, out)`` for the rows whose p_model (rows[3]) is not their p (rows[2]) on this
@@ -251,8 +269,9 @@ class BatchKernel:
         if on_plant is self or same.all():
             return call(on_plant, *rows, out)
         for kernel, mask in ((self, ~same), (on_plant, same)):
-            out[mask] = call(kernel, *(np.ascontiguousarray(a[mask]) for a in rows),
-                             np.empty((int(mask.sum()), out.shape[1])))
+            out[mask] = call(
+                kernel, *(np.ascontiguousarray(a[mask]) for a in rows), np.empty((int(mask.sum()), out.shape[1]))
+            )
         return out
 
     def run_lanes_seeded(self, seed, run_index, acc0, t, p, p_model, k, dt, scale, hold=1, out=None) -> np.ndarray:
@@ -278,22 +297,42 @@ class BatchKernel:
         ndarray (runs, n_acc)
         """
         if self._lanes_seeded is None:
-            raise RuntimeError(f"{self.path} has no {symbols.LANES_SEEDED.format(tag='<controller>')}: "
-                               "run `make derive`")
+            raise RuntimeError(
+                f"{self.path} has no {symbols.LANES_SEEDED.format(tag='<controller>')}: run `make derive`"
+            )
         words = _seed_words(seed)
         index = _run_index(run_index)
-        acc0, t, _, p, p_model, k, scale, out = self._prepared(index.shape, acc0, t, None, p, p_model, k, scale, hold,
-                                                               out)
+        acc0, t, _, p, p_model, k, scale, out = self._prepared(
+            index.shape, acc0, t, None, p, p_model, k, scale, hold, out
+        )
         return self._per_plant(
-            lambda kernel, acc0, index, p, p_model, k, out:
-                kernel._invoke_seeded(words, index, acc0, t, p, p_model, k, dt, scale, hold, out),
-            (acc0, index, p, p_model, k), out)
+            lambda kernel, acc0, index, p, p_model, k, out: kernel._invoke_seeded(
+                words, index, acc0, t, p, p_model, k, dt, scale, hold, out
+            ),
+            (acc0, index, p, p_model, k),
+            out,
+        )
 
     def _invoke_seeded(self, words, index, acc0, t, p, p_model, k, dt, scale, hold, out):
         """Call the seeded per-run kernel on inputs checked by ``run_lanes_seeded``."""
         if index.size:
-            _c_call(self._lanes_seeded, index.size, index, words, words.size, t.size, int(hold), acc0, t, p, p_model,
-                    k, float(dt), scale, out)
+            _c_call(
+                self._lanes_seeded,
+                index.size,
+                index,
+                words,
+                words.size,
+                t.size,
+                int(hold),
+                acc0,
+                t,
+                p,
+                p_model,
+                k,
+                float(dt),
+                scale,
+                out,
+            )
         return out
 
     def _call(self, fn, rows, acc0, t, u, p, p_model, k, dt, scale, hold, out):
@@ -305,8 +344,13 @@ class BatchKernel:
         """The inputs as C-contiguous float64, their sizes checked, and ``out`` (made if None)."""
         acc0, t, p, p_model, k, scale = (_f64(a) for a in (acc0, t, p, p_model, k, scale))
         u = None if u is None else _f64(u)  # None: the kernel draws the wind, one row per run of ``rows``
-        for name, a, n, shape in (("acc0", acc0, "acc", rows), ("p", p, "p", rows), ("p_model", p_model, "p_model", rows),
-                                  ("k", k, "k", rows), ("scale", scale, "d", ())):
+        for name, a, n, shape in (
+            ("acc0", acc0, "acc", rows),
+            ("p", p, "p", rows),
+            ("p_model", p_model, "p_model", rows),
+            ("k", k, "k", rows),
+            ("scale", scale, "d", ()),
+        ):
             if a.shape != (*shape, self.sizes[n]):
                 want = f"({', '.join(str(s) for s in (*shape, self.sizes[n]))}{',' if not shape else ''})"
                 what = " (one row per run)" if shape else ""
@@ -318,8 +362,10 @@ class BatchKernel:
             raise InputError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
         n_w = -(-steps // int(hold))
         if u is not None and (u.ndim != 3 or u.shape[1:] != (n_w, self.sizes["d"])):
-            raise InputError(f"u has shape {u.shape}; expected (runs, {n_w}, {self.sizes['d']}) for {steps} steps "
-                             f"and a wind sample every {hold} steps")
+            raise InputError(
+                f"u has shape {u.shape}; expected (runs, {n_w}, {self.sizes['d']}) for {steps} steps "
+                f"and a wind sample every {hold} steps"
+            )
         n_acc = self.sizes["acc"]
         if out is None:
             out = np.empty((runs, n_acc))
@@ -337,10 +383,17 @@ class BatchKernel:
 
     def _checked(self, acc0, t, p, p_model, k, scale, hold):
         acc0, t, p, p_model, k, scale = (_f64(a) for a in (acc0, t, p, p_model, k, scale))
-        for name, a, n in (("acc0", acc0, "acc"), ("p", p, "p"), ("p_model", p_model, "p_model"), ("k", k, "k"),
-                           ("scale", scale, "d")):
+        for name, a, n in (
+            ("acc0", acc0, "acc"),
+            ("p", p, "p"),
+            ("p_model", p_model, "p_model"),
+            ("k", k, "k"),
+            ("scale", scale, "d"),
+        ):
             if a.shape != (self.sizes[n],):
-                raise InputError(f"{name} has shape {a.shape}; the kernel of {self.controller} takes ({self.sizes[n]},)")
+                raise InputError(
+                    f"{name} has shape {a.shape}; the kernel of {self.controller} takes ({self.sizes[n]},)"
+                )
         if t.ndim != 1:
             raise InputError(f"t has shape {t.shape}; expected (steps,)")
         if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
@@ -376,8 +429,12 @@ class BatchKernel:
             raise RuntimeError(f"{self.path} has no {symbols.SEEDED.format(tag='<controller>')}: run `make derive`")
         if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 0:
             raise InputError(f"runs = {runs!r} must be an integer >= 0")
-        if isinstance(first_run, bool) or not isinstance(first_run, (int, np.integer)) or first_run < 0 \
-                or int(first_run) + max(int(runs), 1) > 2 ** 64:
+        if (
+            isinstance(first_run, bool)
+            or not isinstance(first_run, (int, np.integer))
+            or first_run < 0
+            or int(first_run) + max(int(runs), 1) > 2**64
+        ):
             raise InputError(f"first_run = {first_run!r} must be an integer >= 0 with first_run + runs <= 2**64")
         words = _seed_words(seed)
         acc0, t, p, p_model, k, scale = self._checked(acc0, t, p, p_model, k, scale, hold)
@@ -387,8 +444,23 @@ class BatchKernel:
         elif out.shape != (runs, acc0.size) or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise InputError(f"out must be a C-contiguous float64 array of shape {(runs, acc0.size)}")
         if runs:
-            _c_call(self._seeded, runs, int(first_run), words, words.size, t.size, int(hold), acc0, t, p, p_model, k,
-                    float(dt), scale, out)
+            _c_call(
+                self._seeded,
+                runs,
+                int(first_run),
+                words,
+                words.size,
+                t.size,
+                int(hold),
+                acc0,
+                t,
+                p,
+                p_model,
+                k,
+                float(dt),
+                scale,
+                out,
+            )
         return out
 
     def uniforms(self, seed, run, count) -> np.ndarray:
@@ -422,7 +494,7 @@ def _run_index(run_index) -> np.ndarray:
     except TypeError:
         raise InputError(f"run_index = {run_index!r}: expected a 1-D sequence of integers in [0, 2**64)") from None
     for x in values:
-        if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or not 0 <= x < 2 ** 64:
+        if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or not 0 <= x < 2**64:
             raise InputError(f"run_index holds {x!r}: each must be an integer in [0, 2**64)")
     return np.array([int(x) for x in values], dtype=np.uint64)
 
@@ -451,7 +523,7 @@ def _seed_words(seed) -> np.ndarray:
 
 def _call_uniforms(f, seed, run, count) -> np.ndarray:
     words = _seed_words(seed)
-    if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or not 0 <= run < 2 ** 64:
+    if isinstance(run, bool) or not isinstance(run, (int, np.integer)) or not 0 <= run < 2**64:
         raise InputError(f"run = {run!r} must be an integer in [0, 2**64)")
     count = validation.integer("count", count, 0)
     out = np.empty(int(count))
@@ -510,9 +582,16 @@ class SampledBatchKernel:
         #: the elementary functions of this build: 'libmvec' or 'libm'
         self.math = name().decode()
         self._f = getattr(lib, info["kernel"])
-        self._f.argtypes = ([ctypes.c_long] + [ctypes.c_void_p] * 2 + [ctypes.c_long, ctypes.c_void_p]
-                            + [ctypes.c_long] * 5 + [ctypes.c_int] + [ctypes.c_void_p] * 5 + [ctypes.c_double]
-                            + [ctypes.c_void_p] * 3)
+        self._f.argtypes = (
+            [ctypes.c_long]
+            + [ctypes.c_void_p] * 2
+            + [ctypes.c_long, ctypes.c_void_p]
+            + [ctypes.c_long] * 5
+            + [ctypes.c_int]
+            + [ctypes.c_void_p] * 5
+            + [ctypes.c_double]
+            + [ctypes.c_void_p] * 3
+        )
         self._f.restype = ctypes.c_int
         self._lib = lib
 
@@ -550,14 +629,19 @@ class SampledBatchKernel:
         ndarray (runs, n_acc)
         """
         if not isinstance(impl, Implementation) or impl.ideal:
-            raise InputError(f"impl = {impl!r}: expected a sampled Implementation (implementation.resolve with a "
-                             "sample_period)")
+            raise InputError(
+                f"impl = {impl!r}: expected a sampled Implementation (implementation.resolve with a sample_period)"
+            )
         words, index = _seed_words(seed), _run_index(run_index)
         runs = index.size
         acc0, t, p, p_model, kq, scale = (_f64(a) for a in (acc0, t, p, p_model, kq, scale))
-        for name, a, n, shape in (("acc0", acc0, "acc", (runs,)), ("p", p, "p", (runs,)),
-                                  ("p_model", p_model, "p_model", (runs,)), ("kq", kq, "k", (runs,)),
-                                  ("scale", scale, "wind", ())):
+        for name, a, n, shape in (
+            ("acc0", acc0, "acc", (runs,)),
+            ("p", p, "p", (runs,)),
+            ("p_model", p_model, "p_model", (runs,)),
+            ("kq", kq, "k", (runs,)),
+            ("scale", scale, "wind", ()),
+        ):
             if a.shape != (*shape, self.sizes[n]):
                 want = f"({', '.join(str(s) for s in (*shape, self.sizes[n]))}{',' if not shape else ''})"
                 raise InputError(f"{name} has shape {a.shape}; the sampled kernel of {self.controller} takes {want}")
@@ -567,10 +651,15 @@ class SampledBatchKernel:
             raise InputError(f"hold = {hold!r} must be an integer >= 1 (steps per wind sample)")
         dt = float(dt)
         n_sample, n_delay = round(impl.sample_period / dt), round(impl.delay / dt)
-        if n_sample < 1 or abs(n_sample * dt - impl.sample_period) > 1e-9 * impl.sample_period \
-                or abs(n_delay * dt - impl.delay) > 1e-9 * max(impl.sample_period, dt):
-            raise InputError(f"dt = {dt!r}: sample_period = {impl.sample_period!r} and delay = {impl.delay!r} must be "
-                             "multiples of it (implementation.resolve at this dt)")
+        if (
+            n_sample < 1
+            or abs(n_sample * dt - impl.sample_period) > 1e-9 * impl.sample_period
+            or abs(n_delay * dt - impl.delay) > 1e-9 * max(impl.sample_period, dt)
+        ):
+            raise InputError(
+                f"dt = {dt!r}: sample_period = {impl.sample_period!r} and delay = {impl.delay!r} must be "
+                "multiples of it (implementation.resolve at this dt)"
+            )
         std = np.array([impl.noise.get(c, 0.0) for c in CHANNELS], dtype=float)
         if std.size != self.sizes["noise"]:
             raise AssertionError(f"{len(CHANNELS)} noise channels, the kernel maps {self.sizes['noise']}")
@@ -582,8 +671,29 @@ class SampledBatchKernel:
         elif out.shape != (runs, self.sizes["acc"]) or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise InputError(f"out must be a C-contiguous float64 array of shape {(runs, self.sizes['acc'])}")
         if runs:
-            _c_call(self._f, runs, index, words, words.size, stream, stream.size, t.size, int(hold), n_sample, n_delay,
-                    int(impl.noisy), acc0, t, p, p_model, kq, dt, scale, std, out)
+            _c_call(
+                self._f,
+                runs,
+                index,
+                words,
+                words.size,
+                stream,
+                stream.size,
+                t.size,
+                int(hold),
+                n_sample,
+                n_delay,
+                int(impl.noisy),
+                acc0,
+                t,
+                p,
+                p_model,
+                kq,
+                dt,
+                scale,
+                std,
+                out,
+            )
         return out
 
 
@@ -610,8 +720,15 @@ class WindMap:
         self._normals_pool.argtypes = self._uniforms_pool.argtypes
         self._normals_pool.restype = ctypes.c_int
         self._stream = getattr(lib, symbols.STREAM_UNIFORMS)
-        self._stream.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_uint64, ctypes.c_long, ctypes.c_uint32,
-                                 ctypes.c_long, ctypes.c_void_p]
+        self._stream.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_long,
+            ctypes.c_uint64,
+            ctypes.c_long,
+            ctypes.c_uint32,
+            ctypes.c_long,
+            ctypes.c_void_p,
+        ]
         self._stream.restype = ctypes.c_int
         self._lib = lib
 
@@ -640,11 +757,15 @@ class WindMap:
         """(runs, n_words): row r the uniform numbers (w >> 11) 2^-53 of the uint64 words w of
         ``SeedSequence(seed, spawn_key=(first_run + r, stream)).generate_state(n_words, numpy.uint64)``, drawn in C
         (``pvtol_stream_uniforms``): the parameter streams of pvtol.studies.distributions.draw_parameters."""
-        for name, value, lo, hi in (("first_run", first_run, 0, 2 ** 64), ("runs", runs, 0, 2 ** 63),
-                                    ("stream", stream, 0, 2 ** 32), ("n_words", n_words, 0, 2 ** 31)):
+        for name, value, lo, hi in (
+            ("first_run", first_run, 0, 2**64),
+            ("runs", runs, 0, 2**63),
+            ("stream", stream, 0, 2**32),
+            ("n_words", n_words, 0, 2**31),
+        ):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value < hi:
                 raise InputError(f"{name} = {value!r} must be an integer in [{lo}, {hi})")
-        if first_run + max(runs - 1, 0) >= 2 ** 64:
+        if first_run + max(runs - 1, 0) >= 2**64:
             raise InputError(f"runs {first_run} .. {first_run + runs - 1} go past 2**64 - 1")
         words, out = _seed_words(seed), np.empty((int(runs), int(n_words)))
         if out.size:

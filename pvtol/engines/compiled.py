@@ -21,10 +21,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ..contract.errors import InputError
 from ..core.controllers import SAMPLED, check, compiled_entry
 from .backend import Backend, check_buffers, check_rows, check_whole
 from .toolchain import CompilerUnavailable, address, load_library
-from ..contract.errors import InputError
 
 
 def _dense_shape(sp, what) -> tuple:
@@ -99,8 +99,10 @@ class CFunction:
         of them at a time). ``run`` checks each start row against these buffers, as after ``bind``.
         """
         if [r for r, _ in self._shapes] != [r for r, _ in other._shapes]:
-            raise InputError(f"{self.name}: its arguments have rows of {[r for r, _ in self._shapes]} values; "
-                             f"{other.name}'s, of {[r for r, _ in other._shapes]}")
+            raise InputError(
+                f"{self.name}: its arguments have rows of {[r for r, _ in self._shapes]} values; "
+                f"{other.name}'s, of {[r for r, _ in other._shapes]}"
+            )
         self._rows, self._bound, self._base, self._row = other._rows, other._bound, other._base, other._row
         self._last = [n_rows - ncol for (_, ncol), n_rows in zip(self._shapes, self._rows)]
         self._plan = tuple(zip(range(self._n_in), self._base, self._row, self._last))

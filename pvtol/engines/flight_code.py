@@ -40,6 +40,7 @@ import casadi as ca
 import numpy as np
 
 from ..contract import sampled
+from ..contract.errors import InputError
 from ..contract.templates import CTemplate
 from ..core import gains as gains_mod
 from ..core import implementation as implementation_model
@@ -48,7 +49,6 @@ from ..core.scenario import reference_gains
 from ..core.units import UNITS
 from ..core.validation import check_generated, resolve_model_parameters, resolve_parameters
 from .vm import sampled_parts
-from ..contract.errors import InputError
 
 #: the precisions of the exported C: its real type
 PRECISIONS = {"double": "double", "single": "float"}
@@ -63,8 +63,32 @@ _HELPERS = {
 }
 _HELPER_ARGS = {"casadi_sq": 1, "casadi_sign": 1, "casadi_fmin": 2, "casadi_fmax": 2}
 #: the <math.h> functions the generated bodies may call; their float versions end in f
-MATH_FUNCTIONS = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log",
-                  "sqrt", "pow", "floor", "ceil", "fabs", "fmin", "fmax", "fmod", "erf", "log1p", "expm1", "hypot")
+MATH_FUNCTIONS = (
+    "sin",
+    "cos",
+    "tan",
+    "asin",
+    "acos",
+    "atan",
+    "atan2",
+    "sinh",
+    "cosh",
+    "tanh",
+    "exp",
+    "log",
+    "sqrt",
+    "pow",
+    "floor",
+    "ceil",
+    "fabs",
+    "fmin",
+    "fmax",
+    "fmod",
+    "erf",
+    "log1p",
+    "expm1",
+    "hypot",
+)
 #: the rows of the implementation vector q the controller reads (the actuator entries are the plant's)
 CONTROLLER_Q = ("Phi", "Gamma_m", "Gamma_0", "Gamma_1", "quantization")
 #: the build flags the library is verified with (tests/test_flight_code.py)
@@ -130,8 +154,12 @@ def _body(fn: ca.Function, real: str, prefix: str) -> tuple:
     cg = ca.CodeGenerator(f"{prefix}tmp.c", {"casadi_real": real, "with_header": False})
     cg.add(fn)
     code = cg.dump()
-    m = re.search(r"static int casadi_f0\(const casadi_real\*\* arg, casadi_real\*\* res, casadi_int\* iw, "
-                  r"casadi_real\* w, int mem\) \{\n(.*?)\n  return 0;\n\}\n", code, re.S)
+    m = re.search(
+        r"static int casadi_f0\(const casadi_real\*\* arg, casadi_real\*\* res, casadi_int\* iw, "
+        r"casadi_real\* w, int mem\) \{\n(.*?)\n  return 0;\n\}\n",
+        code,
+        re.S,
+    )
     if m is None:
         raise AssertionError(f"CasADi's C of {fn.name()} does not have the expected form (casadi_f0)")
     body = m.group(1)
@@ -164,7 +192,7 @@ def _helper_code(helpers, real: str, prefix: str) -> str:
             code = re.sub(r"\b(fmin|fmax)\(", r"\1f(", code)
         args = "x" if _HELPER_ARGS[h] == 1 else "x, y"
         params = ", ".join(f"{prefix}real {a}" for a in args.split(", "))
-        out.append(f"static {prefix}real {prefix}{h[len('casadi_'):]}({params}) {{ {code} }}")
+        out.append(f"static {prefix}real {prefix}{h[len('casadi_') :]}({params}) {{ {code} }}")
     return "\n".join(out)
 
 
@@ -176,8 +204,12 @@ def _observer_entries(om: ca.Function, pat: dict, prefix: str) -> ca.Function:
     """
     args = [ca.SX.sym(om.name_in(i), om.sparsity_in(i)) for i in range(om.n_in())]
     A, Bm, Bnu = om(*args)
-    rows = [A[r, c] for r, c in pat["Phi"]] + [Bm[r, c] for r, c in pat["Gamma_m"]] + [
-        Bnu[r, c] for r, c in pat["Gamma_0"]] + [Bnu[r, c] for r, c in pat["Gamma_1"]]
+    rows = (
+        [A[r, c] for r, c in pat["Phi"]]
+        + [Bm[r, c] for r, c in pat["Gamma_m"]]
+        + [Bnu[r, c] for r, c in pat["Gamma_0"]]
+        + [Bnu[r, c] for r, c in pat["Gamma_1"]]
+    )
     return ca.Function(f"{prefix}observer_entries", args, [ca.vertcat(*rows)])
 
 
@@ -213,7 +245,7 @@ def _controller_reads(parts, fn) -> list:
     dep = np.array(ca.DM(ca.jacobian(out, k_sym).sparsity(), 1)).sum(axis=0) > 0
     read, i = [], parts.n_k
     for name, n in layout:
-        if n and dep[i:i + n].any():
+        if n and dep[i : i + n].any():
             read.append(name)
         i += n
     return read
@@ -229,11 +261,24 @@ def _array(values, real) -> str:
 
 
 def _comment_list(names, units=True) -> str:
-    return "\n".join(f" *   [{i}] {n}" + (f" ({UNITS[n]})" if units and n in UNITS else "") for i, n in enumerate(names))
+    return "\n".join(
+        f" *   [{i}] {n}" + (f" ({UNITS[n]})" if units and n in UNITS else "") for i, n in enumerate(names)
+    )
 
 
-def export(controller="adrc", sample_period=None, out="flight", *, implementation=None, scenario=None,
-           precision="double", gains_override=None, model_parameters=None, generated=None, **shorthand) -> Export:
+def export(
+    controller="adrc",
+    sample_period=None,
+    out="flight",
+    *,
+    implementation=None,
+    scenario=None,
+    precision="double",
+    gains_override=None,
+    model_parameters=None,
+    generated=None,
+    **shorthand,
+) -> Export:
     """Write the sampled controller as a self-contained C99 library (the flight code of issue 25).
 
     Writes ``out/pvtol_<c>.h``, ``out/pvtol_<c>.c`` (``<c>``: the controller's name with ``-``
@@ -295,15 +340,26 @@ def export(controller="adrc", sample_period=None, out="flight", *, implementatio
         raise InputError(f"precision = {precision!r}; allowed: {', '.join(map(repr, PRECISIONS))}")
     real = PRECISIONS[precision]
     # no RK4 grid: the flight computer's period is any T_s > 0 (the simulation checks its own dt against it)
-    _, impl = options(gen, scenario, implementation, {**shorthand, "sample_period": sample_period}, "export",
-                      simulated=False, allowed=implementation_model.KEYWORDS)
+    _, impl = options(
+        gen,
+        scenario,
+        implementation,
+        {**shorthand, "sample_period": sample_period},
+        "export",
+        simulated=False,
+        allowed=implementation_model.KEYWORDS,
+    )
     if impl.sample_period is None:
-        raise InputError("sample_period: none given, and the implementation (design.toml's [implementation] by "
-                         "default) has none (the continuous loop); the flight code runs at a sample period: give "
-                         "one, e.g. 0.01")
+        raise InputError(
+            "sample_period: none given, and the implementation (design.toml's [implementation] by "
+            "default) has none (the continuous loop); the flight code runs at a sample period: give "
+            "one, e.g. 0.01"
+        )
     if impl.discretization not in EXPORTABLE_DISCRETIZATIONS:
-        raise InputError(f"discretization = {impl.discretization!r} cannot be exported; allowed: "
-                         + ", ".join(map(repr, EXPORTABLE_DISCRETIZATIONS)))
+        raise InputError(
+            f"discretization = {impl.discretization!r} cannot be exported; allowed: "
+            + ", ".join(map(repr, EXPORTABLE_DISCRETIZATIONS))
+        )
     pm = resolve_model_parameters(gen, model_parameters, resolve_parameters(gen, None))
     k = gains_mod.gain_vector(gen, controller, pm, reference_gains(scenario, gains_override))
     info = gen.controller(controller)
@@ -323,7 +379,8 @@ def export(controller="adrc", sample_period=None, out="flight", *, implementatio
         om = gen.load(entry["observer_matrices_function"])
         shapes = [om.size_out(i) for i in range(om.n_out())]
         if shapes != [(parts.n_o, parts.n_o), (parts.n_o, parts.n_m), (parts.n_o, parts.n_nu)] or any(
-                om.sparsity_out(i).nnz() != r * c for i, (r, c) in enumerate(shapes)):
+            om.sparsity_out(i).nnz() != r * c for i, (r, c) in enumerate(shapes)
+        ):
             raise AssertionError(f"{om.name()} does not give dense A_o, B_m, B_nu of the observer's sizes")
         entries = _observer_entries(om, entry["patterns"], P)
         om_body, om_math, om_helpers = _body(entries, real, P)
@@ -341,12 +398,19 @@ def export(controller="adrc", sample_period=None, out="flight", *, implementatio
     if len(pm_names) != fn.size1_in("p_model"):
         raise AssertionError("the law's p_model has not the manifest's parameters")
     pat = entry["patterns"]
-    if has_obs and ([offsets[n] for n in ("Gamma_m", "Gamma_0", "Gamma_1")] != [
-            offsets["Phi"] + len(pat["Phi"]), offsets["Phi"] + len(pat["Phi"]) + len(pat["Gamma_m"]),
-            offsets["Phi"] + len(pat["Phi"]) + len(pat["Gamma_m"]) + len(pat["Gamma_0"])]
-            or om.size1_in(1) > parts.n_k):
-        raise AssertionError("the discrete observer's rows of q are not contiguous (Phi, Gamma_m, Gamma_0, "
-                             "Gamma_1), or the observer matrices read more than the gains: init writes them in place")
+    if has_obs and (
+        [offsets[n] for n in ("Gamma_m", "Gamma_0", "Gamma_1")]
+        != [
+            offsets["Phi"] + len(pat["Phi"]),
+            offsets["Phi"] + len(pat["Phi"]) + len(pat["Gamma_m"]),
+            offsets["Phi"] + len(pat["Phi"]) + len(pat["Gamma_m"]) + len(pat["Gamma_0"]),
+        ]
+        or om.size1_in(1) > parts.n_k
+    ):
+        raise AssertionError(
+            "the discrete observer's rows of q are not contiguous (Phi, Gamma_m, Gamma_0, "
+            "Gamma_1), or the observer matrices read more than the gains: init writes them in place"
+        )
 
     blocks = [rows.tolist() for rows, _ in implementation_model.observer_blocks(gen, controller)] if has_obs else [[0]]
     starts = np.cumsum([0] + [len(b) for b in blocks]).tolist()
@@ -354,57 +418,116 @@ def export(controller="adrc", sample_period=None, out="flight", *, implementatio
     def pattern_array(key):
         return ", ".join(f"{r}, {c}" for r, c in pat[key]) or "0"
 
-    defaults = {"k": k.tolist(), "p_model": pm.tolist(), "sample_period": impl.sample_period, "delay": impl.delay,
-                "quantization": [impl.quantization[c] for c in implementation_model.CHANNELS]}
+    defaults = {
+        "k": k.tolist(),
+        "p_model": pm.tolist(),
+        "sample_period": impl.sample_period,
+        "delay": impl.delay,
+        "quantization": [impl.quantization[c] for c in implementation_model.CHANNELS],
+    }
     macros = "\n".join(
         [f"#define {U}K_{n.upper()} {i}" for i, n in enumerate(info["gain_names"])]
         + [f"#define {U}P_{n.upper()} {i}" for i, n in enumerate(pm_names)]
         + [f"#define {U}Z_{n.upper()} {i}" for i, n in enumerate(z_names)]
         + [f"#define {U}Y_{n.upper()} {i}" for i, n in enumerate(y_names)]
-        + [f"#define {U}XO_{n.upper()} {i}" for i, n in enumerate(entry["observer_names"])])
+        + [f"#define {U}XO_{n.upper()} {i}" for i, n in enumerate(entry["observer_names"])]
+    )
     # each template's values, every one of them used (CTemplate.fill): those of all three, of the header and the
     # source both, of the header, of the source
     names = dict(P=P, U=U, c=cn, controller=controller)
     both = dict(casadi=ca.__version__, n_o=parts.n_o, n_o_arr=max(parts.n_o, 1), n_nu_arr=max(parts.n_nu, 1))
     header = dict(
-        real=real, precision=precision, manifest=gen.manifest.get("manifest_sha256", "")[:16],
-        n_k=parts.n_k, n_pm=len(pm_names), n_z=parts.n_z, n_y=parts.n_y, n_nu=parts.n_nu, n_kq=n_kq,
-        discretization=impl.discretization, math_list=", ".join(math_used) or "none",
-        sample_period=repr(impl.sample_period), delay=repr(impl.delay),
-        macros=macros, gain_list=_comment_list(info["gain_names"]), pm_list=_comment_list(pm_names),
-        z_list=_comment_list(z_names), y_list=_comment_list(y_names),
+        real=real,
+        precision=precision,
+        manifest=gen.manifest.get("manifest_sha256", "")[:16],
+        n_k=parts.n_k,
+        n_pm=len(pm_names),
+        n_z=parts.n_z,
+        n_y=parts.n_y,
+        n_nu=parts.n_nu,
+        n_kq=n_kq,
+        discretization=impl.discretization,
+        math_list=", ".join(math_used) or "none",
+        sample_period=repr(impl.sample_period),
+        delay=repr(impl.delay),
+        macros=macros,
+        gain_list=_comment_list(info["gain_names"]),
+        pm_list=_comment_list(pm_names),
+        z_list=_comment_list(z_names),
+        y_list=_comment_list(y_names),
         xo_list=_comment_list(entry["observer_names"]) or " *   (none: this law has no observer)",
         n_channels=len(implementation_model.CHANNELS),
     )
     source = dict(
-        n_m=parts.n_m, has_obs=int(has_obs), helpers=_helper_code(helpers, real, P), law_body=law_body,
+        n_m=parts.n_m,
+        has_obs=int(has_obs),
+        helpers=_helper_code(helpers, real, P),
+        law_body=law_body,
         om_body=om_body or "  (void)arg; (void)res;",
-        d_k=_array(k, real), d_pm=_array(pm, real), d_T=_literal(impl.sample_period, real),
-        d_delay=_literal(impl.delay, real), d_quant=_array(defaults["quantization"], real),
-        n_phi=len(pat["Phi"]), n_gm=len(pat["Gamma_m"]), n_g0=len(pat["Gamma_0"]), n_g1=len(pat["Gamma_1"]),
-        pat_phi=pattern_array("Phi"), pat_gm=pattern_array("Gamma_m"), pat_g0=pattern_array("Gamma_0"),
-        pat_g1=pattern_array("Gamma_1"), off_phi=offsets["Phi"], off_quant=offsets["quantization"],
+        d_k=_array(k, real),
+        d_pm=_array(pm, real),
+        d_T=_literal(impl.sample_period, real),
+        d_delay=_literal(impl.delay, real),
+        d_quant=_array(defaults["quantization"], real),
+        n_phi=len(pat["Phi"]),
+        n_gm=len(pat["Gamma_m"]),
+        n_g0=len(pat["Gamma_0"]),
+        n_g1=len(pat["Gamma_1"]),
+        pat_phi=pattern_array("Phi"),
+        pat_gm=pattern_array("Gamma_m"),
+        pat_g0=pattern_array("Gamma_0"),
+        pat_g1=pattern_array("Gamma_1"),
+        off_phi=offsets["Phi"],
+        off_quant=offsets["quantization"],
         zoh=int(impl.discretization == "zoh"),
-        nb_max=max(len(b) for b in blocks), n_blocks=len(blocks), blk=", ".join(str(i) for b in blocks for i in b),
+        nb_max=max(len(b) for b in blocks),
+        n_blocks=len(blocks),
+        blk=", ".join(str(i) for b in blocks for i in b),
         blk_start=", ".join(map(str, starts)),
     )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = {"header": out / f"pvtol_{cn}.h", "source": out / f"pvtol_{cn}.c",
-             "interface": out / f"pvtol_{cn}.md", "example": out / f"example_{cn}.c", "meta": out / f"pvtol_{cn}.json"}
+    files = {
+        "header": out / f"pvtol_{cn}.h",
+        "source": out / f"pvtol_{cn}.c",
+        "interface": out / f"pvtol_{cn}.md",
+        "example": out / f"example_{cn}.c",
+        "meta": out / f"pvtol_{cn}.json",
+    }
     files["header"].write_text(_fill("flight.in.h", **names, **both, **header))
     files["source"].write_text(_fill("flight.in.c", **names, **both, **source))
     files["example"].write_text(_fill("example.in.c", **names))
-    meta = {"controller": controller, "c_name": cn, "prefix": P, "precision": precision, "real": real,
-            "discretization": impl.discretization, "defaults": defaults, "gain_names": list(info["gain_names"]),
-            "model_parameter_names": pm_names, "measurement_names": z_names, "signal_names": y_names,
-            "observer_names": list(entry["observer_names"]), "nu_names": list(entry["nu_names"]),
-            "sizes": {"k": parts.n_k, "p_model": len(pm_names), "z": parts.n_z, "y": parts.n_y, "xo": parts.n_o,
-                      "nu": parts.n_nu, "kq": n_kq},
-            "q_layout": [[n, c] for n, c in sampled.q_layout(entry)], "math_functions": math_used,
-            "operations": {"step": operation_counts(fn),
-                           "init_observer": operation_counts(entries) if has_obs else {"total": 0}},
-            "manifest_sha256": gen.manifest.get("manifest_sha256")}
+    meta = {
+        "controller": controller,
+        "c_name": cn,
+        "prefix": P,
+        "precision": precision,
+        "real": real,
+        "discretization": impl.discretization,
+        "defaults": defaults,
+        "gain_names": list(info["gain_names"]),
+        "model_parameter_names": pm_names,
+        "measurement_names": z_names,
+        "signal_names": y_names,
+        "observer_names": list(entry["observer_names"]),
+        "nu_names": list(entry["nu_names"]),
+        "sizes": {
+            "k": parts.n_k,
+            "p_model": len(pm_names),
+            "z": parts.n_z,
+            "y": parts.n_y,
+            "xo": parts.n_o,
+            "nu": parts.n_nu,
+            "kq": n_kq,
+        },
+        "q_layout": [[n, c] for n, c in sampled.q_layout(entry)],
+        "math_functions": math_used,
+        "operations": {
+            "step": operation_counts(fn),
+            "init_observer": operation_counts(entries) if has_obs else {"total": 0},
+        },
+        "manifest_sha256": gen.manifest.get("manifest_sha256"),
+    }
     files["meta"].write_text(json.dumps(meta, indent=1) + "\n")
     files["interface"].write_text(_interface(meta, impl, entry, q_names))
     return Export(out, files, meta)
@@ -420,18 +543,29 @@ def _interface(meta: dict, impl, entry, q_names) -> str:
     full_state = meta["sizes"]["z"] > len(implementation_model.CHANNELS)
     rows = "\n".join(f"| {i} | `{n}` | {_unit(n)} |" for i, n in enumerate(meta["measurement_names"]))
     ys = "\n".join(f"| {i} | `{n}` | {_unit(n)} |" for i, n in enumerate(meta["signal_names"]))
-    gains_rows = "\n".join(f"| {i} | `{n}` | {v!r} | {_unit(n)} |"
-                           for i, (n, v) in enumerate(zip(meta["gain_names"], meta["defaults"]["k"])))
-    pm_rows = "\n".join(f"| {i} | `{n}` | {v!r} | {_unit(n)} |" for i, (n, v) in
-                        enumerate(zip(meta["model_parameter_names"], meta["defaults"]["p_model"])))
+    gains_rows = "\n".join(
+        f"| {i} | `{n}` | {v!r} | {_unit(n)} |"
+        for i, (n, v) in enumerate(zip(meta["gain_names"], meta["defaults"]["k"]))
+    )
+    pm_rows = "\n".join(
+        f"| {i} | `{n}` | {v!r} | {_unit(n)} |"
+        for i, (n, v) in enumerate(zip(meta["model_parameter_names"], meta["defaults"]["p_model"]))
+    )
     xo = ", ".join(f"`{n}`" for n in meta["observer_names"]) or "none (the sliding mode has no observer)"
-    zoh_note = ("- The zero-order hold: init computes its matrix exponentials itself (scaling and squaring of a "
-                "Taylor series,\n  block by block), so its coefficients agree with the simulation's to the "
-                "exponential's\n  conditioning, not bit for bit (docs/implementing.md).\n"
-                if meta["discretization"] == "zoh" and meta["sizes"]["xo"] else "")
-    meas = ("the **full plant state** (the sliding-mode law (A4)-(A5) reads positions and velocities; "
-            "noise and quantization apply to the first four)" if full_state else "the four measured positions")
-    return f"""# `{P}*`: the sampled `{c}` controller ({meta['precision']} precision)
+    zoh_note = (
+        "- The zero-order hold: init computes its matrix exponentials itself (scaling and squaring of a "
+        "Taylor series,\n  block by block), so its coefficients agree with the simulation's to the "
+        "exponential's\n  conditioning, not bit for bit (docs/implementing.md).\n"
+        if meta["discretization"] == "zoh" and meta["sizes"]["xo"]
+        else ""
+    )
+    meas = (
+        "the **full plant state** (the sliding-mode law (A4)-(A5) reads positions and velocities; "
+        "noise and quantization apply to the first four)"
+        if full_state
+        else "the four measured positions"
+    )
+    return f"""# `{P}*`: the sampled `{c}` controller ({meta["precision"]} precision)
 
 Generated by `pvtol export` from the symbolic design (pvtol/contract/sampled.py
 `controller_step`, CasADi {ca.__version__}); the same operations as
@@ -439,7 +573,7 @@ Generated by `pvtol export` from the symbolic design (pvtol/contract/sampled.py
 
 ## Calls
 - `int {P}init({P}controller *ctl, const {P}params *params)`: checks the parameters,
-  computes the discrete observer ({meta['discretization']}) and resets the state; 0 on success,
+  computes the discrete observer ({meta["discretization"]}) and resets the state; 0 on success,
   a negative `{P.upper()}E_*` code naming the bad parameter otherwise (the state is then unusable).
   `&{P}default_params` holds the exported defaults; copy it, change entries, pass the copy.
 - `void {P}reset({P}controller *ctl)`: back to the first sample (observer state 0, no earlier input).
@@ -449,7 +583,7 @@ Generated by `pvtol export` from the symbolic design (pvtol/contract/sampled.py
   computation delay the defaults assume, {impl.delay!r} s).
 
 Everything lives in the caller's `{P}controller`: no heap, no global or static mutable state;
-several instances run side by side. It needs `<math.h>` only ({', '.join(meta['math_functions']) or 'none'}).
+several instances run side by side. It needs `<math.h>` only ({", ".join(meta["math_functions"]) or "none"}).
 
 ## Inputs z, in this order ({meas})
 | index | name | unit |
@@ -472,7 +606,7 @@ u2_max), lags and rate limits are the plant's. `out->signals` (the flight log), 
 
 ## Parameters (`{P}params`, defaults)
 Sample period T_s = {impl.sample_period!r} s, delay = {impl.delay!r} s, quantization steps
-{meta['defaults']['quantization']} of ({', '.join(implementation_model.CHANNELS)}) (0: none).
+{meta["defaults"]["quantization"]} of ({", ".join(implementation_model.CHANNELS)}) (0: none).
 
 | index | gain | default | unit |
 |---|---|---|---|
@@ -484,7 +618,7 @@ Sample period T_s = {impl.sample_period!r} s, delay = {impl.delay!r} s, quantiza
 
 ## What the controller assumes
 - It is called exactly every T_s (the sample period of its parameters), with t advancing by T_s;
-  the observers are discretized for that period ({meta['discretization']}): another rate needs another
+  the observers are discretized for that period ({meta["discretization"]}): another rate needs another
   `params.sample_period` at init.
 - The input it computed at sample k acts from t_k + delay to t_(k+1) + delay (the observer is fed
   that input: (1 - delay/T_s) nu_k + (delay/T_s) nu_(k-1)).
@@ -492,5 +626,5 @@ Sample period T_s = {impl.sample_period!r} s, delay = {impl.delay!r} s, quantiza
   flat output, hover thrust); gains the design computes from the model (the sliding surfaces' LQR)
   are in the gains: change them together.
 - The measurements are rounded to the quantization steps (after their noise), as in the simulation.
-- Its rows of the implementation vector: {', '.join(n for n in q_names if n in CONTROLLER_Q)}.
+- Its rows of the implementation vector: {", ".join(n for n in q_names if n in CONTROLLER_Q)}.
 {zoh_note}"""

@@ -8,6 +8,7 @@ draws itself where no compiler is at hand.
 from __future__ import annotations
 
 import numpy as np
+
 from ..contract.errors import InputError
 
 

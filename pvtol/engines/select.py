@@ -5,11 +5,11 @@ from __future__ import annotations
 import os
 import warnings
 
+from ..contract.errors import InputError
 from .backend import Backend
 from .compiled import compiled_backend
 from .toolchain import CompilerUnavailable
 from .vm import VirtualMachine
-from ..contract.errors import InputError
 
 _FALLBACK_WARNED = False
 

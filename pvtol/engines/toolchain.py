@@ -30,16 +30,24 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from ..contract.errors import InputError
 
+from ..contract.errors import InputError
 
 #: Compiler flags. No -ffast-math and no FMA contraction (-ffp-contract=off), so that
 #: every operation rounds as in the CasADi VM and results are equal; -march=native
 #: (the cache key names the machine) and -O3 are measurably faster (make bench);
 #: hidden visibility (the API keeps CasADi's export attribute) lets helpers inline.
 #: ``cflags()`` is what is compiled with: these, with -march from $PVTOL_MARCH.
-CFLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared",
-          "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+CFLAGS = (
+    "-O3",
+    "-march=native",
+    "-ffp-contract=off",
+    "-fno-math-errno",
+    "-fPIC",
+    "-shared",
+    "-fvisibility=hidden",
+    "-DGCC_HASCLASSVISIBILITY",
+)
 
 #: The environment variable that sets -march, and the values it takes (default: native)
 MARCH_ENV = "PVTOL_MARCH"
@@ -48,11 +56,45 @@ MARCHES = ("native", "x86-64", "x86-64-v2", "x86-64-v3", "x86-64-v4")
 #: /proc/cpuinfo flags each x86-64 level needs (the psABI's levels; a CPU without them stops with SIGILL)
 _LEVEL_FLAGS = {
     "x86-64-v2": ("cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3"),
-    "x86-64-v3": ("cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3",
-                  "avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"),
-    "x86-64-v4": ("cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3",
-                  "avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave",
-                  "avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"),
+    "x86-64-v3": (
+        "cx16",
+        "lahf_lm",
+        "popcnt",
+        "sse4_1",
+        "sse4_2",
+        "ssse3",
+        "avx",
+        "avx2",
+        "bmi1",
+        "bmi2",
+        "f16c",
+        "fma",
+        "abm",
+        "movbe",
+        "xsave",
+    ),
+    "x86-64-v4": (
+        "cx16",
+        "lahf_lm",
+        "popcnt",
+        "sse4_1",
+        "sse4_2",
+        "ssse3",
+        "avx",
+        "avx2",
+        "bmi1",
+        "bmi2",
+        "f16c",
+        "fma",
+        "abm",
+        "movbe",
+        "xsave",
+        "avx512f",
+        "avx512bw",
+        "avx512cd",
+        "avx512dq",
+        "avx512vl",
+    ),
 }
 
 
@@ -78,13 +120,16 @@ def march() -> str:
     if value == "native":
         return value
     if platform.machine() not in ("x86_64", "AMD64"):
-        raise InputError(f"{MARCH_ENV}={value!r}: an x86-64 level, but this machine is {platform.machine()}; "
-                         f"use {MARCH_ENV}=native")
+        raise InputError(
+            f"{MARCH_ENV}={value!r}: an x86-64 level, but this machine is {platform.machine()}; use {MARCH_ENV}=native"
+        )
     flags = _cpu_flags()
     missing = [f for f in _LEVEL_FLAGS.get(value, ()) if flags is not None and f not in flags]
     if missing:
-        raise InputError(f"{MARCH_ENV}={value!r}: this CPU lacks {', '.join(missing)}, which {value} needs "
-                         f"(its code would stop with an illegal instruction); allowed here: a lower level or native")
+        raise InputError(
+            f"{MARCH_ENV}={value!r}: this CPU lacks {', '.join(missing)}, which {value} needs "
+            f"(its code would stop with an illegal instruction); allowed here: a lower level or native"
+        )
     return value
 
 
@@ -178,8 +223,11 @@ def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "", reb
     version = _version(cc)
     flags = cflags()  # -march from $PVTOL_MARCH: in the key, so that builds for two targets never share a library
     data = b"\0".join(_sources(source))
-    key = hashlib.sha256(b"\0".join([data, cc.encode(), version.encode(), " ".join([*flags, *extra, *libs]).encode(),
-                                      _machine().encode()]))
+    key = hashlib.sha256(
+        b"\0".join(
+            [data, cc.encode(), version.encode(), " ".join([*flags, *extra, *libs]).encode(), _machine().encode()]
+        )
+    )
     out_dir = cache_dir() / key.hexdigest()[:24]
     lib = out_dir / f"{source.stem}{variant}.so"
     check = lib.with_name(lib.name + ".sha256")
@@ -188,16 +236,20 @@ def compile_source(source: Path, extra=(), libs=("-lm",), variant: str = "", reb
             try:
                 if check.read_text().strip() == _digest(lib):
                     return lib
-                warnings.warn(f"pvtol: the cached {lib} does not match its checksum (corrupted); compiling it again",
-                              RuntimeWarning, stacklevel=2)
+                warnings.warn(
+                    f"pvtol: the cached {lib} does not match its checksum (corrupted); compiling it again",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
             except OSError:
                 pass  # no checksum (or unreadable): compile again
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
         except OSError as exc:
-            raise CompilerUnavailable(f"the compile cache {out_dir} is not writable ({exc}); set PVTOL_CACHE_DIR") \
-                from None
+            raise CompilerUnavailable(
+                f"the compile cache {out_dir} is not writable ({exc}); set PVTOL_CACHE_DIR"
+            ) from None
         os.close(fd)
         try:
             proc = subprocess.run([cc, *flags, *extra, str(source), "-o", tmp, *libs], capture_output=True, text=True)
@@ -225,8 +277,9 @@ def load_library(source: Path, extra=(), libs=("-lm",), variant: str = ""):
     try:
         return path, ctypes.CDLL(str(path))
     except OSError as exc:
-        warnings.warn(f"pvtol: the cached {path} cannot be loaded ({exc}); compiling it again",
-                      RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            f"pvtol: the cached {path} cannot be loaded ({exc}); compiling it again", RuntimeWarning, stacklevel=2
+        )
     path = compile_source(source, extra, libs, variant, rebuild=True)
     try:
         return path, ctypes.CDLL(str(path))

@@ -38,11 +38,11 @@ class _VMEvaluator:
         for a, r, (nr, nc) in zip(self.inputs, rows, self.shapes):
             flat = a.reshape(-1)
             width = a.shape[1] if a.ndim == 2 else 1
-            args.append(flat[r * width:r * width + nr * nc].reshape((nr, nc), order="F"))
+            args.append(flat[r * width : r * width + nr * nc].reshape((nr, nc), order="F"))
         res = np.asarray(self.fn(*args), dtype=float).reshape(-1, order="F")
         flat = self.out.reshape(-1)
         width = self.out.shape[1] if self.out.ndim == 2 else 1
-        flat[out_row * width:out_row * width + res.size] = res
+        flat[out_row * width : out_row * width + res.size] = res
 
 
 class VirtualMachine(Backend):
@@ -61,15 +61,18 @@ class VirtualMachine(Backend):
             sim = self.gen.design["simulation"]
             if matched == SAMPLED:
                 parts = sampled_parts(self.gen, controller)
-                names = sampled.state_names(self.gen.controller(controller)["state_names"][:parts.n_plant],
-                                            parts.entry)
-                self._fns[key] = sampled.functions(parts, tag(self.gen, controller), names, sim["position_bound"],
-                                                   sim["rate_bound"])
+                names = sampled.state_names(
+                    self.gen.controller(controller)["state_names"][: parts.n_plant], parts.entry
+                )
+                self._fns[key] = sampled.functions(
+                    parts, tag(self.gen, controller), names, sim["position_bound"], sim["rate_bound"]
+                )
                 return self._fns[key]
             cl = self.gen.load(function_name(self.gen, controller, matched))
             names = self.gen.controller(controller)["state_names"]
-            self._fns[key] = rk4.functions(cl, tag(self.gen, controller, matched), names, sim["position_bound"],
-                                           sim["rate_bound"])
+            self._fns[key] = rk4.functions(
+                cl, tag(self.gen, controller, matched), names, sim["position_bound"], sim["rate_bound"]
+            )
         return self._fns[key]
 
     def evaluator(self, controller, role, matched=False):
@@ -82,7 +85,13 @@ def sampled_parts(gen, controller) -> sampled.Parts:
     entry = info["sampled"]
     n_plant = gen.plant_states(controller)
     reads = entry["reads"]
-    if list(info["state_names"][:len(reads)]) != list(reads):
+    if list(info["state_names"][: len(reads)]) != list(reads):
         raise AssertionError(f"the sampled law of {controller} reads {reads}, not the first plant states")
-    return sampled.Parts(gen.load("plant_ode"), gen.load(entry["law_function"]), gen.load(entry["integrands_function"]),
-                         entry, n_plant, len(info["gain_names"]))
+    return sampled.Parts(
+        gen.load("plant_ode"),
+        gen.load(entry["law_function"]),
+        gen.load(entry["integrands_function"]),
+        entry,
+        n_plant,
+        len(info["gain_names"]),
+    )

@@ -6,14 +6,23 @@ import numpy as np
 
 from ..core import gains
 from ..core import implementation as implementation_model
-from ..core.options import options
 from ..core.controllers import check, function_name
+from ..core.options import options
 from . import sampled_analysis
 from .equilibrium import hover_equilibrium, jacobian
 
 
-def analyze(controller="adrc", *, implementation=None, scenario=None, parameters=None, model_parameters=None,
-            gains_override=None, generated=None, **shorthand) -> dict:
+def analyze(
+    controller="adrc",
+    *,
+    implementation=None,
+    scenario=None,
+    parameters=None,
+    model_parameters=None,
+    gains_override=None,
+    generated=None,
+    **shorthand,
+) -> dict:
     """Closed-loop eigenvalues at hover: of the continuous loop, or of the sampled-data loop at its samples.
 
     For the ADRC variants: the eigenvalues of the Jacobian of the whole closed
@@ -97,22 +106,42 @@ def analyze(controller="adrc", *, implementation=None, scenario=None, parameters
 
     gen = check_generated(generated) or default_generated()
     check(gen, controller)
-    scn, impl = options(gen, scenario, implementation, shorthand, "analyze", simulated=False,
-                        allowed=("dt",) + implementation_model.KEYWORDS)
+    scn, impl = options(
+        gen,
+        scenario,
+        implementation,
+        shorthand,
+        "analyze",
+        simulated=False,
+        allowed=("dt",) + implementation_model.KEYWORDS,
+    )
     p = resolve_parameters(gen, parameters)
     pm = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, pm, gains_override)
-    out = {"controller": controller, "parameters": p.tolist(), "model_parameters": pm.tolist(),
-           "equilibrium": None, "residual": 0.0, "reason": "", "provenance": provenance(gen, controller, p, pm, k),
-           "implementation": impl.as_dict()}
+    out = {
+        "controller": controller,
+        "parameters": p.tolist(),
+        "model_parameters": pm.tolist(),
+        "equilibrium": None,
+        "residual": 0.0,
+        "reason": "",
+        "provenance": provenance(gen, controller, p, pm, k),
+        "implementation": impl.as_dict(),
+    }
     if impl.sample_period is not None or any(impl.lagged):
         return _implementation(gen, controller, p, pm, k, impl, out)
     ev, method, eq = hover_eigenvalues(gen, controller, p, pm, k)
     if eq is not None:
         out["residual"] = eq.residual
         if not eq.found:
-            return {**out, "method": eq.method, "eigenvalues": [], "max_real": float("nan"), "stable": None,
-                    "reason": eq.reason}
+            return {
+                **out,
+                "method": eq.method,
+                "eigenvalues": [],
+                "max_real": float("nan"),
+                "stable": None,
+                "reason": eq.reason,
+            }
         out["equilibrium"] = eq.x.tolist()
     ev = ev[np.lexsort((ev.imag, ev.real))]
     max_real = float(ev.real.max())
@@ -147,39 +176,67 @@ def rk4_verdict(ev, dt: float, bound: float) -> dict:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if (rk4_amplification(stable * mid) <= 1.0).all() else (lo, mid)
     top = float(np.abs(ev).max()) * dt if ev.size else 0.0
-    return {"dt": float(dt), "stable": bool(not stable.size or (rk4_amplification(stable * dt) <= 1.0).all()),
-            "max_abs_lambda_dt": top, "accurate": bool(top <= bound), "bound": bound,
-            "largest_stable_dt": float(lo) if stable.size else float("inf")}
+    return {
+        "dt": float(dt),
+        "stable": bool(not stable.size or (rk4_amplification(stable * dt) <= 1.0).all()),
+        "max_abs_lambda_dt": top,
+        "accurate": bool(top <= bound),
+        "bound": bound,
+        "largest_stable_dt": float(lo) if stable.size else float("inf"),
+    }
 
 
 def _implementation(gen, controller, p, pm, k, impl, out) -> dict:
     """analyze() of the implementation model's linear loop (pvtol.studies.sampled_analysis)."""
     sampled_analysis.linearizable(gen, controller)
     setting = impl
-    used = {"sample_period": setting.sample_period, "delay": setting.delay,
-            "discretization": setting.discretization if setting.sample_period is not None else None,
-            "actuator_lag": list(setting.actuator_lag)}
+    used = {
+        "sample_period": setting.sample_period,
+        "delay": setting.delay,
+        "discretization": setting.discretization if setting.sample_period is not None else None,
+        "actuator_lag": list(setting.actuator_lag),
+    }
     eq = hover_equilibrium(gen, controller, p, pm, k)
     out = {**out, **used, "residual": eq.residual}
     discrete = setting.sample_period is not None
     if not eq.found:
-        empty = ({"spectral_radius": float("nan"), "equivalent_abscissa": float("nan")} if discrete
-                 else {"max_real": float("nan")})
-        return {**out, "method": eq.method, "eigenvalues": [], **empty, "stable": None, "reason": eq.reason,
-                "states": 0}
+        empty = (
+            {"spectral_radius": float("nan"), "equivalent_abscissa": float("nan")}
+            if discrete
+            else {"max_real": float("nan")}
+        )
+        return {
+            **out,
+            "method": eq.method,
+            "eigenvalues": [],
+            **empty,
+            "stable": None,
+            "reason": eq.reason,
+            "states": 0,
+        }
     ev, M = sampled_analysis.eigen(gen, controller, eq.x, p, pm, k, setting)
     ev = ev[np.lexsort((ev.imag, ev.real))]
     lags = ", ".join(f"tau_u{i + 1} = {v:g} s" for i, v in enumerate(setting.actuator_lag) if v > 0)
     where = f"at the hover equilibrium ({eq.method})"
-    res = {**out, "equilibrium": eq.x.tolist(), "eigenvalues": [[float(z.real), float(z.imag)] for z in ev],
-           "states": int(M.shape[0])}
+    res = {
+        **out,
+        "equilibrium": eq.x.tolist(),
+        "eigenvalues": [[float(z.real), float(z.imag)] for z in ev],
+        "states": int(M.shape[0]),
+    }
     if discrete:
         rho = float(np.abs(ev).max())
-        res["method"] = (f"eigenvalues of the sampled-data loop at its samples, T_s = {setting.sample_period:g} s, "
-                         f"delay {setting.delay:g} s, {setting.discretization} observers"
-                         + (f", actuators {lags}" if lags else "") + f", {where}; plant held exactly (expm)")
-        res.update(spectral_radius=rho, stable=bool(rho < 1),
-                   equivalent_abscissa=float(np.log(rho) / setting.sample_period) if rho > 0 else float("-inf"))
+        res["method"] = (
+            f"eigenvalues of the sampled-data loop at its samples, T_s = {setting.sample_period:g} s, "
+            f"delay {setting.delay:g} s, {setting.discretization} observers"
+            + (f", actuators {lags}" if lags else "")
+            + f", {where}; plant held exactly (expm)"
+        )
+        res.update(
+            spectral_radius=rho,
+            stable=bool(rho < 1),
+            equivalent_abscissa=float(np.log(rho) / setting.sample_period) if rho > 0 else float("-inf"),
+        )
         return res
     max_real = float(ev.real.max())
     res["method"] = f"eigenvalues of the continuous loop with its actuators ({lags}), {where}"
@@ -201,8 +258,7 @@ def hover_eigenvalues(gen, controller, p, pm, k) -> tuple:
         for key in ("A_eq_h", "A_eq_theta"):
             e = np.linalg.eigvals(np.array(sd[key]))
             ev.extend(np.delete(e, np.argmin(np.abs(e))))
-        return (np.array(ev), "equivalent-control dynamics on sigma_y = 0 and sigma = 0 (smc_sliding_dynamics)",
-                None)
+        return (np.array(ev), "equivalent-control dynamics on sigma_y = 0 and sigma = 0 (smc_sliding_dynamics)", None)
     eq = hover_equilibrium(gen, controller, p, pm, k)
     if not eq.found:
         return None, eq.method, eq
@@ -211,8 +267,10 @@ def hover_eigenvalues(gen, controller, p, pm, k) -> tuple:
         method = f"eigenvalues of {name} (plant and observers at hover, the zero state)"
     else:
         A = jacobian(gen, controller, eq.x, p, pm, k)
-        method = (f"eigenvalues of the Jacobian of {function_name(gen, controller)} at its hover equilibrium "
-                  f"({eq.method}; residual {eq.residual:.2g})")
+        method = (
+            f"eigenvalues of the Jacobian of {function_name(gen, controller)} at its hover equilibrium "
+            f"({eq.method}; residual {eq.residual:.2g})"
+        )
     return np.linalg.eigvals(A), method, eq
 
 
@@ -237,21 +295,35 @@ def provenance(gen, controller, p, pm, k, gains_file=None) -> dict:
     """
     names = gen.parameter_names()
     m = gen.manifest
-    return {"manifest_sha256": m["manifest_sha256"], "assumptions_sha256": m["assumptions_sha256"],
-            "design_sha256": m["design_sha256"], "generated": str(gen.directory), "controller": controller,
-            "parameters": dict(zip(names, map(float, p))), "model_parameters": dict(zip(names, map(float, pm))),
-            "gains": dict(zip(gen.controller(controller)["gain_names"], map(float, k))),
-            "gains_file": None if gains_file is None else str(gains_file)}
+    return {
+        "manifest_sha256": m["manifest_sha256"],
+        "assumptions_sha256": m["assumptions_sha256"],
+        "design_sha256": m["design_sha256"],
+        "generated": str(gen.directory),
+        "controller": controller,
+        "parameters": dict(zip(names, map(float, p))),
+        "model_parameters": dict(zip(names, map(float, pm))),
+        "gains": dict(zip(gen.controller(controller)["gain_names"], map(float, k))),
+        "gains_file": None if gains_file is None else str(gains_file),
+    }
 
 
 def provenance_line(prov) -> str:
     """One line of text for a ``provenance`` dict (or a list of them, of one generated/ and plant)."""
     provs = prov if isinstance(prov, list) else [prov]
     first = provs[0]
-    short = ", ".join(f"{key.removesuffix('_sha256')} {first[key][:12]}"
-                      for key in ("manifest_sha256", "assumptions_sha256", "design_sha256"))
+    short = ", ".join(
+        f"{key.removesuffix('_sha256')} {first[key][:12]}"
+        for key in ("manifest_sha256", "assumptions_sha256", "design_sha256")
+    )
     plant = ", ".join(f"{n}={v:.6g}" for n, v in first["parameters"].items())
-    model = ("the plant's" if first["model_parameters"] == first["parameters"] else
-             ", ".join(f"{n}={v:.6g}" for n, v in first["model_parameters"].items()))
+    model = (
+        "the plant's"
+        if first["model_parameters"] == first["parameters"]
+        else ", ".join(f"{n}={v:.6g}" for n, v in first["model_parameters"].items())
+    )
     gains = "; ".join(f"{q.get('variant', q['controller'])}: {q['gains_file'] or 'design.toml'}" for q in provs)
-    return f"provenance: {short} (sha256 prefixes, from generated/manifest.json); plant {plant}; model {model}; gains {gains}"
+    return (
+        f"provenance: {short} (sha256 prefixes, from generated/manifest.json); plant {plant}; model {model}; "
+        f"gains {gains}"
+    )

@@ -46,8 +46,14 @@ def dt_convergence(controllers=None, dts=DTS, wind_seeds=(None, 1), generated=No
         for c in controllers:
             for dt in dts:
                 r = simulate(c, wind_seed=seed, dt=dt, generated=gen)
-                rows.append({"controller": c, "wind": "no-wind" if seed is None else f"wind-seed-{seed}",
-                             "dt": float(dt), **{k: r.metrics[k] for k in metric_keys(gen, c)}})
+                rows.append(
+                    {
+                        "controller": c,
+                        "wind": "no-wind" if seed is None else f"wind-seed-{seed}",
+                        "dt": float(dt),
+                        **{k: r.metrics[k] for k in metric_keys(gen, c)},
+                    }
+                )
     return rows
 
 
@@ -82,8 +88,9 @@ def rankings(rows, generated=None) -> list:
                 sel.sort(key=lambda r: (r["diverged"], r[index]))
                 orders[dt] = [r["controller"] for r in sel]
             first = next(iter(orders.values()))
-            out.append({"wind": wind, "index": index, "orders": orders,
-                        "holds": all(o == first for o in orders.values())})
+            out.append(
+                {"wind": wind, "index": index, "orders": orders, "holds": all(o == first for o in orders.values())}
+            )
     return out
 
 
@@ -98,15 +105,24 @@ def format_table(rows, generated=None) -> str:
     keys = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    lines = [keys] + [["-" if r.get(k) is None else f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k])
-                       for k in keys] for r in rows]
+    lines = [keys] + [
+        ["-" if r.get(k) is None else f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys]
+        for r in rows
+    ]
     widths = [max(len(line[i]) for line in lines) for i in range(len(keys))]
     text = "\n".join("  ".join(c.rjust(w) for c, w in zip(line, widths)) for line in lines)
     text += "\n\nrankings of the common indices (best first; a diverged run ranks last):\n"
     for r in rankings(rows, generated):
         orders = {tuple(o) for o in r["orders"].values()}
-        verdict = "holds at every dt" if r["holds"] else "CHANGES with dt: " + "; ".join(
-            f"dt = {dt:g}: {' < '.join(o)}" for dt, o in r["orders"].items())
-        text += f"  {r['wind']:>12}  {r['index']:>13}: " + (" < ".join(next(iter(orders))) + ", " if r["holds"]
-                                                           else "") + verdict + "\n"
+        verdict = (
+            "holds at every dt"
+            if r["holds"]
+            else "CHANGES with dt: " + "; ".join(f"dt = {dt:g}: {' < '.join(o)}" for dt, o in r["orders"].items())
+        )
+        text += (
+            f"  {r['wind']:>12}  {r['index']:>13}: "
+            + (" < ".join(next(iter(orders))) + ", " if r["holds"] else "")
+            + verdict
+            + "\n"
+        )
     return text

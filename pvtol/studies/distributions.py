@@ -121,8 +121,7 @@ def parse(name: str, spec) -> Distribution:
     elif isinstance(spec, (tuple, list)):
         parts = list(spec)
     else:
-        raise InputError(f"parameter {name} = {spec!r}: not a number or a distribution; allowed: a number, "
-                         f"{allowed}")
+        raise InputError(f"parameter {name} = {spec!r}: not a number or a distribution; allowed: a number, {allowed}")
     where = f"parameter {name} = {spec!r}"
     if len(parts) != 3 or not isinstance(parts[0], str):
         raise InputError(f"{where}: expected a distribution KIND and two numbers; allowed: {allowed}")
@@ -152,8 +151,11 @@ def parse(name: str, spec) -> Distribution:
     lo = dist.support[0]  # every physical rule is a lower bound (> 0 or >= 0)
     why = physical_error(name, lo)
     if why:
-        what = ("its lower bound lo" if kind == "uniform" else
-                f"mean - {TRUNCATION:g} std (normals are truncated to mean +- {TRUNCATION:g} std)")
+        what = (
+            "its lower bound lo"
+            if kind == "uniform"
+            else f"mean - {TRUNCATION:g} std (normals are truncated to mean +- {TRUNCATION:g} std)"
+        )
         raise InputError(f"{where}: draws would not be physical: {what} = {lo!r}; {why}")
     return dist
 
@@ -193,9 +195,10 @@ def stream_uniforms(seed: int, runs, n_words: int) -> np.ndarray:
     Row r holds the first 53 bits, as a double in [0, 1), of each uint64 word of
     ``SeedSequence(seed, spawn_key=(runs[r], STREAM)).generate_state(n_words, numpy.uint64)``.
     """
-    words = np.stack([np.random.SeedSequence(seed, spawn_key=(i, STREAM)).generate_state(n_words, np.uint64)
-                      for i in runs])
-    return (words >> np.uint64(11)).astype(float) * 2.0 ** -53
+    words = np.stack(
+        [np.random.SeedSequence(seed, spawn_key=(i, STREAM)).generate_state(n_words, np.uint64) for i in runs]
+    )
+    return (words >> np.uint64(11)).astype(float) * 2.0**-53
 
 
 def draw_parameters(names, p, dists: dict, seed: int, runs, backend=None) -> np.ndarray:

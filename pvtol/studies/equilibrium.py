@@ -35,7 +35,7 @@ undefined) correction: "no equilibrium" with that reason.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
@@ -76,7 +76,7 @@ class Equilibrium:
     reason: str = ""
 
 
-@lru_cache(maxsize=None)
+@cache
 def hover_rhs(gen, controller):
     """The hover problem in symbols: (x, params, xdot, n_p) with params = (p, p_model, k).
 
@@ -92,14 +92,13 @@ def hover_rhs(gen, controller):
     return x, ca.vertcat(p, pm, k), f, int(p.numel() + pm.numel())
 
 
-@lru_cache(maxsize=None)
+@cache
 def _functions(gen, controller):
     """(residual F(x, p, p_model, k), Jacobian dF/dx, Newton solver) of the hover problem, built once."""
     x, params, f, _ = hover_rhs(gen, controller)
     F = ca.Function("hover_residual", [x, params], [f], ["x", "params"], ["xdot"])
     J = ca.Function("hover_jacobian", [x, params], [ca.jacobian(f, x)], ["x", "params"], ["A"])
-    solver = ca.rootfinder("hover", "newton", F, {"abstol": TOLERANCE, "max_iter": MAX_ITER,
-                                                  "error_on_fail": False})
+    solver = ca.rootfinder("hover", "newton", F, {"abstol": TOLERANCE, "max_iter": MAX_ITER, "error_on_fail": False})
     return F, J, solver
 
 
@@ -186,12 +185,18 @@ def hover_equilibrium(gen, controller, p, p_model, k, x0=None) -> Equilibrium:
 def no_equilibrium(residual: float, correction: float, x) -> str:
     """Why Newton's method found no hover equilibrium, from its residual and its next correction there."""
     size = float(np.max(np.abs(x))) if np.all(np.isfinite(x)) else float("inf")
-    why = ("the state is not finite" if not np.isfinite(size) else
-           "the Jacobian is singular there" if not np.isfinite(correction) else
-           f"its next correction {correction:.3g} exceeds {STEP_TOLERANCE:g} (1 + max |x|) = "
-           f"{STEP_TOLERANCE * (1 + size):.3g}")
-    return (f"no hover equilibrium: Newton's method did not converge from the zero state in {MAX_ITER} "
-            f"iterations (residual {residual:.3g} > {TOLERANCE:g}, and {why})")
+    why = (
+        "the state is not finite"
+        if not np.isfinite(size)
+        else "the Jacobian is singular there"
+        if not np.isfinite(correction)
+        else f"its next correction {correction:.3g} exceeds {STEP_TOLERANCE:g} (1 + max |x|) = "
+        f"{STEP_TOLERANCE * (1 + size):.3g}"
+    )
+    return (
+        f"no hover equilibrium: Newton's method did not converge from the zero state in {MAX_ITER} "
+        f"iterations (residual {residual:.3g} > {TOLERANCE:g}, and {why})"
+    )
 
 
 def jacobian(gen, controller, x, p, p_model, k) -> np.ndarray:

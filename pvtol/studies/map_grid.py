@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from ..contract.assumptions import physical_error
+from ..contract.errors import InputError
 from ..core import gains, implementation
 from ..core.implementation import Implementation
 from ..core.units import unit
-from ..contract.errors import InputError
 
 VARY = ("both", "plant", "model")
 #: the axes of the implementation model a linear map takes (actuator_lag: the same lag for both inputs)
@@ -195,8 +195,14 @@ class StabilityMap:
             w = csv.writer(fh)
             w.writerow(head)
             for idx in np.ndindex(self.values.shape):
-                w.writerow([*(repr(float(g[idx])) for g in grids), repr(float(self.values[idx])),
-                            bool(self.stable[idx]), self.reason[idx]])
+                w.writerow(
+                    [
+                        *(repr(float(g[idx])) for g in grids),
+                        repr(float(self.values[idx])),
+                        bool(self.stable[idx]),
+                        self.reason[idx],
+                    ]
+                )
         return path
 
     def to_dataframe(self):
@@ -205,28 +211,45 @@ class StabilityMap:
         import pandas as pd
 
         grids = np.meshgrid(*self.axes.values(), indexing="ij")
-        df = pd.DataFrame({**{n: g.ravel() for n, g in zip(self.axes, grids)}, self.quantity: self.values.ravel(),
-                           "stable": self.stable.ravel(), "reason": self.reason.ravel()})
+        df = pd.DataFrame(
+            {
+                **{n: g.ravel() for n, g in zip(self.axes, grids)},
+                self.quantity: self.values.ravel(),
+                "stable": self.stable.ravel(),
+                "reason": self.reason.ravel(),
+            }
+        )
         df.attrs["units"] = {c: u for c in df.columns if (u := (self.unit if c == self.quantity else unit(c)))}
         return df
 
     def to_json(self) -> dict:
         """Axes (with units), nominal point, crossings and boundaries, counts."""
-        return {"controller": self.controller, "vary": self.vary, "method": self.method, "index": self.index,
-                "quantity": self.quantity, "unit": self.unit,
-                "axes": {n: [float(v) for v in a] for n, a in self.axes.items()},
-                "axis_units": {n: unit(n) for n in self.axes},
-                "nominal": self.nominal, "crossings": self.crossings,
-                "implementation": None if self.implementation is None else self.implementation.as_dict(),
-                "options": self.options, "boundaries": self.boundaries,
-                "stable_fraction": float(self.stable.mean()),
-                "no_value": int(np.isnan(self.values).sum())}
+        return {
+            "controller": self.controller,
+            "vary": self.vary,
+            "method": self.method,
+            "index": self.index,
+            "quantity": self.quantity,
+            "unit": self.unit,
+            "axes": {n: [float(v) for v in a] for n, a in self.axes.items()},
+            "axis_units": {n: unit(n) for n in self.axes},
+            "nominal": self.nominal,
+            "crossings": self.crossings,
+            "implementation": None if self.implementation is None else self.implementation.as_dict(),
+            "options": self.options,
+            "boundaries": self.boundaries,
+            "stable_fraction": float(self.stable.mean()),
+            "no_value": int(np.isnan(self.values).sum()),
+        }
 
     def __repr__(self) -> str:
         shape = " x ".join(str(a.size) for a in self.axes.values())
-        return (f"StabilityMap({self.controller}, {shape} over {', '.join(self.axes)}"
-                + (f", vary={self.vary}" if self.vary else "") + f": {self.quantity}, stable at "
-                f"{int(self.stable.sum())} of {self.values.size})")
+        return (
+            f"StabilityMap({self.controller}, {shape} over {', '.join(self.axes)}"
+            + (f", vary={self.vary}" if self.vary else "")
+            + f": {self.quantity}, stable at "
+            f"{int(self.stable.sum())} of {self.values.size})"
+        )
 
 
 def _with_unit(name: str, u: str | None) -> str:
@@ -234,10 +257,12 @@ def _with_unit(name: str, u: str | None) -> str:
 
 
 def no_linear_effect(name) -> str:
-    return (f"axis {name!r}: {name.split('_')[0]} has no effect on a linear analysis (the loop linearized at "
-            "hover sees no measurement noise, no quantization and no inactive limit); study it by simulation: "
-            "pvtol.simulate(..., sample_period=..., noise={channel: std}), or in a nonlinear map "
-            "(pvtol.nonlinear_map) over noise_std_<channel>")
+    return (
+        f"axis {name!r}: {name.split('_')[0]} has no effect on a linear analysis (the loop linearized at "
+        "hover sees no measurement noise, no quantization and no inactive limit); study it by simulation: "
+        "pvtol.simulate(..., sample_period=..., noise={channel: std}), or in a nonlinear map "
+        "(pvtol.nonlinear_map) over noise_std_<channel>"
+    )
 
 
 def check_axes(gen, controller, axes, vary, nonlinear=False) -> tuple:
@@ -256,22 +281,34 @@ def check_axes(gen, controller, axes, vary, nonlinear=False) -> tuple:
         elif name in IMPLEMENTATION_AXES or (nonlinear and name in NONLINEAR_IMPLEMENTATION_AXES):
             kinds[name] = "implementation"
         elif nonlinear and name.startswith(implementation.NOISE_AXIS):
-            raise InputError(f"axis {name!r}: unknown noise channel {name[len(implementation.NOISE_AXIS):]!r}; "
-                             f"allowed: {', '.join(NONLINEAR_IMPLEMENTATION_AXES)}")
+            raise InputError(
+                f"axis {name!r}: unknown noise channel {name[len(implementation.NOISE_AXIS) :]!r}; "
+                f"allowed: {', '.join(NONLINEAR_IMPLEMENTATION_AXES)}"
+            )
         elif name.startswith(NO_LINEAR_EFFECT):
-            raise InputError(no_linear_effect(name) if not nonlinear else
-                             f"axis {name!r} is not an axis of a map; the implementation axes are "
-                             f"{', '.join(implementation.AXES)} (set quantization and limits in implementation=)")
+            raise InputError(
+                no_linear_effect(name)
+                if not nonlinear
+                else f"axis {name!r} is not an axis of a map; the implementation axes are "
+                f"{', '.join(implementation.AXES)} (set quantization and limits in implementation=)"
+            )
         elif name == "theta0":
             if not nonlinear:
-                raise InputError("axis 'theta0' (the initial pendulum angle) needs a nonlinear map: "
-                                 "pvtol.nonlinear_map (CLI: --index and --runs)")
+                raise InputError(
+                    "axis 'theta0' (the initial pendulum angle) needs a nonlinear map: "
+                    "pvtol.nonlinear_map (CLI: --index and --runs)"
+                )
             kinds[name] = "initial"
         else:
-            raise InputError(f"axis {name!r} is neither a parameter ({', '.join(pnames)}) nor a gain of "
-                             f"{controller} ({', '.join(gnames)})"
-                             + (f", nor theta0, nor one of {', '.join(implementation.AXES)}" if nonlinear else
-                                f", nor one of {', '.join(IMPLEMENTATION_AXES)}"))
+            raise InputError(
+                f"axis {name!r} is neither a parameter ({', '.join(pnames)}) nor a gain of "
+                f"{controller} ({', '.join(gnames)})"
+                + (
+                    f", nor theta0, nor one of {', '.join(implementation.AXES)}"
+                    if nonlinear
+                    else f", nor one of {', '.join(IMPLEMENTATION_AXES)}"
+                )
+            )
         try:
             v = np.asarray(values, dtype=float).ravel()
         except (TypeError, ValueError):
@@ -289,16 +326,24 @@ def check_axes(gen, controller, axes, vary, nonlinear=False) -> tuple:
             low_ok = v > 0 if name == "sample_period" else v >= 0
             if not np.all(low_ok):
                 bad = float(v[~low_ok][0])
-                raise InputError(f"axis {name!r}: value {bad!r}; allowed: "
-                                 + ("a period > 0 (s)" if name == "sample_period" else
-                                    "a standard deviation >= 0 (m or rad)" if name.startswith(
-                                        implementation.NOISE_AXIS) else "a number >= 0 (s)"))
+                raise InputError(
+                    f"axis {name!r}: value {bad!r}; allowed: "
+                    + (
+                        "a period > 0 (s)"
+                        if name == "sample_period"
+                        else "a standard deviation >= 0 (m or rad)"
+                        if name.startswith(implementation.NOISE_AXIS)
+                        else "a number >= 0 (s)"
+                    )
+                )
         if kinds[name] == "initial" and np.any(np.abs(v) >= np.pi / 2):
             raise InputError("axis 'theta0': |theta0| must be < pi/2 (the pendulum above the horizontal)")
         out[name] = v
     if vary is not None and not any(k == "parameter" for k in kinds.values()):
-        raise InputError(f"vary = {vary!r} applies to parameter axes; the axes "
-                         f"{', '.join(n for n, k in kinds.items() if k != 'parameter')} take no vary")
+        raise InputError(
+            f"vary = {vary!r} applies to parameter axes; the axes "
+            f"{', '.join(n for n, k in kinds.items() if k != 'parameter')} take no vary"
+        )
     if vary is not None and vary not in VARY:
         raise InputError(f"vary = {vary!r}; allowed: {', '.join(VARY)}")
     n = int(np.prod([v.size for v in out.values()]))
@@ -397,8 +442,7 @@ def away_from_axes(base: Implementation, keywords: dict, points: list) -> Implem
         return points[0]
 
 
-def nominal_point(gen, controller, axes, kinds, vary, p0, pm0, overrides, base: Implementation,
-                  theta0: float) -> dict:
+def nominal_point(gen, controller, axes, kinds, vary, p0, pm0, overrides, base: Implementation, theta0: float) -> dict:
     """The axes' values at the nominal design: the plant (or model) away from the axes, the gains, the base
     implementation, ``theta0``; an implementation axis without a value there (no sample period) is left out."""
     pnames = gen.parameter_names()
@@ -421,6 +465,7 @@ def nominal_point(gen, controller, axes, kinds, vary, p0, pm0, overrides, base: 
 
 def options_of(parameters, model_parameters, gains_override, **more) -> dict:
     """The ``StabilityMap.options`` of a map: what was given besides the axes, as plain data."""
+
     def plain(v):
         if v is None:
             return None
@@ -434,6 +479,5 @@ def options_of(parameters, model_parameters, gains_override, **more) -> dict:
             return int(v)
         return float(v) if isinstance(v, (float, np.floating)) else str(v)
 
-    given = {"parameters": parameters, "model_parameters": model_parameters, "gains_override": gains_override,
-             **more}
+    given = {"parameters": parameters, "model_parameters": model_parameters, "gains_override": gains_override, **more}
     return {k: plain(v) for k, v in given.items() if v is not None}

@@ -21,17 +21,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:  # python-control is imported where it is used (its import takes 1.6 s)
+    import control
+from ..contract.errors import InputError
 from ..core import implementation as implementation_model
 
 # python-control is imported in the functions that use it: its import (scipy.signal, matplotlib) takes about
 # 1.6 s, which `import pvtol` (every CLI command, every sweep worker) would pay for simulate or montecarlo too
-
 from .statespace import BREAK_POINTS, statespace
-from ..contract.errors import InputError
 
 #: (loop, break point) pairs, see the module docstring
 LOOPS = (("alpha", "u_2"), ("height", "u_1"), ("height", "r_1delta"), ("flat", "r_2delta"))
@@ -46,8 +47,10 @@ ORIGIN_RADIUS = 1e-2
 def not_applicable(controller: str) -> str:
     """Why margins of a linearization do not apply to ``controller`` (None if they do)."""
     if controller.startswith("smc"):
-        return (f"{controller}: margins of the linearization do not apply: the sliding-mode law (A4)-(A5) is "
-                "discontinuous (sign functions of the sliding surfaces) and has no linearization at hover")
+        return (
+            f"{controller}: margins of the linearization do not apply: the sliding-mode law (A4)-(A5) is "
+            "discontinuous (sign functions of the sliding surfaces) and has no linearization at hover"
+        )
     return None
 
 
@@ -131,24 +134,40 @@ class MarginsResult:
         return self.closed_loop_max_real < 0
 
     #: the columns of ``to_dataframe`` with their units
-    COLUMNS = {"loop": None, "point": None, "gain_margin_upper": "–", "gain_margin_lower": "–",
-               "phase_margin": "deg", "gain_crossover": "rad/s", "delay_margin": "s", "stability_margin": "–",
-               "disk_margin": "–", "disk_gain_margin_db": "dB", "disk_phase_margin_deg": "deg",
-               "open_loop_unstable": "–", "encirclements": "–", "closed_loop_unstable": "–"}
+    COLUMNS = {
+        "loop": None,
+        "point": None,
+        "gain_margin_upper": "–",
+        "gain_margin_lower": "–",
+        "phase_margin": "deg",
+        "gain_crossover": "rad/s",
+        "delay_margin": "s",
+        "stability_margin": "–",
+        "disk_margin": "–",
+        "disk_gain_margin_db": "dB",
+        "disk_phase_margin_deg": "deg",
+        "open_loop_unstable": "–",
+        "encirclements": "–",
+        "closed_loop_unstable": "–",
+    }
 
     def __repr__(self) -> str:
         worst = min((r.disk_margin for r in self.loops), default=float("nan"))
-        return (f"MarginsResult({self.controller}, {'stable' if self.stable else 'UNSTABLE'} at hover "
-                f"(max Re {self.closed_loop_max_real:.4g}), {len(self.loops)} loops, least disk margin {worst:.3g}, "
-                f"multi-loop {self.multiloop['disk_margin']:.3g})")
+        return (
+            f"MarginsResult({self.controller}, {'stable' if self.stable else 'UNSTABLE'} at hover "
+            f"(max Re {self.closed_loop_max_real:.4g}), {len(self.loops)} loops, least disk margin {worst:.3g}, "
+            f"multi-loop {self.multiloop['disk_margin']:.3g})"
+        )
 
     def to_dataframe(self):
         """The loops as a pandas DataFrame, a row per loop broken at a point (``COLUMNS``); the units in
         ``DataFrame.attrs["units"]`` ({column: unit}), the multi-loop disk margin in ``attrs["multiloop"]``."""
         import pandas as pd
 
-        rows = [{c: (r.closed_loop_unstable if c == "closed_loop_unstable" else getattr(r, c))
-                 for c in self.COLUMNS} for r in self.loops]
+        rows = [
+            {c: (r.closed_loop_unstable if c == "closed_loop_unstable" else getattr(r, c)) for c in self.COLUMNS}
+            for r in self.loops
+        ]
         df = pd.DataFrame(rows, columns=list(self.COLUMNS))
         df.attrs["units"] = {c: u for c, u in self.COLUMNS.items() if u}
         df.attrs["multiloop"] = {k: v for k, v in self.multiloop.items() if k != "L"}
@@ -158,35 +177,71 @@ class MarginsResult:
     def note(self) -> str:
         """What the numbers mean for this closed loop."""
         if self.stable:
-            return ("closed loop stable at hover: the numbers are margins (how far L may be scaled, rotated, "
-                    "delayed or disk-perturbed before the loop loses stability)")
-        return (f"closed loop UNSTABLE at hover (largest real part {self.closed_loop_max_real:.4g}): no margin "
-                "exists (it is 0, no perturbation is needed); the crossings of L below are listed for "
-                "information only, and the disk margins are set to 0")
+            return (
+                "closed loop stable at hover: the numbers are margins (how far L may be scaled, rotated, "
+                "delayed or disk-perturbed before the loop loses stability)"
+            )
+        return (
+            f"closed loop UNSTABLE at hover (largest real part {self.closed_loop_max_real:.4g}): no margin "
+            "exists (it is 0, no perturbation is needed); the crossings of L below are listed for "
+            "information only, and the disk margins are set to 0"
+        )
 
     def table(self) -> str:
         """A plain-text table of the loops."""
-        head = ["loop", "break", "GM up", "GM low", "PM deg", "w_gc", "DM s", "|1+L| min", "disk a",
-                "disk GM dB", "disk PM deg", "P", "N", "Z"]
+        head = [
+            "loop",
+            "break",
+            "GM up",
+            "GM low",
+            "PM deg",
+            "w_gc",
+            "DM s",
+            "|1+L| min",
+            "disk a",
+            "disk GM dB",
+            "disk PM deg",
+            "P",
+            "N",
+            "Z",
+        ]
         rows = [head]
         for r in self.loops:
-            rows.append([r.loop, r.point, fmt(r.gain_margin_upper), fmt(r.gain_margin_lower), fmt(r.phase_margin),
-                         fmt(r.gain_crossover), fmt(r.delay_margin), fmt(r.stability_margin),
-                         fmt(r.disk_margin), fmt(r.disk_gain_margin_db), fmt(r.disk_phase_margin_deg),
-                         str(r.open_loop_unstable), str(r.encirclements), str(r.closed_loop_unstable)])
+            rows.append(
+                [
+                    r.loop,
+                    r.point,
+                    fmt(r.gain_margin_upper),
+                    fmt(r.gain_margin_lower),
+                    fmt(r.phase_margin),
+                    fmt(r.gain_crossover),
+                    fmt(r.delay_margin),
+                    fmt(r.stability_margin),
+                    fmt(r.disk_margin),
+                    fmt(r.disk_gain_margin_db),
+                    fmt(r.disk_phase_margin_deg),
+                    str(r.open_loop_unstable),
+                    str(r.encirclements),
+                    str(r.closed_loop_unstable),
+                ]
+            )
         widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
         lines = ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in rows]
         m = self.multiloop
-        lines += ["", f"{self.note()}",
-                  f"multi-loop disk margin at the plant input (u_1, u_2): alpha = {fmt(m['disk_margin'])}, "
-                  f"gain {fmt(m['disk_gain_margin_db'])} dB, phase {fmt(m['disk_phase_margin_deg'])} deg",
-                  f"  ({m['what']})",
-                  "GM up/low: factors of L (phase crossovers); DM: delay margin; P: poles of L right of the "
-                  "contour Re s = sigma; N: clockwise encirclements of -1; Z = N + P closed-loop poles there"]
+        lines += [
+            "",
+            f"{self.note()}",
+            f"multi-loop disk margin at the plant input (u_1, u_2): alpha = {fmt(m['disk_margin'])}, "
+            f"gain {fmt(m['disk_gain_margin_db'])} dB, phase {fmt(m['disk_phase_margin_deg'])} deg",
+            f"  ({m['what']})",
+            "GM up/low: factors of L (phase crossovers); DM: delay margin; P: poles of L right of the "
+            "contour Re s = sigma; N: clockwise encirclements of -1; Z = N + P closed-loop poles there",
+        ]
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
         """JSON-ready numbers (without the systems)."""
+
         def clean(v):
             if isinstance(v, dict):
                 return {k: clean(x) for k, x in v.items() if k != "L"}
@@ -197,13 +252,20 @@ class MarginsResult:
             if isinstance(v, np.integer):
                 return int(v)
             return v
+
         loops = []
         for r in self.loops:
             d = {k: getattr(r, k) for k in r.__dataclass_fields__ if k != "L"}
             d["closed_loop_unstable"] = r.closed_loop_unstable
             loops.append(clean(d))
-        return {"controller": self.controller, "stable": self.stable, "closed_loop_max_real": self.closed_loop_max_real,
-                "note": self.note(), "loops": loops, "multiloop": clean(self.multiloop)}
+        return {
+            "controller": self.controller,
+            "stable": self.stable,
+            "closed_loop_max_real": self.closed_loop_max_real,
+            "note": self.note(),
+            "loops": loops,
+            "multiloop": clean(self.multiloop),
+        }
 
     def plot(self, directory) -> list:
         """Bode and Nyquist plots of every loop as PNG files in ``directory`` (pvtol.interface.figures.margins).
@@ -248,8 +310,9 @@ def open_loop(closed: control.StateSpace, points) -> control.StateSpace:
             raise InputError(f"unknown break point {pt!r}; allowed: {', '.join(BREAK_POINTS)}")
     T = closed[points, [f"w_{pt}" for pt in points]]
     L = -control.feedback(T, np.eye(len(points)))
-    return control.ss(L.A, L.B, L.C, L.D, states=closed.state_labels, inputs=[f"w_{pt}" for pt in points],
-                      outputs=points)
+    return control.ss(
+        L.A, L.B, L.C, L.D, states=closed.state_labels, inputs=[f"w_{pt}" for pt in points], outputs=points
+    )
 
 
 def _nyquist(L: control.StateSpace, closed_poles) -> tuple:
@@ -267,11 +330,14 @@ def _nyquist(L: control.StateSpace, closed_poles) -> tuple:
     candidates = [z.real for z in np.concatenate([ol, closed_poles]) if abs(z) > ORIGIN_RADIUS and z.real > 0]
     sigma = min([0.1] + [0.5 * c for c in candidates])
     if sigma <= ORIGIN_RADIUS:
-        raise InputError(f"a pole of real part {2 * sigma:.3g} lies within the origin cluster's scale; "
-                         "the shifted Nyquist count cannot separate it")
+        raise InputError(
+            f"a pole of real part {2 * sigma:.3g} lies within the origin cluster's scale; "
+            "the shifted Nyquist count cannot separate it"
+        )
     shifted = control.ss(L.A - sigma * np.eye(L.nstates), L.B, L.C, L.D)
-    resp = control.nyquist_response(shifted, omega=np.concatenate([[0.0], np.logspace(-4, 4, 8000)]),
-                                    warn_encirclements=False)
+    resp = control.nyquist_response(
+        shifted, omega=np.concatenate([[0.0], np.logspace(-4, 4, 8000)]), warn_encirclements=False
+    )
     return int(np.sum(ol.real > sigma)), int(resp.count), sigma
 
 
@@ -297,14 +363,42 @@ def loop_margins(closed: control.StateSpace, loop: str, point: str, stable: bool
     else:
         dm = dgm = dpm = 0.0
     P, N, sigma = _nyquist(L, np.linalg.eigvals(closed.A))
-    return LoopMargins(loop, point, L, upper, lower, phase_margin, crossover, delay,
-                       float(np.min(np.abs(1 + mag * np.exp(1j * np.radians(phase))))), dm, dgm, dpm, P, N, sigma,
-                       {"w_pc": wpc.tolist(), "gain_margins": gm.tolist(), "w_gc": wgc.tolist(),
-                        "phase_margins": pm.tolist(), "stability_margins": np.atleast_1d(sm).tolist()})
+    return LoopMargins(
+        loop,
+        point,
+        L,
+        upper,
+        lower,
+        phase_margin,
+        crossover,
+        delay,
+        float(np.min(np.abs(1 + mag * np.exp(1j * np.radians(phase))))),
+        dm,
+        dgm,
+        dpm,
+        P,
+        N,
+        sigma,
+        {
+            "w_pc": wpc.tolist(),
+            "gain_margins": gm.tolist(),
+            "w_gc": wgc.tolist(),
+            "phase_margins": pm.tolist(),
+            "stability_margins": np.atleast_1d(sm).tolist(),
+        },
+    )
 
 
-def margins(controller="adrc", *, implementation=None, parameters=None, model_parameters=None,
-            gains_override=None, generated=None, **shorthand) -> MarginsResult:
+def margins(
+    controller="adrc",
+    *,
+    implementation=None,
+    parameters=None,
+    model_parameters=None,
+    gains_override=None,
+    generated=None,
+    **shorthand,
+) -> MarginsResult:
     """Gain, phase, delay and disk margins of every loop of an ADRC variant at hover.
 
     See the module docstring for where each loop is broken. The multi-loop disk
@@ -348,15 +442,23 @@ def margins(controller="adrc", *, implementation=None, parameters=None, model_pa
     if why:
         raise InputError(why)
     gen = generated or default_generated()
-    _, impl = options(gen, None, implementation, shorthand, "margins", simulated=False,
-                      allowed=implementation_model.KEYWORDS)
+    _, impl = options(
+        gen, None, implementation, shorthand, "margins", simulated=False, allowed=implementation_model.KEYWORDS
+    )
     if not impl.ideal or any(impl.actuator_lag):
-        raise InputError(f"implementation = {impl!r}: margins are computed for the continuous loop only; for the "
-                         "sampled loop or actuator lags use pvtol.analyze(..., implementation=...) (spectral "
-                         "radius, equivalent abscissa) and pvtol.stability_boundary (the largest stable sample "
-                         "period, delay or lag)")
-    closed = statespace(f"closed_loop_{controller.replace('-', '_')}", parameters=parameters,
-                        gains_override=gains_override, generated=gen, model_parameters=model_parameters)
+        raise InputError(
+            f"implementation = {impl!r}: margins are computed for the continuous loop only; for the "
+            "sampled loop or actuator lags use pvtol.analyze(..., implementation=...) (spectral "
+            "radius, equivalent abscissa) and pvtol.stability_boundary (the largest stable sample "
+            "period, delay or lag)"
+        )
+    closed = statespace(
+        f"closed_loop_{controller.replace('-', '_')}",
+        parameters=parameters,
+        gains_override=gains_override,
+        generated=gen,
+        model_parameters=model_parameters,
+    )
     max_real = float(np.linalg.eigvals(closed.A).real.max())
     stable = max_real < 0
     loops = [loop_margins(closed, loop, point, stable) for loop, point in LOOPS]
@@ -365,7 +467,12 @@ def margins(controller="adrc", *, implementation=None, parameters=None, model_pa
         dm, dgm, dpm = (float(v) for v in control.disk_margins(Lu, OMEGA))
     else:
         dm = dgm = dpm = 0.0
-    multiloop = {"disk_margin": dm, "disk_gain_margin_db": dgm, "disk_phase_margin_deg": dpm, "L": Lu,
-                 "what": "control.disk_margins of the 2x2 L at (u_1, u_2): mu upper bound (slycot ab13md), "
-                         "independent simultaneous disk perturbations of u_1 and u_2, skew 0"}
+    multiloop = {
+        "disk_margin": dm,
+        "disk_gain_margin_db": dgm,
+        "disk_phase_margin_deg": dpm,
+        "L": Lu,
+        "what": "control.disk_margins of the 2x2 L at (u_1, u_2): mu upper bound (slycot ab13md), "
+        "independent simultaneous disk perturbations of u_1 and u_2, skew 0",
+    }
     return MarginsResult(controller, max_real, loops, multiloop)

@@ -12,7 +12,8 @@ On the compiled path a chunk is one call of the controller's Monte Carlo
 kernel (pvtol.engines.batch: 8 runs in SIMD lanes); the kernel draws each run's
 uniform numbers itself (``BatchKernel.run_seeded``: numpy's SeedSequence,
 PCG64 and ``Generator.random`` in C, the same bits), so nothing per run is
-done in Python. The call releases the GIL, so threads use every core. ``math="exact"`` makes run i bit for bit ``pvtol.simulate`` with
+done in Python. The call releases the GIL, so threads use every core. ``math="exact"`` makes run i bit for bit
+``pvtol.simulate`` with
 ``wind_seed=SeedSequence(S, spawn_key=(i,))``; the default ``"fast"`` uses
 vector sin, cos, atan, exp (see pvtol.engines.batch for what that changes). Without
 a compiler the runs go through the CasADi virtual machine one by one (exact,
@@ -32,25 +33,22 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..contract import rk4
-
+from ..contract.assumptions import physical_error, rule_error
+from ..contract.errors import InputError
 from ..core import gains
 from ..core import implementation as impl_model
 from ..core.implementation import Implementation
-from ..core.scenario import Scenario
-from ..engines.select import default_backend
-from ..engines.backend import initial_accumulator, sampled_state_names
-from ..contract.assumptions import physical_error, rule_error
-from .distributions import draw_parameters, split
-from ..engines.batch import MATH
-from ..engines.toolchain import CompilerUnavailable
-from .simulation import SETTLE_INDICES, initial_state, metric_keys, sampled_initial_state, settled_verdict
 from ..core.options import SHORTHAND, options
-from ..core.scenario import reference_gains
-from ..engines.backend import check_backend
+from ..core.scenario import Scenario, reference_gains
 from ..core.validation import check_generated, check_memory, integer, resolve_model_parameters, resolve_parameters
+from ..engines.backend import check_backend, initial_accumulator, sampled_state_names
+from ..engines.batch import MATH
 from ..engines.seeds import uniforms
+from ..engines.select import default_backend
+from ..engines.toolchain import CompilerUnavailable
 from ..engines.wind import held, samples
-from ..contract.errors import InputError
+from .distributions import draw_parameters, split
+from .simulation import SETTLE_INDICES, initial_state, metric_keys, sampled_initial_state, settled_verdict
 
 PERCENTILES = (5, 50, 95)
 #: run keys that are flags or times, not indices: counted or reported apart, not summarized
@@ -112,8 +110,10 @@ class MonteCarloResult:
         sm = self.summary
         impl = "" if self.implementation.ideal else f"; {self.implementation.describe()}"
         unsettled = f", unsettled {sm['unsettled']}" if "unsettled" in sm else ""
-        return (f"MonteCarloResult({self.controller}, {len(self.runs['diverged'])} runs of seed {self.seed}: completed "
-                f"{sm['completed']}, diverged {sm['diverged']}{unsettled}; math {self.math}{impl})")
+        return (
+            f"MonteCarloResult({self.controller}, {len(self.runs['diverged'])} runs of seed {self.seed}: completed "
+            f"{sm['completed']}, diverged {sm['diverged']}{unsettled}; math {self.math}{impl})"
+        )
 
     def to_dataframe(self):
         """The runs as a pandas DataFrame: a row per run (indexed by its number in the batch), a column per metric
@@ -147,15 +147,22 @@ class MonteCarloResult:
         w = [max(len(r[i]) for r in lines) for i in range(len(head))]
         out = "\n".join("  ".join(c.rjust(w[i]) for i, c in enumerate(r)) for r in lines)
         n, sm = len(self.runs["diverged"]), self.summary
-        text = (f"\n\nruns: {n}, completed: {sm['completed']} (the statistics above are over these), "
-                f"diverged: {sm['diverged']}, completed but not settled: {sm['unsettled']}"
-                + (f" (and {sm['settle_undefined']} whose horizon ends before the hover window)"
-                   if sm["settle_undefined"] else ""))
+        text = (
+            f"\n\nruns: {n}, completed: {sm['completed']} (the statistics above are over these), "
+            f"diverged: {sm['diverged']}, completed but not settled: {sm['unsettled']}"
+            + (
+                f" (and {sm['settle_undefined']} whose horizon ends before the hover window)"
+                if sm["settle_undefined"]
+                else ""
+            )
+        )
         if sm["divergence_times"]:
             dt = sm["divergence_times"]
             text += f" (excluded; diverged at t = {dt['min']:.2f} .. {dt['max']:.2f} s, median {dt['p50']:.2f} s)"
-        text += (f"\nbelow the ground (min y < 0; the model has no ground contact): {sm['below_ground']}"
-                 f"\n{n / self.elapsed:.0f} runs/s on {self.threads} thread(s), math: {self.math}")
+        text += (
+            f"\nbelow the ground (min y < 0; the model has no ground contact): {sm['below_ground']}"
+            f"\n{n / self.elapsed:.0f} runs/s on {self.threads} thread(s), math: {self.math}"
+        )
         if not self.implementation.ideal:
             text += f"\nimplementation: {self.implementation.describe()}"
         return out + text
@@ -196,9 +203,12 @@ def summarize(runs: dict) -> dict:
             stats[key] = {h: float("nan") for h in ("mean", "std", *[f"p{q}" for q in PERCENTILES], "worst")}
             continue
         pct = np.percentile(x, PERCENTILES)
-        stats[key] = {"mean": float(np.mean(x)), "std": float(np.std(x)),
-                      **{f"p{q}": float(y) for q, y in zip(PERCENTILES, pct)},
-                      "worst": float(np.min(x) if key in LOWER_IS_WORSE else np.max(x))}
+        stats[key] = {
+            "mean": float(np.mean(x)),
+            "std": float(np.std(x)),
+            **{f"p{q}": float(y) for q, y in zip(PERCENTILES, pct)},
+            "worst": float(np.min(x) if key in LOWER_IS_WORSE else np.max(x)),
+        }
     times = runs["t_end"][diverged]
     return {
         "indices": stats,
@@ -207,8 +217,11 @@ def summarize(runs: dict) -> dict:
         "unsettled": int((ok & (settled == 0)).sum()),
         "settle_undefined": int((ok & np.isnan(settled)).sum()),
         "below_ground": int((runs["below_ground"] > 0).sum()),
-        "divergence_times": ({"min": float(times.min()), "p50": float(np.median(times)), "max": float(times.max())}
-                             if times.size else None),
+        "divergence_times": (
+            {"min": float(times.min()), "p50": float(np.median(times)), "max": float(times.max())}
+            if times.size
+            else None
+        ),
     }
 
 
@@ -231,9 +244,25 @@ class _Progress:
                 sys.stderr.flush()
 
 
-def montecarlo(controller="adrc", runs=1000, seed=0, *, scenario=None, implementation=None, threads=None,
-               chunk=None, progress=None, parameters=None, model_parameters=None, gains_override=None,
-               generated=None, backend=None, math="fast", first_run=0, **shorthand) -> MonteCarloResult:
+def montecarlo(
+    controller="adrc",
+    runs=1000,
+    seed=0,
+    *,
+    scenario=None,
+    implementation=None,
+    threads=None,
+    chunk=None,
+    progress=None,
+    parameters=None,
+    model_parameters=None,
+    gains_override=None,
+    generated=None,
+    backend=None,
+    math="fast",
+    first_run=0,
+    **shorthand,
+) -> MonteCarloResult:
     """Indices of ``runs`` independent crosswind realisations and their summary.
 
     Parameters
@@ -317,7 +346,6 @@ def montecarlo(controller="adrc", runs=1000, seed=0, *, scenario=None, implement
     info = gen.controller(controller)
     check_backend(backend, gen)
     scn, impl = options(gen, scenario, implementation, shorthand, "montecarlo")
-    steps, dt = scn.steps, scn.dt
     names = gen.parameter_names()
     fixed, dists = split(parameters, names)
     p = resolve_parameters(gen, fixed)  # a drawn parameter's entry stays nominal: the model's default
@@ -334,15 +362,32 @@ def montecarlo(controller="adrc", runs=1000, seed=0, *, scenario=None, implement
         every[start:stop] = draw_parameters(names, p, dists, seed, range(first_run + start, first_run + stop), be)
         return np.tile(acc0, (n, 1)), every[start:stop], np.tile(pm, (n, 1)), np.tile(k, (n, 1))
 
-    out, elapsed, used = _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, chunk,
-                                   progress, (acc0, p, pm, k), drawn_rows if dists else None, "montecarlo", impl)
+    out, elapsed, used = _evaluate(
+        gen,
+        controller,
+        be,
+        math,
+        runs,
+        seed,
+        first_run,
+        scn,
+        threads,
+        chunk,
+        progress,
+        (acc0, p, pm, k),
+        drawn_rows if dists else None,
+        "montecarlo",
+        impl,
+    )
     drawn = {key: every[:, names.index(key)].copy() for key in names if key in dists}
-    return MonteCarloResult(controller, int(seed), out, summarize(out), elapsed, threads, used, first_run, drawn,
-                            impl, scn)
+    return MonteCarloResult(
+        controller, int(seed), out, summarize(out), elapsed, threads, used, first_run, drawn, impl, scn
+    )
 
 
-def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, chunk, progress, shared, rows,
-              caller, impl):
+def _evaluate(
+    gen, controller, be, math, runs, seed, first_run, scn, threads, chunk, progress, shared, rows, caller, impl
+):
     """Per-run metrics of runs first_run .. first_run + runs - 1, in chunks on ``threads`` threads.
 
     ``shared`` = (acc0, p, p_model, k) of every run; ``rows(start, stop)``, if
@@ -362,8 +407,11 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
     n_hold = scn.wind_hold()
     n_w = samples(steps, n_hold)
     t = dt * np.arange(steps)
-    check_memory(f"{caller}: {threads} thread(s) x chunk = {min(chunk, runs)} runs x {steps} steps of uniform "
-                 "numbers", 24 * threads * min(chunk, runs) * steps, "lower chunk or threads, or the steps")
+    check_memory(
+        f"{caller}: {threads} thread(s) x chunk = {min(chunk, runs)} runs x {steps} steps of uniform numbers",
+        24 * threads * min(chunk, runs) * steps,
+        "lower chunk or threads, or the steps",
+    )
     n_x = len(info["state_names"])
     n_xa = n_x + len(info["index_names"])
     names = info["index_names"]
@@ -378,14 +426,21 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
             try:
                 sampled_kernel = be.sampled_batch(controller, math)
             except CompilerUnavailable as exc:
-                warnings.warn(f"pvtol: the sampled loop's Monte Carlo kernel is unavailable ({exc}); running the "
-                              "compiled fold one run at a time", RuntimeWarning, stacklevel=3)
+                warnings.warn(
+                    f"pvtol: the sampled loop's Monte Carlo kernel is unavailable ({exc}); running the "
+                    "compiled fold one run at a time",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
     elif hasattr(be, "batch"):
         try:
             kernel = be.batch(controller, math)
         except CompilerUnavailable as exc:
-            warnings.warn(f"pvtol: Monte Carlo kernel unavailable ({exc}); running the compiled fold one run at a time",
-                          RuntimeWarning, stacklevel=3)
+            warnings.warn(
+                f"pvtol: Monte Carlo kernel unavailable ({exc}); running the compiled fold one run at a time",
+                RuntimeWarning,
+                stacklevel=3,
+            )
     n_idx = len(names)
     q_cache = {}
 
@@ -407,8 +462,19 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
             each = (lambda j: (acc0, p, pm, k)) if rows is None else (lambda j: (acc0[j], p[j], pm[j], k[j]))
             if sampled_kernel is not None:  # wind, noise and schedule drawn in C, each run in its lane
                 a0s, ps, pms, kqs = _sampled_rows(gen, controller, impl, n_xa, each, stop - start, q_cache)
-                return sampled_kernel.run(seed, first_run + start + np.arange(stop - start, dtype=np.uint64),
-                                          a0s, t, ps, pms, kqs, dt, impl, scale, n_hold)
+                return sampled_kernel.run(
+                    seed,
+                    first_run + start + np.arange(stop - start, dtype=np.uint64),
+                    a0s,
+                    t,
+                    ps,
+                    pms,
+                    kqs,
+                    dt,
+                    impl,
+                    scale,
+                    n_hold,
+                )
             return np.stack([one_run(start + j, *each(j)) for j in range(stop - start)])
         if kernel is not None and kernel.seeded and (rows is None or same):
             # the kernel draws each run's wind itself (numpy's generator in C, the same numbers):
@@ -424,8 +490,9 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
             for j, s in enumerate(seeds):
                 uniforms(s, n_w, out=u[j])
             if rows is None or same:
-                return kernel.run(*((acc0, t, u, p, pm, k) if rows is None else
-                                    (acc0[0], t, u, p[0], pm[0], k[0])), dt, scale, n_hold)
+                return kernel.run(
+                    *((acc0, t, u, p, pm, k) if rows is None else (acc0[0], t, u, p[0], pm[0], k[0])), dt, scale, n_hold
+                )
             return kernel.run_lanes(acc0, t, u, p, pm, k, dt, scale, n_hold)
         one = (lambda j: (acc0, p, pm, k)) if rows is None else (lambda j: (acc0[j], p[j], pm[j], k[j]))
         res = []
@@ -447,10 +514,14 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
         out["below_ground"][start:stop] = np.where(mon["min_y"] < 0, 1.0, 0.0)
         out["diverged"][start:stop] = np.where(mon["alive"] > 0, 0.0, 1.0)
         out["t_end"][start:stop] = np.round(mon["t_end"] / dt) * dt  # on the sample grid, as simulate reports it
-        out["settled"][start:stop] = settled_verdict(gen, controller, {key: out[key][start:stop] for key in
-                                                                       SETTLE_INDICES},
-                                                     np.atleast_2d(k_runs), out["t_end"][start:stop],
-                                                     out["diverged"][start:stop] > 0)
+        out["settled"][start:stop] = settled_verdict(
+            gen,
+            controller,
+            {key: out[key][start:stop] for key in SETTLE_INDICES},
+            np.atleast_2d(k_runs),
+            out["t_end"][start:stop],
+            out["diverged"][start:stop] > 0,
+        )
         bar.add(stop - start)
 
     t0 = time.perf_counter()
@@ -463,8 +534,11 @@ def _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, ch
             for f in [pool.submit(work, s) for s in starts]:
                 f.result()
     elapsed = time.perf_counter() - t0
-    used = (kernel or sampled_kernel).math if (kernel or sampled_kernel) is not None else (
-        "libm (compiled fold)" if hasattr(be, "batch") else "casadi-vm")
+    used = (
+        (kernel or sampled_kernel).math
+        if (kernel or sampled_kernel) is not None
+        else ("libm (compiled fold)" if hasattr(be, "batch") else "casadi-vm")
+    )
     return out, elapsed, used
 
 
@@ -530,9 +604,25 @@ def _rows(name, value, width, runs):
     return a
 
 
-def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=None, *, scenario=None,
-                  implementation=None, threads=None, chunk=None, math="fast", generated=None, backend=None,
-                  **shorthand) -> dict:
+def evaluate_runs(
+    controller,
+    p,
+    p_model,
+    k,
+    theta0,
+    seed,
+    first_run=0,
+    runs=None,
+    *,
+    scenario=None,
+    implementation=None,
+    threads=None,
+    chunk=None,
+    math="fast",
+    generated=None,
+    backend=None,
+    **shorthand,
+) -> dict:
     """Per-run metrics of runs that each have their own plant, model, gains and initial angle.
 
     Run ``j`` (0 <= j < R) is run ``first_run + j`` of the batch ``seed``: its
@@ -631,18 +721,23 @@ def evaluate_runs(controller, p, p_model, k, theta0, seed, first_run=0, runs=Non
             why = rule_error(f"k: gain {key} of {controller}", values[key], rule, values)
             if why:
                 raise InputError(why)
-    scn, impl = options(gen, scenario, implementation, shorthand, "evaluate_runs",
-                        allowed=tuple(a for a in SHORTHAND if a != "theta0"))
+    scn, impl = options(
+        gen, scenario, implementation, shorthand, "evaluate_runs", allowed=tuple(a for a in SHORTHAND if a != "theta0")
+    )
     be = backend or default_backend(gen)
     threads = threads or os.cpu_count() or 1
-    starts = {float(v): initial_accumulator(initial_state(gen, controller, float(v)), info["state_names"])
-              for v in np.unique(th)}
+    starts = {
+        float(v): initial_accumulator(initial_state(gen, controller, float(v)), info["state_names"])
+        for v in np.unique(th)
+    }
     acc0 = np.stack([starts[float(v)] for v in np.broadcast_to(th, (runs,))])
 
     def rows(start, stop):
-        return tuple(np.ascontiguousarray(np.broadcast_to(a, (runs, a.shape[-1]))[start:stop])
-                     for a in (acc0, p, p_model, k))
+        return tuple(
+            np.ascontiguousarray(np.broadcast_to(a, (runs, a.shape[-1]))[start:stop]) for a in (acc0, p, p_model, k)
+        )
 
-    out, _, _ = _evaluate(gen, controller, be, math, runs, seed, first_run, scn, threads, chunk, False,
-                          None, rows, "evaluate_runs", impl)
+    out, _, _ = _evaluate(
+        gen, controller, be, math, runs, seed, first_run, scn, threads, chunk, False, None, rows, "evaluate_runs", impl
+    )
     return out

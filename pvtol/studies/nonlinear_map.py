@@ -17,15 +17,24 @@ import sys
 
 import numpy as np
 
-from ..core.controllers import check
+from ..contract.errors import InputError
 from ..core import implementation as implementation_mod
 from ..core import scenario as scenario_mod
+from ..core.controllers import check
 from ..core.options import split
 from ..core.scenario import HeightProfile, reference_gains
-from .map_grid import (StabilityMap, away_from_axes, base_point, check_axes, check_log, implementation_points,
-                       nominal_point, options_of, points)
+from .map_grid import (
+    StabilityMap,
+    away_from_axes,
+    base_point,
+    check_axes,
+    check_log,
+    implementation_points,
+    nominal_point,
+    options_of,
+    points,
+)
 from .simulation import metric_keys
-from ..contract.errors import InputError
 
 #: the verdicts a nonlinear map can hold besides an index's mean: index -> the quantity of its map
 VERDICTS = {"diverged": ("diverged_fraction",), "settled": ("unsettled_fraction",)}
@@ -33,13 +42,30 @@ VERDICTS = {"diverged": ("diverged_fraction",), "settled": ("unsettled_fraction"
 
 def map_indices(gen, controller) -> list:
     """The ``index`` values a nonlinear map of ``controller`` takes: the verdicts, then the indices."""
-    return list(VERDICTS) + [k for k in metric_keys(gen, controller)
-                             if k not in ("diverged", "settled", "t_end", "below_ground")]
+    return list(VERDICTS) + [
+        k for k in metric_keys(gen, controller) if k not in ("diverged", "settled", "t_end", "below_ground")
+    ]
 
 
-def nonlinear_map(controller, axes, index, runs, *, vary=None, seed=0, scenario=None, implementation=None,
-                  parameters=None, model_parameters=None, gains_override=None, generated=None, log=(), math="fast",
-                  progress=None, **shorthand) -> StabilityMap:
+def nonlinear_map(
+    controller,
+    axes,
+    index,
+    runs,
+    *,
+    vary=None,
+    seed=0,
+    scenario=None,
+    implementation=None,
+    parameters=None,
+    model_parameters=None,
+    gains_override=None,
+    generated=None,
+    log=(),
+    math="fast",
+    progress=None,
+    **shorthand,
+) -> StabilityMap:
     """A nonlinear index of crosswind runs at every point of a grid of one or two axes.
 
     Parameters
@@ -108,11 +134,22 @@ def nonlinear_map(controller, axes, index, runs, *, vary=None, seed=0, scenario=
     show = sys.stderr.isatty() if progress is None else bool(progress)
     for j in range(n):
         # the reference is in the point's gains (its overrides made K): the runs' scenario gives the rest
-        at = dataclasses.replace(scn, reference=HeightProfile(),
-                                 theta0=float(flat["theta0"][j]) if "theta0" in flat else scn.theta0)
-        res = montecarlo(controller, runs=runs, seed=seed, scenario=at, implementation=impls[j],
-                         parameters=P[:, j], model_parameters=PM[:, j], gains_override=dict(zip(gnames, K[:, j])),
-                         progress=False, math=math, generated=gen)
+        at = dataclasses.replace(
+            scn, reference=HeightProfile(), theta0=float(flat["theta0"][j]) if "theta0" in flat else scn.theta0
+        )
+        res = montecarlo(
+            controller,
+            runs=runs,
+            seed=seed,
+            scenario=at,
+            implementation=impls[j],
+            parameters=P[:, j],
+            model_parameters=PM[:, j],
+            gains_override=dict(zip(gnames, K[:, j])),
+            progress=False,
+            math=math,
+            generated=gen,
+        )
         if index == "diverged":
             out[j] = res.summary["diverged"] / runs
         elif index == "settled":  # diverged or completed and not settled
@@ -128,17 +165,37 @@ def nonlinear_map(controller, axes, index, runs, *, vary=None, seed=0, scenario=
     shape = tuple(v.size for v in axes.values())
     quantity = VERDICTS[index][0] if index in VERDICTS else f"mean_{index}"
     what = {"diverged": "fraction of diverged runs", "settled": "fraction of runs diverged or not settled"}.get(
-        index, f"mean {index} over completed runs")
-    method = (f"{what} of {runs} crosswind runs per point (seed {seed}), the {scn.horizon:g} s scenario at "
-              f"dt = {scn.dt:g} s")
+        index, f"mean {index} over completed runs"
+    )
+    method = (
+        f"{what} of {runs} crosswind runs per point (seed {seed}), the {scn.horizon:g} s scenario at dt = {scn.dt:g} s"
+    )
     if any(not i.ideal for i in impls):
         method += ", the sampled-data loop (pvtol.core.implementation)"
     nominal = nominal_point(gen, controller, axes, kinds, vary, p0, pm0, override, base, scn.theta0)
     default_scn = scenario_mod.resolve(gen.design)
-    return StabilityMap(controller, axes, vary, out.reshape(shape), reason.reshape(shape), nominal, quantity,
-                        log, method, index=index, implementation=base,
-                        options=options_of(parameters, model_parameters, gains_override, runs=runs, seed=seed,
-                                           math=math, scenario=None if scn == default_scn else scn.as_dict()))
+    return StabilityMap(
+        controller,
+        axes,
+        vary,
+        out.reshape(shape),
+        reason.reshape(shape),
+        nominal,
+        quantity,
+        log,
+        method,
+        index=index,
+        implementation=base,
+        options=options_of(
+            parameters,
+            model_parameters,
+            gains_override,
+            runs=runs,
+            seed=seed,
+            math=math,
+            scenario=None if scn == default_scn else scn.as_dict(),
+        ),
+    )
 
 
 __all__ = ["VERDICTS", "map_indices", "nonlinear_map"]

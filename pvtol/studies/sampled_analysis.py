@@ -53,14 +53,14 @@ import contextlib
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
 
+from ..contract.errors import InputError
 from ..core import implementation
 from ..core.implementation import Implementation
-from ..contract.errors import InputError
 
 #: points per chunk of a threaded evaluation (each chunk's eigenvalues are one batched LAPACK call)
 CHUNK = 256
@@ -86,7 +86,7 @@ def in_chunks(fn, n: int, *arrays):
             return fn(*arrays)
     bounds = list(range(0, n, CHUNK)) + [n]
     with one_blas_thread(), ThreadPoolExecutor(threads()) as pool:
-        parts = list(pool.map(lambda ab: fn(*(a[ab[0]:ab[1]] for a in arrays)), zip(bounds[:-1], bounds[1:])))
+        parts = list(pool.map(lambda ab: fn(*(a[ab[0] : ab[1]] for a in arrays)), zip(bounds[:-1], bounds[1:])))
     return np.concatenate(parts)
 
 
@@ -112,10 +112,11 @@ def linearizable(gen, controller) -> None:
             f"controller {controller!r}: the sliding-mode law has no linearization (its switching term is a sign "
             "function of the sliding surfaces), so its sampled-data loop, delay and actuator lags have no "
             "eigenvalues; study them by simulation instead: pvtol.simulate(controller, sample_period=..., "
-            "actuator_lag=...)")
+            "actuator_lag=...)"
+        )
 
 
-@lru_cache(maxsize=None)
+@cache
 def jacobians(gen, controller) -> ca.Function:
     """The loop's Jacobians at a state, by AD of the generated plant_ode, sampled_law_<c>, observer_matrices_<c>.
 
@@ -145,11 +146,19 @@ def jacobians(gen, controller) -> ca.Function:
     B_u = ca.substitute(ca.jacobian(fu, uu), uu, u)
     A_x = ca.substitute(ca.jacobian(fu, xp), uu, u)
     mats = obs(p_model=pm, k=k)
-    outs = [A_x, B_u] + [ca.jacobian(v, w) for v in (u, m, nu) for w in (xp, xo)] + [mats["A_o"], mats["B_m"],
-                                                                                    mats["B_nu"]]
+    outs = (
+        [A_x, B_u]
+        + [ca.jacobian(v, w) for v in (u, m, nu) for w in (xp, xo)]
+        + [mats["A_o"], mats["B_m"], mats["B_nu"]]
+    )
     names_out = ["A_x", "B_u", "G_ux", "G_uo", "G_mx", "G_mo", "G_nx", "G_no", "A_o", "B_m", "B_nu"]
-    return ca.Function(f"sampled_jacobians_{controller.replace('-', '_')}", [x, ca.vertcat(p, pm, k)],
-                       [ca.densify(o) for o in outs], ["x", "params"], names_out)
+    return ca.Function(
+        f"sampled_jacobians_{controller.replace('-', '_')}",
+        [x, ca.vertcat(p, pm, k)],
+        [ca.densify(o) for o in outs],
+        ["x", "params"],
+        names_out,
+    )
 
 
 def _plant_blocks(A_x, B_u, lags):
@@ -216,8 +225,9 @@ def _discrete_matrices(J: dict, impls, lags, blocks) -> np.ndarray:
     delay = np.array([s.delay for s in impls], dtype=float)
     # the plant's exact hold with the split: the zero-order hold of discrete_observer with no held m
     first, inv = _unique(A_w, B_w, T, delay)
-    plant = implementation.discrete_observer(A_w[first], np.zeros((first.size, n_w, 0)), B_w[first], T[first],
-                                             delay[first], "zoh")
+    plant = implementation.discrete_observer(
+        A_w[first], np.zeros((first.size, n_w, 0)), B_w[first], T[first], delay[first], "zoh"
+    )
     E, G0w, G1w = (plant[i][inv] for i in (0, 2, 3))
     method = impls[0].discretization
     A, B_m, B_nu = J["A_o"], J["B_m"], J["B_nu"]
@@ -225,23 +235,24 @@ def _discrete_matrices(J: dict, impls, lags, blocks) -> np.ndarray:
         Phi, Gm, G0, G1 = implementation.discrete_observer(A, B_m, B_nu, T, delay, method)
     else:
         first, inv = _unique(A, B_m, B_nu, T, delay)
-        obs = implementation.discrete_observer(A[first], B_m[first], B_nu[first], T[first], delay[first], method,
-                                               blocks)
+        obs = implementation.discrete_observer(
+            A[first], B_m[first], B_nu[first], T[first], delay[first], method, blocks
+        )
         Phi, Gm, G0, G1 = (o[inv] for o in obs)
     late = impls[0].delay > 0
     n = n_w + n_o + (n_nu + 2 if late else 0)
     M = np.zeros((m, n, n))
     M[:, :n_w, :n_w] = E
     M[:, :n_w, :n_p] += G0w @ J["G_ux"]
-    M[:, :n_w, n_w:n_w + n_o] = G0w @ J["G_uo"]
-    M[:, n_w:n_w + n_o, :n_p] = Gm @ J["G_mx"] + G0 @ J["G_nx"]
-    M[:, n_w:n_w + n_o, n_w:n_w + n_o] = Phi + Gm @ J["G_mo"] + G0 @ J["G_no"]
+    M[:, :n_w, n_w : n_w + n_o] = G0w @ J["G_uo"]
+    M[:, n_w : n_w + n_o, :n_p] = Gm @ J["G_mx"] + G0 @ J["G_nx"]
+    M[:, n_w : n_w + n_o, n_w : n_w + n_o] = Phi + Gm @ J["G_mo"] + G0 @ J["G_no"]
     if late:
         i_nu, i_u = n_w + n_o, n_w + n_o + n_nu
-        M[:, n_w:n_w + n_o, i_nu:i_u] = G1
+        M[:, n_w : n_w + n_o, i_nu:i_u] = G1
         M[:, :n_w, i_u:] = G1w
-        M[:, i_nu:i_u, :n_p], M[:, i_nu:i_u, n_w:n_w + n_o] = J["G_nx"], J["G_no"]
-        M[:, i_u:, :n_p], M[:, i_u:, n_w:n_w + n_o] = J["G_ux"], J["G_uo"]
+        M[:, i_nu:i_u, :n_p], M[:, i_nu:i_u, n_w : n_w + n_o] = J["G_nx"], J["G_no"]
+        M[:, i_u:, :n_p], M[:, i_u:, n_w : n_w + n_o] = J["G_ux"], J["G_uo"]
     return M
 
 

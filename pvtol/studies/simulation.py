@@ -15,19 +15,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..contract import rk4
-
+from ..contract.errors import InputError
 from ..core import gains
 from ..core import implementation as impl_model
 from ..core.implementation import Implementation
 from ..core.options import options
 from ..core.scenario import Scenario, reference_gains
+from ..core.validation import check_generated, check_memory, finite_scalar, resolve_model_parameters, resolve_parameters
+from ..core.validation import wind_seed as check_wind_seed
 from ..engines import wind
-from .analysis import hover_eigenvalues, rk4_amplification, rk4_verdict
-from ..engines.select import default_backend
 from ..engines.backend import check_backend, sampled_state_names
-from ..core.validation import (check_generated, check_memory, finite_scalar, resolve_model_parameters,
-                               resolve_parameters, wind_seed as check_wind_seed)
-from ..contract.errors import InputError
+from ..engines.select import default_backend
+from .analysis import hover_eigenvalues, rk4_amplification, rk4_verdict
 
 #: What every run reports besides its controller's indices (``index_names`` in the manifest):
 #: largest |x_v| and |theta|, lowest y_v, whether y_v went below the ground (y_v < 0: the
@@ -81,6 +80,7 @@ def settled_verdict(gen, controller, integrals: dict, k, t_end, diverged) -> np.
         still = np.logical_and.reduce([r <= band for r in rms]) & (length > 0)
     out = np.where(still & ~diverged, 1.0, 0.0)
     return np.where(~diverged & (t_end < end * (1 - 1e-12)), np.nan, out)
+
 
 _ALIVE = rk4.SIGNALS_MONITOR.index("alive")  # the column of the running admissibility in trajectory_signals' M
 
@@ -168,8 +168,11 @@ class SimulationResult:
         end = self.divergence or f"completed {m['t_end']:g} s"
         impl = "" if self.implementation is None or self.implementation.ideal else f"; {self.implementation.describe()}"
         keys = [k for k in ("ise_ey", "int_alpha_sq") if k in m]
-        return (f"SimulationResult({self.controller}, {self.t.size} samples, {end}"
-                + "".join(f", {k}={m[k]:.4g}" for k in keys) + f", settled={m.get('settled')}{impl})")
+        return (
+            f"SimulationResult({self.controller}, {self.t.size} samples, {end}"
+            + "".join(f", {k}={m[k]:.4g}" for k in keys)
+            + f", settled={m.get('settled')}{impl})"
+        )
 
     def to_dataframe(self):
         """The run as a pandas DataFrame: a row per sample (indexed by t), a column per plant state (``x``),
@@ -229,9 +232,15 @@ def _layout(gen, controller) -> _Layout:
     names, out = tuple(info["state_names"]), list(info["output_names"])
     idx = [out.index(w) for w in ("u_1", "u_2")]
     adjacent = idx == list(range(idx[0], idx[0] + len(idx)))
-    return _Layout(state_names=names, n_x=len(names), n_xa=len(names) + len(info["index_names"]),
-                   n_plant=gen.plant_states(controller), n_y=len(out), i_theta=rk4.state_index(names, "theta"),
-                   u=slice(idx[0], idx[0] + len(idx)) if adjacent else idx)
+    return _Layout(
+        state_names=names,
+        n_x=len(names),
+        n_xa=len(names) + len(info["index_names"]),
+        n_plant=gen.plant_states(controller),
+        n_y=len(out),
+        i_theta=rk4.state_index(names, "theta"),
+        u=slice(idx[0], idx[0] + len(idx)) if adjacent else idx,
+    )
 
 
 @dataclass(frozen=True)
@@ -251,9 +260,11 @@ def _run_inputs(gen, controller, scn, windy: bool) -> _Run:
     lay = _layout(gen, controller)
     n_steps, dt = scn.steps, scn.dt
     # trajectory (with the states as returned and stacked), padded t and d, wind, outputs, signals
-    check_memory(lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {scn.horizon!r})",
-                 8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"]) * (3 * lay.n_xa + lay.n_x + lay.n_y + 16),
-                 "use a larger dt or a shorter horizon")
+    check_memory(
+        lambda: f"a run of {controller} over {n_steps} steps (dt = {dt!r}, horizon = {scn.horizon!r})",
+        8 * (n_steps + 2 * gen.manifest["compiled"]["chunk"]) * (3 * lay.n_xa + lay.n_x + lay.n_y + 16),
+        "use a larger dt or a shorter horizon",
+    )
     xa0 = initial_state(gen, controller, scn.theta0)
     first, why = health(gen, xa0[None, :], lay.state_names)
     if first is not None:
@@ -274,9 +285,12 @@ def _default_inputs(gen, controller) -> tuple:
 
 @functools.lru_cache(maxsize=64)
 def _limits(position_bound: float, rate_bound: float, state_names: tuple) -> tuple:
-    """pvtol.contract.rk4.admissible_limits by state index, as (columns, bounds) of every limited state, and as their pairs."""
-    limits = [(reason, [rk4.state_index(state_names, n) for n in names], bound)
-              for reason, names, bound in rk4.admissible_limits(position_bound, rate_bound)]
+    """pvtol.contract.rk4.admissible_limits by state index, as (columns, bounds) of every limited state, and as
+    their pairs."""
+    limits = [
+        (reason, [rk4.state_index(state_names, n) for n in names], bound)
+        for reason, names, bound in rk4.admissible_limits(position_bound, rate_bound)
+    ]
     columns = np.array([i for _, idx, _ in limits for i in idx])
     bounds = np.array([bound for _, idx, bound in limits for _ in idx])
     return limits, columns, bounds, tuple(zip(columns.tolist(), bounds.tolist()))
@@ -301,7 +315,7 @@ def health(gen, X: np.ndarray, state_names, admissible=None):
         if admissible[-1] > 0:
             return None, None
         row = int(np.argmin(admissible))  # the first 0
-        _, why = health(gen, X[row:row + 1], state_names)
+        _, why = health(gen, X[row : row + 1], state_names)
         return row, why or rk4.NOT_FINITE  # (healthy tests finiteness on the sum of the states)
     with np.errstate(all="ignore"):
         # the common case in one pass: a finite sum (no state inf or NaN; finite states overflow it only far past
@@ -346,15 +360,19 @@ def _step_verdict(gen, controller, p: bytes, pm: bytes, k: bytes, dt: float) -> 
     verdict = rk4_verdict(ev, dt, bound)
     if not verdict["stable"]:
         bad = stable[np.argmax(rk4_amplification(stable * dt))]
-        return (f"dt = {dt!r}: RK4 is unstable for {where}: its eigenvalue {bad.real:.4g}{bad.imag:+.4g}j gives "
-                f"lambda dt = {bad.real * dt:.3g}{bad.imag * dt:+.3g}j, outside RK4's stability region "
-                f"|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 (|R| = {rk4_amplification(bad * dt):.3g}; on the real "
-                f"axis z >= -2.785); the run would diverge by the integrator alone: use dt < "
-                f"{verdict['largest_stable_dt']:.4g}"), None
+        return (
+            f"dt = {dt!r}: RK4 is unstable for {where}: its eigenvalue {bad.real:.4g}{bad.imag:+.4g}j gives "
+            f"lambda dt = {bad.real * dt:.3g}{bad.imag * dt:+.3g}j, outside RK4's stability region "
+            f"|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 (|R| = {rk4_amplification(bad * dt):.3g}; on the real "
+            f"axis z >= -2.785); the run would diverge by the integrator alone: use dt < "
+            f"{verdict['largest_stable_dt']:.4g}"
+        ), None
     top = verdict["max_abs_lambda_dt"]
     if top > bound:
-        return None, (f"dt = {dt!r}: max |lambda| dt = {top:.3g} for {where}, above [tuning] rk4_bound = {bound:g} of "
-                      f"design.toml: RK4 is stable but inaccurate (use dt <= {bound / np.abs(ev).max():.3g})")
+        return None, (
+            f"dt = {dt!r}: max |lambda| dt = {top:.3g} for {where}, above [tuning] rk4_bound = {bound:g} of "
+            f"design.toml: RK4 is stable but inaccurate (use dt <= {bound / np.abs(ev).max():.3g})"
+        )
     return None, None
 
 
@@ -370,9 +388,20 @@ def check_step(gen, controller, p, pm, k, dt) -> None:
         warnings.warn(warning, RuntimeWarning, stacklevel=3)
 
 
-def simulate(controller="adrc", wind_seed=None, *, scenario=None, implementation=None, parameters=None,
-             model_parameters=None, gains_override=None, generated=None, backend=None, noise_seed=None,
-             **shorthand) -> SimulationResult:
+def simulate(
+    controller="adrc",
+    wind_seed=None,
+    *,
+    scenario=None,
+    implementation=None,
+    parameters=None,
+    model_parameters=None,
+    gains_override=None,
+    generated=None,
+    backend=None,
+    noise_seed=None,
+    **shorthand,
+) -> SimulationResult:
     """Run the Section 4 scenario with one controller.
 
     Parameters
@@ -475,11 +504,22 @@ def simulate(controller="adrc", wind_seed=None, *, scenario=None, implementation
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
     n_plant = lay.n_plant
     return SimulationResult(
-        controller=controller, t=t[:last], x=X[:, :n_plant], u=Y[:, lay.u],
-        observer=X[:, n_plant:n_x], observer_names=info["state_names"][n_plant:],
-        signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
-        divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
-        implementation=impl, scenario=scn,
+        controller=controller,
+        t=t[:last],
+        x=X[:, :n_plant],
+        u=Y[:, lay.u],
+        observer=X[:, n_plant:n_x],
+        observer_names=info["state_names"][n_plant:],
+        signals=signals,
+        integrals=integrals,
+        wind=d[: max(last - 1, 0)],
+        metrics=metrics,
+        divergence=divergence,
+        parameters=p,
+        model_parameters=pm,
+        state_names=info["state_names"][:n_plant],
+        implementation=impl,
+        scenario=scn,
     )
 
 
@@ -490,8 +530,11 @@ def _metrics(gen, controller, k, index_names, integrals, monitor, first, t_end) 
         metrics[key] = monitor[key]
     metrics["below_ground"] = bool(metrics["min_y"] < 0)
     metrics["diverged"] = first is not None
-    verdict = float(settled_verdict(gen, controller, {key: [metrics[key]] for key in SETTLE_INDICES}, k,
-                                    [t_end], [first is not None])[0])
+    verdict = float(
+        settled_verdict(
+            gen, controller, {key: [metrics[key]] for key in SETTLE_INDICES}, k, [t_end], [first is not None]
+        )[0]
+    )
     metrics["settled"] = None if np.isnan(verdict) else bool(verdict)
     metrics["t_end"] = t_end
     return metrics
@@ -527,16 +570,27 @@ def _simulate_sampled(gen, controller, scn, impl, run, wind_seed, noise_seed, p,
     last = X.shape[0] if first is None else first
     X, Y = X[:last], Y[:last]
     out_names = info["sampled"]["output_names"]
-    signals = dict(zip(out_names, Y[:, :len(out_names)].T))
+    signals = dict(zip(out_names, Y[:, : len(out_names)].T))
     integrals = dict(zip(info["index_names"], X[:, n_x:].T))
     metrics = _metrics(gen, controller, k, info["index_names"], X[-1, n_x:], monitor, first, float(t[last - 1]))
     divergence = None if first is None else f"diverged at t = {t[first]:.2f} s: {why}"
     return SimulationResult(
-        controller=controller, t=t[:last], x=X[:, :n_plant], u=Y[:, len(out_names):],
-        observer=X[:, n_plant:n_plant + n_o], observer_names=info["state_names"][n_plant:],
-        signals=signals, integrals=integrals, wind=d[: max(last - 1, 0)], metrics=metrics,
-        divergence=divergence, parameters=p, model_parameters=pm, state_names=info["state_names"][:n_plant],
-        implementation=impl, scenario=scn,
+        controller=controller,
+        t=t[:last],
+        x=X[:, :n_plant],
+        u=Y[:, len(out_names) :],
+        observer=X[:, n_plant : n_plant + n_o],
+        observer_names=info["state_names"][n_plant:],
+        signals=signals,
+        integrals=integrals,
+        wind=d[: max(last - 1, 0)],
+        metrics=metrics,
+        divergence=divergence,
+        parameters=p,
+        model_parameters=pm,
+        state_names=info["state_names"][:n_plant],
+        implementation=impl,
+        scenario=scn,
     )
 
 

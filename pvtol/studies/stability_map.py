@@ -31,14 +31,26 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..contract.errors import InputError
 from ..core import implementation as implementation_model
 from ..core.controllers import check, function_name
 from ..core.options import split
 from . import sampled_analysis
 from .equilibrium import _functions, _params, converged, no_equilibrium
-from .map_grid import (IMPLEMENTATION_AXES, NO_LINEAR_EFFECT, StabilityMap, away_from_axes, base_point, check_axes,
-                       check_log, implementation_points, no_linear_effect, nominal_point, options_of, points)
-from ..contract.errors import InputError
+from .map_grid import (
+    IMPLEMENTATION_AXES,
+    NO_LINEAR_EFFECT,
+    StabilityMap,
+    away_from_axes,
+    base_point,
+    check_axes,
+    check_log,
+    implementation_points,
+    no_linear_effect,
+    nominal_point,
+    options_of,
+    points,
+)
 
 _MAPS: dict = {}
 
@@ -47,7 +59,8 @@ def mapped(fn, columns) -> list:
     """``fn`` at n points at once (``fn.map(n)``), its outputs as numpy arrays (n, rows, cols).
 
     ``columns``: one (rows_i, n) array per input, column j the point j. The map is built
-    once per function, n and number of threads (every core for large n), and evaluated through CasADi's buffer interface straight
+    once per function, n and number of threads (every core for large n), and evaluated through CasADi's buffer
+    interface straight
     into numpy memory (no conversion of its large dense outputs).
     """
     n = columns[0].shape[1]
@@ -104,8 +117,11 @@ def _newton(gen, controller, P, PM, K, idx):
     ok, correction = converged(X.T, R, A)
     with np.errstate(invalid="ignore"):
         residual = np.where(np.isfinite(R).all(axis=1), np.abs(R).max(axis=1), np.inf)
-    reasons = {j: no_equilibrium(float(r), float(c), X[:, i]) for i, (j, r, c) in
-               enumerate(zip(idx, residual, correction)) if not ok[i]}
+    reasons = {
+        j: no_equilibrium(float(r), float(c), X[:, i])
+        for i, (j, r, c) in enumerate(zip(idx, residual, correction))
+        if not ok[i]
+    }
     return X, ok, reasons, par
 
 
@@ -131,7 +147,8 @@ def _adrc_max_real(gen, controller, P, PM, K):
 
 
 def _implementation_values(gen, controller, P, PM, K, settings):
-    """Per point: the equivalent abscissa (sampled loop) or the abscissa with actuator lags (pvtol.studies.sampled_analysis)."""
+    """Per point: the equivalent abscissa (sampled loop) or the abscissa with actuator lags
+    (pvtol.studies.sampled_analysis)."""
     sampled_analysis.linearizable(gen, controller)
     n = P.shape[1]
     out = np.full(n, np.nan)
@@ -150,8 +167,9 @@ def _implementation_values(gen, controller, P, PM, K, settings):
         fn = sampled_analysis.jacobians(gen, controller)
         par = _params_columns(gen, controller, P, PM, K)
         jac = dict(zip(fn.name_out(), mapped(fn, [X[:, ok], par[:, ok]])))
-        out[ok] = sampled_analysis.evaluate(jac, [settings[j] for j in np.flatnonzero(ok)],
-                                            implementation_model.observer_blocks(gen, controller))
+        out[ok] = sampled_analysis.evaluate(
+            jac, [settings[j] for j in np.flatnonzero(ok)], implementation_model.observer_blocks(gen, controller)
+        )
     return out, reason
 
 
@@ -188,15 +206,33 @@ def _settings(axes, kinds, base, keywords=None):
         base = base.replace(**keywords)
         if base.sample_period is None and not any(base.lagged):
             return None
-    if "delay" in impl and base.sample_period is None and "sample_period" not in impl and \
-            keywords.get("sample_period") is None:
-        raise InputError("axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...) "
-                         "(CLI: --sample-period) or a sample_period axis")
+    if (
+        "delay" in impl
+        and base.sample_period is None
+        and "sample_period" not in impl
+        and keywords.get("sample_period") is None
+    ):
+        raise InputError(
+            "axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...) "
+            "(CLI: --sample-period) or a sample_period axis"
+        )
     return implementation_points(axes, kinds, base, keywords)
 
 
-def stability_map(controller, axes, vary=None, *, implementation=None, parameters=None, model_parameters=None,
-                  gains_override=None, generated=None, log=(), crossings=True, **shorthand) -> StabilityMap:
+def stability_map(
+    controller,
+    axes,
+    vary=None,
+    *,
+    implementation=None,
+    parameters=None,
+    model_parameters=None,
+    gains_override=None,
+    generated=None,
+    log=(),
+    crossings=True,
+    **shorthand,
+) -> StabilityMap:
     """The spectral abscissa of ``controller``'s closed loop at hover over a grid of one or two axes.
 
     Parameters
@@ -261,20 +297,36 @@ def stability_map(controller, axes, vary=None, *, implementation=None, parameter
         index, runs = shorthand.pop("index", None), shorthand.pop("runs", None)
         if index is None:
             raise InputError("runs is for nonlinear maps: give index= too (pvtol.nonlinear_map; CLI: --index)")
-        return nonlinear_map(controller, axes, index, runs, vary=vary, implementation=implementation,
-                             parameters=parameters, model_parameters=model_parameters, gains_override=gains_override,
-                             generated=generated, log=log, **shorthand)
+        return nonlinear_map(
+            controller,
+            axes,
+            index,
+            runs,
+            vary=vary,
+            implementation=implementation,
+            parameters=parameters,
+            model_parameters=model_parameters,
+            gains_override=gains_override,
+            generated=generated,
+            log=log,
+            **shorthand,
+        )
     gen = generated or default_generated()
     check(gen, controller)
     for key in NO_LINEAR_EFFECT:
         if shorthand.get(key) is not None:
-            raise InputError(f"{key} = {shorthand[key]!r} given to a linear map: {key} has no effect on the loop "
-                             "linearized at hover; use pvtol.nonlinear_map (CLI: --index) or leave it out")
+            raise InputError(
+                f"{key} = {shorthand[key]!r} given to a linear map: {key} has no effect on the loop "
+                "linearized at hover; use pvtol.nonlinear_map (CLI: --index) or leave it out"
+            )
     if shorthand.get("dt") is not None:
-        raise InputError(f"dt = {shorthand['dt']!r} is the RK4 step of a nonlinear map's runs: a linear map has "
-                         "no time step (pvtol.nonlinear_map takes it)")
-    _, keywords = split(shorthand, "stability_map",
-                        allowed=tuple(k for k in implementation_model.KEYWORDS if k not in NO_LINEAR_EFFECT))
+        raise InputError(
+            f"dt = {shorthand['dt']!r} is the RK4 step of a nonlinear map's runs: a linear map has "
+            "no time step (pvtol.nonlinear_map takes it)"
+        )
+    _, keywords = split(
+        shorthand, "stability_map", allowed=tuple(k for k in implementation_model.KEYWORDS if k not in NO_LINEAR_EFFECT)
+    )
     base = implementation_model.resolve(gen.design, implementation)
     axes, kinds = check_axes(gen, controller, axes, vary)
     if vary is None and any(k == "parameter" for k in kinds.values()):
@@ -287,34 +339,53 @@ def stability_map(controller, axes, vary=None, *, implementation=None, parameter
         base = away_from_axes(base, keywords, settings)
     values, reasons = _evaluate(gen, controller, P, PM, K, settings)
     shape = tuple(v.size for v in axes.values())
-    nominal = nominal_point(gen, controller, axes, kinds, vary, p0, pm0, gains_override, base,
-                            gen.design["simulation"]["theta0"])
+    nominal = nominal_point(
+        gen, controller, axes, kinds, vary, p0, pm0, gains_override, base, gen.design["simulation"]["theta0"]
+    )
     quantity = "max_real"
     if f"{function_name(gen, controller)}_linearization" in gen.manifest["functions"]:
-        method = ("Jacobian of the closed loop at its hover equilibrium (generated linearization where "
-                  "p_model = p, Newton's method and AD elsewhere)")
+        method = (
+            "Jacobian of the closed loop at its hover equilibrium (generated linearization where "
+            "p_model = p, Newton's method and AD elsewhere)"
+        )
     else:
         method = "equivalent-control dynamics on the sliding surfaces (smc_sliding_dynamics)"
     if settings is not None:
         discrete = base.sample_period is not None or "sample_period" in axes
         quantity = "equivalent_abscissa" if discrete else "max_real"
-        method = ("equivalent abscissa log(rho)/T_s of the sampled-data loop at its samples (plant and lagged "
-                  f"actuators held exactly, {base.discretization} observers)" if discrete else
-                  "spectral abscissa of the continuous loop with its actuator lags") + \
-            ", at the continuous loop's hover equilibrium (pvtol.studies.sampled_analysis)"
+        method = (
+            "equivalent abscissa log(rho)/T_s of the sampled-data loop at its samples (plant and lagged "
+            f"actuators held exactly, {base.discretization} observers)"
+            if discrete
+            else "spectral abscissa of the continuous loop with its actuator lags"
+        ) + ", at the continuous loop's hover equilibrium (pvtol.studies.sampled_analysis)"
     if base.noisy or any(base.quantization.values()) or base.limited:
         method += "; the implementation's noise, quantization and limits have no linear effect"
-    result = StabilityMap(controller, axes, vary, values.reshape(shape), reasons.reshape(shape), nominal,
-                          quantity, log, method, implementation=None if settings is None else base,
-                          options=options_of(parameters, model_parameters, gains_override))
+    result = StabilityMap(
+        controller,
+        axes,
+        vary,
+        values.reshape(shape),
+        reasons.reshape(shape),
+        nominal,
+        quantity,
+        log,
+        method,
+        implementation=None if settings is None else base,
+        options=options_of(parameters, model_parameters, gains_override),
+    )
     if crossings:
+
         def along(name, v):
             sub = {name: np.atleast_1d(v)}
             P1, PM1, K1 = points(gen, controller, sub, kinds, vary, p0, pm0, gains_override)
             return _evaluate(gen, controller, P1, PM1, K1, _settings(sub, kinds, base))[0]
 
-        result.boundaries = {n: _boundaries(gen, controller, n, axes, kinds, vary, p0, pm0, gains_override, base,
-                                            result.values) for n in axes if kinds[n] == "implementation"}
+        result.boundaries = {
+            n: _boundaries(gen, controller, n, axes, kinds, vary, p0, pm0, gains_override, base, result.values)
+            for n in axes
+            if kinds[n] == "implementation"
+        }
         result.crossings = {}
         for n in axes:
             try:
@@ -329,6 +400,7 @@ def _crossings(along, name, values, refine=40) -> list:
 
     ``along(name, values)`` gives the map's values at those points of the axis.
     """
+
     def f(v):
         return along(name, v)
 
@@ -350,8 +422,13 @@ def _crossings(along, name, values, refine=40) -> list:
                 b, fb = m, fm
             if b - a <= 1e-6 * max(1.0, abs(m)):
                 break
-        out.append({"value": float(0.5 * (a + b)), "from": "stable" if fa < 0 else "unstable",
-                    "to": "stable" if fb < 0 else "unstable"})
+        out.append(
+            {
+                "value": float(0.5 * (a + b)),
+                "from": "stable" if fa < 0 else "unstable",
+                "to": "stable" if fb < 0 else "unstable",
+            }
+        )
     return out
 
 
@@ -375,7 +452,7 @@ def _boundaries(gen, controller, name, axes, kinds, vary, p0, pm0, overrides, ba
         if np.isfinite(col[0]) and col[0] < 0 and not entry["stable_throughout"]:
             k = int(np.argmax(~(col < 0)))  # the first point not stable (unstable or without equilibrium)
 
-            def f(x):
+            def f(x, at=at):
                 sub = {**{m: np.array([at[m]]) for m in others}, name: np.array([x])}
                 sub = {m: sub[m] for m in names}
                 P, PM, K = points(gen, controller, sub, kinds, vary, p0, pm0, overrides)
@@ -442,8 +519,10 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
         impl = kwargs.get("implementation")
         T = kwargs.get("sample_period", None if impl is None else impl.sample_period)
         if T is None:
-            raise InputError("axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...)"
-                             " or sample_period=")
+            raise InputError(
+                "axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...)"
+                " or sample_period="
+            )
         default = (0.0, float(T))
     else:
         default = BOUNDARY_RANGE[axis]
@@ -457,9 +536,16 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
     grid = np.linspace(float(lo), float(hi), points)
     m = stability_map(controller, {axis: grid}, **kwargs)
     b = m.boundaries[axis][0]
-    return {"axis": axis, "value": b["value"], "stable_throughout": b["stable_throughout"],
-            "stable_at_lo": bool(m.stable[0]), "crossings": m.crossings[axis], "range": [float(lo), float(hi)],
-            "method": m.method, "implementation": None if m.implementation is None else m.implementation.as_dict()}
+    return {
+        "axis": axis,
+        "value": b["value"],
+        "stable_throughout": b["stable_throughout"],
+        "stable_at_lo": bool(m.stable[0]),
+        "crossings": m.crossings[axis],
+        "range": [float(lo), float(hi)],
+        "method": m.method,
+        "implementation": None if m.implementation is None else m.implementation.as_dict(),
+    }
 
 
 __all__ = ["stability_boundary", "stability_map"]

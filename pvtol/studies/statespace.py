@@ -10,17 +10,19 @@ Nothing is linearized by hand here.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
+if TYPE_CHECKING:  # python-control is imported where it is used (its import takes 1.6 s)
+    import control
+from ..contract.errors import InputError
+
 # python-control is imported in the functions that use it: its import (scipy.signal, matplotlib) takes about
 # 1.6 s, which `import pvtol` (every CLI command, every sweep worker) would pay for simulate or montecarlo too
-
-
 from ..core import gains
 from ..core.controllers import check
-from ..contract.errors import InputError
 
 #: documented orders of the symbolic linearizations (see the generated modules' docstrings)
 _REDUCED = ["x_1", "x_2", "y_1", "y_2", "theta_1", "theta_2"]
@@ -59,8 +61,11 @@ def system_names(generated=None) -> list[str]:
     from ..core.generated import default_generated
 
     gen = generated or default_generated()
-    loops = [f"closed_loop_{c.replace('-', '_')}" for c in gen.controller_names()
-             if f"controller_{c.replace('-', '_')}_loops" in gen.function_names()]
+    loops = [
+        f"closed_loop_{c.replace('-', '_')}"
+        for c in gen.controller_names()
+        if f"controller_{c.replace('-', '_')}_loops" in gen.function_names()
+    ]
     return list(LINEARIZATIONS) + ["plant_ode"] + loops
 
 
@@ -94,8 +99,7 @@ class HoverLoop:
     rhs: ca.Function
 
 
-def hover_loop(controller, parameters=None, gains_override=None, generated=None,
-               model_parameters=None) -> HoverLoop:
+def hover_loop(controller, parameters=None, gains_override=None, generated=None, model_parameters=None) -> HoverLoop:
     """The nonlinear ADRC closed loop with loop-breaking injections, and its hover equilibrium.
 
     The plant ``plant_ode`` takes the parameters ``p``; the controller and its
@@ -122,8 +126,8 @@ def hover_loop(controller, parameters=None, gains_override=None, generated=None,
     HoverLoop
     """
     from ..core.generated import default_generated
-    from .equilibrium import hover_equilibrium
     from ..core.validation import resolve_model_parameters, resolve_parameters
+    from .equilibrium import hover_equilibrium
 
     gen = generated or default_generated()
     check(gen, controller)
@@ -131,12 +135,16 @@ def hover_loop(controller, parameters=None, gains_override=None, generated=None,
     if f"controller_{tag}_loops" not in gen.function_names():
         raise InputError(
             f"{controller}: no linearization at hover: its law is discontinuous (sign functions of the "
-            "sliding surfaces (A4)-(A5)), so it has no Jacobian there" if controller.startswith("smc")
-            else f"{controller}: {gen.directory} has no controller_{tag}_loops: run `make derive`")
+            "sliding surfaces (A4)-(A5)), so it has no Jacobian there"
+            if controller.startswith("smc")
+            else f"{controller}: {gen.directory} has no controller_{tag}_loops: run `make derive`"
+        )
     amplitude = gen.controller(controller)["reference_amplitude"]
     if gains_override and amplitude in gains_override:
-        raise InputError(f"gains_override: {amplitude} is 0 at hover (zero reference); "
-                         "it cannot be overridden in a linearization at hover")
+        raise InputError(
+            f"gains_override: {amplitude} is 0 at hover (zero reference); "
+            "it cannot be overridden in a linearization at hover"
+        )
     p = resolve_parameters(gen, parameters)
     p_model = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, p_model, gains_override)
@@ -153,8 +161,9 @@ def hover_loop(controller, parameters=None, gains_override=None, generated=None,
     xo = x[n_p:]
     out = loops(z=z, xo=xo, t=0.0, p_model=p_model, k=k, w=w)
     xdot = ca.vertcat(plant(x=x[:n_p], u=out["u"], d=d, p=p)["xdot"], out["xo_dot"])
-    rhs = ca.Function(f"hover_loop_{tag}", [x, d, w], [xdot, z, out["c"], out["u"]],
-                      ["x", "d", "w"], ["xdot", "z", "c", "u"])
+    rhs = ca.Function(
+        f"hover_loop_{tag}", [x, d, w], [xdot, z, out["c"], out["u"]], ["x", "d", "w"], ["xdot", "z", "c", "u"]
+    )
     eq = hover_equilibrium(gen, controller, p, p_model, k)
     if not eq.found:
         raise InputError(f"{controller}: {eq.reason}; the hover linearization needs one")
@@ -162,19 +171,26 @@ def hover_loop(controller, parameters=None, gains_override=None, generated=None,
     at = rhs(x=x0, d=np.zeros(len(WIND)), w=np.zeros(len(BREAK_POINTS)))
     residual = np.abs(np.array(at["xdot"], dtype=float)).max()
     if not residual < 1e-9:
-        raise InputError(f"{controller}: the hover state is not an equilibrium of the loop with its breaking "
-                         f"points (|xdot| = {residual:.3g}); the hover linearization needs one")
-    return HoverLoop(controller, p, k, x0, np.array(at["u"], dtype=float).ravel(),
-                     np.array(at["c"], dtype=float).ravel(), names, rhs)
+        raise InputError(
+            f"{controller}: the hover state is not an equilibrium of the loop with its breaking "
+            f"points (|xdot| = {residual:.3g}); the hover linearization needs one"
+        )
+    return HoverLoop(
+        controller, p, k, x0, np.array(at["u"], dtype=float).ravel(), np.array(at["c"], dtype=float).ravel(), names, rhs
+    )
 
 
 def _jacobians(fn: ca.Function, point: dict, wrt: list, outs: list) -> dict:
     """Numeric Jacobians d out / d wrt of ``fn`` at ``point`` by CasADi AD."""
     syms = {n: ca.SX.sym(n, fn.size1_in(n)) for n in fn.name_in()}
     res = fn.call(syms)
-    jac = ca.Function("hover_jacobians", list(syms.values()),
-                      [ca.jacobian(res[o], syms[i]) for o in outs for i in wrt], list(syms), [
-                          f"{o}_{i}" for o in outs for i in wrt])
+    jac = ca.Function(
+        "hover_jacobians",
+        list(syms.values()),
+        [ca.jacobian(res[o], syms[i]) for o in outs for i in wrt],
+        list(syms),
+        [f"{o}_{i}" for o in outs for i in wrt],
+    )
     val = jac.call(point)
     return {key: np.array(v, dtype=float) for key, v in val.items()}
 
@@ -188,8 +204,16 @@ def _closed_loop(loop: HoverLoop) -> control.StateSpace:
     B = np.hstack([J["xdot_d"], J["xdot_w"]])
     C = np.vstack([J["z_x"], J["c_x"]])
     D = np.block([[J["z_d"], J["z_w"]], [J["c_d"], J["c_w"]]])
-    return control.ss(A, B, C, D, states=loop.state_names, inputs=WIND + [f"w_{b}" for b in BREAK_POINTS],
-                      outputs=MEASURED + BREAK_POINTS, name=f"closed_loop_{loop.controller.replace('-', '_')}")
+    return control.ss(
+        A,
+        B,
+        C,
+        D,
+        states=loop.state_names,
+        inputs=WIND + [f"w_{b}" for b in BREAK_POINTS],
+        outputs=MEASURED + BREAK_POINTS,
+        name=f"closed_loop_{loop.controller.replace('-', '_')}",
+    )
 
 
 def hover_input(gen, p) -> np.ndarray:
@@ -205,8 +229,9 @@ def hover_input(gen, p) -> np.ndarray:
         u0 = u0 - np.linalg.lstsq(J, r.ravel(), rcond=None)[0]
     residual = np.abs(np.array(step(u0)[0], dtype=float)).max()
     if not residual < 1e-9:
-        raise InputError(f"plant_ode: no input holds the plant at rest at hover at these parameters "
-                         f"(|xdot| = {residual:.3g})")
+        raise InputError(
+            f"plant_ode: no input holds the plant at rest at hover at these parameters (|xdot| = {residual:.3g})"
+        )
     return u0
 
 
@@ -220,8 +245,16 @@ def _plant(gen, p) -> control.StateSpace:
     J = _jacobians(gen.load("plant_ode"), point, ["x", "u", "d"], ["xdot"])
     C = np.eye(n)[[names.index(m) for m in MEASURED]]
     B = np.hstack([J["xdot_u"], J["xdot_d"]])
-    return control.ss(J["xdot_x"], B, C, np.zeros((len(MEASURED), B.shape[1])), states=names,
-                      inputs=["u_1", "u_2"] + WIND, outputs=MEASURED, name="plant_ode")
+    return control.ss(
+        J["xdot_x"],
+        B,
+        C,
+        np.zeros((len(MEASURED), B.shape[1])),
+        states=names,
+        inputs=["u_1", "u_2"] + WIND,
+        outputs=MEASURED,
+        name="plant_ode",
+    )
 
 
 def statespace(name, parameters=None, gains_override=None, generated=None, model_parameters=None):
@@ -272,7 +305,7 @@ def statespace(name, parameters=None, gains_override=None, generated=None, model
 
     gen = generated or default_generated()
     if isinstance(name, str) and name.startswith("closed_loop_"):
-        controller = name[len("closed_loop_"):].replace("_", "-")
+        controller = name[len("closed_loop_") :].replace("_", "-")
         if controller not in gen.controller_names():
             raise InputError(f"unknown system {name!r}; allowed: {', '.join(system_names(gen))}")
         return _closed_loop(hover_loop(controller, parameters, gains_override, gen, model_parameters))
@@ -291,6 +324,16 @@ def statespace(name, parameters=None, gains_override=None, generated=None, model
         A, B = np.array(out[a], dtype=float), np.array(out[b], dtype=float)
         n = A.shape[0]
         label = name if len(LINEARIZATIONS[name]) == 1 else f"{name}_{paper.strip('()')}"
-        systems.append(control.ss(A, B, np.eye(n), np.zeros((n, B.shape[1])), states=states, inputs=inputs,
-                                  outputs=list(states), name=label))
+        systems.append(
+            control.ss(
+                A,
+                B,
+                np.eye(n),
+                np.zeros((n, B.shape[1])),
+                states=states,
+                inputs=inputs,
+                outputs=list(states),
+                name=label,
+            )
+        )
     return systems[0] if len(systems) == 1 else tuple(systems)

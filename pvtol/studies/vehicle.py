@@ -97,8 +97,19 @@ def study_scenario(scenario: Scenario | None) -> Scenario:
     return scenario if scenario.dt is not None else scenario.replace(dt=DT)
 
 
-def flight_computer_study(controllers=("adrc", "smc"), runs=100, seed=1, *, scenario=None, implementation=None,
-                          gains_override=None, rates=RATES, threads=None, progress=False, generated=None) -> list:
+def flight_computer_study(
+    controllers=("adrc", "smc"),
+    runs=100,
+    seed=1,
+    *,
+    scenario=None,
+    implementation=None,
+    gains_override=None,
+    rates=RATES,
+    threads=None,
+    progress=False,
+    generated=None,
+) -> list:
     """Monte Carlo of Section 4 (crosswind seeds ``run_seed(seed, i)``) for every controller, rate and configuration.
 
     Parameters
@@ -128,21 +139,46 @@ def flight_computer_study(controllers=("adrc", "smc"), runs=100, seed=1, *, scen
     rows = []
     for c in controllers:
         over = gains_override if c.startswith("adrc") else None
-        mc = montecarlo(c, runs=runs, seed=seed, scenario=scn, implementation=Implementation(), threads=threads,
-                        progress=progress, generated=gen, gains_override=over)
+        mc = montecarlo(
+            c,
+            runs=runs,
+            seed=seed,
+            scenario=scn,
+            implementation=Implementation(),
+            threads=threads,
+            progress=progress,
+            generated=gen,
+            gains_override=over,
+        )
         rows.append(_row(c, None, "ideal (continuous)", mc))
         for rate in rates:
             for name, impl in configurations(gen, rate, implementation).items():
-                mc = montecarlo(c, runs=runs, seed=seed, scenario=scn, implementation=impl, threads=threads,
-                                progress=progress, generated=gen, gains_override=over)
+                mc = montecarlo(
+                    c,
+                    runs=runs,
+                    seed=seed,
+                    scenario=scn,
+                    implementation=impl,
+                    threads=threads,
+                    progress=progress,
+                    generated=gen,
+                    gains_override=over,
+                )
                 rows.append(_row(c, rate, name, mc))
     return rows
 
 
 def _row(controller, rate, name, mc) -> Row:
     sm = mc.summary
-    return Row(controller, rate, name, len(mc.runs["diverged"]), sm["diverged"], sm["below_ground"],
-               {k: {"mean": s["mean"], "p95": s["p95"], "worst": s["worst"]} for k, s in sm["indices"].items()})
+    return Row(
+        controller,
+        rate,
+        name,
+        len(mc.runs["diverged"]),
+        sm["diverged"],
+        sm["below_ground"],
+        {k: {"mean": s["mean"], "p95": s["p95"], "worst": s["worst"]} for k, s in sm["indices"].items()},
+    )
 
 
 def switching_rate(u2: np.ndarray, t: np.ndarray) -> float:
@@ -160,18 +196,36 @@ def chattering_study(controller="smc", rates=RATES, seed=1, window=(12.0, 18.0),
     gen = generated or default_generated()
     out = []
     for rate in (None, *rates):
-        r = simulate(controller, wind_seed=run_seed(seed, 0), scenario=study_scenario(None), generated=gen,
-                     implementation=Implementation(sample_period=None if rate is None else 1 / rate))
+        r = simulate(
+            controller,
+            wind_seed=run_seed(seed, 0),
+            scenario=study_scenario(None),
+            generated=gen,
+            implementation=Implementation(sample_period=None if rate is None else 1 / rate),
+        )
         on = (r.t >= window[0]) & (r.t <= window[1])
         u2 = r.u[on, 1]
-        out.append({"rate": rate, "switching_per_s": switching_rate(u2, r.t[on]),
-                    "rms_u2": float(np.sqrt(np.mean(u2**2))), "diverged": r.metrics["diverged"],
-                    **{k: r.metrics[k] for k in ("int_u2_sq", "int_alpha_sq", "ise_ey")}})
+        out.append(
+            {
+                "rate": rate,
+                "switching_per_s": switching_rate(u2, r.t[on]),
+                "rms_u2": float(np.sqrt(np.mean(u2**2))),
+                "diverged": r.metrics["diverged"],
+                **{k: r.metrics[k] for k in ("int_u2_sq", "int_alpha_sq", "ise_ey")},
+            }
+        )
     return out
 
 
-def bandwidth_study(omega_alpha=(15.0, 20.0, 40.0), omega_F3=(0.25, 0.5, 1.0), rate=200, seeds=8, seed=1,
-                    window=(12.0, 18.0), generated=None) -> list:
+def bandwidth_study(
+    omega_alpha=(15.0, 20.0, 40.0),
+    omega_F3=(0.25, 0.5, 1.0),
+    rate=200,
+    seeds=8,
+    seed=1,
+    window=(12.0, 18.0),
+    generated=None,
+) -> list:
     """What the observer bandwidth costs under noise: u_2's variance and int alpha^2 against omega_n of the
     alpha and F3 observers, adrc at ``rate`` Hz with the SENSORS noise, mean over ``seeds`` crosswind seeds.
 
@@ -185,41 +239,75 @@ def bandwidth_study(omega_alpha=(15.0, 20.0, 40.0), omega_F3=(0.25, 0.5, 1.0), r
             for noisy in (False, True):
                 var, ia, ie, div = [], [], [], 0
                 for i in range(seeds):
-                    impl = Implementation(sample_period=1 / rate,
-                                          **({"noise": SENSORS, "quantization": QUANTIZATION} if noisy else {}))
-                    r = simulate("adrc", wind_seed=run_seed(seed, i), scenario=study_scenario(None), generated=gen,
-                                 implementation=impl, gains_override={"omega_n_alpha": wa, "omega_n_F3": wf})
+                    impl = Implementation(
+                        sample_period=1 / rate, **({"noise": SENSORS, "quantization": QUANTIZATION} if noisy else {})
+                    )
+                    r = simulate(
+                        "adrc",
+                        wind_seed=run_seed(seed, i),
+                        scenario=study_scenario(None),
+                        generated=gen,
+                        implementation=impl,
+                        gains_override={"omega_n_alpha": wa, "omega_n_F3": wf},
+                    )
                     div += bool(r.metrics["diverged"])
                     on = (r.t >= window[0]) & (r.t <= window[1])
                     var.append(float(np.var(r.u[on, 1])) if on.any() else math.nan)
                     ia.append(r.metrics["int_alpha_sq"])
                     ie.append(r.metrics["ise_ey"])
-                out.append({"omega_n_alpha": wa, "omega_n_F3": wf, "noise": noisy, "var_u2": float(np.mean(var)),
-                            "int_alpha_sq": float(np.mean(ia)), "ise_ey": float(np.mean(ie)), "diverged": div})
+                out.append(
+                    {
+                        "omega_n_alpha": wa,
+                        "omega_n_F3": wf,
+                        "noise": noisy,
+                        "var_u2": float(np.mean(var)),
+                        "int_alpha_sq": float(np.mean(ia)),
+                        "ise_ey": float(np.mean(ie)),
+                        "diverged": div,
+                    }
+                )
     return out
 
 
 def render(rows, chatter, bandwidth) -> str:
     """The three studies as Markdown tables."""
-    lines = ["### Section 4 under implementation models (Monte Carlo over crosswind seeds)", "",
-             "| controller | rate | configuration | runs | diverged | int_alpha_sq mean | p95 | ise_ey mean | p95 "
-             "| int_u2_sq mean |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "### Section 4 under implementation models (Monte Carlo over crosswind seeds)",
+        "",
+        "| controller | rate | configuration | runs | diverged | int_alpha_sq mean | p95 | ise_ey mean | p95 "
+        "| int_u2_sq mean |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         ia, ie, iu = r.indices["int_alpha_sq"], r.indices["ise_ey"], r.indices["int_u2_sq"]
         rate = "continuous" if r.rate is None else f"{r.rate:g} Hz"
-        lines.append(f"| {r.controller} | {rate} | {r.configuration} | {r.runs} | {r.diverged} | {ia['mean']:.4g} "
-                     f"| {ia['p95']:.4g} | {ie['mean']:.4g} | {ie['p95']:.4g} | {iu['mean']:.4g} |")
-    lines += ["", "### The sampled sign law (smc, one crosswind seed, plateau 12-18 s)", "",
-              "| rate | u_2 sign changes per s | rms u_2 (N m) | int_u2_sq | int_alpha_sq | ise_ey | diverged |",
-              "|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {r.controller} | {rate} | {r.configuration} | {r.runs} | {r.diverged} | {ia['mean']:.4g} "
+            f"| {ia['p95']:.4g} | {ie['mean']:.4g} | {ie['p95']:.4g} | {iu['mean']:.4g} |"
+        )
+    lines += [
+        "",
+        "### The sampled sign law (smc, one crosswind seed, plateau 12-18 s)",
+        "",
+        "| rate | u_2 sign changes per s | rms u_2 (N m) | int_u2_sq | int_alpha_sq | ise_ey | diverged |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for c in chatter:
         rate = "continuous (every RK4 stage)" if c["rate"] is None else f"{c['rate']:g} Hz"
-        lines.append(f"| {rate} | {c['switching_per_s']:.0f} | {c['rms_u2']:.3g} | {c['int_u2_sq']:.4g} "
-                     f"| {c['int_alpha_sq']:.4g} | {c['ise_ey']:.4g} | {c['diverged']} |")
-    lines += ["", "### Observer bandwidth under noise (adrc, 200 Hz, mean over seeds)", "",
-              "| omega_n_alpha | omega_n_F3 | noise | var u_2 on the plateau (N^2 m^2) | int_alpha_sq | ise_ey "
-              "| diverged |", "|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {rate} | {c['switching_per_s']:.0f} | {c['rms_u2']:.3g} | {c['int_u2_sq']:.4g} "
+            f"| {c['int_alpha_sq']:.4g} | {c['ise_ey']:.4g} | {c['diverged']} |"
+        )
+    lines += [
+        "",
+        "### Observer bandwidth under noise (adrc, 200 Hz, mean over seeds)",
+        "",
+        "| omega_n_alpha | omega_n_F3 | noise | var u_2 on the plateau (N^2 m^2) | int_alpha_sq | ise_ey | diverged |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for b in bandwidth:
-        lines.append(f"| {b['omega_n_alpha']:g} | {b['omega_n_F3']:g} | {'yes' if b['noise'] else 'no'} "
-                     f"| {b['var_u2']:.4g} | {b['int_alpha_sq']:.4g} | {b['ise_ey']:.4g} | {b['diverged']} |")
+        lines.append(
+            f"| {b['omega_n_alpha']:g} | {b['omega_n_F3']:g} | {'yes' if b['noise'] else 'no'} "
+            f"| {b['var_u2']:.4g} | {b['int_alpha_sq']:.4g} | {b['ise_ey']:.4g} | {b['diverged']} |"
+        )
     return "\n".join(lines) + "\n"

@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import json
 
-from . import options as opt
 from ...contract.errors import InputError
+from . import options as opt
 
 
 def register(sub, names) -> None:
-    a = opt.command(sub, "analyze", "closed-loop eigenvalues at hover (continuous or sampled loop)",
-                    "The eigenvalues of the closed loop linearized at its hover equilibrium (for the sliding-mode laws: "
-                    "of the equivalent-control dynamics on the sliding surfaces), with the manifest's hashes, the "
-                    "parameter values and the gains they ran on. With --sample-period (or --actuator-lag) the loop "
-                    "of the implementation model: the sampled-data loop's eigenvalues at its samples, its spectral "
-                    "radius and equivalent abscissa.")
+    a = opt.command(
+        sub,
+        "analyze",
+        "closed-loop eigenvalues at hover (continuous or sampled loop)",
+        "The eigenvalues of the closed loop linearized at its hover equilibrium (for the sliding-mode laws: "
+        "of the equivalent-control dynamics on the sliding surfaces), with the manifest's hashes, the "
+        "parameter values and the gains they ran on. With --sample-period (or --actuator-lag) the loop "
+        "of the implementation model: the sampled-data loop's eigenvalues at its samples, its spectral "
+        "radius and equivalent abscissa.",
+    )
     opt.add_controller(a, names)
     opt.add_json(a)
     a.add_argument("--margins", action="store_true", help="the loop margins instead (as `pvtol margins`)")
@@ -23,8 +27,11 @@ def register(sub, names) -> None:
     opt.add_gains(a)
     opt.add_progress(a, "none: the analysis takes a moment")
     opt.add_scenario(a, keys=("dt",))
-    opt.add_implementation(a, keys=("sample_period", "discretization", "delay", "actuator_lag"),
-                           period_help="the sampled-data loop's period (s): its eigenvalues at the samples")
+    opt.add_implementation(
+        a,
+        keys=("sample_period", "discretization", "delay", "actuator_lag"),
+        period_help="the sampled-data loop's period (s): its eigenvalues at the samples",
+    )
     a.set_defaults(func=run)
 
 
@@ -39,8 +46,13 @@ def run(args) -> int:
         raise InputError("--out DIR is for the margins' plots: `pvtol margins --out DIR` (or analyze --margins)")
     path = opt.gains_file(args, args.controller)
     scenario, implementation = opt.study_options(args, "analyze", simulated=False)
-    res = analyze(args.controller, scenario=scenario, implementation=implementation,
-                  gains_override=opt.gains(args, args.controller), **opt.plant_and_model(args))
+    res = analyze(
+        args.controller,
+        scenario=scenario,
+        implementation=implementation,
+        gains_override=opt.gains(args, args.controller),
+        **opt.plant_and_model(args),
+    )
     res["provenance"]["gains_file"] = path
     if args.json:
         print(json.dumps(res, indent=2))
@@ -57,13 +69,17 @@ def run(args) -> int:
     for re, im in res["eigenvalues"]:
         print(f"  {re: .6f} {im:+.6f}j")
     if "spectral_radius" in res:
-        print(f"spectral radius: {res['spectral_radius']:.6f}, equivalent abscissa log(rho)/T_s "
-              f"{res['equivalent_abscissa']:.6f} 1/s ({'stable' if res['stable'] else 'UNSTABLE'})")
+        print(
+            f"spectral radius: {res['spectral_radius']:.6f}, equivalent abscissa log(rho)/T_s "
+            f"{res['equivalent_abscissa']:.6f} 1/s ({'stable' if res['stable'] else 'UNSTABLE'})"
+        )
     else:
         print(f"largest real part: {res['max_real']:.6f} 1/s ({'stable' if res['stable'] else 'UNSTABLE'})")
     if "rk4" in res:
         r = res["rk4"]
-        print(f"RK4 at dt = {r['dt']:g} s: {'stable' if r['stable'] else 'UNSTABLE'} for every stable mode "
-              f"(largest stable dt {r['largest_stable_dt']:.4g} s); max |lambda| dt = {r['max_abs_lambda_dt']:.3g} "
-              f"({'accurate' if r['accurate'] else 'inaccurate'}: rk4_bound {r['bound']:g})")
+        print(
+            f"RK4 at dt = {r['dt']:g} s: {'stable' if r['stable'] else 'UNSTABLE'} for every stable mode "
+            f"(largest stable dt {r['largest_stable_dt']:.4g} s); max |lambda| dt = {r['max_abs_lambda_dt']:.3g} "
+            f"({'accurate' if r['accurate'] else 'inaccurate'}: rk4_bound {r['bound']:g})"
+        )
     return 0

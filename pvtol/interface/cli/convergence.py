@@ -14,15 +14,26 @@ from .tables import columns
 
 
 def register(sub, names) -> None:
-    v = opt.command(sub, "convergence", "every index of every controller at dt = 0.01, 0.005, 0.0025",
-                    "Every index of every controller at dt = 0.01, 0.005 and 0.0025 s, with and without wind, and "
-                    "which rankings of the controllers hold across dt.")
-    v.add_argument("--controller", "--controllers", dest="controller", action="append",
-                   type=values.controller_list(names), metavar="NAME[,NAME...]",
-                   help="controllers (comma-separated or repeated; default: every one)")
+    v = opt.command(
+        sub,
+        "convergence",
+        "every index of every controller at dt = 0.01, 0.005, 0.0025",
+        "Every index of every controller at dt = 0.01, 0.005 and 0.0025 s, with and without wind, and "
+        "which rankings of the controllers hold across dt.",
+    )
+    v.add_argument(
+        "--controller",
+        "--controllers",
+        dest="controller",
+        action="append",
+        type=values.controller_list(names),
+        metavar="NAME[,NAME...]",
+        help="controllers (comma-separated or repeated; default: every one)",
+    )
     v.add_argument("--csv", default=None, metavar="FILE", help="CSV file for the table")
-    v.add_argument("--out", dest="csv", action=opt.Deprecated, new="--csv FILE", metavar="FILE",
-                   help=argparse.SUPPRESS)  # deprecated spelling of --csv
+    v.add_argument(
+        "--out", dest="csv", action=opt.Deprecated, new="--csv FILE", metavar="FILE", help=argparse.SUPPRESS
+    )  # deprecated spelling of --csv
     opt.add_json(v, "the table")
     opt.add_progress(v, "none")
     v.set_defaults(func=run)

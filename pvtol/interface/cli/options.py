@@ -14,18 +14,26 @@ import argparse
 import sys
 from pathlib import Path
 
+from ...contract.errors import InputError
 from ...core import implementation as implementation_model
-from ...core.deprecation import deprecated
 from ...core.defaults import controller_names
+from ...core.deprecation import deprecated
 from ...core.generated import GeneratedMismatchError, default_generated
 from . import values
-from ...contract.errors import InputError
 
 #: the flag of each field of the scenario and of the implementation
-FLAGS = {"dt": "--dt", "horizon": "--horizon", "theta0": "--theta0",
-         "sample_period": "--sample-period", "discretization": "--discretization", "delay": "--delay",
-         "noise": "--noise", "quantization": "--quantization", "actuator_lag": "--actuator-lag",
-         "limits": "--limit"}
+FLAGS = {
+    "dt": "--dt",
+    "horizon": "--horizon",
+    "theta0": "--theta0",
+    "sample_period": "--sample-period",
+    "discretization": "--discretization",
+    "delay": "--delay",
+    "noise": "--noise",
+    "quantization": "--quantization",
+    "actuator_lag": "--actuator-lag",
+    "limits": "--limit",
+}
 #: the implementation model's flags (pvtol.core.implementation.KEYWORDS)
 IMPLEMENTATION_FLAGS = {k: FLAGS[k] for k in implementation_model.KEYWORDS}
 
@@ -94,8 +102,12 @@ def check_file(option: str, path) -> Path:
 
 # -- the options ---------------------------------------------------------------------------------------------------
 def add_controller(parser, names, default="adrc", choices=None):
-    parser.add_argument("--controller", default=default, choices=choices if choices is not None else names,
-                        help=f"controller (default {default})")
+    parser.add_argument(
+        "--controller",
+        default=default,
+        choices=choices if choices is not None else names,
+        help=f"controller (default {default})",
+    )
 
 
 def add_json(parser, what="the result"):
@@ -103,8 +115,11 @@ def add_json(parser, what="the result"):
 
 
 def add_progress(parser, what="the progress bar"):
-    parser.add_argument("--no-progress", action="store_true",
-                        help=f"no progress output ({what}, otherwise on stderr when it is a terminal)")
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help=f"no progress output ({what}, otherwise on stderr when it is a terminal)",
+    )
 
 
 def progress(args):
@@ -114,55 +129,108 @@ def progress(args):
 
 def add_scenario(parser, keys=("dt", "horizon", "theta0")):
     """The scenario's flags (pvtol.Scenario): ``--dt``, ``--horizon``, ``--theta0``."""
-    g = parser.add_argument_group("scenario", "what the vehicle flies through (pvtol.Scenario); defaults: "
-                                  "[simulation] of design.toml")
-    helps = {"dt": ("S", "the RK4 step (s), " + design_default("simulation", "dt")
-                    + "; refused where RK4 is unstable for the closed loop at hover"),
-             "horizon": ("S", "the final time (s), a multiple of dt, " + design_default("simulation", "horizon")),
-             "theta0": ("RAD", "the pendulum's initial angle (rad), " + design_default("simulation", "theta0"))}
+    g = parser.add_argument_group(
+        "scenario", "what the vehicle flies through (pvtol.Scenario); defaults: [simulation] of design.toml"
+    )
+    helps = {
+        "dt": (
+            "S",
+            "the RK4 step (s), "
+            + design_default("simulation", "dt")
+            + "; refused where RK4 is unstable for the closed loop at hover",
+        ),
+        "horizon": ("S", "the final time (s), a multiple of dt, " + design_default("simulation", "horizon")),
+        "theta0": ("RAD", "the pendulum's initial angle (rad), " + design_default("simulation", "theta0")),
+    }
     for key in keys:
         metavar, text = helps[key]
-        g.add_argument(FLAGS[key], dest=key, type=values.number("a number" + (" > 0 (s)" if key != "theta0" else
-                                                                               " (rad)"), None),
-                       default=None, metavar=metavar, help=text)
+        g.add_argument(
+            FLAGS[key],
+            dest=key,
+            type=values.number("a number" + (" > 0 (s)" if key != "theta0" else " (rad)"), None),
+            default=None,
+            metavar=metavar,
+            help=text,
+        )
     parser.set_defaults(scenario_keys=tuple(keys), options_parser=parser)
 
 
-def add_implementation(parser, keys=implementation_model.KEYWORDS, period_required=False, period_help=None,
-                       note=""):
+def add_implementation(parser, keys=implementation_model.KEYWORDS, period_required=False, period_help=None, note=""):
     """The implementation model's flags (pvtol.Implementation), in one group, the same syntax on every command."""
     g = parser.add_argument_group(
-        "implementation model", "how the controller runs on the vehicle (pvtol.Implementation); default: "
+        "implementation model",
+        "how the controller runs on the vehicle (pvtol.Implementation); default: "
         "[implementation] of design.toml, the continuous (ideal) loop. --delay, --noise, --quantization and --limit "
-        "need --sample-period." + (" " + note if note else ""))
+        "need --sample-period." + (" " + note if note else ""),
+    )
     channels = ", ".join(implementation_model.CHANNELS)
     if "sample_period" in keys:
-        g.add_argument("--sample-period", dest="sample_period", default=None, required=period_required,
-                       type=values.number("a number > 0 (s)", 0.0, strict=True), metavar="T_S",
-                       help=period_help or "the controller's sample period (s), a multiple of the RK4 step dt")
+        g.add_argument(
+            "--sample-period",
+            dest="sample_period",
+            default=None,
+            required=period_required,
+            type=values.number("a number > 0 (s)", 0.0, strict=True),
+            metavar="T_S",
+            help=period_help or "the controller's sample period (s), a multiple of the RK4 step dt",
+        )
     if "discretization" in keys:
-        g.add_argument("--discretization", choices=implementation_model.DISCRETIZATIONS, default=None,
-                       help="the discrete observers: forward-euler (default) or zoh (exact for their linear dynamics)")
+        g.add_argument(
+            "--discretization",
+            choices=implementation_model.DISCRETIZATIONS,
+            default=None,
+            help="the discrete observers: forward-euler (default) or zoh (exact for their linear dynamics)",
+        )
     if "delay" in keys:
-        g.add_argument("--delay", type=values.number("a number in [0, T_s] (s)", 0.0), default=None,
-                       metavar="S", help="computation delay in [0, T_s] (s), a multiple of dt")
+        g.add_argument(
+            "--delay",
+            type=values.number("a number in [0, T_s] (s)", 0.0),
+            default=None,
+            metavar="S",
+            help="computation delay in [0, T_s] (s), a multiple of dt",
+        )
     if "actuator_lag" in keys:
-        g.add_argument("--actuator-lag", dest="actuator_lag", type=values.lag, default=None, metavar="TAU[,TAU_U2]",
-                       help="first-order lag of the actuators (s): one value for both inputs, or U1,U2")
+        g.add_argument(
+            "--actuator-lag",
+            dest="actuator_lag",
+            type=values.lag,
+            default=None,
+            metavar="TAU[,TAU_U2]",
+            help="first-order lag of the actuators (s): one value for both inputs, or U1,U2",
+        )
     if "noise" in keys:
-        g.add_argument("--noise", action=values.NamedValues, names=implementation_model.CHANNELS,
-                       value=values.number("a standard deviation >= 0 (m or rad)", 0.0), default=None,
-                       metavar="NAME=STD",
-                       help=f"white Gaussian noise, std per sample, on a measured channel ({channels}); repeatable")
+        g.add_argument(
+            "--noise",
+            action=values.NamedValues,
+            names=implementation_model.CHANNELS,
+            value=values.number("a standard deviation >= 0 (m or rad)", 0.0),
+            default=None,
+            metavar="NAME=STD",
+            help=f"white Gaussian noise, std per sample, on a measured channel ({channels}); repeatable",
+        )
     if "quantization" in keys:
-        g.add_argument("--quantization", action=values.NamedValues, names=implementation_model.CHANNELS,
-                       value=values.number("a step >= 0 (m or rad)", 0.0), default=None, metavar="NAME=STEP",
-                       help=f"quantization step of a measured channel ({channels}); repeatable")
+        g.add_argument(
+            "--quantization",
+            action=values.NamedValues,
+            names=implementation_model.CHANNELS,
+            value=values.number("a step >= 0 (m or rad)", 0.0),
+            default=None,
+            metavar="NAME=STEP",
+            help=f"quantization step of a measured channel ({channels}); repeatable",
+        )
     if "limits" in keys:
-        g.add_argument("--limit", dest="limits", action=values.NamedValues, names=implementation_model.LIMIT_KEYS,
-                       value=values.number("a number (inf: no limit)", allow_inf=True), default=None,
-                       metavar="NAME=VALUE", help="an actuator limit (" + ", ".join(implementation_model.LIMIT_KEYS)
-                       + "; N, N m, N/s, N m/s; the rate limits need a lag); repeatable")
+        g.add_argument(
+            "--limit",
+            dest="limits",
+            action=values.NamedValues,
+            names=implementation_model.LIMIT_KEYS,
+            value=values.number("a number (inf: no limit)", allow_inf=True),
+            default=None,
+            metavar="NAME=VALUE",
+            help="an actuator limit ("
+            + ", ".join(implementation_model.LIMIT_KEYS)
+            + "; N, N m, N/s, N m/s; the rate limits need a lag); repeatable",
+        )
     parser.set_defaults(implementation_keys=tuple(keys), options_parser=parser)
 
 
@@ -192,33 +260,54 @@ def study_options(args, where: str, simulated: bool = True) -> tuple:
 def add_parameters(parser, distributions=False):
     """``--parameter NAME=VALUE`` (the plant's) and ``--model-parameter NAME=VALUE`` (the controller's model)."""
     names = parameter_choices()
-    what = "a number" + (", or a distribution uniform:LO:HI or normal:MEAN:STD (drawn per run)" if distributions
-                         else "")
-    parser.add_argument("--parameter", dest="parameters", action=values.NamedValues, names=names, default=None,
-                        value=values.number_or_distribution if distributions else values.number("a number"),
-                        metavar="NAME=VALUE",
-                        help=f"a parameter of the true plant ({what}); repeatable; the others from assumptions.toml")
-    parser.add_argument("--model-parameter", dest="model_parameters", action=values.NamedValues, names=names,
-                        value=values.number("a number"), default=None, metavar="NAME=VALUE",
-                        help="a parameter of the controller's model (a number); repeatable; default: the plant's "
-                             + ("nominal values" if distributions else "values"))
+    what = "a number" + (
+        ", or a distribution uniform:LO:HI or normal:MEAN:STD (drawn per run)" if distributions else ""
+    )
+    parser.add_argument(
+        "--parameter",
+        dest="parameters",
+        action=values.NamedValues,
+        names=names,
+        default=None,
+        value=values.number_or_distribution if distributions else values.number("a number"),
+        metavar="NAME=VALUE",
+        help=f"a parameter of the true plant ({what}); repeatable; the others from assumptions.toml",
+    )
+    parser.add_argument(
+        "--model-parameter",
+        dest="model_parameters",
+        action=values.NamedValues,
+        names=names,
+        value=values.number("a number"),
+        default=None,
+        metavar="NAME=VALUE",
+        help="a parameter of the controller's model (a number); repeatable; default: the plant's "
+        + ("nominal values" if distributions else "values"),
+    )
 
 
 def plant_and_model(args) -> dict:
     return {"parameters": args.parameters, "model_parameters": args.model_parameters}
 
 
-GAINS_HELP = ("gains file (as `pvtol tune` writes it: design.toml's loop tables), for the ADRC variants; "
-              "NAME=FILE names the controller")
+GAINS_HELP = (
+    "gains file (as `pvtol tune` writes it: design.toml's loop tables), for the ADRC variants; "
+    "NAME=FILE names the controller"
+)
 
 
 def add_gains(parser, files_help=GAINS_HELP, gain_help=None):
     """``--gains [NAME=]FILE`` (a gains file) and ``--gain NAME=VALUE`` (one gain, repeatable, over the file)."""
     parser.add_argument("--gains", action="append", default=None, metavar="[NAME=]FILE", help=files_help)
-    parser.add_argument("--gain", dest="gain_values", action=values.NamedValues, default=None,
-                        value=values.number("a number"), metavar="NAME=VALUE",
-                        help=gain_help or "one gain (pvtol.gain_names), over the gains file and design.toml's; "
-                        "repeatable")
+    parser.add_argument(
+        "--gain",
+        dest="gain_values",
+        action=values.NamedValues,
+        default=None,
+        value=values.number("a number"),
+        metavar="NAME=VALUE",
+        help=gain_help or "one gain (pvtol.gain_names), over the gains file and design.toml's; repeatable",
+    )
 
 
 def gains_items(args) -> list:

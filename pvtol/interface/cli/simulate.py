@@ -7,34 +7,51 @@ import json
 import sys
 from pathlib import Path
 
+from ...contract.errors import InputError
 from . import options as opt
 from . import values
 from .tables import BELOW_GROUND_NOTE, columns, metrics_table
-from ...contract.errors import InputError
 
 DEFAULT_WIND_SEED = 1
 
 
 def register(sub, names) -> None:
-    s = opt.command(sub, "simulate", "run the paper's Section 4 scenario, write figures and metrics",
-                    "Run the paper's Section 4 scenario (take-off, hover, landing; with and without crosswind) with "
-                    "each controller and write the figures (PNG), metrics.json per run and metrics.csv into --out. "
-                    "--gains NAME=FILE adds a run of NAME with the gains of FILE (labelled with the file), so that "
-                    "tuned gains are overlaid on the design's; a bare --gains FILE replaces the gains of every "
-                    "controller run (each must be an ADRC variant); --gain NAME=VALUE sets one gain of every run "
-                    "that has it.")
-    s.add_argument("--controller", "--controllers", dest="controller", action="append",
-                   type=values.controller_list(names), metavar="NAME[,NAME...]",
-                   help="controllers (comma-separated or repeated; default: adrc,smc); "
-                   f"one of {', '.join(names or ['(see generated/manifest.json)'])}")
+    s = opt.command(
+        sub,
+        "simulate",
+        "run the paper's Section 4 scenario, write figures and metrics",
+        "Run the paper's Section 4 scenario (take-off, hover, landing; with and without crosswind) with "
+        "each controller and write the figures (PNG), metrics.json per run and metrics.csv into --out. "
+        "--gains NAME=FILE adds a run of NAME with the gains of FILE (labelled with the file), so that "
+        "tuned gains are overlaid on the design's; a bare --gains FILE replaces the gains of every "
+        "controller run (each must be an ADRC variant); --gain NAME=VALUE sets one gain of every run "
+        "that has it.",
+    )
+    s.add_argument(
+        "--controller",
+        "--controllers",
+        dest="controller",
+        action="append",
+        type=values.controller_list(names),
+        metavar="NAME[,NAME...]",
+        help="controllers (comma-separated or repeated; default: adrc,smc); "
+        f"one of {', '.join(names or ['(see generated/manifest.json)'])}",
+    )
     g = s.add_mutually_exclusive_group()
-    g.add_argument("--wind-seed", type=values.integer(0), default=None,
-                   help=f"crosswind seed (default: both no wind and seed {DEFAULT_WIND_SEED})")
+    g.add_argument(
+        "--wind-seed",
+        type=values.integer(0),
+        default=None,
+        help=f"crosswind seed (default: both no wind and seed {DEFAULT_WIND_SEED})",
+    )
     g.add_argument("--no-wind", action="store_true", help="only the run without wind")
     s.add_argument("--out", default="results", metavar="DIR", help="output directory (default results/)")
     opt.add_parameters(s)
-    opt.add_gains(s, "gains file (as `pvtol tune` writes it) for every controller run; NAME=FILE (repeatable): "
-                     "an added run of controller NAME with the gains of FILE, e.g. --gains adrc=tuned.toml")
+    opt.add_gains(
+        s,
+        "gains file (as `pvtol tune` writes it) for every controller run; NAME=FILE (repeatable): "
+        "an added run of controller NAME with the gains of FILE, e.g. --gains adrc=tuned.toml",
+    )
     opt.add_json(s, "the metrics of every run and their provenance")
     opt.add_progress(s, "none: a run takes a second")
     opt.add_scenario(s)
@@ -54,18 +71,23 @@ def _variants(args, controllers) -> list:
     items = opt.gains_items(args)
     bare = [path for name, path in items if name is None]
     if len(bare) > 1:
-        raise InputError(f"--gains FILE is given {len(bare)} times without NAME=: give each file to its controller, "
-                         f"e.g. --gains adrc={bare[0]}")
+        raise InputError(
+            f"--gains FILE is given {len(bare)} times without NAME=: give each file to its controller, "
+            f"e.g. --gains adrc={bare[0]}"
+        )
     if bare:
         if len(bare) < len(items):
-            raise InputError(f"--gains {bare[0]} (for every controller) and --gains NAME=FILE together: "
-                             f"give every file as NAME=FILE")
+            raise InputError(
+                f"--gains {bare[0]} (for every controller) and --gains NAME=FILE together: give every file as NAME=FILE"
+            )
         cannot = [c for c in controllers if not takes_gains_file(default_generated(), c)]
         if cannot:
-            raise InputError(f"--gains {bare[0]}: a gains file without NAME= is for every controller run "
-                             f"({', '.join(controllers)}), and {', '.join(cannot)} takes no gains file (only the "
-                             f"ADRC variants do); give it to one controller with --gains NAME=FILE, e.g. "
-                             f"--gains adrc={bare[0]}")
+            raise InputError(
+                f"--gains {bare[0]}: a gains file without NAME= is for every controller run "
+                f"({', '.join(controllers)}), and {', '.join(cannot)} takes no gains file (only the "
+                f"ADRC variants do); give it to one controller with --gains NAME=FILE, e.g. "
+                f"--gains adrc={bare[0]}"
+            )
         return [(c, bare[0]) for c in controllers]
     return [(c, None) for c in controllers] + list(items)
 
@@ -108,11 +130,18 @@ def run(args) -> int:
         tag = "no-wind" if seed is None else f"wind-seed-{seed}"
         results = []
         for (c, path), name, override in zip(variants, names, overrides):
-            r = simulate(c, wind_seed=seed, scenario=scenario, implementation=implementation,
-                         gains_override=override, **opt.plant_and_model(args))
+            r = simulate(
+                c,
+                wind_seed=seed,
+                scenario=scenario,
+                implementation=implementation,
+                gains_override=override,
+                **opt.plant_and_model(args),
+            )
             results.append(r)
-            prov = provenance(gen, c, r.parameters, r.model_parameters,
-                              gain_vector(gen, c, r.model_parameters, override), path)
+            prov = provenance(
+                gen, c, r.parameters, r.model_parameters, gain_vector(gen, c, r.model_parameters, override), path
+            )
             prov["variant"] = name
             prov["implementation"] = r.implementation.as_dict()
             prov["scenario"] = r.scenario.as_dict()

@@ -5,10 +5,12 @@ from __future__ import annotations
 from ...core.units import unit
 
 #: a line under every table of run metrics that has below_ground: what it says
-BELOW_GROUND_NOTE = ("below_ground: y_v < 0 at some time (min_y, m). The vehicle starts at rest on the ground, "
-                     "y_v = 0, and the model has no ground contact: before the thrust lifts it, the loop lets it sink "
-                     "a few millimetres, so every take-off from the ground says True; it is a flag of the model's "
-                     "missing ground, not a crash (a crash is `diverged`).")
+BELOW_GROUND_NOTE = (
+    "below_ground: y_v < 0 at some time (min_y, m). The vehicle starts at rest on the ground, "
+    "y_v = 0, and the model has no ground contact: before the thrust lifts it, the loop lets it sink "
+    "a few millimetres, so every take-off from the ground says True; it is a flag of the model's "
+    "missing ground, not a crash (a crash is `diverged`)."
+)
 
 
 def columns(rows) -> list:

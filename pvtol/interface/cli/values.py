@@ -20,8 +20,11 @@ def number(what: str, minimum: float | None = None, strict: bool = False, allow_
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not a number; allowed: {what}") from None
-        if math.isnan(v) or (not allow_inf and math.isinf(v)) or (
-                minimum is not None and (v <= minimum if strict else v < minimum)):
+        if (
+            math.isnan(v)
+            or (not allow_inf and math.isinf(v))
+            or (minimum is not None and (v <= minimum if strict else v < minimum))
+        ):
             raise argparse.ArgumentTypeError(f"{text!r}; allowed: {what}")
         return v
 
@@ -59,8 +62,9 @@ def number_or_distribution(text):
         return float(text)
     except ValueError:
         if ":" not in text:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number (nor a distribution "
-                                             "uniform:LO:HI or normal:MEAN:STD)") from None
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a number (nor a distribution uniform:LO:HI or normal:MEAN:STD)"
+            ) from None
         return text
 
 
@@ -79,8 +83,9 @@ def grid_range(text):
         else:
             values = np.array([float(v) for v in spec.split(",")])
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=LO:HI:N (N an integer >= 1) or "
-                                         "NAME=V1,V2,...") from None
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected NAME=LO:HI:N (N an integer >= 1) or NAME=V1,V2,..."
+        ) from None
     return name, values
 
 

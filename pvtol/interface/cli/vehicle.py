@@ -10,22 +10,31 @@ from . import values
 
 
 def register(sub, names) -> None:
-    vh = opt.command(sub, "vehicle", "the scenario as a flight computer runs it: rates, noise, motors, limits",
-                     "Section 4 for adrc and smc sampled at 100, 200 and 500 Hz, with sensor noise, motor lags and "
-                     "limits (pvtol.studies.vehicle), against the ideal loop; the sampled sign law's chattering; "
-                     "the cost of observer bandwidth under noise. Tables in OUT/vehicle.md.")
+    vh = opt.command(
+        sub,
+        "vehicle",
+        "the scenario as a flight computer runs it: rates, noise, motors, limits",
+        "Section 4 for adrc and smc sampled at 100, 200 and 500 Hz, with sensor noise, motor lags and "
+        "limits (pvtol.studies.vehicle), against the ideal loop; the sampled sign law's chattering; "
+        "the cost of observer bandwidth under noise. Tables in OUT/vehicle.md.",
+    )
     vh.add_argument("--runs", type=values.integer(1), default=100, help="Monte Carlo runs a configuration")
     vh.add_argument("--seed", type=values.integer(0), default=1, help="seed of the crosswind (and noise) streams")
-    vh.add_argument("--bandwidth-seeds", type=values.integer(1), default=8,
-                    help="crosswind seeds a point of the bandwidth study")
+    vh.add_argument(
+        "--bandwidth-seeds", type=values.integer(1), default=8, help="crosswind seeds a point of the bandwidth study"
+    )
     vh.add_argument("--threads", type=values.integer(1), default=None, help="worker threads")
     opt.add_progress(vh)
-    vh.add_argument("--out", default="results/vehicle", metavar="DIR",
-                    help="output directory (default results/vehicle)")
+    vh.add_argument(
+        "--out", default="results/vehicle", metavar="DIR", help="output directory (default results/vehicle)"
+    )
     opt.add_gains(vh, "gains file of the ADRC runs (as `pvtol tune` writes it); default design.toml's")
     opt.add_scenario(vh)
-    opt.add_implementation(vh, keys=("discretization",),
-                           note="The base of every configuration (each sets its sample period, noise, lags, limits).")
+    opt.add_implementation(
+        vh,
+        keys=("discretization",),
+        note="The base of every configuration (each sets its sample period, noise, lags, limits).",
+    )
     vh.set_defaults(func=run)
 
 
@@ -36,19 +45,30 @@ def run(args) -> int:
     out = Path(args.out)
     opt.check_directory("--out", out)
     scenario, implementation = opt.study_options(args, "vehicle", simulated=False)
-    scenario = vehicle.study_scenario(None if args.dt is None and args.horizon is None and args.theta0 is None
-                                      else scenario)
+    scenario = vehicle.study_scenario(
+        None if args.dt is None and args.horizon is None and args.theta0 is None else scenario
+    )
     out.mkdir(parents=True, exist_ok=True)
-    rows = vehicle.flight_computer_study(runs=args.runs, seed=args.seed, threads=args.threads,
-                                         progress=not args.no_progress, scenario=scenario,
-                                         implementation=implementation, gains_override=opt.gains(args, "adrc"))
+    rows = vehicle.flight_computer_study(
+        runs=args.runs,
+        seed=args.seed,
+        threads=args.threads,
+        progress=not args.no_progress,
+        scenario=scenario,
+        implementation=implementation,
+        gains_override=opt.gains(args, "adrc"),
+    )
     chatter = vehicle.chattering_study(seed=args.seed)
     bandwidth = vehicle.bandwidth_study(seeds=args.bandwidth_seeds, seed=args.seed)
     text = vehicle.render(rows, chatter, bandwidth)
     (out / "vehicle.md").write_text(text)
     with open(out / "vehicle.json", "w") as fh:
-        json.dump({"monte_carlo": [r.__dict__ for r in rows], "chattering": chatter, "bandwidth": bandwidth}, fh,
-                  indent=2, default=float)
+        json.dump(
+            {"monte_carlo": [r.__dict__ for r in rows], "chattering": chatter, "bandwidth": bandwidth},
+            fh,
+            indent=2,
+            default=float,
+        )
     fig = chattering_figure(out / "smc_chattering.png", seed=args.seed)
     print(text)
     print(f"written: {out / 'vehicle.md'}, {out / 'vehicle.json'}, {fig}")

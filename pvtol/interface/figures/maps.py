@@ -8,11 +8,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import TwoSlopeNorm  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import TwoSlopeNorm
 
-from ...core.units import label as unit_label  # noqa: E402
+from ...core.units import label as unit_label
 
 
 def plot_map(result, path) -> Path:
@@ -21,16 +21,21 @@ def plot_map(result, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     names = list(result.axes)
-    title = (f"{result.controller}: largest real part of the closed-loop eigenvalues at hover"
-             if result.linear else f"{result.controller}: {result.method}")
+    title = (
+        f"{result.controller}: largest real part of the closed-loop eigenvalues at hover"
+        if result.linear
+        else f"{result.controller}: {result.method}"
+    )
     if result.quantity == "equivalent_abscissa":
         title = f"{result.controller}: equivalent abscissa log(rho)/T_s of the sampled-data loop at hover"
     if result.implementation is not None and not result.implementation.ideal:
         title += f"\n{result.implementation.describe()}"
     if result.vary:
-        title += {"both": "\n(plant and controller's model varied together: redesigned at each point)",
-                  "plant": "\n(plant varied, controller at its design)",
-                  "model": "\n(controller's model varied, plant fixed)"}[result.vary]
+        title += {
+            "both": "\n(plant and controller's model varied together: redesigned at each point)",
+            "plant": "\n(plant varied, controller at its design)",
+            "model": "\n(controller's model varied, plant fixed)",
+        }[result.vary]
     finite = result.values[np.isfinite(result.values)]
     if len(names) == 1:
         fig, ax = plt.subplots(figsize=(7, 4))
@@ -38,8 +43,9 @@ def plot_map(result, path) -> Path:
         ax.plot(x, result.values, "C0-")
         if result.linear:
             ax.axhline(0.0, color="k", lw=0.8)
-            ax.fill_between(x, 0, 1, where=result.stable, transform=ax.get_xaxis_transform(), color="C2",
-                            alpha=0.12, label="stable")
+            ax.fill_between(
+                x, 0, 1, where=result.stable, transform=ax.get_xaxis_transform(), color="C2", alpha=0.12, label="stable"
+            )
         ax.set_xlabel(unit_label(names[0]))
         ax.set_ylabel(result.label)
         if names[0] in result.log:

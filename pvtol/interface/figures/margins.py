@@ -7,9 +7,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")  # before python-control, which imports pyplot
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from ...studies.margins import OMEGA, fmt  # noqa: E402
+from ...studies.margins import OMEGA, fmt
 
 
 def plot_margins(result, directory) -> list:
@@ -33,16 +33,25 @@ def plot_margins(result, directory) -> list:
     written = []
     for r in result.loops:
         plt.figure(figsize=(7, 6))
-        control.bode_plot(r.L, omega=OMEGA, dB=True, title=f"{result.controller}: {r.loop} loop broken at "
-                          f"{r.point}; PM {fmt(r.phase_margin)} deg at {fmt(r.gain_crossover)} rad/s")
+        control.bode_plot(
+            r.L,
+            omega=OMEGA,
+            dB=True,
+            title=f"{result.controller}: {r.loop} loop broken at "
+            f"{r.point}; PM {fmt(r.phase_margin)} deg at {fmt(r.gain_crossover)} rad/s",
+        )
         path = out / f"bode_{tag}_{r.point}.png"
         plt.gcf().savefig(path, dpi=110)
         plt.close("all")
         written.append(path)
         plt.figure(figsize=(6.5, 6))
-        control.nyquist_plot(r.L, omega=OMEGA, warn_encirclements=False,
-                             title=f"{result.controller}: L at {r.point}; P = {r.open_loop_unstable}, "
-                             f"N = {r.encirclements} (on Re s = {r.nyquist_shift:.3g})")
+        control.nyquist_plot(
+            r.L,
+            omega=OMEGA,
+            warn_encirclements=False,
+            title=f"{result.controller}: L at {r.point}; P = {r.open_loop_unstable}, "
+            f"N = {r.encirclements} (on Re s = {r.nyquist_shift:.3g})",
+        )
         path = out / f"nyquist_{tag}_{r.point}.png"
         plt.gcf().savefig(path, dpi=110)
         plt.close("all")

@@ -6,17 +6,26 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
+
 from ...contract.errors import InputError
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from ...core.units import label as unit_label  # noqa: E402
+from ...core.units import label as unit_label
 
-STYLES = {"adrc": dict(ls="-", color="C0"), "adrc-printed": dict(ls=":", color="C2"), "smc": dict(ls="-.", color="C3"),
-          "smc-printed": dict(ls="--", color="C1")}
-LABELS = {"adrc": "ADRC (proposed)", "adrc-printed": "ADRC, (41) as printed", "smc": "sliding mode",
-          "smc-printed": "sliding mode, (56)-(57) as printed"}
+STYLES = {
+    "adrc": dict(ls="-", color="C0"),
+    "adrc-printed": dict(ls=":", color="C2"),
+    "smc": dict(ls="-.", color="C3"),
+    "smc-printed": dict(ls="--", color="C1"),
+}
+LABELS = {
+    "adrc": "ADRC (proposed)",
+    "adrc-printed": "ADRC, (41) as printed",
+    "smc": "sliding mode",
+    "smc-printed": "sliding mode, (56)-(57) as printed",
+}
 
 
 def label(controller, gains=None) -> str:
@@ -110,8 +119,10 @@ def _plot_input(ax, r, i: str, labels=None):
     _plot(ax, [r], lambda _: mean, ylabel, labels)  # the run's curve (its label as every other): the running mean
     t0 = _switching_window(t, u, INSET_WINDOW)
     ax.axvspan(t0, t0 + INSET_WINDOW, color="k", alpha=0.15, lw=0)
-    ax.set_title(f"chattering: mean over {ENVELOPE_WINDOW:g} s in its min .. max band; inset: the shaded "
-                 f"{INSET_WINDOW:g} s", fontsize=7)
+    ax.set_title(
+        f"chattering: mean over {ENVELOPE_WINDOW:g} s in its min .. max band; inset: the shaded {INSET_WINDOW:g} s",
+        fontsize=7,
+    )
     bottom, top = float(np.nanmin(lo)), float(np.nanmax(hi))
     if np.isfinite(bottom) and np.isfinite(top):  # head room: legend and inset above the band
         span = top - bottom or 1.0
@@ -140,8 +151,12 @@ def _state(name):
 # F = theta - x/l_p (36), an angle (rad); O_F3 that of F'' (rad/s^2)
 FIGURES = [
     ("fig05_alpha", "Behaviour of alpha", _state("alpha"), unit_label("alpha", r"$\alpha$")),
-    ("fig06_int_alpha_sq", "Integral square of alpha (the same index for every controller)",
-     lambda r: r.integrals["int_alpha_sq"], unit_label("int_alpha_sq", r"$\int \alpha^2 dt$")),
+    (
+        "fig06_int_alpha_sq",
+        "Integral square of alpha (the same index for every controller)",
+        lambda r: r.integrals["int_alpha_sq"],
+        unit_label("int_alpha_sq", r"$\int \alpha^2 dt$"),
+    ),
     ("fig07_u2", "u2 and its integral square", None, None),
     ("fig08_y", "Height y with y_d", None, None),
     ("fig09_ey", "Tracking error e_y", _sig("e_y"), unit_label("e_y", r"$e_y$")),
@@ -151,8 +166,12 @@ FIGURES = [
     ("fig13_O_alpha", "Observation error O_alpha", _sig("O_alpha"), unit_label("O_alpha", r"$O_\alpha$")),
     ("fig14_O_y", "Observation error O_y", _sig("O_y"), unit_label("O_y", r"$O_y$")),
     ("fig15_O_F3", "Observation error O_F3", _sig("O_F3"), unit_label("O_F3", r"$O_{F_3}$")),
-    ("fig16_O_F1", "Observation error O_F1 (the paper's O_F5 is not defined in its text)", _sig("O_F1"),
-     unit_label("O_F1", r"$O_{F_1}$")),
+    (
+        "fig16_O_F1",
+        "Observation error O_F1 (the paper's O_F5 is not defined in its text)",
+        _sig("O_F1"),
+        unit_label("O_F1", r"$O_{F_1}$"),
+    ),
 ]
 
 
@@ -182,8 +201,13 @@ def write_figures(results, out_dir, title_suffix="", labels=None) -> list[Path]:
             fig, axes = plt.subplots(1, n + 1, figsize=(4.3 * (n + 1), 4.2), squeeze=False)
             for j, (ax, r) in enumerate(zip(axes[0][:n], results)):
                 _plot_input(ax, r, i, None if labels is None else [labels[j]])
-            _plot(axes[0][n], results, lambda r: r.integrals[f"int_u{i}_sq"],
-                  unit_label(f"int_u{i}_sq", rf"$\int u_{i}^2 dt$"), labels)
+            _plot(
+                axes[0][n],
+                results,
+                lambda r, i=i: r.integrals[f"int_u{i}_sq"],
+                unit_label(f"int_u{i}_sq", rf"$\int u_{i}^2 dt$"),
+                labels,
+            )
         elif stem == "fig08_y":
             fig, ax = plt.subplots(figsize=(7, 3.4))
             _plot(ax, results, _state("y_v"), unit_label("y_v", r"$y_v$"), labels)
@@ -219,8 +243,10 @@ def plot_run(result, path=None, panels=RUN_PANELS):
     """
     unknown = [p for p in panels if p not in result.state_names and p not in result.signals]
     if unknown:
-        raise InputError(f"panels: unknown name(s) {', '.join(map(repr, unknown))}; allowed: the states "
-                         f"{', '.join(result.state_names)} and the signals {', '.join(result.signals)}")
+        raise InputError(
+            f"panels: unknown name(s) {', '.join(map(repr, unknown))}; allowed: the states "
+            f"{', '.join(result.state_names)} and the signals {', '.join(result.signals)}"
+        )
     fig, axes = plt.subplots(len(panels), 1, figsize=(7, 1.9 * len(panels)), sharex=True, squeeze=False)
     for ax, name in zip(axes[:, 0], panels):
         if name in ("u_1", "u_2"):
@@ -235,8 +261,12 @@ def plot_run(result, path=None, panels=RUN_PANELS):
         if ax is not axes[-1, 0]:
             ax.set_xlabel("")
     what = result.implementation.describe() if result.implementation is not None else ""
-    fig.suptitle(f"{label(result.controller)}" + (f"; {result.divergence}" if result.divergence else "")
-                 + (f"\n{what}" if what else ""), fontsize=9)
+    fig.suptitle(
+        f"{label(result.controller)}"
+        + (f"; {result.divergence}" if result.divergence else "")
+        + (f"\n{what}" if what else ""),
+        fontsize=9,
+    )
     fig.tight_layout()
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)

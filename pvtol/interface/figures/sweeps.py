@@ -25,8 +25,7 @@ MAX_BOXES = 40
 
 def _index_columns(summary, runs):
     skip = set(FLAGS)
-    return [c for c in runs.columns if c not in skip and runs[c].dtype.kind == "f"
-            and f"{c}_p50" in summary.columns]
+    return [c for c in runs.columns if c not in skip and runs[c].dtype.kind == "f" and f"{c}_p50" in summary.columns]
 
 
 def plot_sweep(out, fingerprint=None) -> list:
@@ -121,24 +120,45 @@ def plot_sweep(out, fingerprint=None) -> list:
                 continue
             pos = {p: j + 1 for j, p in enumerate(points)}
             if shown:
-                ax.boxplot([values[p] for p in shown], positions=[pos[p] for p in shown], whis=(5, 95),
-                           showfliers=False)
+                ax.boxplot(
+                    [values[p] for p in shown], positions=[pos[p] for p in shown], whis=(5, 95), showfliers=False
+                )
             # every point labelled by its controller and coordinates, a diverged one too
             few = len(points) <= 12
-            ax.set_xticks(range(1, len(points) + 1), [point_label(p, "\n" if few else ", ") for p in points],
-                          fontsize=7 if few else 6, rotation=0 if few else 90)
+            ax.set_xticks(
+                range(1, len(points) + 1),
+                [point_label(p, "\n" if few else ", ") for p in points],
+                fontsize=7 if few else 6,
+                rotation=0 if few else 90,
+            )
             ax.set_xlim(0.5, len(points) + 0.5)
             bad = [p for p in points if rows.at[p, "diverged"] > 0]
             if bad:  # what diverged: a marker at the top of the point's column, with its count
                 lo, hi = ax.get_ylim()
                 ax.set_ylim(lo, hi + 0.15 * (hi - lo))  # head room: the markers above every box
                 top = ax.get_xaxis_transform()
-                ax.plot([pos[p] for p in bad], [0.97] * len(bad), "v", color="C3", ms=7, transform=top,
-                        clip_on=False, label="runs diverged (count; no index, not in the box)")
+                ax.plot(
+                    [pos[p] for p in bad],
+                    [0.97] * len(bad),
+                    "v",
+                    color="C3",
+                    ms=7,
+                    transform=top,
+                    clip_on=False,
+                    label="runs diverged (count; no index, not in the box)",
+                )
                 for p in bad:
                     d, n = int(rows.at[p, "diverged"]), int(rows.at[p, "runs"])
-                    ax.annotate(f"{d}/{n}" if d < n else f"all {n}", (pos[p], 0.97), xycoords=top,
-                                xytext=(0, -11), textcoords="offset points", ha="center", fontsize=6, color="C3")
+                    ax.annotate(
+                        f"{d}/{n}" if d < n else f"all {n}",
+                        (pos[p], 0.97),
+                        xycoords=top,
+                        xytext=(0, -11),
+                        textcoords="offset points",
+                        ha="center",
+                        fontsize=6,
+                        color="C3",
+                    )
                 ax.legend(fontsize=7, loc="lower right")
             ax.set_ylabel(unit_label(key))
         else:
@@ -146,12 +166,17 @@ def plot_sweep(out, fingerprint=None) -> list:
                 v = ok.loc[ok["controller"] == c, key].dropna().to_numpy()
                 d, n = int(sc["diverged"].sum()), int(sc["runs"].sum())
                 if v.size:
-                    ax.hist(v, bins=60, alpha=0.5, density=True,
-                            label=f"{c} ({d} of {n} runs diverged, not shown)" if d else c)
+                    ax.hist(
+                        v,
+                        bins=60,
+                        alpha=0.5,
+                        density=True,
+                        label=f"{c} ({d} of {n} runs diverged, not shown)" if d else c,
+                    )
                 elif d:
                     ax.plot([], [], "v", color="C3", label=f"{c}: all {n} runs diverged")
             ax.set_xlabel(unit_label(key))
-            u = unit_label(key)[len(key):].strip(" ()")
+            u = unit_label(key)[len(key) :].strip(" ()")
             ax.set_ylabel(f"density (1/({u}))" if u and u != "–" else "density")
             ax.legend(fontsize=7)
         shape = "boxes p25..p75, whiskers p5..p95" if len(summary) <= MAX_BOXES else "histogram per controller"

@@ -11,5 +11,4 @@ from .run import SweepError, SweepResult, sweep
 from .spec import Spec, SpecError, load_spec
 from .store import SweepDirectoryError, read_sweep
 
-__all__ = ["Spec", "SpecError", "SweepDirectoryError", "SweepError", "SweepResult", "load_spec", "read_sweep",
-           "sweep"]
+__all__ = ["Spec", "SpecError", "SweepDirectoryError", "SweepError", "SweepResult", "load_spec", "read_sweep", "sweep"]

@@ -26,12 +26,12 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ...contract.errors import InputError
 from ...core.implementation import KEYWORDS as IMPLEMENTATION_KEYWORDS
 from ...core.options import split as split_shorthand
 from .spec import load_spec
 from .store import DamagedPart, Store
 from .tasks import evaluate, prepare, split
-from ...contract.errors import InputError
 
 #: seconds to wait for a scheduler to answer before saying it is unreachable
 CONNECT_TIMEOUT = 5
@@ -186,9 +186,11 @@ def _refuse_in_bootstrap() -> None:
 
     if not getattr(multiprocessing.current_process(), "_inheriting", False):
         return
-    message = (f"pvtol.sweep was called while this process, spawned by multiprocessing, imported its parent's main "
-               f"module ({_main_module('__mp_main__')}): the script calls pvtol.sweep at import; call it under "
-               "`if __name__ == '__main__':`")
+    message = (
+        f"pvtol.sweep was called while this process, spawned by multiprocessing, imported its parent's main "
+        f"module ({_main_module('__mp_main__')}): the script calls pvtol.sweep at import; call it under "
+        "`if __name__ == '__main__':`"
+    )
     report = os.environ.get(BOOTSTRAP_REPORT)
     if report:
         with contextlib.suppress(OSError):
@@ -236,34 +238,49 @@ def _local_cluster(n: int):
                 # no dashboard; the scheduler's HTTP server (health and metrics routes, always started) on a free
                 # port: with dashboard_address=None it takes 8787, and a second sweep on the machine warns
                 with _environment(BOOTSTRAP_REPORT, report):
-                    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                           dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
-                                           silence_logs=logging.ERROR)
+                    cluster = LocalCluster(
+                        n_workers=count,
+                        threads_per_worker=1,
+                        processes=True,
+                        host="127.0.0.1",
+                        dashboard_address="127.0.0.1:0",
+                        scheduler_kwargs={"dashboard": False},
+                        silence_logs=logging.ERROR,
+                    )
             except (RuntimeError, OSError, TimeoutError) as exc:
                 why = _causes(exc) + "".join(f"; {e}" for e in exits.seen)
             else:
                 if failures:
-                    print(f"pvtol sweep: the local cluster started at attempt {attempt} of {START_ATTEMPTS}, with "
-                          f"{count} worker(s)", file=sys.stderr)
+                    print(
+                        f"pvtol sweep: the local cluster started at attempt {attempt} of {START_ATTEMPTS}, with "
+                        f"{count} worker(s)",
+                        file=sys.stderr,
+                    )
                 return cluster
             finally:
                 nanny_log.removeHandler(exits)
             if any(Path(report).iterdir()):
-                raise SweepError(f"the local cluster did not start: its worker processes, which are spawned and so "
-                                 f"import the main module ({_main_module()}) first, called pvtol.sweep there; a "
-                                 "script must call pvtol.sweep under `if __name__ == '__main__':`") from None
+                raise SweepError(
+                    f"the local cluster did not start: its worker processes, which are spawned and so "
+                    f"import the main module ({_main_module()}) first, called pvtol.sweep there; a "
+                    "script must call pvtol.sweep under `if __name__ == '__main__':`"
+                ) from None
             failures.append(why)
             if attempt == len(plan):
                 break
-            print(f"pvtol sweep: the local cluster did not start (attempt {attempt} of {START_ATTEMPTS}, {count} "
-                  f"worker(s): {why}); starting it again in {delay:g} s with {plan[attempt]} worker(s)",
-                  file=sys.stderr)
+            print(
+                f"pvtol sweep: the local cluster did not start (attempt {attempt} of {START_ATTEMPTS}, {count} "
+                f"worker(s): {why}); starting it again in {delay:g} s with {plan[attempt]} worker(s)",
+                file=sys.stderr,
+            )
             time.sleep(delay)
             delay = min(2 * delay, longest)
-    raise SweepError(f"the local cluster did not start in {START_ATTEMPTS} attempts (with "
-                     f"{', '.join(map(str, plan[:-1]))} and {plan[-1]} worker(s)); the last: {failures[-1]}. Is the "
-                     "machine short of memory (a worker killed as it starts)? Ask for fewer workers (--workers), or "
-                     "give a cluster's address (--scheduler)")
+    raise SweepError(
+        f"the local cluster did not start in {START_ATTEMPTS} attempts (with "
+        f"{', '.join(map(str, plan[:-1]))} and {plan[-1]} worker(s)); the last: {failures[-1]}. Is the "
+        "machine short of memory (a worker killed as it starts)? Ask for fewer workers (--workers), or "
+        "give a cluster's address (--scheduler)"
+    )
 
 
 def _client(scheduler, workers, spec, gen):
@@ -278,19 +295,23 @@ def _client(scheduler, workers, spec, gen):
         try:
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s")
         except (OSError, TimeoutError) as exc:
-            raise InputError(f"scheduler {scheduler!r}: no Dask scheduler answered within {CONNECT_TIMEOUT} s "
-                             f"({exc}); start one (`dask scheduler`) or check the address") from None
+            raise InputError(
+                f"scheduler {scheduler!r}: no Dask scheduler answered within {CONNECT_TIMEOUT} s "
+                f"({exc}); start one (`dask scheduler`) or check the address"
+            ) from None
         if workers:
             try:
                 client.wait_for_workers(workers, timeout=WORKERS_TIMEOUT)
             except (TimeoutError, OSError):
                 have = len(client.scheduler_info()["workers"])
                 client.close()
-                raise InputError(f"workers = {workers}: the scheduler {scheduler} has {have} worker(s) after "
-                                 f"{WORKERS_TIMEOUT} s") from None
+                raise InputError(
+                    f"workers = {workers}: the scheduler {scheduler} has {have} worker(s) after {WORKERS_TIMEOUT} s"
+                ) from None
         return client, None
-    raise InputError(f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', or None for a "
-                     "local cluster")
+    raise InputError(
+        f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', or None for a local cluster"
+    )
 
 
 def _check_arguments(scheduler, workers, progress):
@@ -299,15 +320,17 @@ def _check_arguments(scheduler, workers, progress):
     workers = integer("workers", workers, 1, allow_none=True)
     if scheduler is not None:
         if not isinstance(scheduler, str) or "://" not in scheduler and ":" not in scheduler:
-            raise InputError(f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', "
-                             "or None for a local cluster")
+            raise InputError(
+                f"scheduler = {scheduler!r}: expected an address such as 'tcp://host:8786', or None for a local cluster"
+            )
     if progress is not None and not isinstance(progress, bool):
         raise InputError(f"progress = {progress!r}; allowed: True, False or None")
     return workers
 
 
-def sweep(spec, out, scheduler=None, workers=None, progress=None, *, implementation=None, scenario=None,
-          **shorthand) -> SweepResult:
+def sweep(
+    spec, out, scheduler=None, workers=None, progress=None, *, implementation=None, scenario=None, **shorthand
+) -> SweepResult:
     """Run a sweep: every grid point of ``spec`` over its wind seeds, on Dask, into a Parquet dataset in ``out``.
 
     Parameters
@@ -363,8 +386,11 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None, *, implementat
     store = Store(out, s, gen)
     store.open()
     if store.previous:
-        print(f"pvtol sweep: the spec or generated/ changed since the last sweep in {store.root} "
-              f"({store.previous}): this one is {store.directory.name}, started afresh", file=sys.stderr)
+        print(
+            f"pvtol sweep: the spec or generated/ changed since the last sweep in {store.root} "
+            f"({store.previous}): this one is {store.directory.name}, started afresh",
+            file=sys.stderr,
+        )
     points = list(s.points())
     tasks = split(s)
     written, damaged = store.check(tasks, points)
@@ -403,8 +429,10 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None, *, implementat
             damaged += found
             _say_damaged(found)
             if again:
-                raise SweepError(f"{len(again)} part(s) computed again in this sweep are damaged again "
-                                 f"({', '.join(again[:3])}): is the disk of {store.directory} failing?")
+                raise SweepError(
+                    f"{len(again)} part(s) computed again in this sweep are damaged again "
+                    f"({', '.join(again[:3])}): is the disk of {store.directory} failing?"
+                )
             todo = [d.task for d in found]
             recomputed.update(t.name for t in todo)
             for t in todo:
@@ -414,10 +442,23 @@ def sweep(spec, out, scheduler=None, workers=None, progress=None, *, implementat
                 client.run(quiet_shutdown)
     store.write_summary(rows)
     if math.get("casadi-vm"):
-        print(f"pvtol sweep: {math['casadi-vm']} of {sum(math.values())} tasks ran on the CasADi virtual machine "
-              "(no working C compiler on their worker): completed, exact, slower", file=sys.stderr)
-    return SweepResult(store.directory, len(tasks), len(tasks) - computed, s.n_runs, runs_done,
-                       time.perf_counter() - t0, compute, dict(math), dict(by_worker), damaged)
+        print(
+            f"pvtol sweep: {math['casadi-vm']} of {sum(math.values())} tasks ran on the CasADi virtual machine "
+            "(no working C compiler on their worker): completed, exact, slower",
+            file=sys.stderr,
+        )
+    return SweepResult(
+        store.directory,
+        len(tasks),
+        len(tasks) - computed,
+        s.n_runs,
+        runs_done,
+        time.perf_counter() - t0,
+        compute,
+        dict(math),
+        dict(by_worker),
+        damaged,
+    )
 
 
 def _close(client, cluster) -> None:
@@ -456,9 +497,11 @@ def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, s
         if isinstance(answer, OSError):  # the worker ended (CommClosedError is an OSError): the scheduler gives its
             # tasks to the others; restarted by its nanny, it loads its kernels in its first task, as a worker that
             # joins later does
-            print(f"pvtol sweep: worker {worker} ended while it loaded its kernels ({type(answer).__name__}: "
-                  f"{answer}); the sweep goes on with the others (and with it again if its nanny restarts it)",
-                  file=sys.stderr)
+            print(
+                f"pvtol sweep: worker {worker} ended while it loaded its kernels ({type(answer).__name__}: "
+                f"{answer}); the sweep goes on with the others (and with it again if its nanny restarts it)",
+                file=sys.stderr,
+            )
         elif isinstance(answer, BaseException):  # a worker's own error, e.g. WorkerMismatch
             raise SweepError(f"preparing the workers failed: {type(answer).__name__}: {answer}")
     n_workers = max(len(client.scheduler_info()["workers"]), 1)
@@ -471,12 +514,18 @@ def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, s
     def submit(task):
         key = f"pvtol-sweep-{store.fingerprint[:16]}-{task.name}"
         by_key[key] = task
-        return client.submit(evaluate, s.arguments(points[task.point]), task.first, task.count, fingerprint,
-                             pure=False, key=key)
+        return client.submit(
+            evaluate, s.arguments(points[task.point]), task.first, task.count, fingerprint, pure=False, key=key
+        )
 
-    bar = tqdm(total=sum(t.count for t in todo), unit="run", disable=None if show is None else not show,
-               file=sys.stderr, smoothing=0.1,
-               desc=f"{n_tasks - len(todo)}/{n_tasks} tasks")
+    bar = tqdm(
+        total=sum(t.count for t in todo),
+        unit="run",
+        disable=None if show is None else not show,
+        file=sys.stderr,
+        smoothing=0.1,
+        desc=f"{n_tasks - len(todo)}/{n_tasks} tasks",
+    )
     t0 = time.perf_counter()
     pending = as_completed([submit(t) for _, t in zip(range(window), queue)])
     done = n_tasks - len(todo)
@@ -486,8 +535,10 @@ def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, s
             task = by_key.pop(fut.key)
             if fut.status == "error":
                 exc = fut.exception()
-                raise SweepError(f"task {task.name} (point {task.point}, runs {task.first}.."
-                                 f"{task.first + task.count - 1}) failed: {type(exc).__name__}: {exc}")
+                raise SweepError(
+                    f"task {task.name} (point {task.point}, runs {task.first}.."
+                    f"{task.first + task.count - 1}) failed: {type(exc).__name__}: {exc}"
+                )
             result = fut.result()
             fut.release()
             store.write(points[task.point], task, result)

@@ -47,8 +47,6 @@ Every point's implementation is checked as ``pvtol.montecarlo`` would
 
 from __future__ import annotations
 
-from ...contract.errors import InputError
-
 import hashlib
 import itertools
 import json
@@ -60,12 +58,12 @@ from pathlib import Path
 import numpy as np
 
 from ...contract.assumptions import physical_error
-
+from ...contract.errors import InputError
 from ...core import gains, implementation
 from ...core.implementation import Implementation
 from ...core.scenario import Scenario, reference_gains
-from ...engines.batch import MATH
 from ...core.validation import finite_scalar, integer, resolve_model_parameters, resolve_parameters
+from ...engines.batch import MATH
 
 TOP_KEYS = ("name", "controllers", "seeds", "seed", "block", "math", "scenario", "axes", "implementation")
 #: the prefix of a noise std axis: noise_std_<channel>, one of implementation.CHANNELS
@@ -156,8 +154,7 @@ class Spec:
     def sampled(self) -> bool:
         """Whether some point may run the sampled-data loop (an implementation with a sample period, or an axis)."""
         base = self.base if self.base is not None else Implementation()
-        return (bool(self.implementation) or not base.ideal
-                or any(a.kind == "implementation" for a in self.axes))
+        return bool(self.implementation) or not base.ideal or any(a.kind == "implementation" for a in self.axes)
 
     @property
     def n_runs(self) -> int:
@@ -172,10 +169,12 @@ class Spec:
             yield Point(i, c, dict(zip(names, values)))
 
     def point_implementation(self, point: Point) -> Implementation:
-        """The Implementation of ``point``: ``base``, the ``[implementation]`` table, the point's implementation axes."""
+        """The Implementation of ``point``: ``base``, the ``[implementation]`` table, the point's implementation
+        axes."""
         base = self.base if self.base is not None else Implementation()
-        return implementation.at_axes(base, {a.name: point.coords[a.name] for a in self.axes
-                                             if a.kind == "implementation"}, self.implementation)
+        return implementation.at_axes(
+            base, {a.name: point.coords[a.name] for a in self.axes if a.kind == "implementation"}, self.implementation
+        )
 
     def point_scenario(self) -> Scenario:
         """The Scenario of every point: ``world`` with the ``[scenario]`` table (horizon, dt, theta0)."""
@@ -196,24 +195,48 @@ class Spec:
                 if a.vary in ("model", "both"):
                     model[a.name] = v
         # the model is given explicitly: a parameter varied in the plant only stays nominal in the model
-        return {"controller": point.controller, "seed": self.seed, "parameters": plant, "model_parameters": model,
-                "gains_override": gain, "math": self.math, "scenario": self.point_scenario(),
-                "implementation": self.point_implementation(point)}
+        return {
+            "controller": point.controller,
+            "seed": self.seed,
+            "parameters": plant,
+            "model_parameters": model,
+            "gains_override": gain,
+            "math": self.math,
+            "scenario": self.point_scenario(),
+            "implementation": self.point_implementation(point),
+        }
 
     def canonical(self) -> dict:
         """Everything that defines the runs, as JSON-able data (what the fingerprint hashes).
 
         ``implementation`` is there only when the spec has that table (a spec without it keeps its fingerprint).
         """
-        out = {"name": self.name, "controllers": list(self.controllers), "seeds": self.seeds, "seed": self.seed,
-               "block": self.block, "math": self.math, "scenario": dict(self.scenario),
-               "axes": [{"name": a.name, "kind": a.kind, "vary": a.vary, "values": [repr(v) for v in a.values]}
-                        for a in self.axes]}
+        out = {
+            "name": self.name,
+            "controllers": list(self.controllers),
+            "seeds": self.seeds,
+            "seed": self.seed,
+            "block": self.block,
+            "math": self.math,
+            "scenario": dict(self.scenario),
+            "axes": [
+                {"name": a.name, "kind": a.kind, "vary": a.vary, "values": [repr(v) for v in a.values]}
+                for a in self.axes
+            ],
+        }
         if self.implementation:
-            out["implementation"] = {k: ({c: repr(x) for c, x in v.items()} if isinstance(v, dict) else
-                                         [repr(x) for x in v] if isinstance(v, (list, tuple)) else
-                                         v if isinstance(v, str) else repr(v))
-                                     for k, v in self.implementation.items()}
+            out["implementation"] = {
+                k: (
+                    {c: repr(x) for c, x in v.items()}
+                    if isinstance(v, dict)
+                    else [repr(x) for x in v]
+                    if isinstance(v, (list, tuple))
+                    else v
+                    if isinstance(v, str)
+                    else repr(v)
+                )
+                for k, v in self.implementation.items()
+            }
         if self.base is not None:  # given as an object (pvtol.sweep(implementation=...))
             out["base_implementation"] = _canonical(self.base.as_dict())
         if self.world != Scenario():  # a reference or wind of sweep(scenario=...)
@@ -268,11 +291,17 @@ def _values(name, ax) -> tuple:
     where = f"axes.{name}"
     forms = [k for k in ("values", "range", "uniform", "normal") if k in ax]
     if len(forms) != 1:
-        raise SpecError(f"{where}: give exactly one of values, range (with num), uniform or normal (with samples); "
-                        f"got {', '.join(forms) or 'none'}")
+        raise SpecError(
+            f"{where}: give exactly one of values, range (with num), uniform or normal (with samples); "
+            f"got {', '.join(forms) or 'none'}"
+        )
     form = forms[0]
-    extra = {"values": ("num", "samples", "seed"), "range": ("samples", "seed"),
-             "uniform": ("num",), "normal": ("num",)}[form]
+    extra = {
+        "values": ("num", "samples", "seed"),
+        "range": ("samples", "seed"),
+        "uniform": ("num",),
+        "normal": ("num",),
+    }[form]
     bad = [k for k in extra if k in ax]
     if bad:
         raise SpecError(f"{where}: {bad[0]} does not go with {form}")
@@ -358,8 +387,10 @@ def load_spec(spec, gen, keywords=None, implementation=None, scenario=None) -> S
         table = data.get("implementation", {})
         data = {**data, "implementation": {**(table if isinstance(table, dict) else {}), **keywords}}
     if implementation is not None and not isinstance(implementation, Implementation):
-        raise SpecError(f"implementation = {implementation!r}: expected a pvtol.Implementation (the base of the "
-                        "spec's [implementation] table)")
+        raise SpecError(
+            f"implementation = {implementation!r}: expected a pvtol.Implementation (the base of the "
+            "spec's [implementation] table)"
+        )
     if scenario is not None and not isinstance(scenario, Scenario):
         raise SpecError(f"scenario = {scenario!r}: expected a pvtol.Scenario (the base of the spec's [scenario])")
     try:
@@ -412,36 +443,46 @@ def _check(data, source, gen, base, world) -> Spec:
     axes = []
     for name, ax in axes_in.items():
         if name in implementation.KEYWORDS and name not in IMPLEMENTATION_AXES:
-            raise SpecError(f"axes.{name}: {name} is not an axis (set it in [implementation]); the implementation "
-                            f"axes are {', '.join(IMPLEMENTATION_AXES)}")
+            raise SpecError(
+                f"axes.{name}: {name} is not an axis (set it in [implementation]); the implementation "
+                f"axes are {', '.join(IMPLEMENTATION_AXES)}"
+            )
         if name.startswith(NOISE_AXIS) and name not in IMPLEMENTATION_AXES:
-            raise SpecError(f"axes.{name}: unknown noise channel {name[len(NOISE_AXIS):]!r}; allowed: "
-                            f"{', '.join(NOISE_AXIS + c for c in implementation.CHANNELS)}")
+            raise SpecError(
+                f"axes.{name}: unknown noise channel {name[len(NOISE_AXIS) :]!r}; allowed: "
+                f"{', '.join(NOISE_AXIS + c for c in implementation.CHANNELS)}"
+            )
         _table(f"[axes.{name}]", ax, AXIS_KEYS)
         if name in IMPLEMENTATION_AXES:
             kind, vary = "implementation", None
             if "vary" in ax:
-                raise SpecError(f"axes.{name}.vary: {name} is an implementation keyword, not a parameter; vary is "
-                                "for parameters")
+                raise SpecError(
+                    f"axes.{name}.vary: {name} is an implementation keyword, not a parameter; vary is for parameters"
+                )
         elif name in params:
             kind = "parameter"
             vary = ax.get("vary")
             if vary not in VARY:
-                raise SpecError(f"axes.{name}.vary = {vary!r}: a parameter axis must say what it varies; "
-                                f"allowed: {', '.join(VARY)}")
+                raise SpecError(
+                    f"axes.{name}.vary = {vary!r}: a parameter axis must say what it varies; allowed: {', '.join(VARY)}"
+                )
         elif any(name in g for g in gain_sets.values()):
             kind, vary = "gain", None
             missing = [c for c, g in gain_sets.items() if name not in g]
             if missing:
-                raise SpecError(f"axes.{name}: {name} is not a gain of {', '.join(missing)} "
-                                f"(a gain axis applies to every controller of the sweep: run them apart)")
+                raise SpecError(
+                    f"axes.{name}: {name} is not a gain of {', '.join(missing)} "
+                    f"(a gain axis applies to every controller of the sweep: run them apart)"
+                )
             if "vary" in ax:
                 raise SpecError(f"axes.{name}.vary: {name} is a gain, not a parameter; vary is for parameters")
         else:
             every = sorted({g for gs in gain_sets.values() for g in gs})
-            raise SpecError(f"unknown axis {name!r}: neither a parameter ({', '.join(params)}), a gain of "
-                            f"{', '.join(controllers)} ({', '.join(every)}) nor an implementation keyword "
-                            f"({', '.join(IMPLEMENTATION_AXES)})")
+            raise SpecError(
+                f"unknown axis {name!r}: neither a parameter ({', '.join(params)}), a gain of "
+                f"{', '.join(controllers)} ({', '.join(every)}) nor an implementation keyword "
+                f"({', '.join(IMPLEMENTATION_AXES)})"
+            )
         values = _values(name, ax)
         if kind == "parameter":
             for v in values:
@@ -467,15 +508,19 @@ def _implementation_table(table) -> dict:
         where = f"implementation.{key}"
         if key == "discretization":
             if not isinstance(value, str):
-                raise SpecError(f"{where} = {value!r}: expected a name, one of "
-                                f"{', '.join(map(repr, implementation.DISCRETIZATIONS))}")
+                raise SpecError(
+                    f"{where} = {value!r}: expected a name, one of "
+                    f"{', '.join(map(repr, implementation.DISCRETIZATIONS))}"
+                )
             out[key] = value
         elif key in ("noise", "quantization", "limits"):
             if not isinstance(value, dict):
                 allowed = implementation.LIMIT_KEYS if key == "limits" else implementation.CHANNELS
                 raise SpecError(f"{where} = {value!r}: expected a table of {', '.join(allowed)}")
-            out[key] = {name: _number(f"{where}.{name}", v) if not (isinstance(v, float) and _math.isinf(v)) else v
-                        for name, v in value.items()}
+            out[key] = {
+                name: _number(f"{where}.{name}", v) if not (isinstance(v, float) and _math.isinf(v)) else v
+                for name, v in value.items()
+            }
         elif key == "actuator_lag" and isinstance(value, (list, tuple)):
             if len(value) != 2:
                 raise SpecError(f"{where} = {value!r}: expected one tau (s) for both inputs, or [tau_u1, tau_u2]")
@@ -497,5 +542,6 @@ def _check_points(spec: Spec, gen) -> None:
             args["implementation"].at_step(spec.scenario["dt"])
         except ValueError as exc:
             coords = ", ".join(f"{k} = {v!r}" for k, v in point.coords.items())
-            raise SpecError(f"point {point.index} ({point.controller}{', ' if coords else ''}{coords}): {exc}") \
-                from None
+            raise SpecError(
+                f"point {point.index} ({point.controller}{', ' if coords else ''}{coords}): {exc}"
+            ) from None

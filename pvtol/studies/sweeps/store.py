@@ -29,8 +29,6 @@ summary reads them is set aside and computed again the same way.
 
 from __future__ import annotations
 
-from ...contract.errors import InputError
-
 import json
 import os
 import time
@@ -39,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...contract.errors import InputError
 from ..monte_carlo import FLAGS, PERCENTILES, summarize
 from ..simulation import metric_keys
 from .tasks import blocks
@@ -133,11 +132,16 @@ def part_problem(path, task, controller, schema=None):
     point = table.column("point").to_numpy(zero_copy_only=False)
     run = table.column("run").to_numpy(zero_copy_only=False)
     names = table.column("controller").unique().to_pylist()
-    if not ((point == task.point).all() and np.array_equal(run, np.arange(task.first, task.first + task.count))
-            and names == [controller]):
+    if not (
+        (point == task.point).all()
+        and np.array_equal(run, np.arange(task.first, task.first + task.count))
+        and names == [controller]
+    ):
         points = ", ".join(str(p) for p in np.unique(point)[:3])
-        return (f"its rows are another block's (point {points}, {_blocks(run)}, {', '.join(map(str, names))}), "
-                f"not its name's ({task.runs}, {controller})")
+        return (
+            f"its rows are another block's (point {points}, {_blocks(run)}, {', '.join(map(str, names))}), "
+            f"not its name's ({task.runs}, {controller})"
+        )
     return None
 
 
@@ -182,9 +186,9 @@ class Store:
     """
 
     def __init__(self, out, spec, gen):
-        import pyarrow as pa
-        import pyarrow.parquet  # noqa: F401
         import pandas  # noqa: F401 - now, not at the first pa.table() (pyarrow imports it then): 0.8 s of CPU that
+        import pyarrow as pa
+        import pyarrow.parquet
         # would be taken from the workers of a local cluster in the middle of the sweep
 
         self.root = Path(out)
@@ -215,7 +219,8 @@ class Store:
             if name != spec.name:
                 raise SweepDirectoryError(
                     f"{root} holds the sweep {name!r} (from {info.get('source', '?')}), not {spec.name!r} "
-                    f"(from {spec.source}): give another --out for {spec.name!r}, or remove {root}")
+                    f"(from {spec.source}): give another --out for {spec.name!r}, or remove {root}"
+                )
         elif root.is_dir() and any(p.name != ".DS_Store" for p in root.iterdir()):
             raise SweepDirectoryError(f"{root}: not empty and not a sweep directory (no {MARKER}); give another --out")
         else:
@@ -225,15 +230,22 @@ class Store:
         current = info.get("current")
         if current and current != self.fingerprint[:16]:
             self.previous = current
-        info.setdefault("sweeps", {}).setdefault(self.fingerprint[:16], {
-            "fingerprint": self.fingerprint, "generated": self.gen.fingerprint, "created": time.time()})
+        info.setdefault("sweeps", {}).setdefault(
+            self.fingerprint[:16],
+            {"fingerprint": self.fingerprint, "generated": self.gen.fingerprint, "created": time.time()},
+        )
         info["current"], info["source"] = self.fingerprint[:16], spec.source
         spec_file = self.directory / "spec.json"
         if not spec_file.is_file():
-            _write_json(spec_file, {"spec": spec.canonical(), "generated": self.gen.fingerprint,
-                                    "fingerprint": self.fingerprint,
-                                    "points": [{"point": p.index, "controller": p.controller, **p.coords}
-                                               for p in spec.points()]})
+            _write_json(
+                spec_file,
+                {
+                    "spec": spec.canonical(),
+                    "generated": self.gen.fingerprint,
+                    "fingerprint": self.fingerprint,
+                    "points": [{"point": p.index, "controller": p.controller, **p.coords} for p in spec.points()],
+                },
+            )
         _write_json(marker, info)
         for leftover in self.runs_dir.glob(".*"):
             leftover.unlink(missing_ok=True)
@@ -357,9 +369,16 @@ class Store:
         """The summary of one point: counts and statistics of every index over its completed runs."""
         runs = self.read_point(point, tasks)
         s = summarize(runs)
-        row = {"point": point.index, "controller": point.controller, **point.coords,
-               "runs": int(runs["diverged"].size), "completed": s["completed"], "diverged": s["diverged"],
-               "unsettled": s["unsettled"], "below_ground": s["below_ground"]}
+        row = {
+            "point": point.index,
+            "controller": point.controller,
+            **point.coords,
+            "runs": int(runs["diverged"].size),
+            "completed": s["completed"],
+            "diverged": s["diverged"],
+            "unsettled": s["unsettled"],
+            "below_ground": s["below_ground"],
+        }
         times = s["divergence_times"] or {}
         row.update({f"t_diverged_{q}": times.get(q, float("nan")) for q in ("min", "p50", "max")})
         for k in self.keys:
@@ -406,8 +425,10 @@ def sweep_directory(out, fingerprint=None) -> Path:
         return root / info["current"]
     found = [k for k in info.get("sweeps", {}) if k.startswith(fingerprint)]
     if len(found) != 1:
-        raise SweepDirectoryError(f"fingerprint {fingerprint!r}: {'no' if not found else 'more than one'} sweep in "
-                                  f"{root} starts so; there are: {', '.join(info.get('sweeps', {}))}")
+        raise SweepDirectoryError(
+            f"fingerprint {fingerprint!r}: {'no' if not found else 'more than one'} sweep in "
+            f"{root} starts so; there are: {', '.join(info.get('sweeps', {}))}"
+        )
     return root / found[0]
 
 
@@ -466,12 +487,16 @@ def read_sweep(out, summary=False, fingerprint=None):
         try:
             schema = pq.read_schema(runs / COMMON_METADATA)
         except (OSError, pa.ArrowException) as exc:
-            raise SweepDirectoryError(f"{runs / COMMON_METADATA}: does not read ({_message(exc)}); run the sweep "
-                                      "again to write it again") from None
+            raise SweepDirectoryError(
+                f"{runs / COMMON_METADATA}: does not read ({_message(exc)}); run the sweep again to write it again"
+            ) from None
     for path in files:
         task = tasks.get(path.stem)
-        reason = ("its name is no task's of this sweep" if task is None else
-                  part_problem(path, task, controllers[task.point], schema))
+        reason = (
+            "its name is no task's of this sweep"
+            if task is None
+            else part_problem(path, task, controllers[task.point], schema)
+        )
         if reason is not None:
             raise DamagedPart([(path, reason, task)], hint)
     scan = ds.ParquetFileFormat(default_fragment_scan_options=ds.ParquetFragmentScanOptions(**READ_OPTIONS))

@@ -58,9 +58,11 @@ def _worker_generated(fingerprint: str):
     gen = default_generated()
     if gen.fingerprint != fingerprint:
         worker = f"{socket.gethostname()}:{os.getpid()}"
-        raise WorkerMismatch(f"worker {worker}: its generated/ ({gen.directory}, manifest {gen.fingerprint[:12]}...) "
-                             f"is not the driver's (manifest {fingerprint[:12]}...): install the same pvtol wheel on "
-                             "every worker")
+        raise WorkerMismatch(
+            f"worker {worker}: its generated/ ({gen.directory}, manifest {gen.fingerprint[:12]}...) "
+            f"is not the driver's (manifest {fingerprint[:12]}...): install the same pvtol wheel on "
+            "every worker"
+        )
     return gen
 
 
@@ -132,5 +134,10 @@ def evaluate(arguments: dict, first: int, count: int, fingerprint: str) -> dict:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = montecarlo(runs=count, first_run=first, threads=1, progress=False, **arguments)
-    return {"runs": res.runs, "math": res.math, "elapsed": res.elapsed, "worker": worker,
-            "warnings": sorted({str(w.message) for w in caught})}
+    return {
+        "runs": res.runs,
+        "math": res.math,
+        "elapsed": res.elapsed,
+        "worker": worker,
+        "warnings": sorted({str(w.message) for w in caught}),
+    }

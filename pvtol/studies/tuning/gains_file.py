@@ -28,8 +28,11 @@ GAIN_TABLES = ("alpha_loop", "height_loop", "flat_loop")
 
 def _sources(gen, controller):
     info = gen.controller(controller)
-    return [(name, src) for name, src in zip(info["gain_names"], info["gain_sources"])
-            if src is not None and src[0] in GAIN_TABLES]
+    return [
+        (name, src)
+        for name, src in zip(info["gain_names"], info["gain_sources"])
+        if src is not None and src[0] in GAIN_TABLES
+    ]
 
 
 def takes_gains_file(gen, controller) -> bool:
@@ -50,22 +53,27 @@ def read_tables(path) -> dict:
         raise InputError(f"gains file {path}: not valid TOML ({exc})") from None
     for table in data:
         if table not in GAIN_TABLES:
-            raise InputError(f"gains file {path}: unknown table [{table}]; allowed: "
-                             + ", ".join(f"[{t}]" for t in GAIN_TABLES))
+            raise InputError(
+                f"gains file {path}: unknown table [{table}]; allowed: " + ", ".join(f"[{t}]" for t in GAIN_TABLES)
+            )
     out = {}
     for table in GAIN_TABLES:
         given = data.get(table)
         if not isinstance(given, dict):
-            raise InputError(f"gains file {path}: table [{table}] is missing (a gains file holds every key of "
-                             + ", ".join(f"[{t}]" for t in GAIN_TABLES) + ")")
+            raise InputError(
+                f"gains file {path}: table [{table}] is missing (a gains file holds every key of "
+                + ", ".join(f"[{t}]" for t in GAIN_TABLES)
+                + ")"
+            )
         keys = DESIGN_SCHEMA[table]
         for key in given:
             renamed = renamed_key_error(table, key)
             if renamed:
                 raise InputError(f"gains file {path}: {renamed}")
             if key not in keys:
-                raise InputError(f"gains file {path}: unknown key {key!r} in [{table}]; allowed keys: "
-                                 + ", ".join(keys))
+                raise InputError(
+                    f"gains file {path}: unknown key {key!r} in [{table}]; allowed keys: " + ", ".join(keys)
+                )
         out[table] = {}
         for key, kind in keys.items():
             if key not in given:
@@ -116,16 +124,20 @@ def load_gains(path, controller: str = "adrc", generated=None) -> dict:
         table or key, a value that is not a finite number or breaks its rule,
         or a controller without these tables (the sliding-mode laws).
     """
-    from ...core.generated import default_generated
     from ...core.gains import gain_vector
+    from ...core.generated import default_generated
     from ...core.validation import check_generated
 
     gen = check_generated(generated) or default_generated()
     sources = _sources(gen, controller)
     if not sources:
-        raise InputError(f"gains file {path}: {controller} has no gains in "
-                         + ", ".join(f"[{t}]" for t in GAIN_TABLES) + "; such files are for the ADRC variants ("
-                         + ", ".join(c for c in gen.controller_names() if _sources(gen, c)) + ")")
+        raise InputError(
+            f"gains file {path}: {controller} has no gains in "
+            + ", ".join(f"[{t}]" for t in GAIN_TABLES)
+            + "; such files are for the ADRC variants ("
+            + ", ".join(c for c in gen.controller_names() if _sources(gen, c))
+            + ")"
+        )
     tables = read_tables(path)
     out = {}
     for name, src in sources:
@@ -156,8 +168,9 @@ def gains_toml(gains: dict, controller: str, gen, header: str = "") -> str:
         lines += ["", f"[{table}]"]
         for key in DESIGN_SCHEMA[table]:
             v = tables[table][key]
-            lines.append(f"{key} = [{', '.join(repr(float(x)) for x in v)}]" if isinstance(v, list)
-                         else f"{key} = {float(v)!r}")
+            lines.append(
+                f"{key} = [{', '.join(repr(float(x)) for x in v)}]" if isinstance(v, list) else f"{key} = {float(v)!r}"
+            )
     return "\n".join(lines).lstrip("\n") + "\n"
 
 

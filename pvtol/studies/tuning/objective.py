@@ -38,15 +38,13 @@ import casadi as ca
 import numpy as np
 
 from ...contract import rk4
-
+from ...contract.errors import InputError
 from ...core import implementation
-from ...core.controllers import SAMPLED
-from ...engines.vm import VirtualMachine
+from ...core.controllers import SAMPLED, tag
 from ...engines.backend import initial_accumulator, sampled_state_names
 from ...engines.compiled import CFunction
 from ...engines.toolchain import CompilerUnavailable, cache_dir, load_library
-from ...core.controllers import tag
-from ...contract.errors import InputError
+from ...engines.vm import VirtualMachine
 
 #: the index of ``[tuning]`` weight ``w_<name>`` of design.toml
 WEIGHTED = ("int_alpha_sq", "ise_ey", "int_u1_sq", "int_u2_sq")
@@ -68,8 +66,9 @@ def weight_vector(gen, controller, weights=None) -> np.ndarray:
     given = {n: gen.design["tuning"][f"w_{n}"] for n in WEIGHTED}
     if weights is not None:
         if not isinstance(weights, dict):
-            raise InputError(f"weights = {weights!r}; allowed: a dict {{index: weight}} with indices from "
-                             f"{', '.join(WEIGHTED)}")
+            raise InputError(
+                f"weights = {weights!r}; allowed: a dict {{index: weight}} with indices from {', '.join(WEIGHTED)}"
+            )
         for key, value in weights.items():
             if key not in WEIGHTED:
                 raise InputError(f"unknown index {key!r} in weights; allowed: {', '.join(WEIGHTED)}")
@@ -93,9 +92,11 @@ TUNE_CFLAGS = ("-fno-tree-loop-vectorize",)
 def check_differentiable(impl) -> None:
     """Refuse (ValueError) an implementation model whose objective is not differentiated (``build_functions``)."""
     if impl is not None and not impl.ideal and impl.discretization != "forward-euler":
-        raise InputError(f"discretization = {impl.discretization!r}: the tuning gradient differentiates the "
-                         "discrete observer of 'forward-euler' only (the zero-order hold's matrix exponential "
-                         "is not built symbolically); allowed under tune: 'forward-euler'")
+        raise InputError(
+            f"discretization = {impl.discretization!r}: the tuning gradient differentiates the "
+            "discrete observer of 'forward-euler' only (the zero-order hold's matrix exponential "
+            "is not built symbolically); allowed under tune: 'forward-euler'"
+        )
 
 
 def sampled_q(gen, controller, pm, k, impl, tail):
@@ -108,8 +109,9 @@ def sampled_q(gen, controller, pm, k, impl, tail):
     parts = []
     if pat["Phi"]:
         out = gen.load(entry["observer_matrices_function"])(p_model=pm, k=k)
-        mats = implementation.discrete_observer(out["A_o"], out["B_m"], out["B_nu"], impl.sample_period,
-                                                impl.delay, impl.discretization)
+        mats = implementation.discrete_observer(
+            out["A_o"], out["B_m"], out["B_nu"], impl.sample_period, impl.delay, impl.discretization
+        )
         for key, M in zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats):
             parts += [M[r, c] for r, c in pat[key]]
     return ca.vertcat(*parts, ca.DM(np.asarray(tail, dtype=float)))
@@ -153,9 +155,9 @@ def build_functions(gen, controller, steps: int, impl=None, tail=None) -> dict:
     # the chunks, then single steps for the rest; a fold takes the per-step inputs side by side
     for fn, count, lo, hi in ((chunk_fn, full, 0, full * chunk), (step_fn, rem, full * chunk, steps)):
         if count:
-            rep = lambda s: ca.repmat(s, 1, count)  # noqa: E731
+            rep = lambda s, count=count: ca.repmat(s, 1, count)  # noqa: E731
             acc = fn.fold(count)(acc, t[:, lo:hi], d[:, lo:hi], rep(p), rep(pm), rep(kq), rep(dt))
-    J = ca.dot(w, acc[n_x:n_x + n_i])
+    J = ca.dot(w, acc[n_x : n_x + n_i])
     alive = acc[n_acc - len(rk4.MONITOR) + rk4.MONITOR.index("alive")]
     t_end = acc[n_acc - len(rk4.MONITOR) + rk4.MONITOR.index("t_end")]
     c = tag(gen, controller)
@@ -234,8 +236,11 @@ class RunSet:
         try:
             self.lib = self._compile()
         except CompilerUnavailable as exc:
-            warnings.warn(f"pvtol: the tuning gradient is not compiled ({exc}); using the CasADi virtual machine",
-                          RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"pvtol: the tuning gradient is not compiled ({exc}); using the CasADi virtual machine",
+                RuntimeWarning,
+                stacklevel=2,
+            )
 
     def _compile(self):
         src = c_source(self.fns, f"tune_{tag(self.gen, self.controller)}")
@@ -274,8 +279,9 @@ class RunSet:
             ev.bind([self.acc0, self.t, self.winds[j], self.plants[i], self.p_model, k, self.dt, self.w], out)
             ev.run([0] * 8, 0)
             return out
-        return np.asarray(ev(self.acc0, self.t, self.winds[j].T, self.plants[i], self.p_model, k, self.dt[0],
-                             self.w), dtype=float).ravel()
+        return np.asarray(
+            ev(self.acc0, self.t, self.winds[j].T, self.plants[i], self.p_model, k, self.dt[0], self.w), dtype=float
+        ).ravel()
 
     def evaluate(self, k, gradient=False) -> np.ndarray:
         """Per run [J, alive, t_end] (or [J, alive, t_end, dJ/dk...] with ``gradient``), rows in ``runs`` order."""

@@ -35,7 +35,7 @@ a plain maximum (the fastest cluster is isolated in these loops).
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
@@ -43,15 +43,14 @@ import scipy.linalg as sla
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-
-from ..equilibrium import _params, hover_equilibrium, hover_rhs
 from ...contract.errors import InputError
+from ..equilibrium import _params, hover_equilibrium, hover_rhs
 
 #: eigenvalues within CLUSTER_TOL * (1 + |lambda|) of each other form one cluster
 CLUSTER_TOL = 1e-3
 
 
-@lru_cache(maxsize=None)
+@cache
 def _functions(gen, controller):
     """CasADi functions of the hover problem: jac(x, par) -> (A, dF/dpar); sens(x, par, G) -> grad of <G, A>."""
     x, par, f, n_pp = hover_rhs(gen, controller)
@@ -82,8 +81,7 @@ def projector(A: np.ndarray, members: np.ndarray) -> np.ndarray:
     reordering selects them by the same computed values.
     """
     tol = 1e-9 * (1 + np.abs(members).max())
-    T, Z, sdim = sla.schur(A.astype(complex), output="complex",
-                           sort=lambda z: bool(np.min(np.abs(members - z)) <= tol))
+    T, Z, sdim = sla.schur(A.astype(complex), output="complex", sort=lambda z: bool(np.min(np.abs(members - z)) <= tol))
     m = members.size
     if sdim != m:
         raise np.linalg.LinAlgError(f"Schur reordering selected {sdim} eigenvalues for a cluster of {m}")
@@ -155,8 +153,13 @@ class HoverStability:
         par = _params(self.gen, self.controller, self.p, self.p_model, k)
         A, F_par = (np.array(m, dtype=float) for m in jac(eq.x, par))
         s, G, rk, G_rho, ev = smooth_abscissa(A, self.beta, self.dt)
-        out = {"s": float(s), "rk4": float(rk), "eigenvalues": ev, "max_real": float(ev.real.max()),
-               "equilibrium": eq.x}
+        out = {
+            "s": float(s),
+            "rk4": float(rk),
+            "eigenvalues": ev,
+            "max_real": float(ev.real.max()),
+            "equilibrium": eq.x,
+        }
         for key, Gm in (("ds_dk", G), ("drk4_dk", G_rho)):
             phi_x, phi_par = (np.array(v, dtype=float).ravel() for v in sens(eq.x, par, Gm))
             y = np.linalg.solve(A.T, phi_x)  # the equilibrium moves with k: dx*/dk = -A^-1 dF/dk
@@ -171,7 +174,8 @@ FD_STEP = 1e-6
 
 def smooth_equivalent_abscissa(M: np.ndarray, beta: float, T: float):
     """(s, equivalent abscissa, eigenvalues) of a sampled loop's matrix M: the smooth maximum over the clusters of its
-    eigenvalues' continuous equivalents lambda = log(mu) / T (as ``smooth_abscissa`` over Re), and the true log(rho) / T.
+    eigenvalues' continuous equivalents lambda = log(mu) / T (as ``smooth_abscissa`` over Re), and the true log(rho)
+    / T.
 
     A continuous eigenvalue lambda appears as mu = exp(lambda T), Re(log(mu) / T) = log|mu| / T: the two constraints
     read alike, and clustering the equivalents (not the mu) keeps CLUSTER_TOL in the same units as the continuous
@@ -257,7 +261,7 @@ class SampledHoverStability:
         s, eq_abscissa, ev, x, plant = base
         self._x = x
         grad = np.zeros(k.size)
-        for i in (range(k.size) if self.wrt is None else self.wrt):
+        for i in range(k.size) if self.wrt is None else self.wrt:
             h = FD_STEP * max(abs(k[i]), 1e-12)
             hi, lo = k.copy(), k.copy()
             hi[i] += h
@@ -267,5 +271,12 @@ class SampledHoverStability:
             if up is None or down is None:
                 return None
             grad[i] = (up[0] - down[0]) / (2 * h)
-        return {"s": s, "ds_dk": grad, "rk4": plant, "drk4_dk": np.zeros(k.size), "eigenvalues": ev,
-                "max_real": eq_abscissa, "equilibrium": x}
+        return {
+            "s": s,
+            "ds_dk": grad,
+            "rk4": plant,
+            "drk4_dk": np.zeros(k.size),
+            "eigenvalues": ev,
+            "max_real": eq_abscissa,
+            "equilibrium": x,
+        }

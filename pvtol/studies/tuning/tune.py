@@ -44,20 +44,20 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
+from ...contract.errors import InputError
 from ...core import gains as gains_mod
+from ...core.controllers import check, function_name
 from ...core.implementation import Implementation, step_inputs
+from ...core.options import options
 from ...core.scenario import Scenario, reference_gains
+from ...core.validation import check_generated, finite_scalar, integer, resolve_parameters
 from ...engines import wind as wind_mod
 from ...engines.select import default_backend
-from ...core.controllers import check, function_name
 from ..monte_carlo import run_seed, summarize
 from ..simulation import initial_state
-from ...core.options import options
-from ...core.validation import check_generated, finite_scalar, integer, resolve_parameters
 from .gains_file import GAIN_TABLES, gains_toml, write_text_atomic
 from .objective import RunSet, check_differentiable, weight_vector
 from .stability import HoverStability, SampledHoverStability
-from ...contract.errors import InputError
 
 #: phase 2: trust box (in log k) of each SLSQP round, iterations a round, least relative gain a round
 TRUST_STEP = math.log(2.0)
@@ -74,15 +74,19 @@ PHASE1_MARGIN = 0.02
 
 
 def decision_gains(gen, controller) -> list:
-    """The gains ``tune`` may vary: every entry of k from design.toml's loop tables (not the reference, not the floor)."""
+    """The gains ``tune`` may vary: every entry of k from design.toml's loop tables (not the reference, not the
+    floor)."""
     info = gen.controller(controller)
     return [n for n, src in zip(info["gain_names"], info["gain_sources"]) if src is not None and src[0] in GAIN_TABLES]
 
 
 def tunable_controllers(gen) -> list:
     """The controllers ``tune`` takes: those with a smooth linearization (the ADRC variants) and loop gains."""
-    return [c for c in gen.controller_names()
-            if f"{function_name(gen, c)}_linearization" in gen.manifest["functions"] and decision_gains(gen, c)]
+    return [
+        c
+        for c in gen.controller_names()
+        if f"{function_name(gen, c)}_linearization" in gen.manifest["functions"] and decision_gains(gen, c)
+    ]
 
 
 def gain_bounds(gen, controller, name) -> tuple:
@@ -102,8 +106,10 @@ def check_box(gen, box) -> dict:
     if box is None:
         return {}
     if not isinstance(box, dict):
-        raise InputError(f"box = {box!r}; allowed: a dict {{parameter: (lo, hi)}} with parameters from "
-                         f"{', '.join(gen.parameter_names())}")
+        raise InputError(
+            f"box = {box!r}; allowed: a dict {{parameter: (lo, hi)}} with parameters from "
+            f"{', '.join(gen.parameter_names())}"
+        )
     out = {}
     for name, rng in box.items():
         if name not in gen.parameter_names():
@@ -219,19 +225,23 @@ class TuneResult:
 
         gen = gen or default_generated()
         box = ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, (lo, hi) in self.box.items()) or "the nominal plant"
-        header = (f"Gains of {self.controller} tuned by `pvtol tune` (a tuned variant, not the paper's gains)\n"
-                  f"objective: mean weighted indices over {self.seeds} crosswind seeds (seed {self.seed}) and "
-                  f"{len(self.plants)} plants ({box}), controller at the nominal model\n"
-                  f"stability margin asked: sigma = {self.sigma:g}; reached: {self.sigma_achieved:.4g} "
-                  f"({'feasible' if self.feasible else 'NOT feasible'})\n"
-                  + (f"implementation: {self.implementation.describe()}\n" if not self.implementation.ideal else "")
-                  + "load with pvtol.load_gains(path) or --gains FILE")
+        header = (
+            f"Gains of {self.controller} tuned by `pvtol tune` (a tuned variant, not the paper's gains)\n"
+            f"objective: mean weighted indices over {self.seeds} crosswind seeds (seed {self.seed}) and "
+            f"{len(self.plants)} plants ({box}), controller at the nominal model\n"
+            f"stability margin asked: sigma = {self.sigma:g}; reached: {self.sigma_achieved:.4g} "
+            f"({'feasible' if self.feasible else 'NOT feasible'})\n"
+            + (f"implementation: {self.implementation.describe()}\n" if not self.implementation.ideal else "")
+            + "load with pvtol.load_gains(path) or --gains FILE"
+        )
         return gains_toml(self.gains, self.controller, gen, header)
 
     def __repr__(self) -> str:
-        return (f"TuneResult({self.controller}, {len(self.names)} gains, {len(self.plants)} plant(s): "
-                f"{'feasible' if self.feasible else 'NOT feasible'}, sigma reached {self.sigma_achieved:.4g} "
-                f"(asked {self.sigma:g}), {len(self.objective)} iterations, {self.elapsed:.1f} s)")
+        return (
+            f"TuneResult({self.controller}, {len(self.names)} gains, {len(self.plants)} plant(s): "
+            f"{'feasible' if self.feasible else 'NOT feasible'}, sigma reached {self.sigma_achieved:.4g} "
+            f"(asked {self.sigma:g}), {len(self.objective)} iterations, {self.elapsed:.1f} s)"
+        )
 
     def to_dataframe(self):
         """The gains as a pandas DataFrame, a row per loop gain: ``start``, ``tuned`` and their ratio; the units in
@@ -249,19 +259,26 @@ class TuneResult:
 
     def report(self) -> str:
         """The result as text: the margin reached and the verdict, the eigenvalues and the held-out checks."""
-        lines = [self.message, f"constraint: {self.constraint_loop}; sigma reached {self.sigma_achieved:.4g} "
-                 f"(asked {self.sigma:g})"]
+        lines = [
+            self.message,
+            f"constraint: {self.constraint_loop}; sigma reached {self.sigma_achieved:.4g} (asked {self.sigma:g})",
+        ]
         for label in ("start", "tuned"):
             e = self.eigen.get(label)
             if e:
-                lines.append(f"{label}: abscissa at hover per plant (1/s) {', '.join(f'{v:+.4f}' for v in e['max_real'])}; "
-                             f"max |lambda| dt {max(e['rk4']):.3f}")
+                lines.append(
+                    f"{label}: abscissa at hover per plant (1/s) {', '.join(f'{v:+.4f}' for v in e['max_real'])}; "
+                    f"max |lambda| dt {max(e['rk4']):.3f}"
+                )
             h = self.heldout.get(label)
             if h:
-                means = ", ".join(f"{k} {h['indices'][k]['mean']:.4g}" for k in ("int_alpha_sq", "ise_ey",
-                                                                                 "int_u1_sq", "int_u2_sq"))
-                lines.append(f"  held-out: {h['runs']} runs over {h['plants']} plant(s), diverged {h['diverged']}, "
-                             f"not settled {h['unsettled']}; means {means}")
+                means = ", ".join(
+                    f"{k} {h['indices'][k]['mean']:.4g}" for k in ("int_alpha_sq", "ise_ey", "int_u1_sq", "int_u2_sq")
+                )
+                lines.append(
+                    f"  held-out: {h['runs']} runs over {h['plants']} plant(s), diverged {h['diverged']}, "
+                    f"not settled {h['unsettled']}; means {means}"
+                )
         return "\n".join(lines)
 
     def save(self, path, gen=None) -> None:
@@ -271,13 +288,28 @@ class TuneResult:
     def to_dict(self) -> dict:
         """Everything but the plants' vectors as plain data (JSON)."""
         return {
-            "controller": self.controller, "names": self.names, "start": self.start, "gains": self.gains,
-            "objective": self.objective, "constraint": self.constraint, "step": self.step, "phase1": self.phase1,
-            "sigma": self.sigma, "sigma_achieved": self.sigma_achieved, "feasible": self.feasible,
-            "plants": [p.tolist() for p in self.plants], "box": {k: list(v) for k, v in self.box.items()},
-            "seeds": self.seeds, "seed": self.seed, "eigen": self.eigen, "nominal": self.nominal,
-            "heldout": self.heldout, "elapsed": self.elapsed, "message": self.message,
-            "implementation": self.implementation.as_dict(), "scenario": self.scenario.as_dict(),
+            "controller": self.controller,
+            "names": self.names,
+            "start": self.start,
+            "gains": self.gains,
+            "objective": self.objective,
+            "constraint": self.constraint,
+            "step": self.step,
+            "phase1": self.phase1,
+            "sigma": self.sigma,
+            "sigma_achieved": self.sigma_achieved,
+            "feasible": self.feasible,
+            "plants": [p.tolist() for p in self.plants],
+            "box": {k: list(v) for k, v in self.box.items()},
+            "seeds": self.seeds,
+            "seed": self.seed,
+            "eigen": self.eigen,
+            "nominal": self.nominal,
+            "heldout": self.heldout,
+            "elapsed": self.elapsed,
+            "message": self.message,
+            "implementation": self.implementation.as_dict(),
+            "scenario": self.scenario.as_dict(),
         }
 
     def plot(self, path):
@@ -288,8 +320,9 @@ class TuneResult:
         return plot_tuning(self, path)
 
 
-def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=None, scenario=None,
-            implementation=None) -> dict:
+def heldout(
+    gen, controller, gains_override, box, p_model, seed, runs, threads=None, scenario=None, implementation=None
+) -> dict:
     """A Monte Carlo over plants and seeds that the objective did not use (``runs`` runs in all).
 
     With a box: ``runs // 8`` plants drawn uniformly from it (numpy's Generator of
@@ -308,9 +341,19 @@ def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=N
         per, plants = runs, [{}]
     parts = []
     for j, plant in enumerate(plants):
-        r = montecarlo(controller, runs=per, seed=seed + 1 + j, parameters=plant or None, model_parameters=p_model,
-                       gains_override=gains_override, generated=gen, threads=threads, progress=False,
-                       scenario=scenario, implementation=implementation)
+        r = montecarlo(
+            controller,
+            runs=per,
+            seed=seed + 1 + j,
+            parameters=plant or None,
+            model_parameters=p_model,
+            gains_override=gains_override,
+            generated=gen,
+            threads=threads,
+            progress=False,
+            scenario=scenario,
+            implementation=implementation,
+        )
         parts.append(r.runs)
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     out = summarize(merged)
@@ -319,9 +362,25 @@ def heldout(gen, controller, gains_override, box, p_model, seed, runs, threads=N
     return out
 
 
-def tune(controller, gains=None, *, seeds=None, box=None, sigma=None, weights=None, seed=None, max_iter=100,
-         heldout_runs=1000, start=None, progress=True, threads=None, generated=None, scenario=None,
-         implementation=None, **shorthand) -> TuneResult:
+def tune(
+    controller,
+    gains=None,
+    *,
+    seeds=None,
+    box=None,
+    sigma=None,
+    weights=None,
+    seed=None,
+    max_iter=100,
+    heldout_runs=1000,
+    start=None,
+    progress=True,
+    threads=None,
+    generated=None,
+    scenario=None,
+    implementation=None,
+    **shorthand,
+) -> TuneResult:
     """Tune gains of an ADRC loop: exact gradients of the weighted 30 s indices, stability at hover as constraint.
 
     Parameters
@@ -378,15 +437,42 @@ def tune(controller, gains=None, *, seeds=None, box=None, sigma=None, weights=No
         one with the 'zoh' discretization.
     """
     t_start = time.perf_counter()
-    problem = TuneProblem(controller, gains, seeds, box, sigma, weights, seed, max_iter, heldout_runs, start,
-                          threads, generated, scenario, implementation, shorthand)
+    problem = TuneProblem(
+        controller,
+        gains,
+        seeds,
+        box,
+        sigma,
+        weights,
+        seed,
+        max_iter,
+        heldout_runs,
+        start,
+        threads,
+        generated,
+        scenario,
+        implementation,
+        shorthand,
+    )
     say = (lambda text: print(text, file=sys.stderr, flush=True)) if progress else (lambda text: None)
-    result = TuneResult(controller, problem.names, problem.start_gains, dict(problem.start_gains),
-                        sigma=problem.sigma, plants=problem.plants, box=problem.box, seeds=problem.seeds,
-                        seed=problem.seed, implementation=problem.impl, scenario=problem.scn,
-                        constraint_loop=problem.loop)
-    say(f"tune {controller}: {len(problem.names)} gains, {len(problem.plants)} plant(s) x {problem.seeds} seeds x "
-        f"{problem.steps} steps; gradient by {problem.runset.path}; constraint: {problem.loop}")
+    result = TuneResult(
+        controller,
+        problem.names,
+        problem.start_gains,
+        dict(problem.start_gains),
+        sigma=problem.sigma,
+        plants=problem.plants,
+        box=problem.box,
+        seeds=problem.seeds,
+        seed=problem.seed,
+        implementation=problem.impl,
+        scenario=problem.scn,
+        constraint_loop=problem.loop,
+    )
+    say(
+        f"tune {controller}: {len(problem.names)} gains, {len(problem.plants)} plant(s) x {problem.seeds} seeds x "
+        f"{problem.steps} steps; gradient by {problem.runset.path}; constraint: {problem.loop}"
+    )
     z = _stabilize(problem, result, say)
     if result.phase1_failed:
         say(result.message)
@@ -410,17 +496,34 @@ class TuneProblem:
     (``HoverStability`` of the continuous loop, or ``SampledHoverStability`` of the implementation's loop), with
     their values cached per iterate."""
 
-    def __init__(self, controller, gains, seeds, box, sigma, weights, seed, max_iter, heldout_runs, start,
-                 threads, generated, scenario, implementation, shorthand):
+    def __init__(
+        self,
+        controller,
+        gains,
+        seeds,
+        box,
+        sigma,
+        weights,
+        seed,
+        max_iter,
+        heldout_runs,
+        start,
+        threads,
+        generated,
+        scenario,
+        implementation,
+        shorthand,
+    ):
         from ...core.generated import default_generated
 
         gen = self.gen = check_generated(generated) or default_generated()
         check(gen, controller)
         self.controller = controller
         if controller not in tunable_controllers(gen):
-            raise InputError(f"tune: {controller} is a sliding-mode law (sign functions): its indices are not "
-                             "differentiable in the gains; tune takes the ADRC variants: "
-                             + ", ".join(tunable_controllers(gen)))
+            raise InputError(
+                f"tune: {controller} is a sliding-mode law (sign functions): its indices are not "
+                "differentiable in the gains; tune takes the ADRC variants: " + ", ".join(tunable_controllers(gen))
+            )
         self.names = _decision_names(gen, controller, gains)
         tu = gen.design["tuning"]
         self.seeds = integer("seeds", int(tu["seeds"]) if seeds is None else seeds, 1)
@@ -446,21 +549,36 @@ class TuneProblem:
         self.loop_names = decision_gains(gen, controller)
         self.start_gains = {n: float(self.k0[all_names.index(n)]) for n in self.loop_names}
         self.plants = box_plants(gen, self.box)
-        self.runset = RunSet(gen, controller, self.plants, self.p_model, self._winds(), initial_state(
-            gen, controller, self.scn.theta0), self.dt, w, threads=self.threads, impl=self.impl)
+        self.runset = RunSet(
+            gen,
+            controller,
+            self.plants,
+            self.p_model,
+            self._winds(),
+            initial_state(gen, controller, self.scn.theta0),
+            self.dt,
+            w,
+            threads=self.threads,
+            impl=self.impl,
+        )
         beta = tu["softmax_beta"]
         self.sampled = not self.impl.ideal
         if self.sampled:
-            self.stabs = [SampledHoverStability(gen, controller, p, self.p_model, beta, self.impl, self.dt, self.idx)
-                          for p in self.plants]
+            self.stabs = [
+                SampledHoverStability(gen, controller, p, self.p_model, beta, self.impl, self.dt, self.idx)
+                for p in self.plants
+            ]
             self.rk4_bound = None
-            self.loop = (f"the sampled-data loop's equivalent abscissa log(rho)/T_s <= -sigma at hover "
-                         f"({self.impl.describe()})")
+            self.loop = (
+                f"the sampled-data loop's equivalent abscissa log(rho)/T_s <= -sigma at hover ({self.impl.describe()})"
+            )
         else:
             self.stabs = [HoverStability(gen, controller, p, self.p_model, beta, self.dt) for p in self.plants]
             self.rk4_bound = float(tu["rk4_bound"])
-            self.loop = ("the continuous loop's spectral abscissa <= -sigma at hover, and max |lambda| dt <= "
-                         f"rk4_bound = {self.rk4_bound:g} (RK4 accurate at dt = {self.dt:g} s)")
+            self.loop = (
+                "the continuous loop's spectral abscissa <= -sigma at hover, and max |lambda| dt <= "
+                f"rk4_bound = {self.rk4_bound:g} (RK4 accurate at dt = {self.dt:g} s)"
+            )
         self.cache: dict = {}
 
     def _winds(self) -> list:
@@ -469,11 +587,15 @@ class TuneProblem:
         hold = self.scn.wind_hold()
         n_w = wind_mod.samples(self.steps, hold)
         scale = self.scn.wind_scale()
-        winds = [wind_mod.held(be.wind(wind_mod.uniforms(run_seed(self.seed, i), n_w), scale), self.steps, hold)
-                 for i in range(self.seeds)]
+        winds = [
+            wind_mod.held(be.wind(wind_mod.uniforms(run_seed(self.seed, i), n_w), scale), self.steps, hold)
+            for i in range(self.seeds)
+        ]
         if not self.impl.ideal:
-            winds = [step_inputs(self.impl, d, self.steps, self.dt, run_seed(self.seed, i), self.gen)
-                     for i, d in enumerate(winds)]
+            winds = [
+                step_inputs(self.impl, d, self.steps, self.dt, run_seed(self.seed, i), self.gen)
+                for i, d in enumerate(winds)
+            ]
         return winds
 
     def k_of(self, z) -> np.ndarray:
@@ -489,8 +611,17 @@ class TuneProblem:
             k = self.k_of(z)
             res = [s.evaluate(k) for s in self.stabs]
             if any(r is None for r in res):  # no hover equilibrium: as bad as unstable
-                res = [r or {"s": 10.0, "ds_dk": np.zeros(k.size), "rk4": 10.0, "drk4_dk": np.zeros(k.size),
-                             "max_real": float("inf")} for r in res]
+                res = [
+                    r
+                    or {
+                        "s": 10.0,
+                        "ds_dk": np.zeros(k.size),
+                        "rk4": 10.0,
+                        "drk4_dk": np.zeros(k.size),
+                        "max_real": float("inf"),
+                    }
+                    for r in res
+                ]
             sm = np.array([r["s"] for r in res])
             ds = np.array([r["ds_dk"][self.idx] * np.exp(z) for r in res])
             rk = np.array([r["rk4"] for r in res])
@@ -504,8 +635,7 @@ class TuneProblem:
         s, ds, rk, drk, _ = self.stab(z)
         if self.rk4_bound is None:
             return bound_s - margin - s, -ds
-        return (np.concatenate([bound_s - margin - s, self.rk4_bound * (1 - rk4_margin) - rk]),
-                np.vstack([-ds, -drk]))
+        return (np.concatenate([bound_s - margin - s, self.rk4_bound * (1 - rk4_margin) - rk]), np.vstack([-ds, -drk]))
 
     def obj(self, z, gradient) -> tuple:
         """(objective, its gradient in z or None, runs that diverged) over the objective's runs (``DEAD_RUN``)."""
@@ -547,13 +677,21 @@ def _stabilize(pr: TuneProblem, result: TuneResult, say) -> np.ndarray:
     s0 = pr.stab(z)[0]
     sigma = pr.sigma
     if s0.max() <= -sigma:
-        say(f"phase 1 skipped: the starting gains already meet the margin sigma = {sigma:g} (worst smooth "
-            f"abscissa {s0.max():.4g} <= {-sigma:g}); nothing to change")
+        say(
+            f"phase 1 skipped: the starting gains already meet the margin sigma = {sigma:g} (worst smooth "
+            f"abscissa {s0.max():.4g} <= {-sigma:g}); nothing to change"
+        )
         return z
     r0 = pr.stab(z)[4].max()
-    say(f"phase 1: worst smooth abscissa {s0.max():.4g} > -sigma = {-sigma:g}: minimizing it first"
-        + (f" (the starting gains' true abscissa {r0:.4g} already meets the margin; its smooth upper bound, which "
-           f"the constraint uses, does not)" if r0 <= -sigma else ""))
+    say(
+        f"phase 1: worst smooth abscissa {s0.max():.4g} > -sigma = {-sigma:g}: minimizing it first"
+        + (
+            f" (the starting gains' true abscissa {r0:.4g} already meets the margin; its smooth upper bound, which "
+            f"the constraint uses, does not)"
+            if r0 <= -sigma
+            else ""
+        )
+    )
     t_floor = -sigma - PHASE1_MARGIN
     it = [0]
 
@@ -576,19 +714,30 @@ def _stabilize(pr: TuneProblem, result: TuneResult, say) -> np.ndarray:
         if cons_min(z).min() >= -1e-6:
             met.append((float(np.sum((z - pr.z0) ** 2)), it[0], z.copy()))
 
-    res1 = minimize(lambda z: float(np.sum((z - pr.z0) ** 2)), z, jac=lambda z: 2 * (z - pr.z0), method="SLSQP",
-                    bounds=pr.zb, constraints=[{"type": "ineq", "fun": cons_min, "jac": cons_min_jac}],
-                    options={"maxiter": pr.max_iter, "ftol": 1e-10}, callback=cb_min)
+    res1 = minimize(
+        lambda z: float(np.sum((z - pr.z0) ** 2)),
+        z,
+        jac=lambda z: 2 * (z - pr.z0),
+        method="SLSQP",
+        bounds=pr.zb,
+        constraints=[{"type": "ineq", "fun": cons_min, "jac": cons_min_jac}],
+        options={"maxiter": pr.max_iter, "ftol": 1e-10},
+        callback=cb_min,
+    )
     if cons_min(res1.x).min() >= -1e-6:
         z = res1.x
     elif met:  # SLSQP stopped (e.g. at its iteration limit) past iterates that already meet the margin
         _, n_it, z_met = min(met, key=lambda m: m[0])
-        say(f"  iterate {n_it} already meets the margin (worst smooth abscissa {pr.stab(z_met)[0].max():.5f} <= "
-            f"{t_floor:g}); SLSQP then stopped ({res1.message}) before a smaller change: phase 1 keeps iterate {n_it}")
+        say(
+            f"  iterate {n_it} already meets the margin (worst smooth abscissa {pr.stab(z_met)[0].max():.5f} <= "
+            f"{t_floor:g}); SLSQP then stopped ({res1.message}) before a smaller change: phase 1 keeps iterate {n_it}"
+        )
         z = z_met
     else:  # ... else the most stable gains: minimize the worst smooth abscissa t
-        say(f"  no change of the gains met the margin within {pr.max_iter} iteration(s) ({res1.message}); "
-            "minimizing the worst abscissa instead")
+        say(
+            f"  no change of the gains met the margin within {pr.max_iter} iteration(s) ({res1.message}); "
+            "minimizing the worst abscissa instead"
+        )
         n_p = len(pr.plants)
 
         def cons1(y):
@@ -601,18 +750,26 @@ def _stabilize(pr: TuneProblem, result: TuneResult, say) -> np.ndarray:
             return top if pr.rk4_bound is None else np.vstack([top, np.hstack([-drk, np.zeros((n_p, 1))])])
 
         y0 = np.append(z, s0.max() + 0.01)
-        res = minimize(lambda y: y[-1], y0, jac=lambda y: np.eye(y.size)[-1], method="SLSQP",
-                       bounds=pr.zb + [(t_floor, None)], constraints=[{"type": "ineq", "fun": cons1,
-                                                                        "jac": cons1_jac}],
-                       options={"maxiter": pr.max_iter, "ftol": 1e-9}, callback=cb1)
+        res = minimize(
+            lambda y: y[-1],
+            y0,
+            jac=lambda y: np.eye(y.size)[-1],
+            method="SLSQP",
+            bounds=pr.zb + [(t_floor, None)],
+            constraints=[{"type": "ineq", "fun": cons1, "jac": cons1_jac}],
+            options={"maxiter": pr.max_iter, "ftol": 1e-9},
+            callback=cb1,
+        )
         z = res.x[:-1]
     z = np.clip(z, [b[0] for b in pr.zb], [b[1] for b in pr.zb])
     reached = pr.stab(z)[0].max()
     say(f"phase 1 done: worst smooth abscissa {reached:.5f}")
     if reached >= 0:
         result.phase1_failed = True
-        result.message = (f"no stabilizing gains found: the worst smooth abscissa over the plants is {reached:.4g} "
-                          f">= 0 after phase 1 ({pr.loop}); phase 2 (performance) skipped")
+        result.message = (
+            f"no stabilizing gains found: the worst smooth abscissa over the plants is {reached:.4g} "
+            f">= 0 after phase 1 ({pr.loop}); phase 2 (performance) skipped"
+        )
     return z
 
 
@@ -625,8 +782,10 @@ def _optimize(pr: TuneProblem, z, result: TuneResult, say) -> np.ndarray:
     s_reached = pr.stab(z)[0].max()
     bound_s = -pr.sigma if s_reached <= -pr.sigma + 1e-9 else s_reached  # keep the best margin found
     if bound_s > -pr.sigma:
-        say(f"the margin sigma = {pr.sigma:g} is not reached over the plants: phase 2 keeps the smooth abscissa "
-            f"<= {bound_s:.4g} (the best phase 1 found)")
+        say(
+            f"the margin sigma = {pr.sigma:g} is not reached over the plants: phase 2 keeps the smooth abscissa "
+            f"<= {bound_s:.4g} (the best phase 1 found)"
+        )
     n_p = len(pr.plants)
 
     def cons2(z):
@@ -637,8 +796,9 @@ def _optimize(pr: TuneProblem, z, result: TuneResult, say) -> np.ndarray:
 
     def keeps_constraint(z):
         c = cons2(z)
-        return c[:n_p].min() >= -PHASE2_MARGIN and (pr.rk4_bound is None or
-                                                     c[n_p:].min() >= -pr.rk4_bound * PHASE2_RK4_MARGIN)
+        return c[:n_p].min() >= -PHASE2_MARGIN and (
+            pr.rk4_bound is None or c[n_p:].min() >= -pr.rk4_bound * PHASE2_RK4_MARGIN
+        )
 
     def merit(z):
         J, _, dead = pr.obj(z, False)
@@ -667,23 +827,37 @@ def _optimize(pr: TuneProblem, z, result: TuneResult, say) -> np.ndarray:
         result.objective.append(J)
         result.constraint.append(float(s))
         result.step.append(step)
-        say(f"  iter {len(result.objective):3d}  objective {J:.6g}  worst smooth abscissa {s:+.5f} (<= {bound_s:+.4g})"
+        say(
+            f"  iter {len(result.objective):3d}  objective {J:.6g}  worst smooth abscissa {s:+.5f} (<= {bound_s:+.4g})"
             f"  |step| {step:.3g}{'' if ok else '  (breaks the constraint)'}"
-            f"{f'  {dead} run(s) diverged' if dead else ''}")
+            f"{f'  {dead} run(s) diverged' if dead else ''}"
+        )
 
     start_dead = pr.obj(z, False)[2]
-    say(f"phase 2: objective {pr.obj(z, False)[0]:.6g} at the start"
-        + (f" ({start_dead} of {len(pr.runset.runs)} runs diverge: the objective weighs each by DEAD_RUN, less the "
-           f"longer it flew, plus its integrals until it fell)" if start_dead else ""))
+    say(
+        f"phase 2: objective {pr.obj(z, False)[0]:.6g} at the start"
+        + (
+            f" ({start_dead} of {len(pr.runset.runs)} runs diverge: the objective weighs each by DEAD_RUN, less the "
+            f"longer it flew, plus its integrals until it fell)"
+            if start_dead
+            else ""
+        )
+    )
     lo_b, hi_b = np.array([b[0] for b in pr.zb]), np.array([b[1] for b in pr.zb])
     trust = TRUST_STEP
     while len(result.objective) < pr.max_iter and trust > TRUST_STEP / 8:
         centre, before = best[0].copy(), best[1]
         box_r = list(zip(np.maximum(lo_b, centre - trust), np.minimum(hi_b, centre + trust)))
-        res2 = minimize(f2, centre, jac=g2, method="SLSQP", bounds=box_r,
-                        constraints=[{"type": "ineq", "fun": cons2, "jac": cons2_jac}],
-                        options={"maxiter": max(1, min(ROUND_ITER, pr.max_iter - len(result.objective))),
-                                 "ftol": 1e-10}, callback=cb2)
+        res2 = minimize(
+            f2,
+            centre,
+            jac=g2,
+            method="SLSQP",
+            bounds=box_r,
+            constraints=[{"type": "ineq", "fun": cons2, "jac": cons2_jac}],
+            options={"maxiter": max(1, min(ROUND_ITER, pr.max_iter - len(result.objective))), "ftol": 1e-10},
+            callback=cb2,
+        )
         zr = np.clip(res2.x, lo_b, hi_b)
         if keeps_constraint(zr) and merit(zr) < best[1]:
             best[0], best[1] = zr.copy(), merit(zr)
@@ -705,23 +879,28 @@ def _verdict(pr: TuneProblem, z, result: TuneResult, say) -> None:
     result.gains = {n: float(k[pr.all_names.index(n)]) for n in pr.loop_names}
     final, start = pr.stab(z), pr.stab(pr.z0)
     result.sigma_achieved = float(-final[4].max())
-    result.eigen = {"start": {"max_real": start[4].tolist(), "rk4": start[2].tolist()},
-                    "tuned": {"max_real": final[4].tolist(), "rk4": final[2].tolist(), "smooth": final[0].tolist()}}
+    result.eigen = {
+        "start": {"max_real": start[4].tolist(), "rk4": start[2].tolist()},
+        "tuned": {"max_real": final[4].tolist(), "rk4": final[2].tolist(), "smooth": final[0].tolist()},
+    }
     for label, g in (("start", result.start), ("tuned", result.gains)):
         r = simulate(pr.controller, gains_override=g, generated=pr.gen, scenario=pr.scn, implementation=pr.impl)
         result.nominal[label] = dict(r.metrics)
     if pr.heldout_runs:
         for label, g in (("start", result.start), ("tuned", result.gains)):
-            result.heldout[label] = heldout(pr.gen, pr.controller, g, pr.box, pr.p_model, pr.seed, pr.heldout_runs,
-                                            pr.threads, pr.scn, pr.impl)
+            result.heldout[label] = heldout(
+                pr.gen, pr.controller, g, pr.box, pr.p_model, pr.seed, pr.heldout_runs, pr.threads, pr.scn, pr.impl
+            )
     dead = pr.obj(z, False)[2]
     causes = []
     if result.phase1_failed:
         causes.append(result.message)
     elif final[4].max() > -pr.sigma:
         worst = int(np.argmax(final[4]))
-        causes.append(f"the margin is not reached: {pr.loop.split(' <=')[0]} is {final[4].max():.4g} at plant "
-                      f"{worst} of {len(pr.plants)}, above -sigma = {-pr.sigma:g}")
+        causes.append(
+            f"the margin is not reached: {pr.loop.split(' <=')[0]} is {final[4].max():.4g} at plant "
+            f"{worst} of {len(pr.plants)}, above -sigma = {-pr.sigma:g}"
+        )
     if dead:
         causes.append(f"{dead} of {len(pr.runset.runs)} objective runs diverge")
     if result.nominal["tuned"]["diverged"]:
@@ -731,18 +910,28 @@ def _verdict(pr: TuneProblem, z, result: TuneResult, say) -> None:
     h = result.heldout.get("tuned")
     if h and (h["diverged"] or h["unsettled"]):
         start_h = result.heldout["start"]
-        causes.append(f"held-out Monte Carlo: {h['diverged']} of {h['runs']} runs diverge and {h['unsettled']} do "
-                      f"not settle (the start's: {start_h['diverged']} and {start_h['unsettled']})")
+        causes.append(
+            f"held-out Monte Carlo: {h['diverged']} of {h['runs']} runs diverge and {h['unsettled']} do "
+            f"not settle (the start's: {start_h['diverged']} and {start_h['unsettled']})"
+        )
     result.feasible = not causes
-    result.checks = {"margin": bool(final[4].max() <= -pr.sigma), "objective_runs_diverged": dead,
-                     "nominal_diverged": bool(result.nominal["tuned"]["diverged"]),
-                     "heldout_diverged": None if not h else h["diverged"],
-                     "heldout_unsettled": None if not h else h["unsettled"]}
+    result.checks = {
+        "margin": bool(final[4].max() <= -pr.sigma),
+        "objective_runs_diverged": dead,
+        "nominal_diverged": bool(result.nominal["tuned"]["diverged"]),
+        "heldout_diverged": None if not h else h["diverged"],
+        "heldout_unsettled": None if not h else h["unsettled"],
+    }
     if result.feasible:
-        result.message = (f"feasible: {pr.loop.split(' <=')[0]} {final[4].max():.4g} <= -sigma = {-pr.sigma:g} at "
-                          f"every plant, every objective run flies, the nominal run settles"
-                          + (f", the held-out Monte Carlo ({h['runs']} runs) has no diverged or unsettled run" if h
-                             else " (no held-out check: heldout_runs = 0)"))
+        result.message = (
+            f"feasible: {pr.loop.split(' <=')[0]} {final[4].max():.4g} <= -sigma = {-pr.sigma:g} at "
+            f"every plant, every objective run flies, the nominal run settles"
+            + (
+                f", the held-out Monte Carlo ({h['runs']} runs) has no diverged or unsettled run"
+                if h
+                else " (no held-out check: heldout_runs = 0)"
+            )
+        )
     else:
         result.message = "NOT feasible: " + "; ".join(causes)
 
@@ -770,9 +959,8 @@ def grid_abscissa(controller, box, gains_override=None, n=21, generated=None) ->
         max Re(lambda) (``grid[i, j]`` at the i-th value of the first, the
         j-th of the second; nan where ``pvtol.analyze`` finds no equilibrium).
     """
-    from ..analysis import analyze
-
     from ...core.generated import default_generated
+    from ..analysis import analyze
 
     gen = check_generated(generated) or default_generated()
     box = check_box(gen, box)
@@ -784,7 +972,12 @@ def grid_abscissa(controller, box, gains_override=None, n=21, generated=None) ->
     grid = np.full((n, n), np.nan)
     for i, a in enumerate(axes[0]):
         for j, b in enumerate(axes[1]):
-            r = analyze(controller, parameters={names[0]: a, names[1]: b}, model_parameters={},
-                        gains_override=gains_override, generated=gen)
+            r = analyze(
+                controller,
+                parameters={names[0]: a, names[1]: b},
+                model_parameters={},
+                gains_override=gains_override,
+                generated=gen,
+            )
             grid[i, j] = r["max_real"]
     return names, axes, grid
