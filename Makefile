@@ -34,10 +34,10 @@ lint: $(STAMP)
 # cache's key: each target's libraries sit beside the others, none is shared.
 PORTABILITY_LAPACK := tests/test_conditioning.py tests/test_tuning.py tests/test_model_mismatch.py \
 	tests/test_stability_map.py tests/test_margins.py tests/test_closed_loop.py tests/test_errata.py \
-	tests/test_linearization_flatness.py tests/test_sampled.py tests/test_discrete_analysis.py \
+	tests/test_linearization_flatness.py tests/test_implementation.py tests/test_sampled_analysis.py \
 	tests/test_exponential.py
 PORTABILITY_C := tests/test_compiled.py tests/test_batch.py tests/test_c_printer.py tests/test_seeds.py \
-	tests/test_robust_monte_carlo.py tests/test_wind.py tests/test_model_mismatch.py tests/test_tuning.py tests/test_sampled.py \
+	tests/test_robust_monte_carlo.py tests/test_wind.py tests/test_model_mismatch.py tests/test_tuning.py tests/test_implementation.py \
 	tests/test_batch_sampled.py tests/test_sampled_monte_carlo.py tests/test_flight_code.py tests/test_ziggurat.py
 CORETYPE := $(PY) -c "import numpy, scipy.linalg; from threadpoolctl import threadpool_info as i; \
 	print('OpenBLAS core:', sorted({(d.get('architecture'), d.get('version')) for d in i() if d.get('internal_api') == 'openblas'}))"

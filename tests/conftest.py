@@ -1,4 +1,4 @@
-"""Shared fixtures: the default derivation and one under changed assumptions.
+"""Shared fixtures: the default generated/ (``gen``), the default derivation and one under changed assumptions.
 
 ``case`` runs a test twice: on the committed generated/ with the default
 assumptions, and on a generated/ derived (by ``python -m derive``, in a
@@ -61,6 +61,12 @@ def run_derive(assumptions: Path, out: Path, env=None) -> subprocess.CompletedPr
         text=True,
         env=env,
     )
+
+
+@pytest.fixture(scope="session")
+def gen() -> pvtol.Generated:
+    """The default generated/ (the repository's, or $PVTOL_GENERATED's): the one most tests run on."""
+    return pvtol.default_generated()
 
 
 @pytest.fixture(scope="session")

@@ -131,3 +131,20 @@ def test_every_runtime_subpackage_ships():
         if "__pycache__" not in p.parts
     }
     assert found <= listed, f"not in pyproject.toml's packages: {sorted(found - listed)}"
+
+
+def test_the_package_maps_nothing_of_the_checkout_but_what_the_wheel_ships():
+    """In a checkout ``pvtol.bench``, ``pvtol.tests`` and ``pvtol.docs`` do not import (the package once searched
+    the repository root), and the symbolic stage has one name in the tests: ``derive``."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    import pvtol
+
+    assert len(pvtol.__path__) == 1 and pvtol.__path__[0].endswith("pvtol")
+    for name in ("pvtol.bench", "pvtol.tests", "pvtol.docs", "pvtol.examples"):
+        assert importlib.util.find_spec(name) is None, name
+    code = "import derive, pvtol, sys; print(sorted(m for m in sys.modules if m.startswith('pvtol.derive')))"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stderr

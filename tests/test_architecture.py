@@ -255,3 +255,33 @@ def test_only_the_interface_draws():
             )
             bad += [f"{name} (line {node.lineno}) imports {n}" for n in names if n.split(".")[0] == "matplotlib"]
     assert bad == []
+
+
+def _page_rows() -> dict:
+    """{folder: the names in backticks of its row's 'what lives there'} of docs/architecture.md's layer tables."""
+    import re
+
+    rows: dict = {}
+    for line in (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8").splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 4 and cells[1].startswith("`") and cells[1].endswith("/`"):
+            folder = cells[1].strip("`").rstrip("/")
+            rows.setdefault(folder, set()).update(re.findall(r"`([^`]+)`", cells[2]))
+    return rows
+
+
+def test_every_module_is_on_the_architecture_page():
+    """Every module of pvtol/ and derive/ is named in the row of its folder on docs/architecture.md (the page
+    cannot drift from the tree: a new module, a renamed or a moved one fails here)."""
+    rows = _page_rows()
+    missing = []
+    for name, (path, is_package) in sorted(MODULES.items()):
+        folder = path.parent.relative_to(ROOT).as_posix()
+        stem = "__init__" if is_package else path.stem
+        if is_package and folder != "pvtol" and folder != "derive":
+            continue  # a sub-package's __init__ (its row names its modules)
+        if folder not in rows:
+            missing.append(f"{name}: no row for {folder}/")
+        elif stem not in rows[folder]:
+            missing.append(f"{name}: not named in the row of {folder}/")
+    assert not missing, "docs/architecture.md: " + "; ".join(missing)

@@ -18,11 +18,6 @@ from pvtol.studies.simulation import initial_state
 SCALE = [0.5, 1.0, 0.5]
 
 
-@pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
-
-
 @pytest.mark.parametrize("controller", ["adrc", "adrc-printed", "smc"])
 def test_exact_kernel_is_simulate_bit_for_bit(controller):
     """9 runs: two lane groups and a padded one; every index of every run equals simulate's."""

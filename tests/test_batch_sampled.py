@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-import pvtol
 from pvtol.core import gains, implementation
 from pvtol.engines import wind
 from pvtol.engines.backend import initial_accumulator, sampled_state_names
@@ -16,11 +15,6 @@ from pvtol.studies.simulation import initial_state, resolve_parameters, sampled_
 NOISE = {"x_v": 0.01, "y_v": 0.01, "alpha": 0.003, "theta": 0.004}
 FULL = {"noise": NOISE, "actuator_lag": (0.03, 0.02), "limits": {"u1_max": 30.0, "u2_max": 2.0, "u1_rate": 300.0}}
 STEPS = 120
-
-
-@pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The command line's conventions (pvtol/interface/cli.py) and what a new user tripped on (issue 23, sections 4
+"""The command line's conventions (pvtol/interface/cli/) and what a new user tripped on (issue 23, sections 4
 and 5)."""
 
 from __future__ import annotations

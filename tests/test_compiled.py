@@ -22,11 +22,6 @@ from pvtol.studies.simulation import initial_state
 
 
 @pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
-
-
-@pytest.fixture(scope="module")
 def compiled(gen):
     be = default_backend(gen)
     assert isinstance(be, Compiled), "a C compiler is part of the set-up; the compiled path must be the default"

@@ -23,7 +23,6 @@ import pytest
 import pvtol
 from pvtol.contract import sampled
 from pvtol.core import gains, implementation
-from pvtol.core.generated import default_generated
 from pvtol.engines import flight_code
 from pvtol.engines.vm import sampled_parts
 from pvtol.interface.cli import main
@@ -122,11 +121,6 @@ class Library:
             np.array(self.ctl.nu_last[: sz["nu"]]),
             np.array(self.out.signals[:]),
         )
-
-
-@pytest.fixture(scope="module")
-def gen():
-    return default_generated()
 
 
 def _build(tmp_path_factory, controller, precision="double", sample_period=T_S, extra=(), scenario=SCENARIO, **kw):

@@ -25,11 +25,6 @@ CLI = [sys.executable, "-m", "pvtol.interface.cli"]
 
 
 @pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
-
-
-@pytest.fixture(scope="module")
 def compiled(gen):
     return default_backend(gen)
 

@@ -17,11 +17,6 @@ from pvtol.studies.monte_carlo import evaluate_runs, montecarlo, run_seed
 ROBUST = {"m_p": ("uniform", 0.2, 0.4), "l_p": ["normal", 0.5, 0.05]}
 
 
-@pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
-
-
 def test_robust_montecarlo_whatever_chunk_and_threads(gen):
     """The draws and the results of each run depend on (seed, i) alone (fast build, sliding mode: the sensitive one)."""
     a = montecarlo("smc", runs=19, seed=8, threads=1, chunk=19, progress=False, horizon=4.0, parameters=ROBUST)

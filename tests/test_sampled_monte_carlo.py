@@ -36,11 +36,6 @@ VEHICLE = {
 }
 
 
-@pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
-
-
 def _equal_runs(a, b, n=None):
     for key in a:
         np.testing.assert_array_equal(a[key][:n], b[key][:n], err_msg=key)

@@ -37,11 +37,6 @@ def numpy_uniforms(seed, run, count):
 
 
 @pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
-
-
-@pytest.fixture(scope="module")
 def kernel(gen):
     return default_backend(gen).batch("adrc", "fast")
 

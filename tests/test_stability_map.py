@@ -1,4 +1,4 @@
-"""Stability maps against analyze, nonlinear maps against montecarlo, and bad input."""
+"""Linear stability maps (pvtol.studies.stability_map) against analyze; their files, columns and units; bad input."""
 
 from __future__ import annotations
 

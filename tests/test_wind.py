@@ -5,17 +5,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import pvtol
 from pvtol.engines import wind
 from pvtol.engines.select import default_backend
 from pvtol.engines.vm import VirtualMachine
 
 SCALE = [0.5, 1.0, 0.5]
-
-
-@pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
 
 
 def _uniform_samples(n, seed=0):

@@ -23,11 +23,6 @@ EPS = np.finfo(float).eps
 
 
 @pytest.fixture(scope="module")
-def gen():
-    return pvtol.default_generated()
-
-
-@pytest.fixture(scope="module")
 def tables(gen):
     return gen.ziggurat()
 

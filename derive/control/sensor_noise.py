@@ -16,7 +16,7 @@ z is drawn by the ziggurat method of Marsaglia and Tsang (J. Stat. Softw. 5(8),
 * R is the root of the closing condition: the top box X_255 (1 - f(X_255)) has
   the area V = R f(R) + int_R^inf f, solved here by bisection in 60-digit
   arithmetic (mpmath); the literature's R = 3.6541528853610088 and
-  V = 4.92867323399e-3 come out (tests/test_sampled.py).
+  V = 4.92867323399e-3 come out (tests/test_ziggurat.py).
 
 A word u gives the box i = u mod 256 and the signed integer j = u >> 8
 (arithmetic shift of u read as int32, so j in [-2^23, 2^23)): x = j W_i with
