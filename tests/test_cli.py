@@ -406,3 +406,41 @@ def test_a_warning_is_one_line(monkeypatch, capsys):
     lines = [line for line in err.splitlines() if "rk4_bound" in line]
     assert len(lines) == 1 and lines[0].startswith("pvtol: warning: dt = 0.05: max |lambda| dt"), err
     assert "warnings.warn" not in err and ".py:" not in err
+
+
+def _help(command) -> dict:
+    """{option: its help text} of a subcommand."""
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+    return {o: a.help for a in sub._actions for o in a.option_strings}
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        "simulate",
+        "analyze",
+        "margins",
+        "montecarlo",
+        "map",
+        "convergence",
+        "tune",
+        "sweep",
+        "sweep-plot",
+        "export",
+        "vehicle",
+    ],
+)
+def test_every_command_takes_no_progress_and_says_what_it_turns_off(command, capsys):
+    h = _help(command)["--no-progress"]
+    assert h.count("(") <= 1 and "by default" not in h or "whether or not" in h, h
+    if command in ("simulate", "analyze", "margins", "convergence", "export", "sweep-plot"):
+        assert "shows no progress" in h
+
+
+def test_each_measurement_flag_has_its_own_help():
+    h = _help("simulate")
+    assert "noise" in h["--noise"] and "quantization step" in h["--quantization"] and "actuator limit" in h["--limit"]
+    assert len({h["--noise"], h["--quantization"], h["--limit"]}) == 3
+    export = _help("export")["--sample-period"]
+    assert "any T_s > 0" in export and "multiple of" not in export  # 0.0033 is accepted: it says what holds

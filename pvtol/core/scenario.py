@@ -90,7 +90,7 @@ class Crosswind:
     Parameters
     ----------
     scale : (float, float, float), optional
-        The amplitudes of (d_x, d_y, d_alpha) (N, N, N m): |d_i| < scale_i.
+        The amplitudes of (d_x, d_y, d_alpha) (N, N, N m): each d_i stays below scale_i in magnitude.
     period : float, optional
         Its zero-order hold (s); the RK4 step must divide it.
     """
@@ -135,7 +135,7 @@ class Scenario:
     horizon : float, optional
         The final time (s), a multiple of dt.
     theta0 : float, optional
-        The pendulum's initial angle (rad), |theta0| < pi/2.
+        The pendulum's initial angle (rad), below pi/2 in magnitude.
     reference : HeightProfile
         The height reference y_d.
     wind : Crosswind

@@ -25,7 +25,7 @@ def register(sub, names) -> None:
     a.add_argument("--out", default=None, metavar="DIR", help="with --margins: directory for the Bode and Nyquist PNGs")
     opt.add_parameters(a)
     opt.add_gains(a)
-    opt.add_progress(a, "none: the analysis takes a moment")
+    opt.add_progress(a, "none")
     opt.add_scenario(a, keys=("dt",))
     opt.add_implementation(
         a,

@@ -48,7 +48,7 @@ def register(sub, names) -> None:
     )
     mp.add_argument("--runs", type=values.integer(1), default=None, help="crosswind runs per point (with --index)")
     mp.add_argument("--seed", type=values.integer(0), default=0, help="wind seed of every point (default 0)")
-    opt.add_progress(mp, "a line per grid point of a nonlinear map")
+    opt.add_progress(mp, "points")
     mp.add_argument("--out", default="results/maps", metavar="DIR", help="output directory (default results/maps)")
     opt.add_gains(mp, "gains file (pvtol tune's output) for the gains not on an axis; default design.toml's")
     opt.add_parameters(mp)

@@ -114,12 +114,18 @@ def add_json(parser, what="the result"):
     parser.add_argument("--json", action="store_true", help=f"print {what} as JSON on stdout instead of text")
 
 
-def add_progress(parser, what="the progress bar"):
-    parser.add_argument(
-        "--no-progress",
-        action="store_true",
-        help=f"no progress output ({what}, otherwise on stderr when it is a terminal)",
-    )
+#: what --no-progress turns off, by the kind of progress a command shows
+PROGRESS = {
+    "bar": "no progress bar (otherwise one on stderr when stderr is a terminal)",
+    "lines": "no iteration lines (otherwise on stderr, whether or not it is a terminal)",
+    "points": "no line per grid point of a nonlinear map (otherwise on stderr when it is a terminal)",
+    "none": "accepted for uniformity: this command shows no progress",
+}
+
+
+def add_progress(parser, kind="bar"):
+    """``--no-progress``, on every command (``PROGRESS``: what it turns off there)."""
+    parser.add_argument("--no-progress", action="store_true", help=PROGRESS[kind])
 
 
 def progress(args):

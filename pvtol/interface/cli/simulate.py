@@ -53,7 +53,7 @@ def register(sub, names) -> None:
         "an added run of controller NAME with the gains of FILE, e.g. --gains adrc=tuned.toml",
     )
     opt.add_json(s, "the metrics of every run and their provenance")
-    opt.add_progress(s, "none: a run takes a second")
+    opt.add_progress(s, "none")
     opt.add_scenario(s)
     opt.add_implementation(s)
     s.set_defaults(func=run)

@@ -6,10 +6,10 @@ from ...core.units import unit
 
 #: a line under every table of run metrics that has below_ground: what it says
 BELOW_GROUND_NOTE = (
-    "below_ground: y_v < 0 at some time (min_y, m). The vehicle starts at rest on the ground, "
-    "y_v = 0, and the model has no ground contact: before the thrust lifts it, the loop lets it sink "
-    "a few millimetres, so every take-off from the ground says True; it is a flag of the model's "
-    "missing ground, not a crash (a crash is `diverged`)."
+    "below_ground: y_v < 0 at some time (min_y, m). y_d starts and ends on the ground, y = 0, and the model has no "
+    "ground contact: the loops dip a few millimetres below it just after the start (adrc: -3 mm at t = 0.4 s) and at "
+    "the landing (smc: -8 mm at t = 25.8 s), so every run of the scenario says True. It flags the model's missing "
+    "ground, not a crash (a crash is `diverged`; `settled`: still at hover, docs/scenario.md)."
 )
 
 

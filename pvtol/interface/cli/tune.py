@@ -94,7 +94,7 @@ def register(sub, tunable) -> None:
         "use --json-out FILE)",
     )
     t.add_argument("--json-out", default=None, metavar="FILE", help="JSON file with the whole result")
-    opt.add_progress(t, "tune's iteration lines, on stderr by default")
+    opt.add_progress(t, "lines")
     t.add_argument(
         "--quiet", dest="no_progress", action=opt.Deprecated, nargs=0, new="--no-progress", help=argparse.SUPPRESS
     )  # deprecated spelling
