@@ -131,3 +131,24 @@ def test_sweep_distribution_labels_points_and_marks_what_diverged(tmp_path, save
     assert sorted(t.get_text() for t in ax.texts) == ["all 3", "all 3"]
     curve = _main_axes(saved["curve_adrc_int_u2_sq"])[0]
     assert (curve.get_xlabel(), curve.get_ylabel()) == ("m_p (kg)", "int_u2_sq (N²·m²·s)")
+
+
+def test_where_limits_act_the_figures_show_commanded_and_applied(tmp_path, saved):
+    """Fig. 7 with a 10 N m torque limit: the commanded u_2 (up to 51 N m at the start) and the applied one, each
+    labelled; without limits or lags one curve, as before."""
+    r = pvtol.simulate("adrc", horizon=3.0, sample_period=0.01, limits={"u2_max": 10.0})
+    assert np.abs(r.signals["u_2"]).max() > 10.0 >= np.abs(r.u[:, 1]).max()
+    figures.write_figures([r], tmp_path / "limited")
+    (ax,) = [a for a in _main_axes(saved["fig07_u2"])][:1]
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert any(label.endswith("commanded") for label in labels) and any("applied" in label for label in labels)
+    applied = next(line for line in ax.get_lines() if "applied" in line.get_label())
+    assert np.abs(applied.get_ydata()).max() <= 10.0
+    plain = pvtol.simulate("adrc", horizon=3.0, sample_period=0.01)
+    figures.write_figures([plain], tmp_path / "plain")
+    ax = _main_axes(saved["fig07_u2"])[0]
+    assert not any("applied" in line.get_label() for line in ax.get_lines())
+    fig = r.plot(tmp_path / "run.png")
+    assert (tmp_path / "run.png").stat().st_size > 1000 and any(
+        "applied" in line.get_label() for a in fig.axes for line in a.get_lines()
+    )

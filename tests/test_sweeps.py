@@ -760,3 +760,20 @@ def test_sweeps_count_unsettled_runs_apart(tmp_path):
     assert summ["diverged"].tolist() == [0, 0] and summ["unsettled"].tolist() == [0, 2]
     names = {p.name for p in plot_sweep(tmp_path)}
     assert "curve_adrc_settled.png" in names and "curve_adrc_diverged.png" in names
+
+
+def test_sweep_result_repr_and_table(tmp_path):
+    from pvtol.studies.sweeps.run import SweepResult
+    from pvtol.studies.sweeps.tasks import evaluate
+
+    gen = pvtol.default_generated()
+    s = load_spec(spec(seeds=2, block=2), gen)
+    store = Store(tmp_path, s, gen)
+    store.open()
+    points = list(s.points())
+    for t in split(s):
+        store.write(points[t.point], t, evaluate(s.arguments(points[t.point]), t.first, t.count, gen.fingerprint))
+    res = SweepResult(store.directory, 2, 0, 4, 4, 1.0, 0.9)
+    assert repr(res).startswith(f"SweepResult({store.directory}: 2 tasks (0 resumed), 4 runs")
+    df = res.to_dataframe()
+    assert len(df) == 4 and df.attrs["units"]["int_alpha_sq"] == "rad²·s" and df.attrs["units"]["m_p"] == "kg"

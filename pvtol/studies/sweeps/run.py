@@ -115,6 +115,24 @@ class SweepResult:
     workers: dict = field(default_factory=dict)
     damaged: list = field(default_factory=list)
 
+    def __repr__(self) -> str:
+        return (
+            f"SweepResult({self.directory}: {self.tasks} tasks ({self.skipped} resumed), {self.runs} runs, "
+            f"{self.runs_done} now in {self.elapsed:.1f} s"
+            + (f", {len(self.damaged)} damaged part(s) computed again" if self.damaged else "")
+            + ")"
+        )
+
+    def to_dataframe(self, summary: bool = False):
+        """The sweep's runs (or its per-point summary) as a pandas DataFrame: ``pvtol.read_sweep(directory)``, the
+        units in ``DataFrame.attrs["units"]`` ({column: unit})."""
+        from ...core.units import unit
+        from .store import read_sweep
+
+        df = read_sweep(self.directory, summary=summary)
+        df.attrs["units"] = {c: u for c in df.columns if (u := unit(c))}
+        return df
+
     @property
     def runs_per_s(self) -> float:
         """Runs computed now per second of ``compute_elapsed``."""
