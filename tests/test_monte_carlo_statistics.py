@@ -122,3 +122,17 @@ def test_dt_convergence_table_and_rankings():
     assert ranks["no-wind", "ise_ey"]["holds"] is False
     assert ranks["no-wind", "int_alpha_sq"]["holds"] is True
     assert ranks["no-wind", "int_alpha_sq"]["orders"][0.01] == ["adrc", "smc"]
+
+
+def test_dt_convergence_takes_a_scenario_and_an_implementation():
+    """Each row is the given scenario at its dt, run under the given implementation; a dt that does not divide
+    the sample period is refused by name."""
+    scn = pvtol.Scenario(horizon=1.0, theta0=0.05)
+    impl = pvtol.Implementation(sample_period=0.01, delay=0.01)
+    rows = dt_convergence(["adrc"], dts=(0.01, 0.005), wind_seeds=(None,), scenario=scn, implementation=impl)
+    for row in rows:
+        r = pvtol.simulate("adrc", scenario=scn.replace(dt=row["dt"]), implementation=impl)
+        assert row["int_alpha_sq"] == r.metrics["int_alpha_sq"]
+    assert rows[0]["int_alpha_sq"] != dt_convergence(["adrc"], dts=(0.01,), wind_seeds=(None,))[0]["int_alpha_sq"]
+    with pytest.raises(ValueError, match="sample_period"):
+        dt_convergence(["adrc"], dts=(0.004,), wind_seeds=(None,), scenario=scn, implementation=impl)

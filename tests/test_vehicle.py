@@ -31,3 +31,27 @@ def test_limits_follow_the_hover_thrust():
     p = dict(zip(gen.parameter_names(), gen.manifest["parameters"]["defaults"]))
     lim = vehicle.limits(gen)
     assert lim["u1_min"] == 0 and np.isclose(lim["u1_max"], 2 * p["g"] * (p["m_v"] + p["m_p"]))
+
+
+def test_vehicle_studies_take_a_scenario_and_an_implementation():
+    """The base implementation's other fields (here a delay of one sample) act at every rate; the
+    scenario's horizon bounds the runs."""
+    scn = pvtol.Scenario(horizon=4.0)
+    base = vehicle.chattering_study(rates=(100,), window=(2.0, 4.0), scenario=scn)
+    late = vehicle.chattering_study(
+        rates=(100,),
+        window=(2.0, 4.0),
+        scenario=scn,
+        implementation=pvtol.Implementation(sample_period=0.01, delay=0.01),
+    )
+    assert base[0] == late[0]  # the rate-None row is the ideal loop
+    assert base[1]["int_alpha_sq"] != late[1]["int_alpha_sq"]
+    rows = vehicle.bandwidth_study(
+        omega_alpha=(20.0,),
+        omega_F3=(0.5,),
+        seeds=1,
+        window=(2.0, 4.0),
+        scenario=scn,
+        implementation=pvtol.Implementation(sample_period=0.005, delay=0.005),
+    )
+    assert len(rows) == 2 and not any(r["diverged"] for r in rows)

@@ -17,7 +17,9 @@ from .simulation import common_index_names, metric_keys, simulate
 DTS = (0.01, 0.005, 0.0025)
 
 
-def dt_convergence(controllers=None, dts=DTS, wind_seeds=(None, 1), generated=None) -> list:
+def dt_convergence(
+    controllers=None, dts=DTS, wind_seeds=(None, 1), generated=None, *, scenario=None, implementation=None
+) -> list:
     """Every index of every controller at every step ``dt``.
 
     Parameters
@@ -30,6 +32,11 @@ def dt_convergence(controllers=None, dts=DTS, wind_seeds=(None, 1), generated=No
         Scenarios: None is the run without wind.
     generated : pvtol.Generated, optional
         Another generated/ directory.
+    scenario : pvtol.Scenario, optional
+        The scenario refined (default design.toml's); each row replaces its ``dt``.
+    implementation : pvtol.Implementation, optional
+        How the controllers run (default the continuous loop); with a sample period every dt must
+        divide it.
 
     Returns
     -------
@@ -38,14 +45,22 @@ def dt_convergence(controllers=None, dts=DTS, wind_seeds=(None, 1), generated=No
         the run's metrics.
     """
     from ..core.generated import default_generated
+    from ..core.scenario import Scenario
 
     gen = generated or default_generated()
     controllers = list(controllers or gen.controller_names())
+    base = Scenario() if scenario is None else scenario
     rows = []
     for seed in wind_seeds:
         for c in controllers:
             for dt in dts:
-                r = simulate(c, wind_seed=seed, dt=dt, generated=gen)
+                r = simulate(
+                    c,
+                    wind_seed=seed,
+                    scenario=base.replace(dt=float(dt)),
+                    implementation=implementation,
+                    generated=gen,
+                )
                 rows.append(
                     {
                         "controller": c,

@@ -187,21 +187,34 @@ def switching_rate(u2: np.ndarray, t: np.ndarray) -> float:
     return float(np.count_nonzero(s[1:] * s[:-1] < 0) / (t[-1] - t[0]))
 
 
-def chattering_study(controller="smc", rates=RATES, seed=1, window=(12.0, 18.0), generated=None) -> list:
+def chattering_study(
+    controller="smc",
+    rates=RATES,
+    seed=1,
+    window=(12.0, 18.0),
+    generated=None,
+    *,
+    scenario=None,
+    implementation=None,
+) -> list:
     """What a sampled sign law does to u_2: its switching rate and rms on the plateau, and the indices.
 
     Returns dicts (rate, switching per s, rms u_2, int_u2_sq, int_alpha_sq, ise_ey, diverged), the
     continuous loop (rate None) first; ``window`` is the part of the plateau examined (s).
+    ``scenario`` (default ``study_scenario``) and ``implementation`` (default the ideal loop; its
+    sample period replaced by each rate) are the study's base; the rate-None row is the ideal loop.
     """
     gen = generated or default_generated()
+    scn = study_scenario(scenario)
+    base = Implementation() if implementation is None else implementation
     out = []
     for rate in (None, *rates):
         r = simulate(
             controller,
             wind_seed=run_seed(seed, 0),
-            scenario=study_scenario(None),
+            scenario=scn,
             generated=gen,
-            implementation=Implementation(sample_period=None if rate is None else 1 / rate),
+            implementation=Implementation() if rate is None else base.replace(sample_period=1 / rate),
         )
         on = (r.t >= window[0]) & (r.t <= window[1])
         u2 = r.u[on, 1]
@@ -225,27 +238,34 @@ def bandwidth_study(
     seed=1,
     window=(12.0, 18.0),
     generated=None,
+    *,
+    scenario=None,
+    implementation=None,
 ) -> list:
     """What the observer bandwidth costs under noise: u_2's variance and int alpha^2 against omega_n of the
     alpha and F3 observers, adrc at ``rate`` Hz with the SENSORS noise, mean over ``seeds`` crosswind seeds.
 
     Returns dicts (omega_n_alpha, omega_n_F3, var_u2 on the plateau ``window``, int_alpha_sq, ise_ey,
-    diverged runs), with and without noise (``noise`` True/False).
+    diverged runs), with and without noise (``noise`` True/False). ``scenario`` (default
+    ``study_scenario``) and ``implementation`` (default the ideal loop; its sample period set to
+    1/``rate``, and with noise its noise and quantization to the study's) are the study's base.
     """
     gen = generated or default_generated()
+    scn = study_scenario(scenario)
+    base = Implementation() if implementation is None else implementation
     out = []
     for wa in omega_alpha:
         for wf in omega_F3:
             for noisy in (False, True):
                 var, ia, ie, div = [], [], [], 0
                 for i in range(seeds):
-                    impl = Implementation(
+                    impl = base.replace(
                         sample_period=1 / rate, **({"noise": SENSORS, "quantization": QUANTIZATION} if noisy else {})
                     )
                     r = simulate(
                         "adrc",
                         wind_seed=run_seed(seed, i),
-                        scenario=study_scenario(None),
+                        scenario=scn,
                         generated=gen,
                         implementation=impl,
                         gains_override={"omega_n_alpha": wa, "omega_n_F3": wf},
