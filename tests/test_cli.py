@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import pvtol
+from pvtol.core.deprecation import PvtolDeprecationWarning
 from pvtol.interface import cli, figures
 from pvtol.studies import analysis, simulation
 from pvtol.studies.tuning.gains_file import gains_toml
@@ -95,9 +96,14 @@ def test_json_and_no_progress_mean_the_same_everywhere():
         assert cli.build_parser().parse_args([name, *args, "--no-progress"]).no_progress is True
     for name, p in subs.items():
         assert "--quiet" not in p.format_help(), name
-    assert cli.build_parser().parse_args(["tune", "--quiet"]).no_progress is True  # deprecated, still works
+    with pytest.warns(PvtolDeprecationWarning, match="--quiet is deprecated; use --no-progress"):
+        assert cli.build_parser().parse_args(["tune", "--quiet"]).no_progress is True  # deprecated, still works
+    with pytest.warns(PvtolDeprecationWarning, match=r"--gain NAME \(a gain to vary\) is deprecated; use --vary-gain"):
+        args = cli.build_parser().parse_args(["tune", "--gain", "omega_n_alpha", "--gain", "K_1=2.0"])
+    assert args.vary_gain == ["omega_n_alpha"] and args.gain_values == {"K_1": 2.0}  # NAME=VALUE is no old spelling
 
 
+@pytest.mark.filterwarnings("default::pvtol.core.deprecation.PvtolDeprecationWarning")  # printed on stderr
 def test_deprecated_spellings_still_work_and_say_so(tmp_path, capsys):
     out = tmp_path / "runs.csv"
     code, _, err = _run(["montecarlo", "--runs", "3", "--no-progress", "--out", str(out)], capsys)

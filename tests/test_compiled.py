@@ -237,7 +237,7 @@ def test_cli_montecarlo(tmp_path, capsys):
     from pvtol.interface import cli
 
     out = tmp_path / "mc.csv"
-    assert cli.main(["montecarlo", "--runs", "5", "--seed", "2", "--no-progress", "--out", str(out)]) == 0
+    assert cli.main(["montecarlo", "--runs", "5", "--seed", "2", "--no-progress", "--csv", str(out)]) == 0
     text = capsys.readouterr().out
     assert "int_alpha_sq" in text and "ise_e_alpha" in text and "diverged: 0" in text
     assert out.read_text().count("\n") == 6

@@ -176,7 +176,7 @@ def test_cli_robust_montecarlo_writes_the_draws(tmp_path, capsys):
         "m_p=uniform:0.2:0.4",
         "--parameter",
         "l_p=normal:0.5:0.05",
-        "--out",
+        "--csv",
         str(out),
     ]
     assert cli.main(argv) == 0

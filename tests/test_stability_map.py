@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
 from conditioning import analyze_abscissa_bound
 
 import pvtol
+from pvtol.core.deprecation import PvtolDeprecationWarning
 from pvtol.studies.stability_map import stability_map
 
 
@@ -130,5 +132,6 @@ def test_maps_that_differ_are_files_that_differ(tmp_path):
     ],
 )
 def test_bad_input(kwargs, words):
-    with pytest.raises(ValueError, match=words):
+    with pytest.raises(ValueError, match=words), warnings.catch_warnings():
+        warnings.simplefilter("ignore", PvtolDeprecationWarning)  # runs= is also the deprecated path's keyword
         stability_map("adrc", **kwargs)

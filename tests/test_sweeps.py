@@ -204,7 +204,7 @@ def test_store_summary_and_plots_of_blocks_evaluated_in_process(tmp_path, capsys
     row = summ[(summ["controller"] == "smc") & (summ["m_p"] == 0.35) & (summ["l_p"] == 0.5)].iloc[0]
     np.testing.assert_equal(row["int_u2_sq_p95"], ref.summary["indices"]["int_u2_sq"]["p95"])
     assert row["completed"] == ref.summary["completed"] and np.isnan(row["ise_e_alpha_mean"])
-    assert cli.main(["sweep", "--plot", str(tmp_path)]) == 0
+    assert cli.main(["sweep-plot", str(tmp_path)]) == 0
     plots = {p.name for p in tmp_path.glob("*/plots/*.png")}
     assert {"heatmap_adrc_ise_ey.png", "heatmap_smc_diverged.png", "distribution_ise_ey.png"} <= plots
     assert "heatmap_smc_ise_e_alpha.png" not in plots
@@ -220,7 +220,7 @@ def test_unreachable_scheduler_fails_fast(tmp_path, capsys, monkeypatch):
     with pytest.raises(ValueError, match=f"tcp://127.0.0.1:{port}.*no Dask scheduler answered"):
         sweep(spec(), tmp_path / "o", scheduler=f"tcp://127.0.0.1:{port}")
     assert time.perf_counter() - t0 < 10
-    assert cli.main(["sweep", "--plot", str(tmp_path / "nothing")]) == 2
+    assert cli.main(["sweep-plot", str(tmp_path / "nothing")]) == 2
     assert "not a sweep directory" in capsys.readouterr().err
 
 

@@ -208,7 +208,7 @@ def _cli(args):
     "args,message",
     [
         (["--controller", "smc"], "invalid choice: 'smc' (choose from 'adrc', 'adrc-printed')"),
-        (["--gain", "nope"], "unknown gain 'nope'"),
+        (["--vary-gain", "nope"], "unknown gain 'nope'"),
         (["--box", "m_p=0.6:0.15"], "lo must be < hi"),
         (["--box", "m_p=0.1"], "expected NAME=LO:HI"),
         (["--box", "x=0.1:0.2"], "unknown parameter 'x'"),
@@ -217,7 +217,7 @@ def _cli(args):
 )
 def test_cli_tune_bad_input_writes_nothing(tmp_path, args, message):
     out = tmp_path / "t.toml"
-    proc = _cli(["tune", *args, "--out", str(out), "--quiet"])
+    proc = _cli(["tune", *args, "--gains-out", str(out), "--no-progress"])
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert not out.exists()
 

@@ -52,7 +52,8 @@ def plot_map(result, path) -> Path:
             ax.set_xscale("log")
         if names[0] in result.nominal:
             ax.axvline(result.nominal[names[0]], color="k", ls="--", lw=0.8, label="nominal")
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:  # a nonlinear map off the nominal point has nothing to label
+            ax.legend(fontsize=8)
     else:
         fig, ax = plt.subplots(figsize=(7, 5.5))
         x, y = result.axes[names[0]], result.axes[names[1]]
