@@ -254,6 +254,7 @@ def test_delay_costs_stability():
     b = stability_boundary("adrc", "delay", sample_period=0.02)
     assert b["range"] == [0.0, 0.02]
     assert b["stable_throughout"] or 0 < b["value"] < 0.02
+    assert stability_boundary("adrc", "delay", implementation=pvtol.Implementation(sample_period=0.02)) == b
 
 
 @pytest.mark.parametrize(

@@ -476,7 +476,7 @@ def _boundaries(gen, controller, name, axes, kinds, vary, p0, pm0, overrides, ba
 BOUNDARY_RANGE = {"sample_period": (1e-4, 0.1), "actuator_lag": (0.0, 0.5)}
 
 
-def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) -> dict:
+def stability_boundary(controller, axis, lo=None, hi=None, points=40, *, implementation=None, **kwargs) -> dict:
     """The largest stable value of an implementation axis: the first stable-to-unstable crossing from ``lo``.
 
     The value (the equivalent abscissa, or the abscissa with lags) is evaluated on ``points`` values
@@ -492,10 +492,12 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
         The search range; defaults ``BOUNDARY_RANGE`` (delay: [0, sample_period]).
     points : int
         Values of the scan before the bisection.
+    implementation : pvtol.Implementation, optional
+        The implementation model away from the axis (default design.toml's ``[implementation]``).
     **kwargs
-        Of ``stability_map``: ``implementation`` (the implementation model away from the axis) or its
-        fields loose (``sample_period``, ``delay``, ``discretization``, ``actuator_lag``),
-        ``parameters``, ``model_parameters``, ``gains_override``, ``generated``.
+        Of ``stability_map``: ``parameters``, ``model_parameters``, ``gains_override``, ``generated``,
+        or the implementation's fields loose (``sample_period``, ``delay``, ``discretization``,
+        ``actuator_lag``: the shorthand that builds the same object).
 
     Returns
     -------
@@ -516,8 +518,7 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
     if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 2:
         raise InputError(f"points = {points!r}; allowed: an integer >= 2")
     if axis == "delay":
-        impl = kwargs.get("implementation")
-        T = kwargs.get("sample_period", None if impl is None else impl.sample_period)
+        T = kwargs.get("sample_period", None if implementation is None else implementation.sample_period)
         if T is None:
             raise InputError(
                 "axis 'delay' needs a sample period: give implementation=Implementation(sample_period=...)"
@@ -534,7 +535,7 @@ def stability_boundary(controller, axis, lo=None, hi=None, points=40, **kwargs) 
     if not lo < hi:
         raise InputError(f"lo = {lo!r}, hi = {hi!r}; allowed: lo < hi")
     grid = np.linspace(float(lo), float(hi), points)
-    m = stability_map(controller, {axis: grid}, **kwargs)
+    m = stability_map(controller, {axis: grid}, implementation=implementation, **kwargs)
     b = m.boundaries[axis][0]
     return {
         "axis": axis,
