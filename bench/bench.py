@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import pvtol  # noqa: E402
-from derive.emit import batch_kernels as emit_batch  # noqa: E402
+from pvtol.contract import kernel_symbols  # noqa: E402
 from pvtol.engines import reference_loop, wind  # noqa: E402
 from pvtol.engines.compiled import compiled_backend  # noqa: E402
 from pvtol.engines.vm import VirtualMachine  # noqa: E402
@@ -244,7 +244,7 @@ def kernel_count(gen, mc_runs=4000, repeats=3):
             tmp,
             "kernel_harness.c",
             src,
-            ["-DPVTOL_FAST_MATH", f"-DSEEDED={emit_batch.SEEDED.format(tag=info['tag'])}"],
+            ["-DPVTOL_FAST_MATH", f"-DSEEDED={kernel_symbols.SEEDED.format(tag=info['tag'])}"],
             ["-lmvec", "-lm"],
         )
 

@@ -242,3 +242,42 @@ def test_bench_finish_writes_the_page_and_the_figures_and_fails_only_when_strict
     args.strict = True
     assert bench.finish(dict(f), args) == 1
     assert bench.finish(figures(), args) == 0
+
+
+def _project_names_used(path):
+    """(module, name, line) of every pvtol or derive name ``path`` imports or reads off an imported module."""
+    tree = ast.parse(path.read_text())
+    aliases, used = {}, []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in ("pvtol", "derive"):
+            for a in node.names:
+                used.append((node.module, a.name, node.lineno))
+                aliases[a.asname or a.name] = f"{node.module}.{a.name}"
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] in ("pvtol", "derive"):
+                    top = a.name.split(".")[0]
+                    aliases[a.asname or top] = a.name if a.asname else top
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases:
+            used.append((aliases[node.value.id], node.attr, node.lineno))
+    return used
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in BENCH.glob("*.py")))
+def test_bench_scripts_use_names_that_exist(script):
+    """make bench runs only in its own target: a name the tree no longer has must fail here, in the suite."""
+    import importlib
+
+    missing = []
+    for module, name, line in _project_names_used(BENCH / script):
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError:
+            continue  # ``from pvtol.engines import wind``: the name is itself a submodule, checked below
+        if not hasattr(mod, name):
+            try:
+                importlib.import_module(f"{module}.{name}")
+            except ModuleNotFoundError:
+                missing.append(f"bench/{script}:{line}: {module}.{name}")
+    assert not missing, missing
