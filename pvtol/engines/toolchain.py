@@ -53,49 +53,13 @@ CFLAGS = (
 MARCH_ENV = "PVTOL_MARCH"
 MARCHES = ("native", "x86-64", "x86-64-v2", "x86-64-v3", "x86-64-v4")
 
-#: /proc/cpuinfo flags each x86-64 level needs (the psABI's levels; a CPU without them stops with SIGILL)
-_LEVEL_FLAGS = {
-    "x86-64-v2": ("cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3"),
-    "x86-64-v3": (
-        "cx16",
-        "lahf_lm",
-        "popcnt",
-        "sse4_1",
-        "sse4_2",
-        "ssse3",
-        "avx",
-        "avx2",
-        "bmi1",
-        "bmi2",
-        "f16c",
-        "fma",
-        "abm",
-        "movbe",
-        "xsave",
-    ),
-    "x86-64-v4": (
-        "cx16",
-        "lahf_lm",
-        "popcnt",
-        "sse4_1",
-        "sse4_2",
-        "ssse3",
-        "avx",
-        "avx2",
-        "bmi1",
-        "bmi2",
-        "f16c",
-        "fma",
-        "abm",
-        "movbe",
-        "xsave",
-        "avx512f",
-        "avx512bw",
-        "avx512cd",
-        "avx512dq",
-        "avx512vl",
-    ),
-}
+#: /proc/cpuinfo flags each x86-64 level adds to the one below (the psABI's levels; a CPU without them stops
+#: with SIGILL)
+_V2 = ("cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3")
+_V3 = _V2 + ("avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave")
+_V4 = _V3 + ("avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl")
+#: the flags each level needs
+_LEVEL_FLAGS = {"x86-64-v2": _V2, "x86-64-v3": _V3, "x86-64-v4": _V4}
 
 
 def _cpu_flags() -> set | None:
