@@ -312,9 +312,7 @@ def test_the_objective_keeps_a_slope_where_every_run_diverges():
     runs fall at the same step (the part that does not jump)."""
     from pvtol.studies.tuning.tune import DEAD_RUN, TuneProblem
 
-    pr = TuneProblem(
-        "adrc", None, 2, None, None, None, None, 1, 0, None, None, None, None, None, {"horizon": 10.0, **DOOMED}
-    )
+    pr = TuneProblem("adrc", seeds=2, max_iter=1, heldout_runs=0, shorthand={"horizon": 10.0, **DOOMED})
     z = pr.z0
     J, g, dead = pr.obj(z, True)
     assert dead == 2 and J > DEAD_RUN and np.linalg.norm(g) > 0
@@ -380,7 +378,7 @@ def test_compiled_tuning_functions_are_the_vm(impl):
     loop's compiled J once read 0 (every run diverged at t = 0) on an AVX-512 build (TUNE_CFLAGS)."""
     from pvtol.studies.tuning.tune import TuneProblem
 
-    pr = TuneProblem("adrc", None, 1, None, None, None, None, 1, 0, None, None, None, None, impl, {"horizon": 3.0})
+    pr = TuneProblem("adrc", seeds=1, max_iter=1, heldout_runs=0, implementation=impl, shorthand={"horizon": 3.0})
     assert pr.runset.lib is not None, pr.runset.path
     k = pr.k_of(pr.z0)
     rs = pr.runset

@@ -439,20 +439,20 @@ def tune(
     t_start = time.perf_counter()
     problem = TuneProblem(
         controller,
-        gains,
-        seeds,
-        box,
-        sigma,
-        weights,
-        seed,
-        max_iter,
-        heldout_runs,
-        start,
-        threads,
-        generated,
-        scenario,
-        implementation,
-        shorthand,
+        gains=gains,
+        seeds=seeds,
+        box=box,
+        sigma=sigma,
+        weights=weights,
+        seed=seed,
+        max_iter=max_iter,
+        heldout_runs=heldout_runs,
+        start=start,
+        threads=threads,
+        generated=generated,
+        scenario=scenario,
+        implementation=implementation,
+        shorthand=shorthand,
     )
     say = (lambda text: print(text, file=sys.stderr, flush=True)) if progress else (lambda text: None)
     result = TuneResult(
@@ -499,21 +499,23 @@ class TuneProblem:
     def __init__(
         self,
         controller,
-        gains,
-        seeds,
-        box,
-        sigma,
-        weights,
-        seed,
+        *,
         max_iter,
         heldout_runs,
-        start,
-        threads,
-        generated,
-        scenario,
-        implementation,
-        shorthand,
+        gains=None,
+        seeds=None,
+        box=None,
+        sigma=None,
+        weights=None,
+        seed=None,
+        start=None,
+        threads=None,
+        generated=None,
+        scenario=None,
+        implementation=None,
+        shorthand=None,
     ):
+        """``tune``'s arguments (its defaults: None is design.toml's), ``shorthand`` its loose keywords."""
         from ...core.generated import default_generated
 
         gen = self.gen = check_generated(generated) or default_generated()
@@ -536,7 +538,7 @@ class TuneProblem:
         self.box = check_box(gen, box)
         w = weight_vector(gen, controller, weights)
         self.threads = integer("threads", threads, 1, allow_none=True)
-        self.scn, self.impl = options(gen, scenario, implementation, shorthand, "tune")
+        self.scn, self.impl = options(gen, scenario, implementation, shorthand or {}, "tune")
         self.dt, self.steps = self.scn.dt, self.scn.steps
         check_differentiable(self.impl)
         self.p_model = gen.default_parameters()
