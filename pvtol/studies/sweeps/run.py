@@ -553,10 +553,7 @@ def _drive(client, s, gen, store, points, blocks, todo, left, math, by_worker, s
             task = by_key.pop(fut.key)
             if fut.status == "error":
                 exc = fut.exception()
-                raise SweepError(
-                    f"task {task.name} (point {task.point}, runs {task.first}.."
-                    f"{task.first + task.count - 1}) failed: {type(exc).__name__}: {exc}"
-                )
+                raise SweepError(f"task {task.name} ({task.runs}) failed: {type(exc).__name__}: {exc}")
             result = fut.result()
             fut.release()
             store.write(points[task.point], task, result)

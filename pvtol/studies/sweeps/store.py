@@ -145,6 +145,18 @@ def part_problem(path, task, controller, schema=None):
     return None
 
 
+def part_problems(files, tasks, controllers, schema=None):
+    """(path, reason, task) for every part in ``files``: ``part_problem``'s reason (None for a good part); a
+    file whose name is no task's of ``tasks`` ({name: Task}) has task None. ``controllers[point]`` is
+    each point's controller."""
+    for path in files:
+        task = tasks.get(path.stem)
+        if task is None:
+            yield path, "its name is no task's of this sweep", None
+        else:
+            yield path, part_problem(path, task, controllers[task.point], schema), task
+
+
 def _schema_difference(found, schema) -> str:
     have = {f.name: f.type for f in found}
     want = {f.name: f.type for f in schema}
@@ -265,10 +277,6 @@ class Store:
         """The Parquet file of a task."""
         return self.runs_dir / f"{task.name}.parquet"
 
-    def done(self) -> set:
-        """Names of the tasks whose file is written."""
-        return {p.stem for p in self.runs_dir.glob("p*.parquet")}
-
     def check(self, tasks, points) -> tuple:
         """Check every part of runs/ against its block (``part_problem``); set aside each that is not its block's.
 
@@ -284,14 +292,10 @@ class Store:
             The names of the good parts, and a ``Damaged`` per part set aside (a file whose name is no task's
             of the sweep included).
         """
-        by_name = {t.name: t for t in tasks}
+        files = sorted(self.runs_dir.glob("p*.parquet"))
+        controllers = [p.controller for p in points]
         good, damaged = set(), []
-        for path in sorted(self.runs_dir.glob("p*.parquet")):
-            task = by_name.get(path.stem)
-            if task is None:
-                reason = "its name is no task's of this sweep"
-            else:
-                reason = part_problem(path, task, points[task.point].controller, self.schema)
+        for path, reason, task in part_problems(files, {t.name: t for t in tasks}, controllers, self.schema):
             if reason is None:
                 good.add(path.stem)
             else:
@@ -490,13 +494,7 @@ def read_sweep(out, summary=False, fingerprint=None):
             raise SweepDirectoryError(
                 f"{runs / COMMON_METADATA}: does not read ({_message(exc)}); run the sweep again to write it again"
             ) from None
-    for path in files:
-        task = tasks.get(path.stem)
-        reason = (
-            "its name is no task's of this sweep"
-            if task is None
-            else part_problem(path, task, controllers[task.point], schema)
-        )
+    for path, reason, task in part_problems(files, tasks, controllers, schema):
         if reason is not None:
             raise DamagedPart([(path, reason, task)], hint)
     scan = ds.ParquetFileFormat(default_fragment_scan_options=ds.ParquetFragmentScanOptions(**READ_OPTIONS))
