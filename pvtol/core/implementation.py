@@ -207,14 +207,23 @@ class Implementation:
                     f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): "
                     "the rate limit acts on the lagged actuator's output"
                 )
+        for name, v in (
+            ("sample_period", T),
+            ("delay", delay),
+            ("noise", noise),
+            ("quantization", quant),
+            ("actuator_lag", lag),
+            ("limits", lim),
+        ):
+            object.__setattr__(self, name, v)
         if T is None:
             extras = [
                 name
                 for name, on in (
                     ("delay", delay > 0),
-                    ("noise", any(v > 0 for v in noise.values())),
+                    ("noise", self.noisy),
                     ("quantization", any(v > 0 for v in quant.values())),
-                    ("limits", any(math.isfinite(lim[k]) for k in LIMIT_KEYS)),
+                    ("limits", self.limited),
                 )
                 if on
             ]
@@ -226,30 +235,6 @@ class Implementation:
                 )
         elif delay > T * (1 + 1e-9):
             raise InputError(f"delay = {delay!r} is outside [0, sample_period] = [0, {T!r}]")
-        for name, v in (
-            ("sample_period", T),
-            ("delay", delay),
-            ("noise", noise),
-            ("quantization", quant),
-            ("actuator_lag", lag),
-            ("limits", lim),
-        ):
-            object.__setattr__(self, name, v)
-
-    def __hash__(self):
-        return hash(self.key())
-
-    def key(self) -> tuple:
-        """The fields as a tuple of numbers and strings: what makes two implementations the same."""
-        return (
-            self.sample_period,
-            self.discretization,
-            self.delay,
-            tuple(self.noise.values()),
-            tuple(self.quantization.values()),
-            self.actuator_lag,
-            tuple(self.limits.values()),
-        )
 
     @property
     def ideal(self) -> bool:
