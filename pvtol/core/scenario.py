@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..contract.assumptions import hold_error
+from ..contract.assumptions import wind_hold
 from ..contract.errors import InputError
-from .validation import finite_scalar, step_count
+from .validation import finite_scalar, initial_angle, positive_time, step_count
 
 #: the fields a study takes loose, as a shorthand of its scenario
 KEYWORDS = ("dt", "horizon", "theta0")
@@ -157,12 +157,7 @@ class Scenario:
         for name in KEYWORDS:
             v = getattr(self, name)
             if v is not None:
-                v = finite_scalar(name, v)
-                if name != "theta0" and v <= 0:
-                    raise InputError(f"{name} = {v!r}; allowed: a number > 0 (s)")
-                if name == "theta0" and abs(v) >= math.pi / 2:
-                    raise InputError(f"theta0 = {v!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
-                object.__setattr__(self, name, v)
+                object.__setattr__(self, name, initial_angle(v) if name == "theta0" else positive_time(name, v))
         if not isinstance(self.reference, HeightProfile):
             raise InputError(f"reference = {self.reference!r}; allowed: a pvtol.HeightProfile")
         if not isinstance(self.wind, Crosswind):
@@ -205,11 +200,7 @@ class Scenario:
         ValueError
             If dt does not divide the wind period.
         """
-        dt, period = self._given("dt"), self._given("wind.period", self.wind.period)
-        why = hold_error(dt, period)
-        if why:
-            raise InputError(why)
-        return round(period / dt)
+        return wind_hold(self._given("dt"), self._given("wind.period", self.wind.period))
 
     def wind_scale(self) -> np.ndarray:
         return np.asarray(self._given("wind.scale", self.wind.scale), dtype=float)

@@ -39,6 +39,22 @@ def finite_scalar(name, value) -> float:
     return v
 
 
+def positive_time(name, value) -> float:
+    """``value`` (s) as a float; an InputError naming ``name`` unless it is a finite number > 0."""
+    v = finite_scalar(name, value)
+    if v <= 0:
+        raise InputError(f"{name} = {v!r}; allowed: a number > 0 (s)")
+    return v
+
+
+def initial_angle(theta0) -> float:
+    """The pendulum's initial angle theta0 (rad) as a float; an InputError unless |theta0| < pi/2."""
+    v = finite_scalar("theta0", theta0)
+    if abs(v) >= math.pi / 2:
+        raise InputError(f"theta0 = {v!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
+    return v
+
+
 def integer(name, value, minimum: int, allow_none: bool = False):
     """``value`` as an int >= ``minimum`` (None passes if ``allow_none``); else a ValueError naming ``name``."""
     if value is None and allow_none:
@@ -120,12 +136,8 @@ def resolve_model_parameters(gen, model_parameters, p) -> np.ndarray:
 
 def step_count(dt, horizon) -> int:
     """Number of steps; horizon must be a positive multiple of dt, and the steps at most MAX_STEPS."""
-    dt = finite_scalar("dt", dt)
-    horizon = finite_scalar("horizon", horizon)
-    if dt <= 0:
-        raise InputError(f"dt = {dt!r} must be > 0")
-    if horizon <= 0:
-        raise InputError(f"horizon = {horizon!r} must be > 0")
+    dt = positive_time("dt", dt)
+    horizon = positive_time("horizon", horizon)
     n = round(horizon / dt)
     if n > MAX_STEPS:
         raise InputError(

@@ -163,26 +163,42 @@ def rk4_amplification(z) -> np.ndarray:
     return np.abs(1 + z * (1 + z * (1 / 2 + z * (1 / 6 + z / 24))))
 
 
-def rk4_verdict(ev, dt: float, bound: float) -> dict:
-    """RK4 at step ``dt`` for a loop of eigenvalues ``ev``: ``stable`` (every stable mode has |R(lambda dt)| <= 1;
-    the unstable ones are the loop's own), ``max_abs_lambda_dt``, ``accurate`` (<= ``bound``), and
-    ``largest_stable_dt`` (the largest step at which every stable mode stays inside RK4's region, bisected)."""
-    ev = np.asarray(ev, dtype=complex)
-    stable = ev[ev.real < 0]
-    lo, hi = 0.0, max(dt, 1e-12)
-    while stable.size and (rk4_amplification(stable * hi) <= 1.0).all() and hi < 1e6:
+def rk4_stable(ev, dt: float) -> bool:
+    """Whether every stable mode of ``ev`` (Re < 0) has |R(lambda dt)| <= 1: RK4 at ``dt`` keeps it stable (the
+    unstable modes are the loop's own)."""
+    stable = np.asarray(ev, dtype=complex)
+    stable = stable[stable.real < 0]
+    return bool(not stable.size or (rk4_amplification(stable * dt) <= 1.0).all())
+
+
+def largest_stable_dt(ev, start: float = 1e-12) -> float:
+    """The largest step at which every stable mode of ``ev`` stays inside RK4's region, bisected (inf if none
+    is stable); ``start`` is where the doubling search begins."""
+    stable = np.asarray(ev, dtype=complex)
+    stable = stable[stable.real < 0]
+    if not stable.size:
+        return float("inf")
+    lo, hi = 0.0, max(start, 1e-12)
+    while (rk4_amplification(stable * hi) <= 1.0).all() and hi < 1e6:
         lo, hi = hi, 2 * hi
     for _ in range(60):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if (rk4_amplification(stable * mid) <= 1.0).all() else (lo, mid)
+    return float(lo)
+
+
+def rk4_verdict(ev, dt: float, bound: float) -> dict:
+    """RK4 at step ``dt`` for a loop of eigenvalues ``ev``: ``stable`` (``rk4_stable``), ``max_abs_lambda_dt``,
+    ``accurate`` (<= ``bound``), and ``largest_stable_dt`` (``largest_stable_dt``)."""
+    ev = np.asarray(ev, dtype=complex)
     top = float(np.abs(ev).max()) * dt if ev.size else 0.0
     return {
         "dt": float(dt),
-        "stable": bool(not stable.size or (rk4_amplification(stable * dt) <= 1.0).all()),
+        "stable": rk4_stable(ev, dt),
         "max_abs_lambda_dt": top,
         "accurate": bool(top <= bound),
         "bound": bound,
-        "largest_stable_dt": float(lo) if stable.size else float("inf"),
+        "largest_stable_dt": largest_stable_dt(ev, dt),
     }
 
 

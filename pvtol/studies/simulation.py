@@ -21,12 +21,12 @@ from ..core import implementation as impl_model
 from ..core.implementation import Implementation
 from ..core.options import options
 from ..core.scenario import Scenario, reference_gains
-from ..core.validation import check_generated, check_memory, finite_scalar, resolve_model_parameters, resolve_parameters
+from ..core.validation import check_generated, check_memory, initial_angle, resolve_model_parameters, resolve_parameters
 from ..core.validation import wind_seed as check_wind_seed
 from ..engines import wind
 from ..engines.backend import check_backend, sampled_state_names
 from ..engines.select import default_backend
-from .analysis import hover_eigenvalues, rk4_amplification, rk4_verdict
+from .analysis import hover_eigenvalues, largest_stable_dt, rk4_amplification, rk4_stable
 
 #: What every run reports besides its controller's indices (``index_names`` in the manifest):
 #: largest |x_v| and |theta|, lowest y_v, whether y_v went below the ground (y_v < 0: the
@@ -204,11 +204,8 @@ def initial_state(gen, controller, theta0) -> np.ndarray:
     """At rest on the ground, pendulum at theta0, observers at zero."""
     gen.controller(controller)  # a ValueError naming the allowed ones if unknown
     lay = _layout(gen, controller)
-    theta0 = finite_scalar("theta0", theta0)
-    if abs(theta0) >= math.pi / 2:
-        raise InputError(f"theta0 = {theta0!r}: the pendulum must start above the horizontal (|theta0| < pi/2)")
     x0 = np.zeros(lay.n_xa)
-    x0[lay.i_theta] = theta0
+    x0[lay.i_theta] = initial_angle(theta0)
     return x0
 
 
@@ -357,17 +354,16 @@ def _step_verdict(gen, controller, p: bytes, pm: bytes, k: bytes, dt: float) -> 
     stable = ev[ev.real < 0]
     where = f"the closed loop of {controller} at hover"
     bound = float(gen.design["tuning"]["rk4_bound"])
-    verdict = rk4_verdict(ev, dt, bound)
-    if not verdict["stable"]:
+    if not rk4_stable(ev, dt):  # the bisection of the largest stable dt only for the message
         bad = stable[np.argmax(rk4_amplification(stable * dt))]
         return (
             f"dt = {dt!r}: RK4 is unstable for {where}: its eigenvalue {bad.real:.4g}{bad.imag:+.4g}j gives "
             f"lambda dt = {bad.real * dt:.3g}{bad.imag * dt:+.3g}j, outside RK4's stability region "
             f"|1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 (|R| = {rk4_amplification(bad * dt):.3g}; on the real "
             f"axis z >= -2.785); the run would diverge by the integrator alone: use dt < "
-            f"{verdict['largest_stable_dt']:.4g}"
+            f"{largest_stable_dt(ev, dt):.4g}"
         ), None
-    top = verdict["max_abs_lambda_dt"]
+    top = float(np.abs(ev).max()) * dt
     if top > bound:
         return None, (
             f"dt = {dt!r}: max |lambda| dt = {top:.3g} for {where}, above [tuning] rk4_bound = {bound:g} of "
