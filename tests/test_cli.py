@@ -450,3 +450,47 @@ def test_each_measurement_flag_has_its_own_help():
     assert len({h["--noise"], h["--quantization"], h["--limit"]}) == 3
     export = _help("export")["--sample-period"]
     assert "any T_s > 0" in export and "multiple of" not in export  # 0.0033 is accepted: it says what holds
+
+
+def test_simulate_gain_sets_the_gain_of_every_run_that_has_it(tmp_path, capsys):
+    """`--gain K_1=2` on the default adrc and smc: adrc's runs take it, smc's (which has no K_1) run as they
+    would; a name neither has is refused."""
+    base = ["simulate", "--no-wind", "--horizon", "2.0", "--no-progress", "--json"]
+    code, plain, err = _run([*base, "--out", str(tmp_path / "a")], capsys)
+    assert code == 0, err
+    code, tuned, err = _run([*base, "--out", str(tmp_path / "b"), "--gain", "K_1=2.0"], capsys)
+    assert code == 0, err
+    rows = {r["variant"]: r for r in json.loads(plain)["runs"]}
+    rows_k = {r["variant"]: r for r in json.loads(tuned)["runs"]}
+    assert rows_k["adrc"]["int_alpha_sq"] != rows["adrc"]["int_alpha_sq"]
+    assert rows_k["smc"] == rows["smc"]
+    code, _, err = _run([*base, "--out", str(tmp_path / "c"), "--gain", "nope=1"], capsys)
+    assert code == 2 and "--gain nope: not a gain of adrc, smc" in err
+
+
+def test_vehicle_flags_keep_the_study_step_and_reach_every_study(tmp_path, capsys, monkeypatch):
+    """`pvtol vehicle --horizon 4` runs the study's dt (not design.toml's) in all three studies, with the
+    --discretization base, and no bar where stderr is no terminal."""
+    from pvtol.studies import vehicle
+
+    seen = {}
+
+    def record(name):
+        def study(**kwargs):
+            seen[name] = kwargs
+            return []
+
+        return study
+
+    for name in ("flight_computer_study", "chattering_study", "bandwidth_study"):
+        monkeypatch.setattr(vehicle, name, record(name))
+    monkeypatch.setattr(vehicle, "render", lambda *a: "")
+    monkeypatch.setattr("pvtol.interface.figures.chattering_figure", lambda path, seed: path)
+    code, _, err = _run(
+        ["vehicle", "--horizon", "4.0", "--discretization", "zoh", "--out", str(tmp_path), "--runs", "1"], capsys
+    )
+    assert code == 0, err
+    for name, kw in seen.items():
+        assert kw["scenario"].dt == vehicle.DT and kw["scenario"].horizon == 4.0, name
+        assert kw["implementation"].discretization == "zoh", name
+    assert len(seen) == 3 and seen["flight_computer_study"]["progress"] is None

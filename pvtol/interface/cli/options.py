@@ -133,8 +133,9 @@ def progress(args):
     return False if args.no_progress else None
 
 
-def add_scenario(parser, keys=("dt", "horizon", "theta0")):
-    """The scenario's flags (pvtol.Scenario): ``--dt``, ``--horizon``, ``--theta0``."""
+def add_scenario(parser, keys=("dt", "horizon", "theta0"), dt_help=None):
+    """The scenario's flags (pvtol.Scenario): ``--dt``, ``--horizon``, ``--theta0``; ``dt_help`` replaces
+    ``--dt``'s text where the command's study has its own step."""
     g = parser.add_argument_group(
         "scenario", "what the vehicle flies through (pvtol.Scenario); defaults: [simulation] of design.toml"
     )
@@ -148,6 +149,8 @@ def add_scenario(parser, keys=("dt", "horizon", "theta0")):
         "horizon": ("S", "the final time (s), a multiple of dt, " + design_default("simulation", "horizon")),
         "theta0": ("RAD", "the pendulum's initial angle (rad), " + design_default("simulation", "theta0")),
     }
+    if dt_help is not None:
+        helps["dt"] = ("S", dt_help)
     for key in keys:
         metavar, text = helps[key]
         g.add_argument(
@@ -367,10 +370,11 @@ def check_gain_values(args, controllers, gen=None) -> None:
 _FROM_ARGS = object()
 
 
-def gains(args, controller, path=_FROM_ARGS, gen=None):
+def gains(args, controller, path=_FROM_ARGS, gen=None, among=None):
     """``gains_override`` for ``controller``: its gains file (``--gains``, or ``path``: a file, or None for
-    design.toml's) with ``--gain`` over it."""
-    check_gain_values(args, [controller], gen)
+    design.toml's) with the ``--gain`` values it has over it. Every ``--gain`` must name a gain of one of
+    ``among``, the command's controllers (default: ``controller`` alone)."""
+    check_gain_values(args, [controller] if among is None else among, gen)
     path = gains_file(args, controller) if path is _FROM_ARGS else path
     over = {}
     if path is not None:

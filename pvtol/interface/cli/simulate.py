@@ -116,13 +116,13 @@ def run(args) -> int:
     gen = default_generated()
     for c in controllers:
         gen.controller(c)  # unknown controllers fail before any run
-    opt.check_gain_values(args, controllers, gen)
+    opt.check_gain_values(args, controllers, gen)  # before any file is read
     variants = _variants(args, controllers)
     names = [variant_name(c, path) for c, path in variants]
     for i, n in enumerate(names):
         if n in names[:i]:
             raise InputError(f"--gains: the run {n!r} is given twice")
-    overrides = [opt.gains(args, c, path, gen) for c, path in variants]  # bad files fail here
+    overrides = [opt.gains(args, c, path, gen, among=controllers) for c, path in variants]  # bad files fail here
     labels = [label(c, None if path is None else Path(path).name) for c, path in variants]
     scenario, implementation = opt.study_options(args, "simulate")  # bad flags fail before any run
     rows, provs = [], []

@@ -29,7 +29,7 @@ def register(sub, names) -> None:
         "--out", default="results/vehicle", metavar="DIR", help="output directory (default results/vehicle)"
     )
     opt.add_gains(vh, "gains file of the ADRC runs (as `pvtol tune` writes it); default design.toml's")
-    opt.add_scenario(vh)
+    opt.add_scenario(vh, dt_help="the RK4 step (s), default the study's own step (pvtol.studies.vehicle.DT)")
     opt.add_implementation(
         vh,
         keys=("discretization",),
@@ -44,22 +44,23 @@ def run(args) -> int:
 
     out = Path(args.out)
     opt.check_directory("--out", out)
+    if args.dt is None:  # the study's step, not design.toml's (a horizon or theta0 alone keeps it)
+        args.dt = vehicle.DT
     scenario, implementation = opt.study_options(args, "vehicle", simulated=False)
-    scenario = vehicle.study_scenario(
-        None if args.dt is None and args.horizon is None and args.theta0 is None else scenario
-    )
     out.mkdir(parents=True, exist_ok=True)
     rows = vehicle.flight_computer_study(
         runs=args.runs,
         seed=args.seed,
         threads=args.threads,
-        progress=not args.no_progress,
+        progress=opt.progress(args),
         scenario=scenario,
         implementation=implementation,
         gains_override=opt.gains(args, "adrc"),
     )
-    chatter = vehicle.chattering_study(seed=args.seed)
-    bandwidth = vehicle.bandwidth_study(seeds=args.bandwidth_seeds, seed=args.seed)
+    chatter = vehicle.chattering_study(seed=args.seed, scenario=scenario, implementation=implementation)
+    bandwidth = vehicle.bandwidth_study(
+        seeds=args.bandwidth_seeds, seed=args.seed, scenario=scenario, implementation=implementation
+    )
     text = vehicle.render(rows, chatter, bandwidth)
     (out / "vehicle.md").write_text(text)
     with open(out / "vehicle.json", "w") as fh:
