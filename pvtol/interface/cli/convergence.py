@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import sys
 from pathlib import Path
 
 from . import options as opt
@@ -57,5 +56,5 @@ def run(args) -> int:
             w = csv.DictWriter(fh, fieldnames=columns(rows))
             w.writeheader()
             w.writerows(rows)
-        print(f"table written to {out}", file=sys.stderr if args.json else sys.stdout)
+        print(f"table written to {out}", file=opt.print_to(args))
     return 0

@@ -63,6 +63,8 @@ def register(sub, names) -> None:
 
 
 def run(args) -> int:
+    from ...core.scenario import KEYWORDS as SCENARIO_KEYWORDS
+    from ...studies.map_grid import NO_LINEAR_EFFECT
     from ...studies.nonlinear_map import nonlinear_map
     from ...studies.stability_map import stability_map
     from ..figures.maps import write_map
@@ -74,13 +76,13 @@ def run(args) -> int:
         raise InputError(f"--index {args.index} needs --runs N: the crosswind runs per grid point")
     given = opt.shorthand(args)
     if args.index is None:
-        for key, flag in opt.FLAGS.items():
-            if key in given and key in ("dt", "horizon", "theta0", "noise", "quantization", "limits"):
+        for key in (*SCENARIO_KEYWORDS, *NO_LINEAR_EFFECT):
+            if key in given:
                 raise InputError(
-                    f"{flag} is for nonlinear maps (--index): "
+                    f"{opt.FLAGS[key]} is for nonlinear maps (--index): "
                     + (
                         "a linear map has no time step or horizon"
-                        if key in ("dt", "horizon", "theta0")
+                        if key in SCENARIO_KEYWORDS
                         else f"{key} has no effect on the loop linearized at hover"
                     )
                 )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 from ...contract.errors import InputError
@@ -70,6 +69,6 @@ def run(args) -> int:
         paths = res.plot(args.out)
         print(
             f"Bode and Nyquist plots: {len(paths)} files written to {args.out}/",
-            file=sys.stderr if args.json else sys.stdout,
+            file=opt.print_to(args),
         )
     return 0

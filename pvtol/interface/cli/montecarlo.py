@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import sys
 from pathlib import Path
 
 from . import options as opt
@@ -62,7 +61,7 @@ def run(args) -> int:
         math="exact" if args.exact else "fast",
         **opt.plant_and_model(args),
     )
-    text = sys.stderr if args.json else sys.stdout
+    text = opt.print_to(args)
     if args.json:
         print(
             json.dumps(

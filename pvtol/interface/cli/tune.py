@@ -174,7 +174,7 @@ def run(args) -> int:
     else:
         print(res.toml())
         print(res.report())
-    said = sys.stderr if args.json else sys.stdout
+    said = opt.print_to(args)
     if write_gains:
         print(
             f"gains written to {gains_path}" + ("" if res.feasible else " (NOT feasible: --allow-infeasible)"),
