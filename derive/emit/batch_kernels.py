@@ -178,6 +178,26 @@ def render(tag: str, monitored: ca.Function, wind: ca.Function, header: str) -> 
 _GROUPED_LANES = re.compile(r"\b(v\d+|l\d+|acc|nxt|d|cl)\b")
 
 
+def _grouped_step(step) -> tuple:
+    """(parameters, call arguments, body, n_cl) of a step over GROUPS groups of WIDTH lanes: each group its
+    accumulators, wind, next accumulators and stored lane invariants (``cl``)."""
+    lanes = ", ".join(
+        f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
+        f"const double* restrict cl_{g}"
+        for g in range(GROUPS)
+    )
+    n_cl = max(len(step.stored_lane()), 1)
+    step_args = ", ".join(
+        f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
+        f"cl + {WIDTH * g} * {n_cl}"
+        for g in range(GROUPS)
+    )
+    body = step.load_invariants() + _lane_invariants_at_use(
+        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane()
+    )
+    return lanes, step_args, body, n_cl
+
+
 def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
     """C of ``pvtol_batch_lanes_<tag>``: the kernel with p, p_model, k and the initial accumulator per run.
 
@@ -208,20 +228,7 @@ def _render_lanes(tag: str, monitored: ca.Function, n_cw: int) -> str:
         {pos["acc"]: "acc", pos["d"]: "d", pos["p"]: "p", pos["p_model"]: "pm", pos["k"]: "k"},
         {0: "nxt"},
     )
-    lanes = ", ".join(
-        f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
-        f"const double* restrict cl_{g}"
-        for g in range(GROUPS)
-    )
-    n_cl = max(len(step.stored_lane()), 1)
-    step_args = ", ".join(
-        f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
-        f"cl + {WIDTH * g} * {n_cl}"
-        for g in range(GROUPS)
-    )
-    body = step.load_invariants() + _lane_invariants_at_use(
-        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane()
-    )
+    lanes, step_args, body, n_cl = _grouped_step(step)
     text = [
         f"/* The per-run kernel of {tag}: p, p_model, k per run (lane inputs); dt, t as above. */\n",
         _SAME,
@@ -534,20 +541,7 @@ def render_sampled(tag: str, monitored: ca.Function, wind: ca.Function, n_noise:
     )
     wmap = _wind_kernel(wind)
     ts = f"{tag}_sampled"
-    lanes = ", ".join(
-        f"const double* restrict acc_{g}, const double* restrict d_{g}, double* restrict nxt_{g}, "
-        f"const double* restrict cl_{g}"
-        for g in range(GROUPS)
-    )
-    n_cl = max(len(step.stored_lane()), 1)
-    body = step.load_invariants() + _lane_invariants_at_use(
-        step.uniform + _lane_uniform_code(step) + interleave(step.lane, GROUPS, _GROUPED_LANES), step.stored_lane()
-    )
-    step_args = ", ".join(
-        f"acc[cur] + {WIDTH * g} * NACC, dd + {WIDTH * g} * ND, acc[1 - cur] + {WIDTH * g} * NACC, "
-        f"cl + {WIDTH * g} * {n_cl}"
-        for g in range(GROUPS)
-    )
+    lanes, step_args, body, n_cl = _grouped_step(step)
     wind_args = ", ".join(f"uw + {WIDTH * g} * NW, dd + {WIDTH * g} * ND" for g in range(GROUPS))
     rows = "".join(f"#define ROW_{r.upper()} {d_rows.index(r)}\n" for r in SCHEDULE_ROWS)
     driver = _SAMPLED_DRIVER.fill(
