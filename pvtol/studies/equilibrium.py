@@ -125,11 +125,15 @@ def converged(X, R, A) -> tuple:
     X, R, A = (np.asarray(v, dtype=float) for v in (X, R, A))
     finite = np.isfinite(X).all(axis=1) & np.isfinite(R).all(axis=1) & np.isfinite(A).all(axis=(1, 2))
     correction = np.full(X.shape[0], np.inf)
-    for j in np.flatnonzero(finite):
-        try:
-            correction[j] = float(np.max(np.abs(np.linalg.solve(A[j], R[j]))))
-        except np.linalg.LinAlgError:  # a singular Jacobian: no correction, no verdict of convergence
-            pass
+    idx = np.flatnonzero(finite)
+    try:  # every point in one call (LAPACK's gesv on each matrix, as point by point)
+        correction[idx] = np.abs(np.linalg.solve(A[idx], R[idx][..., None])[..., 0]).max(axis=1, initial=0.0)
+    except np.linalg.LinAlgError:  # some Jacobian singular: point by point, those without a correction
+        for j in idx:
+            try:
+                correction[j] = float(np.max(np.abs(np.linalg.solve(A[j], R[j]))))
+            except np.linalg.LinAlgError:  # a singular Jacobian: no correction, no verdict of convergence
+                pass
     with np.errstate(invalid="ignore"):
         residual = np.where(finite, np.abs(np.where(finite[:, None], R, 0.0)).max(axis=1, initial=0.0), np.inf)
         bound = STEP_TOLERANCE * (1.0 + np.abs(np.where(finite[:, None], X, 0.0)).max(axis=1, initial=0.0))

@@ -103,8 +103,8 @@ def _params_columns(gen, controller, P, PM, K) -> np.ndarray:
 
 
 def _newton(gen, controller, P, PM, K, idx):
-    """(X, ok, reasons, par) of the points ``idx``: Newton's root from the zero state, whether it converged
-    (pvtol.studies.equilibrium.converged) and, where not, why."""
+    """(X, ok, reasons, par, A) of the points ``idx``: Newton's root from the zero state, whether it converged
+    (pvtol.studies.equilibrium.converged) and, where not, why; A the Jacobians there (points, n, n)."""
     F, J, solver = _functions(gen, controller)
     par = np.stack([_params(gen, controller, P[:, j], PM[:, j], K[:, j]) for j in idx], axis=1)
     nx = F.size1_in(0)
@@ -122,7 +122,7 @@ def _newton(gen, controller, P, PM, K, idx):
         for i, (j, r, c) in enumerate(zip(idx, residual, correction))
         if not ok[i]
     }
-    return X, ok, reasons, par
+    return X, ok, reasons, par, A
 
 
 def _adrc_max_real(gen, controller, P, PM, K):
@@ -136,11 +136,9 @@ def _adrc_max_real(gen, controller, P, PM, K):
         out[same] = _abscissa(A)
     idx = np.flatnonzero(~same)
     if idx.size:
-        X, ok, reasons, par = _newton(gen, controller, P, PM, K, idx)
-        _, J, _ = _functions(gen, controller)
+        _, ok, reasons, _, A = _newton(gen, controller, P, PM, K, idx)
         if ok.any():
-            (A,) = mapped(J, [X[:, ok], par[:, ok]])
-            out[idx[ok]] = _abscissa(A)
+            out[idx[ok]] = _abscissa(A[ok])
         for j, why in reasons.items():
             reason[j] = why
     return out, reason
@@ -158,7 +156,7 @@ def _implementation_values(gen, controller, P, PM, K, settings):
     ok = np.ones(n, dtype=bool)
     idx = np.flatnonzero(~np.all(P == PM, axis=0))  # p = p_model: the zero state
     if idx.size:
-        Xn, okn, reasons, _ = _newton(gen, controller, P, PM, K, idx)
+        Xn, okn, reasons, _, _ = _newton(gen, controller, P, PM, K, idx)
         X[:, idx] = np.where(okn, Xn, 0.0)
         ok[idx] = okn
         for j, why in reasons.items():
