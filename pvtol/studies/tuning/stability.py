@@ -92,6 +92,22 @@ def projector(A: np.ndarray, members: np.ndarray) -> np.ndarray:
     return Z @ P @ Z.conj().T
 
 
+def _smooth_max(values: np.ndarray, sizes: np.ndarray, beta: float) -> tuple:
+    """(s, e): the log-sum-exp maximum of ``values`` (each counted ``sizes`` times) at sharpness ``beta``, and the
+    terms e (their weights are e / e.sum())."""
+    top = values.max()
+    e = sizes * np.exp(beta * (values - top))
+    return top + np.log(e.sum()) / beta, e
+
+
+def _equilibrium(gen, controller, p, p_model, k, x0):
+    """The hover equilibrium from ``x0`` (the last one: a warm start), else from the zero state."""
+    eq = hover_equilibrium(gen, controller, p, p_model, k, x0=x0)
+    if not eq.found and x0 is not None:
+        eq = hover_equilibrium(gen, controller, p, p_model, k)
+    return eq
+
+
 def smooth_abscissa(A: np.ndarray, beta: float, dt: float):
     """(s, dS/dA, rho dt, d(rho dt)/dA, eigenvalues): smooth max of Re over clusters, largest |mean_c| dt."""
     ev = np.diag(sla.schur(A.astype(complex), output="complex")[0])
@@ -99,9 +115,7 @@ def smooth_abscissa(A: np.ndarray, beta: float, dt: float):
     means = np.array([ev[g].mean() for g in groups])
     sizes = np.array([len(g) for g in groups], dtype=float)
     re = means.real
-    top = re.max()
-    e = sizes * np.exp(beta * (re - top))
-    s = top + np.log(e.sum()) / beta
+    s, e = _smooth_max(re, sizes, beta)
     weights = e / e.sum()
     G = np.zeros(A.shape)
     fastest = int(np.argmax(np.abs(means)))
@@ -144,9 +158,7 @@ class HoverStability:
     def evaluate(self, k) -> dict:
         """``s``, ``ds_dk``, ``rk4`` (= rho dt), ``drk4_dk``, ``eigenvalues``, ``max_real``; None if no hover."""
         jac, sens, n_p = _functions(self.gen, self.controller)
-        eq = hover_equilibrium(self.gen, self.controller, self.p, self.p_model, k, x0=self._x)
-        if not eq.found and self._x is not None:
-            eq = hover_equilibrium(self.gen, self.controller, self.p, self.p_model, k)
+        eq = _equilibrium(self.gen, self.controller, self.p, self.p_model, k, self._x)
         if not eq.found:
             return None
         self._x = eq.x
@@ -188,8 +200,7 @@ def smooth_equivalent_abscissa(M: np.ndarray, beta: float, T: float):
     groups = clusters(lam)
     rates = np.array([lam[g].real.mean() for g in groups])
     sizes = np.array([len(g) for g in groups], dtype=float)
-    top = rates.max()
-    s = top + np.log((sizes * np.exp(beta * (rates - top))).sum()) / beta
+    s = _smooth_max(rates, sizes, beta)[0]
     rho = np.abs(ev).max()
     return float(s), float(np.log(rho) / T) if rho > 0 else -np.inf, ev
 
@@ -237,19 +248,18 @@ class SampledHoverStability:
         self._blocks = observer_blocks(gen, controller)
         self._x = None
 
-    def _value(self, k):
-        """(s, equivalent abscissa, eigenvalues, x*, plant's max |lambda| dt) at gains k; None without a hover."""
-        eq = hover_equilibrium(self.gen, self.controller, self.p, self.p_model, k, x0=self._x)
-        if not eq.found and self._x is not None:
-            eq = hover_equilibrium(self.gen, self.controller, self.p, self.p_model, k)
+    def _value(self, k, plant=True):
+        """(s, equivalent abscissa, eigenvalues, x*, plant's max |lambda| dt or None without ``plant``) at gains k;
+        None without a hover."""
+        eq = _equilibrium(self.gen, self.controller, self.p, self.p_model, k, self._x)
         if not eq.found:
             return None
         out = self._jac(x=eq.x, params=_params(self.gen, self.controller, self.p, self.p_model, k))
         J = {key: np.array(v, dtype=float) for key, v in out.items()}
         M = self._matrix(J, self.impl, self._blocks)
         s, eq_abscissa, ev = smooth_equivalent_abscissa(M, self.beta, self.impl.sample_period)
-        plant = float(np.abs(np.linalg.eigvals(J["A_x"])).max()) * self.dt
-        return s, eq_abscissa, ev, eq.x, plant
+        rk4 = float(np.abs(np.linalg.eigvals(J["A_x"])).max()) * self.dt if plant else None
+        return s, eq_abscissa, ev, eq.x, rk4
 
     def evaluate(self, k) -> dict:
         """``s``, ``ds_dk``, ``rk4`` (the plant's max |lambda| dt), ``drk4_dk`` (0), ``eigenvalues`` (of the discrete
@@ -266,8 +276,7 @@ class SampledHoverStability:
             hi, lo = k.copy(), k.copy()
             hi[i] += h
             lo[i] -= h
-            up, down = self._value(hi), self._value(lo)
-            self._x = x  # each difference from the base's equilibrium
+            up, down = self._value(hi, plant=False), self._value(lo, plant=False)  # both from the base's x
             if up is None or down is None:
                 return None
             grad[i] = (up[0] - down[0]) / (2 * h)

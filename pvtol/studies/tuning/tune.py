@@ -56,7 +56,7 @@ from ...engines.select import default_backend
 from ..monte_carlo import run_seed, summarize
 from ..simulation import initial_state
 from .gains_file import GAIN_TABLES, gains_toml, write_text_atomic
-from .objective import RunSet, check_differentiable, weight_vector
+from .objective import WEIGHTED, RunSet, check_differentiable, weight_vector
 from .stability import HoverStability, SampledHoverStability
 
 #: phase 2: trust box (in log k) of each SLSQP round, iterations a round, least relative gain a round
@@ -272,9 +272,7 @@ class TuneResult:
                 )
             h = self.heldout.get(label)
             if h:
-                means = ", ".join(
-                    f"{k} {h['indices'][k]['mean']:.4g}" for k in ("int_alpha_sq", "ise_ey", "int_u1_sq", "int_u2_sq")
-                )
+                means = ", ".join(f"{k} {h['indices'][k]['mean']:.4g}" for k in WEIGHTED)
                 lines.append(
                     f"  held-out: {h['runs']} runs over {h['plants']} plant(s), diverged {h['diverged']}, "
                     f"not settled {h['unsettled']}; means {means}"
@@ -564,21 +562,20 @@ class TuneProblem:
             impl=self.impl,
         )
         beta = tu["softmax_beta"]
-        self.sampled = not self.impl.ideal
-        if self.sampled:
+        if not self.impl.ideal:
             self.stabs = [
                 SampledHoverStability(gen, controller, p, self.p_model, beta, self.impl, self.dt, self.idx)
                 for p in self.plants
             ]
             self.rk4_bound = None
-            self.loop = (
-                f"the sampled-data loop's equivalent abscissa log(rho)/T_s <= -sigma at hover ({self.impl.describe()})"
-            )
+            self.constrained = "the sampled-data loop's equivalent abscissa log(rho)/T_s"
+            self.loop = f"{self.constrained} <= -sigma at hover ({self.impl.describe()})"
         else:
             self.stabs = [HoverStability(gen, controller, p, self.p_model, beta, self.dt) for p in self.plants]
             self.rk4_bound = float(tu["rk4_bound"])
+            self.constrained = "the continuous loop's spectral abscissa"
             self.loop = (
-                "the continuous loop's spectral abscissa <= -sigma at hover, and max |lambda| dt <= "
+                f"{self.constrained} <= -sigma at hover, and max |lambda| dt <= "
                 f"rk4_bound = {self.rk4_bound:g} (RK4 accurate at dt = {self.dt:g} s)"
             )
         self.cache: dict = {}
@@ -742,14 +739,14 @@ def _stabilize(pr: TuneProblem, result: TuneResult, say) -> np.ndarray:
         )
         n_p = len(pr.plants)
 
-        def cons1(y):
-            s, _, rk, _, _ = pr.stab(y[:-1])
-            return np.concatenate([y[-1] - s] + ([] if pr.rk4_bound is None else [pr.rk4_bound - rk]))
+        def cons1(y):  # the stability rows with t as the abscissa's bound
+            return pr.stability_rows(y[:-1], y[-1])[0]
 
         def cons1_jac(y):
-            _, ds, _, drk, _ = pr.stab(y[:-1])
-            top = np.hstack([-ds, np.ones((n_p, 1))])
-            return top if pr.rk4_bound is None else np.vstack([top, np.hstack([-drk, np.zeros((n_p, 1))])])
+            jac = pr.stability_rows(y[:-1], y[-1])[1]
+            t_col = np.zeros((jac.shape[0], 1))
+            t_col[:n_p] = 1.0  # d(t - s)/dt; the rk4 rows do not depend on t
+            return np.hstack([jac, t_col])
 
         y0 = np.append(z, s0.max() + 0.01)
         res = minimize(
@@ -900,7 +897,7 @@ def _verdict(pr: TuneProblem, z, result: TuneResult, say) -> None:
     elif final[4].max() > -pr.sigma:
         worst = int(np.argmax(final[4]))
         causes.append(
-            f"the margin is not reached: {pr.loop.split(' <=')[0]} is {final[4].max():.4g} at plant "
+            f"the margin is not reached: {pr.constrained} is {final[4].max():.4g} at plant "
             f"{worst} of {len(pr.plants)}, above -sigma = {-pr.sigma:g}"
         )
     if dead:
@@ -926,7 +923,7 @@ def _verdict(pr: TuneProblem, z, result: TuneResult, say) -> None:
     }
     if result.feasible:
         result.message = (
-            f"feasible: {pr.loop.split(' <=')[0]} {final[4].max():.4g} <= -sigma = {-pr.sigma:g} at "
+            f"feasible: {pr.constrained} {final[4].max():.4g} <= -sigma = {-pr.sigma:g} at "
             f"every plant, every objective run flies, the nominal run settles"
             + (
                 f", the held-out Monte Carlo ({h['runs']} runs) has no diverged or unsettled run"
