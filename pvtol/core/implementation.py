@@ -222,7 +222,7 @@ class Implementation:
                 for name, on in (
                     ("delay", delay > 0),
                     ("noise", self.noisy),
-                    ("quantization", any(v > 0 for v in quant.values())),
+                    ("quantization", self.quantized),
                     ("limits", self.limited),
                 )
                 if on
@@ -255,6 +255,16 @@ class Implementation:
         """Whether any limit is finite."""
         return any(math.isfinite(v) for v in self.limits.values())
 
+    @property
+    def quantized(self) -> bool:
+        """Whether some channel is quantized."""
+        return any(v > 0 for v in self.quantization.values())
+
+    @property
+    def nonlinear_only(self) -> bool:
+        """Whether it sets noise, quantization or a limit: what the loop linearized at hover does not see."""
+        return self.noisy or self.quantized or self.limited
+
     def describe(self) -> str:
         """One line for tables and figure titles."""
         if self.ideal:
@@ -273,7 +283,7 @@ class Implementation:
             parts.append("limits " + ", ".join(f"{k}={v:g}" for k, v in finite.items()))
         if self.noisy:
             parts.append("noise std " + ", ".join(f"{k}={v:g}" for k, v in self.noise.items() if v > 0))
-        if any(v > 0 for v in self.quantization.values()):
+        if self.quantized:
             parts.append("quantization " + ", ".join(f"{k}={v:g}" for k, v in self.quantization.items() if v > 0))
         return "; ".join(parts)
 

@@ -205,16 +205,15 @@ def rk4_verdict(ev, dt: float, bound: float) -> dict:
 def _implementation(gen, controller, p, pm, k, impl, out) -> dict:
     """analyze() of the implementation model's linear loop (pvtol.studies.sampled_analysis)."""
     sampled_analysis.linearizable(gen, controller)
-    setting = impl
     used = {
-        "sample_period": setting.sample_period,
-        "delay": setting.delay,
-        "discretization": setting.discretization if setting.sample_period is not None else None,
-        "actuator_lag": list(setting.actuator_lag),
+        "sample_period": impl.sample_period,
+        "delay": impl.delay,
+        "discretization": impl.discretization if impl.sample_period is not None else None,
+        "actuator_lag": list(impl.actuator_lag),
     }
     eq = hover_equilibrium(gen, controller, p, pm, k)
     out = {**out, **used, "residual": eq.residual}
-    discrete = setting.sample_period is not None
+    discrete = impl.sample_period is not None
     if not eq.found:
         empty = (
             {"spectral_radius": float("nan"), "equivalent_abscissa": float("nan")}
@@ -230,9 +229,9 @@ def _implementation(gen, controller, p, pm, k, impl, out) -> dict:
             "reason": eq.reason,
             "states": 0,
         }
-    ev, M = sampled_analysis.eigen(gen, controller, eq.x, p, pm, k, setting)
+    ev, M = sampled_analysis.eigen(gen, controller, eq.x, p, pm, k, impl)
     ev = ev[np.lexsort((ev.imag, ev.real))]
-    lags = ", ".join(f"tau_u{i + 1} = {v:g} s" for i, v in enumerate(setting.actuator_lag) if v > 0)
+    lags = ", ".join(f"tau_u{i + 1} = {v:g} s" for i, v in enumerate(impl.actuator_lag) if v > 0)
     where = f"at the hover equilibrium ({eq.method})"
     res = {
         **out,
@@ -243,15 +242,15 @@ def _implementation(gen, controller, p, pm, k, impl, out) -> dict:
     if discrete:
         rho = float(np.abs(ev).max())
         res["method"] = (
-            f"eigenvalues of the sampled-data loop at its samples, T_s = {setting.sample_period:g} s, "
-            f"delay {setting.delay:g} s, {setting.discretization} observers"
+            f"eigenvalues of the sampled-data loop at its samples, T_s = {impl.sample_period:g} s, "
+            f"delay {impl.delay:g} s, {impl.discretization} observers"
             + (f", actuators {lags}" if lags else "")
             + f", {where}; plant held exactly (expm)"
         )
         res.update(
             spectral_radius=rho,
             stable=bool(rho < 1),
-            equivalent_abscissa=float(np.log(rho) / setting.sample_period) if rho > 0 else float("-inf"),
+            equivalent_abscissa=float(np.log(rho) / impl.sample_period) if rho > 0 else float("-inf"),
         )
         return res
     max_real = float(ev.real.max())

@@ -168,7 +168,7 @@ class StabilityMap:
         extra = {k: v for k, v in self.options.items() if k not in ("runs", "seed")}
         if not self.linear:
             parts += [f"{self.options.get('runs')}runs", f"seed{self.options.get('seed')}"]
-        if impl is not None and (impl.noisy or any(impl.quantization.values()) or impl.limited):
+        if impl is not None and impl.nonlinear_only:
             extra["implementation"] = impl.as_dict()
         if extra:
             digest = hashlib.sha256(json.dumps(extra, sort_keys=True, default=str).encode()).hexdigest()[:8]

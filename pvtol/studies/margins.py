@@ -164,10 +164,7 @@ class MarginsResult:
         ``DataFrame.attrs["units"]`` ({column: unit}), the multi-loop disk margin in ``attrs["multiloop"]``."""
         import pandas as pd
 
-        rows = [
-            {c: (r.closed_loop_unstable if c == "closed_loop_unstable" else getattr(r, c)) for c in self.COLUMNS}
-            for r in self.loops
-        ]
+        rows = [{c: getattr(r, c) for c in self.COLUMNS} for r in self.loops]
         df = pd.DataFrame(rows, columns=list(self.COLUMNS))
         df.attrs["units"] = {c: u for c, u in self.COLUMNS.items() if u}
         df.attrs["multiloop"] = {k: v for k, v in self.multiloop.items() if k != "L"}

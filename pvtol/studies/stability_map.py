@@ -357,7 +357,7 @@ def stability_map(
             if discrete
             else "spectral abscissa of the continuous loop with its actuator lags"
         ) + ", at the continuous loop's hover equilibrium (pvtol.studies.sampled_analysis)"
-    if base.noisy or any(base.quantization.values()) or base.limited:
+    if base.nonlinear_only:
         method += "; the implementation's noise, quantization and limits have no linear effect"
     result = StabilityMap(
         controller,

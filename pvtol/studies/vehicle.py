@@ -258,10 +258,10 @@ def bandwidth_study(
         for wf in omega_F3:
             for noisy in (False, True):
                 var, ia, ie, div = [], [], [], 0
+                impl = base.replace(
+                    sample_period=1 / rate, **({"noise": SENSORS, "quantization": QUANTIZATION} if noisy else {})
+                )
                 for i in range(seeds):
-                    impl = base.replace(
-                        sample_period=1 / rate, **({"noise": SENSORS, "quantization": QUANTIZATION} if noisy else {})
-                    )
                     r = simulate(
                         "adrc",
                         wind_seed=run_seed(seed, i),
