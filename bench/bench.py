@@ -418,7 +418,7 @@ def sampled_kernel_rates(
     from pvtol.studies.simulation import sampled_initial_state
 
     info = gen.controller(controller)
-    impl = implementation.resolve(gen.design, keywords=dict(**{**SAMPLED_BENCH, "sample_period": sample_period}), dt=dt)
+    impl = implementation.resolve(gen.design, keywords={**SAMPLED_BENCH, "sample_period": sample_period}, dt=dt)
     t = dt * np.arange(STEPS)
     scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
     hold = wind.hold(gen, dt)
