@@ -390,10 +390,11 @@ def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmp
     and its Monte Carlo kernel (wind and noise drawn in C); their manifest entry."""
     tag = control.code_name(name)
     built = {}
-    for module in ("plant_ode", f"sampled_law_{tag}", f"sampled_integrands_{tag}"):
+    entry = control.sampled_entry(cd, name)
+    applied = entry["applied_function"]
+    for module in ("plant_ode", f"sampled_law_{tag}", f"sampled_integrands_{tag}") + ((applied,) if applied else ()):
         (tmp / f"{module}.py").write_bytes(files[f"{module}.py"])
         built[module] = _import_file(tmp / f"{module}.py").build()
-    entry = control.sampled_entry(cd, name)
     loop = cd.loops[name]
     parts = sampled_loop.Parts(
         built["plant_ode"],
@@ -402,6 +403,7 @@ def _emit_sampled_c(files: dict, tmp: Path, cd, name: str, sim: dict, header_tmp
         entry,
         len(loop.state) - len(entry["observer_names"]),
         len(loop.k),
+        built.get(applied),
     )
     names = sampled_loop.state_names(loop.state_code[: parts.n_plant], entry)
     fns = sampled_loop.functions(parts, tag, names, sim["position_bound"], sim["rate_bound"])

@@ -50,6 +50,7 @@ _API = {
     **dict.fromkeys(["stability_boundary", "stability_map"], "pvtol.studies.stability_map"),
     **dict.fromkeys(["MonteCarloResult", "montecarlo"], "pvtol.studies.monte_carlo"),
     **dict.fromkeys(["SimulationResult", "simulate"], "pvtol.studies.simulation"),
+    **dict.fromkeys(["SilResult", "sil"], "pvtol.studies.software_in_the_loop"),
     **dict.fromkeys(["statespace", "system_names"], "pvtol.studies.statespace"),
     **dict.fromkeys(["TuneResult", "load_gains", "tune"], "pvtol.studies.tuning"),
     **dict.fromkeys(["read_sweep", "sweep"], "pvtol.studies.sweeps"),

@@ -8,7 +8,6 @@ the simulation's sample, and init computes the discrete observer with numpy's op
 built with -ffp-contract=off (no FMA contraction) and without -ffast-math.
 """
 
-import ctypes
 import importlib.util
 import json
 import math
@@ -26,6 +25,7 @@ from pvtol.core import gains, implementation
 from pvtol.engines import flight_code
 from pvtol.engines.vm import sampled_parts
 from pvtol.interface.cli import main
+from pvtol.studies.software_in_the_loop import Library
 
 T_S = 0.02
 #: the scenario of the software-in-the-loop runs: wind, noise on every channel, a delay, a quantization
@@ -68,61 +68,6 @@ def _compile(src_dir, stem, out, extra=(), cc=None):
     return out
 
 
-class Library:
-    """The exported library loaded with ctypes: init, step, reset on one controller struct."""
-
-    def __init__(self, path, meta):
-        real = ctypes.c_double if meta["real"] == "double" else ctypes.c_float
-        sz = meta["sizes"]
-        self.meta, self.real = meta, real
-        n_o, n_nu = max(sz["xo"], 1), max(sz["nu"], 1)
-
-        class Params(ctypes.Structure):
-            _fields_ = [
-                ("k", real * sz["k"]),
-                ("p_model", real * sz["p_model"]),
-                ("sample_period", real),
-                ("delay", real),
-                ("quantization", real * 4),
-            ]
-
-        class Controller(ctypes.Structure):
-            _fields_ = [
-                ("kq", real * sz["kq"]),
-                ("p_model_c", real * sz["p_model"]),
-                ("xo", real * n_o),
-                ("nu_last", real * n_nu),
-                ("first", ctypes.c_int),
-            ]
-
-        class Output(ctypes.Structure):
-            _fields_ = [("u", real * 2), ("signals", real * sz["y"]), ("estimates", real * n_o)]
-
-        self.lib = ctypes.CDLL(str(path))
-        P = meta["prefix"]
-        self.params = Params.in_dll(self.lib, f"{P}default_params")
-        self.ctl, self.out = Controller(), Output()
-        self.Params = Params
-        self._init, self._step = getattr(self.lib, f"{P}init"), getattr(self.lib, f"{P}step")
-        self._init.restype = ctypes.c_int
-        self._step.argtypes = [ctypes.c_void_p, real, ctypes.c_void_p, ctypes.c_void_p]
-        self._z = (real * sz["z"])()
-
-    def init(self, params=None):
-        return self._init(ctypes.byref(self.ctl), ctypes.byref(params or self.params))
-
-    def step(self, t, z):
-        self._z[:] = list(z)
-        self._step(ctypes.byref(self.ctl), t, ctypes.byref(self._z), ctypes.byref(self.out))
-        sz = self.meta["sizes"]
-        return (
-            np.array(self.out.u[:]),
-            np.array(self.ctl.xo[: sz["xo"]]),
-            np.array(self.ctl.nu_last[: sz["nu"]]),
-            np.array(self.out.signals[:]),
-        )
-
-
 def _build(tmp_path_factory, controller, precision="double", sample_period=T_S, extra=(), scenario=SCENARIO, **kw):
     d = tmp_path_factory.mktemp(f"flight_{controller}_{precision}")
     exp = pvtol.export(
@@ -158,7 +103,7 @@ def sil(gen, lib, controller, sample_period=T_S, discretization=None, scenario=S
     if coefficients is not None:  # the controller's coefficients replaced after init (kq: gains, then q)
         lib.ctl.kq[:] = list(coefficients)
     X, Y = [xa], []
-    held = (np.zeros(2), np.zeros(parts.n_o), np.zeros(parts.n_nu), np.zeros(parts.n_y))
+    held = (np.zeros(2), np.zeros(parts.n_o), np.zeros(parts.n_nu), np.zeros(parts.n_y), np.zeros(parts.n_a))
     for j in range(n_steps):
         if ds[j, 7]:
             z = xa[: parts.n_z].copy()

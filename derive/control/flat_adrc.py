@@ -53,15 +53,35 @@ def law(tangent, flat, variant: str):
     if variant not in VARIANTS:
         raise ValueError(f"variant {variant!r}; allowed: {VARIANTS}")
     K = GAINS[:4]
-    F_1, F_3 = measured_flat(tangent, flat)
-    F_2h, F_4h = STATE_F1[1], STATE_F3[1]
-    feedback = [F_1, F_2h, F_3, F_4h]
+    feedback = _feedback(tangent, flat)
     v_f = -sum(k * f for k, f in zip(K, feedback)) - STATE_F3[2]
+    return v_f, _r_2(flat, variant, v_f, feedback)
+
+
+def _feedback(tangent, flat):
+    """(F_1, F_2^, F_3, F_4^): the flat output's derivatives the law and (37) read."""
+    F_1, F_3 = measured_flat(tangent, flat)
+    return [F_1, STATE_F1[1], F_3, STATE_F3[1]]
+
+
+def _r_2(flat, variant, v_f, feedback):
+    """r_2delta of (41) or (37) for the virtual input ``v_f``."""
     if variant == "printed":
-        r_2 = v_f / flat.b_f
-    else:
-        r_2 = (v_f - sum(a * f for a, f in zip(flat.a, feedback))) / flat.b_f
-    return v_f, r_2
+        return v_f / flat.b_f
+    return (v_f - sum(a * f for a, f in zip(flat.a, feedback))) / flat.b_f
+
+
+def virtual_input(tangent, flat, variant: str, r_2):
+    """The v_f that (41) or (37) turns into ``r_2``: the law's r_2delta solved for its v_f (affine in it).
+
+    The observers' known input v_f of (44) as the flat loop's r_2delta is realized: ``r_2`` the r_2delta
+    the actuators deliver (derive/control/sampled.py, the applied input)."""
+    v = sp.Dummy("v_f", real=True)
+    expr = _r_2(flat, variant, v, _feedback(tangent, flat))
+    slope, offset = sp.diff(expr, v), expr.xreplace({v: 0})
+    if sp.diff(expr, v, 2) != 0 or slope == 0 or slope.has(v):
+        raise AssertionError(f"r_2delta of {variant} is not affine in v_f with a non-zero slope")
+    return (r_2 - offset) / slope
 
 
 def observer(tangent, flat, v_f, measured=None):

@@ -31,7 +31,7 @@ of the alpha set point alpha_d held from the last sample.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import sympy as sp
 
@@ -44,6 +44,9 @@ M_CODE = ["m_e1_alpha", "m_e1_y", "m_F1", "m_F3"]
 #: the known inputs of the ESOs: u_2 of (15), the applied r_1delta of (30), v_f of (44)
 NU = sp.symbols(r"\nu_{u2} \nu_{r1} \nu_{vf}", real=True)
 NU_CODE = ["nu_u_2", "nu_r_1delta", "nu_v_f"]
+#: the input (u_1, u_2) the controller's actuator model says reaches the plant (the applied-input observers)
+U_APPLIED = sp.symbols(r"u_{1\mathrm{a}} u_{2\mathrm{a}}", real=True)
+U_APPLIED_CODE = ["u_1_applied", "u_2_applied"]
 #: the alpha loop's set point alpha_d held from the last sample (for the index of (alpha_d - alpha)^2)
 ALPHA_D_HELD = sp.Symbol(r"\alpha_{d,held}", real=True)
 #: the measured positions (x_v, y_v, alpha, theta): the ADRC laws read these only (Assumption 2)
@@ -72,6 +75,16 @@ class SampledLoop:
         The observers' linear form.
     integrands : sympy.Matrix
         The index integrands of the plant state, the received input (u_1, u_2), t and ALPHA_D_HELD.
+    applied : sympy.Matrix
+        The observers' known inputs nu as the applied input U_APPLIED realizes them (``applied_inputs``);
+        nu itself where U_APPLIED is the command.
+    estimates : list of (int, int)
+        (j, i): observer state i estimates the measured output m_j (C of ``innovations``).
+    L, A_model, B_known : sympy.Matrix
+        The observers split as model and correction, xo' = A_model xo + B_known m + B_nu nu + L (m - C xo):
+        A_o = A_model - L C, B_m = B_known + L (``innovations``).
+    nu_inputs : list of int
+        The input (0: u_1, 1: u_2) each entry of nu reads through ``applied``.
     """
 
     name: str
@@ -85,6 +98,12 @@ class SampledLoop:
     B_m: sp.Matrix
     B_nu: sp.Matrix
     integrands: sp.Matrix
+    applied: sp.Matrix = field(default_factory=lambda: sp.zeros(0, 1))
+    estimates: list = field(default_factory=list)
+    L: sp.Matrix = field(default_factory=lambda: sp.zeros(0, 0))
+    A_model: sp.Matrix = field(default_factory=lambda: sp.zeros(0, 0))
+    B_known: sp.Matrix = field(default_factory=lambda: sp.zeros(0, 0))
+    nu_inputs: list = field(default_factory=list)
 
 
 def _outputs_read(outputs: dict, allowed: set) -> dict:
@@ -97,6 +116,56 @@ def _check_zero(what: str, diff: sp.Matrix) -> None:
     for i, e in enumerate(diff):
         if sp.expand(e) != 0 and sp.simplify(e) != 0:
             raise AssertionError(f"{what}: entry {i} differs by {e}")
+
+
+def innovations(A_o: sp.Matrix, B_m: sp.Matrix, gains) -> tuple:
+    """(estimates, L, A_model, B_known): the observers' correction L (m - C xo) apart from their model.
+
+    Each ESO (15), (30), (44) corrects its chain with l (y - xi_1): the column of the state xi_1 that
+    estimates m_j is -l on the rows the correction reaches, and B_m's column j is l there. So m_j is
+    estimated by the unique state i whose column of A_o is, on its support, minus column j of B_m;
+    L[:, j] = -A_o[:, i] on that support (B_m's other entries of column j are a known input, F_3 of the
+    F_1 chain). Checked: the model A_model = A_o + L C and B_known = B_m - L hold none of the
+    correction's gains (``gains``: the observer gain symbols).
+    """
+    n, n_m = A_o.shape[0], B_m.shape[1]
+    C, L = sp.zeros(n_m, n), sp.zeros(n, n_m)
+    estimates = []
+    for j in range(n_m):
+        found = []
+        for i in range(n):
+            rows = [r for r in range(n) if A_o[r, i] != 0]
+            if rows and all(sp.simplify(A_o[r, i] + B_m[r, j]) == 0 for r in rows):
+                found.append((i, rows))
+        if len(found) != 1:
+            raise AssertionError(f"measured output {j}: {len(found)} observer states correct with it, not one")
+        i, rows = found[0]
+        estimates.append((j, i))
+        C[j, i] = 1
+        for r in rows:
+            L[r, j] = -A_o[r, i]
+    A_model, B_known = sp.expand(A_o + L * C), sp.expand(B_m - L)
+    leaked = (A_model.free_symbols | B_known.free_symbols) & set(gains) & L.free_symbols
+    if leaked:
+        raise AssertionError(f"the observers' model holds correction gains {sorted(map(str, leaked))}")
+    return estimates, L, A_model, B_known
+
+
+def applied_inputs(md, variant: str, commands: dict, outputs: dict) -> sp.Matrix:
+    """The observers' known inputs nu as the applied input (u_1^a, u_2^a) = U_APPLIED realizes them.
+
+    nu = (u_2, r_1delta, v_f): the alpha ESO (15) takes the torque u_2^a itself; the thrust u_1^a along
+    the direction alpha_d of (18) realizes r_1 = u_1^a cos(alpha_d) and r_2 = u_1^a sin(alpha_d), i.e.
+    the commanded (r_1, r_2) of (18) scaled by u_1^a / u_1: the height ESO (30) takes r_1 - g (m_v + m_p),
+    the flat ESO (44) the v_f that (37) or (41) turns into that r_2 (``flat_adrc.virtual_input``). The
+    thrust floor on r_1 is inside r_1 (a limit the controller applies to itself); where U_APPLIED is the
+    command, this is nu.
+    """
+    hover = s.to_model((s.g * (s.m_v + s.m_p)).xreplace(md.fixed))
+    ratio = U_APPLIED[0] / commands["u_1"]
+    r_1 = ratio * (commands["r_1delta"] + hover)
+    v_f = s.to_model(flat_adrc.virtual_input(md.tangent, md.flat, variant, ratio * commands["r_2delta"]))
+    return sp.Matrix([U_APPLIED[1], r_1 - hover, v_f])
 
 
 def adrc(md, loop) -> SampledLoop:
@@ -132,7 +201,47 @@ def adrc(md, loop) -> SampledLoop:
         if sp.Matrix(e).free_symbols - allowed:
             raise AssertionError(f"{loop.name}: {what} of the sampled law reads an unmeasured signal")
     integrands = closed_loop.index_integrands(s.u_1, s.u_2, reference.y_d()[0] - s.y_v, ALPHA_D_HELD)
-    return SampledLoop(loop.name, MEASURED, xo, u, m, nu, _outputs_read(outputs, allowed), A_o, B_m, B_nu, integrands)
+    # the applied input: nu itself at the command, each entry reading one input
+    applied = applied_inputs(md, variant, commands, outputs)
+    at_command = applied.xreplace({U_APPLIED[0]: commands["u_1"], U_APPLIED[1]: commands["u_2"]})
+    _check_zero(f"{loop.name}: the applied input's nu at the command is not nu", at_command - nu)
+    if applied.free_symbols - allowed - set(U_APPLIED):
+        raise AssertionError(f"{loop.name}: the applied input's nu reads an unmeasured signal")
+    reads = applied.jacobian(list(U_APPLIED))
+    nu_inputs = []
+    for r in range(reads.rows):
+        on = [c for c in range(2) if reads[r, c] != 0]
+        if len(on) != 1:
+            raise AssertionError(f"{loop.name}: nu entry {r} reads the inputs {on}, not one")
+        nu_inputs.append(on[0])
+    estimates, L, A_model, B_known = innovations(A_o, B_m, set(loop.k))
+    # a bumpless start sets the estimating states from m, and the current estimator corrects with m:
+    # m may not read the states that estimate it, and the correction's reach into m must end after two passes
+    dm = m.jacobian(xo)
+    if any(dm[j, i] != 0 for j, i in estimates):
+        raise AssertionError(f"{loop.name}: a measured output reads the observer state that estimates it")
+    reach = sp.Matrix(len(xo), len(xo), lambda r, c: int(any(L[r, j] != 0 and dm[j, c] != 0 for j in range(len(M)))))
+    if any(v != 0 for v in reach * reach):
+        raise AssertionError(f"{loop.name}: the correction reaches m through m again: no two-pass current estimator")
+    return SampledLoop(
+        loop.name,
+        MEASURED,
+        xo,
+        u,
+        m,
+        nu,
+        _outputs_read(outputs, allowed),
+        A_o,
+        B_m,
+        B_nu,
+        integrands,
+        applied,
+        estimates,
+        L,
+        A_model,
+        B_known,
+        nu_inputs,
+    )
 
 
 def smc(md, loop) -> SampledLoop:

@@ -295,6 +295,32 @@ def sampled_specs(md, cd) -> list:
         if sl.xo:
             specs.append(
                 F(
+                    f"sampled_applied_{cn}",
+                    f"The known inputs nu of the observers of {name} as an applied input realizes them (the\n"
+                    "applied-input observers): the torque itself, the thrust along alpha_d of (18).",
+                    "derive/control/sampled.py",
+                    law_in + [("u_applied", list(sampled.U_APPLIED), "(u_1, u_2) the actuators deliver")],
+                    [("nu", sl.applied, "known inputs of the observers (u_2, r_1delta, v_f) as applied")],
+                    {**names, **dict(zip(sampled.U_APPLIED, sampled.U_APPLIED_CODE))},
+                )
+            )
+            specs.append(
+                F(
+                    f"observer_model_{cn}",
+                    f"The observers of {name} split as model and correction (the current estimator):\n"
+                    "xo' = A_model xo + B_known m + B_nu nu + L (m - C xo), A_o = A_model - L C, B_m = B_known + L.",
+                    "derive/control/sampled.py",
+                    [pm_in, k_in],
+                    [
+                        ("A_model", sl.A_model, "the observers' model of their chains"),
+                        ("B_known", sl.B_known, "the measured outputs that drive a chain as a known input"),
+                        ("L", sl.L, "the correction gains of the innovations m - C xo"),
+                    ],
+                    names,
+                )
+            )
+            specs.append(
+                F(
                     f"observer_matrices_{cn}",
                     f"The observers (15), (30), (44) of {name} in linear form: xo' = A_o xo + B_m m + B_nu nu.",
                     "derive/control/sampled.py",
@@ -373,11 +399,18 @@ def sampled_entry(cd, law: str) -> dict:
         "nu_names": sampled.NU_CODE if sl.xo else [],
         "output_names": list(sl.outputs),
         "patterns": _discrete_patterns(sl),
+        # the applied-input observers, the bumpless start and the current estimator (sampled.py)
+        "applied_function": f"sampled_applied_{cn}" if sl.xo else None,
+        "observer_model_function": f"observer_model_{cn}" if sl.xo else None,
+        "estimates": [list(e) for e in sl.estimates],
+        "nu_inputs": list(sl.nu_inputs),
     }
 
 
 def _discrete_patterns(sl) -> dict:
     """The structural non-zeros [row, column] of every discretization of the observers (sampled.py).
+
+    ``L`` is the current estimator's discrete correction gain (one column a measured output).
 
     exp(A_o T) and its integrals against B_m, B_nu can be non-zero only where A_o's graph
     reaches: the pattern of (I + |A_o|)^n, times B's. The runtime and the kernels carry
@@ -385,7 +418,7 @@ def _discrete_patterns(sl) -> dict:
     """
     n = len(sl.xo)
     if n == 0:
-        return {"Phi": [], "Gamma_m": [], "Gamma_0": [], "Gamma_1": []}
+        return {"Phi": [], "Gamma_m": [], "Gamma_0": [], "Gamma_1": [], "L": []}
     reach = [[i == j or sl.A_o[i, j] != 0 for j in range(n)] for i in range(n)]
     for _ in range(n):
         reach = [[any(reach[i][l] and reach[l][j] for l in range(n)) for j in range(n)] for i in range(n)]
@@ -396,4 +429,13 @@ def _discrete_patterns(sl) -> dict:
         ]
 
     phi = [[r, c] for r in range(n) for c in range(n) if reach[r][c]]
-    return {"Phi": phi, "Gamma_m": times(sl.B_m), "Gamma_0": times(sl.B_nu), "Gamma_1": times(sl.B_nu)}
+    # the current estimator's discrete gain: the rows that reach the estimating state or that it reaches
+    gain = [[r, j] for r in range(n) for j, i in sorted(sl.estimates, key=lambda e: e[0]) if reach[r][i] or reach[i][r]]
+    gain.sort()
+    return {
+        "Phi": phi,
+        "Gamma_m": times(sl.B_m),
+        "Gamma_0": times(sl.B_nu),
+        "Gamma_1": times(sl.B_nu),
+        "L": gain,
+    }

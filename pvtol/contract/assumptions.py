@@ -228,6 +228,21 @@ RULES = {"+": "> 0", "(0,1)": "in (0, 1)", "any": "finite", ">=0": ">= 0"}
 
 #: How the observers of a sampled controller advance over a period (pvtol/core/implementation.py)
 DISCRETIZATIONS = ("forward-euler", "zoh")
+#: What the observers take as the input the plant receives: the command (the paper) or the controller's
+#: model of the input its actuators deliver
+OBSERVER_INPUTS = ("commanded", "applied")
+#: Where the observers start: at zero (the paper) or, for the states that estimate a measured output, there
+OBSERVER_STARTS = ("zero", "measured")
+#: The discrete observers' form: u_k from the prediction xo_k (the paper's loop sampled) or from xo_k
+#: corrected with the sample's measurement (the current estimator)
+ESTIMATORS = ("predictive", "current")
+#: the design keys that take one of a list of names
+CHOICES = {
+    "discretization": DISCRETIZATIONS,
+    "observer_input": OBSERVER_INPUTS,
+    "observer_start": OBSERVER_STARTS,
+    "estimator": ESTIMATORS,
+}
 
 
 def rule_error(where: str, value: float, rule: str, others=None) -> str | None:
@@ -298,7 +313,7 @@ DESIGN_SCHEMA = {
     },
     "implementation": {
         "sample_period": ">=0",
-        "discretization": "discretization",
+        "discretization": "choice",
         "delay": ">=0",
         "actuator_lag": "vector>=0:2",
         "u1_min": "limit",
@@ -307,6 +322,10 @@ DESIGN_SCHEMA = {
         "rate_max": "vector-limit:2",
         "noise_std": "vector>=0:4",
         "quantization": "vector>=0:4",
+        "observer_input": "choice",
+        "observer_start": "choice",
+        "estimator": "choice",
+        "controller_actuator_lag": "vector>=0:2",
     },
     "simulation": {
         "dt": "+",
@@ -416,11 +435,9 @@ def load_design(path=DEFAULT_DESIGN) -> dict:
                 raise AssumptionsError(f"{path}: key {key!r} missing from [{table}]")
             raw = given[key]
             where = f"[{table}] {key}"
-            if kind == "discretization":
-                if raw not in DISCRETIZATIONS:
-                    raise AssumptionsError(
-                        f"{path}: {where} = {raw!r}; allowed: " + ", ".join(map(repr, DISCRETIZATIONS))
-                    )
+            if kind == "choice":
+                if raw not in CHOICES[key]:
+                    raise AssumptionsError(f"{path}: {where} = {raw!r}; allowed: " + ", ".join(map(repr, CHOICES[key])))
                 out[table][key] = raw
             elif kind == "limit":
                 out[table][key] = _limit(path, where, raw)

@@ -24,7 +24,7 @@ and every chunked function of pvtol/contract/rk4.py (monitored step, trajectory,
 index fold) and every driver of the runtime apply to it unchanged.
 
 The state xa is (plant, observers, actuators, held commands, last observer
-inputs, held signals, index integrals) (``state_names``).
+inputs, the controller's actuator model, held signals, index integrals) (``state_names``).
 """
 
 from __future__ import annotations
@@ -49,7 +49,11 @@ D_ROWS = (
 )
 #: the measured channels, in the order of the noise and quantization entries
 CHANNELS = ("x_v", "y_v", "alpha", "theta")
-#: the implementation's numbers after the discrete observer's entries in q: (name, entries)
+#: the implementation's numbers after the discrete observer's entries in q: (name, entries). The plant's
+#: actuators (inv_tau .. rate_max), the quantization, then the controller's own: whether its observers take
+#: the applied input, start at the measurements, run as the current estimator; its model of the actuators
+#: (the limits it knows, which inputs it models lagged, and per input the lag model's coefficients
+#: MODEL_LAG over one period)
 Q_TAIL = (
     ("inv_tau", 2),
     ("lagged", 2),
@@ -58,17 +62,33 @@ Q_TAIL = (
     ("u2_max", 1),
     ("rate_max", 2),
     ("quantization", 4),
+    ("observer_applied", 1),
+    ("observer_measured_start", 1),
+    ("estimator_current", 1),
+    ("model_u1_min", 1),
+    ("model_u1_max", 1),
+    ("model_u2_max", 1),
+    ("model_lagged", 2),
+    ("model_lag", 12),
 )
+#: the controller's lag model of one input over a period [t_k, t_k + T_s), the command c_{k-1} driving it until
+#: the delay, c_k after: a_{k+1} = phi a_k + g_0 c_k + g_1 c_{k-1}, and its mean output over the period
+#: mean_k = s a_k + s_0 c_k + s_1 c_{k-1} (pvtol.core.implementation.lag_model)
+MODEL_LAG = ("phi", "g_0", "g_1", "s", "s_0", "s_1")
+#: the observers' discrete matrices in q, on the manifest's patterns (L: the current estimator's gain)
+PATTERNS = ("Phi", "Gamma_m", "Gamma_0", "Gamma_1", "L")
+#: the controller's actuator model's state: its lagged output a and the last clipped command c, per input
+MODEL_STATE = ("model_u_1", "model_u_2", "model_c_1_last", "model_c_2_last")
 
 
 def q_layout(observer: dict) -> list:
-    """(name, entries) of q: the discrete observer's matrices on their patterns, then Q_TAIL.
+    """(name, entries) of q: the discrete observer's matrices on their patterns (PATTERNS), then Q_TAIL.
 
     ``observer`` is the manifest's ``sampled`` entry of a controller: its ``patterns`` give the
-    structural non-zeros (row, column) of Phi, Gamma_m, Gamma_0 and Gamma_1 (empty without observer).
+    structural non-zeros (row, column) of Phi, Gamma_m, Gamma_0, Gamma_1 and L (empty without observer).
     """
     pat = observer["patterns"]
-    return [(n, len(pat[n])) for n in ("Phi", "Gamma_m", "Gamma_0", "Gamma_1")] + list(Q_TAIL)
+    return [(n, len(pat[n])) for n in PATTERNS] + list(Q_TAIL)
 
 
 def q_size(observer: dict) -> int:
@@ -86,6 +106,7 @@ def state_names(plant_names, entry: dict) -> list:
         + ["actuator_u_1", "actuator_u_2"]
         + ["u_1_acting", "u_2_acting", "u_1_next", "u_2_next"]
         + [f"{n}_last" for n in nu]
+        + (list(MODEL_STATE) if entry["observer_names"] else [])
         + [f"{n}_held" for n in entry["output_names"]]
     )
 
@@ -119,14 +140,18 @@ def _quantized(z, step):
 class Parts:
     """The generated functions of one sampled loop and their sizes (from the manifest's ``sampled`` entry)."""
 
-    def __init__(self, plant, law, integrands, entry: dict, n_plant: int, n_k: int):
+    def __init__(self, plant, law, integrands, entry: dict, n_plant: int, n_k: int, applied=None):
         self.plant, self.law, self.integrands, self.entry = plant, law, integrands, entry
+        self.applied = applied
         self.n_plant, self.n_k = n_plant, n_k
         self.n_o = len(entry["observer_names"])
         self.n_m, self.n_nu, self.n_y = len(entry["m_names"]), len(entry["nu_names"]), len(entry["output_names"])
+        self.n_a = len(MODEL_STATE) if self.n_o else 0
+        if self.n_o and applied is None:
+            raise ValueError("Parts: a loop with observers needs its applied-input function (sampled_applied_<c>)")
         self.n_z = law.size1_in("z")
         self.n_L = integrands.size1_out("L")
-        self.n_x = self.n_plant + self.n_o + 2 + 4 + self.n_nu + self.n_y
+        self.n_x = self.n_plant + self.n_o + 2 + 4 + self.n_nu + self.n_a + self.n_y
         self.i_alpha_d = entry["output_names"].index("alpha_d")
         self.measured = [list(entry["reads"]).index(c) for c in CHANNELS]
 
@@ -140,28 +165,76 @@ def _stage_rhs(parts: Parts, x, a, u_cmd, alpha_d, tau, d, p, k, inv_tau, lagged
     return ca.vertcat(xdot, adot, L), u_plant
 
 
-def _sample(parts: Parts, x_meas, noise, xo, nu_last, t, pm, k, q, first):
+def _sample(parts: Parts, x_meas, noise, xo, nu_last, model, t, pm, k, q, first):
     """The controller at a sample: measurements with noise and quantization, the law, the discrete observers.
 
-    Returns (u_k, xo_{k+1}, nu_k, y_k). ``x_meas`` holds the plant state entries the law reads
+    Returns (u_k, xo_{k+1}, nu_k, y_k, model_{k+1}). ``x_meas`` holds the plant state entries the law reads
     (``reads``: the positions for ADRC, every state for the sliding mode), ``noise`` the noise
-    of CHANNELS, ``first`` 1 at the first sample (nu_{k-1} := nu_k: there is no earlier one).
+    of CHANNELS, ``model`` the actuator model's state (MODEL_STATE), ``first`` 1 at the first sample
+    (nu_{k-1} := nu_k: there is no earlier one).
+
+    With q's flags (pvtol/core/implementation.py says what each does):
+
+    * ``observer_measured_start``: at the first sample the states that estimate a measured output m_j
+      (the manifest's ``estimates``) start at m_j, the rest as they are (zero);
+    * ``estimator_current``: the law reads xo corrected with this sample, xo + L (m - C xo), m of the
+      corrected xo (two passes: the manifest's structure ends there, derive/control/sampled.py), and
+      the period predicts from it (q's Phi and Gamma_m then of the observers' model, Gamma_m its known
+      inputs); otherwise the law reads xo and the period corrects, Phi xo + Gamma_m m (the predictive form);
+    * ``observer_applied``: the observers take nu as the controller's actuator model says the input
+      reaches the plant (``sampled_applied_<c>`` of the modelled input): the command clipped to the
+      limits it knows, through its lag model where it has one (then the model's mean output over the
+      period, which holds the delay in it), else with the delay split of the discretization.
     """
     z = [x_meas[i] for i in range(parts.n_z)]
     for j, i in enumerate(parts.measured):
         z[i] = _quantized(x_meas[i] + noise[j], q["quantization"][j])
-    u_k, m_k, nu_k, y_k = parts.law(ca.vertcat(*z), xo, t, pm, k)
+    z = ca.vertcat(*z)
     if not parts.n_o:
-        return u_k, xo, nu_k, y_k
-    pat = parts.entry["patterns"]
-    nu_prev = ca.if_else(first, nu_k, nu_last)
+        u_k, _, nu_k, y_k = parts.law(z, xo, t, pm, k)
+        return u_k, xo, nu_k, y_k, model
+    pat, est = parts.entry["patterns"], sorted(parts.entry["estimates"])
+
+    def m_of(x):
+        return parts.law(z, x, t, pm, k)[1]
+
+    def estimated(x):
+        return ca.vertcat(*[x[i] for _, i in est])
+
+    # the bumpless start: the estimating states at the measurements (m does not read them: derive checks)
+    m_0 = m_of(xo)
+    started = ca.vertcat(*[xo[i] for i in range(parts.n_o)])
+    for j, i in est:
+        started[i] = m_0[j]
+    xo = ca.if_else(first * q["observer_measured_start"], started, xo)
+    # the current estimator's correction, in two passes (the outer loops' states, then the alpha loop's)
+    gain = _on_pattern(q["L"], pat["L"], (parts.n_o, parts.n_m))
+    once = xo + ca.mtimes(gain, m_of(xo) - estimated(xo))
+    corrected = xo + ca.mtimes(gain, m_of(once) - estimated(xo))
+    x_used = ca.if_else(q["estimator_current"], corrected, xo)
+    u_k, m_k, nu_cmd, y_k = parts.law(z, x_used, t, pm, k)
+    # the controller's model of its actuators: clipped to the limits it knows, its lag model
+    c_k = ca.vertcat(
+        _sat(u_k[0], q["model_u1_min"], q["model_u1_max"]), _sat(u_k[1], -q["model_u2_max"], q["model_u2_max"])
+    )
+    a = ca.if_else(first, c_k, model[0:2])
+    c_prev = ca.if_else(first, c_k, model[2:4])
+    lag = [q["model_lag"][6 * i : 6 * i + 6] for i in range(2)]
+    mean = ca.vertcat(*[lag[i][3] * a[i] + lag[i][4] * c_k[i] + lag[i][5] * c_prev[i] for i in range(2)])
+    a_next = ca.vertcat(*[lag[i][0] * a[i] + lag[i][1] * c_k[i] + lag[i][2] * c_prev[i] for i in range(2)])
+    u_model = ca.vertcat(*[ca.if_else(q["model_lagged"][i], mean[i], c_k[i]) for i in range(2)])
+    applied = q["observer_applied"]
+    nu_k = ca.if_else(applied, parts.applied(z, x_used, t, pm, k, u_model), nu_cmd)
+    # nu_{k-1} of the delay split; an input through the lag model is the period's mean already
+    whole = [first + applied * q["model_lagged"][i] for i in parts.entry["nu_inputs"]]
+    nu_prev = ca.vertcat(*[ca.if_else(whole[j] > 0, nu_k[j], nu_last[j]) for j in range(parts.n_nu)])
     xo_next = (
-        ca.mtimes(_on_pattern(q["Phi"], pat["Phi"], (parts.n_o, parts.n_o)), xo)
+        ca.mtimes(_on_pattern(q["Phi"], pat["Phi"], (parts.n_o, parts.n_o)), x_used)
         + ca.mtimes(_on_pattern(q["Gamma_m"], pat["Gamma_m"], (parts.n_o, parts.n_m)), m_k)
         + ca.mtimes(_on_pattern(q["Gamma_0"], pat["Gamma_0"], (parts.n_o, parts.n_nu)), nu_k)
         + ca.mtimes(_on_pattern(q["Gamma_1"], pat["Gamma_1"], (parts.n_o, parts.n_nu)), nu_prev)
     )
-    return u_k, xo_next, nu_k, y_k
+    return u_k, xo_next, nu_k, y_k, ca.vertcat(a_next, c_k)
 
 
 def _q_entries(parts: Parts, qv) -> dict:
@@ -173,23 +246,26 @@ def _q_entries(parts: Parts, qv) -> dict:
 def controller_step(parts: Parts, name: str) -> ca.Function:
     """The controller alone at one sample, as the sampled step runs it: the flight code's step.
 
-    ``name(z, noise, xo, nu_last, t, p_model, k, first) -> (u, xo_next, nu, y)``, z the plant
-    state entries the law reads (before noise), k the gains then q. The same expressions as
+    ``name(z, noise, xo, nu_last, model, t, p_model, k, first) -> (u, xo_next, nu, y, model_next)``, z the
+    plant state entries the law reads (before noise), model the actuator model's state (MODEL_STATE; empty
+    without observer), k the gains then q. The same expressions as
     the sampled step's sample, so that code generated from it computes the simulation's bits.
     """
     z = ca.SX.sym("z", parts.n_z)
     noise = ca.SX.sym("noise", len(CHANNELS))
     xo, nu_last = ca.SX.sym("xo", parts.n_o), ca.SX.sym("nu_last", parts.n_nu)
+    model = ca.SX.sym("model", parts.n_a)
     t, first = ca.SX.sym("t"), ca.SX.sym("first")
     pm = ca.SX.sym("p_model", parts.law.size1_in("p_model"))
     kq = ca.SX.sym("k", parts.n_k + sum(n for _, n in q_layout(parts.entry)))
-    out = _sample(parts, z, noise, xo, nu_last, t, pm, kq[: parts.n_k], _q_entries(parts, kq[parts.n_k :]), first)
+    q = _q_entries(parts, kq[parts.n_k :])
+    out = _sample(parts, z, noise, xo, nu_last, model, t, pm, kq[: parts.n_k], q, first)
     return ca.Function(
         name,
-        [z, noise, xo, nu_last, t, pm, kq, first],
+        [z, noise, xo, nu_last, model, t, pm, kq, first],
         list(out),
-        ["z", "noise", "xo", "nu_last", "t", "p_model", "k", "first"],
-        ["u", "xo_next", "nu", "y"],
+        ["z", "noise", "xo", "nu_last", "model", "t", "p_model", "k", "first"],
+        ["u", "xo_next", "nu", "y", "model_next"],
     )
 
 
@@ -205,22 +281,23 @@ def _step_symbols(parts: Parts):
 
 
 def _split_state(parts: Parts, xa):
-    """(x, xo, a, u_act, u_next, nu_last, y_h, L): the parts of the sampled loop's state xa."""
-    return _split(xa, [parts.n_plant, parts.n_o, 2, 2, 2, parts.n_nu, parts.n_y, parts.n_L])
+    """(x, xo, a, u_act, u_next, nu_last, model, y_h, L): the parts of the sampled loop's state xa."""
+    return _split(xa, [parts.n_plant, parts.n_o, 2, 2, 2, parts.n_nu, parts.n_a, parts.n_y, parts.n_L])
 
 
 def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
-    """The rest of one sampled step from the sample's results ``sampled_out`` = (u_k, xo_k, nu_k, y_k).
+    """The rest of one sampled step from the sample's results ``sampled_out`` = (u_k, xo_k, nu_k, y_k, model_k).
 
     The results are taken where the step starts with a sample; then the actuators and the
     plant over one RK4 step. Returns (xa_next, (held signals, u received)).
     """
-    x, xo, a, _, u_next, nu_last, y_h, L = _split_state(parts, xa)
+    x, xo, a, _, u_next, nu_last, model, y_h, L = _split_state(parts, xa)
     sample, switch_after, first = d[7], d[9], d[10]
-    u_k, xo_k, nu_k, y_k = sampled_out
+    u_k, xo_k, nu_k, y_k, model_k = sampled_out
     if parts.n_o:
         xo = ca.if_else(sample, xo_k, xo)
         nu_last = ca.if_else(sample, nu_k, nu_last)
+        model = ca.if_else(sample, model_k, model)
     u_next = ca.if_else(sample, u_k, u_next)
     y_h = ca.if_else(sample, y_k, y_h)
     # without delay the new command acts at once
@@ -253,7 +330,7 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
     k4 = f(s0 + dt * k3, t + dt)[0]
     s1 = s0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     n_p = parts.n_plant
-    nxt = ca.vertcat(s1[:n_p], xo, s1[n_p : n_p + 2], u_act, u_next, nu_last, y_h, s1[n_p + 2 :])
+    nxt = ca.vertcat(s1[:n_p], xo, s1[n_p : n_p + 2], u_act, u_next, nu_last, model, y_h, s1[n_p + 2 :])
     return nxt, ca.vertcat(y_h, u_recv)
 
 
@@ -261,11 +338,11 @@ def _step_exprs(parts: Parts):
     """The symbols of one sampled step and its results: (inputs, xa_next, (held signals, u received))."""
     syms, k, q = _step_symbols(parts)
     xa, t, d, p, pm, _, dt = syms
-    x, xo, _, u_act, u_next, nu_last, _, _ = _split_state(parts, xa)
+    x, xo, _, u_act, u_next, nu_last, model, _, _ = _split_state(parts, xa)
     # the delayed command takes over at the sample that follows it (delay = T_s)
     u_act = ca.if_else(d[8], u_next, u_act)
     # the sample (pvtol's flight code runs the same: controller_step)
-    out = _sample(parts, x, d[3:7], xo, nu_last, t, pm, k, q, d[10])
+    out = _sample(parts, x, d[3:7], xo, nu_last, model, t, pm, k, q, d[10])
     nxt, y = _after_sample(parts, xa, t, d, p, k, q, dt, u_act, out)
     return syms, nxt, y
 
@@ -273,7 +350,7 @@ def _step_exprs(parts: Parts):
 def plant_step(parts: Parts, name: str) -> ca.Function:
     """One sampled step with the sample's results as inputs: the plant side of a software-in-the-loop run.
 
-    ``name(xa, t, d, p, k, dt, u_k, xo_k, nu_k, y_k) -> (xa_next, y)``: the step of ``step`` with
+    ``name(xa, t, d, p, k, dt, u_k, xo_k, nu_k, y_k, model_k) -> (xa_next, y)``: the step of ``step`` with
     the controller's results at the step's sample (``controller_step``: the flight code's) given
     instead of computed, so that [flight code at the samples] + [this at every step] is the
     sampled loop, operation for operation; they are read only where the step has a sample.
@@ -281,20 +358,21 @@ def plant_step(parts: Parts, name: str) -> ca.Function:
     """
     syms, k, q = _step_symbols(parts)
     xa, t, d, p, _, kq, dt = syms
-    _, _, _, u_act, u_next, _, _, _ = _split_state(parts, xa)
+    _, _, _, u_act, u_next, _, _, _, _ = _split_state(parts, xa)
     u_act = ca.if_else(d[8], u_next, u_act)
     ins = (
         ca.SX.sym("u_k", 2),
         ca.SX.sym("xo_k", parts.n_o),
         ca.SX.sym("nu_k", parts.n_nu),
         ca.SX.sym("y_k", parts.n_y),
+        ca.SX.sym("model_k", parts.n_a),
     )
     nxt, y = _after_sample(parts, xa, t, d, p, k, q, dt, u_act, ins)
     return ca.Function(
         name,
         [xa, t, d, p, kq, dt, *ins],
         [nxt, y],
-        ["xa", "t", "d", "p", "k", "dt", "u_k", "xo_k", "nu_k", "y_k"],
+        ["xa", "t", "d", "p", "k", "dt", "u_k", "xo_k", "nu_k", "y_k", "model_k"],
         ["xa_next", "y"],
     )
 

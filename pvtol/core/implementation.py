@@ -36,8 +36,44 @@ actuator_lag : float or (float, float)
     actuator states): a simulation runs lags in the sampled loop only.
 limits : dict
     u1_min, u1_max (N), u2_max (N m, |u_2| <= u2_max), u1_rate, u2_rate (N/s, N m/s:
-    rate limits of a lagged actuator). The controller knows neither the lags nor
-    the limits, as it does not know the true plant.
+    rate limits of a lagged actuator): the plant's actuators. The controller knows
+    them only through its own actuator model (below), as it knows the plant only
+    through p_model.
+
+The controller's own choices, the paper's by default (each needs a sample period):
+
+observer_input : {'commanded', 'applied'}
+    What the observers (15), (30), (44) take as the input the plant receives.
+    'commanded': the command (the paper; the height loop's r_1 after its thrust
+    floor, a limit the controller puts on itself). 'applied': the input its
+    actuator model says reaches the plant (``sampled_applied_<c>`` of
+    derive/control/sampled.py: the torque itself, the thrust along alpha_d): the
+    command clipped to ``controller_limits``, through the lag model
+    ``controller_actuator_lag`` where it has one, delayed by ``delay``. The floor
+    is then one case of one rule: every limit the controller knows acts on what
+    its observers are told.
+controller_limits : dict or None
+    u1_min, u1_max (N), u2_max (N m) of the controller's actuator model; None: the
+    plant's ``limits`` (a controller told its actuators' limits). Only with 'applied'.
+controller_actuator_lag : float or (float, float)
+    The controller's model of the lags tau of (u_1, u_2) (s); 0: none (default).
+    Apart from ``actuator_lag``, as p_model is apart from p: a controller that
+    assumes 20 ms while the motor has 35 ms is (0.02, 0.02) here and 0.035 there.
+    Its model runs exactly over a period (``lag_model``), and the observers take
+    its mean output over the period. Only with 'applied'.
+observer_start : {'zero', 'measured'}
+    'zero': every observer state starts at 0 (the paper). 'measured': the states
+    that estimate a measured output (the manifest's ``estimates``: e_1alpha, e_1y,
+    F_1, F_3) start at the first measurement, the others at 0: a bumpless start.
+estimator : {'predictive', 'current'}
+    'predictive': u_k from xo_k, the observers' prediction, which has not seen
+    y_k (the loop sampled as the paper's continuous ESO runs). 'current': the
+    observers are first corrected with y_k, xo_k + L_d (m_k - C xo_k), u_k is
+    computed from the corrected state, which is then predicted to k + 1 by the
+    observers' model (Franklin, Powell & Workman's current estimator; the discrete
+    LADRC of Miklosovic, Radke & Gao 2006 and Herbst 2013): L_d puts the poles of
+    (I - L_d C) Phi at exp(lambda T_s) of the continuous design's poles lambda
+    ('zoh'), at 1 + lambda T_s ('forward-euler') (``current_gain``).
 
 What can be checked without an RK4 step is checked when the object is made
 (``__post_init__``: a ValueError naming the field, the value and what is allowed);
@@ -63,7 +99,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 
 from ..contract import sampled
-from ..contract.assumptions import DISCRETIZATIONS
+from ..contract.assumptions import DISCRETIZATIONS, ESTIMATORS, OBSERVER_INPUTS, OBSERVER_STARTS
 from ..contract.errors import InputError
 from . import exponential, ziggurat
 from .frozen import FrozenDict
@@ -72,8 +108,29 @@ from .frozen import FrozenDict
 CHANNELS = sampled.CHANNELS
 #: the keys of ``limits``
 LIMIT_KEYS = ("u1_min", "u1_max", "u2_max", "u1_rate", "u2_rate")
+#: the keys of ``controller_limits``: the box the controller's actuator model clips to
+CONTROLLER_LIMIT_KEYS = ("u1_min", "u1_max", "u2_max")
 #: the fields of ``Implementation``: the keywords of its shorthand on every entry point
-KEYWORDS = ("sample_period", "discretization", "delay", "noise", "quantization", "actuator_lag", "limits")
+KEYWORDS = (
+    "sample_period",
+    "discretization",
+    "delay",
+    "noise",
+    "quantization",
+    "actuator_lag",
+    "limits",
+    "observer_input",
+    "observer_start",
+    "estimator",
+    "controller_limits",
+    "controller_actuator_lag",
+)
+#: the controller's choices and their defaults (the paper's): {field: (allowed, default)}
+CHOICES = {
+    "observer_input": (OBSERVER_INPUTS, "commanded"),
+    "observer_start": (OBSERVER_STARTS, "zero"),
+    "estimator": (ESTIMATORS, "predictive"),
+}
 #: the prefix of a noise std axis of a study (sweeps, nonlinear maps): noise_std_<channel>, one of CHANNELS
 NOISE_AXIS = "noise_std_"
 #: the implementation keywords a study can take as axes, each a number (actuator_lag: the lag of both inputs;
@@ -117,13 +174,31 @@ def _channels(name, given) -> FrozenDict:
     return FrozenDict(out)
 
 
-def _lag(value) -> tuple:
+def _lag(value, name="actuator_lag") -> tuple:
     lag = value
     if isinstance(lag, (int, float, np.integer, np.floating)) and not isinstance(lag, bool):
         lag = (lag, lag)
     if not isinstance(lag, (tuple, list)) or len(lag) != 2:
-        raise InputError(f"actuator_lag = {value!r}; allowed: one tau >= 0 (s) for both inputs, or (tau_u1, tau_u2)")
-    return tuple(_number(f"actuator_lag[{i}]", v, low=0) for i, v in enumerate(lag))
+        raise InputError(f"{name} = {value!r}; allowed: one tau >= 0 (s) for both inputs, or (tau_u1, tau_u2)")
+    return tuple(_number(f"{name}[{i}]", v, low=0) for i, v in enumerate(lag))
+
+
+def _controller_limits(given):
+    if given is None:
+        return None
+    if not isinstance(given, dict):
+        raise InputError(
+            f"controller_limits = {given!r}; allowed: a dict of {', '.join(CONTROLLER_LIMIT_KEYS)}, or None "
+            "for the plant's limits"
+        )
+    unknown = [k for k in given if k not in CONTROLLER_LIMIT_KEYS]
+    if unknown:
+        raise InputError(
+            f"controller_limits: unknown key {unknown[0]!r}; allowed: {', '.join(CONTROLLER_LIMIT_KEYS)} (the "
+            "controller's actuator model clips, it does not model rate limits)"
+        )
+    lim = _limits(dict(given))
+    return FrozenDict({k: lim[k] for k in CONTROLLER_LIMIT_KEYS})
 
 
 def _limits(given) -> FrozenDict:
@@ -166,6 +241,16 @@ class Implementation:
         First-order lag tau (s) of (u_1, u_2), one value for both; 0: none.
     limits : dict
         u1_min, u1_max (N), u2_max (N m), u1_rate, u2_rate (N/s, N m/s); inf: none.
+    observer_input : {'commanded', 'applied'}
+        What the observers take as the plant's input.
+    observer_start : {'zero', 'measured'}
+        Where the observers start.
+    estimator : {'predictive', 'current'}
+        The discrete observers' form.
+    controller_limits : dict or None
+        u1_min, u1_max, u2_max of the controller's actuator model; None: the plant's.
+    controller_actuator_lag : float or (float, float)
+        The controller's model of the lags (s); 0: none.
 
     The module docstring says what each does in the loop.
 
@@ -184,6 +269,11 @@ class Implementation:
     quantization: dict = field(default_factory=_zeros)
     actuator_lag: tuple = (0.0, 0.0)
     limits: dict = field(default_factory=_no_limits)
+    observer_input: str = "commanded"
+    observer_start: str = "zero"
+    estimator: str = "predictive"
+    controller_limits: dict | None = None
+    controller_actuator_lag: tuple = (0.0, 0.0)
 
     def __post_init__(self):
         T = self.sample_period
@@ -207,6 +297,18 @@ class Implementation:
                     f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): "
                     "the rate limit acts on the lagged actuator's output"
                 )
+        for name, (allowed, _) in CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise InputError(f"{name} = {getattr(self, name)!r}; allowed: {', '.join(map(repr, allowed))}")
+        model_lim = _controller_limits(self.controller_limits)
+        model_lag = _lag(self.controller_actuator_lag, "controller_actuator_lag")
+        if self.observer_input != "applied":
+            for name, on in (("controller_limits", model_lim is not None), ("controller_actuator_lag", any(model_lag))):
+                if on:
+                    raise InputError(
+                        f"{name} given with observer_input = {self.observer_input!r}: the controller's actuator "
+                        "model acts only on what its observers are told; give observer_input='applied'"
+                    )
         for name, v in (
             ("sample_period", T),
             ("delay", delay),
@@ -214,6 +316,8 @@ class Implementation:
             ("quantization", quant),
             ("actuator_lag", lag),
             ("limits", lim),
+            ("controller_limits", model_lim),
+            ("controller_actuator_lag", model_lag),
         ):
             object.__setattr__(self, name, v)
         if T is None:
@@ -224,6 +328,7 @@ class Implementation:
                     ("noise", self.noisy),
                     ("quantization", self.quantized),
                     ("limits", self.limited),
+                    *((name, getattr(self, name) != default) for name, (_, default) in CHOICES.items()),
                 )
                 if on
             ]
@@ -261,6 +366,18 @@ class Implementation:
         return any(v > 0 for v in self.quantization.values())
 
     @property
+    def model_limits(self) -> dict:
+        """The box of the controller's actuator model: ``controller_limits``, or the plant's u1_min, u1_max, u2_max."""
+        if self.controller_limits is not None:
+            return dict(self.controller_limits)
+        return {k: self.limits[k] for k in CONTROLLER_LIMIT_KEYS}
+
+    @property
+    def paper_controller(self) -> bool:
+        """Whether the controller's choices are the paper's: commanded input, zero start, predictive form."""
+        return all(getattr(self, name) == default for name, (_, default) in CHOICES.items())
+
+    @property
     def nonlinear_only(self) -> bool:
         """Whether it sets noise, quantization or a limit: what the loop linearized at hover does not see."""
         return self.noisy or self.quantized or self.limited
@@ -285,6 +402,14 @@ class Implementation:
             parts.append("noise std " + ", ".join(f"{k}={v:g}" for k, v in self.noise.items() if v > 0))
         if self.quantized:
             parts.append("quantization " + ", ".join(f"{k}={v:g}" for k, v in self.quantization.items() if v > 0))
+        for name, (_, default) in CHOICES.items():
+            if getattr(self, name) != default:
+                parts.append(f"{name} {getattr(self, name)}")
+        if self.controller_limits is not None:
+            finite = {k: v for k, v in self.controller_limits.items() if math.isfinite(v)}
+            parts.append("controller limits " + (", ".join(f"{k}={v:g}" for k, v in finite.items()) or "none"))
+        if any(self.controller_actuator_lag):
+            parts.append("controller lag model " + ", ".join(f"{v:g}" for v in self.controller_actuator_lag) + " s")
         return "; ".join(parts)
 
     def __repr__(self) -> str:
@@ -300,6 +425,11 @@ class Implementation:
             "quantization": dict(self.quantization),
             "actuator_lag": list(self.actuator_lag),
             "limits": dict(self.limits),
+            "observer_input": self.observer_input,
+            "observer_start": self.observer_start,
+            "estimator": self.estimator,
+            "controller_limits": None if self.controller_limits is None else dict(self.controller_limits),
+            "controller_actuator_lag": list(self.controller_actuator_lag),
         }
 
     def replace(self, **keywords) -> Implementation:
@@ -322,12 +452,12 @@ class Implementation:
         for key, v in keywords.items():
             if v is None:
                 continue
-            if key in ("noise", "quantization", "limits"):
+            if key in ("noise", "quantization", "limits", "controller_limits"):
                 if not isinstance(v, dict):
-                    raise InputError(
-                        f"{key} = {v!r}; allowed: a dict of {', '.join(LIMIT_KEYS if key == 'limits' else CHANNELS)}"
-                    )
-                v = {**getattr(self, key), **v}
+                    allowed = {"limits": LIMIT_KEYS, "controller_limits": CONTROLLER_LIMIT_KEYS}.get(key, CHANNELS)
+                    raise InputError(f"{key} = {v!r}; allowed: a dict of {', '.join(allowed)}")
+                # the controller's limits start from the box it knows: its own, else the plant's
+                v = {**(self.model_limits if key == "controller_limits" else getattr(self, key)), **v}
             changes[key] = v
         return dataclasses.replace(self, **changes) if changes else self
 
@@ -392,6 +522,10 @@ def defaults(design: dict) -> dict:
             "u1_rate": d["rate_max"][0],
             "u2_rate": d["rate_max"][1],
         },
+        "observer_input": d["observer_input"],
+        "observer_start": d["observer_start"],
+        "estimator": d["estimator"],
+        "controller_actuator_lag": tuple(d["controller_actuator_lag"]),
     }
 
 
@@ -538,20 +672,99 @@ def observer_matrices(gen, controller: str, pm, k) -> tuple[np.ndarray, np.ndarr
     return A_o, B_m, B_nu
 
 
+def observer_model(gen, controller: str, pm, k) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A_model, B_known, L) of the generated ``observer_model_<c>`` at (p_model, k): the observers as model and
+    correction, A_o = A_model - L C, B_m = B_known + L (derive/control/sampled.py ``innovations``)."""
+    out = gen.load(gen.controller(controller)["sampled"]["observer_model_function"])(p_model=pm, k=k)
+    A_model, B_known, L = (np.array(out[key], dtype=float) for key in ("A_model", "B_known", "L"))
+    return A_model, B_known, L
+
+
+def current_gain(A_o: np.ndarray, Phi: np.ndarray, C: np.ndarray, blocks, T: float, method: str) -> np.ndarray:
+    """L_d of the current estimator (n_o, n_m): each observer block's poles of (I - L_d C) Phi at the continuous
+    design's, exp(lambda T) ('zoh') or 1 + lambda T ('forward-euler'), lambda the eigenvalues of A_o's block.
+
+    ``Phi`` is the period's transition of the observers' model, ``C`` (n_m, n_o) what each measured output's
+    estimate is (the manifest's ``estimates``), ``blocks`` the observers' (``observer_blocks``), each
+    estimating one measured output. The poles are placed in the delta form, the error matrix being
+    I + T (A_delta - (L_d / T) C Phi) with A_delta = (Phi - I) / T and poles (z - 1) / T, which are close to
+    lambda: Ackermann's formula (python-control's ``acker``) on the dual pair is as well conditioned there as
+    for the continuous design, not as for z clustered at 1 (a 6-state block at T_s = 1 ms would lose 15 digits).
+    The poles' polynomial is formed from the block's eigenvalues, exact for repeated ones to rounding.
+    """
+    import control
+
+    n_o, n_m = A_o.shape[0], C.shape[0]
+    gain = np.zeros((n_o, n_m))
+    for members, _ in blocks:
+        rows = members.tolist()
+        mine = [(j, rows.index(i)) for j, i in zip(*np.nonzero(C)) if i in rows]
+        if len(mine) != 1:
+            raise AssertionError(f"observer block {rows} estimates {len(mine)} measured outputs, not one")
+        j, i = mine[0]
+        lam = np.linalg.eigvals(A_o[np.ix_(rows, rows)])
+        delta = np.expm1(lam * T) / T if method == "zoh" else lam.astype(complex)
+        P = Phi[np.ix_(rows, rows)]
+        A_delta = (P - np.eye(len(rows))) / T
+        c = np.zeros((1, len(rows)))
+        c[0, i] = 1.0
+        l_delta = np.asarray(control.acker(A_delta.T, (c @ P).T, delta), dtype=float).reshape(-1)
+        gain[rows, j] = T * l_delta
+    return gain
+
+
+def estimate_matrix(gen, controller: str) -> np.ndarray:
+    """C (n_m, n_o): C[j, i] = 1 where observer state i estimates the measured output m_j (the manifest's
+    ``estimates``, derive/control/sampled.py ``innovations``)."""
+    entry = gen.controller(controller)["sampled"]
+    C = np.zeros((len(entry["m_names"]), len(entry["observer_names"])))
+    for j, i in entry["estimates"]:
+        C[j, i] = 1.0
+    return C
+
+
+def lag_model(tau: float, T: float, delay: float) -> tuple:
+    """MODEL_LAG (pvtol/contract/sampled.py) of the controller's lag model a' = (c - a) / tau over a period:
+    (phi, g_0, g_1) of a_{k+1} and (s, s_0, s_1) of the period's mean output, c_{k-1} acting over [0, delay),
+    c_k after: the exact hold of ``discrete_observer`` on (a, int a) (the mean is int a / T). tau = 0: no model
+    (zeros: the entries are not read)."""
+    if tau == 0:
+        return (0.0,) * 6
+    A = np.array([[-1.0 / tau, 0.0], [1.0, 0.0]])
+    Phi, _, G0, G1 = discrete_observer(A, np.zeros((2, 0)), np.array([[1.0 / tau], [0.0]]), T, delay, "zoh")
+    return (Phi[0, 0], G0[0, 0], G1[0, 0], Phi[1, 0] / T, G0[1, 0] / T, G1[1, 0] / T)
+
+
+def discrete_matrices(gen, controller: str, pm, k, impl: Implementation) -> dict:
+    """The observers' discrete matrices of ``impl`` on one period, by name (pvtol/contract/sampled.py PATTERNS).
+
+    Predictive: Phi, Gamma_m, Gamma_0, Gamma_1 of the observers A_o, B_m, B_nu (``discrete_observer``), L = 0.
+    Current: those of the observers' model A_model, B_known, B_nu, and L the current estimator's gain
+    (``current_gain``)."""
+    A_o, B_m, B_nu = observer_matrices(gen, controller, pm, k)
+    blocks = observer_blocks(gen, controller)
+    T, method = impl.sample_period, impl.discretization
+    if T is None:
+        raise InputError("discrete_matrices: the implementation has no sample period (the continuous loop)")
+    if impl.estimator == "current":
+        A_model, B_known, _ = observer_model(gen, controller, pm, k)
+        mats = discrete_observer(A_model, B_known, B_nu, T, impl.delay, method, blocks)
+        gain = current_gain(A_o, mats[0], estimate_matrix(gen, controller), blocks, T, method)
+    else:
+        mats = discrete_observer(A_o, B_m, B_nu, T, impl.delay, method, blocks)
+        gain = np.zeros(B_m.shape)
+    return dict(zip(sampled.PATTERNS, (*mats, gain)))
+
+
 def q_vector(gen, controller: str, pm, k, impl: Implementation) -> np.ndarray:
     """The implementation's numbers q of the sampled step (pvtol/contract/sampled.py ``q_layout``)."""
     entry = gen.controller(controller)["sampled"]
     pat = entry["patterns"]
     out: list[float] = []
     if pat["Phi"]:
-        mats = discrete_observer(
-            *observer_matrices(gen, controller, pm, k),
-            impl.sample_period,
-            impl.delay,
-            impl.discretization,
-            observer_blocks(gen, controller),
-        )
-        for key, M in zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats):
+        mats = discrete_matrices(gen, controller, pm, k, impl)
+        for key in sampled.PATTERNS:
+            M = mats[key]
             on = np.zeros(M.shape, dtype=bool)
             for r, c in pat[key]:
                 on[r, c] = True
@@ -563,6 +776,18 @@ def q_vector(gen, controller: str, pm, k, impl: Implementation) -> np.ndarray:
     out += [1 / v if v > 0 else 0.0 for v in lag] + [1.0 if v > 0 else 0.0 for v in lag]
     out += [lim["u1_min"], lim["u1_max"], lim["u2_max"], lim["u1_rate"], lim["u2_rate"]]
     out += [impl.quantization[c] for c in CHANNELS]
+    # the controller's own: its choices, the box its actuator model clips to, its lag model
+    out += [
+        float(impl.observer_input == "applied"),
+        float(impl.observer_start == "measured"),
+        float(impl.estimator == "current"),
+    ]
+    box = impl.model_limits
+    out += [box["u1_min"], box["u1_max"], box["u2_max"]]
+    model_lag = impl.controller_actuator_lag
+    out += [1.0 if v > 0 else 0.0 for v in model_lag]
+    for v in model_lag:
+        out += list(lag_model(v, impl.sample_period, impl.delay)) if impl.sample_period else [0.0] * 6
     q = np.array(out, dtype=float)
     if q.size != sampled.q_size(entry):
         raise AssertionError(f"q of {controller} has {q.size} entries, the step reads {sampled.q_size(entry)}")

@@ -90,7 +90,24 @@ MATH_FUNCTIONS = (
     "hypot",
 )
 #: the rows of the implementation vector q the controller reads (the actuator entries are the plant's)
-CONTROLLER_Q = ("Phi", "Gamma_m", "Gamma_0", "Gamma_1", "quantization")
+CONTROLLER_Q = (
+    "Phi",
+    "Gamma_m",
+    "Gamma_0",
+    "Gamma_1",
+    "L",
+    "quantization",
+    "observer_applied",
+    "observer_measured_start",
+    "estimator_current",
+    "model_u1_min",
+    "model_u1_max",
+    "model_u2_max",
+    "model_lagged",
+    "model_lag",
+)
+#: the controller's rows of q that init writes from the parameter struct, contiguous in this order
+CHOICE_Q = CONTROLLER_Q[6:]
 #: the build flags the library is verified with (tests/test_flight_code.py)
 WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wshadow")
 #: no FMA contraction: each operation rounds as in the simulation
@@ -134,9 +151,12 @@ def exportable(gen, controller: str):
     return None
 
 
-def _literal(value: float, real: str) -> str:
-    """A C literal that reads back as exactly ``value`` (rounded to float in single precision)."""
+def _literal(value: float, real: str, allow_inf: bool = False) -> str:
+    """A C literal that reads back as exactly ``value`` (rounded to float in single precision); with
+    ``allow_inf`` an infinity is math.h's INFINITY (a limit that is none)."""
     v = float(np.float32(value)) if real == "float" else float(value)
+    if allow_inf and math.isinf(v):
+        return "INFINITY" if v > 0 else "-INFINITY"
     if not math.isfinite(v):
         raise InputError(f"cannot write {value!r} as a C literal of the exported defaults: not finite")
     text = repr(v)
@@ -196,11 +216,27 @@ def _helper_code(helpers, real: str, prefix: str) -> str:
     return "\n".join(out)
 
 
+def _current_matrices(gen, entry) -> ca.Function:
+    """(p_model, k) -> (A_model, B_known, B_nu): what the current estimator discretizes (the observers' model,
+    pvtol.core.implementation.discrete_matrices), in the form of ``observer_matrices_<c>``."""
+    om, model = gen.load(entry["observer_matrices_function"]), gen.load(entry["observer_model_function"])
+    pm, k = ca.SX.sym("p_model", om.size1_in(0)), ca.SX.sym("k", om.size1_in(1))
+    mats, split = om(p_model=pm, k=k), model(p_model=pm, k=k)
+    return ca.Function(
+        om.name() + "_current",
+        [pm, k],
+        [split["A_model"], split["B_known"], mats["B_nu"]],
+        ["p_model", "k"],
+        ["A_o", "B_m", "B_nu"],
+    )
+
+
 def _observer_entries(om: ca.Function, pat: dict, prefix: str) -> ca.Function:
     """(p_model, k) -> the entries of A_o, B_m, B_nu on the patterns of Phi, Gamma_m, Gamma_0, Gamma_1.
 
     One output row of kq's order per pattern entry (the same expressions as ``om``'s, so the same
     bits), so that init writes them into the coefficients in place: no dense temporaries on its stack.
+    With the current estimator ``om`` gives the observers' model instead (``_current_matrices``).
     """
     args = [ca.SX.sym(om.name_in(i), om.sparsity_in(i)) for i in range(om.n_in())]
     A, Bm, Bnu = om(*args)
@@ -376,7 +412,11 @@ def export(
     has_obs = parts.n_o > 0
     om_body, om_math, om_helpers, entries = ("", set(), [], None)
     if has_obs:
-        om = gen.load(entry["observer_matrices_function"])
+        om = (
+            _current_matrices(gen, entry)
+            if impl.estimator == "current"
+            else gen.load(entry["observer_matrices_function"])
+        )
         shapes = [om.size_out(i) for i in range(om.n_out())]
         if shapes != [(parts.n_o, parts.n_o), (parts.n_o, parts.n_m), (parts.n_o, parts.n_nu)] or any(
             om.sparsity_out(i).nnz() != r * c for i, (r, c) in enumerate(shapes)
@@ -411,6 +451,21 @@ def export(
             "the discrete observer's rows of q are not contiguous (Phi, Gamma_m, Gamma_0, "
             "Gamma_1), or the observer matrices read more than the gains: init writes them in place"
         )
+    sizes = dict(sampled.q_layout(entry))
+    if [offsets[n] for n in CHOICE_Q] != list(
+        offsets[CHOICE_Q[0]] + np.cumsum([0] + [sizes[n] for n in CHOICE_Q[:-1]])
+    ):
+        raise AssertionError(f"the controller's rows of q {CHOICE_Q} are not contiguous: init writes them in order")
+    # the controller's own numbers: its actuator model and the current estimator's gain, as the simulation's q
+    box = impl.model_limits
+    model_lag = [
+        list(implementation_model.lag_model(v, impl.sample_period, impl.delay)) for v in impl.controller_actuator_lag
+    ]
+    n_l = len(entry["patterns"]["L"])
+    gain_l = [0.0] * n_l
+    if has_obs and impl.estimator == "current":
+        L = implementation_model.discrete_matrices(gen, controller, pm, k, impl)["L"]
+        gain_l = [float(L[r, c]) for r, c in entry["patterns"]["L"]]
 
     blocks = [rows.tolist() for rows, _ in implementation_model.observer_blocks(gen, controller)] if has_obs else [[0]]
     starts = np.cumsum([0] + [len(b) for b in blocks]).tolist()
@@ -424,6 +479,18 @@ def export(
         "sample_period": impl.sample_period,
         "delay": impl.delay,
         "quantization": [impl.quantization[c] for c in implementation_model.CHANNELS],
+        "observer_applied": int(impl.observer_input == "applied"),
+        "observer_measured_start": int(impl.observer_start == "measured"),
+        "model_limits": [box[key] for key in implementation_model.CONTROLLER_LIMIT_KEYS],
+        "model_lagged": [int(v > 0) for v in impl.controller_actuator_lag],
+        "model_lag": model_lag[0] + model_lag[1],
+        "current_gain": gain_l,
+        # what a replay needs to rebuild the controller's Implementation (pvtol.sil)
+        "discretization": impl.discretization,
+        "observer_input": impl.observer_input,
+        "observer_start": impl.observer_start,
+        "estimator": impl.estimator,
+        "controller_actuator_lag": list(impl.controller_actuator_lag),
     }
     macros = "\n".join(
         [f"#define {U}K_{n.upper()} {i}" for i, n in enumerate(info["gain_names"])]
@@ -435,7 +502,13 @@ def export(
     # each template's values, every one of them used (CTemplate.fill): those of all three, of the header and the
     # source both, of the header, of the source
     names = dict(P=P, U=U, c=cn, controller=controller)
-    both = dict(casadi=ca.__version__, n_o=parts.n_o, n_o_arr=max(parts.n_o, 1), n_nu_arr=max(parts.n_nu, 1))
+    both = dict(
+        casadi=ca.__version__,
+        n_o=parts.n_o,
+        n_o_arr=max(parts.n_o, 1),
+        n_nu_arr=max(parts.n_nu, 1),
+        n_a_arr=max(parts.n_a, 1),
+    )
     header = dict(
         real=real,
         precision=precision,
@@ -445,6 +518,10 @@ def export(
         n_z=parts.n_z,
         n_y=parts.n_y,
         n_nu=parts.n_nu,
+        n_a=parts.n_a,
+        n_l=n_l,
+        n_l_arr=max(n_l, 1),
+        current=int(impl.estimator == "current"),
         n_kq=n_kq,
         discretization=impl.discretization,
         math_list=", ".join(math_used) or "none",
@@ -469,6 +546,14 @@ def export(
         d_T=_literal(impl.sample_period, real),
         d_delay=_literal(impl.delay, real),
         d_quant=_array(defaults["quantization"], real),
+        d_applied=str(defaults["observer_applied"]),
+        d_start=str(defaults["observer_measured_start"]),
+        d_mlim="{" + ", ".join(_literal(v, real, allow_inf=True) for v in defaults["model_limits"]) + "}",
+        d_mlagged="{" + ", ".join(map(str, defaults["model_lagged"])) + "}",
+        d_mlag=_array(defaults["model_lag"], real),
+        d_gain=_array(gain_l or [0.0], real),
+        off_choices=offsets[CHOICE_Q[0]],
+        off_gain=offsets["L"],
         n_phi=len(pat["Phi"]),
         n_gm=len(pat["Gamma_m"]),
         n_g0=len(pat["Gamma_0"]),
@@ -504,6 +589,7 @@ def export(
         "precision": precision,
         "real": real,
         "discretization": impl.discretization,
+        "estimator": impl.estimator,
         "defaults": defaults,
         "gain_names": list(info["gain_names"]),
         "model_parameter_names": pm_names,
@@ -518,6 +604,8 @@ def export(
             "y": parts.n_y,
             "xo": parts.n_o,
             "nu": parts.n_nu,
+            "model": parts.n_a,
+            "L": n_l,
             "kq": n_kq,
         },
         "q_layout": [[n, c] for n, c in sampled.q_layout(entry)],
@@ -531,6 +619,25 @@ def export(
     files["meta"].write_text(json.dumps(meta, indent=1) + "\n")
     files["interface"].write_text(_interface(meta, impl, entry, q_names))
     return Export(out, files, meta)
+
+
+def build_library(directory, meta: dict, out_dir) -> Path:
+    """The shared library of the export in ``directory`` (its ``meta``, pvtol_<c>.json), compiled into
+    ``out_dir`` with the documented flags (WARNING_FLAGS, MATH_FLAGS, -O2): what a software-in-the-loop
+    run loads (pvtol.sil). Raises CompilerUnavailable without a C compiler or where the build fails."""
+    import subprocess
+
+    from .toolchain import CompilerUnavailable, compiler
+
+    src = Path(directory) / f"pvtol_{meta['c_name']}.c"
+    if not src.is_file():
+        raise InputError(f"{directory}: no {src.name} (the export's source); export again with pvtol export")
+    lib = Path(out_dir) / f"libpvtol_{meta['c_name']}.so"
+    cmd = [compiler(), *WARNING_FLAGS, *MATH_FLAGS, "-O2", "-shared", "-fPIC", str(src), "-o", str(lib), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise CompilerUnavailable(f"building {src} failed: {proc.stderr.strip()[:500]}")
+    return lib
 
 
 def _unit(name: str) -> str:

@@ -94,4 +94,5 @@ def sampled_parts(gen, controller) -> sampled.Parts:
         entry,
         n_plant,
         len(info["gain_names"]),
+        gen.load(entry["applied_function"]) if entry["applied_function"] else None,
     )

@@ -120,9 +120,11 @@ def linearizable(gen, controller) -> None:
 def jacobians(gen, controller) -> ca.Function:
     """The loop's Jacobians at a state, by AD of the generated plant_ode, sampled_law_<c>, observer_matrices_<c>.
 
-    ``f(x, params) -> (A_x, B_u, G_ux, G_uo, G_mx, G_mo, G_nx, G_no, A_o, B_m, B_nu)``, x the continuous
-    closed loop's state (plant, observers), params = (p, p_model, k) as pvtol.studies.equilibrium builds
-    them (the reference amplitude 0), the law at t = 0 without wind.
+    ``f(x, params) -> (A_x, B_u, G_ux, G_uo, G_mx, G_mo, G_nx, G_no, A_o, B_m, B_nu, G_ax, G_ao, G_au,
+    A_model, B_known, C, nu_inputs)``, x the continuous closed loop's state (plant, observers), params = (p, p_model, k)
+    as pvtol.studies.equilibrium builds them (the reference amplitude 0), the law at t = 0 without wind.
+    G_a* are the applied input's nu (``sampled_applied_<c>``) in x, xo and the applied input, at the
+    command; A_model, B_known and C the observers' model and what each estimates (the current estimator).
     """
     linearizable(gen, controller)
     info = gen.controller(controller)
@@ -146,12 +148,20 @@ def jacobians(gen, controller) -> ca.Function:
     B_u = ca.substitute(ca.jacobian(fu, uu), uu, u)
     A_x = ca.substitute(ca.jacobian(fu, xp), uu, u)
     mats = obs(p_model=pm, k=k)
+    # the applied input's nu (sampled_applied_<c>) at the command: the lag model's channel into the observers
+    ua = ca.SX.sym("u_applied", 2)
+    nu_a = gen.load(entry["applied_function"])(z=z, xo=xo, t=0, p_model=pm, k=k, u_applied=ua)["nu"]
+    model = gen.load(entry["observer_model_function"])(p_model=pm, k=k)
+    C = implementation.estimate_matrix(gen, controller)
     outs = (
         [A_x, B_u]
         + [ca.jacobian(v, w) for v in (u, m, nu) for w in (xp, xo)]
         + [mats["A_o"], mats["B_m"], mats["B_nu"]]
+        + [ca.substitute(ca.jacobian(nu_a, w), ua, u) for w in (xp, xo, ua)]
+        + [model["A_model"], model["B_known"], ca.DM(C), ca.DM(entry["nu_inputs"])]
     )
     names_out = ["A_x", "B_u", "G_ux", "G_uo", "G_mx", "G_mo", "G_nx", "G_no", "A_o", "B_m", "B_nu"]
+    names_out += ["G_ax", "G_ao", "G_au", "A_model", "B_known", "C", "nu_inputs"]
     return ca.Function(
         f"sampled_jacobians_{controller.replace('-', '_')}",
         [x, ca.vertcat(p, pm, k)],
@@ -212,11 +222,15 @@ def _unique(*arrays) -> tuple:
 
 def _discrete_matrices(J: dict, impls, lags, blocks) -> np.ndarray:
     """M of s_{k+1} = M s_k at m points of one structure (see the module docstring): J the ``jacobians``
-    outputs there (m, rows, cols), ``impls`` theirs (one lag pattern, all with or all without delay),
-    ``blocks`` the observers' (``implementation.observer_blocks``).
+    outputs there (m, rows, cols), ``impls`` theirs (one ``_structure``), ``blocks`` the observers'
+    (``implementation.observer_blocks``).
 
-    The plant's and the observers' discretizations are ``implementation.discrete_observer`` on the stacks,
-    once per distinct system (a sample_period axis holds the plant's for every gain).
+    s = (w, xo, [nu_{k-1}, u_{k-1} with a delay], [a: the controller's lag model, inputs it models lagged]).
+    The law reads x_hat = P xo + Q x: xo itself (predictive), or xo corrected with the sample,
+    x_hat = xo + L_d (m(x_hat) - C xo) solved for x_hat (current; ``implementation.current_gain``). The
+    observers take nu of the law, or with the applied input through the lag model the applied nu of the
+    model's mean output (limits inactive at hover: clipping is the identity there). The plant's and the
+    observers' discretizations are ``implementation.discrete_observer`` on the stacks, once per distinct system.
     """
     A_w, B_w = _plant_blocks(J["A_x"], J["B_u"], lags)
     m, n_p, n_w, n_o = A_w.shape[0], J["A_x"].shape[1], A_w.shape[1], J["A_o"].shape[1]
@@ -230,7 +244,8 @@ def _discrete_matrices(J: dict, impls, lags, blocks) -> np.ndarray:
     )
     E, G0w, G1w = (plant[i][inv] for i in (0, 2, 3))
     method = impls[0].discretization
-    A, B_m, B_nu = J["A_o"], J["B_m"], J["B_nu"]
+    current = impls[0].estimator == "current"
+    A, B_m, B_nu = (J["A_model"], J["B_known"], J["B_nu"]) if current else (J["A_o"], J["B_m"], J["B_nu"])
     if method == "forward-euler":  # elementwise: cheaper than finding the distinct ones
         Phi, Gm, G0, G1 = implementation.discrete_observer(A, B_m, B_nu, T, delay, method)
     else:
@@ -239,26 +254,84 @@ def _discrete_matrices(J: dict, impls, lags, blocks) -> np.ndarray:
             A[first], B_m[first], B_nu[first], T[first], delay[first], method, blocks
         )
         Phi, Gm, G0, G1 = (o[inv] for o in obs)
+    eye_o = np.broadcast_to(np.eye(n_o), (m, n_o, n_o))
+    if current:
+        if not blocks:
+            raise InputError(
+                "estimator = 'current': the analysis places the current estimator's poles block by block; give "
+                "the observers' blocks (pvtol.core.implementation.observer_blocks(gen, controller))"
+            )
+        Lg = np.stack(
+            [implementation.current_gain(J["A_o"][j], Phi[j], J["C"][j], blocks, T[j], method) for j in range(m)]
+        )
+        R = np.linalg.inv(eye_o - Lg @ J["G_mo"])
+        P, Q = R @ (eye_o - Lg @ J["C"]), R @ Lg @ J["G_mx"]
+    else:
+        P, Q = eye_o, np.zeros((m, n_o, n_p))
     late = impls[0].delay > 0
-    n = n_w + n_o + (n_nu + 2 if late else 0)
+    model_lag = [i for i in range(2) if impls[0].controller_actuator_lag[i] > 0]
+    modelled = impls[0].observer_input == "applied" and bool(model_lag)
+    i_o = n_w
+    i_nu, i_u = n_w + n_o, n_w + n_o + n_nu
+    i_a = n_w + n_o + (n_nu + 2 if late else 0)
+    n = i_a + (len(model_lag) if modelled else 0)
+    # the law's reads as rows over s: x = w[:n_p], x_hat = P xo + Q x
+    X = np.zeros((m, n_p, n))
+    X[:, :, :n_p] = np.eye(n_p)
+    Xh = np.zeros((m, n_o, n))
+    Xh[:, :, :n_p] = Q
+    Xh[:, :, i_o : i_o + n_o] = P
+    U = J["G_ux"] @ X + J["G_uo"] @ Xh
+    Mk = J["G_mx"] @ X + J["G_mo"] @ Xh
+    U_prev = np.zeros((m, 2, n))
+    if late:
+        U_prev[:, :, i_u : i_u + 2] = np.eye(2)
+    if modelled:
+        coeffs = [
+            np.array([implementation.lag_model(s.controller_actuator_lag[i], s.sample_period, s.delay) for s in impls])
+            for i in range(2)
+        ]
+        Ua = U.copy()  # the applied input the model says: its mean output where it models a lag
+        Anext = np.zeros((m, len(model_lag), n))
+        for r, i in enumerate(model_lag):
+            phi, g0, g1, s_a, s0, s1 = (coeffs[i][:, c][:, None] for c in range(6))
+            a_row = np.zeros((m, n))
+            a_row[:, i_a + r] = 1.0
+            Ua[:, i] = s_a * a_row + s0 * U[:, i] + s1 * U_prev[:, i]
+            Anext[:, r] = phi * a_row + g0 * U[:, i] + g1 * U_prev[:, i]
+        Nu = J["G_ax"] @ X + J["G_ao"] @ Xh + J["G_au"] @ Ua
+    else:
+        Nu = J["G_nx"] @ X + J["G_no"] @ Xh
+    # nu_{k-1}: the state with a delay, nu_k where the lag model holds the delay (or without a delay: G1 = 0)
+    Nu_prev = np.zeros((m, n_nu, n))
+    if late:
+        Nu_prev[:, :, i_nu:i_u] = np.eye(n_nu)
+    if modelled:
+        for j, i in enumerate(np.asarray(J["nu_inputs"][0]).reshape(-1).astype(int).tolist()):
+            if i in model_lag:
+                Nu_prev[:, j] = Nu[:, j]
     M = np.zeros((m, n, n))
     M[:, :n_w, :n_w] = E
-    M[:, :n_w, :n_p] += G0w @ J["G_ux"]
-    M[:, :n_w, n_w : n_w + n_o] = G0w @ J["G_uo"]
-    M[:, n_w : n_w + n_o, :n_p] = Gm @ J["G_mx"] + G0 @ J["G_nx"]
-    M[:, n_w : n_w + n_o, n_w : n_w + n_o] = Phi + Gm @ J["G_mo"] + G0 @ J["G_no"]
+    M[:, :n_w] += G0w @ U + G1w @ U_prev
+    M[:, i_o : i_o + n_o] = Phi @ Xh + Gm @ Mk + G0 @ Nu + G1 @ Nu_prev
     if late:
-        i_nu, i_u = n_w + n_o, n_w + n_o + n_nu
-        M[:, n_w : n_w + n_o, i_nu:i_u] = G1
-        M[:, :n_w, i_u:] = G1w
-        M[:, i_nu:i_u, :n_p], M[:, i_nu:i_u, n_w : n_w + n_o] = J["G_nx"], J["G_no"]
-        M[:, i_u:, :n_p], M[:, i_u:, n_w : n_w + n_o] = J["G_ux"], J["G_uo"]
+        M[:, i_nu:i_u] = Nu
+        M[:, i_u : i_u + 2] = U
+    if modelled:
+        M[:, i_a:] = Anext
     return M
 
 
 def _structure(impl: Implementation) -> tuple:
-    """What fixes the shape of a point's matrix: sampled or not, the lagged channels, a delay or none."""
-    return impl.sample_period is None, impl.lagged, impl.sample_period is not None and impl.delay > 0
+    """What fixes the shape of a point's matrix: sampled or not, the lagged channels, a delay or none, the
+    estimator, and the inputs the controller's actuator model lags."""
+    return (
+        impl.sample_period is None,
+        impl.lagged,
+        impl.sample_period is not None and impl.delay > 0,
+        impl.estimator,
+        impl.observer_input == "applied" and tuple(v > 0 for v in impl.controller_actuator_lag),
+    )
 
 
 def point_matrices(J: dict, impls, blocks=None) -> np.ndarray:

@@ -22,11 +22,11 @@ import warnings
 from ...contract.errors import InputError
 from ...core.generated import GeneratedMismatchError
 from ...engines.toolchain import CompilerUnavailable
-from . import analyze, convergence, export, maps, margins, montecarlo, simulate, sweep, tune, vehicle
+from . import analyze, convergence, export, maps, margins, montecarlo, sil, simulate, sweep, tune, vehicle
 from . import options as opt
 
 #: the command modules, in the order of `pvtol --help`
-COMMANDS = (simulate, analyze, margins, montecarlo, maps, convergence, tune, sweep, export, vehicle)
+COMMANDS = (simulate, analyze, margins, montecarlo, maps, convergence, tune, sweep, export, sil, vehicle)
 
 
 def _version() -> str:

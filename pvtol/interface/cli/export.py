@@ -25,11 +25,22 @@ def register(sub, names) -> None:
     opt.add_progress(x, "none")
     opt.add_implementation(
         x,
-        keys=("sample_period", "discretization", "delay", "quantization"),
+        keys=(
+            "sample_period",
+            "discretization",
+            "delay",
+            "quantization",
+            "observer_input",
+            "observer_start",
+            "estimator",
+            "controller_limits",
+            "controller_actuator_lag",
+        ),
         period_required=True,
         period_help="the sample period (s) of the defaults: any T_s > 0 (a simulation that "
         "replays the library needs an RK4 step dividing it); overridable at init",
-        note="The noise, lags and limits are the plant's, not the controller's: the library holds none of them.",
+        note="The noise, lags and limits are the plant's, not the controller's: the library holds none of them; "
+        "its own model of the actuators is --controller-limit and --controller-lag.",
     )
     x.set_defaults(func=run)
 

@@ -33,6 +33,11 @@ FLAGS = {
     "quantization": "--quantization",
     "actuator_lag": "--actuator-lag",
     "limits": "--limit",
+    "observer_input": "--observer-input",
+    "observer_start": "--observer-start",
+    "estimator": "--estimator",
+    "controller_limits": "--controller-limit",
+    "controller_actuator_lag": "--controller-lag",
 }
 #: the implementation model's flags (pvtol.core.implementation.KEYWORDS)
 IMPLEMENTATION_FLAGS = {k: FLAGS[k] for k in implementation_model.KEYWORDS}
@@ -239,6 +244,49 @@ def add_implementation(parser, keys=implementation_model.KEYWORDS, period_requir
             help="an actuator limit ("
             + ", ".join(implementation_model.LIMIT_KEYS)
             + "; N, N m, N/s, N m/s; the rate limits need a lag); repeatable",
+        )
+    for key, what in (
+        (
+            "observer_input",
+            "what the observers take as the plant's input: commanded (the paper) or applied (the "
+            "command as the controller's actuator model says it arrives: clipped to the limits it knows, through its "
+            "lag model)",
+        ),
+        (
+            "observer_start",
+            "zero (the paper) or measured: the observer states that estimate a measured output start "
+            "at the first measurement (a bumpless start)",
+        ),
+        (
+            "estimator",
+            "predictive (the paper's loop sampled: u_k from the observers' prediction) or current (u_k "
+            "from the observers corrected with the sample's measurement)",
+        ),
+    ):
+        if key in keys:
+            g.add_argument(FLAGS[key], dest=key, choices=implementation_model.CHOICES[key][0], default=None, help=what)
+    if "controller_limits" in keys:
+        g.add_argument(
+            "--controller-limit",
+            dest="controller_limits",
+            action=values.NamedValues,
+            names=implementation_model.CONTROLLER_LIMIT_KEYS,
+            value=values.number("a number (inf: no limit)", allow_inf=True),
+            default=None,
+            metavar="NAME=VALUE",
+            help="a limit of the controller's actuator model ("
+            + ", ".join(implementation_model.CONTROLLER_LIMIT_KEYS)
+            + "; default the --limit ones); repeatable; needs --observer-input applied",
+        )
+    if "controller_actuator_lag" in keys:
+        g.add_argument(
+            "--controller-lag",
+            dest="controller_actuator_lag",
+            type=values.lag,
+            default=None,
+            metavar="TAU[,TAU_U2]",
+            help="the controller's model of the actuators' lag (s), apart from --actuator-lag; needs "
+            "--observer-input applied",
         )
     parser.set_defaults(implementation_keys=tuple(keys), options_parser=parser)
 

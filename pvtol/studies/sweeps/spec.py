@@ -506,22 +506,25 @@ def _implementation_table(table) -> dict:
     out = {}
     for key, value in table.items():
         where = f"implementation.{key}"
-        if key == "discretization":
+        names = {"discretization": implementation.DISCRETIZATIONS} | {
+            name: allowed for name, (allowed, _) in implementation.CHOICES.items()
+        }
+        if key in names:
             if not isinstance(value, str):
-                raise SpecError(
-                    f"{where} = {value!r}: expected a name, one of "
-                    f"{', '.join(map(repr, implementation.DISCRETIZATIONS))}"
-                )
+                raise SpecError(f"{where} = {value!r}: expected a name, one of {', '.join(map(repr, names[key]))}")
             out[key] = value
-        elif key in ("noise", "quantization", "limits"):
+        elif key in ("noise", "quantization", "limits", "controller_limits"):
             if not isinstance(value, dict):
-                allowed = implementation.LIMIT_KEYS if key == "limits" else implementation.CHANNELS
+                allowed = {
+                    "limits": implementation.LIMIT_KEYS,
+                    "controller_limits": implementation.CONTROLLER_LIMIT_KEYS,
+                }.get(key, implementation.CHANNELS)
                 raise SpecError(f"{where} = {value!r}: expected a table of {', '.join(allowed)}")
             out[key] = {
                 name: _number(f"{where}.{name}", v) if not (isinstance(v, float) and _math.isinf(v)) else v
                 for name, v in value.items()
             }
-        elif key == "actuator_lag" and isinstance(value, (list, tuple)):
+        elif key in ("actuator_lag", "controller_actuator_lag") and isinstance(value, (list, tuple)):
             if len(value) != 2:
                 raise SpecError(f"{where} = {value!r}: expected one tau (s) for both inputs, or [tau_u1, tau_u2]")
             out[key] = tuple(_number(f"{where}[{i}]", v) for i, v in enumerate(value))

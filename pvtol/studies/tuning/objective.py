@@ -37,7 +37,7 @@ from concurrent.futures import ThreadPoolExecutor
 import casadi as ca
 import numpy as np
 
-from ...contract import rk4
+from ...contract import rk4, sampled
 from ...contract.errors import InputError
 from ...core import implementation
 from ...core.controllers import SAMPLED, tag
@@ -97,6 +97,12 @@ def check_differentiable(impl) -> None:
             "discrete observer of 'forward-euler' only (the zero-order hold's matrix exponential "
             "is not built symbolically); allowed under tune: 'forward-euler'"
         )
+    if impl is not None and impl.estimator != "predictive":
+        raise InputError(
+            f"estimator = {impl.estimator!r}: the tuning gradient differentiates the predictive observers only "
+            "(the current estimator's gain is placed numerically, by Ackermann's formula, not built "
+            "symbolically); allowed under tune: 'predictive'"
+        )
 
 
 def sampled_q(gen, controller, pm, k, impl, tail):
@@ -114,13 +120,14 @@ def sampled_q(gen, controller, pm, k, impl, tail):
         )
         for key, M in zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats):
             parts += [M[r, c] for r, c in pat[key]]
+        parts += [ca.DM.zeros(len(pat["L"]))]  # the predictive form: no current-estimator gain
     return ca.vertcat(*parts, ca.DM(np.asarray(tail, dtype=float)))
 
 
 def q_tail(gen, controller, pm, k, impl) -> np.ndarray:
     """The entries of ``implementation.q_vector`` after the discrete observer's (they do not depend on k)."""
     pat = gen.controller(controller)["sampled"]["patterns"]
-    n_obs = sum(len(pat[key]) for key in ("Phi", "Gamma_m", "Gamma_0", "Gamma_1"))
+    n_obs = sum(len(pat[key]) for key in sampled.PATTERNS)
     return implementation.q_vector(gen, controller, pm, k, impl)[n_obs:]
 
 

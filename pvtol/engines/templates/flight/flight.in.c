@@ -12,12 +12,18 @@ const ${P}params ${P}default_params = {
   ${d_pm},
   ${d_T},
   ${d_delay},
-  ${d_quant}
+  ${d_quant},
+  ${d_applied},
+  ${d_start},
+  ${d_mlim},
+  ${d_mlagged},
+  ${d_mlag},
+  ${d_gain}
 };
 
 ${helpers}
 
-/* controller_step: (z, noise, xo, nu_last, t, p_model, k, first) -> (u, xo_next, nu, y) */
+/* controller_step: (z, noise, xo, nu_last, model, t, p_model, k, first) -> (u, xo_next, nu, y, model_next) */
 static void ${P}law(const ${P}real **arg, ${P}real **res) {
 ${law_body}
 }
@@ -144,6 +150,7 @@ void ${P}reset(${P}controller *ctl) {
   int i;
   for (i = 0; i < ${n_o_arr}; ++i) ctl->state.xo[i] = 0;
   for (i = 0; i < ${n_nu_arr}; ++i) ctl->state.nu_last[i] = 0;
+  for (i = 0; i < ${n_a_arr}; ++i) ctl->state.model[i] = 0;
   ctl->state.first = 1;
 }
 
@@ -159,6 +166,13 @@ int ${P}init(${P}controller *ctl, const ${P}params *params) {
     if (!isfinite(params->k[i])) return ${U}E_GAIN;
   for (i = 0; i < ${U}N_P_MODEL; ++i)
     if (!isfinite(params->p_model[i])) return ${U}E_MODEL_PARAMETER;
+  for (i = 0; i < 3; ++i)
+    if (isnan(params->model_limits[i])) return ${U}E_MODEL_LIMITS;
+  if (params->model_limits[0] > params->model_limits[1] || !(params->model_limits[2] > 0)) return ${U}E_MODEL_LIMITS;
+  for (i = 0; i < 12; ++i)
+    if (!isfinite(params->model_lag[i])) return ${U}E_MODEL_LAG;
+  for (i = 0; i < ${U}N_GAIN_L; ++i)
+    if (!isfinite(params->current_gain[i])) return ${U}E_MODEL_LAG;
   for (i = 0; i < ${U}N_KQ; ++i) ctl->coef.kq[i] = 0;  /* the actuator entries of q: the plant's, unread */
   for (i = 0; i < ${U}N_K; ++i) ctl->coef.kq[i] = params->k[i];
   for (i = 0; i < ${U}N_P_MODEL; ++i) ctl->coef.p_model[i] = params->p_model[i];
@@ -219,6 +233,14 @@ int ${P}init(${P}controller *ctl, const ${P}params *params) {
   }
 #endif
   for (i = 0; i < ${U}N_CHANNELS; ++i) ctl->coef.kq[${off_quant} + i] = params->quantization[i];
+  /* the controller's own rows of q (pvtol/contract/sampled.py Q_TAIL, in its order) and L_d */
+  ctl->coef.kq[${off_choices}] = params->observer_applied ? (${P}real)1 : (${P}real)0;
+  ctl->coef.kq[${off_choices} + 1] = params->observer_measured_start ? (${P}real)1 : (${P}real)0;
+  ctl->coef.kq[${off_choices} + 2] = (${P}real)${U}CURRENT;
+  for (i = 0; i < 3; ++i) ctl->coef.kq[${off_choices} + 3 + i] = params->model_limits[i];
+  for (i = 0; i < 2; ++i) ctl->coef.kq[${off_choices} + 6 + i] = params->model_lagged[i] ? (${P}real)1 : (${P}real)0;
+  for (i = 0; i < 12; ++i) ctl->coef.kq[${off_choices} + 8 + i] = params->model_lag[i];
+  for (i = 0; i < ${U}N_GAIN_L; ++i) ctl->coef.kq[${off_gain} + i] = params->current_gain[i];
   ${P}reset(ctl);
   return ${U}OK;
 }
@@ -227,25 +249,28 @@ void ${P}step(${P}controller *ctl, ${P}real t, const ${P}real z[${U}N_Z], ${P}ou
   /* the measurements arrive with their noise: the law's noise input is 0 */
   const ${P}real noise[${U}N_CHANNELS] = {0};
   const ${P}real first = ctl->state.first ? (${P}real)1 : (${P}real)0;
-  ${P}real xo_next[${n_o_arr}], nu[${n_nu_arr}];
-  const ${P}real *arg[8];
-  ${P}real *res[4];
+  ${P}real xo_next[${n_o_arr}], nu[${n_nu_arr}], model_next[${n_a_arr}];
+  const ${P}real *arg[9];
+  ${P}real *res[5];
   int i;
   for (i = 0; i < ${n_o_arr}; ++i) out->estimates[i] = ctl->state.xo[i];
   arg[0] = z;
   arg[1] = noise;
   arg[2] = ctl->state.xo;
   arg[3] = ctl->state.nu_last;
-  arg[4] = &t;
-  arg[5] = ctl->coef.p_model;
-  arg[6] = ctl->coef.kq;
-  arg[7] = &first;
+  arg[4] = ctl->state.model;
+  arg[5] = &t;
+  arg[6] = ctl->coef.p_model;
+  arg[7] = ctl->coef.kq;
+  arg[8] = &first;
   res[0] = out->u;
   res[1] = xo_next;
   res[2] = nu;
   res[3] = out->signals;
+  res[4] = model_next;
   ${P}law(arg, res);
   for (i = 0; i < ${U}N_OBSERVER; ++i) ctl->state.xo[i] = xo_next[i];
   for (i = 0; i < ${U}N_NU; ++i) ctl->state.nu_last[i] = nu[i];
+  for (i = 0; i < ${U}N_MODEL; ++i) ctl->state.model[i] = model_next[i];
   ctl->state.first = 0;
 }

@@ -20,6 +20,9 @@ typedef ${real} ${P}real;
 #define ${U}N_SIGNALS ${n_y}    /* logged signals of a step */
 #define ${U}N_OBSERVER ${n_o}   /* observer states */
 #define ${U}N_NU ${n_nu}        /* the observer's known inputs */
+#define ${U}N_MODEL ${n_a}      /* the actuator model's state: its lagged outputs, the last clipped commands */
+#define ${U}N_GAIN_L ${n_l}     /* entries of the current estimator's gain L_d */
+#define ${U}CURRENT ${current}      /* 1: the current estimator (u_k from the observers corrected with z_k) */
 #define ${U}N_KQ ${n_kq}        /* gains and discrete-observer coefficients */
 #define ${U}N_CHANNELS ${n_channels}   /* measured channels (noise and quantization) */
 #define ${U}DEFAULT_SAMPLE_PERIOD ${sample_period}   /* s */
@@ -34,6 +37,8 @@ typedef ${real} ${P}real;
 #define ${U}E_GAIN (-4)           /* a gain not finite */
 #define ${U}E_MODEL_PARAMETER (-5)   /* a model parameter not finite */
 #define ${U}E_NULL (-6)           /* a null pointer */
+#define ${U}E_MODEL_LIMITS (-7)   /* the actuator model's limits NaN, u1_min > u1_max or u2_max <= 0 */
+#define ${U}E_MODEL_LAG (-8)      /* a lag-model coefficient or a current-estimator gain not finite */
 
 /* indices: gains (K_), model parameters (P_), inputs (Z_), signals (Y_), observer states (XO_) */
 ${macros}
@@ -51,6 +56,22 @@ typedef struct {
   ${P}real sample_period;
   ${P}real delay;
   ${P}real quantization[${U}N_CHANNELS];
+  /* the controller's own choices (pvtol.Implementation): 1 for "applied" (the observers take the input its
+   * actuator model says reaches the plant), 1 for the "measured" start (the states that estimate a measured
+   * output start at the first measurement) */
+  int observer_applied;
+  int observer_measured_start;
+  /* its actuator model: the box it clips to (u1_min, u1_max in N, u2_max in N m; +-INFINITY: none), the
+   * inputs it models lagged (u_1, u_2) and the lag model over one period, per input (phi, g_0, g_1, s, s_0,
+   * s_1 of pvtol/contract/sampled.py MODEL_LAG): computed by pvtol export for the sample period, the delay
+   * and the lags it was given; another period or delay needs them again (pvtol.core.implementation.lag_model) */
+  ${P}real model_limits[3];
+  int model_lagged[2];
+  ${P}real model_lag[12];
+  /* the current estimator's gain L_d on its pattern (pvtol_${c}.json, "L"), placed by pvtol export for these
+   * gains, model parameters and sample period (pvtol.core.implementation.current_gain): retuning those needs
+   * it again; unread by the predictive form */
+  ${P}real current_gain[${n_l_arr}];
 } ${P}params;
 
 /* the exported defaults (design.toml or the gains file given to pvtol export) */
@@ -66,6 +87,7 @@ typedef struct {
 typedef struct {
   ${P}real xo[${n_o_arr}];        /* observer state (N_OBSERVER entries used) */
   ${P}real nu_last[${n_nu_arr}];  /* the observer's inputs of the last sample (N_NU used) */
+  ${P}real model[${n_a_arr}];     /* the actuator model's state (N_MODEL used) */
   int first;                  /* 1 until the first step after init or reset */
 } ${P}state;
 
