@@ -2547,7 +2547,7 @@ static void rng_run_stream(rng_pcg64* g, const uint32_t* s, long n_s, uint64_t r
    - the schedule of step s (pvtol.core.implementation.step_inputs), j = s % n_sample, D = n_delay:
      sample = (j == 0); switch_before = (D == n_sample ? j == 0 && s > 0 : D > 0 && j == D);
      switch_after = (j == 0 && D == 0) || s == 0; first = (s == 0).
-   acc0 [runs][NACC]: initial accumulators; t [steps]: step times; p, pm (p_model) [runs][4]; k [runs][48]:
+   acc0 [runs][NACC]: initial accumulators; t [steps]: step times; p, pm (p_model) [runs][4]; k [runs][47]:
    the gains, then the implementation's numbers q; scale [NW]: wind scale; out [runs][NACC].
    Returns 0, 1 if hold < 1, 2 if n_seed < 1 or n_stream is outside [1, STREAM_MAX], 3 if n_sample < 1 or
    n_delay is outside [0, n_sample]. */
@@ -2573,7 +2573,7 @@ PVTOL_EXPORT int pvtol_batch_sampled_smc(long runs, const uint64_t* run_index, c
     double dd[LANES * ND] __attribute__((aligned(32)));
     double pp[LANES * 4] __attribute__((aligned(32)));
     double ppm[LANES * 4] __attribute__((aligned(32)));
-    double kk[LANES * 48] __attribute__((aligned(32)));
+    double kk[LANES * 47] __attribute__((aligned(32)));
     double cl[LANES * 57] __attribute__((aligned(32)));
     double fl[ND] = {0}; /* the schedule: the same in every lane, read as scalars */
     static const double SCHEDULE_SAMPLE[ND] = {[ROW_SAMPLE] = 1, [ROW_SWITCH_AFTER] = 1};
@@ -2593,10 +2593,10 @@ PVTOL_EXPORT int pvtol_batch_sampled_smc(long runs, const uint64_t* run_index, c
         for (int i = 0; i < NACC; ++i) acc[0][g * 4 * NACC + 4 * i + l] = acc0[r * NACC + i];
         for (int i = 0; i < 4; ++i) pp[g * 4 * 4 + 4 * i + l] = p[r * 4 + i];
         for (int i = 0; i < 4; ++i) ppm[g * 4 * 4 + 4 * i + l] = pm[r * 4 + i];
-        for (int i = 0; i < 48; ++i) kk[g * 4 * 48 + 4 * i + l] = k[r * 48 + i];
+        for (int i = 0; i < 47; ++i) kk[g * 4 * 47 + 4 * i + l] = k[r * 47 + i];
       }
     for (int g = 0; g < LANES / 4; ++g)
-      step_lane_invariants_smc_sampled(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 48, cl + g * 4 * 57);
+      step_lane_invariants_smc_sampled(cs, pp + g * 4 * 4, ppm + g * 4 * 4, kk + g * 4 * 47, cl + g * 4 * 57);
     const int same = lanes_agree_smc_sampled(cl);
     memset(dd, 0, sizeof dd);
     int cur = 0;

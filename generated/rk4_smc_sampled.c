@@ -136,7 +136,7 @@ static const casadi_int casadi_s0[3] = {27, 1, 1};
 static const casadi_int casadi_s1[3] = {1, 1, 1};
 static const casadi_int casadi_s2[3] = {11, 1, 1};
 static const casadi_int casadi_s3[3] = {4, 1, 1};
-static const casadi_int casadi_s4[3] = {48, 1, 1};
+static const casadi_int casadi_s4[3] = {47, 1, 1};
 static const casadi_int casadi_s5[3] = {32, 1, 1};
 static const casadi_int casadi_s6[3] = {1, 100, 1};
 static const casadi_int casadi_s7[3] = {11, 100, 1};
@@ -147,7 +147,7 @@ static const casadi_int casadi_s10[3] = {40, 100, 1};
 static const casadi_real casadi_zeros[1100] = 
   {0.};
 
-/* sampled_step_smc:(xa[27],t,d[11],p[4],p_model[4],k[48],dt)->(xa_next[27]) */
+/* sampled_step_smc:(xa[27],t,d[11],p[4],p_model[4],k[47],dt)->(xa_next[27]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1085,7 +1085,7 @@ CASADI_SYMBOL_EXPORT int sampled_step_smc_work_bytes(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-/* sampled_monitored_step_smc:(acc[32],t,d[11],p[4],p_model[4],k[48],dt)->(acc_next[32]) */
+/* sampled_monitored_step_smc:(acc[32],t,d[11],p[4],p_model[4],k[47],dt)->(acc_next[32]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -2196,7 +2196,7 @@ CASADI_SYMBOL_EXPORT int sampled_monitored_step_smc_work_bytes(casadi_int *sz_ar
   return 0;
 }
 
-/* sampled_step_smc_acc10:(xa[27],t[1x10],d[11x10],p[4x10],p_model[4x10],k[48x10],dt[1x10])->(xa_next[27x10]) */
+/* sampled_step_smc_acc10:(xa[27],t[1x10],d[11x10],p[4x10],p_model[4x10],k[47x10],dt[1x10])->(xa_next[27x10]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+100, w1, *w3=w+127, *w4=w+131, w6, *w7=w+135;
   const casadi_real **arg1=arg+7, *wr0, *wr2, *wr5;
@@ -2221,7 +2221,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+11 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+4 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+4 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+48 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+47 : casadi_zeros;
   w6 = arg[6] ? arg[6][1] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -2237,7 +2237,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+22 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+8 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+8 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+96 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+94 : casadi_zeros;
   w6 = arg[6] ? arg[6][2] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -2253,7 +2253,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+33 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+12 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+12 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+144 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+141 : casadi_zeros;
   w6 = arg[6] ? arg[6][3] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -2269,7 +2269,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+44 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+16 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+16 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+192 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+188 : casadi_zeros;
   w6 = arg[6] ? arg[6][4] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -2285,7 +2285,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+55 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+20 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+20 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+240 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+235 : casadi_zeros;
   w6 = arg[6] ? arg[6][5] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -2301,7 +2301,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+66 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+24 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+24 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+288 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+282 : casadi_zeros;
   w6 = arg[6] ? arg[6][6] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -2317,7 +2317,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+77 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+28 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+28 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+336 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+329 : casadi_zeros;
   w6 = arg[6] ? arg[6][7] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -2333,7 +2333,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+88 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+32 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+32 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+384 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+376 : casadi_zeros;
   w6 = arg[6] ? arg[6][8] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -2349,7 +2349,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+99 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+36 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+36 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+432 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+423 : casadi_zeros;
   w6 = arg[6] ? arg[6][9] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -2364,9 +2364,9 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* sampled_step_smc_acc10_acc10:(xa[27],t[1x100],d[11x100],p[4x100],p_model[4x100],k[48x100],dt[1x100])->(xa_next[27x100]) */
+/* sampled_step_smc_acc10_acc10:(xa[27],t[1x100],d[11x100],p[4x100],p_model[4x100],k[47x100],dt[1x100])->(xa_next[27x100]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+223, *w7=w+250;
+  casadi_real **res1=res+1, *w0=w+222, *w7=w+249;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
   wr1 = arg[1] ? arg[1] : casadi_zeros;
@@ -2390,7 +2390,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+110 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+40 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+40 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+480 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+470 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+10 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2407,7 +2407,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+220 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+80 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+80 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+960 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+940 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+20 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2424,7 +2424,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+330 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+120 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+120 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+1440 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1410 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+30 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2441,7 +2441,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+440 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+160 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+160 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+1920 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1880 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+40 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2458,7 +2458,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+550 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+200 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+200 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+2350 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+50 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2475,7 +2475,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+660 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+240 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+240 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+2880 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+2820 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+60 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2492,7 +2492,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+770 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+280 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+280 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+3360 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+3290 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+70 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2509,7 +2509,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+880 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+320 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+320 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+3840 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+3760 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+80 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2526,7 +2526,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+990 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+360 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+360 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+4320 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+4230 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+90 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -2541,10 +2541,10 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* sampled_trajectory_smc:(xa[27],t[1x100],d[11x100],p[4],p_model[4],k[48],dt)->(xa_next[27x100]) */
+/* sampled_trajectory_smc:(xa[27],t[1x100],d[11x100],p[4],p_model[4],k[47],dt)->(xa_next[27x100]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w03=w+1210, *w04=w+1214, *w05=w+1614, *w07=w+2014, w08, *w09=w+6814, *w10=w+6914;
+  casadi_real **res1=res+1, *w03=w+1199, *w04=w+1203, *w05=w+1603, *w07=w+2003, w08, *w09=w+6703, *w10=w+6803;
   const casadi_real **arg1=arg+7, *wr00, *wr01, *wr02, *wr06;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
   wr01 = arg[1] ? arg[1] : casadi_zeros;
@@ -2559,7 +2559,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   }
   wr06 = arg[5] ? arg[5] : casadi_zeros;
   for (i=0;i<100;++i) {
-    casadi_copy(wr06, 48, w07+ i*48);
+    casadi_copy(wr06, 47, w07+ i*47);
   }
   w08 = arg[6] ? arg[6][0] : 0;
   for (i=0;i<100;++i) {
@@ -2649,7 +2649,7 @@ CASADI_SYMBOL_EXPORT int sampled_trajectory_smc_work(casadi_int *sz_arg, casadi_
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 9614;
+  if (sz_w) *sz_w = 9503;
   return 0;
 }
 
@@ -2657,11 +2657,11 @@ CASADI_SYMBOL_EXPORT int sampled_trajectory_smc_work_bytes(casadi_int *sz_arg, c
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 9614*sizeof(casadi_real);
+  if (sz_w) *sz_w = 9503*sizeof(casadi_real);
   return 0;
 }
 
-/* sampled_signals_step_smc:(acc[40],t,d[11],p[4],p_model[4],k[48],dt)->(acc_next[40]) */
+/* sampled_signals_step_smc:(acc[40],t,d[11],p[4],p_model[4],k[47],dt)->(acc_next[40]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
@@ -3687,7 +3687,7 @@ CASADI_SYMBOL_EXPORT int sampled_signals_step_smc_work_bytes(casadi_int *sz_arg,
   return 0;
 }
 
-/* sampled_signals_step_smc_acc10:(acc[40],t[1x10],d[11x10],p[4x10],p_model[4x10],k[48x10],dt[1x10])->(acc_next[40x10]) */
+/* sampled_signals_step_smc_acc10:(acc[40],t[1x10],d[11x10],p[4x10],p_model[4x10],k[47x10],dt[1x10])->(acc_next[40x10]) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+104, w1, *w3=w+144, *w4=w+148, w6, *w7=w+152;
   const casadi_real **arg1=arg+7, *wr0, *wr2, *wr5;
@@ -3712,7 +3712,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+11 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+4 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+4 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+48 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+47 : casadi_zeros;
   w6 = arg[6] ? arg[6][1] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -3728,7 +3728,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+22 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+8 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+8 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+96 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+94 : casadi_zeros;
   w6 = arg[6] ? arg[6][2] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -3744,7 +3744,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+33 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+12 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+12 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+144 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+141 : casadi_zeros;
   w6 = arg[6] ? arg[6][3] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -3760,7 +3760,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+44 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+16 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+16 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+192 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+188 : casadi_zeros;
   w6 = arg[6] ? arg[6][4] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -3776,7 +3776,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+55 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+20 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+20 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+240 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+235 : casadi_zeros;
   w6 = arg[6] ? arg[6][5] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -3792,7 +3792,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+66 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+24 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+24 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+288 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+282 : casadi_zeros;
   w6 = arg[6] ? arg[6][6] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -3808,7 +3808,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+77 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+28 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+28 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+336 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+329 : casadi_zeros;
   w6 = arg[6] ? arg[6][7] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -3824,7 +3824,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+88 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+32 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+32 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+384 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+376 : casadi_zeros;
   w6 = arg[6] ? arg[6][8] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -3840,7 +3840,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+99 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+36 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+36 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+432 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+423 : casadi_zeros;
   w6 = arg[6] ? arg[6][9] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -3855,9 +3855,9 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* sampled_signals_step_smc_acc10_acc10:(acc[40],t[1x100],d[11x100],p[4x100],p_model[4x100],k[48x100],dt[1x100])->(acc_next[40x100]) */
+/* sampled_signals_step_smc_acc10_acc10:(acc[40],t[1x100],d[11x100],p[4x100],p_model[4x100],k[47x100],dt[1x100])->(acc_next[40x100]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *w0=w+253, *w7=w+293;
+  casadi_real **res1=res+1, *w0=w+252, *w7=w+292;
   const casadi_real **arg1=arg+7, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
   wr1 = arg[1] ? arg[1] : casadi_zeros;
@@ -3881,7 +3881,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+110 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+40 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+40 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+480 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+470 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+10 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -3898,7 +3898,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+220 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+80 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+80 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+960 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+940 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+20 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -3915,7 +3915,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+330 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+120 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+120 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+1440 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1410 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+30 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -3932,7 +3932,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+440 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+160 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+160 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+1920 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1880 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+40 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -3949,7 +3949,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+550 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+200 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+200 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+2350 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+50 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -3966,7 +3966,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+660 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+240 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+240 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+2880 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+2820 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+60 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -3983,7 +3983,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+770 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+280 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+280 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+3360 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+3290 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+70 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4000,7 +4000,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+880 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+320 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+320 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+3840 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+3760 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+80 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4017,7 +4017,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   wr2 = arg[2] ? arg[2]+990 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+360 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+360 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+4320 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+4230 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+90 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4032,10 +4032,10 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   return 0;
 }
 
-/* sampled_trajectory_signals_smc:(acc[40],t[1x100],d[11x100],p[4],p_model[4],k[48],dt)->(acc_next[40x100]) */
+/* sampled_trajectory_signals_smc:(acc[40],t[1x100],d[11x100],p[4],p_model[4],k[47],dt)->(acc_next[40x100]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w03=w+1383, *w04=w+1387, *w05=w+1787, *w07=w+2187, w08, *w09=w+6987, *w10=w+7087;
+  casadi_real **res1=res+1, *w03=w+1372, *w04=w+1376, *w05=w+1776, *w07=w+2176, w08, *w09=w+6876, *w10=w+6976;
   const casadi_real **arg1=arg+7, *wr00, *wr01, *wr02, *wr06;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
   wr01 = arg[1] ? arg[1] : casadi_zeros;
@@ -4050,7 +4050,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   }
   wr06 = arg[5] ? arg[5] : casadi_zeros;
   for (i=0;i<100;++i) {
-    casadi_copy(wr06, 48, w07+ i*48);
+    casadi_copy(wr06, 47, w07+ i*47);
   }
   w08 = arg[6] ? arg[6][0] : 0;
   for (i=0;i<100;++i) {
@@ -4140,7 +4140,7 @@ CASADI_SYMBOL_EXPORT int sampled_trajectory_signals_smc_work(casadi_int *sz_arg,
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 11087;
+  if (sz_w) *sz_w = 10976;
   return 0;
 }
 
@@ -4148,11 +4148,11 @@ CASADI_SYMBOL_EXPORT int sampled_trajectory_signals_smc_work_bytes(casadi_int *s
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 11087*sizeof(casadi_real);
+  if (sz_w) *sz_w = 10976*sizeof(casadi_real);
   return 0;
 }
 
-/* sampled_monitored_step_smc_acc10:(acc[32],t[1x10],d[11x10],p[4x10],p_model[4x10],k[48x10],dt[1x10])->(acc_next[32x10]) */
+/* sampled_monitored_step_smc_acc10:(acc[32],t[1x10],d[11x10],p[4x10],p_model[4x10],k[47x10],dt[1x10])->(acc_next[32x10]) */
 static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w0=w+113, w1, *w3=w+145, *w4=w+149, w6, *w7=w+153;
   const casadi_real **arg1=arg+7, *wr0, *wr2, *wr5;
@@ -4177,7 +4177,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+11 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+4 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+4 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+48 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+47 : casadi_zeros;
   w6 = arg[6] ? arg[6][1] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -4193,7 +4193,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+22 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+8 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+8 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+96 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+94 : casadi_zeros;
   w6 = arg[6] ? arg[6][2] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -4209,7 +4209,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+33 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+12 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+12 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+144 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+141 : casadi_zeros;
   w6 = arg[6] ? arg[6][3] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -4225,7 +4225,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+44 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+16 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+16 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+192 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+188 : casadi_zeros;
   w6 = arg[6] ? arg[6][4] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -4241,7 +4241,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+55 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+20 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+20 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+240 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+235 : casadi_zeros;
   w6 = arg[6] ? arg[6][5] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -4257,7 +4257,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+66 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+24 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+24 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+288 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+282 : casadi_zeros;
   w6 = arg[6] ? arg[6][6] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -4273,7 +4273,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+77 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+28 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+28 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+336 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+329 : casadi_zeros;
   w6 = arg[6] ? arg[6][7] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -4289,7 +4289,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+88 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+32 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+32 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+384 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+376 : casadi_zeros;
   w6 = arg[6] ? arg[6][8] : 0;
   arg1[0]=w0;
   arg1[1]=(&w1);
@@ -4305,7 +4305,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+99 : casadi_zeros;
   casadi_copy(arg[3] ? arg[3]+36 : 0, 4, w3);
   casadi_copy(arg[4] ? arg[4]+36 : 0, 4, w4);
-  wr5 = arg[5] ? arg[5]+432 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+423 : casadi_zeros;
   w6 = arg[6] ? arg[6][9] : 0;
   arg1[0]=w7;
   arg1[1]=(&w1);
@@ -4320,9 +4320,9 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* fold_sampled_monitored_step_smc:(acc[32],t[1x100],d[11x100],p[4x100],p_model[4x100],k[48x100],dt[1x100])->(acc_next[32]) */
+/* fold_sampled_monitored_step_smc:(acc[32],t[1x100],d[11x100],p[4x100],p_model[4x100],k[47x100],dt[1x100])->(acc_next[32]) */
 static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+1, *rr, *w0=w+246, *w7=w+278;
+  casadi_real **res1=res+1, *rr, *w0=w+245, *w7=w+277;
   const casadi_real **arg1=arg+7, *cs, *wr0, *wr1, *wr2, *wr3, *wr4, *wr5, *wr6;
   wr0 = arg[0] ? arg[0] : casadi_zeros;
   wr1 = arg[1] ? arg[1] : casadi_zeros;
@@ -4345,7 +4345,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+110 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+40 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+40 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+480 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+470 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+10 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4361,7 +4361,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+220 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+80 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+80 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+960 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+940 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+20 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4377,7 +4377,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+330 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+120 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+120 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+1440 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1410 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+30 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4393,7 +4393,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+440 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+160 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+160 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+1920 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+1880 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+40 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4409,7 +4409,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+550 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+200 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+200 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+2400 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+2350 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+50 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4425,7 +4425,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+660 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+240 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+240 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+2880 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+2820 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+60 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4441,7 +4441,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+770 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+280 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+280 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+3360 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+3290 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+70 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4457,7 +4457,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+880 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+320 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+320 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+3840 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+3760 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+80 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4473,7 +4473,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2]+990 : casadi_zeros;
   wr3 = arg[3] ? arg[3]+360 : casadi_zeros;
   wr4 = arg[4] ? arg[4]+360 : casadi_zeros;
-  wr5 = arg[5] ? arg[5]+4320 : casadi_zeros;
+  wr5 = arg[5] ? arg[5]+4230 : casadi_zeros;
   wr6 = arg[6] ? arg[6]+90 : casadi_zeros;
   arg1[0]=w0;
   arg1[1]=wr1;
@@ -4489,10 +4489,10 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   return 0;
 }
 
-/* sampled_indices_smc:(acc[32],t[1x100],d[11x100],p[4],p_model[4],k[48],dt)->(acc_next[32]) */
+/* sampled_indices_smc:(acc[32],t[1x100],d[11x100],p[4],p_model[4],k[47],dt)->(acc_next[32]) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
-  casadi_real **res1=res+1, *w03=w+1288, *w04=w+1292, *w05=w+1692, *w07=w+2092, w08, *w09=w+6892, *w10=w+6992;
+  casadi_real **res1=res+1, *w03=w+1277, *w04=w+1281, *w05=w+1681, *w07=w+2081, w08, *w09=w+6781, *w10=w+6881;
   const casadi_real **arg1=arg+7, *wr00, *wr01, *wr02, *wr06;
   wr00 = arg[0] ? arg[0] : casadi_zeros;
   wr01 = arg[1] ? arg[1] : casadi_zeros;
@@ -4507,7 +4507,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   }
   wr06 = arg[5] ? arg[5] : casadi_zeros;
   for (i=0;i<100;++i) {
-    casadi_copy(wr06, 48, w07+ i*48);
+    casadi_copy(wr06, 47, w07+ i*47);
   }
   w08 = arg[6] ? arg[6][0] : 0;
   for (i=0;i<100;++i) {
@@ -4597,7 +4597,7 @@ CASADI_SYMBOL_EXPORT int sampled_indices_smc_work(casadi_int *sz_arg, casadi_int
   if (sz_arg) *sz_arg = 28;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 7024;
+  if (sz_w) *sz_w = 6913;
   return 0;
 }
 
@@ -4605,7 +4605,7 @@ CASADI_SYMBOL_EXPORT int sampled_indices_smc_work_bytes(casadi_int *sz_arg, casa
   if (sz_arg) *sz_arg = 28*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 7024*sizeof(casadi_real);
+  if (sz_w) *sz_w = 6913*sizeof(casadi_real);
   return 0;
 }
 

@@ -4,67 +4,51 @@
 """sampled_applied_adrc_printed: generated from derive/control/sampled.py.
 
 The known inputs nu of the observers of adrc-printed as an applied input realizes them (the
-applied-input observers): the torque itself, the thrust along alpha_d of (18).
+applied-input observers): the torque itself, the thrust along alpha_d of (18); of the law's
+results at the sample (sampled_law_adrc_printed), which it does not compute again.
 
 Inputs
 ------
-z : vector of 4
-    measured positions (x_v, y_v, alpha, theta), Assumption 2
-xo : vector of 16
-    observer state
-t : vector of 1
-    sample time (s)
+nu : vector of 3
+    the law's known inputs of the observers (u_2, r_1delta, v_f)
+u : vector of 2
+    the law's command (u_1, u_2)
+r_2delta : vector of 1
+    the law's r_2delta (its held signal r_2)
 p_model : vector of 4
     the controller's model of the parameters (same order as p)
-k : vector of 22
-    gains of adrc-printed, see pvtol.gain_names('adrc-printed')
 u_applied : vector of 2
     (u_1, u_2) the actuators deliver
 
 Outputs
 -------
-nu : 3x1
+nu_applied : 3x1
     known inputs of the observers (u_2, r_1delta, v_f) as applied
 """
 
 import casadi as ca
 
 NAME = "sampled_applied_adrc_printed"
-INPUTS = ("z", "xo", "t", "p_model", "k", "u_applied",)
-OUTPUTS = ("nu",)
-OPERATION_COUNT = 7 + 3  # intermediate terms + output entries
+INPUTS = ("nu", "u", "r_2delta", "p_model", "u_applied",)
+OUTPUTS = ("nu_applied",)
+OPERATION_COUNT = 1 + 3  # intermediate terms + output entries
 
 
 def build() -> ca.Function:
     """Return the casadi.Function ``sampled_applied_adrc_printed``."""
     # inputs
-    z = ca.SX.sym("z", 4)
+    nu = ca.SX.sym("nu", 3)
     (
-        x_v,
-        y_v,
-        alpha,
-        theta,
-    ) = ca.vertsplit(z)
-    xo = ca.SX.sym("xo", 16)
+        nu_u_2,
+        nu_r_1delta,
+        nu_v_f,
+    ) = ca.vertsplit(nu)
+    u = ca.SX.sym("u", 2)
     (
-        e1_alpha_hat,
-        e2_alpha_hat,
-        D1_alpha_hat,
-        D2_alpha_hat,
-        e1_y_hat,
-        e2_y_hat,
-        D1_y_hat,
-        D2_y_hat,
-        F1_hat,
-        F2_hat,
-        F3_hat,
-        F4_hat,
-        z1_hat,
-        z2_hat,
-        z3_hat,
-        z4_hat,
-    ) = ca.vertsplit(xo)
-    t = ca.SX.sym("t")
+        u_1_command,
+        u_2_command,
+    ) = ca.vertsplit(u)
+    r_2delta = ca.SX.sym("r_2delta")
     p_model = ca.SX.sym("p_model", 4)
     (
         m_v_model,
@@ -72,44 +56,13 @@ def build() -> ca.Function:
         l_p_model,
         g_model,
     ) = ca.vertsplit(p_model)
-    k = ca.SX.sym("k", 22)
-    (
-        k_alpha_1,
-        k_alpha_2,
-        omega_n_alpha,
-        epsilon_alpha,
-        k_y_1,
-        k_y_2,
-        omega_n_y,
-        epsilon_y,
-        K_1,
-        K_2,
-        K_3,
-        K_4,
-        omega_n_F1,
-        epsilon_F1,
-        omega_n_F3,
-        epsilon_F3,
-        r1_min_fraction,
-        sigma_1,
-        c_1,
-        sigma_2,
-        c_2,
-        A_ref,
-    ) = ca.vertsplit(k)
     u_applied = ca.SX.sym("u_applied", 2)
     (
         u_1_applied,
         u_2_applied,
     ) = ca.vertsplit(u_applied)
     # intermediate terms
-    _c0 = m_p_model + m_v_model
-    _c1 = _c0*g_model
-    _c2 = -t
-    _c3 = ca.fmax(_c1*r1_min_fraction, -_c0*(-D1_y_hat - e2_y_hat*k_y_2 - k_y_1*(A_ref*ca.exp(-1/2*ca.fmax(0, -_c2 - c_2)**2/sigma_2**2 - 1/2*ca.fmin(0, -_c2 - c_1)**2/sigma_1**2) - y_v)) + _c1)
-    _c4 = 1/l_p_model
-    _c5 = -K_1*(-_c4*x_v + theta) - K_2*F2_hat - K_3*_c4*g_model*theta - K_4*F4_hat - z1_hat
-    _c6 = 1/ca.sqrt(_c3**2 + _c5**2*l_p_model**4*m_v_model**2/g_model**2)
+    _c0 = u_1_applied/u_1_command - 1
     # outputs
-    nu = ca.SX(ca.vertcat(u_2_applied, -_c1 + _c3*_c6*u_1_applied, _c5*_c6*u_1_applied))
-    return ca.Function(NAME, [z, xo, t, p_model, k, u_applied], [nu], list(INPUTS), list(OUTPUTS))
+    nu_applied = ca.SX(ca.vertcat(u_2_applied, nu_r_1delta + _c0*(nu_r_1delta + g_model*(m_p_model + m_v_model)), nu_v_f - _c0*g_model*r_2delta/(l_p_model**2*m_v_model)))
+    return ca.Function(NAME, [nu, u, r_2delta, p_model, u_applied], [nu_applied], list(INPUTS), list(OUTPUTS))

@@ -71,6 +71,17 @@ def _r_2(flat, variant, v_f, feedback):
     return (v_f - sum(a * f for a, f in zip(flat.a, feedback))) / flat.b_f
 
 
+def r_2_of(tangent, flat, variant: str, v_f):
+    """r_2delta of (41) or (37) for the virtual input ``v_f`` (a placeholder), at the law's feedback."""
+    return _r_2(flat, variant, v_f, _feedback(tangent, flat))
+
+
+def input_slope(tangent, flat, variant: str):
+    """d r_2delta / d v_f of (41) or (37): the flat loop's input gain 1 / b_f (the slope ``virtual_input`` inverts)."""
+    v = sp.Dummy("v_f", real=True)
+    return sp.diff(_r_2(flat, variant, v, _feedback(tangent, flat)), v)
+
+
 def virtual_input(tangent, flat, variant: str, r_2):
     """The v_f that (41) or (37) turns into ``r_2``: the law's r_2delta solved for its v_f (affine in it).
 

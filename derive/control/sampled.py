@@ -47,6 +47,10 @@ NU_CODE = ["nu_u_2", "nu_r_1delta", "nu_v_f"]
 #: the input (u_1, u_2) the controller's actuator model says reaches the plant (the applied-input observers)
 U_APPLIED = sp.symbols(r"u_{1\mathrm{a}} u_{2\mathrm{a}}", real=True)
 U_APPLIED_CODE = ["u_1_applied", "u_2_applied"]
+#: placeholders of the law's results the applied input is computed from: its command u and r_2delta
+U_COMMAND = sp.symbols(r"u_{1\mathrm{c}} u_{2\mathrm{c}}", real=True)
+U_COMMAND_CODE = ["u_1_command", "u_2_command"]
+R_2_COMMAND = sp.Symbol(r"r_{2\delta\mathrm{c}}", real=True)
 #: the alpha loop's set point alpha_d held from the last sample (for the index of (alpha_d - alpha)^2)
 ALPHA_D_HELD = sp.Symbol(r"\alpha_{d,held}", real=True)
 #: the measured positions (x_v, y_v, alpha, theta): the ADRC laws read these only (Assumption 2)
@@ -76,8 +80,8 @@ class SampledLoop:
     integrands : sympy.Matrix
         The index integrands of the plant state, the received input (u_1, u_2), t and ALPHA_D_HELD.
     applied : sympy.Matrix
-        The observers' known inputs nu as the applied input U_APPLIED realizes them (``applied_inputs``);
-        nu itself where U_APPLIED is the command.
+        The observers' known inputs nu as the applied input U_APPLIED realizes them, of the law's nu (NU),
+        command (U_COMMAND) and r_2delta (R_2_COMMAND) (``applied_inputs``); nu where U_APPLIED is the command.
     estimates : list of (int, int)
         (j, i): observer state i estimates the measured output m_j (C of ``innovations``).
     L, A_model, B_known : sympy.Matrix
@@ -85,6 +89,8 @@ class SampledLoop:
         A_o = A_model - L C, B_m = B_known + L (``innovations``).
     nu_inputs : list of int
         The input (0: u_1, 1: u_2) each entry of nu reads through ``applied``.
+    m_dependent : list of int
+        The measured outputs that read observer states (e_1alpha, through alpha_d): corrected second.
     """
 
     name: str
@@ -104,6 +110,7 @@ class SampledLoop:
     A_model: sp.Matrix = field(default_factory=lambda: sp.zeros(0, 0))
     B_known: sp.Matrix = field(default_factory=lambda: sp.zeros(0, 0))
     nu_inputs: list = field(default_factory=list)
+    m_dependent: list = field(default_factory=list)
 
 
 def _outputs_read(outputs: dict, allowed: set) -> dict:
@@ -151,21 +158,38 @@ def innovations(A_o: sp.Matrix, B_m: sp.Matrix, gains) -> tuple:
     return estimates, L, A_model, B_known
 
 
-def applied_inputs(md, variant: str, commands: dict, outputs: dict) -> sp.Matrix:
+def applied_inputs(md, variant: str) -> sp.Matrix:
     """The observers' known inputs nu as the applied input (u_1^a, u_2^a) = U_APPLIED realizes them.
 
     nu = (u_2, r_1delta, v_f): the alpha ESO (15) takes the torque u_2^a itself; the thrust u_1^a along
     the direction alpha_d of (18) realizes r_1 = u_1^a cos(alpha_d) and r_2 = u_1^a sin(alpha_d), i.e.
     the commanded (r_1, r_2) of (18) scaled by u_1^a / u_1: the height ESO (30) takes r_1 - g (m_v + m_p),
-    the flat ESO (44) the v_f that (37) or (41) turns into that r_2 (``flat_adrc.virtual_input``). The
-    thrust floor on r_1 is inside r_1 (a limit the controller applies to itself); where U_APPLIED is the
-    command, this is nu.
+    the flat ESO (44) the v_f that (37) or (41) turns into that r_2 (``flat_adrc.virtual_input``; r_2 is
+    affine in v_f, so it is the law's v_f plus the change). The thrust floor on r_1 is inside r_1 (a limit
+    the controller applies to itself); where U_APPLIED is the command, this is nu.
+
+    Returns nu^a of the law's results (its nu = NU, its command u = U_COMMAND, its r_2delta = R_2_COMMAND):
+    what the law computed is not computed again.
     """
     hover = s.to_model((s.g * (s.m_v + s.m_p)).xreplace(md.fixed))
-    ratio = U_APPLIED[0] / commands["u_1"]
-    r_1 = ratio * (commands["r_1delta"] + hover)
-    v_f = s.to_model(flat_adrc.virtual_input(md.tangent, md.flat, variant, ratio * commands["r_2delta"]))
-    return sp.Matrix([U_APPLIED[1], r_1 - hover, v_f])
+    slope = s.to_model(flat_adrc.input_slope(md.tangent, md.flat, variant))
+    if slope.free_symbols - set(s.MODEL_OF.values()):
+        raise AssertionError(f"{variant}: the flat loop's input gain d r_2 / d v_f reads a signal")
+    excess = U_APPLIED[0] / U_COMMAND[0] - 1
+    held = sp.Matrix([U_APPLIED[1], NU[1] + excess * (NU[1] + hover), NU[2] + excess * R_2_COMMAND / slope])
+    # checked on placeholders (the laws' expressions are large): r_1 = u_1^a cos(alpha_d), and v_f the inverse
+    # of (37) or (41) at the scaled r_2, for r_2 what the law makes of its v_f
+    ratio = U_APPLIED[0] / U_COMMAND[0]
+    _check_zero(
+        "the applied r_1delta is not u_1^a cos(alpha_d) - hover",
+        sp.Matrix([held[1] - (ratio * (NU[1] + hover) - hover)]),
+    )
+    r_2 = s.to_model(flat_adrc.r_2_of(md.tangent, md.flat, variant, NU[2]))
+    solved = s.to_model(flat_adrc.virtual_input(md.tangent, md.flat, variant, ratio * r_2))
+    _check_zero(
+        "the applied v_f is not (37) or (41) solved for it", sp.Matrix([held[2].xreplace({R_2_COMMAND: r_2}) - solved])
+    )
+    return held
 
 
 def adrc(md, loop) -> SampledLoop:
@@ -202,11 +226,14 @@ def adrc(md, loop) -> SampledLoop:
             raise AssertionError(f"{loop.name}: {what} of the sampled law reads an unmeasured signal")
     integrands = closed_loop.index_integrands(s.u_1, s.u_2, reference.y_d()[0] - s.y_v, ALPHA_D_HELD)
     # the applied input: nu itself at the command, each entry reading one input
-    applied = applied_inputs(md, variant, commands, outputs)
-    at_command = applied.xreplace({U_APPLIED[0]: commands["u_1"], U_APPLIED[1]: commands["u_2"]})
-    _check_zero(f"{loop.name}: the applied input's nu at the command is not nu", at_command - nu)
-    if applied.free_symbols - allowed - set(U_APPLIED):
-        raise AssertionError(f"{loop.name}: the applied input's nu reads an unmeasured signal")
+    applied = applied_inputs(md, variant)
+    # at the command it is nu (the law's nu_u2 being its torque command)
+    _check_zero(f"{loop.name}: the law's nu_u2 is not its u_2", sp.Matrix([nu[0] - u_2]))
+    at_command = applied.xreplace(dict(zip(U_APPLIED, U_COMMAND))).xreplace({U_COMMAND[1]: NU[0]})
+    _check_zero(f"{loop.name}: the applied input's nu at the command is not nu", at_command - sp.Matrix(NU))
+    reads = set(U_APPLIED) | set(U_COMMAND) | set(NU) | {R_2_COMMAND} | set(s.MODEL_OF.values())
+    if applied.free_symbols - reads:
+        raise AssertionError(f"{loop.name}: the applied input's nu reads more than the law's results")
     reads = applied.jacobian(list(U_APPLIED))
     nu_inputs = []
     for r in range(reads.rows):
@@ -215,14 +242,19 @@ def adrc(md, loop) -> SampledLoop:
             raise AssertionError(f"{loop.name}: nu entry {r} reads the inputs {on}, not one")
         nu_inputs.append(on[0])
     estimates, L, A_model, B_known = innovations(A_o, B_m, set(loop.k))
-    # a bumpless start sets the estimating states from m, and the current estimator corrects with m:
-    # m may not read the states that estimate it, and the correction's reach into m must end after two passes
+    # a bumpless start sets the estimating states from m, and the current estimator corrects with m, in two
+    # stages (pvtol/contract/sampled.py): the outputs that read no observer state (e_1y, F_1, F_3) correct their
+    # rows first; the ones that read some (e_1alpha, through alpha_d of the outer loops) read only rows they do
+    # not correct, nor the states that estimate any output, and then correct their own rows
     dm = m.jacobian(xo)
     if any(dm[j, i] != 0 for j, i in estimates):
         raise AssertionError(f"{loop.name}: a measured output reads the observer state that estimates it")
-    reach = sp.Matrix(len(xo), len(xo), lambda r, c: int(any(L[r, j] != 0 and dm[j, c] != 0 for j in range(len(M)))))
-    if any(v != 0 for v in reach * reach):
-        raise AssertionError(f"{loop.name}: the correction reaches m through m again: no two-pass current estimator")
+    dependent = [j for j in range(len(M)) if any(v != 0 for v in dm[j, :])]
+    own = {r for r in range(len(xo)) for j in dependent if L[r, j] != 0}
+    if any(dm[j, c] != 0 for j in dependent for c in own):
+        raise AssertionError(f"{loop.name}: a measured output reads the rows it corrects: no two-stage correction")
+    if any(L[r, j] != 0 for r in own for j in range(len(M)) if j not in dependent):
+        raise AssertionError(f"{loop.name}: an output that reads no state corrects the rows of one that does")
     return SampledLoop(
         loop.name,
         MEASURED,
@@ -241,6 +273,7 @@ def adrc(md, loop) -> SampledLoop:
         A_model,
         B_known,
         nu_inputs,
+        dependent,
     )
 
 

@@ -297,11 +297,23 @@ def sampled_specs(md, cd) -> list:
                 F(
                     f"sampled_applied_{cn}",
                     f"The known inputs nu of the observers of {name} as an applied input realizes them (the\n"
-                    "applied-input observers): the torque itself, the thrust along alpha_d of (18).",
+                    "applied-input observers): the torque itself, the thrust along alpha_d of (18); of the law's\n"
+                    "results at the sample (sampled_law_" + cn + "), which it does not compute again.",
                     "derive/control/sampled.py",
-                    law_in + [("u_applied", list(sampled.U_APPLIED), "(u_1, u_2) the actuators deliver")],
-                    [("nu", sl.applied, "known inputs of the observers (u_2, r_1delta, v_f) as applied")],
-                    {**names, **dict(zip(sampled.U_APPLIED, sampled.U_APPLIED_CODE))},
+                    [
+                        ("nu", list(sampled.NU), "the law's known inputs of the observers (u_2, r_1delta, v_f)"),
+                        ("u", list(sampled.U_COMMAND), "the law's command (u_1, u_2)"),
+                        ("r_2delta", [sampled.R_2_COMMAND], "the law's r_2delta (its held signal r_2)"),
+                        pm_in,
+                        ("u_applied", list(sampled.U_APPLIED), "(u_1, u_2) the actuators deliver"),
+                    ],
+                    [("nu_applied", sl.applied, "known inputs of the observers (u_2, r_1delta, v_f) as applied")],
+                    {
+                        **names,
+                        **dict(zip(sampled.U_APPLIED, sampled.U_APPLIED_CODE)),
+                        **dict(zip(sampled.U_COMMAND, sampled.U_COMMAND_CODE)),
+                        sampled.R_2_COMMAND: "r_2delta",
+                    },
                 )
             )
             specs.append(
@@ -404,6 +416,7 @@ def sampled_entry(cd, law: str) -> dict:
         "observer_model_function": f"observer_model_{cn}" if sl.xo else None,
         "estimates": [list(e) for e in sl.estimates],
         "nu_inputs": list(sl.nu_inputs),
+        "m_dependent": list(sl.m_dependent),
     }
 
 

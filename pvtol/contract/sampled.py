@@ -51,7 +51,8 @@ D_ROWS = (
 CHANNELS = ("x_v", "y_v", "alpha", "theta")
 #: the implementation's numbers after the discrete observer's entries in q: (name, entries). The plant's
 #: actuators (inv_tau .. rate_max), the quantization, then the controller's own: whether its observers take
-#: the applied input, start at the measurements, run as the current estimator; its model of the actuators
+#: the applied input and start at the measurements (the current estimator is its gain L, zero otherwise); its
+#: model of the actuators
 #: (the limits it knows, which inputs it models lagged, and per input the lag model's coefficients
 #: MODEL_LAG over one period)
 Q_TAIL = (
@@ -64,7 +65,6 @@ Q_TAIL = (
     ("quantization", 4),
     ("observer_applied", 1),
     ("observer_measured_start", 1),
-    ("estimator_current", 1),
     ("model_u1_min", 1),
     ("model_u1_max", 1),
     ("model_u2_max", 1),
@@ -153,6 +153,8 @@ class Parts:
         self.n_L = integrands.size1_out("L")
         self.n_x = self.n_plant + self.n_o + 2 + 4 + self.n_nu + self.n_a + self.n_y
         self.i_alpha_d = entry["output_names"].index("alpha_d")
+        # the applied input reads the law's r_2delta from its held signals
+        self.i_r_2 = entry["output_names"].index("r_2") if self.n_o else None
         self.measured = [list(entry["reads"]).index(c) for c in CHANNELS]
 
 
@@ -177,10 +179,10 @@ def _sample(parts: Parts, x_meas, noise, xo, nu_last, model, t, pm, k, q, first)
 
     * ``observer_measured_start``: at the first sample the states that estimate a measured output m_j
       (the manifest's ``estimates``) start at m_j, the rest as they are (zero);
-    * ``estimator_current``: the law reads xo corrected with this sample, xo + L (m - C xo), m of the
-      corrected xo (two passes: the manifest's structure ends there, derive/control/sampled.py), and
-      the period predicts from it (q's Phi and Gamma_m then of the observers' model, Gamma_m its known
-      inputs); otherwise the law reads xo and the period corrects, Phi xo + Gamma_m m (the predictive form);
+    * the current estimator (q's L non-zero): the law reads xo corrected with this sample, xo + L (m - C xo),
+      m of the corrected xo (in two stages, the manifest's ``m_dependent`` second), and the period predicts
+      from it (q's Phi and Gamma_m then of the observers' model, Gamma_m its known inputs); otherwise (L = 0)
+      the law reads xo and the period corrects, Phi xo + Gamma_m m (the predictive form);
     * ``observer_applied``: the observers take nu as the controller's actuator model says the input
       reaches the plant (``sampled_applied_<c>`` of the modelled input): the command clipped to the
       limits it knows, through its lag model where it has one (then the model's mean output over the
@@ -194,24 +196,33 @@ def _sample(parts: Parts, x_meas, noise, xo, nu_last, model, t, pm, k, q, first)
         u_k, _, nu_k, y_k = parts.law(z, xo, t, pm, k)
         return u_k, xo, nu_k, y_k, model
     pat, est = parts.entry["patterns"], sorted(parts.entry["estimates"])
-
-    def m_of(x):
-        return parts.law(z, x, t, pm, k)[1]
-
-    def estimated(x):
-        return ca.vertcat(*[x[i] for _, i in est])
-
-    # the bumpless start: the estimating states at the measurements (m does not read them: derive checks)
-    m_0 = m_of(xo)
-    started = ca.vertcat(*[xo[i] for i in range(parts.n_o)])
-    for j, i in est:
-        started[i] = m_0[j]
-    xo = ca.if_else(first * q["observer_measured_start"], started, xo)
-    # the current estimator's correction, in two passes (the outer loops' states, then the alpha loop's)
+    dep = set(parts.entry["m_dependent"])
     gain = _on_pattern(q["L"], pat["L"], (parts.n_o, parts.n_m))
-    once = xo + ca.mtimes(gain, m_of(xo) - estimated(xo))
-    corrected = xo + ca.mtimes(gain, m_of(once) - estimated(xo))
-    x_used = ca.if_else(q["estimator_current"], corrected, xo)
+    on_gain = {(r, j) for r, j in pat["L"]}
+    # flags of the first sample as selects, not products: a kernel's steps with first = 0 fold them away
+    start = ca.if_else(first, q["observer_measured_start"], 0)
+    estimate_of = {i: j for j, i in est}
+    second = [r for r in range(parts.n_o) if any((r, j) in on_gain for j in dep)]
+    first_rows = [r for r in range(parts.n_o) if r not in second]
+
+    def stage(x, m, which):
+        """x with the rows ``which`` started (at the first sample, where asked) and corrected by the current
+        estimator's gain, x + L (m - C x) there (L is zero in the predictive form: x itself, bit for bit)."""
+        x = [x[r] for r in range(parts.n_o)]
+        for r in which:
+            if r in estimate_of:
+                x[r] = ca.if_else(start, m[estimate_of[r]], x[r])
+        out = list(x)
+        for r in which:
+            out[r] = x[r] + sum(gain[r, j] * (m[j] - x[i]) for j, i in est if (r, j) in on_gain)
+        return ca.vertcat(*out)
+
+    # stage 1: the outputs that read no observer state (e_1y, F_1, F_3) start and correct their rows; stage 2:
+    # the others (e_1alpha) read the rows of stage 1 (alpha_d of the corrected outer loops), then start and
+    # correct theirs (derive/control/sampled.py checks the structure). The law's outer part is the same
+    # expression in stage 2 and in the law that follows: computed once (ca.cse)
+    x_1 = stage(xo, parts.law(z, xo, t, pm, k)[1], first_rows)
+    x_used = stage(x_1, parts.law(z, x_1, t, pm, k)[1], second)
     u_k, m_k, nu_cmd, y_k = parts.law(z, x_used, t, pm, k)
     # the controller's model of its actuators: clipped to the limits it knows, its lag model
     c_k = ca.vertcat(
@@ -224,9 +235,10 @@ def _sample(parts: Parts, x_meas, noise, xo, nu_last, model, t, pm, k, q, first)
     a_next = ca.vertcat(*[lag[i][0] * a[i] + lag[i][1] * c_k[i] + lag[i][2] * c_prev[i] for i in range(2)])
     u_model = ca.vertcat(*[ca.if_else(q["model_lagged"][i], mean[i], c_k[i]) for i in range(2)])
     applied = q["observer_applied"]
-    nu_k = ca.if_else(applied, parts.applied(z, x_used, t, pm, k, u_model), nu_cmd)
+    nu_applied = parts.applied(nu_cmd, u_k, y_k[parts.i_r_2], pm, u_model)
+    nu_k = ca.if_else(applied, nu_applied, nu_cmd)
     # nu_{k-1} of the delay split; an input through the lag model is the period's mean already
-    whole = [first + applied * q["model_lagged"][i] for i in parts.entry["nu_inputs"]]
+    whole = [ca.if_else(first, 1, applied * q["model_lagged"][i]) for i in parts.entry["nu_inputs"]]
     nu_prev = ca.vertcat(*[ca.if_else(whole[j] > 0, nu_k[j], nu_last[j]) for j in range(parts.n_nu)])
     xo_next = (
         ca.mtimes(_on_pattern(q["Phi"], pat["Phi"], (parts.n_o, parts.n_o)), x_used)
@@ -260,10 +272,13 @@ def controller_step(parts: Parts, name: str) -> ca.Function:
     kq = ca.SX.sym("k", parts.n_k + sum(n for _, n in q_layout(parts.entry)))
     q = _q_entries(parts, kq[parts.n_k :])
     out = _sample(parts, z, noise, xo, nu_last, model, t, pm, kq[: parts.n_k], q, first)
+    # one common-subexpression pass over every output: the stages' and the law's shared parts computed once
+    merged = ca.cse(ca.vertcat(*out))
+    out = _split(merged, [o.size1() for o in out])
     return ca.Function(
         name,
         [z, noise, xo, nu_last, model, t, pm, kq, first],
-        list(out),
+        out,
         ["z", "noise", "xo", "nu_last", "model", "t", "p_model", "k", "first"],
         ["u", "xo_next", "nu", "y", "model_next"],
     )

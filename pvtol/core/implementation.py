@@ -777,11 +777,7 @@ def q_vector(gen, controller: str, pm, k, impl: Implementation) -> np.ndarray:
     out += [lim["u1_min"], lim["u1_max"], lim["u2_max"], lim["u1_rate"], lim["u2_rate"]]
     out += [impl.quantization[c] for c in CHANNELS]
     # the controller's own: its choices, the box its actuator model clips to, its lag model
-    out += [
-        float(impl.observer_input == "applied"),
-        float(impl.observer_start == "measured"),
-        float(impl.estimator == "current"),
-    ]
+    out += [float(impl.observer_input == "applied"), float(impl.observer_start == "measured")]
     box = impl.model_limits
     out += [box["u1_min"], box["u1_max"], box["u2_max"]]
     model_lag = impl.controller_actuator_lag

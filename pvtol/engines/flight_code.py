@@ -99,7 +99,6 @@ CONTROLLER_Q = (
     "quantization",
     "observer_applied",
     "observer_measured_start",
-    "estimator_current",
     "model_u1_min",
     "model_u1_max",
     "model_u2_max",

@@ -150,7 +150,8 @@ def jacobians(gen, controller) -> ca.Function:
     mats = obs(p_model=pm, k=k)
     # the applied input's nu (sampled_applied_<c>) at the command: the lag model's channel into the observers
     ua = ca.SX.sym("u_applied", 2)
-    nu_a = gen.load(entry["applied_function"])(z=z, xo=xo, t=0, p_model=pm, k=k, u_applied=ua)["nu"]
+    r_2 = lw["y"][entry["output_names"].index("r_2")]
+    nu_a = gen.load(entry["applied_function"])(nu=nu, u=u, r_2delta=r_2, p_model=pm, u_applied=ua)["nu_applied"]
     model = gen.load(entry["observer_model_function"])(p_model=pm, k=k)
     C = implementation.estimate_matrix(gen, controller)
     outs = (

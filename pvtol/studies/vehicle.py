@@ -60,19 +60,23 @@ def limits(gen=None) -> dict:
     return {"u1_min": 0.0, "u1_max": 2 * p["g"] * (p["m_v"] + p["m_p"]), "u2_max": U2_MAX}
 
 
-def configurations(gen=None, rate=None, base: Implementation | None = None) -> dict:
+def configurations(
+    gen=None, rate=None, base: Implementation | None = None, motors=MOTORS, limits_override=None
+) -> dict:
     """The implementation models of the study at ``rate`` (Hz): name -> Implementation, each ``base`` (default
-    the ideal loop's fields: forward Euler, no delay) with the configuration's fields and T_s = 1 / rate set."""
-    lim = limits(gen)
+    the ideal loop's fields: forward Euler, no delay) with the configuration's fields and T_s = 1 / rate set;
+    ``motors`` the two lags (s) of its motor rows, ``limits_override`` entries replacing ``limits``."""
+    lim = {**limits(gen), **(limits_override or {})}
     base = Implementation() if base is None else base
     sensors = {"noise": SENSORS, "quantization": QUANTIZATION}
+    slow, fast = (f"{v * 1000:g} ms" for v in (motors[0], motors[1]))
     kw = {
         "sampled": {},
         "sensors": sensors,
-        "sensors, 20 ms motors": {**sensors, "actuator_lag": MOTORS[0]},
-        "sensors, 50 ms motors": {**sensors, "actuator_lag": MOTORS[1]},
+        f"sensors, {slow} motors": {**sensors, "actuator_lag": motors[0]},
+        f"sensors, {fast} motors": {**sensors, "actuator_lag": motors[1]},
         "sensors, limits": {**sensors, "limits": lim},
-        "sensors, 20 ms motors, limits": {**sensors, "actuator_lag": MOTORS[0], "limits": lim},
+        f"sensors, {slow} motors, limits": {**sensors, "actuator_lag": motors[0], "limits": lim},
     }
     period = None if rate is None else 1 / rate
     return {name: base.replace(sample_period=period, **k) for name, k in kw.items()}
@@ -89,6 +93,114 @@ class Row:
     diverged: int
     below_ground: int
     indices: dict  # index -> {mean, p95, worst}
+    unsettled: int = 0
+
+
+#: the controller's choices of issue 32 (pvtol.Implementation), each a row of ``controller_choices_study``; a
+#: lag model of None is the motors' own lag (the controller told its actuators' time constant)
+CHOICES = {
+    "paper: commanded, zero start, predictive": {},
+    "applied input": {"observer_input": "applied"},
+    "measured start": {"observer_start": "measured"},
+    "applied, measured start": {"observer_input": "applied", "observer_start": "measured"},
+    "current estimator": {"estimator": "current"},
+    "current, measured start": {"estimator": "current", "observer_start": "measured"},
+    "applied, current": {"observer_input": "applied", "estimator": "current"},
+    "applied, lag model = motors": {"observer_input": "applied", "controller_actuator_lag": None},
+    "applied, lag model = motors, current": {
+        "observer_input": "applied",
+        "controller_actuator_lag": None,
+        "estimator": "current",
+    },
+    "applied, lag model 20 ms": {"observer_input": "applied", "controller_actuator_lag": 0.02},
+}
+#: the configurations of ``controller_choices_study``: the motors' lag (s) with the sensors and the limits
+CHOICE_MOTORS = (0.02, 0.035, 0.05)
+
+
+def controller_choices_study(
+    runs=200,
+    seed=1,
+    *,
+    rates=RATES,
+    motors=CHOICE_MOTORS,
+    choices=None,
+    scenario=None,
+    implementation=None,
+    gains_override=None,
+    limits_override=None,
+    threads=None,
+    progress=False,
+    generated=None,
+) -> list:
+    """Monte Carlo of ``adrc`` under the sensors and the limits with each motor lag of ``motors``, for each of
+    the controller's choices ``choices`` (default CHOICES) at each rate: the rows of docs/vehicle.md's
+    "The controller's choices". ``implementation`` (default the ideal loop's fields) is the base;
+    ``limits_override`` replaces the study's ``limits``. Returns Rows, the configuration named
+    "<motors> ms motors, limits: <choice>"; a row's ``indices`` also hold ``peak_u2_first_second`` (the
+    largest |u_2| the controller commands over t <= 1 s of the run of seed ``run_seed(seed, 0)``)."""
+    gen = generated or default_generated()
+    scn = study_scenario(scenario)
+    lim = {**limits(gen), **(limits_override or {})}
+    base = Implementation() if implementation is None else implementation
+    rows = []
+    for rate in rates:
+        for tau in motors:
+            for name, kw in (choices or CHOICES).items():
+                kw = dict(kw)
+                if "controller_actuator_lag" in kw and kw["controller_actuator_lag"] is None:
+                    kw["controller_actuator_lag"] = tau
+                impl = base.replace(
+                    sample_period=1 / rate,
+                    noise=SENSORS,
+                    quantization=QUANTIZATION,
+                    actuator_lag=tau,
+                    limits=lim,
+                    **kw,
+                )
+                mc = montecarlo(
+                    "adrc",
+                    runs=runs,
+                    seed=seed,
+                    scenario=scn,
+                    implementation=impl,
+                    threads=threads,
+                    progress=progress,
+                    generated=gen,
+                    gains_override=gains_override,
+                )
+                row = _row("adrc", rate, f"{tau * 1000:g} ms motors, limits: {name}", mc)
+                one = simulate(
+                    "adrc",
+                    wind_seed=run_seed(seed, 0),
+                    scenario=scn,
+                    generated=gen,
+                    implementation=impl,
+                    gains_override=gains_override,
+                )
+                first = one.t <= 1.0
+                row.indices["peak_u2_first_second"] = {"mean": float(np.abs(one.signals["u_2"][first]).max())}
+                rows.append(row)
+    return rows
+
+
+def render_choices(rows) -> str:
+    """The rows of ``controller_choices_study`` as a Markdown table."""
+    lines = [
+        "### The controller's choices under the sensors, the motors and the limits (adrc, Monte Carlo)",
+        "",
+        "| rate | motors | choices | runs | diverged | unsettled | int_alpha_sq mean | ise_ey mean | int_u2_sq mean "
+        "| peak u_2 commanded, t <= 1 s (one run, abs, N m) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        motors, choice = r.configuration.split(", limits: ")
+        ia, ie, iu = (r.indices[k]["mean"] for k in ("int_alpha_sq", "ise_ey", "int_u2_sq"))
+        lines.append(
+            f"| {r.rate:g} Hz | {motors} | {choice} | {r.runs} | {r.diverged} | {r.unsettled} | {ia:.4g} | {ie:.4g} "
+            f"| {iu:.4g} | {r.indices['peak_u2_first_second']['mean']:.3g} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def study_scenario(scenario: Scenario | None) -> Scenario:
@@ -106,6 +218,8 @@ def flight_computer_study(
     implementation=None,
     gains_override=None,
     rates=RATES,
+    motors=MOTORS,
+    limits_override=None,
     threads=None,
     progress=False,
     generated=None,
@@ -126,6 +240,10 @@ def flight_computer_study(
         Gains of the ADRC variants (a tuned gains file); the sliding mode keeps its own.
     rates : sequence of float
         Sample rates (Hz).
+    motors : (float, float)
+        The motor lags (s) of the configurations (``configurations``).
+    limits_override : dict, optional
+        Entries replacing the study's actuator ``limits``.
     threads, progress, generated
         As for ``pvtol.montecarlo``.
 
@@ -152,7 +270,7 @@ def flight_computer_study(
         )
         rows.append(_row(c, None, "ideal (continuous)", mc))
         for rate in rates:
-            for name, impl in configurations(gen, rate, implementation).items():
+            for name, impl in configurations(gen, rate, implementation, motors, limits_override).items():
                 mc = montecarlo(
                     c,
                     runs=runs,
@@ -178,6 +296,7 @@ def _row(controller, rate, name, mc) -> Row:
         sm["diverged"],
         sm["below_ground"],
         {k: {"mean": s["mean"], "p95": s["p95"], "worst": s["worst"]} for k, s in sm["indices"].items()},
+        sm.get("unsettled") or 0,
     )
 
 

@@ -31,6 +31,19 @@ def number(what: str, minimum: float | None = None, strict: bool = False, allow_
     return parse
 
 
+def number_list(what: str, strict: bool = False, count: int | None = None):
+    """An argparse type: comma-separated numbers > 0 (>= 0 without ``strict``), ``count`` of them where given."""
+    one = number(what, 0.0, strict=strict)
+
+    def parse(text):
+        values = [one(p) for p in text.split(",")]
+        if count is not None and len(values) != count:
+            raise argparse.ArgumentTypeError(f"{text!r}: {len(values)} values; allowed: {what}")
+        return values
+
+    return parse
+
+
 def integer(minimum: int):
     """An argparse type: an integer >= minimum."""
 

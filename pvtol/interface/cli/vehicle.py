@@ -30,10 +30,40 @@ def register(sub, names) -> None:
     )
     opt.add_gains(vh, "gains file of the ADRC runs (as `pvtol tune` writes it); default design.toml's")
     opt.add_scenario(vh, dt_help="the RK4 step (s), default the study's own step (pvtol.studies.vehicle.DT)")
+    vh.add_argument(
+        "--rates",
+        type=values.number_list("sample rates > 0 (Hz)", strict=True),
+        default=None,
+        metavar="HZ[,HZ...]",
+        help="the flight computer's rates (default 100,200,500)",
+    )
+    vh.add_argument(
+        "--motors",
+        type=values.number_list("two motor lags > 0 (s)", strict=True, count=2),
+        default=None,
+        metavar="TAU,TAU",
+        help="the motor lags of the configurations' motor rows (default 0.02,0.05)",
+    )
+    vh.add_argument(
+        "--choice-motors",
+        type=values.number_list("motor lags > 0 (s)", strict=True),
+        default=None,
+        metavar="TAU[,TAU...]",
+        help="the motor lags of the controller-choices study (default 0.02,0.035,0.05)",
+    )
     opt.add_implementation(
         vh,
-        keys=("discretization",),
-        note="The base of every configuration (each sets its sample period, noise, lags, limits).",
+        keys=(
+            "discretization",
+            "limits",
+            "observer_input",
+            "observer_start",
+            "estimator",
+            "controller_limits",
+            "controller_actuator_lag",
+        ),
+        note="The base of every configuration (each sets its sample period, noise, lags; --limit replaces entries "
+        "of the study's limits); the controller-choices study replaces the controller's choices by each of its own.",
     )
     vh.set_defaults(func=run)
 
@@ -46,8 +76,18 @@ def run(args) -> int:
     opt.check_directory("--out", out)
     if args.dt is None:  # the study's step, not design.toml's (a horizon or theta0 alone keeps it)
         args.dt = vehicle.DT
+    limits_override = args.limits
+    args.limits = None  # entries of the study's limits, not of the base
+    given = {k: getattr(args, k) for k in ("controller_limits", "controller_actuator_lag", "observer_input")}
+    if given["observer_input"] is None and (given["controller_limits"] or given["controller_actuator_lag"]):
+        args.observer_input = "applied"  # the actuator model's flags imply it for the base of every row
+    if args.observer_input is not None or args.observer_start is not None or args.estimator is not None:
+        args.sample_period = vehicle.DT  # the controller's choices need a sampled base: each row sets its own
+        args.implementation_keys = tuple(args.implementation_keys) + ("sample_period",)
     scenario, implementation = opt.study_options(args, "vehicle", simulated=False)
     out.mkdir(parents=True, exist_ok=True)
+    gains = opt.gains(args, "adrc")
+    rates = tuple(args.rates) if args.rates else vehicle.RATES
     rows = vehicle.flight_computer_study(
         runs=args.runs,
         seed=args.seed,
@@ -55,17 +95,37 @@ def run(args) -> int:
         progress=opt.progress(args),
         scenario=scenario,
         implementation=implementation,
-        gains_override=opt.gains(args, "adrc"),
+        gains_override=gains,
+        rates=rates,
+        motors=tuple(args.motors) if args.motors else vehicle.MOTORS,
+        limits_override=limits_override,
+    )
+    choices = vehicle.controller_choices_study(
+        runs=args.runs,
+        seed=args.seed,
+        rates=rates,
+        motors=tuple(args.choice_motors) if args.choice_motors else vehicle.CHOICE_MOTORS,
+        scenario=scenario,
+        implementation=implementation,
+        gains_override=gains,
+        limits_override=limits_override,
+        threads=args.threads,
+        progress=opt.progress(args),
     )
     chatter = vehicle.chattering_study(seed=args.seed, scenario=scenario, implementation=implementation)
     bandwidth = vehicle.bandwidth_study(
         seeds=args.bandwidth_seeds, seed=args.seed, scenario=scenario, implementation=implementation
     )
-    text = vehicle.render(rows, chatter, bandwidth)
+    text = vehicle.render(rows, chatter, bandwidth) + "\n" + vehicle.render_choices(choices)
     (out / "vehicle.md").write_text(text)
     with open(out / "vehicle.json", "w") as fh:
         json.dump(
-            {"monte_carlo": [r.__dict__ for r in rows], "chattering": chatter, "bandwidth": bandwidth},
+            {
+                "monte_carlo": [r.__dict__ for r in rows],
+                "controller_choices": [r.__dict__ for r in choices],
+                "chattering": chatter,
+                "bandwidth": bandwidth,
+            },
             fh,
             indent=2,
             default=float,

@@ -236,11 +236,11 @@ int ${P}init(${P}controller *ctl, const ${P}params *params) {
   /* the controller's own rows of q (pvtol/contract/sampled.py Q_TAIL, in its order) and L_d */
   ctl->coef.kq[${off_choices}] = params->observer_applied ? (${P}real)1 : (${P}real)0;
   ctl->coef.kq[${off_choices} + 1] = params->observer_measured_start ? (${P}real)1 : (${P}real)0;
-  ctl->coef.kq[${off_choices} + 2] = (${P}real)${U}CURRENT;
-  for (i = 0; i < 3; ++i) ctl->coef.kq[${off_choices} + 3 + i] = params->model_limits[i];
-  for (i = 0; i < 2; ++i) ctl->coef.kq[${off_choices} + 6 + i] = params->model_lagged[i] ? (${P}real)1 : (${P}real)0;
-  for (i = 0; i < 12; ++i) ctl->coef.kq[${off_choices} + 8 + i] = params->model_lag[i];
-  for (i = 0; i < ${U}N_GAIN_L; ++i) ctl->coef.kq[${off_gain} + i] = params->current_gain[i];
+  for (i = 0; i < 3; ++i) ctl->coef.kq[${off_choices} + 2 + i] = params->model_limits[i];
+  for (i = 0; i < 2; ++i) ctl->coef.kq[${off_choices} + 5 + i] = params->model_lagged[i] ? (${P}real)1 : (${P}real)0;
+  for (i = 0; i < 12; ++i) ctl->coef.kq[${off_choices} + 7 + i] = params->model_lag[i];
+  /* the current estimator is its gain (the predictive form: L_d = 0, not read into kq) */
+  for (i = 0; i < ${U}N_GAIN_L; ++i) ctl->coef.kq[${off_gain} + i] = ${U}CURRENT ? params->current_gain[i] : (${P}real)0;
   ${P}reset(ctl);
   return ${U}OK;
 }
