@@ -402,6 +402,75 @@ STUDY_RATES_HZ = (100, 200, 500)
 STUDY_DT = 0.001
 
 
+#: the flight computer of the controller choices' figure: a sample every RK4 step, the noise of SAMPLED_BENCH,
+#: 20 ms motors and a 10 N m torque limit, where the paper's loop and the one with every choice both fly the 30 s
+#: from rest (theta0 = 0: 0 of 32 runs diverge either way; from theta0 = 0.1, or with SAMPLED_BENCH's 2 N m,
+#: every run of both falls, and a fallen run's arithmetic is no measure of the kernel's)
+CHOICE_BENCH = {
+    "sample_period": DT,
+    "noise": SAMPLED_BENCH["noise"],
+    "actuator_lag": 0.02,
+    "limits": {"u2_max": 10.0},
+}
+#: the controller's choices of issue 32 all on (pvtol.Implementation): the applied input through the
+#: controller's limits and lag model, the measured start, the current estimator
+EVERY_CHOICE = {
+    "observer_input": "applied",
+    "controller_limits": {"u2_max": 10.0},
+    "controller_actuator_lag": 0.02,
+    "observer_start": "measured",
+    "estimator": "current",
+}
+
+
+def sampled_choice_rates(gen, p, k, runs, threads=2, chunk=16, repeats=9, controller=CONTROLLER):
+    """Runs/s of the sampled loop's Monte Carlo kernel with the paper's choices and with EVERY_CHOICE on (the
+    CHOICE_BENCH flight computer, a sample every RK4 step, from rest), timed in turn; ``ratio``: the median over
+    the repeats of every-choice runs/s over the paper's in the same repeat (issue 32: >= 0.9)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pvtol.core import implementation
+    from pvtol.engines.backend import initial_accumulator, sampled_state_names
+    from pvtol.engines.batch import SampledBatchKernel
+    from pvtol.studies.simulation import sampled_initial_state
+
+    info = gen.controller(controller)
+    t = DT * np.arange(STEPS)
+    scale = np.asarray(gen.design["wind"]["scale"], dtype=float)
+    hold = wind.hold(gen, DT)
+    samp = SampledBatchKernel(gen, controller, "fast")
+    from pvtol.studies.simulation import initial_state
+
+    rest = initial_state(gen, controller, 0.0)
+    acc = initial_accumulator(sampled_initial_state(gen, controller, rest), sampled_state_names(info))
+    starts = range(0, runs, chunk)
+    kinds = {}
+    for key, extra in (("paper", {}), ("every_choice", EVERY_CHOICE)):
+        impl = implementation.resolve(gen.design, keywords={**CHOICE_BENCH, **extra}, dt=DT)
+        kq = np.concatenate([k, implementation.q_vector(gen, controller, p, k, impl)])
+        rows = [np.tile(a, (runs, 1)) for a in (acc, p, p, kq)]
+
+        def run(s, rows=rows, impl=impl):
+            e = min(s + chunk, runs)
+            samp.run(3, range(s, e), rows[0][s:e], t, *(a[s:e] for a in rows[1:]), DT, impl, scale, hold)
+
+        kinds[key] = run
+    times = {key: [] for key in kinds}
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for fn in kinds.values():
+            list(pool.map(fn, starts[:threads]))  # warm
+        for r in range(repeats):
+            order = list(kinds.items())
+            for key, fn in order[r % 2 :] + order[: r % 2]:
+                t0 = time.perf_counter()
+                list(pool.map(fn, starts))
+                times[key].append(time.perf_counter() - t0)
+    out = {key: runs / statistics.median(v) for key, v in times.items()}
+    out["ratios"] = [a / b for a, b in zip(times["paper"], times["every_choice"])]
+    out["ratio"] = statistics.median(out["ratios"])
+    return out
+
+
 def sampled_kernel_rates(
     gen, p, k, xa0, runs, threads=2, chunk=16, repeats=9, controller=CONTROLLER, dt=DT, sample_period=DT
 ):
@@ -788,6 +857,10 @@ def main(argv=None):
     fig["sampled_kernel_continuous_runs_per_s_2_threads"] = sk["continuous"]
     fig["sampled_kernel_over_continuous"] = sk["ratio"]
     fig["sampled_kernel_over_continuous_pairs"] = sk["ratios"]
+    sc = sampled_choice_rates(gen, p, k, 256 if args.quick else 512, repeats=2 * reps + 5)
+    fig["sampled_kernel_every_choice_runs_per_s_2_threads"] = sc["every_choice"]
+    fig["sampled_kernel_paper_choices_runs_per_s_2_threads"] = sc["paper"]
+    fig["sampled_kernel_every_choice_over_paper"] = sc["ratio"]
     # the same at the studies' flight computers (no target): a sample every dt / T_s steps, the noise with it
     fig["sampled_kernel_over_continuous_at_rates"] = {
         str(hz): sampled_kernel_rates(

@@ -61,6 +61,16 @@ def missing(*tools):
     return (f"{', '.join(gone)} not installed (apt-get install {pkgs})") if gone else None
 
 
+#: the controller's choices of issue 32 all on, as the flight code carries them
+EVERY_CHOICE = {
+    "observer_input": "applied",
+    "controller_limits": {"u2_max": 10.0},
+    "controller_actuator_lag": 0.02,
+    "observer_start": "measured",
+    "estimator": "current",
+}
+
+
 def export(out, precision="double", controller=CONTROLLER, **kw):
     return pvtol.export(controller, SAMPLE_PERIOD, out, precision=precision, delay=SCENARIO["delay"], **kw)
 
@@ -293,6 +303,12 @@ def cost(tmp=None):
             out["operations"] = exp.meta["operations"]
         zoh = object_cost(export(tmp / "zoh", "double", discretization="zoh"))
         out["zoh"] = {"text": zoh["text"], "stack": zoh["stack"]}
+        # every controller choice of issue 32 on: the applied input through the controller's limits and lag
+        # model, the measured start, the current estimator (double precision)
+        exp = export(tmp / "every_choice", "double", **EVERY_CHOICE)
+        med, least, sizes = step_time(build_harness(exp), samples)
+        c = object_cost(exp)
+        out["every_choice"] = {"step_ns": med, "step_ns_least": least, "structs": sizes, "stack": c["stack"]}
         out["samples"] = len(t)
         out["cortex_m4f"] = m4_cost(tmp)
     return out

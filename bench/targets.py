@@ -167,6 +167,20 @@ TARGETS = (
         "issue 24",
     ),
     Target(
+        "sampled kernel, every controller choice over the paper's",
+        "sampled_kernel_every_choice_over_paper",
+        ">=",
+        0.9,
+        "×",
+        2,
+        "The Monte Carlo kernel of the sampled loop of `adrc` (a sample every RK4 step at dt = 0.01 s, the noise "
+        "above, 20 ms motors, |u_2| <= 10 N m, from rest, where both fly) with the controller's choices of issue "
+        "32 all on (the applied input through its limits and a 20 ms lag model, the measured start, the current "
+        "estimator) over the same kernel with the paper's choices, timed in turn on two threads, the median of "
+        "the repeats' ratios of runs/s.",
+        "issue 32",
+    ),
+    Target(
         "sweep over Monte Carlo",
         "sweep_ratio",
         ">=",
@@ -264,6 +278,37 @@ TARGETS = (
         "C (bench/flight_harness.c, clock_gettime around passes over the 1,500 recorded samples of a closed "
         "loop, init not timed), the median over 301 passes of three processes.",
         "issue 25",
+    ),
+    Target(
+        "exported `adrc` step, every controller choice on",
+        "flight.every_choice.step_ns",
+        "<=",
+        1000,
+        "ns",
+        0,
+        "As above, for the export with the applied input (its limits and a 20 ms lag model), the measured start "
+        "and the current estimator.",
+        "issue 32",
+    ),
+    Target(
+        "exported `adrc`, every choice on: stack of step",
+        "flight.every_choice.stack.step",
+        "<=",
+        1024,
+        "B",
+        0,
+        "`-fstack-usage` of `step` of that export (as below).",
+        "issue 32",
+    ),
+    Target(
+        "exported `adrc`, every choice on: the state struct",
+        "flight.every_choice.structs.state",
+        "<=",
+        512,
+        "B",
+        0,
+        "sizeof `pvtol_adrc_state` of that export (the observers, the last inputs, the actuator model's state).",
+        "issue 32",
     ),
     Target(
         "exported `adrc`: stack of step",

@@ -379,8 +379,12 @@ class Implementation:
 
     @property
     def nonlinear_only(self) -> bool:
-        """Whether it sets noise, quantization or a limit: what the loop linearized at hover does not see."""
-        return self.noisy or self.quantized or self.limited
+        """Whether it sets noise, quantization, a limit (the plant's or the controller's model's) or a measured
+        start: what the loop linearized at hover does not see."""
+        model_limited = self.controller_limits is not None and any(
+            math.isfinite(v) for v in self.controller_limits.values()
+        )
+        return self.noisy or self.quantized or self.limited or model_limited or self.observer_start != "zero"
 
     def describe(self) -> str:
         """One line for tables and figure titles."""

@@ -165,10 +165,14 @@ class StabilityMap:
                 parts.append(f"delay{impl.delay:g}s")
             if any(impl.actuator_lag) and "actuator_lag" not in self.axes:
                 parts.append("lag" + "_".join(f"{v:g}" for v in dict.fromkeys(impl.actuator_lag)) + "s")
+            # the controller's choices where they are not the paper's (the rest of them in the digest)
+            parts += [
+                getattr(impl, n) for n in ("estimator", "observer_input", "observer_start") if not _paper(impl, n)
+            ]
         extra = {k: v for k, v in self.options.items() if k not in ("runs", "seed")}
         if not self.linear:
             parts += [f"{self.options.get('runs')}runs", f"seed{self.options.get('seed')}"]
-        if impl is not None and impl.nonlinear_only:
+        if impl is not None and (impl.nonlinear_only or not impl.paper_controller or any(impl.controller_actuator_lag)):
             extra["implementation"] = impl.as_dict()
         if extra:
             digest = hashlib.sha256(json.dumps(extra, sort_keys=True, default=str).encode()).hexdigest()[:8]
@@ -254,6 +258,11 @@ class StabilityMap:
 
 def _with_unit(name: str, u: str | None) -> str:
     return f"{name} ({u})" if u else name
+
+
+def _paper(impl, name) -> bool:
+    """Whether the controller's choice ``name`` of ``impl`` is the paper's (pvtol.core.implementation.CHOICES)."""
+    return getattr(impl, name) == implementation.CHOICES[name][1]
 
 
 def no_linear_effect(name) -> str:

@@ -358,7 +358,7 @@ def stability_map(
             else "spectral abscissa of the continuous loop with its actuator lags"
         ) + ", at the continuous loop's hover equilibrium (pvtol.studies.sampled_analysis)"
     if base.nonlinear_only:
-        method += "; the implementation's noise, quantization and limits have no linear effect"
+        method += "; the implementation's noise, quantization, limits and measured start have no linear effect"
     result = StabilityMap(
         controller,
         axes,
