@@ -294,6 +294,7 @@ def render(assumptions_path, design_path) -> dict[str, bytes]:
         "design": design,
         "derive_source_sha256": source_hash(),
         "parameters": {"names": assumptions.parameter_names, "defaults": list(assumptions.parameters.values())},
+        "rotors": dict(assumptions.rotors),
         "controllers": control.manifest_entry(cd),
         "compiled": compiled,
         "functions": functions,

@@ -33,6 +33,9 @@ m_p = 0.2
 l_p = 0.6
 g = 9.81
 i_p = 0.004    # the pendulum has inertia, and it is a runtime parameter
+
+[rotors]
+moment_arm = 1.0
 """
 
 

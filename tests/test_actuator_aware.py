@@ -16,6 +16,7 @@ import pytest
 from conditioning import eigenvalue_bound
 
 import pvtol
+from pvtol.contract import sampled
 from pvtol.core import gains
 from pvtol.core import implementation as im
 from pvtol.core.implementation import Implementation
@@ -226,8 +227,10 @@ def test_bad_choices_refused_by_name(kw, match):
 
 
 def test_choices_need_a_sample_period_and_tune_refuses_the_current_estimator():
-    with pytest.raises(ValueError, match="estimator given without a sample_period"):
-        Implementation(estimator="current")
+    with pytest.raises(ValueError, match=r"estimator given without a sample_period \(a simulation\)"):
+        pvtol.simulate("adrc", estimator="current")
+    with pytest.raises(ValueError, match=r"estimator given without a sample_period \(the linear analysis\)"):
+        pvtol.analyze("adrc", estimator="current")
     with pytest.raises(ValueError, match="estimator = 'current': the tuning gradient"):
         pvtol.tune("adrc", sample_period=0.01, estimator="current")
 
@@ -242,6 +245,7 @@ def test_the_choices_describe_and_round_trip():
         "u1_min": -math.inf,
         "u1_max": 20.0,
         "u2_max": 8.0,
+        "f_max": math.inf,
     }
     assert Implementation(sample_period=0.01, limits={"u2_max": 9.0}).model_limits["u2_max"] == 9.0
     assert Implementation().paper_controller and not impl.paper_controller
@@ -341,3 +345,84 @@ def test_cli_sil_reports_and_fails_on_a_difference(tmp_path, capsys):
     assert "verdict: differs" in capsys.readouterr().out
     assert main(["sil", str(tmp_path / "nothing")]) == 2
     assert "no such directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("mixer", "u", "f"),
+    [
+        # within the limits every mixer gives the split itself: f = ((u_1 - u_2/a)/2, (u_1 + u_2/a)/2), a = 1 m
+        ("attitude", (10.0, 2.0), (4.0, 6.0)),
+        ("thrust", (10.0, 2.0), (4.0, 6.0)),
+        ("clip", (10.0, 2.0), (4.0, 6.0)),
+        # f_max = 8: a torque beyond what thrust allows; attitude keeps u_2 = 6 and gives up thrust (u_1 = 10)
+        ("attitude", (14.0, 6.0), (2.0, 8.0)),
+        ("thrust", (14.0, 6.0), (6.0, 8.0)),
+        ("clip", (14.0, 6.0), (4.0, 8.0)),
+        # no reverse thrust: a torque at low thrust; thrust priority keeps u_1 = 2, the torque is cut to 2
+        ("attitude", (2.0, 6.0), (0.0, 6.0)),
+        ("thrust", (2.0, 6.0), (0.0, 2.0)),
+        ("clip", (2.0, 6.0), (0.0, 4.0)),
+    ],
+)
+def test_the_mixer_gives_up_what_its_priority_says(mixer, u, f):
+    """sampled.mix with f_max = 8 N, a = 1 m against hand-worked cases (each rotor in [0, 8])."""
+    import casadi as ca
+
+    out = np.array(ca.DM(sampled.mix(ca.DM(u), 1.0, 8.0, ca.DM(sampled.MIXER_FLAGS[mixer])))).ravel()
+    assert out.tolist() == list(f)
+    got = np.array(ca.DM(sampled.unmix(ca.DM(out), 1.0))).ravel()
+    if mixer == "attitude" and abs(u[1]) <= 8.0:
+        assert got[1] == u[1]  # the torque kept
+    if mixer == "thrust" and 0 <= u[0] <= 16.0:
+        assert got[0] == u[0]  # the thrust kept
+
+
+def test_rotors_in_the_plant_and_in_the_controllers_model():
+    """With rotors (f_max = 9 N, attitude priority) the plant receives rotor thrusts in [0, f_max], the torque as
+    commanded wherever |u_2| <= a f_max, and the applied-input observers are told exactly what it receives."""
+    impl = Implementation(sample_period=0.01, actuators="rotors", limits={"f_max": 9.0}, observer_input="applied")
+    X, U, names = _trajectory(impl)
+    a = im.moment_arm(GEN)
+    f1, f2 = (U[:, 0] - U[:, 1] / a) / 2, (U[:, 0] + U[:, 1] / a) / 2
+    tiny = 1e-12 * 9.0
+    assert f1.min() >= -tiny and f2.min() >= -tiny and max(f1.max(), f2.max()) <= 9.0 + tiny
+    assert max(f1.max(), f2.max()) >= 9.0 - tiny  # the limit acts in this run
+    rows = np.arange(1, X.shape[0] - 10, 10)
+    assert np.array_equal(X[rows, names.index("nu_u_2_last")], U[rows - 1, 1])
+    box = _trajectory(impl.replace(actuators="box", limits={"f_max": math.inf}))[1]
+    assert not np.array_equal(box, U)
+
+
+def test_rotor_choices_refused_by_name():
+    with pytest.raises(ValueError, match=r"limits\['f_max'\] = 9.0 with actuators = 'box'"):
+        Implementation(sample_period=0.01, limits={"f_max": 9.0})
+    with pytest.raises(ValueError, match=r"limits\['u2_max'\] = 5.0 with actuators = 'rotors': the rotors' limit is"):
+        Implementation(sample_period=0.01, actuators="rotors", limits={"u2_max": 5.0})
+    with pytest.raises(ValueError, match="mixer = 'thrust' with actuators = 'box'"):
+        Implementation(sample_period=0.01, mixer="thrust")
+    with pytest.raises(ValueError, match="actuators given without a sample_period"):
+        pvtol.simulate("adrc", actuators="rotors")
+    with pytest.raises(ValueError, match="unequal lags"):
+        pvtol.analyze("adrc", sample_period=0.01, actuators="rotors", actuator_lag=(0.02, 0.03))
+    same = pvtol.analyze("adrc", sample_period=0.01, actuators="rotors", actuator_lag=0.02, limits={"f_max": 9.0})
+    assert same["eigenvalues"] == pvtol.analyze("adrc", sample_period=0.01, actuator_lag=0.02)["eigenvalues"]
+
+
+@needs_cc
+def test_sil_with_rotors_is_bit_for_bit(tmp_path):
+    """The export with rotors (its model's f_max and mixer) replays pvtol.simulate bit for bit, and its step
+    returns the rotor commands."""
+    out = tmp_path / "rotors"
+    exp = pvtol.export(
+        "adrc",
+        0.02,
+        out,
+        actuators="rotors",
+        mixer="thrust",
+        observer_input="applied",
+        controller_limits={"f_max": 9.0},
+    )
+    assert exp.meta["defaults"]["f_max"] == 9.0 and exp.meta["defaults"]["mixer"] == 1
+    plant = Implementation(sample_period=0.02, actuators="rotors", mixer="thrust", limits={"f_max": 9.0})
+    r = pvtol.sil(out, implementation=plant, scenario=pvtol.Scenario(dt=0.002, horizon=2.0))
+    assert r.bit_for_bit, {k: v for k, v in r.differences.items() if v}

@@ -16,7 +16,11 @@ import pvtol
 from derive.emit.writer import write_tree
 from pvtol.contract.assumptions import AssumptionsError, load_assumptions, load_design
 
-GOOD = {"fixed": {"i_p": "0", "i_v": "1"}, "parameters": {"m_v": "0.9", "m_p": "0.3", "l_p": "0.5", "g": "9.81"}}
+GOOD = {
+    "fixed": {"i_p": "0", "i_v": "1"},
+    "parameters": {"m_v": "0.9", "m_p": "0.3", "l_p": "0.5", "g": "9.81"},
+    "rotors": {"moment_arm": "1.0"},
+}
 
 
 def _toml(tables: dict) -> str:
@@ -46,6 +50,9 @@ BAD = {
     "negative g": (lambda t: t["parameters"].update(g="-9.81"), ["g", "-9.81", "> 0"]),
     "negative inertia": (lambda t: t["fixed"].update(i_p="-0.1"), ["i_p", "-0.1", ">= 0"]),
     "boolean": (lambda t: t["fixed"].update(i_v="true"), ["i_v", "True", "not a number"]),
+    "no rotors": (lambda t: t.pop("rotors"), ["[rotors] is missing", "moment_arm"]),
+    "zero moment arm": (lambda t: t["rotors"].update(moment_arm="0.0"), ["moment_arm", "0.0", "> 0"]),
+    "unknown rotor key": (lambda t: t["rotors"].update(arm="1.0"), ["'arm'", "[rotors]", "moment_arm"]),
 }
 
 
@@ -245,7 +252,7 @@ def test_assumption_and_design_files_parse_and_comment_every_entry():
     load_assumptions()
     load_design()
     for name, tables in (
-        ("assumptions.toml", ("fixed", "parameters")),
+        ("assumptions.toml", ("fixed", "parameters", "rotors")),
         ("design.toml", ("alpha_loop", "height_loop", "flat_loop", "reference")),
     ):
         table = None

@@ -15,7 +15,7 @@ import hashlib
 import json
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 
@@ -45,6 +45,9 @@ MODEL_SYMBOLS = {
     "i_p": ("moment of inertia of the pendulum about its centre of mass (kg m^2)", ">= 0"),
 }
 TABLES = ("fixed", "parameters")
+#: The rotors' geometry ([rotors] of the assumptions file): what each entry is and what it must satisfy. The
+#: paper's u_2 = f_2 - f_1 is a vehicle whose rotors sit moment_arm = 1 m from its centre of mass.
+ROTORS = {"moment_arm": ("distance of each rotor from the vehicle's centre of mass, u_2 = a (f_2 - f_1) (m)", "> 0")}
 
 
 class AssumptionsError(InputError):
@@ -63,11 +66,14 @@ class Assumptions:
         Symbols kept symbolic, in the order of ``p``, with their defaults.
     path : Path
         Where the file was read from.
+    rotors : dict of str to float
+        The rotors' geometry (ROTORS): the moment arm a of u_2 = a (f_2 - f_1).
     """
 
     fixed: dict
     parameters: dict
     path: Path
+    rotors: dict = field(default_factory=dict)
 
     @property
     def parameter_names(self) -> list[str]:
@@ -78,6 +84,7 @@ class Assumptions:
         return {
             "fixed": {k: _canon(float(v)) for k, v in sorted(self.fixed.items())},
             "parameters": {k: _canon(v) for k, v in self.parameters.items()},
+            "rotors": {k: _canon(v) for k, v in sorted(self.rotors.items())},
         }
 
     @property
@@ -191,7 +198,23 @@ def load_assumptions(path=DEFAULT_ASSUMPTIONS) -> Assumptions:
     """
     path = Path(path)
     data = _read_toml(path)
-    _check_tables(path, data, TABLES)
+    _check_tables(path, data, TABLES + ("rotors",))
+    rotors = data.get("rotors")
+    if rotors is None:
+        raise AssumptionsError(
+            f"{path}: table [rotors] is missing (moment_arm = the rotors' distance from the centre (m))"
+        )
+    for key in rotors:
+        if key not in ROTORS:
+            raise AssumptionsError(f"{path}: unknown key {key!r} in [rotors]; allowed keys: " + ", ".join(ROTORS))
+    geometry = {}
+    for key, (meaning, rule) in ROTORS.items():
+        if key not in rotors:
+            raise AssumptionsError(f"{path}: key {key!r} missing from [rotors] ({meaning})")
+        value = _number(path, f"[rotors] {key}", rotors[key])
+        if not value > 0:
+            raise AssumptionsError(f"{path}: [rotors] {key} = {value!r} is not physical: the {meaning} must be {rule}")
+        geometry[key] = value
     seen: dict[str, str] = {}
     values: dict[str, dict[str, float]] = {t: {} for t in TABLES}
     for table in TABLES:
@@ -218,7 +241,7 @@ def load_assumptions(path=DEFAULT_ASSUMPTIONS) -> Assumptions:
     fixed = {k: Fraction(repr(v)) for k, v in values["fixed"].items()}
     # the order of p is the order of MODEL_SYMBOLS, whatever the file's order
     params = {k: values["parameters"][k] for k in MODEL_SYMBOLS if k in values["parameters"]}
-    return Assumptions(fixed=fixed, parameters=params, path=path)
+    return Assumptions(fixed=fixed, parameters=params, path=path, rotors=geometry)
 
 
 #: What a value of each kind of DESIGN_SCHEMA must satisfy. The generated
@@ -236,8 +259,16 @@ OBSERVER_STARTS = ("zero", "measured")
 #: The discrete observers' form: u_k from the prediction xo_k (the paper's loop sampled) or from xo_k
 #: corrected with the sample's measurement (the current estimator)
 ESTIMATORS = ("predictive", "current")
+#: What drives the vehicle (pvtol/core/implementation.py): the paper's two inputs as a box of limits, or two rotors
+#: f_1, f_2 in [0, f_max], u_1 = f_1 + f_2, u_2 = a (f_2 - f_1) ([rotors] moment_arm of the assumptions)
+ACTUATORS = ("box", "rotors")
+#: How a command the rotors cannot give is given up (pvtol/contract/sampled.py ``mix``): "attitude" keeps u_2 and
+#: gives up u_1 (flight stacks' attitude priority), "thrust" keeps u_1 and gives up u_2, "clip" clips each rotor
+MIXERS = ("attitude", "thrust", "clip")
 #: the design keys that take one of a list of names
 CHOICES = {
+    "actuators": ACTUATORS,
+    "mixer": MIXERS,
     "discretization": DISCRETIZATIONS,
     "observer_input": OBSERVER_INPUTS,
     "observer_start": OBSERVER_STARTS,
@@ -326,6 +357,9 @@ DESIGN_SCHEMA = {
         "observer_start": "choice",
         "estimator": "choice",
         "controller_actuator_lag": "vector>=0:2",
+        "actuators": "choice",
+        "mixer": "choice",
+        "f_max": "limit",
     },
     "simulation": {
         "dt": "+",

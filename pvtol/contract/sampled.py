@@ -50,7 +50,8 @@ D_ROWS = (
 #: the measured channels, in the order of the noise and quantization entries
 CHANNELS = ("x_v", "y_v", "alpha", "theta")
 #: the implementation's numbers after the discrete observer's entries in q: (name, entries). The plant's
-#: actuators (inv_tau .. rate_max), the quantization, then the controller's own: whether its observers take
+#: actuators (inv_tau .. f_max: a box or rotors, lags per input or per rotor), the quantization, then the
+#: controller's own: whether its observers take
 #: the applied input and start at the measurements (the current estimator is its gain L, zero otherwise); its
 #: model of the actuators
 #: (the limits it knows, which inputs it models lagged, and per input the lag model's coefficients
@@ -62,15 +63,25 @@ Q_TAIL = (
     ("u1_max", 1),
     ("u2_max", 1),
     ("rate_max", 2),
+    ("rotors", 1),
+    ("mixer", 2),
+    ("moment_arm", 1),
+    ("f_max", 1),
     ("quantization", 4),
     ("observer_applied", 1),
     ("observer_measured_start", 1),
     ("model_u1_min", 1),
     ("model_u1_max", 1),
     ("model_u2_max", 1),
+    ("model_rotors", 1),
+    ("model_mixer", 2),
+    ("model_moment_arm", 1),
+    ("model_f_max", 1),
     ("model_lagged", 2),
     ("model_lag", 12),
 )
+#: the flags of the mixer in q (``mix``): (thrust priority, clip each rotor); neither: attitude priority
+MIXER_FLAGS = {"attitude": (0.0, 0.0), "thrust": (1.0, 0.0), "clip": (0.0, 1.0)}
 #: the controller's lag model of one input over a period [t_k, t_k + T_s), the command c_{k-1} driving it until
 #: the delay, c_k after: a_{k+1} = phi a_k + g_0 c_k + g_1 c_{k-1}, and its mean output over the period
 #: mean_k = s a_k + s_0 c_k + s_1 c_{k-1} (pvtol.core.implementation.lag_model)
@@ -132,6 +143,34 @@ def _sat(v, lo, hi):
     return ca.fmin(ca.fmax(v, lo), hi)
 
 
+def mix(u, arm, f_max, mixer):
+    """The rotor thrusts (f_1, f_2) in [0, f_max] that give the command u = (u_1, u_2) as closely as the mixer does.
+
+    u_1 = f_1 + f_2 and u_2 = arm (f_2 - f_1): the sum s = u_1 and the difference e = u_2 / arm. ``mixer`` =
+    (thrust, clip) flags (MIXER_FLAGS): attitude priority (neither) keeps e, clipped to [-f_max, f_max], and
+    clips s to [|e|, 2 f_max - |e|], the sums both rotors can give with that difference; thrust priority keeps
+    s, clipped to [0, 2 f_max], and clips e to what is left, |e| <= min(s, 2 f_max - s); clip clips each rotor
+    of the unconstrained split alone. Within the limits all three give the split itself.
+    """
+    s, e = u[0], u[1] / arm
+    thrust, clip = mixer[0], mixer[1]
+    e_att = _sat(e, -f_max, f_max)
+    s_att = _sat(s, ca.fabs(e_att), 2 * f_max - ca.fabs(e_att))
+    s_thr = _sat(s, 0, 2 * f_max)
+    room = ca.fmin(s_thr, 2 * f_max - s_thr)
+    e_thr = _sat(e, -room, room)
+    s_k = ca.if_else(thrust > 0, s_thr, s_att)
+    e_k = ca.if_else(thrust > 0, e_thr, e_att)
+    kept = ca.vertcat((s_k - e_k) / 2, (s_k + e_k) / 2)
+    split = ca.vertcat(_sat((s - e) / 2, 0, f_max), _sat((s + e) / 2, 0, f_max))
+    return ca.if_else(clip > 0, split, kept)
+
+
+def unmix(f, arm):
+    """(u_1, u_2) = (f_1 + f_2, arm (f_2 - f_1)) of the rotor thrusts f."""
+    return ca.vertcat(f[0] + f[1], arm * (f[1] - f[0]))
+
+
 def _quantized(z, step):
     """``z`` rounded to the nearest multiple of ``step`` where step > 0, ``z`` itself where step is 0."""
     return ca.if_else(step > 0, step * ca.floor(z / ca.if_else(step > 0, step, 1) + 0.5), z)
@@ -158,9 +197,11 @@ class Parts:
         self.measured = [list(entry["reads"]).index(c) for c in CHANNELS]
 
 
-def _stage_rhs(parts: Parts, x, a, u_cmd, alpha_d, tau, d, p, k, inv_tau, lagged, rate):
-    """(plant state, actuators, index integrals)' at one RK4 stage, the command ``u_cmd`` held."""
-    u_plant = ca.if_else(lagged > 0, a, u_cmd)
+def _stage_rhs(parts: Parts, x, a, u_cmd, alpha_d, tau, d, p, k, inv_tau, lagged, rate, rotors, arm):
+    """(plant state, actuators, index integrals)' at one RK4 stage, the actuators' target ``u_cmd`` held (the
+    clipped command of the box, or the rotor thrusts of the mixer: then the actuators are the rotors)."""
+    out = ca.if_else(lagged > 0, a, u_cmd)
+    u_plant = ca.if_else(rotors > 0, unmix(out, arm), out)
     xdot = parts.plant(x, u_plant, d, p)
     adot = ca.if_else(lagged > 0, _sat((u_cmd - a) * inv_tau, -rate, rate), 0)
     L = parts.integrands(x, u_plant, tau, alpha_d, k)
@@ -170,7 +211,8 @@ def _stage_rhs(parts: Parts, x, a, u_cmd, alpha_d, tau, d, p, k, inv_tau, lagged
 def _sample(parts: Parts, x_meas, noise, xo, nu_last, model, t, pm, k, q, first):
     """The controller at a sample: measurements with noise and quantization, the law, the discrete observers.
 
-    Returns (u_k, xo_{k+1}, nu_k, y_k, model_{k+1}). ``x_meas`` holds the plant state entries the law reads
+    Returns (u_k, xo_{k+1}, nu_k, y_k, model_{k+1}, f_k), f_k the rotor commands. ``x_meas`` holds the plant
+    state entries the law reads
     (``reads``: the positions for ADRC, every state for the sliding mode), ``noise`` the noise
     of CHANNELS, ``model`` the actuator model's state (MODEL_STATE), ``first`` 1 at the first sample
     (nu_{k-1} := nu_k: there is no earlier one).
@@ -194,7 +236,7 @@ def _sample(parts: Parts, x_meas, noise, xo, nu_last, model, t, pm, k, q, first)
     z = ca.vertcat(*z)
     if not parts.n_o:
         u_k, _, nu_k, y_k = parts.law(z, xo, t, pm, k)
-        return u_k, xo, nu_k, y_k, model
+        return u_k, xo, nu_k, y_k, model, _rotor_commands(u_k, q)[1]
     pat, est = parts.entry["patterns"], sorted(parts.entry["estimates"])
     dep = set(parts.entry["m_dependent"])
     gain = _on_pattern(q["L"], pat["L"], (parts.n_o, parts.n_m))
@@ -224,10 +266,13 @@ def _sample(parts: Parts, x_meas, noise, xo, nu_last, model, t, pm, k, q, first)
     x_1 = stage(xo, parts.law(z, xo, t, pm, k)[1], first_rows)
     x_used = stage(x_1, parts.law(z, x_1, t, pm, k)[1], second)
     u_k, m_k, nu_cmd, y_k = parts.law(z, x_used, t, pm, k)
-    # the controller's model of its actuators: clipped to the limits it knows, its lag model
-    c_k = ca.vertcat(
+    # the controller's model of its actuators: clipped to the box it knows, or mixed to its model of the rotors
+    # (the rotor commands f_k: the flight code's output), then its lag model
+    f_mixed, f_k = _rotor_commands(u_k, q)
+    box = ca.vertcat(
         _sat(u_k[0], q["model_u1_min"], q["model_u1_max"]), _sat(u_k[1], -q["model_u2_max"], q["model_u2_max"])
     )
+    c_k = ca.if_else(q["model_rotors"] > 0, unmix(f_mixed, q["model_moment_arm"]), box)
     a = ca.if_else(first, c_k, model[0:2])
     c_prev = ca.if_else(first, c_k, model[2:4])
     lag = [q["model_lag"][6 * i : 6 * i + 6] for i in range(2)]
@@ -246,7 +291,17 @@ def _sample(parts: Parts, x_meas, noise, xo, nu_last, model, t, pm, k, q, first)
         + ca.mtimes(_on_pattern(q["Gamma_0"], pat["Gamma_0"], (parts.n_o, parts.n_nu)), nu_k)
         + ca.mtimes(_on_pattern(q["Gamma_1"], pat["Gamma_1"], (parts.n_o, parts.n_nu)), nu_prev)
     )
-    return u_k, xo_next, nu_k, y_k, ca.vertcat(a_next, c_k)
+    return u_k, xo_next, nu_k, y_k, ca.vertcat(a_next, c_k), f_k
+
+
+def _rotor_commands(u_k, q):
+    """(mixed, f_k): the controller's model of the rotors' thrusts for u_k (``mix`` with its f_max and the plant's
+    mixer and arm), and the rotor commands the flight code returns: those with rotors, the plain split
+    ((u_1 - u_2/a)/2, (u_1 + u_2/a)/2) with the box."""
+    arm = q["model_moment_arm"]
+    mixed = mix(u_k, arm, q["model_f_max"], q["model_mixer"])
+    split = ca.vertcat(u_k[0] - u_k[1] / arm, u_k[0] + u_k[1] / arm) / 2
+    return mixed, ca.if_else(q["model_rotors"] > 0, mixed, split)
 
 
 def _q_entries(parts: Parts, qv) -> dict:
@@ -258,10 +313,11 @@ def _q_entries(parts: Parts, qv) -> dict:
 def controller_step(parts: Parts, name: str) -> ca.Function:
     """The controller alone at one sample, as the sampled step runs it: the flight code's step.
 
-    ``name(z, noise, xo, nu_last, model, t, p_model, k, first) -> (u, xo_next, nu, y, model_next)``, z the
+    ``name(z, noise, xo, nu_last, model, t, p_model, k, first) -> (u, xo_next, nu, y, model_next, f)``, z the
     plant state entries the law reads (before noise), model the actuator model's state (MODEL_STATE; empty
-    without observer), k the gains then q. The same expressions as
-    the sampled step's sample, so that code generated from it computes the simulation's bits.
+    without observer), k the gains then q, f the rotor commands (f_1, f_2) of the controller's actuator model.
+    The same expressions as the sampled step's sample, so that code generated from it computes the
+    simulation's bits.
     """
     z = ca.SX.sym("z", parts.n_z)
     noise = ca.SX.sym("noise", len(CHANNELS))
@@ -280,7 +336,7 @@ def controller_step(parts: Parts, name: str) -> ca.Function:
         [z, noise, xo, nu_last, model, t, pm, kq, first],
         out,
         ["z", "noise", "xo", "nu_last", "model", "t", "p_model", "k", "first"],
-        ["u", "xo_next", "nu", "y", "model_next"],
+        ["u", "xo_next", "nu", "y", "model_next", "f"],
     )
 
 
@@ -308,7 +364,7 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
     """
     x, xo, a, _, u_next, nu_last, model, y_h, L = _split_state(parts, xa)
     sample, switch_after, first = d[7], d[9], d[10]
-    u_k, xo_k, nu_k, y_k, model_k = sampled_out
+    u_k, xo_k, nu_k, y_k, model_k = sampled_out[:5]
     if parts.n_o:
         xo = ca.if_else(sample, xo_k, xo)
         nu_last = ca.if_else(sample, nu_k, nu_last)
@@ -317,8 +373,10 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
     y_h = ca.if_else(sample, y_k, y_h)
     # without delay the new command acts at once
     u_act = ca.if_else(switch_after, u_next, u_act)
-    # the actuators: the command clipped to the limits, a first-order lag (rate-limited) from the first command
-    u_cmd = ca.vertcat(_sat(u_act[0], q["u1_min"], q["u1_max"]), _sat(u_act[1], -q["u2_max"], q["u2_max"]))
+    # the actuators: the command clipped to the box, or mixed to rotor thrusts in [0, f_max]; a first-order lag
+    # (rate-limited) of each input or rotor from the first command
+    box = ca.vertcat(_sat(u_act[0], q["u1_min"], q["u1_max"]), _sat(u_act[1], -q["u2_max"], q["u2_max"]))
+    u_cmd = ca.if_else(q["rotors"] > 0, mix(u_act, q["moment_arm"], q["f_max"], q["mixer"]), box)
     a = ca.if_else(first, u_cmd, a)
     alpha_d = y_h[parts.i_alpha_d]
 
@@ -336,6 +394,8 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
             q["inv_tau"],
             q["lagged"],
             q["rate_max"],
+            q["rotors"],
+            q["moment_arm"],
         )
 
     s0 = ca.vertcat(x, a, L)

@@ -40,6 +40,20 @@ limits : dict
     them only through its own actuator model (below), as it knows the plant only
     through p_model.
 
+actuators : {'box', 'rotors'}
+    'box' (the paper's): u_1, u_2 clipped to ``limits``' u1_min, u1_max, u2_max,
+    each lagged. 'rotors': two rotors f_1, f_2 in [0, f_max] (``limits['f_max']``),
+    u_1 = f_1 + f_2, u_2 = a (f_2 - f_1), a the ``[rotors] moment_arm`` of
+    assumptions.toml (the paper's u_2 = f_2 - f_1: a = 1 m), a first-order lag
+    per rotor (``actuator_lag`` of f_1, f_2); a command the rotors cannot give is
+    given up by ``mixer``.
+mixer : {'attitude', 'thrust', 'clip'}
+    With rotors: 'attitude' keeps u_2 (within what the rotors can give at all)
+    and gives up u_1, as flight stacks do; 'thrust' keeps u_1 and gives up u_2;
+    'clip' clips each rotor alone (u_1 and u_2 both change)
+    (pvtol/contract/sampled.py ``mix``). The controller's actuator model mixes
+    as the plant does, with its own f_max (``controller_limits``).
+
 The controller's own choices, the paper's by default (each needs a sample period):
 
 observer_input : {'commanded', 'applied'}
@@ -99,17 +113,19 @@ import scipy.sparse
 import scipy.sparse.csgraph
 
 from ..contract import sampled
-from ..contract.assumptions import DISCRETIZATIONS, ESTIMATORS, OBSERVER_INPUTS, OBSERVER_STARTS
+from ..contract.assumptions import ACTUATORS, DISCRETIZATIONS, ESTIMATORS, MIXERS, OBSERVER_INPUTS, OBSERVER_STARTS
 from ..contract.errors import InputError
 from . import exponential, ziggurat
 from .frozen import FrozenDict
 
 #: the measured channels (noise and quantization keys)
 CHANNELS = sampled.CHANNELS
-#: the keys of ``limits``
-LIMIT_KEYS = ("u1_min", "u1_max", "u2_max", "u1_rate", "u2_rate")
-#: the keys of ``controller_limits``: the box the controller's actuator model clips to
-CONTROLLER_LIMIT_KEYS = ("u1_min", "u1_max", "u2_max")
+#: the keys of ``limits``: the box's (u1_min .. u2_rate) and the rotors' f_max
+LIMIT_KEYS = ("u1_min", "u1_max", "u2_max", "u1_rate", "u2_rate", "f_max")
+#: the keys of the box and of the rotors
+BOX_KEYS, ROTOR_KEYS = LIMIT_KEYS[:5], ("f_max",)
+#: the keys of ``controller_limits``: the box (or the rotors' f_max) the controller's actuator model clips to
+CONTROLLER_LIMIT_KEYS = ("u1_min", "u1_max", "u2_max", "f_max")
 #: the fields of ``Implementation``: the keywords of its shorthand on every entry point
 KEYWORDS = (
     "sample_period",
@@ -124,7 +140,11 @@ KEYWORDS = (
     "estimator",
     "controller_limits",
     "controller_actuator_lag",
+    "actuators",
+    "mixer",
 )
+#: what drives the vehicle, and its defaults (the paper's box): {field: (allowed, default)}
+PLANT_CHOICES = {"actuators": (ACTUATORS, "box"), "mixer": (MIXERS, "attitude")}
 #: the controller's choices and their defaults (the paper's): {field: (allowed, default)}
 CHOICES = {
     "observer_input": (OBSERVER_INPUTS, "commanded"),
@@ -147,7 +167,14 @@ def _zeros() -> dict:
 
 
 def _no_limits() -> dict:
-    return {"u1_min": -math.inf, "u1_max": math.inf, "u2_max": math.inf, "u1_rate": math.inf, "u2_rate": math.inf}
+    return {
+        "u1_min": -math.inf,
+        "u1_max": math.inf,
+        "u2_max": math.inf,
+        "u1_rate": math.inf,
+        "u2_rate": math.inf,
+        "f_max": math.inf,
+    }
 
 
 def _number(name, value, low=None, allow_inf=False) -> float:
@@ -209,7 +236,7 @@ def _limits(given) -> FrozenDict:
         if key not in LIMIT_KEYS:
             raise InputError(f"limits: unknown key {key!r}; allowed: {', '.join(LIMIT_KEYS)}")
         lim[key] = _number(f"limits[{key!r}]", v, allow_inf=True)
-    for key in ("u2_max", "u1_rate", "u2_rate"):
+    for key in ("u2_max", "u1_rate", "u2_rate", "f_max"):
         if not lim[key] > 0:
             raise InputError(f"limits[{key!r}] = {lim[key]!r}; allowed: a number > 0, or inf (no limit)")
     if lim["u1_min"] > lim["u1_max"]:
@@ -251,6 +278,10 @@ class Implementation:
         u1_min, u1_max, u2_max of the controller's actuator model; None: the plant's.
     controller_actuator_lag : float or (float, float)
         The controller's model of the lags (s); 0: none.
+    actuators : {'box', 'rotors'}
+        What drives the vehicle: the paper's inputs in a box of limits, or two rotors in [0, f_max].
+    mixer : {'attitude', 'thrust', 'clip'}
+        With rotors: what a command they cannot give gives up.
 
     The module docstring says what each does in the loop.
 
@@ -274,6 +305,8 @@ class Implementation:
     estimator: str = "predictive"
     controller_limits: dict | None = None
     controller_actuator_lag: tuple = (0.0, 0.0)
+    actuators: str = "box"
+    mixer: str = "attitude"
 
     def __post_init__(self):
         T = self.sample_period
@@ -291,17 +324,40 @@ class Implementation:
         delay = _number("delay", self.delay, low=0)
         noise, quant = _channels("noise", self.noise), _channels("quantization", self.quantization)
         lag, lim = _lag(self.actuator_lag), _limits(self.limits)
+        rotors = self.actuators == "rotors"
+        wrong = [k for k in (BOX_KEYS if rotors else ROTOR_KEYS) if math.isfinite(lim[k])]
+        if wrong:
+            raise InputError(
+                f"limits[{wrong[0]!r}] = {lim[wrong[0]]!r} with actuators = {self.actuators!r}: "
+                + (
+                    "the rotors' limit is f_max (each rotor in [0, f_max]; rate limits of rotors are not modelled)"
+                    if rotors
+                    else "f_max is a rotor's limit; give actuators='rotors'"
+                )
+            )
+        if not rotors and self.mixer != "attitude":
+            raise InputError(
+                f"mixer = {self.mixer!r} with actuators = 'box': a mixer mixes rotors; give actuators='rotors'"
+            )
         for i, key in enumerate(("u1_rate", "u2_rate")):
             if math.isfinite(lim[key]) and lag[i] == 0:
                 raise InputError(
                     f"limits[{key!r}] = {lim[key]!r} needs a lag on that input (actuator_lag[{i}] > 0): "
                     "the rate limit acts on the lagged actuator's output"
                 )
-        for name, (allowed, _) in CHOICES.items():
+        for name, (allowed, _) in (PLANT_CHOICES | CHOICES).items():
             if getattr(self, name) not in allowed:
                 raise InputError(f"{name} = {getattr(self, name)!r}; allowed: {', '.join(map(repr, allowed))}")
         model_lim = _controller_limits(self.controller_limits)
         model_lag = _lag(self.controller_actuator_lag, "controller_actuator_lag")
+        if model_lim is not None:
+            off = [k for k in (BOX_KEYS[:3] if rotors else ROTOR_KEYS) if math.isfinite(model_lim[k])]
+            if off:
+                raise InputError(
+                    f"controller_limits[{off[0]!r}] = {model_lim[off[0]]!r} with actuators = {self.actuators!r}: the "
+                    "controller's actuator model is of the plant's kind (rotors: f_max; the box: u1_min, u1_max, "
+                    "u2_max)"
+                )
         if self.observer_input != "applied":
             for name, on in (("controller_limits", model_lim is not None), ("controller_actuator_lag", any(model_lag))):
                 if on:
@@ -328,7 +384,6 @@ class Implementation:
                     ("noise", self.noisy),
                     ("quantization", self.quantized),
                     ("limits", self.limited),
-                    *((name, getattr(self, name) != default) for name, (_, default) in CHOICES.items()),
                 )
                 if on
             ]
@@ -340,6 +395,21 @@ class Implementation:
                 )
         elif delay > T * (1 + 1e-9):
             raise InputError(f"delay = {delay!r} is outside [0, sample_period] = [0, {T!r}]")
+
+    def check_sampled(self, where: str) -> None:
+        """Raise InputError where the implementation has no sample period but sets a choice of the sampled loop
+        (the actuators, the controller's choices): ``where`` says what was asked. A continuous Implementation may
+        carry them (a map's sample_period axis gives each point its period); a study of the continuous loop may
+        not."""
+        if self.sample_period is not None:
+            return
+        given = [n for n, (_, default) in (PLANT_CHOICES | CHOICES).items() if getattr(self, n) != default]
+        if given:
+            raise InputError(
+                f"{', '.join(given)} given without a sample_period ({where}): the continuous loop is the paper's "
+                "controller evaluated in every RK4 stage, without these; give sample_period (e.g. sample_period = "
+                "dt, a controller sampled at every RK4 step)"
+            )
 
     @property
     def ideal(self) -> bool:
@@ -367,7 +437,8 @@ class Implementation:
 
     @property
     def model_limits(self) -> dict:
-        """The box of the controller's actuator model: ``controller_limits``, or the plant's u1_min, u1_max, u2_max."""
+        """The limits of the controller's actuator model: ``controller_limits``, or the plant's u1_min, u1_max,
+        u2_max and f_max."""
         if self.controller_limits is not None:
             return dict(self.controller_limits)
         return {k: self.limits[k] for k in CONTROLLER_LIMIT_KEYS}
@@ -406,6 +477,8 @@ class Implementation:
             parts.append("noise std " + ", ".join(f"{k}={v:g}" for k, v in self.noise.items() if v > 0))
         if self.quantized:
             parts.append("quantization " + ", ".join(f"{k}={v:g}" for k, v in self.quantization.items() if v > 0))
+        if self.actuators == "rotors":
+            parts.append(f"rotors, {self.mixer} priority")
         for name, (_, default) in CHOICES.items():
             if getattr(self, name) != default:
                 parts.append(f"{name} {getattr(self, name)}")
@@ -434,6 +507,8 @@ class Implementation:
             "estimator": self.estimator,
             "controller_limits": None if self.controller_limits is None else dict(self.controller_limits),
             "controller_actuator_lag": list(self.controller_actuator_lag),
+            "actuators": self.actuators,
+            "mixer": self.mixer,
         }
 
     def replace(self, **keywords) -> Implementation:
@@ -478,6 +553,7 @@ class Implementation:
         dt = float(dt)
         T = self.sample_period
         if T is None:
+            self.check_sampled("a simulation")
             if any(self.actuator_lag):
                 raise InputError(
                     f"actuator_lag = {self.actuator_lag!r} given without a sample_period: a simulated "
@@ -525,7 +601,10 @@ def defaults(design: dict) -> dict:
             "u2_max": d["u2_max"],
             "u1_rate": d["rate_max"][0],
             "u2_rate": d["rate_max"][1],
+            "f_max": d["f_max"],
         },
+        "actuators": d["actuators"],
+        "mixer": d["mixer"],
         "observer_input": d["observer_input"],
         "observer_start": d["observer_start"],
         "estimator": d["estimator"],
@@ -760,6 +839,11 @@ def discrete_matrices(gen, controller: str, pm, k, impl: Implementation) -> dict
     return dict(zip(sampled.PATTERNS, (*mats, gain)))
 
 
+def moment_arm(gen) -> float:
+    """The rotors' moment arm a (m) of ``gen``'s assumptions ([rotors] moment_arm: u_2 = a (f_2 - f_1))."""
+    return float(gen.manifest["rotors"]["moment_arm"])
+
+
 def q_vector(gen, controller: str, pm, k, impl: Implementation) -> np.ndarray:
     """The implementation's numbers q of the sampled step (pvtol/contract/sampled.py ``q_layout``)."""
     entry = gen.controller(controller)["sampled"]
@@ -779,11 +863,13 @@ def q_vector(gen, controller: str, pm, k, impl: Implementation) -> np.ndarray:
     lim = impl.limits
     out += [1 / v if v > 0 else 0.0 for v in lag] + [1.0 if v > 0 else 0.0 for v in lag]
     out += [lim["u1_min"], lim["u1_max"], lim["u2_max"], lim["u1_rate"], lim["u2_rate"]]
+    rotors = [float(impl.actuators == "rotors"), *sampled.MIXER_FLAGS[impl.mixer], moment_arm(gen)]
+    out += rotors + [lim["f_max"]]
     out += [impl.quantization[c] for c in CHANNELS]
     # the controller's own: its choices, the box its actuator model clips to, its lag model
     out += [float(impl.observer_input == "applied"), float(impl.observer_start == "measured")]
     box = impl.model_limits
-    out += [box["u1_min"], box["u1_max"], box["u2_max"]]
+    out += [box["u1_min"], box["u1_max"], box["u2_max"]] + rotors + [box["f_max"]]
     model_lag = impl.controller_actuator_lag
     out += [1.0 if v > 0 else 0.0 for v in model_lag]
     for v in model_lag:

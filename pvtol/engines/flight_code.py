@@ -60,8 +60,9 @@ _HELPERS = {
     "casadi_fmin": ("return fmin(x, y);", ("fmin",)),
     "casadi_fmax": ("return fmax(x, y);", ("fmax",)),
     "casadi_sign": ("return x<0 ? -1 : x>0 ? 1 : x;", ()),
+    "casadi_fabs": ("return fabs(x);", ("fabs",)),
 }
-_HELPER_ARGS = {"casadi_sq": 1, "casadi_sign": 1, "casadi_fmin": 2, "casadi_fmax": 2}
+_HELPER_ARGS = {"casadi_sq": 1, "casadi_sign": 1, "casadi_fmin": 2, "casadi_fmax": 2, "casadi_fabs": 1}
 #: the <math.h> functions the generated bodies may call; their float versions end in f
 MATH_FUNCTIONS = (
     "sin",
@@ -102,6 +103,10 @@ CONTROLLER_Q = (
     "model_u1_min",
     "model_u1_max",
     "model_u2_max",
+    "model_rotors",
+    "model_mixer",
+    "model_moment_arm",
+    "model_f_max",
     "model_lagged",
     "model_lag",
 )
@@ -208,7 +213,7 @@ def _helper_code(helpers, real: str, prefix: str) -> str:
     for h in helpers:
         code, _ = _HELPERS[h]
         if real == "float":
-            code = re.sub(r"\b(fmin|fmax)\(", r"\1f(", code)
+            code = re.sub(r"\b(fmin|fmax|fabs)\(", r"\1f(", code)
         args = "x" if _HELPER_ARGS[h] == 1 else "x, y"
         params = ", ".join(f"{prefix}real {a}" for a in args.split(", "))
         out.append(f"static {prefix}real {prefix}{h[len('casadi_') :]}({params}) {{ {code} }}")
@@ -480,7 +485,13 @@ def export(
         "quantization": [impl.quantization[c] for c in implementation_model.CHANNELS],
         "observer_applied": int(impl.observer_input == "applied"),
         "observer_measured_start": int(impl.observer_start == "measured"),
-        "model_limits": [box[key] for key in implementation_model.CONTROLLER_LIMIT_KEYS],
+        "model_limits": [box[key] for key in ("u1_min", "u1_max", "u2_max")],
+        "rotors": int(impl.actuators == "rotors"),
+        "mixer": list(sampled.MIXER_FLAGS).index(impl.mixer),
+        "moment_arm": implementation_model.moment_arm(gen),
+        "f_max": box["f_max"],
+        "actuators": impl.actuators,
+        "mixer_name": impl.mixer,
         "model_lagged": [int(v > 0) for v in impl.controller_actuator_lag],
         "model_lag": model_lag[0] + model_lag[1],
         "current_gain": gain_l,
@@ -548,6 +559,10 @@ def export(
         d_applied=str(defaults["observer_applied"]),
         d_start=str(defaults["observer_measured_start"]),
         d_mlim="{" + ", ".join(_literal(v, real, allow_inf=True) for v in defaults["model_limits"]) + "}",
+        d_rotors=str(defaults["rotors"]),
+        d_mixer=str(defaults["mixer"]),
+        d_arm=_literal(defaults["moment_arm"], real),
+        d_fmax=_literal(defaults["f_max"], real, allow_inf=True),
         d_mlagged="{" + ", ".join(map(str, defaults["model_lagged"])) + "}",
         d_mlag=_array(defaults["model_lag"], real),
         d_gain=_array(gain_l or [0.0], real),

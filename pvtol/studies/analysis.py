@@ -115,6 +115,7 @@ def analyze(
         simulated=False,
         allowed=("dt",) + implementation_model.KEYWORDS,
     )
+    impl.check_sampled("the linear analysis")
     p = resolve_parameters(gen, parameters)
     pm = resolve_model_parameters(gen, model_parameters, p)
     k = gains.gain_vector(gen, controller, pm, gains_override)

@@ -341,7 +341,17 @@ def point_matrices(J: dict, impls, blocks=None) -> np.ndarray:
     matrix is the same whatever the other points (stacked products are computed matrix by matrix, as for
     one)."""
     lags = np.array([s.actuator_lag for s in impls], dtype=float).reshape(len(impls), 2)
+    rotors = [s for s in impls if s.actuators == "rotors"]
+    if any(s.actuator_lag[0] != s.actuator_lag[1] for s in rotors):
+        raise InputError(
+            "actuators = 'rotors' with unequal lags "
+            f"{next(s.actuator_lag for s in rotors if s.actuator_lag[0] != s.actuator_lag[1])!r}: the analysis "
+            "linearizes the rotors within their limits, where equal lags of f_1, f_2 are the same lags of u_1, "
+            "u_2; unequal ones are not linearized (study them by simulation)"
+        )
     if impls[0].sample_period is None:
+        for s in impls:
+            s.check_sampled("the linear analysis")
         return _continuous_matrices(J, lags)
     return _discrete_matrices(J, impls, lags, blocks)
 

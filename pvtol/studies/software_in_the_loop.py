@@ -85,6 +85,10 @@ class Library:
                 ("observer_applied", ctypes.c_int),
                 ("observer_measured_start", ctypes.c_int),
                 ("model_limits", real * 3),
+                ("rotors", ctypes.c_int),
+                ("mixer", ctypes.c_int),
+                ("moment_arm", real),
+                ("f_max", real),
                 ("model_lagged", ctypes.c_int * 2),
                 ("model_lag", real * 12),
                 ("current_gain", real * n_l),
@@ -101,7 +105,7 @@ class Library:
             ]
 
         class Output(ctypes.Structure):
-            _fields_ = [("u", real * 2), ("signals", real * sz["y"]), ("estimates", real * n_o)]
+            _fields_ = [("u", real * 2), ("f", real * 2), ("signals", real * sz["y"]), ("estimates", real * n_o)]
 
         self.lib = ctypes.CDLL(str(path))
         P = meta["prefix"]
@@ -158,7 +162,11 @@ def controller_implementation(meta: dict, plant: Implementation | None = None) -
     d = meta["defaults"]
     plant = Implementation() if plant is None else plant
     applied = d["observer_input"] == "applied"
-    box = dict(zip(implementation_model.CONTROLLER_LIMIT_KEYS, d["model_limits"]))
+    box = dict(zip(("u1_min", "u1_max", "u2_max"), d["model_limits"]), f_max=d["f_max"])
+    if d["actuators"] == "rotors":
+        box = {"f_max": d["f_max"]}
+    else:
+        box.pop("f_max")
     return Implementation(
         sample_period=d["sample_period"],
         discretization=d["discretization"],
@@ -172,6 +180,8 @@ def controller_implementation(meta: dict, plant: Implementation | None = None) -
         estimator=d["estimator"],
         controller_limits=box if applied else None,
         controller_actuator_lag=tuple(d["controller_actuator_lag"]) if applied else (0.0, 0.0),
+        actuators=d["actuators"],
+        mixer=d["mixer_name"],
     )
 
 

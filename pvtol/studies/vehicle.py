@@ -113,7 +113,25 @@ CHOICES = {
         "estimator": "current",
     },
     "applied, lag model 20 ms": {"observer_input": "applied", "controller_actuator_lag": 0.02},
+    "rotors, attitude priority": {"actuators": "rotors"},
+    "rotors, thrust priority": {"actuators": "rotors", "mixer": "thrust"},
+    "rotors, attitude priority, current": {"actuators": "rotors", "estimator": "current"},
+    "rotors, attitude priority, applied, current": {
+        "actuators": "rotors",
+        "observer_input": "applied",
+        "estimator": "current",
+    },
 }
+
+
+def rotor_limits(gen=None) -> dict:
+    """The rotors of the study: each f_max = g (m_v + m_p), so that u_1 spans [0, 2 g (m_v + m_p)] as ``limits``
+    (thrust-to-weight 2); the torque they give, a (f_2 - f_1), depends on the thrust (a: [rotors] moment_arm)."""
+    gen = gen or default_generated()
+    p = dict(zip(gen.parameter_names(), gen.manifest["parameters"]["defaults"]))
+    return {"f_max": p["g"] * (p["m_v"] + p["m_p"])}
+
+
 #: the configurations of ``controller_choices_study``: the motors' lag (s) with the sensors and the limits
 CHOICE_MOTORS = (0.02, 0.035, 0.05)
 
@@ -135,7 +153,8 @@ def controller_choices_study(
 ) -> list:
     """Monte Carlo of ``adrc`` under the sensors and the limits with each motor lag of ``motors``, for each of
     the controller's choices ``choices`` (default CHOICES) at each rate: the rows of docs/vehicle.md's
-    "The controller's choices". ``implementation`` (default the ideal loop's fields) is the base;
+    "The controller's choices". A choice with rotors has ``rotor_limits`` in place of the box (a lag per rotor).
+    ``implementation`` (default the ideal loop's fields) is the base;
     ``limits_override`` replaces the study's ``limits``. Returns Rows, the configuration named
     "<motors> ms motors, limits: <choice>"; a row's ``indices`` also hold ``peak_u2_first_second`` (the
     largest |u_2| the controller commands over t <= 1 s of the run of seed ``run_seed(seed, 0)``)."""
@@ -150,13 +169,17 @@ def controller_choices_study(
                 kw = dict(kw)
                 if "controller_actuator_lag" in kw and kw["controller_actuator_lag"] is None:
                     kw["controller_actuator_lag"] = tau
-                impl = base.replace(
-                    sample_period=1 / rate,
-                    noise=SENSORS,
-                    quantization=QUANTIZATION,
-                    actuator_lag=tau,
-                    limits=lim,
-                    **kw,
+                rotors = kw.get("actuators") == "rotors"
+                impl = Implementation(
+                    **{
+                        **base.as_dict(),
+                        "sample_period": 1 / rate,
+                        "noise": SENSORS,
+                        "quantization": QUANTIZATION,
+                        "actuator_lag": tau,
+                        "limits": rotor_limits(gen) if rotors else lim,
+                        **kw,
+                    }
                 )
                 mc = montecarlo(
                     "adrc",

@@ -38,6 +38,8 @@ FLAGS = {
     "estimator": "--estimator",
     "controller_limits": "--controller-limit",
     "controller_actuator_lag": "--controller-lag",
+    "actuators": "--actuators",
+    "mixer": "--mixer",
 }
 #: the implementation model's flags (pvtol.core.implementation.KEYWORDS)
 IMPLEMENTATION_FLAGS = {k: FLAGS[k] for k in implementation_model.KEYWORDS}
@@ -243,9 +245,20 @@ def add_implementation(parser, keys=implementation_model.KEYWORDS, period_requir
             metavar="NAME=VALUE",
             help="an actuator limit ("
             + ", ".join(implementation_model.LIMIT_KEYS)
-            + "; N, N m, N/s, N m/s; the rate limits need a lag); repeatable",
+            + "; N, N m, N/s, N m/s, N; the rate limits need a lag; f_max, a rotor's, needs --actuators rotors); "
+            "repeatable",
         )
     for key, what in (
+        (
+            "actuators",
+            "what drives the vehicle: box (the paper's u_1, u_2 with --limit's box) or rotors (f_1, f_2 in "
+            "[0, f_max], --limit f_max=..., u_2 = a (f_2 - f_1), a the assumptions' [rotors] moment_arm)",
+        ),
+        (
+            "mixer",
+            "with rotors, what a command they cannot give gives up: attitude (keep u_2, the default), thrust "
+            "(keep u_1) or clip (each rotor)",
+        ),
         (
             "observer_input",
             "what the observers take as the plant's input: commanded (the paper) or applied (the "
@@ -264,7 +277,8 @@ def add_implementation(parser, keys=implementation_model.KEYWORDS, period_requir
         ),
     ):
         if key in keys:
-            g.add_argument(FLAGS[key], dest=key, choices=implementation_model.CHOICES[key][0], default=None, help=what)
+            allowed = (implementation_model.PLANT_CHOICES | implementation_model.CHOICES)[key][0]
+            g.add_argument(FLAGS[key], dest=key, choices=allowed, default=None, help=what)
     if "controller_limits" in keys:
         g.add_argument(
             "--controller-limit",

@@ -16,6 +16,10 @@ const ${P}params ${P}default_params = {
   ${d_applied},
   ${d_start},
   ${d_mlim},
+  ${d_rotors},
+  ${d_mixer},
+  ${d_arm},
+  ${d_fmax},
   ${d_mlagged},
   ${d_mlag},
   ${d_gain}
@@ -23,7 +27,7 @@ const ${P}params ${P}default_params = {
 
 ${helpers}
 
-/* controller_step: (z, noise, xo, nu_last, model, t, p_model, k, first) -> (u, xo_next, nu, y, model_next) */
+/* controller_step: (z, noise, xo, nu_last, model, t, p_model, k, first) -> (u, xo_next, nu, y, model_next, f) */
 static void ${P}law(const ${P}real **arg, ${P}real **res) {
 ${law_body}
 }
@@ -169,6 +173,8 @@ int ${P}init(${P}controller *ctl, const ${P}params *params) {
   for (i = 0; i < 3; ++i)
     if (isnan(params->model_limits[i])) return ${U}E_MODEL_LIMITS;
   if (params->model_limits[0] > params->model_limits[1] || !(params->model_limits[2] > 0)) return ${U}E_MODEL_LIMITS;
+  if (!(params->f_max > 0) || params->mixer < 0 || params->mixer > 2) return ${U}E_MODEL_LIMITS;
+  if (!(params->moment_arm > 0) || !isfinite(params->moment_arm)) return ${U}E_MODEL_LIMITS;
   for (i = 0; i < 12; ++i)
     if (!isfinite(params->model_lag[i])) return ${U}E_MODEL_LAG;
   for (i = 0; i < ${U}N_GAIN_L; ++i)
@@ -237,8 +243,13 @@ int ${P}init(${P}controller *ctl, const ${P}params *params) {
   ctl->coef.kq[${off_choices}] = params->observer_applied ? (${P}real)1 : (${P}real)0;
   ctl->coef.kq[${off_choices} + 1] = params->observer_measured_start ? (${P}real)1 : (${P}real)0;
   for (i = 0; i < 3; ++i) ctl->coef.kq[${off_choices} + 2 + i] = params->model_limits[i];
-  for (i = 0; i < 2; ++i) ctl->coef.kq[${off_choices} + 5 + i] = params->model_lagged[i] ? (${P}real)1 : (${P}real)0;
-  for (i = 0; i < 12; ++i) ctl->coef.kq[${off_choices} + 7 + i] = params->model_lag[i];
+  ctl->coef.kq[${off_choices} + 5] = params->rotors ? (${P}real)1 : (${P}real)0;
+  ctl->coef.kq[${off_choices} + 6] = params->mixer == 1 ? (${P}real)1 : (${P}real)0;  /* thrust priority */
+  ctl->coef.kq[${off_choices} + 7] = params->mixer == 2 ? (${P}real)1 : (${P}real)0;  /* clip each rotor */
+  ctl->coef.kq[${off_choices} + 8] = params->moment_arm;
+  ctl->coef.kq[${off_choices} + 9] = params->f_max;
+  for (i = 0; i < 2; ++i) ctl->coef.kq[${off_choices} + 10 + i] = params->model_lagged[i] ? (${P}real)1 : (${P}real)0;
+  for (i = 0; i < 12; ++i) ctl->coef.kq[${off_choices} + 12 + i] = params->model_lag[i];
   /* the current estimator is its gain (the predictive form: L_d = 0, not read into kq) */
   for (i = 0; i < ${U}N_GAIN_L; ++i) ctl->coef.kq[${off_gain} + i] = ${U}CURRENT ? params->current_gain[i] : (${P}real)0;
   ${P}reset(ctl);
@@ -251,7 +262,7 @@ void ${P}step(${P}controller *ctl, ${P}real t, const ${P}real z[${U}N_Z], ${P}ou
   const ${P}real first = ctl->state.first ? (${P}real)1 : (${P}real)0;
   ${P}real xo_next[${n_o_arr}], nu[${n_nu_arr}], model_next[${n_a_arr}];
   const ${P}real *arg[9];
-  ${P}real *res[5];
+  ${P}real *res[6];
   int i;
   for (i = 0; i < ${n_o_arr}; ++i) out->estimates[i] = ctl->state.xo[i];
   arg[0] = z;
@@ -268,6 +279,7 @@ void ${P}step(${P}controller *ctl, ${P}real t, const ${P}real z[${U}N_Z], ${P}ou
   res[2] = nu;
   res[3] = out->signals;
   res[4] = model_next;
+  res[5] = out->f;
   ${P}law(arg, res);
   for (i = 0; i < ${U}N_OBSERVER; ++i) ctl->state.xo[i] = xo_next[i];
   for (i = 0; i < ${U}N_NU; ++i) ctl->state.nu_last[i] = nu[i];

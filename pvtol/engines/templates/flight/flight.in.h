@@ -37,7 +37,8 @@ typedef ${real} ${P}real;
 #define ${U}E_GAIN (-4)           /* a gain not finite */
 #define ${U}E_MODEL_PARAMETER (-5)   /* a model parameter not finite */
 #define ${U}E_NULL (-6)           /* a null pointer */
-#define ${U}E_MODEL_LIMITS (-7)   /* the actuator model's limits NaN, u1_min > u1_max or u2_max <= 0 */
+#define ${U}E_MODEL_LIMITS (-7)   /* the actuator model's limits NaN, u1_min > u1_max, u2_max or f_max <= 0,
+                                     a mixer not 0, 1, 2, or a moment arm not finite and > 0 */
 #define ${U}E_MODEL_LAG (-8)      /* a lag-model coefficient or a current-estimator gain not finite */
 
 /* indices: gains (K_), model parameters (P_), inputs (Z_), signals (Y_), observer states (XO_) */
@@ -66,6 +67,14 @@ typedef struct {
    * s_1 of pvtol/contract/sampled.py MODEL_LAG): computed by pvtol export for the sample period, the delay
    * and the lags it was given; another period or delay needs them again (pvtol.core.implementation.lag_model) */
   ${P}real model_limits[3];
+  /* the rotors (pvtol.Implementation(actuators="rotors")): 1 where its actuators are two rotors f_1, f_2 in
+   * [0, f_max], u_1 = f_1 + f_2, u_2 = moment_arm (f_2 - f_1); its mixer (0: attitude priority, keep u_2;
+   * 1: thrust priority, keep u_1; 2: clip each rotor); the moment arm (m, the assumptions' [rotors]) and f_max
+   * (N; INFINITY: none). The step's f holds the rotor commands in any case (the plain split with the box). */
+  int rotors;
+  int mixer;
+  ${P}real moment_arm;
+  ${P}real f_max;
   int model_lagged[2];
   ${P}real model_lag[12];
   /* the current estimator's gain L_d on its pattern (pvtol_${c}.json, "L"), placed by pvtol export for these
@@ -104,6 +113,7 @@ ${xo_list}
  */
 typedef struct {
   ${P}real u[2];                       /* u_1 (N), u_2 (N m), not clipped */
+  ${P}real f[2];                       /* the rotor commands f_1, f_2 (N) of the actuator model's mixer */
   ${P}real signals[${U}N_SIGNALS];
   ${P}real estimates[${n_o_arr}];
 } ${P}output;
