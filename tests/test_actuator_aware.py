@@ -426,3 +426,58 @@ def test_sil_with_rotors_is_bit_for_bit(tmp_path):
     plant = Implementation(sample_period=0.02, actuators="rotors", mixer="thrust", limits={"f_max": 9.0})
     r = pvtol.sil(out, implementation=plant, scenario=pvtol.Scenario(dt=0.002, horizon=2.0))
     assert r.bit_for_bit, {k: v for k, v in r.differences.items() if v}
+
+
+def test_sweep_specs_take_the_choices_and_refuse_bad_ones_by_name():
+    """A sweep spec's [implementation] takes the controller's choices and the rotors; each point's
+    Implementation carries them; a bad name is refused naming the key."""
+    from pvtol.studies.sweeps.spec import SpecError, load_spec
+
+    base = {
+        "name": "t",
+        "controllers": ["adrc"],
+        "seeds": 2,
+        "scenario": {"horizon": 1.0, "dt": 0.001},
+        "axes": {"m_p": {"vary": "plant", "values": [0.25, 0.35]}},
+    }
+    table = {
+        "sample_period": 0.01,
+        "estimator": "current",
+        "observer_input": "applied",
+        "controller_limits": {"f_max": 9.0},
+        "actuators": "rotors",
+        "mixer": "thrust",
+        "limits": {"f_max": 10.0},
+    }
+    s = load_spec({**base, "implementation": table}, GEN)
+    impl = s.arguments(next(iter(s.points())))["implementation"]
+    assert (impl.estimator, impl.observer_input, impl.actuators, impl.mixer) == (
+        "current",
+        "applied",
+        "rotors",
+        "thrust",
+    )
+    assert impl.model_limits["f_max"] == 9.0 and impl.limits["f_max"] == 10.0
+    with pytest.raises(SpecError, match=r"implementation.estimator = 3: expected a name, one of 'predictive'"):
+        load_spec({**base, "implementation": {"sample_period": 0.01, "estimator": 3}}, GEN)
+    with pytest.raises((SpecError, ValueError), match=r"mixer = 'fast'; allowed: 'attitude', 'thrust', 'clip'"):
+        load_spec({**base, "implementation": {"sample_period": 0.01, "actuators": "rotors", "mixer": "fast"}}, GEN)
+
+
+def test_the_choices_study_rows():
+    """controller_choices_study: one row a rate, motor and choice; a lag model of None is the motors' own, a rotor
+    row has the rotor limits in place of the box; the render names them."""
+    from pvtol.studies import vehicle
+
+    choices = {
+        k: vehicle.CHOICES[k] for k in ("paper: commanded, zero start, predictive", "applied, lag model = motors")
+    }
+    choices["rotors, attitude priority, current"] = vehicle.CHOICES["rotors, attitude priority, current"]
+    rows = vehicle.controller_choices_study(
+        runs=2, rates=(200,), motors=(0.02,), choices=choices, scenario=pvtol.Scenario(horizon=2.0)
+    )
+    assert [r.configuration.split(": ", 1)[1] for r in rows] == list(choices)
+    assert all(r.runs == 2 and r.rate == 200 for r in rows)
+    assert all(r.indices["peak_u2_first_second"]["mean"] > 0 for r in rows)
+    text = vehicle.render_choices(rows)
+    assert "| 200 Hz | 20 ms motors | rotors, attitude priority, current | 2 |" in text

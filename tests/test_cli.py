@@ -482,9 +482,10 @@ def test_vehicle_flags_keep_the_study_step_and_reach_every_study(tmp_path, capsy
 
         return study
 
-    for name in ("flight_computer_study", "chattering_study", "bandwidth_study"):
+    for name in ("flight_computer_study", "chattering_study", "bandwidth_study", "controller_choices_study"):
         monkeypatch.setattr(vehicle, name, record(name))
     monkeypatch.setattr(vehicle, "render", lambda *a: "")
+    monkeypatch.setattr(vehicle, "render_choices", lambda *a: "")
     monkeypatch.setattr("pvtol.interface.figures.chattering_figure", lambda path, seed: path)
     code, _, err = _run(
         ["vehicle", "--horizon", "4.0", "--discretization", "zoh", "--out", str(tmp_path), "--runs", "1"], capsys
@@ -493,4 +494,33 @@ def test_vehicle_flags_keep_the_study_step_and_reach_every_study(tmp_path, capsy
     for name, kw in seen.items():
         assert kw["scenario"].dt == vehicle.DT and kw["scenario"].horizon == 4.0, name
         assert kw["implementation"].discretization == "zoh", name
-    assert len(seen) == 3 and seen["flight_computer_study"]["progress"] is None
+    assert len(seen) == 4 and seen["flight_computer_study"]["progress"] is None
+    # the rates, motors, limits and the controller's choices as flags
+    seen.clear()
+    code, _, err = _run(
+        [
+            "vehicle",
+            "--out",
+            str(tmp_path),
+            "--runs",
+            "1",
+            "--rates",
+            "100,250",
+            "--motors",
+            "0.02,0.03",
+            "--choice-motors",
+            "0.025",
+            "--limit",
+            "u2_max=12",
+            "--estimator",
+            "current",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    fc, ch = seen["flight_computer_study"], seen["controller_choices_study"]
+    assert fc["rates"] == (100.0, 250.0) and fc["motors"] == (0.02, 0.03) and fc["limits_override"] == {"u2_max": 12.0}
+    assert ch["motors"] == (0.025,) and ch["rates"] == (100.0, 250.0)
+    assert fc["implementation"].estimator == "current" and ch["implementation"].estimator == "current"
+    code, _, err = _run(["vehicle", "--out", str(tmp_path), "--motors", "0.02"], capsys)
+    assert code == 2 and "--motors" in err and "allowed: two motor lags" in err

@@ -507,7 +507,7 @@ def _implementation_table(table) -> dict:
     for key, value in table.items():
         where = f"implementation.{key}"
         names = {"discretization": implementation.DISCRETIZATIONS} | {
-            name: allowed for name, (allowed, _) in implementation.CHOICES.items()
+            name: allowed for name, (allowed, _) in (implementation.PLANT_CHOICES | implementation.CHOICES).items()
         }
         if key in names:
             if not isinstance(value, str):
