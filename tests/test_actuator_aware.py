@@ -226,13 +226,13 @@ def test_bad_choices_refused_by_name(kw, match):
         Implementation(sample_period=0.01, **kw)
 
 
-def test_choices_need_a_sample_period_and_tune_refuses_the_current_estimator():
+def test_choices_need_a_sample_period_and_tune_refuses_the_zoh():
     with pytest.raises(ValueError, match=r"estimator given without a sample_period \(a simulation\)"):
         pvtol.simulate("adrc", estimator="current")
     with pytest.raises(ValueError, match=r"estimator given without a sample_period \(the linear analysis\)"):
         pvtol.analyze("adrc", estimator="current")
-    with pytest.raises(ValueError, match="estimator = 'current': the tuning gradient"):
-        pvtol.tune("adrc", sample_period=0.01, estimator="current")
+    with pytest.raises(ValueError, match="discretization = 'zoh': the tuning gradient"):
+        pvtol.tune("adrc", sample_period=0.01, estimator="current", discretization="zoh")
 
 
 def test_the_choices_describe_and_round_trip():
@@ -481,3 +481,45 @@ def test_the_choices_study_rows():
     assert all(r.indices["peak_u2_first_second"]["mean"] > 0 for r in rows)
     text = vehicle.render_choices(rows)
     assert "| 200 Hz | 20 ms motors | rotors, attitude priority, current | 2 |" in text
+
+
+@pytest.mark.parametrize("T", [0.001, 0.01, 0.03])
+def test_the_tuners_current_gain_is_the_analysis_one(T):
+    """The forward-Euler current estimator's gain as a CasADi expression (Faddeev-LeVerrier and Ackermann, what the
+    tuner differentiates) equals python-control's acker on the same poles, within the conditioning of the
+    placement (the delta form's observability matrix, cond O ~ 1e3 here: 1e-9 relative allows it 1e4 times eps);
+    and it moves with the observer gains."""
+    import casadi as ca
+
+    impl = Implementation(sample_period=T, estimator="current")
+    A_o = im.observer_matrices(GEN, "adrc", P, K)[0]
+    blocks = im.observer_blocks(GEN, "adrc")
+    C = im.estimate_matrix(GEN, "adrc")
+    ref = im.discrete_matrices(GEN, "adrc", P, K, impl)["L"]
+    expr = im.current_gain_forward_euler(ca.DM(A_o), im.constant_observer_model(GEN, "adrc"), C, blocks, T)
+    got = np.zeros_like(ref)
+    for (r, c), v in expr.items():
+        got[r, c] = float(v)
+    assert np.abs(got - ref).max() <= 1e-9 * np.abs(ref).max()
+    k2 = gains.gain_vector(GEN, "adrc", P, {"omega_n_y": 2 * GEN.design["height_loop"]["omega_n_y"]})
+    A2 = im.observer_matrices(GEN, "adrc", P, k2)[0]
+    moved = im.current_gain_forward_euler(ca.DM(A2), im.constant_observer_model(GEN, "adrc"), C, blocks, T)
+    assert any(float(moved[key]) != float(expr[key]) for key in expr)
+
+
+@pytest.mark.parametrize("kw", [{"estimator": "current"}, {"estimator": "current", "delay": 0.004}, {}])
+def test_the_tuners_q_is_the_simulations(kw):
+    """The tuner's q as an expression of the gains (forward Euler: the current estimator's model matrices and its
+    gain) is the simulation's q_vector at the gains, entry by entry within rounding."""
+    import casadi as ca
+
+    from pvtol.studies.tuning import objective
+
+    impl = Implementation(sample_period=0.01, **kw)
+    tail = objective.q_tail(GEN, "adrc", P, K, impl)
+    k = ca.SX.sym("k", K.size)
+    q = ca.Function("q", [k], [objective.sampled_q(GEN, "adrc", P, k, impl, tail)])
+    got = np.array(q(K)).ravel()
+    want = im.q_vector(GEN, "adrc", P, K, impl)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want[np.isfinite(want)]).max())

@@ -23,8 +23,9 @@ step has the continuous step's signature, ``(xa, t, d, p, p_model, kq, dt)``,
 and every chunked function of pvtol/contract/rk4.py (monitored step, trajectory,
 index fold) and every driver of the runtime apply to it unchanged.
 
-The state xa is (plant, observers, actuators, held commands, last observer
-inputs, the controller's actuator model, held signals, index integrals) (``state_names``).
+The state xa is (plant, observers, actuators, held commands and the actuators'
+target, last observer inputs, the controller's actuator model, held signals,
+index integrals) (``state_names``).
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ def state_names(plant_names, entry: dict) -> list:
         list(plant_names)
         + list(entry["observer_names"])
         + ["actuator_u_1", "actuator_u_2"]
-        + ["u_1_acting", "u_2_acting", "u_1_next", "u_2_next"]
+        + ["u_1_acting", "u_2_acting", "u_1_next", "u_2_next", "actuator_target_1", "actuator_target_2"]
         + [f"{n}_last" for n in nu]
         + (list(MODEL_STATE) if entry["observer_names"] else [])
         + [f"{n}_held" for n in entry["output_names"]]
@@ -190,7 +191,7 @@ class Parts:
             raise ValueError("Parts: a loop with observers needs its applied-input function (sampled_applied_<c>)")
         self.n_z = law.size1_in("z")
         self.n_L = integrands.size1_out("L")
-        self.n_x = self.n_plant + self.n_o + 2 + 4 + self.n_nu + self.n_a + self.n_y
+        self.n_x = self.n_plant + self.n_o + 2 + 6 + self.n_nu + self.n_a + self.n_y
         self.i_alpha_d = entry["output_names"].index("alpha_d")
         # the applied input reads the law's r_2delta from its held signals
         self.i_r_2 = entry["output_names"].index("r_2") if self.n_o else None
@@ -352,8 +353,8 @@ def _step_symbols(parts: Parts):
 
 
 def _split_state(parts: Parts, xa):
-    """(x, xo, a, u_act, u_next, nu_last, model, y_h, L): the parts of the sampled loop's state xa."""
-    return _split(xa, [parts.n_plant, parts.n_o, 2, 2, 2, parts.n_nu, parts.n_a, parts.n_y, parts.n_L])
+    """(x, xo, a, u_act, u_next, target, nu_last, model, y_h, L): the parts of the sampled loop's state xa."""
+    return _split(xa, [parts.n_plant, parts.n_o, 2, 2, 2, 2, parts.n_nu, parts.n_a, parts.n_y, parts.n_L])
 
 
 def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
@@ -362,7 +363,7 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
     The results are taken where the step starts with a sample; then the actuators and the
     plant over one RK4 step. Returns (xa_next, (held signals, u received)).
     """
-    x, xo, a, _, u_next, nu_last, model, y_h, L = _split_state(parts, xa)
+    x, xo, a, _, u_next, target, nu_last, model, y_h, L = _split_state(parts, xa)
     sample, switch_after, first = d[7], d[9], d[10]
     u_k, xo_k, nu_k, y_k, model_k = sampled_out[:5]
     if parts.n_o:
@@ -373,10 +374,12 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
     y_h = ca.if_else(sample, y_k, y_h)
     # without delay the new command acts at once
     u_act = ca.if_else(switch_after, u_next, u_act)
-    # the actuators: the command clipped to the box, or mixed to rotor thrusts in [0, f_max]; a first-order lag
-    # (rate-limited) of each input or rotor from the first command
+    # the actuators' target: the command clipped to the box, or mixed to rotor thrusts in [0, f_max], computed
+    # where the acting command changes and held (a kernel's steps between the switches fold it away); a
+    # first-order lag (rate-limited) of each input or rotor from the first command
     box = ca.vertcat(_sat(u_act[0], q["u1_min"], q["u1_max"]), _sat(u_act[1], -q["u2_max"], q["u2_max"]))
-    u_cmd = ca.if_else(q["rotors"] > 0, mix(u_act, q["moment_arm"], q["f_max"], q["mixer"]), box)
+    new_target = ca.if_else(q["rotors"] > 0, mix(u_act, q["moment_arm"], q["f_max"], q["mixer"]), box)
+    u_cmd = ca.if_else(ca.if_else(d[8] > 0, 1, switch_after), new_target, target)
     a = ca.if_else(first, u_cmd, a)
     alpha_d = y_h[parts.i_alpha_d]
 
@@ -405,7 +408,7 @@ def _after_sample(parts: Parts, xa, t, d, p, k, q, dt, u_act, sampled_out):
     k4 = f(s0 + dt * k3, t + dt)[0]
     s1 = s0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     n_p = parts.n_plant
-    nxt = ca.vertcat(s1[:n_p], xo, s1[n_p : n_p + 2], u_act, u_next, nu_last, model, y_h, s1[n_p + 2 :])
+    nxt = ca.vertcat(s1[:n_p], xo, s1[n_p : n_p + 2], u_act, u_next, u_cmd, nu_last, model, y_h, s1[n_p + 2 :])
     return nxt, ca.vertcat(y_h, u_recv)
 
 
@@ -413,7 +416,7 @@ def _step_exprs(parts: Parts):
     """The symbols of one sampled step and its results: (inputs, xa_next, (held signals, u received))."""
     syms, k, q = _step_symbols(parts)
     xa, t, d, p, pm, _, dt = syms
-    x, xo, _, u_act, u_next, nu_last, model, _, _ = _split_state(parts, xa)
+    x, xo, _, u_act, u_next, _, nu_last, model, _, _ = _split_state(parts, xa)
     # the delayed command takes over at the sample that follows it (delay = T_s)
     u_act = ca.if_else(d[8], u_next, u_act)
     # the sample (pvtol's flight code runs the same: controller_step)
@@ -433,7 +436,7 @@ def plant_step(parts: Parts, name: str) -> ca.Function:
     """
     syms, k, q = _step_symbols(parts)
     xa, t, d, p, _, kq, dt = syms
-    _, _, _, u_act, u_next, _, _, _, _ = _split_state(parts, xa)
+    _, _, _, u_act, u_next, _, _, _, _, _ = _split_state(parts, xa)
     u_act = ca.if_else(d[8], u_next, u_act)
     ins = (
         ca.SX.sym("u_k", 2),

@@ -796,6 +796,58 @@ def current_gain(A_o: np.ndarray, Phi: np.ndarray, C: np.ndarray, blocks, T: flo
     return gain
 
 
+def current_gain_forward_euler(A_o, A_model, C: np.ndarray, blocks, T: float):
+    """``current_gain`` of forward Euler as a CasADi expression of A_o (the tuner's gradient): the same poles,
+    1 + lambda T, placed by the same Ackermann formula, L_d = T p(A_model) O^-1 e_n per block, with p the
+    characteristic polynomial of A_o's block (Faddeev-LeVerrier: products and traces only, so differentiable)
+    and O = [C Phi; C Phi A_model; ...] of the model, Phi = I + T A_model (A_model holds no gain: O is a
+    number). ``A_o``, ``A_model``: CasADi matrices (A_model's values numeric)."""
+    A_num = np.array(ca.DM(ca.evalf(A_model)) if isinstance(A_model, (ca.SX, ca.MX)) else A_model, dtype=float)
+    entries = {}
+    for members, _ in blocks:
+        rows = members.tolist()
+        mine = [(j, rows.index(i)) for j, i in zip(*np.nonzero(C)) if i in rows]
+        if len(mine) != 1:
+            raise AssertionError(f"observer block {rows} estimates {len(mine)} measured outputs, not one")
+        j, i = mine[0]
+        n = len(rows)
+        Ab = A_num[np.ix_(rows, rows)]
+        c = np.zeros((1, n))
+        c[0, i] = 1.0
+        cP = c @ (np.eye(n) + T * Ab)
+        O = np.vstack([cP @ np.linalg.matrix_power(Ab, r) for r in range(n)])
+        w = np.linalg.solve(O, np.eye(n)[:, -1])
+        block = A_o[rows, :][:, rows]
+        # Faddeev-LeVerrier: M_k = A M_{k-1} + c_{n-k+1} I, c_{n-k} = -tr(A M_k) / k (c_n = 1)
+        coeffs: list = [ca.DM(0.0)] * (n + 1)
+        coeffs[n] = ca.DM(1.0)
+        M = ca.DM.zeros(n, n)
+        for kk in range(1, n + 1):
+            M = ca.mtimes(block, M) + coeffs[n - kk + 1] * ca.DM.eye(n)
+            coeffs[n - kk] = -ca.trace(ca.mtimes(block, M)) / kk
+        p_of_A = ca.DM.zeros(n, n)
+        for r in range(n + 1):
+            p_of_A = p_of_A + coeffs[r] * ca.DM(np.linalg.matrix_power(Ab, r))
+        col = T * ca.mtimes(p_of_A, ca.DM(w))
+        for r, row in enumerate(rows):
+            entries[(row, j)] = col[r]
+    return entries
+
+
+@functools.cache
+def constant_observer_model(gen, controller: str) -> np.ndarray:
+    """A_model of ``observer_model_<c>`` as a number: the chains of the ESOs, the same at every gain and model
+    parameter (checked at the defaults and at doubled ones; AssertionError otherwise)."""
+    from .gains import default_gains
+
+    pm = gen.default_parameters()
+    k = default_gains(gen, controller, pm)
+    A = observer_model(gen, controller, pm, k)[0]
+    if not np.array_equal(A, observer_model(gen, controller, 2 * pm, 2 * k + 1)[0]):
+        raise AssertionError(f"the observers' model of {controller} depends on the gains or the model parameters")
+    return A
+
+
 def estimate_matrix(gen, controller: str) -> np.ndarray:
     """C (n_m, n_o): C[j, i] = 1 where observer state i estimates the measured output m_j (the manifest's
     ``estimates``, derive/control/sampled.py ``innovations``)."""

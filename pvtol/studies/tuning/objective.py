@@ -97,12 +97,6 @@ def check_differentiable(impl) -> None:
             "discrete observer of 'forward-euler' only (the zero-order hold's matrix exponential "
             "is not built symbolically); allowed under tune: 'forward-euler'"
         )
-    if impl is not None and impl.estimator != "predictive":
-        raise InputError(
-            f"estimator = {impl.estimator!r}: the tuning gradient differentiates the predictive observers only "
-            "(the current estimator's gain is placed numerically, by Ackermann's formula, not built "
-            "symbolically); allowed under tune: 'predictive'"
-        )
 
 
 def sampled_q(gen, controller, pm, k, impl, tail):
@@ -115,12 +109,27 @@ def sampled_q(gen, controller, pm, k, impl, tail):
     parts = []
     if pat["Phi"]:
         out = gen.load(entry["observer_matrices_function"])(p_model=pm, k=k)
-        mats = implementation.discrete_observer(
-            out["A_o"], out["B_m"], out["B_nu"], impl.sample_period, impl.delay, impl.discretization
-        )
+        T = impl.sample_period
+        if impl.estimator == "current":  # the observers' model, and the current estimator's gain as an expression
+            model = gen.load(entry["observer_model_function"])(p_model=pm, k=k)
+            mats = implementation.discrete_observer(
+                model["A_model"], model["B_known"], out["B_nu"], T, impl.delay, "forward-euler"
+            )
+            gain = implementation.current_gain_forward_euler(
+                out["A_o"],
+                implementation.constant_observer_model(gen, controller),
+                implementation.estimate_matrix(gen, controller),
+                implementation.observer_blocks(gen, controller),
+                T,
+            )
+        else:
+            mats = implementation.discrete_observer(
+                out["A_o"], out["B_m"], out["B_nu"], T, impl.delay, impl.discretization
+            )
+            gain = {}
         for key, M in zip(("Phi", "Gamma_m", "Gamma_0", "Gamma_1"), mats):
             parts += [M[r, c] for r, c in pat[key]]
-        parts += [ca.DM.zeros(len(pat["L"]))]  # the predictive form: no current-estimator gain
+        parts += [gain.get((r, c), ca.DM(0.0)) for r, c in pat["L"]]  # zero in the predictive form
     return ca.vertcat(*parts, ca.DM(np.asarray(tail, dtype=float)))
 
 
