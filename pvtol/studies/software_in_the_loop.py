@@ -44,8 +44,8 @@ class SilResult:
     ----------
     controller, precision : str
     differences : dict
-        {output: largest |library run - simulate|} over the run: plant states, observer states, u_1 and u_2
-        received, held signals.
+        {output: the largest absolute difference, library run minus simulate} over the run: plant states,
+        observer states, u_1 and u_2 received, held signals.
     steps : int
         RK4 steps replayed (until the simulation ended or diverged).
     bit_for_bit : bool
