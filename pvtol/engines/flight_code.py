@@ -343,8 +343,12 @@ def export(
         What the controller implements: the sample period, the discrete observer init
         computes (``discretization``: 'zoh' by the library's own matrix exponential, not the
         simulation's bits: within the exponential's conditioning), the computation delay and
-        the quantization steps it rounds its measurements to. The noise, lags and limits are the
-        plant's and its sensors', not the controller's: the flight code holds none of them.
+        the quantization steps it rounds its measurements to, and the controller's own choices
+        (``observer_input`` with its actuator model ``controller_limits``, ``controller_actuator_lag``;
+        ``observer_start``; ``estimator``: the current estimator's gain computed here, for these
+        gains and this period; ``actuators`` and ``mixer``, which its model of the rotors follows). The
+        noise, lags and limits are the plant's and its sensors': the flight code holds none of them,
+        only its own model of the actuators.
     scenario : pvtol.Scenario, optional
         Its reference y_d (``HeightProfile``) gives the reference gains of the defaults; the rest
         of a scenario (horizon, dt, wind) is the simulation's.
