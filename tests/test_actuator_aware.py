@@ -523,3 +523,32 @@ def test_the_tuners_q_is_the_simulations(kw):
     want = im.q_vector(GEN, "adrc", P, K, impl)
     assert got.shape == want.shape
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want[np.isfinite(want)]).max())
+
+
+@pytest.mark.parametrize("method", ["forward-euler", "zoh"])
+def test_the_current_estimators_largest_period_predicts_the_nonlinear_loop(method):
+    """docs/sampled-analysis.md's current-estimator columns: the scenario (no wind, dt = T_s / 3, 30 s) at 0.9 x
+    the bisected largest stable T_s flies and settles; at 1.1 x it diverges (forward Euler) or oscillates
+    without settling (zoh: the linear loop's equivalent abscissa there is positive but small)."""
+    from pvtol.studies.stability_map import stability_boundary
+
+    b = stability_boundary("adrc", "sample_period", discretization=method, estimator="current")
+    T = b["value"]
+    assert T is not None and b["stable_at_lo"] and not b["stable_throughout"]
+    pred = stability_boundary("adrc", "sample_period", discretization=method)["value"]
+    assert T > 1.8 * pred  # about twice the predictive form's (docs: 0.059 and 0.084 s against 0.032 and 0.028)
+
+    def run(period):
+        steps = round(30.0 / period)
+        return pvtol.simulate(
+            "adrc",
+            sample_period=period,
+            dt=period / 3,
+            horizon=steps * period,
+            discretization=method,
+            estimator="current",
+        )
+
+    below, above = run(0.9 * T), run(1.1 * T)
+    assert not below.metrics["diverged"] and below.metrics["settled"]
+    assert above.metrics["diverged"] or not above.metrics["settled"]
