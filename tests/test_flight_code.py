@@ -20,12 +20,10 @@ import numpy as np
 import pytest
 
 import pvtol
-from pvtol.contract import sampled
 from pvtol.core import gains, implementation
 from pvtol.engines import flight_code
-from pvtol.engines.vm import sampled_parts
 from pvtol.interface.cli import main
-from pvtol.studies.software_in_the_loop import Library
+from pvtol.studies.software_in_the_loop import Library, replay
 
 T_S = 0.02
 #: the scenario of the software-in-the-loop runs: wind, noise on every channel, a delay, a quantization
@@ -87,33 +85,12 @@ def sil(gen, lib, controller, sample_period=T_S, discretization=None, scenario=S
     """(simulate's result, the software-in-the-loop states (n_steps + 1, n_x), held signals and u received)."""
     res = pvtol.simulate(controller, sample_period=sample_period, discretization=discretization, **scenario)
     assert not res.metrics["diverged"]
-    parts = sampled_parts(gen, controller)
-    ps = sampled.plant_step(parts, "sil_plant_step")
-    dt = res.t[1] - res.t[0]
-    impl = res.implementation  # what simulate ran
-    n_steps = res.t.size - 1
-    ds = implementation.step_inputs(impl, res.wind, n_steps, dt, scenario["wind_seed"], gen)
-    p, pm = res.parameters, res.model_parameters
-    k = gains.gain_vector(gen, controller, pm)  # simulate's: the design's gains at the model
-    kq = np.concatenate([k, implementation.q_vector(gen, controller, pm, k, impl)])
-    n_xa = parts.n_x + parts.n_L
-    xa = np.zeros(n_xa)
-    xa[: parts.n_plant] = res.x[0]
+    k = gains.gain_vector(gen, controller, res.model_parameters)  # simulate's: the design's gains at the model
     assert lib.init() == 0
     if coefficients is not None:  # the controller's coefficients replaced after init (kq: gains, then q)
         lib.ctl.kq[:] = list(coefficients)
-    X, Y = [xa], []
-    held = (np.zeros(2), np.zeros(parts.n_o), np.zeros(parts.n_nu), np.zeros(parts.n_y), np.zeros(parts.n_a))
-    for j in range(n_steps):
-        if ds[j, 7]:
-            z = xa[: parts.n_z].copy()
-            z[parts.measured] += ds[j, 3:7]  # the measurement with its noise, as the sample adds it
-            held = lib.step(res.t[j], z)
-        xa_next, y = ps(xa, res.t[j], ds[j], p, kq, dt, *held)
-        Y.append(np.array(y).ravel())
-        xa = np.array(xa_next).ravel()
-        X.append(xa)
-    return res, np.array(X), np.array(Y), parts
+    X, Y, parts = replay(gen, controller, lib, res, k, scenario["wind_seed"])
+    return res, X, Y, parts
 
 
 @needs_cc

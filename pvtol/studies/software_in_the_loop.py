@@ -185,6 +185,34 @@ def controller_implementation(meta: dict, plant: Implementation | None = None) -
     )
 
 
+def replay(gen, controller: str, lib: Library, res, k, noise_seed) -> tuple:
+    """(X, Y, parts): the closed loop of the simulation ``res`` flown again with the initialized library ``lib``
+    at the samples and ``plant_step`` between them, k the gains ``res`` ran; X the sampled loop's states
+    (n_steps + 1, n_x + n_L), Y the held signals and the input received at each step (n_steps, n_y + 2)."""
+    parts = sampled_parts(gen, controller)
+    ps = sampled.plant_step(parts, "sil_plant_step")
+    dt = res.t[1] - res.t[0]
+    impl = res.implementation
+    n_steps = res.t.size - 1
+    ds = implementation_model.step_inputs(impl, res.wind, n_steps, dt, noise_seed, gen)
+    p, pm = res.parameters, res.model_parameters
+    kq = np.concatenate([k, implementation_model.q_vector(gen, controller, pm, k, impl)])
+    xa = np.zeros(parts.n_x + parts.n_L)
+    xa[: parts.n_plant] = res.x[0]
+    X, Y = [xa], []
+    held = (np.zeros(2), np.zeros(parts.n_o), np.zeros(parts.n_nu), np.zeros(parts.n_y), np.zeros(parts.n_a))
+    for j in range(n_steps):
+        if ds[j, 7]:
+            z = xa[: parts.n_z].copy()
+            z[parts.measured] += ds[j, 3:7]  # the measurement with its noise, as the sample adds it
+            held = lib.step(res.t[j], z)
+        xa_next, y_out = ps(xa, res.t[j], ds[j], p, kq, dt, *held)
+        Y.append(np.array(y_out).ravel())
+        xa = np.array(xa_next).ravel()
+        X.append(xa)
+    return np.array(X), np.array(Y).reshape(n_steps, parts.n_y + 2), parts
+
+
 def sil(directory, *, implementation=None, scenario=None, wind_seed=3, noise_seed=None, generated=None) -> SilResult:
     """Replay ``pvtol.simulate`` against the library exported to ``directory``; the largest difference per output.
 
@@ -239,36 +267,15 @@ def sil(directory, *, implementation=None, scenario=None, wind_seed=3, noise_see
         model_parameters=d["p_model"],
         generated=gen,
     )
-    parts = sampled_parts(gen, controller)
-    ps = sampled.plant_step(parts, "sil_plant_step")
-    dt = res.t[1] - res.t[0]
-    impl = res.implementation
-    n_steps = res.t.size - 1
     seed = (wind_seed if wind_seed is not None else 0) if noise_seed is None else noise_seed
-    ds = implementation_model.step_inputs(impl, res.wind, n_steps, dt, seed, gen)
-    p, pm = res.parameters, res.model_parameters
-    k = gains_mod.gain_vector(gen, controller, pm, k_lib)
-    kq = np.concatenate([k, implementation_model.q_vector(gen, controller, pm, k, impl)])
-    xa = np.zeros(parts.n_x + parts.n_L)
-    xa[: parts.n_plant] = res.x[0]
+    k = gains_mod.gain_vector(gen, controller, res.model_parameters, k_lib)
     with tempfile.TemporaryDirectory(prefix="pvtol-sil-") as tmp:
         lib = Library(build_library(directory, meta, tmp), meta)
         status = lib.init()
         if status != 0:
             raise InputError(f"{directory}: the library's init refused its own defaults (error {status})")
-        X, Y = [xa], []
-        held = (np.zeros(2), np.zeros(parts.n_o), np.zeros(parts.n_nu), np.zeros(parts.n_y), np.zeros(parts.n_a))
-        for j in range(n_steps):
-            if ds[j, 7]:
-                z = xa[: parts.n_z].copy()
-                z[parts.measured] += ds[j, 3:7]  # the measurement with its noise, as the sample adds it
-                u, xo, nu, y, model = lib.step(res.t[j], z)
-                held = (u, xo, nu, y, model)
-            xa_next, y_out = ps(xa, res.t[j], ds[j], p, kq, dt, *held)
-            Y.append(np.array(y_out).ravel())
-            xa = np.array(xa_next).ravel()
-            X.append(xa)
-    X, Yr = np.array(X), np.array(Y)
+        X, Yr, parts = replay(gen, controller, lib, res, k, seed)
+    n_steps = res.t.size - 1
     n_p, n_y = parts.n_plant, parts.n_y
     diff = {}
     for i, name in enumerate(res.state_names):
