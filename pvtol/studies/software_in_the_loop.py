@@ -162,11 +162,11 @@ def controller_implementation(meta: dict, plant: Implementation | None = None) -
     d = meta["defaults"]
     plant = Implementation() if plant is None else plant
     applied = d["observer_input"] == "applied"
-    box = dict(zip(("u1_min", "u1_max", "u2_max"), d["model_limits"]), f_max=d["f_max"])
-    if d["actuators"] == "rotors":
-        box = {"f_max": d["f_max"]}
-    else:
-        box.pop("f_max")
+    box = (
+        {"f_max": d["f_max"]}
+        if d["actuators"] == "rotors"
+        else dict(zip(("u1_min", "u1_max", "u2_max"), d["model_limits"]))
+    )
     return Implementation(
         sample_period=d["sample_period"],
         discretization=d["discretization"],

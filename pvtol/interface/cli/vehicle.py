@@ -78,12 +78,8 @@ def run(args) -> int:
         args.dt = vehicle.DT
     limits_override = args.limits
     args.limits = None  # entries of the study's limits, not of the base
-    given = {k: getattr(args, k) for k in ("controller_limits", "controller_actuator_lag", "observer_input")}
-    if given["observer_input"] is None and (given["controller_limits"] or given["controller_actuator_lag"]):
+    if args.observer_input is None and (args.controller_limits or args.controller_actuator_lag):
         args.observer_input = "applied"  # the actuator model's flags imply it for the base of every row
-    if args.observer_input is not None or args.observer_start is not None or args.estimator is not None:
-        args.sample_period = vehicle.DT  # the controller's choices need a sampled base: each row sets its own
-        args.implementation_keys = tuple(args.implementation_keys) + ("sample_period",)
     scenario, implementation = opt.study_options(args, "vehicle", simulated=False)
     out.mkdir(parents=True, exist_ok=True)
     gains = opt.gains(args, "adrc")
