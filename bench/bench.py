@@ -337,6 +337,25 @@ def sweep_rate(runs, repeats):
     }
 
 
+def timed_in_turn(kinds: dict, starts, threads: int, repeats: int) -> dict:
+    """{kind: [seconds of each repeat]} of ``kinds`` ({name: fn(start)}) mapped over ``starts`` on ``threads``
+    threads: each warmed once, then ``repeats`` rounds interleaved, each kind first in turn, so that a busy moment
+    of the machine hits every kind."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    times = {key: [] for key in kinds}
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        for fn in kinds.values():
+            list(pool.map(fn, starts[:threads]))  # warm
+        for r in range(repeats):
+            order = list(kinds.items())
+            for key, fn in order[r % len(order) :] + order[: r % len(order)]:
+                t0 = time.perf_counter()
+                list(pool.map(fn, starts))
+                times[key].append(time.perf_counter() - t0)
+    return times
+
+
 def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     """Runs/s of the per-batch kernel and of the per-run kernel (every row equal, then m_p apart) on the
     same uniform numbers, chunk runs a call on ``threads`` threads (drawing the wind's uniforms not timed),
@@ -345,7 +364,6 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
     starts with another kind (batch, equal, apart; equal, apart, batch; ...), so that none always follows
     the same one; short repeats, many of them, so that a slow second of the machine moves one pair, not
     the median (two threads: 0.83-1.00 from one call of five repeats of 1024 runs to the next)."""
-    from concurrent.futures import ThreadPoolExecutor
 
     from pvtol.engines.backend import initial_accumulator
     from pvtol.studies.monte_carlo import run_seed
@@ -369,16 +387,7 @@ def kernel_rates(comp, gen, p, k, xa0, runs, threads=2, chunk=16, repeats=3):
         )
 
     kinds = {"batch": batch, "lanes_equal": lambda s: lanes(s, rows), "lanes_apart": lambda s: lanes(s, apart)}
-    times = {key: [] for key in kinds}
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        for fn in kinds.values():
-            list(pool.map(fn, starts[:threads]))  # warm
-        for r in range(repeats):  # interleaved, so that a busy moment of the machine hits every kind
-            order = list(kinds.items())
-            for key, fn in order[r % len(order) :] + order[: r % len(order)]:  # each kind first in turn
-                t0 = time.perf_counter()
-                list(pool.map(fn, starts))
-                times[key].append(time.perf_counter() - t0)
+    times = timed_in_turn(kinds, starts, threads, repeats)
     rates = {key: runs / statistics.median(v) for key, v in times.items()}
     rates["lanes_over_batch_pairs"] = [b / e for b, e in zip(times["batch"], times["lanes_equal"])]
     rates["lanes_over_batch"] = statistics.median(rates["lanes_over_batch_pairs"])
@@ -412,22 +421,14 @@ CHOICE_BENCH = {
     "actuator_lag": 0.02,
     "limits": {"u2_max": 10.0},
 }
-#: the controller's choices of issue 32 all on (pvtol.Implementation): the applied input through the
-#: controller's limits and lag model, the measured start, the current estimator
-EVERY_CHOICE = {
-    "observer_input": "applied",
-    "controller_limits": {"u2_max": 10.0},
-    "controller_actuator_lag": 0.02,
-    "observer_start": "measured",
-    "estimator": "current",
-}
+#: the controller's choices of issue 32 all on, as the flight code's bench has them (bench/flight.py)
+EVERY_CHOICE = flight.EVERY_CHOICE
 
 
 def sampled_choice_rates(gen, p, k, runs, threads=2, chunk=16, repeats=9, controller=CONTROLLER):
     """Runs/s of the sampled loop's Monte Carlo kernel with the paper's choices and with EVERY_CHOICE on (the
     CHOICE_BENCH flight computer, a sample every RK4 step, from rest), timed in turn; ``ratio``: the median over
     the repeats of every-choice runs/s over the paper's in the same repeat (issue 32: >= 0.9)."""
-    from concurrent.futures import ThreadPoolExecutor
 
     from pvtol.core import implementation
     from pvtol.engines.backend import initial_accumulator, sampled_state_names
@@ -455,16 +456,7 @@ def sampled_choice_rates(gen, p, k, runs, threads=2, chunk=16, repeats=9, contro
             samp.run(3, range(s, e), rows[0][s:e], t, *(a[s:e] for a in rows[1:]), DT, impl, scale, hold)
 
         kinds[key] = run
-    times = {key: [] for key in kinds}
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        for fn in kinds.values():
-            list(pool.map(fn, starts[:threads]))  # warm
-        for r in range(repeats):
-            order = list(kinds.items())
-            for key, fn in order[r % 2 :] + order[: r % 2]:
-                t0 = time.perf_counter()
-                list(pool.map(fn, starts))
-                times[key].append(time.perf_counter() - t0)
+    times = timed_in_turn(kinds, starts, threads, repeats)
     out = {key: runs / statistics.median(v) for key, v in times.items()}
     out["ratios"] = [a / b for a, b in zip(times["paper"], times["every_choice"])]
     out["ratio"] = statistics.median(out["ratios"])
@@ -479,7 +471,6 @@ def sampled_kernel_rates(
     ``montecarlo`` runs) on the same runs, STEPS steps of ``dt``, ``chunk`` runs a call on ``threads`` threads,
     timed in turn (each first in every other repeat); ``ratio``: the median over the repeats of the sampled
     kernel's runs/s over the continuous one's in the same repeat (issue 24: >= 0.9 at a sample every step)."""
-    from concurrent.futures import ThreadPoolExecutor
 
     from pvtol.core import implementation
     from pvtol.engines.backend import initial_accumulator, sampled_state_names
@@ -507,16 +498,7 @@ def sampled_kernel_rates(
         samp.run(3, range(s, e), *(a[s:e] for a in rows[:1]), t, *(a[s:e] for a in rows[1:]), dt, impl, scale, hold)
 
     kinds = {"continuous": continuous, "sampled": sampled}
-    times = {key: [] for key in kinds}
-    with ThreadPoolExecutor(max_workers=threads) as pool:
-        for fn in kinds.values():
-            list(pool.map(fn, starts[:threads]))  # warm
-        for r in range(repeats):
-            order = list(kinds.items())
-            for key, fn in order[r % 2 :] + order[: r % 2]:
-                t0 = time.perf_counter()
-                list(pool.map(fn, starts))
-                times[key].append(time.perf_counter() - t0)
+    times = timed_in_turn(kinds, starts, threads, repeats)
     out = {key: runs / statistics.median(v) for key, v in times.items()}
     out["ratios"] = [c / s for c, s in zip(times["continuous"], times["sampled"])]
     out["ratio"] = statistics.median(out["ratios"])
