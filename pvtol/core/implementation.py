@@ -763,6 +763,17 @@ def observer_model(gen, controller: str, pm, k) -> tuple[np.ndarray, np.ndarray,
     return A_model, B_known, L
 
 
+def _estimating_blocks(C: np.ndarray, blocks):
+    """(rows, j, i) of each observer block: its observer rows, the measured output m_j it estimates and the row
+    (within the block) of its estimate, from C (n_m, n_o); AssertionError unless a block estimates one output."""
+    for members, _ in blocks:
+        rows = members.tolist()
+        mine = [(j, rows.index(i)) for j, i in zip(*np.nonzero(C)) if i in rows]
+        if len(mine) != 1:
+            raise AssertionError(f"observer block {rows} estimates {len(mine)} measured outputs, not one")
+        yield rows, mine[0][0], mine[0][1]
+
+
 def current_gain(A_o: np.ndarray, Phi: np.ndarray, C: np.ndarray, blocks, T: float, method: str) -> np.ndarray:
     """L_d of the current estimator (n_o, n_m): each observer block's poles of (I - L_d C) Phi at the continuous
     design's, exp(lambda T) ('zoh') or 1 + lambda T ('forward-euler'), lambda the eigenvalues of A_o's block.
@@ -779,12 +790,7 @@ def current_gain(A_o: np.ndarray, Phi: np.ndarray, C: np.ndarray, blocks, T: flo
 
     n_o, n_m = A_o.shape[0], C.shape[0]
     gain = np.zeros((n_o, n_m))
-    for members, _ in blocks:
-        rows = members.tolist()
-        mine = [(j, rows.index(i)) for j, i in zip(*np.nonzero(C)) if i in rows]
-        if len(mine) != 1:
-            raise AssertionError(f"observer block {rows} estimates {len(mine)} measured outputs, not one")
-        j, i = mine[0]
+    for rows, j, i in _estimating_blocks(C, blocks):
         lam = np.linalg.eigvals(A_o[np.ix_(rows, rows)])
         delta = np.expm1(lam * T) / T if method == "zoh" else lam.astype(complex)
         P = Phi[np.ix_(rows, rows)]
@@ -804,12 +810,7 @@ def current_gain_forward_euler(A_o, A_model, C: np.ndarray, blocks, T: float):
     number). ``A_o``, ``A_model``: CasADi matrices (A_model's values numeric)."""
     A_num = np.array(ca.DM(ca.evalf(A_model)) if isinstance(A_model, (ca.SX, ca.MX)) else A_model, dtype=float)
     entries = {}
-    for members, _ in blocks:
-        rows = members.tolist()
-        mine = [(j, rows.index(i)) for j, i in zip(*np.nonzero(C)) if i in rows]
-        if len(mine) != 1:
-            raise AssertionError(f"observer block {rows} estimates {len(mine)} measured outputs, not one")
-        j, i = mine[0]
+    for rows, j, i in _estimating_blocks(C, blocks):
         n = len(rows)
         Ab = A_num[np.ix_(rows, rows)]
         c = np.zeros((1, n))
