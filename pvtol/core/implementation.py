@@ -300,13 +300,13 @@ class Implementation:
     quantization: dict = field(default_factory=_zeros)
     actuator_lag: tuple = (0.0, 0.0)
     limits: dict = field(default_factory=_no_limits)
-    observer_input: str = "commanded"
-    observer_start: str = "zero"
-    estimator: str = "predictive"
+    observer_input: str = CHOICES["observer_input"][1]
+    observer_start: str = CHOICES["observer_start"][1]
+    estimator: str = CHOICES["estimator"][1]
     controller_limits: dict | None = None
     controller_actuator_lag: tuple = (0.0, 0.0)
-    actuators: str = "box"
-    mixer: str = "attitude"
+    actuators: str = PLANT_CHOICES["actuators"][1]
+    mixer: str = PLANT_CHOICES["mixer"][1]
 
     def __post_init__(self):
         T = self.sample_period
@@ -335,7 +335,7 @@ class Implementation:
                     else "f_max is a rotor's limit; give actuators='rotors'"
                 )
             )
-        if not rotors and self.mixer != "attitude":
+        if not rotors and self.mixer != PLANT_CHOICES["mixer"][1]:
             raise InputError(
                 f"mixer = {self.mixer!r} with actuators = 'box': a mixer mixes rotors; give actuators='rotors'"
             )
@@ -455,7 +455,13 @@ class Implementation:
         model_limited = self.controller_limits is not None and any(
             math.isfinite(v) for v in self.controller_limits.values()
         )
-        return self.noisy or self.quantized or self.limited or model_limited or self.observer_start != "zero"
+        return (
+            self.noisy
+            or self.quantized
+            or self.limited
+            or model_limited
+            or self.observer_start != CHOICES["observer_start"][1]
+        )
 
     def describe(self) -> str:
         """One line for tables and figure titles."""
